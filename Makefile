@@ -1,0 +1,47 @@
+# Every target sets up .venv itself on first use: a fresh machine needs only Python 3.11.
+PYTHON ?= python3.11
+VENV   := .venv
+BIN    := $(VENV)/bin
+STAMP  := $(VENV)/.installed-stamp
+PARTICIPANT ?= P01
+ARGS ?=
+
+.PHONY: run test lint smoke bench format clean
+
+$(STAMP): pyproject.toml
+	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (or: make PYTHON=python3 ...)"; exit 1; }
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --upgrade pip
+	$(BIN)/python -m pip install --quiet -e '.[dev]'
+	@touch $(STAMP)
+
+## run: the whole study for $(PARTICIPANT) on the simulated Sawyer; the experimenter types the choices
+run: $(STAMP)
+	$(BIN)/opto run --participant $(PARTICIPANT) $(ARGS)
+
+## test: the test suite (headless)
+test: $(STAMP)
+	$(BIN)/python -m pytest -q
+
+## lint: ruff (style, imports) and mypy (strict on the core)
+lint: $(STAMP)
+	$(BIN)/ruff check opto_cli tests bench
+	$(BIN)/ruff format --check opto_cli tests bench
+	$(BIN)/mypy
+
+## smoke: a whole simulated session, as CI runs it
+smoke: $(STAMP)
+	rm -rf .smoke-data
+	$(BIN)/opto run --participant CI01 --simulated --seed 1 --data .smoke-data
+	$(BIN)/opto sessions .smoke-data
+
+## bench: speed figures (run on demand; not part of the tests)
+bench: $(STAMP)
+	@for b in bench/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+
+format: $(STAMP)
+	$(BIN)/ruff format opto_cli tests bench
+	$(BIN)/ruff check --fix opto_cli tests bench
+
+clean:
+	rm -rf $(VENV) .smoke-data .pytest_cache .mypy_cache .ruff_cache

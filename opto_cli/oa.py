@@ -1,0 +1,268 @@
+"""The Optometrist's Algorithm (OA): a pure, exact, replayable state machine for one parameter.
+
+A tuner shows a pair of values, takes a choice (1 = the option shown first, 2 = the second) and
+says when it is done. Its whole state is a fold over the choices made so far, so
+`replay(spec, choices)` rebuilds any state exactly: resume, undo (drop the last choice) and a
+repeated pair after a failed handover are all built on it. Values are `Decimal`s from the
+protocol's strings; nothing here touches a float, a clock or a file.
+
+Three readings of the paper (Gupte, Suissa & Edan, Section III-B and Algorithm 1):
+
+- ``printed``: Algorithm 1 as printed (loop while |o1 - o2| > s), plus the text's second rule:
+  stop when the same value has won `same_choice_limit` comparisons in a row (the first L-vs-H
+  comparison counts). One rule is added to both Algorithm 1 readings: the walk also stops when
+  its bounds cross (L > H). A participant who answers consistently never gets there; one who
+  contradicts themselves would otherwise be walked forever and shown values outside [min, max].
+- ``inclusive``: the same, but the loop runs while |o1 - o2| >= s, so the last neighbouring
+  pair is shown, as the paper's text says ("finished when the difference ... became smaller
+  than the step size"). It reproduces the paper's 18-21 comparisons.
+- ``study-code``: the study's published implementation: after (min, max) the midpoint plays
+  against boundaries that close in by k steps after the midpoint's k-th win, alternating sides;
+  otherwise it steps as Algorithm 1; it stops when |o1 - o2| < s or when the midpoint has won
+  `same_choice_limit` times as option 1 without losing as option 2 in between.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from dataclasses import dataclass, field, replace
+from decimal import Decimal
+from typing import Literal
+
+Reading = Literal["printed", "inclusive", "study-code"]
+READINGS: tuple[Reading, ...] = ("printed", "inclusive", "study-code")
+StopReason = Literal["converged", "same_choice"]
+Choice = Literal[1, 2]
+
+
+@dataclass(frozen=True)
+class Spec:
+    """What a tuner is built from: the range, the step and the stop rules."""
+
+    minimum: Decimal
+    step: Decimal
+    maximum: Decimal
+    reading: Reading = "inclusive"
+    same_choice_limit: int = 4
+
+    def __post_init__(self) -> None:
+        if self.reading not in READINGS:
+            raise ValueError(f"unknown OA reading {self.reading!r}; expected one of {READINGS}")
+        if not self.minimum < self.maximum:
+            raise ValueError("the OA needs minimum < maximum")
+        if self.step <= 0:
+            raise ValueError("the OA needs a positive step")
+        if self.same_choice_limit < 2:
+            raise ValueError("same_choice_limit must be at least 2")
+
+    @property
+    def midpoint(self) -> Decimal:
+        """avg(L, H) of Algorithm 1: off the step grid when the range holds an odd number of steps."""
+        return (self.minimum + self.maximum) / 2
+
+    @property
+    def max_comparisons(self) -> int:
+        """A bound no walk exceeds, whatever the choices: (r + 1)(r + 2), r = whole steps in range.
+
+        Algorithm 1: a win for option 1 moves L up or H down by a step, and the walk stops once
+        they cross, so there are at most r + 1 of those; between them, each win for option 2
+        shrinks the gap by a step, at most r in a row. The study-code walk is far shorter.
+        The tests check the bound over every choice sequence of the paper's parameters.
+        """
+        r = int((self.maximum - self.minimum) // self.step)
+        return (r + 1) * (r + 2)
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """One shown pair and the choice made on it."""
+
+    option_1: Decimal
+    option_2: Decimal
+    choice: Choice
+
+    @property
+    def chosen(self) -> Decimal:
+        return self.option_1 if self.choice == 1 else self.option_2
+
+
+@dataclass(frozen=True)
+class State:
+    """Where a tuner stands. Build with `start`, advance with `choose`; never mutate."""
+
+    spec: Spec
+    option_1: Decimal
+    option_2: Decimal
+    history: tuple[Comparison, ...] = ()
+    stop_reason: StopReason | None = None
+    # Algorithm 1's moving bounds.
+    low: Decimal = field(default=Decimal(0))
+    high: Decimal = field(default=Decimal(0))
+    # `printed`/`inclusive`: the value that won the last comparisons, and how many in a row.
+    streak_value: Decimal | None = None
+    streak: int = 0
+    # `study-code`: midpoint wins so far, its run of wins as option 1, and the side it came from.
+    midpoint_wins: int = 0
+    midpoint_run: int = 0
+    side: Literal["low", "high"] = "low"
+
+    @property
+    def done(self) -> bool:
+        return self.stop_reason is not None
+
+    @property
+    def pair(self) -> tuple[Decimal, Decimal]:
+        """The pair to show next, in shown order. Only meaningful while not done."""
+        if self.done:
+            raise ValueError("the tuner is done: there is no next pair")
+        return (self.option_1, self.option_2)
+
+    @property
+    def result(self) -> Decimal:
+        """The tuned value: the option that won last (option 1 after every update)."""
+        if not self.done:
+            raise ValueError("the tuner is not done yet")
+        return self.option_1
+
+    @property
+    def comparisons(self) -> int:
+        return len(self.history)
+
+    @property
+    def choices(self) -> tuple[Choice, ...]:
+        return tuple(c.choice for c in self.history)
+
+
+def start(spec: Spec) -> State:
+    """The first pair is (min, max), as in Algorithm 1."""
+    return State(
+        spec=spec,
+        option_1=spec.minimum,
+        option_2=spec.maximum,
+        low=spec.minimum,
+        high=spec.maximum,
+    )
+
+
+def choose(state: State, choice: int) -> State:
+    """The state after `choice` (1 or 2) on the current pair."""
+    if state.done:
+        raise ValueError("the tuner is done: no further choice is taken")
+    if choice not in (1, 2):
+        raise ValueError(f"a choice is 1 or 2, not {choice!r}")
+    c: Choice = 1 if choice == 1 else 2
+    record = Comparison(state.option_1, state.option_2, c)
+    history = (*state.history, record)
+    if state.spec.reading == "study-code":
+        return _study_code_step(state, c, history)
+    return _algorithm_1_step(state, c, history)
+
+
+def replay(spec: Spec, choices: Iterable[int]) -> State:
+    """Rebuild the state after `choices`, exactly as the live run reached it."""
+    state = start(spec)
+    for i, choice in enumerate(choices):
+        if state.done:
+            raise ValueError(
+                f"choice {i + 1} comes after the tuner stopped ({state.comparisons} comparisons)"
+            )
+        state = choose(state, choice)
+    return state
+
+
+def undo(state: State) -> State:
+    """The state before the last choice (the start state when there is none)."""
+    return replay(state.spec, state.choices[:-1])
+
+
+def walk_ideal(spec: Spec, ideal: Decimal) -> State:
+    """Run a tuner against a participant who prefers the value nearer `ideal`.
+
+    Ties go to the option shown first. Used by `opto protocol trace --ideal` and the studies.
+    """
+    state = start(spec)
+    while not state.done:
+        o1, o2 = state.pair
+        state = choose(state, 1 if abs(o1 - ideal) <= abs(o2 - ideal) else 2)
+    return state
+
+
+def _algorithm_1_step(state: State, choice: Choice, history: tuple[Comparison, ...]) -> State:
+    spec = state.spec
+    s = spec.step
+    o1, o2, low, high = state.option_1, state.option_2, state.low, state.high
+    winner = o1 if choice == 1 else o2
+    streak = state.streak + 1 if winner == state.streak_value else 1
+
+    if not state.history:  # the L-vs-H comparison: the winner plays the midpoint
+        o1, o2 = winner, spec.midpoint
+    elif choice == 1:
+        if o1 > o2:
+            high = high - s
+            o2 = high
+        else:
+            low = low + s
+            o2 = low
+    else:
+        o2, o1 = (o1 - s if o1 > o2 else o1 + s), o2
+
+    stop: StopReason | None = None
+    gap = abs(o1 - o2)
+    if streak >= spec.same_choice_limit:
+        stop = "same_choice"
+    elif (gap <= s if spec.reading == "printed" else gap < s) or low > high:
+        # Crossed bounds are beyond Algorithm 1's text: only answers that contradict each other
+        # get there, and without this rule the walk could run forever and leave [min, max].
+        stop = "converged"
+    return replace(
+        state,
+        option_1=o1,
+        option_2=o2,
+        low=low,
+        high=high,
+        history=history,
+        streak_value=winner,
+        streak=streak,
+        stop_reason=stop,
+    )
+
+
+def _study_code_step(state: State, choice: Choice, history: tuple[Comparison, ...]) -> State:
+    spec = state.spec
+    s, mid = spec.step, spec.midpoint
+    o1, o2 = state.option_1, state.option_2
+    wins, run, side = state.midpoint_wins, state.midpoint_run, state.side
+
+    if not state.history:  # (min, max): the winner plays the midpoint; remember its side
+        side = "low" if choice == 1 else "high"
+        o1, o2 = (o1 if choice == 1 else o2), mid
+    else:
+        winner = o1 if choice == 1 else o2
+        d = s if o1 < o2 else -s
+        if winner == mid:
+            wins += 1
+            run = run + 1 if choice == 1 else 0
+            if side == "low":
+                o1, o2, side = mid, spec.maximum - wins * s, "high"
+            else:
+                o1, o2, side = mid, spec.minimum + wins * s, "low"
+        elif choice == 1:
+            o2 = o2 - d
+        else:
+            o1, o2 = o2, o1 + d
+
+    stop: StopReason | None = None
+    if run >= spec.same_choice_limit:
+        stop = "same_choice"
+    elif abs(o1 - o2) < s:
+        stop = "converged"
+    return replace(
+        state,
+        option_1=o1,
+        option_2=o2,
+        history=history,
+        midpoint_wins=wins,
+        midpoint_run=run,
+        side=side,
+        stop_reason=stop,
+    )

@@ -1,0 +1,448 @@
+"""Load and validate a study protocol (TOML) into frozen objects.
+
+A bad file is rejected with one `ProtocolError` naming the file, the key and what was expected,
+so that `opto protocol validate` and every command that reads a protocol can show it as is.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import tomllib
+from collections.abc import Mapping
+from dataclasses import dataclass
+from decimal import Decimal
+from pathlib import Path
+from typing import Any, Literal
+
+from opto_cli import oa
+from opto_cli.decimals import fmt, parse
+from opto_cli.errors import OptoError
+from opto_cli.robot.types import HandoverParams, PersonTiming, RobotConfig
+
+PARAMETER_NAMES = ("v_max", "x", "y", "z", "f_min")
+"""The simulated Sawyer's five handover parameters; a protocol defines each of them."""
+
+MAX_STEPS_IN_RANGE = 1000
+
+Position = Literal["random", "first", "second"]
+
+
+class ProtocolError(OptoError):
+    """A protocol file that cannot be used, with the file, the key and what was expected."""
+
+    def __init__(self, path: Path, key: str | None, expected: str) -> None:
+        where = f"{path}: {key}" if key else str(path)
+        super().__init__(
+            f"{where}: {expected}",
+            hint="Fix the file and check it with `opto protocol validate FILE`.",
+        )
+        self.path = path
+        self.key = key
+
+
+@dataclass(frozen=True)
+class Parameter:
+    """One tunable parameter (a row of the paper's Table I)."""
+
+    name: str
+    label: str
+    say: str
+    unit: str
+    minimum: Decimal
+    step: Decimal
+    maximum: Decimal
+    practice: Decimal
+
+    @property
+    def midpoint(self) -> Decimal:
+        return (self.minimum + self.maximum) / 2
+
+    def grid(self) -> tuple[Decimal, ...]:
+        """min, min + step, ... up to max (max itself included even when off the step grid)."""
+        values = []
+        v = self.minimum
+        while v <= self.maximum:
+            values.append(v)
+            v += self.step
+        if values[-1] != self.maximum:
+            values.append(self.maximum)
+        return tuple(values)
+
+    def describe(self) -> str:
+        return f"{fmt(self.minimum)}–{fmt(self.maximum)} {self.unit}, step {fmt(self.step)}"
+
+
+@dataclass(frozen=True)
+class EvaluationTrial:
+    """One evaluation trial: the tuned handover against one with `parameter` moved `steps`."""
+
+    parameter: str
+    steps: Decimal
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    trials: tuple[EvaluationTrial, ...]
+    position: Position
+    shuffle: bool
+
+
+@dataclass(frozen=True)
+class Protocol:
+    """A validated study protocol."""
+
+    path: Path
+    sha256: str
+    name: str
+    title: str
+    parameters: Mapping[str, Parameter]
+    order: tuple[str, ...]
+    reading: oa.Reading
+    same_choice_limit: int
+    practice_before: int
+    practice_after: int
+    evaluation: Evaluation
+    robot: RobotConfig
+    person: PersonTiming
+    participant: Mapping[str, Any]
+    """The simulated participant's table, as written (validated by `opto_cli.participant`)."""
+
+    def spec(self, name: str, reading: oa.Reading | None = None) -> oa.Spec:
+        """The OA spec of one parameter, under the protocol's reading unless one is given."""
+        p = self.parameters[name]
+        return oa.Spec(
+            minimum=p.minimum,
+            step=p.step,
+            maximum=p.maximum,
+            reading=reading or self.reading,
+            same_choice_limit=self.same_choice_limit,
+        )
+
+    def practice_values(self) -> dict[str, Decimal]:
+        return {name: p.practice for name, p in self.parameters.items()}
+
+    def practice_params(self) -> HandoverParams:
+        return to_params(self.practice_values())
+
+    def comparison_range(self, name: str, reading: oa.Reading | None = None) -> tuple[int, int]:
+        """Fewest and most comparisons for a participant who answers consistently.
+
+        Walks the OA for an ideal at every grid value and halfway between neighbours.
+        """
+        spec = self.spec(name, reading)
+        grid = self.parameters[name].grid()
+        ideals = list(grid) + [(a + b) / 2 for a, b in zip(grid, grid[1:], strict=False)]
+        counts = [oa.walk_ideal(spec, ideal).comparisons for ideal in ideals]
+        return min(counts), max(counts)
+
+
+def to_params(values: Mapping[str, Decimal]) -> HandoverParams:
+    """The robot's float parameters from exact values (the only place Decimal meets float)."""
+    return HandoverParams(**{name: float(values[name]) for name in PARAMETER_NAMES})
+
+
+def default_protocol_path() -> Path:
+    """The paper's protocol: the checkout's `protocols/handover.toml`, or the installed copy."""
+    here = Path(__file__).resolve().parent
+    for candidate in (
+        here.parent / "protocols" / "handover.toml",
+        here / "protocols" / "handover.toml",
+    ):
+        if candidate.is_file():
+            return candidate
+    raise OptoError(
+        "the default protocol protocols/handover.toml is not installed",
+        hint="Pass one with --protocol FILE.",
+    )
+
+
+def load_protocol(path: Path | None = None) -> Protocol:
+    """Read, validate and freeze a protocol file (the default one when `path` is None)."""
+    path = path if path is not None else default_protocol_path()
+    try:
+        raw = path.read_bytes()
+    except FileNotFoundError:
+        raise ProtocolError(path, None, "no such file") from None
+    except IsADirectoryError:
+        raise ProtocolError(path, None, "is a folder, expected a protocol .toml file") from None
+    except OSError as exc:
+        raise ProtocolError(path, None, f"cannot be read ({exc.strerror})") from None
+    try:
+        data = tomllib.loads(raw.decode("utf-8"))
+    except UnicodeDecodeError:
+        raise ProtocolError(path, None, "is not UTF-8 text") from None
+    except tomllib.TOMLDecodeError as exc:
+        raise ProtocolError(path, None, f"is not valid TOML: {exc}") from None
+    return _Reader(path).protocol(data, hashlib.sha256(raw).hexdigest())
+
+
+class _Reader:
+    """Validation with the file's path at hand, so every error can name it and the key."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+
+    def error(self, key: str | None, expected: str) -> ProtocolError:
+        return ProtocolError(self.path, key, expected)
+
+    def table(self, data: Mapping[str, Any], key: str, where: str = "") -> Mapping[str, Any]:
+        full = f"{where}{key}"
+        if key not in data:
+            raise self.error(full, "missing table")
+        value = data[key]
+        if not isinstance(value, dict):
+            raise self.error(full, f"expected a table, got {_kind(value)}")
+        return value
+
+    def get(self, data: Mapping[str, Any], key: str, where: str, kind: type, what: str) -> Any:
+        full = f"{where}{key}"
+        if key not in data:
+            raise self.error(full, f"missing key (expected {what})")
+        value = data[key]
+        if kind is int and (isinstance(value, bool) or not isinstance(value, int)):
+            raise self.error(full, f"expected {what}, got {_kind(value)} {value!r}")
+        if not isinstance(value, kind):
+            raise self.error(full, f"expected {what}, got {_kind(value)} {value!r}")
+        return value
+
+    def decimal(self, data: Mapping[str, Any], key: str, where: str) -> Decimal:
+        full = f"{where}{key}"
+        if key not in data:
+            raise self.error(full, 'missing key (expected a decimal string such as "0.1")')
+        value = data[key]
+        if isinstance(value, float):
+            raise self.error(
+                full,
+                f'expected a decimal string such as "{value}", got the float {value!r} '
+                "(write it in quotes so the value is exact)",
+            )
+        try:
+            return parse(value)
+        except ValueError as exc:
+            raise self.error(full, str(exc)) from None
+
+    def unknown(self, data: Mapping[str, Any], allowed: tuple[str, ...], where: str) -> None:
+        for key in data:
+            if key not in allowed:
+                raise self.error(
+                    f"{where}{key}", f"unknown key; expected one of: {', '.join(allowed)}"
+                )
+
+    def protocol(self, data: Mapping[str, Any], sha256: str) -> Protocol:
+        self.unknown(
+            data,
+            (
+                "study",
+                "oa",
+                "parameters",
+                "practice",
+                "evaluation",
+                "robot",
+                "person",
+                "participant",
+            ),
+            "",
+        )
+        study = self.table(data, "study")
+        name = self.get(study, "name", "study.", str, "a short name")
+        title = study.get("title", name)
+        parameters = self.parameters(self.table(data, "parameters"))
+        oa_table = self.table(data, "oa")
+        reading = self.get(oa_table, "reading", "oa.", str, f"one of {', '.join(oa.READINGS)}")
+        if reading not in oa.READINGS:
+            raise self.error(
+                "oa.reading", f"expected one of {', '.join(oa.READINGS)}, got {reading!r}"
+            )
+        limit = self.get(oa_table, "same_choice_limit", "oa.", int, "a whole number ≥ 2")
+        if limit < 2:
+            raise self.error("oa.same_choice_limit", f"expected a whole number ≥ 2, got {limit}")
+        order = self.order(oa_table, parameters)
+        practice = self.table(data, "practice")
+        before = self.count(practice, "before", "practice.")
+        after = self.count(practice, "after", "practice.")
+        evaluation = self.evaluation(self.table(data, "evaluation"), parameters)
+        robot = self.dataclass_table(data.get("robot", {}), "robot", RobotConfig)
+        person = self.dataclass_table(data.get("person", {}), "person", PersonTiming)
+        participant = data.get("participant", {})
+        if not isinstance(participant, dict):
+            raise self.error("participant", f"expected a table, got {_kind(participant)}")
+        proto = Protocol(
+            path=self.path,
+            sha256=sha256,
+            name=name,
+            title=str(title),
+            parameters=parameters,
+            order=order,
+            reading=reading,
+            same_choice_limit=limit,
+            practice_before=before,
+            practice_after=after,
+            evaluation=evaluation,
+            robot=robot,
+            person=person,
+            participant=participant,
+        )
+        self.check_participant(proto)
+        return proto
+
+    def check_participant(self, proto: Protocol) -> None:
+        from opto_cli import participant  # the simulated participant validates its own table
+
+        try:
+            participant.population(proto)
+        except participant.PopulationError as exc:
+            raise self.error(f"participant.{exc.key}", exc.expected) from None
+
+    def parameters(self, table: Mapping[str, Any]) -> dict[str, Parameter]:
+        self.unknown(table, PARAMETER_NAMES, "parameters.")
+        out = {}
+        for name in PARAMETER_NAMES:
+            where = f"parameters.{name}."
+            if name not in table:
+                raise self.error(
+                    f"parameters.{name}",
+                    "missing table (the simulated Sawyer needs all of "
+                    f"{', '.join(PARAMETER_NAMES)})",
+                )
+            row = table[name]
+            if not isinstance(row, dict):
+                raise self.error(f"parameters.{name}", f"expected a table, got {_kind(row)}")
+            self.unknown(row, ("label", "say", "unit", "min", "step", "max", "practice"), where)
+            lo, step, hi = (self.decimal(row, k, where) for k in ("min", "step", "max"))
+            if not lo < hi:
+                raise self.error(
+                    f"{where}min", f"expected min < max, got min {fmt(lo)} and max {fmt(hi)}"
+                )
+            if step <= 0:
+                raise self.error(f"{where}step", f"expected a positive step, got {fmt(step)}")
+            if step * 2 > hi - lo:
+                raise self.error(
+                    f"{where}step",
+                    f"expected a step of at most half the range ({fmt((hi - lo) / 2)}), "
+                    f"got {fmt(step)}: the OA would only ever show min and max",
+                )
+            if (hi - lo) / step > MAX_STEPS_IN_RANGE:
+                raise self.error(
+                    f"{where}step",
+                    f"expected at most {MAX_STEPS_IN_RANGE} steps in the range, got "
+                    f"{fmt((hi - lo) / step)} (step {fmt(step)})",
+                )
+            practice = self.decimal(row, "practice", where)
+            if not lo <= practice <= hi:
+                raise self.error(
+                    f"{where}practice",
+                    f"expected a value in [{fmt(lo)}, {fmt(hi)}], got {fmt(practice)}",
+                )
+            out[name] = Parameter(
+                name=name,
+                label=self.get(row, "label", where, str, "a short label"),
+                say=self.get(row, "say", where, str, "the words read aloud to the participant"),
+                unit=self.get(row, "unit", where, str, 'a unit such as "m"'),
+                minimum=lo,
+                step=step,
+                maximum=hi,
+                practice=practice,
+            )
+        return out
+
+    def order(
+        self, table: Mapping[str, Any], parameters: Mapping[str, Parameter]
+    ) -> tuple[str, ...]:
+        order = self.get(table, "order", "oa.", list, "a list of parameter names")
+        if not order:
+            raise self.error("oa.order", "expected at least one parameter to tune")
+        seen: set[str] = set()
+        for item in order:
+            if not isinstance(item, str) or item not in parameters:
+                raise self.error(
+                    "oa.order",
+                    f"unknown parameter {item!r}; expected names from: {', '.join(parameters)}",
+                )
+            if item in seen:
+                raise self.error("oa.order", f"parameter {item!r} is listed twice")
+            seen.add(item)
+        return tuple(order)
+
+    def count(self, table: Mapping[str, Any], key: str, where: str) -> int:
+        value: int = self.get(table, key, where, int, "a whole number of handovers ≥ 0")
+        if value < 0:
+            raise self.error(f"{where}{key}", f"expected a whole number ≥ 0, got {value}")
+        return value
+
+    def evaluation(
+        self, table: Mapping[str, Any], parameters: Mapping[str, Parameter]
+    ) -> Evaluation:
+        self.unknown(table, ("position", "shuffle", "trials"), "evaluation.")
+        position = table.get("position", "random")
+        if position not in ("random", "first", "second"):
+            raise self.error(
+                "evaluation.position", f"expected random, first or second, got {position!r}"
+            )
+        shuffle = table.get("shuffle", False)
+        if not isinstance(shuffle, bool):
+            raise self.error("evaluation.shuffle", f"expected true or false, got {shuffle!r}")
+        raw = self.get(table, "trials", "evaluation.", list, "a list of {parameter, steps}")
+        trials = []
+        for i, item in enumerate(raw):
+            where = f"evaluation.trials[{i}]."
+            if not isinstance(item, dict):
+                raise self.error(where[:-1], f"expected {{parameter, steps}}, got {_kind(item)}")
+            self.unknown(item, ("parameter", "steps"), where)
+            name = self.get(item, "parameter", where, str, "a parameter name")
+            if name not in parameters:
+                raise self.error(
+                    f"{where}parameter",
+                    f"unknown parameter {name!r}; expected one of: {', '.join(parameters)}",
+                )
+            steps = self.decimal(item, "steps", where)
+            if steps <= 0:
+                raise self.error(
+                    f"{where}steps", f"expected a positive number of steps, got {fmt(steps)}"
+                )
+            trials.append(EvaluationTrial(name, steps))
+        return Evaluation(tuple(trials), position, shuffle)
+
+    def dataclass_table(self, table: Any, key: str, cls: type[Any]) -> Any:
+        if not isinstance(table, dict):
+            raise self.error(key, f"expected a table, got {_kind(table)}")
+        fields = {f.name: f for f in dataclasses.fields(cls)}
+        defaults = cls()
+        values: dict[str, Any] = {}
+        for name, value in table.items():
+            full = f"{key}.{name}"
+            if name not in fields:
+                raise self.error(full, f"unknown key; expected one of: {', '.join(fields)}")
+            default = getattr(defaults, name)
+            if isinstance(default, tuple):
+                if not (
+                    isinstance(value, list)
+                    and len(value) == len(default)
+                    and all(_is_number(v) for v in value)
+                ):
+                    raise self.error(
+                        full, f"expected a list of {len(default)} numbers, got {value!r}"
+                    )
+                values[name] = tuple(float(v) for v in value)
+            else:
+                if not _is_number(value):
+                    raise self.error(full, f"expected a number, got {_kind(value)} {value!r}")
+                values[name] = float(value)
+                if values[name] < 0:
+                    raise self.error(full, f"expected a number ≥ 0, got {value!r}")
+        return cls(**values)
+
+
+def _is_number(value: Any) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def _kind(value: Any) -> str:
+    return {
+        str: "a string",
+        bool: "a boolean",
+        int: "an integer",
+        float: "a float",
+        list: "a list",
+        dict: "a table",
+    }.get(type(value), type(value).__name__)

@@ -1,0 +1,83 @@
+"""Plain data that crosses the robot boundary: what a handover is asked to do and what it did.
+
+Nothing here imports pybullet, so the session runner, storage and analysis can use these types
+without loading the simulator.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Literal
+
+Failure = Literal["no_trajectory", "no_release", "drop"]
+FAILURES: tuple[Failure, ...] = ("no_trajectory", "no_release", "drop")
+
+Agent = Literal["robot", "person"]
+ROBOT_ACTIVITIES = ("pick", "move", "reach", "wait", "release", "retract")
+PERSON_ACTIVITIES = ("wait", "reach", "grasp_pull", "restore")
+
+
+@dataclass(frozen=True)
+class HandoverParams:
+    """The five tuned parameters of one handover, in SI units (robot base frame)."""
+
+    v_max: float  # cap on end-effector speed during the reach, m/s
+    x: float  # handover position, m
+    y: float
+    z: float
+    f_min: float  # pull on the object that triggers the release, N
+
+
+@dataclass(frozen=True)
+class PersonTiming:
+    """How the simulated person on the other side of the handover moves.
+
+    Drawn per handover by the caller (seeded); the robot side only executes it.
+    """
+
+    reaction_time: float = 0.6  # s from the robot stopping to the person starting to reach
+    reach_speed: float = 0.5  # m/s of the person's hand toward the object
+    pull_rate: float = 20.0  # N/s: how fast the pull ramps up once grasped
+    max_pull: float = 40.0  # N: the pull never exceeds this (a weak person: no_release)
+    carry_speed: float = 0.4  # m/s carrying the object back to the pick-up place
+    rest_time: float = 0.5  # s spent settling before the next handover
+
+
+@dataclass(frozen=True)
+class RobotConfig:
+    """Fixed poses, speeds and delays of the handover controller (protocol `[robot]`)."""
+
+    pick: tuple[float, float, float] = (0.55, -0.45, 0.05)  # object on the table, base frame
+    start: tuple[float, float, float] = (0.6, 0.0, 0.35)  # fixed start pose of the reach
+    retract: tuple[float, float, float] = (0.55, -0.45, 0.25)  # above the pick-up place
+    move_speed: float = 0.4  # m/s for every motion but the reach (the study used 0.4)
+    max_acceleration: float = 1.0  # m/s^2 bound on end-effector acceleration
+    reach_tolerance: float = 0.01  # m: a target not reached this close is no_trajectory
+    release_timeout: float = 10.0  # s waiting for a pull above f_min before no_release
+    pick_delay: float = 0.5  # s constant delay to close the gripper
+    release_delay: float = 0.3  # s constant delay to open the gripper
+    timestep: float = 1.0 / 240.0  # s per physics step
+
+
+@dataclass(frozen=True)
+class Interval:
+    """One activity of one agent on the simulation clock (seconds from the handover's start)."""
+
+    agent: Agent
+    activity: str
+    start: float
+    end: float
+
+
+@dataclass(frozen=True)
+class HandoverResult:
+    """What one simulated handover did."""
+
+    success: bool
+    failure: Failure | None
+    target: tuple[float, float, float]
+    reached: tuple[float, float, float]
+    peak_speed: float  # m/s, end-effector, during the reach
+    release_force: float  # N, the pull at the moment of release (0 when never released)
+    duration: float  # s, simulation clock
+    timeline: tuple[Interval, ...] = field(default_factory=tuple)

@@ -1,0 +1,422 @@
+"""Session folders on disk: the only module that writes session files.
+
+`data/<participant>/<session>/` holds `session.json` and five CSV tables (see `SCHEMAS` and
+`data/README.md`). Every row is written with one `write` call, flushed and fsynced before the
+call returns, so a crash loses at most the row being written; `session.json` is replaced
+atomically. A participant folder is locked while a run uses it, and an existing session is
+never overwritten: a new run gets the next session id.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import csv
+import fcntl
+import io
+import json
+import os
+import re
+from collections.abc import Iterator, Mapping, Sequence
+from dataclasses import dataclass
+from datetime import UTC, datetime
+from pathlib import Path
+from typing import Any, Literal
+
+from opto_cli.errors import OptoError
+
+FORMAT_VERSION = 1
+Status = Literal["running", "paused", "complete", "aborted"]
+STATUSES: tuple[Status, ...] = ("running", "paused", "complete", "aborted")
+PHASES = ("practice_before", "tuning", "practice_after", "evaluation")
+
+# Column name -> type: "int", "decimal" (exact value as written), "float" (a measurement),
+# "bool" (true/false), "str", "time" (ISO 8601 wall clock); a trailing "?" allows empty.
+SCHEMAS: dict[str, dict[str, str]] = {
+    "handovers.csv": {
+        "handover": "int",
+        "phase": "str",
+        "parameter": "str?",
+        "comparison": "int?",
+        "trial": "int?",
+        "slot": "int?",
+        "attempt": "int",
+        "v_max": "decimal",
+        "x": "decimal",
+        "y": "decimal",
+        "z": "decimal",
+        "f_min": "decimal",
+        "success": "bool",
+        "failure": "str?",
+        "duration": "float",
+        "sim_start": "float",
+        "peak_speed": "float",
+        "release_force": "float",
+        "reached_x": "float",
+        "reached_y": "float",
+        "reached_z": "float",
+        "robot_active": "float",
+        "person_active": "float",
+        "started_at": "time",
+    },
+    "activities.csv": {
+        "handover": "int",
+        "agent": "str",
+        "activity": "str",
+        "start": "float",
+        "end": "float",
+    },
+    "choices.csv": {
+        "parameter": "str",
+        "comparison": "int",
+        "action": "str",
+        "option_1": "decimal",
+        "option_2": "decimal",
+        "choice": "int",
+        "chosen": "decimal",
+        "shown": "int",
+        "response_time": "float?",
+        "answered_at": "time",
+    },
+    "tuned.csv": {
+        "parameter": "str",
+        "value": "decimal",
+        "comparisons": "int",
+        "stop_reason": "str",
+        "reading": "str",
+        "handovers": "int",
+        "seconds": "float",
+    },
+    "evaluation.csv": {
+        "trial": "int",
+        "parameter": "str",
+        "offset_steps": "decimal",
+        "tuned_value": "decimal",
+        "moved_value": "decimal",
+        "tuned_slot": "int",
+        "answer": "int",
+        "correct": "bool",
+        "response_time": "float?",
+        "answered_at": "time",
+    },
+}
+TABLES = tuple(SCHEMAS)
+
+_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$")
+_SESSION = re.compile(r"^S(\d+)$")
+
+
+def check_participant_id(participant: str) -> str:
+    """The id itself, or an OptoError: letters, digits, '-' and '_' only (it names a folder)."""
+    if not participant:
+        raise OptoError("the participant id is empty", hint="Give one such as --participant P07.")
+    if not _ID.match(participant):
+        raise OptoError(
+            f"the participant id {participant!r} is not allowed: use letters, digits, '-' and "
+            "'_' (at most 64, starting with a letter or digit)",
+            hint="For example --participant P07.",
+        )
+    return participant
+
+
+def now() -> str:
+    """Wall-clock time as ISO 8601 with the UTC offset, to the millisecond."""
+    return datetime.now(UTC).isoformat(timespec="milliseconds")
+
+
+def fmt_float(value: float, digits: int = 4) -> str:
+    """A measurement as short decimal text: `0.4`, `12.3457`, `0` (never `0.30000000000000004`)."""
+    text = f"{value:.{digits}f}"
+    if "." in text:
+        text = text.rstrip("0").rstrip(".")
+    return "0" if text in ("-0", "") else text
+
+
+def _cell(value: Any) -> str:
+    if value is None:
+        return ""
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, float):
+        return fmt_float(value)
+    return str(value)
+
+
+def _csv_line(values: Sequence[Any]) -> str:
+    buf = io.StringIO()
+    csv.writer(buf, lineterminator="\n").writerow([_cell(v) for v in values])
+    return buf.getvalue()
+
+
+@dataclass(frozen=True)
+class SessionInfo:
+    """What `session.json` says, plus where the folder is."""
+
+    path: Path
+    meta: Mapping[str, Any]
+
+    @property
+    def participant(self) -> str:
+        return str(self.meta["participant"])
+
+    @property
+    def session(self) -> str:
+        return str(self.meta["session"])
+
+    @property
+    def status(self) -> str:
+        return str(self.meta["status"])
+
+    @property
+    def kind(self) -> str:
+        return str(self.meta.get("kind", "full"))
+
+
+class ParticipantLock:
+    """An exclusive lock on a participant folder, held while a run uses it.
+
+    `flock` is released by the kernel when the process dies, so a killed run never leaves a
+    stale lock behind.
+    """
+
+    def __init__(self, folder: Path) -> None:
+        folder.mkdir(parents=True, exist_ok=True)
+        self.path = folder / ".lock"
+        self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(self._fd)
+            raise OptoError(
+                f"participant {folder.name} is in use by another opto run",
+                hint="Finish or pause that run first (two runs on one participant are refused).",
+            ) from None
+        os.ftruncate(self._fd, 0)
+        os.write(self._fd, f"{os.getpid()}\n".encode())
+
+    def release(self) -> None:
+        if self._fd >= 0:
+            fcntl.flock(self._fd, fcntl.LOCK_UN)
+            os.close(self._fd)
+            self._fd = -1
+
+    def __enter__(self) -> ParticipantLock:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.release()
+
+
+class SessionWriter:
+    """Appends rows to one session's tables and keeps `session.json` current."""
+
+    def __init__(self, path: Path, meta: dict[str, Any]) -> None:
+        self.path = path
+        self.meta = meta
+        self._files: dict[str, io.TextIOWrapper] = {}
+        for table, columns in SCHEMAS.items():
+            file_path = path / table
+            fresh = not file_path.exists() or file_path.stat().st_size == 0
+            handle = file_path.open("a", encoding="utf-8", newline="")
+            self._files[table] = handle
+            if fresh:
+                self._write(table, _csv_line(list(columns)))
+
+    @classmethod
+    def create(cls, participant_dir: Path, meta: Mapping[str, Any]) -> SessionWriter:
+        """A new session folder with the next free id (never an existing one)."""
+        for _ in range(1000):
+            session = f"S{next_session_number(participant_dir)}"
+            path = participant_dir / session
+            try:
+                path.mkdir(parents=True)
+            except FileExistsError:
+                continue
+            full = {
+                "format": FORMAT_VERSION,
+                **meta,
+                "session": session,
+                "status": "running",
+                "started_at": now(),
+                "updated_at": now(),
+                "ended_at": None,
+            }
+            _write_json(path / "session.json", full)
+            return cls(path, full)
+        raise OptoError(f"could not create a new session folder in {participant_dir}")
+
+    @classmethod
+    def reopen(cls, path: Path) -> SessionWriter:
+        """Continue writing an existing session after repairing what a crash may have left."""
+        meta = dict(read_meta(path))
+        repair(path)
+        return cls(path, meta)
+
+    def append(self, table: str, row: Mapping[str, Any]) -> None:
+        """Write one row (all of the table's columns) and make it durable before returning."""
+        columns = SCHEMAS[table]
+        missing = [c for c in columns if c not in row]
+        extra = [c for c in row if c not in columns]
+        if missing or extra:
+            raise ValueError(f"{table}: missing {missing}, unexpected {extra}")
+        self._write(table, _csv_line([row[c] for c in columns]))
+
+    def append_many(self, table: str, rows: Sequence[Mapping[str, Any]]) -> None:
+        """Several rows with one write (e.g. a handover's activity intervals)."""
+        if not rows:
+            return
+        columns = SCHEMAS[table]
+        text = "".join(_csv_line([row[c] for c in columns]) for row in rows)
+        self._write(table, text)
+
+    def update(self, **fields: Any) -> None:
+        """Change `session.json` fields (status, phase, ...) atomically."""
+        self.meta.update(fields)
+        self.meta["updated_at"] = now()
+        if fields.get("status") in ("complete", "aborted"):
+            self.meta["ended_at"] = self.meta["updated_at"]
+        _write_json(self.path / "session.json", self.meta)
+
+    def close(self) -> None:
+        for handle in self._files.values():
+            handle.close()
+        self._files.clear()
+
+    def _write(self, table: str, text: str) -> None:
+        handle = self._files[table]
+        handle.write(text)
+        handle.flush()
+        os.fsync(handle.fileno())
+
+    def __enter__(self) -> SessionWriter:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+
+def next_session_number(participant_dir: Path) -> int:
+    numbers = [0]
+    if participant_dir.is_dir():
+        for child in participant_dir.iterdir():
+            m = _SESSION.match(child.name)
+            if m and child.is_dir():
+                numbers.append(int(m.group(1)))
+    return max(numbers) + 1
+
+
+def read_meta(path: Path) -> Mapping[str, Any]:
+    """`session.json` of a session folder, or an OptoError saying what is wrong with it."""
+    meta_path = path / "session.json"
+    try:
+        meta = json.loads(meta_path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        raise OptoError(f"{meta_path}: missing (not a session folder?)") from None
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise OptoError(f"{meta_path}: not valid JSON ({exc})") from None
+    if not isinstance(meta, dict):
+        raise OptoError(f"{meta_path}: expected a JSON object")
+    for key in ("participant", "session", "status"):
+        if key not in meta:
+            raise OptoError(f"{meta_path}: missing key {key!r}")
+    if meta["status"] not in STATUSES:
+        raise OptoError(f"{meta_path}: status {meta['status']!r} is not one of {STATUSES}")
+    return meta
+
+
+def sessions(participant_dir: Path) -> list[SessionInfo]:
+    """A participant's sessions, oldest first."""
+    found = []
+    if participant_dir.is_dir():
+        for child in participant_dir.iterdir():
+            m = _SESSION.match(child.name)
+            if m and (child / "session.json").is_file():
+                found.append((int(m.group(1)), SessionInfo(child, read_meta(child))))
+    return [info for _, info in sorted(found, key=lambda item: item[0])]
+
+
+def find_sessions(root: Path) -> list[SessionInfo]:
+    """Every session folder below `root` (any depth), sorted by path."""
+    return [
+        SessionInfo(meta_path.parent, read_meta(meta_path.parent))
+        for meta_path in sorted(root.rglob("session.json"))
+    ]
+
+
+def read_rows(path: Path, table: str) -> list[dict[str, str]]:
+    """A table's rows as strings (header checked); an empty list when the file is missing."""
+    file_path = path / table
+    if not file_path.exists():
+        return []
+    with file_path.open(encoding="utf-8", newline="") as handle:
+        reader = csv.DictReader(handle)
+        expected = list(SCHEMAS[table])
+        if reader.fieldnames is not None and list(reader.fieldnames) != expected:
+            raise OptoError(
+                f"{file_path}: columns {reader.fieldnames} are not the expected {expected}"
+            )
+        return list(reader)
+
+
+def repair(path: Path) -> dict[str, int]:
+    """Make a crashed session consistent before it is continued; returns rows dropped per table.
+
+    A torn last line (the process died mid-write) is cut, and activity rows of a handover whose
+    handovers.csv row was never written are dropped: that handover is run again on resume.
+    """
+    dropped: dict[str, int] = {}
+    for table in TABLES:
+        dropped[table] = _cut_torn_tail(path / table)
+    handovers = {row["handover"] for row in read_rows(path, "handovers.csv")}
+    activities = path / "activities.csv"
+    if activities.exists():
+        with activities.open(encoding="utf-8", newline="") as handle:
+            lines = handle.readlines()
+        keep = [lines[0]] if lines else []
+        for line in lines[1:]:
+            if line.split(",", 1)[0] in handovers:
+                keep.append(line)
+        if len(keep) != len(lines):
+            dropped["activities.csv"] += len(lines) - len(keep)
+            _atomic_write(activities, "".join(keep))
+    return dropped
+
+
+def _cut_torn_tail(file_path: Path) -> int:
+    if not file_path.exists():
+        return 0
+    data = file_path.read_bytes()
+    if not data or data.endswith(b"\n"):
+        return 0
+    cut = data.rfind(b"\n") + 1
+    with file_path.open("r+b") as handle:
+        handle.truncate(cut)
+        handle.flush()
+        os.fsync(handle.fileno())
+    return 1
+
+
+def _write_json(file_path: Path, data: Mapping[str, Any]) -> None:
+    _atomic_write(file_path, json.dumps(data, indent=2, sort_keys=False) + "\n")
+
+
+def _atomic_write(file_path: Path, text: str) -> None:
+    tmp = file_path.with_name(f".{file_path.name}.tmp")
+    with tmp.open("w", encoding="utf-8", newline="") as handle:
+        handle.write(text)
+        handle.flush()
+        os.fsync(handle.fileno())
+    tmp.replace(file_path)
+    with contextlib.suppress(OSError):
+        dir_fd = os.open(file_path.parent, os.O_RDONLY)
+        try:
+            os.fsync(dir_fd)
+        finally:
+            os.close(dir_fd)
+
+
+def iter_participants(root: Path) -> Iterator[Path]:
+    """Participant folders directly under a data folder."""
+    if root.is_dir():
+        for child in sorted(root.iterdir()):
+            if child.is_dir() and _ID.match(child.name):
+                yield child
