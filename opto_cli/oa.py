@@ -57,7 +57,7 @@ class Spec:
 
     @property
     def midpoint(self) -> Decimal:
-        """avg(L, H) of Algorithm 1: off the step grid when the range holds an odd number of steps."""
+        """avg(L, H) of Algorithm 1: off the step grid when the range has an odd number of steps."""
         return (self.minimum + self.maximum) / 2
 
     @property

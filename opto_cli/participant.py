@@ -106,7 +106,7 @@ class SimulatedParticipant:
         return self.choose(parameter, shown[0], shown[1], f"identify/{question}")
 
     def person_timing(self, values: Mapping[str, Decimal], handover: str) -> PersonTiming:
-        """The person's timing in one handover: slower to react the further it is from their ideal."""
+        """The timing of one handover: slower to react the further it is from their ideal."""
         rng = random.Random(f"{self.seed}/timing/{handover}")
         off = sum(self._distance(name, values[name]) for name in self.ideal) / max(
             len(self.ideal), 1

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import itertools
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -132,7 +133,7 @@ class Protocol:
         """
         spec = self.spec(name, reading)
         grid = self.parameters[name].grid()
-        ideals = list(grid) + [(a + b) / 2 for a, b in zip(grid, grid[1:], strict=False)]
+        ideals = list(grid) + [(a + b) / 2 for a, b in itertools.pairwise(grid)]
         counts = [oa.walk_ideal(spec, ideal).comparisons for ideal in ideals]
         return min(counts), max(counts)
 

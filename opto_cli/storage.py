@@ -420,3 +420,34 @@ def iter_participants(root: Path) -> Iterator[Path]:
         for child in sorted(root.iterdir()):
             if child.is_dir() and _ID.match(child.name):
                 yield child
+
+
+QUESTIONNAIRE_FILE = "questionnaires.csv"
+QUESTIONNAIRE_SCHEMA: dict[str, str] = {
+    "when": "str",
+    "instrument": "str",
+    "item": "str",
+    "score": "decimal",
+    "source": "str",
+    "entered_at": "time",
+}
+"""`<participant>/questionnaires.csv`: one row per answered item, appended; when an item is
+entered again, the latest row counts (earlier rows are kept, never rewritten)."""
+
+
+def append_questionnaire(participant_dir: Path, rows: Sequence[Mapping[str, Any]]) -> Path:
+    """Append questionnaire answers to a participant's `questionnaires.csv` (durably)."""
+    participant_dir.mkdir(parents=True, exist_ok=True)
+    file_path = participant_dir / QUESTIONNAIRE_FILE
+    columns = list(QUESTIONNAIRE_SCHEMA)
+    text = "" if file_path.exists() and file_path.stat().st_size else _csv_line(columns)
+    for row in rows:
+        missing = [c for c in columns if c not in row]
+        if missing:
+            raise ValueError(f"{QUESTIONNAIRE_FILE}: missing {missing}")
+        text += _csv_line([row[c] for c in columns])
+    with file_path.open("a", encoding="utf-8", newline="") as handle:
+        handle.write(text)
+        handle.flush()
+        os.fsync(handle.fileno())
+    return file_path
