@@ -7,7 +7,7 @@ from typing import Annotated
 import typer
 
 from opto_cli import __version__
-from opto_cli.commands import handover, protocol
+from opto_cli.commands import protocol
 
 app = typer.Typer(
     name="opto",
@@ -37,4 +37,3 @@ def main(
 
 
 protocol.register(app)
-handover.register(app)

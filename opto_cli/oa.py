@@ -266,3 +266,14 @@ def _study_code_step(state: State, choice: Choice, history: tuple[Comparison, ..
         side=side,
         stop_reason=stop,
     )
+
+
+def fewest_to_finish(state: State) -> int:
+    """The fewest further choices that can end the walk from `state` (0 when done)."""
+    frontier, depth = [state], 0
+    while frontier:
+        if any(s.done for s in frontier):
+            return depth
+        frontier = [choose(s, c) for s in frontier for c in (1, 2)]
+        depth += 1
+    raise AssertionError("unreachable: every walk ends")

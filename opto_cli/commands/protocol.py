@@ -1,0 +1,175 @@
+"""`opto protocol`: check, summarise and walk a study protocol without a robot."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.table import Table
+
+from opto_cli import trace
+from opto_cli.commands.common import console, user_errors
+from opto_cli.decimals import fmt
+from opto_cli.protocol import Protocol, load_protocol
+
+ProtocolOption = Annotated[
+    Path | None,
+    typer.Option("--protocol", "-p", help="Protocol file [default: protocols/handover.toml]."),
+]
+
+
+def register(app: typer.Typer) -> None:
+    group = typer.Typer(
+        name="protocol",
+        help="Check, summarise and walk a study protocol (no robot needed).",
+        no_args_is_help=True,
+    )
+    group.command("validate")(validate)
+    group.command("show")(show)
+    group.command("trace")(trace_command)
+    app.add_typer(group)
+
+
+def validate(
+    file: Annotated[
+        Path | None, typer.Argument(help="Protocol file [default: protocols/handover.toml].")
+    ] = None,
+) -> None:
+    """Check a protocol file: a one-line OK, or the error with its key (exit 2).
+
+    Example: opto protocol validate protocols/handover.toml
+    """
+    with user_errors():
+        protocol = load_protocol(file)
+    console.print(
+        f"OK {protocol.path}: {protocol.name}, {len(protocol.order)} parameters "
+        f"({', '.join(protocol.order)}), reading {protocol.reading}, sha256 {protocol.sha256[:12]}"
+    )
+
+
+def show(
+    file: Annotated[
+        Path | None, typer.Argument(help="Protocol file [default: protocols/handover.toml].")
+    ] = None,
+) -> None:
+    """The parameters and phases of a protocol, with how many handovers each phase takes.
+
+    Example: opto protocol show
+    """
+    with user_errors():
+        protocol = load_protocol(file)
+    console.print(f"[bold]{protocol.title}[/]  ({protocol.path}, sha256 {protocol.sha256[:12]})")
+    console.print(_parameter_table(protocol))
+    console.print("[bold]Read aloud[/] (what the experimenter tells the participant is tuned):")
+    for name in protocol.order:
+        console.print(f"  {protocol.parameters[name].label}: {protocol.parameters[name].say}")
+    console.print(_phase_table(protocol))
+
+
+def trace_command(
+    parameter: Annotated[str, typer.Argument(help="Parameter to walk, e.g. v_max.")],
+    protocol_file: ProtocolOption = None,
+    reading: Annotated[
+        str | None,
+        typer.Option(
+            help="OA reading: printed, inclusive or study-code [default: the protocol's]."
+        ),
+    ] = None,
+    choices: Annotated[
+        str | None, typer.Option(help="The choices, comma-separated: 1,2,2,1,...")
+    ] = None,
+    ideal: Annotated[
+        str | None,
+        typer.Option(help="Answer as a participant who prefers the value nearer this one."),
+    ] = None,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """Walk the OA for one parameter: each pair shown, the choice, the tuned value, the stop reason.
+
+    Give either --choices or --ideal (ties go to the option shown first).
+
+    Example: opto protocol trace v_max --ideal 0.2 --reading printed
+    """
+    with user_errors():
+        protocol = load_protocol(protocol_file)
+        walk = trace.trace(protocol, parameter, reading=reading, choices=choices, ideal=ideal)
+    if as_json:
+        typer.echo(json.dumps(walk.to_json()))
+        return
+    p = protocol.parameters[walk.parameter]
+    table = Table(
+        title=f"{p.label} ({walk.parameter}, {p.describe()}), reading {walk.reading}",
+        title_justify="left",
+    )
+    table.add_column("#", justify="right")
+    table.add_column("option 1", justify="right")
+    table.add_column("option 2", justify="right")
+    table.add_column("choice", justify="center")
+    table.add_column("chosen", justify="right")
+    for i, c in enumerate(walk.state.history, start=1):
+        table.add_row(str(i), fmt(c.option_1), fmt(c.option_2), str(c.choice), fmt(c.chosen))
+    console.print(table)
+    state = walk.state
+    console.print(
+        f"tuned {walk.parameter} = [bold]{fmt(state.result)}[/] {p.unit} after "
+        f"{state.comparisons} comparisons ({state.stop_reason})"
+    )
+
+
+def _parameter_table(protocol: Protocol) -> Table:
+    table = Table(title="Parameters, in tuning order", title_justify="left")
+    for col in ("parameter", "label", "min", "step", "max", "unit", "practice", "comparisons"):
+        table.add_column(col, justify="right" if col in ("min", "step", "max") else "left")
+    names = list(protocol.order) + [n for n in protocol.parameters if n not in protocol.order]
+    for name in names:
+        p = protocol.parameters[name]
+        lo, hi = protocol.comparison_range(name) if name in protocol.order else (0, 0)
+        table.add_row(
+            name,
+            p.label,
+            fmt(p.minimum),
+            fmt(p.step),
+            fmt(p.maximum),
+            p.unit,
+            fmt(p.practice),
+            f"{lo}–{hi}" if name in protocol.order else "not tuned",
+        )
+    return table
+
+
+def _phase_table(protocol: Protocol) -> Table:
+    lo = sum(protocol.comparison_range(n)[0] for n in protocol.order)
+    hi = sum(protocol.comparison_range(n)[1] for n in protocol.order)
+    trials = len(protocol.evaluation.trials)
+    rows = [
+        ("practice", "before tuning, at the fixed practice values", str(protocol.practice_before)),
+        (
+            "tuning",
+            f"OA ({protocol.reading}), {', '.join(protocol.order)}; 2 per comparison, "
+            f"{lo}–{hi} comparisons",
+            f"{2 * lo}–{2 * hi}",
+        ),
+        ("practice", "after tuning, at the tuned values", str(protocol.practice_after)),
+        (
+            "evaluation",
+            f"{trials} trials: tuned vs one parameter moved "
+            f"({', '.join(f'{t.parameter} {fmt(t.steps)} steps' for t in protocol.evaluation.trials)})",
+            str(2 * trials),
+        ),
+    ]
+    fixed = protocol.practice_before + protocol.practice_after + 2 * trials
+    table = Table(
+        title=(
+            f"Phases: {fixed + 2 * lo}–{fixed + 2 * hi} handovers in all, for a participant "
+            "who answers consistently (failed handovers are repeated on top)"
+        ),
+        title_justify="left",
+    )
+    table.add_column("phase")
+    table.add_column("what")
+    table.add_column("handovers", justify="right")
+    for row in rows:
+        table.add_row(*row)
+    return table
