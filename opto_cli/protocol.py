@@ -108,6 +108,9 @@ class Protocol:
     person: PersonTiming
     participant: Mapping[str, Any]
     """The simulated participant's table, as written (validated by `opto_cli.participant`)."""
+    stochastic: Mapping[str, Any] = dataclasses.field(default_factory=dict)
+    """`[oa.stochastic]` as written: the group the stochastic reading tunes together
+    (validated by `opto_cli.stochastic`; the algorithm study's `stochastic` reading)."""
 
     def spec(self, name: str, reading: oa.Reading | None = None) -> oa.Spec:
         """The OA spec of one parameter, under the protocol's reading unless one is given."""
@@ -259,6 +262,9 @@ class _Reader:
         if limit < 2:
             raise self.error("oa.same_choice_limit", f"expected a whole number ≥ 2, got {limit}")
         order = self.order(oa_table, parameters)
+        stochastic = oa_table.get("stochastic", {})
+        if not isinstance(stochastic, dict):
+            raise self.error("oa.stochastic", f"expected a table, got {_kind(stochastic)}")
         practice = self.table(data, "practice")
         before = self.count(practice, "before", "practice.")
         after = self.count(practice, "after", "practice.")
@@ -283,9 +289,19 @@ class _Reader:
             robot=robot,
             person=person,
             participant=participant,
+            stochastic=stochastic,
         )
         self.check_participant(proto)
+        self.check_stochastic(proto)
         return proto
+
+    def check_stochastic(self, proto: Protocol) -> None:
+        from opto_cli import stochastic  # the stochastic reading validates its own table
+
+        try:
+            stochastic.settings(proto)
+        except stochastic.SettingsError as exc:
+            raise self.error(f"oa.stochastic.{exc.key}", exc.expected) from None
 
     def check_participant(self, proto: Protocol) -> None:
         from opto_cli import participant  # the simulated participant validates its own table

@@ -1,0 +1,313 @@
+"""The stochastic reading: several parameters tuned at once by random perturbations.
+
+The paper tunes one parameter after another but notes (footnote, Section II) that the algorithm
+also allows parallel tuning; the fusion experiment that introduced it (Baltz et al., Scientific
+Reports 7:6425, 2017) moved all parameters of a group together by random steps and kept the
+better of the reference and the new setting. This module is that reading, for one group of
+parameters (for instance x, y and z):
+
+1. The reference starts at each parameter's `start` value (the protocol's practice values, its
+   near-average handover).
+2. A new option moves every parameter of the group by a whole number of steps drawn from a
+   discretised Cauchy distribution (heavy-tailed: mostly small moves, now and then a jump across
+   the range), clipped to [min, max]. A draw that would leave every value where it is is drawn
+   again.
+3. The participant compares the reference (option 1) with the new option (option 2); the one
+   chosen becomes the reference.
+4. It stops after `max_comparisons` comparisons ("limit") or after the reference has won
+   `max_rejections` comparisons in a row ("rejections"); the result is the reference.
+
+Like `opto_cli.oa`, a tuner is a pure fold over the choices: each proposal is drawn from a
+`random.Random` seeded with the tuner's seed and the comparison number, so `replay(spec,
+choices)` rebuilds any state exactly. Values are `Decimal`s; there are no floats in the state.
+"""
+
+from __future__ import annotations
+
+import math
+import random
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, replace
+from decimal import Decimal
+from typing import TYPE_CHECKING, Any, Literal
+
+if TYPE_CHECKING:
+    from opto_cli.protocol import Protocol
+
+StopReason = Literal["limit", "rejections"]
+Choice = Literal[1, 2]
+
+DEFAULT_GROUP = ("x", "y", "z")
+DEFAULT_MAX_COMPARISONS = 12
+DEFAULT_MAX_REJECTIONS = 5
+DEFAULT_SCALE = 1.0
+_REDRAWS = 64
+
+
+class SettingsError(ValueError):
+    """A bad `[oa.stochastic]` table; `key` is relative to it."""
+
+    def __init__(self, key: str, expected: str) -> None:
+        super().__init__(f"oa.stochastic.{key}: {expected}")
+        self.key = key
+        self.expected = expected
+
+
+@dataclass(frozen=True)
+class Settings:
+    """The protocol's `[oa.stochastic]` table: which parameters move together, and when to stop."""
+
+    group: tuple[str, ...] = DEFAULT_GROUP
+    max_comparisons: int = DEFAULT_MAX_COMPARISONS
+    max_rejections: int = DEFAULT_MAX_REJECTIONS
+    scale: float = DEFAULT_SCALE  # Cauchy scale of a move, in steps
+
+    @property
+    def label(self) -> str:
+        return "+".join(self.group)
+
+
+@dataclass(frozen=True)
+class Dimension:
+    """One parameter of the group: its range, step and starting value."""
+
+    name: str
+    minimum: Decimal
+    step: Decimal
+    maximum: Decimal
+    start: Decimal
+
+    def clip(self, value: Decimal) -> Decimal:
+        return min(max(value, self.minimum), self.maximum)
+
+    @property
+    def steps_in_range(self) -> int:
+        return int((self.maximum - self.minimum) // self.step) + 1
+
+
+@dataclass(frozen=True)
+class Spec:
+    """What a stochastic tuner is built from. `seed` fixes its proposals (part of the spec)."""
+
+    dimensions: tuple[Dimension, ...]
+    max_comparisons: int = DEFAULT_MAX_COMPARISONS
+    max_rejections: int = DEFAULT_MAX_REJECTIONS
+    scale: float = DEFAULT_SCALE
+    seed: str = "0"
+
+    def __post_init__(self) -> None:
+        if not self.dimensions:
+            raise ValueError("the stochastic reading needs at least one parameter")
+        for d in self.dimensions:
+            if not d.minimum < d.maximum or d.step <= 0:
+                raise ValueError(f"{d.name}: needs minimum < maximum and a positive step")
+            if not d.minimum <= d.start <= d.maximum:
+                raise ValueError(f"{d.name}: the start value is outside [min, max]")
+        if self.max_comparisons < 1:
+            raise ValueError("max_comparisons must be at least 1")
+        if self.max_rejections < 1:
+            raise ValueError("max_rejections must be at least 1")
+        if not self.scale > 0:
+            raise ValueError("scale must be positive")
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        return tuple(d.name for d in self.dimensions)
+
+
+@dataclass(frozen=True)
+class Comparison:
+    option_1: tuple[Decimal, ...]
+    option_2: tuple[Decimal, ...]
+    choice: Choice
+
+
+@dataclass(frozen=True)
+class State:
+    """Where a stochastic tuner stands. Build with `start`, advance with `choose`."""
+
+    spec: Spec
+    reference: tuple[Decimal, ...]
+    candidate: tuple[Decimal, ...]
+    history: tuple[Comparison, ...] = ()
+    rejections: int = 0
+    stop_reason: StopReason | None = None
+
+    @property
+    def done(self) -> bool:
+        return self.stop_reason is not None
+
+    @property
+    def pair(self) -> tuple[dict[str, Decimal], dict[str, Decimal]]:
+        """(reference, new option) as parameter → value. Only meaningful while not done."""
+        if self.done:
+            raise ValueError("the tuner is done: there is no next pair")
+        names = self.spec.names
+        return dict(zip(names, self.reference, strict=True)), dict(
+            zip(names, self.candidate, strict=True)
+        )
+
+    @property
+    def result(self) -> dict[str, Decimal]:
+        if not self.done:
+            raise ValueError("the tuner is not done yet")
+        return dict(zip(self.spec.names, self.reference, strict=True))
+
+    @property
+    def comparisons(self) -> int:
+        return len(self.history)
+
+    @property
+    def choices(self) -> tuple[Choice, ...]:
+        return tuple(c.choice for c in self.history)
+
+
+def start(spec: Spec) -> State:
+    """The reference at the start values against the first random move."""
+    reference = tuple(d.start for d in spec.dimensions)
+    return State(spec=spec, reference=reference, candidate=propose(spec, reference, 0))
+
+
+def choose(state: State, choice: int) -> State:
+    """The state after `choice`: 1 keeps the reference, 2 takes the new option."""
+    if state.done:
+        raise ValueError("the tuner is done: no further choice is taken")
+    if choice not in (1, 2):
+        raise ValueError(f"a choice is 1 or 2, not {choice!r}")
+    c: Choice = 1 if choice == 1 else 2
+    spec = state.spec
+    history = (*state.history, Comparison(state.reference, state.candidate, c))
+    reference = state.reference if c == 1 else state.candidate
+    rejections = state.rejections + 1 if c == 1 else 0
+    stop: StopReason | None = None
+    if rejections >= spec.max_rejections:
+        stop = "rejections"
+    elif len(history) >= spec.max_comparisons:
+        stop = "limit"
+    candidate = reference if stop else propose(spec, reference, len(history))
+    return replace(
+        state,
+        reference=reference,
+        candidate=candidate,
+        history=history,
+        rejections=rejections,
+        stop_reason=stop,
+    )
+
+
+def replay(spec: Spec, choices: Iterable[int]) -> State:
+    """Rebuild the state after `choices`, exactly as the live run reached it."""
+    state = start(spec)
+    for i, choice in enumerate(choices):
+        if state.done:
+            raise ValueError(f"choice {i + 1} comes after the tuner stopped")
+        state = choose(state, choice)
+    return state
+
+
+def propose(spec: Spec, reference: Sequence[Decimal], comparison: int) -> tuple[Decimal, ...]:
+    """The new option of comparison `comparison` (0-based) around `reference`.
+
+    Each parameter moves by round(scale · tan(π(u − ½))) steps (a discretised Cauchy draw),
+    clipped to its range. A proposal equal to the reference is drawn again; if that keeps
+    happening, the first parameter that can move one step does.
+    """
+    rng = random.Random(f"{spec.seed}/stochastic/{comparison}")
+    for _ in range(_REDRAWS):
+        candidate = tuple(
+            d.clip(value + _cauchy_steps(rng, spec.scale, d.steps_in_range) * d.step)
+            for d, value in zip(spec.dimensions, reference, strict=True)
+        )
+        if candidate != tuple(reference):
+            return candidate
+    values = list(reference)  # pragma: no cover - needs 64 all-zero draws in a row
+    for i, d in enumerate(spec.dimensions):
+        for move in (d.step, -d.step):
+            moved = d.clip(values[i] + move)
+            if moved != values[i]:
+                values[i] = moved
+                return tuple(values)
+    raise ValueError("no parameter of the group can move")  # pragma: no cover
+
+
+def _cauchy_steps(rng: random.Random, scale: float, limit: int) -> int:
+    u = rng.random()
+    x = scale * math.tan(math.pi * (u - 0.5))
+    return round(max(-limit, min(limit, x)))
+
+
+def walk_ideal(spec: Spec, ideal: Mapping[str, Decimal]) -> State:
+    """Run a tuner against a participant who prefers the option nearer `ideal` (in steps).
+
+    Distance is Euclidean in steps over the group; ties go to the reference.
+    """
+    state = start(spec)
+    while not state.done:
+        ref, new = state.pair
+        d_ref = _distance(spec, ref, ideal)
+        d_new = _distance(spec, new, ideal)
+        state = choose(state, 1 if d_ref <= d_new else 2)
+    return state
+
+
+def _distance(spec: Spec, values: Mapping[str, Decimal], ideal: Mapping[str, Decimal]) -> Decimal:
+    return sum(
+        (((values[d.name] - ideal[d.name]) / d.step) ** 2 for d in spec.dimensions), Decimal(0)
+    )
+
+
+def settings(protocol: Protocol) -> Settings:
+    """The protocol's `[oa.stochastic]` table, validated (defaults where it is silent)."""
+    return parse_settings(protocol.stochastic, protocol.parameters)
+
+
+def parse_settings(table: Mapping[str, Any], parameters: Mapping[str, Any]) -> Settings:
+    """Validate a raw `[oa.stochastic]` table against the protocol's parameter names."""
+    allowed = ("group", "max_comparisons", "max_rejections", "scale")
+    for key in table:
+        if key not in allowed:
+            raise SettingsError(key, f"unknown key; expected one of: {', '.join(allowed)}")
+    group = table.get("group", list(DEFAULT_GROUP))
+    if not isinstance(group, list) or not group:
+        raise SettingsError("group", "expected a non-empty list of parameter names")
+    for name in group:
+        if not isinstance(name, str) or name not in parameters:
+            raise SettingsError(
+                "group", f"unknown parameter {name!r}; expected names from: {', '.join(parameters)}"
+            )
+    if len(set(group)) != len(group):
+        raise SettingsError("group", "a parameter is listed twice")
+    out: dict[str, Any] = {"group": tuple(group)}
+    for key in ("max_comparisons", "max_rejections"):
+        value = table.get(key, getattr(Settings, key))
+        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+            raise SettingsError(key, f"expected a whole number ≥ 1, got {value!r}")
+        out[key] = value
+    scale = table.get("scale", DEFAULT_SCALE)
+    if isinstance(scale, bool) or not isinstance(scale, int | float) or not scale > 0:
+        raise SettingsError("scale", f"expected a number > 0 (steps), got {scale!r}")
+    out["scale"] = float(scale)
+    return Settings(**out)
+
+
+def spec_for(protocol: Protocol, seed: str, settings_: Settings | None = None) -> Spec:
+    """The stochastic tuner of the protocol's group, starting at the practice values."""
+    s = settings_ or settings(protocol)
+    dims = tuple(
+        Dimension(
+            name=name,
+            minimum=p.minimum,
+            step=p.step,
+            maximum=p.maximum,
+            start=p.practice,
+        )
+        for name in s.group
+        for p in (protocol.parameters[name],)
+    )
+    return Spec(
+        dimensions=dims,
+        max_comparisons=s.max_comparisons,
+        max_rejections=s.max_rejections,
+        scale=s.scale,
+        seed=seed,
+    )
