@@ -7,7 +7,7 @@ from typing import Annotated
 import typer
 
 from opto_cli import __version__
-from opto_cli.commands import protocol
+from opto_cli.commands import protocol, run
 
 app = typer.Typer(
     name="opto",
@@ -37,3 +37,4 @@ def main(
 
 
 protocol.register(app)
+run.register(app)

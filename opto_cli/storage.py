@@ -98,8 +98,21 @@ SCHEMAS: dict[str, dict[str, str]] = {
         "response_time": "float?",
         "answered_at": "time",
     },
+    "events.csv": {
+        "event": "str",
+        "phase": "str?",
+        "parameter": "str?",
+        "comparison": "int?",
+        "trial": "int?",
+        "answer": "str?",
+        "detail": "str?",
+        "at": "time",
+    },
 }
 TABLES = tuple(SCHEMAS)
+EVENTS = ("start", "resume", "pause", "repeat", "failed", "gave_up", "complete", "abort")
+"""What events.csv logs: a repeat the experimenter asked for (`r`), a pause (`p`, Ctrl-C), a
+failed handover and its automatic repeat, a pair shown despite repeated failures (`gave_up`)."""
 
 _ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$")
 _SESSION = re.compile(r"^S(\d+)$")
@@ -139,6 +152,11 @@ def _cell(value: Any) -> str:
     if isinstance(value, float):
         return fmt_float(value)
     return str(value)
+
+
+def as_text(row: Mapping[str, Any]) -> dict[str, str]:
+    """A row as it reads back from the CSV (every value as the text written)."""
+    return {key: _cell(value) for key, value in row.items()}
 
 
 def _csv_line(values: Sequence[Any]) -> str:

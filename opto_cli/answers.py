@@ -1,0 +1,183 @@
+"""Who answers the session's questions: the experimenter's keyboard, a file, or a simulation.
+
+Every source speaks the prompt's own syntax: `1`/`2` (a choice, or which handover was the
+participant's own), `r` (show the pair again), `u` (undo the last choice), `p` (pause),
+`?` (help, keyboard only). The session runner logs every answer, so a scripted run resumed with
+the same file skips exactly the answers already in the session.
+"""
+
+from __future__ import annotations
+
+import random
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Protocol as TypingProtocol
+
+from opto_cli.errors import OptoError
+from opto_cli.participant import SimulatedParticipant
+from opto_cli.plan import AskOwn, AskPair
+
+VALID = ("1", "2", "r", "u", "p")
+PAIR_PROMPT = "Which did the participant prefer? [1/2]"
+OWN_PROMPT = "Which handover was the participant's own? [1/2]"
+HELP = (
+    "1 or 2: the participant's answer · r: show the pair again · u: undo the last choice · "
+    "p: pause (everything is saved) · ?: this help"
+)
+
+
+@dataclass(frozen=True)
+class Answer:
+    text: str  # one of VALID
+    response_time: float | None  # seconds from the question to the answer, when measured
+
+
+class Answers(TypingProtocol):
+    """A source of answers for the session's questions."""
+
+    source: str
+
+    def pair(self, question: AskPair) -> Answer: ...
+
+    def own(self, question: AskOwn) -> Answer: ...
+
+
+def normalise(text: str) -> str | None:
+    """The answer a typed line means, or None when it means nothing (`Yes`, `3`, escapes)."""
+    cleaned = text.strip().lower()
+    return cleaned if cleaned in (*VALID, "?") else None
+
+
+class KeyboardAnswers:
+    """The experimenter at the prompt. Anything but a valid answer gets a hint and the prompt again.
+
+    Ctrl-C pauses the session; Ctrl-D on a terminal gets the hint; end of input on a pipe
+    (nobody can type) pauses the session too, so a run never spins on a closed stdin.
+    """
+
+    source = "keyboard"
+
+    def __init__(
+        self,
+        ask: Callable[[str], str] = input,
+        say: Callable[[str], None] = print,
+        interactive: bool | None = None,
+    ) -> None:
+        self._ask = ask
+        self._say = say
+        self._interactive = sys.stdin.isatty() if interactive is None else interactive
+
+    def pair(self, question: AskPair) -> Answer:
+        return self._read(PAIR_PROMPT)
+
+    def own(self, question: AskOwn) -> Answer:
+        return self._read(OWN_PROMPT)
+
+    def _read(self, prompt: str) -> Answer:
+        started = time.monotonic()
+        while True:
+            try:
+                line = self._ask(f"{prompt} ")
+            except KeyboardInterrupt:
+                self._say("")
+                return Answer("p", None)
+            except EOFError:
+                if not self._interactive:
+                    self._say("(end of input: pausing the session)")
+                    return Answer("p", None)
+                self._say("")
+                self._say("Type 1 or 2 (or ? for help); to pause, type p.")
+                continue
+            answer = normalise(line)
+            if answer == "?":
+                self._say(HELP)
+                continue
+            if answer is None:
+                shown = line.encode("unicode_escape").decode("ascii")[:20]
+                self._say(f"'{shown}' is not an answer: type 1 or 2 (r, u, p, ? for help).")
+                continue
+            return Answer(answer, round(time.monotonic() - started, 3))
+
+
+class FileAnswers:
+    """Answers read one per line from a file, for scripted runs (blank lines and # comments skip).
+
+    `skip` answers are passed over first: those already recorded in a resumed session.
+    """
+
+    source = "file"
+
+    def __init__(self, path: Path, skip: int = 0) -> None:
+        try:
+            text = path.read_text(encoding="utf-8")
+        except OSError as exc:
+            raise OptoError(f"--choices {path}: cannot be read ({exc.strerror})") from None
+        self.path = path
+        self._answers: list[tuple[int, str]] = []
+        for number, raw in enumerate(text.splitlines(), start=1):
+            line = raw.split("#", 1)[0].strip()
+            if not line:
+                continue
+            answer = normalise(line)
+            if answer is None or answer == "?":
+                raise OptoError(
+                    f"--choices {path}, line {number}: {raw.strip()!r} is not an answer",
+                    hint="Each line holds one of 1, 2, r, u, p (as typed at the prompt).",
+                )
+            self._answers.append((number, answer))
+        if skip > len(self._answers):
+            raise OptoError(
+                f"--choices {path}: the session already holds {skip} answers but the file has "
+                f"only {len(self._answers)}",
+                hint="Pass the file this session was run with, or add the missing answers.",
+            )
+        self._next = skip
+
+    def pair(self, question: AskPair) -> Answer:
+        return self._take(f"the choice on {question.parameter} comparison {question.comparison}")
+
+    def own(self, question: AskOwn) -> Answer:
+        return self._take(f"the answer to evaluation trial {question.trial.number}")
+
+    def _take(self, what: str) -> Answer:
+        if self._next >= len(self._answers):
+            raise OptoError(
+                f"--choices {self.path} ran out after {len(self._answers)} answers; the session "
+                f"needs {what} next",
+                hint="The session is paused: add answers to the file and run again with --resume.",
+            )
+        _, answer = self._answers[self._next]
+        self._next += 1
+        return Answer(answer, None)
+
+
+class SimulatedAnswers:
+    """A simulated participant answering through the experimenter (pilots, CI).
+
+    Its answers and response times depend only on its seed and on which question it is.
+    """
+
+    source = "simulated"
+
+    def __init__(self, person: SimulatedParticipant) -> None:
+        self.person = person
+
+    def pair(self, question: AskPair) -> Answer:
+        key = f"tuning/{question.parameter}/{question.comparison}"
+        choice = self.person.choose(question.parameter, question.option_1, question.option_2, key)
+        return Answer(str(choice), self._response_time(key))
+
+    def own(self, question: AskOwn) -> Answer:
+        trial = question.trial
+        key = f"evaluation/{trial.number}"
+        answer = self.person.identify(
+            trial.parameter, trial.tuned_value, trial.moved_value, trial.tuned_slot, key
+        )
+        return Answer(str(answer), self._response_time(key))
+
+    def _response_time(self, key: str) -> float:
+        rng = random.Random(f"{self.person.seed}/response/{key}")
+        return round(rng.lognormvariate(1.0, 0.4), 3)

@@ -1,0 +1,219 @@
+"""`opto run`, `opto evaluate` and `opto sessions`: the study session at the terminal."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.table import Table
+
+from opto_cli import participant, sessions
+from opto_cli.answers import Answers, FileAnswers, KeyboardAnswers, SimulatedAnswers
+from opto_cli.commands.common import console, fail, user_errors
+from opto_cli.console import RichDisplay, summary_table
+from opto_cli.errors import OptoError
+from opto_cli.protocol import Protocol, load_protocol
+from opto_cli.session import Outcome, run_session
+
+DataOption = Annotated[
+    Path, typer.Option("--data", help="Folder that holds the participants' sessions.")
+]
+ProtocolOption = Annotated[
+    Path | None,
+    typer.Option("--protocol", "-p", help="Protocol file [default: protocols/handover.toml]."),
+]
+ChoicesOption = Annotated[
+    Path | None,
+    typer.Option(
+        "--choices",
+        help="Read the answers from this file, one per line (1, 2, r, u, p), for scripted runs.",
+    ),
+]
+SimulatedOption = Annotated[
+    bool, typer.Option("--simulated", help="A simulated participant answers (pilots, CI).")
+]
+SeedOption = Annotated[
+    int | None,
+    typer.Option(help="Seed of the simulated participant and handovers [default: random]."),
+]
+ResumeOption = Annotated[
+    bool, typer.Option("--resume", help="Continue the participant's unfinished session.")
+]
+NewOption = Annotated[
+    bool,
+    typer.Option(
+        "--new-session", help="Start a new session; an unfinished one is kept, marked aborted."
+    ),
+]
+GuiOption = Annotated[
+    bool, typer.Option("--gui", help="Open the pybullet window, paced to real time.")
+]
+
+
+def register(app: typer.Typer) -> None:
+    app.command("run")(run)
+    app.command("evaluate")(evaluate)
+    app.command("sessions")(list_sessions)
+
+
+def run(
+    participant_id: Annotated[
+        str, typer.Option("--participant", help="Participant id: letters, digits, - and _.")
+    ],
+    data: DataOption = Path("data"),
+    protocol_file: ProtocolOption = None,
+    choices: ChoicesOption = None,
+    simulated: SimulatedOption = False,
+    seed: SeedOption = None,
+    resume: ResumeOption = False,
+    new_session: NewOption = False,
+    gui: GuiOption = False,
+) -> None:
+    """Run the whole study with one participant: practice, tuning, practice, evaluation.
+
+    The experimenter types each choice at the prompt (1 or 2; r shows the pair again, u undoes
+    the last choice, p pauses, ? helps). Every event is on disk as it happens; a paused or
+    killed session continues with --resume.
+
+    Example: opto run --participant P07
+    """
+    with user_errors():
+        protocol = load_protocol(protocol_file)
+        answers = _answers(protocol, choices, simulated, seed)
+        outcome = run_session(
+            protocol,
+            data,
+            participant_id,
+            answers,
+            display=RichDisplay(console),
+            seed=seed,
+            resume=resume,
+            new_session=new_session,
+            gui=gui,
+        )
+    _report(outcome, protocol)
+
+
+def evaluate(
+    participant_id: Annotated[
+        str | None,
+        typer.Option("--participant", help="Participant id [default: asked at the prompt]."),
+    ] = None,
+    data: DataOption = Path("data"),
+    protocol_file: ProtocolOption = None,
+    choices: ChoicesOption = None,
+    simulated: SimulatedOption = False,
+    seed: SeedOption = None,
+    resume: ResumeOption = False,
+    new_session: NewOption = False,
+    gui: GuiOption = False,
+) -> None:
+    """Run the evaluation alone on the participant's tuned handover, as a session of its own.
+
+    Uses the tuned values of their latest session whose tuning finished (a follow-up, or an
+    evaluation that was interrupted).
+
+    Example: opto evaluate --participant P07
+    """
+    if participant_id is None:
+        try:
+            participant_id = typer.prompt("Participant id")
+        except (EOFError, typer.Abort):
+            raise fail("no participant id given", "Pass one with --participant P07.") from None
+    with user_errors():
+        protocol = load_protocol(protocol_file)
+        answers = _answers(protocol, choices, simulated, seed)
+        outcome = run_session(
+            protocol,
+            data,
+            participant_id,
+            answers,
+            display=RichDisplay(console),
+            seed=seed,
+            resume=resume,
+            new_session=new_session,
+            gui=gui,
+            kind="evaluation",
+        )
+    _report(outcome, protocol)
+
+
+def list_sessions(
+    data: Annotated[Path, typer.Argument(help="Data folder.")] = Path("data"),
+) -> None:
+    """A table of participants and sessions: status, phase, handovers and comparisons so far.
+
+    Example: opto sessions data/
+    """
+    with user_errors():
+        rows = sessions.overview(data)
+    if not rows:
+        console.print(f"No sessions under {data}.")
+        return
+    table = Table(title=f"Sessions in {data}", title_justify="left")
+    for col in (
+        "participant",
+        "session",
+        "kind",
+        "status",
+        "phase",
+        "handovers",
+        "failed",
+        "comparisons",
+        "started",
+        "updated",
+    ):
+        table.add_column(
+            col, justify="right" if col in ("handovers", "failed", "comparisons") else "left"
+        )
+    for row in rows:
+        table.add_row(
+            row.participant,
+            row.session,
+            row.kind,
+            _status(row.status),
+            row.phase,
+            str(row.handovers),
+            str(row.failed),
+            str(row.comparisons),
+            row.started[:19].replace("T", " "),
+            row.updated[:19].replace("T", " "),
+        )
+    console.print(table)
+
+
+def _answers(protocol: Protocol, choices: Path | None, simulated: bool, seed: int | None):  # type: ignore[no-untyped-def]
+    if choices is not None and simulated:
+        raise OptoError("--choices and --simulated exclude each other", hint="Choose one.")
+    if simulated:
+
+        def simulated_answers(skip: int, *, _seed: int | None = seed) -> Answers:
+            return SimulatedAnswers(participant.draw(protocol, _seed if _seed is not None else 0))
+
+        if seed is None:
+            raise OptoError(
+                "--simulated needs --seed (the simulated participant is drawn from it)",
+                hint="For example --simulated --seed 1",
+            )
+        return simulated_answers
+    if choices is not None:
+        path = choices
+        return lambda skip: FileAnswers(path, skip)
+    return lambda skip: KeyboardAnswers(ask=console.input, say=console.print)
+
+
+def _status(status: str) -> str:
+    colour = {"complete": "green", "paused": "yellow", "running": "cyan", "aborted": "red"}
+    return f"[{colour.get(status, 'white')}]{status}[/]"
+
+
+def _report(outcome: Outcome, protocol: Protocol) -> None:
+    info = outcome.info
+    if outcome.status == "complete":
+        if outcome.values:
+            console.print(summary_table(outcome.values, protocol))
+        console.print(f"[bold green]Session complete.[/] Data in {info.path}")
+        return
+    console.print(f"[bold yellow]{outcome.message}[/]")
+    console.print(f"Data so far in {info.path}")

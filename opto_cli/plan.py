@@ -1,0 +1,313 @@
+"""What a session does next, derived from what it has recorded: pure, no I/O.
+
+The runner asks `next_step(protocol, records, design)` before every action and does what it
+says: run a handover, ask for a choice, write a tuned value, or finish. Because the answer is a
+function of the recorded rows alone, a resumed session continues exactly where the killed one
+stopped: the OA is rebuilt by replaying the effective choices, a handover without its row is
+run again, and nothing is asked twice.
+"""
+
+from __future__ import annotations
+
+import random
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from decimal import Decimal
+
+from opto_cli import oa
+from opto_cli.decimals import fmt, parse
+from opto_cli.protocol import Protocol
+
+Row = Mapping[str, str]
+
+MAX_FAILED_ATTEMPTS = 3
+"""A pair whose handovers failed this many times in a row is asked about anyway."""
+
+
+@dataclass(frozen=True)
+class Records:
+    """A session's rows so far, as text, per table (see `opto_cli.storage.SCHEMAS`)."""
+
+    handovers: Sequence[Row] = ()
+    choices: Sequence[Row] = ()
+    tuned: Sequence[Row] = ()
+    evaluation: Sequence[Row] = ()
+    events: Sequence[Row] = ()
+
+
+@dataclass(frozen=True)
+class HandoverKey:
+    """Which handover this is; its text is what seeds the simulation and the person."""
+
+    phase: str
+    parameter: str = ""
+    comparison: int | None = None
+    trial: int | None = None
+    slot: int | None = None
+    attempt: int = 1
+
+    def text(self) -> str:
+        parts = [self.phase, self.parameter, self.comparison, self.trial, self.slot, self.attempt]
+        return "/".join("" if p is None else str(p) for p in parts)
+
+
+@dataclass(frozen=True)
+class RunHandover:
+    key: HandoverKey
+    values: Mapping[str, Decimal]
+
+
+@dataclass(frozen=True)
+class AskPair:
+    """Ask which of the pair the participant preferred (tuning)."""
+
+    parameter: str
+    comparison: int
+    option_1: Decimal
+    option_2: Decimal
+    shown: int
+    state: oa.State
+
+
+@dataclass(frozen=True)
+class AskOwn:
+    """Ask which handover of the pair was the participant's own (evaluation)."""
+
+    trial: "Trial"
+    shown: int
+
+
+@dataclass(frozen=True)
+class WriteTuned:
+    parameter: str
+    state: oa.State
+
+
+@dataclass(frozen=True)
+class Finished:
+    pass
+
+
+Step = RunHandover | AskPair | AskOwn | WriteTuned | Finished
+
+
+@dataclass(frozen=True)
+class Trial:
+    """One evaluation trial, fixed by the protocol and the session's seed."""
+
+    number: int
+    parameter: str
+    steps: Decimal
+    tuned_value: Decimal
+    moved_value: Decimal
+    tuned_slot: int
+
+    @property
+    def values_by_slot(self) -> tuple[Decimal, Decimal]:
+        if self.tuned_slot == 1:
+            return (self.tuned_value, self.moved_value)
+        return (self.moved_value, self.tuned_value)
+
+
+@dataclass(frozen=True)
+class Design:
+    """What this session runs: the whole protocol, or only the evaluation of given values."""
+
+    seed: int
+    kind: str = "full"  # "full" | "evaluation"
+    tuned: Mapping[str, Decimal] = field(default_factory=dict)  # for kind "evaluation"
+
+
+def effective_choices(choices: Sequence[Row], parameter: str) -> list[int]:
+    """The choices that stand for `parameter`: each `undo` row cancels the latest `choose`."""
+    stack: list[int] = []
+    for row in choices:
+        if row["parameter"] != parameter:
+            continue
+        if row["action"] == "choose":
+            stack.append(int(row["choice"]))
+        elif row["action"] == "undo" and stack:
+            stack.pop()
+    return stack
+
+
+def tuning_state(protocol: Protocol, records: Records, parameter: str) -> oa.State:
+    return oa.replay(protocol.spec(parameter), effective_choices(records.choices, parameter))
+
+
+def tuned_values(protocol: Protocol, records: Records, design: Design) -> dict[str, Decimal]:
+    """Practice values, overridden by every parameter tuned so far (or given, for evaluation)."""
+    values = protocol.practice_values()
+    if design.kind == "evaluation":
+        values.update(design.tuned)
+        return values
+    for name in protocol.order:
+        state = tuning_state(protocol, records, name)
+        if not state.done:
+            break
+        values[name] = state.result
+    return values
+
+
+def evaluation_trials(protocol: Protocol, tuned: Mapping[str, Decimal], seed: int) -> list[Trial]:
+    """The evaluation's trials: each moves one parameter toward its range's centre.
+
+    The order (when the protocol shuffles), where the tuned handover is shown (when random),
+    and the direction of a move from the exact centre come from the session's seed.
+    """
+    rng = random.Random(f"{seed}/evaluation")
+    specs = list(protocol.evaluation.trials)
+    if protocol.evaluation.shuffle:
+        rng.shuffle(specs)
+    trials = []
+    for number, spec in enumerate(specs, start=1):
+        p = protocol.parameters[spec.parameter]
+        tuned_value = tuned[spec.parameter]
+        centre = p.midpoint
+        if tuned_value < centre:
+            direction = 1
+        elif tuned_value > centre:
+            direction = -1
+        else:
+            direction = 1 if rng.random() < 0.5 else -1
+        moved = tuned_value + direction * spec.steps * p.step
+        moved = min(max(moved, p.minimum), p.maximum)
+        position = protocol.evaluation.position
+        slot = rng.choice((1, 2)) if position == "random" else (1 if position == "first" else 2)
+        trials.append(Trial(number, spec.parameter, spec.steps, tuned_value, moved, slot))
+    return trials
+
+
+def next_step(protocol: Protocol, records: Records, design: Design) -> Step:
+    """The one thing the session does next."""
+    if design.kind == "full":
+        step = _practice(protocol, records, "practice_before", protocol.practice_values())
+        if step:
+            return step
+        for name in protocol.order:
+            state = tuning_state(protocol, records, name)
+            if state.done:
+                if not any(row["parameter"] == name for row in records.tuned):
+                    return WriteTuned(name, state)
+                continue
+            return _tuning(protocol, records, design, name, state)
+        values = tuned_values(protocol, records, design)
+        step = _practice(protocol, records, "practice_after", values)
+        if step:
+            return step
+    values = tuned_values(protocol, records, design)
+    answered = {int(row["trial"]) for row in records.evaluation}
+    for trial in evaluation_trials(protocol, values, design.seed):
+        if trial.number in answered:
+            continue
+        return _evaluation(records, values, trial)
+    return Finished()
+
+
+def phase_of(step: Step) -> str:
+    if isinstance(step, RunHandover):
+        return step.key.phase
+    if isinstance(step, AskPair | WriteTuned):
+        return "tuning"
+    if isinstance(step, AskOwn):
+        return "evaluation"
+    return "done"
+
+
+def _practice(
+    protocol: Protocol, records: Records, phase: str, values: Mapping[str, Decimal]
+) -> RunHandover | None:
+    wanted = protocol.practice_before if phase == "practice_before" else protocol.practice_after
+    done = sum(1 for row in records.handovers if row["phase"] == phase)
+    if done >= wanted:
+        return None
+    return RunHandover(HandoverKey(phase, trial=done + 1), dict(values))
+
+
+def _tuning(
+    protocol: Protocol, records: Records, design: Design, name: str, state: oa.State
+) -> Step:
+    comparison = state.comparisons + 1
+    o1, o2 = state.pair
+    rows = [
+        row
+        for row in records.handovers
+        if row["phase"] == "tuning"
+        and row["parameter"] == name
+        and row["comparison"] == str(comparison)
+        and parse(row[name]) == (o1 if row["slot"] == "1" else o2)
+    ]
+    repeats = sum(
+        1
+        for row in records.events
+        if row["event"] == "repeat"
+        and row["parameter"] == name
+        and row["comparison"] == str(comparison)
+    )
+    base = tuned_values(protocol, records, design)
+    slot_values = (o1, o2)
+    showing = _showing(rows, needed=1 + repeats)
+    if isinstance(showing, tuple):
+        slot, attempt = showing
+        values = {**base, name: slot_values[slot - 1]}
+        key = HandoverKey("tuning", name, comparison, None, slot, attempt)
+        return RunHandover(key, values)
+    return AskPair(name, comparison, o1, o2, showing, state)
+
+
+def _evaluation(records: Records, values: Mapping[str, Decimal], trial: Trial) -> Step:
+    rows = [
+        row
+        for row in records.handovers
+        if row["phase"] == "evaluation" and row["trial"] == str(trial.number)
+    ]
+    repeats = sum(
+        1
+        for row in records.events
+        if row["event"] == "repeat"
+        and row["phase"] == "evaluation"
+        and row["trial"] == str(trial.number)
+    )
+    showing = _showing(rows, needed=1 + repeats)
+    if isinstance(showing, tuple):
+        slot, attempt = showing
+        shown_values = {**values, trial.parameter: trial.values_by_slot[slot - 1]}
+        key = HandoverKey("evaluation", trial.parameter, None, trial.number, slot, attempt)
+        return RunHandover(key, shown_values)
+    return AskOwn(trial, showing)
+
+
+def _showing(rows: Sequence[Row], needed: int) -> tuple[int, int] | int:
+    """(slot, attempt) of the next handover of a pair, or how often it has been shown.
+
+    A showing is an attempt whose two handovers both succeeded; an attempt stops at its first
+    failure and the pair is shown again from slot 1. After MAX_FAILED_ATTEMPTS failed
+    attempts in a row the pair counts as shown, so a target the robot cannot reach never
+    traps the session.
+    """
+    attempts: dict[int, dict[int, bool]] = {}
+    for row in rows:
+        attempts.setdefault(int(row["attempt"]), {})[int(row["slot"])] = row["success"] == "true"
+    shown = 0
+    failed_in_row = 0
+    last = 0
+    for attempt in sorted(attempts):
+        slots = attempts[attempt]
+        last = attempt
+        if slots.get(1) and slots.get(2):
+            shown += 1
+            failed_in_row = 0
+        elif False in slots.values():
+            failed_in_row += 1
+            if failed_in_row >= MAX_FAILED_ATTEMPTS:
+                shown += 1
+                failed_in_row = 0
+    if shown >= needed:
+        return shown
+    if last and attempts[last].get(1) and 2 not in attempts[last]:
+        return (2, last)
+    return (1, last + 1)
+
+
+def describe(values: Mapping[str, Decimal]) -> str:
+    return ", ".join(f"{name}={fmt(value)}" for name, value in values.items())

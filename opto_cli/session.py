@@ -1,0 +1,680 @@
+"""The study session: practice, tuning, practice, evaluation, as one crash-safe runner.
+
+`run_session` is the imperative shell around `opto_cli.plan`: it asks the plan what to do
+next, does it (a handover on the robot, a question to whoever answers), writes the row through
+`opto_cli.storage`, and asks again. Everything the plan needs is on disk after every step, so a
+paused or killed session resumes where it stopped.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import secrets
+import signal
+from collections.abc import Callable, Iterator, Mapping
+from contextlib import contextmanager
+from dataclasses import dataclass, field
+from decimal import Decimal
+from pathlib import Path
+from types import FrameType
+from typing import Any
+
+from opto_cli import __version__, participant, storage
+from opto_cli.answers import Answer, Answers, SimulatedAnswers
+from opto_cli.console import QuietDisplay
+from opto_cli.decimals import fmt, parse
+from opto_cli.errors import OptoError
+from opto_cli.plan import (
+    AskOwn,
+    AskPair,
+    Design,
+    Finished,
+    Records,
+    RunHandover,
+    WriteTuned,
+    effective_choices,
+    next_step,
+    phase_of,
+    tuned_values,
+)
+from opto_cli.protocol import Protocol, to_params
+from opto_cli.robot.types import HandoverResult
+
+ROBOT_NAME = "Sawyer (simulated, pybullet)"
+
+
+class Interrupted(Exception):
+    """SIGTERM or SIGHUP: pause the session cleanly, as Ctrl-C does."""
+
+
+@dataclass
+class Outcome:
+    """How a run ended."""
+
+    info: storage.SessionInfo
+    status: str
+    resumed: bool
+    values: dict[str, Decimal] = field(default_factory=dict)
+    message: str = ""
+
+
+def derive_seed(seed: int, key: str) -> int:
+    """A 31-bit seed for one handover or question, from the session's seed and its identity."""
+    return int(hashlib.sha256(f"{seed}/{key}".encode()).hexdigest()[:8], 16) & 0x7FFFFFFF
+
+
+def resume_hint(participant_id: str, kind: str) -> str:
+    command = "run" if kind == "full" else "evaluate"
+    return f"opto {command} --participant {participant_id} --resume"
+
+
+def unfinished(participant_dir: Path, kind: str) -> list[storage.SessionInfo]:
+    return [
+        info
+        for info in storage.sessions(participant_dir)
+        if info.kind == kind and info.status in ("running", "paused")
+    ]
+
+
+def latest_tuning(
+    protocol: Protocol, participant_dir: Path
+) -> tuple[storage.SessionInfo, dict[str, Decimal]]:
+    """The participant's latest session whose tuning finished, and its tuned values."""
+    for info in reversed(storage.sessions(participant_dir)):
+        if info.kind != "full":
+            continue
+        rows = storage.read_rows(info.path, "tuned.csv")
+        tuned = {row["parameter"]: parse(row["value"]) for row in rows}
+        if all(name in tuned for name in protocol.order):
+            return info, tuned
+    raise OptoError(
+        f"participant {participant_dir.name} has no session with a completed tuning in "
+        f"{participant_dir.parent}",
+        hint=f"Run the study first: opto run --participant {participant_dir.name}",
+    )
+
+
+def run_session(
+    protocol: Protocol,
+    data_dir: Path,
+    participant_id: str,
+    answers: Callable[[int], Answers],
+    *,
+    display: Any = None,
+    seed: int | None = None,
+    resume: bool = False,
+    new_session: bool = False,
+    gui: bool = False,
+    kind: str = "full",
+    person: participant.SimulatedParticipant | None = None,
+    robot_factory: Callable[..., Any] | None = None,
+) -> Outcome:
+    """Run (or resume) one session; `answers(skip)` builds the answer source.
+
+    `skip` is how many answers the session already holds, so a scripted run resumed with the
+    same file reads on from the first answer not yet recorded.
+    """
+    storage.check_participant_id(participant_id)
+    display = display or QuietDisplay()
+    participant_dir = data_dir / participant_id
+    with storage.ParticipantLock(participant_dir):
+        writer, design, resumed, skip = _open(
+            protocol, participant_dir, kind, seed, resume, new_session, answers
+        )
+        source = answers(skip)
+        person = person or (
+            source.person
+            if isinstance(source, SimulatedAnswers)
+            else participant.draw(protocol, design.seed)
+        )
+        runner = _Runner(protocol, writer, design, source, display, person, gui, robot_factory)
+        try:
+            with _terminate_as_interrupt():
+                return runner.run(resumed)
+        finally:
+            runner.close()
+
+
+def run_simulated(
+    protocol: Protocol, data_dir: Path, participant_id: str, seed: int
+) -> storage.SessionInfo:
+    """The whole protocol for one simulated participant, quietly (resumes an unfinished one)."""
+    person = participant.draw(protocol, seed)
+    pending = unfinished(data_dir / participant_id, "full")
+    outcome = run_session(
+        protocol,
+        data_dir,
+        participant_id,
+        lambda skip: SimulatedAnswers(person),
+        seed=seed,
+        resume=bool(pending),
+    )
+    if outcome.status != "complete":
+        raise OptoError(f"simulated session {outcome.info.path} ended {outcome.status}")
+    return outcome.info
+
+
+def _open(
+    protocol: Protocol,
+    participant_dir: Path,
+    kind: str,
+    seed: int | None,
+    resume: bool,
+    new_session: bool,
+    answers: Callable[[int], Answers],
+) -> tuple[storage.SessionWriter, Design, bool, int]:
+    pending = unfinished(participant_dir, kind)
+    pid = participant_dir.name
+    if resume and new_session:
+        raise OptoError("--resume and --new-session exclude each other", hint="Choose one.")
+    if resume:
+        if not pending:
+            raise OptoError(
+                f"participant {pid} has no unfinished {'session' if kind == 'full' else 'evaluation'} "
+                f"to resume in {participant_dir.parent}",
+                hint=f"Start one: {resume_hint(pid, kind).replace(' --resume', '')}",
+            )
+        info = pending[-1]
+        meta = info.meta
+        if meta.get("protocol", {}).get("sha256") != protocol.sha256:
+            raise OptoError(
+                f"session {info.path} was run under a different protocol "
+                f"({meta.get('protocol', {}).get('path')}, sha256 "
+                f"{str(meta.get('protocol', {}).get('sha256'))[:12]}); this one is "
+                f"{protocol.path} (sha256 {protocol.sha256[:12]})",
+                hint="Resume it with the same protocol file (--protocol FILE).",
+            )
+        if seed is not None and seed != meta.get("seed"):
+            raise OptoError(
+                f"session {info.path} was run with --seed {meta.get('seed')}, not {seed}",
+                hint="Resume with the same seed, or leave --seed out.",
+            )
+        writer = storage.SessionWriter.reopen(info.path)
+        design = _design(meta)
+        skip = sum(
+            len(storage.read_rows(info.path, table)) for table in ("choices.csv", "evaluation.csv")
+        ) + sum(1 for row in storage.read_rows(info.path, "events.csv") if row["answer"])
+        return writer, design, True, skip
+    if pending and not new_session:
+        info = pending[-1]
+        raise OptoError(
+            f"participant {pid} has an unfinished session {info.session} ({info.status}, "
+            f"phase {info.meta.get('phase', '?')})",
+            hint=(
+                f"Continue it: {resume_hint(pid, kind)}\n"
+                "Or start anew with --new-session (the unfinished one is kept, marked aborted)."
+            ),
+        )
+    for info in pending:
+        old = storage.SessionWriter.reopen(info.path)
+        old.append("events.csv", _event("abort", detail="a new session was started"))
+        old.update(status="aborted")
+        old.close()
+    tuned: dict[str, Decimal] = {}
+    source_session = None
+    if kind == "evaluation":
+        source, tuned = latest_tuning(protocol, participant_dir)
+        source_session = source.session
+    seed = seed if seed is not None else secrets.randbelow(2**31)
+    meta = {
+        "participant": pid,
+        "kind": kind,
+        "protocol": {"name": protocol.name, "path": str(protocol.path), "sha256": protocol.sha256},
+        "reading": protocol.reading,
+        "opto_version": __version__,
+        "seed": seed,
+        "answers": None,
+        "robot": ROBOT_NAME,
+        "phase": None,
+        "tuned": {name: fmt(value) for name, value in tuned.items()},
+        "source_session": source_session,
+    }
+    writer = storage.SessionWriter.create(participant_dir, meta)
+    return writer, _design(writer.meta), False, 0
+
+
+def _design(meta: Mapping[str, Any]) -> Design:
+    return Design(
+        seed=int(meta["seed"]),
+        kind=str(meta.get("kind", "full")),
+        tuned={name: parse(value) for name, value in (meta.get("tuned") or {}).items()},
+    )
+
+
+def _event(event: str, **fields: Any) -> dict[str, Any]:
+    row: dict[str, Any] = {key: "" for key in storage.SCHEMAS["events.csv"]}
+    row.update(fields)
+    row["event"] = event
+    row["at"] = storage.now()
+    return row
+
+
+class _Runner:
+    def __init__(
+        self,
+        protocol: Protocol,
+        writer: storage.SessionWriter,
+        design: Design,
+        answers: Answers,
+        display: Any,
+        person: participant.SimulatedParticipant,
+        gui: bool,
+        robot_factory: Callable[..., Any] | None = None,
+    ) -> None:
+        self.protocol = protocol
+        self.writer = writer
+        self.design = design
+        self.answers = answers
+        self.display = display
+        self.person = person
+        self.gui = gui
+        self.robot_factory = robot_factory
+        self.robot: Any = None
+        path = writer.path
+        self.records = Records(
+            **{
+                name: storage.read_rows(path, f"{name}.csv")
+                for name in ("handovers", "choices", "tuned", "evaluation", "events")
+            }
+        )
+        self.sim_clock = sum(float(row["duration"]) for row in self.records.handovers)
+        self.expected_handovers = (
+            protocol.practice_before
+            + protocol.practice_after
+            + 2 * len(protocol.evaluation.trials)
+            + sum(sum(protocol.comparison_range(name)) for name in protocol.order)
+        )  # two handovers per comparison, at the middle of each parameter's range
+
+    # -- the loop -------------------------------------------------------------------------------
+
+    def run(self, resumed: bool) -> Outcome:
+        meta = self.writer.meta
+        if meta.get("answers") is None or resumed:
+            self.writer.update(answers=self.answers.source)
+        self._write(
+            "events.csv", _event("resume" if resumed else "start", detail=self.answers.source)
+        )
+        self.display.session(
+            f"opto {__version__} · participant [bold]{meta['participant']}[/] · session "
+            f"{meta['session']} ({'resumed' if resumed else 'new'}) · protocol "
+            f"{self.protocol.name} · answers: {self.answers.source} · seed {meta['seed']}"
+        )
+        phase = None if resumed else meta.get("phase")
+        try:
+            while True:
+                step = next_step(self.protocol, self.records, self.design)
+                if phase_of(step) != phase:
+                    phase = phase_of(step)
+                    self.writer.update(phase=phase)
+                    self.display.phase(phase, self.protocol)
+                if isinstance(step, Finished):
+                    return self._finish()
+                if isinstance(step, RunHandover):
+                    self._handover(step)
+                elif isinstance(step, WriteTuned):
+                    self._tuned(step)
+                elif isinstance(step, AskPair):
+                    if not self._ask_pair(step):
+                        return self._pause("paused at the prompt")
+                elif isinstance(step, AskOwn) and not self._ask_own(step):
+                    return self._pause("paused at the prompt")
+        except (KeyboardInterrupt, Interrupted):
+            return self._pause("interrupted (Ctrl-C)")
+        except OptoError:
+            self._pause_quietly("stopped by an error")
+            raise
+        except BaseException:
+            self._pause_quietly("stopped by an internal error")
+            raise
+
+    def close(self) -> None:
+        if self.robot is not None:
+            self.robot.close()
+            self.robot = None
+        self.writer.close()
+
+    # -- steps ----------------------------------------------------------------------------------
+
+    def _handover(self, step: RunHandover) -> None:
+        if self.robot is None:
+            factory = self.robot_factory
+            if factory is None:
+                from opto_cli.robot import open_robot  # pybullet loads only when a handover runs
+
+                factory = open_robot
+            self.robot = factory(self.protocol.robot, gui=self.gui)
+        key = step.key.text()
+        self.display.handover(step, self.protocol)
+        timing = self.person.person_timing(step.values, key)
+        started_at = storage.now()
+        result: HandoverResult = self.robot.handover(
+            to_params(step.values), timing, derive_seed(self.design.seed, key)
+        )
+        number = len(self.records.handovers) + 1
+        activities = [
+            {
+                "handover": number,
+                "agent": i.agent,
+                "activity": i.activity,
+                "start": i.start,
+                "end": i.end,
+            }
+            for i in result.timeline
+        ]
+        self.writer.append_many("activities.csv", activities)
+        active = {"robot": 0.0, "person": 0.0}
+        for i in result.timeline:
+            if i.activity != "wait":
+                active[i.agent] += i.end - i.start
+        k = step.key
+        row = {
+            "handover": number,
+            "phase": k.phase,
+            "parameter": k.parameter,
+            "comparison": k.comparison,
+            "trial": k.trial,
+            "slot": k.slot,
+            "attempt": k.attempt,
+            **{name: fmt(step.values[name]) for name in ("v_max", "x", "y", "z", "f_min")},
+            "success": result.success,
+            "failure": result.failure,
+            "duration": result.duration,
+            "sim_start": self.sim_clock,
+            "peak_speed": result.peak_speed,
+            "release_force": result.release_force,
+            "reached_x": result.reached[0],
+            "reached_y": result.reached[1],
+            "reached_z": result.reached[2],
+            "robot_active": active["robot"],
+            "person_active": active["person"],
+            "started_at": started_at,
+        }
+        self._write("handovers.csv", row)
+        self.sim_clock += result.duration
+        self.display.handover_done(step, result)
+        if not result.success:
+            repeat = k.phase in ("tuning", "evaluation")
+            self._write(
+                "events.csv",
+                _event(
+                    "failed",
+                    phase=k.phase,
+                    parameter=k.parameter,
+                    comparison=k.comparison,
+                    trial=k.trial,
+                    detail=f"handover {number}: {result.failure}"
+                    + ("; the pair is shown again" if repeat else ""),
+                ),
+            )
+            if repeat:
+                self.display.note(
+                    f"The handover failed ({result.failure}): the pair is shown again."
+                )
+
+    def _tuned(self, step: WriteTuned) -> None:
+        name, state = step.parameter, step.state
+        handovers = [
+            row
+            for row in self.records.handovers
+            if row["phase"] == "tuning" and row["parameter"] == name
+        ]
+        answered = [
+            float(row["response_time"])
+            for row in self.records.choices
+            if row["parameter"] == name and row["response_time"]
+        ]
+        seconds = sum(float(row["duration"]) for row in handovers) + sum(answered)
+        self._write(
+            "tuned.csv",
+            {
+                "parameter": name,
+                "value": fmt(state.result),
+                "comparisons": state.comparisons,
+                "stop_reason": state.stop_reason,
+                "reading": state.spec.reading,
+                "handovers": len(handovers),
+                "seconds": seconds,
+            },
+        )
+        self.display.tuned(name, state.result, state.comparisons, str(state.stop_reason))
+
+    def _ask_pair(self, step: AskPair) -> bool:
+        self._note_gave_up("tuning", step.parameter, step.comparison, None)
+        self.display.ask_pair(step, self.protocol, self._progress())
+        answer = self.answers.pair(step)
+        p = self.protocol.parameters[step.parameter]
+        if answer.text in ("1", "2"):
+            choice = int(answer.text)
+            chosen = step.option_1 if choice == 1 else step.option_2
+            self._write(
+                "choices.csv",
+                self._choice_row(
+                    step.parameter,
+                    step.comparison,
+                    "choose",
+                    step.option_1,
+                    step.option_2,
+                    choice,
+                    step.shown,
+                    answer,
+                ),
+            )
+            self.display.choice(f"{choice} ({fmt(chosen)} {p.unit})")
+            return True
+        if answer.text == "u":
+            return self._undo(step, answer)
+        if answer.text == "r":
+            self._write(
+                "events.csv",
+                _event(
+                    "repeat",
+                    phase="tuning",
+                    parameter=step.parameter,
+                    comparison=step.comparison,
+                    answer="r",
+                ),
+            )
+            self.display.note("Showing the pair again.")
+            return True
+        self._write(
+            "events.csv",
+            _event(
+                "pause",
+                phase="tuning",
+                parameter=step.parameter,
+                comparison=step.comparison,
+                answer="p",
+            ),
+        )
+        return False
+
+    def _undo(self, step: AskPair, answer: Answer) -> bool:
+        name = step.parameter
+        if not effective_choices(self.records.choices, name):
+            self.display.note(
+                "Nothing to undo for this parameter: the earlier parameters are settled."
+            )
+            return True
+        standing: list[Mapping[str, str]] = []  # the choose rows still in effect
+        for row in self.records.choices:
+            if row["parameter"] != name:
+                continue
+            if row["action"] == "choose":
+                standing.append(row)
+            elif row["action"] == "undo" and standing:
+                standing.pop()
+        target = standing[-1]
+        self._write(
+            "choices.csv",
+            self._choice_row(
+                name,
+                int(target["comparison"]),
+                "undo",
+                parse(target["option_1"]),
+                parse(target["option_2"]),
+                int(target["choice"]),
+                int(target["shown"]),
+                answer,
+            ),
+        )
+        self.display.note(
+            f"Undid choice {target['choice']} on comparison {target['comparison']}: "
+            "that pair is asked again."
+        )
+        self.display.choice("undone")
+        return True
+
+    def _ask_own(self, step: AskOwn) -> bool:
+        trial = step.trial
+        self._note_gave_up("evaluation", trial.parameter, None, trial.number)
+        self.display.ask_own(step, self.protocol, self._progress())
+        answer = self.answers.own(step)
+        if answer.text in ("1", "2"):
+            p = self.protocol.parameters[trial.parameter]
+            offset = (trial.moved_value - trial.tuned_value) / p.step
+            self._write(
+                "evaluation.csv",
+                {
+                    "trial": trial.number,
+                    "parameter": trial.parameter,
+                    "offset_steps": fmt(offset),
+                    "tuned_value": fmt(trial.tuned_value),
+                    "moved_value": fmt(trial.moved_value),
+                    "tuned_slot": trial.tuned_slot,
+                    "answer": int(answer.text),
+                    "correct": int(answer.text) == trial.tuned_slot,
+                    "response_time": answer.response_time,
+                    "answered_at": storage.now(),
+                },
+            )
+            self.display.choice(answer.text)
+            return True
+        if answer.text == "u":
+            self.display.note("Undo works on tuning choices only; evaluation answers stand.")
+            return True
+        if answer.text == "r":
+            self._write(
+                "events.csv",
+                _event(
+                    "repeat",
+                    phase="evaluation",
+                    parameter=trial.parameter,
+                    trial=trial.number,
+                    answer="r",
+                ),
+            )
+            self.display.note("Showing the pair again.")
+            return True
+        self._write(
+            "events.csv",
+            _event(
+                "pause",
+                phase="evaluation",
+                parameter=trial.parameter,
+                trial=trial.number,
+                answer="p",
+            ),
+        )
+        return False
+
+    # -- endings --------------------------------------------------------------------------------
+
+    def _finish(self) -> Outcome:
+        self._write("events.csv", _event("complete"))
+        self.writer.update(status="complete", phase="done")
+        values = tuned_values(self.protocol, self.records, self.design)
+        return Outcome(self._info(), "complete", False, values)
+
+    def _pause(self, why: str) -> Outcome:
+        self._pause_quietly(why)
+        pid = self.writer.meta["participant"]
+        hint = resume_hint(pid, self.design.kind)
+        return Outcome(
+            self._info(),
+            "paused",
+            False,
+            message=f"Session paused ({why}). Everything is saved. To continue: {hint}",
+        )
+
+    def _pause_quietly(self, why: str) -> None:
+        try:
+            if not self.records.events or self.records.events[-1]["event"] != "pause":
+                self._write("events.csv", _event("pause", detail=why))
+            self.writer.update(status="paused")
+        except Exception:  # the original problem is what the user must see
+            pass
+
+    # -- helpers --------------------------------------------------------------------------------
+
+    def _write(self, table: str, row: Mapping[str, Any]) -> None:
+        self.writer.append(table, row)
+        rows = getattr(self.records, table.removesuffix(".csv"))
+        rows.append(storage.as_text(row))
+
+    def _choice_row(
+        self,
+        parameter: str,
+        comparison: int,
+        action: str,
+        option_1: Decimal,
+        option_2: Decimal,
+        choice: int,
+        shown: int,
+        answer: Answer,
+    ) -> dict[str, Any]:
+        return {
+            "parameter": parameter,
+            "comparison": comparison,
+            "action": action,
+            "option_1": fmt(option_1),
+            "option_2": fmt(option_2),
+            "choice": choice,
+            "chosen": fmt(option_1 if choice == 1 else option_2),
+            "shown": shown,
+            "response_time": answer.response_time,
+            "answered_at": storage.now(),
+        }
+
+    def _note_gave_up(
+        self, phase: str, parameter: str, comparison: int | None, trial: int | None
+    ) -> None:
+        rows = self.records.handovers
+        if rows and rows[-1]["success"] == "false" and rows[-1]["phase"] == phase:
+            self._write(
+                "events.csv",
+                _event(
+                    "gave_up",
+                    phase=phase,
+                    parameter=parameter,
+                    comparison=comparison,
+                    trial=trial,
+                    detail="the pair's handovers kept failing; asked anyway",
+                ),
+            )
+            self.display.note("The handovers of this pair kept failing: asking anyway.")
+
+    def _progress(self) -> tuple[int, int]:
+        return len(self.records.handovers), self.expected_handovers
+
+    def _info(self) -> storage.SessionInfo:
+        return storage.SessionInfo(self.writer.path, dict(self.writer.meta))
+
+
+@contextmanager
+def _terminate_as_interrupt() -> Iterator[None]:
+    """SIGTERM and SIGHUP pause the session like Ctrl-C (SIGKILL cannot be caught: resume)."""
+
+    def handler(signum: int, frame: FrameType | None) -> None:
+        raise Interrupted(signal.Signals(signum).name)
+
+    previous = {}
+    for sig in (signal.SIGTERM, signal.SIGHUP):
+        try:
+            previous[sig] = signal.signal(sig, handler)
+        except ValueError:  # not in the main thread
+            pass
+    try:
+        yield
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
