@@ -43,7 +43,7 @@ def validate(
     """
     with user_errors():
         protocol = load_protocol(file)
-    console.print(
+    typer.echo(
         f"OK {protocol.path}: {protocol.name}, {len(protocol.order)} parameters "
         f"({', '.join(protocol.order)}), reading {protocol.reading}, sha256 {protocol.sha256[:12]}"
     )

@@ -1,0 +1,94 @@
+"""`opto protocol validate | show | trace` through the CLI."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+from typer.testing import CliRunner
+
+from conftest import PROTOCOL
+from opto_cli.cli import app
+
+runner = CliRunner()
+
+
+def test_validate_ok() -> None:
+    result = runner.invoke(app, ["protocol", "validate", str(PROTOCOL)])
+    assert result.exit_code == 0
+    assert result.output.startswith("OK ")
+    assert "v_max, x, y, z, f_min" in result.output
+
+
+def test_validate_bad_file_exits_2_without_traceback(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.toml"
+    bad.write_text(PROTOCOL.read_text().replace('min = "13"', 'min = "30"'))
+    result = runner.invoke(app, ["protocol", "validate", str(bad)])
+    assert result.exit_code == 2
+    assert "parameters.f_min.min" in result.output
+    assert "Traceback" not in result.output
+    assert result.exception is None or isinstance(result.exception, SystemExit)
+
+
+def test_show_lists_parameters_and_phase_counts() -> None:
+    result = runner.invoke(app, ["protocol", "show", str(PROTOCOL)], env={"COLUMNS": "120"})
+    assert result.exit_code == 0
+    for word in ("Speed", "Distance", "Side", "Height", "Grip", "0.025", "practice", "evaluation"):
+        assert word in result.output
+    assert "30–50" in result.output  # tuning handovers: 2 per comparison, 15–25 comparisons
+    assert "50–70 handovers" in result.output
+
+
+def trace_json(*args: str) -> dict:
+    result = runner.invoke(app, ["protocol", "trace", *args, "--json"])
+    assert result.exit_code == 0, result.output
+    return json.loads(result.output)
+
+
+def test_trace_json_by_ideal() -> None:
+    out = trace_json("v_max", "--ideal", "0.2", "--reading", "printed")
+    assert out == {
+        "parameter": "v_max",
+        "reading": "printed",
+        "pairs": [["0.1", "0.8", 1], ["0.1", "0.45", 1]],
+        "result": "0.1",
+        "stop_reason": "converged",
+    }
+
+
+def test_trace_json_by_choices_uses_the_protocols_reading() -> None:
+    out = trace_json("f_min", "--choices", "1, 1,1,1")
+    assert out["reading"] == "inclusive"
+    assert out["pairs"] == [["13", "23", 1], ["13", "18", 1], ["13", "15", 1], ["13", "17", 1]]
+    assert (out["result"], out["stop_reason"]) == ("13", "same_choice")
+
+
+def test_trace_table() -> None:
+    result = runner.invoke(app, ["protocol", "trace", "x", "--ideal", "0.9"])
+    assert result.exit_code == 0
+    assert "tuned x = 0.9 m after 5 comparisons (same_choice)" in result.output
+
+
+def test_trace_too_few_and_too_many_choices() -> None:
+    few = runner.invoke(app, ["protocol", "trace", "v_max", "--choices", "1,2"])
+    assert few.exit_code == 2
+    assert "too few choices" in few.output and "at least 2 more" in few.output
+    many = runner.invoke(app, ["protocol", "trace", "v_max", "--choices", "1,1,2,1,1"])
+    assert many.exit_code == 2
+    assert "too many choices" in many.output and "after 3" in many.output
+
+
+def test_trace_bad_input() -> None:
+    cases = [
+        (["speed", "--ideal", "1"], "unknown parameter 'speed'"),
+        (["v_max", "--ideal", "fast"], "--ideal"),
+        (["v_max", "--choices", "1,3"], "item 2 is '3'"),
+        (["v_max"], "exactly one of --choices and --ideal"),
+        (["v_max", "--ideal", "0.2", "--choices", "1"], "exactly one"),
+        (["v_max", "--ideal", "0.2", "--reading", "loose"], "unknown reading"),
+    ]
+    for args, words in cases:
+        result = runner.invoke(app, ["protocol", "trace", *args])
+        assert result.exit_code == 2, args
+        assert words in result.output, (args, result.output)
+        assert "Traceback" not in result.output

@@ -1,0 +1,181 @@
+"""The OA against hand-worked traces (worked on paper from Algorithm 1 and DESIGN.md), and its
+invariants over every choice sequence (exhaustively on the paper's parameters, by hypothesis on
+random specs)."""
+
+from __future__ import annotations
+
+from decimal import Decimal as D
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from opto_cli import oa
+
+TABLE_I = {
+    "v_max": ("0.1", "0.1", "0.8"),
+    "x": ("0.8", "0.025", "1.0"),
+    "y": ("-0.2", "0.075", "0.2"),
+    "z": ("0.15", "0.025", "0.35"),
+    "f_min": ("13", "2", "23"),
+}
+
+
+def spec(name: str, reading: oa.Reading) -> oa.Spec:
+    lo, step, hi = TABLE_I[name]
+    return oa.Spec(D(lo), D(step), D(hi), reading)
+
+
+def pairs(state: oa.State) -> list[tuple[str, str, int]]:
+    return [(str(c.option_1), str(c.option_2), c.choice) for c in state.history]
+
+
+# (parameter, reading, ideal, expected pairs as (option 1, option 2, choice), result, reason)
+HAND_TRACES = [
+    # printed: the last neighbour is never shown, so an ideal of 0.2 m/s ends on 0.1
+    ("v_max", "printed", "0.2", [("0.1", "0.8", 1), ("0.1", "0.45", 1)], "0.1", "converged"),
+    ("v_max", "inclusive", "0.2",
+     [("0.1", "0.8", 1), ("0.1", "0.45", 1), ("0.1", "0.2", 2)], "0.2", "converged"),
+    # four wins in a row for 0.8 (the L-vs-H comparison counts)
+    ("v_max", "inclusive", "0.8",
+     [("0.1", "0.8", 2), ("0.8", "0.45", 1), ("0.8", "0.7", 1), ("0.8", "0.6", 1)],
+     "0.8", "same_choice"),
+    # the off-grid midpoint 0.45 can win and be the tuned value
+    ("v_max", "inclusive", "0.45",
+     [("0.1", "0.8", 1), ("0.1", "0.45", 2), ("0.45", "0.2", 1), ("0.45", "0.7", 1),
+      ("0.45", "0.2", 1)], "0.45", "same_choice"),
+    # a tie goes to the option shown first; the pair (0.9, 0.825) comes back
+    ("x", "inclusive", "0.9",
+     [("0.8", "1.0", 1), ("0.8", "0.9", 2), ("0.9", "0.825", 1), ("0.9", "0.975", 1),
+      ("0.9", "0.825", 1)], "0.9", "same_choice"),
+    ("z", "printed", "0.35", [("0.15", "0.35", 2), ("0.35", "0.25", 1)], "0.35", "converged"),
+    ("f_min", "inclusive", "13",
+     [("13", "23", 1), ("13", "18", 1), ("13", "15", 1), ("13", "17", 1)], "13", "same_choice"),
+    # study-code: the midpoint plays the boundaries, closing in by k steps after its k-th win
+    ("y", "study-code", "0",
+     [("-0.2", "0.2", 1), ("-0.2", "0", 2), ("0", "0.125", 1)], "0", "converged"),
+    ("f_min", "study-code", "18",
+     [("13", "23", 1), ("13", "18", 2), ("18", "21", 1)], "18", "converged"),
+    # study-code never shows 0.2 here: an ideal of 0.2 m/s ends on 0.25
+    ("v_max", "study-code", "0.2",
+     [("0.1", "0.8", 1), ("0.1", "0.45", 1), ("0.1", "0.35", 1), ("0.1", "0.25", 2)],
+     "0.25", "converged"),
+]
+
+
+@pytest.mark.parametrize(("name", "reading", "ideal", "expected", "result", "reason"), HAND_TRACES)
+def test_hand_worked_traces(name, reading, ideal, expected, result, reason) -> None:
+    state = oa.walk_ideal(spec(name, reading), D(ideal))
+    assert [(D(a), D(b), c) for a, b, c in pairs(state)] == [
+        (D(a), D(b), c) for a, b, c in expected
+    ]
+    assert state.result == D(result)
+    assert state.stop_reason == reason
+    assert state.comparisons == len(expected)
+
+
+def test_first_pair_is_min_against_max() -> None:
+    for name in TABLE_I:
+        for reading in oa.READINGS:
+            s = spec(name, reading)
+            assert oa.start(s).pair == (s.minimum, s.maximum)
+
+
+def test_same_choice_limit_comes_from_the_spec() -> None:
+    s = oa.Spec(D("13"), D("2"), D("23"), "inclusive", same_choice_limit=3)
+    assert oa.walk_ideal(s, D("13")).comparisons == 3
+
+
+def test_choices_other_than_1_and_2_are_refused() -> None:
+    with pytest.raises(ValueError):
+        oa.choose(oa.start(spec("x", "inclusive")), 3)
+
+
+def test_a_done_tuner_takes_no_more_choices() -> None:
+    state = oa.walk_ideal(spec("z", "printed"), D("0.35"))
+    with pytest.raises(ValueError):
+        oa.choose(state, 1)
+    with pytest.raises(ValueError):
+        oa.replay(state.spec, [*state.choices, 1])
+
+
+def test_undo_returns_the_previous_pair() -> None:
+    s = spec("v_max", "inclusive")
+    state = oa.replay(s, [1, 2, 1])
+    back = oa.undo(state)
+    assert back == oa.replay(s, [1, 2])
+    assert back.pair == (D("0.45"), D("0.2"))
+    assert oa.undo(oa.start(s)) == oa.start(s)
+
+
+def test_fewest_to_finish() -> None:
+    s = spec("v_max", "inclusive")
+    assert oa.fewest_to_finish(oa.walk_ideal(s, D("0.2"))) == 0
+    assert oa.fewest_to_finish(oa.start(s)) == 3  # 1, 1 gives (0.1, 0.2): one step apart, shown
+    assert oa.fewest_to_finish(oa.start(spec("z", "printed"))) == 2
+
+
+def all_walks(s: oa.Spec) -> list[oa.State]:
+    done, stack = [], [oa.start(s)]
+    while stack:
+        state = stack.pop()
+        if state.done:
+            done.append(state)
+            continue
+        assert state.comparisons <= s.max_comparisons
+        stack += [oa.choose(state, 1), oa.choose(state, 2)]
+    return done
+
+
+@pytest.mark.parametrize("reading", oa.READINGS)
+@pytest.mark.parametrize("name", list(TABLE_I))
+def test_every_choice_sequence_ends_in_range_on_a_shown_value(name, reading) -> None:
+    s = spec(name, reading)
+    walks = all_walks(s)
+    assert walks
+    for state in walks:
+        assert state.comparisons <= s.max_comparisons
+        shown = [v for c in state.history for v in (c.option_1, c.option_2)]
+        assert all(s.minimum <= v <= s.maximum for v in shown)
+        assert state.result in shown
+        assert state.stop_reason in ("converged", "same_choice")
+        assert oa.replay(s, state.choices) == state
+
+
+@st.composite
+def specs(draw: st.DrawFn) -> oa.Spec:
+    step = D(draw(st.sampled_from(["0.025", "0.075", "0.1", "1", "2", "5"])))
+    steps = draw(st.integers(min_value=2, max_value=12))
+    extra = D(draw(st.sampled_from(["0", "0.3", "0.5"]))) * step
+    lo = D(draw(st.integers(min_value=-20, max_value=20))) * step
+    reading = draw(st.sampled_from(oa.READINGS))
+    limit = draw(st.integers(min_value=2, max_value=6))
+    return oa.Spec(lo, step, lo + steps * step + extra, reading, limit)
+
+
+@settings(max_examples=300, deadline=None)
+@given(specs(), st.lists(st.sampled_from([1, 2]), min_size=200, max_size=200))
+def test_random_walks_terminate_in_range_and_replay(s: oa.Spec, choices: list[int]) -> None:
+    state = oa.start(s)
+    used = []
+    for choice in choices:
+        if state.done:
+            break
+        o1, o2 = state.pair
+        assert s.minimum <= o1 <= s.maximum
+        assert s.minimum <= o2 <= s.maximum
+        state = oa.choose(state, choice)
+        used.append(choice)
+    assert state.done, "200 choices always end a walk on these ranges"
+    assert state.comparisons <= s.max_comparisons
+    assert state.result in {v for c in state.history for v in (c.option_1, c.option_2)}
+    assert oa.replay(s, used) == state
+
+
+def test_spec_rejects_nonsense() -> None:
+    with pytest.raises(ValueError):
+        oa.Spec(D(1), D("0.1"), D(1))
+    with pytest.raises(ValueError):
+        oa.Spec(D(0), D(0), D(1))
+    with pytest.raises(ValueError):
+        oa.Spec(D(0), D("0.1"), D(1), "bogus")  # type: ignore[arg-type]
