@@ -1,0 +1,288 @@
+"""The session runner with a stand-in robot: the protocol's flow, every answer, pause and resume,
+failed handovers, and that no session is ever clobbered. The real simulated Sawyer runs the same
+runner in test_session_e2e.py."""
+
+from __future__ import annotations
+
+import csv
+from collections import Counter
+from pathlib import Path
+
+import pytest
+
+from fakes import FakeRobot
+from opto_cli import oa, participant, storage
+from opto_cli.answers import FileAnswers, SimulatedAnswers
+from opto_cli.decimals import parse
+from opto_cli.errors import OptoError
+from opto_cli.plan import effective_choices
+from opto_cli.protocol import Protocol
+from opto_cli.session import run_session
+
+
+def rows(path: Path, table: str) -> list[dict[str, str]]:
+    with (path / table).open(newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+def simulate(protocol: Protocol, data_dir: Path, pid: str = "P01", seed: int = 1, **kw):
+    person = participant.draw(protocol, seed)
+    robot = kw.pop("robot", FakeRobot())
+    return run_session(
+        protocol, data_dir, pid, lambda skip: SimulatedAnswers(person), seed=seed,
+        robot_factory=robot, **kw,
+    )
+
+
+def scripted(protocol: Protocol, data_dir: Path, lines: list[str], pid: str = "P01", **kw):
+    path = data_dir.parent / f"{pid}-answers.txt"
+    path.write_text("\n".join(lines) + "\n")
+    robot = kw.pop("robot", FakeRobot())
+    return run_session(
+        protocol, data_dir, pid, lambda skip: FileAnswers(path, skip), seed=kw.pop("seed", 3),
+        robot_factory=robot, **kw,
+    )
+
+
+def consistent_answers(protocol: Protocol, ideal: dict[str, str]) -> list[str]:
+    """The file a participant with these ideals would produce (then 5 evaluation answers)."""
+    lines = []
+    for name in protocol.order:
+        state = oa.walk_ideal(protocol.spec(name), parse(ideal[name]))
+        lines += [str(c) for c in state.choices]
+    return lines + ["1", "2", "1", "2", "1"]
+
+
+IDEAL = {"v_max": "0.6", "x": "0.95", "y": "0", "z": "0.2", "f_min": "13"}
+
+
+def test_a_simulated_session_runs_the_whole_protocol(protocol: Protocol, data_dir: Path) -> None:
+    outcome = simulate(protocol, data_dir)
+    assert outcome.status == "complete"
+    path = outcome.info.path
+    assert path == data_dir / "P01" / "S1"
+    meta = storage.read_meta(path)
+    assert (meta["status"], meta["phase"], meta["answers"]) == ("complete", "done", "simulated")
+    assert meta["protocol"]["sha256"] == protocol.sha256
+    handovers = rows(path, "handovers.csv")
+    phases = Counter(r["phase"] for r in handovers)
+    assert phases["practice_before"] == 5 and phases["practice_after"] == 5
+    assert phases["evaluation"] == 10
+    tuned = rows(path, "tuned.csv")
+    assert [r["parameter"] for r in tuned] == list(protocol.order)
+    choices = rows(path, "choices.csv")
+    total = 0
+    for r in tuned:
+        effective = effective_choices(choices, r["parameter"])
+        state = oa.replay(protocol.spec(r["parameter"]), effective)
+        assert state.done and parse(r["value"]) == state.result
+        assert int(r["comparisons"]) == len(effective) == state.comparisons
+        total += len(effective)
+    assert phases["tuning"] == 2 * total
+    assert len(rows(path, "evaluation.csv")) == 5
+    # every handover's activities are there, numbered like the handovers
+    activity_ids = {r["handover"] for r in rows(path, "activities.csv")}
+    assert activity_ids == {r["handover"] for r in handovers}
+    # practice after tuning runs at the tuned values
+    after = [r for r in handovers if r["phase"] == "practice_after"]
+    for r in tuned:
+        assert {parse(h[r["parameter"]]) for h in after} == {parse(r["value"])}
+
+
+def test_the_same_seed_gives_the_same_session(protocol: Protocol, tmp_path: Path) -> None:
+    a = simulate(protocol, tmp_path / "a").info.path
+    b = simulate(protocol, tmp_path / "b").info.path
+    for table in ("choices.csv", "tuned.csv", "evaluation.csv"):
+        strip = lambda rs: [{k: v for k, v in r.items() if k not in ("answered_at",)} for r in rs]  # noqa: E731
+        assert strip(rows(a, table)) == strip(rows(b, table))
+
+
+def test_scripted_answers_reach_the_ideal(protocol: Protocol, data_dir: Path) -> None:
+    outcome = scripted(protocol, data_dir, consistent_answers(protocol, IDEAL))
+    assert outcome.status == "complete"
+    tuned = {r["parameter"]: parse(r["value"]) for r in rows(outcome.info.path, "tuned.csv")}
+    for name in protocol.order:
+        assert tuned[name] == oa.walk_ideal(protocol.spec(name), parse(IDEAL[name])).result
+    evaluation = rows(outcome.info.path, "evaluation.csv")
+    assert [r["answer"] for r in evaluation] == ["1", "2", "1", "2", "1"]
+    assert all(r["correct"] == str(r["answer"] == r["tuned_slot"]).lower() for r in evaluation)
+
+
+def test_undo_asks_the_pair_again_and_is_logged(protocol: Protocol, data_dir: Path) -> None:
+    answers = consistent_answers(protocol, IDEAL)
+    first = answers[0]
+    wrong = "1" if first == "2" else "2"
+    # a mistyped first choice, undone, then the real one; an undo with nothing to undo is ignored
+    lines = ["u", wrong, "u", *answers]
+    outcome = scripted(protocol, data_dir, lines)
+    assert outcome.status == "complete"
+    choices = rows(outcome.info.path, "choices.csv")
+    assert [(r["action"], r["choice"]) for r in choices[:3]] == [
+        ("choose", wrong), ("undo", wrong), ("choose", first)
+    ]
+    assert choices[1]["comparison"] == choices[0]["comparison"] == "1"
+    # the undone pair was asked again without running it again
+    v_max = [r for r in rows(outcome.info.path, "handovers.csv") if r["parameter"] == "v_max"]
+    assert sum(1 for r in v_max if r["comparison"] == "1") == 2
+    tuned = {r["parameter"]: parse(r["value"]) for r in rows(outcome.info.path, "tuned.csv")}
+    assert tuned["v_max"] == oa.walk_ideal(protocol.spec("v_max"), parse(IDEAL["v_max"])).result
+
+
+def test_show_again_runs_the_pair_again(protocol: Protocol, data_dir: Path) -> None:
+    answers = consistent_answers(protocol, IDEAL)
+    outcome = scripted(protocol, data_dir, ["r", *answers])
+    path = outcome.info.path
+    first_pair = [r for r in rows(path, "handovers.csv") if r["phase"] == "tuning" and r["comparison"] == "1" and r["parameter"] == "v_max"]
+    assert [(r["slot"], r["attempt"]) for r in first_pair] == [("1", "1"), ("2", "1"), ("1", "2"), ("2", "2")]
+    assert rows(path, "choices.csv")[0]["shown"] == "2"
+    assert [e["event"] for e in rows(path, "events.csv")].count("repeat") == 1
+
+
+def test_pause_and_resume_with_the_same_file(protocol: Protocol, data_dir: Path, tmp_path: Path) -> None:
+    answers = consistent_answers(protocol, IDEAL)
+    lines = [*answers[:4], "p", *answers[4:]]
+    first = scripted(protocol, data_dir, lines)
+    assert first.status == "paused"
+    assert storage.read_meta(first.info.path)["status"] == "paused"
+    assert "--resume" in first.message
+    resumed = scripted(protocol, data_dir, lines, resume=True)
+    assert resumed.status == "complete"
+    assert resumed.info.path == first.info.path
+    straight = scripted(protocol, tmp_path / "straight", answers)
+    for table in ("choices.csv", "tuned.csv", "evaluation.csv"):
+        keep = lambda rs: [(r.get("parameter"), r.get("comparison"), r.get("choice"), r.get("value"), r.get("answer")) for r in rs]  # noqa: E731
+        assert keep(rows(resumed.info.path, table)) == keep(rows(straight.info.path, table))
+    assert len(rows(resumed.info.path, "handovers.csv")) == len(rows(straight.info.path, "handovers.csv"))
+
+
+def test_a_file_that_runs_out_pauses_with_a_clear_message(protocol: Protocol, data_dir: Path) -> None:
+    answers = consistent_answers(protocol, IDEAL)
+    with pytest.raises(OptoError, match="ran out after 3 answers") as info:
+        scripted(protocol, data_dir, answers[:3])
+    assert "--resume" in (info.value.hint or "")
+    path = data_dir / "P01" / "S1"
+    assert storage.read_meta(path)["status"] == "paused"
+    done = scripted(protocol, data_dir, answers, resume=True)
+    assert done.status == "complete"
+    assert len(rows(path, "choices.csv")) == len(answers) - 5
+
+
+def test_a_bad_line_in_the_answers_file(protocol: Protocol, data_dir: Path) -> None:
+    with pytest.raises(OptoError, match=r"line 2: 'yes' is not an answer"):
+        scripted(protocol, data_dir, ["1", "yes"])
+
+
+def test_a_failed_tuning_handover_repeats_the_pair(protocol: Protocol, data_dir: Path) -> None:
+    seen: set[str] = set()
+
+    def fail_once_at_08(params, seed) -> bool:  # the first time 0.8 m/s is run
+        key = f"{params.v_max}"
+        if params.v_max == 0.8 and key not in seen:
+            seen.add(key)
+            return True
+        return False
+
+    outcome = simulate(protocol, data_dir, robot=FakeRobot(fail_once_at_08))
+    path = outcome.info.path
+    first_pair = [r for r in rows(path, "handovers.csv") if r["phase"] == "tuning" and r["parameter"] == "v_max" and r["comparison"] == "1"]
+    assert [(r["slot"], r["attempt"], r["success"]) for r in first_pair] == [
+        ("1", "1", "true"), ("2", "1", "false"), ("1", "2", "true"), ("2", "2", "true")
+    ]
+    assert first_pair[1]["failure"] == "no_release"
+    events = [e["event"] for e in rows(path, "events.csv")]
+    assert "failed" in events and "gave_up" not in events
+    assert outcome.status == "complete"
+
+
+def test_a_pair_that_keeps_failing_is_asked_anyway(protocol: Protocol, data_dir: Path) -> None:
+    outcome = simulate(protocol, data_dir, robot=FakeRobot(lambda p, s: p.v_max == 0.8))
+    path = outcome.info.path
+    events = [e["event"] for e in rows(path, "events.csv")]
+    assert events.count("gave_up") >= 1
+    assert outcome.status == "complete"
+    practice_failures = [r for r in rows(path, "handovers.csv") if r["phase"].startswith("practice") and r["success"] == "false"]
+    assert practice_failures == []
+
+
+def test_a_crash_resumes_without_duplicates(protocol: Protocol, tmp_path: Path) -> None:
+    class Crash(Exception):
+        pass
+
+    calls = {"n": 0}
+
+    def crash_at_20(params, seed) -> bool:
+        calls["n"] += 1
+        if calls["n"] == 20:
+            raise Crash
+        return False
+
+    with pytest.raises(Crash):
+        simulate(protocol, tmp_path / "d", robot=FakeRobot(crash_at_20))
+    path = tmp_path / "d" / "P01" / "S1"
+    assert storage.read_meta(path)["status"] == "paused"
+    assert len(rows(path, "handovers.csv")) == 19
+    resumed = simulate(protocol, tmp_path / "d", resume=True)
+    straight = simulate(protocol, tmp_path / "s")
+    for table in ("choices.csv", "tuned.csv", "evaluation.csv", "handovers.csv"):
+        drop = ("answered_at", "started_at")
+        clean = lambda rs: [{k: v for k, v in r.items() if k not in drop} for r in rs]  # noqa: E731
+        assert clean(rows(resumed.info.path, table)) == clean(rows(straight.info.path, table)), table
+
+
+def test_participant_ids_are_checked(protocol: Protocol, data_dir: Path) -> None:
+    for bad in ("../x", "", "a b", "x/y", ".hidden", "P07;rm"):
+        with pytest.raises(OptoError, match="participant id"):
+            simulate(protocol, data_dir, pid=bad)
+    assert not data_dir.exists() or not any(data_dir.iterdir())
+
+
+def test_two_runs_on_one_participant_are_refused(protocol: Protocol, data_dir: Path) -> None:
+    with storage.ParticipantLock(data_dir / "P01"), pytest.raises(OptoError, match="in use"):
+        simulate(protocol, data_dir)
+
+
+def test_an_unfinished_session_must_be_resumed_or_replaced(protocol: Protocol, data_dir: Path) -> None:
+    scripted(protocol, data_dir, ["1", "p"])
+    with pytest.raises(OptoError, match="unfinished session S1") as info:
+        scripted(protocol, data_dir, ["1"])
+    assert "--resume" in (info.value.hint or "") and "--new-session" in (info.value.hint or "")
+    fresh = simulate(protocol, data_dir, new_session=True)
+    assert fresh.info.session == "S2"
+    assert storage.read_meta(data_dir / "P01" / "S1")["status"] == "aborted"
+    with pytest.raises(OptoError, match="no unfinished session"):
+        simulate(protocol, data_dir, resume=True)
+
+
+def test_a_complete_session_is_never_overwritten(protocol: Protocol, data_dir: Path) -> None:
+    first = simulate(protocol, data_dir).info.path
+    before = {p.name: p.read_bytes() for p in first.iterdir()}
+    second = simulate(protocol, data_dir)
+    assert second.info.session == "S2"
+    assert {p.name: p.read_bytes() for p in first.iterdir()} == before
+
+
+def test_resume_refuses_another_protocol_or_seed(protocol: Protocol, data_dir: Path, tmp_path: Path) -> None:
+    from opto_cli.protocol import load_protocol
+
+    scripted(protocol, data_dir, ["1", "p"])
+    other_file = tmp_path / "other.toml"
+    other_file.write_text(protocol.path.read_text().replace("before = 5", "before = 4"))
+    with pytest.raises(OptoError, match="different protocol"):
+        scripted(load_protocol(other_file), data_dir, ["1"], resume=True)
+    with pytest.raises(OptoError, match="--seed 3, not 4"):
+        scripted(protocol, data_dir, ["1"], resume=True, seed=4)
+
+
+def test_evaluate_runs_the_evaluation_on_the_latest_tuning(protocol: Protocol, data_dir: Path) -> None:
+    with pytest.raises(OptoError, match="no session with a completed tuning"):
+        simulate(protocol, data_dir, kind="evaluation")
+    full = simulate(protocol, data_dir)
+    tuned = {r["parameter"]: r["value"] for r in rows(full.info.path, "tuned.csv")}
+    evaluation = simulate(protocol, data_dir, kind="evaluation", seed=5)
+    assert evaluation.status == "complete"
+    meta = storage.read_meta(evaluation.info.path)
+    assert (meta["kind"], meta["source_session"], meta["tuned"]) == ("evaluation", "S1", tuned)
+    handovers = rows(evaluation.info.path, "handovers.csv")
+    assert {r["phase"] for r in handovers} == {"evaluation"} and len(handovers) == 10
+    trials = rows(evaluation.info.path, "evaluation.csv")
+    assert [t["tuned_value"] for t in trials] == [tuned[t["parameter"]] for t in trials]

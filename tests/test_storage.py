@@ -1,0 +1,110 @@
+"""Session files: durable appends, crash repair, atomic metadata, decimal text."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+
+from opto_cli import storage
+from opto_cli.errors import OptoError
+
+
+def new_session(tmp_path: Path) -> storage.SessionWriter:
+    return storage.SessionWriter.create(tmp_path / "P01", {"participant": "P01", "seed": 1})
+
+
+def test_sessions_get_the_next_free_id(tmp_path: Path) -> None:
+    a = new_session(tmp_path)
+    b = new_session(tmp_path)
+    assert (a.path.name, b.path.name) == ("S1", "S2")
+    (tmp_path / "P01" / "S7").mkdir()
+    assert new_session(tmp_path).path.name == "S8"
+
+
+def test_rows_are_on_disk_when_append_returns(tmp_path: Path) -> None:
+    w = new_session(tmp_path)
+    w.append("tuned.csv", {"parameter": "x", "value": "0.925", "comparisons": 4, "stop_reason": "converged", "reading": "inclusive", "handovers": 8, "seconds": 0.1 + 0.2})
+    text = (w.path / "tuned.csv").read_text()  # read through another handle, writer still open
+    assert text.splitlines()[1] == "x,0.925,4,converged,inclusive,8,0.3"
+    with pytest.raises(ValueError, match="missing"):
+        w.append("tuned.csv", {"parameter": "x"})
+
+
+@pytest.mark.parametrize(("value", "text"), [(0.1 + 0.2, "0.3"), (12.345678, "12.3457"), (-0.00001, "0"), (3.0, "3")])
+def test_measurements_are_short_decimals(value: float, text: str) -> None:
+    assert storage.fmt_float(value) == text
+
+
+def test_repair_cuts_a_torn_line_and_orphan_activities(tmp_path: Path) -> None:
+    w = new_session(tmp_path)
+    w.append_many("activities.csv", [{"handover": 1, "agent": "robot", "activity": "pick", "start": 0, "end": 1.0}])
+    row = {c: "" for c in storage.SCHEMAS["handovers.csv"]}
+    row.update(handover=1, phase="practice_before", attempt=1, success=True)
+    w.append("handovers.csv", row)
+    w.append_many("activities.csv", [{"handover": 2, "agent": "robot", "activity": "pick", "start": 0, "end": 1.0}])
+    w.close()
+    with (w.path / "choices.csv").open("a") as handle:
+        handle.write("v_max,1,choose,0.1,0.8")  # the process died in the middle of this write
+    dropped = storage.repair(w.path)
+    assert dropped["choices.csv"] == 1 and dropped["activities.csv"] == 1
+    assert storage.read_rows(w.path, "choices.csv") == []
+    assert [r["handover"] for r in storage.read_rows(w.path, "activities.csv")] == ["1"]
+
+
+def test_session_json_is_replaced_whole(tmp_path: Path) -> None:
+    w = new_session(tmp_path)
+    w.update(status="paused", phase="tuning")
+    meta = json.loads((w.path / "session.json").read_text())
+    assert (meta["status"], meta["phase"], meta["ended_at"]) == ("paused", "tuning", None)
+    w.update(status="complete")
+    assert json.loads((w.path / "session.json").read_text())["ended_at"] is not None
+    assert not list(w.path.glob(".*.tmp"))
+
+
+def test_bad_session_json_is_reported(tmp_path: Path) -> None:
+    folder = tmp_path / "P01" / "S1"
+    folder.mkdir(parents=True)
+    (folder / "session.json").write_text("{not json")
+    with pytest.raises(OptoError, match="not valid JSON"):
+        storage.read_meta(folder)
+    (folder / "session.json").write_text('{"participant": "P01", "session": "S1", "status": "done"}')
+    with pytest.raises(OptoError, match="status 'done'"):
+        storage.read_meta(folder)
+
+
+def test_a_wrong_header_is_reported(tmp_path: Path) -> None:
+    w = new_session(tmp_path)
+    w.close()
+    (w.path / "tuned.csv").write_text("parameter,value\n")
+    with pytest.raises(OptoError, match="columns"):
+        storage.read_rows(w.path, "tuned.csv")
+
+
+def test_the_lock_is_exclusive_and_released(tmp_path: Path) -> None:
+    lock = storage.ParticipantLock(tmp_path / "P01")
+    with pytest.raises(OptoError, match="in use"):
+        storage.ParticipantLock(tmp_path / "P01")
+    lock.release()
+    storage.ParticipantLock(tmp_path / "P01").release()
+
+
+@pytest.mark.parametrize("good", ["P07", "p-07_a", "7"])
+def test_good_ids(good: str) -> None:
+    assert storage.check_participant_id(good) == good
+
+
+@pytest.mark.parametrize("bad", ["", "../x", "x/y", "a b", "-x", "é", "x" * 65])
+def test_bad_ids(bad: str) -> None:
+    with pytest.raises(OptoError):
+        storage.check_participant_id(bad)
+
+
+def test_questionnaire_rows_append(tmp_path: Path) -> None:
+    row = {"when": "pre", "instrument": "TAP", "item": "tap1", "score": "5", "source": "prompt", "entered_at": storage.now()}
+    path = storage.append_questionnaire(tmp_path / "P01", [row])
+    storage.append_questionnaire(tmp_path / "P01", [{**row, "score": "6"}])
+    lines = path.read_text().splitlines()
+    assert lines[0] == "when,instrument,item,score,source,entered_at"
+    assert [line.split(",")[3] for line in lines[1:]] == ["5", "6"]
