@@ -117,6 +117,7 @@ def run_session(
     storage.check_participant_id(participant_id)
     display = display or QuietDisplay()
     participant_dir = data_dir / participant_id
+    answers(0)  # a bad answers file is refused before any session folder is made
     with storage.ParticipantLock(participant_dir):
         writer, design, resumed, skip = _open(
             protocol, participant_dir, kind, seed, resume, new_session, answers

@@ -1,0 +1,86 @@
+"""`opto run`, `opto evaluate` and `opto sessions` through the CLI, with the stand-in robot
+(the real simulated Sawyer drives the same commands in test_session_e2e.py)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+import opto_cli.robot
+from fakes import FakeRobot
+from opto_cli.cli import app
+
+runner = CliRunner()
+
+
+@pytest.fixture(autouse=True)
+def fake_robot(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(opto_cli.robot, "open_robot", FakeRobot(), raising=False)
+
+
+def opto(*args: str, input: str | None = None):  # noqa: A002
+    return runner.invoke(app, list(args), input=input, env={"COLUMNS": "120"})
+
+
+def test_run_simulated_then_sessions_and_evaluate(data_dir: Path) -> None:
+    result = opto("run", "--participant", "CI01", "--simulated", "--seed", "1", "--data", str(data_dir))
+    assert result.exit_code == 0, result.output
+    assert "Session complete" in result.output
+    assert "Tuned handover" in result.output
+    assert "Which did the participant prefer?" not in result.output  # nobody was prompted
+    listing = opto("sessions", str(data_dir))
+    assert listing.exit_code == 0
+    assert "CI01" in listing.output and "complete" in listing.output
+    again = opto("evaluate", "--participant", "CI01", "--simulated", "--seed", "2", "--data", str(data_dir))
+    assert again.exit_code == 0, again.output
+    meta = json.loads((data_dir / "CI01" / "S2" / "session.json").read_text())
+    assert meta["kind"] == "evaluation"
+
+
+def test_run_at_the_keyboard(data_dir: Path) -> None:
+    typed = "\n".join(["yes", "2", "u", "1", "p"]) + "\n"
+    result = opto("run", "--participant", "P07", "--data", str(data_dir), "--seed", "4", input=typed)
+    assert result.exit_code == 0, result.output
+    out = result.output
+    assert "Which did the participant prefer? [1/2]" in out
+    assert "'yes' is not an answer" in out
+    assert "Undid choice 2 on comparison 1" in out
+    assert "Session paused" in out and "opto run --participant P07 --resume" in out
+    assert 'Read aloud: "We are now tuning how fast' in out
+    assert "handover 1 of 2" in out
+    resumed = opto("run", "--participant", "P07", "--data", str(data_dir), "--resume", input="p\n")
+    assert resumed.exit_code == 0 and "resumed" in resumed.output
+
+
+def test_run_refuses_bad_input_cleanly(data_dir: Path, tmp_path: Path) -> None:
+    cases = [
+        (["run", "--participant", "../x", "--simulated", "--seed", "1"], "participant id '../x'"),
+        (["run", "--participant", "", "--simulated", "--seed", "1"], "participant id is empty"),
+        (["run", "--participant", "P1", "--simulated"], "--simulated needs --seed"),
+        (["run", "--participant", "P1", "--simulated", "--seed", "1", "--choices", "x.txt"], "exclude each other"),
+        (["run", "--participant", "P1", "--choices", str(tmp_path / "none.txt")], "cannot be read"),
+        (["run", "--participant", "P1", "--resume"], "no unfinished session"),
+        (["run", "--participant", "P1", "--protocol", str(tmp_path / "x.toml")], "no such file"),
+        (["evaluate", "--participant", "P1"], "no session with a completed tuning"),
+    ]
+    for args, words in cases:
+        result = opto(*args, "--data", str(data_dir))
+        assert result.exit_code == 2, (args, result.output)
+        assert words in result.output, (args, result.output)
+        assert "Traceback" not in result.output
+
+
+def test_evaluate_asks_for_the_participant(data_dir: Path) -> None:
+    assert opto("run", "--participant", "P2", "--simulated", "--seed", "1", "--data", str(data_dir)).exit_code == 0
+    result = opto("evaluate", "--simulated", "--seed", "1", "--data", str(data_dir), input="P2\n")
+    assert result.exit_code == 0, result.output
+    assert "Participant id" in result.output
+
+
+def test_sessions_of_an_empty_or_missing_folder(tmp_path: Path) -> None:
+    assert "No sessions" in opto("sessions", str(tmp_path)).output
+    missing = opto("sessions", str(tmp_path / "nope"))
+    assert missing.exit_code == 2 and "is not a folder" in missing.output
