@@ -8,6 +8,7 @@ paused or killed session resumes where it stopped.
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import secrets
 import signal
@@ -43,7 +44,7 @@ from opto_cli.robot.types import HandoverResult
 ROBOT_NAME = "Sawyer (simulated, pybullet)"
 
 
-class Interrupted(Exception):
+class Interrupted(Exception):  # noqa: N818 - it is not an error
     """SIGTERM or SIGHUP: pause the session cleanly, as Ctrl-C does."""
 
 
@@ -170,9 +171,9 @@ def _open(
         raise OptoError("--resume and --new-session exclude each other", hint="Choose one.")
     if resume:
         if not pending:
+            what = "session" if kind == "full" else "evaluation"
             raise OptoError(
-                f"participant {pid} has no unfinished {'session' if kind == 'full' else 'evaluation'} "
-                f"to resume in {participant_dir.parent}",
+                f"participant {pid} has no unfinished {what} to resume in {participant_dir.parent}",
                 hint=f"Start one: {resume_hint(pid, kind).replace(' --resume', '')}",
             )
         info = pending[-1]
@@ -670,10 +671,8 @@ def _terminate_as_interrupt() -> Iterator[None]:
 
     previous = {}
     for sig in (signal.SIGTERM, signal.SIGHUP):
-        try:
+        with contextlib.suppress(ValueError):  # not in the main thread: leave signals alone
             previous[sig] = signal.signal(sig, handler)
-        except ValueError:  # not in the main thread
-            pass
     try:
         yield
     finally:

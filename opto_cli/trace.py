@@ -64,7 +64,7 @@ def trace(
             "give exactly one of --choices and --ideal",
             hint="For example --choices 1,2,2,1 or --ideal 0.35",
         )
-    spec = protocol.spec(parameter, reading)  # type: ignore[arg-type]
+    spec = protocol.spec(parameter, reading)
     if ideal is not None:
         try:
             target = parse(ideal)

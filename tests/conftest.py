@@ -9,7 +9,7 @@ import pytest
 
 sys.path.insert(0, str(Path(__file__).parent))
 
-from opto_cli.protocol import Protocol, load_protocol  # noqa: E402
+from opto_cli.protocol import Protocol, load_protocol
 
 ROOT = Path(__file__).resolve().parent.parent
 PROTOCOL = ROOT / "protocols" / "handover.toml"

@@ -36,7 +36,14 @@ def command_paths() -> list[list[str]]:
 def test_every_command_has_help_with_an_example() -> None:
     paths = command_paths()
     names = {" ".join(p) for p in paths}
-    for expected in ("run", "evaluate", "sessions", "protocol validate", "protocol show", "protocol trace"):
+    for expected in (
+        "run",
+        "evaluate",
+        "sessions",
+        "protocol validate",
+        "protocol show",
+        "protocol trace",
+    ):
         assert expected in names
     root: Any = typer.main.get_command(app)
     for path in paths:

@@ -5,9 +5,9 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+from conftest import PROTOCOL
 from typer.testing import CliRunner
 
-from conftest import PROTOCOL
 from opto_cli.cli import app
 
 runner = CliRunner()

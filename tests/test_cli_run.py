@@ -7,10 +7,10 @@ import json
 from pathlib import Path
 
 import pytest
+from fakes import FakeRobot
 from typer.testing import CliRunner
 
 import opto_cli.robot
-from fakes import FakeRobot
 from opto_cli.cli import app
 
 runner = CliRunner()
@@ -21,12 +21,14 @@ def fake_robot(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(opto_cli.robot, "open_robot", FakeRobot(), raising=False)
 
 
-def opto(*args: str, input: str | None = None):  # noqa: A002
+def opto(*args: str, input: str | None = None):
     return runner.invoke(app, list(args), input=input, env={"COLUMNS": "120"})
 
 
 def test_run_simulated_then_sessions_and_evaluate(data_dir: Path) -> None:
-    result = opto("run", "--participant", "CI01", "--simulated", "--seed", "1", "--data", str(data_dir))
+    result = opto(
+        "run", "--participant", "CI01", "--simulated", "--seed", "1", "--data", str(data_dir)
+    )
     assert result.exit_code == 0, result.output
     assert "Session complete" in result.output
     assert "Tuned handover" in result.output
@@ -34,7 +36,9 @@ def test_run_simulated_then_sessions_and_evaluate(data_dir: Path) -> None:
     listing = opto("sessions", str(data_dir))
     assert listing.exit_code == 0
     assert "CI01" in listing.output and "complete" in listing.output
-    again = opto("evaluate", "--participant", "CI01", "--simulated", "--seed", "2", "--data", str(data_dir))
+    again = opto(
+        "evaluate", "--participant", "CI01", "--simulated", "--seed", "2", "--data", str(data_dir)
+    )
     assert again.exit_code == 0, again.output
     meta = json.loads((data_dir / "CI01" / "S2" / "session.json").read_text())
     assert meta["kind"] == "evaluation"
@@ -42,7 +46,9 @@ def test_run_simulated_then_sessions_and_evaluate(data_dir: Path) -> None:
 
 def test_run_at_the_keyboard(data_dir: Path) -> None:
     typed = "\n".join(["yes", "2", "u", "1", "p"]) + "\n"
-    result = opto("run", "--participant", "P07", "--data", str(data_dir), "--seed", "4", input=typed)
+    result = opto(
+        "run", "--participant", "P07", "--data", str(data_dir), "--seed", "4", input=typed
+    )
     assert result.exit_code == 0, result.output
     out = result.output
     assert "Which did the participant prefer? [1/2]" in out
@@ -60,7 +66,10 @@ def test_run_refuses_bad_input_cleanly(data_dir: Path, tmp_path: Path) -> None:
         (["run", "--participant", "../x", "--simulated", "--seed", "1"], "participant id '../x'"),
         (["run", "--participant", "", "--simulated", "--seed", "1"], "participant id is empty"),
         (["run", "--participant", "P1", "--simulated"], "--simulated needs --seed"),
-        (["run", "--participant", "P1", "--simulated", "--seed", "1", "--choices", "x.txt"], "exclude each other"),
+        (
+            ["run", "--participant", "P1", "--simulated", "--seed", "1", "--choices", "x.txt"],
+            "exclude each other",
+        ),
         (["run", "--participant", "P1", "--choices", str(tmp_path / "none.txt")], "cannot be read"),
         (["run", "--participant", "P1", "--resume"], "no unfinished session"),
         (["run", "--participant", "P1", "--protocol", str(tmp_path / "x.toml")], "no such file"),
@@ -74,7 +83,12 @@ def test_run_refuses_bad_input_cleanly(data_dir: Path, tmp_path: Path) -> None:
 
 
 def test_evaluate_asks_for_the_participant(data_dir: Path) -> None:
-    assert opto("run", "--participant", "P2", "--simulated", "--seed", "1", "--data", str(data_dir)).exit_code == 0
+    assert (
+        opto(
+            "run", "--participant", "P2", "--simulated", "--seed", "1", "--data", str(data_dir)
+        ).exit_code
+        == 0
+    )
     result = opto("evaluate", "--simulated", "--seed", "1", "--data", str(data_dir), input="P2\n")
     assert result.exit_code == 0, result.output
     assert "Participant id" in result.output

@@ -7,9 +7,9 @@ from decimal import Decimal as D
 from pathlib import Path
 
 import pytest
+from conftest import PROTOCOL
 
 from opto_cli.protocol import Protocol, ProtocolError, load_protocol
-from conftest import PROTOCOL
 
 TEXT = PROTOCOL.read_text(encoding="utf-8")
 
@@ -64,27 +64,47 @@ BAD = [
     ('step = "0.1"', 'step = "0.5"', ["parameters.v_max.step", "half the range"]),
     ('step = "0.1"', 'step = "-0.1"', ["parameters.v_max.step", "positive"]),
     ('step = "0.1"', 'step = "0.0001"', ["parameters.v_max.step", "at most 1000 steps"]),
-    ('order = ["v_max", "x", "y", "z", "f_min"]', 'order = ["v_max", "x", "w"]',
-     ["oa.order", "unknown parameter 'w'"]),
-    ('order = ["v_max", "x", "y", "z", "f_min"]', 'order = ["v_max", "x", "x"]',
-     ["oa.order", "twice"]),
+    (
+        'order = ["v_max", "x", "y", "z", "f_min"]',
+        'order = ["v_max", "x", "w"]',
+        ["oa.order", "unknown parameter 'w'"],
+    ),
+    (
+        'order = ["v_max", "x", "y", "z", "f_min"]',
+        'order = ["v_max", "x", "x"]',
+        ["oa.order", "twice"],
+    ),
     ('max = "0.35"', 'max = "high"', ["parameters.z.max", "decimal number", "'high'"]),
     ('max = "0.35"', "max = 0.35", ["parameters.z.max", "float", "quotes"]),
-    ('reading = "inclusive"', 'reading = "loose"', ["oa.reading", "printed, inclusive, study-code"]),
+    (
+        'reading = "inclusive"',
+        'reading = "loose"',
+        ["oa.reading", "printed, inclusive, study-code"],
+    ),
     ("same_choice_limit = 4", "same_choice_limit = 1", ["oa.same_choice_limit", "≥ 2"]),
     ("before = 5", "before = -1", ["practice.before", "≥ 0"]),
     ("before = 5", 'before = "five"', ["practice.before", "whole number"]),
     ('practice = "0.4"', 'practice = "0.9"', ["parameters.v_max.practice", "[0.1, 0.8]"]),
-    ('{ parameter = "x", steps = "2" }', '{ parameter = "q", steps = "2" }',
-     ["evaluation.trials[0].parameter", "unknown parameter 'q'"]),
-    ('position = "random"', 'position = "middle"', ["evaluation.position", "random, first or second"]),
+    (
+        '{ parameter = "x", steps = "2" }',
+        '{ parameter = "q", steps = "2" }',
+        ["evaluation.trials[0].parameter", "unknown parameter 'q'"],
+    ),
+    (
+        'position = "random"',
+        'position = "middle"',
+        ["evaluation.position", "random, first or second"],
+    ),
     ("move_speed = 0.4", 'move_speed = "fast"', ["robot.move_speed", "number"]),
     ("move_speed = 0.4", "top_speed = 0.4", ["robot.top_speed", "unknown key"]),
     ("reaction_time = 0.6", "reaction_time = -1", ["person.reaction_time", "≥ 0"]),
     ("p_centre = 0.73", "p_centre = 7.3", ["participant.ideal.y.p_centre", "probability"]),
     ("[practice]", "[practise]\n[practice]", ["practise", "unknown key"]),
-    ('[parameters.f_min]\nlabel = "Grip"', '[parameters.force]\nlabel = "Grip"',
-     ["parameters.force", "unknown key"]),
+    (
+        '[parameters.f_min]\nlabel = "Grip"',
+        '[parameters.force]\nlabel = "Grip"',
+        ["parameters.force", "unknown key"],
+    ),
 ]
 
 

@@ -9,8 +9,8 @@ from collections import Counter
 from pathlib import Path
 
 import pytest
-
 from fakes import FakeRobot
+
 from opto_cli import oa, participant, storage
 from opto_cli.answers import FileAnswers, SimulatedAnswers
 from opto_cli.decimals import parse
@@ -29,8 +29,13 @@ def simulate(protocol: Protocol, data_dir: Path, pid: str = "P01", seed: int = 1
     person = participant.draw(protocol, seed)
     robot = kw.pop("robot", FakeRobot())
     return run_session(
-        protocol, data_dir, pid, lambda skip: SimulatedAnswers(person), seed=seed,
-        robot_factory=robot, **kw,
+        protocol,
+        data_dir,
+        pid,
+        lambda skip: SimulatedAnswers(person),
+        seed=seed,
+        robot_factory=robot,
+        **kw,
     )
 
 
@@ -39,8 +44,13 @@ def scripted(protocol: Protocol, data_dir: Path, lines: list[str], pid: str = "P
     path.write_text("\n".join(lines) + "\n")
     robot = kw.pop("robot", FakeRobot())
     return run_session(
-        protocol, data_dir, pid, lambda skip: FileAnswers(path, skip), seed=kw.pop("seed", 3),
-        robot_factory=robot, **kw,
+        protocol,
+        data_dir,
+        pid,
+        lambda skip: FileAnswers(path, skip),
+        seed=kw.pop("seed", 3),
+        robot_factory=robot,
+        **kw,
     )
 
 
@@ -93,7 +103,7 @@ def test_the_same_seed_gives_the_same_session(protocol: Protocol, tmp_path: Path
     a = simulate(protocol, tmp_path / "a").info.path
     b = simulate(protocol, tmp_path / "b").info.path
     for table in ("choices.csv", "tuned.csv", "evaluation.csv"):
-        strip = lambda rs: [{k: v for k, v in r.items() if k not in ("answered_at",)} for r in rs]  # noqa: E731
+        strip = lambda rs: [{k: v for k, v in r.items() if k not in ("answered_at",)} for r in rs]
         assert strip(rows(a, table)) == strip(rows(b, table))
 
 
@@ -118,7 +128,9 @@ def test_undo_asks_the_pair_again_and_is_logged(protocol: Protocol, data_dir: Pa
     assert outcome.status == "complete"
     choices = rows(outcome.info.path, "choices.csv")
     assert [(r["action"], r["choice"]) for r in choices[:3]] == [
-        ("choose", wrong), ("undo", wrong), ("choose", first)
+        ("choose", wrong),
+        ("undo", wrong),
+        ("choose", first),
     ]
     assert choices[1]["comparison"] == choices[0]["comparison"] == "1"
     # the undone pair was asked again without running it again
@@ -132,13 +144,24 @@ def test_show_again_runs_the_pair_again(protocol: Protocol, data_dir: Path) -> N
     answers = consistent_answers(protocol, IDEAL)
     outcome = scripted(protocol, data_dir, ["r", *answers])
     path = outcome.info.path
-    first_pair = [r for r in rows(path, "handovers.csv") if r["phase"] == "tuning" and r["comparison"] == "1" and r["parameter"] == "v_max"]
-    assert [(r["slot"], r["attempt"]) for r in first_pair] == [("1", "1"), ("2", "1"), ("1", "2"), ("2", "2")]
+    first_pair = [
+        r
+        for r in rows(path, "handovers.csv")
+        if r["phase"] == "tuning" and r["comparison"] == "1" and r["parameter"] == "v_max"
+    ]
+    assert [(r["slot"], r["attempt"]) for r in first_pair] == [
+        ("1", "1"),
+        ("2", "1"),
+        ("1", "2"),
+        ("2", "2"),
+    ]
     assert rows(path, "choices.csv")[0]["shown"] == "2"
     assert [e["event"] for e in rows(path, "events.csv")].count("repeat") == 1
 
 
-def test_pause_and_resume_with_the_same_file(protocol: Protocol, data_dir: Path, tmp_path: Path) -> None:
+def test_pause_and_resume_with_the_same_file(
+    protocol: Protocol, data_dir: Path, tmp_path: Path
+) -> None:
     answers = consistent_answers(protocol, IDEAL)
     lines = [*answers[:4], "p", *answers[4:]]
     first = scripted(protocol, data_dir, lines)
@@ -150,12 +173,25 @@ def test_pause_and_resume_with_the_same_file(protocol: Protocol, data_dir: Path,
     assert resumed.info.path == first.info.path
     straight = scripted(protocol, tmp_path / "straight", answers)
     for table in ("choices.csv", "tuned.csv", "evaluation.csv"):
-        keep = lambda rs: [(r.get("parameter"), r.get("comparison"), r.get("choice"), r.get("value"), r.get("answer")) for r in rs]  # noqa: E731
+        keep = lambda rs: [
+            (
+                r.get("parameter"),
+                r.get("comparison"),
+                r.get("choice"),
+                r.get("value"),
+                r.get("answer"),
+            )
+            for r in rs
+        ]
         assert keep(rows(resumed.info.path, table)) == keep(rows(straight.info.path, table))
-    assert len(rows(resumed.info.path, "handovers.csv")) == len(rows(straight.info.path, "handovers.csv"))
+    assert len(rows(resumed.info.path, "handovers.csv")) == len(
+        rows(straight.info.path, "handovers.csv")
+    )
 
 
-def test_a_file_that_runs_out_pauses_with_a_clear_message(protocol: Protocol, data_dir: Path) -> None:
+def test_a_file_that_runs_out_pauses_with_a_clear_message(
+    protocol: Protocol, data_dir: Path
+) -> None:
     answers = consistent_answers(protocol, IDEAL)
     with pytest.raises(OptoError, match="ran out after 3 answers") as info:
         scripted(protocol, data_dir, answers[:3])
@@ -184,9 +220,16 @@ def test_a_failed_tuning_handover_repeats_the_pair(protocol: Protocol, data_dir:
 
     outcome = simulate(protocol, data_dir, robot=FakeRobot(fail_once_at_08))
     path = outcome.info.path
-    first_pair = [r for r in rows(path, "handovers.csv") if r["phase"] == "tuning" and r["parameter"] == "v_max" and r["comparison"] == "1"]
+    first_pair = [
+        r
+        for r in rows(path, "handovers.csv")
+        if r["phase"] == "tuning" and r["parameter"] == "v_max" and r["comparison"] == "1"
+    ]
     assert [(r["slot"], r["attempt"], r["success"]) for r in first_pair] == [
-        ("1", "1", "true"), ("2", "1", "false"), ("1", "2", "true"), ("2", "2", "true")
+        ("1", "1", "true"),
+        ("2", "1", "false"),
+        ("1", "2", "true"),
+        ("2", "2", "true"),
     ]
     assert first_pair[1]["failure"] == "no_release"
     events = [e["event"] for e in rows(path, "events.csv")]
@@ -200,7 +243,11 @@ def test_a_pair_that_keeps_failing_is_asked_anyway(protocol: Protocol, data_dir:
     events = [e["event"] for e in rows(path, "events.csv")]
     assert events.count("gave_up") >= 1
     assert outcome.status == "complete"
-    practice_failures = [r for r in rows(path, "handovers.csv") if r["phase"].startswith("practice") and r["success"] == "false"]
+    practice_failures = [
+        r
+        for r in rows(path, "handovers.csv")
+        if r["phase"].startswith("practice") and r["success"] == "false"
+    ]
     assert practice_failures == []
 
 
@@ -225,8 +272,10 @@ def test_a_crash_resumes_without_duplicates(protocol: Protocol, tmp_path: Path) 
     straight = simulate(protocol, tmp_path / "s")
     for table in ("choices.csv", "tuned.csv", "evaluation.csv", "handovers.csv"):
         drop = ("answered_at", "started_at")
-        clean = lambda rs: [{k: v for k, v in r.items() if k not in drop} for r in rs]  # noqa: E731
-        assert clean(rows(resumed.info.path, table)) == clean(rows(straight.info.path, table)), table
+        clean = lambda rs: [{k: v for k, v in r.items() if k not in drop} for r in rs]
+        assert clean(rows(resumed.info.path, table)) == clean(rows(straight.info.path, table)), (
+            table
+        )
 
 
 def test_participant_ids_are_checked(protocol: Protocol, data_dir: Path) -> None:
@@ -241,7 +290,9 @@ def test_two_runs_on_one_participant_are_refused(protocol: Protocol, data_dir: P
         simulate(protocol, data_dir)
 
 
-def test_an_unfinished_session_must_be_resumed_or_replaced(protocol: Protocol, data_dir: Path) -> None:
+def test_an_unfinished_session_must_be_resumed_or_replaced(
+    protocol: Protocol, data_dir: Path
+) -> None:
     scripted(protocol, data_dir, ["1", "p"])
     with pytest.raises(OptoError, match="unfinished session S1") as info:
         scripted(protocol, data_dir, ["1"])
@@ -261,7 +312,9 @@ def test_a_complete_session_is_never_overwritten(protocol: Protocol, data_dir: P
     assert {p.name: p.read_bytes() for p in first.iterdir()} == before
 
 
-def test_resume_refuses_another_protocol_or_seed(protocol: Protocol, data_dir: Path, tmp_path: Path) -> None:
+def test_resume_refuses_another_protocol_or_seed(
+    protocol: Protocol, data_dir: Path, tmp_path: Path
+) -> None:
     from opto_cli.protocol import load_protocol
 
     scripted(protocol, data_dir, ["1", "p"])
@@ -273,7 +326,9 @@ def test_resume_refuses_another_protocol_or_seed(protocol: Protocol, data_dir: P
         scripted(protocol, data_dir, ["1"], resume=True, seed=4)
 
 
-def test_evaluate_runs_the_evaluation_on_the_latest_tuning(protocol: Protocol, data_dir: Path) -> None:
+def test_evaluate_runs_the_evaluation_on_the_latest_tuning(
+    protocol: Protocol, data_dir: Path
+) -> None:
     with pytest.raises(OptoError, match="no session with a completed tuning"):
         simulate(protocol, data_dir, kind="evaluation")
     full = simulate(protocol, data_dir)

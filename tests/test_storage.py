@@ -25,25 +25,44 @@ def test_sessions_get_the_next_free_id(tmp_path: Path) -> None:
 
 def test_rows_are_on_disk_when_append_returns(tmp_path: Path) -> None:
     w = new_session(tmp_path)
-    w.append("tuned.csv", {"parameter": "x", "value": "0.925", "comparisons": 4, "stop_reason": "converged", "reading": "inclusive", "handovers": 8, "seconds": 0.1 + 0.2})
+    w.append(
+        "tuned.csv",
+        {
+            "parameter": "x",
+            "value": "0.925",
+            "comparisons": 4,
+            "stop_reason": "converged",
+            "reading": "inclusive",
+            "handovers": 8,
+            "seconds": 0.1 + 0.2,
+        },
+    )
     text = (w.path / "tuned.csv").read_text()  # read through another handle, writer still open
     assert text.splitlines()[1] == "x,0.925,4,converged,inclusive,8,0.3"
     with pytest.raises(ValueError, match="missing"):
         w.append("tuned.csv", {"parameter": "x"})
 
 
-@pytest.mark.parametrize(("value", "text"), [(0.1 + 0.2, "0.3"), (12.345678, "12.3457"), (-0.00001, "0"), (3.0, "3")])
+@pytest.mark.parametrize(
+    ("value", "text"), [(0.1 + 0.2, "0.3"), (12.345678, "12.3457"), (-0.00001, "0"), (3.0, "3")]
+)
 def test_measurements_are_short_decimals(value: float, text: str) -> None:
     assert storage.fmt_float(value) == text
 
 
 def test_repair_cuts_a_torn_line_and_orphan_activities(tmp_path: Path) -> None:
     w = new_session(tmp_path)
-    w.append_many("activities.csv", [{"handover": 1, "agent": "robot", "activity": "pick", "start": 0, "end": 1.0}])
+    w.append_many(
+        "activities.csv",
+        [{"handover": 1, "agent": "robot", "activity": "pick", "start": 0, "end": 1.0}],
+    )
     row = {c: "" for c in storage.SCHEMAS["handovers.csv"]}
     row.update(handover=1, phase="practice_before", attempt=1, success=True)
     w.append("handovers.csv", row)
-    w.append_many("activities.csv", [{"handover": 2, "agent": "robot", "activity": "pick", "start": 0, "end": 1.0}])
+    w.append_many(
+        "activities.csv",
+        [{"handover": 2, "agent": "robot", "activity": "pick", "start": 0, "end": 1.0}],
+    )
     w.close()
     with (w.path / "choices.csv").open("a") as handle:
         handle.write("v_max,1,choose,0.1,0.8")  # the process died in the middle of this write
@@ -69,7 +88,9 @@ def test_bad_session_json_is_reported(tmp_path: Path) -> None:
     (folder / "session.json").write_text("{not json")
     with pytest.raises(OptoError, match="not valid JSON"):
         storage.read_meta(folder)
-    (folder / "session.json").write_text('{"participant": "P01", "session": "S1", "status": "done"}')
+    (folder / "session.json").write_text(
+        '{"participant": "P01", "session": "S1", "status": "done"}'
+    )
     with pytest.raises(OptoError, match="status 'done'"):
         storage.read_meta(folder)
 
@@ -102,7 +123,14 @@ def test_bad_ids(bad: str) -> None:
 
 
 def test_questionnaire_rows_append(tmp_path: Path) -> None:
-    row = {"when": "pre", "instrument": "TAP", "item": "tap1", "score": "5", "source": "prompt", "entered_at": storage.now()}
+    row = {
+        "when": "pre",
+        "instrument": "TAP",
+        "item": "tap1",
+        "score": "5",
+        "source": "prompt",
+        "entered_at": storage.now(),
+    }
     path = storage.append_questionnaire(tmp_path / "P01", [row])
     storage.append_questionnaire(tmp_path / "P01", [{**row, "score": "6"}])
     lines = path.read_text().splitlines()

@@ -143,6 +143,7 @@ def _phase_table(protocol: Protocol) -> Table:
     lo = sum(protocol.comparison_range(n)[0] for n in protocol.order)
     hi = sum(protocol.comparison_range(n)[1] for n in protocol.order)
     trials = len(protocol.evaluation.trials)
+    moves = ", ".join(f"{t.parameter} {fmt(t.steps)} steps" for t in protocol.evaluation.trials)
     rows = [
         ("practice", "before tuning, at the fixed practice values", str(protocol.practice_before)),
         (
@@ -154,8 +155,7 @@ def _phase_table(protocol: Protocol) -> Table:
         ("practice", "after tuning, at the tuned values", str(protocol.practice_after)),
         (
             "evaluation",
-            f"{trials} trials: tuned vs one parameter moved "
-            f"({', '.join(f'{t.parameter} {fmt(t.steps)} steps' for t in protocol.evaluation.trials)})",
+            f"{trials} trials: tuned vs one parameter moved ({moves})",
             str(2 * trials),
         ),
     ]
