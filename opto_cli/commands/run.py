@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
 from typing import Annotated
 
@@ -183,24 +184,26 @@ def list_sessions(
     console.print(table)
 
 
-def _answers(protocol: Protocol, choices: Path | None, simulated: bool, seed: int | None):  # type: ignore[no-untyped-def]
+def _answers(
+    protocol: Protocol, choices: Path | None, simulated: bool, seed: int | None
+) -> Callable[[int], Answers]:
+    """The answer source the flags ask for, built per run (`skip` = answers already recorded)."""
     if choices is not None and simulated:
         raise OptoError("--choices and --simulated exclude each other", hint="Choose one.")
     if simulated:
-
-        def simulated_answers(skip: int, *, _seed: int | None = seed) -> Answers:
-            return SimulatedAnswers(participant.draw(protocol, _seed if _seed is not None else 0))
-
         if seed is None:
             raise OptoError(
                 "--simulated needs --seed (the simulated participant is drawn from it)",
                 hint="For example --simulated --seed 1",
             )
-        return simulated_answers
+        person = participant.draw(protocol, seed)
+        return lambda skip: SimulatedAnswers(person)
     if choices is not None:
         path = choices
         return lambda skip: FileAnswers(path, skip)
-    return lambda skip: KeyboardAnswers(ask=console.input, say=console.print)
+    return lambda skip: KeyboardAnswers(
+        ask=console.input, say=lambda text: console.print(text, markup=False)
+    )
 
 
 def _status(status: str) -> str:
