@@ -45,18 +45,30 @@ class PersonTiming:
 
 @dataclass(frozen=True)
 class RobotConfig:
-    """Fixed poses, speeds and delays of the handover controller (protocol `[robot]`)."""
+    """Fixed poses, speeds and delays of the handover controller (protocol `[robot]`).
 
-    pick: tuple[float, float, float] = (0.55, -0.45, 0.05)  # object on the table, base frame
-    start: tuple[float, float, float] = (0.6, 0.0, 0.35)  # fixed start pose of the reach
-    retract: tuple[float, float, float] = (0.55, -0.45, 0.25)  # above the pick-up place
+    Poses are positions of the `right_hand` frame (the tool flange) in metres in the robot's base
+    frame; the handover target (x, y, z) is one too. The gripper points straight down at the
+    pick-up place; elsewhere the arm's posture follows Rethink's neutral pose, which holds the
+    gripper tilted forward and down, toward the person.
+    """
+
+    # right_hand when grasping the object at the pick-up place (the object's centre is 0.105 m
+    # below; the table's top follows, 0.165 m below)
+    pick: tuple[float, float, float] = (0.72, 0.42, 0.015)
+    # fixed start pose of the reach; far enough from the grid that every Table I speed is
+    # reached: the nearest grid point is 0.46 m away, and 0.8 m/s needs 0.32 m at 2 m/s^2
+    start: tuple[float, float, float] = (0.35, 0.0, 0.45)
+    retract: tuple[float, float, float] = (0.72, 0.42, 0.215)  # above the pick-up place
     move_speed: float = 0.4  # m/s for every motion but the reach (the study used 0.4)
-    max_acceleration: float = 1.0  # m/s^2 bound on end-effector acceleration
+    max_acceleration: float = 2.0  # m/s^2 bound on end-effector acceleration (every motion)
     reach_tolerance: float = 0.01  # m: a target not reached this close is no_trajectory
     release_timeout: float = 10.0  # s waiting for a pull above f_min before no_release
     pick_delay: float = 0.5  # s constant delay to close the gripper
     release_delay: float = 0.3  # s constant delay to open the gripper
     timestep: float = 1.0 / 240.0  # s per physics step
+    settle_time: float = 0.05  # s at the target before the robot zeroes its pull measurement
+    solver_iterations: float = 20.0  # pybullet constraint-solver iterations per step (integer)
 
 
 @dataclass(frozen=True)

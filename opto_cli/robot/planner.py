@@ -1,0 +1,234 @@
+"""Joint-space plans for the hand's motions, by inverse kinematics on a kinematic twin.
+
+The twin is a second copy of the Sawyer model in its own headless pybullet client: solving IK
+there (which moves the twin's joints) never disturbs the simulation, and a plan depends only on
+its inputs, never on what the simulated robot did before. Plans are cached on their inputs.
+
+Two kinds of plan, both "joint positions as a function of the distance the hand has travelled",
+so the controller can time either with a trapezoidal speed profile:
+- a line: the hand on a straight Cartesian line, solved waypoint by waypoint, each from its
+  predecessor (the reach, the descent to the object);
+- a joint move: straight in joint space between two solved poses, the hand's arc length measured
+  by forward kinematics (the moves between fixed poses).
+
+IK is pybullet's damped least squares with joint limits. The first pass pulls the redundant
+joints toward Rethink's `neutral` pose, which keeps the arm elbow-up with the gripper pointing
+forward and down at every handover target; refinement passes restart from the previous answer
+without that pull and converge to well under a millimetre. The reach is position-only IK: forcing
+one orientation along the whole line costs several times the joint speed (measured while choosing
+this: wrist flips, and at 0.8 m/s rates beyond 3x Rethink's joint limits), while the neutral pull
+keeps the gripper tilted 30-45 degrees toward the person anyway. Where the gripper meets the table
+(descent, lift) the orientation is held straight down.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from opto_cli.robot import motion
+from opto_cli.robot.motion import Quat, Vec3
+from opto_cli.robot.scene import ARM_JOINTS, HAND_LINK, load_robot
+
+Joints = tuple[float, ...]
+
+# Rethink's `neutral` pose (named_poses.yaml): the rest pose that picks the IK solution family.
+NEUTRAL: Joints = (0.00, -1.18, 0.00, 2.18, 0.00, 0.57, 3.3161)
+DOWN: Quat = (0.0, 1.0, 0.0, 0.0)  # the hand's z axis pointing straight down, fingers along y
+SPACING = 0.02  # m between IK waypoints on a line; joints are interpolated linearly between
+JOINT_SAMPLES = 24  # forward-kinematics samples measuring a joint move's hand path
+MAX_JUMP = 0.35  # rad: a larger joint change between neighbouring waypoints is an IK flip
+MAX_BOW = 2e-4  # m: how far the hand may stray from the line between waypoints
+MAX_REFINE = 4  # at most 2**4 waypoints between two regular ones
+_POSITION_EPS = 5e-5  # m: refinement stops when the hand is this close to the waypoint
+_ANGLE_EPS = 1e-3  # rad
+
+
+@dataclass(frozen=True)
+class Plan:
+    """Joint positions along a motion, as a function of the hand's travelled distance."""
+
+    s: NDArray[np.float64]  # distance the hand has travelled at each sample, m (increasing)
+    q: NDArray[np.float64]  # joint positions at each sample, rad, shape (n, 7)
+    reached: Vec3  # where the last sample puts the hand (forward kinematics)
+    error: float  # worst distance between a waypoint and where its solution puts the hand, m
+    ok: bool  # within tolerance everywhere and without an IK flip
+
+    @property
+    def length(self) -> float:
+        return float(self.s[-1])
+
+    @property
+    def end(self) -> Joints:
+        return tuple(float(v) for v in self.q[-1])
+
+
+class Planner:
+    """IK and forward kinematics of the hand (`right_hand`) on a headless twin of the Sawyer."""
+
+    def __init__(self, p: Any, tolerance: float) -> None:
+        self._p = p
+        self._c = p.connect(p.DIRECT)
+        self.tolerance = tolerance
+        robot, joints, links = load_robot(p, self._c)
+        self._robot = robot
+        self._joints = [joints[name] for name in ARM_JOINTS]
+        self._hand = links[HAND_LINK]
+        infos = [p.getJointInfo(robot, j, physicsClientId=self._c) for j in self._joints]
+        self._lower = [float(i[8]) for i in infos]
+        self._upper = [float(i[9]) for i in infos]
+        self._ranges = [u - lo for lo, u in zip(self._lower, self._upper, strict=True)]
+        self._poses: dict[tuple[Any, ...], tuple[Joints, float]] = {}
+        self._plans: dict[tuple[Any, ...], Plan] = {}
+
+    def close(self) -> None:
+        if self._c >= 0:
+            self._p.disconnect(physicsClientId=self._c)
+            self._c = -1
+
+    def _set(self, q: Joints) -> None:
+        for j, v in zip(self._joints, q, strict=True):
+            self._p.resetJointState(self._robot, j, v, physicsClientId=self._c)
+
+    def _hand_state(self) -> tuple[Vec3, Quat]:
+        state = self._p.getLinkState(
+            self._robot, self._hand, computeForwardKinematics=1, physicsClientId=self._c
+        )
+        return tuple(state[4]), tuple(state[5])
+
+    def forward(self, q: Joints) -> Vec3:
+        """Hand position at joint positions `q`."""
+        self._set(q)
+        return self._hand_state()[0]
+
+    def solve(
+        self, pos: Vec3, orn: Quat | None, seed: Joints, passes: int = 6
+    ) -> tuple[Joints, float]:
+        """Joint positions putting the hand at `pos` (and `orn`, if given), starting at `seed`.
+
+        Returns the solution and its position error in metres.
+        """
+        p = self._p
+        q = seed
+        self._set(q)
+        err = math.inf
+        for k in range(passes):
+            kwargs = {
+                "lowerLimits": self._lower,
+                "upperLimits": self._upper,
+                "jointRanges": self._ranges,
+                "restPoses": list(NEUTRAL if k == 0 else q),
+                "maxNumIterations": 40,
+                "residualThreshold": 1e-6,
+                "physicsClientId": self._c,
+            }
+            if orn is None:
+                raw = p.calculateInverseKinematics(self._robot, self._hand, pos, **kwargs)
+            else:
+                raw = p.calculateInverseKinematics(self._robot, self._hand, pos, orn, **kwargs)
+            q = tuple(float(v) for v in raw)
+            self._set(q)
+            at, turned = self._hand_state()
+            err = math.dist(at, pos)
+            angle = 0.0
+            if orn is not None:
+                dot = abs(sum(a * b for a, b in zip(turned, orn, strict=True)))
+                angle = 2.0 * math.acos(min(1.0, dot))
+            if err < _POSITION_EPS and angle < _ANGLE_EPS:
+                break
+        return q, err
+
+    def pose(self, pos: Vec3, orn: Quat | None = None) -> tuple[Joints, float]:
+        """A joint solution for one of the protocol's fixed poses, from `neutral` (cached)."""
+        key = (pos, orn)
+        if key not in self._poses:
+            self._poses[key] = self.solve(pos, orn, NEUTRAL, passes=20)
+        return self._poses[key]
+
+    def line(self, start: Vec3, end: Vec3, seed: Joints, orn: Quat | None = None) -> Plan:
+        """Plan the hand's straight line from `start` to `end`, the arm beginning at `seed`.
+
+        Each waypoint is solved from its predecessor's solution, so the arm moves continuously.
+        The plan stops at the first waypoint it cannot reach within the tolerance (`ok` False).
+        """
+        key = ("line", start, end, seed, orn)
+        cached = self._plans.get(key)
+        if cached is not None:
+            return cached
+        s, points = motion.line_waypoints(start, end, SPACING)
+        solved: list[tuple[float, Joints]] = [(0.0, seed)]
+        worst = 0.0
+        ok = True
+        for i in range(1, len(points)):
+            previous = solved[-1][1]
+            q, err = self.solve(points[i], orn, previous)
+            jump = max(abs(a - b) for a, b in zip(q, previous, strict=True))
+            worst = max(worst, err)
+            if err > self.tolerance or jump > MAX_JUMP:
+                ok = False
+                solved.append((float(s[i]), q))
+                break
+            self._refine(
+                (float(s[i - 1]), points[i - 1], previous), (float(s[i]), points[i], q), orn, solved
+            )
+            solved.append((float(s[i]), q))
+        ss = [d for d, _ in solved]
+        qs = [q for _, q in solved]
+        plan = Plan(
+            s=np.asarray(ss, dtype=np.float64),
+            q=np.asarray(qs, dtype=np.float64),
+            reached=self.forward(qs[-1]),
+            error=worst,
+            ok=ok,
+        )
+        self._plans[key] = plan
+        return plan
+
+    def _refine(
+        self,
+        a: tuple[float, Vec3, Joints],
+        b: tuple[float, Vec3, Joints],
+        orn: Quat | None,
+        out: list[tuple[float, Joints]],
+        depth: int = 0,
+    ) -> None:
+        """Waypoints to insert between the solved waypoints `a` and `b` (distance, position,
+        joints), appended to `out` in order, where interpolating the joints linearly would bow
+        the hand off the line: near the edge of the workspace a straight joint step curves, and
+        the hand would run faster than the profile says."""
+        (s0, p0, q0), (s1, p1, q1) = a, b
+        mid_q = tuple((u + v) / 2 for u, v in zip(q0, q1, strict=True))
+        mid_p: Vec3 = ((p0[0] + p1[0]) / 2, (p0[1] + p1[1]) / 2, (p0[2] + p1[2]) / 2)
+        if depth >= MAX_REFINE or math.dist(self.forward(mid_q), mid_p) <= MAX_BOW:
+            return
+        q_mid, _ = self.solve(mid_p, orn, q0)
+        mid = ((s0 + s1) / 2, mid_p, q_mid)
+        self._refine(a, mid, orn, out, depth + 1)
+        out.append((mid[0], q_mid))
+        self._refine(mid, b, orn, out, depth + 1)
+
+    def joint_move(self, q0: Joints, q1: Joints) -> Plan:
+        """Straight in joint space from `q0` to `q1`; `s` is the hand's arc length (cached)."""
+        key = ("joints", q0, q1)
+        cached = self._plans.get(key)
+        if cached is not None:
+            return cached
+        a = np.asarray(q0, dtype=np.float64)
+        b = np.asarray(q1, dtype=np.float64)
+        u = np.linspace(0.0, 1.0, JOINT_SAMPLES + 1)
+        qs = a[None, :] + u[:, None] * (b - a)[None, :]
+        points = [self.forward(tuple(float(v) for v in q)) for q in qs]
+        steps = [math.dist(points[i], points[i + 1]) for i in range(len(points) - 1)]
+        # A move that turns the joints without moving the hand still takes time: count each
+        # radian of the largest joint change as 0.1 m of travel (at least).
+        s = np.concatenate([[0.0], np.cumsum(steps)])
+        floor = u * 0.1 * float(np.max(np.abs(b - a)))
+        s = np.maximum(s, floor)
+        s = np.maximum.accumulate(s)
+        plan = Plan(s=s, q=qs, reached=points[-1], error=0.0, ok=True)
+        self._plans[key] = plan
+        return plan

@@ -1,0 +1,686 @@
+"""The simulated Sawyer handover in pybullet: the robot's controller and the person opposite.
+
+One `SimRobot` holds one loaded scene and is reused for every handover of a session. Each
+handover starts from the same saved initial state (robot above the pick-up place, object on the
+table, person at rest), so its result depends only on (params, person, seed, config).
+
+The robot (all on the sim clock, physics stepped at `config.timestep`, joints under position
+control with feed-forward velocities):
+  pick     descend to the object, close the gripper (`pick_delay`), lift;
+  move     to the fixed start pose at `move_speed`;
+  reach    a straight line to (x, y, z), hand speed capped at V_max, acceleration bounded;
+  wait     hold still; zero the wrist's force reading after `settle_time`, then watch the pull;
+  release  the pull exceeded F_min: open the gripper (`release_delay`), the object is free;
+  retract  back above the pick-up place at `move_speed`.
+
+The gripper is a fixed-finger gripper with a grasp constraint rather than prismatic fingers
+holding the object by friction: a friction grasp in pybullet slips at a force set by friction
+coefficients and solver settings, not by F_min, whereas the constraint holds the object rigidly,
+and its reaction force (`getConstraintState`) is exactly the load a wrist force sensor reads. The
+release is then the controller's decision, as on the real robot.
+
+The person: waits; `reaction_time` after the robot stops, reaches for the object at
+`reach_speed`; grasps it and pulls toward their chest with a force growing at `pull_rate` up to
+`max_pull` (an external force on the object) until the gripper lets go; then holds it (a
+constraint on their hand), carries it back to the pick-up place at `carry_speed`, puts it down,
+returns their hand to rest and settles for `rest_time`.
+"""
+
+from __future__ import annotations
+
+import functools
+import math
+import os
+import random
+import sys
+import time
+from collections.abc import Callable
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from opto_cli.errors import OptoError
+from opto_cli.robot import bullet, motion, scene
+from opto_cli.robot.planner import DOWN, Joints, Plan, Planner
+from opto_cli.robot.types import (
+    Agent,
+    Failure,
+    HandoverParams,
+    HandoverResult,
+    Interval,
+    PersonTiming,
+    RobotConfig,
+)
+
+PERSON_ACCELERATION = 1.5  # m/s^2: the person's hand speeds up and slows down this hard
+GRIP_OFFSET = 0.045  # m from the object's centre to the centre of the person's hand
+PLACE_HEIGHT = 0.06  # m above the pick-up place from which the person lowers the object
+PERSON_HOLD_FORCE = 200.0  # N: the person's grip on the object while carrying it
+SPEED_EVERY = 2  # steps between samples of the hand position for the speed measurement
+DROP_DISTANCE = 0.03  # m: an object further than this from where it belongs was dropped
+MOTOR_POSITION_GAIN = 0.3
+MOTOR_VELOCITY_GAIN = 1.0
+
+Vec = tuple[float, float, float]
+Grab = Callable[[str], None]
+Trajectory = tuple[list[list[float]], list[list[float]]]  # per-step joint targets, velocities
+
+
+def _finite(name: str, value: float, low: float, strict: bool) -> None:
+    ok = math.isfinite(value) and (value > low if strict else value >= low)
+    if not ok:
+        sign = ">" if strict else "≥"
+        raise OptoError(f"{name} must be a number {sign} {low:g}, got {value!r}")
+
+
+def check_config(config: RobotConfig) -> None:
+    """Raise OptoError for a robot configuration the controller cannot run."""
+    for name in ("pick", "start", "retract"):
+        for v in getattr(config, name):
+            _finite(f"robot.{name}", v, -math.inf, strict=True)
+    for name in ("move_speed", "max_acceleration", "reach_tolerance", "release_timeout"):
+        _finite(f"robot.{name}", getattr(config, name), 0.0, strict=True)
+    for name in ("pick_delay", "release_delay", "settle_time"):
+        _finite(f"robot.{name}", getattr(config, name), 0.0, strict=False)
+    _finite("robot.timestep", config.timestep, 0.0, strict=True)
+    if config.timestep > 0.02:
+        raise OptoError(f"robot.timestep must be at most 0.02 s, got {config.timestep!r}")
+    _finite("robot.solver_iterations", config.solver_iterations, 1.0, strict=False)
+
+
+def check_inputs(params: HandoverParams, person: PersonTiming) -> None:
+    """Raise OptoError for handover parameters or person timing that make no physical sense."""
+    _finite("v_max", params.v_max, 0.0, strict=True)
+    for name in ("x", "y", "z"):
+        _finite(name, getattr(params, name), -math.inf, strict=True)
+    _finite("f_min", params.f_min, 0.0, strict=False)
+    for name in ("reach_speed", "pull_rate", "carry_speed"):
+        _finite(f"person.{name}", getattr(person, name), 0.0, strict=True)
+    for name in ("reaction_time", "max_pull", "rest_time"):
+        _finite(f"person.{name}", getattr(person, name), 0.0, strict=False)
+
+
+def _reverse(plan: Plan) -> Plan:
+    return Plan(
+        s=plan.length - plan.s[::-1],
+        q=plan.q[::-1].copy(),
+        reached=plan.reached,
+        error=plan.error,
+        ok=plan.ok,
+    )
+
+
+def _hand_path(a: Vec, b: Vec, speed: float, dt: float) -> NDArray[np.float64]:
+    """Per-step positions of a point moving from `a` to `b` (trapezoid, person's acceleration)."""
+    length = math.dist(a, b)
+    if length <= 1e-9:
+        return np.asarray([b], dtype=np.float64)
+    s = motion.trapezoid(length, speed, PERSON_ACCELERATION, dt)
+    pa = np.asarray(a, dtype=np.float64)
+    pb = np.asarray(b, dtype=np.float64)
+    out: NDArray[np.float64] = pa[None, :] + (s / length)[:, None] * (pb - pa)[None, :]
+    return out
+
+
+class SimRobot:
+    """The Sawyer and the person in one pybullet scene (`Robot` protocol)."""
+
+    def __init__(self, config: RobotConfig = RobotConfig(), gui: bool = False) -> None:
+        check_config(config)
+        p = bullet.pybullet()
+
+        self.config = config
+        self._p = p
+        self._gui = gui
+        self._c = -1
+        self._planner: Planner | None = None
+        if gui:
+            if sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
+                raise OptoError(
+                    "--gui needs a display, and none is set (DISPLAY is empty)",
+                    hint="Run without --gui, or under a desktop session or xvfb-run.",
+                )
+            try:
+                with bullet.redirect(1, 2):  # the window's OpenGL diagnostics go to stderr
+                    self._c = p.connect(p.GUI)
+            except p.error as exc:
+                raise OptoError(f"cannot open the pybullet window: {exc}") from None
+            p.configureDebugVisualizer(p.COV_ENABLE_RENDERING, 0, physicsClientId=self._c)
+        else:
+            self._c = p.connect(p.DIRECT)
+        try:
+            self._setup()
+        except BaseException:
+            self.close()
+            raise
+
+    def _setup(self) -> None:
+        p, c, cfg = self._p, self._c, self.config
+        self.scene = scene.build_scene(p, c, cfg)
+        sc = self.scene
+        self._planner = planner = Planner(p, cfg.reach_tolerance)
+        dt = cfg.timestep
+        self._step: Callable[[], Any] = (
+            self._step_paced
+            if self._gui
+            else functools.partial(p.stepSimulation, physicsClientId=c)
+        )
+        self._command = functools.partial(
+            p.setJointMotorControlArray,
+            sc.robot,
+            list(sc.joints),
+            p.POSITION_CONTROL,
+            forces=list(sc.efforts),
+            positionGains=[MOTOR_POSITION_GAIN] * len(sc.joints),
+            velocityGains=[MOTOR_VELOCITY_GAIN] * len(sc.joints),
+            physicsClientId=c,
+        )
+        self._zero = [0.0] * len(sc.joints)
+
+        # The fixed motions: solved once; a protocol pose out of reach is the user's to fix.
+        q_retract, err = planner.pose(cfg.retract, DOWN)
+        if err > cfg.reach_tolerance:
+            raise OptoError(
+                f"the robot cannot reach its retract pose {list(cfg.retract)} "
+                f"(off by {err * 1000:.0f} mm)",
+                hint="Change [robot] retract in the protocol.",
+            )
+        descend = planner.line(cfg.retract, cfg.pick, q_retract, DOWN)
+        if not descend.ok:
+            raise OptoError(
+                f"the robot cannot reach the pick-up place {list(cfg.pick)} straight down "
+                f"from the retract pose {list(cfg.retract)}",
+                hint="Change [robot] pick or retract in the protocol.",
+            )
+        q_start, err = planner.pose(cfg.start)
+        if err > cfg.reach_tolerance:
+            raise OptoError(
+                f"the robot cannot reach its start pose {list(cfg.start)} "
+                f"(off by {err * 1000:.0f} mm)",
+                hint="Change [robot] start in the protocol.",
+            )
+        self._q_retract: Joints = q_retract
+        self._q_start: Joints = q_start
+        self._descend = self._timed(descend, cfg.move_speed)
+        self._lift = self._timed(_reverse(descend), cfg.move_speed)
+        self._move = self._timed(planner.joint_move(q_retract, q_start), cfg.move_speed)
+        self._reaches: dict[tuple[Vec, float], Trajectory] = {}
+        self._retracts: dict[Joints, Trajectory] = {}
+
+        # The initial state every handover starts from.
+        for j, q in zip(sc.joints, q_retract, strict=True):
+            p.resetJointState(sc.robot, j, q, physicsClientId=c)
+        self._command(targetPositions=list(q_retract), targetVelocities=self._zero)
+        self._show_person(scene.HAND_REST)
+        for _ in range(round(0.25 / dt)):
+            p.stepSimulation(physicsClientId=c)
+        self._state = p.saveState(physicsClientId=c)
+        if self._gui:
+            p.configureDebugVisualizer(p.COV_ENABLE_GUI, 0, physicsClientId=c)
+            p.configureDebugVisualizer(p.COV_ENABLE_RENDERING, 1, physicsClientId=c)
+            p.resetDebugVisualizerCamera(
+                cameraDistance=2.2,
+                cameraYaw=-50,
+                cameraPitch=-22,
+                cameraTargetPosition=(0.7, 0.1, -0.1),
+                physicsClientId=c,
+            )
+
+    # --- lifecycle -------------------------------------------------------------------------
+
+    def close(self) -> None:
+        """Disconnect from pybullet (both the scene and the IK twin). Safe to call twice."""
+        if self._planner is not None:
+            self._planner.close()
+            self._planner = None
+        if self._c >= 0:
+            try:
+                self._p.disconnect(physicsClientId=self._c)
+            finally:
+                self._c = -1
+
+    def __enter__(self) -> SimRobot:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    # --- helpers ---------------------------------------------------------------------------
+
+    def _timed(self, plan: Plan, speed: float) -> Trajectory:
+        q, qd = motion.timed(
+            plan.s, plan.q, speed, self.config.max_acceleration, self.config.timestep
+        )
+        return q.tolist(), qd.tolist()
+
+    def _step_paced(self) -> None:
+        """One physics step, then sleep until the sim clock catches up with the wall clock."""
+        self._p.stepSimulation(physicsClientId=self._c)
+        self._paced_steps += 1
+        ahead = self._wall0 + self._paced_steps * self.config.timestep - time.perf_counter()
+        if ahead > 0:
+            time.sleep(ahead)
+
+    def _show_person(self, hand: Vec | list[float]) -> None:
+        """Draw the person's hand at `hand`, with the arm reaching to it from the shoulder."""
+        p, c, sc = self._p, self._c, self.scene
+        upper, fore, hand_orn = scene.arm_segments(hand)
+        p.resetBasePositionAndOrientation(sc.arm_body, upper[0], upper[1], physicsClientId=c)
+        p.resetBasePositionAndOrientation(sc.forearm_body, fore[0], fore[1], physicsClientId=c)
+        p.resetBasePositionAndOrientation(sc.hand_body, hand, hand_orn, physicsClientId=c)
+
+    # --- the handover ----------------------------------------------------------------------
+
+    def reachable(self, target: Vec) -> tuple[bool, Vec]:
+        """Whether the reach to `target` has a trajectory (the check `handover` makes before
+        moving: straight-line IK within `reach_tolerance` all the way), and where it ends."""
+        assert self._planner is not None
+        target = (float(target[0]), float(target[1]), float(target[2]))
+        plan = self._planner.line(self.config.start, target, self._q_start)
+        ok = plan.ok and math.dist(plan.reached, target) <= self.config.reach_tolerance
+        return ok, plan.reached
+
+    def handover(self, params: HandoverParams, person: PersonTiming, seed: int) -> HandoverResult:
+        """Run one handover with these parameters, this person and this seed."""
+        return self.run(params, person, seed)
+
+    def run(
+        self,
+        params: HandoverParams,
+        person: PersonTiming,
+        seed: int,
+        frames: dict[int, str] | None = None,
+        grab: Grab | None = None,
+    ) -> HandoverResult:
+        """`handover`, calling `grab(label)` right after each step `k` in `frames` (k: label).
+
+        The pictures of `opto render` are taken this way; grabbing never changes the physics.
+        """
+        if self._c < 0:
+            raise OptoError("the simulated robot is closed")
+        check_inputs(params, person)
+        assert self._planner is not None
+        cfg, p, c = self.config, self._p, self._c
+        target: Vec = (float(params.x), float(params.y), float(params.z))
+        plan = self._planner.line(cfg.start, target, self._q_start)
+        if not (plan.ok and math.dist(plan.reached, target) <= cfg.reach_tolerance):
+            # Checked before anything moves: the robot stays where it is.
+            return HandoverResult(
+                success=False,
+                failure="no_trajectory",
+                target=target,
+                reached=plan.reached,
+                peak_speed=0.0,
+                release_force=0.0,
+                duration=0.0,
+                timeline=(),
+            )
+        key = (target, float(params.v_max))
+        if key not in self._reaches:
+            self._reaches[key] = self._timed(plan, params.v_max)
+        if plan.end not in self._retracts:
+            self._retracts[plan.end] = self._timed(
+                self._planner.joint_move(plan.end, self._q_retract), cfg.move_speed
+            )
+
+        p.restoreState(self._state, physicsClientId=c)
+        self._command(targetPositions=list(self._q_retract), targetVelocities=self._zero)
+        self._wall0 = time.perf_counter()
+        self._paced_steps = 0
+        run = _Handover(self, params, person, random.Random(seed), frames or {}, grab)
+        try:
+            return run.execute(self._reaches[key], self._retracts[plan.end])
+        finally:
+            for cid in run.constraints:
+                p.removeConstraint(cid, physicsClientId=c)
+
+
+class _Handover:
+    """One handover in progress: the sim clock (in steps), both agents' timelines, and the
+    constraints it created (removed by the caller, whatever happens)."""
+
+    def __init__(
+        self,
+        robot: SimRobot,
+        params: HandoverParams,
+        person: PersonTiming,
+        rng: random.Random,
+        frames: dict[int, str],
+        grab: Grab | None,
+    ) -> None:
+        self.r = robot
+        self.p = robot._p
+        self.c = robot._c
+        self.sc = robot.scene
+        self.dt = robot.config.timestep
+        self.params = params
+        self.person = person
+        self.frames = frames if grab is not None else {}
+        self.grab = grab
+        # The person and their hand are drawn only when someone looks (window or pictures):
+        # they have no collision shapes, so drawing them never changes the physics.
+        self.draw = robot._gui or bool(self.frames)
+        self.k = 0  # physics steps since the handover began: the sim clock is k * dt
+        self.timeline: dict[str, list[Interval]] = {"robot": [], "person": []}
+        self.constraints: list[int] = []
+        # The seed's small jitter, drawn in a fixed order.
+        self.reaction = max(0.0, person.reaction_time + rng.uniform(-0.05, 0.05))
+        self.grip_jitter = (rng.uniform(-0.01, 0.01), rng.uniform(-0.01, 0.01))
+        self.pull_jitter = (math.radians(rng.uniform(-10, 10)), math.radians(rng.uniform(-5, 15)))
+        self.grip = (0.0, 0.0, 0.0)  # the person's hand relative to the object, set on reaching
+
+    # --- clock ---------------------------------------------------------------------------
+
+    def mark(self, agent: Agent, activity: str, k0: int, k1: int) -> None:
+        self.timeline[agent].append(Interval(agent, activity, k0 * self.dt, k1 * self.dt))
+
+    def tick(self) -> None:
+        """One physics step (paced to real time in the window)."""
+        self.r._step()
+        self.k += 1
+        if self.frames and self.k in self.frames:
+            assert self.grab is not None
+            self.grab(self.frames[self.k])
+
+    def follow(self, trajectory: Trajectory) -> None:
+        command, tick = self.r._command, self.tick
+        for q, qd in zip(*trajectory, strict=True):
+            command(targetPositions=q, targetVelocities=qd)
+            tick()
+
+    def hold(self, q: list[float], steps: int) -> None:
+        self.r._command(targetPositions=q, targetVelocities=self.r._zero)
+        for _ in range(steps):
+            self.tick()
+
+    def hand(self) -> Vec:
+        """The robot's hand position after the last step (no forward-kinematics pass)."""
+        x, y, z = self.p.getLinkState(self.sc.robot, self.sc.hand, physicsClientId=self.c)[4]
+        return (x, y, z)
+
+    def result(
+        self, failure: Failure | None, reached: Vec, peak: float, force: float
+    ) -> HandoverResult:
+        target = (self.params.x, self.params.y, self.params.z)
+        return HandoverResult(
+            success=failure is None,
+            failure=failure,
+            target=target,
+            reached=reached,
+            peak_speed=peak,
+            release_force=force,
+            duration=max(i.end for tl in self.timeline.values() for i in tl),
+            timeline=tuple(self.timeline["robot"] + self.timeline["person"]),
+        )
+
+    # --- the phases ----------------------------------------------------------------------
+
+    def execute(self, reach: Trajectory, retract: Trajectory) -> HandoverResult:
+        grasp = self.pick()
+        k0 = self.k
+        self.follow(self.r._move)
+        self.mark("robot", "move", k0, self.k)
+        peak = self.reach(reach)
+        return self.wait(grasp, reach[0][-1], peak, retract)
+
+    def pick(self) -> int:
+        """Down to the object, close the gripper, lift: returns the grasp constraint."""
+        p, c, sc, r = self.p, self.c, self.sc, self.r
+        self.follow(r._descend)
+        self.hold(r._descend[0][-1], round(r.config.pick_delay / self.dt))
+        tip = p.getLinkState(sc.robot, sc.tip, computeForwardKinematics=1, physicsClientId=c)
+        obj_pos, obj_orn = p.getBasePositionAndOrientation(sc.object, physicsClientId=c)
+        inv_pos, inv_orn = p.invertTransform(tip[4], tip[5])
+        rel_pos, rel_orn = p.multiplyTransforms(inv_pos, inv_orn, obj_pos, obj_orn)
+        grasp = int(
+            p.createConstraint(
+                sc.robot,
+                sc.tip,
+                sc.object,
+                -1,
+                p.JOINT_FIXED,
+                (0, 0, 0),
+                rel_pos,
+                (0, 0, 0),
+                rel_orn,
+                (0, 0, 0, 1),
+                physicsClientId=c,
+            )
+        )
+        self.constraints.append(grasp)
+        self.follow(r._lift)
+        self.mark("robot", "pick", 0, self.k)
+        return grasp
+
+    def reach(self, trajectory: Trajectory) -> float:
+        """The reach, sampling the hand's position every few steps; returns the peak speed."""
+        command, tick, hand = self.r._command, self.tick, self.hand
+        k0 = self.k
+        every = SPEED_EVERY
+        peak2 = 0.0
+        last = hand()
+        # Sample through the reach and a few steps after it, while the arm settles.
+        extra = [self.r._zero] * (4 * every)
+        targets = trajectory[0] + [trajectory[0][-1]] * len(extra)
+        for i, (q, qd) in enumerate(zip(targets, trajectory[1] + extra, strict=True)):
+            command(targetPositions=q, targetVelocities=qd)
+            tick()
+            if i == len(trajectory[0]) - 1:
+                self.mark("robot", "reach", k0, self.k)
+            if i % every == every - 1:
+                now = hand()
+                d2 = (now[0] - last[0]) ** 2 + (now[1] - last[1]) ** 2 + (now[2] - last[2]) ** 2
+                peak2 = max(peak2, d2)
+                last = now
+        return math.sqrt(peak2) / (every * self.dt)
+
+    def wait(
+        self, grasp: int, hold_q: list[float], peak: float, retract: Trajectory
+    ) -> HandoverResult:
+        """Hold still at the target, zero the force reading, and release on a pull above
+        F_min; the person reacts, reaches, grasps and pulls meanwhile."""
+        p, c, sc, cfg, dt = self.p, self.c, self.sc, self.r.config, self.dt
+        person = self.person
+        k_stop = round(self.timeline["robot"][-1].end / dt)  # the reach's end
+        self.r._command(targetPositions=hold_q, targetVelocities=self.r._zero)
+
+        # The person's plan: react, reach to the side of the object facing them, then pull
+        # toward their chest (with the seed's jitter in where they hold and which way).
+        obj = p.getBasePositionAndOrientation(sc.object, physicsClientId=c)[0]
+        to_person = np.subtract(scene.SHOULDER, obj)
+        flat = math.hypot(to_person[0], to_person[1])
+        heading = math.atan2(to_person[1], to_person[0]) + self.pull_jitter[0]
+        rise = self.pull_jitter[1]
+        direction = (
+            math.cos(heading) * math.cos(rise),
+            math.sin(heading) * math.cos(rise),
+            math.sin(rise),
+        )
+        self.grip = (
+            GRIP_OFFSET * to_person[0] / flat,
+            GRIP_OFFSET * to_person[1] / flat + self.grip_jitter[0],
+            self.grip_jitter[1],
+        )
+        grip_at = (obj[0] + self.grip[0], obj[1] + self.grip[1], obj[2] + self.grip[2])
+        hand_in = _hand_path(scene.HAND_REST, grip_at, person.reach_speed, dt)
+        k_react = k_stop + round(self.reaction / dt)
+        k_grasp = k_react + len(hand_in)
+        k_tare = min(k_stop + round(cfg.settle_time / dt), k_grasp)
+        k_timeout = k_stop + round(cfg.release_timeout / dt)
+
+        pull_step, max_pull, f_min = person.pull_rate * dt, person.max_pull, self.params.f_min
+        read = functools.partial(p.getConstraintState, grasp, physicsClientId=c)
+        push, frame_kind = p.applyExternalForce, p.WORLD_FRAME
+        tick, show, draw = self.tick, self.r._show_person, self.draw
+        tare = read()
+        reached = self.hand()
+        force = 0.0  # the person's pull, N
+        measured = 0.0  # the robot's reading of it, N
+        while self.k < k_timeout:
+            k = self.k
+            if k >= k_grasp:
+                force = min(force + pull_step, max_pull)
+                f = (force * direction[0], force * direction[1], force * direction[2])
+                push(sc.object, -1, f, obj, frame_kind, physicsClientId=c)
+            elif draw and k >= k_react:
+                show(tuple(hand_in[k - k_react]))
+            tick()
+            if self.k == k_tare:
+                tare = read()
+                xyz = p.getLinkState(
+                    sc.robot, sc.hand, computeForwardKinematics=1, physicsClientId=c
+                )[4]
+                reached = (xyz[0], xyz[1], xyz[2])
+            elif self.k > k_tare:
+                f = read()
+                measured = math.sqrt(
+                    (f[0] - tare[0]) ** 2 + (f[1] - tare[1]) ** 2 + (f[2] - tare[2]) ** 2
+                )
+                if measured > f_min:
+                    break
+        else:
+            return self.no_release(k_stop, k_react, k_grasp, hand_in, reached, peak, retract)
+
+        # release: the gripper opens while the person keeps pulling
+        k_trigger = self.k
+        self.mark("robot", "wait", k_stop, k_trigger)
+        k_open = k_trigger + round(cfg.release_delay / dt)
+        while self.k < k_open:
+            force = min(force + pull_step, max_pull)
+            f = (force * direction[0], force * direction[1], force * direction[2])
+            push(sc.object, -1, f, obj, frame_kind, physicsClientId=c)
+            tick()
+        p.removeConstraint(grasp, physicsClientId=c)
+        self.constraints.remove(grasp)
+        self.mark("robot", "release", k_trigger, self.k)
+        self.mark("person", "wait", 0, k_react)
+        self.mark("person", "reach", k_react, k_grasp)
+        self.mark("person", "grasp_pull", k_grasp, self.k)
+        failure = self.restore(retract)
+        return self.result(failure, reached, peak, measured)
+
+    def restore(self, retract: Trajectory) -> Failure | None:
+        """The robot retracts while the person carries the object back, puts it down, returns
+        their hand to rest and settles. Returns "drop" if the object did not end up there."""
+        p, c, sc, dt, person = self.p, self.c, self.sc, self.dt, self.person
+        held_pos, held_orn = p.getBasePositionAndOrientation(sc.object, physicsClientId=c)
+        holder = int(
+            p.createConstraint(
+                sc.object,
+                -1,
+                -1,
+                -1,
+                p.JOINT_FIXED,
+                (0, 0, 0),
+                (0, 0, 0),
+                held_pos,
+                (0, 0, 0, 1),
+                held_orn,
+                physicsClientId=c,
+            )
+        )
+        self.constraints.append(holder)
+        p.changeConstraint(holder, maxForce=PERSON_HOLD_FORCE, physicsClientId=c)
+        rest = sc.object_rest
+        above = (rest[0], rest[1], rest[2] + PLACE_HEIGHT)
+        down = (rest[0], rest[1], rest[2] + 0.002)
+        carry = np.vstack(
+            [
+                _hand_path(held_pos, above, person.carry_speed, dt),
+                _hand_path(above, down, person.carry_speed, dt),
+            ]
+        )
+        n = len(carry)
+        # The object turns upright during the first half of the carry.
+        upright = motion.slerp_many(
+            held_orn, (0.0, 0.0, 0.0, 1.0), np.minimum(1.0, 2.0 * np.arange(n) / n)
+        )
+        g = self.grip
+        hand_back = _hand_path(
+            (down[0] + g[0], down[1] + g[1], down[2] + g[2]),
+            scene.HAND_REST,
+            person.reach_speed,
+            dt,
+        )
+        pivots, turns = carry.tolist(), upright.tolist()
+        k0 = self.k
+        k_placed = k0 + n
+        k_home = k_placed + len(hand_back)
+        k_person_end = k_home + round(person.rest_time / dt)
+        k_robot_end = k0 + len(retract[0])
+        command, tick, show, draw = self.r._command, self.tick, self.r._show_person, self.draw
+        change = p.changeConstraint
+        targets, velocities = retract
+        while self.k < max(k_robot_end, k_person_end):
+            i = self.k - k0
+            if i < len(targets):
+                command(targetPositions=targets[i], targetVelocities=velocities[i])
+            elif i == len(targets):
+                command(targetPositions=targets[-1], targetVelocities=self.r._zero)
+            if i < n:
+                pos = pivots[i]
+                change(
+                    holder,
+                    jointChildPivot=pos,
+                    jointChildFrameOrientation=turns[i],
+                    maxForce=PERSON_HOLD_FORCE,
+                    physicsClientId=c,
+                )
+                if draw:
+                    show((pos[0] + g[0], pos[1] + g[1], pos[2] + g[2]))
+            elif i == n:  # put down: let go
+                p.removeConstraint(holder, physicsClientId=c)
+                self.constraints.remove(holder)
+            elif draw and self.k < k_home:
+                show(tuple(hand_back[self.k - k_placed]))
+            tick()
+        self.mark("robot", "retract", k0, k_robot_end)
+        self.mark("person", "restore", k0, k_person_end)
+        obj = p.getBasePositionAndOrientation(sc.object, physicsClientId=c)[0]
+        return "drop" if math.dist(obj, rest) > DROP_DISTANCE else None
+
+    def no_release(
+        self,
+        k_stop: int,
+        k_react: int,
+        k_grasp: int,
+        hand_in: NDArray[np.float64],
+        reached: Vec,
+        peak: float,
+        retract: Trajectory,
+    ) -> HandoverResult:
+        """The pull never exceeded F_min in time: the person lets go of it where they are and
+        returns their hand to rest; the robot retracts, still holding the object."""
+        p, c, sc, dt = self.p, self.c, self.sc, self.dt
+        k = self.k
+        self.mark("robot", "wait", k_stop, k)
+        self.mark("person", "wait", 0, min(k, k_react))
+        hand_at: Vec = scene.HAND_REST
+        if k > k_react:
+            self.mark("person", "reach", k_react, min(k, k_grasp))
+            if k > k_grasp:
+                self.mark("person", "grasp_pull", k_grasp, k)
+            x, y, z = hand_in[min(k - k_react, len(hand_in) - 1)]
+            hand_at = (float(x), float(y), float(z))
+        hand_back = _hand_path(hand_at, scene.HAND_REST, self.person.reach_speed, dt)
+        k_person_end = k + len(hand_back) + round(self.person.rest_time / dt)
+        k_robot_end = k + len(retract[0])
+        command, tick, show, draw = self.r._command, self.tick, self.r._show_person, self.draw
+        targets, velocities = retract
+        while self.k < max(k_robot_end, k_person_end):
+            i = self.k - k
+            if i < len(targets):
+                command(targetPositions=targets[i], targetVelocities=velocities[i])
+            if draw and i < len(hand_back):
+                show(tuple(hand_back[i]))
+            tick()
+        self.mark("robot", "retract", k, k_robot_end)
+        if k > k_react:
+            self.mark("person", "restore", k, k_person_end)
+        else:  # they never started: their wait runs on to the end
+            self.timeline["person"][-1] = Interval("person", "wait", 0.0, k_person_end * dt)
+        tip = p.getLinkState(sc.robot, sc.tip, computeForwardKinematics=1, physicsClientId=c)[4]
+        obj = p.getBasePositionAndOrientation(sc.object, physicsClientId=c)[0]
+        lost = math.dist(tip, obj) > DROP_DISTANCE
+        return self.result("drop" if lost else "no_release", reached, peak, 0.0)
