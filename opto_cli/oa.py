@@ -4,7 +4,8 @@ A tuner shows a pair of values, takes a choice (1 = the option shown first, 2 = 
 says when it is done. Its whole state is a fold over the choices made so far, so
 `replay(spec, choices)` rebuilds any state exactly: resume, undo (drop the last choice) and a
 repeated pair after a failed handover are all built on it. Values are `Decimal`s from the
-protocol's strings; nothing here touches a float, a clock or a file.
+protocol's strings; nothing here touches a clock or a file, and floats appear only in the `bayes`
+planner (below).
 
 Three readings of the paper (Gupte, Suissa & Edan, Section III-B and Algorithm 1):
 
@@ -20,17 +21,33 @@ Three readings of the paper (Gupte, Suissa & Edan, Section III-B and Algorithm 1
   against boundaries that close in by k steps after the midpoint's k-th win, alternating sides;
   otherwise it steps as Algorithm 1; it stops when |o1 - o2| < s or when the midpoint has won
   `same_choice_limit` times as option 1 without losing as option 2 in between.
+
+A fourth reading is this project's own, beyond the paper:
+
+- ``bayes``: a small Bayesian design for participants who answer inconsistently. The values it
+  shows are the grid (min, min + s, ..., max) and the midpoint; it keeps a belief over which of
+  them is the ideal (uniform prior) under the answer model P(the option nearer the ideal is
+  chosen) = 1/2 + Δ/(2|Δ| + 1), Δ the difference of the two options' distances from the ideal in
+  steps. It shows (min, max) first, then each time the pair whose answer is expected to leave
+  the least distance from the ideal, and stops ("converged") after ⌈log2 n⌉ comparisons (n
+  values: the information bound) on the option chosen last. Each pair is a function of the
+  choices so far, so replay holds; the planner weighs pairs with floats (see `_TIE`), the
+  values shown are Decimals. The algorithm study (`opto simulate --algorithm-only`) shows it
+  nearer the ideal than `inclusive` under the calibrated noise, with fewer comparisons.
 """
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Iterable
 from dataclasses import dataclass, field, replace
 from decimal import Decimal
 from typing import Literal
 
-Reading = Literal["printed", "inclusive", "study-code"]
-READINGS: tuple[Reading, ...] = ("printed", "inclusive", "study-code")
+Reading = Literal["printed", "inclusive", "study-code", "bayes"]
+READINGS: tuple[Reading, ...] = ("printed", "inclusive", "study-code", "bayes")
+BAYES_MAX_VALUES = 33
+"""The `bayes` reading plans over every pair of values; it refuses ranges of more values."""
 StopReason = Literal["converged", "same_choice"]
 Choice = Literal[1, 2]
 
@@ -54,6 +71,11 @@ class Spec:
             raise ValueError("the OA needs a positive step")
         if self.same_choice_limit < 2:
             raise ValueError("same_choice_limit must be at least 2")
+        if self.reading == "bayes" and len(bayes_values(self)) > BAYES_MAX_VALUES:
+            raise ValueError(
+                f"the bayes reading takes at most {BAYES_MAX_VALUES} values in a range "
+                f"(grid and midpoint), got {len(bayes_values(self))}: use a larger step"
+            )
 
     @property
     def midpoint(self) -> Decimal:
@@ -155,6 +177,8 @@ def choose(state: State, choice: int) -> State:
     history = (*state.history, record)
     if state.spec.reading == "study-code":
         return _study_code_step(state, c, history)
+    if state.spec.reading == "bayes":
+        return _bayes_step(state, history)
     return _algorithm_1_step(state, c, history)
 
 
@@ -277,3 +301,112 @@ def fewest_to_finish(state: State) -> int:
         frontier = [choose(s, c) for s in frontier for c in (1, 2)]
         depth += 1
     raise AssertionError("unreachable: every walk ends")
+
+
+def bayes_values(spec: Spec) -> tuple[Decimal, ...]:
+    """The values the `bayes` reading can show: the grid and the midpoint, sorted."""
+    values = set()
+    v = spec.minimum
+    while v <= spec.maximum:
+        values.add(v)
+        v += spec.step
+    values |= {spec.maximum, spec.midpoint}
+    return tuple(sorted(values))
+
+
+def bayes_budget(spec: Spec) -> int:
+    """Comparisons the `bayes` reading asks: ⌈log2 n⌉ for its n values."""
+    return (len(bayes_values(spec)) - 1).bit_length()
+
+
+def bayes_posterior(spec: Spec, history: Iterable[Comparison]) -> tuple[float, ...]:
+    """The `bayes` reading's belief over `bayes_values(spec)` (where the ideal is) after
+    these comparisons: a uniform prior times the answer model's chance of each choice."""
+    positions = _positions(spec)
+    weights = [1.0 / len(positions)] * len(positions)
+    for c in history:
+        p = _p_first(positions, _position(spec, c.option_1), _position(spec, c.option_2))
+        weights = [w * (q if c.choice == 1 else 1.0 - q) for w, q in zip(weights, p, strict=True)]
+        total = sum(weights)
+        weights = [w / total for w in weights]
+    return tuple(weights)
+
+
+def _position(spec: Spec, value: Decimal) -> float:
+    """Where `value` sits, in steps from the minimum (the planner's only use of floats)."""
+    return float((value - spec.minimum) / spec.step)
+
+
+def _positions(spec: Spec) -> list[float]:
+    return [_position(spec, v) for v in bayes_values(spec)]
+
+
+def _p_first(positions: list[float], a: float, b: float) -> list[float]:
+    """P(the option at `a` is chosen over `b` | the ideal at each position): 1/2 + Δ/(2|Δ| + 1)."""
+    out = []
+    for t in positions:
+        delta = abs(t - b) - abs(t - a)
+        out.append(0.5 + delta / (2.0 * abs(delta) + 1.0))
+    return out
+
+
+def _expected_distance(weights: list[float], positions: list[float], at: float) -> float:
+    return sum(w * abs(t - at) for w, t in zip(weights, positions, strict=True))
+
+
+def _least_risk(weights: list[float], positions: list[float]) -> float:
+    """min over the values e of Σ w·|position − e|: the expected distance of the best guess."""
+    return min(_expected_distance(weights, positions, e) for e in positions)
+
+
+_TIE = 1e-9
+"""Plans whose risks differ by less than this (relative) tie, and the first one found wins: the
+planner uses only +, −, ×, ÷ and abs on floats, exact to the last bit on every IEEE machine,
+and this margin keeps a rounding difference from ever choosing the pair."""
+
+
+def _less(a: float, b: float) -> bool:
+    return a < b - _TIE * max(abs(a), abs(b))
+
+
+@functools.lru_cache(maxsize=4096)
+def _bayes_plan(spec: Spec, history: tuple[Comparison, ...]) -> tuple[Decimal, Decimal] | None:
+    """The next pair after `history` (lower value first), or None once the budget is spent.
+
+    Each pair is the one whose answer leaves the least expected distance from the ideal: for the
+    last comparison, the distance of the option then chosen (the result); before it, of the best
+    guess the belief would then allow.
+    """
+    remaining = bayes_budget(spec) - len(history)
+    if remaining <= 0:
+        return None
+    decimals = bayes_values(spec)
+    positions = _positions(spec)
+    weights = list(bayes_posterior(spec, history))
+    best: tuple[float, int, int] | None = None
+    for i in range(len(positions)):
+        for j in range(i + 1, len(positions)):
+            p = _p_first(positions, positions[i], positions[j])
+            w1 = [w * q for w, q in zip(weights, p, strict=True)]
+            w2 = [w * (1.0 - q) for w, q in zip(weights, p, strict=True)]
+            if remaining == 1:
+                risk = _expected_distance(w1, positions, positions[i]) + _expected_distance(
+                    w2, positions, positions[j]
+                )
+            else:
+                risk = _least_risk(w1, positions) + _least_risk(w2, positions)
+            if best is None or _less(risk, best[0]):
+                best = (risk, i, j)
+    assert best is not None
+    return decimals[best[1]], decimals[best[2]]
+
+
+def _bayes_step(state: State, history: tuple[Comparison, ...]) -> State:
+    """Show the planned pair; once the budget is spent, stop on the option chosen last."""
+    plan = _bayes_plan(state.spec, history)
+    if plan is None:
+        chosen = history[-1].chosen
+        return replace(
+            state, option_1=chosen, option_2=chosen, history=history, stop_reason="converged"
+        )
+    return replace(state, option_1=plan[0], option_2=plan[1], history=history)

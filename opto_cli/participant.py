@@ -13,13 +13,19 @@ The population lives in the protocol's `[participant]` table:
 - `noise.<parameter>`: choice noise in steps. The chance of choosing the option nearer the ideal
   is Φ(Δ / noise), Δ the difference of the two options' distances from the ideal, in steps.
   Zero noise always picks the nearer option (ties: the one shown first).
-- `timing`: the person's handover timing (`opto_cli.robot.types.PersonTiming` fields), and
-  `discomfort_delay`, the extra reaction time (s) per step of distance from their ideal, which
-  makes a handover near their preference more fluent.
+- `timing`: the person's handover timing (`opto_cli.robot.types.PersonTiming` fields, each
+  varied between people by the relative `sd`), `discomfort_delay`, the extra reaction time (s)
+  per step of distance from their ideal, and `discomfort_pull`, the relative slow-down of their
+  pull per step: a handover near their preference is taken sooner and more fluently.
+
+The noise defaults are calibrated (`opto simulate --calibrate`, `opto_cli.study.calibrate`) so
+that a simulated participant names their tuned handover in the evaluation about as often as the
+paper's participants did.
 """
 
 from __future__ import annotations
 
+import hashlib
 import math
 import random
 from collections.abc import Mapping
@@ -62,6 +68,15 @@ class Population:
     timing: PersonTiming
     timing_sd: float  # relative spread of each timing value between people
     discomfort_delay: float
+    discomfort_pull: float = 0.0
+
+    def with_noise(self, factor: float) -> Population:
+        """The same people with every noise multiplied by `factor` (0: perfectly consistent)."""
+        return replace(self, noise={k: v * factor for k, v in self.noise.items()})
+
+    def with_uniform_ideals(self) -> Population:
+        """The same noise and timing, ideals drawn uniformly over each parameter's range."""
+        return replace(self, ideal={k: IdealDistribution("uniform") for k in self.ideal})
 
 
 @dataclass(frozen=True)
@@ -74,6 +89,11 @@ class SimulatedParticipant:
     steps: Mapping[str, float]
     timing: PersonTiming
     discomfort_delay: float
+    discomfort_pull: float = 0.0
+
+    def distance(self, parameter: str, value: Decimal | float) -> float:
+        """How far `value` is from this person's ideal, in steps of the parameter."""
+        return abs(float(value) - self.ideal[parameter]) / self.steps[parameter]
 
     def p_nearer(self, parameter: str, option_1: Decimal, option_2: Decimal) -> float:
         """The chance of choosing the option nearer this person's ideal."""
@@ -95,6 +115,35 @@ class SimulatedParticipant:
             return nearer
         return 3 - nearer
 
+    def choose_many(
+        self,
+        option_1: Mapping[str, Decimal],
+        option_2: Mapping[str, Decimal],
+        question: str,
+    ) -> int:
+        """1 or 2 for two handovers that differ in several parameters at once.
+
+        Each option's discrepancy is the Euclidean length of its distances from the ideal, each
+        in units of that parameter's noise (a parameter this person is sensitive to counts for
+        more); the chance of choosing the option with the smaller discrepancy is Φ(Δ), Δ their
+        difference. For one parameter this is exactly `choose`. With zero noise everywhere it
+        picks the option nearer in steps (ties: the one shown first).
+        """
+        names = list(option_1)
+        sigmas = [self.noise[n] for n in names]
+        if all(s <= 0 for s in sigmas):
+            c1 = math.hypot(*(self._distance(n, option_1[n]) for n in names))
+            c2 = math.hypot(*(self._distance(n, option_2[n]) for n in names))
+            return 1 if c1 <= c2 else 2
+        floor = min(s for s in sigmas if s > 0) * 1e-6  # zero noise: perceived (almost) exactly
+        w = {n: 1.0 / max(s, floor) for n, s in zip(names, sigmas, strict=True)}
+        c1 = math.hypot(*(self._distance(n, option_1[n]) * w[n] for n in names))
+        c2 = math.hypot(*(self._distance(n, option_2[n]) * w[n] for n in names))
+        nearer = 1 if c1 <= c2 else 2
+        p = 0.5 * (1.0 + math.erf(abs(c1 - c2) / math.sqrt(2.0)))
+        rng = random.Random(f"{self.seed}/choice/{question}")
+        return nearer if rng.random() < p else 3 - nearer
+
     def identify(
         self, parameter: str, tuned: Decimal, moved: Decimal, tuned_slot: int, question: str
     ) -> int:
@@ -106,15 +155,18 @@ class SimulatedParticipant:
         return self.choose(parameter, shown[0], shown[1], f"identify/{question}")
 
     def person_timing(self, values: Mapping[str, Decimal], handover: str) -> PersonTiming:
-        """The timing of one handover: slower to react the further it is from their ideal."""
+        """The timing of one handover: slower to react and to pull the further it is from
+        their ideal (mean distance in steps over the parameters), with a ±5% jitter each."""
         rng = random.Random(f"{self.seed}/timing/{handover}")
         off = sum(self._distance(name, values[name]) for name in self.ideal) / max(
             len(self.ideal), 1
         )
         jitter = 1.0 + 0.05 * (rng.random() * 2.0 - 1.0)
+        pull_jitter = 1.0 + 0.05 * (rng.random() * 2.0 - 1.0)
         return replace(
             self.timing,
             reaction_time=(self.timing.reaction_time + self.discomfort_delay * off) * jitter,
+            pull_rate=self.timing.pull_rate / (1.0 + self.discomfort_pull * off) * pull_jitter,
         )
 
     def _distance(self, parameter: str, value: Decimal) -> float:
@@ -146,7 +198,12 @@ def population(protocol: Protocol) -> Population:
     timing_table = dict(_table(table, "timing"))
     timing_sd = timing_table.pop("sd", 0.1)
     discomfort = timing_table.pop("discomfort_delay", 0.1)
-    for key, value in (("sd", timing_sd), ("discomfort_delay", discomfort)):
+    discomfort_pull = timing_table.pop("discomfort_pull", 0.0)
+    for key, value in (
+        ("sd", timing_sd),
+        ("discomfort_delay", discomfort),
+        ("discomfort_pull", discomfort_pull),
+    ):
         if not _is_number(value) or value < 0:
             raise PopulationError(f"timing.{key}", f"expected a number ≥ 0, got {value!r}")
     names = {f.name for f in fields(PersonTiming)}
@@ -155,13 +212,22 @@ def population(protocol: Protocol) -> Population:
         if key not in names:
             raise PopulationError(
                 f"timing.{key}",
-                f"unknown key; expected one of: {', '.join(sorted(names))}, sd, discomfort_delay",
+                f"unknown key; expected one of: {', '.join(sorted(names))}, sd, "
+                "discomfort_delay, discomfort_pull",
             )
         if not _is_number(value) or value <= 0:
             raise PopulationError(f"timing.{key}", f"expected a number > 0, got {value!r}")
         timing_values[key] = float(value)
     timing = replace(protocol.person, **timing_values)
-    return Population(ideal, noise, timing, float(timing_sd), float(discomfort))
+    return Population(
+        ideal, noise, timing, float(timing_sd), float(discomfort), float(discomfort_pull)
+    )
+
+
+def seed_for(seed: int, index: int) -> int:
+    """The seed of the `index`-th person of a cohort or study with seed `seed` (31 bits)."""
+    digest = hashlib.sha256(f"{seed}/participant/{index}".encode()).hexdigest()
+    return int(digest[:8], 16) & 0x7FFFFFFF
 
 
 def draw(protocol: Protocol, seed: int, pop: Population | None = None) -> SimulatedParticipant:
@@ -196,6 +262,7 @@ def draw(protocol: Protocol, seed: int, pop: Population | None = None) -> Simula
         steps={name: float(p.step) for name, p in protocol.parameters.items()},
         timing=timing,
         discomfort_delay=pop.discomfort_delay,
+        discomfort_pull=pop.discomfort_pull,
     )
 
 
@@ -237,7 +304,7 @@ def _ideal(raw: Any, name: str, midpoint: float) -> IdealDistribution:
         raise PopulationError(f"ideal.{name}.sd", "expected a number ≥ 0")
     if kind in ("normal", "centre_or_side") and "mean" not in values:
         values["mean"] = midpoint
-    return IdealDistribution(kind, **values)  # type: ignore[arg-type]
+    return IdealDistribution(kind, **values)
 
 
 def _is_number(value: Any) -> bool:

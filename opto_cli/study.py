@@ -1,0 +1,468 @@
+"""Algorithm studies and the noise calibration: the OA against simulated participants, no robot.
+
+Pure Python over the exact OA (`opto_cli.oa`, `opto_cli.stochastic`) and the simulated
+participant (`opto_cli.participant`): no handovers, no files, no clock. The questions are keyed
+as a session keys them (`tuning/<parameter>/<comparison>`, `evaluation/<trial>`) and the
+evaluation's trials are built as the session builds them, so a simulated participant answers
+here exactly as in `opto run --simulated` with the same seed (a failed handover aside, whose
+pair is shown again and answered the same).
+
+- `run_study`: per reading, parameter and person: comparisons, the tuned value, its distance
+  from the person's ideal in steps; `summarise` turns that into the study's table.
+- `identification`, `calibration_table` and `calibrate`: how often a simulated participant names
+  their tuned handover in the evaluation, against the paper's scores (Section V-C).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import random
+from collections.abc import Callable, Mapping, Sequence
+from concurrent.futures import ProcessPoolExecutor
+from dataclasses import dataclass, replace
+from decimal import Decimal
+from multiprocessing import get_context
+from typing import TYPE_CHECKING, Any, Literal
+
+import pandas as pd
+
+from opto_cli import oa, stochastic
+from opto_cli.participant import Population, SimulatedParticipant, draw, population, seed_for
+
+if TYPE_CHECKING:
+    from opto_cli.protocol import Parameter, Protocol
+
+STOCHASTIC = "stochastic"
+"""The study's name for: the `[oa.stochastic]` group tuned together, the rest sequentially."""
+
+PAPER_IDENTIFICATION: Mapping[str, float] = {"v_max": 0.75, "f_min": 0.58, "x": 0.53}
+"""Share of evaluation trials in which the paper's participants named their own handover
+(Section V-C: speed 0.75, force 0.58, location 0.53; the location trial moves x)."""
+
+SECONDS_PER_COMPARISON = 50.0
+"""Section IV-D: "Each extra trial adds approximately 50 seconds to the tuning phase"."""
+
+PopulationKind = Literal["protocol", "uniform"]
+
+
+def study_readings() -> tuple[str, ...]:
+    """Every reading the algorithm study can run: the OA's single-parameter ones and stochastic."""
+    return (*oa.READINGS, STOCHASTIC)
+
+
+def check_readings(readings: Sequence[str]) -> tuple[str, ...]:
+    """The readings, validated (ValueError naming the unknown one and the known ones)."""
+    known = study_readings()
+    if not readings:
+        raise ValueError(f"no reading given; expected some of: {', '.join(known)}")
+    for r in readings:
+        if r not in known:
+            raise ValueError(f"unknown reading {r!r}; expected some of: {', '.join(known)}")
+    return tuple(dict.fromkeys(readings))
+
+
+# --- one person -------------------------------------------------------------------------------
+
+
+def tune(protocol: Protocol, person: SimulatedParticipant, name: str, reading: str) -> oa.State:
+    """One parameter tuned by the OA under `reading`, the person answering every pair."""
+    state = oa.start(protocol.spec(name, reading))  # type: ignore[arg-type]
+    while not state.done:
+        o1, o2 = state.pair
+        key = f"tuning/{name}/{state.comparisons + 1}"
+        state = oa.choose(state, person.choose(name, o1, o2, key))
+    return state
+
+
+def tune_group(
+    protocol: Protocol, person: SimulatedParticipant, settings: stochastic.Settings
+) -> stochastic.State:
+    """The stochastic group tuned together, the person comparing reference and new option."""
+    spec = stochastic.spec_for(protocol, f"{person.seed}/{settings.label}", settings)
+    state = stochastic.start(spec)
+    while not state.done:
+        ref, new = state.pair
+        key = f"tuning/{settings.label}/{state.comparisons + 1}"
+        state = stochastic.choose(state, person.choose_many(ref, new, key))
+    return state
+
+
+@dataclass(frozen=True)
+class Trial:
+    """One evaluation trial as the session shows it."""
+
+    number: int
+    parameter: str
+    tuned: Decimal
+    moved: Decimal
+    tuned_slot: int
+
+
+def evaluation_trials(protocol: Protocol, tuned: Mapping[str, Decimal], seed: int) -> list[Trial]:
+    """The protocol's evaluation for these tuned values, built as the session builds it.
+
+    Each trial moves one parameter its `steps` toward the range's centre (a coin from the seed
+    when it sits at the centre), clipped to the range; the tuned one's slot is a coin per trial
+    when the protocol says `random`. Trials are numbered from 1.
+    """
+    rng = random.Random(f"{seed}/evaluation")
+    specs = list(protocol.evaluation.trials)
+    if protocol.evaluation.shuffle:
+        rng.shuffle(specs)
+    out = []
+    for number, spec in enumerate(specs, start=1):
+        p = protocol.parameters[spec.parameter]
+        value = tuned[spec.parameter]
+        if value < p.midpoint:
+            direction = 1
+        elif value > p.midpoint:
+            direction = -1
+        else:
+            direction = 1 if rng.random() < 0.5 else -1
+        moved = min(max(value + direction * spec.steps * p.step, p.minimum), p.maximum)
+        position = protocol.evaluation.position
+        slot = rng.choice((1, 2)) if position == "random" else (1 if position == "first" else 2)
+        out.append(Trial(number, spec.parameter, value, moved, slot))
+    return out
+
+
+def identify(person: SimulatedParticipant, trial: Trial) -> bool:
+    """Whether the person names the tuned handover of `trial` as their own."""
+    answer = person.identify(
+        trial.parameter, trial.tuned, trial.moved, trial.tuned_slot, f"evaluation/{trial.number}"
+    )
+    return answer == trial.tuned_slot
+
+
+def nearest_distance(param: Parameter, ideal: float) -> float:
+    """Distance in steps from `ideal` to the nearest value the OA can show (grid or midpoint)."""
+    values = (*param.grid(), param.midpoint)
+    return min(abs(float(v) - ideal) for v in values) / float(param.step)
+
+
+# --- the algorithm study ---------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class StudyConfig:
+    """What an algorithm study runs: readings, how many people, and who they are."""
+
+    readings: tuple[str, ...]
+    participants: int
+    seed: int = 1
+    noise: float = 1.0  # multiplies the protocol's calibrated noise; 0 = perfectly consistent
+    population: PopulationKind = "protocol"
+
+    def __post_init__(self) -> None:
+        check_readings(self.readings)
+        if self.participants < 1:
+            raise ValueError(f"participants must be at least 1, got {self.participants}")
+        if not (self.noise >= 0 and math.isfinite(self.noise)):
+            raise ValueError(f"noise must be a finite number ≥ 0, got {self.noise}")
+        if self.population not in ("protocol", "uniform"):
+            raise ValueError(f"population must be protocol or uniform, got {self.population!r}")
+
+
+def study_population(protocol: Protocol, config: StudyConfig) -> Population:
+    pop = population(protocol).with_noise(config.noise)
+    return pop.with_uniform_ideals() if config.population == "uniform" else pop
+
+
+def simulate_person(
+    protocol: Protocol,
+    pop: Population,
+    index: int,
+    config: StudyConfig,
+    settings: stochastic.Settings,
+) -> list[dict[str, Any]]:
+    """Rows (one per reading and parameter) for the `index`-th simulated person of the study."""
+    person = draw(protocol, seed_for(config.seed, index), pop)
+    rows: list[dict[str, Any]] = []
+    for reading in config.readings:
+        results: dict[str, tuple[Decimal, int, str, str]] = {}
+        base = protocol.reading if reading == STOCHASTIC else reading
+        for name in protocol.order:
+            if reading == STOCHASTIC and name in settings.group:
+                if settings.label not in results:
+                    group = tune_group(protocol, person, settings)
+                    for member, value in group.result.items():
+                        results[member] = (
+                            value,
+                            group.comparisons,
+                            settings.label,
+                            str(group.stop_reason),
+                        )
+                    results[settings.label] = (Decimal(0), group.comparisons, "", "")
+                continue
+            state = tune(protocol, person, name, base)
+            results[name] = (state.result, state.comparisons, name, str(state.stop_reason))
+        for name in protocol.order:
+            if name not in results:  # a group member outside the tuning order
+                continue
+            value, comparisons, unit, stop = results[name]
+            param = protocol.parameters[name]
+            ideal = person.ideal[name]
+            distance = person.distance(name, value)
+            rows.append(
+                {
+                    "participant": index,
+                    "seed": person.seed,
+                    "reading": reading,
+                    "parameter": name,
+                    "unit": unit,
+                    "ideal": ideal,
+                    "result": str(value),
+                    "comparisons": comparisons,
+                    "stop_reason": stop,
+                    "distance": distance,
+                    "nearest": distance <= nearest_distance(param, ideal) + 1e-9,
+                    "within_one": distance <= 1.0 + 1e-9,
+                }
+            )
+    return rows
+
+
+def _chunk(
+    protocol: Protocol, config: StudyConfig, indices: range
+) -> tuple[int, list[dict[str, Any]]]:
+    pop = study_population(protocol, config)
+    settings = stochastic.settings(protocol)
+    rows: list[dict[str, Any]] = []
+    for i in indices:
+        rows.extend(simulate_person(protocol, pop, i, config, settings))
+    return len(indices), rows
+
+
+def run_study(
+    protocol: Protocol,
+    config: StudyConfig,
+    *,
+    workers: int = 1,
+    progress: Callable[[int], None] | None = None,
+) -> pd.DataFrame:
+    """One row per person, reading and parameter (see `simulate_person`), in person order.
+
+    With `workers` > 1 the people are split over processes; the rows are the same either way,
+    since each person depends only on the study's seed and their index. `progress(k)` is told
+    each time k more people are done.
+    """
+    n = config.participants
+    size = max(1, min(500, n // (max(workers, 1) * 8) or 1))
+    chunks = [range(i, min(i + size, n)) for i in range(0, n, size)]
+    rows: list[dict[str, Any]] = []
+    if workers <= 1 or len(chunks) == 1:
+        for chunk in chunks:
+            done, part = _chunk(protocol, config, chunk)
+            rows.extend(part)
+            if progress:
+                progress(done)
+    else:
+        parts: dict[int, list[dict[str, Any]]] = {}
+        with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+            futures = {pool.submit(_chunk, protocol, config, c): i for i, c in enumerate(chunks)}
+            for future in _as_completed(futures):
+                done, part = future.result()
+                parts[futures[future]] = part
+                if progress:
+                    progress(done)
+        for i in range(len(chunks)):
+            rows.extend(parts[i])
+    return pd.DataFrame(rows)
+
+
+def _as_completed(futures: Mapping[Any, int]) -> Any:
+    from concurrent.futures import as_completed
+
+    return as_completed(futures)
+
+
+def default_workers() -> int:
+    return max(1, os.cpu_count() or 1)
+
+
+SUMMARY_COLUMNS = (
+    "reading",
+    "parameter",
+    "comparisons_mean",
+    "comparisons_sd",
+    "comparisons_min",
+    "comparisons_max",
+    "distance_mean",
+    "nearest_share",
+    "within_one_share",
+    "seconds_mean",
+    "n",
+)
+
+
+def summarise(runs: pd.DataFrame) -> pd.DataFrame:
+    """The study's table: per reading, per parameter (and group) and in total.
+
+    comparisons: mean, SD (sample), min and max per person; distance: mean distance of the tuned
+    value from the ideal in steps; nearest: share tuned to the OA value nearest the ideal (or
+    nearer); within_one: share within one step; seconds: comparisons × 50 s. A stochastic
+    group's comparisons appear on the group's row (its members' rows leave them empty); the
+    total row adds each person's comparisons over the tuning units.
+    """
+    out: list[dict[str, Any]] = []
+    for reading, runs_r in runs.groupby("reading", sort=False):
+        order = list(dict.fromkeys(runs_r["parameter"]))
+        units = runs_r.drop_duplicates(["participant", "unit"])
+        for name in order:
+            rows = runs_r[runs_r["parameter"] == name]
+            unit = rows["unit"].iloc[0]
+            grouped = unit != name
+            out.append(_summary_row(reading, name, None if grouped else rows, rows))
+            if grouped and name == _last_member(order, rows, runs_r, unit):
+                members = runs_r[runs_r["unit"] == unit]
+                group_units = units[units["unit"] == unit]
+                out.append(_summary_row(reading, unit, group_units, members))
+        per_person = units.groupby("participant")["comparisons"].sum().to_frame()
+        out.append(_summary_row(reading, "total", per_person, runs_r))
+    return pd.DataFrame(out, columns=list(SUMMARY_COLUMNS))
+
+
+def _last_member(order: list[str], rows: pd.DataFrame, runs_r: pd.DataFrame, unit: str) -> str:
+    members = [n for n in order if runs_r.loc[runs_r["parameter"] == n, "unit"].iloc[0] == unit]
+    return members[-1]
+
+
+def _summary_row(
+    reading: Any, name: str, counts: pd.DataFrame | None, rows: pd.DataFrame
+) -> dict[str, Any]:
+    row: dict[str, Any] = {"reading": reading, "parameter": name}
+    if counts is not None:
+        c = counts["comparisons"].astype(float)
+        row |= {
+            "comparisons_mean": c.mean(),
+            "comparisons_sd": c.std(ddof=1) if len(c) > 1 else 0.0,
+            "comparisons_min": int(c.min()),
+            "comparisons_max": int(c.max()),
+            "seconds_mean": c.mean() * SECONDS_PER_COMPARISON,
+        }
+    row |= {
+        "distance_mean": rows["distance"].mean(),
+        "nearest_share": rows["nearest"].mean(),
+        "within_one_share": rows["within_one"].mean(),
+        "n": int(rows["participant"].nunique()),
+    }
+    return row
+
+
+# --- calibration -------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class CalibrationRow:
+    """One evaluated parameter: the paper's score, the simulated one, over n trials, at sigma."""
+
+    parameter: str
+    target: float
+    simulated: float
+    n: int
+    sigma: float
+
+
+def identification(
+    protocol: Protocol,
+    parameter: str,
+    sigma: float,
+    participants: int,
+    seed: int,
+    pop: Population | None = None,
+) -> tuple[float, int]:
+    """(share correct, trials) of the evaluation trials of `parameter` at noise `sigma`.
+
+    Each simulated person tunes `parameter` under the protocol's reading, then judges every
+    evaluation trial of it; only that parameter's noise and tuning matter to those trials.
+    The same people (seeds) for every sigma, so the share changes smoothly with sigma.
+    """
+    base = pop or population(protocol)
+    pop_sigma = replace(base, noise={**base.noise, parameter: sigma})
+    correct = total = 0
+    for i in range(participants):
+        person = draw(protocol, seed_for(seed, i), pop_sigma)
+        tuned = tune(protocol, person, parameter, protocol.reading).result
+        values = {**protocol.practice_values(), parameter: tuned}
+        for trial in evaluation_trials(protocol, values, person.seed):
+            if trial.parameter == parameter:
+                correct += identify(person, trial)
+                total += 1
+    return (correct / total if total else math.nan), total
+
+
+def calibration_targets(protocol: Protocol) -> dict[str, float]:
+    """The paper's scores for the parameters this protocol's evaluation moves."""
+    moved = {t.parameter for t in protocol.evaluation.trials}
+    return {name: t for name, t in PAPER_IDENTIFICATION.items() if name in moved}
+
+
+def calibration_table(
+    protocol: Protocol, participants: int = 2000, seed: int = 2
+) -> list[CalibrationRow]:
+    """The protocol's noise as it stands: simulated identification against the paper's."""
+    pop = population(protocol)
+    rows = []
+    for name, target in calibration_targets(protocol).items():
+        share, n = identification(protocol, name, pop.noise[name], participants, seed, pop)
+        rows.append(CalibrationRow(name, target, share, n, pop.noise[name]))
+    return rows
+
+
+def calibrate(
+    protocol: Protocol,
+    participants: int = 10000,
+    seed: int = 1,
+    *,
+    sigma_max: float = 40.0,
+    tolerance: float = 0.005,
+    progress: Callable[[str, float, float], None] | None = None,
+) -> list[CalibrationRow]:
+    """Per evaluated parameter, the noise (steps, 2 decimals) whose share meets the paper's.
+
+    Bisection on sigma: the share falls from near 1 at zero noise toward chance as the noise
+    grows. ValueError when a target is out of reach (above the zero-noise share, or at or below
+    the share at `sigma_max`). `progress(parameter, sigma, share)` sees every evaluation.
+    """
+    pop = population(protocol)
+    rows = []
+    for name, target in calibration_targets(protocol).items():
+
+        def share_at(sigma: float, name: str = name) -> float:
+            share, _ = identification(protocol, name, sigma, participants, seed, pop)
+            if progress:
+                progress(name, sigma, share)
+            return share
+
+        lo, hi = 0.0, sigma_max
+        s_lo, s_hi = share_at(lo), share_at(hi)
+        if not s_hi < target <= s_lo:
+            raise ValueError(
+                f"{name}: target {target} is outside what the noise can reach "
+                f"({s_hi:.3f} at sigma {hi} to {s_lo:.3f} at zero noise)"
+            )
+        while hi - lo > tolerance:
+            mid = (lo + hi) / 2
+            if share_at(mid) >= target:
+                lo = mid
+            else:
+                hi = mid
+        sigma = round((lo + hi) / 2, 2)
+        share, n = identification(protocol, name, sigma, participants, seed, pop)
+        rows.append(CalibrationRow(name, target, share, n, sigma))
+    return rows
+
+
+def noise_for_protocol(rows: Sequence[CalibrationRow], protocol: Protocol) -> dict[str, float]:
+    """[participant.noise] from a calibration: y and z (never moved in the evaluation) take x's."""
+    found = {r.parameter: r.sigma for r in rows}
+    out = {}
+    for name in protocol.parameters:
+        if name in found:
+            out[name] = found[name]
+        elif name in ("y", "z") and "x" in found:
+            out[name] = found["x"]
+        else:
+            out[name] = population(protocol).noise[name]
+    return out
