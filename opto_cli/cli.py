@@ -7,7 +7,7 @@ from typing import Annotated
 import typer
 
 from opto_cli import __version__
-from opto_cli.commands import protocol, run
+from opto_cli.commands import analyze, protocol, questionnaire, run
 
 app = typer.Typer(
     name="opto",
@@ -38,3 +38,5 @@ def main(
 
 protocol.register(app)
 run.register(app)
+analyze.register(app)
+questionnaire.register(app)

@@ -1,0 +1,179 @@
+"""Per-participant tables and their summaries: success, comparisons, tuned values, evaluation
+and fluency. Functions take the loaded tables (`load.Study`) and return DataFrames.
+
+SDs are sample SDs (n − 1); a summary of fewer than two values has no SD.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from decimal import Decimal
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from opto_cli import fluency
+from opto_cli.protocol import Parameter
+
+BLOCKS = {"practice_before": "before", "practice_after": "after"}
+"""Fluency before tuning is the first practice block, after tuning the second."""
+
+
+def summary(values: Any) -> dict[str, Any]:
+    """n, mean, SD (n − 1), min and max of the non-missing values (None where undefined)."""
+    v = pd.Series(values, dtype=float).dropna().to_numpy()
+    n = len(v)
+    return {
+        "n": n,
+        "mean": float(v.mean()) if n else None,
+        "sd": float(v.std(ddof=1)) if n > 1 else None,
+        "min": float(v.min()) if n else None,
+        "max": float(v.max()) if n else None,
+    }
+
+
+def success_by_participant(handovers: pd.DataFrame) -> pd.DataFrame:
+    """Handovers, failures and success rate (1 − failed / total) per participant, all phases."""
+    grouped = handovers.groupby("participant", sort=True)["success"]
+    out = pd.DataFrame(
+        {"handovers": grouped.size(), "failed": grouped.apply(lambda s: int((~s).sum()))}
+    )
+    out["success_rate"] = 1.0 - out["failed"] / out["handovers"]
+    return out.reset_index()
+
+
+def failures(handovers: pd.DataFrame) -> pd.DataFrame:
+    """Failed handovers by reason and phase."""
+    failed = handovers[~handovers["success"]]
+    counts = failed.groupby(["failure", "phase"], sort=True).size()
+    return counts.rename("count").reset_index()
+
+
+def full_sessions(frame: pd.DataFrame, sessions: pd.DataFrame) -> pd.DataFrame:
+    """The rows of a table that come from full sessions (not `opto evaluate` ones)."""
+    full = sessions.loc[sessions["kind"] == "full", ["participant", "session"]]
+    return frame.merge(full, on=["participant", "session"], how="inner")
+
+
+def comparisons(
+    choices: pd.DataFrame, tuned: pd.DataFrame, order: Sequence[str]
+) -> tuple[pd.DataFrame, list[str]]:
+    """Comparisons (effective choices) and seconds per participant and finished parameter.
+
+    A parameter counts once its tuned.csv row exists. Returns the long table (participant,
+    parameter, comparisons, seconds, recorded, the comparisons tuned.csv states) and a note
+    for every participant and parameter where the two counts differ.
+    """
+    counts = choices.groupby(["participant", "session", "parameter"]).size().rename("counted")
+    t = tuned.loc[:, ["participant", "session", "parameter", "comparisons", "seconds"]]
+    t = t.merge(counts.reset_index(), on=["participant", "session", "parameter"], how="left")
+    t["counted"] = t["counted"].fillna(0).astype(int)
+    differ = t[t["comparisons"].to_numpy() != t["counted"].to_numpy()]
+    notes = [
+        f"{r.participant} {r.parameter}: tuned.csv says {r.comparisons} comparisons, "
+        f"choices.csv holds {r.counted} standing choices (the latter is used)"
+        for r in differ.itertuples()
+    ]
+    rank = {name: i for i, name in enumerate(order)}
+    out = pd.DataFrame(
+        {
+            "participant": t["participant"],
+            "parameter": t["parameter"],
+            "comparisons": t["counted"],
+            "seconds": t["seconds"],
+            "recorded": t["comparisons"],
+            "_rank": t["parameter"].map(rank),
+        }
+    )
+    out = out.sort_values(["participant", "_rank"], kind="stable").drop(columns="_rank")
+    return out.reset_index(drop=True), notes
+
+
+def comparison_totals(per_parameter: pd.DataFrame, order: Sequence[str]) -> pd.DataFrame:
+    """Total comparisons and seconds per participant who finished every parameter."""
+    grouped = per_parameter.groupby("participant", sort=True)
+    out = grouped.agg(
+        parameters=("parameter", "nunique"),
+        comparisons=("comparisons", "sum"),
+        seconds=("seconds", "sum"),
+    )
+    return out[out["parameters"] == len(order)].drop(columns="parameters").reset_index()
+
+
+def tuned_values(tuned: pd.DataFrame) -> pd.DataFrame:
+    """participant, parameter, value (float) and value_text (exact) of every tuned parameter."""
+    cols = ["participant", "parameter", "value", "value_text"]
+    return tuned.loc[:, cols].sort_values(["parameter", "participant"]).reset_index(drop=True)
+
+
+def offsets(values: pd.DataFrame, parameter: Parameter) -> np.ndarray:
+    """Exact value − midpoint of one parameter's tuned values (Decimal arithmetic, then float)."""
+    texts = values.loc[values["parameter"] == parameter.name, "value_text"].tolist()
+    return np.array([float(Decimal(t) - parameter.midpoint) for t in texts], dtype=float)
+
+
+def evaluation_by_parameter(evaluation: pd.DataFrame, order: Sequence[str]) -> pd.DataFrame:
+    """Per moved parameter: trials, participants, correct answers and their share."""
+    grouped = evaluation.groupby("parameter")
+    out = grouped.agg(
+        trials=("correct", "size"),
+        participants=("participant", "nunique"),
+        correct=("correct", "sum"),
+    )
+    out["share"] = out["correct"] / out["trials"]
+    out = out.reindex([p for p in order if p in out.index])
+    return out.rename_axis("parameter").reset_index()
+
+
+def evaluation_scores(evaluation: pd.DataFrame) -> pd.DataFrame:
+    """Per participant: trials and how many of them they named their own handover in."""
+    grouped = evaluation.groupby("participant", sort=True)["correct"]
+    return pd.DataFrame({"trials": grouped.size(), "correct": grouped.sum()}).reset_index()
+
+
+def fluency_blocks(handovers: pd.DataFrame, activities: pd.DataFrame) -> pd.DataFrame:
+    """Fluency of each participant's practice blocks: participant, block (before|after), ..."""
+    practice = handovers[handovers["phase"].isin(list(BLOCKS))]
+    keys = ["participant", "session", "phase"]
+    on = ["participant", "session", "handover"]
+    act = activities.merge(practice.loc[:, [*keys, "handover"]], on=on, how="inner")
+    blocks = fluency.block_fluency(practice, act, keys)
+    blocks.insert(2, "block", blocks["phase"].map(BLOCKS))
+    return blocks.drop(columns=["phase"]).sort_values(
+        ["participant", "block"], ascending=[True, False]
+    )
+
+
+def fluency_wide(blocks: pd.DataFrame) -> pd.DataFrame:
+    """One row per participant: each metric before, after and the change (after − before)."""
+    wide = blocks.pivot_table(index="participant", columns="block", values=list(fluency.METRICS))
+    out = pd.DataFrame(index=wide.index)
+    for metric in fluency.METRICS:
+        for block in ("before", "after"):
+            column = (metric, block)
+            out[f"{metric}_{block}"] = wide[column] if column in wide.columns else np.nan
+        out[f"{metric}_change"] = out[f"{metric}_after"] - out[f"{metric}_before"]
+    return out.reset_index()
+
+
+def share_at(values: pd.DataFrame, parameter: Parameter, target: Decimal) -> dict[str, Any]:
+    """How many participants tuned `parameter` to exactly `target` (e.g. the side's centre)."""
+    texts = values.loc[values["parameter"] == parameter.name, "value_text"].tolist()
+    n = len(texts)
+    count = sum(Decimal(t) == target for t in texts)
+    return {"n": n, "count": count, "share": count / n if n else None}
+
+
+def parameter_info(parameters: Mapping[str, Parameter]) -> dict[str, dict[str, Any]]:
+    return {
+        name: {
+            "label": p.label,
+            "unit": p.unit,
+            "min": float(p.minimum),
+            "step": float(p.step),
+            "max": float(p.maximum),
+            "midpoint": float(p.midpoint),
+        }
+        for name, p in parameters.items()
+    }

@@ -1,0 +1,127 @@
+"""The figures, drawn from `results.Results` (nothing is computed here).
+
+Matplotlib's object API with the Agg canvas: no pyplot state and no display, so figures draw
+the same headless, in tests and in CI.
+"""
+
+from __future__ import annotations
+
+from decimal import Decimal
+from pathlib import Path
+
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.ticker import MaxNLocator
+
+from opto_cli import fluency
+from opto_cli.analysis.results import Results
+
+DPI = 100
+BAR = "#4C72B0"
+LINE = "#999999"
+MEAN = "#C44E52"
+
+
+def _save(fig: Figure, path: Path) -> Path:
+    FigureCanvasAgg(fig)
+    fig.savefig(path, dpi=DPI, metadata={"Software": None})
+    return path
+
+
+def tuned_histograms(results: Results, path: Path) -> Path:
+    """One histogram per parameter: how many participants tuned it to each value (Fig. 2)."""
+    order = results.order
+    fig = Figure(figsize=(2.6 * len(order), 2.8), layout="constrained")
+    axes = fig.subplots(1, len(order), squeeze=False)[0]
+    for ax, name in zip(axes, order, strict=True):
+        p = results.parameters[name]
+        texts = results.tuned.loc[results.tuned["parameter"] == name, "value_text"]
+        counts: dict[Decimal, int] = {v: 0 for v in p.grid()}
+        for t in texts:
+            counts[Decimal(t)] = counts.get(Decimal(t), 0) + 1
+        values = sorted(counts)
+        ax.bar(
+            [float(v) for v in values],
+            [counts[v] for v in values],
+            width=float(p.step) * 0.7,
+            color=BAR,
+        )
+        ax.axvline(float(p.midpoint), color=MEAN, linestyle="--", linewidth=1, label="midpoint")
+        ax.set_title(f"{p.label} (n = {len(texts)})", fontsize=10)
+        ax.set_xlabel(f"{name} ({p.unit})", fontsize=9)
+        ax.set_xlim(float(p.minimum - p.step), float(p.maximum + p.step))
+        ax.yaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.tick_params(labelsize=8)
+    axes[0].set_ylabel("participants", fontsize=9)
+    axes[0].legend(fontsize=7, frameon=False, loc="upper left")
+    return _save(fig, path)
+
+
+def fluency_pairs(results: Results, path: Path) -> Path:
+    """Each metric before and after tuning: a line per participant, the mean in colour."""
+    fig = Figure(figsize=(10, 3.0), layout="constrained")
+    axes = fig.subplots(1, len(fluency.METRICS), squeeze=False)[0]
+    flu = results.fluency
+    for ax, metric in zip(axes, fluency.METRICS, strict=True):
+        before = flu[f"{metric}_before"].to_numpy(dtype=float)
+        after = flu[f"{metric}_after"].to_numpy(dtype=float)
+        keep = ~(np.isnan(before) | np.isnan(after))
+        for b, a in zip(before[keep], after[keep], strict=True):
+            ax.plot([0, 1], [b, a], color=LINE, linewidth=0.8, alpha=0.7, marker="o", markersize=2)
+        if keep.any():
+            ax.plot(
+                [0, 1],
+                [before[keep].mean(), after[keep].mean()],
+                color=MEAN,
+                linewidth=2.2,
+                marker="o",
+                label="mean",
+            )
+        ax.set_xticks([0, 1], ["before", "after"])
+        ax.set_xlim(-0.3, 1.3)
+        ax.set_title(f"{fluency.LABELS[metric]} (n = {int(keep.sum())})", fontsize=10)
+        ax.tick_params(labelsize=8)
+    axes[0].set_ylabel("share of task time", fontsize=9)
+    axes[0].legend(fontsize=7, frameon=False)
+    return _save(fig, path)
+
+
+def comparisons_box(results: Results, path: Path) -> Path:
+    """Comparisons per parameter: a box per parameter with every participant as a dot."""
+    order = results.order
+    comp = results.comparisons
+    fig = Figure(figsize=(1.3 * len(order) + 1.5, 3.0), layout="constrained")
+    ax = fig.subplots()
+    data = [comp.loc[comp["parameter"] == n, "comparisons"].to_numpy(dtype=float) for n in order]
+    positions = list(range(1, len(order) + 1))
+    nonempty = [(pos, d) for pos, d in zip(positions, data, strict=True) if len(d)]
+    if nonempty:
+        ax.boxplot(
+            [d for _, d in nonempty],
+            positions=[pos for pos, _ in nonempty],
+            widths=0.5,
+            showfliers=False,
+        )
+    for pos, d in zip(positions, data, strict=True):
+        # Dots side by side where values repeat, so every participant shows.
+        values, counts = np.unique(d, return_counts=True)
+        for v, c in zip(values, counts, strict=True):
+            xs = pos + (np.arange(c) - (c - 1) / 2) * min(0.05, 0.6 / c)
+            ax.scatter(xs, np.full(c, v), s=8, color=BAR, zorder=3)
+    labels = [
+        f"{results.parameters[n].label}\n(n = {len(d)})" for n, d in zip(order, data, strict=True)
+    ]
+    ax.set_xticks(positions, labels, fontsize=8)
+    ax.set_ylabel("comparisons", fontsize=9)
+    ax.yaxis.set_major_locator(MaxNLocator(integer=True))
+    return _save(fig, path)
+
+
+def draw_all(results: Results, out: Path) -> list[Path]:
+    """Every figure into `out`; returns the paths written."""
+    return [
+        tuned_histograms(results, out / "tuned_values.png"),
+        fluency_pairs(results, out / "fluency.png"),
+        comparisons_box(results, out / "comparisons.png"),
+    ]

@@ -1,0 +1,133 @@
+"""The tests the paper reports: Wilcoxon signed-rank (one-sample and paired) and Pearson's r.
+
+Wilcoxon signed-rank, two-sided (`scipy.stats.wilcoxon`), on differences d (value − midpoint,
+or after − before):
+
+- zeros (d = 0) are dropped before ranking (`zero_method="wilcox"`, Wilcoxon's own rule);
+  `n` counts every pair, `n_used` the non-zero ones the test ranks;
+- tied |d| get their average rank;
+- the p value is exact when there are no ties or zeros and n ≤ 50, an exact sign-flip
+  permutation test when there are ties or zeros and n ≤ 13 (all 2^n flips), else the normal
+  approximation with the tie-corrected variance and no continuity correction — what
+  `scipy.stats.wilcoxon`'s `method="auto"` does, chosen here explicitly so it can be reported;
+- `statistic` is scipy's two-sided T = min(W+, W−);
+- z always comes from the normal approximation (`method="approx"`, tie-corrected, no continuity
+  correction) and is signed: z = (W+ − n'(n'+1)/4) / σ, positive when the differences lean
+  positive (after > before; value > midpoint); r = z / √n' with n' = `n_used`.
+"""
+
+from __future__ import annotations
+
+import math
+import warnings
+from dataclasses import asdict, dataclass
+from typing import Any
+
+import numpy as np
+from scipy import stats
+
+EXACT_MAX_N = 50
+PERMUTATION_MAX_N = 13
+
+
+@dataclass(frozen=True)
+class Wilcoxon:
+    """One Wilcoxon signed-rank test; None where it cannot be computed (see `note`)."""
+
+    test: str
+    n: int
+    n_used: int
+    statistic: float | None
+    p: float | None
+    z: float | None
+    r: float | None
+    p_method: str | None
+    zero_method: str = "wilcox"
+    note: str | None = None
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+@dataclass(frozen=True)
+class Pearson:
+    """Pearson's product-moment correlation, two-sided."""
+
+    test: str
+    n: int
+    r: float | None
+    p: float | None
+    note: str | None = None
+
+    def as_dict(self) -> dict[str, Any]:
+        return asdict(self)
+
+
+def p_method(d: np.ndarray) -> str:
+    """Which p value `scipy.stats.wilcoxon(method="auto")` computes for these differences."""
+    n = len(d)
+    nonzero = np.abs(d[d != 0])
+    ties = len(np.unique(nonzero)) < len(nonzero)
+    if n <= EXACT_MAX_N and not ties and len(nonzero) == n:
+        return "exact"
+    if n <= PERMUTATION_MAX_N and (ties or len(nonzero) < n):
+        return "permutation"
+    return "approx"
+
+
+def wilcoxon(differences: Any, test: str = "wilcoxon signed-rank, two-sided") -> Wilcoxon:
+    """A two-sided Wilcoxon signed-rank test on differences (NaNs dropped); see the module doc."""
+    d = np.asarray(differences, dtype=float)
+    d = d[~np.isnan(d)]
+    n = len(d)
+    used = int(np.count_nonzero(d))
+    if used == 0:
+        return Wilcoxon(test, n, 0, None, None, None, None, None, note="no non-zero difference")
+    method = p_method(d)
+    scipy_method: Any = stats.PermutationMethod() if method == "permutation" else method
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)  # scipy's small-sample advice
+        res = stats.wilcoxon(d, zero_method="wilcox", alternative="two-sided", method=scipy_method)
+        approx = stats.wilcoxon(
+            d, zero_method="wilcox", correction=False, alternative="greater", method="approx"
+        )
+    z = float(approx.zstatistic)
+    return Wilcoxon(
+        test=test,
+        n=n,
+        n_used=used,
+        statistic=float(res.statistic),
+        p=float(res.pvalue),
+        z=z,
+        r=z / math.sqrt(used),
+        p_method=method,
+    )
+
+
+def one_sample(values: Any, centre: float, test: str | None = None) -> Wilcoxon:
+    """Values against a fixed centre (the paper: tuned values against the range's midpoint)."""
+    d = np.asarray(values, dtype=float) - centre
+    return wilcoxon(d, test or "wilcoxon signed-rank, one-sample against the midpoint, two-sided")
+
+
+def paired(before: Any, after: Any) -> Wilcoxon:
+    """Paired before/after values (after − before), pairs with a missing side dropped."""
+    b = np.asarray(before, dtype=float)
+    a = np.asarray(after, dtype=float)
+    return wilcoxon(a - b, "wilcoxon signed-rank, paired (after − before), two-sided")
+
+
+def pearson(x: Any, y: Any) -> Pearson:
+    """Pearson's r and its two-sided p over the pairs where both are present."""
+    xs = np.asarray(x, dtype=float)
+    ys = np.asarray(y, dtype=float)
+    keep = ~(np.isnan(xs) | np.isnan(ys))
+    xs, ys = xs[keep], ys[keep]
+    n = len(xs)
+    name = "pearson correlation, two-sided"
+    if n < 3:
+        return Pearson(name, n, None, None, note="fewer than 3 pairs")
+    if np.all(xs == xs[0]) or np.all(ys == ys[0]):
+        return Pearson(name, n, None, None, note="one of the two is constant")
+    res = stats.pearsonr(xs, ys)
+    return Pearson(name, n, float(res.statistic), float(res.pvalue))

@@ -1,0 +1,109 @@
+"""Scoring the questionnaires: each scale's score per participant, and its summary.
+
+A scale (an instrument's total, or one of its subscales) is the mean of its items after reverse
+scoring (min + max − answer). A participant gets a scale score only when every one of its items
+is answered; a partly answered scale is left out and listed, so n says who answered it all.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import pandas as pd
+
+from opto_cli.analysis.descriptive import summary
+from opto_cli.questionnaire import Instruments
+
+
+def scale_scores(answers: pd.DataFrame, instruments: Instruments) -> tuple[pd.DataFrame, list[str]]:
+    """Long table (participant, scale, score) and a note per partly answered scale."""
+    columns = ["participant", "scale", "score"]
+    if answers.empty:
+        return pd.DataFrame(columns=columns), []
+    key = pd.DataFrame(
+        [
+            {
+                "instrument": inst.name,
+                "item": item.id,
+                "scale": scale,
+                "reverse": item.reverse,
+                "flip": inst.minimum + inst.maximum,
+                "size": len(inst.scale_items(scale)),
+            }
+            for inst in instruments.instruments.values()
+            for scale in inst.scales()
+            for item in inst.scale_items(scale)
+        ]
+    )
+    scored = answers.merge(key, on=["instrument", "item"], how="inner")
+    value = scored["score"].where(~scored["reverse"], scored["flip"] - scored["score"])
+    scored = scored.assign(value=value)
+    grouped = scored.groupby(["participant", "scale"], sort=False).agg(
+        score=("value", "mean"), answered=("value", "size"), size=("size", "first")
+    )
+    grouped = grouped.reset_index()
+    full = grouped["answered"] == grouped["size"]
+    notes = [
+        f"{r['participant']} {r['scale']}: not scored, {int(r['size']) - int(r['answered'])} of "
+        f"{int(r['size'])} items unanswered"
+        for r in grouped[~full].to_dict("records")
+    ]
+    order = {s: i for i, s in enumerate(instruments.scales())}
+    out = grouped.loc[full, columns].assign(_o=lambda f: f["scale"].map(order))
+    out = out.sort_values(["participant", "_o"], kind="stable").drop(columns="_o")
+    return out.reset_index(drop=True), sorted(notes)
+
+
+def scale_summary(scores: pd.DataFrame, instruments: Instruments) -> list[dict[str, Any]]:
+    """Per scale, in the file's order: its mean ± SD, n and how many agree (score ≥ `agree`)."""
+    out = []
+    for inst in instruments.instruments.values():
+        for scale in inst.scales():
+            values = scores.loc[scores["scale"] == scale, "score"]
+            s = summary(values)
+            agree = int((values >= inst.agree).sum())
+            out.append(
+                {
+                    "scale": scale,
+                    "instrument": inst.name,
+                    "title": inst.title,
+                    "when": inst.when,
+                    "items": len(inst.scale_items(scale)),
+                    "range": [inst.minimum, inst.maximum],
+                    "agree_at": inst.agree,
+                    **s,
+                    "agree": agree if s["n"] else None,
+                }
+            )
+    return out
+
+
+def item_agreement(answers: pd.DataFrame, instruments: Instruments) -> list[dict[str, Any]]:
+    """Per item: n, mean (as answered, before reverse scoring) and how many answered ≥ `agree`."""
+    out = []
+    for inst in instruments.instruments.values():
+        for item in inst.items:
+            values = answers.loc[
+                (answers["instrument"] == inst.name) & (answers["item"] == item.id), "score"
+            ]
+            out.append(
+                {
+                    "instrument": inst.name,
+                    "item": item.id,
+                    "label": item.label,
+                    "reverse": item.reverse,
+                    "n": len(values),
+                    "mean": float(values.mean()) if len(values) else None,
+                    "agree": int((values >= inst.agree).sum()),
+                }
+            )
+    return out
+
+
+def scores_wide(scores: pd.DataFrame) -> pd.DataFrame:
+    """One row per participant, one column per scale."""
+    if scores.empty:
+        return pd.DataFrame(columns=["participant"])
+    wide = scores.pivot(index="participant", columns="scale", values="score")
+    wide.columns = [str(c) for c in wide.columns]
+    return wide.reset_index()

@@ -1,0 +1,349 @@
+"""The results as files: `stats.json`, `summary.csv`, `report.md`, and as table sections.
+
+`sections(stats)` turns the stats tree into titled tables of formatted text once; `markdown`
+prints them for `report.md` and the CLI draws the same sections with rich, so the terminal and
+the file always agree. Output is deterministic (no clock, no absolute paths) so a golden test
+can hold `report.md`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Iterable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from opto_cli.analysis.results import Results
+
+FIGURES = {
+    "tuned_values.png": "tuned values per parameter (histograms, cf. the paper's Fig. 2)",
+    "fluency.png": "fluency before and after tuning, per participant",
+    "comparisons.png": "comparisons per parameter",
+}
+
+
+@dataclass(frozen=True)
+class Section:
+    """One titled table (first column left-aligned, the others right) and lines below it."""
+
+    title: str
+    columns: tuple[str, ...]
+    rows: Sequence[tuple[str, ...]]
+    lines: list[str] = field(default_factory=list)
+
+
+# ---------------------------------------------------------------------------------------------
+# Number formatting
+
+
+def num(value: float | None, digits: int = 2) -> str:
+    """Fixed decimals; an en dash for a missing value."""
+    if value is None or (isinstance(value, float) and math.isnan(value)):
+        return "–"
+    text = f"{value:.{digits}f}"
+    return "0" + text[2:] if text.startswith("-0") and float(text) == 0 else text
+
+
+def mean_sd(s: Mapping[str, Any], digits: int = 2, scale: float = 1.0) -> str:
+    if s.get("mean") is None:
+        return "–"
+    mean = num(s["mean"] * scale, digits)
+    if s.get("sd") is None:
+        return mean
+    return f"{mean} ± {num(s['sd'] * scale, digits)}"
+
+
+def span(s: Mapping[str, Any], digits: int = 0, scale: float = 1.0) -> str:
+    if s.get("min") is None:
+        return "–"
+    return f"{num(s['min'] * scale, digits)}–{num(s['max'] * scale, digits)}"
+
+
+def pval(p: float | None) -> str:
+    if p is None:
+        return "–"
+    return "< 0.0001" if p < 0.0001 else f"{p:.4f}"
+
+
+def stat(value: float | None) -> str:
+    if value is None:
+        return "–"
+    return f"{value:.0f}" if float(value).is_integer() else f"{value:.1f}"
+
+
+def _decimals(step: float) -> int:
+    """Decimals for a parameter's mean and SD: its step's, and at least two."""
+    text = f"{step:.10f}".rstrip("0").rstrip(".")
+    return max(2, len(text.split(".")[1]) if "." in text else 0)
+
+
+# ---------------------------------------------------------------------------------------------
+# Sections
+
+
+def sections(stats: Mapping[str, Any]) -> list[Section]:
+    """The report's tables, in the order of the paper's Results section."""
+    params = stats["parameters"]
+
+    def label(name: str) -> str:
+        return f"{params[name]['label']} ({name})"
+
+    out: list[Section] = []
+    data = stats["data"]
+    protocols = ", ".join(f"{p['name']} (sha256 {p['sha256'][:12]})" for p in stats["protocols"])
+    overview = [
+        f"Protocol: {protocols}.",
+        f"Participants: {data['participants']}; sessions used: {len(data['sessions'])}.",
+    ]
+    if data["left_out"]:
+        overview.append(f"Left out as incomplete: {', '.join(data['left_out'])}.")
+    for s in data["skipped"]:
+        overview.append(f"Skipped as malformed: {s['what']}: {s['problem']}")
+    out.append(Section("Data", (), [], overview))
+
+    h, sr = stats["handovers"], stats["success_rate"]
+    reasons: dict[str, int] = {}
+    for f in sr["failures"]:
+        reasons[f["failure"]] = reasons.get(f["failure"], 0) + f["count"]
+    why = ", ".join(f"{k} {v}" for k, v in sorted(reasons.items()))
+    out.append(
+        Section(
+            "Handover success",
+            ("per participant", "n", "mean ± SD", "range"),
+            [
+                ("success rate (%)", str(sr["n"]), mean_sd(sr, 2, 100), span(sr, 2, 100)),
+                (
+                    "handovers",
+                    str(h["per_participant"]["n"]),
+                    mean_sd(h["per_participant"], 1),
+                    span(h["per_participant"]),
+                ),
+            ],
+            [
+                f"Failed handovers: {sr['failed']} of {sr['handovers']}"
+                + (f" ({why})." if why else "."),
+                "Success rate: 1 − failed / all handovers of the participant, every phase.",
+            ],
+        )
+    )
+
+    comp = stats["comparisons"]
+    rows: list[tuple[str, ...]] = []
+    for name in params:
+        c = comp["per_parameter"][name]
+        rows.append(
+            (
+                label(name),
+                str(c["comparisons"]["n"]),
+                mean_sd(c["comparisons"]),
+                span(c["comparisons"]),
+                mean_sd(c["seconds"], 1),
+            )
+        )
+    total = comp["total"]
+    rows.append(
+        (
+            "total",
+            str(total["comparisons"]["n"]),
+            mean_sd(total["comparisons"]),
+            span(total["comparisons"]),
+            mean_sd(total["seconds"], 1),
+        )
+    )
+    out.append(
+        Section(
+            "Tuning effort: comparisons and seconds per parameter",
+            ("parameter", "n", "comparisons", "range", "seconds"),
+            rows,
+            [
+                "Seconds: the tuning handovers' durations plus the answers' response times "
+                "(tuned.csv); the total counts participants who finished every parameter."
+            ],
+        )
+    )
+
+    rows = []
+    for name in params:
+        t = stats["tuned"][name]
+        test = t["test"]
+        d = _decimals(params[name]["step"])
+        at = t["at_midpoint"]
+        rows.append(
+            (
+                label(name),
+                str(t["n"]),
+                mean_sd(t, d),
+                f"{t['midpoint']:g}",
+                f"{at['count']} ({num((at['share'] or 0) * 100, 0)}%)",
+                f"{test['n_used']}",
+                stat(test["statistic"]),
+                num(test["z"]),
+                pval(test["p"]),
+            )
+        )
+    lines = []
+    if "y" in stats["tuned"]:
+        at = stats["tuned"]["y"]["at_midpoint"]
+        lines.append(
+            f"Side (y) kept at the centre ({num(params['y']['midpoint'], 1)} "
+            f"{params['y']['unit']}): {at['count']} of {at['n']} participants "
+            f"({num((at['share'] or 0) * 100, 1)}%)."
+        )
+    lines.append(
+        "Test: Wilcoxon signed-rank, one-sample, two-sided, of each tuned value against the "
+        "range's midpoint (mid); values at the midpoint (at mid) are dropped, n′ are ranked; "
+        "T = min(W+, W−); z from the normal approximation, positive above the midpoint."
+    )
+    out.append(
+        Section(
+            "Tuned values against the range's midpoint",
+            ("parameter", "n", "mean ± SD", "mid", "at mid", "n′", "T", "z", "p"),
+            rows,
+            lines,
+        )
+    )
+
+    ev = stats["evaluation"]
+    rows = [
+        (label(name), str(e["trials"]), str(e["participants"]), str(e["correct"]), num(e["share"]))
+        for name, e in ev["per_parameter"].items()
+    ]
+    score = ev["score"]
+    trials = score["trials"]
+    out_of = num(trials["max"], 0) if trials["min"] == trials["max"] else span(trials)
+    out.append(
+        Section(
+            "Evaluation: naming one's own handover",
+            ("moved parameter", "trials", "participants", "named own", "share"),
+            rows,
+            [
+                f"Score per participant: {mean_sd(score)} named own out of {out_of} trials; as a "
+                f"share of their trials {mean_sd(score['share'])} (n = {score['n']})."
+            ],
+        )
+    )
+
+    rows = []
+    for f in stats["fluency"].values():
+        test = f["test"]
+        rows.append(
+            (
+                f["label"],
+                str(test["n"]),
+                mean_sd(f["before"], 1, 100),
+                mean_sd(f["after"], 1, 100),
+                stat(test["statistic"]),
+                num(test["z"]),
+                pval(test["p"]),
+                num(test["r"]),
+            )
+        )
+    out.append(
+        Section(
+            "Fluency before (first practice block) and after tuning (second)",
+            ("metric (%)", "n", "before", "after", "T", "z", "p", "r"),
+            rows,
+            [
+                "Each metric is a share of the block's task time, in % (Hoffman 2019; see "
+                "opto_cli.fluency). Test: Wilcoxon signed-rank, paired (after − before), "
+                "two-sided; z signed, r = z/√n′ (n′: non-zero differences). Each participant's "
+                "change is in summary.csv and stats.json."
+            ],
+        )
+    )
+
+    q = stats.get("questionnaires")
+    if q:
+        rows = [
+            (
+                s["scale"],
+                s["when"],
+                f"{s['range'][0]}–{s['range'][1]}",
+                str(s["items"]),
+                str(s["n"]),
+                mean_sd(s),
+                "–" if s["agree"] is None else f"{s['agree']} of {s['n']} (≥ {s['agree_at']})",
+            )
+            for s in q["scales"]
+        ]
+        out.append(
+            Section(
+                "Questionnaires",
+                ("scale", "when", "range", "items", "n", "mean ± SD", "agree"),
+                rows,
+                [
+                    "A scale is the mean of its items after reverse scoring; agree = a score at or "
+                    "above the instrument's agree point."
+                ],
+            )
+        )
+    c = stats.get("correlations")
+    if c:
+        rows = [(v["x"], v["y"], str(v["n"]), num(v["r"]), pval(v["p"])) for v in c.values()]
+        out.append(
+            Section(
+                "Correlations (Pearson, two-sided)",
+                ("x", "y", "n", "r", "p"),
+                rows,
+                ["*_change: after − before, per participant."],
+            )
+        )
+    if data["notes"]:
+        out.append(Section("Notes", (), [], [f"- {n}" for n in data["notes"]]))
+    return out
+
+
+# ---------------------------------------------------------------------------------------------
+# Files
+
+
+def markdown(parts: Iterable[Section], figures: Sequence[str] = ()) -> str:
+    """report.md: a title, one table per section, the figures written beside it."""
+    lines = ["# Results", ""]
+    for s in parts:
+        lines += [f"## {s.title}", ""]
+        if s.columns:
+            lines.append("| " + " | ".join(s.columns) + " |")
+            lines.append("|" + "|".join([":--"] + ["--:"] * (len(s.columns) - 1)) + "|")
+            for row in s.rows:
+                lines.append("| " + " | ".join(cell.replace("|", "\\|") for cell in row) + " |")
+            lines.append("")
+        for line in s.lines:
+            lines += [line, ""]
+    if figures:
+        lines += ["## Figures", ""]
+        for name in figures:
+            lines += [f"![{FIGURES.get(name, name)}]({name})", ""]
+    return "\n".join(lines).rstrip("\n") + "\n"
+
+
+def stats_json(stats: Mapping[str, Any]) -> str:
+    return json.dumps(stats, indent=2, ensure_ascii=False, allow_nan=False) + "\n"
+
+
+def summary_csv(results: Results) -> str:
+    return str(results.per_participant.to_csv(index=False, lineterminator="\n"))
+
+
+def write(results: Results, out: Path, figures: bool = True) -> list[Path]:
+    """Write summary.csv, stats.json, report.md and (with `figures`) the PNGs into `out`."""
+    out.mkdir(parents=True, exist_ok=True)
+    written: list[Path] = []
+    drawn: list[str] = []
+    if figures:
+        from opto_cli.analysis import figures as fig  # matplotlib loads only when drawing
+
+        for path in fig.draw_all(results, out):
+            written.append(path)
+            drawn.append(path.name)
+    for name, text in (
+        ("summary.csv", summary_csv(results)),
+        ("stats.json", stats_json(results.stats)),
+        ("report.md", markdown(sections(results.stats), drawn)),
+    ):
+        path = out / name
+        path.write_text(text, encoding="utf-8")
+        written.append(path)
+    return written

@@ -1,0 +1,145 @@
+"""`opto analyze`: the paper's results from a folder of sessions."""
+
+from __future__ import annotations
+
+import contextlib
+from enum import StrEnum
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich import box
+from rich.table import Table
+
+from opto_cli.analysis import load, report, results
+from opto_cli.commands.common import console, err_console, user_errors
+from opto_cli.errors import OptoError
+from opto_cli.questionnaire import Instruments, load_instruments
+
+
+class OutputFormat(StrEnum):
+    table = "table"
+    json = "json"
+
+
+def register(app: typer.Typer) -> None:
+    app.command("analyze")(analyze)
+
+
+def analyze(
+    data: Annotated[Path, typer.Argument(help="Folder of sessions, searched at any depth.")],
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out", help="Write summary.csv, stats.json, report.md and PNG figures here."
+        ),
+    ] = None,
+    output: Annotated[
+        OutputFormat,
+        typer.Option("--format", help="table: rich tables; json: print stats.json to stdout."),
+    ] = OutputFormat.table,
+    skip_bad: Annotated[
+        bool, typer.Option("--skip-bad", help="Leave malformed sessions out (and say which).")
+    ] = False,
+    include_incomplete: Annotated[
+        bool,
+        typer.Option("--include-incomplete", help="Also analyse running, paused or aborted ones."),
+    ] = False,
+    participants: Annotated[
+        str | None, typer.Option("--participants", help="Only these, comma-separated: P01,P02.")
+    ] = None,
+    protocol: Annotated[
+        Path | None,
+        typer.Option(
+            "--protocol", help="The protocol file the sessions ran under, if not where recorded."
+        ),
+    ] = None,
+    questionnaires: Annotated[
+        Path | None,
+        typer.Option(
+            "--questionnaires",
+            help="Instrument definitions [default: protocols/questionnaires.toml].",
+        ),
+    ] = None,
+    allow_mixed_protocols: Annotated[
+        bool,
+        typer.Option(
+            "--allow-mixed-protocols",
+            help="Analyse sessions of different protocols together if their parameters agree.",
+        ),
+    ] = False,
+) -> None:
+    """Compute the paper's Results section from every session under DATA.
+
+    Success rate, comparisons and time per parameter, tuned values against the midpoint,
+    evaluation scores, fluency before and after tuning, questionnaire scales and correlations.
+
+    Example: opto analyze data/ --out results/
+    """
+    wanted = [p.strip() for p in participants.split(",") if p.strip()] if participants else None
+    with user_errors():
+        instruments = _instruments(questionnaires)
+        study = load.load_study(
+            data,
+            participants=wanted,
+            include_incomplete=include_incomplete,
+            skip_bad=skip_bad,
+            protocol=protocol,
+            allow_mixed_protocols=allow_mixed_protocols,
+            instruments=instruments,
+        )
+        for s in study.skipped:
+            err_console.print(f"Skipped {s.what}: {s.problem}", markup=False, soft_wrap=True)
+        if study.left_out:
+            err_console.print(
+                f"Left out {len(study.left_out)} incomplete session(s): "
+                f"{', '.join(study.left_out)} (--include-incomplete analyses them).",
+                markup=False,
+                soft_wrap=True,
+            )
+        res = results.analyse(study)
+        written = report.write(res, out) if out is not None else []
+    if output is OutputFormat.json:
+        typer.echo(report.stats_json(res.stats), nl=False)
+    else:
+        for section in report.sections(res.stats):
+            _print_section(section)
+    if written:
+        err_console.print(
+            f"Wrote {len(written)} files to {out}: " + ", ".join(p.name for p in written)
+        )
+
+
+def _instruments(path: Path | None) -> Instruments | None:
+    """The given instruments file; else the default one when installed (else none)."""
+    if path is not None:
+        return load_instruments(path)
+    with contextlib.suppress(OptoError):
+        return load_instruments()
+    return None
+
+
+def _print_section(section: report.Section) -> None:
+    if not section.columns:
+        console.print(f"[bold]{section.title}[/]")
+        for line in section.lines:
+            console.print(line, markup=False, soft_wrap=True)
+        console.print()
+        return
+    table = Table(
+        title=section.title,
+        title_justify="left",
+        title_style="bold",
+        box=box.SIMPLE_HEAD,
+        pad_edge=False,
+        collapse_padding=True,
+        show_edge=False,
+    )
+    for i, column in enumerate(section.columns):
+        table.add_column(column, justify="left" if i == 0 else "right", no_wrap=i > 0)
+    for row in section.rows:
+        table.add_row(*row)
+    console.print(table)
+    for line in section.lines:
+        console.print(line, markup=False, soft_wrap=True, style="dim")
+    console.print()

@@ -1,0 +1,295 @@
+"""Finding and checking sessions: what a researcher sees when a file or a folder is wrong."""
+
+from __future__ import annotations
+
+import functools
+import json
+import shutil
+from collections.abc import Callable
+from pathlib import Path
+
+import analysis_data
+import pandas as pd
+import pytest
+from analysis_data import STUDY, STUDY_PROTOCOL
+from typer.testing import CliRunner
+
+from opto_cli.analysis import load, synthetic
+from opto_cli.analysis.load import ChoiceLogError, effective_choices
+from opto_cli.cli import app
+from opto_cli.errors import OptoError
+from opto_cli.protocol import load_protocol
+
+
+@pytest.fixture
+def fixture_study() -> load.Study:
+    return analysis_data.fixture_study()
+
+
+@pytest.fixture
+def make_study(tmp_path: Path) -> Callable[..., Path]:
+    """make_study("P01", "P02"): synthetic participants in a fresh data folder."""
+    return functools.partial(analysis_data.make_study, tmp_path)
+
+
+runner = CliRunner()
+
+
+def analyze(*args: str):
+    return runner.invoke(app, ["analyze", *args, "--protocol", str(STUDY_PROTOCOL)])
+
+
+def replace_line(path: Path, line: int, text: str) -> None:
+    lines = path.read_text().splitlines(keepends=True)
+    lines[line - 1] = text + "\n"
+    path.write_text("".join(lines))
+
+
+def cell(path: Path, line: int, column: str, value: str) -> None:
+    lines = path.read_text().splitlines()
+    header = lines[0].split(",")
+    fields = lines[line - 1].split(",")
+    fields[header.index(column)] = value
+    replace_line(path, line, ",".join(fields))
+
+
+# --- the undo helper ---------------------------------------------------------------------------
+
+
+def log(*rows: tuple[str, int, str]) -> pd.DataFrame:
+    return pd.DataFrame(rows, columns=["parameter", "comparison", "action"])
+
+
+def test_undo_cancels_the_latest_standing_choice_of_its_parameter() -> None:
+    frame = log(
+        ("v_max", 1, "choose"),
+        ("v_max", 2, "choose"),
+        ("v_max", 2, "undo"),
+        ("v_max", 2, "choose"),
+        ("x", 1, "choose"),
+        ("x", 2, "choose"),
+        ("x", 2, "undo"),
+        ("x", 1, "undo"),
+        ("x", 1, "choose"),
+    )
+    kept = effective_choices(frame)
+    assert kept.index.tolist() == [0, 3, 8]
+    assert kept["comparison"].tolist() == [1, 2, 1]
+
+
+def test_undo_is_kept_within_its_session() -> None:
+    frame = log(("v_max", 1, "choose"), ("v_max", 1, "undo")).assign(session=["S1", "S2"])
+    with pytest.raises(ChoiceLogError, match="no choice left to undo") as err:
+        effective_choices(frame, by=["session"])
+    assert err.value.index == 1
+
+
+def test_undo_of_another_comparison_is_an_error() -> None:
+    with pytest.raises(
+        ChoiceLogError, match="comparison 1, but its last standing choice is comparison 2"
+    ):
+        effective_choices(log(("y", 1, "choose"), ("y", 2, "choose"), ("y", 1, "undo")))
+
+
+# --- malformed files ---------------------------------------------------------------------------
+
+
+def test_a_bad_cell_names_the_file_the_row_and_what_is_wrong(make_study) -> None:
+    root = make_study("P01", "P02")
+    path = root / "P02" / "S1" / "handovers.csv"
+    cell(path, 4, "duration", "fast")
+    result = analyze(str(root))
+    assert result.exit_code == 2
+    assert f"{path}: row 3 (line 4): column 'duration': expected a number, got 'fast'" in (
+        result.stderr
+    )
+    assert "Traceback" not in result.output
+
+
+def test_skip_bad_goes_on_and_says_what_it_skipped(make_study) -> None:
+    root = make_study("P01", "P02", "P03")
+    cell(root / "P02" / "S1" / "tuned.csv", 3, "value", "0.9.1")
+    result = analyze(str(root), "--skip-bad", "--format", "json")
+    assert result.exit_code == 0, result.output
+    assert "Skipped P02/S1:" in result.stderr and "tuned.csv: row 2 (line 3)" in result.stderr
+    stats = json.loads(result.stdout)
+    assert stats["data"]["participants"] == 2
+    assert stats["data"]["skipped"][0]["what"] == "P02/S1"
+
+
+@pytest.mark.parametrize(
+    ("table", "line", "text", "message"),
+    [
+        ("activities.csv", 3, "1,robot,pick,0", "row 2 (line 3): the row has 4 fields, expected 5"),
+        ("activities.csv", 3, "", "row 2 (line 3): the row is empty"),
+        ("activities.csv", 1, "handover,who,activity,start,end", "line 1: the header is"),
+        ("activities.csv", 2, "1,robot,dance,0,1", "robot activity 'dance' is not one of"),
+        ("activities.csv", 2, "1,robot,pick,2,1", "the activity ends (1.0) before it starts"),
+        ("activities.csv", 2, "999,robot,pick,0,1", "handover 999 is not in handovers.csv"),
+    ],
+)
+def test_malformed_activities(make_study, table, line, text, message) -> None:
+    root = make_study("P01")
+    path = root / "P01" / "S1" / table
+    replace_line(path, line, text)
+    with pytest.raises(OptoError) as err:
+        load.load_study(root, protocol=STUDY_PROTOCOL)
+    assert str(path) in err.value.message and message in err.value.message
+
+
+@pytest.mark.parametrize(
+    ("column", "value", "message"),
+    [
+        ("success", "yes", "column 'success': expected true or false, got 'yes'"),
+        ("phase", "warmup", "phase 'warmup' is not one of"),
+        ("attempt", "1.5", "column 'attempt': expected a whole number, got '1.5'"),
+        ("started_at", "yesterday", "column 'started_at': expected an ISO 8601 time"),
+        ("v_max", "", "column 'v_max': expected a value (a decimal number)"),
+        ("failure", "drop", "success is true but failure is 'drop'"),
+    ],
+)
+def test_malformed_handovers(make_study, column, value, message) -> None:
+    root = make_study("P01")
+    path = root / "P01" / "S1" / "handovers.csv"
+    cell(path, 2, column, value)
+    with pytest.raises(OptoError) as err:
+        load.load_study(root, protocol=STUDY_PROTOCOL)
+    assert f"{path}: row 1 (line 2)" in err.value.message and message in err.value.message
+
+
+def test_an_undo_with_nothing_to_undo_is_malformed(make_study) -> None:
+    root = make_study("P01")
+    path = root / "P01" / "S1" / "choices.csv"
+    first = path.read_text().splitlines()[1].split(",")
+    first[2] = "undo"
+    lines = path.read_text().splitlines()
+    lines.insert(1, ",".join(first))
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(OptoError, match=r"row 1 \(line 2\): undo of v_max with no choice left"):
+        load.load_study(root, protocol=STUDY_PROTOCOL)
+
+
+def test_a_broken_session_json_names_the_file(make_study) -> None:
+    root = make_study("P01", "P02")
+    (root / "P01" / "S1" / "session.json").write_text("{")
+    result = analyze(str(root))
+    assert result.exit_code == 2 and "P01/S1/session.json: not valid JSON" in result.stderr
+    result = analyze(str(root), "--skip-bad")
+    assert result.exit_code == 0 and "Skipped P01/S1:" in result.stderr
+
+
+# --- which sessions count ----------------------------------------------------------------------
+
+
+def test_incomplete_sessions_are_left_out_unless_asked_for(make_study) -> None:
+    root = make_study("P01", "P02")
+    make_study("P03", seed=7, status="aborted", stop_after="tuning")
+    result = analyze(str(root), "--format", "json")
+    assert result.exit_code == 0
+    assert "Left out 1 incomplete session(s): P03/S1 (aborted)" in result.stderr
+    assert json.loads(result.stdout)["data"]["participants"] == 2
+    result = analyze(str(root), "--format", "json", "--include-incomplete")
+    stats = json.loads(result.stdout)
+    assert stats["data"]["participants"] == 3
+    # P03 stopped after tuning: tuned, but no second practice block and no evaluation.
+    assert stats["tuned"]["v_max"]["n"] == 3 and stats["evaluation"]["score"]["n"] == 2
+    assert stats["fluency"]["r_idle"]["after"]["n"] == 2
+
+
+def test_participants_filter(make_study) -> None:
+    root = make_study("P01", "P02", "P03")
+    result = analyze(str(root), "--participants", "P01,P03", "--format", "json")
+    assert json.loads(result.stdout)["data"]["sessions"] == ["P01/S1", "P03/S1"]
+    result = analyze(str(root), "--participants", "P01,P07")
+    assert result.exit_code == 2 and "no sessions under" in result.stderr and "P07" in result.stderr
+
+
+def test_sessions_of_different_protocols_are_refused_together(make_study, tmp_path) -> None:
+    root = make_study("P01")
+    other = tmp_path / "other.toml"
+    other.write_text(STUDY_PROTOCOL.read_text() + "\n# a different file, the same parameters\n")
+    synthetic.write_participant(root, load_protocol(other), "P02", 5)
+    result = analyze(str(root))
+    assert result.exit_code == 2
+    assert "run under 2 different protocols" in result.stderr
+    assert "P01/S1" in result.stderr and "P02/S1" in result.stderr
+    result = runner.invoke(
+        app, ["analyze", str(root), "--allow-mixed-protocols", "--format", "json"]
+    )
+    assert result.exit_code == 0, result.output
+    assert len(json.loads(result.stdout)["protocols"]) == 2
+
+
+def test_mixed_protocols_with_different_ranges_cannot_be_combined(make_study, tmp_path) -> None:
+    root = make_study("P01")
+    other = tmp_path / "other.toml"
+    other.write_text(STUDY_PROTOCOL.read_text().replace('max = "23"', 'max = "25"'))
+    synthetic.write_participant(root, load_protocol(other), "P02", 5)
+    result = runner.invoke(app, ["analyze", str(root), "--allow-mixed-protocols"])
+    assert result.exit_code == 2 and "different parameter ranges" in result.stderr
+
+
+def test_a_protocol_that_cannot_be_found_asks_for_it(make_study, tmp_path) -> None:
+    moved = tmp_path / "moved.toml"
+    moved.write_text(STUDY_PROTOCOL.read_text() + "\n# moved\n")
+    root = make_study("P01")
+    synthetic.write_participant(root, load_protocol(moved), "P02", 5)
+    moved.unlink()
+    result = runner.invoke(app, ["analyze", str(root), "--participants", "P02"])
+    assert result.exit_code == 2
+    assert "was not found" in result.stderr and "--protocol FILE" in result.stderr
+
+
+def test_the_later_full_session_counts_and_evaluation_sessions_add_trials(make_study) -> None:
+    root = make_study("P01")
+    make_study("P01", seed=9)  # a second full run: P01/S2
+    study = load.load_study(root, protocol=STUDY_PROTOCOL)
+    assert study.sessions["session"].tolist() == ["S2"]
+    assert study.notes == ["P01/S1 not used: P01/S2 is P01's later full session"]
+
+
+def test_the_same_session_twice_under_the_folder_is_refused(make_study) -> None:
+    root = make_study("P01")
+    shutil.copytree(root / "P01", root / "copy" / "P01")
+    with pytest.raises(OptoError, match="session P01/S1 is in two folders"):
+        load.load_study(root, protocol=STUDY_PROTOCOL)
+
+
+def test_sessions_are_found_at_any_depth(tmp_path) -> None:
+    shutil.copytree(STUDY / "P01", tmp_path / "site_a" / "week1" / "P01")
+    shutil.copytree(STUDY / "P02", tmp_path / "site_b" / "P02")
+    study = load.load_study(tmp_path, protocol=STUDY_PROTOCOL)
+    assert study.participants == ["P01", "P02"]
+
+
+def test_a_missing_folder_is_a_clear_error(tmp_path) -> None:
+    result = runner.invoke(app, ["analyze", str(tmp_path / "nope")])
+    assert result.exit_code == 2 and "no such folder" in result.stderr
+    (tmp_path / "empty").mkdir()
+    result = runner.invoke(app, ["analyze", str(tmp_path / "empty")])
+    assert result.exit_code == 2 and "no sessions to analyse" in result.stderr
+
+
+def test_types_of_the_loaded_tables(fixture_study) -> None:
+    h = fixture_study.handovers
+    assert h["success"].dtype == bool and h["duration"].dtype == float
+    assert str(h["comparison"].dtype) == "Int64" and h["comparison"].isna().any()
+    assert h["v_max_text"].iloc[0] == "0.4" and h["v_max"].iloc[0] == 0.4
+    assert str(h["started_at"].dtype).startswith("datetime64")
+    assert len(fixture_study.choices) < len(fixture_study.choice_log)  # undo rows resolved
+
+
+def test_an_explicit_protocol_file_with_another_sha256_is_used_and_said(make_study, tmp_path):
+    protocol = tmp_path / "study.toml"
+    protocol.write_text(STUDY_PROTOCOL.read_text() + "\n# as run\n")
+    root = make_study()
+    synthetic.write_participant(root, load_protocol(protocol), "P01", 3)
+    protocol.write_text(STUDY_PROTOCOL.read_text() + "\n# a comment added after the study\n")
+    result = runner.invoke(app, ["analyze", str(root)])
+    assert result.exit_code == 2 and "was not found" in result.stderr
+    result = runner.invoke(
+        app, ["analyze", str(root), "--protocol", str(protocol), "--format", "json"]
+    )
+    assert result.exit_code == 0, result.output
+    notes = json.loads(result.stdout)["data"]["notes"]
+    assert any(f"--protocol {protocol} (a different file) gives the parameter" in n for n in notes)

@@ -1,0 +1,98 @@
+"""What `opto analyze` prints and writes: the golden report.md, stats.json, CSV and figures."""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import os
+from pathlib import Path
+
+import analysis_data
+import pytest
+from analysis_data import STUDY, STUDY_PROTOCOL, read_csv
+from typer.testing import CliRunner
+
+from opto_cli.analysis import report
+from opto_cli.analysis.results import Results
+from opto_cli.cli import app
+
+
+@pytest.fixture
+def fixture_results() -> Results:
+    return analysis_data.fixture_results()
+
+
+GOLDEN = Path(__file__).resolve().parent / "golden_report.md"
+runner = CliRunner()
+
+
+def test_report_md_of_the_fixture_is_the_golden_one(fixture_results: Results) -> None:
+    text = report.markdown(report.sections(fixture_results.stats), list(report.FIGURES))
+    if os.environ.get("OPTO_UPDATE_GOLDEN"):
+        GOLDEN.write_text(text, encoding="utf-8")
+    assert text == GOLDEN.read_text(encoding="utf-8")
+
+
+def test_out_writes_every_file(tmp_path: Path) -> None:
+    out = tmp_path / "results"
+    result = runner.invoke(
+        app, ["analyze", str(STUDY), "--protocol", str(STUDY_PROTOCOL), "--out", str(out)]
+    )
+    assert result.exit_code == 0, result.output
+    names = sorted(p.name for p in out.iterdir())
+    assert names == sorted(["summary.csv", "stats.json", "report.md", *report.FIGURES])
+    for name in report.FIGURES:
+        assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (out / "report.md").read_text() == GOLDEN.read_text()
+    stats = json.loads((out / "stats.json").read_text())
+    assert stats["data"]["participants"] == 8
+    rows = list(csv.DictReader(io.StringIO((out / "summary.csv").read_text())))
+    assert [r["participant"] for r in rows] == [f"P0{n}" for n in range(1, 9)]
+    p03 = next(r for r in rows if r["participant"] == "P03")
+    assert p03["sessions"] == "S1;S2" and p03["evaluation_trials"] == "10"
+    tuned = {r["parameter"]: r["value"] for r in read_csv(STUDY / "P03" / "S1" / "tuned.csv")}
+    assert [p03[f"tuned_{name}"] for name in tuned] == list(tuned.values())
+
+
+def test_stats_json_holds_every_test_with_statistic_p_and_n(fixture_results: Results) -> None:
+    stats = json.loads(report.stats_json(fixture_results.stats))
+    tests = [t["test"] for t in stats["tuned"].values()] + [
+        f["test"] for f in stats["fluency"].values()
+    ]
+    assert len(tests) == 9
+    for t in tests:
+        assert {"test", "statistic", "p", "n", "n_used", "z", "r", "p_method"} <= set(t)
+    for c in stats["correlations"].values():
+        assert {"test", "r", "p", "n"} <= set(c)
+
+
+def test_json_format_prints_stats_json_only(tmp_path: Path) -> None:
+    result = runner.invoke(
+        app, ["analyze", str(STUDY), "--protocol", str(STUDY_PROTOCOL), "--format", "json"]
+    )
+    assert result.exit_code == 0
+    assert json.loads(result.stdout)["format"] == 1
+    assert "Left out 1 incomplete" in result.stderr
+
+
+def test_terminal_tables(fixture_results: Results) -> None:
+    result = runner.invoke(app, ["analyze", str(STUDY), "--protocol", str(STUDY_PROTOCOL)])
+    assert result.exit_code == 0
+    for title in (
+        "Handover success",
+        "Tuned values against the range's midpoint",
+        "Evaluation: naming one's own handover",
+        "Fluency before",
+        "Questionnaires",
+        "Correlations",
+    ):
+        assert title in result.stdout
+    sr = fixture_results.stats["success_rate"]
+    assert f"{sr['mean'] * 100:.2f} ± {sr['sd'] * 100:.2f}" in result.stdout
+
+
+def test_help_ends_with_an_example() -> None:
+    for command in ("analyze", "questionnaire"):
+        result = runner.invoke(app, [command, "--help"])
+        assert result.exit_code == 0 and "Example: opto " + command in result.stdout

@@ -1,0 +1,219 @@
+"""Questionnaires: the instruments file, entering scores at the prompt, importing a survey export,
+and `opto analyze` scoring them."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from opto_cli.cli import app
+from opto_cli.errors import OptoError
+from opto_cli.questionnaire import load_instruments, parse_import, parse_score
+
+runner = CliRunner()
+INSTRUMENTS = load_instruments()
+
+
+def saved(data: Path, participant: str) -> list[dict[str, str]]:
+    with (data / participant / "questionnaires.csv").open(newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+def test_the_paper_s_instruments_are_defined() -> None:
+    names = set(INSTRUMENTS.instruments)
+    assert names == {"tap", "nars", "tam", "nasa_tlx", "mdmt", "godspeed_safety", "fluency"}
+    assert {i.name for i in INSTRUMENTS.for_when("pre")} == {"tap", "nars"}
+    assert INSTRUMENTS.instruments["tam"].subscales() == (
+        "ease_of_use",
+        "usefulness",
+        "attitude",
+        "intention",
+    )
+    assert INSTRUMENTS.instruments["mdmt"].subscales() == ("reliability", "competency")
+    gs = INSTRUMENTS.instruments["godspeed_safety"]
+    assert (gs.minimum, gs.maximum) == (1, 5)
+    for inst in INSTRUMENTS.instruments.values():
+        assert inst.cite, inst.name
+        if inst.name != "godspeed_safety":
+            assert (inst.minimum, inst.maximum) == (1, 7)
+    assert any(i.reverse for i in INSTRUMENTS.instruments["nars"].items)
+
+
+def test_scores_outside_the_scale_or_not_whole_numbers_are_refused() -> None:
+    tam = INSTRUMENTS.instruments["tam"]
+    assert parse_score(" 7 ", tam) == 7
+    for bad in ("8", "0", "abc", "4.5", ""):
+        with pytest.raises(ValueError, match="a whole number from 1 to 7"):
+            parse_score(bad, tam)
+    with pytest.raises(ValueError, match="from 1 to 5"):
+        parse_score("6", INSTRUMENTS.instruments["godspeed_safety"])
+
+
+def test_a_bad_instruments_file_names_the_key(tmp_path: Path) -> None:
+    path = tmp_path / "q.toml"
+    path.write_text('[instruments.x]\nwhen = "later"\n')
+    with pytest.raises(OptoError, match=r"q.toml: instruments.x.when: expected pre or post"):
+        load_instruments(path)
+    path.write_text(
+        '[analysis]\ntrust = "nope"\n[instruments.x]\nwhen = "pre"\nmin = 1\nmax = 7\n'
+        'agree = 5\nitems = [{ id = "a", label = "A" }]\n'
+    )
+    with pytest.raises(OptoError, match=r"analysis\.trust: expected one of the scales"):
+        load_instruments(path)
+
+
+def test_prompt_entry_asks_again_until_the_answer_fits(tmp_path: Path) -> None:
+    data = tmp_path / "data"
+    gs = INSTRUMENTS.instruments["godspeed_safety"]
+    answers = ["9", "calm", "4", "", "5", "2"]  # 9 and "calm" and "" are asked again
+    result = runner.invoke(
+        app,
+        [
+            "questionnaire",
+            "--participant",
+            "P07",
+            "--when",
+            "post",
+            "--instrument",
+            gs.name,
+            "--data",
+            str(data),
+        ],
+        input="\n".join(answers) + "\n",
+    )
+    assert result.exit_code == 0, result.output
+    assert result.output.count("asked again") == 2
+    assert "expected a whole number from 1 to 5, got 9" in result.output
+    rows = saved(data, "P07")
+    assert [(r["when"], r["instrument"], r["item"], r["score"], r["source"]) for r in rows] == [
+        ("post", gs.name, item.id, score, "prompt")
+        for item, score in zip(gs.items, ["4", "5", "2"], strict=True)
+    ]
+
+
+def test_prompt_entry_of_every_pre_instrument(tmp_path: Path) -> None:
+    data = tmp_path / "data"
+    items = [i for inst in INSTRUMENTS.for_when("pre") for i in inst.items]
+    result = runner.invoke(
+        app,
+        ["questionnaire", "--participant", "P01", "--when", "pre", "--data", str(data)],
+        input="6\n" * len(items),
+    )
+    assert result.exit_code == 0, result.output
+    assert len(saved(data, "P01")) == len(items) == 28
+
+
+def test_prompt_entry_refuses_what_does_not_fit(tmp_path: Path) -> None:
+    result = runner.invoke(app, ["questionnaire", "--participant", "P01"])
+    assert result.exit_code == 2 and "give --participant and --when" in result.stderr
+    result = runner.invoke(
+        app, ["questionnaire", "--participant", "P01", "--when", "pre", "--instrument", "tam"]
+    )
+    assert result.exit_code == 2 and "tam is a post questionnaire" in result.stderr
+    result = runner.invoke(app, ["questionnaire", "--participant", "../x", "--when", "pre"])
+    assert result.exit_code == 2 and "not allowed" in result.stderr
+
+
+def write_export(path: Path, rows: list[tuple[str, str, str, str]]) -> Path:
+    with path.open("w", newline="") as handle:
+        w = csv.writer(handle)
+        w.writerow(["participant", "instrument", "item", "score", "submitted"])
+        for row in rows:
+            w.writerow([*row, "2026-01-01"])
+    return path
+
+
+def test_import_loads_a_survey_export(tmp_path: Path) -> None:
+    data = tmp_path / "data"
+    export = write_export(
+        tmp_path / "survey.csv",
+        [
+            ("P01", "tap", "tap_01", "6"),
+            ("P01", "mdmt", "mdmt_03", "7"),
+            ("P02", "nars", "nars_12", "2"),
+        ],
+    )
+    result = runner.invoke(app, ["questionnaire", "--import", str(export), "--data", str(data)])
+    assert result.exit_code == 0, result.output
+    assert "Imported 3 answers for 2 participant(s): P01 (2), P02 (1)" in result.output
+    assert [(r["when"], r["item"], r["source"]) for r in saved(data, "P01")] == [
+        ("pre", "tap_01", "import"),
+        ("post", "mdmt_03", "import"),
+    ]
+
+
+@pytest.mark.parametrize(
+    ("row", "message"),
+    [
+        (("P01", "tap", "tap_01", "8"), "row 2 (line 3): score for tap tap_01: expected a whole"),
+        (("P01", "tap", "tap_01", "x"), "got 'x'"),
+        (("P01", "tapp", "tap_01", "3"), "row 2 (line 3): unknown instrument 'tapp'"),
+        (("P01", "tap", "tap_99", "3"), "tap has no item 'tap_99'"),
+        (("P 1", "tap", "tap_01", "3"), "participant id 'P 1' is not allowed"),
+        (("P01", "nars", "nars_01", "3"), "P01 nars nars_01 is given again (first on row 1)"),
+    ],
+)
+def test_import_checks_every_row_and_writes_nothing_when_one_is_bad(tmp_path, row, message):
+    data = tmp_path / "data"
+    export = write_export(tmp_path / "survey.csv", [("P01", "nars", "nars_01", "3"), row])
+    result = runner.invoke(app, ["questionnaire", "--import", str(export), "--data", str(data)])
+    assert result.exit_code == 2
+    assert f"{export}: " in result.stderr and message in result.stderr
+    assert not data.exists()
+
+
+def test_import_needs_its_columns(tmp_path: Path) -> None:
+    path = tmp_path / "survey.csv"
+    path.write_text("participant,item,score\nP01,tap_01,3\n")
+    with pytest.raises(OptoError, match="missing column"):
+        parse_import(path.read_text(), INSTRUMENTS, str(path))
+
+
+def test_analyze_scores_entered_answers_with_reverse_scoring(tmp_path: Path) -> None:
+    from opto_cli.analysis import synthetic
+    from opto_cli.protocol import load_protocol
+
+    data = tmp_path / "data"
+    protocol = load_protocol()
+    for n, pid in enumerate(("P01", "P02", "P03"), start=1):
+        synthetic.write_participant(data, protocol, pid, n)
+    # Godspeed safety: items 1 and 2 as answered, item 3 reverse scored (6 - answer).
+    answers = {"P01": ("5", "4", "2"), "P02": ("3", "3", "3"), "P03": ("4", "5", "1")}
+    for pid, scores in answers.items():
+        result = runner.invoke(
+            app,
+            [
+                "questionnaire",
+                "--participant",
+                pid,
+                "--when",
+                "post",
+                "--instrument",
+                "godspeed_safety",
+                "--data",
+                str(data),
+            ],
+            input="\n".join(scores) + "\n",
+        )
+        assert result.exit_code == 0, result.output
+    # P01 corrects item 2 later: the latest row counts.
+    export = write_export(tmp_path / "fix.csv", [("P01", "godspeed_safety", "gs_safety_2", "5")])
+    assert (
+        runner.invoke(
+            app, ["questionnaire", "--import", str(export), "--data", str(data)]
+        ).exit_code
+        == 0
+    )
+    result = runner.invoke(app, ["analyze", str(data), "--format", "json"])
+    assert result.exit_code == 0, result.output
+    stats = json.loads(result.stdout)
+    scale = next(s for s in stats["questionnaires"]["scales"] if s["scale"] == "godspeed_safety")
+    p01, p02, p03 = (5 + 5 + 4) / 3, (3 + 3 + 3) / 3, (4 + 5 + 5) / 3
+    assert scale["n"] == 3
+    assert scale["mean"] == pytest.approx((p01 + p02 + p03) / 3)
+    assert scale["agree"] == 2  # P01 and P03 at or above 4 of 5
+    assert next(s for s in stats["questionnaires"]["scales"] if s["scale"] == "mdmt")["n"] == 0
