@@ -35,10 +35,14 @@ class Robot(Protocol):
 
 
 def open_robot(config: RobotConfig = RobotConfig(), gui: bool = False) -> Robot:
-    """Load the simulated Sawyer scene (headless unless `gui`; the window paces to real time).
+    """Load the simulated Sawyer scene: headless pybullet (as fast as it goes) unless `gui`.
 
-    Raises OptoError when the configuration's fixed poses are out of reach or no display is
-    available for the window.
+    With `gui` a pybullet window opens and every handover is paced to real time; while it is
+    open, output on file descriptor 1 goes to stderr, because the window prints its OpenGL
+    diagnostics there. Loading takes well under a second headless; the robot is meant to be
+    reused for every handover of a session, and each handover starts from the same state.
+    Raises OptoError when the configuration's fixed poses are out of reach, a value makes no
+    sense, or no display is available for the window.
     """
     from opto_cli.robot.sim import SimRobot
 

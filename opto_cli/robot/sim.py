@@ -28,6 +28,7 @@ returns their hand to rest and settles for `rest_time`.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
 import os
@@ -135,16 +136,20 @@ class SimRobot:
         self._gui = gui
         self._c = -1
         self._planner: Planner | None = None
+        self._quiet = contextlib.ExitStack()
         if gui:
             if sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
                 raise OptoError(
                     "--gui needs a display, and none is set (DISPLAY is empty)",
                     hint="Run without --gui, or under a desktop session or xvfb-run.",
                 )
+            # The window prints OpenGL diagnostics on stdout (file descriptor 1) whenever it
+            # likes: while it is open, descriptor 1 goes to stderr so stdout stays ours alone.
+            self._quiet.enter_context(bullet.redirect(1, 2))
             try:
-                with bullet.redirect(1, 2):  # the window's OpenGL diagnostics go to stderr
-                    self._c = p.connect(p.GUI)
+                self._c = p.connect(p.GUI)
             except p.error as exc:
+                self._quiet.close()
                 raise OptoError(f"cannot open the pybullet window: {exc}") from None
             p.configureDebugVisualizer(p.COV_ENABLE_RENDERING, 0, physicsClientId=self._c)
         else:
@@ -239,6 +244,7 @@ class SimRobot:
                 self._p.disconnect(physicsClientId=self._c)
             finally:
                 self._c = -1
+                self._quiet.close()
 
     def __enter__(self) -> SimRobot:
         return self
