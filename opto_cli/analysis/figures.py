@@ -41,11 +41,13 @@ def tuned_histograms(results: Results, path: Path) -> Path:
         for t in texts:
             counts[Decimal(t)] = counts.get(Decimal(t), 0) + 1
         values = sorted(counts)
+        # Off-grid values (a midpoint, the range's end) sit close to grid values: each bar is
+        # as wide as the gaps to its neighbours allow.
+        x = np.array([float(v) for v in values])
+        gaps = np.diff(x)
+        room = np.minimum(np.append(gaps, np.inf), np.insert(gaps, 0, np.inf))
         ax.bar(
-            [float(v) for v in values],
-            [counts[v] for v in values],
-            width=float(p.step) * 0.7,
-            color=BAR,
+            x, [counts[v] for v in values], width=np.minimum(room, float(p.step)) * 0.8, color=BAR
         )
         ax.axvline(float(p.midpoint), color=MEAN, linestyle="--", linewidth=1, label="midpoint")
         ax.set_title(f"{p.label} (n = {len(texts)})", fontsize=10)
@@ -83,7 +85,8 @@ def fluency_pairs(results: Results, path: Path) -> Path:
         ax.set_title(f"{fluency.LABELS[metric]} (n = {int(keep.sum())})", fontsize=10)
         ax.tick_params(labelsize=8)
     axes[0].set_ylabel("share of task time", fontsize=9)
-    axes[0].legend(fontsize=7, frameon=False)
+    if axes[0].get_legend_handles_labels()[1]:
+        axes[0].legend(fontsize=7, frameon=False)
     return _save(fig, path)
 
 

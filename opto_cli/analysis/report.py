@@ -176,7 +176,7 @@ def sections(stats: Mapping[str, Any]) -> list[Section]:
                 str(t["n"]),
                 mean_sd(t, d),
                 f"{t['midpoint']:g}",
-                f"{at['count']} ({num((at['share'] or 0) * 100, 0)}%)",
+                "–" if not at["n"] else f"{at['count']} ({num(at['share'] * 100, 0)}%)",
                 f"{test['n_used']}",
                 stat(test["statistic"]),
                 num(test["z"]),
@@ -184,10 +184,10 @@ def sections(stats: Mapping[str, Any]) -> list[Section]:
             )
         )
     lines = []
-    if "y" in stats["tuned"]:
+    if "y" in stats["tuned"] and stats["tuned"]["y"]["at_midpoint"]["n"]:
         at = stats["tuned"]["y"]["at_midpoint"]
         lines.append(
-            f"Side (y) kept at the centre ({num(params['y']['midpoint'], 1)} "
+            f"Side (y) kept at the centre ({params['y']['midpoint']:g} "
             f"{params['y']['unit']}): {at['count']} of {at['n']} participants "
             f"({num((at['share'] or 0) * 100, 1)}%)."
         )
@@ -243,7 +243,7 @@ def sections(stats: Mapping[str, Any]) -> list[Section]:
     out.append(
         Section(
             "Fluency before (first practice block) and after tuning (second)",
-            ("metric (%)", "n", "before", "after", "T", "z", "p", "r"),
+            ("metric (%)", "pairs", "before", "after", "T", "z", "p", "r"),
             rows,
             [
                 "Each metric is a share of the block's task time, in % (Hoffman 2019; see "

@@ -56,6 +56,12 @@ def test_success_rate_per_participant_over_all_phases(fixture_results: Results) 
     sr = fixture_results.stats["success_rate"]
     check_summary(sr, rates)
     assert sr["handovers"] == sum(counts)
+    failed = [r for r in table("handovers.csv") if r["success"] == "false"]
+    assert sr["failed"] == len(failed)
+    by_reason: dict[tuple[str, str], int] = defaultdict(int)
+    for r in failed:
+        by_reason[(r["failure"], r["phase"])] += 1
+    assert {(f["failure"], f["phase"]): f["count"] for f in sr["failures"]} == by_reason
     assert min(rates) < 1  # the fixture has failures, so the range means something
     check_summary(fixture_results.stats["handovers"]["per_participant"], counts)
 
