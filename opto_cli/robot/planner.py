@@ -1,8 +1,10 @@
 """Joint-space plans for the hand's motions, by inverse kinematics on a kinematic twin.
 
-The twin is a second copy of the Sawyer model in its own headless pybullet client: solving IK
-there (which moves the twin's joints) never disturbs the simulation, and a plan depends only on
-its inputs, never on what the simulated robot did before. Plans are cached on their inputs.
+The twin is a second copy of the scene in its own headless pybullet client: solving IK there
+(which moves the twin's joints) never disturbs the simulation, and a plan depends only on its
+inputs, never on what the simulated robot did before. Plans are cached on their inputs. The
+twin also checks every waypoint for contact between the arm and the table, the floor or the
+person: a plan through them is no plan (as MoveIt would find no collision-free trajectory).
 
 Two kinds of plan, both "joint positions as a function of the distance the hand has travelled",
 so the controller can time either with a trapezoidal speed profile:
@@ -32,7 +34,8 @@ from numpy.typing import NDArray
 
 from opto_cli.robot import motion
 from opto_cli.robot.motion import Quat, Vec3
-from opto_cli.robot.scene import ARM_JOINTS, HAND_LINK, load_robot
+from opto_cli.robot.scene import build_scene
+from opto_cli.robot.types import RobotConfig
 
 Joints = tuple[float, ...]
 
@@ -56,7 +59,7 @@ class Plan:
     q: NDArray[np.float64]  # joint positions at each sample, rad, shape (n, 7)
     reached: Vec3  # where the last sample puts the hand (forward kinematics)
     error: float  # worst distance between a waypoint and where its solution puts the hand, m
-    ok: bool  # within tolerance everywhere and without an IK flip
+    ok: bool  # within tolerance everywhere, without an IK flip, touching nothing
 
     @property
     def length(self) -> float:
@@ -70,17 +73,18 @@ class Plan:
 class Planner:
     """IK and forward kinematics of the hand (`right_hand`) on a headless twin of the Sawyer."""
 
-    def __init__(self, p: Any, tolerance: float) -> None:
+    def __init__(self, p: Any, config: RobotConfig) -> None:
         self._p = p
         self._c = p.connect(p.DIRECT)
-        self.tolerance = tolerance
-        robot, joints, links = load_robot(p, self._c)
-        self._robot = robot
-        self._joints = [joints[name] for name in ARM_JOINTS]
-        self._hand = links[HAND_LINK]
-        infos = [p.getJointInfo(robot, j, physicsClientId=self._c) for j in self._joints]
-        self._lower = [float(i[8]) for i in infos]
-        self._upper = [float(i[9]) for i in infos]
+        self.tolerance = config.reach_tolerance
+        twin = build_scene(p, self._c, config)
+        self._robot = twin.robot
+        self._joints = list(twin.joints)
+        self._hand = twin.hand
+        self._moving = twin.moving_links
+        self._obstacles = frozenset(twin.obstacles)
+        self._lower = list(twin.lower)
+        self._upper = list(twin.upper)
         self._ranges = [u - lo for lo, u in zip(self._lower, self._upper, strict=True)]
         self._poses: dict[tuple[Any, ...], tuple[Joints, float]] = {}
         self._plans: dict[tuple[Any, ...], Plan] = {}
@@ -99,6 +103,16 @@ class Planner:
             self._robot, self._hand, computeForwardKinematics=1, physicsClientId=self._c
         )
         return tuple(state[4]), tuple(state[5])
+
+    def touches(self, q: Joints) -> bool:
+        """Whether the arm at `q` touches the floor, the table or the person."""
+        p = self._p
+        self._set(q)
+        p.performCollisionDetection(physicsClientId=self._c)
+        for contact in p.getContactPoints(bodyA=self._robot, physicsClientId=self._c):
+            if contact[3] in self._moving and contact[2] in self._obstacles and contact[8] < 0:
+                return True
+        return False
 
     def forward(self, q: Joints) -> Vec3:
         """Hand position at joint positions `q`."""
@@ -168,7 +182,7 @@ class Planner:
             q, err = self.solve(points[i], orn, previous)
             jump = max(abs(a - b) for a, b in zip(q, previous, strict=True))
             worst = max(worst, err)
-            if err > self.tolerance or jump > MAX_JUMP:
+            if err > self.tolerance or jump > MAX_JUMP or self.touches(q):
                 ok = False
                 solved.append((float(s[i]), q))
                 break
@@ -229,6 +243,7 @@ class Planner:
         floor = u * 0.1 * float(np.max(np.abs(b - a)))
         s = np.maximum(s, floor)
         s = np.maximum.accumulate(s)
-        plan = Plan(s=s, q=qs, reached=points[-1], error=0.0, ok=True)
+        clear = not any(self.touches(tuple(float(v) for v in q)) for q in qs)
+        plan = Plan(s=s, q=qs, reached=points[-1], error=0.0, ok=clear)
         self._plans[key] = plan
         return plan

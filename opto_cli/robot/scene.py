@@ -71,6 +71,8 @@ class Scene:
     table: int
     table_top: float  # m, z of the table's top surface
     person: tuple[int, ...]  # the person's static body parts (and chair)
+    obstacles: tuple[int, ...]  # everything static the arm must not touch: floor, table, person
+    moving_links: frozenset[int]  # the robot's links that move (right_l0 and beyond)
     hand_body: int  # the person's hand (visual only, like the arm)
     arm_body: int  # the person's right upper arm
     forearm_body: int  # and forearm
@@ -93,6 +95,19 @@ def load_robot(p: Any, client: int) -> tuple[int, dict[str, int], dict[str, int]
         joints[info[1].decode()] = i
         links[info[12].decode()] = i
     return robot, joints, links
+
+
+def _descendants(p: Any, client: int, robot: int, joint: int) -> set[int]:
+    """The links moved by `joint`: its child link and every link below it."""
+    parents = {
+        i: p.getJointInfo(robot, i, physicsClientId=client)[16]
+        for i in range(p.getNumJoints(robot, physicsClientId=client))
+    }
+    found = {joint}
+    for i in sorted(parents):
+        if parents[i] in found:
+            found.add(i)
+    return found
 
 
 def tip_offset(p: Any, client: int, robot: int, links: dict[str, int]) -> float:
@@ -196,13 +211,16 @@ def build_scene(p: Any, client: int, config: RobotConfig) -> Scene:
     tx, ty = rest[0], rest[1] + side * 0.12
     lx, ly, lz = TABLE_SIZE
     table = box((lx / 2, ly / 2, lz / 2), (tx, ty, top - lz / 2), WOOD)
+    legs = []
     leg_h = top - lz - FLOOR_Z
     for sx in (-1, 1):
         for sy in (-1, 1):
-            box(
-                (0.02, 0.02, leg_h / 2),
-                (tx + sx * (lx / 2 - 0.04), ty + sy * (ly / 2 - 0.04), FLOOR_Z + leg_h / 2),
-                WOOD,
+            legs.append(
+                box(
+                    (0.02, 0.02, leg_h / 2),
+                    (tx + sx * (lx / 2 - 0.04), ty + sy * (ly / 2 - 0.04), FLOOR_Z + leg_h / 2),
+                    WOOD,
+                )
             )
 
     # The person and their chair, static. Their right (robot +y) hand does the handover.
@@ -284,6 +302,8 @@ def build_scene(p: Any, client: int, config: RobotConfig) -> Scene:
         table=table,
         table_top=top,
         person=tuple(parts),
+        obstacles=(floor, table, *legs, *parts),
+        moving_links=frozenset(_descendants(p, client, robot, joint_ids[ARM_JOINTS[0]])),
         hand_body=hand_body,
         arm_body=arm_body,
         forearm_body=forearm_body,

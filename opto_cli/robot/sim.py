@@ -56,6 +56,8 @@ from opto_cli.robot.types import (
 
 PERSON_ACCELERATION = 1.5  # m/s^2: the person's hand speeds up and slows down this hard
 GRIP_OFFSET = 0.045  # m from the object's centre to the centre of the person's hand
+PERSON_REACH = 0.8  # m from the shoulder a seated person reaches, leaning forward (the grid's
+# farthest grasp point, at x 0.8, y -0.2, is 0.68 m away)
 PLACE_HEIGHT = 0.06  # m above the pick-up place from which the person lowers the object
 PERSON_HOLD_FORCE = 200.0  # N: the person's grip on the object while carrying it
 SPEED_EVERY = 2  # steps between samples of the hand position for the speed measurement
@@ -164,7 +166,7 @@ class SimRobot:
         p, c, cfg = self._p, self._c, self.config
         self.scene = scene.build_scene(p, c, cfg)
         sc = self.scene
-        self._planner = planner = Planner(p, cfg.reach_tolerance)
+        self._planner = planner = Planner(p, cfg)
         dt = cfg.timestep
         self._step: Callable[[], Any] = (
             self._step_paced
@@ -209,7 +211,14 @@ class SimRobot:
         self._q_start: Joints = q_start
         self._descend = self._timed(descend, cfg.move_speed)
         self._lift = self._timed(_reverse(descend), cfg.move_speed)
-        self._move = self._timed(planner.joint_move(q_retract, q_start), cfg.move_speed)
+        move = planner.joint_move(q_retract, q_start)
+        if planner.touches(q_retract) or not move.ok:
+            raise OptoError(
+                f"the arm would hit the table or the person moving from the retract pose "
+                f"{list(cfg.retract)} to the start pose {list(cfg.start)}",
+                hint="Change [robot] retract or start in the protocol.",
+            )
+        self._move = self._timed(move, cfg.move_speed)
         self._reaches: dict[tuple[Vec, float], Trajectory] = {}
         self._retracts: dict[Joints, Trajectory] = {}
 
@@ -279,13 +288,22 @@ class SimRobot:
     # --- the handover ----------------------------------------------------------------------
 
     def reachable(self, target: Vec) -> tuple[bool, Vec]:
-        """Whether the reach to `target` has a trajectory (the check `handover` makes before
-        moving: straight-line IK within `reach_tolerance` all the way), and where it ends."""
+        """Whether the reach to `target` has a trajectory, and where the arm would get to.
+
+        This is the check `handover` makes before anything moves: straight-line IK within
+        `reach_tolerance` all the way, and the way there and back clear of the table, the
+        floor and the person.
+        """
+        ok, reached, _, _ = self._plan((float(target[0]), float(target[1]), float(target[2])))
+        return ok, reached
+
+    def _plan(self, target: Vec) -> tuple[bool, Vec, Plan, Plan | None]:
         assert self._planner is not None
-        target = (float(target[0]), float(target[1]), float(target[2]))
         plan = self._planner.line(self.config.start, target, self._q_start)
-        ok = plan.ok and math.dist(plan.reached, target) <= self.config.reach_tolerance
-        return ok, plan.reached
+        if not (plan.ok and math.dist(plan.reached, target) <= self.config.reach_tolerance):
+            return False, plan.reached, plan, None
+        back = self._planner.joint_move(plan.end, self._q_retract)
+        return back.ok, plan.reached, plan, back
 
     def handover(self, params: HandoverParams, person: PersonTiming, seed: int) -> HandoverResult:
         """Run one handover with these parameters, this person and this seed."""
@@ -309,14 +327,14 @@ class SimRobot:
         assert self._planner is not None
         cfg, p, c = self.config, self._p, self._c
         target: Vec = (float(params.x), float(params.y), float(params.z))
-        plan = self._planner.line(cfg.start, target, self._q_start)
-        if not (plan.ok and math.dist(plan.reached, target) <= cfg.reach_tolerance):
+        ok, reached, plan, back = self._plan(target)
+        if not ok or back is None:
             # Checked before anything moves: the robot stays where it is.
             return HandoverResult(
                 success=False,
                 failure="no_trajectory",
                 target=target,
-                reached=plan.reached,
+                reached=reached,
                 peak_speed=0.0,
                 release_force=0.0,
                 duration=0.0,
@@ -326,9 +344,7 @@ class SimRobot:
         if key not in self._reaches:
             self._reaches[key] = self._timed(plan, params.v_max)
         if plan.end not in self._retracts:
-            self._retracts[plan.end] = self._timed(
-                self._planner.joint_move(plan.end, self._q_retract), cfg.move_speed
-            )
+            self._retracts[plan.end] = self._timed(back, cfg.move_speed)
 
         p.restoreState(self._state, physicsClientId=c)
         self._command(targetPositions=list(self._q_retract), targetVelocities=self._zero)
@@ -510,10 +526,12 @@ class _Handover:
         )
         grip_at = (obj[0] + self.grip[0], obj[1] + self.grip[1], obj[2] + self.grip[2])
         hand_in = _hand_path(scene.HAND_REST, grip_at, person.reach_speed, dt)
+        k_timeout = k_stop + round(cfg.release_timeout / dt)
         k_react = k_stop + round(self.reaction / dt)
+        if math.dist(grip_at, scene.SHOULDER) > PERSON_REACH:
+            k_react = k_timeout + 1  # out of their reach: they stay seated and wait
         k_grasp = k_react + len(hand_in)
         k_tare = min(k_stop + round(cfg.settle_time / dt), k_grasp)
-        k_timeout = k_stop + round(cfg.release_timeout / dt)
 
         pull_step, max_pull, f_min = person.pull_rate * dt, person.max_pull, self.params.f_min
         read = functools.partial(p.getConstraintState, grasp, physicsClientId=c)
