@@ -153,6 +153,22 @@ def test_a_target_out_of_reach_is_no_trajectory_not_an_error(robot: SimRobot) ->
     assert robot.handover(params(), PersonTiming(), seed=0).success
 
 
+def test_a_target_inside_the_table_is_no_trajectory(robot: SimRobot) -> None:
+    """The arm could get there, but only through the table: no collision-free trajectory."""
+    below_table = (robot.config.pick[0], robot.config.pick[1], -0.2)
+    result = robot.handover(params(below_table), PersonTiming(), seed=0)
+    assert result.failure == "no_trajectory"
+    assert robot.reachable(below_table)[0] is False
+
+
+def test_a_target_out_of_the_persons_reach_is_never_taken(robot: SimRobot) -> None:
+    """Behind the robot: the arm gets there, the seated person cannot, and waits."""
+    result = robot.handover(params((-0.5, 0.0, 0.3)), PersonTiming(), seed=0)
+    assert result.failure == "no_release"
+    assert math.dist(result.reached, (-0.5, 0.0, 0.3)) < 0.01
+    assert [i.activity for i in intervals(result, "person")] == ["wait"]
+
+
 def test_a_person_too_weak_for_f_min_ends_as_no_release(robot: SimRobot) -> None:
     result = robot.handover(params(f_min=23), PersonTiming(max_pull=20.0), seed=0)
     assert not result.success
