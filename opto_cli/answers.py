@@ -23,9 +23,14 @@ from opto_cli.plan import AskOwn, AskPair
 VALID = ("1", "2", "r", "u", "p")
 PAIR_PROMPT = "Which did the participant prefer? [1/2]"
 OWN_PROMPT = "Which handover was the participant's own? [1/2]"
-HELP = (
-    "1 or 2: the participant's answer · r: show the pair again · u: undo the last choice · "
-    "p: pause (everything is saved) · ?: this help"
+HELP = "\n".join(
+    [
+        "  1 or 2  the participant's answer",
+        "  r       show the pair again",
+        "  u       undo the last choice",
+        "  p       pause (everything is saved; continue later with --resume)",
+        "  ?       this help",
+    ]
 )
 
 

@@ -81,8 +81,8 @@ class RichDisplay(QuietDisplay):
             what = f"handover {key.trial} of {total}"
         else:
             what = f"handover {key.slot} of 2"
-            if key.attempt > 1:
-                what += f" (shown again, attempt {key.attempt})"
+            if step.again:
+                what += " (shown again)"
         if key.phase in ("tuning", "evaluation"):
             p = protocol.parameters[key.parameter]
             what += f": {p.label.lower()} {fmt(step.values[key.parameter])} {p.unit}"

@@ -10,7 +10,7 @@ run again, and nothing is asked twice.
 from __future__ import annotations
 
 import random
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from decimal import Decimal
 
@@ -55,6 +55,7 @@ class HandoverKey:
 class RunHandover:
     key: HandoverKey
     values: Mapping[str, Decimal]
+    again: bool = False  # the pair was shown (or tried) before: `r`, or after a failure
 
 
 @dataclass(frozen=True)
@@ -73,7 +74,7 @@ class AskPair:
 class AskOwn:
     """Ask which handover of the pair was the participant's own (evaluation)."""
 
-    trial: "Trial"
+    trial: Trial
     shown: int
 
 
@@ -235,7 +236,6 @@ def _tuning(
         if row["phase"] == "tuning"
         and row["parameter"] == name
         and row["comparison"] == str(comparison)
-        and parse(row[name]) == (o1 if row["slot"] == "1" else o2)
     ]
     repeats = sum(
         1
@@ -246,12 +246,17 @@ def _tuning(
     )
     base = tuned_values(protocol, records, design)
     slot_values = (o1, o2)
-    showing = _showing(rows, needed=1 + repeats)
+    # after an undo, this comparison may have been shown with another pair: those don't count
+    showing = _showing(
+        rows,
+        needed=1 + repeats,
+        belongs=lambda row: parse(row[name]) == slot_values[int(row["slot"]) - 1],
+    )
     if isinstance(showing, tuple):
-        slot, attempt = showing
+        slot, attempt, again = showing
         values = {**base, name: slot_values[slot - 1]}
         key = HandoverKey("tuning", name, comparison, None, slot, attempt)
-        return RunHandover(key, values)
+        return RunHandover(key, values, again)
     return AskPair(name, comparison, o1, o2, showing, state)
 
 
@@ -270,30 +275,38 @@ def _evaluation(records: Records, values: Mapping[str, Decimal], trial: Trial) -
     )
     showing = _showing(rows, needed=1 + repeats)
     if isinstance(showing, tuple):
-        slot, attempt = showing
+        slot, attempt, again = showing
         shown_values = {**values, trial.parameter: trial.values_by_slot[slot - 1]}
         key = HandoverKey("evaluation", trial.parameter, None, trial.number, slot, attempt)
-        return RunHandover(key, shown_values)
+        return RunHandover(key, shown_values, again)
     return AskOwn(trial, showing)
 
 
-def _showing(rows: Sequence[Row], needed: int) -> tuple[int, int] | int:
-    """(slot, attempt) of the next handover of a pair, or how often it has been shown.
+def _showing(
+    rows: Sequence[Row], needed: int, belongs: Callable[[Row], bool] = lambda row: True
+) -> tuple[int, int, bool] | int:
+    """(slot, attempt, again) of the next handover of a pair, or how often it has been shown.
 
     A showing is an attempt whose two handovers both succeeded; an attempt stops at its first
     failure and the pair is shown again from slot 1. After MAX_FAILED_ATTEMPTS failed
     attempts in a row the pair counts as shown, so a target the robot cannot reach never
-    traps the session.
+    traps the session. Attempts with a row that does not `belong` to this pair are passed over
+    (attempt numbers still go up, so every handover of the session keeps its own key).
     """
     attempts: dict[int, dict[int, bool]] = {}
+    foreign: set[int] = set()
     for row in rows:
-        attempts.setdefault(int(row["attempt"]), {})[int(row["slot"])] = row["success"] == "true"
+        attempt = int(row["attempt"])
+        attempts.setdefault(attempt, {})[int(row["slot"])] = row["success"] == "true"
+        if not belongs(row):
+            foreign.add(attempt)
     shown = 0
     failed_in_row = 0
-    last = 0
+    last = max(attempts, default=0)
     for attempt in sorted(attempts):
+        if attempt in foreign:
+            continue
         slots = attempts[attempt]
-        last = attempt
         if slots.get(1) and slots.get(2):
             shown += 1
             failed_in_row = 0
@@ -304,9 +317,10 @@ def _showing(rows: Sequence[Row], needed: int) -> tuple[int, int] | int:
                 failed_in_row = 0
     if shown >= needed:
         return shown
-    if last and attempts[last].get(1) and 2 not in attempts[last]:
-        return (2, last)
-    return (1, last + 1)
+    tried = any(a not in foreign for a in attempts)
+    if last and last not in foreign and attempts[last].get(1) and 2 not in attempts[last]:
+        return (2, last, any(a not in foreign for a in attempts if a != last))
+    return (1, last + 1, tried)
 
 
 def describe(values: Mapping[str, Decimal]) -> str:

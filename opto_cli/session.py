@@ -392,7 +392,7 @@ class _Runner:
             "started_at": started_at,
         }
         self._write("handovers.csv", row)
-        self.sim_clock += result.duration
+        self.sim_clock += float(storage.fmt_float(result.duration))  # as a resumed run reads it
         self.display.handover_done(step, result)
         if not result.success:
             repeat = k.phase in ("tuning", "evaluation")

@@ -140,6 +140,18 @@ def test_undo_asks_the_pair_again_and_is_logged(protocol: Protocol, data_dir: Pa
     assert tuned["v_max"] == oa.walk_ideal(protocol.spec("v_max"), parse(IDEAL["v_max"])).result
 
 
+def test_after_an_undo_the_next_pair_is_shown_whole(protocol: Protocol, data_dir: Path) -> None:
+    # 2 then undo: comparison 2 was shown as (0.8, 0.45); after choosing 1 it is (0.1, 0.45),
+    # which shares 0.45 in slot 2 but must still be shown from slot 1
+    outcome = scripted(protocol, data_dir, ["2", "u", "1", "p"])
+    comparison_2 = [
+        (r["slot"], r["attempt"], r["v_max"])
+        for r in rows(outcome.info.path, "handovers.csv")
+        if r["phase"] == "tuning" and r["comparison"] == "2"
+    ]
+    assert comparison_2 == [("1", "1", "0.8"), ("2", "1", "0.45"), ("1", "2", "0.1"), ("2", "2", "0.45")]
+
+
 def test_show_again_runs_the_pair_again(protocol: Protocol, data_dir: Path) -> None:
     answers = consistent_answers(protocol, IDEAL)
     outcome = scripted(protocol, data_dir, ["r", *answers])

@@ -13,7 +13,7 @@ from rich.console import Console
 
 from opto_cli.errors import OptoError
 
-console = Console(highlight=False)
+console = Console(highlight=False, soft_wrap=True)
 err_console = Console(stderr=True, highlight=False)
 
 DEFAULT_PROTOCOL = Path("protocols/handover.toml")

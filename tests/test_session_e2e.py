@@ -1,0 +1,134 @@
+"""The real thing: `opto run` on the simulated Sawyer, driven through a pseudo-terminal as an
+experimenter would, and killed with SIGKILL in the middle of tuning."""
+
+from __future__ import annotations
+
+import csv
+import os
+import re
+import signal
+import subprocess
+import sys
+import time
+from decimal import Decimal
+from pathlib import Path
+
+import pexpect
+import pytest
+
+OPTO = str(Path(sys.executable).with_name("opto"))
+ENV = {**os.environ, "COLUMNS": "140", "TERM": "dumb", "NO_COLOR": "1"}
+
+pytestmark = pytest.mark.slow
+
+
+def rows(path: Path, table: str) -> list[dict[str, str]]:
+    with (path / table).open(newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+PAIR = re.compile(r"comparison (\d+): 1 = (-?[\d.]+) \S+, 2 = (-?[\d.]+)")
+PROMPTS = ["Which did the participant prefer\\? \\[1/2\\]", "Which handover was the participant's own\\? \\[1/2\\]", "Session complete", "Session paused"]
+
+
+def spawn(*args: str) -> pexpect.spawn:
+    child = pexpect.spawn(OPTO, list(args), env=ENV, encoding="utf-8", timeout=60, dimensions=(50, 140))
+    return child
+
+
+def test_an_experimenter_at_the_prompt(tmp_path: Path) -> None:
+    data = tmp_path / "data"
+    child = spawn("run", "--participant", "P07", "--data", str(data), "--seed", "3")
+    child.expect("Practice before tuning")
+    child.expect(PROMPTS[0])
+    assert "Read aloud" in child.before and "handover 2 of 2" in child.before
+    for garbage in ("", "3", "yes", "\x1b[A"):
+        child.sendline(garbage)
+        child.expect("not an answer")
+        child.expect(PROMPTS[0])
+    child.sendline("?")
+    child.expect("undo the last choice")
+    child.expect(PROMPTS[0])
+    child.sendline("2")
+    child.expect(PROMPTS[0])
+    child.sendline("u")
+    child.expect("Undid choice 2 on comparison 1")
+    child.expect(PROMPTS[0])
+    child.sendline("1")
+    child.expect(PROMPTS[0])
+    child.sendline("r")
+    child.expect("Showing the pair again")
+    child.expect("handover 1 of 2 \\(shown again\\)")
+    child.expect(PROMPTS[0])
+    child.sendline("p")
+    child.expect("Session paused")
+    child.expect("opto run --participant P07 --resume")
+    child.expect(pexpect.EOF)
+    session = data / "P07" / "S1"
+    choices = rows(session, "choices.csv")
+    assert [(r["action"], r["choice"]) for r in choices] == [("choose", "2"), ("undo", "2"), ("choose", "1")]
+    events = [e["event"] for e in rows(session, "events.csv")]
+    assert events[-2:] == ["repeat", "pause"]
+    assert '"status": "paused"' in (session / "session.json").read_text()
+
+    # resume and finish as a participant who prefers values near these
+    ideal = {"Speed": Decimal("0.6"), "Distance": Decimal("0.95"), "Side": Decimal("0"), "Height": Decimal("0.2"), "Grip": Decimal("13")}
+    child = spawn("run", "--participant", "P07", "--data", str(data), "--resume")
+    child.expect("resumed")
+    answered = 0
+    while True:
+        which = child.expect(PROMPTS)
+        if which == 0:
+            label = re.findall(r"(Speed|Distance|Side|Height|Grip) comparison", child.before)[-1]
+            _, o1, o2 = PAIR.findall(child.before)[-1]
+            target = ideal[label]
+            child.sendline("1" if abs(Decimal(o1) - target) <= abs(Decimal(o2) - target) else "2")
+        elif which == 1:
+            if answered == 0:  # Ctrl-C at the evaluation prompt pauses; resume again
+                child.sendintr()
+                child.expect("Session paused")
+                child.expect(pexpect.EOF)
+                child = spawn("run", "--participant", "P07", "--data", str(data), "--resume")
+                answered = 1
+                continue
+            child.sendline("1")
+            answered += 1
+        else:
+            assert which == 2, child.before
+            break
+    child.expect(pexpect.EOF)
+    assert '"status": "complete"' in (session / "session.json").read_text()
+    tuned = {r["parameter"]: r["value"] for r in rows(session, "tuned.csv")}
+    assert list(tuned) == ["v_max", "x", "y", "z", "f_min"]
+    assert len(rows(session, "evaluation.csv")) == 5
+    handovers = rows(session, "handovers.csv")
+    assert [int(r["handover"]) for r in handovers] == list(range(1, len(handovers) + 1))
+
+
+def test_sigkill_in_the_middle_of_tuning_then_resume(tmp_path: Path) -> None:
+    killed, straight = tmp_path / "killed", tmp_path / "straight"
+    args = ["run", "--participant", "K1", "--simulated", "--seed", "2"]
+    proc = subprocess.Popen([OPTO, *args, "--data", str(killed)], env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    choices = killed / "K1" / "S1" / "choices.csv"
+    deadline = time.monotonic() + 300
+    while time.monotonic() < deadline:
+        if choices.exists() and len(choices.read_text().splitlines()) > 8:
+            break
+        time.sleep(0.02)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    session = killed / "K1" / "S1"
+    assert '"status": "running"' in (session / "session.json").read_text()
+    assert 8 <= len(rows(session, "choices.csv")) < 20
+    assert subprocess.run([OPTO, *args, "--data", str(killed)], env=ENV, capture_output=True).returncode == 2  # must say --resume
+    done = subprocess.run([OPTO, *args, "--data", str(killed), "--resume"], env=ENV, capture_output=True, text=True)
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert subprocess.run([OPTO, *args, "--data", str(straight)], env=ENV, capture_output=True).returncode == 0
+    other = straight / "K1" / "S1"
+    drop = {"answered_at", "started_at"}
+    for table in ("choices.csv", "tuned.csv", "evaluation.csv", "handovers.csv", "activities.csv"):
+        a = [{k: v for k, v in r.items() if k not in drop} for r in rows(session, table)]
+        b = [{k: v for k, v in r.items() if k not in drop} for r in rows(other, table)]
+        assert a == b, table
+    keys = [(r["handover"], r["agent"], r["activity"], r["start"]) for r in rows(session, "activities.csv")]
+    assert len(keys) == len(set(keys))
