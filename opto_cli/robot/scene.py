@@ -42,8 +42,6 @@ HAND_SIZE = (0.08, 0.035, 0.09)  # m: the hand as a box (width, thickness, lengt
 UPPER_ARM = 0.31  # m, shoulder to elbow
 FOREARM = 0.31  # m, elbow to the centre of the hand
 
-RED = (0.5, 0.1, 0.1, 1.0)
-GREY = (0.753, 0.753, 0.753, 1.0)
 WOOD = (0.62, 0.45, 0.28, 1.0)
 FLOOR = (0.85, 0.85, 0.82, 1.0)
 SKIN = (0.87, 0.68, 0.55, 1.0)

@@ -23,7 +23,14 @@ The person: waits; `reaction_time` after the robot stops, reaches for the object
 `reach_speed`; grasps it and pulls toward their chest with a force growing at `pull_rate` up to
 `max_pull` (an external force on the object) until the gripper lets go; then holds it (a
 constraint on their hand), carries it back to the pick-up place at `carry_speed`, puts it down,
-returns their hand to rest and settles for `rest_time`.
+returns their hand to rest and settles for `rest_time`. A person whose pull tops out below
+F_min, or who cannot reach the object from their chair, never gets it.
+
+Outcomes: `no_trajectory` when the reach has no straight-line IK solution within
+`reach_tolerance`, or its way there or back would touch the table, the floor or the person
+(checked before anything moves: nothing happens, the timeline is empty); `no_release` when the
+pull has not exceeded F_min `release_timeout` after the robot stopped (the robot retracts still
+holding the object); `drop` when the object does not end up where it belongs.
 """
 
 from __future__ import annotations
