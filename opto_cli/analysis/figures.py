@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
@@ -69,8 +70,10 @@ def fluency_pairs(results: Results, path: Path) -> Path:
         before = flu[f"{metric}_before"].to_numpy(dtype=float)
         after = flu[f"{metric}_after"].to_numpy(dtype=float)
         keep = ~(np.isnan(before) | np.isnan(after))
-        for b, a in zip(before[keep], after[keep], strict=True):
-            ax.plot([0, 1], [b, a], color=LINE, linewidth=0.8, alpha=0.7, marker="o", markersize=2)
+        b, a = before[keep], after[keep]
+        segments = [((0.0, float(y0)), (1.0, float(y1))) for y0, y1 in zip(b, a, strict=True)]
+        ax.add_collection(LineCollection(segments, colors=LINE, linewidths=0.8, alpha=0.7))
+        ax.scatter(np.r_[np.zeros(len(b)), np.ones(len(a))], np.r_[b, a], s=4, color=LINE)
         if keep.any():
             ax.plot(
                 [0, 1],

@@ -11,12 +11,17 @@ Which sessions count:
 - all of them run under one protocol (by sha256), unless `allow_mixed_protocols` and the
   protocols agree on every parameter's range and step;
 - per participant, the latest full session (`kind` "full") gives the practice, tuning and
-  evaluation data; an earlier full session is listed in `notes` and not used. Every complete
+  evaluation data; an earlier full session is listed in `notes` and not used. Every included
   `kind` "evaluation" session (from `opto evaluate`) adds its evaluation trials and handovers.
 
+The parameter ranges come from the protocol file whose sha256 the sessions recorded: --protocol,
+the path in session.json or the default protocol, whichever matches; a --protocol file that
+matches none is used all the same, with a note. events.csv is not read (nothing reported
+needs it).
+
 Speed: each table of every session is read as text, the files concatenated and parsed with one
-`pandas.read_csv(dtype=str)`, and converted column by column (no per-row Python), so a thousand
-sessions load in about a second.
+`pandas.read_csv(dtype=str)` and converted column by column (no per-row Python): a thousand
+sessions load in a few seconds (bench/bench_analyze.py).
 """
 
 from __future__ import annotations
