@@ -7,7 +7,7 @@ from typing import Annotated
 import typer
 
 from opto_cli import __version__
-from opto_cli.commands import analyze, protocol, questionnaire, run
+from opto_cli.commands import analyze, protocol, questionnaire, run, simulate
 
 app = typer.Typer(
     name="opto",
@@ -40,3 +40,4 @@ protocol.register(app)
 run.register(app)
 analyze.register(app)
 questionnaire.register(app)
+simulate.register(app)

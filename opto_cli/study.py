@@ -19,7 +19,7 @@ import math
 import os
 import random
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, replace
 from decimal import Decimal
 from multiprocessing import get_context
@@ -234,6 +234,16 @@ def _chunk(
     return len(indices), rows
 
 
+def _chunks(n: int, workers: int) -> list[range]:
+    size = max(100, min(500, n // (max(workers, 1) * 4)))  # small studies stay in-process
+    return [range(i, min(i + size, n)) for i in range(0, n, size)]
+
+
+def processes(participants: int, workers: int) -> int:
+    """How many processes `run_study` uses: one for small studies, else up to `workers`."""
+    return 1 if workers <= 1 else min(workers, len(_chunks(participants, workers)))
+
+
 def run_study(
     protocol: Protocol,
     config: StudyConfig,
@@ -247,11 +257,9 @@ def run_study(
     since each person depends only on the study's seed and their index. `progress(k)` is told
     each time k more people are done.
     """
-    n = config.participants
-    size = max(1, min(500, n // (max(workers, 1) * 8) or 1))
-    chunks = [range(i, min(i + size, n)) for i in range(0, n, size)]
+    chunks = _chunks(config.participants, workers)
     rows: list[dict[str, Any]] = []
-    if workers <= 1 or len(chunks) == 1:
+    if processes(config.participants, workers) == 1:
         for chunk in chunks:
             done, part = _chunk(protocol, config, chunk)
             rows.extend(part)
@@ -259,9 +267,11 @@ def run_study(
                 progress(done)
     else:
         parts: dict[int, list[dict[str, Any]]] = {}
-        with ProcessPoolExecutor(workers, mp_context=get_context("spawn")) as pool:
+        with ProcessPoolExecutor(
+            processes(config.participants, workers), mp_context=get_context("spawn")
+        ) as pool:
             futures = {pool.submit(_chunk, protocol, config, c): i for i, c in enumerate(chunks)}
-            for future in _as_completed(futures):
+            for future in as_completed(futures):
                 done, part = future.result()
                 parts[futures[future]] = part
                 if progress:
@@ -269,12 +279,6 @@ def run_study(
         for i in range(len(chunks)):
             rows.extend(parts[i])
     return pd.DataFrame(rows)
-
-
-def _as_completed(futures: Mapping[Any, int]) -> Any:
-    from concurrent.futures import as_completed
-
-    return as_completed(futures)
 
 
 def default_workers() -> int:

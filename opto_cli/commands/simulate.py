@@ -1,0 +1,447 @@
+"""`opto simulate`: simulated cohorts on the simulated Sawyer, algorithm studies, calibration."""
+
+from __future__ import annotations
+
+import math
+import time
+from enum import StrEnum
+from pathlib import Path
+from typing import Annotated
+
+import pandas as pd
+import typer
+from rich import box
+from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
+from rich.table import Table
+
+from opto_cli import cohort, stochastic, study
+from opto_cli.commands.common import console, err_console, fail, user_errors
+from opto_cli.protocol import Protocol, load_protocol
+
+COHORT_PARTICIPANTS = 30
+STUDY_PARTICIPANTS = 2000
+CALIBRATION_PARTICIPANTS = 10000
+
+
+class PopulationChoice(StrEnum):
+    protocol = "protocol"
+    uniform = "uniform"
+
+
+def register(app: typer.Typer) -> None:
+    app.command("simulate")(simulate)
+
+
+def simulate(
+    participants: Annotated[
+        int | None,
+        typer.Option(
+            "--participants",
+            "-n",
+            help=f"Simulated participants (default: {COHORT_PARTICIPANTS} for a cohort, "
+            f"{STUDY_PARTICIPANTS} with --algorithm-only, {CALIBRATION_PARTICIPANTS} with "
+            "--calibrate).",
+        ),
+    ] = None,
+    seed: Annotated[int, typer.Option(help="Seed of the cohort or study.")] = 1,
+    data: Annotated[
+        Path, typer.Option("--data", help="Data folder the cohort's sessions go to.")
+    ] = Path("data"),
+    workers: Annotated[
+        int | None,
+        typer.Option("--workers", "-w", help="Processes to run in (default: the CPU cores)."),
+    ] = None,
+    protocol_file: Annotated[
+        Path | None,
+        typer.Option("--protocol", "-p", help="Protocol file (default: protocols/handover.toml)."),
+    ] = None,
+    algorithm_only: Annotated[
+        bool,
+        typer.Option(
+            "--algorithm-only", help="Run the OA against simulated participants, no handovers."
+        ),
+    ] = False,
+    readings: Annotated[
+        str | None,
+        typer.Option(
+            help="With --algorithm-only: comma-separated readings "
+            f"(default: {','.join(study.study_readings())})."
+        ),
+    ] = None,
+    noise: Annotated[
+        float,
+        typer.Option(
+            help="With --algorithm-only: multiply the calibrated noise (0 = perfectly consistent)."
+        ),
+    ] = 1.0,
+    population: Annotated[
+        PopulationChoice,
+        typer.Option(
+            help="With --algorithm-only: ideals from the protocol's population, or uniform "
+            "over each range."
+        ),
+    ] = PopulationChoice.protocol,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            "--out", help="With --algorithm-only or --calibrate: write CSV (and a figure) here."
+        ),
+    ] = None,
+    calibrate: Annotated[
+        bool,
+        typer.Option(
+            "--calibrate",
+            help="Find the noise per parameter that matches the paper's evaluation scores.",
+        ),
+    ] = False,
+) -> None:
+    """Simulated participants: a cohort on the simulated Sawyer, or the OA alone.
+
+    A cohort runs the whole protocol for SIM001, SIM002, ... in parallel
+    processes, into a data folder that `opto analyze` reads. Rerunning it
+    skips participants already complete and resumes unfinished ones.
+
+    --algorithm-only runs the OA readings against simulated participants
+    without handovers: comparisons, distance from the ideal, session time.
+
+    --calibrate finds the choice noise with which simulated participants
+    name their tuned handover as often as the paper's did, for the
+    protocol's participant.noise table.
+
+    Example: opto simulate --algorithm-only --participants 10000 --readings printed,inclusive
+    """
+    if participants is not None and participants < 1:
+        raise fail(f"--participants must be at least 1, got {participants}")
+    if workers is not None and workers < 1:
+        raise fail(f"--workers must be at least 1, got {workers}")
+    if not (noise >= 0 and math.isfinite(noise)):
+        raise fail(f"--noise must be a number ≥ 0, got {noise}")
+    if calibrate and algorithm_only:
+        raise fail("--calibrate and --algorithm-only are separate runs: choose one")
+    if not algorithm_only:
+        given = [
+            flag
+            for flag, used in (
+                ("--readings", readings is not None),
+                ("--noise", noise != 1.0),
+                ("--population", population is not PopulationChoice.protocol),
+            )
+            if used
+        ]
+        if given:
+            raise fail(
+                f"{', '.join(given)} only apply with --algorithm-only",
+                hint="A cohort (and the calibration) uses the protocol's reading and population.",
+            )
+    if out is not None and not (algorithm_only or calibrate):
+        raise fail(
+            "--out applies to --algorithm-only and --calibrate; a cohort writes to --data",
+        )
+    n_workers = workers or study.default_workers()
+    with user_errors():
+        protocol = load_protocol(protocol_file)
+    if calibrate:
+        _calibrate(protocol, participants or CALIBRATION_PARTICIPANTS, seed, out)
+    elif algorithm_only:
+        _algorithm_study(
+            protocol,
+            participants or STUDY_PARTICIPANTS,
+            seed,
+            readings,
+            noise,
+            population.value,
+            n_workers,
+            out,
+        )
+    else:
+        _cohort(protocol, participants or COHORT_PARTICIPANTS, seed, data, n_workers)
+
+
+# --- cohort -----------------------------------------------------------------------------------
+
+
+def _cohort(protocol: Protocol, participants: int, seed: int, data: Path, workers: int) -> None:
+    with user_errors():
+        members = cohort.members(participants, seed)
+    console.print(
+        f"Cohort of {participants} simulated participants (seed {seed}) into {data}, "
+        f"{_plural(workers, 'worker')}; protocol {protocol.path.name}"
+    )
+    failed: list[cohort.MemberResult] = []
+    start = time.perf_counter()
+    with _progress() as progress:
+        task = progress.add_task("participants", total=participants)
+
+        def on_result(result: cohort.MemberResult) -> None:
+            progress.advance(task)
+            if result.status == "failed":
+                failed.append(result)
+                progress.console.print(
+                    f"[red]{result.participant} failed:[/] {_escape(result.error)}"
+                )
+
+        try:
+            with user_errors():
+                results = cohort.run_cohort(
+                    protocol, data, members, workers=workers, on_result=on_result
+                )
+        except KeyboardInterrupt:
+            err_console.print(
+                "Interrupted: finished participants are kept and running sessions paused. "
+                "Run the same command again to go on."
+            )
+            raise typer.Exit(130) from None
+    elapsed = time.perf_counter() - start
+    console.print(_cohort_table(results))
+    counts = {s: sum(r.status == s for r in results) for s in ("complete", "skipped", "failed")}
+    console.print(
+        f"{counts['complete']} run, {counts['skipped']} already complete, "
+        f"{counts['failed']} failed in {elapsed:.1f} s. Next: opto analyze {data}"
+    )
+    if failed:
+        raise typer.Exit(1)
+
+
+def _cohort_table(results: list[cohort.MemberResult]) -> Table:
+    table = Table(title="Simulated cohort")
+    for col in ("participant", "seed", "status", "seconds", "session / error"):
+        table.add_column(col, justify="right" if col in ("seed", "seconds") else "left")
+    style = {"complete": "green", "skipped": "dim", "failed": "red"}
+    for r in results:
+        table.add_row(
+            r.participant,
+            str(r.seed),
+            f"[{style[r.status]}]{r.status}[/]",
+            f"{r.seconds:.1f}" if r.status != "skipped" else "",
+            _escape(r.error or r.session),
+        )
+    return table
+
+
+# --- algorithm study --------------------------------------------------------------------------
+
+
+def _algorithm_study(
+    protocol: Protocol,
+    participants: int,
+    seed: int,
+    readings: str | None,
+    noise: float,
+    population: str,
+    workers: int,
+    out: Path | None,
+) -> None:
+    names = (
+        [r.strip() for r in readings.split(",") if r.strip()]
+        if readings is not None
+        else list(study.study_readings())
+    )
+    try:
+        config = study.StudyConfig(
+            readings=study.check_readings(names),
+            participants=participants,
+            seed=seed,
+            noise=noise,
+            population="uniform" if population == "uniform" else "protocol",
+        )
+    except ValueError as exc:
+        raise fail(str(exc)) from None
+    start = time.perf_counter()
+    with _progress() as progress:
+        task = progress.add_task("participants", total=participants)
+        runs = study.run_study(
+            protocol, config, workers=workers, progress=lambda k: progress.advance(task, k)
+        )
+    elapsed = time.perf_counter() - start
+    used = study.processes(participants, workers)
+    summary = study.summarise(runs)
+    console.print(_study_table(summary, config))
+    console.print(_study_note(config, protocol))
+    console.print(
+        f"{participants} participants × {_plural(len(config.readings), 'reading')} "
+        f"in {elapsed:.1f} s "
+        f"({participants / elapsed:.0f} participants/s, {_plural(used, 'process', 'processes')})."
+    )
+    if out is not None:
+        paths = _write_study(out, runs, summary, config)
+        console.print(f"Wrote {', '.join(str(p) for p in paths)}")
+
+
+def _study_note(config: study.StudyConfig, protocol: Protocol) -> str:
+    noise = "Calibrated noise" if config.noise == 1 else f"Calibrated noise × {config.noise:g}"
+    if config.noise == 0:
+        noise = "No noise (perfectly consistent)"
+    return (
+        f"{noise}; ideals: {config.population}; seed {config.seed}. dist: mean "
+        "|tuned − ideal| in steps; nearest: tuned to the shown value nearest the ideal; "
+        "time: comparisons × 50 s (paper IV-D). stochastic: the "
+        f"{stochastic.settings(protocol).label} group together, the rest {protocol.reading}."
+    )
+
+
+def _study_table(summary: pd.DataFrame, config: study.StudyConfig) -> Table:
+    table = Table(
+        box=box.SIMPLE_HEAD,
+        pad_edge=False,
+        title=f"Algorithm study: {config.participants} simulated participants",
+    )
+    for col in ("reading", "param", "comparisons", "range", "dist", "nearest", "≤1 step"):
+        table.add_column(col, justify="left" if col in ("reading", "param") else "right")
+    table.add_column("time", justify="right")
+    previous: str | None = None
+    for row in summary.to_dict("records"):
+        reading, name = str(row["reading"]), str(row["parameter"])
+        if previous is not None and reading != previous:
+            table.add_section()
+        mean = float(row["comparisons_mean"])
+        has_counts = not math.isnan(mean)
+        total = name == "total"
+        seconds = float(row["seconds_mean"])
+        if has_counts:
+            counts = f"{mean:.1f} ± {float(row['comparisons_sd']):.1f}"
+            spread = f"{int(row['comparisons_min'])}–{int(row['comparisons_max'])}"
+            when = f"{seconds / 60:.1f} min" if total else f"{seconds:.0f} s"
+        else:
+            counts, spread, when = "(group)", "", ""
+        table.add_row(
+            reading if reading != previous else "",
+            f"[bold]{name}[/]" if total else name,
+            counts,
+            spread,
+            f"{float(row['distance_mean']):.2f}",
+            f"{float(row['nearest_share']):.0%}",
+            f"{float(row['within_one_share']):.0%}",
+            when,
+        )
+        previous = reading
+    return table
+
+
+def _write_study(
+    out: Path, runs: pd.DataFrame, summary: pd.DataFrame, config: study.StudyConfig
+) -> list[Path]:
+    _mkdir(out)
+    runs_path, summary_path, figure_path = (
+        out / "study_runs.csv",
+        out / "study_summary.csv",
+        out / "study.png",
+    )
+    runs.to_csv(runs_path, index=False)
+    summary.to_csv(summary_path, index=False, float_format="%.4f")
+    _figure(runs, summary, config, figure_path)
+    return [summary_path, runs_path, figure_path]
+
+
+def _mkdir(out: Path) -> None:
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise fail(f"cannot write to {out}: {exc.strerror}", "Pass another --out folder.") from None
+
+
+def _figure(
+    runs: pd.DataFrame, summary: pd.DataFrame, config: study.StudyConfig, path: Path
+) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    readings = list(dict.fromkeys(summary["reading"]))
+    params = list(dict.fromkeys(runs["parameter"]))
+    fig, (left, right) = plt.subplots(1, 2, figsize=(12, 4.5))
+    width = 0.8 / max(len(readings), 1)
+    for k, reading in enumerate(readings):
+        rows = summary[(summary["reading"] == reading) & summary["parameter"].isin(params)]
+        rows = rows.set_index("parameter").reindex(params)
+        xs = [i + (k - (len(readings) - 1) / 2) * width for i in range(len(params))]
+        left.bar(xs, rows["distance_mean"], width, label=reading)
+    left.set_xticks(range(len(params)), params)
+    left.set_ylabel("mean distance from the ideal (steps)")
+    left.set_title("Where tuning ends")
+    left.legend()
+    totals = []
+    for reading in readings:
+        r = runs[runs["reading"] == reading].drop_duplicates(["participant", "unit"])
+        totals.append(r.groupby("participant")["comparisons"].sum().to_numpy())
+    right.boxplot(totals, showmeans=True)
+    right.set_xticks(range(1, len(readings) + 1), readings)
+    right.set_ylabel("comparisons over all parameters")
+    right.set_title("How long tuning takes (× 50 s each)")
+    fig.suptitle(
+        f"{config.participants} simulated participants, noise × {config.noise:g}, "
+        f"{config.population} ideals, seed {config.seed}"
+    )
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+# --- calibration ------------------------------------------------------------------------------
+
+
+def _calibrate(protocol: Protocol, participants: int, seed: int, out: Path | None) -> None:
+    targets = study.calibration_targets(protocol)
+    if not targets:
+        raise fail(
+            "the protocol's evaluation moves none of v_max, f_min or x: nothing to calibrate"
+        )
+    with _progress() as progress:
+        task = progress.add_task("calibrating", total=None)
+
+        def on_step(name: str, sigma: float, share: float) -> None:
+            progress.update(task, description=f"{name}: sigma {sigma:.3f} → {share:.3f}", advance=1)
+
+        try:
+            rows = study.calibrate(protocol, participants, seed, progress=on_step)
+        except ValueError as exc:
+            raise fail(str(exc)) from None
+    current = {r.parameter: r for r in study.calibration_table(protocol, participants, seed)}
+    table = Table(
+        title=f"Noise calibration: evaluation scores, {participants} simulated participants, "
+        f"seed {seed}",
+        caption="target: the paper's share of trials where participants named their own "
+        "handover (V-C); n: evaluation trials simulated.",
+    )
+    for col in ("parameter", "target", "simulated", "n", "sigma (steps)", "protocol now"):
+        table.add_column(col, justify="left" if col == "parameter" else "right")
+    for r in rows:
+        now = current[r.parameter]
+        table.add_row(
+            r.parameter,
+            f"{r.target:.2f}",
+            f"{r.simulated:.3f}",
+            str(r.n),
+            f"{r.sigma:.2f}",
+            f"{now.sigma:.2f} → {now.simulated:.3f}",
+        )
+    console.print(table)
+    noise = study.noise_for_protocol(rows, protocol)
+    console.print("For the protocol (y and z are never moved in the evaluation: x's noise):")
+    console.print("[participant.noise]", markup=False)
+    for name, value in noise.items():
+        console.print(f"{name} = {value:g}", markup=False)
+    if out is not None:
+        _mkdir(out)
+        path = out / "calibration.csv"
+        pd.DataFrame([r.__dict__ for r in rows]).to_csv(path, index=False)
+        console.print(f"Wrote {path}")
+
+
+def _progress() -> Progress:
+    return Progress(
+        TextColumn("{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeElapsedColumn(),
+        console=console,
+        transient=True,
+    )
+
+
+def _escape(text: str) -> str:
+    return text.replace("[", "\\[")
+
+
+def _plural(n: int, word: str, plural: str | None = None) -> str:
+    return f"{n} {word if n == 1 else plural or word + 's'}"

@@ -1,0 +1,98 @@
+"""Simulated cohorts: ids and seeds, skipping finished participants, failures kept apart, and one
+real 3-participant cohort on the simulated Sawyer read by `opto analyze`."""
+
+from __future__ import annotations
+
+import os
+import time
+from decimal import Decimal
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from opto_cli import cohort, storage, study
+from opto_cli.cli import app
+from opto_cli.participant import draw, seed_for
+from opto_cli.protocol import Protocol
+
+runner = CliRunner()
+
+
+def fake_runner(protocol: Protocol, data_dir: Path, member: cohort.Member) -> cohort.MemberResult:
+    """Stands in for a session: SIM002 raises, SIM004 kills its worker process."""
+    if member.participant == "SIM002":
+        raise RuntimeError("the simulated robot fell over")
+    if member.participant == "SIM004":
+        os._exit(3)
+    time.sleep(0.2)
+    return cohort.MemberResult(member.participant, member.seed, "complete", 0.2, "somewhere")
+
+
+def test_members_are_numbered_and_seeded_from_the_cohort_seed() -> None:
+    members = cohort.members(3, seed=1)
+    assert [m.participant for m in members] == ["SIM001", "SIM002", "SIM003"]
+    assert [m.seed for m in members] == [seed_for(1, i) for i in range(3)]
+    assert cohort.members(1000, 1)[-1].participant == "SIM1000"
+    assert cohort.members(1000, 1)[0].participant == "SIM0001"
+
+
+def test_a_failing_participant_does_not_stop_the_others(protocol, tmp_path) -> None:
+    heard: list[str] = []
+    results = cohort.run_cohort(
+        protocol,
+        tmp_path,
+        cohort.members(5, 1),
+        workers=2,
+        on_result=lambda r: heard.append(r.participant),
+        runner=fake_runner,
+    )
+    by_id = {r.participant: r for r in results}
+    assert [r.participant for r in results] == ["SIM001", "SIM002", "SIM003", "SIM004", "SIM005"]
+    assert sorted(heard) == sorted(by_id)
+    assert {p for p, r in by_id.items() if r.status == "complete"} == {"SIM001", "SIM003", "SIM005"}
+    assert by_id["SIM002"].status == "failed"
+    assert "the simulated robot fell over" in by_id["SIM002"].error
+    assert by_id["SIM004"].status == "failed"
+    assert "process died" in by_id["SIM004"].error
+
+
+def test_bad_sizes_are_refused(protocol, tmp_path) -> None:
+    from opto_cli.errors import OptoError
+
+    with pytest.raises(OptoError):
+        cohort.members(0, 1)
+    with pytest.raises(OptoError):
+        cohort.run_cohort(protocol, tmp_path, cohort.members(1, 1), workers=0)
+
+
+@pytest.mark.slow
+def test_a_cohort_of_three_runs_through_analyze(protocol, tmp_path) -> None:
+    data = tmp_path / "data"
+    args = ["simulate", "--participants", "3", "--seed", "1", "--data", str(data)]
+    result = runner.invoke(app, [*args, "--workers", "2"])
+    assert result.exit_code == 0, result.output
+    assert "3 run, 0 already complete, 0 failed" in result.output
+    for member in cohort.members(3, 1):
+        sessions = storage.sessions(data / member.participant)
+        assert [s.status for s in sessions] == ["complete"]
+
+    analyzed = runner.invoke(app, ["analyze", str(data)])
+    assert analyzed.exit_code == 0, analyzed.output
+    assert "Participants: 3" in analyzed.output
+
+    again = runner.invoke(app, [*args, "--workers", "1"])
+    assert again.exit_code == 0, again.output
+    assert "0 run, 3 already complete, 0 failed" in again.output
+
+    # The algorithm study with the cohort's seed is the same people answering the same way.
+    for member in cohort.members(3, 1):
+        person = draw(protocol, member.seed)
+        (session,) = storage.sessions(data / member.participant)
+        tuned = {
+            row["parameter"]: Decimal(row["value"])
+            for row in storage.read_rows(session.path, "tuned.csv")
+        }
+        assert tuned == {
+            n: study.tune(protocol, person, n, protocol.reading).result for n in protocol.order
+        }

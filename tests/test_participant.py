@@ -1,0 +1,160 @@
+"""The simulated participant: who they are, how they answer, how they take a handover."""
+
+from __future__ import annotations
+
+import dataclasses
+import statistics
+from decimal import Decimal as D
+from pathlib import Path
+
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+from opto_cli import participant as P  # noqa: N812
+from opto_cli.protocol import Protocol, ProtocolError, load_protocol
+
+ROOT = Path(__file__).resolve().parent.parent
+NAMES = ("v_max", "x", "y", "z", "f_min")
+
+
+def person(protocol: Protocol, seed: int = 7, noise: float | None = None) -> P.SimulatedParticipant:
+    pop = P.population(protocol)
+    if noise is not None:
+        pop = dataclasses.replace(pop, noise={k: noise for k in pop.noise})
+    return P.draw(protocol, seed, pop)
+
+
+def grid_value(protocol: Protocol, name: str, k: int) -> D:
+    grid = protocol.parameters[name].grid()
+    return grid[k % len(grid)]
+
+
+@settings(max_examples=300, deadline=None)
+@given(
+    seed=st.integers(0, 10_000),
+    name=st.sampled_from(NAMES),
+    i=st.integers(0, 20),
+    j=st.integers(0, 20),
+    question=st.text(min_size=1, max_size=8),
+)
+def test_zero_noise_always_picks_the_nearer_option(protocol, seed, name, i, j, question) -> None:
+    p = person(protocol, seed, noise=0.0)
+    o1, o2 = grid_value(protocol, name, i), grid_value(protocol, name, j)
+    d1, d2 = abs(float(o1) - p.ideal[name]), abs(float(o2) - p.ideal[name])
+    choice = p.choose(name, o1, o2, question)
+    assert choice == (1 if d1 <= d2 else 2)
+    other = "f_min" if name != "f_min" else "v_max"  # the same in both options
+    same = protocol.parameters[other].practice
+    assert p.choose_many({name: o1, other: same}, {name: o2, other: same}, question) == choice
+
+
+def test_answers_depend_only_on_seed_and_question(protocol) -> None:
+    a, b = person(protocol, 11), person(protocol, 11)
+    pairs = [(D("0.3"), D("0.6")), (D("0.5"), D("0.4")), (D("0.1"), D("0.8"))]
+    keys = [f"tuning/v_max/{k}" for k in range(1, 40)]
+    first = [a.choose("v_max", *pairs[k % 3], key) for k, key in enumerate(keys)]
+    # asked in another order, by another copy of the same person: the same answers
+    second = {
+        key: b.choose("v_max", *pairs[k % 3], key) for k, key in reversed(list(enumerate(keys)))
+    }
+    assert first == [second[key] for key in keys]
+    assert len(set(first)) == 2  # calibrated noise: not every answer is the nearer one
+
+
+def test_the_chance_of_the_nearer_option_grows_with_the_difference(protocol) -> None:
+    p = person(protocol, 3, noise=2.0)
+    p = dataclasses.replace(p, ideal={**p.ideal, "x": 0.9})
+    # distances 0 vs 1, 0 vs 2, 0 vs 4 steps
+    chances = [p.p_nearer("x", D("0.9"), D("0.9") + k * D("0.025")) for k in (1, 2, 4)]
+    assert 0.5 < chances[0] < chances[1] < chances[2] < 1
+    seen = [
+        statistics.mean(
+            p.choose("x", D("0.9"), D("0.9") + k * D("0.025"), f"q{k}/{n}") == 1
+            for n in range(3000)
+        )
+        for k in (1, 2, 4)
+    ]
+    for chance, share in zip(chances, seen, strict=True):
+        assert share == pytest.approx(chance, abs=0.03)
+
+
+def test_choosing_among_several_parameters_weighs_each_by_its_noise(protocol) -> None:
+    p = person(protocol, 5)
+    ideal = {n: D(str(round(p.ideal[n], 3))) for n in ("v_max", "f_min")}
+    # option 2 is one step off in speed (sensitive) and in force (noisy): option 1 is at the ideal
+    near = dict(ideal)
+    off = {"v_max": ideal["v_max"] + D("0.1"), "f_min": ideal["f_min"] + D(2)}
+    share = statistics.mean(p.choose_many(near, off, f"m/{k}") == 1 for k in range(3000))
+    assert 0.6 < share < 0.95
+
+
+def test_a_handover_near_the_ideal_is_taken_sooner_and_pulled_faster(protocol) -> None:
+    p = person(protocol, 9)
+    at_ideal = {n: D(str(round(p.ideal[n], 4))) for n in NAMES}
+    far = {n: protocol.parameters[n].minimum for n in NAMES}
+    far["v_max"] = protocol.parameters["v_max"].maximum
+    near_t, far_t = p.person_timing(at_ideal, "h1"), p.person_timing(far, "h1")
+    assert near_t.reaction_time < far_t.reaction_time
+    assert near_t.pull_rate > far_t.pull_rate
+    assert p.person_timing(at_ideal, "h1") == near_t  # the same handover: the same timing
+
+
+def test_people_differ_in_timing(protocol) -> None:
+    reactions = {round(P.draw(protocol, s).timing.reaction_time, 6) for s in range(20)}
+    assert len(reactions) == 20
+
+
+def test_population_follows_the_papers_tendencies(protocol) -> None:
+    """Faster than mid speed, closer than mid x, mostly centred y (else the dominant side),
+    lower than mid z, low force (V-B)."""
+    people = [P.draw(protocol, P.seed_for(4, i)) for i in range(2000)]
+    mean = {n: statistics.mean(p.ideal[n] for p in people) for n in NAMES}
+    mid = {n: float(protocol.parameters[n].midpoint) for n in NAMES}
+    assert mean["v_max"] > mid["v_max"]
+    assert mean["x"] > mid["x"]
+    assert mean["z"] < mid["z"]
+    assert mean["f_min"] < mid["f_min"]
+    centred = [p for p in people if p.ideal["y"] == 0.0]
+    assert len(centred) / len(people) == pytest.approx(0.73, abs=0.03)
+    right = [p for p in people if p.ideal["y"] > 0]
+    assert len(right) / (len(people) - len(centred)) == pytest.approx(0.85, abs=0.04)
+    for p in people[:200]:
+        for n in NAMES:
+            param = protocol.parameters[n]
+            assert float(param.minimum) <= p.ideal[n] <= float(param.maximum)
+
+
+def test_noise_and_uniform_population_helpers(protocol) -> None:
+    pop = P.population(protocol)
+    assert pop.with_noise(0).noise == {n: 0.0 for n in NAMES}
+    assert pop.with_noise(2).noise["x"] == 2 * pop.noise["x"]
+    uniform = pop.with_uniform_ideals()
+    assert {d.kind for d in uniform.ideal.values()} == {"uniform"}
+    ys = [P.draw(protocol, s, uniform).ideal["y"] for s in range(300)]
+    assert min(ys) < -0.15 and max(ys) > 0.15
+
+
+def test_seed_for_gives_distinct_reproducible_seeds() -> None:
+    seeds = [P.seed_for(1, i) for i in range(1000)]
+    assert len(set(seeds)) == 1000
+    assert seeds == [P.seed_for(1, i) for i in range(1000)]
+    assert P.seed_for(2, 0) != P.seed_for(1, 0)
+
+
+@pytest.mark.parametrize(
+    ("line", "key"),
+    [
+        ("discomfort_pull = -1", "participant.timing.discomfort_pull"),
+        ("grip = 3", "participant.timing.grip"),
+    ],
+)
+def test_bad_timing_keys_are_named(tmp_path, line, key) -> None:
+    lines = (ROOT / "protocols" / "handover.toml").read_text().splitlines()
+    lines = [ln for ln in lines if not ln.startswith("discomfort_pull")]
+    text = "\n".join(lines).replace("[participant.timing]", f"[participant.timing]\n{line}")
+    path = tmp_path / "p.toml"
+    path.write_text(text)
+    with pytest.raises(ProtocolError) as err:
+        load_protocol(path)
+    assert err.value.key == key

@@ -1,0 +1,133 @@
+"""Algorithm studies and the noise calibration (no robot)."""
+
+from __future__ import annotations
+
+import math
+
+import pytest
+
+from opto_cli import plan, study
+from opto_cli.participant import draw, seed_for
+
+
+def totals(summary, reading: str) -> dict:
+    row = summary[(summary["reading"] == reading) & (summary["parameter"] == "total")]
+    return row.iloc[0].to_dict()
+
+
+def test_calibration_lands_on_the_papers_scores(protocol) -> None:
+    """The protocol's noise, on people other than those it was calibrated on (seed 2)."""
+    rows = study.calibration_table(protocol, participants=2000, seed=2)
+    assert {r.parameter: r.target for r in rows} == {"v_max": 0.75, "f_min": 0.58, "x": 0.53}
+    for r in rows:
+        assert r.n >= 2000
+        assert r.simulated == pytest.approx(r.target, abs=0.05), r
+
+
+def test_y_and_z_take_the_location_noise(protocol) -> None:
+    noise = draw(protocol, 1).noise
+    assert noise["y"] == noise["z"] == noise["x"]
+
+
+def test_calibrate_finds_the_noise_for_a_target(protocol) -> None:
+    rows = study.calibrate(protocol, participants=300, seed=5, tolerance=0.02)
+    by_name = {r.parameter: r for r in rows}
+    assert by_name["x"].sigma > by_name["f_min"].sigma > by_name["v_max"].sigma > 0
+    for r in rows:
+        assert r.simulated == pytest.approx(r.target, abs=0.05)
+    noise = study.noise_for_protocol(rows, protocol)
+    assert noise["y"] == noise["z"] == by_name["x"].sigma
+
+
+def test_a_target_below_chance_is_refused(protocol, monkeypatch) -> None:
+    monkeypatch.setattr(study, "PAPER_IDENTIFICATION", {"x": 0.2})
+    with pytest.raises(ValueError, match="outside what the noise can reach"):
+        study.calibrate(protocol, participants=50, seed=1)
+
+
+def test_zero_noise_uniform_matches_the_design_figures(protocol) -> None:
+    """DESIGN.md: printed 16.4 ± 3.0 and inclusive 19.9 ± 2.0 total comparisons (2,000 runs)."""
+    config = study.StudyConfig(
+        ("printed", "inclusive"), 2000, seed=1, noise=0.0, population="uniform"
+    )
+    summary = study.summarise(study.run_study(protocol, config))
+    assert totals(summary, "printed")["comparisons_mean"] == pytest.approx(16.4, abs=0.3)
+    assert totals(summary, "inclusive")["comparisons_mean"] == pytest.approx(19.9, abs=0.3)
+    assert totals(summary, "printed")["comparisons_sd"] == pytest.approx(3.0, abs=0.3)
+    assert totals(summary, "inclusive")["comparisons_sd"] == pytest.approx(2.0, abs=0.3)
+    # the printed reading never shows the last neighbour: it ends further from the ideal
+    assert (
+        totals(summary, "printed")["distance_mean"] > totals(summary, "inclusive")["distance_mean"]
+    )
+
+
+def test_study_code_always_takes_twenty(protocol) -> None:
+    config = study.StudyConfig(("study-code",), 300, noise=1.0)
+    row = totals(study.summarise(study.run_study(protocol, config)), "study-code")
+    assert row["comparisons_min"] == row["comparisons_max"] == 20
+
+
+def test_bayes_beats_inclusive_under_calibrated_noise(protocol) -> None:
+    """Item 5: nearer the ideal, with no more comparisons on average."""
+    config = study.StudyConfig(("inclusive", "bayes"), 1000, seed=3)
+    summary = study.summarise(study.run_study(protocol, config))
+    inclusive, bayes = totals(summary, "inclusive"), totals(summary, "bayes")
+    assert bayes["distance_mean"] < inclusive["distance_mean"] - 0.03
+    assert bayes["comparisons_mean"] <= inclusive["comparisons_mean"]
+
+
+def test_noise_makes_tuning_worse(protocol) -> None:
+    def distance(noise: float) -> float:
+        config = study.StudyConfig(("inclusive",), 300, seed=4, noise=noise)
+        return totals(study.summarise(study.run_study(protocol, config)), "inclusive")[
+            "distance_mean"
+        ]
+
+    assert distance(0.0) < distance(0.5) < distance(1.0)
+
+
+def test_stochastic_group_is_summarised_as_one_unit(protocol) -> None:
+    config = study.StudyConfig(("stochastic",), 100, seed=1)
+    runs = study.run_study(protocol, config)
+    summary = study.summarise(runs)
+    rows = summary.set_index("parameter")
+    assert list(rows.index) == ["v_max", "x", "y", "z", "x+y+z", "f_min", "total"]
+    for member in ("x", "y", "z"):
+        assert math.isnan(rows.loc[member, "comparisons_mean"])
+    group = runs[runs["unit"] == "x+y+z"].drop_duplicates("participant")["comparisons"]
+    assert rows.loc["x+y+z", "comparisons_mean"] == pytest.approx(group.mean())
+    assert group.max() <= 12
+    per_person = (
+        runs.drop_duplicates(["participant", "unit"]).groupby("participant")["comparisons"].sum()
+    )
+    assert rows.loc["total", "comparisons_mean"] == pytest.approx(per_person.mean())
+
+
+def test_rows_do_not_depend_on_the_number_of_processes(protocol) -> None:
+    config = study.StudyConfig(("inclusive", "stochastic"), 420, seed=9)
+    one = study.run_study(protocol, config, workers=1)
+    seen: list[int] = []
+    two = study.run_study(protocol, config, workers=2, progress=seen.append)
+    assert study.processes(420, 2) == 2
+    assert sum(seen) == 420
+    assert one.equals(two)
+
+
+def test_the_study_builds_the_evaluation_as_the_session_does(protocol) -> None:
+    for i in range(200):
+        person = draw(protocol, seed_for(8, i))
+        tuned = {n: study.tune(protocol, person, n, "inclusive").result for n in protocol.order}
+        mine = study.evaluation_trials(protocol, tuned, person.seed)
+        theirs = plan.evaluation_trials(protocol, tuned, person.seed)
+        assert [(t.number, t.parameter, t.tuned, t.moved, t.tuned_slot) for t in mine] == [
+            (t.number, t.parameter, t.tuned_value, t.moved_value, t.tuned_slot) for t in theirs
+        ]
+
+
+def test_bad_configurations_are_refused() -> None:
+    with pytest.raises(ValueError, match="unknown reading 'fast'"):
+        study.StudyConfig(("inclusive", "fast"), 10)
+    with pytest.raises(ValueError, match="participants must be at least 1"):
+        study.StudyConfig(("inclusive",), 0)
+    with pytest.raises(ValueError, match="noise"):
+        study.StudyConfig(("inclusive",), 10, noise=-1)
