@@ -5,10 +5,11 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-from conftest import PROTOCOL
 from typer.testing import CliRunner
 
 from opto_cli.cli import app
+
+PROTOCOL = Path(__file__).resolve().parent.parent / "protocols" / "handover.toml"
 
 runner = CliRunner()
 

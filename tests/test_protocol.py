@@ -7,9 +7,10 @@ from decimal import Decimal as D
 from pathlib import Path
 
 import pytest
-from conftest import PROTOCOL
 
 from opto_cli.protocol import Protocol, ProtocolError, load_protocol
+
+PROTOCOL = Path(__file__).resolve().parent.parent / "protocols" / "handover.toml"
 
 TEXT = PROTOCOL.read_text(encoding="utf-8")
 
