@@ -55,3 +55,8 @@ def test_every_command_has_help_with_an_example() -> None:
             cmd = cmd.commands[part]
         if not hasattr(cmd, "commands"):
             assert "Example: opto" in (cmd.help or ""), f"{' '.join(path)} has no example"
+
+
+def test_defaults_in_help_survive_rich_markup() -> None:
+    result = runner.invoke(app, ["run", "--help"], env={"COLUMNS": "200"})
+    assert "(default: protocols/handover.toml)" in result.output

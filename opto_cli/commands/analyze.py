@@ -58,7 +58,7 @@ def analyze(
         Path | None,
         typer.Option(
             "--questionnaires",
-            help="Instrument definitions [default: protocols/questionnaires.toml].",
+            help="Instrument definitions (default: protocols/questionnaires.toml).",
         ),
     ] = None,
     allow_mixed_protocols: Annotated[

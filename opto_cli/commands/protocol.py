@@ -16,7 +16,7 @@ from opto_cli.protocol import Protocol, load_protocol
 
 ProtocolOption = Annotated[
     Path | None,
-    typer.Option("--protocol", "-p", help="Protocol file [default: protocols/handover.toml]."),
+    typer.Option("--protocol", "-p", help="Protocol file (default: protocols/handover.toml)."),
 ]
 
 
@@ -34,7 +34,7 @@ def register(app: typer.Typer) -> None:
 
 def validate(
     file: Annotated[
-        Path | None, typer.Argument(help="Protocol file [default: protocols/handover.toml].")
+        Path | None, typer.Argument(help="Protocol file (default: protocols/handover.toml).")
     ] = None,
 ) -> None:
     """Check a protocol file: a one-line OK, or the error with its key (exit 2).
@@ -51,7 +51,7 @@ def validate(
 
 def show(
     file: Annotated[
-        Path | None, typer.Argument(help="Protocol file [default: protocols/handover.toml].")
+        Path | None, typer.Argument(help="Protocol file (default: protocols/handover.toml).")
     ] = None,
 ) -> None:
     """The parameters and phases of a protocol, with how many handovers each phase takes.
@@ -74,7 +74,7 @@ def trace_command(
     reading: Annotated[
         str | None,
         typer.Option(
-            help="OA reading: printed, inclusive or study-code [default: the protocol's]."
+            help="OA reading: printed, inclusive or study-code (default: the protocol's)."
         ),
     ] = None,
     choices: Annotated[

@@ -55,7 +55,7 @@ def questionnaire(
         Path | None,
         typer.Option(
             "--questionnaires",
-            help="Instrument definitions [default: protocols/questionnaires.toml].",
+            help="Instrument definitions (default: protocols/questionnaires.toml).",
         ),
     ] = None,
 ) -> None:

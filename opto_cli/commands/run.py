@@ -22,7 +22,7 @@ DataOption = Annotated[
 ]
 ProtocolOption = Annotated[
     Path | None,
-    typer.Option("--protocol", "-p", help="Protocol file [default: protocols/handover.toml]."),
+    typer.Option("--protocol", "-p", help="Protocol file (default: protocols/handover.toml)."),
 ]
 ChoicesOption = Annotated[
     Path | None,
@@ -36,7 +36,7 @@ SimulatedOption = Annotated[
 ]
 SeedOption = Annotated[
     int | None,
-    typer.Option(help="Seed of the simulated participant and handovers [default: random]."),
+    typer.Option(help="Seed of the simulated participant and handovers (default: random)."),
 ]
 ResumeOption = Annotated[
     bool, typer.Option("--resume", help="Continue the participant's unfinished session.")
@@ -99,7 +99,7 @@ def run(
 def evaluate(
     participant_id: Annotated[
         str | None,
-        typer.Option("--participant", help="Participant id [default: asked at the prompt]."),
+        typer.Option("--participant", help="Participant id (default: asked at the prompt)."),
     ] = None,
     data: DataOption = Path("data"),
     protocol_file: ProtocolOption = None,
