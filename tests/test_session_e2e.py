@@ -28,11 +28,18 @@ def rows(path: Path, table: str) -> list[dict[str, str]]:
 
 
 PAIR = re.compile(r"comparison (\d+): 1 = (-?[\d.]+) \S+, 2 = (-?[\d.]+)")
-PROMPTS = ["Which did the participant prefer\\? \\[1/2\\]", "Which handover was the participant's own\\? \\[1/2\\]", "Session complete", "Session paused"]
+PROMPTS = [
+    "Which did the participant prefer\\? \\[1/2\\]",
+    "Which handover was the participant's own\\? \\[1/2\\]",
+    "Session complete",
+    "Session paused",
+]
 
 
 def spawn(*args: str) -> pexpect.spawn:
-    child = pexpect.spawn(OPTO, list(args), env=ENV, encoding="utf-8", timeout=60, dimensions=(50, 140))
+    child = pexpect.spawn(
+        OPTO, list(args), env=ENV, encoding="utf-8", timeout=60, dimensions=(50, 140)
+    )
     return child
 
 
@@ -66,13 +73,23 @@ def test_an_experimenter_at_the_prompt(tmp_path: Path) -> None:
     child.expect(pexpect.EOF)
     session = data / "P07" / "S1"
     choices = rows(session, "choices.csv")
-    assert [(r["action"], r["choice"]) for r in choices] == [("choose", "2"), ("undo", "2"), ("choose", "1")]
+    assert [(r["action"], r["choice"]) for r in choices] == [
+        ("choose", "2"),
+        ("undo", "2"),
+        ("choose", "1"),
+    ]
     events = [e["event"] for e in rows(session, "events.csv")]
     assert events[-2:] == ["repeat", "pause"]
     assert '"status": "paused"' in (session / "session.json").read_text()
 
     # resume and finish as a participant who prefers values near these
-    ideal = {"Speed": Decimal("0.6"), "Distance": Decimal("0.95"), "Side": Decimal("0"), "Height": Decimal("0.2"), "Grip": Decimal("13")}
+    ideal = {
+        "Speed": Decimal("0.6"),
+        "Distance": Decimal("0.95"),
+        "Side": Decimal("0"),
+        "Height": Decimal("0.2"),
+        "Grip": Decimal("13"),
+    }
     child = spawn("run", "--participant", "P07", "--data", str(data), "--resume")
     child.expect("resumed")
     answered = 0
@@ -108,7 +125,12 @@ def test_an_experimenter_at_the_prompt(tmp_path: Path) -> None:
 def test_sigkill_in_the_middle_of_tuning_then_resume(tmp_path: Path) -> None:
     killed, straight = tmp_path / "killed", tmp_path / "straight"
     args = ["run", "--participant", "K1", "--simulated", "--seed", "2"]
-    proc = subprocess.Popen([OPTO, *args, "--data", str(killed)], env=ENV, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [OPTO, *args, "--data", str(killed)],
+        env=ENV,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.DEVNULL,
+    )
     choices = killed / "K1" / "S1" / "choices.csv"
     deadline = time.monotonic() + 300
     while time.monotonic() < deadline:
@@ -120,15 +142,30 @@ def test_sigkill_in_the_middle_of_tuning_then_resume(tmp_path: Path) -> None:
     session = killed / "K1" / "S1"
     assert '"status": "running"' in (session / "session.json").read_text()
     assert 8 <= len(rows(session, "choices.csv")) < 20
-    assert subprocess.run([OPTO, *args, "--data", str(killed)], env=ENV, capture_output=True).returncode == 2  # must say --resume
-    done = subprocess.run([OPTO, *args, "--data", str(killed), "--resume"], env=ENV, capture_output=True, text=True)
+    assert (
+        subprocess.run(
+            [OPTO, *args, "--data", str(killed)], env=ENV, capture_output=True
+        ).returncode
+        == 2
+    )  # must say --resume
+    done = subprocess.run(
+        [OPTO, *args, "--data", str(killed), "--resume"], env=ENV, capture_output=True, text=True
+    )
     assert done.returncode == 0, done.stdout + done.stderr
-    assert subprocess.run([OPTO, *args, "--data", str(straight)], env=ENV, capture_output=True).returncode == 0
+    assert (
+        subprocess.run(
+            [OPTO, *args, "--data", str(straight)], env=ENV, capture_output=True
+        ).returncode
+        == 0
+    )
     other = straight / "K1" / "S1"
     drop = {"answered_at", "started_at"}
     for table in ("choices.csv", "tuned.csv", "evaluation.csv", "handovers.csv", "activities.csv"):
         a = [{k: v for k, v in r.items() if k not in drop} for r in rows(session, table)]
         b = [{k: v for k, v in r.items() if k not in drop} for r in rows(other, table)]
         assert a == b, table
-    keys = [(r["handover"], r["agent"], r["activity"], r["start"]) for r in rows(session, "activities.csv")]
+    keys = [
+        (r["handover"], r["agent"], r["activity"], r["start"])
+        for r in rows(session, "activities.csv")
+    ]
     assert len(keys) == len(set(keys))
