@@ -359,7 +359,7 @@ def _figure(
     left.set_xticks(range(len(params)), params)
     left.set_ylabel("mean distance from the ideal (steps)")
     left.set_title("Where tuning ends")
-    left.legend()
+    left.legend(loc="upper left", fontsize="small")
     totals = []
     for reading in readings:
         r = runs[runs["reading"] == reading].drop_duplicates(["participant", "unit"])
