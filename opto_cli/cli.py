@@ -7,7 +7,7 @@ from typing import Annotated
 import typer
 
 from opto_cli import __version__
-from opto_cli.commands import analyze, protocol, questionnaire, run, simulate
+from opto_cli.commands import analyze, handover, protocol, questionnaire, run, simulate
 
 app = typer.Typer(
     name="opto",
@@ -38,6 +38,7 @@ def main(
 
 protocol.register(app)
 run.register(app)
+handover.register(app)
 analyze.register(app)
 questionnaire.register(app)
 simulate.register(app)
