@@ -291,6 +291,13 @@ class _Reader:
             participant=participant,
             stochastic=stochastic,
         )
+        for name in order:  # the reading's own limits on a range (e.g. bayes: at most 33 values)
+            try:
+                proto.spec(name)
+            except ValueError as exc:
+                raise self.error(
+                    f"parameters.{name}", f"{exc} (oa.reading = {reading!r})"
+                ) from None
         self.check_participant(proto)
         self.check_stochastic(proto)
         return proto

@@ -148,3 +148,11 @@ def test_the_hash_tells_protocols_apart(tmp_path: Path, protocol: Protocol) -> N
     other = load_protocol(write(tmp_path, TEXT.replace("before = 5", "before = 4", 1)))
     assert other.sha256 != protocol.sha256
     assert other.practice_before == 4
+
+
+def test_a_range_too_fine_for_the_reading_is_refused_at_load(tmp_path: Path) -> None:
+    text = TEXT.replace('reading = "inclusive"', 'reading = "bayes"').replace(
+        'step = "0.025"\nmax = "1.0"', 'step = "0.005"\nmax = "1.0"'
+    )
+    message = error_for(tmp_path, text)
+    assert "parameters.x" in message and "at most 33 values" in message

@@ -149,7 +149,12 @@ def test_after_an_undo_the_next_pair_is_shown_whole(protocol: Protocol, data_dir
         for r in rows(outcome.info.path, "handovers.csv")
         if r["phase"] == "tuning" and r["comparison"] == "2"
     ]
-    assert comparison_2 == [("1", "1", "0.8"), ("2", "1", "0.45"), ("1", "2", "0.1"), ("2", "2", "0.45")]
+    assert comparison_2 == [
+        ("1", "1", "0.8"),
+        ("2", "1", "0.45"),
+        ("1", "2", "0.1"),
+        ("2", "2", "0.45"),
+    ]
 
 
 def test_show_again_runs_the_pair_again(protocol: Protocol, data_dir: Path) -> None:

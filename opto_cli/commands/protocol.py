@@ -9,7 +9,7 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from opto_cli import trace
+from opto_cli import oa, trace
 from opto_cli.commands.common import console, user_errors
 from opto_cli.decimals import fmt
 from opto_cli.protocol import Protocol, load_protocol
@@ -73,9 +73,7 @@ def trace_command(
     protocol_file: ProtocolOption = None,
     reading: Annotated[
         str | None,
-        typer.Option(
-            help="OA reading: printed, inclusive or study-code (default: the protocol's)."
-        ),
+        typer.Option(help=f"OA reading: {', '.join(oa.READINGS)} (default: the protocol's)."),
     ] = None,
     choices: Annotated[
         str | None, typer.Option(help="The choices, comma-separated: 1,2,2,1,...")
