@@ -465,30 +465,9 @@ class _Runner:
             return True
         if answer.text == "u":
             return self._undo(step, answer)
-        if answer.text == "r":
-            self._write(
-                "events.csv",
-                _event(
-                    "repeat",
-                    phase="tuning",
-                    parameter=step.parameter,
-                    comparison=step.comparison,
-                    answer="r",
-                ),
-            )
-            self.display.note("Showing the pair again.")
-            return True
-        self._write(
-            "events.csv",
-            _event(
-                "pause",
-                phase="tuning",
-                parameter=step.parameter,
-                comparison=step.comparison,
-                answer="p",
-            ),
+        return self._repeat_or_pause(
+            answer, phase="tuning", parameter=step.parameter, comparison=step.comparison
         )
-        return False
 
     def _undo(self, step: AskPair, answer: Answer) -> bool:
         name = step.parameter
@@ -554,30 +533,17 @@ class _Runner:
         if answer.text == "u":
             self.display.note("Undo works on tuning choices only; evaluation answers stand.")
             return True
-        if answer.text == "r":
-            self._write(
-                "events.csv",
-                _event(
-                    "repeat",
-                    phase="evaluation",
-                    parameter=trial.parameter,
-                    trial=trial.number,
-                    answer="r",
-                ),
-            )
-            self.display.note("Showing the pair again.")
-            return True
-        self._write(
-            "events.csv",
-            _event(
-                "pause",
-                phase="evaluation",
-                parameter=trial.parameter,
-                trial=trial.number,
-                answer="p",
-            ),
+        return self._repeat_or_pause(
+            answer, phase="evaluation", parameter=trial.parameter, trial=trial.number
         )
-        return False
+
+    def _repeat_or_pause(self, answer: Answer, **where: Any) -> bool:
+        """`r` logs a repeat (the plan then shows the pair again); `p` logs a pause: False."""
+        event = "repeat" if answer.text == "r" else "pause"
+        self._write("events.csv", _event(event, answer=answer.text, **where))
+        if event == "repeat":
+            self.display.note("Showing the pair again.")
+        return event == "repeat"
 
     # -- endings --------------------------------------------------------------------------------
 

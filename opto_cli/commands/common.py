@@ -2,24 +2,24 @@
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import contextmanager
-from functools import wraps
 from pathlib import Path
-from typing import ParamSpec, TypeVar
+from typing import Annotated
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 
 from opto_cli.errors import OptoError
 
 console = Console(highlight=False, soft_wrap=True)
 err_console = Console(stderr=True, highlight=False)
 
-DEFAULT_PROTOCOL = Path("protocols/handover.toml")
-
-P = ParamSpec("P")
-R = TypeVar("R")
+ProtocolOption = Annotated[
+    Path | None,
+    typer.Option("--protocol", "-p", help="Protocol file (default: protocols/handover.toml)."),
+]
 
 
 def fail(message: str, hint: str | None = None) -> typer.Exit:
@@ -36,19 +36,4 @@ def user_errors() -> Iterator[None]:
     try:
         yield
     except OptoError as exc:
-        raise fail(_escape(exc.message), exc.hint) from None
-
-
-def clean_errors(func: Callable[P, R]) -> Callable[P, R]:
-    """Decorator form of `user_errors` for a command function."""
-
-    @wraps(func)
-    def wrapper(*args: P.args, **kwargs: P.kwargs) -> R:
-        with user_errors():
-            return func(*args, **kwargs)
-
-    return wrapper
-
-
-def _escape(text: str) -> str:
-    return text.replace("[", "\\[")
+        raise fail(escape(exc.message), exc.hint) from None

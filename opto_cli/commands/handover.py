@@ -10,14 +10,10 @@ from typing import Annotated, Any
 import typer
 from rich.table import Table
 
-from opto_cli.commands.common import console, user_errors
+from opto_cli.commands.common import ProtocolOption, console, user_errors
 from opto_cli.protocol import Protocol, load_protocol
 from opto_cli.robot.types import HandoverParams, HandoverResult
 
-ProtocolOption = Annotated[
-    Path | None,
-    typer.Option("--protocol", "-p", help="Protocol file (default: protocols/handover.toml)."),
-]
 VMaxOption = Annotated[
     float | None,
     typer.Option(

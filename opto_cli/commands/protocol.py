@@ -10,14 +10,9 @@ import typer
 from rich.table import Table
 
 from opto_cli import oa, trace
-from opto_cli.commands.common import console, user_errors
+from opto_cli.commands.common import ProtocolOption, console, user_errors
 from opto_cli.decimals import fmt
 from opto_cli.protocol import Protocol, load_protocol
-
-ProtocolOption = Annotated[
-    Path | None,
-    typer.Option("--protocol", "-p", help="Protocol file (default: protocols/handover.toml)."),
-]
 
 
 def register(app: typer.Typer) -> None:

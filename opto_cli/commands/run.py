@@ -11,7 +11,7 @@ from rich.table import Table
 
 from opto_cli import participant, sessions
 from opto_cli.answers import Answers, FileAnswers, KeyboardAnswers, SimulatedAnswers
-from opto_cli.commands.common import console, fail, user_errors
+from opto_cli.commands.common import ProtocolOption, console, fail, user_errors
 from opto_cli.console import RichDisplay, summary_table
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol, load_protocol
@@ -19,10 +19,6 @@ from opto_cli.session import Outcome, run_session
 
 DataOption = Annotated[
     Path, typer.Option("--data", help="Folder that holds the participants' sessions.")
-]
-ProtocolOption = Annotated[
-    Path | None,
-    typer.Option("--protocol", "-p", help="Protocol file (default: protocols/handover.toml)."),
 ]
 ChoicesOption = Annotated[
     Path | None,
@@ -79,21 +75,18 @@ def run(
 
     Example: opto run --participant P07
     """
-    with user_errors():
-        protocol = load_protocol(protocol_file)
-        answers = _answers(protocol, choices, simulated, seed)
-        outcome = run_session(
-            protocol,
-            data,
-            participant_id,
-            answers,
-            display=RichDisplay(console),
-            seed=seed,
-            resume=resume,
-            new_session=new_session,
-            gui=gui,
-        )
-    _report(outcome, protocol)
+    _run(
+        "full",
+        participant_id,
+        data,
+        protocol_file,
+        choices,
+        simulated,
+        seed,
+        resume,
+        new_session,
+        gui,
+    )
 
 
 def evaluate(
@@ -122,22 +115,18 @@ def evaluate(
             participant_id = typer.prompt("Participant id")
         except (EOFError, typer.Abort):
             raise fail("no participant id given", "Pass one with --participant P07.") from None
-    with user_errors():
-        protocol = load_protocol(protocol_file)
-        answers = _answers(protocol, choices, simulated, seed)
-        outcome = run_session(
-            protocol,
-            data,
-            participant_id,
-            answers,
-            display=RichDisplay(console),
-            seed=seed,
-            resume=resume,
-            new_session=new_session,
-            gui=gui,
-            kind="evaluation",
-        )
-    _report(outcome, protocol)
+    _run(
+        "evaluation",
+        participant_id,
+        data,
+        protocol_file,
+        choices,
+        simulated,
+        seed,
+        resume,
+        new_session,
+        gui,
+    )
 
 
 def list_sessions(
@@ -182,6 +171,36 @@ def list_sessions(
             row.updated[:19].replace("T", " "),
         )
     console.print(table)
+
+
+def _run(
+    kind: str,
+    participant_id: str,
+    data: Path,
+    protocol_file: Path | None,
+    choices: Path | None,
+    simulated: bool,
+    seed: int | None,
+    resume: bool,
+    new_session: bool,
+    gui: bool,
+) -> None:
+    with user_errors():
+        protocol = load_protocol(protocol_file)
+        answers = _answers(protocol, choices, simulated, seed)
+        outcome = run_session(
+            protocol,
+            data,
+            participant_id,
+            answers,
+            display=RichDisplay(console),
+            seed=seed,
+            resume=resume,
+            new_session=new_session,
+            gui=gui,
+            kind=kind,
+        )
+    _report(outcome, protocol)
 
 
 def _answers(
