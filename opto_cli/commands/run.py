@@ -7,6 +7,7 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich import box
 from rich.table import Table
 
 from opto_cli import participant, sessions
@@ -141,34 +142,34 @@ def list_sessions(
     if not rows:
         console.print(f"No sessions under {data}.")
         return
-    table = Table(title=f"Sessions in {data}", title_justify="left")
+    table = Table(
+        title=f"Sessions in {data} (updated: UTC)",
+        title_justify="left",
+        box=box.SIMPLE_HEAD,
+        show_edge=False,
+        pad_edge=False,
+        collapse_padding=True,
+    )
+    numbers = ("handovers", "failed", "comparisons")
     for col in (
         "participant",
         "session",
-        "kind",
         "status",
         "phase",
-        "handovers",
-        "failed",
-        "comparisons",
-        "started",
+        *numbers,
         "updated",
-    ):
-        table.add_column(
-            col, justify="right" if col in ("handovers", "failed", "comparisons") else "left"
-        )
+    ):  # fits 80
+        table.add_column(col, justify="right" if col in numbers else "left")
     for row in rows:
         table.add_row(
             row.participant,
-            row.session,
-            row.kind,
+            row.session if row.kind == "full" else f"{row.session} ({row.kind})",
             _status(row.status),
             row.phase,
             str(row.handovers),
             str(row.failed),
             str(row.comparisons),
-            row.started[:19].replace("T", " "),
-            row.updated[:19].replace("T", " "),
+            row.updated[5:16].replace("T", " "),
         )
     console.print(table)
 
