@@ -107,6 +107,63 @@ HAND_TRACES = [
         "18",
         "converged",
     ),
+    # printed: the step from L lands on 0.825 and stops; an ideal of 0.85 ends on 0.8
+    ("x", "printed", "0.85", [("0.8", "1.0", 1), ("0.8", "0.9", 1)], "0.8", "converged"),
+    ("y", "printed", "0.2", [("-0.2", "0.2", 2), ("0.2", "0", 1)], "0.2", "converged"),
+    # printed: 20 N is set up as the next challenger but never shown; ends on 21
+    (
+        "f_min",
+        "printed",
+        "20",
+        [("13", "23", 2), ("23", "18", 2), ("18", "21", 2)],
+        "21",
+        "converged",
+    ),
+    (
+        "y",
+        "inclusive",
+        "-0.1",
+        [("-0.2", "0.2", 1), ("-0.2", "0", 1), ("-0.2", "-0.125", 2)],
+        "-0.125",
+        "converged",
+    ),
+    (
+        "z",
+        "inclusive",
+        "0.3",
+        [("0.15", "0.35", 2), ("0.35", "0.25", 1), ("0.35", "0.325", 2)],
+        "0.325",
+        "converged",
+    ),
+    (
+        "x",
+        "study-code",
+        "0.95",
+        [
+            ("0.8", "1.0", 2),
+            ("1.0", "0.9", 1),
+            ("1.0", "0.925", 2),
+            ("0.925", "0.975", 1),
+            ("0.925", "0.95", 2),
+        ],
+        "0.95",
+        "converged",
+    ),
+    # study-code has no run-of-wins rule but the midpoint's: the challenger walks in one step
+    (
+        "z",
+        "study-code",
+        "0.15",
+        [
+            ("0.15", "0.35", 1),
+            ("0.15", "0.25", 1),
+            ("0.15", "0.225", 1),
+            ("0.15", "0.2", 1),
+            ("0.15", "0.175", 1),
+        ],
+        "0.15",
+        "converged",
+    ),
     # study-code never shows 0.2 here: an ideal of 0.2 m/s ends on 0.25
     (
         "v_max",
