@@ -38,7 +38,7 @@ from opto_cli.plan import (
     phase_of,
     tuned_values,
 )
-from opto_cli.protocol import Protocol, to_params
+from opto_cli.protocol import Protocol, default_protocol_path, to_params
 from opto_cli.robot.types import HandoverResult
 
 ROBOT_NAME = "Sawyer (simulated, pybullet)"
@@ -64,9 +64,15 @@ def derive_seed(seed: int, key: str) -> int:
     return int(hashlib.sha256(f"{seed}/{key}".encode()).hexdigest()[:8], 16) & 0x7FFFFFFF
 
 
-def resume_hint(participant_id: str, kind: str) -> str:
+def resume_hint(participant_dir: Path, kind: str, protocol: Protocol | None = None) -> str:
+    """The command that continues this participant's session, with the flags it needs."""
     command = "run" if kind == "full" else "evaluate"
-    return f"opto {command} --participant {participant_id} --resume"
+    parts = [f"opto {command} --participant {participant_dir.name}"]
+    if participant_dir.parent != Path("data"):
+        parts.append(f"--data {participant_dir.parent}")
+    if protocol is not None and protocol.path.resolve() != default_protocol_path().resolve():
+        parts.append(f"--protocol {protocol.path}")
+    return " ".join([*parts, "--resume"])
 
 
 def unfinished(participant_dir: Path, kind: str) -> list[storage.SessionInfo]:
@@ -174,7 +180,7 @@ def _open(
             what = "session" if kind == "full" else "evaluation"
             raise OptoError(
                 f"participant {pid} has no unfinished {what} to resume in {participant_dir.parent}",
-                hint=f"Start one: {resume_hint(pid, kind).replace(' --resume', '')}",
+                hint=f"Start one: {resume_hint(participant_dir, kind).removesuffix(' --resume')}",
             )
         info = pending[-1]
         meta = info.meta
@@ -203,7 +209,7 @@ def _open(
             f"participant {pid} has an unfinished session {info.session} ({info.status}, "
             f"phase {info.meta.get('phase', '?')})",
             hint=(
-                f"Continue it: {resume_hint(pid, kind)}\n"
+                f"Continue it: {resume_hint(participant_dir, kind, protocol)}\n"
                 "Or start anew with --new-session (the unfinished one is kept, marked aborted)."
             ),
         )
@@ -555,8 +561,10 @@ class _Runner:
 
     def _pause(self, why: str) -> Outcome:
         self._pause_quietly(why)
-        pid = self.writer.meta["participant"]
-        hint = resume_hint(pid, self.design.kind)
+        hint = resume_hint(self.writer.path.parent, self.design.kind, self.protocol)
+        flags = {"file": "--choices FILE", "simulated": "--simulated --seed N"}
+        if self.answers.source in flags:
+            hint += f" (with the same {flags[self.answers.source]})"
         return Outcome(
             self._info(),
             "paused",

@@ -54,7 +54,8 @@ def test_run_at_the_keyboard(data_dir: Path) -> None:
     assert "Which did the participant prefer? [1/2]" in out
     assert "'yes' is not an answer" in out
     assert "Undid choice 2 on comparison 1" in out
-    assert "Session paused" in out and "opto run --participant P07 --resume" in out
+    assert "Session paused" in out
+    assert f"To continue: opto run --participant P07 --data {data_dir} --resume" in out
     assert 'Read aloud: "We are now tuning how fast' in out
     assert "handover 1 of 2" in out
     resumed = opto("run", "--participant", "P07", "--data", str(data_dir), "--resume", input="p\n")

@@ -69,7 +69,7 @@ def test_an_experimenter_at_the_prompt(tmp_path: Path) -> None:
     child.expect(PROMPTS[0])
     child.sendline("p")
     child.expect("Session paused")
-    child.expect("opto run --participant P07 --resume")
+    child.expect(f"To continue: opto run --participant P07 --data {data} --resume")
     child.expect(pexpect.EOF)
     session = data / "P07" / "S1"
     choices = rows(session, "choices.csv")
