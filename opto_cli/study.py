@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import math
 import os
-import random
 from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, replace
@@ -29,6 +28,7 @@ import pandas as pd
 
 from opto_cli import oa, stochastic
 from opto_cli.participant import Population, SimulatedParticipant, draw, population, seed_for
+from opto_cli.plan import Trial, evaluation_trials
 
 if TYPE_CHECKING:
     from opto_cli.protocol import Parameter, Protocol
@@ -88,49 +88,14 @@ def tune_group(
     return state
 
 
-@dataclass(frozen=True)
-class Trial:
-    """One evaluation trial as the session shows it."""
-
-    number: int
-    parameter: str
-    tuned: Decimal
-    moved: Decimal
-    tuned_slot: int
-
-
-def evaluation_trials(protocol: Protocol, tuned: Mapping[str, Decimal], seed: int) -> list[Trial]:
-    """The protocol's evaluation for these tuned values, built as the session builds it.
-
-    Each trial moves one parameter its `steps` toward the range's centre (a coin from the seed
-    when it sits at the centre), clipped to the range; the tuned one's slot is a coin per trial
-    when the protocol says `random`. Trials are numbered from 1.
-    """
-    rng = random.Random(f"{seed}/evaluation")
-    specs = list(protocol.evaluation.trials)
-    if protocol.evaluation.shuffle:
-        rng.shuffle(specs)
-    out = []
-    for number, spec in enumerate(specs, start=1):
-        p = protocol.parameters[spec.parameter]
-        value = tuned[spec.parameter]
-        if value < p.midpoint:
-            direction = 1
-        elif value > p.midpoint:
-            direction = -1
-        else:
-            direction = 1 if rng.random() < 0.5 else -1
-        moved = min(max(value + direction * spec.steps * p.step, p.minimum), p.maximum)
-        position = protocol.evaluation.position
-        slot = rng.choice((1, 2)) if position == "random" else (1 if position == "first" else 2)
-        out.append(Trial(number, spec.parameter, value, moved, slot))
-    return out
-
-
 def identify(person: SimulatedParticipant, trial: Trial) -> bool:
     """Whether the person names the tuned handover of `trial` as their own."""
     answer = person.identify(
-        trial.parameter, trial.tuned, trial.moved, trial.tuned_slot, f"evaluation/{trial.number}"
+        trial.parameter,
+        trial.tuned_value,
+        trial.moved_value,
+        trial.tuned_slot,
+        f"evaluation/{trial.number}",
     )
     return answer == trial.tuned_slot
 

@@ -6,8 +6,8 @@ import math
 
 import pytest
 
-from opto_cli import plan, study
-from opto_cli.participant import draw, seed_for
+from opto_cli import study
+from opto_cli.participant import draw
 
 
 def totals(summary, reading: str) -> dict:
@@ -111,17 +111,6 @@ def test_rows_do_not_depend_on_the_number_of_processes(protocol) -> None:
     assert study.processes(420, 2) == 2
     assert sum(seen) == 420
     assert one.equals(two)
-
-
-def test_the_study_builds_the_evaluation_as_the_session_does(protocol) -> None:
-    for i in range(200):
-        person = draw(protocol, seed_for(8, i))
-        tuned = {n: study.tune(protocol, person, n, "inclusive").result for n in protocol.order}
-        mine = study.evaluation_trials(protocol, tuned, person.seed)
-        theirs = plan.evaluation_trials(protocol, tuned, person.seed)
-        assert [(t.number, t.parameter, t.tuned, t.moved, t.tuned_slot) for t in mine] == [
-            (t.number, t.parameter, t.tuned_value, t.moved_value, t.tuned_slot) for t in theirs
-        ]
 
 
 def test_bad_configurations_are_refused() -> None:
