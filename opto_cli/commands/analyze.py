@@ -12,7 +12,7 @@ from rich import box
 from rich.table import Table
 
 from opto_cli.analysis import load, report, results
-from opto_cli.commands.common import console, err_console, user_errors
+from opto_cli.commands.common import QuestionnairesOption, console, err_console, user_errors
 from opto_cli.errors import OptoError
 from opto_cli.questionnaire import Instruments, load_instruments
 
@@ -54,13 +54,7 @@ def analyze(
             "--protocol", help="The protocol file the sessions ran under, if not where recorded."
         ),
     ] = None,
-    questionnaires: Annotated[
-        Path | None,
-        typer.Option(
-            "--questionnaires",
-            help="Instrument definitions (default: protocols/questionnaires.toml).",
-        ),
-    ] = None,
+    questionnaires: QuestionnairesOption = None,
     allow_mixed_protocols: Annotated[
         bool,
         typer.Option(

@@ -16,6 +16,15 @@ from opto_cli.errors import OptoError
 console = Console(highlight=False, soft_wrap=True)
 err_console = Console(stderr=True, highlight=False)
 
+DataOption = Annotated[
+    Path, typer.Option("--data", help="Folder that holds the participants' sessions.")
+]
+QuestionnairesOption = Annotated[
+    Path | None,
+    typer.Option(
+        "--questionnaires", help="Instrument definitions (default: protocols/questionnaires.toml)."
+    ),
+]
 ProtocolOption = Annotated[
     Path | None,
     typer.Option("--protocol", "-p", help="Protocol file (default: protocols/handover.toml)."),

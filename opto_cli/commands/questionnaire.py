@@ -10,7 +10,7 @@ from typing import Annotated
 import typer
 
 from opto_cli import storage
-from opto_cli.commands.common import console, fail, user_errors
+from opto_cli.commands.common import DataOption, QuestionnairesOption, console, fail, user_errors
 from opto_cli.errors import OptoError
 from opto_cli.questionnaire import (
     Answer,
@@ -48,16 +48,8 @@ def questionnaire(
     instrument: Annotated[
         str | None, typer.Option("--instrument", help="Enter only this instrument, e.g. tam.")
     ] = None,
-    data: Annotated[
-        Path, typer.Option("--data", help="Folder that holds the participants' sessions.")
-    ] = Path("data"),
-    questionnaires: Annotated[
-        Path | None,
-        typer.Option(
-            "--questionnaires",
-            help="Instrument definitions (default: protocols/questionnaires.toml).",
-        ),
-    ] = None,
+    data: DataOption = Path("data"),
+    questionnaires: QuestionnairesOption = None,
 ) -> None:
     """Enter a participant's questionnaire scores item by item, or import a survey export.
 

@@ -12,15 +12,12 @@ from rich.table import Table
 
 from opto_cli import participant, sessions
 from opto_cli.answers import Answers, FileAnswers, KeyboardAnswers, SimulatedAnswers
-from opto_cli.commands.common import ProtocolOption, console, fail, user_errors
+from opto_cli.commands.common import DataOption, ProtocolOption, console, fail, user_errors
 from opto_cli.console import RichDisplay, summary_table
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol, load_protocol
 from opto_cli.session import Outcome, run_session
 
-DataOption = Annotated[
-    Path, typer.Option("--data", help="Folder that holds the participants' sessions.")
-]
 ChoicesOption = Annotated[
     Path | None,
     typer.Option(
