@@ -19,9 +19,9 @@ $(STAMP): pyproject.toml
 run: $(STAMP)
 	$(BIN)/opto run --participant $(PARTICIPANT) $(ARGS)
 
-## test: the test suite (headless)
+## test: the test suite (headless), on every core (pytest-xdist)
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(BIN)/python -m pytest -q -n auto --dist worksteal
 
 ## lint: ruff (style, imports) and mypy (strict on the core)
 lint: $(STAMP)

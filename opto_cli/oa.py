@@ -32,7 +32,7 @@ A fourth reading is this project's own, beyond the paper:
   the least distance from the ideal, and stops ("converged") after ⌈log2 n⌉ comparisons (n
   values: the information bound) on the option chosen last. Each pair is a function of the
   choices so far, so replay holds; the planner weighs pairs with floats (see `_TIE`), the
-  values shown are Decimals. The algorithm study (`opto simulate --algorithm-only`) shows it
+  values shown are Decimals. The algorithm study (`opto simulate algorithm`) shows it
   nearer the ideal than `inclusive` under the calibrated noise, with fewer comparisons.
 """
 

@@ -18,7 +18,7 @@ The population lives in the protocol's `[participant]` table:
   per step of distance from their ideal, and `discomfort_pull`, the relative slow-down of their
   pull per step: a handover near their preference is taken sooner and more fluently.
 
-The noise defaults are calibrated (`opto simulate --calibrate`, `opto_cli.study.calibrate`) so
+The noise defaults are calibrated (`opto simulate calibrate`, `opto_cli.study.calibrate`) so
 that a simulated participant names their tuned handover in the evaluation about as often as the
 paper's participants did.
 """
@@ -31,52 +31,10 @@ import random
 from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
 from decimal import Decimal
-from typing import TYPE_CHECKING, Any, Literal
 
+from opto_cli.population import Population
+from opto_cli.protocol import Protocol
 from opto_cli.robot.types import PersonTiming
-
-if TYPE_CHECKING:
-    from opto_cli.protocol import Protocol
-
-Distribution = Literal["normal", "uniform", "centre_or_side"]
-
-
-class PopulationError(ValueError):
-    """A bad `[participant]` table; `key` is relative to it."""
-
-    def __init__(self, key: str, expected: str) -> None:
-        super().__init__(f"participant.{key}: {expected}")
-        self.key = key
-        self.expected = expected
-
-
-@dataclass(frozen=True)
-class IdealDistribution:
-    kind: Distribution
-    mean: float = 0.0
-    sd: float = 0.0
-    p_centre: float = 0.0
-    p_right: float = 0.5
-
-
-@dataclass(frozen=True)
-class Population:
-    """Where simulated participants come from."""
-
-    ideal: Mapping[str, IdealDistribution]
-    noise: Mapping[str, float]
-    timing: PersonTiming
-    timing_sd: float  # relative spread of each timing value between people
-    discomfort_delay: float
-    discomfort_pull: float = 0.0
-
-    def with_noise(self, factor: float) -> Population:
-        """The same people with every noise multiplied by `factor` (0: perfectly consistent)."""
-        return replace(self, noise={k: v * factor for k, v in self.noise.items()})
-
-    def with_uniform_ideals(self) -> Population:
-        """The same noise and timing, ideals drawn uniformly over each parameter's range."""
-        return replace(self, ideal={k: IdealDistribution("uniform") for k in self.ideal})
 
 
 @dataclass(frozen=True)
@@ -173,57 +131,6 @@ class SimulatedParticipant:
         return abs(float(value) - self.ideal[parameter]) / self.steps[parameter]
 
 
-def population(protocol: Protocol) -> Population:
-    """The protocol's population, validated (PopulationError names the bad key)."""
-    table = protocol.participant
-    for key in table:
-        if key not in ("ideal", "noise", "timing"):
-            raise PopulationError(key, "unknown key; expected one of: ideal, noise, timing")
-    ideal_table = _table(table, "ideal")
-    noise_table = _table(table, "noise")
-    ideal: dict[str, IdealDistribution] = {}
-    noise: dict[str, float] = {}
-    for name, param in protocol.parameters.items():
-        ideal[name] = _ideal(ideal_table.get(name), name, float(param.midpoint))
-        value = noise_table.get(name, 0.0)
-        if not _is_number(value) or value < 0:
-            raise PopulationError(f"noise.{name}", f"expected a number ≥ 0 (steps), got {value!r}")
-        noise[name] = float(value)
-    for key in ideal_table:
-        if key not in protocol.parameters:
-            raise PopulationError(f"ideal.{key}", "unknown parameter")
-    for key in noise_table:
-        if key not in protocol.parameters:
-            raise PopulationError(f"noise.{key}", "unknown parameter")
-    timing_table = dict(_table(table, "timing"))
-    timing_sd = timing_table.pop("sd", 0.1)
-    discomfort = timing_table.pop("discomfort_delay", 0.1)
-    discomfort_pull = timing_table.pop("discomfort_pull", 0.0)
-    for key, value in (
-        ("sd", timing_sd),
-        ("discomfort_delay", discomfort),
-        ("discomfort_pull", discomfort_pull),
-    ):
-        if not _is_number(value) or value < 0:
-            raise PopulationError(f"timing.{key}", f"expected a number ≥ 0, got {value!r}")
-    names = {f.name for f in fields(PersonTiming)}
-    timing_values: dict[str, float] = {}
-    for key, value in timing_table.items():
-        if key not in names:
-            raise PopulationError(
-                f"timing.{key}",
-                f"unknown key; expected one of: {', '.join(sorted(names))}, sd, "
-                "discomfort_delay, discomfort_pull",
-            )
-        if not _is_number(value) or value <= 0:
-            raise PopulationError(f"timing.{key}", f"expected a number > 0, got {value!r}")
-        timing_values[key] = float(value)
-    timing = replace(protocol.person, **timing_values)
-    return Population(
-        ideal, noise, timing, float(timing_sd), float(discomfort), float(discomfort_pull)
-    )
-
-
 def seed_for(seed: int, index: int) -> int:
     """The seed of the `index`-th person of a cohort or study with seed `seed` (31 bits)."""
     digest = hashlib.sha256(f"{seed}/participant/{index}".encode()).hexdigest()
@@ -232,7 +139,7 @@ def seed_for(seed: int, index: int) -> int:
 
 def draw(protocol: Protocol, seed: int, pop: Population | None = None) -> SimulatedParticipant:
     """The simulated participant of `seed`: the same seed gives the same person."""
-    pop = pop or population(protocol)
+    pop = pop or protocol.population
     rng = random.Random(f"{seed}/person")
     ideal: dict[str, float] = {}
     for name, param in protocol.parameters.items():
@@ -264,48 +171,3 @@ def draw(protocol: Protocol, seed: int, pop: Population | None = None) -> Simula
         discomfort_delay=pop.discomfort_delay,
         discomfort_pull=pop.discomfort_pull,
     )
-
-
-def _table(table: Mapping[str, Any], key: str) -> Mapping[str, Any]:
-    value = table.get(key, {})
-    if not isinstance(value, dict):
-        raise PopulationError(key, "expected a table")
-    return value
-
-
-def _ideal(raw: Any, name: str, midpoint: float) -> IdealDistribution:
-    if raw is None:
-        return IdealDistribution("uniform")
-    if not isinstance(raw, dict):
-        raise PopulationError(
-            f"ideal.{name}", 'expected a table such as {distribution = "uniform"}'
-        )
-    kind = raw.get("distribution", "normal")
-    if kind not in ("normal", "uniform", "centre_or_side"):
-        raise PopulationError(
-            f"ideal.{name}.distribution",
-            f"expected normal, uniform or centre_or_side, got {kind!r}",
-        )
-    allowed = {"distribution", "mean", "sd", "p_centre", "p_right"}
-    values: dict[str, float] = {}
-    for key, value in raw.items():
-        if key not in allowed:
-            raise PopulationError(
-                f"ideal.{name}.{key}", f"unknown key; expected one of: {', '.join(sorted(allowed))}"
-            )
-        if key != "distribution":
-            if not _is_number(value):
-                raise PopulationError(f"ideal.{name}.{key}", f"expected a number, got {value!r}")
-            values[key] = float(value)
-    for key in ("p_centre", "p_right"):
-        if not 0.0 <= values.get(key, 0.5) <= 1.0:
-            raise PopulationError(f"ideal.{name}.{key}", "expected a probability in [0, 1]")
-    if values.get("sd", 0.0) < 0:
-        raise PopulationError(f"ideal.{name}.sd", "expected a number ≥ 0")
-    if kind in ("normal", "centre_or_side") and "mean" not in values:
-        values["mean"] = midpoint
-    return IdealDistribution(kind, **values)
-
-
-def _is_number(value: Any) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool)

@@ -17,6 +17,7 @@ from decimal import Decimal
 from opto_cli import oa
 from opto_cli.decimals import fmt, parse
 from opto_cli.protocol import Protocol
+from opto_cli.vocab import resolve_undo
 
 Row = Mapping[str, str]
 
@@ -26,7 +27,7 @@ MAX_FAILED_ATTEMPTS = 3
 
 @dataclass(frozen=True)
 class Records:
-    """A session's rows so far, as text, per table (see `opto_cli.storage.SCHEMAS`)."""
+    """A session's rows so far, as text, per table (see `opto_cli.vocab.SCHEMAS`)."""
 
     handovers: Sequence[Row] = ()
     choices: Sequence[Row] = ()
@@ -119,17 +120,20 @@ class Design:
     tuned: Mapping[str, Decimal] = field(default_factory=dict)  # for kind "evaluation"
 
 
+def standing_rows(choices: Sequence[Row], parameter: str) -> list[Row]:
+    """The `choose` rows of `parameter` still in effect (`vocab.resolve_undo`), in order."""
+    rows = [row for row in choices if row["parameter"] == parameter]
+    standing = resolve_undo(
+        [parameter] * len(rows),
+        [row["action"] for row in rows],
+        [row["comparison"] for row in rows],
+    )
+    return [rows[pos] for pos in standing.positions]
+
+
 def effective_choices(choices: Sequence[Row], parameter: str) -> list[int]:
-    """The choices that stand for `parameter`: each `undo` row cancels the latest `choose`."""
-    stack: list[int] = []
-    for row in choices:
-        if row["parameter"] != parameter:
-            continue
-        if row["action"] == "choose":
-            stack.append(int(row["choice"]))
-        elif row["action"] == "undo" and stack:
-            stack.pop()
-    return stack
+    """The choices that stand for `parameter`, which the OA replays."""
+    return [int(row["choice"]) for row in standing_rows(choices, parameter)]
 
 
 def tuning_state(protocol: Protocol, records: Records, parameter: str) -> oa.State:

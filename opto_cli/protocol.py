@@ -17,12 +17,16 @@ from pathlib import Path
 from typing import Any, Literal
 
 from opto_cli import oa
+from opto_cli import stochastic as stochastic_mod
 from opto_cli.decimals import fmt, parse
 from opto_cli.errors import OptoError
+from opto_cli.population import Population, PopulationError, parse_population
 from opto_cli.robot.types import HandoverParams, PersonTiming, RobotConfig
+from opto_cli.vocab import PARAMETERS
 
-PARAMETER_NAMES = ("v_max", "x", "y", "z", "f_min")
-"""The simulated Sawyer's five handover parameters; a protocol defines each of them."""
+PARAMETER_NAMES = PARAMETERS
+"""The simulated Sawyer's five handover parameters (`vocab.PARAMETERS`); a protocol defines
+each of them."""
 
 MAX_STEPS_IN_RANGE = 1000
 
@@ -106,11 +110,13 @@ class Protocol:
     evaluation: Evaluation
     robot: RobotConfig
     person: PersonTiming
-    participant: Mapping[str, Any]
-    """The simulated participant's table, as written (validated by `opto_cli.participant`)."""
-    stochastic: Mapping[str, Any] = dataclasses.field(default_factory=dict)
-    """`[oa.stochastic]` as written: the group the stochastic reading tunes together
-    (validated by `opto_cli.stochastic`; the algorithm study's `stochastic` reading)."""
+    population: Population
+    """Where simulated participants come from (`[participant]`, typed)."""
+    stochastic: stochastic_mod.Settings
+    """`[oa.stochastic]`: the group the stochastic reading tunes together, and its limits
+    (the algorithm study's `stochastic` reading)."""
+    text: str = dataclasses.field(default="", repr=False, compare=False)
+    """The file's text as read: it travels with every session (`session.json`)."""
 
     def spec(self, name: str, reading: oa.Reading | None = None) -> oa.Spec:
         """The OA spec of one parameter, under the protocol's reading unless one is given."""
@@ -121,6 +127,26 @@ class Protocol:
             maximum=p.maximum,
             reading=reading or self.reading,
             same_choice_limit=self.same_choice_limit,
+        )
+
+    def stochastic_spec(
+        self, seed: str, settings: stochastic_mod.Settings | None = None
+    ) -> stochastic_mod.Spec:
+        """The stochastic tuner of the group, starting at the practice values."""
+        s = settings or self.stochastic
+        dims = tuple(
+            stochastic_mod.Dimension(
+                name=name, minimum=p.minimum, step=p.step, maximum=p.maximum, start=p.practice
+            )
+            for name in s.group
+            for p in (self.parameters[name],)
+        )
+        return stochastic_mod.Spec(
+            dimensions=dims,
+            max_comparisons=s.max_comparisons,
+            max_rejections=s.max_rejections,
+            scale=s.scale,
+            seed=seed,
         )
 
     def practice_values(self) -> dict[str, Decimal]:
@@ -173,12 +199,23 @@ def load_protocol(path: Path | None = None) -> Protocol:
     except OSError as exc:
         raise ProtocolError(path, None, f"cannot be read ({exc.strerror})") from None
     try:
-        data = tomllib.loads(raw.decode("utf-8"))
+        text = raw.decode("utf-8")
     except UnicodeDecodeError:
         raise ProtocolError(path, None, "is not UTF-8 text") from None
+    return parse_protocol(text, path, hashlib.sha256(raw).hexdigest())
+
+
+def parse_protocol(text: str, origin: Path, sha256: str | None = None) -> Protocol:
+    """Validate a protocol's text; `origin` names it in errors (a file, or a session.json).
+
+    Sessions carry their protocol's text, so `opto analyze` rebuilds it from there with this.
+    """
+    digest = sha256 or hashlib.sha256(text.encode("utf-8")).hexdigest()
+    try:
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise ProtocolError(path, None, f"is not valid TOML: {exc}") from None
-    return _Reader(path).protocol(data, hashlib.sha256(raw).hexdigest())
+        raise ProtocolError(origin, None, f"is not valid TOML: {exc}") from None
+    return dataclasses.replace(_Reader(origin).protocol(data, digest), text=text)
 
 
 class _Reader:
@@ -265,6 +302,10 @@ class _Reader:
         stochastic = oa_table.get("stochastic", {})
         if not isinstance(stochastic, dict):
             raise self.error("oa.stochastic", f"expected a table, got {_kind(stochastic)}")
+        try:
+            settings = stochastic_mod.parse_settings(stochastic, parameters)
+        except stochastic_mod.SettingsError as exc:
+            raise self.error(f"oa.stochastic.{exc.key}", exc.expected) from None
         practice = self.table(data, "practice")
         before = self.count(practice, "before", "practice.")
         after = self.count(practice, "after", "practice.")
@@ -274,6 +315,11 @@ class _Reader:
         participant = data.get("participant", {})
         if not isinstance(participant, dict):
             raise self.error("participant", f"expected a table, got {_kind(participant)}")
+        midpoints = {n: float(p.midpoint) for n, p in parameters.items()}
+        try:
+            population = parse_population(participant, midpoints, person)
+        except PopulationError as exc:
+            raise self.error(f"participant.{exc.key}", exc.expected) from None
         proto = Protocol(
             path=self.path,
             sha256=sha256,
@@ -288,8 +334,8 @@ class _Reader:
             evaluation=evaluation,
             robot=robot,
             person=person,
-            participant=participant,
-            stochastic=stochastic,
+            population=population,
+            stochastic=settings,
         )
         for name in order:  # the reading's own limits on a range (e.g. bayes: at most 33 values)
             try:
@@ -298,25 +344,7 @@ class _Reader:
                 raise self.error(
                     f"parameters.{name}", f"{exc} (oa.reading = {reading!r})"
                 ) from None
-        self.check_participant(proto)
-        self.check_stochastic(proto)
         return proto
-
-    def check_stochastic(self, proto: Protocol) -> None:
-        from opto_cli import stochastic  # the stochastic reading validates its own table
-
-        try:
-            stochastic.settings(proto)
-        except stochastic.SettingsError as exc:
-            raise self.error(f"oa.stochastic.{exc.key}", exc.expected) from None
-
-    def check_participant(self, proto: Protocol) -> None:
-        from opto_cli import participant  # the simulated participant validates its own table
-
-        try:
-            participant.population(proto)
-        except participant.PopulationError as exc:
-            raise self.error(f"participant.{exc.key}", exc.expected) from None
 
     def parameters(self, table: Mapping[str, Any]) -> dict[str, Parameter]:
         self.unknown(table, PARAMETER_NAMES, "parameters.")

@@ -22,8 +22,8 @@ from typing import Any
 
 from opto_cli import __version__, participant, storage
 from opto_cli.answers import Answer, Answers, SimulatedAnswers
-from opto_cli.console import QuietDisplay
 from opto_cli.decimals import fmt, parse
+from opto_cli.display import Display, QuietDisplay, SessionStart
 from opto_cli.errors import OptoError
 from opto_cli.plan import (
     AskOwn,
@@ -33,13 +33,24 @@ from opto_cli.plan import (
     Records,
     RunHandover,
     WriteTuned,
-    effective_choices,
     next_step,
     phase_of,
+    standing_rows,
     tuned_values,
 )
 from opto_cli.protocol import Protocol, default_protocol_path, to_params
 from opto_cli.robot.types import HandoverResult
+from opto_cli.vocab import (
+    ACTIVITIES,
+    CHOICES,
+    EVALUATION,
+    EVENTS_TABLE,
+    HANDOVERS,
+    PARAMETERS,
+    RECORD_NAMES,
+    SCHEMAS,
+    TUNED,
+)
 
 ROBOT_NAME = "Sawyer (simulated, pybullet)"
 
@@ -90,7 +101,7 @@ def latest_tuning(
     for info in reversed(storage.sessions(participant_dir)):
         if info.kind != "full":
             continue
-        rows = storage.read_rows(info.path, "tuned.csv")
+        rows = storage.read_rows(info.path, TUNED)
         tuned = {row["parameter"]: parse(row["value"]) for row in rows}
         if all(name in tuned for name in protocol.order):
             return info, tuned
@@ -107,7 +118,7 @@ def run_session(
     participant_id: str,
     answers: Callable[[int], Answers],
     *,
-    display: Any = None,
+    display: Display | None = None,
     seed: int | None = None,
     resume: bool = False,
     new_session: bool = False,
@@ -200,8 +211,8 @@ def _open(
         writer = storage.SessionWriter.reopen(info.path)
         design = _design(meta)
         skip = sum(
-            len(storage.read_rows(info.path, table)) for table in ("choices.csv", "evaluation.csv")
-        ) + sum(1 for row in storage.read_rows(info.path, "events.csv") if row["answer"])
+            len(storage.read_rows(info.path, table)) for table in (CHOICES, EVALUATION)
+        ) + sum(1 for row in storage.read_rows(info.path, EVENTS_TABLE) if row["answer"])
         return writer, design, True, skip
     if pending and not new_session:
         info = pending[-1]
@@ -215,7 +226,7 @@ def _open(
         )
     for info in pending:
         old = storage.SessionWriter.reopen(info.path)
-        old.append("events.csv", _event("abort", detail="a new session was started"))
+        old.append(EVENTS_TABLE, _event("abort", detail="a new session was started"))
         old.update(status="aborted")
         old.close()
     tuned: dict[str, Decimal] = {}
@@ -227,7 +238,7 @@ def _open(
     meta = {
         "participant": pid,
         "kind": kind,
-        "protocol": {"name": protocol.name, "path": str(protocol.path), "sha256": protocol.sha256},
+        "protocol": storage.protocol_record(protocol),
         "reading": protocol.reading,
         "opto_version": __version__,
         "seed": seed,
@@ -250,7 +261,7 @@ def _design(meta: Mapping[str, Any]) -> Design:
 
 
 def _event(event: str, **fields: Any) -> dict[str, Any]:
-    row: dict[str, Any] = {key: "" for key in storage.SCHEMAS["events.csv"]}
+    row: dict[str, Any] = {key: "" for key in SCHEMAS[EVENTS_TABLE]}
     row.update(fields)
     row["event"] = event
     row["at"] = storage.now()
@@ -264,7 +275,7 @@ class _Runner:
         writer: storage.SessionWriter,
         design: Design,
         answers: Answers,
-        display: Any,
+        display: Display,
         person: participant.SimulatedParticipant,
         gui: bool,
         robot_factory: Callable[..., Any] | None = None,
@@ -281,8 +292,8 @@ class _Runner:
         path = writer.path
         self.records = Records(
             **{
-                name: storage.read_rows(path, f"{name}.csv")
-                for name in ("handovers", "choices", "tuned", "evaluation", "events")
+                RECORD_NAMES[table]: storage.read_rows(path, table)
+                for table in (HANDOVERS, CHOICES, TUNED, EVALUATION, EVENTS_TABLE)
             }
         )
         self.sim_clock = sum(float(row["duration"]) for row in self.records.handovers)
@@ -300,12 +311,18 @@ class _Runner:
         if meta.get("answers") is None or resumed:
             self.writer.update(answers=self.answers.source)
         self._write(
-            "events.csv", _event("resume" if resumed else "start", detail=self.answers.source)
+            EVENTS_TABLE, _event("resume" if resumed else "start", detail=self.answers.source)
         )
-        self.display.session(
-            f"opto {__version__} · participant [bold]{meta['participant']}[/] · session "
-            f"{meta['session']} ({'resumed' if resumed else 'new'}) · protocol "
-            f"{self.protocol.name} · answers: {self.answers.source} · seed {meta['seed']}"
+        self.display.start(
+            SessionStart(
+                version=__version__,
+                participant=str(meta["participant"]),
+                session=str(meta["session"]),
+                resumed=resumed,
+                protocol=self.protocol.name,
+                answers=self.answers.source,
+                seed=int(meta["seed"]),
+            )
         )
         phase = None if resumed else meta.get("phase")
         try:
@@ -369,7 +386,7 @@ class _Runner:
             }
             for i in result.timeline
         ]
-        self.writer.append_many("activities.csv", activities)
+        self.writer.append_many(ACTIVITIES, activities)
         active = {"robot": 0.0, "person": 0.0}
         for i in result.timeline:
             if i.activity != "wait":
@@ -383,7 +400,7 @@ class _Runner:
             "trial": k.trial,
             "slot": k.slot,
             "attempt": k.attempt,
-            **{name: fmt(step.values[name]) for name in ("v_max", "x", "y", "z", "f_min")},
+            **{name: fmt(step.values[name]) for name in PARAMETERS},
             "success": result.success,
             "failure": result.failure,
             "duration": result.duration,
@@ -397,13 +414,13 @@ class _Runner:
             "person_active": active["person"],
             "started_at": started_at,
         }
-        self._write("handovers.csv", row)
+        self._write(HANDOVERS, row)
         self.sim_clock += float(storage.fmt_float(result.duration))  # as a resumed run reads it
         self.display.handover_done(step, result)
         if not result.success:
             repeat = k.phase in ("tuning", "evaluation")
             self._write(
-                "events.csv",
+                EVENTS_TABLE,
                 _event(
                     "failed",
                     phase=k.phase,
@@ -433,7 +450,7 @@ class _Runner:
         ]
         seconds = sum(float(row["duration"]) for row in handovers) + sum(answered)
         self._write(
-            "tuned.csv",
+            TUNED,
             {
                 "parameter": name,
                 "value": fmt(state.result),
@@ -455,7 +472,7 @@ class _Runner:
             choice = int(answer.text)
             chosen = step.option_1 if choice == 1 else step.option_2
             self._write(
-                "choices.csv",
+                CHOICES,
                 self._choice_row(
                     step.parameter,
                     step.comparison,
@@ -477,22 +494,14 @@ class _Runner:
 
     def _undo(self, step: AskPair, answer: Answer) -> bool:
         name = step.parameter
-        if not effective_choices(self.records.choices, name):
+        if not standing_rows(self.records.choices, name):
             self.display.note(
                 "Nothing to undo for this parameter: the earlier parameters are settled."
             )
             return True
-        standing: list[Mapping[str, str]] = []  # the choose rows still in effect
-        for row in self.records.choices:
-            if row["parameter"] != name:
-                continue
-            if row["action"] == "choose":
-                standing.append(row)
-            elif row["action"] == "undo" and standing:
-                standing.pop()
-        target = standing[-1]
+        target = standing_rows(self.records.choices, name)[-1]
         self._write(
-            "choices.csv",
+            CHOICES,
             self._choice_row(
                 name,
                 int(target["comparison"]),
@@ -520,7 +529,7 @@ class _Runner:
             p = self.protocol.parameters[trial.parameter]
             offset = (trial.moved_value - trial.tuned_value) / p.step
             self._write(
-                "evaluation.csv",
+                EVALUATION,
                 {
                     "trial": trial.number,
                     "parameter": trial.parameter,
@@ -546,7 +555,7 @@ class _Runner:
     def _repeat_or_pause(self, answer: Answer, **where: Any) -> bool:
         """`r` logs a repeat (the plan then shows the pair again); `p` logs a pause: False."""
         event = "repeat" if answer.text == "r" else "pause"
-        self._write("events.csv", _event(event, answer=answer.text, **where))
+        self._write(EVENTS_TABLE, _event(event, answer=answer.text, **where))
         if event == "repeat":
             self.display.note("Showing the pair again.")
         return event == "repeat"
@@ -554,7 +563,7 @@ class _Runner:
     # -- endings --------------------------------------------------------------------------------
 
     def _finish(self) -> Outcome:
-        self._write("events.csv", _event("complete"))
+        self._write(EVENTS_TABLE, _event("complete"))
         self.writer.update(status="complete", phase="done")
         values = tuned_values(self.protocol, self.records, self.design)
         return Outcome(self._info(), "complete", False, values)
@@ -575,7 +584,7 @@ class _Runner:
     def _pause_quietly(self, why: str) -> None:
         try:
             if not self.records.events or self.records.events[-1]["event"] != "pause":
-                self._write("events.csv", _event("pause", detail=why))
+                self._write(EVENTS_TABLE, _event("pause", detail=why))
             self.writer.update(status="paused")
         except Exception:  # the original problem is what the user must see
             pass
@@ -584,7 +593,7 @@ class _Runner:
 
     def _write(self, table: str, row: Mapping[str, Any]) -> None:
         self.writer.append(table, row)
-        rows = getattr(self.records, table.removesuffix(".csv"))
+        rows = getattr(self.records, RECORD_NAMES[table])
         rows.append(storage.as_text(row))
 
     def _choice_row(
@@ -617,7 +626,7 @@ class _Runner:
         rows = self.records.handovers
         if rows and rows[-1]["success"] == "false" and rows[-1]["phase"] == phase:
             self._write(
-                "events.csv",
+                EVENTS_TABLE,
                 _event(
                     "gave_up",
                     phase=phase,

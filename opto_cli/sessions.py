@@ -8,6 +8,7 @@ from pathlib import Path
 from opto_cli import storage
 from opto_cli.errors import OptoError
 from opto_cli.plan import effective_choices
+from opto_cli.vocab import CHOICES, HANDOVERS
 
 
 @dataclass(frozen=True)
@@ -31,8 +32,8 @@ def overview(data_dir: Path) -> list[SessionRow]:
     rows = []
     for participant_dir in storage.iter_participants(data_dir):
         for info in storage.sessions(participant_dir):
-            handovers = storage.read_rows(info.path, "handovers.csv")
-            choices = storage.read_rows(info.path, "choices.csv")
+            handovers = storage.read_rows(info.path, HANDOVERS)
+            choices = storage.read_rows(info.path, CHOICES)
             parameters = {row["parameter"] for row in choices}
             rows.append(
                 SessionRow(

@@ -29,10 +29,7 @@ import random
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from decimal import Decimal
-from typing import TYPE_CHECKING, Any, Literal
-
-if TYPE_CHECKING:
-    from opto_cli.protocol import Protocol
+from typing import Any, Literal
 
 StopReason = Literal["limit", "rejections"]
 Choice = Literal[1, 2]
@@ -256,11 +253,6 @@ def _distance(spec: Spec, values: Mapping[str, Decimal], ideal: Mapping[str, Dec
     )
 
 
-def settings(protocol: Protocol) -> Settings:
-    """The protocol's `[oa.stochastic]` table, validated (defaults where it is silent)."""
-    return parse_settings(protocol.stochastic, protocol.parameters)
-
-
 def parse_settings(table: Mapping[str, Any], parameters: Mapping[str, Any]) -> Settings:
     """Validate a raw `[oa.stochastic]` table against the protocol's parameter names."""
     allowed = ("group", "max_comparisons", "max_rejections", "scale")
@@ -288,26 +280,3 @@ def parse_settings(table: Mapping[str, Any], parameters: Mapping[str, Any]) -> S
         raise SettingsError("scale", f"expected a number > 0 (steps), got {scale!r}")
     out["scale"] = float(scale)
     return Settings(**out)
-
-
-def spec_for(protocol: Protocol, seed: str, settings_: Settings | None = None) -> Spec:
-    """The stochastic tuner of the protocol's group, starting at the practice values."""
-    s = settings_ or settings(protocol)
-    dims = tuple(
-        Dimension(
-            name=name,
-            minimum=p.minimum,
-            step=p.step,
-            maximum=p.maximum,
-            start=p.practice,
-        )
-        for name in s.group
-        for p in (protocol.parameters[name],)
-    )
-    return Spec(
-        dimensions=dims,
-        max_comparisons=s.max_comparisons,
-        max_rejections=s.max_rejections,
-        scale=s.scale,
-        seed=seed,
-    )

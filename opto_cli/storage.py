@@ -15,120 +15,53 @@ import fcntl
 import io
 import json
 import os
-import re
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 from opto_cli.errors import OptoError
+from opto_cli.protocol import Protocol
+from opto_cli.vocab import (
+    ACTIVITIES,
+    FORMAT_VERSION,
+    HANDOVERS,
+    META,
+    PARTICIPANT_ID,
+    QUESTIONNAIRE_FILE,
+    QUESTIONNAIRE_SCHEMA,
+    SCHEMAS,
+    SESSION_ID,
+    STATUSES,
+    TABLES,
+)
 
-FORMAT_VERSION = 1
-Status = Literal["running", "paused", "complete", "aborted"]
-STATUSES: tuple[Status, ...] = ("running", "paused", "complete", "aborted")
-PHASES = ("practice_before", "tuning", "practice_after", "evaluation")
-
-# Column name -> type: "int", "decimal" (exact value as written), "float" (a measurement),
-# "bool" (true/false), "str", "time" (ISO 8601 wall clock); a trailing "?" allows empty.
-SCHEMAS: dict[str, dict[str, str]] = {
-    "handovers.csv": {
-        "handover": "int",
-        "phase": "str",
-        "parameter": "str?",
-        "comparison": "int?",
-        "trial": "int?",
-        "slot": "int?",
-        "attempt": "int",
-        "v_max": "decimal",
-        "x": "decimal",
-        "y": "decimal",
-        "z": "decimal",
-        "f_min": "decimal",
-        "success": "bool",
-        "failure": "str?",
-        "duration": "float",
-        "sim_start": "float",
-        "peak_speed": "float",
-        "release_force": "float",
-        "reached_x": "float",
-        "reached_y": "float",
-        "reached_z": "float",
-        "robot_active": "float",
-        "person_active": "float",
-        "started_at": "time",
-    },
-    "activities.csv": {
-        "handover": "int",
-        "agent": "str",
-        "activity": "str",
-        "start": "float",
-        "end": "float",
-    },
-    "choices.csv": {
-        "parameter": "str",
-        "comparison": "int",
-        "action": "str",
-        "option_1": "decimal",
-        "option_2": "decimal",
-        "choice": "int",
-        "chosen": "decimal",
-        "shown": "int",
-        "response_time": "float?",
-        "answered_at": "time",
-    },
-    "tuned.csv": {
-        "parameter": "str",
-        "value": "decimal",
-        "comparisons": "int",
-        "stop_reason": "str",
-        "reading": "str",
-        "handovers": "int",
-        "seconds": "float",
-    },
-    "evaluation.csv": {
-        "trial": "int",
-        "parameter": "str",
-        "offset_steps": "decimal",
-        "tuned_value": "decimal",
-        "moved_value": "decimal",
-        "tuned_slot": "int",
-        "answer": "int",
-        "correct": "bool",
-        "response_time": "float?",
-        "answered_at": "time",
-    },
-    "events.csv": {
-        "event": "str",
-        "phase": "str?",
-        "parameter": "str?",
-        "comparison": "int?",
-        "trial": "int?",
-        "answer": "str?",
-        "detail": "str?",
-        "at": "time",
-    },
-}
-TABLES = tuple(SCHEMAS)
-EVENTS = ("start", "resume", "pause", "repeat", "failed", "gave_up", "complete", "abort")
-"""What events.csv logs: a repeat the experimenter asked for (`r`), a pause (`p`, Ctrl-C), a
-failed handover and its automatic repeat, a pair shown despite repeated failures (`gave_up`)."""
-
-_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_-]{0,63}$")
-_SESSION = re.compile(r"^S(\d+)$")
+_ID = PARTICIPANT_ID
+_SESSION = SESSION_ID
 
 
 def check_participant_id(participant: str) -> str:
     """The id itself, or an OptoError: letters, digits, '-' and '_' only (it names a folder)."""
     if not participant:
         raise OptoError("the participant id is empty", hint="Give one such as --participant P07.")
-    if not _ID.match(participant):
+    if not _ID.fullmatch(participant):
         raise OptoError(
             f"the participant id {participant!r} is not allowed: use letters, digits, '-' and "
             "'_' (at most 64, starting with a letter or digit)",
             hint="For example --participant P07.",
         )
     return participant
+
+
+def protocol_record(protocol: Protocol) -> dict[str, str]:
+    """How `session.json` names its protocol: name, path, sha256 and the file's whole text."""
+    return {
+        "name": protocol.name,
+        "path": str(protocol.path),
+        "sha256": protocol.sha256,
+        "text": protocol.text,
+    }
 
 
 def now() -> str:
@@ -258,7 +191,7 @@ class SessionWriter:
                 "updated_at": now(),
                 "ended_at": None,
             }
-            _write_json(path / "session.json", full)
+            _write_json(path / META, full)
             return cls(path, full)
         raise OptoError(f"could not create a new session folder in {participant_dir}")
 
@@ -292,7 +225,7 @@ class SessionWriter:
         self.meta["updated_at"] = now()
         if fields.get("status") in ("complete", "aborted"):
             self.meta["ended_at"] = self.meta["updated_at"]
-        _write_json(self.path / "session.json", self.meta)
+        _write_json(self.path / META, self.meta)
 
     def close(self) -> None:
         for handle in self._files.values():
@@ -316,7 +249,7 @@ def next_session_number(participant_dir: Path) -> int:
     numbers = [0]
     if participant_dir.is_dir():
         for child in participant_dir.iterdir():
-            m = _SESSION.match(child.name)
+            m = _SESSION.fullmatch(child.name)
             if m and child.is_dir():
                 numbers.append(int(m.group(1)))
     return max(numbers) + 1
@@ -324,7 +257,7 @@ def next_session_number(participant_dir: Path) -> int:
 
 def read_meta(path: Path) -> Mapping[str, Any]:
     """`session.json` of a session folder, or an OptoError saying what is wrong with it."""
-    meta_path = path / "session.json"
+    meta_path = path / META
     try:
         meta = json.loads(meta_path.read_text(encoding="utf-8"))
     except FileNotFoundError:
@@ -346,8 +279,8 @@ def sessions(participant_dir: Path) -> list[SessionInfo]:
     found = []
     if participant_dir.is_dir():
         for child in participant_dir.iterdir():
-            m = _SESSION.match(child.name)
-            if m and (child / "session.json").is_file():
+            m = _SESSION.fullmatch(child.name)
+            if m and (child / META).is_file():
                 found.append((int(m.group(1)), SessionInfo(child, read_meta(child))))
     return [info for _, info in sorted(found, key=lambda item: item[0])]
 
@@ -356,7 +289,7 @@ def find_sessions(root: Path) -> list[SessionInfo]:
     """Every session folder below `root` (any depth), sorted by path."""
     return [
         SessionInfo(meta_path.parent, read_meta(meta_path.parent))
-        for meta_path in sorted(root.rglob("session.json"))
+        for meta_path in sorted(root.rglob(META))
     ]
 
 
@@ -384,8 +317,8 @@ def repair(path: Path) -> dict[str, int]:
     dropped: dict[str, int] = {}
     for table in TABLES:
         dropped[table] = _cut_torn_tail(path / table)
-    handovers = {row["handover"] for row in read_rows(path, "handovers.csv")}
-    activities = path / "activities.csv"
+    handovers = {row["handover"] for row in read_rows(path, HANDOVERS)}
+    activities = path / ACTIVITIES
     if activities.exists():
         with activities.open(encoding="utf-8", newline="") as handle:
             lines = handle.readlines()
@@ -394,7 +327,7 @@ def repair(path: Path) -> dict[str, int]:
             if line.split(",", 1)[0] in handovers:
                 keep.append(line)
         if len(keep) != len(lines):
-            dropped["activities.csv"] += len(lines) - len(keep)
+            dropped[ACTIVITIES] += len(lines) - len(keep)
             _atomic_write(activities, "".join(keep))
     return dropped
 
@@ -436,21 +369,8 @@ def iter_participants(root: Path) -> Iterator[Path]:
     """Participant folders directly under a data folder."""
     if root.is_dir():
         for child in sorted(root.iterdir()):
-            if child.is_dir() and _ID.match(child.name):
+            if child.is_dir() and _ID.fullmatch(child.name):
                 yield child
-
-
-QUESTIONNAIRE_FILE = "questionnaires.csv"
-QUESTIONNAIRE_SCHEMA: dict[str, str] = {
-    "when": "str",
-    "instrument": "str",
-    "item": "str",
-    "score": "decimal",
-    "source": "str",
-    "entered_at": "time",
-}
-"""`<participant>/questionnaires.csv`: one row per answered item, appended; when an item is
-entered again, the latest row counts (earlier rows are kept, never rewritten)."""
 
 
 def append_questionnaire(participant_dir: Path, rows: Sequence[Mapping[str, Any]]) -> Path:

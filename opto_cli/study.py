@@ -22,16 +22,16 @@ from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, replace
 from decimal import Decimal
 from multiprocessing import get_context
-from typing import TYPE_CHECKING, Any, Literal
+from typing import Any, Literal
 
 import pandas as pd
 
 from opto_cli import oa, stochastic
-from opto_cli.participant import Population, SimulatedParticipant, draw, population, seed_for
+from opto_cli.errors import OptoError
+from opto_cli.participant import SimulatedParticipant, draw, seed_for
 from opto_cli.plan import Trial, evaluation_trials
-
-if TYPE_CHECKING:
-    from opto_cli.protocol import Parameter, Protocol
+from opto_cli.population import Population
+from opto_cli.protocol import Parameter, Protocol
 
 STOCHASTIC = "stochastic"
 """The study's name for: the `[oa.stochastic]` group tuned together, the rest sequentially."""
@@ -52,13 +52,13 @@ def study_readings() -> tuple[str, ...]:
 
 
 def check_readings(readings: Sequence[str]) -> tuple[str, ...]:
-    """The readings, validated (ValueError naming the unknown one and the known ones)."""
+    """The readings, validated (OptoError naming the unknown one and the known ones)."""
     known = study_readings()
     if not readings:
-        raise ValueError(f"no reading given; expected some of: {', '.join(known)}")
+        raise OptoError(f"no reading given; expected some of: {', '.join(known)}")
     for r in readings:
         if r not in known:
-            raise ValueError(f"unknown reading {r!r}; expected some of: {', '.join(known)}")
+            raise OptoError(f"unknown reading {r!r}; expected some of: {', '.join(known)}")
     return tuple(dict.fromkeys(readings))
 
 
@@ -79,7 +79,7 @@ def tune_group(
     protocol: Protocol, person: SimulatedParticipant, settings: stochastic.Settings
 ) -> stochastic.State:
     """The stochastic group tuned together, the person comparing reference and new option."""
-    spec = stochastic.spec_for(protocol, f"{person.seed}/{settings.label}", settings)
+    spec = protocol.stochastic_spec(f"{person.seed}/{settings.label}", settings)
     state = stochastic.start(spec)
     while not state.done:
         ref, new = state.pair
@@ -122,15 +122,15 @@ class StudyConfig:
     def __post_init__(self) -> None:
         check_readings(self.readings)
         if self.participants < 1:
-            raise ValueError(f"participants must be at least 1, got {self.participants}")
+            raise OptoError(f"participants must be at least 1, got {self.participants}")
         if not (self.noise >= 0 and math.isfinite(self.noise)):
-            raise ValueError(f"noise must be a finite number ≥ 0, got {self.noise}")
+            raise OptoError(f"noise must be a finite number ≥ 0, got {self.noise}")
         if self.population not in ("protocol", "uniform"):
-            raise ValueError(f"population must be protocol or uniform, got {self.population!r}")
+            raise OptoError(f"population must be protocol or uniform, got {self.population!r}")
 
 
 def study_population(protocol: Protocol, config: StudyConfig) -> Population:
-    pop = population(protocol).with_noise(config.noise)
+    pop = protocol.population.with_noise(config.noise)
     return pop.with_uniform_ideals() if config.population == "uniform" else pop
 
 
@@ -192,7 +192,7 @@ def _chunk(
     protocol: Protocol, config: StudyConfig, indices: range
 ) -> tuple[int, list[dict[str, Any]]]:
     pop = study_population(protocol, config)
-    settings = stochastic.settings(protocol)
+    settings = protocol.stochastic
     rows: list[dict[str, Any]] = []
     for i in indices:
         rows.extend(simulate_person(protocol, pop, i, config, settings))
@@ -347,7 +347,7 @@ def identification(
     evaluation trial of it; only that parameter's noise and tuning matter to those trials.
     The same people (seeds) for every sigma, so the share changes smoothly with sigma.
     """
-    base = pop or population(protocol)
+    base = pop or protocol.population
     pop_sigma = replace(base, noise={**base.noise, parameter: sigma})
     correct = total = 0
     for i in range(participants):
@@ -371,7 +371,7 @@ def calibration_table(
     protocol: Protocol, participants: int = 2000, seed: int = 2
 ) -> list[CalibrationRow]:
     """The protocol's noise as it stands: simulated identification against the paper's."""
-    pop = population(protocol)
+    pop = protocol.population
     rows = []
     for name, target in calibration_targets(protocol).items():
         share, n = identification(protocol, name, pop.noise[name], participants, seed, pop)
@@ -391,10 +391,10 @@ def calibrate(
     """Per evaluated parameter, the noise (steps, 2 decimals) whose share meets the paper's.
 
     Bisection on sigma: the share falls from near 1 at zero noise toward chance as the noise
-    grows. ValueError when a target is out of reach (above the zero-noise share, or at or below
+    grows. OptoError when a target is out of reach (above the zero-noise share, or at or below
     the share at `sigma_max`). `progress(parameter, sigma, share)` sees every evaluation.
     """
-    pop = population(protocol)
+    pop = protocol.population
     rows = []
     for name, target in calibration_targets(protocol).items():
 
@@ -407,7 +407,7 @@ def calibrate(
         lo, hi = 0.0, sigma_max
         s_lo, s_hi = share_at(lo), share_at(hi)
         if not s_hi < target <= s_lo:
-            raise ValueError(
+            raise OptoError(
                 f"{name}: target {target} is outside what the noise can reach "
                 f"({s_hi:.3f} at sigma {hi} to {s_lo:.3f} at zero noise)"
             )
@@ -433,5 +433,5 @@ def noise_for_protocol(rows: Sequence[CalibrationRow], protocol: Protocol) -> di
         elif name in ("y", "z") and "x" in found:
             out[name] = found["x"]
         else:
-            out[name] = population(protocol).noise[name]
+            out[name] = protocol.population.noise[name]
     return out

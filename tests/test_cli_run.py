@@ -7,11 +7,11 @@ import json
 from pathlib import Path
 
 import pytest
-from fakes import FakeRobot
 from typer.testing import CliRunner
 
 import opto_cli.robot
 from opto_cli.cli import app
+from opto_cli.testing.fakes import FakeRobot
 
 runner = CliRunner()
 

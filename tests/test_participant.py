@@ -19,7 +19,7 @@ NAMES = ("v_max", "x", "y", "z", "f_min")
 
 
 def person(protocol: Protocol, seed: int = 7, noise: float | None = None) -> P.SimulatedParticipant:
-    pop = P.population(protocol)
+    pop = protocol.population
     if noise is not None:
         pop = dataclasses.replace(pop, noise={k: noise for k in pop.noise})
     return P.draw(protocol, seed, pop)
@@ -126,7 +126,7 @@ def test_population_follows_the_papers_tendencies(protocol) -> None:
 
 
 def test_noise_and_uniform_population_helpers(protocol) -> None:
-    pop = P.population(protocol)
+    pop = protocol.population
     assert pop.with_noise(0).noise == {n: 0.0 for n in NAMES}
     assert pop.with_noise(2).noise["x"] == 2 * pop.noise["x"]
     uniform = pop.with_uniform_ideals()

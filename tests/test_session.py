@@ -9,7 +9,6 @@ from collections import Counter
 from pathlib import Path
 
 import pytest
-from fakes import FakeRobot
 
 from opto_cli import oa, participant, storage
 from opto_cli.answers import FileAnswers, SimulatedAnswers
@@ -18,6 +17,7 @@ from opto_cli.errors import OptoError
 from opto_cli.plan import effective_choices
 from opto_cli.protocol import Protocol
 from opto_cli.session import run_session
+from opto_cli.testing.fakes import FakeRobot
 
 
 def rows(path: Path, table: str) -> list[dict[str, str]]:

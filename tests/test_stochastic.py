@@ -16,9 +16,8 @@ ROOT = Path(__file__).resolve().parent.parent
 
 
 def spec(protocol, seed="1", **kw) -> S.Spec:
-    base = S.settings(protocol)
-    return S.spec_for(
-        protocol,
+    base = protocol.stochastic
+    return protocol.stochastic_spec(
         seed,
         S.Settings(
             group=kw.get("group", base.group),
@@ -114,7 +113,7 @@ def test_the_protocol_can_set_the_group(tmp_path) -> None:
     path.write_text(
         text + '\n[oa.stochastic]\ngroup = ["v_max", "f_min"]\nmax_comparisons = 9\nscale = 2\n'
     )
-    got = S.settings(load_protocol(path))
+    got = load_protocol(path).stochastic
     assert got == S.Settings(("v_max", "f_min"), 9, S.DEFAULT_MAX_REJECTIONS, 2.0)
     assert got.label == "v_max+f_min"
 

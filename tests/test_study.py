@@ -7,6 +7,7 @@ import math
 import pytest
 
 from opto_cli import study
+from opto_cli.errors import OptoError
 from opto_cli.participant import draw
 
 
@@ -41,7 +42,7 @@ def test_calibrate_finds_the_noise_for_a_target(protocol) -> None:
 
 def test_a_target_below_chance_is_refused(protocol, monkeypatch) -> None:
     monkeypatch.setattr(study, "PAPER_IDENTIFICATION", {"x": 0.2})
-    with pytest.raises(ValueError, match="outside what the noise can reach"):
+    with pytest.raises(OptoError, match="outside what the noise can reach"):
         study.calibrate(protocol, participants=50, seed=1)
 
 
@@ -114,9 +115,9 @@ def test_rows_do_not_depend_on_the_number_of_processes(protocol) -> None:
 
 
 def test_bad_configurations_are_refused() -> None:
-    with pytest.raises(ValueError, match="unknown reading 'fast'"):
+    with pytest.raises(OptoError, match="unknown reading 'fast'"):
         study.StudyConfig(("inclusive", "fast"), 10)
-    with pytest.raises(ValueError, match="participants must be at least 1"):
+    with pytest.raises(OptoError, match="participants must be at least 1"):
         study.StudyConfig(("inclusive",), 0)
-    with pytest.raises(ValueError, match="noise"):
+    with pytest.raises(OptoError, match="noise"):
         study.StudyConfig(("inclusive",), 10, noise=-1)

@@ -13,7 +13,7 @@ from rich.table import Table
 from opto_cli import participant, sessions
 from opto_cli.answers import Answers, FileAnswers, KeyboardAnswers, SimulatedAnswers
 from opto_cli.commands.common import DataOption, ProtocolOption, console, fail, user_errors
-from opto_cli.console import RichDisplay, summary_table
+from opto_cli.commands.display import RichDisplay, summary_table
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol, load_protocol
 from opto_cli.session import Outcome, run_session

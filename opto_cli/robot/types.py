@@ -7,14 +7,27 @@ without loading the simulator.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Literal
 
-Failure = Literal["no_trajectory", "no_release", "drop"]
-FAILURES: tuple[Failure, ...] = ("no_trajectory", "no_release", "drop")
+from opto_cli.vocab import (
+    FAILURES,
+    PERSON_ACTIVITIES,
+    ROBOT_ACTIVITIES,
+    Agent,
+    Failure,
+)
 
-Agent = Literal["robot", "person"]
-ROBOT_ACTIVITIES = ("pick", "move", "reach", "wait", "release", "retract")
-PERSON_ACTIVITIES = ("wait", "reach", "grasp_pull", "restore")
+__all__ = [
+    "FAILURES",
+    "PERSON_ACTIVITIES",
+    "ROBOT_ACTIVITIES",
+    "Agent",
+    "Failure",
+    "HandoverParams",
+    "HandoverResult",
+    "Interval",
+    "PersonTiming",
+    "RobotConfig",
+]
 
 
 @dataclass(frozen=True)

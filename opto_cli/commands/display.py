@@ -1,4 +1,4 @@
-"""What the experimenter sees during a session (rich), and a quiet stand-in for batch runs."""
+"""What the experimenter sees during a session: the rich console behind `display.Display`."""
 
 from __future__ import annotations
 
@@ -6,10 +6,12 @@ from collections.abc import Mapping
 from decimal import Decimal
 
 from rich.console import Console
+from rich.markup import escape
 from rich.progress_bar import ProgressBar
 from rich.table import Table
 
 from opto_cli.decimals import fmt
+from opto_cli.display import SessionStart
 from opto_cli.plan import AskOwn, AskPair, RunHandover
 from opto_cli.protocol import Protocol
 from opto_cli.robot.types import HandoverResult
@@ -23,23 +25,7 @@ PHASE_TITLES = {
 }
 
 
-class QuietDisplay:
-    """Shows nothing: for cohorts and tests."""
-
-    def session(self, text: str) -> None: ...
-    def phase(self, phase: str, protocol: Protocol) -> None: ...
-    def handover(self, step: RunHandover, protocol: Protocol) -> None: ...
-    def handover_done(self, step: RunHandover, result: HandoverResult) -> None: ...
-    def ask_pair(
-        self, question: AskPair, protocol: Protocol, progress: tuple[int, int]
-    ) -> None: ...
-    def ask_own(self, question: AskOwn, protocol: Protocol, progress: tuple[int, int]) -> None: ...
-    def choice(self, text: str) -> None: ...
-    def note(self, text: str) -> None: ...
-    def tuned(self, parameter: str, value: Decimal, comparisons: int, reason: str) -> None: ...
-
-
-class RichDisplay(QuietDisplay):
+class RichDisplay:
     """The experimenter's console: phase, parameter in lay words, which handover, progress."""
 
     def __init__(self, console: Console) -> None:
@@ -47,8 +33,12 @@ class RichDisplay(QuietDisplay):
         self._parameter: str | None = None
         self._last_choice = "none yet"
 
-    def session(self, text: str) -> None:
-        self.console.print(text)
+    def start(self, start: SessionStart) -> None:
+        self.console.print(
+            f"opto {start.version} · participant [bold]{escape(start.participant)}[/] · session "
+            f"{start.session} ({'resumed' if start.resumed else 'new'}) · protocol "
+            f"{escape(start.protocol)} · answers: {start.answers} · seed {start.seed}"
+        )
 
     def phase(self, phase: str, protocol: Protocol) -> None:
         self._parameter = None
@@ -60,7 +50,7 @@ class RichDisplay(QuietDisplay):
             "evaluation": f"{len(protocol.evaluation.trials)} trials: which handover is their own?",
             "done": "",
         }.get(phase, "")
-        self.console.rule(f"[bold]{title}[/]" + (f" · {detail}" if detail else ""))
+        self.console.rule(f"[bold]{title}[/]" + (f" · {escape(detail)}" if detail else ""))
 
     def handover(self, step: RunHandover, protocol: Protocol) -> None:
         key = step.key
@@ -69,8 +59,8 @@ class RichDisplay(QuietDisplay):
             self._last_choice = "none yet"
             p = protocol.parameters[key.parameter]
             self.console.print(
-                f"[bold]{p.label}[/] ({key.parameter}, {p.describe()}). "
-                f'Read aloud: "We are now tuning {p.say}."'
+                f"[bold]{escape(p.label)}[/] ({key.parameter}, {escape(p.describe())}). "
+                f'Read aloud: "We are now tuning {escape(p.say)}."'
             )
         if key.phase.startswith("practice"):
             total = (
@@ -86,7 +76,7 @@ class RichDisplay(QuietDisplay):
         if key.phase in ("tuning", "evaluation"):
             p = protocol.parameters[key.parameter]
             what += f": {p.label.lower()} {fmt(step.values[key.parameter])} {p.unit}"
-        self.console.print(f"  Robot moving · {what} …", end="")
+        self.console.print(f"  Robot moving · {escape(what)} …", end="")
 
     def handover_done(self, step: RunHandover, result: HandoverResult) -> None:
         if result.success:
@@ -97,10 +87,12 @@ class RichDisplay(QuietDisplay):
     def ask_pair(self, question: AskPair, protocol: Protocol, progress: tuple[int, int]) -> None:
         p = protocol.parameters[question.parameter]
         self._progress(progress)
+        unit = escape(p.unit)
         self.console.print(
-            f"  {p.label} comparison {question.comparison}: "
-            f"[bold]1[/] = {fmt(question.option_1)} {p.unit}, "
-            f"[bold]2[/] = {fmt(question.option_2)} {p.unit}   (last choice: {self._last_choice})"
+            f"  {escape(p.label)} comparison {question.comparison}: "
+            f"[bold]1[/] = {fmt(question.option_1)} {unit}, "
+            f"[bold]2[/] = {fmt(question.option_2)} {unit}   "
+            f"(last choice: {escape(self._last_choice)})"
         )
 
     def ask_own(self, question: AskOwn, protocol: Protocol, progress: tuple[int, int]) -> None:
@@ -114,7 +106,7 @@ class RichDisplay(QuietDisplay):
         self._last_choice = text
 
     def note(self, text: str) -> None:
-        self.console.print(f"  {text}")
+        self.console.print(f"  {text}", markup=False)
 
     def tuned(self, parameter: str, value: Decimal, comparisons: int, reason: str) -> None:
         self.console.print(
@@ -140,5 +132,5 @@ def summary_table(values: Mapping[str, Decimal], protocol: Protocol) -> Table:
     table.add_column("unit")
     for name, value in values.items():
         p = protocol.parameters[name]
-        table.add_row(f"{p.label} ({name})", fmt(value), p.unit)
+        table.add_row(f"{escape(p.label)} ({name})", fmt(value), escape(p.unit))
     return table

@@ -1,0 +1,60 @@
+"""What a session tells whoever watches it: an interface, and a display that shows nothing.
+
+The session library calls these methods with plain data (no markup, no terminal); the rich
+console that the experimenter sees lives with the commands (`opto_cli.commands.display`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from decimal import Decimal
+from typing import Protocol as TypingProtocol
+
+from opto_cli.plan import AskOwn, AskPair, RunHandover
+from opto_cli.protocol import Protocol
+from opto_cli.robot.types import HandoverResult
+
+
+@dataclass(frozen=True)
+class SessionStart:
+    """What a session announces as it starts or resumes."""
+
+    version: str
+    participant: str
+    session: str
+    resumed: bool
+    protocol: str
+    answers: str
+    seed: int
+
+
+class Display(TypingProtocol):
+    """Everything a session shows, in the order it happens."""
+
+    def start(self, start: SessionStart) -> None: ...
+    def phase(self, phase: str, protocol: Protocol) -> None: ...
+    def handover(self, step: RunHandover, protocol: Protocol) -> None: ...
+    def handover_done(self, step: RunHandover, result: HandoverResult) -> None: ...
+    def ask_pair(
+        self, question: AskPair, protocol: Protocol, progress: tuple[int, int]
+    ) -> None: ...
+    def ask_own(self, question: AskOwn, protocol: Protocol, progress: tuple[int, int]) -> None: ...
+    def choice(self, text: str) -> None: ...
+    def note(self, text: str) -> None: ...
+    def tuned(self, parameter: str, value: Decimal, comparisons: int, reason: str) -> None: ...
+
+
+class QuietDisplay:
+    """Shows nothing: for cohorts, workers and tests."""
+
+    def start(self, start: SessionStart) -> None: ...
+    def phase(self, phase: str, protocol: Protocol) -> None: ...
+    def handover(self, step: RunHandover, protocol: Protocol) -> None: ...
+    def handover_done(self, step: RunHandover, result: HandoverResult) -> None: ...
+    def ask_pair(
+        self, question: AskPair, protocol: Protocol, progress: tuple[int, int]
+    ) -> None: ...
+    def ask_own(self, question: AskOwn, protocol: Protocol, progress: tuple[int, int]) -> None: ...
+    def choice(self, text: str) -> None: ...
+    def note(self, text: str) -> None: ...
+    def tuned(self, parameter: str, value: Decimal, comparisons: int, reason: str) -> None: ...

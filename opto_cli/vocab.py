@@ -1,0 +1,213 @@
+"""The data contract's vocabulary, declared once: tables, columns and types, names and ids.
+
+Storage writes with it, the session and the plan read their rows by it, the analysis loader
+checks files against it and test data is generated from it. `data/README.md` documents the
+same names for people; `tests/test_vocab.py` checks that the two agree.
+"""
+
+from __future__ import annotations
+
+import re
+from collections.abc import Hashable, Sequence
+from dataclasses import dataclass
+from typing import Final, Literal
+
+FORMAT_VERSION: Final = 2
+"""`session.json` format: 2 carries the protocol's whole text; 1 (path and sha256) still loads."""
+
+PARAMETERS: Final = ("v_max", "x", "y", "z", "f_min")
+"""The handover's five parameters (the fields of `robot.types.HandoverParams`, in order)."""
+
+Phase = Literal["practice_before", "tuning", "practice_after", "evaluation"]
+PHASES: Final[tuple[Phase, ...]] = ("practice_before", "tuning", "practice_after", "evaluation")
+
+Status = Literal["running", "paused", "complete", "aborted"]
+STATUSES: Final[tuple[Status, ...]] = ("running", "paused", "complete", "aborted")
+
+Kind = Literal["full", "evaluation"]
+KINDS: Final[tuple[Kind, ...]] = ("full", "evaluation")
+"""A session runs the whole protocol (`opto run`) or the evaluation alone (`opto evaluate`)."""
+
+AnswerSource = Literal["keyboard", "file", "simulated"]
+ANSWER_SOURCES: Final[tuple[AnswerSource, ...]] = ("keyboard", "file", "simulated")
+"""Who answered: the experimenter at the prompt, a `--choices` file, a simulated participant."""
+
+Action = Literal["choose", "undo"]
+ACTIONS: Final[tuple[Action, ...]] = ("choose", "undo")
+
+STOP_REASONS: Final = ("converged", "same_choice")
+
+EVENTS: Final = ("start", "resume", "pause", "repeat", "failed", "gave_up", "complete", "abort")
+"""What events.csv logs: a repeat the experimenter asked for (`r`), a pause (`p`, Ctrl-C), a
+failed handover and its automatic repeat, a pair shown despite repeated failures (`gave_up`)."""
+
+Failure = Literal["no_trajectory", "no_release", "drop"]
+FAILURES: Final[tuple[Failure, ...]] = ("no_trajectory", "no_release", "drop")
+"""Why a handover failed (handovers.csv `failure`)."""
+
+Agent = Literal["robot", "person"]
+AGENTS: Final[tuple[Agent, ...]] = ("robot", "person")
+ROBOT_ACTIVITIES: Final = ("pick", "move", "reach", "wait", "release", "retract")
+PERSON_ACTIVITIES: Final = ("wait", "reach", "grasp_pull", "restore")
+"""activities.csv `activity` values per agent, in the order a handover goes through them."""
+
+PARTICIPANT_ID: Final = re.compile(r"[A-Za-z0-9][A-Za-z0-9_-]{0,63}")
+"""A participant id names a folder: match it whole (`fullmatch`), never by prefix."""
+SESSION_ID: Final = re.compile(r"S([1-9][0-9]*)")
+"""`S1`, `S2`, …: match it whole (`fullmatch`)."""
+
+HANDOVERS: Final = "handovers.csv"
+ACTIVITIES: Final = "activities.csv"
+CHOICES: Final = "choices.csv"
+TUNED: Final = "tuned.csv"
+EVALUATION: Final = "evaluation.csv"
+EVENTS_TABLE: Final = "events.csv"
+META: Final = "session.json"
+
+# Column name -> type: "int", "decimal" (exact value as written), "float" (a measurement),
+# "bool" (true/false), "str", "time" (ISO 8601 wall clock); a trailing "?" allows empty.
+SCHEMAS: Final[dict[str, dict[str, str]]] = {
+    HANDOVERS: {
+        "handover": "int",
+        "phase": "str",
+        "parameter": "str?",
+        "comparison": "int?",
+        "trial": "int?",
+        "slot": "int?",
+        "attempt": "int",
+        **dict.fromkeys(PARAMETERS, "decimal"),
+        "success": "bool",
+        "failure": "str?",
+        "duration": "float",
+        "sim_start": "float",
+        "peak_speed": "float",
+        "release_force": "float",
+        "reached_x": "float",
+        "reached_y": "float",
+        "reached_z": "float",
+        "robot_active": "float",
+        "person_active": "float",
+        "started_at": "time",
+    },
+    ACTIVITIES: {
+        "handover": "int",
+        "agent": "str",
+        "activity": "str",
+        "start": "float",
+        "end": "float",
+    },
+    CHOICES: {
+        "parameter": "str",
+        "comparison": "int",
+        "action": "str",
+        "option_1": "decimal",
+        "option_2": "decimal",
+        "choice": "int",
+        "chosen": "decimal",
+        "shown": "int",
+        "response_time": "float?",
+        "answered_at": "time",
+    },
+    TUNED: {
+        "parameter": "str",
+        "value": "decimal",
+        "comparisons": "int",
+        "stop_reason": "str",
+        "reading": "str",
+        "handovers": "int",
+        "seconds": "float",
+    },
+    EVALUATION: {
+        "trial": "int",
+        "parameter": "str",
+        "offset_steps": "decimal",
+        "tuned_value": "decimal",
+        "moved_value": "decimal",
+        "tuned_slot": "int",
+        "answer": "int",
+        "correct": "bool",
+        "response_time": "float?",
+        "answered_at": "time",
+    },
+    EVENTS_TABLE: {
+        "event": "str",
+        "phase": "str?",
+        "parameter": "str?",
+        "comparison": "int?",
+        "trial": "int?",
+        "answer": "str?",
+        "detail": "str?",
+        "at": "time",
+    },
+}
+TABLES: Final = tuple(SCHEMAS)
+RECORD_NAMES: Final = {table: table.removesuffix(".csv") for table in TABLES}
+"""A table's name as a field of `plan.Records` (`handovers.csv` -> `handovers`)."""
+
+QUESTIONNAIRE_FILE: Final = "questionnaires.csv"
+QUESTIONNAIRE_SCHEMA: Final[dict[str, str]] = {
+    "when": "str",
+    "instrument": "str",
+    "item": "str",
+    "score": "decimal",
+    "source": "str",
+    "entered_at": "time",
+}
+"""`<participant>/questionnaires.csv`: one row per answered item, appended; when an item is
+entered again, the latest row counts (earlier rows are kept, never rewritten)."""
+
+
+# -- the undo rule --------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class UndoProblem:
+    """An undo row that cancels nothing: its position in the log and why."""
+
+    position: int
+    message: str
+
+
+@dataclass(frozen=True)
+class Standing:
+    """Which rows of a choice log stand once every undo has cancelled its choice."""
+
+    positions: tuple[int, ...]
+    """Positions of the `choose` rows still in effect, in log order."""
+    problems: tuple[UndoProblem, ...] = ()
+
+
+def resolve_undo(
+    keys: Sequence[Hashable], actions: Sequence[str], comparisons: Sequence[object]
+) -> Standing:
+    """The undo rule, for the session, the plan and the loader alike.
+
+    choices.csv is only appended to: an `undo` row cancels the latest `choose` row of the same
+    key (the parameter, and the session when logs are pooled) that is still standing, and must
+    name that row's comparison. An undo with nothing to cancel, one naming another comparison,
+    and an unknown action are problems, reported and otherwise ignored.
+    """
+    stacks: dict[Hashable, list[int]] = {}
+    problems: list[UndoProblem] = []
+    for pos, (key, action, comparison) in enumerate(zip(keys, actions, comparisons, strict=True)):
+        stack = stacks.setdefault(key, [])
+        if action == "choose":
+            stack.append(pos)
+        elif action == "undo":
+            name = key[-1] if isinstance(key, tuple) else key
+            if not stack:
+                problems.append(UndoProblem(pos, f"undo of {name} with no choice left to undo"))
+            elif comparisons[stack[-1]] != comparison:
+                problems.append(
+                    UndoProblem(
+                        pos,
+                        f"undo of {name} comparison {comparison}, but its last standing "
+                        f"choice is comparison {comparisons[stack[-1]]}",
+                    )
+                )
+            else:
+                stack.pop()
+        else:
+            problems.append(UndoProblem(pos, f"action {action!r} is not choose or undo"))
+    positions = sorted(pos for stack in stacks.values() for pos in stack)
+    return Standing(tuple(positions), tuple(problems))
