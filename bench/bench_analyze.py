@@ -16,12 +16,10 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(ROOT))
-
-from opto_cli.analysis import synthetic  # noqa: E402
-from opto_cli.protocol import load_protocol  # noqa: E402
-from opto_cli.questionnaire import load_instruments  # noqa: E402
+from opto_cli.protocol import load_protocol
+from opto_cli.questionnaire import load_instruments
+from opto_cli.testing import synthetic
+from opto_cli.vocab import ACTIVITIES, HANDOVERS
 
 
 def opto(*args: str) -> float:
@@ -43,11 +41,9 @@ def main() -> None:
             data, load_protocol(), args.participants, seed=1, instruments=load_instruments()
         )
         written = time.perf_counter() - start
-        handovers = sum(
-            len(p.read_text().splitlines()) - 1 for p in data.glob("*/S*/handovers.csv")
-        )
+        handovers = sum(len(p.read_text().splitlines()) - 1 for p in data.glob(f"*/S*/{HANDOVERS}"))
         activities = sum(
-            len(p.read_text().splitlines()) - 1 for p in data.glob("*/S*/activities.csv")
+            len(p.read_text().splitlines()) - 1 for p in data.glob(f"*/S*/{ACTIVITIES}")
         )
         print(
             f"{args.participants} sessions, {handovers:,} handovers, {activities:,} activity "

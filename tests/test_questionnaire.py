@@ -174,8 +174,8 @@ def test_import_needs_its_columns(tmp_path: Path) -> None:
 
 
 def test_analyze_scores_entered_answers_with_reverse_scoring(tmp_path: Path) -> None:
-    from opto_cli.analysis import synthetic
     from opto_cli.protocol import load_protocol
+    from opto_cli.testing import synthetic
 
     data = tmp_path / "data"
     protocol = load_protocol()

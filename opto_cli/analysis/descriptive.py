@@ -1,5 +1,6 @@
 """Per-participant tables and their summaries: success, comparisons, tuned values, evaluation
-and fluency. Functions take the loaded tables (`load.Study`) and return DataFrames.
+and fluency. Functions take the loaded tables (`load.Study`) and return DataFrames; a column
+of values is summarised as a `Summary`.
 
 SDs are sample SDs (n − 1); a summary of fewer than two values has no SD.
 """
@@ -7,6 +8,7 @@ SDs are sample SDs (n − 1); a summary of fewer than two values has no SD.
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
 from decimal import Decimal
 from typing import Any
 
@@ -15,22 +17,37 @@ import pandas as pd
 
 from opto_cli import fluency
 from opto_cli.protocol import Parameter
+from opto_cli.vocab import Phase
 
-BLOCKS = {"practice_before": "before", "practice_after": "after"}
+BLOCKS: dict[Phase, str] = {"practice_before": "before", "practice_after": "after"}
 """Fluency before tuning is the first practice block, after tuning the second."""
 
 
-def summary(values: Any) -> dict[str, Any]:
+@dataclass(frozen=True)
+class Summary:
     """n, mean, SD (n − 1), min and max of the non-missing values (None where undefined)."""
+
+    n: int
+    mean: float | None
+    sd: float | None
+    min: float | None
+    max: float | None
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"n": self.n, "mean": self.mean, "sd": self.sd, "min": self.min, "max": self.max}
+
+
+def summary(values: Any) -> Summary:
+    """The `Summary` of the non-missing values."""
     v = pd.Series(values, dtype=float).dropna().to_numpy()
     n = len(v)
-    return {
-        "n": n,
-        "mean": float(v.mean()) if n else None,
-        "sd": float(v.std(ddof=1)) if n > 1 else None,
-        "min": float(v.min()) if n else None,
-        "max": float(v.max()) if n else None,
-    }
+    return Summary(
+        n=n,
+        mean=float(v.mean()) if n else None,
+        sd=float(v.std(ddof=1)) if n > 1 else None,
+        min=float(v.min()) if n else None,
+        max=float(v.max()) if n else None,
+    )
 
 
 def success_by_participant(handovers: pd.DataFrame) -> pd.DataFrame:
@@ -157,23 +174,57 @@ def fluency_wide(blocks: pd.DataFrame) -> pd.DataFrame:
     return out.reset_index()
 
 
-def share_at(values: pd.DataFrame, parameter: Parameter, target: Decimal) -> dict[str, Any]:
+@dataclass(frozen=True)
+class Share:
+    """How many of n participants tuned a parameter to one value, and their share."""
+
+    n: int
+    count: int
+    share: float | None
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"n": self.n, "count": self.count, "share": self.share}
+
+
+def share_at(values: pd.DataFrame, parameter: Parameter, target: Decimal) -> Share:
     """How many participants tuned `parameter` to exactly `target` (e.g. the side's centre)."""
     texts = values.loc[values["parameter"] == parameter.name, "value_text"].tolist()
     n = len(texts)
     count = sum(Decimal(t) == target for t in texts)
-    return {"n": n, "count": count, "share": count / n if n else None}
+    return Share(n, count, count / n if n else None)
 
 
-def parameter_info(parameters: Mapping[str, Parameter]) -> dict[str, dict[str, Any]]:
-    return {
-        name: {
-            "label": p.label,
-            "unit": p.unit,
-            "min": float(p.minimum),
-            "step": float(p.step),
-            "max": float(p.maximum),
-            "midpoint": float(p.midpoint),
+@dataclass(frozen=True)
+class ParameterInfo:
+    """A parameter's row of the protocol's table, as the report and stats.json show it."""
+
+    label: str
+    unit: str
+    min: float
+    step: float
+    max: float
+    midpoint: float
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "label": self.label,
+            "unit": self.unit,
+            "min": self.min,
+            "step": self.step,
+            "max": self.max,
+            "midpoint": self.midpoint,
         }
+
+
+def parameter_info(parameters: Mapping[str, Parameter]) -> dict[str, ParameterInfo]:
+    return {
+        name: ParameterInfo(
+            label=p.label,
+            unit=p.unit,
+            min=float(p.minimum),
+            step=float(p.step),
+            max=float(p.maximum),
+            midpoint=float(p.midpoint),
+        )
         for name, p in parameters.items()
     }

@@ -7,11 +7,12 @@ is answered; a partly answered scale is left out and listed, so n says who answe
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import pandas as pd
 
-from opto_cli.analysis.descriptive import summary
+from opto_cli.analysis.descriptive import Summary, summary
 from opto_cli.questionnaire import Instruments
 
 
@@ -54,31 +55,83 @@ def scale_scores(answers: pd.DataFrame, instruments: Instruments) -> tuple[pd.Da
     return out.reset_index(drop=True), sorted(notes)
 
 
-def scale_summary(scores: pd.DataFrame, instruments: Instruments) -> list[dict[str, Any]]:
+@dataclass(frozen=True)
+class ScaleSummary:
+    """One scale's scores over the participants who answered every item of it."""
+
+    scale: str
+    instrument: str
+    title: str
+    when: str
+    items: int
+    range: tuple[int, int]
+    agree_at: int
+    scores: Summary
+    agree: int | None
+    """How many scored at or above `agree_at` (None when nobody was scored)."""
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "scale": self.scale,
+            "instrument": self.instrument,
+            "title": self.title,
+            "when": self.when,
+            "items": self.items,
+            "range": list(self.range),
+            "agree_at": self.agree_at,
+            **self.scores.as_dict(),
+            "agree": self.agree,
+        }
+
+
+@dataclass(frozen=True)
+class ItemAgreement:
+    """One item: n, mean as answered (before reverse scoring), and how many agreed."""
+
+    instrument: str
+    item: str
+    label: str
+    reverse: bool
+    n: int
+    mean: float | None
+    agree: int
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "instrument": self.instrument,
+            "item": self.item,
+            "label": self.label,
+            "reverse": self.reverse,
+            "n": self.n,
+            "mean": self.mean,
+            "agree": self.agree,
+        }
+
+
+def scale_summary(scores: pd.DataFrame, instruments: Instruments) -> list[ScaleSummary]:
     """Per scale, in the file's order: its mean ± SD, n and how many agree (score ≥ `agree`)."""
     out = []
     for inst in instruments.instruments.values():
         for scale in inst.scales():
             values = scores.loc[scores["scale"] == scale, "score"]
             s = summary(values)
-            agree = int((values >= inst.agree).sum())
             out.append(
-                {
-                    "scale": scale,
-                    "instrument": inst.name,
-                    "title": inst.title,
-                    "when": inst.when,
-                    "items": len(inst.scale_items(scale)),
-                    "range": [inst.minimum, inst.maximum],
-                    "agree_at": inst.agree,
-                    **s,
-                    "agree": agree if s["n"] else None,
-                }
+                ScaleSummary(
+                    scale=scale,
+                    instrument=inst.name,
+                    title=inst.title,
+                    when=inst.when,
+                    items=len(inst.scale_items(scale)),
+                    range=(inst.minimum, inst.maximum),
+                    agree_at=inst.agree,
+                    scores=s,
+                    agree=int((values >= inst.agree).sum()) if s.n else None,
+                )
             )
     return out
 
 
-def item_agreement(answers: pd.DataFrame, instruments: Instruments) -> list[dict[str, Any]]:
+def item_agreement(answers: pd.DataFrame, instruments: Instruments) -> list[ItemAgreement]:
     """Per item: n, mean (as answered, before reverse scoring) and how many answered ≥ `agree`."""
     out = []
     for inst in instruments.instruments.values():
@@ -87,15 +140,15 @@ def item_agreement(answers: pd.DataFrame, instruments: Instruments) -> list[dict
                 (answers["instrument"] == inst.name) & (answers["item"] == item.id), "score"
             ]
             out.append(
-                {
-                    "instrument": inst.name,
-                    "item": item.id,
-                    "label": item.label,
-                    "reverse": item.reverse,
-                    "n": len(values),
-                    "mean": float(values.mean()) if len(values) else None,
-                    "agree": int((values >= inst.agree).sum()),
-                }
+                ItemAgreement(
+                    instrument=inst.name,
+                    item=item.id,
+                    label=item.label,
+                    reverse=item.reverse,
+                    n=len(values),
+                    mean=float(values.mean()) if len(values) else None,
+                    agree=int((values >= inst.agree).sum()),
+                )
             )
     return out
 

@@ -1,21 +1,21 @@
 """The results as files: `stats.json`, `summary.csv`, `report.md`, and as table sections.
 
-`sections(stats)` turns the stats tree into titled tables of formatted text once; `markdown`
-prints them for `report.md` and the CLI draws the same sections with rich, so the terminal and
-the file always agree. Output is deterministic (no clock, no absolute paths) so a golden test
-can hold `report.md`.
+`sections(stats)` turns the typed `results.Stats` into titled tables of formatted text once;
+`markdown` prints them for `report.md` and the CLI draws the same sections with rich, so the
+terminal and the file always agree. Output is deterministic (no clock, no absolute paths) so
+a golden test can hold `report.md`.
 """
 
 from __future__ import annotations
 
 import json
 import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
 
-from opto_cli.analysis.results import Results
+from opto_cli.analysis.descriptive import Summary
+from opto_cli.analysis.results import DataUsed, Effort, Questionnaires, Results, Stats
 
 FIGURES = {
     "tuned_values.png": "tuned values per parameter (histograms, cf. the paper's Fig. 2)",
@@ -46,19 +46,19 @@ def num(value: float | None, digits: int = 2) -> str:
     return "0" + text[2:] if text.startswith("-0") and float(text) == 0 else text
 
 
-def mean_sd(s: Mapping[str, Any], digits: int = 2, scale: float = 1.0) -> str:
-    if s.get("mean") is None:
+def mean_sd(s: Summary, digits: int = 2, scale: float = 1.0) -> str:
+    if s.mean is None:
         return "–"
-    mean = num(s["mean"] * scale, digits)
-    if s.get("sd") is None:
+    mean = num(s.mean * scale, digits)
+    if s.sd is None:
         return mean
-    return f"{mean} ± {num(s['sd'] * scale, digits)}"
+    return f"{mean} ± {num(s.sd * scale, digits)}"
 
 
-def span(s: Mapping[str, Any], digits: int = 0, scale: float = 1.0) -> str:
-    if s.get("min") is None:
+def span(s: Summary, digits: int = 0, scale: float = 1.0) -> str:
+    if s.min is None or s.max is None:
         return "–"
-    return f"{num(s['min'] * scale, digits)}–{num(s['max'] * scale, digits)}"
+    return f"{num(s.min * scale, digits)}–{num(s.max * scale, digits)}"
 
 
 def pval(p: float | None) -> str:
@@ -83,205 +83,25 @@ def _decimals(step: float) -> int:
 # Sections
 
 
-def sections(stats: Mapping[str, Any]) -> list[Section]:
+def sections(stats: Stats) -> list[Section]:
     """The report's tables, in the order of the paper's Results section."""
-    params = stats["parameters"]
+    params = stats.parameters
 
     def label(name: str) -> str:
-        return f"{params[name]['label']} ({name})"
+        return f"{params[name].label} ({name})"
 
-    out: list[Section] = []
-    data = stats["data"]
-    protocols = ", ".join(f"{p['name']} (sha256 {p['sha256'][:12]})" for p in stats["protocols"])
-    overview = [
-        f"Protocol: {protocols}.",
-        f"Participants: {data['participants']}; sessions used: {len(data['sessions'])}.",
-    ]
-    if data["left_out"]:
-        overview.append(f"Left out as incomplete: {', '.join(data['left_out'])}.")
-    for s in data["skipped"]:
-        overview.append(f"Skipped as malformed: {s['what']}: {s['problem']}")
-    out.append(Section("Data", (), [], overview))
-
-    h, sr = stats["handovers"], stats["success_rate"]
-    reasons: dict[str, int] = {}
-    for f in sr["failures"]:
-        reasons[f["failure"]] = reasons.get(f["failure"], 0) + f["count"]
-    why = ", ".join(f"{k} {v}" for k, v in sorted(reasons.items()))
-    out.append(
-        Section(
-            "Handover success",
-            ("per participant", "n", "mean ± SD", "range"),
-            [
-                ("success rate (%)", str(sr["n"]), mean_sd(sr, 2, 100), span(sr, 2, 100)),
-                (
-                    "handovers",
-                    str(h["per_participant"]["n"]),
-                    mean_sd(h["per_participant"], 1),
-                    span(h["per_participant"]),
-                ),
-            ],
-            [
-                f"Failed handovers: {sr['failed']} of {sr['handovers']}"
-                + (f" ({why})." if why else "."),
-                "Success rate: 1 − failed / all handovers of the participant, every phase.",
-            ],
-        )
-    )
-
-    comp = stats["comparisons"]
-    rows: list[tuple[str, ...]] = []
-    for name in params:
-        c = comp["per_parameter"][name]
-        rows.append(
-            (
-                label(name),
-                str(c["comparisons"]["n"]),
-                mean_sd(c["comparisons"]),
-                span(c["comparisons"]),
-                mean_sd(c["seconds"], 1),
-            )
-        )
-    total = comp["total"]
-    rows.append(
-        (
-            "total",
-            str(total["comparisons"]["n"]),
-            mean_sd(total["comparisons"]),
-            span(total["comparisons"]),
-            mean_sd(total["seconds"], 1),
-        )
-    )
-    out.append(
-        Section(
-            "Tuning effort: comparisons and seconds per parameter",
-            ("parameter", "n", "comparisons", "range", "seconds"),
-            rows,
-            [
-                "Seconds: the tuning handovers' durations plus the answers' response times "
-                "(tuned.csv); the total counts participants who finished every parameter."
-            ],
-        )
-    )
-
-    rows = []
-    for name in params:
-        t = stats["tuned"][name]
-        test = t["test"]
-        d = _decimals(params[name]["step"])
-        at = t["at_midpoint"]
-        rows.append(
-            (
-                label(name),
-                str(t["n"]),
-                mean_sd(t, d),
-                f"{t['midpoint']:g}",
-                "–" if not at["n"] else f"{at['count']} ({num(at['share'] * 100, 0)}%)",
-                f"{test['n_used']}",
-                stat(test["statistic"]),
-                num(test["z"]),
-                pval(test["p"]),
-            )
-        )
-    lines = []
-    if "y" in stats["tuned"] and stats["tuned"]["y"]["at_midpoint"]["n"]:
-        at = stats["tuned"]["y"]["at_midpoint"]
-        lines.append(
-            f"Side (y) kept at the centre ({params['y']['midpoint']:g} "
-            f"{params['y']['unit']}): {at['count']} of {at['n']} participants "
-            f"({num((at['share'] or 0) * 100, 1)}%)."
-        )
-    lines.append(
-        "Test: Wilcoxon signed-rank, one-sample, two-sided, of each tuned value against the "
-        "range's midpoint (mid); values at the midpoint (at mid) are dropped, n′ are ranked; "
-        "T = min(W+, W−); z from the normal approximation, positive above the midpoint."
-    )
-    out.append(
-        Section(
-            "Tuned values against the range's midpoint",
-            ("parameter", "n", "mean ± SD", "mid", "at mid", "n′", "T", "z", "p"),
-            rows,
-            lines,
-        )
-    )
-
-    ev = stats["evaluation"]
-    rows = [
-        (label(name), str(e["trials"]), str(e["participants"]), str(e["correct"]), num(e["share"]))
-        for name, e in ev["per_parameter"].items()
-    ]
-    score = ev["score"]
-    trials = score["trials"]
-    out_of = num(trials["max"], 0) if trials["min"] == trials["max"] else span(trials)
-    out.append(
-        Section(
-            "Evaluation: naming one's own handover",
-            ("moved parameter", "trials", "participants", "named own", "share"),
-            rows,
-            [
-                f"Score per participant: {mean_sd(score)} named own out of {out_of} trials; as a "
-                f"share of their trials {mean_sd(score['share'])} (n = {score['n']})."
-            ],
-        )
-    )
-
-    rows = []
-    for f in stats["fluency"].values():
-        test = f["test"]
-        rows.append(
-            (
-                f["label"],
-                str(test["n"]),
-                mean_sd(f["before"], 1, 100),
-                mean_sd(f["after"], 1, 100),
-                stat(test["statistic"]),
-                num(test["z"]),
-                pval(test["p"]),
-                num(test["r"]),
-            )
-        )
-    out.append(
-        Section(
-            "Fluency before (first practice block) and after tuning (second)",
-            ("metric (%)", "pairs", "before", "after", "T", "z", "p", "r"),
-            rows,
-            [
-                "Each metric is a share of the block's task time, in % (Hoffman 2019; see "
-                "opto_cli.fluency). Test: Wilcoxon signed-rank, paired (after − before), "
-                "two-sided; z signed, r = z/√n′ (n′: non-zero differences). Each participant's "
-                "change is in summary.csv and stats.json."
-            ],
-        )
-    )
-
-    q = stats.get("questionnaires")
-    if q:
+    out = [_data(stats.data, stats), _success(stats)]
+    out.append(_effort(stats, label))
+    out.append(_tuned(stats, label))
+    out.append(_evaluation(stats, label))
+    out.append(_fluency(stats))
+    if stats.questionnaires:
+        out.append(_questionnaires(stats.questionnaires))
+    if stats.correlations:
         rows = [
-            (
-                s["scale"],
-                s["when"],
-                f"{s['range'][0]}–{s['range'][1]}",
-                str(s["items"]),
-                str(s["n"]),
-                mean_sd(s),
-                "–" if s["agree"] is None else f"{s['agree']} of {s['n']} (≥ {s['agree_at']})",
-            )
-            for s in q["scales"]
+            (c.x, c.y, str(c.test.n), num(c.test.r), pval(c.test.p))
+            for c in stats.correlations.values()
         ]
-        out.append(
-            Section(
-                "Questionnaires",
-                ("scale", "when", "range", "items", "n", "mean ± SD", "agree"),
-                rows,
-                [
-                    "A scale is the mean of its items after reverse scoring; agree = a score at or "
-                    "above the instrument's agree point."
-                ],
-            )
-        )
-    c = stats.get("correlations")
-    if c:
-        rows = [(v["x"], v["y"], str(v["n"]), num(v["r"]), pval(v["p"])) for v in c.values()]
         out.append(
             Section(
                 "Correlations (Pearson, two-sided)",
@@ -290,9 +110,172 @@ def sections(stats: Mapping[str, Any]) -> list[Section]:
                 ["*_change: after − before, per participant."],
             )
         )
-    if data["notes"]:
-        out.append(Section("Notes", (), [], [f"- {n}" for n in data["notes"]]))
+    if stats.data.notes:
+        out.append(Section("Notes", (), [], [f"- {n}" for n in stats.data.notes]))
     return out
+
+
+def _data(data: DataUsed, stats: Stats) -> Section:
+    protocols = ", ".join(f"{p.name} (sha256 {p.sha256[:12]})" for p in stats.protocols)
+    overview = [
+        f"Protocol: {protocols}.",
+        f"Participants: {data.participants}; sessions used: {len(data.sessions)}.",
+    ]
+    if data.left_out:
+        overview.append(f"Left out as incomplete: {', '.join(data.left_out)}.")
+    for s in data.skipped:
+        overview.append(f"Skipped as malformed: {s.what}: {s.problem}")
+    return Section("Data", (), [], overview)
+
+
+def _success(stats: Stats) -> Section:
+    h, sr = stats.handovers, stats.success_rate
+    reasons: dict[str, int] = {}
+    for f in sr.failures:
+        reasons[f.failure] = reasons.get(f.failure, 0) + f.count
+    why = ", ".join(f"{k} {v}" for k, v in sorted(reasons.items()))
+    per = h.per_participant
+    return Section(
+        "Handover success",
+        ("per participant", "n", "mean ± SD", "range"),
+        [
+            ("success rate (%)", str(sr.rate.n), mean_sd(sr.rate, 2, 100), span(sr.rate, 2, 100)),
+            ("handovers", str(per.n), mean_sd(per, 1), span(per)),
+        ],
+        [
+            f"Failed handovers: {sr.failed} of {sr.handovers}" + (f" ({why})." if why else "."),
+            "Success rate: 1 − failed / all handovers of the participant, every phase.",
+        ],
+    )
+
+
+def _effort(stats: Stats, label: Callable[[str], str]) -> Section:
+    comp = stats.comparisons
+
+    def row(name: str, e: Effort) -> tuple[str, ...]:
+        c = e.comparisons
+        return (name, str(c.n), mean_sd(c), span(c), mean_sd(e.seconds, 1))
+
+    rows = [row(label(name), comp.per_parameter[name]) for name in stats.parameters]
+    rows.append(row("total", comp.total))
+    return Section(
+        "Tuning effort: comparisons and seconds per parameter",
+        ("parameter", "n", "comparisons", "range", "seconds"),
+        rows,
+        [
+            "Seconds: the tuning handovers' durations plus the answers' response times "
+            "(tuned.csv); the total counts participants who finished every parameter."
+        ],
+    )
+
+
+def _tuned(stats: Stats, label: Callable[[str], str]) -> Section:
+    params = stats.parameters
+    rows = []
+    for name in params:
+        t = stats.tuned[name]
+        test, at = t.test, t.at_midpoint
+        rows.append(
+            (
+                label(name),
+                str(t.values.n),
+                mean_sd(t.values, _decimals(params[name].step)),
+                f"{t.midpoint:g}",
+                "–" if not at.n else f"{at.count} ({num((at.share or 0) * 100, 0)}%)",
+                f"{test.n_used}",
+                stat(test.statistic),
+                num(test.z),
+                pval(test.p),
+            )
+        )
+    lines = []
+    if "y" in stats.tuned and stats.tuned["y"].at_midpoint.n:
+        at, y = stats.tuned["y"].at_midpoint, params["y"]
+        lines.append(
+            f"Side (y) kept at the centre ({y.midpoint:g} {y.unit}): {at.count} of {at.n} "
+            f"participants ({num((at.share or 0) * 100, 1)}%)."
+        )
+    lines.append(
+        "Test: Wilcoxon signed-rank, one-sample, two-sided, of each tuned value against the "
+        "range's midpoint (mid); values at the midpoint (at mid) are dropped, n′ are ranked; "
+        "T = min(W+, W−); z from the normal approximation, positive above the midpoint."
+    )
+    return Section(
+        "Tuned values against the range's midpoint",
+        ("parameter", "n", "mean ± SD", "mid", "at mid", "n′", "T", "z", "p"),
+        rows,
+        lines,
+    )
+
+
+def _evaluation(stats: Stats, label: Callable[[str], str]) -> Section:
+    ev = stats.evaluation
+    rows = [
+        (label(name), str(e.trials), str(e.participants), str(e.correct), num(e.share))
+        for name, e in ev.per_parameter.items()
+    ]
+    score, trials = ev.score, ev.score.trials
+    out_of = num(trials.max, 0) if trials.min == trials.max else span(trials)
+    return Section(
+        "Evaluation: naming one's own handover",
+        ("moved parameter", "trials", "participants", "named own", "share"),
+        rows,
+        [
+            f"Score per participant: {mean_sd(score.correct)} named own out of {out_of} trials; "
+            f"as a share of their trials {mean_sd(score.share)} (n = {score.correct.n})."
+        ],
+    )
+
+
+def _fluency(stats: Stats) -> Section:
+    rows = [
+        (
+            f.label,
+            str(f.test.n),
+            mean_sd(f.before, 1, 100),
+            mean_sd(f.after, 1, 100),
+            stat(f.test.statistic),
+            num(f.test.z),
+            pval(f.test.p),
+            num(f.test.r),
+        )
+        for f in stats.fluency.values()
+    ]
+    return Section(
+        "Fluency before (first practice block) and after tuning (second)",
+        ("metric (%)", "pairs", "before", "after", "T", "z", "p", "r"),
+        rows,
+        [
+            "Each metric is a share of the block's task time, in % (Hoffman 2019; see "
+            "opto_cli.fluency). Test: Wilcoxon signed-rank, paired (after − before), "
+            "two-sided; z signed, r = z/√n′ (n′: non-zero differences). Each participant's "
+            "change is in summary.csv and stats.json."
+        ],
+    )
+
+
+def _questionnaires(q: Questionnaires) -> Section:
+    rows = [
+        (
+            s.scale,
+            s.when,
+            f"{s.range[0]}–{s.range[1]}",
+            str(s.items),
+            str(s.scores.n),
+            mean_sd(s.scores),
+            "–" if s.agree is None else f"{s.agree} of {s.scores.n} (≥ {s.agree_at})",
+        )
+        for s in q.scales
+    ]
+    return Section(
+        "Questionnaires",
+        ("scale", "when", "range", "items", "n", "mean ± SD", "agree"),
+        rows,
+        [
+            "A scale is the mean of its items after reverse scoring; agree = a score at or "
+            "above the instrument's agree point."
+        ],
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -319,8 +302,9 @@ def markdown(parts: Iterable[Section], figures: Sequence[str] = ()) -> str:
     return "\n".join(lines).rstrip("\n") + "\n"
 
 
-def stats_json(stats: Mapping[str, Any]) -> str:
-    return json.dumps(stats, indent=2, ensure_ascii=False, allow_nan=False) + "\n"
+def stats_json(stats: Stats) -> str:
+    """stats.json: `Stats.as_dict()` as indented UTF-8 JSON."""
+    return json.dumps(stats.as_dict(), indent=2, ensure_ascii=False, allow_nan=False) + "\n"
 
 
 def summary_csv(results: Results) -> str:

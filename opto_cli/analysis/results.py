@@ -1,12 +1,13 @@
 """Everything `opto analyze` reports, computed once from a loaded study.
 
-`analyse(study)` returns the per-participant table (summary.csv), the frames the figures draw
-and `stats`, a JSON-ready tree with every figure, its n and, for a test, its statistic and p.
+`analyse(study)` returns `Results`: the per-participant table (summary.csv), the frames the
+figures draw, and `stats`, a typed `Stats` with every figure, its n and, for a test, its
+statistic and p. The report reads `Stats` by attribute; `Stats.as_dict()` is stats.json.
 """
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -17,26 +18,278 @@ from opto_cli import __version__, fluency
 from opto_cli.analysis import descriptive as desc
 from opto_cli.analysis import inferential as inf
 from opto_cli.analysis import questionnaires as quest
-from opto_cli.analysis.load import Study
+from opto_cli.analysis.descriptive import ParameterInfo, Share, Summary
+from opto_cli.analysis.inferential import Pearson, Wilcoxon
+from opto_cli.analysis.load import Skipped, Study
+from opto_cli.analysis.questionnaires import ItemAgreement, ScaleSummary
 from opto_cli.protocol import Parameter
 
 FORMAT = 1
+"""stats.json's layout version."""
 
 
-@dataclass
+# -- the parts of stats.json ----------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ProtocolUsed:
+    name: str
+    sha256: str
+    sessions: int
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"name": self.name, "sha256": self.sha256, "sessions": self.sessions}
+
+
+@dataclass(frozen=True)
+class DataUsed:
+    """Who and what the figures are computed from, and what was left out and why."""
+
+    participants: int
+    sessions: tuple[str, ...]
+    left_out: tuple[str, ...]
+    skipped: tuple[Skipped, ...]
+    notes: tuple[str, ...]
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "participants": self.participants,
+            "sessions": list(self.sessions),
+            "left_out": list(self.left_out),
+            "skipped": [{"what": s.what, "problem": s.problem} for s in self.skipped],
+            "notes": list(self.notes),
+        }
+
+
+@dataclass(frozen=True)
+class HandoverCount:
+    total: int
+    per_participant: Summary
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"total": self.total, "per_participant": self.per_participant.as_dict()}
+
+
+@dataclass(frozen=True)
+class FailureCount:
+    failure: str
+    phase: str
+    count: int
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"failure": self.failure, "phase": self.phase, "count": self.count}
+
+
+@dataclass(frozen=True)
+class SuccessRate:
+    """The success rate per participant (1 − failed / all of their handovers), every phase."""
+
+    rate: Summary
+    handovers: int
+    failed: int
+    failures: tuple[FailureCount, ...]
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            **self.rate.as_dict(),
+            "handovers": self.handovers,
+            "failed": self.failed,
+            "failures": [f.as_dict() for f in self.failures],
+        }
+
+
+@dataclass(frozen=True)
+class Effort:
+    """Comparisons and seconds per participant (of one parameter, or in total)."""
+
+    comparisons: Summary
+    seconds: Summary
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"comparisons": self.comparisons.as_dict(), "seconds": self.seconds.as_dict()}
+
+
+@dataclass(frozen=True)
+class Comparisons:
+    per_parameter: Mapping[str, Effort]
+    total: Effort
+    """Over the participants who finished every parameter."""
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "per_parameter": {k: v.as_dict() for k, v in self.per_parameter.items()},
+            "total": self.total.as_dict(),
+        }
+
+
+@dataclass(frozen=True)
+class TunedValues:
+    """One parameter's tuned values against its range's midpoint (one-sample Wilcoxon)."""
+
+    values: Summary
+    midpoint: float
+    at_midpoint: Share
+    test: Wilcoxon
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            **self.values.as_dict(),
+            "midpoint": self.midpoint,
+            "at_midpoint": self.at_midpoint.as_dict(),
+            "test": self.test.as_dict(),
+        }
+
+
+@dataclass(frozen=True)
+class MovedParameter:
+    """Evaluation trials that moved one parameter: how often the own handover was named."""
+
+    trials: int
+    participants: int
+    correct: int
+    share: float
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "trials": self.trials,
+            "participants": self.participants,
+            "correct": self.correct,
+            "share": self.share,
+        }
+
+
+@dataclass(frozen=True)
+class EvaluationScore:
+    """Per participant: trials named correctly, trials, and the share."""
+
+    correct: Summary
+    trials: Summary
+    share: Summary
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            **self.correct.as_dict(),
+            "trials": self.trials.as_dict(),
+            "share": self.share.as_dict(),
+        }
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    per_parameter: Mapping[str, MovedParameter]
+    score: EvaluationScore
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "per_parameter": {k: v.as_dict() for k, v in self.per_parameter.items()},
+            "score": self.score.as_dict(),
+        }
+
+
+@dataclass(frozen=True)
+class FluencyChange:
+    """One fluency metric before and after tuning (paired Wilcoxon)."""
+
+    label: str
+    before: Summary
+    after: Summary
+    change: Summary
+    test: Wilcoxon
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "label": self.label,
+            "before": self.before.as_dict(),
+            "after": self.after.as_dict(),
+            "change": self.change.as_dict(),
+            "test": self.test.as_dict(),
+        }
+
+
+@dataclass(frozen=True)
+class Questionnaires:
+    participants: int
+    scales: tuple[ScaleSummary, ...]
+    items: tuple[ItemAgreement, ...]
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "participants": self.participants,
+            "scales": [s.as_dict() for s in self.scales],
+            "items": [i.as_dict() for i in self.items],
+        }
+
+
+@dataclass(frozen=True)
+class Correlation:
+    x: str
+    y: str
+    test: Pearson
+
+    def as_dict(self) -> dict[str, Any]:
+        return {"x": self.x, "y": self.y, **self.test.as_dict()}
+
+
+@dataclass(frozen=True)
+class Stats:
+    """Every reported figure; `as_dict()` is stats.json (JSON-ready: NaN becomes null)."""
+
+    format: int
+    opto_version: str
+    protocols: tuple[ProtocolUsed, ...]
+    parameters: Mapping[str, ParameterInfo]
+    """In the protocol's tuning order."""
+    data: DataUsed
+    handovers: HandoverCount
+    success_rate: SuccessRate
+    comparisons: Comparisons
+    tuned: Mapping[str, TunedValues]
+    evaluation: Evaluation
+    fluency: Mapping[str, FluencyChange]
+    questionnaires: Questionnaires | None
+    correlations: Mapping[str, Correlation] | None
+
+    def as_dict(self) -> dict[str, Any]:
+        tree = {
+            "format": self.format,
+            "opto_version": self.opto_version,
+            "protocols": [p.as_dict() for p in self.protocols],
+            "parameters": {k: v.as_dict() for k, v in self.parameters.items()},
+            "data": self.data.as_dict(),
+            "handovers": self.handovers.as_dict(),
+            "success_rate": self.success_rate.as_dict(),
+            "comparisons": self.comparisons.as_dict(),
+            "tuned": {k: v.as_dict() for k, v in self.tuned.items()},
+            "evaluation": self.evaluation.as_dict(),
+            "fluency": {k: v.as_dict() for k, v in self.fluency.items()},
+            "questionnaires": self.questionnaires.as_dict() if self.questionnaires else None,
+            "correlations": (
+                {k: v.as_dict() for k, v in self.correlations.items()}
+                if self.correlations is not None
+                else None
+            ),
+        }
+        cleaned: dict[str, Any] = _clean(tree)
+        return cleaned
+
+
+@dataclass(frozen=True)
 class Results:
-    stats: dict[str, Any]
+    stats: Stats
     per_participant: pd.DataFrame
     tuned: pd.DataFrame
     comparisons: pd.DataFrame
     fluency: pd.DataFrame
     parameters: Mapping[str, Parameter]
     order: tuple[str, ...]
-    notes: list[str] = field(default_factory=list)
+    notes: Sequence[str] = field(default_factory=tuple)
+
+
+# -- computing them -------------------------------------------------------------------------
 
 
 def analyse(study: Study) -> Results:
-    """The paper's Results section for this study (see `stats` keys for what each part holds)."""
+    """The paper's Results section for this study (see `Stats` for what each part holds)."""
     notes = list(study.notes)
     order = tuple(study.order)
     full_tuned = desc.full_sessions(study.tuned, study.sessions)
@@ -45,142 +298,139 @@ def analyse(study: Study) -> Results:
     full_activities = desc.full_sessions(study.activities, study.sessions)
 
     success = desc.success_by_participant(study.handovers)
-    failures = desc.failures(study.handovers)
     per_parameter, count_notes = desc.comparisons(full_choices, full_tuned, order)
     notes.extend(count_notes)
     totals = desc.comparison_totals(per_parameter, order)
     tuned = desc.tuned_values(full_tuned)
-    eval_parameters = desc.evaluation_by_parameter(study.evaluation, order)
     scores = desc.evaluation_scores(study.evaluation)
-    blocks = desc.fluency_blocks(full_handovers, full_activities)
-    flu = desc.fluency_wide(blocks)
-
-    stats: dict[str, Any] = {
-        "format": FORMAT,
-        "opto_version": __version__,
-        "protocols": [
-            {"name": p.name, "sha256": p.sha256, "sessions": p.sessions} for p in study.protocols
-        ],
-        "parameters": {name: desc.parameter_info(study.parameters)[name] for name in order},
-        "data": {
-            "participants": len(study.participants),
-            "sessions": [f"{r.participant}/{r.session}" for r in study.sessions.itertuples()],
-            "left_out": list(study.left_out),
-            "skipped": [{"what": s.what, "problem": s.problem} for s in study.skipped],
-        },
-    }
-    per_handovers = success["handovers"]
-    stats["handovers"] = {
-        "total": int(per_handovers.sum()),
-        "per_participant": desc.summary(per_handovers),
-    }
-    stats["success_rate"] = {
-        **desc.summary(success["success_rate"]),
-        "handovers": int(per_handovers.sum()),
-        "failed": int(success["failed"].sum()),
-        "failures": [
-            {"failure": str(r["failure"]), "phase": str(r["phase"]), "count": int(r["count"])}
-            for r in failures.to_dict("records")
-        ],
-    }
-    stats["comparisons"] = {
-        "per_parameter": {
-            name: {
-                "comparisons": desc.summary(
-                    per_parameter.loc[per_parameter["parameter"] == name, "comparisons"]
-                ),
-                "seconds": desc.summary(
-                    per_parameter.loc[per_parameter["parameter"] == name, "seconds"]
-                ),
-            }
-            for name in order
-        },
-        "total": {
-            "comparisons": desc.summary(totals["comparisons"]),
-            "seconds": desc.summary(totals["seconds"]),
-        },
-    }
-    tuned_stats: dict[str, Any] = {}
-    for name in order:
-        p = study.parameters[name]
-        values = tuned.loc[tuned["parameter"] == name, "value"]
-        test = inf.wilcoxon(
-            desc.offsets(tuned, p),
-            "wilcoxon signed-rank, one-sample against the range's midpoint, two-sided",
-        )
-        tuned_stats[name] = {
-            **desc.summary(values),
-            "midpoint": float(p.midpoint),
-            "at_midpoint": desc.share_at(tuned, p, p.midpoint),
-            "test": test.as_dict(),
-        }
-    stats["tuned"] = tuned_stats
-    score_summary = desc.summary(scores["correct"])
-    stats["evaluation"] = {
-        "per_parameter": {
-            str(r["parameter"]): {
-                "trials": int(r["trials"]),
-                "participants": int(r["participants"]),
-                "correct": int(r["correct"]),
-                "share": float(r["share"]),
-            }
-            for r in eval_parameters.to_dict("records")
-        },
-        "score": {
-            **score_summary,
-            "trials": desc.summary(scores["trials"]),
-            "share": desc.summary(scores["correct"] / scores["trials"]),
-        },
-    }
-    flu_stats: dict[str, Any] = {}
-    for metric in fluency.METRICS:
-        before, after = flu[f"{metric}_before"], flu[f"{metric}_after"]
-        flu_stats[metric] = {
-            "label": fluency.LABELS[metric],
-            "before": desc.summary(before),
-            "after": desc.summary(after),
-            "change": desc.summary(flu[f"{metric}_change"]),
-            "test": inf.paired(before, after).as_dict(),
-        }
-    stats["fluency"] = flu_stats
+    flu = desc.fluency_wide(desc.fluency_blocks(full_handovers, full_activities))
 
     wide_scores = pd.DataFrame(columns=["participant"])
-    stats["questionnaires"] = None
-    stats["correlations"] = None
+    questionnaires: Questionnaires | None = None
+    correlations: dict[str, Correlation] | None = None
     if study.instruments is not None and not study.questionnaires.empty:
         scale_scores, scale_notes = quest.scale_scores(study.questionnaires, study.instruments)
         notes.extend(scale_notes)
         wide_scores = quest.scores_wide(scale_scores)
-        stats["questionnaires"] = {
-            "participants": int(scale_scores["participant"].nunique()),
-            "scales": quest.scale_summary(scale_scores, study.instruments),
-            "items": quest.item_agreement(study.questionnaires, study.instruments),
-        }
-        stats["correlations"] = _correlations(
-            success, flu, wide_scores, dict(study.instruments.analysis)
+        questionnaires = Questionnaires(
+            participants=int(scale_scores["participant"].nunique()),
+            scales=tuple(quest.scale_summary(scale_scores, study.instruments)),
+            items=tuple(quest.item_agreement(study.questionnaires, study.instruments)),
         )
-    stats["data"]["notes"] = notes
+        correlations = _correlations(success, flu, wide_scores, dict(study.instruments.analysis))
 
+    info = desc.parameter_info(study.parameters)
+    stats = Stats(
+        format=FORMAT,
+        opto_version=__version__,
+        protocols=tuple(ProtocolUsed(p.name, p.sha256, p.sessions) for p in study.protocols),
+        parameters={name: info[name] for name in order},
+        data=DataUsed(
+            participants=len(study.participants),
+            sessions=tuple(f"{r.participant}/{r.session}" for r in study.sessions.itertuples()),
+            left_out=tuple(study.left_out),
+            skipped=tuple(study.skipped),
+            notes=tuple(notes),
+        ),
+        handovers=HandoverCount(
+            int(success["handovers"].sum()), desc.summary(success["handovers"])
+        ),
+        success_rate=_success_rate(success, desc.failures(study.handovers)),
+        comparisons=_comparisons(per_parameter, totals, order),
+        tuned={name: _tuned(tuned, study.parameters[name]) for name in order},
+        evaluation=_evaluation(desc.evaluation_by_parameter(study.evaluation, order), scores),
+        fluency={metric: _fluency(flu, metric) for metric in fluency.METRICS},
+        questionnaires=questionnaires,
+        correlations=correlations,
+    )
     per_participant = _per_participant(
         study, success, per_parameter, totals, tuned, scores, flu, wide_scores, order
     )
     return Results(
-        stats=_clean(stats),
+        stats=stats,
         per_participant=per_participant,
         tuned=tuned,
         comparisons=per_parameter,
         fluency=flu,
         parameters=study.parameters,
         order=order,
-        notes=notes,
+        notes=tuple(notes),
+    )
+
+
+def _success_rate(success: pd.DataFrame, failures: pd.DataFrame) -> SuccessRate:
+    return SuccessRate(
+        rate=desc.summary(success["success_rate"]),
+        handovers=int(success["handovers"].sum()),
+        failed=int(success["failed"].sum()),
+        failures=tuple(
+            FailureCount(str(r["failure"]), str(r["phase"]), int(r["count"]))
+            for r in failures.to_dict("records")
+        ),
+    )
+
+
+def _comparisons(
+    per_parameter: pd.DataFrame, totals: pd.DataFrame, order: Sequence[str]
+) -> Comparisons:
+    def effort(rows: pd.DataFrame) -> Effort:
+        return Effort(desc.summary(rows["comparisons"]), desc.summary(rows["seconds"]))
+
+    return Comparisons(
+        per_parameter={
+            name: effort(per_parameter[per_parameter["parameter"] == name]) for name in order
+        },
+        total=effort(totals),
+    )
+
+
+def _tuned(tuned: pd.DataFrame, p: Parameter) -> TunedValues:
+    return TunedValues(
+        values=desc.summary(tuned.loc[tuned["parameter"] == p.name, "value"]),
+        midpoint=float(p.midpoint),
+        at_midpoint=desc.share_at(tuned, p, p.midpoint),
+        test=inf.wilcoxon(
+            desc.offsets(tuned, p),
+            "wilcoxon signed-rank, one-sample against the range's midpoint, two-sided",
+        ),
+    )
+
+
+def _evaluation(by_parameter: pd.DataFrame, scores: pd.DataFrame) -> Evaluation:
+    return Evaluation(
+        per_parameter={
+            str(r["parameter"]): MovedParameter(
+                trials=int(r["trials"]),
+                participants=int(r["participants"]),
+                correct=int(r["correct"]),
+                share=float(r["share"]),
+            )
+            for r in by_parameter.to_dict("records")
+        },
+        score=EvaluationScore(
+            correct=desc.summary(scores["correct"]),
+            trials=desc.summary(scores["trials"]),
+            share=desc.summary(scores["correct"] / scores["trials"]),
+        ),
+    )
+
+
+def _fluency(flu: pd.DataFrame, metric: str) -> FluencyChange:
+    before, after = flu[f"{metric}_before"], flu[f"{metric}_after"]
+    return FluencyChange(
+        label=fluency.LABELS[metric],
+        before=desc.summary(before),
+        after=desc.summary(after),
+        change=desc.summary(flu[f"{metric}_change"]),
+        test=inf.paired(before, after),
     )
 
 
 def _correlations(
     success: pd.DataFrame, flu: pd.DataFrame, scores: pd.DataFrame, analysis: Mapping[str, str]
-) -> dict[str, Any]:
+) -> dict[str, Correlation]:
     """The paper's correlations (V-D, V-E), where the questionnaires define the scales."""
-    out: dict[str, Any] = {}
+    out: dict[str, Correlation] = {}
     table = success.merge(scores, on="participant", how="left").merge(
         flu, on="participant", how="left"
     )
@@ -191,17 +441,13 @@ def _correlations(
     for key, label in (("trust", "success_trust"), ("safety", "success_safety")):
         scale = analysis.get(key)
         if scale:
-            res = inf.pearson(table["success_rate"], column(scale))
-            out[label] = {"x": "success_rate", "y": scale, **res.as_dict()}
+            test = inf.pearson(table["success_rate"], column(scale))
+            out[label] = Correlation("success_rate", scale, test)
     scale = analysis.get("perceived_fluency")
     if scale:
         for metric in fluency.METRICS:
-            res = inf.pearson(column(f"{metric}_change"), column(scale))
-            out[f"{metric}_change_perceived_fluency"] = {
-                "x": f"{metric}_change",
-                "y": scale,
-                **res.as_dict(),
-            }
+            test = inf.pearson(column(f"{metric}_change"), column(scale))
+            out[f"{metric}_change_perceived_fluency"] = Correlation(f"{metric}_change", scale, test)
     return out
 
 

@@ -2,35 +2,24 @@
 
 from __future__ import annotations
 
-import functools
 import json
 import shutil
-from collections.abc import Callable
 from pathlib import Path
 
-import analysis_data
 import pandas as pd
 import pytest
-from analysis_data import STUDY, STUDY_PROTOCOL
 from typer.testing import CliRunner
 
-from opto_cli.analysis import load, synthetic
-from opto_cli.analysis.load import ChoiceLogError, effective_choices
+from opto_cli.analysis import load
+from opto_cli.analysis.rules import ChoiceLogError, effective_choices
 from opto_cli.cli import app
 from opto_cli.errors import OptoError
 from opto_cli.protocol import load_protocol
+from opto_cli.testing import synthetic
 
-
-@pytest.fixture
-def fixture_study() -> load.Study:
-    return analysis_data.fixture_study()
-
-
-@pytest.fixture
-def make_study(tmp_path: Path) -> Callable[..., Path]:
-    """make_study("P01", "P02"): synthetic participants in a fresh data folder."""
-    return functools.partial(analysis_data.make_study, tmp_path)
-
+FIXTURES = Path(__file__).resolve().parent.parent / "fixtures"
+STUDY = FIXTURES / "study"
+STUDY_PROTOCOL = FIXTURES / "protocol.toml"
 
 runner = CliRunner()
 
@@ -233,7 +222,7 @@ def test_a_protocol_that_cannot_be_found_asks_for_it(make_study, tmp_path) -> No
     moved = tmp_path / "moved.toml"
     moved.write_text(STUDY_PROTOCOL.read_text() + "\n# moved\n")
     root = make_study("P01")
-    synthetic.write_participant(root, load_protocol(moved), "P02", 5)
+    synthetic.write_participant(root, load_protocol(moved), "P02", 5, session_format=1)
     moved.unlink()
     result = runner.invoke(app, ["analyze", str(root), "--participants", "P02"])
     assert result.exit_code == 2
@@ -243,7 +232,7 @@ def test_a_protocol_that_cannot_be_found_asks_for_it(make_study, tmp_path) -> No
 def test_the_later_full_session_counts_and_evaluation_sessions_add_trials(make_study) -> None:
     root = make_study("P01")
     make_study("P01", seed=9)  # a second full run: P01/S2
-    study = load.load_study(root, protocol=STUDY_PROTOCOL)
+    study = load.load_study(root)
     assert study.sessions["session"].tolist() == ["S2"]
     assert study.notes == ["P01/S1 not used: P01/S2 is P01's later full session"]
 
@@ -283,7 +272,7 @@ def test_an_explicit_protocol_file_with_another_sha256_is_used_and_said(make_stu
     protocol = tmp_path / "study.toml"
     protocol.write_text(STUDY_PROTOCOL.read_text() + "\n# as run\n")
     root = make_study()
-    synthetic.write_participant(root, load_protocol(protocol), "P01", 3)
+    synthetic.write_participant(root, load_protocol(protocol), "P01", 3, session_format=1)
     protocol.write_text(STUDY_PROTOCOL.read_text() + "\n# a comment added after the study\n")
     result = runner.invoke(app, ["analyze", str(root)])
     assert result.exit_code == 2 and "was not found" in result.stderr
@@ -293,3 +282,141 @@ def test_an_explicit_protocol_file_with_another_sha256_is_used_and_said(make_stu
     assert result.exit_code == 0, result.output
     notes = json.loads(result.stdout)["data"]["notes"]
     assert any(f"--protocol {protocol} (a different file) gives the parameter" in n for n in notes)
+
+
+# --- the protocol travels with the session (session.json format 2) ---------------------------
+
+
+def edit_meta(path: Path, **protocol: str) -> None:
+    """Change keys of a session.json's `protocol` record."""
+    meta = json.loads(path.read_text())
+    meta["protocol"].update(protocol)
+    path.write_text(json.dumps(meta, indent=2))
+
+
+def protocol_copy(tmp_path: Path, note: str) -> Path:
+    """A copy of the study's protocol with a sha256 of its own (no other file matches it)."""
+    path = tmp_path / "elsewhere" / "as_run.toml"
+    path.parent.mkdir(exist_ok=True)
+    path.write_text(STUDY_PROTOCOL.read_text() + f"\n# {note}\n")
+    return path
+
+
+def test_a_format_2_study_needs_no_protocol_file(make_study, tmp_path) -> None:
+    path = protocol_copy(tmp_path, "run, then deleted")
+    protocol = load_protocol(path)
+    root = make_study()
+    for n, pid in enumerate(("P01", "P02", "P03"), start=1):
+        synthetic.write_participant(root, protocol, pid, n)
+    meta = json.loads((root / "P01" / "S1" / "session.json").read_text())
+    assert meta["format"] == 2 and meta["protocol"]["text"] == path.read_text()
+    path.unlink()
+    path.parent.rmdir()
+    result = runner.invoke(app, ["analyze", str(root), "--format", "json"])
+    assert result.exit_code == 0, result.output
+    stats = json.loads(result.stdout)
+    assert stats["protocols"] == [{"name": "handover", "sha256": protocol.sha256, "sessions": 3}]
+    assert stats["data"]["participants"] == 3 and stats["data"]["notes"] == []
+    study = load.load_study(root)
+    assert study.protocols[0].source == "session.json"
+    assert study.protocols[0].path == str(path)
+    assert study.parameters == protocol.parameters and study.order == protocol.order
+
+
+def test_a_format_1_session_is_analysed_with_the_text_of_a_format_2_one(make_study, tmp_path):
+    path = protocol_copy(tmp_path, "both formats")
+    protocol = load_protocol(path)
+    root = make_study()
+    synthetic.write_participant(root, protocol, "P01", 1, session_format=1)
+    synthetic.write_participant(root, protocol, "P02", 2)
+    path.unlink()
+    study = load.load_study(root)
+    assert study.participants == ["P01", "P02"]
+    assert [(p.sha256, p.sessions, p.source) for p in study.protocols] == [
+        (protocol.sha256, 2, "session.json")
+    ]
+
+
+def test_the_format_1_fixture_still_loads_from_its_protocol_file(fixture_study) -> None:
+    meta = json.loads((STUDY / "P01" / "S1" / "session.json").read_text())
+    assert meta["format"] == 1 and "text" not in meta["protocol"]
+    (info,) = fixture_study.protocols
+    assert info.source == "file" and info.path == str(STUDY_PROTOCOL)
+    assert info.sessions == 9  # P09's aborted session is read, then left out
+
+
+def test_a_protocol_text_that_does_not_match_its_sha256_is_refused(make_study) -> None:
+    root = make_study("P01", "P02")
+    meta_path = root / "P02" / "S1" / "session.json"
+    text = json.loads(meta_path.read_text())["protocol"]["text"]
+    edit_meta(meta_path, text=text.replace('max = "23"', 'max = "25"'))
+    result = runner.invoke(app, ["analyze", str(root)])
+    assert result.exit_code == 2
+    assert f"{meta_path}: protocol.text does not match protocol.sha256" in result.stderr
+    result = runner.invoke(app, ["analyze", str(root), "--skip-bad", "--format", "json"])
+    assert result.exit_code == 0, result.output
+    assert "Skipped P02/S1:" in result.stderr and str(meta_path) in result.stderr
+    assert json.loads(result.stdout)["data"]["sessions"] == ["P01/S1"]
+
+
+def test_a_carried_text_that_is_not_a_protocol_names_the_session(make_study) -> None:
+    import hashlib
+
+    root = make_study("P01", "P02")
+    meta_path = root / "P01" / "S1" / "session.json"
+    text = 'name = "handover"\n[parameters\n'
+    edit_meta(meta_path, text=text, sha256=hashlib.sha256(text.encode()).hexdigest())
+    with pytest.raises(OptoError) as err:
+        load.load_study(root)
+    assert err.value.message.startswith(f"{meta_path}: protocol.text: ")
+    assert "is not valid TOML" in err.value.message
+    study = load.load_study(root, skip_bad=True)
+    assert study.participants == ["P02"] and study.skipped[0].what == "P01/S1"
+
+
+@pytest.mark.parametrize(
+    ("change", "message"),
+    [
+        ({"format": 3}, "format 3 is not one this opto reads (1 to 2)"),
+        (
+            {"protocol": {"name": "handover", "sha256": "ab" * 32}},
+            "missing protocol.text (format 2 carries the protocol)",
+        ),
+        ({"participant": "P 01"}, "participant 'P 01' is not an id such as P07"),
+        ({"session": "S01"}, "session 'S01' is not an id such as S1"),
+    ],
+)
+def test_a_session_json_the_analysis_cannot_use_is_malformed(make_study, change, message):
+    root = make_study("P01")
+    meta_path = root / "P01" / "S1" / "session.json"
+    meta = json.loads(meta_path.read_text())
+    meta_path.write_text(json.dumps({**meta, **change}))
+    with pytest.raises(OptoError) as err:
+        load.load_study(root)
+    assert err.value.message == f"{meta_path}: {message}"
+
+
+def test_protocol_is_said_to_be_unused_when_every_session_carries_its_text(make_study) -> None:
+    root = make_study("P01")
+    study = load.load_study(root, protocol=STUDY_PROTOCOL)
+    assert study.notes == [
+        f"--protocol {STUDY_PROTOCOL} is not used: every session carries the text of the "
+        "protocol it ran under"
+    ]
+
+
+def test_an_undo_naming_another_comparison_is_malformed(make_study) -> None:
+    root = make_study("P01")
+    path = root / "P01" / "S1" / "choices.csv"
+    lines = path.read_text().splitlines()
+    undo = lines[2].split(",")  # v_max comparison 2 (no undo in this session before it)
+    assert undo[:3] == ["v_max", "2", "choose"]
+    undo[1:3] = ["1", "undo"]
+    lines.insert(3, ",".join(undo))
+    path.write_text("\n".join(lines) + "\n")
+    with pytest.raises(OptoError) as err:
+        load.load_study(root)
+    assert (
+        f"{path}: row 3 (line 4): undo of v_max comparison 1, but its last standing choice is "
+        "comparison 2"
+    ) in err.value.message

@@ -3,28 +3,31 @@
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import json
 import os
+import shutil
 from pathlib import Path
+from typing import Any
 
-import analysis_data
 import pytest
-from analysis_data import STUDY, STUDY_PROTOCOL, read_csv
 from typer.testing import CliRunner
 
-from opto_cli.analysis import report
-from opto_cli.analysis.results import Results
+from opto_cli.analysis import load, report, results
+from opto_cli.analysis.results import Results, Stats
 from opto_cli.cli import app
 
-
-@pytest.fixture
-def fixture_results() -> Results:
-    return analysis_data.fixture_results()
-
-
+FIXTURES = Path(__file__).resolve().parent.parent / "fixtures"
+STUDY = FIXTURES / "study"
+STUDY_PROTOCOL = FIXTURES / "protocol.toml"
 GOLDEN = Path(__file__).resolve().parent / "golden_report.md"
 runner = CliRunner()
+
+
+def read_csv(path: Path) -> list[dict[str, str]]:
+    with path.open(encoding="utf-8", newline="") as handle:
+        return list(csv.DictReader(handle))
 
 
 def test_report_md_of_the_fixture_is_the_golden_one(fixture_results: Results) -> None:
@@ -55,8 +58,8 @@ def test_out_writes_every_file(tmp_path: Path) -> None:
     assert [p03[f"tuned_{name}"] for name in tuned] == list(tuned.values())
 
 
-def test_stats_json_holds_every_test_with_statistic_p_and_n(fixture_results: Results) -> None:
-    stats = json.loads(report.stats_json(fixture_results.stats))
+def test_stats_json_holds_every_test_with_statistic_p_and_n(fixture_stats: dict[str, Any]) -> None:
+    stats = fixture_stats
     tests = [t["test"] for t in stats["tuned"].values()] + [
         f["test"] for f in stats["fluency"].values()
     ]
@@ -76,7 +79,7 @@ def test_json_format_prints_stats_json_only(tmp_path: Path) -> None:
     assert "Left out 1 incomplete" in result.stderr
 
 
-def test_terminal_tables(fixture_results: Results) -> None:
+def test_terminal_tables(fixture_stats: dict[str, Any]) -> None:
     result = runner.invoke(app, ["analyze", str(STUDY), "--protocol", str(STUDY_PROTOCOL)])
     assert result.exit_code == 0
     for title in (
@@ -88,7 +91,7 @@ def test_terminal_tables(fixture_results: Results) -> None:
         "Correlations",
     ):
         assert title in result.stdout
-    sr = fixture_results.stats["success_rate"]
+    sr = fixture_stats["success_rate"]
     assert f"{sr['mean'] * 100:.2f} ± {sr['sd'] * 100:.2f}" in result.stdout
 
 
@@ -96,3 +99,53 @@ def test_help_ends_with_an_example() -> None:
     for command in ("analyze", "questionnaire"):
         result = runner.invoke(app, [command, "--help"])
         assert result.exit_code == 0 and "Example: opto " + command in result.stdout
+
+
+def test_the_results_are_typed_and_stats_json_is_their_dict(
+    fixture_results: Results, fixture_stats: dict[str, Any]
+) -> None:
+    stats = fixture_results.stats
+    assert isinstance(stats, Stats)
+    with pytest.raises(dataclasses.FrozenInstanceError):
+        stats.format = 2  # type: ignore[misc]
+    assert list(fixture_stats) == [
+        "format",
+        "opto_version",
+        "protocols",
+        "parameters",
+        "data",
+        "handovers",
+        "success_rate",
+        "comparisons",
+        "tuned",
+        "evaluation",
+        "fluency",
+        "questionnaires",
+        "correlations",
+    ]
+    assert list(fixture_stats["data"]) == [
+        "participants",
+        "sessions",
+        "left_out",
+        "skipped",
+        "notes",
+    ]
+    assert stats.tuned["v_max"].test.p == fixture_stats["tuned"]["v_max"]["test"]["p"]
+    assert stats.success_rate.rate.mean == fixture_stats["success_rate"]["mean"]
+    assert stats.evaluation.score.correct.n == fixture_stats["evaluation"]["score"]["n"]
+    assert stats.questionnaires is not None
+    assert [s.scale for s in stats.questionnaires.scales] == [
+        s["scale"] for s in fixture_stats["questionnaires"]["scales"]
+    ]
+
+
+def test_without_questionnaires_their_parts_are_null(tmp_path: Path) -> None:
+    root = tmp_path / "data"
+    shutil.copytree(STUDY / "P01", root / "P01")
+    shutil.copytree(STUDY / "P02", root / "P02")
+    res = results.analyse(load.load_study(root, protocol=STUDY_PROTOCOL, instruments=None))
+    assert res.stats.questionnaires is None and res.stats.correlations is None
+    tree = json.loads(report.stats_json(res.stats))
+    assert tree["questionnaires"] is None and tree["correlations"] is None
+    titles = [s.title for s in report.sections(res.stats)]
+    assert "Questionnaires" not in titles and titles[0] == "Data"

@@ -3,23 +3,46 @@ the fixture's CSV files read with the csv module, arithmetic by hand, scipy call
 
 from __future__ import annotations
 
+import csv
 import math
 import statistics
+import tomllib
 from collections import defaultdict
 from decimal import Decimal
+from pathlib import Path
+from typing import Any
 
-import analysis_data
 import numpy as np
 import pytest
-from analysis_data import STUDY, USED, protocol_table, read_csv, table
 from scipy import stats
 
 from opto_cli.analysis.results import Results
 
+FIXTURES = Path(__file__).resolve().parent.parent / "fixtures"
+STUDY = FIXTURES / "study"
+STUDY_PROTOCOL = FIXTURES / "protocol.toml"
+USED = [(f"P{n:02d}", "S1") for n in range(1, 9)] + [("P03", "S2")]
+"""The sessions `opto analyze` uses: P09's aborted session is left out."""
+Stats = dict[str, Any]
+"""stats.json as read (the `fixture_stats` fixture)."""
 
-@pytest.fixture
-def fixture_results() -> Results:
-    return analysis_data.fixture_results()
+
+def read_csv(path: Path) -> list[dict[str, str]]:
+    with path.open(encoding="utf-8", newline="") as handle:
+        return list(csv.DictReader(handle))
+
+
+def table(name: str, sessions: list[tuple[str, str]] = USED) -> list[dict[str, str]]:
+    """Rows of one table from the used sessions, with `participant` and `session` added."""
+    out = []
+    for participant, session in sessions:
+        for row in read_csv(STUDY / participant / session / name):
+            out.append({"participant": participant, "session": session, **row})
+    return out
+
+
+def protocol_table() -> dict[str, Any]:
+    return tomllib.loads(STUDY_PROTOCOL.read_text(encoding="utf-8"))
 
 
 ORDER = ["v_max", "x", "y", "z", "f_min"]
@@ -40,20 +63,20 @@ def check_summary(got: dict, values: list[float]) -> None:
     assert got["max"] == pytest.approx(max(values))
 
 
-def test_the_aborted_session_is_left_out(fixture_results: Results) -> None:
-    data = fixture_results.stats["data"]
+def test_the_aborted_session_is_left_out(fixture_stats: Stats) -> None:
+    data = fixture_stats["data"]
     assert data["left_out"] == ["P09/S1 (aborted)"]
     assert data["participants"] == 8
     assert sorted(data["sessions"]) == sorted(f"{p}/{s}" for p, s in USED)
 
 
-def test_success_rate_per_participant_over_all_phases(fixture_results: Results) -> None:
+def test_success_rate_per_participant_over_all_phases(fixture_stats: Stats) -> None:
     rates, counts = [], []
     for rows in by_participant(table("handovers.csv")).values():
         failed = sum(r["success"] == "false" for r in rows)
         rates.append(1 - failed / len(rows))
         counts.append(len(rows))
-    sr = fixture_results.stats["success_rate"]
+    sr = fixture_stats["success_rate"]
     check_summary(sr, rates)
     assert sr["handovers"] == sum(counts)
     failed = [r for r in table("handovers.csv") if r["success"] == "false"]
@@ -63,7 +86,7 @@ def test_success_rate_per_participant_over_all_phases(fixture_results: Results) 
         by_reason[(r["failure"], r["phase"])] += 1
     assert {(f["failure"], f["phase"]): f["count"] for f in sr["failures"]} == by_reason
     assert min(rates) < 1  # the fixture has failures, so the range means something
-    check_summary(fixture_results.stats["handovers"]["per_participant"], counts)
+    check_summary(fixture_stats["handovers"]["per_participant"], counts)
 
 
 def standing(rows: list[dict[str, str]]) -> list[dict[str, str]]:
@@ -77,7 +100,7 @@ def standing(rows: list[dict[str, str]]) -> list[dict[str, str]]:
     return [r for rs in kept.values() for r in rs]
 
 
-def test_comparisons_per_parameter_and_in_total(fixture_results: Results) -> None:
+def test_comparisons_per_parameter_and_in_total(fixture_stats: Stats) -> None:
     full = [(p, s) for p, s in USED if s == "S1"]
     per: dict[str, list[float]] = defaultdict(list)
     totals = []
@@ -90,15 +113,15 @@ def test_comparisons_per_parameter_and_in_total(fixture_results: Results) -> Non
             per[name].append(sum(r["parameter"] == name for r in kept))
         totals.append(len(kept))
     assert undone > 0  # the fixture exercises undo
-    comp = fixture_results.stats["comparisons"]
+    comp = fixture_stats["comparisons"]
     for name in ORDER:
         check_summary(comp["per_parameter"][name]["comparisons"], per[name])
     check_summary(comp["total"]["comparisons"], totals)
 
 
-def test_seconds_per_parameter(fixture_results: Results) -> None:
+def test_seconds_per_parameter(fixture_stats: Stats) -> None:
     tuned = table("tuned.csv")
-    comp = fixture_results.stats["comparisons"]
+    comp = fixture_stats["comparisons"]
     for name in ORDER:
         seconds = [float(r["seconds"]) for r in tuned if r["parameter"] == name]
         check_summary(comp["per_parameter"][name]["seconds"], seconds)
@@ -119,14 +142,14 @@ def hand_z(d: np.ndarray) -> float:
     return float((w_plus - n * (n + 1) / 4) / math.sqrt(var))
 
 
-def test_tuned_values_against_the_midpoint(fixture_results: Results) -> None:
+def test_tuned_values_against_the_midpoint(fixture_stats: Stats) -> None:
     params = protocol_table()["parameters"]
     tuned = table("tuned.csv")
     for name in ORDER:
         texts = [r["value"] for r in tuned if r["parameter"] == name]
         mid = (Decimal(params[name]["min"]) + Decimal(params[name]["max"])) / 2
         offsets = np.array([float(Decimal(t) - mid) for t in texts])
-        got = fixture_results.stats["tuned"][name]
+        got = fixture_stats["tuned"][name]
         check_summary(got, [float(t) for t in texts])
         assert got["midpoint"] == float(mid)
         assert got["at_midpoint"]["count"] == sum(Decimal(t) == mid for t in texts)
@@ -143,16 +166,16 @@ def test_tuned_values_against_the_midpoint(fixture_results: Results) -> None:
         assert test["r"] == pytest.approx(hand_z(offsets) / math.sqrt(test["n_used"]))
 
 
-def test_share_who_kept_the_side_at_the_centre(fixture_results: Results) -> None:
+def test_share_who_kept_the_side_at_the_centre(fixture_stats: Stats) -> None:
     ys = [Decimal(r["value"]) for r in table("tuned.csv") if r["parameter"] == "y"]
-    at = fixture_results.stats["tuned"]["y"]["at_midpoint"]
+    at = fixture_stats["tuned"]["y"]["at_midpoint"]
     assert at["count"] == sum(y == 0 for y in ys)
     assert at["share"] == pytest.approx(sum(y == 0 for y in ys) / len(ys))
 
 
-def test_evaluation_per_moved_parameter_and_per_participant(fixture_results: Results) -> None:
+def test_evaluation_per_moved_parameter_and_per_participant(fixture_stats: Stats) -> None:
     rows = table("evaluation.csv")  # P03's `opto evaluate` session counts with the others
-    ev = fixture_results.stats["evaluation"]
+    ev = fixture_stats["evaluation"]
     for name in {r["parameter"] for r in rows}:
         mine = [r for r in rows if r["parameter"] == name]
         correct = sum(r["correct"] == "true" for r in mine)
@@ -249,9 +272,9 @@ def test_fluency_before_and_after_tuning(fixture_results: Results) -> None:
             )
 
 
-def test_fluency_tests_are_paired_wilcoxon(fixture_results: Results) -> None:
+def test_fluency_tests_are_paired_wilcoxon(fixture_results: Results, fixture_stats: Stats) -> None:
     flu = fixture_results.fluency
-    for metric, got in fixture_results.stats["fluency"].items():
+    for metric, got in fixture_stats["fluency"].items():
         before = flu[f"{metric}_before"].to_numpy()
         after = flu[f"{metric}_after"].to_numpy()
         check_summary(got["before"], list(before))
@@ -302,11 +325,11 @@ def hand_scales() -> dict[str, dict[str, float]]:
     return out
 
 
-def test_questionnaire_scales_and_agreement(fixture_results: Results) -> None:
+def test_questionnaire_scales_and_agreement(fixture_stats: Stats) -> None:
     hand = hand_scales()
     assert sorted(hand) == [f"P0{n}" for n in range(1, 8)]
     assert "tam.usefulness" not in hand["P02"]  # one item left unanswered: not scored
-    scales = {s["scale"]: s for s in fixture_results.stats["questionnaires"]["scales"]}
+    scales = {s["scale"]: s for s in fixture_stats["questionnaires"]["scales"]}
     for scale, got in scales.items():
         values = [s[scale] for s in hand.values() if scale in s]
         check_summary(got, values)
@@ -314,16 +337,16 @@ def test_questionnaire_scales_and_agreement(fixture_results: Results) -> None:
         assert got["agree_at"] == threshold
         assert got["agree"] == sum(v >= threshold for v in values)
     assert scales["tam.usefulness"]["n"] == 6
-    assert any("P02 tam.usefulness" in n for n in fixture_results.stats["data"]["notes"])
+    assert any("P02 tam.usefulness" in n for n in fixture_stats["data"]["notes"])
 
 
-def test_correlations_the_paper_reports(fixture_results: Results) -> None:
+def test_correlations_the_paper_reports(fixture_results: Results, fixture_stats: Stats) -> None:
     hand = hand_scales()
     success = {
         p: 1 - sum(r["success"] == "false" for r in rs) / len(rs)
         for p, rs in by_participant(table("handovers.csv")).items()
     }
-    corr = fixture_results.stats["correlations"]
+    corr = fixture_stats["correlations"]
     for key, scale in (("success_trust", "mdmt"), ("success_safety", "godspeed_safety")):
         who = [p for p in success if scale in hand.get(p, {})]
         expected = stats.pearsonr([success[p] for p in who], [hand[p][scale] for p in who])

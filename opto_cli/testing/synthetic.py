@@ -1,11 +1,15 @@
 """Synthetic sessions for tests, the benchmark and the docs: the study's tables, no physics.
 
-Each participant is a seeded `opto_cli.participant.SimulatedParticipant`; the OA is the real one
-(`opto_cli.oa`), so choices, undo rows, tuned values and evaluation answers follow the protocol.
-Handover timelines come from a simple kinematic sketch (pick, move, a reach at v_max, wait for
-the pull, release, retract; the person reacts later the further the handover is from their
-ideal), not from the simulator: these files exercise the analysis, they are not results.
-Everything is written through `storage.SessionWriter`.
+Test support (`opto_cli.testing`), not used by any command. Each participant is a seeded
+`opto_cli.participant.SimulatedParticipant`; the OA is the real one (`opto_cli.oa`), so choices,
+undo rows, tuned values and evaluation answers follow the protocol. Handover timelines come
+from a simple kinematic sketch (pick, move, a reach at v_max, wait for the pull, release,
+retract; the person reacts later the further the handover is from their ideal), not from the
+simulator: these files exercise the analysis, they are not results.
+
+Everything is written through `storage.SessionWriter` in the current `session.json` format
+(`vocab.FORMAT_VERSION`: the protocol's text travels with the session), with the names of
+`opto_cli.vocab` (parameters, phases, tables).
 """
 
 from __future__ import annotations
@@ -23,13 +27,33 @@ from opto_cli import __version__, oa
 from opto_cli import participant as participant_mod
 from opto_cli.decimals import fmt
 from opto_cli.protocol import Protocol
+from opto_cli.questionnaire import WHENS, Instruments, storage_rows
 from opto_cli.questionnaire import Answer as QuestionnaireAnswer
-from opto_cli.questionnaire import Instruments, storage_rows
-from opto_cli.storage import SessionWriter, append_questionnaire
+from opto_cli.robot.types import FAILURES
+from opto_cli.storage import SessionWriter, append_questionnaire, protocol_record
+from opto_cli.vocab import (
+    ACTIVITIES,
+    CHOICES,
+    EVALUATION,
+    FORMAT_VERSION,
+    HANDOVERS,
+    PARAMETERS,
+    PHASES,
+    SCHEMAS,
+    TUNED,
+    AnswerSource,
+    Kind,
+    Phase,
+    Status,
+)
 
 FAILURE_RATE = 0.01
 UNDO_RATE = 0.03
 START = datetime(2026, 3, 2, 9, 0, tzinfo=UTC)
+LEGACY_FORMAT = 1
+"""`session_format=1`: a `session.json` that names its protocol file but not its text."""
+ANSWERS: AnswerSource = "simulated"
+"""Who answers in a synthetic session: a simulated participant."""
 
 
 @dataclass
@@ -48,7 +72,7 @@ class _Run:
     def handover(
         self,
         values: Mapping[str, Decimal],
-        phase: str,
+        phase: Phase,
         parameter: str | None = None,
         comparison: int | None = None,
         trial: int | None = None,
@@ -61,7 +85,7 @@ class _Run:
     def pair(
         self,
         values: Sequence[Mapping[str, Decimal]],
-        phase: str,
+        phase: Phase,
         parameter: str,
         comparison: int | None = None,
         trial: int | None = None,
@@ -82,7 +106,7 @@ class _Run:
     def _one(
         self,
         values: Mapping[str, Decimal],
-        phase: str,
+        phase: Phase,
         parameter: str | None,
         comparison: int | None,
         trial: int | None,
@@ -93,11 +117,11 @@ class _Run:
         hid = self.next_id
         self.next_id += 1
         timing = self.sim.person_timing(values, f"{phase}/{hid}")
-        v, x, y, z, f = (float(values[n]) for n in ("v_max", "x", "y", "z", "f_min"))
+        v, x, y, z, f = (float(values[n]) for n in PARAMETERS)
         robot = self.protocol.robot
         failure: str | None = None
         if rng.random() < FAILURE_RATE:
-            failure = rng.choice(["no_trajectory", "no_release", "drop"])
+            failure = rng.choice(FAILURES)
         acts: list[tuple[str, str, float, float]] = []
         pick_end = robot.pick_delay + 1.0 + rng.uniform(0.0, 0.1)
         move_end = pick_end + 1.0 + rng.uniform(0.0, 0.1)
@@ -165,7 +189,7 @@ class _Run:
     def _record(
         self,
         values: Mapping[str, Decimal],
-        phase: str,
+        phase: Phase,
         parameter: str | None,
         comparison: int | None,
         trial: int | None,
@@ -193,7 +217,7 @@ class _Run:
             "trial": trial,
             "slot": slot,
             "attempt": attempt,
-            **{name: fmt(values[name]) for name in ("v_max", "x", "y", "z", "f_min")},
+            **{name: fmt(values[name]) for name in PARAMETERS},
             "success": failure is None,
             "failure": failure,
             "duration": duration,
@@ -217,14 +241,23 @@ class _Run:
         return self.clock.isoformat(timespec="milliseconds")
 
 
-def _meta(protocol: Protocol, participant: str, seed: int, kind: str) -> dict[str, Any]:
+def _meta(
+    protocol: Protocol, participant: str, seed: int, kind: Kind, session_format: int
+) -> dict[str, Any]:
+    record = protocol_record(protocol)
+    if session_format == LEGACY_FORMAT:
+        del record["text"]  # format 1 named its protocol file only
+    elif session_format != FORMAT_VERSION:
+        raise ValueError(f"session_format {session_format}: expected 1 or {FORMAT_VERSION}")
+    elif not protocol.text:
+        raise ValueError("the protocol has no text (load it with protocol.load_protocol)")
     return {
         "participant": participant,
         "kind": kind,
-        "protocol": {"name": protocol.name, "path": str(protocol.path), "sha256": protocol.sha256},
+        "protocol": record,
         "opto_version": __version__,
         "seed": seed,
-        "answers": "synthetic",
+        "answers": ANSWERS,
         "reading": protocol.reading,
         "phase": "done",
     }
@@ -236,13 +269,15 @@ def write_participant(
     participant: str,
     seed: int,
     *,
-    status: str = "complete",
-    stop_after: str | None = None,
+    status: Status = "complete",
+    stop_after: Phase | None = None,
+    session_format: int = FORMAT_VERSION,
 ) -> Path:
     """One full synthetic session for `participant`; returns its folder.
 
     `stop_after` ("practice_before", "tuning", ...) ends the session after that phase, with
-    `status` as given (e.g. "aborted"), to make an incomplete session.
+    `status` as given (e.g. "aborted"), to make an incomplete session. `session_format` 1
+    writes a `session.json` as opto did before the protocol's text travelled with it.
     """
     rng = random.Random(f"synthetic/{seed}")
     sim = participant_mod.draw(protocol, seed)
@@ -251,8 +286,7 @@ def write_participant(
     tuned_rows: list[dict[str, Any]] = []
     evaluation: list[dict[str, Any]] = []
     values = protocol.practice_values()
-    phases = ["practice_before", "tuning", "practice_after", "evaluation"]
-    last = phases.index(stop_after) if stop_after else len(phases) - 1
+    last = PHASES.index(stop_after) if stop_after else len(PHASES) - 1
 
     for n in range(1, protocol.practice_before + 1):
         run.handover(values, "practice_before", trial=n)
@@ -315,14 +349,24 @@ def write_participant(
     if last >= 3:
         evaluation = _evaluate(run, protocol, values, rng)
 
-    with SessionWriter.create(root / participant, _meta(protocol, participant, seed, "full")) as w:
-        w.append_many("handovers.csv", run.handovers)
-        w.append_many("activities.csv", run.activities)
-        w.append_many("choices.csv", choices)
-        w.append_many("tuned.csv", tuned_rows)
-        w.append_many("evaluation.csv", evaluation)
-        w.update(status=status, phase=stop_after or "done")
+    meta = _meta(protocol, participant, seed, "full", session_format)
+    with SessionWriter.create(root / participant, meta) as w:
+        _append(w, HANDOVERS, run.handovers)
+        _append(w, ACTIVITIES, run.activities)
+        _append(w, CHOICES, choices)
+        _append(w, TUNED, tuned_rows)
+        _append(w, EVALUATION, evaluation)
+        w.update(status=status, phase=stop_after or "done", format=session_format)
         return w.path
+
+
+def _append(writer: SessionWriter, table: str, rows: Sequence[Mapping[str, Any]]) -> None:
+    """Rows with exactly the table's columns (`vocab.SCHEMAS`), in one write."""
+    expected = set(SCHEMAS[table])
+    for row in rows[:1]:
+        if set(row) != expected:
+            raise ValueError(f"{table}: synthetic rows have {sorted(row)}, not {sorted(expected)}")
+    writer.append_many(table, rows)
 
 
 def _evaluate(
@@ -365,6 +409,7 @@ def write_evaluation_session(
     seed: int,
     tuned: Mapping[str, Decimal],
     source_session: str = "S1",
+    session_format: int = FORMAT_VERSION,
 ) -> Path:
     """A complete `kind` "evaluation" session (as `opto evaluate` writes) at the tuned values."""
     rng = random.Random(f"synthetic-evaluation/{seed}")
@@ -372,15 +417,15 @@ def write_evaluation_session(
     run = _Run(rng, sim, protocol, START + timedelta(days=seed % 365 + 7))
     rows = _evaluate(run, protocol, tuned, rng)
     meta = {
-        **_meta(protocol, participant, seed, "evaluation"),
+        **_meta(protocol, participant, seed, "evaluation", session_format),
         "tuned": {name: fmt(v) for name, v in tuned.items()},
         "source_session": source_session,
     }
     with SessionWriter.create(root / participant, meta) as w:
-        w.append_many("handovers.csv", run.handovers)
-        w.append_many("activities.csv", run.activities)
-        w.append_many("evaluation.csv", rows)
-        w.update(status="complete")
+        _append(w, HANDOVERS, run.handovers)
+        _append(w, ACTIVITIES, run.activities)
+        _append(w, EVALUATION, rows)
+        w.update(status="complete", format=session_format)
         return w.path
 
 
@@ -410,7 +455,7 @@ def write_questionnaires(
                     QuestionnaireAnswer(participant, inst.when, inst.name, item.id, score)
                 )
     path = Path()
-    for when in ("pre", "post"):
+    for when in WHENS:
         rows = storage_rows([a for a in answers if a.when == when], "import")
         if rows:
             path = append_questionnaire(root / participant, rows)

@@ -1,0 +1,290 @@
+"""The rules a session's tables must keep beyond their types, within a table and across them.
+
+Each check takes the typed rows of one table from many files (`tables.read_table`: `_file` is
+the file's index, `_row` its data row) and records the first broken rule of each file in
+`problems` ({file index: message}) as `<file>: row N (line L): what is wrong`. The allowed
+values come from `opto_cli.vocab` (phases, actions, stop reasons) and `opto_cli.robot.types`
+(failures, activities); undo follows `vocab.resolve_undo`, the rule the session itself uses.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Iterable, Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from opto_cli.errors import OptoError
+from opto_cli.questionnaire import WHENS, Instruments
+from opto_cli.robot.types import FAILURES, PERSON_ACTIVITIES, ROBOT_ACTIVITIES
+from opto_cli.vocab import (
+    ACTIONS,
+    ACTIVITIES,
+    CHOICES,
+    EVALUATION,
+    HANDOVERS,
+    PHASES,
+    STOP_REASONS,
+    TUNED,
+    Phase,
+    Standing,
+    resolve_undo,
+)
+
+Problems = dict[int, str]
+"""The first problem of each bad file, by the file's index in the list read."""
+
+AGENTS = ("robot", "person")
+EVALUATED_PHASES: tuple[Phase, ...] = ("tuning", "evaluation")
+"""The phases whose handovers name the parameter tuned or moved."""
+
+
+class SessionProblems:
+    """Problems found so far, by session key ("P03/S1"); raises at once unless collecting."""
+
+    def __init__(self, collect: bool) -> None:
+        self.collect = collect
+        self.found: dict[str, str] = {}
+
+    def add(self, key: str, message: str) -> None:
+        if not self.collect:
+            raise OptoError(message, hint="Fix the file, or pass --skip-bad to leave it out.")
+        self.found.setdefault(key, message)
+
+
+def flag(
+    frame: pd.DataFrame,
+    bad: pd.Series[bool] | np.ndarray,
+    files: Sequence[Path],
+    message: str,
+    problems: Problems,
+) -> None:
+    """Record the first row of each file where `bad` holds; `message` may use {column}s."""
+    mask = np.asarray(bad, dtype=bool)
+    if not mask.any():
+        return
+    hits = frame.loc[mask].drop_duplicates("_file")
+    for _, hit in hits.iterrows():
+        f = int(hit["_file"])
+        if f in problems:
+            continue
+        row = int(hit["_row"])
+        values = {str(k): v for k, v in hit.items()}
+        problems[f] = f"{files[f]}: row {row} (line {row + 1}): " + message.format(**values)
+
+
+def _one_of(values: Sequence[str]) -> str:
+    return ", ".join(values)
+
+
+# -- within one table -----------------------------------------------------------------------
+
+
+def _handovers(
+    frame: pd.DataFrame, files: Sequence[Path], params: list[str], problems: Problems
+) -> None:
+    rule = _flagger(frame, files, problems)
+    failure = frame["failure"]
+    rule(~frame["phase"].isin(PHASES), f"phase {{phase!r}} is not one of {_one_of(PHASES)}")
+    rule(
+        (failure != "") & ~failure.isin(FAILURES),
+        f"failure {{failure!r}} is not one of {_one_of(FAILURES)}",
+    )
+    rule(frame["success"] & (failure != ""), "success is true but failure is {failure!r}")
+    rule(~frame["success"] & (failure == ""), "success is false but no failure is given")
+    rule(
+        frame["phase"].isin(EVALUATED_PHASES) & ~frame["parameter"].isin(params),
+        "parameter {parameter!r} is not a tuned parameter",
+    )
+    rule(frame["duration"] < 0, "duration {duration} is negative")
+    rule(frame.duplicated(["_file", "handover"]), "handover {handover} appears twice")
+
+
+def _activities(
+    frame: pd.DataFrame, files: Sequence[Path], params: list[str], problems: Problems
+) -> None:
+    rule = _flagger(frame, files, problems)
+    agent, activity = frame["agent"], frame["activity"]
+    rule(~agent.isin(AGENTS), "agent {agent!r} is not robot or person")
+    rule(
+        (agent == "robot") & ~activity.isin(ROBOT_ACTIVITIES),
+        f"robot activity {{activity!r}} is not one of {_one_of(ROBOT_ACTIVITIES)}",
+    )
+    rule(
+        (agent == "person") & ~activity.isin(PERSON_ACTIVITIES),
+        f"person activity {{activity!r}} is not one of {_one_of(PERSON_ACTIVITIES)}",
+    )
+    rule(frame["end"] < frame["start"], "the activity ends ({end}) before it starts ({start})")
+    rule(frame["start"] < 0, "start {start} is negative")
+
+
+def _choices(
+    frame: pd.DataFrame, files: Sequence[Path], params: list[str], problems: Problems
+) -> None:
+    rule = _flagger(frame, files, problems)
+    choice = frame["choice"]
+    rule(~frame["parameter"].isin(params), "parameter {parameter!r} is not a tuned parameter")
+    rule(~frame["action"].isin(ACTIONS), "action {action!r} is not choose or undo")
+    rule(~choice.isin([1, 2]), "choice {choice} is not 1 or 2")
+    picked = np.where(choice == 1, frame["option_1"], frame["option_2"])
+    rule(
+        choice.isin([1, 2]) & (frame["chosen"] != picked),
+        "chosen {chosen_text} is not option {choice}",
+    )
+
+
+def _tuned(
+    frame: pd.DataFrame, files: Sequence[Path], params: list[str], problems: Problems
+) -> None:
+    rule = _flagger(frame, files, problems)
+    rule(~frame["parameter"].isin(params), "parameter {parameter!r} is not a tuned parameter")
+    rule(frame.duplicated(["_file", "parameter"]), "parameter {parameter!r} is tuned twice")
+    rule(
+        ~frame["stop_reason"].isin(STOP_REASONS),
+        f"stop_reason {{stop_reason!r}} is not one of {_one_of(STOP_REASONS)}",
+    )
+
+
+def _evaluation(
+    frame: pd.DataFrame, files: Sequence[Path], params: list[str], problems: Problems
+) -> None:
+    rule = _flagger(frame, files, problems)
+    rule(~frame["parameter"].isin(params), "parameter {parameter!r} is not a tuned parameter")
+    for column in ("tuned_slot", "answer"):
+        rule(~frame[column].isin([1, 2]), f"{column} {{{column}}} is not 1 or 2")
+    rule(
+        frame["correct"] != (frame["answer"] == frame["tuned_slot"]),
+        "correct is {correct} but answer {answer} vs tuned_slot {tuned_slot} says otherwise",
+    )
+
+
+def _flagger(
+    frame: pd.DataFrame, files: Sequence[Path], problems: Problems
+) -> Callable[[Any, str], None]:
+    def rule(bad: Any, message: str) -> None:
+        flag(frame, bad, files, message, problems)
+
+    return rule
+
+
+_TABLE_RULES: Mapping[str, Callable[[pd.DataFrame, Sequence[Path], list[str], Problems], None]] = {
+    HANDOVERS: _handovers,
+    ACTIVITIES: _activities,
+    CHOICES: _choices,
+    TUNED: _tuned,
+    EVALUATION: _evaluation,
+}
+
+
+def check_table(
+    table: str,
+    frame: pd.DataFrame,
+    files: Sequence[Path],
+    parameters: Iterable[str],
+    problems: Problems,
+) -> None:
+    """The rules of one table (a table without rules, such as events.csv, passes)."""
+    check = _TABLE_RULES.get(table)
+    if check is not None:
+        check(frame, files, list(parameters), problems)
+
+
+# -- across the tables of a session ---------------------------------------------------------
+
+
+def check_across(
+    folders: Sequence[Path],
+    complete: Sequence[bool],
+    tables: Mapping[str, pd.DataFrame],
+    problems: Mapping[str, Problems],
+) -> None:
+    """Activities of a handover not in handovers.csv (complete sessions), undo with no choice.
+
+    `folders[i]` is the session folder of file index i in every table; `complete[i]` whether
+    that session is complete (a running one may have activities of a handover in flight).
+    """
+    act, hand = tables[ACTIVITIES], tables[HANDOVERS]
+    if len(act):
+        known = pd.MultiIndex.from_frame(hand[["_file", "handover"]])
+        keys = pd.MultiIndex.from_frame(act[["_file", "handover"]])
+        done = np.asarray(complete, dtype=bool)[act["_file"].to_numpy(dtype=np.int64)]
+        flag(
+            act,
+            ~keys.isin(known) & done,
+            [f / ACTIVITIES for f in folders],
+            f"handover {{handover}} is not in {HANDOVERS}",
+            problems[ACTIVITIES],
+        )
+    log = tables[CHOICES]
+    files = [f / CHOICES for f in folders]
+    for pos, message in undo_problems(log, ["_file"]):
+        f, row = int(log["_file"].iloc[pos]), int(log["_row"].iloc[pos])
+        problems[CHOICES].setdefault(f, f"{files[f]}: row {row} (line {row + 1}): {message}")
+
+
+# -- undo -----------------------------------------------------------------------------------
+
+
+class ChoiceLogError(ValueError):
+    """An undo row that cancels nothing; `index` is its position in the log."""
+
+    def __init__(self, index: int, message: str) -> None:
+        super().__init__(message)
+        self.index = index
+
+
+def undo_problems(log: pd.DataFrame, by: Sequence[str] = ()) -> list[tuple[int, str]]:
+    """(position, message) of every undo row that cancels nothing (`vocab.resolve_undo`)."""
+    return [(p.position, p.message) for p in _standing(log, by).problems]
+
+
+def effective_choices(log: pd.DataFrame, by: Sequence[str] = ()) -> pd.DataFrame:
+    """The choices that stand once every undo has cancelled its choice.
+
+    `log` is choices.csv in file order (columns `parameter`, `comparison`, `action`, plus the
+    `by` columns that tell sessions apart). An `undo` row cancels the most recent not yet undone
+    `choose` row of the same parameter (and session), which must carry the same comparison
+    number (`vocab.resolve_undo`). Returns the remaining `choose` rows in their original order
+    (index kept). Raises ChoiceLogError for an undo with nothing to cancel or another
+    comparison number.
+    """
+    standing = _standing(log, by)
+    if standing.problems:
+        first = standing.problems[0]
+        raise ChoiceLogError(first.position, first.message)
+    return log.iloc[list(standing.positions)]
+
+
+def _standing(log: pd.DataFrame, by: Sequence[str]) -> Standing:
+    keys = list(zip(*(log[c].tolist() for c in [*by, "parameter"]), strict=True))
+    return resolve_undo(keys, log["action"].tolist(), log["comparison"].tolist())
+
+
+# -- questionnaires -------------------------------------------------------------------------
+
+
+def check_questionnaires(
+    frame: pd.DataFrame, files: Sequence[Path], instruments: Instruments, problems: Problems
+) -> None:
+    """Known instrument, item and time (pre/post), and a whole score within its scale."""
+    rule = _flagger(frame, files, problems)
+    rule(~frame["when"].isin(WHENS), f"when {{when!r}} is not {' or '.join(WHENS)}")
+    known = dict(instruments.instruments)
+    rule(~frame["instrument"].isin(list(known)), "unknown instrument {instrument!r}")
+    for name, inst in known.items():
+        here = frame["instrument"] == name
+        rule(
+            here & (frame["when"] != inst.when),
+            f"{name} is a {inst.when} questionnaire, but the row says {{when!r}}",
+        )
+        ids = [i.id for i in inst.items]
+        rule(here & ~frame["item"].isin(ids), f"{name} has no item {{item!r}}")
+        out_of_range = (frame["score"] < inst.minimum) | (frame["score"] > inst.maximum)
+        not_whole = frame["score"] != np.round(frame["score"])
+        rule(
+            here & (out_of_range | not_whole),
+            f"score {{score_text}} is not a whole number from {inst.minimum} to "
+            f"{inst.maximum} ({name})",
+        )

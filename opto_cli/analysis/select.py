@@ -1,0 +1,332 @@
+"""Which sessions an analysis uses, and the protocol each of them was run under.
+
+- Sessions are the folders with a `session.json` below the root, at any depth; a folder whose
+  `session.json` is malformed is a problem of that session (`rules.SessionProblems`).
+- Only `complete` ones count unless `include_incomplete` (the others are listed as left out).
+- They must all share one protocol (by sha256), unless mixing is allowed and the protocols
+  agree on every parameter's range and step.
+- Per participant, the latest full session (`kind` "full") and every evaluation session.
+
+The protocol: a format-2 `session.json` carries its protocol's text, checked against the
+recorded sha256 (a mismatch makes the session malformed) and parsed once per sha256; no
+protocol file is needed. Format-1 sessions name a file: `--protocol`, the recorded path or the
+default protocol, whichever has the recorded sha256; a `--protocol` file that matches none is
+used all the same, with a note.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import hashlib
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from decimal import Decimal
+from pathlib import Path
+from typing import Any, cast
+
+from opto_cli.analysis.rules import SessionProblems
+from opto_cli.errors import OptoError
+from opto_cli.protocol import Protocol, default_protocol_path, load_protocol, parse_protocol
+from opto_cli.storage import SessionInfo, read_meta
+from opto_cli.vocab import FORMAT_VERSION, KINDS, META, PARTICIPANT_ID, SESSION_ID, Kind
+
+FIRST_FORMAT = 1
+TEXT_FORMAT = 2
+"""From this `session.json` format on, the protocol's text travels with the session."""
+
+
+@dataclass(frozen=True)
+class SessionFolder(SessionInfo):
+    """A session found under the root: its folder, `session.json`, and the protocol it carries."""
+
+    protocol: Protocol | None = None
+    """Parsed from the text in `session.json` (format 2); None for a format-1 session."""
+
+    @property
+    def key(self) -> str:
+        return f"{self.participant}/{self.session}"
+
+    @property
+    def number(self) -> int:
+        m = SESSION_ID.fullmatch(self.session)
+        return int(m.group(1)) if m else 0
+
+    @property
+    def kind(self) -> Kind:
+        return cast(Kind, self.meta.get("kind", "full"))  # checked by `check_meta`
+
+    @property
+    def sha256(self) -> str:
+        return str(self.meta["protocol"]["sha256"])
+
+    @property
+    def protocol_name(self) -> str:
+        return str(self.meta["protocol"].get("name", "?"))
+
+    @property
+    def protocol_path(self) -> str:
+        recorded = self.meta["protocol"].get("path")
+        return recorded if isinstance(recorded, str) else ""
+
+
+# -- finding ---------------------------------------------------------------------------------
+
+
+def find_sessions(root: Path, problems: SessionProblems) -> list[SessionFolder]:
+    """Every session folder below `root` whose `session.json` is sound, sorted by path."""
+    found: list[SessionFolder] = []
+    parsed: dict[str, Protocol | str] = {}  # sha256 -> the protocol of that text, or why not
+    for meta_path in sorted(root.rglob(META)):
+        folder = meta_path.parent
+        rel = folder.relative_to(root).as_posix()
+        try:
+            meta = read_meta(folder)
+        except OptoError as exc:
+            problems.add(rel, exc.message)
+            continue
+        message = check_meta(meta_path, meta)
+        if message:
+            problems.add(rel, message)
+            continue
+        protocol = None
+        record = meta["protocol"]
+        if _format(meta) >= TEXT_FORMAT:
+            sha = record["sha256"]
+            if sha not in parsed:
+                try:
+                    parsed[sha] = parse_protocol(record["text"], meta_path, sha)
+                except OptoError as exc:
+                    parsed[sha] = f"{meta_path}: protocol.text: {exc.message}"
+            carried = parsed[sha]
+            if isinstance(carried, str):
+                problems.add(rel, carried)
+                continue
+            protocol = carried
+        found.append(SessionFolder(folder, meta, protocol))
+    return found
+
+
+def _format(meta: Mapping[str, Any]) -> int:
+    value = meta.get("format", FIRST_FORMAT)
+    return value if isinstance(value, int) else -1
+
+
+def check_meta(meta_path: Path, meta: Mapping[str, Any]) -> str | None:
+    """What is wrong with a `session.json` the analysis relies on, or None."""
+    version = _format(meta)
+    if not FIRST_FORMAT <= version <= FORMAT_VERSION:
+        return (
+            f"{meta_path}: format {meta.get('format')!r} is not one this opto reads "
+            f"({FIRST_FORMAT} to {FORMAT_VERSION})"
+        )
+    kind = meta.get("kind", "full")
+    if kind not in KINDS:
+        return f"{meta_path}: kind {kind!r} is not one of {', '.join(KINDS)}"
+    if not PARTICIPANT_ID.fullmatch(str(meta["participant"])):
+        return f"{meta_path}: participant {meta['participant']!r} is not an id such as P07"
+    if not SESSION_ID.fullmatch(str(meta["session"])):
+        return f"{meta_path}: session {meta['session']!r} is not an id such as S1"
+    proto = meta.get("protocol")
+    if not isinstance(proto, dict) or not isinstance(proto.get("sha256"), str):
+        return f"{meta_path}: missing protocol.sha256 (which protocol was this session run under?)"
+    if version >= TEXT_FORMAT:
+        text = proto.get("text")
+        if not isinstance(text, str) or not text:
+            return f"{meta_path}: missing protocol.text (format {version} carries the protocol)"
+        digest = hashlib.sha256(text.encode("utf-8")).hexdigest()
+        if digest != proto["sha256"]:
+            return (
+                f"{meta_path}: protocol.text does not match protocol.sha256 (the text's sha256 "
+                f"is {digest[:12]}…, the recorded one {proto['sha256'][:12]}…)"
+            )
+    return None
+
+
+# -- choosing --------------------------------------------------------------------------------
+
+
+def refuse_duplicates(found: Sequence[SessionFolder]) -> None:
+    """The same session (participant and id) in two folders is refused."""
+    seen: dict[str, SessionFolder] = {}
+    for s in found:
+        if s.key in seen:
+            raise OptoError(
+                f"session {s.key} is in two folders: {seen[s.key].path} and {s.path}",
+                hint="Keep one copy of each session under the data folder.",
+            )
+        seen[s.key] = s
+
+
+def include(
+    found: Sequence[SessionFolder],
+    root: Path,
+    participants: Sequence[str] | None,
+    include_incomplete: bool,
+) -> tuple[list[SessionFolder], list[str]]:
+    """The sessions of the wanted participants that count, and the incomplete ones left out."""
+    if participants:
+        wanted = list(dict.fromkeys(participants))
+        present = {s.participant for s in found}
+        missing = [p for p in wanted if p not in present]
+        if missing:
+            raise OptoError(
+                f"no sessions under {root} for participant(s) {', '.join(missing)}",
+                hint=f"Participants found: {', '.join(sorted(present)) or 'none'}.",
+            )
+        found = [s for s in found if s.participant in wanted]
+    left_out: list[str] = []
+    included: list[SessionFolder] = []
+    for s in found:
+        if s.status == "complete" or include_incomplete:
+            included.append(s)
+        else:
+            left_out.append(f"{s.key} ({s.status})")
+    if not included:
+        raise OptoError(
+            f"no sessions to analyse under {root}"
+            + (f" (left out as incomplete: {', '.join(left_out)})" if left_out else ""),
+            hint="Pass --include-incomplete to analyse unfinished sessions."
+            if left_out
+            else "Sessions are folders with a session.json, e.g. data/P01/S1/.",
+        )
+    return included, left_out
+
+
+def choose_used(sessions: Sequence[SessionFolder]) -> tuple[set[str], list[str]]:
+    """Per participant, the latest full session and every evaluation session (their keys)."""
+    by_participant: dict[str, list[SessionFolder]] = {}
+    for s in sessions:
+        by_participant.setdefault(s.participant, []).append(s)
+    used: set[str] = set()
+    notes: list[str] = []
+    for participant, ss in sorted(by_participant.items()):
+        full = sorted((s for s in ss if s.kind == "full"), key=lambda s: s.number)
+        for s in full[:-1]:
+            notes.append(f"{s.key} not used: {full[-1].key} is {participant}'s later full session")
+        if full:
+            used.add(full[-1].key)
+        used.update(s.key for s in ss if s.kind == "evaluation")
+    return used, notes
+
+
+# -- protocols -------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Protocols:
+    """The protocol of each sha256 the sessions ran under, and what was said about finding it."""
+
+    by_sha: Mapping[str, Protocol]
+    sessions: Mapping[str, Sequence[SessionFolder]]
+    notes: Sequence[str]
+
+    @property
+    def first(self) -> Protocol:
+        return next(iter(self.by_sha.values()))
+
+
+def group_by_protocol(
+    sessions: Sequence[SessionFolder], allow_mixed: bool
+) -> dict[str, list[SessionFolder]]:
+    """The sessions by protocol sha256; more than one protocol only when mixing is allowed."""
+    by_sha: dict[str, list[SessionFolder]] = {}
+    for s in sessions:
+        by_sha.setdefault(s.sha256, []).append(s)
+    if len(by_sha) > 1 and not allow_mixed:
+        groups = "; ".join(
+            f"{ss[0].protocol_name} (sha256 {sha[:12]}…): "
+            f"{', '.join(s.key for s in ss[:6])}{' …' if len(ss) > 6 else ''}"
+            for sha, ss in by_sha.items()
+        )
+        raise OptoError(
+            f"the sessions were run under {len(by_sha)} different protocols: {groups}",
+            hint="Analyse one group at a time (--participants), or pass --allow-mixed-protocols "
+            "if the protocols differ only outside the parameter table.",
+        )
+    return by_sha
+
+
+def resolve_protocols(
+    sessions: Sequence[SessionFolder], explicit: Path | None, allow_mixed: bool
+) -> Protocols:
+    """The protocol of every group of sessions; their parameter tables must agree."""
+    by_sha = group_by_protocol(sessions, allow_mixed)
+    protocols: dict[str, Protocol] = {}
+    notes: list[str] = []
+    from_files = 0
+    for sha, group in by_sha.items():
+        carried = next((s.protocol for s in group if s.protocol is not None), None)
+        if carried is not None:
+            protocols[sha] = carried
+            continue
+        from_files += 1
+        protocols[sha], note = protocol_file(sha, group, explicit)
+        if note:
+            notes.append(note)
+    if explicit is not None and not from_files:
+        notes.append(
+            f"--protocol {explicit} is not used: every session carries the text of the "
+            "protocol it ran under"
+        )
+    first = next(iter(protocols.values()))
+    for sha, p in protocols.items():
+        if not parameters_agree(first, p):
+            raise OptoError(
+                f"protocols {first.sha256[:12]}… and {sha[:12]}… have different parameter "
+                "ranges or steps: their tuned values cannot be analysed together",
+                hint="Analyse one group at a time with --participants.",
+            )
+    return Protocols(protocols, by_sha, notes)
+
+
+def protocol_file(
+    sha: str, sessions: Sequence[SessionFolder], explicit: Path | None
+) -> tuple[Protocol, str | None]:
+    """The protocol file whose sha256 is `sha`: --protocol, the recorded path or the default.
+
+    When none matches but --protocol names a file, that file is used (the user chose it) and
+    a note says that its sha256 differs from the sessions'.
+    """
+    tried: list[str] = []
+    candidates: list[Path] = []
+    if explicit is not None:
+        candidates.append(explicit)
+    candidates.extend(Path(s.protocol_path) for s in sessions if s.protocol_path)
+    with contextlib.suppress(OptoError):
+        candidates.append(default_protocol_path())
+    seen: set[Path] = set()
+    for path in candidates:
+        if path.resolve() in seen:
+            continue
+        seen.add(path.resolve())
+        try:
+            digest = hashlib.sha256(path.read_bytes()).hexdigest()
+        except OSError:
+            tried.append(f"{path} (not found)")
+            continue
+        if digest != sha:
+            tried.append(f"{path} (sha256 {digest[:12]}…)")
+            continue
+        return load_protocol(path), None
+    name = sessions[0].protocol_name
+    if explicit is not None and explicit.is_file():
+        keys = ", ".join(s.key for s in sessions[:4]) + (" …" if len(sessions) > 4 else "")
+        note = (
+            f"{keys} ran under {name} sha256 {sha[:12]}…; --protocol {explicit} (a different "
+            "file) gives the parameter ranges"
+        )
+        return load_protocol(explicit), note
+    raise OptoError(
+        f"the protocol these sessions were run under ({name}, sha256 {sha[:12]}…) was not "
+        f"found; tried: {'; '.join(tried) or 'nothing'}",
+        hint="Pass the protocol file the sessions were run with: --protocol FILE.",
+    )
+
+
+def parameters_agree(a: Protocol, b: Protocol) -> bool:
+    """Whether two protocols tune the same parameters over the same ranges and steps."""
+
+    def shape(p: Protocol) -> list[tuple[str, Decimal, Decimal, Decimal]]:
+        return [(n, q.minimum, q.step, q.maximum) for n, q in sorted(p.parameters.items())]
+
+    return shape(a) == shape(b)

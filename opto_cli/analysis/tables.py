@@ -1,0 +1,235 @@
+"""Typed rows of one table from many CSV files, and the first problem of each bad file.
+
+Each file's header must be the table's columns (`vocab.SCHEMAS`) in order; every cell is
+converted to its column's type ("int", "decimal", "float", "bool", "str", "time"; a trailing
+"?" allows an empty cell). A problem is reported as `<file>: row N (line L): what is wrong`.
+
+Speed: the files are read as bytes, concatenated and parsed with one
+`pandas.read_csv(dtype=str)`, then converted column by column (no per-row Python); only a file
+with quoted fields goes through the csv module.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+TEXT_SUFFIX = "_text"
+"""A "decimal" column's exact text is kept beside its float value, as `<column>_text`."""
+
+
+def read_table(
+    files: Sequence[Path], columns: Mapping[str, str]
+) -> tuple[pd.DataFrame, dict[int, str]]:
+    """Typed rows of one table from many files, and the first problem of each bad file.
+
+    Returns the rows of the good files (columns as typed, plus `_file`, the file's index in
+    `files`, and `_row`, the data row number within it) and {file index: message}.
+    """
+    names = list(columns)
+    header = ",".join(names)
+    problems: dict[int, str] = {}
+    plain: list[bytes] = []
+    plain_ids: list[int] = []
+    plain_rows: list[int] = []
+    frames: list[pd.DataFrame] = []
+    for i, path in enumerate(files):
+        try:
+            data = path.read_bytes()
+        except FileNotFoundError:
+            problems[i] = f"{path}: missing"
+            continue
+        except OSError as exc:
+            problems[i] = f"{path}: cannot be read ({exc.strerror})"
+            continue
+        try:
+            data.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            problems[i] = f"{path}: not UTF-8 text (byte {exc.start})"
+            continue
+        if data.startswith(b"\xef\xbb\xbf"):
+            data = data[3:]
+        first, _, body = data.partition(b"\n")
+        got = first.decode("utf-8").rstrip("\r")
+        if got != header:
+            problems[i] = f"{path}: line 1: the header is {got!r}, expected {header!r}"
+            continue
+        if body and not body.endswith(b"\n"):
+            body += b"\n"
+        if b'"' in body or b"\r" in body:
+            frame, problem = _read_quoted(path, body, names)
+            if problem:
+                problems[i] = problem
+            else:
+                frames.append(frame.assign(_file=i))
+            continue
+        plain.append(body)
+        plain_ids.append(i)
+        plain_rows.append(body.count(b"\n"))
+    if plain:
+        text = b"".join(plain)
+        counts = _field_counts(text)
+        bad_lines = np.flatnonzero(counts != len(names))
+        if len(bad_lines):
+            starts = np.cumsum([0, *plain_rows])
+            which = np.searchsorted(starts, bad_lines, side="right") - 1
+            keep = np.ones(len(plain), dtype=bool)
+            for line, w in zip(bad_lines.tolist(), which.tolist(), strict=True):
+                if keep[w]:
+                    keep[w] = False
+                    row = line - int(starts[w]) + 1
+                    n = int(counts[line])
+                    what = "is empty" if n == 1 and _line_empty(text, line) else f"has {n} fields"
+                    problems[plain_ids[w]] = (
+                        f"{files[plain_ids[w]]}: row {row} (line {row + 1}): the row {what}, "
+                        f"expected {len(names)} ({', '.join(names)})"
+                    )
+            plain = [b for b, k in zip(plain, keep.tolist(), strict=True) if k]
+            plain_ids = [p for p, k in zip(plain_ids, keep.tolist(), strict=True) if k]
+            plain_rows = [r for r, k in zip(plain_rows, keep.tolist(), strict=True) if k]
+        if plain:
+            frame = pd.read_csv(
+                io.BytesIO(b"".join(plain)),
+                header=None,
+                names=names,
+                dtype=str,
+                keep_default_na=False,
+                na_values=[],
+                skip_blank_lines=False,
+                index_col=False,
+                encoding="utf-8",
+            )
+            file_ids = np.repeat(np.asarray(plain_ids, dtype=np.int64), plain_rows)
+            rows = np.concatenate([np.arange(1, n + 1) for n in plain_rows])
+            frames.insert(0, frame.assign(_file=file_ids, _row=rows))
+    if frames:
+        raw = pd.concat(frames, ignore_index=True).sort_values(["_file", "_row"], kind="stable")
+        raw = raw.reset_index(drop=True)
+    else:
+        raw = pd.DataFrame({c: pd.Series([], dtype=str) for c in names})
+        raw = raw.assign(_file=pd.Series([], dtype=np.int64), _row=pd.Series([], dtype=np.int64))
+    typed, type_problems = _convert(raw, columns, files)
+    for i, message in type_problems.items():
+        problems.setdefault(i, message)
+    typed = typed[~typed["_file"].isin(list(problems))].reset_index(drop=True)
+    return typed, problems
+
+
+def _line_empty(text: bytes, line: int) -> bool:
+    lines = text.split(b"\n", line + 1)
+    return line < len(lines) and lines[line].strip() == b""
+
+
+def _field_counts(text: bytes) -> np.ndarray:
+    """Fields per line of unquoted CSV text (commas + 1), vectorised."""
+    arr = np.frombuffer(text, dtype=np.uint8)
+    newlines = np.flatnonzero(arr == ord("\n"))
+    commas = np.flatnonzero(arr == ord(","))
+    return np.diff(np.searchsorted(commas, newlines), prepend=0) + 1
+
+
+def _read_quoted(path: Path, body: bytes, names: list[str]) -> tuple[pd.DataFrame, str | None]:
+    """The slow, exact path for a file with quoted fields (csv module)."""
+    reader = csv.reader(io.StringIO(body.decode("utf-8"), newline=""))
+    rows: list[list[str]] = []
+    try:
+        for n, row in enumerate(reader, start=1):
+            if len(row) != len(names):
+                what = "is empty" if not row else f"has {len(row)} fields"
+                return pd.DataFrame(), (
+                    f"{path}: row {n} (line {reader.line_num + 1}): the row {what}, expected "
+                    f"{len(names)} ({', '.join(names)})"
+                )
+            rows.append(row)
+    except csv.Error as exc:
+        return pd.DataFrame(), f"{path}: line {reader.line_num + 1}: {exc}"
+    frame = pd.DataFrame(rows, columns=names, dtype=str)
+    return frame.assign(_row=np.arange(1, len(rows) + 1)), None
+
+
+def _convert(
+    raw: pd.DataFrame, columns: Mapping[str, str], files: Sequence[Path]
+) -> tuple[pd.DataFrame, dict[int, str]]:
+    """Each column converted to its type; the first bad cell of each file as a message."""
+    problems: dict[int, tuple[int, str]] = {}
+    out: dict[str, Any] = {"_file": raw["_file"].to_numpy(), "_row": raw["_row"].to_numpy()}
+
+    def flag(bad: np.ndarray, column: str, expected: str) -> None:
+        if not bad.any():
+            return
+        hits = raw.loc[bad, ["_file", "_row", column]].drop_duplicates("_file")
+        for f, row, value in hits.itertuples(index=False):
+            f, row = int(f), int(row)
+            if f not in problems or row < problems[f][0]:
+                problems[f] = (
+                    row,
+                    f"{files[f]}: row {row} (line {row + 1}): column {column!r}: expected "
+                    f"{expected}, got {value!r}",
+                )
+
+    for column, spec in columns.items():
+        kind = spec.rstrip("?")
+        optional = spec.endswith("?")
+        text = raw[column].astype(str)
+        empty = (text == "").to_numpy(dtype=bool)
+        if not optional:
+            flag(empty, column, f"a value ({_describe(kind)})")
+        if kind == "str":
+            out[column] = text.to_numpy()
+        elif kind == "bool":
+            flag(
+                ~empty & ~text.isin(["true", "false"]).to_numpy(dtype=bool), column, "true or false"
+            )
+            out[column] = (text == "true").to_numpy(dtype=bool)
+        elif kind in ("int", "float", "decimal"):
+            values = _numbers(text.to_numpy(dtype=object), empty)
+            finite = np.isfinite(values)
+            flag(~empty & ~finite, column, _describe(kind))
+            if kind == "int":
+                flag(finite & (values != np.round(values)), column, _describe(kind))
+                whole = np.where(finite, values, 0).astype(np.int64)
+                if optional:
+                    out[column] = pd.array(whole, dtype="Int64")
+                    out[column][~finite] = pd.NA
+                else:
+                    out[column] = whole
+            else:
+                out[column] = values
+                if kind == "decimal":
+                    out[column + TEXT_SUFFIX] = text.to_numpy()
+        elif kind == "time":
+            stamps = pd.to_datetime(
+                text.where(~empty, None), format="ISO8601", utc=True, errors="coerce"
+            )
+            flag(~empty & stamps.isna().to_numpy(dtype=bool), column, _describe(kind))
+            out[column] = stamps.array
+        else:  # pragma: no cover - SCHEMAS only uses the kinds above
+            raise ValueError(f"unknown column type {spec!r}")
+    frame = pd.DataFrame(out)
+    return frame, {f: message for f, (_, message) in problems.items()}
+
+
+def _numbers(text: np.ndarray, empty: np.ndarray) -> np.ndarray:
+    """The cells as floats, NaN where empty or not a number (one C loop unless one is bad)."""
+    try:
+        return np.where(empty, "nan", text).astype(np.float64)
+    except ValueError:
+        number = pd.to_numeric(pd.Series(text), errors="coerce")  # "" becomes NaN
+        return number.to_numpy(dtype=float, na_value=np.nan)
+
+
+def _describe(kind: str) -> str:
+    return {
+        "int": "a whole number",
+        "float": "a number",
+        "decimal": "a decimal number",
+        "bool": "true or false",
+        "str": "text",
+        "time": "an ISO 8601 time such as 2024-05-01T10:00:00+00:00",
+    }[kind]
