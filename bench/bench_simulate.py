@@ -1,11 +1,12 @@
 """How fast `opto simulate` is: a 30-participant cohort with 1 and 2 workers, and the
-algorithm-only study's throughput.
+algorithm study's throughput.
 
     .venv/bin/python bench/bench_simulate.py [--participants 30] [--study 10000] [--skip-cohort]
 
-The cohort runs the real command in a fresh process into a temporary folder, once per worker
-count (wall time, start-up included). The algorithm study runs in this process through the
-library, with the default readings and calibrated noise, on 1 and 2 processes.
+The cohort runs the real command (`opto simulate cohort`) in a fresh process into a temporary
+folder, once per worker count (wall time, start-up included). The algorithm study runs in this
+process through the library (what `opto simulate algorithm` runs), with the default readings
+and calibrated noise, on 1 and 2 processes.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ def cohort_seconds(participants: int, workers: int) -> float:
             "-c",
             "from opto_cli.cli import app; app()",
             "simulate",
+            "cohort",
             "--participants",
             str(participants),
             "--seed",
@@ -74,7 +76,7 @@ def main() -> None:
     for workers in (1, 2):
         seconds, rate = study_rate(args.study, workers)
         print(
-            f"algorithm-only, {args.study} participants × {readings}, {workers} process"
+            f"algorithm study, {args.study} participants × {readings}, {workers} process"
             f"{'es' if workers > 1 else ''}: {seconds:.1f} s, {rate:.0f} participants/s"
         )
 

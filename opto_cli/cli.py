@@ -1,16 +1,73 @@
-"""The `opto` command line: thin commands that parse, call one library function and render."""
+"""The `opto` command line: thin commands that parse, call one library function and render.
+
+Start-up is kept short: a command's module (`opto_cli.commands.<module>`) is imported only when
+that command runs, or when `opto --help` lists them all, and heavy libraries (pandas, scipy,
+matplotlib, pybullet) only inside the command functions that use them.
+"""
 
 from __future__ import annotations
 
+import functools
+import importlib
 from typing import Annotated
 
 import typer
+from typer import _click  # typer's own click: the types its group methods take
+from typer.core import TyperGroup
 
 from opto_cli import __version__
-from opto_cli.commands import analyze, handover, protocol, questionnaire, run, simulate
+
+COMMANDS: dict[str, str] = {
+    "run": "run",
+    "evaluate": "run",
+    "sessions": "run",
+    "protocol": "protocol",
+    "handover": "handover",
+    "render": "handover",
+    "analyze": "analyze",
+    "questionnaire": "questionnaire",
+    "simulate": "simulate",
+}
+"""Every top-level command, in the order `--help` lists them, and the module of
+`opto_cli.commands` whose `register(app)` declares it (a test keeps the two in step)."""
+
+
+@functools.cache
+def module_commands(module: str) -> dict[str, _click.Command]:
+    """The commands `opto_cli.commands.<module>` registers, by name."""
+    registers = importlib.import_module(f"opto_cli.commands.{module}").register
+    holder = typer.Typer()
+    registers(holder)
+    return dict(typer.main.get_group(holder).commands)
+
+
+class LazyGroup(TyperGroup):
+    """The root group: it imports a command's module the first time the command is asked for."""
+
+    def list_commands(self, ctx: _click.Context) -> list[str]:
+        return list(COMMANDS)
+
+    def get_command(self, ctx: _click.Context, cmd_name: str) -> _click.Command | None:
+        if cmd_name not in COMMANDS:
+            return None
+        command = module_commands(COMMANDS[cmd_name]).get(cmd_name)
+        if command is not None:
+            self.commands[cmd_name] = command
+        return command
+
+    def resolve_command(
+        self, ctx: _click.Context, args: list[str]
+    ) -> tuple[str | None, _click.Command | None, list[str]]:
+        if args and args[0] not in COMMANDS:
+            # Not a command: load them all so that typer's "did you mean" sees every name.
+            for name in COMMANDS:
+                self.get_command(ctx, name)
+        return super().resolve_command(ctx, args)
+
 
 app = typer.Typer(
     name="opto",
+    cls=LazyGroup,
     help="Personalize robot handovers with the Optometrist's Algorithm, on a simulated Sawyer.",
     no_args_is_help=True,
     add_completion=False,
@@ -34,11 +91,3 @@ def main(
     ] = False,
 ) -> None:
     """Personalize robot handovers with the Optometrist's Algorithm, on a simulated Sawyer."""
-
-
-protocol.register(app)
-run.register(app)
-handover.register(app)
-analyze.register(app)
-questionnaire.register(app)
-simulate.register(app)

@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+import inspect
 from typing import Any
 
 import typer
+from typer.core import TyperGroup
 from typer.testing import CliRunner
 
 from opto_cli import __version__
-from opto_cli.cli import app
+from opto_cli.cli import COMMANDS, app, module_commands
 
 runner = CliRunner()
 
@@ -20,14 +22,16 @@ def test_version() -> None:
 
 
 def command_paths() -> list[list[str]]:
-    root: Any = typer.main.get_command(app)
+    """Every command and group below the root, as the words after `opto` (the root is [])."""
+    root = typer.main.get_command(app)
+    ctx = typer.Context(root)
     paths: list[list[str]] = []
 
     def walk(cmd: Any, path: list[str]) -> None:
         paths.append(path)
-        if hasattr(cmd, "commands"):
-            for name, sub in cmd.commands.items():
-                walk(sub, [*path, name])
+        if isinstance(cmd, TyperGroup):
+            for name in cmd.list_commands(ctx):
+                walk(cmd.get_command(ctx, name), [*path, name])
 
     walk(root, [])
     return paths
@@ -43,18 +47,42 @@ def test_every_command_has_help_with_an_example() -> None:
         "protocol validate",
         "protocol show",
         "protocol trace",
+        "handover",
+        "render",
+        "analyze",
+        "questionnaire",
+        "simulate cohort",
+        "simulate algorithm",
+        "simulate calibrate",
     ):
         assert expected in names
-    root: Any = typer.main.get_command(app)
+    root = typer.main.get_command(app)
+    ctx = typer.Context(root)
     for path in paths:
-        result = runner.invoke(app, [*path, "--help"])
+        result = runner.invoke(app, [*path, "--help"], env={"COLUMNS": "200"})
         assert result.exit_code == 0, path
         assert "Usage" in result.output
-        cmd = root
+        cmd: Any = root
         for part in path:
-            cmd = cmd.commands[part]
-        if not hasattr(cmd, "commands"):
-            assert "Example: opto" in (cmd.help or ""), f"{' '.join(path)} has no example"
+            cmd = cmd.get_command(ctx, part)
+        if isinstance(cmd, TyperGroup):
+            continue
+        docstring = inspect.cleandoc(cmd.help or "")
+        last = docstring.split("\n\n")[-1]
+        assert last.startswith(f"Example: opto {' '.join(path)}"), f"{path}: {last!r}"
+        assert "Example: opto" in result.output, f"{' '.join(path)} --help shows no example"
+
+
+def test_the_command_table_matches_what_each_module_registers() -> None:
+    for module in set(COMMANDS.values()):
+        registered = set(module_commands(module))
+        assert registered == {name for name, m in COMMANDS.items() if m == module}, module
+
+
+def test_a_mistyped_command_gets_a_suggestion() -> None:
+    result = runner.invoke(app, ["simulat"])
+    assert result.exit_code == 2
+    assert "Did you mean 'simulate'?" in result.output
 
 
 def test_defaults_in_help_survive_rich_markup() -> None:

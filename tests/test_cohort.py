@@ -69,7 +69,7 @@ def test_bad_sizes_are_refused(protocol, tmp_path) -> None:
 @pytest.mark.slow
 def test_a_cohort_of_three_runs_through_analyze(protocol, tmp_path) -> None:
     data = tmp_path / "data"
-    args = ["simulate", "--participants", "3", "--seed", "1", "--data", str(data)]
+    args = ["simulate", "cohort", "--participants", "3", "--seed", "1", "--data", str(data)]
     result = runner.invoke(app, [*args, "--workers", "2"])
     assert result.exit_code == 0, result.output
     assert "3 run, 0 already complete, 0 failed" in result.output

@@ -1,4 +1,5 @@
-"""`opto simulate` on the command line: algorithm studies, calibration and bad flags."""
+"""`opto simulate cohort | algorithm | calibrate` on the command line: algorithm studies,
+calibration and bad flags (a cohort on the robot: tests/test_cohort.py)."""
 
 from __future__ import annotations
 
@@ -6,22 +7,24 @@ from pathlib import Path
 
 import pandas as pd
 import pytest
-from typer.testing import CliRunner
+from typer.testing import CliRunner, Result
 
+from opto_cli import study
 from opto_cli.cli import app
+from opto_cli.commands import simulate as simulate_command
 
 runner = CliRunner()
 ROOT = Path(__file__).resolve().parent.parent
 
 
-def simulate(*args: str):
+def simulate(*args: str) -> Result:
     return runner.invoke(app, ["simulate", *args])
 
 
-def test_algorithm_study_at_zero_noise_matches_the_design_figures(tmp_path) -> None:
+def test_algorithm_study_at_zero_noise_matches_the_design_figures(tmp_path: Path) -> None:
     out = tmp_path / "study"
     result = simulate(
-        "--algorithm-only",
+        "algorithm",
         "--participants",
         "2000",
         "--readings",
@@ -48,16 +51,16 @@ def test_algorithm_study_at_zero_noise_matches_the_design_figures(tmp_path) -> N
     assert (out / "study.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_algorithm_study_table_shows_every_reading_and_the_time(tmp_path) -> None:
-    result = simulate("--algorithm-only", "-n", "50", "--readings", "inclusive,bayes,stochastic")
+def test_algorithm_study_table_shows_every_reading_and_the_time() -> None:
+    result = simulate("algorithm", "-n", "50", "--readings", "inclusive,bayes,stochastic")
     assert result.exit_code == 0, result.output
     for text in ("inclusive", "bayes", "stochastic", "x+y+z", "(group)", "total", "min"):
         assert text in result.output
     assert "comparisons × 50 s" in result.output
 
 
-def test_calibrate_prints_the_table_and_the_protocol_lines(tmp_path) -> None:
-    result = simulate("--calibrate", "--participants", "200", "--out", str(tmp_path))
+def test_calibrate_prints_the_table_and_the_protocol_lines(tmp_path: Path) -> None:
+    result = simulate("calibrate", "--participants", "200", "--out", str(tmp_path))
     assert result.exit_code == 0, result.output
     for text in ("target", "simulated", "sigma", "0.75", "0.58", "0.53", "[participant.noise]"):
         assert text in result.output
@@ -69,35 +72,70 @@ def test_calibrate_prints_the_table_and_the_protocol_lines(tmp_path) -> None:
 @pytest.mark.parametrize(
     ("args", "message"),
     [
-        (["--algorithm-only", "--readings", "inclusive,fast"], "unknown reading 'fast'"),
-        (["--algorithm-only", "--participants", "0"], "--participants must be at least 1"),
-        (["--participants", "0"], "--participants must be at least 1"),
-        (["--algorithm-only", "--workers", "0"], "--workers must be at least 1"),
-        (["--algorithm-only", "--noise", "-1"], "--noise must be a number ≥ 0"),
-        (["--readings", "inclusive"], "only apply with --algorithm-only"),
-        (["--calibrate", "--algorithm-only"], "choose one"),
-        (["--out", "x"], "a cohort writes to --data"),
+        (["algorithm", "--readings", "inclusive,fast"], "unknown reading 'fast'"),
+        (["algorithm", "--readings", ","], "no reading given"),
+        (["algorithm", "--participants", "0"], "Invalid value for '--participants' / '-n'"),
+        (["cohort", "--participants", "0"], "Invalid value for '--participants' / '-n'"),
+        (["calibrate", "-n", "0"], "Invalid value for '--participants' / '-n'"),
+        (["algorithm", "--workers", "0"], "Invalid value for '--workers' / '-w'"),
+        (["cohort", "-w", "0"], "Invalid value for '--workers' / '-w'"),
+        (["algorithm", "--noise", "-1"], "Invalid value for '--noise'"),
+        (["algorithm", "--noise", "nan"], "Invalid value for '--noise'"),
+        (["algorithm", "--noise", "inf"], "must be a finite number"),
+        # Each command takes its own options only.
+        (["cohort", "--readings", "inclusive"], "No such option: --readings"),
+        (["cohort", "--out", "x"], "No such option: --out"),
+        (["calibrate", "--noise", "0"], "No such option: --noise"),
+        (["algorithm", "--data", "x"], "No such option: --data"),
+        (["--algorithm-only"], "No such option: --algorithm-only"),
     ],
 )
-def test_bad_flags_get_a_clear_message(args, message) -> None:
+def test_bad_flags_get_a_clear_message(args: list[str], message: str) -> None:
     result = simulate(*args)
     assert result.exit_code == 2, result.output
     assert message in " ".join(result.output.split())
     assert "Traceback" not in result.output
 
 
-def test_a_bad_protocol_is_a_clean_error(tmp_path) -> None:
+def test_an_unwritable_out_folder_is_a_clean_error(tmp_path: Path) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("")
+    result = simulate("algorithm", "-n", "5", "--readings", "inclusive", "--out", str(blocker))
+    assert result.exit_code == 2, result.output
+    assert "cannot write to" in result.output
+    assert "Pass another --out folder." in result.output
+    assert "Traceback" not in result.output
+
+
+def test_a_calibration_target_out_of_reach_is_a_clean_error() -> None:
+    # 20 people are too few: at sigma 40 the grip share is still above the paper's 0.58.
+    result = simulate("calibrate", "-n", "20")
+    assert result.exit_code == 2, result.output
+    assert "f_min: target 0.58 is outside what the noise can reach" in result.output
+    assert "Traceback" not in result.output
+
+
+@pytest.mark.parametrize("command", ["cohort", "algorithm", "calibrate"])
+def test_a_bad_protocol_is_a_clean_error(tmp_path: Path, command: str) -> None:
     bad = tmp_path / "bad.toml"
     bad.write_text(
         (ROOT / "protocols" / "handover.toml").read_text() + "\n[oa.stochastic]\nscale = 0\n"
     )
-    result = simulate("--algorithm-only", "-n", "5", "--protocol", str(bad))
+    data = ["--data", str(tmp_path / "data")] if command == "cohort" else []
+    result = simulate(command, "-n", "5", "--protocol", str(bad), *data)
     assert result.exit_code == 2
     assert "oa.stochastic.scale" in result.output
     assert "Traceback" not in result.output
 
 
-def test_help_ends_with_an_example() -> None:
-    result = runner.invoke(app, ["simulate", "--help"])
+def test_the_help_lists_every_reading_the_study_runs() -> None:
+    assert study.study_readings() == simulate_command.STUDY_READINGS
+    result = runner.invoke(app, ["simulate", "algorithm", "--help"], env={"COLUMNS": "200"})
+    assert ",".join(study.study_readings()) in result.output
+
+
+@pytest.mark.parametrize("command", ["cohort", "algorithm", "calibrate"])
+def test_help_ends_with_an_example(command: str) -> None:
+    result = runner.invoke(app, ["simulate", command, "--help"], env={"COLUMNS": "200"})
     assert result.exit_code == 0
-    assert "Example: opto simulate" in result.output
+    assert f"Example: opto simulate {command}" in result.output

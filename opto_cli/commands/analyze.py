@@ -1,20 +1,26 @@
-"""`opto analyze`: the paper's results from a folder of sessions."""
+"""`opto analyze`: the paper's results from a folder of sessions.
+
+The analysis (pandas, scipy, matplotlib) is imported inside the command, so that the rest of
+the CLI starts without it.
+"""
 
 from __future__ import annotations
 
 import contextlib
 from enum import StrEnum
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich import box
 from rich.table import Table
 
-from opto_cli.analysis import load, report, results
 from opto_cli.commands.common import QuestionnairesOption, console, err_console, user_errors
 from opto_cli.errors import OptoError
 from opto_cli.questionnaire import Instruments, load_instruments
+
+if TYPE_CHECKING:
+    from opto_cli.analysis.report import Section
 
 
 class OutputFormat(StrEnum):
@@ -70,6 +76,8 @@ def analyze(
 
     Example: opto analyze data/ --out results/
     """
+    from opto_cli.analysis import load, report, results
+
     wanted = [p.strip() for p in participants.split(",") if p.strip()] if participants else None
     with user_errors():
         instruments = _instruments(questionnaires)
@@ -113,7 +121,7 @@ def _instruments(path: Path | None) -> Instruments | None:
     return None
 
 
-def _print_section(section: report.Section) -> None:
+def _print_section(section: Section) -> None:
     if not section.columns:
         console.print(f"[bold]{section.title}[/]")
         for line in section.lines:

@@ -10,7 +10,7 @@ from typing import Annotated
 import typer
 
 from opto_cli import storage
-from opto_cli.commands.common import DataOption, QuestionnairesOption, console, fail, user_errors
+from opto_cli.commands.common import DataOption, QuestionnairesOption, console, user_errors
 from opto_cli.errors import OptoError
 from opto_cli.questionnaire import (
     Answer,
@@ -71,9 +71,9 @@ def questionnaire(
             _import(import_file, instruments, data)
             return
         if participant is None or when is None:
-            raise fail(
+            raise OptoError(
                 "give --participant and --when (or --import FILE.csv)",
-                "For example: opto questionnaire --participant P07 --when post",
+                hint="For example: opto questionnaire --participant P07 --when post",
             )
         storage.check_participant_id(participant)
         chosen = _instruments_for(instruments, when.value, instrument)

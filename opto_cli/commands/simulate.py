@@ -1,26 +1,40 @@
-"""`opto simulate`: simulated cohorts on the simulated Sawyer, algorithm studies, calibration."""
+"""`opto simulate cohort | algorithm | calibrate`: simulated participants, with or without a robot.
+
+The study code (`opto_cli.study`, with pandas) and the figures (matplotlib) are imported inside
+the commands that use them, so that the rest of the CLI starts without them.
+"""
 
 from __future__ import annotations
 
 import math
+import os
 import time
 from enum import StrEnum
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
-import pandas as pd
 import typer
 from rich import box
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from opto_cli import cohort, stochastic, study
-from opto_cli.commands.common import console, err_console, fail, user_errors
+from opto_cli import cohort, oa
+from opto_cli.commands.common import ProtocolOption, console, err_console, user_errors
+from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol, load_protocol
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+    from opto_cli import study
 
 COHORT_PARTICIPANTS = 30
 STUDY_PARTICIPANTS = 2000
 CALIBRATION_PARTICIPANTS = 10000
+
+STUDY_READINGS = (*oa.READINGS, "stochastic")
+"""`study.study_readings()`, spelled out here so that --help needs no pandas (a test keeps the
+two the same)."""
 
 
 class PopulationChoice(StrEnum):
@@ -29,132 +43,137 @@ class PopulationChoice(StrEnum):
 
 
 def register(app: typer.Typer) -> None:
-    app.command("simulate")(simulate)
+    group = typer.Typer(
+        name="simulate",
+        help="Simulated participants: a cohort on the simulated Sawyer, the OA alone, or the "
+        "noise calibration.",
+        no_args_is_help=True,
+    )
+    group.command("cohort")(cohort_command)
+    group.command("algorithm")(algorithm)
+    group.command("calibrate")(calibrate)
+    app.add_typer(group)
 
 
-def simulate(
+SeedOption = Annotated[int, typer.Option("--seed", help="Seed of the simulated participants.")]
+WorkersOption = Annotated[
+    int | None,
+    typer.Option("--workers", "-w", min=1, help="Processes to run in (default: the CPU cores)."),
+]
+
+
+def _finite(value: float) -> float:
+    if not math.isfinite(value):
+        raise typer.BadParameter(f"must be a finite number, got {value}")
+    return value
+
+
+def cohort_command(
     participants: Annotated[
-        int | None,
-        typer.Option(
-            "--participants",
-            "-n",
-            help=f"Simulated participants (default: {COHORT_PARTICIPANTS} for a cohort, "
-            f"{STUDY_PARTICIPANTS} with --algorithm-only, {CALIBRATION_PARTICIPANTS} with "
-            "--calibrate).",
-        ),
-    ] = None,
-    seed: Annotated[int, typer.Option(help="Seed of the cohort or study.")] = 1,
+        int, typer.Option("--participants", "-n", min=1, help="Simulated participants.")
+    ] = COHORT_PARTICIPANTS,
+    seed: SeedOption = 1,
     data: Annotated[
         Path, typer.Option("--data", help="Data folder the cohort's sessions go to.")
     ] = Path("data"),
-    workers: Annotated[
-        int | None,
-        typer.Option("--workers", "-w", help="Processes to run in (default: the CPU cores)."),
-    ] = None,
-    protocol_file: Annotated[
-        Path | None,
-        typer.Option("--protocol", "-p", help="Protocol file (default: protocols/handover.toml)."),
-    ] = None,
-    algorithm_only: Annotated[
-        bool,
-        typer.Option(
-            "--algorithm-only", help="Run the OA against simulated participants, no handovers."
-        ),
-    ] = False,
+    workers: WorkersOption = None,
+    protocol_file: ProtocolOption = None,
+) -> None:
+    """A cohort of simulated participants running the whole protocol on the simulated Sawyer.
+
+    SIM001, SIM002, ... run in parallel processes, into a data folder that `opto analyze`
+    reads. Rerunning it skips participants already complete and resumes unfinished ones; a
+    participant that fails is reported without stopping the others (exit 1).
+
+    Example: opto simulate cohort --participants 30 --seed 1 --data sim-data
+    """
+    with user_errors():
+        protocol = load_protocol(protocol_file)
+    # os.cpu_count as study.default_workers has it; study itself brings pandas along.
+    _cohort(protocol, participants, seed, data, workers or max(1, os.cpu_count() or 1))
+
+
+def algorithm(
+    participants: Annotated[
+        int, typer.Option("--participants", "-n", min=1, help="Simulated participants.")
+    ] = STUDY_PARTICIPANTS,
+    seed: SeedOption = 1,
     readings: Annotated[
         str | None,
         typer.Option(
-            help="With --algorithm-only: comma-separated readings "
-            f"(default: {','.join(study.study_readings())})."
+            "--readings",
+            help=f"Comma-separated OA readings (default: {','.join(STUDY_READINGS)}).",
         ),
     ] = None,
     noise: Annotated[
         float,
         typer.Option(
-            help="With --algorithm-only: multiply the calibrated noise (0 = perfectly consistent)."
+            "--noise",
+            min=0,
+            callback=_finite,
+            help="Multiply the calibrated choice noise (0 = perfectly consistent).",
         ),
     ] = 1.0,
     population: Annotated[
         PopulationChoice,
         typer.Option(
-            help="With --algorithm-only: ideals from the protocol's population, or uniform "
-            "over each range."
+            "--population",
+            help="Ideals from the protocol's population, or uniform over each range.",
         ),
     ] = PopulationChoice.protocol,
+    workers: WorkersOption = None,
     out: Annotated[
         Path | None,
-        typer.Option(
-            "--out", help="With --algorithm-only or --calibrate: write CSV (and a figure) here."
-        ),
+        typer.Option("--out", help="Write study_summary.csv, study_runs.csv and study.png here."),
     ] = None,
-    calibrate: Annotated[
-        bool,
-        typer.Option(
-            "--calibrate",
-            help="Find the noise per parameter that matches the paper's evaluation scores.",
-        ),
-    ] = False,
+    protocol_file: ProtocolOption = None,
 ) -> None:
-    """Simulated participants: a cohort on the simulated Sawyer, or the OA alone.
+    """The OA alone against simulated participants: comparisons, distance from the ideal, time.
 
-    A cohort runs the whole protocol for SIM001, SIM002, ... in parallel
-    processes, into a data folder that `opto analyze` reads. Rerunning it
-    skips participants already complete and resumes unfinished ones.
+    No handovers: each simulated participant answers every pair the OA shows, per reading and
+    parameter; the table gives comparisons, the distance of the tuned value from the ideal and
+    the session time at 50 s a comparison.
 
-    --algorithm-only runs the OA readings against simulated participants
-    without handovers: comparisons, distance from the ideal, session time.
-
-    --calibrate finds the choice noise with which simulated participants
-    name their tuned handover as often as the paper's did, for the
-    protocol's participant.noise table.
-
-    Example: opto simulate --algorithm-only --participants 10000 --readings printed,inclusive
+    Example: opto simulate algorithm --participants 10000 --readings printed,inclusive
     """
-    if participants is not None and participants < 1:
-        raise fail(f"--participants must be at least 1, got {participants}")
-    if workers is not None and workers < 1:
-        raise fail(f"--workers must be at least 1, got {workers}")
-    if not (noise >= 0 and math.isfinite(noise)):
-        raise fail(f"--noise must be a number ≥ 0, got {noise}")
-    if calibrate and algorithm_only:
-        raise fail("--calibrate and --algorithm-only are separate runs: choose one")
-    if not algorithm_only:
-        given = [
-            flag
-            for flag, used in (
-                ("--readings", readings is not None),
-                ("--noise", noise != 1.0),
-                ("--population", population is not PopulationChoice.protocol),
-            )
-            if used
-        ]
-        if given:
-            raise fail(
-                f"{', '.join(given)} only apply with --algorithm-only",
-                hint="A cohort (and the calibration) uses the protocol's reading and population.",
-            )
-    if out is not None and not (algorithm_only or calibrate):
-        raise fail(
-            "--out applies to --algorithm-only and --calibrate; a cohort writes to --data",
-        )
-    n_workers = workers or study.default_workers()
+    from opto_cli import study
+
+    names = (
+        [r.strip() for r in readings.split(",") if r.strip()]
+        if readings is not None
+        else list(study.study_readings())
+    )
     with user_errors():
         protocol = load_protocol(protocol_file)
-    if calibrate:
-        _calibrate(protocol, participants or CALIBRATION_PARTICIPANTS, seed, out)
-    elif algorithm_only:
-        _algorithm_study(
-            protocol,
-            participants or STUDY_PARTICIPANTS,
-            seed,
-            readings,
-            noise,
-            population.value,
-            n_workers,
-            out,
+        config = study.StudyConfig(
+            readings=study.check_readings(names),
+            participants=participants,
+            seed=seed,
+            noise=noise,
+            population="uniform" if population is PopulationChoice.uniform else "protocol",
         )
-    else:
-        _cohort(protocol, participants or COHORT_PARTICIPANTS, seed, data, n_workers)
+        _algorithm_study(protocol, config, workers or study.default_workers(), out)
+
+
+def calibrate(
+    participants: Annotated[
+        int, typer.Option("--participants", "-n", min=1, help="Simulated participants.")
+    ] = CALIBRATION_PARTICIPANTS,
+    seed: SeedOption = 1,
+    out: Annotated[Path | None, typer.Option("--out", help="Write calibration.csv here.")] = None,
+    protocol_file: ProtocolOption = None,
+) -> None:
+    """The choice noise per parameter that matches the paper's evaluation scores.
+
+    With it, simulated participants name their tuned handover against one moved 1–2 steps as
+    often as the paper's participants did; it prints the lines for the protocol's
+    participant.noise table.
+
+    Example: opto simulate calibrate --participants 10000
+    """
+    with user_errors():
+        protocol = load_protocol(protocol_file)
+        _calibrate(protocol, participants, seed, out)
 
 
 # --- cohort -----------------------------------------------------------------------------------
@@ -222,30 +241,11 @@ def _cohort_table(results: list[cohort.MemberResult]) -> Table:
 
 
 def _algorithm_study(
-    protocol: Protocol,
-    participants: int,
-    seed: int,
-    readings: str | None,
-    noise: float,
-    population: str,
-    workers: int,
-    out: Path | None,
+    protocol: Protocol, config: study.StudyConfig, workers: int, out: Path | None
 ) -> None:
-    names = (
-        [r.strip() for r in readings.split(",") if r.strip()]
-        if readings is not None
-        else list(study.study_readings())
-    )
-    try:
-        config = study.StudyConfig(
-            readings=study.check_readings(names),
-            participants=participants,
-            seed=seed,
-            noise=noise,
-            population="uniform" if population == "uniform" else "protocol",
-        )
-    except ValueError as exc:
-        raise fail(str(exc)) from None
+    from opto_cli import study
+
+    participants = config.participants
     start = time.perf_counter()
     with _progress() as progress:
         task = progress.add_task("participants", total=participants)
@@ -275,7 +275,7 @@ def _study_note(config: study.StudyConfig, protocol: Protocol) -> str:
         f"{noise}; ideals: {config.population}; seed {config.seed}. dist: mean "
         "|tuned − ideal| in steps; nearest: tuned to the shown value nearest the ideal; "
         "time: comparisons × 50 s (paper IV-D). stochastic: the "
-        f"{stochastic.settings(protocol).label} group together, the rest {protocol.reading}."
+        f"{protocol.stochastic.label} group together, the rest {protocol.reading}."
     )
 
 
@@ -336,7 +336,9 @@ def _mkdir(out: Path) -> None:
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise fail(f"cannot write to {out}: {exc.strerror}", "Pass another --out folder.") from None
+        raise OptoError(
+            f"cannot write to {out}: {exc.strerror}", "Pass another --out folder."
+        ) from None
 
 
 def _figure(
@@ -381,9 +383,13 @@ def _figure(
 
 
 def _calibrate(protocol: Protocol, participants: int, seed: int, out: Path | None) -> None:
+    import pandas as pd
+
+    from opto_cli import study
+
     targets = study.calibration_targets(protocol)
     if not targets:
-        raise fail(
+        raise OptoError(
             "the protocol's evaluation moves none of v_max, f_min or x: nothing to calibrate"
         )
     with _progress() as progress:
@@ -392,10 +398,7 @@ def _calibrate(protocol: Protocol, participants: int, seed: int, out: Path | Non
         def on_step(name: str, sigma: float, share: float) -> None:
             progress.update(task, description=f"{name}: sigma {sigma:.3f} → {share:.3f}", advance=1)
 
-        try:
-            rows = study.calibrate(protocol, participants, seed, progress=on_step)
-        except ValueError as exc:
-            raise fail(str(exc)) from None
+        rows = study.calibrate(protocol, participants, seed, progress=on_step)
     current = {r.parameter: r for r in study.calibration_table(protocol, participants, seed)}
     table = Table(
         title=f"Noise calibration: evaluation scores, {participants} simulated participants, "
