@@ -38,6 +38,13 @@ HELP = "\n".join(
 class Answer:
     text: str  # one of VALID
     response_time: float | None  # seconds from the question to the answer, when measured
+    cause: str | None = None
+    """Why a pause came without anyone typing `p` (Ctrl-C, end of input): such a pause is not
+    an answer, so it is not counted among the answers a resumed scripted run skips."""
+
+    @property
+    def typed(self) -> bool:
+        return self.cause is None
 
 
 class Answers(TypingProtocol):
@@ -88,11 +95,11 @@ class KeyboardAnswers:
                 line = self._ask(f"{prompt} ")
             except KeyboardInterrupt:
                 self._say("")
-                return Answer("p", None)
+                return Answer("p", None, cause="Ctrl-C at the prompt")
             except EOFError:
                 if not self._interactive:
                     self._say("(end of input: pausing the session)")
-                    return Answer("p", None)
+                    return Answer("p", None, cause="end of input")
                 self._say("")
                 self._say("Type 1 or 2 (or ? for help); to pause, type p.")
                 continue
@@ -117,9 +124,18 @@ class FileAnswers:
 
     def __init__(self, path: Path, skip: int = 0) -> None:
         try:
-            text = path.read_text(encoding="utf-8")
+            text = path.read_bytes().decode("utf-8-sig")  # a BOM (spreadsheet exports) is fine
         except OSError as exc:
-            raise OptoError(f"--choices {path}: cannot be read ({exc.strerror})") from None
+            raise OptoError(
+                f"--choices {path}: cannot be read ({exc.strerror})",
+                hint="Check the path; the file holds one answer per line (1, 2, r, u, p).",
+            ) from None
+        except UnicodeDecodeError as exc:
+            bad_line = path.read_bytes()[: exc.start].count(b"\n") + 1
+            raise OptoError(
+                f"--choices {path}, line {bad_line}: not UTF-8 text",
+                hint="Save the file as UTF-8 (plain text): one answer per line (1, 2, r, u, p).",
+            ) from None
         self.path = path
         self._answers: list[tuple[int, str]] = []
         for number, raw in enumerate(text.splitlines(), start=1):

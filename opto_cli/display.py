@@ -26,6 +26,8 @@ class SessionStart:
     protocol: str
     answers: str
     seed: int
+    source_session: str | None = None
+    """For an evaluation-only session: the session whose tuned values it evaluates."""
 
 
 class Display(TypingProtocol):

@@ -99,7 +99,7 @@ def latest_tuning(
 ) -> tuple[storage.SessionInfo, dict[str, Decimal]]:
     """The participant's latest session whose tuning finished, and its tuned values."""
     for info in reversed(storage.sessions(participant_dir)):
-        if info.kind != "full":
+        if info.kind != "full" or info.status == "aborted":  # an abandoned tuning is not theirs
             continue
         rows = storage.read_rows(info.path, TUNED)
         tuned = {row["parameter"]: parse(row["value"]) for row in rows}
@@ -289,6 +289,7 @@ class _Runner:
         self.gui = gui
         self.robot_factory = robot_factory
         self.robot: Any = None
+        self._pause_cause = "paused at the prompt"
         path = writer.path
         self.records = Records(
             **{
@@ -322,6 +323,7 @@ class _Runner:
                 protocol=self.protocol.name,
                 answers=self.answers.source,
                 seed=int(meta["seed"]),
+                source_session=meta.get("source_session"),
             )
         )
         phase = None if resumed else meta.get("phase")
@@ -340,11 +342,16 @@ class _Runner:
                     self._tuned(step)
                 elif isinstance(step, AskPair):
                     if not self._ask_pair(step):
-                        return self._pause("paused at the prompt")
+                        return self._pause(self._pause_cause)
                 elif isinstance(step, AskOwn) and not self._ask_own(step):
-                    return self._pause("paused at the prompt")
-        except (KeyboardInterrupt, Interrupted):
-            return self._pause("interrupted (Ctrl-C)")
+                    return self._pause(self._pause_cause)
+        except KeyboardInterrupt:
+            return self._pause("interrupted: Ctrl-C")
+        except Interrupted as exc:
+            return self._pause(f"interrupted: {exc} from another process")
+        except BrokenPipeError:
+            self._pause_quietly("the terminal's output was closed")
+            raise
         except OptoError:
             self._pause_quietly("stopped by an error")
             raise
@@ -495,6 +502,7 @@ class _Runner:
     def _undo(self, step: AskPair, answer: Answer) -> bool:
         name = step.parameter
         if not standing_rows(self.records.choices, name):
+            self._ignored(answer, "nothing to undo", phase="tuning", parameter=name)
             self.display.note(
                 "Nothing to undo for this parameter: the earlier parameters are settled."
             )
@@ -546,6 +554,9 @@ class _Runner:
             self.display.choice(answer.text)
             return True
         if answer.text == "u":
+            self._ignored(
+                answer, "evaluation answers stand", phase="evaluation", trial=trial.number
+            )
             self.display.note("Undo works on tuning choices only; evaluation answers stand.")
             return True
         return self._repeat_or_pause(
@@ -553,12 +564,23 @@ class _Runner:
         )
 
     def _repeat_or_pause(self, answer: Answer, **where: Any) -> bool:
-        """`r` logs a repeat (the plan then shows the pair again); `p` logs a pause: False."""
+        """`r` logs a repeat (the plan then shows the pair again); `p` logs a pause: False.
+
+        A pause nobody typed (Ctrl-C, end of input) is logged with its cause and no answer, so
+        a resumed scripted run does not count it as a line of its file.
+        """
         event = "repeat" if answer.text == "r" else "pause"
-        self._write(EVENTS_TABLE, _event(event, answer=answer.text, **where))
+        text = answer.text if answer.typed else ""
+        detail = answer.cause or ""
+        self._write(EVENTS_TABLE, _event(event, answer=text, detail=detail, **where))
+        self._pause_cause = answer.cause or "paused at the prompt"
         if event == "repeat":
             self.display.note("Showing the pair again.")
         return event == "repeat"
+
+    def _ignored(self, answer: Answer, why: str, **where: Any) -> None:
+        """An answer that changes nothing is still on record: it used a line of a file."""
+        self._write(EVENTS_TABLE, _event("ignored", answer=answer.text, detail=why, **where))
 
     # -- endings --------------------------------------------------------------------------------
 
@@ -624,7 +646,11 @@ class _Runner:
         self, phase: str, parameter: str, comparison: int | None, trial: int | None
     ) -> None:
         rows = self.records.handovers
-        if rows and rows[-1]["success"] == "false" and rows[-1]["phase"] == phase:
+        if not rows or rows[-1]["success"] != "false" or rows[-1]["phase"] != phase:
+            return
+        detail = f"after handover {rows[-1]['handover']}: the pair's handovers kept failing"
+        if not any(e["event"] == "gave_up" and e["detail"] == detail for e in self.records.events):
+            # once per pair, however often a resumed session comes back to this prompt
             self._write(
                 EVENTS_TABLE,
                 _event(
@@ -633,10 +659,10 @@ class _Runner:
                     parameter=parameter,
                     comparison=comparison,
                     trial=trial,
-                    detail="the pair's handovers kept failing; asked anyway",
+                    detail=detail,
                 ),
             )
-            self.display.note("The handovers of this pair kept failing: asking anyway.")
+        self.display.note("The handovers of this pair kept failing: asking anyway.")
 
     def _progress(self) -> tuple[int, int]:
         return len(self.records.handovers), self.expected_handovers

@@ -37,9 +37,21 @@ ACTIONS: Final[tuple[Action, ...]] = ("choose", "undo")
 
 STOP_REASONS: Final = ("converged", "same_choice")
 
-EVENTS: Final = ("start", "resume", "pause", "repeat", "failed", "gave_up", "complete", "abort")
-"""What events.csv logs: a repeat the experimenter asked for (`r`), a pause (`p`, Ctrl-C), a
-failed handover and its automatic repeat, a pair shown despite repeated failures (`gave_up`)."""
+EVENTS: Final = (
+    "start",
+    "resume",
+    "pause",
+    "repeat",
+    "ignored",
+    "failed",
+    "gave_up",
+    "complete",
+    "abort",
+)
+"""What events.csv logs: a repeat the experimenter asked for (`r`), a pause (`p`, Ctrl-C, a
+signal: `detail` says which), an answer that changed nothing (`ignored`: `u` with nothing to
+undo), a failed handover and its automatic repeat, a pair shown despite repeated failures
+(`gave_up`, once per pair)."""
 
 Failure = Literal["no_trajectory", "no_release", "drop"]
 FAILURES: Final[tuple[Failure, ...]] = ("no_trajectory", "no_release", "drop")

@@ -39,6 +39,11 @@ class RichDisplay:
             f"{start.session} ({'resumed' if start.resumed else 'new'}) · protocol "
             f"{escape(start.protocol)} · answers: {start.answers} · seed {start.seed}"
         )
+        if start.source_session:
+            self.console.print(
+                f"Evaluating the tuned values of session {start.source_session}, the "
+                "participant's latest completed tuning."
+            )
 
     def phase(self, phase: str, protocol: Protocol) -> None:
         self._parameter = None
