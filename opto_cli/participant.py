@@ -34,6 +34,7 @@ from decimal import Decimal
 
 from opto_cli.population import Population
 from opto_cli.protocol import Protocol
+from opto_cli.robot.limits import clip_person
 from opto_cli.robot.types import PersonTiming
 
 
@@ -121,10 +122,12 @@ class SimulatedParticipant:
         )
         jitter = 1.0 + 0.05 * (rng.random() * 2.0 - 1.0)
         pull_jitter = 1.0 + 0.05 * (rng.random() * 2.0 - 1.0)
-        return replace(
-            self.timing,
-            reaction_time=(self.timing.reaction_time + self.discomfort_delay * off) * jitter,
-            pull_rate=self.timing.pull_rate / (1.0 + self.discomfort_pull * off) * pull_jitter,
+        return clip_person(
+            replace(
+                self.timing,
+                reaction_time=(self.timing.reaction_time + self.discomfort_delay * off) * jitter,
+                pull_rate=self.timing.pull_rate / (1.0 + self.discomfort_pull * off) * pull_jitter,
+            )
         )
 
     def _distance(self, parameter: str, value: Decimal) -> float:

@@ -6,6 +6,7 @@ draws people from the result. See that module for what each key means.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
 from typing import Any, Literal
@@ -138,7 +139,9 @@ def _ideal(raw: Any, name: str, midpoint: float) -> IdealDistribution:
             )
         if key != "distribution":
             if not _is_number(value):
-                raise PopulationError(f"ideal.{name}.{key}", f"expected a number, got {value!r}")
+                raise PopulationError(
+                    f"ideal.{name}.{key}", f"expected a finite number, got {value!r}"
+                )
             values[key] = float(value)
     for key in ("p_centre", "p_right"):
         if not 0.0 <= values.get(key, 0.5) <= 1.0:
@@ -151,4 +154,5 @@ def _ideal(raw: Any, name: str, midpoint: float) -> IdealDistribution:
 
 
 def _is_number(value: Any) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool)
+    """A finite int or float (TOML admits nan and inf; no population value can be either)."""
+    return isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)

@@ -21,6 +21,7 @@ from opto_cli import stochastic as stochastic_mod
 from opto_cli.decimals import fmt, parse
 from opto_cli.errors import OptoError
 from opto_cli.population import Population, PopulationError, parse_population
+from opto_cli.robot import limits
 from opto_cli.robot.types import HandoverParams, PersonTiming, RobotConfig
 from opto_cli.vocab import PARAMETERS
 
@@ -29,6 +30,9 @@ PARAMETER_NAMES = PARAMETERS
 each of them."""
 
 MAX_STEPS_IN_RANGE = 1000
+MAX_DIGITS = 12
+"""Significant digits and decimals a protocol value may have: well inside Decimal's 28, so
+every sum and midpoint the OA forms is exact, and no value prints as a million digits."""
 
 Position = Literal["random", "first", "second"]
 
@@ -259,9 +263,18 @@ class _Reader:
                 "(write it in quotes so the value is exact)",
             )
         try:
-            return parse(value)
+            number = parse(value)
         except ValueError as exc:
             raise self.error(full, str(exc)) from None
+        digits, exponent = len(number.as_tuple().digits), number.as_tuple().exponent
+        assert isinstance(exponent, int)  # parse() admits finite values only
+        if digits > MAX_DIGITS or exponent < -MAX_DIGITS or number.adjusted() >= MAX_DIGITS:
+            raise self.error(
+                full,
+                f"expected at most {MAX_DIGITS} significant digits and {MAX_DIGITS} decimals, "
+                f"got {value!r} (the OA's arithmetic is exact only within them)",
+            )
+        return number
 
     def unknown(self, data: Mapping[str, Any], allowed: tuple[str, ...], where: str) -> None:
         for key in data:
@@ -312,6 +325,14 @@ class _Reader:
         evaluation = self.evaluation(self.table(data, "evaluation"), parameters)
         robot = self.dataclass_table(data.get("robot", {}), "robot", RobotConfig)
         person = self.dataclass_table(data.get("person", {}), "person", PersonTiming)
+        for key, check, value in (
+            ("robot", limits.check_config, robot),
+            ("person", limits.check_person, person),
+        ):
+            try:
+                check(value)
+            except limits.LimitError as exc:
+                raise self.error(f"{key}.{exc.key}", exc.expected) from None
         participant = data.get("participant", {})
         if not isinstance(participant, dict):
             raise self.error("participant", f"expected a table, got {_kind(participant)}")
@@ -320,6 +341,10 @@ class _Reader:
             population = parse_population(participant, midpoints, person)
         except PopulationError as exc:
             raise self.error(f"participant.{exc.key}", exc.expected) from None
+        try:
+            limits.check_person(population.timing)
+        except limits.LimitError as exc:
+            raise self.error(f"participant.timing.{exc.key}", exc.expected) from None
         proto = Protocol(
             path=self.path,
             sha256=sha256,
@@ -380,6 +405,11 @@ class _Reader:
                     f"expected at most {MAX_STEPS_IN_RANGE} steps in the range, got "
                     f"{fmt((hi - lo) / step)} (step {fmt(step)})",
                 )
+            for key, bound in (("min", lo), ("max", hi)):
+                try:
+                    limits.check_value(name, float(bound), limits.PARAMETER_LIMITS[name])
+                except limits.LimitError as exc:
+                    raise self.error(f"{where}{key}", exc.expected) from None
             practice = self.decimal(row, "practice", where)
             if not lo <= practice <= hi:
                 raise self.error(

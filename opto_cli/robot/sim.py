@@ -49,7 +49,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from opto_cli.errors import OptoError
-from opto_cli.robot import bullet, motion, scene
+from opto_cli.robot import bullet, limits, motion, scene
 from opto_cli.robot.planner import DOWN, Joints, Plan, Planner
 from opto_cli.robot.types import (
     Agent,
@@ -77,38 +77,24 @@ Grab = Callable[[str], None]
 Trajectory = tuple[list[list[float]], list[list[float]]]  # per-step joint targets, velocities
 
 
-def _finite(name: str, value: float, low: float, strict: bool) -> None:
-    ok = math.isfinite(value) and (value > low if strict else value >= low)
-    if not ok:
-        sign = ">" if strict else "≥"
-        raise OptoError(f"{name} must be a number {sign} {low:g}, got {value!r}")
-
-
 def check_config(config: RobotConfig) -> None:
     """Raise OptoError for a robot configuration the controller cannot run."""
-    for name in ("pick", "start", "retract"):
-        for v in getattr(config, name):
-            _finite(f"robot.{name}", v, -math.inf, strict=True)
-    for name in ("move_speed", "max_acceleration", "reach_tolerance", "release_timeout"):
-        _finite(f"robot.{name}", getattr(config, name), 0.0, strict=True)
-    for name in ("pick_delay", "release_delay", "settle_time"):
-        _finite(f"robot.{name}", getattr(config, name), 0.0, strict=False)
-    _finite("robot.timestep", config.timestep, 0.0, strict=True)
-    if config.timestep > 0.02:
-        raise OptoError(f"robot.timestep must be at most 0.02 s, got {config.timestep!r}")
-    _finite("robot.solver_iterations", config.solver_iterations, 1.0, strict=False)
+    try:
+        limits.check_config(config)
+    except limits.LimitError as exc:
+        raise OptoError(f"robot.{exc.key}: {exc.expected}") from None
 
 
 def check_inputs(params: HandoverParams, person: PersonTiming) -> None:
     """Raise OptoError for handover parameters or person timing that make no physical sense."""
-    _finite("v_max", params.v_max, 0.0, strict=True)
-    for name in ("x", "y", "z"):
-        _finite(name, getattr(params, name), -math.inf, strict=True)
-    _finite("f_min", params.f_min, 0.0, strict=False)
-    for name in ("reach_speed", "pull_rate", "carry_speed"):
-        _finite(f"person.{name}", getattr(person, name), 0.0, strict=True)
-    for name in ("reaction_time", "max_pull", "rest_time"):
-        _finite(f"person.{name}", getattr(person, name), 0.0, strict=False)
+    try:
+        limits.check_params(params)
+    except limits.LimitError as exc:
+        raise OptoError(f"{exc.key}: {exc.expected}") from None
+    try:
+        limits.check_person(person)
+    except limits.LimitError as exc:
+        raise OptoError(f"person.{exc.key}: {exc.expected}") from None
 
 
 def _reverse(plan: Plan) -> Plan:

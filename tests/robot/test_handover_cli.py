@@ -57,7 +57,7 @@ def test_render_writes_a_png(tmp_path: Path) -> None:
 def test_a_bad_value_is_a_clean_error() -> None:
     result = runner.invoke(app, ["handover", "--v-max", "-0.5"])
     assert result.exit_code == 2
-    assert "v_max must be a number > 0" in result.output
+    assert "v_max: expected a number > 0" in result.output
     assert "Traceback" not in result.output
 
 
