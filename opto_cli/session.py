@@ -39,6 +39,7 @@ from opto_cli.plan import (
     tuned_values,
 )
 from opto_cli.protocol import Protocol, default_protocol_path, to_params
+from opto_cli.robot import Robot, open_robot
 from opto_cli.robot.types import HandoverResult
 from opto_cli.vocab import (
     ACTIVITIES,
@@ -125,7 +126,7 @@ def run_session(
     gui: bool = False,
     kind: str = "full",
     person: participant.SimulatedParticipant | None = None,
-    robot_factory: Callable[..., Any] | None = None,
+    robot_factory: Callable[..., Robot] | None = None,
 ) -> Outcome:
     """Run (or resume) one session; `answers(skip)` builds the answer source.
 
@@ -136,22 +137,27 @@ def run_session(
     display = display or QuietDisplay()
     participant_dir = data_dir / participant_id
     answers(0)  # a bad answers file is refused before any session folder is made
-    with storage.ParticipantLock(participant_dir):
-        writer, design, resumed, skip = _open(
-            protocol, participant_dir, kind, seed, resume, new_session, answers
-        )
-        source = answers(skip)
-        person = person or (
-            source.person
-            if isinstance(source, SimulatedAnswers)
-            else participant.draw(protocol, design.seed)
-        )
-        runner = _Runner(protocol, writer, design, source, display, person, gui, robot_factory)
-        try:
-            with _terminate_as_interrupt():
-                return runner.run(resumed)
-        finally:
-            runner.close()
+    # so is a robot that cannot run the protocol's poses (or has no window to open)
+    robot: Robot = (robot_factory or open_robot)(protocol.robot, gui=gui)
+    try:
+        with storage.ParticipantLock(participant_dir):
+            writer, design, resumed, skip = _open(
+                protocol, participant_dir, kind, seed, resume, new_session, answers
+            )
+            source = answers(skip)
+            person = person or (
+                source.person
+                if isinstance(source, SimulatedAnswers)
+                else participant.draw(protocol, design.seed)
+            )
+            runner = _Runner(protocol, writer, design, source, display, person, robot)
+            try:
+                with _terminate_as_interrupt():
+                    return runner.run(resumed)
+            finally:
+                runner.close()
+    finally:
+        robot.close()
 
 
 def run_simulated(
@@ -277,8 +283,7 @@ class _Runner:
         answers: Answers,
         display: Display,
         person: participant.SimulatedParticipant,
-        gui: bool,
-        robot_factory: Callable[..., Any] | None = None,
+        robot: Robot,
     ) -> None:
         self.protocol = protocol
         self.writer = writer
@@ -286,9 +291,7 @@ class _Runner:
         self.answers = answers
         self.display = display
         self.person = person
-        self.gui = gui
-        self.robot_factory = robot_factory
-        self.robot: Any = None
+        self.robot = robot
         self._pause_cause = "paused at the prompt"
         path = writer.path
         self.records = Records(
@@ -360,21 +363,11 @@ class _Runner:
             raise
 
     def close(self) -> None:
-        if self.robot is not None:
-            self.robot.close()
-            self.robot = None
         self.writer.close()
 
     # -- steps ----------------------------------------------------------------------------------
 
     def _handover(self, step: RunHandover) -> None:
-        if self.robot is None:
-            factory = self.robot_factory
-            if factory is None:
-                from opto_cli.robot import open_robot  # pybullet loads only when a handover runs
-
-                factory = open_robot
-            self.robot = factory(self.protocol.robot, gui=self.gui)
         key = step.key.text()
         self.display.handover(step, self.protocol)
         timing = self.person.person_timing(step.values, key)

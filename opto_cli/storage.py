@@ -163,13 +163,12 @@ class SessionWriter:
     def __init__(self, path: Path, meta: dict[str, Any]) -> None:
         self.path = path
         self.meta = meta
-        self._files: dict[str, io.TextIOWrapper] = {}
+        self._fds: dict[str, int] = {}
         for table, columns in SCHEMAS.items():
             file_path = path / table
-            fresh = not file_path.exists() or file_path.stat().st_size == 0
-            handle = file_path.open("a", encoding="utf-8", newline="")
-            self._files[table] = handle
-            if fresh:
+            fd = os.open(file_path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+            self._fds[table] = fd
+            if os.fstat(fd).st_size == 0:
                 self._write(table, _csv_line(list(columns)))
 
     @classmethod
@@ -228,15 +227,28 @@ class SessionWriter:
         _write_json(self.path / META, self.meta)
 
     def close(self) -> None:
-        for handle in self._files.values():
-            handle.close()
-        self._files.clear()
+        for fd in self._fds.values():
+            os.close(fd)
+        self._fds.clear()
 
     def _write(self, table: str, text: str) -> None:
-        handle = self._files[table]
-        handle.write(text)
-        handle.flush()
-        os.fsync(handle.fileno())
+        """Append whole lines durably; a write that fails partway is taken back.
+
+        So a full disk or an interrupted write never leaves half a row for the next row to
+        be glued to (a kill leaves at most a torn last line, which `repair` cuts).
+        """
+        fd = self._fds[table]
+        data = text.encode("utf-8")
+        size = os.fstat(fd).st_size
+        try:
+            written = 0
+            while written < len(data):
+                written += os.write(fd, data[written:])
+            os.fsync(fd)
+        except BaseException:
+            with contextlib.suppress(OSError):
+                os.ftruncate(fd, size)
+            raise
 
     def __enter__(self) -> SessionWriter:
         return self

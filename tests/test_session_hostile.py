@@ -4,6 +4,7 @@ every line of an answers file is on record, whatever it did."""
 from __future__ import annotations
 
 import csv
+import os
 import shutil
 from pathlib import Path
 
@@ -33,20 +34,28 @@ def flaky(params, seed: int) -> bool:
 
 def run_until_done(protocol: Protocol, data: Path, answers: Path, kill_at: int | None) -> None:
     """Run the script to the end, resuming after every pause and after the one kill."""
-    original = storage.SessionWriter._write
+    original, original_json = storage.SessionWriter._write, storage._atomic_write
     writes = 0
+    dead = False
 
     def dying_write(self, table: str, text: str) -> None:
-        nonlocal writes
+        nonlocal writes, dead
         writes += 1
+        if dead:
+            raise Killed  # a killed process writes nothing more
         if kill_at is not None and writes == kill_at:
-            handle = self._files[table]
-            handle.write(text[: len(text) // 2])  # a torn line, as a kill mid-write leaves
-            handle.flush()
+            dead = True
+            os.write(self._fds[table], text[: len(text) // 2].encode())  # a torn line
             raise Killed
         original(self, table, text)
 
+    def dying_json(path: Path, text: str) -> None:
+        if dead:
+            raise Killed
+        original_json(path, text)
+
     storage.SessionWriter._write = dying_write  # type: ignore[method-assign]
+    storage._atomic_write = dying_json
     try:
         for _ in range(200):
             pending = [s for s in storage.sessions(data / "P01") if s.status != "complete"]
@@ -64,10 +73,12 @@ def run_until_done(protocol: Protocol, data: Path, answers: Path, kill_at: int |
                     robot_factory=FakeRobot(flaky),
                 )
             except Killed:
+                dead = False  # the next run is a new process
                 continue
         raise AssertionError("the session never completed")
     finally:
         storage.SessionWriter._write = original  # type: ignore[method-assign]
+        storage._atomic_write = original_json
 
 
 def recorded(data: Path) -> dict[str, list[dict[str, str]]]:

@@ -136,3 +136,24 @@ def test_questionnaire_rows_append(tmp_path: Path) -> None:
     lines = path.read_text().splitlines()
     assert lines[0] == "when,instrument,item,score,source,entered_at"
     assert [line.split(",")[3] for line in lines[1:]] == ["5", "6"]
+
+
+def test_a_write_that_fails_partway_is_taken_back(tmp_path: Path, monkeypatch) -> None:
+    import errno
+    import os
+
+    w = new_session(tmp_path)
+    row = {"event": "start", "phase": "", "parameter": "", "comparison": "", "trial": ""}
+    row |= {"answer": "", "detail": "", "at": storage.now()}
+    real_write = os.write
+
+    def disk_full(fd: int, data: bytes) -> int:
+        real_write(fd, data[: len(data) // 2])
+        raise OSError(errno.ENOSPC, "No space left on device")
+
+    monkeypatch.setattr(storage.os, "write", disk_full)
+    with pytest.raises(OSError):
+        w.append("events.csv", row)
+    monkeypatch.setattr(storage.os, "write", real_write)
+    w.append("events.csv", row | {"event": "pause"})
+    assert [r["event"] for r in storage.read_rows(w.path, "events.csv")] == ["pause"]
