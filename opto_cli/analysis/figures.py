@@ -16,6 +16,7 @@ from matplotlib.figure import Figure
 from matplotlib.ticker import MaxNLocator
 
 from opto_cli import fluency
+from opto_cli.analysis.inferential import METHOD_TEXT, Wilcoxon
 from opto_cli.analysis.results import Results
 
 DPI = 100
@@ -61,14 +62,23 @@ def tuned_histograms(results: Results, path: Path) -> Path:
     return _save(fig, path)
 
 
+def _p_text(test: Wilcoxon) -> str:
+    """The paired test's p as the report gives it (or why there is none)."""
+    if test.p is None:
+        return f"too few (n′ = {test.n_used})" if test.too_few else (test.note or "no test")
+    method = METHOD_TEXT.get(test.p_method or "", "")
+    return ("p < 0.0001" if test.p < 0.0001 else f"p = {test.p:.4f}") + f", {method}"
+
+
 def fluency_pairs(results: Results, path: Path) -> Path:
-    """Each metric before and after tuning: a line per participant, the mean in colour."""
+    """Each metric before and after tuning, in % of task time: a line per participant, the
+    mean in colour, and the paired Wilcoxon test's p in the panel."""
     fig = Figure(figsize=(10, 3.0), layout="constrained")
     axes = fig.subplots(1, len(fluency.METRICS), squeeze=False)[0]
     flu = results.fluency
     for ax, metric in zip(axes, fluency.METRICS, strict=True):
-        before = flu[f"{metric}_before"].to_numpy(dtype=float)
-        after = flu[f"{metric}_after"].to_numpy(dtype=float)
+        before = flu[f"{metric}_before"].to_numpy(dtype=float) * 100
+        after = flu[f"{metric}_after"].to_numpy(dtype=float) * 100
         keep = ~(np.isnan(before) | np.isnan(after))
         b, a = before[keep], after[keep]
         segments = [((0.0, float(y0)), (1.0, float(y1))) for y0, y1 in zip(b, a, strict=True)]
@@ -85,9 +95,11 @@ def fluency_pairs(results: Results, path: Path) -> Path:
             )
         ax.set_xticks([0, 1], ["before", "after"])
         ax.set_xlim(-0.3, 1.3)
-        ax.set_title(f"{fluency.LABELS[metric]} (n = {int(keep.sum())})", fontsize=10)
+        test = results.stats.fluency[metric].test
+        title = f"{fluency.LABELS[metric]} (n = {int(keep.sum())})\n{_p_text(test)}"
+        ax.set_title(title, fontsize=9)
+        ax.set_ylabel(f"{fluency.LABELS[metric]} (% of task time)", fontsize=9)
         ax.tick_params(labelsize=8)
-    axes[0].set_ylabel("share of task time", fontsize=9)
     if axes[0].get_legend_handles_labels()[1]:
         axes[0].legend(fontsize=7, frameon=False)
     return _save(fig, path)

@@ -14,6 +14,11 @@ or after − before):
 - z always comes from the normal approximation (`method="approx"`, tie-corrected, no continuity
   correction) and is signed: z = (W+ − n'(n'+1)/4) / σ, positive when the differences lean
   positive (after > before; value > midpoint); r = z / √n' with n' = `n_used`.
+
+Too few: with n' < `MIN_USED` (6) non-zero differences the smallest two-sided exact p is
+2 / 2^n' ≥ 0.0625, so the test cannot find anything at the 5 % level; called with
+`min_used=MIN_USED` (as the analysis does) it then reports no statistic, only n, n' and a
+note. Pearson's r needs 3 pairs and two non-constant variables.
 """
 
 from __future__ import annotations
@@ -28,6 +33,12 @@ from scipy import stats
 
 EXACT_MAX_N = 50
 PERMUTATION_MAX_N = 13
+MIN_USED = 6
+"""Non-zero differences a Wilcoxon signed-rank test needs before p can fall below 0.05."""
+PEARSON_MIN_N = 3
+
+METHOD_TEXT = {"exact": "exact", "permutation": "exact (sign-flip)", "approx": "normal approx."}
+"""How each p method reads in the report."""
 
 
 @dataclass(frozen=True)
@@ -44,6 +55,8 @@ class Wilcoxon:
     p_method: str | None
     zero_method: str = "wilcox"
     note: str | None = None
+    too_few: bool = False
+    """True when n' is below the test's minimum (then statistic, p, z and r are None)."""
 
     def as_dict(self) -> dict[str, Any]:
         return asdict(self)
@@ -75,14 +88,22 @@ def p_method(d: np.ndarray) -> str:
     return "approx"
 
 
-def wilcoxon(differences: Any, test: str = "wilcoxon signed-rank, two-sided") -> Wilcoxon:
-    """A two-sided Wilcoxon signed-rank test on differences (NaNs dropped); see the module doc."""
+def wilcoxon(
+    differences: Any, test: str = "wilcoxon signed-rank, two-sided", min_used: int = 1
+) -> Wilcoxon:
+    """A two-sided Wilcoxon signed-rank test on differences (NaNs dropped); see the module doc.
+
+    Below `min_used` non-zero differences it reports no statistic (`too_few`).
+    """
     d = np.asarray(differences, dtype=float)
     d = d[~np.isnan(d)]
     n = len(d)
     used = int(np.count_nonzero(d))
     if used == 0:
         return Wilcoxon(test, n, 0, None, None, None, None, None, note="no non-zero difference")
+    if used < min_used:
+        note = f"too few: n′ = {used} non-zero differences, the test needs {min_used}"
+        return Wilcoxon(test, n, used, None, None, None, None, None, note=note, too_few=True)
     method = p_method(d)
     scipy_method: Any = stats.PermutationMethod() if method == "permutation" else method
     with warnings.catch_warnings():
@@ -104,17 +125,18 @@ def wilcoxon(differences: Any, test: str = "wilcoxon signed-rank, two-sided") ->
     )
 
 
-def one_sample(values: Any, centre: float, test: str | None = None) -> Wilcoxon:
+def one_sample(values: Any, centre: float, test: str | None = None, min_used: int = 1) -> Wilcoxon:
     """Values against a fixed centre (the paper: tuned values against the range's midpoint)."""
     d = np.asarray(values, dtype=float) - centre
-    return wilcoxon(d, test or "wilcoxon signed-rank, one-sample against the midpoint, two-sided")
+    name = test or "wilcoxon signed-rank, one-sample against the midpoint, two-sided"
+    return wilcoxon(d, name, min_used)
 
 
-def paired(before: Any, after: Any) -> Wilcoxon:
+def paired(before: Any, after: Any, min_used: int = 1) -> Wilcoxon:
     """Paired before/after values (after − before), pairs with a missing side dropped."""
     b = np.asarray(before, dtype=float)
     a = np.asarray(after, dtype=float)
-    return wilcoxon(a - b, "wilcoxon signed-rank, paired (after − before), two-sided")
+    return wilcoxon(a - b, "wilcoxon signed-rank, paired (after − before), two-sided", min_used)
 
 
 def pearson(x: Any, y: Any) -> Pearson:
@@ -125,8 +147,8 @@ def pearson(x: Any, y: Any) -> Pearson:
     xs, ys = xs[keep], ys[keep]
     n = len(xs)
     name = "pearson correlation, two-sided"
-    if n < 3:
-        return Pearson(name, n, None, None, note="fewer than 3 pairs")
+    if n < PEARSON_MIN_N:
+        return Pearson(name, n, None, None, note=f"fewer than {PEARSON_MIN_N} pairs")
     if np.all(xs == xs[0]) or np.all(ys == ys[0]):
         return Pearson(name, n, None, None, note="one of the two is constant")
     res = stats.pearsonr(xs, ys)

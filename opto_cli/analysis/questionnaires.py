@@ -7,12 +7,14 @@ is answered; a partly answered scale is left out and listed, so n says who answe
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
 
 import pandas as pd
 
 from opto_cli.analysis.descriptive import Summary, summary
+from opto_cli.analysis.reliability import Alpha
 from opto_cli.questionnaire import Instruments
 
 
@@ -69,6 +71,8 @@ class ScaleSummary:
     scores: Summary
     agree: int | None
     """How many scored at or above `agree_at` (None when nobody was scored)."""
+    alpha: Alpha | None = None
+    """Cronbach's α (reliability.py)."""
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -81,6 +85,7 @@ class ScaleSummary:
             "agree_at": self.agree_at,
             **self.scores.as_dict(),
             "agree": self.agree,
+            **(self.alpha.as_dict() if self.alpha else {}),
         }
 
 
@@ -108,8 +113,11 @@ class ItemAgreement:
         }
 
 
-def scale_summary(scores: pd.DataFrame, instruments: Instruments) -> list[ScaleSummary]:
-    """Per scale, in the file's order: its mean ± SD, n and how many agree (score ≥ `agree`)."""
+def scale_summary(
+    scores: pd.DataFrame, instruments: Instruments, alphas: Mapping[str, Alpha] | None = None
+) -> list[ScaleSummary]:
+    """Per scale, in the file's order: its mean ± SD, n, how many agree (score ≥ `agree`) and
+    its Cronbach's α where given."""
     out = []
     for inst in instruments.instruments.values():
         for scale in inst.scales():
@@ -126,6 +134,7 @@ def scale_summary(scores: pd.DataFrame, instruments: Instruments) -> list[ScaleS
                     agree_at=inst.agree,
                     scores=s,
                     agree=int((values >= inst.agree).sum()) if s.n else None,
+                    alpha=(alphas or {}).get(scale),
                 )
             )
     return out

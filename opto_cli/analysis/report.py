@@ -14,7 +14,10 @@ from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from opto_cli.analysis import export
 from opto_cli.analysis.descriptive import Summary
+from opto_cli.analysis.inferential import METHOD_TEXT, MIN_USED, Wilcoxon
+from opto_cli.analysis.reliability import Alpha
 from opto_cli.analysis.results import DataUsed, Effort, Questionnaires, Results, Stats
 
 FIGURES = {
@@ -73,6 +76,24 @@ def stat(value: float | None) -> str:
     return f"{value:.0f}" if float(value).is_integer() else f"{value:.1f}"
 
 
+def test_cells(test: Wilcoxon, with_r: bool = False) -> tuple[str, ...]:
+    """T, z, p, how p was computed (and r); a test that was not run says why instead of T."""
+    if test.statistic is None:
+        why = f"too few (n′ = {test.n_used})" if test.too_few else (test.note or "not run")
+        return (why, "–", "–", "–", *(("–",) if with_r else ()))
+    method = METHOD_TEXT.get(test.p_method or "", test.p_method or "–")
+    cells = (stat(test.statistic), num(test.z), pval(test.p), method)
+    return (*cells, num(test.r)) if with_r else cells
+
+
+WILCOXON_P = (
+    "p is exact without ties or zeros (n′ ≤ 50), exact by sign-flip permutation with them "
+    "(n ≤ 13), else the normal approximation, as 'p by' says; z always comes from the normal "
+    f"approximation (tie-corrected). With fewer than {MIN_USED} non-zero differences the row "
+    "says 'too few': p could not fall below 0.05."
+)
+
+
 def _decimals(step: float) -> int:
     """Decimals for a parameter's mean and SD: its step's, and at least two."""
     text = f"{step:.10f}".rstrip("0").rstrip(".")
@@ -100,6 +121,8 @@ def sections(stats: Stats) -> list[Section]:
     if stats.correlations:
         rows = [
             (c.x, c.y, str(c.test.n), num(c.test.r), pval(c.test.p))
+            if c.test.r is not None
+            else (c.x, c.y, str(c.test.n), f"not computed: {c.test.note}", "–")
             for c in stats.correlations.values()
         ]
         out.append(
@@ -183,9 +206,7 @@ def _tuned(stats: Stats, label: Callable[[str], str]) -> Section:
                 f"{t.midpoint:g}",
                 "–" if not at.n else f"{at.count} ({num((at.share or 0) * 100, 0)}%)",
                 f"{test.n_used}",
-                stat(test.statistic),
-                num(test.z),
-                pval(test.p),
+                *test_cells(test),
             )
         )
     lines = []
@@ -198,11 +219,11 @@ def _tuned(stats: Stats, label: Callable[[str], str]) -> Section:
     lines.append(
         "Test: Wilcoxon signed-rank, one-sample, two-sided, of each tuned value against the "
         "range's midpoint (mid); values at the midpoint (at mid) are dropped, n′ are ranked; "
-        "T = min(W+, W−); z from the normal approximation, positive above the midpoint."
+        "T = min(W+, W−); z positive above the midpoint. " + WILCOXON_P
     )
     return Section(
         "Tuned values against the range's midpoint",
-        ("parameter", "n", "mean ± SD", "mid", "at mid", "n′", "T", "z", "p"),
+        ("parameter", "n", "mean ± SD", "mid", "at mid", "n′", "T", "z", "p", "p by"),
         rows,
         lines,
     )
@@ -234,22 +255,19 @@ def _fluency(stats: Stats) -> Section:
             str(f.test.n),
             mean_sd(f.before, 1, 100),
             mean_sd(f.after, 1, 100),
-            stat(f.test.statistic),
-            num(f.test.z),
-            pval(f.test.p),
-            num(f.test.r),
+            *test_cells(f.test, with_r=True),
         )
         for f in stats.fluency.values()
     ]
     return Section(
         "Fluency before (first practice block) and after tuning (second)",
-        ("metric (%)", "pairs", "before", "after", "T", "z", "p", "r"),
+        ("metric (%)", "pairs", "before", "after", "T", "z", "p", "p by", "r"),
         rows,
         [
             "Each metric is a share of the block's task time, in % (Hoffman 2019; see "
             "opto_cli.fluency). Test: Wilcoxon signed-rank, paired (after − before), "
-            "two-sided; z signed, r = z/√n′ (n′: non-zero differences). Each participant's "
-            "change is in summary.csv and stats.json."
+            "two-sided; z signed, r = z/√n′ (n′: non-zero differences). " + WILCOXON_P + " "
+            "Each participant's change is in summary.csv and stats.json."
         ],
     )
 
@@ -264,18 +282,28 @@ def _questionnaires(q: Questionnaires) -> Section:
             str(s.scores.n),
             mean_sd(s.scores),
             "–" if s.agree is None else f"{s.agree} of {s.scores.n} (≥ {s.agree_at})",
+            _alpha(s.alpha),
         )
         for s in q.scales
     ]
     return Section(
         "Questionnaires",
-        ("scale", "when", "range", "items", "n", "mean ± SD", "agree"),
+        ("scale", "when", "range", "items", "n", "mean ± SD", "agree", "α (n)"),
         rows,
         [
             "A scale is the mean of its items after reverse scoring; agree = a score at or "
-            "above the instrument's agree point."
+            "above the instrument's agree point; α: Cronbach's alpha over the participants who "
+            "answered every item (n), reverse-scored items reversed first."
         ],
     )
+
+
+def _alpha(a: Alpha | None) -> str:
+    if a is None:
+        return "–"
+    if a.alpha is None:
+        return "– (1 item)" if a.items < 2 else f"– (n = {a.n})"
+    return f"{num(a.alpha)} ({a.n})"
 
 
 # ---------------------------------------------------------------------------------------------
@@ -308,11 +336,18 @@ def stats_json(stats: Stats) -> str:
 
 
 def summary_csv(results: Results) -> str:
-    return str(results.per_participant.to_csv(index=False, lineterminator="\n"))
+    """summary.csv: shares in percent (`_pct`), floats with at most 4 decimals."""
+    return export.csv_text(export.summary_table(results.per_participant))
 
 
-def write(results: Results, out: Path, figures: bool = True) -> list[Path]:
-    """Write summary.csv, stats.json, report.md and (with `figures`) the PNGs into `out`."""
+def write(
+    results: Results,
+    out: Path,
+    figures: bool = True,
+    spss: bool = False,
+) -> list[Path]:
+    """Write summary.csv, trials.csv, datapackage.json (describing both), stats.json,
+    report.md, the PNGs (with `figures`) and trials.sav (with `spss`) into `out`."""
     out.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
     drawn: list[str] = []
@@ -322,12 +357,20 @@ def write(results: Results, out: Path, figures: bool = True) -> list[Path]:
         for path in fig.draw_all(results, out):
             written.append(path)
             drawn.append(path.name)
+    tables = {
+        export.SUMMARY: export.summary_table(results.per_participant),
+        export.TRIALS: results.trials,
+    }
     for name, text in (
-        ("summary.csv", summary_csv(results)),
+        *((n, export.csv_text(t)) for n, t in tables.items()),
+        (export.DATAPACKAGE, export.datapackage_json(tables, results.parameters)),
         ("stats.json", stats_json(results.stats)),
         ("report.md", markdown(sections(results.stats), drawn)),
     ):
         path = out / name
         path.write_text(text, encoding="utf-8")
         written.append(path)
+    if spss:
+        sav = out / export.SAV
+        written.append(export.write_sav(results.trials, sav, results.parameters, results.order))
     return written

@@ -16,6 +16,7 @@ import pandas as pd
 
 from opto_cli import __version__, fluency
 from opto_cli.analysis import descriptive as desc
+from opto_cli.analysis import export, reliability
 from opto_cli.analysis import inferential as inf
 from opto_cli.analysis import questionnaires as quest
 from opto_cli.analysis.descriptive import ParameterInfo, Share, Summary
@@ -283,6 +284,8 @@ class Results:
     parameters: Mapping[str, Parameter]
     order: tuple[str, ...]
     notes: Sequence[str] = field(default_factory=tuple)
+    trials: pd.DataFrame = field(default_factory=pd.DataFrame)
+    """trials.csv: one row per handover (`export.trials_table`)."""
 
 
 # -- computing them -------------------------------------------------------------------------
@@ -314,7 +317,13 @@ def analyse(study: Study) -> Results:
         wide_scores = quest.scores_wide(scale_scores)
         questionnaires = Questionnaires(
             participants=int(scale_scores["participant"].nunique()),
-            scales=tuple(quest.scale_summary(scale_scores, study.instruments)),
+            scales=tuple(
+                quest.scale_summary(
+                    scale_scores,
+                    study.instruments,
+                    reliability.scale_alphas(study.questionnaires, study.instruments),
+                )
+            ),
             items=tuple(quest.item_agreement(study.questionnaires, study.instruments)),
         )
         correlations = _correlations(success, flu, wide_scores, dict(study.instruments.analysis))
@@ -355,6 +364,7 @@ def analyse(study: Study) -> Results:
         parameters=study.parameters,
         order=order,
         notes=tuple(notes),
+        trials=export.trials_table(study.handovers, study.choices, study.evaluation),
     )
 
 
@@ -392,6 +402,7 @@ def _tuned(tuned: pd.DataFrame, p: Parameter) -> TunedValues:
         test=inf.wilcoxon(
             desc.offsets(tuned, p),
             "wilcoxon signed-rank, one-sample against the range's midpoint, two-sided",
+            min_used=inf.MIN_USED,
         ),
     )
 
@@ -422,7 +433,7 @@ def _fluency(flu: pd.DataFrame, metric: str) -> FluencyChange:
         before=desc.summary(before),
         after=desc.summary(after),
         change=desc.summary(flu[f"{metric}_change"]),
-        test=inf.paired(before, after),
+        test=inf.paired(before, after, min_used=inf.MIN_USED),
     )
 
 

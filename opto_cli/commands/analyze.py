@@ -37,9 +37,14 @@ def analyze(
     out: Annotated[
         Path | None,
         typer.Option(
-            "--out", help="Write summary.csv, stats.json, report.md and PNG figures here."
+            "--out",
+            help="Write summary.csv, trials.csv, datapackage.json, stats.json, report.md and "
+            "PNG figures here.",
         ),
     ] = None,
+    spss: Annotated[
+        bool, typer.Option("--spss", help="With --out: also trials.sav (SPSS, with labels).")
+    ] = False,
     output: Annotated[
         OutputFormat,
         typer.Option("--format", help="table: rich tables; json: print stats.json to stdout."),
@@ -99,8 +104,10 @@ def analyze(
                 markup=False,
                 soft_wrap=True,
             )
+        if spss and out is None:
+            raise OptoError("--spss writes into the --out folder", hint="Add --out DIR.")
         res = results.analyse(study)
-        written = report.write(res, out) if out is not None else []
+        written = report.write(res, out, spss=spss) if out is not None else []
     if output is OutputFormat.json:
         typer.echo(report.stats_json(res.stats), nl=False)
     else:

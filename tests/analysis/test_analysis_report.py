@@ -44,7 +44,16 @@ def test_out_writes_every_file(tmp_path: Path) -> None:
     )
     assert result.exit_code == 0, result.output
     names = sorted(p.name for p in out.iterdir())
-    assert names == sorted(["summary.csv", "stats.json", "report.md", *report.FIGURES])
+    assert names == sorted(
+        [
+            "summary.csv",
+            "trials.csv",
+            "datapackage.json",
+            "stats.json",
+            "report.md",
+            *report.FIGURES,
+        ]
+    )
     for name in report.FIGURES:
         assert (out / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert (out / "report.md").read_text() == GOLDEN.read_text()

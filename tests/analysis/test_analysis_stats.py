@@ -156,8 +156,9 @@ def test_tuned_values_against_the_midpoint(fixture_stats: Stats) -> None:
         test = got["test"]
         assert test["n"] == len(texts)
         assert test["n_used"] == int(np.count_nonzero(offsets))
-        if np.count_nonzero(offsets) == 0:
-            assert test["p"] is None
+        if np.count_nonzero(offsets) < 6:  # too few for p to fall below 0.05
+            assert test["p"] is None and test["statistic"] is None
+            assert test["too_few"] == (np.count_nonzero(offsets) > 0)
             continue
         expected = stats.wilcoxon(offsets)  # scipy's defaults: two-sided, zeros dropped
         assert test["statistic"] == pytest.approx(expected.statistic)
