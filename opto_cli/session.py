@@ -133,9 +133,8 @@ def run_session(
     `skip` is how many answers the session already holds, so a scripted run resumed with the
     same file reads on from the first answer not yet recorded.
     """
-    storage.check_participant_id(participant_id)
+    participant_dir = storage.participant_folder(data_dir, participant_id)
     display = display or QuietDisplay()
-    participant_dir = data_dir / participant_id
     answers(0)  # a bad answers file is refused before any session folder is made
     # so is a robot that cannot run the protocol's poses (or has no window to open)
     robot: Robot = (robot_factory or open_robot)(protocol.robot, gui=gui)

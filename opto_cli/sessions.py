@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import csv
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -23,30 +24,57 @@ class SessionRow:
     comparisons: int
     started: str
     updated: str
+    problem: str = ""
+    """Why the session could not be read (status `unreadable`); the others are still listed."""
 
 
 def overview(data_dir: Path) -> list[SessionRow]:
-    """One row per session under `data_dir`, by participant then session number."""
+    """One row per session under `data_dir`, by participant then session number.
+
+    A session whose files cannot be read is listed as `unreadable` with the reason, never
+    allowed to hide the rest of the listing.
+    """
     if not data_dir.is_dir():
         raise OptoError(f"{data_dir} is not a folder", hint="Pass the data folder, e.g. data/")
     rows = []
     for participant_dir in storage.iter_participants(data_dir):
-        for info in storage.sessions(participant_dir):
-            handovers = storage.read_rows(info.path, HANDOVERS)
-            choices = storage.read_rows(info.path, CHOICES)
-            parameters = {row["parameter"] for row in choices}
-            rows.append(
-                SessionRow(
-                    participant=info.participant,
-                    session=info.session,
-                    kind=info.kind,
-                    status=info.status,
-                    phase=str(info.meta.get("phase") or "-"),
-                    handovers=len(handovers),
-                    failed=sum(1 for row in handovers if row["success"] != "true"),
-                    comparisons=sum(len(effective_choices(choices, p)) for p in parameters),
-                    started=str(info.meta.get("started_at") or ""),
-                    updated=str(info.meta.get("updated_at") or ""),
+        for path in storage.session_folders(participant_dir):
+            try:
+                rows.append(_row(path))
+            except (OptoError, ValueError, KeyError, OSError, csv.Error) as exc:
+                problem = exc.message if isinstance(exc, OptoError) else f"{path}: {exc}"
+                rows.append(
+                    SessionRow(
+                        participant_dir.name,
+                        path.name,
+                        "?",
+                        "unreadable",
+                        "-",
+                        0,
+                        0,
+                        0,
+                        "",
+                        "",
+                        problem,
+                    )
                 )
-            )
     return rows
+
+
+def _row(path: Path) -> SessionRow:
+    info = storage.SessionInfo(path, storage.read_meta(path))
+    handovers = storage.read_rows(info.path, HANDOVERS)
+    choices = storage.read_rows(info.path, CHOICES)
+    parameters = {row["parameter"] for row in choices}
+    return SessionRow(
+        participant=info.participant,
+        session=info.session,
+        kind=info.kind,
+        status=info.status,
+        phase=str(info.meta.get("phase") or "-"),
+        handovers=len(handovers),
+        failed=sum(1 for row in handovers if row["success"] != "true"),
+        comparisons=sum(len(effective_choices(choices, p)) for p in parameters),
+        started=str(info.meta.get("started_at") or ""),
+        updated=str(info.meta.get("updated_at") or ""),
+    )

@@ -54,6 +54,40 @@ def check_participant_id(participant: str) -> str:
     return participant
 
 
+def participant_folder(data_dir: Path, participant: str) -> Path:
+    """The participant's folder under `data_dir`, or an OptoError when writing there is wrong.
+
+    Nothing is ever written outside the data folder: a participant folder that is a link to
+    somewhere else, a dangling link, or a file in its place is refused with what to do.
+    """
+    check_participant_id(participant)
+    if data_dir.exists() and not data_dir.is_dir():
+        raise OptoError(
+            f"the data folder {data_dir} is a file, not a folder",
+            hint="Pass a folder with --data (it is created if missing).",
+        )
+    folder = data_dir / participant
+    if folder.is_symlink():
+        target = folder.resolve()
+        if not target.exists():
+            raise OptoError(
+                f"{folder} is a link to {target}, which does not exist",
+                hint="Remove the link, or restore the folder it points to.",
+            )
+        if not target.is_relative_to(data_dir.resolve()):
+            raise OptoError(
+                f"{folder} is a link to {target}, outside the data folder {data_dir}: opto "
+                "writes nothing outside it",
+                hint="Move the participant's folder into the data folder, or pass --data.",
+            )
+    if folder.exists() and not folder.is_dir():
+        raise OptoError(
+            f"{folder} is a file where the participant's folder belongs",
+            hint="Move the file away, or choose another --data folder.",
+        )
+    return folder
+
+
 def protocol_record(protocol: Protocol) -> dict[str, str]:
     """How `session.json` names its protocol: name, path, sha256 and the file's whole text."""
     return {
@@ -286,15 +320,20 @@ def read_meta(path: Path) -> Mapping[str, Any]:
     return meta
 
 
-def sessions(participant_dir: Path) -> list[SessionInfo]:
-    """A participant's sessions, oldest first."""
+def session_folders(participant_dir: Path) -> list[Path]:
+    """A participant's session folders (`S1`, `S2`, … holding a session.json), oldest first."""
     found = []
     if participant_dir.is_dir():
         for child in participant_dir.iterdir():
             m = _SESSION.fullmatch(child.name)
             if m and (child / META).is_file():
-                found.append((int(m.group(1)), SessionInfo(child, read_meta(child))))
-    return [info for _, info in sorted(found, key=lambda item: item[0])]
+                found.append((int(m.group(1)), child))
+    return [path for _, path in sorted(found)]
+
+
+def sessions(participant_dir: Path) -> list[SessionInfo]:
+    """A participant's sessions, oldest first (an OptoError names a bad session.json)."""
+    return [SessionInfo(path, read_meta(path)) for path in session_folders(participant_dir)]
 
 
 def find_sessions(root: Path) -> list[SessionInfo]:
@@ -364,11 +403,16 @@ def _write_json(file_path: Path, data: Mapping[str, Any]) -> None:
 
 def _atomic_write(file_path: Path, text: str) -> None:
     tmp = file_path.with_name(f".{file_path.name}.tmp")
-    with tmp.open("w", encoding="utf-8", newline="") as handle:
-        handle.write(text)
-        handle.flush()
-        os.fsync(handle.fileno())
-    tmp.replace(file_path)
+    try:
+        with tmp.open("w", encoding="utf-8", newline="") as handle:
+            handle.write(text)
+            handle.flush()
+            os.fsync(handle.fileno())
+        tmp.replace(file_path)
+    except BaseException:
+        with contextlib.suppress(OSError):  # a full disk leaves the old file, and no litter
+            tmp.unlink()
+        raise
     with contextlib.suppress(OSError):
         dir_fd = os.open(file_path.parent, os.O_RDONLY)
         try:

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import errno
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -46,3 +47,23 @@ def user_errors() -> Iterator[None]:
         yield
     except OptoError as exc:
         raise fail(escape(exc.message), exc.hint) from None
+    except OSError as exc:  # the file system said no: name the path and what to do
+        raise fail(escape(_os_message(exc)), _os_hint(exc)) from None
+
+
+def _os_message(exc: OSError) -> str:
+    where = f"{exc.filename}: " if exc.filename else ""
+    return f"{where}{exc.strerror or exc}"
+
+
+def _os_hint(exc: OSError) -> str:
+    hints = {
+        errno.ENOSPC: "Free some disk space; a session stopped here continues with --resume.",
+        errno.EACCES: "Check the folder's permissions, or choose another folder (--data, --out).",
+        errno.EROFS: "The folder is on a read-only disk: choose another (--data, --out).",
+        errno.ENOTDIR: "A file stands where a folder belongs: move it, or choose another path.",
+        errno.EISDIR: "A folder stands where a file belongs: choose a file name.",
+    }
+    return hints.get(
+        exc.errno or 0, "Check the path; a session stopped here continues with --resume."
+    )

@@ -97,7 +97,7 @@ def _instruments_for(instruments: Instruments, when: str, name: str | None) -> l
 
 
 def _prompt(chosen: list[Instrument], participant: str, data: Path) -> None:
-    folder = data / participant
+    folder = storage.participant_folder(data, participant)
     for inst in chosen:
         console.print(
             f"[bold]{inst.title}[/] ({len(inst.items)} items, {inst.range_text()})", soft_wrap=True
@@ -130,9 +130,11 @@ def _import(path: Path, instruments: Instruments, data: Path) -> None:
         raise OptoError(f"{path}: cannot be read ({exc})") from None
     answers = parse_import(text, instruments, str(path))
     per_participant = Counter(a.participant for a in answers)
-    for participant in sorted(per_participant):
+    # all or nothing: every participant's folder is checked before any row is written
+    folders = {p: storage.participant_folder(data, p) for p in sorted(per_participant)}
+    for participant, folder in folders.items():
         mine = [a for a in answers if a.participant == participant]
-        storage.append_questionnaire(data / participant, storage_rows(mine, "import"))
+        storage.append_questionnaire(folder, storage_rows(mine, "import"))
     console.print(
         f"Imported {len(answers)} answers for {len(per_participant)} participant(s): "
         + ", ".join(f"{p} ({n})" for p, n in sorted(per_participant.items()))

@@ -161,7 +161,7 @@ def list_sessions(
         table.add_row(
             row.participant,
             row.session if row.kind == "full" else f"{row.session} ({row.kind})",
-            _status(row.status),
+            _status(row.status) if not row.problem else "[red]unreadable[/]",
             row.phase,
             str(row.handovers),
             str(row.failed),
@@ -169,6 +169,11 @@ def list_sessions(
             row.updated[5:16].replace("T", " "),
         )
     console.print(table)
+    for row in rows:
+        if row.problem:
+            console.print(
+                f"{row.participant}/{row.session} unreadable: {row.problem}", markup=False
+            )
 
 
 def _run(
