@@ -9,6 +9,8 @@ from __future__ import annotations
 
 import functools
 import importlib
+import os
+import sys
 from typing import Annotated
 
 import typer
@@ -91,3 +93,14 @@ def main(
     ] = False,
 ) -> None:
     """Personalize robot handovers with the Optometrist's Algorithm, on a simulated Sawyer."""
+
+
+def run() -> None:
+    """The `opto` console script: the app, quiet when its output is closed (`opto … | head`)."""
+    try:
+        app()
+    except BrokenPipeError:
+        # nothing more can be shown; point stdout at /dev/null so the exit flush is silent
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+        sys.exit(1)

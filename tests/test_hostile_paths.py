@@ -121,3 +121,14 @@ def test_a_questionnaire_import_is_all_or_nothing(tmp_path: Path) -> None:
 def test_participant_folder_checks_the_id_first(tmp_path: Path) -> None:
     with pytest.raises(OptoError, match="not allowed"):
         storage.participant_folder(tmp_path, "../x")
+
+
+def test_a_closed_stdout_ends_quietly() -> None:
+    import subprocess
+    import sys
+
+    opto = Path(sys.executable).parent / "opto"
+    shell = f"'{opto}' protocol show | head -1"
+    done = subprocess.run(["bash", "-c", shell], capture_output=True, text=True, timeout=60)
+    assert done.stdout.count("\n") == 1
+    assert "Traceback" not in done.stderr and "Error" not in done.stderr
