@@ -40,6 +40,7 @@ from opto_cli.plan import (
 )
 from opto_cli.protocol import Protocol, default_protocol_path, to_params
 from opto_cli.robot import Robot, open_robot
+from opto_cli.robot.remote import RobotConnectionError
 from opto_cli.robot.types import HandoverResult
 from opto_cli.vocab import (
     ACTIVITIES,
@@ -141,7 +142,7 @@ def run_session(
     try:
         with storage.ParticipantLock(participant_dir):
             writer, design, resumed, skip = _open(
-                protocol, participant_dir, kind, seed, resume, new_session, answers
+                protocol, participant_dir, kind, seed, resume, new_session, answers, robot
             )
             source = answers(skip)
             person = person or (
@@ -186,6 +187,7 @@ def _open(
     resume: bool,
     new_session: bool,
     answers: Callable[[int], Answers],
+    robot: Robot,
 ) -> tuple[storage.SessionWriter, Design, bool, int]:
     pending = unfinished(participant_dir, kind)
     pid = participant_dir.name
@@ -248,7 +250,8 @@ def _open(
         "opto_version": __version__,
         "seed": seed,
         "answers": None,
-        "robot": ROBOT_NAME,
+        "robot": getattr(robot, "name", ROBOT_NAME),
+        "robot_backend": getattr(robot, "backend", "simulated"),
         "phase": None,
         "tuned": {name: fmt(value) for name, value in tuned.items()},
         "source_session": source_session,
@@ -316,6 +319,7 @@ class _Runner:
         self._write(
             EVENTS_TABLE, _event("resume" if resumed else "start", detail=self.answers.source)
         )
+        self._log_missing_failure()
         self.display.start(
             SessionStart(
                 version=__version__,
@@ -351,6 +355,9 @@ class _Runner:
             return self._pause("interrupted: Ctrl-C")
         except Interrupted as exc:
             return self._pause(f"interrupted: {exc} from another process")
+        except RobotConnectionError as exc:  # the handover in flight is re-run on --resume
+            self.display.note("the robot connection was lost")
+            return self._pause(f"the robot connection was lost: {exc}")
         except BrokenPipeError:
             self._pause_quietly("the terminal's output was closed")
             raise
@@ -417,23 +424,39 @@ class _Runner:
         self.sim_clock += float(storage.fmt_float(result.duration))  # as a resumed run reads it
         self.display.handover_done(step, result)
         if not result.success:
-            repeat = k.phase in ("tuning", "evaluation")
-            self._write(
-                EVENTS_TABLE,
-                _event(
-                    "failed",
-                    phase=k.phase,
-                    parameter=k.parameter,
-                    comparison=k.comparison,
-                    trial=k.trial,
-                    detail=f"handover {number}: {result.failure}"
-                    + ("; the pair is shown again" if repeat else ""),
-                ),
-            )
-            if repeat:
+            self._log_failure(self.records.handovers[-1], str(getattr(result, "note", "") or ""))
+            if k.phase in ("tuning", "evaluation"):
                 self.display.note(
                     f"The handover failed ({result.failure}): the pair is shown again."
                 )
+
+    def _log_failure(self, row: Mapping[str, str], note: str = "") -> None:
+        """events.csv's `failed` row for a failed handover's row (once: see `run`)."""
+        repeat = row["phase"] in ("tuning", "evaluation")
+        self._write(
+            EVENTS_TABLE,
+            _event(
+                "failed",
+                phase=row["phase"],
+                parameter=row["parameter"],
+                comparison=row["comparison"],
+                trial=row["trial"],
+                detail=f"handover {row['handover']}: {row['failure']}"
+                + (f" ({note})" if note else "")
+                + ("; the pair is shown again" if repeat else ""),
+            ),
+        )
+
+    def _log_missing_failure(self) -> None:
+        """A run killed between a failed handover's row and its event: write the event now."""
+        rows = self.records.handovers
+        if not rows or rows[-1]["success"] != "false":
+            return
+        prefix = f"handover {rows[-1]['handover']}: "
+        if not any(
+            e["event"] == "failed" and e["detail"].startswith(prefix) for e in self.records.events
+        ):
+            self._log_failure(rows[-1])
 
     def _tuned(self, step: WriteTuned) -> None:
         name, state = step.parameter, step.state
@@ -586,6 +609,8 @@ class _Runner:
         self._pause_quietly(why)
         hint = resume_hint(self.writer.path.parent, self.design.kind, self.protocol)
         flags = {"file": "--choices FILE", "simulated": "--simulated --seed N"}
+        if getattr(self.robot, "spec", None):
+            hint += f" --robot {getattr(self.robot, 'spec', '')}"
         if self.answers.source in flags:
             hint += f" (with the same {flags[self.answers.source]})"
         return Outcome(

@@ -14,6 +14,7 @@ import csv
 import fcntl
 import io
 import json
+import math
 import os
 from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
@@ -21,6 +22,7 @@ from datetime import UTC, datetime
 from pathlib import Path
 from typing import Any
 
+from opto_cli.decimals import parse
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol
 from opto_cli.vocab import (
@@ -345,18 +347,72 @@ def find_sessions(root: Path) -> list[SessionInfo]:
 
 
 def read_rows(path: Path, table: str) -> list[dict[str, str]]:
-    """A table's rows as strings (header checked); an empty list when the file is missing."""
+    """A table's rows as strings, each checked against its schema; [] when the file is missing.
+
+    A row the session could not have written (a wrong field count, a cell that is not of its
+    column's type, bytes that are not UTF-8) is an OptoError naming the file, row and column, so
+    a damaged session is reported, never resumed into a traceback or a wrong result.
+    """
     file_path = path / table
     if not file_path.exists():
         return []
-    with file_path.open(encoding="utf-8", newline="") as handle:
-        reader = csv.DictReader(handle)
-        expected = list(SCHEMAS[table])
-        if reader.fieldnames is not None and list(reader.fieldnames) != expected:
-            raise OptoError(
-                f"{file_path}: columns {reader.fieldnames} are not the expected {expected}"
-            )
-        return list(reader)
+    columns = SCHEMAS[table]
+    expected = list(columns)
+    try:
+        with file_path.open(encoding="utf-8", newline="") as handle:
+            reader = csv.reader(handle)
+            header = next(reader, None)
+            if header is not None and header != expected:
+                raise OptoError(f"{file_path}: columns {header} are not the expected {expected}")
+            rows = []
+            for number, cells in enumerate(reader, start=1):
+                if len(cells) != len(expected):
+                    raise _bad_row(
+                        file_path, number, f"{len(cells)} fields, expected {len(expected)}"
+                    )
+                row = dict(zip(expected, cells, strict=True))
+                for name, kind in columns.items():
+                    if not _cell_ok(row[name], kind):
+                        raise _bad_row(file_path, number, f"{name} {row[name]!r} is not {kind}")
+                rows.append(row)
+            return rows
+    except UnicodeDecodeError:
+        raise OptoError(
+            f"{file_path}: not UTF-8 text",
+            hint="The file was changed outside opto; restore it from a backup.",
+        ) from None
+
+
+def _bad_row(file_path: Path, number: int, what: str) -> OptoError:
+    return OptoError(
+        f"{file_path}: row {number} (line {number + 1}): {what}",
+        hint="The file was changed outside opto: restore it from a backup, or start anew with "
+        "--new-session (the damaged session is kept, marked aborted).",
+    )
+
+
+def _cell_ok(text: str, kind: str) -> bool:
+    """Whether a cell can be what its column's type says (the types of `vocab.SCHEMAS`)."""
+    if kind.endswith("?"):
+        if text == "":
+            return True
+        kind = kind[:-1]
+    if kind == "str":
+        return True
+    if kind == "bool":
+        return text in ("true", "false")
+    if kind == "time":
+        return bool(text)
+    try:
+        if kind == "int":
+            int(text)
+        elif kind == "decimal":
+            parse(text)
+        else:
+            return math.isfinite(float(text))
+    except ValueError:
+        return False
+    return True
 
 
 def repair(path: Path) -> dict[str, int]:

@@ -103,7 +103,7 @@ script_lines = st.lists(
 
 
 @settings(
-    max_examples=25,
+    max_examples=int(os.environ.get("OPTO_KILL_EXAMPLES", "25")),  # a longer hunt on demand
     deadline=None,
     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
 )
@@ -162,3 +162,18 @@ def test_an_answers_file_with_a_bom_is_read_and_one_not_utf8_is_refused(tmp_path
     bad.write_bytes(b"1\n2\n# caf\xe9\n")
     with pytest.raises(OptoError, match=r"line 3: not UTF-8"):
         FileAnswers(bad)
+
+
+def test_resuming_a_session_with_a_damaged_middle_row_names_it(
+    protocol: Protocol, data_dir: Path
+) -> None:
+    answers = data_dir.parent / "a.txt"
+    answers.write_text("1\n2\n1\np\n")
+    run = lambda skip: FileAnswers(answers, skip)
+    outcome = run_session(protocol, data_dir, "P01", run, seed=1, robot_factory=FakeRobot())
+    choices = outcome.info.path / CHOICES
+    lines = choices.read_text().splitlines()
+    lines[2] = lines[2].replace(",choose,", ",chose,").replace(",2,", ",two,", 1)
+    choices.write_text("\n".join(lines) + "\n")
+    with pytest.raises(OptoError, match=r"choices.csv: row 2 \(line 3\): \w+ 'two' is not int"):
+        run_session(protocol, data_dir, "P01", run, resume=True, robot_factory=FakeRobot())

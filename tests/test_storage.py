@@ -7,7 +7,7 @@ from pathlib import Path
 
 import pytest
 
-from opto_cli import storage
+from opto_cli import storage, vocab
 from opto_cli.errors import OptoError
 
 
@@ -56,8 +56,17 @@ def test_repair_cuts_a_torn_line_and_orphan_activities(tmp_path: Path) -> None:
         "activities.csv",
         [{"handover": 1, "agent": "robot", "activity": "pick", "start": 0, "end": 1.0}],
     )
-    row = {c: "" for c in storage.SCHEMAS["handovers.csv"]}
-    row.update(handover=1, phase="practice_before", attempt=1, success=True)
+    row = {c: "" for c in vocab.SCHEMAS["handovers.csv"]}
+    row.update(
+        {
+            c: 0.5
+            for c, kind in vocab.SCHEMAS["handovers.csv"].items()
+            if kind in ("decimal", "float")
+        }
+    )
+    row.update(
+        handover=1, phase="practice_before", attempt=1, success=True, started_at=storage.now()
+    )
     w.append("handovers.csv", row)
     w.append_many(
         "activities.csv",
