@@ -113,7 +113,7 @@ def load_study(
     protocols = select.resolve_protocols(included, protocol, allow_mixed_protocols)
     parameters = protocols.first.parameters
 
-    frames, table_problems = _read_tables(included, parameters)
+    frames, table_problems = _read_tables(included, parameters, protocols)
     for bad in table_problems.values():
         for i, message in sorted(bad.items()):
             problems.add(included[i].key, message)
@@ -164,7 +164,9 @@ def _info(sha: str, protocol: Protocol, sessions: Sequence[SessionFolder]) -> Pr
 
 
 def _read_tables(
-    sessions: Sequence[SessionFolder], parameters: Mapping[str, Parameter]
+    sessions: Sequence[SessionFolder],
+    parameters: Mapping[str, Parameter],
+    protocols: select.Protocols,
 ) -> tuple[dict[str, pd.DataFrame], dict[str, Problems]]:
     """Every table of every session, typed and checked; the problems by table and file index."""
     frames: dict[str, pd.DataFrame] = {}
@@ -178,6 +180,15 @@ def _read_tables(
     rules.check_across(
         [s.path for s in sessions], [s.status == "complete" for s in sessions], frames, problems
     )
+    expected: list[tuple[Sequence[str], int] | None] = []
+    for s in sessions:
+        proto = protocols.by_sha[s.sha256]
+        if s.status != "complete":
+            expected.append(None)
+        else:
+            order = proto.order if s.kind == "full" else ()
+            expected.append((order, len(proto.evaluation.trials)))
+    rules.check_complete([s.path for s in sessions], expected, frames, problems)
     return frames, problems
 
 

@@ -9,7 +9,7 @@ values come from `opto_cli.vocab` (phases, actions, stop reasons) and `opto_cli.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable, Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +17,7 @@ import numpy as np
 import pandas as pd
 
 from opto_cli.errors import OptoError
+from opto_cli.protocol import Parameter
 from opto_cli.questionnaire import WHENS, Instruments
 from opto_cli.robot.types import FAILURES, PERSON_ACTIVITIES, ROBOT_ACTIVITIES
 from opto_cli.vocab import (
@@ -25,6 +26,7 @@ from opto_cli.vocab import (
     CHOICES,
     EVALUATION,
     HANDOVERS,
+    PARAMETERS,
     PHASES,
     STOP_REASONS,
     TUNED,
@@ -82,8 +84,24 @@ def _one_of(values: Sequence[str]) -> str:
 # -- within one table -----------------------------------------------------------------------
 
 
+def _outside(
+    frame: pd.DataFrame,
+    parameter: pd.Series[str] | str,
+    column: str,
+    params: Mapping[str, Parameter],
+) -> np.ndarray:
+    """Rows whose `column` lies outside the range of their parameter (exact bounds, floats
+    compared with a margin far below any protocol's 12 decimals)."""
+    names = pd.Series(parameter, index=frame.index) if isinstance(parameter, str) else parameter
+    lo = names.map({n: float(p.minimum) for n, p in params.items()}).to_numpy(dtype=float)
+    hi = names.map({n: float(p.maximum) for n, p in params.items()}).to_numpy(dtype=float)
+    value = frame[column].to_numpy(dtype=float)
+    known = ~np.isnan(lo)
+    return known & ((value < lo - 1e-9) | (value > hi + 1e-9))
+
+
 def _handovers(
-    frame: pd.DataFrame, files: Sequence[Path], params: list[str], problems: Problems
+    frame: pd.DataFrame, files: Sequence[Path], params: Mapping[str, Parameter], problems: Problems
 ) -> None:
     rule = _flagger(frame, files, problems)
     failure = frame["failure"]
@@ -95,15 +113,21 @@ def _handovers(
     rule(frame["success"] & (failure != ""), "success is true but failure is {failure!r}")
     rule(~frame["success"] & (failure == ""), "success is false but no failure is given")
     rule(
-        frame["phase"].isin(EVALUATED_PHASES) & ~frame["parameter"].isin(params),
+        frame["phase"].isin(EVALUATED_PHASES) & ~frame["parameter"].isin(list(params)),
         "parameter {parameter!r} is not a tuned parameter",
     )
     rule(frame["duration"] < 0, "duration {duration} is negative")
     rule(frame.duplicated(["_file", "handover"]), "handover {handover} appears twice")
+    for name in PARAMETERS:
+        if name in params:
+            rule(
+                _outside(frame, name, name, params),
+                f"{name} {{{name}_text}} is outside the protocol's range for {name}",
+            )
 
 
 def _activities(
-    frame: pd.DataFrame, files: Sequence[Path], params: list[str], problems: Problems
+    frame: pd.DataFrame, files: Sequence[Path], params: Mapping[str, Parameter], problems: Problems
 ) -> None:
     rule = _flagger(frame, files, problems)
     agent, activity = frame["agent"], frame["activity"]
@@ -121,11 +145,11 @@ def _activities(
 
 
 def _choices(
-    frame: pd.DataFrame, files: Sequence[Path], params: list[str], problems: Problems
+    frame: pd.DataFrame, files: Sequence[Path], params: Mapping[str, Parameter], problems: Problems
 ) -> None:
     rule = _flagger(frame, files, problems)
     choice = frame["choice"]
-    rule(~frame["parameter"].isin(params), "parameter {parameter!r} is not a tuned parameter")
+    rule(~frame["parameter"].isin(list(params)), "parameter {parameter!r} is not a tuned parameter")
     rule(~frame["action"].isin(ACTIONS), "action {action!r} is not choose or undo")
     rule(~choice.isin([1, 2]), "choice {choice} is not 1 or 2")
     picked = np.where(choice == 1, frame["option_1"], frame["option_2"])
@@ -136,11 +160,15 @@ def _choices(
 
 
 def _tuned(
-    frame: pd.DataFrame, files: Sequence[Path], params: list[str], problems: Problems
+    frame: pd.DataFrame, files: Sequence[Path], params: Mapping[str, Parameter], problems: Problems
 ) -> None:
     rule = _flagger(frame, files, problems)
-    rule(~frame["parameter"].isin(params), "parameter {parameter!r} is not a tuned parameter")
+    rule(~frame["parameter"].isin(list(params)), "parameter {parameter!r} is not a tuned parameter")
     rule(frame.duplicated(["_file", "parameter"]), "parameter {parameter!r} is tuned twice")
+    rule(
+        _outside(frame, frame["parameter"], "value", params),
+        "value {value_text} is outside the protocol's range for {parameter}",
+    )
     rule(
         ~frame["stop_reason"].isin(STOP_REASONS),
         f"stop_reason {{stop_reason!r}} is not one of {_one_of(STOP_REASONS)}",
@@ -148,12 +176,18 @@ def _tuned(
 
 
 def _evaluation(
-    frame: pd.DataFrame, files: Sequence[Path], params: list[str], problems: Problems
+    frame: pd.DataFrame, files: Sequence[Path], params: Mapping[str, Parameter], problems: Problems
 ) -> None:
     rule = _flagger(frame, files, problems)
-    rule(~frame["parameter"].isin(params), "parameter {parameter!r} is not a tuned parameter")
+    rule(~frame["parameter"].isin(list(params)), "parameter {parameter!r} is not a tuned parameter")
     for column in ("tuned_slot", "answer"):
         rule(~frame[column].isin([1, 2]), f"{column} {{{column}}} is not 1 or 2")
+    rule(frame.duplicated(["_file", "trial"]), "trial {trial} appears twice")
+    for column in ("tuned_value", "moved_value"):
+        rule(
+            _outside(frame, frame["parameter"], column, params),
+            f"{column} {{{column}_text}} is outside the protocol's range for {{parameter}}",
+        )
     rule(
         frame["correct"] != (frame["answer"] == frame["tuned_slot"]),
         "correct is {correct} but answer {answer} vs tuned_slot {tuned_slot} says otherwise",
@@ -169,7 +203,9 @@ def _flagger(
     return rule
 
 
-_TABLE_RULES: Mapping[str, Callable[[pd.DataFrame, Sequence[Path], list[str], Problems], None]] = {
+_TABLE_RULES: Mapping[
+    str, Callable[[pd.DataFrame, Sequence[Path], Mapping[str, Parameter], Problems], None]
+] = {
     HANDOVERS: _handovers,
     ACTIVITIES: _activities,
     CHOICES: _choices,
@@ -182,13 +218,13 @@ def check_table(
     table: str,
     frame: pd.DataFrame,
     files: Sequence[Path],
-    parameters: Iterable[str],
+    parameters: Mapping[str, Parameter],
     problems: Problems,
 ) -> None:
     """The rules of one table (a table without rules, such as events.csv, passes)."""
     check = _TABLE_RULES.get(table)
     if check is not None:
-        check(frame, files, list(parameters), problems)
+        check(frame, files, parameters, problems)
 
 
 # -- across the tables of a session ---------------------------------------------------------
@@ -222,6 +258,45 @@ def check_across(
     for pos, message in undo_problems(log, ["_file"]):
         f, row = int(log["_file"].iloc[pos]), int(log["_row"].iloc[pos])
         problems[CHOICES].setdefault(f, f"{files[f]}: row {row} (line {row + 1}): {message}")
+
+
+def check_complete(
+    folders: Sequence[Path],
+    expected: Sequence[tuple[Sequence[str], int] | None],
+    tables: Mapping[str, pd.DataFrame],
+    problems: Mapping[str, Problems],
+) -> None:
+    """A complete session holds what completing takes: a tuned row for every parameter of its
+    protocol's order (a full session) and an answer to every evaluation trial.
+
+    `expected[i]` is (the order to tune, the number of trials) of file index i's session, or
+    None where nothing is required (an unfinished session, included on request).
+    """
+    tuned = tables[TUNED].groupby("_file")["parameter"].agg(set)
+    trials = tables[EVALUATION].groupby("_file").size()
+    handovers = tables[HANDOVERS].groupby("_file").size()
+    for i, need in enumerate(expected):
+        if need is None:
+            continue
+        order, n_trials = need
+        missing = [name for name in order if name not in tuned.get(i, set())]
+        where = folders[i]
+        if missing:
+            problems[TUNED].setdefault(
+                i,
+                f"{where / TUNED}: the session is complete but {', '.join(missing)} has no "
+                "tuned value",
+            )
+        elif int(trials.get(i, 0)) != n_trials:
+            problems[EVALUATION].setdefault(
+                i,
+                f"{where / EVALUATION}: the session is complete but holds "
+                f"{int(trials.get(i, 0))} of its protocol's {n_trials} evaluation trials",
+            )
+        elif n_trials and not int(handovers.get(i, 0)):
+            problems[HANDOVERS].setdefault(
+                i, f"{where / HANDOVERS}: the session is complete but holds no handover"
+            )
 
 
 # -- undo -----------------------------------------------------------------------------------

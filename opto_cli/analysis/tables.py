@@ -61,7 +61,12 @@ def read_table(
             problems[i] = f"{path}: line 1: the header is {got!r}, expected {header!r}"
             continue
         if body and not body.endswith(b"\n"):
-            body += b"\n"
+            last = body.count(b"\n") + 2
+            problems[i] = (
+                f"{path}: the last line (line {last}) is cut short (no "
+                "newline): the run was stopped while writing it; `opto run … --resume` repairs it"
+            )
+            continue
         if b'"' in body or b"\r" in body:
             frame, problem = _read_quoted(path, body, names)
             if problem:
