@@ -6,7 +6,7 @@ STAMP  := $(VENV)/.installed-stamp
 PARTICIPANT ?= P01
 ARGS ?=
 
-.PHONY: run test lint smoke bench format clean
+.PHONY: run test lint smoke bench docs format clean
 
 $(STAMP): pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (or: make PYTHON=python3 ...)"; exit 1; }
@@ -38,6 +38,10 @@ smoke: $(STAMP)
 ## bench: speed figures (run on demand; not part of the tests)
 bench: $(STAMP)
 	@for b in bench/bench_*.py; do echo "== $$b"; $(BIN)/python $$b || exit 1; done
+
+## docs: regenerate the analysis examples in docs/ (figures, analyze_example.txt) from a synthetic study
+docs: $(STAMP)
+	$(BIN)/python docs/make_docs.py
 
 format: $(STAMP)
 	$(BIN)/ruff format opto_cli tests bench

@@ -1,28 +1,67 @@
-"""The figures, drawn from `results.Results` (nothing is computed here).
+"""The figures, drawn from `results.Results` (what they show is prepared in `plotdata`).
 
 Matplotlib's object API with the Agg canvas: no pyplot state and no display, so figures draw
-the same headless, in tests and in CI.
+the same headless, in tests and in CI. Every figure is drawn inside `rc_context(STYLE)`, one
+small style for all of them; every axis label has its unit and every title its n.
 """
 
 from __future__ import annotations
 
-from decimal import Decimal
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+import pandas as pd
+from matplotlib import rc_context
+from matplotlib.axes import Axes
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.collections import LineCollection
 from matplotlib.figure import Figure
-from matplotlib.ticker import MaxNLocator
+from matplotlib.lines import Line2D
+from matplotlib.patches import Patch
+from matplotlib.ticker import MaxNLocator, PercentFormatter
+from matplotlib.typing import RcKeyType
 
 from opto_cli import fluency
+from opto_cli.analysis import plotdata
 from opto_cli.analysis.inferential import METHOD_TEXT, Wilcoxon
 from opto_cli.analysis.results import Results
+from opto_cli.errors import OptoError
+from opto_cli.protocol import Parameter
 
 DPI = 100
 BAR = "#4C72B0"
 LINE = "#999999"
 MEAN = "#C44E52"
+LIMIT = "#555555"
+STYLE: dict[RcKeyType, Any] = {
+    "font.size": 9,
+    "axes.titlesize": 9,
+    "axes.labelsize": 9,
+    "xtick.labelsize": 8,
+    "ytick.labelsize": 8,
+    "legend.fontsize": 8,
+    "legend.frameon": False,
+    "axes.spines.top": False,
+    "axes.spines.right": False,
+    "axes.grid": True,
+    "axes.grid.axis": "y",
+    "axes.axisbelow": True,
+    "grid.color": "#E5E5E5",
+    "grid.linewidth": 0.6,
+    "lines.linewidth": 1.0,
+    "figure.dpi": DPI,
+    "savefig.dpi": DPI,
+}
+"""The one style of every figure (matplotlib rcParams)."""
+
+
+@contextmanager
+def _styled() -> Iterator[None]:
+    with rc_context(STYLE):
+        yield
 
 
 def _save(fig: Figure, path: Path) -> Path:
@@ -31,35 +70,180 @@ def _save(fig: Figure, path: Path) -> Path:
     return path
 
 
+def _range_marks(ax: Axes, p: Parameter, *, vertical: bool) -> None:
+    """The range's limits (dotted) and its midpoint (dashed), across the axes."""
+    line = ax.axvline if vertical else ax.axhline
+    for limit in (p.minimum, p.maximum):
+        line(float(limit), color=LIMIT, linestyle=":", linewidth=0.9, zorder=1)
+    line(float(p.midpoint), color=MEAN, linestyle="--", linewidth=1.0, zorder=1)
+
+
+RANGE_LEGEND = [
+    Line2D([], [], color=LIMIT, linestyle=":", linewidth=0.9, label="range limits (min, max)"),
+    Line2D([], [], color=MEAN, linestyle="--", linewidth=1.0, label="range midpoint"),
+]
+
+
 def tuned_histograms(results: Results, path: Path) -> Path:
-    """One histogram per parameter: how many participants tuned it to each value (Fig. 2)."""
+    """One panel per parameter: how many participants tuned it to each value (Fig. 2).
+
+    One bar per grid value (min, min + step, … max) and one per off-grid value someone tuned
+    (the midpoint, say), all as wide, each at its value (`plotdata.tuned_counts`)."""
     order = results.order
-    fig = Figure(figsize=(2.6 * len(order), 2.8), layout="constrained")
-    axes = fig.subplots(1, len(order), squeeze=False)[0]
-    for ax, name in zip(axes, order, strict=True):
-        p = results.parameters[name]
-        texts = results.tuned.loc[results.tuned["parameter"] == name, "value_text"]
-        counts: dict[Decimal, int] = {v: 0 for v in p.grid()}
-        for t in texts:
-            counts[Decimal(t)] = counts.get(Decimal(t), 0) + 1
-        values = sorted(counts)
-        # Off-grid values (a midpoint, the range's end) sit close to grid values: each bar is
-        # as wide as the gaps to its neighbours allow.
-        x = np.array([float(v) for v in values])
-        gaps = np.diff(x)
-        room = np.minimum(np.append(gaps, np.inf), np.insert(gaps, 0, np.inf))
-        ax.bar(
-            x, [counts[v] for v in values], width=np.minimum(room, float(p.step)) * 0.8, color=BAR
+    with _styled():
+        fig = Figure(figsize=(2.6 * len(order), 3.2), layout="constrained")
+        axes = fig.subplots(1, len(order), squeeze=False, sharey=True)[0]
+        for ax, name in zip(axes, order, strict=True):
+            p = results.parameters[name]
+            counts = plotdata.tuned_counts(results.tuned, p)
+            x = counts["value"].to_numpy(dtype=float)
+            gaps = np.diff(x)
+            width = 0.8 * min(float(p.step), float(gaps.min()) if len(gaps) else float(p.step))
+            colours = [BAR if g else "#DD8452" for g in counts["on_grid"]]
+            ax.bar(x, counts["participants"], width=width, color=colours, zorder=2)
+            _range_marks(ax, p, vertical=True)
+            n = int(counts["participants"].sum())
+            ax.set_title(f"{p.label} ({name}), n = {n}")
+            ax.set_xlabel(f"tuned {name} ({p.unit})")
+            pad = float(p.step) / 2
+            ax.set_xlim(float(p.minimum) - pad, float(p.maximum) + pad)
+            ax.yaxis.set_major_locator(MaxNLocator(integer=True))
+            ax.tick_params(axis="y", labelleft=True)
+        axes[0].set_ylabel("participants (count)")
+        fig.legend(
+            handles=[
+                Patch(color=BAR, label="grid value (min + k·step, or max)"),
+                Patch(color="#DD8452", label="off-grid value (e.g. the midpoint)"),
+                *RANGE_LEGEND,
+            ],
+            loc="outside lower center",
+            ncols=4,
         )
-        ax.axvline(float(p.midpoint), color=MEAN, linestyle="--", linewidth=1, label="midpoint")
-        ax.set_title(f"{p.label} (n = {len(texts)})", fontsize=10)
-        ax.set_xlabel(f"{name} ({p.unit})", fontsize=9)
-        ax.set_xlim(float(p.minimum - p.step), float(p.maximum + p.step))
-        ax.yaxis.set_major_locator(MaxNLocator(integer=True))
-        ax.tick_params(labelsize=8)
-    axes[0].set_ylabel("participants", fontsize=9)
-    axes[0].legend(fontsize=7, frameon=False, loc="upper left")
-    return _save(fig, path)
+        fig.suptitle("Tuned value of each parameter: participants per value")
+        return _save(fig, path)
+
+
+def tuning_paths(results: Results, path: Path, participant: str | None = None) -> Path:
+    """Per parameter, the value chosen at each comparison.
+
+    All participants: one thin line each through their chosen values, the values shown as
+    small open circles. One `participant`: both values shown at each comparison joined by a
+    grey bar, the chosen one filled. Raises OptoError for a participant without choices."""
+    paths = plotdata.tuning_paths(results.trials, results.order)
+    if participant is not None:
+        paths = paths[paths["participant"] == participant]
+        if paths.empty:
+            raise OptoError(f"{participant} has no tuning choices to draw")
+    order = results.order
+    with _styled():
+        fig = Figure(figsize=(2.6 * len(order), 3.2), layout="constrained")
+        axes = fig.subplots(1, len(order), squeeze=False)[0]
+        for ax, name in zip(axes, order, strict=True):
+            p = results.parameters[name]
+            rows = paths[paths["parameter"] == name]
+            _range_marks(ax, p, vertical=False)
+            if participant is None:
+                _all_paths(ax, rows)
+                ax.set_title(f"{p.label} ({name}), n = {rows['participant'].nunique()}")
+            else:
+                _one_path(ax, rows)
+                ax.set_title(f"{p.label} ({name}): {len(rows)} comparisons")
+            ax.set_xlabel("comparison (number)")
+            ax.set_ylabel(f"{name} ({p.unit})")
+            pad = float(p.step) / 2
+            ax.set_ylim(float(p.minimum) - pad, float(p.maximum) + pad)
+            ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+        shown = Line2D([], [], linestyle="", marker="o", markerfacecolor="white", color=LINE)
+        chosen = Line2D([], [], color=BAR, marker="o", markersize=4)
+        who = "participants" if participant is None else participant
+        fig.legend(
+            handles=[*RANGE_LEGEND, shown, chosen],
+            labels=["range limits (min, max)", "range midpoint", "value shown", "value chosen"],
+            loc="outside lower center",
+            ncols=4,
+        )
+        title = "Tuning path: the value chosen at each comparison"
+        if participant is None:
+            title += f" (each line one of {paths['participant'].nunique()} {who})"
+        else:
+            title += f" by {participant}, with the other value shown"
+        fig.suptitle(title)
+        return _save(fig, path)
+
+
+def _all_paths(ax: Axes, rows: pd.DataFrame) -> None:
+    shown = np.r_[rows["option_1"].to_numpy(dtype=float), rows["option_2"].to_numpy(dtype=float)]
+    at = np.r_[rows["comparison"].to_numpy(dtype=float), rows["comparison"].to_numpy(dtype=float)]
+    ax.scatter(at, shown, s=10, facecolors="white", edgecolors=LINE, linewidths=0.6, zorder=2)
+    lines = [
+        np.column_stack([g["comparison"].to_numpy(dtype=float), g["chosen"].to_numpy(dtype=float)])
+        for _, g in rows.groupby(["participant", "session"], sort=False)
+    ]
+    ax.add_collection(LineCollection(lines, colors=BAR, linewidths=0.7, alpha=0.35, zorder=3))
+    ax.scatter(rows["comparison"], rows["chosen"], s=5, color=BAR, alpha=0.5, zorder=4)
+    if len(rows):
+        ax.set_xlim(0.5, float(rows["comparison"].max()) + 0.5)
+
+
+def _one_path(ax: Axes, rows: pd.DataFrame) -> None:
+    c = rows["comparison"].to_numpy(dtype=float)
+    o1, o2 = rows["option_1"].to_numpy(dtype=float), rows["option_2"].to_numpy(dtype=float)
+    ax.vlines(c, np.minimum(o1, o2), np.maximum(o1, o2), color=LINE, linewidth=2.5, alpha=0.5)
+    ax.scatter(np.r_[c, c], np.r_[o1, o2], s=28, facecolors="white", edgecolors=LINE, zorder=3)
+    ax.plot(c, rows["chosen"], color=BAR, marker="o", markersize=5, linewidth=1.2, zorder=4)
+    if len(rows):
+        ax.set_xlim(0.5, float(c.max()) + 0.5)
+
+
+def evaluation_shares(results: Results, path: Path) -> Path:
+    """Per moved parameter, the share of evaluation trials in which participants named their
+    own handover, with its Wilson 95% interval, the chance level, and n per bar."""
+    shares = plotdata.evaluation_shares(results.stats.evaluation.per_parameter)
+    with _styled():
+        fig = Figure(figsize=(1.6 * max(len(shares), 2) + 1.6, 3.4), layout="constrained")
+        ax = fig.subplots()
+        x = np.arange(len(shares), dtype=float)
+        share = shares["share"].to_numpy(dtype=float) * 100
+        low = shares["low"].to_numpy(dtype=float) * 100
+        high = shares["high"].to_numpy(dtype=float) * 100
+        ax.bar(x, share, width=0.6, color=BAR, zorder=2, label="share named own")
+        ax.errorbar(
+            x,
+            share,
+            yerr=np.vstack([share - low, high - share]),
+            fmt="none",
+            ecolor="black",
+            elinewidth=1,
+            capsize=4,
+            zorder=3,
+            label="Wilson 95% interval",
+        )
+        ax.axhline(50, color=MEAN, linestyle="--", linewidth=1, zorder=1, label="chance (50%)")
+        for xi, hi, r in zip(x, high, shares.itertuples(), strict=True):
+            ax.annotate(
+                f"{r.correct}/{r.trials}",
+                (xi, hi),
+                xytext=(0, 3),
+                textcoords="offset points",
+                ha="center",
+                fontsize=8,
+            )
+        labels = [
+            f"{results.parameters[str(r.parameter)].label} ({r.parameter})\n"
+            f"{r.trials} trials, {r.participants} people"
+            for r in shares.itertuples()
+        ]
+        ax.set_xticks(x, labels)
+        ax.set_xlim(-0.6, max(len(shares), 2) - 0.4)
+        ax.set_ylim(0, 108)
+        ax.yaxis.set_major_formatter(PercentFormatter(decimals=0))
+        ax.set_ylabel("own handover named (% of trials)")
+        ax.set_xlabel("parameter moved in the other handover")
+        ax.legend(loc="upper center", ncols=3, bbox_to_anchor=(0.5, -0.32))
+        n = int(shares["trials"].sum())
+        people = results.stats.evaluation.score.share.n
+        ax.set_title(f"Evaluation: naming one's own handover ({n} trials, {people} participants)")
+        return _save(fig, path)
 
 
 def _p_text(test: Wilcoxon) -> str:
@@ -70,76 +254,101 @@ def _p_text(test: Wilcoxon) -> str:
     return ("p < 0.0001" if test.p < 0.0001 else f"p = {test.p:.4f}") + f", {method}"
 
 
+def _nice_top(value: float) -> float:
+    """A round upper limit above `value` (percent)."""
+    if not np.isfinite(value) or value <= 0:
+        return 10.0
+    step = 5.0 if value <= 30 else 10.0
+    return float(min(100.0, step * np.ceil(value * 1.08 / step)))
+
+
 def fluency_pairs(results: Results, path: Path) -> Path:
     """Each metric before and after tuning, in % of task time: a line per participant, the
-    mean in colour, and the paired Wilcoxon test's p in the panel."""
-    fig = Figure(figsize=(10, 3.0), layout="constrained")
-    axes = fig.subplots(1, len(fluency.METRICS), squeeze=False)[0]
+    mean in colour, and the paired Wilcoxon test's p in the panel. Before and after share
+    one y axis per metric, from 0 (no cut-off axis)."""
     flu = results.fluency
-    for ax, metric in zip(axes, fluency.METRICS, strict=True):
-        before = flu[f"{metric}_before"].to_numpy(dtype=float) * 100
-        after = flu[f"{metric}_after"].to_numpy(dtype=float) * 100
-        keep = ~(np.isnan(before) | np.isnan(after))
-        b, a = before[keep], after[keep]
-        segments = [((0.0, float(y0)), (1.0, float(y1))) for y0, y1 in zip(b, a, strict=True)]
-        ax.add_collection(LineCollection(segments, colors=LINE, linewidths=0.8, alpha=0.7))
-        ax.scatter(np.r_[np.zeros(len(b)), np.ones(len(a))], np.r_[b, a], s=4, color=LINE)
-        if keep.any():
-            ax.plot(
-                [0, 1],
-                [before[keep].mean(), after[keep].mean()],
-                color=MEAN,
-                linewidth=2.2,
-                marker="o",
-                label="mean",
-            )
-        ax.set_xticks([0, 1], ["before", "after"])
-        ax.set_xlim(-0.3, 1.3)
-        test = results.stats.fluency[metric].test
-        title = f"{fluency.LABELS[metric]} (n = {int(keep.sum())})\n{_p_text(test)}"
-        ax.set_title(title, fontsize=9)
-        ax.set_ylabel(f"{fluency.LABELS[metric]} (% of task time)", fontsize=9)
-        ax.tick_params(labelsize=8)
-    if axes[0].get_legend_handles_labels()[1]:
-        axes[0].legend(fontsize=7, frameon=False)
-    return _save(fig, path)
+    with _styled():
+        fig = Figure(figsize=(10, 3.2), layout="constrained")
+        axes = fig.subplots(1, len(fluency.METRICS), squeeze=False)[0]
+        for ax, metric in zip(axes, fluency.METRICS, strict=True):
+            before = flu[f"{metric}_before"].to_numpy(dtype=float) * 100
+            after = flu[f"{metric}_after"].to_numpy(dtype=float) * 100
+            keep = ~(np.isnan(before) | np.isnan(after))
+            b, a = before[keep], after[keep]
+            segments = [((0.0, float(y0)), (1.0, float(y1))) for y0, y1 in zip(b, a, strict=True)]
+            ax.add_collection(LineCollection(segments, colors=LINE, linewidths=0.7, alpha=0.7))
+            ax.scatter(np.r_[np.zeros(len(b)), np.ones(len(a))], np.r_[b, a], s=4, color=LINE)
+            if keep.any():
+                ax.plot(
+                    [0, 1],
+                    [b.mean(), a.mean()],
+                    color=MEAN,
+                    linewidth=2.2,
+                    marker="o",
+                    label="mean",
+                )
+            ax.set_xticks([0, 1], ["before tuning", "after tuning"])
+            ax.set_xlim(-0.3, 1.3)
+            ax.set_ylim(0, _nice_top(float(np.r_[b, a].max()) if keep.any() else 0.0))
+            ax.yaxis.set_major_locator(MaxNLocator(nbins=6, steps=[1, 2, 5, 10], integer=True))
+            ax.yaxis.set_major_formatter(PercentFormatter(decimals=0))
+            test = results.stats.fluency[metric].test
+            ax.set_title(f"{fluency.LABELS[metric]} (n = {int(keep.sum())})\n{_p_text(test)}")
+            ax.set_ylabel(f"{fluency.LABELS[metric]} (% of task time)")
+        fig.legend(
+            handles=[
+                Line2D([], [], color=LINE, linewidth=0.7, label="one participant"),
+                Line2D([], [], color=MEAN, linewidth=2.2, marker="o", label="mean"),
+            ],
+            loc="outside lower center",
+            ncols=2,
+        )
+        fig.suptitle("Fluency in the practice blocks before and after tuning (paired Wilcoxon)")
+        return _save(fig, path)
 
 
 def comparisons_box(results: Results, path: Path) -> Path:
     """Comparisons per parameter: a box per parameter with every participant as a dot."""
     order = results.order
     comp = results.comparisons
-    fig = Figure(figsize=(1.3 * len(order) + 1.5, 3.0), layout="constrained")
-    ax = fig.subplots()
-    data = [comp.loc[comp["parameter"] == n, "comparisons"].to_numpy(dtype=float) for n in order]
-    positions = list(range(1, len(order) + 1))
-    nonempty = [(pos, d) for pos, d in zip(positions, data, strict=True) if len(d)]
-    if nonempty:
-        ax.boxplot(
-            [d for _, d in nonempty],
-            positions=[pos for pos, _ in nonempty],
-            widths=0.5,
-            showfliers=False,
-        )
-    for pos, d in zip(positions, data, strict=True):
-        # Dots side by side where values repeat, so every participant shows.
-        values, counts = np.unique(d, return_counts=True)
-        for v, c in zip(values, counts, strict=True):
-            xs = pos + (np.arange(c) - (c - 1) / 2) * min(0.05, 0.6 / c)
-            ax.scatter(xs, np.full(c, v), s=8, color=BAR, zorder=3)
-    labels = [
-        f"{results.parameters[n].label}\n(n = {len(d)})" for n, d in zip(order, data, strict=True)
-    ]
-    ax.set_xticks(positions, labels, fontsize=8)
-    ax.set_ylabel("comparisons", fontsize=9)
-    ax.yaxis.set_major_locator(MaxNLocator(integer=True))
-    return _save(fig, path)
+    with _styled():
+        fig = Figure(figsize=(1.3 * len(order) + 1.5, 3.0), layout="constrained")
+        ax = fig.subplots()
+        data = [
+            comp.loc[comp["parameter"] == n, "comparisons"].to_numpy(dtype=float) for n in order
+        ]
+        positions = list(range(1, len(order) + 1))
+        nonempty = [(pos, d) for pos, d in zip(positions, data, strict=True) if len(d)]
+        if nonempty:
+            ax.boxplot(
+                [d for _, d in nonempty],
+                positions=[pos for pos, _ in nonempty],
+                widths=0.5,
+                showfliers=False,
+            )
+        for pos, d in zip(positions, data, strict=True):
+            # Dots side by side where values repeat, so every participant shows.
+            values, counts = np.unique(d, return_counts=True)
+            for v, c in zip(values, counts, strict=True):
+                xs = pos + (np.arange(c) - (c - 1) / 2) * min(0.05, 0.6 / c)
+                ax.scatter(xs, np.full(c, v), s=8, color=BAR, zorder=3)
+        labels = [
+            f"{results.parameters[n].label} ({n})\nn = {len(d)}"
+            for n, d in zip(order, data, strict=True)
+        ]
+        ax.set_xticks(positions, labels)
+        ax.set_ylabel("comparisons (effective choices)")
+        ax.yaxis.set_major_locator(MaxNLocator(integer=True))
+        ax.set_title("Comparisons to tune each parameter, per participant")
+        return _save(fig, path)
 
 
 def draw_all(results: Results, out: Path) -> list[Path]:
     """Every figure into `out`; returns the paths written."""
     return [
         tuned_histograms(results, out / "tuned_values.png"),
+        tuning_paths(results, out / "tuning_paths.png"),
+        evaluation_shares(results, out / "evaluation.png"),
         fluency_pairs(results, out / "fluency.png"),
         comparisons_box(results, out / "comparisons.png"),
     ]

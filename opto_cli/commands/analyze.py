@@ -65,6 +65,14 @@ def analyze(
             "--protocol", help="The protocol file the sessions ran under, if not where recorded."
         ),
     ] = None,
+    participant: Annotated[
+        str | None,
+        typer.Option(
+            "--participant",
+            help="With --out: also draw this participant's tuning paths alone "
+            "(tuning_paths_P07.png): both values of each comparison and the one chosen.",
+        ),
+    ] = None,
     questionnaires: QuestionnairesOption = None,
     allow_mixed_protocols: Annotated[
         bool,
@@ -106,8 +114,20 @@ def analyze(
             )
         if spss and out is None:
             raise OptoError("--spss writes into the --out folder", hint="Add --out DIR.")
+        if participant is not None:
+            if out is None:
+                raise OptoError("--participant draws into the --out folder", hint="Add --out DIR.")
+            if participant not in study.participants:
+                ids = study.participants
+                known = ", ".join(ids[:20]) + (f", … ({len(ids)} in all)" if len(ids) > 20 else "")
+                raise OptoError(f"no participant {participant!r} in {data}; known: {known}")
         res = results.analyse(study)
         written = report.write(res, out, spss=spss) if out is not None else []
+        if participant is not None and out is not None:
+            from opto_cli.analysis import figures
+
+            path = out / f"tuning_paths_{participant}.png"
+            written.append(figures.tuning_paths(res, path, participant=participant))
     if output is OutputFormat.json:
         typer.echo(report.stats_json(res.stats), nl=False)
     else:

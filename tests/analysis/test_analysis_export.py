@@ -229,7 +229,14 @@ def test_spss_needs_out() -> None:
 def test_every_figure_opens_at_its_size(out: Path) -> None:
     from matplotlib import image
 
-    sizes = {"tuned_values.png": (280, 1300), "fluency.png": (300, 1000)}
+    sizes = {
+        "tuned_values.png": (320, 1300),
+        "tuning_paths.png": (320, 1300),
+        "evaluation.png": (340, 640),
+        "fluency.png": (320, 1000),
+        "comparisons.png": (300, 800),
+    }
+    assert set(sizes) == set(report.FIGURES)
     for name in report.FIGURES:
         pixels = image.imread(out / name)
         assert pixels.ndim == 3 and pixels.shape[0] > 100 and pixels.shape[1] > 300, name
