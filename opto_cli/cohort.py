@@ -6,24 +6,36 @@ process of its own (pybullet keeps one physics server per process) with the seed
 study with that seed. A participant whose folder already holds a complete session is skipped,
 an unfinished one is resumed, and a failure in one participant (a user-fixable `OptoError`, any
 other exception, even a worker process that dies) is recorded and the others go on.
+
+With `engine=Engine("ray", ...)` each participant is one Ray task (`run_in_memory`): the worker
+runs the session in a temporary folder of its own, with its own pybullet client, and returns
+every table's rows and `session.json`; the driver writes them into the data folder through
+`storage.SessionWriter` (`write_session`), so storage stays the only writer and the files are
+the ones the process engine writes (wall-clock columns aside). A worker that dies is retried
+by Ray (`MAX_RETRIES`) and the retry shows in the result (`attempts`). Under Ray an unfinished
+session is not resumed but aborted (as `--new-session` does) and the participant run anew; so
+is, under either engine, a session whose import by the driver was cut short (`IMPORTING`).
 """
 
 from __future__ import annotations
 
+import tempfile
 import time
 import traceback
 from collections.abc import Callable, Iterable
 from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
-from dataclasses import dataclass
+from dataclasses import dataclass, field, replace
 from multiprocessing import get_context
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 from opto_cli import storage
+from opto_cli.engine import Engine, cancel, ray_session
 from opto_cli.errors import OptoError
 from opto_cli.participant import seed_for
 from opto_cli.protocol import Protocol
+from opto_cli.vocab import EVENTS_TABLE, SCHEMAS, TABLES
 
 Status = Literal["complete", "skipped", "failed"]
 PREFIX = "SIM"
@@ -48,6 +60,22 @@ class MemberResult:
     seconds: float = 0.0
     session: str = ""
     error: str = ""
+    attempts: int = 1  # > 1: its Ray worker died and the task was run again
+
+
+@dataclass(frozen=True)
+class SessionRows:
+    """A whole session as a Ray worker returns it: `session.json` and every table's rows."""
+
+    meta: dict[str, Any]
+    tables: dict[str, list[dict[str, str]]] = field(default_factory=dict)
+
+
+MAX_RETRIES = 3
+"""Ray runs a task again this many times when its worker process dies."""
+
+IMPORTING = "importing"
+"""`session.json` key present while the driver writes a session a worker returned."""
 
 
 def members(participants: int, seed: int) -> list[Member]:
@@ -100,16 +128,21 @@ def run_cohort(
     workers: int,
     on_result: Callable[[MemberResult], None] | None = None,
     runner: Callable[[Protocol, Path, Member], MemberResult] = run_member,
+    engine: Engine | None = None,
+    work: Callable[[Protocol, Member], tuple[MemberResult, SessionRows | None]] | None = None,
 ) -> list[MemberResult]:
     """Every member's result, in cohort order; `on_result` hears each as it comes in.
 
-    Members with a complete session are skipped without starting a process. The rest run in a
-    pool of `workers` spawned processes. A worker that dies breaks the pool and every member
-    still in it; those are run again, each in a process of its own (`workers` at a time), so
-    only the one that kills its process counts as failed.
+    Members with a complete session are skipped without starting a process or task. With the
+    process engine (the default) the rest run in a pool of `workers` spawned processes. A
+    worker that dies breaks the pool and every member still in it; those are run again, each
+    in a process of its own (`workers` at a time), so only the one that kills its process
+    counts as failed. With `engine.name == "ray"` each runs as a Ray task (`work`, by default
+    `run_in_memory`) and the driver writes what it returns (`write_session`).
     """
     if workers < 1:
         raise OptoError(f"--workers must be at least 1, got {workers}")
+    engine = engine or Engine("process", workers)
     results: dict[str, MemberResult] = {}
     order: list[str] = []
     pending: list[Member] = []
@@ -126,6 +159,27 @@ def run_cohort(
             pending.append(member)
         else:
             record(MemberResult(member.participant, member.seed, "skipped", session=str(done.path)))
+    if pending and engine.name == "ray":
+        _run_ray(protocol, data_dir, pending, engine, record, work or run_in_memory)
+    elif pending:
+        for member in pending:
+            try:
+                abort_unfinished(data_dir / member.participant, torn_only=True)
+            except OptoError as exc:
+                record(_failed(member, exc))
+        pending = [m for m in pending if m.participant not in results]
+        _run_processes(protocol, data_dir, pending, workers, record, runner)
+    return [results[p] for p in order]
+
+
+def _run_processes(
+    protocol: Protocol,
+    data_dir: Path,
+    pending: list[Member],
+    workers: int,
+    record: Callable[[MemberResult], None],
+    runner: Callable[[Protocol, Path, Member], MemberResult],
+) -> None:
     suspects: list[Member] = []
     if pending:
         with ProcessPoolExecutor(
@@ -148,7 +202,171 @@ def run_cohort(
             ]
             for done_future in as_completed(isolated):
                 record(done_future.result())
-    return [results[p] for p in order]
+
+
+# --- Ray ------------------------------------------------------------------------------------
+
+
+def run_in_memory(protocol: Protocol, member: Member) -> tuple[MemberResult, SessionRows | None]:
+    """Run one participant in a temporary folder; the result and, if complete, its rows."""
+    with tempfile.TemporaryDirectory(prefix=f"opto-{member.participant}-") as tmp:
+        result = run_member(protocol, Path(tmp), member)
+        if result.status != "complete":
+            return result, None
+        path = Path(result.session)
+        rows = SessionRows(
+            dict(storage.read_meta(path)), {t: storage.read_rows(path, t) for t in TABLES}
+        )
+        return replace(result, session=""), rows
+
+
+class Attempts:
+    """A Ray actor counting the tries of each task: a second try means a worker died."""
+
+    def __init__(self) -> None:
+        self.counts: dict[str, int] = {}
+
+    def start(self, key: str) -> int:
+        self.counts[key] = self.counts.get(key, 0) + 1
+        return self.counts[key]
+
+    def count(self, key: str) -> int:
+        return self.counts.get(key, 0)
+
+
+def ray_member(
+    protocol: Protocol,
+    member: Member,
+    attempts: Any,
+    work: Callable[[Protocol, Member], tuple[MemberResult, SessionRows | None]],
+) -> tuple[MemberResult, SessionRows | None]:
+    """One Ray task: a participant run by `work` in this worker, its try counted first."""
+    from opto_cli.engine import import_ray
+
+    attempt = int(import_ray().get(attempts.start.remote(member.participant)))
+    result, rows = work(protocol, member)
+    return replace(result, attempts=attempt), rows
+
+
+def _run_ray(
+    protocol: Protocol,
+    data_dir: Path,
+    pending: list[Member],
+    engine: Engine,
+    record: Callable[[MemberResult], None],
+    work: Callable[[Protocol, Member], tuple[MemberResult, SessionRows | None]],
+) -> None:
+    with ray_session(engine) as ray:
+        attempts = ray.remote(num_cpus=0)(Attempts).remote()
+        task = ray.remote(max_retries=MAX_RETRIES, num_cpus=1)(ray_member)
+        shared = ray.put(protocol)
+        refs = {task.remote(shared, m, attempts, work): m for m in pending}
+        waiting = list(refs)
+        try:
+            while waiting:
+                done, waiting = ray.wait(waiting, num_returns=1)
+                for ref in done:
+                    member = refs[ref]
+                    record(_collect(ray, ref, member, data_dir, attempts))
+        except BaseException:
+            cancel(ray, waiting)
+            raise
+
+
+def _collect(ray: Any, ref: Any, member: Member, data_dir: Path, attempts: Any) -> MemberResult:
+    """A finished task's result, its session written into `data_dir` by this driver."""
+    try:
+        got: tuple[MemberResult, SessionRows | None] = ray.get(ref)
+    except ray.exceptions.RayError as exc:
+        tries = _tries(ray, attempts, member)
+        if isinstance(exc, ray.exceptions.WorkerCrashedError | ray.exceptions.NodeDiedError):
+            why = f"its Ray worker died ({tries} {'try' if tries == 1 else 'tries'})"
+        else:
+            cause = getattr(exc, "cause", None) or exc
+            why = f"{type(cause).__name__}: {cause}".strip().splitlines()[0]
+        return MemberResult(
+            member.participant, member.seed, "failed", error=why, attempts=max(tries, 1)
+        )
+    result, rows = got
+    if rows is None:
+        return result
+    start = time.perf_counter()
+    try:
+        info = write_session(data_dir, rows)
+    except OptoError as exc:
+        return replace(result, status="failed", error=exc.message)
+    except OSError as exc:
+        return replace(result, status="failed", error=f"writing its session: {exc}")
+    return replace(
+        result, seconds=result.seconds + time.perf_counter() - start, session=str(info.path)
+    )
+
+
+def _tries(ray: Any, attempts: Any, member: Member) -> int:
+    try:
+        return int(ray.get(attempts.count.remote(member.participant)))
+    except Exception:
+        return MAX_RETRIES + 1
+
+
+# --- the driver's writes ----------------------------------------------------------------------
+
+_OWN = ("format", "session", "status", "started_at", "updated_at", "ended_at")
+
+
+def write_session(data_dir: Path, rows: SessionRows) -> storage.SessionInfo:
+    """Write a session a worker returned into `data_dir/<participant>/S<next>` via storage.
+
+    The participant folder is locked meanwhile and any unfinished session in it is aborted
+    first. Each table's rows go in with one durable write; `session.json` carries `IMPORTING`
+    until the last row is down, then becomes the worker's own (its session id renumbered), so
+    a driver that dies mid-write leaves a session that the next run aborts and redoes.
+    """
+    meta = rows.meta
+    participant = storage.check_participant_id(str(meta["participant"]))
+    participant_dir = data_dir / participant
+    with storage.ParticipantLock(participant_dir):
+        abort_unfinished(participant_dir, torn_only=False, locked=True)
+        head = {k: v for k, v in meta.items() if k not in _OWN}
+        with storage.SessionWriter.create(participant_dir, {**head, IMPORTING: True}) as writer:
+            for table in TABLES:
+                writer.append_many(table, rows.tables.get(table, []))
+            final = {**meta, "session": writer.meta["session"]}
+            writer.meta.clear()
+            writer.meta.update(final)
+            writer.update()
+            return storage.SessionInfo(writer.path, dict(writer.meta))
+
+
+def abort_unfinished(participant_dir: Path, *, torn_only: bool, locked: bool = False) -> int:
+    """Mark the participant's unfinished sessions aborted (only torn imports if `torn_only`);
+    how many. As `opto run --new-session` does: an `abort` event, then status aborted."""
+    if not participant_dir.is_dir():
+        return 0
+    infos = [
+        info
+        for info in storage.sessions(participant_dir)
+        if info.status in ("running", "paused") and (not torn_only or IMPORTING in info.meta)
+    ]
+    if not infos:
+        return 0
+    if locked:
+        _abort(infos)
+    else:
+        with storage.ParticipantLock(participant_dir):
+            _abort(infos)
+    return len(infos)
+
+
+def _abort(infos: list[storage.SessionInfo]) -> None:
+    for info in infos:
+        why = "an import cut short" if IMPORTING in info.meta else "redone by the Ray engine"
+        with storage.SessionWriter.reopen(info.path) as old:
+            row: dict[str, Any] = dict.fromkeys(SCHEMAS[EVENTS_TABLE], "")
+            row.update(event="abort", detail=why, at=storage.now())
+            old.append(EVENTS_TABLE, row)
+            old.meta.pop(IMPORTING, None)
+            old.update(status="aborted")
 
 
 def _isolated(

@@ -11,6 +11,8 @@ pair is shown again and answered the same).
   from the person's ideal in steps; `summarise` turns that into the study's table.
 - `identification`, `calibration_table` and `calibrate`: how often a simulated participant names
   their tuned handover in the evaluation, against the paper's scores (Section V-C).
+
+Both run in chunks of people that a `opto_cli.engine.Pool` (processes or Ray tasks) can take.
 """
 
 from __future__ import annotations
@@ -27,6 +29,7 @@ from typing import Any, Literal
 import pandas as pd
 
 from opto_cli import oa, stochastic
+from opto_cli.engine import Pool
 from opto_cli.errors import OptoError
 from opto_cli.participant import SimulatedParticipant, draw, seed_for
 from opto_cli.plan import Trial, evaluation_trials
@@ -215,13 +218,23 @@ def run_study(
     *,
     workers: int = 1,
     progress: Callable[[int], None] | None = None,
+    pool: Pool | None = None,
 ) -> pd.DataFrame:
     """One row per person, reading and parameter (see `simulate_person`), in person order.
 
-    With `workers` > 1 the people are split over processes; the rows are the same either way,
-    since each person depends only on the study's seed and their index. `progress(k)` is told
-    each time k more people are done.
+    With `workers` > 1 the people are split over processes, or with `pool` (e.g. a Ray pool,
+    `opto_cli.engine`) over its workers, one task per chunk of people; the rows are the same
+    either way, since each person depends only on the study's seed and their index.
+    `progress(k)` is told each time k more people are done.
     """
+    if pool is not None:
+        chunks = _chunks(config.participants, pool.workers)
+        parts = pool.map(
+            _chunk,
+            [(protocol, config, c) for c in chunks],
+            on_done=lambda _i, part: progress(part[0]) if progress else None,
+        )
+        return pd.DataFrame([row for _, part in parts for row in part])
     chunks = _chunks(config.participants, workers)
     rows: list[dict[str, Any]] = []
     if processes(config.participants, workers) == 1:
@@ -231,18 +244,20 @@ def run_study(
             if progress:
                 progress(done)
     else:
-        parts: dict[int, list[dict[str, Any]]] = {}
+        by_chunk: dict[int, list[dict[str, Any]]] = {}
         with ProcessPoolExecutor(
             processes(config.participants, workers), mp_context=get_context("spawn")
-        ) as pool:
-            futures = {pool.submit(_chunk, protocol, config, c): i for i, c in enumerate(chunks)}
+        ) as executor:
+            futures = {
+                executor.submit(_chunk, protocol, config, c): i for i, c in enumerate(chunks)
+            }
             for future in as_completed(futures):
                 done, part = future.result()
-                parts[futures[future]] = part
+                by_chunk[futures[future]] = part
                 if progress:
                     progress(done)
         for i in range(len(chunks)):
-            rows.extend(parts[i])
+            rows.extend(by_chunk[i])
     return pd.DataFrame(rows)
 
 
@@ -340,25 +355,40 @@ def identification(
     participants: int,
     seed: int,
     pop: Population | None = None,
+    pool: Pool | None = None,
 ) -> tuple[float, int]:
     """(share correct, trials) of the evaluation trials of `parameter` at noise `sigma`.
 
     Each simulated person tunes `parameter` under the protocol's reading, then judges every
     evaluation trial of it; only that parameter's noise and tuning matter to those trials.
-    The same people (seeds) for every sigma, so the share changes smoothly with sigma.
+    The same people (seeds) for every sigma, so the share changes smoothly with sigma. With
+    `pool` the people are split into chunks, one task each; the counts are the same.
     """
     base = pop or protocol.population
     pop_sigma = replace(base, noise={**base.noise, parameter: sigma})
+    if pool is None:
+        correct, total = _identify(protocol, parameter, seed, pop_sigma, range(participants))
+    else:
+        size = max(50, math.ceil(participants / (pool.workers * 2)))
+        chunks = [range(i, min(i + size, participants)) for i in range(0, participants, size)]
+        counts = pool.map(_identify, [(protocol, parameter, seed, pop_sigma, c) for c in chunks])
+        correct, total = sum(c for c, _ in counts), sum(t for _, t in counts)
+    return (correct / total if total else math.nan), total
+
+
+def _identify(
+    protocol: Protocol, parameter: str, seed: int, pop: Population, indices: range
+) -> tuple[int, int]:
     correct = total = 0
-    for i in range(participants):
-        person = draw(protocol, seed_for(seed, i), pop_sigma)
+    for i in indices:
+        person = draw(protocol, seed_for(seed, i), pop)
         tuned = tune(protocol, person, parameter, protocol.reading).result
         values = {**protocol.practice_values(), parameter: tuned}
         for trial in evaluation_trials(protocol, values, person.seed):
             if trial.parameter == parameter:
                 correct += identify(person, trial)
                 total += 1
-    return (correct / total if total else math.nan), total
+    return correct, total
 
 
 def calibration_targets(protocol: Protocol) -> dict[str, float]:
@@ -368,13 +398,13 @@ def calibration_targets(protocol: Protocol) -> dict[str, float]:
 
 
 def calibration_table(
-    protocol: Protocol, participants: int = 2000, seed: int = 2
+    protocol: Protocol, participants: int = 2000, seed: int = 2, pool: Pool | None = None
 ) -> list[CalibrationRow]:
     """The protocol's noise as it stands: simulated identification against the paper's."""
     pop = protocol.population
     rows = []
     for name, target in calibration_targets(protocol).items():
-        share, n = identification(protocol, name, pop.noise[name], participants, seed, pop)
+        share, n = identification(protocol, name, pop.noise[name], participants, seed, pop, pool)
         rows.append(CalibrationRow(name, target, share, n, pop.noise[name]))
     return rows
 
@@ -387,6 +417,7 @@ def calibrate(
     sigma_max: float = 40.0,
     tolerance: float = 0.005,
     progress: Callable[[str, float, float], None] | None = None,
+    pool: Pool | None = None,
 ) -> list[CalibrationRow]:
     """Per evaluated parameter, the noise (steps, 2 decimals) whose share meets the paper's.
 
@@ -399,7 +430,7 @@ def calibrate(
     for name, target in calibration_targets(protocol).items():
 
         def share_at(sigma: float, name: str = name) -> float:
-            share, _ = identification(protocol, name, sigma, participants, seed, pop)
+            share, _ = identification(protocol, name, sigma, participants, seed, pop, pool)
             if progress:
                 progress(name, sigma, share)
             return share
@@ -418,7 +449,7 @@ def calibrate(
             else:
                 hi = mid
         sigma = round((lo + hi) / 2, 2)
-        share, n = identification(protocol, name, sigma, participants, seed, pop)
+        share, n = identification(protocol, name, sigma, participants, seed, pop, pool)
         rows.append(CalibrationRow(name, target, share, n, sigma))
     return rows
 

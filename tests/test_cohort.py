@@ -96,3 +96,39 @@ def test_a_cohort_of_three_runs_through_analyze(protocol, tmp_path) -> None:
         assert tuned == {
             n: study.tune(protocol, person, n, protocol.reading).result for n in protocol.order
         }
+
+
+def test_an_import_cut_short_is_aborted_before_the_process_engine_runs(protocol, tmp_path) -> None:
+    # A Ray driver that died while writing SIM001's session left it marked IMPORTING.
+    torn = {"participant": "SIM001", "kind": "full", "seed": 1, cohort.IMPORTING: True}
+    storage.SessionWriter.create(tmp_path / "SIM001", torn).close()
+    paused = {"participant": "SIM003", "kind": "full", "seed": 1}
+    storage.SessionWriter.create(tmp_path / "SIM003", paused).close()
+    results = cohort.run_cohort(
+        protocol, tmp_path, cohort.members(1, 1), workers=1, runner=fake_runner
+    )
+    assert [r.status for r in results] == ["complete"]
+    (old,) = storage.sessions(tmp_path / "SIM001")
+    assert old.status == "aborted"
+    assert storage.read_rows(old.path, "events.csv")[-1]["detail"] == "an import cut short"
+    # An ordinary unfinished session is the process engine's to resume: left alone.
+    assert [s.status for s in storage.sessions(tmp_path / "SIM003")] == ["running"]
+
+
+def test_write_session_writes_what_a_worker_returned(tmp_path) -> None:
+    meta = {"format": 1, "participant": "SIM001", "kind": "full", "seed": 7, "phase": "done"}
+    meta |= {"session": "S1", "status": "complete", "started_at": "then", "ended_at": "later"}
+    meta |= {"updated_at": "later", "late_key": 1}
+    event = dict.fromkeys(storage.SCHEMAS["events.csv"], "")
+    event |= {"event": "abort", "detail": 'a, quoted "detail"', "at": storage.now()}
+    rows = cohort.SessionRows(meta, {"events.csv": [event]})
+    info = cohort.write_session(tmp_path, rows)
+    again = cohort.write_session(tmp_path, rows)
+    assert (info.session, again.session) == ("S1", "S2")
+    written = dict(storage.read_meta(info.path))
+    assert list(written) == list(meta)  # the worker's keys, in its order
+    assert {k: v for k, v in written.items() if k != "updated_at"} == {
+        k: v for k, v in meta.items() if k != "updated_at"
+    }
+    assert storage.read_rows(info.path, "events.csv") == rows.tables["events.csv"]
+    assert storage.read_rows(info.path, "choices.csv") == []

@@ -139,3 +139,43 @@ def test_help_ends_with_an_example(command: str) -> None:
     result = runner.invoke(app, ["simulate", command, "--help"], env={"COLUMNS": "200"})
     assert result.exit_code == 0
     assert f"Example: opto simulate {command}" in result.output
+
+
+@pytest.mark.parametrize("command", ["cohort", "algorithm", "calibrate"])
+def test_engine_ray_without_ray_says_how_to_install_it(
+    monkeypatch: pytest.MonkeyPatch, tmp_path: Path, command: str
+) -> None:
+    import importlib
+
+    from opto_cli import engine
+
+    real = importlib.import_module
+
+    def no_ray(name: str, package: str | None = None) -> object:
+        if name == "ray":
+            raise ImportError("No module named 'ray'")
+        return real(name, package)
+
+    monkeypatch.setattr(engine.importlib, "import_module", no_ray)
+    data = ["--data", str(tmp_path / "data")] if command == "cohort" else []
+    result = simulate(command, "-n", "5", "--engine", "ray", *data)
+    assert result.exit_code == 2, result.output
+    assert "--engine ray needs Ray" in result.output
+    assert "pip install -e '.[ray]'" in result.output
+    assert "Traceback" not in result.output
+    assert not (tmp_path / "data").exists()
+
+
+@pytest.mark.parametrize("command", ["cohort", "algorithm", "calibrate"])
+def test_address_needs_engine_ray(tmp_path: Path, command: str) -> None:
+    result = simulate(command, "-n", "5", "--address", "auto", "--data", str(tmp_path))
+    if command != "cohort":
+        result = simulate(command, "-n", "5", "--address", "auto")
+    assert result.exit_code == 2, result.output
+    assert "--address is for --engine ray" in result.output
+
+
+def test_engine_is_process_or_ray() -> None:
+    result = simulate("cohort", "--engine", "dask")
+    assert result.exit_code == 2
+    assert "Invalid value for '--engine'" in " ".join(result.output.split())

@@ -20,6 +20,7 @@ from rich.table import Table
 
 from opto_cli import cohort, oa
 from opto_cli.commands.common import ProtocolOption, console, err_console, user_errors
+from opto_cli.engine import Engine, import_ray, pool
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol, load_protocol
 
@@ -35,6 +36,11 @@ CALIBRATION_PARTICIPANTS = 10000
 STUDY_READINGS = (*oa.READINGS, "stochastic")
 """`study.study_readings()`, spelled out here so that --help needs no pandas (a test keeps the
 two the same)."""
+
+
+class EngineChoice(StrEnum):
+    process = "process"
+    ray = "ray"
 
 
 class PopulationChoice(StrEnum):
@@ -58,8 +64,37 @@ def register(app: typer.Typer) -> None:
 SeedOption = Annotated[int, typer.Option("--seed", help="Seed of the simulated participants.")]
 WorkersOption = Annotated[
     int | None,
-    typer.Option("--workers", "-w", min=1, help="Processes to run in (default: the CPU cores)."),
+    typer.Option(
+        "--workers",
+        "-w",
+        min=1,
+        help="Processes to run in, or the CPUs of a local Ray (default: the CPU cores).",
+    ),
 ]
+EngineOption = Annotated[
+    EngineChoice,
+    typer.Option(
+        "--engine",
+        help="Local processes, or Ray tasks (pip install -e '.[ray]'; see docs/ray.md).",
+    ),
+]
+AddressOption = Annotated[
+    str | None,
+    typer.Option(
+        "--address",
+        help="Ray cluster to run on (auto, ray://host:10001); none: a local Ray of --workers "
+        "CPUs. Needs --engine ray.",
+    ),
+]
+
+
+def _engine(choice: EngineChoice, workers: int, address: str | None) -> Engine:
+    """The engine asked for, checked before anything runs (Ray installed, --address with it)."""
+    with user_errors():
+        engine = Engine("ray" if choice is EngineChoice.ray else "process", workers, address)
+        if engine.name == "ray":
+            import_ray()
+    return engine
 
 
 def _finite(value: float) -> float:
@@ -77,20 +112,25 @@ def cohort_command(
         Path, typer.Option("--data", help="Data folder the cohort's sessions go to.")
     ] = Path("data"),
     workers: WorkersOption = None,
+    engine: EngineOption = EngineChoice.process,
+    address: AddressOption = None,
     protocol_file: ProtocolOption = None,
 ) -> None:
     """A cohort of simulated participants running the whole protocol on the simulated Sawyer.
 
     SIM001, SIM002, ... run in parallel processes, into a data folder that `opto analyze`
-    reads. Rerunning it skips participants already complete and resumes unfinished ones; a
-    participant that fails is reported without stopping the others (exit 1).
+    reads. Rerunning it skips participants already complete and resumes unfinished ones (with
+    --engine ray: runs them anew); a participant that fails is reported without stopping the
+    others (exit 1). With --engine ray each participant is one Ray task and this process writes
+    the sessions into --data.
 
     Example: opto simulate cohort --participants 30 --seed 1 --data sim-data
     """
+    # os.cpu_count as study.default_workers has it; study itself brings pandas along.
+    chosen = _engine(engine, workers or max(1, os.cpu_count() or 1), address)
     with user_errors():
         protocol = load_protocol(protocol_file)
-    # os.cpu_count as study.default_workers has it; study itself brings pandas along.
-    _cohort(protocol, participants, seed, data, workers or max(1, os.cpu_count() or 1))
+    _cohort(protocol, participants, seed, data, chosen)
 
 
 def algorithm(
@@ -122,6 +162,8 @@ def algorithm(
         ),
     ] = PopulationChoice.protocol,
     workers: WorkersOption = None,
+    engine: EngineOption = EngineChoice.process,
+    address: AddressOption = None,
     out: Annotated[
         Path | None,
         typer.Option("--out", help="Write study_summary.csv, study_runs.csv and study.png here."),
@@ -132,12 +174,14 @@ def algorithm(
 
     No handovers: each simulated participant answers every pair the OA shows, per reading and
     parameter; the table gives comparisons, the distance of the tuned value from the ideal and
-    the session time at 50 s a comparison.
+    the session time at 50 s a comparison. With --engine ray each chunk of people (100–500) is
+    one Ray task.
 
     Example: opto simulate algorithm --participants 10000 --readings printed,inclusive
     """
     from opto_cli import study
 
+    chosen = _engine(engine, workers or study.default_workers(), address)
     names = (
         [r.strip() for r in readings.split(",") if r.strip()]
         if readings is not None
@@ -152,7 +196,7 @@ def algorithm(
             noise=noise,
             population="uniform" if population is PopulationChoice.uniform else "protocol",
         )
-        _algorithm_study(protocol, config, workers or study.default_workers(), out)
+        _algorithm_study(protocol, config, chosen, out)
 
 
 def calibrate(
@@ -160,6 +204,9 @@ def calibrate(
         int, typer.Option("--participants", "-n", min=1, help="Simulated participants.")
     ] = CALIBRATION_PARTICIPANTS,
     seed: SeedOption = 1,
+    workers: WorkersOption = None,
+    engine: EngineOption = EngineChoice.process,
+    address: AddressOption = None,
     out: Annotated[Path | None, typer.Option("--out", help="Write calibration.csv here.")] = None,
     protocol_file: ProtocolOption = None,
 ) -> None:
@@ -167,24 +214,29 @@ def calibrate(
 
     With it, simulated participants name their tuned handover against one moved 1–2 steps as
     often as the paper's participants did; it prints the lines for the protocol's
-    participant.noise table.
+    participant.noise table. Each noise level tried runs the people in chunks, one process or
+    Ray task each.
 
     Example: opto simulate calibrate --participants 10000
     """
+    chosen = _engine(engine, workers or max(1, os.cpu_count() or 1), address)
     with user_errors():
         protocol = load_protocol(protocol_file)
-        _calibrate(protocol, participants, seed, out)
+        _calibrate(protocol, participants, seed, out, chosen)
 
 
 # --- cohort -----------------------------------------------------------------------------------
 
 
-def _cohort(protocol: Protocol, participants: int, seed: int, data: Path, workers: int) -> None:
+def _cohort(protocol: Protocol, participants: int, seed: int, data: Path, engine: Engine) -> None:
     with user_errors():
         members = cohort.members(participants, seed)
+    where = _plural(engine.workers, "worker")
+    if engine.name == "ray":
+        where = f"on Ray at {engine.address}" if engine.address else f"on a local Ray of {where}"
     console.print(
         f"Cohort of {participants} simulated participants (seed {seed}) into {data}, "
-        f"{_plural(workers, 'worker')}; protocol {protocol.path.name}"
+        f"{where}; protocol {protocol.path.name}"
     )
     failed: list[cohort.MemberResult] = []
     start = time.perf_counter()
@@ -193,6 +245,11 @@ def _cohort(protocol: Protocol, participants: int, seed: int, data: Path, worker
 
         def on_result(result: cohort.MemberResult) -> None:
             progress.advance(task)
+            if result.attempts > 1:
+                retries = _plural(result.attempts - 1, "retry", "retries")
+                progress.console.print(
+                    f"[yellow]{result.participant}: its Ray worker died; {retries}[/]"
+                )
             if result.status == "failed":
                 failed.append(result)
                 progress.console.print(
@@ -202,11 +259,21 @@ def _cohort(protocol: Protocol, participants: int, seed: int, data: Path, worker
         try:
             with user_errors():
                 results = cohort.run_cohort(
-                    protocol, data, members, workers=workers, on_result=on_result
+                    protocol,
+                    data,
+                    members,
+                    workers=engine.workers,
+                    on_result=on_result,
+                    engine=engine,
                 )
         except KeyboardInterrupt:
+            running = (
+                "running tasks cancelled (they run anew next time)"
+                if engine.name == "ray"
+                else "running sessions paused"
+            )
             err_console.print(
-                "Interrupted: finished participants are kept and running sessions paused. "
+                f"Interrupted: finished participants are kept and {running}. "
                 "Run the same command again to go on."
             )
             raise typer.Exit(130) from None
@@ -230,7 +297,8 @@ def _cohort_table(results: list[cohort.MemberResult]) -> Table:
         table.add_row(
             r.participant,
             str(r.seed),
-            f"[{style[r.status]}]{r.status}[/]",
+            f"[{style[r.status]}]{r.status}[/]"
+            + (f" ({r.attempts} tries)" if r.attempts > 1 else ""),
             f"{r.seconds:.1f}" if r.status != "skipped" else "",
             _escape(r.error or r.session),
         )
@@ -241,7 +309,7 @@ def _cohort_table(results: list[cohort.MemberResult]) -> Table:
 
 
 def _algorithm_study(
-    protocol: Protocol, config: study.StudyConfig, workers: int, out: Path | None
+    protocol: Protocol, config: study.StudyConfig, engine: Engine, out: Path | None
 ) -> None:
     from opto_cli import study
 
@@ -249,18 +317,25 @@ def _algorithm_study(
     start = time.perf_counter()
     with _progress() as progress:
         task = progress.add_task("participants", total=participants)
-        runs = study.run_study(
-            protocol, config, workers=workers, progress=lambda k: progress.advance(task, k)
-        )
+
+        def advance(k: int) -> None:
+            progress.advance(task, k)
+
+        if engine.name == "ray":
+            with pool(engine) as ray_pool:
+                runs = study.run_study(protocol, config, progress=advance, pool=ray_pool)
+                used = ray_pool.label
+        else:
+            runs = study.run_study(protocol, config, workers=engine.workers, progress=advance)
+            used = _plural(study.processes(participants, engine.workers), "process", "processes")
     elapsed = time.perf_counter() - start
-    used = study.processes(participants, workers)
     summary = study.summarise(runs)
     console.print(_study_table(summary, config))
     console.print(_study_note(config, protocol))
     console.print(
         f"{participants} participants × {_plural(len(config.readings), 'reading')} "
         f"in {elapsed:.1f} s "
-        f"({participants / elapsed:.0f} participants/s, {_plural(used, 'process', 'processes')})."
+        f"({participants / elapsed:.0f} participants/s, {used})."
     )
     if out is not None:
         paths = _write_study(out, runs, summary, config)
@@ -382,7 +457,9 @@ def _figure(
 # --- calibration ------------------------------------------------------------------------------
 
 
-def _calibrate(protocol: Protocol, participants: int, seed: int, out: Path | None) -> None:
+def _calibrate(
+    protocol: Protocol, participants: int, seed: int, out: Path | None, engine: Engine
+) -> None:
     import pandas as pd
 
     from opto_cli import study
@@ -398,8 +475,10 @@ def _calibrate(protocol: Protocol, participants: int, seed: int, out: Path | Non
         def on_step(name: str, sigma: float, share: float) -> None:
             progress.update(task, description=f"{name}: sigma {sigma:.3f} → {share:.3f}", advance=1)
 
-        rows = study.calibrate(protocol, participants, seed, progress=on_step)
-    current = {r.parameter: r for r in study.calibration_table(protocol, participants, seed)}
+        with pool(engine) as people:
+            rows = study.calibrate(protocol, participants, seed, progress=on_step, pool=people)
+            table_now = study.calibration_table(protocol, participants, seed, pool=people)
+    current = {r.parameter: r for r in table_now}
     table = Table(
         title=f"Noise calibration: evaluation scores, {participants} simulated participants, "
         f"seed {seed}",

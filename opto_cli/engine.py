@@ -1,0 +1,218 @@
+"""Where simulated participants run: local processes (`process`) or a Ray cluster (`ray`).
+
+`Engine` names the choice; `pool(engine)` opens a `Pool` that maps a module-level function
+over argument tuples and hands back the results in argument order (as each one arrives,
+`on_done(i, result)` hears it). The process pool is spawned `ProcessPoolExecutor` workers; the
+Ray pool connects to `address` (Ray's own `auto` or `ray://host:port`) or, without one, starts
+a local Ray with `workers` CPUs, and shuts down only a Ray it started.
+
+Ray is imported here, inside `import_ray`, and nowhere at start-up: without it installed,
+`--engine ray` is an `OptoError` that says how to install it.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import importlib
+import logging
+import os
+from collections.abc import Callable, Iterator, Sequence
+from concurrent.futures import ProcessPoolExecutor, as_completed
+from contextlib import contextmanager
+from dataclasses import dataclass
+from multiprocessing import get_context
+from typing import Any, Literal, TypeVar
+
+from opto_cli.errors import OptoError
+
+EngineName = Literal["process", "ray"]
+ENGINES: tuple[EngineName, ...] = ("process", "ray")
+RAY_INSTALL = "pip install -e '.[ray]'"
+
+R = TypeVar("R")
+
+
+def import_ray() -> Any:
+    """The `ray` module, or an OptoError saying how to install it."""
+    try:
+        return importlib.import_module("ray")
+    except ImportError:
+        raise OptoError(
+            "--engine ray needs Ray, which is not installed in this environment",
+            hint=f"Install it: {RAY_INSTALL}   (or use --engine process)",
+        ) from None
+
+
+@dataclass(frozen=True)
+class Engine:
+    """Which engine, how many workers (local) and which Ray cluster (`address`, Ray only)."""
+
+    name: EngineName = "process"
+    workers: int = 1
+    address: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.name not in ENGINES:
+            raise OptoError(f"unknown engine {self.name!r}; expected one of {', '.join(ENGINES)}")
+        if self.workers < 1:
+            raise OptoError(f"--workers must be at least 1, got {self.workers}")
+        if self.address is not None and self.name != "ray":
+            raise OptoError("--address is for --engine ray", hint="Add --engine ray.")
+
+
+@contextmanager
+def ray_session(engine: Engine) -> Iterator[Any]:
+    """The `ray` module, connected: to `engine.address`, to a Ray already initialised in this
+    process, or to a local Ray of `engine.workers` CPUs started here (and shut down after)."""
+    ray = import_ray()
+    started = False
+    if not ray.is_initialized():
+        try:
+            if engine.address:
+                ray.init(address=engine.address, logging_level=logging.WARNING)
+            else:
+                ray.init(
+                    num_cpus=engine.workers,
+                    include_dashboard=False,
+                    logging_level=logging.WARNING,
+                    log_to_driver=False,
+                )
+        except ConnectionError as exc:
+            raise OptoError(
+                f"cannot reach the Ray cluster at {engine.address}: {exc}",
+                hint="Start one (ray start --head) or check --address (auto, ray://host:10001).",
+            ) from None
+        started = True
+    try:
+        yield ray
+    finally:
+        if started:
+            ray.shutdown()
+
+
+def ray_cpus(ray: Any) -> int:
+    """CPUs of the connected Ray cluster (at least 1)."""
+    return max(1, int(ray.cluster_resources().get("CPU", 1)))
+
+
+class Pool:
+    """Maps a module-level function over argument tuples; results in argument order."""
+
+    workers: int = 1
+    label: str = ""
+
+    def map(
+        self,
+        fn: Callable[..., R],
+        args: Sequence[tuple[Any, ...]],
+        on_done: Callable[[int, R], None] | None = None,
+    ) -> list[R]:
+        raise NotImplementedError
+
+
+class SerialPool(Pool):
+    """In this process, one call after another."""
+
+    label = "1 process"
+
+    def map(
+        self,
+        fn: Callable[..., R],
+        args: Sequence[tuple[Any, ...]],
+        on_done: Callable[[int, R], None] | None = None,
+    ) -> list[R]:
+        out = []
+        for i, a in enumerate(args):
+            out.append(fn(*a))
+            if on_done:
+                on_done(i, out[-1])
+        return out
+
+
+class ProcessPool(Pool):
+    def __init__(self, executor: ProcessPoolExecutor, workers: int) -> None:
+        self.executor = executor
+        self.workers = workers
+        self.label = f"{workers} processes"
+
+    def map(
+        self,
+        fn: Callable[..., R],
+        args: Sequence[tuple[Any, ...]],
+        on_done: Callable[[int, R], None] | None = None,
+    ) -> list[R]:
+        futures = {self.executor.submit(fn, *a): i for i, a in enumerate(args)}
+        results: dict[int, R] = {}
+        try:
+            for future in as_completed(futures):
+                i = futures[future]
+                results[i] = future.result()
+                if on_done:
+                    on_done(i, results[i])
+        except BaseException:
+            for future in futures:
+                future.cancel()
+            raise
+        return [results[i] for i in range(len(args))]
+
+
+class RayPool(Pool):
+    def __init__(self, ray: Any, max_retries: int = 3) -> None:
+        self.ray = ray
+        self.workers = ray_cpus(ray)
+        self.label = f"Ray, {self.workers} CPUs"
+        self.max_retries = max_retries
+        self._remote: dict[Callable[..., Any], Any] = {}
+
+    def remote(self, fn: Callable[..., Any]) -> Any:
+        if fn not in self._remote:
+            self._remote[fn] = self.ray.remote(max_retries=self.max_retries, num_cpus=1)(fn)
+        return self._remote[fn]
+
+    def map(
+        self,
+        fn: Callable[..., R],
+        args: Sequence[tuple[Any, ...]],
+        on_done: Callable[[int, R], None] | None = None,
+    ) -> list[R]:
+        task = self.remote(fn)
+        refs = [task.remote(*a) for a in args]
+        index = {ref: i for i, ref in enumerate(refs)}
+        results: dict[int, R] = {}
+        pending = list(refs)
+        try:
+            while pending:
+                done, pending = self.ray.wait(pending, num_returns=1)
+                for ref in done:
+                    i = index[ref]
+                    results[i] = self.ray.get(ref)
+                    if on_done:
+                        on_done(i, results[i])
+        except BaseException:
+            cancel(self.ray, pending)
+            raise
+        return [results[i] for i in range(len(args))]
+
+
+def cancel(ray: Any, refs: Sequence[Any]) -> None:
+    """Cancel Ray tasks still running or queued (their workers are stopped)."""
+    for ref in refs:
+        with contextlib.suppress(Exception):  # a task that just finished cannot be cancelled
+            ray.cancel(ref, force=True)
+
+
+@contextmanager
+def pool(engine: Engine, *, serial_below: int = 2) -> Iterator[Pool]:
+    """A pool for `engine`: serial when a process engine has fewer than `serial_below` workers."""
+    if engine.name == "ray":
+        with ray_session(engine) as ray:
+            yield RayPool(ray)
+    elif engine.workers < serial_below:
+        yield SerialPool()
+    else:
+        with ProcessPoolExecutor(engine.workers, mp_context=get_context("spawn")) as executor:
+            yield ProcessPool(executor, engine.workers)
+
+
+def default_workers() -> int:
+    return max(1, os.cpu_count() or 1)

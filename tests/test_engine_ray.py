@@ -1,0 +1,208 @@
+"""`--engine ray`: the same files as the process engine, the driver as the only writer, and
+faults (a worker SIGKILLed mid-task, a participant that raises, Ctrl-C) kept to one participant.
+
+One local Ray for the whole module (2 CPUs, no dashboard), shut down at the end; the commands
+and `run_cohort` find it initialised and use it.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pandas as pd
+import pytest
+from typer.testing import CliRunner
+
+from opto_cli import cohort, storage, study
+from opto_cli.cli import app
+from opto_cli.engine import Engine, RayPool, SerialPool, pool
+from opto_cli.protocol import Protocol
+from opto_cli.testing.faults import DieOnce, Raises
+from opto_cli.vocab import SCHEMAS, TABLES
+
+runner = CliRunner()
+WALL_CLOCK = {"started_at", "updated_at", "ended_at", "answered_at", "at"}
+
+
+@pytest.fixture(scope="module")
+def ray_local() -> Iterator[Any]:
+    ray = pytest.importorskip("ray")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    yield ray
+    ray.shutdown()
+
+
+@pytest.fixture(scope="module")
+def process_cohort(protocol: Protocol, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A cohort of 4 on the process engine with 2 workers: the reference files."""
+    data = tmp_path_factory.mktemp("process") / "data"
+    results = cohort.run_cohort(protocol, data, cohort.members(4, 1), workers=2)
+    assert [r.status for r in results] == ["complete"] * 4
+    return data
+
+
+def contents(data: Path, participant: str) -> dict[str, Any]:
+    """A participant's only complete session: every table and session.json, minus wall-clock
+    columns (`SCHEMAS` type "time") and the session's own bookkeeping."""
+    (info,) = [s for s in storage.sessions(data / participant) if s.status == "complete"]
+    out: dict[str, Any] = {}
+    for table in TABLES:
+        timed = {c for c, kind in SCHEMAS[table].items() if kind == "time"}
+        with (info.path / table).open(newline="") as handle:
+            rows = list(csv.reader(handle))
+        keep = [i for i, c in enumerate(rows[0]) if c not in timed]
+        out[table] = [[row[i] for i in keep] for row in rows]
+    meta = json.loads((info.path / "session.json").read_text())
+    out["session.json"] = {k: v for k, v in meta.items() if k not in WALL_CLOCK | {"session"}}
+    return out
+
+
+@pytest.mark.slow
+def test_a_ray_cohort_writes_the_files_the_process_engine_writes(
+    ray_local: Any, process_cohort: Path, tmp_path: Path
+) -> None:
+    data = tmp_path / "data"
+    args = ["simulate", "cohort", "-n", "4", "--seed", "1", "--data", str(data), "-w", "2"]
+    result = runner.invoke(app, [*args, "--engine", "ray"])
+    assert result.exit_code == 0, result.output
+    assert "4 run, 0 already complete, 0 failed" in result.output
+    for member in cohort.members(4, 1):
+        assert contents(data, member.participant) == contents(process_cohort, member.participant)
+        assert not list((data / member.participant).glob("S*/.*.tmp"))
+    again = runner.invoke(app, [*args, "--engine", "ray"])
+    assert "0 run, 4 already complete, 0 failed" in again.output
+
+
+@pytest.mark.slow
+def test_a_worker_killed_mid_task_costs_a_retry_not_a_participant(
+    ray_local: Any, process_cohort: Path, protocol: Protocol, tmp_path: Path
+) -> None:
+    marker = tmp_path / "killed-once"
+    heard: list[cohort.MemberResult] = []
+    results = cohort.run_cohort(
+        protocol,
+        tmp_path / "data",
+        cohort.members(2, 1),
+        workers=2,
+        engine=Engine("ray", 2),
+        on_result=heard.append,
+        work=DieOnce("SIM002", marker),
+    )
+    assert marker.exists()  # the worker did SIGKILL itself
+    by_id = {r.participant: r for r in results}
+    assert {r.status for r in results} == {"complete"}
+    assert by_id["SIM001"].attempts == 1
+    assert by_id["SIM002"].attempts == 2
+    assert sorted(r.participant for r in heard) == ["SIM001", "SIM002"]
+    for p in ("SIM001", "SIM002"):
+        assert contents(tmp_path / "data", p) == contents(process_cohort, p)
+
+
+def test_a_participant_that_raises_is_reported_and_the_others_go_on(
+    ray_local: Any, protocol: Protocol, tmp_path: Path
+) -> None:
+    data = tmp_path / "data"
+
+    def run() -> dict[str, cohort.MemberResult]:
+        results = cohort.run_cohort(
+            protocol,
+            data,
+            cohort.members(3, 1),
+            workers=2,
+            engine=Engine("ray", 2),
+            work=Raises("SIM002"),
+        )
+        return {r.participant: r for r in results}
+
+    first = run()
+    assert first["SIM002"].status == "failed"
+    assert "RuntimeError: the simulated robot of SIM002 fell over" in first["SIM002"].error
+    assert first["SIM001"].status == first["SIM003"].status == "complete"
+    assert [s.status for s in storage.sessions(data / "SIM001")] == ["complete"]
+    assert not (data / "SIM002").exists()  # nothing is written for a failed participant
+    again = run()
+    assert again["SIM001"].status == again["SIM003"].status == "skipped"
+    assert again["SIM002"].status == "failed"
+
+
+def test_ctrl_c_stops_the_driver_and_keeps_what_finished(
+    ray_local: Any, protocol: Protocol, tmp_path: Path
+) -> None:
+    data = tmp_path / "data"
+    heard: list[str] = []
+
+    def interrupt(result: cohort.MemberResult) -> None:
+        heard.append(result.participant)
+        raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        cohort.run_cohort(
+            protocol,
+            data,
+            cohort.members(6, 1),
+            workers=2,
+            engine=Engine("ray", 2),
+            on_result=interrupt,
+            work=Raises("nobody"),
+        )
+    (first,) = heard
+    assert [s.status for s in storage.sessions(data / first)] == ["complete"]
+    assert ray_local.is_initialized()  # a Ray it did not start is left running
+
+
+def test_an_unfinished_session_is_aborted_and_redone(
+    ray_local: Any, protocol: Protocol, tmp_path: Path
+) -> None:
+    data = tmp_path / "data"
+    torn = {"participant": "SIM001", "kind": "full", "seed": 1, cohort.IMPORTING: True}
+    storage.SessionWriter.create(data / "SIM001", torn).close()
+    (result,) = cohort.run_cohort(
+        protocol,
+        data,
+        cohort.members(1, 1),
+        workers=1,
+        engine=Engine("ray", 1),
+        work=Raises("nobody"),
+    )
+    assert result.status == "complete"
+    old, new = storage.sessions(data / "SIM001")
+    assert (old.status, new.status) == ("aborted", "complete")
+    assert cohort.IMPORTING not in old.meta and cohort.IMPORTING not in new.meta
+    events = storage.read_rows(old.path, "events.csv")
+    assert events[-1]["event"] == "abort"
+    assert events[-1]["detail"] == "an import cut short"
+
+
+def test_the_algorithm_study_and_calibration_are_the_same_on_every_engine(
+    ray_local: Any, protocol: Protocol
+) -> None:
+    config = study.StudyConfig(("inclusive", "stochastic"), participants=250, seed=3)
+    serial = study.run_study(protocol, config, workers=1)
+    processes = study.run_study(protocol, config, workers=2)
+    done: list[int] = []
+    with pool(Engine("ray", 2)) as ray_pool:
+        assert isinstance(ray_pool, RayPool)
+        on_ray = study.run_study(protocol, config, pool=ray_pool, progress=done.append)
+        shares = study.identification(protocol, "v_max", 1.6, 120, 1, pool=ray_pool)
+    assert sum(done) == 250 and len(done) == 3  # one progress step per chunk (task)
+    pd.testing.assert_frame_equal(serial, processes)
+    pd.testing.assert_frame_equal(serial, on_ray)
+    assert shares == study.identification(protocol, "v_max", 1.6, 120, 1)
+    assert shares == study.identification(protocol, "v_max", 1.6, 120, 1, pool=SerialPool())
+
+
+def test_algorithm_and_calibrate_commands_run_on_ray(ray_local: Any, tmp_path: Path) -> None:
+    result = runner.invoke(
+        app, ["simulate", "algorithm", "-n", "120", "--readings", "inclusive", "--engine", "ray"]
+    )
+    assert result.exit_code == 0, result.output
+    assert "Ray, 2 CPUs" in result.output
+    result = runner.invoke(
+        app, ["simulate", "calibrate", "-n", "200", "--engine", "ray", "--out", str(tmp_path)]
+    )
+    assert result.exit_code == 0, result.output
+    assert "[participant.noise]" in result.output
