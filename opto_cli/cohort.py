@@ -23,15 +23,14 @@ import tempfile
 import time
 import traceback
 from collections.abc import Callable, Iterable
-from concurrent.futures import ProcessPoolExecutor, ThreadPoolExecutor, as_completed
+from concurrent.futures import ThreadPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field, replace
-from multiprocessing import get_context
 from pathlib import Path
 from typing import Any, Literal
 
 from opto_cli import storage
-from opto_cli.engine import Engine, cancel, ray_session
+from opto_cli.engine import Engine, cancel, process_pool, ray_session
 from opto_cli.errors import OptoError
 from opto_cli.participant import seed_for
 from opto_cli.protocol import Protocol
@@ -182,9 +181,7 @@ def _run_processes(
 ) -> None:
     suspects: list[Member] = []
     if pending:
-        with ProcessPoolExecutor(
-            min(workers, len(pending)), mp_context=get_context("spawn")
-        ) as pool:
+        with process_pool(min(workers, len(pending))) as pool:
             futures = {pool.submit(runner, protocol, data_dir, m): m for m in pending}
             for future in as_completed(futures):
                 member = futures[future]
@@ -376,7 +373,7 @@ def _isolated(
     member: Member,
 ) -> MemberResult:
     """Run one member in a process of its own: a dying process then names its member."""
-    with ProcessPoolExecutor(1, mp_context=get_context("spawn")) as pool:
+    with process_pool(1) as pool:
         try:
             return pool.submit(runner, protocol, data_dir, member).result()
         except BrokenProcessPool:

@@ -13,14 +13,18 @@ Ray is imported here, inside `import_ray`, and nowhere at start-up: without it i
 from __future__ import annotations
 
 import contextlib
+import ctypes
 import importlib
 import logging
 import os
+import signal
+import sys
 from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from contextlib import contextmanager
 from dataclasses import dataclass
 from multiprocessing import get_context
+from types import TracebackType
 from typing import Any, Literal, TypeVar
 
 from opto_cli.errors import OptoError
@@ -30,6 +34,49 @@ ENGINES: tuple[EngineName, ...] = ("process", "ray")
 RAY_INSTALL = "pip install -e '.[ray]'"
 
 R = TypeVar("R")
+
+
+def process_pool(workers: int) -> ProcessPoolExecutor:
+    """Spawned worker processes that never outlive the driver and leave Ctrl-C to it.
+
+    Each worker asks the kernel to kill it when its parent dies (Linux `PR_SET_PDEATHSIG`), so
+    a SIGKILLed or SIGTERMed `opto simulate` leaves no worker running; workers ignore SIGINT,
+    so Ctrl-C reaches the driver alone, which stops cleanly with what finished kept.
+    """
+    return _ProcessPool(
+        workers,
+        mp_context=get_context("spawn"),
+        initializer=_worker_start,
+        initargs=(os.getpid(),),
+    )
+
+
+class _ProcessPool(ProcessPoolExecutor):
+    """On Ctrl-C in the driver, its workers get SIGTERM: a simulated session pauses cleanly
+    (the session runner treats SIGTERM as Ctrl-C) and continues when the command is rerun."""
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> bool | None:
+        if exc_type is not None and issubclass(exc_type, KeyboardInterrupt):
+            for process in list((self._processes or {}).values()):
+                with contextlib.suppress(OSError):
+                    process.terminate()
+            self.shutdown(wait=True, cancel_futures=True)
+            return False
+        return super().__exit__(exc_type, exc, tb)
+
+
+def _worker_start(parent: int) -> None:
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+    if sys.platform.startswith("linux"):
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG = 1
+    if os.getppid() != parent:  # the driver died before the request took effect
+        os._exit(1)
 
 
 def import_ray() -> Any:
@@ -210,7 +257,7 @@ def pool(engine: Engine, *, serial_below: int = 2) -> Iterator[Pool]:
     elif engine.workers < serial_below:
         yield SerialPool()
     else:
-        with ProcessPoolExecutor(engine.workers, mp_context=get_context("spawn")) as executor:
+        with process_pool(engine.workers) as executor:
             yield ProcessPool(executor, engine.workers)
 
 

@@ -20,16 +20,15 @@ from __future__ import annotations
 import math
 import os
 from collections.abc import Callable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import as_completed
 from dataclasses import dataclass, replace
 from decimal import Decimal
-from multiprocessing import get_context
 from typing import Any, Literal
 
 import pandas as pd
 
 from opto_cli import oa, stochastic
-from opto_cli.engine import Pool
+from opto_cli.engine import Pool, process_pool
 from opto_cli.errors import OptoError
 from opto_cli.participant import SimulatedParticipant, draw, seed_for
 from opto_cli.plan import Trial, evaluation_trials
@@ -245,9 +244,7 @@ def run_study(
                 progress(done)
     else:
         by_chunk: dict[int, list[dict[str, Any]]] = {}
-        with ProcessPoolExecutor(
-            processes(config.participants, workers), mp_context=get_context("spawn")
-        ) as executor:
+        with process_pool(processes(config.participants, workers)) as executor:
             futures = {
                 executor.submit(_chunk, protocol, config, c): i for i, c in enumerate(chunks)
             }

@@ -1,0 +1,98 @@
+"""Processes: no worker of `opto simulate` outlives its driver, and Ctrl-C stops it cleanly."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+OPTO = Path(sys.executable).parent / "opto"
+
+
+def descendants(pid: int) -> set[int]:
+    """Every process below `pid`, from /proc (children of children included)."""
+    parents: dict[int, int] = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue
+            parents[int(entry.name)] = int(stat.rsplit(")", 1)[1].split()[1])
+    found: set[int] = set()
+    frontier = {pid}
+    while frontier:
+        frontier = {child for child, parent in parents.items() if parent in frontier} - found
+        found |= frontier
+    return found
+
+
+def alive(pid: int) -> bool:
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except OSError:
+        return False
+    return stat.rsplit(")", 1)[1].split()[0] != "Z"
+
+
+def start_cohort(tmp_path: Path) -> subprocess.Popen[str]:
+    args = ["simulate", "cohort", "--participants", "4", "--workers", "2", "--seed", "3"]
+    return subprocess.Popen(
+        [str(OPTO), *args, "--data", str(tmp_path / "data")],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+    )
+
+
+def wait_for_workers(driver: subprocess.Popen[str], n: int) -> set[int]:
+    deadline = time.monotonic() + 60
+    while time.monotonic() < deadline:
+        workers = {p for p in descendants(driver.pid) if "spawn" in _cmdline(p)}
+        if len(workers) >= n:
+            time.sleep(2)  # inside their sessions
+            return workers
+        time.sleep(0.2)
+    raise AssertionError("the workers never started")
+
+
+def _cmdline(pid: int) -> str:
+    try:
+        return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
+    except OSError:
+        return ""
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGTERM])
+def test_no_worker_outlives_a_killed_driver(tmp_path: Path, sig: signal.Signals) -> None:
+    driver = start_cohort(tmp_path)
+    workers = wait_for_workers(driver, 2)
+    os.kill(driver.pid, sig)
+    driver.wait(timeout=60)
+    deadline = time.monotonic() + 30
+    while any(alive(p) for p in workers) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert not any(alive(p) for p in workers)
+
+
+@pytest.mark.slow
+def test_ctrl_c_stops_the_cohort_cleanly_and_a_rerun_goes_on(tmp_path: Path) -> None:
+    driver = start_cohort(tmp_path)
+    wait_for_workers(driver, 2)
+    os.killpg(driver.pid, signal.SIGINT)  # what a terminal's Ctrl-C does: the whole group
+    out, err = driver.communicate(timeout=120)
+    assert driver.returncode == 130, err
+    assert "Traceback" not in out + err
+    assert "Interrupted: finished participants are kept" in err
+    statuses = [
+        p.read_text().split('"status": "')[1].split('"')[0]
+        for p in (tmp_path / "data").rglob("session.json")
+    ]
+    assert statuses and set(statuses) <= {"paused", "complete"}
