@@ -29,6 +29,7 @@ COMMANDS: dict[str, str] = {
     "analyze": "analyze",
     "questionnaire": "questionnaire",
     "simulate": "simulate",
+    "robot": "robot",
 }
 """Every top-level command, in the order `--help` lists them, and the module of
 `opto_cli.commands` whose `register(app)` declares it (a test keeps the two in step)."""

@@ -53,9 +53,16 @@ signal: `detail` says which), an answer that changed nothing (`ignored`: `u` wit
 undo), a failed handover and its automatic repeat, a pair shown despite repeated failures
 (`gave_up`, once per pair)."""
 
-Failure = Literal["no_trajectory", "no_release", "drop"]
-FAILURES: Final[tuple[Failure, ...]] = ("no_trajectory", "no_release", "drop")
-"""Why a handover failed (handovers.csv `failure`)."""
+Failure = Literal["no_trajectory", "no_release", "drop", "fault"]
+FAILURES: Final[tuple[Failure, ...]] = ("no_trajectory", "no_release", "drop", "fault")
+"""Why a handover failed (handovers.csv `failure`); `fault`: the robot itself failed (a real
+robot's error or emergency stop, reported by its server or by the experimenter)."""
+
+RobotBackend = Literal["simulated", "tcp", "manual"]
+ROBOT_BACKENDS: Final[tuple[RobotBackend, ...]] = ("simulated", "tcp", "manual")
+"""What ran the handovers (session.json `robot_backend`; `opto run --robot`): the built-in
+simulated Sawyer, a robot server over TCP (docs/robot-protocol.md), or the experimenter by hand
+(`manual`: no activity timeline, nothing measured)."""
 
 Agent = Literal["robot", "person"]
 AGENTS: Final[tuple[Agent, ...]] = ("robot", "person")

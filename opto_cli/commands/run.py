@@ -10,13 +10,15 @@ import typer
 from rich import box
 from rich.table import Table
 
-from opto_cli import participant, sessions
+from opto_cli import participant, sessions, storage
 from opto_cli.answers import Answers, FileAnswers, KeyboardAnswers, SimulatedAnswers
 from opto_cli.commands.common import DataOption, ProtocolOption, console, fail, user_errors
 from opto_cli.commands.display import RichDisplay, summary_table
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol, load_protocol
-from opto_cli.session import Outcome, run_session
+from opto_cli.robot import Robot
+from opto_cli.session import Outcome, run_session, unfinished
+from opto_cli.vocab import HANDOVERS
 
 ChoicesOption = Annotated[
     Path | None,
@@ -44,6 +46,22 @@ NewOption = Annotated[
 GuiOption = Annotated[
     bool, typer.Option("--gui", help="Open the pybullet window, paced to real time.")
 ]
+RobotOption = Annotated[
+    str,
+    typer.Option(
+        "--robot",
+        help="Who runs the handovers: simulated (the built-in Sawyer), tcp://HOST:PORT (a robot "
+        "server, docs/robot-protocol.md) or manual (the experimenter, prompted).",
+    ),
+]
+RobotLogOption = Annotated[
+    Path | None,
+    typer.Option(
+        "--robot-log",
+        help="With --robot manual: read the outcomes from this file, one line per handover "
+        "(ok, or fail no_release|drop|fault [note]), for scripted runs.",
+    ),
+]
 
 
 def register(app: typer.Typer) -> None:
@@ -64,6 +82,8 @@ def run(
     resume: ResumeOption = False,
     new_session: NewOption = False,
     gui: GuiOption = False,
+    robot: RobotOption = "simulated",
+    robot_log: RobotLogOption = None,
 ) -> None:
     """Run the whole study with one participant: practice, tuning, practice, evaluation.
 
@@ -84,6 +104,8 @@ def run(
         resume,
         new_session,
         gui,
+        robot,
+        robot_log,
     )
 
 
@@ -100,6 +122,8 @@ def evaluate(
     resume: ResumeOption = False,
     new_session: NewOption = False,
     gui: GuiOption = False,
+    robot: RobotOption = "simulated",
+    robot_log: RobotLogOption = None,
 ) -> None:
     """Run the evaluation alone on the participant's tuned handover, as a session of its own.
 
@@ -124,6 +148,8 @@ def evaluate(
         resume,
         new_session,
         gui,
+        robot,
+        robot_log,
     )
 
 
@@ -187,10 +213,13 @@ def _run(
     resume: bool,
     new_session: bool,
     gui: bool,
+    robot: str = "simulated",
+    robot_log: Path | None = None,
 ) -> None:
     with user_errors():
         protocol = load_protocol(protocol_file)
         answers = _answers(protocol, choices, simulated, seed)
+        factory = _robot(robot, robot_log, gui, data / participant_id, kind, resume)
         outcome = run_session(
             protocol,
             data,
@@ -202,8 +231,41 @@ def _run(
             new_session=new_session,
             gui=gui,
             kind=kind,
+            robot_factory=factory,
         )
     _report(outcome, protocol)
+
+
+def _robot(
+    spec: str, robot_log: Path | None, gui: bool, participant_dir: Path, kind: str, resume: bool
+) -> Callable[..., Robot] | None:
+    """The robot `--robot` names (None: the built-in simulated Sawyer), opened by the session."""
+    if robot_log is not None and spec != "manual":
+        raise OptoError("--robot-log needs --robot manual", hint="Add --robot manual.")
+    if spec == "simulated":
+        return None
+    if gui:
+        raise OptoError(f"--gui opens the simulated robot's window, not {spec}'s", hint="Drop it.")
+    if spec == "manual":
+        from opto_cli.robot.manual import ManualRobot, RobotLog
+
+        log = None
+        if robot_log is not None:
+            pending = unfinished(participant_dir, kind) if resume else []
+            skip = len(storage.read_rows(pending[-1].path, HANDOVERS)) if pending else 0
+            log = RobotLog(robot_log, skip)
+        return lambda config, gui=False: ManualRobot(
+            ask=console.input, say=lambda text: console.print(text, markup=False), log=log
+        )
+    if spec.startswith("tcp:"):
+        from opto_cli.robot.remote import RemoteRobot, parse_address
+
+        address = parse_address(spec)  # a mistyped address is refused before anything runs
+        return lambda config, gui=False: RemoteRobot(address)
+    raise OptoError(
+        f"--robot {spec!r} is not a robot",
+        hint="Use simulated, manual or tcp://HOST:PORT (see docs/robot-protocol.md).",
+    )
 
 
 def _answers(

@@ -1,0 +1,126 @@
+"""`opto robot serve` and `opto robot check`: the robot protocol's reference server and its test."""
+
+from __future__ import annotations
+
+import sys
+from typing import Annotated
+
+import typer
+from rich import box
+from rich.markup import escape
+from rich.table import Table
+
+from opto_cli.commands.common import ProtocolOption, console, fail, user_errors
+from opto_cli.protocol import load_protocol
+
+DEFAULT_PORT = 5757
+
+
+def register(app: typer.Typer) -> None:
+    group = typer.Typer(
+        name="robot",
+        help="Serve the simulated Sawyer over the robot protocol, or check a robot server.",
+        no_args_is_help=True,
+    )
+    group.command("serve")(serve)
+    group.command("check")(check)
+    app.add_typer(group)
+
+
+def serve(
+    host: Annotated[
+        str, typer.Option(help="Address to listen on (loopback by default: this machine only).")
+    ] = "127.0.0.1",
+    port: Annotated[int, typer.Option(help="TCP port (0: any free port, printed).")] = DEFAULT_PORT,
+    protocol_file: ProtocolOption = None,
+) -> None:
+    """Serve the simulated Sawyer over the robot protocol (docs/robot-protocol.md) until Ctrl-C.
+
+    The robot runs with the protocol file's [robot] poses and delays; a session elsewhere
+    drives it with opto run --robot tcp://HOST:PORT.
+
+    Example: opto robot serve --port 5757
+    """
+    from opto_cli.robot import open_robot
+    from opto_cli.robot.server import RobotServer, simulated_workspace
+    from opto_cli.session import ROBOT_NAME
+
+    with user_errors():
+        protocol = load_protocol(protocol_file)
+        robot = open_robot(protocol.robot)
+    try:
+        try:
+            server = RobotServer(
+                robot, host, port, name=ROBOT_NAME, workspace=simulated_workspace()
+            )
+        except OSError as exc:
+            raise fail(f"cannot listen on {host}:{port} ({exc.strerror or exc})") from None
+        with server:
+            console.print(
+                f"Serving {ROBOT_NAME} on {server.url} (robot protocol 1, protocol "
+                f"{escape(protocol.name)}). Ctrl-C stops.",
+                markup=True,
+            )
+            if host not in ("127.0.0.1", "localhost", "::1"):
+                console.print(
+                    "[yellow]Listening beyond this machine: anyone who can reach the address "
+                    "can run handovers.[/]"
+                )
+            sys.stdout.flush()
+            try:
+                server.serve_forever()
+            except KeyboardInterrupt:
+                console.print("Stopped.")
+    finally:
+        robot.close()
+
+
+def check(
+    address: Annotated[
+        str, typer.Argument(help="The robot server: tcp://HOST:PORT[?connect_timeout=S]")
+    ],
+    protocol_file: ProtocolOption = None,
+    timeout: Annotated[
+        float | None,
+        typer.Option(help="Seconds to wait for each handover's reply (default: the address's)."),
+    ] = None,
+) -> None:
+    """Check a robot server against the robot protocol: a table of named checks.
+
+    Exit 0 when every check passes, 2 otherwise. The handovers asked for use the protocol's
+    ranges (the corners of the x, y, z grid) and its practice values.
+
+    Example: opto robot check tcp://127.0.0.1:5757
+    """
+    from dataclasses import replace
+
+    from opto_cli.robot.conformance import run_checks
+    from opto_cli.robot.remote import parse_address
+
+    with user_errors():
+        protocol = load_protocol(protocol_file)
+        parsed = parse_address(address)
+        if timeout is not None:
+            if not timeout > 0:
+                raise fail("--timeout must be a number of seconds > 0")
+            parsed = replace(parsed, handover_timeout=timeout)
+        checks = run_checks(parsed, protocol)
+    table = Table(
+        title=f"Robot protocol checks: {parsed.url}",
+        title_justify="left",
+        box=box.SIMPLE_HEAD,
+        show_edge=False,
+        pad_edge=False,
+    )
+    table.add_column("check")
+    table.add_column("result")
+    table.add_column("detail")
+    for c in checks:
+        table.add_row(
+            c.name, "[green]pass[/]" if c.passed else "[bold red]FAIL[/]", escape(c.detail)
+        )
+    console.print(table)
+    failing = [c.name for c in checks if not c.passed]
+    if failing:
+        raise fail(f"{len(failing)} of {len(checks)} checks failed: {', '.join(failing)}")
+    console.print(f"[bold green]All {len(checks)} checks passed.[/]")

@@ -1,0 +1,209 @@
+"""The manual backend (`opto run --robot manual`): the experimenter runs each handover by hand.
+
+Before each handover the console shows the five values to set (with units; the side as the
+participant's left or right), waits for Enter when the handover is done and asks how it went:
+success, or `no_release`, `drop`, `fault` with a note. Nothing is measured and no timeline is
+invented: the result carries no activity intervals, its "measured" fields repeat the values set,
+and its duration is the wall-clock time the experimenter took (0 in a scripted run).
+
+Scripted runs read the outcomes from a `--robot-log FILE`, one line per handover, in order:
+`ok`, or `fail NAME [note]` (NAME one of no_release, drop, fault); blank lines and `#` comments
+are skipped. A resumed run skips the handovers its session already holds.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from types import TracebackType
+
+from opto_cli.errors import OptoError
+from opto_cli.robot.types import Failure, HandoverParams, HandoverResult, PersonTiming
+
+MANUAL_FAILURES: tuple[Failure, ...] = ("no_release", "drop", "fault")
+"""What the experimenter can report (an unreachable target is not a manual outcome)."""
+ENTER_PROMPT = "  Press Enter when the handover is done "
+OUTCOME_PROMPT = "  Outcome? [Enter = success, or no_release, drop, fault] "
+NOTE_PROMPT = "  Note (what happened; Enter for none): "
+LOG_SYNTAX = "one line per handover: ok, or fail NAME [note] (NAME: no_release, drop, fault)"
+
+
+@dataclass(frozen=True)
+class ManualResult(HandoverResult):
+    """A handover the experimenter ran and reported; `note` says what happened on a failure."""
+
+    note: str = ""
+
+
+@dataclass(frozen=True)
+class Outcome:
+    failure: Failure | None
+    note: str = ""
+
+
+def describe(params: HandoverParams) -> str:
+    """The values to set, in words (`y` > 0 is the robot's left: the participant's right)."""
+    if params.y == 0:
+        side = "side 0 m (centre)"
+    else:
+        side = (
+            f"side {abs(params.y):g} m to the participant's {'right' if params.y > 0 else 'left'}"
+        )
+    return (
+        f"Set the robot: speed {params.v_max:g} m/s · distance {params.x:g} m · {side} · "
+        f"height {params.z:g} m · grip {params.f_min:g} N"
+    )
+
+
+def parse_outcome(text: str) -> Outcome | None:
+    """`ok` / `success` / `fail NAME [note]` / a bare NAME; None when it is none of these."""
+    words = text.strip().split(maxsplit=2)
+    if not words or words[0].lower() in ("ok", "success"):
+        return Outcome(None) if len(words) <= 1 else None
+    if words[0].lower() == "fail":
+        words = words[1:]
+        if not words:
+            return None
+        note = words[1] if len(words) > 1 else ""
+    else:
+        note = " ".join(words[1:])
+    name = words[0].lower()
+    for failure in MANUAL_FAILURES:
+        if name == failure:
+            return Outcome(failure, note.strip())
+    return None
+
+
+class RobotLog:
+    """Scripted manual outcomes: `ok` or `fail NAME [note]` per handover, `skip` passed over."""
+
+    def __init__(self, path: Path, skip: int = 0) -> None:
+        try:
+            text = path.read_bytes().decode("utf-8-sig")
+        except OSError as exc:
+            raise OptoError(
+                f"--robot-log {path}: cannot be read ({exc.strerror})",
+                hint=f"Check the path; the file holds {LOG_SYNTAX}.",
+            ) from None
+        except UnicodeDecodeError:
+            raise OptoError(
+                f"--robot-log {path}: not UTF-8 text", hint="Save the file as UTF-8 (plain text)."
+            ) from None
+        self.path = path
+        self._outcomes: list[tuple[str, Outcome]] = []
+        for number, raw in enumerate(text.splitlines(), start=1):
+            line = raw.split("#", 1)[0].strip()
+            if not line:
+                continue
+            outcome = parse_outcome(line)
+            if outcome is None:
+                raise OptoError(
+                    f"--robot-log {path}, line {number}: {raw.strip()!r} is not an outcome",
+                    hint=f"The file holds {LOG_SYNTAX}.",
+                )
+            self._outcomes.append((line, outcome))
+        if skip > len(self._outcomes):
+            raise OptoError(
+                f"--robot-log {path}: the session already holds {skip} handovers but the file "
+                f"has only {len(self._outcomes)} outcomes",
+                hint="Pass the file this session was run with, or add the missing outcomes.",
+            )
+        self._next = skip
+
+    def take(self) -> tuple[str, Outcome]:
+        if self._next >= len(self._outcomes):
+            raise OptoError(
+                f"--robot-log {self.path} ran out after {len(self._outcomes)} outcomes; the "
+                "session needs the next handover's",
+                hint="The session is paused: add outcomes to the file and run again with --resume.",
+            )
+        entry = self._outcomes[self._next]
+        self._next += 1
+        return entry
+
+
+class ManualRobot:
+    """The `Robot` protocol with the experimenter as the robot's controller."""
+
+    backend = "manual"
+    spec = "manual"
+    name = "manual (set and reported by the experimenter)"
+
+    def __init__(
+        self,
+        ask: Callable[[str], str] = input,
+        say: Callable[[str], None] = print,
+        log: RobotLog | None = None,
+    ) -> None:
+        self._ask = ask
+        self._say = say
+        self._log = log
+        self.count = 0
+
+    def handover(self, params: HandoverParams, person: PersonTiming, seed: int) -> HandoverResult:
+        self.count += 1
+        self._say("")
+        self._say(f"  {describe(params)}")
+        started = time.monotonic()
+        if self._log is not None:
+            line, outcome = self._log.take()
+            self._say(f"  Outcome from {self._log.path.name}: {line}")
+            duration = 0.0
+        else:
+            self._read(ENTER_PROMPT)
+            duration = round(time.monotonic() - started, 1)
+            outcome = self._ask_outcome()
+        success = outcome.failure is None
+        target = (params.x, params.y, params.z)
+        return ManualResult(
+            success=success,
+            failure=outcome.failure,
+            target=target,
+            reached=target,
+            peak_speed=params.v_max,
+            release_force=params.f_min if success else 0.0,
+            duration=duration,
+            timeline=(),
+            note=outcome.note,
+        )
+
+    def _ask_outcome(self) -> Outcome:
+        while True:
+            text = self._read(OUTCOME_PROMPT)
+            outcome = parse_outcome(text)
+            if outcome is None:
+                shown = text.encode("unicode_escape").decode("ascii")[:30]
+                self._say(
+                    f"  '{shown}' is not an outcome: press Enter for success, or type "
+                    "no_release, drop or fault."
+                )
+                continue
+            if outcome.failure is not None and not outcome.note:
+                outcome = Outcome(outcome.failure, self._read(NOTE_PROMPT).strip())
+            return outcome
+
+    def _read(self, prompt: str) -> str:
+        try:
+            return self._ask(prompt)
+        except EOFError:
+            raise OptoError(
+                "end of input at the manual robot's prompt",
+                hint="Script a run with --robot-log FILE, or run it at a terminal; "
+                "continue with --resume.",
+            ) from None
+
+    def close(self) -> None:
+        pass
+
+    def __enter__(self) -> ManualRobot:
+        return self
+
+    def __exit__(
+        self,
+        exc_type: type[BaseException] | None,
+        exc: BaseException | None,
+        tb: TracebackType | None,
+    ) -> None:
+        self.close()

@@ -1,0 +1,146 @@
+"""`opto robot check` passes the reference server and names what broken servers get wrong."""
+
+from __future__ import annotations
+
+import socketserver
+import threading
+from collections.abc import Iterator
+from typing import Any
+
+import pytest
+from typer.testing import CliRunner
+
+from opto_cli.cli import app
+from opto_cli.robot.conformance import CHECK_NAMES
+from opto_cli.robot.server import RobotServer, serve_in_thread, simulated_workspace
+from opto_cli.robot.sim import SimRobot
+from opto_cli.session import ROBOT_NAME
+
+runner = CliRunner()
+
+
+def check(url: str, *extra: str) -> tuple[int, str]:
+    result = runner.invoke(app, ["robot", "check", url, *extra], env={"COLUMNS": "200"})
+    return result.exit_code, result.output
+
+
+def flat(output: str) -> str:
+    """The output with the table's wrapped cells joined again."""
+    return " ".join(output.split())
+
+
+def failing(output: str) -> list[str]:
+    return [
+        line.split()[0]
+        for line in output.splitlines()
+        if line.split()[:1] and line.split()[0] in CHECK_NAMES and "FAIL" in line
+    ]
+
+
+class WrongVersion(RobotServer):
+    def reply_to(self, message: dict[str, Any]) -> dict[str, Any]:
+        reply = super().reply_to(message)
+        if reply.get("type") == "hello":
+            reply["protocol"] = 99
+        return reply
+
+
+class MalformedResult(RobotServer):
+    def reply_to(self, message: dict[str, Any]) -> dict[str, Any]:
+        reply = super().reply_to(message)
+        if reply.get("type") == "result":
+            del reply["result"]["duration"]
+        return reply
+
+
+class Hangs(RobotServer):
+    release = threading.Event()
+
+    def reply_to(self, message: dict[str, Any]) -> dict[str, Any]:
+        if message.get("type") == "handover":
+            self.release.wait(30)
+        return super().reply_to(message)
+
+
+class DropsOnGarbage(RobotServer):
+    """Closes the connection on a line it cannot read, instead of replying with an error."""
+
+    def __init__(self, *args: Any, **kwargs: Any) -> None:
+        super().__init__(*args, **kwargs)
+        self.RequestHandlerClass = _Dropper
+
+
+class _Dropper(socketserver.StreamRequestHandler):
+    server: RobotServer
+
+    def handle(self) -> None:
+        import json
+
+        from opto_cli.robot.remote import encode
+
+        for line in self.rfile:
+            try:
+                message = json.loads(line)
+            except ValueError:
+                return
+            self.wfile.write(encode(self.server.reply_to(message)))
+
+
+@pytest.fixture
+def serving(robot: SimRobot) -> Iterator[Any]:
+    started: list[RobotServer] = []
+
+    def start(kind: type[RobotServer] = RobotServer) -> str:
+        srv = kind(robot, name=ROBOT_NAME, workspace=simulated_workspace())
+        serve_in_thread(srv)
+        started.append(srv)
+        return srv.url
+
+    yield start
+    Hangs.release.set()
+    for srv in started:
+        srv.shutdown()
+        srv.server_close()
+
+
+def test_the_reference_server_passes_every_check(serving: Any) -> None:
+    code, out = check(serving())
+    assert code == 0, out
+    assert f"All {len(CHECK_NAMES)} checks passed" in flat(out)
+    assert failing(out) == []
+    assert "8 of 8 reached" in flat(out)
+
+
+def test_a_wrong_version_fails_the_version_check(serving: Any) -> None:
+    code, out = check(serving(WrongVersion))
+    assert code == 2
+    assert "version" in failing(out) and "protocol 99" in flat(out)
+    assert "checks failed: version" in flat(out)
+
+
+def test_a_malformed_result_fails_the_result_checks(serving: Any) -> None:
+    code, out = check(serving(MalformedResult))
+    assert code == 2
+    assert set(failing(out)) == {"corners", "measured", "results"}
+    assert "missing duration" in flat(out)
+
+
+def test_a_hanging_server_fails_with_a_timeout_not_a_hang(serving: Any) -> None:
+    code, out = check(serving(Hangs), "--timeout", "0.3")
+    assert code == 2
+    assert {"corners", "measured", "results"} <= set(failing(out))
+    assert "no reply to the handover request within 0.3 s" in flat(out)
+    assert "malformed" not in failing(out)
+
+
+def test_a_server_that_drops_a_malformed_request_fails(serving: Any) -> None:
+    code, out = check(serving(DropsOnGarbage))
+    assert code == 2 and failing(out) == ["malformed"]
+
+
+def test_nothing_listening_fails_every_check() -> None:
+    with RobotServer(object()) as srv:  # type: ignore[arg-type]
+        port = srv.server_address[1]
+    code, out = check(f"tcp://127.0.0.1:{port}")
+    assert code == 2 and set(failing(out)) == set(CHECK_NAMES)
+    assert "cannot connect" in flat(out)

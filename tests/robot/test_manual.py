@@ -1,0 +1,114 @@
+"""`--robot manual`: the experimenter sets each handover and says how it went; scripted runs read
+the outcomes from `--robot-log`."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from opto_cli.cli import app
+from opto_cli.errors import OptoError
+from opto_cli.robot.manual import ManualResult, ManualRobot, RobotLog, describe, parse_outcome
+from opto_cli.robot.types import HandoverParams, PersonTiming
+from tests.robot.test_remote import short_protocol_text
+
+runner = CliRunner()
+
+
+def rows(path: Path) -> list[dict[str, str]]:
+    if not path.exists():
+        return []
+    with path.open(newline="", encoding="utf-8") as f:
+        return list(csv.DictReader(f))
+
+
+def test_outcomes_and_the_values_to_set() -> None:
+    assert parse_outcome("ok") == parse_outcome("") == parse_outcome("success")
+    assert parse_outcome("ok") is not None and parse_outcome("ok").failure is None  # type: ignore[union-attr]
+    fault = parse_outcome("fail fault gripper stalled")
+    assert fault is not None and (fault.failure, fault.note) == ("fault", "gripper stalled")
+    assert parse_outcome("drop") is not None
+    for bad in ("fail", "fail no_trajectory", "yes", "ok maybe"):
+        assert parse_outcome(bad) is None, bad
+    text = describe(HandoverParams(0.45, 0.9, 0.075, 0.25, 17))
+    assert "speed 0.45 m/s" in text and "side 0.075 m to the participant's right" in text
+    assert "grip 17 N" in text and "height 0.25 m" in text
+    assert "participant's left" in describe(HandoverParams(0.45, 0.9, -0.2, 0.25, 17))
+    assert "centre" in describe(HandoverParams(0.45, 0.9, 0, 0.25, 17))
+
+
+def test_at_the_keyboard_it_waits_for_enter_and_asks_again_until_it_understands() -> None:
+    typed = iter(["", "maybe", "fault", "the arm stopped"])
+    said: list[str] = []
+    robot = ManualRobot(ask=lambda prompt: next(typed), say=said.append)
+    result = robot.handover(HandoverParams(0.4, 0.9, 0.0, 0.25, 17), PersonTiming(), 1)
+    assert isinstance(result, ManualResult)
+    assert (result.success, result.failure, result.note) == (False, "fault", "the arm stopped")
+    assert result.timeline == () and result.release_force == 0.0
+    assert any("'maybe' is not an outcome" in line for line in said)
+    ok = ManualRobot(ask=lambda prompt: "", say=said.append).handover(
+        HandoverParams(0.4, 0.9, 0.0, 0.25, 17), PersonTiming(), 1
+    )
+    assert ok.success and ok.reached == (0.9, 0.0, 0.25)
+
+    def eof(prompt: str) -> str:
+        raise EOFError
+
+    with pytest.raises(OptoError, match="end of input"):
+        ManualRobot(ask=eof, say=said.append).handover(
+            HandoverParams(0.4, 0.9, 0.0, 0.25, 17), PersonTiming(), 1
+        )
+
+
+def test_a_robot_log_is_checked_line_by_line(tmp_path: Path) -> None:
+    log = tmp_path / "log.txt"
+    log.write_text("ok  # first\n\nfail drop\nfail sideways\n", encoding="utf-8")
+    with pytest.raises(OptoError, match="line 4: 'fail sideways' is not an outcome"):
+        RobotLog(log)
+    log.write_text("ok\n", encoding="utf-8")
+    with pytest.raises(OptoError, match="already holds 2 handovers"):
+        RobotLog(log, skip=2)
+    script = RobotLog(log)
+    script.take()
+    with pytest.raises(OptoError, match="ran out after 1 outcomes"):
+        script.take()
+
+
+def test_a_scripted_manual_session_runs_to_the_end_and_resumes(tmp_path: Path) -> None:
+    protocol = tmp_path / "short.toml"
+    protocol.write_text(short_protocol_text(), encoding="utf-8")
+    data = tmp_path / "data"
+    choices = tmp_path / "choices.txt"
+    choices.write_text("1\n" * 20, encoding="utf-8")
+    log = tmp_path / "log.txt"
+    log.write_text("ok\nfail fault gripper stalled\nok\n", encoding="utf-8")
+    args = ["run", "--participant", "M1", "--seed", "1", "--data", str(data)]
+    args += ["--protocol", str(protocol), "--choices", str(choices), "--robot", "manual"]
+    args += ["--robot-log", str(log)]
+    first = runner.invoke(app, args, env={"COLUMNS": "120"})
+    assert first.exit_code == 2, first.output
+    assert "ran out after 3 outcomes" in first.output
+    assert "Set the robot: speed 0.1 m/s" in first.output
+    session = data / "M1" / "S1"
+    assert len(rows(session / "handovers.csv")) == 3
+
+    log.write_text("ok\nfail fault gripper stalled\nok\n" + "ok\n" * 30, encoding="utf-8")
+    again = runner.invoke(app, [*args, "--resume"], env={"COLUMNS": "120"})
+    assert again.exit_code == 0, again.output
+    assert "Session complete" in again.output
+    meta = json.loads((session / "session.json").read_text())
+    assert meta["status"] == "complete"
+    assert meta["robot_backend"] == "manual" and meta["robot"].startswith("manual")
+    handovers = rows(session / "handovers.csv")
+    assert [h["handover"] for h in handovers] == [str(n) for n in range(1, len(handovers) + 1)]
+    assert [h["failure"] for h in handovers].count("fault") == 1
+    assert handovers[1]["failure"] == "fault" and handovers[1]["success"] == "false"
+    assert handovers[2]["attempt"] == "2"  # the failed pair was shown again
+    assert rows(session / "activities.csv") == []  # no timeline is invented
+    failed = [e for e in rows(session / "events.csv") if e["event"] == "failed"]
+    assert len(failed) == 1 and "fault (gripper stalled)" in failed[0]["detail"]
+    assert rows(session / "tuned.csv")[0]["parameter"] == "v_max"

@@ -1,0 +1,247 @@
+"""A session through the robot protocol: the same data as the built-in simulated Sawyer, a lost
+robot pauses the session, and --resume finishes it with nothing lost or repeated."""
+
+from __future__ import annotations
+
+import csv
+import json
+import re
+import threading
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+from typer.testing import CliRunner
+
+from opto_cli import participant
+from opto_cli.answers import SimulatedAnswers
+from opto_cli.cli import app
+from opto_cli.errors import OptoError
+from opto_cli.protocol import Protocol, load_protocol
+from opto_cli.robot import Robot
+from opto_cli.robot.remote import RemoteRobot, RobotConnectionError, parse_address
+from opto_cli.robot.server import RobotServer, serve_in_thread, simulated_workspace
+from opto_cli.robot.sim import SimRobot
+from opto_cli.robot.types import HandoverParams, HandoverResult, PersonTiming
+from opto_cli.session import ROBOT_NAME, Outcome, run_session
+from opto_cli.testing.fakes import FakeRobot
+from opto_cli.vocab import ACTIVITIES, CHOICES, EVENTS_TABLE, HANDOVERS, TUNED
+
+ROOT = Path(__file__).resolve().parents[2]
+WALL_CLOCK = ("started_at", "answered_at")
+SEED = 3
+runner = CliRunner()
+
+
+def short_protocol_text() -> str:
+    """The paper's protocol with no practice, speed alone tuned and one evaluation trial."""
+    text = (ROOT / "protocols" / "handover.toml").read_text(encoding="utf-8")
+    text = text.replace("before = 5\nafter = 5", "before = 0\nafter = 0")
+    text = text.replace('order = ["v_max", "x", "y", "z", "f_min"]', 'order = ["v_max"]')
+    text = re.sub(
+        r"trials = \[.*?\n\]",
+        'trials = [\n  { parameter = "v_max", steps = "2" },\n]',
+        text,
+        flags=re.S,
+    )
+    assert 'order = ["v_max"]' in text and "before = 0" in text
+    return text
+
+
+@pytest.fixture
+def short(tmp_path: Path) -> Protocol:
+    path = tmp_path / "short.toml"
+    path.write_text(short_protocol_text(), encoding="utf-8")
+    return load_protocol(path)
+
+
+@pytest.fixture
+def server(robot: SimRobot) -> Iterator[RobotServer]:
+    with RobotServer(robot, name=ROBOT_NAME, workspace=simulated_workspace()) as srv:
+        serve_in_thread(srv)
+        yield srv
+        srv.shutdown()
+
+
+def table(session: Path, name: str) -> list[dict[str, str]]:
+    path = session / name
+    if not path.exists():
+        return []
+    with path.open(newline="", encoding="utf-8") as f:
+        return [{k: v for k, v in row.items() if k not in WALL_CLOCK} for row in csv.DictReader(f)]
+
+
+def same_data(a: Path, b: Path) -> None:
+    for name in (HANDOVERS, ACTIVITIES, CHOICES, TUNED):
+        rows = table(a, name)
+        assert rows == table(b, name), name
+        assert rows or name == ACTIVITIES, f"{name} is empty"
+    assert table(a, ACTIVITIES)
+
+
+def simulated(short: Protocol, data: Path, **kwargs: Any) -> Outcome:
+    """The short protocol with simulated participant P1 (seed 3), on the robot `kwargs` name."""
+    who = participant.draw(short, SEED)
+    return run_session(short, data, "P1", lambda skip: SimulatedAnswers(who), seed=SEED, **kwargs)
+
+
+def test_a_session_through_the_server_matches_the_built_in_robot(
+    short: Protocol, server: RobotServer, tmp_path: Path
+) -> None:
+    simulated(short, tmp_path / "local")
+    result = runner.invoke(
+        app,
+        [
+            "run", "--participant", "P1", "--simulated", "--seed", str(SEED),
+            "--protocol", str(short.path), "--data", str(tmp_path / "remote"),
+            "--robot", server.url,
+        ],
+    )  # fmt: skip
+    assert result.exit_code == 0, result.output
+    assert "Session complete" in result.output
+    same_data(tmp_path / "local" / "P1" / "S1", tmp_path / "remote" / "P1" / "S1")
+    meta = json.loads((tmp_path / "remote" / "P1" / "S1" / "session.json").read_text())
+    assert meta["robot_backend"] == "tcp"
+    assert meta["robot"] == f"{ROBOT_NAME} via {server.url}"
+    local = json.loads((tmp_path / "local" / "P1" / "S1" / "session.json").read_text())
+    assert (local["robot"], local["robot_backend"]) == (ROBOT_NAME, "simulated")
+
+
+class Stall:
+    """A robot that runs `inner` until handover `at`, where it hangs (a server about to die)."""
+
+    def __init__(self, inner: Robot, at: int) -> None:
+        self.inner = inner
+        self.at = at
+        self.calls = 0
+        self.stalled = threading.Event()
+        self.release = threading.Event()
+
+    def handover(self, params: HandoverParams, person: PersonTiming, seed: int) -> HandoverResult:
+        self.calls += 1
+        if self.calls == self.at:
+            self.stalled.set()
+            self.release.wait(30)
+            raise RuntimeError("released after the test")
+        return self.inner.handover(params, person, seed)
+
+    def close(self) -> None: ...
+    def __enter__(self) -> Stall:
+        return self
+
+    def __exit__(self, *exc: object) -> None: ...
+
+
+def test_a_server_killed_mid_handover_pauses_and_resume_finishes(
+    short: Protocol, robot: SimRobot, tmp_path: Path
+) -> None:
+    simulated(short, tmp_path / "reference")
+    stall = Stall(robot, at=4)
+    dying = RobotServer(stall, name=ROBOT_NAME)  # type: ignore[arg-type]
+    serve_in_thread(dying)
+    url = dying.url
+    port = dying.server_address[1]
+
+    def kill() -> None:
+        assert stall.stalled.wait(60)
+        dying.shutdown()
+        dying.server_close()
+        dying.drop_connections()
+
+    killer = threading.Thread(target=kill, daemon=True)
+    killer.start()
+    data = tmp_path / "data"
+    remote = lambda config, gui=False: RemoteRobot(parse_address(url))
+    outcome = simulated(short, data, robot_factory=remote)
+    killer.join(10)
+    stall.release.set()
+    assert outcome.status == "paused"
+    assert "the robot connection was lost" in outcome.message
+    assert f"--resume --robot {url}" in outcome.message
+    session = data / "P1" / "S1"
+    assert json.loads((session / "session.json").read_text())["status"] == "paused"
+    assert len(table(session, HANDOVERS)) == 3  # the fourth was in flight: not recorded
+    pause = table(session, EVENTS_TABLE)[-1]
+    assert pause["event"] == "pause" and "robot connection was lost" in pause["detail"]
+
+    with pytest.raises(OptoError, match="cannot connect to the robot server"):
+        simulated(short, data, robot_factory=remote, resume=True)  # the robot is still down
+    assert json.loads((session / "session.json").read_text())["status"] == "paused"
+
+    with RobotServer(robot, "127.0.0.1", port, name=ROBOT_NAME) as back:  # restarted
+        serve_in_thread(back)
+        resumed = simulated(short, data, robot_factory=remote, resume=True)
+        back.shutdown()
+    assert resumed.status == "complete"
+    same_data(tmp_path / "reference" / "P1" / "S1", session)
+
+
+class Hang:
+    def __init__(self) -> None:
+        self.release = threading.Event()
+
+    def handover(self, params: HandoverParams, person: PersonTiming, seed: int) -> HandoverResult:
+        self.release.wait(30)
+        raise RuntimeError("released")
+
+    def close(self) -> None: ...
+    def __enter__(self) -> Hang:
+        return self
+
+    def __exit__(self, *exc: object) -> None: ...
+
+
+def test_a_handover_timeout_pauses_the_session_and_never_hangs(
+    short: Protocol, tmp_path: Path
+) -> None:
+    hang = Hang()
+    with RobotServer(hang) as srv:  # type: ignore[arg-type]
+        serve_in_thread(srv)
+        address = parse_address(f"{srv.url}?handover_timeout=0.3")
+        outcome = simulated(
+            short, tmp_path, robot_factory=lambda config, gui=False: RemoteRobot(address)
+        )
+        hang.release.set()
+        srv.shutdown()
+    assert outcome.status == "paused"
+    assert "sent no reply to the handover request within 0.3 s" in outcome.message
+
+
+def test_errors_a_user_can_fix(short: Protocol, tmp_path: Path) -> None:
+    for bad in ("tcp://localhost", "http://x:1", "tcp://x:1?handover_timeout=0", "tcp://x:1?x=1"):
+        with pytest.raises(OptoError, match="robot address"):
+            parse_address(bad)
+    address = parse_address("tcp://127.0.0.1:9?connect_timeout=1.5&handover_timeout=30")
+    assert (address.connect_timeout, address.handover_timeout) == (1.5, 30.0)
+    with RobotServer(FakeRobot()) as srv:  # type: ignore[arg-type]
+        port = srv.server_address[1]
+    with pytest.raises(RobotConnectionError, match="cannot connect"):
+        simulated(
+            short,
+            tmp_path,
+            robot_factory=lambda config, gui=False: RemoteRobot(
+                parse_address(f"tcp://127.0.0.1:{port}")
+            ),
+        )
+    assert not (tmp_path / "P1").exists() or not any((tmp_path / "P1").glob("S*"))
+    result = runner.invoke(app, ["run", "--participant", "P1", "--robot", "ftp://x"])
+    assert result.exit_code == 2 and "is not a robot" in result.output
+    result = runner.invoke(app, ["run", "--participant", "P1", "--robot-log", "x.txt"])
+    assert result.exit_code == 2 and "--robot-log needs --robot manual" in result.output
+
+
+def test_the_server_answers_what_it_cannot_read_with_an_error(tmp_path: Path) -> None:
+    with RobotServer(FakeRobot(), name="fake") as srv:  # type: ignore[arg-type]
+        serve_in_thread(srv)
+        remote = RemoteRobot(parse_address(srv.url))
+        assert remote.robot_name == "fake" and "timeline" in remote.capabilities
+        with pytest.raises(RobotConnectionError, match="bad_request"):
+            remote._call({"type": "handover", "seed": 1}, 5)
+        with pytest.raises(RobotConnectionError, match="unknown_type"):
+            remote._call({"type": "dance"}, 5)
+        result = remote.handover(HandoverParams(0.4, 0.9, 0.0, 0.25, 17), PersonTiming(), 5)
+        assert result.success and result.timeline
+        assert remote.workspace()["statement"] == "not stated"
+        remote.close()
+        srv.shutdown()
