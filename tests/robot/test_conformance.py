@@ -89,6 +89,7 @@ class _Dropper(socketserver.StreamRequestHandler):
 @pytest.fixture
 def serving(robot: SimRobot) -> Iterator[Any]:
     started: list[RobotServer] = []
+    Hangs.release.clear()  # an earlier test's teardown set it: hang again
 
     def start(kind: type[RobotServer] = RobotServer) -> str:
         srv = kind(robot, name=ROBOT_NAME, workspace=simulated_workspace())
