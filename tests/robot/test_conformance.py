@@ -57,7 +57,7 @@ class Hangs(RobotServer):
     release = threading.Event()
 
     def reply_to(self, message: dict[str, Any]) -> dict[str, Any]:
-        if message.get("type") == "handover":
+        if message.get("type") == "handover" and "params" in message:  # a real handover
             self.release.wait(30)
         return super().reply_to(message)
 
