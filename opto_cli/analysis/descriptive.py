@@ -149,9 +149,33 @@ def evaluation_scores(evaluation: pd.DataFrame) -> pd.DataFrame:
     return pd.DataFrame({"trials": grouped.size(), "correct": grouped.sum()}).reset_index()
 
 
-def fluency_blocks(handovers: pd.DataFrame, activities: pd.DataFrame) -> pd.DataFrame:
-    """Fluency of each participant's practice blocks: participant, block (before|after), ..."""
+def unmeasured_sessions(handovers: pd.DataFrame, activities: pd.DataFrame) -> list[str]:
+    """Sessions ("P07/S1") with practice handovers but no activity timeline at all.
+
+    A `--robot manual` session (or a robot server without the timeline capability) measures
+    no activity: its fluency is not measured, never computed as if nobody moved.
+    """
     practice = handovers[handovers["phase"].isin(list(BLOCKS))]
+    keys = ["participant", "session"]
+    with_practice = practice.loc[:, keys].drop_duplicates()
+    timed = activities.loc[:, keys].drop_duplicates().assign(_timed=True)
+    merged = with_practice.merge(timed, on=keys, how="left")
+    missing = merged[merged["_timed"].isna()]
+    return sorted(
+        f"{p}/{s}" for p, s in zip(missing["participant"], missing["session"], strict=True)
+    )
+
+
+def fluency_blocks(handovers: pd.DataFrame, activities: pd.DataFrame) -> pd.DataFrame:
+    """Fluency of each participant's practice blocks: participant, block (before|after), ...
+
+    Sessions without a timeline (`unmeasured_sessions`) are left out.
+    """
+    practice = handovers[handovers["phase"].isin(list(BLOCKS))]
+    unmeasured = set(unmeasured_sessions(handovers, activities))
+    if unmeasured:
+        key = practice["participant"] + "/" + practice["session"]
+        practice = practice[~key.isin(list(unmeasured))]
     keys = ["participant", "session", "phase"]
     on = ["participant", "session", "handover"]
     act = activities.merge(practice.loc[:, [*keys, "handover"]], on=on, how="inner")

@@ -110,6 +110,7 @@ def load_study(
     found = select.find_sessions(root, problems)
     select.refuse_duplicates(found)
     included, left_out = select.include(found, root, participants, include_incomplete)
+    left_out += select.linked_folders(root)
     protocols = select.resolve_protocols(included, protocol, allow_mixed_protocols)
     parameters = protocols.first.parameters
 

@@ -147,7 +147,7 @@ def _data(data: DataUsed, stats: Stats) -> Section:
         f"Participants: {data.participants}; sessions used: {len(data.sessions)}.",
     ]
     if data.left_out:
-        overview.append(f"Left out as incomplete: {', '.join(data.left_out)}.")
+        overview.append(f"Left out: {', '.join(data.left_out)}.")
     for s in data.skipped:
         overview.append(f"Skipped as malformed: {s.what}: {s.problem}")
     return Section("Data", (), [], overview)
@@ -269,7 +269,16 @@ def _fluency(stats: Stats) -> Section:
             "Each metric is a share of the block's task time, in % (Hoffman 2019; see "
             "opto_cli.fluency). Test: Wilcoxon signed-rank, paired (after − before), "
             "two-sided; z signed, r = z/√n′ (n′: non-zero differences). " + WILCOXON_P + " "
-            "Each participant's change is in summary.csv and stats.json."
+            "Each participant's change is in summary.csv and stats.json.",
+            *(
+                [
+                    "Not measured (no activity timeline: a manual robot): "
+                    + ", ".join(stats.fluency_not_measured)
+                    + "."
+                ]
+                if stats.fluency_not_measured
+                else []
+            ),
         ],
     )
 

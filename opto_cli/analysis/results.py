@@ -249,6 +249,8 @@ class Stats:
     fluency: Mapping[str, FluencyChange]
     questionnaires: Questionnaires | None
     correlations: Mapping[str, Correlation] | None
+    fluency_not_measured: tuple[str, ...] = ()
+    """Sessions whose robot recorded no activity timeline (`--robot manual`)."""
 
     def as_dict(self) -> dict[str, Any]:
         tree = {
@@ -263,6 +265,7 @@ class Stats:
             "tuned": {k: v.as_dict() for k, v in self.tuned.items()},
             "evaluation": self.evaluation.as_dict(),
             "fluency": {k: v.as_dict() for k, v in self.fluency.items()},
+            "fluency_not_measured": list(self.fluency_not_measured),
             "questionnaires": self.questionnaires.as_dict() if self.questionnaires else None,
             "correlations": (
                 {k: v.as_dict() for k, v in self.correlations.items()}
@@ -307,6 +310,12 @@ def analyse(study: Study) -> Results:
     tuned = desc.tuned_values(full_tuned)
     scores = desc.evaluation_scores(study.evaluation)
     flu = desc.fluency_wide(desc.fluency_blocks(full_handovers, full_activities))
+    unmeasured = desc.unmeasured_sessions(full_handovers, full_activities)
+    if unmeasured:
+        notes.append(
+            f"fluency not measured for {len(unmeasured)} session(s) without an activity "
+            f"timeline (a manual robot): {', '.join(unmeasured)}"
+        )
 
     wide_scores = pd.DataFrame(columns=["participant"])
     questionnaires: Questionnaires | None = None
@@ -351,6 +360,7 @@ def analyse(study: Study) -> Results:
         fluency={metric: _fluency(flu, metric) for metric in fluency.METRICS},
         questionnaires=questionnaires,
         correlations=correlations,
+        fluency_not_measured=tuple(unmeasured),
     )
     per_participant = _per_participant(
         study, success, per_parameter, totals, tuned, scores, flu, wide_scores, order

@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import contextlib
 import hashlib
+import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from decimal import Decimal
@@ -70,6 +71,19 @@ class SessionFolder(SessionInfo):
 
 
 # -- finding ---------------------------------------------------------------------------------
+
+
+def linked_folders(root: Path) -> list[str]:
+    """Folders below `root` that are links: not followed (sessions are read where they are),
+    and listed, so a participant kept elsewhere is never dropped without a word."""
+    out = []
+    for folder, dirs, _files in os.walk(root):
+        for name in sorted(dirs):
+            path = Path(folder) / name
+            if path.is_symlink():
+                rel = path.relative_to(root).as_posix()
+                out.append(f"{rel} (a link to {path.resolve()}: not followed; analyse that folder)")
+    return sorted(out)
 
 
 def find_sessions(root: Path, problems: SessionProblems) -> list[SessionFolder]:
@@ -180,7 +194,7 @@ def include(
         if s.status == "complete" or include_incomplete:
             included.append(s)
         else:
-            left_out.append(f"{s.key} ({s.status})")
+            left_out.append(f"{s.key} ({s.status}: --include-incomplete analyses it)")
     if not included:
         raise OptoError(
             f"no sessions to analyse under {root}"

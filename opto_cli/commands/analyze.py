@@ -105,13 +105,8 @@ def analyze(
         )
         for s in study.skipped:
             err_console.print(f"Skipped {s.what}: {s.problem}", markup=False, soft_wrap=True)
-        if study.left_out:
-            err_console.print(
-                f"Left out {len(study.left_out)} incomplete session(s): "
-                f"{', '.join(study.left_out)} (--include-incomplete analyses them).",
-                markup=False,
-                soft_wrap=True,
-            )
+        for entry in study.left_out:  # each with its reason
+            err_console.print(f"Left out {entry}", markup=False, soft_wrap=True)
         if spss and out is None:
             raise OptoError("--spss writes into the --out folder", hint="Add --out DIR.")
         if participant is not None:

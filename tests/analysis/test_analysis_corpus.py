@@ -99,3 +99,14 @@ def test_a_broken_invariant_is_refused_or_skipped_by_name(
 def test_the_untouched_study_loads(tmp_path: Path) -> None:
     study = load.load_study(STUDY, protocol=STUDY_PROTOCOL)
     assert "P02" in study.participants and not study.skipped
+
+
+def test_a_participant_folder_that_is_a_link_is_named_not_dropped(tmp_path: Path) -> None:
+    root = tmp_path / "study"
+    shutil.copytree(STUDY, root)
+    elsewhere = tmp_path / "elsewhere"
+    (root / "P02").rename(elsewhere)
+    (root / "P02").symlink_to(elsewhere)
+    study = load.load_study(root, protocol=STUDY_PROTOCOL)
+    assert "P02" not in study.participants
+    assert any(e.startswith("P02 (a link to") and "not followed" in e for e in study.left_out)

@@ -175,7 +175,7 @@ def test_incomplete_sessions_are_left_out_unless_asked_for(make_study) -> None:
     make_study("P03", seed=7, status="aborted", stop_after="tuning")
     result = analyze(str(root), "--format", "json")
     assert result.exit_code == 0
-    assert "Left out 1 incomplete session(s): P03/S1 (aborted)" in result.stderr
+    assert "Left out P03/S1 (aborted: --include-incomplete analyses it)" in result.stderr
     assert json.loads(result.stdout)["data"]["participants"] == 2
     result = analyze(str(root), "--format", "json", "--include-incomplete")
     stats = json.loads(result.stdout)

@@ -85,7 +85,7 @@ def test_json_format_prints_stats_json_only(tmp_path: Path) -> None:
     )
     assert result.exit_code == 0
     assert json.loads(result.stdout)["format"] == 1
-    assert "Left out 1 incomplete" in result.stderr
+    assert "Left out P09/S1 (aborted" in result.stderr
 
 
 def test_terminal_tables(fixture_stats: dict[str, Any]) -> None:
@@ -129,6 +129,7 @@ def test_the_results_are_typed_and_stats_json_is_their_dict(
         "tuned",
         "evaluation",
         "fluency",
+        "fluency_not_measured",
         "questionnaires",
         "correlations",
     ]

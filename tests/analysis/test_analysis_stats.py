@@ -65,7 +65,7 @@ def check_summary(got: dict, values: list[float]) -> None:
 
 def test_the_aborted_session_is_left_out(fixture_stats: Stats) -> None:
     data = fixture_stats["data"]
-    assert data["left_out"] == ["P09/S1 (aborted)"]
+    assert data["left_out"] == ["P09/S1 (aborted: --include-incomplete analyses it)"]
     assert data["participants"] == 8
     assert sorted(data["sessions"]) == sorted(f"{p}/{s}" for p, s in USED)
 
