@@ -421,6 +421,8 @@ def _figure(
 ) -> None:
     import matplotlib
 
+    from opto_cli import study
+
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
@@ -429,13 +431,14 @@ def _figure(
     fig, (left, right) = plt.subplots(1, 2, figsize=(12, 4.5))
     width = 0.8 / max(len(readings), 1)
     for k, reading in enumerate(readings):
-        rows = summary[(summary["reading"] == reading) & summary["parameter"].isin(params)]
-        rows = rows.set_index("parameter").reindex(params)
+        per = runs[runs["reading"] == reading].groupby("parameter")["distance"]
+        mean = per.mean().reindex(params)
+        half = (1.96 * per.std(ddof=1) / per.count().pow(0.5)).reindex(params).fillna(0.0)
         xs = [i + (k - (len(readings) - 1) / 2) * width for i in range(len(params))]
-        left.bar(xs, rows["distance_mean"], width, label=reading)
+        left.bar(xs, mean, width, yerr=half, capsize=3, label=reading)
     left.set_xticks(range(len(params)), params)
-    left.set_ylabel("mean distance from the ideal (steps)")
-    left.set_title("Where tuning ends")
+    left.set_ylabel("distance of the tuned value from the ideal (steps)")
+    left.set_title("Where tuning ends: mean and 95% interval of the mean")
     left.legend(loc="upper left", fontsize="small")
     totals = []
     for reading in readings:
@@ -443,8 +446,16 @@ def _figure(
         totals.append(r.groupby("participant")["comparisons"].sum().to_numpy())
     right.boxplot(totals, showmeans=True)
     right.set_xticks(range(1, len(readings) + 1), readings)
-    right.set_ylabel("comparisons over all parameters")
-    right.set_title("How long tuning takes (× 50 s each)")
+    right.set_ylabel("comparisons per participant, all parameters")
+    right.set_title("How many comparisons tuning takes (box: quartiles; triangle: mean)")
+    minutes = right.secondary_yaxis(
+        "right",
+        functions=(
+            lambda c: c * study.SECONDS_PER_COMPARISON / 60,
+            lambda m: m * 60 / study.SECONDS_PER_COMPARISON,
+        ),
+    )
+    minutes.set_ylabel(f"minutes at {study.SECONDS_PER_COMPARISON:g} s a comparison")
     fig.suptitle(
         f"{config.participants} simulated participants, noise × {config.noise:g}, "
         f"{config.population} ideals, seed {config.seed}"
