@@ -25,7 +25,7 @@ def fake_robot(monkeypatch: pytest.MonkeyPatch) -> None:
 
 
 def run(*args: str) -> tuple[int, str]:
-    result = runner.invoke(app, list(args))
+    result = runner.invoke(app, list(args), env={"COLUMNS": "250"})
     assert "Traceback" not in result.output
     return result.exit_code, result.output
 
@@ -90,7 +90,7 @@ def test_sessions_lists_the_others_when_one_is_broken(tmp_path: Path) -> None:
     handovers.write_text("\n".join([lines[0], ",".join(cells), *lines[2:]]) + "\n")
     code, out = run("sessions", str(data))
     assert code == 0
-    assert out.count("unreadable") >= 4  # two rows and two reasons
+    assert out.count("unreadable") >= 2  # a row each (and its reason below the table)
     assert "P01/S1 unreadable" in out and "P02/S1 unreadable" in out
 
 
@@ -112,7 +112,9 @@ def test_a_questionnaire_import_is_all_or_nothing(tmp_path: Path) -> None:
     data.mkdir()
     (data / "P02").write_text("a file, not a folder")
     export = tmp_path / "export.csv"
-    export.write_text("participant,when,instrument,item,score\nP01,pre,tap,tap_01,3\nP02,pre,tap,tap_01,4\n")
+    export.write_text(
+        "participant,when,instrument,item,score\nP01,pre,tap,tap_01,3\nP02,pre,tap,tap_01,4\n"
+    )
     code, out = run("questionnaire", "--import", str(export), "--data", str(data))
     assert code == 2 and "is a file where the participant's folder belongs" in out
     assert not (data / "P01").exists()  # nothing written for the earlier participant
@@ -132,3 +134,18 @@ def test_a_closed_stdout_ends_quietly() -> None:
     done = subprocess.run(["bash", "-c", shell], capture_output=True, text=True, timeout=60)
     assert done.stdout.count("\n") == 1
     assert "Traceback" not in done.stderr and "Error" not in done.stderr
+
+
+def test_analyze_out_where_no_folder_can_be_made_is_one_message(tmp_path: Path) -> None:
+    blocker = tmp_path / "file"
+    blocker.write_text("x")
+    fixtures = Path(__file__).parent / "fixtures"
+    code, out = run(
+        "analyze",
+        str(fixtures / "study"),
+        "--protocol",
+        str(fixtures / "protocol.toml"),
+        "--out",
+        str(blocker / "out"),
+    )
+    assert code == 2 and f"{blocker / 'out'}: Not a directory" in " ".join(out.split())

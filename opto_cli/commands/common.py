@@ -65,5 +65,5 @@ def _os_hint(exc: OSError) -> str:
         errno.EISDIR: "A folder stands where a file belongs: choose a file name.",
     }
     return hints.get(
-        exc.errno or 0, "Check the path; a session stopped here continues with --resume."
+        exc.errno or 0, "Check that the path exists and can be written, or choose another."
     )
