@@ -3,7 +3,9 @@ PYTHON ?= python3.11
 VENV   := .venv
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed-stamp
-PARTICIPANT ?= P01
+# No default participant: a real participant's folder is never written to unnoticed. A simulated
+# or --pilot run without PARTICIPANT goes to the pilot id PILOT01 (and is marked a pilot).
+PARTICIPANT ?= $(if $(or $(findstring --simulated,$(ARGS)),$(findstring --pilot,$(ARGS))),PILOT01,)
 ARGS ?=
 
 .PHONY: run test lint smoke bench docs format clean
@@ -17,6 +19,7 @@ $(STAMP): pyproject.toml
 
 ## run: the whole study for $(PARTICIPANT) on the simulated Sawyer; the experimenter types the choices
 run: $(STAMP)
+	@test -n "$(PARTICIPANT)" || { echo "make run needs PARTICIPANT=P07 (the participant's id); a pilot: make run ARGS=\"--simulated --seed 1\" (PILOT01)"; exit 2; }
 	$(BIN)/opto run --participant $(PARTICIPANT) $(ARGS)
 
 ## test: the test suite (headless), on every core (pytest-xdist)

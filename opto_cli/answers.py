@@ -29,6 +29,7 @@ HELP = "\n".join(
         "  r       show the pair again",
         "  u       undo the last choice",
         "  p       pause (everything is saved; continue later with --resume)",
+        "  n       add a note to the session (timestamped; not an answer)",
         "  ?       this help",
     ]
 )
@@ -56,6 +57,13 @@ class Answers(TypingProtocol):
 
     def own(self, question: AskOwn) -> Answer: ...
 
+    def gate(self, prompt: str) -> Answer | None:
+        """Wait until the experimenter is ready (keyboard only): None, or a pause."""
+        ...
+
+
+GATE_PROMPT = "Press Enter when done (n: note, p: pause)"
+
 
 def normalise(text: str) -> str | None:
     """The answer a typed line means, or None when it means nothing (`Yes`, `3`, escapes)."""
@@ -81,6 +89,67 @@ class KeyboardAnswers:
         self._ask = ask
         self._say = say
         self._interactive = sys.stdin.isatty() if interactive is None else interactive
+        self.on_note: Callable[[str], None] | None = None
+        """Set by the session: where a note typed at any prompt (`n`) goes."""
+
+    def gate(self, prompt: str = GATE_PROMPT) -> Answer | None:
+        """Wait for Enter after a read-aloud text; `p`, Ctrl-C or end of input pause."""
+        while True:
+            try:
+                line = self._ask(f"{prompt} ")
+            except KeyboardInterrupt:
+                self._say("")
+                return Answer("p", None, cause="Ctrl-C at the prompt")
+            except EOFError:
+                self._say("(end of input: pausing the session)")
+                return Answer("p", None, cause="end of input")
+            cleaned = line.strip().lower()
+            if cleaned == "":
+                return None
+            if cleaned == "p":
+                return Answer("p", None, cause="paused before the phase")
+            if cleaned == "n":
+                self._take_note()
+                continue
+            self._say("Press Enter to go on (n: note, p: pause).")
+
+    def confirm(self, answer: str, trial: int) -> str:
+        """After an evaluation answer: Enter keeps it (`ok`), `u` takes it back (`undo`), `p`
+        or Ctrl-C keep it and pause (`pause`). The answer is recorded only once kept."""
+        while True:
+            try:
+                line = self._ask(
+                    f"Handover {answer} for trial {trial}. Enter: next trial, u: undo, p: pause "
+                )
+            except KeyboardInterrupt:
+                self._say("")
+                return "pause"
+            except EOFError:
+                return "ok"
+            cleaned = line.strip().lower()
+            if cleaned == "":
+                return "ok"
+            if cleaned == "u":
+                return "undo"
+            if cleaned == "p":
+                return "pause"
+            if cleaned == "n":
+                self._take_note()
+                continue
+            self._say("Press Enter for the next trial, u to undo the answer, p to pause.")
+
+    def _take_note(self) -> None:
+        try:
+            text = self._ask("Note: ").strip()
+        except (EOFError, KeyboardInterrupt):
+            self._say("")
+            text = ""
+        if not text:
+            self._say("No note added.")
+            return
+        if self.on_note is not None:
+            self.on_note(text)
+        self._say("Note saved.")
 
     def pair(self, question: AskPair) -> Answer:
         return self._read(PAIR_PROMPT)
@@ -103,13 +172,16 @@ class KeyboardAnswers:
                 self._say("")
                 self._say("Type 1 or 2 (or ? for help); to pause, type p.")
                 continue
+            if line.strip().lower() == "n":
+                self._take_note()
+                continue
             answer = normalise(line)
             if answer == "?":
                 self._say(HELP)
                 continue
             if answer is None:
                 shown = line.encode("unicode_escape").decode("ascii")[:20]
-                self._say(f"'{shown}' is not an answer: type 1 or 2 (r, u, p, ? for help).")
+                self._say(f"'{shown}' is not an answer: type 1 or 2 (r, u, p, n, ? for help).")
                 continue
             return Answer(answer, round(time.monotonic() - started, 3))
 
@@ -157,6 +229,10 @@ class FileAnswers:
             )
         self._next = skip
 
+    def gate(self, prompt: str = GATE_PROMPT) -> Answer | None:
+        """A scripted run does not wait, and a gate uses no line of the file."""
+        return None
+
     def pair(self, question: AskPair) -> Answer:
         return self._take(f"the choice on {question.parameter} comparison {question.comparison}")
 
@@ -185,6 +261,10 @@ class SimulatedAnswers:
 
     def __init__(self, person: SimulatedParticipant) -> None:
         self.person = person
+
+    def gate(self, prompt: str = GATE_PROMPT) -> Answer | None:
+        """A simulated participant does not wait."""
+        return None
 
     def pair(self, question: AskPair) -> Answer:
         key = f"tuning/{question.parameter}/{question.comparison}"

@@ -95,6 +95,8 @@ class Evaluation:
     trials: tuple[EvaluationTrial, ...]
     position: Position
     shuffle: bool
+    blind: bool = True
+    """The experimenter's screen hides which handover is tuned and the values until the end."""
 
 
 @dataclass(frozen=True)
@@ -121,6 +123,8 @@ class Protocol:
     (the algorithm study's `stochastic` reading)."""
     text: str = dataclasses.field(default="", repr=False, compare=False)
     """The file's text as read: it travels with every session (`session.json`)."""
+    scripts: Mapping[str, str] = dataclasses.field(default_factory=dict)
+    """`[script]`: what the experimenter reads aloud before each phase (by phase name)."""
 
     def spec(self, name: str, reading: oa.Reading | None = None) -> oa.Spec:
         """The OA spec of one parameter, under the protocol's reading unless one is given."""
@@ -295,6 +299,7 @@ class _Reader:
                 "robot",
                 "person",
                 "participant",
+                "script",
             ),
             "",
         )
@@ -361,6 +366,7 @@ class _Reader:
             person=person,
             population=population,
             stochastic=settings,
+            scripts=self.scripts(data.get("script", {})),
         )
         for name in order:  # the reading's own limits on a range (e.g. bayes: at most 33 values)
             try:
@@ -455,7 +461,10 @@ class _Reader:
     def evaluation(
         self, table: Mapping[str, Any], parameters: Mapping[str, Parameter]
     ) -> Evaluation:
-        self.unknown(table, ("position", "shuffle", "trials"), "evaluation.")
+        self.unknown(table, ("position", "shuffle", "trials", "blind"), "evaluation.")
+        blind = table.get("blind", True)
+        if not isinstance(blind, bool):
+            raise self.error("evaluation.blind", f"expected true or false, got {blind!r}")
         position = table.get("position", "random")
         if position not in ("random", "first", "second"):
             raise self.error(
@@ -483,7 +492,20 @@ class _Reader:
                     f"{where}steps", f"expected a positive number of steps, got {fmt(steps)}"
                 )
             trials.append(EvaluationTrial(name, steps))
-        return Evaluation(tuple(trials), position, shuffle)
+        return Evaluation(tuple(trials), position, shuffle, blind)
+
+    def scripts(self, table: Any) -> dict[str, str]:
+        """`[script]`: one read-aloud text per phase (`practice_before` … `evaluation`)."""
+        if not isinstance(table, dict):
+            raise self.error("script", f"expected a table, got {_kind(table)}")
+        phases = ("practice_before", "tuning", "practice_after", "evaluation")
+        self.unknown(table, phases, "script.")
+        out = {}
+        for phase in phases:
+            if phase in table:
+                text = self.get(table, phase, "script.", str, "the words read aloud")
+                out[phase] = " ".join(text.split())
+        return out
 
     def dataclass_table(self, table: Any, key: str, cls: type[Any]) -> Any:
         if not isinstance(table, dict):

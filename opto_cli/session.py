@@ -9,9 +9,14 @@ paused or killed session resumes where it stopped.
 from __future__ import annotations
 
 import contextlib
+import difflib
 import hashlib
+import os
 import secrets
+import shutil
 import signal
+import sys
+import time
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
@@ -21,9 +26,9 @@ from types import FrameType
 from typing import Any
 
 from opto_cli import __version__, participant, storage
-from opto_cli.answers import Answer, Answers, SimulatedAnswers
+from opto_cli.answers import GATE_PROMPT, Answer, Answers, SimulatedAnswers
 from opto_cli.decimals import fmt, parse
-from opto_cli.display import Display, QuietDisplay, SessionStart
+from opto_cli.display import Display, Progress, QuietDisplay, SessionStart
 from opto_cli.errors import OptoError
 from opto_cli.plan import (
     AskOwn,
@@ -33,6 +38,7 @@ from opto_cli.plan import (
     Records,
     RunHandover,
     WriteTuned,
+    effective_choices,
     next_step,
     phase_of,
     standing_rows,
@@ -77,15 +83,52 @@ def derive_seed(seed: int, key: str) -> int:
     return int(hashlib.sha256(f"{seed}/{key}".encode()).hexdigest()[:8], 16) & 0x7FFFFFFF
 
 
-def resume_hint(participant_dir: Path, kind: str, protocol: Protocol | None = None) -> str:
-    """The command that continues this participant's session, with the flags it needs."""
+def resume_hint(
+    participant_dir: Path, kind: str, protocol: Protocol | None = None, extra: str = ""
+) -> str:
+    """The command that continues this participant's session, as typed in this shell.
+
+    Run through `make run` (MAKELEVEL is set), it is the make command; otherwise `opto`, or the
+    path of this opto when `opto` is not on PATH.
+    """
     command = "run" if kind == "full" else "evaluate"
-    parts = [f"opto {command} --participant {participant_dir.name}"]
+    flags = []
     if participant_dir.parent != Path("data"):
-        parts.append(f"--data {participant_dir.parent}")
+        flags.append(f"--data {participant_dir.parent}")
     if protocol is not None and protocol.path.resolve() != default_protocol_path().resolve():
-        parts.append(f"--protocol {protocol.path}")
-    return " ".join([*parts, "--resume"])
+        flags.append(f"--protocol {protocol.path}")
+    flags.append("--resume")
+    if extra:
+        flags.append(extra)
+    if os.environ.get("MAKELEVEL") and kind == "full":
+        args = " ".join(flags)
+        quoted = args if " " not in args else f'"{args}"'
+        return f"make run PARTICIPANT={participant_dir.name} ARGS={quoted}"
+    return " ".join([f"{opto_command()} {command} --participant {participant_dir.name}", *flags])
+
+
+def opto_command() -> str:
+    """`opto` when that is this opto on PATH, else the path of the running one."""
+    if not sys.argv or Path(sys.argv[0]).name != "opto":
+        return "opto"  # not run as the opto script (a test, python -m): the plain name
+    here = Path(sys.argv[0])
+    found = shutil.which("opto")
+    if found and Path(found).resolve() == here.resolve():
+        return "opto"
+    return str(here)
+
+
+def unknown_participant(data_dir: Path, participant_id: str) -> OptoError:
+    """No such participant: the nearest existing ids (difflib), and nothing created."""
+    known = [p.name for p in storage.iter_participants(data_dir)]
+    near = difflib.get_close_matches(participant_id, known, n=3, cutoff=0.5)
+    if near:
+        hint = f"Did you mean {' or '.join(near)}?"
+    elif known:
+        hint = f"Participants in {data_dir}: {', '.join(known[:12])}."
+    else:
+        hint = f"{data_dir} has no participants yet: run the study first (opto run)."
+    return OptoError(f"no participant {participant_id} in {data_dir}", hint=hint)
 
 
 def unfinished(participant_dir: Path, kind: str) -> list[storage.SessionInfo]:
@@ -128,21 +171,37 @@ def run_session(
     kind: str = "full",
     person: participant.SimulatedParticipant | None = None,
     robot_factory: Callable[..., Robot] | None = None,
+    pilot: bool = False,
 ) -> Outcome:
     """Run (or resume) one session; `answers(skip)` builds the answer source.
 
     `skip` is how many answers the session already holds, so a scripted run resumed with the
-    same file reads on from the first answer not yet recorded.
+    same file reads on from the first answer not yet recorded. A `pilot` session (and every
+    session a simulated participant answers) is marked so in session.json: analysis leaves it
+    out unless asked.
     """
     participant_dir = storage.participant_folder(data_dir, participant_id)
+    if kind == "evaluation" and not participant_dir.is_dir():
+        raise unknown_participant(data_dir, participant_id)
     display = display or QuietDisplay()
-    answers(0)  # a bad answers file is refused before any session folder is made
+    first = answers(0)  # a bad answers file is refused before any session folder is made
+    pilot = pilot or first.source == "simulated"
     # so is a robot that cannot run the protocol's poses (or has no window to open)
     robot: Robot = (robot_factory or open_robot)(protocol.robot, gui=gui)
     try:
-        with storage.ParticipantLock(participant_dir):
+        with storage.ParticipantLock(participant_dir) as lock:
+            if lock.stale:
+                display.note(lock.stale)
             writer, design, resumed, skip = _open(
-                protocol, participant_dir, kind, seed, resume, new_session, answers, robot
+                protocol,
+                participant_dir,
+                kind,
+                seed,
+                resume,
+                new_session,
+                first.source,
+                pilot,
+                robot,
             )
             source = answers(skip)
             person = person or (
@@ -151,6 +210,7 @@ def run_session(
                 else participant.draw(protocol, design.seed)
             )
             runner = _Runner(protocol, writer, design, source, display, person, robot)
+            runner.gui = gui
             try:
                 with _terminate_as_interrupt():
                     return runner.run(resumed)
@@ -186,8 +246,9 @@ def _open(
     seed: int | None,
     resume: bool,
     new_session: bool,
-    answers: Callable[[int], Answers],
-    robot: Robot,
+    source: str,
+    pilot: bool,
+    robot: Robot | None = None,
 ) -> tuple[storage.SessionWriter, Design, bool, int]:
     pending = unfinished(participant_dir, kind)
     pid = participant_dir.name
@@ -216,11 +277,37 @@ def _open(
                 hint="Resume with the same seed, or leave --seed out.",
             )
         writer = storage.SessionWriter.reopen(info.path)
+        sources = list(
+            meta.get("answer_sources") or ([meta["answers"]] if meta.get("answers") else [])
+        )
+        changes: dict[str, Any] = {}
+        if source not in sources:
+            changes["answer_sources"] = [*sources, source]
+        if meta.get("answers") is None:
+            changes["answers"] = source
+        if pilot and not meta.get("pilot"):
+            changes["pilot"] = True
+        if changes:
+            writer.update(**changes)
         design = _design(meta)
         skip = sum(
             len(storage.read_rows(info.path, table)) for table in (CHOICES, EVALUATION)
         ) + sum(1 for row in storage.read_rows(info.path, EVENTS_TABLE) if row["answer"])
         return writer, design, True, skip
+    other = "evaluation" if kind == "full" else "full"
+    elsewhere = unfinished(participant_dir, other)
+    if elsewhere and not new_session:
+        info = elsewhere[-1]
+        command = "opto evaluate" if other == "evaluation" else "opto run"
+        raise OptoError(
+            f"participant {pid} has an unfinished {command} session {info.session} "
+            f"({info.status}, phase {info.meta.get('phase', '?')})",
+            hint=(
+                f"Continue it: {resume_hint(participant_dir, other, protocol)}\n"
+                "Or start anew with --new-session (the unfinished one is kept, marked aborted)."
+            ),
+        )
+    pending = [*pending, *elsewhere]
     if pending and not new_session:
         info = pending[-1]
         raise OptoError(
@@ -239,8 +326,8 @@ def _open(
     tuned: dict[str, Decimal] = {}
     source_session = None
     if kind == "evaluation":
-        source, tuned = latest_tuning(protocol, participant_dir)
-        source_session = source.session
+        origin, tuned = latest_tuning(protocol, participant_dir)
+        source_session = origin.session
     seed = seed if seed is not None else secrets.randbelow(2**31)
     meta = {
         "participant": pid,
@@ -249,7 +336,9 @@ def _open(
         "reading": protocol.reading,
         "opto_version": __version__,
         "seed": seed,
-        "answers": None,
+        "answers": source,
+        "answer_sources": [source],
+        "pilot": pilot,
         "robot": getattr(robot, "name", ROBOT_NAME),
         "robot_backend": getattr(robot, "backend", "simulated"),
         "phase": None,
@@ -258,6 +347,19 @@ def _open(
     }
     writer = storage.SessionWriter.create(participant_dir, meta)
     return writer, _design(writer.meta), False, 0
+
+
+PHASE_TITLES = {
+    "practice_before": "Practice before tuning",
+    "tuning": "Tuning",
+    "practice_after": "Practice at the tuned values",
+    "evaluation": "Evaluation",
+}
+
+
+def _shown(records: Records, name: str) -> bool:
+    """Whether a pair of this parameter has been shown (its first comparison is in progress)."""
+    return any(row["phase"] == "tuning" and row["parameter"] == name for row in records.handovers)
 
 
 def _design(meta: Mapping[str, Any]) -> Design:
@@ -302,20 +404,27 @@ class _Runner:
                 for table in (HANDOVERS, CHOICES, TUNED, EVALUATION, EVENTS_TABLE)
             }
         )
-        self.sim_clock = sum(float(row["duration"]) for row in self.records.handovers)
-        self.expected_handovers = (
-            protocol.practice_before
-            + protocol.practice_after
-            + 2 * len(protocol.evaluation.trials)
-            + sum(sum(protocol.comparison_range(name)) for name in protocol.order)
-        )  # two handovers per comparison, at the middle of each parameter's range
+        # A simulated participant's session clock also runs through the reset between handovers
+        # and their answers (nothing moves: added, not stepped; participant.py).
+        self._simulated = isinstance(answers, SimulatedAnswers)
+        self._reset = person.reset_time if self._simulated else 0.0
+        self.sim_clock = sum(
+            float(row["duration"]) + self._reset for row in self.records.handovers
+        ) + sum(self._answer_time(row) for row in [*self.records.choices, *self.records.evaluation])
+        self.gui = False
+        self._started = time.monotonic()
+        self._done_at_start = len(self.records.handovers)
+        self._earlier = float(writer.meta.get("elapsed") or 0.0)
+        """Wall-clock seconds of earlier runs of this session (pauses between runs left out)."""
+        self._gated: tuple[str, str | None] | None = None
+        on_note = getattr(answers, "on_note", False)
+        if on_note is None:  # the keyboard takes notes at any prompt
+            answers.on_note = self._note  # type: ignore[attr-defined]
 
     # -- the loop -------------------------------------------------------------------------------
 
     def run(self, resumed: bool) -> Outcome:
         meta = self.writer.meta
-        if meta.get("answers") is None or resumed:
-            self.writer.update(answers=self.answers.source)
         self._write(
             EVENTS_TABLE, _event("resume" if resumed else "start", detail=self.answers.source)
         )
@@ -330,8 +439,12 @@ class _Runner:
                 answers=self.answers.source,
                 seed=int(meta["seed"]),
                 source_session=meta.get("source_session"),
+                pilot=bool(meta.get("pilot")),
+                view="window" if self.gui else "none",
             )
         )
+        if resumed:
+            self._show_last_choice()
         phase = None if resumed else meta.get("phase")
         try:
             while True:
@@ -342,6 +455,8 @@ class _Runner:
                     self.display.phase(phase, self.protocol)
                 if isinstance(step, Finished):
                     return self._finish()
+                if not self._gate(step):
+                    return self._pause(self._pause_cause)
                 if isinstance(step, RunHandover):
                     self._handover(step)
                 elif isinstance(step, WriteTuned):
@@ -369,7 +484,126 @@ class _Runner:
             raise
 
     def close(self) -> None:
+        with contextlib.suppress(Exception):
+            self.writer.update(elapsed=round(self._elapsed(), 1))
         self.writer.close()
+
+    # -- gates, notes, progress ----------------------------------------------------------------
+
+    def _gate(self, step: Any) -> bool:
+        """Before each phase and each tuned parameter: what to read aloud, and wait for Enter.
+
+        Only the keyboard waits; a scripted or simulated run goes on (no line of a file is used).
+        """
+        phase = phase_of(step)
+        parameter = None
+        if phase == "tuning" and isinstance(step, RunHandover | AskPair):
+            parameter = step.key.parameter if isinstance(step, RunHandover) else step.parameter
+        where = (phase, parameter)
+        if where == self._gated or phase in ("done", None):
+            return True
+        first_of_phase = self._gated is None or self._gated[0] != phase
+        self._gated = where
+        texts = []
+        title = PHASE_TITLES.get(phase, phase)
+        if first_of_phase:
+            self.display.choice("none yet")
+        if first_of_phase and self.protocol.scripts.get(phase):
+            texts.append(self.protocol.scripts[phase])
+        if parameter is not None:
+            p = self.protocol.parameters[parameter]
+            title = f"{p.label} ({parameter}, {p.describe()})"
+            texts.append(f"We are now tuning {p.say}.")
+            self.display.choice("none yet")
+            self._show_last_choice(parameter)
+        if not texts:
+            return True
+        self.display.gate(title, " ".join(texts))
+        answer = self.answers.gate(GATE_PROMPT) if hasattr(self.answers, "gate") else None
+        if answer is None:
+            return True
+        self._write(
+            EVENTS_TABLE, _event("pause", phase=phase, parameter=parameter, detail=answer.cause)
+        )
+        self._pause_cause = answer.cause or "paused at the prompt"
+        return False
+
+    def _note(self, text: str) -> None:
+        """A timestamped note from the experimenter (`n` at a prompt): not an answer."""
+        last = self.records.events[-1] if self.records.events else {}
+        self._write(
+            EVENTS_TABLE,
+            _event(
+                "note",
+                phase=self.writer.meta.get("phase") or "",
+                parameter=last.get("parameter", "") if last else "",
+                detail=" ".join(text.split()),
+            ),
+        )
+
+    def _show_last_choice(self, parameter: str | None = None) -> None:
+        """After a resume (or at a parameter's start), the last standing choice, if any."""
+        phase = self.writer.meta.get("phase")
+        if phase == "evaluation" and self.records.evaluation:
+            row = self.records.evaluation[-1]
+            self.display.choice(f"handover {row['answer']} (trial {row['trial']})")
+            return
+        name = parameter or (
+            self.records.choices[-1]["parameter"] if self.records.choices else None
+        )
+        if name is None:
+            return
+        standing = standing_rows(self.records.choices, name)
+        if standing and not any(row["parameter"] == name for row in self.records.tuned):
+            row = standing[-1]
+            unit = self.protocol.parameters[name].unit if name in self.protocol.parameters else ""
+            self.display.choice(f"{row['choice']} ({row['chosen']} {unit})")
+
+    def _elapsed(self) -> float:
+        return self._earlier + time.monotonic() - self._started
+
+    def _progress(self) -> Progress:
+        done = len(self.records.handovers)
+        low, high = self._remaining()
+        elapsed = self._elapsed()
+        this_run = done - self._done_at_start
+        left = None
+        if this_run > 0:
+            pace = (time.monotonic() - self._started) / this_run
+            left = pace * (low + high) / 2
+        return Progress(done, done + low, done + high, elapsed, left)
+
+    def _remaining(self) -> tuple[int, int]:
+        """The fewest and the most handovers still to run after the question being asked."""
+        p, records = self.protocol, self.records
+        if self.design.kind == "full":
+            ran = {
+                phase: sum(1 for row in records.handovers if row["phase"] == phase)
+                for phase in ("practice_before", "practice_after")
+            }
+            practice = max(p.practice_before - ran["practice_before"], 0) + max(
+                p.practice_after - ran["practice_after"], 0
+            )
+            low = high = practice
+            for name in p.order:
+                if any(row["parameter"] == name for row in records.tuned):
+                    continue
+                lo, hi = p.comparison_range(name)
+                made = len(effective_choices(records.choices, name))
+                asked = made + 1 if made or _shown(records, name) else made
+                low += 2 * max(lo - asked, 0)
+                high += 2 * max(hi - asked, 0)
+        else:
+            low = high = 0
+        trials = len(p.evaluation.trials)
+        answered = len({row["trial"] for row in records.evaluation})
+        in_flight = sum(
+            1
+            for row in records.handovers
+            if row["phase"] == "evaluation" and row["trial"] == str(answered + 1)
+        )
+        left = 2 * (trials - answered) - min(in_flight, 2)
+        return low + left, high + left
 
     # -- steps ----------------------------------------------------------------------------------
 
@@ -381,6 +615,8 @@ class _Runner:
         result: HandoverResult = self.robot.handover(
             to_params(step.values), timing, derive_seed(self.design.seed, key)
         )
+        if self._simulated:  # the simulated participant's fumbles and the robot's faults
+            result = self.person.outcome(result, key)
         number = len(self.records.handovers) + 1
         activities = [
             {
@@ -421,7 +657,7 @@ class _Runner:
             "started_at": started_at,
         }
         self._write(HANDOVERS, row)
-        self.sim_clock += float(storage.fmt_float(result.duration))  # as a resumed run reads it
+        self.sim_clock += float(storage.fmt_float(result.duration)) + self._reset  # as resumed
         self.display.handover_done(step, result)
         if not result.success:
             self._log_failure(self.records.handovers[-1], str(getattr(result, "note", "") or ""))
@@ -470,7 +706,7 @@ class _Runner:
             for row in self.records.choices
             if row["parameter"] == name and row["response_time"]
         ]
-        seconds = sum(float(row["duration"]) for row in handovers) + sum(answered)
+        seconds = sum(float(row["duration"]) + self._reset for row in handovers) + sum(answered)
         self._write(
             TUNED,
             {
@@ -549,6 +785,22 @@ class _Runner:
         self.display.ask_own(step, self.protocol, self._progress())
         answer = self.answers.own(step)
         if answer.text in ("1", "2"):
+            confirm = getattr(self.answers, "confirm", None)
+            verdict = confirm(answer.text, trial.number) if confirm is not None else "ok"
+            if verdict == "undo":  # taken back before it counted: on record, never in the table
+                self._write(
+                    EVENTS_TABLE,
+                    _event(
+                        "undo",
+                        phase="evaluation",
+                        parameter=trial.parameter,
+                        trial=trial.number,
+                        detail=f"answer {answer.text} taken back before the next trial",
+                    ),
+                )
+                self.display.note(f"Undid the answer to trial {trial.number}: it is asked again.")
+                self.display.choice("undone")
+                return True
             p = self.protocol.parameters[trial.parameter]
             offset = (trial.moved_value - trial.tuned_value) / p.step
             self._write(
@@ -566,13 +818,22 @@ class _Runner:
                     "answered_at": storage.now(),
                 },
             )
-            self.display.choice(answer.text)
+            self.display.choice(f"handover {answer.text} (trial {trial.number})")
+            if verdict == "pause":
+                self._pause_cause = "paused after an evaluation answer"
+                self._write(
+                    EVENTS_TABLE,
+                    _event("pause", phase="evaluation", trial=trial.number, detail="paused"),
+                )
+                return False
             return True
         if answer.text == "u":
             self._ignored(
-                answer, "evaluation answers stand", phase="evaluation", trial=trial.number
+                answer, "an earlier trial's answer stands", phase="evaluation", trial=trial.number
             )
-            self.display.note("Undo works on tuning choices only; evaluation answers stand.")
+            self.display.note(
+                "Undo works until the next trial starts; the earlier trials' answers stand."
+            )
             return True
         return self._repeat_or_pause(
             answer, phase="evaluation", parameter=trial.parameter, trial=trial.number
@@ -607,10 +868,13 @@ class _Runner:
 
     def _pause(self, why: str) -> Outcome:
         self._pause_quietly(why)
-        hint = resume_hint(self.writer.path.parent, self.design.kind, self.protocol)
+        robot = (
+            f"--robot {getattr(self.robot, 'spec', '')}"
+            if getattr(self.robot, "spec", None)
+            else ""
+        )
+        hint = resume_hint(self.writer.path.parent, self.design.kind, self.protocol, robot)
         flags = {"file": "--choices FILE", "simulated": "--simulated --seed N"}
-        if getattr(self.robot, "spec", None):
-            hint += f" --robot {getattr(self.robot, 'spec', '')}"
         if self.answers.source in flags:
             hint += f" (with the same {flags[self.answers.source]})"
         return Outcome(
@@ -634,6 +898,12 @@ class _Runner:
         self.writer.append(table, row)
         rows = getattr(self.records, RECORD_NAMES[table])
         rows.append(storage.as_text(row))
+        if table in (CHOICES, EVALUATION):
+            self.sim_clock += self._answer_time(rows[-1])
+
+    def _answer_time(self, row: Mapping[str, str]) -> float:
+        """A simulated participant's answer on the session clock (0 for anyone else)."""
+        return float(row.get("response_time") or 0.0) if self._simulated else 0.0
 
     def _choice_row(
         self,
@@ -680,9 +950,6 @@ class _Runner:
                 ),
             )
         self.display.note("The handovers of this pair kept failing: asking anyway.")
-
-    def _progress(self) -> tuple[int, int]:
-        return len(self.records.handovers), self.expected_handovers
 
     def _info(self) -> storage.SessionInfo:
         return storage.SessionInfo(self.writer.path, dict(self.writer.meta))

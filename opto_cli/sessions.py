@@ -24,6 +24,9 @@ class SessionRow:
     comparisons: int
     started: str
     updated: str
+    answers: str = "-"
+    """Who answered: keyboard, file, simulated (several, `+`-joined, when it changed on resume)."""
+    pilot: bool = False
     problem: str = ""
     """Why the session could not be read (status `unreadable`); the others are still listed."""
 
@@ -45,17 +48,17 @@ def overview(data_dir: Path) -> list[SessionRow]:
                 problem = exc.message if isinstance(exc, OptoError) else f"{path}: {exc}"
                 rows.append(
                     SessionRow(
-                        participant_dir.name,
-                        path.name,
-                        "?",
-                        "unreadable",
-                        "-",
-                        0,
-                        0,
-                        0,
-                        "",
-                        "",
-                        problem,
+                        participant=participant_dir.name,
+                        session=path.name,
+                        kind="?",
+                        status="unreadable",
+                        phase="-",
+                        handovers=0,
+                        failed=0,
+                        comparisons=0,
+                        started="",
+                        updated="",
+                        problem=problem,
                     )
                 )
     return rows
@@ -77,4 +80,6 @@ def _row(path: Path) -> SessionRow:
         comparisons=sum(len(effective_choices(choices, p)) for p in parameters),
         started=str(info.meta.get("started_at") or ""),
         updated=str(info.meta.get("updated_at") or ""),
+        answers="+".join(storage.answer_sources(info.meta)) or "-",
+        pilot=storage.is_pilot(info.meta),
     )

@@ -158,16 +158,37 @@ class SessionInfo:
         return str(self.meta.get("kind", "full"))
 
 
+def answer_sources(meta: Mapping[str, Any]) -> list[str]:
+    """Every answer source of a session, first first (older sessions: `answers` alone)."""
+    listed = meta.get("answer_sources")
+    if isinstance(listed, list) and listed:
+        return [str(x) for x in listed]
+    return [str(meta["answers"])] if meta.get("answers") else []
+
+
+def is_pilot(meta: Mapping[str, Any]) -> bool:
+    """A pilot: marked so (`--pilot`), or answered by a simulated participant at any point."""
+    return bool(meta.get("pilot")) or "simulated" in answer_sources(meta)
+
+
 class ParticipantLock:
     """An exclusive lock on a participant folder, held while a run uses it.
 
-    `flock` is released by the kernel when the process dies, so a killed run never leaves a
-    stale lock behind.
+    `flock` is released by the kernel when the process dies, so a killed run never holds the
+    lock; the file it leaves (with its pid) is cleared by the next run, which says so in
+    `stale` ("a lock left by process N, no longer running"). A clean end removes the file.
     """
 
     def __init__(self, folder: Path) -> None:
+        self.created = not folder.exists()
         folder.mkdir(parents=True, exist_ok=True)
+        self.folder = folder
         self.path = folder / ".lock"
+        self.stale: str | None = None
+        with contextlib.suppress(OSError, ValueError):
+            pid = int(self.path.read_text(encoding="ascii").strip() or "0")
+            if pid and pid != os.getpid() and not _alive(pid):
+                self.stale = f"a lock left by process {pid} (no longer running) was cleared"
         self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
         try:
             fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -182,15 +203,30 @@ class ParticipantLock:
 
     def release(self) -> None:
         if self._fd >= 0:
+            with contextlib.suppress(OSError):  # removed while held: no other run has it
+                self.path.unlink()
             fcntl.flock(self._fd, fcntl.LOCK_UN)
             os.close(self._fd)
             self._fd = -1
+            if self.created:  # a folder this run made and left empty goes too
+                with contextlib.suppress(OSError):
+                    self.folder.rmdir()
 
     def __enter__(self) -> ParticipantLock:
         return self
 
     def __exit__(self, *exc: object) -> None:
         self.release()
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
 
 
 class SessionWriter:
@@ -485,11 +521,51 @@ def iter_participants(root: Path) -> Iterator[Path]:
                 yield child
 
 
+def read_questionnaire(participant_dir: Path) -> list[dict[str, str]]:
+    """A participant's `questionnaires.csv` rows, oldest first; [] when there is none.
+
+    A torn last line (the process died mid-write) is not a row; any other row that does not fit
+    the columns is an OptoError naming the file and its line.
+    """
+    file_path = participant_dir / QUESTIONNAIRE_FILE
+    if not file_path.is_file():
+        return []
+    columns = list(QUESTIONNAIRE_SCHEMA)
+    try:
+        text = file_path.read_text(encoding="utf-8")
+    except UnicodeDecodeError:
+        raise OptoError(
+            f"{file_path}: not UTF-8 text",
+            hint="The file was changed outside opto; restore it from a backup.",
+        ) from None
+    if text and not text.endswith("\n"):
+        text = text[: text.rfind("\n") + 1]
+    reader = csv.reader(io.StringIO(text, newline=""))
+    header = next(reader, None)
+    if header is not None and header != columns:
+        raise OptoError(f"{file_path}: columns {header} are not the expected {columns}")
+    rows = []
+    for cells in reader:
+        if len(cells) != len(columns):
+            raise OptoError(
+                f"{file_path}: line {reader.line_num}: {len(cells)} fields, expected "
+                f"{len(columns)}",
+                hint="The file was changed outside opto; restore it from a backup.",
+            )
+        rows.append(dict(zip(columns, cells, strict=True)))
+    return rows
+
+
 def append_questionnaire(participant_dir: Path, rows: Sequence[Mapping[str, Any]]) -> Path:
-    """Append questionnaire answers to a participant's `questionnaires.csv` (durably)."""
+    """Append questionnaire answers to a participant's `questionnaires.csv` (durably).
+
+    One `write`, flushed and fsynced, per call (the prompt calls it once per item). A torn last
+    line left by a killed process is cut first, so a new row never joins it.
+    """
     participant_dir.mkdir(parents=True, exist_ok=True)
     file_path = participant_dir / QUESTIONNAIRE_FILE
     columns = list(QUESTIONNAIRE_SCHEMA)
+    _cut_torn_tail(file_path)
     text = "" if file_path.exists() and file_path.stat().st_size else _csv_line(columns)
     for row in rows:
         missing = [c for c in columns if c not in row]

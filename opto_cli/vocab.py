@@ -47,11 +47,14 @@ EVENTS: Final = (
     "gave_up",
     "complete",
     "abort",
+    "note",
+    "undo",
 )
 """What events.csv logs: a repeat the experimenter asked for (`r`), a pause (`p`, Ctrl-C, a
 signal: `detail` says which), an answer that changed nothing (`ignored`: `u` with nothing to
 undo), a failed handover and its automatic repeat, a pair shown despite repeated failures
-(`gave_up`, once per pair)."""
+(`gave_up`, once per pair), a note the experimenter typed (`n`, the text in `detail`), an
+evaluation answer taken back (`undo`, `u` before the next trial started)."""
 
 Failure = Literal["no_trajectory", "no_release", "drop", "fault"]
 FAILURES: Final[tuple[Failure, ...]] = ("no_trajectory", "no_release", "drop", "fault")

@@ -45,7 +45,7 @@ def test_run_simulated_then_sessions_and_evaluate(data_dir: Path) -> None:
 
 
 def test_run_at_the_keyboard(data_dir: Path) -> None:
-    typed = "\n".join(["yes", "2", "u", "1", "p"]) + "\n"
+    typed = "\n".join(["", "", "yes", "2", "u", "1", "p"]) + "\n"  # Enter at two gates
     result = opto(
         "run", "--participant", "P07", "--data", str(data_dir), "--seed", "4", input=typed
     )
@@ -56,9 +56,11 @@ def test_run_at_the_keyboard(data_dir: Path) -> None:
     assert "Undid choice 2 on comparison 1" in out
     assert "Session paused" in out
     assert f"To continue: opto run --participant P07 --data {data_dir} --resume" in out
-    assert 'Read aloud: "We are now tuning how fast' in out
+    assert "Read aloud" in out and "We are now tuning how fast" in out
     assert "handover 1 of 2" in out
-    resumed = opto("run", "--participant", "P07", "--data", str(data_dir), "--resume", input="p\n")
+    resumed = opto(
+        "run", "--participant", "P07", "--data", str(data_dir), "--resume", input="\n\np\n"
+    )
     assert resumed.exit_code == 0 and "resumed" in resumed.output
 
 
@@ -74,7 +76,7 @@ def test_run_refuses_bad_input_cleanly(data_dir: Path, tmp_path: Path) -> None:
         (["run", "--participant", "P1", "--choices", str(tmp_path / "none.txt")], "cannot be read"),
         (["run", "--participant", "P1", "--resume"], "no unfinished session"),
         (["run", "--participant", "P1", "--protocol", str(tmp_path / "x.toml")], "no such file"),
-        (["evaluate", "--participant", "P1"], "no session with a completed tuning"),
+        (["evaluate", "--participant", "P1"], "no participant P1"),
     ]
     for args, words in cases:
         result = opto(*args, "--data", str(data_dir))

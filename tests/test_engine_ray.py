@@ -25,7 +25,7 @@ from opto_cli.testing.faults import DieOnce, Raises
 from opto_cli.vocab import SCHEMAS, TABLES
 
 runner = CliRunner()
-WALL_CLOCK = {"started_at", "updated_at", "ended_at", "answered_at", "at"}
+WALL_CLOCK = {"started_at", "updated_at", "ended_at", "answered_at", "at", "elapsed"}
 
 
 @pytest.fixture(scope="module")
@@ -205,4 +205,4 @@ def test_algorithm_and_calibrate_commands_run_on_ray(ray_local: Any, tmp_path: P
         app, ["simulate", "calibrate", "-n", "200", "--engine", "ray", "--out", str(tmp_path)]
     )
     assert result.exit_code == 0, result.output
-    assert "[participant.noise]" in result.output
+    assert "[participant.recognition]" in result.output

@@ -346,8 +346,9 @@ def test_resume_refuses_another_protocol_or_seed(
 def test_evaluate_runs_the_evaluation_on_the_latest_tuning(
     protocol: Protocol, data_dir: Path
 ) -> None:
-    with pytest.raises(OptoError, match="no session with a completed tuning"):
+    with pytest.raises(OptoError, match="no participant P01"):
         simulate(protocol, data_dir, kind="evaluation")
+    assert not (data_dir / "P01").exists()  # a mistyped id leaves no folder or lock behind
     full = simulate(protocol, data_dir)
     tuned = {r["parameter"]: r["value"] for r in rows(full.info.path, "tuned.csv")}
     evaluation = simulate(protocol, data_dir, kind="evaluation", seed=5)

@@ -33,6 +33,8 @@ PROMPTS = [
     "Which handover was the participant's own\\? \\[1/2\\]",
     "Session complete",
     "Session paused",
+    "Press Enter when done \\(n: note, p: pause\\)",
+    "Enter: next trial, u: undo, p: pause",
 ]
 
 
@@ -47,8 +49,19 @@ def test_an_experimenter_at_the_prompt(tmp_path: Path) -> None:
     data = tmp_path / "data"
     child = spawn("run", "--participant", "P07", "--data", str(data), "--seed", "3")
     child.expect("Practice before tuning")
+    child.expect(PROMPTS[4])  # the read-aloud gate waits for Enter
+    assert "Read aloud" in child.before and "get used to it" in child.before
+    child.sendline("n")  # a note, at any prompt
+    child.expect("Note: ")
+    child.sendline("participant is left-handed")
+    child.expect("Note saved")
+    child.expect(PROMPTS[4])
+    child.sendline("")
+    child.expect(PROMPTS[4])
+    assert "We are now tuning how fast" in child.before
+    child.sendline("")
     child.expect(PROMPTS[0])
-    assert "Read aloud" in child.before and "handover 2 of 2" in child.before
+    assert "handover 2 of 2" in child.before
     for garbage in ("", "3", "yes", "\x1b[A"):
         child.sendline(garbage)
         child.expect("not an answer")
@@ -69,7 +82,9 @@ def test_an_experimenter_at_the_prompt(tmp_path: Path) -> None:
     child.expect(PROMPTS[0])
     child.sendline("p")
     child.expect("Session paused")
-    child.expect(f"To continue: opto run --participant P07 --data {data} --resume")
+    child.expect(
+        f"To continue: \\S*opto run --participant P07 --data {re.escape(str(data))} --resume"
+    )
     child.expect(pexpect.EOF)
     session = data / "P07" / "S1"
     choices = rows(session, "choices.csv")
@@ -93,9 +108,21 @@ def test_an_experimenter_at_the_prompt(tmp_path: Path) -> None:
     child = spawn("run", "--participant", "P07", "--data", str(data), "--resume")
     child.expect("resumed")
     answered = 0
+    undone = False
+    screen: list[str] = []
     while True:
         which = child.expect(PROMPTS)
-        if which == 0:
+        screen.append(child.before)
+        if which == 3:
+            raise AssertionError(child.before)
+        if which == 4:
+            child.sendline("")
+        elif which == 5:
+            child.sendline("" if undone else "u")
+            if not undone:
+                child.expect("Undid the answer to trial")
+            undone = True
+        elif which == 0:
             label = re.findall(r"(Speed|Distance|Side|Height|Grip) comparison", child.before)[-1]
             _, o1, o2 = PAIR.findall(child.before)[-1]
             target = ideal[label]
@@ -114,7 +141,19 @@ def test_an_experimenter_at_the_prompt(tmp_path: Path) -> None:
             assert which == 2, child.before
             break
     child.expect(pexpect.EOF)
+    end = screen[-1] + child.before
     assert '"status": "complete"' in (session / "session.json").read_text()
+    assert "Evaluation: named their own handover in" in end and "Session length" in end
+    assert "why it stopped" in end
+    text = "".join(screen)
+    evaluation_screen = text[text.index("Evaluation ·") : text.index("Tuned handover")]
+    for r in rows(session, "evaluation.csv"):  # blind: neither value of a trial is shown
+        for value in (r["tuned_value"], r["moved_value"]):
+            assert f" {value} m" not in evaluation_screen and f" {value} N" not in evaluation_screen
+    assert "handover 1 or handover 2" in evaluation_screen
+    events = rows(session, "events.csv")
+    assert [e["detail"] for e in events if e["event"] == "note"] == ["participant is left-handed"]
+    assert sum(1 for e in events if e["event"] == "undo") == 1
     tuned = {r["parameter"]: r["value"] for r in rows(session, "tuned.csv")}
     assert list(tuned) == ["v_max", "x", "y", "z", "f_min"]
     assert len(rows(session, "evaluation.csv")) == 5

@@ -19,6 +19,7 @@ from opto_cli.analysis.descriptive import Summary
 from opto_cli.analysis.inferential import METHOD_TEXT, MIN_USED, Wilcoxon
 from opto_cli.analysis.reliability import Alpha
 from opto_cli.analysis.results import DataUsed, Effort, Questionnaires, Results, Stats
+from opto_cli.analysis.select import SIMULATED_STUDY
 
 FIGURES = {
     "tuned_values.png": "tuned values per parameter (histograms, cf. the paper's Fig. 2)",
@@ -146,6 +147,9 @@ def _data(data: DataUsed, stats: Stats) -> Section:
         f"Protocol: {protocols}.",
         f"Participants: {data.participants}; sessions used: {len(data.sessions)}.",
     ]
+    simulated = [n for n in stats.data.notes if n.startswith(SIMULATED_STUDY)]
+    if simulated:  # the report's first line: these are not study data
+        overview.insert(0, simulated[0])
     if data.left_out:
         overview.append(f"Left out: {', '.join(data.left_out)}.")
     for s in data.skipped:

@@ -5,7 +5,11 @@
 - Only `complete` ones count unless `include_incomplete` (the others are listed as left out).
 - They must all share one protocol (by sha256), unless mixing is allowed and the protocols
   agree on every parameter's range and step.
-- Per participant, the latest full session (`kind` "full") and every evaluation session.
+- Pilots (`--pilot`, and every session a simulated participant answered) are left out, each
+  named with why, unless `include_pilot`; a folder of pilots only (`opto simulate cohort`) is a
+  simulated study: all of it is used and `SIMULATED_STUDY` is among the notes.
+- Per participant, the latest full session (`kind` "full") and every evaluation session; a
+  real session is always preferred to a pilot (a pilot never replaces a real session).
 
 The protocol: a format-2 `session.json` carries its protocol's text, checked against the
 recorded sha256 (a mismatch makes the session malformed) and parsed once per sha256; no
@@ -17,6 +21,7 @@ used all the same, with a note.
 from __future__ import annotations
 
 import contextlib
+import contextvars
 import hashlib
 import os
 from collections.abc import Mapping, Sequence
@@ -28,8 +33,11 @@ from typing import Any, cast
 from opto_cli.analysis.rules import SessionProblems
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol, default_protocol_path, load_protocol, parse_protocol
-from opto_cli.storage import SessionInfo, read_meta
+from opto_cli.storage import SessionInfo, is_pilot, read_meta
 from opto_cli.vocab import FORMAT_VERSION, KINDS, META, PARTICIPANT_ID, SESSION_ID, Kind
+
+SIMULATED_STUDY = "Simulated study: every session was answered by simulated participants"
+"""The note that makes the report's first line say the data are not study data."""
 
 FIRST_FORMAT = 1
 TEXT_FORMAT = 2
@@ -59,6 +67,10 @@ class SessionFolder(SessionInfo):
     @property
     def sha256(self) -> str:
         return str(self.meta["protocol"]["sha256"])
+
+    @property
+    def pilot(self) -> bool:
+        return is_pilot(self.meta)
 
     @property
     def protocol_name(self) -> str:
@@ -159,6 +171,10 @@ def check_meta(meta_path: Path, meta: Mapping[str, Any]) -> str | None:
 # -- choosing --------------------------------------------------------------------------------
 
 
+include_pilot: contextvars.ContextVar[bool] = contextvars.ContextVar("include_pilot", default=False)
+"""`opto analyze --include-pilot`: pilots count like real sessions (set by the command)."""
+
+
 def refuse_duplicates(found: Sequence[SessionFolder]) -> None:
     """The same session (participant and id) in two folders is refused."""
     seen: dict[str, SessionFolder] = {}
@@ -190,33 +206,53 @@ def include(
         found = [s for s in found if s.participant in wanted]
     left_out: list[str] = []
     included: list[SessionFolder] = []
+    simulated_study = bool(found) and all(s.pilot for s in found)
     for s in found:
-        if s.status == "complete" or include_incomplete:
+        if s.pilot and not (include_pilot.get() or simulated_study):
+            left_out.append(f"{s.key} ({pilot_reason(s)})")
+        elif s.status == "complete" or include_incomplete:
             included.append(s)
         else:
             left_out.append(f"{s.key} ({s.status}: --include-incomplete analyses it)")
     if not included:
         raise OptoError(
             f"no sessions to analyse under {root}"
-            + (f" (left out as incomplete: {', '.join(left_out)})" if left_out else ""),
-            hint="Pass --include-incomplete to analyse unfinished sessions."
+            + (f" (left out: {', '.join(left_out)})" if left_out else ""),
+            hint="Pass --include-incomplete to analyse unfinished sessions, --include-pilot "
+            "for pilots."
             if left_out
             else "Sessions are folders with a session.json, e.g. data/P01/S1/.",
         )
     return included, left_out
 
 
+def pilot_reason(s: SessionInfo) -> str:
+    """Why a session is a pilot, in words."""
+    if "simulated" in (s.meta.get("answer_sources") or [s.meta.get("answers")]):
+        return "pilot: a simulated participant answered (--include-pilot analyses it)"
+    return "pilot (--include-pilot analyses it)"
+
+
 def choose_used(sessions: Sequence[SessionFolder]) -> tuple[set[str], list[str]]:
-    """Per participant, the latest full session and every evaluation session (their keys)."""
+    """Per participant, the latest full session and every evaluation session (their keys).
+
+    A real session always wins over a pilot: the latest real full session is used, a pilot
+    only when the participant has no real one.
+    """
     by_participant: dict[str, list[SessionFolder]] = {}
     for s in sessions:
         by_participant.setdefault(s.participant, []).append(s)
     used: set[str] = set()
     notes: list[str] = []
+    if sessions and all(s.pilot for s in sessions):
+        notes.append(f"{SIMULATED_STUDY} (not study data).")
     for participant, ss in sorted(by_participant.items()):
-        full = sorted((s for s in ss if s.kind == "full"), key=lambda s: s.number)
+        full = sorted((s for s in ss if s.kind == "full"), key=lambda s: (not s.pilot, s.number))
         for s in full[:-1]:
-            notes.append(f"{s.key} not used: {full[-1].key} is {participant}'s later full session")
+            later = "real" if s.pilot and not full[-1].pilot else "later"
+            notes.append(
+                f"{s.key} not used: {full[-1].key} is {participant}'s {later} full session"
+            )
         if full:
             used.add(full[-1].key)
         used.update(s.key for s in ss if s.kind == "evaluation")

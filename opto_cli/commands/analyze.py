@@ -52,6 +52,13 @@ def analyze(
     skip_bad: Annotated[
         bool, typer.Option("--skip-bad", help="Leave malformed sessions out (and say which).")
     ] = False,
+    include_pilot: Annotated[
+        bool,
+        typer.Option(
+            "--include-pilot",
+            help="Also analyse pilots (--pilot, simulated answers); a real session still wins.",
+        ),
+    ] = False,
     include_incomplete: Annotated[
         bool,
         typer.Option("--include-incomplete", help="Also analyse running, paused or aborted ones."),
@@ -89,9 +96,10 @@ def analyze(
 
     Example: opto analyze data/ --out results/
     """
-    from opto_cli.analysis import load, report, results
+    from opto_cli.analysis import load, report, results, select
 
     wanted = [p.strip() for p in participants.split(",") if p.strip()] if participants else None
+    select.include_pilot.set(include_pilot)
     with user_errors():
         instruments = _instruments(questionnaires)
         study = load.load_study(

@@ -11,7 +11,7 @@ from rich.progress_bar import ProgressBar
 from rich.table import Table
 
 from opto_cli.decimals import fmt
-from opto_cli.display import SessionStart
+from opto_cli.display import Progress, SessionStart
 from opto_cli.plan import AskOwn, AskPair, RunHandover
 from opto_cli.protocol import Protocol
 from opto_cli.robot.types import HandoverResult
@@ -38,7 +38,12 @@ class RichDisplay:
             f"opto {start.version} · participant [bold]{escape(start.participant)}[/] · session "
             f"{start.session} ({'resumed' if start.resumed else 'new'}) · protocol "
             f"{escape(start.protocol)} · answers: {start.answers} · seed {start.seed}"
+            + (" · [yellow]pilot[/]" if start.pilot else "")
         )
+        if start.view == "none":
+            self.console.print(
+                "Headless: the robot runs without a window (--view window shows it)."
+            )
         if start.source_session:
             self.console.print(
                 f"Evaluating the tuned values of session {start.source_session}, the "
@@ -57,16 +62,13 @@ class RichDisplay:
         }.get(phase, "")
         self.console.rule(f"[bold]{title}[/]" + (f" · {escape(detail)}" if detail else ""))
 
+    def gate(self, title: str, text: str) -> None:
+        self.console.print(f"[bold]{escape(title)}[/]. Read aloud:")
+        self.console.print(f'  "{text}"', markup=False)
+
     def handover(self, step: RunHandover, protocol: Protocol) -> None:
         key = step.key
-        if key.phase == "tuning" and key.parameter != self._parameter:
-            self._parameter = key.parameter
-            self._last_choice = "none yet"
-            p = protocol.parameters[key.parameter]
-            self.console.print(
-                f"[bold]{escape(p.label)}[/] ({key.parameter}, {escape(p.describe())}). "
-                f'Read aloud: "We are now tuning {escape(p.say)}."'
-            )
+        blind = key.phase == "evaluation" and protocol.evaluation.blind
         if key.phase.startswith("practice"):
             total = (
                 protocol.practice_before
@@ -76,9 +78,12 @@ class RichDisplay:
             what = f"handover {key.trial} of {total}"
         else:
             what = f"handover {key.slot} of 2"
+            if key.phase == "evaluation":
+                n = len(protocol.evaluation.trials)
+                what = f"trial {key.trial} of {n}, handover {key.slot}"
             if step.again:
                 what += " (shown again)"
-        if key.phase in ("tuning", "evaluation"):
+        if key.phase in ("tuning", "evaluation") and not blind:
             p = protocol.parameters[key.parameter]
             what += f": {p.label.lower()} {fmt(step.values[key.parameter])} {p.unit}"
         self.console.print(f"  Robot moving · {escape(what)} …", end="")
@@ -89,7 +94,7 @@ class RichDisplay:
         else:
             self.console.print(f" [bold red]failed: {result.failure}[/] ({result.duration:.1f} s)")
 
-    def ask_pair(self, question: AskPair, protocol: Protocol, progress: tuple[int, int]) -> None:
+    def ask_pair(self, question: AskPair, protocol: Protocol, progress: Progress) -> None:
         p = protocol.parameters[question.parameter]
         self._progress(progress)
         unit = escape(p.unit)
@@ -100,11 +105,22 @@ class RichDisplay:
             f"(last choice: {escape(self._last_choice)})"
         )
 
-    def ask_own(self, question: AskOwn, protocol: Protocol, progress: tuple[int, int]) -> None:
+    def ask_own(self, question: AskOwn, protocol: Protocol, progress: Progress) -> None:
         self._progress(progress)
+        trial = question.trial
+        n = len(protocol.evaluation.trials)
+        if protocol.evaluation.blind:
+            self.console.print(
+                f"  Evaluation trial {trial.number} of {n}: handover 1 or handover 2, which was "
+                f"the participant's own?   (last answer: {escape(self._last_choice)})"
+            )
+            return
+        p = protocol.parameters[trial.parameter]
+        values = [fmt(v) for v in trial.values_by_slot]
         self.console.print(
-            f"  Evaluation trial {question.trial.number} of {len(protocol.evaluation.trials)}: "
-            "one of the two was the participant's own tuned handover."
+            f"  Evaluation trial {trial.number} of {n}: 1 = {values[0]} {escape(p.unit)}, "
+            f"2 = {values[1]} {escape(p.unit)} ({escape(p.label.lower())}; the tuned one is "
+            f"{trial.tuned_slot})   (last answer: {escape(self._last_choice)})"
         )
 
     def choice(self, text: str) -> None:
@@ -116,26 +132,64 @@ class RichDisplay:
     def tuned(self, parameter: str, value: Decimal, comparisons: int, reason: str) -> None:
         self.console.print(
             f"  [bold green]Tuned {parameter} = {fmt(value)}[/] after {comparisons} comparisons "
-            f"({reason})"
+            f"({STOP_WORDS.get(reason, reason)})"
         )
 
-    def _progress(self, progress: tuple[int, int]) -> None:
-        done, total = progress
+    def _progress(self, progress: Progress) -> None:
+        done, low, high = progress.done, progress.low, max(progress.high, progress.done)
+        span = f"{low}" if low == high else f"{low}–{high}"
+        left = (
+            f" · about {minutes(progress.left)} left"
+            if progress.left is not None and high > done
+            else ""
+        )
         grid = Table.grid(padding=(0, 1))
         grid.add_row(
             "  Session",
-            ProgressBar(total=max(total, done, 1), completed=done, width=30),
-            f"{done}/~{max(total, done)} handovers",
+            ProgressBar(total=max(high, 1), completed=done, width=30),
+            f"{done} of {span} handovers · {minutes(progress.elapsed)} elapsed{left}",
         )
         self.console.print(grid)
 
 
-def summary_table(values: Mapping[str, Decimal], protocol: Protocol) -> Table:
+STOP_WORDS = {
+    "converged": "the two options closed in to one step apart",
+    "same_choice": "the participant kept choosing the same value",
+}
+
+
+def minutes(seconds: float) -> str:
+    """`12 min`, `< 1 min`."""
+    whole = round(seconds / 60)
+    return "< 1 min" if whole < 1 else f"{whole} min"
+
+
+def summary_table(
+    values: Mapping[str, Decimal],
+    protocol: Protocol,
+    tuned: Mapping[str, Mapping[str, str]] | None = None,
+) -> Table:
+    """The tuned handover: each value with its unit (the side as the participant's left or
+    right) and, when tuned in this session, how its tuning stopped in plain words."""
     table = Table(title="Tuned handover", title_justify="left")
     table.add_column("parameter")
     table.add_column("value", justify="right")
     table.add_column("unit")
+    if tuned:
+        table.add_column("comparisons", justify="right")
+        table.add_column("why it stopped")
     for name, value in values.items():
         p = protocol.parameters[name]
-        table.add_row(f"{escape(p.label)} ({name})", fmt(value), escape(p.unit))
+        unit = escape(p.unit)
+        if name == "y":
+            unit += (
+                " (centre)"
+                if value == 0
+                else (" to the participant's " + ("right" if value > 0 else "left"))
+            )
+        cells = [f"{escape(p.label)} ({name})", fmt(value), unit]
+        if tuned:
+            row = tuned.get(name, {})
+            cells += [row.get("comparisons", ""), STOP_WORDS.get(row.get("stop_reason", ""), "")]
+        table.add_row(*cells)
     return table

@@ -2,7 +2,10 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import Callable
+from decimal import Decimal
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
 
@@ -13,12 +16,12 @@ from rich.table import Table
 from opto_cli import participant, sessions, storage
 from opto_cli.answers import Answers, FileAnswers, KeyboardAnswers, SimulatedAnswers
 from opto_cli.commands.common import DataOption, ProtocolOption, console, fail, user_errors
-from opto_cli.commands.display import RichDisplay, summary_table
+from opto_cli.commands.display import RichDisplay, minutes, summary_table
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol, load_protocol
 from opto_cli.robot import Robot
 from opto_cli.session import Outcome, run_session, unfinished
-from opto_cli.vocab import HANDOVERS
+from opto_cli.vocab import EVALUATION, HANDOVERS, TUNED
 
 ChoicesOption = Annotated[
     Path | None,
@@ -43,8 +46,28 @@ NewOption = Annotated[
         "--new-session", help="Start a new session; an unfinished one is kept, marked aborted."
     ),
 ]
-GuiOption = Annotated[
-    bool, typer.Option("--gui", help="Open the pybullet window, paced to real time.")
+
+
+class View(StrEnum):
+    window = "window"
+    none = "none"
+
+
+ViewOption = Annotated[
+    View | None,
+    typer.Option(
+        "--view",
+        help="What the participant sees: window (the pybullet window, paced to real time) or "
+        "none (headless). Default: window for a keyboard session with a display ($DISPLAY).",
+    ),
+]
+GuiOption = Annotated[bool, typer.Option("--gui", help="The same as --view window.")]
+PilotOption = Annotated[
+    bool,
+    typer.Option(
+        "--pilot",
+        help="Mark the session a pilot (every --simulated one is): analysis leaves it out.",
+    ),
 ]
 RobotOption = Annotated[
     str,
@@ -84,6 +107,8 @@ def run(
     gui: GuiOption = False,
     robot: RobotOption = "simulated",
     robot_log: RobotLogOption = None,
+    view: ViewOption = None,
+    pilot: PilotOption = False,
 ) -> None:
     """Run the whole study with one participant: practice, tuning, practice, evaluation.
 
@@ -103,9 +128,10 @@ def run(
         seed,
         resume,
         new_session,
-        gui,
+        _view(view, gui, choices, simulated, robot),
         robot,
         robot_log,
+        pilot,
     )
 
 
@@ -124,6 +150,8 @@ def evaluate(
     gui: GuiOption = False,
     robot: RobotOption = "simulated",
     robot_log: RobotLogOption = None,
+    view: ViewOption = None,
+    pilot: PilotOption = False,
 ) -> None:
     """Run the evaluation alone on the participant's tuned handover, as a session of its own.
 
@@ -134,7 +162,7 @@ def evaluate(
     """
     if participant_id is None:
         try:
-            participant_id = typer.prompt("Participant id")
+            participant_id = typer.prompt("Participant id").strip()
         except (EOFError, typer.Abort):
             raise fail("no participant id given", "Pass one with --participant P07.") from None
     _run(
@@ -147,9 +175,10 @@ def evaluate(
         seed,
         resume,
         new_session,
-        gui,
+        _view(view, gui, choices, simulated, robot),
         robot,
         robot_log,
+        pilot,
     )
 
 
@@ -180,9 +209,15 @@ def list_sessions(
         "status",
         "phase",
         *numbers,
+        "answers",
+        "pilot",
         "updated",
-    ):  # fits 80
-        table.add_column(col, justify="right" if col in numbers else "left")
+    ):
+        table.add_column(
+            col,
+            justify="right" if col in numbers else "left",
+            no_wrap=col in ("participant", "session", "status", "answers", "pilot"),
+        )
     for row in rows:
         table.add_row(
             row.participant,
@@ -192,6 +227,8 @@ def list_sessions(
             str(row.handovers),
             str(row.failed),
             str(row.comparisons),
+            row.answers,
+            "yes" if row.pilot else "",
             row.updated[5:16].replace("T", " "),
         )
     console.print(table)
@@ -215,6 +252,7 @@ def _run(
     gui: bool,
     robot: str = "simulated",
     robot_log: Path | None = None,
+    pilot: bool = False,
 ) -> None:
     with user_errors():
         protocol = load_protocol(protocol_file)
@@ -232,8 +270,26 @@ def _run(
             gui=gui,
             kind=kind,
             robot_factory=factory,
+            pilot=pilot,
         )
     _report(outcome, protocol)
+
+
+def _view(view: View | None, gui: bool, choices: Path | None, simulated: bool, robot: str) -> bool:
+    """Whether the robot's window opens: --view, --gui, or by default a keyboard session on
+    the simulated robot with a display."""
+    if view is not None:
+        if gui and view is View.none:
+            raise typer.BadParameter("--gui and --view none contradict each other")
+        return view is View.window
+    if gui:
+        return True
+    return (
+        bool(os.environ.get("DISPLAY"))
+        and choices is None
+        and not simulated
+        and robot == "simulated"
+    )
 
 
 def _robot(
@@ -245,7 +301,10 @@ def _robot(
     if spec == "simulated":
         return None
     if gui:
-        raise OptoError(f"--gui opens the simulated robot's window, not {spec}'s", hint="Drop it.")
+        raise OptoError(
+            f"--view window opens the simulated robot's window, not {spec}'s",
+            hint="Drop --view window (or --gui).",
+        )
     if spec == "manual":
         from opto_cli.robot.manual import ManualRobot, RobotLog
 
@@ -290,6 +349,27 @@ def _answers(
     )
 
 
+def _summary_lines(info: storage.SessionInfo, protocol: Protocol) -> list[str]:
+    """The evaluation's score, what was hidden during it, and how long the session took."""
+    lines = []
+    trials = storage.read_rows(info.path, EVALUATION)
+    if trials:
+        right = sum(1 for row in trials if row["correct"] == "true")
+        lines.append(f"Evaluation: named their own handover in {right} of {len(trials)} trials.")
+        for row in trials:
+            p = protocol.parameters.get(row["parameter"])
+            unit = p.unit if p else ""
+            lines.append(
+                f"  trial {row['trial']}: tuned handover was {row['tuned_slot']}, answer "
+                f"{row['answer']} ({'right' if row['correct'] == 'true' else 'wrong'}); "
+                f"{row['parameter']} {row['tuned_value']} vs {row['moved_value']} {unit}"
+            )
+    seconds = float(info.meta.get("elapsed") or 0.0)
+    if seconds:
+        lines.append(f"Session length: {minutes(seconds)} at the console (pauses left out).")
+    return lines
+
+
 def _status(status: str) -> str:
     colour = {"complete": "green", "paused": "yellow", "running": "cyan", "aborted": "red"}
     return f"[{colour.get(status, 'white')}]{status}[/]"
@@ -298,8 +378,14 @@ def _status(status: str) -> str:
 def _report(outcome: Outcome, protocol: Protocol) -> None:
     info = outcome.info
     if outcome.status == "complete":
-        if outcome.values:
-            console.print(summary_table(outcome.values, protocol))
+        tuned = {row["parameter"]: row for row in storage.read_rows(info.path, TUNED)}
+        values = outcome.values or {
+            name: Decimal(value) for name, value in (info.meta.get("tuned") or {}).items()
+        }
+        if values:
+            console.print(summary_table(values, protocol, tuned))
+        for line in _summary_lines(info, protocol):
+            console.print(line, markup=False)
         console.print(f"[bold green]Session complete.[/] Data in {info.path}")
         return
     console.print(f"[bold yellow]{outcome.message}[/]")

@@ -10,7 +10,7 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from opto_cli.analysis import load
+from opto_cli.analysis import load, select
 from opto_cli.analysis.rules import ChoiceLogError, effective_choices
 from opto_cli.cli import app
 from opto_cli.errors import OptoError
@@ -234,7 +234,8 @@ def test_the_later_full_session_counts_and_evaluation_sessions_add_trials(make_s
     make_study("P01", seed=9)  # a second full run: P01/S2
     study = load.load_study(root)
     assert study.sessions["session"].tolist() == ["S2"]
-    assert study.notes == ["P01/S1 not used: P01/S2 is P01's later full session"]
+    notes = [n for n in study.notes if not n.startswith(select.SIMULATED_STUDY)]
+    assert notes == ["P01/S1 not used: P01/S2 is P01's later full session"]
 
 
 def test_the_same_session_twice_under_the_folder_is_refused(make_study) -> None:
@@ -316,7 +317,10 @@ def test_a_format_2_study_needs_no_protocol_file(make_study, tmp_path) -> None:
     assert result.exit_code == 0, result.output
     stats = json.loads(result.stdout)
     assert stats["protocols"] == [{"name": "handover", "sha256": protocol.sha256, "sessions": 3}]
-    assert stats["data"]["participants"] == 3 and stats["data"]["notes"] == []
+    notes = stats["data"]["notes"]
+    assert stats["data"]["participants"] == 3 and notes == [
+        f"{select.SIMULATED_STUDY} (not study data)."
+    ]
     study = load.load_study(root)
     assert study.protocols[0].source == "session.json"
     assert study.protocols[0].path == str(path)
@@ -399,7 +403,7 @@ def test_a_session_json_the_analysis_cannot_use_is_malformed(make_study, change,
 def test_protocol_is_said_to_be_unused_when_every_session_carries_its_text(make_study) -> None:
     root = make_study("P01")
     study = load.load_study(root, protocol=STUDY_PROTOCOL)
-    assert study.notes == [
+    assert [n for n in study.notes if not n.startswith(select.SIMULATED_STUDY)] == [
         f"--protocol {STUDY_PROTOCOL} is not used: every session carries the text of the "
         "protocol it ran under"
     ]
