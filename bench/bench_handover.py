@@ -1,6 +1,7 @@
 """Speed of one simulated handover, next to the raw stepping rate of the same scene.
 
-Run: .venv/bin/python bench/bench_handover.py [--repeat N]. Aim (issue 3): a handover runs at
+Run: .venv/bin/python bench/bench_handover.py [--repeat N]: before (every step, `fast=False`)
+and after (stepping only what can touch, the default). Aim (issue 3): a handover runs at
 50x real time or better headless on one core, and the controller's own work costs under 20% of
 the raw stepping rate. Figures are medians over --repeat runs, all from this one invocation.
 """
@@ -20,6 +21,17 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--repeat", type=int, default=7)
     args = parser.parse_args()
+    for fast in (False, True):
+        print(
+            "before: every step at the full rate (fast=False)"
+            if not fast
+            else "after: stepping only what can touch (fast=True, the default)"
+        )
+        bench(args.repeat, fast)
+    return 0
+
+
+def bench(repeat: int, fast: bool) -> None:
     config = RobotConfig()
     params = HandoverParams(v_max=0.4, x=0.9, y=0.0, z=0.25, f_min=17.0)  # the practice values
     person = PersonTiming()
@@ -28,6 +40,7 @@ def main() -> int:
     robot = open_robot(config)
     opened = time.perf_counter() - started
     assert isinstance(robot, SimRobot)
+    robot.fast = fast
     with robot:
         started = time.perf_counter()
         first = robot.handover(params, person, seed=0)
@@ -37,7 +50,7 @@ def main() -> int:
         p, c = robot._p, robot._c
         steps = 2400
         raw = []
-        for _ in range(args.repeat):
+        for _ in range(repeat):
             p.restoreState(robot._state, physicsClientId=c)
             t0 = time.perf_counter()
             for _ in range(steps):
@@ -58,7 +71,7 @@ def main() -> int:
 
         robot._step = timed_step
         walls, in_steps = [], []
-        for _ in range(args.repeat):
+        for _ in range(repeat):
             inside[0] = 0.0
             t0 = time.perf_counter()
             result = robot.handover(params, person, seed=0)
@@ -72,20 +85,19 @@ def main() -> int:
     step_rate = 1.0 / config.timestep
     n_steps = round(result.duration / config.timestep)
 
-    print(f"scene load (open_robot): {opened:.3f} s")
+    print(f"  scene load (open_robot): {opened:.3f} s")
     print(
-        f"raw stepping, same scene: {raw_rate:,.0f} steps/s = "
+        f"  raw stepping, same scene: {raw_rate:,.0f} steps/s = "
         f"{raw_rate / step_rate:.0f}x real time ({config.timestep * 1000:.2f} ms steps)"
     )
     print(
-        f"handover (practice values, {result.duration:.2f} s simulated, {n_steps} steps): "
+        f"  handover (practice values, {result.duration:.2f} s simulated, {n_steps} steps): "
         f"{wall * 1000:.0f} ms wall = {sim_rate:.0f} simulated s per wall s "
         f"({n_steps / wall:,.0f} steps/s)"
     )
-    print(f"  first handover to a new target (IK planning included): {cold * 1000:.0f} ms")
-    print(f"ratio handover / raw stepping: {sim_rate / (raw_rate / step_rate):.2f}")
-    print(f"  controller's own share of the handover's wall time: {share:.0%}")
-    return 0
+    print(f"    first handover to a new target (IK planning included): {cold * 1000:.0f} ms")
+    print(f"  ratio handover / raw stepping: {sim_rate / (raw_rate / step_rate):.2f}")
+    print(f"    controller's own share of the handover's wall time: {share:.0%}")
 
 
 if __name__ == "__main__":

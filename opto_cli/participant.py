@@ -18,6 +18,36 @@ The population lives in the protocol's `[participant]` table:
   per step of distance from their ideal, and `discomfort_pull`, the relative slow-down of their
   pull per step: a handover near their preference is taken sooner and more fluently.
 
+The answer model has named parts, each a standard piece of psychophysics, each tied to what
+the paper reports:
+
+- `threshold.<parameter>` (steps), a discrimination threshold (the just-noticeable difference):
+  when the two options' distances from the ideal differ by less, the handovers feel the same.
+  Two handovers one small step apart are hard to tell apart (V-C: "the handovers were still
+  relatively similar to each other"), and an OA that shows indistinguishable pairs meets this.
+- `choice.lapse`, a lapse rate: that share of answers is given at random whatever the pair
+  (attention lapses; Wichmann & Hill 2001), so even a clear pair is sometimes answered wrongly.
+- the indifference rule: a person who feels no difference keeps the previous winner, which the
+  OA shows first (option 1) after the first comparison (a status-quo default). Repeated, it
+  meets the OA's four-in-a-row stop, which is why the paper's tuning ended after 18-21
+  comparisons (V-B) rather than walking on through pairs nobody could tell apart.
+- `recognition.<parameter>` (steps), recognition in the evaluation as its own, noisier task:
+  naming one's own handover later is a judgement against a remembered ideal, not two handovers
+  side by side (memory noise), so it takes its own noise; an indifferent person guesses.
+  The paper's evaluation scores (V-C: speed 0.75, force 0.58, location 0.53) are lower than the
+  consistency of the tuning answers implies (DESIGN.md: one noise cannot give both).
+- `choice.p_right`, handedness: the share of right-handed people; a person who does not keep
+  the side at the centre wants it on their dominant hand's side (V-B: all 8 of 30 who moved it).
+- the fluency effect of a handover near one's ideal (`timing.discomfort_delay`,
+  `timing.discomfort_pull`): they react sooner and pull more briskly, which shortens the
+  functional delay and the person's active time after tuning (V-E: F-DEL down, H-IDLE up).
+- `failures`: per handover, `weak_pull` (the pull stays below F_min until the robot's timeout:
+  a `no_release`, run by the simulation), `fumble` (the person fumbles the grasp: a `drop`)
+  and `robot_fault` (the controller finds no collision-free trajectory: a `no_trajectory`, as
+  three of the paper's failures, V-A). Their sum is the paper's failure rate (0.54%, V-A).
+- `session.reset_time` (s): the time between handovers in which nothing moves (the
+  experimenter readies the next one), added to the session's clock, never stepped.
+
 The noise defaults are calibrated (`opto simulate calibrate`, `opto_cli.study.calibrate`) so
 that a simulated participant names their tuned handover in the evaluation about as often as the
 paper's participants did.
@@ -35,7 +65,7 @@ from decimal import Decimal
 from opto_cli.population import Population
 from opto_cli.protocol import Protocol
 from opto_cli.robot.limits import clip_person
-from opto_cli.robot.types import PersonTiming
+from opto_cli.robot.types import HandoverResult, PersonTiming
 
 
 @dataclass(frozen=True)
@@ -49,28 +79,68 @@ class SimulatedParticipant:
     timing: PersonTiming
     discomfort_delay: float
     discomfort_pull: float = 0.0
+    recognition: Mapping[str, float] | None = None  # evaluation noise (None: `noise`)
+    threshold: Mapping[str, float] | None = None  # steps (None: 0)
+    lapse: float = 0.0
+    dominant: str = "right"  # the dominant hand: "right" or "left"
+    weak_pull: float = 0.0
+    fumble: float = 0.0
+    robot_fault: float = 0.0
+    reset_time: float = 0.0
 
     def distance(self, parameter: str, value: Decimal | float) -> float:
         """How far `value` is from this person's ideal, in steps of the parameter."""
         return abs(float(value) - self.ideal[parameter]) / self.steps[parameter]
 
-    def p_nearer(self, parameter: str, option_1: Decimal, option_2: Decimal) -> float:
-        """The chance of choosing the option nearer this person's ideal."""
+    def p_nearer(
+        self, parameter: str, option_1: Decimal, option_2: Decimal, sigma: float | None = None
+    ) -> float:
+        """The chance of choosing the option nearer this person's ideal when they feel a
+        difference (Φ(Δ/σ); `sigma` defaults to the tuning noise)."""
         d1, d2 = self._distance(parameter, option_1), self._distance(parameter, option_2)
         delta = abs(d1 - d2)
-        sigma = self.noise[parameter]
+        sigma = self.noise[parameter] if sigma is None else sigma
         if sigma <= 0:
             return 1.0
         return 0.5 * (1.0 + math.erf(delta / (sigma * math.sqrt(2.0))))
 
+    def feels_same(self, parameter: str, option_1: Decimal, option_2: Decimal) -> bool:
+        """Whether the two options' distances differ by less than the discrimination threshold."""
+        theta = (self.threshold or {}).get(parameter, 0.0)
+        d1, d2 = self._distance(parameter, option_1), self._distance(parameter, option_2)
+        return abs(d1 - d2) < theta
+
+    def lapses(self, question: str) -> int | None:
+        """1 or 2 at random when this answer is a lapse (probability `lapse`), else None."""
+        if self.lapse <= 0:
+            return None
+        rng = random.Random(f"{self.seed}/lapse/{question}")
+        if rng.random() < self.lapse:
+            return 1 if rng.random() < 0.5 else 2
+        return None
+
     def choose(self, parameter: str, option_1: Decimal, option_2: Decimal, question: str) -> int:
-        """1 or 2 for the pair shown; `question` names which comparison it is (for the seed)."""
+        """1 or 2 for the pair shown; `question` names which comparison it is (for the seed).
+
+        A lapse answers at random; a pair below the threshold keeps the previous winner (option
+        1, which the OA shows first); otherwise the nearer option with probability Φ(Δ/σ).
+        """
+        lapse = self.lapses(f"choice/{question}")
+        if lapse is not None:
+            return lapse
+        if self.feels_same(parameter, option_1, option_2):
+            return 1
+        return self._judge(parameter, option_1, option_2, self.noise[parameter], question)
+
+    def _judge(
+        self, parameter: str, option_1: Decimal, option_2: Decimal, sigma: float, question: str
+    ) -> int:
         d1, d2 = self._distance(parameter, option_1), self._distance(parameter, option_2)
         nearer = 1 if d1 <= d2 else 2
-        if self.noise[parameter] <= 0:
+        if sigma <= 0:
             return nearer
         rng = random.Random(f"{self.seed}/choice/{question}")
-        if rng.random() < self.p_nearer(parameter, option_1, option_2):
+        if rng.random() < self.p_nearer(parameter, option_1, option_2, sigma):
             return nearer
         return 3 - nearer
 
@@ -108,10 +178,47 @@ class SimulatedParticipant:
     ) -> int:
         """Which slot (1 or 2) this person names as their own in an evaluation trial.
 
-        They name the handover that feels nearer their ideal, with the same noise as a choice.
+        Recognition from memory, its own noisier judgement: they name the handover that feels
+        nearer their remembered ideal with the recognition noise; a lapse answers at random,
+        and one who feels no difference (below the threshold) guesses.
         """
         shown = (tuned, moved) if tuned_slot == 1 else (moved, tuned)
-        return self.choose(parameter, shown[0], shown[1], f"identify/{question}")
+        key = f"identify/{question}"
+        lapse = self.lapses(f"choice/{key}")
+        if lapse is not None:
+            return lapse
+        if self.feels_same(parameter, shown[0], shown[1]):
+            return 1 if random.Random(f"{self.seed}/guess/{key}").random() < 0.5 else 2
+        sigma = (self.recognition or self.noise)[parameter]
+        return self._judge(parameter, shown[0], shown[1], sigma, key)
+
+    def failure_draws(self, handover: str) -> tuple[float, float, float]:
+        """The uniform draws deciding a weak pull, a fumble and a robot fault of one handover."""
+        rng = random.Random(f"{self.seed}/failure/{handover}")
+        return rng.random(), rng.random(), rng.random()
+
+    def outcome(self, result: HandoverResult, handover: str) -> HandoverResult:
+        """The robot's result with the modelled fumbles and robot faults applied.
+
+        A robot fault is a `no_trajectory` (nothing moved: an empty timeline, no time); a
+        fumble turns a successful handover into a `drop` (its timeline kept). A weak pull is
+        not here: `person_timing` gives the simulation a pull that never reaches F_min.
+        """
+        _, fumble, fault = self.failure_draws(handover)
+        if fault < self.robot_fault:
+            return replace(
+                result,
+                success=False,
+                failure="no_trajectory",
+                reached=result.target,
+                peak_speed=0.0,
+                release_force=0.0,
+                duration=0.0,
+                timeline=(),
+            )
+        if result.success and fumble < self.fumble:
+            return replace(result, success=False, failure="drop")
+        return result
 
     def person_timing(self, values: Mapping[str, Decimal], handover: str) -> PersonTiming:
         """The timing of one handover: slower to react and to pull the further it is from
@@ -122,13 +229,15 @@ class SimulatedParticipant:
         )
         jitter = 1.0 + 0.05 * (rng.random() * 2.0 - 1.0)
         pull_jitter = 1.0 + 0.05 * (rng.random() * 2.0 - 1.0)
-        return clip_person(
-            replace(
-                self.timing,
-                reaction_time=(self.timing.reaction_time + self.discomfort_delay * off) * jitter,
-                pull_rate=self.timing.pull_rate / (1.0 + self.discomfort_pull * off) * pull_jitter,
-            )
+        timing = replace(
+            self.timing,
+            reaction_time=(self.timing.reaction_time + self.discomfort_delay * off) * jitter,
+            pull_rate=self.timing.pull_rate / (1.0 + self.discomfort_pull * off) * pull_jitter,
         )
+        if "f_min" in values and self.failure_draws(handover)[0] < self.weak_pull:
+            # a weak pull: it tops out below F_min, and the robot times out (no_release)
+            timing = replace(timing, max_pull=0.7 * float(values["f_min"]))
+        return clip_person(timing)
 
     def _distance(self, parameter: str, value: Decimal) -> float:
         return abs(float(value) - self.ideal[parameter]) / self.steps[parameter]
@@ -144,6 +253,7 @@ def draw(protocol: Protocol, seed: int, pop: Population | None = None) -> Simula
     """The simulated participant of `seed`: the same seed gives the same person."""
     pop = pop or protocol.population
     rng = random.Random(f"{seed}/person")
+    dominant = "right" if random.Random(f"{seed}/hand").random() < pop.p_right else "left"
     ideal: dict[str, float] = {}
     for name, param in protocol.parameters.items():
         lo, hi = float(param.minimum), float(param.maximum)
@@ -154,7 +264,9 @@ def draw(protocol: Protocol, seed: int, pop: Population | None = None) -> Simula
             if rng.random() < dist.p_centre:
                 value = dist.mean
             else:
-                sign = 1.0 if rng.random() < dist.p_right else -1.0
+                rng.random()  # (the draw of an older model's side; kept so the seeds stay)
+                # the dominant hand's side: the robot's +y is the person's right
+                sign = 1.0 if dominant == "right" else -1.0
                 value = dist.mean + sign * abs(rng.gauss(dist.sd * 2.0, dist.sd))
         else:
             value = rng.gauss(dist.mean, dist.sd)
@@ -173,4 +285,12 @@ def draw(protocol: Protocol, seed: int, pop: Population | None = None) -> Simula
         timing=timing,
         discomfort_delay=pop.discomfort_delay,
         discomfort_pull=pop.discomfort_pull,
+        recognition=dict(pop.recognition_noise),
+        threshold=dict(pop.thresholds),
+        lapse=pop.lapse,
+        dominant=dominant,
+        weak_pull=pop.weak_pull,
+        fumble=pop.fumble,
+        robot_fault=pop.robot_fault,
+        reset_time=pop.reset_time,
     )

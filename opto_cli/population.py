@@ -44,10 +44,33 @@ class Population:
     timing_sd: float  # relative spread of each timing value between people
     discomfort_delay: float
     discomfort_pull: float = 0.0
+    recognition: Mapping[str, float] | None = None  # evaluation noise, steps (None: `noise`)
+    threshold: Mapping[str, float] | None = None  # discrimination threshold, steps (None: 0)
+    lapse: float = 0.0  # share of answers given at random
+    p_right: float = 0.9  # share of right-handed people
+    weak_pull: float = 0.0  # per handover: the pull stays below F_min until the timeout
+    fumble: float = 0.0  # per handover: the person fumbles the grasp and drops the object
+    robot_fault: float = 0.0  # per handover: the robot's controller finds no trajectory
+    reset_time: float = 0.0  # s between handovers, nothing moving (added to the clock)
 
     def with_noise(self, factor: float) -> Population:
-        """The same people with every noise multiplied by `factor` (0: perfectly consistent)."""
-        return replace(self, noise={k: v * factor for k, v in self.noise.items()})
+        """The same people with every noise multiplied by `factor` (0: perfectly consistent):
+        tuning and recognition noise, threshold and lapse alike."""
+        return replace(
+            self,
+            noise={k: v * factor for k, v in self.noise.items()},
+            recognition={k: v * factor for k, v in self.recognition_noise.items()},
+            threshold={k: v * factor for k, v in self.thresholds.items()},
+            lapse=min(self.lapse * factor, 1.0),
+        )
+
+    @property
+    def recognition_noise(self) -> Mapping[str, float]:
+        return self.recognition if self.recognition is not None else self.noise
+
+    @property
+    def thresholds(self) -> Mapping[str, float]:
+        return self.threshold if self.threshold is not None else dict.fromkeys(self.noise, 0.0)
 
     def with_uniform_ideals(self) -> Population:
         """The same noise and timing, ideals drawn uniformly over each parameter's range."""
@@ -62,25 +85,36 @@ def parse_population(
     `midpoints` are the protocol's parameters (a normal ideal without a mean is centred on the
     range), `person` the protocol's `[person]` timing that the population's timing varies.
     """
+    known = (
+        "ideal",
+        "noise",
+        "recognition",
+        "threshold",
+        "choice",
+        "failures",
+        "session",
+        "timing",
+    )
     for key in table:
-        if key not in ("ideal", "noise", "timing"):
-            raise PopulationError(key, "unknown key; expected one of: ideal, noise, timing")
+        if key not in known:
+            raise PopulationError(key, f"unknown key; expected one of: {', '.join(known)}")
     ideal_table = _table(table, "ideal")
-    noise_table = _table(table, "noise")
     ideal: dict[str, IdealDistribution] = {}
-    noise: dict[str, float] = {}
     for name, midpoint in midpoints.items():
         ideal[name] = _ideal(ideal_table.get(name), name, midpoint)
-        value = noise_table.get(name, 0.0)
-        if not _is_number(value) or value < 0:
-            raise PopulationError(f"noise.{name}", f"expected a number ≥ 0 (steps), got {value!r}")
-        noise[name] = float(value)
     for key in ideal_table:
         if key not in midpoints:
             raise PopulationError(f"ideal.{key}", "unknown parameter")
-    for key in noise_table:
-        if key not in midpoints:
-            raise PopulationError(f"noise.{key}", "unknown parameter")
+    noise = _per_parameter(table, "noise", midpoints, {})
+    recognition = (
+        _per_parameter(table, "recognition", midpoints, noise) if "recognition" in table else None
+    )
+    threshold = _per_parameter(table, "threshold", midpoints, {}) if "threshold" in table else None
+    choice = _scalars(table, "choice", {"lapse": 0.0, "p_right": 0.9}, probability=True)
+    failures = _scalars(
+        table, "failures", {"weak_pull": 0.0, "fumble": 0.0, "robot_fault": 0.0}, probability=True
+    )
+    session = _scalars(table, "session", {"reset_time": 0.0}, probability=False)
     timing_table = dict(_table(table, "timing"))
     timing_sd = timing_table.pop("sd", 0.1)
     discomfort = timing_table.pop("discomfort_delay", 0.1)
@@ -106,8 +140,53 @@ def parse_population(
         timing_values[key] = float(value)
     timing = replace(person, **timing_values)
     return Population(
-        ideal, noise, timing, float(timing_sd), float(discomfort), float(discomfort_pull)
+        ideal,
+        noise,
+        timing,
+        float(timing_sd),
+        float(discomfort),
+        float(discomfort_pull),
+        recognition=recognition,
+        threshold=threshold,
+        **choice,
+        **failures,
+        **session,
     )
+
+
+def _per_parameter(
+    table: Mapping[str, Any], key: str, midpoints: Mapping[str, float], default: Mapping[str, float]
+) -> dict[str, float]:
+    """A `[participant.<key>]` table of one number ≥ 0 (steps) per parameter."""
+    sub = _table(table, key)
+    for name in sub:
+        if name not in midpoints:
+            raise PopulationError(f"{key}.{name}", "unknown parameter")
+    out: dict[str, float] = {}
+    for name in midpoints:
+        value = sub.get(name, default.get(name, 0.0))
+        if not _is_number(value) or value < 0:
+            raise PopulationError(f"{key}.{name}", f"expected a number ≥ 0 (steps), got {value!r}")
+        out[name] = float(value)
+    return out
+
+
+def _scalars(
+    table: Mapping[str, Any], key: str, defaults: Mapping[str, float], probability: bool
+) -> dict[str, float]:
+    """A `[participant.<key>]` table of named numbers ≥ 0 (probabilities: at most 1)."""
+    sub = _table(table, key)
+    out = dict(defaults)
+    for name, value in sub.items():
+        if name not in defaults:
+            raise PopulationError(
+                f"{key}.{name}", f"unknown key; expected one of: {', '.join(defaults)}"
+            )
+        if not _is_number(value) or value < 0 or (probability and value > 1):
+            what = "a probability in [0, 1]" if probability else "a number ≥ 0"
+            raise PopulationError(f"{key}.{name}", f"expected {what}, got {value!r}")
+        out[name] = float(value)
+    return out
 
 
 def _table(table: Mapping[str, Any], key: str) -> Mapping[str, Any]:

@@ -362,7 +362,7 @@ def identification(
     `pool` the people are split into chunks, one task each; the counts are the same.
     """
     base = pop or protocol.population
-    pop_sigma = replace(base, noise={**base.noise, parameter: sigma})
+    pop_sigma = replace(base, recognition={**base.recognition_noise, parameter: sigma})
     if pool is None:
         correct, total = _identify(protocol, parameter, seed, pop_sigma, range(participants))
     else:
@@ -401,8 +401,9 @@ def calibration_table(
     pop = protocol.population
     rows = []
     for name, target in calibration_targets(protocol).items():
-        share, n = identification(protocol, name, pop.noise[name], participants, seed, pop, pool)
-        rows.append(CalibrationRow(name, target, share, n, pop.noise[name]))
+        sigma = pop.recognition_noise[name]
+        share, n = identification(protocol, name, sigma, participants, seed, pop, pool)
+        rows.append(CalibrationRow(name, target, share, n, sigma))
     return rows
 
 
@@ -452,7 +453,8 @@ def calibrate(
 
 
 def noise_for_protocol(rows: Sequence[CalibrationRow], protocol: Protocol) -> dict[str, float]:
-    """[participant.noise] from a calibration: y and z (never moved in the evaluation) take x's."""
+    """[participant.recognition] from a calibration: y and z take x's (the evaluation never
+    moves them)."""
     found = {r.parameter: r.sigma for r in rows}
     out = {}
     for name in protocol.parameters:
@@ -461,5 +463,5 @@ def noise_for_protocol(rows: Sequence[CalibrationRow], protocol: Protocol) -> di
         elif name in ("y", "z") and "x" in found:
             out[name] = found["x"]
         else:
-            out[name] = protocol.population.noise[name]
+            out[name] = protocol.population.recognition_noise[name]
     return out

@@ -3,7 +3,10 @@
 from __future__ import annotations
 
 import dataclasses
+import math
 import statistics
+from dataclasses import replace
+from decimal import Decimal
 from decimal import Decimal as D
 from pathlib import Path
 
@@ -21,7 +24,10 @@ NAMES = ("v_max", "x", "y", "z", "f_min")
 def person(protocol: Protocol, seed: int = 7, noise: float | None = None) -> P.SimulatedParticipant:
     pop = protocol.population
     if noise is not None:
-        pop = dataclasses.replace(pop, noise={k: noise for k in pop.noise})
+        # the probit part alone: no threshold, no lapse
+        pop = dataclasses.replace(
+            pop, noise={k: noise for k in pop.noise}, threshold=None, lapse=0.0
+        )
     return P.draw(protocol, seed, pop)
 
 
@@ -80,7 +86,9 @@ def test_the_chance_of_the_nearer_option_grows_with_the_difference(protocol) -> 
 
 
 def test_choosing_among_several_parameters_weighs_each_by_its_noise(protocol) -> None:
-    p = person(protocol, 5)
+    p = replace(
+        person(protocol, 5), noise={**person(protocol, 5).noise, "v_max": 1.6, "f_min": 3.42}
+    )
     ideal = {n: D(str(round(p.ideal[n], 3))) for n in ("v_max", "f_min")}
     # option 2 is one step off in speed (sensitive) and in force (noisy): option 1 is at the ideal
     near = dict(ideal)
@@ -118,7 +126,8 @@ def test_population_follows_the_papers_tendencies(protocol) -> None:
     centred = [p for p in people if p.ideal["y"] == 0.0]
     assert len(centred) / len(people) == pytest.approx(0.73, abs=0.03)
     right = [p for p in people if p.ideal["y"] > 0]
-    assert len(right) / (len(people) - len(centred)) == pytest.approx(0.85, abs=0.04)
+    assert len(right) / (len(people) - len(centred)) == pytest.approx(0.9, abs=0.04)
+    assert all((p.ideal["y"] > 0) == (p.dominant == "right") for p in people if p.ideal["y"])
     for p in people[:200]:
         for n in NAMES:
             param = protocol.parameters[n]
@@ -158,3 +167,85 @@ def test_bad_timing_keys_are_named(tmp_path, line, key) -> None:
     with pytest.raises(ProtocolError) as err:
         load_protocol(path)
     assert err.value.key == key
+
+
+# --- the answer model's parts ---------------------------------------------------------------
+
+
+def _person(protocol, **changes):
+    return replace(P.draw(protocol, 7), **changes)
+
+
+def test_below_the_threshold_two_near_values_keep_the_previous_winner(protocol) -> None:
+    """Indifference rule: a pair that feels the same keeps option 1 (the OA's previous
+    winner), so repeated it meets the four-in-a-row stop; above the threshold it is judged."""
+    p = _person(
+        protocol,
+        ideal={**P.draw(protocol, 7).ideal, "v_max": 0.5},
+        threshold={n: 1.0 for n in NAMES},
+        lapse=0.0,
+    )
+    near = [p.choose("v_max", Decimal("0.4"), Decimal("0.55"), f"q{i}") for i in range(200)]
+    assert set(near) == {1}  # |1.0 - 0.5| steps < threshold
+    far = [p.choose("v_max", Decimal("0.1"), Decimal("0.5"), f"q{i}") for i in range(200)]
+    assert far.count(2) > 190
+
+
+def test_below_the_threshold_recognition_is_a_coin_flip(protocol) -> None:
+    p = _person(protocol, threshold={n: 1.0 for n in NAMES}, lapse=0.0)
+    tuned = Decimal(str(round(p.ideal["v_max"], 1)))
+    moved = tuned + Decimal("0.05")
+    hits = sum(
+        p.identify("v_max", tuned, moved, 1 + i % 2, f"t{i}") == 1 + i % 2 for i in range(10_000)
+    )
+    assert 0.48 < hits / 10_000 < 0.52
+
+
+def test_lapses_answer_at_random_at_their_rate(protocol) -> None:
+    p = _person(
+        protocol, lapse=0.2, threshold={n: 0.0 for n in NAMES}, noise=dict.fromkeys(NAMES, 0.0)
+    )
+    lapses = [p.lapses(f"choice/q{i}") for i in range(10_000)]
+    share = sum(x is not None for x in lapses) / 10_000
+    assert abs(share - 0.2) < 3 * math.sqrt(0.2 * 0.8 / 10_000)
+
+
+def test_recognition_is_noisier_than_tuning(protocol) -> None:
+    p = P.draw(protocol, 3)
+    for name in NAMES:
+        assert p.recognition[name] >= p.noise[name]
+
+
+def test_the_side_goes_to_the_dominant_hand(protocol) -> None:
+    people = [P.draw(protocol, P.seed_for(9, i)) for i in range(3000)]
+    moved = [p for p in people if p.ideal["y"] != 0.0]
+    assert moved and all((p.ideal["y"] > 0) == (p.dominant == "right") for p in moved)
+    right = sum(p.dominant == "right" for p in people) / len(people)
+    assert abs(right - protocol.population.p_right) < 3 * math.sqrt(0.09 / len(people))
+
+
+@pytest.mark.parametrize("cause", ["weak_pull", "fumble", "robot_fault"])
+def test_failure_rates_are_within_their_binomial_interval(protocol, cause: str) -> None:
+    """10,000 draws of each modelled failure cause at its protocol rate."""
+    from opto_cli.robot.types import HandoverResult
+
+    p = _person(protocol, weak_pull=0.01, fumble=0.01, robot_fault=0.01)
+    ok = HandoverResult(True, None, (0.9, 0.0, 0.25), (0.9, 0.0, 0.25), 0.4, 17.0, 12.0)
+    values = protocol.practice_values()
+    n, hits = 10_000, 0
+    for i in range(n):
+        key = f"h{i}"
+        if cause == "weak_pull":
+            hits += p.person_timing(values, key).max_pull < float(values["f_min"])
+        else:
+            failure = p.outcome(ok, key).failure
+            hits += failure == ("drop" if cause == "fumble" else "no_trajectory")
+    half = 3.3 * math.sqrt(0.01 * 0.99 / n)
+    assert abs(hits / n - 0.01) < half
+
+
+def test_a_handover_near_the_ideal_is_taken_sooner(protocol) -> None:
+    p = P.draw(protocol, 5)
+    ideal = {n: Decimal(str(round(v, 3))) for n, v in p.ideal.items()}
+    far = protocol.practice_values()
+    assert p.person_timing(ideal, "a").reaction_time < p.person_timing(far, "a").reaction_time

@@ -62,7 +62,15 @@ def test_algorithm_study_table_shows_every_reading_and_the_time() -> None:
 def test_calibrate_prints_the_table_and_the_protocol_lines(tmp_path: Path) -> None:
     result = simulate("calibrate", "--participants", "200", "--out", str(tmp_path))
     assert result.exit_code == 0, result.output
-    for text in ("target", "simulated", "sigma", "0.75", "0.58", "0.53", "[participant.noise]"):
+    for text in (
+        "target",
+        "simulated",
+        "sigma",
+        "0.75",
+        "0.58",
+        "0.53",
+        "[participant.recognition]",
+    ):
         assert text in result.output
     table = pd.read_csv(tmp_path / "calibration.csv")
     assert set(table["parameter"]) == {"v_max", "f_min", "x"}
@@ -108,10 +116,10 @@ def test_an_unwritable_out_folder_is_a_clean_error(tmp_path: Path) -> None:
 
 
 def test_a_calibration_target_out_of_reach_is_a_clean_error() -> None:
-    # 20 people are too few: at sigma 40 the grip share is still above the paper's 0.58.
-    result = simulate("calibrate", "-n", "20")
+    # 3 people are too few: their location share cannot reach the paper's 0.53.
+    result = simulate("calibrate", "-n", "3")
     assert result.exit_code == 2, result.output
-    assert "f_min: target 0.58 is outside what the noise can reach" in result.output
+    assert "x: target 0.53 is outside what the noise can reach" in result.output
     assert "Traceback" not in result.output
 
 

@@ -58,6 +58,7 @@ def register(app: typer.Typer) -> None:
     group.command("cohort")(cohort_command)
     group.command("algorithm")(algorithm)
     group.command("calibrate")(calibrate)
+    group.command("replicate")(replicate_command)
     app.add_typer(group)
 
 
@@ -101,6 +102,56 @@ def _finite(value: float) -> float:
     if not math.isfinite(value):
         raise typer.BadParameter(f"must be a finite number, got {value}")
     return value
+
+
+def replicate_command(
+    participants: Annotated[
+        int, typer.Option("--participants", "-n", min=1, help="Participants per cohort.")
+    ] = 30,
+    cohorts: Annotated[int, typer.Option("--cohorts", "-k", min=1, help="Cohorts.")] = 5,
+    seed: SeedOption = 1,
+    workers: WorkersOption = None,
+    engine: EngineOption = EngineChoice.process,
+    address: AddressOption = None,
+    out: Annotated[
+        Path, typer.Option("--out", help="Folder for the cohorts and the report.")
+    ] = Path("replication"),
+    protocol_file: ProtocolOption = None,
+) -> None:
+    """K simulated cohorts on the simulated Sawyer, scored against the paper's Results.
+
+    Cohort k (seed S + k - 1) is an ordinary data folder OUT/cohort_k; every figure comes from
+    the analysis (opto analyze's own measures). Writes OUT/replication.json (per target: paper,
+    mean, sd, within), OUT/replication.md and OUT/replication.png. Rerunning skips the sessions
+    already complete.
+
+    Example: opto simulate replicate --participants 30 --cohorts 5 --seed 1 --out replication
+    """
+    from opto_cli import replicate
+
+    chosen = _engine(engine, workers or max(1, os.cpu_count() or 1), address)
+    with user_errors():
+        protocol = load_protocol(protocol_file)
+        _mkdir(out)
+        start = time.perf_counter()
+
+        def done(k: int, folder: Path) -> None:
+            console.print(
+                f"cohort {k + 1}/{cohorts} ({folder}): {time.perf_counter() - start:.0f} s"
+            )
+
+        table = replicate.run(protocol, out, participants, cohorts, seed, chosen, done)
+    view = Table(box=box.SIMPLE_HEAD, title=f"{cohorts} cohorts of {participants}, seed {seed}")
+    for col in ("target", "paper", "mean", "sd", "within"):
+        view.add_column(col, justify="left" if col in ("target", "paper") else "right")
+    for name, row in table.items():
+        fmt = replicate._fmt
+        what = "p " if row["measure"] == "p" else ""
+        view.add_row(
+            name, row["paper"], what + fmt(row["mean"]), fmt(row["sd"]), f"{row['within']:.0%}"
+        )
+    console.print(view)
+    console.print(f"Wrote {out / 'replication.json'}, replication.md and replication.png")
 
 
 def cohort_command(
@@ -214,7 +265,7 @@ def calibrate(
 
     With it, simulated participants name their tuned handover against one moved 1–2 steps as
     often as the paper's participants did; it prints the lines for the protocol's
-    participant.noise table. Each noise level tried runs the people in chunks, one process or
+    participant.recognition table. Each noise level tried runs the people in chunks, one process or
     Ray task each.
 
     Example: opto simulate calibrate --participants 10000
@@ -511,7 +562,7 @@ def _calibrate(
     console.print(table)
     noise = study.noise_for_protocol(rows, protocol)
     console.print("For the protocol (y and z are never moved in the evaluation: x's noise):")
-    console.print("[participant.noise]", markup=False)
+    console.print("[participant.recognition]", markup=False)
     for name, value in noise.items():
         console.print(f"{name} = {value:g}", markup=False)
     if out is not None:

@@ -67,7 +67,7 @@ def render_handover(
     if not os.access(parent, os.W_OK) or (out.exists() and not os.access(out, os.W_OK)):
         raise OptoError(f"cannot write {out}: permission denied")
 
-    with SimRobot(config) as robot:
+    with SimRobot(config, fast=False) as robot:  # pictures need every step
         result = robot.handover(params, person, seed)
         moments = keyframes(result)
         if not moments:

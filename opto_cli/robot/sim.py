@@ -19,6 +19,18 @@ coefficients and solver settings, not by F_min, whereas the constraint holds the
 and its reaction force (`getConstraintState`) is exactly the load a wrist force sensor reads. The
 release is then the controller's decision, as on the real robot.
 
+Stepping only what can touch (`fast`, the default headless): the motions the planner has
+already checked clear of the table, the floor and the person (descend, lift, move, reach,
+retract) and the carry back through free air are followed kinematically: the arm is set to the
+motion's last sample (the object with it while it is grasped) and the clock advances by the
+motion's steps. Time in which nothing moves (the gripper closing on an object at rest, the robot
+holding still before the person grasps, a pull that has topped out below F_min) is added to the
+clock, not stepped. What can touch runs at the full rate: the settling after the reach, the tare,
+the pull and the release, and the object's landing on the table. The peak speed of a kinematic
+reach is that of its planned profile (sampled as the physical run samples the hand). The
+timeline's boundaries are the same step counts either way; `fast=False` (and the window, and
+pictures) steps everything, and the tests hold the two within tolerances.
+
 The person: waits; `reaction_time` after the robot stops, reaches for the object at
 `reach_speed`; grasps it and pulls toward their chest with a force growing at `pull_rate` up to
 `max_pull` (an external force on the object) until the gripper lets go; then holds it (a
@@ -67,6 +79,8 @@ PERSON_REACH = 0.8  # m from the shoulder a seated person reaches, leaning forwa
 # farthest grasp point, at x 0.8, y -0.2, is 0.68 m away)
 PLACE_HEIGHT = 0.06  # m above the pick-up place from which the person lowers the object
 PERSON_HOLD_FORCE = 200.0  # N: the person's grip on the object while carrying it
+TOPPED_OUT = 0.5  # s at the person's strongest pull after which nothing more will happen (fast)
+LANDING = 0.25  # s the object is stepped on the table after the carry (fast)
 SPEED_EVERY = 2  # steps between samples of the hand position for the speed measurement
 DROP_DISTANCE = 0.03  # m: an object further than this from where it belongs was dropped
 MOTOR_POSITION_GAIN = 0.3
@@ -122,11 +136,14 @@ def _hand_path(a: Vec, b: Vec, speed: float, dt: float) -> NDArray[np.float64]:
 class SimRobot:
     """The Sawyer and the person in one pybullet scene (`Robot` protocol)."""
 
-    def __init__(self, config: RobotConfig = RobotConfig(), gui: bool = False) -> None:
+    def __init__(
+        self, config: RobotConfig = RobotConfig(), gui: bool = False, fast: bool = True
+    ) -> None:
         check_config(config)
         p = bullet.pybullet()
 
         self.config = config
+        self.fast = fast and not gui
         self._p = p
         self._gui = gui
         self._c = -1
@@ -213,6 +230,7 @@ class SimRobot:
             )
         self._move = self._timed(move, cfg.move_speed)
         self._reaches: dict[tuple[Vec, float], Trajectory] = {}
+        self._peaks: dict[tuple[Vec, float], float] = {}
         self._retracts: dict[Joints, Trajectory] = {}
 
         # The initial state every handover starts from.
@@ -336,6 +354,16 @@ class SimRobot:
         key = (target, float(params.v_max))
         if key not in self._reaches:
             self._reaches[key] = self._timed(plan, params.v_max)
+            # The planned profile's peak, sampled as the physical run samples the hand.
+            st = motion.trapezoid(
+                float(plan.s[-1]), params.v_max, cfg.max_acceleration, cfg.timestep
+            )
+            sampled = np.concatenate([[0.0], st])[::SPEED_EVERY]
+            self._peaks[key] = (
+                float(np.max(np.diff(sampled))) / (SPEED_EVERY * cfg.timestep)
+                if sampled.size > 1
+                else 0.0
+            )
         if plan.end not in self._retracts:
             self._retracts[plan.end] = self._timed(back, cfg.move_speed)
 
@@ -345,7 +373,7 @@ class SimRobot:
         self._paced_steps = 0
         run = _Handover(self, params, person, random.Random(seed), frames or {}, grab)
         try:
-            return run.execute(self._reaches[key], self._retracts[plan.end])
+            return run.execute(self._reaches[key], self._retracts[plan.end], self._peaks[key])
         finally:
             for cid in run.constraints:
                 p.removeConstraint(cid, physicsClientId=c)
@@ -376,6 +404,9 @@ class _Handover:
         # The person and their hand are drawn only when someone looks (window or pictures):
         # they have no collision shapes, so drawing them never changes the physics.
         self.draw = robot._gui or bool(self.frames)
+        # Kinematic free-space motion and skipped stillness, unless someone looks.
+        self.fast = robot.fast and not self.draw
+        self.carried: tuple[Any, Any] | None = None  # the grasped object, relative to the tip
         self.k = 0  # physics steps since the handover began: the sim clock is k * dt
         self.timeline: dict[str, list[Interval]] = {"robot": [], "person": []}
         self.constraints: list[int] = []
@@ -409,6 +440,21 @@ class _Handover:
         for _ in range(steps):
             self.tick()
 
+    def jump(self, trajectory: Trajectory) -> None:
+        """Follow a motion kinematically: the arm at its last sample, at rest (the grasped
+        object with it), the clock advanced by its steps. Only for motions that touch nothing."""
+        p, c, sc = self.p, self.c, self.sc
+        q = trajectory[0][-1]
+        for j, qj in zip(sc.joints, q, strict=True):
+            p.resetJointState(sc.robot, j, qj, 0.0, physicsClientId=c)
+        self.r._command(targetPositions=q, targetVelocities=self.r._zero)
+        if self.carried is not None:
+            tip = p.getLinkState(sc.robot, sc.tip, computeForwardKinematics=1, physicsClientId=c)
+            pos, orn = p.multiplyTransforms(tip[4], tip[5], *self.carried)
+            p.resetBasePositionAndOrientation(sc.object, pos, orn, physicsClientId=c)
+            p.resetBaseVelocity(sc.object, (0, 0, 0), (0, 0, 0), physicsClientId=c)
+        self.k += len(trajectory[0])
+
     def hand(self) -> Vec:
         """The robot's hand position after the last step (no forward-kinematics pass)."""
         x, y, z = self.p.getLinkState(self.sc.robot, self.sc.hand, physicsClientId=self.c)[4]
@@ -431,19 +477,28 @@ class _Handover:
 
     # --- the phases ----------------------------------------------------------------------
 
-    def execute(self, reach: Trajectory, retract: Trajectory) -> HandoverResult:
+    def execute(
+        self, reach: Trajectory, retract: Trajectory, planned_peak: float
+    ) -> HandoverResult:
         grasp = self.pick()
         k0 = self.k
-        self.follow(self.r._move)
+        if self.fast:
+            self.jump(self.r._move)
+        else:
+            self.follow(self.r._move)
         self.mark("robot", "move", k0, self.k)
-        peak = self.reach(reach)
+        peak = self.reach(reach, planned_peak)
         return self.wait(grasp, reach[0][-1], peak, retract)
 
     def pick(self) -> int:
         """Down to the object, close the gripper, lift: returns the grasp constraint."""
         p, c, sc, r = self.p, self.c, self.sc, self.r
-        self.follow(r._descend)
-        self.hold(r._descend[0][-1], round(r.config.pick_delay / self.dt))
+        if self.fast:  # free space, then the gripper closes on an object at rest
+            self.jump(r._descend)
+            self.k += round(r.config.pick_delay / self.dt)
+        else:
+            self.follow(r._descend)
+            self.hold(r._descend[0][-1], round(r.config.pick_delay / self.dt))
         tip = p.getLinkState(sc.robot, sc.tip, computeForwardKinematics=1, physicsClientId=c)
         obj_pos, obj_orn = p.getBasePositionAndOrientation(sc.object, physicsClientId=c)
         inv_pos, inv_orn = p.invertTransform(tip[4], tip[5])
@@ -464,15 +519,25 @@ class _Handover:
             )
         )
         self.constraints.append(grasp)
-        self.follow(r._lift)
+        if self.fast:
+            self.carried = (rel_pos, rel_orn)
+            self.jump(r._lift)
+        else:
+            self.follow(r._lift)
         self.mark("robot", "pick", 0, self.k)
         return grasp
 
-    def reach(self, trajectory: Trajectory) -> float:
+    def reach(self, trajectory: Trajectory, planned_peak: float) -> float:
         """The reach, sampling the hand's position every few steps; returns the peak speed."""
         command, tick, hand = self.r._command, self.tick, self.hand
         k0 = self.k
         every = SPEED_EVERY
+        if self.fast:  # kinematic, then the settling steps at the full rate
+            self.jump(trajectory)
+            self.mark("robot", "reach", k0, self.k)
+            for _ in range(4 * every):
+                tick()
+            return planned_peak
         peak2 = 0.0
         last = hand()
         # Sample through the reach and a few steps after it, while the arm settles.
@@ -534,8 +599,19 @@ class _Handover:
         reached = self.hand()
         force = 0.0  # the person's pull, N
         measured = 0.0  # the robot's reading of it, N
+        fast = self.fast
+        k_topped = -1  # when the pull reached max_pull
+        still = round(TOPPED_OUT / dt)
         while self.k < k_timeout:
             k = self.k
+            if fast and k_tare < k < k_grasp:  # holding still until they grasp
+                self.k = min(k_grasp, k_timeout)
+                continue
+            if fast and k_topped >= 0 and k - k_topped >= still:  # a pull that stays too weak
+                self.k = k_timeout
+                continue
+            if k_topped < 0 and force >= max_pull:
+                k_topped = k
             if k >= k_grasp:
                 force = min(force + pull_step, max_pull)
                 f = (force * direction[0], force * direction[1], force * direction[2])
@@ -581,6 +657,9 @@ class _Handover:
         """The robot retracts while the person carries the object back, puts it down, returns
         their hand to rest and settles. Returns "drop" if the object did not end up there."""
         p, c, sc, dt, person = self.p, self.c, self.sc, self.dt, self.person
+        self.carried = None
+        if self.fast:
+            return self.restore_fast(retract)
         held_pos, held_orn = p.getBasePositionAndOrientation(sc.object, physicsClientId=c)
         holder = int(
             p.createConstraint(
@@ -657,6 +736,40 @@ class _Handover:
         obj = p.getBasePositionAndOrientation(sc.object, physicsClientId=c)[0]
         return "drop" if math.dist(obj, rest) > DROP_DISTANCE else None
 
+    def restore_fast(self, retract: Trajectory) -> Failure | None:
+        """`restore` where nothing can touch followed kinematically: the arm at the end of its
+        retract, the object carried through the air to just above its place, upright, let go
+        there and stepped at the full rate while it lands; the rest is added to the clock."""
+        p, c, sc, dt, person = self.p, self.c, self.sc, self.dt, self.person
+        held_pos = p.getBasePositionAndOrientation(sc.object, physicsClientId=c)[0]
+        rest = sc.object_rest
+        above = (rest[0], rest[1], rest[2] + PLACE_HEIGHT)
+        down = (rest[0], rest[1], rest[2] + 0.002)
+        n = len(_hand_path(held_pos, above, person.carry_speed, dt)) + len(
+            _hand_path(above, down, person.carry_speed, dt)
+        )
+        g = self.grip
+        hand_back = _hand_path(
+            (down[0] + g[0], down[1] + g[1], down[2] + g[2]),
+            scene.HAND_REST,
+            person.reach_speed,
+            dt,
+        )
+        k0 = self.k
+        k_person_end = k0 + n + len(hand_back) + round(person.rest_time / dt)
+        k_robot_end = k0 + len(retract[0])
+        self.jump(retract)
+        self.k = k0
+        p.resetBasePositionAndOrientation(sc.object, down, (0.0, 0.0, 0.0, 1.0), physicsClientId=c)
+        p.resetBaseVelocity(sc.object, (0, 0, 0), (0, 0, 0), physicsClientId=c)
+        for _ in range(round(LANDING / dt)):
+            self.tick()
+        self.k = max(k_robot_end, k_person_end)
+        self.mark("robot", "retract", k0, k_robot_end)
+        self.mark("person", "restore", k0, k_person_end)
+        obj = p.getBasePositionAndOrientation(sc.object, physicsClientId=c)[0]
+        return "drop" if math.dist(obj, rest) > DROP_DISTANCE else None
+
     def no_release(
         self,
         k_stop: int,
@@ -685,6 +798,9 @@ class _Handover:
         k_robot_end = k + len(retract[0])
         command, tick, show, draw = self.r._command, self.tick, self.r._show_person, self.draw
         targets, velocities = retract
+        if self.fast:  # the retract, still holding the object, touches nothing
+            self.jump(retract)
+            self.k = max(k_robot_end, k_person_end)
         while self.k < max(k_robot_end, k_person_end):
             i = self.k - k
             if i < len(targets):

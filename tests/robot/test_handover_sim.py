@@ -9,6 +9,7 @@ import os
 import random
 import subprocess
 import sys
+from collections.abc import Iterator
 from dataclasses import replace
 
 import pytest
@@ -230,3 +231,47 @@ def test_the_window_without_a_display_is_a_clean_error(monkeypatch: pytest.Monke
     monkeypatch.delenv("DISPLAY", raising=False)
     with pytest.raises(OptoError, match="display"):
         open_robot(gui=True)
+
+
+@pytest.fixture(scope="module")
+def full_rate() -> Iterator[SimRobot]:
+    with SimRobot(fast=False) as sim:
+        yield sim
+
+
+@pytest.mark.parametrize(
+    ("target", "v_max", "f_min"),
+    [((0.8, -0.2, 0.15), 0.8, 13.0), ((1.0, 0.2, 0.35), 0.1, 23.0), (CENTRE, 0.4, 17.0)],
+)
+def test_stepping_only_what_can_touch_keeps_the_full_rate_handover(
+    robot: SimRobot,
+    full_rate: SimRobot,
+    target: tuple[float, float, float],
+    v_max: float,
+    f_min: float,
+) -> None:
+    """The fast run (kinematic free-space motion, stillness added to the clock) against every
+    step at the full rate: peak speed within 5%, release force within 0.1 N, reached position
+    within 1 mm, the same activities with boundaries within 2 steps."""
+    assert robot.fast and not full_rate.fast
+    p = params(target, v_max=v_max, f_min=f_min)
+    fast, full = robot.handover(p, PersonTiming(), 5), full_rate.handover(p, PersonTiming(), 5)
+    assert fast.success and full.success
+    assert fast.peak_speed == pytest.approx(full.peak_speed, rel=0.05)
+    assert fast.release_force == pytest.approx(full.release_force, abs=0.1)
+    assert math.dist(fast.reached, full.reached) < 0.001
+    assert [(i.agent, i.activity) for i in fast.timeline] == [
+        (i.agent, i.activity) for i in full.timeline
+    ]
+    for a, b in zip(fast.timeline, full.timeline, strict=True):
+        assert a.start == pytest.approx(b.start, abs=2.5 / 240)
+        assert a.end == pytest.approx(b.end, abs=2.5 / 240)
+
+
+def test_a_weak_pull_ends_the_same_fast_or_at_the_full_rate(
+    robot: SimRobot, full_rate: SimRobot
+) -> None:
+    weak = PersonTiming(max_pull=10.0, pull_rate=40.0)
+    fast, full = robot.handover(params(), weak, 2), full_rate.handover(params(), weak, 2)
+    assert fast.failure == full.failure == "no_release"
+    assert fast.timeline == full.timeline
