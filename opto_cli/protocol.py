@@ -23,7 +23,7 @@ from opto_cli.errors import OptoError
 from opto_cli.population import Population, PopulationError, parse_population
 from opto_cli.robot import limits
 from opto_cli.robot.types import HandoverParams, PersonTiming, RobotConfig
-from opto_cli.vocab import PARAMETERS
+from opto_cli.vocab import PARAMETERS, PARTICIPANT_ID
 
 PARAMETER_NAMES = PARAMETERS
 """The simulated Sawyer's five handover parameters (`vocab.PARAMETERS`); a protocol defines
@@ -100,6 +100,61 @@ class Evaluation:
 
 
 @dataclass(frozen=True)
+class InfoField:
+    """One item of session information (PsychoPy's experiment-info dialog, declared here)."""
+
+    name: str
+    label: str
+    scope: Literal["participant", "session"]
+    kind: Literal["text", "int", "choice"] = "text"
+    minimum: int | None = None
+    maximum: int | None = None
+    choices: tuple[str, ...] = ()
+
+    def check(self, text: str) -> str:
+        """The value as stored, or ValueError saying what this field takes."""
+        value = " ".join(text.split())
+        if self.kind == "int":
+            try:
+                number = int(value)
+            except ValueError:
+                raise ValueError(f"{self.name}: {value!r} is not a whole number") from None
+            if (self.minimum is not None and number < self.minimum) or (
+                self.maximum is not None and number > self.maximum
+            ):
+                raise ValueError(f"{self.name}: {number} is outside {self.minimum}–{self.maximum}")
+            return str(number)
+        if self.kind == "choice":
+            for choice in self.choices:
+                if choice.lower() == value.lower():
+                    return choice
+            raise ValueError(f"{self.name}: {value!r} is not one of {', '.join(self.choices)}")
+        return value
+
+
+DEFAULT_INFO: tuple[InfoField, ...] = (
+    InfoField("experimenter", "Experimenter", "session"),
+    InfoField("age", "Age (years)", "participant", "int", 18, 99),
+    InfoField(
+        "gender",
+        "Gender",
+        "participant",
+        "choice",
+        choices=("female", "male", "non-binary", "prefer not to say"),
+    ),
+    InfoField(
+        "handedness",
+        "Handedness",
+        "participant",
+        "choice",
+        choices=("right", "left", "ambidextrous"),
+    ),
+    InfoField("notes", "Notes", "session"),
+)
+"""Asked when a protocol has no `[info]`: what the paper's Participants paragraph reports."""
+
+
+@dataclass(frozen=True)
 class Protocol:
     """A validated study protocol."""
 
@@ -125,6 +180,8 @@ class Protocol:
     """The file's text as read: it travels with every session (`session.json`)."""
     scripts: Mapping[str, str] = dataclasses.field(default_factory=dict)
     """`[script]`: what the experimenter reads aloud before each phase (by phase name)."""
+    info: tuple[InfoField, ...] = ()
+    """`[info]`: the session information asked at the start (`DEFAULT_INFO` when absent)."""
 
     def spec(self, name: str, reading: oa.Reading | None = None) -> oa.Spec:
         """The OA spec of one parameter, under the protocol's reading unless one is given."""
@@ -300,6 +357,7 @@ class _Reader:
                 "person",
                 "participant",
                 "script",
+                "info",
             ),
             "",
         )
@@ -367,6 +425,7 @@ class _Reader:
             population=population,
             stochastic=settings,
             scripts=self.scripts(data.get("script", {})),
+            info=self.info(data.get("info")),
         )
         for name in order:  # the reading's own limits on a range (e.g. bayes: at most 33 values)
             try:
@@ -506,6 +565,44 @@ class _Reader:
                 text = self.get(table, phase, "script.", str, "the words read aloud")
                 out[phase] = " ".join(text.split())
         return out
+
+    def info(self, table: Any) -> tuple[InfoField, ...]:
+        """`[info.NAME]` tables: label, scope (participant|session), and a typed check."""
+        if table is None:
+            return DEFAULT_INFO
+        if not isinstance(table, dict):
+            raise self.error("info", f"expected a table of fields, got {_kind(table)}")
+        fields = []
+        for name, row in table.items():
+            where = f"info.{name}."
+            if not isinstance(row, dict):
+                raise self.error(f"info.{name}", f"expected a table, got {_kind(row)}")
+            if not PARTICIPANT_ID.fullmatch(name):
+                raise self.error(f"info.{name}", "expected a name of letters, digits, - and _")
+            self.unknown(row, ("label", "scope", "type", "min", "max", "choices"), where)
+            label = (
+                self.get(row, "label", where, str, "the question's label")
+                if "label" in (row)
+                else name
+            )
+            scope = row.get("scope", "session")
+            if scope not in ("participant", "session"):
+                raise self.error(f"{where}scope", f"expected participant or session, got {scope!r}")
+            kind = row.get("type", "text")
+            if kind not in ("text", "int", "choice"):
+                raise self.error(f"{where}type", f"expected text, int or choice, got {kind!r}")
+            low = high = None
+            if kind == "int":
+                low = self.get(row, "min", where, int, "a whole number") if "min" in row else None
+                high = self.get(row, "max", where, int, "a whole number") if "max" in row else None
+            choices: tuple[str, ...] = ()
+            if kind == "choice":
+                raw = self.get(row, "choices", where, list, "a list of answers")
+                if not raw or not all(isinstance(c, str) and c for c in raw):
+                    raise self.error(f"{where}choices", "expected a list of non-empty strings")
+                choices = tuple(raw)
+            fields.append(InfoField(name, label, scope, kind, low, high, choices))
+        return tuple(fields)
 
     def dataclass_table(self, table: Any, key: str, cls: type[Any]) -> Any:
         if not isinstance(table, dict):

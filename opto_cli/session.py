@@ -172,6 +172,7 @@ def run_session(
     person: participant.SimulatedParticipant | None = None,
     robot_factory: Callable[..., Robot] | None = None,
     pilot: bool = False,
+    info: Mapping[str, str] | None = None,
 ) -> Outcome:
     """Run (or resume) one session; `answers(skip)` builds the answer source.
 
@@ -203,6 +204,8 @@ def run_session(
                 pilot,
                 robot,
             )
+            if info and not resumed:
+                _record_info(protocol, participant_dir, writer, info)
             source = answers(skip)
             person = person or (
                 source.person
@@ -237,6 +240,41 @@ def run_simulated(
     if outcome.status != "complete":
         raise OptoError(f"simulated session {outcome.info.path} ended {outcome.status}")
     return outcome.info
+
+
+def _record_info(
+    protocol: Protocol,
+    participant_dir: Path,
+    writer: storage.SessionWriter,
+    info: Mapping[str, str],
+) -> None:
+    """Session information: per-participant fields to participant.json, the rest to the
+    session's own session.json (`info`)."""
+    scope = {f.name: f.scope for f in protocol.info}
+    per_participant = {k: v for k, v in info.items() if scope.get(k) == "participant"}
+    per_session = {k: v for k, v in info.items() if scope.get(k) == "session"}
+    if per_participant:
+        storage.update_participant_info(participant_dir, per_participant)
+    if per_session:
+        writer.update(info=per_session)
+
+
+def check_info(protocol: Protocol, given: Mapping[str, str]) -> dict[str, str]:
+    """`--info key=value` pairs checked against the protocol's fields (OptoError otherwise)."""
+    fields = {f.name: f for f in protocol.info}
+    out = {}
+    for key, value in given.items():
+        field = fields.get(key)
+        if field is None:
+            raise OptoError(
+                f"--info {key}: the protocol asks no such information",
+                hint=f"Its fields: {', '.join(fields) or 'none'}.",
+            )
+        try:
+            out[key] = field.check(value)
+        except ValueError as exc:
+            raise OptoError(f"--info {exc}") from None
+    return out
 
 
 def _open(

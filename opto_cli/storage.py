@@ -30,6 +30,7 @@ from opto_cli.vocab import (
     FORMAT_VERSION,
     HANDOVERS,
     META,
+    PARTICIPANT_FILE,
     PARTICIPANT_ID,
     QUESTIONNAIRE_FILE,
     QUESTIONNAIRE_SCHEMA,
@@ -88,6 +89,28 @@ def participant_folder(data_dir: Path, participant: str) -> Path:
             hint="Move the file away, or choose another --data folder.",
         )
     return folder
+
+
+def participant_info(participant_dir: Path) -> dict[str, str]:
+    """`<participant>/participant.json`: the participant's information ({} when none)."""
+    path = participant_dir / PARTICIPANT_FILE
+    if not path.is_file():
+        return {}
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except (json.JSONDecodeError, UnicodeDecodeError) as exc:
+        raise OptoError(f"{path}: not valid JSON ({exc})") from None
+    if not isinstance(data, dict):
+        raise OptoError(f"{path}: expected a JSON object")
+    return {str(k): str(v) for k, v in data.items()}
+
+
+def update_participant_info(participant_dir: Path, values: Mapping[str, str]) -> None:
+    """Add or change participant information (replaced atomically; earlier keys are kept)."""
+    current = participant_info(participant_dir)
+    current.update(values)
+    participant_dir.mkdir(parents=True, exist_ok=True)
+    _write_json(participant_dir / PARTICIPANT_FILE, current)
 
 
 def protocol_record(protocol: Protocol) -> dict[str, str]:

@@ -166,6 +166,9 @@ TABLES: Final = tuple(SCHEMAS)
 RECORD_NAMES: Final = {table: table.removesuffix(".csv") for table in TABLES}
 """A table's name as a field of `plan.Records` (`handovers.csv` -> `handovers`)."""
 
+PARTICIPANT_FILE: Final = "participant.json"
+"""`<participant>/participant.json`: the participant's information (age, gender, …)."""
+
 QUESTIONNAIRE_FILE: Final = "questionnaires.csv"
 QUESTIONNAIRE_SCHEMA: Final[dict[str, str]] = {
     "when": "str",

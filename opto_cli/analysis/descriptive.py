@@ -252,3 +252,57 @@ def parameter_info(parameters: Mapping[str, Parameter]) -> dict[str, ParameterIn
         )
         for name, p in parameters.items()
     }
+
+
+@dataclass(frozen=True)
+class Sample:
+    """Who took part, as a paper's Participants paragraph reports it."""
+
+    n: int
+    ages: int
+    """How many gave their age."""
+    age_mean: float | None
+    age_sd: float | None
+    age_min: int | None
+    age_max: int | None
+    gender: Mapping[str, int]
+    handedness: Mapping[str, int]
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "n": self.n,
+            "age": {
+                "n": self.ages,
+                "mean": self.age_mean,
+                "sd": self.age_sd,
+                "min": self.age_min,
+                "max": self.age_max,
+            },
+            "gender": dict(self.gender),
+            "handedness": dict(self.handedness),
+        }
+
+
+def sample(info: pd.DataFrame, participants: Sequence[str]) -> Sample:
+    """The sample of `participants` from their participant.json rows (participant, key, value);
+    a field nobody gave is counted as `not given`."""
+
+    def counts(key: str) -> dict[str, int]:
+        given = info[info["key"] == key].set_index("participant")["value"]
+        values = [str(given.get(p, "not given")) for p in participants]
+        return {v: values.count(v) for v in sorted(set(values))}
+
+    ages = pd.to_numeric(
+        info.loc[(info["key"] == "age") & info["participant"].isin(list(participants)), "value"],
+        errors="coerce",
+    ).dropna()
+    return Sample(
+        n=len(participants),
+        ages=len(ages),
+        age_mean=float(ages.mean()) if len(ages) else None,
+        age_sd=float(ages.std(ddof=1)) if len(ages) > 1 else None,
+        age_min=int(ages.min()) if len(ages) else None,
+        age_max=int(ages.max()) if len(ages) else None,
+        gender=counts("gender"),
+        handedness=counts("handedness"),
+    )

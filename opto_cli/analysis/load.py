@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
+from opto_cli import storage
 from opto_cli.analysis import rules, select, tables
 from opto_cli.analysis.rules import Problems, SessionProblems
 from opto_cli.analysis.select import SessionFolder
@@ -87,6 +88,10 @@ class Study:
     skipped: list[Skipped] = field(default_factory=list)
     left_out: list[str] = field(default_factory=list)
     notes: list[str] = field(default_factory=list)
+    participant_info: pd.DataFrame = field(
+        default_factory=lambda: pd.DataFrame(columns=["participant", "key", "value"])
+    )
+    """Each used participant's information (participant.json), one row per key."""
 
     @property
     def participants(self) -> list[str]:
@@ -132,6 +137,17 @@ def load_study(
     choice_log = tagged[CHOICES]
     choices = rules.effective_choices(choice_log, by=["participant", "session"])
     quest, quest_skipped = _questionnaires([included[i] for i in used_ids], instruments, skip_bad)
+    info_rows = []
+    used_sessions = [included[i] for i in used_ids]
+    for folder, participant in sorted({(s.path.parent, s.participant) for s in used_sessions}):
+        try:
+            values = storage.participant_info(folder)
+        except OptoError as exc:
+            problems_info = f"{participant} information: {exc.message}"
+            if not skip_bad:
+                raise OptoError(problems_info, hint="Fix the file, or pass --skip-bad.") from None
+            values = {}
+        info_rows += [(participant, k, v) for k, v in values.items()]
     return Study(
         root=root,
         sessions=_sessions_table(root, [included[i] for i in used_ids]),
@@ -149,6 +165,7 @@ def load_study(
         skipped=skipped + quest_skipped,
         left_out=left_out,
         notes=[*protocols.notes, *notes],
+        participant_info=pd.DataFrame(info_rows, columns=["participant", "key", "value"]),
     )
 
 

@@ -10,12 +10,12 @@ from __future__ import annotations
 
 import json
 import math
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from opto_cli.analysis import export
-from opto_cli.analysis.descriptive import Summary
+from opto_cli.analysis.descriptive import Sample, Summary
 from opto_cli.analysis.inferential import METHOD_TEXT, MIN_USED, Wilcoxon
 from opto_cli.analysis.reliability import Alpha
 from opto_cli.analysis.results import DataUsed, Effort, Questionnaires, Results, Stats
@@ -114,7 +114,10 @@ def sections(stats: Stats) -> list[Section]:
     def label(name: str) -> str:
         return f"{params[name].label} ({name})"
 
-    out = [_data(stats.data, stats), _success(stats)]
+    out = [_data(stats.data, stats)]
+    if stats.sample is not None and (stats.sample.ages or _given(stats.sample)):
+        out.append(_sample(stats.sample))
+    out.append(_success(stats))
     out.append(_effort(stats, label))
     out.append(_tuned(stats, label))
     out.append(_evaluation(stats, label))
@@ -250,6 +253,33 @@ def _evaluation(stats: Stats, label: Callable[[str], str]) -> Section:
         [
             f"Score per participant: {mean_sd(score.correct)} named own out of {out_of} trials; "
             f"as a share of their trials {mean_sd(score.share)} (n = {score.correct.n})."
+        ],
+    )
+
+
+def _given(sample: Sample) -> bool:
+    return any(k != "not given" for k in [*sample.gender, *sample.handedness])
+
+
+def _sample(sample: Sample) -> Section:
+    """The Participants paragraph: n, age mean ± SD and range, gender and handedness."""
+    age = (
+        (f"{sample.age_mean:.1f} ± {sample.age_sd:.1f}" if sample.age_sd is not None else "–")
+        if sample.age_mean is not None
+        else "–"
+    )
+    span = f"{sample.age_min}–{sample.age_max}" if sample.age_min is not None else "–"
+
+    def share(counts: Mapping[str, int]) -> str:
+        return ", ".join(f"{k} {v} ({100 * v / sample.n:.0f}%)" for k, v in counts.items()) or "–"
+
+    return Section(
+        "Participants",
+        ("n", "age (years)", "age range", "gender", "handedness"),
+        [(str(sample.n), age, span, share(sample.gender), share(sample.handedness))],
+        [
+            f"Age from {sample.ages} of {sample.n} participants (mean ± SD, sample SD); from "
+            "each participant's participant.json (opto run asks it, or --info)."
         ],
     )
 

@@ -251,6 +251,8 @@ class Stats:
     correlations: Mapping[str, Correlation] | None
     fluency_not_measured: tuple[str, ...] = ()
     """Sessions whose robot recorded no activity timeline (`--robot manual`)."""
+    sample: desc.Sample | None = None
+    """Who took part: n, age, gender and handedness (participant.json)."""
 
     def as_dict(self) -> dict[str, Any]:
         tree = {
@@ -266,6 +268,7 @@ class Stats:
             "evaluation": self.evaluation.as_dict(),
             "fluency": {k: v.as_dict() for k, v in self.fluency.items()},
             "fluency_not_measured": list(self.fluency_not_measured),
+            "sample": self.sample.as_dict() if self.sample else None,
             "questionnaires": self.questionnaires.as_dict() if self.questionnaires else None,
             "correlations": (
                 {k: v.as_dict() for k, v in self.correlations.items()}
@@ -361,6 +364,7 @@ def analyse(study: Study) -> Results:
         questionnaires=questionnaires,
         correlations=correlations,
         fluency_not_measured=tuple(unmeasured),
+        sample=desc.sample(study.participant_info, study.participants),
     )
     per_participant = _per_participant(
         study, success, per_parameter, totals, tuned, scores, flu, wide_scores, order

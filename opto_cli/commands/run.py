@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import sys
 from collections.abc import Callable
 from decimal import Decimal
 from enum import StrEnum
@@ -11,6 +12,7 @@ from typing import Annotated
 
 import typer
 from rich import box
+from rich.markup import escape
 from rich.table import Table
 
 from opto_cli import participant, sessions, storage
@@ -20,7 +22,7 @@ from opto_cli.commands.display import RichDisplay, minutes, summary_table
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol, load_protocol
 from opto_cli.robot import Robot
-from opto_cli.session import Outcome, run_session, unfinished
+from opto_cli.session import Outcome, check_info, run_session, unfinished
 from opto_cli.vocab import EVALUATION, HANDOVERS, TUNED
 
 ChoicesOption = Annotated[
@@ -59,6 +61,14 @@ ViewOption = Annotated[
         "--view",
         help="What the participant sees: window (the pybullet window, paced to real time) or "
         "none (headless). Default: window for a keyboard session with a display ($DISPLAY).",
+    ),
+]
+InfoOption = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--info",
+        help="Session information as key=value (repeatable), e.g. --info age=28; the keyboard "
+        "asks the protocol's fields that are not given, a scripted or simulated run asks none.",
     ),
 ]
 GuiOption = Annotated[bool, typer.Option("--gui", help="The same as --view window.")]
@@ -109,6 +119,7 @@ def run(
     robot_log: RobotLogOption = None,
     view: ViewOption = None,
     pilot: PilotOption = False,
+    info: InfoOption = None,
 ) -> None:
     """Run the whole study with one participant: practice, tuning, practice, evaluation.
 
@@ -132,6 +143,7 @@ def run(
         robot,
         robot_log,
         pilot,
+        info or [],
     )
 
 
@@ -253,10 +265,15 @@ def _run(
     robot: str = "simulated",
     robot_log: Path | None = None,
     pilot: bool = False,
+    info_pairs: list[str] | None = None,
 ) -> None:
     with user_errors():
         protocol = load_protocol(protocol_file)
         answers = _answers(protocol, choices, simulated, seed)
+        info = check_info(protocol, _pairs(info_pairs or []))
+        keyboard = choices is None and not simulated and sys.stdin.isatty()
+        if keyboard and not resume and not unfinished(data / participant_id, kind):
+            info = _ask_info(protocol, data, participant_id, info)
         factory = _robot(robot, robot_log, gui, data / participant_id, kind, resume)
         outcome = run_session(
             protocol,
@@ -271,8 +288,51 @@ def _run(
             kind=kind,
             robot_factory=factory,
             pilot=pilot,
+            info=info,
         )
     _report(outcome, protocol)
+
+
+def _pairs(items: list[str]) -> dict[str, str]:
+    out = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise OptoError(f"--info {item!r}: expected key=value", hint="E.g. --info age=28")
+        out[key.strip()] = value
+    return out
+
+
+def _ask_info(
+    protocol: Protocol, data: Path, participant_id: str, given: dict[str, str]
+) -> dict[str, str]:
+    """Ask the protocol's fields not given (a participant's once, ever); Enter skips one."""
+    known = storage.participant_info(storage.participant_folder(data, participant_id))
+    out = dict(given)
+    todo = [
+        f
+        for f in protocol.info
+        if f.name not in out and not (f.scope == "participant" and f.name in known)
+    ]
+    if todo:
+        console.print("Session information (Enter skips a question):")
+    for field in todo:
+        hint = (
+            f" [{'/'.join(field.choices)}]"
+            if field.choices
+            else (f" [{field.minimum}–{field.maximum}]" if field.kind == "int" else "")
+        )
+        while True:
+            text = console.input(f"  {escape(field.label)}{escape(hint)}: ").strip()
+            if not text:
+                break
+            try:
+                out[field.name] = field.check(text)
+            except ValueError as exc:
+                console.print(f"  {exc}; asked again.", markup=False)
+                continue
+            break
+    return out
 
 
 def _view(view: View | None, gui: bool, choices: Path | None, simulated: bool, robot: str) -> bool:

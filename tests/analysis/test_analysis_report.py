@@ -130,6 +130,7 @@ def test_the_results_are_typed_and_stats_json_is_their_dict(
         "evaluation",
         "fluency",
         "fluency_not_measured",
+        "sample",
         "questionnaires",
         "correlations",
     ]

@@ -1,0 +1,96 @@
+"""Session information: declared by the protocol, given with --info (or asked at the
+keyboard), stored per participant and per session, and reported as the paper's sample."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+import opto_cli.robot
+from opto_cli import storage
+from opto_cli.cli import app
+from opto_cli.errors import OptoError
+from opto_cli.protocol import DEFAULT_INFO, load_protocol
+from opto_cli.session import check_info
+from opto_cli.testing.fakes import FakeRobot
+
+runner = CliRunner()
+
+
+@pytest.fixture(autouse=True)
+def fake_robot(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(opto_cli.robot, "open_robot", FakeRobot())
+    monkeypatch.setattr("opto_cli.session.open_robot", FakeRobot())
+
+
+def test_fields_check_their_values() -> None:
+    age, gender = DEFAULT_INFO[1], DEFAULT_INFO[2]
+    assert age.check(" 28 ") == "28"
+    with pytest.raises(ValueError, match="outside 18–99"):
+        age.check("7")
+    with pytest.raises(ValueError, match="not a whole number"):
+        age.check("twenty")
+    assert gender.check("Female") == "female"
+    with pytest.raises(ValueError, match="not one of"):
+        gender.check("x")
+
+
+def test_info_is_checked_against_the_protocol() -> None:
+    protocol = load_protocol()
+    assert check_info(protocol, {"age": "30", "experimenter": "AG"}) == {
+        "age": "30",
+        "experimenter": "AG",
+    }
+    with pytest.raises(OptoError, match="asks no such information"):
+        check_info(protocol, {"shoe_size": "44"})
+
+
+def test_a_protocol_declares_its_own_fields(tmp_path: Path) -> None:
+    text = (Path(__file__).parent.parent / "protocols" / "handover.toml").read_text()
+    path = tmp_path / "p.toml"
+    path.write_text(
+        text + '\n[info.site]\nlabel = "Lab"\nscope = "session"\n'
+        '[info.age]\nscope = "participant"\ntype = "int"\nmin = 18\nmax = 40\n'
+    )
+    protocol = load_protocol(path)
+    assert [f.name for f in protocol.info] == ["site", "age"]
+    path.write_text(text + '\n[info.age]\nscope = "everyone"\n')
+    with pytest.raises(OptoError, match=r"info\.age\.scope"):
+        load_protocol(path)
+
+
+def test_info_lands_in_the_participant_and_session_files_and_the_sample(tmp_path: Path) -> None:
+    data = tmp_path / "data"
+    choices = tmp_path / "c.txt"
+    choices.write_text("1\n" * 80)
+    for pid, age, gender in (("P01", "24", "female"), ("P02", "33", "male")):
+        args = ["run", "--participant", pid, "--seed", "1", "--data", str(data)]
+        args += ["--choices", str(choices), "--info", f"age={age}", "--info", f"gender={gender}"]
+        args += ["--info", "experimenter=AG", "--info", "handedness=Right"]
+        result = runner.invoke(app, args)
+        assert result.exit_code == 0, result.output
+    assert storage.participant_info(data / "P01") == {
+        "age": "24",
+        "gender": "female",
+        "handedness": "right",
+    }
+    meta = json.loads((data / "P01" / "S1" / "session.json").read_text())
+    assert meta["info"] == {"experimenter": "AG"}
+
+    out = tmp_path / "out"
+    result = runner.invoke(app, ["analyze", str(data), "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    sample = json.loads((out / "stats.json").read_text())["sample"]
+    assert sample["n"] == 2 and sample["age"]["mean"] == 28.5 and sample["age"]["min"] == 24
+    assert sample["gender"] == {"female": 1, "male": 1}
+    assert "Participants" in (out / "report.md").read_text()
+
+
+def test_a_bad_info_pair_is_one_message(tmp_path: Path) -> None:
+    args = ["run", "--participant", "P01", "--simulated", "--seed", "1"]
+    result = runner.invoke(app, [*args, "--data", str(tmp_path), "--info", "age=7"])
+    assert result.exit_code == 2 and "--info age: 7 is outside 18–99" in result.output
+    assert not (tmp_path / "P01").exists()
