@@ -4,6 +4,7 @@ experimenter would, and killed with SIGKILL in the middle of tuning."""
 from __future__ import annotations
 
 import csv
+import json
 import os
 import re
 import signal
@@ -48,6 +49,14 @@ def spawn(*args: str) -> pexpect.spawn:
 def test_an_experimenter_at_the_prompt(tmp_path: Path) -> None:
     data = tmp_path / "data"
     child = spawn("run", "--participant", "P07", "--data", str(data), "--seed", "3")
+    child.expect("Session information")  # asked once, each question skippable
+    for label, answer in (("Experimenter", "AG"), ("Age", "7"), ("Age", "28"), ("Gender", "")):
+        child.expect(label)
+        child.sendline(answer)
+    child.expect("Handedness")
+    child.sendline("left")
+    child.expect("Notes")
+    child.sendline("")
     child.expect("Practice before tuning")
     child.expect(PROMPTS[4])  # the read-aloud gate waits for Enter
     assert "Read aloud" in child.before and "get used to it" in child.before
@@ -159,6 +168,9 @@ def test_an_experimenter_at_the_prompt(tmp_path: Path) -> None:
     assert len(rows(session, "evaluation.csv")) == 5
     handovers = rows(session, "handovers.csv")
     assert [int(r["handover"]) for r in handovers] == list(range(1, len(handovers) + 1))
+    participant = json.loads((session.parent / "participant.json").read_text())
+    assert participant == {"age": "28", "handedness": "left"}  # 7 refused, gender skipped
+    assert json.loads((session / "session.json").read_text())["info"] == {"experimenter": "AG"}
 
 
 def test_sigkill_in_the_middle_of_tuning_then_resume(tmp_path: Path) -> None:
