@@ -38,6 +38,8 @@ TORSO_X = 1.42  # m: centre of the torso (its front, the chest, is at TORSO_X - 
 TORSO_SIZE = (0.22, 0.38, 0.58)  # m: depth, width, hip to shoulder
 SHOULDER = (TORSO_X, 0.2, SEAT_Z + 0.55)  # the person's right shoulder (the robot's +y side)
 HAND_REST = (1.18, 0.16, SEAT_Z + 0.17)  # where the person's hand rests, on the right thigh
+EYE = (TORSO_X - 0.08, 0.0, SEAT_Z + 0.78)  # the seated person's eyes, above the chest
+LOOK = (0.45, 0.0, 0.05)  # where they look: the robot reaching toward them
 HAND_SIZE = (0.08, 0.035, 0.09)  # m: the hand as a box (width, thickness, length along the arm)
 UPPER_ARM = 0.31  # m, shoulder to elbow
 FOREARM = 0.31  # m, elbow to the centre of the hand
@@ -357,3 +359,14 @@ def arm_segments(
     upper = segment((sx, sy, sz), (ex, ey, ez))
     fore = segment((ex, ey, ez), (hx, hy, hz))
     return upper, fore, fore[1]
+
+
+def participant_camera() -> tuple[float, float, float, tuple[float, float, float]]:
+    """pybullet's window camera (distance, yaw, pitch in degrees, target) at the person's eyes,
+    so the window shows what the participant sees. pybullet puts the camera at target +
+    distance * (sin yaw cos pitch, -cos yaw cos pitch, -sin pitch)."""
+    d = [e - t for e, t in zip(EYE, LOOK, strict=True)]
+    distance = math.sqrt(sum(v * v for v in d))
+    pitch = -math.degrees(math.asin(d[2] / distance))
+    yaw = math.degrees(math.atan2(d[0], -d[1]))
+    return distance, yaw, pitch, LOOK

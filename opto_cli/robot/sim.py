@@ -244,11 +244,12 @@ class SimRobot:
         if self._gui:
             p.configureDebugVisualizer(p.COV_ENABLE_GUI, 0, physicsClientId=c)
             p.configureDebugVisualizer(p.COV_ENABLE_RENDERING, 1, physicsClientId=c)
+            distance, yaw, pitch, target = scene.participant_camera()
             p.resetDebugVisualizerCamera(
-                cameraDistance=2.2,
-                cameraYaw=-50,
-                cameraPitch=-22,
-                cameraTargetPosition=(0.7, 0.1, -0.1),
+                cameraDistance=distance,
+                cameraYaw=yaw,
+                cameraPitch=pitch,
+                cameraTargetPosition=target,
                 physicsClientId=c,
             )
 
