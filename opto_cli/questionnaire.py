@@ -12,6 +12,7 @@ import io
 import tomllib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
+from decimal import Decimal, InvalidOperation
 from pathlib import Path
 from typing import Any, Literal
 
@@ -22,6 +23,7 @@ When = Literal["pre", "post"]
 WHENS: tuple[When, ...] = ("pre", "post")
 ANALYSIS_KEYS = ("trust", "safety", "perceived_fluency")
 IMPORT_COLUMNS = ("participant", "instrument", "item", "score")
+IMPORT_OPTIONAL = ("when",)
 
 
 @dataclass(frozen=True)
@@ -49,7 +51,16 @@ class Instrument:
     items: tuple[Item, ...]
 
     def item(self, item_id: str) -> Item | None:
-        return next((i for i in self.items if i.id == item_id), None)
+        """The item with this id (any case: `TAP_01` is `tap_01`)."""
+        exact = next((i for i in self.items if i.id == item_id), None)
+        if exact is not None:
+            return exact
+        return next((i for i in self.items if i.id.casefold() == item_id.casefold()), None)
+
+    def question(self, number: int, item: Item) -> str:
+        """The item as read to the participant: its label and the scale, never analysis notes
+        such as reverse scoring."""
+        return f"{number}/{len(self.items)} {item.id}: {item.label} [{self.range_text()}]"
 
     def subscales(self) -> tuple[str, ...]:
         """Subscale names in the order their first item appears."""
@@ -85,7 +96,12 @@ class Instruments:
     analysis: Mapping[str, str]
 
     def get(self, name: str) -> Instrument | None:
-        return self.instruments.get(name)
+        """The instrument of this name, in any case (`NARS` is `nars`)."""
+        exact = self.instruments.get(name)
+        if exact is not None:
+            return exact
+        folded = name.casefold()
+        return next((i for n, i in self.instruments.items() if n.casefold() == folded), None)
 
     def for_when(self, when: str) -> list[Instrument]:
         return [i for i in self.instruments.values() if i.when == when]
@@ -137,6 +153,8 @@ def _parse(path: Path, data: Mapping[str, Any]) -> Instruments:
             raise bad(where, "expected a table")
         if "." in name:
             raise bad(where, "an instrument name cannot contain '.'")
+        if any(n.casefold() == name.casefold() for n in out):
+            raise bad(where, "another instrument has this name in another case")
         when = raw.get("when")
         if when not in WHENS:
             raise bad(f"{where}.when", f"expected pre or post, got {when!r}")
@@ -243,53 +261,113 @@ def storage_rows(answers: Sequence[Answer], source: str) -> list[dict[str, Any]]
 
 
 def parse_import(text: str, instruments: Instruments, name: str = "<import>") -> list[Answer]:
-    """A survey export (participant, instrument, item, score; more columns are ignored).
+    """A survey export (participant, instrument, item, score, optionally when; more columns are
+    ignored; headers, instrument names and item ids in any case).
 
-    Every row is checked; the first bad one raises an OptoError naming the file, its row and
+    Every row is checked; when any is bad, one OptoError lists every bad row with its line and
     what is wrong, so nothing is written from a file with a mistake in it. An item given twice
     for one participant is an error too (which one would count is not obvious).
     """
-    reader = csv.DictReader(io.StringIO(text))
-    header = reader.fieldnames or []
+    reader = csv.reader(io.StringIO(text))
+    header = [h.strip().casefold() for h in next(reader, [])]
     missing = [c for c in IMPORT_COLUMNS if c not in header]
     if missing:
         raise OptoError(
             f"{name}: missing column(s) {', '.join(missing)}; expected a header with "
-            f"{', '.join(IMPORT_COLUMNS)}"
+            f"{', '.join(IMPORT_COLUMNS)} (any case)"
         )
+    where_col = {c: header.index(c) for c in (*IMPORT_COLUMNS, *IMPORT_OPTIONAL) if c in header}
     answers: list[Answer] = []
+    problems: list[str] = []
     seen: dict[tuple[str, str, str], int] = {}
-    for row_number, row in enumerate(reader, start=1):
-        where = f"{name}: row {row_number} (line {reader.line_num})"
-        values = {c: (row.get(c) or "").strip() for c in IMPORT_COLUMNS}
-        try:
-            participant = check_participant_id(values["participant"])
-        except OptoError as exc:
-            raise OptoError(f"{where}: {exc.message}") from None
-        instrument = instruments.get(values["instrument"])
-        if instrument is None:
-            raise OptoError(
-                f"{where}: unknown instrument {values['instrument']!r}; expected one of "
-                f"{', '.join(instruments.instruments)}"
-            )
-        item = instrument.item(values["item"])
-        if item is None:
-            raise OptoError(
-                f"{where}: {instrument.name} has no item {values['item']!r} (its items: "
-                f"{instrument.items[0].id} ... {instrument.items[-1].id})"
-            )
-        try:
-            score = parse_score(values["score"], instrument)
-        except ValueError as exc:
-            raise OptoError(f"{where}: score for {instrument.name} {item.id}: {exc}") from None
-        key = (participant, instrument.name, item.id)
-        if key in seen:
-            raise OptoError(
-                f"{where}: {participant} {instrument.name} {item.id} is given again (first on "
-                f"row {seen[key]})"
-            )
-        seen[key] = row_number
-        answers.append(Answer(participant, instrument.when, instrument.name, item.id, score))
+    row_number = 0
+    for cells in reader:
+        if not any(c.strip() for c in cells):
+            continue  # a blank line is not a row
+        row_number += 1
+        where = f"row {row_number} (line {reader.line_num})"
+        values = {c: (cells[i].strip() if i < len(cells) else "") for c, i in where_col.items()}
+        problem, answer = _import_row(values, instruments)
+        if answer is not None:
+            key = (answer.participant, answer.instrument, answer.item)
+            if key in seen:
+                problem = (
+                    f"{answer.participant} {answer.instrument} {answer.item} is given again "
+                    f"(first on row {seen[key]})"
+                )
+            else:
+                seen[key] = row_number
+                answers.append(answer)
+        if problem is not None:
+            problems.append(f"{name}: {where}: {problem}")
+    if problems:
+        head = f"{len(problems)} bad rows, nothing imported:\n" if len(problems) > 1 else ""
+        raise OptoError(
+            head + "\n".join(problems),
+            hint="Correct the rows in the export and import it again.",
+        )
     if not answers:
         raise OptoError(f"{name}: no rows to import")
     return answers
+
+
+def _import_row(
+    values: Mapping[str, str], instruments: Instruments
+) -> tuple[str | None, Answer | None]:
+    """One export row checked: (what is wrong, None) or (None, its answer)."""
+    try:
+        participant = check_participant_id(values["participant"])
+    except OptoError as exc:
+        return exc.message, None
+    instrument = instruments.get(values["instrument"])
+    if instrument is None:
+        return (
+            f"unknown instrument {values['instrument']!r}; expected one of "
+            f"{', '.join(instruments.instruments)}"
+        ), None
+    item = instrument.item(values["item"])
+    if item is None:
+        return (
+            f"{instrument.name} has no item {values['item']!r} (its items: "
+            f"{instrument.items[0].id} ... {instrument.items[-1].id})"
+        ), None
+    when = values.get("when", "").casefold()
+    if when and when != instrument.when:
+        return f"{instrument.name} is a {instrument.when} questionnaire, not {when!r}", None
+    try:
+        score = parse_score(values["score"], instrument)
+    except ValueError as exc:
+        return f"score for {instrument.name} {item.id}: {exc}", None
+    return None, Answer(participant, instrument.when, instrument.name, item.id, score)
+
+
+def latest_scores(rows: Sequence[Mapping[str, str]], when: str) -> dict[tuple[str, str], str]:
+    """The standing score per (instrument, item) of one `when` in a participant's
+    `questionnaires.csv` rows (the latest row counts)."""
+    return {(r["instrument"], r["item"]): r["score"] for r in rows if r["when"] == when}
+
+
+def _same(score_text: str, score: int) -> bool:
+    try:
+        return Decimal(score_text) == score
+    except InvalidOperation:
+        return False
+
+
+def already_recorded(answers: Sequence[Answer], rows: Sequence[Mapping[str, str]]) -> list[bool]:
+    """Per answer (all of one participant): whether recording it would add nothing, because its
+    item's standing score is this one, or this very score was imported for it before."""
+    standing: dict[tuple[str, str, str], str] = {}
+    imported: set[tuple[str, str, str, str]] = set()
+    for r in rows:
+        key = (r["when"], r["instrument"], r["item"])
+        standing[key] = r["score"]
+        if r["source"] == "import":
+            imported.add((*key, r["score"]))
+    out = []
+    for a in answers:
+        key = (a.when, a.instrument, a.item)
+        same_now = key in standing and _same(standing[key], a.score)
+        same_before = any(k[:3] == key and _same(k[3], a.score) for k in imported)
+        out.append(same_now or same_before)
+    return out

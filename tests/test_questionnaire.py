@@ -137,7 +137,9 @@ def test_import_loads_a_survey_export(tmp_path: Path) -> None:
             ("P02", "nars", "nars_12", "2"),
         ],
     )
-    result = runner.invoke(app, ["questionnaire", "--import", str(export), "--data", str(data)])
+    result = runner.invoke(
+        app, ["questionnaire", "--import", str(export), "--data", str(data), "--create"]
+    )
     assert result.exit_code == 0, result.output
     assert "Imported 3 answers for 2 participant(s): P01 (2), P02 (1)" in result.output
     assert [(r["when"], r["item"], r["source"]) for r in saved(data, "P01")] == [

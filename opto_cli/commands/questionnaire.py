@@ -16,11 +16,15 @@ from opto_cli.questionnaire import (
     Answer,
     Instrument,
     Instruments,
+    Item,
+    already_recorded,
+    latest_scores,
     load_instruments,
     parse_import,
     parse_score,
     storage_rows,
 )
+from opto_cli.vocab import QUESTIONNAIRE_FILE
 
 
 class When(StrEnum):
@@ -42,34 +46,53 @@ def questionnaire(
     import_file: Annotated[
         Path | None,
         typer.Option(
-            "--import", help="A survey export (CSV: participant, instrument, item, score)."
+            "--import",
+            help="A survey export (CSV: participant, instrument, item, score[, when]).",
         ),
     ] = None,
     instrument: Annotated[
         str | None, typer.Option("--instrument", help="Enter only this instrument, e.g. tam.")
     ] = None,
+    again: Annotated[
+        bool,
+        typer.Option("--again", help="Ask every item, also those already answered."),
+    ] = False,
+    create: Annotated[
+        bool,
+        typer.Option(
+            "--create", help="With --import: make the folders of participants not yet in DATA."
+        ),
+    ] = False,
     data: DataOption = Path("data"),
     questionnaires: QuestionnairesOption = None,
 ) -> None:
     """Enter a participant's questionnaire scores item by item, or import a survey export.
 
-    At the prompt, an answer outside the instrument's scale or not a whole number is asked
-    again; each instrument is saved to DATA/<participant>/questionnaires.csv as soon as it is
-    complete. `--import` checks every row first and saves nothing from a file with a mistake.
-    `opto analyze` scores them.
+    At the prompt, each answer is saved to DATA/<participant>/questionnaires.csv as it is
+    typed; an answer outside the instrument's scale or not a whole number is asked again, and
+    `b` goes back one item. After Ctrl-C, the same command continues at the first unanswered
+    item (items already answered are skipped; `--again` asks them all again; a re-entered item
+    is a new row, the latest counts). `--import` checks every row first, saves nothing from a
+    file with a mistake, refuses participants with no folder unless `--create`, and skips rows
+    already recorded. `opto analyze` scores them.
 
     Example: opto questionnaire --participant P07 --when post
     """
     with user_errors():
         instruments = load_instruments(questionnaires)
         if import_file is not None:
-            if participant or when or instrument:
+            if participant or when or instrument or again:
                 raise OptoError(
                     "--import takes the participants and instruments from the file",
-                    hint="Drop --participant, --when and --instrument, or drop --import.",
+                    hint="Drop --participant, --when, --instrument and --again, or drop --import.",
                 )
-            _import(import_file, instruments, data)
+            _import(import_file, instruments, data, create)
             return
+        if create:
+            raise OptoError(
+                "--create goes with --import (entering at the prompt makes the folder)",
+                hint="Drop --create.",
+            )
         if participant is None or when is None:
             raise OptoError(
                 "give --participant and --when (or --import FILE.csv)",
@@ -77,7 +100,7 @@ def questionnaire(
             )
         storage.check_participant_id(participant)
         chosen = _instruments_for(instruments, when.value, instrument)
-    _prompt(chosen, participant, data)
+        _prompt(chosen, participant, when.value, data, again)
 
 
 def _instruments_for(instruments: Instruments, when: str, name: str | None) -> list[Instrument]:
@@ -92,36 +115,93 @@ def _instruments_for(instruments: Instruments, when: str, name: str | None) -> l
             f"unknown instrument {name!r}; expected one of {', '.join(instruments.instruments)}"
         )
     if inst.when != when:
-        raise OptoError(f"{name} is a {inst.when} questionnaire, not {when}")
+        raise OptoError(f"{inst.name} is a {inst.when} questionnaire, not {when}")
     return [inst]
 
 
-def _prompt(chosen: list[Instrument], participant: str, data: Path) -> None:
+def _ask(question: str) -> str:
+    """One typed answer (the tests replace this to interrupt at an item)."""
+    return str(typer.prompt(question, prompt_suffix=" "))
+
+
+def _prompt(chosen: list[Instrument], participant: str, when: str, data: Path, again: bool) -> None:
+    """Ask every unanswered item, saving each answer as it is typed."""
     folder = storage.participant_folder(data, participant)
+    done = {} if again else latest_scores(storage.read_questionnaire(folder), when)
+    positions = [(inst, item) for inst in chosen for item in inst.items]
     for inst in chosen:
-        console.print(
-            f"[bold]{inst.title}[/] ({len(inst.items)} items, {inst.range_text()})", soft_wrap=True
-        )
-        answers: list[Answer] = []
-        for n, item in enumerate(inst.items, start=1):
-            note = " (reverse scored)" if item.reverse else ""
-            question = (
-                f"  {n}/{len(inst.items)} {item.id}: {item.label}{note} [{inst.range_text()}]"
+        answered = [i for i in inst.items if (inst.name, i.id) in done]
+        if len(answered) == len(inst.items):
+            console.print(f"{inst.name}: all {len(inst.items)} items already answered, skipped")
+        elif answered:
+            console.print(
+                f"{inst.name}: {len(answered)} of {len(inst.items)} items already answered, "
+                f"skipped ({', '.join(i.id for i in answered)})",
+                soft_wrap=True,
             )
-            while True:
-                text = typer.prompt(question, prompt_suffix=" ")
-                try:
-                    score = parse_score(text, inst)
-                except ValueError as exc:
-                    console.print(f"  [red]{exc}[/]; asked again.", soft_wrap=True)
-                    continue
-                break
-            answers.append(Answer(participant, inst.when, inst.name, item.id, score))
-        path = storage.append_questionnaire(folder, storage_rows(answers, "prompt"))
-        console.print(f"Saved {len(answers)} {inst.name} answers to {path}.")
+
+    def first_open(start: int = 0) -> int:
+        return next(
+            (n for n in range(start, len(positions)) if _key(positions[n]) not in done),
+            len(positions),
+        )
+
+    at = first_open()
+    if at == len(positions):
+        console.print(f"Nothing left to ask {participant} ({when}); --again asks every item again.")
+        return
+    furthest, saved, shown = at, 0, None
+    path = folder / QUESTIONNAIRE_FILE
+    while at < len(positions):
+        inst, item = positions[at]
+        if inst is not shown:
+            console.print(
+                f"[bold]{inst.title}[/] ({len(inst.items)} items, {inst.range_text()}; "
+                "b = back one item)",
+                soft_wrap=True,
+            )
+            shown = inst
+        number = inst.items.index(item) + 1
+        was = done.get(_key(positions[at]))
+        question = "  " + inst.question(number, item) + (f" (was {was})" if was else "")
+        try:
+            text = _ask(question)
+        except (KeyboardInterrupt, EOFError, typer.Abort):
+            rest = first_open()
+            left_inst, left_item = positions[rest] if rest < len(positions) else (inst, item)
+            console.print(
+                f"\nStopped. Saved {saved} answers; rerun to continue at item "
+                f"{left_inst.items.index(left_item) + 1} of {left_inst.name} ({left_item.id}).",
+                soft_wrap=True,
+            )
+            raise typer.Exit(130) from None
+        if text.strip().casefold() == "b":
+            if at == 0:
+                console.print("  [yellow]this is the first item[/]; asked again.")
+            else:
+                at -= 1
+            continue
+        try:
+            score = parse_score(text, inst)
+        except ValueError as exc:
+            console.print(f"  [red]{exc}[/]; asked again.", soft_wrap=True)
+            continue
+        answer = Answer(participant, inst.when, inst.name, item.id, score)
+        path = storage.append_questionnaire(folder, storage_rows([answer], "prompt"))
+        saved += 1
+        done[_key(positions[at])] = str(score)
+        at += 1
+        if at > furthest:  # moving on: skip what was answered before this run
+            at = first_open(at)
+            furthest = at
+    console.print(f"Saved {saved} answers to {path}.")
 
 
-def _import(path: Path, instruments: Instruments, data: Path) -> None:
+def _key(position: tuple[Instrument, Item]) -> tuple[str, str]:
+    return position[0].name, position[1].id
+
+
+def _import(path: Path, instruments: Instruments, data: Path, create: bool) -> None:
     try:
         text = path.read_text(encoding="utf-8-sig")
     except FileNotFoundError:
@@ -132,10 +212,30 @@ def _import(path: Path, instruments: Instruments, data: Path) -> None:
     per_participant = Counter(a.participant for a in answers)
     # all or nothing: every participant's folder is checked before any row is written
     folders = {p: storage.participant_folder(data, p) for p in sorted(per_participant)}
+    unknown = [p for p, folder in folders.items() if not folder.is_dir()]
+    if unknown and not create:
+        raise OptoError(
+            f"{path}: no participant folder in {data} for {', '.join(unknown)}",
+            hint="Check the ids (a typo?) and --data, or pass --create to make their folders.",
+        )
+    new: dict[str, list[Answer]] = {}
+    skipped = 0
     for participant, folder in folders.items():
         mine = [a for a in answers if a.participant == participant]
-        storage.append_questionnaire(folder, storage_rows(mine, "import"))
-    console.print(
-        f"Imported {len(answers)} answers for {len(per_participant)} participant(s): "
-        + ", ".join(f"{p} ({n})" for p, n in sorted(per_participant.items()))
-    )
+        seen = already_recorded(mine, storage.read_questionnaire(folder))
+        new[participant] = [a for a, old in zip(mine, seen, strict=True) if not old]
+        skipped += sum(seen)
+    for participant, rows in new.items():
+        if rows:
+            storage.append_questionnaire(folders[participant], storage_rows(rows, "import"))
+    recorded = {p: len(rows) for p, rows in new.items() if rows}
+    if recorded:
+        console.print(
+            f"Imported {sum(recorded.values())} answers for {len(recorded)} participant(s): "
+            + ", ".join(f"{p} ({n})" for p, n in recorded.items()),
+            soft_wrap=True,
+        )
+    else:
+        console.print("Nothing new to import.")
+    if skipped:
+        console.print(f"{skipped} rows already recorded, skipped.")
