@@ -6,7 +6,6 @@ simulated Sawyer."""
 from __future__ import annotations
 
 import re
-import tempfile
 from pathlib import Path
 
 import pytest
@@ -61,7 +60,7 @@ def test_the_corpus_covers_every_key() -> None:
     assert len(CORPUS) >= 11 * 40
 
 
-def shows_everywhere(protocol, person) -> None:
+def shows_everywhere(protocol, person, data: Path) -> None:
     """The experimenter's console shows the protocol's words as written, markup or not."""
     import io
 
@@ -74,7 +73,7 @@ def shows_everywhere(protocol, person) -> None:
     display = RichDisplay(console)
     outcome = run_session(
         protocol,
-        Path(tempfile.mkdtemp()),
+        data,
         "P01",
         lambda skip: SimulatedAnswers(person),
         seed=1,
@@ -113,7 +112,7 @@ def test_every_variant_is_refused_or_runs(tmp_path: Path) -> None:
             continue  # one accepted variant per key runs; the rest are loaded and walked above
         ran.add(key)
         if key.rsplit(".", 1)[-1] in ("label", "say", "unit", "name", "title"):
-            shows_everywhere(protocol, person)  # words only: what the console prints of them
+            shows_everywhere(protocol, person, tmp_path / f"shown{i}")  # words only
             continue
         outcome = run_session(
             protocol,
