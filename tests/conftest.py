@@ -20,3 +20,10 @@ def protocol() -> Protocol:
 @pytest.fixture
 def data_dir(tmp_path: Path) -> Path:
     return tmp_path / "data"
+
+
+@pytest.fixture(autouse=True)
+def not_under_make(monkeypatch: pytest.MonkeyPatch) -> None:
+    """`make test` runs the suite under make, whose MAKELEVEL would make every printed
+    continue-command read `make run …`; tests that want that set it themselves."""
+    monkeypatch.delenv("MAKELEVEL", raising=False)

@@ -18,7 +18,8 @@ import pexpect
 import pytest
 
 OPTO = str(Path(sys.executable).with_name("opto"))
-ENV = {**os.environ, "COLUMNS": "140", "TERM": "dumb", "NO_COLOR": "1"}
+ENV = {k: v for k, v in os.environ.items() if k != "MAKELEVEL"}  # as typed, not via make
+ENV |= {"COLUMNS": "140", "TERM": "dumb", "NO_COLOR": "1"}
 
 pytestmark = pytest.mark.slow
 
