@@ -76,7 +76,7 @@ EngineOption = Annotated[
     EngineChoice,
     typer.Option(
         "--engine",
-        help="Local processes, or Ray tasks (pip install -e '.[ray]'; see docs/ray.md).",
+        help="Local processes, or Ray tasks (pip install -e '.\\[ray]'; see docs/ray.md).",
     ),
 ]
 AddressOption = Annotated[
