@@ -40,7 +40,18 @@ the paper reports:
   the side at the centre wants it on their dominant hand's side (V-B: all 8 of 30 who moved it).
 - the fluency effect of a handover near one's ideal (`timing.discomfort_delay`,
   `timing.discomfort_pull`): they react sooner and pull more briskly, which shortens the
-  functional delay and the person's active time after tuning (V-E: F-DEL down, H-IDLE up).
+  functional delay after tuning (V-E: F-DEL down).
+- the settling cost of an awkward handover (`timing.discomfort_rest`, s per step from the
+  ideal): after taking the object at a speed, place or grip force they do not like, the person
+  spends longer re-settling (adjusting grip and posture, returning the hand to rest) — active
+  time in the timeline's `restore`. Near their ideal they settle at once and wait, relaxed, for
+  the next handover. This is what raises H-IDLE, the share of task time the person is idle,
+  after tuning (V-E: H-IDLE up, p < 0.01; without it a faster tuned robot only shortens the
+  person's waiting and H-IDLE falls). It mirrors the paper's reading of R-IDLE (V-E): before
+  tuning the phase a non-preferred location and force make effortful takes longer; here the
+  person's own effortful phase does. A modelling assumption: the paper measures the metric,
+  not why; the reaction delay above makes the person *more* idle far from the ideal, so this
+  part must outweigh it for H-IDLE to rise.
 - `failures`: per handover, `weak_pull` (the pull stays below F_min until the robot's timeout:
   a `no_release`, run by the simulation), `fumble` (the person fumbles the grasp: a `drop`)
   and `robot_fault` (the controller finds no collision-free trajectory: a `no_trajectory`, as
@@ -79,6 +90,7 @@ class SimulatedParticipant:
     timing: PersonTiming
     discomfort_delay: float
     discomfort_pull: float = 0.0
+    discomfort_rest: float = 0.0  # s of extra settling (active) per step from the ideal
     recognition: Mapping[str, float] | None = None  # evaluation noise (None: `noise`)
     threshold: Mapping[str, float] | None = None  # steps (None: 0)
     lapse: float = 0.0
@@ -221,8 +233,9 @@ class SimulatedParticipant:
         return result
 
     def person_timing(self, values: Mapping[str, Decimal], handover: str) -> PersonTiming:
-        """The timing of one handover: slower to react and to pull the further it is from
-        their ideal (mean distance in steps over the parameters), with a ±5% jitter each."""
+        """The timing of one handover: slower to react and to pull, and longer to settle
+        afterwards, the further it is from their ideal (mean distance in steps over the
+        parameters), with a ±5% jitter on the reaction and the pull."""
         rng = random.Random(f"{self.seed}/timing/{handover}")
         off = sum(self._distance(name, values[name]) for name in self.ideal) / max(
             len(self.ideal), 1
@@ -233,6 +246,7 @@ class SimulatedParticipant:
             self.timing,
             reaction_time=(self.timing.reaction_time + self.discomfort_delay * off) * jitter,
             pull_rate=self.timing.pull_rate / (1.0 + self.discomfort_pull * off) * pull_jitter,
+            rest_time=self.timing.rest_time + self.discomfort_rest * off,
         )
         if "f_min" in values and self.failure_draws(handover)[0] < self.weak_pull:
             # a weak pull: it tops out below F_min, and the robot times out (no_release)
@@ -285,6 +299,7 @@ def draw(protocol: Protocol, seed: int, pop: Population | None = None) -> Simula
         timing=timing,
         discomfort_delay=pop.discomfort_delay,
         discomfort_pull=pop.discomfort_pull,
+        discomfort_rest=pop.discomfort_rest,
         recognition=dict(pop.recognition_noise),
         threshold=dict(pop.thresholds),
         lapse=pop.lapse,

@@ -44,6 +44,7 @@ class Population:
     timing_sd: float  # relative spread of each timing value between people
     discomfort_delay: float
     discomfort_pull: float = 0.0
+    discomfort_rest: float = 0.0  # s of extra settling after the handover per step from the ideal
     recognition: Mapping[str, float] | None = None  # evaluation noise, steps (None: `noise`)
     threshold: Mapping[str, float] | None = None  # discrimination threshold, steps (None: 0)
     lapse: float = 0.0  # share of answers given at random
@@ -119,10 +120,12 @@ def parse_population(
     timing_sd = timing_table.pop("sd", 0.1)
     discomfort = timing_table.pop("discomfort_delay", 0.1)
     discomfort_pull = timing_table.pop("discomfort_pull", 0.0)
+    discomfort_rest = timing_table.pop("discomfort_rest", 0.0)
     for key, value in (
         ("sd", timing_sd),
         ("discomfort_delay", discomfort),
         ("discomfort_pull", discomfort_pull),
+        ("discomfort_rest", discomfort_rest),
     ):
         if not _is_number(value) or value < 0:
             raise PopulationError(f"timing.{key}", f"expected a number ≥ 0, got {value!r}")
@@ -133,7 +136,7 @@ def parse_population(
             raise PopulationError(
                 f"timing.{key}",
                 f"unknown key; expected one of: {', '.join(sorted(names))}, sd, "
-                "discomfort_delay, discomfort_pull",
+                "discomfort_delay, discomfort_pull, discomfort_rest",
             )
         if not _is_number(value) or value <= 0:
             raise PopulationError(f"timing.{key}", f"expected a number > 0, got {value!r}")
@@ -146,6 +149,7 @@ def parse_population(
         float(timing_sd),
         float(discomfort),
         float(discomfort_pull),
+        float(discomfort_rest),
         recognition=recognition,
         threshold=threshold,
         **choice,

@@ -249,3 +249,44 @@ def test_a_handover_near_the_ideal_is_taken_sooner(protocol) -> None:
     ideal = {n: Decimal(str(round(v, 3))) for n, v in p.ideal.items()}
     far = protocol.practice_values()
     assert p.person_timing(ideal, "a").reaction_time < p.person_timing(far, "a").reaction_time
+
+
+def test_an_awkward_handover_takes_longer_to_settle_after(protocol) -> None:
+    """The settling part (timing.discomfort_rest): longer rest (active `restore`) far from the
+    ideal, none extra at it."""
+    p = P.draw(protocol, 5)
+    assert p.discomfort_rest > 0
+    ideal = {n: Decimal(str(round(v, 3))) for n, v in p.ideal.items()}
+    far = {n: protocol.parameters[n].minimum for n in NAMES}
+    near_rest = p.person_timing(ideal, "a").rest_time
+    assert near_rest == pytest.approx(p.timing.rest_time, abs=0.01)
+    assert p.person_timing(far, "a").rest_time > near_rest + 0.5
+
+
+def test_settling_raises_the_persons_idle_share_near_the_ideal(protocol) -> None:
+    """H-IDLE of one simulated handover is higher near the person's ideal than far from it when
+    only the settling part differs (the reaction and pull parts off): V-E's direction."""
+    from opto_cli import fluency
+    from opto_cli.protocol import to_params
+    from opto_cli.robot.sim import SimRobot
+
+    p = replace(P.draw(protocol, 5), discomfort_delay=0.0, discomfort_pull=0.0)
+    values = protocol.practice_values()
+    ideal_at = replace(p, ideal={n: float(v) for n, v in values.items()})
+    far_from = replace(p, ideal={**ideal_at.ideal, "x": ideal_at.ideal["x"] + 0.1})
+
+    def h_idle(who: P.SimulatedParticipant, sim: SimRobot) -> float:
+        result = sim.handover(to_params(values), who.person_timing(values, "h"), 3)
+        assert result.success
+        robot = [
+            (i.start, i.end) for i in result.timeline if i.agent == "robot" and i.activity != "wait"
+        ]
+        person = [
+            (i.start, i.end)
+            for i in result.timeline
+            if i.agent == "person" and i.activity != "wait"
+        ]
+        return fluency.metrics(robot, person, result.duration).h_idle
+
+    with SimRobot() as sim:
+        assert h_idle(ideal_at, sim) > h_idle(far_from, sim) + 0.01
