@@ -26,7 +26,7 @@ run: $(STAMP)
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -n auto --dist worksteal
 
-## lint: ruff (style, imports) and mypy (strict on the core)
+## lint: ruff (style, imports) and mypy (strict on the whole package)
 lint: $(STAMP)
 	$(BIN)/ruff check opto_cli tests bench
 	$(BIN)/ruff format --check opto_cli tests bench
