@@ -45,8 +45,7 @@ from opto_cli.plan import (
     tuned_values,
 )
 from opto_cli.protocol import Protocol, default_protocol_path, to_params
-from opto_cli.robot import Robot, open_robot
-from opto_cli.robot.remote import RobotConnectionError
+from opto_cli.robot import Robot, RobotConnectionError, open_robot
 from opto_cli.robot.types import HandoverResult
 from opto_cli.vocab import (
     ACTIVITIES,

@@ -166,13 +166,14 @@ def unmeasured_sessions(handovers: pd.DataFrame, activities: pd.DataFrame) -> li
     )
 
 
-def fluency_blocks(handovers: pd.DataFrame, activities: pd.DataFrame) -> pd.DataFrame:
+def fluency_blocks(
+    handovers: pd.DataFrame, activities: pd.DataFrame, unmeasured: Sequence[str] = ()
+) -> pd.DataFrame:
     """Fluency of each participant's practice blocks: participant, block (before|after), ...
 
-    Sessions without a timeline (`unmeasured_sessions`) are left out.
+    The `unmeasured` sessions ("P07/S1": `unmeasured_sessions`, no timeline) are left out.
     """
     practice = handovers[handovers["phase"].isin(list(BLOCKS))]
-    unmeasured = set(unmeasured_sessions(handovers, activities))
     if unmeasured:
         key = practice["participant"] + "/" + practice["session"]
         practice = practice[~key.isin(list(unmeasured))]

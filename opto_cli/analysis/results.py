@@ -312,8 +312,8 @@ def analyse(study: Study) -> Results:
     totals = desc.comparison_totals(per_parameter, order)
     tuned = desc.tuned_values(full_tuned)
     scores = desc.evaluation_scores(study.evaluation)
-    flu = desc.fluency_wide(desc.fluency_blocks(full_handovers, full_activities))
     unmeasured = desc.unmeasured_sessions(full_handovers, full_activities)
+    flu = desc.fluency_wide(desc.fluency_blocks(full_handovers, full_activities, unmeasured))
     if unmeasured:
         notes.append(
             f"fluency not measured for {len(unmeasured)} session(s) without an activity "

@@ -6,11 +6,32 @@ Import this package freely: pybullet is loaded only when a robot is opened.
 from __future__ import annotations
 
 from types import TracebackType
-from typing import Protocol
+from typing import Protocol, Self
 
+from opto_cli.errors import OptoError
 from opto_cli.robot.types import HandoverParams, HandoverResult, PersonTiming, RobotConfig
 
-__all__ = ["Robot", "open_robot"]
+__all__ = ["ClosesOnExit", "Robot", "RobotConnectionError", "open_robot"]
+
+
+class RobotConnectionError(OptoError):
+    """The robot server could not be reached, went away, timed out or broke the protocol.
+
+    The session pauses on it (nothing of the handover in flight is kept) and resumes when the
+    robot is back; it lives here, not with the TCP client, so the session needs no sockets."""
+
+
+class ClosesOnExit:
+    """A robot's `with` block: leaving it closes the robot."""
+
+    def close(self) -> None:
+        """Release what the robot holds; safe to call twice."""
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
 
 class Robot(Protocol):

@@ -16,13 +16,13 @@ from dataclasses import dataclass, field, replace
 from typing import Any
 
 from opto_cli.protocol import Protocol, to_params
+from opto_cli.robot import RobotConnectionError
 from opto_cli.robot.remote import (
     ERROR_CODES,
     PROTOCOL_VERSION,
     Address,
     Connection,
     ProtocolViolationError,
-    RobotConnectionError,
     params_to_wire,
     person_to_wire,
     result_from_wire,

@@ -17,9 +17,9 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from types import TracebackType
 
 from opto_cli.errors import OptoError
+from opto_cli.robot import ClosesOnExit
 from opto_cli.robot.types import Failure, HandoverParams, HandoverResult, PersonTiming
 
 MANUAL_FAILURES: tuple[Failure, ...] = ("no_release", "drop", "fault")
@@ -124,7 +124,7 @@ class RobotLog:
         return entry
 
 
-class ManualRobot:
+class ManualRobot(ClosesOnExit):
     """The `Robot` protocol with the experimenter as the robot's controller."""
 
     backend = "manual"
@@ -193,17 +193,3 @@ class ManualRobot:
                 hint="Script a run with --robot-log FILE, or run it at a terminal; "
                 "continue with --resume.",
             ) from None
-
-    def close(self) -> None:
-        pass
-
-    def __enter__(self) -> ManualRobot:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()

@@ -18,11 +18,11 @@ import json
 import math
 import socket
 from dataclasses import asdict, dataclass, fields
-from types import TracebackType
 from typing import Any
 from urllib.parse import parse_qs, urlsplit
 
 from opto_cli.errors import OptoError
+from opto_cli.robot import ClosesOnExit, RobotConnectionError
 from opto_cli.robot.types import (
     HandoverParams,
     HandoverResult,
@@ -43,10 +43,6 @@ ERROR_CODES = ("bad_json", "bad_request", "unknown_type", "unsupported_version",
 DEFAULT_CONNECT_TIMEOUT = 5.0  # s to connect and to get the hello reply
 DEFAULT_HANDOVER_TIMEOUT = 120.0  # s for one handover's reply (a real one takes ~15 s)
 MAX_LINE = 1 << 20  # bytes: a longer line is not a message of this protocol
-
-
-class RobotConnectionError(OptoError):
-    """The robot server could not be reached, went away, timed out or broke the protocol."""
 
 
 class ProtocolViolationError(ValueError):
@@ -321,7 +317,7 @@ def error_text(reply: dict[str, Any]) -> str:
     return f"{error}: {message}" if message else str(error)
 
 
-class RemoteRobot:
+class RemoteRobot(ClosesOnExit):
     """The `Robot` protocol over a TCP connection to a robot server."""
 
     backend = "tcp"
@@ -404,17 +400,6 @@ class RemoteRobot:
         if self._conn is not None:
             self._conn.close()
             self._conn = None
-
-    def __enter__(self) -> RemoteRobot:
-        return self
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None:
-        self.close()
 
 
 def _client() -> str:

@@ -61,7 +61,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from opto_cli.errors import OptoError
-from opto_cli.robot import bullet, limits, motion, scene
+from opto_cli.robot import ClosesOnExit, bullet, limits, motion, scene
 from opto_cli.robot.planner import DOWN, Joints, Plan, Planner
 from opto_cli.robot.types import (
     Agent,
@@ -133,7 +133,7 @@ def _hand_path(a: Vec, b: Vec, speed: float, dt: float) -> NDArray[np.float64]:
     return out
 
 
-class SimRobot:
+class SimRobot(ClosesOnExit):
     """The Sawyer and the person in one pybullet scene (`Robot` protocol)."""
 
     def __init__(
@@ -266,12 +266,6 @@ class SimRobot:
             finally:
                 self._c = -1
                 self._quiet.close()
-
-    def __enter__(self) -> SimRobot:
-        return self
-
-    def __exit__(self, *exc: object) -> None:
-        self.close()
 
     # --- helpers ---------------------------------------------------------------------------
 

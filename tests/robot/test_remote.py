@@ -19,8 +19,8 @@ from opto_cli.answers import SimulatedAnswers
 from opto_cli.cli import app
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol, load_protocol
-from opto_cli.robot import Robot
-from opto_cli.robot.remote import RemoteRobot, RobotConnectionError, parse_address
+from opto_cli.robot import Robot, RobotConnectionError
+from opto_cli.robot.remote import RemoteRobot, parse_address
 from opto_cli.robot.server import RobotServer, serve_in_thread, simulated_workspace
 from opto_cli.robot.sim import SimRobot
 from opto_cli.robot.types import HandoverParams, HandoverResult, PersonTiming
