@@ -30,7 +30,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from opto_cli import storage
-from opto_cli.engine import Engine, cancel, process_pool, ray_session
+from opto_cli.engine import Engine, process_pool, ray_completed, ray_cpus, ray_session
 from opto_cli.errors import OptoError
 from opto_cli.participant import seed_for
 from opto_cli.protocol import Protocol
@@ -257,17 +257,12 @@ def _run_ray(
         attempts = ray.remote(num_cpus=0)(Attempts).remote()
         task = ray.remote(max_retries=MAX_RETRIES, num_cpus=1)(ray_member)
         shared = ray.put(protocol)
-        refs = {task.remote(shared, m, attempts, work): m for m in pending}
-        waiting = list(refs)
-        try:
-            while waiting:
-                done, waiting = ray.wait(waiting, num_returns=1)
-                for ref in done:
-                    member = refs[ref]
-                    record(_collect(ray, ref, member, data_dir, attempts))
-        except BaseException:
-            cancel(ray, waiting)
-            raise
+
+        def start(member: Member) -> Any:
+            return task.remote(shared, member, attempts, work)
+
+        for member, ref in ray_completed(ray, start, pending, 2 * ray_cpus(ray)):
+            record(_collect(ray, ref, member, data_dir, attempts))
 
 
 def _collect(ray: Any, ref: Any, member: Member, data_dir: Path, attempts: Any) -> MemberResult:

@@ -15,11 +15,12 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import importlib
+import itertools
 import logging
 import os
 import signal
 import sys
-from collections.abc import Callable, Iterator, Sequence
+from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -34,6 +35,7 @@ ENGINES: tuple[EngineName, ...] = ("process", "ray")
 RAY_INSTALL = "pip install -e '.[ray]'"
 
 R = TypeVar("R")
+T = TypeVar("T")
 
 
 def process_pool(workers: int) -> ProcessPoolExecutor:
@@ -223,29 +225,36 @@ class RayPool(Pool):
         on_done: Callable[[int, R], None] | None = None,
     ) -> list[R]:
         task = self.remote(fn)
-        refs = [task.remote(*a) for a in args]
-        index = {ref: i for i, ref in enumerate(refs)}
         results: dict[int, R] = {}
-        pending = list(refs)
-        try:
-            while pending:
-                done, pending = self.ray.wait(pending, num_returns=1)
-                for ref in done:
-                    i = index[ref]
-                    results[i] = self.ray.get(ref)
-                    if on_done:
-                        on_done(i, results[i])
-        except BaseException:
-            cancel(self.ray, pending)
-            raise
+
+        def start(i: int) -> Any:
+            return task.remote(*args[i])
+
+        for i, ref in ray_completed(self.ray, start, range(len(args)), 2 * self.workers):
+            results[i] = self.ray.get(ref)
+            if on_done:
+                on_done(i, results[i])
         return [results[i] for i in range(len(args))]
 
 
-def cancel(ray: Any, refs: Sequence[Any]) -> None:
-    """Cancel Ray tasks still running or queued (their workers are stopped)."""
-    for ref in refs:
-        with contextlib.suppress(Exception):  # a task that just finished cannot be cancelled
-            ray.cancel(ref, force=True)
+def ray_completed(
+    ray: Any, start: Callable[[T], Any], items: Iterable[T], window: int
+) -> Iterator[tuple[T, Any]]:
+    """`(item, ref)` for each item as its Ray task finishes, with at most `window` in flight.
+
+    A caller that stops early (Ctrl-C, an error) cancels nothing: Ray 2.x can abort the driver
+    when a cancel races a task's reply ("Tried to complete task that was not pending", seen in
+    CI), so the few tasks in flight are left to finish unheard, or to end with a Ray started
+    here. The window also keeps a large sweep from queueing every task at once.
+    """
+    queue = iter(items)
+    flying = {start(item): item for item in itertools.islice(queue, max(1, window))}
+    while flying:
+        (ref,), _ = ray.wait(list(flying), num_returns=1)
+        item = flying.pop(ref)
+        for following in itertools.islice(queue, 1):
+            flying[start(following)] = following
+        yield item, ref
 
 
 @contextmanager

@@ -19,7 +19,7 @@ from typer.testing import CliRunner
 
 from opto_cli import cohort, storage, study
 from opto_cli.cli import app
-from opto_cli.engine import Engine, RayPool, SerialPool, pool
+from opto_cli.engine import Engine, RayPool, SerialPool, pool, ray_completed
 from opto_cli.protocol import Protocol
 from opto_cli.testing.faults import DieOnce, Raises
 from opto_cli.vocab import SCHEMAS, TABLES
@@ -59,6 +59,35 @@ def contents(data: Path, participant: str) -> dict[str, Any]:
     meta = json.loads((info.path / "session.json").read_text())
     out["session.json"] = {k: v for k, v in meta.items() if k not in WALL_CLOCK | {"session"}}
     return out
+
+
+class FakeRay:
+    """`ray.wait` over refs that finish in the order they were started; no `cancel` at all, so
+    a caller that tried to cancel would fail here."""
+
+    def __init__(self) -> None:
+        self.started: list[int] = []
+        self.most_in_flight = 0
+
+    def start(self, item: int) -> str:
+        self.started.append(item)
+        return f"ref{item}"
+
+    def wait(self, refs: list[str], num_returns: int) -> tuple[list[str], list[str]]:
+        self.most_in_flight = max(self.most_in_flight, len(refs))
+        return refs[:num_returns], refs[num_returns:]
+
+
+def test_ray_tasks_are_started_a_window_at_a_time_and_none_after_an_interrupt() -> None:
+    fake = FakeRay()
+    heard = [item for item, _ in ray_completed(fake, fake.start, range(10), window=3)]
+    assert heard == list(range(10)) and fake.most_in_flight == 3
+    stopped = FakeRay()
+    with pytest.raises(KeyboardInterrupt):
+        for item, _ in ray_completed(stopped, stopped.start, range(10), window=3):
+            if item == 1:
+                raise KeyboardInterrupt
+    assert stopped.started == [0, 1, 2, 3, 4]  # two finished, three left in flight, no more
 
 
 @pytest.mark.slow
