@@ -58,6 +58,9 @@ the paper reports:
   three of the paper's failures, V-A). Their sum is the paper's failure rate (0.54%, V-A).
 - `session.reset_time` (s): the time between handovers in which nothing moves (the
   experimenter readies the next one), added to the session's clock, never stepped.
+- `session.speaking_rate` (words a minute): the experimenter reads the protocol's `[script]`
+  and each parameter's `say` sentence aloud before its phase or parameter; that time is added
+  to the clock too (0: not timed). It is where the session's time outside tuning goes.
 
 The noise defaults are calibrated (`opto simulate calibrate`, `opto_cli.study.calibrate`) so
 that a simulated participant names their tuned handover in the evaluation about as often as the
@@ -99,6 +102,7 @@ class SimulatedParticipant:
     fumble: float = 0.0
     robot_fault: float = 0.0
     reset_time: float = 0.0
+    speaking_rate: float = 0.0
 
     def distance(self, parameter: str, value: Decimal | float) -> float:
         """How far `value` is from this person's ideal, in steps of the parameter."""
@@ -308,4 +312,5 @@ def draw(protocol: Protocol, seed: int, pop: Population | None = None) -> Simula
         fumble=pop.fumble,
         robot_fault=pop.robot_fault,
         reset_time=pop.reset_time,
+        speaking_rate=pop.speaking_rate,
     )

@@ -53,6 +53,7 @@ class Population:
     fumble: float = 0.0  # per handover: the person fumbles the grasp and drops the object
     robot_fault: float = 0.0  # per handover: the robot's controller finds no trajectory
     reset_time: float = 0.0  # s between handovers, nothing moving (added to the clock)
+    speaking_rate: float = 0.0  # words a minute the script is read aloud at (0: not timed)
 
     def with_noise(self, factor: float) -> Population:
         """The same people with every noise multiplied by `factor` (0: perfectly consistent):
@@ -115,7 +116,9 @@ def parse_population(
     failures = _scalars(
         table, "failures", {"weak_pull": 0.0, "fumble": 0.0, "robot_fault": 0.0}, probability=True
     )
-    session = _scalars(table, "session", {"reset_time": 0.0}, probability=False)
+    session = _scalars(
+        table, "session", {"reset_time": 0.0, "speaking_rate": 0.0}, probability=False
+    )
     timing_table = dict(_table(table, "timing"))
     timing_sd = timing_table.pop("sd", 0.1)
     discomfort = timing_table.pop("discomfort_delay", 0.1)

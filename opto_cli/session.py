@@ -445,9 +445,13 @@ class _Runner:
         # and their answers (nothing moves: added, not stepped; participant.py).
         self._simulated = isinstance(answers, SimulatedAnswers)
         self._reset = person.reset_time if self._simulated else 0.0
-        self.sim_clock = sum(
-            float(row["duration"]) + self._reset for row in self.records.handovers
-        ) + sum(self._answer_time(row) for row in [*self.records.choices, *self.records.evaluation])
+        self.sim_clock = (
+            sum(float(row["duration"]) + self._reset for row in self.records.handovers)
+            + sum(
+                self._answer_time(row) for row in [*self.records.choices, *self.records.evaluation]
+            )
+            + self._script_time()
+        )
         self.gui = False
         self._started = time.monotonic()
         self._done_at_start = len(self.records.handovers)
@@ -545,12 +549,17 @@ class _Runner:
         title = PHASE_TITLES.get(phase, phase)
         if first_of_phase:
             self.display.choice("none yet")
+        seen = self.records.handovers
         if first_of_phase and self.protocol.scripts.get(phase):
             texts.append(self.protocol.scripts[phase])
+            if not any(row["phase"] == phase for row in seen):
+                self.sim_clock += self._read_aloud(self.protocol.scripts[phase])
         if parameter is not None:
             p = self.protocol.parameters[parameter]
             title = f"{p.label} ({parameter}, {p.describe()})"
-            texts.append(f"We are now tuning {p.say}.")
+            texts.append(self._say(parameter))
+            if not any(r["phase"] == "tuning" and r["parameter"] == parameter for r in seen):
+                self.sim_clock += self._read_aloud(self._say(parameter))
             self.display.choice("none yet")
             self._show_last_choice(parameter)
         if not texts:
@@ -564,6 +573,26 @@ class _Runner:
         )
         self._pause_cause = answer.cause or "paused at the prompt"
         return False
+
+    def _say(self, parameter: str) -> str:
+        return f"We are now tuning {self.protocol.parameters[parameter].say}."
+
+    def _read_aloud(self, text: str) -> float:
+        """Seconds the experimenter takes to read `text` aloud, on a simulated session's clock
+        (`participant.session.speaking_rate`; 0 for anyone else)."""
+        rate = self.person.speaking_rate if self._simulated else 0.0
+        return 60.0 * len(text.split()) / rate if rate > 0 else 0.0
+
+    def _script_time(self) -> float:
+        """The read-aloud time of every gate the recorded handovers have passed (a gate adds
+        its own only before its phase's or parameter's first handover: as resumed)."""
+        seen = self.records.handovers
+        phases = dict.fromkeys(row["phase"] for row in seen)
+        tuned = dict.fromkeys(row["parameter"] for row in seen if row["phase"] == "tuning")
+        scripts = self.protocol.scripts
+        return sum(self._read_aloud(scripts.get(phase, "")) for phase in phases) + sum(
+            self._read_aloud(self._say(name)) for name in tuned if name in self.protocol.parameters
+        )
 
     def _note(self, text: str) -> None:
         """A timestamped note from the experimenter (`n` at a prompt): not an answer."""

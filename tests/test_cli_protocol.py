@@ -31,13 +31,19 @@ def test_validate_bad_file_exits_2_without_traceback(tmp_path: Path) -> None:
     assert result.exception is None or isinstance(result.exception, SystemExit)
 
 
-def test_show_lists_parameters_and_phase_counts() -> None:
+def test_show_lists_parameters_and_phase_counts(tmp_path: Path) -> None:
     result = runner.invoke(app, ["protocol", "show", str(PROTOCOL)], env={"COLUMNS": "120"})
     assert result.exit_code == 0
     for word in ("Speed", "Distance", "Side", "Height", "Grip", "0.025", "practice", "evaluation"):
         assert word in result.output
-    assert "30–50" in result.output  # tuning handovers: 2 per comparison, 15–25 comparisons
-    assert "50–70 handovers" in result.output
+    # study-code: 20 comparisons (4, 5, 3, 5, 3) for anyone, 2 handovers each
+    assert "20 comparisons" in result.output and "60 handovers in all" in result.output
+    inclusive = PROTOCOL.read_text().replace('reading = "study-code"', 'reading = "inclusive"')
+    (tmp_path / "inclusive.toml").write_text(inclusive)
+    result = runner.invoke(
+        app, ["protocol", "show", str(tmp_path / "inclusive.toml")], env={"COLUMNS": "120"}
+    )
+    assert "15–25 comparisons" in result.output and "50–70 handovers in all" in result.output
 
 
 def trace_json(*args: str) -> dict:
@@ -58,8 +64,11 @@ def test_trace_json_by_ideal() -> None:
 
 
 def test_trace_json_by_choices_uses_the_protocols_reading() -> None:
-    out = trace_json("f_min", "--choices", "1, 1,1,1")
-    assert out["reading"] == "inclusive"
+    out = trace_json("f_min", "--choices", "1, 1,1")
+    assert out["reading"] == "study-code"
+    assert out["pairs"] == [["13", "23", 1], ["13", "18", 1], ["13", "16", 1]]
+    assert (out["result"], out["stop_reason"]) == ("13", "converged")
+    out = trace_json("f_min", "--choices", "1, 1,1,1", "--reading", "inclusive")
     assert out["pairs"] == [["13", "23", 1], ["13", "18", 1], ["13", "15", 1], ["13", "17", 1]]
     assert (out["result"], out["stop_reason"]) == ("13", "same_choice")
 
@@ -67,7 +76,7 @@ def test_trace_json_by_choices_uses_the_protocols_reading() -> None:
 def test_trace_table() -> None:
     result = runner.invoke(app, ["protocol", "trace", "x", "--ideal", "0.9"])
     assert result.exit_code == 0
-    assert "tuned x = 0.9 m after 5 comparisons (same_choice)" in result.output
+    assert "tuned x = 0.9 m after 5 comparisons (converged)" in result.output
 
 
 def test_trace_too_few_and_too_many_choices() -> None:
@@ -76,7 +85,7 @@ def test_trace_too_few_and_too_many_choices() -> None:
     assert "too few choices" in few.output and "at least 2 more" in few.output
     many = runner.invoke(app, ["protocol", "trace", "v_max", "--choices", "1,1,2,1,1"])
     assert many.exit_code == 2
-    assert "too many choices" in many.output and "after 3" in many.output
+    assert "too many choices" in many.output and "after 4" in many.output
 
 
 def test_trace_bad_input() -> None:

@@ -124,7 +124,9 @@ def test_population_follows_the_papers_tendencies(protocol) -> None:
     assert mean["z"] < mid["z"]
     assert mean["f_min"] < mid["f_min"]
     centred = [p for p in people if p.ideal["y"] == 0.0]
-    assert len(centred) / len(people) == pytest.approx(0.73, abs=0.03)
+    assert len(centred) / len(people) == pytest.approx(
+        protocol.population.ideal["y"].p_centre, abs=0.03
+    )
     right = [p for p in people if p.ideal["y"] > 0]
     assert len(right) / (len(people) - len(centred)) == pytest.approx(0.9, abs=0.04)
     assert all((p.ideal["y"] > 0) == (p.dominant == "right") for p in people if p.ideal["y"])

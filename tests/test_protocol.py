@@ -25,7 +25,7 @@ def test_the_paper_protocol_is_table_I(protocol: Protocol) -> None:
         "f_min": (D("13"), D("2"), D("23")),
     }
     assert protocol.order == ("v_max", "x", "y", "z", "f_min")
-    assert protocol.reading == "inclusive"
+    assert protocol.reading == "study-code"
     assert protocol.same_choice_limit == 4
     assert (protocol.practice_before, protocol.practice_after) == (5, 5)
     assert len(protocol.evaluation.trials) == 5
@@ -39,7 +39,8 @@ def test_practice_values_become_robot_parameters(protocol: Protocol) -> None:
 
 
 def test_comparison_range_for_a_consistent_participant(protocol: Protocol) -> None:
-    assert protocol.comparison_range("v_max") == (3, 5)
+    assert protocol.comparison_range("v_max") == (4, 4)
+    assert protocol.comparison_range("v_max", "inclusive") == (3, 5)
     assert protocol.comparison_range("v_max", "printed") == (2, 5)  # 0.45 itself takes 5
 
 
@@ -78,7 +79,7 @@ BAD = [
     ('max = "0.35"', 'max = "high"', ["parameters.z.max", "decimal number", "'high'"]),
     ('max = "0.35"', "max = 0.35", ["parameters.z.max", "float", "quotes"]),
     (
-        'reading = "inclusive"',
+        'reading = "study-code"',
         'reading = "loose"',
         ["oa.reading", "printed, inclusive, study-code"],
     ),
@@ -99,7 +100,7 @@ BAD = [
     ("move_speed = 0.4", 'move_speed = "fast"', ["robot.move_speed", "number"]),
     ("move_speed = 0.4", "top_speed = 0.4", ["robot.top_speed", "unknown key"]),
     ("reaction_time = 0.6", "reaction_time = -1", ["person.reaction_time", "≥ 0"]),
-    ("p_centre = 0.73", "p_centre = 7.3", ["participant.ideal.y.p_centre", "probability"]),
+    ("p_centre = 0.699", "p_centre = 7.3", ["participant.ideal.y.p_centre", "probability"]),
     ("[practice]", "[practise]\n[practice]", ["practise", "unknown key"]),
     (
         '[parameters.f_min]\nlabel = "Grip"',
@@ -151,7 +152,7 @@ def test_the_hash_tells_protocols_apart(tmp_path: Path, protocol: Protocol) -> N
 
 
 def test_a_range_too_fine_for_the_reading_is_refused_at_load(tmp_path: Path) -> None:
-    text = TEXT.replace('reading = "inclusive"', 'reading = "bayes"').replace(
+    text = TEXT.replace('reading = "study-code"', 'reading = "bayes"').replace(
         'step = "0.025"\nmax = "1.0"', 'step = "0.005"\nmax = "1.0"'
     )
     message = error_for(tmp_path, text)

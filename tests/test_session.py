@@ -359,3 +359,28 @@ def test_evaluate_runs_the_evaluation_on_the_latest_tuning(
     assert {r["phase"] for r in handovers} == {"evaluation"} and len(handovers) == 10
     trials = rows(evaluation.info.path, "evaluation.csv")
     assert [t["tuned_value"] for t in trials] == [tuned[t["parameter"]] for t in trials]
+
+
+def test_the_script_read_aloud_is_on_a_simulated_sessions_clock(
+    protocol: Protocol, data_dir: Path
+) -> None:
+    """The experimenter reads each phase's script (and each parameter's sentence) aloud before
+    its first handover: at `speaking_rate` words a minute, that time is on the session clock."""
+    rate, reset = protocol.population.speaking_rate, protocol.population.reset_time
+    assert rate > 0
+
+    def read(text: str) -> float:
+        return 60 * len(text.split()) / rate
+
+    handovers = rows(simulate(protocol, data_dir).info.path, "handovers.csv")
+    first = handovers[0]
+    assert float(first["sim_start"]) == pytest.approx(
+        read(protocol.scripts["practice_before"]), abs=0.01
+    )
+    last_practice = [h for h in handovers if h["phase"] == "practice_before"][-1]
+    first_tuning = next(h for h in handovers if h["phase"] == "tuning")
+    gap = float(first_tuning["sim_start"]) - (
+        float(last_practice["sim_start"]) + float(last_practice["duration"]) + reset
+    )
+    say = f"We are now tuning {protocol.parameters[first_tuning['parameter']].say}."
+    assert gap == pytest.approx(read(protocol.scripts["tuning"]) + read(say), abs=0.01)

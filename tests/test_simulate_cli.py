@@ -9,7 +9,7 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner, Result
 
-from opto_cli import study
+from opto_cli import fit, study
 from opto_cli.cli import app
 from opto_cli.commands import simulate as simulate_command
 
@@ -96,6 +96,9 @@ def test_calibrate_prints_the_table_and_the_protocol_lines(tmp_path: Path) -> No
         (["calibrate", "--noise", "0"], "No such option: --noise"),
         (["algorithm", "--data", "x"], "No such option: --data"),
         (["--algorithm-only"], "No such option: --algorithm-only"),
+        (["calibrate", "--write"], "--write and --rounds are for --joint"),
+        (["calibrate", "--rounds", "2"], "--write and --rounds are for --joint"),
+        (["calibrate", "--joint", "--rounds", "0"], "Invalid value for '--rounds'"),
     ],
 )
 def test_bad_flags_get_a_clear_message(args: list[str], message: str) -> None:
@@ -116,10 +119,11 @@ def test_an_unwritable_out_folder_is_a_clean_error(tmp_path: Path) -> None:
 
 
 def test_a_calibration_target_out_of_reach_is_a_clean_error() -> None:
-    # 3 people are too few: their location share cannot reach the paper's 0.53.
+    # 3 people are too few: even without noise they name their own speed in only half the
+    # trials (at a threshold of a step the tuned and moved speeds can feel the same), not 0.75.
     result = simulate("calibrate", "-n", "3")
     assert result.exit_code == 2, result.output
-    assert "x: target 0.53 is outside what the noise can reach" in result.output
+    assert "v_max: target 0.75 is outside what the noise can reach" in result.output
     assert "Traceback" not in result.output
 
 
@@ -187,3 +191,28 @@ def test_engine_is_process_or_ray() -> None:
     result = simulate("cohort", "--engine", "dask")
     assert result.exit_code == 2
     assert "Invalid value for '--engine'" in " ".join(result.output.split())
+
+
+def test_a_joint_fit_prints_its_table_and_writes_the_protocol(tmp_path: Path) -> None:
+    path = tmp_path / "handover.toml"
+    path.write_text((ROOT / "protocols" / "handover.toml").read_text(encoding="utf-8"))
+    args = ["calibrate", "--joint", "-n", "60", "--rounds", "1", "-w", "1", "-p", str(path)]
+    shown = simulate(*args, "--out", str(tmp_path / "fit"))
+    assert shown.exit_code == 0, shown.output
+    for text in ("Joint fit: 60 simulated participants", "comparisons_y_mean", "loss", "p_centre"):
+        assert text in shown.output
+    assert "To keep them: the same command with --write" in " ".join(shown.output.split())
+    table = pd.read_csv(tmp_path / "fit" / "fit.csv")
+    assert len(table) == len(fit.FIT_TARGETS)
+    assert (table["term_after"].sum()) <= table["term_before"].sum()
+    assert path.read_text(encoding="utf-8") == (ROOT / "protocols" / "handover.toml").read_text(
+        encoding="utf-8"
+    )  # not written without --write
+    written = simulate(*args, "--write")
+    assert written.exit_code == 0, written.output
+    assert "Wrote the fitted values into" in written.output
+    text = path.read_text(encoding="utf-8")
+    assert "# fitted " in text and "--participants 60 --seed 1 --rounds 1" in text
+    assert (
+        simulate("algorithm", "-n", "5", "--readings", "inclusive", "-p", str(path)).exit_code == 0
+    )

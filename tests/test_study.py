@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 
 import pytest
 
-from opto_cli import study
+from opto_cli import fit, study
 from opto_cli.errors import OptoError
 from opto_cli.participant import draw
 
@@ -68,13 +69,24 @@ def test_study_code_always_takes_twenty(protocol) -> None:
     assert row["comparisons_min"] == row["comparisons_max"] == 20
 
 
-def test_bayes_beats_inclusive_under_calibrated_noise(protocol) -> None:
-    """Item 5: nearer the ideal, with no more comparisons on average."""
-    config = study.StudyConfig(("inclusive", "bayes"), 1000, seed=3)
-    summary = study.summarise(study.run_study(protocol, config))
-    inclusive, bayes = totals(summary, "inclusive"), totals(summary, "bayes")
+def test_bayes_beats_inclusive_only_where_its_pairs_can_be_told_apart(protocol) -> None:
+    """Item 5: nearer the ideal with fewer comparisons, under a discrimination threshold below a
+    step; at the fitted threshold of a whole step its close pairs feel the same, the person keeps
+    option 1, and bayes ends farther from the ideal (README, the algorithm study)."""
+
+    def totals_at(threshold: float) -> tuple[dict, dict]:
+        values = {**fit.current(protocol.population), "threshold": threshold}
+        fitted = replace(protocol, population=fit.apply(protocol.population, values))
+        config = study.StudyConfig(("inclusive", "bayes"), 1000, seed=3)
+        summary = study.summarise(study.run_study(fitted, config))
+        return totals(summary, "inclusive"), totals(summary, "bayes")
+
+    inclusive, bayes = totals_at(0.6)
     assert bayes["distance_mean"] < inclusive["distance_mean"] - 0.03
     assert bayes["comparisons_mean"] <= inclusive["comparisons_mean"]
+    assert protocol.population.thresholds["v_max"] == 1.0
+    inclusive, bayes = totals_at(1.0)
+    assert bayes["distance_mean"] > inclusive["distance_mean"] + 0.1
 
 
 def test_noise_makes_tuning_worse(protocol) -> None:

@@ -127,9 +127,14 @@ def _parameter_table(protocol: Protocol) -> Table:
             fmt(p.maximum),
             p.unit,
             fmt(p.practice),
-            f"{lo}–{hi}" if name in protocol.order else "not tuned",
+            span(lo, hi) if name in protocol.order else "not tuned",
         )
     return table
+
+
+def span(low: int, high: int) -> str:
+    """`4` or `3–5`: a count that can vary, shown as a range only when it does."""
+    return str(low) if low == high else f"{low}–{high}"
 
 
 def _phase_table(protocol: Protocol) -> Table:
@@ -142,8 +147,8 @@ def _phase_table(protocol: Protocol) -> Table:
         (
             "tuning",
             f"OA ({protocol.reading}), {', '.join(protocol.order)}; 2 per comparison, "
-            f"{lo}–{hi} comparisons",
-            f"{2 * lo}–{2 * hi}",
+            f"{span(lo, hi)} comparisons",
+            span(2 * lo, 2 * hi),
         ),
         ("practice", "after tuning, at the tuned values", str(protocol.practice_after)),
         (
@@ -155,7 +160,7 @@ def _phase_table(protocol: Protocol) -> Table:
     fixed = protocol.practice_before + protocol.practice_after + 2 * trials
     table = Table(
         title=(
-            f"Phases: {fixed + 2 * lo}–{fixed + 2 * hi} handovers in all, for a participant "
+            f"Phases: {span(fixed + 2 * lo, fixed + 2 * hi)} handovers in all, for a participant "
             "who answers consistently (failed handovers are repeated on top)"
         ),
         title_justify="left",

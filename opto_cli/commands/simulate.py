@@ -32,6 +32,7 @@ if TYPE_CHECKING:
 COHORT_PARTICIPANTS = 30
 STUDY_PARTICIPANTS = 2000
 CALIBRATION_PARTICIPANTS = 10000
+JOINT_PARTICIPANTS = 1000
 
 STUDY_READINGS = (*oa.READINGS, "stochastic")
 """`study.study_readings()`, spelled out here so that --help needs no pandas (a test keeps the
@@ -252,13 +253,43 @@ def algorithm(
 
 def calibrate(
     participants: Annotated[
-        int, typer.Option("--participants", "-n", min=1, help="Simulated participants.")
-    ] = CALIBRATION_PARTICIPANTS,
+        int | None,
+        typer.Option(
+            "--participants",
+            "-n",
+            min=1,
+            help=f"Simulated participants (default {CALIBRATION_PARTICIPANTS}; "
+            f"with --joint {JOINT_PARTICIPANTS}, the same people for every candidate).",
+        ),
+    ] = None,
     seed: SeedOption = 1,
     workers: WorkersOption = None,
     engine: EngineOption = EngineChoice.process,
     address: AddressOption = None,
     out: Annotated[Path | None, typer.Option("--out", help="Write calibration.csv here.")] = None,
+    joint: Annotated[
+        bool,
+        typer.Option(
+            "--joint",
+            help="Fit the whole answer model (noise, threshold, lapse, recognition, the share "
+            "at the centre) against every target its answers decide, at once: a stated loss, "
+            "a coordinate search (opto_cli/fit.py).",
+        ),
+    ] = False,
+    write: Annotated[
+        bool,
+        typer.Option(
+            "--write",
+            help="With --joint: write the fitted values into the protocol file's "
+            "[participant] tables, with the fit's date, people and seed.",
+        ),
+    ] = False,
+    rounds: Annotated[
+        int,
+        typer.Option(
+            "--rounds", min=1, help="With --joint: search rounds (each halves every part's span)."
+        ),
+    ] = 3,
     protocol_file: ProtocolOption = None,
 ) -> None:
     """The choice noise per parameter that matches the paper's evaluation scores.
@@ -266,14 +297,107 @@ def calibrate(
     With it, simulated participants name their tuned handover against one moved 1–2 steps as
     often as the paper's participants did; it prints the lines for the protocol's
     participant.recognition table. Each noise level tried runs the people in chunks, one process or
-    Ray task each.
+    Ray task each. With --joint it fits the answer model against all its targets at once
+    and prints the fit table (target, paper, scale, before, after, loss term).
 
-    Example: opto simulate calibrate --participants 10000
+    Example: opto simulate calibrate --joint --write
     """
     chosen = _engine(engine, workers or max(1, os.cpu_count() or 1), address)
     with user_errors():
+        if (write or rounds != 3) and not joint:
+            raise OptoError("--write and --rounds are for --joint", hint="Add --joint.")
         protocol = load_protocol(protocol_file)
-        _calibrate(protocol, participants, seed, out, chosen)
+        if joint:
+            n = participants or JOINT_PARTICIPANTS
+            _joint_fit(protocol, n, seed, rounds, out, write, chosen)
+        else:
+            _calibrate(protocol, participants or CALIBRATION_PARTICIPANTS, seed, out, chosen)
+
+
+def _joint_fit(
+    protocol: Protocol,
+    participants: int,
+    seed: int,
+    rounds: int,
+    out: Path | None,
+    write: bool,
+    engine: Engine,
+) -> None:
+    import pandas as pd
+
+    from opto_cli import fit
+
+    start = time.perf_counter()
+    with _progress() as progress:
+        task = progress.add_task("fitting", total=None)
+
+        def on_step(part: str, value: float, loss: float) -> None:
+            progress.update(task, description=f"{part} = {value:g} → loss {loss:.3g}", advance=1)
+
+        with pool(engine, serial_below=2) as people:
+            result = fit.fit(
+                protocol, participants, seed, rounds=rounds, pool=people, progress=on_step
+            )
+    elapsed = time.perf_counter() - start
+    before, after = fit.terms(result.start_figures), fit.terms(result.figures)
+    table = Table(
+        title=f"Joint fit: {participants} simulated participants, seed {seed}, "
+        f"reading {protocol.reading}",
+        caption="term: ((simulated − paper) / scale)², below 1 inside the paper's mean ± SD; "
+        f"loss: their sum. {result.evaluations} candidates in {elapsed:.0f} s.",
+    )
+    table.add_column("target", no_wrap=True)
+    for col in ("paper", "scale", "before", "after", "term before", "term after"):
+        table.add_column(col, justify="right")
+    for t in fit.FIT_TARGETS:
+        table.add_row(
+            t.name,
+            f"{t.paper:.4g}",
+            f"{t.scale:.3g}",
+            f"{result.start_figures[t.name]:.4g}",
+            f"{result.figures[t.name]:.4g}",
+            f"{before[t.name]:.3g}",
+            f"{after[t.name]:.3g}",
+        )
+    table.add_row("loss", "", "", "", "", f"{result.start_loss:.3g}", f"{result.loss:.3g}")
+    console.print(table)
+    parts = Table(title="Fitted parts")
+    parts.add_column("part", no_wrap=True)
+    parts.add_column("protocol key")
+    for col in ("before", "after"):
+        parts.add_column(col, justify="right")
+    for part in fit.FIT_PARTS:
+        parts.add_row(
+            part.name,
+            part.key,
+            f"{result.start_values[part.name]:g}",
+            f"{result.values[part.name]:g}",
+        )
+    console.print(parts)
+    if out is not None:
+        _mkdir(out)
+        path = out / "fit.csv"
+        rows = [
+            {
+                "target": t.name,
+                "paper": t.paper,
+                "scale": t.scale,
+                "before": result.start_figures[t.name],
+                "after": result.figures[t.name],
+                "term_before": before[t.name],
+                "term_after": after[t.name],
+            }
+            for t in fit.FIT_TARGETS
+        ]
+        pd.DataFrame(rows).to_csv(path, index=False)
+        console.print(f"Wrote {path}")
+    if write:
+        fit.write_protocol(protocol.path, result, protocol)
+        console.print(
+            f"Wrote the fitted values into {protocol.path} ([participant] tables).", markup=False
+        )
+    else:
+        console.print(f"To keep them: the same command with --write (edits {protocol.path}).")
 
 
 # --- cohort -----------------------------------------------------------------------------------
@@ -319,7 +443,7 @@ def _cohort(protocol: Protocol, participants: int, seed: int, data: Path, engine
                 )
         except KeyboardInterrupt:
             running = (
-                "running tasks cancelled (they run anew next time)"
+                "the results of tasks still in flight are dropped (they run anew next time)"
                 if engine.name == "ray"
                 else "running sessions paused"
             )
@@ -394,7 +518,11 @@ def _algorithm_study(
 
 
 def _study_note(config: study.StudyConfig, protocol: Protocol) -> str:
-    noise = "Calibrated noise" if config.noise == 1 else f"Calibrated noise × {config.noise:g}"
+    noise = (
+        "Fitted answer model"
+        if config.noise == 1
+        else f"Fitted answer model, noise × {config.noise:g}"
+    )
     if config.noise == 0:
         noise = "No noise (perfectly consistent)"
     return (

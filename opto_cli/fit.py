@@ -1,0 +1,351 @@
+"""The joint fit: the simulated participant's answer model against the paper's Results at once.
+
+`opto simulate calibrate --joint` fits the parts of the answer model (`opto_cli.participant`)
+that decide what a participant answers, by simulation, against every target those answers
+decide (paper, section V). Measured without the robot: the OA, the answers and the evaluation
+are the robot-free part of a session, and a simulated session answers exactly as they do here
+(`opto_cli.study`), so a thousand people cost about a second.
+
+The loss is stated: the sum over `FIT_TARGETS` of ((simulated − paper) / scale)². A target's
+scale is the paper's SD (a mean's term is below 1 exactly when the simulated mean lies inside
+the paper's mean ± SD, the band `opto simulate replicate` checks) or, for a share the paper
+reports without one, the binomial SD at the paper's count.
+
+The search is a coordinate search over a grid per fitted part (`FIT_PARTS`): each part in
+turn is set to the best of `points` values across its span, with the others held; then the
+spans shrink by half around the best values, for `rounds` rounds. The same people (seeds) are
+used for every candidate (common random numbers), which makes the loss a step function of
+the parts: simplex and gradient methods (scipy's Nelder–Mead, L-BFGS) stop on its first flat
+step; a grid does not care.
+
+What it does not fit: the robot-side parts (per-handover failure rates, which are the paper's
+counts; the reset time and the fluency effects), whose targets need the simulated Sawyer and
+are checked by `opto simulate replicate`.
+"""
+
+from __future__ import annotations
+
+import datetime as dt
+import math
+import statistics
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any
+
+from opto_cli.engine import Pool
+from opto_cli.errors import OptoError
+from opto_cli.participant import draw, seed_for
+from opto_cli.plan import evaluation_trials
+from opto_cli.population import Population
+from opto_cli.protocol import Protocol
+
+
+@dataclass(frozen=True)
+class FitTarget:
+    """One figure of the paper's Results and the scale its distance is measured in."""
+
+    name: str
+    paper: float
+    scale: float
+    source: str
+
+
+def _binomial_sd(p: float, n: int) -> float:
+    return math.sqrt(p * (1 - p) / n)
+
+
+FIT_TARGETS: tuple[FitTarget, ...] = (
+    FitTarget("comparisons_total_mean", 19.2, 1.5, "V-B: 19.2 ± 1.5 comparisons"),
+    FitTarget("comparisons_total_sd", 1.5, 1.5, "V-B: the SD 1.5"),
+    FitTarget("comparisons_z_mean", 4.1, 0.9, "V-B: height 4.1 ± 0.9, the most"),
+    FitTarget("comparisons_z_sd", 0.9, 0.9, "V-B: the SD 0.9"),
+    FitTarget("comparisons_y_mean", 3.2, 0.5, "V-B: side 3.2 ± 0.5, the fewest"),
+    FitTarget("comparisons_y_sd", 0.5, 0.5, "V-B: the SD 0.5"),
+    FitTarget("evaluation_score_mean", 3.19, 0.92, "V-C: 3.19 ± 0.92 of 5"),
+    FitTarget("evaluation_score_sd", 0.92, 0.92, "V-C: the SD 0.92"),
+    FitTarget("identified_v_max", 0.75, _binomial_sd(0.75, 60), "V-C: speed 0.75 (60 trials)"),
+    FitTarget("identified_f_min", 0.58, _binomial_sd(0.58, 60), "V-C: force 0.58 (60 trials)"),
+    FitTarget("identified_x", 0.53, _binomial_sd(0.53, 30), "V-C: location 0.53 (30 trials)"),
+    FitTarget("side_centre_share", 22 / 30, _binomial_sd(22 / 30, 30), "V-B: 22 of 30 centre"),
+    # 8 of 8: scaled by the binomial SD at the Jeffreys estimate (8.5 / 9), since at 1 it is 0
+    FitTarget(
+        "side_dominant_share",
+        1.0,
+        _binomial_sd(8.5 / 9, 8),
+        "V-B: the other 8 all the dominant side",
+    ),
+)
+
+
+@dataclass(frozen=True)
+class FitPart:
+    """A fitted part of the answer model: its protocol key, its span and its decimals."""
+
+    name: str
+    key: str  # where it lives in the protocol's [participant] tables
+    low: float
+    high: float
+    decimals: int
+
+
+FIT_PARTS: tuple[FitPart, ...] = (
+    FitPart("noise", "participant.noise (every parameter)", 0.0, 2.0, 2),
+    FitPart("threshold", "participant.threshold (every parameter)", 0.0, 2.0, 2),
+    FitPart("lapse", "participant.choice.lapse", 0.0, 0.1, 3),
+    FitPart("recognition_v_max", "participant.recognition.v_max", 0.0, 20.0, 2),
+    FitPart("recognition_x", "participant.recognition.x (y and z take it)", 0.0, 20.0, 2),
+    FitPart("recognition_f_min", "participant.recognition.f_min", 0.0, 20.0, 2),
+    FitPart("p_centre", "participant.ideal.y.p_centre", 0.5, 1.0, 3),
+)
+PARTS = {p.name: p for p in FIT_PARTS}
+PAPER_PARAMETERS = ("v_max", "x", "y", "z", "f_min")
+
+
+def current(pop: Population) -> dict[str, float]:
+    """The fitted parts as the population has them (a per-parameter part: its mean)."""
+    return {
+        "noise": statistics.fmean(pop.noise.values()),
+        "threshold": statistics.fmean(pop.thresholds.values()),
+        "lapse": pop.lapse,
+        "recognition_v_max": pop.recognition_noise["v_max"],
+        "recognition_x": pop.recognition_noise["x"],
+        "recognition_f_min": pop.recognition_noise["f_min"],
+        "p_centre": pop.ideal["y"].p_centre,
+    }
+
+
+def apply(pop: Population, values: Mapping[str, float]) -> Population:
+    """The population with the fitted parts set to `values`."""
+    recognition = dict(pop.recognition_noise)
+    recognition.update(
+        v_max=values["recognition_v_max"],
+        x=values["recognition_x"],
+        y=values["recognition_x"],
+        z=values["recognition_x"],
+        f_min=values["recognition_f_min"],
+    )
+    ideal = dict(pop.ideal)
+    ideal["y"] = replace(ideal["y"], p_centre=values["p_centre"])
+    return replace(
+        pop,
+        noise=dict.fromkeys(pop.noise, values["noise"]),
+        threshold=dict.fromkeys(pop.noise, values["threshold"]),
+        lapse=values["lapse"],
+        recognition=recognition,
+        ideal=ideal,
+    )
+
+
+@dataclass(frozen=True)
+class Person:
+    """What one simulated person's tuning and evaluation gave, as the targets need it."""
+
+    comparisons: Mapping[str, int]
+    correct: Mapping[str, int]  # evaluation trials named right, per moved parameter
+    trials: Mapping[str, int]
+    centre: bool  # the side tuned to the range's centre (the midpoint)
+    dominant: bool  # the side tuned off the centre toward the dominant hand (+y: right)
+
+
+def _people(protocol: Protocol, pop: Population, seed: int, indices: range) -> list[Person]:
+    from opto_cli.study import identify, tune
+
+    mid_y = protocol.parameters["y"].midpoint if "y" in protocol.parameters else None
+    out = []
+    for i in indices:
+        person = draw(protocol, seed_for(seed, i), pop)
+        states = {name: tune(protocol, person, name, protocol.reading) for name in protocol.order}
+        tuned = {**protocol.practice_values(), **{n: s.result for n, s in states.items()}}
+        correct: dict[str, int] = {}
+        trials: dict[str, int] = {}
+        for trial in evaluation_trials(protocol, tuned, person.seed):
+            trials[trial.parameter] = trials.get(trial.parameter, 0) + 1
+            correct[trial.parameter] = correct.get(trial.parameter, 0) + identify(person, trial)
+        side = tuned.get("y")
+        centre = mid_y is not None and side == mid_y
+        toward = 1 if person.dominant == "right" else -1
+        dominant = side is not None and not centre and (side - (mid_y or 0)) * toward > 0
+        out.append(
+            Person({n: s.comparisons for n, s in states.items()}, correct, trials, centre, dominant)
+        )
+    return out
+
+
+def measure(
+    protocol: Protocol, pop: Population, people: int, seed: int, pool: Pool | None = None
+) -> dict[str, float]:
+    """Every fit target's simulated figure for `people` people drawn from `pop`."""
+    if pool is None:
+        everyone = _people(protocol, pop, seed, range(people))
+    else:
+        size = max(100, math.ceil(people / (pool.workers * 2)))
+        chunks = [range(i, min(i + size, people)) for i in range(0, people, size)]
+        parts = pool.map(_people, [(protocol, pop, seed, c) for c in chunks])
+        everyone = [p for part in parts for p in part]
+    return figures(everyone)
+
+
+def figures(everyone: Sequence[Person]) -> dict[str, float]:
+    """The targets' figures from the people (sample SDs, shares of trials)."""
+
+    def mean_sd(values: list[float]) -> tuple[float, float]:
+        sd = statistics.stdev(values) if len(values) > 1 else 0.0
+        return statistics.fmean(values), sd
+
+    out: dict[str, float] = {}
+    series = {
+        "comparisons_total": [float(sum(p.comparisons.values())) for p in everyone],
+        "comparisons_z": [float(p.comparisons.get("z", 0)) for p in everyone],
+        "comparisons_y": [float(p.comparisons.get("y", 0)) for p in everyone],
+        "evaluation_score": [float(sum(p.correct.values())) for p in everyone],
+    }
+    for name, values in series.items():
+        out[f"{name}_mean"], out[f"{name}_sd"] = mean_sd(values)
+    for name in ("v_max", "f_min", "x"):
+        trials = sum(p.trials.get(name, 0) for p in everyone)
+        right = sum(p.correct.get(name, 0) for p in everyone)
+        out[f"identified_{name}"] = right / trials if trials else math.nan
+    out["side_centre_share"] = sum(p.centre for p in everyone) / len(everyone)
+    off = [p for p in everyone if not p.centre]
+    out["side_dominant_share"] = sum(p.dominant for p in off) / len(off) if off else math.nan
+    return out
+
+
+def terms(figures: Mapping[str, float]) -> dict[str, float]:
+    """Each target's term of the loss, ((simulated − paper) / scale)²; NaN where unmeasured."""
+    return {t.name: ((figures[t.name] - t.paper) / t.scale) ** 2 for t in FIT_TARGETS}
+
+
+def loss(figures: Mapping[str, float]) -> float:
+    """The fit's loss: the sum of the measured targets' terms."""
+    return sum(v for v in terms(figures).values() if not math.isnan(v))
+
+
+@dataclass(frozen=True)
+class FitResult:
+    """Where the search ended: the values, their figures and loss, and the start's."""
+
+    values: Mapping[str, float]
+    figures: Mapping[str, float]
+    loss: float
+    start_values: Mapping[str, float]
+    start_figures: Mapping[str, float]
+    start_loss: float
+    evaluations: int
+    people: int
+    seed: int
+    rounds: int
+
+
+def fit(
+    protocol: Protocol,
+    people: int = 1000,
+    seed: int = 1,
+    *,
+    parts: Sequence[str] | None = None,
+    rounds: int = 3,
+    points: int = 9,
+    pool: Pool | None = None,
+    progress: Callable[[str, float, float], None] | None = None,
+) -> FitResult:
+    """The coordinate search (module docstring) from the protocol's values.
+
+    `parts` limits which parts move (default: all of `FIT_PARTS`); `progress(part, value,
+    loss)` sees every candidate tried.
+    """
+    missing = [n for n in PAPER_PARAMETERS if n not in protocol.parameters]
+    if missing:
+        raise OptoError(
+            f"the joint fit is against the paper's Results, which need its parameters; "
+            f"this protocol has no {', '.join(missing)}",
+            hint="Use opto simulate calibrate without --joint (the evaluation scores alone).",
+        )
+    chosen = list(parts) if parts is not None else [p.name for p in FIT_PARTS]
+    for name in chosen:
+        if name not in PARTS:
+            raise OptoError(
+                f"unknown fit part {name!r}", hint=f"Parts: {', '.join(p.name for p in FIT_PARTS)}"
+            )
+    if rounds < 1 or points < 2:
+        raise OptoError("a fit needs at least 1 round and 2 points per part")
+    base = protocol.population
+    evaluations = 0
+    cache: dict[tuple[float, ...], tuple[dict[str, float], float]] = {}
+
+    def evaluate(values: Mapping[str, float]) -> tuple[dict[str, float], float]:
+        nonlocal evaluations
+        key = tuple(values[p.name] for p in FIT_PARTS)
+        if key not in cache:
+            evaluations += 1
+            figs = measure(protocol, apply(base, values), people, seed, pool)
+            cache[key] = (figs, loss(figs))
+        return cache[key]
+
+    start = {k: round(v, PARTS[k].decimals) for k, v in current(base).items()}
+    start_figs, start_loss = evaluate(start)
+    best = dict(start)
+    best_loss = start_loss
+    spans = {name: PARTS[name].high - PARTS[name].low for name in chosen}
+    for _ in range(rounds):
+        for name in chosen:
+            part = PARTS[name]
+            half = spans[name] / 2
+            lo = max(part.low, best[name] - half)
+            hi = min(part.high, best[name] + half)
+            candidates = {
+                round(lo + (hi - lo) * k / (points - 1), part.decimals) for k in range(points)
+            }
+            for value in sorted(candidates):
+                trial = {**best, name: value}
+                _, trial_loss = evaluate(trial)
+                if progress:
+                    progress(name, value, trial_loss)
+                if trial_loss < best_loss - 1e-12:
+                    best, best_loss = trial, trial_loss
+            spans[name] /= 2
+    figs, _ = evaluate(best)
+    return FitResult(
+        best, figs, best_loss, start, start_figs, start_loss, evaluations, people, seed, rounds
+    )
+
+
+def protocol_values(result: FitResult, protocol: Protocol) -> dict[str, dict[str, Any]]:
+    """The fitted values as the protocol's tables hold them: {table: {key: value}}."""
+    v = result.values
+    names = list(protocol.parameters)
+    recognition = {n: v["recognition_x"] for n in names}
+    recognition.update(v_max=v["recognition_v_max"], f_min=v["recognition_f_min"])
+    return {
+        "participant.noise": dict.fromkeys(names, v["noise"]),
+        "participant.threshold": dict.fromkeys(names, v["threshold"]),
+        "participant.recognition": {n: recognition[n] for n in names},
+        "participant.choice": {"lapse": v["lapse"]},
+        "participant.ideal.y": {"p_centre": v["p_centre"]},
+    }
+
+
+def note(result: FitResult, when: dt.date) -> str:
+    """The `# fitted …` line the protocol keeps under each fitted table."""
+    return (
+        f"{when.isoformat()}: opto simulate calibrate --joint --participants {result.people} "
+        f"--seed {result.seed} --rounds {result.rounds} "
+        f"(loss {result.loss:.3g}, from {result.start_loss:.3g})"
+    )
+
+
+def write_protocol(
+    path: Path, result: FitResult, protocol: Protocol, when: dt.date | None = None
+) -> str:
+    """Write the fitted values into the protocol file at `path` (every other line kept), after
+    checking that the new text loads; the file is replaced in one rename. Returns the text."""
+    from opto_cli.protocol import parse_protocol
+    from opto_cli.protocol_edit import set_values
+
+    text = path.read_text(encoding="utf-8")
+    new = set_values(text, protocol_values(result, protocol), note(result, when or dt.date.today()))
+    parse_protocol(new, path)  # ProtocolError if the file would no longer load
+    tmp = path.with_name(f".{path.name}.fit.tmp")
+    tmp.write_text(new, encoding="utf-8")
+    tmp.replace(path)
+    return new

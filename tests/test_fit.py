@@ -1,0 +1,124 @@
+"""The joint fit (`opto_cli.fit`): its figures against hand counts, its stated loss, a search
+that only ever improves, and its values written into a protocol file that still loads."""
+
+from __future__ import annotations
+
+import datetime as dt
+import difflib
+import math
+import re
+import statistics
+from pathlib import Path
+
+import pytest
+
+from opto_cli import fit
+from opto_cli.errors import OptoError
+from opto_cli.protocol import Protocol, load_protocol
+
+
+def person(total: tuple[int, int, int, int, int], right: int, centre: bool, dominant: bool):
+    names = ("v_max", "x", "y", "z", "f_min")
+    correct = {"v_max": min(right, 2), "f_min": max(0, min(right - 2, 2)), "x": int(right == 5)}
+    return fit.Person(
+        dict(zip(names, total, strict=True)),
+        correct,
+        {"v_max": 2, "f_min": 2, "x": 1},
+        centre,
+        dominant,
+    )
+
+
+def test_figures_are_the_hand_counts() -> None:
+    people = [
+        person((4, 5, 3, 5, 3), 5, True, False),
+        person((4, 4, 4, 4, 3), 2, False, True),
+        person((3, 5, 3, 4, 4), 3, False, False),
+    ]
+    figures = fit.figures(people)
+    assert figures["comparisons_total_mean"] == statistics.fmean([20, 19, 19])
+    assert figures["comparisons_total_sd"] == pytest.approx(statistics.stdev([20, 19, 19]))
+    assert (figures["comparisons_z_mean"], figures["comparisons_y_mean"]) == (13 / 3, 10 / 3)
+    assert figures["evaluation_score_mean"] == pytest.approx(10 / 3)
+    assert figures["identified_v_max"] == 6 / 6  # 2 + 2 + 2 of 6 trials
+    assert figures["identified_f_min"] == 3 / 6
+    assert figures["identified_x"] == 1 / 3
+    assert figures["side_centre_share"] == 1 / 3
+    assert figures["side_dominant_share"] == 1 / 2  # of the two off the centre
+
+
+def test_a_term_is_below_one_exactly_inside_the_papers_band() -> None:
+    inside = dict.fromkeys((t.name for t in fit.FIT_TARGETS), 0.0)
+    for t in fit.FIT_TARGETS:
+        inside[t.name] = t.paper
+    assert fit.loss(inside) == 0
+    total = next(t for t in fit.FIT_TARGETS if t.name == "comparisons_total_mean")
+    assert total.paper == 19.2 and total.scale == 1.5
+    near = {**inside, "comparisons_total_mean": 20.6}
+    far = {**inside, "comparisons_total_mean": 20.8}
+    assert fit.terms(near)["comparisons_total_mean"] < 1 < fit.terms(far)["comparisons_total_mean"]
+    assert fit.loss({**inside, "identified_x": math.nan}) == 0  # unmeasured: left out
+
+
+def test_the_search_never_ends_worse_than_it_started_and_stays_in_its_spans(
+    protocol: Protocol,
+) -> None:
+    heard: list[tuple[str, float, float]] = []
+    result = fit.fit(
+        protocol,
+        people=150,
+        seed=4,
+        parts=["recognition_v_max", "p_centre"],
+        rounds=2,
+        points=5,
+        progress=lambda *step: heard.append(step),
+    )
+    assert result.loss <= result.start_loss
+    assert result.loss == pytest.approx(fit.loss(result.figures))
+    assert min(loss for _, _, loss in heard) == pytest.approx(result.loss)
+    for part, value, _ in heard:
+        assert fit.PARTS[part].low <= value <= fit.PARTS[part].high
+    untouched = set(fit.PARTS) - {"recognition_v_max", "p_centre"}
+    assert all(result.values[k] == result.start_values[k] for k in untouched)
+
+
+def test_fitting_recognition_alone_meets_the_speed_score(protocol: Protocol) -> None:
+    """From no recognition noise (everyone names their own), the search finds the noise at
+    which about 75% of speed trials are named right, as the paper's participants did."""
+    base = fit.apply(
+        protocol.population, {**fit.current(protocol.population), "recognition_v_max": 0.0}
+    )
+    start = fit.measure(protocol, base, 300, 2)["identified_v_max"]
+    result = fit.fit(protocol, people=300, seed=2, parts=["recognition_v_max"], rounds=3)
+    assert start > 0.75
+    assert result.figures["identified_v_max"] == pytest.approx(0.75, abs=0.03)
+
+
+def test_unknown_parts_and_a_search_without_points_are_refused(protocol: Protocol) -> None:
+    with pytest.raises(OptoError, match="unknown fit part 'speed'"):
+        fit.fit(protocol, people=10, parts=["speed"])
+    with pytest.raises(OptoError, match="at least 1 round and 2 points"):
+        fit.fit(protocol, people=10, points=1)
+
+
+def test_the_fit_is_written_into_the_protocol_and_nothing_else_changes(
+    protocol: Protocol, tmp_path: Path
+) -> None:
+    path = tmp_path / "handover.toml"
+    text = protocol.path.read_text(encoding="utf-8")
+    path.write_text(text, encoding="utf-8")
+    values = {**fit.current(protocol.population), "noise": 0.8, "lapse": 0.013, "p_centre": 0.71}
+    result = fit.FitResult(values, {}, 3.0, {}, {}, 5.0, 10, 400, 7, 2)
+    fit.write_protocol(path, result, protocol, dt.date(2026, 12, 13))
+    written = load_protocol(path)
+    pop = written.population
+    assert set(pop.noise.values()) == {0.8} and pop.lapse == 0.013
+    assert pop.ideal["y"].p_centre == 0.71
+    assert pop.recognition_noise["y"] == pop.recognition_noise["x"]
+    new = path.read_text(encoding="utf-8")
+    note = "# fitted 2026-12-13: opto simulate calibrate --joint --participants 400 --seed 7"
+    assert new.count(note) == 5  # one under each fitted table
+    diff = difflib.ndiff(text.splitlines(), new.splitlines())
+    changed = [line[2:] for line in diff if line[:2] in ("- ", "+ ")]
+    assert changed and all(re.match(r"(# fitted |[a-z_]+ = [0-9.]+$)", line) for line in changed)
+    assert written.parameters == protocol.parameters and written.order == protocol.order
