@@ -1,11 +1,12 @@
 """How fast `opto simulate` is: a cohort on the process pool and on a local Ray, the driver's
 write rate, and the algorithm study's throughput.
 
-    .venv/bin/python bench/bench_simulate.py [--participants 12] [--sessions 200]
+    .venv/bin/python bench/bench_simulate.py [--participants 30] [--sessions 200]
         [--study 10000] [--skip-cohort] [--skip-study] [--skip-ray]
 
 The cohort runs the real command (`opto simulate cohort`) in a fresh process into a temporary
-folder: on the process pool with 2 workers, then with `--engine ray` on a local Ray of 1 and of 2
+folder: on the process pool with 1 and 2 workers (30 people: one cohort of `opto simulate
+replicate`), then with `--engine ray` on a local Ray of 1 and of 2
 CPUs (wall time, start-up and Ray's own start included). The write rate replays one simulated
 participant's session `--sessions` times through `cohort.write_session`, which is what the Ray
 driver does with every session a worker returns (one durable write per table), and once row by
@@ -101,7 +102,7 @@ def study_rate(participants: int, engine: Engine) -> tuple[float, float]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--participants", type=int, default=12)
+    parser.add_argument("--participants", type=int, default=30)  # a replicated cohort
     parser.add_argument("--sessions", type=int, default=200)
     parser.add_argument("--study", type=int, default=10000)
     parser.add_argument("--skip-cohort", action="store_true")
@@ -111,7 +112,8 @@ def main() -> None:
     n = args.participants
     print(f"machine: {os.cpu_count()} cores, Python {sys.version.split()[0]}")
     if not args.skip_cohort:
-        runs = [("process", 2)] + ([] if args.skip_ray else [("ray", 1), ("ray", 2)])
+        runs = [("process", 1), ("process", 2)]
+        runs += [] if args.skip_ray else [("ray", 1), ("ray", 2)]
         for engine, workers in runs:
             seconds = cohort_seconds(n, workers, engine)
             print(

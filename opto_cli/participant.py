@@ -28,9 +28,9 @@ the paper reports:
 - `choice.lapse`, a lapse rate: that share of answers is given at random whatever the pair
   (attention lapses; Wichmann & Hill 2001), so even a clear pair is sometimes answered wrongly.
 - the indifference rule: a person who feels no difference keeps the previous winner, which the
-  OA shows first (option 1) after the first comparison (a status-quo default). Repeated, it
-  meets the OA's four-in-a-row stop, which is why the paper's tuning ended after 18-21
-  comparisons (V-B) rather than walking on through pairs nobody could tell apart.
+  OA shows first (option 1) after the first comparison (a status-quo default). Under the
+  Algorithm 1 readings it meets the four-in-a-row stop rather than walking on through pairs
+  nobody could tell apart; under `study-code` it keeps the midpoint once it has won.
 - `recognition.<parameter>` (steps), recognition in the evaluation as its own, noisier task:
   naming one's own handover later is a judgement against a remembered ideal, not two handovers
   side by side (memory noise), so it takes its own noise; an indifferent person guesses.
@@ -62,9 +62,10 @@ the paper reports:
   and each parameter's `say` sentence aloud before its phase or parameter; that time is added
   to the clock too (0: not timed). It is where the session's time outside tuning goes.
 
-The noise defaults are calibrated (`opto simulate calibrate`, `opto_cli.study.calibrate`) so
-that a simulated participant names their tuned handover in the evaluation about as often as the
-paper's participants did.
+The protocol's values of the noise, threshold, lapse, recognition and the side's `p_centre` are
+fitted together against the paper's Results (`opto simulate calibrate --joint`,
+`opto_cli.fit`); `opto simulate calibrate` alone fits the recognition noise to the evaluation
+scores (`opto_cli.study.calibrate`).
 """
 
 from __future__ import annotations

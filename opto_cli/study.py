@@ -118,7 +118,7 @@ class StudyConfig:
     readings: tuple[str, ...]
     participants: int
     seed: int = 1
-    noise: float = 1.0  # multiplies the protocol's calibrated noise; 0 = perfectly consistent
+    noise: float = 1.0  # multiplies the protocol's fitted noise; 0 = perfectly consistent
     population: PopulationKind = "protocol"
 
     def __post_init__(self) -> None:
