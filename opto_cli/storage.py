@@ -212,21 +212,40 @@ class ParticipantLock:
             pid = int(self.path.read_text(encoding="ascii").strip() or "0")
             if pid and pid != os.getpid() and not _alive(pid):
                 self.stale = f"a lock left by process {pid} (no longer running) was cleared"
-        self._fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            fcntl.flock(self._fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            os.close(self._fd)
-            raise OptoError(
-                f"participant {folder.name} is in use by another opto run",
-                hint="Finish or pause that run first (two runs on one participant are refused).",
-            ) from None
+        self._fd = self._acquire()
         os.ftruncate(self._fd, 0)
         os.write(self._fd, f"{os.getpid()}\n".encode())
 
+    def _acquire(self, tries: int = 10) -> int:
+        """The locked file's descriptor. A clean end unlinks its file while holding it, so a
+        lock taken on a file that is no longer at `.lock` (another run came between our open
+        and our flock) is let go and taken again on the file that is there now."""
+        for _ in range(tries):
+            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
+            try:
+                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except BlockingIOError:
+                os.close(fd)
+                raise OptoError(
+                    f"participant {self.folder.name} is in use by another opto run",
+                    hint="Finish or pause that run first (two runs on one participant are "
+                    "refused).",
+                ) from None
+            try:
+                same = self.path.stat().st_ino == os.fstat(fd).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                return fd
+            os.close(fd)  # closing lets go of the flock on the unlinked file
+        raise OptoError(
+            f"participant {self.folder.name}: its lock file keeps being replaced",
+            hint="Another program is removing .lock files in the data folder; stop it and retry.",
+        )
+
     def release(self) -> None:
         if self._fd >= 0:
-            with contextlib.suppress(OSError):  # removed while held: no other run has it
+            with contextlib.suppress(OSError):  # while held: a run waiting on it checks (_acquire)
                 self.path.unlink()
             fcntl.flock(self._fd, fcntl.LOCK_UN)
             os.close(self._fd)

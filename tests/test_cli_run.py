@@ -4,6 +4,7 @@
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import pytest
@@ -101,3 +102,19 @@ def test_sessions_of_an_empty_or_missing_folder(tmp_path: Path) -> None:
     assert "No sessions" in opto("sessions", str(tmp_path)).output
     missing = opto("sessions", str(tmp_path / "nope"))
     assert missing.exit_code == 2 and "is not a folder" in missing.output
+
+
+def test_the_sessions_table_fits_80_columns_with_whole_headers(tmp_path: Path) -> None:
+    data = tmp_path / "study"
+    shutil.copytree(Path(__file__).parent / "fixtures" / "study", data)
+    listing = runner.invoke(app, ["sessions", str(data)], env={"COLUMNS": "80"})
+    assert listing.exit_code == 0, listing.output
+    lines = listing.output.splitlines()
+    header = lines[1].split()
+    assert header == [
+        "participant", "session", "status", "phase", "handovers", "pairs", "answers", "pilot",
+        "updated",
+    ]  # fmt: skip
+    assert max(len(line.rstrip()) for line in lines[1:]) <= 80  # the title holds the path
+    assert "60 (1" in listing.output and "failed)" in listing.output  # P01: one failed handover
+    assert "S2 eval" in listing.output

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import fcntl
 import json
 from pathlib import Path
 
@@ -118,6 +119,33 @@ def test_the_lock_is_exclusive_and_released(tmp_path: Path) -> None:
         storage.ParticipantLock(tmp_path / "P01")
     lock.release()
     storage.ParticipantLock(tmp_path / "P01").release()
+
+
+def test_a_lock_taken_on_a_file_another_run_replaced_is_not_trusted(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Between this run's open and its flock, the holder ends (unlinking its `.lock`) and a
+    third run locks a new `.lock`: this run's flock succeeds on the unlinked file, and it must
+    notice that, and find the participant in use."""
+    folder = tmp_path / "P01"
+    folder.mkdir()
+    real = fcntl.flock
+    raced: list[bool] = []
+    third: list[storage.ParticipantLock] = []
+
+    def racing(fd: int, op: int) -> None:
+        if not raced and op & fcntl.LOCK_EX:
+            raced.append(True)
+            (folder / ".lock").unlink()
+            third.append(storage.ParticipantLock(folder))  # takes the new .lock (real flock)
+        real(fd, op)
+
+    monkeypatch.setattr(fcntl, "flock", racing)
+    with pytest.raises(OptoError, match="in use by another opto run"):
+        storage.ParticipantLock(folder)
+    monkeypatch.setattr(fcntl, "flock", real)
+    third[0].release()
+    storage.ParticipantLock(folder).release()  # free again once the third run ends
 
 
 @pytest.mark.parametrize("good", ["P07", "p-07_a", "7"])

@@ -197,7 +197,8 @@ def evaluate(
 def list_sessions(
     data: Annotated[Path, typer.Argument(help="Data folder.")] = Path("data"),
 ) -> None:
-    """A table of participants and sessions: status, phase, handovers and comparisons so far.
+    """A table of participants and sessions: status, phase, handovers (and how many failed),
+    pairs compared so far, who answered, whether a pilot.
 
     Example: opto sessions data/
     """
@@ -212,9 +213,11 @@ def list_sessions(
         box=box.SIMPLE_HEAD,
         show_edge=False,
         pad_edge=False,
-        collapse_padding=True,
+        padding=0,
     )
-    numbers = ("handovers", "failed", "comparisons")
+    # Whole headers at 80 columns: the failed count rides in the handovers cell, "pairs" are the
+    # comparisons answered, and a cell (never a header) wraps when the terminal is narrow.
+    numbers = ("handovers", "pairs")
     for col in (
         "participant",
         "session",
@@ -229,15 +232,16 @@ def list_sessions(
             col,
             justify="right" if col in numbers else "left",
             no_wrap=col in ("participant", "session", "status", "answers", "pilot"),
+            min_width=len(col),
         )
     for row in rows:
+        handovers = str(row.handovers) + (f" ({row.failed} failed)" if row.failed else "")
         table.add_row(
             row.participant,
-            row.session if row.kind == "full" else f"{row.session} ({row.kind})",
+            row.session if row.kind == "full" else f"{row.session} {row.kind[:4]}",
             _status(row.status) if not row.problem else "[red]unreadable[/]",
             row.phase,
-            str(row.handovers),
-            str(row.failed),
+            handovers,
             str(row.comparisons),
             row.answers,
             "yes" if row.pilot else "",

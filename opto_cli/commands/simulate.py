@@ -292,13 +292,14 @@ def calibrate(
     ] = 3,
     protocol_file: ProtocolOption = None,
 ) -> None:
-    """The choice noise per parameter that matches the paper's evaluation scores.
+    """Fit the simulated participant to the paper's Results.
 
-    With it, simulated participants name their tuned handover against one moved 1–2 steps as
-    often as the paper's participants did; it prints the lines for the protocol's
-    participant.recognition table. Each noise level tried runs the people in chunks, one process or
-    Ray task each. With --joint it fits the answer model against all its targets at once
-    and prints the fit table (target, paper, scale, before, after, loss term).
+    Alone: the recognition noise per parameter at which simulated participants name their
+    tuned handover as often as the paper's did (bisection); it prints the lines for the
+    protocol's participant.recognition table. With --joint: the whole answer model against
+    every target its answers decide, at once; it prints the fit table (paper, scale, before,
+    after, each loss term) and with --write keeps the values in the protocol. Each candidate
+    runs the people in chunks, one process or Ray task each.
 
     Example: opto simulate calibrate --joint --write
     """
