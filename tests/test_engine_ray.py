@@ -17,7 +17,7 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from opto_cli import cohort, storage, study
+from opto_cli import cohort, fit, storage, study
 from opto_cli.cli import app
 from opto_cli.engine import Engine, RayPool, SerialPool, pool, ray_completed
 from opto_cli.protocol import Protocol
@@ -217,11 +217,13 @@ def test_the_algorithm_study_and_calibration_are_the_same_on_every_engine(
         assert isinstance(ray_pool, RayPool)
         on_ray = study.run_study(protocol, config, pool=ray_pool, progress=done.append)
         shares = study.identification(protocol, "v_max", 1.6, 120, 1, pool=ray_pool)
+        fit_on_ray = fit.measure(protocol, protocol.population, 300, 1, pool=ray_pool)
     assert sum(done) == 250 and len(done) == 3  # one progress step per chunk (task)
     pd.testing.assert_frame_equal(serial, processes)
     pd.testing.assert_frame_equal(serial, on_ray)
     assert shares == study.identification(protocol, "v_max", 1.6, 120, 1)
     assert shares == study.identification(protocol, "v_max", 1.6, 120, 1, pool=SerialPool())
+    assert fit_on_ray == fit.measure(protocol, protocol.population, 300, 1)  # joint-fit figures
 
 
 def test_algorithm_and_calibrate_commands_run_on_ray(ray_local: Any, tmp_path: Path) -> None:

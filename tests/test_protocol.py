@@ -101,6 +101,12 @@ BAD = [
     ("move_speed = 0.4", "top_speed = 0.4", ["robot.top_speed", "unknown key"]),
     ("reaction_time = 0.6", "reaction_time = -1", ["person.reaction_time", "≥ 0"]),
     ("p_centre = 0.699", "p_centre = 7.3", ["participant.ideal.y.p_centre", "probability"]),
+    ("speaking_rate = 150", "speaking_rate = -150", ["participant.session.speaking_rate", "≥ 0"]),
+    (
+        "speaking_rate = 150",
+        "speaking_rat = 150",
+        ["participant.session.speaking_rat", "unknown key"],
+    ),
     ("[practice]", "[practise]\n[practice]", ["practise", "unknown key"]),
     (
         '[parameters.f_min]\nlabel = "Grip"',
