@@ -143,8 +143,10 @@ def replicate_command(
 
         table = replicate.run(protocol, out, participants, cohorts, seed, chosen, done)
     view = Table(box=box.SIMPLE_HEAD, title=f"{cohorts} cohorts of {participants}, seed {seed}")
-    for col in ("target", "paper", "mean", "sd", "within"):
-        view.add_column(col, justify="left" if col in ("target", "paper") else "right")
+    view.add_column("target", no_wrap=True)
+    view.add_column("paper")
+    for col in ("mean", "sd", "within"):
+        view.add_column(col, justify="right")
     for name, row in table.items():
         fmt = replicate._fmt
         what = "p " if row["measure"] == "p" else ""
@@ -357,10 +359,10 @@ def _joint_fit(
             f"{t.scale:.3g}",
             f"{result.start_figures[t.name]:.4g}",
             f"{result.figures[t.name]:.4g}",
-            f"{before[t.name]:.3g}",
-            f"{after[t.name]:.3g}",
+            f"{before[t.name]:.3f}",
+            f"{after[t.name]:.3f}",
         )
-    table.add_row("loss", "", "", "", "", f"{result.start_loss:.3g}", f"{result.loss:.3g}")
+    table.add_row("loss", "", "", "", "", f"{result.start_loss:.3f}", f"{result.loss:.3f}")
     console.print(table)
     parts = Table(title="Fitted parts")
     parts.add_column("part", no_wrap=True)
