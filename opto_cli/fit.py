@@ -38,7 +38,9 @@ from opto_cli.errors import OptoError
 from opto_cli.participant import draw, seed_for
 from opto_cli.plan import evaluation_trials
 from opto_cli.population import Population
-from opto_cli.protocol import Protocol
+from opto_cli.protocol import Protocol, parse_protocol
+from opto_cli.protocol_edit import set_values
+from opto_cli.study import identify, tune
 
 
 @dataclass(frozen=True)
@@ -149,8 +151,6 @@ class Person:
 
 
 def _people(protocol: Protocol, pop: Population, seed: int, indices: range) -> list[Person]:
-    from opto_cli.study import identify, tune
-
     mid_y = protocol.parameters["y"].midpoint if "y" in protocol.parameters else None
     out = []
     for i in indices:
@@ -339,9 +339,6 @@ def write_protocol(
 ) -> str:
     """Write the fitted values into the protocol file at `path` (every other line kept), after
     checking that the new text loads; the file is replaced in one rename. Returns the text."""
-    from opto_cli.protocol import parse_protocol
-    from opto_cli.protocol_edit import set_values
-
     text = path.read_text(encoding="utf-8")
     new = set_values(text, protocol_values(result, protocol), note(result, when or dt.date.today()))
     parse_protocol(new, path)  # ProtocolError if the file would no longer load

@@ -3,7 +3,6 @@ experimenter would, and killed with SIGKILL in the middle of tuning."""
 
 from __future__ import annotations
 
-import csv
 import json
 import os
 import re
@@ -17,16 +16,13 @@ from pathlib import Path
 import pexpect
 import pytest
 
+from tests.test_session import rows
+
 OPTO = str(Path(sys.executable).with_name("opto"))
 ENV = {k: v for k, v in os.environ.items() if k != "MAKELEVEL"}  # as typed, not via make
 ENV |= {"COLUMNS": "140", "TERM": "dumb", "NO_COLOR": "1"}
 
 pytestmark = pytest.mark.slow
-
-
-def rows(path: Path, table: str) -> list[dict[str, str]]:
-    with (path / table).open(newline="") as handle:
-        return list(csv.DictReader(handle))
 
 
 PAIR = re.compile(r"comparison (\d+): 1 = (-?[\d.]+) \S+, 2 = (-?[\d.]+)")

@@ -3,7 +3,6 @@ evaluation with undo, progress, resumes, locks, notes."""
 
 from __future__ import annotations
 
-import csv
 import itertools
 import json
 import subprocess
@@ -14,34 +13,17 @@ import pytest
 from rich.console import Console
 from typer.testing import CliRunner
 
-from opto_cli import participant, storage
-from opto_cli.answers import FileAnswers, KeyboardAnswers, SimulatedAnswers
+from opto_cli import storage
+from opto_cli.answers import KeyboardAnswers
 from opto_cli.cli import app
 from opto_cli.commands.display import RichDisplay
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol
 from opto_cli.session import resume_hint, run_session
 from opto_cli.testing.fakes import FakeRobot
+from tests.test_session import rows, scripted, simulate
 
 runner = CliRunner()
-
-
-def rows(path: Path, table: str) -> list[dict[str, str]]:
-    with (path / table).open(newline="") as handle:
-        return list(csv.DictReader(handle))
-
-
-def simulate(protocol: Protocol, data_dir: Path, pid: str = "P01", seed: int = 1, **kw):
-    person = participant.draw(protocol, seed)
-    return run_session(
-        protocol,
-        data_dir,
-        pid,
-        lambda skip: SimulatedAnswers(person),
-        seed=seed,
-        robot_factory=FakeRobot(),
-        **kw,
-    )
 
 
 def keyboard(lines: list[str]) -> KeyboardAnswers:
@@ -89,18 +71,9 @@ def test_a_simulated_session_never_replaces_the_real_one(
 
 
 def test_answer_sources_are_kept_when_a_resume_changes_them(
-    protocol: Protocol, data_dir: Path, tmp_path: Path
+    protocol: Protocol, data_dir: Path
 ) -> None:
-    path = tmp_path / "answers.txt"
-    path.write_text("2\np\n")
-    run_session(
-        protocol,
-        data_dir,
-        "P01",
-        lambda skip: FileAnswers(path, skip),
-        seed=3,
-        robot_factory=FakeRobot(),
-    )
+    scripted(protocol, data_dir, ["2", "p"])  # paused after one choice
     run_session(
         protocol,
         data_dir,
@@ -119,20 +92,10 @@ def test_answer_sources_are_kept_when_a_resume_changes_them(
 
 
 def test_gates_wait_for_the_keyboard_only_and_show_no_internal_notes(
-    protocol: Protocol, data_dir: Path, tmp_path: Path
+    protocol: Protocol, data_dir: Path
 ) -> None:
     display, console = recording()
-    path = tmp_path / "answers.txt"
-    path.write_text("2\np\n")  # a gate takes no line of the file
-    out = run_session(
-        protocol,
-        data_dir,
-        "P01",
-        lambda skip: FileAnswers(path, skip),
-        seed=3,
-        robot_factory=FakeRobot(),
-        display=display,
-    )
+    out = scripted(protocol, data_dir, ["2", "p"], display=display)  # a gate takes no line
     assert out.status == "paused"
     assert len(rows(out.info.path, "choices.csv")) == 1
     text = console.export_text()
@@ -203,19 +166,8 @@ def test_progress_never_fills_early(protocol: Protocol, data_dir: Path) -> None:
 # -- 5. corrections and resumes ---------------------------------------------------------------
 
 
-def test_after_a_resume_the_last_choice_is_shown(
-    protocol: Protocol, data_dir: Path, tmp_path: Path
-) -> None:
-    path = tmp_path / "answers.txt"
-    path.write_text("2\np\n")
-    run_session(
-        protocol,
-        data_dir,
-        "P01",
-        lambda skip: FileAnswers(path, skip),
-        seed=3,
-        robot_factory=FakeRobot(),
-    )
+def test_after_a_resume_the_last_choice_is_shown(protocol: Protocol, data_dir: Path) -> None:
+    scripted(protocol, data_dir, ["2", "p"])  # paused after one choice
     display, console = recording()
     run_session(
         protocol,

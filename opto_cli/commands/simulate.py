@@ -337,7 +337,7 @@ def _joint_fit(
         def on_step(part: str, value: float, loss: float) -> None:
             progress.update(task, description=f"{part} = {value:g} → loss {loss:.3g}", advance=1)
 
-        with pool(engine, serial_below=2) as people:
+        with pool(engine) as people:
             result = fit.fit(
                 protocol, participants, seed, rounds=rounds, pool=people, progress=on_step
             )
