@@ -34,6 +34,8 @@ from opto_cli.engine import Engine, process_pool, ray_completed, ray_cpus, ray_s
 from opto_cli.errors import OptoError
 from opto_cli.participant import seed_for
 from opto_cli.protocol import Protocol
+from opto_cli.rerun import IMPORTING as IMPORTING  # the key is the rerun check's too
+from opto_cli.rerun import Planned, check_rerun
 from opto_cli.vocab import EVENTS_TABLE, SCHEMAS, TABLES
 
 Status = Literal["complete", "skipped", "failed"]
@@ -73,9 +75,6 @@ class SessionRows:
 MAX_RETRIES = 3
 """Ray runs a task again this many times when its worker process dies."""
 
-IMPORTING = "importing"
-"""`session.json` key present while the driver writes a session a worker returned."""
-
 
 def members(participants: int, seed: int) -> list[Member]:
     """The cohort's participants: SIM001... (wider when there are more than 999)."""
@@ -83,6 +82,13 @@ def members(participants: int, seed: int) -> list[Member]:
         raise OptoError(f"a cohort needs at least 1 participant, got {participants}")
     width = max(3, len(str(participants)))
     return [Member(i, f"{PREFIX}{i + 1:0{width}d}", seed_for(seed, i)) for i in range(participants)]
+
+
+def check_folder(
+    protocol: Protocol, data_dir: Path, cohort: Iterable[Member], how: str = ""
+) -> None:
+    """Refuse a cohort whose folder holds sessions of another run (opto_cli.rerun)."""
+    check_rerun(data_dir, protocol, [Planned(m.participant, m.seed) for m in cohort], how=how)
 
 
 def completed_session(data_dir: Path, participant: str) -> storage.SessionInfo | None:
@@ -129,6 +135,7 @@ def run_cohort(
     runner: Callable[[Protocol, Path, Member], MemberResult] = run_member,
     engine: Engine | None = None,
     work: Callable[[Protocol, Member], tuple[MemberResult, SessionRows | None]] | None = None,
+    how: str = "",
 ) -> list[MemberResult]:
     """Every member's result, in cohort order; `on_result` hears each as it comes in.
 
@@ -137,10 +144,14 @@ def run_cohort(
     worker that dies breaks the pool and every member still in it; those are run again, each
     in a process of its own (`workers` at a time), so only the one that kills its process
     counts as failed. With `engine.name == "ray"` each runs as a Ray task (`work`, by default
-    `run_in_memory`) and the driver writes what it returns (`write_session`).
+    `run_in_memory`) and the driver writes what it returns (`write_session`). A folder holding
+    sessions of another run (seed, protocol, participant model) is refused before anything
+    runs (`check_folder`; `how` names the run in the message).
     """
     if workers < 1:
         raise OptoError(f"--workers must be at least 1, got {workers}")
+    cohort = list(cohort)
+    check_folder(protocol, data_dir, cohort, how)
     engine = engine or Engine("process", workers)
     results: dict[str, MemberResult] = {}
     order: list[str] = []

@@ -20,6 +20,7 @@ from typing import Any
 from opto_cli import cohort
 from opto_cli.engine import Engine
 from opto_cli.protocol import Protocol
+from opto_cli.rerun import Planned, check_rerun
 
 
 @dataclass(frozen=True)
@@ -120,12 +121,17 @@ def run(
     engine: Engine,
     on_cohort: Callable[[int, Path], None] | None = None,
 ) -> dict[str, dict[str, Any]]:
-    """K cohorts (seeds seed, seed + 1, …) into `out`, scored; writes the report files."""
+    """K cohorts (seeds seed, seed + 1, …) into `out`, scored; writes the report files.
+
+    Every cohort folder already in `out` is checked first (`check`): a rerun either matches
+    what is on disk or refuses before any cohort runs, so replication.json's seeds are the
+    seeds its figures came from.
+    """
+    plan = check(protocol, out, participants, cohorts, seed)
     scores = []
-    for k in range(cohorts):
-        folder = out / f"cohort_{k + 1}"
-        members = cohort.members(participants, seed + k)
-        cohort.run_cohort(protocol, folder, members, workers=engine.workers, engine=engine)
+    for k, (folder, members) in enumerate(plan):
+        how = f"--seed {seed}, cohort {k + 1}"
+        cohort.run_cohort(protocol, folder, members, workers=engine.workers, engine=engine, how=how)
         scores.append(score(folder))
         if on_cohort:
             on_cohort(k, folder)
@@ -139,6 +145,22 @@ def run(
     (out / "replication.md").write_text(markdown(table, meta))
     figure(table, out / "replication.png")
     return table
+
+
+def check(
+    protocol: Protocol, out: Path, participants: int, cohorts: int, seed: int
+) -> list[tuple[Path, list[cohort.Member]]]:
+    """Each cohort's folder and members, every folder checked against what is on disk: the
+    same seeds, protocol and participant model, and no participant the cohort does not have
+    (the cohort's analysis would count it)."""
+    plan = []
+    for k in range(cohorts):
+        folder = out / f"cohort_{k + 1}"
+        members = cohort.members(participants, seed + k)
+        planned = [Planned(m.participant, m.seed) for m in members]
+        check_rerun(folder, protocol, planned, exact=True, how=f"--seed {seed}, cohort {k + 1}")
+        plan.append((folder, members))
+    return plan
 
 
 def _fmt(v: Any) -> str:

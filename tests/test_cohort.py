@@ -84,6 +84,10 @@ def test_a_cohort_of_three_runs_through_analyze(protocol, tmp_path) -> None:
     again = runner.invoke(app, [*args, "--workers", "1"])
     assert again.exit_code == 0, again.output
     assert "0 run, 3 already complete, 0 failed" in again.output
+    other = [a if a != "1" else "2" for a in args]  # --seed 2 over seed 1's sessions
+    refused = runner.invoke(app, other)
+    assert refused.exit_code == 2, refused.output
+    assert "differs in its seed" in refused.output and "already complete" not in refused.output
 
     # The algorithm study with the cohort's seed is the same people answering the same way.
     for member in cohort.members(3, 1):

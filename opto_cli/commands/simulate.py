@@ -124,7 +124,8 @@ def replicate_command(
     Cohort k (seed S + k - 1) is an ordinary data folder OUT/cohort_k; every figure comes from
     the analysis (opto analyze's own measures). Writes OUT/replication.json (per target: paper,
     mean, sd, within), OUT/replication.md and OUT/replication.png. Rerunning skips the sessions
-    already complete.
+    already complete; a rerun with another seed, protocol or participant model, or fewer
+    participants than a cohort folder holds, is refused before anything runs.
 
     Example: opto simulate replicate --participants 30 --cohorts 5 --seed 1 --out replication
     """
@@ -133,6 +134,7 @@ def replicate_command(
     chosen = _engine(engine, workers or max(1, os.cpu_count() or 1), address)
     with user_errors():
         protocol = load_protocol(protocol_file)
+        replicate.check(protocol, out, participants, cohorts, seed)
         _mkdir(out)
         start = time.perf_counter()
 
@@ -174,9 +176,10 @@ def cohort_command(
 
     SIM001, SIM002, ... run in parallel processes, into a data folder that `opto analyze`
     reads. Rerunning it skips participants already complete and resumes unfinished ones (with
-    --engine ray: runs them anew); a participant that fails is reported without stopping the
-    others (exit 1). With --engine ray each participant is one Ray task and this process writes
-    the sessions into --data.
+    --engine ray: runs them anew); a rerun whose seed, protocol or participant model differs
+    from the sessions in --data is refused before anything runs. A participant that fails is
+    reported without stopping the others (exit 1). With --engine ray each participant is one
+    Ray task and this process writes the sessions into --data.
 
     Example: opto simulate cohort --participants 30 --seed 1 --data sim-data
     """
@@ -409,6 +412,7 @@ def _joint_fit(
 def _cohort(protocol: Protocol, participants: int, seed: int, data: Path, engine: Engine) -> None:
     with user_errors():
         members = cohort.members(participants, seed)
+        cohort.check_folder(protocol, data, members, how=f"--seed {seed}")
     where = _plural(engine.workers, "worker")
     if engine.name == "ray":
         where = f"on Ray at {engine.address}" if engine.address else f"on a local Ray of {where}"
@@ -443,6 +447,7 @@ def _cohort(protocol: Protocol, participants: int, seed: int, data: Path, engine
                     workers=engine.workers,
                     on_result=on_result,
                     engine=engine,
+                    how=f"--seed {seed}",
                 )
         except KeyboardInterrupt:
             running = (
