@@ -15,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import importlib
+import importlib.util
 import itertools
 import logging
 import os
@@ -27,6 +28,7 @@ from dataclasses import dataclass
 from multiprocessing import get_context
 from types import TracebackType
 from typing import Any, Literal, TypeVar
+from urllib.parse import urlsplit
 
 from opto_cli.errors import OptoError
 
@@ -90,6 +92,34 @@ def import_ray() -> Any:
             "--engine ray needs Ray, which is not installed in this environment",
             hint=f"Install it: {RAY_INSTALL}   (or use --engine process)",
         ) from None
+
+
+RAY_CLIENT_INSTALL = "pip install 'ray[client]'"
+
+
+def check_ray_address(address: str | None) -> None:
+    """OptoError for a `--address` Ray cannot use here, before anything runs.
+
+    A `ray://` address is Ray's client, which needs the `ray[client]` extra (grpc); without it
+    `ray.init` raises a bare ValueError deep inside Ray.
+    """
+    if address is None or not address.startswith("ray://"):
+        return
+    try:
+        port = urlsplit(address).port
+    except ValueError:
+        port = None
+    if port is None or not urlsplit(address).hostname:
+        raise OptoError(
+            f"--address {address!r} is not ray://HOST:PORT",
+            hint="For example ray://127.0.0.1:10001, or auto for a cluster on this machine.",
+        )
+    if importlib.util.find_spec("grpc") is None:
+        raise OptoError(
+            f"--address {address} is a Ray client address, and the Ray client is not installed",
+            hint=f"Install it: {RAY_CLIENT_INSTALL}   (or pass --address auto on the cluster's "
+            "head node)",
+        )
 
 
 @dataclass(frozen=True)

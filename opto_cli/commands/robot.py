@@ -31,7 +31,9 @@ def serve(
     host: Annotated[
         str, typer.Option(help="Address to listen on (loopback by default: this machine only).")
     ] = "127.0.0.1",
-    port: Annotated[int, typer.Option(help="TCP port (0: any free port, printed).")] = DEFAULT_PORT,
+    port: Annotated[
+        int, typer.Option(min=0, max=65535, help="TCP port (0: any free port, printed).")
+    ] = DEFAULT_PORT,
     protocol_file: ProtocolOption = None,
 ) -> None:
     """Serve the simulated Sawyer over the robot protocol (docs/robot-protocol.md) until Ctrl-C.

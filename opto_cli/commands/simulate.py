@@ -20,7 +20,7 @@ from rich.table import Table
 
 from opto_cli import cohort, oa
 from opto_cli.commands.common import ProtocolOption, console, err_console, user_errors
-from opto_cli.engine import Engine, import_ray, pool
+from opto_cli.engine import Engine, check_ray_address, import_ray, pool
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol, load_protocol
 
@@ -96,6 +96,7 @@ def _engine(choice: EngineChoice, workers: int, address: str | None) -> Engine:
         engine = Engine("ray" if choice is EngineChoice.ray else "process", workers, address)
         if engine.name == "ray":
             import_ray()
+            check_ray_address(engine.address)
     return engine
 
 

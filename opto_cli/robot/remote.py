@@ -176,6 +176,8 @@ def result_from_wire(value: Any) -> HandoverResult:
 
 # -- the address ------------------------------------------------------------------------------
 
+MAX_PORT = 65535
+
 
 @dataclass(frozen=True)
 class Address:
@@ -195,13 +197,16 @@ class Address:
 def parse_address(text: str) -> Address:
     """The robot server's address; OptoError saying what is wrong with it."""
     hint = "For example tcp://127.0.0.1:5757 (optionally ?connect_timeout=5&handover_timeout=120)."
-    parts = urlsplit(text)
-    try:
+    try:  # urlsplit itself raises on a malformed [IPv6] host, .port on a port past 65535
+        parts = urlsplit(text)
         port = parts.port
+        host = parts.hostname
     except ValueError:
-        port = None
-    if parts.scheme != "tcp" or not parts.hostname or port is None or parts.path not in ("", "/"):
+        raise OptoError(f"robot address {text!r} is not tcp://HOST:PORT", hint=hint) from None
+    if parts.scheme != "tcp" or not host or port is None or parts.path not in ("", "/"):
         raise OptoError(f"robot address {text!r} is not tcp://HOST:PORT", hint=hint)
+    if not 1 <= port <= MAX_PORT:
+        raise OptoError(f"robot address {text!r}: the port must be 1–{MAX_PORT}", hint=hint)
     timeouts = {
         "connect_timeout": DEFAULT_CONNECT_TIMEOUT,
         "handover_timeout": DEFAULT_HANDOVER_TIMEOUT,
@@ -218,7 +223,7 @@ def parse_address(text: str) -> Address:
                 f"robot address {text!r}: {key} must be a number of seconds > 0", hint=hint
             )
         timeouts[key] = seconds
-    return Address(parts.hostname, port, **timeouts)
+    return Address(host, port, **timeouts)
 
 
 # -- the client -------------------------------------------------------------------------------
