@@ -57,6 +57,8 @@ class RunHandover:
     key: HandoverKey
     values: Mapping[str, Decimal]
     again: bool = False  # the pair was shown (or tried) before: `r`, or after a failure
+    blind: bool = False
+    """A blind evaluation's handover: nothing shown may tell it from the other of its pair."""
 
 
 @dataclass(frozen=True)
@@ -205,7 +207,7 @@ def next_step(protocol: Protocol, records: Records, design: Design) -> Step:
     for trial in evaluation_trials(protocol, values, design.seed):
         if trial.number in answered:
             continue
-        return _evaluation(records, values, trial)
+        return _evaluation(records, values, trial, protocol.evaluation.blind)
     return Finished()
 
 
@@ -264,7 +266,7 @@ def _tuning(
     return AskPair(name, comparison, o1, o2, showing, state)
 
 
-def _evaluation(records: Records, values: Mapping[str, Decimal], trial: Trial) -> Step:
+def _evaluation(records: Records, values: Mapping[str, Decimal], trial: Trial, blind: bool) -> Step:
     rows = [
         row
         for row in records.handovers
@@ -282,7 +284,7 @@ def _evaluation(records: Records, values: Mapping[str, Decimal], trial: Trial) -
         slot, attempt, again = showing
         shown_values = {**values, trial.parameter: trial.values_by_slot[slot - 1]}
         key = HandoverKey("evaluation", trial.parameter, None, trial.number, slot, attempt)
-        return RunHandover(key, shown_values, again)
+        return RunHandover(key, shown_values, again, blind)
     return AskOwn(trial, showing)
 
 

@@ -728,9 +728,8 @@ class _Runner:
         if not result.success:
             self._log_failure(self.records.handovers[-1], str(getattr(result, "note", "") or ""))
             if k.phase in ("tuning", "evaluation"):
-                self.display.note(
-                    f"The handover failed ({result.failure}): the pair is shown again."
-                )
+                why = "" if step.blind else f" ({result.failure})"  # blind: the summary says
+                self.display.note(f"The handover failed{why}: the pair is shown again.")
 
     def _log_failure(self, row: Mapping[str, str], note: str = "") -> None:
         """events.csv's `failed` row for a failed handover's row (once: see `run`)."""

@@ -153,6 +153,7 @@ def test_an_experimenter_at_the_prompt(tmp_path: Path) -> None:
     assert "why it stopped" in end
     text = "".join(screen)
     evaluation_screen = text[text.index("Evaluation ·") : text.index("Tuned handover")]
+    assert not [m.group(0) for m in LEAKS.finditer(evaluation_screen)], evaluation_screen
     for r in rows(session, "evaluation.csv"):  # blind: neither value of a trial is shown
         for value in (r["tuned_value"], r["moved_value"]):
             assert f" {value} m" not in evaluation_screen and f" {value} N" not in evaluation_screen
@@ -168,6 +169,50 @@ def test_an_experimenter_at_the_prompt(tmp_path: Path) -> None:
     participant = json.loads((session.parent / "participant.json").read_text())
     assert participant == {"age": "28", "handedness": "left"}  # 7 refused, gender skipped
     assert json.loads((session / "session.json").read_text())["info"] == {"experimenter": "AG"}
+
+
+LEAKS = re.compile(r"\d+(\.\d+)?\s*(s|m/s|m|N)\b|no_release|no_trajectory|drop|fault")
+"""What would tell a blind evaluation's two handovers apart: a duration, a value with its
+unit, a failure's cause."""
+
+
+def test_a_blind_evaluation_shows_nothing_that_tells_the_handovers_apart(tmp_path: Path) -> None:
+    data = tmp_path / "data"
+    tuned = subprocess.run(
+        [OPTO, "run", "--participant", "P01", "--simulated", "--seed", "5", "--data", str(data)],
+        env=ENV,
+        capture_output=True,
+        text=True,
+    )
+    assert tuned.returncode == 0, tuned.stdout + tuned.stderr
+    child = pexpect.spawn(
+        OPTO,
+        ["evaluate", "--participant", "P01", "--data", str(data), "--seed", "9"],
+        env={**ENV, "COLUMNS": "80"},
+        encoding="utf-8",
+        timeout=60,
+        dimensions=(50, 80),
+    )
+    while child.expect(["Evaluation ·", r"\S: $"]) == 1:  # the session information: skipped
+        child.sendline("")
+    screen = []
+    while True:
+        which = child.expect([PROMPTS[1], PROMPTS[5], PROMPTS[4], "Tuned handover"])
+        screen.append(child.before)
+        if which == 3:
+            break
+        child.sendline("1" if which == 0 else "")
+    child.expect(pexpect.EOF)
+    during = "".join(screen)  # from the evaluation's header to its summary
+    assert during.count("Robot moving") >= 10, during
+    leaks = [m.group(0) for m in LEAKS.finditer(during)]
+    assert not leaks, f"the blind evaluation's screen shows {leaks}:\n{during}"
+    session = data / "P01" / "S2"
+    for r in rows(session, "evaluation.csv"):
+        for value in (r["tuned_value"], r["moved_value"]):
+            assert "." not in value or value not in during  # (whole numbers are trial numbers)
+    after = child.before  # the summary, after the phase: every handover's duration
+    assert re.search(r"trial 1: .*handovers 1: \d+\.\d s, 2: \d+\.\d s", after), after
 
 
 def test_sigkill_in_the_middle_of_tuning_then_resume(tmp_path: Path) -> None:

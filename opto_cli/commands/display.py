@@ -68,7 +68,7 @@ class RichDisplay:
 
     def handover(self, step: RunHandover, protocol: Protocol) -> None:
         key = step.key
-        blind = key.phase == "evaluation" and protocol.evaluation.blind
+        blind = step.blind
         if key.phase.startswith("practice"):
             total = (
                 protocol.practice_before
@@ -89,6 +89,9 @@ class RichDisplay:
         self.console.print(f"  Robot moving · {escape(what)} …", end="")
 
     def handover_done(self, step: RunHandover, result: HandoverResult) -> None:
+        if step.blind:  # nothing that tells the two apart: the end summary has the details
+            self.console.print(" [green]done[/]" if result.success else " [bold red]failed[/]")
+            return
         if result.success:
             self.console.print(f" [green]ok[/] ({result.duration:.1f} s)")
         else:

@@ -420,13 +420,21 @@ def _summary_lines(info: storage.SessionInfo, protocol: Protocol) -> list[str]:
     if trials:
         right = sum(1 for row in trials if row["correct"] == "true")
         lines.append(f"Evaluation: named their own handover in {right} of {len(trials)} trials.")
+        shown: dict[str, list[str]] = {}  # what a blind phase kept off the screen
+        for h in storage.read_rows(info.path, HANDOVERS):
+            if h["phase"] == "evaluation":
+                what = f"{float(h['duration']):.1f} s" + (
+                    f" failed: {h['failure']}" if h["success"] != "true" else ""
+                )
+                shown.setdefault(h["trial"], []).append(f"{h['slot']}: {what}")
         for row in trials:
             p = protocol.parameters.get(row["parameter"])
             unit = p.unit if p else ""
             lines.append(
                 f"  trial {row['trial']}: tuned handover was {row['tuned_slot']}, answer "
                 f"{row['answer']} ({'right' if row['correct'] == 'true' else 'wrong'}); "
-                f"{row['parameter']} {row['tuned_value']} vs {row['moved_value']} {unit}"
+                f"{row['parameter']} {row['tuned_value']} vs {row['moved_value']} {unit}; "
+                f"handovers {', '.join(shown.get(row['trial'], []))}"
             )
     seconds = float(info.meta.get("elapsed") or 0.0)
     if seconds:
