@@ -139,9 +139,9 @@ class KeyboardAnswers:
             self._say("Press Enter for the next trial, u to undo the answer, p to pause.")
 
     def _take_note(self) -> None:
-        try:
+        try:  # Ctrl-C here pauses the session, as at every prompt
             text = self._ask("Note: ").strip()
-        except (EOFError, KeyboardInterrupt):
+        except EOFError:
             self._say("")
             text = ""
         if not text:

@@ -211,13 +211,16 @@ def run_session(
                 if isinstance(source, SimulatedAnswers)
                 else participant.draw(protocol, design.seed)
             )
-            runner = _Runner(protocol, writer, design, source, display, person, robot)
-            runner.gui = gui
-            try:
-                with _terminate_as_interrupt():
+            with stop_signals() as guard:
+                runner = _Runner(protocol, writer, design, source, display, person, robot)
+                runner.gui = gui
+                runner.guard = guard
+                try:
+                    guard.armed = True
                     return runner.run(resumed)
-            finally:
-                runner.close()
+                finally:
+                    guard.hold()  # whatever ended the run, the files are closed whole
+                    runner.close()
     finally:
         robot.close()
 
@@ -458,6 +461,7 @@ class _Runner:
         self._earlier = float(writer.meta.get("elapsed") or 0.0)
         """Wall-clock seconds of earlier runs of this session (pauses between runs left out)."""
         self._gated: tuple[str, str | None] | None = None
+        self.guard = StopSignals()  # run_session installs the real one
         on_note = getattr(answers, "on_note", False)
         if on_note is None:  # the keyboard takes notes at any prompt
             answers.on_note = self._note  # type: ignore[attr-defined]
@@ -926,13 +930,14 @@ class _Runner:
     # -- endings --------------------------------------------------------------------------------
 
     def _finish(self) -> Outcome:
+        self.guard.hold()
         self._write(EVENTS_TABLE, _event("complete"))
         self.writer.update(status="complete", phase="done")
         values = tuned_values(self.protocol, self.records, self.design)
         return Outcome(self._info(), "complete", False, values)
 
     def _pause(self, why: str) -> Outcome:
-        self._pause_quietly(why)
+        problem = self._pause_quietly(why)
         robot = (
             f"--robot {getattr(self.robot, 'spec', '')}"
             if getattr(self.robot, "spec", None)
@@ -942,6 +947,14 @@ class _Runner:
         flags = {"file": "--choices FILE", "simulated": "--simulated --seed N"}
         if self.answers.source in flags:
             hint += f" (with the same {flags[self.answers.source]})"
+        if problem:
+            return Outcome(
+                self._info(),
+                str(self.writer.meta.get("status", "running")),
+                False,
+                message=f"Session stopped ({why}), but its pause could not be recorded: "
+                f"{problem}. Every row written before it is on disk. To continue: {hint}",
+            )
         return Outcome(
             self._info(),
             "paused",
@@ -949,20 +962,27 @@ class _Runner:
             message=f"Session paused ({why}). Everything is saved. To continue: {hint}",
         )
 
-    def _pause_quietly(self, why: str) -> None:
+    def _pause_quietly(self, why: str) -> str:
+        """Record the pause (a `pause` event, status paused); what went wrong, or ''.
+
+        Signals are held from here on (`StopSignals.hold`): a second Ctrl-C or SIGTERM cannot
+        cut the pause short."""
+        self.guard.hold()
         try:
             if not self.records.events or self.records.events[-1]["event"] != "pause":
                 self._write(EVENTS_TABLE, _event("pause", detail=why))
             self.writer.update(status="paused")
-        except Exception:  # the original problem is what the user must see
-            pass
+        except Exception as exc:  # the original problem is what the user must see
+            return str(exc) or type(exc).__name__
+        return ""
 
     # -- helpers --------------------------------------------------------------------------------
 
     def _write(self, table: str, row: Mapping[str, Any]) -> None:
-        self.writer.append(table, row)
-        rows = getattr(self.records, RECORD_NAMES[table])
-        rows.append(storage.as_text(row))
+        with self.guard.deferred():  # the file and the records the plan reads stay the same
+            self.writer.append(table, row)
+            rows = getattr(self.records, RECORD_NAMES[table])
+            rows.append(storage.as_text(row))
         if table in (CHOICES, EVALUATION):
             self.sim_clock += self._answer_time(rows[-1])
 
@@ -1020,19 +1040,93 @@ class _Runner:
         return storage.SessionInfo(self.writer.path, dict(self.writer.meta))
 
 
-@contextmanager
-def _terminate_as_interrupt() -> Iterator[None]:
-    """SIGTERM and SIGHUP pause the session like Ctrl-C (SIGKILL cannot be caught: resume)."""
+class StopSignals:
+    """SIGINT, SIGTERM and SIGHUP while a session runs: the first one stops it, no later one
+    undoes the stop.
 
-    def handler(signum: int, frame: FrameType | None) -> None:
+    Armed (while the session's loop runs), the first signal raises KeyboardInterrupt (SIGINT)
+    or `Interrupted`, which pause the session; from then on, and from the moment the session
+    starts to pause or finish on its own, every further signal is only counted (`later`): the
+    pause row and `session.json` are written whole, and the message after them is true. A row
+    being written (`deferred`) is never cut in two: a signal then waits for the row. Before it is
+    armed (opening the session) a signal does what it did before the guard was installed.
+    Signals are left alone outside the main thread.
+    """
+
+    def __init__(self) -> None:
+        self.armed = False
+        self.stopping = False
+        self.later: list[str] = []
+        self._previous: dict[int, Any] = {}
+        self._depth = 0
+        self._pending: int | None = None
+
+    def hold(self) -> None:
+        """The session is ending (pause, finish, error): later signals are only counted."""
+        self.stopping = True
+
+    @contextmanager
+    def deferred(self) -> Iterator[None]:
+        """A signal that comes meanwhile takes effect once the block is done."""
+        self._depth += 1
+        try:
+            yield
+        finally:
+            self._depth -= 1
+        if not self._depth and self._pending is not None and not self.stopping:
+            signum, self._pending = self._pending, None
+            self._stop(signum)
+
+    def _handle(self, signum: int, frame: FrameType | None) -> None:
+        if self.stopping:
+            self.later.append(signal.Signals(signum).name)
+        elif not self.armed:
+            self._as_before(signum, frame)
+        elif self._depth:
+            self._pending = self._pending or signum
+        else:
+            self._stop(signum)
+
+    def _stop(self, signum: int) -> None:
+        self.stopping = True
+        if signum == signal.SIGINT:
+            raise KeyboardInterrupt
         raise Interrupted(signal.Signals(signum).name)
 
-    previous = {}
-    for sig in (signal.SIGTERM, signal.SIGHUP):
-        with contextlib.suppress(ValueError):  # not in the main thread: leave signals alone
-            previous[sig] = signal.signal(sig, handler)
-    try:
-        yield
-    finally:
-        for sig, old in previous.items():
+    def _as_before(self, signum: int, frame: FrameType | None) -> None:
+        previous = self._previous.get(signum, signal.SIG_DFL)
+        if callable(previous):
+            previous(signum, frame)
+        elif previous != signal.SIG_IGN:  # the default: end the process as the signal does
+            signal.signal(signum, signal.SIG_DFL)
+            os.kill(os.getpid(), signum)
+
+    def __enter__(self) -> StopSignals:
+        for sig in STOP_SIGNALS:
+            with contextlib.suppress(ValueError):  # not in the main thread: leave signals alone
+                self._previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        for sig, old in self._previous.items():
             signal.signal(sig, old)
+        self._previous.clear()
+
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+_guards: list[StopSignals] = []
+
+
+@contextmanager
+def stop_signals() -> Iterator[StopSignals]:
+    """The session's signal guard (`StopSignals`), installed once however deeply nested: the
+    CLI holds it over the session and the message after it, `run_session` over the session."""
+    if _guards:
+        yield _guards[-1]
+        return
+    with StopSignals() as guard:
+        _guards.append(guard)
+        try:
+            yield guard
+        finally:
+            _guards.remove(guard)

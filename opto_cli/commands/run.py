@@ -22,7 +22,7 @@ from opto_cli.commands.display import RichDisplay, minutes, summary_table
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol, load_protocol
 from opto_cli.robot import Robot
-from opto_cli.session import Outcome, check_info, run_session, unfinished
+from opto_cli.session import Outcome, check_info, run_session, stop_signals, unfinished
 from opto_cli.vocab import EVALUATION, HANDOVERS, TUNED
 
 ChoicesOption = Annotated[
@@ -279,6 +279,9 @@ def _run(
         if keyboard and not resume and not unfinished(data / participant_id, kind):
             info = _ask_info(protocol, data, participant_id, info)
         factory = _robot(robot, robot_log, gui, data / participant_id, kind, resume)
+    # Held over the session and the message after it: once the session stops, further
+    # signals cannot cut its pause short or the report of it (session.StopSignals).
+    with stop_signals(), user_errors():
         outcome = run_session(
             protocol,
             data,
@@ -294,7 +297,7 @@ def _run(
             pilot=pilot,
             info=info,
         )
-    _report(outcome, protocol)
+        _report(outcome, protocol)
 
 
 def _pairs(items: list[str]) -> dict[str, str]:
@@ -462,3 +465,5 @@ def _report(outcome: Outcome, protocol: Protocol) -> None:
         return
     console.print(f"[bold yellow]{outcome.message}[/]")
     console.print(f"Data so far in {info.path}")
+    if outcome.status != "paused":  # stopped, but its pause is not on record
+        raise typer.Exit(1)
