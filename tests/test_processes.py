@@ -62,6 +62,16 @@ def wait_for_workers(driver: subprocess.Popen[str], n: int) -> set[int]:
     raise AssertionError("the workers never started")
 
 
+def wait_for_sessions(data: Path) -> None:
+    """Until a worker has written a session (a loaded machine takes more than the 2 s above)."""
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline:
+        if any(data.rglob("session.json")):
+            return
+        time.sleep(0.2)
+    raise AssertionError("no session was ever started")
+
+
 def _cmdline(pid: int) -> str:
     try:
         return Path(f"/proc/{pid}/cmdline").read_bytes().replace(b"\0", b" ").decode()
@@ -86,6 +96,7 @@ def test_no_worker_outlives_a_killed_driver(tmp_path: Path, sig: signal.Signals)
 def test_ctrl_c_stops_the_cohort_cleanly_and_a_rerun_goes_on(tmp_path: Path) -> None:
     driver = start_cohort(tmp_path)
     wait_for_workers(driver, 2)
+    wait_for_sessions(tmp_path / "data")
     os.killpg(driver.pid, signal.SIGINT)  # what a terminal's Ctrl-C does: the whole group
     out, err = driver.communicate(timeout=120)
     assert driver.returncode == 130, err

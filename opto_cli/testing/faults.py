@@ -12,7 +12,7 @@ import signal
 from dataclasses import dataclass
 from pathlib import Path
 
-from opto_cli import cohort
+from opto_cli import cohort, storage
 from opto_cli.protocol import Protocol
 
 
@@ -54,7 +54,8 @@ class Raises:
             raise RuntimeError(f"the simulated robot of {member.participant} fell over")
         if not self.fake:
             return cohort.run_in_memory(protocol, member)
-        meta = {"participant": member.participant, "kind": "full", "seed": member.seed}
+        meta: dict[str, object] = {"participant": member.participant, "kind": "full"}
+        meta |= {"seed": member.seed, "protocol": storage.protocol_record(protocol)}
         meta |= {"status": "complete", "session": "S1"}
         result = cohort.MemberResult(member.participant, member.seed, "complete")
         return result, cohort.SessionRows(meta)
