@@ -45,8 +45,8 @@ from opto_cli.plan import (
     tuned_values,
 )
 from opto_cli.protocol import Protocol, default_protocol_path, to_params
-from opto_cli.robot import Robot, RobotConnectionError, open_robot
-from opto_cli.robot.types import HandoverResult
+from opto_cli.robot import Robot, RobotConnectionError, open_robot, run_handover
+from opto_cli.robot.types import HandoverRequest, HandoverResult
 from opto_cli.vocab import (
     ACTIVITIES,
     CHOICES,
@@ -682,9 +682,14 @@ class _Runner:
         self.display.handover(step, self.protocol)
         timing = self.person.person_timing(step.values, key)
         started_at = storage.now()
-        result: HandoverResult = self.robot.handover(
-            to_params(step.values), timing, derive_seed(self.design.seed, key)
+        session = self.writer.path
+        request = HandoverRequest(
+            to_params(step.values),
+            timing,
+            derive_seed(self.design.seed, key),
+            f"{session.parent.name}/{session.name}/{key}",  # robot protocol 2: never run twice
         )
+        result: HandoverResult = run_handover(self.robot, request)
         if self._simulated:  # the simulated participant's fumbles and the robot's faults
             result = self.person.outcome(result, key)
         number = len(self.records.handovers) + 1

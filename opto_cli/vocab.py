@@ -56,10 +56,40 @@ undo), a failed handover and its automatic repeat, a pair shown despite repeated
 (`gave_up`, once per pair), a note the experimenter typed (`n`, the text in `detail`), an
 evaluation answer taken back (`undo`, `u` before the next trial started)."""
 
-Failure = Literal["no_trajectory", "no_release", "drop", "fault"]
+Failure = Literal[
+    "no_trajectory",
+    "no_release",
+    "drop",
+    "fault",
+    "estop",
+    "protective_stop",
+    "controller_fault",
+    "cancelled",
+    "unknown",
+    "rejected",
+]
 FAILURES: Final[tuple[Failure, ...]] = ("no_trajectory", "no_release", "drop", "fault")
-"""Why a handover failed (handovers.csv `failure`); `fault`: the robot itself failed (a real
-robot's error or emergency stop, reported by its server or by the experimenter)."""
+"""The failures of robot protocol 1 and of the simulated and manual robots; `fault`: the robot
+itself failed (a real robot's error or emergency stop): a safety stop."""
+RECOVERABLE_FAILURES: Final[tuple[Failure, ...]] = ("no_trajectory", "no_release", "drop")
+"""Failed handovers the session shows again: nothing is wrong with the robot."""
+STOP_CODES: Final[tuple[Failure, ...]] = ("estop", "protective_stop", "controller_fault")
+"""Robot protocol 2's safety stops (a result's outcome, a backend's `SafetyStop` code)."""
+SAFETY_STOPS: Final[tuple[Failure, ...]] = (*STOP_CODES, "fault")
+"""Not safe to go on: protocol 2's stop codes and protocol 1's (and the manual robot's) `fault`
+(docs/robot-protocol.md)."""
+ALL_FAILURES: Final[tuple[Failure, ...]] = (
+    *FAILURES,
+    "estop",
+    "protective_stop",
+    "controller_fault",
+    "cancelled",
+    "unknown",
+    "rejected",
+)
+"""Every handovers.csv `failure`: also `cancelled` (stopped on a timeout or Ctrl-C), `unknown`
+(a repeated request whose outcome the robot cannot know) and `rejected` (a result the client
+refused as impossible: the reason is in events.csv); each of these three pauses the session."""
 
 RobotBackend = Literal["simulated", "tcp", "manual"]
 ROBOT_BACKENDS: Final[tuple[RobotBackend, ...]] = ("simulated", "tcp", "manual")

@@ -19,10 +19,11 @@ import pandas as pd
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Parameter
 from opto_cli.questionnaire import WHENS, Instruments
-from opto_cli.robot.types import FAILURES, PERSON_ACTIVITIES, ROBOT_ACTIVITIES
+from opto_cli.robot.types import PERSON_ACTIVITIES, ROBOT_ACTIVITIES
 from opto_cli.vocab import (
     ACTIONS,
     ACTIVITIES,
+    ALL_FAILURES,
     CHOICES,
     EVALUATION,
     HANDOVERS,
@@ -107,8 +108,8 @@ def _handovers(
     failure = frame["failure"]
     rule(~frame["phase"].isin(PHASES), f"phase {{phase!r}} is not one of {_one_of(PHASES)}")
     rule(
-        (failure != "") & ~failure.isin(FAILURES),
-        f"failure {{failure!r}} is not one of {_one_of(FAILURES)}",
+        (failure != "") & ~failure.isin(ALL_FAILURES),
+        f"failure {{failure!r}} is not one of {_one_of(ALL_FAILURES)}",
     )
     rule(frame["success"] & (failure != ""), "success is true but failure is {failure!r}")
     rule(~frame["success"] & (failure == ""), "success is false but no failure is given")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import sys
+from pathlib import Path
 from typing import Annotated
 
 import typer
@@ -35,11 +36,19 @@ def serve(
         int, typer.Option(min=0, max=65535, help="TCP port (0: any free port, printed).")
     ] = DEFAULT_PORT,
     protocol_file: ProtocolOption = None,
+    journal: Annotated[
+        Path | None,
+        typer.Option(
+            help="File recording each handover key and its result (appended), so that a "
+            "handover asked again after a restart is answered from it, never run twice."
+        ),
+    ] = None,
 ) -> None:
     """Serve the simulated Sawyer over the robot protocol (docs/robot-protocol.md) until Ctrl-C.
 
     The robot runs with the protocol file's [robot] poses and delays; a session elsewhere
-    drives it with opto run --robot tcp://HOST:PORT.
+    drives it with opto run --robot tcp://HOST:PORT. It speaks protocol 2 (and 1 to a client
+    that speaks only 1).
 
     Example: opto robot serve --port 5757
     """
@@ -51,15 +60,21 @@ def serve(
         protocol = load_protocol(protocol_file)
         robot = open_robot(protocol.robot)
     try:
-        try:
-            server = RobotServer(
-                robot, host, port, name=ROBOT_NAME, workspace=simulated_workspace()
-            )
-        except OSError as exc:
-            raise fail(f"cannot listen on {host}:{port} ({exc.strerror or exc})") from None
+        with user_errors():  # an unusable journal
+            try:
+                server = RobotServer(
+                    robot,
+                    host,
+                    port,
+                    name=ROBOT_NAME,
+                    workspace=simulated_workspace(),
+                    journal=journal,
+                )
+            except OSError as exc:
+                raise fail(f"cannot listen on {host}:{port} ({exc.strerror or exc})") from None
         with server:
             console.print(
-                f"Serving {ROBOT_NAME} on {server.url} (robot protocol 1, protocol "
+                f"Serving {ROBOT_NAME} on {server.url} (robot protocol 2 and 1, protocol "
                 f"{escape(protocol.name)}). Ctrl-C stops.",
                 markup=True,
             )

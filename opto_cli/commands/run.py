@@ -387,7 +387,7 @@ def _robot(
         from opto_cli.robot.remote import RemoteRobot, parse_address
 
         address = parse_address(spec)  # a mistyped address is refused before anything runs
-        return lambda config, gui=False: RemoteRobot(address)
+        return lambda config, gui=False: RemoteRobot(address, config.reach_tolerance)
     raise OptoError(
         f"--robot {spec!r} is not a robot",
         hint="Use simulated, manual or tcp://HOST:PORT (see docs/robot-protocol.md).",

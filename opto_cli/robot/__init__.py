@@ -1,17 +1,44 @@
-"""The robot side of a handover: an interface, and the simulated Sawyer behind it.
+"""The robot side of a handover: the interfaces, and the simulated Sawyer behind them.
+
+Three rooms: the backends (the simulated Sawyer in `sim`, `manual`, a remote server through
+`remote`, a ROS arm), the wire protocol (`wire`, the client `remote`, the reference server
+`server`), and the conformance check (`conformance`). A session drives a `Robot`; the reference
+server hosts a `Backend` (any `Robot` becomes one through `RobotBackend`), which is where cancel,
+the handover key, progress and the robot's safety state reach the arm.
 
 Import this package freely: pybullet is loaded only when a robot is opened.
 """
 
 from __future__ import annotations
 
+import threading
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
 from types import TracebackType
 from typing import Protocol, Self
 
 from opto_cli.errors import OptoError
-from opto_cli.robot.types import HandoverParams, HandoverResult, PersonTiming, RobotConfig
+from opto_cli.robot.types import (
+    HandoverParams,
+    HandoverRequest,
+    HandoverResult,
+    PersonTiming,
+    RobotConfig,
+)
+from opto_cli.vocab import STOP_CODES
 
-__all__ = ["ClosesOnExit", "Robot", "RobotConnectionError", "open_robot"]
+__all__ = [
+    "Backend",
+    "ClosesOnExit",
+    "HandoverControl",
+    "Robot",
+    "RobotBackend",
+    "RobotConnectionError",
+    "SafetyStop",
+    "SafetyStopError",
+    "open_robot",
+    "run_handover",
+]
 
 
 class RobotConnectionError(OptoError):
@@ -53,6 +80,111 @@ class Robot(Protocol):
         exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None: ...
+
+
+def run_handover(robot: Robot, request: HandoverRequest) -> HandoverResult:
+    """Run `request` on `robot`, with its key when the robot takes keys (a remote robot)."""
+    keyed: Callable[[HandoverRequest], HandoverResult] | None = getattr(
+        robot, "handover_request", None
+    )
+    if keyed is not None:
+        return keyed(request)
+    return robot.handover(request.params, request.person, request.seed)
+
+
+@dataclass(frozen=True)
+class SafetyStop:
+    """The robot is not safe to move: `code` one of `STOP_CODES` (`estop`, `protective_stop`,
+    `controller_fault`: docs/robot-protocol.md says which is which), `detail` the robot's own
+    words (shown to the experimenter and recorded)."""
+
+    code: str
+    detail: str = ""
+
+    def __post_init__(self) -> None:
+        if self.code not in STOP_CODES:
+            raise ValueError(f"safety stop {self.code!r} is not one of {', '.join(STOP_CODES)}")
+
+
+class SafetyStopError(Exception):
+    """Raised by a backend's `run` when the arm stops for safety mid-handover."""
+
+    def __init__(self, stop: SafetyStop) -> None:
+        super().__init__(f"{stop.code}: {stop.detail}" if stop.detail else stop.code)
+        self.stop = stop
+
+
+@dataclass
+class HandoverControl:
+    """What a running handover can hear and say: `cancel` is set when the client cancels the
+    handover or its connection drops (stop the arm: return outcome `cancelled`); `progress`
+    tells the client which activity is under way (it keeps the line alive)."""
+
+    cancel: threading.Event = field(default_factory=threading.Event)
+    report: Callable[[str], None] = field(default=lambda activity: None)
+
+    def cancelled(self) -> bool:
+        return self.cancel.is_set()
+
+    def progress(self, activity: str) -> None:
+        self.report(activity)
+
+
+class Backend(Protocol):
+    """What the reference server (`opto robot serve`, `RobotServer`) hosts: one arm.
+
+    `run` performs one handover and returns its result; it may raise `SafetyStopError` (the arm
+    stopped for safety), or return a result whose failure is a safety stop. It should watch
+    `control.cancel` and stop the arm when it is set. `safety` is the arm's state before a
+    handover: a `SafetyStop` when it may not move (the server then answers without moving it),
+    None when it may. The server calls `run` for one handover at a time."""
+
+    def run(self, request: HandoverRequest, control: HandoverControl) -> HandoverResult: ...
+
+    def safety(self) -> SafetyStop | None: ...
+
+
+class RobotBackend:
+    """Any `Robot` as a `Backend`: it cannot be stopped mid-handover (the simulated Sawyer runs
+    one in well under a second headless), so a cancel before the start is all it hears."""
+
+    def __init__(self, robot: Robot) -> None:
+        self.robot = robot
+
+    def run(self, request: HandoverRequest, control: HandoverControl) -> HandoverResult:
+        if control.cancelled():
+            return cancelled_result(request.params)
+        return self.robot.handover(request.params, request.person, request.seed)
+
+    def safety(self) -> SafetyStop | None:
+        return None
+
+
+def cancelled_result(
+    params: HandoverParams, detail: str = "cancelled before it began"
+) -> HandoverResult:
+    """The result of a handover stopped before anything moved."""
+    target = (params.x, params.y, params.z)
+    return HandoverResult(
+        success=False,
+        failure="cancelled",
+        target=target,
+        reached=target,
+        peak_speed=0.0,
+        release_force=0.0,
+        duration=0.0,
+        detail=detail,
+    )
+
+
+def stopped_result(params: HandoverParams, stop: SafetyStop) -> HandoverResult:
+    """The result of a handover a safety stop ended (or kept from starting)."""
+    return replace(cancelled_result(params, stop.detail), failure=stop.code)  # type: ignore[arg-type]
+
+
+def unknown_result(params: HandoverParams, detail: str) -> HandoverResult:
+    """The result of a handover whose end the robot does not know (asked again after a crash)."""
+    return replace(cancelled_result(params, detail), failure="unknown")
 
 
 def open_robot(config: RobotConfig = RobotConfig(), gui: bool = False) -> Robot:

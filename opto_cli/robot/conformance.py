@@ -20,6 +20,7 @@ from opto_cli.robot import RobotConnectionError
 from opto_cli.robot.remote import (
     ERROR_CODES,
     PROTOCOL_VERSION,
+    PROTOCOL_VERSIONS,
     Address,
     Connection,
     ProtocolViolationError,
@@ -95,10 +96,20 @@ def _open(state: _State) -> Connection:
 
 
 def _hello_reply(conn: Connection, state: _State) -> dict[str, Any]:
-    return conn.request(
+    """hello at the newest version, and again at 1 when the server speaks only that."""
+    reply = conn.request(
         {"type": "hello", "protocol": PROTOCOL_VERSION, "client": "opto robot check"},
         state.address.connect_timeout,
     )
+    supported = reply.get("supported")
+    if reply.get("error") == "unsupported_version" and isinstance(supported, list):
+        common = [v for v in PROTOCOL_VERSIONS if v in supported]
+        if common:
+            reply = conn.request(
+                {"type": "hello", "protocol": max(common), "client": "opto robot check"},
+                state.address.connect_timeout,
+            )
+    return reply
 
 
 def _connect(state: _State) -> str:
@@ -117,11 +128,12 @@ def _version(state: _State) -> str:
         raise _CheckFailedError(f"hello refused: {reply.get('error')}: {reply.get('message')}")
     if reply.get("type") != "hello":
         raise _CheckFailedError(f"the reply to hello has type {reply.get('type')!r}, not hello")
-    if reply.get("protocol") != PROTOCOL_VERSION:
+    if reply.get("protocol") not in PROTOCOL_VERSIONS:
         raise _CheckFailedError(
-            f"the server speaks protocol {reply.get('protocol')!r}, not {PROTOCOL_VERSION}"
+            f"the server speaks protocol {reply.get('protocol')!r}, not "
+            f"{' or '.join(map(str, PROTOCOL_VERSIONS))}"
         )
-    return f"protocol {PROTOCOL_VERSION}"
+    return f"protocol {reply.get('protocol')}"
 
 
 def _hello(state: _State) -> str:

@@ -14,164 +14,78 @@ session needs to recognise a lost robot.
 from __future__ import annotations
 
 import contextlib
-import json
 import math
 import socket
-from dataclasses import asdict, dataclass, fields
+import time
+from dataclasses import dataclass
 from typing import Any
 from urllib.parse import parse_qs, urlsplit
 
 from opto_cli.errors import OptoError
 from opto_cli.robot import ClosesOnExit, RobotConnectionError
-from opto_cli.robot.types import (
-    HandoverParams,
-    HandoverResult,
-    Interval,
-    PersonTiming,
+from opto_cli.robot.types import HandoverParams, HandoverRequest, HandoverResult, PersonTiming
+from opto_cli.robot.wire import (
+    CAPABILITIES,
+    ERROR_CODES,
+    MAX_LINE,
+    PROTOCOL_VERSION,
+    PROTOCOL_VERSIONS,
+    ProtocolViolationError,
+    RejectedResultError,
+    Tolerances,
+    check_applied,
+    check_result,
+    decode,
+    encode,
+    params_from_wire,
+    params_to_wire,
+    person_from_wire,
+    person_to_wire,
+    result_from_wire,
+    result_to_wire,
 )
-from opto_cli.vocab import AGENTS, FAILURES, PARAMETERS
 
-PROTOCOL_VERSION = 1
-"""The robot protocol's version: a change that an old peer would misread bumps it."""
-
-CAPABILITIES = ("timeline", "measured")
-"""What a server may offer: `timeline` (results carry each agent's activity intervals),
-`measured` (peak speed, release force and reached position are measured, not echoed)."""
-
-ERROR_CODES = ("bad_json", "bad_request", "unknown_type", "unsupported_version", "robot_error")
+__all__ = [
+    "CAPABILITIES",
+    "ERROR_CODES",
+    "MAX_LINE",
+    "PROTOCOL_VERSION",
+    "PROTOCOL_VERSIONS",
+    "Address",
+    "Connection",
+    "ProtocolViolationError",
+    "RejectedReplyError",
+    "RemoteRobot",
+    "decode",
+    "encode",
+    "open_remote",
+    "params_from_wire",
+    "params_to_wire",
+    "parse_address",
+    "person_from_wire",
+    "person_to_wire",
+    "result_from_wire",
+    "result_to_wire",
+]
 
 DEFAULT_CONNECT_TIMEOUT = 5.0  # s to connect and to get the hello reply
-DEFAULT_HANDOVER_TIMEOUT = 120.0  # s for one handover's reply (a real one takes ~15 s)
-MAX_LINE = 1 << 20  # bytes: a longer line is not a message of this protocol
+DEFAULT_HANDOVER_TIMEOUT = 120.0  # s, in all, for one handover's result (a real one takes ~15 s)
+CANCEL_GRACE = 2.0  # s to wait for the cancel's answer before the connection is closed
 
 
-class ProtocolViolationError(ValueError):
-    """A message that is not what the protocol says (the text says what is wrong)."""
+class DeadlineError(RobotConnectionError):
+    """No (whole) reply before the deadline."""
 
 
-# -- the wire format --------------------------------------------------------------------------
+class RejectedReplyError(RobotConnectionError):
+    """A reply to a handover that came but cannot be its result (`field` names why).
 
+    The handover may have moved the arm: the session records it as a failed handover
+    (`rejected`, the reason in events.csv) and pauses."""
 
-def encode(message: dict[str, Any]) -> bytes:
-    """One message as one line of JSON (no NaN or infinity: they are not JSON)."""
-    return json.dumps(message, allow_nan=False, separators=(",", ":")).encode() + b"\n"
-
-
-def decode(line: bytes) -> dict[str, Any]:
-    """One line as a message object; ProtocolViolationError when it is not a JSON object."""
-    try:
-        message = json.loads(line.decode("utf-8"))
-    except (UnicodeDecodeError, ValueError) as exc:
-        raise ProtocolViolationError(f"not a line of JSON ({exc})") from None
-    if not isinstance(message, dict):
-        raise ProtocolViolationError("not a JSON object")
-    return message
-
-
-def _number(value: Any, what: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise ProtocolViolationError(f"{what}: expected a finite number, got {value!r}")
-    return float(value)
-
-
-def _point(value: Any, what: str) -> tuple[float, float, float]:
-    if not isinstance(value, list) or len(value) != 3:
-        raise ProtocolViolationError(f"{what}: expected [x, y, z], got {value!r}")
-    return (_number(value[0], what), _number(value[1], what), _number(value[2], what))
-
-
-def _object(message: dict[str, Any], key: str) -> dict[str, Any]:
-    value = message.get(key)
-    if not isinstance(value, dict):
-        raise ProtocolViolationError(f"{key}: expected an object, got {value!r}")
-    return value
-
-
-def params_to_wire(params: HandoverParams) -> dict[str, float]:
-    return {name: getattr(params, name) for name in PARAMETERS}
-
-
-def params_from_wire(value: Any) -> HandoverParams:
-    if not isinstance(value, dict):
-        raise ProtocolViolationError(f"params: expected an object, got {value!r}")
-    missing = [name for name in PARAMETERS if name not in value]
-    if missing:
-        raise ProtocolViolationError(f"params: missing {', '.join(missing)}")
-    return HandoverParams(**{name: _number(value[name], f"params.{name}") for name in PARAMETERS})
-
-
-def person_to_wire(person: PersonTiming) -> dict[str, float]:
-    return {k: float(v) for k, v in asdict(person).items()}
-
-
-def person_from_wire(value: Any) -> PersonTiming:
-    """The person's timing; a key left out takes its default (a real robot may ignore it)."""
-    if value is None:
-        return PersonTiming()
-    if not isinstance(value, dict):
-        raise ProtocolViolationError(f"person: expected an object, got {value!r}")
-    known = {f.name for f in fields(PersonTiming)}
-    return PersonTiming(**{k: _number(v, f"person.{k}") for k, v in value.items() if k in known})
-
-
-def result_to_wire(result: HandoverResult) -> dict[str, Any]:
-    return {
-        "outcome": "success" if result.success else result.failure,
-        "target": list(result.target),
-        "reached": list(result.reached),
-        "peak_speed": result.peak_speed,
-        "release_force": result.release_force,
-        "duration": result.duration,
-        "timeline": [
-            {"agent": i.agent, "activity": i.activity, "start": i.start, "end": i.end}
-            for i in result.timeline
-        ],
-    }
-
-
-def result_from_wire(value: Any) -> HandoverResult:
-    """A handover result as the server sent it; ProtocolViolationError naming what is wrong."""
-    if not isinstance(value, dict):
-        raise ProtocolViolationError(f"result: expected an object, got {value!r}")
-    outcome = value.get("outcome")
-    if outcome != "success" and outcome not in FAILURES:
-        raise ProtocolViolationError(
-            f"result.outcome: expected success or one of {', '.join(FAILURES)}, got {outcome!r}"
-        )
-    for key in ("target", "reached", "peak_speed", "release_force", "duration"):
-        if key not in value:
-            raise ProtocolViolationError(f"result: missing {key}")
-    duration = _number(value["duration"], "result.duration")
-    if duration < 0:
-        raise ProtocolViolationError(f"result.duration: negative ({duration})")
-    raw_timeline = value.get("timeline", [])
-    if not isinstance(raw_timeline, list):
-        raise ProtocolViolationError(f"result.timeline: expected a list, got {raw_timeline!r}")
-    timeline = []
-    for n, item in enumerate(raw_timeline):
-        what = f"result.timeline[{n}]"
-        if not isinstance(item, dict):
-            raise ProtocolViolationError(f"{what}: expected an object, got {item!r}")
-        agent, activity = item.get("agent"), item.get("activity")
-        if agent not in AGENTS:
-            raise ProtocolViolationError(f"{what}.agent: expected robot or person, got {agent!r}")
-        if not isinstance(activity, str) or not activity:
-            raise ProtocolViolationError(f"{what}.activity: expected a name, got {activity!r}")
-        start = _number(item.get("start"), f"{what}.start")
-        end = _number(item.get("end"), f"{what}.end")
-        if end < start:
-            raise ProtocolViolationError(f"{what}: ends ({end}) before it starts ({start})")
-        timeline.append(Interval(agent, activity, start, end))
-    return HandoverResult(
-        success=outcome == "success",
-        failure=None if outcome == "success" else outcome,
-        target=_point(value["target"], "result.target"),
-        reached=_point(value["reached"], "result.reached"),
-        peak_speed=_number(value["peak_speed"], "result.peak_speed"),
-        release_force=_number(value["release_force"], "result.release_force"),
-        duration=duration,
-        timeline=tuple(timeline),
-    )
+    def __init__(self, message: str, field: str) -> None:
+        super().__init__(message, hint="Check the robot and its server, then --resume.")
+        self.field = field
 
 
 # -- the address ------------------------------------------------------------------------------
@@ -230,11 +144,16 @@ def parse_address(text: str) -> Address:
 
 
 class Connection:
-    """One connection to a robot server: send a request, read its reply, with a timeout."""
+    """One connection to a robot server: send a request, read its reply, before a deadline.
+
+    The deadline is for the whole reply, however slowly it trickles in; a version-2 server's
+    progress messages for the request are read and passed over (they keep nothing alive past
+    the deadline)."""
 
     def __init__(self, address: Address) -> None:
         self.address = address
         self._next_id = 0
+        self._buffer = b""
         try:
             self._sock = socket.create_connection(
                 (address.host, address.port), timeout=address.connect_timeout
@@ -245,10 +164,11 @@ class Connection:
                 hint="Start the robot's server (opto robot serve for the simulated Sawyer) "
                 "and check the address.",
             ) from None
-        self._file = self._sock.makefile("rb")
+        self.progress = 0  # progress messages read so far
 
     def send_raw(self, data: bytes) -> None:
         try:
+            self._sock.settimeout(self.address.connect_timeout)
             self._sock.sendall(data)
         except OSError as exc:
             self.close()
@@ -257,32 +177,58 @@ class Connection:
                 f"({_reason(exc)})"
             ) from None
 
-    def read(self, timeout: float, what: str) -> dict[str, Any]:
-        """The next message; RobotConnectionError on a timeout, a drop or a broken line."""
-        try:
-            self._sock.settimeout(timeout)
-            line = self._file.readline(MAX_LINE + 1)
-        except TimeoutError:
-            self.close()
-            raise RobotConnectionError(
-                f"the robot server at {self.address.url} sent no reply to {what} within "
-                f"{timeout:g} s"
-            ) from None
-        except OSError as exc:
-            self.close()
-            raise RobotConnectionError(
-                f"the connection to the robot server at {self.address.url} was lost during "
-                f"{what} ({_reason(exc)})"
-            ) from None
-        if not line.endswith(b"\n"):
-            self.close()
-            if not line:
+    def _line(self, deadline: float, timeout: float, what: str) -> bytes:
+        while True:
+            newline = self._buffer.find(b"\n")
+            if 0 <= newline <= MAX_LINE:
+                line, self._buffer = self._buffer[: newline + 1], self._buffer[newline + 1 :]
+                return line
+            if newline > MAX_LINE or len(self._buffer) > MAX_LINE:
+                self.close()
+                raise RobotConnectionError(
+                    f"the robot server at {self.address.url} sent a line longer than "
+                    f"{MAX_LINE} bytes during {what}"
+                )
+            left = deadline - time.monotonic()
+            if left <= 0:
+                raise DeadlineError(
+                    f"the robot server at {self.address.url} sent no reply to {what} within "
+                    f"{timeout:g} s"
+                )
+            try:
+                self._sock.settimeout(left)
+                chunk = self._sock.recv(65536)
+            except TimeoutError:
+                continue
+            except OSError as exc:
+                self.close()
+                raise RobotConnectionError(
+                    f"the connection to the robot server at {self.address.url} was lost during "
+                    f"{what} ({_reason(exc)})"
+                ) from None
+            if not chunk:
+                self.close()
+                if self._buffer:
+                    raise RobotConnectionError(
+                        f"the robot server at {self.address.url} sent a broken line during {what}"
+                    )
                 raise RobotConnectionError(
                     f"the robot server at {self.address.url} closed the connection during {what}"
                 )
-            raise RobotConnectionError(
-                f"the robot server at {self.address.url} sent a broken line during {what}"
-            )
+            self._buffer += chunk
+
+    def read(
+        self, timeout: float, what: str, deadline: float | None = None, keep_open: bool = False
+    ) -> dict[str, Any]:
+        """The next message; RobotConnectionError on a timeout, a drop or a broken line (the
+        connection closed, but for a timeout with `keep_open`: then a cancel can follow)."""
+        end = deadline if deadline is not None else time.monotonic() + timeout
+        try:
+            line = self._line(end, timeout, what)
+        except DeadlineError:
+            if not keep_open:
+                self.close()
+            raise
         try:
             return decode(line)
         except ProtocolViolationError as exc:
@@ -291,13 +237,28 @@ class Connection:
                 f"the robot server at {self.address.url} broke the protocol during {what}: {exc}"
             ) from None
 
+    def send(self, message: dict[str, Any]) -> int:
+        """Send one request with the next id; the id."""
+        self._next_id += 1
+        self.send_raw(encode({"id": self._next_id, **message}))
+        return self._next_id
+
+    def reply(
+        self, rid: int, what: str, timeout: float, deadline: float, keep_open: bool = False
+    ) -> dict[str, Any]:
+        """The reply to request `rid` (progress messages for it passed over)."""
+        while True:
+            reply = self.read(timeout, what, deadline, keep_open)
+            if reply.get("type") == "progress" and reply.get("id") == rid:
+                self.progress += 1
+                continue
+            return reply
+
     def request(self, message: dict[str, Any], timeout: float) -> dict[str, Any]:
         """Send one request and return its reply (an error reply is returned, not raised)."""
-        self._next_id += 1
-        rid = self._next_id
         what = f"the {message.get('type')} request"
-        self.send_raw(encode({"id": rid, **message}))
-        reply = self.read(timeout, what)
+        rid = self.send(message)
+        reply = self.reply(rid, what, timeout, time.monotonic() + timeout)
         if reply.get("id") != rid:
             self.close()
             raise RobotConnectionError(
@@ -307,9 +268,8 @@ class Connection:
         return reply
 
     def close(self) -> None:
-        for part in (self._file, self._sock):
-            with contextlib.suppress(OSError):
-                part.close()
+        with contextlib.suppress(OSError):
+            self._sock.close()
 
 
 def _reason(exc: OSError) -> str:
@@ -322,41 +282,98 @@ def error_text(reply: dict[str, Any]) -> str:
     return f"{error}: {message}" if message else str(error)
 
 
+def _text(value: Any, limit: int = 200) -> str:
+    return value[:limit] if isinstance(value, str) else ""
+
+
 class RemoteRobot(ClosesOnExit):
-    """The `Robot` protocol over a TCP connection to a robot server."""
+    """The `Robot` protocol over a TCP connection to a robot server.
+
+    It offers protocol 2 and falls back to 1 on the same connection when the server speaks
+    only 1. Every result is checked as strictly as `opto robot check` checks (wire.check_result,
+    against `reach_tolerance` and the handover deadline); one that fails raises
+    RejectedReplyError naming the field. A handover past its deadline, or interrupted by
+    Ctrl-C, is cancelled (protocol 2) before the connection closes."""
 
     backend = "tcp"
 
-    def __init__(self, address: Address) -> None:
+    def __init__(self, address: Address, reach_tolerance: float = 0.01) -> None:
         self.address = address
         self.spec = address.url
+        self.tolerances = Tolerances(reach=reach_tolerance, deadline=address.handover_timeout)
         self._conn: Connection | None = Connection(address)
+        self.workspace_reply: dict[str, Any] = {}
         try:
-            reply = self._conn.request(
-                {"type": "hello", "protocol": PROTOCOL_VERSION, "client": _client()},
-                address.connect_timeout,
-            )
+            reply = self._hello(PROTOCOL_VERSION)
+            if reply.get("type") == "error" and reply.get("error") == "unsupported_version":
+                supported = reply.get("supported")
+                common = [
+                    v for v in PROTOCOL_VERSIONS if isinstance(supported, list) and v in supported
+                ]
+                if common:
+                    reply = self._hello(max(common))
             if reply.get("type") == "error":
                 raise RobotConnectionError(
                     f"the robot server at {address.url} refused the hello: {error_text(reply)}",
-                    hint=f"opto speaks robot protocol {PROTOCOL_VERSION} (docs/robot-protocol.md).",
+                    hint=f"opto speaks robot protocol {' and '.join(map(str, PROTOCOL_VERSIONS))} "
+                    "(docs/robot-protocol.md).",
                 )
-            if reply.get("protocol") != PROTOCOL_VERSION:
+            version = reply.get("protocol")
+            if reply.get("type") != "hello" or version not in PROTOCOL_VERSIONS:
                 raise RobotConnectionError(
                     f"the robot server at {address.url} speaks robot protocol "
-                    f"{reply.get('protocol')!r}; opto speaks {PROTOCOL_VERSION}",
+                    f"{version!r}; opto speaks {' and '.join(map(str, PROTOCOL_VERSIONS))}",
                     hint="Update the server or opto so that the versions agree.",
                 )
+            self.version: int = int(version)
             robot = reply.get("robot")
             self.robot_name = robot if isinstance(robot, str) and robot else "unnamed robot"
             caps = reply.get("capabilities")
             self.capabilities = (
                 tuple(c for c in caps if isinstance(c, str)) if isinstance(caps, list) else ()
             )
+            self.firmware = _text(reply.get("firmware"))
+            self.adapter = _text(reply.get("adapter"))
+            echo = reply.get("echo")
+            self.echo = (
+                tuple(e for e in echo if isinstance(e, str)) if isinstance(echo, list) else ()
+            )
+            space = reply.get("workspace")
+            if isinstance(space, dict):
+                self.workspace_reply = space
+            else:
+                try:
+                    self.workspace_reply = self.workspace()
+                except RobotConnectionError:
+                    if self._conn is None:  # lost, not merely refused: nothing can run
+                        raise
         except BaseException:
             self.close()
             raise
         self.name = f"{self.robot_name} via {address.url}"
+
+    def _hello(self, version: int) -> dict[str, Any]:
+        conn = self._connection()
+        return conn.request(
+            {"type": "hello", "protocol": version, "client": _client()},
+            self.address.connect_timeout,
+        )
+
+    def provenance(self) -> dict[str, Any]:
+        """What session.json records of this robot for a run: who it is and what it offers."""
+        space = {k: v for k, v in self.workspace_reply.items() if k in ("ranges", "statement")}
+        return {
+            "backend": self.backend,
+            "address": self.spec,
+            "robot": self.robot_name,
+            "protocol": self.version,
+            "capabilities": list(self.capabilities),
+            "measured": "measured" in self.capabilities,
+            "echo": list(self.echo),
+            "firmware": self.firmware,
+            "adapter": self.adapter,
+            "workspace": space,
+        }
 
     def _connection(self) -> Connection:
         if self._conn is None:
@@ -367,25 +384,104 @@ class RemoteRobot(ClosesOnExit):
 
     def workspace(self) -> dict[str, Any]:
         """The server's `workspace` reply (ranges and/or a statement)."""
-        return self._call({"type": "workspace"}, self.address.connect_timeout)
+        reply = self._call({"type": "workspace"}, self.address.connect_timeout)
+        if reply.get("type") != "workspace":
+            raise RobotConnectionError(
+                f"the robot server at {self.address.url} answered workspace with a "
+                f"{reply.get('type')!r} reply"
+            )
+        return reply
 
     def handover(self, params: HandoverParams, person: PersonTiming, seed: int) -> HandoverResult:
-        reply = self._call(
-            {
-                "type": "handover",
-                "params": params_to_wire(params),
-                "person": person_to_wire(person),
-                "seed": seed,
-            },
-            self.address.handover_timeout,
-        )
+        return self.handover_request(HandoverRequest(params, person, seed))
+
+    def handover_request(self, request: HandoverRequest) -> HandoverResult:
+        """Run one handover; the checked result, or RejectedReplyError / RobotConnectionError."""
+        conn = self._connection()
+        message: dict[str, Any] = {
+            "type": "handover",
+            "params": params_to_wire(request.params),
+            "person": person_to_wire(request.person),
+            "seed": request.seed,
+        }
+        key = request.key or f"anonymous/{request.seed}/{time.monotonic_ns()}"
+        if self.version >= 2:
+            message["key"] = key
+        timeout = self.address.handover_timeout
+        what = "the handover request"
+        rid: int | None = None
         try:
-            return result_from_wire(reply.get("result"))
-        except ProtocolViolationError as exc:
+            rid = conn.send(message)
+            reply = conn.reply(rid, what, timeout, time.monotonic() + timeout, keep_open=True)
+        except DeadlineError as exc:
+            self._cancel(conn, key)
             self.close()
-            raise RobotConnectionError(
-                f"the robot server at {self.address.url} sent a malformed result: {exc}"
+            raise DeadlineError(
+                f"{exc}; "
+                + ("a cancel was sent" if self.version >= 2 else "the connection was closed")
             ) from None
+        except RobotConnectionError:
+            self._conn = None
+            raise
+        except KeyboardInterrupt:
+            self._cancel(conn, key)
+            self.close()
+            raise
+        if reply.get("type") == "error" and reply.get("id") == rid:
+            raise RobotConnectionError(
+                f"the robot server at {self.address.url} answered the handover request with "
+                f"an error: {error_text(reply)}"
+            )
+        try:
+            return self._checked(request, reply, rid, key)
+        except RejectedResultError as exc:
+            self.close()
+            raise RejectedReplyError(
+                f"the robot server at {self.address.url} sent a result opto cannot accept: {exc}",
+                exc.field,
+            ) from None
+
+    def _checked(
+        self, request: HandoverRequest, reply: dict[str, Any], rid: int, key: str
+    ) -> HandoverResult:
+        if reply.get("type") != "result":
+            raise RejectedResultError("type", f"the reply is a {reply.get('type')!r}, not a result")
+        if reply.get("id") != rid:
+            raise RejectedResultError(
+                "id", f"the reply's id is {reply.get('id')!r}, not the request's {rid}"
+            )
+        if self.version >= 2:
+            if reply.get("key") != key:
+                raise RejectedResultError(
+                    "key", f"the reply's key is {str(reply.get('key'))[:80]!r}, not {key!r}"
+                )
+            check_applied(request.params, reply.get("applied"))
+        try:
+            result = result_from_wire(reply.get("result"), self.version)
+        except ProtocolViolationError as exc:
+            field = str(exc).split(":", 1)[0]
+            raise RejectedResultError(field, str(exc).split(": ", 1)[-1]) from None
+        check_result(
+            request.params,
+            result,
+            self.tolerances,
+            timeline="timeline" in self.capabilities,
+            measured="measured" in self.capabilities,
+        )
+        return result
+
+    def _cancel(self, conn: Connection, key: str) -> None:
+        """Ask the server to stop the handover (protocol 2), and give it CANCEL_GRACE to say
+        it heard; closing the connection afterwards stops it too (stop on disconnect)."""
+        if self.version < 2:
+            return
+        with contextlib.suppress(RobotConnectionError, OSError):
+            rid = conn.send({"type": "cancel", "key": key})
+            deadline = time.monotonic() + CANCEL_GRACE
+            while True:
+                reply = conn.read(CANCEL_GRACE, "the cancel request", deadline)
+                if reply.get("id") == rid:
+                    return
 
     def _call(self, message: dict[str, Any], timeout: float) -> dict[str, Any]:
         conn = self._connection()

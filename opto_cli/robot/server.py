@@ -1,54 +1,233 @@
-"""Serve any `Robot` over the robot protocol (docs/robot-protocol.md): the reference server.
+"""Serve any robot backend over the robot protocol (docs/robot-protocol.md): the reference server.
 
-`opto robot serve` runs it on the simulated Sawyer; a lab's own server for its own arm speaks
-the same lines (docs/robot-adapter-ros.md). One thread per connection; the robot itself runs one
-handover at a time. A request the server cannot read gets an error reply and the connection
-stays open: a malformed line never takes the server down.
+`opto robot serve` runs it on the simulated Sawyer; a lab's bridge to its own arm hosts its own
+`Backend` in it (docs/robot-adapter-ros.md). One thread per connection, a bounded number of
+connections, and one handover on the arm at a time. A request the server cannot read gets an
+error reply and the connection stays open: a malformed line never takes the server down.
+
+Version 2 (negotiated in `hello`) adds what a real arm needs: every handover carries the
+session's key, and a key already run is answered from the record (never run twice); a handover
+runs in its own thread so that `cancel` (and a dropped connection) reach the arm while it moves,
+and a progress message goes out every `heartbeat` seconds while it does. Version 1 clients get
+version 1's behaviour, one request after another.
 """
 
 from __future__ import annotations
 
 import contextlib
+import hashlib
+import json
 import socket
 import socketserver
 import threading
+import time
+from collections import OrderedDict
 from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
-from opto_cli.robot import Robot
-from opto_cli.robot.remote import (
+from opto_cli.errors import OptoError
+from opto_cli.robot import (
+    Backend,
+    HandoverControl,
+    Robot,
+    RobotBackend,
+    SafetyStop,
+    SafetyStopError,
+    stopped_result,
+    unknown_result,
+)
+from opto_cli.robot.types import HandoverRequest, HandoverResult
+from opto_cli.robot.wire import (
     CAPABILITIES,
     MAX_LINE,
-    PROTOCOL_VERSION,
+    PARAMETERS,
+    PROTOCOL_VERSIONS,
     ProtocolViolationError,
     decode,
     encode,
+    handover_key,
     params_from_wire,
+    params_to_wire,
     person_from_wire,
+    person_to_wire,
+    request_id,
     result_to_wire,
+    within_ranges,
 )
+
+RECORD_SIZE = 4096  # handover keys remembered (about 2 KB each)
+MAX_CONNECTIONS = 16  # a lab runs one session per arm; more is a mistake or an attack
+BACKLOG = 128  # pending connections the kernel queues
+SEND_TIMEOUT = 10.0  # s a reply may take to leave: a client that stops reading is dropped
+IDLE_TIMEOUT = 900.0  # s without a request (and no handover running) before a connection closes
+HEARTBEAT = 1.0  # s between progress messages while a version-2 handover runs
+
+
+@dataclass
+class _Entry:
+    """One handover key: what it asked (`fingerprint`) and, once done, its result."""
+
+    fingerprint: str
+    result: dict[str, Any] | None = None
+    done: threading.Event = field(default_factory=threading.Event)
+    lost: bool = False  # started before the server restarted, never finished: cannot know
+
+
+class KeyRecord:
+    """The keys this server has run, newest last, at most `size` of them; with a `journal`
+    file, kept across restarts (a key started but never finished is then `unknown`)."""
+
+    def __init__(self, size: int = RECORD_SIZE, journal: Path | None = None) -> None:
+        self.size = size
+        self._entries: OrderedDict[str, _Entry] = OrderedDict()
+        self._lock = threading.Lock()
+        self._journal = journal
+        if journal is not None:
+            try:
+                if journal.exists():
+                    self._load(journal)
+                with journal.open("a", encoding="utf-8"):
+                    pass  # writable: found out now, not at the first handover
+            except (OSError, UnicodeDecodeError) as exc:
+                raise OptoError(
+                    f"cannot use {journal} as the handover journal ({exc})",
+                    hint="Give a file this user can read and write (it is appended to).",
+                ) from None
+
+    def _load(self, journal: Path) -> None:
+        for line in journal.read_text(encoding="utf-8").splitlines():
+            try:
+                item = json.loads(line)
+                key, fp = str(item["key"]), str(item["fingerprint"])
+            except (ValueError, KeyError, TypeError):
+                continue  # a line torn by a crash
+            entry = _Entry(fp)
+            if item.get("result") is not None:
+                entry.result = item["result"]
+            else:
+                entry.lost = True
+            entry.done.set()
+            self._remember(key, entry)
+
+    def _remember(self, key: str, entry: _Entry) -> None:
+        self._entries[key] = entry
+        self._entries.move_to_end(key)
+        while len(self._entries) > self.size:
+            self._entries.popitem(last=False)
+
+    def _write(self, item: dict[str, Any]) -> None:
+        if self._journal is not None:
+            with self._journal.open("a", encoding="utf-8") as f:
+                f.write(json.dumps(item, separators=(",", ":")) + "\n")
+                f.flush()
+
+    def claim(self, key: str, fingerprint: str) -> tuple[_Entry, bool]:
+        """The key's entry, and whether the caller is the one to run it."""
+        with self._lock:
+            entry = self._entries.get(key)
+            if entry is not None:
+                return entry, False
+            entry = _Entry(fingerprint)
+            self._remember(key, entry)
+            self._write({"key": key, "fingerprint": fingerprint})
+            return entry, True
+
+    def finish(self, key: str, entry: _Entry, result: dict[str, Any]) -> None:
+        with self._lock:
+            entry.result = result
+            self._write({"key": key, "fingerprint": entry.fingerprint, "result": result})
+        entry.done.set()
+
+    def __len__(self) -> int:
+        return len(self._entries)
+
+
+def fingerprint(message: dict[str, Any]) -> str:
+    """What a handover request asks, so that a key reused for another handover is caught."""
+    asked = {
+        "params": params_to_wire(params_from_wire(message.get("params"))),
+        "person": person_to_wire(person_from_wire(message.get("person"))),
+        "seed": message.get("seed"),
+    }
+    return hashlib.sha256(json.dumps(asked, sort_keys=True).encode()).hexdigest()[:16]
+
+
+class Connection:
+    """One client's connection: its negotiated version, the handover in flight, its writes."""
+
+    def __init__(self, sock: socket.socket) -> None:
+        self.sock = sock
+        self.version: int | None = None  # None until hello
+        self.inflight: tuple[str, HandoverControl] | None = None
+        self.worker: threading.Thread | None = None
+        self.running = False  # a version-2 handover is under way (until its reply is sent)
+        self._send_lock = threading.Lock()
+        self.closed = False
+
+    def send(self, message: dict[str, Any]) -> None:
+        data = encode(message)
+        with self._send_lock:
+            if self.closed:
+                return
+            try:
+                self.sock.sendall(data)
+            except OSError:  # a send that times out or fails: the client is gone
+                self.close()
+
+    def close(self) -> None:
+        self.closed = True
+        with contextlib.suppress(OSError):
+            self.sock.shutdown(socket.SHUT_RDWR)
 
 
 class RobotServer(socketserver.ThreadingTCPServer):
-    """A robot behind `tcp://host:port`; `port` 0 picks a free one (see `url`)."""
+    """A robot backend behind `tcp://host:port`; `port` 0 picks a free one (see `url`).
+
+    `robot` is a `Backend`, or any `Robot` (hosted through `RobotBackend`). `versions` are the
+    protocol versions it speaks (`(1,)` makes a version-1 server, as opto 0.1's was); `strict`
+    refuses every request before `hello` (error `hello_first`), as a careful lab's server may.
+    """
 
     allow_reuse_address = True
     daemon_threads = True
+    request_queue_size = BACKLOG
 
     def __init__(
         self,
-        robot: Robot,
+        robot: Backend | Robot,
         host: str = "127.0.0.1",
         port: int = 0,
         *,
         name: str = "robot",
         capabilities: tuple[str, ...] = CAPABILITIES,
         workspace: Mapping[str, Any] | None = None,
+        firmware: str = "",
+        adapter: str = "",
+        versions: tuple[int, ...] = PROTOCOL_VERSIONS,
+        strict: bool = False,
+        max_connections: int = MAX_CONNECTIONS,
+        record_size: int = RECORD_SIZE,
+        journal: Path | None = None,
+        send_timeout: float = SEND_TIMEOUT,
+        idle_timeout: float = IDLE_TIMEOUT,
+        heartbeat: float = HEARTBEAT,
     ) -> None:
+        self.backend: Backend = _as_backend(robot)
         self.robot = robot
         self.robot_name = name
         self.capabilities = capabilities
         self.workspace_reply = dict(workspace or {"statement": "not stated"})
+        self.firmware = firmware
+        self.adapter = adapter or _adapter()
+        self.versions = versions
+        self.strict = strict
+        self.max_connections = max_connections
+        self.record = KeyRecord(record_size, journal)
+        self.send_timeout = send_timeout
+        self.idle_timeout = idle_timeout
+        self.heartbeat = heartbeat
         self.robot_lock = threading.Lock()
         self._connections: set[socket.socket] = set()
         self._connections_lock = threading.Lock()
@@ -60,9 +239,21 @@ class RobotServer(socketserver.ThreadingTCPServer):
         shown = host.decode() if isinstance(host, bytes) else str(host)
         return f"tcp://[{shown}]:{port}" if ":" in shown else f"tcp://{shown}:{port}"
 
-    def track(self, sock: socket.socket, open_: bool) -> None:
+    def track(self, sock: socket.socket, open_: bool) -> bool:
+        """Count a connection in (False when the server is full) or out."""
         with self._connections_lock:
-            (self._connections.add if open_ else self._connections.discard)(sock)
+            if not open_:
+                self._connections.discard(sock)
+                return True
+            if len(self._connections) >= self.max_connections:
+                return False
+            self._connections.add(sock)
+            return True
+
+    @property
+    def connections(self) -> int:
+        with self._connections_lock:
+            return len(self._connections)
 
     def drop_connections(self) -> None:
         """Close every open connection at once, as a crashed server would."""
@@ -73,81 +264,280 @@ class RobotServer(socketserver.ThreadingTCPServer):
                 sock.close()
             self._connections.clear()
 
-    def reply_to(self, message: dict[str, Any]) -> dict[str, Any]:
-        """The reply to one request (plain data: the handler frames it)."""
-        rid = message.get("id")
+    # -- replies --------------------------------------------------------------------------------
+
+    def reply_to(self, message: dict[str, Any], conn: Connection | None = None) -> dict[str, Any]:
+        """The reply to one request (plain data: the handler frames it).
+
+        `conn` carries the connection's negotiated version; a connection that has not said
+        hello (or a direct call) speaks version 1, unless the server is strict."""
+        rid = request_id(message)
         kind = message.get("type")
+        version = conn.version if conn is not None else None
         try:
             if kind == "hello":
-                version = message.get("protocol")
-                if version != PROTOCOL_VERSION:
-                    return {
-                        "id": rid,
-                        "type": "error",
-                        "error": "unsupported_version",
-                        "message": f"this server speaks robot protocol {PROTOCOL_VERSION}, "
-                        f"not {version!r}",
-                        "supported": [PROTOCOL_VERSION],
-                    }
-                return {
-                    "id": rid,
-                    "type": "hello",
-                    "protocol": PROTOCOL_VERSION,
-                    "robot": self.robot_name,
-                    "capabilities": list(self.capabilities),
-                }
+                return self._hello(rid, message, conn)
+            if self.strict and version is None:
+                return _error(rid, "hello_first", "say hello first (this server is strict)")
+            speaks = version or 1
             if kind == "workspace":
                 return {"id": rid, "type": "workspace", **self.workspace_reply}
             if kind == "handover":
-                params = params_from_wire(message.get("params"))
-                person = person_from_wire(message.get("person"))
-                seed = message.get("seed")
-                if isinstance(seed, bool) or not isinstance(seed, int):
-                    raise ProtocolViolationError(f"seed: expected an integer, got {seed!r}")
-                with self.robot_lock:
-                    try:
-                        result = self.robot.handover(params, person, seed)
-                    except Exception as exc:  # the robot's own trouble: reported, not fatal
-                        return _error(rid, "robot_error", f"{type(exc).__name__}: {exc}")
-                return {"id": rid, "type": "result", "result": result_to_wire(result)}
+                return self._handover(rid, message, speaks, conn)
+            if kind == "cancel" and speaks >= 2:
+                return self._cancel(rid, message, conn)
         except ProtocolViolationError as exc:
             return _error(rid, "bad_request", str(exc))
-        return _error(rid, "unknown_type", f"unknown request type {kind!r}")
+        return _error(rid, "unknown_type", f"unknown request type {str(kind)[:40]!r}")
+
+    def _hello(
+        self, rid: int | None, message: dict[str, Any], conn: Connection | None
+    ) -> dict[str, Any]:
+        version = message.get("protocol")
+        if version not in self.versions or isinstance(version, bool):
+            return {
+                "id": rid,
+                "type": "error",
+                "error": "unsupported_version",
+                "message": f"this server speaks robot protocol "
+                f"{' and '.join(map(str, self.versions))}, not {str(version)[:20]!r}",
+                "supported": list(self.versions),
+            }
+        if conn is not None:
+            conn.version = version
+        reply: dict[str, Any] = {
+            "id": rid,
+            "type": "hello",
+            "protocol": version,
+            "robot": self.robot_name,
+            "capabilities": list(self.capabilities) + (["progress"] if version >= 2 else []),
+        }
+        if version >= 2:
+            reply |= {
+                "firmware": self.firmware,
+                "adapter": self.adapter,
+                "echo": list(PARAMETERS),
+                "workspace": self.workspace_reply,
+            }
+        return reply
+
+    def _handover(
+        self, rid: int | None, message: dict[str, Any], version: int, conn: Connection | None
+    ) -> dict[str, Any]:
+        params = params_from_wire(message.get("params"))
+        person = person_from_wire(message.get("person"))
+        seed = message.get("seed")
+        if isinstance(seed, bool) or not isinstance(seed, int):
+            raise ProtocolViolationError(f"seed: expected an integer, got {str(seed)[:40]!r}")
+        outside = within_ranges(params, self.workspace_reply.get("ranges"))
+        if outside is not None:
+            raise ProtocolViolationError(outside)
+        if version < 2:
+            request = HandoverRequest(params, person, seed)
+            with self.robot_lock:
+                try:
+                    result = self.backend.run(request, HandoverControl())
+                except Exception as exc:  # the robot's own trouble: reported, not fatal
+                    return _error(rid, "robot_error", f"{type(exc).__name__}: {exc}")
+            return {"id": rid, "type": "result", "result": result_to_wire(result)}
+        key = handover_key(message.get("key"))
+        fp = fingerprint(message)
+        entry, mine = self.record.claim(key, fp)
+        if entry.fingerprint != fp:
+            return _error(rid, "key_conflict", f"key {key!r} was used for another handover")
+        if not mine:  # asked again: never run twice
+            entry.done.wait()
+            if entry.lost or entry.result is None:
+                wire = result_to_wire(
+                    unknown_result(
+                        params, "started before the server restarted; its end is unknown"
+                    )
+                )
+            else:
+                wire = entry.result
+            return _result(rid, key, params, wire, repeated=True)
+        control = HandoverControl()
+        if conn is not None:
+            conn.inflight = (key, control)
+            control.report = lambda activity: conn.send(
+                {"id": rid, "type": "progress", "key": key, "activity": activity}
+            )
+        try:
+            wire = result_to_wire(self._run(HandoverRequest(params, person, seed, key), control))
+        finally:
+            if conn is not None:
+                conn.inflight = None
+        self.record.finish(key, entry, wire)
+        return _result(rid, key, params, wire, repeated=False)
+
+    def _run(self, request: HandoverRequest, control: HandoverControl) -> HandoverResult:
+        with self.robot_lock:
+            stop = self.backend.safety()
+            if stop is not None:
+                return stopped_result(request.params, stop)
+            try:
+                return self.backend.run(request, control)
+            except SafetyStopError as exc:
+                return stopped_result(request.params, exc.stop)
+            except Exception as exc:  # the arm's state is not known: not safe to go on
+                return stopped_result(
+                    request.params, SafetyStop("controller_fault", f"{type(exc).__name__}: {exc}")
+                )
+
+    def _cancel(
+        self, rid: int | None, message: dict[str, Any], conn: Connection | None
+    ) -> dict[str, Any]:
+        key = handover_key(message.get("key"))
+        inflight = conn.inflight if conn is not None else None
+        if inflight is not None and inflight[0] == key:
+            inflight[1].cancel.set()
+            state = "stopping"
+        else:
+            state = "not_running"
+        return {"id": rid, "type": "cancel", "key": key, "state": state}
+
+
+def _result(
+    rid: int | None, key: str, params: Any, wire: dict[str, Any], *, repeated: bool
+) -> dict[str, Any]:
+    return {
+        "id": rid,
+        "type": "result",
+        "key": key,
+        "applied": params_to_wire(params),
+        "repeated": repeated,
+        "result": wire,
+    }
+
+
+def _as_backend(robot: Backend | Robot) -> Backend:
+    if hasattr(robot, "run") and hasattr(robot, "safety"):
+        return robot  # type: ignore[return-value]
+    return RobotBackend(robot)
 
 
 def _error(rid: Any, code: str, message: str) -> dict[str, Any]:
     return {"id": rid, "type": "error", "error": code, "message": message}
 
 
-class _Handler(socketserver.StreamRequestHandler):
+def _adapter() -> str:
+    from opto_cli import __version__
+
+    return f"opto {__version__} reference server"
+
+
+class _Handler(socketserver.BaseRequestHandler):
     server: RobotServer
 
     def handle(self) -> None:
-        self.server.track(self.connection, True)
+        sock: socket.socket = self.request
+        if not self.server.track(sock, True):
+            with contextlib.suppress(OSError):
+                sock.settimeout(1.0)
+                sock.sendall(
+                    encode(
+                        _error(
+                            None,
+                            "too_many_connections",
+                            f"this server takes {self.server.max_connections} connections at once",
+                        )
+                    )
+                )
+            return
+        conn = Connection(sock)
+        sock.settimeout(min(self.server.send_timeout, self.server.idle_timeout))
         try:
-            while True:
-                line = self.rfile.readline(MAX_LINE + 1)
-                if not line:
-                    return
-                if not line.endswith(b"\n"):
-                    self._send(_error(None, "bad_json", f"line longer than {MAX_LINE} bytes"))
-                    return
-                if not line.strip():
-                    continue
-                try:
-                    message = decode(line)
-                except ProtocolViolationError as exc:
-                    self._send(_error(None, "bad_json", str(exc)))
-                    continue
-                self._send(self.server.reply_to(message))
-        except OSError:
-            return  # the client went away
+            self._serve(conn, sock)
         finally:
-            self.server.track(self.connection, False)
+            if conn.inflight is not None:  # the client went away mid-handover: stop the arm
+                conn.inflight[1].cancel.set()
+            if conn.worker is not None:
+                conn.worker.join()
+            conn.close()
+            self.server.track(sock, False)
 
-    def _send(self, reply: dict[str, Any]) -> None:
-        self.wfile.write(encode(reply))
-        self.wfile.flush()
+    def _serve(self, conn: Connection, sock: socket.socket) -> None:
+        buffer = b""
+        last = time.monotonic()
+        while not conn.closed:
+            newline = buffer.find(b"\n")
+            if newline < 0:
+                if len(buffer) > MAX_LINE:
+                    conn.send(_error(None, "bad_json", f"line longer than {MAX_LINE} bytes"))
+                    return
+                try:
+                    chunk = sock.recv(65536)
+                except TimeoutError:
+                    if not conn.running and time.monotonic() - last > self.server.idle_timeout:
+                        return
+                    continue
+                except OSError:
+                    return  # the client went away
+                if not chunk:
+                    return
+                buffer += chunk
+                last = time.monotonic()
+                continue
+            line, buffer = buffer[: newline + 1], buffer[newline + 1 :]
+            if len(line) > MAX_LINE + 1:
+                conn.send(_error(None, "bad_json", f"line longer than {MAX_LINE} bytes"))
+                return
+            if not line.strip():
+                continue
+            try:
+                message = decode(line)
+            except ProtocolViolationError as exc:
+                conn.send(_error(None, "bad_json", str(exc)))
+                continue
+            self._dispatch(conn, message)
+
+    def _dispatch(self, conn: Connection, message: dict[str, Any]) -> None:
+        if message.get("type") == "handover" and (conn.version or 0) >= 2:
+            if conn.running:
+                conn.send(
+                    _error(request_id(message), "busy", "a handover is running on this connection")
+                )
+                return
+            if conn.worker is not None:
+                conn.worker.join()  # its reply is out: only its last steps are left
+            conn.running = True
+            conn.worker = threading.Thread(
+                target=self._handover, args=(conn, message), name="handover", daemon=True
+            )
+            conn.worker.start()
+            return
+        conn.send(self.server.reply_to(message, conn))
+
+    def _handover(self, conn: Connection, message: dict[str, Any]) -> None:
+        """A version-2 handover: its reply, with a progress message every heartbeat meanwhile."""
+        done = threading.Event()
+        rid = request_id(message)
+        key = message.get("key")
+
+        def beat() -> None:
+            started = time.monotonic()
+            while not done.wait(self.server.heartbeat):
+                if conn.inflight is not None:
+                    conn.send(
+                        {
+                            "id": rid,
+                            "type": "progress",
+                            "key": key,
+                            "elapsed": round(time.monotonic() - started, 3),
+                        }
+                    )
+
+        heart = threading.Thread(target=beat, name="heartbeat", daemon=True)
+        heart.start()
+        try:
+            reply = self.server.reply_to(message, conn)
+        except Exception as exc:  # never leave a request unanswered
+            reply = _error(rid, "robot_error", f"{type(exc).__name__}: {exc}")
+        finally:
+            done.set()
+        heart.join()
+        conn.running = False  # before the reply: the client may send the next one at once
+        conn.send(reply)
 
 
 def serve_in_thread(server: RobotServer) -> threading.Thread:

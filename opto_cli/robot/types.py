@@ -23,6 +23,7 @@ __all__ = [
     "Agent",
     "Failure",
     "HandoverParams",
+    "HandoverRequest",
     "HandoverResult",
     "Interval",
     "PersonTiming",
@@ -106,3 +107,16 @@ class HandoverResult:
     release_force: float  # N, the pull at the moment of release (0 when never released)
     duration: float  # s, simulation clock
     timeline: tuple[Interval, ...] = field(default_factory=tuple)
+    detail: str = ""  # what the robot said of a failure (a safety stop's reason), if anything
+
+
+@dataclass(frozen=True)
+class HandoverRequest:
+    """One handover as a backend is asked to run it: the parameters, the simulated person's
+    timing and seed, and the session's key for it (`participant/session/phase/.../attempt`),
+    which stays the same when a lost request is sent again (so it never runs twice)."""
+
+    params: HandoverParams
+    person: PersonTiming
+    seed: int
+    key: str = ""

@@ -38,16 +38,16 @@ def failing(output: str) -> list[str]:
 
 
 class WrongVersion(RobotServer):
-    def reply_to(self, message: dict[str, Any]) -> dict[str, Any]:
-        reply = super().reply_to(message)
+    def reply_to(self, message: dict[str, Any], conn: Any = None) -> dict[str, Any]:
+        reply = super().reply_to(message, conn)
         if reply.get("type") == "hello":
             reply["protocol"] = 99
         return reply
 
 
 class MalformedResult(RobotServer):
-    def reply_to(self, message: dict[str, Any]) -> dict[str, Any]:
-        reply = super().reply_to(message)
+    def reply_to(self, message: dict[str, Any], conn: Any = None) -> dict[str, Any]:
+        reply = super().reply_to(message, conn)
         if reply.get("type") == "result":
             del reply["result"]["duration"]
         return reply
@@ -56,10 +56,10 @@ class MalformedResult(RobotServer):
 class Hangs(RobotServer):
     release = threading.Event()
 
-    def reply_to(self, message: dict[str, Any]) -> dict[str, Any]:
+    def reply_to(self, message: dict[str, Any], conn: Any = None) -> dict[str, Any]:
         if message.get("type") == "handover" and "params" in message:  # a real handover
             self.release.wait(30)
-        return super().reply_to(message)
+        return super().reply_to(message, conn)
 
 
 class DropsOnGarbage(RobotServer):

@@ -245,3 +245,122 @@ def test_the_server_answers_what_it_cannot_read_with_an_error(tmp_path: Path) ->
         assert remote.workspace()["statement"] == "not stated"
         remote.close()
         srv.shutdown()
+
+
+class Tampers(RobotServer):
+    """Changes one field of every handover reply (a lab's first adapter, one mistake)."""
+
+    def __init__(self, tamper: Any, **kwargs: Any) -> None:
+        super().__init__(FakeRobot(), **kwargs)  # type: ignore[arg-type]
+        self.tamper = tamper
+
+    def reply_to(self, message: dict[str, Any], conn: Any = None) -> dict[str, Any]:
+        reply = super().reply_to(message, conn)
+        if reply.get("type") == "result":
+            self.tamper(reply)
+        return reply
+
+
+def _set(path: str, value: Any) -> Any:
+    def tamper(reply: dict[str, Any]) -> None:
+        *parents, last = path.split(".")
+        node = reply
+        for name in parents:
+            node = node[name]
+        node[last] = value
+
+    return tamper
+
+
+def test_the_client_refuses_a_reply_that_is_not_the_result_asked_naming_the_field() -> None:
+    from opto_cli.robot.remote import RejectedReplyError
+    from opto_cli.robot.types import HandoverRequest
+
+    cases = {
+        "type": _set("type", "workspace"),
+        "id": _set("id", 99),
+        "key": _set("key", "someone/else"),
+        "applied.v_max": _set("applied.v_max", 0.3),
+        "result.target": _set("result.target", [1.0, 0.0, 0.25]),
+        "result.peak_speed": _set("result.peak_speed", 100.0),
+        "result.release_force": _set("result.release_force", -5.0),
+        "result.duration": _set("result.duration", 1e308),
+        "result.reached": _set("result.reached", [1.0, 0.0, 0.25]),
+    }
+    request = HandoverRequest(HandoverParams(0.4, 0.9, 0.0, 0.25, 17), PersonTiming(), 5, "k/1")
+    for field, tamper in cases.items():
+        with Tampers(tamper) as srv:
+            serve_in_thread(srv)
+            remote = RemoteRobot(parse_address(srv.url))
+            with pytest.raises(RejectedReplyError, match="cannot accept") as caught:
+                remote.handover_request(request)
+            assert caught.value.field == field
+            remote.close()
+            srv.shutdown()
+
+
+def test_a_reply_that_trickles_in_is_held_to_the_deadline_in_all() -> None:
+    import contextlib
+    import socket
+    import time
+
+    from opto_cli.robot.remote import DeadlineError
+
+    listener = socket.create_server(("127.0.0.1", 0))
+    port = listener.getsockname()[1]
+
+    def drip() -> None:
+        conn, _ = listener.accept()
+        f = conn.makefile("rb")
+        f.readline()
+        conn.sendall(
+            b'{"id":1,"type":"hello","protocol":2,"robot":"drip","capabilities":[],'
+            b'"workspace":{"statement":"any"}}\n'
+        )
+        f.readline()
+        with contextlib.suppress(OSError):
+            for _ in range(100):  # a byte every 0.1 s: never a whole line
+                conn.sendall(b" ")
+                time.sleep(0.1)
+        conn.close()
+
+    threading.Thread(target=drip, daemon=True).start()
+    remote = RemoteRobot(parse_address(f"tcp://127.0.0.1:{port}?handover_timeout=0.5"))
+    started = time.monotonic()
+    with pytest.raises(DeadlineError, match=r"within 0\.5 s"):
+        remote.handover(HandoverParams(0.4, 0.9, 0.0, 0.25, 17), PersonTiming(), 5)
+    assert time.monotonic() - started < 5  # the trickle did not extend it (0.5 s + cancel)
+    listener.close()
+
+
+def test_the_session_sends_each_handover_its_own_stable_key(
+    short: Protocol, tmp_path: Path
+) -> None:
+    from opto_cli.robot import HandoverControl
+    from opto_cli.robot.types import HandoverRequest
+
+    keys: list[str] = []
+    fake = FakeRobot()
+
+    class Keys:
+        def run(self, request: HandoverRequest, control: HandoverControl) -> HandoverResult:
+            keys.append(request.key)
+            return fake.handover(request.params, request.person, request.seed)
+
+        def safety(self) -> None:
+            return None
+
+    with RobotServer(Keys()) as srv:
+        serve_in_thread(srv)
+        address = parse_address(srv.url)
+        outcome = simulated(
+            short, tmp_path, robot_factory=lambda config, gui=False: RemoteRobot(address)
+        )
+        srv.shutdown()
+    assert outcome.status == "complete"
+    rows = table(tmp_path / "P1" / "S1", HANDOVERS)
+    assert len(keys) == len(set(keys)) == len(rows)
+    first = rows[0]
+    assert keys[0] == "P1/S1/" + "/".join(
+        first[c] for c in ("phase", "parameter", "comparison", "trial", "slot", "attempt")
+    )

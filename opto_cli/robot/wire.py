@@ -1,0 +1,395 @@
+"""The robot protocol's messages (docs/robot-protocol.md): framing, vocabulary, and validation.
+
+Nothing here opens a socket or loads a simulator: the client (`remote.py`), the reference
+server (`server.py`) and the conformance check (`conformance.py`) all read and write messages
+through this module, so the three agree on what a message is and on what a plausible result is.
+A message that is not the protocol raises `ProtocolViolationError`; a result that parses but
+cannot be true (a speed above the cap, a reach 100 mm off, a person active after the handover
+ended) raises `RejectedResultError`, which names the field.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+from opto_cli.robot.types import HandoverParams, HandoverResult, Interval, PersonTiming
+from opto_cli.vocab import (
+    AGENTS,
+    PERSON_ACTIVITIES,
+    RECOVERABLE_FAILURES,
+    ROBOT_ACTIVITIES,
+    SAFETY_STOPS,
+    STOP_CODES,
+)
+
+PARAMETERS = ("v_max", "x", "y", "z", "f_min")
+PROTOCOL_VERSIONS = (1, 2)
+"""The versions opto speaks; it offers the newest and falls back to 1 (docs/robot-protocol.md)."""
+PROTOCOL_VERSION = PROTOCOL_VERSIONS[-1]
+
+CAPABILITIES = ("timeline", "measured")
+"""What a server may offer: `timeline` (results carry each agent's activity intervals),
+`measured` (peak speed, release force and reached position are measured, not echoed), and in
+version 2 `progress` (progress messages while a handover runs)."""
+
+OUTCOMES_V1 = ("success", "no_trajectory", "no_release", "drop", "fault")
+OUTCOMES_V2 = ("success", *RECOVERABLE_FAILURES, *STOP_CODES, "cancelled", "unknown")
+"""Version 2's outcomes: success; a recoverable failure (the pair is shown again); a safety
+stop (not safe to go on: the session pauses and the experimenter confirms before resuming);
+`cancelled` (the client cancelled it, or the connection dropped); `unknown` (a repeated key
+whose result the server does not know: the arm may have moved)."""
+
+ERROR_CODES = (
+    "bad_json",
+    "bad_request",
+    "unknown_type",
+    "unsupported_version",
+    "robot_error",
+    "hello_first",
+    "busy",
+    "key_conflict",
+    "too_many_connections",
+)
+
+MAX_LINE = 1 << 20  # bytes: a longer line is not a message of this protocol
+MAX_KEY = 256  # characters of a handover key
+SPEED_TOLERANCE = 0.05  # m/s, or 10% of V_max when more: a peak speed above the cap
+FORCE_TOLERANCE = 2.0  # N: release force against F_min
+FORCE_LIMIT = 1000.0  # N: no pull on a handed object is larger
+TIME_SLACK = 1e-3  # s: an interval may end this much after the handover's duration
+ECHO_TOLERANCE = 1e-9  # relative: an echoed parameter is the one asked up to float printing
+
+
+class ProtocolViolationError(ValueError):
+    """A message that is not what the protocol says (the text says what is wrong)."""
+
+
+class RejectedResultError(ValueError):
+    """A result that parses but cannot be what happened; `field` names the culprit."""
+
+    def __init__(self, field: str, message: str) -> None:
+        super().__init__(f"{field}: {message}")
+        self.field = field
+
+
+# -- framing ----------------------------------------------------------------------------------
+
+
+def encode(message: dict[str, Any]) -> bytes:
+    """One message as one line of JSON (no NaN or infinity: they are not JSON)."""
+    return json.dumps(message, allow_nan=False, separators=(",", ":")).encode() + b"\n"
+
+
+def _no_constant(name: str) -> Any:
+    raise ValueError(f"{name} is not JSON")
+
+
+def decode(line: bytes) -> dict[str, Any]:
+    """One line as a message object; ProtocolViolationError when it is not a JSON object.
+
+    NaN and Infinity are refused (they are not JSON), and so is nesting too deep for the
+    parser: the line is answered, never a crash."""
+    try:
+        message = json.loads(line.decode("utf-8"), parse_constant=_no_constant)
+    except RecursionError:
+        raise ProtocolViolationError("not a line of JSON (nested too deep)") from None
+    except (UnicodeDecodeError, ValueError) as exc:
+        raise ProtocolViolationError(f"not a line of JSON ({exc})") from None
+    if not isinstance(message, dict):
+        raise ProtocolViolationError("not a JSON object")
+    return message
+
+
+def request_id(message: dict[str, Any]) -> int | None:
+    """The request's id when it is an integer (anything else is answered with id null)."""
+    rid = message.get("id")
+    return rid if isinstance(rid, int) and not isinstance(rid, bool) else None
+
+
+# -- values -----------------------------------------------------------------------------------
+
+
+def number(value: Any, what: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise ProtocolViolationError(f"{what}: expected a finite number, got {value!r}")
+    return float(value)
+
+
+def point(value: Any, what: str) -> tuple[float, float, float]:
+    if not isinstance(value, list) or len(value) != 3:
+        raise ProtocolViolationError(f"{what}: expected [x, y, z], got {value!r}")
+    return (number(value[0], what), number(value[1], what), number(value[2], what))
+
+
+def params_to_wire(params: HandoverParams) -> dict[str, float]:
+    return {name: getattr(params, name) for name in PARAMETERS}
+
+
+def params_from_wire(value: Any, what: str = "params") -> HandoverParams:
+    if not isinstance(value, dict):
+        raise ProtocolViolationError(f"{what}: expected an object, got {value!r}")
+    missing = [name for name in PARAMETERS if name not in value]
+    if missing:
+        raise ProtocolViolationError(f"{what}: missing {', '.join(missing)}")
+    return HandoverParams(**{name: number(value[name], f"{what}.{name}") for name in PARAMETERS})
+
+
+def person_to_wire(person: PersonTiming) -> dict[str, float]:
+    return {k: float(v) for k, v in asdict(person).items()}
+
+
+def person_from_wire(value: Any) -> PersonTiming:
+    """The person's timing; a key left out takes its default (a real robot may ignore it)."""
+    if value is None:
+        return PersonTiming()
+    if not isinstance(value, dict):
+        raise ProtocolViolationError(f"person: expected an object, got {value!r}")
+    known = {f.name for f in fields(PersonTiming)}
+    return PersonTiming(**{k: number(v, f"person.{k}") for k, v in value.items() if k in known})
+
+
+def handover_key(value: Any) -> str:
+    """A version-2 handover key: a non-empty string of at most MAX_KEY characters."""
+    if not isinstance(value, str) or not value or len(value) > MAX_KEY:
+        raise ProtocolViolationError(
+            f"key: expected the handover's key (text of 1 to {MAX_KEY} characters), got "
+            f"{value!r:.60}"
+        )
+    return value
+
+
+def result_to_wire(result: HandoverResult) -> dict[str, Any]:
+    wire: dict[str, Any] = {
+        "outcome": "success" if result.success else result.failure,
+        "target": list(result.target),
+        "reached": list(result.reached),
+        "peak_speed": result.peak_speed,
+        "release_force": result.release_force,
+        "duration": result.duration,
+        "timeline": [
+            {"agent": i.agent, "activity": i.activity, "start": i.start, "end": i.end}
+            for i in result.timeline
+        ],
+    }
+    if result.detail:
+        wire["detail"] = result.detail
+    return wire
+
+
+def result_from_wire(value: Any, version: int = 1) -> HandoverResult:
+    """A handover result as the server sent it; ProtocolViolationError naming what is wrong.
+
+    This is the shape only; `check_result` says whether it can be true."""
+    if not isinstance(value, dict):
+        raise ProtocolViolationError(f"result: expected an object, got {value!r}")
+    outcomes = OUTCOMES_V2 if version >= 2 else OUTCOMES_V1
+    outcome = value.get("outcome")
+    if outcome not in outcomes:
+        raise ProtocolViolationError(
+            f"result.outcome: expected one of {', '.join(outcomes)}, got {outcome!r}"
+        )
+    for key in ("target", "reached", "peak_speed", "release_force", "duration"):
+        if key not in value:
+            raise ProtocolViolationError(f"result: missing {key}")
+    duration = number(value["duration"], "result.duration")
+    raw_timeline = value.get("timeline", [])
+    if not isinstance(raw_timeline, list):
+        raise ProtocolViolationError(f"result.timeline: expected a list, got {raw_timeline!r}")
+    timeline = []
+    for n, item in enumerate(raw_timeline):
+        what = f"result.timeline[{n}]"
+        if not isinstance(item, dict):
+            raise ProtocolViolationError(f"{what}: expected an object, got {item!r}")
+        agent, activity = item.get("agent"), item.get("activity")
+        if agent not in AGENTS:
+            raise ProtocolViolationError(f"{what}.agent: expected robot or person, got {agent!r}")
+        if not isinstance(activity, str) or not activity:
+            raise ProtocolViolationError(f"{what}.activity: expected a name, got {activity!r}")
+        start = number(item.get("start"), f"{what}.start")
+        end = number(item.get("end"), f"{what}.end")
+        timeline.append(Interval(agent, activity, start, end))
+    detail = value.get("detail", "")
+    return HandoverResult(
+        success=outcome == "success",
+        failure=None if outcome == "success" else outcome,
+        target=point(value["target"], "result.target"),
+        reached=point(value["reached"], "result.reached"),
+        peak_speed=number(value["peak_speed"], "result.peak_speed"),
+        release_force=number(value["release_force"], "result.release_force"),
+        duration=duration,
+        timeline=tuple(timeline),
+        detail=detail[:500] if isinstance(detail, str) else "",
+    )
+
+
+# -- plausibility -----------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Tolerances:
+    """How far a result may be from what was asked and still be what happened."""
+
+    reach: float = 0.01  # m: the protocol's [robot] reach_tolerance
+    deadline: float = 120.0  # s: no handover lasts longer than the client waits for it
+    speed: float = SPEED_TOLERANCE
+    force: float = FORCE_TOLERANCE
+
+
+def speed_tolerance(v_max: float, tol: Tolerances) -> float:
+    return max(tol.speed, 0.1 * v_max)
+
+
+def check_result(
+    asked: HandoverParams,
+    result: HandoverResult,
+    tol: Tolerances,
+    *,
+    timeline: bool,
+    measured: bool = True,
+) -> None:
+    """RejectedResultError naming the first field of `result` that cannot be true of a
+    handover asked `asked`; the same rules for the client, the checker and every version.
+
+    A safety stop, a cancelled or unknown handover is checked for shape only: a stopped arm
+    may be anywhere, and it is a failure either way."""
+    where = (asked.x, asked.y, asked.z)
+    if any(abs(a - b) > 1e-9 for a, b in zip(result.target, where, strict=True)):
+        raise RejectedResultError(
+            "result.target", f"{list(result.target)} is not the target asked, {list(where)}"
+        )
+    if not 0 <= result.duration <= tol.deadline:
+        raise RejectedResultError(
+            "result.duration", f"{result.duration:g} s is not between 0 and {tol.deadline:g} s"
+        )
+    stopped = result.failure in (*SAFETY_STOPS, "cancelled", "unknown")
+    if stopped:
+        return
+    cap = asked.v_max + speed_tolerance(asked.v_max, tol)
+    if not 0 <= result.peak_speed <= cap:
+        raise RejectedResultError(
+            "result.peak_speed",
+            f"{result.peak_speed:g} m/s for V_max {asked.v_max:g} (at most {cap:g})",
+        )
+    if not 0 <= result.release_force <= FORCE_LIMIT:
+        raise RejectedResultError(
+            "result.release_force", f"{result.release_force:g} N is not between 0 and 1000 N"
+        )
+    if result.failure != "no_trajectory":
+        off = math.dist(result.reached, where)
+        if off > tol.reach:
+            raise RejectedResultError(
+                "result.reached",
+                f"{off * 1000:.1f} mm off the target (tolerance {tol.reach * 1000:g} mm) and "
+                "not reported no_trajectory",
+            )
+    if result.success and measured:
+        if result.peak_speed <= 0:
+            raise RejectedResultError("result.peak_speed", "0 m/s in a successful handover")
+        if abs(result.release_force - asked.f_min) > tol.force:
+            raise RejectedResultError(
+                "result.release_force",
+                f"{result.release_force:g} N released for F_min {asked.f_min:g} "
+                f"(± {tol.force:g} N)",
+            )
+    check_timeline(result, timeline=timeline)
+
+
+def check_timeline(result: HandoverResult, *, timeline: bool) -> None:
+    """Activities known, inside the handover, each agent's in the protocol's order, and with
+    `timeline` a successful handover's robot reaching and releasing."""
+    known = {"robot": ROBOT_ACTIVITIES, "person": PERSON_ACTIVITIES}
+    last: dict[str, tuple[int, float]] = {}
+    for n, i in enumerate(result.timeline):
+        what = f"result.timeline[{n}]"
+        if i.activity not in known[i.agent]:
+            raise RejectedResultError(
+                f"{what}.activity",
+                f"{i.activity!r} of the {i.agent} is not one of {', '.join(known[i.agent])}",
+            )
+        if i.end < i.start:
+            raise RejectedResultError(what, f"ends ({i.end:g}) before it starts ({i.start:g})")
+        if i.start < 0 or i.end > result.duration + TIME_SLACK:
+            raise RejectedResultError(
+                what,
+                f"{i.agent} {i.activity} [{i.start:g}, {i.end:g}] lies outside the handover "
+                f"(0 to {result.duration:g} s)",
+            )
+        rank = known[i.agent].index(i.activity)
+        before = last.get(i.agent)
+        if before is not None and (rank < before[0] or i.start < before[1] - TIME_SLACK):
+            raise RejectedResultError(
+                what,
+                f"{i.agent} {i.activity} at {i.start:g} s comes out of order (after "
+                f"{known[i.agent][before[0]]})",
+            )
+        last[i.agent] = (rank, i.start)
+    if timeline and result.timeline:
+        robot = {i.activity for i in result.timeline if i.agent == "robot"}
+        if not robot:
+            raise RejectedResultError(
+                "result.timeline", "the server offers timelines, but this one has no robot activity"
+            )
+        if result.success and not {"reach", "release"} <= robot:
+            raise RejectedResultError(
+                "result.timeline", "a successful handover without the robot's reach and release"
+            )
+    elif timeline and result.success:
+        raise RejectedResultError(
+            "result.timeline", "the server offers timelines, but this successful one is empty"
+        )
+
+
+def check_applied(asked: HandoverParams, applied: Any) -> HandoverParams:
+    """A version-2 result's `applied` parameters, which must be the ones asked."""
+    try:
+        echoed = params_from_wire(applied, "applied")
+    except ProtocolViolationError as exc:
+        raise RejectedResultError("applied", str(exc).removeprefix("applied: ")) from None
+    for name in PARAMETERS:
+        a, b = getattr(asked, name), getattr(echoed, name)
+        if abs(a - b) > ECHO_TOLERANCE * max(1.0, abs(a)):
+            raise RejectedResultError(
+                f"applied.{name}", f"the robot applied {b:g}, not the {a:g} asked"
+            )
+    return echoed
+
+
+def check_ranges(ranges: Any, wanted: dict[str, tuple[float, float]]) -> list[str]:
+    """What a workspace's `ranges` lack of the protocol's: one sentence per parameter."""
+    problems = []
+    if not isinstance(ranges, dict):
+        return [f"no ranges to compare with the protocol's {', '.join(wanted)}"]
+    for name, (low, high) in wanted.items():
+        span = ranges.get(name)
+        if span is None:
+            continue  # a parameter the robot states no bound for: its statement covers it
+        if (
+            not isinstance(span, list)
+            or len(span) != 2
+            or not all(isinstance(v, int | float) and not isinstance(v, bool) for v in span)
+        ):
+            problems.append(f"{name}: range {span!r} is not [low, high]")
+            continue
+        if span[0] > low or span[1] < high:
+            problems.append(
+                f"{name}: the robot's range [{span[0]:g}, {span[1]:g}] lacks part of the "
+                f"protocol's [{low:g}, {high:g}]"
+            )
+    return problems
+
+
+def within_ranges(params: HandoverParams, ranges: Any) -> str | None:
+    """Why `params` lie outside a workspace's `ranges` (None when inside, or no ranges)."""
+    if not isinstance(ranges, dict):
+        return None
+    for name in PARAMETERS:
+        span = ranges.get(name)
+        if isinstance(span, list | tuple) and len(span) == 2:
+            value = getattr(params, name)
+            low, high = span
+            if not (low <= value <= high) or (name == "v_max" and value <= 0):
+                return f"params.{name}: {value:g} is outside the robot's range [{low:g}, {high:g}]"
+    return None

@@ -1,0 +1,133 @@
+"""The protocol's messages and the plausibility rules the client and the checker share."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import pytest
+from hypothesis import given
+from hypothesis import strategies as st
+
+from opto_cli.robot.types import HandoverParams, HandoverResult, Interval, PersonTiming
+from opto_cli.robot.wire import (
+    ProtocolViolationError,
+    RejectedResultError,
+    Tolerances,
+    check_applied,
+    check_ranges,
+    check_result,
+    decode,
+    encode,
+    params_to_wire,
+    result_from_wire,
+    result_to_wire,
+    within_ranges,
+)
+from opto_cli.testing.fakes import FakeRobot
+
+TOL = Tolerances(reach=0.01, deadline=120.0)
+ASKED = HandoverParams(0.4, 0.9, 0.0, 0.25, 17.0)
+
+params = st.builds(
+    HandoverParams,
+    v_max=st.floats(0.05, 2.0),
+    x=st.floats(0.4, 1.2),
+    y=st.floats(-0.5, 0.5),
+    z=st.floats(0.0, 0.6),
+    f_min=st.floats(1.0, 60.0),
+)
+
+
+def good(asked: HandoverParams = ASKED) -> HandoverResult:
+    return FakeRobot().handover(asked, PersonTiming(), 1)
+
+
+def field_of(result: HandoverResult, asked: HandoverParams = ASKED) -> str:
+    with pytest.raises(RejectedResultError) as caught:
+        check_result(asked, result, TOL, timeline=True, measured=True)
+    return caught.value.field
+
+
+@given(params)
+def test_a_plausible_result_passes_and_survives_the_wire(asked: HandoverParams) -> None:
+    result = good(asked)
+    check_result(asked, result, TOL, timeline=True, measured=True)
+    assert result_from_wire(decode(encode(result_to_wire(result))), 2) == result
+    assert check_applied(asked, params_to_wire(asked)) == asked
+
+
+@given(params, st.floats(1.2, 1e308))
+def test_a_speed_above_the_cap_is_rejected_at_every_value(
+    asked: HandoverParams, factor: float
+) -> None:
+    result = replace(good(asked), peak_speed=asked.v_max * factor + 0.06)
+    assert field_of(result, asked) == "result.peak_speed"
+
+
+def test_each_impossible_value_names_its_field() -> None:
+    base = good()
+    person = Interval("person", "reach", 0.0, 32.8)
+    robot = [i for i in base.timeline if i.agent == "robot"]
+    cases = {
+        "result.peak_speed": replace(base, peak_speed=100.0),
+        "result.release_force": replace(base, release_force=-5.0),
+        "result.reached": replace(base, reached=(1.0, 0.0, 0.25)),
+        "result.target": replace(base, target=(1.0, 0.0, 0.25)),
+        "result.duration": replace(base, duration=1e308),
+        "result.timeline[6]": replace(base, timeline=(*base.timeline[:6], person)),
+        "result.timeline[1]": replace(base, timeline=(robot[1], robot[0])),
+        "result.timeline": replace(
+            base, timeline=tuple(i for i in base.timeline if i.activity != "release")
+        ),
+    }
+    for name, result in cases.items():
+        assert field_of(result) == name, name
+    zero = replace(base, peak_speed=0.0)
+    assert field_of(zero) == "result.peak_speed"
+    assert field_of(replace(base, release_force=0.0)) == "result.release_force"
+    check_result(ASKED, zero, TOL, timeline=True, measured=False)  # echoed, not measured
+
+
+def test_a_stopped_arm_may_be_anywhere_but_not_another_target() -> None:
+    stop = replace(good(), success=False, failure="estop", reached=(0.1, 0.1, 0.1), timeline=())
+    check_result(ASKED, stop, TOL, timeline=True)
+    assert field_of(replace(stop, target=(0.0, 0.0, 0.0))) == "result.target"
+
+
+def test_applied_must_be_what_was_asked() -> None:
+    capped = params_to_wire(ASKED) | {"v_max": 0.5}
+    with pytest.raises(RejectedResultError, match=r"applied 0\.5, not the 0\.6 asked") as caught:
+        check_applied(replace(ASKED, v_max=0.6), capped)
+    assert caught.value.field == "applied.v_max"
+    with pytest.raises(RejectedResultError, match="missing f_min"):
+        check_applied(ASKED, {k: v for k, v in params_to_wire(ASKED).items() if k != "f_min"})
+
+
+def test_outcomes_are_per_version() -> None:
+    wire = result_to_wire(replace(good(), success=False, failure="estop"))
+    assert result_from_wire(wire, 2).failure == "estop"
+    with pytest.raises(ProtocolViolationError, match=r"result\.outcome"):
+        result_from_wire(wire, 1)
+    fault = wire | {"outcome": "fault"}
+    assert result_from_wire(fault, 1).failure == "fault"
+    with pytest.raises(ProtocolViolationError, match=r"result\.outcome"):
+        result_from_wire(fault, 2)
+
+
+def test_lines_that_are_not_json_are_refused_not_crashed() -> None:
+    for line in (b"[" * 50_000, b'{"id": NaN}', b'{"a": Infinity}', b"\xff", b"[1]"):
+        with pytest.raises(ProtocolViolationError):
+            decode(line)
+    with pytest.raises(ValueError):
+        encode({"id": float("nan")})
+
+
+def test_ranges_name_the_parameter_and_the_part_a_robot_lacks() -> None:
+    wanted = {"v_max": (0.1, 1.0), "x": (0.5, 1.1)}
+    assert check_ranges({"v_max": [0, 5], "x": [-3, 3]}, wanted) == []
+    assert check_ranges({"v_max": [0, 0.5], "x": [0.6, 3]}, wanted) == [
+        "v_max: the robot's range [0, 0.5] lacks part of the protocol's [0.1, 1]",
+        "x: the robot's range [0.6, 3] lacks part of the protocol's [0.5, 1.1]",
+    ]
+    assert within_ranges(ASKED, {"v_max": [0, 0.3]}) is not None
+    assert within_ranges(ASKED, {"v_max": [0, 5]}) is None
