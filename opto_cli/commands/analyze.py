@@ -15,7 +15,13 @@ import typer
 from rich import box
 from rich.table import Table
 
-from opto_cli.commands.common import QuestionnairesOption, console, err_console, user_errors
+from opto_cli.commands.common import (
+    QuestionnairesOption,
+    console,
+    err_console,
+    styled,
+    user_errors,
+)
 from opto_cli.errors import OptoError
 from opto_cli.questionnaire import Instruments, load_instruments
 
@@ -112,9 +118,9 @@ def analyze(
             instruments=instruments,
         )
         for s in study.skipped:
-            err_console.print(f"Skipped {s.what}: {s.problem}", markup=False, soft_wrap=True)
+            err_console.print(f"Skipped {s.what}: {s.problem}", soft_wrap=True)
         for entry in study.left_out:  # each with its reason
-            err_console.print(f"Left out {entry}", markup=False, soft_wrap=True)
+            err_console.print(f"Left out {entry}", soft_wrap=True)
         if spss and out is None:
             raise OptoError("--spss writes into the --out folder", hint="Add --out DIR.")
         if participant is not None:
@@ -138,7 +144,8 @@ def analyze(
             _print_section(section)
     if written:
         err_console.print(
-            f"Wrote {len(written)} files to {out}: " + ", ".join(p.name for p in written)
+            f"Wrote {len(written)} files to {out}: " + ", ".join(p.name for p in written),
+            soft_wrap=True,
         )
 
 
@@ -153,9 +160,9 @@ def _instruments(path: Path | None) -> Instruments | None:
 
 def _print_section(section: Section) -> None:
     if not section.columns:
-        console.print(f"[bold]{section.title}[/]")
+        console.print(styled("[bold]{}[/]", section.title))
         for line in section.lines:
-            console.print(line, markup=False, soft_wrap=True)
+            console.print(line, soft_wrap=True)
         console.print()
         return
     table = Table(
@@ -173,5 +180,5 @@ def _print_section(section: Section) -> None:
         table.add_row(*row)
     console.print(table)
     for line in section.lines:
-        console.print(line, markup=False, soft_wrap=True, style="dim")
+        console.print(line, soft_wrap=True, style="dim")
     console.print()

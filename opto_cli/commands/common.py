@@ -1,4 +1,12 @@
-"""What every command shares: the console and turning library errors into clean CLI errors."""
+"""What every command shares: the consoles, the one way to style text, and turning library
+errors into clean CLI errors.
+
+The one rule of the display layer: no text from a file, an argument, a robot or the keyboard
+is ever parsed as rich markup (or emoji codes). The consoles parse none (`markup=False`,
+`emoji=False`), so any plain string prints as it is, in a line, a table cell, a title, a rule
+or a prompt; styles come only from `styled`, whose template is written here in the code and
+whose values are escaped before the template is parsed.
+"""
 
 from __future__ import annotations
 
@@ -11,11 +19,30 @@ from typing import Annotated
 import typer
 from rich.console import Console
 from rich.markup import escape
+from rich.text import Text
 
 from opto_cli.errors import OptoError
 
-console = Console(highlight=False, soft_wrap=True)
-err_console = Console(stderr=True, highlight=False)
+console = Console(highlight=False, soft_wrap=True, markup=False, emoji=False)
+err_console = Console(stderr=True, highlight=False, markup=False, emoji=False)
+
+
+def styled(template: str, *values: object) -> Text:
+    """`template`'s own markup (`"[bold]{}[/] ok"`), each `{}` filled with a value shown as it
+    is: the only way anything the CLI prints gets a style."""
+    shown = (escape(str(v)) for v in values)
+    return Text.from_markup(template.format(*shown), emoji=False)
+
+
+def cells(*values: object) -> list[Text]:
+    """A table row's cells, each shown as it is (a `Text` passes through with its style)."""
+    return [v if isinstance(v, Text) else Text(str(v)) for v in values]
+
+
+def ask(prompt: str) -> str:
+    """A line typed at the console after `prompt` (shown as it is)."""
+    return console.input(Text(prompt))
+
 
 DataOption = Annotated[
     Path, typer.Option("--data", help="Folder that holds the participants' sessions.")
@@ -34,9 +61,9 @@ ProtocolOption = Annotated[
 
 def fail(message: str, hint: str | None = None) -> typer.Exit:
     """Print an error the way every command does and return the exit to raise."""
-    err_console.print(f"[bold red]Error:[/] {message}", markup=True, soft_wrap=True)
+    err_console.print(styled("[bold red]Error:[/] {}", message), soft_wrap=True)
     if hint:
-        err_console.print(hint, markup=False, soft_wrap=True)
+        err_console.print(hint, soft_wrap=True)
     return typer.Exit(2)
 
 
@@ -46,9 +73,9 @@ def user_errors() -> Iterator[None]:
     try:
         yield
     except OptoError as exc:
-        raise fail(escape(exc.message), exc.hint) from None
+        raise fail(exc.message, exc.hint) from None
     except OSError as exc:  # the file system said no: name the path and what to do
-        raise fail(escape(_os_message(exc)), _os_hint(exc)) from None
+        raise fail(_os_message(exc), _os_hint(exc)) from None
 
 
 def _os_message(exc: OSError) -> str:

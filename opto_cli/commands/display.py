@@ -1,4 +1,8 @@
-"""What the experimenter sees during a session: the rich console behind `display.Display`."""
+"""What the experimenter sees during a session: the rich console behind `display.Display`.
+
+Every line is a `Text` built by `styled` (common.py): labels, units, read-aloud texts, robot
+messages and typed notes are shown as they are, whatever console this display is given.
+"""
 
 from __future__ import annotations
 
@@ -6,10 +10,11 @@ from collections.abc import Mapping
 from decimal import Decimal
 
 from rich.console import Console
-from rich.markup import escape
 from rich.progress_bar import ProgressBar
 from rich.table import Table
+from rich.text import Text
 
+from opto_cli.commands.common import cells, styled
 from opto_cli.decimals import fmt
 from opto_cli.display import Progress, SessionStart
 from opto_cli.plan import AskOwn, AskPair, RunHandover
@@ -35,10 +40,17 @@ class RichDisplay:
 
     def start(self, start: SessionStart) -> None:
         self.console.print(
-            f"opto {start.version} · participant [bold]{escape(start.participant)}[/] · session "
-            f"{start.session} ({'resumed' if start.resumed else 'new'}) · protocol "
-            f"{escape(start.protocol)} · answers: {start.answers} · seed {start.seed}"
-            + (" · [yellow]pilot[/]" if start.pilot else "")
+            styled(
+                "opto {} · participant [bold]{}[/] · session {} ({}) · protocol {} · answers: {} "
+                "· seed {}" + (" · [yellow]pilot[/]" if start.pilot else ""),
+                start.version,
+                start.participant,
+                start.session,
+                "resumed" if start.resumed else "new",
+                start.protocol,
+                start.answers,
+                start.seed,
+            )
         )
         if start.view == "none":
             self.console.print(
@@ -46,8 +58,10 @@ class RichDisplay:
             )
         if start.source_session:
             self.console.print(
-                f"Evaluating the tuned values of session {start.source_session}, the "
-                "participant's latest completed tuning."
+                Text(
+                    f"Evaluating the tuned values of session {start.source_session}, the "
+                    "participant's latest completed tuning."
+                )
             )
 
     def phase(self, phase: str, protocol: Protocol) -> None:
@@ -60,11 +74,11 @@ class RichDisplay:
             "evaluation": f"{len(protocol.evaluation.trials)} trials: which handover is their own?",
             "done": "",
         }.get(phase, "")
-        self.console.rule(f"[bold]{title}[/]" + (f" · {escape(detail)}" if detail else ""))
+        self.console.rule(styled("[bold]{}[/]" + (" · {}" if detail else ""), title, detail))
 
     def gate(self, title: str, text: str) -> None:
-        self.console.print(f"[bold]{escape(title)}[/]. Read aloud:")
-        self.console.print(f'  "{text}"', markup=False)
+        self.console.print(styled("[bold]{}[/]. Read aloud:", title))
+        self.console.print(Text(f'  "{text}"'))
 
     def handover(self, step: RunHandover, protocol: Protocol) -> None:
         key = step.key
@@ -86,26 +100,35 @@ class RichDisplay:
         if key.phase in ("tuning", "evaluation") and not blind:
             p = protocol.parameters[key.parameter]
             what += f": {p.label.lower()} {fmt(step.values[key.parameter])} {p.unit}"
-        self.console.print(f"  Robot moving · {escape(what)} …", end="")
+        self.console.print(Text(f"  Robot moving · {what} …"), end="")
 
     def handover_done(self, step: RunHandover, result: HandoverResult) -> None:
         if step.blind:  # nothing that tells the two apart: the end summary has the details
-            self.console.print(" [green]done[/]" if result.success else " [bold red]failed[/]")
+            self.console.print(
+                styled(" [green]done[/]") if result.success else styled(" [bold red]failed[/]")
+            )
             return
         if result.success:
-            self.console.print(f" [green]ok[/] ({result.duration:.1f} s)")
+            self.console.print(styled(" [green]ok[/] ({})", f"{result.duration:.1f} s"))
         else:
-            self.console.print(f" [bold red]failed: {result.failure}[/] ({result.duration:.1f} s)")
+            self.console.print(
+                styled(" [bold red]failed: {}[/] ({})", result.failure, f"{result.duration:.1f} s")
+            )
 
     def ask_pair(self, question: AskPair, protocol: Protocol, progress: Progress) -> None:
         p = protocol.parameters[question.parameter]
         self._progress(progress)
-        unit = escape(p.unit)
         self.console.print(
-            f"  {escape(p.label)} comparison {question.comparison}: "
-            f"[bold]1[/] = {fmt(question.option_1)} {unit}, "
-            f"[bold]2[/] = {fmt(question.option_2)} {unit}   "
-            f"(last choice: {escape(self._last_choice)})"
+            styled(
+                "  {} comparison {}: [bold]1[/] = {} {}, [bold]2[/] = {} {}   (last choice: {})",
+                p.label,
+                question.comparison,
+                fmt(question.option_1),
+                p.unit,
+                fmt(question.option_2),
+                p.unit,
+                self._last_choice,
+            )
         )
 
     def ask_own(self, question: AskOwn, protocol: Protocol, progress: Progress) -> None:
@@ -114,28 +137,37 @@ class RichDisplay:
         n = len(protocol.evaluation.trials)
         if protocol.evaluation.blind:
             self.console.print(
-                f"  Evaluation trial {trial.number} of {n}: handover 1 or handover 2, which was "
-                f"the participant's own?   (last answer: {escape(self._last_choice)})"
+                Text(
+                    f"  Evaluation trial {trial.number} of {n}: handover 1 or handover 2, which "
+                    f"was the participant's own?   (last answer: {self._last_choice})"
+                )
             )
             return
         p = protocol.parameters[trial.parameter]
         values = [fmt(v) for v in trial.values_by_slot]
         self.console.print(
-            f"  Evaluation trial {trial.number} of {n}: 1 = {values[0]} {escape(p.unit)}, "
-            f"2 = {values[1]} {escape(p.unit)} ({escape(p.label.lower())}; the tuned one is "
-            f"{trial.tuned_slot})   (last answer: {escape(self._last_choice)})"
+            Text(
+                f"  Evaluation trial {trial.number} of {n}: 1 = {values[0]} {p.unit}, "
+                f"2 = {values[1]} {p.unit} ({p.label.lower()}; the tuned one is "
+                f"{trial.tuned_slot})   (last answer: {self._last_choice})"
+            )
         )
 
     def choice(self, text: str) -> None:
         self._last_choice = text
 
     def note(self, text: str) -> None:
-        self.console.print(f"  {text}", markup=False)
+        self.console.print(Text(f"  {text}"))
 
     def tuned(self, parameter: str, value: Decimal, comparisons: int, reason: str) -> None:
         self.console.print(
-            f"  [bold green]Tuned {parameter} = {fmt(value)}[/] after {comparisons} comparisons "
-            f"({STOP_WORDS.get(reason, reason)})"
+            styled(
+                "  [bold green]Tuned {} = {}[/] after {} comparisons ({})",
+                parameter,
+                fmt(value),
+                comparisons,
+                STOP_WORDS.get(reason, reason),
+            )
         )
 
     def _progress(self, progress: Progress) -> None:
@@ -148,9 +180,9 @@ class RichDisplay:
         )
         grid = Table.grid(padding=(0, 1))
         grid.add_row(
-            "  Session",
+            Text("  Session"),
             ProgressBar(total=max(high, 1), completed=done, width=30),
-            f"{done} of {span} handovers · {minutes(progress.elapsed)} elapsed{left}",
+            Text(f"{done} of {span} handovers · {minutes(progress.elapsed)} elapsed{left}"),
         )
         self.console.print(grid)
 
@@ -183,16 +215,19 @@ def summary_table(
         table.add_column("why it stopped")
     for name, value in values.items():
         p = protocol.parameters[name]
-        unit = escape(p.unit)
+        unit = p.unit
         if name == "y":
             unit += (
                 " (centre)"
                 if value == 0
                 else (" to the participant's " + ("right" if value > 0 else "left"))
             )
-        cells = [f"{escape(p.label)} ({name})", fmt(value), unit]
+        row_cells = [f"{p.label} ({name})", fmt(value), unit]
         if tuned:
             row = tuned.get(name, {})
-            cells += [row.get("comparisons", ""), STOP_WORDS.get(row.get("stop_reason", ""), "")]
-        table.add_row(*cells)
+            row_cells += [
+                row.get("comparisons", ""),
+                STOP_WORDS.get(row.get("stop_reason", ""), ""),
+            ]
+        table.add_row(*cells(*row_cells))
     return table

@@ -10,7 +10,7 @@ from typing import Annotated, Any
 import typer
 from rich.table import Table
 
-from opto_cli.commands.common import ProtocolOption, console, user_errors
+from opto_cli.commands.common import ProtocolOption, console, styled, user_errors
 from opto_cli.protocol import Protocol, load_protocol
 from opto_cli.robot.types import HandoverParams, HandoverResult
 
@@ -136,10 +136,10 @@ def handover(
 
 def _summary(params: HandoverParams, result: HandoverResult, wall: float) -> None:
     if result.success:
-        console.print("[bold green]Handover succeeded[/]")
+        console.print(styled("[bold green]Handover succeeded[/]"))
     else:
         reason = FAILURE_TEXT.get(result.failure or "", result.failure or "")
-        console.print(f"[bold red]Handover failed: {result.failure}[/] ({reason})")
+        console.print(styled("[bold red]Handover failed: {}[/] ({})", result.failure, reason))
     error = sum((a - b) ** 2 for a, b in zip(result.target, result.reached, strict=True)) ** 0.5
     facts = Table(show_header=False, box=None, pad_edge=False)
     facts.add_column(style="bold")

@@ -10,7 +10,7 @@ import typer
 from rich.table import Table
 
 from opto_cli import oa, trace
-from opto_cli.commands.common import ProtocolOption, console, user_errors
+from opto_cli.commands.common import ProtocolOption, console, styled, user_errors
 from opto_cli.decimals import fmt
 from opto_cli.protocol import Protocol, load_protocol
 
@@ -55,9 +55,13 @@ def show(
     """
     with user_errors():
         protocol = load_protocol(file)
-    console.print(f"[bold]{protocol.title}[/]  ({protocol.path}, sha256 {protocol.sha256[:12]})")
+    console.print(
+        styled("[bold]{}[/]  ({}, sha256 {})", protocol.title, protocol.path, protocol.sha256[:12])
+    )
     console.print(_parameter_table(protocol))
-    console.print("[bold]Read aloud[/] (what the experimenter tells the participant is tuned):")
+    console.print(
+        styled("[bold]Read aloud[/] (what the experimenter tells the participant is tuned):")
+    )
     for name in protocol.order:
         console.print(f"  {protocol.parameters[name].label}: {protocol.parameters[name].say}")
     console.print(_phase_table(protocol))
@@ -106,8 +110,14 @@ def trace_command(
     console.print(table)
     state = walk.state
     console.print(
-        f"tuned {walk.parameter} = [bold]{fmt(state.result)}[/] {p.unit} after "
-        f"{state.comparisons} comparisons ({state.stop_reason})"
+        styled(
+            "tuned {} = [bold]{}[/] {} after {} comparisons ({})",
+            walk.parameter,
+            fmt(state.result),
+            p.unit,
+            state.comparisons,
+            state.stop_reason,
+        )
     )
 
 

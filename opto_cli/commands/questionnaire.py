@@ -10,7 +10,13 @@ from typing import Annotated
 import typer
 
 from opto_cli import storage
-from opto_cli.commands.common import DataOption, QuestionnairesOption, console, user_errors
+from opto_cli.commands.common import (
+    DataOption,
+    QuestionnairesOption,
+    console,
+    styled,
+    user_errors,
+)
 from opto_cli.errors import OptoError
 from opto_cli.questionnaire import (
     Answer,
@@ -156,8 +162,12 @@ def _prompt(chosen: list[Instrument], participant: str, when: str, data: Path, a
         inst, item = positions[at]
         if inst is not shown:
             console.print(
-                f"[bold]{inst.title}[/] ({len(inst.items)} items, {inst.range_text()}; "
-                "b = back one item)",
+                styled(
+                    "[bold]{}[/] ({} items, {}; b = back one item)",
+                    inst.title,
+                    len(inst.items),
+                    inst.range_text(),
+                ),
                 soft_wrap=True,
             )
             shown = inst
@@ -177,14 +187,14 @@ def _prompt(chosen: list[Instrument], participant: str, when: str, data: Path, a
             raise typer.Exit(130) from None
         if text.strip().casefold() == "b":
             if at == 0:
-                console.print("  [yellow]this is the first item[/]; asked again.")
+                console.print(styled("  [yellow]this is the first item[/]; asked again."))
             else:
                 at -= 1
             continue
         try:
             score = parse_score(text, inst)
         except ValueError as exc:
-            console.print(f"  [red]{exc}[/]; asked again.", soft_wrap=True)
+            console.print(styled("  [red]{}[/]; asked again.", exc), soft_wrap=True)
             continue
         answer = Answer(participant, inst.when, inst.name, item.id, score)
         path = storage.append_questionnaire(folder, storage_rows([answer], "prompt"))

@@ -8,10 +8,9 @@ from typing import Annotated
 
 import typer
 from rich import box
-from rich.markup import escape
 from rich.table import Table
 
-from opto_cli.commands.common import ProtocolOption, console, fail, user_errors
+from opto_cli.commands.common import ProtocolOption, console, fail, styled, user_errors
 from opto_cli.protocol import load_protocol
 
 DEFAULT_PORT = 5757
@@ -75,13 +74,14 @@ def serve(
         with server:
             console.print(
                 f"Serving {ROBOT_NAME} on {server.url} (robot protocol 2 and 1, protocol "
-                f"{escape(protocol.name)}). Ctrl-C stops.",
-                markup=True,
+                f"{protocol.name}). Ctrl-C stops."
             )
             if host not in ("127.0.0.1", "localhost", "::1"):
                 console.print(
-                    "[yellow]Listening beyond this machine: anyone who can reach the address "
-                    "can run handovers.[/]"
+                    styled(
+                        "[yellow]Listening beyond this machine: anyone who can reach the "
+                        "address can run handovers.[/]"
+                    )
                 )
             sys.stdout.flush()
             try:
@@ -134,10 +134,10 @@ def check(
     table.add_column("detail")
     for c in checks:
         table.add_row(
-            c.name, "[green]pass[/]" if c.passed else "[bold red]FAIL[/]", escape(c.detail)
+            c.name, styled("[green]pass[/]" if c.passed else "[bold red]FAIL[/]"), c.detail
         )
     console.print(table)
     failing = [c.name for c in checks if not c.passed]
     if failing:
         raise fail(f"{len(failing)} of {len(checks)} checks failed: {', '.join(failing)}")
-    console.print(f"[bold green]All {len(checks)} checks passed.[/]")
+    console.print(styled("[bold green]All {} checks passed.[/]", len(checks)))

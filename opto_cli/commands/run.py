@@ -12,12 +12,21 @@ from typing import Annotated
 
 import typer
 from rich import box
-from rich.markup import escape
 from rich.table import Table
+from rich.text import Text
 
 from opto_cli import participant, sessions, storage
 from opto_cli.answers import Answers, FileAnswers, KeyboardAnswers, SimulatedAnswers
-from opto_cli.commands.common import DataOption, ProtocolOption, console, fail, user_errors
+from opto_cli.commands.common import (
+    DataOption,
+    ProtocolOption,
+    ask,
+    cells,
+    console,
+    fail,
+    styled,
+    user_errors,
+)
 from opto_cli.commands.display import RichDisplay, minutes, summary_table
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol, load_protocol
@@ -205,10 +214,10 @@ def list_sessions(
     with user_errors():
         rows = sessions.overview(data)
     if not rows:
-        console.print(f"No sessions under {data}.")
+        console.print(Text(f"No sessions under {data}."))
         return
     table = Table(
-        title=f"Sessions in {data} (updated: UTC)",
+        title=Text(f"Sessions in {data} (updated: UTC)"),
         title_justify="left",
         box=box.SIMPLE_HEAD,
         show_edge=False,
@@ -237,22 +246,22 @@ def list_sessions(
     for row in rows:
         handovers = str(row.handovers) + (f" ({row.failed} failed)" if row.failed else "")
         table.add_row(
-            row.participant,
-            row.session if row.kind == "full" else f"{row.session} {row.kind[:4]}",
-            _status(row.status) if not row.problem else "[red]unreadable[/]",
-            row.phase,
-            handovers,
-            str(row.comparisons),
-            row.answers,
-            "yes" if row.pilot else "",
-            row.updated[5:16].replace("T", " "),
+            *cells(
+                row.participant,
+                row.session if row.kind == "full" else f"{row.session} {row.kind[:4]}",
+                _status(row.status) if not row.problem else styled("[red]unreadable[/]"),
+                row.phase,
+                handovers,
+                str(row.comparisons),
+                row.answers,
+                "yes" if row.pilot else "",
+                row.updated[5:16].replace("T", " "),
+            )
         )
     console.print(table)
     for row in rows:
         if row.problem:
-            console.print(
-                f"{row.participant}/{row.session} unreadable: {row.problem}", markup=False
-            )
+            console.print(Text(f"{row.participant}/{row.session} unreadable: {row.problem}"))
 
 
 def _run(
@@ -330,13 +339,13 @@ def _ask_info(
             else (f" [{field.minimum}–{field.maximum}]" if field.kind == "int" else "")
         )
         while True:
-            text = console.input(f"  {escape(field.label)}{escape(hint)}: ").strip()
+            text = ask(f"  {field.label}{hint}: ").strip()
             if not text:
                 break
             try:
                 out[field.name] = field.check(text)
             except ValueError as exc:
-                console.print(f"  {exc}; asked again.", markup=False)
+                console.print(Text(f"  {exc}; asked again."))
                 continue
             break
     return out
@@ -381,7 +390,7 @@ def _robot(
             skip = len(storage.read_rows(pending[-1].path, HANDOVERS)) if pending else 0
             log = RobotLog(robot_log, skip)
         return lambda config, gui=False: ManualRobot(
-            ask=console.input, say=lambda text: console.print(text, markup=False), log=log
+            ask=ask, say=lambda text: console.print(Text(text)), log=log
         )
     if spec.startswith("tcp:"):
         from opto_cli.robot.remote import RemoteRobot, parse_address
@@ -411,9 +420,7 @@ def _answers(
     if choices is not None:
         path = choices
         return lambda skip: FileAnswers(path, skip)
-    return lambda skip: KeyboardAnswers(
-        ask=console.input, say=lambda text: console.print(text, markup=False)
-    )
+    return lambda skip: KeyboardAnswers(ask=ask, say=lambda text: console.print(Text(text)))
 
 
 def _summary_lines(info: storage.SessionInfo, protocol: Protocol) -> list[str]:
@@ -445,9 +452,9 @@ def _summary_lines(info: storage.SessionInfo, protocol: Protocol) -> list[str]:
     return lines
 
 
-def _status(status: str) -> str:
+def _status(status: str) -> Text:
     colour = {"complete": "green", "paused": "yellow", "running": "cyan", "aborted": "red"}
-    return f"[{colour.get(status, 'white')}]{status}[/]"
+    return Text(status, style=colour.get(status, "white"))
 
 
 def _report(outcome: Outcome, protocol: Protocol) -> None:
@@ -460,10 +467,10 @@ def _report(outcome: Outcome, protocol: Protocol) -> None:
         if values:
             console.print(summary_table(values, protocol, tuned))
         for line in _summary_lines(info, protocol):
-            console.print(line, markup=False)
-        console.print(f"[bold green]Session complete.[/] Data in {info.path}")
+            console.print(Text(line))
+        console.print(styled("[bold green]Session complete.[/] Data in {}", info.path))
         return
-    console.print(f"[bold yellow]{outcome.message}[/]")
-    console.print(f"Data so far in {info.path}")
+    console.print(styled("[bold yellow]{}[/]", outcome.message))
+    console.print(Text(f"Data so far in {info.path}"))
     if outcome.status != "paused":  # stopped, but its pause is not on record
         raise typer.Exit(1)

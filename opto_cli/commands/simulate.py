@@ -19,7 +19,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from opto_cli import cohort, oa
-from opto_cli.commands.common import ProtocolOption, console, err_console, user_errors
+from opto_cli.commands.common import ProtocolOption, console, err_console, styled, user_errors
 from opto_cli.engine import Engine, check_ray_address, import_ray, pool
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol, load_protocol
@@ -431,12 +431,12 @@ def _cohort(protocol: Protocol, participants: int, seed: int, data: Path, engine
             if result.attempts > 1:
                 retries = _plural(result.attempts - 1, "retry", "retries")
                 progress.console.print(
-                    f"[yellow]{result.participant}: its Ray worker died; {retries}[/]"
+                    styled("[yellow]{}: its Ray worker died; {}[/]", result.participant, retries)
                 )
             if result.status == "failed":
                 failed.append(result)
                 progress.console.print(
-                    f"[red]{result.participant} failed:[/] {_escape(result.error)}"
+                    styled("[red]{} failed:[/] {}", result.participant, result.error)
                 )
 
         try:
@@ -478,13 +478,13 @@ def _cohort_table(results: list[cohort.MemberResult]) -> Table:
         table.add_column(col, justify="right" if col in ("seed", "seconds") else "left")
     style = {"complete": "green", "skipped": "dim", "failed": "red"}
     for r in results:
+        tries = f" ({r.attempts} tries)" if r.attempts > 1 else ""
         table.add_row(
             r.participant,
             str(r.seed),
-            f"[{style[r.status]}]{r.status}[/]"
-            + (f" ({r.attempts} tries)" if r.attempts > 1 else ""),
+            styled(f"[{style[r.status]}]{{}}[/]{{}}", r.status, tries),
             f"{r.seconds:.1f}" if r.status != "skipped" else "",
-            _escape(r.error or r.session),
+            r.error or r.session,
         )
     return table
 
@@ -568,7 +568,7 @@ def _study_table(summary: pd.DataFrame, config: study.StudyConfig) -> Table:
             counts, spread, when = "(group)", "", ""
         table.add_row(
             reading if reading != previous else "",
-            f"[bold]{name}[/]" if total else name,
+            styled("[bold]{}[/]", name) if total else name,
             counts,
             spread,
             f"{float(row['distance_mean']):.2f}",
@@ -699,9 +699,9 @@ def _calibrate(
     console.print(table)
     noise = study.noise_for_protocol(rows, protocol)
     console.print("For the protocol (y and z are never moved in the evaluation: x's noise):")
-    console.print("[participant.recognition]", markup=False)
+    console.print("[participant.recognition]")
     for name, value in noise.items():
-        console.print(f"{name} = {value:g}", markup=False)
+        console.print(f"{name} = {value:g}")
     if out is not None:
         _mkdir(out)
         path = out / "calibration.csv"
@@ -711,17 +711,13 @@ def _calibrate(
 
 def _progress() -> Progress:
     return Progress(
-        TextColumn("{task.description}"),
+        TextColumn("{task.description}", markup=False),
         BarColumn(),
         MofNCompleteColumn(),
         TimeElapsedColumn(),
         console=console,
         transient=True,
     )
-
-
-def _escape(text: str) -> str:
-    return text.replace("[", "\\[")
 
 
 def _plural(n: int, word: str, plural: str | None = None) -> str:
