@@ -274,7 +274,7 @@ class Refusing(RobotServer):
 
     mark = ""
 
-    def reply_to(self, message: dict[str, Any]) -> dict[str, Any]:
+    def reply_to(self, message: dict[str, Any], conn: object = None) -> dict[str, Any]:
         return {
             "id": message.get("id"),
             "type": "error",
