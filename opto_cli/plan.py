@@ -178,7 +178,7 @@ def evaluation_trials(protocol: Protocol, tuned: Mapping[str, Decimal], seed: in
         else:
             direction = 1 if rng.random() < 0.5 else -1
         moved = tuned_value + direction * spec.steps * p.step
-        moved = min(max(moved, p.minimum), p.maximum)
+        assert p.minimum <= moved <= p.maximum  # the protocol's steps fit half the range
         position = protocol.evaluation.position
         slot = rng.choice((1, 2)) if position == "random" else (1 if position == "first" else 2)
         trials.append(Trial(number, spec.parameter, spec.steps, tuned_value, moved, slot))

@@ -79,6 +79,20 @@ class Population:
         return replace(self, ideal={k: IdealDistribution("uniform") for k in self.ideal})
 
 
+SESSION_LIMITS = {"reset_time": (0.0, 600.0), "speaking_rate": (10.0, 1000.0)}
+"""`[participant.session]`: s between handovers (as `person.rest_time`), words a minute (a
+slow reader to an auctioneer); 0 leaves either out. Bounded so a session's clock stays a
+handful of digits (`reset_time = 1e300` wrote 300-digit clock cells)."""
+TIMING_LIMITS = {
+    "sd": 10.0,
+    "discomfort_delay": 60.0,
+    "discomfort_pull": 1000.0,
+    "discomfort_rest": 600.0,
+}
+"""`[participant.timing]`'s spread and discomfort slopes (per step from the ideal): past these
+every drawn person sits at a timing limit anyway, and a product with them stays finite."""
+
+
 def parse_population(
     table: Mapping[str, Any], midpoints: Mapping[str, float], person: PersonTiming
 ) -> Population:
@@ -119,6 +133,12 @@ def parse_population(
     session = _scalars(
         table, "session", {"reset_time": 0.0, "speaking_rate": 0.0}, probability=False
     )
+    for key, value in session.items():
+        low, high = SESSION_LIMITS[key]
+        if value and not low <= value <= high:
+            raise PopulationError(
+                f"session.{key}", f"expected 0 or a number in [{low:g}, {high:g}], got {value!r}"
+            )
     timing_table = dict(_table(table, "timing"))
     timing_sd = timing_table.pop("sd", 0.1)
     discomfort = timing_table.pop("discomfort_delay", 0.1)
@@ -130,8 +150,11 @@ def parse_population(
         ("discomfort_pull", discomfort_pull),
         ("discomfort_rest", discomfort_rest),
     ):
-        if not _is_number(value) or value < 0:
-            raise PopulationError(f"timing.{key}", f"expected a number ≥ 0, got {value!r}")
+        if not _is_number(value) or not 0 <= value <= TIMING_LIMITS[key]:
+            raise PopulationError(
+                f"timing.{key}",
+                f"expected a number in [0, {TIMING_LIMITS[key]:g}], got {value!r}",
+            )
     names = {f.name for f in fields(PersonTiming)}
     timing_values: dict[str, float] = {}
     for key, value in timing_table.items():

@@ -18,7 +18,7 @@ from typing import Any, Literal
 
 from opto_cli import oa
 from opto_cli import stochastic as stochastic_mod
-from opto_cli.decimals import fmt, parse
+from opto_cli.decimals import WHOLE_DIGITS, fmt, parse, parse_whole
 from opto_cli.errors import OptoError
 from opto_cli.population import Population, PopulationError, parse_population
 from opto_cli.robot import limits
@@ -116,9 +116,9 @@ class InfoField:
         value = " ".join(text.split())
         if self.kind == "int":
             try:
-                number = int(value)
-            except ValueError:
-                raise ValueError(f"{self.name}: {value!r} is not a whole number") from None
+                number = parse_whole(value)
+            except ValueError as exc:
+                raise ValueError(f"{self.name}: {exc}") from None
             if (self.minimum is not None and number < self.minimum) or (
                 self.maximum is not None and number > self.maximum
             ):
@@ -550,6 +550,23 @@ class _Reader:
                 raise self.error(
                     f"{where}steps", f"expected a positive number of steps, got {fmt(steps)}"
                 )
+            p = parameters[name]
+            move, room = steps * p.step, (p.maximum - p.minimum) / 2
+            if move > room:
+                raise self.error(
+                    f"{where}steps",
+                    f"expected at most {fmt(room / p.step)} steps of {fmt(p.step)} (half the "
+                    f"range {fmt(p.minimum)}–{fmt(p.maximum)}: a move toward the centre from "
+                    f"any tuned value stays inside it), got {fmt(steps)}",
+                )
+            exponent = move.normalize().as_tuple().exponent
+            assert isinstance(exponent, int)
+            if exponent < -MAX_DIGITS:
+                raise self.error(
+                    f"{where}steps",
+                    f"expected steps × step ({fmt(steps)} × {fmt(p.step)}) to have at most "
+                    f"{MAX_DIGITS} decimals, got {fmt(move)}",
+                )
             trials.append(EvaluationTrial(name, steps))
         return Evaluation(tuple(trials), position, shuffle, blind)
 
@@ -601,6 +618,15 @@ class _Reader:
                 if not raw or not all(isinstance(c, str) and c for c in raw):
                     raise self.error(f"{where}choices", "expected a list of non-empty strings")
                 choices = tuple(raw)
+            for bound, number in (("min", low), ("max", high)):
+                if number is not None and len(str(abs(number))) > WHOLE_DIGITS:
+                    raise self.error(
+                        f"{where}{bound}",
+                        f"expected at most {WHOLE_DIGITS} digits (what a typed value may have), "
+                        f"got {number}",
+                    )
+            if low is not None and high is not None and low > high:
+                raise self.error(f"{where}min", f"expected min ≤ max, got min {low} and max {high}")
             fields.append(InfoField(name, label, scope, kind, low, high, choices))
         return tuple(fields)
 

@@ -16,6 +16,7 @@ from decimal import Decimal, InvalidOperation
 from pathlib import Path
 from typing import Any, Literal
 
+from opto_cli.decimals import parse_whole
 from opto_cli.errors import OptoError
 from opto_cli.storage import check_participant_id, now
 
@@ -225,9 +226,9 @@ def parse_score(text: str, instrument: Instrument) -> int:
     want = f"a whole number from {instrument.minimum} to {instrument.maximum}"
     stripped = text.strip()
     try:
-        value = int(stripped)
+        value = parse_whole(stripped)
     except ValueError:
-        raise ValueError(f"expected {want}, got {stripped!r}") from None
+        raise ValueError(f"expected {want} (digits 0-9), got {stripped[:40]!r}") from None
     if not instrument.minimum <= value <= instrument.maximum:
         raise ValueError(f"expected {want}, got {value}")
     return value

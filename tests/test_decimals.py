@@ -2,7 +2,7 @@ from decimal import Decimal
 
 import pytest
 
-from opto_cli.decimals import fmt, parse
+from opto_cli.decimals import WHOLE_DIGITS, fmt, parse, parse_whole
 
 
 @pytest.mark.parametrize(
@@ -37,3 +37,34 @@ def test_floats_and_junk_are_refused(bad: object) -> None:
 
 def test_ints_are_accepted() -> None:
     assert parse(13) == Decimal(13)
+
+
+# every spelling Python's own readers take for a number that is not one written with 0-9:
+# digit separators, an explicit plus (for whole numbers), and every non-ASCII decimal digit
+_OTHER_DIGITS = [chr(c) for c in range(0x80, 0x110000) if chr(c).isdecimal()]
+NOT_ASCII = ["0_5", "1_000", "٥", "５", "۵", "५", "𝟓", "٥.٥", "0.５", *_OTHER_DIGITS]
+
+
+def test_the_corpus_holds_every_unicode_decimal_digit() -> None:
+    assert len(_OTHER_DIGITS) > 600  # every script's digits (Unicode category Nd), not 0-9
+    assert all(int(d) in range(10) for d in _OTHER_DIGITS)  # each one `int()` reads
+
+
+@pytest.mark.parametrize("text", NOT_ASCII)
+def test_only_ascii_digits_are_a_decimal(text: str) -> None:
+    with pytest.raises(ValueError, match="decimal number"):
+        parse(text)
+
+
+@pytest.mark.parametrize("text", [*NOT_ASCII, "+5", "5.0", "1e3", "inf", "nan", "", "5 5", "--5"])
+def test_only_ascii_digits_are_a_whole_number(text: str) -> None:
+    with pytest.raises(ValueError):
+        parse_whole(text)
+
+
+def test_whole_numbers_are_bounded_in_digits() -> None:
+    assert parse_whole(" 45 ") == 45
+    assert parse_whole("-3") == -3
+    assert parse_whole("9" * WHOLE_DIGITS) == int("9" * WHOLE_DIGITS)
+    with pytest.raises(ValueError, match="more than 9 digits"):
+        parse_whole("1" + "0" * WHOLE_DIGITS)

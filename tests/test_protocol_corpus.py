@@ -1,24 +1,73 @@
-"""Validation is the one gate: every variant of the paper's protocol, mutated key by key with
-hostile values, is either refused by `load_protocol` with a ProtocolError naming the key, or
-shown, run to the end (fake robot) and, for the robot's and person's keys, run by the
-simulated Sawyer."""
+"""Validation is the one gate: what validates runs, exactly.
+
+Every variant of the paper's protocol, mutated key by key (every key the loader reads, the
+file's own and the `[robot]`, `[person]`, `[info.age]` keys and evaluation steps it leaves to
+their defaults) with hostile values and with the edge values that may validate (tiny, huge,
+at and past each limit), is either refused by `load_protocol` with a ProtocolError naming the
+file, or passes every step a run takes: the OA walked over each range, a simulated participant
+drawn, every evaluation trial planned from every tuned value (inside the range, its offset
+exactly the protocol's steps), every `[info]` field able to take a value, and for the robot's,
+person's and participant's keys and every parameter's bounds one handover by the simulated
+Sawyer at its slowest accepted values. One accepted variant per key also runs a whole session
+(fake robot), whose every recorded cell is short (no 300-digit clock)."""
 
 from __future__ import annotations
 
 import re
 from pathlib import Path
+from typing import Any
 
 import pytest
 
-from opto_cli import participant
+from opto_cli import participant, plan
 from opto_cli.answers import SimulatedAnswers
-from opto_cli.protocol import ProtocolError, load_protocol
+from opto_cli.decimals import Decimal, fmt
+from opto_cli.protocol import MAX_DIGITS, Protocol, ProtocolError, load_protocol, parse_protocol
+from opto_cli.robot import limits
+from opto_cli.robot.types import HandoverParams, PersonTiming, RobotConfig
 from opto_cli.session import run_session
 from opto_cli.testing.fakes import FakeRobot
 from opto_cli.trace import trace
 
 ROOT = Path(__file__).resolve().parent.parent
-TEXT = (ROOT / "protocols" / "handover.toml").read_text(encoding="utf-8")
+
+
+def _full_text() -> str:
+    """The paper's protocol with every key the loader reads written out (defaults where the
+    file leaves them out), so that each one is mutated."""
+    text = (ROOT / "protocols" / "handover.toml").read_text(encoding="utf-8")
+    robot, person = RobotConfig(), PersonTiming()
+    robot_lines = "".join(
+        f"{k} = {getattr(robot, k)!r}\n" for k in limits.ROBOT_LIMITS if k != "move_speed"
+    )
+    person_lines = "".join(
+        f"{k} = {getattr(person, k)!r}\n" for k in limits.PERSON_LIMITS if k != "reaction_time"
+    )
+    text = text.replace("[robot]\n", f"[robot]\n{robot_lines}", 1)
+    text = text.replace("[person]\n", f"[person]\n{person_lines}", 1)
+    text = text.replace('{ parameter = "x", steps = "2" }', '{ parameter = "y", steps = "2" }')
+    text = text.replace("  { parameter = ", "  {parameter=", 1)  # the one trial line mutated
+    return text + '\n[info.age]\ntype = "int"\nscope = "participant"\nmin = 18\nmax = 99\n'
+
+
+TEXT = _full_text()
+EDGE = (
+    '"0.000000000001"',
+    "0.000000000001",
+    '"0.01"',
+    "0.01",
+    "0.001",
+    '"0.5"',
+    '"9"',
+    '"50"',
+    "1e12",
+    "600",
+    "601",
+    "1000",
+    "99",
+    "18",
+)
+"""Values that may validate, at and past the limits: each that does must run."""
 HOSTILE = (
     "nan",
     "inf",
@@ -35,8 +84,12 @@ HOSTILE = (
 KEY_LINE = re.compile(r"^(\w+) = (.+)$")
 
 
+TRIAL_LINE = re.compile(r"^  \{parameter=\"(\w+)\", steps = (.+) \},?$")
+
+
 def variants() -> list[tuple[str, str, str]]:
-    """(table.key, hostile value, protocol text) for every `key = value` line of the file."""
+    """(table.key, value, protocol text) for every `key = value` line of the file and the one
+    evaluation trial line, with every hostile and edge value."""
     out = []
     table = ""
     lines = TEXT.splitlines()
@@ -45,11 +98,16 @@ def variants() -> list[tuple[str, str, str]]:
             table = line.strip("[] ")
             continue
         m = KEY_LINE.match(line)
-        if not m:
-            continue
-        for value in HOSTILE:
-            text = "\n".join([*lines[:i], f"{m.group(1)} = {value}", *lines[i + 1 :]]) + "\n"
-            out.append((f"{table}.{m.group(1)}", value, text))
+        trial = TRIAL_LINE.match(line)
+        for value in (*HOSTILE, *EDGE) if m or trial else ():
+            if m:
+                key, new = f"{table}.{m.group(1)}", f"{m.group(1)} = {value}"
+            else:
+                assert trial
+                key = "evaluation.trials.steps"
+                new = f'  {{parameter="{trial.group(1)}", steps = {value} }},'
+            text = "\n".join([*lines[:i], new, *lines[i + 1 :]]) + "\n"
+            out.append((key, value, text))
     return out
 
 
@@ -57,7 +115,56 @@ CORPUS = variants()
 
 
 def test_the_corpus_covers_every_key() -> None:
-    assert len(CORPUS) >= 11 * 40
+    keys = {key for key, _, _ in CORPUS}
+    for name in (*limits.ROBOT_LIMITS, *limits.PERSON_LIMITS):
+        assert f"robot.{name}" in keys or f"person.{name}" in keys
+    assert {"info.age.min", "info.age.max", "evaluation.trials.steps"} <= keys
+    assert {"participant.session.reset_time", "parameters.v_max.min"} <= keys
+    assert len(CORPUS) == len(keys) * (len(HOSTILE) + len(EDGE)) >= 60 * 25
+
+
+_ROBOTS: dict[RobotConfig, Any] = {}
+
+
+def _robot(config: RobotConfig) -> Any:
+    """The simulated Sawyer for `config`, opened once per worker (opening costs a second)."""
+    from opto_cli.robot import open_robot
+
+    if config not in _ROBOTS:
+        _ROBOTS[config] = open_robot(config)
+    return _ROBOTS[config]
+
+
+def _some(grid: tuple[Decimal, ...]) -> tuple[Decimal, ...]:
+    """A grid's ends and centre (where a move could leave the range), or all of a short one."""
+    return grid if len(grid) <= 40 else (*grid[:3], grid[len(grid) // 2], *grid[-3:])
+
+
+def runs_every_step(protocol: Protocol, key: str) -> None:
+    """Each step of a run that the protocol's values decide, without the whole session."""
+    for name in protocol.order:
+        protocol.comparison_range(name)
+        trace(protocol, name, ideal=str(protocol.parameters[name].midpoint))
+    for name, p in protocol.parameters.items():
+        for value in _some(p.grid()):
+            tuned = {**protocol.practice_values(), name: value}
+            for t in plan.evaluation_trials(protocol, tuned, seed=1):
+                p_t = protocol.parameters[t.parameter]
+                assert p_t.minimum <= t.moved_value <= p_t.maximum, key
+                assert abs(t.moved_value - t.tuned_value) / p_t.step == t.steps, key
+                assert len(fmt(t.moved_value)) <= 2 * MAX_DIGITS, key
+    for field in protocol.info:
+        if field.kind == "int":
+            field.check(str(field.minimum if field.minimum is not None else 0))
+    person = participant.draw(protocol, 1)
+    slowest = {n: p.minimum for n, p in protocol.parameters.items()}
+    for values in (protocol.practice_values(), slowest):
+        limits.check_person(person.person_timing(values, "corpus"))
+    if key.split(".")[0] in ("robot", "person", "participant", "parameters"):
+        timing = person.person_timing(slowest, "corpus")
+        lows = {n: float(v) for n, v in slowest.items()}
+        result = _robot(protocol.robot).handover(HandoverParams(**lows), timing, 1)
+        assert result.duration > 0 or result.failure == "no_trajectory", key
 
 
 def shows_everywhere(protocol, person, data: Path) -> None:
@@ -88,44 +195,64 @@ def shows_everywhere(protocol, person, data: Path) -> None:
         )
 
 
-@pytest.mark.slow
-def test_every_variant_is_refused_or_runs(tmp_path: Path) -> None:
-    from opto_cli.robot import open_robot
+BY_KEY: dict[str, list[tuple[str, str]]] = {}
+for _key, _value, _text in CORPUS:
+    BY_KEY.setdefault(_key, []).append((_value, _text))
 
-    accepted = refused = 0
-    ran: set[str] = set()
-    for i, (key, value, text) in enumerate(CORPUS):
+
+def _session(protocol: Protocol, data: Path) -> None:
+    """A whole session (fake robot): complete, and every recorded cell short."""
+    person = participant.draw(protocol, 1)
+    outcome = run_session(
+        protocol,
+        data,
+        "P01",
+        lambda skip: SimulatedAnswers(person),
+        seed=1,
+        robot_factory=FakeRobot(),
+    )
+    assert outcome.status == "complete"
+    for table in (data / "P01" / "S1").glob("*.csv"):
+        longest = max(
+            len(cell) for line in table.read_text().splitlines() for cell in line.split(",")
+        )
+        assert longest < 80, table.name
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("key", sorted(BY_KEY))
+def test_every_variant_is_refused_or_runs(key: str, tmp_path: Path) -> None:
+    accepted: list[Protocol] = []
+    for i, (value, text) in enumerate(BY_KEY[key]):
         path = tmp_path / f"v{i}.toml"
         path.write_text(text, encoding="utf-8")
         try:
             protocol = load_protocol(path)
         except ProtocolError as exc:
-            refused += 1
-            assert str(path) in exc.message, (key, value)
+            assert str(path) in exc.message, value
             continue
-        accepted += 1
-        for name in protocol.order:
-            protocol.comparison_range(name)
-            trace(protocol, name, ideal=str(protocol.parameters[name].midpoint))
-        person = participant.draw(protocol, 1)
-        if key in ran:
-            continue  # one accepted variant per key runs; the rest are loaded and walked above
-        ran.add(key)
-        if key.rsplit(".", 1)[-1] in ("label", "say", "unit", "name", "title"):
-            shows_everywhere(protocol, person, tmp_path / f"shown{i}")  # words only
-            continue
-        outcome = run_session(
-            protocol,
-            tmp_path / f"data{i}",
-            "P01",
-            lambda skip, person=person: SimulatedAnswers(person),
-            seed=1,
-            robot_factory=FakeRobot(),
-        )
-        assert outcome.status == "complete", (key, value)
-        if key.split(".")[0] in ("robot", "person", "participant"):
-            with open_robot(protocol.robot) as robot:
-                timing = person.person_timing(protocol.practice_values(), "corpus")
-                result = robot.handover(protocol.practice_params(), timing, 1)
-                assert result.duration > 0, (key, value)
-    assert accepted and refused
+        runs_every_step(protocol, f"{key} = {value}")
+        accepted.append(protocol)
+    if not accepted:
+        return
+    if key.rsplit(".", 1)[-1] in ("label", "say", "unit", "name", "title"):
+        shows_everywhere(accepted[0], participant.draw(accepted[0], 1), tmp_path / "shown")
+        return
+    # the first accepted (mostly a hostile value) and the last (an edge value) run a session;
+    # a range of a thousand steps (a long tuning: minutes) was walked by the OA above instead
+    short = [p for p in accepted if all(len(q.grid()) <= 200 for q in p.parameters.values())]
+    for i, protocol in enumerate({id(p): p for p in (short[:1] + short[-1:])}.values()):
+        _session(protocol, tmp_path / f"data{i}")
+
+
+def test_the_corpus_refuses_and_accepts() -> None:
+    """Both outcomes occur: the gate is neither open nor shut."""
+    outcomes = set()
+    for key in ("robot.move_speed", "evaluation.trials.steps", "info.age.min"):
+        for i, (_, text) in enumerate(BY_KEY[key]):
+            try:
+                parse_protocol(text, Path(f"v{i}.toml"))
+                outcomes.add("accepted")
+            except ProtocolError:
+                outcomes.add("refused")
+    assert outcomes == {"accepted", "refused"}

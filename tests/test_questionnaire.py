@@ -46,7 +46,7 @@ def test_the_paper_s_instruments_are_defined() -> None:
 def test_scores_outside_the_scale_or_not_whole_numbers_are_refused() -> None:
     tam = INSTRUMENTS.instruments["tam"]
     assert parse_score(" 7 ", tam) == 7
-    for bad in ("8", "0", "abc", "4.5", ""):
+    for bad in ("8", "0", "abc", "4.5", "", "+5", "0_5", "٥", "５", "5" * 100):
         with pytest.raises(ValueError, match="a whole number from 1 to 7"):
             parse_score(bad, tam)
     with pytest.raises(ValueError, match="from 1 to 5"):

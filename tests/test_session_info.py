@@ -33,6 +33,9 @@ def test_fields_check_their_values() -> None:
         age.check("7")
     with pytest.raises(ValueError, match="not a whole number"):
         age.check("twenty")
+    for spelled in ("0_45", "+45", "٤٥", "４５", "45.0", "4.5e1", "inf"):
+        with pytest.raises(ValueError, match="not a whole number written with the digits 0-9"):
+            age.check(spelled)
     assert gender.check("Female") == "female"
     with pytest.raises(ValueError, match="not one of"):
         gender.check("x")
@@ -57,6 +60,12 @@ def test_a_protocol_declares_its_own_fields(tmp_path: Path) -> None:
     )
     protocol = load_protocol(path)
     assert [f.name for f in protocol.info] == ["site", "age"]
+    path.write_text(text + '\n[info.age]\ntype = "int"\nmin = 99\nmax = 18\n')
+    with pytest.raises(OptoError, match=r"info\.age\.min: expected min ≤ max"):
+        load_protocol(path)
+    path.write_text(text + '\n[info.age]\ntype = "int"\nmax = 10000000000\n')
+    with pytest.raises(OptoError, match=r"info\.age\.max"):
+        load_protocol(path)
     path.write_text(text + '\n[info.age]\nscope = "everyone"\n')
     with pytest.raises(OptoError, match=r"info\.age\.scope"):
         load_protocol(path)

@@ -2,7 +2,11 @@
 
 The protocol loader checks `[robot]` and `[person]` here, so `opto protocol validate` is the one
 gate: a value it passes runs, and a run is never refused after its session folder exists. Upper
-bounds keep the simulation's step counts finite (an hour of reaction time is not a handover).
+bounds keep the simulation's step counts finite (an hour of reaction time is not a handover);
+lower bounds on speeds, accelerations and the timestep do the same from below (a motion's
+samples are its duration over the timestep: V_max 1e-12 m/s asked for a 1022 TiB array). At
+the slowest values passed, one motion of the 3 m workspace is 300 s of simulated time, 300,000
+steps of 1 ms.
 """
 
 from __future__ import annotations
@@ -14,29 +18,29 @@ from opto_cli.robot.types import HandoverParams, PersonTiming, RobotConfig
 
 # field -> (lowest, lowest allowed itself?, highest)
 ROBOT_LIMITS: dict[str, tuple[float, bool, float]] = {
-    "move_speed": (0.0, False, 5.0),
-    "max_acceleration": (0.0, False, 50.0),
-    "reach_tolerance": (0.0, False, 0.5),
+    "move_speed": (0.01, True, 5.0),
+    "max_acceleration": (0.1, True, 50.0),
+    "reach_tolerance": (0.001, True, 0.5),
     "release_timeout": (0.0, False, 600.0),
     "pick_delay": (0.0, True, 60.0),
     "release_delay": (0.0, True, 60.0),
-    "timestep": (0.0, False, 0.02),
+    "timestep": (0.001, True, 0.02),
     "settle_time": (0.0, True, 60.0),
     "solver_iterations": (1.0, True, 1000.0),
 }
 POSE_LIMIT = 3.0  # m from the robot's base: further is no pose of this arm
 PERSON_LIMITS: dict[str, tuple[float, bool, float]] = {
     "reaction_time": (0.0, True, 60.0),
-    "reach_speed": (0.0, False, 10.0),
+    "reach_speed": (0.01, True, 10.0),
     "pull_rate": (0.0, False, 10_000.0),
     "max_pull": (0.0, True, 1000.0),
-    "carry_speed": (0.0, False, 10.0),
+    "carry_speed": (0.01, True, 10.0),
     "rest_time": (0.0, True, 600.0),
 }
 
 
 PARAMETER_LIMITS: dict[str, tuple[float, bool, float]] = {
-    "v_max": (0.0, False, 5.0),
+    "v_max": (0.01, True, 5.0),
     "x": (-POSE_LIMIT, True, POSE_LIMIT),
     "y": (-POSE_LIMIT, True, POSE_LIMIT),
     "z": (-POSE_LIMIT, True, POSE_LIMIT),
@@ -89,12 +93,16 @@ def check_params(params: HandoverParams) -> None:
 
 
 def clip_person(person: PersonTiming) -> PersonTiming:
-    """The same person with every timing value at most its limit.
+    """The same person with every timing value inside its limits.
 
     A simulated person's timing is drawn around the protocol's, and slowed far from their
-    ideal: clipping keeps every drawn handover inside what `check_person` passed.
+    ideal: clipping keeps every drawn handover inside what `check_person` passed. A value
+    below an exclusive lower bound is left for `check_person` to name.
     """
     return replace(
         person,
-        **{name: min(getattr(person, name), high) for name, (_, _, high) in PERSON_LIMITS.items()},
+        **{
+            name: min(max(getattr(person, name), low) if inclusive else getattr(person, name), high)
+            for name, (low, inclusive, high) in PERSON_LIMITS.items()
+        },
     )

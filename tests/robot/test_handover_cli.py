@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
+import pytest
 from typer.testing import CliRunner
 
 from opto_cli.cli import app
@@ -54,10 +55,13 @@ def test_render_writes_a_png(tmp_path: Path) -> None:
     assert out.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
-def test_a_bad_value_is_a_clean_error() -> None:
-    result = runner.invoke(app, ["handover", "--v-max", "-0.5"])
+@pytest.mark.parametrize("v_max", ["-0.5", "0", "1e-6", "1e-300", "0.0099", "5.01", "inf", "nan"])
+def test_a_bad_value_is_a_clean_error(v_max: str) -> None:
+    """Below 0.01 m/s a reach's samples (its duration over the timestep) are unbounded:
+    1e-6 allocated over 1 GiB, 1e-300 raised ValueError."""
+    result = runner.invoke(app, ["handover", "--v-max", v_max])
     assert result.exit_code == 2
-    assert "v_max: expected a number > 0" in result.output
+    assert "v_max: expected a number ≥ 0.01 and ≤ 5" in result.output
     assert "Traceback" not in result.output
 
 
