@@ -172,6 +172,7 @@ def run_session(
     robot_factory: Callable[..., Robot] | None = None,
     pilot: bool = False,
     info: Mapping[str, str] | None = None,
+    reason: str | None = None,
 ) -> Outcome:
     """Run (or resume) one session; `answers(skip)` builds the answer source.
 
@@ -202,6 +203,7 @@ def run_session(
                 first.source,
                 pilot,
                 robot,
+                reason,
             )
             if info and not resumed:
                 _record_info(protocol, participant_dir, writer, info)
@@ -279,6 +281,89 @@ def check_info(protocol: Protocol, given: Mapping[str, str]) -> dict[str, str]:
     return out
 
 
+def complete_tunings(participant_dir: Path) -> list[storage.SessionInfo]:
+    """The participant's complete full sessions (each a finished tuning), oldest first."""
+    return [
+        info
+        for info in storage.sessions(participant_dir)
+        if info.kind == "full" and info.status == "complete"
+    ]
+
+
+def refuse_start(
+    protocol: Protocol, participant_dir: Path, kind: str, new_session: bool
+) -> list[storage.SessionInfo]:
+    """Why a new session may not start here (an OptoError), else the unfinished sessions that
+    `--new-session` marks aborted.
+
+    An unfinished session must be resumed or replaced; a participant whose tuning is complete
+    is not tuned again unless asked (`--new-session`): analysis would otherwise have two
+    tunings of one person to choose between.
+    """
+    pid = participant_dir.name
+    if not participant_dir.is_dir():
+        return []
+    pending = unfinished(participant_dir, kind)
+    other = "evaluation" if kind == "full" else "full"
+    elsewhere = unfinished(participant_dir, other)
+    if elsewhere and not new_session:
+        info = elsewhere[-1]
+        command = "opto evaluate" if other == "evaluation" else "opto run"
+        raise OptoError(
+            f"participant {pid} has an unfinished {command} session {info.session} "
+            f"({info.status}, phase {info.meta.get('phase', '?')})",
+            hint=(
+                f"Continue it: {resume_hint(participant_dir, other, protocol)}\n"
+                "Or start anew with --new-session (the unfinished one is kept, marked aborted)."
+            ),
+        )
+    pending = [*pending, *elsewhere]
+    if pending and not new_session:
+        info = pending[-1]
+        raise OptoError(
+            f"participant {pid} has an unfinished session {info.session} ({info.status}, "
+            f"phase {info.meta.get('phase', '?')})",
+            hint=(
+                f"Continue it: {resume_hint(participant_dir, kind, protocol)}\n"
+                "Or start anew with --new-session (the unfinished one is kept, marked aborted)."
+            ),
+        )
+    done = complete_tunings(participant_dir) if kind == "full" else []
+    if done and not new_session:
+        names = ", ".join(
+            f"{i.session} (ended {str(i.meta.get('ended_at') or i.meta.get('updated_at'))[:10]})"
+            for i in done
+        )
+        evaluate = resume_hint(participant_dir, "evaluation", protocol).removesuffix(" --resume")
+        raise OptoError(
+            f"participant {pid} already has a complete tuning: {names} in {participant_dir.parent}",
+            hint=(
+                f"To evaluate it again: {evaluate}\n"
+                "To tune this participant a second time: --new-session --reason '…' (the "
+                "reason is recorded in session.json; analysis then asks which tuning to use)."
+            ),
+        )
+    return pending
+
+
+def check_start(
+    protocol: Protocol,
+    data_dir: Path,
+    participant_id: str,
+    kind: str,
+    resume: bool,
+    new_session: bool,
+) -> None:
+    """The refusals of `run_session` that need no robot, before anyone is asked anything."""
+    participant_dir = storage.participant_folder(data_dir, participant_id)
+    if resume and new_session:
+        raise OptoError("--resume and --new-session exclude each other", hint="Choose one.")
+    if kind == "evaluation" and not participant_dir.is_dir():
+        raise unknown_participant(data_dir, participant_id)
+    if not resume:
+        refuse_start(protocol, participant_dir, kind, new_session)
+
+
 def _open(
     protocol: Protocol,
     participant_dir: Path,
@@ -289,6 +374,7 @@ def _open(
     source: str,
     pilot: bool,
     robot: Robot | None = None,
+    reason: str | None = None,
 ) -> tuple[storage.SessionWriter, Design, bool, int]:
     pending = unfinished(participant_dir, kind)
     pid = participant_dir.name
@@ -334,30 +420,8 @@ def _open(
             len(storage.read_rows(info.path, table)) for table in (CHOICES, EVALUATION)
         ) + sum(1 for row in storage.read_rows(info.path, EVENTS_TABLE) if row["answer"])
         return writer, design, True, skip
-    other = "evaluation" if kind == "full" else "full"
-    elsewhere = unfinished(participant_dir, other)
-    if elsewhere and not new_session:
-        info = elsewhere[-1]
-        command = "opto evaluate" if other == "evaluation" else "opto run"
-        raise OptoError(
-            f"participant {pid} has an unfinished {command} session {info.session} "
-            f"({info.status}, phase {info.meta.get('phase', '?')})",
-            hint=(
-                f"Continue it: {resume_hint(participant_dir, other, protocol)}\n"
-                "Or start anew with --new-session (the unfinished one is kept, marked aborted)."
-            ),
-        )
-    pending = [*pending, *elsewhere]
-    if pending and not new_session:
-        info = pending[-1]
-        raise OptoError(
-            f"participant {pid} has an unfinished session {info.session} ({info.status}, "
-            f"phase {info.meta.get('phase', '?')})",
-            hint=(
-                f"Continue it: {resume_hint(participant_dir, kind, protocol)}\n"
-                "Or start anew with --new-session (the unfinished one is kept, marked aborted)."
-            ),
-        )
+    pending = refuse_start(protocol, participant_dir, kind, new_session)
+    before = [i.session for i in storage.sessions(participant_dir)] if new_session else []
     for info in pending:
         old = storage.SessionWriter.reopen(info.path)
         old.append(EVENTS_TABLE, _event("abort", detail="a new session was started"))
@@ -385,6 +449,8 @@ def _open(
         "tuned": {name: fmt(value) for name, value in tuned.items()},
         "source_session": source_session,
     }
+    if new_session and before:  # asked for: why, beside the sessions it follows
+        meta["new_session"] = {"after": before, "reason": reason or ""}
     writer = storage.SessionWriter.create(participant_dir, meta)
     return writer, _design(writer.meta), False, 0
 
@@ -937,7 +1003,7 @@ class _Runner:
     def _finish(self) -> Outcome:
         self.guard.hold()
         self._write(EVENTS_TABLE, _event("complete"))
-        self.writer.update(status="complete", phase="done")
+        self.writer.update(status="complete", phase="done", elapsed=round(self._elapsed(), 1))
         values = tuned_values(self.protocol, self.records, self.design)
         return Outcome(self._info(), "complete", False, values)
 
@@ -976,7 +1042,7 @@ class _Runner:
         try:
             if not self.records.events or self.records.events[-1]["event"] != "pause":
                 self._write(EVENTS_TABLE, _event("pause", detail=why))
-            self.writer.update(status="paused")
+            self.writer.update(status="paused", elapsed=round(self._elapsed(), 1))
         except Exception as exc:  # the original problem is what the user must see
             return str(exc) or type(exc).__name__
         return ""

@@ -27,6 +27,8 @@ class SessionRow:
     answers: str = "-"
     """Who answered: keyboard, file, simulated (several, `+`-joined, when it changed on resume)."""
     pilot: bool = False
+    seconds: float = 0.0
+    """At the console, over all the session's runs (session.json `elapsed`; pauses left out)."""
     problem: str = ""
     """Why the session could not be read (status `unreadable`); the others are still listed."""
 
@@ -82,4 +84,9 @@ def _row(path: Path) -> SessionRow:
         updated=str(info.meta.get("updated_at") or ""),
         answers="+".join(storage.answer_sources(info.meta)) or "-",
         pilot=storage.is_pilot(info.meta),
+        seconds=_seconds(info.meta.get("elapsed")),
     )
+
+
+def _seconds(value: object) -> float:
+    return float(value) if isinstance(value, int | float) and not isinstance(value, bool) else 0.0

@@ -70,6 +70,8 @@ def participant_folder(data_dir: Path, participant: str) -> Path:
             hint="Pass a folder with --data (it is created if missing).",
         )
     folder = data_dir / participant
+    if data_dir.is_dir():
+        _refuse_case_twin(data_dir, participant)
     if folder.is_symlink():
         target = folder.resolve()
         if not target.exists():
@@ -89,6 +91,23 @@ def participant_folder(data_dir: Path, participant: str) -> Path:
             hint="Move the file away, or choose another --data folder.",
         )
     return folder
+
+
+def _refuse_case_twin(data_dir: Path, participant: str) -> None:
+    """An id that differs from an existing participant's only in case is refused: on a
+    case-blind file system the two would share one folder, elsewhere split one person in two."""
+    try:
+        names = [entry.name for entry in data_dir.iterdir()]
+    except OSError:
+        return  # the write that follows names the problem
+    for name in names:
+        if name != participant and name.lower() == participant.lower():
+            raise OptoError(
+                f"participant {participant} differs only in case from the existing "
+                f"participant {name} in {data_dir}",
+                hint=f"Use {name} (ids that differ only in case would share one folder on a "
+                "case-blind file system), or choose a different id.",
+            )
 
 
 def participant_info(participant_dir: Path) -> dict[str, str]:

@@ -27,3 +27,14 @@ def not_under_make(monkeypatch: pytest.MonkeyPatch) -> None:
     """`make test` runs the suite under make, whose MAKELEVEL would make every printed
     continue-command read `make run …`; tests that want that set it themselves."""
     monkeypatch.delenv("MAKELEVEL", raising=False)
+
+
+@pytest.fixture(autouse=True)
+def console_reads_columns_per_print() -> None:
+    """The CLI's consoles are made once per process, at the first command a test runs; rich
+    would keep that command's COLUMNS for every later one. Read it per print instead, as a
+    terminal's size is read, so each `CliRunner.invoke(env={"COLUMNS": ...})` gets its width."""
+    from opto_cli.commands import common
+
+    for console in (common.console, common.err_console):
+        console._width = None

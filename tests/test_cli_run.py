@@ -112,9 +112,54 @@ def test_the_sessions_table_fits_80_columns_with_whole_headers(tmp_path: Path) -
     lines = listing.output.splitlines()
     header = lines[1].split()
     assert header == [
-        "participant", "session", "status", "phase", "handovers", "pairs", "answers", "pilot",
+        "participant", "session", "status", "handovers", "pairs", "min", "answers", "pilot",
         "updated",
     ]  # fmt: skip
-    assert max(len(line.rstrip()) for line in lines[1:]) <= 80  # the title holds the path
+    assert max(len(line.rstrip()) for line in lines[1:]) <= 80, listing.output  # title: path
     assert "60 (1" in listing.output and "failed)" in listing.output  # P01: one failed handover
     assert "S2 eval" in listing.output
+
+
+def test_a_second_tuning_needs_new_session_and_says_why(data_dir: Path) -> None:
+    args = ("run", "--participant", "P01", "--simulated", "--seed", "1", "--data", str(data_dir))
+    assert opto(*args).exit_code == 0
+    again = opto(*args)
+    assert again.exit_code == 2 and "Traceback" not in again.output
+    assert "P01 already has a complete tuning: S1" in again.output
+    assert "--new-session" in again.output
+    assert not (data_dir / "P01" / "S2").exists()
+    reason = opto(*args, "--reason", "x")
+    assert reason.exit_code == 2 and "--reason goes with --new-session" in reason.output
+    second = opto(*args, "--new-session", "--reason", "the gripper slipped in S1")
+    assert second.exit_code == 0, second.output
+    meta = json.loads((data_dir / "P01" / "S2" / "session.json").read_text())
+    assert meta["new_session"] == {"after": ["S1"], "reason": "the gripper slipped in S1"}
+    twin = opto(
+        "run", "--participant", "p01", "--simulated", "--seed", "1", "--data", str(data_dir)
+    )
+    assert twin.exit_code == 2 and "differs only in case from the existing participant P01" in (
+        twin.output
+    )
+    assert sorted(p.name for p in data_dir.iterdir()) == ["P01"]
+
+
+def test_session_length_counts_every_run(data_dir: Path) -> None:
+    paused = opto(
+        "run", "--participant", "P07", "--data", str(data_dir), "--seed", "4", input="\n\n2\np\n"
+    )
+    assert paused.exit_code == 0 and "Session paused" in paused.output, paused.output
+    meta_path = data_dir / "P07" / "S1" / "session.json"
+    meta = json.loads(meta_path.read_text())
+    assert meta["status"] == "paused" and meta["elapsed"] < 60
+    meta["elapsed"] = 500.0  # as if the first run had taken 8 min 20 s at the console
+    meta_path.write_text(json.dumps(meta))
+    listing = opto("sessions", str(data_dir))
+    row = listing.output.splitlines()[3].split()
+    assert row[row.index("keyboard") - 1] == "8", listing.output  # the min column
+    resumed = opto(
+        "run", "--participant", "P07", "--data", str(data_dir), "--simulated", "--seed", "4",
+        "--resume",
+    )  # fmt: skip
+    assert resumed.exit_code == 0 and "Session complete" in resumed.output, resumed.output
+    assert "Session length: 8 min at the console (pauses left out)." in resumed.output
+    assert json.loads(meta_path.read_text())["elapsed"] >= 500.0

@@ -26,7 +26,9 @@ def test_an_aborted_tuning_is_never_evaluated(protocol: Protocol, data_dir: Path
     person = participant.draw(protocol, 4)
     sim = lambda s: SimulatedAnswers(person)
     first = run_session(protocol, data_dir, "P01", sim, seed=4, robot_factory=FakeRobot())
-    second = run_session(protocol, data_dir, "P01", sim, seed=5, robot_factory=FakeRobot())
+    second = run_session(
+        protocol, data_dir, "P01", sim, seed=5, robot_factory=FakeRobot(), new_session=True
+    )
     assert (first.status, second.status) == ("complete", "complete")
     abort(second.info.path)  # S2's tuning is complete, but the session was abandoned
     assert len(storage.read_rows(second.info.path, TUNED)) == len(protocol.order)

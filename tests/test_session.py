@@ -324,9 +324,33 @@ def test_an_unfinished_session_must_be_resumed_or_replaced(
 def test_a_complete_session_is_never_overwritten(protocol: Protocol, data_dir: Path) -> None:
     first = simulate(protocol, data_dir).info.path
     before = {p.name: p.read_bytes() for p in first.iterdir()}
-    second = simulate(protocol, data_dir)
+    second = simulate(protocol, data_dir, new_session=True, reason="the robot was recalibrated")
     assert second.info.session == "S2"
+    assert second.info.meta["new_session"] == {
+        "after": ["S1"],
+        "reason": "the robot was recalibrated",
+    }
     assert {p.name: p.read_bytes() for p in first.iterdir()} == before
+
+
+def test_a_finished_participant_is_not_tuned_again_unless_asked(
+    protocol: Protocol, data_dir: Path
+) -> None:
+    simulate(protocol, data_dir)
+    with pytest.raises(OptoError, match="P01 already has a complete tuning: S1") as caught:
+        simulate(protocol, data_dir, seed=2)
+    assert "--new-session" in (caught.value.hint or "")
+    assert "opto evaluate --participant P01" in (caught.value.hint or "")
+    assert [p.name for p in (data_dir / "P01").iterdir() if p.is_dir()] == ["S1"]
+
+
+def test_an_id_that_differs_only_in_case_is_refused(protocol: Protocol, data_dir: Path) -> None:
+    simulate(protocol, data_dir, pid="P01")
+    for kind in ("full", "evaluation"):
+        with pytest.raises(OptoError, match="p01 differs only in case from the existing") as e:
+            simulate(protocol, data_dir, pid="p01", kind=kind, new_session=True)
+        assert "Use P01" in (e.value.hint or "")
+    assert sorted(p.name for p in data_dir.iterdir()) == ["P01"]
 
 
 def test_resume_refuses_another_protocol_or_seed(

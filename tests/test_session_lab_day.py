@@ -55,7 +55,7 @@ def test_a_simulated_session_never_replaces_the_real_one(
     assert meta["answers"] == "simulated" and meta["pilot"] is True
     meta.update(answers="keyboard", answer_sources=["keyboard"], pilot=False)  # as typed
     meta_path.write_text(json.dumps(meta))
-    pilot = simulate(protocol, data_dir, "P01", seed=2)
+    pilot = simulate(protocol, data_dir, "P01", seed=2, new_session=True)
     assert pilot.info.session == "S2" and pilot.info.meta["pilot"] is True
     listed = runner.invoke(app, ["sessions", str(data_dir)])
     assert listed.exit_code == 0, listed.output

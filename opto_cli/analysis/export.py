@@ -50,6 +50,7 @@ UNITS: dict[str, str] = {
     "robot_active": "s",
     "person_active": "s",
     "seconds": "s",
+    "session_minutes": "min",
     "pct": "%",
 }
 """Units of measured columns (a parameter's unit comes from the protocol; `pct` is a suffix)."""
@@ -58,6 +59,9 @@ DESCRIPTIONS: dict[str, str] = {
     "participant": "participant id",
     "session": "session id (S1, S2, …)",
     "sessions": "the participant's sessions used, separated by ;",
+    "pilot": "a pilot (--pilot, or answered by a simulated participant), not study data",
+    "answers": "who answered: keyboard, file or simulated (+-joined when it changed)",
+    "session_minutes": "the tuning session at the console, over all its runs (pauses left out)",
     "handover": "handover number within the session, in the order run",
     "phase": "practice_before, tuning, practice_after or evaluation",
     "parameter": "tuning: the parameter tuned; evaluation: the one moved",
@@ -120,7 +124,10 @@ def summary_table(per_participant: pd.DataFrame) -> pd.DataFrame:
 
 
 def trials_table(
-    handovers: pd.DataFrame, choices: pd.DataFrame, evaluation: pd.DataFrame
+    handovers: pd.DataFrame,
+    choices: pd.DataFrame,
+    evaluation: pd.DataFrame,
+    labels: pd.DataFrame | None = None,
 ) -> pd.DataFrame:
     """trials.csv: one row per handover, with the answer given about its pair.
 
@@ -158,6 +165,9 @@ def trials_table(
         *schema[schema.index("success") :],
     ]
     out = h.loc[:, columns].astype({"chosen": "boolean", "tuned_handover": "boolean"})
+    if labels is not None:  # whether a pilot, and who answered: beside the ids
+        out = out.merge(labels.loc[:, ["participant", "pilot", "answers"]], on="participant")
+        out = out.loc[:, [*keys, "pilot", "answers", *columns[2:]]]
     return out.sort_values([*keys, "handover"], kind="stable").reset_index(drop=True)
 
 
@@ -295,7 +305,7 @@ def write_sav(
     }
     for column in df.columns:
         series = df[column]
-        if column in ("success", "chosen", "tuned_handover"):
+        if column in ("success", "chosen", "tuned_handover", "pilot"):
             df[column] = series.astype("Float64").astype(float)
             labels[column] = yes_no
         elif column in PARAMETERS:

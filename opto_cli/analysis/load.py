@@ -107,6 +107,7 @@ def load_study(
     protocol: Path | None = None,
     allow_mixed_protocols: bool = False,
     instruments: Instruments | None = None,
+    use: str | Mapping[str, str] | None = None,
 ) -> Study:
     """Every usable session under `root` (any depth), checked and typed; see the module doc."""
     if not root.is_dir():
@@ -131,7 +132,8 @@ def load_study(
             f"every session under {root} was skipped as malformed: "
             + "; ".join(f"{s.what}: {s.problem}" for s in skipped[:3])
         )
-    used, notes = select.choose_used([included[i] for i in good])
+    used, not_used, notes = select.choose_used([included[i] for i in good], use)
+    left_out = sorted([*left_out, *not_used])
     used_ids = [i for i in good if included[i].key in used]
     tagged = {t: _tag(frames[t], included, used_ids) for t in READ}
     choice_log = tagged[CHOICES]
@@ -211,12 +213,38 @@ def _read_tables(
 
 
 def _sessions_table(root: Path, sessions: Sequence[SessionFolder]) -> pd.DataFrame:
-    columns = ["participant", "session", "kind", "status", "path", "protocol_sha256"]
-    rows = [
-        (s.participant, s.session, s.kind, s.status, s.path.relative_to(root).as_posix(), s.sha256)
-        for s in sessions
+    """One row per used session: who answered, whether a pilot, which tuning an evaluation
+    session evaluated, and its length at the console over all its runs (`elapsed`, seconds)."""
+    columns = [
+        "participant",
+        "session",
+        "kind",
+        "status",
+        "path",
+        "protocol_sha256",
+        "pilot",
+        "answers",
+        "source_session",
+        "elapsed",
     ]
-    return pd.DataFrame(rows, columns=columns)
+    rows = []
+    for s in sessions:
+        elapsed = s.meta.get("elapsed")
+        rows.append(
+            (
+                s.participant,
+                s.session,
+                s.kind,
+                s.status,
+                s.path.relative_to(root).as_posix(),
+                s.sha256,
+                s.pilot,
+                "+".join(storage.answer_sources(s.meta)),
+                str(s.meta.get("source_session") or ""),
+                float(elapsed) if isinstance(elapsed, int | float) else np.nan,
+            )
+        )
+    return pd.DataFrame(rows, columns=columns).astype({"pilot": bool, "elapsed": float})
 
 
 def _tag(

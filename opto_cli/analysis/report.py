@@ -145,19 +145,43 @@ def sections(stats: Stats) -> list[Section]:
 
 
 def _data(data: DataUsed, stats: Stats) -> Section:
+    """The report's first lines: every session used, every one left out and why, who is a
+    pilot or simulated, and the protocol."""
     protocols = ", ".join(f"{p.name} (sha256 {p.sha256[:12]})" for p in stats.protocols)
+    used = [
+        k + (f" (evaluates {data.evaluates[k]})" if k in data.evaluates else "")
+        for k in data.sessions
+    ]
     overview = [
+        f"Sessions used ({len(used)}): {', '.join(used)}.",
+        f"Left out ({len(data.left_out)}): {', '.join(data.left_out)}."
+        if data.left_out
+        else "Left out: none.",
+        f"Participants: {data.participants}{pilot_words(data)}.",
         f"Protocol: {protocols}.",
-        f"Participants: {data.participants}; sessions used: {len(data.sessions)}.",
     ]
     simulated = [n for n in stats.data.notes if n.startswith(SIMULATED_STUDY)]
     if simulated:  # the report's first line: these are not study data
         overview.insert(0, simulated[0])
-    if data.left_out:
-        overview.append(f"Left out: {', '.join(data.left_out)}.")
     for s in data.skipped:
         overview.append(f"Skipped as malformed: {s.what}: {s.problem}")
     return Section("Data", (), [], overview)
+
+
+def pilot_words(data: DataUsed) -> str:
+    """`` (7 of them pilots, simulated: P02, P03, …)``: who in the figures is not study data."""
+    if not data.pilots:
+        return ""
+    sim = set(data.simulated)
+    parts = []
+    if sim:
+        parts.append(f"simulated: {', '.join(p for p in data.pilots if p in sim)}")
+    other = [p for p in data.pilots if p not in sim]
+    if other:
+        parts.append(f"pilot: {', '.join(other)}")
+    n = len(data.pilots)
+    everyone = "all pilots" if n == data.participants else f"{n} of them pilot{'s' * (n > 1)}"
+    return f" ({everyone}, not study data; {'; '.join(parts)})"
 
 
 def _success(stats: Stats) -> Section:
@@ -173,10 +197,21 @@ def _success(stats: Stats) -> Section:
         [
             ("success rate (%)", str(sr.rate.n), mean_sd(sr.rate, 2, 100), span(sr.rate, 2, 100)),
             ("handovers", str(per.n), mean_sd(per, 1), span(per)),
+            *(
+                [("session (min)", str(m.n), mean_sd(m, 1), span(m, 1))]
+                if (m := stats.session_minutes) is not None and m.n
+                else []
+            ),
         ],
         [
             f"Failed handovers: {sr.failed} of {sr.handovers}" + (f" ({why})." if why else "."),
-            "Success rate: 1 − failed / all handovers of the participant, every phase.",
+            "Success rate: 1 − failed / all handovers of the participant, every phase."
+            + (
+                " Session: the tuning session at the console, every run counted, pauses "
+                "between runs left out."
+                if stats.session_minutes is not None and stats.session_minutes.n
+                else ""
+            ),
         ],
     )
 
@@ -244,16 +279,30 @@ def _evaluation(stats: Stats, label: Callable[[str], str]) -> Section:
         (label(name), str(e.trials), str(e.participants), str(e.correct), num(e.share))
         for name, e in ev.per_parameter.items()
     ]
-    score, trials = ev.score, ev.score.trials
-    out_of = num(trials.max, 0) if trials.min == trials.max else span(trials)
+    score = ev.score
+    per = [
+        f"{mean_sd(summary)} named own out of {trials} trials (n = {summary.n})"
+        for trials, summary in score.by_trials.items()
+    ]
+    alone = [
+        f"{mean_sd(summary)} named own out of {n} trials" for n, summary in score.by_trials.items()
+    ]
+    if len(per) > 1:
+        line = (
+            "Score per participant, by their number of trials (never pooled): "
+            + "; ".join(per)
+            + f". As a share of their trials: {mean_sd(score.share)} (n = {score.correct.n})."
+        )
+    else:
+        line = (
+            f"Score per participant: {alone[0] if alone else '–'}; "
+            f"as a share of their trials {mean_sd(score.share)} (n = {score.correct.n})."
+        )
     return Section(
         "Evaluation: naming one's own handover",
         ("moved parameter", "trials", "participants", "named own", "share"),
         rows,
-        [
-            f"Score per participant: {mean_sd(score.correct)} named own out of {out_of} trials; "
-            f"as a share of their trials {mean_sd(score.share)} (n = {score.correct.n})."
-        ],
+        [line],
     )
 
 

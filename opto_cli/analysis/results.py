@@ -51,11 +51,20 @@ class DataUsed:
     left_out: tuple[str, ...]
     skipped: tuple[Skipped, ...]
     notes: tuple[str, ...]
+    pilots: tuple[str, ...] = ()
+    """Participants analysed from a pilot session (`--include-pilot`, or a simulated study)."""
+    simulated: tuple[str, ...] = ()
+    """Of those, the ones a simulated participant answered."""
+    evaluates: Mapping[str, str] = field(default_factory=dict)
+    """Each used evaluation session (`opto evaluate`) and the tuning it evaluated."""
 
     def as_dict(self) -> dict[str, Any]:
         return {
             "participants": self.participants,
             "sessions": list(self.sessions),
+            "evaluates": dict(self.evaluates),
+            "pilots": list(self.pilots),
+            "simulated": list(self.simulated),
             "left_out": list(self.left_out),
             "skipped": [{"what": s.what, "problem": s.problem} for s in self.skipped],
             "notes": list(self.notes),
@@ -166,12 +175,16 @@ class EvaluationScore:
     correct: Summary
     trials: Summary
     share: Summary
+    by_trials: Mapping[int, Summary] = field(default_factory=dict)
+    """The score (trials named correctly) of the participants with each number of trials:
+    a score out of 5 and one out of 10 are never pooled."""
 
     def as_dict(self) -> dict[str, Any]:
         return {
             **self.correct.as_dict(),
             "trials": self.trials.as_dict(),
             "share": self.share.as_dict(),
+            "by_trials": {str(k): v.as_dict() for k, v in self.by_trials.items()},
         }
 
 
@@ -253,6 +266,9 @@ class Stats:
     """Sessions whose robot recorded no activity timeline (`--robot manual`)."""
     sample: desc.Sample | None = None
     """Who took part: n, age, gender and handedness (participant.json)."""
+    session_minutes: Summary | None = None
+    """Each participant's tuning session at the console, in minutes, over all its runs
+    (session.json `elapsed`: pauses between runs left out)."""
 
     def as_dict(self) -> dict[str, Any]:
         tree = {
@@ -269,6 +285,7 @@ class Stats:
             "fluency": {k: v.as_dict() for k, v in self.fluency.items()},
             "fluency_not_measured": list(self.fluency_not_measured),
             "sample": self.sample.as_dict() if self.sample else None,
+            "session_minutes": self.session_minutes.as_dict() if self.session_minutes else None,
             "questionnaires": self.questionnaires.as_dict() if self.questionnaires else None,
             "correlations": (
                 {k: v.as_dict() for k, v in self.correlations.items()}
@@ -346,13 +363,7 @@ def analyse(study: Study) -> Results:
         opto_version=__version__,
         protocols=tuple(ProtocolUsed(p.name, p.sha256, p.sessions) for p in study.protocols),
         parameters={name: info[name] for name in order},
-        data=DataUsed(
-            participants=len(study.participants),
-            sessions=tuple(f"{r.participant}/{r.session}" for r in study.sessions.itertuples()),
-            left_out=tuple(study.left_out),
-            skipped=tuple(study.skipped),
-            notes=tuple(notes),
-        ),
+        data=_data_used(study, notes),
         handovers=HandoverCount(
             int(success["handovers"].sum()), desc.summary(success["handovers"])
         ),
@@ -365,6 +376,7 @@ def analyse(study: Study) -> Results:
         correlations=correlations,
         fluency_not_measured=tuple(unmeasured),
         sample=desc.sample(study.participant_info, study.participants),
+        session_minutes=desc.summary(_session_minutes(study.sessions)["session_minutes"]),
     )
     per_participant = _per_participant(
         study, success, per_parameter, totals, tuned, scores, flu, wide_scores, order
@@ -378,8 +390,55 @@ def analyse(study: Study) -> Results:
         parameters=study.parameters,
         order=order,
         notes=tuple(notes),
-        trials=export.trials_table(study.handovers, study.choices, study.evaluation),
+        trials=export.trials_table(
+            study.handovers, study.choices, study.evaluation, _labels(study.sessions)
+        ),
     )
+
+
+def _data_used(study: Study, notes: Sequence[str]) -> DataUsed:
+    s = study.sessions
+    keys = [f"{r.participant}/{r.session}" for r in s.itertuples()]
+    pilots = sorted(set(s.loc[s["pilot"], "participant"]))
+    simulated = sorted(set(s.loc[s["answers"].str.contains("simulated"), "participant"]))
+    evaluates = {
+        f"{p}/{session}": f"{p}/{source}"
+        for p, session, kind, source in zip(
+            s["participant"], s["session"], s["kind"], s["source_session"], strict=True
+        )
+        if kind == "evaluation" and source
+    }
+    return DataUsed(
+        participants=len(study.participants),
+        sessions=tuple(keys),
+        left_out=tuple(study.left_out),
+        skipped=tuple(study.skipped),
+        notes=tuple(notes),
+        pilots=tuple(pilots),
+        simulated=tuple(simulated),
+        evaluates=evaluates,
+    )
+
+
+def _session_minutes(sessions: pd.DataFrame) -> pd.DataFrame:
+    """Per participant: the used tuning session's minutes at the console, all runs counted."""
+    full = sessions[sessions["kind"] == "full"]
+    return pd.DataFrame(
+        {"participant": full["participant"], "session_minutes": full["elapsed"] / 60.0}
+    )
+
+
+def _labels(sessions: pd.DataFrame) -> pd.DataFrame:
+    """Per participant: whether a pilot, and who answered (every file carries both)."""
+    grouped = sessions.groupby("participant", sort=True)
+    return pd.DataFrame(
+        {
+            "pilot": grouped["pilot"].any(),
+            "answers": grouped["answers"].agg(
+                lambda a: "+".join(dict.fromkeys("+".join(a).split("+")))
+            ),
+        }
+    ).reset_index()
 
 
 def _success_rate(success: pd.DataFrame, failures: pd.DataFrame) -> SuccessRate:
@@ -436,6 +495,10 @@ def _evaluation(by_parameter: pd.DataFrame, scores: pd.DataFrame) -> Evaluation:
             correct=desc.summary(scores["correct"]),
             trials=desc.summary(scores["trials"]),
             share=desc.summary(scores["correct"] / scores["trials"]),
+            by_trials={
+                int(n): desc.summary(scores.loc[scores["trials"] == n, "correct"])
+                for n in sorted(scores["trials"].unique())
+            },
         ),
     )
 
@@ -491,6 +554,8 @@ def _per_participant(
     sessions = study.sessions.groupby("participant", sort=True)["session"].agg(";".join)
     out = pd.DataFrame({"participant": study.participants})
     out = out.merge(sessions.rename("sessions").reset_index(), on="participant", how="left")
+    out = out.merge(_labels(study.sessions), on="participant", how="left")
+    out = out.merge(_session_minutes(study.sessions), on="participant", how="left")
     out = out.merge(success, on="participant", how="left")
     out = out.merge(
         totals.rename(columns={"comparisons": "comparisons_total", "seconds": "seconds_total"}),

@@ -8,8 +8,9 @@
 - Pilots (`--pilot`, and every session a simulated participant answered) are left out, each
   named with why, unless `include_pilot`; a folder of pilots only (`opto simulate cohort`) is a
   simulated study: all of it is used and `SIMULATED_STUDY` is among the notes.
-- Per participant, the latest full session (`kind` "full") and every evaluation session; a
-  real session is always preferred to a pilot (a pilot never replaces a real session).
+- Per participant, one full session (`kind` "full", a tuning) and the evaluation sessions of
+  that tuning; a real session is always preferred to a pilot (a pilot never replaces a real
+  session). Two tunings of one participant are refused unless `--use` says which.
 
 The protocol: a format-2 `session.json` carries its protocol's text, checked against the
 recorded sha256 (a mismatch makes the session malformed) and parsed once per sha256; no
@@ -233,30 +234,128 @@ def pilot_reason(s: SessionInfo) -> str:
     return "pilot (--include-pilot analyses it)"
 
 
-def choose_used(sessions: Sequence[SessionFolder]) -> tuple[set[str], list[str]]:
-    """Per participant, the latest full session and every evaluation session (their keys).
+USE_HINT = (
+    "Say which tuning to use: --use latest, --use first, or --use P01/S1,P04/S3 (the others "
+    "are listed as left out, with why)."
+)
 
-    A real session always wins over a pilot: the latest real full session is used, a pilot
-    only when the participant has no real one.
+
+def parse_use(text: str | None) -> str | dict[str, str] | None:
+    """`--use`: `latest`, `first`, or sessions `P01/S1,P04/S3` (by participant); else an error."""
+    if text is None:
+        return None
+    cleaned = text.strip()
+    if cleaned.lower() in ("latest", "first"):
+        return cleaned.lower()
+    chosen: dict[str, str] = {}
+    for item in (part.strip() for part in cleaned.split(",")):
+        participant, sep, session = item.partition("/")
+        if not (sep and PARTICIPANT_ID.fullmatch(participant) and SESSION_ID.fullmatch(session)):
+            raise OptoError(
+                f"--use {text!r}: {item!r} is not latest, first or a session such as P01/S1",
+                hint=USE_HINT,
+            )
+        if chosen.get(participant, session) != session:
+            raise OptoError(f"--use names two sessions of {participant}", hint=USE_HINT)
+        chosen[participant] = session
+    return chosen
+
+
+def _describe(s: SessionFolder) -> str:
+    """`S3 (ended 2026-12-16; new session: 'the gripper slipped')`."""
+    parts = []
+    ended = str(s.meta.get("ended_at") or s.meta.get("updated_at") or "")[:10]
+    if ended:
+        parts.append(f"ended {ended}")
+    asked = s.meta.get("new_session")
+    if isinstance(asked, dict) and asked.get("reason"):
+        parts.append(f"new session: {asked['reason']!r}")
+    return s.session + (f" ({'; '.join(parts)})" if parts else "")
+
+
+def choose_used(
+    sessions: Sequence[SessionFolder], use: str | Mapping[str, str] | None = None
+) -> tuple[set[str], list[str], list[str]]:
+    """Per participant, one tuning (full session) and the evaluation sessions of that tuning.
+
+    Returns the used keys, the left-out sessions with why, and notes. A real session always
+    wins over a pilot. A participant with more than one full session to choose from is refused
+    unless `use` says which: `latest`, `first`, or a session per participant. An evaluation
+    session (`opto evaluate`) counts only with the tuning it evaluated (`source_session`).
     """
     by_participant: dict[str, list[SessionFolder]] = {}
     for s in sessions:
         by_participant.setdefault(s.participant, []).append(s)
     used: set[str] = set()
+    left_out: list[str] = []
     notes: list[str] = []
     if sessions and all(s.pilot for s in sessions):
         notes.append(f"{SIMULATED_STUDY} (not study data).")
+    chosen = use if isinstance(use, Mapping) else {}
+    unknown = [f"{p}/{s}" for p, s in chosen.items() if f"{p}/{s}" not in {x.key for x in sessions}]
+    if unknown:
+        raise OptoError(
+            f"--use names {', '.join(unknown)}, which is not among the sessions analysed",
+            hint="Full sessions of the participants: "
+            + ", ".join(s.key for s in sessions if s.kind == "full")[:400],
+        )
+    ambiguous: list[str] = []
     for participant, ss in sorted(by_participant.items()):
-        full = sorted((s for s in ss if s.kind == "full"), key=lambda s: (not s.pilot, s.number))
-        for s in full[:-1]:
-            later = "real" if s.pilot and not full[-1].pilot else "later"
-            notes.append(
-                f"{s.key} not used: {full[-1].key} is {participant}'s {later} full session"
-            )
-        if full:
-            used.add(full[-1].key)
-        used.update(s.key for s in ss if s.kind == "evaluation")
-    return used, notes
+        full = sorted((s for s in ss if s.kind == "full"), key=lambda s: s.number)
+        real = [s for s in full if not s.pilot]
+        candidates = real or full
+        for s in full:
+            if s not in candidates:
+                left_out.append(f"{s.key} (a pilot: {participant} has a real session)")
+        pick: SessionFolder | None = None
+        if participant in chosen:
+            pick = next((s for s in full if s.session == chosen[participant]), None)
+            if pick is None:
+                raise OptoError(
+                    f"--use {participant}/{chosen[participant]} is not a full session (a tuning)",
+                    hint=USE_HINT,
+                )
+        elif len(candidates) > 1:
+            if use in ("latest", "first"):
+                pick = candidates[-1] if use == "latest" else candidates[0]
+            else:
+                ambiguous.append(
+                    f"{participant} has {len(candidates)} tunings: "
+                    + ", ".join(_describe(s) for s in candidates)
+                )
+                continue
+        elif candidates:
+            pick = candidates[0]
+        for s in candidates:
+            if pick is not None and s is not pick:
+                how = f"--use {use if isinstance(use, str) else pick.key}"
+                left_out.append(f"{s.key} (another tuning of {participant}: {how} uses {pick.key})")
+        if pick is not None:
+            used.add(pick.key)
+        for s in ss:
+            if s.kind != "evaluation":
+                continue
+            source = s.meta.get("source_session")
+            if pick is not None and (source == pick.session or source is None):
+                used.add(s.key)
+                if source is None:
+                    notes.append(
+                        f"{s.key} does not say which tuning it evaluated: used with {pick.key}"
+                    )
+            elif pick is None:
+                what = f"evaluates {participant}/{source}" if source else "names no tuning"
+                left_out.append(f"{s.key} ({what}: no tuning of {participant} is analysed)")
+            else:
+                left_out.append(
+                    f"{s.key} (evaluates {participant}/{source}, not the tuning used: {pick.key})"
+                )
+    if ambiguous:
+        raise OptoError(
+            "more than one tuning for a participant, and which to use is not given: "
+            + "; ".join(ambiguous),
+            hint=USE_HINT,
+        )
+    return used, left_out, notes
 
 
 # -- protocols -------------------------------------------------------------------------------

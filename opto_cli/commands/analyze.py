@@ -72,6 +72,14 @@ def analyze(
     participants: Annotated[
         str | None, typer.Option("--participants", help="Only these, comma-separated: P01,P02.")
     ] = None,
+    use: Annotated[
+        str | None,
+        typer.Option(
+            "--use",
+            help="Which tuning of a participant tuned more than once: latest, first, or "
+            "sessions such as P01/S1,P04/S3 (default: refuse, naming them).",
+        ),
+    ] = None,
     protocol: Annotated[
         Path | None,
         typer.Option(
@@ -116,6 +124,7 @@ def analyze(
             protocol=protocol,
             allow_mixed_protocols=allow_mixed_protocols,
             instruments=instruments,
+            use=select.parse_use(use),
         )
         for s in study.skipped:
             err_console.print(f"Skipped {s.what}: {s.problem}", soft_wrap=True)

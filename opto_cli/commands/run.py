@@ -31,7 +31,14 @@ from opto_cli.commands.display import RichDisplay, minutes, summary_table
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol, load_protocol
 from opto_cli.robot import Robot
-from opto_cli.session import Outcome, check_info, run_session, stop_signals, unfinished
+from opto_cli.session import (
+    Outcome,
+    check_info,
+    check_start,
+    run_session,
+    stop_signals,
+    unfinished,
+)
 from opto_cli.vocab import EVALUATION, HANDOVERS, TUNED
 
 ChoicesOption = Annotated[
@@ -54,7 +61,16 @@ ResumeOption = Annotated[
 NewOption = Annotated[
     bool,
     typer.Option(
-        "--new-session", help="Start a new session; an unfinished one is kept, marked aborted."
+        "--new-session",
+        help="Start a new session: an unfinished one is kept, marked aborted; a participant "
+        "whose tuning is complete is tuned again only with it.",
+    ),
+]
+ReasonOption = Annotated[
+    str | None,
+    typer.Option(
+        "--reason",
+        help="With --new-session: why (recorded in session.json; the keyboard asks for it).",
     ),
 ]
 
@@ -123,6 +139,7 @@ def run(
     seed: SeedOption = None,
     resume: ResumeOption = False,
     new_session: NewOption = False,
+    reason: ReasonOption = None,
     gui: GuiOption = False,
     robot: RobotOption = "simulated",
     robot_log: RobotLogOption = None,
@@ -153,6 +170,7 @@ def run(
         robot_log,
         pilot,
         info or [],
+        reason,
     )
 
 
@@ -168,6 +186,7 @@ def evaluate(
     seed: SeedOption = None,
     resume: ResumeOption = False,
     new_session: NewOption = False,
+    reason: ReasonOption = None,
     gui: GuiOption = False,
     robot: RobotOption = "simulated",
     robot_log: RobotLogOption = None,
@@ -200,14 +219,16 @@ def evaluate(
         robot,
         robot_log,
         pilot,
+        None,
+        reason,
     )
 
 
 def list_sessions(
     data: Annotated[Path, typer.Argument(help="Data folder.")] = Path("data"),
 ) -> None:
-    """A table of participants and sessions: status, phase, handovers (and how many failed),
-    pairs compared so far, who answered, whether a pilot.
+    """A table of participants and sessions: status (and phase), handovers (and how many failed),
+    pairs compared so far, minutes at the console over all runs, who answered, whether a pilot.
 
     Example: opto sessions data/
     """
@@ -216,22 +237,22 @@ def list_sessions(
     if not rows:
         console.print(Text(f"No sessions under {data}."))
         return
+    # the title on its own line: a long path wraps there, never widening the table
+    console.print(Text(f"Sessions in {data} (updated: UTC)", style="italic"), soft_wrap=True)
     table = Table(
-        title=Text(f"Sessions in {data} (updated: UTC)"),
-        title_justify="left",
         box=box.SIMPLE_HEAD,
         show_edge=False,
         pad_edge=False,
         padding=0,
     )
-    # Whole headers at 80 columns: the failed count rides in the handovers cell, "pairs" are the
-    # comparisons answered, and a cell (never a header) wraps when the terminal is narrow.
-    numbers = ("handovers", "pairs")
+    # Whole headers at 80 columns: the failed count rides in the handovers cell, an unfinished
+    # session's phase in its status cell, "pairs" are the comparisons answered, and a cell
+    # (never a header) wraps when the terminal is narrow.
+    numbers = ("handovers", "pairs", "min")
     for col in (
         "participant",
         "session",
         "status",
-        "phase",
         *numbers,
         "answers",
         "pilot",
@@ -240,7 +261,7 @@ def list_sessions(
         table.add_column(
             col,
             justify="right" if col in numbers else "left",
-            no_wrap=col in ("participant", "session", "status", "answers", "pilot"),
+            no_wrap=col in ("participant", "session", "min", "answers", "pilot", "updated"),
             min_width=len(col),
         )
     for row in rows:
@@ -249,10 +270,10 @@ def list_sessions(
             *cells(
                 row.participant,
                 row.session if row.kind == "full" else f"{row.session} {row.kind[:4]}",
-                _status(row.status) if not row.problem else styled("[red]unreadable[/]"),
-                row.phase,
+                _status(row.status, row.phase) if not row.problem else styled("[red]unreadable[/]"),
                 handovers,
                 str(row.comparisons),
+                _session_minutes(row.seconds),
                 row.answers,
                 "yes" if row.pilot else "",
                 row.updated[5:16].replace("T", " "),
@@ -262,6 +283,13 @@ def list_sessions(
     for row in rows:
         if row.problem:
             console.print(Text(f"{row.participant}/{row.session} unreadable: {row.problem}"))
+
+
+def _session_minutes(seconds: float) -> str:
+    """`opto sessions`' min column: minutes at the console over all runs (`<1`, or blank)."""
+    if not seconds:
+        return ""
+    return "<1" if seconds < 30 else str(round(seconds / 60))
 
 
 def _run(
@@ -279,12 +307,20 @@ def _run(
     robot_log: Path | None = None,
     pilot: bool = False,
     info_pairs: list[str] | None = None,
+    reason: str | None = None,
 ) -> None:
     with user_errors():
         protocol = load_protocol(protocol_file)
         answers = _answers(protocol, choices, simulated, seed)
         info = check_info(protocol, _pairs(info_pairs or []))
+        if reason is not None and not new_session:
+            raise OptoError("--reason goes with --new-session", hint="Add --new-session.")
+        # refused before anyone is asked anything (run_session checks again, under the lock)
+        check_start(protocol, data, participant_id, kind, resume, new_session)
         keyboard = choices is None and not simulated and sys.stdin.isatty()
+        folder = data / participant_id
+        if keyboard and new_session and reason is None and storage.session_folders(folder):
+            reason = ask("Why a new session? (recorded in session.json): ").strip()
         if keyboard and not resume and not unfinished(data / participant_id, kind):
             info = _ask_info(protocol, data, participant_id, info)
         factory = _robot(robot, robot_log, gui, data / participant_id, kind, resume)
@@ -305,6 +341,7 @@ def _run(
             robot_factory=factory,
             pilot=pilot,
             info=info,
+            reason=reason,
         )
         _report(outcome, protocol)
 
@@ -452,9 +489,13 @@ def _summary_lines(info: storage.SessionInfo, protocol: Protocol) -> list[str]:
     return lines
 
 
-def _status(status: str) -> Text:
+def _status(status: str, phase: str = "") -> Text:
+    """`complete`, or an unfinished session's status with its phase: `paused (tuning)`."""
     colour = {"complete": "green", "paused": "yellow", "running": "cyan", "aborted": "red"}
-    return Text(status, style=colour.get(status, "white"))
+    text = Text(status, style=colour.get(status, "white"))
+    if phase and phase not in ("-", "done"):
+        text.append(f" ({phase})")
+    return text
 
 
 def _report(outcome: Outcome, protocol: Protocol) -> None:

@@ -4,18 +4,21 @@ from __future__ import annotations
 
 import json
 import shutil
+from decimal import Decimal
 from pathlib import Path
 
 import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from opto_cli.analysis import load, select
+from opto_cli.analysis import load, report, results, select
 from opto_cli.analysis.rules import ChoiceLogError, effective_choices
 from opto_cli.cli import app
 from opto_cli.errors import OptoError
 from opto_cli.protocol import load_protocol
+from opto_cli.storage import read_rows
 from opto_cli.testing import synthetic
+from opto_cli.vocab import TUNED
 
 FIXTURES = Path(__file__).resolve().parent.parent / "fixtures"
 STUDY = FIXTURES / "study"
@@ -229,13 +232,43 @@ def test_a_protocol_that_cannot_be_found_asks_for_it(make_study, tmp_path) -> No
     assert "was not found" in result.stderr and "--protocol FILE" in result.stderr
 
 
-def test_the_later_full_session_counts_and_evaluation_sessions_add_trials(make_study) -> None:
-    root = make_study("P01")
+def test_two_tunings_of_one_participant_are_refused_unless_told_which(make_study) -> None:
+    root = make_study("P01", "P02")
     make_study("P01", seed=9)  # a second full run: P01/S2
-    study = load.load_study(root)
-    assert study.sessions["session"].tolist() == ["S2"]
-    notes = [n for n in study.notes if not n.startswith(select.SIMULATED_STUDY)]
-    assert notes == ["P01/S1 not used: P01/S2 is P01's later full session"]
+    with pytest.raises(OptoError, match=r"P01 has 2 tunings: S1 .*, S2") as caught:
+        load.load_study(root)
+    assert "--use latest" in (caught.value.hint or "")
+    latest = load.load_study(root, use="latest")
+    assert latest.sessions["session"].tolist() == ["S2", "S1"]  # P01/S2, P02/S1
+    assert latest.left_out == ["P01/S1 (another tuning of P01: --use latest uses P01/S2)"]
+    first = load.load_study(root, use=select.parse_use("first"))
+    assert first.sessions["session"].tolist() == ["S1", "S1"]
+    chosen = load.load_study(root, use=select.parse_use("P01/S2"))
+    assert chosen.left_out == ["P01/S1 (another tuning of P01: --use P01/S2 uses P01/S2)"]
+    for bad in ("P01/S7", "P01/S1,P01/S2", "newest"):
+        result = runner.invoke(app, ["analyze", str(root), "--use", bad])
+        assert result.exit_code == 2 and "Traceback" not in result.output, result.output
+    refused = runner.invoke(app, ["analyze", str(root)])
+    assert refused.exit_code == 2 and "P01 has 2 tunings" in refused.stderr
+
+
+def test_an_evaluation_session_counts_only_with_the_tuning_it_evaluated(make_study) -> None:
+    root = make_study("P01")
+    tuned = {r["parameter"]: Decimal(r["value"]) for r in read_rows(root / "P01" / "S1", TUNED)}
+    synthetic.write_evaluation_session(root, load_protocol(STUDY_PROTOCOL), "P01", 4, tuned)
+    make_study("P01", seed=9)  # P01/S3: a second tuning
+    later = load.load_study(root, use="latest")
+    assert later.sessions["session"].tolist() == ["S3"]
+    assert "P01/S2 (evaluates P01/S1, not the tuning used: P01/S3)" in later.left_out
+    earlier = load.load_study(root, use="first")
+    assert earlier.sessions["session"].tolist() == ["S1", "S2"]
+    res = results.analyse(earlier)
+    assert res.stats.data.evaluates == {"P01/S2": "P01/S1"}
+    text = report.markdown(report.sections(res.stats))
+    first_lines = text.split("## Data\n\n", 1)[1].splitlines()
+    assert first_lines[0].startswith("Simulated study")
+    assert first_lines[2] == "Sessions used (2): P01/S1, P01/S2 (evaluates P01/S1)."
+    assert first_lines[4].startswith("Left out (1): P01/S3 (another tuning of P01: --use first")
 
 
 def test_the_same_session_twice_under_the_folder_is_refused(make_study) -> None:

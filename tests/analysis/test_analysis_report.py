@@ -131,12 +131,16 @@ def test_the_results_are_typed_and_stats_json_is_their_dict(
         "fluency",
         "fluency_not_measured",
         "sample",
+        "session_minutes",
         "questionnaires",
         "correlations",
     ]
     assert list(fixture_stats["data"]) == [
         "participants",
         "sessions",
+        "evaluates",
+        "pilots",
+        "simulated",
         "left_out",
         "skipped",
         "notes",
