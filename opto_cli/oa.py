@@ -5,9 +5,9 @@ says when it is done. Its whole state is a fold over the choices made so far, so
 `replay(spec, choices)` rebuilds any state exactly: resume, undo (drop the last choice) and a
 repeated pair after a failed handover are all built on it. Values are `Decimal`s from the
 protocol's strings; nothing here touches a clock or a file, and floats appear only in the `bayes`
-planner (below).
+planner and in the decisions of `study-code-float` (below).
 
-Three readings of the paper (Gupte, Suissa & Edan, Section III-B and Algorithm 1):
+Four readings of the paper (Gupte, Suissa & Edan, Section III-B and Algorithm 1):
 
 - ``printed``: Algorithm 1 as printed (loop while |o1 - o2| > s), plus the text's second rule:
   stop when the same value has won `same_choice_limit` comparisons in a row (the first L-vs-H
@@ -21,8 +21,17 @@ Three readings of the paper (Gupte, Suissa & Edan, Section III-B and Algorithm 1
   against boundaries that close in by k steps after the midpoint's k-th win, alternating sides;
   otherwise it steps as Algorithm 1; it stops when |o1 - o2| < s or when the midpoint has won
   `same_choice_limit` times as option 1 without losing as option 2 in between.
+- ``study-code-float``: the same code as it executed: in Python floats. Its decisions (did the
+  midpoint win, which way the challenger steps, the stop test `abs(option_1 - option_2) <
+  step`) are taken on doubles accumulated as the code accumulates them (`mid = (min + max)/2`,
+  a boundary `max - k*step`, a challenger `option_2 - d*step`), so a walk can stop one pair
+  early where rounding leaves a gap a hair below the step: x answered 1, 1, 1, 1 stops on 0.8
+  after 4 pairs, |0.8 - 0.825| being 0.02499999999999991 in doubles, where `study-code` shows a
+  fifth. The pairs shown and recorded stay the protocol's exact decimals: the doubles only
+  decide. It is the reading whose simulated cohorts vary in their comparison counts as the
+  paper's did (README, "The readings against the paper").
 
-A fourth reading is this project's own, beyond the paper:
+A fifth reading is this project's own, beyond the paper:
 
 - ``bayes``: a small Bayesian design for participants who answer inconsistently. The values it
   shows are the grid (min, min + s, ..., max) and the midpoint; it keeps a belief over which of
@@ -44,8 +53,9 @@ from dataclasses import dataclass, field, replace
 from decimal import Decimal
 from typing import Literal
 
-Reading = Literal["printed", "inclusive", "study-code", "bayes"]
-READINGS: tuple[Reading, ...] = ("printed", "inclusive", "study-code", "bayes")
+Reading = Literal["printed", "inclusive", "study-code", "study-code-float", "bayes"]
+READINGS: tuple[Reading, ...] = ("printed", "inclusive", "study-code", "study-code-float", "bayes")
+STUDY_CODE_READINGS: tuple[Reading, ...] = ("study-code", "study-code-float")
 BAYES_MAX_VALUES = 33
 """The `bayes` reading plans over every pair of values; it refuses ranges of more values."""
 StopReason = Literal["converged", "same_choice"]
@@ -127,6 +137,9 @@ class State:
     midpoint_wins: int = 0
     midpoint_run: int = 0
     side: Literal["low", "high"] = "low"
+    # `study-code-float`: the two options as the study's code held them (IEEE-754 doubles).
+    double_1: float = 0.0
+    double_2: float = 0.0
 
     @property
     def done(self) -> bool:
@@ -163,6 +176,8 @@ def start(spec: Spec) -> State:
         option_2=spec.maximum,
         low=spec.minimum,
         high=spec.maximum,
+        double_1=float(spec.minimum),
+        double_2=float(spec.maximum),
     )
 
 
@@ -175,7 +190,7 @@ def choose(state: State, choice: int) -> State:
     c: Choice = 1 if choice == 1 else 2
     record = Comparison(state.option_1, state.option_2, c)
     history = (*state.history, record)
-    if state.spec.reading == "study-code":
+    if state.spec.reading in STUDY_CODE_READINGS:
         return _study_code_step(state, c, history)
     if state.spec.reading == "bayes":
         return _bayes_step(state, history)
@@ -252,33 +267,48 @@ def _algorithm_1_step(state: State, choice: Choice, history: tuple[Comparison, .
 
 
 def _study_code_step(state: State, choice: Choice, history: tuple[Comparison, ...]) -> State:
+    """`study-code` on exact decimals; `study-code-float` takes every decision on the doubles
+    the study's code held, and moves the decimals (what is shown) the same way."""
     spec = state.spec
     s, mid = spec.step, spec.midpoint
     o1, o2 = state.option_1, state.option_2
     wins, run, side = state.midpoint_wins, state.midpoint_run, state.side
+    floats = spec.reading == "study-code-float"
+    fs = float(spec.step)
+    fmid = (float(spec.minimum) + float(spec.maximum)) / 2
+    f1, f2 = state.double_1, state.double_2
 
     if not state.history:  # (min, max): the winner plays the midpoint; remember its side
         side = "low" if choice == 1 else "high"
         o1, o2 = (o1 if choice == 1 else o2), mid
+        f1, f2 = (f1 if choice == 1 else f2), fmid
     else:
-        winner = o1 if choice == 1 else o2
-        d = s if o1 < o2 else -s
-        if winner == mid:
+        if floats:
+            midpoint_won = (f1 if choice == 1 else f2) == fmid
+            dirc = 1 if f1 < f2 else -1
+        else:
+            midpoint_won = (o1 if choice == 1 else o2) == mid
+            dirc = 1 if o1 < o2 else -1
+        if midpoint_won:
             wins += 1
             run = run + 1 if choice == 1 else 0
             if side == "low":
                 o1, o2, side = mid, spec.maximum - wins * s, "high"
+                f1, f2 = fmid, float(spec.maximum) - wins * fs
             else:
                 o1, o2, side = mid, spec.minimum + wins * s, "low"
+                f1, f2 = fmid, float(spec.minimum) + wins * fs
         elif choice == 1:
-            o2 = o2 - d
+            o2 = o2 - dirc * s
+            f2 = f2 - dirc * fs
         else:
-            o1, o2 = o2, o1 + d
+            o1, o2 = o2, o1 + dirc * s
+            f1, f2 = f2, f1 + dirc * fs
 
     stop: StopReason | None = None
     if run >= spec.same_choice_limit:
         stop = "same_choice"
-    elif abs(o1 - o2) < s:
+    elif (abs(f1 - f2) < fs) if floats else (abs(o1 - o2) < s):
         stop = "converged"
     return replace(
         state,
@@ -289,6 +319,8 @@ def _study_code_step(state: State, choice: Choice, history: tuple[Comparison, ..
         midpoint_run=run,
         side=side,
         stop_reason=stop,
+        double_1=f1,
+        double_2=f2,
     )
 
 

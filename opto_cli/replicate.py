@@ -5,6 +5,13 @@ simulated Sawyer by `opto_cli.cohort` and scored by `opto_cli.analysis` (load_st
 nothing here recomputes a measure the analysis reports. Per target, `within` is the share of
 cohorts whose figure lies inside the paper's mean ± SD (or range), or, for a significance
 target, that show the paper's direction at its significance.
+
+Means alone hide what a cohort looks like, so each figure the paper reports with an SD is also
+judged on its spread (`SPREADS`): each cohort's within-cohort SD against the paper's SD (inside
+it ± its standard error at the paper's n, σ/√(2(n − 1))) and, where the paper gives one, its
+range. For the whole-number counts, `opto_cli.consistency` states what the paper's own figures
+require of 30 integers and whether the protocol's reading can give them, so a gap that no model
+could close (the paper's) is told from one the model leaves (ours).
 """
 
 from __future__ import annotations
@@ -17,10 +24,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from opto_cli import cohort
+from opto_cli import cohort, consistency
 from opto_cli.engine import Engine
 from opto_cli.protocol import Protocol
 from opto_cli.rerun import Planned, check_rerun
+
+PAPER_N = 30
 
 
 @dataclass(frozen=True)
@@ -31,6 +40,7 @@ class Target:
     high: float
     sign: int = 0  # significance targets: +1 up / above the midpoint, -1 down / below
     alpha: float = 0.0
+    percent: bool = False  # a share: shown as a percentage
 
 
 # Section V of the paper (DESIGN.md, "The paper's Results, as targets").
@@ -41,9 +51,15 @@ TARGETS: tuple[Target, ...] = (
     Target("tuning_minutes", "10–12 min", 10.0, 12.0),
     Target("handovers_per_session", "58 ± 4", 54.0, 62.0),
     Target("session_minutes", "18 ± 1.4 min", 16.6, 19.4),
-    Target("success_rate", "94.83–100%, mean 99.46%", 0.9483, 1.0),
+    Target("success_rate", "94.83–100%, mean 99.46%", 0.9483, 1.0, percent=True),
     # 22 of 30; the band is the binomial SD at n = 30
-    Target("side_centre_share", "73.33% (22 of 30)", 0.7333 - 0.0807, 0.7333 + 0.0807),
+    Target(
+        "side_centre_share",
+        "73.33% (22 of 30)",
+        0.7333 - 0.0807,
+        0.7333 + 0.0807,
+        percent=True,
+    ),
     Target("evaluation_score", "3.19 ± 0.92 of 5", 2.27, 4.11),
     Target("tuned_v_max_vs_mid", "faster than mid, p < 0.001", 0, 0, +1, 0.001),
     Target("tuned_x_vs_mid", "closer than mid, p < 0.01", 0, 0, +1, 0.01),
@@ -52,6 +68,66 @@ TARGETS: tuple[Target, ...] = (
     Target("h_idle_after_tuning", "up, p < 0.01", 0, 0, +1, 0.01),
     Target("f_del_after_tuning", "down, p < 0.01", 0, 0, -1, 0.01),
 )
+
+
+@dataclass(frozen=True)
+class Spread:
+    """A figure the paper reports per person with an SD (and maybe a range): its spread."""
+
+    name: str  # the value target it belongs to
+    mean: str  # as reported (decimal strings: their places say how they were rounded)
+    sd: str
+    span: tuple[int, int] | None = None  # the reported range
+    parameter: str | None = None  # comparison counts: whose (None with `counts`: the total)
+    counts: bool = False  # whole numbers per person (consistency of the figures applies)
+
+    @property
+    def band(self) -> tuple[float, float]:
+        """The paper's SD ± its standard error at the paper's n."""
+        sd = float(self.sd)
+        half = sd / math.sqrt(2 * (PAPER_N - 1))
+        return sd - half, sd + half
+
+
+SPREADS: tuple[Spread, ...] = (
+    Spread("comparisons_total", "19.2", "1.5", (18, 21), counts=True),
+    Spread("comparisons_z", "4.1", "0.9", parameter="z", counts=True),
+    Spread("comparisons_y", "3.2", "0.5", parameter="y", counts=True),
+    Spread("handovers_per_session", "58", "4"),
+    Spread("session_minutes", "18", "1.4"),
+    Spread("evaluation_score", "3.19", "0.92", (0, 5), counts=True),
+)
+
+
+def requirements(protocol: Protocol) -> dict[str, consistency.Requirement]:
+    """Per whole-number spread: what the paper's figures require of 30 integers, and whether
+    the counts the protocol's reading can give could produce them."""
+    import itertools
+
+    per = {name: consistency.oa_counts(protocol.spec(name)) for name in protocol.order}
+    total = tuple(sorted({sum(c) for c in itertools.product(*per.values())}))
+    out = {}
+    for sp in SPREADS:
+        if not sp.counts:
+            continue
+        reachable: tuple[int, ...] | None
+        if sp.name == "evaluation_score":
+            reachable = None  # any score 0..trials can come about
+        else:
+            reachable = per[sp.parameter] if sp.parameter else total
+        out[sp.name] = consistency.needs(sp.name, PAPER_N, sp.mean, sp.sd, reachable, sp.span)
+    return out
+
+
+def smallest_p(n: int) -> float:
+    """The smallest two-sided p an exact signed-rank test gives on n non-zero differences."""
+    return 2.0 / 2.0**n if n > 0 else 1.0
+
+
+def unreachable(participants: int) -> list[str]:
+    """The significance targets no cohort of this size can reach (their α ≤ the smallest p)."""
+    floor = smallest_p(participants)
+    return [t.name for t in TARGETS if t.sign and t.alpha <= floor]
 
 
 def score(folder: Path) -> dict[str, Any]:
@@ -81,6 +157,22 @@ def score(folder: Path) -> dict[str, Any]:
     for metric in ("h_idle", "f_del"):
         f = d["fluency"][metric]
         out[f"{metric}_after_tuning"] = (f["change"]["mean"], f["test"]["p"])
+    minutes = ends / 60.0
+    spreads = {
+        "comparisons_total": d["comparisons"]["total"]["comparisons"],
+        "comparisons_z": per["z"]["comparisons"],
+        "comparisons_y": per["y"]["comparisons"],
+        "handovers_per_session": d["handovers"]["per_participant"],
+        "session_minutes": {
+            "sd": float(minutes.std()) if len(minutes) > 1 else None,
+            "min": float(minutes.min()),
+            "max": float(minutes.max()),
+        },
+        "evaluation_score": d["evaluation"]["score"],
+    }
+    for name, summary in spreads.items():
+        for key in ("sd", "min", "max"):
+            out[f"{name}:{key}"] = summary.get(key)
     return out
 
 
@@ -112,6 +204,41 @@ def summarise(scores: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
     return out
 
 
+def _numbers(values: list[Any]) -> list[float]:
+    return [float(v) for v in values if v is not None and not math.isnan(float(v))]
+
+
+def summarise_spreads(scores: list[dict[str, Any]]) -> dict[str, dict[str, Any]]:
+    """Per spread: the paper's SD (and range), each cohort's SD and range, and the shares of
+    cohorts whose SD lies in the paper's band and whose range lies inside the paper's."""
+    out: dict[str, dict[str, Any]] = {}
+    for sp in SPREADS:
+        sds = [s.get(f"{sp.name}:sd") for s in scores]
+        lows = [s.get(f"{sp.name}:min") for s in scores]
+        highs = [s.get(f"{sp.name}:max") for s in scores]
+        lo, hi = sp.band
+        nums = _numbers(sds)
+        row: dict[str, Any] = {
+            "paper_sd": float(sp.sd),
+            "paper_range": list(sp.span) if sp.span else None,
+            "sd_band": [lo, hi],
+            "sd_mean": statistics.fmean(nums) if nums else None,
+            "sd_min": min(nums) if nums else None,
+            "sd_max": max(nums) if nums else None,
+            "sd_within": sum(v is not None and lo <= v <= hi for v in sds) / len(scores),
+            "range_min": min(_numbers(lows), default=None),
+            "range_max": max(_numbers(highs), default=None),
+            "cohorts": [[a, b, c] for a, b, c in zip(sds, lows, highs, strict=True)],
+        }
+        if sp.span:
+            row["range_inside"] = sum(
+                a is not None and b is not None and sp.span[0] <= a and b <= sp.span[1]
+                for a, b in zip(lows, highs, strict=True)
+            ) / len(scores)
+        out[sp.name] = row
+    return out
+
+
 def run(
     protocol: Protocol,
     out: Path,
@@ -120,8 +247,9 @@ def run(
     seed: int,
     engine: Engine,
     on_cohort: Callable[[int, Path], None] | None = None,
-) -> dict[str, dict[str, Any]]:
-    """K cohorts (seeds seed, seed + 1, …) into `out`, scored; writes the report files.
+) -> dict[str, Any]:
+    """K cohorts (seeds seed, seed + 1, …) into `out`, scored; writes the report files and
+    returns replication.json's content (targets, spreads, the run's n, seeds and reading).
 
     Every cohort folder already in `out` is checked first (`check`): a rerun either matches
     what is on disk or refuses before any cohort runs, so replication.json's seeds are the
@@ -136,15 +264,22 @@ def run(
         if on_cohort:
             on_cohort(k, folder)
     table = summarise(scores)
+    spreads = summarise_spreads(scores)
+    needs = {k: v.sentence for k, v in requirements(protocol).items()}
+    for name, sentence in needs.items():
+        spreads[name]["paper_requires"] = sentence
     meta = {
         "participants": participants,
         "cohorts": cohorts,
         "seeds": [seed + k for k in range(cohorts)],
+        "reading": protocol.reading,
+        "unreachable": unreachable(participants),
     }
-    (out / "replication.json").write_text(json.dumps({**meta, "targets": table}, indent=2))
-    (out / "replication.md").write_text(markdown(table, meta))
-    figure(table, out / "replication.png")
-    return table
+    report = {**meta, "targets": table, "spreads": spreads}
+    (out / "replication.json").write_text(json.dumps(report, indent=2))
+    (out / "replication.md").write_text(markdown(table, meta, spreads))
+    figure(table, spreads, meta, out / "replication.png")
+    return report
 
 
 def check(
@@ -167,43 +302,195 @@ def _fmt(v: Any) -> str:
     return "–" if v is None else f"{v:.4g}"
 
 
-def markdown(table: Mapping[str, Mapping[str, Any]], meta: Mapping[str, Any]) -> str:
+def fmt_p(p: Any) -> str:
+    """A p value as a reader wants it: 3 decimals, or below 0.001 two significant digits."""
+    if p is None or (isinstance(p, float) and math.isnan(p)):
+        return "–"
+    if p < 0.0001:
+        return "< 0.0001"
+    return f"{p:.3f}" if p >= 0.001 else f"{p:.2g}"
+
+
+def fmt_value(target: Target, v: Any, sd: bool = False) -> str:
+    """A figure in the target's own terms: a share as a percentage, else 3 significant digits
+    (an SD to 2)."""
+    if v is None or (isinstance(v, float) and math.isnan(v)):
+        return "–"
+    if target.percent:
+        return f"{100 * v:.1f}%" if not sd else f"{100 * v:.1f} pp"
+    return f"{v:.2g}" if sd and abs(v) < 1 else (f"{v:.2f}" if sd else f"{v:.3g}")
+
+
+def cell(target: Target, row: Mapping[str, Any]) -> tuple[str, str]:
+    """(mean, SD over cohorts) of one target, formatted."""
+    if row["measure"] == "p":
+        return "p " + fmt_p(row["mean"]), fmt_p(row["sd"])
+    return fmt_value(target, row["mean"]), fmt_value(target, row["sd"], sd=True)
+
+
+def unreachable_sentence(meta: Mapping[str, Any]) -> str | None:
+    names = meta.get("unreachable") or []
+    if not names:
+        return None
+    n = meta["participants"]
+    return (
+        f"With {n} participants a two-sided signed-rank test cannot give p below "
+        f"2/2^{n} = {smallest_p(n):.2g}, so no cohort can reach the paper's significance on "
+        f"{', '.join(names)}: take at least {_fewest_for(names)} participants."
+    )
+
+
+def _fewest_for(names: list[str]) -> int:
+    alpha = min(t.alpha for t in TARGETS if t.name in names)
+    n = 1
+    while smallest_p(n) >= alpha:
+        n += 1
+    return n
+
+
+BY_NAME = {t.name: t for t in TARGETS}
+
+
+def markdown(
+    table: Mapping[str, Mapping[str, Any]],
+    meta: Mapping[str, Any],
+    spreads: Mapping[str, Mapping[str, Any]] | None = None,
+) -> str:
     lines = [
-        f"# Simulated replication: {meta['cohorts']} cohorts of {meta['participants']} "
-        f"(seeds {', '.join(map(str, meta['seeds']))})",
+        f"# Simulated replication: {_cohorts(meta['cohorts'])} of {meta['participants']} "
+        f"(seeds {', '.join(map(str, meta['seeds']))}; reading {meta.get('reading', '?')})",
         "",
         "| target | paper | simulated mean ± SD over cohorts | within |",
         "|---|---|---|---|",
     ]
     for name, row in table.items():
-        what = "p " if row["measure"] == "p" else ""
-        extra = f" (effect {row['effect_mean']:+.4g})" if "effect_mean" in row else ""
-        lines.append(
-            f"| {name} | {row['paper']} | {what}{_fmt(row['mean'])} ± {_fmt(row['sd'])}{extra} "
-            f"| {row['within']:.0%} |"
-        )
+        mean, sd = cell(BY_NAME[name], row)
+        extra = f" (effect {row['effect_mean']:+.3g})" if "effect_mean" in row else ""
+        lines.append(f"| {name} | {row['paper']} | {mean} ± {sd}{extra} | {row['within']:.0%} |")
     lines.append("")
     lines.append(
         "within: the share of cohorts inside the paper's mean ± SD (or range), or with the "
         "paper's direction at its significance."
     )
+    sentence = unreachable_sentence(meta)
+    if sentence:
+        lines += ["", sentence]
+    if spreads:
+        lines += [
+            "",
+            "## Spreads within a cohort",
+            "",
+            "| figure | paper SD (band) | cohort SD: mean (min–max) | SD within | paper range | "
+            "cohort ranges | range inside |",
+            "|---|---|---|---|---|---|---|",
+        ]
+        for name, row in spreads.items():
+            lines.append(spread_row_md(name, row))
+        lines += [
+            "",
+            "SD within: the share of cohorts whose SD lies in the paper's SD ± its standard "
+            f"error at n = {PAPER_N} (σ/√(2(n − 1))); range inside: whose lowest and highest "
+            "person lie inside the paper's range.",
+            "",
+            "What the paper's own figures require of 30 whole numbers:",
+            "",
+        ]
+        for name, row in spreads.items():
+            if "paper_requires" in row:
+                lines.append(f"- {name}: {row['paper_requires']}.")
     return "\n".join(lines) + "\n"
 
 
-def figure(table: Mapping[str, Mapping[str, Any]], path: Path) -> None:
+def spread_cells(name: str, row: Mapping[str, Any]) -> list[str]:
+    """figure, paper SD (band), cohort SD, SD within, paper range, cohort ranges, range inside."""
+    lo, hi = row["sd_band"]
+    rng = row["paper_range"]
+    return [
+        name,
+        f"{row['paper_sd']:g} ({lo:.2f}–{hi:.2f})",
+        f"{_two(row['sd_mean'])} ({_two(row['sd_min'])}–{_two(row['sd_max'])})",
+        f"{row['sd_within']:.0%}",
+        f"{rng[0]}–{rng[1]}" if rng else "–",
+        f"{_two(row['range_min'])}–{_two(row['range_max'])}",
+        f"{row['range_inside']:.0%}" if "range_inside" in row else "–",
+    ]
+
+
+def spread_row_md(name: str, row: Mapping[str, Any]) -> str:
+    return "| " + " | ".join(spread_cells(name, row)) + " |"
+
+
+def _two(v: Any) -> str:
+    return "–" if v is None else f"{v:.3g}"
+
+
+def figure(
+    table: Mapping[str, Mapping[str, Any]],
+    spreads: Mapping[str, Mapping[str, Any]],
+    meta: Mapping[str, Any],
+    path: Path,
+) -> None:
+    """Simulated against paper: each value and spread in units of the paper's band (the band is
+    −1 to 1), each cohort a dot, the mean with its 95% interval over cohorts; the p values of the
+    significance targets on a log scale against the paper's α."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    names = list(table)
-    within = [table[n]["within"] for n in names]
-    fig, ax = plt.subplots(figsize=(8, 0.35 * len(names) + 1.2))
-    ax.barh(names, within, color="#4477aa")
-    ax.set_xlim(0, 1)
-    ax.set_xlabel("share of cohorts matching the paper")
-    ax.invert_yaxis()
-    ax.set_title("Simulated replication of the paper's Results")
+    rows: list[tuple[str, list[float]]] = []
+    for t in TARGETS:
+        if t.sign:
+            continue
+        centre, half = (t.low + t.high) / 2, (t.high - t.low) / 2
+        values = _numbers(table[t.name]["cohorts"])
+        rows.append((t.name, [(v - centre) / half for v in values]))
+    for name, row in spreads.items():
+        lo, hi = row["sd_band"]
+        centre, half = (lo + hi) / 2, (hi - lo) / 2
+        values = _numbers([c[0] for c in row["cohorts"]])
+        rows.append((f"{name} (SD)", [(v - centre) / half for v in values]))
+    sig = [t for t in TARGETS if t.sign]
+    fig, (left, right) = plt.subplots(
+        1, 2, figsize=(13, 0.32 * len(rows) + 2), gridspec_kw={"width_ratios": [3, 2]}
+    )
+    left.axvspan(-1, 1, color="#dddddd", label="paper: mean ± SD, range or SD band")
+    for i, (_, values) in enumerate(rows):
+        if not values:
+            continue
+        left.plot(values, [i] * len(values), "o", color="#4477aa", alpha=0.5, ms=4)
+        mean = statistics.fmean(values)
+        half = 1.96 * statistics.stdev(values) / math.sqrt(len(values)) if len(values) > 1 else 0
+        left.errorbar([mean], [i], xerr=[[half], [half]], fmt="D", color="#cc3311", capsize=3)
+    left.set_yticks(range(len(rows)), [r[0] for r in rows])
+    left.invert_yaxis()
+    left.set_xlabel("(simulated − paper centre) / paper half-band")
+    left.set_title("Values and spreads: dots cohorts, diamond mean ± 95% interval")
+    left.legend(loc="lower right", fontsize="small")
+    for i, t in enumerate(sig):
+        ps = [max(float(v[1]), 1e-12) for v in table[t.name]["cohorts"] if v[1] is not None]
+        right.plot(ps, [i] * len(ps), "o", color="#4477aa", alpha=0.5, ms=4)
+        right.plot([t.alpha], [i], "|", color="#cc3311", ms=14, mew=2)
+    right.set_xscale("log")
+    right.set_yticks(range(len(sig)), [t.name for t in sig])
+    right.invert_yaxis()
+    right.set_xlabel("p per cohort (red bar: the paper's α)")
+    right.set_title("Significance targets")
+    fig.suptitle(
+        f"Simulated replication of the paper's Results: {_cohorts(meta['cohorts'])} of "
+        f"n = {meta['participants']}, seeds {_seeds(meta['seeds'])}, reading "
+        f"{meta.get('reading', '?')}"
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
+
+
+def _cohorts(k: int) -> str:
+    return f"{k} cohort" if k == 1 else f"{k} cohorts"
+
+
+def _seeds(seeds: list[int]) -> str:
+    if len(seeds) > 2 and seeds == list(range(seeds[0], seeds[-1] + 1)):
+        return f"{seeds[0]}–{seeds[-1]}"
+    return ", ".join(map(str, seeds))

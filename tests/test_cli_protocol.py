@@ -36,9 +36,11 @@ def test_show_lists_parameters_and_phase_counts(tmp_path: Path) -> None:
     assert result.exit_code == 0
     for word in ("Speed", "Distance", "Side", "Height", "Grip", "0.025", "practice", "evaluation"):
         assert word in result.output
-    # study-code: 20 comparisons (4, 5, 3, 5, 3) for anyone, 2 handovers each
-    assert "20 comparisons" in result.output and "60 handovers in all" in result.output
-    inclusive = PROTOCOL.read_text().replace('reading = "study-code"', 'reading = "inclusive"')
+    # study-code-float: 18-20 comparisons (4, 4-5, 3, 4-5, 3), 2 handovers each
+    assert "18–20 comparisons" in result.output and "56–60 handovers in all" in result.output
+    inclusive = PROTOCOL.read_text().replace(
+        'reading = "study-code-float"', 'reading = "inclusive"'
+    )
     (tmp_path / "inclusive.toml").write_text(inclusive)
     result = runner.invoke(
         app, ["protocol", "show", str(tmp_path / "inclusive.toml")], env={"COLUMNS": "120"}
@@ -65,7 +67,7 @@ def test_trace_json_by_ideal() -> None:
 
 def test_trace_json_by_choices_uses_the_protocols_reading() -> None:
     out = trace_json("f_min", "--choices", "1, 1,1")
-    assert out["reading"] == "study-code"
+    assert out["reading"] == "study-code-float"
     assert out["pairs"] == [["13", "23", 1], ["13", "18", 1], ["13", "16", 1]]
     assert (out["result"], out["stop_reason"]) == ("13", "converged")
     out = trace_json("f_min", "--choices", "1, 1,1,1", "--reading", "inclusive")

@@ -25,7 +25,7 @@ def test_the_paper_protocol_is_table_I(protocol: Protocol) -> None:
         "f_min": (D("13"), D("2"), D("23")),
     }
     assert protocol.order == ("v_max", "x", "y", "z", "f_min")
-    assert protocol.reading == "study-code"
+    assert protocol.reading == "study-code-float"
     assert protocol.same_choice_limit == 4
     assert (protocol.practice_before, protocol.practice_after) == (5, 5)
     assert len(protocol.evaluation.trials) == 5
@@ -79,7 +79,7 @@ BAD = [
     ('max = "0.35"', 'max = "high"', ["parameters.z.max", "decimal number", "'high'"]),
     ('max = "0.35"', "max = 0.35", ["parameters.z.max", "float", "quotes"]),
     (
-        'reading = "study-code"',
+        'reading = "study-code-float"',
         'reading = "loose"',
         ["oa.reading", "printed, inclusive, study-code"],
     ),
@@ -158,7 +158,7 @@ def test_the_hash_tells_protocols_apart(tmp_path: Path, protocol: Protocol) -> N
 
 
 def test_a_range_too_fine_for_the_reading_is_refused_at_load(tmp_path: Path) -> None:
-    text = TEXT.replace('reading = "study-code"', 'reading = "bayes"').replace(
+    text = TEXT.replace('reading = "study-code-float"', 'reading = "bayes"').replace(
         'step = "0.025"\nmax = "1.0"', 'step = "0.005"\nmax = "1.0"'
     )
     message = error_for(tmp_path, text)

@@ -60,7 +60,10 @@ def test_algorithm_study_table_shows_every_reading_and_the_time() -> None:
 
 
 def test_calibrate_prints_the_table_and_the_protocol_lines(tmp_path: Path) -> None:
-    result = simulate("calibrate", "--participants", "200", "--out", str(tmp_path))
+    # on 200 people x's 0.53 lies within sampling noise of what the loudest noise gives
+    # (Φ(2/40) = 0.52), so not every seed brackets it (the refusal is tested in test_study)
+    args = ("--participants", "200", "--seed", "3", "--out", str(tmp_path))
+    result = simulate("calibrate", *args)
     assert result.exit_code == 0, result.output
     for text in (
         "target",

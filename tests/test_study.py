@@ -32,6 +32,10 @@ def test_y_and_z_take_the_location_noise(protocol) -> None:
 
 
 def test_calibrate_finds_the_noise_for_a_target(protocol) -> None:
+    # x's target (0.53) sits a hair above what the loudest noise reaches on 300 people: under
+    # study-code-float the walks that stop a pair early leave it at 0.530, so the bisection is
+    # checked on the exact walk
+    protocol = replace(protocol, reading="study-code")
     rows = study.calibrate(protocol, participants=300, seed=5, tolerance=0.02)
     by_name = {r.parameter: r for r in rows}
     assert by_name["x"].sigma > by_name["f_min"].sigma > by_name["v_max"].sigma > 0

@@ -11,12 +11,14 @@ import os
 import time
 from enum import StrEnum
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich import box
+from rich.console import Group
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
+from rich.text import Text
 
 from opto_cli import cohort, oa
 from opto_cli.commands.common import ProtocolOption, console, err_console, styled, user_errors
@@ -144,20 +146,49 @@ def replicate_command(
                 f"cohort {k + 1}/{cohorts} ({folder}): {time.perf_counter() - start:.0f} s"
             )
 
-        table = replicate.run(protocol, out, participants, cohorts, seed, chosen, done)
-    view = Table(box=box.SIMPLE_HEAD, title=f"{cohorts} cohorts of {participants}, seed {seed}")
+        report = replicate.run(protocol, out, participants, cohorts, seed, chosen, done)
+    console.print(_replication_tables(report, cohorts, participants, seed))
+    console.print(f"Wrote {out / 'replication.json'}, replication.md and replication.png")
+
+
+def _replication_tables(
+    report: dict[str, Any], cohorts: int, participants: int, seed: int
+) -> Group:
+    from opto_cli import replicate
+
+    view = Table(
+        box=box.SIMPLE_HEAD,
+        title=f"{cohorts} cohorts of {participants}, seeds from {seed}, "
+        f"reading {report['reading']}",
+    )
     view.add_column("target", no_wrap=True)
     view.add_column("paper")
     for col in ("mean", "sd", "within"):
         view.add_column(col, justify="right")
-    for name, row in table.items():
-        fmt = replicate._fmt
-        what = "p " if row["measure"] == "p" else ""
-        view.add_row(
-            name, row["paper"], what + fmt(row["mean"]), fmt(row["sd"]), f"{row['within']:.0%}"
-        )
-    console.print(view)
-    console.print(f"Wrote {out / 'replication.json'}, replication.md and replication.png")
+    for name, row in report["targets"].items():
+        mean, sd = replicate.cell(replicate.BY_NAME[name], row)
+        view.add_row(name, row["paper"], mean, sd, f"{row['within']:.0%}")
+    spreads = Table(
+        box=box.SIMPLE_HEAD,
+        title="Spreads within a cohort (SD band: the paper's SD ± its standard error at n = 30)",
+    )
+    for col in ("figure", "paper SD", "cohort SD", "SD within", "paper range", "ranges", "inside"):
+        spreads.add_column(col, justify="left" if col == "figure" else "right", no_wrap=True)
+    for name, row in report["spreads"].items():
+        spreads.add_row(*replicate.spread_cells(name, row))
+    parts: list[Any] = [view, spreads]
+    sentence = replicate.unreachable_sentence(report)
+    if sentence:
+        parts.append(f"[yellow]{sentence}[/]")
+    needs = [
+        f"  {n}: {r['paper_requires']}."
+        for n, r in report["spreads"].items()
+        if "paper_requires" in r
+    ]
+    if needs:
+        parts.append("What the paper's own figures require of 30 whole numbers:")
+        parts.append(Text("\n".join(needs)))
+    return Group(*parts)
 
 
 def cohort_command(
