@@ -232,8 +232,9 @@ def test_algorithm_and_calibrate_commands_run_on_ray(ray_local: Any, tmp_path: P
     )
     assert result.exit_code == 0, result.output
     assert "Ray, 2 CPUs" in result.output
-    result = runner.invoke(
-        app, ["simulate", "calibrate", "-n", "200", "--engine", "ray", "--out", str(tmp_path)]
-    )
+    # seed 3: on 200 people x's target is within sampling noise of the loudest noise's share
+    # under study-code-float, so not every seed brackets it (as in test_simulate_cli)
+    args = ["-n", "200", "--seed", "3", "--engine", "ray", "--out", str(tmp_path)]
+    result = runner.invoke(app, ["simulate", "calibrate", *args])
     assert result.exit_code == 0, result.output
     assert "[participant.recognition]" in result.output
