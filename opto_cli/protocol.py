@@ -20,6 +20,7 @@ from opto_cli import oa
 from opto_cli import stochastic as stochastic_mod
 from opto_cli.decimals import WHOLE_DIGITS, fmt, parse, parse_whole
 from opto_cli.errors import OptoError
+from opto_cli.limits import INFO_CHARS
 from opto_cli.population import Population, PopulationError, parse_population
 from opto_cli.robot import limits
 from opto_cli.robot.types import HandoverParams, PersonTiming, RobotConfig
@@ -114,6 +115,8 @@ class InfoField:
     def check(self, text: str) -> str:
         """The value as stored, or ValueError saying what this field takes."""
         value = " ".join(text.split())
+        if len(value) > INFO_CHARS:
+            raise ValueError(f"{self.name}: {len(value):,} characters; at most {INFO_CHARS:,}")
         if self.kind == "int":
             try:
                 number = parse_whole(value)

@@ -7,7 +7,6 @@ prompt, a survey export (CSV: participant, instrument, item, score) into rows. W
 
 from __future__ import annotations
 
-import csv
 import io
 import tomllib
 from collections.abc import Mapping, Sequence
@@ -18,6 +17,7 @@ from typing import Any, Literal
 
 from opto_cli.decimals import parse_whole
 from opto_cli.errors import OptoError
+from opto_cli.limits import IMPORT_CELL_CHARS, csv_reader
 from opto_cli.storage import check_participant_id, now
 
 When = Literal["pre", "post"]
@@ -269,7 +269,7 @@ def parse_import(text: str, instruments: Instruments, name: str = "<import>") ->
     what is wrong, so nothing is written from a file with a mistake in it. An item given twice
     for one participant is an error too (which one would count is not obvious).
     """
-    reader = csv.reader(io.StringIO(text))
+    reader = csv_reader(io.StringIO(text))
     header = [h.strip().casefold() for h in next(reader, [])]
     missing = [c for c in IMPORT_COLUMNS if c not in header]
     if missing:
@@ -288,6 +288,13 @@ def parse_import(text: str, instruments: Instruments, name: str = "<import>") ->
         row_number += 1
         where = f"row {row_number} (line {reader.line_num})"
         values = {c: (cells[i].strip() if i < len(cells) else "") for c, i in where_col.items()}
+        long = [c for c, v in values.items() if len(v) > IMPORT_CELL_CHARS]
+        if long:
+            problems.append(
+                f"{name}: {where}: the {long[0]} cell has {len(values[long[0]]):,} characters; "
+                f"at most {IMPORT_CELL_CHARS:,}"
+            )
+            continue
         problem, answer = _import_row(values, instruments)
         if answer is not None:
             key = (answer.participant, answer.instrument, answer.item)

@@ -30,6 +30,7 @@ from opto_cli.answers import GATE_PROMPT, Answer, Answers, SimulatedAnswers
 from opto_cli.decimals import fmt, parse
 from opto_cli.display import Display, Progress, QuietDisplay, SessionStart
 from opto_cli.errors import OptoError
+from opto_cli.limits import TEXT_CHARS, cut
 from opto_cli.plan import (
     AskOwn,
     AskPair,
@@ -665,7 +666,14 @@ class _Runner:
         )
 
     def _note(self, text: str) -> None:
-        """A timestamped note from the experimenter (`n` at a prompt): not an answer."""
+        """A timestamped note from the experimenter (`n` at a prompt): not an answer; at most
+        `limits.TEXT_CHARS` characters are kept, and the screen says so."""
+        text = " ".join(text.split())
+        if len(text) > TEXT_CHARS:
+            self.display.note(
+                f"The note has {len(text):,} characters: it is cut to {TEXT_CHARS:,}."
+            )
+            text = cut(text)
         last = self.records.events[-1] if self.records.events else {}
         self._write(
             EVENTS_TABLE,
@@ -673,7 +681,7 @@ class _Runner:
                 "note",
                 phase=self.writer.meta.get("phase") or "",
                 parameter=last.get("parameter", "") if last else "",
-                detail=" ".join(text.split()),
+                detail=text,
             ),
         )
 

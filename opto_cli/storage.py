@@ -24,9 +24,11 @@ from typing import Any
 
 from opto_cli.decimals import parse
 from opto_cli.errors import OptoError
+from opto_cli.limits import ANSWER_CHARS, TEXT_CHARS, csv_reader, cut
 from opto_cli.protocol import Protocol
 from opto_cli.vocab import (
     ACTIVITIES,
+    EVENTS_TABLE,
     FORMAT_VERSION,
     HANDOVERS,
     META,
@@ -174,6 +176,20 @@ def _csv_line(values: Sequence[Any]) -> str:
     buf = io.StringIO()
     csv.writer(buf, lineterminator="\n").writerow([_cell(v) for v in values])
     return buf.getvalue()
+
+
+def _row_line(table: str, row: Mapping[str, Any]) -> str:
+    """A row's CSV line, each text cell at most its stated limit (`limits`): the last guard,
+    the places text enters say so first."""
+    columns = SCHEMAS[table]
+    return _csv_line([_limited(table, c, kind, row[c]) for c, kind in columns.items()])
+
+
+def _limited(table: str, column: str, kind: str, value: Any) -> Any:
+    if not kind.startswith("str") or value is None:
+        return value
+    limit = ANSWER_CHARS if (table, column) == (EVENTS_TABLE, "answer") else TEXT_CHARS
+    return cut(str(value), limit)
 
 
 @dataclass(frozen=True)
@@ -341,14 +357,13 @@ class SessionWriter:
         extra = [c for c in row if c not in columns]
         if missing or extra:
             raise ValueError(f"{table}: missing {missing}, unexpected {extra}")
-        self._write(table, _csv_line([row[c] for c in columns]))
+        self._write(table, _row_line(table, row))
 
     def append_many(self, table: str, rows: Sequence[Mapping[str, Any]]) -> None:
         """Several rows with one write (e.g. a handover's activity intervals)."""
         if not rows:
             return
-        columns = SCHEMAS[table]
-        text = "".join(_csv_line([row[c] for c in columns]) for row in rows)
+        text = "".join(_row_line(table, row) for row in rows)
         self._write(table, text)
 
     def update(self, **fields: Any) -> None:
@@ -457,7 +472,7 @@ def read_rows(path: Path, table: str) -> list[dict[str, str]]:
     expected = list(columns)
     try:
         with file_path.open(encoding="utf-8", newline="") as handle:
-            reader = csv.reader(handle)
+            reader = csv_reader(handle)
             header = next(reader, None)
             if header is not None and header != expected:
                 raise OptoError(f"{file_path}: columns {header} are not the expected {expected}")
@@ -601,7 +616,7 @@ def read_questionnaire(participant_dir: Path) -> list[dict[str, str]]:
         ) from None
     if text and not text.endswith("\n"):
         text = text[: text.rfind("\n") + 1]
-    reader = csv.reader(io.StringIO(text, newline=""))
+    reader = csv_reader(io.StringIO(text, newline=""))
     header = next(reader, None)
     if header is not None and header != columns:
         raise OptoError(f"{file_path}: columns {header} are not the expected {columns}")
@@ -632,7 +647,7 @@ def append_questionnaire(participant_dir: Path, rows: Sequence[Mapping[str, Any]
         missing = [c for c in columns if c not in row]
         if missing:
             raise ValueError(f"{QUESTIONNAIRE_FILE}: missing {missing}")
-        text += _csv_line([row[c] for c in columns])
+        text += _csv_line([cut(_cell(row[c])) for c in columns])
     with file_path.open("a", encoding="utf-8", newline="") as handle:
         handle.write(text)
         handle.flush()

@@ -20,6 +20,8 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
+from opto_cli.limits import csv_reader
+
 TEXT_SUFFIX = "_text"
 """A "decimal" column's exact text is kept beside its float value, as `<column>_text`."""
 
@@ -141,7 +143,7 @@ def _field_counts(text: bytes) -> np.ndarray:
 
 def _read_quoted(path: Path, body: bytes, names: list[str]) -> tuple[pd.DataFrame, str | None]:
     """The slow, exact path for a file with quoted fields (csv module)."""
-    reader = csv.reader(io.StringIO(body.decode("utf-8"), newline=""))
+    reader = csv_reader(io.StringIO(body.decode("utf-8"), newline=""))
     rows: list[list[str]] = []
     try:
         for n, row in enumerate(reader, start=1):

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from opto_cli.errors import OptoError
+from opto_cli.limits import TEXT_CHARS, cut
 from opto_cli.robot import ClosesOnExit
 from opto_cli.robot.types import Failure, HandoverParams, HandoverResult, PersonTiming
 
@@ -103,6 +104,12 @@ class RobotLog:
                     f"--robot-log {path}, line {number}: {raw.strip()!r} is not an outcome",
                     hint=f"The file holds {LOG_SYNTAX}.",
                 )
+            if len(outcome.note) > TEXT_CHARS:
+                raise OptoError(
+                    f"--robot-log {path}, line {number}: the note has {len(outcome.note):,} "
+                    f"characters; a note is at most {TEXT_CHARS:,}",
+                    hint="Shorten the note on that line.",
+                )
             self._outcomes.append((line, outcome))
         if skip > len(self._outcomes):
             raise OptoError(
@@ -182,6 +189,11 @@ class ManualRobot(ClosesOnExit):
                 continue
             if outcome.failure is not None and not outcome.note:
                 outcome = Outcome(outcome.failure, self._read(NOTE_PROMPT).strip())
+            if len(outcome.note) > TEXT_CHARS:
+                self._say(
+                    f"  The note has {len(outcome.note):,} characters: it is cut to {TEXT_CHARS:,}."
+                )
+                outcome = Outcome(outcome.failure, cut(outcome.note))
             return outcome
 
     def _read(self, prompt: str) -> str:

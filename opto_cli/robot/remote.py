@@ -22,6 +22,7 @@ from typing import Any
 from urllib.parse import parse_qs, urlsplit
 
 from opto_cli.errors import OptoError
+from opto_cli.limits import cut
 from opto_cli.robot import ClosesOnExit, RobotConnectionError
 from opto_cli.robot.types import HandoverParams, HandoverRequest, HandoverResult, PersonTiming
 from opto_cli.robot.wire import (
@@ -279,7 +280,7 @@ def _reason(exc: OSError) -> str:
 def error_text(reply: dict[str, Any]) -> str:
     error = reply.get("error")
     message = reply.get("message")
-    return f"{error}: {message}" if message else str(error)
+    return cut(f"{error}: {message}" if message else str(error))
 
 
 def _text(value: Any, limit: int = 200) -> str:
