@@ -27,7 +27,10 @@ from __future__ import annotations
 
 import datetime as dt
 import math
+import os
+import stat
 import statistics
+import tempfile
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
@@ -310,9 +313,9 @@ def fit(
     )
 
 
-def protocol_values(result: FitResult, protocol: Protocol) -> dict[str, dict[str, Any]]:
-    """The fitted values as the protocol's tables hold them: {table: {key: value}}."""
-    v = result.values
+def protocol_values(values: Mapping[str, float], protocol: Protocol) -> dict[str, dict[str, Any]]:
+    """Fitted values as the protocol's tables hold them: {table: {key: value}}."""
+    v = values
     names = list(protocol.parameters)
     recognition = {n: v["recognition_x"] for n in names}
     recognition.update(v_max=v["recognition_v_max"], f_min=v["recognition_f_min"])
@@ -325,24 +328,129 @@ def protocol_values(result: FitResult, protocol: Protocol) -> dict[str, dict[str
     }
 
 
-def note(result: FitResult, when: dt.date) -> str:
-    """The `# fitted …` line the protocol keeps under each fitted table."""
+def note(result: FitResult, when: dt.date, source: Path | None = None) -> str:
+    """The `# fitted …` line the protocol keeps under each fitted table: the command that
+    gives these values again (its input file is the start; the same seed, the same people)."""
+    given = f" --protocol {source}" if source is not None else ""
     return (
         f"{when.isoformat()}: opto simulate calibrate --joint --participants {result.people} "
-        f"--seed {result.seed} --rounds {result.rounds} "
+        f"--seed {result.seed} --rounds {result.rounds}{given} "
         f"(loss {result.loss:.3g}, from {result.start_loss:.3g})"
     )
 
 
+@dataclass(frozen=True)
+class Target:
+    """Where a fit's values go, checked before the fit runs (`check_target`)."""
+
+    source: Path
+    """The protocol the fit starts from."""
+    path: Path
+    """The file written: a new one, or (in place) the source's own file, through a symlink."""
+    in_place: bool
+    text: str
+    """The source's text when checked: a source changed during the fit is not overwritten."""
+
+
+def check_target(protocol: Protocol, dest: Path | None) -> Target:
+    """Where the fit will write (a new file `dest`, or the protocol in place when `dest` is
+    None), refused now with a clear OptoError rather than after the fit: a file that exists
+    (for a new one), a read-only, special or hard-linked file (in place), a folder that cannot
+    take a file, or a protocol whose form the editor cannot keep (tried with its current
+    values)."""
+    source = protocol.path
+    text = _read(source)
+    if dest is None:
+        path = source.resolve()  # a symlinked protocol: its target is edited, the link stays
+        info = path.stat()
+        if not stat.S_ISREG(info.st_mode):
+            raise OptoError(f"{source} is not a regular file: it cannot be rewritten in place")
+        if not os.access(path, os.W_OK) or not info.st_mode & stat.S_IWUSR:
+            raise OptoError(
+                f"{source} is read-only: the fit does not rewrite it",
+                hint="Write the values to a new file: --write FILE.",
+            )
+        if info.st_nlink > 1:
+            raise OptoError(
+                f"{source} has {info.st_nlink} hard links: rewriting it by a rename would "
+                "break them, and writing into it could leave it half-written",
+                hint="Write the values to a new file: --write FILE.",
+            )
+    else:
+        path = dest
+        if os.path.lexists(dest):
+            raise OptoError(
+                f"{dest} exists: --write makes a new protocol file and overwrites none",
+                hint="Name a new file, or rewrite the input with --in-place.",
+            )
+    folder = path.parent
+    if not folder.is_dir() or not os.access(folder, os.W_OK | os.X_OK):
+        raise OptoError(
+            f"cannot write a file in {folder}", hint="Name a file in a writable folder."
+        )
+    try:
+        set_values(text, protocol_values(current(protocol.population), protocol), "check")
+    except ValueError as exc:
+        raise OptoError(
+            f"{source}: the fit cannot write its values into this file: {exc}",
+            hint="Write the [participant] tables as plain [table] headers with key = value lines.",
+        ) from None
+    return Target(source, path, dest is None, text)
+
+
+def _read(path: Path) -> str:
+    try:
+        return path.read_bytes().decode("utf-8")
+    except (OSError, UnicodeDecodeError) as exc:
+        raise OptoError(f"cannot read {path}: {exc}") from None
+
+
 def write_protocol(
-    path: Path, result: FitResult, protocol: Protocol, when: dt.date | None = None
+    target: Target, result: FitResult, protocol: Protocol, when: dt.date | None = None
 ) -> str:
-    """Write the fitted values into the protocol file at `path` (every other line kept), after
-    checking that the new text loads; the file is replaced in one rename. Returns the text."""
-    text = path.read_text(encoding="utf-8")
-    new = set_values(text, protocol_values(result, protocol), note(result, when or dt.date.today()))
-    parse_protocol(new, path)  # ProtocolError if the file would no longer load
-    tmp = path.with_name(f".{path.name}.fit.tmp")
-    tmp.write_text(new, encoding="utf-8")
-    tmp.replace(path)
+    """Write the fitted values (every other byte of the protocol kept) to `target`, after
+    checking that the new text loads. The bytes go to a temporary file of an unpredictable
+    name made exclusively beside the target, then appear at once: renamed over the source
+    (in place: its mode kept) or linked to the new name (never over an existing file).
+    Returns the text."""
+    given = None if target.in_place else target.source
+    new = set_values(
+        target.text,
+        protocol_values(result.values, protocol),
+        note(result, when or dt.date.today(), given),
+    )
+    parse_protocol(new, target.path)  # ProtocolError if the file would no longer load
+    if target.in_place:
+        check_target(protocol, None)  # still writable, still one link
+        if _read(target.source) != target.text:
+            raise OptoError(
+                f"{target.source} changed while the fit ran: not overwritten",
+                hint="Run the fit again, or write a new file with --write FILE.",
+            )
+        mode = stat.S_IMODE(target.path.stat().st_mode)
+    else:
+        umask = os.umask(0)
+        os.umask(umask)
+        mode = 0o666 & ~umask
+    fd, tmp = tempfile.mkstemp(
+        prefix=f".{target.path.name}.", suffix=".tmp", dir=target.path.parent
+    )
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(new.encode("utf-8"))
+            f.flush()
+            os.fchmod(f.fileno(), mode)
+            os.fsync(f.fileno())
+        if target.in_place:
+            Path(tmp).replace(target.path)
+        else:
+            try:
+                os.link(tmp, target.path)  # fails if the name was taken meanwhile
+            except FileExistsError:
+                raise OptoError(
+                    f"{target.path} appeared while the fit ran: not overwritten",
+                    hint="Name a new file.",
+                ) from None
+    finally:
+        Path(tmp).unlink(missing_ok=True)
     return new

@@ -109,7 +109,9 @@ def test_the_fit_is_written_into_the_protocol_and_nothing_else_changes(
     path.write_text(text, encoding="utf-8")
     values = {**fit.current(protocol.population), "noise": 0.8, "lapse": 0.013, "p_centre": 0.71}
     result = fit.FitResult(values, {}, 3.0, {}, {}, 5.0, 10, 400, 7, 2)
-    fit.write_protocol(path, result, protocol, dt.date(2026, 12, 13))
+    fit.write_protocol(
+        fit.check_target(load_protocol(path), None), result, protocol, dt.date(2026, 12, 13)
+    )
     written = load_protocol(path)
     pop = written.population
     assert set(pop.noise.values()) == {0.8} and pop.lapse == 0.013

@@ -99,8 +99,10 @@ def test_calibrate_prints_the_table_and_the_protocol_lines(tmp_path: Path) -> No
         (["calibrate", "--noise", "0"], "No such option: --noise"),
         (["algorithm", "--data", "x"], "No such option: --data"),
         (["--algorithm-only"], "No such option: --algorithm-only"),
-        (["calibrate", "--write"], "--write and --rounds are for --joint"),
-        (["calibrate", "--rounds", "2"], "--write and --rounds are for --joint"),
+        (["calibrate", "--write", "f.toml"], "--write, --in-place and --rounds are for --joint"),
+        (["calibrate", "--in-place"], "--write, --in-place and --rounds are for --joint"),
+        (["calibrate", "--rounds", "2"], "--write, --in-place and --rounds are for --joint"),
+        (["calibrate", "--joint", "--in-place", "--write", "f.toml"], "not both"),
         (["calibrate", "--joint", "--rounds", "0"], "Invalid value for '--rounds'"),
     ],
 )
@@ -204,18 +206,28 @@ def test_a_joint_fit_prints_its_table_and_writes_the_protocol(tmp_path: Path) ->
     assert shown.exit_code == 0, shown.output
     for text in ("Joint fit: 60 simulated participants", "comparisons_y_mean", "loss", "p_centre"):
         assert text in shown.output
-    assert "To keep them: the same command with --write" in " ".join(shown.output.split())
+    assert "To keep them: the same command with --write FILE" in " ".join(shown.output.split())
     table = pd.read_csv(tmp_path / "fit" / "fit.csv")
     assert len(table) == len(fit.FIT_TARGETS)
     assert (table["term_after"].sum()) <= table["term_before"].sum()
-    assert path.read_text(encoding="utf-8") == (ROOT / "protocols" / "handover.toml").read_text(
-        encoding="utf-8"
-    )  # not written without --write
-    written = simulate(*args, "--write")
+    original = (ROOT / "protocols" / "handover.toml").read_text(encoding="utf-8")
+    assert path.read_text(encoding="utf-8") == original  # not written without --write
+    new = tmp_path / "fitted.toml"
+    written = simulate(*args, "--write", str(new))
     assert written.exit_code == 0, written.output
-    assert "Wrote the fitted values into" in written.output
-    text = path.read_text(encoding="utf-8")
-    assert "# fitted " in text and "--participants 60 --seed 1 --rounds 1" in text
+    assert "is unchanged" in " ".join(written.output.split())
+    assert path.read_text(encoding="utf-8") == original  # the input is never rewritten
+    text = new.read_text(encoding="utf-8")
+    assert f"--participants 60 --seed 1 --rounds 1 --protocol {path}" in text
+    again = simulate(*args, "--write", str(new))
+    assert again.exit_code == 2 and "exists" in again.output and new.read_text() == text
+    in_place = simulate(*args, "--in-place")
+    assert in_place.exit_code == 0, in_place.output
+    # the same seed from the same start: the same values, in place as in the new file
+    assert path.read_text(encoding="utf-8").replace(f" --protocol {path}", "") == text.replace(
+        f" --protocol {path}", ""
+    )
+    path = new
     assert (
         simulate("algorithm", "-n", "5", "--readings", "inclusive", "-p", str(path)).exit_code == 0
     )

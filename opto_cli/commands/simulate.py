@@ -29,7 +29,7 @@ from opto_cli.protocol import Protocol, load_protocol
 if TYPE_CHECKING:
     import pandas as pd
 
-    from opto_cli import study
+    from opto_cli import fit, study
 
 COHORT_PARTICIPANTS = 30
 STUDY_PARTICIPANTS = 2000
@@ -314,11 +314,21 @@ def calibrate(
         ),
     ] = False,
     write: Annotated[
-        bool,
+        Path | None,
         typer.Option(
             "--write",
-            help="With --joint: write the fitted values into the protocol file's "
-            "[participant] tables, with the fit's date, people and seed.",
+            metavar="FILE",
+            help="With --joint: write a new protocol file, the input's text with the fitted "
+            "values in its [participant] tables and a `# fitted` line naming the command "
+            "that gives them again. An existing file is never overwritten.",
+        ),
+    ] = None,
+    in_place: Annotated[
+        bool,
+        typer.Option(
+            "--in-place",
+            help="With --joint: rewrite the input protocol itself instead (sessions already "
+            "recorded under it then name a different protocol sha256).",
         ),
     ] = False,
     rounds: Annotated[
@@ -338,16 +348,26 @@ def calibrate(
     after, each loss term) and with --write keeps the values in the protocol. Each candidate
     runs the people in chunks, one process or Ray task each.
 
-    Example: opto simulate calibrate --joint --write
+    Example: opto simulate calibrate --joint --write fitted.toml
     """
     chosen = _engine(engine, workers or max(1, os.cpu_count() or 1), address)
     with user_errors():
-        if (write or rounds != 3) and not joint:
-            raise OptoError("--write and --rounds are for --joint", hint="Add --joint.")
+        if (write or in_place or rounds != 3) and not joint:
+            raise OptoError("--write, --in-place and --rounds are for --joint", hint="Add --joint.")
+        if write and in_place:
+            raise OptoError(
+                "--write FILE makes a new file; --in-place rewrites the input: not both",
+                hint="Choose one.",
+            )
         protocol = load_protocol(protocol_file)
         if joint:
+            from opto_cli import fit
+
+            # refused now (a file that exists, one read-only or hard-linked, a form the
+            # editor cannot keep), not after the whole fit
+            target = fit.check_target(protocol, write) if write or in_place else None
             n = participants or JOINT_PARTICIPANTS
-            _joint_fit(protocol, n, seed, rounds, out, write, chosen)
+            _joint_fit(protocol, n, seed, rounds, out, target, chosen)
         else:
             _calibrate(protocol, participants or CALIBRATION_PARTICIPANTS, seed, out, chosen)
 
@@ -358,7 +378,7 @@ def _joint_fit(
     seed: int,
     rounds: int,
     out: Path | None,
-    write: bool,
+    target: fit.Target | None,
     engine: Engine,
 ) -> None:
     import pandas as pd
@@ -429,13 +449,23 @@ def _joint_fit(
         ]
         pd.DataFrame(rows).to_csv(path, index=False)
         console.print(f"Wrote {path}")
-    if write:
-        fit.write_protocol(protocol.path, result, protocol)
+    if target is None:
         console.print(
-            f"Wrote the fitted values into {protocol.path} ([participant] tables).", markup=False
+            "To keep them: the same command with --write FILE (a new protocol file) or "
+            f"--in-place (rewrites {protocol.path}).",
+            markup=False,
         )
+        return
+    with user_errors():
+        fit.write_protocol(target, result, protocol)
+    if target.in_place:
+        console.print(f"Rewrote {protocol.path} with the fitted values.", markup=False)
     else:
-        console.print(f"To keep them: the same command with --write (edits {protocol.path}).")
+        console.print(
+            f"Wrote {target.path}: {protocol.path} with the fitted values; "
+            f"{protocol.path} is unchanged. Use it with --protocol {target.path}.",
+            markup=False,
+        )
 
 
 # --- cohort -----------------------------------------------------------------------------------
