@@ -206,8 +206,9 @@ def run_session(
                 robot,
                 reason,
             )
-            if info and not resumed:
-                _record_info(protocol, participant_dir, writer, info)
+            if info:  # given with --resume too: recorded, what it replaces said and kept
+                for line in _record_info(protocol, participant_dir, writer, info):
+                    display.note(line)
             source = answers(skip)
             person = person or (
                 source.person
@@ -252,16 +253,46 @@ def _record_info(
     participant_dir: Path,
     writer: storage.SessionWriter,
     info: Mapping[str, str],
-) -> None:
+) -> list[str]:
     """Session information: per-participant fields to participant.json, the rest to the
-    session's own session.json (`info`)."""
+    session's own session.json (`info`). Returns a line for each value that replaces another.
+
+    The history is kept in session.json: `participant_info` holds what this session was
+    given for the participant, `info_replaced` each earlier value it replaced (key: the old
+    value, and for a participant's field the session that holds it, when one does). So a
+    participant's age given at S1 and again, differently, at S2 keeps both, S2 saying which
+    it replaced; participant.json holds the latest, as analysis reads it.
+    """
     scope = {f.name: f.scope for f in protocol.info}
     per_participant = {k: v for k, v in info.items() if scope.get(k) == "participant"}
     per_session = {k: v for k, v in info.items() if scope.get(k) == "session"}
+    known = storage.participant_info(participant_dir)
+    replaced: dict[str, str] = dict(writer.meta.get("info_replaced") or {})
+    lines = []
+    for key, value in per_participant.items():
+        if key in known and known[key] != value:
+            replaced[key] = known[key]
+            lines.append(
+                f"{key}: {value} replaces {known[key]}, recorded for {participant_dir.name} "
+                f"before; both are kept ({writer.meta['session']}'s session.json names the old one)"
+            )
+    session_info: dict[str, str] = dict(writer.meta.get("info") or {})
+    for key, value in per_session.items():
+        if key in session_info and session_info[key] != value:
+            replaced[f"session.{key}"] = session_info[key]
+            lines.append(
+                f"{key}: {value} replaces {session_info[key]} for this session "
+                "(session.json keeps the old one)"
+            )
     if per_participant:
         storage.update_participant_info(participant_dir, per_participant)
+        given = {**(writer.meta.get("participant_info") or {}), **per_participant}
+        writer.update(participant_info=given)
     if per_session:
-        writer.update(info=per_session)
+        writer.update(info={**session_info, **per_session})
+    if replaced:
+        writer.update(info_replaced=replaced)
+    return lines
 
 
 def check_info(protocol: Protocol, given: Mapping[str, str]) -> dict[str, str]:

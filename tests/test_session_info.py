@@ -103,3 +103,58 @@ def test_a_bad_info_pair_is_one_message(tmp_path: Path) -> None:
     result = runner.invoke(app, [*args, "--data", str(tmp_path), "--info", "age=7"])
     assert result.exit_code == 2 and "--info age: 7 is outside 18–99" in result.output
     assert not (tmp_path / "P01").exists()
+
+
+def _run(data: Path, choices: Path, *extra: str):  # type: ignore[no-untyped-def]
+    args = ["run", "--participant", "P01", "--seed", "1", "--data", str(data)]
+    return runner.invoke(app, [*args, "--choices", str(choices), *extra])
+
+
+def test_information_over_sessions_keeps_its_history_and_says_so(tmp_path: Path) -> None:
+    data, choices = tmp_path / "data", tmp_path / "c.txt"
+    choices.write_text("1\n" * 80)
+    first = _run(data, choices, "--info", "age=44", "--info", "experimenter=AG")
+    assert first.exit_code == 0, first.output
+    assert "replaces" not in first.output
+    second = _run(data, choices, "--new-session", "--info", "age=45")
+    assert second.exit_code == 0, second.output
+    shown = " ".join(second.output.split())
+    assert "age: 45 replaces 44, recorded for P01 before; both are kept" in shown
+    assert storage.participant_info(data / "P01") == {"age": "45"}
+    s1 = json.loads((data / "P01" / "S1" / "session.json").read_text())
+    s2 = json.loads((data / "P01" / "S2" / "session.json").read_text())
+    assert s1["participant_info"] == {"age": "44"} and "info_replaced" not in s1
+    assert s2["participant_info"] == {"age": "45"} and s2["info_replaced"] == {"age": "44"}
+    same = _run(data, choices, "--new-session", "--info", "age=45")
+    assert same.exit_code == 0 and "replaces" not in same.output  # the same value: no word
+
+
+def test_resume_with_info_records_it(tmp_path: Path) -> None:
+    data, choices = tmp_path / "data", tmp_path / "c.txt"
+    choices.write_text("1\n" * 3)  # runs out: the session pauses
+    first = _run(data, choices, "--info", "experimenter=AG")
+    assert first.exit_code == 2 and "ran out after 3 answers" in first.output
+    choices.write_text("1\n" * 80)
+    resumed = _run(data, choices, "--resume", "--info", "experimenter=BK", "--info", "age=30")
+    assert resumed.exit_code == 0, resumed.output
+    assert "experimenter: BK replaces AG for this session" in " ".join(resumed.output.split())
+    meta = json.loads((data / "P01" / "S1" / "session.json").read_text())
+    assert meta["status"] == "complete"
+    assert meta["info"] == {"experimenter": "BK"}
+    assert meta["info_replaced"] == {"session.experimenter": "AG"}
+    assert meta["participant_info"] == {"age": "30"}
+    assert storage.participant_info(data / "P01") == {"age": "30"}
+
+
+@pytest.mark.parametrize("value", ["inf", "1e3", "nan", "0_5", "+5", "٥", "５", "1" * 10, "5.0"])
+def test_a_custom_number_without_bounds_takes_only_plain_whole_numbers(
+    tmp_path: Path, value: str
+) -> None:
+    text = (Path(__file__).parent.parent / "protocols" / "handover.toml").read_text()
+    path = tmp_path / "p.toml"
+    path.write_text(text + '\n[info.age]\ntype = "int"\nscope = "participant"\n')
+    args = ["run", "--participant", "P01", "--simulated", "--seed", "1", "-p", str(path)]
+    result = runner.invoke(app, [*args, "--data", str(tmp_path / "d"), "--info", f"age={value}"])
+    assert result.exit_code == 2, result.output
+    assert "--info age:" in result.output and "Traceback" not in result.output
+    assert not (tmp_path / "d").exists()
