@@ -588,6 +588,7 @@ class _Runner:
         )
         if resumed:
             self._show_last_choice()
+            self._show_pair_again()
         phase = None if resumed else meta.get("phase")
         try:
             while True:
@@ -715,6 +716,25 @@ class _Runner:
                 detail=text,
             ),
         )
+
+    def _show_pair_again(self) -> None:
+        """Resumed at a pair's question: a participant back from a break feels the pair once
+        more before answering (a `repeat` event with no answer, so a scripted resume still
+        reads on from its next line). Only at the keyboard: a file's or a simulated
+        participant's answers do not forget."""
+        if self.answers.source != "keyboard":
+            return
+        step = next_step(self.protocol, self.records, self.design)
+        where: dict[str, Any]
+        if isinstance(step, AskPair):
+            where = {"phase": "tuning", "parameter": step.parameter, "comparison": step.comparison}
+        elif isinstance(step, AskOwn):
+            where = {"phase": "evaluation", "parameter": step.trial.parameter}
+            where["trial"] = step.trial.number
+        else:
+            return
+        self._write(EVENTS_TABLE, _event("repeat", detail="shown again after the resume", **where))
+        self.display.note("Resumed at the question: showing the pair again before asking.")
 
     def _show_last_choice(self, parameter: str | None = None) -> None:
         """After a resume (or at a parameter's start), the last standing choice, if any."""

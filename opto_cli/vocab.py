@@ -50,11 +50,12 @@ EVENTS: Final = (
     "note",
     "undo",
 )
-"""What events.csv logs: a repeat the experimenter asked for (`r`), a pause (`p`, Ctrl-C, a
-signal: `detail` says which), an answer that changed nothing (`ignored`: `u` with nothing to
-undo), a failed handover and its automatic repeat, a pair shown despite repeated failures
-(`gave_up`, once per pair), a note the experimenter typed (`n`, the text in `detail`), an
-evaluation answer taken back (`undo`, `u` before the next trial started)."""
+"""What events.csv logs: a repeat the experimenter asked for (`r`; or made by a keyboard
+session resumed at a pair's question: `detail` "shown again after the resume"), a pause (`p`,
+Ctrl-C, a signal: `detail` says which), an answer that changed nothing (`ignored`: `u` with
+nothing to undo), a failed handover and its automatic repeat, a pair shown despite repeated
+failures (`gave_up`, once per pair), a note the experimenter typed (`n`, the text in `detail`),
+an evaluation answer taken back (`undo`, `u` before the next trial started)."""
 
 Failure = Literal[
     "no_trajectory",

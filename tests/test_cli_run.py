@@ -165,3 +165,22 @@ def test_session_length_counts_every_run(data_dir: Path) -> None:
         resumed.output
     )
     assert json.loads(meta_path.read_text())["elapsed"] >= 480.0
+
+
+def test_a_resume_at_the_question_shows_the_pair_again(data_dir: Path) -> None:
+    args = ("run", "--participant", "P07", "--data", str(data_dir), "--seed", "4")
+    paused = opto(*args, input="\n\n2\np\n")  # comparison 1 answered, paused at comparison 2
+    assert paused.exit_code == 0 and "Session paused" in paused.output, paused.output
+    resumed = opto(*args[:-2], "--resume", input="\n\np\n")
+    assert resumed.exit_code == 0, resumed.output
+    out = resumed.output
+    again = out.index("showing the pair again before asking")
+    asked = out.index("Which did the participant prefer?")
+    assert again < out.index("handover 1 of 2", again) < out.index("handover 2 of 2") < asked
+    events = (data_dir / "P07" / "S1" / "events.csv").read_text()
+    assert "repeat" in events and "shown again after the resume" in events
+    rows = (data_dir / "P07" / "S1" / "handovers.csv").read_text().splitlines()
+    header = rows[0].split(",")
+    at = {name: header.index(name) for name in ("phase", "comparison", "attempt")}
+    second = [r.split(",") for r in rows[1:] if r.split(",")[at["comparison"]] == "2"]
+    assert sorted(r[at["attempt"]] for r in second) == ["1", "1", "2", "2"]  # shown twice

@@ -197,7 +197,8 @@ def _one_path(ax: Axes, rows: pd.DataFrame) -> None:
 
 def evaluation_shares(results: Results, path: Path) -> Path:
     """Per moved parameter, the share of evaluation trials in which participants named their
-    own handover, with its Wilson 95% interval, the chance level, and n per bar."""
+    own handover, with its 95% interval over people (Wilson at the trials' effective sample
+    size: one person's trials are not independent), the chance level, and n per bar."""
     shares = plotdata.evaluation_shares(results.stats.evaluation.per_parameter)
     with _styled():
         fig = Figure(figsize=(1.6 * max(len(shares), 2) + 1.6, 3.4), layout="constrained")
@@ -216,10 +217,12 @@ def evaluation_shares(results: Results, path: Path) -> Path:
             elinewidth=1,
             capsize=4,
             zorder=3,
-            label="Wilson 95% interval",
+            label="95% interval over people",
         )
         ax.axhline(50, color=MEAN, linestyle="--", linewidth=1, zorder=1, label="chance (50%)")
-        for xi, hi, r in zip(x, high, shares.itertuples(), strict=True):
+        for xi, hi, r in zip(
+            x, np.where(np.isfinite(high), high, share), shares.itertuples(), strict=True
+        ):
             ax.annotate(
                 f"{r.correct}/{r.trials}",
                 (xi, hi),

@@ -3,7 +3,8 @@
 `tuned_counts`: one bar per grid value of a parameter (plus one per off-grid tuned value);
 `tuning_paths`: per participant and comparison, the two values shown and the one chosen (the
 effective choice); `evaluation_shares`: per moved parameter, the share of trials in which
-participants named their own handover, with its Wilson interval (`wilson`).
+participants named their own handover, with a Wilson interval over people (`clustered_wilson`:
+one participant's trials are not independent).
 """
 
 from __future__ import annotations
@@ -84,8 +85,37 @@ def wilson(successes: int, n: int, level: float = 0.95) -> tuple[float, float]:
     """The Wilson score interval of a binomial proportion (NaNs for n = 0)."""
     if n <= 0:
         return math.nan, math.nan
+    return _wilson(successes / n, n, level)
+
+
+def clustered_wilson(
+    per_participant: Sequence[tuple[int, int]], level: float = 0.95
+) -> tuple[float, float]:
+    """The Wilson interval of the pooled share named own, at the effective sample size of
+    trials clustered in participants (`(trials, named own)` each).
+
+    n_eff = N / deff, deff = the cluster-robust variance of the pooled share (the ratio
+    estimator's, with the k / (k − 1) correction) over the binomial one, at least 1. When
+    everyone named all or none of theirs, deff cannot be estimated and each participant counts
+    once (n_eff = k). Fewer than 2 participants: no interval across people (NaNs).
+    """
+    k = len(per_participant)
+    total = sum(n for n, _ in per_participant)
+    if k < 2 or total <= 0:
+        return math.nan, math.nan
+    named = sum(c for _, c in per_participant)
+    p = named / total
+    if 0 < p < 1:
+        robust = k / (k - 1) * sum((c - p * n) ** 2 for n, c in per_participant) / total**2
+        deff = max(1.0, robust / (p * (1 - p) / total))
+        n_eff = total / deff
+    else:
+        n_eff = float(k)
+    return _wilson(p, n_eff, level)
+
+
+def _wilson(p: float, n: float, level: float) -> tuple[float, float]:
     z = float(norm.ppf(0.5 + level / 2))
-    p = successes / n
     denominator = 1 + z**2 / n
     centre = (p + z**2 / (2 * n)) / denominator
     half = z * math.sqrt(p * (1 - p) / n + z**2 / (4 * n**2)) / denominator
@@ -96,10 +126,14 @@ def evaluation_shares(
     per_parameter: Mapping[str, MovedParameter], level: float = 0.95
 ) -> pd.DataFrame:
     """Per moved parameter (in the order given): trials, participants, correct, share, and
-    the Wilson interval's low and high ends."""
+    the interval's low and high ends: over people (`clustered_wilson`) when the trials are
+    known per participant, else the plain Wilson interval of the trials."""
     records = []
     for name, moved in per_parameter.items():
-        low, high = wilson(moved.correct, moved.trials, level)
+        if moved.per_participant:
+            low, high = clustered_wilson(moved.per_participant, level)
+        else:
+            low, high = wilson(moved.correct, moved.trials, level)
         share = moved.correct / moved.trials if moved.trials else math.nan
         records.append((name, moved.trials, moved.participants, moved.correct, share, low, high))
     columns = ["parameter", "trials", "participants", "correct", "share", "low", "high"]

@@ -24,7 +24,7 @@ from opto_cli.analysis.select import SIMULATED_STUDY
 FIGURES = {
     "tuned_values.png": "tuned values per parameter (histograms, cf. the paper's Fig. 2)",
     "tuning_paths.png": "tuning paths: the values shown and the one chosen at each comparison",
-    "evaluation.png": "evaluation: share naming their own handover, Wilson 95% intervals",
+    "evaluation.png": "evaluation: share naming their own handover, 95% intervals over people",
     "fluency.png": "fluency before and after tuning, per participant",
     "comparisons.png": "comparisons per parameter",
 }

@@ -158,6 +158,9 @@ class MovedParameter:
     participants: int
     correct: int
     share: float
+    per_participant: tuple[tuple[int, int], ...] = ()
+    """(trials, named own) of each participant: one person's trials are not independent, so
+    the figure's interval is computed over people (`plotdata.clustered_wilson`)."""
 
     def as_dict(self) -> dict[str, Any]:
         return {
@@ -370,7 +373,9 @@ def analyse(study: Study) -> Results:
         success_rate=_success_rate(success, desc.failures(study.handovers)),
         comparisons=_comparisons(per_parameter, totals, order),
         tuned={name: _tuned(tuned, study.parameters[name]) for name in order},
-        evaluation=_evaluation(desc.evaluation_by_parameter(study.evaluation, order), scores),
+        evaluation=_evaluation(
+            desc.evaluation_by_parameter(study.evaluation, order), scores, study.evaluation
+        ),
         fluency={metric: _fluency(flu, metric) for metric in fluency.METRICS},
         questionnaires=questionnaires,
         correlations=correlations,
@@ -480,7 +485,11 @@ def _tuned(tuned: pd.DataFrame, p: Parameter) -> TunedValues:
     )
 
 
-def _evaluation(by_parameter: pd.DataFrame, scores: pd.DataFrame) -> Evaluation:
+def _evaluation(
+    by_parameter: pd.DataFrame, scores: pd.DataFrame, evaluation: pd.DataFrame
+) -> Evaluation:
+    per_person = evaluation.groupby(["parameter", "participant"], sort=True)["correct"]
+    counts = pd.DataFrame({"trials": per_person.size(), "correct": per_person.sum()})
     return Evaluation(
         per_parameter={
             str(r["parameter"]): MovedParameter(
@@ -488,6 +497,9 @@ def _evaluation(by_parameter: pd.DataFrame, scores: pd.DataFrame) -> Evaluation:
                 participants=int(r["participants"]),
                 correct=int(r["correct"]),
                 share=float(r["share"]),
+                per_participant=tuple(
+                    (int(n), int(c)) for n, c in counts.loc[r["parameter"]].itertuples(index=False)
+                ),
             )
             for r in by_parameter.to_dict("records")
         },

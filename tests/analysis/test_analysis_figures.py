@@ -119,6 +119,27 @@ def test_wilson_interval_of_44_of_60_by_hand() -> None:
     assert all(v != v for v in plotdata.wilson(0, 0))  # NaN without trials
 
 
+def test_the_evaluation_interval_counts_people_not_trials() -> None:
+    # 4 people x 10 trials, shares 1.0, 1.0, 0.2, 0.4: p = 26/40 = 0.65.
+    # Residuals c - p·n: 3.5, 3.5, -4.5, -2.5; their squares sum to 51; robust variance
+    # 4/3 · 51 / 1600 = 0.0425; binomial 0.65 · 0.35 / 40 = 0.0056875; deff = 7.4725;
+    # n_eff = 40 / 7.4725 = 5.3529, and the Wilson interval at n_eff.
+    people = [(10, 10), (10, 10), (10, 2), (10, 4)]
+    low, high = plotdata.clustered_wilson(people)
+    z, n, p = 1.959964, 40 / (4 / 3 * 51 / 1600 / (0.65 * 0.35 / 40)), 0.65
+    centre = (p + z**2 / (2 * n)) / (1 + z**2 / n)
+    half = z * (p * (1 - p) / n + z**2 / (4 * n**2)) ** 0.5 / (1 + z**2 / n)
+    assert (low, high) == (pytest.approx(centre - half), pytest.approx(centre + half))
+    plain = plotdata.wilson(26, 40)
+    assert low < plain[0] and high > plain[1]  # wider than trials taken as independent
+    # everyone alike: deff below 1 is floored, so never narrower than the plain interval
+    alike = plotdata.clustered_wilson([(10, 6), (10, 7), (10, 6), (10, 7)])
+    assert alike[0] <= plotdata.wilson(26, 40)[0] + 1e-12
+    # all named: each person counts once
+    assert plotdata.clustered_wilson([(5, 5), (5, 5)]) == pytest.approx(plotdata.wilson(2, 2))
+    assert all(v != v for v in plotdata.clustered_wilson([(10, 8)]))  # one person: none
+
+
 def test_evaluation_shares_per_moved_parameter() -> None:
     moved = {"v_max": MovedParameter(60, 30, 44, 44 / 60), "x": MovedParameter(30, 30, 12, 0.4)}
     shares = plotdata.evaluation_shares(moved)
