@@ -9,13 +9,15 @@ from __future__ import annotations
 
 import functools
 import importlib
+import inspect
 import os
+import re
 import sys
 from typing import Annotated
 
 import typer
 from typer import _click  # typer's own click: the types its group methods take
-from typer.core import TyperGroup
+from typer.core import TyperGroup, TyperOption
 
 from opto_cli import __version__
 
@@ -41,7 +43,52 @@ def module_commands(module: str) -> dict[str, _click.Command]:
     registers = importlib.import_module(f"opto_cli.commands.{module}").register
     holder = typer.Typer()
     registers(holder)
-    return dict(typer.main.get_group(holder).commands)
+    commands = dict(typer.main.get_group(holder).commands)
+    for command in commands.values():
+        _reflow(command)
+    return commands
+
+
+_KEEP_LINES = re.compile(r"\s|[-*•]\s|\d+[.)]\s")
+"""A line that starts a list item or is indented: its paragraph keeps its line breaks."""
+
+
+def reflow(text: str) -> str:
+    """A docstring's paragraphs as single lines, so help wraps as the terminal does (typer
+    keeps the source's line breaks); a paragraph with an indented or list line, or one marked
+    `\\b`, keeps its breaks."""
+    paragraphs = inspect.cleandoc(text).split("\n\n")
+    out = []
+    for paragraph in paragraphs:
+        lines = paragraph.splitlines()
+        if paragraph.startswith("\b") or any(_KEEP_LINES.match(line) for line in lines[1:]):
+            out.append(paragraph)
+        else:
+            out.append(" ".join(line.strip() for line in lines))
+    return "\n\n".join(out)
+
+
+def _reflow(command: _click.Command) -> None:
+    if command.help:
+        command.help = reflow(command.help)
+    for param in command.params:
+        help_text = getattr(param, "help", None)
+        if isinstance(help_text, str):
+            param.help = reflow(help_text)  # type: ignore[attr-defined]
+    if isinstance(command, TyperGroup):
+        for sub in command.commands.values():
+            _reflow(sub)
+
+
+def _flag_type(self: TyperOption, ctx: _click.Context) -> str | None:
+    """A flag takes no value: help shows no `<bool>` beside it (typer shows every type)."""
+    if self.is_flag or self.count:
+        return None
+    return _option_type(self, ctx)
+
+
+_option_type = TyperOption.display_type_rich
+TyperOption.display_type_rich = _flag_type  # type: ignore[method-assign]
 
 
 class LazyGroup(TyperGroup):

@@ -10,7 +10,7 @@ from typer.core import TyperGroup
 from typer.testing import CliRunner
 
 from opto_cli import __version__
-from opto_cli.cli import COMMANDS, app, module_commands
+from opto_cli.cli import COMMANDS, app, module_commands, reflow
 
 runner = CliRunner()
 
@@ -88,3 +88,28 @@ def test_a_mistyped_command_gets_a_suggestion() -> None:
 def test_defaults_in_help_survive_rich_markup() -> None:
     result = runner.invoke(app, ["run", "--help"], env={"COLUMNS": "200"})
     assert "(default: protocols/handover.toml)" in result.output
+
+
+def test_help_wraps_as_the_terminal_does_and_flags_show_as_flags() -> None:
+    for path in command_paths():
+        result = runner.invoke(app, [*path, "--help"], env={"COLUMNS": "200"})
+        assert "<bool>" not in result.output, path  # a flag takes no value
+    wide = runner.invoke(app, ["run", "--help"], env={"COLUMNS": "200"}).output
+    assert (
+        "The experimenter types each choice at the prompt (1 or 2; r shows the pair again, u "
+        "undoes the last choice, p pauses, ? helps). Every event is on disk as it happens;"
+    ) in wide  # one paragraph, not the source's lines
+    assert "--simulated   " in wide and "--seed  " in wide and "<int>" in wide
+    narrow = runner.invoke(app, ["run", "--help"], env={"COLUMNS": "60"}).output
+    assert "The experimenter types each choice at the prompt (1 or" in narrow
+    assert max(len(line) for line in narrow.splitlines()) <= 60
+    simulate = runner.invoke(app, ["simulate", "--help"], env={"COLUMNS": "80"}).output
+    for name in ("cohort", "algorithm", "calibrate", "replicate"):
+        assert f"│ {name} " in simulate, name
+
+
+def test_reflow_keeps_lists_and_marked_paragraphs() -> None:
+    assert reflow("One\n    two.\n\n    Three\n    four") == "One two.\n\nThree four"
+    listed = "Steps:\n- one\n- two"
+    assert reflow(f"Head.\n\n{listed}") == f"Head.\n\n{listed}"
+    assert reflow("\bkeep\nthese") == "\bkeep\nthese"
