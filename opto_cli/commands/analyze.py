@@ -174,20 +174,48 @@ def _print_section(section: Section) -> None:
             console.print(line, soft_wrap=True)
         console.print()
         return
+    console.print(styled("[bold]{}[/]", section.title))
+    for i, group in enumerate(column_groups(section, console.width)):
+        if i:
+            console.print()
+        console.print(_table(section, group))
+    for line in section.lines:
+        console.print(line, soft_wrap=True, style="dim")
+    console.print()
+
+
+def _table(section: Section, columns: list[int]) -> Table:
+    """The section's table with these columns (its first, the row labels, always among them);
+    every cell whole: a cell never wraps or is cut."""
     table = Table(
-        title=section.title,
-        title_justify="left",
-        title_style="bold",
         box=box.SIMPLE_HEAD,
         pad_edge=False,
         collapse_padding=True,
         show_edge=False,
     )
-    for i, column in enumerate(section.columns):
-        table.add_column(column, justify="left" if i == 0 else "right", no_wrap=i > 0)
+    for i in columns:
+        table.add_column(section.columns[i], justify="left" if i == 0 else "right", no_wrap=True)
     for row in section.rows:
-        table.add_row(*row)
-    console.print(table)
-    for line in section.lines:
-        console.print(line, soft_wrap=True, style="dim")
-    console.print()
+        table.add_row(*(row[i] for i in columns))
+    return table
+
+
+def column_groups(section: Section, width: int) -> list[list[int]]:
+    """The section's columns split into tables no wider than `width`, each beginning with the
+    row labels (the first column): a table too wide for the terminal is split, never cut."""
+    groups: list[list[int]] = []
+    current: list[int] = [0]
+    for i in range(1, len(section.columns)):
+        wider = [*current, i]
+        if len(current) > 1 and _natural_width(_table(section, wider)) > width:
+            groups.append(current)
+            current = [0, i]
+        else:
+            current = wider
+    groups.append(current)
+    return groups
+
+
+def _natural_width(table: Table) -> int:
+    """The table's width with nothing shrunk (rich clamps a measure to the console's width)."""
+    return console.measure(table, options=console.options.update_width(100_000)).maximum

@@ -104,6 +104,23 @@ def test_terminal_tables(fixture_stats: dict[str, Any]) -> None:
     assert f"{sr['mean'] * 100:.2f} ± {sr['sd'] * 100:.2f}" in result.stdout
 
 
+def test_at_80_columns_every_table_column_is_whole() -> None:
+    """A table too wide for the terminal is split (the row labels repeated), never cut."""
+    args = ["analyze", str(STUDY), "--protocol", str(STUDY_PROTOCOL)]
+    narrow = runner.invoke(app, args, env={"COLUMNS": "80"}).stdout
+    wide = runner.invoke(app, args, env={"COLUMNS": "250"}).stdout
+    tables = [line for line in narrow.splitlines() if "  " in line.strip()]  # not prose
+    assert tables and max(len(line) for line in tables) <= 80
+    assert "…" not in narrow
+    cells = {cell for line in wide.splitlines() if "  " in line for cell in line.split("  ")}
+    cells = {c.strip() for c in cells if c.strip() and len(c.strip()) < 40}
+    missing = [c for c in cells if c not in narrow]
+    assert not missing, missing  # every header and cell is there, whole
+    tuned = narrow[narrow.index("Tuned values against") : narrow.index("Side (y) kept")]
+    assert tuned.count("Speed (v_max)") == 2  # split in two, each with the parameter column
+    assert "exact (sign-flip)" in tuned and " n′ " in tuned
+
+
 def test_help_ends_with_an_example() -> None:
     for command in ("analyze", "questionnaire"):
         result = runner.invoke(app, [command, "--help"])
