@@ -17,6 +17,7 @@ from pathlib import Path
 from typing import Protocol as TypingProtocol
 
 from opto_cli.errors import OptoError
+from opto_cli.limits import SCRIPT_BYTES, UnreadableError, read_input
 from opto_cli.participant import SimulatedParticipant
 from opto_cli.plan import AskOwn, AskPair
 
@@ -196,14 +197,16 @@ class FileAnswers:
 
     def __init__(self, path: Path, skip: int = 0) -> None:
         try:
-            text = path.read_bytes().decode("utf-8-sig")  # a BOM (spreadsheet exports) is fine
-        except OSError as exc:
+            data = read_input(path, SCRIPT_BYTES)
+        except UnreadableError as exc:
             raise OptoError(
-                f"--choices {path}: cannot be read ({exc.strerror})",
+                f"--choices {path}: {exc.reason}",
                 hint="Check the path; the file holds one answer per line (1, 2, r, u, p).",
             ) from None
+        try:
+            text = data.decode("utf-8-sig")  # a BOM (spreadsheet exports) is fine
         except UnicodeDecodeError as exc:
-            bad_line = path.read_bytes()[: exc.start].count(b"\n") + 1
+            bad_line = data[: exc.start].count(b"\n") + 1
             raise OptoError(
                 f"--choices {path}, line {bad_line}: not UTF-8 text",
                 hint="Save the file as UTF-8 (plain text): one answer per line (1, 2, r, u, p).",

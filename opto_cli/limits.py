@@ -13,7 +13,10 @@ from __future__ import annotations
 
 import _csv
 import csv
+import os
+import stat
 from collections.abc import Iterable
+from pathlib import Path
 from typing import Final
 
 TEXT_CHARS: Final = 4000
@@ -53,3 +56,100 @@ def csv_reader(lines: Iterable[str]) -> _csv.Reader:
     if csv.field_size_limit() < READ_FIELD_CHARS:
         csv.field_size_limit(READ_FIELD_CHARS)
     return csv.reader(lines)
+
+
+PROTOCOL_BYTES: Final = 1 << 20
+"""A protocol file (its whole text travels with every session): at most 1 MiB."""
+QUESTIONNAIRES_BYTES: Final = 1 << 20
+"""A `--questionnaires` instruments file: at most 1 MiB."""
+SCRIPT_BYTES: Final = 16 << 20
+"""A `--choices` or `--robot-log` file (one short line per answer or handover): at most 16 MiB."""
+IMPORT_BYTES: Final = 256 << 20
+"""A `questionnaire --import` survey export: at most 256 MiB."""
+JOURNAL_BYTES: Final = 1 << 30
+"""A `robot serve --journal` file (one line per handover key): at most 1 GiB."""
+
+MAX_COHORT: Final = 10_000
+"""`simulate cohort` and `replicate`: at most this many participants (a session folder each)."""
+MAX_COHORTS: Final = 1_000
+"""`simulate replicate --cohorts`: at most this many cohorts."""
+MAX_SIMULATED: Final = 1_000_000
+"""`simulate algorithm` and `calibrate`: at most this many simulated participants."""
+MAX_WORKERS: Final = 1024
+"""`--workers`: at most this many processes."""
+MAX_ROUNDS: Final = 50
+"""`simulate calibrate --joint --rounds`: at most this many search rounds."""
+
+
+TOO_DEEP: Final = "is nested too deep to read (arrays or tables inside each other hundreds deep)"
+"""What a TOML file nested beyond Python's recursion limit is told."""
+
+
+class UnreadableError(Exception):
+    """A file argument that is not a regular file of a bounded size; `reason` says why, as a
+    phrase after the file's name (`is a FIFO (named pipe), not a regular file`)."""
+
+    def __init__(self, reason: str) -> None:
+        super().__init__(reason)
+        self.reason = reason
+
+
+def read_input(path: Path, limit: int) -> bytes:
+    """The bytes of the regular file `path`, at most `limit` of them, or UnreadableError.
+
+    One helper for every file argument: opened without blocking (a FIFO with no writer never
+    hangs), checked to be a regular file (not a folder, a FIFO, a socket or a device such as
+    /dev/zero) of at most `limit` bytes, and read no further than that even if it grows.
+    """
+    try:
+        fd = os.open(path, os.O_RDONLY | os.O_NONBLOCK | getattr(os, "O_NOCTTY", 0))
+    except FileNotFoundError:
+        raise UnreadableError("cannot be read (no such file)") from None
+    except IsADirectoryError:
+        raise UnreadableError("is a folder, not a file") from None
+    except OSError as exc:
+        raise UnreadableError(f"cannot be read ({exc.strerror or exc})") from None
+    try:
+        info = os.fstat(fd)
+        kind = _special(info.st_mode)
+        if kind:
+            raise UnreadableError(f"is {kind}, not a regular file")
+        if info.st_size > limit:
+            raise UnreadableError(f"is {size_text(info.st_size)}; at most {size_text(limit)}")
+        chunks: list[bytes] = []
+        total = 0
+        while total <= limit:
+            chunk = os.read(fd, min(1 << 20, limit + 1 - total))
+            if not chunk:
+                break
+            chunks.append(chunk)
+            total += len(chunk)
+        if total > limit:
+            raise UnreadableError(f"grew beyond {size_text(limit)} while it was read")
+        return b"".join(chunks)
+    except OSError as exc:
+        raise UnreadableError(f"cannot be read ({exc.strerror or exc})") from None
+    finally:
+        os.close(fd)
+
+
+def _special(mode: int) -> str:
+    if stat.S_ISREG(mode):
+        return ""
+    if stat.S_ISDIR(mode):
+        return "a folder"
+    if stat.S_ISFIFO(mode):
+        return "a FIFO (named pipe)"
+    if stat.S_ISSOCK(mode):
+        return "a socket"
+    if stat.S_ISCHR(mode) or stat.S_ISBLK(mode):
+        return "a device"
+    return "a special file"
+
+
+def size_text(n: int) -> str:
+    """`512 bytes`, `1 MiB`, `1.5 GiB`: a file size as people read it."""
+    for unit, size in (("GiB", 1 << 30), ("MiB", 1 << 20), ("KiB", 1 << 10)):
+        if n >= size:
+            return f"{n / size:.3g} {unit}"
+    return f"{n} bytes"

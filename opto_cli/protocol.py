@@ -20,7 +20,7 @@ from opto_cli import oa
 from opto_cli import stochastic as stochastic_mod
 from opto_cli.decimals import WHOLE_DIGITS, fmt, parse, parse_whole
 from opto_cli.errors import OptoError
-from opto_cli.limits import INFO_CHARS
+from opto_cli.limits import INFO_CHARS, PROTOCOL_BYTES, TOO_DEEP, UnreadableError, read_input
 from opto_cli.population import Population, PopulationError, parse_population
 from opto_cli.robot import limits
 from opto_cli.robot.types import HandoverParams, PersonTiming, RobotConfig
@@ -259,13 +259,9 @@ def load_protocol(path: Path | None = None) -> Protocol:
     """Read, validate and freeze a protocol file (the default one when `path` is None)."""
     path = path if path is not None else default_protocol_path()
     try:
-        raw = path.read_bytes()
-    except FileNotFoundError:
-        raise ProtocolError(path, None, "no such file") from None
-    except IsADirectoryError:
-        raise ProtocolError(path, None, "is a folder, expected a protocol .toml file") from None
-    except OSError as exc:
-        raise ProtocolError(path, None, f"cannot be read ({exc.strerror})") from None
+        raw = read_input(path, PROTOCOL_BYTES)
+    except UnreadableError as exc:
+        raise ProtocolError(path, None, exc.reason) from None
     try:
         text = raw.decode("utf-8")
     except UnicodeDecodeError:
@@ -283,6 +279,8 @@ def parse_protocol(text: str, origin: Path, sha256: str | None = None) -> Protoc
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise ProtocolError(origin, None, f"is not valid TOML: {exc}") from None
+    except RecursionError:
+        raise ProtocolError(origin, None, TOO_DEEP) from None
     return dataclasses.replace(_Reader(origin).protocol(data, digest), text=text)
 
 

@@ -17,7 +17,14 @@ from typing import Any, Literal
 
 from opto_cli.decimals import parse_whole
 from opto_cli.errors import OptoError
-from opto_cli.limits import IMPORT_CELL_CHARS, csv_reader
+from opto_cli.limits import (
+    IMPORT_CELL_CHARS,
+    QUESTIONNAIRES_BYTES,
+    TOO_DEEP,
+    UnreadableError,
+    csv_reader,
+    read_input,
+)
 from opto_cli.storage import check_participant_id, now
 
 When = Literal["pre", "post"]
@@ -130,13 +137,15 @@ def load_instruments(path: Path | None = None) -> Instruments:
     """Read and check an instruments file; errors name the file, the key and what was expected."""
     path = path if path is not None else default_instruments_path()
     try:
-        data = tomllib.loads(path.read_text(encoding="utf-8"))
-    except FileNotFoundError:
-        raise OptoError(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise OptoError(f"{path}: cannot be read ({exc})") from None
+        data = tomllib.loads(read_input(path, QUESTIONNAIRES_BYTES).decode("utf-8"))
+    except UnreadableError as exc:
+        raise OptoError(f"{path}: {exc.reason}") from None
+    except UnicodeDecodeError:
+        raise OptoError(f"{path}: is not UTF-8 text") from None
     except tomllib.TOMLDecodeError as exc:
         raise OptoError(f"{path}: not valid TOML: {exc}") from None
+    except RecursionError:
+        raise OptoError(f"{path}: {TOO_DEEP}") from None
     return _parse(path, data)
 
 

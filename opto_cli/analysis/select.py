@@ -33,6 +33,7 @@ from typing import Any, cast
 
 from opto_cli.analysis.rules import SessionProblems
 from opto_cli.errors import OptoError
+from opto_cli.limits import PROTOCOL_BYTES, UnreadableError, read_input
 from opto_cli.protocol import Protocol, default_protocol_path, load_protocol, parse_protocol
 from opto_cli.storage import SessionInfo, is_pilot, read_meta
 from opto_cli.vocab import FORMAT_VERSION, KINDS, META, PARTICIPANT_ID, SESSION_ID, Kind
@@ -449,9 +450,9 @@ def protocol_file(
             continue
         seen.add(path.resolve())
         try:
-            digest = hashlib.sha256(path.read_bytes()).hexdigest()
-        except OSError:
-            tried.append(f"{path} (not found)")
+            digest = hashlib.sha256(read_input(path, PROTOCOL_BYTES)).hexdigest()
+        except UnreadableError as exc:
+            tried.append(f"{path} ({'not found' if 'no such file' in exc.reason else exc.reason})")
             continue
         if digest != sha:
             tried.append(f"{path} (sha256 {digest[:12]}…)")

@@ -18,6 +18,7 @@ from opto_cli.commands.common import (
     user_errors,
 )
 from opto_cli.errors import OptoError
+from opto_cli.limits import IMPORT_BYTES, UnreadableError, read_input
 from opto_cli.questionnaire import (
     Answer,
     Instrument,
@@ -213,11 +214,13 @@ def _key(position: tuple[Instrument, Item]) -> tuple[str, str]:
 
 def _import(path: Path, instruments: Instruments, data: Path, create: bool) -> None:
     try:
-        text = path.read_text(encoding="utf-8-sig")
-    except FileNotFoundError:
-        raise OptoError(f"{path}: no such file") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise OptoError(f"{path}: cannot be read ({exc})") from None
+        text = read_input(path, IMPORT_BYTES).decode("utf-8-sig")
+    except UnreadableError as exc:
+        raise OptoError(f"{path}: {exc.reason}") from None
+    except UnicodeDecodeError:
+        raise OptoError(
+            f"{path}: is not UTF-8 text", hint="Export the survey as UTF-8 CSV."
+        ) from None
     answers = parse_import(text, instruments, str(path))
     per_participant = Counter(a.participant for a in answers)
     # all or nothing: every participant's folder is checked before any row is written

@@ -24,6 +24,7 @@ from opto_cli import cohort, oa
 from opto_cli.commands.common import ProtocolOption, console, err_console, styled, user_errors
 from opto_cli.engine import Engine, check_ray_address, import_ray, pool
 from opto_cli.errors import OptoError
+from opto_cli.limits import MAX_COHORT, MAX_COHORTS, MAX_ROUNDS, MAX_SIMULATED, MAX_WORKERS
 from opto_cli.protocol import Protocol, load_protocol
 
 if TYPE_CHECKING:
@@ -72,7 +73,9 @@ WorkersOption = Annotated[
         "--workers",
         "-w",
         min=1,
-        help="Processes to run in, or the CPUs of a local Ray (default: the CPU cores).",
+        max=MAX_WORKERS,
+        help="Processes to run in, or the CPUs of a local Ray (default: the CPU cores; at most "
+        f"{MAX_WORKERS:,}).",
     ),
 ]
 EngineOption = Annotated[
@@ -110,9 +113,21 @@ def _finite(value: float) -> float:
 
 def replicate_command(
     participants: Annotated[
-        int, typer.Option("--participants", "-n", min=1, help="Participants per cohort.")
+        int,
+        typer.Option(
+            "--participants",
+            "-n",
+            min=1,
+            max=MAX_COHORT,
+            help=f"Participants per cohort (at most {MAX_COHORT:,}).",
+        ),
     ] = 30,
-    cohorts: Annotated[int, typer.Option("--cohorts", "-k", min=1, help="Cohorts.")] = 5,
+    cohorts: Annotated[
+        int,
+        typer.Option(
+            "--cohorts", "-k", min=1, max=MAX_COHORTS, help=f"Cohorts (at most {MAX_COHORTS:,})."
+        ),
+    ] = 5,
     seed: SeedOption = 1,
     workers: WorkersOption = None,
     engine: EngineOption = EngineChoice.process,
@@ -193,7 +208,14 @@ def _replication_tables(
 
 def cohort_command(
     participants: Annotated[
-        int, typer.Option("--participants", "-n", min=1, help="Simulated participants.")
+        int,
+        typer.Option(
+            "--participants",
+            "-n",
+            min=1,
+            max=MAX_COHORT,
+            help=f"Simulated participants (at most {MAX_COHORT:,}, a session folder each).",
+        ),
     ] = COHORT_PARTICIPANTS,
     seed: SeedOption = 1,
     data: Annotated[
@@ -224,7 +246,14 @@ def cohort_command(
 
 def algorithm(
     participants: Annotated[
-        int, typer.Option("--participants", "-n", min=1, help="Simulated participants.")
+        int,
+        typer.Option(
+            "--participants",
+            "-n",
+            min=1,
+            max=MAX_SIMULATED,
+            help=f"Simulated participants (at most {MAX_SIMULATED:,}).",
+        ),
     ] = STUDY_PARTICIPANTS,
     seed: SeedOption = 1,
     readings: Annotated[
@@ -295,7 +324,9 @@ def calibrate(
             "--participants",
             "-n",
             min=1,
-            help=f"Simulated participants (default {CALIBRATION_PARTICIPANTS}; "
+            max=MAX_SIMULATED,
+            help=f"Simulated participants (at most {MAX_SIMULATED:,}; default "
+            f"{CALIBRATION_PARTICIPANTS}; "
             f"with --joint {JOINT_PARTICIPANTS}, the same people for every candidate).",
         ),
     ] = None,
@@ -334,7 +365,11 @@ def calibrate(
     rounds: Annotated[
         int,
         typer.Option(
-            "--rounds", min=1, help="With --joint: search rounds (each halves every part's span)."
+            "--rounds",
+            min=1,
+            max=MAX_ROUNDS,
+            help=f"With --joint: search rounds (each halves every part's span; at most "
+            f"{MAX_ROUNDS}).",
         ),
     ] = 3,
     protocol_file: ProtocolOption = None,

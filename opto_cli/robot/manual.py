@@ -19,7 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from opto_cli.errors import OptoError
-from opto_cli.limits import TEXT_CHARS, cut
+from opto_cli.limits import SCRIPT_BYTES, TEXT_CHARS, UnreadableError, cut, read_input
 from opto_cli.robot import ClosesOnExit
 from opto_cli.robot.types import Failure, HandoverParams, HandoverResult, PersonTiming
 
@@ -82,10 +82,10 @@ class RobotLog:
 
     def __init__(self, path: Path, skip: int = 0) -> None:
         try:
-            text = path.read_bytes().decode("utf-8-sig")
-        except OSError as exc:
+            text = read_input(path, SCRIPT_BYTES).decode("utf-8-sig")
+        except UnreadableError as exc:
             raise OptoError(
-                f"--robot-log {path}: cannot be read ({exc.strerror})",
+                f"--robot-log {path}: {exc.reason}",
                 hint=f"Check the path; the file holds {LOG_SYNTAX}.",
             ) from None
         except UnicodeDecodeError:

@@ -28,6 +28,7 @@ from pathlib import Path
 from typing import Any
 
 from opto_cli.errors import OptoError
+from opto_cli.limits import JOURNAL_BYTES, UnreadableError, read_input
 from opto_cli.robot import (
     Backend,
     HandoverControl,
@@ -97,7 +98,11 @@ class KeyRecord:
                 ) from None
 
     def _load(self, journal: Path) -> None:
-        for line in journal.read_text(encoding="utf-8").splitlines():
+        try:
+            text = read_input(journal, JOURNAL_BYTES).decode("utf-8")
+        except UnreadableError as exc:
+            raise OSError(exc.reason) from None
+        for line in text.splitlines():
             try:
                 item = json.loads(line)
                 key, fp = str(item["key"]), str(item["fingerprint"])
