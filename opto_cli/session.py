@@ -46,8 +46,15 @@ from opto_cli.plan import (
     tuned_values,
 )
 from opto_cli.protocol import Protocol, default_protocol_path, to_params
-from opto_cli.robot import Robot, RobotConnectionError, open_robot, run_handover
+from opto_cli.robot import (
+    RejectedReplyError,
+    Robot,
+    RobotConnectionError,
+    open_robot,
+    run_handover,
+)
 from opto_cli.robot.types import HandoverRequest, HandoverResult
+from opto_cli.robot.wire import check_ranges
 from opto_cli.vocab import (
     ACTIVITIES,
     CHOICES,
@@ -56,6 +63,8 @@ from opto_cli.vocab import (
     HANDOVERS,
     PARAMETERS,
     RECORD_NAMES,
+    RECOVERABLE_FAILURES,
+    SAFETY_STOPS,
     SCHEMAS,
     TUNED,
 )
@@ -174,8 +183,12 @@ def run_session(
     pilot: bool = False,
     info: Mapping[str, str] | None = None,
     reason: str | None = None,
+    robot_clear: bool = False,
 ) -> Outcome:
     """Run (or resume) one session; `answers(skip)` builds the answer source.
+
+    A session paused by a safety stop resumes only with `robot_clear` (the experimenter has
+    confirmed the robot is clear and safe to move): otherwise OptoError, before the robot opens.
 
     `skip` is how many answers the session already holds, so a scripted run resumed with the
     same file reads on from the first answer not yet recorded. A `pilot` session (and every
@@ -188,9 +201,12 @@ def run_session(
     display = display or QuietDisplay()
     first = answers(0)  # a bad answers file is refused before any session folder is made
     pilot = pilot or first.source == "simulated"
+    if resume and not robot_clear:
+        check_robot_clear(participant_dir, kind)
     # so is a robot that cannot run the protocol's poses (or has no window to open)
     robot: Robot = (robot_factory or open_robot)(protocol.robot, gui=gui)
     try:
+        check_workspace(protocol, robot)
         with storage.ParticipantLock(participant_dir) as lock:
             if lock.stale:
                 display.note(lock.stale)
@@ -217,6 +233,7 @@ def run_session(
             )
             with stop_signals() as guard:
                 runner = _Runner(protocol, writer, design, source, display, person, robot)
+                runner.robot_clear = robot_clear
                 runner.gui = gui
                 runner.guard = guard
                 try:
@@ -227,6 +244,46 @@ def run_session(
                     runner.close()
     finally:
         robot.close()
+
+
+def robot_stop(participant_dir: Path, kind: str) -> dict[str, Any] | None:
+    """The safety stop the participant's unfinished session paused on, if it did."""
+    pending = unfinished(participant_dir, kind) if participant_dir.is_dir() else []
+    stop = pending[-1].meta.get("robot_stop") if pending else None
+    return stop if isinstance(stop, dict) else None
+
+
+def stop_text(stop: Mapping[str, Any]) -> str:
+    detail = f" ({stop['detail']})" if stop.get("detail") else ""
+    return f"{stop.get('code')} at handover {stop.get('handover')}{detail}"
+
+
+def check_robot_clear(participant_dir: Path, kind: str) -> None:
+    """OptoError when the session to resume paused on a safety stop (nothing is confirmed)."""
+    stop = robot_stop(participant_dir, kind)
+    if stop is not None:
+        raise OptoError(
+            f"the session paused on a safety stop: {stop_text(stop)}; the experimenter must "
+            "confirm that the robot is clear and safe to move before it moves again",
+            hint="At a terminal --resume asks; a script passes --robot-clear.",
+        )
+
+
+def check_workspace(protocol: Protocol, robot: Robot) -> None:
+    """OptoError, before anything is recorded, when the robot's stated workspace lacks part of
+    the protocol's ranges (a robot narrower than the study, or one that caps a parameter)."""
+    ranges = (getattr(robot, "workspace_reply", None) or {}).get("ranges")
+    if not isinstance(ranges, dict):
+        return
+    wanted = {name: (float(p.minimum), float(p.maximum)) for name, p in protocol.parameters.items()}
+    problems = check_ranges(ranges, wanted)
+    if problems:
+        raise OptoError(
+            f"the robot {getattr(robot, 'name', '')} cannot run this protocol: "
+            + "; ".join(problems),
+            hint="Narrow the protocol file's ranges to the robot's, or use a robot "
+            "that covers them (opto robot check names what it lacks).",
+        )
 
 
 def run_simulated(
@@ -535,6 +592,8 @@ class _Runner:
         self.person = person
         self.robot = robot
         self._pause_cause = "paused at the prompt"
+        self.robot_clear = False
+        self._measured = True  # the robot measures speed, force and position (`runs`)
         path = writer.path
         self.records = Records(
             **{
@@ -591,6 +650,7 @@ class _Runner:
             self._show_pair_again()
         phase = None if resumed else meta.get("phase")
         try:
+            self._record_run(resumed)
             while True:
                 step = next_step(self.protocol, self.records, self.design)
                 if phase_of(step) != phase:
@@ -614,6 +674,9 @@ class _Runner:
             return self._pause("interrupted: Ctrl-C")
         except Interrupted as exc:
             return self._pause(f"interrupted: {exc} from another process")
+        except _RobotPauseError as exc:  # the handover is recorded: --resume shows the pair again
+            self.display.note(str(exc))
+            return self._pause(str(exc))
         except RobotConnectionError as exc:  # the handover in flight is re-run on --resume
             self.display.note("the robot connection was lost")
             return self._pause(f"the robot connection was lost: {exc}")
@@ -814,8 +877,15 @@ class _Runner:
             derive_seed(self.design.seed, key),
             f"{session.parent.name}/{session.name}/{key}",  # robot protocol 2: never run twice
         )
-        result: HandoverResult = run_handover(self.robot, request)
-        if self._simulated:  # the simulated participant's fumbles and the robot's faults
+        rejected: RejectedReplyError | None = None
+        try:
+            result: HandoverResult = run_handover(self.robot, request)
+        except RejectedReplyError as exc:  # it may have moved: recorded, never a success
+            rejected = exc
+            result = _rejected(request)
+        if (
+            self._simulated and rejected is None
+        ):  # the simulated participant's fumbles and the robot's faults
             result = self.person.outcome(result, key)
         number = len(self.records.handovers) + 1
         activities = [
@@ -847,11 +917,18 @@ class _Runner:
             "failure": result.failure,
             "duration": result.duration,
             "sim_start": self.sim_clock,
-            "peak_speed": result.peak_speed,
-            "release_force": result.release_force,
-            "reached_x": result.reached[0],
-            "reached_y": result.reached[1],
-            "reached_z": result.reached[2],
+            # not measured (a manual robot, a server without `measured`) or rejected: empty
+            # cells, never the values set (data/README.md)
+            **{
+                name: value if self._measured and rejected is None else None
+                for name, value in (
+                    ("peak_speed", result.peak_speed),
+                    ("release_force", result.release_force),
+                    ("reached_x", result.reached[0]),
+                    ("reached_y", result.reached[1]),
+                    ("reached_z", result.reached[2]),
+                )
+            },
             "robot_active": active["robot"],
             "person_active": active["person"],
             "started_at": started_at,
@@ -860,10 +937,75 @@ class _Runner:
         self.sim_clock += float(storage.fmt_float(result.duration)) + self._reset  # as resumed
         self.display.handover_done(step, result)
         if not result.success:
-            self._log_failure(self.records.handovers[-1], str(getattr(result, "note", "") or ""))
+            note = str(getattr(result, "note", "") or result.detail or "")
+            if rejected is not None:
+                note = rejected.message
+            self._log_failure(self.records.handovers[-1], note)
             if k.phase in ("tuning", "evaluation"):
                 why = "" if step.blind else f" ({result.failure})"  # blind: the summary says
                 self.display.note(f"The handover failed{why}: the pair is shown again.")
+            self._robot_rules(number, result, rejected)
+
+    def _robot_rules(
+        self, number: int, result: HandoverResult, rejected: RejectedReplyError | None
+    ) -> None:
+        """Pause after a failed handover that says the robot is not fit to go on (docs/
+        robot-protocol.md): a safety stop, a rejected result, a stopped or unknown handover,
+        or `pause_after_failures` recoverable failures in a row (not with a simulated
+        participant: no one is at the robot)."""
+        if rejected is not None:
+            raise _RobotPauseError(f"the robot's result was rejected: {rejected.message}")
+        if result.failure in SAFETY_STOPS:
+            stop = {
+                "code": result.failure,
+                "detail": result.detail or str(getattr(result, "note", "") or ""),
+                "handover": number,
+                "at": storage.now(),
+            }
+            self.writer.update(robot_stop=stop)
+            raise _RobotPauseError(
+                f"safety stop: {stop_text(stop)}; confirm the robot is clear before --resume"
+            )
+        if result.failure not in RECOVERABLE_FAILURES:  # cancelled, unknown
+            detail = f" ({result.detail})" if result.detail else ""
+            raise _RobotPauseError(
+                f"the robot reported handover {number} {result.failure}{detail}: the arm may "
+                "have moved"
+            )
+        limit = int(self.protocol.robot.pause_after_failures)
+        if self._simulated or limit <= 0:
+            return
+        rows = self.records.handovers[self._done_at_start :]
+        in_a_row = 0
+        for row in reversed(rows):
+            if row["success"] == "true":
+                break
+            in_a_row += 1
+        if in_a_row >= limit:
+            raise _RobotPauseError(
+                f"{in_a_row} handovers failed in a row (the last: {result.failure}): check the "
+                "robot and the object"
+            )
+
+    def _record_run(self, resumed: bool) -> None:
+        """session.json `runs`: this run's robot (every run, resumes included), and the
+        experimenter's confirmation when the session paused on a safety stop."""
+        meta = self.writer.meta
+        stop = meta.get("robot_stop")
+        if resumed and self.robot_clear and isinstance(stop, dict):
+            self._write(
+                EVENTS_TABLE,
+                _event(
+                    "robot_clear",
+                    detail=f"the experimenter confirmed the robot is clear after {stop_text(stop)}",
+                ),
+            )
+            self.writer.update(robot_stop=None)
+        describe = getattr(self.robot, "provenance", None)
+        robot = describe() if callable(describe) else simulated_provenance(self.robot)
+        self._measured = bool(robot.get("measured", True))
+        runs = [*(meta.get("runs") or []), {"started_at": storage.now(), **robot}]
+        self.writer.update(runs=runs)
 
     def _log_failure(self, row: Mapping[str, str], note: str = "") -> None:
         """events.csv's `failed` row for a failed handover's row (once: see `run`)."""
@@ -1260,3 +1402,31 @@ def stop_signals() -> Iterator[StopSignals]:
             yield guard
         finally:
             _guards.remove(guard)
+
+
+class _RobotPauseError(Exception):
+    """The robot is not fit to go on: the session pauses (the text says why)."""
+
+
+def _rejected(request: HandoverRequest) -> HandoverResult:
+    """A handover whose result was refused: a failure; its measurements unknown (not kept)."""
+    target = (request.params.x, request.params.y, request.params.z)
+    return HandoverResult(
+        success=False,
+        failure="rejected",
+        target=target,
+        reached=target,
+        peak_speed=0.0,
+        release_force=0.0,
+        duration=0.0,
+    )
+
+
+def simulated_provenance(robot: Robot) -> dict[str, Any]:
+    """What `runs` records of a robot that does not describe itself (the simulated Sawyer)."""
+    return {
+        "backend": getattr(robot, "backend", "simulated"),
+        "robot": getattr(robot, "name", ROBOT_NAME),
+        "measured": True,
+        "capabilities": ["timeline", "measured"],
+    }

@@ -49,13 +49,15 @@ EVENTS: Final = (
     "abort",
     "note",
     "undo",
+    "robot_clear",
 )
 """What events.csv logs: a repeat the experimenter asked for (`r`; or made by a keyboard
 session resumed at a pair's question: `detail` "shown again after the resume"), a pause (`p`,
 Ctrl-C, a signal: `detail` says which), an answer that changed nothing (`ignored`: `u` with
 nothing to undo), a failed handover and its automatic repeat, a pair shown despite repeated
 failures (`gave_up`, once per pair), a note the experimenter typed (`n`, the text in `detail`),
-an evaluation answer taken back (`undo`, `u` before the next trial started)."""
+an evaluation answer taken back (`undo`, `u` before the next trial started), the experimenter's
+confirmation that the robot is clear after a safety stop (`robot_clear`, at the resume)."""
 
 Failure = Literal[
     "no_trajectory",
@@ -133,11 +135,11 @@ SCHEMAS: Final[dict[str, dict[str, str]]] = {
         "failure": "str?",
         "duration": "float",
         "sim_start": "float",
-        "peak_speed": "float",
-        "release_force": "float",
-        "reached_x": "float",
-        "reached_y": "float",
-        "reached_z": "float",
+        "peak_speed": "float?",  # empty: a rejected result's (robot protocol: not kept)
+        "release_force": "float?",
+        "reached_x": "float?",
+        "reached_y": "float?",
+        "reached_z": "float?",
         "robot_active": "float",
         "person_active": "float",
         "started_at": "time",

@@ -50,7 +50,7 @@ def test_run_at_the_keyboard(data_dir: Path) -> None:
     result = opto(
         "run", "--participant", "P07", "--data", str(data_dir), "--seed", "4", input=typed
     )
-    assert result.exit_code == 0, result.output
+    assert result.exit_code == 3, result.output  # paused at the prompt (p)
     out = result.output
     assert "Which did the participant prefer? [1/2]" in out
     assert "'yes' is not an answer" in out
@@ -62,7 +62,7 @@ def test_run_at_the_keyboard(data_dir: Path) -> None:
     resumed = opto(
         "run", "--participant", "P07", "--data", str(data_dir), "--resume", input="\n\np\n"
     )
-    assert resumed.exit_code == 0 and "resumed" in resumed.output
+    assert resumed.exit_code == 3 and "resumed" in resumed.output  # paused again (p)
 
 
 def test_run_refuses_bad_input_cleanly(data_dir: Path, tmp_path: Path) -> None:

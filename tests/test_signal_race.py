@@ -102,7 +102,7 @@ def test_repeated_signals_during_the_pause_never_make_a_false_claim(tmp_path: Pa
         if CLAIM in output:
             assert status == "paused", where
             assert events[-1]["event"] == "pause", where
-            assert code == 0, where
+            assert code == 3, where  # paused
             paused += 1
         else:  # no claim: stopped before the session was armed, by the signal's default
             assert status == "running", where

@@ -35,11 +35,16 @@ from opto_cli.session import (
     Outcome,
     check_info,
     check_start,
+    robot_stop,
     run_session,
     stop_signals,
+    stop_text,
     unfinished,
 )
 from opto_cli.vocab import EVALUATION, HANDOVERS, TUNED
+
+PAUSED_EXIT = 3
+"""The exit status of a paused session (README, --help): not 0 (complete), not 2 (a problem)."""
 
 ChoicesOption = Annotated[
     Path | None,
@@ -57,6 +62,14 @@ SeedOption = Annotated[
 ]
 ResumeOption = Annotated[
     bool, typer.Option("--resume", help="Continue the participant's unfinished session.")
+]
+RobotClearOption = Annotated[
+    bool,
+    typer.Option(
+        "--robot-clear",
+        help="With --resume after a safety stop: the robot is clear and safe to move (a "
+        "terminal asks instead).",
+    ),
 ]
 NewOption = Annotated[
     bool,
@@ -117,7 +130,7 @@ RobotLogOption = Annotated[
     typer.Option(
         "--robot-log",
         help="With --robot manual: read the outcomes from this file, one line per handover "
-        "(ok, or fail no_release|drop|fault [note]), for scripted runs.",
+        "(ok, or fail no_release|drop|estop|fault [note]), for scripted runs.",
     ),
 ]
 
@@ -138,6 +151,7 @@ def run(
     simulated: SimulatedOption = False,
     seed: SeedOption = None,
     resume: ResumeOption = False,
+    robot_clear: RobotClearOption = False,
     new_session: NewOption = False,
     reason: ReasonOption = None,
     gui: GuiOption = False,
@@ -152,6 +166,9 @@ def run(
     The experimenter types each choice at the prompt (1 or 2; r shows the pair again, u undoes
     the last choice, p pauses, ? helps). Every event is on disk as it happens; a paused or
     killed session continues with --resume.
+
+    Exit status: 0 complete, 3 paused (at the prompt, by the robot, Ctrl-C: everything is
+    saved, --resume continues), 2 a problem to fix first (a flag, a file, an address).
 
     Example: opto run --participant P07
     """
@@ -171,6 +188,7 @@ def run(
         pilot,
         info or [],
         reason,
+        robot_clear,
     )
 
 
@@ -185,6 +203,7 @@ def evaluate(
     simulated: SimulatedOption = False,
     seed: SeedOption = None,
     resume: ResumeOption = False,
+    robot_clear: RobotClearOption = False,
     new_session: NewOption = False,
     reason: ReasonOption = None,
     gui: GuiOption = False,
@@ -196,7 +215,8 @@ def evaluate(
     """Run the evaluation alone on the participant's tuned handover, as a session of its own.
 
     Uses the tuned values of their latest session whose tuning finished (a follow-up, or an
-    evaluation that was interrupted).
+    evaluation that was interrupted). Exit status as opto run's: 0 complete, 3 paused, 2 a
+    problem to fix first.
 
     Example: opto evaluate --participant P07
     """
@@ -221,6 +241,7 @@ def evaluate(
         pilot,
         None,
         reason,
+        robot_clear=robot_clear,
     )
 
 
@@ -308,6 +329,7 @@ def _run(
     pilot: bool = False,
     info_pairs: list[str] | None = None,
     reason: str | None = None,
+    robot_clear: bool = False,
 ) -> None:
     with user_errors():
         protocol = load_protocol(protocol_file)
@@ -324,6 +346,8 @@ def _run(
         if keyboard and not resume and not unfinished(data / participant_id, kind):
             info = _ask_info(protocol, data, participant_id, info)
         factory = _robot(robot, robot_log, gui, data / participant_id, kind, resume)
+        if resume and not robot_clear and sys.stdin.isatty():
+            robot_clear = _confirm_clear(data / participant_id, kind)
     # Held over the session and the message after it: once the session stops, further
     # signals cannot cut its pause short or the report of it (session.StopSignals).
     with stop_signals(), user_errors():
@@ -342,8 +366,27 @@ def _run(
             pilot=pilot,
             info=info,
             reason=reason,
+            robot_clear=robot_clear,
         )
         _report(outcome, protocol)
+
+
+def _confirm_clear(participant_dir: Path, kind: str) -> bool:
+    """At a terminal, after a safety stop: the experimenter confirms the robot is clear."""
+    stop = robot_stop(participant_dir, kind)
+    if stop is None:
+        return False
+    console.print(styled("[bold yellow]The session paused on a safety stop:[/] {}", stop_text(stop)))
+    try:
+        answer = ask("Is the robot clear and safe to move? [type yes] ")
+    except EOFError:
+        answer = ""
+    if answer.strip().lower() != "yes":
+        raise fail(
+            "not confirmed: the session stays paused",
+            "Resume when the robot is clear, and answer yes (a script passes --robot-clear).",
+        )
+    return True
 
 
 def _pairs(items: list[str]) -> dict[str, str]:
@@ -515,3 +558,4 @@ def _report(outcome: Outcome, protocol: Protocol) -> None:
     console.print(Text(f"Data so far in {info.path}"))
     if outcome.status != "paused":  # stopped, but its pause is not on record
         raise typer.Exit(1)
+    raise typer.Exit(PAUSED_EXIT)

@@ -31,6 +31,7 @@ __all__ = [
     "Backend",
     "ClosesOnExit",
     "HandoverControl",
+    "RejectedReplyError",
     "Robot",
     "RobotBackend",
     "RobotConnectionError",
@@ -46,6 +47,18 @@ class RobotConnectionError(OptoError):
 
     The session pauses on it (nothing of the handover in flight is kept) and resumes when the
     robot is back; it lives here, not with the TCP client, so the session needs no sockets."""
+
+
+class RejectedReplyError(RobotConnectionError):
+    """A reply to a handover that came but cannot be its result (`field` names why: a speed
+    above the cap, a reach far off the target, a reply of another type, id or key).
+
+    The handover may have moved the arm: the session records it as a failed handover
+    (`rejected`, the reason in events.csv) and pauses."""
+
+    def __init__(self, message: str, field: str) -> None:
+        super().__init__(message, hint="Check the robot and its server, then --resume.")
+        self.field = field
 
 
 class ClosesOnExit:

@@ -27,6 +27,7 @@ ROBOT_LIMITS: dict[str, tuple[float, bool, float]] = {
     "timestep": (0.001, True, 0.02),
     "settle_time": (0.0, True, 60.0),
     "solver_iterations": (1.0, True, 1000.0),
+    "pause_after_failures": (0.0, True, 1000.0),
 }
 POSE_LIMIT = 3.0  # m from the robot's base: further is no pose of this arm
 PERSON_LIMITS: dict[str, tuple[float, bool, float]] = {
@@ -73,10 +74,10 @@ def check_config(config: RobotConfig) -> None:
             check_value(name, v, (-POSE_LIMIT, True, POSE_LIMIT))
     for name, limits in ROBOT_LIMITS.items():
         check_value(name, getattr(config, name), limits)
-    if config.solver_iterations != int(config.solver_iterations):
-        raise LimitError(
-            "solver_iterations", f"expected a whole number, got {config.solver_iterations!r}"
-        )
+    for name in ("solver_iterations", "pause_after_failures"):
+        value = getattr(config, name)
+        if value != int(value):
+            raise LimitError(name, f"expected a whole number, got {value!r}")
 
 
 def check_person(person: PersonTiming) -> None:

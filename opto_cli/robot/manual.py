@@ -2,13 +2,15 @@
 
 Before each handover the console shows the five values to set (with units; the side as the
 participant's left or right), waits for Enter when the handover is done and asks how it went:
-success, or `no_release`, `drop`, `fault` with a note. Nothing is measured and no timeline is
-invented: the result carries no activity intervals, its "measured" fields repeat the values set,
-and its duration is the wall-clock time the experimenter took (0 in a scripted run).
+success, or `no_release`, `drop`, `estop`, `fault` with a note (the last two are safety stops:
+the session pauses). Nothing is measured and no timeline is invented: the result carries no
+activity intervals, the robot says `measured: false` (the session leaves speed, force and
+position empty: the values set are the parameters), and its duration is the wall-clock time
+the experimenter took (0 in a scripted run).
 
 Scripted runs read the outcomes from a `--robot-log FILE`, one line per handover, in order:
-`ok`, or `fail NAME [note]` (NAME one of no_release, drop, fault); blank lines and `#` comments
-are skipped. A resumed run skips the handovers its session already holds.
+`ok`, or `fail NAME [note]` (NAME one of no_release, drop, estop, fault); blank lines and `#`
+comments are skipped. A resumed run skips the handovers its session already holds.
 """
 
 from __future__ import annotations
@@ -17,18 +19,20 @@ import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 from opto_cli.errors import OptoError
 from opto_cli.limits import SCRIPT_BYTES, TEXT_CHARS, UnreadableError, cut, read_input
 from opto_cli.robot import ClosesOnExit
 from opto_cli.robot.types import Failure, HandoverParams, HandoverResult, PersonTiming
 
-MANUAL_FAILURES: tuple[Failure, ...] = ("no_release", "drop", "fault")
-"""What the experimenter can report (an unreachable target is not a manual outcome)."""
+MANUAL_FAILURES: tuple[Failure, ...] = ("no_release", "drop", "estop", "fault")
+"""What the experimenter can report (an unreachable target is not a manual outcome); `estop`
+and `fault` (the robot itself failed) are safety stops: the session pauses at once."""
 ENTER_PROMPT = "  Press Enter when the handover is done "
-OUTCOME_PROMPT = "  Outcome? [Enter = success, or no_release, drop, fault] "
+OUTCOME_PROMPT = "  Outcome? [Enter = success, or no_release, drop, estop, fault] "
 NOTE_PROMPT = "  Note (what happened; Enter for none): "
-LOG_SYNTAX = "one line per handover: ok, or fail NAME [note] (NAME: no_release, drop, fault)"
+LOG_SYNTAX = "one line per handover: ok, or fail NAME [note] (NAME: no_release, drop, estop, fault)"
 
 
 @dataclass(frozen=True)
@@ -149,6 +153,10 @@ class ManualRobot(ClosesOnExit):
         self._log = log
         self.count = 0
 
+    def provenance(self) -> dict[str, Any]:
+        """What session.json `runs` records: nothing is measured, the values are set by hand."""
+        return {"backend": self.backend, "robot": self.name, "measured": False, "capabilities": []}
+
     def handover(self, params: HandoverParams, person: PersonTiming, seed: int) -> HandoverResult:
         self.count += 1
         self._say("")
@@ -184,7 +192,7 @@ class ManualRobot(ClosesOnExit):
                 shown = text.encode("unicode_escape").decode("ascii")[:30]
                 self._say(
                     f"  '{shown}' is not an outcome: press Enter for success, or type "
-                    "no_release, drop or fault."
+                    "no_release, drop, estop or fault."
                 )
                 continue
             if outcome.failure is not None and not outcome.note:

@@ -23,7 +23,7 @@ from urllib.parse import parse_qs, urlsplit
 
 from opto_cli.errors import OptoError
 from opto_cli.limits import cut
-from opto_cli.robot import ClosesOnExit, RobotConnectionError
+from opto_cli.robot import ClosesOnExit, RejectedReplyError, RobotConnectionError
 from opto_cli.robot.types import HandoverParams, HandoverRequest, HandoverResult, PersonTiming
 from opto_cli.robot.wire import (
     CAPABILITIES,
@@ -76,17 +76,6 @@ CANCEL_GRACE = 2.0  # s to wait for the cancel's answer before the connection is
 
 class DeadlineError(RobotConnectionError):
     """No (whole) reply before the deadline."""
-
-
-class RejectedReplyError(RobotConnectionError):
-    """A reply to a handover that came but cannot be its result (`field` names why).
-
-    The handover may have moved the arm: the session records it as a failed handover
-    (`rejected`, the reason in events.csv) and pauses."""
-
-    def __init__(self, message: str, field: str) -> None:
-        super().__init__(message, hint="Check the robot and its server, then --resume.")
-        self.field = field
 
 
 # -- the address ------------------------------------------------------------------------------
@@ -301,7 +290,7 @@ class RemoteRobot(ClosesOnExit):
     def __init__(self, address: Address, reach_tolerance: float = 0.01) -> None:
         self.address = address
         self.spec = address.url
-        self.tolerances = Tolerances(reach=reach_tolerance, deadline=address.handover_timeout)
+        self.tolerances = Tolerances(reach=reach_tolerance)
         self._conn: Connection | None = Connection(address)
         self.workspace_reply: dict[str, Any] = {}
         try:

@@ -83,6 +83,9 @@ class RobotConfig:
     timestep: float = 1.0 / 240.0  # s per physics step
     settle_time: float = 0.05  # s at the target before the robot zeroes its pull measurement
     solver_iterations: float = 20.0  # pybullet constraint-solver iterations per step (integer)
+    # recoverable failures (no_trajectory, no_release, drop) in a row that pause a session run
+    # by a person (something is wrong at the robot); 0 never pauses (integer)
+    pause_after_failures: float = 3.0
 
 
 @dataclass(frozen=True)

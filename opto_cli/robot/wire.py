@@ -233,7 +233,8 @@ class Tolerances:
     """How far a result may be from what was asked and still be what happened."""
 
     reach: float = 0.01  # m: the protocol's [robot] reach_tolerance
-    deadline: float = 120.0  # s: no handover lasts longer than the client waits for it
+    duration: float = 3600.0  # s: no handover lasts an hour (a simulated robot's clock is its
+    # own: a 12 s handover may come back in 0.3 s, so the client's deadline is no bound on it)
     speed: float = SPEED_TOLERANCE
     force: float = FORCE_TOLERANCE
 
@@ -260,9 +261,9 @@ def check_result(
         raise RejectedResultError(
             "result.target", f"{list(result.target)} is not the target asked, {list(where)}"
         )
-    if not 0 <= result.duration <= tol.deadline:
+    if not 0 <= result.duration <= tol.duration:
         raise RejectedResultError(
-            "result.duration", f"{result.duration:g} s is not between 0 and {tol.deadline:g} s"
+            "result.duration", f"{result.duration:g} s is not between 0 and {tol.duration:g} s"
         )
     stopped = result.failure in (*SAFETY_STOPS, "cancelled", "unknown")
     if stopped:

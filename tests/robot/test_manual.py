@@ -31,6 +31,8 @@ def test_outcomes_and_the_values_to_set() -> None:
     assert parse_outcome("ok") is not None and parse_outcome("ok").failure is None  # type: ignore[union-attr]
     fault = parse_outcome("fail fault gripper stalled")
     assert fault is not None and (fault.failure, fault.note) == ("fault", "gripper stalled")
+    stop = parse_outcome("estop")
+    assert stop is not None and stop.failure == "estop"
     assert parse_outcome("drop") is not None
     for bad in ("fail", "fail no_trajectory", "yes", "ok maybe"):
         assert parse_outcome(bad) is None, bad
@@ -85,7 +87,7 @@ def test_a_scripted_manual_session_runs_to_the_end_and_resumes(tmp_path: Path) -
     choices = tmp_path / "choices.txt"
     choices.write_text("1\n" * 20, encoding="utf-8")
     log = tmp_path / "log.txt"
-    log.write_text("ok\nfail fault gripper stalled\nok\n", encoding="utf-8")
+    log.write_text("ok\nfail drop gripper slipped\nok\n", encoding="utf-8")
     args = ["run", "--participant", "M1", "--seed", "1", "--data", str(data)]
     args += ["--protocol", str(protocol), "--choices", str(choices), "--robot", "manual"]
     args += ["--robot-log", str(log)]
@@ -96,7 +98,7 @@ def test_a_scripted_manual_session_runs_to_the_end_and_resumes(tmp_path: Path) -
     session = data / "M1" / "S1"
     assert len(rows(session / "handovers.csv")) == 3
 
-    log.write_text("ok\nfail fault gripper stalled\nok\n" + "ok\n" * 30, encoding="utf-8")
+    log.write_text("ok\nfail drop gripper slipped\nok\n" + "ok\n" * 30, encoding="utf-8")
     again = runner.invoke(app, [*args, "--resume"], env={"COLUMNS": "120"})
     assert again.exit_code == 0, again.output
     assert "Session complete" in again.output
@@ -105,10 +107,38 @@ def test_a_scripted_manual_session_runs_to_the_end_and_resumes(tmp_path: Path) -
     assert meta["robot_backend"] == "manual" and meta["robot"].startswith("manual")
     handovers = rows(session / "handovers.csv")
     assert [h["handover"] for h in handovers] == [str(n) for n in range(1, len(handovers) + 1)]
-    assert [h["failure"] for h in handovers].count("fault") == 1
-    assert handovers[1]["failure"] == "fault" and handovers[1]["success"] == "false"
+    assert [h["failure"] for h in handovers].count("drop") == 1
+    assert handovers[1]["failure"] == "drop" and handovers[1]["success"] == "false"
     assert handovers[2]["attempt"] == "2"  # the failed pair was shown again
     assert rows(session / "activities.csv") == []  # no timeline is invented
     failed = [e for e in rows(session / "events.csv") if e["event"] == "failed"]
-    assert len(failed) == 1 and "fault (gripper stalled)" in failed[0]["detail"]
+    assert len(failed) == 1 and "drop (gripper slipped)" in failed[0]["detail"]
+    for h in handovers:  # set, not measured: the values set are the parameters
+        assert [h[c] for c in MEASURED] == [""] * len(MEASURED)
+    assert meta["runs"][0]["measured"] is False and meta["runs"][0]["backend"] == "manual"
+
+
+MEASURED = ("peak_speed", "release_force", "reached_x", "reached_y", "reached_z")
+
+
+def test_a_fault_the_experimenter_reports_pauses_until_the_robot_is_clear(tmp_path: Path) -> None:
+    protocol = tmp_path / "short.toml"
+    protocol.write_text(short_protocol_text(), encoding="utf-8")
+    data = tmp_path / "data"
+    choices = tmp_path / "choices.txt"
+    choices.write_text("1\n" * 20, encoding="utf-8")
+    log = tmp_path / "log.txt"
+    log.write_text("ok\nfail estop arm hit the table\n" + "ok\n" * 30, encoding="utf-8")
+    args = ["run", "--participant", "M1", "--seed", "1", "--data", str(data)]
+    args += ["--protocol", str(protocol), "--choices", str(choices), "--robot", "manual"]
+    args += ["--robot-log", str(log)]
+    first = runner.invoke(app, args, env={"COLUMNS": "200"})
+    assert first.exit_code == 3, first.output
+    assert "safety stop: estop at handover 2 (arm hit the table)" in first.output
+    session = data / "M1" / "S1"
+    assert [h["failure"] for h in rows(session / "handovers.csv")] == ["", "estop"]
+    refused = runner.invoke(app, [*args, "--resume"], env={"COLUMNS": "200"})
+    assert refused.exit_code == 2 and "--robot-clear" in refused.output
+    again = runner.invoke(app, [*args, "--resume", "--robot-clear"], env={"COLUMNS": "200"})
+    assert again.exit_code == 0, again.output
     assert rows(session / "tuned.csv")[0]["parameter"] == "v_max"

@@ -25,7 +25,7 @@ from opto_cli.robot.wire import (
 )
 from opto_cli.testing.fakes import FakeRobot
 
-TOL = Tolerances(reach=0.01, deadline=120.0)
+TOL = Tolerances(reach=0.01)
 ASKED = HandoverParams(0.4, 0.9, 0.0, 0.25, 17.0)
 
 params = st.builds(
