@@ -315,8 +315,10 @@ CASES = [
     Case("parameter unit", "protocol trace", _trace),
     Case("parameter label, say", "run", _run),
     Case("parameter label", "analyze", _analyze),
-    Case("[info.*] label and choices", "run (keyboard)", _info_prompt),
-    Case("typed note", "run (keyboard)", _note),
+    Case(
+        "[info.*] label and choices", "run (keyboard)", _info_prompt, code=3
+    ),  # paused at the prompt
+    Case("typed note", "run (keyboard)", _note, code=3),  # paused at the prompt
     Case("--robot-log note", "run", _robot_log_note),
     Case("questionnaire title, typed answer", "questionnaire", _questionnaire_title, code=130),
     Case("questionnaire subscale", "analyze", _questionnaire_subscale),

@@ -376,7 +376,9 @@ def _confirm_clear(participant_dir: Path, kind: str) -> bool:
     stop = robot_stop(participant_dir, kind)
     if stop is None:
         return False
-    console.print(styled("[bold yellow]The session paused on a safety stop:[/] {}", stop_text(stop)))
+    console.print(
+        styled("[bold yellow]The session paused on a safety stop:[/] {}", stop_text(stop))
+    )
     try:
         answer = ask("Is the robot clear and safe to move? [type yes] ")
     except EOFError:
