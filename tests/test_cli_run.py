@@ -147,7 +147,7 @@ def test_session_length_counts_every_run(data_dir: Path) -> None:
     paused = opto(
         "run", "--participant", "P07", "--data", str(data_dir), "--seed", "4", input="\n\n2\np\n"
     )
-    assert paused.exit_code == 0 and "Session paused" in paused.output, paused.output
+    assert paused.exit_code == 3 and "Session paused" in paused.output, paused.output
     meta_path = data_dir / "P07" / "S1" / "session.json"
     meta = json.loads(meta_path.read_text())
     assert meta["status"] == "paused" and meta["elapsed"] < 60
@@ -170,9 +170,9 @@ def test_session_length_counts_every_run(data_dir: Path) -> None:
 def test_a_resume_at_the_question_shows_the_pair_again(data_dir: Path) -> None:
     args = ("run", "--participant", "P07", "--data", str(data_dir), "--seed", "4")
     paused = opto(*args, input="\n\n2\np\n")  # comparison 1 answered, paused at comparison 2
-    assert paused.exit_code == 0 and "Session paused" in paused.output, paused.output
+    assert paused.exit_code == 3 and "Session paused" in paused.output, paused.output
     resumed = opto(*args[:-2], "--resume", input="\n\np\n")
-    assert resumed.exit_code == 0, resumed.output
+    assert resumed.exit_code == 3, resumed.output  # paused again (p)
     out = resumed.output
     again = out.index("showing the pair again before asking")
     asked = out.index("Which did the participant prefer?")
