@@ -276,7 +276,7 @@ def parse_protocol(text: str, origin: Path, sha256: str | None = None) -> Protoc
     """
     digest = sha256 or hashlib.sha256(text.encode("utf-8")).hexdigest()
     try:
-        data = tomllib.loads(text)
+        data = tomllib.loads(text.removeprefix("\ufeff"))  # a byte-order mark is fine
     except tomllib.TOMLDecodeError as exc:
         raise ProtocolError(origin, None, f"is not valid TOML: {exc}") from None
     except RecursionError:

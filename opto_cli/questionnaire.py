@@ -137,7 +137,7 @@ def load_instruments(path: Path | None = None) -> Instruments:
     """Read and check an instruments file; errors name the file, the key and what was expected."""
     path = path if path is not None else default_instruments_path()
     try:
-        data = tomllib.loads(read_input(path, QUESTIONNAIRES_BYTES).decode("utf-8"))
+        data = tomllib.loads(read_input(path, QUESTIONNAIRES_BYTES).decode("utf-8-sig"))
     except UnreadableError as exc:
         raise OptoError(f"{path}: {exc.reason}") from None
     except UnicodeDecodeError:

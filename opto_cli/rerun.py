@@ -148,6 +148,6 @@ def _compare(
 def participant_model(text: str) -> Any:
     """The protocol text's `[participant]` tables (None when the text does not parse)."""
     try:
-        return tomllib.loads(text).get("participant")
+        return tomllib.loads(text.removeprefix("\ufeff")).get("participant")
     except (tomllib.TOMLDecodeError, RecursionError):
         return None

@@ -288,11 +288,31 @@ def datapackage_json(
 # -- SPSS ----------------------------------------------------------------------------------
 
 
+SAV_VARIABLE_LABEL_BYTES = 256
+SAV_VALUE_LABEL_BYTES = 120
+"""SPSS's limits on a label, in UTF-8 bytes: a longer one is cut (with `…`) and said."""
+
+
+def fit_label(text: str, limit: int) -> str:
+    """`text` if it fits `limit` UTF-8 bytes, else its start (whole characters) and `…`."""
+    if len(text.encode("utf-8")) <= limit:
+        return text
+    room = limit - len("…".encode())
+    return text.encode("utf-8")[:room].decode("utf-8", errors="ignore") + "…"
+
+
 def write_sav(
-    trials: pd.DataFrame, path: Path, parameters: Mapping[str, Parameter], order: Sequence[str]
+    trials: pd.DataFrame,
+    path: Path,
+    parameters: Mapping[str, Parameter],
+    order: Sequence[str],
+    notes: list[str] | None = None,
 ) -> Path:
     """trials.sav: trials.csv with variable labels, and codes with value labels for phase,
-    parameter and the yes/no columns (SPSS labels numbers, not strings)."""
+    parameter and the yes/no columns (SPSS labels numbers, not strings).
+
+    A label beyond SPSS's limit (256 bytes for a variable's, 120 for a value's) is cut, ending
+    in `…`, and `notes` gets a line naming it."""
     phases = {i + 1: p for i, p in enumerate(PHASES)}
     names = {i + 1: p for i, p in enumerate(order)}
     df = trials.copy()
@@ -319,6 +339,21 @@ def write_sav(
         unit = _unit(column, column, parameters)
         text = describe(column, parameters)
         column_labels[column] = f"{text} ({unit})" if unit else text
+    cut: list[str] = []
+    for column, label in column_labels.items():
+        if label is not None and fit_label(label, SAV_VARIABLE_LABEL_BYTES) != label:
+            column_labels[column] = fit_label(label, SAV_VARIABLE_LABEL_BYTES)
+            cut.append(f"the variable label of {column}")
+    for column, values in labels.items():
+        for code, label in values.items():
+            if fit_label(label, SAV_VALUE_LABEL_BYTES) != label:
+                values[code] = fit_label(label, SAV_VALUE_LABEL_BYTES)
+                cut.append(f"the value label {code:g} of {column}")
+    if cut and notes is not None:
+        notes.append(
+            f"{path.name}: SPSS holds labels of at most {SAV_VARIABLE_LABEL_BYTES} bytes "
+            f"(variables) and {SAV_VALUE_LABEL_BYTES} (values); cut, ending in …: " + ", ".join(cut)
+        )
     import pyreadstat  # only when --spss asks for it
 
     pyreadstat.write_sav(

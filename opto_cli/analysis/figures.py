@@ -7,6 +7,8 @@ small style for all of them; every axis label has its unit and every title its n
 
 from __future__ import annotations
 
+import re
+import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -346,12 +348,45 @@ def comparisons_box(results: Results, path: Path) -> Path:
         return _save(fig, path)
 
 
-def draw_all(results: Results, out: Path) -> list[Path]:
-    """Every figure into `out`; returns the paths written."""
-    return [
-        tuned_histograms(results, out / "tuned_values.png"),
-        tuning_paths(results, out / "tuning_paths.png"),
-        evaluation_shares(results, out / "evaluation.png"),
-        fluency_pairs(results, out / "fluency.png"),
-        comparisons_box(results, out / "comparisons.png"),
-    ]
+def draw_all(results: Results, out: Path, notes: list[str] | None = None) -> list[Path]:
+    """Every figure into `out`; returns the paths written (what matplotlib warned of while
+    drawing goes to `notes`, see `warnings_as_notes`)."""
+    with warnings_as_notes([] if notes is None else notes):
+        return [
+            tuned_histograms(results, out / "tuned_values.png"),
+            tuning_paths(results, out / "tuning_paths.png"),
+            evaluation_shares(results, out / "evaluation.png"),
+            fluency_pairs(results, out / "fluency.png"),
+            comparisons_box(results, out / "comparisons.png"),
+        ]
+
+
+_GLYPH = re.compile(r"Glyph (\d+) .*missing from (?:current )?font(?:\(s\))? (.+?)\.?$")
+
+
+@contextmanager
+def warnings_as_notes(notes: list[str]) -> Iterator[None]:
+    """matplotlib's warnings while drawing (a glyph its font lacks, from a CJK label; a layout
+    that does not fit, from a long one) as one plain line each in `notes`, never as Python
+    warnings with source paths on the screen."""
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        yield
+    missing: dict[str, None] = {}
+    fonts: dict[str, None] = {}
+    said: dict[str, None] = {}
+    for w in caught:
+        text = str(w.message)
+        glyph = _GLYPH.match(text)
+        if glyph:
+            missing[chr(int(glyph.group(1)))] = None
+            fonts[glyph.group(2)] = None
+        else:
+            said[" ".join(text.split())] = None
+    if missing:
+        shown = "".join(list(missing)[:10]) + ("…" if len(missing) > 10 else "")
+        notes.append(
+            f"figures: {len(missing)} characters of the labels ({shown}) are not in the "
+            f"figure font ({', '.join(fonts)}): they show as empty boxes"
+        )
+    notes.extend(f"figures: {text}" for text in said)

@@ -439,16 +439,18 @@ def write(
     out: Path,
     figures: bool = True,
     spss: bool = False,
+    notes: list[str] | None = None,
 ) -> list[Path]:
     """Write summary.csv, trials.csv, datapackage.json (describing both), stats.json,
-    report.md, the PNGs (with `figures`) and trials.sav (with `spss`) into `out`."""
+    report.md, the PNGs (with `figures`) and trials.sav (with `spss`) into `out`; what the
+    reader should know about them (a label SPSS could not hold whole) goes to `notes`."""
     out.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
     drawn: list[str] = []
     if figures:
         from opto_cli.analysis import figures as fig  # matplotlib loads only when drawing
 
-        for path in fig.draw_all(results, out):
+        for path in fig.draw_all(results, out, notes):
             written.append(path)
             drawn.append(path.name)
     tables = {
@@ -466,5 +468,7 @@ def write(
         written.append(path)
     if spss:
         sav = out / export.SAV
-        written.append(export.write_sav(results.trials, sav, results.parameters, results.order))
+        written.append(
+            export.write_sav(results.trials, sav, results.parameters, results.order, notes)
+        )
     return written

@@ -140,12 +140,14 @@ def analyze(
                 known = ", ".join(ids[:20]) + (f", … ({len(ids)} in all)" if len(ids) > 20 else "")
                 raise OptoError(f"no participant {participant!r} in {data}; known: {known}")
         res = results.analyse(study)
-        written = report.write(res, out, spss=spss) if out is not None else []
+        notes: list[str] = []
+        written = report.write(res, out, spss=spss, notes=notes) if out is not None else []
         if participant is not None and out is not None:
             from opto_cli.analysis import figures
 
             path = out / f"tuning_paths_{participant}.png"
-            written.append(figures.tuning_paths(res, path, participant=participant))
+            with figures.warnings_as_notes(notes):
+                written.append(figures.tuning_paths(res, path, participant=participant))
     if output is OutputFormat.json:
         typer.echo(report.stats_json(res.stats), nl=False)
     else:
@@ -156,6 +158,8 @@ def analyze(
             f"Wrote {len(written)} files to {out}: " + ", ".join(p.name for p in written),
             soft_wrap=True,
         )
+    for note in dict.fromkeys(notes):  # each once
+        err_console.print(note, soft_wrap=True)
 
 
 def _instruments(path: Path | None) -> Instruments | None:

@@ -404,7 +404,8 @@ def _pairs(items: list[str]) -> dict[str, str]:
 def _ask_info(
     protocol: Protocol, data: Path, participant_id: str, given: dict[str, str]
 ) -> dict[str, str]:
-    """Ask the protocol's fields not given (a participant's once, ever); Enter skips one."""
+    """Ask the protocol's fields not given (a participant's once, ever); Enter skips one, and
+    Ctrl-D (end of input) skips the rest, keeping what was typed."""
     known = storage.participant_info(storage.participant_folder(data, participant_id))
     out = dict(given)
     todo = [
@@ -421,7 +422,12 @@ def _ask_info(
             else (f" [{field.minimum}–{field.maximum}]" if field.kind == "int" else "")
         )
         while True:
-            text = ask(f"  {field.label}{hint}: ").strip()
+            try:
+                text = ask(f"  {field.label}{hint}: ").strip()
+            except EOFError:
+                console.print()
+                console.print(Text("  End of input: the remaining questions are skipped."))
+                return out
             if not text:
                 break
             try:
