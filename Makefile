@@ -8,7 +8,7 @@ STAMP  := $(VENV)/.installed-stamp
 PARTICIPANT ?= $(if $(or $(findstring --simulated,$(ARGS)),$(findstring --pilot,$(ARGS))),PILOT01,)
 ARGS ?=
 
-.PHONY: run test lint smoke bench docs format clean
+.PHONY: run test lint smoke bench docs format clean ros
 
 $(STAMP): pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (or: make PYTHON=python3 ...)"; exit 1; }
@@ -16,6 +16,21 @@ $(STAMP): pyproject.toml
 	$(BIN)/python -m pip install --quiet --upgrade pip
 	$(BIN)/python -m pip install --quiet -e '.[dev,ray]'
 	@touch $(STAMP)
+
+# ROS 1 from Debian's packages, for `opto robot ros-bridge` and `ros-sim` (docs/ros.md). They install
+# for the system's python3 (3.11, like the venv's) in /usr/lib/python3/dist-packages; the ROS
+# commands reach ROS's own modules there through one import finder (opto_cli/robot/ros/__init__.py),
+# not a .pth, so Debian's copies of other libraries never shadow the venv's.
+ROS_PACKAGES := ros-core python3-rospy python3-actionlib python3-genpy python3-actionlib-msgs \
+	python3-std-msgs python3-std-srvs python3-rosgraph-msgs python3-sensor-msgs \
+	python3-geometry-msgs python3-trajectory-msgs
+
+## ros: install ROS 1 (roscore, rospy, actionlib, the message packages) with apt-get; needs root
+ros:
+	@command -v apt-get >/dev/null 2>&1 || { echo "make ros needs apt-get (Debian or Ubuntu)"; exit 1; }
+	@test "$$(id -u)" = 0 || { echo "make ros needs root: sudo make ros"; exit 1; }
+	DEBIAN_FRONTEND=noninteractive apt-get update -qq
+	DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $(ROS_PACKAGES)
 
 ## run: the whole study for $(PARTICIPANT) on the simulated Sawyer; the experimenter types the choices
 run: $(STAMP)

@@ -66,6 +66,8 @@ SCRIPT_BYTES: Final = 16 << 20
 """A `--choices` or `--robot-log` file (one short line per answer or handover): at most 16 MiB."""
 IMPORT_BYTES: Final = 256 << 20
 """A `questionnaire --import` survey export: at most 256 MiB."""
+ARM_BYTES: Final = 1 << 20
+"""An arm file (`ros-bridge --arm`, `ros-sim --arm`: names and a few numbers): at most 1 MiB."""
 JOURNAL_BYTES: Final = 1 << 30
 """A `robot serve --journal` file (one line per handover key): at most 1 GiB."""
 

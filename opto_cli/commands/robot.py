@@ -1,8 +1,10 @@
-"""`opto robot serve` and `opto robot check`: the robot protocol's reference server and its test."""
+"""`opto robot serve`, `check`, `ros-bridge` and `ros-sim`: the robot protocol's reference server,
+its test, and a ROS 1 arm behind it (docs/ros.md)."""
 
 from __future__ import annotations
 
 import sys
+import threading
 from pathlib import Path
 from typing import Annotated
 
@@ -19,12 +21,20 @@ DEFAULT_PORT = 5757
 def register(app: typer.Typer) -> None:
     group = typer.Typer(
         name="robot",
-        help="Serve the simulated Sawyer over the robot protocol, or check a robot server.",
+        help="Serve the simulated Sawyer or a ROS 1 arm over the robot protocol; check a server.",
         no_args_is_help=True,
     )
     group.command("serve")(serve)
     group.command("check")(check)
+    group.command("ros-bridge")(ros_bridge)
+    group.command("ros-sim")(ros_sim)
     app.add_typer(group)
+
+
+ArmOption = Annotated[
+    Path | None,
+    typer.Option("--arm", help="Arm file (default: protocols/arms/sawyer.toml, Intera's names)."),
+]
 
 
 def serve(
@@ -141,3 +151,119 @@ def check(
     if failing:
         raise fail(f"{len(failing)} of {len(checks)} checks failed: {', '.join(failing)}")
     console.print(styled("[bold green]All {} checks passed.[/]", len(checks)))
+
+
+def ros_bridge(
+    arm_file: ArmOption = None,
+    host: Annotated[
+        str, typer.Option(help="Address to listen on (loopback by default: this machine only).")
+    ] = "127.0.0.1",
+    port: Annotated[
+        int, typer.Option(min=0, max=65535, help="TCP port (0: any free port, printed).")
+    ] = DEFAULT_PORT,
+    protocol_file: ProtocolOption = None,
+    wait: Annotated[
+        float,
+        typer.Option(min=0, help="Seconds to wait for the arm's topics and actions to appear."),
+    ] = 10.0,
+    journal: Annotated[
+        Path | None,
+        typer.Option(
+            help="File recording each handover key and its result (appended), so that a "
+            "handover asked again after the bridge restarts is answered from it, never run twice."
+        ),
+    ] = None,
+) -> None:
+    """Serve a ROS 1 arm over the robot protocol: plans each handover, drives the arm's driver.
+
+    The arm file names the driver's trajectory action, joint states, force, gripper and robot
+    state; every one must exist on the ROS master (ROS_MASTER_URI) at start-up. A session
+    drives the arm with opto run --robot tcp://HOST:PORT (docs/ros.md).
+
+    Example: opto robot ros-bridge --arm protocols/arms/sawyer.toml --port 5757
+    """
+    from opto_cli import __version__
+    from opto_cli.robot.ros.arm import load_arm
+    from opto_cli.robot.ros.bridge import RosArm
+    from opto_cli.robot.server import RobotServer
+
+    with user_errors():
+        arm = load_arm(arm_file)
+        protocol = load_protocol(protocol_file)
+        robot = RosArm(arm, protocol.robot, wait=wait)
+    try:
+        with user_errors():  # an unusable journal
+            try:
+                server = RobotServer(
+                    robot,
+                    host,
+                    port,
+                    name=robot.name,
+                    workspace=robot.workspace(),
+                    adapter=f"opto {__version__} ros-bridge",
+                    journal=journal,
+                )
+            except OSError as exc:
+                raise fail(f"cannot listen on {host}:{port} ({exc.strerror or exc})") from None
+        # ROS may end this node (the master went away, another bridge took the name): stop too
+        robot.on_shutdown(lambda: threading.Thread(target=server.shutdown, daemon=True).start())
+        with server:
+            console.print(
+                f"Serving {robot.name} on {server.url} (robot protocol 2 and 1, arm file "
+                f"{arm.path}). Ctrl-C stops."
+            )
+            if host not in ("127.0.0.1", "localhost", "::1"):
+                console.print(
+                    styled(
+                        "[yellow]Listening beyond this machine: anyone who can reach the "
+                        "address can move the arm.[/]"
+                    )
+                )
+            sys.stdout.flush()
+            try:
+                server.serve_forever()
+            except KeyboardInterrupt:
+                console.print("Stopped.")
+            else:
+                console.print(f"Stopped: ROS shut the node down ({robot.shutdown_reason()}).")
+    finally:
+        robot.close()
+
+
+def ros_sim(
+    arm_file: ArmOption = None,
+    rate: Annotated[
+        float,
+        typer.Option(help="Simulated seconds per second of real time (/clock runs this fast)."),
+    ] = 10.0,
+    protocol_file: ProtocolOption = None,
+) -> None:
+    """Run the simulated Sawyer as a ROS 1 robot behind the arm file's interfaces, until Ctrl-C.
+
+    The pybullet Sawyer and the simulated person, with the trajectory action, joint states,
+    wrist force, gripper and robot state the arm file names, on simulated time (/clock). The
+    service /opto_sim/estop asserts an e-stop, /opto_sim/release_estop releases it.
+
+    Example: opto robot ros-sim --arm protocols/arms/sawyer.toml --rate 10
+    """
+    from opto_cli.robot.ros import sim
+    from opto_cli.robot.ros.arm import load_arm
+
+    with user_errors():
+        arm = load_arm(arm_file)
+        protocol = load_protocol(protocol_file)
+        if not (rate > 0 and rate < 1000):
+            raise fail("--rate must be a number > 0 and < 1000")
+
+        def ready() -> None:
+            console.print(
+                f"Simulating {arm.name} at {rate:g}x real time (arm file {arm.path}). Ctrl-C stops."
+            )
+            sys.stdout.flush()
+
+        try:
+            reason = sim.serve(arm, protocol.robot, rate, ready)
+        except KeyboardInterrupt:
+            console.print("Stopped.")
+        else:
+            console.print(f"Stopped: ROS shut the node down ({reason}).")

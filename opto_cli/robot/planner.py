@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -70,24 +71,99 @@ class Plan:
         return tuple(float(v) for v in self.q[-1])
 
 
-class Planner:
-    """IK and forward kinematics of the hand (`right_hand`) on a headless twin of the Sawyer."""
+@dataclass(frozen=True)
+class ArmModel:
+    """Another arm's kinematics: its URDF alone, without the handover scene around it."""
 
-    def __init__(self, p: Any, config: RobotConfig) -> None:
+    urdf: Path
+    tool_link: str
+    joints: tuple[str, ...] = ()  # empty: the movable joints from the root to tool_link
+    rest: tuple[float, ...] = ()  # IK rest pose; empty: the middle of each joint's range
+
+
+class Planner:
+    """IK and forward kinematics of the hand (`right_hand`) on a headless twin of the Sawyer.
+
+    With a `model`, the twin is that arm's URDF alone: the same plans for another arm (the ROS
+    bridge's), with no table or person to check against (that arm's driver guards its cell).
+    """
+
+    def __init__(self, p: Any, config: RobotConfig, model: ArmModel | None = None) -> None:
         self._p = p
         self._c = p.connect(p.DIRECT)
         self.tolerance = config.reach_tolerance
-        twin = build_scene(p, self._c, config)
-        self._robot = twin.robot
-        self._joints = list(twin.joints)
-        self._hand = twin.hand
-        self._moving = twin.moving_links
-        self._obstacles = frozenset(twin.obstacles)
-        self._lower = list(twin.lower)
-        self._upper = list(twin.upper)
+        self._rest: Joints = NEUTRAL
+        if model is None:
+            twin = build_scene(p, self._c, config)
+            self._robot = twin.robot
+            self._joints = list(twin.joints)
+            self._hand = twin.hand
+            self._moving = twin.moving_links
+            self._obstacles = frozenset(twin.obstacles)
+            self._lower = list(twin.lower)
+            self._upper = list(twin.upper)
+        else:
+            self._load_model(model)
+        self.joint_count = len(self._joints)
         self._ranges = [u - lo for lo, u in zip(self._lower, self._upper, strict=True)]
         self._poses: dict[tuple[Any, ...], tuple[Joints, float]] = {}
         self._plans: dict[tuple[Any, ...], Plan] = {}
+
+    def _load_model(self, model: ArmModel) -> None:
+        p, c = self._p, self._c
+        try:
+            self._robot = p.loadURDF(
+                str(model.urdf),
+                useFixedBase=True,
+                flags=p.URDF_USE_INERTIA_FROM_FILE,
+                physicsClientId=c,
+            )
+        except p.error as exc:
+            raise ValueError(f"cannot load the URDF {model.urdf} ({exc})") from None
+        infos = [
+            p.getJointInfo(self._robot, i, physicsClientId=c)
+            for i in range(p.getNumJoints(self._robot, physicsClientId=c))
+        ]
+        by_link = {info[12].decode(): info for info in infos}
+        by_joint = {info[1].decode(): info for info in infos}
+        if model.tool_link not in by_link:
+            raise ValueError(f"the URDF has no link {model.tool_link!r}")
+        self._hand = int(by_link[model.tool_link][0])
+        if model.joints:
+            missing = [name for name in model.joints if name not in by_joint]
+            if missing:
+                raise ValueError(f"the URDF has no joint {missing[0]!r}")
+            chosen = [by_joint[name] for name in model.joints]
+        else:  # the chain from the root to the tool, movable joints only
+            chain = []
+            index = self._hand
+            while index >= 0:
+                info = infos[index]
+                if info[2] != p.JOINT_FIXED:
+                    chain.append(info)
+                index = int(info[16])
+            chosen = chain[::-1]
+        movable = [i for i, info in enumerate(infos) if info[2] != p.JOINT_FIXED]
+        if [int(info[0]) for info in chosen] != movable:
+            # pybullet's IK answers for every movable joint: the arm must be all of them
+            raise ValueError(
+                "the URDF's movable joints are not exactly the arm's joints "
+                f"({', '.join(infos[i][1].decode() for i in movable)})"
+            )
+        self._joints = [int(info[0]) for info in chosen]
+        self.joint_names = tuple(info[1].decode() for info in chosen)
+        self._lower = [float(info[8]) for info in chosen]
+        self._upper = [float(info[9]) for info in chosen]
+        self._moving = frozenset(range(len(infos)))
+        self._obstacles = frozenset()
+        if model.rest:
+            if len(model.rest) != len(chosen):
+                raise ValueError(f"rest has {len(model.rest)} positions for {len(chosen)} joints")
+            self._rest = tuple(model.rest)
+        else:
+            self._rest = tuple(
+                (lo + hi) / 2 for lo, hi in zip(self._lower, self._upper, strict=True)
+            )
 
     def close(self) -> None:
         if self._c >= 0:
@@ -106,6 +182,8 @@ class Planner:
 
     def touches(self, q: Joints) -> bool:
         """Whether the arm at `q` touches the floor, the table or the person."""
+        if not self._obstacles:
+            return False
         p = self._p
         self._set(q)
         p.performCollisionDetection(physicsClientId=self._c)
@@ -135,7 +213,7 @@ class Planner:
                 "lowerLimits": self._lower,
                 "upperLimits": self._upper,
                 "jointRanges": self._ranges,
-                "restPoses": list(NEUTRAL if k == 0 else q),
+                "restPoses": list(self._rest if k == 0 else q),
                 "maxNumIterations": 40,
                 "residualThreshold": 1e-6,
                 "physicsClientId": self._c,
@@ -160,7 +238,7 @@ class Planner:
         """A joint solution for one of the protocol's fixed poses, from `neutral` (cached)."""
         key = (pos, orn)
         if key not in self._poses:
-            self._poses[key] = self.solve(pos, orn, NEUTRAL, passes=20)
+            self._poses[key] = self.solve(pos, orn, self._rest, passes=20)
         return self._poses[key]
 
     def line(self, start: Vec3, end: Vec3, seed: Joints, orn: Quat | None = None) -> Plan:

@@ -1,9 +1,9 @@
 """Serve any robot backend over the robot protocol (docs/robot-protocol.md): the reference server.
 
 `opto robot serve` runs it on the simulated Sawyer; a lab's bridge to its own arm hosts its own
-`Backend` in it (docs/robot-adapter-ros.md). One thread per connection, a bounded number of
-connections, and one handover on the arm at a time. A request the server cannot read gets an
-error reply and the connection stays open: a malformed line never takes the server down.
+`Backend` in it (`opto robot ros-bridge`, docs/ros.md). One thread per connection, a bounded
+number of connections, and one handover on the arm at a time. A request the server cannot read
+gets an error reply and the connection stays open: a malformed line never takes the server down.
 
 Version 2 (negotiated in `hello`) adds what a real arm needs: every handover carries the
 session's key, and a key already run is answered from the record (never run twice); a handover

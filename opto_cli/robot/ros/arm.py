@@ -1,0 +1,320 @@
+"""Arm files (`protocols/arms/*.toml`): which ROS interfaces drive an arm, and its kinematics.
+
+A file names the arm's trajectory action, joint states, force source, gripper and robot-state
+topic, the joints and the kinematic model the bridge plans on (docs/ros.md lists every field).
+Loading checks every key and value and names the one that is wrong; it needs no ROS, so
+`opto robot ros-bridge --arm FILE` refuses a bad file before it touches the master. Whether the
+named topics and actions exist is checked at start-up against the master (`graph.py`).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+from opto_cli.errors import OptoError
+from opto_cli.limits import ARM_BYTES, TOO_DEEP, UnreadableError, read_input
+
+FORCE_TYPES = ("geometry_msgs/WrenchStamped", "intera_core_msgs/EndpointState")
+FORCE_AXES = ("norm", "x", "y", "z")
+GRIPPER_INTERFACES = ("intera_io", "gripper_action")
+ROBOT_STATE_TYPES = ("intera_core_msgs/RobotAssemblyState", "std_msgs/Bool")
+BUILT_IN_URDF = "sawyer"
+_NAME = re.compile(r"^(/[A-Za-z][A-Za-z0-9_]*)+$")
+
+SECTIONS: dict[str, tuple[str, ...]] = {
+    "": ("name", "joints", "kinematics", "trajectory", "force", "gripper", "robot_state", "limits"),
+    "joints": ("names", "states"),
+    "kinematics": ("urdf", "robot_description", "tool_link", "rest"),
+    "trajectory": ("action", "points_per_second"),
+    "force": ("topic", "type", "axis", "sign"),
+    "gripper": (
+        "interface",
+        "command",
+        "state",
+        "action",
+        "open",
+        "closed",
+        "max_effort",
+        "timeout",
+    ),
+    "robot_state": ("topic", "type"),
+    "limits": ("tool_speed",),
+}
+
+
+@dataclass(frozen=True)
+class ForceSource:
+    """Where the pull on the held object is read, and how it becomes one number."""
+
+    topic: str
+    type: str  # one of FORCE_TYPES
+    axis: str  # "norm": the size of the change since the tare; "x"/"y"/"z": that component's
+    sign: float  # the component's change times sign (the pull's direction in the sensor frame)
+
+
+@dataclass(frozen=True)
+class Gripper:
+    interface: str  # one of GRIPPER_INTERFACES
+    command: str  # intera_io: the IOComponentCommand topic
+    state: str  # intera_io: the IODeviceStatus topic
+    action: str  # gripper_action: the GripperCommand action
+    open: float  # m between the fingers
+    closed: float
+    max_effort: float  # N (gripper_action)
+    timeout: float  # s on the robot's clock for the gripper to get there
+
+
+@dataclass(frozen=True)
+class RobotState:
+    topic: str
+    type: str  # one of ROBOT_STATE_TYPES
+
+
+@dataclass(frozen=True)
+class Arm:
+    """One arm file, checked."""
+
+    path: Path
+    name: str
+    joints: tuple[str, ...]  # empty: the URDF's movable joints from its root to tool_link
+    joint_states: str
+    urdf: Path | None  # a file (the built-in Sawyer model when the file says "sawyer")
+    robot_description: str | None  # or the parameter that holds the URDF text
+    tool_link: str
+    rest: tuple[float, ...]  # the IK's rest pose; empty: the middle of each joint's range
+    trajectory_action: str
+    points_per_second: float
+    force: ForceSource
+    gripper: Gripper
+    robot_state: RobotState | None
+    tool_speed: float  # m/s, the cap on every commanded tool speed
+
+    def topics(self) -> dict[str, str]:
+        """What the bridge subscribes to: field -> topic name (start-up checks them all)."""
+        out = {"joints.states": self.joint_states, "force.topic": self.force.topic}
+        if self.gripper.interface == "intera_io":
+            out["gripper.command"] = self.gripper.command
+            out["gripper.state"] = self.gripper.state
+        if self.robot_state is not None:
+            out["robot_state.topic"] = self.robot_state.topic
+        return out
+
+    def actions(self) -> dict[str, str]:
+        """Field -> action namespace (its /status, /result, /feedback topics must exist)."""
+        out = {"trajectory.action": self.trajectory_action}
+        if self.gripper.interface == "gripper_action":
+            out["gripper.action"] = self.gripper.action
+        return out
+
+
+def default_arm_path() -> Path:
+    """The Sawyer's arm file, in the checkout or the installed copy."""
+    here = Path(__file__).resolve().parents[2]
+    for candidate in (
+        here.parent / "protocols" / "arms" / "sawyer.toml",
+        here / "protocols" / "arms" / "sawyer.toml",
+    ):
+        if candidate.is_file():
+            return candidate
+    raise OptoError("protocols/arms/sawyer.toml is not installed", hint="Pass --arm FILE.")
+
+
+class _Reader:
+    def __init__(self, path: Path, raw: dict[str, Any]) -> None:
+        self.path = path
+        self.raw = raw
+
+    def fail(self, key: str, expected: str, got: Any) -> OptoError:
+        return OptoError(
+            f"arm file {self.path}: {key}: expected {expected}, got {got!r}",
+            hint="docs/ros.md describes every field of an arm file.",
+        )
+
+    def section(self, name: str, required: bool = True) -> dict[str, Any] | None:
+        value = self.raw.get(name)
+        if value is None:
+            if required:
+                raise OptoError(
+                    f"arm file {self.path}: missing section [{name}]",
+                    hint="docs/ros.md describes every field of an arm file.",
+                )
+            return None
+        if not isinstance(value, dict):
+            raise self.fail(name, "a table", value)
+        unknown = sorted(set(value) - set(SECTIONS[name]))
+        if unknown:
+            raise OptoError(
+                f"arm file {self.path}: unknown key {name}.{unknown[0]}",
+                hint=f"[{name}] takes {', '.join(SECTIONS[name])}.",
+            )
+        return value
+
+    def get(self, table: dict[str, Any], section: str, key: str, default: Any = ...) -> Any:
+        if key not in table:
+            if default is ...:
+                raise OptoError(
+                    f"arm file {self.path}: missing {section}.{key}",
+                    hint="docs/ros.md describes every field of an arm file.",
+                )
+            return default
+        return table[key]
+
+    def name(self, table: dict[str, Any], section: str, key: str) -> str:
+        value = self.get(table, section, key)
+        if not isinstance(value, str) or not _NAME.match(value):
+            raise self.fail(f"{section}.{key}", "a global ROS name such as /robot/state", value)
+        return value
+
+    def number(
+        self,
+        table: dict[str, Any],
+        section: str,
+        key: str,
+        default: Any = ...,
+        positive: bool = False,
+    ) -> float:
+        value = self.get(table, section, key, default)
+        ok = isinstance(value, int | float) and not isinstance(value, bool) and math.isfinite(value)
+        if not ok or (positive and value <= 0):
+            raise self.fail(f"{section}.{key}", "a number > 0" if positive else "a number", value)
+        return float(value)
+
+    def choice(
+        self, table: dict[str, Any], section: str, key: str, options: tuple[str, ...]
+    ) -> str:
+        value = self.get(table, section, key)
+        if value not in options:
+            raise self.fail(f"{section}.{key}", f"one of {', '.join(options)}", value)
+        return str(value)
+
+    def strings(self, table: dict[str, Any], section: str, key: str) -> tuple[str, ...]:
+        value = self.get(table, section, key, [])
+        if not isinstance(value, list) or not all(isinstance(v, str) and v for v in value):
+            raise self.fail(f"{section}.{key}", "a list of names", value)
+        if len(set(value)) != len(value):
+            raise self.fail(f"{section}.{key}", "names without repeats", value)
+        return tuple(value)
+
+    def numbers(self, table: dict[str, Any], section: str, key: str) -> tuple[float, ...]:
+        value = self.get(table, section, key, [])
+        if not isinstance(value, list) or not all(
+            isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+            for v in value
+        ):
+            raise self.fail(f"{section}.{key}", "a list of numbers", value)
+        return tuple(float(v) for v in value)
+
+
+def load_arm(path: Path | None = None) -> Arm:
+    """Read and check an arm file (the Sawyer's when `path` is None); OptoError naming the key."""
+    path = path if path is not None else default_arm_path()
+    hint = "See protocols/arms/ and docs/ros.md."
+    try:
+        raw = tomllib.loads(read_input(path, ARM_BYTES).decode("utf-8"))
+    except UnreadableError as exc:
+        raise OptoError(f"arm file {path} {exc.reason}", hint=hint) from None
+    except UnicodeDecodeError:
+        raise OptoError(f"arm file {path} is not UTF-8 text", hint=hint) from None
+    except tomllib.TOMLDecodeError as exc:
+        raise OptoError(f"arm file {path} is not valid TOML ({exc})", hint=hint) from None
+    except RecursionError:
+        raise OptoError(f"arm file {path} {TOO_DEEP}", hint=hint) from None
+    r = _Reader(path, raw)
+    unknown = sorted(set(raw) - set(SECTIONS[""]))
+    if unknown:
+        raise OptoError(
+            f"arm file {path}: unknown key {unknown[0]}",
+            hint=f"An arm file has {', '.join(SECTIONS[''])}.",
+        )
+    name = raw.get("name")
+    if not isinstance(name, str) or not name.strip():
+        raise r.fail("name", "the arm's name", name)
+
+    joints = r.section("joints")
+    kin = r.section("kinematics")
+    traj = r.section("trajectory")
+    force = r.section("force")
+    grip = r.section("gripper")
+    limits = r.section("limits")
+    state = r.section("robot_state", required=False)
+    assert joints is not None and kin is not None and traj is not None
+    assert force is not None and grip is not None and limits is not None
+
+    urdf: Path | None = None
+    description: str | None = None
+    if ("urdf" in kin) == ("robot_description" in kin):
+        raise OptoError(
+            f"arm file {path}: kinematics: give exactly one of urdf and robot_description",
+            hint='urdf = "sawyer" (the model opto ships) or a path; robot_description = '
+            '"/robot_description" (the parameter the driver loaded).',
+        )
+    if "urdf" in kin:
+        value = kin["urdf"]
+        if not isinstance(value, str) or not value:
+            raise r.fail("kinematics.urdf", '"sawyer" or a path to a URDF file', value)
+        if value == BUILT_IN_URDF:
+            from opto_cli.robot.scene import MODEL_PATH
+
+            urdf = MODEL_PATH
+        else:
+            urdf = (path.parent / value).resolve()
+            if not urdf.is_file():
+                raise r.fail("kinematics.urdf", "an existing URDF file", value)
+    else:
+        description = r.name(kin, "kinematics", "robot_description")
+    tool = r.get(kin, "kinematics", "tool_link")
+    if not isinstance(tool, str) or not tool:
+        raise r.fail("kinematics.tool_link", "a link name", tool)
+    names = r.strings(joints, "joints", "names")
+    rest = r.numbers(kin, "kinematics", "rest")
+    if rest and names and len(rest) != len(names):
+        raise r.fail("kinematics.rest", f"{len(names)} joint positions (one per joint)", list(rest))
+
+    gripper_interface = r.choice(grip, "gripper", "interface", GRIPPER_INTERFACES)
+    command = state_topic = action = ""
+    if gripper_interface == "intera_io":
+        command = r.name(grip, "gripper", "command")
+        state_topic = r.name(grip, "gripper", "state")
+    else:
+        action = r.name(grip, "gripper", "action")
+    robot_state = None
+    if state is not None:
+        robot_state = RobotState(
+            topic=r.name(state, "robot_state", "topic"),
+            type=r.choice(state, "robot_state", "type", ROBOT_STATE_TYPES),
+        )
+    return Arm(
+        path=path,
+        name=name.strip(),
+        joints=names,
+        joint_states=r.name(joints, "joints", "states"),
+        urdf=urdf,
+        robot_description=description,
+        tool_link=tool,
+        rest=rest,
+        trajectory_action=r.name(traj, "trajectory", "action"),
+        points_per_second=r.number(traj, "trajectory", "points_per_second", 50, positive=True),
+        force=ForceSource(
+            topic=r.name(force, "force", "topic"),
+            type=r.choice(force, "force", "type", FORCE_TYPES),
+            axis=r.choice(force, "force", "axis", FORCE_AXES),
+            sign=r.number(force, "force", "sign", 1.0),
+        ),
+        gripper=Gripper(
+            interface=gripper_interface,
+            command=command,
+            state=state_topic,
+            action=action,
+            open=r.number(grip, "gripper", "open"),
+            closed=r.number(grip, "gripper", "closed"),
+            max_effort=r.number(grip, "gripper", "max_effort", 40.0, positive=True),
+            timeout=r.number(grip, "gripper", "timeout", 3.0, positive=True),
+        ),
+        robot_state=robot_state,
+        tool_speed=r.number(limits, "limits", "tool_speed", positive=True),
+    )

@@ -1,0 +1,3 @@
+time time
+string op
+string args

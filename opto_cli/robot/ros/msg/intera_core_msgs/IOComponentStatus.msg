@@ -1,0 +1,2 @@
+string name
+IOStatus status

@@ -1,0 +1,4 @@
+string name
+string format
+string data
+IOStatus status

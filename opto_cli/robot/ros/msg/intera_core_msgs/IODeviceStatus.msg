@@ -1,0 +1,6 @@
+time time
+IOComponentStatus device
+IODataStatus[] ports
+IODataStatus[] signals
+time[] commands
+string[] responses

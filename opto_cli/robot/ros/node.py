@@ -1,0 +1,211 @@
+"""Joining the ROS graph: the master, this node, and the start-up check of an arm's interfaces.
+
+Every ROS command binds to the loopback address unless ROS_IP or ROS_HOSTNAME says otherwise
+(a real robot's master is another machine: then ROS_IP must be this machine's address on the
+robot's network, docs/ros.md). A master that does not answer, or an interface the arm file names
+that nobody offers, is one OptoError that names it.
+"""
+
+from __future__ import annotations
+
+import os
+import time
+from types import ModuleType
+from typing import Any
+
+from opto_cli.errors import OptoError
+from opto_cli.robot.ros import require_rospy
+from opto_cli.robot.ros.arm import Arm
+
+
+def master_uri() -> str:
+    return os.environ.get("ROS_MASTER_URI") or "http://127.0.0.1:11311"
+
+
+def init(name: str) -> ModuleType:
+    """rospy, with this process a node called `name` (signals left to the caller)."""
+    if not (os.environ.get("ROS_IP") or os.environ.get("ROS_HOSTNAME")):
+        os.environ["ROS_IP"] = "127.0.0.1"  # loopback only, unless the lab says otherwise
+    os.environ.setdefault("ROS_MASTER_URI", master_uri())
+    rospy = require_rospy()
+    from opto_cli.robot.ros import messages
+
+    messages.define()
+    import rosgraph
+
+    if not rosgraph.is_master_online():
+        raise OptoError(
+            f"no ROS master at {master_uri()}",
+            hint="Start one with roscore (or set ROS_MASTER_URI to the robot's master, e.g. "
+            "http://sawyer.local:11311).",
+        )
+    rospy.init_node(name, anonymous=False, disable_signals=True)
+    rospy.core.add_preshutdown_hook(lambda reason: _reason.append(str(reason)))
+    return rospy
+
+
+def _state(caller: str) -> tuple[dict[str, set[str]], dict[str, set[str]], dict[str, str]]:
+    import rosgraph
+
+    master = rosgraph.Master(caller)
+    publishers, subscribers, _ = master.getSystemState()
+    types = dict(master.getTopicTypes())
+    return (
+        {topic: set(nodes) for topic, nodes in publishers},
+        {topic: set(nodes) for topic, nodes in subscribers},
+        types,
+    )
+
+
+def _expected_types(arm: Arm) -> dict[str, str]:
+    out = {
+        arm.joint_states: "sensor_msgs/JointState",
+        arm.force.topic: arm.force.type,
+        f"{arm.trajectory_action}/status": "actionlib_msgs/GoalStatusArray",
+    }
+    if arm.gripper.interface == "intera_io":
+        out[arm.gripper.command] = "intera_core_msgs/IOComponentCommand"
+        out[arm.gripper.state] = "intera_core_msgs/IODeviceStatus"
+    else:
+        out[f"{arm.gripper.action}/status"] = "actionlib_msgs/GoalStatusArray"
+    if arm.robot_state is not None:
+        out[arm.robot_state.topic] = arm.robot_state.type
+    return out
+
+
+def missing_interfaces(arm: Arm, me: str) -> list[str]:
+    """What the arm file names that the graph does not offer (or offers with another type)."""
+    publishers, subscribers, types = _state(me)
+    problems: list[str] = []
+    wanted: list[tuple[str, str, str]] = []  # (field, topic, who must be there)
+    for key, topic in arm.topics().items():
+        role = "subscriber" if key == "gripper.command" else "publisher"
+        wanted.append((key, topic, role))
+    for key, ns in arm.actions().items():
+        wanted.append((key, f"{ns}/status", "publisher"))
+        wanted.append((key, f"{ns}/goal", "subscriber"))
+    expected = _expected_types(arm)
+    for key, topic, role in wanted:
+        table = publishers if role == "publisher" else subscribers
+        others = {n for n in table.get(topic, set()) if n != me}
+        if not others:
+            what = (
+                "action"
+                if topic.endswith(("/status", "/goal")) and key in arm.actions()
+                else ("topic")
+            )
+            name = arm.actions()[key] if what == "action" else topic
+            problems.append(f"{key} = {name!r}: no {what} of that name on the ROS master")
+            continue
+        want = expected.get(topic)
+        if want is not None and types.get(topic) not in (None, want):
+            problems.append(f"{key} = {topic!r} carries {types[topic]}, not {want}")
+    return list(dict.fromkeys(problems))
+
+
+def check_interfaces(arm: Arm, me: str, wait: float) -> None:
+    """Wait up to `wait` s for every interface of the arm file; OptoError naming the missing."""
+    deadline = time.monotonic() + wait
+    while True:
+        problems = missing_interfaces(arm, me)
+        if not problems or time.monotonic() >= deadline:
+            break
+        time.sleep(0.2)
+    if problems:
+        raise OptoError(
+            f"arm file {arm.path}: " + "; ".join(problems),
+            hint="Check the names against `rostopic list` on the robot's master (and that the "
+            "driver runs: Intera's trajectory action needs `rosrun intera_interface "
+            "joint_trajectory_action_server.py`).",
+        )
+
+
+def robot_description(arm: Arm, wait: float) -> str:
+    """The URDF text the arm file's robot_description parameter holds."""
+    import rospy
+
+    assert arm.robot_description is not None
+    deadline = time.monotonic() + wait
+    while True:
+        try:
+            value: Any = rospy.get_param(arm.robot_description)
+        except KeyError:
+            value = None
+        if (isinstance(value, str) and value.strip()) or time.monotonic() >= deadline:
+            break
+        time.sleep(0.2)
+    if not isinstance(value, str) or not value.strip():
+        raise OptoError(
+            f"arm file {arm.path}: kinematics.robot_description = {arm.robot_description!r}: "
+            "no URDF in that parameter on the ROS master",
+            hint="The driver's launch file loads it (rosparam get /robot_description); or give "
+            "kinematics.urdf, a path.",
+        )
+    return value
+
+
+def action_connected(client: Any) -> bool:
+    """Whether an actionlib client is connected to its server, without waiting.
+
+    actionlib's own `wait_for_server` waits on the ROS clock, which stands still under
+    simulated time until /clock runs (and its timeout cannot be "look once"); this is the same
+    test it makes, done once: a status message came, and its sender is on the goal and cancel
+    topics and publishes the result and feedback this client hears.
+    """
+    inner = getattr(client, "action_client", client)  # a SimpleActionClient wraps one
+    status = inner.last_status_msg
+    if not status:
+        return False
+    server = status._connection_header["callerid"]
+    if not (
+        inner.pub_goal.impl.has_connection(server) and inner.pub_cancel.impl.has_connection(server)
+    ):
+        return False
+    return all(
+        any(c.callerid_pub == server for c in sub.impl.connections)
+        for sub in (inner.result_sub, inner.feedback_sub)
+    )
+
+
+class GoalIds:
+    """Names each goal an actionlib client sends: `next` (set before `send_goal`) becomes the
+    goal's id, as the robot protocol's key does (docs/robot-protocol.md, "How the messages map
+    to ROS actions"); unset, actionlib's own generated id. actionlib has no argument for it, so
+    this replaces its goal manager's id generator on this one client."""
+
+    def __init__(self, client: Any) -> None:
+        inner = getattr(client, "action_client", client)
+        self._default = inner.manager._generate_id
+        self.next = ""
+        inner.manager._generate_id = self._generate
+
+    def _generate(self) -> Any:
+        import rospy
+        from actionlib_msgs.msg import GoalID
+
+        name, self.next = self.next, ""
+        if not name:
+            return self._default()
+        return GoalID(id=name, stamp=rospy.Time.now())
+
+
+def wait_for_action(client: Any, name: str, wait: float, where: str) -> None:
+    """Wait up to `wait` s of wall time for `client`'s server; OptoError naming the action."""
+    deadline = time.monotonic() + wait
+    while not action_connected(client):
+        if time.monotonic() > deadline:
+            raise OptoError(
+                f"{where}: the action {name!r} does not answer (its topics exist, but no "
+                f"server connected within {wait:g} s)",
+                hint="Is the driver's action server running (and this machine reachable from "
+                "it: ROS_IP)?",
+            )
+        time.sleep(0.02)
+
+
+def shutdown_reason() -> str:
+    """Why ROS shut this node down, in ROS's words."""
+    return _reason[0] if _reason else "no reason given"
+
+
+_reason: list[str] = []

@@ -1,0 +1,181 @@
+"""A real ROS 1 master on its own port, and `opto robot ros-sim` / `ros-bridge` as processes.
+
+Without ROS 1 (Debian's packages, `make ros`) these tests skip and say why; CI sets
+OPTO_REQUIRE_ROS=1, which turns that skip into a failure. Each test starts its own `roscore`
+on a free port (the master and its rosout node, as on a robot), with its ROS_HOME and log folder
+in the test's temporary folder. (roscore's rosout is C++ and listens on every address; every
+opto node binds the loopback address.)
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import queue
+import re
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import threading
+import time
+import xmlrpc.client
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from opto_cli.robot.ros import rospy_available
+
+ROOT = Path(__file__).resolve().parents[3]
+OPTO = Path(sys.executable).with_name("opto")
+RATE = 20.0  # simulated seconds per real second: fast, and slower by itself on a busy machine
+START = 90.0  # s of wall time a process may take to come up on a loaded 2-core machine
+
+
+def need_ros() -> None:
+    """Skip without ROS 1, or fail when OPTO_REQUIRE_ROS=1 (CI)."""
+    if rospy_available() and shutil.which("roscore") and shutil.which("rosservice"):
+        return
+    reason = "ROS 1 is not installed here (rospy, actionlib, genpy, roscore): run make ros"
+    if os.environ.get("OPTO_REQUIRE_ROS") == "1":
+        pytest.fail(f"{reason}; OPTO_REQUIRE_ROS=1 says the ROS tests must run")
+    pytest.skip(reason)
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+class Process:
+    """A child process whose output lines are collected, to wait for one of them."""
+
+    def __init__(self, args: list[str], env: dict[str, str], log: Path) -> None:
+        self.args = args
+        self.log = log
+        self.lines: queue.Queue[str] = queue.Queue()
+        self.seen: list[str] = []
+        self.proc = subprocess.Popen(
+            args,
+            env=env,
+            stdin=subprocess.DEVNULL,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            text=True,
+            start_new_session=True,
+        )
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        assert self.proc.stdout is not None
+        with self.log.open("a", encoding="utf-8") as out:
+            for line in self.proc.stdout:
+                out.write(line)
+                out.flush()
+                self.lines.put(line)
+
+    def wait_for(self, pattern: str, timeout: float = START) -> re.Match[str]:
+        deadline = time.monotonic() + timeout
+        while True:
+            for line in self.seen:
+                match = re.search(pattern, line)
+                if match:
+                    return match
+            left = deadline - time.monotonic()
+            if left <= 0 or (self.proc.poll() is not None and self.lines.empty()):
+                raise AssertionError(
+                    f"{' '.join(self.args[1:3])}: no line matching {pattern!r} "
+                    f"(exit {self.proc.poll()}); output:\n{''.join(self.seen)}"
+                )
+            with contextlib.suppress(queue.Empty):
+                self.seen.append(self.lines.get(timeout=min(left, 0.5)))
+
+    def output(self) -> str:
+        while not self.lines.empty():
+            self.seen.append(self.lines.get_nowait())
+        return "".join(self.seen)
+
+    def stop(self, sig: int = signal.SIGTERM) -> int:
+        if self.proc.poll() is None:
+            os.killpg(self.proc.pid, sig)  # this child's own process group
+        try:
+            return self.proc.wait(30)
+        except subprocess.TimeoutExpired:
+            os.killpg(self.proc.pid, signal.SIGKILL)
+            return self.proc.wait(30)
+
+
+class Ros:
+    """One master and what a test starts against it."""
+
+    def __init__(self, home: Path) -> None:
+        self.home = home
+        self.port = free_port()
+        self.uri = f"http://127.0.0.1:{self.port}"
+        self.env = {
+            **os.environ,
+            "ROS_MASTER_URI": self.uri,
+            "ROS_IP": "127.0.0.1",
+            "ROS_HOME": str(home / "ros_home"),
+            "ROS_LOG_DIR": str(home / "ros_log"),
+            "PYTHONUNBUFFERED": "1",
+        }
+        self.children: list[Process] = []
+        self.master = self.start(["roscore", "-p", str(self.port)], "roscore")
+        deadline = time.monotonic() + START
+        while not self.online():
+            if time.monotonic() > deadline or self.master.proc.poll() is not None:
+                raise AssertionError(f"roscore did not come up:\n{self.master.output()}")
+            time.sleep(0.1)
+
+    def online(self) -> bool:
+        """The master answers and roscore's /rosout node has registered with it."""
+        try:
+            master: Any = xmlrpc.client.ServerProxy(self.uri)
+            code, _, state = master.getSystemState("/opto_test")
+        except OSError:
+            return False
+        return code == 1 and any(topic == "/rosout" for topic, _ in state[1])
+
+    def start(self, args: list[str], name: str) -> Process:
+        process = Process(args, self.env, self.home / f"{name}.log")
+        self.children.append(process)
+        return process
+
+    def sim(self, *extra: str) -> Process:
+        sim = self.start([str(OPTO), "robot", "ros-sim", "--rate", str(RATE), *extra], "ros-sim")
+        sim.wait_for(r"Simulating .* real time")
+        return sim
+
+    def bridge(self, *extra: str) -> tuple[Process, str]:
+        bridge = self.start([str(OPTO), "robot", "ros-bridge", "--port", "0", *extra], "bridge")
+        url = bridge.wait_for(r"on (tcp://127\.0\.0\.1:\d+)").group(1)
+        return bridge, url
+
+    def call(self, service: str) -> None:
+        done = subprocess.run(
+            ["rosservice", "call", service],
+            env=self.env,
+            capture_output=True,
+            text=True,
+            timeout=START,
+        )
+        assert done.returncode == 0, done.stdout + done.stderr
+
+    def close(self) -> None:
+        for child in reversed(self.children):
+            child.stop()
+
+
+@pytest.fixture
+def ros(tmp_path: Path) -> Iterator[Ros]:
+    need_ros()
+    rig = Ros(tmp_path)
+    try:
+        yield rig
+    finally:
+        rig.close()

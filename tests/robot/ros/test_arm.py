@@ -1,0 +1,165 @@
+"""Arm files: the shipped ones load, and a wrong one is refused naming the key (no ROS needed).
+
+Also the ROS-less path: without rospy the ROS commands stop with one message and a way forward."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from opto_cli import limits
+from opto_cli.cli import app
+from opto_cli.errors import OptoError
+from opto_cli.robot.ros.arm import load_arm
+from opto_cli.robot.ros.messages import action_messages, definitions
+from opto_cli.robot.scene import MODEL_PATH
+from tests.robot.ros.conftest import ROOT
+
+ARMS = ROOT / "protocols" / "arms"
+SAWYER = (ARMS / "sawyer.toml").read_text(encoding="utf-8")
+runner = CliRunner()
+
+
+def write(tmp_path: Path, text: str) -> Path:
+    path = tmp_path / "arm.toml"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+def test_the_sawyer_file_names_intera_s_interfaces() -> None:
+    arm = load_arm(ARMS / "sawyer.toml")
+    assert arm.joints == tuple(f"right_j{k}" for k in range(7))
+    assert arm.urdf == MODEL_PATH and arm.robot_description is None
+    assert arm.topics() == {
+        "joints.states": "/robot/joint_states",
+        "force.topic": "/robot/limb/right/endpoint_state",
+        "gripper.command": "/io/end_effector/right_gripper/command",
+        "gripper.state": "/io/end_effector/right_gripper/state",
+        "robot_state.topic": "/robot/state",
+    }
+    assert arm.actions() == {"trajectory.action": "/robot/limb/right/follow_joint_trajectory"}
+    assert arm.force.type == "intera_core_msgs/EndpointState"
+    assert load_arm(None) == arm  # the default
+
+
+def test_the_ros_control_file_uses_the_standard_interfaces() -> None:
+    arm = load_arm(ARMS / "ros_control.toml")
+    assert arm.urdf is None and arm.robot_description == "/robot_description"
+    assert arm.joints == ()  # from the URDF
+    assert arm.force.type == "geometry_msgs/WrenchStamped"
+    assert arm.gripper.interface == "gripper_action"
+    assert arm.actions() == {
+        "trajectory.action": "/arm_controller/follow_joint_trajectory",
+        "gripper.action": "/gripper_controller/gripper_cmd",
+    }
+    assert arm.robot_state is not None and arm.robot_state.type == "std_msgs/Bool"
+
+
+@pytest.mark.parametrize(
+    ("old", "new", "message"),
+    [
+        ('states = "/robot/joint_states"', 'states = "robot joint states"', "joints.states"),
+        ('states = "/robot/joint_states"', "", "missing joints.states"),
+        ('axis = "norm"', 'axis = "w"', "force.axis: expected one of norm, x, y, z"),
+        ('type = "intera_core_msgs/EndpointState"', 'type = "x/Y"', "force.type"),
+        ('interface = "intera_io"', 'interface = "hands"', "gripper.interface"),
+        ("tool_speed = 1.0", "tool_speed = -1.0", "limits.tool_speed: expected a number > 0"),
+        ("tool_speed = 1.0", "tool_speed = 1.0\nspeed = 2", "unknown key limits.speed"),
+        ('urdf = "sawyer"', 'urdf = "nowhere.urdf"', "kinematics.urdf: expected an existing"),
+        ('urdf = "sawyer"', "", "give exactly one of urdf and robot_description"),
+        ('urdf = "sawyer"', 'urdf = "sawyer"\nrobot_description = "/r"', "exactly one of"),
+        ("rest = [0.00, -1.18,", "rest = [-1.18,", "kinematics.rest: expected 7 joint positions"),
+        ("[limits]", "[limitz]", "unknown key limitz"),
+        ('name = "Sawyer (Intera 5)"', 'name = ""', "name: expected the arm's name"),
+    ],
+)
+def test_a_wrong_arm_file_is_refused_naming_the_key(
+    tmp_path: Path, old: str, new: str, message: str
+) -> None:
+    assert old in SAWYER
+    path = write(tmp_path, SAWYER.replace(old, new, 1))
+    with pytest.raises(OptoError) as caught:
+        load_arm(path)
+    assert message in str(caught.value)
+    assert str(path) in str(caught.value)
+
+
+def test_an_arm_file_that_is_not_toml_or_not_there(tmp_path: Path) -> None:
+    with pytest.raises(OptoError, match="not valid TOML"):
+        load_arm(write(tmp_path, "name = ["))
+    with pytest.raises(OptoError, match="no such file"):
+        load_arm(tmp_path / "missing.toml")
+    with pytest.raises(OptoError, match="nested too deep"):
+        load_arm(write(tmp_path, "x = " + "[" * 50_000 + "]" * 50_000))
+    latin = tmp_path / "latin.toml"
+    latin.write_bytes(b"name = 'Schwei\xdfroboter'\n")
+    with pytest.raises(OptoError, match="not UTF-8"):
+        load_arm(latin)
+
+
+def special(tmp_path: Path, kind: str) -> Path:
+    if kind == "fifo":
+        path = tmp_path / "arm.fifo"
+        os.mkfifo(path)
+        return path
+    if kind == "folder":
+        return tmp_path
+    if kind == "device":
+        return Path("/dev/zero")
+    path = tmp_path / "big.toml"  # one byte over the limit, sparse
+    with path.open("wb") as f:
+        f.truncate(limits.ARM_BYTES + 1)
+    return path
+
+
+@pytest.mark.parametrize("kind", ["fifo", "folder", "device", "oversize"])
+@pytest.mark.parametrize("command", ["ros-bridge", "ros-sim"])
+def test_an_arm_argument_that_is_no_regular_file_is_refused(
+    tmp_path: Path, kind: str, command: str
+) -> None:
+    """A FIFO without a writer is never waited on, /dev/zero never read without end."""
+    result = runner.invoke(app, ["robot", command, "--arm", str(special(tmp_path, kind))])
+    assert result.exit_code == 2, result.output
+    assert "arm file" in result.output and "Traceback" not in result.output
+
+
+def test_a_bad_arm_file_is_exit_2_before_ros_is_touched(tmp_path: Path) -> None:
+    path = write(tmp_path, SAWYER.replace('axis = "norm"', 'axis = "w"'))
+    for command in ("ros-bridge", "ros-sim"):
+        result = runner.invoke(app, ["robot", command, "--arm", str(path)])
+        assert result.exit_code == 2, result.output
+        assert "force.axis" in result.output
+        assert "Traceback" not in result.output
+
+
+def test_the_message_definitions_cover_what_the_bridge_speaks() -> None:
+    control = definitions("control_msgs")
+    for name in ("Goal", "Result", "Feedback", "ActionGoal", "ActionResult", "ActionFeedback"):
+        assert f"FollowJointTrajectory{name}" in control
+        assert f"GripperCommand{name}" in control
+    assert "trajectory_msgs/JointTrajectory trajectory" in control["FollowJointTrajectoryGoal"]
+    intera = definitions("intera_core_msgs")
+    assert {"RobotAssemblyState", "EndpointState", "IOComponentCommand", "IODeviceStatus"} <= set(
+        intera
+    )
+    with pytest.raises(ValueError, match="separated by ---"):
+        action_messages("Broken", "int32 a\n---\nint32 b\n")
+
+
+def test_without_ros_the_ros_commands_say_how_to_install_it(tmp_path: Path) -> None:
+    """A fresh process that cannot see the system's packages (OPTO_ROS_PYTHONPATH elsewhere)."""
+    env = {**os.environ, "OPTO_ROS_PYTHONPATH": str(tmp_path / "no-ros")}
+    opto = Path(sys.executable).with_name("opto")
+    for command in ("ros-bridge", "ros-sim"):
+        done = subprocess.run(
+            [str(opto), "robot", command], env=env, capture_output=True, text=True, timeout=120
+        )
+        out = done.stdout + done.stderr
+        assert done.returncode == 2, out
+        assert "ROS 1 is not installed here" in out and "make ros" in out
+        assert "Traceback" not in out
