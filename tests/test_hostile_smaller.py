@@ -96,7 +96,7 @@ def test_ctrl_d_at_the_information_prompt_keeps_what_was_typed(
     result = runner.invoke(app, args, input="AG\n28\n")  # experimenter, age, then end of input
     assert "Aborted" not in result.output and "Traceback" not in result.output, result.output
     assert "the remaining questions are skipped" in result.output
-    assert result.exit_code == 0, result.output  # the session paused at the end of input
+    assert result.exit_code == 3, result.output  # a paused session (end of input) exits 3
     meta = json.loads((data / "P01" / "S1" / "session.json").read_text(encoding="utf-8"))
     assert meta["info"]["experimenter"] == "AG"
     assert storage.participant_info(data / "P01")["age"] == "28"

@@ -130,10 +130,10 @@ def test_a_long_typed_note_is_cut_with_a_note_and_the_session_resumes(tmp_path: 
     data, log = tmp_path / "data", ok_log(tmp_path)
     note = "slipped, " * 20_000  # 180,000 characters, the 140 kB and more
     first = runner.invoke(app, manual_args(data, log), input=f"n\n{note}\np\n")
-    assert first.exit_code == 0, first.output
+    assert first.exit_code == 3, first.output
     assert f"cut to {TEXT_CHARS:,}" in first.output
     resumed = runner.invoke(app, [*manual_args(data, log), "--resume"], input="p\n")
-    assert resumed.exit_code == 0 and "Traceback" not in resumed.output, resumed.output
+    assert resumed.exit_code == 3 and "Traceback" not in resumed.output, resumed.output
     (noted,) = [
         e for e in storage.read_rows(data / "P01" / "S1", EVENTS_TABLE) if e["event"] == "note"
     ]
