@@ -13,9 +13,7 @@ import difflib
 import hashlib
 import os
 import secrets
-import shutil
 import signal
-import sys
 import time
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
@@ -55,6 +53,7 @@ from opto_cli.robot import (
 )
 from opto_cli.robot.types import HandoverRequest, HandoverResult
 from opto_cli.robot.wire import check_ranges
+from opto_cli.shell import opto_command
 from opto_cli.vocab import (
     ACTIVITIES,
     CHOICES,
@@ -114,17 +113,6 @@ def resume_hint(
         quoted = args if " " not in args else f'"{args}"'
         return f"make run PARTICIPANT={participant_dir.name} ARGS={quoted}"
     return " ".join([f"{opto_command()} {command} --participant {participant_dir.name}", *flags])
-
-
-def opto_command() -> str:
-    """`opto` when that is this opto on PATH, else the path of the running one."""
-    if not sys.argv or Path(sys.argv[0]).name != "opto":
-        return "opto"  # not run as the opto script (a test, python -m): the plain name
-    here = Path(sys.argv[0])
-    found = shutil.which("opto")
-    if found and Path(found).resolve() == here.resolve():
-        return "opto"
-    return str(here)
 
 
 def unknown_participant(data_dir: Path, participant_id: str) -> OptoError:

@@ -22,6 +22,7 @@ from rich.markup import escape
 from rich.text import Text
 
 from opto_cli.errors import OptoError
+from opto_cli.shell import as_typed
 
 console = Console(highlight=False, soft_wrap=True, markup=False, emoji=False)
 err_console = Console(stderr=True, highlight=False, markup=False, emoji=False)
@@ -62,8 +63,8 @@ ProtocolOption = Annotated[
 def fail(message: str, hint: str | None = None) -> typer.Exit:
     """Print an error the way every command does and return the exit to raise."""
     err_console.print(styled("[bold red]Error:[/] {}", message), soft_wrap=True)
-    if hint:
-        err_console.print(hint, soft_wrap=True)
+    if hint:  # a command it names, as it works in this shell (`.venv/bin/opto …`)
+        err_console.print(as_typed(hint), soft_wrap=True)
     return typer.Exit(2)
 
 

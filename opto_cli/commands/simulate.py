@@ -26,6 +26,7 @@ from opto_cli.engine import Engine, check_ray_address, import_ray, pool
 from opto_cli.errors import OptoError
 from opto_cli.limits import MAX_COHORT, MAX_COHORTS, MAX_ROUNDS, MAX_SIMULATED, MAX_WORKERS
 from opto_cli.protocol import Protocol, load_protocol
+from opto_cli.shell import opto_command
 
 if TYPE_CHECKING:
     import pandas as pd
@@ -562,7 +563,7 @@ def _cohort(protocol: Protocol, participants: int, seed: int, data: Path, engine
     counts = {s: sum(r.status == s for r in results) for s in ("complete", "skipped", "failed")}
     console.print(
         f"{counts['complete']} run, {counts['skipped']} already complete, "
-        f"{counts['failed']} failed in {elapsed:.1f} s. Next: opto analyze {data}"
+        f"{counts['failed']} failed in {elapsed:.1f} s. Next: {opto_command()} analyze {data}"
     )
     if failed:
         raise typer.Exit(1)
