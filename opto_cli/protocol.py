@@ -127,11 +127,18 @@ class InfoField:
             ):
                 raise ValueError(f"{self.name}: {number} is outside {self.minimum}–{self.maximum}")
             return str(number)
-        if self.kind == "choice":
+        if self.kind == "choice":  # any case; a unique beginning stands for its choice (f)
+            typed = value.strip().casefold()
             for choice in self.choices:
-                if choice.lower() == value.lower():
+                if choice.casefold() == typed:
                     return choice
-            raise ValueError(f"{self.name}: {value!r} is not one of {', '.join(self.choices)}")
+            starts = [c for c in self.choices if typed and c.casefold().startswith(typed)]
+            if len(starts) == 1:
+                return starts[0]
+            raise ValueError(
+                f"{self.name}: {value!r} is not one of {', '.join(self.choices)}"
+                + (f" (it begins {' and '.join(starts)})" if starts else "")
+            )
         return value
 
 

@@ -1105,7 +1105,8 @@ class _Runner:
             f"Undid choice {target['choice']} on comparison {target['comparison']}: "
             "that pair is asked again."
         )
-        self.display.choice("undone")
+        self.display.choice("none for this parameter")  # unless an earlier one stands:
+        self._show_last_choice(name)
         return True
 
     def _ask_own(self, step: AskOwn) -> bool:
@@ -1128,7 +1129,8 @@ class _Runner:
                     ),
                 )
                 self.display.note(f"Undid the answer to trial {trial.number}: it is asked again.")
-                self.display.choice("undone")
+                self.display.choice("none yet")  # unless an earlier trial's answer stands:
+                self._show_last_choice()
                 return True
             p = self.protocol.parameters[trial.parameter]
             offset = (trial.moved_value - trial.tuned_value) / p.step

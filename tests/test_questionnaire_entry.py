@@ -133,7 +133,7 @@ def test_end_of_input_at_the_real_prompt_stops_cleanly(tmp_path: Path) -> None:
         input="3\n",
     )
     assert result.exit_code == 130
-    assert "Saved 1 answers; rerun to continue at item 2 of godspeed_safety" in result.output
+    assert "Saved 1 answer; rerun to continue at item 2 of godspeed_safety" in result.output
     assert [r["score"] for r in saved(data)] == ["3"]
 
 
@@ -168,6 +168,10 @@ def test_b_goes_back_one_item_and_the_re_entry_is_a_new_row(
         ("gs_safety_2", "2"),
         ("gs_safety_3", "3"),
     ]
+    # 3 items, 4 rows: the count is of items, the change said
+    assert "Saved 3 answers (1 changed after going back: each kept in the file, the last " in (
+        result.output
+    )
 
 
 def test_b_after_a_rerun_goes_back_to_an_answered_item(

@@ -78,3 +78,37 @@ def test_the_command_table_lists_exactly_the_cli_commands() -> None:
         f"missing from the README: {sorted(set(actual) - set(listed))}; "
         f"not commands: {sorted(set(listed) - set(actual))}"
     )
+
+
+def test_the_readings_table_is_what_its_command_prints() -> None:
+    """The README's OA readings table, as `opto simulate algorithm` prints it (the command the
+    README names under the table, run as written there)."""
+    from typer.testing import CliRunner
+
+    from opto_cli.cli import app
+
+    text = README.read_text(encoding="utf-8")
+    said = re.search(r"These figures come from `(opto simulate algorithm [^`]+)`", text)
+    assert said, "the README names the table's command"
+    args = said.group(1).replace("\n", " ").split()[1:]
+    out = CliRunner().invoke(app, args, env={"COLUMNS": "200"})
+    assert out.exit_code == 0, out.output
+    printed: dict[str, tuple[str, str]] = {}
+    reading = ""
+    for line in out.output.splitlines():
+        cells = line.split()
+        if len(cells) > 2 and cells[1] == "v_max":
+            reading = cells[0]
+        if "total" in cells:
+            at = cells.index("total")
+            printed[reading] = (" ".join(cells[at + 1 : at + 5]), cells[at + 5])
+    table = {}
+    for row in re.findall(r"^\| `([\w-]+)`[^|]*\|.*$", text, flags=re.M):
+        line = next(x for x in text.splitlines() if x.startswith(f"| `{row}`"))
+        cells = [c.strip() for c in re.split(r"(?<!\\)\|", line)[1:-1]]
+        if len(cells) == 4 and cells[3].endswith(" steps"):
+            table[row] = (cells[2], cells[3].removesuffix(" steps"))
+    assert set(table) == set(printed), (table, printed)
+    for name, (total, distance) in printed.items():
+        mean_sd, span = total.rsplit(" ", 1)
+        assert table[name] == (f"{mean_sd} ({span})", distance), name

@@ -25,7 +25,7 @@ ENV |= {"COLUMNS": "140", "TERM": "dumb", "NO_COLOR": "1"}
 pytestmark = pytest.mark.slow
 
 
-PAIR = re.compile(r"comparison (\d+): 1 = (-?[\d.]+) \S+, 2 = (-?[\d.]+)")
+PAIR = re.compile(r"comparison (\d+): 1 = (-?[\d.]+) [^,]+, 2 = (-?[\d.]+)")
 PROMPTS = [
     "Which did the participant prefer\\? \\[1/2\\]",
     "Which handover was the participant's own\\? \\[1/2\\]",

@@ -13,7 +13,7 @@ import opto_cli.robot
 from opto_cli import storage
 from opto_cli.cli import app
 from opto_cli.errors import OptoError
-from opto_cli.protocol import DEFAULT_INFO, load_protocol
+from opto_cli.protocol import DEFAULT_INFO, InfoField, load_protocol
 from opto_cli.session import check_info
 from opto_cli.testing.fakes import FakeRobot
 
@@ -39,6 +39,17 @@ def test_fields_check_their_values() -> None:
     assert gender.check("Female") == "female"
     with pytest.raises(ValueError, match="not one of"):
         gender.check("x")
+
+
+def test_a_choice_is_typed_by_its_first_letters() -> None:
+    protocol = load_protocol()
+    given = {"gender": "f", "handedness": "A"}
+    assert check_info(protocol, given) == {"gender": "female", "handedness": "ambidextrous"}
+    assert check_info(protocol, {"gender": "Non"}) == {"gender": "non-binary"}
+    choice = InfoField("colour", "Colour", "session", "choice", choices=("red", "rose"))
+    assert choice.check("rE") == "red"
+    with pytest.raises(ValueError, match="it begins red and rose"):
+        choice.check("r")
 
 
 def test_info_is_checked_against_the_protocol() -> None:

@@ -183,6 +183,42 @@ def test_after_a_resume_the_last_choice_is_shown(protocol: Protocol, data_dir: P
     assert "last choice: 2 (0.8 m/s)" in text and "none yet" not in text
 
 
+def test_after_an_undo_the_choice_that_stands_is_the_last_choice(
+    protocol: Protocol, data_dir: Path
+) -> None:
+    display, console = recording()
+    answers = keyboard(["", "", "2", "1", "u", "p"])  # comparison 2's choice undone
+    run_session(
+        protocol, data_dir, "P01", lambda skip: answers, seed=3, robot_factory=FakeRobot(),
+        display=display,
+    )  # fmt: skip
+    text = console.export_text()
+    after = text[text.index("Undid choice 1 on comparison 2") :]
+    assert "(last choice: 2 (0.8 m/s))" in after and "undone" not in after
+
+
+def test_values_carry_their_units_and_the_side_is_left_or_right(
+    protocol: Protocol, data_dir: Path
+) -> None:
+    from opto_cli import participant
+    from opto_cli.answers import SimulatedAnswers
+
+    display, console = recording()
+    person = participant.draw(protocol, 5)
+    run_session(
+        protocol, data_dir, "P01", lambda skip: SimulatedAnswers(person), seed=5,
+        robot_factory=FakeRobot(), display=display,
+    )  # fmt: skip
+    text = console.export_text()
+    for name in protocol.order:
+        unit = protocol.parameters[name].unit
+        line = next(x for x in text.splitlines() if f"Tuned {name} = " in x)
+        assert f" {unit}" in line, line
+    side = [x for x in text.splitlines() if "Side comparison" in x]
+    assert side and all("participant's" in x or "(centre)" in x for x in side), side
+    assert any("m (participant's left)" in x for x in side), side
+
+
 def test_the_continue_instruction_as_typed_in_this_shell(
     data_dir: Path, monkeypatch: pytest.MonkeyPatch, tmp_path: Path
 ) -> None:

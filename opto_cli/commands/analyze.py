@@ -91,7 +91,8 @@ def analyze(
         typer.Option(
             "--participant",
             help="With --out: also draw this participant's tuning paths alone "
-            "(tuning_paths_P07.png): both values of each comparison and the one chosen.",
+            "(tuning_paths_P07.png): both values of each comparison and the one chosen. "
+            "Everyone is still analysed; --participants analyses only those.",
         ),
     ] = None,
     questionnaires: QuestionnairesOption = None,

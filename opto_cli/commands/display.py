@@ -37,6 +37,7 @@ class RichDisplay:
         self.console = console
         self._parameter: str | None = None
         self._last_choice = "none yet"
+        self._protocol: Protocol | None = None
 
     def start(self, start: SessionStart) -> None:
         self.console.print(
@@ -66,6 +67,7 @@ class RichDisplay:
 
     def phase(self, phase: str, protocol: Protocol) -> None:
         self._parameter = None
+        self._protocol = protocol  # for the units of what follows
         title = PHASE_TITLES.get(phase, phase)
         detail = {
             "practice_before": f"{protocol.practice_before} handovers at the fixed practice values",
@@ -99,7 +101,9 @@ class RichDisplay:
                 what += " (shown again)"
         if key.phase in ("tuning", "evaluation") and not blind:
             p = protocol.parameters[key.parameter]
-            what += f": {p.label.lower()} {fmt(step.values[key.parameter])} {p.unit}"
+            what += (
+                f": {p.label.lower()} {shown(key.parameter, step.values[key.parameter], protocol)}"
+            )
         self.console.print(Text(f"  Robot moving · {what} …"), end="")
 
     def handover_done(self, step: RunHandover, result: HandoverResult) -> None:
@@ -120,13 +124,11 @@ class RichDisplay:
         self._progress(progress)
         self.console.print(
             styled(
-                "  {} comparison {}: [bold]1[/] = {} {}, [bold]2[/] = {} {}   (last choice: {})",
+                "  {} comparison {}: [bold]1[/] = {}, [bold]2[/] = {}   (last choice: {})",
                 p.label,
                 question.comparison,
-                fmt(question.option_1),
-                p.unit,
-                fmt(question.option_2),
-                p.unit,
+                shown(question.parameter, question.option_1, protocol),
+                shown(question.parameter, question.option_2, protocol),
                 self._last_choice,
             )
         )
@@ -144,11 +146,11 @@ class RichDisplay:
             )
             return
         p = protocol.parameters[trial.parameter]
-        values = [fmt(v) for v in trial.values_by_slot]
+        values = [shown(trial.parameter, v, protocol) for v in trial.values_by_slot]
         self.console.print(
             Text(
-                f"  Evaluation trial {trial.number} of {n}: 1 = {values[0]} {p.unit}, "
-                f"2 = {values[1]} {p.unit} ({p.label.lower()}; the tuned one is "
+                f"  Evaluation trial {trial.number} of {n}: 1 = {values[0]}, "
+                f"2 = {values[1]} ({p.label.lower()}; the tuned one is "
                 f"{trial.tuned_slot})   (last answer: {self._last_choice})"
             )
         )
@@ -160,11 +162,12 @@ class RichDisplay:
         self.console.print(Text(f"  {text}"))
 
     def tuned(self, parameter: str, value: Decimal, comparisons: int, reason: str) -> None:
+        protocol = self._protocol
         self.console.print(
             styled(
                 "  [bold green]Tuned {} = {}[/] after {} comparisons ({})",
                 parameter,
-                fmt(value),
+                shown(parameter, value, protocol) if protocol is not None else fmt(value),
                 comparisons,
                 STOP_WORDS.get(reason, reason),
             )
@@ -199,6 +202,21 @@ def minutes(seconds: float) -> str:
     return "< 1 min" if whole < 1 else f"{whole} min"
 
 
+def shown(name: str, value: Decimal, protocol: Protocol) -> str:
+    """A parameter's value as the experimenter reads it: with its unit, and the side as the
+    participant's left or right (`-0.2 m (participant's left)`)."""
+    p = protocol.parameters.get(name)
+    unit = p.unit if p is not None else ""
+    return f"{fmt(value)} {unit}".rstrip() + (side_words(value) if name == "y" else "")
+
+
+def side_words(value: Decimal) -> str:
+    """` (centre)`, ` (participant's right)` (y > 0) or ` (participant's left)`."""
+    if value == 0:
+        return " (centre)"
+    return " (participant's " + ("right" if value > 0 else "left") + ")"
+
+
 def summary_table(
     values: Mapping[str, Decimal],
     protocol: Protocol,
@@ -215,13 +233,7 @@ def summary_table(
         table.add_column("why it stopped")
     for name, value in values.items():
         p = protocol.parameters[name]
-        unit = p.unit
-        if name == "y":
-            unit += (
-                " (centre)"
-                if value == 0
-                else (" to the participant's " + ("right" if value > 0 else "left"))
-            )
+        unit = p.unit + (side_words(value) if name == "y" else "")
         row_cells = [f"{p.label} ({name})", fmt(value), unit]
         if tuned:
             row = tuned.get(name, {})

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections import Counter
+from collections.abc import Mapping
 from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
@@ -157,7 +158,8 @@ def _prompt(chosen: list[Instrument], participant: str, when: str, data: Path, a
     if at == len(positions):
         console.print(f"Nothing left to ask {participant} ({when}); --again asks every item again.")
         return
-    furthest, saved, shown = at, 0, None
+    furthest, shown = at, None
+    this_run: dict[tuple[str, str], int] = {}  # per item: answers saved in this run
     path = folder / QUESTIONNAIRE_FILE
     while at < len(positions):
         inst, item = positions[at]
@@ -181,7 +183,7 @@ def _prompt(chosen: list[Instrument], participant: str, when: str, data: Path, a
             rest = first_open()
             left_inst, left_item = positions[rest] if rest < len(positions) else (inst, item)
             console.print(
-                f"\nStopped. Saved {saved} answers; rerun to continue at item "
+                f"\nStopped. {_saved(this_run)}; rerun to continue at item "
                 f"{left_inst.items.index(left_item) + 1} of {left_inst.name} ({left_item.id}).",
                 soft_wrap=True,
             )
@@ -199,13 +201,24 @@ def _prompt(chosen: list[Instrument], participant: str, when: str, data: Path, a
             continue
         answer = Answer(participant, inst.when, inst.name, item.id, score)
         path = storage.append_questionnaire(folder, storage_rows([answer], "prompt"))
-        saved += 1
+        this_run[_key(positions[at])] = this_run.get(_key(positions[at]), 0) + 1
         done[_key(positions[at])] = str(score)
         at += 1
         if at > furthest:  # moving on: skip what was answered before this run
             at = first_open(at)
             furthest = at
-    console.print(f"Saved {saved} answers to {path}.")
+    console.print(f"{_saved(this_run)}, to {path}.")
+
+
+def _saved(answered: Mapping[tuple[str, str], int]) -> str:
+    """`Saved 10 answers` (one per item), and how many items were answered again after `b`:
+    every answer is a row of the file; the item's last one counts."""
+    again = sum(n - 1 for n in answered.values())
+    items = len(answered)
+    text = f"Saved {items} answer{'s' * (items != 1)}"
+    if again:
+        text += f" ({again} changed after going back: each kept in the file, the last counts)"
+    return text
 
 
 def _key(position: tuple[Instrument, Item]) -> tuple[str, str]:
