@@ -19,6 +19,7 @@ is, under either engine, a session whose import by the driver was cut short (`IM
 
 from __future__ import annotations
 
+import atexit
 import tempfile
 import time
 import traceback
@@ -36,6 +37,8 @@ from opto_cli.participant import seed_for
 from opto_cli.protocol import Protocol
 from opto_cli.rerun import IMPORTING as IMPORTING  # the key is the rerun check's too
 from opto_cli.rerun import Planned, check_rerun
+from opto_cli.robot import ClosesOnExit, Robot
+from opto_cli.robot.types import HandoverParams, HandoverResult, PersonTiming, RobotConfig
 from opto_cli.vocab import EVENTS_TABLE, SCHEMAS, TABLES
 
 Status = Literal["complete", "skipped", "failed"]
@@ -99,13 +102,45 @@ def completed_session(data_dir: Path, participant: str) -> storage.SessionInfo |
     return None
 
 
+class _Lent(ClosesOnExit):
+    """The process's kept simulated robot, lent to one session: its close keeps the robot."""
+
+    def __init__(self, robot: Robot) -> None:
+        self._robot = robot
+
+    def handover(self, params: HandoverParams, person: PersonTiming, seed: int) -> HandoverResult:
+        return self._robot.handover(params, person, seed)
+
+
+_KEPT: dict[RobotConfig, Robot] = {}
+
+
+def kept_robot(config: RobotConfig, gui: bool = False) -> Robot:
+    """This process's one simulated robot for `config`, built on first use and lent to every
+    session the process runs after (`Robot.handover`'s result depends only on its arguments
+    and the config, and a handover starts from the scene's saved state; tests/test_cohort.py
+    checks that a session on a lent robot records what it records on a new one). It saves
+    loading the scene and planning the same reaches again for each participant."""
+    from opto_cli.robot import open_robot
+
+    if gui:
+        return open_robot(config, gui=True)
+    robot = _KEPT.get(config)
+    if robot is None:
+        robot = _KEPT[config] = open_robot(config)
+        atexit.register(robot.close)
+    return _Lent(robot)
+
+
 def run_member(protocol: Protocol, data_dir: Path, member: Member) -> MemberResult:
     """Run (or resume) one participant; never raises (the error is in the result)."""
     from opto_cli import session  # imported in the worker: it brings the robot along
 
     start = time.perf_counter()
     try:
-        info = session.run_simulated(protocol, data_dir, member.participant, member.seed)
+        info = session.run_simulated(
+            protocol, data_dir, member.participant, member.seed, robot_factory=kept_robot
+        )
     except OptoError as exc:
         message = exc.message
     except Exception as exc:

@@ -275,9 +275,16 @@ def check_workspace(protocol: Protocol, robot: Robot) -> None:
 
 
 def run_simulated(
-    protocol: Protocol, data_dir: Path, participant_id: str, seed: int
+    protocol: Protocol,
+    data_dir: Path,
+    participant_id: str,
+    seed: int,
+    robot_factory: Callable[..., Robot] | None = None,
 ) -> storage.SessionInfo:
-    """The whole protocol for one simulated participant, quietly (resumes an unfinished one)."""
+    """The whole protocol for one simulated participant, quietly (resumes an unfinished one).
+
+    `robot_factory` (default: a new simulated robot) lets a cohort's worker lend the robot it
+    keeps for every session it runs (`cohort.kept_robot`)."""
     person = participant.draw(protocol, seed)
     pending = unfinished(data_dir / participant_id, "full")
     outcome = run_session(
@@ -287,6 +294,7 @@ def run_simulated(
         lambda skip: SimulatedAnswers(person),
         seed=seed,
         resume=bool(pending),
+        robot_factory=robot_factory,
     )
     if outcome.status != "complete":
         raise OptoError(f"simulated session {outcome.info.path} ended {outcome.status}")

@@ -136,3 +136,39 @@ def test_write_session_writes_what_a_worker_returned(tmp_path) -> None:
     }
     assert storage.read_rows(info.path, "events.csv") == rows.tables["events.csv"]
     assert storage.read_rows(info.path, "choices.csv") == []
+
+
+def recorded(data: Path, participant: str) -> dict[str, list[list[str]]]:
+    """A participant's complete session, every table, without its wall-clock columns."""
+    import csv
+
+    from opto_cli.vocab import SCHEMAS, TABLES
+
+    (info,) = [s for s in storage.sessions(data / participant) if s.status == "complete"]
+    out = {}
+    for table in TABLES:
+        timed = {c for c, kind in SCHEMAS[table].items() if kind == "time"}
+        with (info.path / table).open(newline="") as handle:
+            rows = list(csv.reader(handle))
+        keep = [i for i, c in enumerate(rows[0]) if c not in timed]
+        out[table] = [[row[i] for i in keep] for row in rows]
+    return out
+
+
+@pytest.mark.slow
+def test_a_session_on_the_kept_robot_records_what_a_new_robot_records(protocol, tmp_path) -> None:
+    """The fast path of a cohort's worker (one robot lent to each session it runs, its plans
+    kept) against the full set-up (a new robot per session), on the same seeds: every table
+    (outcomes, the handovers' timelines, from which fluency is computed) is the same."""
+    from opto_cli import session
+
+    first, second = cohort.members(2, 11)
+    session.run_simulated(protocol, tmp_path / "new", second.participant, second.seed)
+    lent = [cohort.kept_robot(protocol.robot) for _ in range(2)]
+    assert lent[0]._robot is lent[1]._robot  # one robot per process, lent to each session
+    for member in (first, second):  # the kept robot has run another person's session first
+        assert cohort.run_member(protocol, tmp_path / "kept", member).status == "complete"
+    new = recorded(tmp_path / "new", second.participant)
+    kept = recorded(tmp_path / "kept", second.participant)
+    assert new == kept
+    assert len(new["handovers.csv"]) > 50 and len(new["activities.csv"]) > 500

@@ -1,0 +1,316 @@
+"""Statistical power of the paper's tests under the simulated participant: `opto simulate power`.
+
+For each cohort size N and each effect the paper tests, the share of K simulated cohorts whose
+test reaches it at α (p < α, in the paper's direction), with its Wilson 95% interval. The
+effects: each tuned value against its range's midpoint (speed faster, x closer, height lower,
+grip lower: Wilcoxon signed-rank, one-sample), H-IDLE up and F-DEL down after tuning (paired),
+and the evaluation score above chance (each person's share of trials naming their own handover
+against 1/2, one-sample signed-rank). Every p value but the last is the one `opto analyze`
+reports (`opto_cli.analysis`); the last uses the analysis's own test on its per-person scores.
+
+Cohorts are nested: cohort k is one cohort of the largest N (seed S + k − 1, the people of
+`opto simulate cohort --participants N --seed S+k-1`), and its first n people are the cohort
+of size n, exactly the cohort `--participants n` with that seed would run. So each size's
+estimate is over K independent cohorts, the sizes share people (their curves are correlated,
+as a planner adding people to a study would see), and the sessions run are K × max(N), not
+K × ΣN. Each cohort folder is an ordinary data folder, checked against what is on disk before
+anything runs (`opto_cli.rerun`), so a rerun resumes or refuses.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, fields, replace
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from opto_cli import cohort
+from opto_cli.engine import Engine
+from opto_cli.errors import OptoError
+from opto_cli.protocol import Protocol
+from opto_cli.rerun import Planned, check_rerun
+
+if TYPE_CHECKING:
+    from opto_cli.analysis.load import Study
+
+PAPER_N = 30
+TARGET_POWER = 0.8
+CHANCE = 0.5
+"""The evaluation's chance level: each trial shows two handovers, one the person's own."""
+
+
+@dataclass(frozen=True)
+class Effect:
+    name: str
+    label: str  # what a reader calls it
+    sign: int  # +1: the paper's direction is up (or above the midpoint), -1 down
+
+
+EFFECTS: tuple[Effect, ...] = (
+    Effect("tuned_v_max_vs_mid", "speed tuned faster than mid", +1),
+    Effect("tuned_x_vs_mid", "distance x tuned closer than mid", +1),
+    Effect("tuned_z_vs_mid", "height tuned lower than mid", -1),
+    Effect("tuned_f_min_vs_mid", "grip force tuned lower than mid", -1),
+    Effect("h_idle_after_tuning", "H-IDLE up after tuning", +1),
+    Effect("f_del_after_tuning", "F-DEL down after tuning", -1),
+    Effect("evaluation_above_chance", "evaluation score above chance", +1),
+)
+
+
+def parse_sizes(text: str) -> list[int]:
+    """`10,20,30,40` → [10, 20, 30, 40]: whole numbers ≥ 2, each once, in increasing order."""
+    sizes: list[int] = []
+    for part in text.split(","):
+        part = part.strip()
+        if not part:
+            continue
+        if not part.isdigit() or int(part) < 2:
+            raise OptoError(
+                f"--participants {text!r}: {part!r} is not a cohort size (a whole number ≥ 2)",
+                hint="Give sizes separated by commas: --participants 10,20,30,40",
+            )
+        sizes.append(int(part))
+    if not sizes:
+        raise OptoError("--participants: no cohort size given", hint="--participants 10,20,30")
+    return sorted(set(sizes))
+
+
+def wilson(successes: int, n: int, z: float = 1.959963984540054) -> tuple[float, float]:
+    """The Wilson score 95% interval of a binomial proportion."""
+    if n <= 0:
+        return math.nan, math.nan
+    p = successes / n
+    denominator = 1 + z**2 / n
+    centre = (p + z**2 / (2 * n)) / denominator
+    half = z * math.sqrt(p * (1 - p) / n + z**2 / (4 * n**2)) / denominator
+    low = 0.0 if successes == 0 else max(0.0, centre - half)  # exact at the ends, not 1e-18
+    high = 1.0 if successes == n else min(1.0, centre + half)
+    return low, high
+
+
+def plan(
+    protocol: Protocol, out: Path, sizes: Sequence[int], cohorts: int, seed: int
+) -> list[tuple[Path, list[cohort.Member]]]:
+    """Each cohort's folder and members (the largest size), checked against what is on disk."""
+    if cohorts < 1:
+        raise OptoError(f"--cohorts must be at least 1, got {cohorts}")
+    largest = max(sizes)
+    planned = []
+    for k in range(cohorts):
+        folder = out / f"cohort_{k + 1}"
+        members = cohort.members(largest, seed + k)
+        how = f"--seed {seed}, cohort {k + 1}"
+        check_rerun(
+            folder, protocol, [Planned(m.participant, m.seed) for m in members], exact=True, how=how
+        )
+        planned.append((folder, members))
+    return planned
+
+
+def subset(study: Study, participants: Sequence[str]) -> Study:
+    """The study restricted to these participants: every table's rows of theirs (the same
+    figures as loading only them: tests/test_power.py checks it)."""
+    import pandas as pd
+
+    keep = set(participants)
+    changes: dict[str, Any] = {}
+    for f in fields(study):
+        value = getattr(study, f.name)
+        if isinstance(value, pd.DataFrame) and "participant" in value.columns:
+            changes[f.name] = value[value["participant"].isin(keep)].reset_index(drop=True)
+    return replace(study, **changes)
+
+
+def outcomes(study: Study, alpha: float) -> dict[str, dict[str, Any]]:
+    """Per effect: the cohort's effect (signed mean difference), p, and whether it reaches α in
+    the paper's direction."""
+    from opto_cli.analysis import inferential as inf
+    from opto_cli.analysis.results import analyse
+
+    results = analyse(study)
+    d = results.stats.as_dict()
+    raw: dict[str, tuple[float | None, float | None]] = {}
+    for name in ("v_max", "x", "z", "f_min"):
+        t = d["tuned"][name]
+        mean = t["mean"]
+        raw[f"tuned_{name}_vs_mid"] = (
+            None if mean is None else float(mean) - float(t["midpoint"]),
+            t["test"]["p"],
+        )
+    for metric in ("h_idle", "f_del"):
+        f = d["fluency"][metric]
+        raw[f"{metric}_after_tuning"] = (f["change"]["mean"], f["test"]["p"])
+    per = results.per_participant
+    shares = (per["evaluation_correct"] / per["evaluation_trials"]).astype(float) - CHANCE
+    test = inf.wilcoxon(
+        shares.to_numpy(), "wilcoxon signed-rank, one-sample against 1/2", inf.MIN_USED
+    )
+    clean = shares.dropna()
+    raw["evaluation_above_chance"] = (float(clean.mean()) if len(clean) else None, test.p)
+    out = {}
+    for e in EFFECTS:
+        effect, p = raw[e.name]
+        reached = (
+            p is not None
+            and effect is not None
+            and not math.isnan(float(p))
+            and float(p) < alpha
+            and effect * e.sign > 0
+        )
+        out[e.name] = {"effect": effect, "p": p, "reached": bool(reached)}
+    return out
+
+
+def summarise(
+    per_cohort: Sequence[Mapping[int, Mapping[str, Mapping[str, Any]]]], sizes: Sequence[int]
+) -> dict[str, dict[str, Any]]:
+    """Per effect and size: cohorts reaching it, power, its Wilson interval; and the smallest
+    size tried that reaches 80%."""
+    out: dict[str, dict[str, Any]] = {}
+    k = len(per_cohort)
+    for e in EFFECTS:
+        by_size: dict[str, Any] = {}
+        for n in sizes:
+            reached = sum(c[n][e.name]["reached"] for c in per_cohort)
+            low, high = wilson(reached, k)
+            by_size[str(n)] = {
+                "reached": reached,
+                "cohorts": k,
+                "power": reached / k,
+                "low": low,
+                "high": high,
+                "p": [c[n][e.name]["p"] for c in per_cohort],
+            }
+        enough = [n for n in sizes if by_size[str(n)]["power"] >= TARGET_POWER]
+        out[e.name] = {
+            "label": e.label,
+            "sign": e.sign,
+            "sizes": by_size,
+            "n_for_80": enough[0] if enough else None,
+        }
+    return out
+
+
+def run(
+    protocol: Protocol,
+    out: Path,
+    sizes: Sequence[int],
+    cohorts: int,
+    seed: int,
+    engine: Engine,
+    alpha: float = 0.05,
+    on_cohort: Callable[[int, Path], None] | None = None,
+) -> dict[str, Any]:
+    """K nested cohorts into `out`, each analysed at every size; writes power.json, power.md and
+    power.png and returns power.json's content."""
+    from opto_cli.analysis.load import load_study
+
+    if not 0 < alpha < 1:
+        raise OptoError(f"--alpha must lie between 0 and 1, got {alpha}")
+    sizes = sorted(set(sizes))
+    planned = plan(protocol, out, sizes, cohorts, seed)
+    per_cohort: list[dict[int, dict[str, dict[str, Any]]]] = []
+    for k, (folder, members) in enumerate(planned):
+        how = f"--seed {seed}, cohort {k + 1}"
+        results = cohort.run_cohort(
+            protocol, folder, members, workers=engine.workers, engine=engine, how=how
+        )
+        failed = [r for r in results if r.status == "failed"]
+        if failed:
+            raise OptoError(
+                f"cohort {k + 1} ({folder}): {len(failed)} participant(s) failed, first "
+                f"{failed[0].participant}: {failed[0].error}",
+                hint="Rerun the same command: complete sessions are kept, the rest run again.",
+            )
+        study = load_study(folder)
+        ids = [m.participant for m in members]
+        per_cohort.append({n: outcomes(subset(study, ids[:n]), alpha) for n in sizes})
+        if on_cohort:
+            on_cohort(k, folder)
+    report = {
+        "sizes": list(sizes),
+        "cohorts": cohorts,
+        "seeds": [seed + k for k in range(cohorts)],
+        "alpha": alpha,
+        "reading": protocol.reading,
+        "paper_n": PAPER_N,
+        "nested": True,
+        "effects": summarise(per_cohort, sizes),
+    }
+    (out / "power.json").write_text(json.dumps(report, indent=2))
+    (out / "power.md").write_text(markdown(report))
+    figure(report, out / "power.png")
+    return report
+
+
+def cell(row: Mapping[str, Any]) -> str:
+    """`80% (62–91%)`: power and its Wilson 95% interval."""
+    return f"{row['power']:.0%} ({row['low']:.0%}–{row['high']:.0%})"
+
+
+def needs_text(effect: Mapping[str, Any], sizes: Sequence[int]) -> str:
+    n = effect["n_for_80"]
+    return f"{n}" if n is not None else f"> {max(sizes)}"
+
+
+def markdown(report: Mapping[str, Any]) -> str:
+    sizes = report["sizes"]
+    k = report["cohorts"]
+    seeds = report["seeds"]
+    lines = [
+        f"# Power: {k} cohorts per size, sizes {', '.join(map(str, sizes))}, α = "
+        f"{report['alpha']:g} (seeds {seeds[0]}–{seeds[-1]}; reading {report['reading']})",
+        "",
+        "| effect | " + " | ".join(f"N = {n}" for n in sizes) + " | N for 80% |",
+        "|---|" + "---|" * (len(sizes) + 1),
+    ]
+    for e in report["effects"].values():
+        cells = [cell(e["sizes"][str(n)]) for n in sizes]
+        lines.append(f"| {e['label']} | " + " | ".join(cells) + f" | {needs_text(e, sizes)} |")
+    lines += [
+        "",
+        f"Power: the share of the {k} cohorts whose test gives p < {report['alpha']:g} in the "
+        "paper's direction, with its Wilson 95% interval. N for 80%: the smallest size tried "
+        "whose estimate reaches 80%. Cohorts are nested: the first n people of each cohort are "
+        "its cohort of size n.",
+    ]
+    return "\n".join(lines) + "\n"
+
+
+def figure(report: Mapping[str, Any], path: Path) -> None:
+    """Power against N per effect, Wilson 95% bands, the 80% line and the paper's N."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    sizes = report["sizes"]
+    fig, ax = plt.subplots(figsize=(8, 5))
+    for e in report["effects"].values():
+        rows = [e["sizes"][str(n)] for n in sizes]
+        power = [r["power"] for r in rows]
+        (line,) = ax.plot(sizes, power, "o-", label=e["label"])
+        ax.fill_between(
+            sizes,
+            [r["low"] for r in rows],
+            [r["high"] for r in rows],
+            color=line.get_color(),
+            alpha=0.12,
+        )
+    ax.axhline(TARGET_POWER, color="black", linestyle="--", linewidth=1, label="80% power")
+    ax.axvline(report["paper_n"], color="grey", linestyle=":", linewidth=1.5, label="paper's N")
+    ax.set_ylim(-0.02, 1.02)
+    ax.set_xlabel("participants per cohort (N)")
+    ax.set_ylabel(f"share of cohorts with p < {report['alpha']:g}, paper's direction")
+    seeds = report["seeds"]
+    ax.set_title(
+        f"Power under the simulated participant: {report['cohorts']} cohorts per N, "
+        f"seeds {seeds[0]}–{seeds[-1]}, reading {report['reading']}",
+        fontsize="medium",
+    )
+    ax.legend(fontsize="small", loc="lower right")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
