@@ -29,6 +29,7 @@ from typing import TYPE_CHECKING, Any
 from opto_cli import cohort
 from opto_cli.engine import Engine
 from opto_cli.errors import OptoError
+from opto_cli.limits import MAX_COHORT
 from opto_cli.protocol import Protocol
 from opto_cli.rerun import Planned, check_rerun
 
@@ -66,9 +67,10 @@ def parse_sizes(text: str) -> list[int]:
         part = part.strip()
         if not part:
             continue
-        if not part.isdigit() or int(part) < 2:
+        if not part.isdigit() or not 2 <= int(part) <= MAX_COHORT:
             raise OptoError(
-                f"--participants {text!r}: {part!r} is not a cohort size (a whole number ≥ 2)",
+                f"--participants {text!r}: {part!r} is not a cohort size (a whole number from "
+                f"2 to {MAX_COHORT:,})",
                 hint="Give sizes separated by commas: --participants 10,20,30,40",
             )
         sizes.append(int(part))

@@ -16,6 +16,7 @@ from opto_cli.analysis.load import load_study
 from opto_cli.analysis.plotdata import wilson as analysis_wilson
 from opto_cli.cli import app
 from opto_cli.errors import OptoError
+from opto_cli.limits import MAX_COHORT, MAX_COHORTS
 from opto_cli.protocol import load_protocol
 from opto_cli.testing.synthetic import write_study
 
@@ -24,7 +25,7 @@ runner = CliRunner()
 
 def test_sizes_are_whole_numbers_each_once_in_order() -> None:
     assert power.parse_sizes("30, 10,20,10") == [10, 20, 30]
-    for bad in ("ten", "10,1", "", "10;20", "-5"):
+    for bad in ("ten", "10,1", "", "10;20", "-5", f"10,{MAX_COHORT + 1}"):
         with pytest.raises(OptoError) as caught:
             power.parse_sizes(bad)
         assert "--participants" in caught.value.message
@@ -91,7 +92,13 @@ def test_an_effect_is_reached_only_below_alpha_and_in_the_papers_direction(
 
 
 def test_bad_options_are_refused_with_exit_2(tmp_path: Path) -> None:
-    for args in (["-n", "10,ten"], ["--alpha", "0"], ["--alpha", "1"], ["-k", "0"]):
+    for args in (
+        ["-n", "10,ten"],
+        ["--alpha", "0"],
+        ["--alpha", "1"],
+        ["-k", "0"],
+        ["-k", str(MAX_COHORTS + 1)],
+    ):
         result = runner.invoke(app, ["simulate", "power", *args, "--out", str(tmp_path / "p")])
         assert result.exit_code == 2, (args, result.output)
         assert "Traceback" not in result.output

@@ -171,10 +171,21 @@ def replicate_command(
 def power_command(
     participants: Annotated[
         str,
-        typer.Option("--participants", "-n", help="Cohort sizes to try, separated by commas."),
+        typer.Option(
+            "--participants",
+            "-n",
+            help=f"Cohort sizes to try, separated by commas (each 2 to {MAX_COHORT:,}).",
+        ),
     ] = "10,20,30,40",
     cohorts: Annotated[
-        int, typer.Option("--cohorts", "-k", min=1, help="Simulated cohorts per size.")
+        int,
+        typer.Option(
+            "--cohorts",
+            "-k",
+            min=1,
+            max=MAX_COHORTS,
+            help=f"Simulated cohorts per size (at most {MAX_COHORTS:,}).",
+        ),
     ] = 10,
     seed: SeedOption = 1,
     alpha: Annotated[
