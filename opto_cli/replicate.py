@@ -433,6 +433,9 @@ def figure(
     """Simulated against paper: each value and spread in units of the paper's band (the band is
     −1 to 1), each cohort a dot, the mean with its 95% interval over cohorts; the p values of the
     significance targets on a log scale against the paper's α."""
+    from opto_cli.outfolder import quiet_matplotlib
+
+    quiet_matplotlib()
     import matplotlib
 
     matplotlib.use("Agg")

@@ -118,8 +118,8 @@ def test_an_unwritable_out_folder_is_a_clean_error(tmp_path: Path) -> None:
     blocker.write_text("")
     result = simulate("algorithm", "-n", "5", "--readings", "inclusive", "--out", str(blocker))
     assert result.exit_code == 2, result.output
-    assert "cannot write to" in result.output
-    assert "Pass another --out folder." in result.output
+    assert "exists and is not a folder" in " ".join(result.output.split())
+    assert "Name a folder." in result.output
     assert "Traceback" not in result.output
 
 

@@ -14,6 +14,7 @@ from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from opto_cli import outfolder
 from opto_cli.analysis import export
 from opto_cli.analysis.descriptive import Sample, Summary
 from opto_cli.analysis.inferential import METHOD_TEXT, MIN_USED, Wilcoxon
@@ -434,6 +435,12 @@ def summary_csv(results: Results) -> str:
     return export.csv_text(export.summary_table(results.per_participant))
 
 
+def output_names(figures: bool = True, spss: bool = False) -> list[str]:
+    """Every file `write` may put into its folder."""
+    names = [export.SUMMARY, export.TRIALS, export.DATAPACKAGE, "stats.json", "report.md"]
+    return names + (list(FIGURES) if figures else []) + ([export.SAV] if spss else [])
+
+
 def write(
     results: Results,
     out: Path,
@@ -448,6 +455,7 @@ def write(
     written: list[Path] = []
     drawn: list[str] = []
     if figures:
+        outfolder.quiet_matplotlib()
         from opto_cli.analysis import figures as fig  # matplotlib loads only when drawing
 
         for path in fig.draw_all(results, out, notes):

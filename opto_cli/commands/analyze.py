@@ -15,6 +15,7 @@ import typer
 from rich import box
 from rich.table import Table
 
+from opto_cli import outfolder
 from opto_cli.commands.common import (
     QuestionnairesOption,
     console,
@@ -116,6 +117,9 @@ def analyze(
     wanted = [p.strip() for p in participants.split(",") if p.strip()] if participants else None
     select.include_pilot.set(include_pilot)
     with user_errors():
+        if out is not None:  # a user's own report.md or summary.csv there: refused, now
+            extra = [f"tuning_paths_{participant}.png"] if participant is not None else []
+            outfolder.check(out, [*report.output_names(spss=spss), *extra])
         instruments = _instruments(questionnaires)
         study = load.load_study(
             data,
@@ -144,11 +148,14 @@ def analyze(
         notes: list[str] = []
         written = report.write(res, out, spss=spss, notes=notes) if out is not None else []
         if participant is not None and out is not None:
+            outfolder.quiet_matplotlib()
             from opto_cli.analysis import figures
 
             path = out / f"tuning_paths_{participant}.png"
             with figures.warnings_as_notes(notes):
                 written.append(figures.tuning_paths(res, path, participant=participant))
+        if out is not None:
+            outfolder.record(out, written)
     if output is OutputFormat.json:
         typer.echo(report.stats_json(res.stats), nl=False)
     else:

@@ -20,7 +20,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 from rich.text import Text
 
-from opto_cli import cohort, oa
+from opto_cli import cohort, oa, outfolder
 from opto_cli.commands.common import ProtocolOption, console, err_console, styled, user_errors
 from opto_cli.engine import Engine, check_ray_address, import_ray, pool
 from opto_cli.errors import OptoError
@@ -33,6 +33,9 @@ if TYPE_CHECKING:
 
     from opto_cli import fit, study
 
+STUDY_FILES = ("study_runs.csv", "study_summary.csv", "study.png")
+"""What `simulate algorithm --out` writes (never over a user's file of the same name)."""
+REPLICATION_FILES = ("replication.json", "replication.md", "replication.png")
 COHORT_PARTICIPANTS = 30
 STUDY_PARTICIPANTS = 2000
 CALIBRATION_PARTICIPANTS = 10000
@@ -155,6 +158,7 @@ def replicate_command(
     with user_errors():
         protocol = load_protocol(protocol_file)
         replicate.check(protocol, out, participants, cohorts, seed)
+        outfolder.check(out, REPLICATION_FILES)
         _mkdir(out)
         start = time.perf_counter()
 
@@ -164,6 +168,7 @@ def replicate_command(
             )
 
         report = replicate.run(protocol, out, participants, cohorts, seed, chosen, done)
+        outfolder.record(out, [out / name for name in REPLICATION_FILES])
     console.print(_replication_tables(report, cohorts, participants, seed))
     console.print(f"Wrote {out / 'replication.json'}, replication.md and replication.png")
 
@@ -404,6 +409,8 @@ def algorithm(
             noise=noise,
             population="uniform" if population is PopulationChoice.uniform else "protocol",
         )
+        if out is not None:
+            outfolder.check(out, STUDY_FILES)
         _algorithm_study(protocol, config, chosen, out)
 
 
@@ -485,6 +492,8 @@ def calibrate(
                 hint="Choose one.",
             )
         protocol = load_protocol(protocol_file)
+        if out is not None:
+            outfolder.check(out, ["fit.csv" if joint else "calibration.csv"])
         if joint:
             from opto_cli import fit
 
@@ -573,6 +582,7 @@ def _joint_fit(
             for t in fit.FIT_TARGETS
         ]
         pd.DataFrame(rows).to_csv(path, index=False)
+        outfolder.record(out, [path])
         console.print(f"Wrote {path}")
     if target is None:
         console.print(
@@ -770,14 +780,11 @@ def _write_study(
     out: Path, runs: pd.DataFrame, summary: pd.DataFrame, config: study.StudyConfig
 ) -> list[Path]:
     _mkdir(out)
-    runs_path, summary_path, figure_path = (
-        out / "study_runs.csv",
-        out / "study_summary.csv",
-        out / "study.png",
-    )
+    runs_path, summary_path, figure_path = (out / name for name in STUDY_FILES)
     runs.to_csv(runs_path, index=False)
     summary.to_csv(summary_path, index=False, float_format="%.4f")
     _figure(runs, summary, config, figure_path)
+    outfolder.record(out, [summary_path, runs_path, figure_path])
     return [summary_path, runs_path, figure_path]
 
 
@@ -793,6 +800,9 @@ def _mkdir(out: Path) -> None:
 def _figure(
     runs: pd.DataFrame, summary: pd.DataFrame, config: study.StudyConfig, path: Path
 ) -> None:
+    from opto_cli.outfolder import quiet_matplotlib
+
+    quiet_matplotlib()
     import matplotlib
 
     from opto_cli import study
@@ -892,6 +902,7 @@ def _calibrate(
         _mkdir(out)
         path = out / "calibration.csv"
         pd.DataFrame([r.__dict__ for r in rows]).to_csv(path, index=False)
+        outfolder.record(out, [path])
         console.print(f"Wrote {path}")
 
 

@@ -110,6 +110,9 @@ def _compose(
     result: HandoverResult,
     out: Path,
 ) -> None:
+    from opto_cli.outfolder import quiet_matplotlib
+
+    quiet_matplotlib()
     import matplotlib
 
     matplotlib.use("Agg")

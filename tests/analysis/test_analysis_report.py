@@ -43,7 +43,7 @@ def test_out_writes_every_file(tmp_path: Path) -> None:
         app, ["analyze", str(STUDY), "--protocol", str(STUDY_PROTOCOL), "--out", str(out)]
     )
     assert result.exit_code == 0, result.output
-    names = sorted(p.name for p in out.iterdir())
+    names = sorted(p.name for p in out.iterdir() if p.name != ".opto-outputs.json")
     assert names == sorted(
         [
             "summary.csv",

@@ -1,0 +1,143 @@
+"""Writes outside what was asked: every command that writes into an --out folder × every file
+name it writes, pre-placed there by the user, is refused before any work (exit 2, one
+message, the file untouched); its own untouched output is written anew on a rerun, and its
+output changed by hand is not. matplotlib writes nothing under the home folder."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+from typer.testing import CliRunner
+
+from opto_cli import outfolder
+from opto_cli.analysis import report
+from opto_cli.cli import app
+from opto_cli.commands import simulate as simulate_command
+from opto_cli.errors import OptoError
+
+FIXTURES = Path(__file__).resolve().parent / "fixtures"
+STUDY, STUDY_PROTOCOL = FIXTURES / "study", FIXTURES / "protocol.toml"
+runner = CliRunner()
+
+# (command, the files it writes into OUT); OUT is appended as --out OUT
+WRITERS: dict[str, tuple[list[str], list[str]]] = {
+    "analyze": (
+        ["analyze", str(STUDY), "--protocol", str(STUDY_PROTOCOL), "--spss"],
+        report.output_names(spss=True),
+    ),
+    "analyze --participant": (
+        ["analyze", str(STUDY), "--protocol", str(STUDY_PROTOCOL), "--participant", "P01"],
+        ["tuning_paths_P01.png"],
+    ),
+    "simulate algorithm": (
+        ["simulate", "algorithm", "-n", "5", "--readings", "inclusive", "-w", "1"],
+        list(simulate_command.STUDY_FILES),
+    ),
+    "simulate replicate": (
+        ["simulate", "replicate", "-n", "2", "--cohorts", "1", "-w", "1"],
+        list(simulate_command.REPLICATION_FILES),
+    ),
+    "simulate calibrate": (["simulate", "calibrate", "-n", "5", "-w", "1"], ["calibration.csv"]),
+    "simulate calibrate --joint": (
+        ["simulate", "calibrate", "--joint", "-n", "5", "--rounds", "1", "-w", "1"],
+        ["fit.csv"],
+    ),
+}
+CASES = [(writer, name) for writer, (_, names) in WRITERS.items() for name in names]
+
+
+def test_the_corpus_covers_every_writer_and_file() -> None:
+    assert len(CASES) == 11 + 1 + 3 + 3 + 1 + 1  # 6 writers, 20 files; x 2 kinds below
+
+
+@pytest.mark.parametrize(("writer", "name"), CASES)
+@pytest.mark.parametrize("kind", ["file", "symlink"])
+def test_a_users_file_is_never_overwritten(
+    tmp_path: Path, writer: str, name: str, kind: str
+) -> None:
+    out = tmp_path / "out"
+    out.mkdir()
+    mine = tmp_path / "mine.txt"
+    mine.write_text("the user's own")
+    if kind == "file":
+        (out / name).write_text("the user's own")
+    else:
+        (out / name).symlink_to(mine)
+    args, _ = WRITERS[writer]
+    result = runner.invoke(app, [*args, "--out", str(out)])
+    assert result.exit_code == 2, result.output
+    shown = " ".join(result.output.split())
+    assert f"already holds {name}" in shown and "nothing is overwritten" in shown
+    assert "Traceback" not in result.output
+    assert mine.read_text() == "the user's own"
+    assert sorted(p.name for p in out.iterdir()) == [name]  # nothing else written either
+    assert (out / name).read_text() == "the user's own"
+
+
+@pytest.mark.parametrize("writer", ["analyze", "simulate algorithm"])
+def test_a_rerun_rewrites_its_own_output_but_not_one_changed_by_hand(
+    tmp_path: Path, writer: str
+) -> None:
+    out = tmp_path / "out"
+    args, names = WRITERS[writer]
+    first = runner.invoke(app, [*args, "--out", str(out)])
+    assert first.exit_code == 0, first.output
+    assert {n for n in names} <= {p.name for p in out.iterdir()}
+    (out / "notes.txt").write_text("unrelated")  # other files are not its business
+    again = runner.invoke(app, [*args, "--out", str(out)])
+    assert again.exit_code == 0, again.output
+    changed = out / names[0]
+    changed.write_text("edited by hand")
+    refused = runner.invoke(app, [*args, "--out", str(out)])
+    assert refused.exit_code == 2 and f"already holds {names[0]}" in " ".join(
+        refused.output.split()
+    )
+    assert changed.read_text() == "edited by hand" and (out / "notes.txt").exists()
+
+
+def test_an_out_that_is_a_file_is_refused(tmp_path: Path) -> None:
+    path = tmp_path / "out"
+    path.write_text("x")
+    with pytest.raises(OptoError, match="exists and is not a folder"):
+        outfolder.check(path, ["report.md"])
+
+
+def test_a_manifest_that_does_not_read_protects_everything(tmp_path: Path) -> None:
+    (tmp_path / "report.md").write_text("x")
+    (tmp_path / outfolder.MANIFEST).write_text("{not json")
+    with pytest.raises(OptoError, match=r"already holds report\.md"):
+        outfolder.check(tmp_path, ["report.md"])
+    outfolder.record(tmp_path, [tmp_path / "report.md"])
+    outfolder.check(tmp_path, ["report.md"])  # now listed as written, unchanged
+
+
+def test_matplotlib_writes_nothing_under_home(tmp_path: Path) -> None:
+    home = tmp_path / "home"
+    home.mkdir()
+    env = {k: v for k, v in os.environ.items() if not k.startswith(("MPL", "XDG_"))}
+    env["HOME"] = str(home)
+    opto = Path(sys.executable).parent / "opto"
+    args = [str(opto), "analyze", str(STUDY), "--protocol", str(STUDY_PROTOCOL)]
+    done = subprocess.run(
+        [*args, "--out", str(tmp_path / "out")], env=env, capture_output=True, text=True
+    )
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / "out" / "tuned_values.png").exists()
+    assert [str(p.relative_to(home)) for p in home.rglob("*")] == []
+
+
+def test_matplotlib_folder_is_this_users_own(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.delenv("MPLCONFIGDIR", raising=False)
+    monkeypatch.setattr("tempfile.tempdir", str(tmp_path))
+    shared = tmp_path / f"opto-matplotlib-{os.getuid()}"
+    shared.mkdir(mode=0o777)
+    shared.chmod(0o777)  # writable by anyone: not used
+    outfolder.quiet_matplotlib()
+    chosen = Path(os.environ["MPLCONFIGDIR"])
+    assert chosen != shared and chosen.is_dir() and chosen.parent == tmp_path
