@@ -57,6 +57,10 @@ class RichDisplay:
             self.console.print(
                 "Headless: the robot runs without a window (--view window shows it)."
             )
+        else:
+            from opto_cli.robot.bullet import window_log  # stdlib only: no pybullet
+
+            self.console.print(Text(f"The pybullet window's own messages go to {window_log()}."))
         if start.source_session:
             self.console.print(
                 Text(

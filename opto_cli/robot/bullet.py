@@ -1,8 +1,10 @@
 """Importing pybullet quietly.
 
 Its C library prints a build banner at import time (on stderr), and the GUI prints OpenGL
-diagnostics (on stdout, which would corrupt `opto handover --gui --json`). These helpers move
-such C-level output out of the way by redirecting the file descriptor itself.
+diagnostics and its own debug lines (on stdout and stderr: some 27 lines that would flood the
+experimenter's console and corrupt `opto handover --gui --json`). These helpers move such
+C-level output out of the way by redirecting the file descriptors themselves: the window's
+goes to a log file (`window_log`), while Python's own output keeps its terminal.
 """
 
 from __future__ import annotations
@@ -13,7 +15,10 @@ import importlib
 import os
 import sys
 from collections.abc import Iterator
+from pathlib import Path
 from types import ModuleType
+
+WINDOW_LOG = "pybullet-window.log"
 
 
 def _flush_c_stdio() -> None:
@@ -58,3 +63,54 @@ def pybullet() -> ModuleType:
         return module
     with redirect(2, os.devnull):
         return importlib.import_module("pybullet")
+
+
+def window_log() -> Path:
+    """Where the pybullet window's own output goes: `$XDG_STATE_HOME/opto/pybullet-window.log`
+    (`~/.local/state/opto/…` by default), appended to, one header line per window."""
+    state = os.environ.get("XDG_STATE_HOME") or str(Path.home() / ".local" / "state")
+    return Path(state) / "opto" / WINDOW_LOG
+
+
+@contextlib.contextmanager
+def c_output_to(path: Path) -> Iterator[None]:
+    """Everything C code writes on descriptors 1 and 2 goes to `path` (appended) for a while;
+    Python's `sys.stdout` and `sys.stderr` write on duplicates of the original descriptors, so
+    the console (rich prints to them) and its prompts stay on the terminal."""
+    if not (_has_fd(sys.__stdout__, 1) and _has_fd(sys.__stderr__, 2)):
+        yield  # no real descriptors behind the streams (embedded, some test runners)
+        return
+    sys.stdout.flush()
+    sys.stderr.flush()
+    _flush_c_stdio()
+    try:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        log = os.open(path, os.O_WRONLY | os.O_CREAT | os.O_APPEND, 0o644)
+        os.write(log, f"--- opto: a pybullet window opened (pid {os.getpid()})\n".encode())
+    except OSError:  # no writable log: the window's chatter is dropped, never shown
+        log = os.open(os.devnull, os.O_WRONLY)
+    saved = {fd: os.dup(fd) for fd in (1, 2)}
+    streams = sys.stdout, sys.stderr
+    out = open(  # noqa: SIM115 - closed in finally
+        saved[1], "w", encoding=streams[0].encoding, errors="replace", buffering=1, closefd=False
+    )
+    err = open(  # noqa: SIM115 - closed in finally
+        saved[2], "w", encoding=streams[1].encoding, errors="replace", buffering=1, closefd=False
+    )
+    try:
+        os.dup2(log, 1)
+        os.dup2(log, 2)
+        sys.stdout, sys.stderr = out, err
+        yield
+    finally:
+        for stream in (out, err):
+            with contextlib.suppress(Exception):
+                stream.flush()
+        _flush_c_stdio()
+        sys.stdout, sys.stderr = streams
+        for fd, copy in saved.items():
+            os.dup2(copy, fd)
+            os.close(copy)
+        out.close()
+        err.close()
+        os.close(log)

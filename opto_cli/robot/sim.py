@@ -155,9 +155,10 @@ class SimRobot(ClosesOnExit):
                     "--gui needs a display, and none is set (DISPLAY is empty)",
                     hint="Run without --gui, or under a desktop session or xvfb-run.",
                 )
-            # The window prints OpenGL diagnostics on stdout (file descriptor 1) whenever it
-            # likes: while it is open, descriptor 1 goes to stderr so stdout stays ours alone.
-            self._quiet.enter_context(bullet.redirect(1, 2))
+            # The window prints OpenGL diagnostics and debug lines on descriptors 1 and 2
+            # whenever it likes: while it is open they go to a log file (bullet.window_log),
+            # and Python's stdout and stderr stay on the terminal.
+            self._quiet.enter_context(bullet.c_output_to(bullet.window_log()))
             try:
                 self._c = p.connect(p.GUI)
             except p.error as exc:

@@ -1,0 +1,52 @@
+"""The pybullet window's own output goes to a log file; opto's console keeps the terminal."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from opto_cli.robot import bullet
+
+SCRIPT = """
+import os, sys
+from pathlib import Path
+from rich.console import Console
+from opto_cli.robot import bullet
+console = Console()
+log = Path(sys.argv[1])
+with bullet.c_output_to(log):
+    os.write(1, b"b3Printf: C on stdout\\n")  # as the window's C code writes
+    os.write(2, b"X11 functions dynamically loaded\\n")
+    console.print("Robot moving · handover 1 of 2")  # opto's own console
+    print("python stdout", flush=True)
+    print("python stderr", file=sys.stderr, flush=True)
+print("after the window", flush=True)
+os.write(1, b"C after the window\\n")
+"""
+
+
+def test_the_windows_c_output_goes_to_the_log_and_the_console_stays(tmp_path: Path) -> None:
+    log = tmp_path / "state" / "opto" / "window.log"
+    done = subprocess.run(
+        [sys.executable, "-c", SCRIPT, str(log)], capture_output=True, text=True, check=True
+    )
+    assert done.stdout.splitlines() == [
+        "Robot moving · handover 1 of 2",
+        "python stdout",
+        "after the window",
+        "C after the window",
+    ]
+    assert done.stderr == "python stderr\n"
+    text = log.read_text()
+    assert "b3Printf: C on stdout" in text and "X11 functions dynamically loaded" in text
+    assert "Robot moving" not in text and text.startswith("--- opto: a pybullet window opened")
+
+
+def test_the_log_lives_in_the_users_state_folder(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setenv("XDG_STATE_HOME", "/somewhere/state")
+    assert bullet.window_log() == Path("/somewhere/state/opto/pybullet-window.log")
+    monkeypatch.delenv("XDG_STATE_HOME")
+    assert bullet.window_log() == Path.home() / ".local/state/opto/pybullet-window.log"
