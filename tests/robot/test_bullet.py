@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -45,8 +46,13 @@ def test_the_windows_c_output_goes_to_the_log_and_the_console_stays(tmp_path: Pa
     assert "Robot moving" not in text and text.startswith("--- opto: a pybullet window opened")
 
 
-def test_the_log_lives_in_the_users_state_folder(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setenv("XDG_STATE_HOME", "/somewhere/state")
-    assert bullet.window_log() == Path("/somewhere/state/opto/pybullet-window.log")
-    monkeypatch.delenv("XDG_STATE_HOME")
-    assert bullet.window_log() == Path.home() / ".local/state/opto/pybullet-window.log"
+def test_the_log_lives_in_a_private_temporary_folder(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setattr(bullet.tempfile, "tempdir", str(tmp_path))
+    log = bullet.window_log()
+    assert log == tmp_path / f"opto-{os.getuid()}" / "pybullet-window.log"
+    assert log.parent.stat().st_mode & 0o777 == 0o700
+    log.parent.chmod(0o777)  # another user could write there: not used
+    other = bullet.window_log()
+    assert other.parent != log.parent and other.parent.stat().st_mode & 0o777 == 0o700
