@@ -32,6 +32,8 @@ WHENS: tuple[When, ...] = ("pre", "post")
 ANALYSIS_KEYS = ("trust", "safety", "perceived_fluency")
 IMPORT_COLUMNS = ("participant", "instrument", "item", "score")
 IMPORT_OPTIONAL = ("when",)
+IMPORT_PROBLEMS_SHOWN = 20
+"""The most bad rows an import's refusal lists (then how many more)."""
 
 
 @dataclass(frozen=True)
@@ -280,6 +282,14 @@ def parse_import(text: str, instruments: Instruments, name: str = "<import>") ->
     """
     reader = csv_reader(io.StringIO(text))
     header = [h.strip().casefold() for h in next(reader, [])]
+    for column in (*IMPORT_COLUMNS, *IMPORT_OPTIONAL):
+        at = [i + 1 for i, h in enumerate(header) if h == column]
+        if len(at) > 1:  # which one counts is not obvious: the first was used silently
+            raise OptoError(
+                f"{name}: the header names {column} {len(at)} times (columns "
+                f"{', '.join(map(str, at))})",
+                hint="Keep one column of each name in the export (headers are read in any case).",
+            )
     missing = [c for c in IMPORT_COLUMNS if c not in header]
     if missing:
         raise OptoError(
@@ -319,8 +329,13 @@ def parse_import(text: str, instruments: Instruments, name: str = "<import>") ->
             problems.append(f"{name}: {where}: {problem}")
     if problems:
         head = f"{len(problems)} bad rows, nothing imported:\n" if len(problems) > 1 else ""
+        shown = problems[:IMPORT_PROBLEMS_SHOWN]
+        if len(problems) > len(shown):  # 200,000 bad rows printed 200,000 lines
+            shown.append(
+                f"… and {len(problems) - len(shown):,} more bad rows (the first {len(shown)} shown)"
+            )
         raise OptoError(
-            head + "\n".join(problems),
+            head + "\n".join(shown),
             hint="Correct the rows in the export and import it again.",
         )
     if not answers:
@@ -371,20 +386,20 @@ def _same(score_text: str, score: int) -> bool:
         return False
 
 
+def standing_scores(rows: Sequence[Mapping[str, str]]) -> dict[tuple[str, str, str], str]:
+    """The score that counts per (when, instrument, item): the item's last row."""
+    return {(r["when"], r["instrument"], r["item"]): r["score"] for r in rows}
+
+
 def already_recorded(answers: Sequence[Answer], rows: Sequence[Mapping[str, str]]) -> list[bool]:
-    """Per answer (all of one participant): whether recording it would add nothing, because its
-    item's standing score is this one, or this very score was imported for it before."""
-    standing: dict[tuple[str, str, str], str] = {}
-    imported: set[tuple[str, str, str, str]] = set()
-    for r in rows:
-        key = (r["when"], r["instrument"], r["item"])
-        standing[key] = r["score"]
-        if r["source"] == "import":
-            imported.add((*key, r["score"]))
+    """Per answer (all of one participant): whether recording it would add nothing, because
+    its item's standing score (the last row) is this one.
+
+    A score that differs is recorded, and counts: a corrected export (5, then 4, then 5 again)
+    ends at 5, where a rule that skipped any score imported before kept the 4."""
+    standing = standing_scores(rows)
     out = []
     for a in answers:
         key = (a.when, a.instrument, a.item)
-        same_now = key in standing and _same(standing[key], a.score)
-        same_before = any(k[:3] == key and _same(k[3], a.score) for k in imported)
-        out.append(same_now or same_before)
+        out.append(key in standing and _same(standing[key], a.score))
     return out

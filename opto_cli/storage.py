@@ -632,6 +632,51 @@ def read_questionnaire(participant_dir: Path) -> list[dict[str, str]]:
     return rows
 
 
+IMPORT_LOCK = ".questionnaire-import.lock"
+IMPORT_WAIT = 60.0
+"""s an import waits for another into the same data folder before it is refused."""
+
+
+@contextlib.contextmanager
+def import_lock(data_dir: Path, wait: float = IMPORT_WAIT) -> Iterator[None]:
+    """One questionnaire import at a time into `data_dir`: each checks what is recorded and
+    appends what is new under this lock (three concurrent imports doubled 364 rows). Another
+    import is waited for (up to `wait` s), then refused. The lock file goes at a clean end;
+    one left by a killed import is taken over (flock dies with its process)."""
+    import time
+
+    data_dir.mkdir(parents=True, exist_ok=True)
+    path = data_dir / IMPORT_LOCK
+    deadline = time.monotonic() + wait
+    while True:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            if time.monotonic() > deadline:
+                raise OptoError(
+                    f"another questionnaire import into {data_dir} has run for over {wait:.0f} s",
+                    hint="Let it finish, then import again (what it recorded is skipped).",
+                ) from None
+            time.sleep(0.05)
+            continue
+        try:
+            same = path.stat().st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        os.close(fd)  # the file was removed by the import that held it: take the new one
+    try:
+        yield
+    finally:
+        with contextlib.suppress(OSError):
+            path.unlink()
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        os.close(fd)
+
+
 def append_questionnaire(participant_dir: Path, rows: Sequence[Mapping[str, Any]]) -> Path:
     """Append questionnaire answers to a participant's `questionnaires.csv` (durably).
 

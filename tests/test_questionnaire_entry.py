@@ -14,6 +14,7 @@ from typer.testing import CliRunner
 from opto_cli import storage
 from opto_cli.cli import app
 from opto_cli.commands import questionnaire as command
+from opto_cli.errors import OptoError
 from opto_cli.questionnaire import load_instruments
 
 runner = CliRunner()
@@ -346,3 +347,79 @@ def test_a_torn_last_line_is_not_a_row_and_is_cut_before_the_next(
     assert enter(data, "--instrument", "godspeed_safety", when="post").exit_code == 0
     assert len(asked) == 2
     assert [r["item"] for r in saved(data)] == ["gs_safety_1", "gs_safety_2", "gs_safety_3"]
+
+
+def test_a_corrected_export_supersedes_and_says_so(tmp_path: Path) -> None:
+    """5, then a correction to 4, then 5 again: each is recorded, and the last counts."""
+    data = tmp_path / "data"
+    (data / "P07").mkdir(parents=True)
+    head = "participant,instrument,item,score"
+    for score, imported in (("5", True), ("4", True), ("5", True), ("5", False)):
+        result = do_import(data, export(tmp_path / "s.csv", head, f"P07,tap,tap_01,{score}"))
+        assert result.exit_code == 0, result.output
+        shown = " ".join(result.output.split())
+        assert ("Imported 1 answers" in shown) is imported, shown
+    assert [r["score"] for r in saved(data)] == ["5", "4", "5"]
+    assert "change a score recorded before: the new one counts" in shown or not imported
+    result = do_import(data, export(tmp_path / "s.csv", head, "P07,tap,tap_01,3"))
+    assert "1 of them change a score recorded before" in " ".join(result.output.split())
+
+
+@pytest.mark.parametrize("column", ["participant", "instrument", "item", "score", "when"])
+def test_a_header_naming_a_column_twice_is_refused(tmp_path: Path, column: str) -> None:
+    data = tmp_path / "data"
+    (data / "P07").mkdir(parents=True)
+    cells = {"participant": "P07", "instrument": "tap", "item": "tap_01", "score": "5"}
+    cells["when"] = "pre"
+    header = [*cells, column.upper()]
+    row = [*cells.values(), cells[column]]
+    result = do_import(data, export(tmp_path / "s.csv", ",".join(header), ",".join(row)))
+    assert result.exit_code == 2
+    assert f"the header names {column} 2 times (columns" in " ".join(result.stderr.split())
+    assert result.stderr.count("Error:") == 1 and saved(data) == []
+
+
+def test_many_bad_rows_are_one_bounded_message(tmp_path: Path) -> None:
+    data = tmp_path / "data"
+    (data / "P07").mkdir(parents=True)
+    bad = [f"P07,tap,tap_01,{9 + i}" for i in range(5000)]
+    result = do_import(data, export(tmp_path / "s.csv", "participant,instrument,item,score", *bad))
+    assert result.exit_code == 2
+    assert "5000 bad rows, nothing imported" in result.stderr
+    assert "… and 4,980 more bad rows (the first 20 shown)" in " ".join(result.stderr.split())
+    assert len(result.stderr.splitlines()) < 80 and saved(data) == []
+
+
+def test_concurrent_imports_record_each_row_once(tmp_path: Path) -> None:
+    """Three imports of one export at once (separate processes) record it once."""
+    import subprocess
+    import sys
+
+    data = tmp_path / "data"
+    participants = [f"P{i:02d}" for i in range(1, 13)]
+    for p in participants:
+        (data / p).mkdir(parents=True)
+    rows = [f"{p},tap,tap_{j:02d},{1 + j % 7}" for p in participants for j in range(1, 9)]
+    path = export(tmp_path / "s.csv", "participant,instrument,item,score", *rows)
+    opto = Path(sys.executable).parent / "opto"
+    args = [str(opto), "questionnaire", "--import", str(path), "--data", str(data)]
+    procs = [
+        subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE) for _ in range(3)
+    ]
+    for proc in procs:
+        _, err = proc.communicate(timeout=120)
+        assert proc.returncode == 0, err
+    assert sum(len(saved(data, p)) for p in participants) == len(rows)
+    assert not (data / ".questionnaire-import.lock").exists()
+
+
+def test_an_import_waits_for_another_then_refuses(tmp_path: Path) -> None:
+    data = tmp_path / "data"
+    with (
+        storage.import_lock(data),
+        pytest.raises(OptoError, match="another questionnaire import"),
+        storage.import_lock(data, wait=0.2),
+    ):
+        pass
+    with storage.import_lock(data, wait=0.2):  # free again
+        pass

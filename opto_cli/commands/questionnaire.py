@@ -30,6 +30,7 @@ from opto_cli.questionnaire import (
     load_instruments,
     parse_import,
     parse_score,
+    standing_scores,
     storage_rows,
 )
 from opto_cli.vocab import QUESTIONNAIRE_FILE
@@ -245,15 +246,21 @@ def _import(path: Path, instruments: Instruments, data: Path, create: bool) -> N
             hint="Check the ids (a typo?) and --data, or pass --create to make their folders.",
         )
     new: dict[str, list[Answer]] = {}
-    skipped = 0
-    for participant, folder in folders.items():
-        mine = [a for a in answers if a.participant == participant]
-        seen = already_recorded(mine, storage.read_questionnaire(folder))
-        new[participant] = [a for a, old in zip(mine, seen, strict=True) if not old]
-        skipped += sum(seen)
-    for participant, rows in new.items():
-        if rows:
-            storage.append_questionnaire(folders[participant], storage_rows(rows, "import"))
+    skipped = changed = 0
+    # what is recorded is read and what is new appended under one lock: concurrent imports
+    # of one file record it once
+    with storage.import_lock(data):
+        for participant, folder in folders.items():
+            mine = [a for a in answers if a.participant == participant]
+            rows = storage.read_questionnaire(folder)
+            seen = already_recorded(mine, rows)
+            new[participant] = [a for a, old in zip(mine, seen, strict=True) if not old]
+            standing = standing_scores(rows)
+            changed += sum((a.when, a.instrument, a.item) in standing for a in new[participant])
+            skipped += sum(seen)
+        for participant, rows_new in new.items():
+            if rows_new:
+                storage.append_questionnaire(folders[participant], storage_rows(rows_new, "import"))
     recorded = {p: len(rows) for p, rows in new.items() if rows}
     if recorded:
         console.print(
@@ -263,5 +270,10 @@ def _import(path: Path, instruments: Instruments, data: Path, create: bool) -> N
         )
     else:
         console.print("Nothing new to import.")
+    if changed:
+        console.print(
+            f"{changed} of them change a score recorded before: the new one counts (the old "
+            "stays in questionnaires.csv)."
+        )
     if skipped:
         console.print(f"{skipped} rows already recorded, skipped.")
