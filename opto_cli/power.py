@@ -50,13 +50,13 @@ class Effect:
 
 
 EFFECTS: tuple[Effect, ...] = (
-    Effect("tuned_v_max_vs_mid", "speed tuned faster than mid", +1),
-    Effect("tuned_x_vs_mid", "distance x tuned closer than mid", +1),
-    Effect("tuned_z_vs_mid", "height tuned lower than mid", -1),
-    Effect("tuned_f_min_vs_mid", "grip force tuned lower than mid", -1),
+    Effect("tuned_v_max_vs_mid", "speed faster than mid", +1),
+    Effect("tuned_x_vs_mid", "x closer than mid", +1),
+    Effect("tuned_z_vs_mid", "height lower than mid", -1),
+    Effect("tuned_f_min_vs_mid", "grip lower than mid", -1),
     Effect("h_idle_after_tuning", "H-IDLE up after tuning", +1),
     Effect("f_del_after_tuning", "F-DEL down after tuning", -1),
-    Effect("evaluation_above_chance", "evaluation score above chance", +1),
+    Effect("evaluation_above_chance", "evaluation above chance", +1),
 )
 
 
@@ -247,9 +247,12 @@ def run(
     return report
 
 
-def cell(row: Mapping[str, Any]) -> str:
-    """`80% (62–91%)`: power and its Wilson 95% interval."""
-    return f"{row['power']:.0%} ({row['low']:.0%}–{row['high']:.0%})"
+def cell(row: Mapping[str, Any], sep: str = " ") -> str:
+    """`80% (62–91%)`: power and its Wilson 95% interval; with `sep` "\n" on two lines, the
+    interval `62–91%` (the console's narrow columns)."""
+    if sep == "\n":
+        return f"{row['power']:.0%}\n{100 * row['low']:.0f}–{row['high']:.0%}"
+    return f"{row['power']:.0%}{sep}({row['low']:.0%}–{row['high']:.0%})"
 
 
 def needs_text(effect: Mapping[str, Any], sizes: Sequence[int]) -> str:

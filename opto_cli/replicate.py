@@ -322,9 +322,11 @@ def fmt_value(target: Target, v: Any, sd: bool = False) -> str:
 
 
 def cell(target: Target, row: Mapping[str, Any]) -> tuple[str, str]:
-    """(mean, SD over cohorts) of one target, formatted."""
+    """(mean, spread over cohorts) of one target, formatted: a value's SD, or for a p value
+    the largest any cohort gave (an SD of p values below 0.0001 reads as nothing)."""
     if row["measure"] == "p":
-        return "p " + fmt_p(row["mean"]), fmt_p(row["sd"])
+        ps = [float(c[1]) for c in row["cohorts"] if c[1] is not None and not math.isnan(c[1])]
+        return "p " + fmt_p(row["mean"]), "largest " + fmt_p(max(ps) if ps else None)
     return fmt_value(target, row["mean"]), fmt_value(target, row["sd"], sd=True)
 
 
@@ -360,13 +362,14 @@ def markdown(
         f"# Simulated replication: {_cohorts(meta['cohorts'])} of {meta['participants']} "
         f"(seeds {', '.join(map(str, meta['seeds']))}; reading {meta.get('reading', '?')})",
         "",
-        "| target | paper | simulated mean ± SD over cohorts | within |",
+        "| target | paper | simulated mean ± SD over cohorts (p: mean, largest) | within |",
         "|---|---|---|---|",
     ]
     for name, row in table.items():
         mean, sd = cell(BY_NAME[name], row)
         extra = f" (effect {row['effect_mean']:+.3g})" if "effect_mean" in row else ""
-        lines.append(f"| {name} | {row['paper']} | {mean} ± {sd}{extra} | {row['within']:.0%} |")
+        spread = f"{mean}, {sd}" if row["measure"] == "p" else f"{mean} ± {sd}"
+        lines.append(f"| {name} | {row['paper']} | {spread}{extra} | {row['within']:.0%} |")
     lines.append("")
     lines.append(
         "within: the share of cohorts inside the paper's mean ± SD (or range), or with the "

@@ -132,3 +132,32 @@ def test_power_writes_json_markdown_and_a_figure(tmp_path: Path) -> None:
     assert json.loads((out / "power.json").read_text()) == report  # a rerun resumes: the same
     other = runner.invoke(app, ["simulate", "power", *args[:-2], "--seed", "9", "--out", str(out)])
     assert other.exit_code == 2 and "another run" in other.output
+
+
+def test_the_console_table_fits_80_columns_with_every_cell_whole() -> None:
+    import io
+
+    from rich.console import Console
+
+    from opto_cli.commands.simulate import _power_table
+
+    sizes = [10, 20, 30, 40]
+    rows = [
+        {n: {e.name: {"reached": k < n // 8, "p": 0.01} for e in power.EFFECTS} for n in sizes}
+        for k in range(5)
+    ]
+    report = {
+        "sizes": sizes,
+        "cohorts": 5,
+        "seeds": [1, 2, 3, 4, 5],
+        "alpha": 0.05,
+        "reading": "study-code-float",
+        "effects": power.summarise(rows, sizes),
+    }
+    console = Console(width=80, record=True, file=io.StringIO())
+    console.print(_power_table(report))
+    text = console.export_text()
+    assert "…" not in text and max(len(line) for line in text.splitlines()) <= 80
+    for e in power.EFFECTS:
+        assert e.label in text
+    assert "57–100%" in text and "N for 80%" in text

@@ -3,6 +3,7 @@ cohort's SD and range against the paper's, the console's formatting, and a tiny 
 
 from __future__ import annotations
 
+import io
 import json
 import statistics
 from pathlib import Path
@@ -112,3 +113,35 @@ def test_replicate_writes_spreads_and_a_figure(tmp_path: Path) -> None:
     assert "Spreads within a cohort" in md and "%" in md
     for text in ("Spreads within a cohort", "cannot give p below", "require of 30 whole"):
         assert text in result.output
+
+
+def test_the_console_tables_fit_80_columns_with_every_cell_whole() -> None:
+    from rich.console import Console
+
+    from opto_cli.commands.simulate import _replication_tables
+
+    cohorts = []
+    for k in range(3):
+        s: dict = {}
+        for t in replicate.TARGETS:
+            s[t.name] = (t.sign * 0.1, 10.0 ** -(k + 3)) if t.sign else (t.low + t.high) / 2
+        for sp in replicate.SPREADS:
+            s.update({f"{sp.name}:sd": 0.6543 + k, f"{sp.name}:min": 15.93, f"{sp.name}:max": 21.4})
+        cohorts.append(s)
+    report = {
+        "participants": 30,
+        "cohorts": 3,
+        "seeds": [1, 2, 3],
+        "reading": "study-code-float",
+        "unreachable": [],
+        "targets": replicate.summarise(cohorts),
+        "spreads": replicate.summarise_spreads(cohorts),
+    }
+    console = Console(width=80, record=True, file=io.StringIO())
+    console.print(_replication_tables(report, 3, 30, 1))
+    text = console.export_text()
+    assert "…" not in text
+    assert max(len(line) for line in text.splitlines()) <= 80
+    for whole in ("comparisons_total", "handovers_per_session", "15.9–21.4", "largest 0.001"):
+        assert whole in text
+    assert "p 0.00037" in text  # the mean of 0.001, 0.0001 and 0.00001

@@ -251,12 +251,12 @@ def _power_table(report: dict[str, Any]) -> Table:
         f"size, seeds {seeds[0]}–{seeds[-1]}, reading {report['reading']}",
         caption="share of cohorts with p < α in the paper's direction (Wilson 95% interval)",
     )
-    view.add_column("effect")
+    view.add_column("effect", no_wrap=True)
     for n in sizes:
-        view.add_column(f"N = {n}", justify="right")
-    view.add_column("N for 80%", justify="right")
+        view.add_column(f"N = {n}", justify="right", no_wrap=True)
+    view.add_column("N for 80%", justify="right", no_wrap=True)
     for e in report["effects"].values():
-        cells = [power.cell(e["sizes"][str(n)]) for n in sizes]
+        cells = [power.cell(e["sizes"][str(n)], "\n") for n in sizes]
         view.add_row(e["label"], *cells, power.needs_text(e, sizes))
     return view
 
@@ -273,20 +273,28 @@ def _replication_tables(
     )
     view.add_column("target", no_wrap=True)
     view.add_column("paper")
-    for col in ("mean", "sd", "within"):
+    for col in ("mean", "sd or largest p", "within"):
         view.add_column(col, justify="right")
     for name, row in report["targets"].items():
         mean, sd = replicate.cell(replicate.BY_NAME[name], row)
         view.add_row(name, row["paper"], mean, sd, f"{row['within']:.0%}")
-    spreads = Table(
+    # the spreads as two tables (SDs, then ranges), so each fits 80 columns with its cells whole
+    sds = Table(
         box=box.SIMPLE_HEAD,
-        title="Spreads within a cohort (SD band: the paper's SD ± its standard error at n = 30)",
+        title="Spreads within a cohort: SDs (band: the paper's SD ± its standard error, n = 30)",
     )
-    for col in ("figure", "paper SD", "cohort SD", "SD within", "paper range", "ranges", "inside"):
-        spreads.add_column(col, justify="left" if col == "figure" else "right", no_wrap=True)
+    ranges = Table(box=box.SIMPLE_HEAD, title="Spreads within a cohort: ranges")
+    for table, cols in (
+        (sds, ("figure", "paper SD (band)", "cohort SD (min–max)", "SD within")),
+        (ranges, ("figure", "paper range", "cohort ranges", "range inside")),
+    ):
+        for col in cols:
+            table.add_column(col, justify="left" if col == "figure" else "right", no_wrap=True)
     for name, row in report["spreads"].items():
-        spreads.add_row(*replicate.spread_cells(name, row))
-    parts: list[Any] = [view, spreads]
+        cells = replicate.spread_cells(name, row)
+        sds.add_row(*cells[:4])
+        ranges.add_row(name, *cells[4:])
+    parts: list[Any] = [view, sds, ranges]
     sentence = replicate.unreachable_sentence(report)
     if sentence:
         parts.append(f"[yellow]{sentence}[/]")
