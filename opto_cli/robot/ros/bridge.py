@@ -498,8 +498,10 @@ class RosArm(ClosesOnExit):
                 return False
             return bool(position < middle) == close
 
-        deadline = asked + g.timeout
-        self._wait(lambda: there() or self.now() > deadline, what)
+        # late on both clocks: under a sim faster than real time the robot's clock alone
+        # would count this node's own message latency against the gripper
+        deadline, wall = asked + g.timeout, time.monotonic() + g.timeout
+        self._wait(lambda: there() or (self.now() > deadline and time.monotonic() > wall), what)
         if not there():
             raise RuntimeError(f"timed out waiting for {what} ({g.timeout:g} s)")
         s = self.grip.latest
@@ -702,9 +704,10 @@ class RosArm(ClosesOnExit):
             return any(a[0] == "restore" for a in seen())
 
         if released or any(a[0] == "reach" for a in seen()):
-            limit = robot_end + PERSON_WAIT
+            limit, wall = robot_end + PERSON_WAIT, time.monotonic() + PERSON_WAIT
             self._wait(
-                lambda: restored() or self.now() > limit, "the person to put the object back"
+                lambda: restored() or (self.now() > limit and time.monotonic() > wall),
+                "the person to put the object back",
             )
         items = sorted(seen(), key=lambda a: a[1])
         reaches = [a[1] for a in items if a[0] == "reach"]

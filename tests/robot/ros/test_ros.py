@@ -7,6 +7,7 @@ import csv
 import itertools
 import json
 import re
+import signal
 import socket
 import subprocess
 import sys
@@ -22,11 +23,12 @@ from typer.testing import CliRunner
 from opto_cli import participant
 from opto_cli.answers import SimulatedAnswers
 from opto_cli.cli import app
+from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol, load_protocol
 from opto_cli.robot.remote import RemoteRobot, parse_address
 from opto_cli.robot.types import HandoverParams, HandoverRequest, PersonTiming
 from opto_cli.session import Outcome, run_session
-from opto_cli.vocab import ACTIVITIES, HANDOVERS
+from opto_cli.vocab import ACTIVITIES, CHOICES, EVENTS_TABLE, HANDOVERS
 from tests.robot.ros.conftest import ROOT, START, Ros
 from tests.robot.test_remote import short_protocol_text
 
@@ -49,7 +51,9 @@ def rows(session: Path, name: str) -> list[dict[str, str]]:
         return list(csv.DictReader(f))
 
 
-def session_through(short: Protocol, data: Path, url: str, resume: bool = False) -> Outcome:
+def session_through(
+    short: Protocol, data: Path, url: str, resume: bool = False, clear: bool = False
+) -> Outcome:
     who = participant.draw(short, SEED)
     return run_session(
         short,
@@ -59,7 +63,18 @@ def session_through(short: Protocol, data: Path, url: str, resume: bool = False)
         seed=SEED,
         robot_factory=lambda config, gui=False: RemoteRobot(parse_address(url)),
         resume=resume,
+        robot_clear=clear,
     )
+
+
+def measured_as_asked(row: dict[str, str]) -> None:
+    """A successful handover's peak speed (from the joint states) and release force (from the
+    wrist force) against what was asked."""
+    assert row["success"] == "true", row
+    v_max, peak = Decimal(row["v_max"]), Decimal(row["peak_speed"])
+    assert abs(peak - v_max) <= Decimal("0.15") * v_max, row
+    f_min, force = Decimal(row["f_min"]), Decimal(row["release_force"])
+    assert abs(force - f_min) <= 2, row
 
 
 def when_rows(session: Path, count: int, then: Any) -> threading.Thread:
@@ -76,29 +91,73 @@ def when_rows(session: Path, count: int, then: Any) -> threading.Thread:
     return thread
 
 
-def test_check_passes_and_a_session_through_ros_measures_what_it_was_asked(
+def test_check_passes_and_a_session_survives_the_robot_dying(
     ros: Ros, short: Protocol, tmp_path: Path
 ) -> None:
-    ros.sim()
-    _, url = ros.bridge()
+    sim = ros.sim()
+    bridge, url = ros.bridge()
 
     checked = runner.invoke(app, ["robot", "check", url])
     assert checked.exit_code == 0, checked.output
     assert re.search(r"All \d+ checks passed", checked.output), checked.output
 
+    # a session; ros-sim is killed (SIGKILL: no goodbye) once three handovers are recorded
     data = tmp_path / "data"
-    done = session_through(short, data, url)
-    assert done.status == "complete", done.message
-    recorded = rows(data / "P1" / "S1", HANDOVERS)
-    assert len(recorded) >= 4
-    for r in recorded:
-        assert r["success"] == "true", r
-        v_max, peak = Decimal(r["v_max"]), Decimal(r["peak_speed"])
-        assert abs(peak - v_max) <= Decimal("0.15") * v_max, r  # measured from joint states
-        f_min, force = Decimal(r["f_min"]), Decimal(r["release_force"])
-        assert abs(force - f_min) <= 2, r  # measured from the wrist force
-    reaches = [a for a in rows(data / "P1" / "S1", ACTIVITIES) if a["activity"] == "reach"]
+    session = data / "P1" / "S1"
+    killer = when_rows(session, 3, lambda: sim.stop(signal.SIGKILL))
+    paused = session_through(short, data, url)
+    killer.join(START)
+    assert paused.status == "paused", paused.message
+    assert "safety stop: controller_fault" in paused.message, paused.message
+    assert "/robot/joint_states" in paused.message  # the bridge says what it lost
+    before = rows(session, HANDOVERS)
+    chosen = rows(session, CHOICES)
+    assert len(before) >= 4
+    assert before[-1]["failure"] == "controller_fault"  # the handover the kill cut short
+
+    ros.sim()  # the robot is back: a new scene, on a clock that starts again
+    with pytest.raises(OptoError, match="confirm that the robot is clear"):
+        session_through(short, data, url, resume=True)  # nobody has confirmed it
+    resumed = session_through(short, data, url, resume=True, clear=True)
+    assert resumed.status == "complete", resumed.message
+    after = rows(session, HANDOVERS)
+    assert after[: len(before)] == before  # nothing recorded is changed or lost
+    assert [int(r["handover"]) for r in after] == list(range(1, len(after) + 1))  # none twice
+    keys = [(r["phase"], r["comparison"], r["trial"], r["slot"], r["attempt"]) for r in after]
+    assert len(set(keys)) == len(keys)
+    assert rows(session, CHOICES)[: len(chosen)] == chosen  # the answers given stand
+    assert [r["failure"] for r in after].count("controller_fault") == 1
+    for r in after:
+        if r["failure"] != "controller_fault":
+            measured_as_asked(r)
+    reaches = [a for a in rows(session, ACTIVITIES) if a["activity"] == "reach"]
     assert {a["agent"] for a in reaches} == {"robot", "person"}  # both sides' timelines
+    events = [e["event"] for e in rows(session, EVENTS_TABLE)]
+    assert "pause" in events and "resume" in events
+    assert bridge.proc.poll() is None  # the bridge rode it out
+
+
+def test_an_estop_on_the_robot_state_topic_pauses_the_session(
+    ros: Ros, short: Protocol, tmp_path: Path
+) -> None:
+    ros.sim()
+    _, url = ros.bridge()
+    data = tmp_path / "data"
+    session = data / "P1" / "S1"
+    stopper = when_rows(session, 2, lambda: ros.call("/opto_sim/estop"))
+    outcome = session_through(short, data, url)
+    stopper.join(START)
+    assert outcome.status == "paused", outcome.message
+    assert "safety stop: estop" in outcome.message and "/robot/state" in outcome.message
+    stops = [r for r in rows(session, HANDOVERS) if r["failure"] == "estop"]
+    assert len(stops) == 1  # the session stopped at the first
+    pause = rows(session, EVENTS_TABLE)[-1]
+    assert pause["event"] == "pause" and "estop" in pause["detail"]
+
+    ros.call("/opto_sim/release_estop")
+    time.sleep(1.0)  # the released state reaches the bridge (10 Hz on the robot's clock)
+    done = session_through(short, data, url, resume=True, clear=True)
+    assert done.status == "complete", done.message
 
 
 GOALS = r"""
@@ -171,10 +230,11 @@ def test_a_protocol_cancel_preempts_the_trajectory_goal_named_by_the_key(ros: Ro
         activities.append(reply.get("activity"))
     goals.wait_for(rf'"id": "{key}/reach", "status": 1')  # ACTIVE on the driver
     line.send({"id": 3, "type": "cancel", "key": key})
-    replies = [line.read(), line.read()]
-    while replies[-1]["type"] == "progress":
-        replies.append(line.read())
-    replies = [r for r in replies if r["type"] != "progress"]
+    replies: list[dict[str, Any]] = []
+    while {r["type"] for r in replies} != {"cancel", "result"}:  # each once, in either order
+        reply = line.read()
+        if reply["type"] != "progress":
+            replies.append(reply)
     assert {"id": 3, "type": "cancel", "key": key, "state": "stopping"} in replies
     result = next(r for r in replies if r["type"] == "result")
     assert result["result"]["outcome"] == "cancelled", result
