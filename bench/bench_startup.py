@@ -1,18 +1,23 @@
-"""How fast `opto` starts: the light commands, each in a fresh process, beside `import typer`.
+"""How fast `opto` starts: the light commands, each in a fresh process, beside a minimal
+two-command typer app run the same way.
 
     .venv/bin/python bench/bench_startup.py [--repeat 7]
 
 Each command runs the real console entry point (`opto_cli.cli:app`) in a fresh interpreter,
 --repeat times; the figures are the median wall time and the peak RSS of one more run
 (resource.getrusage(RUSAGE_CHILDREN) in a probe process that runs the command once). The
-baseline is `python -c "import typer"`; the aim (issue 9) is within 1.5× of it. A second line
-shows typer's own floor for a command that takes any option (see main()).
+baseline of each is the minimal app (`MINIMAL`: two commands, one with an argument and an
+option) run the same way: its `--help` for opto's help, its command with an argument for
+opto's commands (typer 0.29 imports pydantic to coerce any argument, a floor every typer CLI
+pays). The aim (issue 20) is within 1.3× of it; the aim of issue 9 was 1.5× `import typer`,
+still shown.
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import resource
 import statistics
 import subprocess
 import sys
@@ -25,31 +30,60 @@ ROOT = Path(__file__).resolve().parent.parent
 AIM = 1.5
 
 ENTRY = "from opto_cli.cli import app; app(prog_name='opto')"
+AIM_MINIMAL = 1.3
+
+MINIMAL = """
+from typing import Annotated
+import typer
+app = typer.Typer(add_completion=False)
+@app.command()
+def show(name: Annotated[str, typer.Argument()] = "x", n: Annotated[int, typer.Option()] = 1):
+    \"\"\"Show a thing.\"\"\"
+    typer.echo(name * n)
+@app.command()
+def other() -> None:
+    \"\"\"Another command.\"\"\"
+app(prog_name="minimal")
+"""
 
 
-def commands(data: Path) -> list[tuple[str, list[str]]]:
-    """The light commands, as (label, argv after `opto`)."""
+def commands(data: Path) -> list[tuple[str, list[str], list[str]]]:
+    """The light commands, as (label, argv after `opto`, the minimal app's counterpart)."""
+    command = ["show", "abc", "--n", "2"]
     return [
-        ("opto --help", ["--help"]),
-        ("opto --version", ["--version"]),
-        ("opto protocol show", ["protocol", "show"]),
-        ("opto protocol validate", ["protocol", "validate"]),
-        ("opto protocol trace v_max --ideal 0.2", ["protocol", "trace", "v_max", "--ideal", "0.2"]),
-        ("opto sessions DIR", ["sessions", str(data)]),
+        ("opto --help", ["--help"], ["--help"]),
+        ("opto --version", ["--version"], ["--help"]),
+        ("opto protocol show", ["protocol", "show"], command),
+        ("opto protocol validate", ["protocol", "validate"], command),
+        (
+            "opto protocol trace v_max --ideal 0.2",
+            ["protocol", "trace", "v_max", "--ideal", "0.2"],
+            command,
+        ),
+        ("opto sessions DIR", ["sessions", str(data)], command),
     ]
 
 
+CPU = os.environ.get("OPTO_BENCH_CLOCK", "cpu") == "cpu"
+"""Compare CPU seconds (user + system, the children's rusage; the default: a shared machine's
+load barely moves them) or wall seconds (OPTO_BENCH_CLOCK=wall)."""
+
+
 def measure(argv: Sequence[str], repeat: int) -> float:
-    """Median wall seconds of `argv`, run `repeat` times."""
-    walls: list[float] = []
+    """Median seconds of `argv` (CPU or wall, see CPU), run `repeat` times."""
+    times: list[float] = []
     env = {**os.environ, "COLUMNS": "120"}
     for _ in range(repeat):
+        before = resource.getrusage(resource.RUSAGE_CHILDREN)
         start = time.perf_counter()
         subprocess.run(
             list(argv), check=True, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=None
         )
-        walls.append(time.perf_counter() - start)
-    return statistics.median(walls)
+        wall = time.perf_counter() - start
+        after = resource.getrusage(resource.RUSAGE_CHILDREN)
+        cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+        times.append(cpu if CPU else wall)
+    return statistics.median(times)
 
 
 def peak_rss(argv: Sequence[str]) -> float:
@@ -77,11 +111,15 @@ def main() -> int:
     parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     parser.add_argument("--repeat", type=int, default=7)
     args = parser.parse_args()
-    print(f"machine: {os.cpu_count()} cores, Python {sys.version.split()[0]}, {args.repeat} runs")
+    clock = "CPU (user + system)" if CPU else "wall"
+    print(
+        f"machine: {os.cpu_count()} cores, Python {sys.version.split()[0]}, {args.repeat} runs, "
+        f"median {clock} time"
+    )
     baseline_argv = [sys.executable, "-c", "import typer"]
     base_wall = measure(baseline_argv, args.repeat)
     base_rss = peak_rss(baseline_argv)
-    print(f"{'command':42} {'wall (median)':>14} {'× typer':>8} {'peak RSS':>10}")
+    print(f"{'command':42} {'time (median)':>14} {'× typer':>8} {'peak RSS':>10}")
     baseline = 'python -c "import typer"'
     print(f"{baseline:42} {base_wall * 1000:11.0f} ms {1:8.2f} {base_rss:7.0f} MB")
     # typer (0.29) coerces every non-flag parameter through pydantic, imported on first use: a
@@ -93,19 +131,34 @@ def main() -> int:
         f"{floor:42} {floor_wall * 1000:11.0f} ms {floor_wall / base_wall:8.2f} "
         f"{peak_rss(floor_argv):7.0f} MB"
     )
-    worst = 1.0
+    minimal: dict[tuple[str, ...], float] = {}
+    for rest in (["--help"], ["show", "abc", "--n", "2"]):
+        minimal[tuple(rest)] = measure([sys.executable, "-c", MINIMAL, *rest], args.repeat)
+        label = f"minimal typer app {' '.join(rest)}"
+        print(
+            f"{label:42} {minimal[tuple(rest)] * 1000:11.0f} ms "
+            f"{minimal[tuple(rest)] / base_wall:8.2f}"
+        )
+    print()
+    print(f"{'command':42} {'time (median)':>14} {'× typer':>8} {'× minimal':>10} {'peak RSS':>10}")
+    worst, worst_minimal = 1.0, 1.0
     with tempfile.TemporaryDirectory(prefix="opto-bench-") as tmp:
         data = Path(tmp) / "data"
         data.mkdir()
-        for label, rest in commands(data):
+        for label, rest, counterpart in commands(data):
             argv = [sys.executable, "-c", ENTRY, *rest]
             wall = measure(argv, args.repeat)
             rss = peak_rss(argv)
             ratio = wall / base_wall
+            versus = wall / minimal[tuple(counterpart)]
             worst = max(worst, ratio)
-            print(f"{label:42} {wall * 1000:11.0f} ms {ratio:8.2f} {rss:7.0f} MB")
-    verdict = "within" if worst <= AIM else "over"
-    print(f"slowest: {worst:.2f}× the typer baseline ({verdict} the aim of {AIM}×)")
+            worst_minimal = max(worst_minimal, versus)
+            print(f"{label:42} {wall * 1000:11.0f} ms {ratio:8.2f} {versus:10.2f} {rss:7.0f} MB")
+    verdict = "within" if worst_minimal <= AIM_MINIMAL else "over"
+    print(
+        f"slowest: {worst_minimal:.2f}× the minimal typer app ({verdict} the aim of "
+        f"{AIM_MINIMAL}×); {worst:.2f}× import typer (aim {AIM}×)"
+    )
     return 0
 
 

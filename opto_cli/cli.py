@@ -17,14 +17,14 @@ from typing import Annotated
 
 import typer
 from typer import _click  # typer's own click: the types its group methods take
-from typer.core import TyperGroup, TyperOption
+from typer.core import TyperCommand, TyperGroup, TyperOption
 
 from opto_cli import __version__
 
 COMMANDS: dict[str, str] = {
     "run": "run",
     "evaluate": "run",
-    "sessions": "run",
+    "sessions": "sessions",
     "protocol": "protocol",
     "handover": "handover",
     "render": "handover",
@@ -35,6 +35,25 @@ COMMANDS: dict[str, str] = {
 }
 """Every top-level command, in the order `--help` lists them, and the module of
 `opto_cli.commands` whose `register(app)` declares it (a test keeps the two in step)."""
+
+SUMMARIES: dict[str, str] = {
+    "run": "Run the whole study with one participant: practice, tuning, practice, evaluation.",
+    "evaluate": "Run the evaluation alone on the participant's tuned handover, as a session of "
+    "its own.",
+    "sessions": "A table of participants and sessions: status, handovers, pairs, minutes, who "
+    "answered.",
+    "protocol": "Check, summarise and walk a study protocol (no robot needed).",
+    "handover": "Run one handover on the simulated Sawyer and show what happened.",
+    "render": "Picture one handover: keyframes of the reach and the release side by side (PNG).",
+    "analyze": "Compute the paper's Results section from every session under DATA.",
+    "questionnaire": "Enter a participant's questionnaire scores item by item, or import a "
+    "survey export.",
+    "simulate": "Simulated participants: a cohort on the simulated Sawyer, the OA alone, or the "
+    "noise calibration.",
+    "robot": "Serve the simulated Sawyer or a ROS 1 arm over the robot protocol; check a server.",
+}
+"""Each command's first help paragraph, as `opto --help` lists it without importing every
+command's module (a test keeps these equal to the commands' own)."""
 
 
 @functools.cache
@@ -97,9 +116,21 @@ class LazyGroup(TyperGroup):
     def list_commands(self, ctx: _click.Context) -> list[str]:
         return list(COMMANDS)
 
+    _listing = False
+    """True while the root's own --help is drawn: it needs each command's summary only."""
+
+    def format_help(self, ctx: _click.Context, formatter: _click.HelpFormatter) -> None:
+        self._listing = True
+        try:
+            super().format_help(ctx, formatter)
+        finally:
+            self._listing = False
+
     def get_command(self, ctx: _click.Context, cmd_name: str) -> _click.Command | None:
         if cmd_name not in COMMANDS:
             return None
+        if self._listing and cmd_name not in self.commands:
+            return TyperCommand(cmd_name, help=SUMMARIES[cmd_name])
         command = module_commands(COMMANDS[cmd_name]).get(cmd_name)
         if command is not None:
             self.commands[cmd_name] = command

@@ -8,8 +8,7 @@ from pathlib import Path
 
 from opto_cli import storage
 from opto_cli.errors import OptoError
-from opto_cli.plan import effective_choices
-from opto_cli.vocab import CHOICES, HANDOVERS
+from opto_cli.vocab import CHOICES, HANDOVERS, resolve_undo
 
 
 @dataclass(frozen=True)
@@ -70,7 +69,6 @@ def _row(path: Path) -> SessionRow:
     info = storage.SessionInfo(path, storage.read_meta(path))
     handovers = storage.read_rows(info.path, HANDOVERS)
     choices = storage.read_rows(info.path, CHOICES)
-    parameters = {row["parameter"] for row in choices}
     return SessionRow(
         participant=info.participant,
         session=info.session,
@@ -79,7 +77,13 @@ def _row(path: Path) -> SessionRow:
         phase=str(info.meta.get("phase") or "-"),
         handovers=len(handovers),
         failed=sum(1 for row in handovers if row["success"] != "true"),
-        comparisons=sum(len(effective_choices(choices, p)) for p in parameters),
+        comparisons=len(  # the choices that stand (the undo rule, as the plan applies it)
+            resolve_undo(
+                [row["parameter"] for row in choices],
+                [row["action"] for row in choices],
+                [row["comparison"] for row in choices],
+            ).positions
+        ),
         started=str(info.meta.get("started_at") or ""),
         updated=str(info.meta.get("updated_at") or ""),
         answers="+".join(storage.answer_sources(info.meta)) or "-",

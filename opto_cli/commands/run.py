@@ -1,4 +1,4 @@
-"""`opto run`, `opto evaluate` and `opto sessions`: the study session at the terminal."""
+"""`opto run` and `opto evaluate`: the study session at the terminal."""
 
 from __future__ import annotations
 
@@ -11,17 +11,14 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich import box
-from rich.table import Table
 from rich.text import Text
 
-from opto_cli import participant, sessions, storage
+from opto_cli import participant, storage
 from opto_cli.answers import Answers, FileAnswers, KeyboardAnswers, SimulatedAnswers
 from opto_cli.commands.common import (
     DataOption,
     ProtocolOption,
     ask,
-    cells,
     console,
     fail,
     styled,
@@ -138,7 +135,6 @@ RobotLogOption = Annotated[
 def register(app: typer.Typer) -> None:
     app.command("run")(run)
     app.command("evaluate")(evaluate)
-    app.command("sessions")(list_sessions)
 
 
 def run(
@@ -243,74 +239,6 @@ def evaluate(
         reason,
         robot_clear=robot_clear,
     )
-
-
-def list_sessions(
-    data: Annotated[Path, typer.Argument(help="Data folder.")] = Path("data"),
-) -> None:
-    """A table of participants and sessions: status (and phase), handovers (and how many failed),
-    pairs compared so far, minutes at the console over all runs, who answered, whether a pilot.
-
-    Example: opto sessions data/
-    """
-    with user_errors():
-        rows = sessions.overview(data)
-    if not rows:
-        console.print(Text(f"No sessions under {data}."))
-        return
-    # the title on its own line: a long path wraps there, never widening the table
-    console.print(Text(f"Sessions in {data} (updated: UTC)", style="italic"), soft_wrap=True)
-    table = Table(
-        box=box.SIMPLE_HEAD,
-        show_edge=False,
-        pad_edge=False,
-        padding=0,
-    )
-    # Whole headers at 80 columns: the failed count rides in the handovers cell, an unfinished
-    # session's phase in its status cell, "pairs" are the comparisons answered, and a cell
-    # (never a header) wraps when the terminal is narrow.
-    numbers = ("handovers", "pairs", "min")
-    for col in (
-        "participant",
-        "session",
-        "status",
-        *numbers,
-        "answers",
-        "pilot",
-        "updated",
-    ):
-        table.add_column(
-            col,
-            justify="right" if col in numbers else "left",
-            no_wrap=col in ("participant", "session", "min", "answers", "pilot", "updated"),
-            min_width=len(col),
-        )
-    for row in rows:
-        handovers = str(row.handovers) + (f" ({row.failed} failed)" if row.failed else "")
-        table.add_row(
-            *cells(
-                row.participant,
-                row.session if row.kind == "full" else f"{row.session} {row.kind[:4]}",
-                _status(row.status, row.phase) if not row.problem else styled("[red]unreadable[/]"),
-                handovers,
-                str(row.comparisons),
-                _session_minutes(row.seconds),
-                row.answers,
-                "yes" if row.pilot else "",
-                row.updated[5:16].replace("T", " "),
-            )
-        )
-    console.print(table)
-    for row in rows:
-        if row.problem:
-            console.print(Text(f"{row.participant}/{row.session} unreadable: {row.problem}"))
-
-
-def _session_minutes(seconds: float) -> str:
-    """`opto sessions`' min column: minutes at the console over all runs (`<1`, or blank)."""
-    if not seconds:
-        return ""
-    return "<1" if seconds < 30 else str(round(seconds / 60))
 
 
 def _run(
@@ -538,15 +466,6 @@ def _summary_lines(info: storage.SessionInfo, protocol: Protocol) -> list[str]:
     if seconds:
         lines.append(f"Session length: {minutes(seconds)} at the console (pauses left out).")
     return lines
-
-
-def _status(status: str, phase: str = "") -> Text:
-    """`complete`, or an unfinished session's status with its phase: `paused (tuning)`."""
-    colour = {"complete": "green", "paused": "yellow", "running": "cyan", "aborted": "red"}
-    text = Text(status, style=colour.get(status, "white"))
-    if phase and phase not in ("-", "done"):
-        text.append(f" ({phase})")
-    return text
 
 
 def _report(outcome: Outcome, protocol: Protocol) -> None:
