@@ -113,3 +113,27 @@ def test_reflow_keeps_lists_and_marked_paragraphs() -> None:
     listed = "Steps:\n- one\n- two"
     assert reflow(f"Head.\n\n{listed}") == f"Head.\n\n{listed}"
     assert reflow("\bkeep\nthese") == "\bkeep\nthese"
+
+
+def test_the_root_help_lists_each_command_by_its_own_summary() -> None:
+    from opto_cli.cli import SUMMARIES
+
+    assert list(SUMMARIES) == list(COMMANDS)
+    for name, module in COMMANDS.items():
+        own = (module_commands(module)[name].help or "").split("\n\n")[0]
+        assert SUMMARIES[name] == own, name
+
+
+def test_the_root_help_imports_no_command_module() -> None:
+    import subprocess
+    import sys
+
+    code = (
+        "import sys\n"
+        "from opto_cli.cli import app\n"
+        "try:\n    app(['--help'], prog_name='opto')\nexcept SystemExit:\n    pass\n"
+        "print([m for m in sys.modules if m.startswith('opto_cli.commands.')])"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
+    assert done.stdout.splitlines()[-1] == "[]", done.stdout[-300:]
+    assert "│ sessions " in done.stdout and "│ simulate " in done.stdout
