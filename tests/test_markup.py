@@ -301,7 +301,7 @@ def _server_message(command: str) -> Callable[..., tuple[list[str], None, list[s
         host, port = server.server_address[:2]
         url = f"tcp://{host}:{port}"
         if command == "robot check":
-            return ["robot", "check", url], None, [f"refused{mark}"]
+            return ["robot", "check", url, "--yes"], None, [f"refused{mark}"]
         args = ["run", "--participant", "P01", "--data", str(tmp / "data"), "--simulated"]
         return [*args, "--seed", "1", "--robot", url], None, [f"refused{mark}"]
 

@@ -11,8 +11,9 @@ from typing import Annotated
 import typer
 from rich import box
 from rich.table import Table
+from rich.text import Text
 
-from opto_cli.commands.common import ProtocolOption, console, fail, styled, user_errors
+from opto_cli.commands.common import ProtocolOption, ask, console, fail, styled, user_errors
 from opto_cli.protocol import load_protocol
 
 DEFAULT_PORT = 5757
@@ -111,17 +112,25 @@ def check(
         float | None,
         typer.Option(help="Seconds to wait for each handover's reply (default: the address's)."),
     ] = None,
+    yes: Annotated[
+        bool,
+        typer.Option(
+            "--yes", help="The arm is clear: run the checks that move it without asking (scripts)."
+        ),
+    ] = False,
 ) -> None:
     """Check a robot server against the robot protocol: a table of named checks.
 
     Exit 0 when every check passes, 2 otherwise. The handovers asked for use the protocol's
-    ranges (the corners of the x, y, z grid) and its practice values.
+    ranges (the corners of the x, y, z grid, each parameter's minimum and maximum) and its
+    practice values. Several checks move the arm: at a terminal check asks first; a script
+    passes --yes.
 
     Example: opto robot check tcp://127.0.0.1:5757
     """
     from dataclasses import replace
 
-    from opto_cli.robot.conformance import run_checks
+    from opto_cli.robot.conformance import MOVING, moving_handovers, run_checks
     from opto_cli.robot.remote import parse_address
 
     with user_errors():
@@ -131,6 +140,21 @@ def check(
             if not timeout > 0:
                 raise fail("--timeout must be a number of seconds > 0")
             parsed = replace(parsed, handover_timeout=timeout)
+    moves = (
+        f"The checks {', '.join(MOVING)} move the arm: up to {moving_handovers()} handovers, "
+        "to the corners of the protocol's workspace and at its speed and grip extremes."
+    )
+    if not yes:
+        if not sys.stdin.isatty():
+            raise fail(moves, "Clear the arm's workspace and pass --yes to run them.")
+        console.print(Text(moves))
+        try:
+            answer = ask("Is the arm clear to move? [type yes] ")
+        except EOFError:
+            answer = ""
+        if answer.strip().lower() != "yes":
+            raise fail("not confirmed: nothing was checked", "Pass --yes in a script.")
+    with user_errors():
         checks = run_checks(parsed, protocol)
     table = Table(
         title=f"Robot protocol checks: {parsed.url}",

@@ -1,49 +1,79 @@
-"""`opto robot check`: does a robot server speak the robot protocol as opto needs it?
+"""`opto robot check`: does a robot server speak the robot protocol as a session needs it?
 
-Each check is named, and says what it saw. The handovers it asks for use the protocol's ranges:
-the eight corners of the x, y, z grid (each must be reached, or reported unreachable as
-`no_trajectory`) and one handover at the practice values whose measurements must be within
-the tolerances below of what was asked. A malformed request must get an error reply, and the
-server must go on answering on the same connection.
+Each check is named, and says what it saw. The checker asks what a session asks, the way a
+session asks it: `hello` first on every connection, each handover through the client
+(`remote.RemoteRobot`), so every result meets the same rules a session applies
+(`wire.check_result`: speed, force and position plausible for what was asked, the timeline in
+order and inside the handover; in protocol 2 the key and the applied parameters echoed). The
+handovers use the protocol's ranges: the eight corners of the x, y, z grid, each parameter's
+minimum and maximum (the others at their practice values), the practice handover, a dozen in a
+row on one connection and more after a reconnect; protocol 2 adds a repeated key and a cancel.
+
+The checks in `MOVING` command real motions: `opto robot check` asks before it runs them
+(`--yes` in a script).
 """
 
 from __future__ import annotations
 
 import itertools
 import math
+import secrets
+import time
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
 from opto_cli.protocol import Protocol, to_params
-from opto_cli.robot import RobotConnectionError
+from opto_cli.robot import RejectedReplyError, RobotConnectionError
 from opto_cli.robot.remote import (
     ERROR_CODES,
     PROTOCOL_VERSION,
     PROTOCOL_VERSIONS,
     Address,
     Connection,
+    DeadlineError,
+    RemoteRobot,
+    error_text,
+)
+from opto_cli.robot.types import HandoverParams, HandoverRequest, HandoverResult, PersonTiming
+from opto_cli.robot.wire import (
+    FORCE_TOLERANCE,
+    PARAMETERS,
     ProtocolViolationError,
+    RejectedResultError,
+    Tolerances,
+    check_ranges,
+    check_result,
     params_to_wire,
     person_to_wire,
     result_from_wire,
+    speed_tolerance,
 )
-from opto_cli.robot.types import HandoverParams, HandoverResult, PersonTiming
-from opto_cli.vocab import PERSON_ACTIVITIES, ROBOT_ACTIVITIES
 
-SPEED_TOLERANCE = 0.05  # m/s, or 10% of V_max when more: peak speed against V_max
-FORCE_TOLERANCE = 2.0  # N: release force against F_min
-TIME_SLACK = 1e-3  # s: an interval may end this much after the handover's duration
+SEQUENCE = 12  # handovers in a row on one connection (then two more after a reconnect)
 CHECK_NAMES = (
     "connect",
     "version",
     "hello",
     "workspace",
+    "strict",
     "corners",
-    "results",
+    "grid",
     "measured",
+    "sequence",
+    "repeat",
+    "cancel",
+    "results",
+    "deadline",
     "malformed",
 )
+MOVING = ("corners", "grid", "measured", "sequence", "repeat", "cancel")
+"""The checks that command motions (`repeat` only when the server breaks the rule it checks)."""
+
+
+def moving_handovers() -> int:
+    """How many handovers the moving checks ask for, at most."""
+    return 8 + 2 * len(PARAMETERS) + 1 + SEQUENCE + 2 + 1 + 1
 
 
 @dataclass(frozen=True)
@@ -58,8 +88,20 @@ class _State:
     address: Address
     protocol: Protocol
     person: PersonTiming
+    token: str = field(default_factory=lambda: secrets.token_hex(4))
+    version: int = 1
     capabilities: tuple[str, ...] = ()
-    results: list[tuple[str, Any]] = field(default_factory=list)
+    handovers: int = 0  # answered with a result the client accepted
+    rejected: list[str] = field(default_factory=list)  # what the client refused, and why
+    late: list[str] = field(default_factory=list)  # no whole reply within the deadline
+    slowest: float = 0.0
+    measured_key: str = ""
+    measured_request: HandoverRequest | None = None
+    measured_result: HandoverResult | None = None
+
+    @property
+    def tolerances(self) -> Tolerances:
+        return Tolerances(reach=self.protocol.robot.reach_tolerance)
 
 
 def run_checks(address: Address, protocol: Protocol) -> list[Check]:
@@ -71,16 +113,29 @@ def run_checks(address: Address, protocol: Protocol) -> list[Check]:
         ("version", _version),
         ("hello", _hello),
         ("workspace", _workspace),
+        ("strict", _strict),
         ("corners", _corners),
+        ("grid", _grid),
         ("measured", _measured),
+        ("sequence", _sequence),
+        ("repeat", _repeat),
+        ("cancel", _cancel),
         ("results", _results),
+        ("deadline", _deadline),
         ("malformed", _malformed),
     ]
+    assert tuple(name for name, _ in steps) == CHECK_NAMES
     for name, step in steps:
         try:
             checks.append(Check(name, True, step(state)))
-        except (_CheckFailedError, RobotConnectionError) as exc:
-            checks.append(Check(name, False, str(exc)))
+        except (
+            _CheckFailedError,
+            RobotConnectionError,
+            ProtocolViolationError,
+            RejectedResultError,
+        ) as exc:
+            message = exc.message if isinstance(exc, RobotConnectionError) else str(exc)
+            checks.append(Check(name, False, message))
         if name == "connect" and not checks[-1].passed:
             checks += [Check(n, False, "not run: no connection") for n, _ in steps[1:]]
             break
@@ -89,6 +144,9 @@ def run_checks(address: Address, protocol: Protocol) -> list[Check]:
 
 class _CheckFailedError(Exception):
     pass
+
+
+# -- talking to the server ----------------------------------------------------------------------
 
 
 def _open(state: _State) -> Connection:
@@ -112,6 +170,61 @@ def _hello_reply(conn: Connection, state: _State) -> dict[str, Any]:
     return reply
 
 
+def _robot(state: _State) -> RemoteRobot:
+    """A fresh connection through the client: hello, and the client's rules on every reply."""
+    return RemoteRobot(state.address, state.protocol.robot.reach_tolerance)
+
+
+def _run(
+    state: _State, robot: RemoteRobot, params: HandoverParams, what: str, n: int
+) -> HandoverResult:
+    """One handover through the client; the check fails naming what the client refused."""
+    request = HandoverRequest(
+        params, state.person, 1000 + state.handovers, f"opto-check/{state.token}/{what}/{n}"
+    )
+    started = time.monotonic()
+    try:
+        result = robot.handover_request(request)
+    except RejectedReplyError as exc:
+        state.rejected.append(f"{what} {_describe(params)}: {exc.message}")
+        raise _CheckFailedError(f"{_describe(params)}: {exc.message}") from None
+    except DeadlineError as exc:
+        state.late.append(f"{what} {_describe(params)}")
+        raise _CheckFailedError(f"{_describe(params)}: {exc.message}") from None
+    state.slowest = max(state.slowest, time.monotonic() - started)
+    state.handovers += 1
+    if result.failure in ("estop", "protective_stop", "controller_fault", "fault"):
+        detail = f" ({result.detail})" if result.detail else ""
+        raise _CheckFailedError(
+            f"{_describe(params)}: the robot reports a safety stop, {result.failure}{detail}: "
+            "clear it and check again"
+        )
+    if result.failure in ("cancelled", "unknown"):
+        raise _CheckFailedError(f"{_describe(params)}: the handover ended {result.failure}")
+    if what == "measured":
+        state.measured_key = request.key
+        state.measured_request = request
+        state.measured_result = result
+    return result
+
+
+def _describe(params: HandoverParams) -> str:
+    return "(" + ", ".join(f"{name} {getattr(params, name):g}" for name in PARAMETERS) + ")"
+
+
+def _practice(state: _State) -> HandoverParams:
+    p = state.protocol
+    return to_params({name: p.parameters[name].practice for name in p.parameters})
+
+
+def _span(state: _State, name: str) -> tuple[float, float]:
+    p = state.protocol.parameters[name]
+    return float(p.minimum), float(p.maximum)
+
+
+# -- the checks ---------------------------------------------------------------------------------
+
+
 def _connect(state: _State) -> str:
     conn = _open(state)
     conn.close()
@@ -125,7 +238,7 @@ def _version(state: _State) -> str:
     finally:
         conn.close()
     if reply.get("type") == "error":
-        raise _CheckFailedError(f"hello refused: {reply.get('error')}: {reply.get('message')}")
+        raise _CheckFailedError(f"hello refused: {error_text(reply)}")
     if reply.get("type") != "hello":
         raise _CheckFailedError(f"the reply to hello has type {reply.get('type')!r}, not hello")
     if reply.get("protocol") not in PROTOCOL_VERSIONS:
@@ -133,7 +246,8 @@ def _version(state: _State) -> str:
             f"the server speaks protocol {reply.get('protocol')!r}, not "
             f"{' or '.join(map(str, PROTOCOL_VERSIONS))}"
         )
-    return f"protocol {reply.get('protocol')}"
+    state.version = int(reply["protocol"])
+    return f"protocol {state.version}"
 
 
 def _hello(state: _State) -> str:
@@ -148,12 +262,25 @@ def _hello(state: _State) -> str:
     if not isinstance(caps, list) or not all(isinstance(c, str) for c in caps):
         raise _CheckFailedError(f"capabilities: expected a list of names, got {caps!r}")
     state.capabilities = tuple(caps)
-    return f"{robot}; capabilities: {', '.join(caps) or 'none'}"
+    said = f"{robot}; capabilities: {', '.join(caps) or 'none'}"
+    if state.version >= 2:
+        for name in ("firmware", "adapter"):
+            if not isinstance(reply.get(name, ""), str):
+                raise _CheckFailedError(f"{name}: expected text, got {reply.get(name)!r}")
+        echo = reply.get("echo")
+        if not isinstance(echo, list) or set(echo) != set(PARAMETERS):
+            raise _CheckFailedError(
+                f"echo: protocol 2 echoes all five parameters ({', '.join(PARAMETERS)}), got "
+                f"{echo!r}"
+            )
+        said += f"; firmware {reply.get('firmware') or '?'}, adapter {reply.get('adapter') or '?'}"
+    return said
 
 
 def _workspace(state: _State) -> str:
     conn = _open(state)
     try:
+        _hello_reply(conn, state)
         reply = conn.request({"type": "workspace"}, state.address.connect_timeout)
     finally:
         conn.close()
@@ -174,117 +301,62 @@ def _workspace(state: _State) -> str:
             )
             if not ok:
                 raise _CheckFailedError(f"ranges.{name}: expected [low, high], got {span!r}")
+        wanted = {name: _span(state, name) for name in state.protocol.parameters}
+        lacking = check_ranges(ranges, wanted)
+        if lacking:
+            raise _CheckFailedError("narrower than the protocol: " + "; ".join(lacking))
     if statement is not None and not isinstance(statement, str):
         raise _CheckFailedError(f"statement: expected text, got {statement!r}")
     parts = [
-        f"ranges for {', '.join(ranges)}" if ranges else "",
+        f"ranges for {', '.join(ranges)} cover the protocol's" if ranges else "",
         "a statement" if statement else "",
     ]
     return " and ".join(p for p in parts if p)
 
 
-def _handover(state: _State, conn: Connection, params: HandoverParams, seed: int) -> Any:
-    reply = conn.request(
-        {
-            "type": "handover",
-            "params": params_to_wire(params),
-            "person": person_to_wire(state.person),
-            "seed": seed,
-        },
-        state.address.handover_timeout,
-    )
-    if reply.get("type") == "error":
-        raise _CheckFailedError(f"error reply: {reply.get('error')}: {reply.get('message')}")
-    raw = reply.get("result")
-    state.results.append((_describe(params), raw))
+def _strict(state: _State) -> str:
+    """A request before hello gets a reply (a lenient server) or `hello_first` (a strict one)."""
+    conn = _open(state)
     try:
-        return result_from_wire(raw)
-    except ProtocolViolationError as exc:
-        raise _CheckFailedError(f"{_describe(params)}: malformed result: {exc}") from None
-
-
-def _describe(params: HandoverParams) -> str:
-    return f"({params.x:g}, {params.y:g}, {params.z:g})"
-
-
-def _practice(state: _State) -> HandoverParams:
-    p = state.protocol
-    return to_params({name: p.parameters[name].practice for name in p.parameters})
+        reply = conn.request({"type": "workspace"}, state.address.connect_timeout)
+    finally:
+        conn.close()
+    if reply.get("type") == "workspace":
+        return "answered before hello (lenient); the checker says hello first everywhere"
+    if reply.get("type") == "error" and reply.get("error") == "hello_first":
+        return "refused before hello (strict: hello_first); the checker says hello first"
+    raise _CheckFailedError(
+        f"a request before hello got {reply.get('type')!r} "
+        f"{error_text(reply) if reply.get('type') == 'error' else ''}: expected an answer or "
+        "the error hello_first"
+    )
 
 
 def _corners(state: _State) -> str:
-    p = state.protocol
     base = _practice(state)
-    tol = p.robot.reach_tolerance
-    reached, unreachable = 0, 0
-    conn = _open(state)
+    tol = state.protocol.robot.reach_tolerance
+    reached = unreachable = 0
+    robot = _robot(state)
     try:
-        spans = [
-            (float(p.parameters[n].minimum), float(p.parameters[n].maximum))
-            for n in ("x", "y", "z")
-        ]
-        for seed, (x, y, z) in enumerate(itertools.product(*spans), start=1):
+        spans = [_span(state, n) for n in ("x", "y", "z")]
+        for n, (x, y, z) in enumerate(itertools.product(*spans), start=1):
             params = replace(base, x=x, y=y, z=z)
-            result = _handover(state, conn, params, seed)
+            result = _run(state, robot, params, "corners", n)
             if result.failure == "no_trajectory":
                 unreachable += 1
-                continue
-            off = math.dist(result.reached, (x, y, z))
-            if off > tol:
-                raise _CheckFailedError(
-                    f"{_describe(params)}: reached {off * 1000:.1f} mm off (tolerance "
-                    f"{tol * 1000:g} mm) and not reported no_trajectory"
-                )
-            reached += 1
+            elif math.dist(result.reached, (x, y, z)) <= tol:
+                reached += 1
     finally:
-        conn.close()
+        robot.close()
     return f"{reached} of 8 reached, {unreachable} reported unreachable"
 
 
-def _results(state: _State) -> str:
-    if not state.results:
-        raise _CheckFailedError("no results to check (the corners check got none)")
-    timeline = "timeline" in state.capabilities
-    for what, raw in state.results:
-        try:
-            result = result_from_wire(raw)
-        except ProtocolViolationError as exc:
-            raise _CheckFailedError(f"{what}: {exc}") from None
-        _check_result(result, what, timeline)
-    return f"{len(state.results)} results well formed" + (" with timelines" if timeline else "")
-
-
-def _check_result(result: HandoverResult, what: str, timeline: bool) -> None:
-    known = {"robot": ROBOT_ACTIVITIES, "person": PERSON_ACTIVITIES}
-    for i in result.timeline:
-        if i.activity not in known[i.agent]:
-            raise _CheckFailedError(
-                f"{what}: activity {i.activity!r} of the {i.agent} is not one of "
-                f"{', '.join(known[i.agent])}"
-            )
-        if i.start < 0 or i.end > result.duration + TIME_SLACK:
-            raise _CheckFailedError(
-                f"{what}: {i.agent} {i.activity} [{i.start}, {i.end}] lies outside the "
-                f"handover (0 to {result.duration} s)"
-            )
-    if timeline and not any(i.agent == "robot" for i in result.timeline):
-        raise _CheckFailedError(
-            f"{what}: the server offers timelines, but this one has no robot activity"
-        )
-
-
-def _measured(state: _State) -> str:
-    params = _practice(state)
-    conn = _open(state)
-    try:
-        result = _handover(state, conn, params, 100)
-    finally:
-        conn.close()
-    if not result.success:
-        raise _CheckFailedError(f"the handover at the practice values failed: {result.failure}")
-    speed_tol = max(SPEED_TOLERANCE, 0.1 * params.v_max)
-    off = math.dist(result.reached, (params.x, params.y, params.z))
+def _close_to_asked(state: _State, params: HandoverParams, result: HandoverResult) -> list[str]:
+    """With `measured`, a success's peak speed and release force against what was asked."""
+    if not result.success or "measured" not in state.capabilities:
+        return []
     problems = []
+    speed_tol = speed_tolerance(params.v_max, state.tolerances)
     if abs(result.peak_speed - params.v_max) > speed_tol:
         problems.append(
             f"peak speed {result.peak_speed:g} m/s for V_max {params.v_max:g} (± {speed_tol:g})"
@@ -294,19 +366,198 @@ def _measured(state: _State) -> str:
             f"release force {result.release_force:g} N for F_min {params.f_min:g} "
             f"(± {FORCE_TOLERANCE:g})"
         )
-    if off > state.protocol.robot.reach_tolerance:
-        problems.append(f"reached {off * 1000:.1f} mm off the target")
+    return problems
+
+
+def _grid(state: _State) -> str:
+    base = _practice(state)
+    done = []
+    robot = _robot(state)
+    try:
+        n = 0
+        for name in PARAMETERS:
+            if name not in state.protocol.parameters:
+                continue
+            for value in _span(state, name):
+                n += 1
+                params = replace(base, **{name: value})
+                result = _run(state, robot, params, "grid", n)
+                problems = _close_to_asked(state, params, result)
+                if problems:
+                    raise _CheckFailedError(f"{name} = {value:g}: " + "; ".join(problems))
+                done.append(f"{name} {value:g}: {result.failure or 'ok'}")
+    finally:
+        robot.close()
+    return f"{len(done)} handovers at each parameter's minimum and maximum: " + ", ".join(done)
+
+
+def _measured(state: _State) -> str:
+    params = _practice(state)
+    robot = _robot(state)
+    try:
+        result = _run(state, robot, params, "measured", 1)
+    finally:
+        robot.close()
+    if not result.success:
+        raise _CheckFailedError(f"the handover at the practice values failed: {result.failure}")
+    problems = _close_to_asked(state, params, result)
     if problems:
         raise _CheckFailedError("; ".join(problems))
+    off = math.dist(result.reached, (params.x, params.y, params.z))
+    if "measured" not in state.capabilities:
+        return "not measured (no `measured` capability): the values are echoed, not checked"
     return (
         f"peak {result.peak_speed:.3f} m/s (V_max {params.v_max:g}), release "
         f"{result.release_force:.2f} N (F_min {params.f_min:g}), {off * 1000:.1f} mm off"
     )
 
 
+def _sequence(state: _State) -> str:
+    params = _practice(state)
+    robot = _robot(state)
+    try:
+        for n in range(1, SEQUENCE + 1):
+            try:
+                _run(state, robot, params, "sequence", n)
+            except RobotConnectionError as exc:
+                raise _CheckFailedError(
+                    f"handover {n} of {SEQUENCE} in a row on one connection: {exc.message}"
+                ) from None
+    finally:
+        robot.close()
+    robot = _robot(state)  # a session's resume: a new connection
+    try:
+        for n in range(SEQUENCE + 1, SEQUENCE + 3):
+            try:
+                _run(state, robot, params, "sequence", n)
+            except RobotConnectionError as exc:
+                raise _CheckFailedError(f"after a reconnect: {exc.message}") from None
+    finally:
+        robot.close()
+    return f"{SEQUENCE} handovers in a row on one connection, 2 more after a reconnect"
+
+
+def _repeat(state: _State) -> str:
+    if state.version < 2:
+        return "not part of protocol 1 (a lost reply's handover runs again on --resume)"
+    request, first = state.measured_request, state.measured_result
+    if request is None or first is None:
+        raise _CheckFailedError("not run: the measured check got no result to repeat")
+    conn = _open(state)
+    try:
+        _hello_reply(conn, state)
+        reply = conn.request(_handover_message(request), state.address.handover_timeout)
+    finally:
+        conn.close()
+    if reply.get("type") != "result":
+        raise _CheckFailedError(
+            f"the key sent again got {reply.get('type')!r} "
+            f"{error_text(reply) if reply.get('type') == 'error' else ''}"
+        )
+    if reply.get("repeated") is not True:
+        raise _CheckFailedError(
+            "the key sent again was run again (repeated is not true): a lost reply would move "
+            "the arm twice"
+        )
+    again = result_from_wire(reply.get("result"), 2)
+    if again != first:
+        raise _CheckFailedError("the repeated key's result differs from the first")
+    return "a key sent again is answered from the record (repeated), not run"
+
+
+def _handover_message(request: HandoverRequest) -> dict[str, Any]:
+    return {
+        "type": "handover",
+        "key": request.key,
+        "params": params_to_wire(request.params),
+        "person": person_to_wire(request.person),
+        "seed": request.seed,
+    }
+
+
+def _cancel(state: _State) -> str:
+    if state.version < 2:
+        return "not part of protocol 1"
+    params = _practice(state)
+    request = HandoverRequest(params, state.person, 4242, f"opto-check/{state.token}/cancel/1")
+    conn = _open(state)
+    try:
+        _hello_reply(conn, state)
+        rid = conn.send(_handover_message(request))
+        cid = conn.send({"type": "cancel", "key": request.key})
+        deadline = time.monotonic() + state.address.handover_timeout
+        replies: dict[int, dict[str, Any]] = {}
+        while len(replies) < 2:
+            message = conn.read(state.address.handover_timeout, "the cancel check", deadline)
+            if message.get("type") == "progress":
+                continue
+            if message.get("id") not in (rid, cid):
+                raise _CheckFailedError(
+                    f"a reply with id {message.get('id')!r}, not {rid} or {cid}"
+                )
+            replies[message["id"]] = message
+        answer = replies[cid]
+        if answer.get("type") != "cancel" or answer.get("state") not in ("stopping", "not_running"):
+            raise _CheckFailedError(
+                f"cancel got {answer.get('type')!r} (state {answer.get('state')!r}): expected a "
+                "cancel reply, stopping or not_running"
+            )
+        result_reply = replies[rid]
+        if result_reply.get("type") != "result" or result_reply.get("key") != request.key:
+            raise _CheckFailedError(
+                f"the cancelled handover got {result_reply.get('type')!r}, not its result"
+            )
+        result = result_from_wire(result_reply.get("result"), 2)
+        if result.failure != "cancelled":
+            check_result(
+                params,
+                result,
+                state.tolerances,
+                timeline="timeline" in state.capabilities,
+                measured="measured" in state.capabilities,
+            )
+        again = _hello_reply(conn, state)
+        if again.get("type") != "hello":
+            raise _CheckFailedError("after the cancel, hello got no hello reply")
+    finally:
+        conn.close()
+    ended = (
+        "cancelled"
+        if result.failure == "cancelled"
+        else f"finished first ({result.failure or 'success'})"
+    )
+    return f"cancel answered {answer['state']}; the handover ended {ended}; the server answers on"
+
+
+def _results(state: _State) -> str:
+    if state.rejected:
+        raise _CheckFailedError(
+            f"{len(state.rejected)} result(s) a session would refuse: "
+            + "; ".join(state.rejected[:3])
+        )
+    if not state.handovers:
+        raise _CheckFailedError("no results to check (the handover checks got none)")
+    echoed = " with their keys and applied parameters" if state.version >= 2 else ""
+    timeline = " and timelines" if "timeline" in state.capabilities else ""
+    return f"{state.handovers} results meet the client's rules{echoed}{timeline}"
+
+
+def _deadline(state: _State) -> str:
+    if state.late:
+        raise _CheckFailedError(
+            f"no whole reply within {state.address.handover_timeout:g} s for "
+            + ", ".join(state.late[:3])
+        )
+    return (
+        f"every reply whole within {state.address.handover_timeout:g} s (the slowest "
+        f"{state.slowest:.2f} s)"
+    )
+
+
 def _malformed(state: _State) -> str:
     conn = _open(state)
     try:
+        _hello_reply(conn, state)
         conn.send_raw(b"this is not json\n")
         reply = conn.read(state.address.connect_timeout, "a line that is not JSON")
         _expect_error(reply, "a line that is not JSON")

@@ -11,16 +11,18 @@ import pytest
 from typer.testing import CliRunner
 
 from opto_cli.cli import app
-from opto_cli.robot.conformance import CHECK_NAMES
-from opto_cli.robot.server import RobotServer, serve_in_thread, simulated_workspace
+from opto_cli.robot.conformance import CHECK_NAMES, MOVING
+from opto_cli.robot.server import Connection, RobotServer, serve_in_thread, simulated_workspace
 from opto_cli.robot.sim import SimRobot
 from opto_cli.session import ROBOT_NAME
+from opto_cli.testing.fakes import FakeRobot
+from opto_cli.testing.faulty import FAULTS, FaultyServer
 
 runner = CliRunner()
 
 
 def check(url: str, *extra: str) -> tuple[int, str]:
-    result = runner.invoke(app, ["robot", "check", url, *extra], env={"COLUMNS": "200"})
+    result = runner.invoke(app, ["robot", "check", url, "--yes", *extra], env={"COLUMNS": "200"})
     return result.exit_code, result.output
 
 
@@ -58,7 +60,8 @@ class Hangs(RobotServer):
 
     def reply_to(self, message: dict[str, Any], conn: Any = None) -> dict[str, Any]:
         if message.get("type") == "handover" and "params" in message:  # a real handover
-            self.release.wait(30)
+            self.release.wait(30)  # released at teardown: never touches the shared robot then
+            return {"id": message.get("id"), "type": "error", "error": "robot_error"}
         return super().reply_to(message, conn)
 
 
@@ -78,12 +81,13 @@ class _Dropper(socketserver.StreamRequestHandler):
 
         from opto_cli.robot.remote import encode
 
+        conn = Connection(self.request)  # the negotiated version
         for line in self.rfile:
             try:
                 message = json.loads(line)
             except ValueError:
                 return
-            self.wfile.write(encode(self.server.reply_to(message)))
+            self.wfile.write(encode(self.server.reply_to(message, conn)))
 
 
 @pytest.fixture
@@ -122,7 +126,7 @@ def test_a_wrong_version_fails_the_version_check(serving: Any) -> None:
 def test_a_malformed_result_fails_the_result_checks(serving: Any) -> None:
     code, out = check(serving(MalformedResult))
     assert code == 2
-    assert set(failing(out)) == {"corners", "measured", "results"}
+    assert set(failing(out)) == {*MOVING, "results"}
     assert "missing duration" in flat(out)
 
 
@@ -145,3 +149,66 @@ def test_nothing_listening_fails_every_check() -> None:
     code, out = check(f"tcp://127.0.0.1:{port}")
     assert code == 2 and set(failing(out)) == set(CHECK_NAMES)
     assert "cannot connect" in flat(out)
+
+
+FAULT_CHECKS = {  # the checks that must name each fault (others may fail too)
+    "estop": {"corners", "grid", "measured"},
+    "fast": {"grid", "results"},
+    "negative_force": {"grid", "results"},
+    "no_release": {"corners", "results"},
+    "out_of_order": {"corners", "results"},
+    "other_target": {"corners", "results"},
+    "far": {"corners", "results"},
+    "person_too_long": {"corners", "results"},
+    "zero": {"corners", "measured"},
+    "huge_duration": {"corners", "results"},
+    "capped": {"workspace", "grid"},
+    "narrow": {"workspace"},
+    "reset": {"sequence"},
+    "early": {"corners", "results"},
+    "typed_workspace": {"corners", "results"},
+    "other_key": {"corners", "results"},
+    "drip": {"corners", "deadline"},
+    "twice": {"repeat"},
+}
+
+
+@pytest.mark.parametrize("fault", list(FAULTS))
+def test_each_fault_is_named_by_the_check(fault: str) -> None:
+    assert set(FAULT_CHECKS) == set(FAULTS)
+    srv = FaultyServer(fault, FakeRobot(), after=10 if fault == "reset" else 1)
+    serve_in_thread(srv)
+    try:
+        code, out = check(srv.url, "--timeout", "1")
+    finally:
+        srv.shutdown()
+        srv.server_close()
+    assert code == 2, out
+    assert FAULT_CHECKS[fault] <= set(failing(out)), (fault, failing(out), out)
+
+
+@pytest.mark.parametrize(
+    "kwargs", [{"versions": (1,)}, {"strict": True}], ids=["protocol 1", "strict"]
+)
+def test_a_conforming_protocol_1_or_strict_server_passes(kwargs: dict[str, Any]) -> None:
+    with RobotServer(FakeRobot(), name="fake", **kwargs) as srv:  # type: ignore[arg-type]
+        serve_in_thread(srv)
+        code, out = check(srv.url)
+        srv.shutdown()
+    assert code == 0, out
+    if "versions" in kwargs:
+        assert "not part of protocol 1" in flat(out)
+    else:
+        assert "refused before hello (strict: hello_first)" in flat(out)
+
+
+def test_check_asks_before_moving_the_arm() -> None:
+    with RobotServer(FakeRobot()) as srv:  # type: ignore[arg-type]
+        serve_in_thread(srv)
+        script = runner.invoke(app, ["robot", "check", srv.url], env={"COLUMNS": "200"})
+        srv.shutdown()
+    assert script.exit_code == 2
+    said = flat(script.output)
+    assert "The checks corners, grid, measured, sequence, repeat, cancel move the arm" in said
+    assert "pass --yes" in said
+    assert "connect" not in failing(script.output)  # nothing was checked
