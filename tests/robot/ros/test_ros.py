@@ -97,7 +97,7 @@ def test_check_passes_and_a_session_survives_the_robot_dying(
     sim = ros.sim()
     bridge, url = ros.bridge()
 
-    checked = runner.invoke(app, ["robot", "check", url])
+    checked = runner.invoke(app, ["robot", "check", url, "--yes"])
     assert checked.exit_code == 0, checked.output
     assert re.search(r"All \d+ checks passed", checked.output), checked.output
 
@@ -352,6 +352,6 @@ def test_a_ros_control_arm_passes_the_check(ros: Ros, tmp_path: Path) -> None:
     arm.write_text(text, encoding="utf-8")
     ros.sim("--arm", str(arm))
     _, url = ros.bridge("--arm", str(arm))
-    checked = runner.invoke(app, ["robot", "check", url])
+    checked = runner.invoke(app, ["robot", "check", url, "--yes"])
     assert checked.exit_code == 0, checked.output
     assert re.search(r"All \d+ checks passed", checked.output), checked.output
