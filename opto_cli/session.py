@@ -1002,6 +1002,16 @@ class _Runner:
         self._measured = bool(robot.get("measured", True))
         runs = [*(meta.get("runs") or []), {"started_at": storage.now(), **robot}]
         self.writer.update(runs=runs)
+        if robot.get("backend") != "simulated":  # a lab's robot: which one ran, in events.csv
+            said = [
+                f"{k} {robot[k]}"
+                for k in ("address", "protocol", "firmware", "adapter", "values")
+                if robot.get(k)
+            ]
+            said.append("measured" if self._measured else "not measured")
+            self._write(
+                EVENTS_TABLE, _event("robot", detail=f"{robot.get('robot')}: " + ", ".join(said))
+            )
 
     def _log_failure(self, row: Mapping[str, str], note: str = "") -> None:
         """events.csv's `failed` row for a failed handover's row (once: see `run`)."""

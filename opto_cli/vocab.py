@@ -50,6 +50,7 @@ EVENTS: Final = (
     "note",
     "undo",
     "robot_clear",
+    "robot",
 )
 """What events.csv logs: a repeat the experimenter asked for (`r`; or made by a keyboard
 session resumed at a pair's question: `detail` "shown again after the resume"), a pause (`p`,
@@ -57,7 +58,8 @@ Ctrl-C, a signal: `detail` says which), an answer that changed nothing (`ignored
 nothing to undo), a failed handover and its automatic repeat, a pair shown despite repeated
 failures (`gave_up`, once per pair), a note the experimenter typed (`n`, the text in `detail`),
 an evaluation answer taken back (`undo`, `u` before the next trial started), the experimenter's
-confirmation that the robot is clear after a safety stop (`robot_clear`, at the resume)."""
+confirmation that the robot is clear after a safety stop (`robot_clear`, at the resume), and at
+the start of each run on a lab's robot (tcp or manual) which robot it is (`robot`)."""
 
 Failure = Literal[
     "no_trajectory",

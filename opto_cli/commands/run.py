@@ -119,7 +119,9 @@ RobotOption = Annotated[
     typer.Option(
         "--robot",
         help="Who runs the handovers: simulated (the built-in Sawyer), tcp://HOST:PORT (a robot "
-        "server, docs/robot-protocol.md) or manual (the experimenter, prompted).",
+        "server, docs/robot-protocol.md), manual (the experimenter, prompted) or manual:PATH (a "
+        "second person sets the robot from the values written to PATH, e.g. their terminal's "
+        "`tty`: the experimenter's screen stays blind).",
     ),
 ]
 RobotLogOption = Annotated[
@@ -388,7 +390,7 @@ def _robot(
     spec: str, robot_log: Path | None, gui: bool, participant_dir: Path, kind: str, resume: bool
 ) -> Callable[..., Robot] | None:
     """The robot `--robot` names (None: the built-in simulated Sawyer), opened by the session."""
-    if robot_log is not None and spec != "manual":
+    if robot_log is not None and spec != "manual" and not spec.startswith("manual:"):
         raise OptoError("--robot-log needs --robot manual", hint="Add --robot manual.")
     if spec == "simulated":
         return None
@@ -397,16 +399,23 @@ def _robot(
             f"--view window opens the simulated robot's window, not {spec}'s",
             hint="Drop --view window (or --gui).",
         )
-    if spec == "manual":
+    if spec == "manual" or spec.startswith("manual:"):
         from opto_cli.robot.manual import ManualRobot, RobotLog
 
+        where = spec.removeprefix("manual:") if spec != "manual" else None
+        values = Path(where) if where else None
+        if where is not None and not where.strip():
+            raise OptoError(
+                "--robot manual: needs a path after the colon",
+                hint="E.g. --robot manual:/dev/pts/3 (what `tty` prints in the second terminal).",
+            )
         log = None
         if robot_log is not None:
             pending = unfinished(participant_dir, kind) if resume else []
             skip = len(storage.read_rows(pending[-1].path, HANDOVERS)) if pending else 0
             log = RobotLog(robot_log, skip)
         return lambda config, gui=False: ManualRobot(
-            ask=ask, say=lambda text: console.print(Text(text)), log=log
+            ask=ask, say=lambda text: console.print(Text(text)), log=log, values=values
         )
     if spec.startswith("tcp:"):
         from opto_cli.robot.remote import RemoteRobot, parse_address

@@ -15,16 +15,23 @@ comments are skipped. A resumed run skips the handovers its session already hold
 
 from __future__ import annotations
 
+import contextlib
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TextIO
 
 from opto_cli.errors import OptoError
 from opto_cli.limits import SCRIPT_BYTES, TEXT_CHARS, UnreadableError, cut, read_input
 from opto_cli.robot import ClosesOnExit
-from opto_cli.robot.types import Failure, HandoverParams, HandoverResult, PersonTiming
+from opto_cli.robot.types import (
+    Failure,
+    HandoverParams,
+    HandoverRequest,
+    HandoverResult,
+    PersonTiming,
+)
 
 MANUAL_FAILURES: tuple[Failure, ...] = ("no_release", "drop", "estop", "fault")
 """What the experimenter can report (an unreachable target is not a manual outcome); `estop`
@@ -135,11 +142,22 @@ class RobotLog:
         return entry
 
 
+BLIND_WARNING = (
+    "  A manual evaluation is not blind: whoever sets the robot sees the values, and they are "
+    "shown here. For a blind evaluation a second person sets the robot from another terminal "
+    "or file: --robot manual:PATH (PATH: what `tty` prints in the second terminal, or a file "
+    "they follow with tail -f)."
+)
+
+
 class ManualRobot(ClosesOnExit):
-    """The `Robot` protocol with the experimenter as the robot's controller."""
+    """The `Robot` protocol with the experimenter as the robot's controller.
+
+    With `values` (a second terminal's device, or a file a second person follows) the values
+    to set go there, not to the experimenter's console, so the evaluation can be blind to the
+    experimenter; without it the console warns once, at the evaluation, that it is not."""
 
     backend = "manual"
-    spec = "manual"
     name = "manual (set and reported by the experimenter)"
 
     def __init__(
@@ -147,20 +165,57 @@ class ManualRobot(ClosesOnExit):
         ask: Callable[[str], str] = input,
         say: Callable[[str], None] = print,
         log: RobotLog | None = None,
+        values: Path | None = None,
     ) -> None:
         self._ask = ask
         self._say = say
         self._log = log
         self.count = 0
+        self.values = values
+        self.spec = f"manual:{values}" if values is not None else "manual"
+        self._warned = False
+        self._out: TextIO | None = None
+        if values is not None:
+            try:
+                self._out = values.open("a", encoding="utf-8")
+            except OSError as exc:
+                raise OptoError(
+                    f"--robot manual:{values}: cannot be written ({exc.strerror or exc})",
+                    hint="Give the second terminal's device (`tty` prints it there) or a file "
+                    "the second person follows (tail -f).",
+                ) from None
 
     def provenance(self) -> dict[str, Any]:
-        """What session.json `runs` records: nothing is measured, the values are set by hand."""
-        return {"backend": self.backend, "robot": self.name, "measured": False, "capabilities": []}
+        """What session.json `runs` records: nothing is measured, the values are set by hand
+        (`values`: where they were shown, when not on the experimenter's console)."""
+        out: dict[str, Any] = {
+            "backend": self.backend,
+            "robot": self.name,
+            "measured": False,
+            "capabilities": [],
+        }
+        if self.values is not None:
+            out["values"] = str(self.values)
+        return out
+
+    def handover_request(self, request: HandoverRequest) -> HandoverResult:
+        parts = request.key.split("/")
+        phase = parts[2] if len(parts) > 2 else ""
+        if phase == "evaluation" and self._out is None and not self._warned:
+            self._warned = True
+            self._say("")
+            self._say(BLIND_WARNING)
+        return self.handover(request.params, request.person, request.seed)
 
     def handover(self, params: HandoverParams, person: PersonTiming, seed: int) -> HandoverResult:
         self.count += 1
         self._say("")
-        self._say(f"  {describe(params)}")
+        if self._out is not None:
+            self._out.write(f"\nHandover {self.count}: {describe(params)}\n")
+            self._out.flush()
+            self._say(f"  Handover {self.count}: the values are on {self.values}")
+        else:
+            self._say(f"  {describe(params)}")
         started = time.monotonic()
         if self._log is not None:
             line, outcome = self._log.take()
@@ -203,6 +258,12 @@ class ManualRobot(ClosesOnExit):
                 )
                 outcome = Outcome(outcome.failure, cut(outcome.note))
             return outcome
+
+    def close(self) -> None:
+        if self._out is not None:
+            with contextlib.suppress(OSError):
+                self._out.close()
+            self._out = None
 
     def _read(self, prompt: str) -> str:
         try:

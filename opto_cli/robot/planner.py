@@ -26,9 +26,10 @@ keeps the gripper tilted 30-45 degrees toward the person anyway. Where the gripp
 from __future__ import annotations
 
 import math
+from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
@@ -50,6 +51,38 @@ MAX_BOW = 2e-4  # m: how far the hand may stray from the line between waypoints
 MAX_REFINE = 4  # at most 2**4 waypoints between two regular ones
 _POSITION_EPS = 5e-5  # m: refinement stops when the hand is this close to the waypoint
 _ANGLE_EPS = 1e-3  # rad
+
+
+K = TypeVar("K")
+V = TypeVar("V")
+PLAN_CACHE = 256  # plans kept (a line's waypoints: a few kB; the server runs for days)
+
+
+class BoundedCache(OrderedDict[K, V]):
+    """A dict that keeps its `size` most recently used entries: a cache that cannot grow
+    without bound however many distinct handovers a long-running server is asked for. A plan
+    depends only on its inputs, so an entry dropped and made again is the same."""
+
+    def __init__(self, size: int) -> None:
+        super().__init__()
+        self.size = size
+
+    def __getitem__(self, key: K) -> V:
+        value = super().__getitem__(key)
+        self.move_to_end(key)
+        return value
+
+    def lookup(self, key: K) -> V | None:
+        """The entry (now the most recently used), or None."""
+        if key not in self:
+            return None
+        return self[key]
+
+    def __setitem__(self, key: K, value: V) -> None:
+        super().__setitem__(key, value)
+        self.move_to_end(key)
+        while len(self) > self.size:
+            self.popitem(last=False)
 
 
 @dataclass(frozen=True)
@@ -106,8 +139,8 @@ class Planner:
             self._load_model(model)
         self.joint_count = len(self._joints)
         self._ranges = [u - lo for lo, u in zip(self._lower, self._upper, strict=True)]
-        self._poses: dict[tuple[Any, ...], tuple[Joints, float]] = {}
-        self._plans: dict[tuple[Any, ...], Plan] = {}
+        self._poses: BoundedCache[tuple[Any, ...], tuple[Joints, float]] = BoundedCache(64)
+        self._plans: BoundedCache[tuple[Any, ...], Plan] = BoundedCache(PLAN_CACHE)
 
     def _load_model(self, model: ArmModel) -> None:
         p, c = self._p, self._c
@@ -248,7 +281,7 @@ class Planner:
         The plan stops at the first waypoint it cannot reach within the tolerance (`ok` False).
         """
         key = ("line", start, end, seed, orn)
-        cached = self._plans.get(key)
+        cached = self._plans.lookup(key)
         if cached is not None:
             return cached
         s, points = motion.line_waypoints(start, end, SPACING)
@@ -306,7 +339,7 @@ class Planner:
     def joint_move(self, q0: Joints, q1: Joints) -> Plan:
         """Straight in joint space from `q0` to `q1`; `s` is the hand's arc length (cached)."""
         key = ("joints", q0, q1)
-        cached = self._plans.get(key)
+        cached = self._plans.lookup(key)
         if cached is not None:
             return cached
         a = np.asarray(q0, dtype=np.float64)

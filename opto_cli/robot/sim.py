@@ -62,7 +62,7 @@ from numpy.typing import NDArray
 
 from opto_cli.errors import OptoError
 from opto_cli.robot import ClosesOnExit, bullet, limits, motion, scene
-from opto_cli.robot.planner import DOWN, Joints, Plan, Planner
+from opto_cli.robot.planner import DOWN, BoundedCache, Joints, Plan, Planner
 from opto_cli.robot.types import (
     Agent,
     Failure,
@@ -131,6 +131,9 @@ def _hand_path(a: Vec, b: Vec, speed: float, dt: float) -> NDArray[np.float64]:
     pb = np.asarray(b, dtype=np.float64)
     out: NDArray[np.float64] = pa[None, :] + (s / length)[:, None] * (pb - pa)[None, :]
     return out
+
+
+TRAJECTORIES = 32  # reach and retract trajectories kept (about 0.5 MB each)
 
 
 class SimRobot(ClosesOnExit):
@@ -230,9 +233,10 @@ class SimRobot(ClosesOnExit):
                 hint="Change [robot] retract or start in the protocol.",
             )
         self._move = self._timed(move, cfg.move_speed)
-        self._reaches: dict[tuple[Vec, float], Trajectory] = {}
-        self._peaks: dict[tuple[Vec, float], float] = {}
-        self._retracts: dict[Joints, Trajectory] = {}
+        # bounded: a trajectory is ~0.5 MB, and a server is asked for handovers without end
+        self._reaches: BoundedCache[tuple[Vec, float], Trajectory] = BoundedCache(TRAJECTORIES)
+        self._peaks: BoundedCache[tuple[Vec, float], float] = BoundedCache(TRAJECTORIES)
+        self._retracts: BoundedCache[Joints, Trajectory] = BoundedCache(TRAJECTORIES)
 
         # The initial state every handover starts from.
         for j, q in zip(sc.joints, q_retract, strict=True):
@@ -348,20 +352,22 @@ class SimRobot(ClosesOnExit):
                 timeline=(),
             )
         key = (target, float(params.v_max))
-        if key not in self._reaches:
-            self._reaches[key] = self._timed(plan, params.v_max)
+        reach, peak = self._reaches.lookup(key), self._peaks.lookup(key)
+        if reach is None or peak is None:
+            reach = self._reaches[key] = self._timed(plan, params.v_max)
             # The planned profile's peak, sampled as the physical run samples the hand.
             st = motion.trapezoid(
                 float(plan.s[-1]), params.v_max, cfg.max_acceleration, cfg.timestep
             )
             sampled = np.concatenate([[0.0], st])[::SPEED_EVERY]
-            self._peaks[key] = (
+            peak = self._peaks[key] = (
                 float(np.max(np.diff(sampled))) / (SPEED_EVERY * cfg.timestep)
                 if sampled.size > 1
                 else 0.0
             )
-        if plan.end not in self._retracts:
-            self._retracts[plan.end] = self._timed(back, cfg.move_speed)
+        retract = self._retracts.lookup(plan.end)
+        if retract is None:
+            retract = self._retracts[plan.end] = self._timed(back, cfg.move_speed)
 
         p.restoreState(self._state, physicsClientId=c)
         self._command(targetPositions=list(self._q_retract), targetVelocities=self._zero)
@@ -369,7 +375,7 @@ class SimRobot(ClosesOnExit):
         self._paced_steps = 0
         run = _Handover(self, params, person, random.Random(seed), frames or {}, grab)
         try:
-            return run.execute(self._reaches[key], self._retracts[plan.end], self._peaks[key])
+            return run.execute(reach, retract, peak)
         finally:
             for cid in run.constraints:
                 p.removeConstraint(cid, physicsClientId=c)

@@ -192,6 +192,9 @@ def test_an_estop_mid_tuning_pauses_and_a_confirmed_resume_matches_an_uninterrup
     events = table(folder, EVENTS_TABLE)
     names = [e["event"] for e in events]
     assert names.index("pause") < names.index("resume") < names.index("robot_clear")
+    robots = [e["detail"] for e in events if e["event"] == "robot"]
+    assert len(robots) == 2 and robots[0].startswith("arm A: address tcp://")
+    assert "firmware 1.0" in robots[0] and "firmware 2.0" in robots[1]
     pause = events[names.index("pause")]
     assert pause["detail"].startswith("safety stop: estop at handover 4")
     runs = meta["runs"]
@@ -272,3 +275,21 @@ def test_failures_in_a_row_pause_a_session_a_person_runs(short: Protocol, tmp_pa
     assert "3 handovers failed in a row" in " ".join(result.output.split())
     rows = table(tmp_path / "P2" / "S1", HANDOVERS)
     assert [r["failure"] for r in rows] == ["no_release"] * 3
+
+
+def test_a_protocol_1_server_runs_the_same_session_as_a_protocol_2_one(
+    short: Protocol, tmp_path: Path
+) -> None:
+    outcomes = {}
+    for version in (1, 2):
+        with RobotServer(FakeRobot(), versions=(version,)) as srv:  # type: ignore[arg-type]
+            serve_in_thread(srv)
+            outcomes[version] = session(short, tmp_path / str(version), srv.url)
+            srv.shutdown()
+    assert outcomes[1].status == outcomes[2].status == "complete"
+    for name in (HANDOVERS, ACTIVITIES, CHOICES, TUNED, EVALUATION):
+        assert table(tmp_path / "1" / "P1" / "S1", name) == table(
+            tmp_path / "2" / "P1" / "S1", name
+        ), name
+    runs = json.loads((tmp_path / "1" / "P1" / "S1" / "session.json").read_text())["runs"]
+    assert runs[0]["protocol"] == 1

@@ -275,3 +275,24 @@ def test_a_weak_pull_ends_the_same_fast_or_at_the_full_rate(
     fast, full = robot.handover(params(), weak, 2), full_rate.handover(params(), weak, 2)
     assert fast.failure == full.failure == "no_release"
     assert fast.timeline == full.timeline
+
+
+def test_bounded_caches_change_no_result(robot: SimRobot, quick_person: PersonTiming) -> None:
+    """A long-running server keeps a bounded number of plans and trajectories; one dropped and
+    made again gives the very same handover."""
+    a = HandoverParams(0.5, 0.9, 0.1, 0.25, 15.0)
+    b = HandoverParams(0.3, 0.85, -0.1, 0.3, 19.0)
+    first = robot.handover(a, quick_person, 7)
+    assert robot._planner is not None
+    caches = (robot._reaches, robot._peaks, robot._retracts, robot._planner._plans)
+    sizes = [c.size for c in caches]
+    try:
+        for c in caches:
+            c.size = 1
+        robot.handover(b, quick_person, 7)  # evicts a's entries
+        assert all(len(c) <= 1 for c in caches)
+        again = robot.handover(a, quick_person, 7)
+    finally:
+        for c, size in zip(caches, sizes, strict=True):
+            c.size = size
+    assert again == first

@@ -142,3 +142,46 @@ def test_a_fault_the_experimenter_reports_pauses_until_the_robot_is_clear(tmp_pa
     again = runner.invoke(app, [*args, "--resume", "--robot-clear"], env={"COLUMNS": "200"})
     assert again.exit_code == 0, again.output
     assert rows(session / "tuned.csv")[0]["parameter"] == "v_max"
+
+
+def test_the_values_can_go_to_a_second_person_and_the_console_stays_blind(
+    tmp_path: Path,
+) -> None:
+    protocol = tmp_path / "short.toml"
+    protocol.write_text(short_protocol_text(), encoding="utf-8")
+    choices = tmp_path / "choices.txt"
+    choices.write_text("1\n" * 20, encoding="utf-8")
+    log = tmp_path / "log.txt"
+    log.write_text("ok\n" * 40, encoding="utf-8")
+    base = ["run", "--participant", "M1", "--seed", "1", "--protocol", str(protocol)]
+    base += ["--choices", str(choices), "--robot-log", str(log)]
+
+    shown = runner.invoke(
+        app, [*base, "--data", str(tmp_path / "a"), "--robot", "manual"], env={"COLUMNS": "200"}
+    )
+    assert shown.exit_code == 0, shown.output
+    said = " ".join(shown.output.split())
+    assert said.count("A manual evaluation is not blind") == 1
+    assert said.index("Evaluation") < said.index("A manual evaluation is not blind")
+
+    values = tmp_path / "second-terminal.txt"
+    blind = runner.invoke(
+        app,
+        [*base, "--data", str(tmp_path / "b"), "--robot", f"manual:{values}"],
+        env={"COLUMNS": "200"},
+    )
+    assert blind.exit_code == 0, blind.output
+    assert "Set the robot" not in blind.output and "not blind" not in blind.output
+    assert "the values are on" in blind.output
+    written = values.read_text(encoding="utf-8")
+    handovers = rows(tmp_path / "b" / "M1" / "S1" / "handovers.csv")
+    assert written.count("Set the robot: speed") == len(handovers)
+    meta = json.loads((tmp_path / "b" / "M1" / "S1" / "session.json").read_text())
+    assert meta["runs"][0]["values"] == str(values)
+
+    bad = runner.invoke(app, [*base, "--data", str(tmp_path / "c"), "--robot", "manual:"])
+    assert bad.exit_code == 2 and "needs a path" in bad.output
+    folder = runner.invoke(
+        app, [*base, "--data", str(tmp_path / "c"), "--robot", f"manual:{tmp_path}"]
+    )
+    assert folder.exit_code == 2 and "cannot be written" in folder.output
