@@ -36,9 +36,14 @@ PROMPTS = [
 ]
 
 
-def spawn(*args: str) -> pexpect.spawn:
+def spawn(*args: str, columns: int = 140) -> pexpect.spawn:
     child = pexpect.spawn(
-        OPTO, list(args), env=ENV, encoding="utf-8", timeout=60, dimensions=(50, 140)
+        OPTO,
+        list(args),
+        env={**ENV, "COLUMNS": str(columns)},
+        encoding="utf-8",
+        timeout=60,
+        dimensions=(50, columns),
     )
     return child
 
@@ -111,7 +116,7 @@ def test_an_experimenter_at_the_prompt(tmp_path: Path) -> None:
         "Height": Decimal("0.2"),
         "Grip": Decimal("13"),
     }
-    child = spawn("run", "--participant", "P07", "--data", str(data), "--resume")
+    child = spawn("run", "--participant", "P07", "--data", str(data), "--resume", columns=80)
     child.expect("resumed")
     answered = 0
     undone = False
@@ -130,7 +135,7 @@ def test_an_experimenter_at_the_prompt(tmp_path: Path) -> None:
             undone = True
         elif which == 0:
             label = re.findall(r"(Speed|Distance|Side|Height|Grip) comparison", child.before)[-1]
-            _, o1, o2 = PAIR.findall(child.before)[-1]
+            _, o1, o2 = PAIR.findall(" ".join(child.before.split()))[-1]  # lines may wrap
             target = ideal[label]
             child.sendline("1" if abs(Decimal(o1) - target) <= abs(Decimal(o2) - target) else "2")
         elif which == 1:
@@ -138,7 +143,9 @@ def test_an_experimenter_at_the_prompt(tmp_path: Path) -> None:
                 child.sendintr()
                 child.expect("Session paused")
                 child.expect(pexpect.EOF)
-                child = spawn("run", "--participant", "P07", "--data", str(data), "--resume")
+                child = spawn(
+                    "run", "--participant", "P07", "--data", str(data), "--resume", columns=80
+                )
                 answered = 1
                 continue
             child.sendline("1")
@@ -151,6 +158,12 @@ def test_an_experimenter_at_the_prompt(tmp_path: Path) -> None:
     assert '"status": "complete"' in (session / "session.json").read_text()
     assert "Evaluation: named their own handover in" in end and "Session length" in end
     assert "why it stopped" in end
+    # at 80 columns the end table is whole: its lines fit, no cell is cut (…), every row there
+    table = end[end.index("Tuned handover") : end.index("Evaluation: named")]
+    assert max(len(line.rstrip()) for line in table.splitlines()) <= 80, table
+    assert "…" not in table, table
+    for label in ("Speed (v_max)", "Distance (x)", "Side (y)", "Height (z)", "Grip (f_min)"):
+        assert label in " ".join(table.split()), table
     text = "".join(screen)
     evaluation_screen = text[text.index("Evaluation ·") : text.index("Tuned handover")]
     assert not [m.group(0) for m in LEAKS.finditer(evaluation_screen)], evaluation_screen
