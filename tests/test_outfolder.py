@@ -133,7 +133,8 @@ def test_matplotlib_writes_nothing_under_home(tmp_path: Path) -> None:
 def test_matplotlib_folder_is_this_users_own(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    monkeypatch.delenv("MPLCONFIGDIR", raising=False)
+    monkeypatch.setenv("MPLCONFIGDIR", "")  # restored (or removed) after the test
+    monkeypatch.delenv("MPLCONFIGDIR")
     monkeypatch.setattr("tempfile.tempdir", str(tmp_path))
     shared = tmp_path / f"opto-matplotlib-{os.getuid()}"
     shared.mkdir(mode=0o777)
