@@ -5,8 +5,8 @@ The corpus: every table (the six session tables and questionnaires.csv) × each 
 columns × a 200,000-character field with a comma, a quote and a line break in it, written by
 opto's writer (cut to its limit, with a mark) and by another writer (read back whole), read by
 `storage` and, for the tables the analysis reads, by the analysis loader; then the places text
-enters: a typed note, a `--robot-log` note, a robot server's error message, `--info`, and a
-questionnaire import's cells. `test_the_corpus_size` states its size.
+enters: a typed note, a `--robot-log` note, a robot server's error message, `--info`, a new
+session's `--reason`, and a questionnaire import's cells. `test_the_corpus_size` states its size.
 """
 
 from __future__ import annotations
@@ -192,6 +192,16 @@ def test_an_info_value_beyond_the_limit_is_refused(tmp_path: Path) -> None:
     )
 
 
+def test_a_new_sessions_reason_beyond_the_limit_is_refused(tmp_path: Path) -> None:
+    data, log = tmp_path / "data", ok_log(tmp_path)
+    first = runner.invoke(app, [*manual_args(data, log), "--simulated", "--seed", "1"])
+    assert first.exit_code == 0, first.output
+    again = [*manual_args(data, log), "--simulated", "--seed", "1", "--new-session"]
+    output = one_message(runner.invoke(app, [*again, "--reason", "r" * (TEXT_CHARS + 1)]))
+    assert f"at most {TEXT_CHARS:,}" in output and len(output) < 1000
+    assert [p.name for p in sorted((data / "P01").glob("S*"))] == ["S1"]
+
+
 def export(tmp_path: Path, extra: str, score: str = "4") -> Path:
     rows = ["participant,instrument,item,score,comment"]
     rows += [f"P01,tap,tap_{i:02d},{score},{extra}" for i in range(1, 15)]
@@ -226,6 +236,6 @@ def test_an_import_cell_beyond_the_limit_is_refused_in_one_short_message(tmp_pat
 
 def test_the_corpus_size() -> None:
     """The size the issue's note states: 7 tables, their 20 text columns, two writers (40
-    cases), and 6 places where text enters."""
+    cases), and 7 places where text enters."""
     assert len(TABLES) == 7
     assert len(TEXT_COLUMNS) == 20

@@ -26,6 +26,7 @@ from opto_cli.commands.common import (
 )
 from opto_cli.commands.display import RichDisplay, minutes, summary_table
 from opto_cli.errors import OptoError
+from opto_cli.limits import TEXT_CHARS
 from opto_cli.protocol import Protocol, load_protocol
 from opto_cli.robot import Robot
 from opto_cli.session import (
@@ -272,7 +273,17 @@ def _run(
         keyboard = choices is None and not simulated and sys.stdin.isatty()
         folder = data / participant_id
         if keyboard and new_session and reason is None and storage.session_folders(folder):
-            reason = ask("Why a new session? (recorded in session.json): ").strip()
+            try:
+                reason = ask("Why a new session? (recorded in session.json): ").strip()
+            except EOFError:
+                raise OptoError(
+                    "no reason for the new session (end of input)", hint="Pass --reason '…'."
+                ) from None
+        if reason is not None and len(reason) > TEXT_CHARS:
+            raise OptoError(
+                f"--reason: {len(reason):,} characters; at most {TEXT_CHARS:,}",
+                hint="Say it in fewer words; a longer account belongs in a note (n).",
+            )
         if keyboard and not resume and not unfinished(data / participant_id, kind):
             info = _ask_info(protocol, data, participant_id, info)
         factory = _robot(robot, robot_log, gui, data / participant_id, kind, resume)
