@@ -18,7 +18,6 @@ from typing import Annotated
 
 import typer
 from rich.console import Console
-from rich.markup import escape
 from rich.text import Text
 
 from opto_cli.errors import OptoError
@@ -30,9 +29,28 @@ err_console = Console(stderr=True, highlight=False, markup=False, emoji=False)
 
 def styled(template: str, *values: object) -> Text:
     """`template`'s own markup (`"[bold]{}[/] ok"`), each `{}` filled with a value shown as it
-    is: the only way anything the CLI prints gets a style."""
-    shown = (escape(str(v)) for v in values)
-    return Text.from_markup(template.format(*shown), emoji=False)
+    is: the only way anything the CLI prints gets a style.
+
+    The template is parsed with a private-use character standing in for each value, and each
+    stands-in is then replaced by its value with the style at its place: a value is never
+    parsed, so no bracket or backslash in it can change what is shown."""
+    marks = [chr(0xF0000 + i) for i in range(len(values))]
+    parsed = Text.from_markup(template.format(*marks), emoji=False)
+    out = Text(style=parsed.style)
+    start = 0
+    plain = parsed.plain
+    for at, char in enumerate(plain):
+        if char not in marks:
+            continue
+        out.append_text(parsed[start:at])
+        piece = parsed[at : at + 1]
+        value = Text(str(values[marks.index(char)]), style=piece.style)
+        for span in piece.spans:
+            value.stylize(span.style, 0, len(value))
+        out.append_text(value)
+        start = at + 1
+    out.append_text(parsed[start:])
+    return out
 
 
 def cells(*values: object) -> list[Text]:
