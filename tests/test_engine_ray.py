@@ -57,8 +57,19 @@ def contents(data: Path, participant: str) -> dict[str, Any]:
         keep = [i for i, c in enumerate(rows[0]) if c not in timed]
         out[table] = [[row[i] for i in keep] for row in rows]
     meta = json.loads((info.path / "session.json").read_text())
-    out["session.json"] = {k: v for k, v in meta.items() if k not in WALL_CLOCK | {"session"}}
+    out["session.json"] = {
+        k: without_wall_clock(v) for k, v in meta.items() if k not in WALL_CLOCK | {"session"}
+    }
     return out
+
+
+def without_wall_clock(value: Any) -> Any:
+    """`value` with every wall-clock key dropped, at any depth (`runs` holds a start each)."""
+    if isinstance(value, dict):
+        return {k: without_wall_clock(v) for k, v in value.items() if k not in WALL_CLOCK}
+    if isinstance(value, list):
+        return [without_wall_clock(v) for v in value]
+    return value
 
 
 class FakeRay:
