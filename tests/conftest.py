@@ -5,8 +5,16 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from hypothesis import HealthCheck, settings
 
 from opto_cli.protocol import Protocol, load_protocol
+
+# No property test is a timed test: on a shared or loaded machine an example may take seconds,
+# and hypothesis's default 200 ms deadline would fail it for the machine's load, not the code.
+settings.register_profile(
+    "opto", deadline=None, suppress_health_check=[HealthCheck.too_slow], print_blob=True
+)
+settings.load_profile("opto")
 
 ROOT = Path(__file__).resolve().parent.parent
 PROTOCOL = ROOT / "protocols" / "handover.toml"
