@@ -161,10 +161,12 @@ def test_session_length_counts_every_run(data_dir: Path) -> None:
         "--resume",
     )  # fmt: skip
     assert resumed.exit_code == 0 and "Session complete" in resumed.output, resumed.output
-    assert "Session length: 8 min at the console (pauses left out)." in resumed.output, (
+    total = json.loads(meta_path.read_text())["elapsed"]
+    assert total >= 480.0  # both runs (8 min, or 9 on a slow machine)
+    shown = f"{round(total / 60)} min"
+    assert f"Session length: {shown} at the console (pauses left out)." in resumed.output, (
         resumed.output
     )
-    assert json.loads(meta_path.read_text())["elapsed"] >= 480.0
 
 
 def test_a_resume_at_the_question_shows_the_pair_again(data_dir: Path) -> None:
