@@ -19,6 +19,7 @@ import typer
 from typer import _click  # typer's own click: the types its group methods take
 from typer.core import TyperCommand, TyperGroup, TyperOption
 
+import opto_cli
 from opto_cli import __version__
 
 COMMANDS: dict[str, str] = {
@@ -176,6 +177,7 @@ def main(
 
 def run() -> None:
     """The `opto` console script: the app, quiet when its output is closed (`opto … | head`)."""
+    opto_cli.HOLD_SIGNALS_AT_EXIT = True
     try:
         app()
     except BrokenPipeError:

@@ -23,6 +23,7 @@ from pathlib import Path
 from types import FrameType
 from typing import Any
 
+import opto_cli
 from opto_cli import __version__, participant, storage
 from opto_cli.answers import GATE_PROMPT, Answer, Answers, SimulatedAnswers
 from opto_cli.decimals import fmt, parse
@@ -1388,8 +1389,9 @@ class StopSignals:
         return self
 
     def __exit__(self, *exc: object) -> None:
+        hold = self.stopping and opto_cli.HOLD_SIGNALS_AT_EXIT
         for sig, old in self._previous.items():
-            signal.signal(sig, old)
+            signal.signal(sig, signal.SIG_IGN if hold else old)
         self._previous.clear()
 
 

@@ -196,3 +196,26 @@ def test_a_pause_that_could_not_be_recorded_does_not_say_saved(
     assert CLAIM not in outcome.message
     assert "could not be recorded" in outcome.message and "No space left" in outcome.message
     assert outcome.status == storage.read_meta(outcome.info.path)["status"] == "running"
+
+
+@pytest.mark.parametrize("console_script", [True, False], ids=["opto", "in process"])
+def test_once_stopped_the_console_script_ignores_signals_to_its_end(
+    monkeypatch: pytest.MonkeyPatch, console_script: bool
+) -> None:
+    """The window after the guard and before the process ends: a SIGTERM there would kill an
+    `opto` whose pause was saved (exit 143, not 3). In process the handlers found are restored."""
+    import opto_cli
+
+    monkeypatch.setattr(opto_cli, "HOLD_SIGNALS_AT_EXIT", console_script)
+    before = {sig: signal.getsignal(sig) for sig in session.STOP_SIGNALS}
+    try:
+        with session.StopSignals() as guard:
+            guard.hold()
+        after = {sig: signal.getsignal(sig) for sig in session.STOP_SIGNALS}
+        assert after == ({sig: signal.SIG_IGN for sig in before} if console_script else before)
+        with session.StopSignals():  # a session that did not stop leaves them as they were
+            pass
+        assert {sig: signal.getsignal(sig) for sig in session.STOP_SIGNALS} == after
+    finally:
+        for sig, handler in before.items():
+            signal.signal(sig, handler)
