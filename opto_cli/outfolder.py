@@ -94,8 +94,14 @@ def quiet_matplotlib() -> None:
     this user; a folder of that name someone else owns is not used: a fresh one is made)."""
     if os.environ.get("MPLCONFIGDIR"):
         return
+    os.environ["MPLCONFIGDIR"] = str(private_temp_folder("opto-matplotlib-"))
+
+
+def private_temp_folder(prefix: str) -> Path:
+    """`<tmp>/<prefix><uid>`, made private to this user; when a folder of that name is not
+    this user's alone (another owner, a link, group- or world-writable) a fresh one is made."""
     uid = os.getuid() if hasattr(os, "getuid") else 0
-    folder = Path(tempfile.gettempdir()) / f"opto-matplotlib-{uid}"
+    folder = Path(tempfile.gettempdir()) / f"{prefix}{uid}"
     with contextlib.suppress(FileExistsError):
         folder.mkdir(mode=0o700)
     try:
@@ -103,6 +109,4 @@ def quiet_matplotlib() -> None:
         ours = stat.S_ISDIR(info.st_mode) and info.st_uid == uid and not info.st_mode & 0o022
     except OSError:
         ours = False
-    if not ours:
-        folder = Path(tempfile.mkdtemp(prefix="opto-matplotlib-"))
-    os.environ["MPLCONFIGDIR"] = str(folder)
+    return folder if ours else Path(tempfile.mkdtemp(prefix=prefix))

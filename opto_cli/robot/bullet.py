@@ -13,12 +13,12 @@ import contextlib
 import ctypes
 import importlib
 import os
-import stat
 import sys
-import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from types import ModuleType
+
+from opto_cli.outfolder import private_temp_folder
 
 WINDOW_LOG = "pybullet-window.log"
 
@@ -71,18 +71,7 @@ def window_log() -> Path:
     """Where the pybullet window's own output goes: `<tmp>/opto-<uid>/pybullet-window.log`,
     appended to, one header line per window (nothing is written under ~). A folder of that
     name that is not this user's alone is not used: a fresh private one is made."""
-    uid = os.getuid() if hasattr(os, "getuid") else 0
-    folder = Path(tempfile.gettempdir()) / f"opto-{uid}"
-    with contextlib.suppress(FileExistsError):
-        folder.mkdir(mode=0o700)
-    try:
-        info = folder.lstat()
-        ours = stat.S_ISDIR(info.st_mode) and info.st_uid == uid and not info.st_mode & 0o022
-    except OSError:
-        ours = False
-    if not ours:
-        folder = Path(tempfile.mkdtemp(prefix="opto-"))
-    return folder / WINDOW_LOG
+    return private_temp_folder("opto-") / WINDOW_LOG
 
 
 @contextlib.contextmanager

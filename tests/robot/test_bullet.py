@@ -5,6 +5,7 @@ from __future__ import annotations
 import os
 import subprocess
 import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -49,7 +50,7 @@ def test_the_windows_c_output_goes_to_the_log_and_the_console_stays(tmp_path: Pa
 def test_the_log_lives_in_a_private_temporary_folder(
     tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    monkeypatch.setattr(bullet.tempfile, "tempdir", str(tmp_path))
+    monkeypatch.setattr(tempfile, "tempdir", str(tmp_path))
     log = bullet.window_log()
     assert log == tmp_path / f"opto-{os.getuid()}" / "pybullet-window.log"
     assert log.parent.stat().st_mode & 0o777 == 0o700
