@@ -111,6 +111,29 @@ def check_inputs(params: HandoverParams, person: PersonTiming) -> None:
         raise OptoError(f"person.{exc.key}: {exc.expected}") from None
 
 
+def grasp_where_it_is(
+    p: Any, c: int, sc: scene.Scene, tip: Any, obj_pos: Any, obj_orn: Any
+) -> tuple[int, Any, Any]:
+    """Fix the object to the tool as they stand (the gripper closed on it): the constraint and
+    the object's pose in the tool's frame."""
+    inv_pos, inv_orn = p.invertTransform(tip[4], tip[5])
+    rel_pos, rel_orn = p.multiplyTransforms(inv_pos, inv_orn, obj_pos, obj_orn)
+    grasp = p.createConstraint(
+        sc.robot,
+        sc.tip,
+        sc.object,
+        -1,
+        p.JOINT_FIXED,
+        (0, 0, 0),
+        rel_pos,
+        (0, 0, 0),
+        rel_orn,
+        (0, 0, 0, 1),
+        physicsClientId=c,
+    )
+    return int(grasp), rel_pos, rel_orn
+
+
 def _reverse(plan: Plan) -> Plan:
     return Plan(
         s=plan.length - plan.s[::-1],
@@ -503,23 +526,7 @@ class _Handover:
             self.hold(r._descend[0][-1], round(r.config.pick_delay / self.dt))
         tip = p.getLinkState(sc.robot, sc.tip, computeForwardKinematics=1, physicsClientId=c)
         obj_pos, obj_orn = p.getBasePositionAndOrientation(sc.object, physicsClientId=c)
-        inv_pos, inv_orn = p.invertTransform(tip[4], tip[5])
-        rel_pos, rel_orn = p.multiplyTransforms(inv_pos, inv_orn, obj_pos, obj_orn)
-        grasp = int(
-            p.createConstraint(
-                sc.robot,
-                sc.tip,
-                sc.object,
-                -1,
-                p.JOINT_FIXED,
-                (0, 0, 0),
-                rel_pos,
-                (0, 0, 0),
-                rel_orn,
-                (0, 0, 0, 1),
-                physicsClientId=c,
-            )
-        )
+        grasp, rel_pos, rel_orn = grasp_where_it_is(p, c, sc, tip, obj_pos, obj_orn)
         self.constraints.append(grasp)
         if self.fast:
             self.carried = (rel_pos, rel_orn)

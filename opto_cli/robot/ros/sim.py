@@ -46,6 +46,7 @@ from opto_cli.robot.sim import (
     PERSON_REACH,
     PLACE_HEIGHT,
     _hand_path,
+    grasp_where_it_is,
 )
 from opto_cli.robot.types import PersonTiming, RobotConfig
 
@@ -260,23 +261,7 @@ class SimArm:
                     f"the gripper closed {gap * 1000:.0f} mm from the object: nothing grasped"
                 )
             else:
-                inv_pos, inv_orn = p.invertTransform(tip[4], tip[5])
-                rel_pos, rel_orn = p.multiplyTransforms(inv_pos, inv_orn, obj_pos, obj_orn)
-                self.grasp = int(
-                    p.createConstraint(
-                        sc.robot,
-                        sc.tip,
-                        sc.object,
-                        -1,
-                        p.JOINT_FIXED,
-                        (0, 0, 0),
-                        rel_pos,
-                        (0, 0, 0),
-                        rel_orn,
-                        (0, 0, 0, 1),
-                        physicsClientId=c,
-                    )
-                )
+                self.grasp = grasp_where_it_is(p, c, sc, tip, obj_pos, obj_orn)[0]
         elif not closing and self.grasp >= 0:
             p.removeConstraint(self.grasp, physicsClientId=c)
             self.grasp = -1
