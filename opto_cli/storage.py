@@ -20,12 +20,11 @@ from collections.abc import Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 from opto_cli.decimals import parse
 from opto_cli.errors import OptoError
 from opto_cli.limits import ANSWER_CHARS, TEXT_CHARS, csv_reader, cut
-from opto_cli.protocol import Protocol
 from opto_cli.vocab import (
     ACTIVITIES,
     EVENTS_TABLE,
@@ -41,6 +40,9 @@ from opto_cli.vocab import (
     STATUSES,
     TABLES,
 )
+
+if TYPE_CHECKING:  # only a type here: listing sessions (`opto sessions`) never loads a protocol
+    from opto_cli.protocol import Protocol
 
 _ID = PARTICIPANT_ID
 _SESSION = SESSION_ID

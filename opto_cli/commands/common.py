@@ -6,6 +6,9 @@ is ever parsed as rich markup (or emoji codes). The consoles parse none (`markup
 `emoji=False`), so any plain string prints as it is, in a line, a table cell, a title, a rule
 or a prompt; styles come only from `styled`, whose template is written here in the code and
 whose values are escaped before the template is parsed.
+
+rich is imported at the first use of a console or a styled text, not with this module: a
+command that prints only plain lines (`opto protocol validate`) starts without it.
 """
 
 from __future__ import annotations
@@ -14,17 +17,41 @@ import errno
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
-from rich.console import Console
-from rich.text import Text
 
 from opto_cli.errors import OptoError
 from opto_cli.shell import as_typed
 
-console = Console(highlight=False, soft_wrap=True, markup=False, emoji=False)
-err_console = Console(stderr=True, highlight=False, markup=False, emoji=False)
+if TYPE_CHECKING:
+    from rich.console import Console
+    from rich.text import Text
+
+    console: Console
+    """What commands print: no markup, no emoji, soft-wrapped."""
+    err_console: Console
+    """Errors, on stderr."""
+else:
+
+    def __getattr__(name: str) -> object:
+        """`console` and `err_console`, made at their first use (`_console`)."""
+        if name in ("console", "err_console"):
+            return _console(name)
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+
+
+def _console(name: str) -> Console:
+    """The console `name` (`console` or `err_console`): both are made, and rich imported, the
+    first time either is asked for; then they are this module's attributes."""
+    made = globals()
+    if "console" not in made:
+        from rich.console import Console
+
+        made["console"] = Console(highlight=False, soft_wrap=True, markup=False, emoji=False)
+        made["err_console"] = Console(stderr=True, highlight=False, markup=False, emoji=False)
+    chosen: Console = made[name]
+    return chosen
 
 
 def styled(template: str, *values: object) -> Text:
@@ -34,6 +61,8 @@ def styled(template: str, *values: object) -> Text:
     The template is parsed with a private-use character standing in for each value, and each
     stands-in is then replaced by its value with the style at its place: a value is never
     parsed, so no bracket or backslash in it can change what is shown."""
+    from rich.text import Text
+
     marks = [chr(0xF0000 + i) for i in range(len(values))]
     parsed = Text.from_markup(template.format(*marks), emoji=False)
     out = Text(style=parsed.style)
@@ -55,12 +84,16 @@ def styled(template: str, *values: object) -> Text:
 
 def cells(*values: object) -> list[Text]:
     """A table row's cells, each shown as it is (a `Text` passes through with its style)."""
+    from rich.text import Text
+
     return [v if isinstance(v, Text) else Text(str(v)) for v in values]
 
 
 def ask(prompt: str) -> str:
     """A line typed at the console after `prompt` (shown as it is)."""
-    return console.input(Text(prompt))
+    from rich.text import Text
+
+    return _console("console").input(Text(prompt))
 
 
 DataOption = Annotated[
@@ -80,9 +113,10 @@ ProtocolOption = Annotated[
 
 def fail(message: str, hint: str | None = None) -> typer.Exit:
     """Print an error the way every command does and return the exit to raise."""
-    err_console.print(styled("[bold red]Error:[/] {}", message), soft_wrap=True)
+    err = _console("err_console")
+    err.print(styled("[bold red]Error:[/] {}", message), soft_wrap=True)
     if hint:  # a command it names, as it works in this shell (`.venv/bin/opto …`)
-        err_console.print(as_typed(hint), soft_wrap=True)
+        err.print(as_typed(hint), soft_wrap=True)
     return typer.Exit(2)
 
 

@@ -1,18 +1,28 @@
-"""`opto protocol`: check, summarise and walk a study protocol without a robot."""
+"""`opto protocol`: check, summarise and walk a study protocol without a robot.
+
+Each command imports what it alone needs when it runs (rich's tables for `show` and `trace`,
+the walk for `trace`), so that `validate`, which prints one plain line, starts without them.
+"""
 
 from __future__ import annotations
 
 import json
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
-from rich.table import Table
 
-from opto_cli import oa, trace
-from opto_cli.commands.common import ProtocolOption, console, styled, user_errors
+from opto_cli import oa
+from opto_cli.commands import common
+from opto_cli.commands.common import ProtocolOption, styled, user_errors
 from opto_cli.decimals import fmt
 from opto_cli.protocol import Protocol, load_protocol
+
+if TYPE_CHECKING:
+    from rich.table import Table
+
+Ranges = dict[str, tuple[int, int]]
+"""Each tuned parameter's fewest and most comparisons (`Protocol.comparison_range`)."""
 
 
 def register(app: typer.Typer) -> None:
@@ -55,16 +65,18 @@ def show(
     """
     with user_errors():
         protocol = load_protocol(file)
+    console = common.console
+    ranges = {name: protocol.comparison_range(name) for name in protocol.order}
     console.print(
         styled("[bold]{}[/]  ({}, sha256 {})", protocol.title, protocol.path, protocol.sha256[:12])
     )
-    console.print(_parameter_table(protocol))
+    console.print(_parameter_table(protocol, ranges))
     console.print(
         styled("[bold]Read aloud[/] (what the experimenter tells the participant is tuned):")
     )
     for name in protocol.order:
         console.print(f"  {protocol.parameters[name].label}: {protocol.parameters[name].say}")
-    console.print(_phase_table(protocol))
+    console.print(_phase_table(protocol, ranges))
 
 
 def trace_command(
@@ -89,6 +101,10 @@ def trace_command(
 
     Example: opto protocol trace v_max --ideal 0.2 --reading printed
     """
+    from rich.table import Table
+
+    from opto_cli import trace
+
     with user_errors():
         protocol = load_protocol(protocol_file)
         walk = trace.trace(protocol, parameter, reading=reading, choices=choices, ideal=ideal)
@@ -107,9 +123,9 @@ def trace_command(
     table.add_column("chosen", justify="right")
     for i, c in enumerate(walk.state.history, start=1):
         table.add_row(str(i), fmt(c.option_1), fmt(c.option_2), str(c.choice), fmt(c.chosen))
-    console.print(table)
+    common.console.print(table)
     state = walk.state
-    console.print(
+    common.console.print(
         styled(
             "tuned {} = [bold]{}[/] {} after {} comparisons ({})",
             walk.parameter,
@@ -121,14 +137,16 @@ def trace_command(
     )
 
 
-def _parameter_table(protocol: Protocol) -> Table:
+def _parameter_table(protocol: Protocol, ranges: Ranges) -> Table:
+    from rich.table import Table
+
     table = Table(title="Parameters, in tuning order", title_justify="left")
     for col in ("parameter", "label", "min", "step", "max", "unit", "practice", "comparisons"):
         table.add_column(col, justify="right" if col in ("min", "step", "max") else "left")
     names = list(protocol.order) + [n for n in protocol.parameters if n not in protocol.order]
     for name in names:
         p = protocol.parameters[name]
-        lo, hi = protocol.comparison_range(name) if name in protocol.order else (0, 0)
+        lo, hi = ranges.get(name, (0, 0))
         table.add_row(
             name,
             p.label,
@@ -147,9 +165,11 @@ def span(low: int, high: int) -> str:
     return str(low) if low == high else f"{low}–{high}"
 
 
-def _phase_table(protocol: Protocol) -> Table:
-    lo = sum(protocol.comparison_range(n)[0] for n in protocol.order)
-    hi = sum(protocol.comparison_range(n)[1] for n in protocol.order)
+def _phase_table(protocol: Protocol, ranges: Ranges) -> Table:
+    from rich.table import Table
+
+    lo = sum(ranges[n][0] for n in protocol.order)
+    hi = sum(ranges[n][1] for n in protocol.order)
     trials = len(protocol.evaluation.trials)
     moves = ", ".join(f"{t.parameter} {fmt(t.steps)} steps" for t in protocol.evaluation.trials)
     rows = [
