@@ -10,6 +10,7 @@ from dataclasses import dataclass
 from decimal import Decimal
 from typing import Protocol as TypingProtocol
 
+from opto_cli.decimals import fmt
 from opto_cli.plan import AskOwn, AskPair, RunHandover
 from opto_cli.protocol import Protocol
 from opto_cli.robot.types import HandoverResult
@@ -76,3 +77,18 @@ class QuietDisplay:
     def note(self, text: str) -> None: ...
     def tuned(self, parameter: str, value: Decimal, comparisons: int, reason: str) -> None: ...
     def gate(self, title: str, text: str) -> None: ...
+
+
+def shown(name: str, value: Decimal, protocol: Protocol) -> str:
+    """A parameter's value as the experimenter reads it: with its unit, and the side as the
+    participant's left or right (`-0.2 m (participant's left)`)."""
+    p = protocol.parameters.get(name)
+    unit = p.unit if p is not None else ""
+    return f"{fmt(value)} {unit}".rstrip() + (side_words(value) if name == "y" else "")
+
+
+def side_words(value: Decimal) -> str:
+    """` (centre)`, ` (participant's right)` (y > 0) or ` (participant's left)`."""
+    if value == 0:
+        return " (centre)"
+    return " (participant's " + ("right" if value > 0 else "left") + ")"

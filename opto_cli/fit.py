@@ -11,12 +11,16 @@ scale is the paper's SD (a mean's term is below 1 exactly when the simulated mea
 the paper's mean ± SD, the band `opto simulate replicate` checks) or, for a share the paper
 reports without one, the binomial SD at the paper's count.
 
-The search is a coordinate search over a grid per fitted part (`FIT_PARTS`): each part in
-turn is set to the best of `points` values across its span, with the others held; then the
-spans shrink by half around the best values, for `rounds` rounds. The same people (seeds) are
-used for every candidate (common random numbers), which makes the loss a step function of
-the parts: simplex and gradient methods (scipy's Nelder–Mead, L-BFGS) stop on its first flat
-step; a grid does not care.
+The search is a coordinate search over a grid per fitted part (`FIT_PARTS`): it starts from
+the middle of every part's span (not from the protocol's values), each part in turn is set to
+the best of `points` values across its span, with the others held; then the spans shrink by
+half around the best values, for `rounds` rounds. The same people (seeds) are used for every
+candidate (common random numbers), which makes the loss a step function of the parts: simplex
+and gradient methods (scipy's Nelder–Mead, L-BFGS) stop on its first flat step; a grid does not
+care. The result is the search's end or, when they are better (lower loss, or equal), the
+protocol's own values. So a fit depends on the protocol's other parts, the seed, the people,
+the rounds and the points, never on the values it replaces, and its result is a fixed point:
+the same command on the protocol it wrote gives back exactly the values it wrote.
 
 What it does not fit: the robot-side parts (per-handover failure rates, which are the paper's
 counts; the reset time and the fluency effects), whose targets need the simulated Sawyer and
@@ -25,6 +29,7 @@ are checked by `opto simulate replicate`.
 
 from __future__ import annotations
 
+import contextlib
 import datetime as dt
 import math
 import os
@@ -227,7 +232,8 @@ def loss(figures: Mapping[str, float]) -> float:
 
 @dataclass(frozen=True)
 class FitResult:
-    """Where the search ended: the values, their figures and loss, and the start's."""
+    """What the fit gives: the values, their figures and loss, and the protocol's values (the
+    `start_*` fields, shown as "before") with theirs."""
 
     values: Mapping[str, float]
     figures: Mapping[str, float]
@@ -239,6 +245,11 @@ class FitResult:
     people: int
     seed: int
     rounds: int
+    kept: bool = False
+    """The protocol's own values were at least as good as the search's end, and are kept."""
+    search_values: Mapping[str, float] | None = None
+    """Where the search from mid-span ended (the values, when not kept)."""
+    search_loss: float = math.nan
 
 
 def fit(
@@ -252,7 +263,7 @@ def fit(
     pool: Pool | None = None,
     progress: Callable[[str, float, float], None] | None = None,
 ) -> FitResult:
-    """The coordinate search (module docstring) from the protocol's values.
+    """The coordinate search (module docstring): from mid-span, against the protocol's values.
 
     `parts` limits which parts move (default: all of `FIT_PARTS`); `progress(part, value,
     loss)` sees every candidate tried.
@@ -287,8 +298,13 @@ def fit(
 
     start = {k: round(v, PARTS[k].decimals) for k, v in current(base).items()}
     start_figs, start_loss = evaluate(start)
-    best = dict(start)
-    best_loss = start_loss
+    # the search starts mid-span, so what the protocol holds cannot steer it (module docstring)
+    middle = {
+        name: round((PARTS[name].low + PARTS[name].high) / 2, PARTS[name].decimals)
+        for name in chosen
+    }
+    best = {**start, **middle}
+    _, best_loss = evaluate(best)
     spans = {name: PARTS[name].high - PARTS[name].low for name in chosen}
     for _ in range(rounds):
         for name in chosen:
@@ -307,9 +323,25 @@ def fit(
                 if trial_loss < best_loss - 1e-12:
                     best, best_loss = trial, trial_loss
             spans[name] /= 2
+    searched, search_loss = best, best_loss
+    kept = start_loss <= best_loss
+    if kept:
+        best, best_loss = start, start_loss
     figs, _ = evaluate(best)
     return FitResult(
-        best, figs, best_loss, start, start_figs, start_loss, evaluations, people, seed, rounds
+        best,
+        figs,
+        best_loss,
+        start,
+        start_figs,
+        start_loss,
+        evaluations,
+        people,
+        seed,
+        rounds,
+        kept,
+        searched,
+        search_loss,
     )
 
 
@@ -330,7 +362,11 @@ def protocol_values(values: Mapping[str, float], protocol: Protocol) -> dict[str
 
 def note(result: FitResult, when: dt.date, source: Path | None = None) -> str:
     """The `# fitted …` line the protocol keeps under each fitted table: the command that
-    gives these values again (its input file is the start; the same seed, the same people)."""
+    gives these values again (run on the file it wrote, or on its input: the same seed, the same
+    people, the same rounds)."""
+    if source is not None and source.is_absolute():  # as typed from here, when it is below
+        with contextlib.suppress(ValueError):
+            source = source.relative_to(Path.cwd())
     given = f" --protocol {source}" if source is not None else ""
     return (
         f"{when.isoformat()}: opto simulate calibrate --joint --participants {result.people} "

@@ -27,7 +27,7 @@ import opto_cli
 from opto_cli import __version__, participant, storage
 from opto_cli.answers import GATE_PROMPT, Answer, Answers, SimulatedAnswers
 from opto_cli.decimals import fmt, parse
-from opto_cli.display import Display, Progress, QuietDisplay, SessionStart
+from opto_cli.display import Display, Progress, QuietDisplay, SessionStart, shown
 from opto_cli.errors import OptoError
 from opto_cli.limits import TEXT_CHARS, cut
 from opto_cli.plan import (
@@ -811,8 +811,9 @@ class _Runner:
         standing = standing_rows(self.records.choices, name)
         if standing and not any(row["parameter"] == name for row in self.records.tuned):
             row = standing[-1]
-            unit = self.protocol.parameters[name].unit if name in self.protocol.parameters else ""
-            self.display.choice(f"{row['choice']} ({row['chosen']} {unit})")
+            self.display.choice(
+                f"{row['choice']} ({shown(name, parse(row['chosen']), self.protocol)})"
+            )
 
     def _elapsed(self) -> float:
         return self._earlier + time.monotonic() - self._started
@@ -1073,7 +1074,6 @@ class _Runner:
         self._note_gave_up("tuning", step.parameter, step.comparison, None)
         self.display.ask_pair(step, self.protocol, self._progress())
         answer = self.answers.pair(step)
-        p = self.protocol.parameters[step.parameter]
         if answer.text in ("1", "2"):
             choice = int(answer.text)
             chosen = step.option_1 if choice == 1 else step.option_2
@@ -1090,7 +1090,7 @@ class _Runner:
                     answer,
                 ),
             )
-            self.display.choice(f"{choice} ({fmt(chosen)} {p.unit})")
+            self.display.choice(f"{choice} ({shown(step.parameter, chosen, self.protocol)})")
             return True
         if answer.text == "u":
             return self._undo(step, answer)

@@ -8,6 +8,7 @@ import difflib
 import math
 import re
 import statistics
+from dataclasses import replace
 from pathlib import Path
 
 import pytest
@@ -124,3 +125,54 @@ def test_the_fit_is_written_into_the_protocol_and_nothing_else_changes(
     changed = [line[2:] for line in diff if line[:2] in ("- ", "+ ")]
     assert changed and all(re.match(r"(# fitted |[a-z_]+ = [0-9.]+$)", line) for line in changed)
     assert written.parameters == protocol.parameters and written.order == protocol.order
+
+
+def _with(protocol: Protocol, **values: float) -> Protocol:
+    return replace(
+        protocol,
+        population=fit.apply(protocol.population, {**fit.current(protocol.population), **values}),
+    )
+
+
+def test_the_fit_does_not_depend_on_the_values_it_replaces(protocol: Protocol) -> None:
+    """Two protocols that differ only in the fitted parts' values give the same fit: the search
+    starts mid-span, so the README's values come back from its command whatever the file held."""
+    parts = ["recognition_v_max", "p_centre"]
+    a = fit.fit(
+        _with(protocol, recognition_v_max=0.0, p_centre=0.5),
+        150,
+        4,
+        parts=parts,
+        rounds=2,
+        points=5,
+    )
+    b = fit.fit(
+        _with(protocol, recognition_v_max=20.0, p_centre=1.0),
+        150,
+        4,
+        parts=parts,
+        rounds=2,
+        points=5,
+    )
+    assert not a.kept and not b.kept
+    assert a.values == b.values and a.loss == b.loss
+    assert a.start_values != b.start_values
+
+
+def test_a_fit_run_on_what_it_wrote_gives_the_same_values(protocol: Protocol) -> None:
+    """The fixed point: the same command on the fitted protocol returns its values exactly."""
+    parts = ["recognition_v_max", "p_centre"]
+    first = fit.fit(_with(protocol, recognition_v_max=0.0), 150, 4, parts=parts, rounds=2, points=5)
+    again = fit.fit(_with(protocol, **first.values), 150, 4, parts=parts, rounds=2, points=5)
+    assert again.values == first.values
+    assert again.loss == first.loss
+
+
+def test_protocol_values_better_than_the_search_are_kept(protocol: Protocol) -> None:
+    """A protocol fitted on a finer grid (which holds every coarse candidate) is at least as good
+    as a coarse search's end: its values are kept, not replaced by a worse end."""
+    parts = ["p_centre"]
+    fine = fit.fit(_with(protocol, p_centre=0.5), 150, 4, parts=parts, rounds=2, points=5)
+    coarse = fit.fit(_with(protocol, **fine.values), 150, 4, parts=parts, rounds=1, points=2)
+    assert coarse.kept
+    assert coarse.values == fine.values and coarse.loss == fine.loss

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import itertools
 import json
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -217,6 +218,12 @@ def test_values_carry_their_units_and_the_side_is_left_or_right(
     side = [x for x in text.splitlines() if "Side comparison" in x]
     assert side and all("participant's" in x or "(centre)" in x for x in side), side
     assert any("m (participant's left)" in x for x in side), side
+    # the last side choice is read the same way, never as a bare signed value
+    last = [x.split("(last choice: ", 1)[1] for x in side if "(last choice: " in x]
+    chosen = [x for x in last if x[:1] in "12"]
+    assert chosen, side
+    assert all(re.match(r"[12] \(-?[\d.]+ m \((participant's (left|right)|centre)\)\)", x)
+               for x in chosen), chosen  # fmt: skip
 
 
 def test_the_continue_instruction_as_typed_in_this_shell(

@@ -132,9 +132,9 @@ def analyze(
             use=select.parse_use(use),
         )
         for s in study.skipped:
-            err_console.print(f"Skipped {s.what}: {s.problem}", soft_wrap=True)
+            err_console.print(f"Skipped {s.what}: {s.problem}", soft_wrap=False)
         for entry in study.left_out:  # each with its reason
-            err_console.print(f"Left out {entry}", soft_wrap=True)
+            err_console.print(f"Left out {entry}", soft_wrap=False)
         if spss and out is None:
             raise OptoError("--spss writes into the --out folder", hint="Add --out DIR.")
         if participant is not None:
@@ -164,10 +164,10 @@ def analyze(
     if written:
         err_console.print(
             f"Wrote {len(written)} files to {out}: " + ", ".join(p.name for p in written),
-            soft_wrap=True,
+            soft_wrap=False,
         )
     for note in dict.fromkeys(notes):  # each once
-        err_console.print(note, soft_wrap=True)
+        err_console.print(note, soft_wrap=False)
 
 
 def _instruments(path: Path | None) -> Instruments | None:
@@ -183,7 +183,7 @@ def _print_section(section: Section) -> None:
     if not section.columns:
         console.print(styled("[bold]{}[/]", section.title))
         for line in section.lines:
-            console.print(line, soft_wrap=True)
+            console.print(line, soft_wrap=False)
         console.print()
         return
     console.print(styled("[bold]{}[/]", section.title))
@@ -192,7 +192,7 @@ def _print_section(section: Section) -> None:
             console.print()
         console.print(_table(section, group))
     for line in section.lines:
-        console.print(line, soft_wrap=True, style="dim")
+        console.print(line, soft_wrap=False, style="dim")
     console.print()
 
 

@@ -16,7 +16,7 @@ from rich.text import Text
 
 from opto_cli.commands.common import cells, styled
 from opto_cli.decimals import fmt
-from opto_cli.display import Progress, SessionStart
+from opto_cli.display import Progress, SessionStart, shown, side_words
 from opto_cli.plan import AskOwn, AskPair, RunHandover
 from opto_cli.protocol import Protocol
 from opto_cli.robot.types import HandoverResult
@@ -204,21 +204,6 @@ def minutes(seconds: float) -> str:
     """`12 min`, `< 1 min`."""
     whole = round(seconds / 60)
     return "< 1 min" if whole < 1 else f"{whole} min"
-
-
-def shown(name: str, value: Decimal, protocol: Protocol) -> str:
-    """A parameter's value as the experimenter reads it: with its unit, and the side as the
-    participant's left or right (`-0.2 m (participant's left)`)."""
-    p = protocol.parameters.get(name)
-    unit = p.unit if p is not None else ""
-    return f"{fmt(value)} {unit}".rstrip() + (side_words(value) if name == "y" else "")
-
-
-def side_words(value: Decimal) -> str:
-    """` (centre)`, ` (participant's right)` (y > 0) or ` (participant's left)`."""
-    if value == 0:
-        return " (centre)"
-    return " (participant's " + ("right" if value > 0 else "left") + ")"
 
 
 def summary_table(

@@ -574,6 +574,13 @@ def _joint_fit(
             f"{result.values[part.name]:g}",
         )
     console.print(parts)
+    if result.kept:
+        console.print(
+            f"The protocol's own values (loss {result.loss:.3f}) are at least as good as where "
+            f"the search from mid-span ended (loss {result.search_loss:.3f}): they are kept, so "
+            "this command on this file gives them back exactly.",
+            markup=False,
+        )
     if out is not None:
         _mkdir(out)
         path = out / "fit.csv"

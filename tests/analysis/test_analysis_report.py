@@ -107,10 +107,15 @@ def test_terminal_tables(fixture_stats: dict[str, Any]) -> None:
 def test_at_80_columns_every_table_column_is_whole() -> None:
     """A table too wide for the terminal is split (the row labels repeated), never cut."""
     args = ["analyze", str(STUDY), "--protocol", str(STUDY_PROTOCOL)]
-    narrow = runner.invoke(app, args, env={"COLUMNS": "80"}).stdout
+    narrow_run = runner.invoke(app, args, env={"COLUMNS": "80"})
+    narrow = narrow_run.stdout
     wide = runner.invoke(app, args, env={"COLUMNS": "250"}).stdout
     tables = [line for line in narrow.splitlines() if "  " in line.strip()]  # not prose
     assert tables and max(len(line) for line in tables) <= 80
+    # the prose too: the notes under each table and on stderr wrap at the terminal's width
+    prose = [*narrow.splitlines(), *narrow_run.stderr.splitlines()]
+    assert max(len(line) for line in prose) <= 80, max(prose, key=len)
+    assert max(len(line) for line in wide.splitlines()) > 80  # the fixture's notes are long
     assert "…" not in narrow
     cells = {cell for line in wide.splitlines() if "  " in line for cell in line.split("  ")}
     cells = {c.strip() for c in cells if c.strip() and len(c.strip()) < 40}
