@@ -23,7 +23,7 @@ import atexit
 import tempfile
 import time
 import traceback
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass, field, replace
@@ -183,68 +183,144 @@ def run_cohort(
     sessions of another run (seed, protocol, participant model) is refused before anything
     runs (`check_folder`; `how` names the run in the message).
     """
+    (results,) = run_cohorts(
+        protocol,
+        [Cohort(data_dir, list(cohort), how)],
+        workers=workers,
+        on_result=on_result,
+        runner=runner,
+        engine=engine,
+        work=work,
+    )
+    return results
+
+
+@dataclass(frozen=True)
+class Cohort:
+    """One cohort of a sweep: its data folder, its members, and how the run names it."""
+
+    data_dir: Path
+    members: list[Member]
+    how: str = ""
+
+
+def run_cohorts(
+    protocol: Protocol,
+    cohorts: Sequence[Cohort],
+    *,
+    workers: int,
+    on_result: Callable[[MemberResult], None] | None = None,
+    on_cohort: Callable[[int, list[MemberResult]], None] | None = None,
+    runner: Callable[[Protocol, Path, Member], MemberResult] = run_member,
+    engine: Engine | None = None,
+    work: Callable[[Protocol, Member], tuple[MemberResult, SessionRows | None]] | None = None,
+) -> list[list[MemberResult]]:
+    """`run_cohort` for several cohorts at once, in one pool of workers (or one Ray session).
+
+    Every folder is checked before anything runs. The workers, and the simulated robot each
+    keeps (`kept_robot`), last the whole sweep: a cohort's start costs no new processes, and
+    no worker waits for the last session of a cohort while the next cohort's are queued.
+    `on_cohort(k, results)` hears each cohort as soon as all its members are done (in the
+    driver, while the workers go on with the next cohorts: a power run analyses there).
+    Members are queued in cohort order, so cohorts finish about in order.
+    """
     if workers < 1:
         raise OptoError(f"--workers must be at least 1, got {workers}")
-    cohort = list(cohort)
-    check_folder(protocol, data_dir, cohort, how)
+    for c in cohorts:
+        check_folder(protocol, c.data_dir, c.members, c.how)
     engine = engine or Engine("process", workers)
-    results: dict[str, MemberResult] = {}
-    order: list[str] = []
-    pending: list[Member] = []
+    results: dict[tuple[int, str], MemberResult] = {}
+    left = [len(c.members) for c in cohorts]
+    pending: list[Job] = []
 
-    def record(result: MemberResult) -> None:
-        results[result.participant] = result
+    def record(job: Job, result: MemberResult) -> None:
+        results[(job.cohort, result.participant)] = result
         if on_result:
             on_result(result)
+        left[job.cohort] -= 1
+        if left[job.cohort] == 0 and on_cohort:
+            on_cohort(job.cohort, collect(job.cohort))
 
-    for member in cohort:
-        order.append(member.participant)
-        done = completed_session(data_dir, member.participant)
-        if done is None:
-            pending.append(member)
-        else:
-            record(MemberResult(member.participant, member.seed, "skipped", session=str(done.path)))
+    def collect(k: int) -> list[MemberResult]:
+        return [results[(k, m.participant)] for m in cohorts[k].members]
+
+    for k, c in enumerate(cohorts):
+        for member in c.members:
+            job = Job(k, c.data_dir, member)
+            done = completed_session(c.data_dir, member.participant)
+            if done is None:
+                pending.append(job)
+            else:
+                record(
+                    job,
+                    MemberResult(
+                        member.participant, member.seed, "skipped", session=str(done.path)
+                    ),
+                )
+    for k, c in enumerate(cohorts):
+        if not c.members and on_cohort:
+            on_cohort(k, [])
     if pending and engine.name == "ray":
-        _run_ray(protocol, data_dir, pending, engine, record, work or run_in_memory)
+        _run_ray(protocol, pending, engine, record, work or run_in_memory)
     elif pending:
-        for member in pending:
+        for job in list(pending):
             try:
-                abort_unfinished(data_dir / member.participant, torn_only=True)
+                abort_unfinished(job.data_dir / job.member.participant, torn_only=True)
             except OptoError as exc:
-                record(_failed(member, exc))
-        pending = [m for m in pending if m.participant not in results]
-        _run_processes(protocol, data_dir, pending, workers, record, runner)
-    return [results[p] for p in order]
+                record(job, _failed(job.member, exc))
+        pending = [j for j in pending if (j.cohort, j.member.participant) not in results]
+        _run_processes(protocol, pending, workers, record, runner)
+    return [collect(k) for k in range(len(cohorts))]
+
+
+@dataclass(frozen=True)
+class Job:
+    """One member to run: which cohort (its index in the sweep) and where its data goes."""
+
+    cohort: int
+    data_dir: Path
+    member: Member
+
+    @property
+    def key(self) -> str:
+        """The job's name in the Ray try counter: unique in the sweep."""
+        return f"{self.cohort}/{self.member.participant}"
 
 
 def _run_processes(
     protocol: Protocol,
-    data_dir: Path,
-    pending: list[Member],
+    pending: list[Job],
     workers: int,
-    record: Callable[[MemberResult], None],
+    record: Callable[[Job, MemberResult], None],
     runner: Callable[[Protocol, Path, Member], MemberResult],
 ) -> None:
-    suspects: list[Member] = []
+    suspects: list[Job] = []
     if pending:
         with process_pool(min(workers, len(pending))) as pool:
-            futures = {pool.submit(runner, protocol, data_dir, m): m for m in pending}
-            for future in as_completed(futures):
-                member = futures[future]
-                try:
-                    record(future.result())
-                except BrokenProcessPool:
-                    suspects.append(member)
-                except Exception as exc:
-                    record(_failed(member, exc))
+            futures = {pool.submit(runner, protocol, j.data_dir, j.member): j for j in pending}
+            try:
+                for future in as_completed(futures):
+                    job = futures[future]
+                    try:
+                        result = future.result()
+                    except BrokenProcessPool:
+                        suspects.append(job)
+                    except Exception as exc:
+                        record(job, _failed(job.member, exc))
+                    else:
+                        record(job, result)
+            except BaseException:  # Ctrl-C, or a caller's on_cohort that failed: run no more
+                for future in futures:
+                    future.cancel()
+                raise
     if suspects:
         with ThreadPoolExecutor(min(workers, len(suspects))) as threads:
-            isolated = [
-                threads.submit(_isolated, runner, protocol, data_dir, m)
-                for m in sorted(suspects, key=lambda m: m.index)
-            ]
+            isolated = {
+                threads.submit(_isolated, runner, protocol, j.data_dir, j.member): j
+                for j in sorted(suspects, key=lambda j: (j.cohort, j.member.index))
+            }
             for done_future in as_completed(isolated):
-                record(done_future.result())
+                record(isolated[done_future], done_future.result())
 
 
 # --- Ray ------------------------------------------------------------------------------------
@@ -282,21 +358,22 @@ def ray_member(
     member: Member,
     attempts: Any,
     work: Callable[[Protocol, Member], tuple[MemberResult, SessionRows | None]],
+    key: str = "",
 ) -> tuple[MemberResult, SessionRows | None]:
-    """One Ray task: a participant run by `work` in this worker, its try counted first."""
+    """One Ray task: a participant run by `work` in this worker, its try counted first (under
+    `key`, by default the participant's id; a sweep of cohorts names the cohort too)."""
     from opto_cli.engine import import_ray
 
-    attempt = int(import_ray().get(attempts.start.remote(member.participant)))
+    attempt = int(import_ray().get(attempts.start.remote(key or member.participant)))
     result, rows = work(protocol, member)
     return replace(result, attempts=attempt), rows
 
 
 def _run_ray(
     protocol: Protocol,
-    data_dir: Path,
-    pending: list[Member],
+    pending: list[Job],
     engine: Engine,
-    record: Callable[[MemberResult], None],
+    record: Callable[[Job, MemberResult], None],
     work: Callable[[Protocol, Member], tuple[MemberResult, SessionRows | None]],
 ) -> None:
     with ray_session(engine) as ray:
@@ -304,19 +381,20 @@ def _run_ray(
         task = ray.remote(max_retries=MAX_RETRIES, num_cpus=1)(ray_member)
         shared = ray.put(protocol)
 
-        def start(member: Member) -> Any:
-            return task.remote(shared, member, attempts, work)
+        def start(job: Job) -> Any:
+            return task.remote(shared, job.member, attempts, work, job.key)
 
-        for member, ref in ray_completed(ray, start, pending, 2 * ray_cpus(ray)):
-            record(_collect(ray, ref, member, data_dir, attempts))
+        for job, ref in ray_completed(ray, start, pending, 2 * ray_cpus(ray)):
+            record(job, _collect(ray, ref, job, attempts))
 
 
-def _collect(ray: Any, ref: Any, member: Member, data_dir: Path, attempts: Any) -> MemberResult:
-    """A finished task's result, its session written into `data_dir` by this driver."""
+def _collect(ray: Any, ref: Any, job: Job, attempts: Any) -> MemberResult:
+    """A finished task's result, its session written into the job's folder by this driver."""
+    member, data_dir = job.member, job.data_dir
     try:
         got: tuple[MemberResult, SessionRows | None] = ray.get(ref)
     except ray.exceptions.RayError as exc:
-        tries = _tries(ray, attempts, member)
+        tries = _tries(ray, attempts, job.key)
         if isinstance(exc, ray.exceptions.WorkerCrashedError | ray.exceptions.NodeDiedError):
             why = f"its Ray worker died ({tries} {'try' if tries == 1 else 'tries'})"
         else:
@@ -340,9 +418,9 @@ def _collect(ray: Any, ref: Any, member: Member, data_dir: Path, attempts: Any) 
     )
 
 
-def _tries(ray: Any, attempts: Any, member: Member) -> int:
+def _tries(ray: Any, attempts: Any, key: str) -> int:
     try:
-        return int(ray.get(attempts.count.remote(member.participant)))
+        return int(ray.get(attempts.count.remote(key)))
     except Exception:
         return MAX_RETRIES + 1
 

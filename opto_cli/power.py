@@ -206,31 +206,46 @@ def run(
     on_cohort: Callable[[int, Path], None] | None = None,
 ) -> dict[str, Any]:
     """K nested cohorts into `out`, each analysed at every size; writes power.json, power.md and
-    power.png and returns power.json's content."""
+    power.png and returns power.json's content.
+
+    Every cohort's sessions run in one pool of workers (`cohort.run_cohorts`: one robot per
+    worker for the whole sweep), and each cohort is analysed here as soon as its last session
+    is done, while the workers go on with the next. A cohort with a failed participant is not
+    analysed; the others are run to the end (their sessions kept) before the error."""
     from opto_cli.analysis.load import load_study
 
     if not 0 < alpha < 1:
         raise OptoError(f"--alpha must lie between 0 and 1, got {alpha}")
     sizes = sorted(set(sizes))
     planned = plan(protocol, out, sizes, cohorts, seed)
-    per_cohort: list[dict[int, dict[str, dict[str, Any]]]] = []
-    for k, (folder, members) in enumerate(planned):
-        how = f"--seed {seed}, cohort {k + 1}"
-        results = cohort.run_cohort(
-            protocol, folder, members, workers=engine.workers, engine=engine, how=how
-        )
+    per_cohort: dict[int, dict[int, dict[str, dict[str, Any]]]] = {}
+    failures: list[str] = []
+
+    def analyse(k: int, results: list[cohort.MemberResult]) -> None:
+        folder, members = planned[k]
         failed = [r for r in results if r.status == "failed"]
         if failed:
-            raise OptoError(
+            failures.append(
                 f"cohort {k + 1} ({folder}): {len(failed)} participant(s) failed, first "
-                f"{failed[0].participant}: {failed[0].error}",
-                hint="Rerun the same command: complete sessions are kept, the rest run again.",
+                f"{failed[0].participant}: {failed[0].error}"
             )
+            return
         study = load_study(folder)
         ids = [m.participant for m in members]
-        per_cohort.append({n: outcomes(subset(study, ids[:n]), alpha) for n in sizes})
+        per_cohort[k] = {n: outcomes(subset(study, ids[:n]), alpha) for n in sizes}
         if on_cohort:
             on_cohort(k, folder)
+
+    sweep = [
+        cohort.Cohort(folder, members, f"--seed {seed}, cohort {k + 1}")
+        for k, (folder, members) in enumerate(planned)
+    ]
+    cohort.run_cohorts(protocol, sweep, workers=engine.workers, engine=engine, on_cohort=analyse)
+    if failures:
+        raise OptoError(
+            "; ".join(failures),
+            hint="Rerun the same command: complete sessions are kept, the rest run again.",
+        )
     report = {
         "sizes": list(sizes),
         "cohorts": cohorts,
@@ -239,7 +254,7 @@ def run(
         "reading": protocol.reading,
         "paper_n": PAPER_N,
         "nested": True,
-        "effects": summarise(per_cohort, sizes),
+        "effects": summarise([per_cohort[k] for k in range(cohorts)], sizes),
     }
     (out / "power.json").write_text(json.dumps(report, indent=2))
     (out / "power.md").write_text(markdown(report))

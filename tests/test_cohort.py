@@ -57,6 +57,56 @@ def test_a_failing_participant_does_not_stop_the_others(protocol, tmp_path) -> N
     assert "process died" in by_id["SIM004"].error
 
 
+def pid_runner(protocol: Protocol, data_dir: Path, member: cohort.Member) -> cohort.MemberResult:
+    """Stands in for a session: says which folder it was given and which process ran it (and
+    leaves a mark there)."""
+    time.sleep(0.05)
+    data_dir.mkdir(parents=True, exist_ok=True)
+    (data_dir / f"{member.participant}.ran").touch()
+    return cohort.MemberResult(
+        member.participant, member.seed, "complete", 0.05, f"{data_dir}|{os.getpid()}"
+    )
+
+
+def test_a_sweep_of_cohorts_runs_in_one_pool_and_hears_each_cohort_once(protocol, tmp_path) -> None:
+    sweep = [
+        cohort.Cohort(tmp_path / f"cohort_{k}", cohort.members(3, 10 + k), f"cohort {k}")
+        for k in range(3)
+    ]
+    heard: list[tuple[int, list[str]]] = []
+    results = cohort.run_cohorts(
+        protocol,
+        sweep,
+        workers=2,
+        runner=pid_runner,
+        on_cohort=lambda k, rs: heard.append((k, [r.participant for r in rs])),
+    )
+    assert sorted(heard) == [(k, ["SIM001", "SIM002", "SIM003"]) for k in range(3)]
+    pids = set()
+    for c, rows in zip(sweep, results, strict=True):
+        assert [r.seed for r in rows] == [m.seed for m in c.members]
+        for r in rows:
+            folder, pid = r.session.split("|")
+            assert folder == str(c.data_dir)
+            pids.add(pid)
+    assert len(pids) <= 2  # 9 sessions, and no new worker for a new cohort
+
+
+def test_a_failing_on_cohort_stops_the_sweep_without_running_the_rest(protocol, tmp_path) -> None:
+    ran: list[int] = []
+
+    def stop(k: int, results: list[cohort.MemberResult]) -> None:
+        ran.append(k)
+        raise RuntimeError("the analysis broke")
+
+    sweep = [cohort.Cohort(tmp_path / f"c{k}", cohort.members(2, k)) for k in range(6)]
+    with pytest.raises(RuntimeError, match="the analysis broke"):
+        cohort.run_cohorts(protocol, sweep, workers=1, runner=pid_runner, on_cohort=stop)
+    assert ran == [0]
+    marks = list(tmp_path.glob("c*/*.ran"))
+    assert 2 <= len(marks) < 6  # the queued cohorts were cancelled, not run to the end
+
+
 def test_bad_sizes_are_refused(protocol, tmp_path) -> None:
     from opto_cli.errors import OptoError
 

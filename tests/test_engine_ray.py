@@ -249,3 +249,25 @@ def test_algorithm_and_calibrate_commands_run_on_ray(ray_local: Any, tmp_path: P
     result = runner.invoke(app, ["simulate", "calibrate", *args])
     assert result.exit_code == 0, result.output
     assert "[participant.recognition]" in result.output
+
+
+def test_a_sweep_of_cohorts_on_ray_counts_each_cohorts_tries_apart(
+    ray_local: Any, protocol: Protocol, tmp_path: Path
+) -> None:
+    """The same ids in two cohorts (SIM001 in each) are two tasks: one try each, each written
+    into its own cohort's folder."""
+    sweep = [cohort.Cohort(tmp_path / f"cohort_{k}", cohort.members(2, k + 1)) for k in range(2)]
+    heard: list[int] = []
+    results = cohort.run_cohorts(
+        protocol,
+        sweep,
+        workers=2,
+        engine=Engine("ray", 2),
+        work=Raises("nobody"),
+        on_cohort=lambda k, rows: heard.append(k),
+    )
+    assert sorted(heard) == [0, 1]
+    for c, rows in zip(sweep, results, strict=True):
+        assert [(r.status, r.attempts) for r in rows] == [("complete", 1)] * 2
+        for r in rows:
+            assert Path(r.session).parent.parent == c.data_dir
