@@ -4,18 +4,28 @@ two-command typer app run the same way.
     .venv/bin/python bench/bench_startup.py [--repeat 7]
 
 Each command runs the real console entry point (`opto_cli.cli:app`) in a fresh interpreter,
---repeat times; the figures are the median wall time and the peak RSS of one more run
-(resource.getrusage(RUSAGE_CHILDREN) in a probe process that runs the command once). The
-baseline of each is the minimal app (`MINIMAL`: two commands, one with an argument and an
-option) run the same way: its `--help` for opto's help, its command with an argument for
-opto's commands (typer 0.29 imports pydantic to coerce any argument, a floor every typer CLI
-pays). The aim (issue 20) is within 1.3× of it; the aim of issue 9 was 1.5× `import typer`,
-still shown.
+--repeat times; the figures are the median CPU time (user + system, the children's rusage) and
+the peak RSS of one more run (resource.getrusage(RUSAGE_CHILDREN) in a probe process that runs
+the command once). The baseline of each is the minimal app (`MINIMAL`: two commands, one with
+an argument and an option) run the same way: its `--help` for opto's help, its command with an
+argument for opto's commands (typer 0.29 imports pydantic to coerce any argument, a floor every
+typer CLI pays). The aim (issue 20) is within 1.3× of it; the aim of issue 9 was 1.5× `import
+typer`, still shown.
+
+Fair on a shared machine: the runs go round-robin (one run of every command, then the next
+round), so a burst of load from elsewhere falls on the baseline and the commands alike, after
+one untimed run of each. opto's modules are compiled to bytecode first (`compileall`, into
+their `__pycache__`, which git ignores), as an installed copy or any checkout run once has
+them: with PYTHONDONTWRITEBYTECODE set (as in some containers) Python would otherwise compile
+opto's source again in every run, while typer's and rich's come compiled from pip.
+`opto sessions` is timed on an empty folder and on the committed fixture study (ten sessions
+of nine participants, every row read and checked).
 """
 
 from __future__ import annotations
 
 import argparse
+import compileall
 import os
 import resource
 import statistics
@@ -47,9 +57,14 @@ app(prog_name="minimal")
 """
 
 
+STUDY = ROOT / "tests" / "fixtures" / "study"
+"""A data folder with sessions in it: the fixture study (nine participants, ten sessions)."""
+
+
 def commands(data: Path) -> list[tuple[str, list[str], list[str]]]:
     """The light commands, as (label, argv after `opto`, the minimal app's counterpart)."""
     command = ["show", "abc", "--n", "2"]
+    study = [("opto sessions STUDY (10 sessions)", ["sessions", str(STUDY)], command)]
     return [
         ("opto --help", ["--help"], ["--help"]),
         ("opto --version", ["--version"], ["--help"]),
@@ -60,7 +75,8 @@ def commands(data: Path) -> list[tuple[str, list[str], list[str]]]:
             ["protocol", "trace", "v_max", "--ideal", "0.2"],
             command,
         ),
-        ("opto sessions DIR", ["sessions", str(data)], command),
+        ("opto sessions DIR (empty)", ["sessions", str(data)], command),
+        *(study if STUDY.is_dir() else []),
     ]
 
 
@@ -69,21 +85,24 @@ CPU = os.environ.get("OPTO_BENCH_CLOCK", "cpu") == "cpu"
 load barely moves them) or wall seconds (OPTO_BENCH_CLOCK=wall)."""
 
 
-def measure(argv: Sequence[str], repeat: int) -> float:
-    """Median seconds of `argv` (CPU or wall, see CPU), run `repeat` times."""
-    times: list[float] = []
+def measure(argvs: Sequence[Sequence[str]], repeat: int) -> list[float]:
+    """Median seconds of each argv (CPU or wall, see CPU), each run `repeat` times, round-robin
+    after one untimed run of each."""
+    times: list[list[float]] = [[] for _ in argvs]
     env = {**os.environ, "COLUMNS": "120"}
-    for _ in range(repeat):
-        before = resource.getrusage(resource.RUSAGE_CHILDREN)
-        start = time.perf_counter()
-        subprocess.run(
-            list(argv), check=True, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=None
-        )
-        wall = time.perf_counter() - start
-        after = resource.getrusage(resource.RUSAGE_CHILDREN)
-        cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
-        times.append(cpu if CPU else wall)
-    return statistics.median(times)
+    for round_ in range(repeat + 1):
+        for argv, runs in zip(argvs, times, strict=True):
+            before = resource.getrusage(resource.RUSAGE_CHILDREN)
+            start = time.perf_counter()
+            subprocess.run(
+                list(argv), check=True, cwd=ROOT, env=env, stdout=subprocess.DEVNULL, stderr=None
+            )
+            wall = time.perf_counter() - start
+            after = resource.getrusage(resource.RUSAGE_CHILDREN)
+            cpu = (after.ru_utime - before.ru_utime) + (after.ru_stime - before.ru_stime)
+            if round_:
+                runs.append(cpu if CPU else wall)
+    return [statistics.median(runs) for runs in times]
 
 
 def peak_rss(argv: Sequence[str]) -> float:
@@ -112,48 +131,48 @@ def main() -> int:
     parser.add_argument("--repeat", type=int, default=7)
     args = parser.parse_args()
     clock = "CPU (user + system)" if CPU else "wall"
+    compileall.compile_dir(ROOT / "opto_cli", quiet=1)
+    load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
     print(
-        f"machine: {os.cpu_count()} cores, Python {sys.version.split()[0]}, {args.repeat} runs, "
-        f"median {clock} time"
+        f"machine: {os.cpu_count()} cores (load average {load}), Python "
+        f"{sys.version.split()[0]}, {args.repeat} runs round-robin, median {clock} time; "
+        "opto's bytecode compiled"
     )
-    baseline_argv = [sys.executable, "-c", "import typer"]
-    base_wall = measure(baseline_argv, args.repeat)
-    base_rss = peak_rss(baseline_argv)
-    print(f"{'command':42} {'time (median)':>14} {'× typer':>8} {'peak RSS':>10}")
-    baseline = 'python -c "import typer"'
-    print(f"{baseline:42} {base_wall * 1000:11.0f} ms {1:8.2f} {base_rss:7.0f} MB")
-    # typer (0.29) coerces every non-flag parameter through pydantic, imported on first use: a
-    # floor for any command with an argument or option, whatever the command imports itself.
-    floor_argv = [sys.executable, "-c", "import typer, typer._adapters"]
-    floor_wall = measure(floor_argv, args.repeat)
-    floor = "import typer + its pydantic coercion"
-    print(
-        f"{floor:42} {floor_wall * 1000:11.0f} ms {floor_wall / base_wall:8.2f} "
-        f"{peak_rss(floor_argv):7.0f} MB"
-    )
-    minimal: dict[tuple[str, ...], float] = {}
-    for rest in (["--help"], ["show", "abc", "--n", "2"]):
-        minimal[tuple(rest)] = measure([sys.executable, "-c", MINIMAL, *rest], args.repeat)
-        label = f"minimal typer app {' '.join(rest)}"
-        print(
-            f"{label:42} {minimal[tuple(rest)] * 1000:11.0f} ms "
-            f"{minimal[tuple(rest)] / base_wall:8.2f}"
-        )
-    print()
-    print(f"{'command':42} {'time (median)':>14} {'× typer':>8} {'× minimal':>10} {'peak RSS':>10}")
-    worst, worst_minimal = 1.0, 1.0
+    minimal_rests = (["--help"], ["show", "abc", "--n", "2"])
     with tempfile.TemporaryDirectory(prefix="opto-bench-") as tmp:
         data = Path(tmp) / "data"
         data.mkdir()
-        for label, rest, counterpart in commands(data):
-            argv = [sys.executable, "-c", ENTRY, *rest]
-            wall = measure(argv, args.repeat)
-            rss = peak_rss(argv)
-            ratio = wall / base_wall
-            versus = wall / minimal[tuple(counterpart)]
-            worst = max(worst, ratio)
-            worst_minimal = max(worst_minimal, versus)
-            print(f"{label:42} {wall * 1000:11.0f} ms {ratio:8.2f} {versus:10.2f} {rss:7.0f} MB")
+        rows = commands(data)
+        argvs = [
+            [sys.executable, "-c", "import typer"],
+            # typer (0.29) coerces every non-flag parameter through pydantic, imported on first
+            # use: a floor for any command with an argument or option.
+            [sys.executable, "-c", "import typer, typer._adapters"],
+            *([sys.executable, "-c", MINIMAL, *rest] for rest in minimal_rests),
+            *([sys.executable, "-c", ENTRY, *rest] for _, rest, _ in rows),
+        ]
+        medians = measure(argvs, args.repeat)
+        rss = [peak_rss(argv) for argv in argvs]
+    base, floor = medians[0], medians[1]
+    minimal = dict(zip((tuple(r) for r in minimal_rests), medians[2:4], strict=True))
+    print(f"{'command':42} {'time (median)':>14} {'× typer':>8} {'peak RSS':>10}")
+    baseline = 'python -c "import typer"'
+    print(f"{baseline:42} {base * 1000:11.0f} ms {1:8.2f} {rss[0]:7.0f} MB")
+    label = "import typer + its pydantic coercion"
+    print(f"{label:42} {floor * 1000:11.0f} ms {floor / base:8.2f} {rss[1]:7.0f} MB")
+    for rest in minimal_rests:
+        label = f"minimal typer app {' '.join(rest)}"
+        took = minimal[tuple(rest)]
+        print(f"{label:42} {took * 1000:11.0f} ms {took / base:8.2f}")
+    print()
+    print(f"{'command':42} {'time (median)':>14} {'× typer':>8} {'× minimal':>10} {'peak RSS':>10}")
+    worst, worst_minimal = 1.0, 1.0
+    for (label, _, counterpart), took, peak in zip(rows, medians[4:], rss[4:], strict=True):
+        ratio = took / base
+        versus = took / minimal[tuple(counterpart)]
+        worst = max(worst, ratio)
+        worst_minimal = max(worst_minimal, versus)
+        print(f"{label:42} {took * 1000:11.0f} ms {ratio:8.2f} {versus:10.2f} {peak:7.0f} MB")
     verdict = "within" if worst_minimal <= AIM_MINIMAL else "over"
     print(
         f"slowest: {worst_minimal:.2f}× the minimal typer app ({verdict} the aim of "

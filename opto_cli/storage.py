@@ -16,7 +16,7 @@ import io
 import json
 import math
 import os
-from collections.abc import Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
@@ -472,6 +472,11 @@ def read_rows(path: Path, table: str) -> list[dict[str, str]]:
         return []
     columns = SCHEMAS[table]
     expected = list(columns)
+    checks = [  # the columns whose cells a test can refuse ("str" takes any text)
+        (index, name, kind, _cell_test(kind))
+        for index, (name, kind) in enumerate(columns.items())
+        if kind.removesuffix("?") != "str"
+    ]
     try:
         with file_path.open(encoding="utf-8", newline="") as handle:
             reader = csv_reader(handle)
@@ -484,11 +489,10 @@ def read_rows(path: Path, table: str) -> list[dict[str, str]]:
                     raise _bad_row(
                         file_path, number, f"{len(cells)} fields, expected {len(expected)}"
                     )
-                row = dict(zip(expected, cells, strict=True))
-                for name, kind in columns.items():
-                    if not _cell_ok(row[name], kind):
-                        raise _bad_row(file_path, number, f"{name} {row[name]!r} is not {kind}")
-                rows.append(row)
+                for index, name, kind, ok in checks:
+                    if not ok(cells[index]):
+                        raise _bad_row(file_path, number, f"{name} {cells[index]!r} is not {kind}")
+                rows.append(dict(zip(expected, cells, strict=True)))
             return rows
     except UnicodeDecodeError:
         raise OptoError(
@@ -505,28 +509,48 @@ def _bad_row(file_path: Path, number: int, what: str) -> OptoError:
     )
 
 
-def _cell_ok(text: str, kind: str) -> bool:
-    """Whether a cell can be what its column's type says (the types of `vocab.SCHEMAS`)."""
+def _cell_test(kind: str) -> Callable[[str], bool]:
+    """Whether a cell can be what its column's type says (the types of `vocab.SCHEMAS`), as one
+    test chosen once per column (`read_rows` checks every cell): `KIND?` also takes an empty
+    cell; str any text, bool true or false, time any non-empty text, int an int, decimal a
+    decimal string (`decimals.parse`), any other type a finite float."""
+    test = _CELL_TESTS.get(kind.removesuffix("?"), _is_float)
     if kind.endswith("?"):
-        if text == "":
-            return True
-        kind = kind[:-1]
-    if kind == "str":
-        return True
-    if kind == "bool":
-        return text in ("true", "false")
-    if kind == "time":
-        return bool(text)
+        return lambda text: text == "" or test(text)
+    return test
+
+
+def _is_int(text: str) -> bool:
     try:
-        if kind == "int":
-            int(text)
-        elif kind == "decimal":
-            parse(text)
-        else:
-            return math.isfinite(float(text))
+        int(text)
     except ValueError:
         return False
     return True
+
+
+def _is_decimal(text: str) -> bool:
+    try:
+        parse(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _is_float(text: str) -> bool:
+    try:
+        return math.isfinite(float(text))
+    except ValueError:
+        return False
+
+
+_CELL_TESTS: dict[str, Callable[[str], bool]] = {
+    "str": lambda text: True,
+    "bool": lambda text: text in ("true", "false"),
+    "time": bool,
+    "int": _is_int,
+    "decimal": _is_decimal,
+    "float": _is_float,
+}
 
 
 def repair(path: Path) -> dict[str, int]:

@@ -113,6 +113,39 @@ def test_a_wrong_header_is_reported(tmp_path: Path) -> None:
         storage.read_rows(w.path, "tuned.csv")
 
 
+GOOD = {"int": "3", "decimal": "0.25", "float": "1.5", "str": "any text", "bool": "true"}
+GOOD["time"] = "2026-01-01T00:00:00+00:00"
+BAD = {
+    "int": ["2.5", "two", ""],
+    "decimal": ["0.2.5", "1e", "nan", "٥", ""],
+    "float": ["inf", "nan", "1.5.2", ""],
+    "bool": ["True", "yes", ""],
+    "time": [""],
+}
+
+
+@pytest.mark.parametrize("table", vocab.TABLES)
+def test_every_column_refuses_a_cell_of_another_type(tmp_path: Path, table: str) -> None:
+    """Each column of each table: a good row reads back; a cell its type refuses is named by
+    row, column and type (an empty cell only where the type is optional, `KIND?`)."""
+    columns = vocab.SCHEMAS[table]
+    good = [GOOD[kind.removesuffix("?")] for kind in columns.values()]
+    folder = tmp_path / "P01" / "S1"
+    folder.mkdir(parents=True)
+    header = ",".join(columns)
+    (folder / table).write_text(f"{header}\n{','.join(good)}\n")
+    assert storage.read_rows(folder, table) == [dict(zip(columns, good, strict=True))]
+    for index, (name, kind) in enumerate(columns.items()):
+        for bad in BAD.get(kind.removesuffix("?"), []):
+            row = [*good[:index], bad, *good[index + 1 :]]
+            (folder / table).write_text(f"{header}\n{','.join(good)}\n{','.join(row)}\n")
+            if bad == "" and kind.endswith("?"):
+                assert storage.read_rows(folder, table)[1][name] == ""
+                continue
+            with pytest.raises(OptoError, match=rf"row 2 \(line 3\): {name} '{bad}' is not"):
+                storage.read_rows(folder, table)
+
+
 def test_the_lock_is_exclusive_and_released(tmp_path: Path) -> None:
     lock = storage.ParticipantLock(tmp_path / "P01")
     with pytest.raises(OptoError, match="in use"):
