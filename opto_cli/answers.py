@@ -1,9 +1,10 @@
 """Who answers the session's questions: the experimenter's keyboard, a file, or a simulation.
 
 Every source speaks the prompt's own syntax: `1`/`2` (a choice, or which handover was the
-participant's own), `r` (show the pair again), `u` (undo the last choice), `p` (pause),
-`?` (help, keyboard only). The session runner logs every answer, so a scripted run resumed with
-the same file skips exactly the answers already in the session.
+participant's own), `0` (no preference between the pair: tuning only, the evaluation asks which
+handover was one's own and takes 1 or 2), `r` (show the pair again), `u` (undo the last choice),
+`p` (pause), `?` (help, keyboard only). The session runner logs every answer, so a scripted run
+resumed with the same file skips exactly the answers already in the session.
 """
 
 from __future__ import annotations
@@ -21,12 +22,20 @@ from opto_cli.limits import SCRIPT_BYTES, UnreadableError, read_input
 from opto_cli.participant import SimulatedParticipant
 from opto_cli.plan import AskOwn, AskPair
 
-VALID = ("1", "2", "r", "u", "p")
-PAIR_PROMPT = "Which did the participant prefer? [1/2]"
+VALID = ("1", "2", "0", "r", "u", "p")
+PAIR_PROMPT = "Which did the participant prefer? [1/2, 0: no preference]"
 OWN_PROMPT = "Which handover was the participant's own? [1/2]"
+NO_PREFERENCE = "0 (no preference)"
+"""How a `0` at a tuning prompt is shown back (the last choice)."""
+OWN_IS_1_OR_2 = (
+    "The evaluation asks which handover was the participant's own: 1 or 2 (no 0: "
+    "if they cannot tell, they guess)."
+)
 HELP = "\n".join(
     [
         "  1 or 2  the participant's answer",
+        "  0       no preference: the two felt the same (tuning; recorded as 0, the",
+        "          previous winner stays; the evaluation takes 1 or 2 only)",
         "  r       show the pair again",
         "  u       undo the last choice",
         "  p       pause (everything is saved; continue later with --resume)",
@@ -156,7 +165,11 @@ class KeyboardAnswers:
         return self._read(PAIR_PROMPT)
 
     def own(self, question: AskOwn) -> Answer:
-        return self._read(OWN_PROMPT)
+        while True:
+            answer = self._read(OWN_PROMPT)
+            if answer.text != "0":
+                return answer
+            self._say(OWN_IS_1_OR_2)
 
     def _read(self, prompt: str) -> Answer:
         started = time.monotonic()
@@ -171,7 +184,7 @@ class KeyboardAnswers:
                     self._say("(end of input: pausing the session)")
                     return Answer("p", None, cause="end of input")
                 self._say("")
-                self._say("Type 1 or 2 (or ? for help); to pause, type p.")
+                self._say("Type 1 or 2, 0 for no preference (or ? for help); to pause, type p.")
                 continue
             if line.strip().lower() == "n":
                 self._take_note()
@@ -182,7 +195,10 @@ class KeyboardAnswers:
                 continue
             if answer is None:
                 shown = line.encode("unicode_escape").decode("ascii")[:20]
-                self._say(f"'{shown}' is not an answer: type 1 or 2 (r, u, p, n, ? for help).")
+                self._say(
+                    f"'{shown}' is not an answer: type 1 or 2, 0 for no preference "
+                    "(r, u, p, n, ? for help)."
+                )
                 continue
             return Answer(answer, round(time.monotonic() - started, 3))
 
@@ -201,7 +217,7 @@ class FileAnswers:
         except UnreadableError as exc:
             raise OptoError(
                 f"--choices {path}: {exc.reason}",
-                hint="Check the path; the file holds one answer per line (1, 2, r, u, p).",
+                hint="Check the path; the file holds one answer per line (1, 2, 0, r, u, p).",
             ) from None
         try:
             text = data.decode("utf-8-sig")  # a BOM (spreadsheet exports) is fine
@@ -209,7 +225,9 @@ class FileAnswers:
             bad_line = data[: exc.start].count(b"\n") + 1
             raise OptoError(
                 f"--choices {path}, line {bad_line}: not UTF-8 text",
-                hint="Save the file as UTF-8 (plain text): one answer per line (1, 2, r, u, p).",
+                hint=(
+                    "Save the file as UTF-8 (plain text): one answer per line (1, 2, 0, r, u, p)."
+                ),
             ) from None
         self.path = path
         self._answers: list[tuple[int, str]] = []
@@ -221,7 +239,10 @@ class FileAnswers:
             if answer is None or answer == "?":
                 raise OptoError(
                     f"--choices {path}, line {number}: {raw.strip()!r} is not an answer",
-                    hint="Each line holds one of 1, 2, r, u, p (as typed at the prompt).",
+                    hint=(
+                        "Each line holds one of 1, 2, 0 (no preference), r, u, p (as typed at "
+                        "the prompt)."
+                    ),
                 )
             self._answers.append((number, answer))
         if skip > len(self._answers):
@@ -240,7 +261,19 @@ class FileAnswers:
         return self._take(f"the choice on {question.parameter} comparison {question.comparison}")
 
     def own(self, question: AskOwn) -> Answer:
-        return self._take(f"the answer to evaluation trial {question.trial.number}")
+        what = f"the answer to evaluation trial {question.trial.number}"
+        if self._peek() == "0":
+            number = self._answers[self._next][0]
+            raise OptoError(
+                f"--choices {self.path}, line {number}: 0 (no preference) answers {what}, "
+                "which takes 1 or 2",
+                hint=f"The session is paused. {OWN_IS_1_OR_2} Put 1 or 2 on that line and run "
+                "again with --resume.",
+            )
+        return self._take(what)
+
+    def _peek(self) -> str | None:
+        return self._answers[self._next][1] if self._next < len(self._answers) else None
 
     def _take(self, what: str) -> Answer:
         if self._next >= len(self._answers):

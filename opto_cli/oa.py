@@ -1,9 +1,10 @@
 """The Optometrist's Algorithm (OA): a pure, exact, replayable state machine for one parameter.
 
-A tuner shows a pair of values, takes a choice (1 = the option shown first, 2 = the second) and
-says when it is done. Its whole state is a fold over the choices made so far, so
-`replay(spec, choices)` rebuilds any state exactly: resume, undo (drop the last choice) and a
-repeated pair after a failed handover are all built on it. Values are `Decimal`s from the
+A tuner shows a pair of values, takes a choice (1 = the option shown first, 2 = the second, 0 =
+no preference: the participant feels no difference) and says when it is done. Its whole state
+is a fold over the choices made so far, so `replay(spec, choices)` rebuilds any state exactly:
+resume, undo (drop the last choice) and a repeated pair after a failed handover are all built
+on it. Values are `Decimal`s from the
 protocol's strings; nothing here touches a clock or a file, and floats appear only in the `bayes`
 planner and in the decisions of `study-code-float` (below).
 
@@ -31,6 +32,26 @@ Four readings of the paper (Gupte, Suissa & Edan, Section III-B and Algorithm 1)
   decide. It is the reading whose simulated cohorts vary in their comparison counts as the
   paper's did (README, "The readings against the paper").
 
+No preference (`0`). The paper's participants always chose; opto also takes `0` when the
+participant has none, records it as its own answer and replays it like any other. The four
+readings of the study keep the incumbent, the previous winner, as a participant who cannot
+tell two handovers apart does under the paper's forced choice (opto's simulated participant
+keeps it when a pair is inside their discrimination threshold):
+
+- the walk moves exactly as after a `1`: the option shown first (the last winner; on the first
+  pair (min, max), which has no winner yet, the minimum, as ties go everywhere in opto) stays
+  option 1 and the challenger is rejected: under Algorithm 1 the bound on the challenger's side
+  closes in by one step (L up or H down) and the next value inside it is shown; under the study's
+  code the challenger steps one step toward option 1, and a kept midpoint counts as a midpoint
+  win, so its boundary closes in by one more step and the sides alternate;
+- but a `0` is not a choice of that value: it ends the run of wins that the same-choice stop
+  counts (`printed`, `inclusive`: the same value winning in a row; the study's code: the
+  midpoint winning as option 1), so the next win starts a new run at 1. The stop on the gap
+  and on crossed bounds is the same as after a `1`.
+
+So a `0` can never end a walk sooner than a `1` would, and every walk still ends, in range, on
+a value shown (the tests run every sequence of 0, 1 and 2 on the paper's parameters).
+
 A fifth reading is this project's own, beyond the paper:
 
 - ``bayes``: a small Bayesian design for participants who answer inconsistently. The values it
@@ -41,8 +62,16 @@ A fifth reading is this project's own, beyond the paper:
   the least distance from the ideal, and stops ("converged") after ⌈log2 n⌉ comparisons (n
   values: the information bound) on the option chosen last. Each pair is a function of the
   choices so far, so replay holds; the planner weighs pairs with floats (see `_TIE`), the
-  values shown are Decimals. The algorithm study (`opto simulate algorithm`) shows it
-  nearer the ideal than `inclusive` under the calibrated noise, with fewer comparisons.
+  values shown are Decimals. A `0` is evidence that the ideal lies between the two options:
+  its likelihood is L(0 | ideal) = 1/(2|Δ| + 1) = 1 − |P(1) − P(2)|, the answer model's own
+  measure of how alike the two options are from there: 1 where the ideal is as far from both
+  (halfway between them), falling as it nears either, and lowest, 1/(2d + 1) for options d
+  steps apart, everywhere outside them. It enters the same posterior update as a 1 or a 2 and
+  uses a comparison of the budget; the planner still plans on answers 1 and 2. When the last
+  answer is a `0`, the walk stops on whichever of the last two options the belief puts nearer
+  the ideal (the lower expected distance; a tie keeps the first shown). The algorithm study
+  (`opto simulate algorithm`) shows it nearer the ideal than `inclusive` under the calibrated
+  noise, with fewer comparisons.
 """
 
 from __future__ import annotations
@@ -59,7 +88,10 @@ STUDY_CODE_READINGS: tuple[Reading, ...] = ("study-code", "study-code-float")
 BAYES_MAX_VALUES = 33
 """The `bayes` reading plans over every pair of values; it refuses ranges of more values."""
 StopReason = Literal["converged", "same_choice"]
-Choice = Literal[1, 2]
+Choice = Literal[0, 1, 2]
+NO_PREFERENCE: Choice = 0
+"""The answer `0`: the participant has no preference between the two options."""
+CHOICES: tuple[Choice, ...] = (0, 1, 2)
 
 
 @dataclass(frozen=True)
@@ -114,7 +146,10 @@ class Comparison:
     choice: Choice
 
     @property
-    def chosen(self) -> Decimal:
+    def chosen(self) -> Decimal | None:
+        """The value chosen; None for no preference (`0`), which chose neither."""
+        if self.choice == NO_PREFERENCE:
+            return None
         return self.option_1 if self.choice == 1 else self.option_2
 
 
@@ -182,12 +217,12 @@ def start(spec: Spec) -> State:
 
 
 def choose(state: State, choice: int) -> State:
-    """The state after `choice` (1 or 2) on the current pair."""
+    """The state after `choice` (1, 2, or 0 for no preference) on the current pair."""
     if state.done:
         raise ValueError("the tuner is done: no further choice is taken")
-    if choice not in (1, 2):
-        raise ValueError(f"a choice is 1 or 2, not {choice!r}")
-    c: Choice = 1 if choice == 1 else 2
+    if choice not in CHOICES or isinstance(choice, bool):
+        raise ValueError(f"a choice is 1, 2 or 0 (no preference), not {choice!r}")
+    c: Choice = 0 if choice == 0 else 1 if choice == 1 else 2
     record = Comparison(state.option_1, state.option_2, c)
     history = (*state.history, record)
     if state.spec.reading in STUDY_CODE_READINGS:
@@ -230,12 +265,15 @@ def _algorithm_1_step(state: State, choice: Choice, history: tuple[Comparison, .
     spec = state.spec
     s = spec.step
     o1, o2, low, high = state.option_1, state.option_2, state.low, state.high
-    winner = o1 if choice == 1 else o2
-    streak = state.streak + 1 if winner == state.streak_value else 1
+    winner = o2 if choice == 2 else o1  # no preference keeps the incumbent, option 1
+    if choice == NO_PREFERENCE:  # kept, not chosen: the run of the same choice ends
+        streak = 0
+    else:
+        streak = state.streak + 1 if winner == state.streak_value else 1
 
     if not state.history:  # the L-vs-H comparison: the winner plays the midpoint
         o1, o2 = winner, spec.midpoint
-    elif choice == 1:
+    elif choice != 2:
         if o1 > o2:
             high = high - s
             o2 = high
@@ -268,7 +306,10 @@ def _algorithm_1_step(state: State, choice: Choice, history: tuple[Comparison, .
 
 def _study_code_step(state: State, choice: Choice, history: tuple[Comparison, ...]) -> State:
     """`study-code` on exact decimals; `study-code-float` takes every decision on the doubles
-    the study's code held, and moves the decimals (what is shown) the same way."""
+    the study's code held, and moves the decimals (what is shown) the same way. No preference
+    moves the walk as a 1 does and ends the midpoint's run (module docstring)."""
+    kept = choice == NO_PREFERENCE
+    choice = 1 if kept else choice
     spec = state.spec
     s, mid = spec.step, spec.midpoint
     o1, o2 = state.option_1, state.option_2
@@ -304,6 +345,8 @@ def _study_code_step(state: State, choice: Choice, history: tuple[Comparison, ..
         else:
             o1, o2 = o2, o1 + dirc * s
             f1, f2 = f2, f1 + dirc * fs
+    if kept:
+        run = 0
 
     stop: StopReason | None = None
     if run >= spec.same_choice_limit:
@@ -358,10 +401,18 @@ def bayes_posterior(spec: Spec, history: Iterable[Comparison]) -> tuple[float, .
     weights = [1.0 / len(positions)] * len(positions)
     for c in history:
         p = _p_first(positions, _position(spec, c.option_1), _position(spec, c.option_2))
-        weights = [w * (q if c.choice == 1 else 1.0 - q) for w, q in zip(weights, p, strict=True)]
+        weights = [w * _likelihood(c.choice, q) for w, q in zip(weights, p, strict=True)]
         total = sum(weights)
         weights = [w / total for w in weights]
     return tuple(weights)
+
+
+def _likelihood(choice: Choice, p_first: float) -> float:
+    """The chance of `choice` where the option shown first is chosen with `p_first`; for no
+    preference, 1 − |P(1) − P(2)| = 1/(2|Δ| + 1): the two look alike from there."""
+    if choice == NO_PREFERENCE:
+        return 1.0 - abs(2.0 * p_first - 1.0)
+    return p_first if choice == 1 else 1.0 - p_first
 
 
 def _position(spec: Spec, value: Decimal) -> float:
@@ -438,7 +489,19 @@ def _bayes_step(state: State, history: tuple[Comparison, ...]) -> State:
     plan = _bayes_plan(state.spec, history)
     if plan is None:
         chosen = history[-1].chosen
+        if chosen is None:  # no preference last: the option the belief puts nearer the ideal
+            chosen = _nearer_of(state.spec, history, history[-1])
         return replace(
             state, option_1=chosen, option_2=chosen, history=history, stop_reason="converged"
         )
     return replace(state, option_1=plan[0], option_2=plan[1], history=history)
+
+
+def _nearer_of(spec: Spec, history: tuple[Comparison, ...], last: Comparison) -> Decimal:
+    """Of the last pair, the option of the lower expected distance from the ideal under the
+    belief after `history` (a tie: the option shown first)."""
+    weights = list(bayes_posterior(spec, history))
+    positions = _positions(spec)
+    d1 = _expected_distance(weights, positions, _position(spec, last.option_1))
+    d2 = _expected_distance(weights, positions, _position(spec, last.option_2))
+    return last.option_2 if _less(d2, d1) else last.option_1

@@ -25,7 +25,7 @@ from typing import Any
 
 import opto_cli
 from opto_cli import __version__, participant, storage
-from opto_cli.answers import GATE_PROMPT, Answer, Answers, SimulatedAnswers
+from opto_cli.answers import GATE_PROMPT, NO_PREFERENCE, Answer, Answers, SimulatedAnswers
 from opto_cli.decimals import fmt, parse
 from opto_cli.display import Display, Progress, QuietDisplay, SessionStart, shown
 from opto_cli.errors import OptoError
@@ -813,6 +813,8 @@ class _Runner:
             row = standing[-1]
             self.display.choice(
                 f"{row['choice']} ({shown(name, parse(row['chosen']), self.protocol)})"
+                if row["chosen"]
+                else NO_PREFERENCE
             )
 
     def _elapsed(self) -> float:
@@ -1074,9 +1076,8 @@ class _Runner:
         self._note_gave_up("tuning", step.parameter, step.comparison, None)
         self.display.ask_pair(step, self.protocol, self._progress())
         answer = self.answers.pair(step)
-        if answer.text in ("1", "2"):
+        if answer.text in ("0", "1", "2"):
             choice = int(answer.text)
-            chosen = step.option_1 if choice == 1 else step.option_2
             self._write(
                 CHOICES,
                 self._choice_row(
@@ -1090,7 +1091,11 @@ class _Runner:
                     answer,
                 ),
             )
-            self.display.choice(f"{choice} ({shown(step.parameter, chosen, self.protocol)})")
+            if choice == 0:
+                self.display.choice(NO_PREFERENCE)
+            else:
+                chosen = step.option_1 if choice == 1 else step.option_2
+                self.display.choice(f"{choice} ({shown(step.parameter, chosen, self.protocol)})")
             return True
         if answer.text == "u":
             return self._undo(step, answer)
@@ -1289,7 +1294,7 @@ class _Runner:
             "option_1": fmt(option_1),
             "option_2": fmt(option_2),
             "choice": choice,
-            "chosen": fmt(option_1 if choice == 1 else option_2),
+            "chosen": "" if choice == 0 else fmt(option_1 if choice == 1 else option_2),
             "shown": shown,
             "response_time": answer.response_time,
             "answered_at": storage.now(),

@@ -13,7 +13,10 @@ parameters (for instance x, y and z):
    the range), clipped to [min, max]. A draw that would leave every value where it is is drawn
    again.
 3. The participant compares the reference (option 1) with the new option (option 2); the one
-   chosen becomes the reference.
+   chosen becomes the reference. No preference (`0`) keeps the reference, as the study's
+   readings keep their incumbent (`opto_cli.oa`), but it is not a rejection: it ends the run
+   of rejections the stop below counts (the next rejection starts a new run at 1). A walk of
+   `0`s therefore runs to `max_comparisons`.
 4. It stops after `max_comparisons` comparisons ("limit") or after the reference has won
    `max_rejections` comparisons in a row ("rejections"); the result is the reference.
 
@@ -32,7 +35,7 @@ from decimal import Decimal
 from typing import Any, Literal
 
 StopReason = Literal["limit", "rejections"]
-Choice = Literal[1, 2]
+Choice = Literal[0, 1, 2]
 
 DEFAULT_GROUP = ("x", "y", "z")
 DEFAULT_MAX_COMPARISONS = 12
@@ -166,15 +169,16 @@ def start(spec: Spec) -> State:
 
 
 def choose(state: State, choice: int) -> State:
-    """The state after `choice`: 1 keeps the reference, 2 takes the new option."""
+    """The state after `choice`: 1 keeps the reference, 2 takes the new option, 0 (no
+    preference) keeps the reference and ends the run of rejections."""
     if state.done:
         raise ValueError("the tuner is done: no further choice is taken")
-    if choice not in (1, 2):
-        raise ValueError(f"a choice is 1 or 2, not {choice!r}")
-    c: Choice = 1 if choice == 1 else 2
+    if choice not in (0, 1, 2) or isinstance(choice, bool):
+        raise ValueError(f"a choice is 1, 2 or 0 (no preference), not {choice!r}")
+    c: Choice = 0 if choice == 0 else 1 if choice == 1 else 2
     spec = state.spec
     history = (*state.history, Comparison(state.reference, state.candidate, c))
-    reference = state.reference if c == 1 else state.candidate
+    reference = state.candidate if c == 2 else state.reference
     rejections = state.rejections + 1 if c == 1 else 0
     stop: StopReason | None = None
     if rejections >= spec.max_rejections:

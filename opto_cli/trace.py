@@ -28,14 +28,15 @@ class Trace:
 
 
 def parse_choices(text: str) -> list[int]:
-    """`1,2,2,1` (spaces allowed) as a list of 1s and 2s; OptoError naming the bad item."""
+    """`1,2,0,1` (spaces allowed) as a list of choices (0: no preference); OptoError naming
+    the bad item."""
     items = [item.strip() for item in text.split(",")]
     out = []
     for i, item in enumerate(items, start=1):
-        if item not in ("1", "2"):
+        if item not in ("1", "2", "0"):
             raise OptoError(
-                f"--choices: item {i} is {item!r}; each choice is 1 or 2",
-                hint="For example --choices 1,2,2,1",
+                f"--choices: item {i} is {item!r}; each choice is 1, 2 or 0 (no preference)",
+                hint="For example --choices 1,2,0,1",
             )
         out.append(int(item))
     return out

@@ -159,8 +159,8 @@ SCHEMAS: Final[dict[str, dict[str, str]]] = {
         "action": "str",
         "option_1": "decimal",
         "option_2": "decimal",
-        "choice": "int",
-        "chosen": "decimal",
+        "choice": "int",  # 1, 2, or 0: no preference
+        "chosen": "decimal?",  # empty for no preference
         "shown": "int",
         "response_time": "float?",
         "answered_at": "time",

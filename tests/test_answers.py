@@ -65,3 +65,21 @@ def test_file_answers_skip_comments_and_recorded_answers(tmp_path: Path) -> None
         FileAnswers(path, skip=4)
     with pytest.raises(OptoError, match="cannot be read"):
         FileAnswers(tmp_path / "missing.txt")
+
+
+def test_no_preference_at_the_pair_prompt_but_not_the_evaluations() -> None:
+    answers, said = keyboard(["0", "0", " 2"])
+    assert answers.pair(None).text == "0"  # type: ignore[arg-type]
+    assert answers.own(None).text == "2"  # type: ignore[arg-type]
+    assert any("no 0: if they cannot tell, they guess" in s for s in said)
+
+
+def test_file_answers_take_no_preference(tmp_path: Path) -> None:
+    path = tmp_path / "a.txt"
+    path.write_text("0\n1\n0 # felt the same\n")
+    answers = FileAnswers(path)
+    assert [answers._take("x").text for _ in range(3)] == ["0", "1", "0"]
+    path.write_text("1\n00\n")
+    with pytest.raises(OptoError, match="line 2: '00' is not an answer") as info:
+        FileAnswers(path)
+    assert "0 (no preference)" in (info.value.hint or "")

@@ -96,8 +96,8 @@ def test_help_wraps_as_the_terminal_does_and_flags_show_as_flags() -> None:
         assert "<bool>" not in result.output, path  # a flag takes no value
     wide = runner.invoke(app, ["run", "--help"], env={"COLUMNS": "200"}).output
     assert (
-        "The experimenter types each choice at the prompt (1 or 2; r shows the pair again, u "
-        "undoes the last choice, p pauses, ? helps). Every event is on disk as it happens;"
+        "The experimenter types each choice at the prompt (1 or 2, 0 when the participant has "
+        "no preference; r shows the pair again, u undoes the last choice, p pauses, ? helps)."
     ) in wide  # one paragraph, not the source's lines
     assert "--simulated   " in wide and "--seed  " in wide and "<int>" in wide
     narrow = runner.invoke(app, ["run", "--help"], env={"COLUMNS": "60"}).output

@@ -75,6 +75,26 @@ def test_trace_json_by_choices_uses_the_protocols_reading() -> None:
     assert (out["result"], out["stop_reason"]) == ("13", "same_choice")
 
 
+def test_trace_takes_no_preference() -> None:
+    out = trace_json("f_min", "--choices", "1,1,0,1,1,1,1", "--reading", "inclusive")
+    # the 0 keeps 13 and moves the bound as a 1 would (1,1,1,1 stops on its 4th: same_choice),
+    # but the run of 13's wins starts again: four more 1s end it
+    assert out["pairs"] == [
+        ["13", "23", 1],
+        ["13", "18", 1],
+        ["13", "15", 0],
+        ["13", "17", 1],
+        ["13", "19", 1],
+        ["13", "21", 1],
+        ["13", "23", 1],
+    ]
+    assert (out["result"], out["stop_reason"]) == ("13", "same_choice")
+    table = runner.invoke(app, ["protocol", "trace", "f_min", "--choices", "0,0,0"])
+    assert table.exit_code == 0, table.output
+    assert "no preference" in table.output
+    assert "tuned f_min = 13 N after 3 comparisons (converged)" in table.output
+
+
 def test_trace_table() -> None:
     result = runner.invoke(app, ["protocol", "trace", "x", "--ideal", "0.9"])
     assert result.exit_code == 0
@@ -94,7 +114,7 @@ def test_trace_bad_input() -> None:
     cases = [
         (["speed", "--ideal", "1"], "unknown parameter 'speed'"),
         (["v_max", "--ideal", "fast"], "--ideal"),
-        (["v_max", "--choices", "1,3"], "item 2 is '3'"),
+        (["v_max", "--choices", "1,3"], "item 2 is '3'; each choice is 1, 2 or 0"),
         (["v_max"], "exactly one of --choices and --ideal"),
         (["v_max", "--ideal", "0.2", "--choices", "1"], "exactly one"),
         (["v_max", "--ideal", "0.2", "--reading", "loose"], "unknown reading"),

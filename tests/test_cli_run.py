@@ -52,7 +52,7 @@ def test_run_at_the_keyboard(data_dir: Path) -> None:
     )
     assert result.exit_code == 3, result.output  # paused at the prompt (p)
     out = result.output
-    assert "Which did the participant prefer? [1/2]" in out
+    assert "Which did the participant prefer? [1/2, 0: no preference]" in out
     assert "'yes' is not an answer" in out
     assert "Undid choice 2 on comparison 1" in out
     assert "Session paused" in out
@@ -63,6 +63,20 @@ def test_run_at_the_keyboard(data_dir: Path) -> None:
         "run", "--participant", "P07", "--data", str(data_dir), "--resume", input="\n\np\n"
     )
     assert resumed.exit_code == 3 and "resumed" in resumed.output  # paused again (p)
+
+
+def test_no_preference_at_the_keyboard(data_dir: Path) -> None:
+    typed = "\n".join(["", "", "?", "0", "p"]) + "\n"
+    result = opto(
+        "run", "--participant", "P07", "--data", str(data_dir), "--seed", "4", input=typed
+    )
+    assert result.exit_code == 3, result.output
+    out = " ".join(result.output.split())
+    assert "1 = 0.1 m/s, 2 = 0.8 m/s, 0 = no preference" in out
+    assert "0 no preference: the two felt the same" in out  # the help line
+    assert "(last choice: 0 (no preference))" in out
+    choices = (data_dir / "P07" / "S1" / "choices.csv").read_text().splitlines()
+    assert choices[1].startswith("v_max,1,choose,0.1,0.8,0,,")
 
 
 def test_run_refuses_bad_input_cleanly(data_dir: Path, tmp_path: Path) -> None:

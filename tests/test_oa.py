@@ -199,9 +199,66 @@ def test_same_choice_limit_comes_from_the_spec() -> None:
     assert oa.walk_ideal(s, D("13")).comparisons == 3
 
 
-def test_choices_other_than_1_and_2_are_refused() -> None:
-    with pytest.raises(ValueError):
-        oa.choose(oa.start(spec("x", "inclusive")), 3)
+def test_choices_other_than_0_1_and_2_are_refused() -> None:
+    for bad in (3, -1, True):
+        with pytest.raises(ValueError, match="1, 2 or 0"):
+            oa.choose(oa.start(spec("x", "inclusive")), bad)
+
+
+# -- no preference (0) ------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("reading", ["printed", "inclusive", "study-code", "study-code-float"])
+def test_no_preference_on_the_first_pair_keeps_the_minimum(reading) -> None:
+    s = spec("v_max", reading)
+    state = oa.choose(oa.start(s), 0)
+    assert state.pair == oa.choose(oa.start(s), 1).pair == (D("0.1"), D("0.45"))
+    assert state.history[0].choice == 0
+    assert state.history[0].chosen is None  # neither was chosen
+
+
+def test_no_preference_moves_the_bounds_as_a_1_but_ends_the_same_choice_run() -> None:
+    s = spec("v_max", "inclusive")
+    four = oa.replay(s, [1, 1, 1, 1])  # 0.1 wins four in a row: the same-choice stop
+    assert four.stop_reason == "same_choice" and four.result == D("0.1")
+    kept = oa.replay(s, [1, 1, 1, 0])  # the 4th kept, not chosen: the walk goes on
+    assert pairs(kept)[-1] == ("0.1", "0.3", 0)
+    assert not kept.done and kept.pair == (D("0.1"), D("0.4"))  # L stayed, the bound moved
+    assert kept.low == four.low and kept.high == four.high
+    assert kept.streak == 0
+    again = oa.replay(s, [1, 1, 1, 0, 1, 1, 1])  # the run starts again at 1
+    assert not again.done and again.streak == 3
+    assert oa.choose(again, 1).stop_reason == "same_choice"
+
+
+def test_a_walk_of_no_preference_converges_on_the_minimum() -> None:
+    """Every answer 0: the incumbent (the minimum) stays and H closes in to it, step by step."""
+    for reading in ("printed", "inclusive", "study-code", "study-code-float"):
+        s = spec("v_max", reading)
+        state = oa.start(s)
+        while not state.done:
+            state = oa.choose(state, 0)
+        assert state.stop_reason == "converged", reading
+        assert state.result == D("0.1"), reading
+        assert oa.replay(s, state.choices) == state
+
+
+def test_study_code_no_preference_keeps_the_midpoint_and_ends_its_run() -> None:
+    s = spec("v_max", "study-code")
+    won = oa.replay(s, [1, 2, 1])  # the midpoint won as option 2, then as option 1
+    assert won.midpoint_run == 1 and won.midpoint_wins == 2
+    kept = oa.replay(s, [1, 2, 0])  # kept as option 1: a midpoint win for the boundaries
+    assert pairs(kept)[-1] == ("0.45", "0.7", 0)
+    assert kept.pair == won.pair == (D("0.45"), D("0.3"))  # the low boundary closed in by 2
+    assert kept.midpoint_wins == 2 and kept.midpoint_run == 0
+
+
+def test_no_preference_replays_and_undoes_like_any_choice() -> None:
+    s = spec("x", "study-code-float")
+    state = oa.replay(s, [2, 0, 1])
+    assert state.choices == (2, 0, 1)
+    assert oa.undo(state) == oa.replay(s, [2, 0])
+    assert oa.fewest_to_finish(oa.replay(s, [0])) == oa.fewest_to_finish(oa.replay(s, [1]))
 
 
 def test_a_done_tuner_takes_no_more_choices() -> None:
@@ -228,7 +285,7 @@ def test_fewest_to_finish() -> None:
     assert oa.fewest_to_finish(oa.start(spec("z", "printed"))) == 2
 
 
-def all_walks(s: oa.Spec) -> list[oa.State]:
+def all_walks(s: oa.Spec, answers: tuple[int, ...] = (1, 2)) -> list[oa.State]:
     done, stack = [], [oa.start(s)]
     while stack:
         state = stack.pop()
@@ -236,15 +293,18 @@ def all_walks(s: oa.Spec) -> list[oa.State]:
             done.append(state)
             continue
         assert state.comparisons <= s.max_comparisons
-        stack += [oa.choose(state, 1), oa.choose(state, 2)]
+        stack += [oa.choose(state, a) for a in answers]
     return done
 
 
+@pytest.mark.parametrize("answers", [(1, 2), (0, 2)], ids=["1-2", "0-2"])
 @pytest.mark.parametrize("reading", oa.READINGS)
 @pytest.mark.parametrize("name", list(TABLE_I))
-def test_every_choice_sequence_ends_in_range_on_a_shown_value(name, reading) -> None:
+def test_every_choice_sequence_ends_in_range_on_a_shown_value(name, reading, answers) -> None:
+    """Every sequence of 1 and 2, and of 0 and 2 (no preference in place of every 1: the
+    same-choice stop never comes, so these are the longest walks); mixed ones by hypothesis."""
     s = spec(name, reading)
-    walks = all_walks(s)
+    walks = all_walks(s, answers)
     assert walks
     for state in walks:
         assert state.comparisons <= s.max_comparisons
@@ -267,7 +327,7 @@ def specs(draw: st.DrawFn) -> oa.Spec:
 
 
 @settings(max_examples=300, deadline=None)
-@given(specs(), st.lists(st.sampled_from([1, 2]), min_size=200, max_size=200))
+@given(specs(), st.lists(st.sampled_from([0, 1, 2]), min_size=200, max_size=200))
 def test_random_walks_terminate_in_range_and_replay(s: oa.Spec, choices: list[int]) -> None:
     state = oa.start(s)
     used = []

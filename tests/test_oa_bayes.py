@@ -53,6 +53,40 @@ def test_belief_after_one_choice_by_hand() -> None:
     assert belief == pytest.approx([float(f) for f in expected], abs=1e-12)
 
 
+def test_no_preference_is_evidence_that_the_ideal_lies_between() -> None:
+    # (0, 2) -> 0 on range 0..2: L(0 | t) = 1/(2|Δ| + 1), Δ = |t - 2| - |t - 0| = 2, 0, -2:
+    # 1/5, 1, 1/5, so the belief is (1/7, 5/7, 1/7): the value between them, 1, most likely.
+    belief = oa.bayes_posterior(SMALL, oa.replay(SMALL, [0]).history)
+    assert belief == pytest.approx([1 / 7, 5 / 7, 1 / 7], abs=1e-12)
+    # Range 0..4, (0, 4) -> 0: Δ = 4 - 2t: 1/9, 1/5, 1, 1/5, 1/9 (sum 73/45).
+    spec = oa.Spec(D(0), D(1), D(4), "bayes")
+    belief = oa.bayes_posterior(spec, oa.replay(spec, [0]).history)
+    expected = [F(5, 73), F(9, 73), F(45, 73), F(9, 73), F(5, 73)]
+    assert belief == pytest.approx([float(f) for f in expected], abs=1e-12)
+    # it is the same update as a 1 or a 2: 1/(2|Δ| + 1) = 1 - |P(1) - P(2)|
+    one = oa.bayes_posterior(spec, oa.replay(spec, [1]).history)
+    assert one != belief
+
+
+@pytest.mark.parametrize(
+    ("choices", "expected", "result"),
+    [
+        # a 0 on neighbours (0, 1) says nothing about the grid: the belief stays (1/7, 5/7,
+        # 1/7) and of the last pair 1 is nearer (expected distance 2/7 against 1)
+        ([0, 0], [("0", "2", 0), ("0", "1", 0)], "1"),
+        ([0, 1], [("0", "2", 0), ("0", "1", 1)], "0"),
+        ([1, 0], [("0", "2", 1), ("0", "1", 0)], "0"),  # (3/5, 1/3, 1/15): 0 is nearer
+        ([2, 0], [("0", "2", 2), ("1", "2", 0)], "2"),
+    ],
+)
+def test_no_preference_last_stops_on_the_nearer_of_the_pair(choices, expected, result) -> None:
+    state = oa.replay(SMALL, choices)
+    assert trace(SMALL, choices) == expected
+    assert state.done and state.stop_reason == "converged"
+    assert state.result == D(result)
+    assert oa.replay(SMALL, state.choices) == state
+
+
 def test_budget_is_the_information_bound(protocol: Protocol) -> None:
     # v_max: 0.1..0.8 and 0.45 (9 values) -> 4; y: 7 grid values and 0 -> 3; force: 6 and 18 -> 3.
     budgets = {name: oa.bayes_budget(protocol.spec(name, "bayes")) for name in protocol.order}

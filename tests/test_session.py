@@ -225,6 +225,86 @@ def test_a_bad_line_in_the_answers_file(protocol: Protocol, data_dir: Path) -> N
         scripted(protocol, data_dir, ["1", "yes"])
 
 
+def no_preference_answers(protocol: Protocol) -> list[str]:
+    """A participant who never feels a difference: 0 at every pair, then the evaluation."""
+    lines = []
+    for name in protocol.order:
+        state = oa.start(protocol.spec(name))
+        while not state.done:
+            state = oa.choose(state, 0)
+            lines.append("0")
+    return lines + ["1", "2", "1", "2", "1"]
+
+
+def test_no_preference_is_recorded_as_its_own_answer(protocol: Protocol, data_dir: Path) -> None:
+    answers = no_preference_answers(protocol)
+    outcome = scripted(protocol, data_dir, answers)
+    assert outcome.status == "complete"
+    path = outcome.info.path
+    choices = rows(path, "choices.csv")
+    assert {r["choice"] for r in choices} == {"0"}  # never turned into a 1 or a 2
+    assert {r["chosen"] for r in choices} == {""}  # neither option was chosen
+    tuned = {r["parameter"]: r for r in rows(path, "tuned.csv")}
+    for name in protocol.order:  # the incumbent kept every time: the minimum
+        assert parse(tuned[name]["value"]) == protocol.parameters[name].minimum
+        state = oa.replay(protocol.spec(name), effective_choices(choices, name))
+        assert tuned[name]["comparisons"] == str(state.comparisons)
+        assert tuned[name]["stop_reason"] == state.stop_reason == "converged"
+
+
+def test_no_preference_undone_resumed_and_repeated(
+    protocol: Protocol, data_dir: Path, tmp_path: Path
+) -> None:
+    answers = consistent_answers(protocol, IDEAL)
+    mixed = [answers[0], "0", "u", "r", "0", "1", "p", "0"]
+    first = scripted(protocol, data_dir, mixed)
+    assert first.status == "paused"
+    choices = rows(first.info.path, "choices.csv")
+    assert [(r["action"], r["choice"], r["chosen"]) for r in choices[1:3]] == [
+        ("choose", "0", ""),
+        ("undo", "0", ""),  # the undo row repeats the 0 it cancels
+    ]
+    assert effective_choices(choices, "v_max") == [int(answers[0]), 0, 1]
+    events = [(e["event"], e["answer"]) for e in rows(first.info.path, "events.csv")]
+    assert ("repeat", "r") in events
+    # resumed from the same file: the 0s replay, and the walk goes on where it stood; the rest
+    # of the file answers 0 to the end of every walk
+    rest = []
+    for name in protocol.order:
+        state = oa.replay(protocol.spec(name), effective_choices(choices, name))
+        while not state.done:
+            state = oa.choose(state, 0)
+            rest.append("0")
+    rest = rest[1:]  # the 0 after the p is in the file already
+    lines = [*mixed, *rest, "1", "2", "1", "2", "1"]
+    resumed = scripted(protocol, data_dir, lines, resume=True)
+    assert resumed.status == "complete"
+    straight = scripted(protocol, tmp_path / "straight", [x for x in lines if x != "p"])
+    keep = lambda rs: [(r["parameter"], r["action"], r["choice"], r["chosen"]) for r in rs]
+    assert keep(rows(resumed.info.path, "choices.csv")) == keep(
+        rows(straight.info.path, "choices.csv")
+    )
+    tuned = lambda path: [
+        (r["parameter"], r["value"], r["comparisons"]) for r in rows(path, "tuned.csv")
+    ]
+    assert tuned(resumed.info.path) == tuned(straight.info.path)
+
+
+def test_no_preference_in_the_evaluation_is_refused_with_its_line(
+    protocol: Protocol, data_dir: Path
+) -> None:
+    answers = consistent_answers(protocol, IDEAL)
+    tuning = answers[:-5]
+    with pytest.raises(OptoError, match=rf"line {len(tuning) + 2}: 0 \(no preference\)") as info:
+        scripted(protocol, data_dir, [*tuning, "1", "0", "2", "1", "2"])
+    assert "1 or 2" in (info.value.hint or "") and "--resume" in (info.value.hint or "")
+    path = data_dir / "P01" / "S1"
+    assert storage.read_meta(path)["status"] == "paused"
+    assert len(rows(path, "evaluation.csv")) == 1  # the trial before it stands
+    done = scripted(protocol, data_dir, [*tuning, "1", "1", "2", "1", "2"], resume=True)
+    assert done.status == "complete"
+
+
 def test_a_failed_tuning_handover_repeats_the_pair(protocol: Protocol, data_dir: Path) -> None:
     seen: set[str] = set()
 

@@ -27,7 +27,7 @@ pytestmark = pytest.mark.slow
 
 PAIR = re.compile(r"comparison (\d+): 1 = (-?[\d.]+) [^,]+, 2 = (-?[\d.]+)")
 PROMPTS = [
-    "Which did the participant prefer\\? \\[1/2\\]",
+    "Which did the participant prefer\\? \\[1/2, 0: no preference\\]",
     "Which handover was the participant's own\\? \\[1/2\\]",
     "Session complete",
     "Session paused",
@@ -78,6 +78,7 @@ def test_an_experimenter_at_the_prompt(tmp_path: Path) -> None:
         child.expect("not an answer")
         child.expect(PROMPTS[0])
     child.sendline("?")
+    child.expect("0       no preference")
     child.expect("undo the last choice")
     child.expect(PROMPTS[0])
     child.sendline("2")
@@ -86,6 +87,12 @@ def test_an_experimenter_at_the_prompt(tmp_path: Path) -> None:
     child.expect("Undid choice 2 on comparison 1")
     child.expect(PROMPTS[0])
     child.sendline("1")
+    child.expect(PROMPTS[0])
+    child.sendline("0")  # no preference: recorded as 0, shown back, and undone
+    child.expect(PROMPTS[0])
+    assert "(last choice: 0 (no preference))" in " ".join(child.before.split())
+    child.sendline("u")
+    child.expect("Undid choice 0 on comparison 2")
     child.expect(PROMPTS[0])
     child.sendline("r")
     child.expect("Showing the pair again")
@@ -99,10 +106,12 @@ def test_an_experimenter_at_the_prompt(tmp_path: Path) -> None:
     child.expect(pexpect.EOF)
     session = data / "P07" / "S1"
     choices = rows(session, "choices.csv")
-    assert [(r["action"], r["choice"]) for r in choices] == [
-        ("choose", "2"),
-        ("undo", "2"),
-        ("choose", "1"),
+    assert [(r["action"], r["choice"], r["chosen"]) for r in choices] == [
+        ("choose", "2", "0.8"),
+        ("undo", "2", "0.8"),
+        ("choose", "1", "0.1"),
+        ("choose", "0", ""),
+        ("undo", "0", ""),
     ]
     events = [e["event"] for e in rows(session, "events.csv")]
     assert events[-2:] == ["repeat", "pause"]
@@ -148,6 +157,10 @@ def test_an_experimenter_at_the_prompt(tmp_path: Path) -> None:
                 )
                 answered = 1
                 continue
+            if answered == 1:  # the evaluation takes 1 or 2, not 0: said, and asked again
+                child.sendline("0")
+                child.expect("no 0: if they cannot tell, they guess")
+                child.expect(PROMPTS[1])
             child.sendline("1")
             answered += 1
         else:

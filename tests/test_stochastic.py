@@ -34,7 +34,7 @@ def spec(protocol, seed="1", **kw) -> S.Spec:
     limit=st.integers(1, 30),
     rejections=st.integers(1, 8),
     scale=st.sampled_from([0.3, 1.0, 3.0, 20.0]),
-    choices=st.lists(st.sampled_from([1, 2]), min_size=40, max_size=40),
+    choices=st.lists(st.sampled_from([0, 1, 2]), min_size=40, max_size=40),
 )
 def test_any_answers_stay_in_range_and_stop_within_the_limit(
     protocol, seed, limit, rejections, scale, choices
@@ -73,6 +73,20 @@ def test_rejections_in_a_row_stop_it(protocol) -> None:
     assert state.done and state.stop_reason == "rejections" and state.comparisons == 7
     # the result is the option taken last (the 4th comparison's new option)
     assert state.result == dict(zip(s.names, state.history[3].option_2, strict=True))
+
+
+def test_no_preference_keeps_the_reference_and_ends_the_run_of_rejections(protocol) -> None:
+    s = spec(protocol, max_comparisons=50, max_rejections=3)
+    kept = S.replay(s, [2, 1, 1, 0])
+    assert not kept.done and kept.rejections == 0
+    assert kept.reference == S.replay(s, [2, 1, 1]).reference  # the reference stays
+    assert kept.history[-1].choice == 0
+    assert S.replay(s, [2, 1, 1, 0, 1, 1, 1]).stop_reason == "rejections"
+    assert not S.replay(s, [2, 1, 1, 0, 1, 1]).done
+    only_zeros = S.replay(spec(protocol, max_comparisons=6, max_rejections=3), [0] * 6)
+    assert only_zeros.stop_reason == "limit"  # a walk of 0s runs to the limit
+    with pytest.raises(ValueError, match="1, 2 or 0"):
+        S.choose(S.start(s), 3)
 
 
 def test_starts_at_the_practice_values(protocol) -> None:

@@ -152,11 +152,15 @@ def _choices(
     choice = frame["choice"]
     rule(~frame["parameter"].isin(list(params)), "parameter {parameter!r} is not a tuned parameter")
     rule(~frame["action"].isin(ACTIONS), "action {action!r} is not choose or undo")
-    rule(~choice.isin([1, 2]), "choice {choice} is not 1 or 2")
+    rule(~choice.isin([0, 1, 2]), "choice {choice} is not 1, 2 or 0 (no preference)")
     picked = np.where(choice == 1, frame["option_1"], frame["option_2"])
     rule(
         choice.isin([1, 2]) & (frame["chosen"] != picked),
         "chosen {chosen_text} is not option {choice}",
+    )
+    rule(
+        (choice == 0) & (frame["chosen_text"] != ""),
+        "chosen {chosen_text} on a no-preference answer (0), which chose neither",
     )
 
 

@@ -128,7 +128,8 @@ class RichDisplay:
         self._progress(progress)
         self.console.print(
             styled(
-                "  {} comparison {}: [bold]1[/] = {}, [bold]2[/] = {}   (last choice: {})",
+                "  {} comparison {}: [bold]1[/] = {}, [bold]2[/] = {}, [bold]0[/] = no preference"
+                "   (last choice: {})",
                 p.label,
                 question.comparison,
                 shown(question.parameter, question.option_1, protocol),

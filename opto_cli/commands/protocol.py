@@ -87,7 +87,8 @@ def trace_command(
         typer.Option(help=f"OA reading: {', '.join(oa.READINGS)} (default: the protocol's)."),
     ] = None,
     choices: Annotated[
-        str | None, typer.Option(help="The choices, comma-separated: 1,2,2,1,...")
+        str | None,
+        typer.Option(help="The choices, comma-separated: 1,2,0,1,... (0: no preference)"),
     ] = None,
     ideal: Annotated[
         str | None,
@@ -122,7 +123,8 @@ def trace_command(
     table.add_column("choice", justify="center")
     table.add_column("chosen", justify="right")
     for i, c in enumerate(walk.state.history, start=1):
-        table.add_row(str(i), fmt(c.option_1), fmt(c.option_2), str(c.choice), fmt(c.chosen))
+        chosen = "no preference" if c.chosen is None else fmt(c.chosen)
+        table.add_row(str(i), fmt(c.option_1), fmt(c.option_2), str(c.choice), chosen)
     common.console.print(table)
     state = walk.state
     common.console.print(

@@ -162,9 +162,9 @@ def run(
 ) -> None:
     """Run the whole study with one participant: practice, tuning, practice, evaluation.
 
-    The experimenter types each choice at the prompt (1 or 2; r shows the pair again, u undoes
-    the last choice, p pauses, ? helps). Every event is on disk as it happens; a paused or
-    killed session continues with --resume.
+    The experimenter types each choice at the prompt (1 or 2, 0 when the participant has no
+    preference; r shows the pair again, u undoes the last choice, p pauses, ? helps). Every
+    event is on disk as it happens; a paused or killed session continues with --resume.
 
     Exit status: 0 complete, 3 paused (at the prompt, by the robot, Ctrl-C: everything is
     saved, --resume continues), 2 a problem to fix first (a flag, a file, an address).
