@@ -138,9 +138,10 @@ def run_member(protocol: Protocol, data_dir: Path, member: Member) -> MemberResu
 
     start = time.perf_counter()
     try:
-        info = session.run_simulated(
-            protocol, data_dir, member.participant, member.seed, robot_factory=kept_robot
-        )
+        with storage.regenerable():  # its rows come back exactly from its seed: fsync batched
+            info = session.run_simulated(
+                protocol, data_dir, member.participant, member.seed, robot_factory=kept_robot
+            )
     except OptoError as exc:
         message = exc.message
     except Exception as exc:
@@ -455,14 +456,17 @@ def write_session(data_dir: Path, rows: SessionRows) -> storage.SessionInfo:
 
 
 def abort_unfinished(participant_dir: Path, *, torn_only: bool, locked: bool = False) -> int:
-    """Mark the participant's unfinished sessions aborted (only torn imports if `torn_only`);
-    how many. As `opto run --new-session` does: an `abort` event, then status aborted."""
+    """Mark the participant's unfinished sessions aborted; how many. With `torn_only`, only
+    those that cannot be resumed: an import cut short, and a session still running when the
+    machine went down (last written before it booted: a worker's rows are not fsynced one by
+    one, `storage.regenerable`). As `opto run --new-session` does: an `abort` event, then
+    status aborted. The participant then runs anew from the seed, to the same rows."""
     if not participant_dir.is_dir():
         return 0
     infos = [
         info
         for info in storage.sessions(participant_dir)
-        if info.status in ("running", "paused") and (not torn_only or IMPORTING in info.meta)
+        if info.status in ("running", "paused") and (not torn_only or _cannot_resume(info))
     ]
     if not infos:
         return 0
@@ -474,9 +478,20 @@ def abort_unfinished(participant_dir: Path, *, torn_only: bool, locked: bool = F
     return len(infos)
 
 
+def _cannot_resume(info: storage.SessionInfo) -> bool:
+    if IMPORTING in info.meta:
+        return True
+    return info.status == "running" and storage.written_before_boot(info.path)
+
+
 def _abort(infos: list[storage.SessionInfo]) -> None:
     for info in infos:
-        why = "an import cut short" if IMPORTING in info.meta else "redone by the Ray engine"
+        if IMPORTING in info.meta:
+            why = "an import cut short"
+        elif info.status == "running" and storage.written_before_boot(info.path):
+            why = "running when the machine went down: redone from its seed"
+        else:
+            why = "redone by the Ray engine"
         with storage.SessionWriter.reopen(info.path) as old:
             row: dict[str, Any] = dict.fromkeys(SCHEMAS[EVENTS_TABLE], "")
             row.update(event="abort", detail=why, at=storage.now())

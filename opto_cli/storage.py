@@ -5,6 +5,14 @@
 call returns, so a crash loses at most the row being written; `session.json` is replaced
 atomically. A participant folder is locked while a run uses it, and an existing session is
 never overwritten: a new run gets the next session id.
+
+Within `regenerable()` (a simulated cohort's worker: sessions regenerated exactly from their
+seed) each row is still written with one `write` before the call returns, so it is in the
+kernel and a killed process loses nothing, but the fsyncs are batched: every table and
+`session.json` are fsynced together when the session pauses, completes or is aborted, not
+once a row. Only a machine that goes down (power, kernel) can then lose rows of a session
+still running; such a session, written before the machine last booted, is redone from its
+seed, not resumed (`written_before_boot`, used by `opto_cli.cohort`).
 """
 
 from __future__ import annotations
@@ -308,12 +316,51 @@ def _alive(pid: int) -> bool:
     return True
 
 
+_SYNC_EACH = True  # fsync each row as it is written; False only within `regenerable()`
+
+
+def boot_time() -> float | None:
+    """When this machine last booted (seconds since the epoch), if the system says (Linux)."""
+    try:
+        with Path("/proc/stat").open(encoding="ascii") as handle:
+            for line in handle:
+                if line.startswith("btime "):
+                    return float(line.split()[1])
+    except (OSError, ValueError):
+        pass
+    return None
+
+
+@contextlib.contextmanager
+def regenerable() -> Iterator[None]:
+    """Sessions written within are simulated ones, regenerated exactly from their seed: their
+    fsyncs are batched (see the module's docstring). Where the boot time is unknown (not
+    Linux) a session written before a crash could not be told apart, so nothing changes."""
+    global _SYNC_EACH
+    before = _SYNC_EACH
+    _SYNC_EACH = before and boot_time() is None
+    try:
+        yield
+    finally:
+        _SYNC_EACH = before
+
+
+def written_before_boot(path: Path) -> bool:
+    """Whether a session folder was last written before this machine booted."""
+    booted = boot_time()
+    if booted is None:
+        return False
+    files = [f for f in path.iterdir() if f.is_file()] if path.is_dir() else []
+    return bool(files) and max(f.stat().st_mtime for f in files) < booted
+
+
 class SessionWriter:
     """Appends rows to one session's tables and keeps `session.json` current."""
 
     def __init__(self, path: Path, meta: dict[str, Any]) -> None:
         self.path = path
         self.meta = meta
+        self._sync_each = _SYNC_EACH
         self._fds: dict[str, int] = {}
         for table, columns in SCHEMAS.items():
             file_path = path / table
@@ -374,7 +421,11 @@ class SessionWriter:
         self.meta["updated_at"] = now()
         if fields.get("status") in ("complete", "aborted"):
             self.meta["ended_at"] = self.meta["updated_at"]
-        _write_json(self.path / META, self.meta)
+        stops = self.meta.get("status") in ("paused", "complete", "aborted")
+        if stops and not self._sync_each:  # every row down before the status says so
+            for fd in self._fds.values():
+                os.fsync(fd)
+        _write_json(self.path / META, self.meta, sync=self._sync_each or stops)
 
     def close(self) -> None:
         for fd in self._fds.values():
@@ -394,7 +445,8 @@ class SessionWriter:
             written = 0
             while written < len(data):
                 written += os.write(fd, data[written:])
-            os.fsync(fd)
+            if self._sync_each:
+                os.fsync(fd)
         except BaseException:
             with contextlib.suppress(OSError):
                 os.ftruncate(fd, size)
@@ -591,22 +643,25 @@ def _cut_torn_tail(file_path: Path) -> int:
     return 1
 
 
-def _write_json(file_path: Path, data: Mapping[str, Any]) -> None:
-    _atomic_write(file_path, json.dumps(data, indent=2, sort_keys=False) + "\n")
+def _write_json(file_path: Path, data: Mapping[str, Any], sync: bool = True) -> None:
+    _atomic_write(file_path, json.dumps(data, indent=2, sort_keys=False) + "\n", sync)
 
 
-def _atomic_write(file_path: Path, text: str) -> None:
+def _atomic_write(file_path: Path, text: str, sync: bool = True) -> None:
     tmp = file_path.with_name(f".{file_path.name}.tmp")
     try:
         with tmp.open("w", encoding="utf-8", newline="") as handle:
             handle.write(text)
             handle.flush()
-            os.fsync(handle.fileno())
+            if sync:
+                os.fsync(handle.fileno())
         tmp.replace(file_path)
     except BaseException:
         with contextlib.suppress(OSError):  # a full disk leaves the old file, and no litter
             tmp.unlink()
         raise
+    if not sync:
+        return
     with contextlib.suppress(OSError):
         dir_fd = os.open(file_path.parent, os.O_RDONLY)
         try:

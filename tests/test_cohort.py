@@ -222,3 +222,23 @@ def test_a_session_on_the_kept_robot_records_what_a_new_robot_records(protocol, 
     kept = recorded(tmp_path / "kept", second.participant)
     assert new == kept
     assert len(new["handovers.csv"]) > 50 and len(new["activities.csv"]) > 500
+
+
+def test_a_session_running_when_the_machine_went_down_is_redone_not_resumed(
+    tmp_path: Path,
+) -> None:
+    """A worker's rows are fsynced only when its session stops: one still running at a crash
+    of the machine (last written before it booted) may have lost rows, so the next run aborts
+    it and runs the participant anew; one cut short by a kill, since the boot, is resumed."""
+    participant_dir = tmp_path / "SIM001"
+    crashed = storage.SessionWriter.create(participant_dir, {"participant": "SIM001"})
+    booted = storage.boot_time()
+    assert booted is not None
+    for f in crashed.path.iterdir():
+        os.utime(f, (booted - 60, booted - 60))
+    killed = storage.SessionWriter.create(participant_dir, {"participant": "SIM001"})
+    assert cohort.abort_unfinished(participant_dir, torn_only=True) == 1
+    status = {info.path.name: info.status for info in storage.sessions(participant_dir)}
+    assert status == {crashed.path.name: "aborted", killed.path.name: "running"}
+    events = (crashed.path / "events.csv").read_text()
+    assert "running when the machine went down" in events

@@ -49,10 +49,10 @@ def run_until_done(protocol: Protocol, data: Path, answers: Path, kill_at: int |
             raise Killed
         original(self, table, text)
 
-    def dying_json(path: Path, text: str) -> None:
+    def dying_json(path: Path, text: str, sync: bool = True) -> None:
         if dead:
             raise Killed
-        original_json(path, text)
+        original_json(path, text, sync)
 
     storage.SessionWriter._write = dying_write  # type: ignore[method-assign]
     storage._atomic_write = dying_json

@@ -227,3 +227,62 @@ def test_a_write_that_fails_partway_is_taken_back(tmp_path: Path, monkeypatch) -
     monkeypatch.setattr(storage.os, "write", real_write)
     w.append("events.csv", row | {"event": "pause"})
     assert [r["event"] for r in storage.read_rows(w.path, "events.csv")] == ["pause"]
+
+
+def test_a_regenerable_session_fsyncs_its_rows_together_when_it_stops(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A simulated cohort's worker (`storage.regenerable`): each row is readable the moment
+    `append` returns (in the kernel: a killed process loses nothing), and every table is
+    fsynced before session.json says the session stopped; elsewhere each row is fsynced."""
+    import os
+
+    synced: list[int] = []
+    real = os.fsync
+
+    def fsync(fd: int) -> None:
+        synced.append(fd)
+        real(fd)
+
+    monkeypatch.setattr(storage.os, "fsync", fsync)
+    monkeypatch.setattr(storage, "boot_time", lambda: 1.0)
+    row = {"event": "note", "detail": "x", "at": "2026-01-01T00:00:00"}
+    row = {**dict.fromkeys(vocab.SCHEMAS[vocab.EVENTS_TABLE], ""), **row}
+    with storage.regenerable():
+        w = new_session(tmp_path)
+        before = len(synced)
+        for _ in range(3):
+            w.append(vocab.EVENTS_TABLE, row)
+            assert (w.path / vocab.EVENTS_TABLE).read_text().count("note") == _ + 1
+        w.update(phase="tuning")
+        assert len(synced) == before  # no fsync per row, nor for a phase
+        w.update(status="complete")
+        tables = set(w._fds.values())
+        assert tables <= set(synced[before:])
+        assert len(synced) > before + len(tables)  # and session.json's own, after the rows
+    durable = new_session(tmp_path)
+    count = len(synced)
+    durable.append(vocab.EVENTS_TABLE, row)
+    assert synced[count:] == [durable._fds[vocab.EVENTS_TABLE]]
+
+
+def test_without_a_boot_time_nothing_is_batched(monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(storage, "boot_time", lambda: None)
+    with storage.regenerable():
+        assert storage._SYNC_EACH
+    monkeypatch.setattr(storage, "boot_time", lambda: 1.0)
+    with storage.regenerable():
+        assert not storage._SYNC_EACH
+    assert storage._SYNC_EACH
+
+
+def test_a_session_last_written_before_the_boot_is_told_apart(tmp_path: Path) -> None:
+    import os
+
+    assert storage.boot_time() is not None  # Linux: /proc/stat's btime
+    w = new_session(tmp_path)
+    assert not storage.written_before_boot(w.path)
+    old = storage.boot_time() - 3600  # type: ignore[operator]
+    for f in w.path.iterdir():
+        os.utime(f, (old, old))
+    assert storage.written_before_boot(w.path)

@@ -87,6 +87,7 @@ MOTOR_POSITION_GAIN = 0.3
 MOTOR_VELOCITY_GAIN = 1.0
 
 Vec = tuple[float, float, float]
+Quat4 = tuple[float, float, float, float]
 Grab = Callable[[str], None]
 Trajectory = tuple[list[list[float]], list[list[float]]]  # per-step joint targets, velocities
 
@@ -157,19 +158,28 @@ def _hand_path(a: Vec, b: Vec, speed: float, dt: float) -> NDArray[np.float64]:
 
 
 TRAJECTORIES = 32  # reach and retract trajectories kept (about 0.5 MB each)
+CLEARANCE = 0.05  # m: nearer than this to anything, a handover is stepped with collisions
+# (pybullet makes contact points from 0.02 m apart; the pull moves the object a few mm)
 
 
 class SimRobot(ClosesOnExit):
     """The Sawyer and the person in one pybullet scene (`Robot` protocol)."""
 
     def __init__(
-        self, config: RobotConfig = RobotConfig(), gui: bool = False, fast: bool = True
+        self,
+        config: RobotConfig = RobotConfig(),
+        gui: bool = False,
+        fast: bool = True,
+        shortcuts: bool = True,
     ) -> None:
         check_config(config)
         p = bullet.pybullet()
 
         self.config = config
         self.fast = fast and not gui
+        # The fast path's exact shortcuts (the landing computed once, no collision detection
+        # while nothing is near anything): the tests compare them with `shortcuts=False`.
+        self.shortcuts = shortcuts
         self._p = p
         self._gui = gui
         self._c = -1
@@ -269,6 +279,10 @@ class SimRobot(ClosesOnExit):
         for _ in range(round(0.25 / dt)):
             p.stepSimulation(physicsClientId=c)
         self._state = p.saveState(physicsClientId=c)
+        self._movers = [(sc.robot, link) for link in sorted(sc.moving_links)]
+        self._movers.append((sc.object, -1))
+        self._obstacle_boxes = [(b, p.getAABB(b, physicsClientId=c)) for b in sc.obstacles]
+        self._landed = self._land()
         if self._gui:
             p.configureDebugVisualizer(p.COV_ENABLE_GUI, 0, physicsClientId=c)
             p.configureDebugVisualizer(p.COV_ENABLE_RENDERING, 1, physicsClientId=c)
@@ -280,6 +294,50 @@ class SimRobot(ClosesOnExit):
                 cameraTargetPosition=target,
                 physicsClientId=c,
             )
+
+    def _land(self) -> tuple[Vec, Quat4]:
+        """Where the object comes to rest when let go upright just above its place, at rest,
+        with the arm above it: the fast path's landing (`restore_fast`), stepped once here.
+
+        It is the same every time (the object is put there with no velocity, and nothing it
+        can touch has moved: the arm is back above the pick-up place, the person has no
+        collision shape), so a fast handover takes its result from here, not stepping it
+        again; tests/robot/test_sim_shortcuts.py checks that it is what stepping gives."""
+        p, c, sc, dt = self._p, self._c, self.scene, self.config.timestep
+        p.restoreState(self._state, physicsClientId=c)
+        rest = sc.object_rest
+        down = (rest[0], rest[1], rest[2] + 0.002)
+        p.resetBasePositionAndOrientation(sc.object, down, (0.0, 0.0, 0.0, 1.0), physicsClientId=c)
+        p.resetBaseVelocity(sc.object, (0, 0, 0), (0, 0, 0), physicsClientId=c)
+        for _ in range(round(LANDING / dt)):
+            p.stepSimulation(physicsClientId=c)
+        pos, orn = p.getBasePositionAndOrientation(sc.object, physicsClientId=c)
+        p.restoreState(self._state, physicsClientId=c)
+        return (pos[0], pos[1], pos[2]), (orn[0], orn[1], orn[2], orn[3])
+
+    def _clear(self, distance: float) -> bool:
+        """Whether every moving link of the arm and the object is further than `distance`
+        from everything static (the floor, the table, the person). The arm cannot touch
+        itself (no self-collision) and, holding the object, never touches it: the gripper and
+        the grasped object make no contact point (tests/robot/test_sim_shortcuts.py)."""
+        p, c = self._p, self._c
+        boxes = [p.getAABB(body, link, physicsClientId=c) for body, link in self._movers]
+        lo = [min(b[0][i] for b in boxes) for i in range(3)]
+        hi = [max(b[1][i] for b in boxes) for i in range(3)]
+        for other, (olo, ohi) in self._obstacle_boxes:
+            if any(lo[i] - ohi[i] >= distance or olo[i] - hi[i] >= distance for i in range(3)):
+                continue  # the bounding boxes this far apart: the shapes are at least as far
+            for body, link in self._movers:
+                if p.getClosestPoints(body, other, distance, link, physicsClientId=c):
+                    return False
+        return True
+
+    def _collide(self, on: bool) -> None:
+        """Collision detection on (pybullet's default filter for a moving body) or off for the
+        moving links and the object: with nothing near, stepping without it is the same."""
+        group, mask = (1, -1) if on else (0, 0)
+        for body, link in self._movers:
+            self._p.setCollisionFilterGroupMask(body, link, group, mask, physicsClientId=self._c)
 
     # --- lifecycle -------------------------------------------------------------------------
 
@@ -392,16 +450,28 @@ class SimRobot(ClosesOnExit):
         if retract is None:
             retract = self._retracts[plan.end] = self._timed(back, cfg.move_speed)
 
-        p.restoreState(self._state, physicsClientId=c)
-        self._command(targetPositions=list(self._q_retract), targetVelocities=self._zero)
-        self._wall0 = time.perf_counter()
-        self._paced_steps = 0
-        run = _Handover(self, params, person, random.Random(seed), frames or {}, grab)
-        try:
-            return run.execute(reach, retract, peak)
-        finally:
-            for cid in run.constraints:
-                p.removeConstraint(cid, physicsClientId=c)
+        for shortcuts in (self.shortcuts, False):
+            p.restoreState(self._state, physicsClientId=c)
+            self._command(targetPositions=list(self._q_retract), targetVelocities=self._zero)
+            self._wall0 = time.perf_counter()
+            self._paced_steps = 0
+            rng = random.Random(seed)
+            run = _Handover(self, params, person, rng, frames or {}, grab, shortcuts)
+            try:
+                return run.execute(reach, retract, peak)
+            except _TooNearError:  # run again from the start, detecting collisions throughout
+                continue
+            finally:
+                for cid in run.constraints:
+                    p.removeConstraint(cid, physicsClientId=c)
+                if run.uncollided:
+                    self._collide(True)
+        raise AssertionError("a handover without shortcuts cannot come near anything")
+
+
+class _TooNearError(Exception):
+    """A handover stepped without collision detection came within `CLEARANCE / 2` of
+    something it could touch: it is run again with collision detection throughout."""
 
 
 class _Handover:
@@ -416,6 +486,7 @@ class _Handover:
         rng: random.Random,
         frames: dict[int, str],
         grab: Grab | None,
+        shortcuts: bool = False,
     ) -> None:
         self.r = robot
         self.p = robot._p
@@ -431,6 +502,8 @@ class _Handover:
         self.draw = robot._gui or bool(self.frames)
         # Kinematic free-space motion and skipped stillness, unless someone looks.
         self.fast = robot.fast and not self.draw
+        self.shortcuts = self.fast and shortcuts
+        self.uncollided = False  # collision detection is off (see `reach`)
         self.carried: tuple[Any, Any] | None = None  # the grasped object, relative to the tip
         self.k = 0  # physics steps since the handover began: the sim clock is k * dt
         self.timeline: dict[str, list[Interval]] = {"robot": [], "person": []}
@@ -479,6 +552,11 @@ class _Handover:
             p.resetBasePositionAndOrientation(sc.object, pos, orn, physicsClientId=c)
             p.resetBaseVelocity(sc.object, (0, 0, 0), (0, 0, 0), physicsClientId=c)
         self.k += len(trajectory[0])
+
+    def still_clear(self) -> None:
+        """After stepping without collision detection: still nothing near (or `_TooNearError`)."""
+        if self.uncollided and not self.r._clear(CLEARANCE / 2):
+            raise _TooNearError
 
     def hand(self) -> Vec:
         """The robot's hand position after the last step (no forward-kinematics pass)."""
@@ -544,6 +622,13 @@ class _Handover:
         if self.fast:  # kinematic, then the settling steps at the full rate
             self.jump(trajectory)
             self.mark("robot", "reach", k0, self.k)
+            if self.shortcuts and self.r._clear(CLEARANCE):
+                # What is stepped from here (the settling, the tare, the pull, the release)
+                # moves the arm and the object by millimetres: nothing can touch, so collision
+                # detection (a third of a step's time) finds nothing; off until the handover
+                # ends (`SimRobot.run`), checked again before the release (`wait`).
+                self.r._collide(False)
+                self.uncollided = True
             for _ in range(4 * every):
                 tick()
             return planned_peak
@@ -642,6 +727,7 @@ class _Handover:
                 if measured > f_min:
                     break
         else:
+            self.still_clear()
             return self.no_release(k_stop, k_react, k_grasp, hand_in, reached, peak, retract)
 
         # release: the gripper opens while the person keeps pulling
@@ -653,6 +739,7 @@ class _Handover:
             f = (force * direction[0], force * direction[1], force * direction[2])
             push(sc.object, -1, f, obj, frame_kind, physicsClientId=c)
             tick()
+        self.still_clear()
         p.removeConstraint(grasp, physicsClientId=c)
         self.constraints.remove(grasp)
         self.mark("robot", "release", k_trigger, self.k)
@@ -769,10 +856,16 @@ class _Handover:
         k_robot_end = k0 + len(retract[0])
         self.jump(retract)
         self.k = k0
-        p.resetBasePositionAndOrientation(sc.object, down, (0.0, 0.0, 0.0, 1.0), physicsClientId=c)
-        p.resetBaseVelocity(sc.object, (0, 0, 0), (0, 0, 0), physicsClientId=c)
-        for _ in range(round(LANDING / dt)):
-            self.tick()
+        if self.shortcuts:  # the landing is always the same: stepped once (`SimRobot._land`)
+            landed, upright = self.r._landed
+            p.resetBasePositionAndOrientation(sc.object, landed, upright, physicsClientId=c)
+        else:
+            p.resetBasePositionAndOrientation(
+                sc.object, down, (0.0, 0.0, 0.0, 1.0), physicsClientId=c
+            )
+            p.resetBaseVelocity(sc.object, (0, 0, 0), (0, 0, 0), physicsClientId=c)
+            for _ in range(round(LANDING / dt)):
+                self.tick()
         self.k = max(k_robot_end, k_person_end)
         self.mark("robot", "retract", k0, k_robot_end)
         self.mark("person", "restore", k0, k_person_end)
