@@ -20,12 +20,20 @@ them: with PYTHONDONTWRITEBYTECODE set (as in some containers) Python would othe
 opto's source again in every run, while typer's and rich's come compiled from pip.
 `opto sessions` is timed on an empty folder and on the committed fixture study (ten sessions
 of nine participants, every row read and checked).
+
+    .venv/bin/python bench/bench_startup.py --breakdown [--repeat 11]
+
+prints where `opto protocol show`'s time goes instead: each stage of the command, in the order
+it runs, timed in a fresh process (CPU, min and median over --repeat processes), with the part
+of each spent making dataclasses (their methods are compiled from generated source when the
+class is made, so no bytecode cache holds them).
 """
 
 from __future__ import annotations
 
 import argparse
 import compileall
+import json
 import os
 import resource
 import statistics
@@ -105,6 +113,87 @@ def measure(argvs: Sequence[Sequence[str]], repeat: int) -> list[float]:
     return [statistics.median(runs) for runs in times]
 
 
+BREAKDOWN = r"""
+import dataclasses, io, json, sys, time
+
+made = [0.0]
+make_class = dataclasses._process_class
+
+def timed(*args, **kwargs):
+    start = time.process_time()
+    try:
+        return make_class(*args, **kwargs)
+    finally:
+        made[0] += time.process_time() - start
+
+dataclasses._process_class = timed
+marks = [(time.process_time(), 0.0)]
+
+def mark():
+    marks.append((time.process_time(), made[0]))
+
+import typer, typer._adapters
+mark()
+import opto_cli.cli
+mark()
+import rich.console, rich.table, rich.text
+mark()
+import opto_cli.protocol
+mark()
+opto_cli.cli.module_commands("protocol")
+mark()
+protocol = opto_cli.protocol.load_protocol()
+mark()
+ranges = {name: protocol.comparison_range(name) for name in protocol.order}
+mark()
+from opto_cli.commands import protocol as command
+out = rich.console.Console(file=io.StringIO(), width=120, highlight=False, soft_wrap=True)
+out.print(command._parameter_table(protocol, ranges))
+out.print(command._phase_table(protocol, ranges))
+mark()
+print(json.dumps(marks))
+"""
+STAGES = (
+    "interpreter start",
+    "import typer + its pydantic coercion",
+    "opto's root (opto_cli.cli)",
+    "rich: console, text, table",
+    "the protocol model (opto_cli.protocol …)",
+    "the protocol commands built (typer)",
+    "load_protocol: read, TOML, validate",
+    "comparison ranges (the OA walked)",
+    "the two tables drawn (rich)",
+)
+"""`BREAKDOWN`'s stages, in order: what `opto protocol show` does."""
+
+
+def breakdown(repeat: int) -> None:
+    """Print the CPU time of each stage of `opto protocol show` (`STAGES`)."""
+    env = {**os.environ, "COLUMNS": "120"}
+    runs = []
+    for _ in range(repeat + 1):
+        out = subprocess.run(
+            [sys.executable, "-c", BREAKDOWN],
+            check=True,
+            cwd=ROOT,
+            env=env,
+            capture_output=True,
+            text=True,
+        )
+        runs.append(json.loads(out.stdout))
+    runs = runs[1:]  # the first warms the file cache
+    print(f"{'opto protocol show, stage':42} {'min':>8} {'median':>9} {'dataclasses':>12}")
+    for index, label in enumerate(STAGES):
+        took = [r[index][0] - (r[index - 1][0] if index else 0.0) for r in runs]
+        classes = [r[index][1] - (r[index - 1][1] if index else 0.0) for r in runs]
+        print(
+            f"{label:42} {min(took) * 1000:5.1f} ms {statistics.median(took) * 1000:6.1f} ms "
+            f"{statistics.median(classes) * 1000:9.1f} ms"
+        )
+    total = [r[-1][0] for r in runs]
+    print(f"{'in all':42} {min(total) * 1000:5.1f} ms {statistics.median(total) * 1000:6.1f} ms")
+
+
 def peak_rss(argv: Sequence[str]) -> float:
     """Peak RSS (MB) of one run of `argv`.
 
@@ -129,10 +218,17 @@ def peak_rss(argv: Sequence[str]) -> float:
 def main() -> int:
     parser = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     parser.add_argument("--repeat", type=int, default=7)
+    parser.add_argument(
+        "--breakdown", action="store_true", help="where `opto protocol show`'s time goes"
+    )
     args = parser.parse_args()
     clock = "CPU (user + system)" if CPU else "wall"
     compileall.compile_dir(ROOT / "opto_cli", quiet=1)
     load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
+    if args.breakdown:
+        print(f"machine: {os.cpu_count()} cores (load average {load}), CPU time per stage")
+        breakdown(args.repeat)
+        return 0
     print(
         f"machine: {os.cpu_count()} cores (load average {load}), Python "
         f"{sys.version.split()[0]}, {args.repeat} runs round-robin, median {clock} time; "

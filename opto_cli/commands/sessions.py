@@ -1,21 +1,23 @@
 """`opto sessions`: the participants and sessions in a data folder, at a glance.
 
 A module of its own so that listing a folder imports only storage and the listing, not the
-session machinery `opto run` needs.
+session machinery `opto run` needs (nor the protocol loader: storage names it as a type only);
+rich's tables are imported once there is a session to list.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
-from rich import box
-from rich.table import Table
-from rich.text import Text
 
 from opto_cli import sessions
-from opto_cli.commands.common import cells, console, styled, user_errors
+from opto_cli.commands import common
+from opto_cli.commands.common import cells, styled, user_errors
+
+if TYPE_CHECKING:
+    from rich.text import Text
 
 
 def register(app: typer.Typer) -> None:
@@ -33,11 +35,17 @@ def list_sessions(
 
     Example: opto sessions data/
     """
+    from rich.text import Text
+
     with user_errors():
         rows = sessions.overview(data)
+    console = common.console
     if not rows:
         console.print(Text(f"No sessions under {data}."))
         return
+    from rich import box
+    from rich.table import Table
+
     # the title on its own line: a long path wraps there, never widening the table
     console.print(Text(f"Sessions in {data} (updated: UTC)", style="italic"), soft_wrap=True)
     table = Table(
@@ -95,6 +103,8 @@ def _session_minutes(seconds: float) -> str:
 
 def _status(status: str, phase: str = "") -> Text:
     """`complete`, or an unfinished session's status with its phase: `paused (tuning)`."""
+    from rich.text import Text
+
     colour = {"complete": "green", "paused": "yellow", "running": "cyan", "aborted": "red"}
     text = Text(status, style=colour.get(status, "white"))
     if phase and phase not in ("-", "done"):
