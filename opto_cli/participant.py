@@ -30,7 +30,13 @@ the paper reports:
 - the indifference rule: a person who feels no difference keeps the previous winner, which the
   OA shows first (option 1) after the first comparison (a status-quo default). Under the
   Algorithm 1 readings it meets the four-in-a-row stop rather than walking on through pairs
-  nobody could tell apart; under `study-code` it keeps the midpoint once it has won.
+  nobody could tell apart; under `study-code` it keeps the midpoint once it has won. With
+  `choice.no_preference = true` they say so instead: they answer `0` (no preference) for a
+  pair inside their threshold, and each OA reading applies its own rule for it (`opto_cli.oa`).
+  Absent, the switch is off: the paper's participants had no such answer, and
+  `protocols/handover.toml` replicates them. Lapses stay 1 or 2, the evaluation's answers too
+  (one who feels no difference there guesses), and so does `choose_many` (the stochastic
+  group: no threshold there).
 - `recognition.<parameter>` (steps), recognition in the evaluation as its own, noisier task:
   naming one's own handover later is a judgement against a remembered ideal, not two handovers
   side by side (memory noise), so it takes its own noise; an indifferent person guesses.
@@ -104,6 +110,7 @@ class SimulatedParticipant:
     robot_fault: float = 0.0
     reset_time: float = 0.0
     speaking_rate: float = 0.0
+    no_preference: bool = False  # answer 0 for a pair inside the threshold (else keep option 1)
 
     def distance(self, parameter: str, value: Decimal | float) -> float:
         """How far `value` is from this person's ideal, in steps of the parameter."""
@@ -137,16 +144,18 @@ class SimulatedParticipant:
         return None
 
     def choose(self, parameter: str, option_1: Decimal, option_2: Decimal, question: str) -> int:
-        """1 or 2 for the pair shown; `question` names which comparison it is (for the seed).
+        """1 or 2 for the pair shown, or 0 (no preference, when the switch is on); `question`
+        names which comparison it is (for the seed).
 
         A lapse answers at random; a pair below the threshold keeps the previous winner (option
-        1, which the OA shows first); otherwise the nearer option with probability Φ(Δ/σ).
+        1, which the OA shows first), or with `no_preference` answers 0; otherwise the nearer
+        option with probability Φ(Δ/σ).
         """
         lapse = self.lapses(f"choice/{question}")
         if lapse is not None:
             return lapse
         if self.feels_same(parameter, option_1, option_2):
-            return 1
+            return 0 if self.no_preference else 1
         return self._judge(parameter, option_1, option_2, self.noise[parameter], question)
 
     def _judge(
@@ -314,4 +323,5 @@ def draw(protocol: Protocol, seed: int, pop: Population | None = None) -> Simula
         robot_fault=pop.robot_fault,
         reset_time=pop.reset_time,
         speaking_rate=pop.speaking_rate,
+        no_preference=pop.no_preference,
     )

@@ -54,6 +54,7 @@ class Population:
     robot_fault: float = 0.0  # per handover: the robot's controller finds no trajectory
     reset_time: float = 0.0  # s between handovers, nothing moving (added to the clock)
     speaking_rate: float = 0.0  # words a minute the script is read aloud at (0: not timed)
+    no_preference: bool = False  # answer 0 (no preference) for pairs inside the threshold
 
     def with_noise(self, factor: float) -> Population:
         """The same people with every noise multiplied by `factor` (0: perfectly consistent):
@@ -126,7 +127,19 @@ def parse_population(
         _per_parameter(table, "recognition", midpoints, noise) if "recognition" in table else None
     )
     threshold = _per_parameter(table, "threshold", midpoints, {}) if "threshold" in table else None
-    choice = _scalars(table, "choice", {"lapse": 0.0, "p_right": 0.9}, probability=True)
+    choice_table = dict(_table(table, "choice"))
+    no_preference = choice_table.pop("no_preference", False)  # absent: off, as in the paper
+    if not isinstance(no_preference, bool):
+        raise PopulationError(
+            "choice.no_preference", f"expected true or false, got {no_preference!r}"
+        )
+    choice = _scalars(
+        {"choice": choice_table},
+        "choice",
+        {"lapse": 0.0, "p_right": 0.9},
+        probability=True,
+        also=("no_preference",),
+    )
     failures = _scalars(
         table, "failures", {"weak_pull": 0.0, "fumble": 0.0, "robot_fault": 0.0}, probability=True
     )
@@ -181,6 +194,7 @@ def parse_population(
         **choice,
         **failures,
         **session,
+        no_preference=no_preference,
     )
 
 
@@ -202,15 +216,20 @@ def _per_parameter(
 
 
 def _scalars(
-    table: Mapping[str, Any], key: str, defaults: Mapping[str, float], probability: bool
+    table: Mapping[str, Any],
+    key: str,
+    defaults: Mapping[str, float],
+    probability: bool,
+    also: tuple[str, ...] = (),
 ) -> dict[str, float]:
-    """A `[participant.<key>]` table of named numbers ≥ 0 (probabilities: at most 1)."""
+    """A `[participant.<key>]` table of named numbers ≥ 0 (probabilities: at most 1); `also`
+    names the table's other keys, read by the caller."""
     sub = _table(table, key)
     out = dict(defaults)
     for name, value in sub.items():
         if name not in defaults:
             raise PopulationError(
-                f"{key}.{name}", f"unknown key; expected one of: {', '.join(defaults)}"
+                f"{key}.{name}", f"unknown key; expected one of: {', '.join([*defaults, *also])}"
             )
         if not _is_number(value) or value < 0 or (probability and value > 1):
             what = "a probability in [0, 1]" if probability else "a number ≥ 0"

@@ -120,6 +120,7 @@ class StudyConfig:
     seed: int = 1
     noise: float = 1.0  # multiplies the protocol's fitted noise; 0 = perfectly consistent
     population: PopulationKind = "protocol"
+    no_preference: bool | None = None  # answer 0 inside the threshold (None: the protocol's)
 
     def __post_init__(self) -> None:
         check_readings(self.readings)
@@ -133,6 +134,8 @@ class StudyConfig:
 
 def study_population(protocol: Protocol, config: StudyConfig) -> Population:
     pop = protocol.population.with_noise(config.noise)
+    if config.no_preference is not None:
+        pop = replace(pop, no_preference=config.no_preference)
     return pop.with_uniform_ideals() if config.population == "uniform" else pop
 
 
@@ -148,6 +151,7 @@ def simulate_person(
     rows: list[dict[str, Any]] = []
     for reading in config.readings:
         results: dict[str, tuple[Decimal, int, str, str]] = {}
+        zeros: dict[str, int] = {}  # no-preference answers per parameter
         base = protocol.reading if reading == STOCHASTIC else reading
         for name in protocol.order:
             if reading == STOCHASTIC and name in settings.group:
@@ -164,6 +168,7 @@ def simulate_person(
                 continue
             state = tune(protocol, person, name, base)
             results[name] = (state.result, state.comparisons, name, str(state.stop_reason))
+            zeros[name] = state.choices.count(0)
         for name in protocol.order:
             if name not in results:  # a group member outside the tuning order
                 continue
@@ -181,6 +186,7 @@ def simulate_person(
                     "ideal": ideal,
                     "result": str(value),
                     "comparisons": comparisons,
+                    "no_preference": zeros.get(name, 0),
                     "stop_reason": stop,
                     "distance": distance,
                     "nearest": distance <= nearest_distance(param, ideal) + 1e-9,
@@ -329,6 +335,81 @@ def _summary_row(
         "n": int(rows["participant"].nunique()),
     }
     return row
+
+
+def run_no_preference_study(
+    protocol: Protocol,
+    config: StudyConfig,
+    *,
+    workers: int = 1,
+    progress: Callable[[int], None] | None = None,
+    pool: Pool | None = None,
+) -> pd.DataFrame:
+    """The study run twice on the same people, the no-preference switch off then on
+    (`compare_no_preference`'s table); `progress` counts both runs' people."""
+    runs = [
+        run_study(
+            protocol,
+            replace(config, no_preference=on),
+            workers=workers,
+            progress=progress,
+            pool=pool,
+        )
+        for on in (False, True)
+    ]
+    return compare_no_preference(runs[0], runs[1])
+
+
+NO_PREFERENCE_COLUMNS = (
+    "reading",
+    "parameter",
+    "comparisons_forced",
+    "comparisons_forced_sd",
+    "comparisons_allowed",
+    "comparisons_allowed_sd",
+    "distance_forced",
+    "distance_allowed",
+    "within_one_forced",
+    "within_one_allowed",
+    "no_preference_mean",
+    "n",
+)
+
+
+def compare_no_preference(forced: pd.DataFrame, allowed: pd.DataFrame) -> pd.DataFrame:
+    """What allowing no preference does: the same people (seeds) run without the answer
+    (`forced`: a pair inside the threshold keeps option 1) and with it (`allowed`: they answer
+    0), per reading and parameter and in total (`summarise`'s rows): comparisons (mean, SD per
+    person), the mean distance from the ideal in steps, the share within one step, and the
+    mean number of 0 answers per person."""
+    a, b = summarise(forced), summarise(allowed)
+    keys = ["reading", "parameter"]
+    merged = a.merge(b, on=keys, suffixes=("_forced", "_allowed"), validate="one_to_one")
+    per_parameter = allowed.groupby(keys, sort=False)["no_preference"].mean()
+    per_person = allowed.groupby(["reading", "participant"], sort=False)["no_preference"].sum()
+    totals = per_person.groupby(level="reading", sort=False).mean().to_dict()
+    by_parameter = per_parameter.to_dict()
+    zeros = [
+        float(totals[reading] if name == "total" else by_parameter.get((reading, name), 0.0))
+        for reading, name in zip(merged["reading"], merged["parameter"], strict=True)
+    ]
+    out = pd.DataFrame(
+        {
+            "reading": merged["reading"],
+            "parameter": merged["parameter"],
+            "comparisons_forced": merged["comparisons_mean_forced"],
+            "comparisons_forced_sd": merged["comparisons_sd_forced"],
+            "comparisons_allowed": merged["comparisons_mean_allowed"],
+            "comparisons_allowed_sd": merged["comparisons_sd_allowed"],
+            "distance_forced": merged["distance_mean_forced"],
+            "distance_allowed": merged["distance_mean_allowed"],
+            "within_one_forced": merged["within_one_share_forced"],
+            "within_one_allowed": merged["within_one_share_allowed"],
+            "no_preference_mean": zeros,
+            "n": merged["n_allowed"],
+        }
+    )
+    return out.loc[:, list(NO_PREFERENCE_COLUMNS)]
 
 
 # --- calibration -------------------------------------------------------------------------------

@@ -193,6 +193,51 @@ def test_below_the_threshold_two_near_values_keep_the_previous_winner(protocol) 
     assert far.count(2) > 190
 
 
+def test_with_the_switch_on_a_pair_that_feels_the_same_gets_no_preference(protocol) -> None:
+    """`[participant.choice] no_preference = true`: 0 where the pair feels the same, as before
+    elsewhere (the same draws); lapses and the evaluation stay 1 or 2."""
+    base = _person(
+        protocol,
+        ideal={**P.draw(protocol, 7).ideal, "v_max": 0.5},
+        threshold={n: 1.0 for n in NAMES},
+        lapse=0.0,
+    )
+    p = replace(base, no_preference=True)
+    near = [p.choose("v_max", Decimal("0.4"), Decimal("0.55"), f"q{i}") for i in range(200)]
+    assert set(near) == {0}
+    far = [p.choose("v_max", Decimal("0.1"), Decimal("0.5"), f"q{i}") for i in range(200)]
+    assert far == [
+        base.choose("v_max", Decimal("0.1"), Decimal("0.5"), f"q{i}") for i in range(200)
+    ]
+    lapsing = replace(p, lapse=1.0)
+    assert {
+        lapsing.choose("v_max", Decimal("0.4"), Decimal("0.55"), f"q{i}") for i in range(50)
+    } == {1, 2}
+    own = {p.identify("v_max", Decimal("0.5"), Decimal("0.55"), 1, f"t{i}") for i in range(50)}
+    assert own == {1, 2}  # the evaluation: one who feels no difference guesses
+
+
+def test_the_no_preference_switch_is_off_unless_the_protocol_says_so(protocol, tmp_path) -> None:
+    assert protocol.population.no_preference is False  # handover.toml: absent, as in the paper
+    assert P.draw(protocol, 3).no_preference is False
+    text = (ROOT / "protocols" / "handover.toml").read_text()
+    on = text.replace("[participant.choice]\n", "[participant.choice]\nno_preference = true\n")
+    path = tmp_path / "on.toml"
+    path.write_text(on)
+    loaded = load_protocol(path)
+    assert loaded.population.no_preference is True
+    assert P.draw(loaded, 3).no_preference is True
+    path.write_text(
+        text.replace("[participant.choice]\n", '[participant.choice]\nno_preference = "yes"\n')
+    )
+    with pytest.raises(ProtocolError) as err:
+        load_protocol(path)
+    assert err.value.key == "participant.choice.no_preference"
+    path.write_text(text.replace("[participant.choice]\n", "[participant.choice]\nno_pref = 1\n"))
+    with pytest.raises(ProtocolError, match="lapse, p_right, no_preference"):
+        load_protocol(path)
+
+
 def test_below_the_threshold_recognition_is_a_coin_flip(protocol) -> None:
     p = _person(protocol, threshold={n: 1.0 for n in NAMES}, lapse=0.0)
     tuned = Decimal(str(round(p.ideal["v_max"], 1)))

@@ -290,6 +290,34 @@ def test_no_preference_undone_resumed_and_repeated(
     assert tuned(resumed.info.path) == tuned(straight.info.path)
 
 
+def test_a_simulated_participant_answers_no_preference_when_the_protocol_allows_it(
+    protocol: Protocol, data_dir: Path, tmp_path: Path
+) -> None:
+    from opto_cli import study
+    from opto_cli.protocol import load_protocol
+
+    text = protocol.path.read_text()
+    path = tmp_path / "no-preference.toml"
+    path.write_text(
+        text.replace("[participant.choice]\n", "[participant.choice]\nno_preference = true\n")
+    )
+    allowing = load_protocol(path)
+    outcome = simulate(allowing, data_dir, seed=2)
+    assert outcome.status == "complete"
+    choices = rows(outcome.info.path, "choices.csv")
+    zeros = [r for r in choices if r["choice"] == "0"]
+    assert zeros and all(r["chosen"] == "" for r in zeros)
+    person = participant.draw(allowing, 2)
+    tuned = {r["parameter"]: r["value"] for r in rows(outcome.info.path, "tuned.csv")}
+    for name in allowing.order:  # the session answered through the same path as the study
+        walk = study.tune(allowing, person, name, allowing.reading)
+        assert effective_choices(choices, name) == list(walk.choices)
+        assert parse(tuned[name]) == walk.result
+    # the paper's protocol (the switch absent): the same person keeps option 1 instead
+    forced = simulate(protocol, tmp_path / "forced", seed=2)
+    assert "0" not in {r["choice"] for r in rows(forced.info.path, "choices.csv")}
+
+
 def test_no_preference_in_the_evaluation_is_refused_with_its_line(
     protocol: Protocol, data_dir: Path
 ) -> None:

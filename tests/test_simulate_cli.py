@@ -51,6 +51,24 @@ def test_algorithm_study_at_zero_noise_matches_the_design_figures(tmp_path: Path
     assert (out / "study.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def test_algorithm_study_with_and_without_no_preference(tmp_path: Path) -> None:
+    out = tmp_path / "np"
+    args = ["algorithm", "-n", "60", "--readings", "inclusive,bayes", "--no-preference"]
+    result = runner.invoke(app, ["simulate", *args, "--out", str(out)], env={"COLUMNS": "120"})
+    assert result.exit_code == 0, result.output
+    assert "No preference, forced → allowed: 60 simulated participants" in result.output
+    assert "The same 60 people both times" in result.output
+    table = pd.read_csv(out / simulate_command.NO_PREFERENCE_FILE)
+    assert list(table.columns) == list(study.NO_PREFERENCE_COLUMNS)
+    assert set(table["reading"]) == {"inclusive", "bayes"}
+    mine = tmp_path / "mine"
+    mine.mkdir()
+    (mine / simulate_command.NO_PREFERENCE_FILE).write_text("the user's own\n")
+    refused = simulate(*args, "--out", str(mine))  # a file opto did not write: refused
+    assert refused.exit_code == 2 and "Traceback" not in refused.output
+    assert (mine / simulate_command.NO_PREFERENCE_FILE).read_text() == "the user's own\n"
+
+
 def test_algorithm_study_table_shows_every_reading_and_the_time() -> None:
     result = simulate("algorithm", "-n", "50", "--readings", "inclusive,bayes,stochastic")
     assert result.exit_code == 0, result.output

@@ -93,6 +93,30 @@ def test_bayes_beats_inclusive_only_where_its_pairs_can_be_told_apart(protocol) 
     assert bayes["distance_mean"] > inclusive["distance_mean"] + 0.1
 
 
+def test_allowing_no_preference_measured_on_the_same_people(protocol) -> None:
+    """README, "No preference": the study's code walks a fixed path whatever the 0s (the same
+    comparisons and results); inclusive walks on past the four-in-a-row stop; bayes, told
+    where the pair feels alike, ends nearer the ideal with the same comparisons."""
+    config = study.StudyConfig(("study-code", "inclusive", "bayes"), 400, seed=1)
+    forced = study.run_study(protocol, replace(config, no_preference=False))
+    allowed = study.run_study(protocol, replace(config, no_preference=True))
+    assert forced["no_preference"].sum() == 0 and allowed["no_preference"].sum() > 0
+    table = study.compare_no_preference(forced, allowed).set_index(["reading", "parameter"])
+    assert list(table.reset_index().columns) == list(study.NO_PREFERENCE_COLUMNS)
+    code, inclusive, bayes = (table.loc[(r, "total")] for r in ("study-code", "inclusive", "bayes"))
+    assert code["comparisons_allowed"] == code["comparisons_forced"] == 20
+    same = ["result", "comparisons"]
+    code_rows = lambda runs: runs[runs["reading"] == "study-code"][same].to_numpy().tolist()
+    assert code_rows(forced) == code_rows(allowed)
+    assert inclusive["comparisons_allowed"] > inclusive["comparisons_forced"] + 3
+    assert bayes["comparisons_allowed"] == bayes["comparisons_forced"] == 18
+    assert bayes["distance_allowed"] < bayes["distance_forced"] - 0.3
+    per_person = allowed[allowed["reading"] == "bayes"].groupby("participant")["no_preference"]
+    assert bayes["no_preference_mean"] == pytest.approx(per_person.sum().mean())
+    # the protocol's own switch (absent: off) is what a config without one runs
+    assert study.run_study(protocol, config)["no_preference"].sum() == 0
+
+
 def test_noise_makes_tuning_worse(protocol) -> None:
     def distance(noise: float) -> float:
         config = study.StudyConfig(("inclusive",), 300, seed=4, noise=noise)

@@ -79,13 +79,19 @@ def comparisons(
     """Comparisons (effective choices) and seconds per participant and finished parameter.
 
     A parameter counts once its tuned.csv row exists. Returns the long table (participant,
-    parameter, comparisons, seconds, recorded, the comparisons tuned.csv states) and a note
-    for every participant and parameter where the two counts differ.
+    parameter, comparisons, no_preference: how many of them were answered 0, seconds,
+    recorded, the comparisons tuned.csv states) and a note for every participant and parameter
+    where the two counts differ.
     """
-    counts = choices.groupby(["participant", "session", "parameter"]).size().rename("counted")
+    keys = ["participant", "session", "parameter"]
+    grouped = choices.assign(_zero=choices["choice"] == 0).groupby(keys)
+    counts = pd.concat(
+        [grouped.size().rename("counted"), grouped["_zero"].sum().rename("zeros")], axis=1
+    )
     t = tuned.loc[:, ["participant", "session", "parameter", "comparisons", "seconds"]]
-    t = t.merge(counts.reset_index(), on=["participant", "session", "parameter"], how="left")
+    t = t.merge(counts.reset_index(), on=keys, how="left")
     t["counted"] = t["counted"].fillna(0).astype(int)
+    t["zeros"] = t["zeros"].fillna(0).astype(int)
     differ = t[t["comparisons"].to_numpy() != t["counted"].to_numpy()]
     notes = [
         f"{r.participant} {r.parameter}: tuned.csv says {r.comparisons} comparisons, "
@@ -98,6 +104,7 @@ def comparisons(
             "participant": t["participant"],
             "parameter": t["parameter"],
             "comparisons": t["counted"],
+            "no_preference": t["zeros"],
             "seconds": t["seconds"],
             "recorded": t["comparisons"],
             "_rank": t["parameter"].map(rank),
@@ -113,6 +120,7 @@ def comparison_totals(per_parameter: pd.DataFrame, order: Sequence[str]) -> pd.D
     out = grouped.agg(
         parameters=("parameter", "nunique"),
         comparisons=("comparisons", "sum"),
+        no_preference=("no_preference", "sum"),
         seconds=("seconds", "sum"),
     )
     return out[out["parameters"] == len(order)].drop(columns="parameters").reset_index()

@@ -81,13 +81,16 @@ DESCRIPTIONS: dict[str, str] = {
     "robot_active": "time the robot spent in activities other than wait",
     "person_active": "time the person spent in activities other than wait",
     "started_at": "wall clock when the handover started (UTC)",
-    "choice": "the slot the participant named (tuning: preferred; evaluation: their own)",
-    "chosen": "this handover is the one named (the last showing of the pair)",
+    "choice": "the slot the participant named (tuning: preferred, 0 = no preference; "
+    "evaluation: their own)",
+    "chosen": "this handover is the one named (the last showing of the pair; false for both "
+    "of a no-preference answer)",
     "tuned_handover": "evaluation: this handover has the participant's tuned values",
     "handovers": "handovers run, every phase",
     "failed": "failed handovers, every phase",
     "success_pct": "handovers that succeeded, of all the participant's handovers",
     "comparisons_total": "effective choices over every parameter (all parameters finished)",
+    "no_preference_total": "of those, answers of 0 (no preference), every parameter",
     "seconds_total": "tuning time over every parameter (all parameters finished)",
     "evaluation_trials": "evaluation trials",
     "evaluation_correct": "evaluation trials in which the participant named their own handover",
@@ -96,6 +99,7 @@ DESCRIPTIONS: dict[str, str] = {
 
 _PATTERNS: tuple[tuple[str, str], ...] = (
     (r"comparisons_(?P<p>.+)", "effective choices it took to tune {p}"),
+    (r"no_preference_(?P<p>.+)", "of those, answers of 0 (no preference) while tuning {p}"),
     (r"seconds_(?P<p>.+)", "time tuning {p} takes: handover durations plus response times"),
     (r"tuned_(?P<p>.+)", "the tuned value of {p}"),
     (r"(?P<m>[a-z_]+)_(?P<b>before|after)_pct", "{m} in the {b} block, share of task time"),

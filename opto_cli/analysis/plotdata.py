@@ -47,8 +47,9 @@ def tuned_counts(tuned: pd.DataFrame, parameter: Parameter) -> pd.DataFrame:
 
 def tuning_paths(trials: pd.DataFrame, order: Sequence[str]) -> pd.DataFrame:
     """Every effective tuning choice: participant, session, parameter, comparison, option_1
-    and option_2 (the values shown in slots 1 and 2), choice (1 or 2) and chosen (its value),
-    floats, ordered by participant, parameter (tuning order) and comparison.
+    and option_2 (the values shown in slots 1 and 2), choice (1, 2, or 0: no preference) and
+    chosen (its value; NaN for no preference, which chose neither), floats, ordered by
+    participant, parameter (tuning order) and comparison.
 
     `trials` is trials.csv (`Results.trials`): its tuning rows carry the effective choice of
     their comparison (undone choices are not there) and the values as exact text."""
@@ -74,6 +75,7 @@ def tuning_paths(trials: pd.DataFrame, order: Sequence[str]) -> pd.DataFrame:
         {"option_1": wide[1], "option_2": wide[2], "choice": choice.reindex(wide.index)}
     ).reset_index()
     out["chosen"] = out["option_1"].where(out["choice"] == 1, out["option_2"])
+    out["chosen"] = out["chosen"].mask(out["choice"] == 0)
     out = out.loc[:, columns]
     rank = {name: i for i, name in enumerate(order)}
     out = out.assign(_rank=out["parameter"].map(rank))
@@ -119,7 +121,9 @@ def _wilson(p: float, n: float, level: float) -> tuple[float, float]:
     denominator = 1 + z**2 / n
     centre = (p + z**2 / (2 * n)) / denominator
     half = z * math.sqrt(p * (1 - p) / n + z**2 / (4 * n**2)) / denominator
-    return max(0.0, centre - half), min(1.0, centre + half)
+    # The interval holds p; rounding left 5.6e-17 as the low end of p = 0 (three people who
+    # all missed: a negative error bar, and matplotlib refused the figure).
+    return max(0.0, min(p, centre - half)), min(1.0, max(p, centre + half))
 
 
 def evaluation_shares(

@@ -222,17 +222,25 @@ def _effort(stats: Stats, label: Callable[[str], str]) -> Section:
 
     def row(name: str, e: Effort) -> tuple[str, ...]:
         c = e.comparisons
-        return (name, str(c.n), mean_sd(c), span(c), mean_sd(e.seconds, 1))
+        zeros = f"{e.no_preference} ({e.no_preference_participants})"
+        return (name, str(c.n), mean_sd(c), span(c), zeros, mean_sd(e.seconds, 1))
 
     rows = [row(label(name), comp.per_parameter[name]) for name in stats.parameters]
     rows.append(row("total", comp.total))
+    total = comp.total
     return Section(
         "Tuning effort: comparisons and seconds per parameter",
-        ("parameter", "n", "comparisons", "range", "seconds"),
+        ("parameter", "n", "comparisons", "range", "no preference", "seconds"),
         rows,
         [
             "Seconds: the tuning handovers' durations plus the answers' response times "
-            "(tuned.csv); the total counts participants who finished every parameter."
+            "(tuned.csv); the total counts participants who finished every parameter.",
+            f"No preference: comparisons answered 0 (the participant felt no difference), "
+            f"counted among the comparisons, and in brackets how many participants gave one; "
+            f"over the participants who finished every parameter, {total.no_preference} "
+            f"answers from {total.no_preference_participants} of {total.comparisons.n}. Each "
+            "OA reading's rule for a 0 is in the README (No preference); none is read as a 1 "
+            "or a 2.",
         ],
     )
 

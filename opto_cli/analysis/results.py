@@ -110,13 +110,23 @@ class SuccessRate:
 
 @dataclass(frozen=True)
 class Effort:
-    """Comparisons and seconds per participant (of one parameter, or in total)."""
+    """Comparisons and seconds per participant (of one parameter, or in total), and how many
+    of the comparisons were answered 0 (no preference) and by how many participants."""
 
     comparisons: Summary
     seconds: Summary
+    no_preference: int = 0
+    no_preference_participants: int = 0
 
     def as_dict(self) -> dict[str, Any]:
-        return {"comparisons": self.comparisons.as_dict(), "seconds": self.seconds.as_dict()}
+        return {
+            "comparisons": self.comparisons.as_dict(),
+            "seconds": self.seconds.as_dict(),
+            "no_preference": {
+                "answers": self.no_preference,
+                "participants": self.no_preference_participants,
+            },
+        }
 
 
 @dataclass(frozen=True)
@@ -462,7 +472,13 @@ def _comparisons(
     per_parameter: pd.DataFrame, totals: pd.DataFrame, order: Sequence[str]
 ) -> Comparisons:
     def effort(rows: pd.DataFrame) -> Effort:
-        return Effort(desc.summary(rows["comparisons"]), desc.summary(rows["seconds"]))
+        zeros = rows["no_preference"]
+        return Effort(
+            desc.summary(rows["comparisons"]),
+            desc.summary(rows["seconds"]),
+            int(zeros.sum()),
+            int(rows.loc[zeros > 0, "participant"].nunique()),
+        )
 
     return Comparisons(
         per_parameter={
@@ -570,14 +586,24 @@ def _per_participant(
     out = out.merge(_session_minutes(study.sessions), on="participant", how="left")
     out = out.merge(success, on="participant", how="left")
     out = out.merge(
-        totals.rename(columns={"comparisons": "comparisons_total", "seconds": "seconds_total"}),
+        totals.rename(
+            columns={
+                "comparisons": "comparisons_total",
+                "no_preference": "no_preference_total",
+                "seconds": "seconds_total",
+            }
+        ),
         on="participant",
         how="left",
     )
     for name in order:
         part = per_parameter[per_parameter["parameter"] == name]
-        part = part.loc[:, ["participant", "comparisons", "seconds"]].rename(
-            columns={"comparisons": f"comparisons_{name}", "seconds": f"seconds_{name}"}
+        part = part.loc[:, ["participant", "comparisons", "no_preference", "seconds"]].rename(
+            columns={
+                "comparisons": f"comparisons_{name}",
+                "no_preference": f"no_preference_{name}",
+                "seconds": f"seconds_{name}",
+            }
         )
         out = out.merge(part, on="participant", how="left")
     for name in order:
@@ -595,7 +621,9 @@ def _per_participant(
         renamed = {c: f"q_{c}" for c in wide_scores.columns if c != "participant"}
         out = out.merge(wide_scores.rename(columns=renamed), on="participant", how="left")
     for column in out.columns:
-        if column.startswith(("comparisons_", "evaluation_", "handovers", "failed")):
+        if column.startswith(
+            ("comparisons_", "no_preference_", "evaluation_", "handovers", "failed")
+        ):
             out[column] = out[column].astype("Int64")
     return out
 

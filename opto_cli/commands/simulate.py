@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 import os
 import time
+from collections.abc import Hashable, Mapping
 from enum import StrEnum
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated, Any
@@ -34,6 +35,7 @@ if TYPE_CHECKING:
     from opto_cli import fit, study
 
 STUDY_FILES = ("study_runs.csv", "study_summary.csv", "study.png")
+NO_PREFERENCE_FILE = "no_preference.csv"
 """What `simulate algorithm --out` writes (never over a user's file of the same name)."""
 REPLICATION_FILES = ("replication.json", "replication.md", "replication.png")
 COHORT_PARTICIPANTS = 30
@@ -385,6 +387,16 @@ def algorithm(
     workers: WorkersOption = None,
     engine: EngineOption = EngineChoice.process,
     address: AddressOption = None,
+    no_preference: Annotated[
+        bool,
+        typer.Option(
+            "--no-preference",
+            help="Measure what allowing a no-preference answer (0) does: the same people run "
+            "twice, [participant.choice] no_preference off (a pair inside the threshold keeps "
+            "option 1) and on (they answer 0), compared per reading. --out then writes "
+            f"{NO_PREFERENCE_FILE}.",
+        ),
+    ] = False,
     out: Annotated[
         Path | None,
         typer.Option("--out", help="Write study_summary.csv, study_runs.csv and study.png here."),
@@ -396,7 +408,7 @@ def algorithm(
     No handovers: each simulated participant answers every pair the OA shows, per reading and
     parameter; the table gives comparisons, the distance of the tuned value from the ideal and
     the session time at 50 s a comparison. With --engine ray each chunk of people (100–500) is
-    one Ray task.
+    one Ray task. With --no-preference it compares the study without and with the answer 0.
 
     Example: opto simulate algorithm --participants 10000 --readings printed,inclusive
     """
@@ -417,6 +429,11 @@ def algorithm(
             noise=noise,
             population="uniform" if population is PopulationChoice.uniform else "protocol",
         )
+        if no_preference:
+            if out is not None:
+                outfolder.check(out, (NO_PREFERENCE_FILE,))
+            _no_preference_study(protocol, config, chosen, out)
+            return
         if out is not None:
             outfolder.check(out, STUDY_FILES)
         _algorithm_study(protocol, config, chosen, out)
@@ -735,6 +752,77 @@ def _algorithm_study(
     if out is not None:
         paths = _write_study(out, runs, summary, config)
         console.print(f"Wrote {', '.join(str(p) for p in paths)}")
+
+
+def _no_preference_study(
+    protocol: Protocol, config: study.StudyConfig, engine: Engine, out: Path | None
+) -> None:
+    from opto_cli import study
+
+    start = time.perf_counter()
+    with _progress() as progress:
+        task = progress.add_task("participants (twice)", total=2 * config.participants)
+
+        def advance(k: int) -> None:
+            progress.advance(task, k)
+
+        if engine.name == "ray":
+            with pool(engine) as ray_pool:
+                table = study.run_no_preference_study(
+                    protocol, config, progress=advance, pool=ray_pool
+                )
+        else:
+            table = study.run_no_preference_study(
+                protocol, config, workers=engine.workers, progress=advance
+            )
+    elapsed = time.perf_counter() - start
+    console.print(_no_preference_table(table, config))
+    console.print(
+        f"{_study_note(config, protocol)} forced: a pair inside the threshold keeps option 1 "
+        "(the paper's forced choice); allowed: the person answers 0 there "
+        "([participant.choice] no_preference = true). zeros: answers of 0 per person. "
+        f"The same {config.participants} people both times, in {elapsed:.1f} s."
+    )
+    if out is not None:
+        _mkdir(out)
+        path = out / NO_PREFERENCE_FILE
+        table.to_csv(path, index=False, float_format="%.4f")
+        outfolder.record(out, [path])
+        console.print(f"Wrote {path}")
+
+
+def _no_preference_table(table: pd.DataFrame, config: study.StudyConfig) -> Table:
+    out = Table(
+        box=box.SIMPLE_HEAD,
+        pad_edge=False,
+        title=f"No preference, forced → allowed: {config.participants} simulated participants",
+    )
+    for col in ("reading", "param", "comparisons", "dist", "≤1 step", "zeros"):
+        left = col in ("reading", "param")
+        out.add_column(col, justify="left" if left else "right", no_wrap=True)
+    previous: str | None = None
+    for row in table.to_dict("records"):
+        reading, name = str(row["reading"]), str(row["parameter"])
+        if previous is not None and reading != previous:
+            out.add_section()
+        forced, allowed = (_counts(row, which) for which in ("forced", "allowed"))
+        out.add_row(
+            reading if reading != previous else "",
+            styled("[bold]{}[/]", name) if name == "total" else name,
+            forced if forced == allowed == "(group)" else f"{forced} → {allowed}",
+            f"{float(row['distance_forced']):.2f} → {float(row['distance_allowed']):.2f}",
+            f"{float(row['within_one_forced']):.0%} → {float(row['within_one_allowed']):.0%}",
+            f"{float(row['no_preference_mean']):.1f}",
+        )
+        previous = reading
+    return out
+
+
+def _counts(row: Mapping[Hashable, Any], which: str) -> str:
+    mean = float(row[f"comparisons_{which}"])
+    if math.isnan(mean):
+        return "(group)"
+    return f"{mean:.1f} ± {float(row[f'comparisons_{which}_sd']):.1f}"
 
 
 def _study_note(config: study.StudyConfig, protocol: Protocol) -> str:

@@ -308,7 +308,7 @@ def write_participant(
                     "shown": shown,
                 }
                 if rng.random() < UNDO_RATE:
-                    wrong = 3 - choice
+                    wrong = 3 - choice if choice else rng.choice((1, 2))
                     mistaken = {
                         **base,
                         "action": "choose",
@@ -324,7 +324,7 @@ def write_participant(
                         **base,
                         "action": "choose",
                         "choice": choice,
-                        "chosen": fmt(o1 if choice == 1 else o2),
+                        "chosen": "" if choice == 0 else fmt(o1 if choice == 1 else o2),
                         "response_time": rng.uniform(1.5, 6.0),
                         "answered_at": run.wait(rng.uniform(2.0, 7.0)),
                     }

@@ -117,6 +117,10 @@ def test_wilson_interval_of_44_of_60_by_hand() -> None:
     assert plotdata.wilson(0, 10)[0] == 0.0
     assert plotdata.wilson(10, 10)[1] == pytest.approx(1.0)
     assert all(v != v for v in plotdata.wilson(0, 0))  # NaN without trials
+    # three people who all missed: the interval starts at 0 exactly (rounding left 5.6e-17,
+    # above the share, and the figure's error bar went negative)
+    assert plotdata.clustered_wilson([(1, 0), (1, 0), (1, 0)])[0] == 0.0
+    assert plotdata.clustered_wilson([(1, 1), (1, 1), (1, 1)])[1] == 1.0
 
 
 def test_the_evaluation_interval_counts_people_not_trials() -> None:

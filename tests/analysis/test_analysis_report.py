@@ -186,3 +186,62 @@ def test_without_questionnaires_their_parts_are_null(tmp_path: Path) -> None:
     assert tree["questionnaires"] is None and tree["correlations"] is None
     titles = [s.title for s in report.sections(res.stats)]
     assert "Questionnaires" not in titles and titles[0] == "Data"
+
+
+def test_no_preference_answers_are_counted_and_never_read_as_a_choice(tmp_path: Path) -> None:
+    """A study whose participants may answer 0: analyze counts them per participant and
+    parameter (stats.json, summary.csv, report.md), trials.csv names neither handover, and
+    the tuning paths leave the chosen value empty."""
+    from opto_cli.analysis import plotdata
+    from opto_cli.protocol import load_protocol
+    from opto_cli.testing import synthetic
+    from opto_cli.vocab import PARAMETERS
+
+    text = (Path(__file__).resolve().parents[2] / "protocols" / "handover.toml").read_text()
+    protocol_path = tmp_path / "allowing.toml"
+    protocol_path.write_text(
+        text.replace("[participant.choice]\n", "[participant.choice]\nno_preference = true\n")
+    )
+    protocol = load_protocol(protocol_path)
+    root = tmp_path / "data"
+    for i, pid in enumerate(("P01", "P02", "P03")):
+        synthetic.write_participant(root, protocol, pid, 11 + i)
+    expected: dict[tuple[str, str], int] = {}
+    for pid in ("P01", "P02", "P03"):
+        rows = read_csv(root / pid / "S1" / "choices.csv")
+        standing = load.rules.effective_choices(
+            __import__("pandas").DataFrame(rows).astype({"comparison": int})
+        )
+        for name in PARAMETERS:
+            mine = standing[(standing["parameter"] == name) & (standing["choice"] == "0")]
+            expected[(pid, name)] = len(mine)
+    total = sum(expected.values())
+    assert total > 0, "the synthetic people answered 0 somewhere"
+
+    out = tmp_path / "out"
+    result = runner.invoke(
+        app, ["analyze", str(root), "--protocol", str(protocol_path), "--out", str(out)]
+    )
+    assert result.exit_code == 0, result.output
+    stats = json.loads((out / "stats.json").read_text())
+    effort = stats["comparisons"]
+    assert effort["total"]["no_preference"]["answers"] == total
+    for name in PARAMETERS:
+        given = sum(n for (_, p), n in expected.items() if p == name)
+        assert effort["per_parameter"][name]["no_preference"]["answers"] == given
+    summary = {r["participant"]: r for r in read_csv(out / "summary.csv")}
+    for (pid, name), n in expected.items():
+        assert summary[pid][f"no_preference_{name}"] == str(n)
+    assert summary["P01"]["no_preference_total"] == str(
+        sum(n for (p, _), n in expected.items() if p == "P01")
+    )
+    md = (out / "report.md").read_text()
+    assert "no preference" in md and f"{total} answers from" in md
+    trials = read_csv(out / "trials.csv")
+    zero = [t for t in trials if t["phase"] == "tuning" and t["choice"] == "0"]
+    assert zero and {t["chosen"] for t in zero} == {"false"}
+    analysed = results.analyse(load.load_study(root, protocol=protocol_path, instruments=None))
+    paths = plotdata.tuning_paths(analysed.trials, analysed.order)
+    kept = paths[paths["choice"] == 0]
+    assert len(kept) == total and kept["chosen"].isna().all()
+    assert paths.loc[paths["choice"] != 0, "chosen"].notna().all()
