@@ -130,7 +130,9 @@ def tuning_paths(results: Results, path: Path, participant: str | None = None) -
 
     All participants: one thin line each through their chosen values, the values shown as
     small open circles. One `participant`: both values shown at each comparison joined by a
-    grey bar, the chosen one filled. Raises OptoError for a participant without choices."""
+    grey bar, the chosen one filled. A no-preference answer (0) chose neither: the line skips
+    it and an × between the two values marks it. Raises OptoError for a participant without
+    choices."""
     paths = plotdata.tuning_paths(results.trials, results.order)
     if participant is not None:
         paths = paths[paths["participant"] == participant]
@@ -155,15 +157,16 @@ def tuning_paths(results: Results, path: Path, participant: str | None = None) -
             pad = float(p.step) / 2
             ax.set_ylim(float(p.minimum) - pad, float(p.maximum) + pad)
             ax.xaxis.set_major_locator(MaxNLocator(integer=True))
+            _no_preference(ax, rows, small=participant is None)
         shown = Line2D([], [], linestyle="", marker="o", markerfacecolor="white", color=LINE)
         chosen = Line2D([], [], color=BAR, marker="o", markersize=4)
+        handles = [*RANGE_LEGEND, shown, chosen]
+        labels = ["range limits (min, max)", "range midpoint", "value shown", "value chosen"]
+        if (paths["choice"] == 0).any():
+            handles.append(Line2D([], [], linestyle="", marker="x", color=MEAN))
+            labels.append("no preference (0)")
         who = "participants" if participant is None else participant
-        fig.legend(
-            handles=[*RANGE_LEGEND, shown, chosen],
-            labels=["range limits (min, max)", "range midpoint", "value shown", "value chosen"],
-            loc="outside lower center",
-            ncols=4,
-        )
+        fig.legend(handles=handles, labels=labels, loc="outside lower center", ncols=len(labels))
         title = "Tuning path: the value chosen at each comparison"
         if participant is None:
             title += f" (each line one of {paths['participant'].nunique()} {who})"
@@ -185,6 +188,23 @@ def _all_paths(ax: Axes, rows: pd.DataFrame) -> None:
     ax.scatter(rows["comparison"], rows["chosen"], s=5, color=BAR, alpha=0.5, zorder=4)
     if len(rows):
         ax.set_xlim(0.5, float(rows["comparison"].max()) + 0.5)
+
+
+def _no_preference(ax: Axes, rows: pd.DataFrame, small: bool) -> None:
+    """An × halfway between the two values of each comparison answered 0 (no preference)."""
+    zero = rows[rows["choice"] == 0]
+    if zero.empty:
+        return
+    middle = (zero["option_1"].to_numpy(dtype=float) + zero["option_2"].to_numpy(dtype=float)) / 2
+    ax.scatter(
+        zero["comparison"].to_numpy(dtype=float),
+        middle,
+        marker="x",
+        s=10 if small else 30,
+        color=MEAN,
+        alpha=0.5 if small else 1.0,
+        zorder=5,
+    )
 
 
 def _one_path(ax: Axes, rows: pd.DataFrame) -> None:

@@ -245,3 +245,8 @@ def test_no_preference_answers_are_counted_and_never_read_as_a_choice(tmp_path: 
     kept = paths[paths["choice"] == 0]
     assert len(kept) == total and kept["chosen"].isna().all()
     assert paths.loc[paths["choice"] != 0, "chosen"].notna().all()
+    from opto_cli.analysis import figures
+
+    who = str(kept["participant"].iloc[0])
+    drawn = figures.tuning_paths(analysed, tmp_path / "paths.png", participant=who)
+    assert drawn.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
