@@ -616,6 +616,13 @@ class _Reader:
             kind = row.get("type", "text")
             if kind not in ("text", "int", "choice"):
                 raise self.error(f"{where}type", f"expected text, int or choice, got {kind!r}")
+            takes = {"min": "int", "max": "int", "choices": "choice"}
+            for key, needs in takes.items():  # a key of another type's would do nothing
+                if key in row and kind != needs:
+                    raise self.error(
+                        f"{where}{key}",
+                        f'only a type = "{needs}" field takes {key}; this one is {kind}',
+                    )
             low = high = None
             if kind == "int":
                 low = self.get(row, "min", where, int, "a whole number") if "min" in row else None

@@ -82,6 +82,27 @@ def test_a_protocol_declares_its_own_fields(tmp_path: Path) -> None:
         load_protocol(path)
 
 
+@pytest.mark.parametrize(
+    ("field", "key", "needs"),
+    [
+        ('[info.gender]\nchoices = ["f", "m"]', "gender.choices", "choice"),
+        ('[info.gender]\ntype = "int"\nchoices = ["f", "m"]', "gender.choices", "choice"),
+        ("[info.age]\nmin = 18", "age.min", "int"),
+        ('[info.age]\ntype = "choice"\nchoices = ["a"]\nmax = 9', "age.max", "int"),
+    ],
+)
+def test_a_key_another_type_takes_is_refused_not_ignored(
+    tmp_path: Path, field: str, key: str, needs: str
+) -> None:
+    """`choices` on a text field (or `min` on a choice) would do nothing: the field would take
+    any answer while the protocol's author thinks it is checked."""
+    text = (Path(__file__).parent.parent / "protocols" / "handover.toml").read_text()
+    path = tmp_path / "p.toml"
+    path.write_text(text + "\n" + field + "\n")
+    with pytest.raises(OptoError, match=rf'info\.{key}: only a type = "{needs}" field takes'):
+        load_protocol(path)
+
+
 def test_info_lands_in_the_participant_and_session_files_and_the_sample(tmp_path: Path) -> None:
     data = tmp_path / "data"
     choices = tmp_path / "c.txt"

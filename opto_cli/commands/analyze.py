@@ -7,12 +7,14 @@ the CLI starts without it.
 from __future__ import annotations
 
 import contextlib
+import textwrap
 from enum import StrEnum
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich import box
+from rich.console import Console
 from rich.table import Table
 
 from opto_cli import outfolder
@@ -132,9 +134,9 @@ def analyze(
             use=select.parse_use(use),
         )
         for s in study.skipped:
-            err_console.print(f"Skipped {s.what}: {s.problem}", soft_wrap=False)
+            _prose(err_console, f"Skipped {s.what}: {s.problem}")
         for entry in study.left_out:  # each with its reason
-            err_console.print(f"Left out {entry}", soft_wrap=False)
+            _prose(err_console, f"Left out {entry}")
         if spss and out is None:
             raise OptoError("--spss writes into the --out folder", hint="Add --out DIR.")
         if participant is not None:
@@ -162,12 +164,12 @@ def analyze(
         for section in report.sections(res.stats):
             _print_section(section)
     if written:
-        err_console.print(
+        _prose(
+            err_console,
             f"Wrote {len(written)} files to {out}: " + ", ".join(p.name for p in written),
-            soft_wrap=False,
         )
     for note in dict.fromkeys(notes):  # each once
-        err_console.print(note, soft_wrap=False)
+        _prose(err_console, note)
 
 
 def _instruments(path: Path | None) -> Instruments | None:
@@ -179,11 +181,20 @@ def _instruments(path: Path | None) -> Instruments | None:
     return None
 
 
+def _prose(where: Console, text: str, style: str | None = None) -> None:
+    """A note wrapped at the terminal's width between words; a word longer than a line (a path)
+    stays whole on a line of its own, so it can be copied."""
+    width = max(20, where.width)
+    for line in text.splitlines() or [""]:
+        wrapped = textwrap.fill(line, width, break_long_words=False, break_on_hyphens=False)
+        where.print(wrapped, soft_wrap=True, style=style)
+
+
 def _print_section(section: Section) -> None:
     if not section.columns:
         console.print(styled("[bold]{}[/]", section.title))
         for line in section.lines:
-            console.print(line, soft_wrap=False)
+            _prose(console, line)
         console.print()
         return
     console.print(styled("[bold]{}[/]", section.title))
@@ -192,7 +203,7 @@ def _print_section(section: Section) -> None:
             console.print()
         console.print(_table(section, group))
     for line in section.lines:
-        console.print(line, soft_wrap=False, style="dim")
+        _prose(console, line, style="dim")
     console.print()
 
 

@@ -103,7 +103,8 @@ def test_skip_bad_goes_on_and_says_what_it_skipped(make_study) -> None:
     cell(root / "P02" / "S1" / "tuned.csv", 3, "value", "0.9.1")
     result = analyze(str(root), "--skip-bad", "--format", "json")
     assert result.exit_code == 0, result.output
-    assert "Skipped P02/S1:" in result.stderr and "tuned.csv: row 2 (line 3)" in result.stderr
+    said = " ".join(result.stderr.split())  # a note wraps at the terminal's width
+    assert "Skipped P02/S1:" in said and "tuned.csv: row 2 (line 3)" in said
     stats = json.loads(result.stdout)
     assert stats["data"]["participants"] == 2
     assert stats["data"]["skipped"][0]["what"] == "P02/S1"

@@ -36,7 +36,8 @@ import queue
 import tempfile
 import threading
 import time
-from collections.abc import Callable
+from collections import deque
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -73,6 +74,8 @@ HOME_TOLERANCE = 0.01  # rad: further from the retract pose, the arm is moved th
 STREAM_QUEUE = 5000  # messages this node may fall behind on a topic before rospy drops any (a
 # dropped joint or force sample is a measurement lost: better late than never)
 PERSON_WAIT = 60.0  # s of the robot's clock to wait for the person's activities after the retract
+FORCE_HISTORY = 4096  # force samples kept (about 30 s at 120 Hz): a bridge that runs behind the
+# robot's clock still sees a pull that began before it started watching
 ABORT_EXPLAINED = 1.0  # s of wall time for the robot state to say why a goal was aborted
 
 
@@ -162,6 +165,7 @@ class RosArm(ClosesOnExit):
         self.grip = _Feed()
         self.state = _Feed()
         self._forces: queue.Queue[_Sample] = queue.Queue()
+        self._recent_forces: deque[_Sample] = deque(maxlen=FORCE_HISTORY)
         self._watching_force = False
         self._recording: list[_Sample] | None = None
         self._activities: list[tuple[str, float, float]] = []
@@ -242,8 +246,10 @@ class RosArm(ClosesOnExit):
             vec = (float(f.x), float(f.y), float(f.z))
             stamp = msg.header.stamp.to_sec()
             self.force.put(stamp, vec)
+            sample = _Sample(stamp, vec, time.monotonic())
+            self._recent_forces.append(sample)
             if self._watching_force:
-                self._forces.put(_Sample(stamp, vec, time.monotonic()))
+                self._forces.put(sample)
 
         def on_activity(msg: Any) -> None:
             try:
@@ -570,6 +576,7 @@ class RosArm(ClosesOnExit):
             self._activities.clear()
 
         # pick, move, reach
+        begun = time.monotonic()  # heard since: this robot's clock (a restarted one starts again)
         self._progress("pick")
         t0, _ = self.execute(self.descend, "the descent to the object", "pick")
         self.gripper(close=True)
@@ -589,27 +596,32 @@ class RosArm(ClosesOnExit):
         ]
         peak = self._peak(samples or [], move_end, reach_end + PEAK_SETTLE * self.dt)
 
-        # wait for the pull
+        # wait for the pull: from the samples stamped since the reach ended, those already heard
+        # included (this node may run behind the robot's clock), never from when it looked
         while not self._forces.empty():
             self._forces.get_nowait()
         self._watching_force = True
         self._progress("wait")
         try:
-            outcome, trigger, force, reached = self._watch(params.f_min, reach_end)
+            outcome, trigger, force, reached = self._watch(params.f_min, reach_end, begun)
         finally:
             self._watching_force = False
         if outcome == "success":
             robot.append(Interval("robot", "wait", reach_end, trigger))
             self._progress("release")
-            opened = self.gripper(close=False)
+            # the trigger is the force topic's stamp; the gripper's clock (joint states) may run
+            # a sample behind it, and the release cannot end before the pull that started it
+            opened = max(trigger, self.gripper(close=False))
             robot.append(Interval("robot", "release", trigger, opened))
             self._progress("retract")
             _, end = self.execute(retract, "the retract", "retract")
+            end = max(end, opened)
             robot.append(Interval("robot", "retract", opened, end))
         else:
             robot.append(Interval("robot", "wait", reach_end, trigger))
             self._progress("retract")
             _, end = self.execute(retract, "the retract (still holding the object)", "retract")
+            end = max(end, trigger)
             robot.append(Interval("robot", "retract", trigger, end))
             # put the object back where the next handover picks it up (outside the timeline)
             self.execute(self.descend, "putting the object back", "put_back")
@@ -661,7 +673,7 @@ class RosArm(ClosesOnExit):
         return self.arm.force.sign * (f[k] - tare[k])
 
     def _watch(
-        self, f_min: float, reach_end: float
+        self, f_min: float, reach_end: float, begun: float
     ) -> tuple[str, float, float, tuple[float, float, float]]:
         """(outcome, when, release force, reached): tare, then the first pull above f_min."""
         cfg = self.config
@@ -669,12 +681,7 @@ class RosArm(ClosesOnExit):
         t_timeout = reach_end + cfg.release_timeout
         tare: tuple[float, float, float] | None = None
         reached = (math.nan, math.nan, math.nan)
-        while True:
-            self._check()
-            try:
-                sample = self._forces.get(timeout=0.05)
-            except queue.Empty:
-                continue
+        for sample in self._force_samples(reach_end, begun):
             if tare is None:
                 if sample.stamp >= t_tare:
                     tare = sample.value
@@ -687,6 +694,27 @@ class RosArm(ClosesOnExit):
                 return "success", sample.stamp, pull, reached
             if sample.stamp >= t_timeout:
                 return "no_release", sample.stamp, 0.0, reached
+        raise AssertionError("the force samples never end")  # pragma: no cover
+
+    def _force_samples(self, t_from: float, begun: float) -> Iterator[_Sample]:
+        """The force samples stamped from `t_from` on, in order of their stamps: first those
+        already heard since the handover `begun` (wall time), then each as it comes (a stop on
+        the robot raised between them)."""
+        last = -math.inf
+        heard = [x for x in list(self._recent_forces) if x.received >= begun]
+        for sample in sorted(heard, key=lambda x: x.stamp):
+            if sample.stamp >= t_from and sample.stamp > last:
+                last = sample.stamp
+                yield sample
+        while True:
+            self._check()
+            try:
+                sample = self._forces.get(timeout=0.05)
+            except queue.Empty:
+                continue
+            if sample.stamp >= t_from and sample.stamp > last:
+                last = sample.stamp
+                yield sample
 
     def _person_timeline(self, t0: float, released: bool, robot_end: float) -> list[Interval]:
         """The person's intervals from the activity topic: those that began in this handover, in
