@@ -134,7 +134,7 @@ def test_too_many_values_are_refused() -> None:
 @given(
     steps=st.integers(min_value=2, max_value=14),
     extra=st.sampled_from(["0", "0.5"]),
-    choices=st.lists(st.sampled_from([1, 2]), min_size=5, max_size=5),
+    choices=st.lists(st.sampled_from([0, 1, 2]), min_size=5, max_size=5),
 )
 def test_any_answers_end_after_the_budget_in_range(steps, extra, choices) -> None:
     spec = oa.Spec(D(0), D("0.1"), D(steps) * D("0.1") + D(extra) * D("0.1"), "bayes")
@@ -149,5 +149,10 @@ def test_any_answers_end_after_the_budget_in_range(steps, extra, choices) -> Non
         used.append(choice)
     assert state.done
     assert state.comparisons == oa.bayes_budget(spec)
-    assert state.result == state.history[-1].chosen
+    last = state.history[-1]
+    if last.choice == 0:  # no preference last: the nearer of the pair under the belief
+        assert state.result in (last.option_1, last.option_2)
+    else:
+        assert state.result == last.chosen
+    assert sum(oa.bayes_posterior(spec, state.history)) == pytest.approx(1.0)
     assert oa.replay(spec, used) == state

@@ -100,6 +100,8 @@ script_lines = st.lists(
     st.sampled_from(["1", "2", "1", "2", "r", "u", "p", "", "# a comment", "  2  # spaced"]),
     max_size=40,
 )
+tuning_lines = st.lists(st.sampled_from(["0", "1", "2", "0", "u", "r"]), max_size=15)
+"""Lines that all fall in the tuning (it takes at least 18 choices), so they may say 0."""
 
 
 @settings(
@@ -107,13 +109,17 @@ script_lines = st.lists(
     deadline=None,
     suppress_health_check=[HealthCheck.function_scoped_fixture, HealthCheck.too_slow],
 )
-@given(lines=script_lines, kill=st.integers(1, 400))
+@given(first=tuning_lines, lines=script_lines, kill=st.integers(1, 400))
 def test_a_scripted_run_killed_anywhere_resumes_to_the_same_files(
-    protocol: Protocol, tmp_path_factory: pytest.TempPathFactory, lines: list[str], kill: int
+    protocol: Protocol,
+    tmp_path_factory: pytest.TempPathFactory,
+    first: list[str],
+    lines: list[str],
+    kill: int,
 ) -> None:
     root = tmp_path_factory.mktemp("kill")
     answers = root / "answers.txt"
-    answers.write_text("\n".join([*lines, *TAIL]) + "\n")
+    answers.write_text("\n".join([*first, *lines, *TAIL]) + "\n")
     run_until_done(protocol, root / "whole", answers, kill_at=None)
     run_until_done(protocol, root / "killed", answers, kill_at=kill)
     assert recorded(root / "killed") == recorded(root / "whole")
