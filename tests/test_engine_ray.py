@@ -271,3 +271,23 @@ def test_a_sweep_of_cohorts_on_ray_counts_each_cohorts_tries_apart(
         assert [(r.status, r.attempts) for r in rows] == [("complete", 1)] * 2
         for r in rows:
             assert Path(r.session).parent.parent == c.data_dir
+
+
+@pytest.mark.slow
+def test_power_on_ray_gives_the_process_engines_report(ray_local: Any, tmp_path: Path) -> None:
+    """`opto simulate power --engine ray`, as the issue states: the same power.json as the
+    process engine on the same seeds (its cohort folders hold the same sessions)."""
+    args = ["-n", "2,3", "-k", "2", "--seed", "5", "-w", "2"]
+    reports = {}
+    for engine in ("ray", "process"):
+        out = tmp_path / engine
+        result = runner.invoke(
+            app, ["simulate", "power", *args, "--engine", engine, "--out", str(out)]
+        )
+        assert result.exit_code == 0, result.output
+        reports[engine] = json.loads((out / "power.json").read_text())
+    assert reports["ray"] == reports["process"]
+    for k in (1, 2):
+        for member in cohort.members(3, 5 + k - 1):
+            ray_rows = contents(tmp_path / "ray" / f"cohort_{k}", member.participant)
+            assert ray_rows == contents(tmp_path / "process" / f"cohort_{k}", member.participant)
