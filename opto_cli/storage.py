@@ -24,9 +24,12 @@ import io
 import json
 import math
 import os
-from collections.abc import Callable, Iterator, Mapping, Sequence
+import re
+from collections import deque
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
+from operator import itemgetter
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -535,22 +538,66 @@ def read_rows(path: Path, table: str) -> list[dict[str, str]]:
             header = next(reader, None)
             if header is not None and header != expected:
                 raise OptoError(f"{file_path}: columns {header} are not the expected {expected}")
-            rows = []
-            for number, cells in enumerate(reader, start=1):
-                if len(cells) != len(expected):
-                    raise _bad_row(
-                        file_path, number, f"{len(cells)} fields, expected {len(expected)}"
-                    )
-                for index, name, kind, ok in checks:
-                    if not ok(cells[index]):
-                        raise _bad_row(file_path, number, f"{name} {cells[index]!r} is not {kind}")
-                rows.append(dict(zip(expected, cells, strict=True)))
-            return rows
+            rows: list[list[str]] = []
+            try:
+                for cells in reader:
+                    if len(cells) != len(expected):
+                        raise _bad_row(
+                            file_path,
+                            len(rows) + 1,
+                            f"{len(cells)} fields, expected {len(expected)}",
+                        )
+                    rows.append(cells)
+            except Exception:  # a bad cell above the damage is named first, as row by row
+                _check_cells(file_path, rows, checks)
+                raise
+            # each column checked whole at C speed; on any doubt, cell by cell (`_check_cells`)
+            if not all(_column_ok(kind, map(itemgetter(i), rows)) for i, _, kind, _ in checks):
+                _check_cells(file_path, rows, checks)
+            return [dict(zip(expected, cells, strict=True)) for cells in rows]
     except UnicodeDecodeError:
         raise OptoError(
             f"{file_path}: not UTF-8 text",
             hint="The file was changed outside opto; restore it from a backup.",
         ) from None
+
+
+def _check_cells(
+    file_path: Path,
+    rows: Sequence[Sequence[str]],
+    checks: Sequence[tuple[int, str, str, Callable[[str], bool]]],
+) -> None:
+    """Raise the first cell (row by row, column by column) that its column's test refuses."""
+    for number, cells in enumerate(rows, start=1):
+        for index, name, kind, ok in checks:
+            if not ok(cells[index]):
+                raise _bad_row(file_path, number, f"{name} {cells[index]!r} is not {kind}")
+
+
+_PLAIN_DECIMAL = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)")
+"""A decimal without an exponent: a text `decimals.parse` always reads (a test checks it)."""
+
+
+def _column_ok(kind: str, texts: Iterable[str]) -> bool:
+    """Whether every cell of a column passes its test (`_cell_test`), at C speed: True only
+    then; False also when unsure (a decimal with an exponent), and the cells are checked one
+    by one."""
+    base = kind.removesuffix("?")
+    if kind.endswith("?"):
+        texts = filter(None, texts)  # an empty cell is fine
+    try:
+        if base == "bool":
+            return set(texts) <= {"true", "false"}
+        if base == "time":
+            return all(texts)
+        if base == "int":
+            deque(map(int, texts), maxlen=0)
+            return True
+        if base == "decimal":
+            return all(map(_PLAIN_DECIMAL.fullmatch, map(str.strip, texts)))
+        return all(map(math.isfinite, map(float, texts)))
+    except ValueError:
+        return False
 
 
 def _bad_row(file_path: Path, number: int, what: str) -> OptoError:

@@ -7,8 +7,11 @@ import json
 from pathlib import Path
 
 import pytest
+from hypothesis import given
+from hypothesis import strategies as st
 
 from opto_cli import storage, vocab
+from opto_cli.decimals import parse
 from opto_cli.errors import OptoError
 
 
@@ -144,6 +147,52 @@ def test_every_column_refuses_a_cell_of_another_type(tmp_path: Path, table: str)
                 continue
             with pytest.raises(OptoError, match=rf"row 2 \(line 3\): {name} '{bad}' is not"):
                 storage.read_rows(folder, table)
+
+
+CELL = st.one_of(
+    st.sampled_from(["", " 1", "1.5", "-0", ".5", "1.", "1e3", "1e99999999999999999999", "+2"]),
+    st.sampled_from(["true", "false", "True", "inf", "nan", "٥", "0_5", "2.5.1", "x"]),
+    st.text(alphabet="0123456789.+-eE _", max_size=8),
+)
+
+
+@given(
+    kind=st.sampled_from(sorted({k for s in vocab.SCHEMAS.values() for k in s.values()})),
+    texts=st.lists(CELL, max_size=6),
+)
+def test_a_column_passes_whole_only_when_every_cell_passes(kind: str, texts: list[str]) -> None:
+    """The quick test of a whole column never lets through a cell the cell's own test refuses
+    (when unsure it says no, and read_rows checks cell by cell)."""
+    if storage._column_ok(kind, iter(texts)):
+        assert all(storage._cell_test(kind)(text) for text in texts)
+
+
+@given(st.from_regex(storage._PLAIN_DECIMAL, fullmatch=True).map(lambda t: f" {t} "))
+def test_a_plain_decimal_is_a_decimal(text: str) -> None:
+    parse(text)
+
+
+def test_the_first_damage_row_by_row_is_named(tmp_path: Path) -> None:
+    """A bad cell above a torn row is named, as a row-by-row read finds it; a decimal with an
+    exponent (the whole-column test is unsure) still reads."""
+    folder = tmp_path / "P01" / "S1"
+    folder.mkdir(parents=True)
+    table = vocab.CHOICES
+    columns = vocab.SCHEMAS[table]
+    good = [GOOD[kind.removesuffix("?")] for kind in columns.values()]
+    at = next(i for i, kind in enumerate(columns.values()) if kind == "decimal")
+    name = list(columns)[at]
+    bad = [*good[:at], "x", *good[at + 1 :]]
+    exponent = [*good[:at], "25e-2", *good[at + 1 :]]
+    lines = [",".join(columns), ",".join(exponent), ",".join(bad), "1,2"]
+    (folder / table).write_text("\n".join(lines) + "\n")
+    with pytest.raises(OptoError, match=rf"row 2 \(line 3\): {name} 'x' is not decimal"):
+        storage.read_rows(folder, table)
+    (folder / table).write_text("\n".join(lines[:2] + lines[3:]) + "\n")
+    with pytest.raises(OptoError, match=r"row 2 \(line 3\): 2 fields"):
+        storage.read_rows(folder, table)
+    (folder / table).write_text("\n".join(lines[:2]) + "\n")
+    assert storage.read_rows(folder, table)[0][name] == "25e-2"
 
 
 def test_the_lock_is_exclusive_and_released(tmp_path: Path) -> None:
