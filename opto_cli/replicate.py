@@ -256,13 +256,21 @@ def run(
     seeds its figures came from.
     """
     plan = check(protocol, out, participants, cohorts, seed)
-    scores = []
-    for k, (folder, members) in enumerate(plan):
-        how = f"--seed {seed}, cohort {k + 1}"
-        cohort.run_cohort(protocol, folder, members, workers=engine.workers, engine=engine, how=how)
-        scores.append(score(folder))
+    scored: dict[int, Any] = {}
+
+    def done(k: int, results: list[cohort.MemberResult]) -> None:
+        folder = plan[k][0]
+        scored[k] = score(folder)
         if on_cohort:
             on_cohort(k, folder)
+
+    sweep = [
+        cohort.Cohort(folder, members, f"--seed {seed}, cohort {k + 1}")
+        for k, (folder, members) in enumerate(plan)
+    ]
+    # one pool (and one kept robot a worker) for every cohort, each scored as it completes
+    cohort.run_cohorts(protocol, sweep, workers=engine.workers, engine=engine, on_cohort=done)
+    scores = [scored[k] for k in range(cohorts)]
     table = summarise(scores)
     spreads = summarise_spreads(scores)
     needs = {k: v.sentence for k, v in requirements(protocol).items()}
