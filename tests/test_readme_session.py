@@ -1,8 +1,9 @@
 """The README's session at the terminal is what `opto run` shows: the same answers typed into
 the real prompt (a pseudo-terminal) give every line of the README's transcript, in order.
 
-Durations, the progress bar's glyphs and the rules' lengths depend on the machine and the
-terminal's width, so they are compared without them; every word and value is compared as is.
+Durations, the minutes elapsed and left, the progress bar's glyphs and the rules' lengths depend
+on the machine and the terminal's width, so they are compared without them; every other word
+and value is compared as is.
 """
 
 from __future__ import annotations
@@ -32,6 +33,7 @@ def transcript() -> tuple[str, list[str]]:
 
 def normal(line: str) -> str:
     line = re.sub(r"\((\d+\.\d) s\)", "(… s)", line)  # a handover's duration
+    line = re.sub(r"(< )?\d+ min\b", "… min", line)  # time elapsed and left: the machine's pace
     line = re.sub(r"[━╸╺─]+", " ", line)  # the progress bar, a rule's length
     return " ".join(line.split())
 
