@@ -68,16 +68,15 @@ def test_the_readme_session_is_what_the_prompt_shows(tmp_path: Path) -> None:
         child.expect(expected)
         child.sendline(answer)
     child.expect(pexpect.EOF)
-    shown = [normal(x) for x in log.getvalue().replace("\r", "").splitlines()]
-    shown = [x for x in shown if x]
+    # one text: a line the terminal's width wrapped (the progress line) is found either way
+    shown = " ".join(normal(x) for x in log.getvalue().replace("\r", "").splitlines())
     at = 0
     for line in lines:
         want = normal(line)
         if not want:
             continue
-        found = next((i for i in range(at, len(shown)) if shown[i] == want), None)
-        assert found is not None, (
-            f"the README shows {line!r}; the prompt, from line {at} on, showed:\n"
-            + "\n".join(shown[at : at + 12])
+        found = shown.find(want, at)
+        assert found >= 0, (
+            f"the README shows {line!r}; the prompt, from there on, showed:\n{shown[at : at + 600]}"
         )
-        at = found + 1
+        at = found + len(want)
