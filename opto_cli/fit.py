@@ -247,9 +247,8 @@ class FitResult:
     rounds: int
     kept: bool = False
     """The protocol's own values were at least as good as the search's end, and are kept."""
-    search_values: Mapping[str, float] | None = None
-    """Where the search from mid-span ended (the values, when not kept)."""
     search_loss: float = math.nan
+    """The loss where the search from mid-span ended (the values' loss, when not kept)."""
 
 
 def fit(
@@ -323,7 +322,7 @@ def fit(
                 if trial_loss < best_loss - 1e-12:
                     best, best_loss = trial, trial_loss
             spans[name] /= 2
-    searched, search_loss = best, best_loss
+    search_loss = best_loss
     kept = start_loss <= best_loss
     if kept:
         best, best_loss = start, start_loss
@@ -340,7 +339,6 @@ def fit(
         seed,
         rounds,
         kept,
-        searched,
         search_loss,
     )
 

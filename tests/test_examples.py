@@ -38,7 +38,6 @@ OPTO = Path(sys.executable).parent / "opto"  # the venv's script, as `.venv/bin/
 def help_examples() -> list[str]:
     """Each command's `Example: opto …` (the last paragraph of its docstring)."""
     root: Any = get_command(app)
-    ctx: Any = None
     found: list[str] = []
 
     def walk(cmd: Any, ctx: Any) -> None:

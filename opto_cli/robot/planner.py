@@ -103,6 +103,16 @@ class Plan:
     def end(self) -> Joints:
         return tuple(float(v) for v in self.q[-1])
 
+    def reversed(self) -> Plan:
+        """The same motion run backwards (a lift is a descent reversed)."""
+        return Plan(
+            s=self.length - self.s[::-1],
+            q=self.q[::-1].copy(),
+            reached=self.reached,
+            error=self.error,
+            ok=self.ok,
+        )
+
 
 @dataclass(frozen=True)
 class ArmModel:

@@ -112,6 +112,25 @@ def check_inputs(params: HandoverParams, person: PersonTiming) -> None:
         raise OptoError(f"person.{exc.key}: {exc.expected}") from None
 
 
+def hold_in_place(p: Any, c: int, body: int, held_pos: Any, held_orn: Any) -> int:
+    """Fix `body` to the world at its pose (a hand holding it still): the constraint."""
+    return int(
+        p.createConstraint(
+            body,
+            -1,
+            -1,
+            -1,
+            p.JOINT_FIXED,
+            (0, 0, 0),
+            (0, 0, 0),
+            held_pos,
+            (0, 0, 0, 1),
+            held_orn,
+            physicsClientId=c,
+        )
+    )
+
+
 def grasp_where_it_is(
     p: Any, c: int, sc: scene.Scene, tip: Any, obj_pos: Any, obj_orn: Any
 ) -> tuple[int, Any, Any]:
@@ -133,16 +152,6 @@ def grasp_where_it_is(
         physicsClientId=c,
     )
     return int(grasp), rel_pos, rel_orn
-
-
-def _reverse(plan: Plan) -> Plan:
-    return Plan(
-        s=plan.length - plan.s[::-1],
-        q=plan.q[::-1].copy(),
-        reached=plan.reached,
-        error=plan.error,
-        ok=plan.ok,
-    )
 
 
 def _hand_path(a: Vec, b: Vec, speed: float, dt: float) -> NDArray[np.float64]:
@@ -257,7 +266,7 @@ class SimRobot(ClosesOnExit):
         self._q_retract: Joints = q_retract
         self._q_start: Joints = q_start
         self._descend = self._timed(descend, cfg.move_speed)
-        self._lift = self._timed(_reverse(descend), cfg.move_speed)
+        self._lift = self._timed(descend.reversed(), cfg.move_speed)
         move = planner.joint_move(q_retract, q_start)
         if planner.touches(q_retract) or not move.ok:
             raise OptoError(
@@ -757,21 +766,7 @@ class _Handover:
         if self.fast:
             return self.restore_fast(retract)
         held_pos, held_orn = p.getBasePositionAndOrientation(sc.object, physicsClientId=c)
-        holder = int(
-            p.createConstraint(
-                sc.object,
-                -1,
-                -1,
-                -1,
-                p.JOINT_FIXED,
-                (0, 0, 0),
-                (0, 0, 0),
-                held_pos,
-                (0, 0, 0, 1),
-                held_orn,
-                physicsClientId=c,
-            )
-        )
+        holder = hold_in_place(p, c, sc.object, held_pos, held_orn)
         self.constraints.append(holder)
         p.changeConstraint(holder, maxForce=PERSON_HOLD_FORCE, physicsClientId=c)
         rest = sc.object_rest

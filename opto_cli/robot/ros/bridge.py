@@ -209,7 +209,7 @@ class RosArm(ClosesOnExit):
         self.q_retract: Joints = q_retract
         self.q_start: Joints = q_start
         self.descend = self._timed(descend, cfg.move_speed)
-        self.lift = self._timed(_reverse(descend), cfg.move_speed)
+        self.lift = self._timed(descend.reversed(), cfg.move_speed)
         self.move = self._timed(planner.joint_move(q_retract, q_start), cfg.move_speed)
 
     def _timed(self, plan: Plan, speed: float) -> np.ndarray:
@@ -770,16 +770,6 @@ class RosArm(ClosesOnExit):
         if self._tmp is not None:
             self._tmp.unlink(missing_ok=True)
         self.rospy.signal_shutdown("the bridge is closing")
-
-
-def _reverse(plan: Plan) -> Plan:
-    return Plan(
-        s=plan.length - plan.s[::-1],
-        q=plan.q[::-1].copy(),
-        reached=plan.reached,
-        error=plan.error,
-        ok=plan.ok,
-    )
 
 
 def assembly_stop(msg: Any, topic: str) -> SafetyStop | None:

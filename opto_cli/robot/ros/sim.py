@@ -47,6 +47,7 @@ from opto_cli.robot.sim import (
     PLACE_HEIGHT,
     _hand_path,
     grasp_where_it_is,
+    hold_in_place,
 )
 from opto_cli.robot.types import PersonTiming, RobotConfig
 
@@ -423,21 +424,7 @@ class SimArm:
     def _person_takes_it(self) -> None:
         person, p, c, sc = self.person, self.p, self.c, self.sc
         held_pos, held_orn = p.getBasePositionAndOrientation(sc.object, physicsClientId=c)
-        person.holder = int(
-            p.createConstraint(
-                sc.object,
-                -1,
-                -1,
-                -1,
-                p.JOINT_FIXED,
-                (0, 0, 0),
-                (0, 0, 0),
-                held_pos,
-                (0, 0, 0, 1),
-                held_orn,
-                physicsClientId=c,
-            )
-        )
+        person.holder = hold_in_place(p, c, sc.object, held_pos, held_orn)
         p.changeConstraint(person.holder, maxForce=PERSON_HOLD_FORCE, physicsClientId=c)
         rest = sc.object_rest
         above = (rest[0], rest[1], rest[2] + PLACE_HEIGHT)
