@@ -502,8 +502,10 @@ def calibrate(
     tuned handover as often as the paper's did (bisection); it prints the lines for the
     protocol's participant.recognition table. With --joint: the whole answer model against
     every target its answers decide, at once; it prints the fit table (paper, scale, before,
-    after, each loss term) and with --write keeps the values in the protocol. Each candidate
-    runs the people in chunks, one process or Ray task each.
+    after, each loss term) and with --write FILE writes a new protocol with the values. The
+    search starts mid-span, never from the file's values, and keeps the file's values when
+    they are at least as good: run on the file it wrote, it gives them back exactly. Each
+    candidate runs the people in chunks, one process or Ray task each.
 
     Example: opto simulate calibrate --joint --write fitted.toml
     """
