@@ -9,6 +9,7 @@ run again, and nothing is asked twice.
 
 from __future__ import annotations
 
+import functools
 import random
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
@@ -139,7 +140,14 @@ def effective_choices(choices: Sequence[Row], parameter: str) -> list[int]:
 
 
 def tuning_state(protocol: Protocol, records: Records, parameter: str) -> oa.State:
-    return oa.replay(protocol.spec(parameter), effective_choices(records.choices, parameter))
+    return _replay(protocol.spec(parameter), tuple(effective_choices(records.choices, parameter)))
+
+
+@functools.lru_cache(maxsize=1024)
+def _replay(spec: oa.Spec, choices: tuple[int, ...]) -> oa.State:
+    """`oa.replay`, remembered: a session asks for each parameter's state at every step, and
+    the OA is a pure function of the spec and the choices (its states are frozen)."""
+    return oa.replay(spec, choices)
 
 
 def tuned_values(protocol: Protocol, records: Records, design: Design) -> dict[str, Decimal]:

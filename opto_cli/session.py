@@ -612,6 +612,7 @@ class _Runner:
         self.gui = False
         self._started = time.monotonic()
         self._done_at_start = len(self.records.handovers)
+        self._ranges: dict[str, tuple[int, int]] = {}  # Protocol.comparison_range, per parameter
         self._earlier = float(writer.meta.get("elapsed") or 0.0)
         """Wall-clock seconds of earlier runs of this session (pauses between runs left out)."""
         self._gated: tuple[str, str | None] | None = None
@@ -846,7 +847,9 @@ class _Runner:
             for name in p.order:
                 if any(row["parameter"] == name for row in records.tuned):
                     continue
-                lo, hi = p.comparison_range(name)
+                if name not in self._ranges:  # walks every answer path: once a session
+                    self._ranges[name] = p.comparison_range(name)
+                lo, hi = self._ranges[name]
                 made = len(effective_choices(records.choices, name))
                 asked = made + 1 if made or _shown(records, name) else made
                 low += 2 * max(lo - asked, 0)
@@ -1439,9 +1442,13 @@ def _rejected(request: HandoverRequest) -> HandoverResult:
 
 def simulated_provenance(robot: Robot) -> dict[str, Any]:
     """What `runs` records of a robot that does not describe itself (the simulated Sawyer)."""
-    return {
+    out: dict[str, Any] = {
         "backend": getattr(robot, "backend", "simulated"),
         "robot": getattr(robot, "name", ROBOT_NAME),
         "measured": True,
         "capabilities": ["timeline", "measured"],
     }
+    pull = getattr(robot, "pull", None)
+    if pull:  # the simulated Sawyer's: each pull stepped, or its end extrapolated
+        out["pull"] = pull
+    return out

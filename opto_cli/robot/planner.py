@@ -55,7 +55,8 @@ _ANGLE_EPS = 1e-3  # rad
 
 K = TypeVar("K")
 V = TypeVar("V")
-PLAN_CACHE = 256  # plans kept (a line's waypoints: a few kB; the server runs for days)
+PLAN_CACHE = 1024  # plans kept (a line's waypoints: a few kB; the server runs for days;
+# a sweep's worker meets every reach of Table I's grid, two plans each)
 
 
 class BoundedCache(OrderedDict[K, V]):
