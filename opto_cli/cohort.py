@@ -20,6 +20,7 @@ is, under either engine, a session whose import by the driver was cut short (`IM
 from __future__ import annotations
 
 import atexit
+import functools
 import tempfile
 import time
 import traceback
@@ -88,10 +89,15 @@ def members(participants: int, seed: int) -> list[Member]:
 
 
 def check_folder(
-    protocol: Protocol, data_dir: Path, cohort: Iterable[Member], how: str = ""
+    protocol: Protocol,
+    data_dir: Path,
+    cohort: Iterable[Member],
+    how: str = "",
+    pull: str | None = None,
 ) -> None:
     """Refuse a cohort whose folder holds sessions of another run (opto_cli.rerun)."""
-    check_rerun(data_dir, protocol, [Planned(m.participant, m.seed) for m in cohort], how=how)
+    planned = [Planned(m.participant, m.seed, pull) for m in cohort]
+    check_rerun(data_dir, protocol, planned, how=how)
 
 
 def completed_session(data_dir: Path, participant: str) -> storage.SessionInfo | None:
@@ -107,32 +113,36 @@ class _Lent(ClosesOnExit):
 
     def __init__(self, robot: Robot) -> None:
         self._robot = robot
+        self.pull = getattr(robot, "pull", None)  # recorded in session.json `runs`
 
     def handover(self, params: HandoverParams, person: PersonTiming, seed: int) -> HandoverResult:
         return self._robot.handover(params, person, seed)
 
 
-_KEPT: dict[RobotConfig, Robot] = {}
+_KEPT: dict[tuple[RobotConfig, str], Robot] = {}
 
 
-def kept_robot(config: RobotConfig, gui: bool = False) -> Robot:
-    """This process's one simulated robot for `config`, built on first use and lent to every
-    session the process runs after (`Robot.handover`'s result depends only on its arguments
-    and the config, and a handover starts from the scene's saved state; tests/test_cohort.py
-    checks that a session on a lent robot records what it records on a new one). It saves
-    loading the scene and planning the same reaches again for each participant."""
+def kept_robot(config: RobotConfig, gui: bool = False, pull: str = "stepped") -> Robot:
+    """This process's one simulated robot for `config` (and `pull`: see opto_cli.robot.sim),
+    built on first use and lent to every session the process runs after (`Robot.handover`'s
+    result depends only on its arguments and the config, and a handover starts from the
+    scene's saved state; tests/test_cohort.py checks that a session on a lent robot records
+    what it records on a new one). It saves loading the scene and planning the same reaches
+    again for each participant."""
     from opto_cli.robot import open_robot
 
     if gui:
         return open_robot(config, gui=True)
-    robot = _KEPT.get(config)
+    robot = _KEPT.get((config, pull))
     if robot is None:
-        robot = _KEPT[config] = open_robot(config)
+        robot = _KEPT[(config, pull)] = open_robot(config, pull=pull)
         atexit.register(robot.close)
     return _Lent(robot)
 
 
-def run_member(protocol: Protocol, data_dir: Path, member: Member) -> MemberResult:
+def run_member(
+    protocol: Protocol, data_dir: Path, member: Member, pull: str = "stepped"
+) -> MemberResult:
     """Run (or resume) one participant; never raises (the error is in the result)."""
     from opto_cli import session  # imported in the worker: it brings the robot along
 
@@ -140,7 +150,11 @@ def run_member(protocol: Protocol, data_dir: Path, member: Member) -> MemberResu
     try:
         with storage.regenerable():  # its rows come back exactly from its seed: fsync batched
             info = session.run_simulated(
-                protocol, data_dir, member.participant, member.seed, robot_factory=kept_robot
+                protocol,
+                data_dir,
+                member.participant,
+                member.seed,
+                robot_factory=functools.partial(kept_robot, pull=pull),
             )
     except OptoError as exc:
         message = exc.message
@@ -168,10 +182,11 @@ def run_cohort(
     *,
     workers: int,
     on_result: Callable[[MemberResult], None] | None = None,
-    runner: Callable[[Protocol, Path, Member], MemberResult] = run_member,
+    runner: Callable[[Protocol, Path, Member], MemberResult] | None = None,
     engine: Engine | None = None,
     work: Callable[[Protocol, Member], tuple[MemberResult, SessionRows | None]] | None = None,
     how: str = "",
+    pull: str = "stepped",
 ) -> list[MemberResult]:
     """Every member's result, in cohort order; `on_result` hears each as it comes in.
 
@@ -192,6 +207,7 @@ def run_cohort(
         runner=runner,
         engine=engine,
         work=work,
+        pull=pull,
     )
     return results
 
@@ -212,9 +228,10 @@ def run_cohorts(
     workers: int,
     on_result: Callable[[MemberResult], None] | None = None,
     on_cohort: Callable[[int, list[MemberResult]], None] | None = None,
-    runner: Callable[[Protocol, Path, Member], MemberResult] = run_member,
+    runner: Callable[[Protocol, Path, Member], MemberResult] | None = None,
     engine: Engine | None = None,
     work: Callable[[Protocol, Member], tuple[MemberResult, SessionRows | None]] | None = None,
+    pull: str = "stepped",
 ) -> list[list[MemberResult]]:
     """`run_cohort` for several cohorts at once, in one pool of workers (or one Ray session).
 
@@ -223,12 +240,16 @@ def run_cohorts(
     no worker waits for the last session of a cohort while the next cohort's are queued.
     `on_cohort(k, results)` hears each cohort as soon as all its members are done (in the
     driver, while the workers go on with the next cohorts: a power run analyses there).
-    Members are queued in cohort order, so cohorts finish about in order.
+    Members are queued in cohort order, so cohorts finish about in order. `pull` is the
+    simulated robot's (opto_cli.robot.sim) for the default `runner` and `work`, and the folders
+    must hold no session run with the other.
     """
     if workers < 1:
         raise OptoError(f"--workers must be at least 1, got {workers}")
     for c in cohorts:
-        check_folder(protocol, c.data_dir, c.members, c.how)
+        check_folder(protocol, c.data_dir, c.members, c.how, pull)
+    runner = runner or functools.partial(run_member, pull=pull)
+    work = work or functools.partial(run_in_memory, pull=pull)
     engine = engine or Engine("process", workers)
     results: dict[tuple[int, str], MemberResult] = {}
     left = [len(c.members) for c in cohorts]
@@ -262,7 +283,7 @@ def run_cohorts(
         if not c.members and on_cohort:
             on_cohort(k, [])
     if pending and engine.name == "ray":
-        _run_ray(protocol, pending, engine, record, work or run_in_memory)
+        _run_ray(protocol, pending, engine, record, work)
     elif pending:
         for job in list(pending):
             try:
@@ -327,10 +348,12 @@ def _run_processes(
 # --- Ray ------------------------------------------------------------------------------------
 
 
-def run_in_memory(protocol: Protocol, member: Member) -> tuple[MemberResult, SessionRows | None]:
+def run_in_memory(
+    protocol: Protocol, member: Member, pull: str = "stepped"
+) -> tuple[MemberResult, SessionRows | None]:
     """Run one participant in a temporary folder; the result and, if complete, its rows."""
     with tempfile.TemporaryDirectory(prefix=f"opto-{member.participant}-") as tmp:
-        result = run_member(protocol, Path(tmp), member)
+        result = run_member(protocol, Path(tmp), member, pull)
         if result.status != "complete":
             return result, None
         path = Path(result.session)

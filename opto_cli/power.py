@@ -93,7 +93,12 @@ def wilson(successes: int, n: int, z: float = 1.959963984540054) -> tuple[float,
 
 
 def plan(
-    protocol: Protocol, out: Path, sizes: Sequence[int], cohorts: int, seed: int
+    protocol: Protocol,
+    out: Path,
+    sizes: Sequence[int],
+    cohorts: int,
+    seed: int,
+    pull: str = "extrapolated",
 ) -> list[tuple[Path, list[cohort.Member]]]:
     """Each cohort's folder and members (the largest size), checked against what is on disk."""
     if cohorts < 1:
@@ -105,7 +110,11 @@ def plan(
         members = cohort.members(largest, seed + k)
         how = f"--seed {seed}, cohort {k + 1}"
         check_rerun(
-            folder, protocol, [Planned(m.participant, m.seed) for m in members], exact=True, how=how
+            folder,
+            protocol,
+            [Planned(m.participant, m.seed, pull) for m in members],
+            exact=True,
+            how=how,
         )
         planned.append((folder, members))
     return planned
@@ -204,6 +213,7 @@ def run(
     engine: Engine,
     alpha: float = 0.05,
     on_cohort: Callable[[int, Path], None] | None = None,
+    pull: str = "extrapolated",
 ) -> dict[str, Any]:
     """K nested cohorts into `out`, each analysed at every size; writes power.json, power.md and
     power.png and returns power.json's content.
@@ -211,13 +221,17 @@ def run(
     Every cohort's sessions run in one pool of workers (`cohort.run_cohorts`: one robot per
     worker for the whole sweep), and each cohort is analysed here as soon as its last session
     is done, while the workers go on with the next. A cohort with a failed participant is not
-    analysed; the others are run to the end (their sessions kept) before the error."""
+    analysed; the others are run to the end (their sessions kept) before the error.
+
+    The simulated robot extrapolates each pull's end by default (`pull`: opto_cli.robot.sim):
+    the choices, and so the tuned values and the evaluation, are the stepped robot's; a
+    release can come a step (1/240 s) apart, which the timing effects' tests do not feel."""
     from opto_cli.analysis.load import load_study
 
     if not 0 < alpha < 1:
         raise OptoError(f"--alpha must lie between 0 and 1, got {alpha}")
     sizes = sorted(set(sizes))
-    planned = plan(protocol, out, sizes, cohorts, seed)
+    planned = plan(protocol, out, sizes, cohorts, seed, pull)
     per_cohort: dict[int, dict[int, dict[str, dict[str, Any]]]] = {}
     failures: list[str] = []
 
@@ -240,7 +254,9 @@ def run(
         cohort.Cohort(folder, members, f"--seed {seed}, cohort {k + 1}")
         for k, (folder, members) in enumerate(planned)
     ]
-    cohort.run_cohorts(protocol, sweep, workers=engine.workers, engine=engine, on_cohort=analyse)
+    cohort.run_cohorts(
+        protocol, sweep, workers=engine.workers, engine=engine, on_cohort=analyse, pull=pull
+    )
     if failures:
         raise OptoError(
             "; ".join(failures),
@@ -254,6 +270,7 @@ def run(
         "reading": protocol.reading,
         "paper_n": PAPER_N,
         "nested": True,
+        "pull": pull,
         "effects": summarise([per_cohort[k] for k in range(cohorts)], sizes),
     }
     (out / "power.json").write_text(json.dumps(report, indent=2))

@@ -29,10 +29,12 @@ session is aborted and run anew, so it is no evidence of what was run."""
 
 @dataclass(frozen=True)
 class Planned:
-    """One participant a simulated run would run: its id and its participant seed."""
+    """One participant a simulated run would run: its id, its participant seed and, when the
+    run says, the simulated robot's pull (`stepped` or `extrapolated`: opto_cli.robot.sim)."""
 
     participant: str
     seed: int
+    pull: str | None = None
 
 
 @dataclass(frozen=True)
@@ -41,7 +43,7 @@ class Difference:
 
     participant: str
     session: str
-    what: str  # seed | protocol | participant model | not planned
+    what: str  # seed | protocol | participant model | pull | participants
     detail: str
 
 
@@ -79,6 +81,7 @@ _HINTS = {
     "protocol": "Rerun with the protocol file it was made with (--protocol FILE),",
     "participant model": "Rerun with the protocol file it was made with (--protocol FILE),",
     "participants": "Rerun with as many participants as it holds (--participants N),",
+    "pull": "Rerun with the --pull it was made with,",
 }
 
 
@@ -142,7 +145,24 @@ def _compare(
             f"its participant seed is {meta.get('seed')}, this run's {want.participant} would "
             f"have {want.seed}",
         )
+    pull = session_pull(meta)
+    if want.pull is not None and pull != want.pull:
+        return Difference(
+            info.participant,
+            info.session,
+            "pull",
+            f"its handovers' pulls were {pull}, this run's would be {want.pull}",
+        )
     return None
+
+
+def session_pull(meta: Mapping[str, Any]) -> str:
+    """How the simulated robot ran a session's pulls: `extrapolated` if any run says so, else
+    `stepped` (sessions from before the choice existed were all stepped)."""
+    runs = meta.get("runs")
+    runs = runs if isinstance(runs, list) else []
+    pulls = [r.get("pull") for r in runs if isinstance(r, Mapping)]
+    return "extrapolated" if "extrapolated" in pulls else "stepped"
 
 
 def participant_model(text: str) -> Any:

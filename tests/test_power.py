@@ -132,6 +132,9 @@ def test_power_writes_json_markdown_and_a_figure(tmp_path: Path) -> None:
     assert json.loads((out / "power.json").read_text()) == report  # a rerun resumes: the same
     other = runner.invoke(app, ["simulate", "power", *args[:-2], "--seed", "9", "--out", str(out)])
     assert other.exit_code == 2 and "another run" in other.output
+    assert report["pull"] == "extrapolated"  # the default; each session says so too
+    stepped = runner.invoke(app, ["simulate", "power", *args, "--pull", "stepped"])
+    assert stepped.exit_code == 2 and "--pull it was made with" in stepped.output
 
 
 def test_the_console_table_fits_80_columns_with_every_cell_whole() -> None:

@@ -214,3 +214,29 @@ def test_every_cohort_folder_is_checked_before_the_first_runs(
 
 def _scores() -> dict[str, Any]:
     return {t.name: ((1.0, 0.5) if t.sign else 1.0) for t in replicate.TARGETS}
+
+
+@pytest.mark.parametrize("on_disk", [None, "stepped", "extrapolated"])
+def test_a_power_folder_of_the_other_pull_is_refused(
+    tmp_path: Path, protocol: Protocol, on_disk: str | None
+) -> None:
+    """A power run's sessions name their pull (session.json `runs`); a session from before the
+    choice existed was stepped. A rerun with the other pull would mix the two: refused."""
+    from opto_cli import power
+
+    out = tmp_path / "power"
+    folder = out / "cohort_1"
+    for member in cohort.members(2, 4):
+        path = fake_session(folder / member.participant, protocol, member.seed)
+        if on_disk is not None:
+            meta = json.loads((path / "session.json").read_text())
+            meta["runs"] = [{"backend": "simulated", "pull": on_disk}]
+            (path / "session.json").write_text(json.dumps(meta))
+    was = on_disk or "stepped"
+    power.plan(protocol, out, [2], 1, 4, pull=was)  # the same pull: nothing differs
+    other = "stepped" if was == "extrapolated" else "extrapolated"
+    with pytest.raises(OptoError, match=f"pulls were {was}, this run's would be {other}"):
+        power.plan(protocol, out, [2], 1, 4, pull=other)
+    assert rerun.session_pull({"runs": [{"pull": "stepped"}, {"pull": "extrapolated"}]}) == (
+        "extrapolated"
+    )

@@ -53,6 +53,11 @@ class EngineChoice(StrEnum):
     ray = "ray"
 
 
+class PullChoice(StrEnum):
+    extrapolated = "extrapolated"
+    stepped = "stepped"
+
+
 class PopulationChoice(StrEnum):
     protocol = "protocol"
     uniform = "uniform"
@@ -205,6 +210,15 @@ def power_command(
     out: Annotated[Path, typer.Option("--out", help="Folder for the cohorts and the report.")] = (
         Path("power")
     ),
+    pull: Annotated[
+        PullChoice,
+        typer.Option(
+            "--pull",
+            help="How the simulated Sawyer runs each person's pull: extrapolated steps its "
+            "first 0.1 s and computes the rest (a release can come 1/240 s from the stepped "
+            "one; 9 in 10 physics steps saved), stepped steps all of it.",
+        ),
+    ] = PullChoice.extrapolated,
     protocol_file: ProtocolOption = None,
 ) -> None:
     """How many participants each effect the paper tests needs: power from simulated cohorts.
@@ -215,7 +229,7 @@ def power_command(
     Wilson 95% interval. Cohorts are nested: cohort k (seed S + k - 1) runs the largest N, and
     its first n people are its cohort of size n. Writes OUT/power.json, OUT/power.md and
     OUT/power.png; OUT/cohort_k are ordinary data folders. A rerun resumes, or refuses a folder
-    of another seed, protocol or participant model before anything runs.
+    of another seed, protocol, participant model or pull before anything runs.
 
     Example: opto simulate power --participants 10,20,30,40 --cohorts 10 --seed 1 --out power
     """
@@ -227,7 +241,7 @@ def power_command(
         if not 0 < alpha < 1:
             raise OptoError(f"--alpha must lie between 0 and 1, got {alpha:g}")
         protocol = load_protocol(protocol_file)
-        power.plan(protocol, out, sizes, cohorts, seed)
+        power.plan(protocol, out, sizes, cohorts, seed, pull.value)
         _mkdir(out)
         start = time.perf_counter()
 
@@ -237,7 +251,7 @@ def power_command(
                 f"{time.perf_counter() - start:.0f} s"
             )
 
-        report = power.run(protocol, out, sizes, cohorts, seed, chosen, alpha, done)
+        report = power.run(protocol, out, sizes, cohorts, seed, chosen, alpha, done, pull.value)
     console.print(_power_table(report))
     console.print(f"Wrote {out / 'power.json'}, power.md and power.png")
 

@@ -200,7 +200,9 @@ def unknown_result(params: HandoverParams, detail: str) -> HandoverResult:
     return replace(cancelled_result(params, detail), failure="unknown")
 
 
-def open_robot(config: RobotConfig = RobotConfig(), gui: bool = False) -> Robot:
+def open_robot(
+    config: RobotConfig = RobotConfig(), gui: bool = False, pull: str = "stepped"
+) -> Robot:
     """Load the simulated Sawyer scene: headless pybullet (as fast as it goes) unless `gui`.
 
     With `gui` a pybullet window opens and every handover is paced to real time; while it is
@@ -208,8 +210,9 @@ def open_robot(config: RobotConfig = RobotConfig(), gui: bool = False) -> Robot:
     diagnostics there. Loading takes well under a second headless; the robot is meant to be
     reused for every handover of a session, and each handover starts from the same state.
     Raises OptoError when the configuration's fixed poses are out of reach, a value makes no
-    sense, or no display is available for the window.
+    sense, or no display is available for the window. `pull="extrapolated"` computes the end of
+    each pull rather than stepping it (for sweeps: opto_cli.robot.sim).
     """
     from opto_cli.robot.sim import SimRobot
 
-    return SimRobot(config, gui=gui)
+    return SimRobot(config, gui=gui, pull=pull)

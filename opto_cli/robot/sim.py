@@ -31,6 +31,18 @@ reach is that of its planned profile (sampled as the physical run samples the ha
 timeline's boundaries are the same step counts either way; `fast=False` (and the window, and
 pictures) steps everything, and the tests hold the two within tolerances.
 
+The extrapolated pull (`pull="extrapolated"`, for sweeps of many sessions: `opto simulate
+power`): once the person has pulled for `EXTRAPOLATE_AFTER` steps with nothing near anything,
+the rest of the pull and the release are computed, not stepped. Held by the grasp constraint
+on a still arm, the wrist reads the person's pull plus an offset that stays within 2e-4 N from
+then to the release (measured over Table I), and the object gives way in proportion to the
+pull (within 0.02 mm by the release's end): so the release comes on the step the pull plus that
+offset first exceeds F_min, with that reading, and the object is where the proportion puts it.
+About nine in ten of a handover's physics steps are skipped. It is not exact: the release can
+come one step from the stepped one, and the force differ in its fourth decimal;
+tests/robot/test_sim_pull.py holds it to those tolerances, and `runs` in session.json says
+which pull a session had.
+
 The person: waits; `reaction_time` after the robot stops, reaches for the object at
 `reach_speed`; grasps it and pulls toward their chest with a force growing at `pull_rate` up to
 `max_pull` (an external force on the object) until the gripper lets go; then holds it (a
@@ -166,6 +178,8 @@ def _hand_path(a: Vec, b: Vec, speed: float, dt: float) -> NDArray[np.float64]:
     return out
 
 
+PULLS = ("stepped", "extrapolated")
+EXTRAPOLATE_AFTER = 24  # steps of a pull stepped before the rest is extrapolated (0.1 s)
 TRAJECTORIES = 32  # reach and retract trajectories kept (about 0.5 MB each)
 CLEARANCE = 0.05  # m: nearer than this to anything, a handover is stepped with collisions
 # (pybullet makes contact points from 0.02 m apart; the pull moves the object a few mm)
@@ -180,8 +194,11 @@ class SimRobot(ClosesOnExit):
         gui: bool = False,
         fast: bool = True,
         shortcuts: bool = True,
+        pull: str = "stepped",
     ) -> None:
         check_config(config)
+        if pull not in PULLS:
+            raise OptoError(f"unknown pull {pull!r}", hint=f"Use one of: {', '.join(PULLS)}.")
         p = bullet.pybullet()
 
         self.config = config
@@ -189,6 +206,7 @@ class SimRobot(ClosesOnExit):
         # The fast path's exact shortcuts (the landing computed once, no collision detection
         # while nothing is near anything): the tests compare them with `shortcuts=False`.
         self.shortcuts = shortcuts
+        self.pull = pull  # "extrapolated": the pull computed once it is linear (see above)
         self._p = p
         self._gui = gui
         self._c = -1
@@ -478,6 +496,28 @@ class SimRobot(ClosesOnExit):
         raise AssertionError("a handover without shortcuts cannot come near anything")
 
 
+def _extrapolate(
+    k: int,
+    k_timeout: int,
+    force: float,
+    offset: float,
+    pull_step: float,
+    max_pull: float,
+    f_min: float,
+) -> tuple[int, float, float]:
+    """The rest of a pull, not stepped: the step on which the pull (grown as the stepped loop
+    grows it) plus the wrist reading's `offset` first exceeds F_min, the pull and that reading
+    then; or the timeout, if it does not in time or has topped out below F_min."""
+    while k < k_timeout:
+        if force >= max_pull and force + offset <= f_min:  # topped out: it never will
+            return k_timeout, force, force + offset
+        force = min(force + pull_step, max_pull)
+        k += 1
+        if force + offset > f_min:
+            break
+    return k, force, force + offset
+
+
 class _TooNearError(Exception):
     """A handover stepped without collision detection came within `CLEARANCE / 2` of
     something it could touch: it is run again with collision detection throughout."""
@@ -513,6 +553,7 @@ class _Handover:
         self.fast = robot.fast and not self.draw
         self.shortcuts = self.fast and shortcuts
         self.uncollided = False  # collision detection is off (see `reach`)
+        self.extrapolate = self.shortcuts and robot.pull == "extrapolated"
         self.carried: tuple[Any, Any] | None = None  # the grasped object, relative to the tip
         self.k = 0  # physics steps since the handover began: the sim clock is k * dt
         self.timeline: dict[str, list[Interval]] = {"robot": [], "person": []}
@@ -566,6 +607,10 @@ class _Handover:
         """After stepping without collision detection: still nothing near (or `_TooNearError`)."""
         if self.uncollided and not self.r._clear(CLEARANCE / 2):
             raise _TooNearError
+
+    def object_position(self) -> Vec:
+        x, y, z = self.p.getBasePositionAndOrientation(self.sc.object, physicsClientId=self.c)[0]
+        return (x, y, z)
 
     def hand(self) -> Vec:
         """The robot's hand position after the last step (no forward-kinematics pass)."""
@@ -705,6 +750,9 @@ class _Handover:
         fast = self.fast
         k_topped = -1  # when the pull reached max_pull
         still = round(TOPPED_OUT / dt)
+        extrapolate = self.extrapolate and self.uncollided
+        first: tuple[Vec, float] | None = None  # the object and the pull halfway there
+        computed: tuple[Vec, float, Vec, float] | None = None  # set: the rest is extrapolated
         while self.k < k_timeout:
             k = self.k
             if fast and k_tare < k < k_grasp:  # holding still until they grasp
@@ -735,6 +783,17 @@ class _Handover:
                 )
                 if measured > f_min:
                     break
+            if extrapolate and self.k > k_grasp:
+                if first is None and self.k - k_grasp >= EXTRAPOLATE_AFTER // 2:
+                    first = (self.object_position(), force)
+                elif first and self.k > k_tare and self.k - k_grasp >= EXTRAPOLATE_AFTER:
+                    last = (self.object_position(), force)
+                    self.k, force, measured = _extrapolate(
+                        self.k, k_timeout, force, measured - force, pull_step, max_pull, f_min
+                    )
+                    if measured > f_min:
+                        computed = (*first, *last)
+                        break
         else:
             self.still_clear()
             return self.no_release(k_stop, k_react, k_grasp, hand_in, reached, peak, retract)
@@ -743,7 +802,7 @@ class _Handover:
         k_trigger = self.k
         self.mark("robot", "wait", k_stop, k_trigger)
         k_open = k_trigger + round(cfg.release_delay / dt)
-        while self.k < k_open:
+        while computed is None and self.k < k_open:
             force = min(force + pull_step, max_pull)
             f = (force * direction[0], force * direction[1], force * direction[2])
             push(sc.object, -1, f, obj, frame_kind, physicsClientId=c)
@@ -751,6 +810,16 @@ class _Handover:
         self.still_clear()
         p.removeConstraint(grasp, physicsClientId=c)
         self.constraints.remove(grasp)
+        if computed is not None:  # the release, extrapolated: the pull grows on, the object
+            # gives way in proportion to it (as it did over the last half of what was stepped)
+            (x1, y1, z1), f1, (x2, y2, z2), f2 = computed
+            while self.k < k_open:
+                force = min(force + pull_step, max_pull)
+                self.k += 1
+            share = (force - f2) / (f2 - f1) if f2 > f1 else 0.0
+            held = (x2 + (x2 - x1) * share, y2 + (y2 - y1) * share, z2 + (z2 - z1) * share)
+            orn = p.getBasePositionAndOrientation(sc.object, physicsClientId=c)[1]
+            p.resetBasePositionAndOrientation(sc.object, held, orn, physicsClientId=c)
         self.mark("robot", "release", k_trigger, self.k)
         self.mark("person", "wait", 0, k_react)
         self.mark("person", "reach", k_react, k_grasp)
