@@ -14,10 +14,9 @@ from collections.abc import Mapping
 from dataclasses import dataclass
 from decimal import Decimal
 from pathlib import Path
-from typing import Any, Literal
+from typing import TYPE_CHECKING, Any, Literal
 
-from opto_cli import oa
-from opto_cli import stochastic as stochastic_mod
+from opto_cli import oa, stochastic_settings
 from opto_cli.decimals import WHOLE_DIGITS, fmt, parse, parse_whole
 from opto_cli.errors import OptoError
 from opto_cli.limits import INFO_CHARS, PROTOCOL_BYTES, TOO_DEEP, UnreadableError, read_input
@@ -25,6 +24,9 @@ from opto_cli.population import Population, PopulationError, parse_population
 from opto_cli.robot import limits
 from opto_cli.robot.types import HandoverParams, PersonTiming, RobotConfig
 from opto_cli.vocab import PARAMETERS, PARTICIPANT_ID
+
+if TYPE_CHECKING:
+    from opto_cli import stochastic as stochastic_mod
 
 PARAMETER_NAMES = PARAMETERS
 """The simulated Sawyer's five handover parameters (`vocab.PARAMETERS`); a protocol defines
@@ -183,7 +185,7 @@ class Protocol:
     person: PersonTiming
     population: Population
     """Where simulated participants come from (`[participant]`, typed)."""
-    stochastic: stochastic_mod.Settings
+    stochastic: stochastic_settings.Settings
     """`[oa.stochastic]`: the group the stochastic reading tunes together, and its limits
     (the algorithm study's `stochastic` reading)."""
     text: str = dataclasses.field(default="", repr=False, compare=False)
@@ -205,9 +207,11 @@ class Protocol:
         )
 
     def stochastic_spec(
-        self, seed: str, settings: stochastic_mod.Settings | None = None
+        self, seed: str, settings: stochastic_settings.Settings | None = None
     ) -> stochastic_mod.Spec:
         """The stochastic tuner of the group, starting at the practice values."""
+        from opto_cli import stochastic as stochastic_mod
+
         s = settings or self.stochastic
         dims = tuple(
             stochastic_mod.Dimension(
@@ -387,8 +391,8 @@ class _Reader:
         if not isinstance(stochastic, dict):
             raise self.error("oa.stochastic", f"expected a table, got {_kind(stochastic)}")
         try:
-            settings = stochastic_mod.parse_settings(stochastic, parameters)
-        except stochastic_mod.SettingsError as exc:
+            settings = stochastic_settings.parse_settings(stochastic, parameters)
+        except stochastic_settings.SettingsError as exc:
             raise self.error(f"oa.stochastic.{exc.key}", exc.expected) from None
         practice = self.table(data, "practice")
         before = self.count(practice, "before", "practice.")

@@ -32,39 +32,18 @@ import random
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from decimal import Decimal
-from typing import Any, Literal
+from typing import Literal
+
+from opto_cli.stochastic_settings import (
+    DEFAULT_MAX_COMPARISONS,
+    DEFAULT_MAX_REJECTIONS,
+    DEFAULT_SCALE,
+)
 
 StopReason = Literal["limit", "rejections"]
 Choice = Literal[0, 1, 2]
 
-DEFAULT_GROUP = ("x", "y", "z")
-DEFAULT_MAX_COMPARISONS = 12
-DEFAULT_MAX_REJECTIONS = 5
-DEFAULT_SCALE = 1.0
 _REDRAWS = 64
-
-
-class SettingsError(ValueError):
-    """A bad `[oa.stochastic]` table; `key` is relative to it."""
-
-    def __init__(self, key: str, expected: str) -> None:
-        super().__init__(f"oa.stochastic.{key}: {expected}")
-        self.key = key
-        self.expected = expected
-
-
-@dataclass(frozen=True)
-class Settings:
-    """The protocol's `[oa.stochastic]` table: which parameters move together, and when to stop."""
-
-    group: tuple[str, ...] = DEFAULT_GROUP
-    max_comparisons: int = DEFAULT_MAX_COMPARISONS
-    max_rejections: int = DEFAULT_MAX_REJECTIONS
-    scale: float = DEFAULT_SCALE  # Cauchy scale of a move, in steps
-
-    @property
-    def label(self) -> str:
-        return "+".join(self.group)
 
 
 @dataclass(frozen=True)
@@ -255,32 +234,3 @@ def _distance(spec: Spec, values: Mapping[str, Decimal], ideal: Mapping[str, Dec
     return sum(
         (((values[d.name] - ideal[d.name]) / d.step) ** 2 for d in spec.dimensions), Decimal(0)
     )
-
-
-def parse_settings(table: Mapping[str, Any], parameters: Mapping[str, Any]) -> Settings:
-    """Validate a raw `[oa.stochastic]` table against the protocol's parameter names."""
-    allowed = ("group", "max_comparisons", "max_rejections", "scale")
-    for key in table:
-        if key not in allowed:
-            raise SettingsError(key, f"unknown key; expected one of: {', '.join(allowed)}")
-    group = table.get("group", list(DEFAULT_GROUP))
-    if not isinstance(group, list) or not group:
-        raise SettingsError("group", "expected a non-empty list of parameter names")
-    for name in group:
-        if not isinstance(name, str) or name not in parameters:
-            raise SettingsError(
-                "group", f"unknown parameter {name!r}; expected names from: {', '.join(parameters)}"
-            )
-    if len(set(group)) != len(group):
-        raise SettingsError("group", "a parameter is listed twice")
-    out: dict[str, Any] = {"group": tuple(group)}
-    for key in ("max_comparisons", "max_rejections"):
-        value = table.get(key, getattr(Settings, key))
-        if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-            raise SettingsError(key, f"expected a whole number ≥ 1, got {value!r}")
-        out[key] = value
-    scale = table.get("scale", DEFAULT_SCALE)
-    if isinstance(scale, bool) or not isinstance(scale, int | float) or not scale > 0:
-        raise SettingsError("scale", f"expected a number > 0 (steps), got {scale!r}")
-    out["scale"] = float(scale)
-    return Settings(**out)

@@ -34,6 +34,7 @@ from opto_cli.participant import SimulatedParticipant, draw, seed_for
 from opto_cli.plan import Trial, evaluation_trials
 from opto_cli.population import Population
 from opto_cli.protocol import Parameter, Protocol
+from opto_cli.stochastic_settings import Settings
 
 STOCHASTIC = "stochastic"
 """The study's name for: the `[oa.stochastic]` group tuned together, the rest sequentially."""
@@ -78,7 +79,7 @@ def tune(protocol: Protocol, person: SimulatedParticipant, name: str, reading: s
 
 
 def tune_group(
-    protocol: Protocol, person: SimulatedParticipant, settings: stochastic.Settings
+    protocol: Protocol, person: SimulatedParticipant, settings: Settings
 ) -> stochastic.State:
     """The stochastic group tuned together, the person comparing reference and new option."""
     spec = protocol.stochastic_spec(f"{person.seed}/{settings.label}", settings)
@@ -144,7 +145,7 @@ def simulate_person(
     pop: Population,
     index: int,
     config: StudyConfig,
-    settings: stochastic.Settings,
+    settings: Settings,
 ) -> list[dict[str, Any]]:
     """Rows (one per reading and parameter) for the `index`-th simulated person of the study."""
     person = draw(protocol, seed_for(config.seed, index), pop)

@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 
 from opto_cli import stochastic as S  # noqa: N812
 from opto_cli.protocol import ProtocolError, load_protocol
+from opto_cli.stochastic_settings import DEFAULT_MAX_REJECTIONS, Settings
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -19,7 +20,7 @@ def spec(protocol, seed="1", **kw) -> S.Spec:
     base = protocol.stochastic
     return protocol.stochastic_spec(
         seed,
-        S.Settings(
+        Settings(
             group=kw.get("group", base.group),
             max_comparisons=kw.get("max_comparisons", base.max_comparisons),
             max_rejections=kw.get("max_rejections", base.max_rejections),
@@ -128,7 +129,7 @@ def test_the_protocol_can_set_the_group(tmp_path) -> None:
         text + '\n[oa.stochastic]\ngroup = ["v_max", "f_min"]\nmax_comparisons = 9\nscale = 2\n'
     )
     got = load_protocol(path).stochastic
-    assert got == S.Settings(("v_max", "f_min"), 9, S.DEFAULT_MAX_REJECTIONS, 2.0)
+    assert got == Settings(("v_max", "f_min"), 9, DEFAULT_MAX_REJECTIONS, 2.0)
     assert got.label == "v_max+f_min"
 
 
