@@ -17,7 +17,7 @@ from decimal import Decimal
 from opto_cli import oa
 from opto_cli.decimals import fmt, parse
 from opto_cli.protocol import Protocol
-from opto_cli.vocab import resolve_undo
+from opto_cli.undo import resolve_undo
 
 Row = Mapping[str, str]
 
@@ -123,7 +123,7 @@ class Design:
 
 
 def standing_rows(choices: Sequence[Row], parameter: str) -> list[Row]:
-    """The `choose` rows of `parameter` still in effect (`vocab.resolve_undo`), in order."""
+    """The `choose` rows of `parameter` still in effect (`undo.resolve_undo`), in order."""
     rows = [row for row in choices if row["parameter"] == parameter]
     standing = resolve_undo(
         [parameter] * len(rows),

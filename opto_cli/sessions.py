@@ -8,7 +8,8 @@ from pathlib import Path
 
 from opto_cli import storage
 from opto_cli.errors import OptoError
-from opto_cli.vocab import CHOICES, HANDOVERS, resolve_undo
+from opto_cli.undo import resolve_undo
+from opto_cli.vocab import CHOICES, HANDOVERS
 
 
 @dataclass(frozen=True)

@@ -9,7 +9,7 @@ from pathlib import Path
 from hypothesis import given
 from hypothesis import strategies as st
 
-from opto_cli import vocab
+from opto_cli import undo, vocab
 from opto_cli.analysis.rules import effective_choices as loader_effective_choices
 from opto_cli.plan import effective_choices as plan_effective_choices
 from opto_cli.plan import standing_rows
@@ -112,7 +112,7 @@ def _standing_mask(log: list[dict[str, str]]) -> list[bool]:
 
 
 def test_an_undo_with_nothing_to_cancel_is_a_problem_not_a_crash() -> None:
-    standing = vocab.resolve_undo(["x", "x"], ["undo", "choose"], ["1", "1"])
+    standing = undo.resolve_undo(["x", "x"], ["undo", "choose"], ["1", "1"])
     assert standing.positions == (1,)
     assert [p.position for p in standing.problems] == [0]
     assert "nothing" in standing.problems[0].message or "no choice" in standing.problems[0].message

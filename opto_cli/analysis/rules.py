@@ -4,7 +4,7 @@ Each check takes the typed rows of one table from many files (`tables.read_table
 the file's index, `_row` its data row) and records the first broken rule of each file in
 `problems` ({file index: message}) as `<file>: row N (line L): what is wrong`. The allowed
 values come from `opto_cli.vocab` (phases, actions, stop reasons) and `opto_cli.robot.types`
-(failures, activities); undo follows `vocab.resolve_undo`, the rule the session itself uses.
+(failures, activities); undo follows `undo.resolve_undo`, the rule the session itself uses.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from opto_cli.errors import OptoError
 from opto_cli.protocol import Parameter
 from opto_cli.questionnaire import WHENS, Instruments
 from opto_cli.robot.types import PERSON_ACTIVITIES, ROBOT_ACTIVITIES
+from opto_cli.undo import Standing, resolve_undo
 from opto_cli.vocab import (
     ACTIONS,
     ACTIVITIES,
@@ -32,8 +33,6 @@ from opto_cli.vocab import (
     STOP_REASONS,
     TUNED,
     Phase,
-    Standing,
-    resolve_undo,
 )
 
 Problems = dict[int, str]
@@ -316,7 +315,7 @@ class ChoiceLogError(ValueError):
 
 
 def undo_problems(log: pd.DataFrame, by: Sequence[str] = ()) -> list[tuple[int, str]]:
-    """(position, message) of every undo row that cancels nothing (`vocab.resolve_undo`)."""
+    """(position, message) of every undo row that cancels nothing (`undo.resolve_undo`)."""
     return [(p.position, p.message) for p in _standing(log, by).problems]
 
 
@@ -326,7 +325,7 @@ def effective_choices(log: pd.DataFrame, by: Sequence[str] = ()) -> pd.DataFrame
     `log` is choices.csv in file order (columns `parameter`, `comparison`, `action`, plus the
     `by` columns that tell sessions apart). An `undo` row cancels the most recent not yet undone
     `choose` row of the same parameter (and session), which must carry the same comparison
-    number (`vocab.resolve_undo`). Returns the remaining `choose` rows in their original order
+    number (`undo.resolve_undo`). Returns the remaining `choose` rows in their original order
     (index kept). Raises ChoiceLogError for an undo with nothing to cancel or another
     comparison number.
     """
