@@ -6,7 +6,6 @@ the walk for `trace`), so that `validate`, which prints one plain line, starts w
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 from typing import TYPE_CHECKING, Annotated
 
@@ -110,6 +109,8 @@ def trace_command(
         protocol = load_protocol(protocol_file)
         walk = trace.trace(protocol, parameter, reading=reading, choices=choices, ideal=ideal)
     if as_json:
+        import json
+
         typer.echo(json.dumps(walk.to_json()))
         return
     p = protocol.parameters[walk.parameter]
