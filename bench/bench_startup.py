@@ -140,7 +140,7 @@ import rich.console, rich.table, rich.text
 mark()
 import opto_cli.protocol
 mark()
-opto_cli.cli.module_commands("protocol")
+opto_cli.cli.module_commands("protocol")["protocol"].get_command(None, "show")
 mark()
 protocol = opto_cli.protocol.load_protocol()
 mark()
@@ -159,7 +159,7 @@ STAGES = (
     "opto's root (opto_cli.cli)",
     "rich: console, text, table",
     "the protocol model (opto_cli.protocol …)",
-    "the protocol commands built (typer)",
+    "the protocol group and `show` built (typer)",
     "load_protocol: read, TOML, validate",
     "comparison ranges (the OA walked)",
     "the two tables drawn (rich)",

@@ -13,7 +13,8 @@ import inspect
 import os
 import re
 import sys
-from typing import Annotated
+from collections.abc import Callable
+from typing import Annotated, Any, ClassVar
 
 import typer
 from typer import _click  # typer's own click: the types its group methods take
@@ -143,6 +144,35 @@ class LazyGroup(TyperGroup):
         if args and args[0] not in COMMANDS:
             # Not a command: load them all so that typer's "did you mean" sees every name.
             for name in COMMANDS:
+                self.get_command(ctx, name)
+        return super().resolve_command(ctx, args)
+
+
+class LazyFamily(TyperGroup):
+    """A command family (`opto protocol ...`) whose subcommands are built, by typer, as each is
+    asked for: `opto protocol show` builds `show` alone. A subclass names each subcommand's
+    function in `members`, in the order help lists them."""
+
+    members: ClassVar[dict[str, Callable[..., Any]]] = {}
+
+    def list_commands(self, ctx: _click.Context) -> list[str]:
+        return list(self.members)
+
+    def get_command(self, ctx: _click.Context, cmd_name: str) -> _click.Command | None:
+        if cmd_name not in self.commands and cmd_name in self.members:
+            holder = typer.Typer(add_completion=False)
+            holder.command(cmd_name)(self.members[cmd_name])
+            command = typer.main.get_command(holder)
+            _reflow(command)
+            self.commands[cmd_name] = command
+        return self.commands.get(cmd_name)
+
+    def resolve_command(
+        self, ctx: _click.Context, args: list[str]
+    ) -> tuple[str | None, _click.Command | None, list[str]]:
+        if args and args[0] not in self.members:
+            # Not a subcommand: build them all so that typer's "did you mean" sees every name.
+            for name in self.members:
                 self.get_command(ctx, name)
         return super().resolve_command(ctx, args)
 

@@ -6,12 +6,14 @@ the walk for `trace`), so that `validate`, which prints one plain line, starts w
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Any, ClassVar
 
 import typer
 
 from opto_cli import oa
+from opto_cli.cli import LazyFamily
 from opto_cli.commands import common
 from opto_cli.commands.common import ProtocolOption, styled, user_errors
 from opto_cli.decimals import fmt
@@ -29,10 +31,8 @@ def register(app: typer.Typer) -> None:
         name="protocol",
         help="Check, summarise and walk a study protocol (no robot needed).",
         no_args_is_help=True,
+        cls=ProtocolFamily,
     )
-    group.command("validate")(validate)
-    group.command("show")(show)
-    group.command("trace")(trace_command)
     app.add_typer(group)
 
 
@@ -138,6 +138,16 @@ def trace_command(
             state.stop_reason,
         )
     )
+
+
+class ProtocolFamily(LazyFamily):
+    """`opto protocol`: its subcommands, each built when it is asked for."""
+
+    members: ClassVar[dict[str, Callable[..., Any]]] = {
+        "validate": validate,
+        "show": show,
+        "trace": trace_command,
+    }
 
 
 def _parameter_table(protocol: Protocol, ranges: Ranges) -> Table:
