@@ -11,7 +11,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
 from typing import Any, Literal
 
-from opto_cli.robot.types import PersonTiming
+from opto_cli.robot.config import PersonTiming
 
 Distribution = Literal["normal", "uniform", "centre_or_side"]
 

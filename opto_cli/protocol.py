@@ -22,11 +22,12 @@ from opto_cli.errors import OptoError
 from opto_cli.limits import INFO_CHARS, PROTOCOL_BYTES, TOO_DEEP, UnreadableError, read_input
 from opto_cli.population import Population, PopulationError, parse_population
 from opto_cli.robot import limits
-from opto_cli.robot.types import HandoverParams, PersonTiming, RobotConfig
+from opto_cli.robot.config import PersonTiming, RobotConfig
 from opto_cli.vocab import PARAMETERS, PARTICIPANT_ID
 
 if TYPE_CHECKING:
     from opto_cli import stochastic as stochastic_mod
+    from opto_cli.robot.types import HandoverParams
 
 PARAMETER_NAMES = PARAMETERS
 """The simulated Sawyer's five handover parameters (`vocab.PARAMETERS`); a protocol defines
@@ -248,6 +249,8 @@ class Protocol:
 
 def to_params(values: Mapping[str, Decimal]) -> HandoverParams:
     """The robot's float parameters from exact values (the only place Decimal meets float)."""
+    from opto_cli.robot.types import HandoverParams
+
     return HandoverParams(**{name: float(values[name]) for name in PARAMETER_NAMES})
 
 

@@ -15,17 +15,14 @@ import threading
 from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from types import TracebackType
-from typing import Protocol, Self
+from typing import TYPE_CHECKING, Protocol, Self
 
 from opto_cli.errors import OptoError
-from opto_cli.robot.types import (
-    HandoverParams,
-    HandoverRequest,
-    HandoverResult,
-    PersonTiming,
-    RobotConfig,
-)
+from opto_cli.robot.config import RobotConfig
 from opto_cli.vocab import STOP_CODES
+
+if TYPE_CHECKING:
+    from opto_cli.robot.types import HandoverParams, HandoverRequest, HandoverResult, PersonTiming
 
 __all__ = [
     "Backend",
@@ -177,6 +174,8 @@ def cancelled_result(
     params: HandoverParams, detail: str = "cancelled before it began"
 ) -> HandoverResult:
     """The result of a handover stopped before anything moved."""
+    from opto_cli.robot.types import HandoverResult
+
     target = (params.x, params.y, params.z)
     return HandoverResult(
         success=False,

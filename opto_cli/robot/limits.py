@@ -13,8 +13,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import fields, replace
+from typing import TYPE_CHECKING
 
-from opto_cli.robot.types import HandoverParams, PersonTiming, RobotConfig
+from opto_cli.robot.config import PersonTiming, RobotConfig
+
+if TYPE_CHECKING:
+    from opto_cli.robot.types import HandoverParams
 
 # field -> (lowest, lowest allowed itself?, highest)
 ROBOT_LIMITS: dict[str, tuple[float, bool, float]] = {
