@@ -11,29 +11,25 @@ Import this package freely: pybullet is loaded only when a robot is opened.
 
 from __future__ import annotations
 
-import threading
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from types import TracebackType
 from typing import TYPE_CHECKING, Protocol, Self
 
 from opto_cli.errors import OptoError
 from opto_cli.robot.config import RobotConfig
-from opto_cli.vocab import STOP_CODES
 
 if TYPE_CHECKING:
+    from opto_cli.robot.control import HandoverControl, SafetyStop
     from opto_cli.robot.types import HandoverParams, HandoverRequest, HandoverResult, PersonTiming
 
 __all__ = [
     "Backend",
     "ClosesOnExit",
-    "HandoverControl",
     "RejectedReplyError",
     "Robot",
     "RobotBackend",
     "RobotConnectionError",
-    "SafetyStop",
-    "SafetyStopError",
     "open_robot",
     "run_handover",
 ]
@@ -100,44 +96,6 @@ def run_handover(robot: Robot, request: HandoverRequest) -> HandoverResult:
     if keyed is not None:
         return keyed(request)
     return robot.handover(request.params, request.person, request.seed)
-
-
-@dataclass(frozen=True)
-class SafetyStop:
-    """The robot is not safe to move: `code` one of `STOP_CODES` (`estop`, `protective_stop`,
-    `controller_fault`: docs/robot-protocol.md says which is which), `detail` the robot's own
-    words (shown to the experimenter and recorded)."""
-
-    code: str
-    detail: str = ""
-
-    def __post_init__(self) -> None:
-        if self.code not in STOP_CODES:
-            raise ValueError(f"safety stop {self.code!r} is not one of {', '.join(STOP_CODES)}")
-
-
-class SafetyStopError(Exception):
-    """Raised by a backend's `run` when the arm stops for safety mid-handover."""
-
-    def __init__(self, stop: SafetyStop) -> None:
-        super().__init__(f"{stop.code}: {stop.detail}" if stop.detail else stop.code)
-        self.stop = stop
-
-
-@dataclass
-class HandoverControl:
-    """What a running handover can hear and say: `cancel` is set when the client cancels the
-    handover or its connection drops (stop the arm: return outcome `cancelled`); `progress`
-    tells the client which activity is under way (it keeps the line alive)."""
-
-    cancel: threading.Event = field(default_factory=threading.Event)
-    report: Callable[[str], None] = field(default=lambda activity: None)
-
-    def cancelled(self) -> bool:
-        return self.cancel.is_set()
-
-    def progress(self, activity: str) -> None:
-        self.report(activity)
 
 
 class Backend(Protocol):

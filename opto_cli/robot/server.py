@@ -29,16 +29,8 @@ from typing import Any
 
 from opto_cli.errors import OptoError
 from opto_cli.limits import JOURNAL_BYTES, UnreadableError, read_input
-from opto_cli.robot import (
-    Backend,
-    HandoverControl,
-    Robot,
-    RobotBackend,
-    SafetyStop,
-    SafetyStopError,
-    stopped_result,
-    unknown_result,
-)
+from opto_cli.robot import Backend, Robot, RobotBackend, stopped_result, unknown_result
+from opto_cli.robot.control import HandoverControl, SafetyStop, SafetyStopError
 from opto_cli.robot.types import HandoverRequest, HandoverResult
 from opto_cli.robot.wire import (
     CAPABILITIES,

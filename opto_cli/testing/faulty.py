@@ -17,7 +17,8 @@ import time
 from dataclasses import dataclass
 from typing import Any
 
-from opto_cli.robot import Backend, HandoverControl, Robot, SafetyStop
+from opto_cli.robot import Backend, Robot
+from opto_cli.robot.control import HandoverControl, SafetyStop
 from opto_cli.robot.server import RobotServer, _Handler
 from opto_cli.robot.types import HandoverRequest, HandoverResult
 from opto_cli.robot.wire import encode

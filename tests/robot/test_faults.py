@@ -18,7 +18,8 @@ from opto_cli.answers import SimulatedAnswers
 from opto_cli.cli import app
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol, load_protocol
-from opto_cli.robot import HandoverControl, SafetyStop, stopped_result
+from opto_cli.robot import stopped_result
+from opto_cli.robot.control import HandoverControl, SafetyStop
 from opto_cli.robot.remote import RemoteRobot, parse_address
 from opto_cli.robot.server import RobotServer, serve_in_thread
 from opto_cli.robot.types import HandoverRequest, HandoverResult

@@ -336,7 +336,7 @@ def test_a_reply_that_trickles_in_is_held_to_the_deadline_in_all() -> None:
 def test_the_session_sends_each_handover_its_own_stable_key(
     short: Protocol, tmp_path: Path
 ) -> None:
-    from opto_cli.robot import HandoverControl
+    from opto_cli.robot.control import HandoverControl
     from opto_cli.robot.types import HandoverRequest
 
     keys: list[str] = []

@@ -16,7 +16,7 @@ import pytest
 from typer.testing import CliRunner
 
 from opto_cli.cli import app
-from opto_cli.robot import HandoverControl, SafetyStop, SafetyStopError
+from opto_cli.robot.control import HandoverControl, SafetyStop, SafetyStopError
 from opto_cli.robot.remote import RemoteRobot, parse_address
 from opto_cli.robot.server import RobotServer, serve_in_thread, simulated_workspace
 from opto_cli.robot.types import HandoverParams, HandoverRequest, HandoverResult, PersonTiming

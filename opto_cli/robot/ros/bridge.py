@@ -45,16 +45,8 @@ from typing import Any
 import numpy as np
 
 from opto_cli.errors import OptoError
-from opto_cli.robot import (
-    ClosesOnExit,
-    HandoverControl,
-    SafetyStop,
-    SafetyStopError,
-    bullet,
-    cancelled_result,
-    limits,
-    motion,
-)
+from opto_cli.robot import ClosesOnExit, bullet, cancelled_result, limits, motion
+from opto_cli.robot.control import HandoverControl, SafetyStop, SafetyStopError
 from opto_cli.robot.planner import DOWN, ArmModel, Joints, Plan, Planner
 from opto_cli.robot.ros import node
 from opto_cli.robot.ros.arm import Arm
