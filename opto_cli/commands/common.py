@@ -22,7 +22,6 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from opto_cli.errors import OptoError
-from opto_cli.shell import as_typed
 
 if TYPE_CHECKING:
     from rich.console import Console
@@ -116,6 +115,8 @@ def fail(message: str, hint: str | None = None) -> typer.Exit:
     err = _console("err_console")
     err.print(styled("[bold red]Error:[/] {}", message), soft_wrap=True)
     if hint:  # a command it names, as it works in this shell (`.venv/bin/opto …`)
+        from opto_cli.shell import as_typed
+
         err.print(as_typed(hint), soft_wrap=True)
     return typer.Exit(2)
 
