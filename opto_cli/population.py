@@ -27,6 +27,8 @@ class PopulationError(ValueError):
 
 @dataclass(frozen=True)
 class IdealDistribution:
+    """Where one parameter's ideal value lies across people (`[participant.ideal]`)."""
+
     kind: Distribution
     mean: float = 0.0
     sd: float = 0.0

@@ -96,6 +96,8 @@ class EvaluationTrial:
 
 @dataclass(frozen=True)
 class Evaluation:
+    """The evaluation phase: its trials, where the tuned handover is shown, in what order."""
+
     trials: tuple[EvaluationTrial, ...]
     position: Position
     shuffle: bool
