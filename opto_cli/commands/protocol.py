@@ -15,7 +15,7 @@ import typer
 from opto_cli import oa
 from opto_cli.cli import LazyFamily
 from opto_cli.commands import common
-from opto_cli.commands.common import ProtocolOption, styled, user_errors
+from opto_cli.commands.common import ProtocolOption, cells, styled, user_errors
 from opto_cli.decimals import fmt
 from opto_cli.protocol import Protocol, load_protocol
 
@@ -161,14 +161,16 @@ def _parameter_table(protocol: Protocol, ranges: Ranges) -> Table:
         p = protocol.parameters[name]
         lo, hi = ranges.get(name, (0, 0))
         table.add_row(
-            name,
-            p.label,
-            fmt(p.minimum),
-            fmt(p.step),
-            fmt(p.maximum),
-            p.unit,
-            fmt(p.practice),
-            span(lo, hi) if name in protocol.order else "not tuned",
+            *cells(
+                name,
+                p.label,
+                fmt(p.minimum),
+                fmt(p.step),
+                fmt(p.maximum),
+                p.unit,
+                fmt(p.practice),
+                span(lo, hi) if name in protocol.order else "not tuned",
+            )
         )
     return table
 
@@ -212,5 +214,5 @@ def _phase_table(protocol: Protocol, ranges: Ranges) -> Table:
     table.add_column("what")
     table.add_column("handovers", justify="right")
     for row in rows:
-        table.add_row(*row)
+        table.add_row(*cells(*row))
     return table
