@@ -159,7 +159,7 @@ STAGES = (
     "opto's root (opto_cli.cli)",
     "rich: console, text, table",
     "the protocol model (opto_cli.protocol …)",
-    "the protocol group and `show` built (typer)",
+    "the protocol group and show built (typer)",
     "load_protocol: read, TOML, validate",
     "comparison ranges (the OA walked)",
     "the two tables drawn (rich)",
