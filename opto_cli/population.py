@@ -11,7 +11,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
 from typing import Any, Literal
 
-from opto_cli.robot.types import PersonTiming
+from opto_cli.robot.config import PersonTiming
 
 Distribution = Literal["normal", "uniform", "centre_or_side"]
 
@@ -27,6 +27,8 @@ class PopulationError(ValueError):
 
 @dataclass(frozen=True)
 class IdealDistribution:
+    """Where one parameter's ideal value lies across people (`[participant.ideal]`)."""
+
     kind: Distribution
     mean: float = 0.0
     sd: float = 0.0

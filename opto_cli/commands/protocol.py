@@ -6,15 +6,16 @@ the walk for `trace`), so that `validate`, which prints one plain line, starts w
 
 from __future__ import annotations
 
-import json
+from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Any, ClassVar
 
 import typer
 
 from opto_cli import oa
+from opto_cli.cli import LazyFamily
 from opto_cli.commands import common
-from opto_cli.commands.common import ProtocolOption, styled, user_errors
+from opto_cli.commands.common import ProtocolOption, cells, styled, user_errors
 from opto_cli.decimals import fmt
 from opto_cli.protocol import Protocol, load_protocol
 
@@ -30,10 +31,8 @@ def register(app: typer.Typer) -> None:
         name="protocol",
         help="Check, summarise and walk a study protocol (no robot needed).",
         no_args_is_help=True,
+        cls=ProtocolFamily,
     )
-    group.command("validate")(validate)
-    group.command("show")(show)
-    group.command("trace")(trace_command)
     app.add_typer(group)
 
 
@@ -110,6 +109,8 @@ def trace_command(
         protocol = load_protocol(protocol_file)
         walk = trace.trace(protocol, parameter, reading=reading, choices=choices, ideal=ideal)
     if as_json:
+        import json
+
         typer.echo(json.dumps(walk.to_json()))
         return
     p = protocol.parameters[walk.parameter]
@@ -139,6 +140,16 @@ def trace_command(
     )
 
 
+class ProtocolFamily(LazyFamily):
+    """`opto protocol`: its subcommands, each built when it is asked for."""
+
+    members: ClassVar[dict[str, Callable[..., Any]]] = {
+        "validate": validate,
+        "show": show,
+        "trace": trace_command,
+    }
+
+
 def _parameter_table(protocol: Protocol, ranges: Ranges) -> Table:
     from rich.table import Table
 
@@ -150,14 +161,16 @@ def _parameter_table(protocol: Protocol, ranges: Ranges) -> Table:
         p = protocol.parameters[name]
         lo, hi = ranges.get(name, (0, 0))
         table.add_row(
-            name,
-            p.label,
-            fmt(p.minimum),
-            fmt(p.step),
-            fmt(p.maximum),
-            p.unit,
-            fmt(p.practice),
-            span(lo, hi) if name in protocol.order else "not tuned",
+            *cells(
+                name,
+                p.label,
+                fmt(p.minimum),
+                fmt(p.step),
+                fmt(p.maximum),
+                p.unit,
+                fmt(p.practice),
+                span(lo, hi) if name in protocol.order else "not tuned",
+            )
         )
     return table
 
@@ -201,5 +214,5 @@ def _phase_table(protocol: Protocol, ranges: Ranges) -> Table:
     table.add_column("what")
     table.add_column("handovers", justify="right")
     for row in rows:
-        table.add_row(*row)
+        table.add_row(*cells(*row))
     return table
