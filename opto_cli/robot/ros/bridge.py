@@ -709,16 +709,20 @@ class RosArm(ClosesOnExit):
                 yield sample
 
     def _person_timeline(self, t0: float, released: bool, robot_end: float) -> list[Interval]:
-        """The person's intervals from the activity topic: those that began in this handover, in
-        order. A person who took the object (or reached for it) is waited for until they have
-        put it back (`restore`), PERSON_WAIT s of the robot's clock at most: their messages may
-        come later than the robot's, and the next handover starts with them at rest."""
+        """The person's intervals from the activity topic: those of this handover, in order. A
+        person who took the object (or reached for it) is waited for until they have put it
+        back (`restore`), PERSON_WAIT s of the robot's clock at most: their messages may come
+        later than the robot's, and the next handover starts with them at rest.
+
+        This handover's part begins with the person's reach: what began after `t0` but before
+        it is the end of an earlier handover's (a person still putting back an object they
+        had reached for when that handover was cancelled) and is left out (`_this_handovers`)."""
         if self._activity_sub.get_num_connections() == 0:
             return []
 
         def seen() -> list[tuple[str, float, float]]:
             with self._activity_lock:
-                return sorted(a for a in self._activities if a[1] >= t0)
+                return _this_handovers(self._activities, t0)
 
         def restored() -> bool:
             return any(a[0] == "restore" for a in seen())
@@ -729,7 +733,7 @@ class RosArm(ClosesOnExit):
                 lambda: restored() or (self.now() > limit and time.monotonic() > wall),
                 "the person to put the object back",
             )
-        items = sorted(seen(), key=lambda a: a[1])
+        items = seen()
         reaches = [a[1] for a in items if a[0] == "reach"]
         out = [Interval("person", "wait", t0, min(reaches) if reaches else robot_end)]
         out += [Interval("person", a, s, e) for a, s, e in items]
@@ -785,3 +789,13 @@ def assembly_stop(msg: Any, topic: str) -> SafetyStop | None:
             f"the arm is disabled {where} (enable it: rosrun intera_interface enable_robot.py -e)",
         )
     return None
+
+
+def _this_handovers(
+    activities: list[tuple[str, float, float]], t0: float
+) -> list[tuple[str, float, float]]:
+    """The person's activities of the handover that began at `t0`, in the order they began:
+    from their first reach on (see `RosArm._person_timeline`)."""
+    began = sorted((a for a in activities if a[1] >= t0), key=lambda a: a[1])
+    first = next((i for i, a in enumerate(began) if a[0] == "reach"), len(began))
+    return began[first:]
