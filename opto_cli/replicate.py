@@ -247,15 +247,17 @@ def run(
     seed: int,
     engine: Engine,
     on_cohort: Callable[[int, Path], None] | None = None,
+    pull: str = "stepped",
 ) -> dict[str, Any]:
     """K cohorts (seeds seed, seed + 1, …) into `out`, scored; writes the report files and
-    returns replication.json's content (targets, spreads, the run's n, seeds and reading).
+    returns replication.json's content (targets, spreads, the run's n, seeds, reading and
+    the simulated robot's pull: opto_cli.robot.sim).
 
     Every cohort folder already in `out` is checked first (`check`): a rerun either matches
     what is on disk or refuses before any cohort runs, so replication.json's seeds are the
     seeds its figures came from.
     """
-    plan = check(protocol, out, participants, cohorts, seed)
+    plan = check(protocol, out, participants, cohorts, seed, pull)
     scored: dict[int, Any] = {}
 
     def done(k: int, results: list[cohort.MemberResult]) -> None:
@@ -269,7 +271,9 @@ def run(
         for k, (folder, members) in enumerate(plan)
     ]
     # one pool (and one kept robot a worker) for every cohort, each scored as it completes
-    cohort.run_cohorts(protocol, sweep, workers=engine.workers, engine=engine, on_cohort=done)
+    cohort.run_cohorts(
+        protocol, sweep, workers=engine.workers, engine=engine, on_cohort=done, pull=pull
+    )
     scores = [scored[k] for k in range(cohorts)]
     table = summarise(scores)
     spreads = summarise_spreads(scores)
@@ -281,6 +285,7 @@ def run(
         "cohorts": cohorts,
         "seeds": [seed + k for k in range(cohorts)],
         "reading": protocol.reading,
+        "pull": pull,
         "unreachable": unreachable(participants),
     }
     report = {**meta, "targets": table, "spreads": spreads}
@@ -290,17 +295,29 @@ def run(
     return report
 
 
+def pulls(meta: Mapping[str, Any]) -> str:
+    """`; pulls extrapolated` for a replication whose simulated robot extrapolated them (the
+    default, stepped, goes unsaid: every replication before the choice existed was)."""
+    pull = meta.get("pull", "stepped")
+    return "" if pull == "stepped" else f"; pulls {pull}"
+
+
 def check(
-    protocol: Protocol, out: Path, participants: int, cohorts: int, seed: int
+    protocol: Protocol,
+    out: Path,
+    participants: int,
+    cohorts: int,
+    seed: int,
+    pull: str = "stepped",
 ) -> list[tuple[Path, list[cohort.Member]]]:
     """Each cohort's folder and members, every folder checked against what is on disk: the
-    same seeds, protocol and participant model, and no participant the cohort does not have
-    (the cohort's analysis would count it)."""
+    same seeds, protocol, participant model and pull, and no participant the cohort does not
+    have (the cohort's analysis would count it)."""
     plan = []
     for k in range(cohorts):
         folder = out / f"cohort_{k + 1}"
         members = cohort.members(participants, seed + k)
-        planned = [Planned(m.participant, m.seed) for m in members]
+        planned = [Planned(m.participant, m.seed, pull) for m in members]
         check_rerun(folder, protocol, planned, exact=True, how=f"--seed {seed}, cohort {k + 1}")
         plan.append((folder, members))
     return plan
@@ -368,7 +385,8 @@ def markdown(
 ) -> str:
     lines = [
         f"# Simulated replication: {_cohorts(meta['cohorts'])} of {meta['participants']} "
-        f"(seeds {', '.join(map(str, meta['seeds']))}; reading {meta.get('reading', '?')})",
+        f"(seeds {', '.join(map(str, meta['seeds']))}; reading {meta.get('reading', '?')}"
+        f"{pulls(meta)})",
         "",
         "| target | paper | simulated mean ± SD over cohorts (p: mean, largest) | within |",
         "|---|---|---|---|",

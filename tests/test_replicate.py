@@ -113,6 +113,16 @@ def test_replicate_writes_spreads_and_a_figure(tmp_path: Path) -> None:
     assert "Spreads within a cohort" in md and "%" in md
     for text in ("Spreads within a cohort", "cannot give p below", "require of 30 whole"):
         assert text in result.output
+    assert report["pull"] == "stepped" and "pulls" not in md  # the default, as before
+    other = runner.invoke(app, ["simulate", "replicate", *args, "--pull", "extrapolated"])
+    assert other.exit_code == 2 and "--pull it was made with" in other.output
+    fast = [*args[:-1], str(tmp_path / "fast"), "--pull", "extrapolated"]
+    result = runner.invoke(app, ["simulate", "replicate", *fast], env={"COLUMNS": "160"})
+    assert result.exit_code == 0, result.output
+    assert json.loads((tmp_path / "fast" / "replication.json").read_text())["pull"] == (
+        "extrapolated"
+    )
+    assert "; pulls extrapolated)" in (tmp_path / "fast" / "replication.md").read_text()
 
 
 def test_the_console_tables_fit_80_columns_with_every_cell_whole() -> None:

@@ -58,6 +58,17 @@ class PullChoice(StrEnum):
     stepped = "stepped"
 
 
+PullOption = Annotated[
+    PullChoice,
+    typer.Option(
+        "--pull",
+        help="How the simulated Sawyer runs each person's pull: extrapolated steps its first "
+        "0.1 s and computes the rest (a release can come 1/240 s from the stepped one; 9 in 10 "
+        "physics steps saved), stepped steps all of it.",
+    ),
+]
+
+
 class PopulationChoice(StrEnum):
     protocol = "protocol"
     uniform = "uniform"
@@ -147,6 +158,7 @@ def replicate_command(
     out: Annotated[
         Path, typer.Option("--out", help="Folder for the cohorts and the report.")
     ] = Path("replication"),
+    pull: PullOption = PullChoice.stepped,
     protocol_file: ProtocolOption = None,
 ) -> None:
     """K simulated cohorts on the simulated Sawyer, scored against the paper's Results.
@@ -154,8 +166,8 @@ def replicate_command(
     Cohort k (seed S + k - 1) is an ordinary data folder OUT/cohort_k; every figure comes from
     the analysis (opto analyze's own measures). Writes OUT/replication.json (per target: paper,
     mean, sd, within), OUT/replication.md and OUT/replication.png. Rerunning skips the sessions
-    already complete; a rerun with another seed, protocol or participant model, or fewer
-    participants than a cohort folder holds, is refused before anything runs.
+    already complete; a rerun with another seed, protocol, participant model or pull, or
+    fewer participants than a cohort folder holds, is refused before anything runs.
 
     Example: opto simulate replicate --participants 30 --cohorts 5 --seed 1 --out replication
     """
@@ -164,7 +176,7 @@ def replicate_command(
     chosen = _engine(engine, workers or max(1, os.cpu_count() or 1), address)
     with user_errors():
         protocol = load_protocol(protocol_file)
-        replicate.check(protocol, out, participants, cohorts, seed)
+        replicate.check(protocol, out, participants, cohorts, seed, pull.value)
         outfolder.check(out, REPLICATION_FILES)
         _mkdir(out)
         start = time.perf_counter()
@@ -174,7 +186,7 @@ def replicate_command(
                 f"cohort {k + 1}/{cohorts} ({folder}): {time.perf_counter() - start:.0f} s"
             )
 
-        report = replicate.run(protocol, out, participants, cohorts, seed, chosen, done)
+        report = replicate.run(protocol, out, participants, cohorts, seed, chosen, done, pull.value)
         outfolder.record(out, [out / name for name in REPLICATION_FILES])
     console.print(_replication_tables(report, cohorts, participants, seed))
     console.print(f"Wrote {out / 'replication.json'}, replication.md and replication.png")
@@ -210,15 +222,7 @@ def power_command(
     out: Annotated[Path, typer.Option("--out", help="Folder for the cohorts and the report.")] = (
         Path("power")
     ),
-    pull: Annotated[
-        PullChoice,
-        typer.Option(
-            "--pull",
-            help="How the simulated Sawyer runs each person's pull: extrapolated steps its "
-            "first 0.1 s and computes the rest (a release can come 1/240 s from the stepped "
-            "one; 9 in 10 physics steps saved), stepped steps all of it.",
-        ),
-    ] = PullChoice.extrapolated,
+    pull: PullOption = PullChoice.extrapolated,
     protocol_file: ProtocolOption = None,
 ) -> None:
     """How many participants each effect the paper tests needs: power from simulated cohorts.
@@ -285,7 +289,7 @@ def _replication_tables(
     view = Table(
         box=box.SIMPLE_HEAD,
         title=f"{cohorts} cohorts of {participants}, seeds from {seed}, "
-        f"reading {report['reading']}",
+        f"reading {report['reading']}{replicate.pulls(report)}",
     )
     view.add_column("target", no_wrap=True)
     view.add_column("paper")
