@@ -136,8 +136,6 @@ import typer, typer._adapters
 mark()
 import opto_cli.cli
 mark()
-import rich.console, rich.table, rich.text
-mark()
 import opto_cli.protocol
 mark()
 opto_cli.cli.module_commands("protocol")["protocol"].get_command(None, "show")
@@ -147,9 +145,8 @@ mark()
 ranges = {name: protocol.comparison_range(name) for name in protocol.order}
 mark()
 from opto_cli.commands import protocol as command
-out = rich.console.Console(file=io.StringIO(), width=120, highlight=False, soft_wrap=True)
-out.print(command._parameter_table(protocol, ranges))
-out.print(command._phase_table(protocol, ranges))
+io.StringIO().write(command._parameter_table(protocol, ranges, 120))
+io.StringIO().write(command._phase_table(protocol, ranges, 120))
 mark()
 print(json.dumps(marks))
 """
@@ -157,12 +154,11 @@ STAGES = (
     "interpreter start",
     "import typer + its pydantic coercion",
     "opto's root (opto_cli.cli)",
-    "rich: console, text, table",
     "the protocol model (opto_cli.protocol …)",
     "the protocol group and show built (typer)",
     "load_protocol: read, TOML, validate",
     "comparison ranges (the OA walked)",
-    "the two tables drawn (rich)",
+    "the two tables drawn (boxes)",
 )
 """`BREAKDOWN`'s stages, in order: what `opto protocol show` does."""
 

@@ -32,7 +32,9 @@ from .conftest import PROTOCOL
 
 runner = CliRunner()
 
-PAYLOADS = ("[/]", "[bold]", "[red]r[/red]", "\\[i]", ":smile:")
+PAYLOADS = ("[/]", "[bold]", "[red]r[/red]", "\\[i]", ":smile:", "\x1b[2J\x07")
+"""Markup, an escaped bracket, an emoji code, and control characters (an escape sequence that
+would clear the screen, and a bell): the last is shown as its codes, `\\x1b[2J\\x07`."""
 ROOT = Path(__file__).resolve().parent.parent
 QUESTIONNAIRES = ROOT / "protocols" / "questionnaires.toml"
 
@@ -122,7 +124,7 @@ def _show(tmp: Path, mark: str, mp: pytest.MonkeyPatch) -> tuple[list[str], None
 
 
 def _show_cells(tmp: Path, mark: str, mp: pytest.MonkeyPatch) -> tuple[list[str], None, list[str]]:
-    mp.setattr(common.console, "_width", 200)  # wide enough for whole cells
+    mp.setenv("COLUMNS", "200")  # wide enough for whole cells
     path = hostile_protocol(tmp, mark)
     return ["protocol", "show", str(path)], None, [f"Speed{mark} ", f"m/s{mark} "]
 
@@ -353,14 +355,18 @@ def test_external_text_is_shown_as_it_is(
     output = result.output
     assert "Traceback" not in output and not isinstance(result.exception, KeyError), output
     assert result.exit_code == case.code, output
+    echoed = output
+    for typed_line in (typed or "").splitlines():  # the test runner echoes what is typed
+        echoed = echoed.replace(typed_line, "", 1)
+    assert not any(c in echoed for c in "\x1b\x07"), output
     flat = " ".join(output.split())  # a long line may wrap
-    for text in shown:
+    for text in (common.visible(t) for t in shown):
         assert text in output or " ".join(text.split()) in flat, (text, output)
 
 
 def test_the_corpus_size() -> None:
     """The size the issue's note states: sources × commands × payloads."""
-    assert len(CASES) * len(PAYLOADS) == 110
+    assert len(CASES) * len(PAYLOADS) == 132
 
 
 def test_the_port_is_closed_for_the_host_case() -> None:

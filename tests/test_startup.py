@@ -86,6 +86,26 @@ def test_light_commands_import_no_heavy_library(args: list[str], tmp_path: Path)
     assert report["loaded"] == [], f"opto {' '.join(args)} imported {report['loaded']}"
 
 
+@pytest.mark.parametrize(
+    "args",
+    [
+        ["protocol", "show"],
+        ["protocol", "validate"],
+        ["protocol", "trace", "v_max", "--ideal", "0.2"],
+        ["protocol", "show", "{missing}"],
+    ],
+    ids=" ".join,
+)
+def test_the_protocol_commands_import_no_rich(args: list[str], tmp_path: Path) -> None:
+    """`protocol show` and `trace` draw their tables with `boxes` (rich's import and layout
+    were more than half of what show spent above a minimal typer app); only an error, on
+    stderr, brings rich in."""
+    argv = [a.format(missing=tmp_path / "missing.toml") for a in args]
+    report = in_fresh_process(RUN.replace(repr(HEAVY), repr(("rich",))), *argv)
+    assert report["loaded"] == ([] if report["exit"] == 0 else ["rich"]), args
+    assert report["exit"] == (2 if "{missing}" in args else 0)
+
+
 def test_every_help_imports_no_heavy_library() -> None:
     report = in_fresh_process(EVERY_HELP)
     assert len(report["codes"]) > 10

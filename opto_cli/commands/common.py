@@ -5,7 +5,11 @@ The one rule of the display layer: no text from a file, an argument, a robot or 
 is ever parsed as rich markup (or emoji codes). The consoles parse none (`markup=False`,
 `emoji=False`), so any plain string prints as it is, in a line, a table cell, a title, a rule
 or a prompt; styles come only from `styled`, whose template is written here in the code and
-whose values are escaped before the template is parsed.
+whose values are escaped before the template is parsed. And none reaches the terminal with
+a control character in it (an escape sequence in a protocol's label, a note typed with an
+arrow key, a file name, a robot's message): `visible` shows each as its code, `\x1b`, in every
+plain string the consoles print (`render_str`), every `as_text`, `cells` and `styled` value, and
+every table `boxes` draws.
 
 rich is imported at the first use of a console or a styled text, not with this module: a
 command that prints only plain lines (`opto protocol validate`) starts without it.
@@ -17,7 +21,7 @@ import errno
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 
@@ -47,10 +51,36 @@ def _console(name: str) -> Console:
     if "console" not in made:
         from rich.console import Console
 
-        made["console"] = Console(highlight=False, soft_wrap=True, markup=False, emoji=False)
-        made["err_console"] = Console(stderr=True, highlight=False, markup=False, emoji=False)
+        class Shown(Console):
+            """A console whose plain strings are shown `visible`."""
+
+            def render_str(self, text: str, **kwargs: Any) -> Text:
+                return super().render_str(visible(text), **kwargs)
+
+        made["console"] = Shown(highlight=False, soft_wrap=True, markup=False, emoji=False)
+        made["err_console"] = Shown(stderr=True, highlight=False, markup=False, emoji=False)
     chosen: Console = made[name]
     return chosen
+
+
+def visible(text: str) -> str:
+    """`text` with each control character (an escape, a bell, a carriage return, ...) shown as
+    its code, `\x1b`, so that nothing read from a file, a robot or the keyboard can move the
+    cursor or restyle the terminal; a newline stays a line break."""
+    if text.isprintable():
+        return text
+    return "".join(c if c == "\n" or not _is_control(c) else f"\\x{ord(c):02x}" for c in text)
+
+
+def _is_control(char: str) -> bool:
+    return ord(char) < 0x20 or 0x7F <= ord(char) < 0xA0
+
+
+def as_text(value: object, style: str = "") -> Text:
+    """`value` as a rich Text shown as it is (`visible`), in `style` if given."""
+    from rich.text import Text
+
+    return Text(visible(str(value)), style=style)
 
 
 def styled(template: str, *values: object) -> Text:
@@ -72,7 +102,7 @@ def styled(template: str, *values: object) -> Text:
             continue
         out.append_text(parsed[start:at])
         piece = parsed[at : at + 1]
-        value = Text(str(values[marks.index(char)]), style=piece.style)
+        value = Text(visible(str(values[marks.index(char)])), style=piece.style)
         for span in piece.spans:
             value.stylize(span.style, 0, len(value))
         out.append_text(value)
@@ -85,14 +115,14 @@ def cells(*values: object) -> list[Text]:
     """A table row's cells, each shown as it is (a `Text` passes through with its style)."""
     from rich.text import Text
 
-    return [v if isinstance(v, Text) else Text(str(v)) for v in values]
+    return [v if isinstance(v, Text) else Text(visible(str(v))) for v in values]
 
 
 def ask(prompt: str) -> str:
     """A line typed at the console after `prompt` (shown as it is)."""
     from rich.text import Text
 
-    return _console("console").input(Text(prompt))
+    return _console("console").input(Text(visible(prompt)))
 
 
 DataOption = Annotated[

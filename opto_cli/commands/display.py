@@ -12,9 +12,8 @@ from decimal import Decimal
 from rich.console import Console
 from rich.progress_bar import ProgressBar
 from rich.table import Table
-from rich.text import Text
 
-from opto_cli.commands.common import cells, styled
+from opto_cli.commands.common import as_text, cells, styled
 from opto_cli.decimals import fmt
 from opto_cli.display import Progress, SessionStart, shown, side_words
 from opto_cli.plan import AskOwn, AskPair, RunHandover
@@ -60,10 +59,10 @@ class RichDisplay:
         else:
             from opto_cli.robot.bullet import window_log  # stdlib only: no pybullet
 
-            self.console.print(Text(f"The pybullet window's own messages go to {window_log()}."))
+            self.console.print(as_text(f"The pybullet window's own messages go to {window_log()}."))
         if start.source_session:
             self.console.print(
-                Text(
+                as_text(
                     f"Evaluating the tuned values of session {start.source_session}, the "
                     "participant's latest completed tuning."
                 )
@@ -84,7 +83,7 @@ class RichDisplay:
 
     def gate(self, title: str, text: str) -> None:
         self.console.print(styled("[bold]{}[/]. Read aloud:", title))
-        self.console.print(Text(f'  "{text}"'))
+        self.console.print(as_text(f'  "{text}"'))
 
     def handover(self, step: RunHandover, protocol: Protocol) -> None:
         key = step.key
@@ -108,7 +107,7 @@ class RichDisplay:
             what += (
                 f": {p.label.lower()} {shown(key.parameter, step.values[key.parameter], protocol)}"
             )
-        self.console.print(Text(f"  Robot moving · {what} …"), end="")
+        self.console.print(as_text(f"  Robot moving · {what} …"), end="")
 
     def handover_done(self, step: RunHandover, result: HandoverResult) -> None:
         if step.blind:  # nothing that tells the two apart: the end summary has the details
@@ -144,7 +143,7 @@ class RichDisplay:
         n = len(protocol.evaluation.trials)
         if protocol.evaluation.blind:
             self.console.print(
-                Text(
+                as_text(
                     f"  Evaluation trial {trial.number} of {n}: handover 1 or handover 2, which "
                     f"was the participant's own?   (last answer: {self._last_choice})"
                 )
@@ -153,7 +152,7 @@ class RichDisplay:
         p = protocol.parameters[trial.parameter]
         values = [shown(trial.parameter, v, protocol) for v in trial.values_by_slot]
         self.console.print(
-            Text(
+            as_text(
                 f"  Evaluation trial {trial.number} of {n}: 1 = {values[0]}, "
                 f"2 = {values[1]} ({p.label.lower()}; the tuned one is "
                 f"{trial.tuned_slot})   (last answer: {self._last_choice})"
@@ -164,7 +163,7 @@ class RichDisplay:
         self._last_choice = text
 
     def note(self, text: str) -> None:
-        self.console.print(Text(f"  {text}"))
+        self.console.print(as_text(f"  {text}"))
 
     def tuned(self, parameter: str, value: Decimal, comparisons: int, reason: str) -> None:
         protocol = self._protocol
@@ -188,9 +187,9 @@ class RichDisplay:
         )
         grid = Table.grid(padding=(0, 1))
         grid.add_row(
-            Text("  Session"),
+            as_text("  Session"),
             ProgressBar(total=max(high, 1), completed=done, width=30),
-            Text(f"{done} of {span} handovers · {minutes(progress.elapsed)} elapsed{left}"),
+            as_text(f"{done} of {span} handovers · {minutes(progress.elapsed)} elapsed{left}"),
         )
         self.console.print(grid)
 

@@ -1,26 +1,24 @@
 """`opto protocol`: check, summarise and walk a study protocol without a robot.
 
-Each command imports what it alone needs when it runs (rich's tables for `show` and `trace`,
-the walk for `trace`), so that `validate`, which prints one plain line, starts without them.
+None of them imports rich: `show` and `trace` draw their tables with `boxes` (rich's look in
+plain text), so that all three start within 1.3x a minimal typer app (bench/bench_startup.py);
+`trace` imports the walk when it runs.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated, Any, ClassVar
+from typing import Annotated, Any, ClassVar
 
 import typer
 
 from opto_cli import oa
 from opto_cli.cli import LazyFamily
-from opto_cli.commands import common
-from opto_cli.commands.common import ProtocolOption, cells, styled, user_errors
+from opto_cli.commands import boxes
+from opto_cli.commands.common import ProtocolOption, user_errors, visible
 from opto_cli.decimals import fmt
 from opto_cli.protocol import Protocol, load_protocol
-
-if TYPE_CHECKING:
-    from rich.table import Table
 
 Ranges = dict[str, tuple[int, int]]
 """Each tuned parameter's fewest and most comparisons (`Protocol.comparison_range`)."""
@@ -48,8 +46,11 @@ def validate(
     with user_errors():
         protocol = load_protocol(file)
     typer.echo(
-        f"OK {protocol.path}: {protocol.name}, {len(protocol.order)} parameters "
-        f"({', '.join(protocol.order)}), reading {protocol.reading}, sha256 {protocol.sha256[:12]}"
+        visible(
+            f"OK {protocol.path}: {protocol.name}, {len(protocol.order)} parameters "
+            f"({', '.join(protocol.order)}), reading {protocol.reading}, "
+            f"sha256 {protocol.sha256[:12]}"
+        )
     )
 
 
@@ -64,18 +65,19 @@ def show(
     """
     with user_errors():
         protocol = load_protocol(file)
-    console = common.console
     ranges = {name: protocol.comparison_range(name) for name in protocol.order}
-    console.print(
-        styled("[bold]{}[/]  ({}, sha256 {})", protocol.title, protocol.path, protocol.sha256[:12])
-    )
-    console.print(_parameter_table(protocol, ranges))
-    console.print(
-        styled("[bold]Read aloud[/] (what the experimenter tells the participant is tuned):")
-    )
-    for name in protocol.order:
-        console.print(f"  {protocol.parameters[name].label}: {protocol.parameters[name].say}")
-    console.print(_phase_table(protocol, ranges))
+    width = boxes.terminal_width()
+    lines = [
+        visible(f"{protocol.title}  ({protocol.path}, sha256 {protocol.sha256[:12]})"),
+        _parameter_table(protocol, ranges, width),
+        "Read aloud (what the experimenter tells the participant is tuned):",
+        *(
+            visible(f"  {protocol.parameters[name].label}: {protocol.parameters[name].say}")
+            for name in protocol.order
+        ),
+        _phase_table(protocol, ranges, width),
+    ]
+    typer.echo("\n".join(lines))
 
 
 def trace_command(
@@ -101,8 +103,6 @@ def trace_command(
 
     Example: opto protocol trace v_max --ideal 0.2 --reading printed
     """
-    from rich.table import Table
-
     from opto_cli import trace
 
     with user_errors():
@@ -114,28 +114,29 @@ def trace_command(
         typer.echo(json.dumps(walk.to_json()))
         return
     p = protocol.parameters[walk.parameter]
-    table = Table(
-        title=f"{p.label} ({walk.parameter}, {p.describe()}), reading {walk.reading}",
-        title_justify="left",
-    )
-    table.add_column("#", justify="right")
-    table.add_column("option 1", justify="right")
-    table.add_column("option 2", justify="right")
-    table.add_column("choice", justify="center")
-    table.add_column("chosen", justify="right")
-    for i, c in enumerate(walk.state.history, start=1):
-        chosen = "no preference" if c.chosen is None else fmt(c.chosen)
-        table.add_row(str(i), fmt(c.option_1), fmt(c.option_2), str(c.choice), chosen)
-    common.console.print(table)
+    rows = [
+        (
+            str(i),
+            fmt(c.option_1),
+            fmt(c.option_2),
+            str(c.choice),
+            "no preference" if c.chosen is None else fmt(c.chosen),
+        )
+        for i, c in enumerate(walk.state.history, start=1)
+    ]
     state = walk.state
-    common.console.print(
-        styled(
-            "tuned {} = [bold]{}[/] {} after {} comparisons ({})",
-            walk.parameter,
-            fmt(state.result),
-            p.unit,
-            state.comparisons,
-            state.stop_reason,
+    typer.echo(
+        boxes.draw(
+            ("#", "option 1", "option 2", "choice", "chosen"),
+            rows,
+            justify=(boxes.RIGHT, boxes.RIGHT, boxes.RIGHT, boxes.CENTER, boxes.RIGHT),
+            title=f"{p.label} ({walk.parameter}, {p.describe()}), reading {walk.reading}",
+        )
+    )
+    typer.echo(
+        visible(
+            f"tuned {walk.parameter} = {fmt(state.result)} {p.unit} after {state.comparisons} "
+            f"comparisons ({state.stop_reason})"
         )
     )
 
@@ -150,18 +151,14 @@ class ProtocolFamily(LazyFamily):
     }
 
 
-def _parameter_table(protocol: Protocol, ranges: Ranges) -> Table:
-    from rich.table import Table
-
-    table = Table(title="Parameters, in tuning order", title_justify="left")
-    for col in ("parameter", "label", "min", "step", "max", "unit", "practice", "comparisons"):
-        table.add_column(col, justify="right" if col in ("min", "step", "max") else "left")
+def _parameter_table(protocol: Protocol, ranges: Ranges, width: int) -> str:
     names = list(protocol.order) + [n for n in protocol.parameters if n not in protocol.order]
+    rows = []
     for name in names:
         p = protocol.parameters[name]
         lo, hi = ranges.get(name, (0, 0))
-        table.add_row(
-            *cells(
+        rows.append(
+            (
                 name,
                 p.label,
                 fmt(p.minimum),
@@ -172,7 +169,14 @@ def _parameter_table(protocol: Protocol, ranges: Ranges) -> Table:
                 span(lo, hi) if name in protocol.order else "not tuned",
             )
         )
-    return table
+    right, left = boxes.RIGHT, boxes.LEFT
+    return boxes.draw(
+        ("parameter", "label", "min", "step", "max", "unit", "practice", "comparisons"),
+        rows,
+        justify=(left, left, right, right, right, left, left, left),
+        title="Parameters, in tuning order",
+        width=width,
+    )
 
 
 def span(low: int, high: int) -> str:
@@ -180,9 +184,7 @@ def span(low: int, high: int) -> str:
     return str(low) if low == high else f"{low}–{high}"
 
 
-def _phase_table(protocol: Protocol, ranges: Ranges) -> Table:
-    from rich.table import Table
-
+def _phase_table(protocol: Protocol, ranges: Ranges, width: int) -> str:
     lo = sum(ranges[n][0] for n in protocol.order)
     hi = sum(ranges[n][1] for n in protocol.order)
     trials = len(protocol.evaluation.trials)
@@ -203,16 +205,13 @@ def _phase_table(protocol: Protocol, ranges: Ranges) -> Table:
         ),
     ]
     fixed = protocol.practice_before + protocol.practice_after + 2 * trials
-    table = Table(
+    return boxes.draw(
+        ("phase", "what", "handovers"),
+        rows,
+        justify=(boxes.LEFT, boxes.LEFT, boxes.RIGHT),
         title=(
             f"Phases: {span(fixed + 2 * lo, fixed + 2 * hi)} handovers in all, for a participant "
             "who answers consistently (failed handovers are repeated on top)"
         ),
-        title_justify="left",
+        width=width,
     )
-    table.add_column("phase")
-    table.add_column("what")
-    table.add_column("handovers", justify="right")
-    for row in rows:
-        table.add_row(*cells(*row))
-    return table

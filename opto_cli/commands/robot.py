@@ -11,9 +11,16 @@ from typing import Annotated
 import typer
 from rich import box
 from rich.table import Table
-from rich.text import Text
 
-from opto_cli.commands.common import ProtocolOption, ask, console, fail, styled, user_errors
+from opto_cli.commands.common import (
+    ProtocolOption,
+    as_text,
+    ask,
+    console,
+    fail,
+    styled,
+    user_errors,
+)
 from opto_cli.protocol import load_protocol
 
 DEFAULT_PORT = 5757
@@ -147,7 +154,7 @@ def check(
     if not yes:
         if not sys.stdin.isatty():
             raise fail(moves, "Clear the arm's workspace and pass --yes to run them.")
-        console.print(Text(moves))
+        console.print(as_text(moves))
         try:
             answer = ask("Is the arm clear to move? [type yes] ")
         except EOFError:

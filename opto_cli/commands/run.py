@@ -11,13 +11,13 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.text import Text
 
 from opto_cli import participant, storage
 from opto_cli.answers import Answers, FileAnswers, KeyboardAnswers, SimulatedAnswers
 from opto_cli.commands.common import (
     DataOption,
     ProtocolOption,
+    as_text,
     ask,
     console,
     fail,
@@ -367,14 +367,14 @@ def _ask_info(
                 text = ask(f"  {field.label}{hint}: ").strip()
             except EOFError:
                 console.print()
-                console.print(Text("  End of input: the remaining questions are skipped."))
+                console.print(as_text("  End of input: the remaining questions are skipped."))
                 return out
             if not text:
                 break
             try:
                 out[field.name] = field.check(text)
             except ValueError as exc:
-                console.print(Text(f"  {exc}; asked again."))
+                console.print(as_text(f"  {exc}; asked again."))
                 continue
             break
     return out
@@ -426,7 +426,7 @@ def _robot(
             skip = len(storage.read_rows(pending[-1].path, HANDOVERS)) if pending else 0
             log = RobotLog(robot_log, skip)
         return lambda config, gui=False: ManualRobot(
-            ask=ask, say=lambda text: console.print(Text(text)), log=log, values=values
+            ask=ask, say=lambda text: console.print(as_text(text)), log=log, values=values
         )
     if spec.startswith("tcp:"):
         from opto_cli.robot.remote import RemoteRobot, parse_address
@@ -456,7 +456,7 @@ def _answers(
     if choices is not None:
         path = choices
         return lambda skip: FileAnswers(path, skip)
-    return lambda skip: KeyboardAnswers(ask=ask, say=lambda text: console.print(Text(text)))
+    return lambda skip: KeyboardAnswers(ask=ask, say=lambda text: console.print(as_text(text)))
 
 
 def _summary_lines(info: storage.SessionInfo, protocol: Protocol) -> list[str]:
@@ -498,11 +498,11 @@ def _report(outcome: Outcome, protocol: Protocol) -> None:
         if values:
             console.print(summary_table(values, protocol, tuned))
         for line in _summary_lines(info, protocol):
-            console.print(Text(line))
+            console.print(as_text(line))
         console.print(styled("[bold green]Session complete.[/] Data in {}", info.path))
         return
     console.print(styled("[bold yellow]{}[/]", outcome.message))
-    console.print(Text(f"Data so far in {info.path}"))
+    console.print(as_text(f"Data so far in {info.path}"))
     if outcome.status != "paused":  # stopped, but its pause is not on record
         raise typer.Exit(1)
     raise typer.Exit(PAUSED_EXIT)

@@ -14,7 +14,7 @@ import typer
 
 from opto_cli import sessions
 from opto_cli.commands import common
-from opto_cli.commands.common import cells, styled, user_errors
+from opto_cli.commands.common import as_text, cells, styled, user_errors
 
 if TYPE_CHECKING:
     from rich.text import Text
@@ -35,19 +35,18 @@ def list_sessions(
 
     Example: opto sessions data/
     """
-    from rich.text import Text
 
     with user_errors():
         rows = sessions.overview(data)
     console = common.console
     if not rows:
-        console.print(Text(f"No sessions under {data}."))
+        console.print(as_text(f"No sessions under {data}."))
         return
     from rich import box
     from rich.table import Table
 
     # the title on its own line: a long path wraps there, never widening the table
-    console.print(Text(f"Sessions in {data} (updated: UTC)", style="italic"), soft_wrap=True)
+    console.print(as_text(f"Sessions in {data} (updated: UTC)", style="italic"), soft_wrap=True)
     table = Table(
         box=box.SIMPLE_HEAD,
         show_edge=False,
@@ -91,7 +90,7 @@ def list_sessions(
     console.print(table)
     for row in rows:
         if row.problem:
-            console.print(Text(f"{row.participant}/{row.session} unreadable: {row.problem}"))
+            console.print(as_text(f"{row.participant}/{row.session} unreadable: {row.problem}"))
 
 
 def _session_minutes(seconds: float) -> str:
@@ -103,10 +102,9 @@ def _session_minutes(seconds: float) -> str:
 
 def _status(status: str, phase: str = "") -> Text:
     """`complete`, or an unfinished session's status with its phase: `paused (tuning)`."""
-    from rich.text import Text
 
     colour = {"complete": "green", "paused": "yellow", "running": "cyan", "aborted": "red"}
-    text = Text(status, style=colour.get(status, "white"))
+    text = as_text(status, style=colour.get(status, "white"))
     if phase and phase not in ("-", "done"):
         text.append(f" ({phase})")
     return text

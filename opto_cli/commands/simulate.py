@@ -19,10 +19,16 @@ from rich import box
 from rich.console import Group
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
-from rich.text import Text
 
 from opto_cli import cohort, oa, outfolder
-from opto_cli.commands.common import ProtocolOption, console, err_console, styled, user_errors
+from opto_cli.commands.common import (
+    ProtocolOption,
+    as_text,
+    console,
+    err_console,
+    styled,
+    user_errors,
+)
 from opto_cli.engine import Engine, check_ray_address, import_ray, pool
 from opto_cli.errors import OptoError
 from opto_cli.limits import MAX_COHORT, MAX_COHORTS, MAX_ROUNDS, MAX_SIMULATED, MAX_WORKERS
@@ -325,7 +331,7 @@ def _replication_tables(
     ]
     if needs:
         parts.append("What the paper's own figures require of 30 whole numbers:")
-        parts.append(Text("\n".join(needs)))
+        parts.append(as_text("\n".join(needs)))
     return Group(*parts)
 
 

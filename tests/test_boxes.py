@@ -1,0 +1,136 @@
+"""`boxes`: plain-text tables that look as rich draws them, checked against rich itself."""
+
+from __future__ import annotations
+
+import io
+
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from rich.console import Console
+from rich.table import Table
+from rich.text import Text
+
+from opto_cli.commands import boxes
+
+JUSTIFY = st.sampled_from([boxes.LEFT, boxes.RIGHT, boxes.CENTER])
+NARROW = "abcdefghijklmnopqrstuvwxyz0123456789.–-_(),;:"
+WIDE = NARROW + "名前éü"  # two columns each, and letters with accents
+
+
+def words(alphabet: str) -> st.SearchStrategy[str]:
+    return st.text(alphabet=alphabet, min_size=1, max_size=12)
+
+
+def cells(alphabet: str) -> st.SearchStrategy[str]:
+    return st.lists(words(alphabet), max_size=8).map(" ".join)
+
+
+def by_rich(
+    headers: list[str], rows: list[list[str]], justify: list[str], title: str | None, width: int
+) -> str:
+    """The same table drawn by rich, as `opto protocol show` drew it before (a soft-wrapping
+    console with no markup, highlighting or emoji, each cell a Text)."""
+    table = Table(title=title, title_justify="left")
+    for header, how in zip(headers, justify, strict=True):
+        table.add_column(header, justify=how)  # type: ignore[arg-type]
+    for row in rows:
+        table.add_row(*(Text(c) for c in row))
+    out = io.StringIO()
+    console = Console(
+        file=out, width=width, soft_wrap=True, highlight=False, markup=False, emoji=False
+    )
+    console.print(table)
+    return out.getvalue().rstrip("\n")
+
+
+Drawn = tuple[list[str], list[list[str]], list[str], str | None]
+
+
+@st.composite
+def tables(draw: st.DrawFn, alphabet: str = NARROW) -> Drawn:
+    columns = draw(st.integers(1, 6))
+    headers = draw(st.lists(words(alphabet), min_size=columns, max_size=columns))
+    row = st.lists(cells(alphabet), min_size=columns, max_size=columns)
+    rows = draw(st.lists(row, max_size=6))
+    justify = draw(st.lists(JUSTIFY, min_size=columns, max_size=columns))
+    title = draw(st.none() | cells(alphabet))
+    return headers, rows, justify, title
+
+
+@settings(max_examples=500, deadline=None)
+@given(tables(), st.integers(10, 160))
+def test_a_table_is_drawn_as_rich_draws_it_unless_rich_would_cut_a_word(
+    table: Drawn, width: int
+) -> None:
+    """Wherever rich keeps every word whole, the table is rich's to the character, wrapped at
+    the same words. Where rich cuts a word short with an ellipsis (and loses the rest of it, or
+    draws empty columns), boxes narrows another column first, or folds the word onto the next
+    line: every character is shown, in order, and the table stays within the width."""
+    headers, rows, justify, title = table
+    lines = _checked(headers, rows, justify, title, width)
+    columns = [[headers[c], *(r[c] for r in rows)] for c in range(len(headers))]
+    longest = [
+        max((boxes.width_of(w) for cell in cells for w in cell.split()), default=0)
+        for cells in columns
+    ]
+    theirs = by_rich(headers, rows, justify, title, width)
+    top = theirs.split("\n")[1 if title else 0]
+    widths = [len(part) - 2 for part in top[1:-1].split("┳")]
+    if len(top) <= width and all(n <= w for n, w in zip(longest, widths, strict=True)):
+        assert "\n".join([title, *lines] if title else lines) == theirs
+
+
+@settings(max_examples=300, deadline=None)
+@given(tables(WIDE), st.integers(10, 100))
+def test_wide_characters_are_drawn_whole_within_the_width(table: Drawn, width: int) -> None:
+    """Where a character takes two columns, rich's rendering and boxes' may wrap differently
+    (rich's measure is by grapheme); boxes still shows all of it, in a box of even lines."""
+    _checked(*table, width)
+
+
+def _checked(
+    headers: list[str], rows: list[list[str]], justify: list[str], title: str | None, width: int
+) -> list[str]:
+    """The table's lines under its title, checked: all as wide as each other, within `width`
+    (or one character a column, when the width is too narrow for that), every character of
+    every cell shown in its column, in order."""
+    lines = boxes.draw(headers, rows, justify=justify, title=title, width=width).split("\n")
+    if title:
+        assert lines.pop(0) == title  # a title is one line, as the console soft-wraps it
+    columns = [[headers[c], *(r[c] for r in rows)] for c in range(len(headers))]
+    assert len({boxes.width_of(line) for line in lines}) == 1
+    least = [max((boxes.width_of(c) for c in "".join(cells)), default=1) for cells in columns]
+    assert boxes.width_of(lines[0]) <= max(width, sum(n + 3 for n in least) + 1)
+    text = [line[1:-1].split(line[0]) for line in lines if line[0] in "┃│"]
+    for column, cells in enumerate(columns):
+        shown = "".join(parts[column] for parts in text)
+        assert "".join(shown.split()) == "".join("".join(cells).split())  # all of it, in order
+    return lines
+
+
+def test_the_protocol_tables_are_rich_tables_at_80_and_120_columns() -> None:
+    """`opto protocol show`'s phase table wraps at 80 columns and not at 120, as rich's did."""
+    headers = ["phase", "what", "handovers"]
+    rows = [
+        ["practice", "before tuning, at the fixed practice values", "5"],
+        ["tuning", "OA (study-code-float), v_max, x, y, z, f_min; 2 per comparison", "36–40"],
+        ["evaluation", "5 trials: tuned vs one parameter moved (x 2 steps, v_max 2 steps)", "10"],
+    ]
+    justify = [boxes.LEFT, boxes.LEFT, boxes.RIGHT]
+    for width in (60, 80, 120):
+        drawn = boxes.draw(headers, rows, justify=justify, title="Phases", width=width)
+        assert drawn == by_rich(headers, rows, justify, "Phases", width)
+
+
+def test_control_characters_are_shown_as_their_codes() -> None:
+    assert boxes.visible("Sp\x1b[31meed\x07") == "Sp\\x1b[31meed\\x07"
+    assert boxes.visible("two\nlines – ok") == "two\nlines – ok"
+    drawn = boxes.draw(["a\x1b"], [["\x9b2J"]], width=40)
+    assert "\x1b" not in drawn and "\x9b" not in drawn
+    assert "a\\x1b" in drawn and "\\x9b2J" in drawn
+
+
+def test_wide_characters_take_two_columns() -> None:
+    drawn = boxes.draw(["名前", "x"], [["ab", "é"]], width=40).split("\n")
+    assert len({boxes.width_of(line) for line in drawn}) == 1
+    assert boxes.width_of("名前") == 4 and boxes.width_of("e\u0301") == 1
