@@ -21,6 +21,12 @@ opto's source again in every run, while typer's and rich's come compiled from pi
 `opto sessions` is timed on an empty folder and on the committed fixture study (ten sessions
 of nine participants, every row read and checked).
 
+    .venv/bin/python bench/bench_startup.py --instructions
+
+counts the instructions each command executes instead (valgrind's callgrind, Debian's
+`valgrind`; one run each, about a minute in all): the same figure however loaded the machine,
+where the times above move by 20% between runs on a shared one.
+
     .venv/bin/python bench/bench_startup.py --breakdown [--repeat 11]
 
 prints where `opto protocol show`'s time goes instead: each stage of the command, in the order
@@ -36,6 +42,7 @@ import compileall
 import json
 import os
 import resource
+import shutil
 import statistics
 import subprocess
 import sys
@@ -91,6 +98,29 @@ def commands(data: Path) -> list[tuple[str, list[str], list[str]]]:
 CPU = os.environ.get("OPTO_BENCH_CLOCK", "cpu") == "cpu"
 """Compare CPU seconds (user + system, the children's rusage; the default: a shared machine's
 load barely moves them) or wall seconds (OPTO_BENCH_CLOCK=wall)."""
+
+
+def instructions(argvs: Sequence[Sequence[str]]) -> list[float]:
+    """Instructions each argv executes (valgrind's callgrind, one run each): the same on every
+    run, however loaded the machine, so a ratio to the minimal app is exact where times are
+    noisy (CPU time follows it within a few percent)."""
+    counts = []
+    env = {**os.environ, "COLUMNS": "120"}
+    for argv in argvs:
+        done = subprocess.run(
+            ["valgrind", "--tool=callgrind", "--callgrind-out-file=/dev/null", *argv],
+            check=True,
+            cwd=ROOT,
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.PIPE,
+            text=True,
+        )
+        refs = [
+            line for line in done.stderr.splitlines() if "I   refs:" in line or "I refs:" in line
+        ]
+        counts.append(float(refs[-1].split()[-1].replace(",", "")))
+    return counts
 
 
 def measure(argvs: Sequence[Sequence[str]], repeat: int) -> list[float]:
@@ -217,8 +247,16 @@ def main() -> int:
     parser.add_argument(
         "--breakdown", action="store_true", help="where `opto protocol show`'s time goes"
     )
+    parser.add_argument(
+        "--instructions",
+        action="store_true",
+        help="count instructions (valgrind) instead of timing: exact on a loaded machine",
+    )
     args = parser.parse_args()
     clock = "CPU (user + system)" if CPU else "wall"
+    if args.instructions and shutil.which("valgrind") is None:
+        print("--instructions needs valgrind (Debian: apt-get install valgrind)", file=sys.stderr)
+        return 2
     compileall.compile_dir(ROOT / "opto_cli", quiet=1)
     load = ", ".join(f"{x:.1f}" for x in os.getloadavg())
     if args.breakdown:
@@ -227,7 +265,13 @@ def main() -> int:
         return 0
     print(
         f"machine: {os.cpu_count()} cores (load average {load}), Python "
-        f"{sys.version.split()[0]}, {args.repeat} runs round-robin, median {clock} time; "
+        f"{sys.version.split()[0]}, "
+        + (
+            "instructions of one run each (valgrind)"
+            if args.instructions
+            else f"{args.repeat} runs round-robin, median {clock} time"
+        )
+        + "; "
         "opto's bytecode compiled"
     )
     minimal_rests = (["--help"], ["show", "abc", "--n", "2"])
@@ -243,28 +287,35 @@ def main() -> int:
             *([sys.executable, "-c", MINIMAL, *rest] for rest in minimal_rests),
             *([sys.executable, "-c", ENTRY, *rest] for _, rest, _ in rows),
         ]
-        medians = measure(argvs, args.repeat)
+        medians = instructions(argvs) if args.instructions else measure(argvs, args.repeat)
         rss = [peak_rss(argv) for argv in argvs]
     base, floor = medians[0], medians[1]
     minimal = dict(zip((tuple(r) for r in minimal_rests), medians[2:4], strict=True))
-    print(f"{'command':42} {'time (median)':>14} {'× typer':>8} {'peak RSS':>10}")
+    what = "instructions" if args.instructions else "time (median)"
+
+    def amount(value: float) -> str:
+        if args.instructions:
+            return f"{value / 1e6:12.0f} M"
+        return f"{value * 1000:11.0f} ms"
+
+    print(f"{'command':42} {what:>14} {'× typer':>8} {'peak RSS':>10}")
     baseline = 'python -c "import typer"'
-    print(f"{baseline:42} {base * 1000:11.0f} ms {1:8.2f} {rss[0]:7.0f} MB")
+    print(f"{baseline:42} {amount(base)} {1:8.2f} {rss[0]:7.0f} MB")
     label = "import typer + its pydantic coercion"
-    print(f"{label:42} {floor * 1000:11.0f} ms {floor / base:8.2f} {rss[1]:7.0f} MB")
+    print(f"{label:42} {amount(floor)} {floor / base:8.2f} {rss[1]:7.0f} MB")
     for rest in minimal_rests:
         label = f"minimal typer app {' '.join(rest)}"
         took = minimal[tuple(rest)]
-        print(f"{label:42} {took * 1000:11.0f} ms {took / base:8.2f}")
+        print(f"{label:42} {amount(took)} {took / base:8.2f}")
     print()
-    print(f"{'command':42} {'time (median)':>14} {'× typer':>8} {'× minimal':>10} {'peak RSS':>10}")
+    print(f"{'command':42} {what:>14} {'× typer':>8} {'× minimal':>10} {'peak RSS':>10}")
     worst, worst_minimal = 1.0, 1.0
     for (label, _, counterpart), took, peak in zip(rows, medians[4:], rss[4:], strict=True):
         ratio = took / base
         versus = took / minimal[tuple(counterpart)]
         worst = max(worst, ratio)
         worst_minimal = max(worst_minimal, versus)
-        print(f"{label:42} {took * 1000:11.0f} ms {ratio:8.2f} {versus:10.2f} {peak:7.0f} MB")
+        print(f"{label:42} {amount(took)} {ratio:8.2f} {versus:10.2f} {peak:7.0f} MB")
     verdict = "within" if worst_minimal <= AIM_MINIMAL else "over"
     print(
         f"slowest: {worst_minimal:.2f}× the minimal typer app ({verdict} the aim of "

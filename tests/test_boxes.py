@@ -134,3 +134,48 @@ def test_wide_characters_take_two_columns() -> None:
     drawn = boxes.draw(["名前", "x"], [["ab", "é"]], width=40).split("\n")
     assert len({boxes.width_of(line) for line in drawn}) == 1
     assert boxes.width_of("名前") == 4 and boxes.width_of("e\u0301") == 1
+
+
+def by_rich_simple(
+    headers: list[str], rows: list[list[str]], justify: list[str], keep: list[int], width: int
+) -> str:
+    """The same table as `opto sessions` drew it with rich: SIMPLE_HEAD without edges or
+    padding, the `keep` columns no_wrap, every column at least as wide as its header."""
+    from rich import box
+
+    table = Table(box=box.SIMPLE_HEAD, show_edge=False, pad_edge=False, padding=0)
+    for i, (header, how) in enumerate(zip(headers, justify, strict=True)):
+        table.add_column(header, justify=how, no_wrap=i in keep, min_width=len(header))  # type: ignore[arg-type]
+    for row in rows:
+        table.add_row(*(Text(c) for c in row))
+    out = io.StringIO()
+    Console(file=out, width=width, soft_wrap=True, highlight=False, markup=False).print(table)
+    return out.getvalue().rstrip("\n")
+
+
+@settings(max_examples=300, deadline=None)
+@given(tables(), st.integers(10, 160), st.data())
+def test_the_simple_box_is_rich_simple_head_unless_rich_would_cut_a_word(
+    table: Drawn, width: int, data: st.DataObject
+) -> None:
+    """`opto sessions`' box: equal to rich's wherever rich keeps every word whole; otherwise
+    every character is still shown in its column."""
+    headers, rows, justify, _ = table
+    keep = data.draw(st.lists(st.integers(0, len(headers) - 1), unique=True))
+    drawn = boxes.draw(
+        headers, rows, justify=justify, box=boxes.SIMPLE, keep=keep, whole_headers=True, width=width
+    )
+    lines = drawn.split("\n")
+    assert set(lines[1]) == {"─"} and len({boxes.width_of(line) for line in lines}) == 1
+    theirs = by_rich_simple(headers, rows, justify, keep, width)
+    if "…" not in theirs and len(theirs.split("\n")[0]) == len(lines[0]):  # rich cut nothing
+        assert drawn == theirs
+
+
+def test_colours_are_drawn_only_when_asked_and_take_no_width() -> None:
+    rows: list[list[boxes.Cell]] = [["P01", ("complete", "green")], ["P02", ("aborted", "red")]]
+    plain = boxes.draw(["who", "status"], rows, box=boxes.SIMPLE, width=40)
+    coloured = boxes.draw(["who", "status"], rows, box=boxes.SIMPLE, width=40, colour=True)
+    assert "\x1b" not in plain
+    assert "\x1b[32mcomplete\x1b[0m" in coloured and "\x1b[31maborted \x1b[0m" in coloured
+    assert coloured.replace("\x1b[32m", "").replace("\x1b[31m", "").replace("\x1b[0m", "") == plain

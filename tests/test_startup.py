@@ -93,14 +93,18 @@ def test_light_commands_import_no_heavy_library(args: list[str], tmp_path: Path)
         ["protocol", "validate"],
         ["protocol", "trace", "v_max", "--ideal", "0.2"],
         ["protocol", "show", "{missing}"],
+        ["sessions", "{study}"],
+        ["sessions", "{empty}"],
     ],
     ids=" ".join,
 )
-def test_the_protocol_commands_import_no_rich(args: list[str], tmp_path: Path) -> None:
-    """`protocol show` and `trace` draw their tables with `boxes` (rich's import and layout
-    were more than half of what show spent above a minimal typer app); only an error, on
-    stderr, brings rich in."""
-    argv = [a.format(missing=tmp_path / "missing.toml") for a in args]
+def test_the_light_commands_import_no_rich(args: list[str], tmp_path: Path) -> None:
+    """`protocol show`, `trace` and `sessions` draw their tables with `boxes` (rich's import
+    and layout were more than half of what show spent above a minimal typer app); only an
+    error, on stderr, brings rich in."""
+    study = ROOT / "tests" / "fixtures" / "study"
+    names = {"missing": tmp_path / "missing.toml", "study": study, "empty": tmp_path}
+    argv = [a.format(**names) for a in args]
     report = in_fresh_process(RUN.replace(repr(HEAVY), repr(("rich",))), *argv)
     assert report["loaded"] == ([] if report["exit"] == 0 else ["rich"]), args
     assert report["exit"] == (2 if "{missing}" in args else 0)

@@ -1,26 +1,36 @@
-"""Tables in plain text, drawn the way rich draws its default box (HEAVY_HEAD), for the commands
-that must start fast: `opto protocol show` and `opto protocol trace`.
+"""Tables in plain text, drawn the way rich draws them, for the commands that must start fast:
+`opto protocol show` and `trace` (rich's default HEAVY_HEAD box) and `opto sessions` (its
+SIMPLE_HEAD, statuses in colour at a terminal).
 
-Importing rich and laying out its tables is 37 ms of the 65 ms `protocol show` spends above a
-minimal typer app (`bench/bench_startup.py --breakdown`), which alone keeps it over issue 20's
-1.3x. These tables are small and plain (no styles, no nesting), so the drawing is a few lines of
-string work: widths from the cells, the widest column narrowed first when the terminal is too
-narrow, words wrapped (and a word wider than its column folded). `tests/test_boxes.py` holds it
-equal to rich's own rendering of the same table wherever it fits the width, and to its width
-everywhere. Every other table stays rich's.
+Importing rich and laying out its tables was 37 ms of the 65 ms `protocol show` spent above a
+minimal typer app (`bench/bench_startup.py --breakdown`), which alone kept it over issue 20's
+1.3x; `sessions` paid the same for its listing. These tables are small and plain (a colour per
+cell at most), so drawing them is string work: widths shared out as rich shares them (the
+widest columns give way first), words wrapped where rich wraps them. Where rich would cut a
+word short with an ellipsis, boxes narrows another column first or folds the word, so no
+character is ever lost. `tests/test_boxes.py` holds every table equal to rich's own rendering,
+character for character, wherever rich keeps every word whole, and to its width everywhere.
+The other commands' tables stay rich's.
 """
 
 from __future__ import annotations
 
 import itertools
+import os
 import re
 import shutil
 import unicodedata
 from collections.abc import Sequence
+from typing import TextIO
 
 from opto_cli.commands.common import visible
 
 LEFT, RIGHT, CENTER = "left", "right", "center"
+HEAVY, SIMPLE = "heavy", "simple"
+COLOURS = {"red": "31", "green": "32", "yellow": "33", "cyan": "36", "white": "37", "italic": "3"}
+"""The colours a cell may carry, as their SGR codes."""
+Cell = str | tuple[str, str]
+"""A cell: its text, or its text and colour."""
 _WORD = re.compile(r"\s*\S+\s*")
 
 
@@ -43,33 +53,76 @@ def terminal_width() -> int:
 
 def draw(
     headers: Sequence[str],
-    rows: Sequence[Sequence[str]],
+    rows: Sequence[Sequence[Cell]],
     *,
     justify: Sequence[str] | None = None,
     title: str | None = None,
     width: int | None = None,
+    box: str = HEAVY,
+    keep: Sequence[int] = (),
+    whole_headers: bool = False,
+    colour: bool = False,
 ) -> str:
-    """The table as text: `title` on its own line, then the boxed header and rows, at most
-    `width` columns wide (the terminal's by default). `justify` gives each column's alignment
-    (`left`, `right` or `center`; left by default)."""
+    """The table as text: `title` on its own line, then the header and rows, at most `width`
+    columns wide (the terminal's by default).
+
+    `justify` gives each column's alignment (`left`, `right` or `center`; left by default).
+    `box` is HEAVY (rich's default box, one space of padding in each cell) or SIMPLE (rich's
+    SIMPLE_HEAD without edges or padding: one space between columns, a rule under the header).
+    The columns in `keep` are never narrowed (rich's `no_wrap`); with `whole_headers`, none is
+    narrower than its header (rich's `min_width`), even where the table then runs wider than
+    `width`. A cell is a string, or a (string, colour) pair whose colour (`COLOURS`) is drawn
+    when `colour` is true."""
     columns = len(headers)
     justify = list(justify or [LEFT] * columns)
-    grid = [[visible(str(c)) for c in headers]] + [[visible(str(c)) for c in r] for r in rows]
+    grid = [[visible(c) for c in headers]] + [[visible(_text(c)) for c in r] for r in rows]
     if any(len(r) != columns for r in grid):
         raise ValueError("every row needs one cell per column")
+    pad = 2 if box == HEAVY else 0
+    room = (width or terminal_width()) - (columns + 1 if box == HEAVY else columns - 1)
     natural = [max(_widest_line(r[i]) for r in grid) for i in range(columns)]
     words = [max(_longest_word(r[i]) for r in grid) for i in range(columns)]
     least = [max(_widest_char(r[i]) for r in grid) for i in range(columns)]
-    widths = _fit(natural, (width or terminal_width()) - columns - 1, words, least)
+    for i in keep:
+        words[i] = least[i] = natural[i]
+    if whole_headers:
+        least = [max(n, width_of(h)) for n, h in zip(least, grid[0], strict=True)]
+        words = [max(n, w) for n, w in zip(words, least, strict=True)]
+    widths = _fit(natural, room, words, least, pad)
     laid = [[_wrap(cell, widths[i], justify[i]) for i, cell in enumerate(r)] for r in grid]
+    if colour:
+        for row, cells in zip(laid[1:], rows, strict=True):
+            for i, cell in enumerate(cells):
+                if isinstance(cell, tuple) and cell[1] in COLOURS:
+                    row[i] = [f"\x1b[{COLOURS[cell[1]]}m{line}\x1b[0m" for line in row[i]]
     out = [visible(title)] if title else []
-    out.append(_rule("┏", "━", "┳", "┓", widths))
-    out += _lines(laid[0], widths, "┃")
-    out.append(_rule("┡", "━", "╇", "┩", widths))
-    for row in laid[1:]:
-        out += _lines(row, widths, "│")
-    out.append(_rule("└", "─", "┴", "┘", widths))
+    if box == HEAVY:
+        out.append(_rule("┏", "━", "┳", "┓", widths))
+        out += _lines(laid[0], widths, "┃")
+        out.append(_rule("┡", "━", "╇", "┩", widths))
+        for row in laid[1:]:
+            out += _lines(row, widths, "│")
+        out.append(_rule("└", "─", "┴", "┘", widths))
+    else:
+        out += _lines(laid[0], widths, "")
+        out.append("─" * (sum(widths) + columns - 1))
+        for row in laid[1:]:
+            out += _lines(row, widths, "")
     return "\n".join(out)
+
+
+def _text(cell: Cell) -> str:
+    return cell[0] if isinstance(cell, tuple) else cell
+
+
+def wants_colour(stream: TextIO) -> bool:
+    """Whether to colour what goes to `stream`: a terminal, unless NO_COLOR is set or TERM is
+    dumb; FORCE_COLOR colours anything (the conventions rich follows)."""
+    if os.environ.get("NO_COLOR"):
+        return False
+    if os.environ.get("FORCE_COLOR"):
+        return True
+    return os.environ.get("TERM") != "dumb" and stream.isatty()
 
 
 def _widest_line(cell: str) -> int:
@@ -84,8 +137,8 @@ def _widest_char(cell: str) -> int:
     return 1 if cell.isascii() else max((width_of(c) for c in cell), default=1)
 
 
-def _fit(natural: list[int], room: int, words: list[int], least: list[int]) -> list[int]:
-    """Each column's width, within its one space of padding either side, together at most `room`.
+def _fit(natural: list[int], room: int, words: list[int], least: list[int], pad: int) -> list[int]:
+    """Each column's width, within its padding (`pad` in all), together at most `room`.
 
     Shared out as rich does (`Table._collapse_widths`): the widest columns give way first, down
     to the next widest, and so on; but a column gives way only down to its longest word
@@ -93,12 +146,11 @@ def _fit(natural: list[int], room: int, words: list[int], least: list[int]) -> l
     longest word, the widest give way again, now folding words, down to their widest character
     (`least`), so that a long header folds before a short number does and no character is
     lost."""
-    widths = [max(min(w + 2, room), 1) for w in natural]
+    widths = [max(min(w + pad, room), 1) for w in natural]
     for floor in (words, least):
-        widths = _collapse(
-            widths, [min(n + 2, w) for n, w in zip(floor, widths, strict=True)], room
-        )
-    return [max(w - 2, n) for w, n in zip(widths, least, strict=True)]
+        floors = [min(n + pad, w) for n, w in zip(floor, widths, strict=True)]
+        widths = _collapse(widths, floors, room)
+    return [max(w - pad, n) for w, n in zip(widths, least, strict=True)]
 
 
 def _collapse(widths: list[int], floor: list[int], room: int) -> list[int]:
@@ -204,11 +256,17 @@ def _rule(left: str, line: str, cross: str, right: str, widths: Sequence[int]) -
 
 
 def _lines(cells: list[list[str]], widths: Sequence[int], bar: str) -> list[str]:
+    """A row's lines: each cell's line (or blank where it has fewer) between bars with a space
+    of padding (HEAVY: `│ a │ b │`), or, with no bar, one space between cells (SIMPLE: `a b`)."""
     height = max(len(c) for c in cells)
     blank = [" " * w for w in widths]
+    pad = " " if bar else ""
+    between = bar or " "
     return [
         bar
-        + bar.join(f" {c[at] if at < len(c) else b} " for c, b in zip(cells, blank, strict=True))
+        + between.join(
+            f"{pad}{c[at] if at < len(c) else b}{pad}" for c, b in zip(cells, blank, strict=True)
+        )
         + bar
         for at in range(height)
     ]

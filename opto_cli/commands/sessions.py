@@ -1,23 +1,22 @@
 """`opto sessions`: the participants and sessions in a data folder, at a glance.
 
 A module of its own so that listing a folder imports only storage and the listing, not the
-session machinery `opto run` needs (nor the protocol loader: storage names it as a type only);
-rich's tables are imported once there is a session to list.
+session machinery `opto run` needs (nor the protocol loader: storage names it as a type only),
+and no rich: the table is drawn by `boxes` (rich's SIMPLE_HEAD look, statuses in colour at a
+terminal), so that the listing starts within 1.3x a minimal typer app (bench/bench_startup.py).
 """
 
 from __future__ import annotations
 
+import sys
 from pathlib import Path
-from typing import TYPE_CHECKING, Annotated
+from typing import Annotated
 
 import typer
 
 from opto_cli import sessions
-from opto_cli.commands import common
-from opto_cli.commands.common import as_text, cells, styled, user_errors
-
-if TYPE_CHECKING:
-    from rich.text import Text
+from opto_cli.commands import boxes
+from opto_cli.commands.common import user_errors, visible
 
 
 def register(app: typer.Typer) -> None:
@@ -35,62 +34,51 @@ def list_sessions(
 
     Example: opto sessions data/
     """
-
     with user_errors():
         rows = sessions.overview(data)
-    console = common.console
     if not rows:
-        console.print(as_text(f"No sessions under {data}."))
+        typer.echo(visible(f"No sessions under {data}."))
         return
-    from rich import box
-    from rich.table import Table
-
+    colour = boxes.wants_colour(sys.stdout)
     # the title on its own line: a long path wraps there, never widening the table
-    console.print(as_text(f"Sessions in {data} (updated: UTC)", style="italic"), soft_wrap=True)
-    table = Table(
-        box=box.SIMPLE_HEAD,
-        show_edge=False,
-        pad_edge=False,
-        padding=0,
-    )
+    title = visible(f"Sessions in {data} (updated: UTC)")
+    typer.echo(f"\x1b[3m{title}\x1b[0m" if colour else title, color=colour)
     # Whole headers at 80 columns: the failed count rides in the handovers cell, an unfinished
     # session's phase in its status cell, "pairs" are the comparisons answered, and a cell
     # (never a header) wraps when the terminal is narrow.
+    headers = [
+        *("participant", "session", "status", "handovers", "pairs", "min", "answers"),
+        *("pilot", "updated"),
+    ]
     numbers = ("handovers", "pairs", "min")
-    for col in (
-        "participant",
-        "session",
-        "status",
-        *numbers,
-        "answers",
-        "pilot",
-        "updated",
-    ):
-        table.add_column(
-            col,
-            justify="right" if col in numbers else "left",
-            no_wrap=col in ("participant", "session", "min", "answers", "pilot", "updated"),
-            min_width=len(col),
+    whole = ("participant", "session", "min", "answers", "pilot", "updated")
+    table = [
+        (
+            row.participant,
+            row.session if row.kind == "full" else f"{row.session} {row.kind[:4]}",
+            _status(row.status, row.phase) if not row.problem else ("unreadable", "red"),
+            str(row.handovers) + (f" ({row.failed} failed)" if row.failed else ""),
+            str(row.comparisons),
+            _session_minutes(row.seconds),
+            row.answers,
+            "yes" if row.pilot else "",
+            row.updated[5:16].replace("T", " "),
         )
-    for row in rows:
-        handovers = str(row.handovers) + (f" ({row.failed} failed)" if row.failed else "")
-        table.add_row(
-            *cells(
-                row.participant,
-                row.session if row.kind == "full" else f"{row.session} {row.kind[:4]}",
-                _status(row.status, row.phase) if not row.problem else styled("[red]unreadable[/]"),
-                handovers,
-                str(row.comparisons),
-                _session_minutes(row.seconds),
-                row.answers,
-                "yes" if row.pilot else "",
-                row.updated[5:16].replace("T", " "),
-            )
-        )
-    console.print(table)
+        for row in rows
+    ]
+    drawn = boxes.draw(
+        headers,
+        table,
+        justify=[boxes.RIGHT if h in numbers else boxes.LEFT for h in headers],
+        box=boxes.SIMPLE,
+        keep=[i for i, h in enumerate(headers) if h in whole],
+        whole_headers=True,
+        colour=colour,
+    )
+    typer.echo(drawn, color=colour)
     for row in rows:
         if row.problem:
-            console.print(as_text(f"{row.participant}/{row.session} unreadable: {row.problem}"))
+            typer.echo(visible(f"{row.participant}/{row.session} unreadable: {row.problem}"))
 
 
 def _session_minutes(seconds: float) -> str:
@@ -100,11 +88,9 @@ def _session_minutes(seconds: float) -> str:
     return "<1" if seconds < 30 else str(round(seconds / 60))
 
 
-def _status(status: str, phase: str = "") -> Text:
-    """`complete`, or an unfinished session's status with its phase: `paused (tuning)`."""
-
+def _status(status: str, phase: str = "") -> tuple[str, str]:
+    """`complete`, or an unfinished session's status with its phase: `paused (tuning)`, and the
+    colour the status is shown in."""
     colour = {"complete": "green", "paused": "yellow", "running": "cyan", "aborted": "red"}
-    text = as_text(status, style=colour.get(status, "white"))
-    if phase and phase not in ("-", "done"):
-        text.append(f" ({phase})")
-    return text
+    shown = status + (f" ({phase})" if phase and phase not in ("-", "done") else "")
+    return shown, colour.get(status, "white")
