@@ -116,9 +116,7 @@ def instructions(argvs: Sequence[Sequence[str]]) -> list[float]:
             stderr=subprocess.PIPE,
             text=True,
         )
-        refs = [
-            line for line in done.stderr.splitlines() if "I   refs:" in line or "I refs:" in line
-        ]
+        refs = [line for line in done.stderr.splitlines() if "refs:" in line]
         counts.append(float(refs[-1].split()[-1].replace(",", "")))
     return counts
 

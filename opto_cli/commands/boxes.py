@@ -93,8 +93,8 @@ def draw(
     if colour:
         for row, cells in zip(laid[1:], rows, strict=True):
             for i, cell in enumerate(cells):
-                if isinstance(cell, tuple) and cell[1] in COLOURS:
-                    row[i] = [f"\x1b[{COLOURS[cell[1]]}m{line}\x1b[0m" for line in row[i]]
+                if isinstance(cell, tuple):
+                    row[i] = [paint(line, cell[1]) for line in row[i]]
     out = [visible(title)] if title else []
     if box == HEAVY:
         out.append(_rule("┏", "━", "┳", "┓", widths))
@@ -109,6 +109,12 @@ def draw(
         for row in laid[1:]:
             out += _lines(row, widths, "")
     return "\n".join(out)
+
+
+def paint(text: str, colour: str) -> str:
+    """`text` in `colour` (one of `COLOURS`; any other name leaves it as it is)."""
+    code = COLOURS.get(colour)
+    return f"\x1b[{code}m{text}\x1b[0m" if code else text
 
 
 def _text(cell: Cell) -> str:

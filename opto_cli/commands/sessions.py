@@ -42,7 +42,7 @@ def list_sessions(
     colour = boxes.wants_colour(sys.stdout)
     # the title on its own line: a long path wraps there, never widening the table
     title = visible(f"Sessions in {data} (updated: UTC)")
-    typer.echo(f"\x1b[3m{title}\x1b[0m" if colour else title, color=colour)
+    typer.echo(boxes.paint(title, "italic") if colour else title, color=colour)
     # Whole headers at 80 columns: the failed count rides in the handovers cell, an unfinished
     # session's phase in its status cell, "pairs" are the comparisons answered, and a cell
     # (never a header) wraps when the terminal is narrow.
