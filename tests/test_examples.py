@@ -54,16 +54,18 @@ def help_examples() -> list[str]:
 
 
 def readme_examples() -> list[str]:
-    """The README's typed commands: `$ opto …` in its code blocks and its indented `opto …`."""
+    """The typed commands of the README and of docs/*.md: `$ opto …` in their code blocks and
+    their indented `opto …`."""
     found: list[str] = []
-    fenced = False
-    for line in README.read_text(encoding="utf-8").splitlines():
-        if line.startswith("```"):
-            fenced = not fenced
-        elif fenced and line.startswith("$ opto "):
-            found.append(line[2:])
-        elif not fenced and line.startswith("    opto "):
-            found.append(line.strip())
+    for page in [README, *sorted((ROOT / "docs").glob("*.md"))]:
+        fenced = False
+        for line in page.read_text(encoding="utf-8").splitlines():
+            if line.startswith("```"):
+                fenced = not fenced
+            elif fenced and line.startswith("$ opto "):
+                found.append(line[2:])
+            elif not fenced and line.startswith("    opto "):
+                found.append(line.strip())
     return found
 
 
@@ -100,6 +102,9 @@ PARSED_ONLY = {
     ),
     "opto simulate cohort --participants 300 --data sim-data --engine ray --address auto": (
         "needs a running Ray cluster (tests/test_engine_ray.py runs a local one)"
+    ),
+    "opto simulate cohort --participants 3000 --seed 1 --data sim-data --engine ray --address auto": (
+        "needs a running Ray cluster (docs/ray.md; tests/test_engine_ray.py runs a local one)"
     ),
     "opto run --participant P07 --robot manual:/dev/pts/3   # a second person sets the robot": (
         "a second person's terminal (tests/robot/test_manual.py)"
@@ -242,7 +247,7 @@ def test_every_example_is_run_or_says_why_not() -> None:
     unplaced = [e for e in all_examples() if e not in placed]
     assert not unplaced, f"examples neither run nor listed in PARSED_ONLY: {unplaced}"
     stale = [e for e in [*RUN, *PARSED_ONLY] if e not in all_examples()]
-    assert not stale, f"no longer in the README or --help: {stale}"
+    assert not stale, f"no longer in the README, docs/ or --help: {stale}"
 
 
 @pytest.mark.parametrize("example", sorted(RUN))
