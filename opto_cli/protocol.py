@@ -16,6 +16,7 @@ from decimal import Decimal
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
+import opto_cli
 from opto_cli import oa, stochastic_settings
 from opto_cli.decimals import WHOLE_DIGITS, fmt, parse, parse_whole
 from opto_cli.errors import OptoError
@@ -258,13 +259,9 @@ def to_params(values: Mapping[str, Decimal]) -> HandoverParams:
 
 def default_protocol_path() -> Path:
     """The paper's protocol: the checkout's `protocols/handover.toml`, or the installed copy."""
-    here = Path(__file__).resolve().parent
-    for candidate in (
-        here.parent / "protocols" / "handover.toml",
-        here / "protocols" / "handover.toml",
-    ):
-        if candidate.is_file():
-            return candidate
+    found = opto_cli.shipped_file("handover.toml")
+    if found is not None:
+        return found
     raise OptoError(
         "the default protocol protocols/handover.toml is not installed",
         hint="Pass one with --protocol FILE.",

@@ -15,6 +15,7 @@ from decimal import Decimal, InvalidOperation
 from pathlib import Path
 from typing import Any, Literal
 
+import opto_cli
 from opto_cli.decimals import parse_whole
 from opto_cli.errors import OptoError
 from opto_cli.limits import (
@@ -122,13 +123,9 @@ class Instruments:
 
 def default_instruments_path() -> Path:
     """The checkout's `protocols/questionnaires.toml`, or the installed copy."""
-    here = Path(__file__).resolve().parent
-    for candidate in (
-        here.parent / "protocols" / "questionnaires.toml",
-        here / "protocols" / "questionnaires.toml",
-    ):
-        if candidate.is_file():
-            return candidate
+    found = opto_cli.shipped_file("questionnaires.toml")
+    if found is not None:
+        return found
     raise OptoError(
         "the questionnaire definitions protocols/questionnaires.toml are not installed",
         hint="Pass a file with --questionnaires FILE.",

@@ -16,6 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import opto_cli
 from opto_cli.errors import OptoError
 from opto_cli.limits import ARM_BYTES, TOO_DEEP, UnreadableError, read_input
 
@@ -114,13 +115,9 @@ class Arm:
 
 def default_arm_path() -> Path:
     """The Sawyer's arm file, in the checkout or the installed copy."""
-    here = Path(__file__).resolve().parents[2]
-    for candidate in (
-        here.parent / "protocols" / "arms" / "sawyer.toml",
-        here / "protocols" / "arms" / "sawyer.toml",
-    ):
-        if candidate.is_file():
-            return candidate
+    found = opto_cli.shipped_file("arms", "sawyer.toml")
+    if found is not None:
+        return found
     raise OptoError("protocols/arms/sawyer.toml is not installed", hint="Pass --arm FILE.")
 
 
