@@ -12,10 +12,10 @@ from __future__ import annotations
 import random
 import sys
 import time
+from abc import ABC, abstractmethod
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Protocol as TypingProtocol
 
 from opto_cli.errors import OptoError
 from opto_cli.limits import SCRIPT_BYTES, UnreadableError, read_input
@@ -58,21 +58,38 @@ class Answer:
         return self.cause is None
 
 
-class Answers(TypingProtocol):
-    """A source of answers for the session's questions."""
+GATE_PROMPT = "Press Enter when done (n: note, p: pause)"
+
+
+class Answers(ABC):
+    """A source of answers for the session's questions: the seam every source (the keyboard, a
+    file, a simulated participant, a test's script) derives from.
+
+    `pair` and `own` answer the questions; the rest has the defaults of a source that only
+    answers them: it does not wait at a gate, keeps every evaluation answer, takes no notes."""
 
     source: str
+    """How session.json names the source: keyboard, file, simulated."""
 
+    @abstractmethod
     def pair(self, question: AskPair) -> Answer: ...
 
+    @abstractmethod
     def own(self, question: AskOwn) -> Answer: ...
 
-    def gate(self, prompt: str) -> Answer | None:
-        """Wait until the experimenter is ready (keyboard only): None, or a pause."""
-        ...
+    def gate(self, prompt: str = GATE_PROMPT) -> Answer | None:
+        """Wait until the experimenter is ready (the keyboard only: a scripted run or a
+        simulated participant does not wait, and uses no line of a file): None, or a pause."""
+        return None
 
+    def confirm(self, answer: str, trial: int) -> str:
+        """After an evaluation answer: `ok` (it counts), `undo` (taken back) or `pause` (it
+        counts and the session pauses)."""
+        return "ok"
 
-GATE_PROMPT = "Press Enter when done (n: note, p: pause)"
+    def take_notes(self, on_note: Callable[[str], None]) -> None:
+        """Where a note the experimenter types at a prompt goes (the keyboard takes notes)."""
+        del on_note  # no one types at this source's prompts
 
 
 def normalise(text: str) -> str | None:
@@ -81,7 +98,7 @@ def normalise(text: str) -> str | None:
     return cleaned if cleaned in (*VALID, "?") else None
 
 
-class KeyboardAnswers:
+class KeyboardAnswers(Answers):
     """The experimenter at the prompt. Anything but a valid answer gets a hint and the prompt again.
 
     Ctrl-C pauses the session; Ctrl-D on a terminal gets the hint; end of input on a pipe
@@ -100,7 +117,10 @@ class KeyboardAnswers:
         self._say = say
         self._interactive = sys.stdin.isatty() if interactive is None else interactive
         self.on_note: Callable[[str], None] | None = None
-        """Set by the session: where a note typed at any prompt (`n`) goes."""
+        """Where a note typed at any prompt (`n`) goes (`take_notes`: the session's)."""
+
+    def take_notes(self, on_note: Callable[[str], None]) -> None:
+        self.on_note = on_note
 
     def gate(self, prompt: str = GATE_PROMPT) -> Answer | None:
         """Wait for Enter after a read-aloud text; `p`, Ctrl-C or end of input pause."""
@@ -203,7 +223,7 @@ class KeyboardAnswers:
             return Answer(answer, round(time.monotonic() - started, 3))
 
 
-class FileAnswers:
+class FileAnswers(Answers):
     """Answers read one per line from a file, for scripted runs (blank lines and # comments skip).
 
     `skip` answers are passed over first: those already recorded in a resumed session.
@@ -253,10 +273,6 @@ class FileAnswers:
             )
         self._next = skip
 
-    def gate(self, prompt: str = GATE_PROMPT) -> Answer | None:
-        """A scripted run does not wait, and a gate uses no line of the file."""
-        return None
-
     def pair(self, question: AskPair) -> Answer:
         return self._take(f"the choice on {question.parameter} comparison {question.comparison}")
 
@@ -287,7 +303,7 @@ class FileAnswers:
         return Answer(answer, None)
 
 
-class SimulatedAnswers:
+class SimulatedAnswers(Answers):
     """A simulated participant answering through the experimenter (pilots, CI).
 
     Its answers and response times depend only on its seed and on which question it is.
@@ -297,10 +313,6 @@ class SimulatedAnswers:
 
     def __init__(self, person: SimulatedParticipant) -> None:
         self.person = person
-
-    def gate(self, prompt: str = GATE_PROMPT) -> Answer | None:
-        """A simulated participant does not wait."""
-        return None
 
     def pair(self, question: AskPair) -> Answer:
         key = f"tuning/{question.parameter}/{question.comparison}"

@@ -38,7 +38,7 @@ from opto_cli.participant import seed_for
 from opto_cli.protocol import Protocol
 from opto_cli.rerun import IMPORTING as IMPORTING  # the key is the rerun check's too
 from opto_cli.rerun import Planned, check_rerun
-from opto_cli.robot import ClosesOnExit, Robot
+from opto_cli.robot import Robot
 from opto_cli.robot.types import HandoverParams, HandoverResult, PersonTiming, RobotConfig
 from opto_cli.vocab import EVENTS_TABLE, SCHEMAS, TABLES
 
@@ -108,12 +108,16 @@ def completed_session(data_dir: Path, participant: str) -> storage.SessionInfo |
     return None
 
 
-class _Lent(ClosesOnExit):
+class _Lent(Robot):
     """The process's kept simulated robot, lent to one session: its close keeps the robot."""
 
     def __init__(self, robot: Robot) -> None:
         self._robot = robot
-        self.pull = getattr(robot, "pull", None)  # recorded in session.json `runs`
+        self.name = robot.name
+        self.backend = robot.backend
+
+    def provenance(self) -> dict[str, Any]:
+        return self._robot.provenance()  # its pull too, in session.json `runs`
 
     def handover(self, params: HandoverParams, person: PersonTiming, seed: int) -> HandoverResult:
         return self._robot.handover(params, person, seed)

@@ -21,7 +21,7 @@ runner = CliRunner()
 @pytest.fixture(autouse=True)
 def fake_robot(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(opto_cli.robot, "open_robot", FakeRobot())
-    monkeypatch.setattr("opto_cli.session.open_robot", FakeRobot())
+    monkeypatch.setattr("opto_cli.session.run.open_robot", FakeRobot())
 
 
 def run(*args: str) -> tuple[int, str]:

@@ -36,9 +36,9 @@ def test_a_pause_by_signal_names_the_signal(protocol: Protocol, data_dir: Path) 
     import os
     import signal
 
-    from opto_cli.answers import Answer
+    from opto_cli.answers import Answer, Answers
 
-    class Terminated:
+    class Terminated(Answers):
         """An answer source during which another process sends SIGTERM (or SIGHUP)."""
 
         source = "keyboard"

@@ -14,7 +14,7 @@ from opto_cli import storage
 from opto_cli.cli import app
 from opto_cli.errors import OptoError
 from opto_cli.protocol import DEFAULT_INFO, InfoField, load_protocol
-from opto_cli.session import check_info
+from opto_cli.session.provenance import check_info
 from opto_cli.testing.fakes import FakeRobot
 
 runner = CliRunner()
@@ -23,7 +23,7 @@ runner = CliRunner()
 @pytest.fixture(autouse=True)
 def fake_robot(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.setattr(opto_cli.robot, "open_robot", FakeRobot())
-    monkeypatch.setattr("opto_cli.session.open_robot", FakeRobot())
+    monkeypatch.setattr("opto_cli.session.run.open_robot", FakeRobot())
 
 
 def test_fields_check_their_values() -> None:

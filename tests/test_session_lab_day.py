@@ -20,7 +20,8 @@ from opto_cli.cli import app
 from opto_cli.commands.display import RichDisplay
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol
-from opto_cli.session import resume_hint, run_session
+from opto_cli.session import run_session
+from opto_cli.session.start import resume_hint
 from opto_cli.testing.fakes import FakeRobot
 from tests.test_session import rows, scripted, simulate
 

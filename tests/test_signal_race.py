@@ -21,10 +21,10 @@ from typing import Any
 
 import pytest
 
-from opto_cli import session, storage
-from opto_cli.answers import Answer
+from opto_cli import storage
+from opto_cli.answers import Answer, Answers
 from opto_cli.protocol import Protocol
-from opto_cli.session import run_session
+from opto_cli.session import run_session, signals
 from opto_cli.testing.fakes import FakeRobot
 from opto_cli.vocab import EVENTS_TABLE, TABLES
 
@@ -110,7 +110,7 @@ def test_repeated_signals_during_the_pause_never_make_a_false_claim(tmp_path: Pa
     assert paused >= RUNS - 2, "the race hardly ever reached the pause: it tests nothing"
 
 
-class Signalling:
+class Signalling(Answers):
     """A keyboard whose first answer never comes: `sig` arrives while it waits."""
 
     source = "keyboard"
@@ -153,8 +153,8 @@ def test_a_second_signal_while_the_pause_is_written_is_only_counted(
 
     monkeypatch.setattr(storage.SessionWriter, "append", append_then_signal)
     monkeypatch.setattr(storage.SessionWriter, "update", update_then_signal)
-    seen: list[session.StopSignals] = []
-    with session.stop_signals() as guard:
+    seen: list[signals.StopSignals] = []
+    with signals.stop_signals() as guard:
         seen.append(guard)
         outcome = run_session(
             protocol,
@@ -207,15 +207,15 @@ def test_once_stopped_the_console_script_ignores_signals_to_its_end(
     import opto_cli
 
     monkeypatch.setattr(opto_cli, "HOLD_SIGNALS_AT_EXIT", console_script)
-    before = {sig: signal.getsignal(sig) for sig in session.STOP_SIGNALS}
+    before = {sig: signal.getsignal(sig) for sig in signals.STOP_SIGNALS}
     try:
-        with session.StopSignals() as guard:
+        with signals.StopSignals() as guard:
             guard.hold()
-        after = {sig: signal.getsignal(sig) for sig in session.STOP_SIGNALS}
+        after = {sig: signal.getsignal(sig) for sig in signals.STOP_SIGNALS}
         assert after == ({sig: signal.SIG_IGN for sig in before} if console_script else before)
-        with session.StopSignals():  # a session that did not stop leaves them as they were
+        with signals.StopSignals():  # a session that did not stop leaves them as they were
             pass
-        assert {sig: signal.getsignal(sig) for sig in session.STOP_SIGNALS} == after
+        assert {sig: signal.getsignal(sig) for sig in signals.STOP_SIGNALS} == after
     finally:
         for sig, handler in before.items():
             signal.signal(sig, handler)

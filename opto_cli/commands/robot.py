@@ -69,9 +69,8 @@ def serve(
 
     Example: opto robot serve --port 5757
     """
-    from opto_cli.robot import open_robot
+    from opto_cli.robot import SIMULATED_SAWYER, open_robot
     from opto_cli.robot.server import RobotServer, simulated_workspace
-    from opto_cli.session import ROBOT_NAME
 
     with user_errors():
         protocol = load_protocol(protocol_file)
@@ -83,7 +82,7 @@ def serve(
                     robot,
                     host,
                     port,
-                    name=ROBOT_NAME,
+                    name=SIMULATED_SAWYER,
                     workspace=simulated_workspace(),
                     journal=journal,
                 )
@@ -91,7 +90,7 @@ def serve(
                 raise fail(f"cannot listen on {host}:{port} ({exc.strerror or exc})") from None
         with server:
             console.print(
-                f"Serving {ROBOT_NAME} on {server.url} (robot protocol 2 and 1, protocol "
+                f"Serving {SIMULATED_SAWYER} on {server.url} (robot protocol 2 and 1, protocol "
                 f"{protocol.name}). Ctrl-C stops."
             )
             if host not in ("127.0.0.1", "localhost", "::1"):

@@ -29,16 +29,11 @@ from opto_cli.errors import OptoError
 from opto_cli.limits import TEXT_CHARS
 from opto_cli.protocol import Protocol, load_protocol
 from opto_cli.robot import Robot
-from opto_cli.session import (
-    Outcome,
-    check_info,
-    check_start,
-    robot_stop,
-    run_session,
-    stop_signals,
-    stop_text,
-    unfinished,
-)
+from opto_cli.session import Outcome, run_session
+from opto_cli.session.provenance import check_info
+from opto_cli.session.safety import robot_stop, stop_text
+from opto_cli.session.signals import stop_signals
+from opto_cli.session.start import check_start, unfinished
 from opto_cli.vocab import EVALUATION, HANDOVERS, TUNED
 
 PAUSED_EXIT = 3
@@ -290,7 +285,7 @@ def _run(
         if resume and not robot_clear and sys.stdin.isatty():
             robot_clear = _confirm_clear(data / participant_id, kind)
     # Held over the session and the message after it: once the session stops, further
-    # signals cannot cut its pause short or the report of it (session.StopSignals).
+    # signals cannot cut its pause short or the report of it (session.signals.StopSignals).
     with stop_signals(), user_errors():
         outcome = run_session(
             protocol,

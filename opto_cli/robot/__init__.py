@@ -11,10 +11,11 @@ Import this package freely: pybullet is loaded only when a robot is opened.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from abc import ABC, abstractmethod
+from collections.abc import Mapping
 from dataclasses import replace
-from types import TracebackType
-from typing import TYPE_CHECKING, Protocol, Self
+from types import MappingProxyType
+from typing import TYPE_CHECKING, Any, Protocol, Self
 
 from opto_cli.errors import OptoError
 from opto_cli.robot.config import RobotConfig
@@ -24,6 +25,7 @@ if TYPE_CHECKING:
     from opto_cli.robot.types import HandoverParams, HandoverRequest, HandoverResult, PersonTiming
 
 __all__ = [
+    "SIMULATED_SAWYER",
     "Backend",
     "ClosesOnExit",
     "RejectedReplyError",
@@ -31,8 +33,11 @@ __all__ = [
     "RobotBackend",
     "RobotConnectionError",
     "open_robot",
-    "run_handover",
 ]
+
+
+SIMULATED_SAWYER = "Sawyer (simulated, pybullet)"
+"""The simulated Sawyer's name (`SimRobot.name`), as session.json records it."""
 
 
 class RobotConnectionError(OptoError):
@@ -67,35 +72,40 @@ class ClosesOnExit:
         self.close()
 
 
-class Robot(Protocol):
-    """A robot that performs handovers, one call each; reusable for a whole session."""
+class Robot(ClosesOnExit, ABC):
+    """A robot that performs handovers, one call each; reusable for a whole session.
 
+    The session's seam: every backend (the simulated Sawyer, a remote server, the manual
+    robot, a test's fake) derives from it and implements `handover`; what a session asks of a
+    robot besides (who it is, its workspace, what `runs` records of it, a keyed handover) is
+    declared here, with the defaults of a robot that says no more of itself."""
+
+    name: str
+    """Who the robot is: session.json `robot`."""
+    backend: str
+    """What kind of robot it is: session.json `robot_backend` (simulated, tcp, manual)."""
+    spec: str = ""
+    """How `--robot` names it, for the command that resumes its session ("": the default)."""
+    workspace_reply: Mapping[str, Any] = MappingProxyType({})
+    """The workspace the robot states (`ranges`, `statement`); empty when it states none."""
+
+    @abstractmethod
     def handover(self, params: HandoverParams, person: PersonTiming, seed: int) -> HandoverResult:
         """Run one handover. The result depends only on the arguments and the robot's config."""
-        ...
 
-    def close(self) -> None:
-        """Release the simulator (or hardware). Safe to call twice."""
-        ...
+    def handover_request(self, request: HandoverRequest) -> HandoverResult:
+        """Run `request`; a robot that takes the session's key for it (a remote one) sends it."""
+        return self.handover(request.params, request.person, request.seed)
 
-    def __enter__(self) -> Robot: ...
-
-    def __exit__(
-        self,
-        exc_type: type[BaseException] | None,
-        exc: BaseException | None,
-        tb: TracebackType | None,
-    ) -> None: ...
-
-
-def run_handover(robot: Robot, request: HandoverRequest) -> HandoverResult:
-    """Run `request` on `robot`, with its key when the robot takes keys (a remote robot)."""
-    keyed: Callable[[HandoverRequest], HandoverResult] | None = getattr(
-        robot, "handover_request", None
-    )
-    if keyed is not None:
-        return keyed(request)
-    return robot.handover(request.params, request.person, request.seed)
+    def provenance(self) -> dict[str, Any]:
+        """What session.json `runs` records of the robot for a run (a measuring robot that
+        records its timeline, unless it says otherwise)."""
+        return {
+            "backend": self.backend,
+            "robot": self.name,
+            "measured": True,
+            "capabilities": ["timeline", "measured"],
+        }
 
 
 class Backend(Protocol):

@@ -24,7 +24,7 @@ from typing import Any, TextIO
 
 from opto_cli.errors import OptoError
 from opto_cli.limits import SCRIPT_BYTES, TEXT_CHARS, UnreadableError, cut, read_input
-from opto_cli.robot import ClosesOnExit
+from opto_cli.robot import Robot
 from opto_cli.robot.types import (
     Failure,
     HandoverParams,
@@ -40,13 +40,6 @@ ENTER_PROMPT = "  Press Enter when the handover is done "
 OUTCOME_PROMPT = "  Outcome? [Enter = success, or no_release, drop, estop, fault] "
 NOTE_PROMPT = "  Note (what happened; Enter for none): "
 LOG_SYNTAX = "one line per handover: ok, or fail NAME [note] (NAME: no_release, drop, estop, fault)"
-
-
-@dataclass(frozen=True)
-class ManualResult(HandoverResult):
-    """A handover the experimenter ran and reported; `note` says what happened on a failure."""
-
-    note: str = ""
 
 
 @dataclass(frozen=True)
@@ -150,8 +143,8 @@ BLIND_WARNING = (
 )
 
 
-class ManualRobot(ClosesOnExit):
-    """The `Robot` protocol with the experimenter as the robot's controller.
+class ManualRobot(Robot):
+    """A `Robot` with the experimenter as the robot's controller.
 
     With `values` (a second terminal's device, or a file a second person follows) the values
     to set go there, not to the experimenter's console, so the evaluation can be blind to the
@@ -227,7 +220,7 @@ class ManualRobot(ClosesOnExit):
             outcome = self._ask_outcome()
         success = outcome.failure is None
         target = (params.x, params.y, params.z)
-        return ManualResult(
+        return HandoverResult(
             success=success,
             failure=outcome.failure,
             target=target,
@@ -236,7 +229,7 @@ class ManualRobot(ClosesOnExit):
             release_force=params.f_min if success else 0.0,
             duration=duration,
             timeline=(),
-            note=outcome.note,
+            detail=outcome.note,
         )
 
     def _ask_outcome(self) -> Outcome:

@@ -23,7 +23,7 @@ from urllib.parse import parse_qs, urlsplit
 
 from opto_cli.errors import OptoError
 from opto_cli.limits import cut
-from opto_cli.robot import ClosesOnExit, RejectedReplyError, RobotConnectionError
+from opto_cli.robot import RejectedReplyError, Robot, RobotConnectionError
 from opto_cli.robot.types import HandoverParams, HandoverRequest, HandoverResult, PersonTiming
 from opto_cli.robot.wire import (
     CAPABILITIES,
@@ -276,8 +276,8 @@ def _text(value: Any, limit: int = 200) -> str:
     return value[:limit] if isinstance(value, str) else ""
 
 
-class RemoteRobot(ClosesOnExit):
-    """The `Robot` protocol over a TCP connection to a robot server.
+class RemoteRobot(Robot):
+    """A `Robot` over a TCP connection to a robot server.
 
     It offers protocol 2 and falls back to 1 on the same connection when the server speaks
     only 1. Every result is checked as strictly as `opto robot check` checks (wire.check_result,

@@ -408,9 +408,7 @@ def _result(
 
 
 def _as_backend(robot: Backend | Robot) -> Backend:
-    if hasattr(robot, "run") and hasattr(robot, "safety"):
-        return robot  # type: ignore[return-value]
-    return RobotBackend(robot)
+    return RobotBackend(robot) if isinstance(robot, Robot) else robot
 
 
 def _error(rid: Any, code: str, message: str) -> dict[str, Any]:

@@ -73,7 +73,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from opto_cli.errors import OptoError
-from opto_cli.robot import ClosesOnExit, bullet, limits, motion, scene
+from opto_cli.robot import SIMULATED_SAWYER, Robot, bullet, limits, motion, scene
 from opto_cli.robot.planner import DOWN, BoundedCache, Joints, Plan, Planner
 from opto_cli.robot.types import (
     Agent,
@@ -185,8 +185,11 @@ CLEARANCE = 0.05  # m: nearer than this to anything, a handover is stepped with 
 # (pybullet makes contact points from 0.02 m apart; the pull moves the object a few mm)
 
 
-class SimRobot(ClosesOnExit):
-    """The Sawyer and the person in one pybullet scene (`Robot` protocol)."""
+class SimRobot(Robot):
+    """The Sawyer and the person in one pybullet scene (a `Robot`)."""
+
+    name = SIMULATED_SAWYER
+    backend = "simulated"
 
     def __init__(
         self,
@@ -423,6 +426,11 @@ class SimRobot(ClosesOnExit):
             return False, plan.reached, plan, None
         back = self._planner.joint_move(plan.end, self._q_retract)
         return back.ok, plan.reached, plan, back
+
+    def provenance(self) -> dict[str, Any]:
+        """The simulated Sawyer's `runs` entry, with how it pulls (each pull stepped, or its
+        end extrapolated)."""
+        return {**super().provenance(), "pull": self.pull}
 
     def handover(self, params: HandoverParams, person: PersonTiming, seed: int) -> HandoverResult:
         """Run one handover with these parameters, this person and this seed."""

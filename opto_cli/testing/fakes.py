@@ -10,6 +10,7 @@ from __future__ import annotations
 import random
 from collections.abc import Callable
 
+from opto_cli.robot import SIMULATED_SAWYER, Robot
 from opto_cli.robot.types import (
     HandoverParams,
     HandoverResult,
@@ -19,7 +20,13 @@ from opto_cli.robot.types import (
 )
 
 
-class FakeRobot:
+class FakeRobot(Robot):
+    """A stand-in for the simulated Sawyer (recorded as it), each handover made up from its
+    arguments; `fail(params, seed)` says which fail (no_release)."""
+
+    name = SIMULATED_SAWYER
+    backend = "simulated"
+
     def __init__(self, fail: Callable[[HandoverParams, int], bool] | None = None) -> None:
         self.fail = fail or (lambda params, seed: False)
         self.calls: list[tuple[HandoverParams, int]] = []

@@ -67,16 +67,12 @@ class _Runs:
     def run(self, request: HandoverRequest, control: HandoverControl) -> HandoverResult:
         with self.lock:
             self.keys.append(request.key)
-        run = getattr(self.inner, "run", None)
-        if run is not None:
-            result: HandoverResult = run(request, control)
-            return result
-        robot: Robot = self.inner  # type: ignore[assignment]
-        return robot.handover(request.params, request.person, request.seed)
+        if isinstance(self.inner, Robot):
+            return self.inner.handover(request.params, request.person, request.seed)
+        return self.inner.run(request, control)
 
     def safety(self) -> SafetyStop | None:
-        safety = getattr(self.inner, "safety", None)
-        return safety() if safety is not None else None
+        return None if isinstance(self.inner, Robot) else self.inner.safety()
 
 
 class FaultyServer(RobotServer):

@@ -28,7 +28,7 @@ def test_a_manual_session_is_analysed_with_fluency_not_measured(
     manual += ["--choices", str(choices), "--robot", "manual", "--robot-log", str(log)]
     done = runner.invoke(app, manual)
     assert done.exit_code == 0, done.output
-    monkeypatch.setattr("opto_cli.session.open_robot", FakeRobot())
+    monkeypatch.setattr("opto_cli.session.run.open_robot", FakeRobot())
     timed = ["run", "--participant", "T01", "--seed", "2", "--data", str(data)]
     assert runner.invoke(app, [*timed, "--choices", str(choices)]).exit_code == 0
 

@@ -11,10 +11,10 @@ import pytest
 from typer.testing import CliRunner
 
 from opto_cli.cli import app
+from opto_cli.robot import SIMULATED_SAWYER
 from opto_cli.robot.conformance import CHECK_NAMES, MOVING
 from opto_cli.robot.server import Connection, RobotServer, serve_in_thread, simulated_workspace
 from opto_cli.robot.sim import SimRobot
-from opto_cli.session import ROBOT_NAME
 from opto_cli.testing.fakes import FakeRobot
 from opto_cli.testing.faulty import FAULTS, FaultyServer
 
@@ -96,7 +96,7 @@ def serving(robot: SimRobot) -> Iterator[Any]:
     Hangs.release.clear()  # an earlier test's teardown set it: hang again
 
     def start(kind: type[RobotServer] = RobotServer) -> str:
-        srv = kind(robot, name=ROBOT_NAME, workspace=simulated_workspace())
+        srv = kind(robot, name=SIMULATED_SAWYER, workspace=simulated_workspace())
         serve_in_thread(srv)
         started.append(srv)
         return srv.url

@@ -12,8 +12,8 @@ from typer.testing import CliRunner
 
 from opto_cli.cli import app
 from opto_cli.errors import OptoError
-from opto_cli.robot.manual import ManualResult, ManualRobot, RobotLog, describe, parse_outcome
-from opto_cli.robot.types import HandoverParams, PersonTiming
+from opto_cli.robot.manual import ManualRobot, RobotLog, describe, parse_outcome
+from opto_cli.robot.types import HandoverParams, HandoverResult, PersonTiming
 from tests.robot.test_remote import short_protocol_text
 
 runner = CliRunner()
@@ -48,8 +48,8 @@ def test_at_the_keyboard_it_waits_for_enter_and_asks_again_until_it_understands(
     said: list[str] = []
     robot = ManualRobot(ask=lambda prompt: next(typed), say=said.append)
     result = robot.handover(HandoverParams(0.4, 0.9, 0.0, 0.25, 17), PersonTiming(), 1)
-    assert isinstance(result, ManualResult)
-    assert (result.success, result.failure, result.note) == (False, "fault", "the arm stopped")
+    assert isinstance(result, HandoverResult)
+    assert (result.success, result.failure, result.detail) == (False, "fault", "the arm stopped")
     assert result.timeline == () and result.release_force == 0.0
     assert any("'maybe' is not an outcome" in line for line in said)
     ok = ManualRobot(ask=lambda prompt: "", say=said.append).handover(

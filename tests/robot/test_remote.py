@@ -19,12 +19,12 @@ from opto_cli.answers import SimulatedAnswers
 from opto_cli.cli import app
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol, load_protocol
-from opto_cli.robot import Robot, RobotConnectionError
+from opto_cli.robot import SIMULATED_SAWYER, Robot, RobotConnectionError
 from opto_cli.robot.remote import RemoteRobot, parse_address
 from opto_cli.robot.server import RobotServer, serve_in_thread, simulated_workspace
 from opto_cli.robot.sim import SimRobot
 from opto_cli.robot.types import HandoverParams, HandoverResult, PersonTiming
-from opto_cli.session import ROBOT_NAME, Outcome, run_session
+from opto_cli.session import Outcome, run_session
 from opto_cli.testing.fakes import FakeRobot
 from opto_cli.vocab import ACTIVITIES, CHOICES, EVENTS_TABLE, HANDOVERS, TUNED
 
@@ -58,7 +58,7 @@ def short(tmp_path: Path) -> Protocol:
 
 @pytest.fixture
 def server(robot: SimRobot) -> Iterator[RobotServer]:
-    with RobotServer(robot, name=ROBOT_NAME, workspace=simulated_workspace()) as srv:
+    with RobotServer(robot, name=SIMULATED_SAWYER, workspace=simulated_workspace()) as srv:
         serve_in_thread(srv)
         yield srv
         srv.shutdown()
@@ -103,12 +103,12 @@ def test_a_session_through_the_server_matches_the_built_in_robot(
     same_data(tmp_path / "local" / "P1" / "S1", tmp_path / "remote" / "P1" / "S1")
     meta = json.loads((tmp_path / "remote" / "P1" / "S1" / "session.json").read_text())
     assert meta["robot_backend"] == "tcp"
-    assert meta["robot"] == f"{ROBOT_NAME} via {server.url}"
+    assert meta["robot"] == f"{SIMULATED_SAWYER} via {server.url}"
     local = json.loads((tmp_path / "local" / "P1" / "S1" / "session.json").read_text())
-    assert (local["robot"], local["robot_backend"]) == (ROBOT_NAME, "simulated")
+    assert (local["robot"], local["robot_backend"]) == (SIMULATED_SAWYER, "simulated")
 
 
-class Stall:
+class Stall(Robot):
     """A robot that runs `inner` until handover `at`, where it hangs (a server about to die)."""
 
     def __init__(self, inner: Robot, at: int) -> None:
@@ -138,7 +138,7 @@ def test_a_server_killed_mid_handover_pauses_and_resume_finishes(
 ) -> None:
     simulated(short, tmp_path / "reference")
     stall = Stall(robot, at=4)
-    dying = RobotServer(stall, name=ROBOT_NAME)  # type: ignore[arg-type]
+    dying = RobotServer(stall, name=SIMULATED_SAWYER)  # type: ignore[arg-type]
     serve_in_thread(dying)
     url = dying.url
     port = dying.server_address[1]
@@ -169,7 +169,7 @@ def test_a_server_killed_mid_handover_pauses_and_resume_finishes(
         simulated(short, data, robot_factory=remote, resume=True)  # the robot is still down
     assert json.loads((session / "session.json").read_text())["status"] == "paused"
 
-    with RobotServer(robot, "127.0.0.1", port, name=ROBOT_NAME) as back:  # restarted
+    with RobotServer(robot, "127.0.0.1", port, name=SIMULATED_SAWYER) as back:  # restarted
         serve_in_thread(back)
         resumed = simulated(short, data, robot_factory=remote, resume=True)
         back.shutdown()
@@ -177,7 +177,7 @@ def test_a_server_killed_mid_handover_pauses_and_resume_finishes(
     same_data(tmp_path / "reference" / "P1" / "S1", session)
 
 
-class Hang:
+class Hang(Robot):
     def __init__(self) -> None:
         self.release = threading.Event()
 

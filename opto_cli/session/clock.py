@@ -1,0 +1,57 @@
+"""The simulated session clock (handovers.csv `sim_start`): a simulated participant's session
+runs on it, through each handover, the reset after it (nothing moves: added, not stepped;
+participant.py), each answer's response time and each text read aloud. For anyone else only
+the handovers move it."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+
+from opto_cli.participant import SimulatedParticipant
+from opto_cli.plan import Records
+from opto_cli.protocol import Protocol
+from opto_cli.session.scripts import parameter_script, reading_time
+
+
+class SimClock:
+    """Seconds on the session clock (`seconds`), rebuilt from the records on a resume."""
+
+    def __init__(
+        self,
+        protocol: Protocol,
+        person: SimulatedParticipant,
+        simulated: bool,
+        records: Records,
+    ) -> None:
+        self.protocol = protocol
+        self.simulated = simulated
+        self.reset = person.reset_time if simulated else 0.0
+        """Seconds between one handover and the next (a simulated participant's reset)."""
+        self._rate = person.speaking_rate if simulated else 0.0
+        self.seconds = (
+            sum(float(row["duration"]) + self.reset for row in records.handovers)
+            + sum(self.answer_time(row) for row in [*records.choices, *records.evaluation])
+            + self._script_time(records)
+        )
+
+    def answer_time(self, row: Mapping[str, str]) -> float:
+        """A simulated participant's answer on the session clock (0 for anyone else)."""
+        return float(row.get("response_time") or 0.0) if self.simulated else 0.0
+
+    def read_aloud(self, text: str) -> float:
+        """Seconds the experimenter takes to read `text` aloud, on a simulated session's clock
+        (`participant.session.speaking_rate`; 0 for anyone else)."""
+        return reading_time(text, self._rate)
+
+    def _script_time(self, records: Records) -> float:
+        """The read-aloud time of every gate the recorded handovers have passed (a gate adds
+        its own only before its phase's or parameter's first handover: as resumed)."""
+        seen = records.handovers
+        phases = dict.fromkeys(row["phase"] for row in seen)
+        tuned = dict.fromkeys(row["parameter"] for row in seen if row["phase"] == "tuning")
+        scripts = self.protocol.scripts
+        return sum(self.read_aloud(scripts.get(phase, "")) for phase in phases) + sum(
+            self.read_aloud(parameter_script(self.protocol, name))
+            for name in tuned
+            if name in self.protocol.parameters
+        )

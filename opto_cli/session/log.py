@@ -1,0 +1,81 @@
+"""The session's record as it grows: each row written to its file and to the records the plan
+reads, together, so that what the plan derives next is what a resume would derive."""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import Any
+
+from opto_cli import storage
+from opto_cli.answers import Answer
+from opto_cli.plan import Records
+from opto_cli.session.clock import SimClock
+from opto_cli.session.signals import StopSignals
+from opto_cli.vocab import (
+    CHOICES,
+    EVALUATION,
+    EVENTS_TABLE,
+    HANDOVERS,
+    RECORD_NAMES,
+    SCHEMAS,
+    TUNED,
+)
+
+
+def event_row(event: str, **fields: Any) -> dict[str, Any]:
+    """An events.csv row: `event` at now, the given cells, every other cell empty."""
+    row: dict[str, Any] = {key: "" for key in SCHEMAS[EVENTS_TABLE]}
+    row.update(fields)
+    row["event"] = event
+    row["at"] = storage.now()
+    return row
+
+
+def read_records(writer: storage.SessionWriter) -> Records:
+    """The rows a session's folder holds, as the plan reads them."""
+    return Records(
+        **{
+            RECORD_NAMES[table]: storage.read_rows(writer.path, table)
+            for table in (HANDOVERS, CHOICES, TUNED, EVALUATION, EVENTS_TABLE)
+        }
+    )
+
+
+class SessionLog:
+    """The session's files (`writer`) and the plan's `records` of them, written as one; an
+    answer's row also moves the simulated `clock` on by its response time."""
+
+    def __init__(
+        self,
+        writer: storage.SessionWriter,
+        records: Records,
+        clock: SimClock,
+        guard: StopSignals,
+    ) -> None:
+        self.writer = writer
+        self.records = records
+        self.clock = clock
+        self.guard = guard
+
+    @property
+    def meta(self) -> dict[str, Any]:
+        return self.writer.meta
+
+    def write(self, table: str, row: Mapping[str, Any]) -> None:
+        with self.guard.deferred():  # the file and the records the plan reads stay the same
+            self.writer.append(table, row)
+            rows = getattr(self.records, RECORD_NAMES[table])
+            rows.append(storage.as_text(row))
+        if table in (CHOICES, EVALUATION):
+            self.clock.seconds += self.clock.answer_time(rows[-1])
+
+    def event(self, event: str, **fields: Any) -> None:
+        """An events.csv row (`event_row`)."""
+        self.write(EVENTS_TABLE, event_row(event, **fields))
+
+    def ignored(self, answer: Answer, why: str, **where: Any) -> None:
+        """An answer that changes nothing is still on record: it used a line of a file."""
+        self.event("ignored", answer=answer.text, detail=why, **where)
+
+    def info(self) -> storage.SessionInfo:
+        return storage.SessionInfo(self.writer.path, dict(self.writer.meta))

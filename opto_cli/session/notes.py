@@ -1,0 +1,34 @@
+"""The experimenter's notes (`n` at a prompt): timestamped events, not answers."""
+
+from __future__ import annotations
+
+from opto_cli.display import Display
+from opto_cli.limits import TEXT_CHARS, cut
+from opto_cli.session.log import SessionLog
+
+
+class Notes:
+    """Where the keyboard's notes go (`Answers.take_notes`): events.csv, in the phase and at
+    the parameter the session is at."""
+
+    def __init__(self, log: SessionLog, display: Display) -> None:
+        self.log = log
+        self.display = display
+
+    def __call__(self, text: str) -> None:
+        """A timestamped note from the experimenter: at most `limits.TEXT_CHARS` characters are
+        kept, and the screen says so."""
+        text = " ".join(text.split())
+        if len(text) > TEXT_CHARS:
+            self.display.note(
+                f"The note has {len(text):,} characters: it is cut to {TEXT_CHARS:,}."
+            )
+            text = cut(text)
+        events = self.log.records.events
+        last = events[-1] if events else {}
+        self.log.event(
+            "note",
+            phase=self.log.meta.get("phase") or "",
+            parameter=last.get("parameter", "") if last else "",
+            detail=text,
+        )

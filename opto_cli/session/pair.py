@@ -1,0 +1,131 @@
+"""The pair question of the tuning: which of the two handovers the participant preferred (or
+none); `u` undoes the parameter's last standing choice, `r` shows the pair again, `p` pauses."""
+
+from __future__ import annotations
+
+from decimal import Decimal
+from typing import Any
+
+from opto_cli import storage
+from opto_cli.answers import NO_PREFERENCE, Answer, Answers
+from opto_cli.decimals import fmt, parse
+from opto_cli.display import Display, shown
+from opto_cli.plan import AskPair, standing_rows
+from opto_cli.protocol import Protocol
+from opto_cli.session.choice import show_last_choice
+from opto_cli.session.endings import repeat_or_pause
+from opto_cli.session.failures import note_gave_up
+from opto_cli.session.log import SessionLog
+from opto_cli.session.progress import Pace
+from opto_cli.vocab import CHOICES
+
+
+def choice_row(
+    parameter: str,
+    comparison: int,
+    action: str,
+    option_1: Decimal,
+    option_2: Decimal,
+    choice: int,
+    shown: int,
+    answer: Answer,
+) -> dict[str, Any]:
+    """choices.csv's row for a choice made (`choose`) or taken back (`undo`)."""
+    return {
+        "parameter": parameter,
+        "comparison": comparison,
+        "action": action,
+        "option_1": fmt(option_1),
+        "option_2": fmt(option_2),
+        "choice": choice,
+        "chosen": "" if choice == 0 else fmt(option_1 if choice == 1 else option_2),
+        "shown": shown,
+        "response_time": answer.response_time,
+        "answered_at": storage.now(),
+    }
+
+
+class PairQuestion:
+    """Asks an `AskPair` step and records the answer."""
+
+    def __init__(
+        self,
+        protocol: Protocol,
+        log: SessionLog,
+        display: Display,
+        answers: Answers,
+        pace: Pace,
+    ) -> None:
+        self.protocol = protocol
+        self.log = log
+        self.display = display
+        self.answers = answers
+        self.pace = pace
+
+    def __call__(self, step: AskPair) -> str | None:
+        """None to go on; the cause of a pause."""
+        note_gave_up(self.log, self.display, "tuning", step.parameter, step.comparison, None)
+        self.display.ask_pair(step, self.protocol, self.pace.progress())
+        answer = self.answers.pair(step)
+        if answer.text in ("0", "1", "2"):
+            choice = int(answer.text)
+            self.log.write(
+                CHOICES,
+                choice_row(
+                    step.parameter,
+                    step.comparison,
+                    "choose",
+                    step.option_1,
+                    step.option_2,
+                    choice,
+                    step.shown,
+                    answer,
+                ),
+            )
+            if choice == 0:
+                self.display.choice(NO_PREFERENCE)
+            else:
+                chosen = step.option_1 if choice == 1 else step.option_2
+                self.display.choice(f"{choice} ({shown(step.parameter, chosen, self.protocol)})")
+            return None
+        if answer.text == "u":
+            self._undo(step, answer)
+            return None
+        return repeat_or_pause(
+            self.log,
+            self.display,
+            answer,
+            phase="tuning",
+            parameter=step.parameter,
+            comparison=step.comparison,
+        )
+
+    def _undo(self, step: AskPair, answer: Answer) -> None:
+        name = step.parameter
+        standing = standing_rows(self.log.records.choices, name)
+        if not standing:
+            self.log.ignored(answer, "nothing to undo", phase="tuning", parameter=name)
+            self.display.note(
+                "Nothing to undo for this parameter: the earlier parameters are settled."
+            )
+            return
+        target = standing[-1]
+        self.log.write(
+            CHOICES,
+            choice_row(
+                name,
+                int(target["comparison"]),
+                "undo",
+                parse(target["option_1"]),
+                parse(target["option_2"]),
+                int(target["choice"]),
+                int(target["shown"]),
+                answer,
+            ),
+        )
+        self.display.note(
+            f"Undid choice {target['choice']} on comparison {target['comparison']}: "
+            "that pair is asked again."
+        )
+        self.display.choice("none for this parameter")  # unless an earlier one stands:
+        show_last_choice(self.protocol, self.log, self.display, name)

@@ -1,0 +1,81 @@
+"""How far a session is and how long it has taken: the handovers done and still to run (the
+fewest and the most, over every path the answers can take) and the time left at this run's
+pace, shown with each question."""
+
+from __future__ import annotations
+
+import time
+
+from opto_cli.display import Progress
+from opto_cli.plan import Design, Records, effective_choices
+from opto_cli.protocol import Protocol
+
+
+def pair_shown(records: Records, name: str) -> bool:
+    """Whether a pair of this parameter has been shown (its first comparison is in progress)."""
+    return any(row["phase"] == "tuning" and row["parameter"] == name for row in records.handovers)
+
+
+class Pace:
+    """The session's progress and wall-clock time, this run and the earlier ones together."""
+
+    def __init__(
+        self, protocol: Protocol, design: Design, records: Records, earlier: float
+    ) -> None:
+        self.protocol = protocol
+        self.design = design
+        self.records = records
+        self.started = time.monotonic()
+        self.done_at_start = len(records.handovers)
+        """The handovers the session held when this run began."""
+        self._earlier = earlier
+        """Wall-clock seconds of earlier runs of this session (pauses between runs left out)."""
+        self._ranges: dict[str, tuple[int, int]] = {}  # Protocol.comparison_range, per parameter
+
+    def elapsed(self) -> float:
+        return self._earlier + time.monotonic() - self.started
+
+    def progress(self) -> Progress:
+        done = len(self.records.handovers)
+        low, high = self.remaining()
+        elapsed = self.elapsed()
+        this_run = done - self.done_at_start
+        left = None
+        if this_run > 0:
+            pace = (time.monotonic() - self.started) / this_run
+            left = pace * (low + high) / 2
+        return Progress(done, done + low, done + high, elapsed, left)
+
+    def remaining(self) -> tuple[int, int]:
+        """The fewest and the most handovers still to run after the question being asked."""
+        p, records = self.protocol, self.records
+        if self.design.kind == "full":
+            ran = {
+                phase: sum(1 for row in records.handovers if row["phase"] == phase)
+                for phase in ("practice_before", "practice_after")
+            }
+            practice = max(p.practice_before - ran["practice_before"], 0) + max(
+                p.practice_after - ran["practice_after"], 0
+            )
+            low = high = practice
+            for name in p.order:
+                if any(row["parameter"] == name for row in records.tuned):
+                    continue
+                if name not in self._ranges:  # walks every answer path: once a session
+                    self._ranges[name] = p.comparison_range(name)
+                lo, hi = self._ranges[name]
+                made = len(effective_choices(records.choices, name))
+                asked = made + 1 if made or pair_shown(records, name) else made
+                low += 2 * max(lo - asked, 0)
+                high += 2 * max(hi - asked, 0)
+        else:
+            low = high = 0
+        trials = len(p.evaluation.trials)
+        answered = len({row["trial"] for row in records.evaluation})
+        in_flight = sum(
+            1
+            for row in records.handovers
+            if row["phase"] == "evaluation" and row["trial"] == str(answered + 1)
+        )
+        left = 2 * (trials - answered) - min(in_flight, 2)
+        return low + left, high + left

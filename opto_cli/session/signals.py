@@ -1,0 +1,114 @@
+"""The session's signal guard: SIGINT, SIGTERM and SIGHUP pause a running session cleanly.
+
+A signal must never cut a row in two, and once a session starts to pause or finish no later
+signal may undo the stop: the message printed after it must be true of the files.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+from collections.abc import Iterator
+from contextlib import contextmanager
+from types import FrameType
+from typing import Any
+
+import opto_cli
+
+
+class Interrupted(Exception):  # noqa: N818 - it is not an error
+    """SIGTERM or SIGHUP: pause the session cleanly, as Ctrl-C does."""
+
+
+class StopSignals:
+    """SIGINT, SIGTERM and SIGHUP while a session runs: the first one stops it, no later one
+    undoes the stop.
+
+    Armed (while the session's loop runs), the first signal raises KeyboardInterrupt (SIGINT)
+    or `Interrupted`, which pause the session; from then on, and from the moment the session
+    starts to pause or finish on its own, every further signal is only counted (`later`): the
+    pause row and `session.json` are written whole, and the message after them is true. A row
+    being written (`deferred`) is never cut in two: a signal then waits for the row. Before it is
+    armed (opening the session) a signal does what it did before the guard was installed.
+    Signals are left alone outside the main thread.
+    """
+
+    def __init__(self) -> None:
+        self.armed = False
+        self.stopping = False
+        self.later: list[str] = []
+        self._previous: dict[int, Any] = {}
+        self._depth = 0
+        self._pending: int | None = None
+
+    def hold(self) -> None:
+        """The session is ending (pause, finish, error): later signals are only counted."""
+        self.stopping = True
+
+    @contextmanager
+    def deferred(self) -> Iterator[None]:
+        """A signal that comes meanwhile takes effect once the block is done."""
+        self._depth += 1
+        try:
+            yield
+        finally:
+            self._depth -= 1
+        if not self._depth and self._pending is not None and not self.stopping:
+            signum, self._pending = self._pending, None
+            self._stop(signum)
+
+    def _handle(self, signum: int, frame: FrameType | None) -> None:
+        if self.stopping:
+            self.later.append(signal.Signals(signum).name)
+        elif not self.armed:
+            self._as_before(signum, frame)
+        elif self._depth:
+            self._pending = self._pending or signum
+        else:
+            self._stop(signum)
+
+    def _stop(self, signum: int) -> None:
+        self.stopping = True
+        if signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        raise Interrupted(signal.Signals(signum).name)
+
+    def _as_before(self, signum: int, frame: FrameType | None) -> None:
+        previous = self._previous.get(signum, signal.SIG_DFL)
+        if callable(previous):
+            previous(signum, frame)
+        elif previous != signal.SIG_IGN:  # the default: end the process as the signal does
+            signal.signal(signum, signal.SIG_DFL)
+            os.kill(os.getpid(), signum)
+
+    def __enter__(self) -> StopSignals:
+        for sig in STOP_SIGNALS:
+            with contextlib.suppress(ValueError):  # not in the main thread: leave signals alone
+                self._previous[sig] = signal.signal(sig, self._handle)
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        hold = self.stopping and opto_cli.HOLD_SIGNALS_AT_EXIT
+        for sig, old in self._previous.items():
+            signal.signal(sig, signal.SIG_IGN if hold else old)
+        self._previous.clear()
+
+
+STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+_guards: list[StopSignals] = []
+
+
+@contextmanager
+def stop_signals() -> Iterator[StopSignals]:
+    """The session's signal guard (`StopSignals`), installed once however deeply nested: the
+    CLI holds it over the session and the message after it, `run_session` over the session."""
+    if _guards:
+        yield _guards[-1]
+        return
+    with StopSignals() as guard:
+        _guards.append(guard)
+        try:
+            yield guard
+        finally:
+            _guards.remove(guard)
