@@ -17,7 +17,7 @@ from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from decimal import ROUND_HALF_UP, Decimal
 
-from opto_cli import oa
+from opto_cli import algorithm
 
 
 def _rounds_to(value: float, reported: str) -> bool:
@@ -147,11 +147,11 @@ def _span(values: Sequence[int]) -> str:
     return str(values[0]) if values[0] == values[-1] else f"{values[0]} to {values[-1]}"
 
 
-def oa_counts(spec: oa.Spec) -> tuple[int, ...]:
+def oa_counts(spec: algorithm.Spec) -> tuple[int, ...]:
     """Every number of comparisons some answer path of `spec` takes (bayes excepted: its
     count is fixed)."""
     counts: set[int] = set()
-    frontier = [oa.start(spec)]
+    frontier = [algorithm.start(spec)]
     while frontier:
         state = frontier.pop()
         if state.done:
@@ -160,5 +160,5 @@ def oa_counts(spec: oa.Spec) -> tuple[int, ...]:
         if state.comparisons > 40:  # Algorithm 1 readings can walk long: the counts so far do
             counts.add(state.comparisons)
             continue
-        frontier += [oa.choose(state, c) for c in (1, 2)]
+        frontier += [state.choose(c) for c in (1, 2)]
     return tuple(sorted(counts))

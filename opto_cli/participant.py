@@ -32,11 +32,11 @@ the paper reports:
   Algorithm 1 readings it meets the four-in-a-row stop rather than walking on through pairs
   nobody could tell apart; under `study-code` it keeps the midpoint once it has won. With
   `choice.no_preference = true` they say so instead: they answer `0` (no preference) for a
-  pair inside their threshold, and each OA reading applies its own rule for it (`opto_cli.oa`).
-  Absent, the switch is off: the paper's participants had no such answer, and
-  `protocols/handover.toml` replicates them. Lapses stay 1 or 2, the evaluation's answers too
-  (one who feels no difference there guesses), and so does `choose_many` (the stochastic
-  group: no threshold there).
+  pair inside their threshold, and each OA reading applies its own rule for it
+  (`opto_cli.algorithm`). Absent, the switch is off: the paper's participants had no such
+  answer, and `protocols/handover.toml` replicates them. Lapses stay 1 or 2, the evaluation's
+  answers too (one who feels no difference there guesses), and so does `choose_many` (the
+  stochastic group: no threshold there).
 - `recognition.<parameter>` (steps), recognition in the evaluation as its own, noisier task:
   naming one's own handover later is a judgement against a remembered ideal, not two handovers
   side by side (memory noise), so it takes its own noise; an indifferent person guesses.

@@ -15,7 +15,7 @@ from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from decimal import Decimal
 
-from opto_cli import oa
+from opto_cli import algorithm
 from opto_cli.decimals import fmt, parse
 from opto_cli.protocol import Protocol
 from opto_cli.undo import resolve_undo
@@ -71,7 +71,7 @@ class AskPair:
     option_1: Decimal
     option_2: Decimal
     shown: int
-    state: oa.State
+    state: algorithm.State
 
 
 @dataclass(frozen=True)
@@ -85,7 +85,7 @@ class AskOwn:
 @dataclass(frozen=True)
 class WriteTuned:
     parameter: str
-    state: oa.State
+    state: algorithm.State
 
 
 @dataclass(frozen=True)
@@ -139,15 +139,15 @@ def effective_choices(choices: Sequence[Row], parameter: str) -> list[int]:
     return [int(row["choice"]) for row in standing_rows(choices, parameter)]
 
 
-def tuning_state(protocol: Protocol, records: Records, parameter: str) -> oa.State:
+def tuning_state(protocol: Protocol, records: Records, parameter: str) -> algorithm.State:
     return _replay(protocol.spec(parameter), tuple(effective_choices(records.choices, parameter)))
 
 
 @functools.lru_cache(maxsize=1024)
-def _replay(spec: oa.Spec, choices: tuple[int, ...]) -> oa.State:
-    """`oa.replay`, remembered: a session asks for each parameter's state at every step, and
-    the OA is a pure function of the spec and the choices (its states are frozen)."""
-    return oa.replay(spec, choices)
+def _replay(spec: algorithm.Spec, choices: tuple[int, ...]) -> algorithm.State:
+    """`algorithm.replay`, remembered: a session asks for each parameter's state at every step,
+    and the OA is a pure function of the spec and the choices (its states are frozen)."""
+    return algorithm.replay(spec, choices)
 
 
 def tuned_values(protocol: Protocol, records: Records, design: Design) -> dict[str, Decimal]:
@@ -240,7 +240,7 @@ def _practice(
 
 
 def _tuning(
-    protocol: Protocol, records: Records, design: Design, name: str, state: oa.State
+    protocol: Protocol, records: Records, design: Design, name: str, state: algorithm.State
 ) -> Step:
     comparison = state.comparisons + 1
     o1, o2 = state.pair

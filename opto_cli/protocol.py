@@ -16,7 +16,8 @@ from decimal import Decimal
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Literal
 
-from opto_cli import oa, stochastic_settings
+from opto_cli import algorithm
+from opto_cli.algorithm import stochastic_settings
 from opto_cli.decimals import WHOLE_DIGITS, fmt, parse, parse_whole
 from opto_cli.errors import OptoError
 from opto_cli.limits import INFO_CHARS, PROTOCOL_BYTES, TOO_DEEP, UnreadableError, read_input
@@ -26,7 +27,7 @@ from opto_cli.robot.config import PersonTiming, RobotConfig
 from opto_cli.vocab import PARAMETERS, PARTICIPANT_ID
 
 if TYPE_CHECKING:
-    from opto_cli import stochastic as stochastic_mod
+    from opto_cli.algorithm import stochastic as stochastic_mod
     from opto_cli.robot.types import HandoverParams
 
 PARAMETER_NAMES = PARAMETERS
@@ -179,7 +180,7 @@ class Protocol:
     title: str
     parameters: Mapping[str, Parameter]
     order: tuple[str, ...]
-    reading: oa.Reading
+    reading: str
     same_choice_limit: int
     practice_before: int
     practice_after: int
@@ -198,10 +199,10 @@ class Protocol:
     info: tuple[InfoField, ...] = ()
     """`[info]`: the session information asked at the start (`DEFAULT_INFO` when absent)."""
 
-    def spec(self, name: str, reading: oa.Reading | None = None) -> oa.Spec:
+    def spec(self, name: str, reading: str | None = None) -> algorithm.Spec:
         """The OA spec of one parameter, under the protocol's reading unless one is given."""
         p = self.parameters[name]
-        return oa.Spec(
+        return algorithm.Spec(
             minimum=p.minimum,
             step=p.step,
             maximum=p.maximum,
@@ -213,7 +214,7 @@ class Protocol:
         self, seed: str, settings: stochastic_settings.Settings | None = None
     ) -> stochastic_mod.Spec:
         """The stochastic tuner of the group, starting at the practice values."""
-        from opto_cli import stochastic as stochastic_mod
+        from opto_cli.algorithm import stochastic as stochastic_mod
 
         s = settings or self.stochastic
         dims = tuple(
@@ -237,7 +238,7 @@ class Protocol:
     def practice_params(self) -> HandoverParams:
         return to_params(self.practice_values())
 
-    def comparison_range(self, name: str, reading: oa.Reading | None = None) -> tuple[int, int]:
+    def comparison_range(self, name: str, reading: str | None = None) -> tuple[int, int]:
         """Fewest and most comparisons for a participant who answers consistently.
 
         Walks the OA for an ideal at every grid value and halfway between neighbours.
@@ -245,7 +246,7 @@ class Protocol:
         spec = self.spec(name, reading)
         grid = self.parameters[name].grid()
         ideals = list(grid) + [(a + b) / 2 for a, b in itertools.pairwise(grid)]
-        counts = [oa.walk_ideal(spec, ideal).comparisons for ideal in ideals]
+        counts = [algorithm.walk_ideal(spec, ideal).comparisons for ideal in ideals]
         return min(counts), max(counts)
 
 
@@ -383,10 +384,12 @@ class _Reader:
         title = study.get("title", name)
         parameters = self.parameters(self.table(data, "parameters"))
         oa_table = self.table(data, "oa")
-        reading = self.get(oa_table, "reading", "oa.", str, f"one of {', '.join(oa.READINGS)}")
-        if reading not in oa.READINGS:
+        reading = self.get(
+            oa_table, "reading", "oa.", str, f"one of {', '.join(algorithm.READINGS)}"
+        )
+        if reading not in algorithm.READINGS:
             raise self.error(
-                "oa.reading", f"expected one of {', '.join(oa.READINGS)}, got {reading!r}"
+                "oa.reading", f"expected one of {', '.join(algorithm.READINGS)}, got {reading!r}"
             )
         limit = self.get(oa_table, "same_choice_limit", "oa.", int, "a whole number ≥ 2")
         if limit < 2:

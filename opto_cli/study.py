@@ -1,9 +1,9 @@
 """Algorithm studies and the noise calibration: the OA against simulated participants, no robot.
 
-Pure Python over the exact OA (`opto_cli.oa`, `opto_cli.stochastic`) and the simulated
-participant (`opto_cli.participant`): no handovers, no files, no clock. The questions are keyed
-as a session keys them (`tuning/<parameter>/<comparison>`, `evaluation/<trial>`) and the
-evaluation's trials are built as the session builds them, so a simulated participant answers
+Pure Python over the exact OA (`opto_cli.algorithm`, its `stochastic` reading included) and the
+simulated participant (`opto_cli.participant`): no handovers, no files, no clock. The questions
+are keyed as a session keys them (`tuning/<parameter>/<comparison>`, `evaluation/<trial>`) and
+the evaluation's trials are built as the session builds them, so a simulated participant answers
 here exactly as in `opto run --simulated` with the same seed (a failed handover aside, whose
 pair is shown again and answered the same).
 
@@ -27,14 +27,15 @@ from typing import Any, Literal
 
 import pandas as pd
 
-from opto_cli import oa, stochastic
+from opto_cli import algorithm
+from opto_cli.algorithm import stochastic
+from opto_cli.algorithm.stochastic_settings import Settings
 from opto_cli.engine import Pool, process_pool
 from opto_cli.errors import OptoError
 from opto_cli.participant import SimulatedParticipant, draw, seed_for
 from opto_cli.plan import Trial, evaluation_trials
 from opto_cli.population import Population
 from opto_cli.protocol import Parameter, Protocol
-from opto_cli.stochastic_settings import Settings
 
 STOCHASTIC = "stochastic"
 """The study's name for: the `[oa.stochastic]` group tuned together, the rest sequentially."""
@@ -51,7 +52,7 @@ PopulationKind = Literal["protocol", "uniform"]
 
 def study_readings() -> tuple[str, ...]:
     """Every reading the algorithm study can run: the OA's single-parameter ones and stochastic."""
-    return (*oa.READINGS, STOCHASTIC)
+    return (*algorithm.READINGS, *algorithm.GROUP_READINGS)
 
 
 def check_readings(readings: Sequence[str]) -> tuple[str, ...]:
@@ -68,13 +69,15 @@ def check_readings(readings: Sequence[str]) -> tuple[str, ...]:
 # --- one person -------------------------------------------------------------------------------
 
 
-def tune(protocol: Protocol, person: SimulatedParticipant, name: str, reading: str) -> oa.State:
+def tune(
+    protocol: Protocol, person: SimulatedParticipant, name: str, reading: str
+) -> algorithm.State:
     """One parameter tuned by the OA under `reading`, the person answering every pair."""
-    state = oa.start(protocol.spec(name, reading))  # type: ignore[arg-type]
+    state = algorithm.start(protocol.spec(name, reading))
     while not state.done:
         o1, o2 = state.pair
         key = f"tuning/{name}/{state.comparisons + 1}"
-        state = oa.choose(state, person.choose(name, o1, o2, key))
+        state = state.choose(person.choose(name, o1, o2, key))
     return state
 
 
@@ -87,7 +90,7 @@ def tune_group(
     while not state.done:
         ref, new = state.pair
         key = f"tuning/{settings.label}/{state.comparisons + 1}"
-        state = stochastic.choose(state, person.choose_many(ref, new, key))
+        state = state.choose(person.choose_many(ref, new, key))
     return state
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
-from opto_cli import oa
+from opto_cli import algorithm
 from opto_cli.decimals import fmt, parse
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol
@@ -14,8 +14,8 @@ from opto_cli.protocol import Protocol
 @dataclass(frozen=True)
 class Trace:
     parameter: str
-    reading: oa.Reading
-    state: oa.State
+    reading: str
+    state: algorithm.State
 
     def to_json(self) -> dict[str, Any]:
         return {
@@ -56,9 +56,9 @@ def trace(
             f"unknown parameter {parameter!r}",
             hint=f"The protocol's parameters are: {', '.join(protocol.parameters)}.",
         )
-    if reading is not None and reading not in oa.READINGS:
+    if reading is not None and reading not in algorithm.READINGS:
         raise OptoError(
-            f"unknown reading {reading!r}", hint=f"Use one of: {', '.join(oa.READINGS)}."
+            f"unknown reading {reading!r}", hint=f"Use one of: {', '.join(algorithm.READINGS)}."
         )
     if (choices is None) == (ideal is None):
         raise OptoError(
@@ -71,10 +71,10 @@ def trace(
             target = parse(ideal)
         except ValueError as exc:
             raise OptoError(f"--ideal: {exc}") from None
-        return Trace(parameter, spec.reading, oa.walk_ideal(spec, target))
+        return Trace(parameter, spec.reading, algorithm.walk_ideal(spec, target))
     assert choices is not None
     sequence = parse_choices(choices)
-    state = oa.start(spec)
+    state = algorithm.start(spec)
     for i, choice in enumerate(sequence, start=1):
         if state.done:
             raise OptoError(
@@ -82,10 +82,10 @@ def trace(
                 f"({state.stop_reason}), but {len(sequence)} were given",
                 hint=f"Drop the last {len(sequence) - i + 1}.",
             )
-        state = oa.choose(state, choice)
+        state = state.choose(choice)
     if not state.done:
         o1, o2 = state.pair
-        more = oa.fewest_to_finish(state)
+        more = algorithm.fewest_to_finish(state)
         raise OptoError(
             f"too few choices: after {len(sequence)} the walk goes on with {fmt(o1)} vs "
             f"{fmt(o2)}; it needs at least {more} more",

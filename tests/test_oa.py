@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from opto_cli import oa
+from opto_cli import algorithm
 
 TABLE_I = {
     "v_max": ("0.1", "0.1", "0.8"),
@@ -21,12 +21,12 @@ TABLE_I = {
 }
 
 
-def spec(name: str, reading: oa.Reading) -> oa.Spec:
+def spec(name: str, reading: str) -> algorithm.Spec:
     lo, step, hi = TABLE_I[name]
-    return oa.Spec(D(lo), D(step), D(hi), reading)
+    return algorithm.Spec(D(lo), D(step), D(hi), reading)
 
 
-def pairs(state: oa.State) -> list[tuple[str, str, int]]:
+def pairs(state: algorithm.State) -> list[tuple[str, str, int]]:
     return [(str(c.option_1), str(c.option_2), c.choice) for c in state.history]
 
 
@@ -178,7 +178,7 @@ HAND_TRACES = [
 
 @pytest.mark.parametrize(("name", "reading", "ideal", "expected", "result", "reason"), HAND_TRACES)
 def test_hand_worked_traces(name, reading, ideal, expected, result, reason) -> None:
-    state = oa.walk_ideal(spec(name, reading), D(ideal))
+    state = algorithm.walk_ideal(spec(name, reading), D(ideal))
     assert [(D(a), D(b), c) for a, b, c in pairs(state)] == [
         (D(a), D(b), c) for a, b, c in expected
     ]
@@ -189,20 +189,20 @@ def test_hand_worked_traces(name, reading, ideal, expected, result, reason) -> N
 
 def test_first_pair_is_min_against_max() -> None:
     for name in TABLE_I:
-        for reading in oa.READINGS:
+        for reading in algorithm.READINGS:
             s = spec(name, reading)
-            assert oa.start(s).pair == (s.minimum, s.maximum)
+            assert algorithm.start(s).pair == (s.minimum, s.maximum)
 
 
 def test_same_choice_limit_comes_from_the_spec() -> None:
-    s = oa.Spec(D("13"), D("2"), D("23"), "inclusive", same_choice_limit=3)
-    assert oa.walk_ideal(s, D("13")).comparisons == 3
+    s = algorithm.Spec(D("13"), D("2"), D("23"), "inclusive", same_choice_limit=3)
+    assert algorithm.walk_ideal(s, D("13")).comparisons == 3
 
 
 def test_choices_other_than_0_1_and_2_are_refused() -> None:
     for bad in (3, -1, True):
         with pytest.raises(ValueError, match="1, 2 or 0"):
-            oa.choose(oa.start(spec("x", "inclusive")), bad)
+            algorithm.start(spec("x", "inclusive")).choose(bad)
 
 
 # -- no preference (0) ------------------------------------------------------------------------
@@ -211,43 +211,43 @@ def test_choices_other_than_0_1_and_2_are_refused() -> None:
 @pytest.mark.parametrize("reading", ["printed", "inclusive", "study-code", "study-code-float"])
 def test_no_preference_on_the_first_pair_keeps_the_minimum(reading) -> None:
     s = spec("v_max", reading)
-    state = oa.choose(oa.start(s), 0)
-    assert state.pair == oa.choose(oa.start(s), 1).pair == (D("0.1"), D("0.45"))
+    state = algorithm.start(s).choose(0)
+    assert state.pair == algorithm.start(s).choose(1).pair == (D("0.1"), D("0.45"))
     assert state.history[0].choice == 0
     assert state.history[0].chosen is None  # neither was chosen
 
 
 def test_no_preference_moves_the_bounds_as_a_1_but_ends_the_same_choice_run() -> None:
     s = spec("v_max", "inclusive")
-    four = oa.replay(s, [1, 1, 1, 1])  # 0.1 wins four in a row: the same-choice stop
+    four = algorithm.replay(s, [1, 1, 1, 1])  # 0.1 wins four in a row: the same-choice stop
     assert four.stop_reason == "same_choice" and four.result == D("0.1")
-    kept = oa.replay(s, [1, 1, 1, 0])  # the 4th kept, not chosen: the walk goes on
+    kept = algorithm.replay(s, [1, 1, 1, 0])  # the 4th kept, not chosen: the walk goes on
     assert pairs(kept)[-1] == ("0.1", "0.3", 0)
     assert not kept.done and kept.pair == (D("0.1"), D("0.4"))  # L stayed, the bound moved
     assert kept.low == four.low and kept.high == four.high
     assert kept.streak == 0
-    again = oa.replay(s, [1, 1, 1, 0, 1, 1, 1])  # the run starts again at 1
+    again = algorithm.replay(s, [1, 1, 1, 0, 1, 1, 1])  # the run starts again at 1
     assert not again.done and again.streak == 3
-    assert oa.choose(again, 1).stop_reason == "same_choice"
+    assert again.choose(1).stop_reason == "same_choice"
 
 
 def test_a_walk_of_no_preference_converges_on_the_minimum() -> None:
     """Every answer 0: the incumbent (the minimum) stays and H closes in to it, step by step."""
     for reading in ("printed", "inclusive", "study-code", "study-code-float"):
         s = spec("v_max", reading)
-        state = oa.start(s)
+        state = algorithm.start(s)
         while not state.done:
-            state = oa.choose(state, 0)
+            state = state.choose(0)
         assert state.stop_reason == "converged", reading
         assert state.result == D("0.1"), reading
-        assert oa.replay(s, state.choices) == state
+        assert algorithm.replay(s, state.choices) == state
 
 
 def test_study_code_no_preference_keeps_the_midpoint_and_ends_its_run() -> None:
     s = spec("v_max", "study-code")
-    won = oa.replay(s, [1, 2, 1])  # the midpoint won as option 2, then as option 1
+    won = algorithm.replay(s, [1, 2, 1])  # the midpoint won as option 2, then as option 1
     assert won.midpoint_run == 1 and won.midpoint_wins == 2
-    kept = oa.replay(s, [1, 2, 0])  # kept as option 1: a midpoint win for the boundaries
+    kept = algorithm.replay(s, [1, 2, 0])  # kept as option 1: a midpoint win for the boundaries
     assert pairs(kept)[-1] == ("0.45", "0.7", 0)
     assert kept.pair == won.pair == (D("0.45"), D("0.3"))  # the low boundary closed in by 2
     assert kept.midpoint_wins == 2 and kept.midpoint_run == 0
@@ -255,50 +255,54 @@ def test_study_code_no_preference_keeps_the_midpoint_and_ends_its_run() -> None:
 
 def test_no_preference_replays_and_undoes_like_any_choice() -> None:
     s = spec("x", "study-code-float")
-    state = oa.replay(s, [2, 0, 1])
+    state = algorithm.replay(s, [2, 0, 1])
     assert state.choices == (2, 0, 1)
-    assert oa.undo(state) == oa.replay(s, [2, 0])
-    assert oa.fewest_to_finish(oa.replay(s, [0])) == oa.fewest_to_finish(oa.replay(s, [1]))
+    assert algorithm.undo(state) == algorithm.replay(s, [2, 0])
+    assert algorithm.fewest_to_finish(algorithm.replay(s, [0])) == algorithm.fewest_to_finish(
+        algorithm.replay(s, [1])
+    )
 
 
 def test_a_done_tuner_takes_no_more_choices() -> None:
-    state = oa.walk_ideal(spec("z", "printed"), D("0.35"))
+    state = algorithm.walk_ideal(spec("z", "printed"), D("0.35"))
     with pytest.raises(ValueError):
-        oa.choose(state, 1)
+        state.choose(1)
     with pytest.raises(ValueError):
-        oa.replay(state.spec, [*state.choices, 1])
+        algorithm.replay(state.spec, [*state.choices, 1])
 
 
 def test_undo_returns_the_previous_pair() -> None:
     s = spec("v_max", "inclusive")
-    state = oa.replay(s, [1, 2, 1])
-    back = oa.undo(state)
-    assert back == oa.replay(s, [1, 2])
+    state = algorithm.replay(s, [1, 2, 1])
+    back = algorithm.undo(state)
+    assert back == algorithm.replay(s, [1, 2])
     assert back.pair == (D("0.45"), D("0.2"))
-    assert oa.undo(oa.start(s)) == oa.start(s)
+    assert algorithm.undo(algorithm.start(s)) == algorithm.start(s)
 
 
 def test_fewest_to_finish() -> None:
     s = spec("v_max", "inclusive")
-    assert oa.fewest_to_finish(oa.walk_ideal(s, D("0.2"))) == 0
-    assert oa.fewest_to_finish(oa.start(s)) == 3  # 1, 1 gives (0.1, 0.2): one step apart, shown
-    assert oa.fewest_to_finish(oa.start(spec("z", "printed"))) == 2
+    assert algorithm.fewest_to_finish(algorithm.walk_ideal(s, D("0.2"))) == 0
+    assert (
+        algorithm.fewest_to_finish(algorithm.start(s)) == 3
+    )  # 1, 1 gives (0.1, 0.2): one step apart, shown
+    assert algorithm.fewest_to_finish(algorithm.start(spec("z", "printed"))) == 2
 
 
-def all_walks(s: oa.Spec, answers: tuple[int, ...] = (1, 2)) -> list[oa.State]:
-    done, stack = [], [oa.start(s)]
+def all_walks(s: algorithm.Spec, answers: tuple[int, ...] = (1, 2)) -> list[algorithm.State]:
+    done, stack = [], [algorithm.start(s)]
     while stack:
         state = stack.pop()
         if state.done:
             done.append(state)
             continue
         assert state.comparisons <= s.max_comparisons
-        stack += [oa.choose(state, a) for a in answers]
+        stack += [state.choose(a) for a in answers]
     return done
 
 
 @pytest.mark.parametrize("answers", [(1, 2), (0, 2)], ids=["1-2", "0-2"])
-@pytest.mark.parametrize("reading", oa.READINGS)
+@pytest.mark.parametrize("reading", algorithm.READINGS)
 @pytest.mark.parametrize("name", list(TABLE_I))
 def test_every_choice_sequence_ends_in_range_on_a_shown_value(name, reading, answers) -> None:
     """Every sequence of 1 and 2, and of 0 and 2 (no preference in place of every 1: the
@@ -312,24 +316,24 @@ def test_every_choice_sequence_ends_in_range_on_a_shown_value(name, reading, ans
         assert all(s.minimum <= v <= s.maximum for v in shown)
         assert state.result in shown
         assert state.stop_reason in ("converged", "same_choice")
-        assert oa.replay(s, state.choices) == state
+        assert algorithm.replay(s, state.choices) == state
 
 
 @st.composite
-def specs(draw: st.DrawFn) -> oa.Spec:
+def specs(draw: st.DrawFn) -> algorithm.Spec:
     step = D(draw(st.sampled_from(["0.025", "0.075", "0.1", "1", "2", "5"])))
     steps = draw(st.integers(min_value=2, max_value=12))
     extra = D(draw(st.sampled_from(["0", "0.3", "0.5"]))) * step
     lo = D(draw(st.integers(min_value=-20, max_value=20))) * step
-    reading = draw(st.sampled_from(oa.READINGS))
+    reading = draw(st.sampled_from(algorithm.READINGS))
     limit = draw(st.integers(min_value=2, max_value=6))
-    return oa.Spec(lo, step, lo + steps * step + extra, reading, limit)
+    return algorithm.Spec(lo, step, lo + steps * step + extra, reading, limit)
 
 
 @settings(max_examples=300, deadline=None)
 @given(specs(), st.lists(st.sampled_from([0, 1, 2]), min_size=200, max_size=200))
-def test_random_walks_terminate_in_range_and_replay(s: oa.Spec, choices: list[int]) -> None:
-    state = oa.start(s)
+def test_random_walks_terminate_in_range_and_replay(s: algorithm.Spec, choices: list[int]) -> None:
+    state = algorithm.start(s)
     used = []
     for choice in choices:
         if state.done:
@@ -337,18 +341,18 @@ def test_random_walks_terminate_in_range_and_replay(s: oa.Spec, choices: list[in
         o1, o2 = state.pair
         assert s.minimum <= o1 <= s.maximum
         assert s.minimum <= o2 <= s.maximum
-        state = oa.choose(state, choice)
+        state = state.choose(choice)
         used.append(choice)
     assert state.done, "200 choices always end a walk on these ranges"
     assert state.comparisons <= s.max_comparisons
     assert state.result in {v for c in state.history for v in (c.option_1, c.option_2)}
-    assert oa.replay(s, used) == state
+    assert algorithm.replay(s, used) == state
 
 
 def test_spec_rejects_nonsense() -> None:
     with pytest.raises(ValueError):
-        oa.Spec(D(1), D("0.1"), D(1))
+        algorithm.Spec(D(1), D("0.1"), D(1))
     with pytest.raises(ValueError):
-        oa.Spec(D(0), D(0), D(1))
+        algorithm.Spec(D(0), D(0), D(1))
     with pytest.raises(ValueError):
-        oa.Spec(D(0), D("0.1"), D(1), "bogus")  # type: ignore[arg-type]
+        algorithm.Spec(D(0), D("0.1"), D(1), "bogus")

@@ -11,7 +11,8 @@ from decimal import Decimal as D
 
 import pytest
 
-from opto_cli import oa
+from opto_cli import algorithm
+from opto_cli.algorithm import registry, study_code
 from tests.test_oa import TABLE_I, all_walks, spec
 
 
@@ -105,8 +106,8 @@ def test_every_answer_path_matches_the_study_code(name: str) -> None:
 
 
 def test_x_answered_1_four_times_stops_on_the_float_gap() -> None:
-    floats = oa.replay(spec("x", "study-code-float"), [1, 1, 1, 1])
-    exact = oa.replay(spec("x", "study-code"), [1, 1, 1, 1])
+    floats = algorithm.replay(spec("x", "study-code-float"), [1, 1, 1, 1])
+    exact = algorithm.replay(spec("x", "study-code"), [1, 1, 1, 1])
     assert floats.done and floats.result == D("0.8") and floats.comparisons == 4
     assert [str(c.option_2) for c in floats.history] == ["1.0", "0.9", "0.875", "0.850"]
     assert not exact.done and exact.pair == (D("0.8"), D("0.825"))
@@ -115,7 +116,7 @@ def test_x_answered_1_four_times_stops_on_the_float_gap() -> None:
 def test_counts_per_parameter_differ_from_exact_only_on_x_and_z() -> None:
     counts = {}
     for name in TABLE_I:
-        for reading in oa.STUDY_CODE_READINGS:
+        for reading in (r for r, m in registry.MODULES.items() if m == study_code.__name__):
             counts[name, reading] = Counter(st.comparisons for st in all_walks(spec(name, reading)))
     for name in ("v_max", "y", "f_min"):
         assert counts[name, "study-code-float"] == counts[name, "study-code"]
@@ -128,5 +129,5 @@ def test_counts_per_parameter_differ_from_exact_only_on_x_and_z() -> None:
 def test_the_float_reading_replays_and_undoes() -> None:
     s = spec("z", "study-code-float")
     for choices in itertools.product((1, 2), repeat=3):
-        state = oa.replay(s, choices)
-        assert oa.undo(state) == oa.replay(s, choices[:-1])
+        state = algorithm.replay(s, choices)
+        assert algorithm.undo(state) == algorithm.replay(s, choices[:-1])

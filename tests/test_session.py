@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from opto_cli import oa, participant, storage
+from opto_cli import algorithm, participant, storage
 from opto_cli.answers import FileAnswers, SimulatedAnswers
 from opto_cli.decimals import parse
 from opto_cli.errors import OptoError
@@ -58,7 +58,7 @@ def consistent_answers(protocol: Protocol, ideal: dict[str, str]) -> list[str]:
     """The file a participant with these ideals would produce (then 5 evaluation answers)."""
     lines = []
     for name in protocol.order:
-        state = oa.walk_ideal(protocol.spec(name), parse(ideal[name]))
+        state = algorithm.walk_ideal(protocol.spec(name), parse(ideal[name]))
         lines += [str(c) for c in state.choices]
     return lines + ["1", "2", "1", "2", "1"]
 
@@ -84,7 +84,7 @@ def test_a_simulated_session_runs_the_whole_protocol(protocol: Protocol, data_di
     total = 0
     for r in tuned:
         effective = effective_choices(choices, r["parameter"])
-        state = oa.replay(protocol.spec(r["parameter"]), effective)
+        state = algorithm.replay(protocol.spec(r["parameter"]), effective)
         assert state.done and parse(r["value"]) == state.result
         assert int(r["comparisons"]) == len(effective) == state.comparisons
         total += len(effective)
@@ -112,7 +112,7 @@ def test_scripted_answers_reach_the_ideal(protocol: Protocol, data_dir: Path) ->
     assert outcome.status == "complete"
     tuned = {r["parameter"]: parse(r["value"]) for r in rows(outcome.info.path, "tuned.csv")}
     for name in protocol.order:
-        assert tuned[name] == oa.walk_ideal(protocol.spec(name), parse(IDEAL[name])).result
+        assert tuned[name] == algorithm.walk_ideal(protocol.spec(name), parse(IDEAL[name])).result
     evaluation = rows(outcome.info.path, "evaluation.csv")
     assert [r["answer"] for r in evaluation] == ["1", "2", "1", "2", "1"]
     assert all(r["correct"] == str(r["answer"] == r["tuned_slot"]).lower() for r in evaluation)
@@ -137,7 +137,9 @@ def test_undo_asks_the_pair_again_and_is_logged(protocol: Protocol, data_dir: Pa
     v_max = [r for r in rows(outcome.info.path, "handovers.csv") if r["parameter"] == "v_max"]
     assert sum(1 for r in v_max if r["comparison"] == "1") == 2
     tuned = {r["parameter"]: parse(r["value"]) for r in rows(outcome.info.path, "tuned.csv")}
-    assert tuned["v_max"] == oa.walk_ideal(protocol.spec("v_max"), parse(IDEAL["v_max"])).result
+    assert (
+        tuned["v_max"] == algorithm.walk_ideal(protocol.spec("v_max"), parse(IDEAL["v_max"])).result
+    )
 
 
 def test_after_an_undo_the_next_pair_is_shown_whole(protocol: Protocol, data_dir: Path) -> None:
@@ -229,9 +231,9 @@ def no_preference_answers(protocol: Protocol) -> list[str]:
     """A participant who never feels a difference: 0 at every pair, then the evaluation."""
     lines = []
     for name in protocol.order:
-        state = oa.start(protocol.spec(name))
+        state = algorithm.start(protocol.spec(name))
         while not state.done:
-            state = oa.choose(state, 0)
+            state = state.choose(0)
             lines.append("0")
     return lines + ["1", "2", "1", "2", "1"]
 
@@ -247,7 +249,7 @@ def test_no_preference_is_recorded_as_its_own_answer(protocol: Protocol, data_di
     tuned = {r["parameter"]: r for r in rows(path, "tuned.csv")}
     for name in protocol.order:  # the incumbent kept every time: the minimum
         assert parse(tuned[name]["value"]) == protocol.parameters[name].minimum
-        state = oa.replay(protocol.spec(name), effective_choices(choices, name))
+        state = algorithm.replay(protocol.spec(name), effective_choices(choices, name))
         assert tuned[name]["comparisons"] == str(state.comparisons)
         assert tuned[name]["stop_reason"] == state.stop_reason == "converged"
 
@@ -271,9 +273,9 @@ def test_no_preference_undone_resumed_and_repeated(
     # of the file answers 0 to the end of every walk
     rest = []
     for name in protocol.order:
-        state = oa.replay(protocol.spec(name), effective_choices(choices, name))
+        state = algorithm.replay(protocol.spec(name), effective_choices(choices, name))
         while not state.done:
-            state = oa.choose(state, 0)
+            state = state.choose(0)
             rest.append("0")
     rest = rest[1:]  # the 0 after the p is in the file already
     lines = [*mixed, *rest, "1", "2", "1", "2", "1"]

@@ -9,9 +9,9 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from opto_cli import stochastic as S  # noqa: N812
+from opto_cli.algorithm import stochastic as S  # noqa: N812
+from opto_cli.algorithm.stochastic_settings import DEFAULT_MAX_REJECTIONS, Settings
 from opto_cli.protocol import ProtocolError, load_protocol
-from opto_cli.stochastic_settings import DEFAULT_MAX_REJECTIONS, Settings
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -54,7 +54,7 @@ def test_any_answers_stay_in_range_and_stop_within_the_limit(
                 d.minimum,
                 d.maximum,
             )
-        state = S.choose(state, choice)
+        state = state.choose(choice)
         used.append(choice)
     assert state.done
     assert state.comparisons <= limit
@@ -87,7 +87,7 @@ def test_no_preference_keeps_the_reference_and_ends_the_run_of_rejections(protoc
     only_zeros = S.replay(spec(protocol, max_comparisons=6, max_rejections=3), [0] * 6)
     assert only_zeros.stop_reason == "limit"  # a walk of 0s runs to the limit
     with pytest.raises(ValueError, match="1, 2 or 0"):
-        S.choose(S.start(s), 3)
+        S.start(s).choose(3)
 
 
 def test_starts_at_the_practice_values(protocol) -> None:

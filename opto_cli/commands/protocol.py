@@ -13,7 +13,7 @@ from typing import Annotated, Any, ClassVar
 
 import typer
 
-from opto_cli import oa
+from opto_cli import algorithm
 from opto_cli.cli import LazyFamily
 from opto_cli.commands import boxes
 from opto_cli.commands.common import ProtocolOption, user_errors, visible
@@ -85,7 +85,9 @@ def trace_command(
     protocol_file: ProtocolOption = None,
     reading: Annotated[
         str | None,
-        typer.Option(help=f"OA reading: {', '.join(oa.READINGS)} (default: the protocol's)."),
+        typer.Option(
+            help=f"OA reading: {', '.join(algorithm.READINGS)} (default: the protocol's)."
+        ),
     ] = None,
     choices: Annotated[
         str | None,

@@ -20,7 +20,8 @@ from rich.console import Group
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 from rich.table import Table
 
-from opto_cli import cohort, oa, outfolder
+from opto_cli import cohort, outfolder
+from opto_cli.algorithm import READINGS
 from opto_cli.commands.common import (
     ProtocolOption,
     as_text,
@@ -49,7 +50,7 @@ STUDY_PARTICIPANTS = 2000
 CALIBRATION_PARTICIPANTS = 10000
 JOINT_PARTICIPANTS = 1000
 
-STUDY_READINGS = (*oa.READINGS, "stochastic")
+STUDY_READINGS = (*READINGS, "stochastic")
 """`study.study_readings()`, spelled out here so that --help needs no pandas (a test keeps the
 two the same)."""
 

@@ -1,9 +1,9 @@
 """Synthetic sessions for tests, the benchmark and the docs: the study's tables, no physics.
 
 Test support (`opto_cli.testing`), not used by any command. Each participant is a seeded
-`opto_cli.participant.SimulatedParticipant`; the OA is the real one (`opto_cli.oa`), so choices,
-undo rows, tuned values and evaluation answers follow the protocol. Handover timelines come
-from a simple kinematic sketch (pick, move, a reach at v_max, wait for the pull, release,
+`opto_cli.participant.SimulatedParticipant`; the OA is the real one (`opto_cli.algorithm`), so
+choices, undo rows, tuned values and evaluation answers follow the protocol. Handover timelines
+come from a simple kinematic sketch (pick, move, a reach at v_max, wait for the pull, release,
 retract; the person reacts later the further the handover is from their ideal), not from the
 simulator: these files exercise the analysis, they are not results.
 
@@ -23,7 +23,7 @@ from decimal import Decimal
 from pathlib import Path
 from typing import Any
 
-from opto_cli import __version__, oa
+from opto_cli import __version__, algorithm
 from opto_cli import participant as participant_mod
 from opto_cli.decimals import fmt
 from opto_cli.protocol import Protocol
@@ -292,7 +292,7 @@ def write_participant(
         run.handover(values, "practice_before", trial=n)
     if last >= 1:
         for name in protocol.order:
-            state = oa.start(protocol.spec(name))
+            state = algorithm.start(protocol.spec(name))
             first_handover = len(run.handovers)
             while not state.done:
                 o1, o2 = state.pair
@@ -329,7 +329,7 @@ def write_participant(
                         "answered_at": run.wait(rng.uniform(2.0, 7.0)),
                     }
                 )
-                state = oa.choose(state, choice)
+                state = state.choose(choice)
             values = {**values, name: state.result}
             tuned_rows.append(
                 {

@@ -1,5 +1,5 @@
 """The protocol's `[oa.stochastic]` table: the group the stochastic reading tunes together and
-when it stops (`opto_cli.stochastic` is the tuner).
+when it stops (`opto_cli.algorithm.stochastic` is the tuner).
 
 Apart from the tuner so that loading a protocol, which validates this table, does not build the
 tuner's classes.

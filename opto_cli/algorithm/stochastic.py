@@ -14,15 +14,16 @@ parameters (for instance x, y and z):
    again.
 3. The participant compares the reference (option 1) with the new option (option 2); the one
    chosen becomes the reference. No preference (`0`) keeps the reference, as the study's
-   readings keep their incumbent (`opto_cli.oa`), but it is not a rejection: it ends the run
-   of rejections the stop below counts (the next rejection starts a new run at 1). A walk of
+   readings keep their incumbent (`opto_cli.algorithm`), but it is not a rejection: it ends the
+   run of rejections the stop below counts (the next rejection starts a new run at 1). A walk of
    `0`s therefore runs to `max_comparisons`.
 4. It stops after `max_comparisons` comparisons ("limit") or after the reference has won
    `max_rejections` comparisons in a row ("rejections"); the result is the reference.
 
-Like `opto_cli.oa`, a tuner is a pure fold over the choices: each proposal is drawn from a
-`random.Random` seeded with the tuner's seed and the comparison number, so `replay(spec,
-choices)` rebuilds any state exactly. Values are `Decimal`s; there are no floats in the state.
+Like every reading (`opto_cli.algorithm.tuner`), a tuner is a pure fold over the choices: each
+proposal is drawn from a `random.Random` seeded with the tuner's seed and the comparison number,
+so `replay(spec, choices)` rebuilds any state exactly. Values are `Decimal`s; there are no floats
+in the state.
 """
 
 from __future__ import annotations
@@ -30,18 +31,18 @@ from __future__ import annotations
 import math
 import random
 from collections.abc import Iterable, Mapping, Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from decimal import Decimal
 from typing import Literal
 
-from opto_cli.stochastic_settings import (
+from opto_cli.algorithm.stochastic_settings import (
     DEFAULT_MAX_COMPARISONS,
     DEFAULT_MAX_REJECTIONS,
     DEFAULT_SCALE,
 )
+from opto_cli.algorithm.tuner import Choice, as_choice, fold
 
 StopReason = Literal["limit", "rejections"]
-Choice = Literal[0, 1, 2]
 
 _REDRAWS = 64
 
@@ -103,7 +104,7 @@ class Comparison:
 
 @dataclass(frozen=True)
 class State:
-    """Where a stochastic tuner stands. Build with `start`, advance with `choose`."""
+    """Where a stochastic tuner stands. Build with `start`, advance with `choose`; never mutate."""
 
     spec: Spec
     reference: tuple[Decimal, ...]
@@ -140,6 +141,24 @@ class State:
     def choices(self) -> tuple[Choice, ...]:
         return tuple(c.choice for c in self.history)
 
+    def choose(self, choice: int) -> State:
+        """The state after `choice`: 1 keeps the reference, 2 takes the new option, 0 (no
+        preference) keeps the reference and ends the run of rejections."""
+        if self.stop_reason is not None:
+            raise ValueError("the tuner is done: no further choice is taken")
+        c = as_choice(choice)
+        spec = self.spec
+        history = (*self.history, Comparison(self.reference, self.candidate, c))
+        reference = self.candidate if c == 2 else self.reference
+        rejections = self.rejections + 1 if c == 1 else 0
+        stop: StopReason | None = None
+        if rejections >= spec.max_rejections:
+            stop = "rejections"
+        elif len(history) >= spec.max_comparisons:
+            stop = "limit"
+        candidate = reference if stop else propose(spec, reference, len(history))
+        return State(spec, reference, candidate, history, rejections, stop)
+
 
 def start(spec: Spec) -> State:
     """The reference at the start values against the first random move."""
@@ -147,42 +166,9 @@ def start(spec: Spec) -> State:
     return State(spec=spec, reference=reference, candidate=propose(spec, reference, 0))
 
 
-def choose(state: State, choice: int) -> State:
-    """The state after `choice`: 1 keeps the reference, 2 takes the new option, 0 (no
-    preference) keeps the reference and ends the run of rejections."""
-    if state.done:
-        raise ValueError("the tuner is done: no further choice is taken")
-    if choice not in (0, 1, 2) or isinstance(choice, bool):
-        raise ValueError(f"a choice is 1, 2 or 0 (no preference), not {choice!r}")
-    c: Choice = 0 if choice == 0 else 1 if choice == 1 else 2
-    spec = state.spec
-    history = (*state.history, Comparison(state.reference, state.candidate, c))
-    reference = state.candidate if c == 2 else state.reference
-    rejections = state.rejections + 1 if c == 1 else 0
-    stop: StopReason | None = None
-    if rejections >= spec.max_rejections:
-        stop = "rejections"
-    elif len(history) >= spec.max_comparisons:
-        stop = "limit"
-    candidate = reference if stop else propose(spec, reference, len(history))
-    return replace(
-        state,
-        reference=reference,
-        candidate=candidate,
-        history=history,
-        rejections=rejections,
-        stop_reason=stop,
-    )
-
-
 def replay(spec: Spec, choices: Iterable[int]) -> State:
     """Rebuild the state after `choices`, exactly as the live run reached it."""
-    state = start(spec)
-    for i, choice in enumerate(choices):
-        if state.done:
-            raise ValueError(f"choice {i + 1} comes after the tuner stopped")
-        state = choose(state, choice)
-    return state
+    return fold(start(spec), choices)
 
 
 def propose(spec: Spec, reference: Sequence[Decimal], comparison: int) -> tuple[Decimal, ...]:
@@ -226,7 +212,7 @@ def walk_ideal(spec: Spec, ideal: Mapping[str, Decimal]) -> State:
         ref, new = state.pair
         d_ref = _distance(spec, ref, ideal)
         d_new = _distance(spec, new, ideal)
-        state = choose(state, 1 if d_ref <= d_new else 2)
+        state = state.choose(1 if d_ref <= d_new else 2)
     return state
 
 
