@@ -12,7 +12,7 @@ from decimal import Decimal as D
 import pytest
 
 from opto_cli import algorithm
-from opto_cli.algorithm import registry, study_code
+from opto_cli.algorithm import study_code
 from tests.test_oa import TABLE_I, all_walks, spec
 
 
@@ -116,7 +116,7 @@ def test_x_answered_1_four_times_stops_on_the_float_gap() -> None:
 def test_counts_per_parameter_differ_from_exact_only_on_x_and_z() -> None:
     counts = {}
     for name in TABLE_I:
-        for reading in (r for r, m in registry.MODULES.items() if m == study_code.__name__):
+        for reading in study_code.READINGS:
             counts[name, reading] = Counter(st.comparisons for st in all_walks(spec(name, reading)))
     for name in ("v_max", "y", "f_min"):
         assert counts[name, "study-code-float"] == counts[name, "study-code"]

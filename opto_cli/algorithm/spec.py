@@ -1,19 +1,17 @@
 """The readings that tune one parameter: the spec they start from, the comparison they record,
 the state they share, and the walks over any of them.
 
-`start(spec)` hands the spec to the module its reading names (`registry.MODULES`), imported on
-first use; that module's `check(spec)` refuses a range the reading cannot take, so a `Spec` that
-exists can be started.
+`start(spec)` hands the spec to the module its reading names (`registry.PARAMETER`), imported
+on first use; that module's `check(spec)` refuses a range the reading cannot take, so a `Spec`
+that exists can be started.
 """
 
 from __future__ import annotations
 
-import functools
-import importlib
 from collections.abc import Iterable
 from dataclasses import dataclass
 from decimal import Decimal
-from typing import Literal, Protocol, runtime_checkable
+from typing import Literal, Protocol
 
 from opto_cli.algorithm import registry
 from opto_cli.algorithm.tuner import NO_PREFERENCE, Choice, Reading, Tuner, fold
@@ -32,7 +30,7 @@ class Spec:
     same_choice_limit: int = 4
 
     def __post_init__(self) -> None:
-        if self.reading not in registry.MODULES:
+        if self.reading not in registry.PARAMETER:
             raise ValueError(
                 f"unknown OA reading {self.reading!r}; expected one of {registry.READINGS}"
             )
@@ -42,7 +40,7 @@ class Spec:
             raise ValueError("the OA needs a positive step")
         if self.same_choice_limit < 2:
             raise ValueError("same_choice_limit must be at least 2")
-        member(self.reading).check(self)
+        registry.parameter_reading(self.reading).check(self)
 
     @property
     def midpoint(self) -> Decimal:
@@ -129,7 +127,6 @@ class State(Tuner[Decimal], Protocol):
     def stop_reason(self) -> StopReason | None: ...
 
 
-@runtime_checkable
 class ParameterReading(Reading[Spec, State], Protocol):
     """A one-parameter reading's module: `start(spec)`, and `check(spec)`, which raises
     ValueError for a range the reading cannot take."""
@@ -137,19 +134,9 @@ class ParameterReading(Reading[Spec, State], Protocol):
     def check(self, spec: Spec) -> None: ...
 
 
-@functools.cache
-def member(reading: str) -> ParameterReading:
-    """The module of `reading` (`registry.MODULES`), imported the first time it is asked for."""
-    name = registry.MODULES[reading]
-    module = importlib.import_module(name)
-    if not isinstance(module, ParameterReading):
-        raise TypeError(f"{name} has no start(spec) and check(spec): it is not a reading")
-    return module
-
-
 def start(spec: Spec) -> State:
     """The first state of `spec`'s reading (every reading first shows (min, max))."""
-    return member(spec.reading).start(spec)
+    return registry.parameter_reading(spec.reading).start(spec)
 
 
 def replay(spec: Spec, choices: Iterable[int]) -> State:

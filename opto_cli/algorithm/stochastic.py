@@ -40,7 +40,7 @@ from opto_cli.algorithm.stochastic_settings import (
     DEFAULT_MAX_REJECTIONS,
     DEFAULT_SCALE,
 )
-from opto_cli.algorithm.tuner import Choice, as_choice, fold
+from opto_cli.algorithm.tuner import Choice, Reading, as_choice, fold
 
 StopReason = Literal["limit", "rejections"]
 
@@ -158,6 +158,10 @@ class State:
             stop = "limit"
         candidate = reference if stop else propose(spec, reference, len(history))
         return State(spec, reference, candidate, history, rejections, stop)
+
+
+GroupReading = Reading[Spec, State]
+"""A reading that tunes a group of parameters at once: this module (`registry.GROUP`)."""
 
 
 def start(spec: Spec) -> State:

@@ -30,7 +30,9 @@ from typing import Literal
 from opto_cli.algorithm.spec import Comparison, Spec, StopReason, Walk
 from opto_cli.algorithm.tuner import NO_PREFERENCE, as_choice
 
-FLOATS = "study-code-float"
+READINGS = ("study-code", "study-code-float")
+"""The readings this module holds (`registry.PARAMETER`)."""
+FLOATS = READINGS[1]
 """The reading that takes this module's decisions on doubles."""
 
 

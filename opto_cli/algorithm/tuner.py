@@ -11,7 +11,7 @@ failed handover are all built on it. PsychoPy's staircases share one surface in 
 from __future__ import annotations
 
 from collections.abc import Iterable
-from typing import Literal, Protocol, Self, TypeVar, runtime_checkable
+from typing import Literal, Protocol, Self, TypeVar
 
 Choice = Literal[0, 1, 2]
 NO_PREFERENCE: Choice = 0
@@ -54,7 +54,6 @@ class Tuner(Protocol[Value_co]):
         ...
 
 
-@runtime_checkable
 class Reading(Protocol[Spec_contra, State_co]):
     """A member of the family: starts its tuner from a spec."""
 
