@@ -13,7 +13,7 @@ import pytest
 
 from opto_cli import algorithm
 from opto_cli.algorithm import study_code
-from tests.test_oa import TABLE_I, all_walks, spec
+from tests.algorithm.test_spec import TABLE_I, all_walks, spec
 
 
 class StudyCode:

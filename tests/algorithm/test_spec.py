@@ -283,9 +283,8 @@ def test_undo_returns_the_previous_pair() -> None:
 def test_fewest_to_finish() -> None:
     s = spec("v_max", "inclusive")
     assert algorithm.fewest_to_finish(algorithm.walk_ideal(s, D("0.2"))) == 0
-    assert (
-        algorithm.fewest_to_finish(algorithm.start(s)) == 3
-    )  # 1, 1 gives (0.1, 0.2): one step apart, shown
+    # 1, 1 gives (0.1, 0.2): one step apart, shown
+    assert algorithm.fewest_to_finish(algorithm.start(s)) == 3
     assert algorithm.fewest_to_finish(algorithm.start(spec("z", "printed"))) == 2
 
 

@@ -13,7 +13,7 @@ from opto_cli.algorithm import stochastic as S  # noqa: N812
 from opto_cli.algorithm.stochastic_settings import DEFAULT_MAX_REJECTIONS, Settings
 from opto_cli.protocol import ProtocolError, load_protocol
 
-ROOT = Path(__file__).resolve().parent.parent
+ROOT = Path(__file__).resolve().parents[2]
 
 
 def spec(protocol, seed="1", **kw) -> S.Spec:
