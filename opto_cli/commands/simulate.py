@@ -21,7 +21,7 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from rich.table import Table
 
 from opto_cli import cohort, outfolder
-from opto_cli.algorithm import READINGS
+from opto_cli.algorithm import GROUP_READINGS, READINGS
 from opto_cli.commands.common import (
     ProtocolOption,
     as_text,
@@ -50,9 +50,9 @@ STUDY_PARTICIPANTS = 2000
 CALIBRATION_PARTICIPANTS = 10000
 JOINT_PARTICIPANTS = 1000
 
-STUDY_READINGS = (*READINGS, "stochastic")
-"""`study.study_readings()`, spelled out here so that --help needs no pandas (a test keeps the
-two the same)."""
+STUDY_READINGS = (*READINGS, *GROUP_READINGS)
+"""`study.study_readings()`, taken from the registry here so that --help needs no pandas (a test
+keeps the two the same)."""
 
 
 class EngineChoice(StrEnum):
