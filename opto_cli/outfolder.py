@@ -73,6 +73,16 @@ def check(out: Path, names: Iterable[str], option: str = "--out") -> None:
         )
 
 
+def make(out: Path) -> None:
+    """Make the folder `out` (and its parents), or say why it cannot be (OptoError)."""
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OptoError(
+            f"cannot write to {out}: {exc.strerror}", "Pass another --out folder."
+        ) from None
+
+
 def record(out: Path, paths: Iterable[Path]) -> None:
     """List `paths` (files just written into `out`) in its manifest, with their sha256."""
     known = _manifest(out)

@@ -26,9 +26,10 @@ from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from opto_cli import cohort
+from opto_cli import cohort, outfolder
 from opto_cli.engine import Engine
 from opto_cli.errors import OptoError
+from opto_cli.figures import power as power_figure
 from opto_cli.limits import MAX_COHORT
 from opto_cli.protocol import Protocol
 from opto_cli.rerun import Planned, check_rerun
@@ -215,8 +216,8 @@ def run(
     on_cohort: Callable[[int, Path], None] | None = None,
     pull: str = "extrapolated",
 ) -> dict[str, Any]:
-    """K nested cohorts into `out`, each analysed at every size; writes power.json, power.md and
-    power.png and returns power.json's content.
+    """K nested cohorts into `out` (made if need be), each analysed at every size; writes
+    power.json, power.md and power.png (`figures.power`) and returns power.json's content.
 
     Every cohort's sessions run in one pool of workers (`cohort.run_cohorts`: one robot per
     worker for the whole sweep), and each cohort is analysed here as soon as its last session
@@ -232,6 +233,7 @@ def run(
         raise OptoError(f"--alpha must lie between 0 and 1, got {alpha}")
     sizes = sorted(set(sizes))
     planned = plan(protocol, out, sizes, cohorts, seed, pull)
+    outfolder.make(out)
     per_cohort: dict[int, dict[int, dict[str, dict[str, Any]]]] = {}
     failures: list[str] = []
 
@@ -275,7 +277,7 @@ def run(
     }
     (out / "power.json").write_text(json.dumps(report, indent=2))
     (out / "power.md").write_text(markdown(report))
-    figure(report, out / "power.png")
+    power_figure.draw(report, TARGET_POWER, out / "power.png")
     return report
 
 
@@ -314,40 +316,3 @@ def markdown(report: Mapping[str, Any]) -> str:
         "its cohort of size n.",
     ]
     return "\n".join(lines) + "\n"
-
-
-def figure(report: Mapping[str, Any], path: Path) -> None:
-    """Power against N per effect, Wilson 95% bands, the 80% line and the paper's N."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    sizes = report["sizes"]
-    fig, ax = plt.subplots(figsize=(8, 5))
-    for e in report["effects"].values():
-        rows = [e["sizes"][str(n)] for n in sizes]
-        power = [r["power"] for r in rows]
-        (line,) = ax.plot(sizes, power, "o-", label=e["label"])
-        ax.fill_between(
-            sizes,
-            [r["low"] for r in rows],
-            [r["high"] for r in rows],
-            color=line.get_color(),
-            alpha=0.12,
-        )
-    ax.axhline(TARGET_POWER, color="black", linestyle="--", linewidth=1, label="80% power")
-    ax.axvline(report["paper_n"], color="grey", linestyle=":", linewidth=1.5, label="paper's N")
-    ax.set_ylim(-0.02, 1.02)
-    ax.set_xlabel("participants per cohort (N)")
-    ax.set_ylabel(f"share of cohorts with p < {report['alpha']:g}, paper's direction")
-    seeds = report["seeds"]
-    ax.set_title(
-        f"Power under the simulated participant: {report['cohorts']} cohorts per N, "
-        f"seeds {seeds[0]}–{seeds[-1]}, reading {report['reading']}",
-        fontsize="medium",
-    )
-    ax.legend(fontsize="small", loc="lower right")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)

@@ -24,12 +24,15 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from opto_cli import cohort, consistency
+from opto_cli import cohort, consistency, outfolder
 from opto_cli.engine import Engine
+from opto_cli.figures import replicate as replicate_figure
 from opto_cli.protocol import Protocol
 from opto_cli.rerun import Planned, check_rerun
 
 PAPER_N = 30
+FILES = ("replication.json", "replication.md", "replication.png")
+"""What `run` writes into its folder (never over a user's file of the same name)."""
 
 
 @dataclass(frozen=True)
@@ -249,15 +252,18 @@ def run(
     on_cohort: Callable[[int, Path], None] | None = None,
     pull: str = "stepped",
 ) -> dict[str, Any]:
-    """K cohorts (seeds seed, seed + 1, …) into `out`, scored; writes the report files and
-    returns replication.json's content (targets, spreads, the run's n, seeds, reading and
-    the simulated robot's pull: opto_cli.robot.sim).
+    """K cohorts (seeds seed, seed + 1, …) into `out`, scored; writes the report files (`FILES`,
+    recorded in the folder's manifest: `opto_cli.outfolder`) and returns replication.json's
+    content (targets, spreads, the run's n, seeds, reading and the simulated robot's pull:
+    opto_cli.robot.sim).
 
     Every cohort folder already in `out` is checked first (`check`): a rerun either matches
     what is on disk or refuses before any cohort runs, so replication.json's seeds are the
     seeds its figures came from.
     """
     plan = check(protocol, out, participants, cohorts, seed, pull)
+    outfolder.check(out, FILES)
+    outfolder.make(out)
     scored: dict[int, Any] = {}
 
     def done(k: int, results: list[cohort.MemberResult]) -> None:
@@ -291,7 +297,8 @@ def run(
     report = {**meta, "targets": table, "spreads": spreads}
     (out / "replication.json").write_text(json.dumps(report, indent=2))
     (out / "replication.md").write_text(markdown(table, meta, spreads))
-    figure(table, spreads, meta, out / "replication.png")
+    replicate_figure.draw(figure(table, spreads, meta), out / "replication.png")
+    outfolder.record(out, [out / name for name in FILES])
     return report
 
 
@@ -453,23 +460,24 @@ def _two(v: Any) -> str:
     return "–" if v is None else f"{v:.3g}"
 
 
+@dataclass(frozen=True)
+class Figure:
+    """What replication.png shows (`figures.replicate` draws it)."""
+
+    rows: list[tuple[str, list[float]]]
+    """Each value target and spread, its cohorts in units of the paper's band (−1 to 1)."""
+    significance: list[tuple[str, list[float], float]]
+    """Each significance target: its cohorts' p values (at least 1e-12) and the paper's α."""
+    title: str
+
+
 def figure(
     table: Mapping[str, Mapping[str, Any]],
     spreads: Mapping[str, Mapping[str, Any]],
     meta: Mapping[str, Any],
-    path: Path,
-) -> None:
-    """Simulated against paper: each value and spread in units of the paper's band (the band is
-    −1 to 1), each cohort a dot, the mean with its 95% interval over cohorts; the p values of the
-    significance targets on a log scale against the paper's α."""
-    from opto_cli.outfolder import quiet_matplotlib
-
-    quiet_matplotlib()
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+) -> Figure:
+    """Simulated against paper: each value and spread in units of the paper's band, and the p
+    values of the significance targets against the paper's α."""
     rows: list[tuple[str, list[float]]] = []
     for t in TARGETS:
         if t.sign:
@@ -482,40 +490,21 @@ def figure(
         centre, half = (lo + hi) / 2, (hi - lo) / 2
         values = _numbers([c[0] for c in row["cohorts"]])
         rows.append((f"{name} (SD)", [(v - centre) / half for v in values]))
-    sig = [t for t in TARGETS if t.sign]
-    fig, (left, right) = plt.subplots(
-        1, 2, figsize=(13, 0.32 * len(rows) + 2), gridspec_kw={"width_ratios": [3, 2]}
-    )
-    left.axvspan(-1, 1, color="#dddddd", label="paper: mean ± SD, range or SD band")
-    for i, (_, values) in enumerate(rows):
-        if not values:
-            continue
-        left.plot(values, [i] * len(values), "o", color="#4477aa", alpha=0.5, ms=4)
-        mean = statistics.fmean(values)
-        half = 1.96 * statistics.stdev(values) / math.sqrt(len(values)) if len(values) > 1 else 0
-        left.errorbar([mean], [i], xerr=[[half], [half]], fmt="D", color="#cc3311", capsize=3)
-    left.set_yticks(range(len(rows)), [r[0] for r in rows])
-    left.invert_yaxis()
-    left.set_xlabel("(simulated − paper centre) / paper half-band")
-    left.set_title("Values and spreads: dots cohorts, diamond mean ± 95% interval")
-    left.legend(loc="lower right", fontsize="small")
-    for i, t in enumerate(sig):
-        ps = [max(float(v[1]), 1e-12) for v in table[t.name]["cohorts"] if v[1] is not None]
-        right.plot(ps, [i] * len(ps), "o", color="#4477aa", alpha=0.5, ms=4)
-        right.plot([t.alpha], [i], "|", color="#cc3311", ms=14, mew=2)
-    right.set_xscale("log")
-    right.set_yticks(range(len(sig)), [t.name for t in sig])
-    right.invert_yaxis()
-    right.set_xlabel("p per cohort (red bar: the paper's α)")
-    right.set_title("Significance targets")
-    fig.suptitle(
+    significance = [
+        (
+            t.name,
+            [max(float(v[1]), 1e-12) for v in table[t.name]["cohorts"] if v[1] is not None],
+            t.alpha,
+        )
+        for t in TARGETS
+        if t.sign
+    ]
+    title = (
         f"Simulated replication of the paper's Results: {_cohorts(meta['cohorts'])} of "
         f"n = {meta['participants']}, seeds {_seeds(meta['seeds'])}, reading "
         f"{meta.get('reading', '?')}"
     )
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    return Figure(rows, significance, title)
 
 
 def _cohorts(k: int) -> str:
