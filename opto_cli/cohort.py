@@ -212,6 +212,35 @@ def run_cohort(
     return results
 
 
+def simulate(
+    protocol: Protocol,
+    data_dir: Path,
+    participants: int,
+    seed: int,
+    engine: Engine,
+    *,
+    on_start: Callable[[], None] | None = None,
+    on_result: Callable[[MemberResult], None] | None = None,
+) -> list[MemberResult]:
+    """`opto simulate cohort`: the cohort of `participants` people of `seed` run (or resumed)
+    into `data_dir` on `engine`, every member's result in cohort order. The folder is checked
+    first (`check_folder`); `on_start` hears that the run begins, `on_result` each result."""
+    cohort = members(participants, seed)
+    how = f"--seed {seed}"
+    check_folder(protocol, data_dir, cohort, how=how)
+    if on_start:
+        on_start()
+    return run_cohort(
+        protocol,
+        data_dir,
+        cohort,
+        workers=engine.workers,
+        on_result=on_result,
+        engine=engine,
+        how=how,
+    )
+
+
 @dataclass(frozen=True)
 class Cohort:
     """One cohort of a sweep: its data folder, its members, and how the run names it."""

@@ -36,12 +36,16 @@ import os
 import stat
 import statistics
 import tempfile
+import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-from opto_cli.engine import Pool
+import pandas as pd
+
+from opto_cli import outfolder
+from opto_cli.engine import Engine, Pool, pool
 from opto_cli.errors import OptoError
 from opto_cli.participant import draw, seed_for
 from opto_cli.plan import evaluation_trials
@@ -488,3 +492,79 @@ def write_protocol(
     finally:
         Path(tmp).unlink(missing_ok=True)
     return new
+
+
+FIT_FILE = "fit.csv"
+"""What `joint_fit` writes into --out."""
+
+
+@dataclass(frozen=True)
+class JointFit:
+    """A joint fit that ran: its result, each target's loss term before and after, and what
+    it wrote."""
+
+    result: FitResult
+    seconds: float
+    before: dict[str, float]
+    after: dict[str, float]
+    written: Path | None
+    """fit.csv, with --out."""
+    target: Target | None
+    """Where the fitted protocol goes, with --write or --in-place."""
+    unwritten: OptoError | OSError | None
+    """Why fit.csv or the protocol was not written (a folder that cannot be made, a target
+    that changed while the fit ran), else None: the fit is shown all the same, then this."""
+
+
+def joint_fit(
+    protocol: Protocol,
+    participants: int,
+    seed: int,
+    rounds: int,
+    engine: Engine,
+    *,
+    out: Path | None = None,
+    write: Path | None = None,
+    in_place: bool = False,
+    progress: Callable[[str, float, float], None] | None = None,
+    on_start: Callable[[], None] | None = None,
+) -> JointFit:
+    """`opto simulate calibrate --joint`: the fit (`fit`) on `engine`'s workers; with `out`,
+    the table written there (`FIT_FILE`); with `write` (a new file) or `in_place`, the
+    protocol with the fitted values (`write_protocol`). Where it writes is checked first
+    (`outfolder.check`, `check_target`), not after the whole fit; `on_start` hears that they
+    passed and the fit begins, `progress(part, value, loss)` every candidate."""
+    if out is not None:
+        outfolder.check(out, [FIT_FILE])
+    target = check_target(protocol, write) if write or in_place else None
+    if on_start:
+        on_start()
+    start = time.perf_counter()
+    with pool(engine) as people:
+        result = fit(protocol, participants, seed, rounds=rounds, pool=people, progress=progress)
+    seconds = time.perf_counter() - start
+    before, after = terms(result.start_figures), terms(result.figures)
+    path = None
+    try:
+        if out is not None:
+            outfolder.make(out)
+            rows = [
+                {
+                    "target": t.name,
+                    "paper": t.paper,
+                    "scale": t.scale,
+                    "before": result.start_figures[t.name],
+                    "after": result.figures[t.name],
+                    "term_before": before[t.name],
+                    "term_after": after[t.name],
+                }
+                for t in FIT_TARGETS
+            ]
+            pd.DataFrame(rows).to_csv(out / FIT_FILE, index=False)
+            outfolder.record(out, [out / FIT_FILE])
+            path = out / FIT_FILE
+        if target is not None:
+            write_protocol(target, result, protocol)
+    except (OptoError, OSError) as exc:
+        return JointFit(result, seconds, before, after, path, target, exc)
+    return JointFit(result, seconds, before, after, path, target, None)
