@@ -13,10 +13,9 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from opto_cli import outfolder
+from opto_cli import outfolder, replicate, study_run
 from opto_cli.analysis import report
 from opto_cli.cli import app
-from opto_cli.commands import simulate as simulate_command
 from opto_cli.errors import OptoError
 
 FIXTURES = Path(__file__).resolve().parent / "fixtures"
@@ -35,11 +34,11 @@ WRITERS: dict[str, tuple[list[str], list[str]]] = {
     ),
     "simulate algorithm": (
         ["simulate", "algorithm", "-n", "5", "--readings", "inclusive", "-w", "1"],
-        list(simulate_command.STUDY_FILES),
+        list(study_run.STUDY_FILES),
     ),
     "simulate replicate": (
         ["simulate", "replicate", "-n", "2", "--cohorts", "1", "-w", "1"],
-        list(simulate_command.REPLICATION_FILES),
+        list(replicate.FILES),
     ),
     "simulate calibrate": (["simulate", "calibrate", "-n", "5", "-w", "1"], ["calibration.csv"]),
     "simulate calibrate --joint": (

@@ -142,7 +142,7 @@ def test_the_console_table_fits_80_columns_with_every_cell_whole() -> None:
 
     from rich.console import Console
 
-    from opto_cli.commands.simulate import _power_table
+    from opto_cli.commands.simulate.power import power_table
 
     sizes = [10, 20, 30, 40]
     rows = [
@@ -158,7 +158,7 @@ def test_the_console_table_fits_80_columns_with_every_cell_whole() -> None:
         "effects": power.summarise(rows, sizes),
     }
     console = Console(width=80, record=True, file=io.StringIO())
-    console.print(_power_table(report))
+    console.print(power_table(report))
     text = console.export_text()
     assert "…" not in text and max(len(line) for line in text.splitlines()) <= 80
     for e in power.EFFECTS:

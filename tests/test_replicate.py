@@ -128,7 +128,7 @@ def test_replicate_writes_spreads_and_a_figure(tmp_path: Path) -> None:
 def test_the_console_tables_fit_80_columns_with_every_cell_whole() -> None:
     from rich.console import Console
 
-    from opto_cli.commands.simulate import _replication_tables
+    from opto_cli.commands.simulate.replicate import replication_tables
 
     cohorts = []
     for k in range(3):
@@ -148,7 +148,7 @@ def test_the_console_tables_fit_80_columns_with_every_cell_whole() -> None:
         "spreads": replicate.summarise_spreads(cohorts),
     }
     console = Console(width=80, record=True, file=io.StringIO())
-    console.print(_replication_tables(report, 3, 30, 1))
+    console.print(replication_tables(report, 3, 30, 1))
     text = console.export_text()
     assert "…" not in text
     assert max(len(line) for line in text.splitlines()) <= 80

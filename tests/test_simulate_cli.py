@@ -4,14 +4,15 @@ calibration and bad flags (a cohort on the robot: tests/test_cohort.py)."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 import pandas as pd
 import pytest
 from typer.testing import CliRunner, Result
 
-from opto_cli import fit, study
+from opto_cli import fit, study, study_run
 from opto_cli.cli import app
-from opto_cli.commands import simulate as simulate_command
+from opto_cli.commands.simulate import algorithm as algorithm_command
 
 runner = CliRunner()
 ROOT = Path(__file__).resolve().parent.parent
@@ -58,15 +59,15 @@ def test_algorithm_study_with_and_without_no_preference(tmp_path: Path) -> None:
     assert result.exit_code == 0, result.output
     assert "No preference, forced → allowed: 60 simulated participants" in result.output
     assert "The same 60 people both times" in result.output
-    table = pd.read_csv(out / simulate_command.NO_PREFERENCE_FILE)
+    table = pd.read_csv(out / study_run.NO_PREFERENCE_FILE)
     assert list(table.columns) == list(study.NO_PREFERENCE_COLUMNS)
     assert set(table["reading"]) == {"inclusive", "bayes"}
     mine = tmp_path / "mine"
     mine.mkdir()
-    (mine / simulate_command.NO_PREFERENCE_FILE).write_text("the user's own\n")
+    (mine / study_run.NO_PREFERENCE_FILE).write_text("the user's own\n")
     refused = simulate(*args, "--out", str(mine))  # a file opto did not write: refused
     assert refused.exit_code == 2 and "Traceback" not in refused.output
-    assert (mine / simulate_command.NO_PREFERENCE_FILE).read_text() == "the user's own\n"
+    assert (mine / study_run.NO_PREFERENCE_FILE).read_text() == "the user's own\n"
 
 
 def test_algorithm_study_table_shows_every_reading_and_the_time() -> None:
@@ -141,6 +142,73 @@ def test_an_unwritable_out_folder_is_a_clean_error(tmp_path: Path) -> None:
     assert "Traceback" not in result.output
 
 
+@pytest.mark.parametrize(
+    ("args", "shown"),
+    [
+        (["algorithm", "-n", "5", "--readings", "inclusive"], "Algorithm study: 5 simulated"),
+        (["algorithm", "-n", "5", "--readings", "inclusive", "--no-preference"], "No preference"),
+        (["calibrate", "-n", "100"], "[participant.recognition]"),
+        (["calibrate", "-n", "20", "--joint", "--rounds", "1"], "Fitted parts"),
+    ],
+    ids=["algorithm", "no-preference", "calibrate", "joint"],
+)
+def test_an_out_folder_that_cannot_be_made_loses_no_result(
+    tmp_path: Path, args: list[str], shown: str
+) -> None:
+    """--out under a file: the folder check passes (nothing is there yet), the work runs, and
+    its tables are shown before the error that kept them from being written."""
+    (tmp_path / "file").write_text("")
+    result = simulate(*args, "-w", "1", "--out", str(tmp_path / "file" / "out"))
+    assert result.exit_code == 2, result.output
+    assert shown in result.output
+    error = result.output.index("cannot write to")
+    assert result.output.index(shown) < error
+    assert "Wrote" not in result.output and "Traceback" not in result.output
+
+
+def test_a_protocol_file_that_appears_during_the_fit_is_refused_after_the_tables(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """--write FILE, and someone makes FILE while the fit runs: the fit is shown, fit.csv
+    written, the file left as it is, and the error said last."""
+    dest = tmp_path / "fitted.toml"
+    real = fit.write_protocol
+
+    def racing(target: fit.Target, *args: Any) -> str:
+        dest.write_text("someone else's\n")
+        return real(target, *args)
+
+    monkeypatch.setattr(fit, "write_protocol", racing)
+    out = tmp_path / "out"
+    args = ["-n", "20", "--joint", "--rounds", "1", "-w", "1", "--write", str(dest)]
+    result = simulate("calibrate", *args, "--out", str(out))
+    assert result.exit_code == 2, result.output
+    text = " ".join(result.output.split())
+    assert text.index("Fitted parts") < text.index("Wrote") < text.index("appeared while the fit")
+    assert (out / "fit.csv").is_file() and dest.read_text() == "someone else's\n"
+
+
+@pytest.mark.parametrize(
+    ("args", "name"),
+    [
+        (["algorithm", "-n", "5", "--readings", "inclusive"], "study.png"),
+        (["algorithm", "-n", "5", "--no-preference"], "no_preference.csv"),
+        (["calibrate", "-n", "5"], "calibration.csv"),
+        (["calibrate", "-n", "5", "--joint"], "fit.csv"),
+    ],
+    ids=["algorithm", "no-preference", "calibrate", "joint"],
+)
+def test_a_refused_out_folder_prints_nothing_but_the_error(
+    tmp_path: Path, args: list[str], name: str
+) -> None:
+    """Refused before any work: no progress bar was started, so none leaves a blank line."""
+    (tmp_path / name).write_text("the user's own\n")
+    result = simulate(*args, "--out", str(tmp_path))
+    assert result.exit_code == 2, result.output
+    assert result.stdout == ""
+    assert result.output.startswith("Error: ") and "nothing is overwritten" in result.output
+
+
 def test_a_calibration_target_out_of_reach_is_a_clean_error() -> None:
     # 3 people are too few: even without noise they name their own speed in only half the
     # trials (at a threshold of a step the tuned and moved speeds can feel the same), not 0.75.
@@ -164,7 +232,8 @@ def test_a_bad_protocol_is_a_clean_error(tmp_path: Path, command: str) -> None:
 
 
 def test_the_help_lists_every_reading_the_study_runs() -> None:
-    assert study.study_readings() == simulate_command.STUDY_READINGS
+    assert study.study_readings() == algorithm_command.STUDY_READINGS
+    assert study_run.NO_PREFERENCE_FILE == algorithm_command.NO_PREFERENCE_FILE
     result = runner.invoke(app, ["simulate", "algorithm", "--help"], env={"COLUMNS": "200"})
     assert ",".join(study.study_readings()) in result.output
 

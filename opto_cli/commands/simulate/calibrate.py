@@ -1,0 +1,244 @@
+"""`opto simulate calibrate`: the simulated participant fitted to the paper's Results, its
+recognition noise alone (`study_run.calibration`) or the whole answer model at once
+(`fit.joint_fit`, with --joint)."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import TYPE_CHECKING, Annotated
+
+import typer
+from rich.table import Table
+
+from opto_cli.commands.common import ProtocolOption, console, user_errors
+from opto_cli.commands.simulate.shared import (
+    AddressOption,
+    EngineChoice,
+    EngineOption,
+    SeedOption,
+    WorkersOption,
+    engine,
+    progress,
+    unwritten,
+)
+from opto_cli.errors import OptoError
+from opto_cli.limits import MAX_ROUNDS, MAX_SIMULATED
+from opto_cli.protocol import Protocol, load_protocol
+
+if TYPE_CHECKING:
+    from opto_cli import fit, study_run
+
+CALIBRATION_PARTICIPANTS = 10000
+JOINT_PARTICIPANTS = 1000
+
+
+def calibrate_command(
+    participants: Annotated[
+        int | None,
+        typer.Option(
+            "--participants",
+            "-n",
+            min=1,
+            max=MAX_SIMULATED,
+            help=f"Simulated participants (at most {MAX_SIMULATED:,}; default "
+            f"{CALIBRATION_PARTICIPANTS}; "
+            f"with --joint {JOINT_PARTICIPANTS}, the same people for every candidate).",
+        ),
+    ] = None,
+    seed: SeedOption = 1,
+    workers: WorkersOption = None,
+    engine_choice: EngineOption = EngineChoice.process,
+    address: AddressOption = None,
+    out: Annotated[Path | None, typer.Option("--out", help="Write calibration.csv here.")] = None,
+    joint: Annotated[
+        bool,
+        typer.Option(
+            "--joint",
+            help="Fit the whole answer model (noise, threshold, lapse, recognition, the share "
+            "at the centre) against every target its answers decide, at once: a stated loss, "
+            "a coordinate search (opto_cli/fit.py).",
+        ),
+    ] = False,
+    write: Annotated[
+        Path | None,
+        typer.Option(
+            "--write",
+            metavar="FILE",
+            help="With --joint: write a new protocol file, the input's text with the fitted "
+            "values in its [participant] tables and a `# fitted` line naming the command "
+            "that gives them again. An existing file is never overwritten.",
+        ),
+    ] = None,
+    in_place: Annotated[
+        bool,
+        typer.Option(
+            "--in-place",
+            help="With --joint: rewrite the input protocol itself instead (sessions already "
+            "recorded under it then name a different protocol sha256).",
+        ),
+    ] = False,
+    rounds: Annotated[
+        int,
+        typer.Option(
+            "--rounds",
+            min=1,
+            max=MAX_ROUNDS,
+            help=f"With --joint: search rounds (each halves every part's span; at most "
+            f"{MAX_ROUNDS}).",
+        ),
+    ] = 3,
+    protocol_file: ProtocolOption = None,
+) -> None:
+    """Fit the simulated participant to the paper's Results.
+
+    Alone: the recognition noise per parameter at which simulated participants name their
+    tuned handover as often as the paper's did (bisection); it prints the lines for the
+    protocol's participant.recognition table. With --joint: the whole answer model against
+    every target its answers decide, at once; it prints the fit table (paper, scale, before,
+    after, each loss term) and with --write FILE writes a new protocol with the values. The
+    search starts mid-span, never from the file's values, and keeps the file's values when
+    they are at least as good: run on the file it wrote, it gives them back exactly. Each
+    candidate runs the people in chunks, one process or Ray task each.
+
+    Example: opto simulate calibrate --joint --write fitted.toml
+    """
+    chosen = engine(engine_choice, workers or max(1, os.cpu_count() or 1), address)
+    with user_errors():
+        if (write or in_place or rounds != 3) and not joint:
+            raise OptoError("--write, --in-place and --rounds are for --joint", hint="Add --joint.")
+        if write and in_place:
+            raise OptoError(
+                "--write FILE makes a new file; --in-place rewrites the input: not both",
+                hint="Choose one.",
+            )
+        protocol = load_protocol(protocol_file)
+    if joint:
+        from opto_cli import fit
+
+        n = participants or JOINT_PARTICIPANTS
+        with user_errors(), progress() as bar:
+            task = bar.add_task("fitting", total=None)
+
+            def on_candidate(part: str, value: float, loss: float) -> None:
+                bar.update(task, description=f"{part} = {value:g} → loss {loss:.3g}", advance=1)
+
+            fitted = fit.joint_fit(
+                protocol,
+                n,
+                seed,
+                rounds,
+                chosen,
+                out=out,
+                write=write,
+                in_place=in_place,
+                progress=on_candidate,
+                on_start=bar.start,
+            )
+        _show_fit(fitted, protocol, n, seed)
+        return
+    from opto_cli import study_run
+
+    n = participants or CALIBRATION_PARTICIPANTS
+    with user_errors(), progress() as bar:
+        task = bar.add_task("calibrating", total=None)
+
+        def on_step(name: str, sigma: float, share: float) -> None:
+            bar.update(task, description=f"{name}: sigma {sigma:.3f} → {share:.3f}", advance=1)
+
+        calibration = study_run.calibration(protocol, n, seed, chosen, out, on_step, bar.start)
+    _show_calibration(calibration, n, seed)
+
+
+def _show_calibration(calibration: study_run.Calibration, participants: int, seed: int) -> None:
+    table = Table(
+        title=f"Noise calibration: evaluation scores, {participants} simulated participants, "
+        f"seed {seed}",
+        caption="target: the paper's share of trials where participants named their own "
+        "handover (V-C); n: evaluation trials simulated.",
+    )
+    for col in ("parameter", "target", "simulated", "n", "sigma (steps)", "protocol now"):
+        table.add_column(col, justify="left" if col == "parameter" else "right")
+    for r in calibration.rows:
+        now = calibration.now[r.parameter]
+        table.add_row(
+            r.parameter,
+            f"{r.target:.2f}",
+            f"{r.simulated:.3f}",
+            str(r.n),
+            f"{r.sigma:.2f}",
+            f"{now.sigma:.2f} → {now.simulated:.3f}",
+        )
+    console.print(table)
+    console.print("For the protocol (y and z are never moved in the evaluation: x's noise):")
+    console.print("[participant.recognition]")
+    for name, value in calibration.noise.items():
+        console.print(f"{name} = {value:g}")
+    unwritten(calibration.unwritten)
+    if calibration.written is not None:
+        console.print(f"Wrote {calibration.written}")
+
+
+def _show_fit(fitted: fit.JointFit, protocol: Protocol, participants: int, seed: int) -> None:
+    from opto_cli import fit
+
+    result, before, after = fitted.result, fitted.before, fitted.after
+    table = Table(
+        title=f"Joint fit: {participants} simulated participants, seed {seed}, "
+        f"reading {protocol.reading}",
+        caption="term: ((simulated − paper) / scale)², below 1 inside the paper's mean ± SD; "
+        f"loss: their sum. {result.evaluations} candidates in {fitted.seconds:.0f} s.",
+    )
+    table.add_column("target", no_wrap=True)
+    for col in ("paper", "scale", "before", "after", "term before", "term after"):
+        table.add_column(col, justify="right")
+    for t in fit.FIT_TARGETS:
+        table.add_row(
+            t.name,
+            f"{t.paper:.4g}",
+            f"{t.scale:.3g}",
+            f"{result.start_figures[t.name]:.4g}",
+            f"{result.figures[t.name]:.4g}",
+            f"{before[t.name]:.3f}",
+            f"{after[t.name]:.3f}",
+        )
+    table.add_row("loss", "", "", "", "", f"{result.start_loss:.3f}", f"{result.loss:.3f}")
+    console.print(table)
+    parts = Table(title="Fitted parts")
+    parts.add_column("part", no_wrap=True)
+    parts.add_column("protocol key")
+    for col in ("before", "after"):
+        parts.add_column(col, justify="right")
+    for part in fit.FIT_PARTS:
+        parts.add_row(
+            part.name,
+            part.key,
+            f"{result.start_values[part.name]:g}",
+            f"{result.values[part.name]:g}",
+        )
+    console.print(parts)
+    if result.kept:
+        console.print(
+            f"The protocol's own values (loss {result.loss:.3f}) are at least as good as where "
+            f"the search from mid-span ended (loss {result.search_loss:.3f}): they are kept, so "
+            "this command on this file gives them back exactly.",
+            markup=False,
+        )
+    if fitted.written is not None:
+        console.print(f"Wrote {fitted.written}")
+    unwritten(fitted.unwritten)
+    target = fitted.target
+    if target is None:
+        console.print(
+            "To keep them: the same command with --write FILE (a new protocol file) or "
+            f"--in-place (rewrites {protocol.path}).",
+            markup=False,
+        )
+    elif target.in_place:
+        console.print(f"Rewrote {protocol.path} with the fitted values.", markup=False)
+    else:
+        console.print(
+            f"Wrote {target.path}: {protocol.path} with the fitted values; "
+            f"{protocol.path} is unchanged. Use it with --protocol {target.path}.",
+            markup=False,
+        )

@@ -1,0 +1,148 @@
+"""`opto simulate cohort`: a cohort of simulated participants on the simulated Sawyer
+(`cohort.simulate`), into a data folder that `opto analyze` reads."""
+
+from __future__ import annotations
+
+import os
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.table import Table
+
+from opto_cli import cohort
+from opto_cli.commands.common import ProtocolOption, console, err_console, styled, user_errors
+from opto_cli.commands.simulate.shared import (
+    AddressOption,
+    EngineChoice,
+    EngineOption,
+    SeedOption,
+    WorkersOption,
+    engine,
+    plural,
+    progress,
+)
+from opto_cli.engine import Engine
+from opto_cli.limits import MAX_COHORT
+from opto_cli.protocol import Protocol, load_protocol
+from opto_cli.shell import opto_command
+
+COHORT_PARTICIPANTS = 30
+
+
+def cohort_command(
+    participants: Annotated[
+        int,
+        typer.Option(
+            "--participants",
+            "-n",
+            min=1,
+            max=MAX_COHORT,
+            help=f"Simulated participants (at most {MAX_COHORT:,}, a session folder each).",
+        ),
+    ] = COHORT_PARTICIPANTS,
+    seed: SeedOption = 1,
+    data: Annotated[
+        Path, typer.Option("--data", help="Data folder the cohort's sessions go to.")
+    ] = Path("data"),
+    workers: WorkersOption = None,
+    engine_choice: EngineOption = EngineChoice.process,
+    address: AddressOption = None,
+    protocol_file: ProtocolOption = None,
+) -> None:
+    """A cohort of simulated participants running the whole protocol on the simulated Sawyer.
+
+    SIM001, SIM002, ... run in parallel processes, into a data folder that `opto analyze`
+    reads. Rerunning it skips participants already complete and resumes unfinished ones (with
+    --engine ray: runs them anew); a rerun whose seed, protocol or participant model differs
+    from the sessions in --data is refused before anything runs. A participant that fails is
+    reported without stopping the others (exit 1). With --engine ray each participant is one
+    Ray task and this process writes the sessions into --data.
+
+    Example: opto simulate cohort --participants 30 --seed 1 --data sim-data
+    """
+    # os.cpu_count as study.default_workers has it; study itself brings pandas along.
+    chosen = engine(engine_choice, workers or max(1, os.cpu_count() or 1), address)
+    with user_errors():
+        protocol = load_protocol(protocol_file)
+    failed: list[cohort.MemberResult] = []
+    start = time.perf_counter()
+    with progress() as bar:
+        task = bar.add_task("participants", total=participants)
+
+        def on_start() -> None:
+            nonlocal start
+            console.print(_heading(protocol, participants, seed, data, chosen))
+            start = time.perf_counter()
+            bar.start()
+
+        def on_result(result: cohort.MemberResult) -> None:
+            bar.advance(task)
+            if result.attempts > 1:
+                retries = plural(result.attempts - 1, "retry", "retries")
+                bar.console.print(
+                    styled("[yellow]{}: its Ray worker died; {}[/]", result.participant, retries)
+                )
+            if result.status == "failed":
+                failed.append(result)
+                bar.console.print(styled("[red]{} failed:[/] {}", result.participant, result.error))
+
+        try:
+            with user_errors():
+                results = cohort.simulate(
+                    protocol,
+                    data,
+                    participants,
+                    seed,
+                    chosen,
+                    on_start=on_start,
+                    on_result=on_result,
+                )
+        except KeyboardInterrupt:
+            running = (
+                "the results of tasks still in flight are dropped (they run anew next time)"
+                if chosen.name == "ray"
+                else "running sessions paused"
+            )
+            err_console.print(
+                f"Interrupted: finished participants are kept and {running}. "
+                "Run the same command again to go on."
+            )
+            raise typer.Exit(130) from None
+    elapsed = time.perf_counter() - start
+    console.print(_cohort_table(results))
+    counts = {s: sum(r.status == s for r in results) for s in ("complete", "skipped", "failed")}
+    console.print(
+        f"{counts['complete']} run, {counts['skipped']} already complete, "
+        f"{counts['failed']} failed in {elapsed:.1f} s. Next: {opto_command()} analyze {data}"
+    )
+    if failed:
+        raise typer.Exit(1)
+
+
+def _heading(protocol: Protocol, participants: int, seed: int, data: Path, chosen: Engine) -> str:
+    where = plural(chosen.workers, "worker")
+    if chosen.name == "ray":
+        where = f"on Ray at {chosen.address}" if chosen.address else f"on a local Ray of {where}"
+    return (
+        f"Cohort of {participants} simulated participants (seed {seed}) into {data}, "
+        f"{where}; protocol {protocol.path.name}"
+    )
+
+
+def _cohort_table(results: list[cohort.MemberResult]) -> Table:
+    table = Table(title="Simulated cohort")
+    for col in ("participant", "seed", "status", "seconds", "session / error"):
+        table.add_column(col, justify="right" if col in ("seed", "seconds") else "left")
+    style = {"complete": "green", "skipped": "dim", "failed": "red"}
+    for r in results:
+        tries = f" ({r.attempts} tries)" if r.attempts > 1 else ""
+        table.add_row(
+            r.participant,
+            str(r.seed),
+            styled(f"[{style[r.status]}]{{}}[/]{{}}", r.status, tries),
+            f"{r.seconds:.1f}" if r.status != "skipped" else "",
+            r.error or r.session,
+        )
+    return table
