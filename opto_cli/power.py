@@ -35,12 +35,12 @@ from opto_cli.protocol import Protocol
 from opto_cli.rerun import Planned, check_rerun
 
 if TYPE_CHECKING:
+    import pandas as pd
+
     from opto_cli.analysis.load import Study
 
 PAPER_N = 30
 TARGET_POWER = 0.8
-CHANCE = 0.5
-"""The evaluation's chance level: each trial shows two handovers, one the person's own."""
 
 
 @dataclass(frozen=True)
@@ -135,6 +135,18 @@ def subset(study: Study, participants: Sequence[str]) -> Study:
     return replace(study, **changes)
 
 
+def above_chance(correct: pd.Series, trials: pd.Series) -> pd.Series:
+    """Each person's share of trials naming their own handover, less chance (1/2), computed as
+    one division of whole numbers, (2·correct − trials) / (2·trials).
+
+    Two people as far above chance as the other is below (4 of 5 and 1 of 5) are then the same
+    distance from 1/2 to the last bit, so the signed-rank test ranks them as the tie they are;
+    `correct / trials − 0.5` gives 0.30000000000000004 and 0.3, and breaks it."""
+    c = correct.astype(float)
+    t = trials.astype(float)
+    return (2 * c - t) / (2 * t)
+
+
 def outcomes(study: Study, alpha: float) -> dict[str, dict[str, Any]]:
     """Per effect: the cohort's effect (signed mean difference), p, and whether it reaches α in
     the paper's direction."""
@@ -155,7 +167,7 @@ def outcomes(study: Study, alpha: float) -> dict[str, dict[str, Any]]:
         f = d["fluency"][metric]
         raw[f"{metric}_after_tuning"] = (f["change"]["mean"], f["test"]["p"])
     per = results.per_participant
-    shares = (per["evaluation_correct"] / per["evaluation_trials"]).astype(float) - CHANCE
+    shares = above_chance(per["evaluation_correct"], per["evaluation_trials"])
     test = inf.wilcoxon(
         shares.to_numpy(), "wilcoxon signed-rank, one-sample against 1/2", inf.MIN_USED
     )

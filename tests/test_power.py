@@ -164,3 +164,26 @@ def test_the_console_table_fits_80_columns_with_every_cell_whole() -> None:
     for e in power.EFFECTS:
         assert e.label in text
     assert "57–100%" in text and "N for 80%" in text
+
+
+def test_mirrored_evaluation_scores_are_exact_ties_for_the_signed_rank_test() -> None:
+    """4 of 5 and 1 of 5 are as far from chance: one rank, as the test's tie rule says (the
+    share less 0.5 in floats gave 0.30000000000000004 and 0.3 and broke the tie)."""
+    import numpy as np
+    import pandas as pd
+    from scipy import stats
+
+    correct = pd.Series([4, 1, 5, 4, 3, 4, 2, 5, 4, 1, 4, 5])
+    trials = pd.Series([5] * 12)
+    shares = power.above_chance(correct, trials)
+    assert shares[0] == -shares[1] == 0.3
+    # the whole-number scores, 2·correct − trials, are the same test on a scale free of rounding
+    whole = (2 * correct - trials).to_numpy()
+    expected = stats.wilcoxon(whole, zero_method="wilcox", method="approx").pvalue
+    got = stats.wilcoxon(shares.to_numpy(), zero_method="wilcox", method="approx").pvalue
+    assert got == pytest.approx(expected, rel=1e-12)
+    floats = (correct / trials).astype(float).to_numpy() - 0.5
+    assert len(np.unique(np.abs(floats))) > len(np.unique(np.abs(whole)))
+    # people who took different numbers of trials: each share is its own exact fraction
+    mixed = power.above_chance(pd.Series([3, 6, 2]), pd.Series([4, 8, 4]))
+    assert list(mixed) == [0.25, 0.25, 0.0]
