@@ -16,11 +16,10 @@ from dataclasses import dataclass, field
 from decimal import Decimal
 
 from opto_cli import oa
-from opto_cli.decimals import fmt, parse
+from opto_cli.decimals import fmt
 from opto_cli.protocol import Protocol
+from opto_cli.rows import Choice, Evaluation, Event, Handover, Tuned
 from opto_cli.undo import resolve_undo
-
-Row = Mapping[str, str]
 
 MAX_FAILED_ATTEMPTS = 3
 """A pair whose handovers failed this many times in a row is asked about anyway."""
@@ -28,13 +27,13 @@ MAX_FAILED_ATTEMPTS = 3
 
 @dataclass(frozen=True)
 class Records:
-    """A session's rows so far, as text, per table (see `opto_cli.vocab.SCHEMAS`)."""
+    """A session's rows so far, as typed records, per table (`opto_cli.rows`)."""
 
-    handovers: Sequence[Row] = ()
-    choices: Sequence[Row] = ()
-    tuned: Sequence[Row] = ()
-    evaluation: Sequence[Row] = ()
-    events: Sequence[Row] = ()
+    handovers: Sequence[Handover] = ()
+    choices: Sequence[Choice] = ()
+    tuned: Sequence[Tuned] = ()
+    evaluation: Sequence[Evaluation] = ()
+    events: Sequence[Event] = ()
 
 
 @dataclass(frozen=True)
@@ -123,20 +122,20 @@ class Design:
     tuned: Mapping[str, Decimal] = field(default_factory=dict)  # for kind "evaluation"
 
 
-def standing_rows(choices: Sequence[Row], parameter: str) -> list[Row]:
+def standing_rows(choices: Sequence[Choice], parameter: str) -> list[Choice]:
     """The `choose` rows of `parameter` still in effect (`undo.resolve_undo`), in order."""
-    rows = [row for row in choices if row["parameter"] == parameter]
+    rows = [row for row in choices if row.parameter == parameter]
     standing = resolve_undo(
         [parameter] * len(rows),
-        [row["action"] for row in rows],
-        [row["comparison"] for row in rows],
+        [row.action for row in rows],
+        [row.comparison for row in rows],
     )
     return [rows[pos] for pos in standing.positions]
 
 
-def effective_choices(choices: Sequence[Row], parameter: str) -> list[int]:
+def effective_choices(choices: Sequence[Choice], parameter: str) -> list[int]:
     """The choices that stand for `parameter`, which the OA replays."""
-    return [int(row["choice"]) for row in standing_rows(choices, parameter)]
+    return [row.choice for row in standing_rows(choices, parameter)]
 
 
 def tuning_state(protocol: Protocol, records: Records, parameter: str) -> oa.State:
@@ -202,7 +201,7 @@ def next_step(protocol: Protocol, records: Records, design: Design) -> Step:
         for name in protocol.order:
             state = tuning_state(protocol, records, name)
             if state.done:
-                if not any(row["parameter"] == name for row in records.tuned):
+                if not any(row.parameter == name for row in records.tuned):
                     return WriteTuned(name, state)
                 continue
             return _tuning(protocol, records, design, name, state)
@@ -211,7 +210,7 @@ def next_step(protocol: Protocol, records: Records, design: Design) -> Step:
         if step:
             return step
     values = tuned_values(protocol, records, design)
-    answered = {int(row["trial"]) for row in records.evaluation}
+    answered = {row.trial for row in records.evaluation}
     for trial in evaluation_trials(protocol, values, design.seed):
         if trial.number in answered:
             continue
@@ -233,7 +232,7 @@ def _practice(
     protocol: Protocol, records: Records, phase: str, values: Mapping[str, Decimal]
 ) -> RunHandover | None:
     wanted = protocol.practice_before if phase == "practice_before" else protocol.practice_after
-    done = sum(1 for row in records.handovers if row["phase"] == phase)
+    done = sum(1 for row in records.handovers if row.phase == phase)
     if done >= wanted:
         return None
     return RunHandover(HandoverKey(phase, trial=done + 1), dict(values))
@@ -247,16 +246,12 @@ def _tuning(
     rows = [
         row
         for row in records.handovers
-        if row["phase"] == "tuning"
-        and row["parameter"] == name
-        and row["comparison"] == str(comparison)
+        if row.phase == "tuning" and row.parameter == name and row.comparison == comparison
     ]
     repeats = sum(
         1
         for row in records.events
-        if row["event"] == "repeat"
-        and row["parameter"] == name
-        and row["comparison"] == str(comparison)
+        if row.event == "repeat" and row.parameter == name and row.comparison == comparison
     )
     base = tuned_values(protocol, records, design)
     slot_values = (o1, o2)
@@ -264,7 +259,7 @@ def _tuning(
     showing = _showing(
         rows,
         needed=1 + repeats,
-        belongs=lambda row: parse(row[name]) == slot_values[int(row["slot"]) - 1],
+        belongs=lambda row: row.value(name) == slot_values[_slot(row) - 1],
     )
     if isinstance(showing, tuple):
         slot, attempt, again = showing
@@ -276,16 +271,12 @@ def _tuning(
 
 def _evaluation(records: Records, values: Mapping[str, Decimal], trial: Trial, blind: bool) -> Step:
     rows = [
-        row
-        for row in records.handovers
-        if row["phase"] == "evaluation" and row["trial"] == str(trial.number)
+        row for row in records.handovers if row.phase == "evaluation" and row.trial == trial.number
     ]
     repeats = sum(
         1
         for row in records.events
-        if row["event"] == "repeat"
-        and row["phase"] == "evaluation"
-        and row["trial"] == str(trial.number)
+        if row.event == "repeat" and row.phase == "evaluation" and row.trial == trial.number
     )
     showing = _showing(rows, needed=1 + repeats)
     if isinstance(showing, tuple):
@@ -297,7 +288,7 @@ def _evaluation(records: Records, values: Mapping[str, Decimal], trial: Trial, b
 
 
 def _showing(
-    rows: Sequence[Row], needed: int, belongs: Callable[[Row], bool] = lambda row: True
+    rows: Sequence[Handover], needed: int, belongs: Callable[[Handover], bool] = lambda row: True
 ) -> tuple[int, int, bool] | int:
     """(slot, attempt, again) of the next handover of a pair, or how often it has been shown.
 
@@ -310,8 +301,8 @@ def _showing(
     attempts: dict[int, dict[int, bool]] = {}
     foreign: set[int] = set()
     for row in rows:
-        attempt = int(row["attempt"])
-        attempts.setdefault(attempt, {})[int(row["slot"])] = row["success"] == "true"
+        attempt = row.attempt
+        attempts.setdefault(attempt, {})[_slot(row)] = row.success
         if not belongs(row):
             foreign.add(attempt)
     shown = 0
@@ -335,6 +326,13 @@ def _showing(
     if last and last not in foreign and attempts[last].get(1) and 2 not in attempts[last]:
         return (2, last, any(a not in foreign for a in attempts if a != last))
     return (1, last + 1, tried)
+
+
+def _slot(row: Handover) -> int:
+    """A pair's handover's slot (1 or 2: every tuning and evaluation row has one)."""
+    if row.slot is None:
+        raise ValueError(f"handover {row.handover} of a pair has no slot")
+    return row.slot
 
 
 def describe(values: Mapping[str, Decimal]) -> str:

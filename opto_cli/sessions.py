@@ -8,8 +8,8 @@ from pathlib import Path
 
 from opto_cli import storage
 from opto_cli.errors import OptoError
+from opto_cli.rows import Choice, Handover
 from opto_cli.undo import resolve_undo
-from opto_cli.vocab import CHOICES, HANDOVERS
 
 
 @dataclass(frozen=True)
@@ -68,8 +68,8 @@ def overview(data_dir: Path) -> list[SessionRow]:
 
 def _row(path: Path) -> SessionRow:
     info = storage.SessionInfo(path, storage.read_meta(path))
-    handovers = storage.read_rows(info.path, HANDOVERS)
-    choices = storage.read_rows(info.path, CHOICES)
+    handovers = storage.read_records(info.path, Handover)
+    choices = storage.read_records(info.path, Choice)
     return SessionRow(
         participant=info.participant,
         session=info.session,
@@ -77,12 +77,12 @@ def _row(path: Path) -> SessionRow:
         status=info.status,
         phase=str(info.meta.get("phase") or "-"),
         handovers=len(handovers),
-        failed=sum(1 for row in handovers if row["success"] != "true"),
+        failed=sum(1 for row in handovers if not row.success),
         comparisons=len(  # the choices that stand (the undo rule, as the plan applies it)
             resolve_undo(
-                [row["parameter"] for row in choices],
-                [row["action"] for row in choices],
-                [row["comparison"] for row in choices],
+                [row.parameter for row in choices],
+                [row.action for row in choices],
+                [row.comparison for row in choices],
             ).positions
         ),
         started=str(info.meta.get("started_at") or ""),

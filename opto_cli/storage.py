@@ -22,18 +22,15 @@ import csv
 import fcntl
 import io
 import json
-import math
 import os
-import re
-from collections import deque
-from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from operator import itemgetter
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from opto_cli.decimals import parse
+from opto_cli import rows
 from opto_cli.errors import OptoError
 from opto_cli.limits import ANSWER_CHARS, TEXT_CHARS, csv_reader, cut
 from opto_cli.vocab import (
@@ -191,16 +188,28 @@ def _csv_line(values: Sequence[Any]) -> str:
     return buf.getvalue()
 
 
+def _row_cells(table: str, row: Mapping[str, Any]) -> list[str]:
+    """A row's cells as written, each text cell at most its stated limit (`limits`: the last
+    guard, the places text enters say so first), and each checked by its column's rule
+    (`rows.cell_ok`): a cell a resume or the analysis would refuse is never written."""
+    cells = []
+    for column, kind in rows.SCHEMA[table].items():
+        text = _cell(_limited(table, column, kind, row[column]))
+        if not rows.cell_ok(kind, text):
+            raise ValueError(f"{table}: {column} {text!r} is not {kind}")
+        cells.append(text)
+    return cells
+
+
 def _row_line(table: str, row: Mapping[str, Any]) -> str:
-    """A row's CSV line, each text cell at most its stated limit (`limits`): the last guard,
-    the places text enters say so first."""
-    columns = SCHEMAS[table]
-    return _csv_line([_limited(table, c, kind, row[c]) for c, kind in columns.items()])
+    return _csv_line(_row_cells(table, row))
 
 
 def _limited(table: str, column: str, kind: str, value: Any) -> Any:
     if not kind.startswith("str") or value is None:
         return value
+    if table == QUESTIONNAIRE_FILE:
+        return cut(_cell(value))
     limit = ANSWER_CHARS if (table, column) == (EVENTS_TABLE, "answer") else TEXT_CHARS
     return cut(str(value), limit)
 
@@ -260,43 +269,30 @@ class ParticipantLock:
             pid = int(self.path.read_text(encoding="ascii").strip() or "0")
             if pid and pid != os.getpid() and not _alive(pid):
                 self.stale = f"a lock left by process {pid} (no longer running) was cleared"
-        self._fd = self._acquire()
+        self._held = contextlib.ExitStack()
+        self._fd = self._held.enter_context(
+            flocked(
+                self.path,
+                busy=self._busy,
+                replaced=OptoError(
+                    f"participant {folder.name}: its lock file keeps being replaced",
+                    hint="Another program is removing .lock files in the data folder; stop it "
+                    "and retry.",
+                ),
+            )
+        )
         os.ftruncate(self._fd, 0)
         os.write(self._fd, f"{os.getpid()}\n".encode())
 
-    def _acquire(self, tries: int = 10) -> int:
-        """The locked file's descriptor. A clean end unlinks its file while holding it, so a
-        lock taken on a file that is no longer at `.lock` (another run came between our open
-        and our flock) is let go and taken again on the file that is there now."""
-        for _ in range(tries):
-            fd = os.open(self.path, os.O_RDWR | os.O_CREAT, 0o644)
-            try:
-                fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-            except BlockingIOError:
-                os.close(fd)
-                raise OptoError(
-                    f"participant {self.folder.name} is in use by another opto run",
-                    hint="Finish or pause that run first (two runs on one participant are "
-                    "refused).",
-                ) from None
-            try:
-                same = self.path.stat().st_ino == os.fstat(fd).st_ino
-            except FileNotFoundError:
-                same = False
-            if same:
-                return fd
-            os.close(fd)  # closing lets go of the flock on the unlinked file
+    def _busy(self) -> None:
         raise OptoError(
-            f"participant {self.folder.name}: its lock file keeps being replaced",
-            hint="Another program is removing .lock files in the data folder; stop it and retry.",
+            f"participant {self.folder.name} is in use by another opto run",
+            hint="Finish or pause that run first (two runs on one participant are refused).",
         )
 
     def release(self) -> None:
         if self._fd >= 0:
-            with contextlib.suppress(OSError):  # while held: a run waiting on it checks (_acquire)
-                self.path.unlink()
-            fcntl.flock(self._fd, fcntl.LOCK_UN)
-            os.close(self._fd)
+            self._held.close()
             self._fd = -1
             if self.created:  # a folder this run made and left empty goes too
                 with contextlib.suppress(OSError):
@@ -307,6 +303,47 @@ class ParticipantLock:
 
     def __exit__(self, *exc: object) -> None:
         self.release()
+
+
+@contextlib.contextmanager
+def flocked(
+    path: Path, busy: Callable[[], None], replaced: OptoError, tries: int = 10
+) -> Iterator[int]:
+    """The descriptor of the lock file `path`, held with an exclusive `flock`; at the end the
+    file is removed while still held, then let go.
+
+    When another process holds it, `busy()` raises or returns to try again. Because an ending
+    holder unlinks its file while holding it, a lock taken on a file no longer at `path`
+    (another came between our open and our flock) is let go and taken again on the file there
+    now; after `tries` such losses, `replaced` is raised. `flock` dies with its process, so a
+    killed holder's file is simply taken over.
+    """
+    lost = 0
+    while True:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            busy()
+            continue
+        try:
+            same = path.stat().st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        os.close(fd)  # closing lets go of the flock on the unlinked file
+        lost += 1
+        if lost >= tries:
+            raise replaced
+    try:
+        yield fd
+    finally:
+        with contextlib.suppress(OSError):  # while held: one waiting on it checks (above)
+            path.unlink()
+        fcntl.flock(fd, fcntl.LOCK_UN)
+        os.close(fd)
 
 
 def _alive(pid: int) -> bool:
@@ -402,14 +439,17 @@ class SessionWriter:
         repair(path)
         return cls(path, meta)
 
-    def append(self, table: str, row: Mapping[str, Any]) -> None:
-        """Write one row (all of the table's columns) and make it durable before returning."""
+    def append(self, table: str, row: Mapping[str, Any]) -> rows.Record:
+        """Write one row (all of the table's columns) and make it durable before returning;
+        returns its record, as a resume reads it back."""
         columns = SCHEMAS[table]
         missing = [c for c in columns if c not in row]
         extra = [c for c in row if c not in columns]
         if missing or extra:
             raise ValueError(f"{table}: missing {missing}, unexpected {extra}")
-        self._write(table, _row_line(table, row))
+        cells = _row_cells(table, row)
+        self._write(table, _csv_line(cells))
+        return rows.parse_row(table, cells)
 
     def append_many(self, table: str, rows: Sequence[Mapping[str, Any]]) -> None:
         """Several rows with one write (e.g. a handover's activity intervals)."""
@@ -516,140 +556,82 @@ def find_sessions(root: Path) -> list[SessionInfo]:
 
 
 def read_rows(path: Path, table: str) -> list[dict[str, str]]:
-    """A table's rows as strings, each checked against its schema; [] when the file is missing.
+    """A table's rows as the text written, each cell checked by its column's rule
+    (`rows.cell_ok`); [] when the file is missing. The core reads `read_records` instead."""
+    columns = list(SCHEMAS[table])
+    return [dict(zip(columns, cells, strict=True)) for cells in _read_csv(path / table, table)]
+
+
+def read_records(path: Path, record: type[rows.R]) -> list[rows.R]:
+    """A table's rows parsed once into its typed records (`rows`); [] when the file is missing.
 
     A row the session could not have written (a wrong field count, a cell that is not of its
-    column's type, bytes that are not UTF-8) is an OptoError naming the file, row and column, so
+    column's kind, bytes that are not UTF-8) is an OptoError naming the file, row and column, so
     a damaged session is reported, never resumed into a traceback or a wrong result.
     """
-    file_path = path / table
-    if not file_path.exists():
+    return rows.parse(record, _read_csv(path / rows.TABLE_OF[record], rows.TABLE_OF[record]))
+
+
+_DAMAGED = (
+    "The file was changed outside opto: restore it from a backup, or start anew with "
+    "--new-session (the damaged session is kept, marked aborted)."
+)
+_CHANGED = "The file was changed outside opto; restore it from a backup."
+
+
+def _read_csv(
+    file_path: Path, table: str, *, torn_tail: bool = False, hint: str = _DAMAGED
+) -> list[list[str]]:
+    """The one reader of opto's CSV files: the rows of `table`'s file (its header checked), each
+    cell checked by its column's rule (`rows`); [] when the file is missing. With `torn_tail`
+    a last line without its newline (a process killed mid-write) is not a row."""
+    if not (file_path.is_file() if torn_tail else file_path.exists()):
         return []
-    columns = SCHEMAS[table]
+    columns = rows.SCHEMA[table]
     expected = list(columns)
-    checks = [  # the columns whose cells a test can refuse ("str" takes any text)
-        (index, name, kind, _cell_test(kind))
-        for index, (name, kind) in enumerate(columns.items())
-        if kind.removesuffix("?") != "str"
-    ]
     try:
-        with file_path.open(encoding="utf-8", newline="") as handle:
-            reader = csv_reader(handle)
-            header = next(reader, None)
-            if header is not None and header != expected:
-                raise OptoError(f"{file_path}: columns {header} are not the expected {expected}")
-            rows: list[list[str]] = []
-            try:
-                for cells in reader:
-                    if len(cells) != len(expected):
-                        raise _bad_row(
-                            file_path,
-                            len(rows) + 1,
-                            f"{len(cells)} fields, expected {len(expected)}",
-                        )
-                    rows.append(cells)
-            except Exception:  # a bad cell above the damage is named first, as row by row
-                _check_cells(file_path, rows, checks)
-                raise
-            # each column checked whole at C speed; on any doubt, cell by cell (`_check_cells`)
-            if not all(_column_ok(kind, map(itemgetter(i), rows)) for i, _, kind, _ in checks):
-                _check_cells(file_path, rows, checks)
-            return [dict(zip(expected, cells, strict=True)) for cells in rows]
+        text = file_path.read_text(encoding="utf-8")
     except UnicodeDecodeError:
-        raise OptoError(
-            f"{file_path}: not UTF-8 text",
-            hint="The file was changed outside opto; restore it from a backup.",
-        ) from None
+        raise OptoError(f"{file_path}: not UTF-8 text", hint=_CHANGED) from None
+    if torn_tail and text and not text.endswith("\n"):
+        text = text[: text.rfind("\n") + 1]
+    reader = csv_reader(io.StringIO(text, newline=""))
+    header = next(reader, None)
+    if header is not None and header != expected:
+        raise OptoError(f"{file_path}: columns {header} are not the expected {expected}")
+    found: list[list[str]] = []
+    try:
+        for cells in reader:
+            if len(cells) != len(expected):
+                what = f"{len(cells)} fields, expected {len(expected)}"
+                raise _bad_row(file_path, len(found) + 1, what, hint)
+            found.append(cells)
+    except Exception:  # a bad cell above the damage is named first, as row by row
+        _check_cells(file_path, columns, found, hint)
+        raise
+    _check_cells(file_path, columns, found, hint)
+    return found
 
 
 def _check_cells(
-    file_path: Path,
-    rows: Sequence[Sequence[str]],
-    checks: Sequence[tuple[int, str, str, Callable[[str], bool]]],
+    file_path: Path, columns: Mapping[str, str], found: Sequence[Sequence[str]], hint: str
 ) -> None:
-    """Raise the first cell (row by row, column by column) that its column's test refuses."""
-    for number, cells in enumerate(rows, start=1):
-        for index, name, kind, ok in checks:
-            if not ok(cells[index]):
-                raise _bad_row(file_path, number, f"{name} {cells[index]!r} is not {kind}")
+    """Raise the first cell (row by row, column by column) that its column's rule refuses:
+    each column is checked whole at C speed (`rows.column_ok`), cell by cell only when bad."""
+    bad: list[tuple[int, int]] = []
+    for index, kind in enumerate(columns.values()):
+        at = rows.first_bad(kind, list(map(itemgetter(index), found)))
+        if at is not None:
+            bad.append((at, index))
+    if bad:
+        number, index = min(bad)
+        name, kind = list(columns.items())[index]
+        text = found[number][index]
+        raise _bad_row(file_path, number + 1, f"{name} {text!r} is not {kind}", hint)
 
 
-_PLAIN_DECIMAL = re.compile(r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)")
-"""A decimal without an exponent: a text `decimals.parse` always reads (a test checks it)."""
-
-
-def _column_ok(kind: str, texts: Iterable[str]) -> bool:
-    """Whether every cell of a column passes its test (`_cell_test`), at C speed: True only
-    then; False also when unsure (a decimal with an exponent), and the cells are checked one
-    by one."""
-    base = kind.removesuffix("?")
-    if kind.endswith("?"):
-        texts = filter(None, texts)  # an empty cell is fine
-    try:
-        if base == "bool":
-            return set(texts) <= {"true", "false"}
-        if base == "time":
-            return all(texts)
-        if base == "int":
-            deque(map(int, texts), maxlen=0)
-            return True
-        if base == "decimal":
-            return all(map(_PLAIN_DECIMAL.fullmatch, map(str.strip, texts)))
-        return all(map(math.isfinite, map(float, texts)))
-    except ValueError:
-        return False
-
-
-def _bad_row(file_path: Path, number: int, what: str) -> OptoError:
-    return OptoError(
-        f"{file_path}: row {number} (line {number + 1}): {what}",
-        hint="The file was changed outside opto: restore it from a backup, or start anew with "
-        "--new-session (the damaged session is kept, marked aborted).",
-    )
-
-
-def _cell_test(kind: str) -> Callable[[str], bool]:
-    """Whether a cell can be what its column's type says (the types of `vocab.SCHEMAS`), as one
-    test chosen once per column (`read_rows` checks every cell): `KIND?` also takes an empty
-    cell; str any text, bool true or false, time any non-empty text, int an int, decimal a
-    decimal string (`decimals.parse`), any other type a finite float."""
-    test = _CELL_TESTS.get(kind.removesuffix("?"), _is_float)
-    if kind.endswith("?"):
-        return lambda text: text == "" or test(text)
-    return test
-
-
-def _is_int(text: str) -> bool:
-    try:
-        int(text)
-    except ValueError:
-        return False
-    return True
-
-
-def _is_decimal(text: str) -> bool:
-    try:
-        parse(text)
-    except ValueError:
-        return False
-    return True
-
-
-def _is_float(text: str) -> bool:
-    try:
-        return math.isfinite(float(text))
-    except ValueError:
-        return False
-
-
-_CELL_TESTS: dict[str, Callable[[str], bool]] = {
-    "str": lambda text: True,
-    "bool": lambda text: text in ("true", "false"),
-    "time": bool,
-    "int": _is_int,
-    "decimal": _is_decimal,
-    "float": _is_float,
-}
+def _bad_row(file_path: Path, number: int, what: str, hint: str = _DAMAGED) -> OptoError:
+    return OptoError(f"{file_path}: row {number} (line {number + 1}): {what}", hint=hint)
 
 
 def repair(path: Path) -> dict[str, int]:
@@ -726,38 +708,17 @@ def iter_participants(root: Path) -> Iterator[Path]:
 
 
 def read_questionnaire(participant_dir: Path) -> list[dict[str, str]]:
-    """A participant's `questionnaires.csv` rows, oldest first; [] when there is none.
+    """A participant's `questionnaires.csv` rows as the text written, oldest first; [] when
+    there is none.
 
     A torn last line (the process died mid-write) is not a row; any other row that does not fit
-    the columns is an OptoError naming the file and its line.
+    the columns (their count, a cell's kind) is an OptoError naming the file and its row.
     """
-    file_path = participant_dir / QUESTIONNAIRE_FILE
-    if not file_path.is_file():
-        return []
     columns = list(QUESTIONNAIRE_SCHEMA)
-    try:
-        text = file_path.read_text(encoding="utf-8")
-    except UnicodeDecodeError:
-        raise OptoError(
-            f"{file_path}: not UTF-8 text",
-            hint="The file was changed outside opto; restore it from a backup.",
-        ) from None
-    if text and not text.endswith("\n"):
-        text = text[: text.rfind("\n") + 1]
-    reader = csv_reader(io.StringIO(text, newline=""))
-    header = next(reader, None)
-    if header is not None and header != columns:
-        raise OptoError(f"{file_path}: columns {header} are not the expected {columns}")
-    rows = []
-    for cells in reader:
-        if len(cells) != len(columns):
-            raise OptoError(
-                f"{file_path}: line {reader.line_num}: {len(cells)} fields, expected "
-                f"{len(columns)}",
-                hint="The file was changed outside opto; restore it from a backup.",
-            )
-        rows.append(dict(zip(columns, cells, strict=True)))
-    return rows
+    found = _read_csv(
+        participant_dir / QUESTIONNAIRE_FILE, QUESTIONNAIRE_FILE, torn_tail=True, hint=_CHANGED
+    )
+    return [dict(zip(columns, cells, strict=True)) for cells in found]
 
 
 IMPORT_LOCK = ".questionnaire-import.lock"
@@ -776,33 +737,21 @@ def import_lock(data_dir: Path, wait: float = IMPORT_WAIT) -> Iterator[None]:
     data_dir.mkdir(parents=True, exist_ok=True)
     path = data_dir / IMPORT_LOCK
     deadline = time.monotonic() + wait
-    while True:
-        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o644)
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            os.close(fd)
-            if time.monotonic() > deadline:
-                raise OptoError(
-                    f"another questionnaire import into {data_dir} has run for over {wait:.0f} s",
-                    hint="Let it finish, then import again (what it recorded is skipped).",
-                ) from None
-            time.sleep(0.05)
-            continue
-        try:
-            same = path.stat().st_ino == os.fstat(fd).st_ino
-        except FileNotFoundError:
-            same = False
-        if same:
-            break
-        os.close(fd)  # the file was removed by the import that held it: take the new one
-    try:
+
+    def busy() -> None:
+        if time.monotonic() > deadline:
+            raise OptoError(
+                f"another questionnaire import into {data_dir} has run for over {wait:.0f} s",
+                hint="Let it finish, then import again (what it recorded is skipped).",
+            ) from None
+        time.sleep(0.05)
+
+    replaced = OptoError(
+        f"{path}: the lock file keeps being replaced",
+        hint="Another program is removing lock files in the data folder; stop it and retry.",
+    )
+    with flocked(path, busy, replaced):
         yield
-    finally:
-        with contextlib.suppress(OSError):
-            path.unlink()
-        fcntl.flock(fd, fcntl.LOCK_UN)
-        os.close(fd)
 
 
 def append_questionnaire(participant_dir: Path, rows: Sequence[Mapping[str, Any]]) -> Path:
@@ -820,7 +769,7 @@ def append_questionnaire(participant_dir: Path, rows: Sequence[Mapping[str, Any]
         missing = [c for c in columns if c not in row]
         if missing:
             raise ValueError(f"{QUESTIONNAIRE_FILE}: missing {missing}")
-        text += _csv_line([cut(_cell(row[c])) for c in columns])
+        text += _row_line(QUESTIONNAIRE_FILE, row)
     with file_path.open("a", encoding="utf-8", newline="") as handle:
         handle.write(text)
         handle.flush()

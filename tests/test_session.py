@@ -11,11 +11,13 @@ from pathlib import Path
 import pytest
 
 from opto_cli import oa, participant, storage
+from opto_cli import rows as typed
 from opto_cli.answers import FileAnswers, SimulatedAnswers
 from opto_cli.decimals import parse
 from opto_cli.errors import OptoError
 from opto_cli.plan import effective_choices
 from opto_cli.protocol import Protocol
+from opto_cli.rows import Choice
 from opto_cli.session import run_session
 from opto_cli.testing.fakes import FakeRobot
 
@@ -23,6 +25,11 @@ from opto_cli.testing.fakes import FakeRobot
 def rows(path: Path, table: str) -> list[dict[str, str]]:
     with (path / table).open(newline="") as handle:
         return list(csv.DictReader(handle))
+
+
+def records(choices: list[dict[str, str]]) -> list[Choice]:
+    """choices.csv's rows as the plan reads them (typed)."""
+    return typed.parse(Choice, [list(row.values()) for row in choices])
 
 
 def simulate(protocol: Protocol, data_dir: Path, pid: str = "P01", seed: int = 1, **kw):
@@ -83,7 +90,7 @@ def test_a_simulated_session_runs_the_whole_protocol(protocol: Protocol, data_di
     choices = rows(path, "choices.csv")
     total = 0
     for r in tuned:
-        effective = effective_choices(choices, r["parameter"])
+        effective = effective_choices(records(choices), r["parameter"])
         state = oa.replay(protocol.spec(r["parameter"]), effective)
         assert state.done and parse(r["value"]) == state.result
         assert int(r["comparisons"]) == len(effective) == state.comparisons
@@ -247,7 +254,7 @@ def test_no_preference_is_recorded_as_its_own_answer(protocol: Protocol, data_di
     tuned = {r["parameter"]: r for r in rows(path, "tuned.csv")}
     for name in protocol.order:  # the incumbent kept every time: the minimum
         assert parse(tuned[name]["value"]) == protocol.parameters[name].minimum
-        state = oa.replay(protocol.spec(name), effective_choices(choices, name))
+        state = oa.replay(protocol.spec(name), effective_choices(records(choices), name))
         assert tuned[name]["comparisons"] == str(state.comparisons)
         assert tuned[name]["stop_reason"] == state.stop_reason == "converged"
 
@@ -264,14 +271,14 @@ def test_no_preference_undone_resumed_and_repeated(
         ("choose", "0", ""),
         ("undo", "0", ""),  # the undo row repeats the 0 it cancels
     ]
-    assert effective_choices(choices, "v_max") == [int(answers[0]), 0, 1]
+    assert effective_choices(records(choices), "v_max") == [int(answers[0]), 0, 1]
     events = [(e["event"], e["answer"]) for e in rows(first.info.path, "events.csv")]
     assert ("repeat", "r") in events
     # resumed from the same file: the 0s replay, and the walk goes on where it stood; the rest
     # of the file answers 0 to the end of every walk
     rest = []
     for name in protocol.order:
-        state = oa.replay(protocol.spec(name), effective_choices(choices, name))
+        state = oa.replay(protocol.spec(name), effective_choices(records(choices), name))
         while not state.done:
             state = oa.choose(state, 0)
             rest.append("0")
@@ -311,7 +318,7 @@ def test_a_simulated_participant_answers_no_preference_when_the_protocol_allows_
     tuned = {r["parameter"]: r["value"] for r in rows(outcome.info.path, "tuned.csv")}
     for name in allowing.order:  # the session answered through the same path as the study
         walk = study.tune(allowing, person, name, allowing.reading)
-        assert effective_choices(choices, name) == list(walk.choices)
+        assert effective_choices(records(choices), name) == list(walk.choices)
         assert parse(tuned[name]) == walk.result
     # the paper's protocol (the switch absent): the same person keeps option 1 instead
     forced = simulate(protocol, tmp_path / "forced", seed=2)

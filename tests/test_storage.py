@@ -10,7 +10,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from opto_cli import storage, vocab
+from opto_cli import rows, storage, vocab
 from opto_cli.decimals import parse
 from opto_cli.errors import OptoError
 
@@ -162,12 +162,14 @@ CELL = st.one_of(
 )
 def test_a_column_passes_whole_only_when_every_cell_passes(kind: str, texts: list[str]) -> None:
     """The quick test of a whole column never lets through a cell the cell's own test refuses
-    (when unsure it says no, and read_rows checks cell by cell)."""
-    if storage._column_ok(kind, iter(texts)):
-        assert all(storage._cell_test(kind)(text) for text in texts)
+    (nor refuses a column whose every cell passes: read_rows names the first bad one)."""
+    if rows.column_ok(kind, texts):
+        assert all(rows.cell_ok(kind, text) for text in texts)
+    else:
+        assert not all(rows.cell_ok(kind, text) for text in texts)
 
 
-@given(st.from_regex(storage._PLAIN_DECIMAL, fullmatch=True).map(lambda t: f" {t} "))
+@given(st.from_regex(rows.CELL["decimal"], fullmatch=True).map(lambda t: f" {t} "))
 def test_a_plain_decimal_is_a_decimal(text: str) -> None:
     parse(text)
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import re
+from decimal import Decimal
 from pathlib import Path
 
 from hypothesis import given
@@ -14,6 +15,7 @@ from opto_cli.analysis.rules import effective_choices as loader_effective_choice
 from opto_cli.plan import effective_choices as plan_effective_choices
 from opto_cli.plan import standing_rows
 from opto_cli.robot.types import HandoverParams
+from opto_cli.rows import Choice
 
 ROOT = Path(__file__).resolve().parent.parent
 DICTIONARY = (ROOT / "data" / "README.md").read_text(encoding="utf-8")
@@ -78,6 +80,23 @@ def choice_logs(draw: st.DrawFn) -> list[dict[str, str]]:
     return rows
 
 
+def _choice(row: dict[str, str]) -> Choice:
+    """The choices.csv record of a drawn row (the columns the undo rule reads; the rest fixed)."""
+    one = Decimal("0.1")
+    return Choice(
+        row["parameter"],
+        int(row["comparison"]),
+        row["action"],
+        one,
+        one,
+        int(row["choice"]),
+        one,
+        1,
+        None,
+        "2026-01-01T00:00:00+00:00",
+    )
+
+
 @given(choice_logs())
 def test_the_session_plan_and_loader_agree_on_which_choices_stand(
     log: list[dict[str, str]],
@@ -86,9 +105,10 @@ def test_the_session_plan_and_loader_agree_on_which_choices_stand(
 
     frame = pd.DataFrame(log, columns=["parameter", "comparison", "action", "choice"])
     by_loader = loader_effective_choices(frame)
+    records = [_choice(row) for row in log]
     for parameter in ("v_max", "x", "y"):
-        plan = plan_effective_choices(log, parameter)
-        session = [int(r["choice"]) for r in standing_rows(log, parameter)]
+        plan = plan_effective_choices(records, parameter)
+        session = [r.choice for r in standing_rows(records, parameter)]
         loader = [int(c) for c in by_loader.loc[by_loader["parameter"] == parameter, "choice"]]
         reference = [
             int(log_row["choice"])

@@ -19,6 +19,7 @@ from opto_cli.display import Progress, SessionStart, shown, side_words
 from opto_cli.plan import AskOwn, AskPair, RunHandover
 from opto_cli.protocol import Protocol
 from opto_cli.robot.types import HandoverResult
+from opto_cli.rows import Tuned
 
 PHASE_TITLES = {
     "practice_before": "Practice before tuning",
@@ -209,7 +210,7 @@ def minutes(seconds: float) -> str:
 def summary_table(
     values: Mapping[str, Decimal],
     protocol: Protocol,
-    tuned: Mapping[str, Mapping[str, str]] | None = None,
+    tuned: Mapping[str, Tuned] | None = None,
 ) -> Table:
     """The tuned handover: each value with its unit (the side as the participant's left or
     right) and, when tuned in this session, how its tuning stopped in plain words."""
@@ -225,10 +226,9 @@ def summary_table(
         unit = p.unit + (side_words(value) if name == "y" else "")
         row_cells = [f"{p.label} ({name})", fmt(value), unit]
         if tuned:
-            row = tuned.get(name, {})
-            row_cells += [
-                row.get("comparisons", ""),
-                STOP_WORDS.get(row.get("stop_reason", ""), ""),
-            ]
+            row = tuned.get(name)
+            row_cells += (
+                [str(row.comparisons), STOP_WORDS.get(row.stop_reason, "")] if row else ["", ""]
+            )
         table.add_row(*cells(*row_cells))
     return table

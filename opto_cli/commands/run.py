@@ -29,12 +29,12 @@ from opto_cli.errors import OptoError
 from opto_cli.limits import TEXT_CHARS
 from opto_cli.protocol import Protocol, load_protocol
 from opto_cli.robot import Robot
+from opto_cli.rows import Evaluation, Handover, Tuned
 from opto_cli.session import Outcome, run_session
 from opto_cli.session.provenance import check_info
 from opto_cli.session.safety import robot_stop, stop_text
 from opto_cli.session.signals import stop_signals
 from opto_cli.session.start import check_start, unfinished
-from opto_cli.vocab import EVALUATION, HANDOVERS, TUNED
 
 PAUSED_EXIT = 3
 """The exit status of a paused session (README, --help): not 0 (complete), not 2 (a problem)."""
@@ -418,7 +418,7 @@ def _robot(
         log = None
         if robot_log is not None:
             pending = unfinished(participant_dir, kind) if resume else []
-            skip = len(storage.read_rows(pending[-1].path, HANDOVERS)) if pending else 0
+            skip = len(storage.read_records(pending[-1].path, Handover)) if pending else 0
             log = RobotLog(robot_log, skip)
         return lambda config, gui=False: ManualRobot(
             ask=ask, say=lambda text: console.print(as_text(text)), log=log, values=values
@@ -457,25 +457,23 @@ def _answers(
 def _summary_lines(info: storage.SessionInfo, protocol: Protocol) -> list[str]:
     """The evaluation's score, what was hidden during it, and how long the session took."""
     lines = []
-    trials = storage.read_rows(info.path, EVALUATION)
+    trials = storage.read_records(info.path, Evaluation)
     if trials:
-        right = sum(1 for row in trials if row["correct"] == "true")
+        right = sum(1 for row in trials if row.correct)
         lines.append(f"Evaluation: named their own handover in {right} of {len(trials)} trials.")
-        shown: dict[str, list[str]] = {}  # what a blind phase kept off the screen
-        for h in storage.read_rows(info.path, HANDOVERS):
-            if h["phase"] == "evaluation":
-                what = f"{float(h['duration']):.1f} s" + (
-                    f" failed: {h['failure']}" if h["success"] != "true" else ""
-                )
-                shown.setdefault(h["trial"], []).append(f"{h['slot']}: {what}")
+        shown: dict[int | None, list[str]] = {}  # what a blind phase kept off the screen
+        for h in storage.read_records(info.path, Handover):
+            if h.phase == "evaluation":
+                what = f"{h.duration:.1f} s" + (f" failed: {h.failure}" if not h.success else "")
+                shown.setdefault(h.trial, []).append(f"{h.slot}: {what}")
         for row in trials:
-            p = protocol.parameters.get(row["parameter"])
+            p = protocol.parameters.get(row.parameter)
             unit = p.unit if p else ""
             lines.append(
-                f"  trial {row['trial']}: tuned handover was {row['tuned_slot']}, answer "
-                f"{row['answer']} ({'right' if row['correct'] == 'true' else 'wrong'}); "
-                f"{row['parameter']} {row['tuned_value']} vs {row['moved_value']} {unit}; "
-                f"handovers {', '.join(shown.get(row['trial'], []))}"
+                f"  trial {row.trial}: tuned handover was {row.tuned_slot}, answer "
+                f"{row.answer} ({'right' if row.correct else 'wrong'}); "
+                f"{row.parameter} {row.tuned_value} vs {row.moved_value} {unit}; "
+                f"handovers {', '.join(shown.get(row.trial, []))}"
             )
     seconds = float(info.meta.get("elapsed") or 0.0)
     if seconds:
@@ -486,7 +484,7 @@ def _summary_lines(info: storage.SessionInfo, protocol: Protocol) -> list[str]:
 def _report(outcome: Outcome, protocol: Protocol) -> None:
     info = outcome.info
     if outcome.status == "complete":
-        tuned = {row["parameter"]: row for row in storage.read_rows(info.path, TUNED)}
+        tuned = {row.parameter: row for row in storage.read_records(info.path, Tuned)}
         values = outcome.values or {
             name: Decimal(value) for name, value in (info.meta.get("tuned") or {}).items()
         }

@@ -7,7 +7,6 @@ from __future__ import annotations
 from typing import Any
 
 from opto_cli.answers import NO_PREFERENCE
-from opto_cli.decimals import parse
 from opto_cli.display import Display, shown
 from opto_cli.plan import AskOwn, AskPair, Design, next_step, standing_rows
 from opto_cli.protocol import Protocol
@@ -22,17 +21,17 @@ def show_last_choice(
     phase = log.meta.get("phase")
     if phase == "evaluation" and records.evaluation:
         row = records.evaluation[-1]
-        display.choice(f"handover {row['answer']} (trial {row['trial']})")
+        display.choice(f"handover {row.answer} (trial {row.trial})")
         return
-    name = parameter or (records.choices[-1]["parameter"] if records.choices else None)
+    name = parameter or (records.choices[-1].parameter if records.choices else None)
     if name is None:
         return
     standing = standing_rows(records.choices, name)
-    if standing and not any(row["parameter"] == name for row in records.tuned):
-        row = standing[-1]
+    if standing and not any(row.parameter == name for row in records.tuned):
+        chosen = standing[-1]
         display.choice(
-            f"{row['choice']} ({shown(name, parse(row['chosen']), protocol)})"
-            if row["chosen"]
+            f"{chosen.choice} ({shown(name, chosen.chosen, protocol)})"
+            if chosen.chosen is not None
             else NO_PREFERENCE
         )
 

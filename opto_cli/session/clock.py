@@ -5,11 +5,10 @@ the handovers move it."""
 
 from __future__ import annotations
 
-from collections.abc import Mapping
-
 from opto_cli.participant import SimulatedParticipant
 from opto_cli.plan import Records
 from opto_cli.protocol import Protocol
+from opto_cli.rows import Choice, Evaluation
 from opto_cli.session.scripts import parameter_script, reading_time
 
 
@@ -29,14 +28,15 @@ class SimClock:
         """Seconds between one handover and the next (a simulated participant's reset)."""
         self._rate = person.speaking_rate if simulated else 0.0
         self.seconds = (
-            sum(float(row["duration"]) + self.reset for row in records.handovers)
-            + sum(self.answer_time(row) for row in [*records.choices, *records.evaluation])
+            sum(row.duration + self.reset for row in records.handovers)
+            + sum(self.answer_time(row) for row in records.choices)
+            + sum(self.answer_time(row) for row in records.evaluation)
             + self._script_time(records)
         )
 
-    def answer_time(self, row: Mapping[str, str]) -> float:
+    def answer_time(self, row: Choice | Evaluation) -> float:
         """A simulated participant's answer on the session clock (0 for anyone else)."""
-        return float(row.get("response_time") or 0.0) if self.simulated else 0.0
+        return (row.response_time or 0.0) if self.simulated else 0.0
 
     def read_aloud(self, text: str) -> float:
         """Seconds the experimenter takes to read `text` aloud, on a simulated session's clock
@@ -47,8 +47,8 @@ class SimClock:
         """The read-aloud time of every gate the recorded handovers have passed (a gate adds
         its own only before its phase's or parameter's first handover: as resumed)."""
         seen = records.handovers
-        phases = dict.fromkeys(row["phase"] for row in seen)
-        tuned = dict.fromkeys(row["parameter"] for row in seen if row["phase"] == "tuning")
+        phases = dict.fromkeys(row.phase for row in seen)
+        tuned = dict.fromkeys(row.parameter for row in seen if row.phase == "tuning")
         scripts = self.protocol.scripts
         return sum(self.read_aloud(scripts.get(phase, "")) for phase in phases) + sum(
             self.read_aloud(parameter_script(self.protocol, name))

@@ -92,7 +92,7 @@ class Endings:
         self.log.guard.hold()
         try:
             events = self.log.records.events
-            if not events or events[-1]["event"] != "pause":
+            if not events or events[-1].event != "pause":
                 self.log.event("pause", detail=why)
             self.log.writer.update(status="paused", elapsed=round(self.pace.elapsed(), 1))
         except Exception as exc:  # the original problem is what the user must see

@@ -46,14 +46,14 @@ class Gate:
         scripts = self.protocol.scripts
         if first_of_phase and scripts.get(phase):
             texts.append(scripts[phase])
-            if not any(row["phase"] == phase for row in seen):
+            if not any(row.phase == phase for row in seen):
                 clock.seconds += clock.read_aloud(scripts[phase])
         if parameter is not None:
             p = self.protocol.parameters[parameter]
             title = f"{p.label} ({parameter}, {p.describe()})"
             said = parameter_script(self.protocol, parameter)
             texts.append(said)
-            if not any(r["phase"] == "tuning" and r["parameter"] == parameter for r in seen):
+            if not any(r.phase == "tuning" and r.parameter == parameter for r in seen):
                 clock.seconds += clock.read_aloud(said)
             self.display.choice("none yet")
             show_last_choice(self.protocol, self.log, self.display, parameter)

@@ -9,17 +9,10 @@ from typing import Any
 from opto_cli import storage
 from opto_cli.answers import Answer
 from opto_cli.plan import Records
+from opto_cli.rows import Choice, Evaluation, Event, Handover, Tuned
 from opto_cli.session.clock import SimClock
 from opto_cli.session.signals import StopSignals
-from opto_cli.vocab import (
-    CHOICES,
-    EVALUATION,
-    EVENTS_TABLE,
-    HANDOVERS,
-    RECORD_NAMES,
-    SCHEMAS,
-    TUNED,
-)
+from opto_cli.vocab import EVENTS_TABLE, RECORD_NAMES, SCHEMAS
 
 
 def event_row(event: str, **fields: Any) -> dict[str, Any]:
@@ -34,10 +27,11 @@ def event_row(event: str, **fields: Any) -> dict[str, Any]:
 def read_records(writer: storage.SessionWriter) -> Records:
     """The rows a session's folder holds, as the plan reads them."""
     return Records(
-        **{
-            RECORD_NAMES[table]: storage.read_rows(writer.path, table)
-            for table in (HANDOVERS, CHOICES, TUNED, EVALUATION, EVENTS_TABLE)
-        }
+        handovers=storage.read_records(writer.path, Handover),
+        choices=storage.read_records(writer.path, Choice),
+        tuned=storage.read_records(writer.path, Tuned),
+        evaluation=storage.read_records(writer.path, Evaluation),
+        events=storage.read_records(writer.path, Event),
     )
 
 
@@ -63,11 +57,10 @@ class SessionLog:
 
     def write(self, table: str, row: Mapping[str, Any]) -> None:
         with self.guard.deferred():  # the file and the records the plan reads stay the same
-            self.writer.append(table, row)
-            rows = getattr(self.records, RECORD_NAMES[table])
-            rows.append(storage.as_text(row))
-        if table in (CHOICES, EVALUATION):
-            self.clock.seconds += self.clock.answer_time(rows[-1])
+            record = self.writer.append(table, row)
+            getattr(self.records, RECORD_NAMES[table]).append(record)
+        if isinstance(record, Choice | Evaluation):
+            self.clock.seconds += self.clock.answer_time(record)
 
     def event(self, event: str, **fields: Any) -> None:
         """An events.csv row (`event_row`)."""

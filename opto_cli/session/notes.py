@@ -25,10 +25,9 @@ class Notes:
             )
             text = cut(text)
         events = self.log.records.events
-        last = events[-1] if events else {}
         self.log.event(
             "note",
             phase=self.log.meta.get("phase") or "",
-            parameter=last.get("parameter", "") if last else "",
+            parameter=events[-1].parameter if events else "",
             detail=text,
         )

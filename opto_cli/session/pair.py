@@ -8,7 +8,7 @@ from typing import Any
 
 from opto_cli import storage
 from opto_cli.answers import NO_PREFERENCE, Answer, Answers
-from opto_cli.decimals import fmt, parse
+from opto_cli.decimals import fmt
 from opto_cli.display import Display, shown
 from opto_cli.plan import AskPair, standing_rows
 from opto_cli.protocol import Protocol
@@ -114,17 +114,17 @@ class PairQuestion:
             CHOICES,
             choice_row(
                 name,
-                int(target["comparison"]),
+                target.comparison,
                 "undo",
-                parse(target["option_1"]),
-                parse(target["option_2"]),
-                int(target["choice"]),
-                int(target["shown"]),
+                target.option_1,
+                target.option_2,
+                target.choice,
+                target.shown,
                 answer,
             ),
         )
         self.display.note(
-            f"Undid choice {target['choice']} on comparison {target['comparison']}: "
+            f"Undid choice {target.choice} on comparison {target.comparison}: "
             "that pair is asked again."
         )
         self.display.choice("none for this parameter")  # unless an earlier one stands:

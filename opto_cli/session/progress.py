@@ -13,7 +13,7 @@ from opto_cli.protocol import Protocol
 
 def pair_shown(records: Records, name: str) -> bool:
     """Whether a pair of this parameter has been shown (its first comparison is in progress)."""
-    return any(row["phase"] == "tuning" and row["parameter"] == name for row in records.handovers)
+    return any(row.phase == "tuning" and row.parameter == name for row in records.handovers)
 
 
 class Pace:
@@ -51,7 +51,7 @@ class Pace:
         p, records = self.protocol, self.records
         if self.design.kind == "full":
             ran = {
-                phase: sum(1 for row in records.handovers if row["phase"] == phase)
+                phase: sum(1 for row in records.handovers if row.phase == phase)
                 for phase in ("practice_before", "practice_after")
             }
             practice = max(p.practice_before - ran["practice_before"], 0) + max(
@@ -59,7 +59,7 @@ class Pace:
             )
             low = high = practice
             for name in p.order:
-                if any(row["parameter"] == name for row in records.tuned):
+                if any(row.parameter == name for row in records.tuned):
                     continue
                 if name not in self._ranges:  # walks every answer path: once a session
                     self._ranges[name] = p.comparison_range(name)
@@ -71,11 +71,11 @@ class Pace:
         else:
             low = high = 0
         trials = len(p.evaluation.trials)
-        answered = len({row["trial"] for row in records.evaluation})
+        answered = len({row.trial for row in records.evaluation})
         in_flight = sum(
             1
             for row in records.handovers
-            if row["phase"] == "evaluation" and row["trial"] == str(answered + 1)
+            if row.phase == "evaluation" and row.trial == answered + 1
         )
         left = 2 * (trials - answered) - min(in_flight, 2)
         return low + left, high + left

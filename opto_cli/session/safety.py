@@ -12,6 +12,7 @@ from opto_cli import storage
 from opto_cli.errors import OptoError
 from opto_cli.robot import RejectedReplyError
 from opto_cli.robot.types import HandoverRequest, HandoverResult
+from opto_cli.rows import Handover
 from opto_cli.session.start import unfinished
 from opto_cli.vocab import RECOVERABLE_FAILURES, SAFETY_STOPS
 
@@ -62,7 +63,7 @@ def check_robot(
     number: int,
     result: HandoverResult,
     rejected: RejectedReplyError | None,
-    this_run: Sequence[Mapping[str, str]],
+    this_run: Sequence[Handover],
     pause_after_failures: int,
 ) -> None:
     """RobotPauseError after a failed handover that says the robot is not fit to go on: a
@@ -91,7 +92,7 @@ def check_robot(
         return
     in_a_row = 0
     for row in reversed(this_run):
-        if row["success"] == "true":
+        if row.success:
             break
         in_a_row += 1
     if in_a_row >= pause_after_failures:

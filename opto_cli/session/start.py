@@ -19,9 +19,10 @@ from opto_cli.plan import Design
 from opto_cli.protocol import Protocol, default_protocol_path
 from opto_cli.robot import Robot
 from opto_cli.robot.wire import check_ranges
+from opto_cli.rows import Choice, Evaluation, Event, Tuned
 from opto_cli.session.log import event_row
 from opto_cli.shell import opto_command
-from opto_cli.vocab import CHOICES, EVALUATION, EVENTS_TABLE, TUNED
+from opto_cli.vocab import EVENTS_TABLE
 
 
 def resume_hint(
@@ -77,8 +78,7 @@ def latest_tuning(
     for info in reversed(storage.sessions(participant_dir)):
         if info.kind != "full" or info.status == "aborted":  # an abandoned tuning is not theirs
             continue
-        rows = storage.read_rows(info.path, TUNED)
-        tuned = {row["parameter"]: parse(row["value"]) for row in rows}
+        tuned = {row.parameter: row.value for row in storage.read_records(info.path, Tuned)}
         if all(name in tuned for name in protocol.order):
             return info, tuned
     raise OptoError(
@@ -243,9 +243,11 @@ def open_session(
         if changes:
             writer.update(**changes)
         design = design_of(meta)
-        skip = sum(
-            len(storage.read_rows(info.path, table)) for table in (CHOICES, EVALUATION)
-        ) + sum(1 for row in storage.read_rows(info.path, EVENTS_TABLE) if row["answer"])
+        skip = (
+            len(storage.read_records(info.path, Choice))
+            + len(storage.read_records(info.path, Evaluation))
+            + sum(1 for row in storage.read_records(info.path, Event) if row.answer)
+        )
         return writer, design, True, skip
     pending = refuse_start(protocol, participant_dir, kind, new_session)
     before = [i.session for i in storage.sessions(participant_dir)] if new_session else []

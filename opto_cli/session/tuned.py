@@ -16,15 +16,15 @@ def write_tuned(log: SessionLog, display: Display, step: WriteTuned) -> None:
     name, state = step.parameter, step.state
     records = log.records
     handovers = [
-        row for row in records.handovers if row["phase"] == "tuning" and row["parameter"] == name
+        row for row in records.handovers if row.phase == "tuning" and row.parameter == name
     ]
     answered = [
-        float(row["response_time"])
+        row.response_time
         for row in records.choices
-        if row["parameter"] == name and row["response_time"]
+        if row.parameter == name and row.response_time is not None
     ]
     reset = log.clock.reset
-    seconds = sum(float(row["duration"]) + reset for row in handovers) + sum(answered)
+    seconds = sum(row.duration + reset for row in handovers) + sum(answered)
     log.write(
         TUNED,
         {

@@ -1,0 +1,325 @@
+"""A session table's rows as typed records, and the one rule for what a valid cell is.
+
+The data contract (`vocab.SCHEMAS`) gives each column a kind; `CELL` holds the rule for each
+kind, once: the writer checks every cell by it before a row is written
+(`storage.SessionWriter`), the resume reads by it (`storage.read_records`), and the analysis
+loader applies the same patterns vectorised (`analysis.tables`), so a cell one of them refuses
+the others refuse too. A row read back is parsed once, here, into the table's record: ints as
+int, `true`/`false` as bool, an OA value as the exact `Decimal` its text says (never a float),
+a measurement as float, an empty optional cell as None (an optional text cell stays ""). A time
+stays the ISO 8601 text written (checked, not converted: nothing in the core computes with it).
+"""
+
+from __future__ import annotations
+
+import math
+import re
+from collections import deque
+from collections.abc import Callable, Iterable, Sequence
+from datetime import datetime
+from decimal import Decimal
+from typing import Any, Final, NamedTuple, TypeVar
+
+from opto_cli.vocab import (
+    ACTIVITIES,
+    CHOICES,
+    EVALUATION,
+    EVENTS_TABLE,
+    HANDOVERS,
+    PARAMETERS,
+    QUESTIONNAIRE_FILE,
+    QUESTIONNAIRE_SCHEMA,
+    SCHEMAS,
+    TUNED,
+)
+
+NUMBER: Final = r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]{1,4})?"
+"""A number written with the ASCII digits, its exponent (if any) at most 4 digits (Python's
+`float()` and `Decimal()` also read "٥", "1_0", " 1" and "inf", and `Decimal()` refuses an
+exponent beyond its limits: none of them is a cell opto writes)."""
+TIME: Final = (
+    r"[0-9]{4}-[0-9]{2}-[0-9]{2}[T ][0-9]{2}:[0-9]{2}(?::[0-9]{2}(?:\.[0-9]{1,6})?)?"
+    r"(?:Z|[+-][0-9]{2}:[0-9]{2})?"
+)
+"""An ISO 8601 wall-clock time as `datetime.isoformat` writes it (`storage.now`)."""
+
+INT_DIGITS: Final = 18
+"""The most digits of an int cell: any such number fits the analysis' 64-bit ints."""
+
+CELL: Final[dict[str, str]] = {
+    "int": rf"-?[0-9]{{1,{INT_DIGITS}}}",
+    "decimal": NUMBER,
+    "float": NUMBER,
+    "bool": r"true|false",
+    "time": TIME,
+    "str": r"(?s:.+)",
+}
+"""Each column kind's cell as a pattern, matched whole (a cell of a required column is never
+empty; a `KIND?` column also takes ""). Beyond its pattern a decimal or float cell must be
+finite as a float, and a time a date and time that exist (`cell_ok`): the analysis computes
+with floats and datetimes."""
+
+DESCRIBE: Final[dict[str, str]] = {
+    "int": "a whole number",
+    "float": "a number",
+    "decimal": "a decimal number",
+    "bool": "true or false",
+    "str": "text",
+    "time": "an ISO 8601 time such as 2024-05-01T10:00:00+00:00",
+}
+"""What a cell of each kind must be, in words (the analysis' messages)."""
+
+_PATTERNS = {kind: re.compile(pattern) for kind, pattern in CELL.items()}
+_COLUMNS = {kind: re.compile(f"(?:{p})(?:\n(?:{p}))*") for kind, p in CELL.items()}
+
+
+def _finite(text: str) -> bool:
+    return math.isfinite(float(text))
+
+
+def _exists(text: str) -> bool:
+    try:
+        datetime.fromisoformat(text)
+    except ValueError:
+        return False
+    return True
+
+
+def _all_finite(cells: Iterable[str]) -> bool:
+    return all(map(math.isfinite, map(float, cells)))
+
+
+def _all_exist(cells: Iterable[str]) -> bool:
+    try:
+        deque(map(datetime.fromisoformat, cells), maxlen=0)
+    except ValueError:
+        return False
+    return True
+
+
+_BEYOND: Final[dict[str, Callable[[str], bool]]] = {
+    "decimal": _finite,
+    "float": _finite,
+    "time": _exists,
+}
+_BEYOND_ALL: Final[dict[str, Callable[[Iterable[str]], bool]]] = {
+    "decimal": _all_finite,
+    "float": _all_finite,
+    "time": _all_exist,
+}
+"""`_BEYOND` over a whole column, in C loops (no Python call per cell)."""
+
+
+def cell_ok(spec: str, text: str) -> bool:
+    """Whether `text` is a valid cell of a column of kind `spec` ("int", "float?", …; a
+    trailing "?" also takes an empty cell)."""
+    kind = spec.removesuffix("?")
+    if text == "" and spec.endswith("?"):
+        return True
+    if not _PATTERNS[kind].fullmatch(text):
+        return False
+    beyond = _BEYOND.get(kind)
+    return beyond is None or beyond(text)
+
+
+def column_ok(spec: str, texts: Sequence[str]) -> bool:
+    """Whether every cell of a column is valid (`cell_ok`), the pattern matched at C speed on
+    the column's cells joined by newlines (no cell of a valid table holds one)."""
+    kind = spec.removesuffix("?")
+    if kind == "str":
+        return spec.endswith("?") or "" not in texts
+    cells = [t for t in texts if t] if spec.endswith("?") else texts
+    if not cells:
+        return True
+    joined = "\n".join(cells)
+    if joined.count("\n") != len(cells) - 1 or not _COLUMNS[kind].fullmatch(joined):
+        return False
+    beyond = _BEYOND_ALL.get(kind)
+    return beyond is None or beyond(cells)
+
+
+def first_bad(spec: str, texts: Sequence[str]) -> int | None:
+    """The index of the first invalid cell of a column, or None."""
+    if column_ok(spec, texts):
+        return None
+    return next(i for i, text in enumerate(texts) if not cell_ok(spec, text))
+
+
+# --- the records -------------------------------------------------------------------------------
+
+
+class Handover(NamedTuple):
+    """A `handovers.csv` row."""
+
+    handover: int
+    phase: str
+    parameter: str
+    comparison: int | None
+    trial: int | None
+    slot: int | None
+    attempt: int
+    v_max: Decimal
+    x: Decimal
+    y: Decimal
+    z: Decimal
+    f_min: Decimal
+    success: bool
+    failure: str
+    duration: float
+    sim_start: float
+    peak_speed: float | None
+    release_force: float | None
+    reached_x: float | None
+    reached_y: float | None
+    reached_z: float | None
+    robot_active: float
+    person_active: float
+    started_at: str
+
+    def value(self, parameter: str) -> Decimal:
+        """The value this handover ran `parameter` at."""
+        value = self[_VALUE_INDEX[parameter]]
+        assert isinstance(value, Decimal)
+        return value
+
+
+_VALUE_INDEX: Final = {name: Handover._fields.index(name) for name in PARAMETERS}
+
+
+class Activity(NamedTuple):
+    """An `activities.csv` row: one interval of one agent's part of a handover."""
+
+    handover: int
+    agent: str
+    activity: str
+    start: float
+    end: float
+
+
+class Choice(NamedTuple):
+    """A `choices.csv` row: an answer to a pair (`choose`) or one taken back (`undo`)."""
+
+    parameter: str
+    comparison: int
+    action: str
+    option_1: Decimal
+    option_2: Decimal
+    choice: int
+    chosen: Decimal | None
+    shown: int
+    response_time: float | None
+    answered_at: str
+
+
+class Tuned(NamedTuple):
+    """A `tuned.csv` row: a parameter's tuned value."""
+
+    parameter: str
+    value: Decimal
+    comparisons: int
+    stop_reason: str
+    reading: str
+    handovers: int
+    seconds: float
+
+
+class Evaluation(NamedTuple):
+    """An `evaluation.csv` row: one trial's answer."""
+
+    trial: int
+    parameter: str
+    offset_steps: Decimal
+    tuned_value: Decimal
+    moved_value: Decimal
+    tuned_slot: int
+    answer: int
+    correct: bool
+    response_time: float | None
+    answered_at: str
+
+
+class Event(NamedTuple):
+    """An `events.csv` row."""
+
+    event: str
+    phase: str
+    parameter: str
+    comparison: int | None
+    trial: int | None
+    answer: str
+    detail: str
+    at: str
+
+
+class Questionnaire(NamedTuple):
+    """A `questionnaires.csv` row: one answered item."""
+
+    when: str
+    instrument: str
+    item: str
+    score: Decimal
+    source: str
+    entered_at: str
+
+
+Record = Handover | Activity | Choice | Tuned | Evaluation | Event | Questionnaire
+R = TypeVar("R", Handover, Activity, Choice, Tuned, Evaluation, Event, Questionnaire)
+
+TABLE_OF: Final[dict[type[Record], str]] = {
+    Handover: HANDOVERS,
+    Activity: ACTIVITIES,
+    Choice: CHOICES,
+    Tuned: TUNED,
+    Evaluation: EVALUATION,
+    Event: EVENTS_TABLE,
+    Questionnaire: QUESTIONNAIRE_FILE,
+}
+"""Each record type's table (its fields are the table's columns, in order: a test checks)."""
+RECORD_OF: Final[dict[str, type[Record]]] = {table: kind for kind, table in TABLE_OF.items()}
+
+SCHEMA: Final[dict[str, dict[str, str]]] = {**SCHEMAS, QUESTIONNAIRE_FILE: QUESTIONNAIRE_SCHEMA}
+"""Every table's columns and kinds, the participant's questionnaires included."""
+
+
+def _bool(text: str) -> bool:
+    return text == "true"
+
+
+_CONVERT: Final[dict[str, Callable[[str], Any]]] = {
+    "int": int,
+    "decimal": Decimal,
+    "float": float,
+    "bool": _bool,
+    "time": str,
+    "str": str,
+}
+
+
+def _optional(convert: Callable[[str], Any]) -> Callable[[str], Any]:
+    return lambda text: convert(text) if text else None
+
+
+def _converters(table: str) -> tuple[Callable[[str], Any], ...]:
+    out = []
+    for spec in SCHEMA[table].values():
+        kind = spec.removesuffix("?")
+        convert = _CONVERT[kind]
+        optional = spec.endswith("?") and kind not in ("str", "time")
+        out.append(_optional(convert) if optional else convert)
+    return tuple(out)
+
+
+_CONVERTERS: Final = {table: _converters(table) for table in SCHEMA}
+
+
+def parse(record: type[R], rows: Iterable[Sequence[str]]) -> list[R]:
+    """Rows of `record`'s table, each cell already valid (`cell_ok`), as records."""
+    make = record._make
+    converters = _CONVERTERS[TABLE_OF[record]]
+    return [make([c(t) for c, t in zip(converters, cells, strict=True)]) for cells in rows]
+
+
+def parse_row(table: str, cells: Sequence[str]) -> Record:
+    """One valid row of `table` as its record (the record a resume would read back)."""
+    converters = _CONVERTERS[table]
+    return RECORD_OF[table]._make([c(t) for c, t in zip(converters, cells, strict=True)])
