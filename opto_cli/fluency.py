@@ -155,22 +155,25 @@ def block_fluency(
     e_all = np.asarray(act["_e"].to_numpy(dtype=float))
     first = h.groupby(block_id, sort=True).first()
     totals = clipped_duration.groupby(block_id).agg(["sum", "size"])
-    bounds = np.searchsorted(blocks, np.arange(len(totals) + 1))
+    bounds = np.searchsorted(blocks, np.arange(len(totals) + 1)).tolist()
+    # plain lists, read once: a pandas lookup per block and column cost seconds on a study
+    firsts = {col: first[col].tolist() for col in by}
+    sums, sizes = totals["sum"].tolist(), totals["size"].tolist()
+    robots, starts, ends = is_robot.tolist(), s_all.tolist(), e_all.tolist()
     rows: list[dict[str, object]] = []
     for block in range(len(totals)):
-        task_time = float(totals["sum"].iloc[block])
+        task_time = float(sums[block])
         if task_time <= 0:
             continue
-        lo, hi = int(bounds[block]), int(bounds[block + 1])
-        seg = slice(lo, hi)
-        robot_mask = is_robot[seg]
-        pairs = list(zip(s_all[seg].tolist(), e_all[seg].tolist(), strict=True))
-        robot = [iv for iv, r in zip(pairs, robot_mask.tolist(), strict=True) if r]
-        person = [iv for iv, r in zip(pairs, robot_mask.tolist(), strict=True) if not r]
+        lo, hi = bounds[block], bounds[block + 1]
+        pairs = list(zip(starts[lo:hi], ends[lo:hi], strict=True))
+        robot_mask = robots[lo:hi]
+        robot = [iv for iv, r in zip(pairs, robot_mask, strict=True) if r]
+        person = [iv for iv, r in zip(pairs, robot_mask, strict=True) if not r]
         f = metrics(robot, person, task_time)
-        row: dict[str, object] = {col: first[col].iloc[block] for col in by}
+        row: dict[str, object] = {col: firsts[col][block] for col in by}
         row.update(
-            handovers=int(totals["size"].iloc[block]),
+            handovers=int(sizes[block]),
             task_time=task_time,
             r_idle=f.r_idle,
             h_idle=f.h_idle,

@@ -122,14 +122,17 @@ def cell_ok(spec: str, text: str) -> bool:
     return beyond is None or beyond(text)
 
 
-def column_ok(spec: str, texts: Sequence[str]) -> bool:
-    """Whether every cell of a column is valid (`cell_ok`), the pattern matched at C speed on
-    the column's cells joined by newlines (no cell of a valid table holds one)."""
+def column_ok(spec: str, texts: Iterable[str]) -> bool:
+    """Whether every cell of a column is valid (`cell_ok`): each distinct cell once, the
+    pattern matched at C speed on them all joined by newlines (no valid cell but text holds
+    one, and text has no pattern to match)."""
     kind = spec.removesuffix("?")
-    if kind == "str":
-        return spec.endswith("?") or "" not in texts
-    cells = [t for t in texts if t] if spec.endswith("?") else texts
-    if not cells:
+    cells = set(texts)
+    if spec.endswith("?"):
+        cells.discard("")
+    elif "" in cells:
+        return False
+    if kind == "str" or not cells:
         return True
     joined = "\n".join(cells)
     if joined.count("\n") != len(cells) - 1 or not _COLUMNS[kind].fullmatch(joined):

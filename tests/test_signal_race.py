@@ -24,6 +24,7 @@ import pytest
 from opto_cli import storage
 from opto_cli.answers import Answer, Answers
 from opto_cli.protocol import Protocol
+from opto_cli.rows import Record
 from opto_cli.session import run_session, signals
 from opto_cli.testing.fakes import FakeRobot
 from opto_cli.vocab import EVENTS_TABLE, TABLES
@@ -141,10 +142,10 @@ def test_a_second_signal_while_the_pause_is_written_is_only_counted(
     as the pause row is written or as session.json becomes paused."""
     append, update = storage.SessionWriter.append, storage.SessionWriter.update
 
-    def append_then_signal(self: storage.SessionWriter, table: str, row: Any) -> None:
+    def append_then_signal(self: storage.SessionWriter, table: str, row: Any) -> Record:
         if at == "pause row" and table == EVENTS_TABLE and row.get("event") == "pause":
             os.kill(os.getpid(), second)
-        append(self, table, row)
+        return append(self, table, row)
 
     def update_then_signal(self: storage.SessionWriter, **changes: Any) -> None:
         if at == "status" and changes.get("status") == "paused":

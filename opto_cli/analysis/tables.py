@@ -1,8 +1,10 @@
 """Typed rows of one table from many CSV files, and the first problem of each bad file.
 
 Each file's header must be the table's columns (`vocab.SCHEMAS`) in order; every cell is
-converted to its column's type ("int", "decimal", "float", "bool", "str", "time"; a trailing
-"?" allows an empty cell). A problem is reported as `<file>: row N (line L): what is wrong`.
+checked by its column kind's rule (`rows`: the same rule the session's writer and its resume
+apply) and converted to its column's type ("int", "decimal", "float", "bool", "str", "time"; a
+trailing "?" allows an empty cell). A problem is reported as `<file>: row N (line L): what is
+wrong`.
 
 Speed: the files are read as bytes, concatenated and parsed with one
 `pandas.read_csv(dtype=str)`, then converted column by column (no per-row Python); only a file
@@ -21,6 +23,7 @@ import numpy as np
 import pandas as pd
 
 from opto_cli.limits import csv_reader
+from opto_cli.rows import DESCRIBE, cell_ok, column_ok
 
 TEXT_SUFFIX = "_text"
 """A "decimal" column's exact text is kept beside its float value, as `<column>_text`."""
@@ -163,16 +166,23 @@ def _read_quoted(path: Path, body: bytes, names: list[str]) -> tuple[pd.DataFram
 def _convert(
     raw: pd.DataFrame, columns: Mapping[str, str], files: Sequence[Path]
 ) -> tuple[pd.DataFrame, dict[int, str]]:
-    """Each column converted to its type; the first bad cell of each file as a message."""
+    """Each column checked by its kind's rule (`rows.cell_ok`, the one the session's writer and
+    its resume apply) and converted to its type; the first bad cell of each file as a message.
+
+    Vectorised: a column's distinct cells (`pandas.factorize`) are checked and converted once
+    each (`rows.column_ok`, one C-speed match of them all; cell by cell only when one is bad),
+    then spread back to the rows.
+    """
     problems: dict[int, tuple[int, str]] = {}
     out: dict[str, Any] = {"_file": raw["_file"].to_numpy(), "_row": raw["_row"].to_numpy()}
 
-    def flag(bad: np.ndarray, column: str, expected: str) -> None:
+    def flag(bad: np.ndarray, column: str, kind: str) -> None:
         if not bad.any():
             return
         hits = raw.loc[bad, ["_file", "_row", column]].drop_duplicates("_file")
         for f, row, value in hits.itertuples(index=False):
             f, row = int(f), int(row)
+            expected = f"a value ({DESCRIBE[kind]})" if value == "" else DESCRIBE[kind]
             if f not in problems or row < problems[f][0]:
                 problems[f] = (
                     row,
@@ -181,62 +191,49 @@ def _convert(
                 )
 
     for column, spec in columns.items():
-        kind = spec.rstrip("?")
-        optional = spec.endswith("?")
-        text = raw[column].astype(str)
-        empty = (text == "").to_numpy(dtype=bool)
-        if not optional:
-            flag(empty, column, f"a value ({_describe(kind)})")
+        kind = spec.removesuffix("?")
+        texts = raw[column].to_numpy(dtype=object)
+        codes, distinct = pd.factorize(texts)
+        cells: list[str] = distinct.tolist()
+        if column_ok(spec, cells):
+            good = np.ones(len(cells), dtype=bool)
+        else:
+            good = np.fromiter((cell_ok(spec, c) for c in cells), dtype=bool, count=len(cells))
+            flag(~good[codes], column, kind)
+        usable = good & (distinct != "")  # a cell that converts (not empty, not bad)
         if kind == "str":
-            out[column] = text.to_numpy()
+            out[column] = texts
         elif kind == "bool":
-            flag(
-                ~empty & ~text.isin(["true", "false"]).to_numpy(dtype=bool), column, "true or false"
-            )
-            out[column] = (text == "true").to_numpy(dtype=bool)
-        elif kind in ("int", "float", "decimal"):
-            values = _numbers(text.to_numpy(dtype=object), empty)
-            finite = np.isfinite(values)
-            flag(~empty & ~finite, column, _describe(kind))
-            if kind == "int":
-                flag(finite & (values != np.round(values)), column, _describe(kind))
-                whole = np.where(finite, values, 0).astype(np.int64)
-                if optional:
-                    out[column] = pd.array(whole, dtype="Int64")
-                    out[column][~finite] = pd.NA
-                else:
-                    out[column] = whole
+            out[column] = (distinct == "true")[codes]
+        elif kind == "int":
+            whole = np.fromiter(
+                (int(c) if u else 0 for c, u in zip(cells, usable.tolist(), strict=True)),
+                dtype=np.int64,
+                count=len(cells),
+            )[codes]
+            if spec.endswith("?"):
+                out[column] = pd.array(whole, dtype="Int64")
+                out[column][~usable[codes]] = pd.NA
             else:
-                out[column] = values
-                if kind == "decimal":
-                    out[column + TEXT_SUFFIX] = text.to_numpy()
+                out[column] = whole
+        elif kind in ("float", "decimal"):
+            numbers = np.fromiter(
+                (float(c) if u else np.nan for c, u in zip(cells, usable.tolist(), strict=True)),
+                dtype=np.float64,
+                count=len(cells),
+            )
+            out[column] = numbers[codes]
+            if kind == "decimal":
+                out[column + TEXT_SUFFIX] = texts
         elif kind == "time":
             stamps = pd.to_datetime(
-                text.where(~empty, None), format="ISO8601", utc=True, errors="coerce"
+                pd.Series([c if u else None for c, u in zip(cells, usable.tolist(), strict=True)]),
+                format="ISO8601",
+                utc=True,
+                errors="coerce",
             )
-            flag(~empty & stamps.isna().to_numpy(dtype=bool), column, _describe(kind))
-            out[column] = stamps.array
+            out[column] = stamps.array.take(codes)
         else:  # pragma: no cover - SCHEMAS only uses the kinds above
             raise ValueError(f"unknown column type {spec!r}")
     frame = pd.DataFrame(out)
     return frame, {f: message for f, (_, message) in problems.items()}
-
-
-def _numbers(text: np.ndarray, empty: np.ndarray) -> np.ndarray:
-    """The cells as floats, NaN where empty or not a number (one C loop unless one is bad)."""
-    try:
-        return np.where(empty, "nan", text).astype(np.float64)
-    except ValueError:
-        number = pd.to_numeric(pd.Series(text), errors="coerce")  # "" becomes NaN
-        return number.to_numpy(dtype=float, na_value=np.nan)
-
-
-def _describe(kind: str) -> str:
-    return {
-        "int": "a whole number",
-        "float": "a number",
-        "decimal": "a decimal number",
-        "bool": "true or false",
-        "str": "text",
-        "time": "an ISO 8601 time such as 2024-05-01T10:00:00+00:00",
-    }[kind]
