@@ -33,13 +33,14 @@ from opto_cli.vocab import (
     TUNED,
 )
 
-NUMBER: Final = r"[+-]?(?:[0-9]+(?:\.[0-9]*)?|\.[0-9]+)(?:[eE][+-]?[0-9]{1,4})?"
-"""A number written with the ASCII digits, its exponent (if any) at most 4 digits (Python's
+NUMBER: Final = r"[+-]?(?=\.?[0-9])[0-9]*+(?:\.[0-9]*+)?+(?:[eE][+-]?[0-9]{1,4}+)?+"
+"""A number written with the ASCII digits (at least one), its exponent (if any) at most 4
+digits; possessive (`*+`), as nothing after a part could take what it took back. (Python's
 `float()` and `Decimal()` also read "٥", "1_0", " 1" and "inf", and `Decimal()` refuses an
 exponent beyond its limits: none of them is a cell opto writes)."""
 TIME: Final = (
-    r"[0-9]{4}-[0-9]{2}-[0-9]{2}[T ][0-9]{2}:[0-9]{2}(?::[0-9]{2}(?:\.[0-9]{1,6})?)?"
-    r"(?:Z|[+-][0-9]{2}:[0-9]{2})?"
+    r"[0-9]{4}-[0-9]{2}-[0-9]{2}[T ][0-9]{2}:[0-9]{2}(?::[0-9]{2}(?:\.[0-9]{1,6}+)?+)?+"
+    r"(?:Z|[+-][0-9]{2}:[0-9]{2})?+"
 )
 """An ISO 8601 wall-clock time as `datetime.isoformat` writes it (`storage.now`)."""
 

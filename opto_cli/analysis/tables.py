@@ -16,6 +16,7 @@ from __future__ import annotations
 import csv
 import io
 from collections.abc import Mapping, Sequence
+from functools import partial
 from pathlib import Path
 from typing import Any
 
@@ -25,6 +26,8 @@ import pandas as pd
 from opto_cli.limits import csv_reader
 from opto_cli.rows import DESCRIBE, cell_ok, column_ok
 
+NUMERIC = ("int", "float", "decimal")
+"""The kinds whose distinct cells are checked and converted once each (`_convert`)."""
 TEXT_SUFFIX = "_text"
 """A "decimal" column's exact text is kept beside its float value, as `<column>_text`."""
 
@@ -193,19 +196,31 @@ def _convert(
     for column, spec in columns.items():
         kind = spec.removesuffix("?")
         texts = raw[column].to_numpy(dtype=object)
+        if kind not in NUMERIC:  # few distinct cells (str, bool) or all distinct (time)
+            if not column_ok(spec, texts):
+                good = np.fromiter(map(partial(cell_ok, spec), texts), bool, len(texts))
+                flag(~good, column, kind)
+            if kind == "str":
+                out[column] = texts
+            elif kind == "bool":
+                out[column] = texts == "true"
+            else:
+                out[column] = pd.to_datetime(
+                    pd.Series(texts).where(texts != "", None),
+                    format="ISO8601",
+                    utc=True,
+                    errors="coerce",
+                ).array
+            continue
         codes, distinct = pd.factorize(texts)
         cells: list[str] = distinct.tolist()
         if column_ok(spec, cells):
             good = np.ones(len(cells), dtype=bool)
         else:
-            good = np.fromiter((cell_ok(spec, c) for c in cells), dtype=bool, count=len(cells))
+            good = np.fromiter(map(partial(cell_ok, spec), cells), bool, len(cells))
             flag(~good[codes], column, kind)
         usable = good & (distinct != "")  # a cell that converts (not empty, not bad)
-        if kind == "str":
-            out[column] = texts
-        elif kind == "bool":
-            out[column] = (distinct == "true")[codes]
-        elif kind == "int":
+        if kind == "int":
             whole = np.fromiter(
                 (int(c) if u else 0 for c, u in zip(cells, usable.tolist(), strict=True)),
                 dtype=np.int64,
@@ -216,7 +231,7 @@ def _convert(
                 out[column][~usable[codes]] = pd.NA
             else:
                 out[column] = whole
-        elif kind in ("float", "decimal"):
+        else:  # float, decimal
             numbers = np.fromiter(
                 (float(c) if u else np.nan for c, u in zip(cells, usable.tolist(), strict=True)),
                 dtype=np.float64,
@@ -225,15 +240,5 @@ def _convert(
             out[column] = numbers[codes]
             if kind == "decimal":
                 out[column + TEXT_SUFFIX] = texts
-        elif kind == "time":
-            stamps = pd.to_datetime(
-                pd.Series([c if u else None for c, u in zip(cells, usable.tolist(), strict=True)]),
-                format="ISO8601",
-                utc=True,
-                errors="coerce",
-            )
-            out[column] = stamps.array.take(codes)
-        else:  # pragma: no cover - SCHEMAS only uses the kinds above
-            raise ValueError(f"unknown column type {spec!r}")
     frame = pd.DataFrame(out)
     return frame, {f: message for f, (_, message) in problems.items()}
