@@ -143,11 +143,12 @@ def scale_summary(
 def item_agreement(answers: pd.DataFrame, instruments: Instruments) -> list[ItemAgreement]:
     """Per item: n, mean (as answered, before reverse scoring) and how many answered ≥ `agree`."""
     out = []
+    empty = answers["score"].iloc[:0]
+    # one grouping, not two comparisons of every answer per item (seconds on a study)
+    by_item = dict(iter(answers.groupby(["instrument", "item"], sort=False)["score"]))
     for inst in instruments.instruments.values():
         for item in inst.items:
-            values = answers.loc[
-                (answers["instrument"] == inst.name) & (answers["item"] == item.id), "score"
-            ]
+            values = by_item.get((inst.name, item.id), empty)
             out.append(
                 ItemAgreement(
                     instrument=inst.name,

@@ -30,17 +30,28 @@ class Alpha:
         return {"alpha": self.alpha, "alpha_n": self.n, "alpha_note": self.note}
 
 
-def item_matrix(answers: pd.DataFrame, instrument: Instrument, scale: str) -> pd.DataFrame:
-    """Participants × the scale's items, reverse scored, only participants who answered all."""
+def item_matrix(
+    answers: pd.DataFrame, instrument: Instrument, scale: str, wide: pd.DataFrame | None = None
+) -> pd.DataFrame:
+    """Participants × the scale's items, reverse scored, only participants who answered all.
+
+    `wide`: the instrument's `answers_wide`, when the caller has it (one pivot per instrument,
+    not one per scale)."""
     items = instrument.scale_items(scale)
     ids = [i.id for i in items]
-    mine = answers[(answers["instrument"] == instrument.name) & answers["item"].isin(ids)]
-    wide = mine.pivot_table(index="participant", columns="item", values="score", aggfunc="last")
+    if wide is None:
+        wide = answers_wide(answers, instrument)
     wide = wide.reindex(columns=ids).dropna()
     for item in items:
         if item.reverse:
             wide[item.id] = instrument.minimum + instrument.maximum - wide[item.id]
     return wide
+
+
+def answers_wide(answers: pd.DataFrame, instrument: Instrument) -> pd.DataFrame:
+    """Participants × the instrument's items: each participant's last score per item."""
+    mine = answers[answers["instrument"] == instrument.name]
+    return mine.pivot_table(index="participant", columns="item", values="score", aggfunc="last")
 
 
 def cronbach_alpha(matrix: pd.DataFrame, scale: str = "") -> Alpha:
@@ -62,10 +73,11 @@ def scale_alphas(answers: pd.DataFrame, instruments: Instruments) -> dict[str, A
     """Cronbach's α of every scale the instruments define, by scale name."""
     out = {}
     for inst in instruments.instruments.values():
+        wide = None if answers.empty else answers_wide(answers, inst)
         for scale in inst.scales():
-            if answers.empty:
+            if wide is None:
                 size = len(inst.scale_items(scale))
                 out[scale] = Alpha(scale, size, 0, None, "no answers")
                 continue
-            out[scale] = cronbach_alpha(item_matrix(answers, inst, scale), scale)
+            out[scale] = cronbach_alpha(item_matrix(answers, inst, scale, wide), scale)
     return out
