@@ -370,3 +370,26 @@ def participant_camera() -> tuple[float, float, float, tuple[float, float, float
     pitch = -math.degrees(math.asin(d[2] / distance))
     yaw = math.degrees(math.atan2(d[0], -d[1]))
     return distance, yaw, pitch, LOOK
+
+
+def grasp_where_it_is(
+    p: Any, c: int, sc: Scene, tip: Any, obj_pos: Any, obj_orn: Any
+) -> tuple[int, Any, Any]:
+    """Fix the object to the tool as they stand (the gripper closed on it): the constraint and
+    the object's pose in the tool's frame."""
+    inv_pos, inv_orn = p.invertTransform(tip[4], tip[5])
+    rel_pos, rel_orn = p.multiplyTransforms(inv_pos, inv_orn, obj_pos, obj_orn)
+    grasp = p.createConstraint(
+        sc.robot,
+        sc.tip,
+        sc.object,
+        -1,
+        p.JOINT_FIXED,
+        (0, 0, 0),
+        rel_pos,
+        (0, 0, 0),
+        rel_orn,
+        (0, 0, 0, 1),
+        physicsClientId=c,
+    )
+    return int(grasp), rel_pos, rel_orn

@@ -23,7 +23,7 @@ import pytest
 
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol
-from opto_cli.robot import sim
+from opto_cli.robot import episode
 from opto_cli.robot.sim import SimRobot
 from opto_cli.robot.types import HandoverParams, HandoverResult, PersonTiming, RobotConfig
 
@@ -104,13 +104,13 @@ def test_most_of_the_physics_is_skipped(
     robots: tuple[SimRobot, SimRobot], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     counts = {"steps": 0}
-    tick = sim._Handover.tick
+    tick = episode.Episode.tick
 
-    def counted(self: sim._Handover) -> None:
+    def counted(self: episode.Episode) -> None:
         counts["steps"] += 1
         tick(self)
 
-    monkeypatch.setattr(sim._Handover, "tick", counted)
+    monkeypatch.setattr(episode.Episode, "tick", counted)
     steps = {}
     for name, robot in zip(("quick", "stepped"), robots, strict=True):
         counts["steps"] = 0

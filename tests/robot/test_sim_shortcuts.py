@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 
 from opto_cli.protocol import Protocol
-from opto_cli.robot import sim
+from opto_cli.robot import episode
 from opto_cli.robot.sim import SimRobot
 from opto_cli.robot.types import HandoverParams, PersonTiming, RobotConfig
 
@@ -71,17 +71,17 @@ def test_nothing_is_near_and_the_grasped_object_touches_no_link(
     p, c, sc = stepped._p, stepped._c, stepped.scene
     held: list[int] = []
     near: list[float] = []
-    tick = sim._Handover.tick
+    tick = episode.Episode.tick
 
-    def watched(self: sim._Handover) -> None:
+    def watched(self: episode.Episode) -> None:
         tick(self)
         if self.carried is None:
             return
         held.append(len(p.getContactPoints(sc.object, sc.robot, physicsClientId=c)))
-        if not stepped._clear(sim.CLEARANCE):
+        if not stepped._clear(episode.CLEARANCE):
             near.append(self.k)
 
-    monkeypatch.setattr(sim._Handover, "tick", watched)
+    monkeypatch.setattr(episode.Episode, "tick", watched)
     for case in CASES[:9]:
         stepped.handover(*case)
     assert len(held) > 1000 and set(held) == {0}
@@ -102,7 +102,8 @@ def test_a_handover_that_comes_near_is_stepped_again_with_collisions(
     want = stepped.handover(*case)
     monkeypatch.setattr(quick, "_clear", clear_at_first)
     assert quick.handover(*case) == want
-    assert checks == [sim.CLEARANCE, sim.CLEARANCE / 2]  # the second run never turned it off
+    # the second run never turned it off
+    assert checks == [episode.CLEARANCE, episode.CLEARANCE / 2]
     monkeypatch.undo()
     assert quick.handover(*case) == want  # and collision detection is back on for the next
 

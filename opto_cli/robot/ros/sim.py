@@ -36,19 +36,18 @@ from numpy.typing import NDArray
 
 from opto_cli.errors import OptoError
 from opto_cli.robot import bullet, motion, scene
-from opto_cli.robot.planner import DOWN, Planner
-from opto_cli.robot.ros.arm import Arm
-from opto_cli.robot.sim import (
+from opto_cli.robot.person import (
     GRIP_OFFSET,
-    MOTOR_POSITION_GAIN,
-    MOTOR_VELOCITY_GAIN,
     PERSON_HOLD_FORCE,
     PERSON_REACH,
     PLACE_HEIGHT,
-    _hand_path,
-    grasp_where_it_is,
+    hand_path,
     hold_in_place,
 )
+from opto_cli.robot.planner import DOWN, Planner
+from opto_cli.robot.ros.arm import Arm
+from opto_cli.robot.scene import grasp_where_it_is
+from opto_cli.robot.sim import MOTOR_POSITION_GAIN, MOTOR_VELOCITY_GAIN
 from opto_cli.robot.types import PersonTiming, RobotConfig
 
 PERSON_TOPIC = "/opto_sim/person"  # std_msgs/String: JSON {"person": {...}, "seed": n}
@@ -330,7 +329,7 @@ class SimArm:
             if person.path is not None
             else scene.HAND_REST
         )
-        person.path = _hand_path(hand, scene.HAND_REST, person.timing.reach_speed, self.dt)
+        person.path = hand_path(hand, scene.HAND_REST, person.timing.reach_speed, self.dt)
         person.step = 0
         person.phase = "returning"
 
@@ -368,7 +367,7 @@ class SimArm:
                 if math.dist(grip_at, scene.SHOULDER) > PERSON_REACH:
                     person.phase = "out_of_reach"  # they stay seated and wait
                     return
-                person.path = _hand_path(scene.HAND_REST, grip_at, t.reach_speed, dt)
+                person.path = hand_path(scene.HAND_REST, grip_at, t.reach_speed, dt)
                 person.step = 0
                 person.phase = "reaching"
                 person.reach_start = now
@@ -410,7 +409,7 @@ class SimArm:
                 rest = sc.object_rest
                 g = person.grip
                 down = (rest[0] + g[0], rest[1] + g[1], rest[2] + 0.002 + g[2])
-                person.path = _hand_path(down, scene.HAND_REST, t.reach_speed, dt)
+                person.path = hand_path(down, scene.HAND_REST, t.reach_speed, dt)
                 person.step = 0
                 person.phase = "returning"
         elif person.phase == "returning":
@@ -431,7 +430,7 @@ class SimArm:
         down = (rest[0], rest[1], rest[2] + 0.002)
         speed = person.timing.carry_speed
         person.path = np.vstack(
-            [_hand_path(held_pos, above, speed, self.dt), _hand_path(above, down, speed, self.dt)]
+            [hand_path(held_pos, above, speed, self.dt), hand_path(above, down, speed, self.dt)]
         )
         n = len(person.path)
         # the object turns upright during the first half of the carry (as in-process)
