@@ -1,0 +1,320 @@
+"""ros-sim's arm: the pybullet scene stepped on the robot's clock, as a driver moves a real arm.
+
+`SimArm` follows trajectory goals under position control (a new goal preempts the last, a cancel
+or the e-stop holds the arm where it is), opens and closes the gripper after the protocol's
+delays (a grasp constraint, whose reaction force is the wrist's reading), and steps the person
+opposite (`sim_person.py`). It knows nothing of ROS topics: what it reports goes to its
+`outputs` (`sim_node.SimNode` once advertised), and ROS callbacks change it under its lock.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import threading
+import time
+from dataclasses import dataclass, field
+from typing import Any, Protocol
+
+import numpy as np
+from numpy.typing import NDArray
+
+from opto_cli.errors import OptoError
+from opto_cli.robot import bullet, scene
+from opto_cli.robot.planner import DOWN, Planner
+from opto_cli.robot.ros.arm import Arm
+from opto_cli.robot.ros.sim_person import ReactingPerson
+from opto_cli.robot.scene import grasp_where_it_is
+from opto_cli.robot.sim import MOTOR_POSITION_GAIN, MOTOR_VELOCITY_GAIN
+from opto_cli.robot.types import PersonTiming, RobotConfig
+
+PUBLISH_EVERY = 2  # physics steps between joint-state, force and /clock messages (120 Hz)
+STATE_EVERY = 24  # steps between robot-state and gripper-state messages (10 Hz)
+GRASP_DISTANCE = 0.02  # m from the gripper's tip to the object's centre for a grasp
+VectorF = NDArray[np.float64]
+
+
+class Outputs(Protocol):
+    """Where `SimArm` reports what happens (`sim_node.SimNode`: ROS topics)."""
+
+    def publish_streams(self) -> None:
+        """The clock, the joint states and the wrist's force (every `PUBLISH_EVERY` steps)."""
+
+    def publish_state(self) -> None:
+        """The robot's state (the e-stop)."""
+
+    def publish_gripper(self) -> None:
+        """The gripper's state."""
+
+    def activity(self, activity: str, start: float, end: float) -> None:
+        """What the person did, from `start` to `end` (sim time, s)."""
+
+
+class Unadvertised:
+    """`Outputs` before the node advertises anything: nothing is published."""
+
+    def publish_streams(self) -> None:
+        pass
+
+    def publish_state(self) -> None:
+        pass
+
+    def publish_gripper(self) -> None:
+        pass
+
+    def activity(self, activity: str, start: float, end: float) -> None:
+        pass
+
+
+@dataclass
+class _Motion:
+    """One trajectory goal being followed: times from its start, positions, velocities."""
+
+    start: float
+    times: VectorF
+    positions: VectorF
+    velocities: VectorF
+    done: threading.Event = field(default_factory=threading.Event)
+    outcome: str = ""  # "succeeded", "preempted", "aborted"
+
+
+class SimArm:
+    """The scene, stepped by `run` in the main thread; ROS callbacks change it under a lock."""
+
+    def __init__(self, arm: Arm, config: RobotConfig, rate: float) -> None:
+        import rospy
+
+        self.rospy = rospy
+        self.arm = arm
+        self.config = config
+        self.rate = rate
+        self.dt = config.timestep
+        if arm.joints and len(arm.joints) != len(scene.ARM_JOINTS):
+            raise OptoError(
+                f"arm file {arm.path}: joints.names: the simulated Sawyer has "
+                f"{len(scene.ARM_JOINTS)} joints, the file names {len(arm.joints)}"
+            )
+        self.names = list(arm.joints or scene.ARM_JOINTS)
+        p = self.p = bullet.pybullet()
+        self.c = p.connect(p.DIRECT)
+        self.sc = scene.build_scene(p, self.c, config)
+        planner = Planner(p, config)
+        try:
+            q0, err = planner.pose(config.retract, DOWN)
+        finally:
+            planner.close()
+        if err > config.reach_tolerance:
+            raise OptoError(f"the simulated Sawyer cannot reach its retract pose {config.retract}")
+        for j, q in zip(self.sc.joints, q0, strict=True):
+            p.resetJointState(self.sc.robot, j, q, physicsClientId=self.c)
+        self.hold = list(q0)
+        self.lock = threading.RLock()
+        self.k = 0
+        self.motion: _Motion | None = None
+        self.grasp = -1
+        self.gripper_target = arm.gripper.open
+        self.gripper_position = arm.gripper.open
+        self.gripper_change_at = math.inf  # sim time the gripper gets to its target
+        self.estop = False
+        self.tare_free = (0.0, 0.0, 0.0)
+        self.outputs: Outputs = Unadvertised()
+        self.person = ReactingPerson(p, self.c, self.sc, self.dt, self, self._report)
+        self._command(self.hold, [0.0] * 7)
+        for _ in range(round(0.25 / self.dt)):
+            p.stepSimulation(physicsClientId=self.c)
+
+    # --- time --------------------------------------------------------------------------------
+
+    @property
+    def now(self) -> float:
+        return self.k * self.dt
+
+    def stamp(self) -> Any:
+        return self.rospy.Time.from_sec(self.now)
+
+    # --- the arm -----------------------------------------------------------------------------
+
+    def _command(self, q: list[float], qd: list[float]) -> None:
+        p = self.p
+        p.setJointMotorControlArray(
+            self.sc.robot,
+            list(self.sc.joints),
+            p.POSITION_CONTROL,
+            targetPositions=q,
+            targetVelocities=qd,
+            forces=list(self.sc.efforts),
+            positionGains=[MOTOR_POSITION_GAIN] * 7,
+            velocityGains=[MOTOR_VELOCITY_GAIN] * 7,
+            physicsClientId=self.c,
+        )
+
+    def joints(self) -> tuple[list[float], list[float], list[float]]:
+        states = self.p.getJointStates(self.sc.robot, list(self.sc.joints), physicsClientId=self.c)
+        return [s[0] for s in states], [s[1] for s in states], [s[3] for s in states]
+
+    def follow(self, goal: Any) -> _Motion:
+        """Start following a FollowJointTrajectory goal; ValueError when it is malformed."""
+        traj = goal.trajectory
+        names = list(traj.joint_names)
+        if sorted(names) != sorted(self.names):
+            raise ValueError(f"joint names {names} are not this arm's {self.names}")
+        order = [names.index(n) for n in self.names]
+        if not traj.points:
+            raise ValueError("a trajectory without points")
+        times = [p.time_from_start.to_sec() for p in traj.points]
+        if any(b < a for a, b in itertools.pairwise(times)):
+            raise ValueError("trajectory points out of time order")
+        positions = [[p.positions[i] for i in order] for p in traj.points]
+        velocities = [
+            [p.velocities[i] for i in order] if len(p.velocities) == len(names) else [0.0] * 7
+            for p in traj.points
+        ]
+        with self.lock:
+            if self.estop:
+                raise ValueError("the robot is e-stopped")
+            current = self.joints()[0]
+            if times[0] > 0.0:
+                times.insert(0, 0.0)
+                positions.insert(0, current)
+                velocities.insert(0, [0.0] * 7)
+            if self.motion is not None:
+                self._finish("preempted")
+            self.motion = _Motion(
+                start=self.now,
+                times=np.asarray(times, dtype=np.float64),
+                positions=np.asarray(positions, dtype=np.float64),
+                velocities=np.asarray(velocities, dtype=np.float64),
+            )
+            self.person.sees_motion()
+            return self.motion
+
+    def _finish(self, outcome: str) -> None:
+        motion = self.motion
+        if motion is None:
+            return
+        self.motion = None
+        self.hold = self.joints()[0] if outcome != "succeeded" else list(motion.positions[-1])
+        self._command(self.hold, [0.0] * 7)
+        motion.outcome = outcome
+        motion.done.set()
+
+    def stop(self, outcome: str = "preempted") -> None:
+        with self.lock:
+            self._finish(outcome)
+
+    def _drive(self) -> None:
+        m = self.motion
+        if m is None:
+            return
+        tau = self.now - m.start
+        if tau >= m.times[-1]:
+            self._finish("succeeded")
+            return
+        i = int(np.searchsorted(m.times, tau, side="right")) - 1
+        i = max(0, min(i, len(m.times) - 2))
+        span = m.times[i + 1] - m.times[i]
+        u = 0.0 if span <= 0 else (tau - m.times[i]) / span
+        q = (1 - u) * m.positions[i] + u * m.positions[i + 1]
+        qd = (m.positions[i + 1] - m.positions[i]) / span if span > 0 else np.zeros(len(self.names))
+        self._command(q.tolist(), qd.tolist())
+
+    # --- the gripper -------------------------------------------------------------------------
+
+    def command_gripper(self, position: float) -> None:
+        g = self.arm.gripper
+        with self.lock:
+            closing = abs(position - g.closed) < abs(position - g.open)
+            self.gripper_target = g.closed if closing else g.open
+            delay = self.config.pick_delay if closing else self.config.release_delay
+            self.gripper_change_at = self.now + delay
+
+    def _gripper(self) -> None:
+        if self.now < self.gripper_change_at:
+            return
+        self.gripper_change_at = math.inf
+        p, c, sc = self.p, self.c, self.sc
+        closing = self.gripper_target == self.arm.gripper.closed
+        self.gripper_position = self.gripper_target
+        if closing and self.grasp < 0:
+            tip = p.getLinkState(sc.robot, sc.tip, computeForwardKinematics=1, physicsClientId=c)
+            obj_pos, obj_orn = p.getBasePositionAndOrientation(sc.object, physicsClientId=c)
+            gap = math.dist(tip[4], obj_pos)
+            if gap > GRASP_DISTANCE:
+                self.rospy.logwarn(
+                    f"the gripper closed {gap * 1000:.0f} mm from the object: nothing grasped"
+                )
+            else:
+                self.grasp = grasp_where_it_is(p, c, sc, tip, obj_pos, obj_orn)[0]
+        elif not closing and self.grasp >= 0:
+            p.removeConstraint(self.grasp, physicsClientId=c)
+            self.grasp = -1
+        self.outputs.publish_gripper()
+
+    def holding(self) -> bool:
+        return self.grasp >= 0
+
+    def wrist_force(self) -> tuple[float, float, float]:
+        """What the wrist reads: the load the grasp carries (nothing without an object)."""
+        if self.grasp < 0:
+            return (0.0, 0.0, 0.0)
+        f = self.p.getConstraintState(self.grasp, physicsClientId=self.c)
+        return (float(f[0]), float(f[1]), float(f[2]))
+
+    # --- the e-stop --------------------------------------------------------------------------
+
+    def set_estop(self, on: bool) -> None:
+        with self.lock:
+            self.estop = on
+            if on:
+                self._finish("aborted")
+        self.outputs.publish_state()
+
+    # --- the person --------------------------------------------------------------------------
+
+    def set_person(self, timing: PersonTiming, seed: int) -> None:
+        with self.lock:
+            self.person.meet(timing, seed)
+
+    def moving(self) -> bool:
+        """Whether the arm is following a trajectory goal."""
+        return self.motion is not None
+
+    def _report(self, activity: str, start: float, end: float) -> None:
+        self.outputs.activity(activity, start, end)
+
+    # --- the loop ----------------------------------------------------------------------------
+
+    def run(self) -> None:
+        """Step the physics until ROS shuts down, at most `rate` times real time."""
+        rospy = self.rospy
+        wall0 = time.perf_counter()
+        k0 = self.k
+        try:
+            self._loop(rospy, wall0, k0)
+        except rospy.ROSException:
+            if not rospy.is_shutdown():
+                raise  # a publisher closed while ROS goes on: a fault of this node
+
+    def _loop(self, rospy: Any, wall0: float, k0: int) -> None:
+        p, c = self.p, self.c
+        while not rospy.is_shutdown():
+            with self.lock:
+                self._drive()
+                self._gripper()
+                self.person.step()
+                p.stepSimulation(physicsClientId=c)
+                self.k += 1
+            if self.k % PUBLISH_EVERY == 0:
+                self.outputs.publish_streams()
+            if self.k % STATE_EVERY == 0:
+                self.outputs.publish_state()
+                self.outputs.publish_gripper()
+            if self.k % PUBLISH_EVERY == 0:
+                ahead = wall0 + (self.k - k0) * self.dt / self.rate - time.perf_counter()
+                if ahead > 0:
+                    time.sleep(ahead)
+
+    def close(self) -> None:
+        if self.c >= 0:
+            self.p.disconnect(physicsClientId=self.c)
+            self.c = -1

@@ -1,0 +1,270 @@
+"""ros-sim's ROS face: the topics, action servers and services of the arm file, over a `SimArm`.
+
+`SimNode.advertise` makes every interface the arm file names (and the simulation's own), each
+callback a named method that changes the arm under its lock; as the arm's `outputs` it
+publishes what the arm and the person report.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import time
+from typing import Any
+
+from opto_cli.robot.ros.sim_arm import SimArm
+from opto_cli.robot.types import PersonTiming
+
+PERSON_TOPIC = "/opto_sim/person"  # std_msgs/String: JSON {"person": {...}, "seed": n}
+PERSON_ACTIVITY_TOPIC = "/opto_sim/person_activity"  # std_msgs/String: JSON interval
+ESTOP_SERVICE = "/opto_sim/estop"  # std_srvs/Trigger: assert the e-stop
+RELEASE_ESTOP_SERVICE = "/opto_sim/release_estop"  # std_srvs/Trigger: release it
+STREAM_QUEUE = 5000  # messages a slow listener may fall behind before any is dropped: a loaded
+# machine delays the bridge, and a dropped force or joint sample would be a measurement lost
+
+
+class SimNode:
+    """The ROS interfaces of one `SimArm` (`Outputs` for it once advertised)."""
+
+    def __init__(self, sim: SimArm) -> None:
+        import rospy
+
+        self.rospy = rospy
+        self.sim = sim
+        self._publishers: dict[str, Any] = {}
+        self._subs: list[Any] = []
+        self._services: list[Any] = []
+        self._server: Any = None
+        self._gripper_server: Any = None
+
+    # --- what the arm reports ----------------------------------------------------------------
+
+    def publish_gripper(self) -> None:
+        pub = self._publishers.get("gripper")
+        if pub is None:
+            return
+        from intera_core_msgs.msg import IODataStatus, IODeviceStatus
+
+        sim = self.sim
+        status = IODeviceStatus()
+        status.time = sim.stamp()
+        status.device.name = "right_gripper"
+        status.device.status.tag = "ready"
+        status.signals = [
+            IODataStatus(
+                name="position_response_m",
+                format='{"type":"float"}',
+                data=json.dumps([sim.gripper_position]),
+            ),
+            IODataStatus(
+                name="is_gripping",
+                format='{"type":"bool"}',
+                data=json.dumps([sim.holding()]),
+            ),
+        ]
+        for s in status.signals:
+            s.status.tag = "ready"
+        pub.publish(status)
+
+    def publish_state(self) -> None:
+        pub = self._publishers.get("state")
+        if pub is None:
+            return
+        sim = self.sim
+        if sim.arm.robot_state is not None and sim.arm.robot_state.type == "std_msgs/Bool":
+            pub.publish(pub.data_class(data=sim.estop))
+            return
+        msg = pub.data_class()
+        msg.homed = msg.ready = True
+        msg.enabled = not sim.estop
+        msg.stopped = sim.estop
+        msg.estop_button = 1 if sim.estop else 0
+        msg.estop_source = 1 if sim.estop else 0
+        pub.publish(msg)
+
+    def publish_streams(self) -> None:
+        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import JointState
+
+        sim = self.sim
+        stamp = sim.stamp()
+        self._publishers["clock"].publish(Clock(clock=stamp))
+        q, qd, effort = sim.joints()
+        js = JointState()
+        js.header.stamp = stamp
+        js.name = sim.names
+        js.position, js.velocity, js.effort = q, qd, effort
+        self._publishers["joints"].publish(js)
+        f = sim.wrist_force()
+        force_pub = self._publishers["force"]
+        msg = force_pub.data_class()
+        msg.header.stamp = stamp
+        msg.header.frame_id = "base"
+        msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z = f
+        if sim.arm.force.type == "intera_core_msgs/EndpointState":
+            x, y, z = sim.p.getLinkState(sim.sc.robot, sim.sc.hand, physicsClientId=sim.c)[4]
+            msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = x, y, z
+            msg.valid = True
+        force_pub.publish(msg)
+
+    def activity(self, activity: str, start: float, end: float) -> None:
+        msg = self._publishers["activity"].data_class(
+            data=json.dumps({"activity": activity, "start": start, "end": end})
+        )
+        self._publishers["activity"].publish(msg)
+
+    # --- the interfaces ----------------------------------------------------------------------
+
+    def advertise(self) -> None:
+        """Every interface of the arm file, and the simulation's own."""
+        import actionlib
+        import rospy
+        from control_msgs.msg import FollowJointTrajectoryAction, GripperCommandAction
+        from geometry_msgs.msg import WrenchStamped
+        from intera_core_msgs.msg import EndpointState, IOComponentCommand, IODeviceStatus
+        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import String
+        from std_srvs.srv import Trigger
+
+        self.sim.outputs = self  # what it publishes skips what is not advertised yet
+        arm = self.sim.arm
+        pubs = self._publishers
+        pubs["clock"] = rospy.Publisher("/clock", Clock, queue_size=STREAM_QUEUE)
+        pubs["joints"] = rospy.Publisher(arm.joint_states, JointState, queue_size=STREAM_QUEUE)
+        force_type = EndpointState if arm.force.type.startswith("intera") else WrenchStamped
+        pubs["force"] = rospy.Publisher(arm.force.topic, force_type, queue_size=STREAM_QUEUE)
+        pubs["activity"] = rospy.Publisher(PERSON_ACTIVITY_TOPIC, String, queue_size=STREAM_QUEUE)
+        if arm.robot_state is not None:
+            if arm.robot_state.type == "std_msgs/Bool":
+                from std_msgs.msg import Bool
+
+                state_type: Any = Bool
+            else:
+                from intera_core_msgs.msg import RobotAssemblyState
+
+                state_type = RobotAssemblyState
+            pubs["state"] = rospy.Publisher(arm.robot_state.topic, state_type, queue_size=5)
+
+        self._subs = [rospy.Subscriber(PERSON_TOPIC, String, self.on_person, queue_size=5)]
+        if arm.gripper.interface == "intera_io":
+            pubs["gripper"] = rospy.Publisher(arm.gripper.state, IODeviceStatus, queue_size=5)
+            self._subs.append(
+                rospy.Subscriber(arm.gripper.command, IOComponentCommand, self.on_io, queue_size=5)
+            )
+        else:
+            self._gripper_server = actionlib.SimpleActionServer(
+                arm.gripper.action, GripperCommandAction, execute_cb=self.grip, auto_start=False
+            )
+            self._gripper_server.start()
+
+        self._server = actionlib.SimpleActionServer(
+            arm.trajectory_action,
+            FollowJointTrajectoryAction,
+            execute_cb=self.execute,
+            auto_start=False,
+        )
+        self._server.start()
+        self._services = [
+            rospy.Service(ESTOP_SERVICE, Trigger, self.estop),
+            rospy.Service(RELEASE_ESTOP_SERVICE, Trigger, self.release_estop),
+        ]
+
+    # --- the callbacks -----------------------------------------------------------------------
+
+    def on_person(self, msg: Any) -> None:
+        """/opto_sim/person: the next handover's person and seed."""
+        try:
+            data = json.loads(msg.data)
+            timing = PersonTiming(**{k: float(v) for k, v in data["person"].items()})
+            self.sim.set_person(timing, int(data["seed"]))
+        except (ValueError, KeyError, TypeError) as exc:
+            self.rospy.logwarn(f"ignoring a malformed person message: {exc}")
+
+    def on_io(self, msg: Any) -> None:
+        """Intera's gripper IO command: a position to go to."""
+        try:
+            args = json.loads(msg.args)
+            position = float(args["signals"]["position_m"]["data"][0])
+        except (ValueError, KeyError, TypeError, IndexError):
+            return  # another signal (or garbage): Intera ignores what it cannot apply
+        if msg.op == "set":
+            self.sim.command_gripper(position)
+
+    def grip(self, goal: Any) -> None:
+        """A GripperCommand goal: done when the gripper gets there (or preempted)."""
+        from control_msgs.msg import GripperCommandResult
+
+        sim, server = self.sim, self._gripper_server
+        sim.command_gripper(goal.command.position)
+        deadline = time.monotonic() + 60.0
+        while sim.gripper_change_at < math.inf and time.monotonic() < deadline:
+            if server.is_preempt_requested():
+                server.set_preempted()
+                return
+            time.sleep(0.002)
+        server.set_succeeded(
+            GripperCommandResult(
+                position=sim.gripper_position,
+                effort=0.0,
+                stalled=sim.holding(),
+                reached_goal=not sim.holding(),
+            )
+        )
+
+    def execute(self, goal: Any) -> None:
+        """A FollowJointTrajectory goal: followed, with feedback, until it ends or is cancelled."""
+        from control_msgs.msg import FollowJointTrajectoryFeedback, FollowJointTrajectoryResult
+
+        rospy, sim, server = self.rospy, self.sim, self._server
+        try:
+            motion = sim.follow(goal)
+        except ValueError as exc:
+            server.set_aborted(
+                FollowJointTrajectoryResult(
+                    error_code=FollowJointTrajectoryResult.INVALID_GOAL, error_string=str(exc)
+                ),
+                str(exc),
+            )
+            return
+        ticks = 0
+        while ticks == 0 or not motion.done.wait(0.002):
+            if ticks % 10 == 0:  # feedback: the robot's clock and where in the goal it is
+                with sim.lock:
+                    now = sim.now
+                feedback = FollowJointTrajectoryFeedback()
+                feedback.header.stamp = rospy.Time.from_sec(now)
+                feedback.joint_names = sim.names
+                feedback.desired.time_from_start = rospy.Duration.from_sec(
+                    max(0.0, now - motion.start)
+                )
+                server.publish_feedback(feedback)
+            ticks += 1
+            if server.is_preempt_requested() or rospy.is_shutdown():
+                with sim.lock:
+                    if sim.motion is motion:
+                        sim.stop()
+        if motion.outcome == "succeeded":
+            server.set_succeeded(FollowJointTrajectoryResult(error_code=0))
+        elif motion.outcome == "preempted":
+            server.set_preempted(FollowJointTrajectoryResult(error_code=0), "cancelled")
+        else:
+            server.set_aborted(
+                FollowJointTrajectoryResult(
+                    error_code=FollowJointTrajectoryResult.PATH_TOLERANCE_VIOLATED,
+                    error_string="the robot stopped: e-stop",
+                ),
+                "e-stop",
+            )
+
+    def estop(self, _: Any) -> Any:
+        from std_srvs.srv import TriggerResponse
+
+        self.sim.set_estop(True)
+        return TriggerResponse(success=True, message="e-stop asserted")
+
+    def release_estop(self, _: Any) -> Any:
+        from std_srvs.srv import TriggerResponse
+
+        self.sim.set_estop(False)
+        return TriggerResponse(success=True, message="e-stop released")
