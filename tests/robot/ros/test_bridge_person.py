@@ -5,7 +5,7 @@ out of order (`person reach ... after restore`) and the handover was rejected.""
 
 from __future__ import annotations
 
-from opto_cli.robot.ros.bridge import _this_handovers
+from opto_cli.robot.ros.feeds import this_handovers
 
 
 def test_a_restore_left_over_from_a_cancelled_handover_is_not_this_ones() -> None:
@@ -17,7 +17,7 @@ def test_a_restore_left_over_from_a_cancelled_handover_is_not_this_ones() -> Non
         ("grasp_pull", 10.0, 12.0),
         ("reach", 8.6, 10.0),
     ]
-    assert _this_handovers(heard, 3.0) == [
+    assert this_handovers(heard, 3.0) == [
         ("reach", 8.6, 10.0),
         ("grasp_pull", 10.0, 12.0),
         ("restore", 12.0, 15.0),
@@ -25,5 +25,5 @@ def test_a_restore_left_over_from_a_cancelled_handover_is_not_this_ones() -> Non
 
 
 def test_without_a_reach_the_person_did_nothing_in_this_handover() -> None:
-    assert _this_handovers([("restore", 3.5, 6.0)], 3.0) == []
-    assert _this_handovers([], 3.0) == []
+    assert this_handovers([("restore", 3.5, 6.0)], 3.0) == []
+    assert this_handovers([], 3.0) == []

@@ -1,0 +1,269 @@
+"""What the bridge hears from the arm: the topics of the arm file, each the latest message and
+a condition to wait on, on the robot's clock (the messages' stamps).
+
+`Feeds` subscribes to the joint states, the wrist force, the gripper's state (Intera's IO), the
+robot state and the person's activities, and publishes the person for ros-sim; each callback is a
+named method. The force samples are kept for the pull (`ForceHistory`), the joint states of the
+reach recorded for its peak speed.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import queue
+import threading
+import time
+from collections import deque
+from collections.abc import Callable, Iterator
+from dataclasses import dataclass
+from typing import Any
+
+from opto_cli.robot.control import SafetyStop
+from opto_cli.robot.ros.arm import Arm
+from opto_cli.robot.ros.sim import PERSON_ACTIVITY_TOPIC, PERSON_TOPIC
+from opto_cli.robot.types import PersonTiming
+
+STREAM_QUEUE = 5000  # messages this node may fall behind on a topic before rospy drops any (a
+# dropped joint or force sample is a measurement lost: better late than never)
+FORCE_HISTORY = 4096  # force samples kept (about 30 s at 120 Hz): a bridge that runs behind the
+# robot's clock still sees a pull that began before it started watching
+
+Activity = tuple[str, float, float]  # the person's activity, its start and end (robot's clock)
+
+
+@dataclass(frozen=True)
+class Sample:
+    stamp: float  # s on the robot's clock
+    value: Any
+    received: float  # time.monotonic() when it came
+
+
+class Feed:
+    """The latest message of one topic, and a condition to wait for the next."""
+
+    def __init__(self) -> None:
+        self.cond = threading.Condition()
+        self.latest: Sample | None = None
+
+    def put(self, stamp: float, value: Any) -> None:
+        with self.cond:
+            self.latest = Sample(stamp, value, time.monotonic())
+            self.cond.notify_all()
+
+
+class ForceHistory:
+    """The recent force samples, and while `watching` a queue of each new one as it comes."""
+
+    def __init__(self) -> None:
+        self.recent: deque[Sample] = deque(maxlen=FORCE_HISTORY)
+        self.coming: queue.Queue[Sample] = queue.Queue()
+        self.watching = False
+
+    def put(self, sample: Sample) -> None:
+        self.recent.append(sample)
+        if self.watching:
+            self.coming.put(sample)
+
+    def watch(self) -> None:
+        """From now on, queue each new sample (the queue emptied of an earlier watch's)."""
+        while not self.coming.empty():
+            self.coming.get_nowait()
+        self.watching = True
+
+    def samples(self, t_from: float, begun: float, check: Callable[[], None]) -> Iterator[Sample]:
+        """The force samples stamped from `t_from` on, in order of their stamps: first those
+        already heard since the handover `begun` (wall time), then each as it comes (`check()`
+        between them, which raises on a stop of the robot)."""
+        last = -math.inf
+        heard = [x for x in list(self.recent) if x.received >= begun]
+        for sample in sorted(heard, key=lambda x: x.stamp):
+            if sample.stamp >= t_from and sample.stamp > last:
+                last = sample.stamp
+                yield sample
+        while True:
+            check()
+            try:
+                sample = self.coming.get(timeout=0.05)
+            except queue.Empty:
+                continue
+            if sample.stamp >= t_from and sample.stamp > last:
+                last = sample.stamp
+                yield sample
+
+
+class Feeds:
+    """The arm file's topics, subscribed to (and the person's, published) on construction."""
+
+    def __init__(self, arm: Arm, names: list[str]) -> None:
+        import rospy
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import String
+
+        self.arm = arm
+        self.names = names
+        self.joints = Feed()
+        self.force = Feed()
+        self.grip = Feed()
+        self.state = Feed()
+        self.forces = ForceHistory()
+        self.recording: list[Sample] | None = None  # the joint states, while recorded
+        self._activities: list[Activity] = []
+        self._activity_lock = threading.Lock()
+        self._index: dict[tuple[str, ...], list[int] | None] = {}
+
+        force_type: Any
+        if arm.force.type == "intera_core_msgs/EndpointState":
+            from intera_core_msgs.msg import EndpointState
+
+            force_type = EndpointState
+        else:
+            from geometry_msgs.msg import WrenchStamped
+
+            force_type = WrenchStamped
+        self._subs = [
+            rospy.Subscriber(arm.joint_states, JointState, self.on_joints, queue_size=STREAM_QUEUE),
+            rospy.Subscriber(arm.force.topic, force_type, self.on_force, queue_size=STREAM_QUEUE),
+        ]
+        self._activity_sub = rospy.Subscriber(
+            PERSON_ACTIVITY_TOPIC, String, self.on_activity, queue_size=STREAM_QUEUE
+        )
+        self._person_pub = rospy.Publisher(PERSON_TOPIC, String, queue_size=2, latch=True)
+        if arm.gripper.interface == "intera_io":
+            from intera_core_msgs.msg import IOComponentCommand, IODeviceStatus
+
+            self._subs.append(rospy.Subscriber(arm.gripper.state, IODeviceStatus, self.on_grip))
+            self.io_pub = rospy.Publisher(arm.gripper.command, IOComponentCommand, queue_size=5)
+        if arm.robot_state is not None:
+            if arm.robot_state.type == "std_msgs/Bool":
+                from std_msgs.msg import Bool
+
+                self._subs.append(rospy.Subscriber(arm.robot_state.topic, Bool, self.on_state))
+            else:
+                from intera_core_msgs.msg import RobotAssemblyState
+
+                self._subs.append(
+                    rospy.Subscriber(arm.robot_state.topic, RobotAssemblyState, self.on_assembly)
+                )
+
+    # --- the callbacks -------------------------------------------------------------------------
+
+    def on_joints(self, msg: Any) -> None:
+        key = tuple(msg.name)
+        if key not in self._index:
+            try:
+                self._index[key] = [key.index(n) for n in self.names]
+            except ValueError:
+                self._index[key] = None  # another group's joints (Intera: the head)
+        order = self._index[key]
+        if order is None or len(msg.position) < len(key):
+            return
+        sample_q = tuple(float(msg.position[i]) for i in order)
+        stamp = msg.header.stamp.to_sec()
+        self.joints.put(stamp, sample_q)
+        recording = self.recording
+        if recording is not None:
+            recording.append(Sample(stamp, sample_q, time.monotonic()))
+
+    def on_force(self, msg: Any) -> None:
+        f = msg.wrench.force
+        vec = (float(f.x), float(f.y), float(f.z))
+        stamp = msg.header.stamp.to_sec()
+        self.force.put(stamp, vec)
+        self.forces.put(Sample(stamp, vec, time.monotonic()))
+
+    def on_activity(self, msg: Any) -> None:
+        try:
+            data = json.loads(msg.data)
+            item = (str(data["activity"]), float(data["start"]), float(data["end"]))
+        except (ValueError, KeyError, TypeError):
+            return
+        with self._activity_lock:
+            self._activities.append(item)
+
+    def on_grip(self, msg: Any) -> None:
+        signals = {}
+        for s in msg.signals:
+            try:
+                signals[s.name] = json.loads(s.data)[0]
+            except (ValueError, IndexError, TypeError):
+                continue
+        self.grip.put(msg.time.to_sec(), signals)
+
+    def on_state(self, msg: Any) -> None:
+        assert self.arm.robot_state is not None
+        stop = SafetyStop("estop", f"{self.arm.robot_state.topic} is true") if msg.data else None
+        self.state.put(0.0, stop)
+
+    def on_assembly(self, msg: Any) -> None:
+        assert self.arm.robot_state is not None
+        self.state.put(0.0, assembly_stop(msg, self.arm.robot_state.topic))
+
+    # --- what it says --------------------------------------------------------------------------
+
+    def now(self) -> float:
+        """The robot's clock: the latest joint state's stamp."""
+        latest = self.joints.latest
+        return 0.0 if latest is None else latest.stamp
+
+    def safety(self) -> SafetyStop | None:
+        """The robot-state topic's latest word: a stop, or None when the arm may move."""
+        state = self.state.latest
+        stop: SafetyStop | None = None if state is None else state.value
+        return stop
+
+    def publish_person(self, person: PersonTiming, seed: int) -> None:
+        """The handover's person and seed, for ros-sim (a real robot has no such topic)."""
+        from std_msgs.msg import String
+
+        self._person_pub.publish(
+            String(
+                data=json.dumps(
+                    {"person": {k: float(v) for k, v in vars(person).items()}, "seed": seed}
+                )
+            )
+        )
+
+    def person_heard(self) -> bool:
+        """Whether anything publishes the person's activities."""
+        return bool(self._activity_sub.get_num_connections() > 0)
+
+    def clear_activities(self) -> None:
+        with self._activity_lock:
+            self._activities.clear()
+
+    def activities(self, t0: float) -> list[Activity]:
+        """The person's activities of the handover that began at `t0` (`this_handovers`)."""
+        with self._activity_lock:
+            return this_handovers(self._activities, t0)
+
+
+def assembly_stop(msg: Any, topic: str) -> SafetyStop | None:
+    """Intera's robot state as a safety stop: an e-stop (`estop`, or `controller_fault` when
+    Intera says a fault stopped it), an error (`controller_fault`), or a disabled arm
+    (`protective_stop`: Intera disables the arm after a collision or a limit); None when the
+    arm is enabled, not stopped and without error."""
+    where = f"on {topic}"
+    if msg.stopped:
+        source = {1: "user", 2: "unknown", 3: "fault", 4: "engine"}.get(msg.estop_source, "none")
+        button = {0: "unpressed", 1: "pressed", 2: "unknown", 3: "released"}.get(
+            msg.estop_button, "unknown"
+        )
+        code = "controller_fault" if msg.estop_source == 3 else "estop"
+        return SafetyStop(code, f"e-stop {where} (source {source}, button {button})")
+    if msg.error:
+        return SafetyStop("controller_fault", f"the robot reports an error {where}")
+    if not msg.enabled:
+        return SafetyStop(
+            "protective_stop",
+            f"the arm is disabled {where} (enable it: rosrun intera_interface enable_robot.py -e)",
+        )
+    return None
+
+
+def this_handovers(activities: list[Activity], t0: float) -> list[Activity]:
+    """The person's activities of the handover that began at `t0`, in the order they began:
+    from their first reach on (see `RosArm._person_timeline`)."""
+    began = sorted((a for a in activities if a[1] >= t0), key=lambda a: a[1])
+    first = next((i for i, a in enumerate(began) if a[0] == "reach"), len(began))
+    return began[first:]
