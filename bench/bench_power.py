@@ -68,8 +68,8 @@ def one_session(seed: int) -> tuple[float, float]:
 
 
 def analysis_seconds(folder: Path, sizes: list[int]) -> float:
-    from opto_cli import power
     from opto_cli.analysis.load import load_study
+    from opto_cli.simulation import power
 
     power.outcomes(load_study(folder), 0.05)  # pandas and scipy imported, as in the run
     start = time.perf_counter()

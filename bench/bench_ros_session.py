@@ -25,12 +25,12 @@ import xmlrpc.client
 from pathlib import Path
 from typing import Any
 
-from opto_cli import participant
-from opto_cli.answers import SimulatedAnswers
 from opto_cli.protocol import Protocol, load_protocol
 from opto_cli.robot.remote import RemoteRobot, parse_address
 from opto_cli.robot.ros import rospy_available
 from opto_cli.session import run_session
+from opto_cli.session.answers import SimulatedAnswers
+from opto_cli.simulation import participant
 
 OPTO = Path(sys.executable).with_name("opto")
 

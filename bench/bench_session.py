@@ -12,10 +12,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from opto_cli import participant
-from opto_cli.answers import SimulatedAnswers
 from opto_cli.protocol import load_protocol
 from opto_cli.session import run_session
+from opto_cli.session.answers import SimulatedAnswers
+from opto_cli.simulation import participant
 
 
 def main() -> int:

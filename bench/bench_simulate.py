@@ -28,9 +28,10 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parent.parent
 sys.path.insert(0, str(ROOT))
 
-from opto_cli import cohort, storage, study  # noqa: E402
-from opto_cli.engine import Engine, pool  # noqa: E402
 from opto_cli.protocol import load_protocol  # noqa: E402
+from opto_cli.session import storage  # noqa: E402
+from opto_cli.simulation import algorithm_study, cohort  # noqa: E402
+from opto_cli.simulation.engine import Engine, pool  # noqa: E402
 from opto_cli.vocab import TABLES  # noqa: E402
 
 
@@ -89,13 +90,13 @@ def write_rates(sessions: int) -> None:
 
 def study_rate(participants: int, engine: Engine) -> tuple[float, float]:
     protocol = load_protocol()
-    config = study.StudyConfig(study.study_readings(), participants, seed=1)
+    config = algorithm_study.StudyConfig(algorithm_study.study_readings(), participants, seed=1)
     start = time.perf_counter()
     if engine.name == "ray":
         with pool(engine) as ray_pool:
-            study.run_study(protocol, config, pool=ray_pool)
+            algorithm_study.run_study(protocol, config, pool=ray_pool)
     else:
-        study.run_study(protocol, config, workers=engine.workers)
+        algorithm_study.run_study(protocol, config, workers=engine.workers)
     seconds = time.perf_counter() - start
     return seconds, participants / seconds
 
@@ -122,7 +123,7 @@ def main() -> None:
             )
     write_rates(args.sessions)
     if not args.skip_study:
-        readings = ",".join(study.study_readings())
+        readings = ",".join(algorithm_study.study_readings())
         engines = [Engine("process", 1), Engine("process", 2)]
         engines += [] if args.skip_ray else [Engine("ray", 2)]
         for engine in engines:

@@ -26,7 +26,7 @@ from opto_cli.limits import (
     csv_reader,
     read_input,
 )
-from opto_cli.storage import check_participant_id, now
+from opto_cli.session.storage import check_participant_id, now
 
 When = Literal["pre", "post"]
 WHENS: tuple[When, ...] = ("pre", "post")

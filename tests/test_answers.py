@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
-from opto_cli.answers import FileAnswers, KeyboardAnswers
 from opto_cli.errors import OptoError
+from opto_cli.session.answers import FileAnswers, KeyboardAnswers
 
 
 def keyboard(typed: list[object], interactive: bool = True) -> tuple[KeyboardAnswers, list[str]]:

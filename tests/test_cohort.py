@@ -11,10 +11,11 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from opto_cli import cohort, storage, study
 from opto_cli.cli import app
-from opto_cli.participant import draw, seed_for
 from opto_cli.protocol import Protocol
+from opto_cli.session import storage
+from opto_cli.simulation import algorithm_study, cohort
+from opto_cli.simulation.participant import draw, seed_for
 
 runner = CliRunner()
 
@@ -148,7 +149,8 @@ def test_a_cohort_of_three_runs_through_analyze(protocol, tmp_path) -> None:
             for row in storage.read_rows(session.path, "tuned.csv")
         }
         assert tuned == {
-            n: study.tune(protocol, person, n, protocol.reading).result for n in protocol.order
+            n: algorithm_study.tune(protocol, person, n, protocol.reading).result
+            for n in protocol.order
         }
 
 

@@ -17,11 +17,12 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner
 
-from opto_cli import cohort, fit, storage, study
 from opto_cli.cli import app
-from opto_cli.engine import Engine, RayPool, SerialPool, pool, ray_completed
 from opto_cli.protocol import Protocol
-from opto_cli.testing.faults import DieOnce, Raises
+from opto_cli.session import storage
+from opto_cli.simulation import algorithm_study, cohort, fit
+from opto_cli.simulation.engine import Engine, RayPool, SerialPool, pool, ray_completed
+from opto_cli.testing.ray_faults import DieOnce, Raises
 from opto_cli.vocab import SCHEMAS, TABLES
 
 runner = CliRunner()
@@ -220,20 +221,22 @@ def test_an_unfinished_session_is_aborted_and_redone(
 def test_the_algorithm_study_and_calibration_are_the_same_on_every_engine(
     ray_local: Any, protocol: Protocol
 ) -> None:
-    config = study.StudyConfig(("inclusive", "stochastic"), participants=250, seed=3)
-    serial = study.run_study(protocol, config, workers=1)
-    processes = study.run_study(protocol, config, workers=2)
+    config = algorithm_study.StudyConfig(("inclusive", "stochastic"), participants=250, seed=3)
+    serial = algorithm_study.run_study(protocol, config, workers=1)
+    processes = algorithm_study.run_study(protocol, config, workers=2)
     done: list[int] = []
     with pool(Engine("ray", 2)) as ray_pool:
         assert isinstance(ray_pool, RayPool)
-        on_ray = study.run_study(protocol, config, pool=ray_pool, progress=done.append)
-        shares = study.identification(protocol, "v_max", 1.6, 120, 1, pool=ray_pool)
+        on_ray = algorithm_study.run_study(protocol, config, pool=ray_pool, progress=done.append)
+        shares = algorithm_study.identification(protocol, "v_max", 1.6, 120, 1, pool=ray_pool)
         fit_on_ray = fit.measure(protocol, protocol.population, 300, 1, pool=ray_pool)
     assert sum(done) == 250 and len(done) == 3  # one progress step per chunk (task)
     pd.testing.assert_frame_equal(serial, processes)
     pd.testing.assert_frame_equal(serial, on_ray)
-    assert shares == study.identification(protocol, "v_max", 1.6, 120, 1)
-    assert shares == study.identification(protocol, "v_max", 1.6, 120, 1, pool=SerialPool())
+    assert shares == algorithm_study.identification(protocol, "v_max", 1.6, 120, 1)
+    assert shares == algorithm_study.identification(
+        protocol, "v_max", 1.6, 120, 1, pool=SerialPool()
+    )
     assert fit_on_ray == fit.measure(protocol, protocol.population, 300, 1)  # joint-fit figures
 
 

@@ -6,11 +6,11 @@ from pathlib import Path
 
 import pytest
 
-from opto_cli import participant, storage
-from opto_cli.answers import FileAnswers, SimulatedAnswers
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol
-from opto_cli.session import run_session
+from opto_cli.session import run_session, storage
+from opto_cli.session.answers import FileAnswers, SimulatedAnswers
+from opto_cli.simulation import participant
 from opto_cli.testing.fakes import FakeRobot
 from opto_cli.vocab import TUNED
 

@@ -1,4 +1,4 @@
-"""The joint fit (`opto_cli.fit`): its figures against hand counts, its stated loss, a search
+"""The joint fit (`opto_cli.simulation.fit`): its figures against hand counts, its stated loss, a search
 that only ever improves, and its values written into a protocol file that still loads."""
 
 from __future__ import annotations
@@ -13,9 +13,9 @@ from pathlib import Path
 
 import pytest
 
-from opto_cli import fit
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol, load_protocol
+from opto_cli.simulation import fit
 
 
 def person(total: tuple[int, int, int, int, int], right: int, centre: bool, dominant: bool):

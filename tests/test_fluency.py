@@ -7,8 +7,8 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from opto_cli import fluency
-from opto_cli.fluency import block_fluency, handoff_gaps, intersection, metrics, union
+from opto_cli.analysis import fluency
+from opto_cli.analysis.fluency import block_fluency, handoff_gaps, intersection, metrics, union
 
 
 def test_turn_taking_with_gaps() -> None:

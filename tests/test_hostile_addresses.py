@@ -10,10 +10,10 @@ from typing import Any
 import pytest
 from typer.testing import CliRunner
 
-from opto_cli import engine
 from opto_cli.cli import app
 from opto_cli.errors import OptoError
 from opto_cli.robot.remote import parse_address
+from opto_cli.simulation import engine
 
 runner = CliRunner()
 

@@ -10,9 +10,9 @@ import pytest
 from typer.testing import CliRunner
 
 import opto_cli.robot
-from opto_cli import storage
 from opto_cli.cli import app
 from opto_cli.errors import OptoError
+from opto_cli.session import storage
 from opto_cli.testing.fakes import FakeRobot
 
 runner = CliRunner()

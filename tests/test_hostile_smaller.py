@@ -13,9 +13,9 @@ from hypothesis import given
 from hypothesis import strategies as st
 from typer.testing import CliRunner
 
-from opto_cli import storage
 from opto_cli.analysis.export import SAV_VALUE_LABEL_BYTES, SAV_VARIABLE_LABEL_BYTES, fit_label
 from opto_cli.cli import app
+from opto_cli.session import storage
 
 from .conftest import PROTOCOL
 

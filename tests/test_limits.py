@@ -21,12 +21,12 @@ from hypothesis import given
 from hypothesis import strategies as st
 from typer.testing import CliRunner
 
-from opto_cli import storage
 from opto_cli.analysis.load import READ as ANALYSIS_TABLES
 from opto_cli.analysis.tables import read_table
 from opto_cli.cli import app
 from opto_cli.limits import ANSWER_CHARS, INFO_CHARS, TEXT_CHARS, cut
 from opto_cli.robot.server import RobotServer, serve_in_thread, simulated_workspace
+from opto_cli.session import storage
 from opto_cli.testing.fakes import FakeRobot
 from opto_cli.vocab import EVENTS_TABLE, QUESTIONNAIRE_FILE, QUESTIONNAIRE_SCHEMA, SCHEMAS
 

@@ -13,10 +13,11 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from opto_cli import outfolder, replicate, study_run
+from opto_cli import outfolder
 from opto_cli.analysis import report
 from opto_cli.cli import app
 from opto_cli.errors import OptoError
+from opto_cli.simulation import replicate, study_run
 
 FIXTURES = Path(__file__).resolve().parent / "fixtures"
 STUDY, STUDY_PROTOCOL = FIXTURES / "study", FIXTURES / "protocol.toml"

@@ -14,8 +14,8 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from opto_cli import participant as P  # noqa: N812
 from opto_cli.protocol import Protocol, ProtocolError, load_protocol
+from opto_cli.simulation import participant as P  # noqa: N812
 
 ROOT = Path(__file__).resolve().parent.parent
 NAMES = ("v_max", "x", "y", "z", "f_min")
@@ -313,7 +313,7 @@ def test_an_awkward_handover_takes_longer_to_settle_after(protocol) -> None:
 def test_settling_raises_the_persons_idle_share_near_the_ideal(protocol) -> None:
     """H-IDLE of one simulated handover is higher near the person's ideal than far from it when
     only the settling part differs (the reaction and pull parts off): V-E's direction."""
-    from opto_cli import fluency
+    from opto_cli.analysis import fluency
     from opto_cli.protocol import to_params
     from opto_cli.robot.sim import SimRobot
 

@@ -11,13 +11,13 @@ from hypothesis import given
 from hypothesis import strategies as st
 from typer.testing import CliRunner
 
-from opto_cli import power
 from opto_cli.analysis.load import load_study
 from opto_cli.analysis.plotdata import wilson as analysis_wilson
 from opto_cli.cli import app
 from opto_cli.errors import OptoError
 from opto_cli.limits import MAX_COHORT, MAX_COHORTS
 from opto_cli.protocol import load_protocol
+from opto_cli.simulation import power
 from opto_cli.testing.synthetic import write_study
 
 runner = CliRunner()

@@ -114,8 +114,9 @@ def test_a_killed_cohort_resumes_to_the_rows_of_an_uninterrupted_one(tmp_path: P
     """Its workers write rows without an fsync each (`storage.regenerable`); a SIGKILL of the
     whole run loses none of them: the rerun resumes each session where it stopped and ends
     with the tables of a run never interrupted (wall-clock columns and events aside)."""
-    from opto_cli import cohort, storage
     from opto_cli.protocol import load_protocol
+    from opto_cli.session import storage
+    from opto_cli.simulation import cohort
     from tests.test_cohort import recorded
 
     driver = start_cohort(tmp_path)

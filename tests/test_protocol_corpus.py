@@ -19,15 +19,15 @@ from typing import Any
 
 import pytest
 
-from opto_cli import participant, plan
-from opto_cli.answers import SimulatedAnswers
+from opto_cli.algorithm.trace import trace
 from opto_cli.decimals import Decimal, fmt
 from opto_cli.protocol import MAX_DIGITS, Protocol, ProtocolError, load_protocol, parse_protocol
-from opto_cli.robot import limits
+from opto_cli.robot import ranges
 from opto_cli.robot.types import HandoverParams, PersonTiming, RobotConfig
-from opto_cli.session import run_session
+from opto_cli.session import plan, run_session
+from opto_cli.session.answers import SimulatedAnswers
+from opto_cli.simulation import participant
 from opto_cli.testing.fakes import FakeRobot
-from opto_cli.trace import trace
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -38,10 +38,10 @@ def _full_text() -> str:
     text = (ROOT / "protocols" / "handover.toml").read_text(encoding="utf-8")
     robot, person = RobotConfig(), PersonTiming()
     robot_lines = "".join(
-        f"{k} = {getattr(robot, k)!r}\n" for k in limits.ROBOT_LIMITS if k != "move_speed"
+        f"{k} = {getattr(robot, k)!r}\n" for k in ranges.ROBOT_LIMITS if k != "move_speed"
     )
     person_lines = "".join(
-        f"{k} = {getattr(person, k)!r}\n" for k in limits.PERSON_LIMITS if k != "reaction_time"
+        f"{k} = {getattr(person, k)!r}\n" for k in ranges.PERSON_LIMITS if k != "reaction_time"
     )
     text = text.replace("[robot]\n", f"[robot]\n{robot_lines}", 1)
     text = text.replace("[person]\n", f"[person]\n{person_lines}", 1)
@@ -116,7 +116,7 @@ CORPUS = variants()
 
 def test_the_corpus_covers_every_key() -> None:
     keys = {key for key, _, _ in CORPUS}
-    for name in (*limits.ROBOT_LIMITS, *limits.PERSON_LIMITS):
+    for name in (*ranges.ROBOT_LIMITS, *ranges.PERSON_LIMITS):
         assert f"robot.{name}" in keys or f"person.{name}" in keys
     assert {"info.age.min", "info.age.max", "evaluation.trials.steps"} <= keys
     assert {"participant.session.reset_time", "parameters.v_max.min"} <= keys
@@ -159,7 +159,7 @@ def runs_every_step(protocol: Protocol, key: str) -> None:
     person = participant.draw(protocol, 1)
     slowest = {n: p.minimum for n, p in protocol.parameters.items()}
     for values in (protocol.practice_values(), slowest):
-        limits.check_person(person.person_timing(values, "corpus"))
+        ranges.check_person(person.person_timing(values, "corpus"))
     if key.split(".")[0] in ("robot", "person", "participant", "parameters"):
         timing = person.person_timing(slowest, "corpus")
         lows = {n: float(v) for n, v in slowest.items()}
@@ -173,7 +173,7 @@ def shows_everywhere(protocol, person, data: Path) -> None:
 
     from rich.console import Console
 
-    from opto_cli.commands.display import RichDisplay, summary_table
+    from opto_cli.commands.console import RichDisplay, summary_table
 
     out = io.StringIO()
     console = Console(file=out, width=1000, soft_wrap=True)

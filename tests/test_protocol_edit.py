@@ -7,7 +7,7 @@ import tomllib
 
 import pytest
 
-from opto_cli.protocol_edit import set_values, toml_value
+from opto_cli.protocol.edit import set_values, toml_value
 
 TEXT = """# the study
 [participant.noise]  # tuning noise

@@ -15,10 +15,10 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from opto_cli import fit
 from opto_cli.cli import app
 from opto_cli.errors import OptoError
 from opto_cli.protocol import load_protocol
+from opto_cli.simulation import fit
 
 ROOT = Path(__file__).resolve().parent.parent
 TEXT = (ROOT / "protocols" / "handover.toml").read_text(encoding="utf-8")

@@ -11,11 +11,11 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from opto_cli import storage
 from opto_cli.cli import app
 from opto_cli.commands import questionnaire as command
 from opto_cli.errors import OptoError
 from opto_cli.questionnaire import load_instruments
+from opto_cli.session import storage
 
 runner = CliRunner()
 INSTRUMENTS = load_instruments()

@@ -11,10 +11,10 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-from opto_cli import cohort, consistency, replicate, study
 from opto_cli.cli import app
-from opto_cli.participant import draw
 from opto_cli.protocol import load_protocol
+from opto_cli.simulation import algorithm_study, cohort, consistency, replicate
+from opto_cli.simulation.participant import draw
 
 runner = CliRunner()
 
@@ -52,7 +52,7 @@ def test_a_cohorts_comparison_sd_under_the_protocols_reading_is_above_0() -> Non
         person = draw(protocol, member.seed)
         totals.append(
             sum(
-                study.tune(protocol, person, n, protocol.reading).comparisons
+                algorithm_study.tune(protocol, person, n, protocol.reading).comparisons
                 for n in protocol.order
             )
         )

@@ -18,11 +18,12 @@ from typing import Any
 import pytest
 from typer.testing import CliRunner
 
-from opto_cli import cohort, replicate, rerun, storage
 from opto_cli.cli import app
-from opto_cli.engine import Engine
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol, load_protocol
+from opto_cli.session import storage
+from opto_cli.simulation import cohort, replicate, rerun
+from opto_cli.simulation.engine import Engine
 
 from .conftest import PROTOCOL
 
@@ -222,7 +223,7 @@ def test_a_power_folder_of_the_other_pull_is_refused(
 ) -> None:
     """A power run's sessions name their pull (session.json `runs`); a session from before the
     choice existed was stepped. A rerun with the other pull would mix the two: refused."""
-    from opto_cli import power
+    from opto_cli.simulation import power
 
     out = tmp_path / "power"
     folder = out / "cohort_1"

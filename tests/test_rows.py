@@ -12,9 +12,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from opto_cli import rows, storage, vocab
+from opto_cli import rows, vocab
 from opto_cli.analysis import tables
 from opto_cli.errors import OptoError
+from opto_cli.session import storage
 
 GOOD_CELLS = {
     "int": ["0", "3", "-12", "007", "9" * rows.INT_DIGITS],

@@ -10,15 +10,16 @@ from pathlib import Path
 
 import pytest
 
-from opto_cli import algorithm, participant, storage
+from opto_cli import algorithm
 from opto_cli import rows as typed
-from opto_cli.answers import FileAnswers, SimulatedAnswers
 from opto_cli.decimals import parse
 from opto_cli.errors import OptoError
-from opto_cli.plan import effective_choices
 from opto_cli.protocol import Protocol
 from opto_cli.rows import Choice
-from opto_cli.session import run_session
+from opto_cli.session import run_session, storage
+from opto_cli.session.answers import FileAnswers, SimulatedAnswers
+from opto_cli.session.plan import effective_choices
+from opto_cli.simulation import participant
 from opto_cli.testing.fakes import FakeRobot
 
 
@@ -302,8 +303,8 @@ def test_no_preference_undone_resumed_and_repeated(
 def test_a_simulated_participant_answers_no_preference_when_the_protocol_allows_it(
     protocol: Protocol, data_dir: Path, tmp_path: Path
 ) -> None:
-    from opto_cli import study
     from opto_cli.protocol import load_protocol
+    from opto_cli.simulation import algorithm_study
 
     text = protocol.path.read_text()
     path = tmp_path / "no-preference.toml"
@@ -319,7 +320,7 @@ def test_a_simulated_participant_answers_no_preference_when_the_protocol_allows_
     person = participant.draw(allowing, 2)
     tuned = {r["parameter"]: r["value"] for r in rows(outcome.info.path, "tuned.csv")}
     for name in allowing.order:  # the session answered through the same path as the study
-        walk = study.tune(allowing, person, name, allowing.reading)
+        walk = algorithm_study.tune(allowing, person, name, allowing.reading)
         assert effective_choices(records(choices), name) == list(walk.choices)
         assert parse(tuned[name]) == walk.result
     # the paper's protocol (the switch absent): the same person keeps option 1 instead

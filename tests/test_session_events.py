@@ -6,10 +6,9 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from opto_cli import storage
-from opto_cli.answers import FileAnswers
 from opto_cli.protocol import Protocol
-from opto_cli.session import run_session
+from opto_cli.session import run_session, storage
+from opto_cli.session.answers import FileAnswers
 from opto_cli.testing.fakes import FakeRobot
 from opto_cli.vocab import EVENTS_TABLE
 
@@ -36,7 +35,7 @@ def test_a_pause_by_signal_names_the_signal(protocol: Protocol, data_dir: Path) 
     import os
     import signal
 
-    from opto_cli.answers import Answer, Answers
+    from opto_cli.session.answers import Answer, Answers
 
     class Terminated(Answers):
         """An answer source during which another process sends SIGTERM (or SIGHUP)."""

@@ -12,11 +12,10 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from opto_cli import storage
-from opto_cli.answers import FileAnswers
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol
-from opto_cli.session import run_session
+from opto_cli.session import run_session, storage
+from opto_cli.session.answers import FileAnswers
 from opto_cli.testing.fakes import FakeRobot
 from opto_cli.vocab import CHOICES, EVALUATION, EVENTS_TABLE, HANDOVERS, TUNED
 
@@ -143,7 +142,7 @@ def test_a_u_with_nothing_to_undo_is_on_record(protocol: Protocol, data_dir: Pat
 
 
 def test_a_pause_nobody_typed_is_not_an_answer(protocol: Protocol, data_dir: Path) -> None:
-    from opto_cli.answers import KeyboardAnswers
+    from opto_cli.session.answers import KeyboardAnswers
 
     def ctrl_c(prompt: str) -> str:
         raise KeyboardInterrupt

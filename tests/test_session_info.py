@@ -10,10 +10,10 @@ import pytest
 from typer.testing import CliRunner
 
 import opto_cli.robot
-from opto_cli import storage
 from opto_cli.cli import app
 from opto_cli.errors import OptoError
 from opto_cli.protocol import DEFAULT_INFO, InfoField, load_protocol
+from opto_cli.session import storage
 from opto_cli.session.provenance import check_info
 from opto_cli.testing.fakes import FakeRobot
 

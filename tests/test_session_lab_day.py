@@ -14,13 +14,12 @@ import pytest
 from rich.console import Console
 from typer.testing import CliRunner
 
-from opto_cli import storage
-from opto_cli.answers import KeyboardAnswers
 from opto_cli.cli import app
-from opto_cli.commands.display import RichDisplay
+from opto_cli.commands.console import RichDisplay
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol
-from opto_cli.session import run_session
+from opto_cli.session import run_session, storage
+from opto_cli.session.answers import KeyboardAnswers
 from opto_cli.session.start import resume_hint
 from opto_cli.testing.fakes import FakeRobot
 from tests.test_session import rows, scripted, simulate
@@ -202,8 +201,8 @@ def test_after_an_undo_the_choice_that_stands_is_the_last_choice(
 def test_values_carry_their_units_and_the_side_is_left_or_right(
     protocol: Protocol, data_dir: Path
 ) -> None:
-    from opto_cli import participant
-    from opto_cli.answers import SimulatedAnswers
+    from opto_cli.session.answers import SimulatedAnswers
+    from opto_cli.simulation import participant
 
     display, console = recording()
     person = participant.draw(protocol, 5)

@@ -21,11 +21,10 @@ from typing import Any
 
 import pytest
 
-from opto_cli import storage
-from opto_cli.answers import Answer, Answers
 from opto_cli.protocol import Protocol
 from opto_cli.rows import Record
-from opto_cli.session import run_session, signals
+from opto_cli.session import run_session, signals, storage
+from opto_cli.session.answers import Answer, Answers
 from opto_cli.testing.fakes import FakeRobot
 from opto_cli.vocab import EVENTS_TABLE, TABLES
 

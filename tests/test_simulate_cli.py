@@ -10,9 +10,9 @@ import pandas as pd
 import pytest
 from typer.testing import CliRunner, Result
 
-from opto_cli import fit, study, study_run
 from opto_cli.cli import app
 from opto_cli.commands.simulate import algorithm as algorithm_command
+from opto_cli.simulation import algorithm_study, fit, study_run
 
 runner = CliRunner()
 ROOT = Path(__file__).resolve().parent.parent
@@ -60,7 +60,7 @@ def test_algorithm_study_with_and_without_no_preference(tmp_path: Path) -> None:
     assert "No preference, forced → allowed: 60 simulated participants" in result.output
     assert "The same 60 people both times" in result.output
     table = pd.read_csv(out / study_run.NO_PREFERENCE_FILE)
-    assert list(table.columns) == list(study.NO_PREFERENCE_COLUMNS)
+    assert list(table.columns) == list(algorithm_study.NO_PREFERENCE_COLUMNS)
     assert set(table["reading"]) == {"inclusive", "bayes"}
     mine = tmp_path / "mine"
     mine.mkdir()
@@ -232,10 +232,10 @@ def test_a_bad_protocol_is_a_clean_error(tmp_path: Path, command: str) -> None:
 
 
 def test_the_help_lists_every_reading_the_study_runs() -> None:
-    assert study.study_readings() == algorithm_command.STUDY_READINGS
+    assert algorithm_study.study_readings() == algorithm_command.STUDY_READINGS
     assert study_run.NO_PREFERENCE_FILE == algorithm_command.NO_PREFERENCE_FILE
     result = runner.invoke(app, ["simulate", "algorithm", "--help"], env={"COLUMNS": "200"})
-    assert ",".join(study.study_readings()) in result.output
+    assert ",".join(algorithm_study.study_readings()) in result.output
 
 
 @pytest.mark.parametrize("command", ["cohort", "algorithm", "calibrate"])
@@ -251,7 +251,7 @@ def test_engine_ray_without_ray_says_how_to_install_it(
 ) -> None:
     import importlib
 
-    from opto_cli import engine
+    from opto_cli.simulation import engine
 
     real = importlib.import_module
 

@@ -10,9 +10,10 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from opto_cli import rows, storage, vocab
+from opto_cli import rows, vocab
 from opto_cli.decimals import parse
 from opto_cli.errors import OptoError
+from opto_cli.session import storage
 
 
 def new_session(tmp_path: Path) -> storage.SessionWriter:

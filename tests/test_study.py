@@ -7,9 +7,9 @@ from dataclasses import replace
 
 import pytest
 
-from opto_cli import fit, study
 from opto_cli.errors import OptoError
-from opto_cli.participant import draw
+from opto_cli.simulation import algorithm_study, fit
+from opto_cli.simulation.participant import draw
 
 
 def totals(summary, reading: str) -> dict:
@@ -19,7 +19,7 @@ def totals(summary, reading: str) -> dict:
 
 def test_calibration_lands_on_the_papers_scores(protocol) -> None:
     """The protocol's noise, on people other than those it was calibrated on (seed 2)."""
-    rows = study.calibration_table(protocol, participants=2000, seed=2)
+    rows = algorithm_study.calibration_table(protocol, participants=2000, seed=2)
     assert {r.parameter: r.target for r in rows} == {"v_max": 0.75, "f_min": 0.58, "x": 0.53}
     for r in rows:
         assert r.n >= 2000
@@ -36,27 +36,27 @@ def test_calibrate_finds_the_noise_for_a_target(protocol) -> None:
     # study-code-float the walks that stop a pair early leave it at 0.530, so the bisection is
     # checked on the exact walk
     protocol = replace(protocol, reading="study-code")
-    rows = study.calibrate(protocol, participants=300, seed=5, tolerance=0.02)
+    rows = algorithm_study.calibrate(protocol, participants=300, seed=5, tolerance=0.02)
     by_name = {r.parameter: r for r in rows}
     assert by_name["x"].sigma > by_name["f_min"].sigma > by_name["v_max"].sigma > 0
     for r in rows:
         assert r.simulated == pytest.approx(r.target, abs=0.05)
-    noise = study.noise_for_protocol(rows, protocol)
+    noise = algorithm_study.noise_for_protocol(rows, protocol)
     assert noise["y"] == noise["z"] == by_name["x"].sigma
 
 
 def test_a_target_below_chance_is_refused(protocol, monkeypatch) -> None:
-    monkeypatch.setattr(study, "PAPER_IDENTIFICATION", {"x": 0.2})
+    monkeypatch.setattr(algorithm_study, "PAPER_IDENTIFICATION", {"x": 0.2})
     with pytest.raises(OptoError, match="outside what the noise can reach"):
-        study.calibrate(protocol, participants=50, seed=1)
+        algorithm_study.calibrate(protocol, participants=50, seed=1)
 
 
 def test_zero_noise_uniform_matches_the_design_figures(protocol) -> None:
     """DESIGN.md: printed 16.4 ± 3.0 and inclusive 19.9 ± 2.0 total comparisons (2,000 runs)."""
-    config = study.StudyConfig(
+    config = algorithm_study.StudyConfig(
         ("printed", "inclusive"), 2000, seed=1, noise=0.0, population="uniform"
     )
-    summary = study.summarise(study.run_study(protocol, config))
+    summary = algorithm_study.summarise(algorithm_study.run_study(protocol, config))
     assert totals(summary, "printed")["comparisons_mean"] == pytest.approx(16.4, abs=0.3)
     assert totals(summary, "inclusive")["comparisons_mean"] == pytest.approx(19.9, abs=0.3)
     assert totals(summary, "printed")["comparisons_sd"] == pytest.approx(3.0, abs=0.3)
@@ -68,8 +68,10 @@ def test_zero_noise_uniform_matches_the_design_figures(protocol) -> None:
 
 
 def test_study_code_always_takes_twenty(protocol) -> None:
-    config = study.StudyConfig(("study-code",), 300, noise=1.0)
-    row = totals(study.summarise(study.run_study(protocol, config)), "study-code")
+    config = algorithm_study.StudyConfig(("study-code",), 300, noise=1.0)
+    row = totals(
+        algorithm_study.summarise(algorithm_study.run_study(protocol, config)), "study-code"
+    )
     assert row["comparisons_min"] == row["comparisons_max"] == 20
 
 
@@ -81,8 +83,8 @@ def test_bayes_beats_inclusive_only_where_its_pairs_can_be_told_apart(protocol) 
     def totals_at(threshold: float) -> tuple[dict, dict]:
         values = {**fit.current(protocol.population), "threshold": threshold}
         fitted = replace(protocol, population=fit.apply(protocol.population, values))
-        config = study.StudyConfig(("inclusive", "bayes"), 1000, seed=3)
-        summary = study.summarise(study.run_study(fitted, config))
+        config = algorithm_study.StudyConfig(("inclusive", "bayes"), 1000, seed=3)
+        summary = algorithm_study.summarise(algorithm_study.run_study(fitted, config))
         return totals(summary, "inclusive"), totals(summary, "bayes")
 
     inclusive, bayes = totals_at(0.6)
@@ -97,12 +99,14 @@ def test_allowing_no_preference_measured_on_the_same_people(protocol) -> None:
     """README, "No preference": the study's code walks a fixed path whatever the 0s (the same
     comparisons and results); inclusive walks on past the four-in-a-row stop; bayes, told
     where the pair feels alike, ends nearer the ideal with the same comparisons."""
-    config = study.StudyConfig(("study-code", "inclusive", "bayes"), 400, seed=1)
-    forced = study.run_study(protocol, replace(config, no_preference=False))
-    allowed = study.run_study(protocol, replace(config, no_preference=True))
+    config = algorithm_study.StudyConfig(("study-code", "inclusive", "bayes"), 400, seed=1)
+    forced = algorithm_study.run_study(protocol, replace(config, no_preference=False))
+    allowed = algorithm_study.run_study(protocol, replace(config, no_preference=True))
     assert forced["no_preference"].sum() == 0 and allowed["no_preference"].sum() > 0
-    table = study.compare_no_preference(forced, allowed).set_index(["reading", "parameter"])
-    assert list(table.reset_index().columns) == list(study.NO_PREFERENCE_COLUMNS)
+    table = algorithm_study.compare_no_preference(forced, allowed).set_index(
+        ["reading", "parameter"]
+    )
+    assert list(table.reset_index().columns) == list(algorithm_study.NO_PREFERENCE_COLUMNS)
     code, inclusive, bayes = (table.loc[(r, "total")] for r in ("study-code", "inclusive", "bayes"))
     assert code["comparisons_allowed"] == code["comparisons_forced"] == 20
     same = ["result", "comparisons"]
@@ -114,23 +118,23 @@ def test_allowing_no_preference_measured_on_the_same_people(protocol) -> None:
     per_person = allowed[allowed["reading"] == "bayes"].groupby("participant")["no_preference"]
     assert bayes["no_preference_mean"] == pytest.approx(per_person.sum().mean())
     # the protocol's own switch (absent: off) is what a config without one runs
-    assert study.run_study(protocol, config)["no_preference"].sum() == 0
+    assert algorithm_study.run_study(protocol, config)["no_preference"].sum() == 0
 
 
 def test_noise_makes_tuning_worse(protocol) -> None:
     def distance(noise: float) -> float:
-        config = study.StudyConfig(("inclusive",), 300, seed=4, noise=noise)
-        return totals(study.summarise(study.run_study(protocol, config)), "inclusive")[
-            "distance_mean"
-        ]
+        config = algorithm_study.StudyConfig(("inclusive",), 300, seed=4, noise=noise)
+        return totals(
+            algorithm_study.summarise(algorithm_study.run_study(protocol, config)), "inclusive"
+        )["distance_mean"]
 
     assert distance(0.0) < distance(0.5) < distance(1.0)
 
 
 def test_stochastic_group_is_summarised_as_one_unit(protocol) -> None:
-    config = study.StudyConfig(("stochastic",), 100, seed=1)
-    runs = study.run_study(protocol, config)
-    summary = study.summarise(runs)
+    config = algorithm_study.StudyConfig(("stochastic",), 100, seed=1)
+    runs = algorithm_study.run_study(protocol, config)
+    summary = algorithm_study.summarise(runs)
     rows = summary.set_index("parameter")
     assert list(rows.index) == ["v_max", "x", "y", "z", "x+y+z", "f_min", "total"]
     for member in ("x", "y", "z"):
@@ -145,19 +149,19 @@ def test_stochastic_group_is_summarised_as_one_unit(protocol) -> None:
 
 
 def test_rows_do_not_depend_on_the_number_of_processes(protocol) -> None:
-    config = study.StudyConfig(("inclusive", "stochastic"), 420, seed=9)
-    one = study.run_study(protocol, config, workers=1)
+    config = algorithm_study.StudyConfig(("inclusive", "stochastic"), 420, seed=9)
+    one = algorithm_study.run_study(protocol, config, workers=1)
     seen: list[int] = []
-    two = study.run_study(protocol, config, workers=2, progress=seen.append)
-    assert study.processes(420, 2) == 2
+    two = algorithm_study.run_study(protocol, config, workers=2, progress=seen.append)
+    assert algorithm_study.processes(420, 2) == 2
     assert sum(seen) == 420
     assert one.equals(two)
 
 
 def test_bad_configurations_are_refused() -> None:
     with pytest.raises(OptoError, match="unknown reading 'fast'"):
-        study.StudyConfig(("inclusive", "fast"), 10)
+        algorithm_study.StudyConfig(("inclusive", "fast"), 10)
     with pytest.raises(OptoError, match="participants must be at least 1"):
-        study.StudyConfig(("inclusive",), 0)
+        algorithm_study.StudyConfig(("inclusive",), 0)
     with pytest.raises(OptoError, match="noise"):
-        study.StudyConfig(("inclusive",), 10, noise=-1)
+        algorithm_study.StudyConfig(("inclusive",), 10, noise=-1)

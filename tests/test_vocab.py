@@ -10,12 +10,13 @@ from pathlib import Path
 from hypothesis import given
 from hypothesis import strategies as st
 
-from opto_cli import undo, vocab
+from opto_cli import vocab
 from opto_cli.analysis.rules import effective_choices as loader_effective_choices
-from opto_cli.plan import effective_choices as plan_effective_choices
-from opto_cli.plan import standing_rows
 from opto_cli.robot.types import HandoverParams
 from opto_cli.rows import Choice
+from opto_cli.session import undo
+from opto_cli.session.plan import effective_choices as plan_effective_choices
+from opto_cli.session.plan import standing_rows
 
 ROOT = Path(__file__).resolve().parent.parent
 DICTIONARY = (ROOT / "data" / "README.md").read_text(encoding="utf-8")

@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from opto_cli import fluency
+from opto_cli.analysis import fluency
 from opto_cli.protocol import Parameter
 from opto_cli.vocab import Phase
 

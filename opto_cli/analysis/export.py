@@ -19,9 +19,9 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from opto_cli import fluency
+from opto_cli.analysis import fluency
 from opto_cli.protocol import Parameter
-from opto_cli.storage import fmt_float
+from opto_cli.session.storage import fmt_float
 from opto_cli.vocab import CHOICES, HANDOVERS, PARAMETERS, PHASES, SCHEMAS
 
 SUMMARY = "summary.csv"

@@ -26,8 +26,7 @@ from matplotlib.patches import Patch
 from matplotlib.ticker import MaxNLocator, PercentFormatter
 from matplotlib.typing import RcKeyType
 
-from opto_cli import fluency
-from opto_cli.analysis import plotdata
+from opto_cli.analysis import fluency, plotdata
 from opto_cli.analysis.inferential import METHOD_TEXT, Wilcoxon
 from opto_cli.analysis.results import Results
 from opto_cli.errors import OptoError

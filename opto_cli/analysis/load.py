@@ -21,13 +21,13 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from opto_cli import storage
 from opto_cli.analysis import rules, select, tables
 from opto_cli.analysis.rules import Problems, SessionProblems
 from opto_cli.analysis.select import SessionFolder
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Parameter, Protocol
 from opto_cli.questionnaire import Instruments
+from opto_cli.session import storage
 from opto_cli.vocab import (
     ACTIVITIES,
     CHOICES,

@@ -359,7 +359,7 @@ def _fluency(stats: Stats) -> Section:
         rows,
         [
             "Each metric is a share of the block's task time, in % (Hoffman 2019; see "
-            "opto_cli.fluency). Test: Wilcoxon signed-rank, paired (after − before), "
+            "opto_cli.analysis.fluency). Test: Wilcoxon signed-rank, paired (after − before), "
             "two-sided; z signed, r = z/√n′ (n′: non-zero differences). " + WILCOXON_P + " "
             "Each participant's change is in summary.csv and stats.json.",
             *(

@@ -14,15 +14,15 @@ from typing import Any
 import numpy as np
 import pandas as pd
 
-from opto_cli import __version__, fluency
+from opto_cli import __version__
 from opto_cli.analysis import descriptive as desc
-from opto_cli.analysis import export, reliability
+from opto_cli.analysis import export, fluency, reliability
 from opto_cli.analysis import inferential as inf
-from opto_cli.analysis import questionnaires as quest
+from opto_cli.analysis import scales as quest
 from opto_cli.analysis.descriptive import ParameterInfo, Share, Summary
 from opto_cli.analysis.inferential import Pearson, Wilcoxon
 from opto_cli.analysis.load import Skipped, Study
-from opto_cli.analysis.questionnaires import ItemAgreement, ScaleSummary
+from opto_cli.analysis.scales import ItemAgreement, ScaleSummary
 from opto_cli.protocol import Parameter
 
 FORMAT = 1

@@ -20,7 +20,7 @@ from opto_cli.errors import OptoError
 from opto_cli.protocol import Parameter
 from opto_cli.questionnaire import WHENS, Instruments
 from opto_cli.robot.types import PERSON_ACTIVITIES, ROBOT_ACTIVITIES
-from opto_cli.undo import Standing, resolve_undo
+from opto_cli.session.undo import Standing, resolve_undo
 from opto_cli.vocab import (
     ACTIONS,
     ACTIVITIES,

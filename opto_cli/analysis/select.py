@@ -35,7 +35,7 @@ from opto_cli.analysis.rules import SessionProblems
 from opto_cli.errors import OptoError
 from opto_cli.limits import PROTOCOL_BYTES, UnreadableError, read_input
 from opto_cli.protocol import Protocol, default_protocol_path, load_protocol, parse_protocol
-from opto_cli.storage import SessionInfo, is_pilot, read_meta
+from opto_cli.session.storage import SessionInfo, is_pilot, read_meta
 from opto_cli.vocab import FORMAT_VERSION, KINDS, META, PARTICIPANT_ID, SESSION_ID, Kind
 
 SIMULATED_STUDY = "Simulated study: every session was answered by simulated participants"

@@ -192,7 +192,7 @@ def render(
 
     Example: opto render --out handover.png --v-max 0.6 --z 0.2
     """
-    from opto_cli.robot.render import render_handover
+    from opto_cli.robot.sim.render import render_handover
 
     with user_errors():
         protocol = load_protocol(protocol_file)

@@ -105,7 +105,7 @@ def trace_command(
 
     Example: opto protocol trace v_max --ideal 0.2 --reading printed
     """
-    from opto_cli import trace
+    from opto_cli.algorithm import trace
 
     with user_errors():
         protocol = load_protocol(protocol_file)

@@ -10,7 +10,6 @@ from typing import Annotated
 
 import typer
 
-from opto_cli import storage
 from opto_cli.commands.common import (
     DataOption,
     QuestionnairesOption,
@@ -33,6 +32,7 @@ from opto_cli.questionnaire import (
     standing_scores,
     storage_rows,
 )
+from opto_cli.session import storage
 from opto_cli.vocab import QUESTIONNAIRE_FILE
 
 

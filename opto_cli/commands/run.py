@@ -12,8 +12,6 @@ from typing import Annotated
 
 import typer
 
-from opto_cli import participant, storage
-from opto_cli.answers import Answers, FileAnswers, KeyboardAnswers, SimulatedAnswers
 from opto_cli.commands.common import (
     DataOption,
     ProtocolOption,
@@ -24,17 +22,19 @@ from opto_cli.commands.common import (
     styled,
     user_errors,
 )
-from opto_cli.commands.display import RichDisplay, minutes, summary_table
+from opto_cli.commands.console import RichDisplay, minutes, summary_table
 from opto_cli.errors import OptoError
 from opto_cli.limits import TEXT_CHARS
 from opto_cli.protocol import Protocol, load_protocol
 from opto_cli.robot import Robot
 from opto_cli.rows import Evaluation, Handover, Tuned
-from opto_cli.session import Outcome, run_session
+from opto_cli.session import Outcome, run_session, storage
+from opto_cli.session.answers import Answers, FileAnswers, KeyboardAnswers, SimulatedAnswers
 from opto_cli.session.provenance import check_info
 from opto_cli.session.safety import robot_stop, stop_text
 from opto_cli.session.signals import stop_signals
 from opto_cli.session.start import check_start, unfinished
+from opto_cli.simulation import participant
 
 PAUSED_EXIT = 3
 """The exit status of a paused session (README, --help): not 0 (complete), not 2 (a problem)."""

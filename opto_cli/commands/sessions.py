@@ -14,9 +14,9 @@ from typing import Annotated
 
 import typer
 
-from opto_cli import sessions
 from opto_cli.commands import boxes
 from opto_cli.commands.common import user_errors, visible
+from opto_cli.session import listing
 
 
 def register(app: typer.Typer) -> None:
@@ -35,7 +35,7 @@ def list_sessions(
     Example: opto sessions data/
     """
     with user_errors():
-        rows = sessions.overview(data)
+        rows = listing.overview(data)
     if not rows:
         typer.echo(visible(f"No sessions under {data}."))
         return

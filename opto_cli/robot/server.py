@@ -544,7 +544,7 @@ def serve_in_thread(server: RobotServer) -> threading.Thread:
 
 def simulated_workspace() -> dict[str, Any]:
     """What the simulated Sawyer says of its workspace."""
-    from opto_cli.robot.limits import PARAMETER_LIMITS
+    from opto_cli.robot.ranges import PARAMETER_LIMITS
 
     return {
         "ranges": {name: [low, high] for name, (low, _, high) in PARAMETER_LIMITS.items()},

@@ -1,9 +1,9 @@
 """The study session: practice, tuning, practice, evaluation, as one crash-safe runner.
 
-`run_session` is the imperative shell around `opto_cli.plan`: it asks the plan what to do
+`run_session` is the imperative shell around `opto_cli.session.plan`: it asks the plan what to do
 next, does it (a handover on the robot, a question to whoever answers), writes the row through
-`opto_cli.storage`, and asks again. Everything the plan needs is on disk after every step, so a
-paused or killed session resumes where it stopped.
+`opto_cli.session.storage`, and asks again. Everything the plan needs is on disk after every step,
+so a paused or killed session resumes where it stopped.
 
 The modules: `run` (the session opened, run and closed), `runner` (the loop over the plan's
 steps) and a handler for each step (`handover`, `pair`, `own`, `tuned`, the read-aloud `gate`,

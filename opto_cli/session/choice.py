@@ -6,11 +6,11 @@ from __future__ import annotations
 
 from typing import Any
 
-from opto_cli.answers import NO_PREFERENCE
-from opto_cli.display import Display, shown
-from opto_cli.plan import AskOwn, AskPair, Design, next_step, standing_rows
 from opto_cli.protocol import Protocol
+from opto_cli.session.answers import NO_PREFERENCE
+from opto_cli.session.display import Display, shown
 from opto_cli.session.log import SessionLog
+from opto_cli.session.plan import AskOwn, AskPair, Design, next_step, standing_rows
 
 
 def show_last_choice(

@@ -5,11 +5,11 @@ the handovers move it."""
 
 from __future__ import annotations
 
-from opto_cli.participant import SimulatedParticipant
-from opto_cli.plan import Records
 from opto_cli.protocol import Protocol
 from opto_cli.rows import Choice, Evaluation
+from opto_cli.session.plan import Records
 from opto_cli.session.scripts import parameter_script, reading_time
+from opto_cli.simulation.participant import SimulatedParticipant
 
 
 class SimClock:

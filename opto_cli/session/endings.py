@@ -5,12 +5,12 @@ from __future__ import annotations
 
 from typing import Any
 
-from opto_cli.answers import Answer
-from opto_cli.display import Display
-from opto_cli.plan import Design, tuned_values
 from opto_cli.protocol import Protocol
+from opto_cli.session.answers import Answer
+from opto_cli.session.display import Display
 from opto_cli.session.log import SessionLog
 from opto_cli.session.outcome import Outcome
+from opto_cli.session.plan import Design, tuned_values
 from opto_cli.session.progress import Pace
 from opto_cli.session.start import resume_hint
 

@@ -4,8 +4,8 @@ handovers kept failing and it is asked about anyway."""
 
 from __future__ import annotations
 
-from opto_cli.display import Display
 from opto_cli.rows import Handover
+from opto_cli.session.display import Display
 from opto_cli.session.log import SessionLog
 
 

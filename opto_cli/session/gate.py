@@ -4,12 +4,12 @@ on, using no line of its file)."""
 
 from __future__ import annotations
 
-from opto_cli.answers import GATE_PROMPT, Answers
-from opto_cli.display import Display
-from opto_cli.plan import AskPair, RunHandover, Step, phase_of
 from opto_cli.protocol import Protocol
+from opto_cli.session.answers import GATE_PROMPT, Answers
 from opto_cli.session.choice import show_last_choice
+from opto_cli.session.display import Display
 from opto_cli.session.log import SessionLog
+from opto_cli.session.plan import AskPair, RunHandover, Step, phase_of
 from opto_cli.session.scripts import PHASE_TITLES, parameter_script
 
 

@@ -5,17 +5,17 @@ from __future__ import annotations
 
 import hashlib
 
-from opto_cli import storage
 from opto_cli.decimals import fmt
-from opto_cli.display import Display
-from opto_cli.participant import SimulatedParticipant
-from opto_cli.plan import Design, RunHandover
 from opto_cli.protocol import Protocol, to_params
 from opto_cli.robot import RejectedReplyError, Robot
 from opto_cli.robot.types import HandoverRequest, HandoverResult
+from opto_cli.session import storage
+from opto_cli.session.display import Display
 from opto_cli.session.failures import log_failure
 from opto_cli.session.log import SessionLog
+from opto_cli.session.plan import Design, RunHandover
 from opto_cli.session.safety import check_robot, rejected_result
+from opto_cli.simulation.participant import SimulatedParticipant
 from opto_cli.vocab import ACTIVITIES, HANDOVERS, PARAMETERS
 
 

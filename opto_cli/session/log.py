@@ -6,11 +6,11 @@ from __future__ import annotations
 from collections.abc import Mapping
 from typing import Any
 
-from opto_cli import storage
-from opto_cli.answers import Answer
-from opto_cli.plan import Records
 from opto_cli.rows import Choice, Evaluation, Event, Handover, Tuned
+from opto_cli.session import storage
+from opto_cli.session.answers import Answer
 from opto_cli.session.clock import SimClock
+from opto_cli.session.plan import Records
 from opto_cli.session.signals import StopSignals
 from opto_cli.vocab import EVENTS_TABLE, RECORD_NAMES, SCHEMAS
 

@@ -2,8 +2,8 @@
 
 from __future__ import annotations
 
-from opto_cli.display import Display
 from opto_cli.limits import TEXT_CHARS, cut
+from opto_cli.session.display import Display
 from opto_cli.session.log import SessionLog
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 from decimal import Decimal
 
-from opto_cli import storage
+from opto_cli.session import storage
 
 
 @dataclass

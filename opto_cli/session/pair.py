@@ -6,16 +6,16 @@ from __future__ import annotations
 from decimal import Decimal
 from typing import Any
 
-from opto_cli import storage
-from opto_cli.answers import NO_PREFERENCE, Answer, Answers
 from opto_cli.decimals import fmt
-from opto_cli.display import Display, shown
-from opto_cli.plan import AskPair, standing_rows
 from opto_cli.protocol import Protocol
+from opto_cli.session import storage
+from opto_cli.session.answers import NO_PREFERENCE, Answer, Answers
 from opto_cli.session.choice import show_last_choice
+from opto_cli.session.display import Display, shown
 from opto_cli.session.endings import repeat_or_pause
 from opto_cli.session.failures import note_gave_up
 from opto_cli.session.log import SessionLog
+from opto_cli.session.plan import AskPair, standing_rows
 from opto_cli.session.progress import Pace
 from opto_cli.vocab import CHOICES
 

@@ -6,9 +6,9 @@ from __future__ import annotations
 
 import time
 
-from opto_cli.display import Progress
-from opto_cli.plan import Design, Records, effective_choices
 from opto_cli.protocol import Protocol
+from opto_cli.session.display import Progress
+from opto_cli.session.plan import Design, Records, effective_choices
 
 
 def pair_shown(records: Records, name: str) -> bool:

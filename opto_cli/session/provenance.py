@@ -8,9 +8,9 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from opto_cli import storage
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol
+from opto_cli.session import storage
 from opto_cli.session.log import SessionLog
 from opto_cli.session.safety import stop_text
 

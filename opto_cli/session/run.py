@@ -7,14 +7,13 @@ from __future__ import annotations
 from collections.abc import Callable, Mapping
 from pathlib import Path
 
-from opto_cli import participant, storage
-from opto_cli.answers import Answers, SimulatedAnswers
-from opto_cli.display import Display, QuietDisplay
 from opto_cli.errors import OptoError
-from opto_cli.plan import Design
 from opto_cli.protocol import Protocol
 from opto_cli.robot import Robot, open_robot
+from opto_cli.session import storage
+from opto_cli.session.answers import Answers, SimulatedAnswers
 from opto_cli.session.clock import SimClock
+from opto_cli.session.display import Display, QuietDisplay
 from opto_cli.session.endings import Endings
 from opto_cli.session.gate import Gate
 from opto_cli.session.handover import Handover
@@ -23,12 +22,14 @@ from opto_cli.session.notes import Notes
 from opto_cli.session.outcome import Outcome
 from opto_cli.session.own import OwnQuestion
 from opto_cli.session.pair import PairQuestion
+from opto_cli.session.plan import Design
 from opto_cli.session.progress import Pace
 from opto_cli.session.provenance import measured, record_info
 from opto_cli.session.runner import Runner
 from opto_cli.session.safety import check_robot_clear
 from opto_cli.session.signals import StopSignals, stop_signals
 from opto_cli.session.start import check_workspace, open_session, unfinished, unknown_participant
+from opto_cli.simulation import participant
 
 
 def run_session(

@@ -13,10 +13,21 @@ from dataclasses import dataclass
 from typing import Any
 
 from opto_cli import __version__
-from opto_cli.answers import Answers
-from opto_cli.display import Display, SessionStart
 from opto_cli.errors import OptoError
-from opto_cli.plan import (
+from opto_cli.protocol import Protocol
+from opto_cli.robot import RobotConnectionError
+from opto_cli.session.answers import Answers
+from opto_cli.session.choice import show_last_choice, show_pair_again
+from opto_cli.session.display import Display, SessionStart
+from opto_cli.session.endings import Endings
+from opto_cli.session.failures import log_missing_failure
+from opto_cli.session.gate import Gate
+from opto_cli.session.handover import Handover
+from opto_cli.session.log import SessionLog
+from opto_cli.session.outcome import Outcome
+from opto_cli.session.own import OwnQuestion
+from opto_cli.session.pair import PairQuestion
+from opto_cli.session.plan import (
     AskOwn,
     AskPair,
     Design,
@@ -26,17 +37,6 @@ from opto_cli.plan import (
     next_step,
     phase_of,
 )
-from opto_cli.protocol import Protocol
-from opto_cli.robot import RobotConnectionError
-from opto_cli.session.choice import show_last_choice, show_pair_again
-from opto_cli.session.endings import Endings
-from opto_cli.session.failures import log_missing_failure
-from opto_cli.session.gate import Gate
-from opto_cli.session.handover import Handover
-from opto_cli.session.log import SessionLog
-from opto_cli.session.outcome import Outcome
-from opto_cli.session.own import OwnQuestion
-from opto_cli.session.pair import PairQuestion
 from opto_cli.session.progress import Pace
 from opto_cli.session.provenance import record_run
 from opto_cli.session.safety import RobotPauseError

@@ -8,11 +8,11 @@ from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
-from opto_cli import storage
 from opto_cli.errors import OptoError
 from opto_cli.robot import RejectedReplyError
 from opto_cli.robot.types import HandoverRequest, HandoverResult
 from opto_cli.rows import Handover
+from opto_cli.session import storage
 from opto_cli.session.start import unfinished
 from opto_cli.vocab import RECOVERABLE_FAILURES, SAFETY_STOPS
 

@@ -12,15 +12,16 @@ from decimal import Decimal
 from pathlib import Path
 from typing import Any
 
-from opto_cli import __version__, storage
+from opto_cli import __version__
 from opto_cli.decimals import fmt, parse
 from opto_cli.errors import OptoError
-from opto_cli.plan import Design
 from opto_cli.protocol import Protocol, default_protocol_path
 from opto_cli.robot import Robot
 from opto_cli.robot.wire import check_ranges
 from opto_cli.rows import Choice, Evaluation, Event, Tuned
+from opto_cli.session import storage
 from opto_cli.session.log import event_row
+from opto_cli.session.plan import Design
 from opto_cli.shell import opto_command
 from opto_cli.vocab import EVENTS_TABLE
 

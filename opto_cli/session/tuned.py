@@ -4,9 +4,9 @@ how it got there (comparisons, why it stopped, the handovers and the seconds it 
 from __future__ import annotations
 
 from opto_cli.decimals import fmt
-from opto_cli.display import Display
-from opto_cli.plan import WriteTuned
+from opto_cli.session.display import Display
 from opto_cli.session.log import SessionLog
+from opto_cli.session.plan import WriteTuned
 from opto_cli.vocab import TUNED
 
 

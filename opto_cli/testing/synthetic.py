@@ -1,11 +1,11 @@
 """Synthetic sessions for tests, the benchmark and the docs: the study's tables, no physics.
 
 Test support (`opto_cli.testing`), not used by any command. Each participant is a seeded
-`opto_cli.participant.SimulatedParticipant`; the OA is the real one (`opto_cli.algorithm`), so
-choices, undo rows, tuned values and evaluation answers follow the protocol. Handover timelines
-come from a simple kinematic sketch (pick, move, a reach at v_max, wait for the pull, release,
-retract; the person reacts later the further the handover is from their ideal), not from the
-simulator: these files exercise the analysis, they are not results.
+`opto_cli.simulation.participant.SimulatedParticipant`; the OA is the real one
+(`opto_cli.algorithm`), so choices, undo rows, tuned values and evaluation answers follow the
+protocol. Handover timelines come from a simple kinematic sketch (pick, move, a reach at v_max, wait
+for the pull, release, retract; the person reacts later the further the handover is from their
+ideal), not from the simulator: these files exercise the analysis, they are not results.
 
 Everything is written through `storage.SessionWriter` in the current `session.json` format
 (`vocab.FORMAT_VERSION`: the protocol's text travels with the session), with the names of
@@ -24,13 +24,13 @@ from pathlib import Path
 from typing import Any
 
 from opto_cli import __version__, algorithm
-from opto_cli import participant as participant_mod
 from opto_cli.decimals import fmt
 from opto_cli.protocol import Protocol
 from opto_cli.questionnaire import WHENS, Instruments, storage_rows
 from opto_cli.questionnaire import Answer as QuestionnaireAnswer
 from opto_cli.robot.types import FAILURES
-from opto_cli.storage import SessionWriter, append_questionnaire, protocol_record
+from opto_cli.session.storage import SessionWriter, append_questionnaire, protocol_record
+from opto_cli.simulation import participant as participant_mod
 from opto_cli.vocab import (
     ACTIVITIES,
     CHOICES,

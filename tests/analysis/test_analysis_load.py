@@ -16,7 +16,7 @@ from opto_cli.analysis.rules import ChoiceLogError, effective_choices
 from opto_cli.cli import app
 from opto_cli.errors import OptoError
 from opto_cli.protocol import load_protocol
-from opto_cli.storage import read_rows
+from opto_cli.session.storage import read_rows
 from opto_cli.testing import synthetic
 from opto_cli.vocab import TUNED
 

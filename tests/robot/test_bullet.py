@@ -10,7 +10,7 @@ from pathlib import Path
 
 import pytest
 
-from opto_cli.robot import bullet
+from opto_cli.robot.sim import bullet
 
 SCRIPT = """
 import os, sys

@@ -15,8 +15,8 @@ from opto_cli.robot import SIMULATED_SAWYER
 from opto_cli.robot.conformance import CHECK_NAMES, MOVING
 from opto_cli.robot.server import Connection, RobotServer, serve_in_thread, simulated_workspace
 from opto_cli.robot.sim import SimRobot
+from opto_cli.testing.broken_servers import FAULTS, FaultyServer
 from opto_cli.testing.fakes import FakeRobot
-from opto_cli.testing.faulty import FAULTS, FaultyServer
 
 runner = CliRunner()
 

@@ -13,8 +13,6 @@ from typing import Any
 import pytest
 from typer.testing import CliRunner
 
-from opto_cli import participant
-from opto_cli.answers import SimulatedAnswers
 from opto_cli.cli import app
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol, load_protocol
@@ -24,8 +22,10 @@ from opto_cli.robot.remote import RemoteRobot, parse_address
 from opto_cli.robot.server import RobotServer, serve_in_thread
 from opto_cli.robot.types import HandoverRequest, HandoverResult
 from opto_cli.session import Outcome, run_session
+from opto_cli.session.answers import SimulatedAnswers
+from opto_cli.simulation import participant
+from opto_cli.testing.broken_servers import SESSION_FAULTS, FaultyServer, Practice
 from opto_cli.testing.fakes import FakeRobot
-from opto_cli.testing.faulty import SESSION_FAULTS, FaultyServer, Practice
 from opto_cli.vocab import ACTIVITIES, CHOICES, EVALUATION, EVENTS_TABLE, HANDOVERS, TUNED
 from tests.robot.test_remote import short_protocol_text, table
 

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from opto_cli.robot import motion
+from opto_cli.robot.sim import motion
 
 DT = 1.0 / 240.0
 

@@ -14,8 +14,6 @@ from typing import Any
 import pytest
 from typer.testing import CliRunner
 
-from opto_cli import participant
-from opto_cli.answers import SimulatedAnswers
 from opto_cli.cli import app
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol, load_protocol
@@ -25,6 +23,8 @@ from opto_cli.robot.server import RobotServer, serve_in_thread, simulated_worksp
 from opto_cli.robot.sim import SimRobot
 from opto_cli.robot.types import HandoverParams, HandoverResult, PersonTiming
 from opto_cli.session import Outcome, run_session
+from opto_cli.session.answers import SimulatedAnswers
+from opto_cli.simulation import participant
 from opto_cli.testing.fakes import FakeRobot
 from opto_cli.vocab import ACTIVITIES, CHOICES, EVENTS_TABLE, HANDOVERS, TUNED
 

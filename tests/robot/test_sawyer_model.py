@@ -9,7 +9,7 @@ from typing import Any
 
 import pytest
 
-from opto_cli.robot import bullet, scene
+from opto_cli.robot.sim import bullet, scene
 
 # Joint positions (right_j0..right_j6, rad) and the right_hand position (m, base frame) that
 # Rethink's reference description of the Sawyer gives for them: computed once with pybullet
@@ -57,7 +57,7 @@ def model() -> Iterator[Model]:
 
 
 def test_the_urdf_ships_inside_the_package() -> None:
-    urdf = resources.files("opto_cli.robot").joinpath("sawyer.urdf")
+    urdf = resources.files("opto_cli.robot.sim").joinpath("sawyer.urdf")
     assert urdf.is_file()
     assert "right_hand" in urdf.read_text()
 

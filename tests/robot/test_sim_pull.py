@@ -23,8 +23,7 @@ import pytest
 
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol
-from opto_cli.robot import episode
-from opto_cli.robot.sim import SimRobot
+from opto_cli.robot.sim import SimRobot, episode
 from opto_cli.robot.types import HandoverParams, HandoverResult, PersonTiming, RobotConfig
 
 STEP = RobotConfig().timestep
@@ -141,7 +140,8 @@ def test_a_session_answers_as_on_the_stepped_robot(protocol: Protocol, tmp_path:
     """The same choices, tuned values and evaluation; each handover's and activity's numbers
     within a step (a handover's start on the session's clock within the steps its earlier
     handovers drifted), the release force within a step's pull."""
-    from opto_cli import cohort, storage
+    from opto_cli.session import storage
+    from opto_cli.simulation import cohort
     from tests.test_cohort import recorded
 
     (member,) = cohort.members(1, 7)

@@ -13,8 +13,7 @@ from pathlib import Path
 import pytest
 
 from opto_cli.protocol import Protocol
-from opto_cli.robot import episode
-from opto_cli.robot.sim import SimRobot
+from opto_cli.robot.sim import SimRobot, episode
 from opto_cli.robot.types import HandoverParams, PersonTiming, RobotConfig
 
 # Table I's corners and centre, with speeds and release forces across their ranges, and people

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pybullet as p
 
-from opto_cli.robot import scene
+from opto_cli.robot.sim import scene
 
 
 def test_the_window_camera_sits_at_the_participants_eyes() -> None:

@@ -10,17 +10,17 @@ from pathlib import Path
 
 import pytest
 
-from opto_cli import participant
-from opto_cli.answers import Answer, Answers
-from opto_cli.display import QuietDisplay
-from opto_cli.plan import AskOwn, AskPair, Design, RunHandover, Step, next_step
 from opto_cli.protocol import Protocol
+from opto_cli.session.answers import Answer, Answers
 from opto_cli.session.clock import SimClock
+from opto_cli.session.display import QuietDisplay
 from opto_cli.session.handover import Handover
 from opto_cli.session.log import SessionLog, read_records
+from opto_cli.session.plan import AskOwn, AskPair, Design, RunHandover, Step, next_step
 from opto_cli.session.progress import Pace
 from opto_cli.session.signals import StopSignals
 from opto_cli.session.start import open_session
+from opto_cli.simulation import participant
 from opto_cli.testing.fakes import FakeRobot
 
 

@@ -4,12 +4,12 @@ from __future__ import annotations
 
 import pytest
 
-from opto_cli import storage
-from opto_cli.plan import RunHandover
 from opto_cli.robot import RejectedReplyError
 from opto_cli.robot.types import HandoverRequest, HandoverResult
 from opto_cli.rows import Handover
+from opto_cli.session import storage
 from opto_cli.session.handover import derive_seed
+from opto_cli.session.plan import RunHandover
 from opto_cli.session.safety import RobotPauseError
 from opto_cli.testing.fakes import FakeRobot
 from opto_cli.vocab import ACTIVITIES, HANDOVERS

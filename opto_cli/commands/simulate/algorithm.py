@@ -33,7 +33,7 @@ from opto_cli.protocol import Protocol, load_protocol
 if TYPE_CHECKING:
     import pandas as pd
 
-    from opto_cli import study
+    from opto_cli.simulation import algorithm_study
 
 STUDY_PARTICIPANTS = 2000
 STUDY_READINGS = (*READINGS, *GROUP_READINGS)
@@ -111,18 +111,18 @@ def algorithm_command(
 
     Example: opto simulate algorithm --participants 10000 --readings printed,inclusive
     """
-    from opto_cli import study, study_run
+    from opto_cli.simulation import algorithm_study, study_run
 
-    chosen = engine(engine_choice, workers or study.default_workers(), address)
+    chosen = engine(engine_choice, workers or algorithm_study.default_workers(), address)
     names = (
         [r.strip() for r in readings.split(",") if r.strip()]
         if readings is not None
-        else list(study.study_readings())
+        else list(algorithm_study.study_readings())
     )
     with user_errors():
         protocol = load_protocol(protocol_file)
-        config = study.StudyConfig(
-            readings=study.check_readings(names),
+        config = algorithm_study.StudyConfig(
+            readings=algorithm_study.check_readings(names),
             participants=participants,
             seed=seed,
             noise=noise,
@@ -163,7 +163,7 @@ def algorithm_command(
         console.print(f"Wrote {', '.join(str(p) for p in ran.written)}")
 
 
-def _no_preference_table(table: pd.DataFrame, config: study.StudyConfig) -> Table:
+def _no_preference_table(table: pd.DataFrame, config: algorithm_study.StudyConfig) -> Table:
     out = Table(
         box=box.SIMPLE_HEAD,
         pad_edge=False,
@@ -197,7 +197,7 @@ def _counts(row: Mapping[Hashable, Any], which: str) -> str:
     return f"{mean:.1f} ± {float(row[f'comparisons_{which}_sd']):.1f}"
 
 
-def _study_note(config: study.StudyConfig, protocol: Protocol) -> str:
+def _study_note(config: algorithm_study.StudyConfig, protocol: Protocol) -> str:
     noise = (
         "Fitted answer model"
         if config.noise == 1
@@ -213,7 +213,7 @@ def _study_note(config: study.StudyConfig, protocol: Protocol) -> str:
     )
 
 
-def _study_table(summary: pd.DataFrame, config: study.StudyConfig) -> Table:
+def _study_table(summary: pd.DataFrame, config: algorithm_study.StudyConfig) -> Table:
     table = Table(
         box=box.SIMPLE_HEAD,
         pad_edge=False,

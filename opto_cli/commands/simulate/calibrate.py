@@ -27,7 +27,7 @@ from opto_cli.limits import MAX_ROUNDS, MAX_SIMULATED
 from opto_cli.protocol import Protocol, load_protocol
 
 if TYPE_CHECKING:
-    from opto_cli import fit, study_run
+    from opto_cli.simulation import fit, study_run
 
 CALIBRATION_PARTICIPANTS = 10000
 JOINT_PARTICIPANTS = 1000
@@ -57,7 +57,7 @@ def calibrate_command(
             "--joint",
             help="Fit the whole answer model (noise, threshold, lapse, recognition, the share "
             "at the centre) against every target its answers decide, at once: a stated loss, "
-            "a coordinate search (opto_cli/fit.py).",
+            "a coordinate search (opto_cli/simulation/fit.py).",
         ),
     ] = False,
     write: Annotated[
@@ -114,7 +114,7 @@ def calibrate_command(
             )
         protocol = load_protocol(protocol_file)
     if joint:
-        from opto_cli import fit
+        from opto_cli.simulation import fit
 
         n = participants or JOINT_PARTICIPANTS
         with user_errors(), progress() as bar:
@@ -137,7 +137,7 @@ def calibrate_command(
             )
         _show_fit(fitted, protocol, n, seed)
         return
-    from opto_cli import study_run
+    from opto_cli.simulation import study_run
 
     n = participants or CALIBRATION_PARTICIPANTS
     with user_errors(), progress() as bar:
@@ -180,7 +180,7 @@ def _show_calibration(calibration: study_run.Calibration, participants: int, see
 
 
 def _show_fit(fitted: fit.JointFit, protocol: Protocol, participants: int, seed: int) -> None:
-    from opto_cli import fit
+    from opto_cli.simulation import fit
 
     result, before, after = fitted.result, fitted.before, fitted.after
     table = Table(

@@ -11,7 +11,6 @@ from typing import Annotated
 import typer
 from rich.table import Table
 
-from opto_cli import cohort
 from opto_cli.commands.common import ProtocolOption, console, err_console, styled, user_errors
 from opto_cli.commands.simulate.shared import (
     AddressOption,
@@ -23,10 +22,11 @@ from opto_cli.commands.simulate.shared import (
     plural,
     progress,
 )
-from opto_cli.engine import Engine
 from opto_cli.limits import MAX_COHORT
 from opto_cli.protocol import Protocol, load_protocol
 from opto_cli.shell import opto_command
+from opto_cli.simulation import cohort
+from opto_cli.simulation.engine import Engine
 
 COHORT_PARTICIPANTS = 30
 

@@ -75,7 +75,7 @@ def power_command(
 
     Example: opto simulate power --participants 10,20,30,40 --cohorts 10 --seed 1 --out power
     """
-    from opto_cli import power
+    from opto_cli.simulation import power
 
     chosen = engine(engine_choice, workers or max(1, os.cpu_count() or 1), address)
     with user_errors():
@@ -98,7 +98,7 @@ def power_command(
 
 def power_table(report: dict[str, Any]) -> Table:
     """Each effect's power at each size, and the size that reaches 80%."""
-    from opto_cli import power
+    from opto_cli.simulation import power
 
     sizes = report["sizes"]
     seeds = report["seeds"]

@@ -65,7 +65,7 @@ def replicate_command(
 
     Example: opto simulate replicate --participants 30 --cohorts 5 --seed 1 --out replication
     """
-    from opto_cli import replicate
+    from opto_cli.simulation import replicate
 
     chosen = engine(engine_choice, workers or max(1, os.cpu_count() or 1), address)
     with user_errors():
@@ -85,7 +85,7 @@ def replicate_command(
 def replication_tables(report: dict[str, Any], cohorts: int, participants: int, seed: int) -> Group:
     """The report's targets, then its spreads as two tables (SDs, then ranges), so that each
     fits 80 columns with its cells whole; then what cannot be reached at this n."""
-    from opto_cli import replicate
+    from opto_cli.simulation import replicate
 
     view = Table(
         box=box.SIMPLE_HEAD,

@@ -13,9 +13,9 @@ from typing import TYPE_CHECKING, Annotated
 import typer
 
 from opto_cli.commands.common import console, user_errors
-from opto_cli.engine import Engine, check_ray_address, import_ray
 from opto_cli.errors import OptoError
 from opto_cli.limits import MAX_WORKERS
+from opto_cli.simulation.engine import Engine, check_ray_address, import_ray
 
 if TYPE_CHECKING:
     from rich.progress import Progress

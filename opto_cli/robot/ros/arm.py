@@ -255,7 +255,7 @@ def load_arm(path: Path | None = None) -> Arm:
         if not isinstance(value, str) or not value:
             raise r.fail("kinematics.urdf", '"sawyer" or a path to a URDF file', value)
         if value == BUILT_IN_URDF:
-            from opto_cli.robot.scene import MODEL_PATH
+            from opto_cli.robot.sim.scene import MODEL_PATH
 
             urdf = MODEL_PATH
         else:

@@ -42,14 +42,15 @@ from typing import Any
 import numpy as np
 
 from opto_cli.errors import OptoError
-from opto_cli.robot import ClosesOnExit, bullet, cancelled_result, limits, motion
+from opto_cli.robot import ClosesOnExit, cancelled_result, ranges
 from opto_cli.robot.control import HandoverControl, SafetyStop
-from opto_cli.robot.planner import DOWN, ArmModel, Joints, Plan, Planner
 from opto_cli.robot.ros import node
 from opto_cli.robot.ros.arm import Arm
 from opto_cli.robot.ros.feeds import Feeds
 from opto_cli.robot.ros.goals import SERVER_WAIT, CancelledError, DriverLostError, Goals
 from opto_cli.robot.ros.measure import Vec3, peak_speed, watch
+from opto_cli.robot.sim import bullet, motion
+from opto_cli.robot.sim.planner import DOWN, ArmModel, Joints, Plan, Planner
 from opto_cli.robot.types import (
     HandoverRequest,
     HandoverResult,
@@ -68,10 +69,10 @@ class RosArm(ClosesOnExit):
     """A ROS 1 arm as a `Robot` (the arm file names its interfaces)."""
 
     def __init__(self, arm: Arm, config: RobotConfig, wait: float = 10.0) -> None:
-        check = limits.check_config
+        check = ranges.check_config
         try:
             check(config)
-        except limits.LimitError as exc:
+        except ranges.LimitError as exc:
             raise OptoError(f"robot.{exc.key}: {exc.expected}") from None
         if config.move_speed > arm.tool_speed:
             raise OptoError(
@@ -167,12 +168,12 @@ class RosArm(ClosesOnExit):
     def _handover(self, request: HandoverRequest) -> HandoverResult:
         params, person, seed = request.params, request.person, request.seed
         try:
-            limits.check_params(params)
-        except limits.LimitError as exc:
+            ranges.check_params(params)
+        except ranges.LimitError as exc:
             raise ValueError(f"{exc.key}: {exc.expected}") from None
         if params.v_max > self.arm.tool_speed:
             raise ValueError(
-                f"v_max {params.v_max} m/s is above the arm's limits.tool_speed "
+                f"v_max {params.v_max} m/s is above the arm's ranges.tool_speed "
                 f"{self.arm.tool_speed} m/s"
             )
         goals, feeds = self.goals, self.feeds
@@ -315,7 +316,7 @@ class RosArm(ClosesOnExit):
         return out
 
     def workspace(self) -> dict[str, Any]:
-        from opto_cli.robot.limits import PARAMETER_LIMITS
+        from opto_cli.robot.ranges import PARAMETER_LIMITS
 
         ranges = {name: [low, high] for name, (low, _, high) in PARAMETER_LIMITS.items()}
         ranges["v_max"] = [ranges["v_max"][0], min(ranges["v_max"][1], self.arm.tool_speed)]

@@ -27,7 +27,6 @@ from __future__ import annotations
 
 from typing import Any
 
-from opto_cli.robot import scene
 from opto_cli.robot.ros.arm import Arm
 from opto_cli.robot.ros.sim_arm import SimArm
 from opto_cli.robot.ros.sim_node import (
@@ -37,6 +36,7 @@ from opto_cli.robot.ros.sim_node import (
     RELEASE_ESTOP_SERVICE,
     SimNode,
 )
+from opto_cli.robot.sim import scene
 from opto_cli.robot.types import RobotConfig
 
 __all__ = [

@@ -20,12 +20,11 @@ import numpy as np
 from numpy.typing import NDArray
 
 from opto_cli.errors import OptoError
-from opto_cli.robot import bullet, scene
-from opto_cli.robot.planner import DOWN, Planner
 from opto_cli.robot.ros.arm import Arm
 from opto_cli.robot.ros.sim_person import ReactingPerson
-from opto_cli.robot.scene import grasp_where_it_is
-from opto_cli.robot.sim import MOTOR_POSITION_GAIN, MOTOR_VELOCITY_GAIN
+from opto_cli.robot.sim import MOTOR_POSITION_GAIN, MOTOR_VELOCITY_GAIN, bullet, scene
+from opto_cli.robot.sim.planner import DOWN, Planner
+from opto_cli.robot.sim.scene import grasp_where_it_is
 from opto_cli.robot.types import PersonTiming, RobotConfig
 
 PUBLISH_EVERY = 2  # physics steps between joint-state, force and /clock messages (120 Hz)

@@ -18,8 +18,8 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import NDArray
 
-from opto_cli.robot import scene
-from opto_cli.robot.person import (
+from opto_cli.robot.sim import scene
+from opto_cli.robot.sim.person import (
     PERSON_HOLD_FORCE,
     PERSON_REACH,
     approach,

@@ -18,7 +18,7 @@ from opto_cli.cli import app
 from opto_cli.errors import OptoError
 from opto_cli.robot.ros.arm import load_arm
 from opto_cli.robot.ros.messages import action_messages, definitions
-from opto_cli.robot.scene import MODEL_PATH
+from opto_cli.robot.sim.scene import MODEL_PATH
 from tests.robot.ros.conftest import ROOT, need_ros
 
 ARMS = ROOT / "protocols" / "arms"

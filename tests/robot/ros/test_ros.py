@@ -20,14 +20,14 @@ from typing import Any
 import pytest
 from typer.testing import CliRunner
 
-from opto_cli import participant
-from opto_cli.answers import SimulatedAnswers
 from opto_cli.cli import app
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol, load_protocol
 from opto_cli.robot.remote import RemoteRobot, parse_address
 from opto_cli.robot.types import HandoverParams, HandoverRequest, PersonTiming
 from opto_cli.session import Outcome, run_session
+from opto_cli.session.answers import SimulatedAnswers
+from opto_cli.simulation import participant
 from opto_cli.vocab import ACTIVITIES, CHOICES, EVENTS_TABLE, HANDOVERS
 from tests.robot.ros.conftest import ROOT, START, Ros
 from tests.robot.test_remote import short_protocol_text

@@ -1,6 +1,6 @@
 """Where simulated participants come from: the protocol's `[participant]` table, typed.
 
-The protocol loader parses the table once with `parse_population`; `opto_cli.participant`
+The protocol loader parses the table once with `parse_population`; `opto_cli.simulation.participant`
 draws people from the result. See that module for what each key means.
 """
 

@@ -6,7 +6,7 @@ from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
 
-from opto_cli.figures import agg
+from opto_cli.simulation.figures import agg
 
 
 def draw(report: Mapping[str, Any], target_power: float, path: Path) -> None:

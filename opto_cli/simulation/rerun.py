@@ -18,9 +18,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from opto_cli import storage
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol
+from opto_cli.session import storage
 
 IMPORTING = "importing"
 """`session.json` key of a session a Ray driver was still writing (cohort.IMPORTING): such a

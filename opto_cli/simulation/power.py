@@ -14,7 +14,7 @@ of size n, exactly the cohort `--participants n` with that seed would run. So ea
 estimate is over K independent cohorts, the sizes share people (their curves are correlated,
 as a planner adding people to a study would see), and the sessions run are K × max(N), not
 K × ΣN. Each cohort folder is an ordinary data folder, checked against what is on disk before
-anything runs (`opto_cli.rerun`), so a rerun resumes or refuses.
+anything runs (`opto_cli.simulation.rerun`), so a rerun resumes or refuses.
 """
 
 from __future__ import annotations
@@ -26,13 +26,14 @@ from dataclasses import dataclass, fields, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from opto_cli import cohort, outfolder
-from opto_cli.engine import Engine
+from opto_cli import outfolder
 from opto_cli.errors import OptoError
-from opto_cli.figures import power as power_figure
 from opto_cli.limits import MAX_COHORT
 from opto_cli.protocol import Protocol
-from opto_cli.rerun import Planned, check_rerun
+from opto_cli.simulation import cohort
+from opto_cli.simulation.engine import Engine
+from opto_cli.simulation.figures import power as power_figure
+from opto_cli.simulation.rerun import Planned, check_rerun
 
 if TYPE_CHECKING:
     import pandas as pd

@@ -1,17 +1,17 @@
 """A simulated replication of the paper's Results: K cohorts scored against section V.
 
 Each cohort is an ordinary data folder (`DIR/cohort_<k>`, for `opto analyze`), run on the
-simulated Sawyer by `opto_cli.cohort` and scored by `opto_cli.analysis` (load_study + analyse):
-nothing here recomputes a measure the analysis reports. Per target, `within` is the share of
-cohorts whose figure lies inside the paper's mean ± SD (or range), or, for a significance
-target, that show the paper's direction at its significance.
+simulated Sawyer by `opto_cli.simulation.cohort` and scored by `opto_cli.analysis` (load_study +
+analyse): nothing here recomputes a measure the analysis reports. Per target, `within` is the share
+of cohorts whose figure lies inside the paper's mean ± SD (or range), or, for a significance target,
+that show the paper's direction at its significance.
 
 Means alone hide what a cohort looks like, so each figure the paper reports with an SD is also
 judged on its spread (`SPREADS`): each cohort's within-cohort SD against the paper's SD (inside
 it ± its standard error at the paper's n, σ/√(2(n − 1))) and, where the paper gives one, its
-range. For the whole-number counts, `opto_cli.consistency` states what the paper's own figures
-require of 30 integers and whether the protocol's reading can give them, so a gap that no model
-could close (the paper's) is told from one the model leaves (ours).
+range. For the whole-number counts, `opto_cli.simulation.consistency` states what the paper's own
+figures require of 30 integers and whether the protocol's reading can give them, so a gap that no
+model could close (the paper's) is told from one the model leaves (ours).
 """
 
 from __future__ import annotations
@@ -24,11 +24,12 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from opto_cli import cohort, consistency, outfolder
-from opto_cli.engine import Engine
-from opto_cli.figures import replicate as replicate_figure
+from opto_cli import outfolder
 from opto_cli.protocol import Protocol
-from opto_cli.rerun import Planned, check_rerun
+from opto_cli.simulation import cohort, consistency
+from opto_cli.simulation.engine import Engine
+from opto_cli.simulation.figures import replicate as replicate_figure
+from opto_cli.simulation.rerun import Planned, check_rerun
 
 PAPER_N = 30
 FILES = ("replication.json", "replication.md", "replication.png")

@@ -22,9 +22,9 @@ from opto_cli.algorithm import stochastic_settings
 from opto_cli.decimals import WHOLE_DIGITS, fmt, parse, parse_whole
 from opto_cli.errors import OptoError
 from opto_cli.limits import INFO_CHARS, PROTOCOL_BYTES, TOO_DEEP, UnreadableError, read_input
-from opto_cli.population import Population, PopulationError, parse_population
-from opto_cli.robot import limits
+from opto_cli.robot import ranges
 from opto_cli.robot.config import PersonTiming, RobotConfig
+from opto_cli.simulation.population import Population, PopulationError, parse_population
 from opto_cli.vocab import PARAMETERS, PARTICIPANT_ID
 
 if TYPE_CHECKING:
@@ -406,12 +406,12 @@ class _Reader:
         robot = self.dataclass_table(data.get("robot", {}), "robot", RobotConfig)
         person = self.dataclass_table(data.get("person", {}), "person", PersonTiming)
         for key, check, value in (
-            ("robot", limits.check_config, robot),
-            ("person", limits.check_person, person),
+            ("robot", ranges.check_config, robot),
+            ("person", ranges.check_person, person),
         ):
             try:
                 check(value)
-            except limits.LimitError as exc:
+            except ranges.LimitError as exc:
                 raise self.error(f"{key}.{exc.key}", exc.expected) from None
         participant = data.get("participant", {})
         if not isinstance(participant, dict):
@@ -422,8 +422,8 @@ class _Reader:
         except PopulationError as exc:
             raise self.error(f"participant.{exc.key}", exc.expected) from None
         try:
-            limits.check_person(population.timing)
-        except limits.LimitError as exc:
+            ranges.check_person(population.timing)
+        except ranges.LimitError as exc:
             raise self.error(f"participant.timing.{exc.key}", exc.expected) from None
         proto = Protocol(
             path=self.path,
@@ -489,8 +489,8 @@ class _Reader:
                 )
             for key, bound in (("min", lo), ("max", hi)):
                 try:
-                    limits.check_value(name, float(bound), limits.PARAMETER_LIMITS[name])
-                except limits.LimitError as exc:
+                    ranges.check_value(name, float(bound), ranges.PARAMETER_LIMITS[name])
+                except ranges.LimitError as exc:
                     raise self.error(f"{where}{key}", exc.expected) from None
             practice = self.decimal(row, "practice", where)
             if not lo <= practice <= hi:

@@ -70,8 +70,8 @@ the paper reports:
 
 The protocol's values of the noise, threshold, lapse, recognition and the side's `p_centre` are
 fitted together against the paper's Results (`opto simulate calibrate --joint`,
-`opto_cli.fit`); `opto simulate calibrate` alone fits the recognition noise to the evaluation
-scores (`opto_cli.study.calibrate`).
+`opto_cli.simulation.fit`); `opto simulate calibrate` alone fits the recognition noise to the
+evaluation scores (`opto_cli.simulation.algorithm_study.calibrate`).
 """
 
 from __future__ import annotations
@@ -83,10 +83,10 @@ from collections.abc import Mapping
 from dataclasses import dataclass, fields, replace
 from decimal import Decimal
 
-from opto_cli.population import Population
 from opto_cli.protocol import Protocol
-from opto_cli.robot.limits import clip_person
+from opto_cli.robot.ranges import clip_person
 from opto_cli.robot.types import HandoverResult, PersonTiming
+from opto_cli.simulation.population import Population
 
 
 @dataclass(frozen=True)

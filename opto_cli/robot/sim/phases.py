@@ -12,9 +12,9 @@ from __future__ import annotations
 import functools
 import math
 
-from opto_cli.robot import scene
-from opto_cli.robot.episode import CLEARANCE, Episode, Trajectory, Vec
-from opto_cli.robot.person import (
+from opto_cli.robot.sim import scene
+from opto_cli.robot.sim.episode import CLEARANCE, Episode, Trajectory, Vec
+from opto_cli.robot.sim.person import (
     PERSON_HOLD_FORCE,
     PERSON_REACH,
     approach,

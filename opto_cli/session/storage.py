@@ -12,7 +12,7 @@ kernel and a killed process loses nothing, but the fsyncs are batched: every tab
 `session.json` are fsynced together when the session pauses, completes or is aborted, not
 once a row. Only a machine that goes down (power, kernel) can then lose rows of a session
 still running; such a session, written before the machine last booted, is redone from its
-seed, not resumed (`written_before_boot`, used by `opto_cli.cohort`).
+seed, not resumed (`written_before_boot`, used by `opto_cli.simulation.cohort`).
 """
 
 from __future__ import annotations

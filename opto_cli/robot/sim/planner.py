@@ -34,9 +34,9 @@ from typing import Any, TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
-from opto_cli.robot import motion
-from opto_cli.robot.motion import Quat, Vec3
-from opto_cli.robot.scene import build_scene
+from opto_cli.robot.sim import motion
+from opto_cli.robot.sim.motion import Quat, Vec3
+from opto_cli.robot.sim.scene import build_scene
 from opto_cli.robot.types import RobotConfig
 
 Joints = tuple[float, ...]

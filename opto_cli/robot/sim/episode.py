@@ -15,7 +15,7 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Any
 
-from opto_cli.robot import scene
+from opto_cli.robot.sim import scene
 from opto_cli.robot.types import (
     Agent,
     Failure,

@@ -12,8 +12,9 @@ import signal
 from dataclasses import dataclass
 from pathlib import Path
 
-from opto_cli import cohort, storage
 from opto_cli.protocol import Protocol
+from opto_cli.session import storage
+from opto_cli.simulation import cohort
 
 
 @dataclass(frozen=True)

@@ -74,10 +74,11 @@ from typing import Any
 import numpy as np
 
 from opto_cli.errors import OptoError
-from opto_cli.robot import SIMULATED_SAWYER, Robot, bullet, limits, motion, scene
-from opto_cli.robot.episode import Episode, Grab, Quat4, Rig, TooNearError, Trajectory, Vec
-from opto_cli.robot.phases import LANDING, SPEED_EVERY, handover
-from opto_cli.robot.planner import DOWN, BoundedCache, Joints, Plan, Planner
+from opto_cli.robot import SIMULATED_SAWYER, Robot, ranges
+from opto_cli.robot.sim import bullet, motion, scene
+from opto_cli.robot.sim.episode import Episode, Grab, Quat4, Rig, TooNearError, Trajectory, Vec
+from opto_cli.robot.sim.phases import LANDING, SPEED_EVERY, handover
+from opto_cli.robot.sim.planner import DOWN, BoundedCache, Joints, Plan, Planner
 from opto_cli.robot.types import HandoverParams, HandoverResult, PersonTiming, RobotConfig
 
 MOTOR_POSITION_GAIN = 0.3
@@ -89,20 +90,20 @@ TRAJECTORIES = 32  # reach and retract trajectories kept (about 0.5 MB each)
 def check_config(config: RobotConfig) -> None:
     """Raise OptoError for a robot configuration the controller cannot run."""
     try:
-        limits.check_config(config)
-    except limits.LimitError as exc:
+        ranges.check_config(config)
+    except ranges.LimitError as exc:
         raise OptoError(f"robot.{exc.key}: {exc.expected}") from None
 
 
 def check_inputs(params: HandoverParams, person: PersonTiming) -> None:
     """Raise OptoError for handover parameters or person timing that make no physical sense."""
     try:
-        limits.check_params(params)
-    except limits.LimitError as exc:
+        ranges.check_params(params)
+    except ranges.LimitError as exc:
         raise OptoError(f"{exc.key}: {exc.expected}") from None
     try:
-        limits.check_person(person)
-    except limits.LimitError as exc:
+        ranges.check_person(person)
+    except ranges.LimitError as exc:
         raise OptoError(f"person.{exc.key}: {exc.expected}") from None
 
 

@@ -1,11 +1,12 @@
 """`opto simulate algorithm` and `opto simulate calibrate` (alone) as library functions.
 
-The robot-free study of `opto_cli.study`, run on the engine asked for (local processes, or a
-Ray pool: `opto_cli.engine`), and what it writes into --out: never over a user's file of the
-same name (`opto_cli.outfolder`: checked before anything runs). A folder or file that cannot
-be written once the work is done does not lose the work: the result comes back with the error
-(`unwritten`), and the command shows the tables first, then the error. The command draws the
-tables; `figures.study` draws study.png from what `study_figure` prepares.
+The robot-free study of `opto_cli.simulation.algorithm_study`, run on the engine asked for (local
+processes, or a Ray pool: `opto_cli.simulation.engine`), and what it writes into --out: never over a
+user's file of the same name (`opto_cli.outfolder`: checked before anything runs). A folder or file
+that cannot be written once the work is done does not lose the work: the result comes back with the
+error (`unwritten`), and the command shows the tables first, then the error. The command draws the
+tables;
+`figures.study` draws study.png from what `study_figure` prepares.
 """
 
 from __future__ import annotations
@@ -18,11 +19,12 @@ from typing import TYPE_CHECKING, Any
 
 import pandas as pd
 
-from opto_cli import outfolder, study
-from opto_cli.engine import Engine, pool
+from opto_cli import outfolder
 from opto_cli.errors import OptoError
-from opto_cli.figures import study as study_drawing
 from opto_cli.protocol import Protocol
+from opto_cli.simulation import algorithm_study as study
+from opto_cli.simulation.engine import Engine, pool
+from opto_cli.simulation.figures import study as study_drawing
 
 if TYPE_CHECKING:
     import numpy.typing as npt

@@ -15,11 +15,11 @@ from rich.table import Table
 
 from opto_cli.commands.common import as_text, cells, styled
 from opto_cli.decimals import fmt
-from opto_cli.display import Progress, SessionStart, shown, side_words
-from opto_cli.plan import AskOwn, AskPair, RunHandover
 from opto_cli.protocol import Protocol
 from opto_cli.robot.types import HandoverResult
 from opto_cli.rows import Tuned
+from opto_cli.session.display import Progress, SessionStart, shown, side_words
+from opto_cli.session.plan import AskOwn, AskPair, RunHandover
 
 PHASE_TITLES = {
     "practice_before": "Practice before tuning",
@@ -58,7 +58,7 @@ class RichDisplay:
                 "Headless: the robot runs without a window (--view window shows it)."
             )
         else:
-            from opto_cli.robot.bullet import window_log  # stdlib only: no pybullet
+            from opto_cli.robot.sim.bullet import window_log  # stdlib only: no pybullet
 
             self.console.print(as_text(f"The pybullet window's own messages go to {window_log()}."))
         if start.source_session:

@@ -6,10 +6,10 @@ import csv
 from dataclasses import dataclass
 from pathlib import Path
 
-from opto_cli import storage
 from opto_cli.errors import OptoError
 from opto_cli.rows import Choice, Handover
-from opto_cli.undo import resolve_undo
+from opto_cli.session import storage
+from opto_cli.session.undo import resolve_undo
 
 
 @dataclass(frozen=True)

@@ -1,18 +1,19 @@
 """Algorithm studies and the noise calibration: the OA against simulated participants, no robot.
 
 Pure Python over the exact OA (`opto_cli.algorithm`, its `stochastic` reading included) and the
-simulated participant (`opto_cli.participant`): no handovers, no files, no clock. The questions
-are keyed as a session keys them (`tuning/<parameter>/<comparison>`, `evaluation/<trial>`) and
-the evaluation's trials are built as the session builds them, so a simulated participant answers
-here exactly as in `opto run --simulated` with the same seed (a failed handover aside, whose
-pair is shown again and answered the same).
+simulated participant (`opto_cli.simulation.participant`): no handovers, no files, no clock. The
+questions are keyed as a session keys them (`tuning/<parameter>/<comparison>`, `evaluation/<trial>`)
+and the evaluation's trials are built as the session builds them, so a simulated participant answers
+here exactly as in `opto run --simulated` with the same seed (a failed handover aside, whose pair is
+shown again and answered the same).
 
 - `run_study`: per reading, parameter and person: comparisons, the tuned value, its distance
   from the person's ideal in steps; `summarise` turns that into the study's table.
 - `identification`, `calibration_table` and `calibrate`: how often a simulated participant names
   their tuned handover in the evaluation, against the paper's scores (Section V-C).
 
-Both run in chunks of people that a `opto_cli.engine.Pool` (processes or Ray tasks) can take.
+Both run in chunks of people that a `opto_cli.simulation.engine.Pool` (processes or Ray tasks) can
+take.
 """
 
 from __future__ import annotations
@@ -30,12 +31,12 @@ import pandas as pd
 from opto_cli import algorithm
 from opto_cli.algorithm import stochastic
 from opto_cli.algorithm.stochastic_settings import Settings
-from opto_cli.engine import Pool, process_pool
 from opto_cli.errors import OptoError
-from opto_cli.participant import SimulatedParticipant, draw, seed_for
-from opto_cli.plan import Trial, evaluation_trials
-from opto_cli.population import Population
 from opto_cli.protocol import Parameter, Protocol
+from opto_cli.session.plan import Trial, evaluation_trials
+from opto_cli.simulation.engine import Pool, process_pool
+from opto_cli.simulation.participant import SimulatedParticipant, draw, seed_for
+from opto_cli.simulation.population import Population
 
 STOCHASTIC = "stochastic"
 """The study's name for: the `[oa.stochastic]` group tuned together, the rest sequentially."""
@@ -232,8 +233,8 @@ def run_study(
     """One row per person, reading and parameter (see `simulate_person`), in person order.
 
     With `workers` > 1 the people are split over processes, or with `pool` (e.g. a Ray pool,
-    `opto_cli.engine`) over its workers, one task per chunk of people; the rows are the same
-    either way, since each person depends only on the study's seed and their index.
+    `opto_cli.simulation.engine`) over its workers, one task per chunk of people; the rows are the
+    same either way, since each person depends only on the study's seed and their index.
     `progress(k)` is told each time k more people are done.
     """
     if pool is not None:

@@ -31,15 +31,15 @@ from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any, Literal
 
-from opto_cli import storage
-from opto_cli.engine import Engine, process_pool, ray_completed, ray_cpus, ray_session
 from opto_cli.errors import OptoError
-from opto_cli.participant import seed_for
 from opto_cli.protocol import Protocol
-from opto_cli.rerun import IMPORTING as IMPORTING  # the key is the rerun check's too
-from opto_cli.rerun import Planned, check_rerun
 from opto_cli.robot import Robot
 from opto_cli.robot.types import HandoverParams, HandoverResult, PersonTiming, RobotConfig
+from opto_cli.session import storage
+from opto_cli.simulation.engine import Engine, process_pool, ray_completed, ray_cpus, ray_session
+from opto_cli.simulation.participant import seed_for
+from opto_cli.simulation.rerun import IMPORTING as IMPORTING  # the key is the rerun check's too
+from opto_cli.simulation.rerun import Planned, check_rerun
 from opto_cli.vocab import EVENTS_TABLE, SCHEMAS, TABLES
 
 Status = Literal["complete", "skipped", "failed"]
@@ -95,7 +95,7 @@ def check_folder(
     how: str = "",
     pull: str | None = None,
 ) -> None:
-    """Refuse a cohort whose folder holds sessions of another run (opto_cli.rerun)."""
+    """Refuse a cohort whose folder holds sessions of another run (opto_cli.simulation.rerun)."""
     planned = [Planned(m.participant, m.seed, pull) for m in cohort]
     check_rerun(data_dir, protocol, planned, how=how)
 
@@ -419,7 +419,7 @@ def ray_member(
 ) -> tuple[MemberResult, SessionRows | None]:
     """One Ray task: a participant run by `work` in this worker, its try counted first (under
     `key`, by default the participant's id; a sweep of cohorts names the cohort too)."""
-    from opto_cli.engine import import_ray
+    from opto_cli.simulation.engine import import_ray
 
     attempt = int(import_ray().get(attempts.start.remote(key or member.participant)))
     result, rows = work(protocol, member)

@@ -1,7 +1,7 @@
 """What a session tells whoever watches it: an interface, and a display that shows nothing.
 
 The session library calls these methods with plain data (no markup, no terminal); the rich
-console that the experimenter sees lives with the commands (`opto_cli.commands.display`).
+console that the experimenter sees lives with the commands (`opto_cli.commands.console`).
 """
 
 from __future__ import annotations
@@ -11,9 +11,9 @@ from decimal import Decimal
 from typing import Protocol as TypingProtocol
 
 from opto_cli.decimals import fmt
-from opto_cli.plan import AskOwn, AskPair, RunHandover
 from opto_cli.protocol import Protocol
 from opto_cli.robot.types import HandoverResult
+from opto_cli.session.plan import AskOwn, AskPair, RunHandover
 
 
 @dataclass(frozen=True)

@@ -7,10 +7,10 @@ import statistics
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from opto_cli.figures import agg
+from opto_cli.simulation.figures import agg
 
 if TYPE_CHECKING:
-    from opto_cli.replicate import Figure
+    from opto_cli.simulation.replicate import Figure
 
 
 def draw(figure: Figure, path: Path) -> None:

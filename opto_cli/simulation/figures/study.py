@@ -5,10 +5,10 @@ from __future__ import annotations
 from pathlib import Path
 from typing import TYPE_CHECKING
 
-from opto_cli.figures import agg
+from opto_cli.simulation.figures import agg
 
 if TYPE_CHECKING:
-    from opto_cli.study_run import StudyFigure
+    from opto_cli.simulation.study_run import StudyFigure
 
 
 def draw(figure: StudyFigure, path: Path) -> None:

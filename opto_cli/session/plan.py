@@ -19,7 +19,7 @@ from opto_cli import algorithm
 from opto_cli.decimals import fmt
 from opto_cli.protocol import Protocol
 from opto_cli.rows import Choice, Evaluation, Event, Handover, Tuned
-from opto_cli.undo import resolve_undo
+from opto_cli.session.undo import resolve_undo
 
 MAX_FAILED_ATTEMPTS = 3
 """A pair whose handovers failed this many times in a row is asked about anyway."""

@@ -19,8 +19,8 @@ from pathlib import Path
 
 from opto_cli.errors import OptoError
 from opto_cli.limits import SCRIPT_BYTES, UnreadableError, read_input
-from opto_cli.participant import SimulatedParticipant
-from opto_cli.plan import AskOwn, AskPair
+from opto_cli.session.plan import AskOwn, AskPair
+from opto_cli.simulation.participant import SimulatedParticipant
 
 VALID = ("1", "2", "0", "r", "u", "p")
 PAIR_PROMPT = "Which did the participant prefer? [1/2, 0: no preference]"

@@ -1,10 +1,11 @@
 """The joint fit: the simulated participant's answer model against the paper's Results at once.
 
-`opto simulate calibrate --joint` fits the parts of the answer model (`opto_cli.participant`)
-that decide what a participant answers, by simulation, against every target those answers
-decide (paper, section V). Measured without the robot: the OA, the answers and the evaluation
-are the robot-free part of a session, and a simulated session answers exactly as they do here
-(`opto_cli.study`), so a thousand people cost about a second.
+`opto simulate calibrate --joint` fits the parts of the answer model
+(`opto_cli.simulation.participant`) that decide what a participant answers, by simulation, against
+every target those answers decide (paper, section V). Measured without the robot: the OA, the
+answers and the evaluation are the robot-free part of a session, and a simulated session answers
+exactly as they do here (`opto_cli.simulation.algorithm_study`), so a thousand people cost about a
+second.
 
 The loss is stated: the sum over `FIT_TARGETS` of ((simulated − paper) / scale)². A target's
 scale is the paper's SD (a mean's term is below 1 exactly when the simulated mean lies inside
@@ -45,14 +46,14 @@ from typing import Any
 import pandas as pd
 
 from opto_cli import outfolder
-from opto_cli.engine import Engine, Pool, pool
 from opto_cli.errors import OptoError
-from opto_cli.participant import draw, seed_for
-from opto_cli.plan import evaluation_trials
-from opto_cli.population import Population
 from opto_cli.protocol import Protocol, parse_protocol
-from opto_cli.protocol_edit import set_values
-from opto_cli.study import identify, tune
+from opto_cli.protocol.edit import set_values
+from opto_cli.session.plan import evaluation_trials
+from opto_cli.simulation.algorithm_study import identify, tune
+from opto_cli.simulation.engine import Engine, Pool, pool
+from opto_cli.simulation.participant import draw, seed_for
+from opto_cli.simulation.population import Population
 
 
 @dataclass(frozen=True)

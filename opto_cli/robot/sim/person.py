@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-from opto_cli.robot import motion
+from opto_cli.robot.sim import motion
 
 PERSON_ACCELERATION = 1.5  # m/s^2: the person's hand speeds up and slows down this hard
 GRIP_OFFSET = 0.045  # m from the object's centre to the centre of the person's hand
