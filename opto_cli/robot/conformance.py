@@ -38,7 +38,6 @@ from opto_cli.robot.remote import (
 from opto_cli.robot.types import HandoverParams, HandoverRequest, HandoverResult, PersonTiming
 from opto_cli.robot.wire import (
     FORCE_TOLERANCE,
-    PARAMETERS,
     ProtocolViolationError,
     RejectedResultError,
     Tolerances,
@@ -49,6 +48,7 @@ from opto_cli.robot.wire import (
     result_from_wire,
     speed_tolerance,
 )
+from opto_cli.vocab import PARAMETERS
 
 SEQUENCE = 12  # handovers in a row on one connection (then two more after a reconnect)
 CHECK_NAMES = (

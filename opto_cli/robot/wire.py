@@ -18,6 +18,7 @@ from typing import Any
 from opto_cli.robot.types import HandoverParams, HandoverResult, Interval, PersonTiming
 from opto_cli.vocab import (
     AGENTS,
+    PARAMETERS,
     PERSON_ACTIVITIES,
     RECOVERABLE_FAILURES,
     ROBOT_ACTIVITIES,
@@ -25,7 +26,6 @@ from opto_cli.vocab import (
     STOP_CODES,
 )
 
-PARAMETERS = ("v_max", "x", "y", "z", "f_min")
 PROTOCOL_VERSIONS = (1, 2)
 """The versions opto speaks; it offers the newest and falls back to 1 (docs/robot-protocol.md)."""
 PROTOCOL_VERSION = PROTOCOL_VERSIONS[-1]

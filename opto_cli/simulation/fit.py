@@ -54,6 +54,7 @@ from opto_cli.simulation.algorithm_study import identify, tune
 from opto_cli.simulation.engine import Engine, Pool, pool
 from opto_cli.simulation.participant import draw, seed_for
 from opto_cli.simulation.population import Population
+from opto_cli.vocab import PARAMETERS
 
 
 @dataclass(frozen=True)
@@ -114,7 +115,8 @@ FIT_PARTS: tuple[FitPart, ...] = (
     FitPart("p_centre", "participant.ideal.y.p_centre", 0.5, 1.0, 3),
 )
 PARTS = {p.name: p for p in FIT_PARTS}
-PAPER_PARAMETERS = ("v_max", "x", "y", "z", "f_min")
+PAPER_PARAMETERS = PARAMETERS
+"""The paper's five parameters, which the fit's targets name (the protocol must tune them all)."""
 
 
 def current(pop: Population) -> dict[str, float]:

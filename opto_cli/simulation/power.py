@@ -33,6 +33,7 @@ from opto_cli.protocol import Protocol
 from opto_cli.simulation import cohort
 from opto_cli.simulation.engine import Engine
 from opto_cli.simulation.figures import power as power_figure
+from opto_cli.simulation.replicate import PAPER_TESTED
 from opto_cli.simulation.rerun import Planned, check_rerun
 
 if TYPE_CHECKING:
@@ -157,7 +158,7 @@ def outcomes(study: Study, alpha: float) -> dict[str, dict[str, Any]]:
     results = analyse(study)
     d = results.stats.as_dict()
     raw: dict[str, tuple[float | None, float | None]] = {}
-    for name in ("v_max", "x", "z", "f_min"):
+    for name in PAPER_TESTED:
         t = d["tuned"][name]
         mean = t["mean"]
         raw[f"tuned_{name}_vs_mid"] = (

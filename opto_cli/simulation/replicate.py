@@ -31,6 +31,10 @@ from opto_cli.simulation.engine import Engine
 from opto_cli.simulation.figures import replicate as replicate_figure
 from opto_cli.simulation.rerun import Planned, check_rerun
 
+PAPER_TESTED = ("v_max", "x", "z", "f_min")
+"""The parameters whose tuned values the paper tests against the range's midpoint (section V;
+the side, y, is reported as the share kept at the centre instead)."""
+
 PAPER_N = 30
 FILES = ("replication.json", "replication.md", "replication.png")
 """What `run` writes into its folder (never over a user's file of the same name)."""
@@ -155,7 +159,7 @@ def score(folder: Path) -> dict[str, Any]:
         "side_centre_share": d["tuned"]["y"]["at_midpoint"]["share"],
         "evaluation_score": d["evaluation"]["score"]["mean"],
     }
-    for name in ("v_max", "x", "z", "f_min"):
+    for name in PAPER_TESTED:
         t = d["tuned"][name]
         out[f"tuned_{name}_vs_mid"] = (t["mean"] - t["midpoint"], t["test"]["p"])
     for metric in ("h_idle", "f_del"):
