@@ -526,3 +526,26 @@ def test_the_script_read_aloud_is_on_a_simulated_sessions_clock(
     )
     say = f"We are now tuning {protocol.parameters[first_tuning['parameter']].say}."
     assert gap == pytest.approx(read(protocol.scripts["tuning"]) + read(say), abs=0.01)
+
+
+class ByHand(FakeRobot):
+    """A fake of the manual robot: another kind of robot than the simulated Sawyer."""
+
+    name = "the experimenter (by hand)"
+    backend = "manual"
+
+
+def test_a_resume_never_switches_the_robot_without_a_word(
+    protocol: Protocol, data_dir: Path
+) -> None:
+    answers = consistent_answers(protocol, IDEAL)
+    lines = [*answers[:4], "p", *answers[4:]]
+    first = scripted(protocol, data_dir, lines, robot=ByHand())
+    assert first.status == "paused"
+    with pytest.raises(OptoError) as caught:
+        scripted(protocol, data_dir, lines, resume=True)  # --robot left at its default
+    assert "S1 ran on the experimenter (by hand) (manual)" in str(caught.value)
+    assert "--robot manual" in (caught.value.hint or "")
+    assert [r["backend"] for r in storage.read_meta(first.info.path)["runs"]] == ["manual"]
+    resumed = scripted(protocol, data_dir, lines, resume=True, robot=ByHand())
+    assert resumed.status == "complete"

@@ -26,7 +26,7 @@ from opto_cli.session.plan import Design
 from opto_cli.session.progress import Pace
 from opto_cli.session.provenance import measured, record_info
 from opto_cli.session.runner import Runner
-from opto_cli.session.safety import check_robot_clear
+from opto_cli.session.safety import check_robot_clear, check_same_robot
 from opto_cli.session.signals import StopSignals, stop_signals
 from opto_cli.session.start import check_workspace, open_session, unfinished, unknown_participant
 from opto_cli.simulation import participant
@@ -73,6 +73,8 @@ def run_session(
     robot: Robot = (robot_factory or open_robot)(protocol.robot, gui=gui)
     try:
         check_workspace(protocol, robot)
+        if resume:
+            check_same_robot(participant_dir, kind, robot)
         with storage.ParticipantLock(participant_dir) as lock:
             if lock.stale:
                 display.note(lock.stale)

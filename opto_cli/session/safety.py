@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from opto_cli.errors import OptoError
-from opto_cli.robot import RejectedReplyError
+from opto_cli.robot import RejectedReplyError, Robot
 from opto_cli.robot.types import HandoverRequest, HandoverResult
 from opto_cli.rows import Handover
 from opto_cli.session import storage
@@ -56,6 +56,36 @@ def check_robot_clear(participant_dir: Path, kind: str) -> None:
             "confirm that the robot is clear and safe to move before it moves again",
             hint="At a terminal --resume asks; a script passes --robot-clear.",
         )
+
+
+RESUME_WITH = {"simulated": "--robot simulated", "manual": "--robot manual"}
+"""How `--robot` names a robot of each backend kind, for a resume that must name it again (a
+robot server's address is recorded in its run)."""
+
+
+def check_same_robot(participant_dir: Path, kind: str, robot: Robot) -> None:
+    """OptoError when the session to resume last ran on a robot of another kind than `robot`.
+
+    `--robot` defaults to the simulated Sawyer, so a session started with `--robot manual` or a
+    robot server and resumed without `--robot` would otherwise go on in simulation without a
+    word, and its runs read manual, simulated. The same kind at another address (a server
+    moved) is a new run of its own in `runs`, not refused."""
+    pending = unfinished(participant_dir, kind)
+    runs = pending[-1].meta.get("runs") if pending else None
+    last = runs[-1] if isinstance(runs, list) and runs else None
+    if not isinstance(last, Mapping):
+        return
+    was = str(last.get("backend") or "")
+    if not was or was == robot.backend:
+        return
+    how = RESUME_WITH.get(was) or (
+        f"--robot {last['address']}" if last.get("address") else f"the --robot of its {was} robot"
+    )
+    raise OptoError(
+        f"{pending[-1].path.name} ran on {last.get('robot') or was} ({was}); this resume would go "
+        f"on with {robot.name} ({robot.backend})",
+        hint=f"Resume with {how}, the robot it ran on (or start a new session: --new-session).",
+    )
 
 
 def check_robot(
