@@ -55,7 +55,9 @@ session resumed at a pair's question: `detail` "shown again after the resume"), 
 Ctrl-C, a signal: `detail` says which), an answer that changed nothing (`ignored`: `u` with
 nothing to undo), a failed handover and its automatic repeat, a pair shown despite repeated
 failures (`gave_up`, once per pair), a note the experimenter typed (`n`, the text in `detail`),
-an evaluation answer taken back (`undo`, `u` before the next trial started), the experimenter's
+a tuning choice taken back (`undo`, no answer: choices.csv holds the `u`; the plan matches each
+`repeat` to the pair it was typed at by them) or an evaluation answer taken back (`undo`, `u`
+before the next trial started), the experimenter's
 confirmation that the robot is clear after a safety stop (`robot_clear`, at the resume), and at
 the start of each run on a lab's robot (tcp or manual) which robot it is (`robot`)."""
 

@@ -549,3 +549,46 @@ def test_a_resume_never_switches_the_robot_without_a_word(
     assert [r["backend"] for r in storage.read_meta(first.info.path)["runs"]] == ["manual"]
     resumed = scripted(protocol, data_dir, lines, resume=True, robot=ByHand())
     assert resumed.status == "complete"
+
+
+def test_an_r_is_for_the_pair_it_was_typed_at_not_the_one_an_undo_brings(
+    protocol: Protocol, data_dir: Path
+) -> None:
+    # 2, r (for comparison 2's (0.8, 0.45)), u, 1: comparison 2 is now (0.1, 0.45), shown once
+    outcome = scripted(protocol, data_dir, ["2", "r", "u", "1", "p"])
+    path = outcome.info.path
+    comparison_2 = [
+        (r["slot"], r["attempt"], r["v_max"])
+        for r in rows(path, "handovers.csv")
+        if r["phase"] == "tuning" and r["comparison"] == "2"
+    ]
+    assert comparison_2 == [
+        ("1", "1", "0.8"),
+        ("2", "1", "0.45"),
+        ("1", "2", "0.8"),
+        ("2", "2", "0.45"),
+        ("1", "3", "0.1"),
+        ("2", "3", "0.45"),
+    ]
+    undo = [e for e in rows(path, "events.csv") if e["event"] == "undo"]
+    assert [(e["phase"], e["parameter"], e["comparison"], e["answer"]) for e in undo] == [
+        ("tuning", "v_max", "1", "")
+    ]
+
+
+def test_an_r_after_an_undo_back_to_the_same_pair_still_shows_it_again(
+    protocol: Protocol, data_dir: Path
+) -> None:
+    # 2, r at comparison 2 (0.8, 0.45) shown twice; 1, u: comparison 2 again, the same pair,
+    # asked without a rerun; r: shown a third time; the resumed file reads on where it stopped
+    lines = ["2", "r", "1", "u", "r", "p", "1"]
+    first = scripted(protocol, data_dir, lines)
+    assert first.status == "paused"
+    again = scripted(protocol, data_dir, [*lines, "p"], resume=True)
+    comparison_2 = [
+        (r["slot"], r["attempt"], r["v_max"])
+        for r in rows(again.info.path, "handovers.csv")
+        if r["phase"] == "tuning" and r["comparison"] == "2"
+    ]
+    assert [a for _, a, _ in comparison_2] == ["1", "1", "2", "2", "3", "3"]
+    assert {v for _, _, v in comparison_2} == {"0.8", "0.45"}

@@ -110,6 +110,15 @@ class PairQuestion:
             )
             return
         target = standing[-1]
+        # events.csv first: the plan reads which pair a later `r` was for from the undos there,
+        # and an undo event whose choices row a crash lost undoes nothing it could miscount
+        self.log.event(
+            "undo",
+            phase="tuning",
+            parameter=name,
+            comparison=target.comparison,
+            detail=f"choice {target.choice} on comparison {target.comparison} taken back",
+        )
         self.log.write(
             CHOICES,
             choice_row(

@@ -248,11 +248,7 @@ def _tuning(
         for row in records.handovers
         if row.phase == "tuning" and row.parameter == name and row.comparison == comparison
     ]
-    repeats = sum(
-        1
-        for row in records.events
-        if row.event == "repeat" and row.parameter == name and row.comparison == comparison
-    )
+    repeats = _repeats(protocol, records, name, comparison, (o1, o2))
     base = tuned_values(protocol, records, design)
     slot_values = (o1, o2)
     # after an undo, this comparison may have been shown with another pair: those don't count
@@ -267,6 +263,43 @@ def _tuning(
         key = HandoverKey("tuning", name, comparison, None, slot, attempt)
         return RunHandover(key, values, again)
     return AskPair(name, comparison, o1, o2, showing, state)
+
+
+def _repeats(
+    protocol: Protocol,
+    records: Records,
+    name: str,
+    comparison: int,
+    pair: tuple[Decimal, Decimal],
+) -> int:
+    """How many `r`s were asked for `pair` at `comparison` of `name`.
+
+    An `r` asks for the pair on show when it was typed. After an undo the same comparison can
+    come back with another pair (the undone choice answered the other way), and an `r` typed for
+    the old pair is not one for the new. The undo events in events.csv cut the parameter's log
+    into stretches with no undo inside; in each, the pair at a comparison is the OA's after the
+    first comparison − 1 choices standing at the stretch's end (choices are only added within
+    it), so each `r` is matched to the pair it was for. A session from before tuning undos were
+    logged there is one stretch: the pair its choices stand at."""
+    rows = [row for row in records.choices if row.parameter == name]
+    undos = [i for i, row in enumerate(rows) if row.action == "undo"]
+    spec = protocol.spec(name)
+    pairs: dict[int, tuple[Decimal, Decimal] | None] = {}
+    stretch = 0
+    count = 0
+    for row in records.events:
+        if row.parameter != name or row.phase not in ("tuning", ""):
+            continue
+        if row.event == "undo":
+            stretch += 1
+        elif row.event == "repeat" and row.comparison == comparison:
+            if stretch not in pairs:
+                end = undos[stretch] if stretch < len(undos) else len(rows)
+                chosen = effective_choices(rows[:end], name)[: comparison - 1]
+                state = _replay(spec, tuple(chosen))
+                pairs[stretch] = None if state.done else state.pair
+            count += pairs[stretch] == pair
+    return count
 
 
 def _evaluation(records: Records, values: Mapping[str, Decimal], trial: Trial, blind: bool) -> Step:
