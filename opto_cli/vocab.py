@@ -96,8 +96,8 @@ ALL_FAILURES: Final[tuple[Failure, ...]] = (
 (a repeated request whose outcome the robot cannot know) and `rejected` (a result the client
 refused as impossible: the reason is in events.csv); each of these three pauses the session."""
 
-RobotBackend = Literal["simulated", "tcp", "manual"]
-ROBOT_BACKENDS: Final[tuple[RobotBackend, ...]] = ("simulated", "tcp", "manual")
+RobotKind = Literal["simulated", "tcp", "manual"]
+ROBOT_BACKENDS: Final[tuple[RobotKind, ...]] = ("simulated", "tcp", "manual")
 """What ran the handovers (session.json `robot_backend`; `opto run --robot`): the built-in
 simulated Sawyer, a robot server over TCP (docs/robot-protocol.md), or the experimenter by hand
 (`manual`: no activity timeline, nothing measured)."""
