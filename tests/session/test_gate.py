@@ -18,7 +18,7 @@ def test_a_gate_shows_each_phase_once_and_reads_its_script_on_the_clock(
     step = opened.step()
     gate = Gate(opened.protocol, opened.log, opened.screen, Listed())
     assert gate(step) is None and gate(step) is None
-    ((title, text),) = opened.screen.gates
+    ((_title, text),) = opened.screen.gates
     assert opened.protocol.scripts["practice_before"] in text
     assert opened.log.clock.seconds == opened.log.clock.read_aloud(text)
     opened.log.writer.close()
