@@ -7,7 +7,7 @@ trailing "?" allows an empty cell). A problem is reported as `<file>: row N (lin
 wrong`.
 
 Speed: the files are read as bytes, concatenated and parsed with one
-`pandas.read_csv(dtype=str)`, then converted column by column (no per-row Python); only a file
+`pandas.read_csv(dtype=object)`, then converted column by column (no per-row Python); only a file
 with quoted fields goes through the csv module.
 """
 
@@ -111,7 +111,7 @@ def read_table(
                 io.BytesIO(b"".join(plain)),
                 header=None,
                 names=names,
-                dtype=str,
+                dtype=object,  # plain Python str cells: pandas' str dtype costs a copy per column
                 keep_default_na=False,
                 na_values=[],
                 skip_blank_lines=False,
@@ -125,7 +125,7 @@ def read_table(
         raw = pd.concat(frames, ignore_index=True).sort_values(["_file", "_row"], kind="stable")
         raw = raw.reset_index(drop=True)
     else:
-        raw = pd.DataFrame({c: pd.Series([], dtype=str) for c in names})
+        raw = pd.DataFrame({c: pd.Series([], dtype=object) for c in names})
         raw = raw.assign(_file=pd.Series([], dtype=np.int64), _row=pd.Series([], dtype=np.int64))
     typed, type_problems = _convert(raw, columns, files)
     for i, message in type_problems.items():
@@ -162,7 +162,7 @@ def _read_quoted(path: Path, body: bytes, names: list[str]) -> tuple[pd.DataFram
             rows.append(row)
     except csv.Error as exc:
         return pd.DataFrame(), f"{path}: line {reader.line_num + 1}: {exc}"
-    frame = pd.DataFrame(rows, columns=names, dtype=str)
+    frame = pd.DataFrame(rows, columns=names, dtype=object)
     return frame.assign(_row=np.arange(1, len(rows) + 1)), None
 
 
@@ -221,22 +221,16 @@ def _convert(
             flag(~good[codes], column, kind)
         usable = good & (distinct != "")  # a cell that converts (not empty, not bad)
         if kind == "int":
-            whole = np.fromiter(
-                (int(c) if u else 0 for c, u in zip(cells, usable.tolist(), strict=True)),
-                dtype=np.int64,
-                count=len(cells),
-            )[codes]
+            whole = np.zeros(len(cells), dtype=np.int64)
+            whole[usable] = distinct[usable].astype(np.int64)  # int() of each, in C
             if spec.endswith("?"):
-                out[column] = pd.array(whole, dtype="Int64")
+                out[column] = pd.array(whole[codes], dtype="Int64")
                 out[column][~usable[codes]] = pd.NA
             else:
-                out[column] = whole
+                out[column] = whole[codes]
         else:  # float, decimal
-            numbers = np.fromiter(
-                (float(c) if u else np.nan for c, u in zip(cells, usable.tolist(), strict=True)),
-                dtype=np.float64,
-                count=len(cells),
-            )
+            numbers = np.full(len(cells), np.nan)
+            numbers[usable] = distinct[usable].astype(np.float64)  # float() of each, in C
             out[column] = numbers[codes]
             if kind == "decimal":
                 out[column + TEXT_SUFFIX] = texts
