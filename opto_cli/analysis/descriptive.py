@@ -53,9 +53,8 @@ def summary(values: Any) -> Summary:
 def success_by_participant(handovers: pd.DataFrame) -> pd.DataFrame:
     """Handovers, failures and success rate (1 − failed / total) per participant, all phases."""
     grouped = handovers.groupby("participant", sort=True)["success"]
-    out = pd.DataFrame(
-        {"handovers": grouped.size(), "failed": grouped.apply(lambda s: int((~s).sum()))}
-    )
+    failed = (~handovers["success"]).groupby(handovers["participant"], sort=True).sum()
+    out = pd.DataFrame({"handovers": grouped.size(), "failed": failed})
     out["success_rate"] = 1.0 - out["failed"] / out["handovers"]
     return out.reset_index()
 

@@ -177,7 +177,9 @@ def trials_table(
 
 def _iso(times: pd.Series) -> pd.Series:
     """ISO 8601 text with milliseconds and the UTC offset, as the session files write it."""
-    text: pd.Series = times.dt.strftime("%Y-%m-%dT%H:%M:%S.%f").str[:-3] + "+00:00"
+    # numpy writes the UTC wall time to the millisecond in C (`strftime` costs a call per cell)
+    wall = np.datetime_as_string(times.dt.tz_localize(None).to_numpy(), unit="ms")
+    text = pd.Series(wall, index=times.index, name=times.name, dtype=str) + "+00:00"
     return text.mask(times.isna())
 
 
