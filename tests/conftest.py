@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+import os
+import shutil
+import sys
+import tempfile
 from pathlib import Path
 
 import pytest
@@ -15,6 +19,25 @@ settings.register_profile(
     "opto", deadline=None, suppress_health_check=[HealthCheck.too_slow], print_blob=True
 )
 settings.load_profile("opto")
+
+RAM = Path("/dev/shm")
+RAM_FREE = 4 << 30  # bytes /dev/shm must have free to hold a run's folders (a run uses < 1 GiB)
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    """Temporary folders in memory (Linux's tmpfs) unless TMPDIR or --basetemp says where.
+
+    Every row a session writes is fsynced; on a disk those fsyncs were most of the suite's
+    time. On tmpfs the same calls are made and return at once, and what the tests read back
+    (the files, their bytes, their mtimes) is the same. Subprocesses inherit TMPDIR, so theirs
+    go there too. xdist's workers get their folders under the controller's, set here."""
+    if os.environ.get("TMPDIR") or config.option.basetemp or not sys.platform.startswith("linux"):
+        return
+    if not (RAM.is_dir() and os.access(RAM, os.W_OK)) or shutil.disk_usage(RAM).free < RAM_FREE:
+        return
+    os.environ["TMPDIR"] = str(RAM)
+    tempfile.tempdir = None  # gettempdir() reads TMPDIR again
+
 
 ROOT = Path(__file__).resolve().parent.parent
 PROTOCOL = ROOT / "protocols" / "handover.toml"
