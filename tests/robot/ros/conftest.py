@@ -1,10 +1,12 @@
 """A real ROS 1 master on its own port, and `opto robot ros-sim` / `ros-bridge` as processes.
 
 Without ROS 1 (Debian's packages, `make ros`) these tests skip and say why; CI sets
-OPTO_REQUIRE_ROS=1, which turns that skip into a failure. Each test starts its own `roscore`
-on a free port (the master and its rosout node, as on a robot), with its ROS_HOME and log folder
-in the test's temporary folder. (roscore's rosout is C++ and listens on every address; every
-opto node binds the loopback address.)
+OPTO_REQUIRE_ROS=1, which turns that skip into a failure. Each test process (each xdist worker)
+starts one `roscore` on a free port (the master and its rosout node, as on a robot) and every
+test there uses it: a master outlives its nodes on a robot too, and starting one takes seconds.
+A test's own processes are stopped when it ends and have their ROS_HOME and log folder in the
+test's temporary folder. (roscore's rosout is C++ and listens on every address; every opto
+node binds the loopback address.)
 """
 
 from __future__ import annotations
@@ -109,11 +111,10 @@ class Process:
             return self.proc.wait(30)
 
 
-class Ros:
-    """One master and what a test starts against it."""
+class Master:
+    """A running `roscore` (the master and its rosout node) on a free port."""
 
     def __init__(self, home: Path) -> None:
-        self.home = home
         self.port = free_port()
         self.uri = f"http://127.0.0.1:{self.port}"
         self.env = {
@@ -124,12 +125,12 @@ class Ros:
             "ROS_LOG_DIR": str(home / "ros_log"),
             "PYTHONUNBUFFERED": "1",
         }
-        self.children: list[Process] = []
-        self.master = self.start(["roscore", "-p", str(self.port)], "roscore")
+        self.process = Process(["roscore", "-p", str(self.port)], self.env, home / "roscore.log")
         deadline = time.monotonic() + START
         while not self.online():
-            if time.monotonic() > deadline or self.master.proc.poll() is not None:
-                raise AssertionError(f"roscore did not come up:\n{self.master.output()}")
+            if time.monotonic() > deadline or self.process.proc.poll() is not None:
+                self.process.stop()
+                raise AssertionError(f"roscore did not come up:\n{self.process.output()}")
             time.sleep(0.1)
 
     def online(self) -> bool:
@@ -140,6 +141,37 @@ class Ros:
         except OSError:
             return False
         return code == 1 and any(topic == "/rosout" for topic, _ in state[1])
+
+    def params(self) -> set[str]:
+        master: Any = xmlrpc.client.ServerProxy(self.uri)
+        code, _, names = master.getParamNames("/opto_test")
+        assert code == 1, names
+        return set(names)
+
+    def forget(self, kept: set[str]) -> None:
+        """Delete the parameters set since `kept` was read: the next test's master is as new."""
+        master: Any = xmlrpc.client.ServerProxy(self.uri)
+        for name in self.params() - kept:
+            master.deleteParam("/opto_test", name)
+
+
+class Ros:
+    """The master, and what a test starts against it (stopped at the test's end)."""
+
+    def __init__(self, master: Master, home: Path) -> None:
+        self.home = home
+        self.master = master
+        self.port = master.port
+        self.uri = master.uri
+        self.env = {
+            **master.env,
+            "ROS_HOME": str(home / "ros_home"),
+            "ROS_LOG_DIR": str(home / "ros_log"),
+        }
+        self.children: list[Process] = []
+        if not master.online():
+            raise AssertionError(f"roscore is no longer running:\n{master.process.output()}")
+        self.params = master.params()
 
     def start(self, args: list[str], name: str) -> Process:
         process = Process(args, self.env, self.home / f"{name}.log")
@@ -169,12 +201,23 @@ class Ros:
     def close(self) -> None:
         for child in reversed(self.children):
             child.stop()
+        self.master.forget(self.params)
+
+
+@pytest.fixture(scope="session")
+def ros_master(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Master]:
+    """One master for every ROS test of this process."""
+    need_ros()
+    master = Master(tmp_path_factory.mktemp("roscore"))
+    try:
+        yield master
+    finally:
+        master.process.stop()
 
 
 @pytest.fixture
-def ros(tmp_path: Path) -> Iterator[Ros]:
-    need_ros()
-    rig = Ros(tmp_path)
+def ros(ros_master: Master, tmp_path: Path) -> Iterator[Ros]:
+    rig = Ros(ros_master, tmp_path)
     try:
         yield rig
     finally:
