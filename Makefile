@@ -8,7 +8,7 @@ STAMP  := $(VENV)/.installed-stamp
 PARTICIPANT ?= $(if $(or $(findstring --simulated,$(ARGS)),$(findstring --pilot,$(ARGS))),PILOT01,)
 ARGS ?=
 
-.PHONY: run test lint smoke bench docs format clean ros
+.PHONY: run test check lint smoke bench docs format clean ros
 
 $(STAMP): pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (or: make PYTHON=python3 ...)"; exit 1; }
@@ -40,6 +40,10 @@ run: $(STAMP)
 ## test: the test suite (headless), on every core (pytest-xdist)
 test: $(STAMP)
 	$(BIN)/python -m pytest -q -n auto --dist worksteal
+
+## check: ruff, mypy and the tests not marked slow (no whole sessions, real processes or ROS)
+check: lint
+	$(BIN)/python -m pytest -q -n auto --dist worksteal -m "not slow"
 
 ## lint: ruff (style, imports) and mypy (strict on the whole package)
 lint: $(STAMP)

@@ -26,6 +26,7 @@ def opto(*args: str, input: str | None = None):
     return runner.invoke(app, list(args), input=input, env={"COLUMNS": "120"})
 
 
+@pytest.mark.slow
 def test_run_simulated_then_sessions_and_evaluate(data_dir: Path) -> None:
     result = opto(
         "run", "--participant", "CI01", "--simulated", "--seed", "1", "--data", str(data_dir)
@@ -100,6 +101,7 @@ def test_run_refuses_bad_input_cleanly(data_dir: Path, tmp_path: Path) -> None:
         assert "Traceback" not in result.output
 
 
+@pytest.mark.slow
 def test_evaluate_asks_for_the_participant(data_dir: Path) -> None:
     assert (
         opto(
@@ -134,6 +136,7 @@ def test_the_sessions_table_fits_80_columns_with_whole_headers(tmp_path: Path) -
     assert "S2 eval" in listing.output
 
 
+@pytest.mark.slow
 def test_a_second_tuning_needs_new_session_and_says_why(data_dir: Path) -> None:
     args = ("run", "--participant", "P01", "--simulated", "--seed", "1", "--data", str(data_dir))
     assert opto(*args).exit_code == 0
@@ -157,6 +160,7 @@ def test_a_second_tuning_needs_new_session_and_says_why(data_dir: Path) -> None:
     assert sorted(p.name for p in data_dir.iterdir()) == ["P01"]
 
 
+@pytest.mark.slow
 def test_session_length_counts_every_run(data_dir: Path) -> None:
     paused = opto(
         "run", "--participant", "P07", "--data", str(data_dir), "--seed", "4", input="\n\n2\np\n"

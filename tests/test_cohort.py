@@ -37,6 +37,7 @@ def test_members_are_numbered_and_seeded_from_the_cohort_seed() -> None:
     assert cohort.members(1000, 1)[0].participant == "SIM0001"
 
 
+@pytest.mark.slow
 def test_a_failing_participant_does_not_stop_the_others(protocol, tmp_path) -> None:
     heard: list[str] = []
     results = cohort.run_cohort(
@@ -68,6 +69,7 @@ def pid_runner(protocol: Protocol, data_dir: Path, member: cohort.Member) -> coh
     )
 
 
+@pytest.mark.slow
 def test_a_sweep_of_cohorts_runs_in_one_pool_and_hears_each_cohort_once(protocol, tmp_path) -> None:
     sweep = [
         cohort.Cohort(tmp_path / f"cohort_{k}", cohort.members(3, 10 + k), f"cohort {k}")

@@ -104,6 +104,7 @@ tuning_lines = st.lists(st.sampled_from(["0", "1", "2", "0", "u", "r"]), max_siz
 """Lines that all fall in the tuning (it takes at least 18 choices), so they may say 0."""
 
 
+@pytest.mark.slow
 @settings(
     max_examples=int(os.environ.get("OPTO_KILL_EXAMPLES", "25")),  # a longer hunt on demand
     deadline=None,

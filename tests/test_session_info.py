@@ -103,6 +103,7 @@ def test_a_key_another_type_takes_is_refused_not_ignored(
         load_protocol(path)
 
 
+@pytest.mark.slow
 def test_info_lands_in_the_participant_and_session_files_and_the_sample(tmp_path: Path) -> None:
     data = tmp_path / "data"
     choices = tmp_path / "c.txt"

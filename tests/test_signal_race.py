@@ -89,6 +89,7 @@ def race(tmp_path: Path, plan: dict[str, Any]) -> tuple[int, str, Path]:
     return child.returncode, output, meta.parent
 
 
+@pytest.mark.slow
 def test_repeated_signals_during_the_pause_never_make_a_false_claim(tmp_path: Path) -> None:
     paused = 0
     for k, plan in enumerate(schedules(RUNS)):

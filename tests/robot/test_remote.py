@@ -86,6 +86,7 @@ def simulated(short: Protocol, data: Path, **kwargs: Any) -> Outcome:
     return run_session(short, data, "P1", lambda skip: SimulatedAnswers(who), seed=SEED, **kwargs)
 
 
+@pytest.mark.slow
 def test_a_session_through_the_server_matches_the_built_in_robot(
     short: Protocol, server: RobotServer, tmp_path: Path
 ) -> None:
@@ -133,6 +134,7 @@ class Stall(Robot):
     def __exit__(self, *exc: object) -> None: ...
 
 
+@pytest.mark.slow
 def test_a_server_killed_mid_handover_pauses_and_resume_finishes(
     short: Protocol, robot: SimRobot, tmp_path: Path
 ) -> None:

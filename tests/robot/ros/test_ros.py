@@ -32,6 +32,7 @@ from opto_cli.vocab import ACTIVITIES, CHOICES, EVENTS_TABLE, HANDOVERS
 from tests.robot.ros.conftest import ROOT, START, Ros
 from tests.robot.test_remote import short_protocol_text
 
+pytestmark = pytest.mark.slow  # every test here runs ROS processes
 runner = CliRunner()
 SEED = 3
 
