@@ -7,16 +7,14 @@ from decimal import Decimal
 from typing import Any
 
 from opto_cli.decimals import fmt
-from opto_cli.protocol import Protocol
 from opto_cli.session import storage
-from opto_cli.session.answers import NO_PREFERENCE, Answer, Answers
+from opto_cli.session.answers import NO_PREFERENCE, Answer
 from opto_cli.session.choice import show_last_choice
-from opto_cli.session.display import Display, shown
+from opto_cli.session.display import shown
 from opto_cli.session.endings import repeat_or_pause
 from opto_cli.session.failures import note_gave_up
-from opto_cli.session.log import SessionLog
 from opto_cli.session.plan import AskPair, standing_rows
-from opto_cli.session.progress import Pace
+from opto_cli.session.question import Question
 from opto_cli.vocab import CHOICES
 
 
@@ -45,22 +43,8 @@ def choice_row(
     }
 
 
-class PairQuestion:
+class PairQuestion(Question):
     """Asks an `AskPair` step and records the answer."""
-
-    def __init__(
-        self,
-        protocol: Protocol,
-        log: SessionLog,
-        display: Display,
-        answers: Answers,
-        pace: Pace,
-    ) -> None:
-        self.protocol = protocol
-        self.log = log
-        self.display = display
-        self.answers = answers
-        self.pace = pace
 
     def __call__(self, step: AskPair) -> str | None:
         """None to go on; the cause of a pause."""
