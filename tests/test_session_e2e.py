@@ -186,7 +186,10 @@ def test_an_experimenter_at_the_prompt(tmp_path: Path) -> None:
     assert "handover 1 or handover 2" in evaluation_screen
     events = rows(session, "events.csv")
     assert [e["detail"] for e in events if e["event"] == "note"] == ["participant is left-handed"]
-    assert sum(1 for e in events if e["event"] == "undo") == 1
+    # the evaluation answer taken back, and each of choices.csv's two undo rows
+    undos = [(e["phase"], e["answer"]) for e in events if e["event"] == "undo"]
+    assert sorted(undos) == [("evaluation", ""), ("tuning", ""), ("tuning", "")]
+    assert len([r for r in rows(session, "choices.csv") if r["action"] == "undo"]) == 2
     tuned = {r["parameter"]: r["value"] for r in rows(session, "tuned.csv")}
     assert list(tuned) == ["v_max", "x", "y", "z", "f_min"]
     assert len(rows(session, "evaluation.csv")) == 5

@@ -16,7 +16,7 @@ SCRIPT = """
 import os, sys
 from pathlib import Path
 from rich.console import Console
-from opto_cli.robot import bullet
+from opto_cli.robot.sim import bullet
 console = Console()
 log = Path(sys.argv[1])
 with bullet.c_output_to(log):
