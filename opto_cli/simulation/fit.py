@@ -115,8 +115,6 @@ FIT_PARTS: tuple[FitPart, ...] = (
     FitPart("p_centre", "participant.ideal.y.p_centre", 0.5, 1.0, 3),
 )
 PARTS = {p.name: p for p in FIT_PARTS}
-PAPER_PARAMETERS = PARAMETERS
-"""The paper's five parameters, which the fit's targets name (the protocol must tune them all)."""
 
 
 def current(pop: Population) -> dict[str, float]:
@@ -274,7 +272,7 @@ def fit(
     `parts` limits which parts move (default: all of `FIT_PARTS`); `progress(part, value,
     loss)` sees every candidate tried.
     """
-    missing = [n for n in PAPER_PARAMETERS if n not in protocol.parameters]
+    missing = [n for n in PARAMETERS if n not in protocol.parameters]  # the paper's five
     if missing:
         raise OptoError(
             f"the joint fit is against the paper's Results, which need its parameters; "
