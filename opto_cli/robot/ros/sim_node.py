@@ -21,6 +21,10 @@ ESTOP_SERVICE = "/opto_sim/estop"  # std_srvs/Trigger: assert the e-stop
 RELEASE_ESTOP_SERVICE = "/opto_sim/release_estop"  # std_srvs/Trigger: release it
 STREAM_QUEUE = 5000  # messages a slow listener may fall behind before any is dropped: a loaded
 # machine delays the bridge, and a dropped force or joint sample would be a measurement lost
+SYNCHRONOUS = None  # rospy's queue_size for the 120 Hz streams: each message is written in the
+# physics loop, so a slow listener slows the simulated clock (as a busy machine does) instead of
+# losing samples, and no hand-off thread per connection costs half the node's CPU (0.22 -> 0.11
+# CPU s per simulated second, bridge connected)
 
 
 class SimNode:
@@ -130,10 +134,10 @@ class SimNode:
         self.sim.outputs = self  # what it publishes skips what is not advertised yet
         arm = self.sim.arm
         pubs = self._publishers
-        pubs["clock"] = rospy.Publisher("/clock", Clock, queue_size=STREAM_QUEUE)
-        pubs["joints"] = rospy.Publisher(arm.joint_states, JointState, queue_size=STREAM_QUEUE)
+        pubs["clock"] = rospy.Publisher("/clock", Clock, queue_size=SYNCHRONOUS)
+        pubs["joints"] = rospy.Publisher(arm.joint_states, JointState, queue_size=SYNCHRONOUS)
         force_type = EndpointState if arm.force.type.startswith("intera") else WrenchStamped
-        pubs["force"] = rospy.Publisher(arm.force.topic, force_type, queue_size=STREAM_QUEUE)
+        pubs["force"] = rospy.Publisher(arm.force.topic, force_type, queue_size=SYNCHRONOUS)
         pubs["activity"] = rospy.Publisher(PERSON_ACTIVITY_TOPIC, String, queue_size=STREAM_QUEUE)
         if arm.robot_state is not None:
             if arm.robot_state.type == "std_msgs/Bool":
