@@ -52,11 +52,14 @@ class RejectedReplyError(RobotConnectionError):
     above the cap, a reach far off the target, a reply of another type, id or key).
 
     The handover may have moved the arm: the session records it as a failed handover
-    (`rejected`, the reason in events.csv) and pauses."""
+    (`rejected`, the reason in events.csv) and pauses. `stop` is the safety stop the refused
+    result stated (`wire.stop_code`: an e-stop with an impossible duration is still an e-stop),
+    None when it stated none: with one, the pause is a safety stop's."""
 
-    def __init__(self, message: str, field: str) -> None:
+    def __init__(self, message: str, field: str, stop: str | None = None) -> None:
         super().__init__(message, hint="Check the robot and its server, then --resume.")
         self.field = field
+        self.stop = stop
 
 
 class ClosesOnExit:

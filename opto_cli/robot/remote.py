@@ -17,13 +17,14 @@ import contextlib
 import math
 import socket
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 from urllib.parse import parse_qs, urlsplit
 
 from opto_cli.errors import OptoError
 from opto_cli.limits import cut
-from opto_cli.robot import RejectedReplyError, Robot, RobotConnectionError
+from opto_cli.robot import RejectedReplyError, Robot, RobotConnectionError, stopped_result
+from opto_cli.robot.control import SafetyStop
 from opto_cli.robot.types import HandoverParams, HandoverRequest, HandoverResult, PersonTiming
 from opto_cli.robot.wire import (
     CAPABILITIES,
@@ -44,6 +45,7 @@ from opto_cli.robot.wire import (
     person_to_wire,
     result_from_wire,
     result_to_wire,
+    stop_code,
 )
 
 __all__ = [
@@ -418,6 +420,13 @@ class RemoteRobot(Robot):
             self.close()
             raise
         if reply.get("type") == "error" and reply.get("id") == rid:
+            error = reply.get("error")
+            if error == "robot_error" or error not in ERROR_CODES:
+                # the robot's own trouble (or words the client does not know): it may have
+                # moved and stopped anywhere, so a safety stop, never a request to send again
+                stop = SafetyStop("controller_fault", f"the server's error {error_text(reply)}")
+                stopped = stopped_result(request.params, stop)
+                return stopped if self.version >= 2 else replace(stopped, failure="fault")
             raise RobotConnectionError(
                 f"the robot server at {self.address.url} answered the handover request with "
                 f"an error: {error_text(reply)}"
@@ -426,9 +435,13 @@ class RemoteRobot(Robot):
             return self._checked(request, reply, rid, key)
         except RejectedResultError as exc:
             self.close()
+            said = reply.get("result")
             raise RejectedReplyError(
                 f"the robot server at {self.address.url} sent a result opto cannot accept: {exc}",
                 exc.field,
+                stop_code(said.get("outcome"), said.get("detail"))
+                if isinstance(said, dict)
+                else None,
             ) from None
 
     def _checked(
@@ -458,6 +471,9 @@ class RemoteRobot(Robot):
             timeline="timeline" in self.capabilities,
             measured="measured" in self.capabilities,
         )
+        code = stop_code(result.failure or "success", result.detail)
+        if code is not None and code != result.failure:  # a stop reported as recoverable
+            return replace(result, failure=code)
         return result
 
     def _cancel(self, conn: Connection, key: str) -> None:

@@ -24,6 +24,7 @@ from opto_cli.vocab import (
     ROBOT_ACTIVITIES,
     SAFETY_STOPS,
     STOP_CODES,
+    Failure,
 )
 
 PROTOCOL_VERSIONS = (1, 2)
@@ -41,6 +42,43 @@ OUTCOMES_V2 = ("success", *RECOVERABLE_FAILURES, *STOP_CODES, "cancelled", "unkn
 stop (not safe to go on: the session pauses and the experimenter confirms before resuming);
 `cancelled` (the client cancelled it, or the connection dropped); `unknown` (a repeated key
 whose result the server does not know: the arm may have moved)."""
+
+KNOWN_OUTCOMES = ("success", *OUTCOMES_V1, *OUTCOMES_V2)
+
+STOP_WORDS: tuple[tuple[str, Failure], ...] = (
+    ("protective", "protective_stop"),
+    ("collision", "protective_stop"),
+    ("safety stop", "protective_stop"),
+    ("emergency", "estop"),
+    ("e-stop", "estop"),
+    ("estop", "estop"),
+    ("fault", "controller_fault"),
+)
+"""Words in a recoverable failure's detail that say it was no such thing (a driver that reports
+its protective stop as `no_trajectory`), and the safety stop each names."""
+
+
+_STOPS: dict[object, Failure] = {code: code for code in SAFETY_STOPS}
+
+
+def stop_code(outcome: object, detail: object = "") -> Failure | None:
+    """The safety stop a handover's stated outcome amounts to, or None when it is recoverable,
+    a success, `cancelled` or `unknown` (which pause without one).
+
+    A stop code is itself; a recoverable failure whose detail speaks of a stop or a fault is that
+    stop (`STOP_WORDS`); an outcome the client does not know is `controller_fault`: what cannot
+    be classified as recoverable is never taken for it."""
+    if outcome in _STOPS:
+        return _STOPS[outcome]
+    if outcome not in KNOWN_OUTCOMES:
+        return "controller_fault"
+    if outcome in RECOVERABLE_FAILURES and isinstance(detail, str):
+        said = detail.lower()
+        for word, code in STOP_WORDS:
+            if word in said:
+                return code
+    return None
+
 
 ERROR_CODES = (
     "bad_json",

@@ -14,7 +14,7 @@ from opto_cli.session.display import Display
 from opto_cli.session.failures import log_failure
 from opto_cli.session.log import SessionLog
 from opto_cli.session.plan import Design, RunHandover
-from opto_cli.session.safety import check_robot, rejected_result
+from opto_cli.session.safety import NOT_STOPS, check_robot, rejected_result, safety_stop
 from opto_cli.simulation.participant import SimulatedParticipant
 from opto_cli.vocab import ACTIVITIES, HANDOVERS, PARAMETERS
 
@@ -69,9 +69,17 @@ class Handover:
         except RejectedReplyError as exc:  # it may have moved: recorded, never a success
             rejected = exc
             result = rejected_result(request)
-        if clock.simulated and rejected is None:
-            result = self.person.outcome(result, key)  # the participant's fumbles, the faults
         number = len(log.records.handovers) + 1
+        stop = safety_stop(number, result, rejected)
+        if (
+            clock.simulated
+            and rejected is None
+            and stop is None
+            and result.failure not in NOT_STOPS
+        ):
+            result = self.person.outcome(result, key)  # the participant's fumbles, the faults
+        if stop is not None:  # first: a kill before the row leaves the stop, never the reverse
+            log.writer.update(robot_stop=stop)
         log.writer.append_many(
             ACTIVITIES,
             [
@@ -96,10 +104,10 @@ class Handover:
             why = "" if step.blind else f" ({result.failure})"  # blind: the summary says
             self.display.note(f"The handover failed{why}: the pair is shown again.")
         check_robot(
-            log.writer,
             number,
             result,
             rejected,
+            stop,
             log.records.handovers[self.done_at_start :],
             0 if clock.simulated else int(self.protocol.robot.pause_after_failures),
         )

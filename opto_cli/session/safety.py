@@ -14,7 +14,7 @@ from opto_cli.robot.types import HandoverRequest, HandoverResult
 from opto_cli.rows import Handover
 from opto_cli.session import storage
 from opto_cli.session.start import unfinished
-from opto_cli.vocab import RECOVERABLE_FAILURES, SAFETY_STOPS
+from opto_cli.vocab import RECOVERABLE_FAILURES
 
 
 class RobotPauseError(Exception):
@@ -88,31 +88,46 @@ def check_same_robot(participant_dir: Path, kind: str, robot: Robot) -> None:
     )
 
 
+def safety_stop(
+    number: int, result: HandoverResult, rejected: RejectedReplyError | None
+) -> dict[str, Any] | None:
+    """session.json's `robot_stop` for handover `number`, when it ended in a safety stop: a
+    stop code, a rejected result that stated one, or a failure the session cannot classify as
+    recoverable, `cancelled` or `unknown`; None otherwise."""
+    if rejected is not None:
+        code, detail = rejected.stop, rejected.message
+    elif result.failure in (None, *RECOVERABLE_FAILURES, *NOT_STOPS):
+        code, detail = None, ""
+    else:
+        code, detail = result.failure, result.detail
+    if code is None:
+        return None
+    return {"code": code, "detail": detail, "handover": number, "at": storage.now()}
+
+
+NOT_STOPS = ("cancelled", "unknown", "rejected")
+"""Failures that pause a session without a safety stop (the robot stopped it on request, or
+cannot say how it ended; a refused result that stated no stop)."""
+
+
 def check_robot(
-    writer: storage.SessionWriter,
     number: int,
     result: HandoverResult,
     rejected: RejectedReplyError | None,
+    stop: Mapping[str, Any] | None,
     this_run: Sequence[Handover],
     pause_after_failures: int,
 ) -> None:
     """RobotPauseError after a failed handover that says the robot is not fit to go on: a
-    safety stop (recorded in session.json `robot_stop`), a rejected result, a stopped or
-    unknown handover, or `pause_after_failures` recoverable failures in a row among this run's
-    handovers (`this_run`; 0: never)."""
-    if rejected is not None:
-        raise RobotPauseError(f"the robot's result was rejected: {rejected.message}")
-    if result.failure in SAFETY_STOPS:
-        stop = {
-            "code": result.failure,
-            "detail": result.detail,
-            "handover": number,
-            "at": storage.now(),
-        }
-        writer.update(robot_stop=stop)
+    safety stop (`stop`, already in session.json `robot_stop`), a rejected result, a stopped
+    or unknown handover, or `pause_after_failures` recoverable failures in a row among this
+    run's handovers (`this_run`; 0: never)."""
+    if stop is not None:
         raise RobotPauseError(
             f"safety stop: {stop_text(stop)}; confirm the robot is clear before --resume"
         )
+    if rejected is not None:
+        raise RobotPauseError(f"the robot's result was rejected: {rejected.message}")
     if result.failure not in RECOVERABLE_FAILURES:  # cancelled, unknown
         detail = f" ({result.detail})" if result.detail else ""
         raise RobotPauseError(

@@ -42,7 +42,16 @@ FAULTS: dict[str, str] = {
     "other_key": "echoes another handover's key (protocol 2)",
     "drip": "sends its reply a byte every 0.2 s",
     "twice": "ignores the key record: a repeated key runs the handover again (protocol 2)",
+    "estop_error": "every handover after the first `after` answers the error robot_error",
+    "estop_stopped": "every handover after the first `after` answers estop (protocol 1: fault) "
+    "where the arm stopped, 0.2 m short, with duration -1",
+    "protective_no_trajectory": "every handover after the first `after` answers no_trajectory "
+    "with the detail 'protective stop'",
+    "halted": "every handover after the first `after` answers an outcome no protocol has, halted",
 }
+STOPS = ("estop", "estop_error", "estop_stopped", "protective_no_trajectory", "halted")
+"""The faults that are a safety stop, however the server words it: a session must pause on
+each and resume only once the experimenter confirms the robot is clear."""
 SESSION_FAULTS = tuple(f for f in FAULTS if f != "twice")
 """The faults a session can see for itself (`twice` shows only when a key is sent again:
 `opto robot check` sends one)."""
@@ -127,11 +136,18 @@ class FaultyServer(RobotServer):
 
     def reply_to(self, message: dict[str, Any], conn: Any = None) -> dict[str, Any]:
         stopped = False
-        if message.get("type") == "handover" and self.fault == "estop":
+        if message.get("type") == "handover" and self.fault in STOPS:
             with self._count_lock:
                 self.handovers += 1
                 stopped = self.handovers > self.after
         reply = super().reply_to(message, conn)
+        if stopped and self.fault == "estop_error":
+            return {
+                "id": reply.get("id"),
+                "type": "error",
+                "error": "robot_error",
+                "message": "emergency stop button pressed",
+            }
         if reply.get("type") == "result":
             self._tamper(reply, message, conn, stopped)
         return reply
@@ -142,13 +158,27 @@ class FaultyServer(RobotServer):
         result = reply["result"]
         params = message.get("params") or {}
         f = self.fault
-        if f == "estop" and stopped:
-            v2 = (getattr(conn, "version", None) or 1) >= 2
+        v2 = (getattr(conn, "version", None) or 1) >= 2
+        if f in ("estop", "estop_stopped") and stopped:
             result.update(
                 outcome="estop" if v2 else "fault",
                 detail="emergency stop button pressed",
                 timeline=[],
             )
+            if f == "estop_stopped":
+                result.update(reached=[result["target"][0] - 0.2, *result["target"][1:]])
+                result.update(duration=-1)
+        elif f == "protective_no_trajectory" and stopped:
+            result.update(
+                outcome="no_trajectory",
+                detail="protective stop",
+                reached=result["target"],
+                peak_speed=0.0,
+                release_force=0.0,
+                timeline=[],
+            )
+        elif f == "halted" and stopped:
+            result.update(outcome="halted", detail="the arm halted", timeline=[])
         elif f == "fast" and params.get("v_max") != self.practice.v_max:
             result["peak_speed"] = 100.0
         elif f == "negative_force" and params.get("f_min") != self.practice.f_min:

@@ -170,6 +170,10 @@ FAULT_CHECKS = {  # the checks that must name each fault (others may fail too)
     "other_key": {"corners", "results"},
     "drip": {"corners", "deadline"},
     "twice": {"repeat"},
+    "estop_error": {"corners", "grid", "measured"},
+    "estop_stopped": {"corners", "grid", "measured", "results"},
+    "protective_no_trajectory": {"corners", "grid", "measured"},
+    "halted": {"corners", "grid", "measured", "results"},
 }
 
 

@@ -24,7 +24,7 @@ from opto_cli.robot.types import HandoverRequest, HandoverResult
 from opto_cli.session import Outcome, run_session
 from opto_cli.session.answers import SimulatedAnswers
 from opto_cli.simulation import participant
-from opto_cli.testing.broken_servers import SESSION_FAULTS, FaultyServer, Practice
+from opto_cli.testing.broken_servers import SESSION_FAULTS, STOPS, FaultyServer, Practice
 from opto_cli.testing.fakes import FakeRobot
 from opto_cli.vocab import ACTIVITIES, CHOICES, EVALUATION, EVENTS_TABLE, HANDOVERS, TUNED
 from tests.robot.test_remote import short_protocol_text, table
@@ -96,7 +96,7 @@ def test_a_fault_pauses_the_session_and_is_never_a_success(
         return
     assert outcome.status == "paused", (fault, outcome.message)
     rows = table(tmp_path / "P1" / "S1", HANDOVERS)
-    good = {"estop": 2, "reset": 2}.get(fault, 0)  # handovers before the fault shows
+    good = 2 if fault in (*STOPS, "reset") else 0  # handovers before the fault shows
     assert [r["success"] for r in rows[:good]] == ["true"] * good
     assert all(r["success"] == "false" for r in rows[good:]), fault
     assert len(rows) <= good + 1  # paused at once
@@ -105,6 +105,9 @@ def test_a_fault_pauses_the_session_and_is_never_a_success(
     if fault == "estop":
         assert rows[-1]["failure"] == ("estop" if version == 2 else "fault")
         assert pause["detail"].startswith("safety stop:")
+    elif fault in STOPS:
+        assert rows[-1]["failure"] == STOP_ROWS[fault][version - 1], rows[-1]
+        assert pause["detail"].startswith(f"safety stop: {STOP_CODES[fault][version - 1]} "), pause
     elif fault in ("reset", "drip"):
         assert len(rows) == good  # nothing of the handover in flight
         assert pause["detail"].startswith("the robot connection was lost:")
@@ -112,6 +115,49 @@ def test_a_fault_pauses_the_session_and_is_never_a_success(
         assert rows[-1]["failure"] == "rejected"
         assert rows[-1]["peak_speed"] == "" and rows[-1]["reached_x"] == ""
         assert pause["detail"].startswith("the robot's result was rejected:")
+
+
+STOP_ROWS = {  # each stop's handovers.csv failure, protocol 1 and 2
+    "estop": ("fault", "estop"),
+    "estop_error": ("fault", "controller_fault"),
+    "estop_stopped": ("rejected", "rejected"),  # a result that cannot be true: not kept
+    "protective_no_trajectory": ("protective_stop", "protective_stop"),
+    "halted": ("rejected", "rejected"),
+}
+STOP_CODES = {  # each stop's session.json robot_stop code, protocol 1 and 2
+    **{fault: rows for fault, rows in STOP_ROWS.items() if "rejected" not in rows},
+    "estop_stopped": ("fault", "estop"),
+    "halted": ("controller_fault", "controller_fault"),
+}
+
+
+@pytest.mark.parametrize("version", [2, 1])
+@pytest.mark.parametrize("fault", STOPS)
+def test_every_shape_of_safety_stop_waits_for_the_experimenter(
+    fault: str, version: int, short: Protocol, faulty: Any, tmp_path: Path
+) -> None:
+    srv = faulty(fault, versions=(version,), after=2)
+    paused = session(short, tmp_path, srv.url)
+    assert paused.status == "paused", paused.message
+    folder = tmp_path / "P1" / "S1"
+    meta = json.loads((folder / "session.json").read_text())
+    assert meta["robot_stop"]["code"] == STOP_CODES[fault][version - 1]
+    assert meta["robot_stop"]["handover"] == 3
+    with RobotServer(FakeRobot(), versions=(version,)) as good:  # type: ignore[arg-type]
+        serve_in_thread(good)
+        with pytest.raises(OptoError, match="confirm that the robot is clear"):
+            session(short, tmp_path, good.url, resume=True)
+        refused = run_cli(short, tmp_path, good.url, "--resume")
+        assert refused.exit_code == 2 and "--robot-clear" in refused.output, refused.output
+        resumed = session(short, tmp_path, good.url, resume=True, robot_clear=True)
+        good.shutdown()
+    assert resumed.status == "complete", resumed.message
+    rows = table(folder, HANDOVERS)
+    assert [r["failure"] for r in rows[:3]] == ["", "", STOP_ROWS[fault][version - 1]]
+    assert all(r["success"] == "true" for r in rows[3:])
+    events = [e["event"] for e in table(folder, EVENTS_TABLE)]
+    assert events.index("pause") < events.index("resume") < events.index("robot_clear")
+    assert json.loads((folder / "session.json").read_text()).get("robot_stop") is None
 
 
 class Arm:

@@ -19,11 +19,14 @@ the force and joint messages at the tare. The person's activities come from what
 them on `/opto_sim/person_activity` (ros-sim does; a motion-capture node could); without one
 the timeline has the robot's activities only.
 
-The robot's own trouble is an exception, which the server answers `robot_error` and the session
-pauses on (nothing of the handover in flight is recorded; `--resume` runs it again): an e-stop,
-error or disabled arm on the robot-state topic (`SafetyStopError`; the trajectory in flight is
-cancelled), a driver that stopped publishing (`DriverLostError`), an aborted trajectory, a
-gripper that closed on nothing.
+The robot's own trouble is an exception, which the server answers as a safety stop (the session
+records the handover, pauses, and resumes only when the experimenter confirms the robot is clear):
+an e-stop, error or disabled arm on the robot-state topic (`SafetyStopError`; the trajectory in
+flight is cancelled), a trajectory goal the driver aborts (`protective_stop`), a driver that
+stopped publishing (`DriverLostError`), a gripper that closed on nothing (`controller_fault`).
+A handover a stop cut short may leave the gripper closed on the object: the next one first puts
+it back at the pick-up place and opens the gripper (a bridge started afresh takes the gripper
+for open).
 
 Here the plan and the handover's sequence; what the bridge hears of the arm is `feeds.py`, the
 goals it sends and the waits around them `goals.py`, what it measures `measure.py`.
@@ -190,6 +193,11 @@ class RosArm(ClosesOnExit):
         retract = self._timed(back, cfg.move_speed)
         feeds.publish_person(person, seed)
         self._home()
+        if goals.holding:  # a stop cut the last handover short: put the object back first
+            self._progress("move")
+            goals.execute(self.descend, "putting the object back", "put_back")
+            goals.gripper(close=False)
+            goals.execute(self.lift, "the lift after putting the object back", "lift")
         feeds.clear_activities()
 
         # pick, move, reach

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from opto_cli.robot.control import HandoverControl, SafetyStopError
+from opto_cli.robot.control import HandoverControl, SafetyStop, SafetyStopError
 from opto_cli.robot.ros import node
 from opto_cli.robot.ros.arm import Arm
 from opto_cli.robot.ros.feeds import Feeds
@@ -63,6 +63,8 @@ class Goals:
         self.key = ""  # the handover's key, while one runs
         self._sent = 0
         self._used: set[str] = set()
+        self.holding = False
+        """The gripper was told to close and has not opened since (it may hold the object)."""
         self.client = actionlib.SimpleActionClient(
             arm.trajectory_action, FollowJointTrajectoryAction
         )
@@ -183,10 +185,13 @@ class Goals:
             result = self.client.get_result()  # a FollowJointTrajectoryResult, or None
             said = "" if result is None else result.error_string
             detail = said or self.client.get_goal_status_text()
-            raise RuntimeError(
+            why = (
                 f"the trajectory action {self.arm.trajectory_action} did not finish {what} "
                 f"(status {actionlib.GoalStatus.to_string(state)}: {detail})"
             )
+            if state == actionlib.GoalStatus.ABORTED:  # the driver stopped the arm itself
+                raise SafetyStopError(SafetyStop("protective_stop", why))
+            raise RuntimeError(why)
         start = starts[0] if starts else self.feeds.now() - duration
         end = start + duration
         self.wait_robot_time(end, f"the end of {what}")
@@ -224,6 +229,13 @@ class Goals:
         target = g.closed if close else g.open
         asked = self.feeds.now()
         what = "the gripper to close" if close else "the gripper to open"
+        self.holding = self.holding or close
+        there = self._gripper(close, target, asked, what)
+        self.holding = close
+        return there
+
+    def _gripper(self, close: bool, target: float, asked: float, what: str) -> float:
+        g = self.arm.gripper
         if g.interface == "gripper_action":
             from control_msgs.msg import GripperCommandGoal
 
