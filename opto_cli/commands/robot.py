@@ -57,9 +57,18 @@ def serve(
         Path | None,
         typer.Option(
             help="File recording each handover key and its result (appended), so that a "
-            "handover asked again after a restart is answered from it, never run twice."
+            "handover asked again after a restart is answered from it, never run twice "
+            "(default: $XDG_STATE_HOME/opto/robot-journal-PORT.jsonl; none for --port 0)."
         ),
     ] = None,
+    no_journal: Annotated[
+        bool,
+        typer.Option(
+            "--no-journal",
+            help="Keep the record of keys in memory only: hello says it is volatile, and a "
+            "session resumed after a restart never sends the keys it sent before.",
+        ),
+    ] = False,
 ) -> None:
     """Serve the simulated Sawyer over the robot protocol (docs/robot-protocol.md) until Ctrl-C.
 
@@ -84,7 +93,7 @@ def serve(
                     port,
                     name=SIMULATED_SAWYER,
                     workspace=simulated_workspace(),
-                    journal=journal,
+                    journal=_journal(journal, no_journal, port),
                 )
             except OSError as exc:
                 raise fail(f"cannot listen on {host}:{port} ({exc.strerror or exc})") from None
@@ -107,6 +116,17 @@ def serve(
                 console.print("Stopped.")
     finally:
         robot.close()
+
+
+def _journal(journal: Path | None, no_journal: bool, port: int) -> Path | None:
+    """The handover journal a server keeps: the one given, none, or the default."""
+    from opto_cli.robot.server import default_journal
+
+    if journal is not None and no_journal:
+        raise fail("--journal and --no-journal cannot be given together")
+    if no_journal:
+        return None
+    return journal if journal is not None else default_journal(port)
 
 
 def check(
@@ -200,9 +220,18 @@ def ros_bridge(
         Path | None,
         typer.Option(
             help="File recording each handover key and its result (appended), so that a "
-            "handover asked again after the bridge restarts is answered from it, never run twice."
+            "handover asked again after the bridge restarts is answered from it, never run twice "
+            "(default: $XDG_STATE_HOME/opto/robot-journal-PORT.jsonl; none for --port 0)."
         ),
     ] = None,
+    no_journal: Annotated[
+        bool,
+        typer.Option(
+            "--no-journal",
+            help="Keep the record of keys in memory only: hello says it is volatile, and a "
+            "session resumed after a restart never sends the keys it sent before.",
+        ),
+    ] = False,
 ) -> None:
     """Serve a ROS 1 arm over the robot protocol: plans each handover, drives the arm's driver.
 
@@ -231,7 +260,7 @@ def ros_bridge(
                     name=robot.name,
                     workspace=robot.workspace(),
                     adapter=f"opto {__version__} ros-bridge",
-                    journal=journal,
+                    journal=_journal(journal, no_journal, port),
                 )
             except OSError as exc:
                 raise fail(f"cannot listen on {host}:{port} ({exc.strerror or exc})") from None

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 from abc import ABC, abstractmethod
 from collections.abc import Mapping
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Any, Protocol, Self
 
@@ -28,6 +28,7 @@ __all__ = [
     "SIMULATED_SAWYER",
     "Backend",
     "ClosesOnExit",
+    "KeyHolder",
     "RejectedReplyError",
     "Robot",
     "RobotBackend",
@@ -60,6 +61,24 @@ class RejectedReplyError(RobotConnectionError):
         super().__init__(message, hint="Check the robot and its server, then --resume.")
         self.field = field
         self.stop = stop
+
+
+@dataclass(frozen=True)
+class KeyHolder:
+    """Who keeps the record of the handover keys a robot is sent (robot protocol 2's `hello`):
+    `record` `durable` (it survives a restart), `volatile` (it does not), `none` (no keys: a
+    protocol-1 server) or `unknown` (the server does not say); `instance` the server's identity,
+    fresh each time it starts ("" when it does not say)."""
+
+    record: str
+    instance: str = ""
+
+    def shows(self, before: Mapping[str, Any], address: str) -> bool:
+        """Whether a key sent to `before` (session.json `inflight`) is in this record: kept by
+        a durable record at the same address both times, or by the same instance."""
+        if self.instance and self.instance == before.get("instance"):
+            return True
+        return self.record == before.get("record") == "durable" and before.get("address") == address
 
 
 class ClosesOnExit:
@@ -99,6 +118,11 @@ class Robot(ClosesOnExit, ABC):
     def handover_request(self, request: HandoverRequest) -> HandoverResult:
         """Run `request`; a robot that takes the session's key for it (a remote one) sends it."""
         return self.handover(request.params, request.person, request.seed)
+
+    def key_holder(self) -> KeyHolder | None:
+        """Who keeps the record of the keys this robot is sent; None for a robot in this
+        process (the simulated Sawyer, the manual one), which no key reaches."""
+        return None
 
     def provenance(self) -> dict[str, Any]:
         """What session.json `runs` records of the robot for a run (a measuring robot that

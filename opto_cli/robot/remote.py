@@ -23,7 +23,13 @@ from urllib.parse import parse_qs, urlsplit
 
 from opto_cli.errors import OptoError
 from opto_cli.limits import cut
-from opto_cli.robot import RejectedReplyError, Robot, RobotConnectionError, stopped_result
+from opto_cli.robot import (
+    KeyHolder,
+    RejectedReplyError,
+    Robot,
+    RobotConnectionError,
+    stopped_result,
+)
 from opto_cli.robot.control import SafetyStop
 from opto_cli.robot.types import HandoverParams, HandoverRequest, HandoverResult, PersonTiming
 from opto_cli.robot.wire import (
@@ -330,6 +336,14 @@ class RemoteRobot(Robot):
             self.echo = (
                 tuple(e for e in echo if isinstance(e, str)) if isinstance(echo, list) else ()
             )
+            record = reply.get("record")
+            instance = reply.get("instance")
+            self.holder = KeyHolder(
+                (record if record in ("durable", "volatile") else "unknown")
+                if self.version >= 2
+                else "none",
+                _text(instance) if self.version >= 2 else "",
+            )
             space = reply.get("workspace")
             if isinstance(space, dict):
                 self.workspace_reply = space
@@ -366,6 +380,10 @@ class RemoteRobot(Robot):
             "adapter": self.adapter,
             "workspace": space,
         }
+
+    def key_holder(self) -> KeyHolder:
+        """The server's record of keys, as its `hello` said (protocol 1: none)."""
+        return self.holder
 
     def _connection(self) -> Connection:
         if self._conn is None:

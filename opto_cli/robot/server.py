@@ -17,10 +17,12 @@ from __future__ import annotations
 import contextlib
 import hashlib
 import json
+import os
 import socket
 import socketserver
 import threading
 import time
+import uuid
 from collections import OrderedDict
 from collections.abc import Mapping
 from dataclasses import dataclass, field
@@ -137,6 +139,11 @@ class KeyRecord:
             self._write({"key": key, "fingerprint": entry.fingerprint, "result": result})
         entry.done.set()
 
+    @property
+    def durable(self) -> bool:
+        """Whether the record survives a restart (it is kept in a journal file)."""
+        return self._journal is not None
+
     def __len__(self) -> int:
         return len(self._entries)
 
@@ -222,6 +229,9 @@ class RobotServer(socketserver.ThreadingTCPServer):
         self.strict = strict
         self.max_connections = max_connections
         self.record = KeyRecord(record_size, journal)
+        self.instance = uuid.uuid4().hex
+        """This server's identity, fresh each time one starts: with a volatile record, a
+        client that sees another instance knows the keys it sent before are forgotten."""
         self.send_timeout = send_timeout
         self.idle_timeout = idle_timeout
         self.heartbeat = heartbeat
@@ -315,6 +325,8 @@ class RobotServer(socketserver.ThreadingTCPServer):
                 "adapter": self.adapter,
                 "echo": list(PARAMETERS),
                 "workspace": self.workspace_reply,
+                "record": "durable" if self.record.durable else "volatile",
+                "instance": self.instance,
             }
         return reply
 
@@ -533,6 +545,24 @@ class _Handler(socketserver.BaseRequestHandler):
         heart.join()
         conn.running = False  # before the reply: the client may send the next one at once
         conn.send(reply)
+
+
+def default_journal(port: int) -> Path | None:
+    """Where `opto robot serve` and `ros-bridge` keep their record of keys unless told: the
+    user's state folder (`$XDG_STATE_HOME`, else ~/.local/state), `opto/robot-journal-PORT.jsonl`;
+    None for port 0 (a server on a port picked afresh is never reached again after a restart)."""
+    if port == 0:
+        return None
+    state = os.environ.get("XDG_STATE_HOME") or str(Path.home() / ".local" / "state")
+    folder = Path(state) / "opto"
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise OptoError(
+            f"cannot make {folder} for the handover journal ({exc.strerror or exc})",
+            hint="Give one with --journal FILE (or run without one: --no-journal).",
+        ) from None
+    return folder / f"robot-journal-{port}.jsonl"
 
 
 def serve_in_thread(server: RobotServer) -> threading.Thread:

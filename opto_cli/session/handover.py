@@ -7,7 +7,7 @@ import hashlib
 
 from opto_cli.decimals import fmt
 from opto_cli.protocol import Protocol, to_params
-from opto_cli.robot import RejectedReplyError, Robot
+from opto_cli.robot import RejectedReplyError, Robot, unknown_result
 from opto_cli.robot.types import HandoverRequest, HandoverResult
 from opto_cli.session import storage
 from opto_cli.session.display import Display
@@ -63,6 +63,18 @@ class Handover:
             derive_seed(self.design.seed, key),
             f"{session.parent.name}/{session.name}/{key}",  # robot protocol 2: never run twice
         )
+        holder = self.robot.key_holder()
+        if holder is not None:  # before it is sent: a resume then knows what may have moved
+            log.writer.update(
+                inflight={
+                    "key": key,
+                    "robot_key": request.key,
+                    "address": self.robot.spec,
+                    "record": holder.record,
+                    "instance": holder.instance,
+                    "started_at": started_at,
+                }
+            )
         rejected: RejectedReplyError | None = None
         try:
             result: HandoverResult = self.robot.handover_request(request)
@@ -110,6 +122,34 @@ class Handover:
             stop,
             log.records.handovers[self.done_at_start :],
             0 if clock.simulated else int(self.protocol.robot.pause_after_failures),
+        )
+
+    def settle_lost(self, step: RunHandover) -> None:
+        """On a resume: when `step` was in flight as the session stopped (session.json
+        `inflight`, and no row of it) and the robot's server cannot show it has the key's
+        record (a volatile record restarted, protocol 1, a server that does not say), record
+        it as an `unknown` attempt: the plan then runs it again under a new key, and the old
+        key is never sent to a server that would run it a second time."""
+        log = self.log
+        was = log.meta.get("inflight")
+        holder = self.robot.key_holder()
+        if not isinstance(was, dict) or holder is None or was.get("key") != step.key.text():
+            return
+        if holder.shows(was, self.robot.spec):
+            return  # sent again: the record answers it (`repeated`), never a second run
+        detail = (
+            f"in flight when the session stopped; the robot server ({holder.record} record) "
+            "cannot say how it ended, so it is not sent again"
+        )
+        result = unknown_result(to_params(step.values), detail)
+        number = len(log.records.handovers) + 1
+        started_at = str(was.get("started_at") or storage.now())
+        log.write(HANDOVERS, self._row(step, number, result, False, started_at))
+        log.clock.seconds += log.clock.reset  # as after any handover (it took no known time)
+        log_failure(log, log.records.handovers[-1], detail)
+        self.display.note(
+            f"Handover {number} was in flight when the session stopped: recorded as unknown "
+            "(the robot server cannot say how it ended); it runs again as a new attempt."
         )
 
     def _row(

@@ -78,6 +78,10 @@ class Runner:
         endings = self.endings
         try:
             record_run(self.log, self.robot, resumed, self.robot_clear)
+            if resumed:
+                step = next_step(self.protocol, self.log.records, self.design)
+                if isinstance(step, RunHandover):
+                    self.handover.settle_lost(step)
             while True:
                 step = next_step(self.protocol, self.log.records, self.design)
                 if phase_of(step) != phase:

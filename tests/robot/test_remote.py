@@ -18,10 +18,11 @@ from opto_cli.cli import app
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol, load_protocol
 from opto_cli.robot import SIMULATED_SAWYER, Robot, RobotConnectionError
+from opto_cli.robot.control import HandoverControl
 from opto_cli.robot.remote import RemoteRobot, parse_address
 from opto_cli.robot.server import RobotServer, serve_in_thread, simulated_workspace
 from opto_cli.robot.sim import SimRobot
-from opto_cli.robot.types import HandoverParams, HandoverResult, PersonTiming
+from opto_cli.robot.types import HandoverParams, HandoverRequest, HandoverResult, PersonTiming
 from opto_cli.session import Outcome, run_session
 from opto_cli.session.answers import SimulatedAnswers
 from opto_cli.simulation import participant
@@ -171,12 +172,85 @@ def test_a_server_killed_mid_handover_pauses_and_resume_finishes(
         simulated(short, data, robot_factory=remote, resume=True)  # the robot is still down
     assert json.loads((session / "session.json").read_text())["status"] == "paused"
 
-    with RobotServer(robot, "127.0.0.1", port, name=SIMULATED_SAWYER) as back:  # restarted
-        serve_in_thread(back)
+    keys: list[str] = []
+    with RobotServer(Keys(robot, keys), "127.0.0.1", port, name=SIMULATED_SAWYER) as back:
+        serve_in_thread(back)  # restarted without its record: the fourth key is forgotten
         resumed = simulated(short, data, robot_factory=remote, resume=True)
         back.shutdown()
     assert resumed.status == "complete"
-    same_data(tmp_path / "reference" / "P1" / "S1", session)
+    rows = table(session, HANDOVERS)
+    reference = table(tmp_path / "reference" / "P1" / "S1", HANDOVERS)
+    assert rows[:3] == reference[:3]
+    lost = rows[3]  # recorded as an attempt whose end is unknown, and never sent again
+    assert (lost["failure"], lost["attempt"], lost["peak_speed"]) == ("unknown", "1", "")
+    old_key = "P1/S1/" + "/".join(
+        lost[c] for c in ("phase", "parameter", "comparison", "trial", "slot", "attempt")
+    )
+    assert old_key not in keys and len(keys) == len(set(keys)) == len(rows) - 4
+    again = rows[4]  # the same handover under a new attempt key
+    assert (again["comparison"], again["slot"], again["attempt"]) == (lost["comparison"], "1", "2")
+    failed = [e for e in table(session, EVENTS_TABLE) if e["event"] == "failed"]
+    assert failed[-1]["detail"].startswith("handover 4: unknown (in flight when the session")
+
+
+class Keys:
+    """A backend that runs `robot` and notes each key it is sent."""
+
+    def __init__(self, robot: Robot, keys: list[str]) -> None:
+        self.robot, self.keys = robot, keys
+
+    def run(self, request: HandoverRequest, control: HandoverControl) -> HandoverResult:
+        self.keys.append(request.key)
+        return self.robot.handover(request.params, request.person, request.seed)
+
+    def safety(self) -> None:
+        return None
+
+
+def test_a_durable_record_answers_the_key_in_flight_after_a_restart_never_runs_it_again(
+    short: Protocol, tmp_path: Path
+) -> None:
+    fake = FakeRobot()
+    journal = tmp_path / "journal.jsonl"
+    keys: list[str] = []
+
+    class Dies(RobotServer):
+        """Runs handover 3 and records it, then dies before its reply goes out."""
+
+        def reply_to(self, message: dict[str, Any], conn: Any = None) -> dict[str, Any]:
+            reply = super().reply_to(message, conn)
+            if reply.get("type") == "result" and len(keys) == 3:
+                self.drop_connections()
+            return reply
+
+    dying = Dies(Keys(fake, keys), journal=journal)
+    serve_in_thread(dying)
+    port = dying.server_address[1]
+    address = parse_address(dying.url)
+    remote = lambda config, gui=False: RemoteRobot(address)
+    paused = simulated(short, tmp_path / "data", robot_factory=remote)
+    dying.shutdown()
+    dying.server_close()
+    assert paused.status == "paused" and "connection was lost" in paused.message
+    session = tmp_path / "data" / "P1" / "S1"
+    assert len(table(session, HANDOVERS)) == 2
+    with RobotServer(Keys(fake, keys), "127.0.0.1", port, journal=journal) as back:
+        serve_in_thread(back)
+        with RemoteRobot(address) as said:
+            assert said.key_holder().record == "durable"
+        resumed = simulated(short, tmp_path / "data", robot_factory=remote, resume=True)
+        back.shutdown()
+    assert resumed.status == "complete", resumed.message
+    assert len(keys) == len(set(keys)) == len(table(session, HANDOVERS))  # the third ran once
+    with RobotServer(FakeRobot()) as clean:  # type: ignore[arg-type]
+        serve_in_thread(clean)
+        simulated(
+            short,
+            tmp_path / "clean",
+            robot_factory=lambda c, gui=False: RemoteRobot(parse_address(clean.url)),
+        )
+        clean.shutdown()
+    assert table(session, HANDOVERS) == table(tmp_path / "clean" / "P1" / "S1", HANDOVERS)
 
 
 class Hang(Robot):
@@ -338,8 +412,6 @@ def test_a_reply_that_trickles_in_is_held_to_the_deadline_in_all() -> None:
 def test_the_session_sends_each_handover_its_own_stable_key(
     short: Protocol, tmp_path: Path
 ) -> None:
-    from opto_cli.robot.control import HandoverControl
-    from opto_cli.robot.types import HandoverRequest
 
     keys: list[str] = []
     fake = FakeRobot()

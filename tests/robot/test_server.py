@@ -127,7 +127,7 @@ def handover(rid: int, key: str, **params: float) -> dict[str, Any]:
     return {"id": rid, "type": "handover", "key": key, "params": PARAMS | params, "seed": 7}
 
 
-def test_hello_negotiates_version_2_and_states_the_robot(serve: Any) -> None:
+def test_hello_negotiates_version_2_and_states_the_robot(serve: Any, tmp_path: Path) -> None:
     srv = serve(firmware="fw 3.1")
     line = Line(srv.url)
     reply = hello(line)
@@ -136,6 +136,11 @@ def test_hello_negotiates_version_2_and_states_the_robot(serve: Any) -> None:
     assert set(reply["capabilities"]) == {"timeline", "measured", "progress"}
     assert reply["echo"] == list(PARAMETERS)
     assert reply["workspace"]["ranges"]["v_max"][1] > 0
+    assert reply["record"] == "volatile" and len(reply["instance"]) == 32
+    again = serve()
+    assert hello(Line(again.url))["instance"] != reply["instance"]  # fresh per server start
+    durable = serve(journal=tmp_path / "journal.jsonl")
+    assert hello(Line(durable.url))["record"] == "durable"
     assert hello(line, 1)["protocol"] == 1  # the same connection may say hello again
     refused = hello(line, 3)
     assert refused["error"] == "unsupported_version" and refused["supported"] == [1, 2]
