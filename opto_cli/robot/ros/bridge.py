@@ -24,9 +24,6 @@ records the handover, pauses, and resumes only when the experimenter confirms th
 an e-stop, error or disabled arm on the robot-state topic (`SafetyStopError`; the trajectory in
 flight is cancelled), a trajectory goal the driver aborts (`protective_stop`), a driver that
 stopped publishing (`DriverLostError`), a gripper that closed on nothing (`controller_fault`).
-A handover a stop cut short may leave the gripper closed on the object: the next one first puts
-it back at the pick-up place and opens the gripper (a bridge started afresh takes the gripper
-for open).
 
 Here the plan and the handover's sequence; what the bridge hears of the arm is `feeds.py`, the
 goals it sends and the waits around them `goals.py`, what it measures `measure.py`.
@@ -193,11 +190,6 @@ class RosArm(ClosesOnExit):
         retract = self._timed(back, cfg.move_speed)
         feeds.publish_person(person, seed)
         self._home()
-        if goals.holding:  # a stop cut the last handover short: put the object back first
-            self._progress("move")
-            goals.execute(self.descend, "putting the object back", "put_back")
-            goals.gripper(close=False)
-            goals.execute(self.lift, "the lift after putting the object back", "lift")
         feeds.clear_activities()
 
         # pick, move, reach

@@ -63,8 +63,6 @@ class Goals:
         self.key = ""  # the handover's key, while one runs
         self._sent = 0
         self._used: set[str] = set()
-        self.holding = False
-        """The gripper was told to close and has not opened since (it may hold the object)."""
         self.client = actionlib.SimpleActionClient(
             arm.trajectory_action, FollowJointTrajectoryAction
         )
@@ -229,13 +227,6 @@ class Goals:
         target = g.closed if close else g.open
         asked = self.feeds.now()
         what = "the gripper to close" if close else "the gripper to open"
-        self.holding = self.holding or close
-        there = self._gripper(close, target, asked, what)
-        self.holding = close
-        return there
-
-    def _gripper(self, close: bool, target: float, asked: float, what: str) -> float:
-        g = self.arm.gripper
         if g.interface == "gripper_action":
             from control_msgs.msg import GripperCommandGoal
 
