@@ -7,14 +7,14 @@ import hashlib
 
 from opto_cli.decimals import fmt
 from opto_cli.protocol import Protocol, to_params
-from opto_cli.robot import RejectedReplyError, Robot
+from opto_cli.robot import RejectedReplyError, Robot, unknown_result
 from opto_cli.robot.types import HandoverRequest, HandoverResult
 from opto_cli.session import storage
 from opto_cli.session.display import Display
 from opto_cli.session.failures import log_failure
 from opto_cli.session.log import SessionLog
 from opto_cli.session.plan import Design, RunHandover
-from opto_cli.session.safety import check_robot, rejected_result
+from opto_cli.session.safety import NOT_STOPS, check_robot, rejected_result, safety_stop
 from opto_cli.simulation.participant import SimulatedParticipant
 from opto_cli.vocab import ACTIVITIES, HANDOVERS, PARAMETERS
 
@@ -63,15 +63,35 @@ class Handover:
             derive_seed(self.design.seed, key),
             f"{session.parent.name}/{session.name}/{key}",  # robot protocol 2: never run twice
         )
+        holder = self.robot.key_holder()
+        if holder is not None:  # before it is sent: a resume then knows what may have moved
+            log.writer.update(
+                inflight={
+                    "key": key,
+                    "robot_key": request.key,
+                    "address": self.robot.spec,
+                    "record": holder.record,
+                    "instance": holder.instance,
+                    "started_at": started_at,
+                }
+            )
         rejected: RejectedReplyError | None = None
         try:
             result: HandoverResult = self.robot.handover_request(request)
         except RejectedReplyError as exc:  # it may have moved: recorded, never a success
             rejected = exc
             result = rejected_result(request)
-        if clock.simulated and rejected is None:
-            result = self.person.outcome(result, key)  # the participant's fumbles, the faults
         number = len(log.records.handovers) + 1
+        stop = safety_stop(number, result, rejected)
+        if (
+            clock.simulated
+            and rejected is None
+            and stop is None
+            and result.failure not in NOT_STOPS
+        ):
+            result = self.person.outcome(result, key)  # the participant's fumbles, the faults
+        if stop is not None:  # first: a kill before the row leaves the stop, never the reverse
+            log.writer.update(robot_stop=stop)
         log.writer.append_many(
             ACTIVITIES,
             [
@@ -96,12 +116,40 @@ class Handover:
             why = "" if step.blind else f" ({result.failure})"  # blind: the summary says
             self.display.note(f"The handover failed{why}: the pair is shown again.")
         check_robot(
-            log.writer,
             number,
             result,
             rejected,
+            stop,
             log.records.handovers[self.done_at_start :],
             0 if clock.simulated else int(self.protocol.robot.pause_after_failures),
+        )
+
+    def settle_lost(self, step: RunHandover) -> None:
+        """On a resume: when `step` was in flight as the session stopped (session.json
+        `inflight`, and no row of it) and the robot's server cannot show it has the key's
+        record (a volatile record restarted, protocol 1, a server that does not say), record
+        it as an `unknown` attempt: the plan then runs it again under a new key, and the old
+        key is never sent to a server that would run it a second time."""
+        log = self.log
+        was = log.meta.get("inflight")
+        holder = self.robot.key_holder()
+        if not isinstance(was, dict) or holder is None or was.get("key") != step.key.text():
+            return
+        if holder.shows(was, self.robot.spec):
+            return  # sent again: the record answers it (`repeated`), never a second run
+        detail = (
+            f"in flight when the session stopped; the robot server ({holder.record} record) "
+            "cannot say how it ended, so it is not sent again"
+        )
+        result = unknown_result(to_params(step.values), detail)
+        number = len(log.records.handovers) + 1
+        started_at = str(was.get("started_at") or storage.now())
+        log.write(HANDOVERS, self._row(step, number, result, False, started_at))
+        log.clock.seconds += log.clock.reset  # as after any handover (it took no known time)
+        log_failure(log, log.records.handovers[-1], detail)
+        self.display.note(
+            f"Handover {number} was in flight when the session stopped: recorded as unknown "
+            "(the robot server cannot say how it ended); it runs again as a new attempt."
         )
 
     def _row(

@@ -19,11 +19,11 @@ the force and joint messages at the tare. The person's activities come from what
 them on `/opto_sim/person_activity` (ros-sim does; a motion-capture node could); without one
 the timeline has the robot's activities only.
 
-The robot's own trouble is an exception, which the server answers `robot_error` and the session
-pauses on (nothing of the handover in flight is recorded; `--resume` runs it again): an e-stop,
-error or disabled arm on the robot-state topic (`SafetyStopError`; the trajectory in flight is
-cancelled), a driver that stopped publishing (`DriverLostError`), an aborted trajectory, a
-gripper that closed on nothing.
+The robot's own trouble is an exception, which the server answers as a safety stop (the session
+records the handover, pauses, and resumes only when the experimenter confirms the robot is clear):
+an e-stop, error or disabled arm on the robot-state topic (`SafetyStopError`; the trajectory in
+flight is cancelled), a trajectory goal the driver aborts (`protective_stop`), a driver that
+stopped publishing (`DriverLostError`), a gripper that closed on nothing (`controller_fault`).
 
 Here the plan and the handover's sequence; what the bridge hears of the arm is `feeds.py`, the
 goals it sends and the waits around them `goals.py`, what it measures `measure.py`.

@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from opto_cli.robot.control import HandoverControl, SafetyStopError
+from opto_cli.robot.control import HandoverControl, SafetyStop, SafetyStopError
 from opto_cli.robot.ros import node
 from opto_cli.robot.ros.arm import Arm
 from opto_cli.robot.ros.feeds import Feeds
@@ -183,10 +183,13 @@ class Goals:
             result = self.client.get_result()  # a FollowJointTrajectoryResult, or None
             said = "" if result is None else result.error_string
             detail = said or self.client.get_goal_status_text()
-            raise RuntimeError(
+            why = (
                 f"the trajectory action {self.arm.trajectory_action} did not finish {what} "
                 f"(status {actionlib.GoalStatus.to_string(state)}: {detail})"
             )
+            if state == actionlib.GoalStatus.ABORTED:  # the driver stopped the arm itself
+                raise SafetyStopError(SafetyStop("protective_stop", why))
+            raise RuntimeError(why)
         start = starts[0] if starts else self.feeds.now() - duration
         end = start + duration
         self.wait_robot_time(end, f"the end of {what}")
