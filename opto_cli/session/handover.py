@@ -4,6 +4,9 @@ record what it did, and a failure is logged, shown, and checked against the robo
 from __future__ import annotations
 
 import hashlib
+from collections.abc import Mapping
+from pathlib import Path
+from typing import Any
 
 from opto_cli.decimals import fmt
 from opto_cli.protocol import Protocol, to_params
@@ -17,6 +20,17 @@ from opto_cli.session.plan import Design, RunHandover
 from opto_cli.session.safety import NOT_STOPS, check_robot, rejected_result, safety_stop
 from opto_cli.simulation.participant import SimulatedParticipant
 from opto_cli.vocab import ACTIVITIES, HANDOVERS, PARAMETERS
+
+
+def robot_key(meta: Mapping[str, Any], session: Path, key: str) -> str:
+    """The key a robot server gets for a handover (robot protocol 2: never run twice).
+
+    The session's segment carries the session's random `id`, so two studies' `P01/S1` never
+    share a key in one server's record (a journal outlives a study); sessions from before the
+    id have none."""
+    token = meta.get("id")
+    name = f"{session.name}-{token}" if isinstance(token, str) and token else session.name
+    return f"{session.parent.name}/{name}/{key}"
 
 
 def derive_seed(seed: int, key: str) -> int:
@@ -61,7 +75,7 @@ class Handover:
             to_params(step.values),
             timing,
             derive_seed(self.design.seed, key),
-            f"{session.parent.name}/{session.name}/{key}",  # robot protocol 2: never run twice
+            robot_key(log.meta, session, key),
         )
         holder = self.robot.key_holder()
         if holder is not None:  # before it is sent: a resume then knows what may have moved

@@ -23,6 +23,7 @@ import fcntl
 import io
 import json
 import os
+import secrets
 from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from datetime import UTC, datetime
@@ -423,6 +424,7 @@ class SessionWriter:
                 "format": FORMAT_VERSION,
                 **meta,
                 "session": session,
+                "id": secrets.token_hex(6),
                 "status": "running",
                 "started_at": now(),
                 "updated_at": now(),

@@ -65,6 +65,15 @@ def server(robot: SimRobot) -> Iterator[RobotServer]:
         srv.shutdown()
 
 
+def robot_key(session: Path, row: dict[str, str]) -> str:
+    """The key the session sent a robot server for `row`: its session segment carries the
+    session's random id (session.json `id`)."""
+    token = json.loads((session / "session.json").read_text())["id"]
+    assert re.fullmatch(r"[0-9a-f]{12}", token), token
+    key = "/".join(row[c] for c in ("phase", "parameter", "comparison", "trial", "slot", "attempt"))
+    return f"{session.parent.name}/{session.name}-{token}/{key}"
+
+
 def table(session: Path, name: str) -> list[dict[str, str]]:
     path = session / name
     if not path.exists():
@@ -183,9 +192,7 @@ def test_a_server_killed_mid_handover_pauses_and_resume_finishes(
     assert rows[:3] == reference[:3]
     lost = rows[3]  # recorded as an attempt whose end is unknown, and never sent again
     assert (lost["failure"], lost["attempt"], lost["peak_speed"]) == ("unknown", "1", "")
-    old_key = "P1/S1/" + "/".join(
-        lost[c] for c in ("phase", "parameter", "comparison", "trial", "slot", "attempt")
-    )
+    old_key = robot_key(session, lost)
     assert old_key not in keys and len(keys) == len(set(keys)) == len(rows) - 4
     again = rows[4]  # the same handover under a new attempt key
     assert (again["comparison"], again["slot"], again["attempt"]) == (lost["comparison"], "1", "2")
@@ -430,11 +437,15 @@ def test_the_session_sends_each_handover_its_own_stable_key(
         outcome = simulated(
             short, tmp_path, robot_factory=lambda config, gui=False: RemoteRobot(address)
         )
+        first = len(keys)
+        other = simulated(  # another study's P1/S1 on the same server: none of its keys again
+            short, tmp_path / "other", robot_factory=lambda config, gui=False: RemoteRobot(address)
+        )
         srv.shutdown()
-    assert outcome.status == "complete"
+    assert outcome.status == other.status == "complete"
     rows = table(tmp_path / "P1" / "S1", HANDOVERS)
-    assert len(keys) == len(set(keys)) == len(rows)
-    first = rows[0]
-    assert keys[0] == "P1/S1/" + "/".join(
-        first[c] for c in ("phase", "parameter", "comparison", "trial", "slot", "attempt")
-    )
+    assert len(keys[:first]) == len(set(keys[:first])) == len(rows)
+    assert keys[:first] == [robot_key(tmp_path / "P1" / "S1", row) for row in rows]
+    again = table(tmp_path / "other" / "P1" / "S1", HANDOVERS)
+    assert keys[first:] == [robot_key(tmp_path / "other" / "P1" / "S1", row) for row in again]
+    assert not set(keys[:first]) & set(keys[first:])  # each handover ran, none answered `repeated`
