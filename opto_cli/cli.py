@@ -10,7 +10,6 @@ from __future__ import annotations
 import functools
 import importlib
 import inspect
-import os
 import re
 import sys
 from collections.abc import Callable
@@ -21,7 +20,7 @@ from typer import _click  # typer's own click: the types its group methods take
 from typer.core import TyperCommand, TyperGroup, TyperOption
 
 import opto_cli
-from opto_cli import __version__
+from opto_cli import __version__, streams
 
 COMMANDS: dict[str, str] = {
     "run": "run",
@@ -206,12 +205,16 @@ def main(
 
 
 def run() -> None:
-    """The `opto` console script: the app, quiet when its output is closed (`opto … | head`)."""
+    """The `opto` console script: the app, with output streams that never end in a traceback
+    (`streams`: a console that cannot encode a character, a closed, full or broken stdout)."""
     opto_cli.HOLD_SIGNALS_AT_EXIT = True
+    if not streams.install():
+        sys.exit(2)
     try:
-        app()
-    except BrokenPipeError:
-        # nothing more can be shown; point stdout at /dev/null so the exit flush is silent
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, sys.stdout.fileno())
+        try:
+            app()
+        finally:
+            sys.stdout.flush()  # here, not at exit: a full disk behind stdout is one line
+    except streams.OutputLostError as exc:
+        streams.report(exc)
         sys.exit(1)

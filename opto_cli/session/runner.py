@@ -42,6 +42,7 @@ from opto_cli.session.provenance import record_run
 from opto_cli.session.safety import RobotPauseError
 from opto_cli.session.signals import Interrupted
 from opto_cli.session.tuned import write_tuned
+from opto_cli.streams import OutputLostError
 
 
 @dataclass
@@ -70,13 +71,15 @@ class Runner:
         """Start (or resume) the session and run it until it finishes or pauses."""
         self.log.event("resume" if resumed else "start", detail=self.answers.source)
         log_missing_failure(self.log)
-        self._show_start(resumed)
-        if resumed:
-            show_last_choice(self.protocol, self.log, self.display)
-            show_pair_again(self.protocol, self.design, self.log, self.display, self.answers.source)
         phase = None if resumed else self.log.meta.get("phase")
         endings = self.endings
         try:
+            self._show_start(resumed)
+            if resumed:
+                show_last_choice(self.protocol, self.log, self.display)
+                show_pair_again(
+                    self.protocol, self.design, self.log, self.display, self.answers.source
+                )
             record_run(self.log, self.robot, resumed, self.robot_clear)
             if resumed:
                 step = next_step(self.protocol, self.log.records, self.design)
@@ -105,7 +108,7 @@ class Runner:
         except RobotConnectionError as exc:  # the handover in flight is re-run on --resume
             self.display.note("the robot connection was lost")
             return endings.pause(f"the robot connection was lost: {exc}")
-        except BrokenPipeError:
+        except (BrokenPipeError, OutputLostError):
             endings.pause_quietly("the terminal's output was closed")
             raise
         except OptoError:
