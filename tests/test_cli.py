@@ -137,3 +137,58 @@ def test_the_root_help_imports_no_command_module() -> None:
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True)
     assert done.stdout.splitlines()[-1] == "[]", done.stdout[-300:]
     assert "│ sessions " in done.stdout and "│ simulate " in done.stdout
+
+
+def _full_disk(*_: Any, **__: Any) -> None:
+    import errno
+
+    raise OSError(errno.ENOSPC, "No space left on device", "/data/P01/S1/handovers.csv")
+
+
+def test_a_full_disk_names_the_file_and_how_each_command_continues(
+    tmp_path: Any, monkeypatch: Any
+) -> None:
+    """`run` continues with --resume; `analyze` and the others by running again (never a
+    `--resume` they do not have); a cohort keeps its complete sessions."""
+    from opto_cli.analysis import load
+    from opto_cli.session import storage
+    from opto_cli.simulation import cohort
+
+    runner = CliRunner()
+    monkeypatch.setattr(storage.SessionWriter, "create", _full_disk)
+    monkeypatch.setattr(cohort, "simulate", _full_disk)
+    monkeypatch.setattr(load, "load_study", _full_disk)
+    (tmp_path / "study").mkdir()
+    cases = {
+        "run": [
+            "run",
+            "--participant",
+            "P01",
+            "--data",
+            str(tmp_path),
+            "--simulated",
+            "--seed",
+            "1",
+        ],
+        "cohort": [
+            "simulate",
+            "cohort",
+            "--participants",
+            "2",
+            "--seed",
+            "1",
+            "--data",
+            str(tmp_path / "c"),
+        ],
+        "analyze": ["analyze", str(tmp_path / "study")],
+    }
+    said = {}
+    for name, args in cases.items():
+        result = runner.invoke(app, args)
+        assert result.exit_code == 2, (name, result.output)
+        assert "/data/P01/S1/handovers.csv: No space left on device" in result.output
+        said[name] = result.output
+    assert "Free some disk space; a session stopped here continues with --resume." in said["run"]
+    assert "it goes on from the sessions already complete" in said["cohort"]
+    assert "--resume" not in said["cohort"]
+    assert "Free some disk space; then run the same command again." in said["analyze"]

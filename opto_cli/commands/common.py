@@ -151,15 +151,22 @@ def fail(message: str, hint: str | None = None) -> typer.Exit:
     return typer.Exit(2)
 
 
+AGAIN = "then run the same command again"
+"""What follows a full disk for a command that a rerun completes (`user_errors`)."""
+RESUME = "a session stopped here continues with --resume"
+"""What follows a full disk for `opto run` and `opto evaluate`."""
+
+
 @contextmanager
-def user_errors() -> Iterator[None]:
-    """Turn an OptoError raised by the library into exit 2 with its message."""
+def user_errors(after_full_disk: str = AGAIN) -> Iterator[None]:
+    """Turn an OptoError raised by the library into exit 2 with its message, and an OSError
+    into the path and what to do; a full disk's hint ends with how this command continues."""
     try:
         yield
     except OptoError as exc:
         raise fail(exc.message, exc.hint) from None
     except OSError as exc:  # the file system said no: name the path and what to do
-        raise fail(_os_message(exc), _os_hint(exc)) from None
+        raise fail(_os_message(exc), _os_hint(exc, after_full_disk)) from None
 
 
 def _os_message(exc: OSError) -> str:
@@ -167,9 +174,9 @@ def _os_message(exc: OSError) -> str:
     return f"{where}{exc.strerror or exc}"
 
 
-def _os_hint(exc: OSError) -> str:
+def _os_hint(exc: OSError, after_full_disk: str) -> str:
     hints = {
-        errno.ENOSPC: "Free some disk space; a session stopped here continues with --resume.",
+        errno.ENOSPC: f"Free some disk space; {after_full_disk}.",
         errno.EACCES: "Check the folder's permissions, or choose another folder (--data, --out).",
         errno.EROFS: "The folder is on a read-only disk: choose another (--data, --out).",
         errno.ENOTDIR: "A file stands where a folder belongs: move it, or choose another path.",

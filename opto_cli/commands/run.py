@@ -13,6 +13,7 @@ from typing import Annotated
 import typer
 
 from opto_cli.commands.common import (
+    RESUME,
     DataOption,
     ProtocolOption,
     as_text,
@@ -257,7 +258,7 @@ def _run(
     reason: str | None = None,
     robot_clear: bool = False,
 ) -> None:
-    with user_errors():
+    with user_errors(RESUME):
         protocol = load_protocol(protocol_file)
         answers = _answers(protocol, choices, simulated, seed)
         info = check_info(protocol, _pairs(info_pairs or []))
@@ -286,7 +287,7 @@ def _run(
             robot_clear = _confirm_clear(data / participant_id, kind)
     # Held over the session and the message after it: once the session stops, further
     # signals cannot cut its pause short or the report of it (session.signals.StopSignals).
-    with stop_signals(), user_errors():
+    with stop_signals(), user_errors(RESUME):
         outcome = run_session(
             protocol,
             data,

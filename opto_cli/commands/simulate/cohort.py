@@ -28,6 +28,8 @@ from opto_cli.shell import opto_command
 from opto_cli.simulation import cohort
 from opto_cli.simulation.engine import Engine
 
+COHORT_AGAIN = "then run the same command again: it goes on from the sessions already complete"
+"""What follows a full disk: a rerun keeps the complete sessions."""
 COHORT_PARTICIPANTS = 30
 
 
@@ -64,7 +66,7 @@ def cohort_command(
     """
     # os.cpu_count as study.default_workers has it; study itself brings pandas along.
     chosen = engine(engine_choice, workers or max(1, os.cpu_count() or 1), address)
-    with user_errors():
+    with user_errors(COHORT_AGAIN):
         protocol = load_protocol(protocol_file)
     failed: list[cohort.MemberResult] = []
     start = time.perf_counter()
@@ -89,7 +91,7 @@ def cohort_command(
                 bar.console.print(styled("[red]{} failed:[/] {}", result.participant, result.error))
 
         try:
-            with user_errors():
+            with user_errors(COHORT_AGAIN):
                 results = cohort.simulate(
                     protocol,
                     data,
