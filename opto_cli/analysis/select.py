@@ -100,11 +100,31 @@ def linked_folders(root: Path) -> list[str]:
     return sorted(out)
 
 
+def _meta_files(root: Path, problems: SessionProblems) -> list[Path]:
+    """Every `session.json` below `root` (links not followed); a folder that cannot be listed
+    is a problem named like a bad session's, never a participant left out without a word."""
+
+    def unreadable(exc: OSError) -> None:
+        where = Path(exc.filename) if exc.filename else root
+        rel = where.relative_to(root).as_posix() if where != root else "."
+        problems.add(
+            rel,
+            f"{where}: cannot be read ({exc.strerror or exc}): no session in it can be analysed",
+        )
+
+    found = []
+    for folder, dirs, files in os.walk(root, onerror=unreadable):
+        dirs.sort()
+        if META in files:
+            found.append(Path(folder) / META)
+    return sorted(found)
+
+
 def find_sessions(root: Path, problems: SessionProblems) -> list[SessionFolder]:
     """Every session folder below `root` whose `session.json` is sound, sorted by path."""
     found: list[SessionFolder] = []
     parsed: dict[str, Protocol | str] = {}  # sha256 -> the protocol of that text, or why not
-    for meta_path in sorted(root.rglob(META)):
+    for meta_path in _meta_files(root, problems):
         folder = meta_path.parent
         rel = folder.relative_to(root).as_posix()
         try:

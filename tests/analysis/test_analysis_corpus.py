@@ -110,3 +110,27 @@ def test_a_participant_folder_that_is_a_link_is_named_not_dropped(tmp_path: Path
     study = load.load_study(root, protocol=STUDY_PROTOCOL)
     assert "P02" not in study.participants
     assert any(e.startswith("P02 (a link to") and "not followed" in e for e in study.left_out)
+
+
+def test_a_folder_that_cannot_be_read_is_refused_or_named_never_dropped(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """As `opto sessions` refuses it: a participant folder analyze cannot list (permissions,
+    an I/O error) stops the analysis by default, and with --skip-bad is named as skipped."""
+    import os
+
+    root = tmp_path / "study"
+    shutil.copytree(STUDY, root)
+    real = os.scandir
+
+    def scandir(path: str | os.PathLike[str]) -> object:
+        if Path(path) == root / "P02":
+            raise PermissionError(13, "Permission denied", str(path))
+        return real(path)
+
+    monkeypatch.setattr(os, "scandir", scandir)
+    with pytest.raises(OptoError, match=r"P02: cannot be read \(Permission denied\)"):
+        load.load_study(root, protocol=STUDY_PROTOCOL)
+    study = load.load_study(root, protocol=STUDY_PROTOCOL, skip_bad=True)
+    assert "P02" not in study.participants
+    assert [(s.what, "cannot be read" in s.problem) for s in study.skipped] == [("P02", True)]
