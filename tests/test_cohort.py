@@ -246,3 +246,21 @@ def test_a_session_running_when_the_machine_went_down_is_redone_not_resumed(
     assert status == {crashed.path.name: "aborted", killed.path.name: "running"}
     events = (crashed.path / "events.csv").read_text()
     assert "running when the machine went down" in events
+
+
+def test_a_second_cohort_into_a_folder_in_use_is_refused_naming_the_first(
+    protocol: Protocol, tmp_path: Path
+) -> None:
+    """Two runs of different seeds into one folder left it mixed: the folder is one cohort
+    run's while it runs (checked under its lock), and a second is refused at once."""
+    data = tmp_path / "data"
+    with storage.cohort_lock(data):
+        result = CliRunner().invoke(
+            app, ["simulate", "cohort", "-n", "2", "--seed", "2", "--data", str(data)]
+        )
+        assert result.exit_code == 2, result.output
+        assert f"another simulated cohort is being written into {data} (process {os.getpid()})" in (
+            " ".join(result.output.split())
+        )
+        assert not [p for p in data.iterdir() if not p.name.startswith(".")]  # nothing written
+    assert not (data / storage.COHORT_LOCK).exists()  # a clean end leaves no lock file

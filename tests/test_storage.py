@@ -338,3 +338,44 @@ def test_a_session_last_written_before_the_boot_is_told_apart(tmp_path: Path) ->
     for f in w.path.iterdir():
         os.utime(f, (old, old))
     assert storage.written_before_boot(w.path)
+
+
+def test_ids_that_differ_only_in_case_started_together_get_one_folder(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """`p01` and `P01` started at once: the id is checked against the others and its folder
+    made under the data folder's lock, so exactly one of them gets a folder."""
+    import threading
+    import time
+
+    real = storage._refuse_case_twin
+
+    def slow_check(data_dir: Path, participant: str) -> None:
+        real(data_dir, participant)
+        time.sleep(0.1)  # the other run's check would pass here without the lock
+
+    monkeypatch.setattr(storage, "_refuse_case_twin", slow_check)
+    for trial in range(3):
+        data = tmp_path / f"data{trial}"
+        data.mkdir()
+        outcomes: list[str] = []
+        start = threading.Barrier(2)
+
+        def create(pid: str, data: Path = data, outcomes: list[str] = outcomes) -> None:
+            start.wait()
+            try:
+                with storage.ParticipantLock(data / pid):
+                    time.sleep(0.2)  # the other run's attempt comes while this one holds it
+                    folders = sorted(p.name for p in data.iterdir() if p.is_dir())
+                    outcomes.append(f"created, folders {folders}")
+            except OptoError as exc:
+                outcomes.append(exc.message)
+
+        threads = [threading.Thread(target=create, args=(pid,)) for pid in ("p01", "P01")]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        created = [o for o in outcomes if o.startswith("created")]
+        assert created in (["created, folders ['P01']"], ["created, folders ['p01']"]), outcomes
+        assert any("differs only in case" in o for o in outcomes), outcomes

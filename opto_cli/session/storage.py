@@ -262,7 +262,10 @@ class ParticipantLock:
 
     def __init__(self, folder: Path) -> None:
         self.created = not folder.exists()
-        folder.mkdir(parents=True, exist_ok=True)
+        if self.created:  # its id checked against the others' under the data folder's lock
+            with participants_lock(folder.parent):
+                _refuse_case_twin(folder.parent, folder.name)
+                folder.mkdir(exist_ok=True)
         self.folder = folder
         self.path = folder / ".lock"
         self.stale: str | None = None
@@ -728,6 +731,63 @@ IMPORT_WAIT = 60.0
 """s an import waits for another into the same data folder before it is refused."""
 
 
+PARTICIPANTS_LOCK = ".participants.lock"
+COHORT_LOCK = ".cohort.lock"
+
+
+@contextlib.contextmanager
+def participants_lock(data_dir: Path, wait: float = IMPORT_WAIT) -> Iterator[None]:
+    """One participant folder created at a time in `data_dir`, its id checked against the
+    others under the lock (`p01` and `P01` started together both got folders)."""
+    import time
+
+    data_dir.mkdir(parents=True, exist_ok=True)
+    path = data_dir / PARTICIPANTS_LOCK
+    deadline = time.monotonic() + wait
+
+    def busy() -> None:
+        if time.monotonic() > deadline:
+            raise OptoError(
+                f"another run has been creating a participant in {data_dir} for over {wait:.0f} s",
+                hint="Let it finish, then start again.",
+            ) from None
+        time.sleep(0.02)
+
+    with flocked(path, busy, _replaced(path)):
+        yield
+
+
+@contextlib.contextmanager
+def cohort_lock(data_dir: Path) -> Iterator[None]:
+    """One simulated cohort run at a time into `data_dir`: a second is refused at once, naming
+    the first's process (two of different seeds left one folder mixed)."""
+    data_dir.mkdir(parents=True, exist_ok=True)
+    path = data_dir / COHORT_LOCK
+
+    def busy() -> None:
+        try:
+            pid = path.read_text(encoding="ascii").strip()
+        except OSError:
+            pid = ""
+        who = f" (process {pid})" if pid.isdigit() else ""
+        raise OptoError(
+            f"another simulated cohort is being written into {data_dir}{who}",
+            hint="Wait for it to finish (or stop it), then run again; or choose another --data.",
+        )
+
+    with flocked(path, busy, _replaced(path)) as fd:
+        os.ftruncate(fd, 0)
+        os.write(fd, f"{os.getpid()}\n".encode())
+        yield
+
+
+def _replaced(path: Path) -> OptoError:
+    return OptoError(
+        f"{path}: the lock file keeps being replaced",
+        hint="Another program is removing lock files in the data folder; stop it and retry.",
+    )
+
+
 @contextlib.contextmanager
 def import_lock(data_dir: Path, wait: float = IMPORT_WAIT) -> Iterator[None]:
     """One questionnaire import at a time into `data_dir`: each checks what is recorded and
@@ -748,11 +808,7 @@ def import_lock(data_dir: Path, wait: float = IMPORT_WAIT) -> Iterator[None]:
             ) from None
         time.sleep(0.05)
 
-    replaced = OptoError(
-        f"{path}: the lock file keeps being replaced",
-        hint="Another program is removing lock files in the data folder; stop it and retry.",
-    )
-    with flocked(path, busy, replaced):
+    with flocked(path, busy, _replaced(path)):
         yield
 
 

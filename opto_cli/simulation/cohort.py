@@ -20,6 +20,7 @@ is, under either engine, a session whose import by the driver was cut short (`IM
 from __future__ import annotations
 
 import atexit
+import contextlib
 import functools
 import tempfile
 import time
@@ -279,8 +280,26 @@ def run_cohorts(
     """
     if workers < 1:
         raise OptoError(f"--workers must be at least 1, got {workers}")
-    for c in cohorts:
-        check_folder(protocol, c.data_dir, c.members, c.how, pull)
+    with contextlib.ExitStack() as held:
+        for c in cohorts:  # each folder one run's until the sweep ends, checked under its lock
+            held.enter_context(storage.cohort_lock(c.data_dir))
+            check_folder(protocol, c.data_dir, c.members, c.how, pull)
+        return _run_cohorts(
+            protocol, cohorts, workers, on_result, on_cohort, runner, engine, work, pull
+        )
+
+
+def _run_cohorts(
+    protocol: Protocol,
+    cohorts: Sequence[Cohort],
+    workers: int,
+    on_result: Callable[[MemberResult], None] | None,
+    on_cohort: Callable[[int, list[MemberResult]], None] | None,
+    runner: Callable[[Protocol, Path, Member], MemberResult] | None,
+    engine: Engine | None,
+    work: Callable[[Protocol, Member], tuple[MemberResult, SessionRows | None]] | None,
+    pull: str,
+) -> list[list[MemberResult]]:
     runner = runner or functools.partial(run_member, pull=pull)
     work = work or functools.partial(run_in_memory, pull=pull)
     engine = engine or Engine("process", workers)
