@@ -15,9 +15,10 @@ from __future__ import annotations
 import math
 import re
 from collections import deque
-from collections.abc import Callable, Iterable, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 from datetime import datetime
 from decimal import Decimal
+from functools import cache
 from typing import Any, Final, NamedTuple, TypeVar
 
 from opto_cli.vocab import (
@@ -31,6 +32,7 @@ from opto_cli.vocab import (
     QUESTIONNAIRE_SCHEMA,
     SCHEMAS,
     TUNED,
+    handover_schema,
 )
 
 NUMBER: Final = r"[+-]?(?=\.?[0-9])[0-9]*+(?:\.[0-9]*+)?+(?:[eE][+-]?[0-9]{1,4}+)?+"
@@ -162,11 +164,8 @@ class Handover(NamedTuple):
     trial: int | None
     slot: int | None
     attempt: int
-    v_max: Decimal
-    x: Decimal
-    y: Decimal
-    z: Decimal
-    f_min: Decimal
+    values: Mapping[str, Decimal]
+    """What the handover ran at, by the protocol's parameter (its columns, in protocol order)."""
     success: bool
     failure: str
     duration: float
@@ -182,12 +181,10 @@ class Handover(NamedTuple):
 
     def value(self, parameter: str) -> Decimal:
         """The value this handover ran `parameter` at."""
-        value = self[_VALUE_INDEX[parameter]]
-        assert isinstance(value, Decimal)
-        return value
+        return self.values[parameter]
 
 
-_VALUE_INDEX: Final = {name: Handover._fields.index(name) for name in PARAMETERS}
+_VALUES_AT: Final = Handover._fields.index("values")
 
 
 class Activity(NamedTuple):
@@ -278,7 +275,8 @@ TABLE_OF: Final[dict[type[Record], str]] = {
     Event: EVENTS_TABLE,
     Questionnaire: QUESTIONNAIRE_FILE,
 }
-"""Each record type's table (its fields are the table's columns, in order: a test checks)."""
+"""Each record type's table (its fields are the table's columns, in order, a handover's
+`values` standing for the protocol's parameter columns: a test checks)."""
 RECORD_OF: Final[dict[str, type[Record]]] = {table: kind for kind, table in TABLE_OF.items()}
 
 SCHEMA: Final[dict[str, dict[str, str]]] = {**SCHEMAS, QUESTIONNAIRE_FILE: QUESTIONNAIRE_SCHEMA}
@@ -303,9 +301,16 @@ def _optional(convert: Callable[[str], Any]) -> Callable[[str], Any]:
     return lambda text: convert(text) if text else None
 
 
-def _converters(table: str) -> tuple[Callable[[str], Any], ...]:
+def schema(table: str, parameters: Sequence[str] = PARAMETERS) -> dict[str, str]:
+    """A table's columns and kinds; handovers.csv's for the protocol's `parameters`."""
+    return handover_schema(parameters) if table == HANDOVERS else SCHEMA[table]
+
+
+def _converters(
+    table: str, columns: Mapping[str, str] | None = None
+) -> tuple[Callable[[str], Any], ...]:
     out = []
-    for spec in SCHEMA[table].values():
+    for spec in (columns or SCHEMA[table]).values():
         kind = spec.removesuffix("?")
         convert = _CONVERT[kind]
         optional = spec.endswith("?") and kind not in ("str", "time")
@@ -316,14 +321,62 @@ def _converters(table: str) -> tuple[Callable[[str], Any], ...]:
 _CONVERTERS: Final = {table: _converters(table) for table in SCHEMA}
 
 
-def parse(record: type[R], rows: Iterable[Sequence[str]]) -> list[R]:
-    """Rows of `record`'s table, each cell already valid (`cell_ok`), as records."""
+@cache
+def _handover_maker(parameters: tuple[str, ...]) -> Callable[[Sequence[str]], Handover]:
+    """A handovers.csv row's cells (for these parameter columns) as its record."""
+    converters = _CONVERTERS[HANDOVERS]
+    head, tail = converters[:_VALUES_AT], converters[_VALUES_AT + len(PARAMETERS) :]
+    end = _VALUES_AT + len(parameters)
+    if len(parameters) != len(set(parameters)):
+        raise ValueError(f"parameter columns {list(parameters)} name one twice")
+
+    def make(cells: Sequence[str]) -> Handover:
+        if len(cells) != end + len(tail):
+            raise ValueError(f"{len(cells)} cells, expected {end + len(tail)}")
+        return Handover._make(
+            [
+                *(c(t) for c, t in zip(head, cells[:_VALUES_AT], strict=True)),
+                dict(zip(parameters, map(Decimal, cells[_VALUES_AT:end]), strict=True)),
+                *(c(t) for c, t in zip(tail, cells[end:], strict=True)),
+            ]
+        )
+
+    return make
+
+
+def parse(
+    record: type[R], rows: Iterable[Sequence[str]], parameters: Sequence[str] = PARAMETERS
+) -> list[R]:
+    """Rows of `record`'s table, each cell already valid (`cell_ok`), as records
+    (`parameters`: handovers.csv's parameter columns)."""
+    if record is Handover:
+        make_handover = _handover_maker(tuple(parameters))
+        return [make_handover(cells) for cells in rows]  # type: ignore[misc]
     make = record._make
     converters = _CONVERTERS[TABLE_OF[record]]
     return [make([c(t) for c, t in zip(converters, cells, strict=True)]) for cells in rows]
 
 
-def parse_row(table: str, cells: Sequence[str]) -> Record:
+def parse_row(table: str, cells: Sequence[str], parameters: Sequence[str] = PARAMETERS) -> Record:
     """One valid row of `table` as its record (the record a resume would read back)."""
+    if table == HANDOVERS:
+        return _handover_maker(tuple(parameters))(cells)
     converters = _CONVERTERS[table]
     return RECORD_OF[table]._make([c(t) for c, t in zip(converters, cells, strict=True)])
+
+
+def parameters_of(header: Sequence[str]) -> tuple[str, ...] | None:
+    """The parameter columns of a handovers.csv header (the columns between the fixed ones),
+    or None when the fixed columns are not where they belong."""
+    fixed = list(SCHEMA[HANDOVERS])
+    head, tail = fixed[:_VALUES_AT], fixed[_VALUES_AT + len(PARAMETERS) :]
+    middle = header[len(head) : len(header) - len(tail)]
+    if (
+        list(header[: len(head)]) != head
+        or list(header[len(header) - len(tail) :]) != tail
+        or not middle
+        or len(set(middle)) != len(middle)
+        or any(name in fixed and name not in PARAMETERS for name in middle)
+    ):
+        return None
+    return tuple(middle)

@@ -8,13 +8,18 @@ same names for people; `tests/test_vocab.py` checks that the two agree.
 from __future__ import annotations
 
 import re
+from collections.abc import Iterable
 from typing import Final, Literal
+
+from opto_cli.robot.controls import NAMES as CONTROL_NAMES
 
 FORMAT_VERSION: Final = 2
 """`session.json` format: 2 carries the protocol's whole text; 1 (path and sha256) still loads."""
 
-PARAMETERS: Final = ("v_max", "x", "y", "z", "f_min")
-"""The handover's five parameters (the fields of `robot.types.HandoverParams`, in order)."""
+PARAMETERS: Final = CONTROL_NAMES
+"""The paper's parameters: the simulated Sawyer's controls (`robot.controls.CONTROLS`), each
+a parameter of its own name. A protocol declares its own (`protocol.Protocol.parameters`);
+these are handovers.csv's parameter columns where no protocol is at hand."""
 
 Phase = Literal["practice_before", "tuning", "practice_after", "evaluation"]
 PHASES: Final[tuple[Phase, ...]] = ("practice_before", "tuning", "practice_after", "evaluation")
@@ -132,7 +137,7 @@ SCHEMAS: Final[dict[str, dict[str, str]]] = {
         "trial": "int?",
         "slot": "int?",
         "attempt": "int",
-        **dict.fromkeys(PARAMETERS, "decimal"),
+        **dict.fromkeys(PARAMETERS, "decimal"),  # the protocol's parameters: `handover_schema`
         "success": "bool",
         "failure": "str?",
         "duration": "float",
@@ -198,6 +203,28 @@ SCHEMAS: Final[dict[str, dict[str, str]]] = {
     },
 }
 TABLES: Final = tuple(SCHEMAS)
+
+_HANDOVER_COLUMNS: Final = tuple(SCHEMAS[HANDOVERS].items())
+_FIRST_VALUE: Final = list(SCHEMAS[HANDOVERS]).index(PARAMETERS[0])
+
+
+def handover_schema(parameters: Iterable[str]) -> dict[str, str]:
+    """handovers.csv's columns for a protocol's parameters (in protocol order): the fixed
+    columns with one exact-decimal column per parameter where the paper's five stand."""
+    return {
+        **dict(_HANDOVER_COLUMNS[:_FIRST_VALUE]),
+        **dict.fromkeys(parameters, "decimal"),
+        **dict(_HANDOVER_COLUMNS[_FIRST_VALUE + len(PARAMETERS) :]),
+    }
+
+
+def schemas(parameters: Iterable[str]) -> dict[str, dict[str, str]]:
+    """Every session table's columns for a protocol's parameters (`SCHEMAS` for the paper's)."""
+    return {**SCHEMAS, HANDOVERS: handover_schema(parameters)}
+
+
+EXPORT_COLUMNS: Final = ("participant", "session", "pilot", "answers", "choice", "chosen")
+"""Columns the exports add beside the session tables' (analysis/export.py)."""
 RECORD_NAMES: Final = {table: table.removesuffix(".csv") for table in TABLES}
 """A table's name as a field of `plan.Records` (`handovers.csv` -> `handovers`)."""
 
@@ -215,3 +242,13 @@ QUESTIONNAIRE_SCHEMA: Final[dict[str, str]] = {
 }
 """`<participant>/questionnaires.csv`: one row per answered item, appended; when an item is
 entered again, the latest row counts (earlier rows are kept, never rewritten)."""
+
+RESERVED_COLUMNS: Final = frozenset(
+    {
+        *(c for table in SCHEMAS.values() for c in table if c not in PARAMETERS),
+        *QUESTIONNAIRE_SCHEMA,
+        *EXPORT_COLUMNS,
+        "tuned_handover",
+    }
+)
+"""Names a protocol's parameter cannot take: a column of the session tables or the exports."""

@@ -314,7 +314,6 @@ def test_settling_raises_the_persons_idle_share_near_the_ideal(protocol) -> None
     """H-IDLE of one simulated handover is higher near the person's ideal than far from it when
     only the settling part differs (the reaction and pull parts off): V-E's direction."""
     from opto_cli.analysis import fluency
-    from opto_cli.protocol import to_params
     from opto_cli.robot.sim import SimRobot
 
     p = replace(P.draw(protocol, 5), discomfort_delay=0.0, discomfort_pull=0.0)
@@ -323,7 +322,7 @@ def test_settling_raises_the_persons_idle_share_near_the_ideal(protocol) -> None
     far_from = replace(p, ideal={**ideal_at.ideal, "x": ideal_at.ideal["x"] + 0.1})
 
     def h_idle(who: P.SimulatedParticipant, sim: SimRobot) -> float:
-        result = sim.handover(to_params(values), who.person_timing(values, "h"), 3)
+        result = sim.handover(protocol.controls(values), who.person_timing(values, "h"), 3)
         assert result.success
         robot = [
             (i.start, i.end) for i in result.timeline if i.agent == "robot" and i.activity != "wait"

@@ -35,7 +35,13 @@ def test_the_paper_protocol_is_table_I(protocol: Protocol) -> None:
 
 def test_practice_values_become_robot_parameters(protocol: Protocol) -> None:
     params = protocol.practice_params()
-    assert (params.v_max, params.x, params.y, params.z, params.f_min) == (0.4, 0.9, 0.0, 0.25, 17.0)
+    assert (params["v_max"], params["x"], params["y"], params["z"], params["f_min"]) == (
+        0.4,
+        0.9,
+        0.0,
+        0.25,
+        17.0,
+    )
 
 
 def test_comparison_range_for_a_consistent_participant(protocol: Protocol) -> None:
@@ -111,7 +117,8 @@ BAD = [
     (
         '[parameters.f_min]\nlabel = "Grip"',
         '[parameters.force]\nlabel = "Grip"',
-        ["parameters.force", "unknown key"],
+        # a parameter of its own name sets the control of that name: there is no "force"
+        ["parameters.force", "unknown robot control 'force'", "v_max, x, y, z, f_min"],
     ),
 ]
 

@@ -23,7 +23,7 @@ from opto_cli.algorithm.trace import trace
 from opto_cli.decimals import Decimal, fmt
 from opto_cli.protocol import MAX_DIGITS, Protocol, ProtocolError, load_protocol, parse_protocol
 from opto_cli.robot import ranges
-from opto_cli.robot.types import HandoverParams, PersonTiming, RobotConfig
+from opto_cli.robot.types import Controls, PersonTiming, RobotConfig
 from opto_cli.session import plan, run_session
 from opto_cli.session.answers import SimulatedAnswers
 from opto_cli.simulation import participant
@@ -163,7 +163,7 @@ def runs_every_step(protocol: Protocol, key: str) -> None:
     if key.split(".")[0] in ("robot", "person", "participant", "parameters"):
         timing = person.person_timing(slowest, "corpus")
         lows = {n: float(v) for n, v in slowest.items()}
-        result = _robot(protocol.robot).handover(HandoverParams(**lows), timing, 1)
+        result = _robot(protocol.robot).handover(Controls(**lows), timing, 1)
         assert result.duration > 0 or result.failure == "no_trajectory", key
 
 

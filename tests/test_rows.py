@@ -67,7 +67,27 @@ def test_each_kind_takes_its_good_cells_and_refuses_the_bad(kind: str) -> None:
 def test_every_table_has_its_record_with_its_columns_in_order() -> None:
     assert set(rows.RECORD_OF) == {*vocab.TABLES, vocab.QUESTIONNAIRE_FILE}
     for table, record in rows.RECORD_OF.items():
-        assert list(record._fields) == list(rows.SCHEMA[table]), table
+        fields = list(record._fields)
+        if record is rows.Handover:  # `values` stands for the protocol's parameter columns
+            at = fields.index("values")
+            fields[at : at + 1] = vocab.PARAMETERS
+        assert fields == list(rows.SCHEMA[table]), table
+
+
+def test_a_handover_carries_the_protocols_parameter_columns() -> None:
+    names = ("speed", "x", "grip")
+    columns = vocab.handover_schema(names)
+    assert (
+        list(columns)[7:10] == list(names) and len(columns) == len(rows.SCHEMA["handovers.csv"]) - 2
+    )
+    assert rows.parameters_of(list(columns)) == names
+    assert rows.parameters_of(list(rows.SCHEMA["handovers.csv"])) == vocab.PARAMETERS
+    assert rows.parameters_of(["handover", "phase"]) is None
+    good = [GOOD_CELLS[spec.removesuffix("?")][0] for spec in columns.values()]
+    handover = rows.parse_row(vocab.HANDOVERS, good, names)
+    assert isinstance(handover, rows.Handover)
+    assert dict(handover.values) == dict.fromkeys(names, Decimal("0.25"))
+    assert handover.value("grip") == Decimal("0.25") and handover.success is True
 
 
 def test_a_row_is_parsed_once_into_typed_values() -> None:
@@ -100,7 +120,11 @@ def test_a_row_is_parsed_once_into_typed_values() -> None:
     good = [GOOD_CELLS[spec.removesuffix("?")][0] for spec in rows.SCHEMA[vocab.HANDOVERS].values()]
     handover = rows.parse_row(vocab.HANDOVERS, good)
     assert isinstance(handover, rows.Handover)
-    assert (handover.handover, handover.success, handover.v_max) == (0, True, Decimal("0.25"))
+    assert (handover.handover, handover.success, handover.value("v_max")) == (
+        0,
+        True,
+        Decimal("0.25"),
+    )
     assert isinstance(handover.duration, float) and handover.value("x") == Decimal("0.25")
 
 

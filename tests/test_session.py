@@ -347,8 +347,8 @@ def test_a_failed_tuning_handover_repeats_the_pair(protocol: Protocol, data_dir:
     seen: set[str] = set()
 
     def fail_once_at_08(params, seed) -> bool:  # the first time 0.8 m/s is run
-        key = f"{params.v_max}"
-        if params.v_max == 0.8 and key not in seen:
+        key = f"{params['v_max']}"
+        if params["v_max"] == 0.8 and key not in seen:
             seen.add(key)
             return True
         return False
@@ -373,7 +373,7 @@ def test_a_failed_tuning_handover_repeats_the_pair(protocol: Protocol, data_dir:
 
 
 def test_a_pair_that_keeps_failing_is_asked_anyway(protocol: Protocol, data_dir: Path) -> None:
-    outcome = simulate(protocol, data_dir, robot=FakeRobot(lambda p, s: p.v_max == 0.8))
+    outcome = simulate(protocol, data_dir, robot=FakeRobot(lambda p, s: p["v_max"] == 0.8))
     path = outcome.info.path
     events = [e["event"] for e in rows(path, "events.csv")]
     assert events.count("gave_up") >= 1

@@ -16,7 +16,7 @@ from opto_cli.vocab import EVENTS_TABLE
 def test_gave_up_is_written_once_across_resumes(protocol: Protocol, data_dir: Path) -> None:
     answers = data_dir.parent / "a.txt"
     answers.write_text("p\n")
-    always_fails_tuning = FakeRobot(lambda params, seed: params.v_max == 0.1)
+    always_fails_tuning = FakeRobot(lambda params, seed: params["v_max"] == 0.1)
     run = lambda skip: FileAnswers(answers, skip)
     outcome = run_session(protocol, data_dir, "P01", run, seed=1, robot_factory=always_fails_tuning)
     assert outcome.status == "paused"

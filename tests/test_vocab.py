@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import dataclasses
 import re
 from decimal import Decimal
 from pathlib import Path
@@ -12,7 +11,7 @@ from hypothesis import strategies as st
 
 from opto_cli import vocab
 from opto_cli.analysis.rules import effective_choices as loader_effective_choices
-from opto_cli.robot.types import HandoverParams
+from opto_cli.robot.types import Controls
 from opto_cli.rows import Choice
 from opto_cli.session import undo
 from opto_cli.session.plan import effective_choices as plan_effective_choices
@@ -46,7 +45,7 @@ def test_the_data_dictionary_lists_every_column_of_every_table_with_its_type() -
 
 
 def test_the_handover_parameters_are_the_robot_parameters_in_order() -> None:
-    assert tuple(f.name for f in dataclasses.fields(HandoverParams)) == vocab.PARAMETERS
+    assert tuple(Controls()) == vocab.PARAMETERS
 
 
 def test_ids_match_whole_strings_only() -> None:

@@ -40,13 +40,18 @@ class Settings:
         return "+".join(self.group)
 
 
-def parse_settings(table: Mapping[str, Any], parameters: Mapping[str, Any]) -> Settings:
-    """Validate a raw `[oa.stochastic]` table against the protocol's parameter names."""
+def parse_settings(
+    table: Mapping[str, Any],
+    parameters: Mapping[str, Any],
+    default_group: tuple[str, ...] = DEFAULT_GROUP,
+) -> Settings:
+    """Validate a raw `[oa.stochastic]` table against the protocol's parameter names
+    (`default_group`: the group when the table names none)."""
     allowed = ("group", "max_comparisons", "max_rejections", "scale")
     for key in table:
         if key not in allowed:
             raise SettingsError(key, f"unknown key; expected one of: {', '.join(allowed)}")
-    group = table.get("group", list(DEFAULT_GROUP))
+    group = table.get("group", list(default_group))
     if not isinstance(group, list) or not group:
         raise SettingsError("group", "expected a non-empty list of parameter names")
     for name in group:

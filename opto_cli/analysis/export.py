@@ -22,7 +22,7 @@ import pandas as pd
 from opto_cli.analysis import fluency
 from opto_cli.protocol import Parameter
 from opto_cli.session.storage import fmt_float
-from opto_cli.vocab import CHOICES, HANDOVERS, PARAMETERS, PHASES, SCHEMAS
+from opto_cli.vocab import CHOICES, PARAMETERS, PHASES, SCHEMAS, handover_schema
 
 SUMMARY = "summary.csv"
 TRIALS = "trials.csv"
@@ -132,8 +132,10 @@ def trials_table(
     choices: pd.DataFrame,
     evaluation: pd.DataFrame,
     labels: pd.DataFrame | None = None,
+    parameters: Sequence[str] = PARAMETERS,
 ) -> pd.DataFrame:
-    """trials.csv: one row per handover, with the answer given about its pair.
+    """trials.csv: one row per handover, with the answer given about its pair (a column per
+    protocol parameter, as in handovers.csv).
 
     Tuning: the effective choice of its comparison; evaluation: the slot named as one's own.
     `chosen` marks the named slot's last showing (a pair shown again has earlier rows).
@@ -156,10 +158,10 @@ def trials_table(
     h["chosen"] = named.mask(~answered)
     own = (h["slot"] == h["tuned_slot"]).astype("boolean")
     h["tuned_handover"] = own.mask(h["tuned_slot"].isna())
-    for name in PARAMETERS:
+    for name in parameters:
         h[name] = h[f"{name}_text"]
     h["started_at"] = _iso(h["started_at"])
-    schema = list(SCHEMAS[HANDOVERS])
+    schema = list(handover_schema(parameters))
     columns = [
         *keys,
         *schema[: schema.index("success")],
@@ -204,7 +206,7 @@ def field(column: str, series: pd.Series, parameters: Mapping[str, Parameter]) -
     for prefix in ("tuned_", "comparisons_", "seconds_"):
         if column.startswith(prefix) and column.removeprefix(prefix) in parameters:
             base = column.removeprefix(prefix)
-    types = {**SCHEMAS[HANDOVERS], "choice": SCHEMAS[CHOICES]["choice"]}
+    types = {**handover_schema(parameters), "choice": SCHEMAS[CHOICES]["choice"]}
     if column in types:
         kind = FRICTIONLESS_TYPES[types[column].rstrip("?")]
     elif column.startswith("tuned_") and base in parameters:
@@ -334,7 +336,7 @@ def write_sav(
         if column in ("success", "chosen", "tuned_handover", "pilot"):
             df[column] = series.astype("Float64").astype(float)
             labels[column] = yes_no
-        elif column in PARAMETERS:
+        elif column in parameters:
             df[column] = pd.to_numeric(series).astype(float)
         elif pd.api.types.is_integer_dtype(series) or pd.api.types.is_float_dtype(series):
             df[column] = series.astype("Float64").astype(float)

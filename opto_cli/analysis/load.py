@@ -36,9 +36,9 @@ from opto_cli.vocab import (
     HANDOVERS,
     QUESTIONNAIRE_FILE,
     QUESTIONNAIRE_SCHEMA,
-    SCHEMAS,
     TABLES,
     TUNED,
+    schemas,
 )
 
 READ = tuple(t for t in TABLES if t != EVENTS_TABLE)
@@ -193,7 +193,7 @@ def _read_tables(
     problems: dict[str, Problems] = {}
     for table in READ:
         files = [s.path / table for s in sessions]
-        frame, bad = tables.read_table(files, SCHEMAS[table])
+        frame, bad = tables.read_table(files, schemas(parameters)[table])
         rules.check_table(table, frame, files, parameters, bad)
         frames[table] = frame
         problems[table] = bad

@@ -406,7 +406,11 @@ def analyse(study: Study) -> Results:
         order=order,
         notes=tuple(notes),
         trials=export.trials_table(
-            study.handovers, study.choices, study.evaluation, _labels(study.sessions)
+            study.handovers,
+            study.choices,
+            study.evaluation,
+            _labels(study.sessions),
+            tuple(study.parameters),
         ),
     )
 

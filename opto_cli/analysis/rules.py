@@ -28,7 +28,6 @@ from opto_cli.vocab import (
     CHOICES,
     EVALUATION,
     HANDOVERS,
-    PARAMETERS,
     PHASES,
     STOP_REASONS,
     TUNED,
@@ -118,12 +117,11 @@ def _handovers(
     )
     rule(frame["duration"] < 0, "duration {duration} is negative")
     rule(frame.duplicated(["_file", "handover"]), "handover {handover} appears twice")
-    for name in PARAMETERS:
-        if name in params:
-            rule(
-                _outside(frame, name, name, params),
-                f"{name} {{{name}_text}} is outside the protocol's range for {name}",
-            )
+    for name in params:
+        rule(
+            _outside(frame, name, name, params),
+            f"{name} {{{name}_text}} is outside the protocol's range for {name}",
+        )
 
 
 def _activities(

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 import time
 from pathlib import Path
 from typing import Annotated, Any
@@ -12,7 +13,8 @@ from rich.table import Table
 
 from opto_cli.commands.common import ProtocolOption, console, styled, user_errors
 from opto_cli.protocol import Protocol, load_protocol
-from opto_cli.robot.types import HandoverParams, HandoverResult
+from opto_cli.robot.controls import CONTROLS
+from opto_cli.robot.types import Controls, HandoverResult
 
 VMaxOption = Annotated[
     float | None,
@@ -38,6 +40,15 @@ FMinOption = Annotated[
     float | None,
     typer.Option("--f-min", help="Pull that triggers the release F_min, N (default: practice)."),
 ]
+SetOption = Annotated[
+    list[str] | None,
+    typer.Option(
+        "--set",
+        metavar="NAME=VALUE",
+        help="Set a protocol parameter or a robot control by name (repeatable); "
+        "beside the flags above, which win.",
+    ),
+]
 SeedOption = Annotated[int, typer.Option("--seed", help="Seed of the handover's small jitter.")]
 
 FAILURE_TEXT = {
@@ -54,23 +65,47 @@ def register(app: typer.Typer) -> None:
 
 def _params(
     protocol: Protocol,
+    settings: list[str] | None,
     v_max: float | None,
     x: float | None,
     y: float | None,
     z: float | None,
     f_min: float | None,
-) -> HandoverParams:
-    practice = protocol.practice_params()
-    return HandoverParams(
-        v_max=practice.v_max if v_max is None else v_max,
-        x=practice.x if x is None else x,
-        y=practice.y if y is None else y,
-        z=practice.z if z is None else z,
-        f_min=practice.f_min if f_min is None else f_min,
-    )
+) -> Controls:
+    """The practice values, with `--set NAME=VALUE` applied, then the named flags."""
+    changes = _settings(protocol, settings or [])
+    flags = {"v_max": v_max, "x": x, "y": y, "z": z, "f_min": f_min}
+    changes.update({name: value for name, value in flags.items() if value is not None})
+    return protocol.practice_params().replace(**changes)
 
 
-def result_json(params: HandoverParams, seed: int, result: HandoverResult) -> dict[str, Any]:
+def _settings(protocol: Protocol, settings: list[str]) -> dict[str, float]:
+    """`--set` values by control (a protocol parameter's name stands for its control)."""
+    out = {}
+    names = [*protocol.parameters, *(c for c in CONTROLS if c not in protocol.parameters)]
+    for setting in settings:
+        name, equals, text = setting.partition("=")
+        name = name.strip()
+        parameter = protocol.parameters.get(name)
+        control = parameter.control if parameter is not None else name
+        if not equals or control not in CONTROLS:
+            raise typer.BadParameter(
+                f"expected NAME=VALUE with NAME one of {', '.join(names)}, got {setting!r}",
+                param_hint="'--set'",
+            )
+        try:
+            value = float(text)
+        except ValueError:
+            value = float("nan")
+        if not math.isfinite(value):
+            raise typer.BadParameter(
+                f"{name}: expected a number, got {text.strip()!r}", param_hint="'--set'"
+            )
+        out[control] = value
+    return out
+
+
+def result_json(params: Controls, seed: int, result: HandoverResult) -> dict[str, Any]:
     """The handover as one JSON-ready object (times in seconds on the sim clock)."""
 
     def r(v: float) -> float:
@@ -79,13 +114,7 @@ def result_json(params: HandoverParams, seed: int, result: HandoverResult) -> di
     return {
         "success": result.success,
         "failure": result.failure,
-        "params": {
-            "v_max": params.v_max,
-            "x": params.x,
-            "y": params.y,
-            "z": params.z,
-            "f_min": params.f_min,
-        },
+        "params": dict(params),
         "seed": seed,
         "target": [r(v) for v in result.target],
         "reached": [r(v) for v in result.reached],
@@ -105,6 +134,7 @@ def handover(
     y: YOption = None,
     z: ZOption = None,
     f_min: FMinOption = None,
+    settings: SetOption = None,
     protocol_file: ProtocolOption = None,
     seed: SeedOption = 0,
     gui: Annotated[
@@ -123,7 +153,7 @@ def handover(
 
     with user_errors():
         protocol = load_protocol(protocol_file)
-        params = _params(protocol, v_max, x, y, z, f_min)
+        params = _params(protocol, settings, v_max, x, y, z, f_min)
         with open_robot(protocol.robot, gui=gui) as robot:
             began = time.perf_counter()
             result = robot.handover(params, protocol.person, seed)
@@ -134,7 +164,7 @@ def handover(
     _summary(params, result, wall)
 
 
-def _summary(params: HandoverParams, result: HandoverResult, wall: float) -> None:
+def _summary(params: Controls, result: HandoverResult, wall: float) -> None:
     if result.success:
         console.print(styled("[bold green]Handover succeeded[/]"))
     else:
@@ -146,12 +176,12 @@ def _summary(params: HandoverParams, result: HandoverResult, wall: float) -> Non
     facts.add_column()
     facts.add_row("target", _xyz(result.target))
     facts.add_row("reached", f"{_xyz(result.reached)}  ({error * 1000:.1f} mm off)")
-    facts.add_row("peak speed", f"{result.peak_speed:.3f} m/s (V_max {params.v_max:g} m/s)")
+    facts.add_row("peak speed", f"{result.peak_speed:.3f} m/s (V_max {params['v_max']:g} m/s)")
     facts.add_row(
         "release force",
-        f"{result.release_force:.2f} N (F_min {params.f_min:g} N)"
+        f"{result.release_force:.2f} N (F_min {params['f_min']:g} N)"
         if result.release_force > 0
-        else f"not released (F_min {params.f_min:g} N)",
+        else f"not released (F_min {params['f_min']:g} N)",
     )
     rate = f", {result.duration / wall:.0f}x real time" if wall > 0 and result.duration else ""
     facts.add_row("duration", f"{result.duration:.2f} s simulated, {wall:.2f} s wall{rate}")
@@ -182,6 +212,7 @@ def render(
     y: YOption = None,
     z: ZOption = None,
     f_min: FMinOption = None,
+    settings: SetOption = None,
     protocol_file: ProtocolOption = None,
     seed: SeedOption = 0,
 ) -> None:
@@ -196,7 +227,7 @@ def render(
 
     with user_errors():
         protocol = load_protocol(protocol_file)
-        params = _params(protocol, v_max, x, y, z, f_min)
+        params = _params(protocol, settings, v_max, x, y, z, f_min)
         result = render_handover(params, protocol.person, seed, out, protocol.robot)
     outcome = "succeeded" if result.success else f"failed: {result.failure}"
     console.print(f"Wrote {out} (the handover {outcome}).")

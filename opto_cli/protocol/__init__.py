@@ -9,6 +9,7 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import itertools
+import re
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -24,16 +25,15 @@ from opto_cli.errors import OptoError
 from opto_cli.limits import INFO_CHARS, PROTOCOL_BYTES, TOO_DEEP, UnreadableError, read_input
 from opto_cli.robot import ranges
 from opto_cli.robot.config import PersonTiming, RobotConfig
+from opto_cli.robot.controls import CONTROLS, Controls
 from opto_cli.simulation.population import Population, PopulationError, parse_population
-from opto_cli.vocab import PARAMETERS, PARTICIPANT_ID
+from opto_cli.vocab import PARTICIPANT_ID, RESERVED_COLUMNS
 
 if TYPE_CHECKING:
     from opto_cli.algorithm import stochastic as stochastic_mod
-    from opto_cli.robot.types import HandoverParams
 
-PARAMETER_NAMES = PARAMETERS
-"""The simulated Sawyer's five handover parameters (`vocab.PARAMETERS`); a protocol defines
-each of them."""
+PARAMETER_NAME = re.compile(r"[a-z][a-z0-9_]{0,31}")
+"""A study parameter's name (a column of handovers.csv): a lowercase identifier, matched whole."""
 
 MAX_STEPS_IN_RANGE = 1000
 MAX_DIGITS = 12
@@ -58,7 +58,7 @@ class ProtocolError(OptoError):
 
 @dataclass(frozen=True)
 class Parameter:
-    """One tunable parameter (a row of the paper's Table I)."""
+    """One tunable parameter (a row of the paper's Table I), and the robot control it sets."""
 
     name: str
     label: str
@@ -68,6 +68,12 @@ class Parameter:
     step: Decimal
     maximum: Decimal
     practice: Decimal
+    control: str = ""
+    """The robot control (`robot.controls.CONTROLS`) it sets; "" is the parameter's own name."""
+
+    def __post_init__(self) -> None:
+        if not self.control:
+            object.__setattr__(self, "control", self.name)
 
     @property
     def midpoint(self) -> Decimal:
@@ -236,8 +242,17 @@ class Protocol:
     def practice_values(self) -> dict[str, Decimal]:
         return {name: p.practice for name, p in self.parameters.items()}
 
-    def practice_params(self) -> HandoverParams:
-        return to_params(self.practice_values())
+    def practice_params(self) -> Controls:
+        return self.controls(self.practice_values())
+
+    def controls(self, values: Mapping[str, Decimal]) -> Controls:
+        """The robot's float controls from the parameters' exact values (the only place Decimal
+        meets float); a control no parameter sets runs at its default."""
+        return Controls({p.control: float(values[n]) for n, p in self.parameters.items()})
+
+    def parameter_of(self, control: str) -> Parameter | None:
+        """The parameter that sets `control`, if one does."""
+        return next((p for p in self.parameters.values() if p.control == control), None)
 
     def comparison_range(self, name: str, reading: str | None = None) -> tuple[int, int]:
         """Fewest and most comparisons for a participant who answers consistently.
@@ -249,13 +264,6 @@ class Protocol:
         ideals = list(grid) + [(a + b) / 2 for a, b in itertools.pairwise(grid)]
         counts = [algorithm.walk_ideal(spec, ideal).comparisons for ideal in ideals]
         return min(counts), max(counts)
-
-
-def to_params(values: Mapping[str, Decimal]) -> HandoverParams:
-    """The robot's float parameters from exact values (the only place Decimal meets float)."""
-    from opto_cli.robot.types import HandoverParams
-
-    return HandoverParams(**{name: float(values[name]) for name in PARAMETER_NAMES})
 
 
 def default_protocol_path() -> Path:
@@ -396,7 +404,9 @@ class _Reader:
         if not isinstance(stochastic, dict):
             raise self.error("oa.stochastic", f"expected a table, got {_kind(stochastic)}")
         try:
-            settings = stochastic_settings.parse_settings(stochastic, parameters)
+            settings = stochastic_settings.parse_settings(
+                stochastic, parameters, self.default_group(parameters)
+            )
         except stochastic_settings.SettingsError as exc:
             raise self.error(f"oa.stochastic.{exc.key}", exc.expected) from None
         practice = self.table(data, "practice")
@@ -453,21 +463,58 @@ class _Reader:
                 ) from None
         return proto
 
+    @staticmethod
+    def default_group(parameters: Mapping[str, Parameter]) -> tuple[str, ...]:
+        """The stochastic reading's group when `[oa.stochastic]` names none: the parameters
+        that set the position's controls (x, y, z), or every parameter when none does."""
+        group = tuple(
+            p.name
+            for control in stochastic_settings.DEFAULT_GROUP
+            for p in parameters.values()
+            if p.control == control
+        )
+        return group or tuple(parameters)
+
     def parameters(self, table: Mapping[str, Any]) -> dict[str, Parameter]:
-        self.unknown(table, PARAMETER_NAMES, "parameters.")
-        out = {}
-        for name in PARAMETER_NAMES:
+        if not table:
+            raise self.error("parameters", "expected at least one [parameters.NAME] table")
+        out: dict[str, Parameter] = {}
+        taken: dict[str, str] = {}
+        for name, row in table.items():
             where = f"parameters.{name}."
-            if name not in table:
+            if not PARAMETER_NAME.fullmatch(name):
                 raise self.error(
                     f"parameters.{name}",
-                    "missing table (the simulated Sawyer needs all of "
-                    f"{', '.join(PARAMETER_NAMES)})",
+                    "expected a name of at most 32 lowercase letters, digits and _, "
+                    "beginning with a letter (it names a column of handovers.csv)",
                 )
-            row = table[name]
+            if name in RESERVED_COLUMNS:
+                raise self.error(
+                    f"parameters.{name}",
+                    f"{name!r} is already a column of the session's tables; name the "
+                    "parameter otherwise (and set control = ... if it is that control's)",
+                )
             if not isinstance(row, dict):
                 raise self.error(f"parameters.{name}", f"expected a table, got {_kind(row)}")
-            self.unknown(row, ("label", "say", "unit", "min", "step", "max", "practice"), where)
+            self.unknown(
+                row, ("label", "say", "unit", "min", "step", "max", "practice", "control"), where
+            )
+            control = (
+                self.get(row, "control", where, str, "a control name") if "control" in row else name
+            )
+            if control not in CONTROLS:
+                raise self.error(
+                    f"{where}control" if "control" in row else f"parameters.{name}",
+                    f"unknown robot control {control!r}; expected one of: "
+                    f"{', '.join(CONTROLS)} (or set control = ... to one of them)",
+                )
+            if control in taken:
+                raise self.error(
+                    f"{where}control" if "control" in row else f"parameters.{name}",
+                    f"control {control!r} is already set by parameters.{taken[control]}; "
+                    "expected one parameter per control",
+                )
+            taken[control] = name
             lo, step, hi = (self.decimal(row, k, where) for k in ("min", "step", "max"))
             if not lo < hi:
                 raise self.error(
@@ -489,7 +536,7 @@ class _Reader:
                 )
             for key, bound in (("min", lo), ("max", hi)):
                 try:
-                    ranges.check_value(name, float(bound), ranges.PARAMETER_LIMITS[name])
+                    ranges.check_value(name, float(bound), CONTROLS[control].limits)
                 except ranges.LimitError as exc:
                     raise self.error(f"{where}{key}", exc.expected) from None
             practice = self.decimal(row, "practice", where)
@@ -507,6 +554,7 @@ class _Reader:
                 step=step,
                 maximum=hi,
                 practice=practice,
+                control=control,
             )
         return out
 

@@ -22,7 +22,7 @@ from opto_cli.robot.config import RobotConfig
 
 if TYPE_CHECKING:
     from opto_cli.robot.control import HandoverControl, SafetyStop
-    from opto_cli.robot.types import HandoverParams, HandoverRequest, HandoverResult, PersonTiming
+    from opto_cli.robot.types import Controls, HandoverRequest, HandoverResult, PersonTiming
 
 __all__ = [
     "SIMULATED_SAWYER",
@@ -90,7 +90,7 @@ class Robot(ClosesOnExit, ABC):
     """The workspace the robot states (`ranges`, `statement`); empty when it states none."""
 
     @abstractmethod
-    def handover(self, params: HandoverParams, person: PersonTiming, seed: int) -> HandoverResult:
+    def handover(self, params: Controls, person: PersonTiming, seed: int) -> HandoverResult:
         """Run one handover. The result depends only on the arguments and the robot's config."""
 
     def handover_request(self, request: HandoverRequest) -> HandoverResult:
@@ -138,13 +138,11 @@ class RobotBackend:
         return None
 
 
-def cancelled_result(
-    params: HandoverParams, detail: str = "cancelled before it began"
-) -> HandoverResult:
+def cancelled_result(params: Controls, detail: str = "cancelled before it began") -> HandoverResult:
     """The result of a handover stopped before anything moved."""
     from opto_cli.robot.types import HandoverResult
 
-    target = (params.x, params.y, params.z)
+    target = (params["x"], params["y"], params["z"])
     return HandoverResult(
         success=False,
         failure="cancelled",
@@ -157,12 +155,12 @@ def cancelled_result(
     )
 
 
-def stopped_result(params: HandoverParams, stop: SafetyStop) -> HandoverResult:
+def stopped_result(params: Controls, stop: SafetyStop) -> HandoverResult:
     """The result of a handover a safety stop ended (or kept from starting)."""
     return replace(cancelled_result(params, stop.detail), failure=stop.code)  # type: ignore[arg-type]
 
 
-def unknown_result(params: HandoverParams, detail: str) -> HandoverResult:
+def unknown_result(params: Controls, detail: str) -> HandoverResult:
     """The result of a handover whose end the robot does not know (asked again after a crash)."""
     return replace(cancelled_result(params, detail), failure="unknown")
 

@@ -20,10 +20,10 @@ import math
 import secrets
 import time
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from typing import Any
 
-from opto_cli.protocol import Protocol, to_params
+from opto_cli.protocol import Protocol
 from opto_cli.robot import RejectedReplyError, RobotConnectionError
 from opto_cli.robot.remote import (
     ERROR_CODES,
@@ -35,9 +35,10 @@ from opto_cli.robot.remote import (
     RemoteRobot,
     error_text,
 )
-from opto_cli.robot.types import HandoverParams, HandoverRequest, HandoverResult, PersonTiming
+from opto_cli.robot.types import Controls, HandoverRequest, HandoverResult, PersonTiming
 from opto_cli.robot.wire import (
     FORCE_TOLERANCE,
+    PARAMETERS,
     ProtocolViolationError,
     RejectedResultError,
     Tolerances,
@@ -48,7 +49,6 @@ from opto_cli.robot.wire import (
     result_from_wire,
     speed_tolerance,
 )
-from opto_cli.vocab import PARAMETERS
 
 SEQUENCE = 12  # handovers in a row on one connection (then two more after a reconnect)
 CHECK_NAMES = (
@@ -175,9 +175,7 @@ def _robot(state: _State) -> RemoteRobot:
     return RemoteRobot(state.address, state.protocol.robot.reach_tolerance)
 
 
-def _run(
-    state: _State, robot: RemoteRobot, params: HandoverParams, what: str, n: int
-) -> HandoverResult:
+def _run(state: _State, robot: RemoteRobot, params: Controls, what: str, n: int) -> HandoverResult:
     """One handover through the client; the check fails naming what the client refused."""
     request = HandoverRequest(
         params, state.person, 1000 + state.handovers, f"opto-check/{state.token}/{what}/{n}"
@@ -208,17 +206,20 @@ def _run(
     return result
 
 
-def _describe(params: HandoverParams) -> str:
-    return "(" + ", ".join(f"{name} {getattr(params, name):g}" for name in PARAMETERS) + ")"
+def _describe(params: Controls) -> str:
+    return "(" + ", ".join(f"{name} {params[name]:g}" for name in PARAMETERS) + ")"
 
 
-def _practice(state: _State) -> HandoverParams:
-    p = state.protocol
-    return to_params({name: p.parameters[name].practice for name in p.parameters})
+def _practice(state: _State) -> Controls:
+    return state.protocol.practice_params()
 
 
-def _span(state: _State, name: str) -> tuple[float, float]:
-    p = state.protocol.parameters[name]
+def _span(state: _State, control: str) -> tuple[float, float]:
+    """The protocol's range of a control (its practice value's alone when no parameter sets it)."""
+    p = state.protocol.parameter_of(control)
+    if p is None:
+        value = _practice(state)[control]
+        return value, value
     return float(p.minimum), float(p.maximum)
 
 
@@ -301,7 +302,7 @@ def _workspace(state: _State) -> str:
             )
             if not ok:
                 raise _CheckFailedError(f"ranges.{name}: expected [low, high], got {span!r}")
-        wanted = {name: _span(state, name) for name in state.protocol.parameters}
+        wanted = {p.control: _span(state, p.control) for p in state.protocol.parameters.values()}
         lacking = check_ranges(ranges, wanted)
         if lacking:
             raise _CheckFailedError("narrower than the protocol: " + "; ".join(lacking))
@@ -340,7 +341,7 @@ def _corners(state: _State) -> str:
     try:
         spans = [_span(state, n) for n in ("x", "y", "z")]
         for n, (x, y, z) in enumerate(itertools.product(*spans), start=1):
-            params = replace(base, x=x, y=y, z=z)
+            params = base.replace(x=x, y=y, z=z)
             result = _run(state, robot, params, "corners", n)
             if result.failure == "no_trajectory":
                 unreachable += 1
@@ -351,19 +352,19 @@ def _corners(state: _State) -> str:
     return f"{reached} of 8 reached, {unreachable} reported unreachable"
 
 
-def _close_to_asked(state: _State, params: HandoverParams, result: HandoverResult) -> list[str]:
+def _close_to_asked(state: _State, params: Controls, result: HandoverResult) -> list[str]:
     """With `measured`, a success's peak speed and release force against what was asked."""
     if not result.success or "measured" not in state.capabilities:
         return []
     problems = []
-    speed_tol = speed_tolerance(params.v_max, state.tolerances)
-    if abs(result.peak_speed - params.v_max) > speed_tol:
+    speed_tol = speed_tolerance(params["v_max"], state.tolerances)
+    if abs(result.peak_speed - params["v_max"]) > speed_tol:
         problems.append(
-            f"peak speed {result.peak_speed:g} m/s for V_max {params.v_max:g} (± {speed_tol:g})"
+            f"peak speed {result.peak_speed:g} m/s for V_max {params['v_max']:g} (± {speed_tol:g})"
         )
-    if abs(result.release_force - params.f_min) > FORCE_TOLERANCE:
+    if abs(result.release_force - params["f_min"]) > FORCE_TOLERANCE:
         problems.append(
-            f"release force {result.release_force:g} N for F_min {params.f_min:g} "
+            f"release force {result.release_force:g} N for F_min {params['f_min']:g} "
             f"(± {FORCE_TOLERANCE:g})"
         )
     return problems
@@ -376,11 +377,11 @@ def _grid(state: _State) -> str:
     try:
         n = 0
         for name in PARAMETERS:
-            if name not in state.protocol.parameters:
+            if state.protocol.parameter_of(name) is None:
                 continue
             for value in _span(state, name):
                 n += 1
-                params = replace(base, **{name: value})
+                params = base.replace(**{name: value})
                 result = _run(state, robot, params, "grid", n)
                 problems = _close_to_asked(state, params, result)
                 if problems:
@@ -403,12 +404,12 @@ def _measured(state: _State) -> str:
     problems = _close_to_asked(state, params, result)
     if problems:
         raise _CheckFailedError("; ".join(problems))
-    off = math.dist(result.reached, (params.x, params.y, params.z))
+    off = math.dist(result.reached, (params["x"], params["y"], params["z"]))
     if "measured" not in state.capabilities:
         return "not measured (no `measured` capability): the values are echoed, not checked"
     return (
-        f"peak {result.peak_speed:.3f} m/s (V_max {params.v_max:g}), release "
-        f"{result.release_force:.2f} N (F_min {params.f_min:g}), {off * 1000:.1f} mm off"
+        f"peak {result.peak_speed:.3f} m/s (V_max {params['v_max']:g}), release "
+        f"{result.release_force:.2f} N (F_min {params['f_min']:g}), {off * 1000:.1f} mm off"
     )
 
 

@@ -25,9 +25,10 @@ from typing import Any, TextIO
 from opto_cli.errors import OptoError
 from opto_cli.limits import SCRIPT_BYTES, TEXT_CHARS, UnreadableError, cut, read_input
 from opto_cli.robot import Robot
+from opto_cli.robot.controls import CONTROLS
 from opto_cli.robot.types import (
+    Controls,
     Failure,
-    HandoverParams,
     HandoverRequest,
     HandoverResult,
     PersonTiming,
@@ -48,17 +49,10 @@ class Outcome:
     note: str = ""
 
 
-def describe(params: HandoverParams) -> str:
-    """The values to set, in words (`y` > 0 is the robot's left: the participant's right)."""
-    if params.y == 0:
-        side = "side 0 m (centre)"
-    else:
-        side = (
-            f"side {abs(params.y):g} m to the participant's {'right' if params.y > 0 else 'left'}"
-        )
-    return (
-        f"Set the robot: speed {params.v_max:g} m/s · distance {params.x:g} m · {side} · "
-        f"height {params.z:g} m · grip {params.f_min:g} N"
+def describe(params: Controls) -> str:
+    """The values to set, in words, one per control (`robot.controls.CONTROLS`)."""
+    return "Set the robot: " + " · ".join(
+        control.say(params[name]) for name, control in CONTROLS.items()
     )
 
 
@@ -200,7 +194,7 @@ class ManualRobot(Robot):
             self._say(BLIND_WARNING)
         return self.handover(request.params, request.person, request.seed)
 
-    def handover(self, params: HandoverParams, person: PersonTiming, seed: int) -> HandoverResult:
+    def handover(self, params: Controls, person: PersonTiming, seed: int) -> HandoverResult:
         self.count += 1
         self._say("")
         if self._out is not None:
@@ -219,14 +213,14 @@ class ManualRobot(Robot):
             duration = round(time.monotonic() - started, 1)
             outcome = self._ask_outcome()
         success = outcome.failure is None
-        target = (params.x, params.y, params.z)
+        target = (params["x"], params["y"], params["z"])
         return HandoverResult(
             success=success,
             failure=outcome.failure,
             target=target,
             reached=target,
-            peak_speed=params.v_max,
-            release_force=params.f_min if success else 0.0,
+            peak_speed=params["v_max"],
+            release_force=params["f_min"] if success else 0.0,
             duration=duration,
             timeline=(),
             detail=outcome.note,

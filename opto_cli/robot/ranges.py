@@ -16,9 +16,10 @@ from dataclasses import fields, replace
 from typing import TYPE_CHECKING
 
 from opto_cli.robot.config import PersonTiming, RobotConfig
+from opto_cli.robot.controls import CONTROLS, POSE_LIMIT
 
 if TYPE_CHECKING:
-    from opto_cli.robot.types import HandoverParams
+    from opto_cli.robot.controls import Controls
 
 # field -> (lowest, lowest allowed itself?, highest)
 ROBOT_LIMITS: dict[str, tuple[float, bool, float]] = {
@@ -33,7 +34,6 @@ ROBOT_LIMITS: dict[str, tuple[float, bool, float]] = {
     "solver_iterations": (1.0, True, 1000.0),
     "pause_after_failures": (0.0, True, 1000.0),
 }
-POSE_LIMIT = 3.0  # m from the robot's base: further is no pose of this arm
 PERSON_LIMITS: dict[str, tuple[float, bool, float]] = {
     "reaction_time": (0.0, True, 60.0),
     "reach_speed": (0.01, True, 10.0),
@@ -45,13 +45,10 @@ PERSON_LIMITS: dict[str, tuple[float, bool, float]] = {
 
 
 PARAMETER_LIMITS: dict[str, tuple[float, bool, float]] = {
-    "v_max": (0.01, True, 5.0),
-    "x": (-POSE_LIMIT, True, POSE_LIMIT),
-    "y": (-POSE_LIMIT, True, POSE_LIMIT),
-    "z": (-POSE_LIMIT, True, POSE_LIMIT),
-    "f_min": (0.0, True, 1000.0),
+    name: control.limits for name, control in CONTROLS.items()
 }
-"""A handover parameter's possible values: a protocol's range must lie inside them."""
+"""A handover control's possible values (`controls.CONTROLS`): a protocol's range must lie
+inside them."""
 
 
 class LimitError(ValueError):
@@ -91,10 +88,10 @@ def check_person(person: PersonTiming) -> None:
         check_value(name, getattr(person, name), limits)
 
 
-def check_params(params: HandoverParams) -> None:
-    """LimitError for handover parameters that make no physical sense."""
+def check_params(params: Controls) -> None:
+    """LimitError for handover controls that make no physical sense."""
     for name, limits in PARAMETER_LIMITS.items():
-        check_value(name, getattr(params, name), limits)
+        check_value(name, params[name], limits)
 
 
 def clip_person(person: PersonTiming) -> PersonTiming:

@@ -24,7 +24,7 @@ from urllib.parse import parse_qs, urlsplit
 from opto_cli.errors import OptoError
 from opto_cli.limits import cut
 from opto_cli.robot import RejectedReplyError, Robot, RobotConnectionError
-from opto_cli.robot.types import HandoverParams, HandoverRequest, HandoverResult, PersonTiming
+from opto_cli.robot.types import Controls, HandoverRequest, HandoverResult, PersonTiming
 from opto_cli.robot.wire import (
     CAPABILITIES,
     ERROR_CODES,
@@ -382,7 +382,7 @@ class RemoteRobot(Robot):
             )
         return reply
 
-    def handover(self, params: HandoverParams, person: PersonTiming, seed: int) -> HandoverResult:
+    def handover(self, params: Controls, person: PersonTiming, seed: int) -> HandoverResult:
         return self.handover_request(HandoverRequest(params, person, seed))
 
     def handover_request(self, request: HandoverRequest) -> HandoverResult:

@@ -35,6 +35,7 @@ from opto_cli.robot.types import HandoverRequest, HandoverResult
 from opto_cli.robot.wire import (
     CAPABILITIES,
     MAX_LINE,
+    PARAMETERS,
     PROTOCOL_VERSIONS,
     ProtocolViolationError,
     decode,
@@ -48,7 +49,6 @@ from opto_cli.robot.wire import (
     result_to_wire,
     within_ranges,
 )
-from opto_cli.vocab import PARAMETERS
 
 RECORD_SIZE = 4096  # handover keys remembered (about 2 KB each)
 MAX_CONNECTIONS = 16  # a lab runs one session per arm; more is a mistake or an attack

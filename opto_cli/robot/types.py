@@ -9,6 +9,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from opto_cli.robot.config import PersonTiming, RobotConfig
+from opto_cli.robot.controls import Controls
 from opto_cli.vocab import (
     FAILURES,
     PERSON_ACTIVITIES,
@@ -22,25 +23,14 @@ __all__ = [
     "PERSON_ACTIVITIES",
     "ROBOT_ACTIVITIES",
     "Agent",
+    "Controls",
     "Failure",
-    "HandoverParams",
     "HandoverRequest",
     "HandoverResult",
     "Interval",
     "PersonTiming",
     "RobotConfig",
 ]
-
-
-@dataclass(frozen=True)
-class HandoverParams:
-    """The five tuned parameters of one handover, in SI units (robot base frame)."""
-
-    v_max: float  # cap on end-effector speed during the reach, m/s
-    x: float  # handover position, m
-    y: float
-    z: float
-    f_min: float  # pull on the object that triggers the release, N
 
 
 @dataclass(frozen=True)
@@ -70,11 +60,11 @@ class HandoverResult:
 
 @dataclass(frozen=True)
 class HandoverRequest:
-    """One handover as a backend is asked to run it: the parameters, the simulated person's
+    """One handover as a backend is asked to run it: the controls, the simulated person's
     timing and seed, and the session's key for it (`participant/session/phase/.../attempt`),
     which stays the same when a lost request is sent again (so it never runs twice)."""
 
-    params: HandoverParams
+    params: Controls
     person: PersonTiming
     seed: int
     key: str = ""

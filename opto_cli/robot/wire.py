@@ -15,16 +15,20 @@ import math
 from dataclasses import asdict, dataclass, fields
 from typing import Any
 
-from opto_cli.robot.types import HandoverParams, HandoverResult, Interval, PersonTiming
+from opto_cli.robot.controls import NAMES
+from opto_cli.robot.types import Controls, HandoverResult, Interval, PersonTiming
 from opto_cli.vocab import (
     AGENTS,
-    PARAMETERS,
     PERSON_ACTIVITIES,
     RECOVERABLE_FAILURES,
     ROBOT_ACTIVITIES,
     SAFETY_STOPS,
     STOP_CODES,
 )
+
+PARAMETERS = NAMES
+"""The controls a handover message carries (`params`, `applied`, protocol 2's `echo`): the
+simulated Sawyer's, by name, in this order (`robot.controls.CONTROLS`)."""
 
 PROTOCOL_VERSIONS = (1, 2)
 """The versions opto speaks; it offers the newest and falls back to 1 (docs/robot-protocol.md)."""
@@ -124,17 +128,17 @@ def point(value: Any, what: str) -> tuple[float, float, float]:
     return (number(value[0], what), number(value[1], what), number(value[2], what))
 
 
-def params_to_wire(params: HandoverParams) -> dict[str, float]:
-    return {name: getattr(params, name) for name in PARAMETERS}
+def params_to_wire(params: Controls) -> dict[str, float]:
+    return {name: params[name] for name in PARAMETERS}
 
 
-def params_from_wire(value: Any, what: str = "params") -> HandoverParams:
+def params_from_wire(value: Any, what: str = "params") -> Controls:
     if not isinstance(value, dict):
         raise ProtocolViolationError(f"{what}: expected an object, got {value!r}")
     missing = [name for name in PARAMETERS if name not in value]
     if missing:
         raise ProtocolViolationError(f"{what}: missing {', '.join(missing)}")
-    return HandoverParams(**{name: number(value[name], f"{what}.{name}") for name in PARAMETERS})
+    return Controls(**{name: number(value[name], f"{what}.{name}") for name in PARAMETERS})
 
 
 def person_to_wire(person: PersonTiming) -> dict[str, float]:
@@ -244,7 +248,7 @@ def speed_tolerance(v_max: float, tol: Tolerances) -> float:
 
 
 def check_result(
-    asked: HandoverParams,
+    asked: Controls,
     result: HandoverResult,
     tol: Tolerances,
     *,
@@ -256,7 +260,7 @@ def check_result(
 
     A safety stop, a cancelled or unknown handover is checked for shape only: a stopped arm
     may be anywhere, and it is a failure either way."""
-    where = (asked.x, asked.y, asked.z)
+    where = (asked["x"], asked["y"], asked["z"])
     if any(abs(a - b) > 1e-9 for a, b in zip(result.target, where, strict=True)):
         raise RejectedResultError(
             "result.target", f"{list(result.target)} is not the target asked, {list(where)}"
@@ -268,11 +272,11 @@ def check_result(
     stopped = result.failure in (*SAFETY_STOPS, "cancelled", "unknown")
     if stopped:
         return
-    cap = asked.v_max + speed_tolerance(asked.v_max, tol)
+    cap = asked["v_max"] + speed_tolerance(asked["v_max"], tol)
     if not 0 <= result.peak_speed <= cap:
         raise RejectedResultError(
             "result.peak_speed",
-            f"{result.peak_speed:g} m/s for V_max {asked.v_max:g} (at most {cap:g})",
+            f"{result.peak_speed:g} m/s for V_max {asked['v_max']:g} (at most {cap:g})",
         )
     if not 0 <= result.release_force <= FORCE_LIMIT:
         raise RejectedResultError(
@@ -289,10 +293,10 @@ def check_result(
     if result.success and measured:
         if result.peak_speed <= 0:
             raise RejectedResultError("result.peak_speed", "0 m/s in a successful handover")
-        if abs(result.release_force - asked.f_min) > tol.force:
+        if abs(result.release_force - asked["f_min"]) > tol.force:
             raise RejectedResultError(
                 "result.release_force",
-                f"{result.release_force:g} N released for F_min {asked.f_min:g} "
+                f"{result.release_force:g} N released for F_min {asked['f_min']:g} "
                 f"(± {tol.force:g} N)",
             )
     check_timeline(result, timeline=timeline)
@@ -343,14 +347,14 @@ def check_timeline(result: HandoverResult, *, timeline: bool) -> None:
         )
 
 
-def check_applied(asked: HandoverParams, applied: Any) -> HandoverParams:
+def check_applied(asked: Controls, applied: Any) -> Controls:
     """A version-2 result's `applied` parameters, which must be the ones asked."""
     try:
         echoed = params_from_wire(applied, "applied")
     except ProtocolViolationError as exc:
         raise RejectedResultError("applied", str(exc).removeprefix("applied: ")) from None
     for name in PARAMETERS:
-        a, b = getattr(asked, name), getattr(echoed, name)
+        a, b = asked[name], echoed[name]
         if abs(a - b) > ECHO_TOLERANCE * max(1.0, abs(a)):
             raise RejectedResultError(
                 f"applied.{name}", f"the robot applied {b:g}, not the {a:g} asked"
@@ -382,14 +386,14 @@ def check_ranges(ranges: Any, wanted: dict[str, tuple[float, float]]) -> list[st
     return problems
 
 
-def within_ranges(params: HandoverParams, ranges: Any) -> str | None:
+def within_ranges(params: Controls, ranges: Any) -> str | None:
     """Why `params` lie outside a workspace's `ranges` (None when inside, or no ranges)."""
     if not isinstance(ranges, dict):
         return None
     for name in PARAMETERS:
         span = ranges.get(name)
         if isinstance(span, list | tuple) and len(span) == 2:
-            value = getattr(params, name)
+            value = params[name]
             low, high = span
             if not (low <= value <= high) or (name == "v_max" and value <= 0):
                 return f"params.{name}: {value:g} is outside the robot's range [{low:g}, {high:g}]"

@@ -6,7 +6,7 @@ from __future__ import annotations
 import hashlib
 
 from opto_cli.decimals import fmt
-from opto_cli.protocol import Protocol, to_params
+from opto_cli.protocol import Protocol
 from opto_cli.robot import RejectedReplyError, Robot
 from opto_cli.robot.types import HandoverRequest, HandoverResult
 from opto_cli.session import storage
@@ -16,7 +16,7 @@ from opto_cli.session.log import SessionLog
 from opto_cli.session.plan import Design, RunHandover
 from opto_cli.session.safety import check_robot, rejected_result
 from opto_cli.simulation.participant import SimulatedParticipant
-from opto_cli.vocab import ACTIVITIES, HANDOVERS, PARAMETERS
+from opto_cli.vocab import ACTIVITIES, HANDOVERS
 
 
 def derive_seed(seed: int, key: str) -> int:
@@ -58,7 +58,7 @@ class Handover:
         started_at = storage.now()
         session = log.writer.path
         request = HandoverRequest(
-            to_params(step.values),
+            self.protocol.controls(step.values),
             timing,
             derive_seed(self.design.seed, key),
             f"{session.parent.name}/{session.name}/{key}",  # robot protocol 2: never run twice
@@ -127,7 +127,7 @@ class Handover:
             "trial": k.trial,
             "slot": k.slot,
             "attempt": k.attempt,
-            **{name: fmt(step.values[name]) for name in PARAMETERS},
+            **{name: fmt(step.values[name]) for name in self.protocol.parameters},
             "success": result.success,
             "failure": result.failure,
             "duration": result.duration,

@@ -27,7 +27,7 @@ def event_row(event: str, **fields: Any) -> dict[str, Any]:
 def read_records(writer: storage.SessionWriter) -> Records:
     """The rows a session's folder holds, as the plan reads them."""
     return Records(
-        handovers=storage.read_records(writer.path, Handover),
+        handovers=storage.read_records(writer.path, Handover, writer.parameters),
         choices=storage.read_records(writer.path, Choice),
         tuned=storage.read_records(writer.path, Tuned),
         evaluation=storage.read_records(writer.path, Evaluation),

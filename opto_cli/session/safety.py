@@ -23,7 +23,7 @@ class RobotPauseError(Exception):
 
 def rejected_result(request: HandoverRequest) -> HandoverResult:
     """A handover whose result was refused: a failure; its measurements unknown (not kept)."""
-    target = (request.params.x, request.params.y, request.params.z)
+    target = (request.params["x"], request.params["y"], request.params["z"])
     return HandoverResult(
         success=False,
         failure="rejected",

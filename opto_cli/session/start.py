@@ -95,7 +95,7 @@ def check_workspace(protocol: Protocol, robot: Robot) -> None:
     ranges = robot.workspace_reply.get("ranges")
     if not isinstance(ranges, dict):
         return
-    wanted = {name: (float(p.minimum), float(p.maximum)) for name, p in protocol.parameters.items()}
+    wanted = {p.control: (float(p.minimum), float(p.maximum)) for p in protocol.parameters.values()}
     problems = check_ranges(ranges, wanted)
     if problems:
         raise OptoError(
@@ -230,7 +230,7 @@ def open_session(
                 f"session {info.path} was run with --seed {meta.get('seed')}, not {seed}",
                 hint="Resume with the same seed, or leave --seed out.",
             )
-        writer = storage.SessionWriter.reopen(info.path)
+        writer = storage.SessionWriter.reopen(info.path, tuple(protocol.parameters))
         sources = list(
             meta.get("answer_sources") or ([meta["answers"]] if meta.get("answers") else [])
         )
@@ -281,7 +281,7 @@ def open_session(
     }
     if new_session and before:  # asked for: why, beside the sessions it follows
         meta["new_session"] = {"after": before, "reason": reason or ""}
-    writer = storage.SessionWriter.create(participant_dir, meta)
+    writer = storage.SessionWriter.create(participant_dir, meta, tuple(protocol.parameters))
     return writer, design_of(writer.meta), False, 0
 
 

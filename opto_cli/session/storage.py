@@ -39,6 +39,7 @@ from opto_cli.vocab import (
     FORMAT_VERSION,
     HANDOVERS,
     META,
+    PARAMETERS,
     PARTICIPANT_FILE,
     PARTICIPANT_ID,
     QUESTIONNAIRE_FILE,
@@ -47,6 +48,7 @@ from opto_cli.vocab import (
     SESSION_ID,
     STATUSES,
     TABLES,
+    schemas,
 )
 
 if TYPE_CHECKING:  # only a type here: listing sessions (`opto sessions`) never loads a protocol
@@ -188,12 +190,14 @@ def _csv_line(values: Sequence[Any]) -> str:
     return buf.getvalue()
 
 
-def _row_cells(table: str, row: Mapping[str, Any]) -> list[str]:
+def _row_cells(
+    table: str, row: Mapping[str, Any], columns: Mapping[str, str] | None = None
+) -> list[str]:
     """A row's cells as written, each text cell at most its stated limit (`limits`: the last
     guard, the places text enters say so first), and each checked by its column's rule
     (`rows.cell_ok`): a cell a resume or the analysis would refuse is never written."""
     cells = []
-    for column, kind in rows.SCHEMA[table].items():
+    for column, kind in (columns or rows.SCHEMA[table]).items():
         text = _cell(_limited(table, column, kind, row[column]))
         if not rows.cell_ok(kind, text):
             raise ValueError(f"{table}: {column} {text!r} is not {kind}")
@@ -201,8 +205,8 @@ def _row_cells(table: str, row: Mapping[str, Any]) -> list[str]:
     return cells
 
 
-def _row_line(table: str, row: Mapping[str, Any]) -> str:
-    return _csv_line(_row_cells(table, row))
+def _row_line(table: str, row: Mapping[str, Any], columns: Mapping[str, str] | None = None) -> str:
+    return _csv_line(_row_cells(table, row, columns))
 
 
 def _limited(table: str, column: str, kind: str, value: Any) -> Any:
@@ -397,12 +401,17 @@ def written_before_boot(path: Path) -> bool:
 class SessionWriter:
     """Appends rows to one session's tables and keeps `session.json` current."""
 
-    def __init__(self, path: Path, meta: dict[str, Any]) -> None:
+    def __init__(
+        self, path: Path, meta: dict[str, Any], parameters: Sequence[str] = PARAMETERS
+    ) -> None:
         self.path = path
         self.meta = meta
+        self.parameters = tuple(parameters)
+        """The protocol's parameters: handovers.csv's parameter columns."""
+        self.schemas = schemas(self.parameters)
         self._sync_each = _SYNC_EACH
         self._fds: dict[str, int] = {}
-        for table, columns in SCHEMAS.items():
+        for table, columns in self.schemas.items():
             file_path = path / table
             fd = os.open(file_path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
             self._fds[table] = fd
@@ -410,8 +419,14 @@ class SessionWriter:
                 self._write(table, _csv_line(list(columns)))
 
     @classmethod
-    def create(cls, participant_dir: Path, meta: Mapping[str, Any]) -> SessionWriter:
-        """A new session folder with the next free id (never an existing one)."""
+    def create(
+        cls,
+        participant_dir: Path,
+        meta: Mapping[str, Any],
+        parameters: Sequence[str] = PARAMETERS,
+    ) -> SessionWriter:
+        """A new session folder with the next free id (never an existing one), its
+        handovers.csv with a column per protocol parameter (`parameters`)."""
         for _ in range(1000):
             session = f"S{next_session_number(participant_dir)}"
             path = participant_dir / session
@@ -429,33 +444,36 @@ class SessionWriter:
                 "ended_at": None,
             }
             _write_json(path / META, full)
-            return cls(path, full)
+            return cls(path, full, parameters)
         raise OptoError(f"could not create a new session folder in {participant_dir}")
 
     @classmethod
-    def reopen(cls, path: Path) -> SessionWriter:
-        """Continue writing an existing session after repairing what a crash may have left."""
+    def reopen(cls, path: Path, parameters: Sequence[str] | None = None) -> SessionWriter:
+        """Continue writing an existing session after repairing what a crash may have left
+        (`parameters`: the protocol's; None: those handovers.csv's header names)."""
         meta = dict(read_meta(path))
         repair(path)
-        return cls(path, meta)
+        if parameters is None:
+            parameters = header_parameters(path)
+        return cls(path, meta, parameters)
 
     def append(self, table: str, row: Mapping[str, Any]) -> rows.Record:
         """Write one row (all of the table's columns) and make it durable before returning;
         returns its record, as a resume reads it back."""
-        columns = SCHEMAS[table]
+        columns = self.schemas[table]
         missing = [c for c in columns if c not in row]
         extra = [c for c in row if c not in columns]
         if missing or extra:
             raise ValueError(f"{table}: missing {missing}, unexpected {extra}")
-        cells = _row_cells(table, row)
+        cells = _row_cells(table, row, columns)
         self._write(table, _csv_line(cells))
-        return rows.parse_row(table, cells)
+        return rows.parse_row(table, cells, self.parameters)
 
     def append_many(self, table: str, rows: Sequence[Mapping[str, Any]]) -> None:
         """Several rows with one write (e.g. a handover's activity intervals)."""
         if not rows:
             return
-        text = "".join(_row_line(table, row) for row in rows)
+        text = "".join(_row_line(table, row, self.schemas[table]) for row in rows)
         self._write(table, text)
 
     def update(self, **fields: Any) -> None:
@@ -555,21 +573,52 @@ def find_sessions(root: Path) -> list[SessionInfo]:
     ]
 
 
-def read_rows(path: Path, table: str) -> list[dict[str, str]]:
+def header_parameters(path: Path) -> tuple[str, ...]:
+    """The parameter columns a session's handovers.csv header names (the paper's when the file
+    is missing or empty); an OptoError when its fixed columns are not where they belong."""
+    file_path = path / HANDOVERS
+    if not file_path.is_file():
+        return PARAMETERS
+    with file_path.open(encoding="utf-8", newline="") as handle:
+        header = next(csv_reader(handle), None)
+    if header is None:
+        return PARAMETERS
+    found = rows.parameters_of(header)
+    if found is None:
+        expected = list(SCHEMAS[HANDOVERS])
+        raise OptoError(f"{file_path}: columns {header} are not the expected {expected}")
+    return found
+
+
+def read_rows(
+    path: Path, table: str, parameters: Sequence[str] | None = None
+) -> list[dict[str, str]]:
     """A table's rows as the text written, each cell checked by its column's rule
-    (`rows.cell_ok`); [] when the file is missing. The core reads `read_records` instead."""
-    columns = list(SCHEMAS[table])
-    return [dict(zip(columns, cells, strict=True)) for cells in _read_csv(path / table, table)]
+    (`rows.cell_ok`); [] when the file is missing. The core reads `read_records` instead.
+    handovers.csv's parameter columns are `parameters` (None: those its header names)."""
+    if table == HANDOVERS and parameters is None:
+        parameters = header_parameters(path)
+    columns = rows.schema(table, parameters or PARAMETERS)
+    found = _read_csv(path / table, table, columns=columns)
+    return [dict(zip(columns, cells, strict=True)) for cells in found]
 
 
-def read_records(path: Path, record: type[rows.R]) -> list[rows.R]:
+def read_records(
+    path: Path, record: type[rows.R], parameters: Sequence[str] | None = None
+) -> list[rows.R]:
     """A table's rows parsed once into its typed records (`rows`); [] when the file is missing.
 
     A row the session could not have written (a wrong field count, a cell that is not of its
     column's kind, bytes that are not UTF-8) is an OptoError naming the file, row and column, so
     a damaged session is reported, never resumed into a traceback or a wrong result.
+    handovers.csv's parameter columns are `parameters` (None: those its header names).
     """
-    return rows.parse(record, _read_csv(path / rows.TABLE_OF[record], rows.TABLE_OF[record]))
+    table = rows.TABLE_OF[record]
+    if table == HANDOVERS and parameters is None:
+        parameters = header_parameters(path)
+    names = parameters or PARAMETERS
+    found = _read_csv(path / table, table, columns=rows.schema(table, names))
+    return rows.parse(record, found, names)
 
 
 _DAMAGED = (
@@ -580,14 +629,19 @@ _CHANGED = "The file was changed outside opto; restore it from a backup."
 
 
 def _read_csv(
-    file_path: Path, table: str, *, torn_tail: bool = False, hint: str = _DAMAGED
+    file_path: Path,
+    table: str,
+    *,
+    torn_tail: bool = False,
+    hint: str = _DAMAGED,
+    columns: Mapping[str, str] | None = None,
 ) -> list[list[str]]:
     """The one reader of opto's CSV files: the rows of `table`'s file (its header checked), each
     cell checked by its column's rule (`rows`); [] when the file is missing. With `torn_tail`
     a last line without its newline (a process killed mid-write) is not a row."""
     if not (file_path.is_file() if torn_tail else file_path.exists()):
         return []
-    columns = rows.SCHEMA[table]
+    columns = columns or rows.SCHEMA[table]
     expected = list(columns)
     try:
         text = file_path.read_text(encoding="utf-8")

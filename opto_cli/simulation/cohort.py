@@ -34,7 +34,7 @@ from typing import Any, Literal
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol
 from opto_cli.robot import Robot
-from opto_cli.robot.types import HandoverParams, HandoverResult, PersonTiming, RobotConfig
+from opto_cli.robot.types import Controls, HandoverResult, PersonTiming, RobotConfig
 from opto_cli.session import storage
 from opto_cli.simulation.engine import Engine, process_pool, ray_completed, ray_cpus, ray_session
 from opto_cli.simulation.participant import seed_for
@@ -119,7 +119,7 @@ class _Lent(Robot):
     def provenance(self) -> dict[str, Any]:
         return self._robot.provenance()  # its pull too, in session.json `runs`
 
-    def handover(self, params: HandoverParams, person: PersonTiming, seed: int) -> HandoverResult:
+    def handover(self, params: Controls, person: PersonTiming, seed: int) -> HandoverResult:
         return self._robot.handover(params, person, seed)
 
 

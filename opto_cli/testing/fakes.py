@@ -12,7 +12,7 @@ from collections.abc import Callable
 
 from opto_cli.robot import SIMULATED_SAWYER, Robot
 from opto_cli.robot.types import (
-    HandoverParams,
+    Controls,
     HandoverResult,
     Interval,
     PersonTiming,
@@ -27,18 +27,18 @@ class FakeRobot(Robot):
     name = SIMULATED_SAWYER
     backend = "simulated"
 
-    def __init__(self, fail: Callable[[HandoverParams, int], bool] | None = None) -> None:
+    def __init__(self, fail: Callable[[Controls, int], bool] | None = None) -> None:
         self.fail = fail or (lambda params, seed: False)
-        self.calls: list[tuple[HandoverParams, int]] = []
+        self.calls: list[tuple[Controls, int]] = []
         self.closed = False
 
     def __call__(self, config: RobotConfig, gui: bool = False) -> FakeRobot:
         return self
 
-    def handover(self, params: HandoverParams, person: PersonTiming, seed: int) -> HandoverResult:
+    def handover(self, params: Controls, person: PersonTiming, seed: int) -> HandoverResult:
         self.calls.append((params, seed))
         rng = random.Random(seed)
-        reach = 0.4 / params.v_max
+        reach = 0.4 / params["v_max"]
         wait = person.reaction_time + rng.random() * 0.1
         t = 0.0
         timeline = []
@@ -59,10 +59,10 @@ class FakeRobot(Robot):
         return HandoverResult(
             success=not failed,
             failure="no_release" if failed else None,
-            target=(params.x, params.y, params.z),
-            reached=(params.x, params.y, params.z),
-            peak_speed=params.v_max,
-            release_force=0.0 if failed else params.f_min + 0.2,
+            target=(params["x"], params["y"], params["z"]),
+            reached=(params["x"], params["y"], params["z"]),
+            peak_speed=params["v_max"],
+            release_force=0.0 if failed else params["f_min"] + 0.2,
             duration=round(t, 4),
             timeline=tuple(timeline),
         )

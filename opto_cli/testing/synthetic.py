@@ -37,9 +37,7 @@ from opto_cli.vocab import (
     EVALUATION,
     FORMAT_VERSION,
     HANDOVERS,
-    PARAMETERS,
     PHASES,
-    SCHEMAS,
     TUNED,
     AnswerSource,
     Kind,
@@ -117,7 +115,8 @@ class _Run:
         hid = self.next_id
         self.next_id += 1
         timing = self.sim.person_timing(values, f"{phase}/{hid}")
-        v, x, y, z, f = (float(values[n]) for n in PARAMETERS)
+        controls = self.protocol.controls(values)
+        v, x, y, z, f = (controls[n] for n in ("v_max", "x", "y", "z", "f_min"))
         robot = self.protocol.robot
         failure: str | None = None
         if rng.random() < FAILURE_RATE:
@@ -209,6 +208,7 @@ class _Run:
             self.activities.append(
                 {"handover": hid, "agent": agent, "activity": activity, "start": start, "end": end}
             )
+        controls = self.protocol.controls(values)
         row = {
             "handover": hid,
             "phase": phase,
@@ -217,16 +217,16 @@ class _Run:
             "trial": trial,
             "slot": slot,
             "attempt": attempt,
-            **{name: fmt(values[name]) for name in PARAMETERS},
+            **{name: fmt(values[name]) for name in self.protocol.parameters},
             "success": failure is None,
             "failure": failure,
             "duration": duration,
             "sim_start": self.sim_time,
-            "peak_speed": float(values["v_max"]) * rng.uniform(0.95, 1.0),
+            "peak_speed": controls["v_max"] * rng.uniform(0.95, 1.0),
             "release_force": force,
-            "reached_x": float(values["x"]) + rng.gauss(0.0, 0.002),
-            "reached_y": float(values["y"]) + rng.gauss(0.0, 0.002),
-            "reached_z": float(values["z"]) + rng.gauss(0.0, 0.002),
+            "reached_x": controls["x"] + rng.gauss(0.0, 0.002),
+            "reached_y": controls["y"] + rng.gauss(0.0, 0.002),
+            "reached_z": controls["z"] + rng.gauss(0.0, 0.002),
             "robot_active": active["robot"],
             "person_active": active["person"],
             "started_at": self.clock.isoformat(timespec="milliseconds"),
@@ -350,7 +350,7 @@ def write_participant(
         evaluation = _evaluate(run, protocol, values, rng)
 
     meta = _meta(protocol, participant, seed, "full", session_format)
-    with SessionWriter.create(root / participant, meta) as w:
+    with SessionWriter.create(root / participant, meta, tuple(protocol.parameters)) as w:
         _append(w, HANDOVERS, run.handovers)
         _append(w, ACTIVITIES, run.activities)
         _append(w, CHOICES, choices)
@@ -361,8 +361,8 @@ def write_participant(
 
 
 def _append(writer: SessionWriter, table: str, rows: Sequence[Mapping[str, Any]]) -> None:
-    """Rows with exactly the table's columns (`vocab.SCHEMAS`), in one write."""
-    expected = set(SCHEMAS[table])
+    """Rows with exactly the table's columns (`SessionWriter.schemas`), in one write."""
+    expected = set(writer.schemas[table])
     for row in rows[:1]:
         if set(row) != expected:
             raise ValueError(f"{table}: synthetic rows have {sorted(row)}, not {sorted(expected)}")
@@ -421,7 +421,7 @@ def write_evaluation_session(
         "tuned": {name: fmt(v) for name, v in tuned.items()},
         "source_session": source_session,
     }
-    with SessionWriter.create(root / participant, meta) as w:
+    with SessionWriter.create(root / participant, meta, tuple(protocol.parameters)) as w:
         _append(w, HANDOVERS, run.handovers)
         _append(w, ACTIVITIES, run.activities)
         _append(w, EVALUATION, rows)

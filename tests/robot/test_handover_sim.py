@@ -20,7 +20,7 @@ from opto_cli.robot.sim import SimRobot
 from opto_cli.robot.types import (
     PERSON_ACTIVITIES,
     ROBOT_ACTIVITIES,
-    HandoverParams,
+    Controls,
     HandoverResult,
     Interval,
     PersonTiming,
@@ -40,7 +40,7 @@ FORCES = [13.0, 15.0, 17.0, 19.0, 21.0, 23.0]  # Table I
 
 
 def params(target: tuple[float, float, float] = CENTRE, v_max: float = 0.4, f_min: float = 17.0):
-    return HandoverParams(v_max=v_max, x=target[0], y=target[1], z=target[2], f_min=f_min)
+    return Controls(v_max=v_max, x=target[0], y=target[1], z=target[2], f_min=f_min)
 
 
 def intervals(result: HandoverResult, agent: str) -> list[Interval]:
@@ -129,11 +129,11 @@ def test_same_inputs_give_the_same_handover_whatever_ran_before(robot: SimRobot)
 def test_same_inputs_give_the_same_handover_in_another_process(robot: SimRobot) -> None:
     code = (
         "from opto_cli.robot import open_robot\n"
-        "from opto_cli.robot.types import HandoverParams, PersonTiming\n"
+        "from opto_cli.robot.types import Controls, PersonTiming\n"
         "with open_robot() as r:\n"
-        "    print(repr(r.handover(HandoverParams(0.6, 0.85, 0.1, 0.2, 15), PersonTiming(), 9)))\n"
+        "    print(repr(r.handover(Controls(v_max=0.6, x=0.85, y=0.1, z=0.2, f_min=15), PersonTiming(), 9)))\n"
     )
-    here = robot.handover(HandoverParams(0.6, 0.85, 0.1, 0.2, 15), PersonTiming(), 9)
+    here = robot.handover(Controls(v_max=0.6, x=0.85, y=0.1, z=0.2, f_min=15), PersonTiming(), 9)
     out = subprocess.run(
         [sys.executable, "-c", code],
         capture_output=True,
@@ -213,14 +213,14 @@ def test_the_arm_touches_nothing_but_the_object(
 @pytest.mark.parametrize(
     ("bad", "person"),
     [
-        (HandoverParams(0.0, 0.9, 0.0, 0.25, 17), PersonTiming()),
-        (HandoverParams(0.4, math.nan, 0.0, 0.25, 17), PersonTiming()),
-        (HandoverParams(0.4, 0.9, 0.0, 0.25, -1), PersonTiming()),
-        (HandoverParams(0.4, 0.9, 0.0, 0.25, 17), PersonTiming(reach_speed=0.0)),
+        (Controls(v_max=0.0, x=0.9, y=0.0, z=0.25, f_min=17), PersonTiming()),
+        (Controls(v_max=0.4, x=math.nan, y=0.0, z=0.25, f_min=17), PersonTiming()),
+        (Controls(v_max=0.4, x=0.9, y=0.0, z=0.25, f_min=-1), PersonTiming()),
+        (Controls(v_max=0.4, x=0.9, y=0.0, z=0.25, f_min=17), PersonTiming(reach_speed=0.0)),
     ],
 )
 def test_nonsense_values_are_a_clean_error(
-    robot: SimRobot, bad: HandoverParams, person: PersonTiming
+    robot: SimRobot, bad: Controls, person: PersonTiming
 ) -> None:
     with pytest.raises(OptoError):
         robot.handover(bad, person, seed=0)
@@ -280,8 +280,8 @@ def test_a_weak_pull_ends_the_same_fast_or_at_the_full_rate(
 def test_bounded_caches_change_no_result(robot: SimRobot, quick_person: PersonTiming) -> None:
     """A long-running server keeps a bounded number of plans and trajectories; one dropped and
     made again gives the very same handover."""
-    a = HandoverParams(0.5, 0.9, 0.1, 0.25, 15.0)
-    b = HandoverParams(0.3, 0.85, -0.1, 0.3, 19.0)
+    a = Controls(v_max=0.5, x=0.9, y=0.1, z=0.25, f_min=15.0)
+    b = Controls(v_max=0.3, x=0.85, y=-0.1, z=0.3, f_min=19.0)
     first = robot.handover(a, quick_person, 7)
     assert robot._planner is not None
     caches = (robot._reaches, robot._peaks, robot._retracts, robot._planner._plans)

@@ -13,7 +13,7 @@ from typer.testing import CliRunner
 from opto_cli.cli import app
 from opto_cli.errors import OptoError
 from opto_cli.robot.manual import ManualRobot, RobotLog, describe, parse_outcome
-from opto_cli.robot.types import HandoverParams, HandoverResult, PersonTiming
+from opto_cli.robot.types import Controls, HandoverResult, PersonTiming
 from tests.robot.test_remote import short_protocol_text
 
 runner = CliRunner()
@@ -36,24 +36,24 @@ def test_outcomes_and_the_values_to_set() -> None:
     assert parse_outcome("drop") is not None
     for bad in ("fail", "fail no_trajectory", "yes", "ok maybe"):
         assert parse_outcome(bad) is None, bad
-    text = describe(HandoverParams(0.45, 0.9, 0.075, 0.25, 17))
+    text = describe(Controls(v_max=0.45, x=0.9, y=0.075, z=0.25, f_min=17))
     assert "speed 0.45 m/s" in text and "side 0.075 m to the participant's right" in text
     assert "grip 17 N" in text and "height 0.25 m" in text
-    assert "participant's left" in describe(HandoverParams(0.45, 0.9, -0.2, 0.25, 17))
-    assert "centre" in describe(HandoverParams(0.45, 0.9, 0, 0.25, 17))
+    assert "participant's left" in describe(Controls(v_max=0.45, x=0.9, y=-0.2, z=0.25, f_min=17))
+    assert "centre" in describe(Controls(v_max=0.45, x=0.9, y=0, z=0.25, f_min=17))
 
 
 def test_at_the_keyboard_it_waits_for_enter_and_asks_again_until_it_understands() -> None:
     typed = iter(["", "maybe", "fault", "the arm stopped"])
     said: list[str] = []
     robot = ManualRobot(ask=lambda prompt: next(typed), say=said.append)
-    result = robot.handover(HandoverParams(0.4, 0.9, 0.0, 0.25, 17), PersonTiming(), 1)
+    result = robot.handover(Controls(v_max=0.4, x=0.9, y=0.0, z=0.25, f_min=17), PersonTiming(), 1)
     assert isinstance(result, HandoverResult)
     assert (result.success, result.failure, result.detail) == (False, "fault", "the arm stopped")
     assert result.timeline == () and result.release_force == 0.0
     assert any("'maybe' is not an outcome" in line for line in said)
     ok = ManualRobot(ask=lambda prompt: "", say=said.append).handover(
-        HandoverParams(0.4, 0.9, 0.0, 0.25, 17), PersonTiming(), 1
+        Controls(v_max=0.4, x=0.9, y=0.0, z=0.25, f_min=17), PersonTiming(), 1
     )
     assert ok.success and ok.reached == (0.9, 0.0, 0.25)
 
@@ -62,7 +62,7 @@ def test_at_the_keyboard_it_waits_for_enter_and_asks_again_until_it_understands(
 
     with pytest.raises(OptoError, match="end of input"):
         ManualRobot(ask=eof, say=said.append).handover(
-            HandoverParams(0.4, 0.9, 0.0, 0.25, 17), PersonTiming(), 1
+            Controls(v_max=0.4, x=0.9, y=0.0, z=0.25, f_min=17), PersonTiming(), 1
         )
 
 

@@ -21,7 +21,7 @@ from opto_cli.robot import SIMULATED_SAWYER, Robot, RobotConnectionError
 from opto_cli.robot.remote import RemoteRobot, parse_address
 from opto_cli.robot.server import RobotServer, serve_in_thread, simulated_workspace
 from opto_cli.robot.sim import SimRobot
-from opto_cli.robot.types import HandoverParams, HandoverResult, PersonTiming
+from opto_cli.robot.types import Controls, HandoverResult, PersonTiming
 from opto_cli.session import Outcome, run_session
 from opto_cli.session.answers import SimulatedAnswers
 from opto_cli.simulation import participant
@@ -119,7 +119,7 @@ class Stall(Robot):
         self.stalled = threading.Event()
         self.release = threading.Event()
 
-    def handover(self, params: HandoverParams, person: PersonTiming, seed: int) -> HandoverResult:
+    def handover(self, params: Controls, person: PersonTiming, seed: int) -> HandoverResult:
         self.calls += 1
         if self.calls == self.at:
             self.stalled.set()
@@ -183,7 +183,7 @@ class Hang(Robot):
     def __init__(self) -> None:
         self.release = threading.Event()
 
-    def handover(self, params: HandoverParams, person: PersonTiming, seed: int) -> HandoverResult:
+    def handover(self, params: Controls, person: PersonTiming, seed: int) -> HandoverResult:
         self.release.wait(30)
         raise RuntimeError("released")
 
@@ -242,7 +242,9 @@ def test_the_server_answers_what_it_cannot_read_with_an_error(tmp_path: Path) ->
             remote._call({"type": "handover", "seed": 1}, 5)
         with pytest.raises(RobotConnectionError, match="unknown_type"):
             remote._call({"type": "dance"}, 5)
-        result = remote.handover(HandoverParams(0.4, 0.9, 0.0, 0.25, 17), PersonTiming(), 5)
+        result = remote.handover(
+            Controls(v_max=0.4, x=0.9, y=0.0, z=0.25, f_min=17), PersonTiming(), 5
+        )
         assert result.success and result.timeline
         assert remote.workspace()["statement"] == "not stated"
         remote.close()
@@ -289,7 +291,9 @@ def test_the_client_refuses_a_reply_that_is_not_the_result_asked_naming_the_fiel
         "result.duration": _set("result.duration", 1e308),
         "result.reached": _set("result.reached", [1.0, 0.0, 0.25]),
     }
-    request = HandoverRequest(HandoverParams(0.4, 0.9, 0.0, 0.25, 17), PersonTiming(), 5, "k/1")
+    request = HandoverRequest(
+        Controls(v_max=0.4, x=0.9, y=0.0, z=0.25, f_min=17), PersonTiming(), 5, "k/1"
+    )
     for field, tamper in cases.items():
         with Tampers(tamper) as srv:
             serve_in_thread(srv)
@@ -330,7 +334,7 @@ def test_a_reply_that_trickles_in_is_held_to_the_deadline_in_all() -> None:
     remote = RemoteRobot(parse_address(f"tcp://127.0.0.1:{port}?handover_timeout=0.5"))
     started = time.monotonic()
     with pytest.raises(DeadlineError, match=r"within 0\.5 s"):
-        remote.handover(HandoverParams(0.4, 0.9, 0.0, 0.25, 17), PersonTiming(), 5)
+        remote.handover(Controls(v_max=0.4, x=0.9, y=0.0, z=0.25, f_min=17), PersonTiming(), 5)
     assert time.monotonic() - started < 5  # the trickle did not extend it (0.5 s + cancel)
     listener.close()
 

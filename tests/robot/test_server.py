@@ -19,12 +19,12 @@ from opto_cli.cli import app
 from opto_cli.robot.control import HandoverControl, SafetyStop, SafetyStopError
 from opto_cli.robot.remote import RemoteRobot, parse_address
 from opto_cli.robot.server import RobotServer, serve_in_thread, simulated_workspace
-from opto_cli.robot.types import HandoverParams, HandoverRequest, HandoverResult, PersonTiming
+from opto_cli.robot.types import Controls, HandoverRequest, HandoverResult, PersonTiming
 from opto_cli.testing.fakes import FakeRobot
 from opto_cli.vocab import PARAMETERS
 
 PARAMS = {"v_max": 0.4, "x": 0.9, "y": 0.0, "z": 0.25, "f_min": 17.0}
-PRACTICE = HandoverParams(0.4, 0.9, 0.0, 0.25, 17.0)
+PRACTICE = Controls(v_max=0.4, x=0.9, y=0.0, z=0.25, f_min=17.0)
 
 
 class Line:

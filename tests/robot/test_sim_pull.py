@@ -24,19 +24,19 @@ import pytest
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol
 from opto_cli.robot.sim import SimRobot, episode
-from opto_cli.robot.types import HandoverParams, HandoverResult, PersonTiming, RobotConfig
+from opto_cli.robot.types import Controls, HandoverResult, PersonTiming, RobotConfig
 
 STEP = RobotConfig().timestep
 TARGETS = [*itertools.product([0.8, 1.0], [-0.2, 0.2], [0.15, 0.35]), (0.9, 0.05, 0.25)]
 _rng = random.Random(23)
 CASES = [
     (
-        HandoverParams(
-            _rng.choice([0.1, 0.3, 0.5, 0.8]),
-            _rng.uniform(0.8, 1.0),
-            _rng.uniform(-0.2, 0.2),
-            _rng.uniform(0.15, 0.35),
-            _rng.uniform(13, 23),
+        Controls(
+            v_max=_rng.choice([0.1, 0.3, 0.5, 0.8]),
+            x=_rng.uniform(0.8, 1.0),
+            y=_rng.uniform(-0.2, 0.2),
+            z=_rng.uniform(0.15, 0.35),
+            f_min=_rng.uniform(13, 23),
         ),
         PersonTiming(
             reaction_time=_rng.uniform(0.3, 0.9),
@@ -48,7 +48,11 @@ CASES = [
     )
     for i in range(120)
 ] + [
-    (HandoverParams(0.1 + 0.1 * (i % 8), x, y, z, 13.0 + 2 * (i % 6)), PersonTiming(), 500 + i)
+    (
+        Controls(v_max=0.1 + 0.1 * (i % 8), x=x, y=y, z=z, f_min=13.0 + 2 * (i % 6)),
+        PersonTiming(),
+        500 + i,
+    )
     for i, (x, y, z) in enumerate(TARGETS)
 ]
 

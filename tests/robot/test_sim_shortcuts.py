@@ -14,7 +14,7 @@ import pytest
 
 from opto_cli.protocol import Protocol
 from opto_cli.robot.sim import SimRobot, episode
-from opto_cli.robot.types import HandoverParams, PersonTiming, RobotConfig
+from opto_cli.robot.types import Controls, PersonTiming, RobotConfig
 
 # Table I's corners and centre, with speeds and release forces across their ranges, and people
 # from quick and strong to too weak to pull F_min (no_release).
@@ -30,7 +30,11 @@ PEOPLE = [
     for max_pull in (45.0, 30.0, 24.0, 12.0)
 ]
 CASES = [
-    (HandoverParams(0.1 + 0.1 * (i % 8), x, y, z, 13.0 + 2 * (i % 6)), PEOPLE[i % 4], 100 + i)
+    (
+        Controls(v_max=0.1 + 0.1 * (i % 8), x=x, y=y, z=z, f_min=13.0 + 2 * (i % 6)),
+        PEOPLE[i % 4],
+        100 + i,
+    )
     for i, (x, y, z) in enumerate(TARGETS * 2)
 ]
 

@@ -8,7 +8,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from opto_cli.robot.types import HandoverParams, HandoverResult, Interval, PersonTiming
+from opto_cli.robot.types import Controls, HandoverResult, Interval, PersonTiming
 from opto_cli.robot.wire import (
     ProtocolViolationError,
     RejectedResultError,
@@ -26,10 +26,10 @@ from opto_cli.robot.wire import (
 from opto_cli.testing.fakes import FakeRobot
 
 TOL = Tolerances(reach=0.01)
-ASKED = HandoverParams(0.4, 0.9, 0.0, 0.25, 17.0)
+ASKED = Controls(v_max=0.4, x=0.9, y=0.0, z=0.25, f_min=17.0)
 
 params = st.builds(
-    HandoverParams,
+    Controls,
     v_max=st.floats(0.05, 2.0),
     x=st.floats(0.4, 1.2),
     y=st.floats(-0.5, 0.5),
@@ -38,18 +38,18 @@ params = st.builds(
 )
 
 
-def good(asked: HandoverParams = ASKED) -> HandoverResult:
+def good(asked: Controls = ASKED) -> HandoverResult:
     return FakeRobot().handover(asked, PersonTiming(), 1)
 
 
-def field_of(result: HandoverResult, asked: HandoverParams = ASKED) -> str:
+def field_of(result: HandoverResult, asked: Controls = ASKED) -> str:
     with pytest.raises(RejectedResultError) as caught:
         check_result(asked, result, TOL, timeline=True, measured=True)
     return caught.value.field
 
 
 @given(params)
-def test_a_plausible_result_passes_and_survives_the_wire(asked: HandoverParams) -> None:
+def test_a_plausible_result_passes_and_survives_the_wire(asked: Controls) -> None:
     result = good(asked)
     check_result(asked, result, TOL, timeline=True, measured=True)
     assert result_from_wire(decode(encode(result_to_wire(result))), 2) == result
@@ -57,10 +57,8 @@ def test_a_plausible_result_passes_and_survives_the_wire(asked: HandoverParams) 
 
 
 @given(params, st.floats(1.2, 1e308))
-def test_a_speed_above_the_cap_is_rejected_at_every_value(
-    asked: HandoverParams, factor: float
-) -> None:
-    result = replace(good(asked), peak_speed=asked.v_max * factor + 0.06)
+def test_a_speed_above_the_cap_is_rejected_at_every_value(asked: Controls, factor: float) -> None:
+    result = replace(good(asked), peak_speed=asked["v_max"] * factor + 0.06)
     assert field_of(result, asked) == "result.peak_speed"
 
 
@@ -97,7 +95,7 @@ def test_a_stopped_arm_may_be_anywhere_but_not_another_target() -> None:
 def test_applied_must_be_what_was_asked() -> None:
     capped = params_to_wire(ASKED) | {"v_max": 0.5}
     with pytest.raises(RejectedResultError, match=r"applied 0\.5, not the 0\.6 asked") as caught:
-        check_applied(replace(ASKED, v_max=0.6), capped)
+        check_applied(ASKED.replace(v_max=0.6), capped)
     assert caught.value.field == "applied.v_max"
     with pytest.raises(RejectedResultError, match="missing f_min"):
         check_applied(ASKED, {k: v for k, v in params_to_wire(ASKED).items() if k != "f_min"})

@@ -171,22 +171,22 @@ class RosArm(ClosesOnExit):
             ranges.check_params(params)
         except ranges.LimitError as exc:
             raise ValueError(f"{exc.key}: {exc.expected}") from None
-        if params.v_max > self.arm.tool_speed:
+        if params["v_max"] > self.arm.tool_speed:
             raise ValueError(
-                f"v_max {params.v_max} m/s is above the arm's ranges.tool_speed "
+                f"v_max {params['v_max']} m/s is above the arm's ranges.tool_speed "
                 f"{self.arm.tool_speed} m/s"
             )
         goals, feeds = self.goals, self.feeds
         goals.ready()
         goals.check()
         cfg, planner = self.config, self.planner
-        target = (float(params.x), float(params.y), float(params.z))
+        target = (float(params["x"]), float(params["y"]), float(params["z"]))
         plan = planner.line(cfg.start, target, self.q_start)
         reached_plan = plan.reached
         back = planner.joint_move(plan.end, self.q_retract) if plan.ok else None
         if not plan.ok or math.dist(reached_plan, target) > cfg.reach_tolerance or back is None:
             return HandoverResult(False, "no_trajectory", target, reached_plan, 0.0, 0.0, 0.0, ())
-        reach = self._timed(plan, params.v_max)
+        reach = self._timed(plan, params["v_max"])
         retract = self._timed(back, cfg.move_speed)
         feeds.publish_person(person, seed)
         self._home()
@@ -223,7 +223,7 @@ class RosArm(ClosesOnExit):
                 feeds.forces.samples(reach_end, begun, goals.check),
                 self.config,
                 self.arm.force,
-                params.f_min,
+                params["f_min"],
                 reach_end,
                 self._where,
             )

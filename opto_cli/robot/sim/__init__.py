@@ -79,7 +79,7 @@ from opto_cli.robot.sim import bullet, motion, scene
 from opto_cli.robot.sim.episode import Episode, Grab, Quat4, Rig, TooNearError, Trajectory, Vec
 from opto_cli.robot.sim.phases import LANDING, SPEED_EVERY, handover
 from opto_cli.robot.sim.planner import DOWN, BoundedCache, Joints, Plan, Planner
-from opto_cli.robot.types import HandoverParams, HandoverResult, PersonTiming, RobotConfig
+from opto_cli.robot.types import Controls, HandoverResult, PersonTiming, RobotConfig
 
 MOTOR_POSITION_GAIN = 0.3
 MOTOR_VELOCITY_GAIN = 1.0
@@ -95,7 +95,7 @@ def check_config(config: RobotConfig) -> None:
         raise OptoError(f"robot.{exc.key}: {exc.expected}") from None
 
 
-def check_inputs(params: HandoverParams, person: PersonTiming) -> None:
+def check_inputs(params: Controls, person: PersonTiming) -> None:
     """Raise OptoError for handover parameters or person timing that make no physical sense."""
     try:
         ranges.check_params(params)
@@ -354,13 +354,13 @@ class SimRobot(Robot):
         end extrapolated)."""
         return {**super().provenance(), "pull": self.pull}
 
-    def handover(self, params: HandoverParams, person: PersonTiming, seed: int) -> HandoverResult:
+    def handover(self, params: Controls, person: PersonTiming, seed: int) -> HandoverResult:
         """Run one handover with these parameters, this person and this seed."""
         return self.run(params, person, seed)
 
     def run(
         self,
-        params: HandoverParams,
+        params: Controls,
         person: PersonTiming,
         seed: int,
         frames: dict[int, str] | None = None,
@@ -375,7 +375,7 @@ class SimRobot(Robot):
         check_inputs(params, person)
         assert self._planner is not None
         cfg, p, c = self.config, self._p, self._c
-        target: Vec = (float(params.x), float(params.y), float(params.z))
+        target: Vec = (float(params["x"]), float(params["y"]), float(params["z"]))
         ok, reached, plan, back = self._plan(target)
         if not ok or back is None:
             # Checked before anything moves: the robot stays where it is.
@@ -389,13 +389,13 @@ class SimRobot(Robot):
                 duration=0.0,
                 timeline=(),
             )
-        key = (target, float(params.v_max))
+        key = (target, float(params["v_max"]))
         reach, peak = self._reaches.lookup(key), self._peaks.lookup(key)
         if reach is None or peak is None:
-            reach = self._reaches[key] = self._timed(plan, params.v_max)
+            reach = self._reaches[key] = self._timed(plan, params["v_max"])
             # The planned profile's peak, sampled as the physical run samples the hand.
             st = motion.trapezoid(
-                float(plan.s[-1]), params.v_max, cfg.max_acceleration, cfg.timestep
+                float(plan.s[-1]), params["v_max"], cfg.max_acceleration, cfg.timestep
             )
             sampled = np.concatenate([[0.0], st])[::SPEED_EVERY]
             peak = self._peaks[key] = (

@@ -18,8 +18,8 @@ from typing import Any
 from opto_cli.robot.sim import scene
 from opto_cli.robot.types import (
     Agent,
+    Controls,
     Failure,
-    HandoverParams,
     HandoverResult,
     Interval,
     PersonTiming,
@@ -71,7 +71,7 @@ class Episode:
     def __init__(
         self,
         rig: Rig,
-        params: HandoverParams,
+        params: Controls,
         person: PersonTiming,
         rng: random.Random,
         frames: dict[int, str],
@@ -159,7 +159,7 @@ class Episode:
     def result(
         self, failure: Failure | None, reached: Vec, peak: float, force: float
     ) -> HandoverResult:
-        target = (self.params.x, self.params.y, self.params.z)
+        target = (self.params["x"], self.params["y"], self.params["z"])
         return HandoverResult(
             success=failure is None,
             failure=failure,

@@ -160,7 +160,7 @@ class Pull:
             self.k_tare,
         )
         direction, obj, hand_in = self.direction, self.obj, self.hand_in
-        pull_step, max_pull, f_min = self.pull_step, ep.person.max_pull, ep.params.f_min
+        pull_step, max_pull, f_min = self.pull_step, ep.person.max_pull, ep.params["f_min"]
         read = self.read
         push, frame_kind = p.applyExternalForce, p.WORLD_FRAME
         tick, show, draw = ep.tick, ep.rig.show_person, ep.draw

@@ -15,7 +15,7 @@ from numpy.typing import NDArray
 
 from opto_cli.errors import OptoError
 from opto_cli.robot.sim import SimRobot
-from opto_cli.robot.types import HandoverParams, HandoverResult, PersonTiming, RobotConfig
+from opto_cli.robot.types import Controls, HandoverResult, PersonTiming, RobotConfig
 
 WIDTH, HEIGHT = 400, 330  # pixels per keyframe
 EYE = (0.62, -2.05, 0.62)  # camera: on the robot's right, looking across at the person
@@ -51,7 +51,7 @@ def keyframes(result: HandoverResult) -> list[tuple[float, str]]:
 
 
 def render_handover(
-    params: HandoverParams,
+    params: Controls,
     person: PersonTiming,
     seed: int,
     out: Path,
@@ -106,7 +106,7 @@ def render_handover(
 
 def _compose(
     images: list[tuple[str, float, NDArray[np.uint8]]],
-    params: HandoverParams,
+    params: Controls,
     result: HandoverResult,
     out: Path,
 ) -> None:
@@ -129,8 +129,9 @@ def _compose(
         ax.axis("off")
     outcome = "success" if result.success else f"failed: {result.failure}"
     fig.suptitle(
-        f"Handover V_max {params.v_max:g} m/s to ({params.x:g}, {params.y:g}, {params.z:g}) m, "
-        f"F_min {params.f_min:g} N: {outcome}; peak speed {result.peak_speed:.2f} m/s, "
+        f"Handover V_max {params['v_max']:g} m/s to "
+        f"({params['x']:g}, {params['y']:g}, {params['z']:g}) m, "
+        f"F_min {params['f_min']:g} N: {outcome}; peak speed {result.peak_speed:.2f} m/s, "
         f"released at {result.release_force:.1f} N",
         fontsize=11,
     )

@@ -24,7 +24,7 @@ from opto_cli.cli import app
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol, load_protocol
 from opto_cli.robot.remote import RemoteRobot, parse_address
-from opto_cli.robot.types import HandoverParams, HandoverRequest, PersonTiming
+from opto_cli.robot.types import Controls, HandoverRequest, PersonTiming
 from opto_cli.session import Outcome, run_session
 from opto_cli.session.answers import SimulatedAnswers
 from opto_cli.simulation import participant
@@ -182,7 +182,7 @@ rospy.spin()
 
 
 def request(key: str, v_max: str = "0.4") -> HandoverRequest:
-    params = HandoverParams(v_max=float(v_max), x=0.9, y=0.0, z=0.25, f_min=15.0)
+    params = Controls(v_max=float(v_max), x=0.9, y=0.0, z=0.25, f_min=15.0)
     return HandoverRequest(params, PersonTiming(), 1, key)
 
 
