@@ -183,3 +183,34 @@ def test_bad_parameters_name_the_file_the_key_and_what_is_expected(
     assert words in str(caught.value), caught.value
     code, out = invoke("protocol", "validate", str(path))
     assert code == 2 and key in out, out
+
+
+def test_protocol_show_says_which_control_each_parameter_sets() -> None:
+    code, out = invoke("protocol", "show", str(RENAMED))
+    assert code == 0, out
+    assert "Robot controls: speed sets v_max, height sets z, grip sets f_min" in out
+    assert "At the robot's defaults (no parameter sets them): y 0 m" in out
+    code, out = invoke("protocol", "show")
+    assert code == 0 and "Robot controls" not in out and "robot's defaults" not in out
+
+
+def test_the_papers_targets_skip_or_refuse_what_does_not_apply(tmp_path: Path) -> None:
+    from opto_cli.simulation import power
+
+    protocol = load_protocol(RENAMED)
+    names = [e.name for e in power.applicable(protocol)]
+    assert names == [
+        "tuned_x_vs_mid",
+        "h_idle_after_tuning",
+        "f_del_after_tuning",
+        "evaluation_above_chance",
+    ]
+    assert power.applicable(load_protocol()) == power.EFFECTS
+    code, out = invoke(
+        "simulate", "replicate", "-n", "2", "-k", "1", "-w", "1", "--out", str(tmp_path / "r"),
+        "--protocol", str(RENAMED),
+    )  # fmt: skip
+    assert code == 2 and "this protocol has no v_max, y, z, f_min" in out, out
+    assert not (tmp_path / "r").exists()  # refused before anything ran
+    code, out = invoke("simulate", "calibrate", "-n", "2", "-w", "1", "--joint", "-p", str(RENAMED))
+    assert code == 2 and "this protocol has no v_max, y, z, f_min" in out, out

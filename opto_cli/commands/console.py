@@ -223,7 +223,7 @@ def summary_table(
         table.add_column("why it stopped")
     for name, value in values.items():
         p = protocol.parameters[name]
-        unit = p.unit + (side_words(value) if name == "y" else "")
+        unit = p.unit + side_words(value, p)
         row_cells = [f"{p.label} ({name})", fmt(value), unit]
         if tuned:
             row = tuned.get(name)

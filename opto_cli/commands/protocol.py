@@ -70,6 +70,7 @@ def show(
     lines = [
         visible(f"{protocol.title}  ({protocol.path}, sha256 {protocol.sha256[:12]})"),
         _parameter_table(protocol, ranges, width),
+        *_controls_lines(protocol),
         "Read aloud (what the experimenter tells the participant is tuned):",
         *(
             visible(f"  {protocol.parameters[name].label}: {protocol.parameters[name].say}")
@@ -151,6 +152,27 @@ class ProtocolFamily(LazyFamily):
         "show": show,
         "trace": trace_command,
     }
+
+
+def _controls_lines(protocol: Protocol) -> list[str]:
+    """Which robot control each parameter sets and which run at their defaults; nothing when
+    every parameter is the control of its name and every control is set (the paper's)."""
+    from opto_cli.robot.controls import CONTROLS
+
+    bound = [f"{n} sets {p.control}" for n, p in protocol.parameters.items() if p.control != n]
+    unset = [
+        f"{name} {c.default:g} {c.unit}"
+        for name, c in CONTROLS.items()
+        if protocol.parameter_of(name) is None
+    ]
+    lines = []
+    if bound:
+        lines.append(visible("Robot controls: " + ", ".join(bound)))
+    if unset:
+        lines.append(
+            visible("At the robot's defaults (no parameter sets them): " + ", ".join(unset))
+        )
+    return lines
 
 
 def _parameter_table(protocol: Protocol, ranges: Ranges, width: int) -> str:

@@ -11,7 +11,8 @@ from decimal import Decimal
 from typing import Protocol as TypingProtocol
 
 from opto_cli.decimals import fmt
-from opto_cli.protocol import Protocol
+from opto_cli.protocol import Parameter, Protocol
+from opto_cli.robot.controls import CONTROLS
 from opto_cli.robot.types import HandoverResult
 from opto_cli.session.plan import AskOwn, AskPair, RunHandover
 
@@ -84,11 +85,15 @@ def shown(name: str, value: Decimal, protocol: Protocol) -> str:
     participant's left or right (`-0.2 m (participant's left)`)."""
     p = protocol.parameters.get(name)
     unit = p.unit if p is not None else ""
-    return f"{fmt(value)} {unit}".rstrip() + (side_words(value) if name == "y" else "")
+    return f"{fmt(value)} {unit}".rstrip() + (side_words(value, p) if p is not None else "")
 
 
-def side_words(value: Decimal) -> str:
-    """` (centre)`, ` (participant's right)` (y > 0) or ` (participant's left)`."""
+def side_words(value: Decimal, parameter: Parameter) -> str:
+    """For a parameter on a lateral control (the robot's y, `robot.controls`): ` (centre)`,
+    ` (participant's right)` (y > 0) or ` (participant's left)`; "" for any other."""
+    sides = CONTROLS[parameter.control].sides
+    if sides is None:
+        return ""
     if value == 0:
         return " (centre)"
-    return " (participant's " + ("right" if value > 0 else "left") + ")"
+    return " (participant's " + (sides[1] if value > 0 else sides[0]) + ")"

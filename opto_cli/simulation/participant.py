@@ -111,6 +111,9 @@ class SimulatedParticipant:
     reset_time: float = 0.0
     speaking_rate: float = 0.0
     no_preference: bool = False  # answer 0 for a pair inside the threshold (else keep option 1)
+    release: str | None = "f_min"
+    """The parameter that sets the robot's release force (control f_min): a weak pull tops out
+    below its value (None: the protocol tunes no release force, and no pull is weak)."""
 
     def distance(self, parameter: str, value: Decimal | float) -> float:
         """How far `value` is from this person's ideal, in steps of the parameter."""
@@ -262,9 +265,14 @@ class SimulatedParticipant:
             pull_rate=self.timing.pull_rate / (1.0 + self.discomfort_pull * off) * pull_jitter,
             rest_time=self.timing.rest_time + self.discomfort_rest * off,
         )
-        if "f_min" in values and self.failure_draws(handover)[0] < self.weak_pull:
+        release = self.release
+        if (
+            release is not None
+            and release in values
+            and self.failure_draws(handover)[0] < self.weak_pull
+        ):
             # a weak pull: it tops out below F_min, and the robot times out (no_release)
-            timing = replace(timing, max_pull=0.7 * float(values["f_min"]))
+            timing = replace(timing, max_pull=0.7 * float(values[release]))
         return clip_person(timing)
 
     def _distance(self, parameter: str, value: Decimal) -> float:
@@ -324,4 +332,5 @@ def draw(protocol: Protocol, seed: int, pop: Population | None = None) -> Simula
         reset_time=pop.reset_time,
         speaking_rate=pop.speaking_rate,
         no_preference=pop.no_preference,
+        release=next((n for n, p in protocol.parameters.items() if p.control == "f_min"), None),
     )

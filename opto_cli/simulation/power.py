@@ -63,6 +63,15 @@ EFFECTS: tuple[Effect, ...] = (
 )
 
 
+def applicable(protocol: Protocol) -> tuple[Effect, ...]:
+    """The effects the paper tests that apply to `protocol`: a tuned value's needs a parameter
+    of the paper's name (`replicate.PAPER_TESTED`), the others apply to every protocol."""
+    tested = {f"tuned_{name}_vs_mid": name for name in PAPER_TESTED}
+    return tuple(
+        e for e in EFFECTS if e.name not in tested or tested[e.name] in protocol.parameters
+    )
+
+
 def parse_sizes(text: str) -> list[int]:
     """`10,20,30,40` → [10, 20, 30, 40]: whole numbers ≥ 2, each once, in increasing order."""
     sizes: list[int] = []
@@ -158,7 +167,7 @@ def outcomes(study: Study, alpha: float) -> dict[str, dict[str, Any]]:
     results = analyse(study)
     d = results.stats.as_dict()
     raw: dict[str, tuple[float | None, float | None]] = {}
-    for name in PAPER_TESTED:
+    for name in (n for n in PAPER_TESTED if n in d["tuned"]):
         t = d["tuned"][name]
         mean = t["mean"]
         raw[f"tuned_{name}_vs_mid"] = (
@@ -176,7 +185,7 @@ def outcomes(study: Study, alpha: float) -> dict[str, dict[str, Any]]:
     clean = shares.dropna()
     raw["evaluation_above_chance"] = (float(clean.mean()) if len(clean) else None, test.p)
     out = {}
-    for e in EFFECTS:
+    for e in (e for e in EFFECTS if e.name in raw):
         effect, p = raw[e.name]
         reached = (
             p is not None
@@ -190,13 +199,15 @@ def outcomes(study: Study, alpha: float) -> dict[str, dict[str, Any]]:
 
 
 def summarise(
-    per_cohort: Sequence[Mapping[int, Mapping[str, Mapping[str, Any]]]], sizes: Sequence[int]
+    per_cohort: Sequence[Mapping[int, Mapping[str, Mapping[str, Any]]]],
+    sizes: Sequence[int],
+    effects: Sequence[Effect] = EFFECTS,
 ) -> dict[str, dict[str, Any]]:
     """Per effect and size: cohorts reaching it, power, its Wilson interval; and the smallest
     size tried that reaches 80%."""
     out: dict[str, dict[str, Any]] = {}
     k = len(per_cohort)
-    for e in EFFECTS:
+    for e in effects:
         by_size: dict[str, Any] = {}
         for n in sizes:
             reached = sum(c[n][e.name]["reached"] for c in per_cohort)
@@ -287,8 +298,11 @@ def run(
         "paper_n": PAPER_N,
         "nested": True,
         "pull": pull,
-        "effects": summarise([per_cohort[k] for k in range(cohorts)], sizes),
+        "effects": summarise([per_cohort[k] for k in range(cohorts)], sizes, applicable(protocol)),
     }
+    left_out = [e.label for e in EFFECTS if e not in applicable(protocol)]
+    if left_out:  # a protocol without the paper's parameter names
+        report["not_applicable"] = left_out
     (out / "power.json").write_text(json.dumps(report, indent=2))
     (out / "power.md").write_text(markdown(report))
     power_figure.draw(report, TARGET_POWER, out / "power.png")
@@ -322,6 +336,11 @@ def markdown(report: Mapping[str, Any]) -> str:
     for e in report["effects"].values():
         cells = [cell(e["sizes"][str(n)]) for n in sizes]
         lines.append(f"| {e['label']} | " + " | ".join(cells) + f" | {needs_text(e, sizes)} |")
+    if report.get("not_applicable"):
+        lines += [
+            "",
+            "Not applicable to this protocol: " + "; ".join(report["not_applicable"]) + ".",
+        ]
     lines += [
         "",
         f"Power: the share of the {k} cohorts whose test gives p < {report['alpha']:g} in the "

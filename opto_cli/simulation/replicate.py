@@ -25,15 +25,21 @@ from pathlib import Path
 from typing import Any
 
 from opto_cli import outfolder
+from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol
 from opto_cli.simulation import cohort, consistency
 from opto_cli.simulation.engine import Engine
 from opto_cli.simulation.figures import replicate as replicate_figure
 from opto_cli.simulation.rerun import Planned, check_rerun
+from opto_cli.vocab import PARAMETERS
 
 PAPER_TESTED = ("v_max", "x", "z", "f_min")
 """The parameters whose tuned values the paper tests against the range's midpoint (section V;
 the side, y, is reported as the share kept at the centre instead)."""
+
+PAPER_PARAMETERS = PARAMETERS
+"""The parameter names the paper's Results are by (the side's and height's comparisons, the
+side kept at the centre, the tuned values' tests)."""
 
 PAPER_N = 30
 FILES = ("replication.json", "replication.md", "replication.png")
@@ -266,6 +272,14 @@ def run(
     what is on disk or refuses before any cohort runs, so replication.json's seeds are the
     seeds its figures came from.
     """
+    missing = [name for name in PAPER_PARAMETERS if name not in protocol.parameters]
+    if missing:  # the targets are the paper's figures, by the paper's parameter names
+        raise OptoError(
+            f"the replication scores against the paper's Results, which are by its parameters "
+            f"({', '.join(PAPER_PARAMETERS)}); this protocol has no {', '.join(missing)}",
+            hint="Run opto simulate cohort and opto analyze on it, or opto simulate power "
+            "(the effects that apply).",
+        )
     plan = check(protocol, out, participants, cohorts, seed, pull)
     outfolder.check(out, FILES)
     outfolder.make(out)

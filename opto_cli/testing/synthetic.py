@@ -116,7 +116,8 @@ class _Run:
         self.next_id += 1
         timing = self.sim.person_timing(values, f"{phase}/{hid}")
         controls = self.protocol.controls(values)
-        v, x, y, z, f = (controls[n] for n in ("v_max", "x", "y", "z", "f_min"))
+        v, f = controls["v_max"], controls["f_min"]
+        target = (controls["x"], controls["y"], controls["z"])
         robot = self.protocol.robot
         failure: str | None = None
         if rng.random() < FAILURE_RATE:
@@ -125,7 +126,7 @@ class _Run:
         pick_end = robot.pick_delay + 1.0 + rng.uniform(0.0, 0.1)
         move_end = pick_end + 1.0 + rng.uniform(0.0, 0.1)
         acts += [("robot", "pick", 0.0, pick_end), ("robot", "move", pick_end, move_end)]
-        distance = math.dist(robot.start, (x, y, z))
+        distance = math.dist(robot.start, target)
         reach_end = move_end + distance / v + v / robot.max_acceleration
         acts.append(("robot", "reach", move_end, reach_end))
         if failure == "no_trajectory":

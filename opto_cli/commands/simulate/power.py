@@ -93,6 +93,8 @@ def power_command(
 
         report = power.run(protocol, out, sizes, cohorts, seed, chosen, alpha, done, pull.value)
     console.print(power_table(report))
+    if report.get("not_applicable"):
+        console.print("Not applicable to this protocol: " + "; ".join(report["not_applicable"]))
     console.print(f"Wrote {out / 'power.json'}, power.md and power.png")
 
 
