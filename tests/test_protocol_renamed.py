@@ -15,6 +15,7 @@ from typer.testing import CliRunner
 from opto_cli.cli import app
 from opto_cli.protocol import ProtocolError, load_protocol
 from opto_cli.robot.controls import CONTROLS
+from opto_cli.rows import Handover
 from opto_cli.session import storage
 from opto_cli.vocab import HANDOVERS, PARAMETERS, SCHEMAS
 
@@ -214,3 +215,20 @@ def test_the_papers_targets_skip_or_refuse_what_does_not_apply(tmp_path: Path) -
     assert not (tmp_path / "r").exists()  # refused before anything ran
     code, out = invoke("simulate", "calibrate", "-n", "2", "-w", "1", "--joint", "-p", str(RENAMED))
     assert code == 2 and "this protocol has no v_max, y, z, f_min" in out, out
+
+
+def test_a_paused_session_of_it_resumes_to_complete(tmp_path: Path) -> None:
+    data, answers = tmp_path / "data", tmp_path / "choices.txt"
+    answers.write_text("1\n2\n1\np\n")
+    args = ["run", "--participant", "P01", "--data", str(data), "--protocol", str(RENAMED)]
+    code, out = invoke(*args, "--choices", str(answers))
+    assert code == 3, out
+    session = data / "P01" / "S1"
+    assert storage.header_parameters(session) == tuple(NAMES)
+    seed = str(storage.read_meta(session)["seed"])
+    code, out = invoke(*args, "--simulated", "--seed", seed, "--resume")
+    assert code == 0 and "Session complete" in out, out
+    assert storage.read_meta(session)["status"] == "complete"
+    assert _header(session) == _expected_header()
+    records = storage.read_records(session, Handover)
+    assert all(list(r.values) == NAMES for r in records)
