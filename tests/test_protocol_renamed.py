@@ -232,3 +232,15 @@ def test_a_paused_session_of_it_resumes_to_complete(tmp_path: Path) -> None:
     assert _header(session) == _expected_header()
     records = storage.read_records(session, Handover)
     assert all(list(r.values) == NAMES for r in records)
+
+
+def test_a_session_a_ray_worker_returns_is_written_with_its_columns(tmp_path: Path) -> None:
+    from opto_cli.simulation import cohort
+
+    protocol = load_protocol(RENAMED)
+    result, rows = cohort.run_in_memory(protocol, cohort.Member(0, "SIM001", 7))
+    assert result.status == "complete" and rows is not None
+    assert rows.parameters == tuple(NAMES)
+    info = cohort.write_session(tmp_path, rows)
+    assert _header(info.path) == _expected_header()
+    assert storage.read_rows(info.path, HANDOVERS) == rows.tables[HANDOVERS]

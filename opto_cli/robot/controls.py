@@ -14,7 +14,7 @@ from typing import Final
 
 POSE_LIMIT: Final = 3.0
 """m from the robot's base: further is no pose of this arm."""
-P: Final = POSE_LIMIT
+_P: Final = POSE_LIMIT
 _SIDES: Final = ("left", "right")
 
 
@@ -55,10 +55,10 @@ CONTROLS: Final[Mapping[str, Control]] = {
     c.name: c
     for c in (
         Control("v_max", "m/s", 0.01, True, 5.0, 0.4, "cap on the reach's speed", "speed"),
-        Control("x", "m", -P, True, P, 0.9, "handover position, forward", "distance"),
+        Control("x", "m", -_P, True, _P, 0.9, "handover position, forward", "distance"),
         # y > 0 is the robot's left: the participant's right
-        Control("y", "m", -P, True, P, 0.0, "handover position, sideways", "side", _SIDES),
-        Control("z", "m", -P, True, P, 0.25, "handover position, up", "height"),
+        Control("y", "m", -_P, True, _P, 0.0, "handover position, sideways", "side", _SIDES),
+        Control("z", "m", -_P, True, _P, 0.25, "handover position, up", "height"),
         Control("f_min", "N", 0.0, True, 1000.0, 17.0, "pull that releases the object", "grip"),
     )
 }
@@ -79,7 +79,7 @@ class Controls(Mapping[str, float]):
         given = {**(values or {}), **named}
         unknown = [name for name in given if name not in CONTROLS]
         if unknown:
-            raise KeyError(f"unknown control {unknown[0]!r}; expected one of: {', '.join(NAMES)}")
+            raise ValueError(f"unknown control {unknown[0]!r}; expected one of: {', '.join(NAMES)}")
         object.__setattr__(
             self,
             "_values",

@@ -40,7 +40,7 @@ from opto_cli.simulation.engine import Engine, process_pool, ray_completed, ray_
 from opto_cli.simulation.participant import seed_for
 from opto_cli.simulation.rerun import IMPORTING as IMPORTING  # the key is the rerun check's too
 from opto_cli.simulation.rerun import Planned, check_rerun
-from opto_cli.vocab import EVENTS_TABLE, SCHEMAS, TABLES
+from opto_cli.vocab import EVENTS_TABLE, PARAMETERS, SCHEMAS, TABLES
 
 Status = Literal["complete", "skipped", "failed"]
 PREFIX = "SIM"
@@ -74,6 +74,8 @@ class SessionRows:
 
     meta: dict[str, Any]
     tables: dict[str, list[dict[str, str]]] = field(default_factory=dict)
+    parameters: tuple[str, ...] = PARAMETERS
+    """The protocol's parameters: handovers.csv's parameter columns."""
 
 
 MAX_RETRIES = 3
@@ -391,7 +393,9 @@ def run_in_memory(
             return result, None
         path = Path(result.session)
         rows = SessionRows(
-            dict(storage.read_meta(path)), {t: storage.read_rows(path, t) for t in TABLES}
+            dict(storage.read_meta(path)),
+            {t: storage.read_rows(path, t) for t in TABLES},
+            tuple(protocol.parameters),
         )
         return replace(result, session=""), rows
 
@@ -501,7 +505,9 @@ def write_session(data_dir: Path, rows: SessionRows) -> storage.SessionInfo:
     with storage.ParticipantLock(participant_dir):
         abort_unfinished(participant_dir, torn_only=False, locked=True)
         head = {k: v for k, v in meta.items() if k not in _OWN}
-        with storage.SessionWriter.create(participant_dir, {**head, IMPORTING: True}) as writer:
+        with storage.SessionWriter.create(
+            participant_dir, {**head, IMPORTING: True}, rows.parameters
+        ) as writer:
             for table in TABLES:
                 writer.append_many(table, rows.tables.get(table, []))
             final = {**meta, "session": writer.meta["session"]}
