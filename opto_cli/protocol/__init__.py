@@ -505,8 +505,8 @@ class _Reader:
             if control not in CONTROLS:
                 raise self.error(
                     f"{where}control" if "control" in row else f"parameters.{name}",
-                    f"unknown robot control {control!r}; expected one of: "
-                    f"{', '.join(CONTROLS)} (or set control = ... to one of them)",
+                    f"unknown robot control {control!r}; expected one of: {', '.join(CONTROLS)}"
+                    + ("" if "control" in row else ' (a parameter of another name: control = "…")'),
                 )
             if control in taken:
                 raise self.error(
