@@ -31,7 +31,7 @@ from opto_cli.robot import (
     stopped_result,
 )
 from opto_cli.robot.control import SafetyStop
-from opto_cli.robot.types import HandoverParams, HandoverRequest, HandoverResult, PersonTiming
+from opto_cli.robot.types import Controls, HandoverRequest, HandoverResult, PersonTiming
 from opto_cli.robot.wire import (
     CAPABILITIES,
     ERROR_CODES,
@@ -402,7 +402,7 @@ class RemoteRobot(Robot):
             )
         return reply
 
-    def handover(self, params: HandoverParams, person: PersonTiming, seed: int) -> HandoverResult:
+    def handover(self, params: Controls, person: PersonTiming, seed: int) -> HandoverResult:
         return self.handover_request(HandoverRequest(params, person, seed))
 
     def handover_request(self, request: HandoverRequest) -> HandoverResult:

@@ -9,7 +9,7 @@ from pathlib import Path
 from typing import Any
 
 from opto_cli.decimals import fmt
-from opto_cli.protocol import Protocol, to_params
+from opto_cli.protocol import Protocol
 from opto_cli.robot import RejectedReplyError, Robot, unknown_result
 from opto_cli.robot.types import HandoverRequest, HandoverResult
 from opto_cli.session import storage
@@ -19,7 +19,7 @@ from opto_cli.session.log import SessionLog
 from opto_cli.session.plan import Design, RunHandover
 from opto_cli.session.safety import NOT_STOPS, check_robot, rejected_result, safety_stop
 from opto_cli.simulation.participant import SimulatedParticipant
-from opto_cli.vocab import ACTIVITIES, HANDOVERS, PARAMETERS
+from opto_cli.vocab import ACTIVITIES, HANDOVERS
 
 
 def robot_key(meta: Mapping[str, Any], session: Path, key: str) -> str:
@@ -72,7 +72,7 @@ class Handover:
         started_at = storage.now()
         session = log.writer.path
         request = HandoverRequest(
-            to_params(step.values),
+            self.protocol.controls(step.values),
             timing,
             derive_seed(self.design.seed, key),
             robot_key(log.meta, session, key),
@@ -155,7 +155,7 @@ class Handover:
             f"in flight when the session stopped; the robot server ({holder.record} record) "
             "cannot say how it ended, so it is not sent again"
         )
-        result = unknown_result(to_params(step.values), detail)
+        result = unknown_result(self.protocol.controls(step.values), detail)
         number = len(log.records.handovers) + 1
         started_at = str(was.get("started_at") or storage.now())
         log.write(HANDOVERS, self._row(step, number, result, False, started_at))
@@ -189,7 +189,7 @@ class Handover:
             "trial": k.trial,
             "slot": k.slot,
             "attempt": k.attempt,
-            **{name: fmt(step.values[name]) for name in PARAMETERS},
+            **{name: fmt(step.values[name]) for name in self.protocol.parameters},
             "success": result.success,
             "failure": result.failure,
             "duration": result.duration,
