@@ -53,13 +53,15 @@ class RichDisplay:
                 start.seed,
             )
         )
-        if start.view == "none":
-            self.console.print(
-                "Headless: the robot runs without a window (--view window shows it)."
-            )
+        robot = f"Robot: {start.robot}" if start.robot else "Robot:"
+        if start.backend != "simulated":  # a lab's robot: no window of opto's to speak of
+            self.console.print(as_text(f"{robot}."))
+        elif start.view == "none":
+            self.console.print(as_text(f"{robot}, headless (--view window shows it)."))
         else:
             from opto_cli.robot.sim.bullet import window_log  # stdlib only: no pybullet
 
+            self.console.print(as_text(f"{robot}, in its window."))
             self.console.print(as_text(f"The pybullet window's own messages go to {window_log()}."))
         if start.source_session:
             self.console.print(

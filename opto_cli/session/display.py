@@ -33,6 +33,10 @@ class SessionStart:
     pilot: bool = False
     view: str = "none"
     """`window` (the pybullet window, paced to real time) or `none` (headless)."""
+    robot: str = ""
+    """The robot this run drives, by name (and address, for a robot server)."""
+    backend: str = "simulated"
+    """`simulated`, `tcp` or `manual` (`Robot.backend`): a window is the simulation's alone."""
 
 
 @dataclass(frozen=True)

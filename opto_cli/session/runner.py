@@ -144,6 +144,8 @@ class Runner:
                 source_session=meta.get("source_session"),
                 pilot=bool(meta.get("pilot")),
                 view=self.view,
+                robot=robot_words(self.robot),
+                backend=str(self.robot.get("backend", "simulated")),
             )
         )
 
@@ -152,3 +154,10 @@ class Runner:
         with contextlib.suppress(Exception):
             self.log.writer.update(elapsed=round(self.pace.elapsed(), 1))
         self.log.writer.close()
+
+
+def robot_words(said: Mapping[str, Any]) -> str:
+    """The robot as the start line names it: its name, and a server's address."""
+    name = str(said.get("robot") or "?")
+    address = said.get("address")
+    return f"{name} via {address}" if address and str(address) not in name else name
