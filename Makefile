@@ -35,7 +35,8 @@ ros:
 ## run: the whole study for $(PARTICIPANT) on the simulated Sawyer; the experimenter types the choices
 run: $(STAMP)
 	@test -n "$(PARTICIPANT)" || { echo "make run needs PARTICIPANT=P07 (the participant's id); a pilot: make run ARGS=\"--simulated --seed 1\" (PILOT01)"; exit 2; }
-	$(BIN)/opto run --participant $(PARTICIPANT) $(ARGS)
+	@# exit 3 is a pause (everything saved, the hint printed): not a failure of make's
+	$(BIN)/opto run --participant $(PARTICIPANT) $(ARGS) || { code=$$?; test $$code -eq 3 || exit $$code; }
 
 ## test: the test suite (headless), on every core (pytest-xdist)
 test: $(STAMP)
