@@ -155,3 +155,34 @@ def test_the_console_tables_fit_80_columns_with_every_cell_whole() -> None:
     for whole in ("comparisons_total", "handovers_per_session", "15.9–21.4", "largest 0.001"):
         assert whole in text
     assert "p 0.00037" in text  # the mean of 0.001, 0.0001 and 0.00001
+
+
+def test_the_console_explains_its_columns_and_shows_no_markup_at_a_small_n() -> None:
+    """`[yellow]With 6 participants … [/]` was printed as it stands (opto's consoles parse no
+    markup), and `sd or largest p` and `within` were never explained (issue 31.8)."""
+    from rich.console import Console
+
+    from opto_cli.commands.simulate.replicate import replication_tables
+
+    cohorts = []
+    for _ in range(2):
+        s: dict = {t.name: (t.sign * 0.1, 0.5) if t.sign else t.low for t in replicate.TARGETS}
+        for sp in replicate.SPREADS:
+            s.update({f"{sp.name}:sd": 0.5, f"{sp.name}:min": 16.0, f"{sp.name}:max": 20.0})
+        cohorts.append(s)
+    report = {
+        "participants": 6,
+        "cohorts": 2,
+        "seeds": [1, 2],
+        "reading": "study-code-float",
+        "unreachable": ["tuned_v_max_vs_mid"],
+        "targets": replicate.summarise(cohorts),
+        "spreads": replicate.summarise_spreads(cohorts),
+    }
+    console = Console(width=80, record=True, file=io.StringIO(), markup=False, emoji=False)
+    console.print(replication_tables(report, 2, 6, 1))
+    text = " ".join(console.export_text().split())
+    assert "[yellow]" not in text and "[/]" not in text
+    assert "With 6 participants a two-sided signed-rank test cannot give p below" in text
+    for note in (replicate.SPREAD_OVER_COHORTS, replicate.WITHIN, replicate.SPREADS_NOTE):
+        assert " ".join(note.split()) in text

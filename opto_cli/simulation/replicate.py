@@ -372,6 +372,22 @@ def fmt_value(target: Target, v: Any, sd: bool = False) -> str:
     return f"{v:.2g}" if sd and abs(v) < 1 else (f"{v:.2f}" if sd else f"{v:.3g}")
 
 
+WITHIN = (
+    "within: the share of cohorts inside the paper's mean ± SD (or range), or with the "
+    "paper's direction at its significance."
+)
+"""What a target's `within` column says (the console's table and replication.md)."""
+SPREAD_OVER_COHORTS = (
+    "mean, sd or largest p: over the cohorts (a test: the mean p, and the largest p any "
+    "cohort gave)."
+)
+SPREADS_NOTE = (
+    "SD within: the share of cohorts whose SD lies in the paper's SD ± its standard "
+    f"error at n = {PAPER_N} (σ/√(2(n − 1))); range inside: whose lowest and highest "
+    "person lie inside the paper's range."
+)
+
+
 def cell(target: Target, row: Mapping[str, Any]) -> tuple[str, str]:
     """(mean, spread over cohorts) of one target, formatted: a value's SD, or for a p value
     the largest any cohort gave (an SD of p values below 0.0001 reads as nothing)."""
@@ -423,10 +439,7 @@ def markdown(
         spread = f"{mean}, {sd}" if row["measure"] == "p" else f"{mean} ± {sd}"
         lines.append(f"| {name} | {row['paper']} | {spread}{extra} | {row['within']:.0%} |")
     lines.append("")
-    lines.append(
-        "within: the share of cohorts inside the paper's mean ± SD (or range), or with the "
-        "paper's direction at its significance."
-    )
+    lines.append(WITHIN)
     sentence = unreachable_sentence(meta)
     if sentence:
         lines += ["", sentence]
@@ -443,9 +456,7 @@ def markdown(
             lines.append(spread_row_md(name, row))
         lines += [
             "",
-            "SD within: the share of cohorts whose SD lies in the paper's SD ± its standard "
-            f"error at n = {PAPER_N} (σ/√(2(n − 1))); range inside: whose lowest and highest "
-            "person lie inside the paper's range.",
+            SPREADS_NOTE,
             "",
             "What the paper's own figures require of 30 whole numbers:",
             "",

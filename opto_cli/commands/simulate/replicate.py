@@ -13,7 +13,7 @@ from rich import box
 from rich.console import Group
 from rich.table import Table
 
-from opto_cli.commands.common import ProtocolOption, as_text, console, user_errors
+from opto_cli.commands.common import ProtocolOption, as_text, console, styled, user_errors
 from opto_cli.commands.simulate.shared import (
     AddressOption,
     EngineChoice,
@@ -91,6 +91,8 @@ def replication_tables(report: dict[str, Any], cohorts: int, participants: int, 
         box=box.SIMPLE_HEAD,
         title=f"{cohorts} cohorts of {participants}, seeds from {seed}, "
         f"reading {report['reading']}{replicate.pulls(report)}",
+        caption=f"{replicate.SPREAD_OVER_COHORTS} {replicate.WITHIN}",
+        caption_justify="left",
     )
     view.add_column("target", no_wrap=True)
     view.add_column("paper")
@@ -103,7 +105,12 @@ def replication_tables(report: dict[str, Any], cohorts: int, participants: int, 
         box=box.SIMPLE_HEAD,
         title="Spreads within a cohort: SDs (band: the paper's SD ± its standard error, n = 30)",
     )
-    ranges = Table(box=box.SIMPLE_HEAD, title="Spreads within a cohort: ranges")
+    ranges = Table(
+        box=box.SIMPLE_HEAD,
+        title="Spreads within a cohort: ranges",
+        caption=replicate.SPREADS_NOTE,
+        caption_justify="left",
+    )
     for table, cols in (
         (sds, ("figure", "paper SD (band)", "cohort SD (min–max)", "SD within")),
         (ranges, ("figure", "paper range", "cohort ranges", "range inside")),
@@ -117,7 +124,7 @@ def replication_tables(report: dict[str, Any], cohorts: int, participants: int, 
     parts: list[Any] = [view, sds, ranges]
     sentence = replicate.unreachable_sentence(report)
     if sentence:
-        parts.append(f"[yellow]{sentence}[/]")
+        parts.append(styled("[yellow]{}[/]", sentence))
     needs = [
         f"  {n}: {r['paper_requires']}."
         for n, r in report["spreads"].items()
