@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import csv
 import json
+import re
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -59,8 +60,11 @@ def contents(data: Path, participant: str) -> dict[str, Any]:
         out[table] = [[row[i] for i in keep] for row in rows]
     meta = json.loads((info.path / "session.json").read_text())
     out["session.json"] = {
-        k: without_wall_clock(v) for k, v in meta.items() if k not in WALL_CLOCK | {"session"}
+        k: without_wall_clock(v)
+        for k, v in meta.items()
+        if k not in WALL_CLOCK | {"session", "id"}  # id: a random token made with the session
     }
+    assert re.fullmatch(r"[0-9a-f]{12}", meta["id"]), meta.get("id")
     return out
 
 

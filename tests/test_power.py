@@ -187,3 +187,28 @@ def test_mirrored_evaluation_scores_are_exact_ties_for_the_signed_rank_test() ->
     # people who took different numbers of trials: each share is its own exact fraction
     mixed = power.above_chance(pd.Series([3, 6, 2]), pd.Series([4, 8, 4]))
     assert list(mixed) == [0.25, 0.25, 0.0]
+
+
+def test_effects_with_the_same_curve_are_drawn_once_under_all_their_names() -> None:
+    """Seven effects drawn one by one hid the four at power 1 under the last (issue 31.8)."""
+    from opto_cli.simulation.figures.power import curves
+
+    def effect(label: str, powers: list[float]) -> dict[str, object]:
+        sizes = {
+            str(n): {"power": p, "low": p / 2, "high": 1.0}
+            for n, p in zip((10, 20), powers, strict=True)
+        }
+        return {"label": label, "sizes": sizes}
+
+    report = {
+        "sizes": [10, 20],
+        "effects": {
+            "a": effect("speed", [1.0, 1.0]),
+            "b": effect("distance", [0.4, 0.9]),
+            "c": effect("height", [1.0, 1.0]),
+            "d": effect("grip", [1.0, 1.0]),
+        },
+    }
+    drawn = curves(report)
+    assert [label for label, _ in drawn] == ["speed, height, grip", "distance"]
+    assert [r["power"] for r in drawn[1][1]] == [0.4, 0.9]

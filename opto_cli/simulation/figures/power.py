@@ -9,6 +9,21 @@ from typing import Any
 from opto_cli.simulation.figures import agg
 
 
+def curves(report: Mapping[str, Any]) -> list[tuple[str, list[Mapping[str, float]]]]:
+    """(label, the rows by N) of each curve to draw: effects whose power and bands are the same
+    at every N share one curve, labelled with all their names (drawn apart, the last one drawn
+    hid the others: 4 of 7 effects at power 1 showed as one line)."""
+    sizes = report["sizes"]
+    grouped: dict[tuple[tuple[float, float, float], ...], list[str]] = {}
+    rows_of: dict[tuple[tuple[float, float, float], ...], list[Mapping[str, float]]] = {}
+    for e in report["effects"].values():
+        rows = [e["sizes"][str(n)] for n in sizes]
+        key = tuple((r["power"], r["low"], r["high"]) for r in rows)
+        grouped.setdefault(key, []).append(e["label"])
+        rows_of[key] = rows
+    return [(", ".join(labels), rows_of[key]) for key, labels in grouped.items()]
+
+
 def draw(report: Mapping[str, Any], target_power: float, path: Path) -> None:
     """Power against N per effect, Wilson 95% bands, the `target_power` line and the paper's
     N, from power.json's content."""
@@ -17,10 +32,10 @@ def draw(report: Mapping[str, Any], target_power: float, path: Path) -> None:
 
     sizes = report["sizes"]
     fig, ax = plt.subplots(figsize=(8, 5))
-    for e in report["effects"].values():
-        rows = [e["sizes"][str(n)] for n in sizes]
+    markers = "osD^vP*X<>"
+    for k, (label, rows) in enumerate(curves(report)):
         power = [r["power"] for r in rows]
-        (line,) = ax.plot(sizes, power, "o-", label=e["label"])
+        (line,) = ax.plot(sizes, power, "-", marker=markers[k % len(markers)], label=label)
         ax.fill_between(
             sizes,
             [r["low"] for r in rows],
