@@ -158,7 +158,8 @@ def through_ros(protocol: Protocol, protocol_file: Path | None, seed: int, rate:
     print(
         f"ROS, rate {rate:>5g}x: {outcome.status}, {n} handovers, {wall:6.1f} s wall, "
         f"{sim:.0f} s simulated ({sim / wall:.0f}x real time); CPU s: ros-sim {sim_cpu:.0f}, "
-        f"ros-bridge {bridge_cpu:.0f}, session {own:.0f}"
+        f"ros-bridge {bridge_cpu:.0f}, session {own:.0f}; per simulated s of handovers: "
+        f"ros-sim {sim_cpu / sim:.3f}, ros-bridge {bridge_cpu / sim:.3f}"
     )
     return wall
 
