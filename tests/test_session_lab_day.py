@@ -321,3 +321,27 @@ def test_a_keyboard_session_shows_the_robot_when_there_is_a_display(
     monkeypatch.delenv("DISPLAY")
     assert _view(None, False, None, False, "simulated") is False
     assert _view(None, True, None, False, "simulated") is True
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="DISPLAY is an X11 matter")
+def test_a_window_without_a_display_names_neither_flag_it_was_not_asked_by(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """`--view window` without a display was told "--gui needs a display" (issue 31.8)."""
+    from typer.testing import CliRunner
+
+    from opto_cli.cli import app
+
+    monkeypatch.delenv("DISPLAY", raising=False)
+    runner = CliRunner()
+    for args in (
+        ["run", "--participant", "P01", "--data", str(tmp_path), "--simulated", "--seed", "1",
+         "--view", "window"],
+        ["handover", "--gui"],
+    ):  # fmt: skip
+        result = runner.invoke(app, args)
+        assert result.exit_code == 2, result.output
+        text = " ".join(result.output.split())
+        assert "Error: the robot's window needs a display, and none is set" in text
+        assert "Run headless (--view none, or without --gui)" in text
+    assert not (tmp_path / "P01").exists()

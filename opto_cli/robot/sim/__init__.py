@@ -139,9 +139,10 @@ class SimRobot(Robot):
         self._quiet = contextlib.ExitStack()
         if gui:
             if sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
-                raise OptoError(
-                    "--gui needs a display, and none is set (DISPLAY is empty)",
-                    hint="Run without --gui, or under a desktop session or xvfb-run.",
+                raise OptoError(  # asked for by --view window, or --gui: name neither
+                    "the robot's window needs a display, and none is set (DISPLAY is empty)",
+                    hint="Run headless (--view none, or without --gui), or under a desktop "
+                    "session or xvfb-run.",
                 )
             # The window prints OpenGL diagnostics and debug lines on descriptors 1 and 2
             # whenever it likes: while it is open they go to a log file (bullet.window_log),
