@@ -175,7 +175,11 @@ def test_a_robot_servers_long_error_message_leaves_a_session_that_resumes(tmp_pa
             e for e in storage.read_rows(data / "P01" / "S1", EVENTS_TABLE) if e["event"] == "pause"
         ]
         assert len(paused["detail"]) <= TEXT_CHARS and "[cut:" in paused["detail"]
-        again = runner.invoke(app, [*args, "--resume"])
+        # a robot_error is a safety stop: the resume waits for the experimenter's word
+        refused = runner.invoke(app, [*args, "--resume"])
+        assert refused.exit_code == 2 and "Traceback" not in refused.output, refused.output
+        assert len(refused.output) < 3 * TEXT_CHARS, len(refused.output)
+        again = runner.invoke(app, [*args, "--resume", "--robot-clear"])
         assert "Traceback" not in again.output and again.exit_code == first.exit_code, again.output
         assert runner.invoke(app, ["sessions", str(data)]).exit_code == 0
     finally:
