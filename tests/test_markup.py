@@ -11,6 +11,7 @@ the payload, and the payload shown literally. `test_the_corpus_size` states its 
 from __future__ import annotations
 
 import json
+import shutil
 import socket
 import types
 from collections.abc import Callable, Iterator
@@ -107,6 +108,21 @@ def session_args(data: Path, protocol: Path | None, log: Path, pid: str = "P01")
     ]
 
 
+@pytest.fixture(scope="session")
+def plain_session(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The paper's protocol run once (`session_args` without a protocol: P01, seed 1): the data
+    folder the subscale, `sessions` and `--out` cases read, each from a copy of its own."""
+    tmp = tmp_path_factory.mktemp("markup-session")
+    result = runner.invoke(app, session_args(tmp / "data", None, robot_log(tmp)))
+    assert result.exit_code == 0, result.output
+    return tmp / "data"
+
+
+def copy_session(mp: pytest.MonkeyPatch, data: Path) -> None:
+    """The shared session (see `plain_session`) copied to `data`, as if run there."""
+    shutil.copytree(mp.plain_session, data)  # type: ignore[attr-defined]
+
+
 @dataclass
 class Case:
     """One source shown by one command: `build(tmp, mark)` gives args, input and what must
@@ -116,6 +132,7 @@ class Case:
     command: str
     build: Callable[[Path, str, pytest.MonkeyPatch], tuple[list[str], str | None, list[str]]]
     code: int = 0
+    session: bool = False  # reads the shared session (`plain_session`)
 
 
 def _show(tmp: Path, mark: str, mp: pytest.MonkeyPatch) -> tuple[list[str], None, list[str]]:
@@ -190,8 +207,7 @@ def _questionnaire_subscale(
     mp.setattr(common.console, "_width", 200)  # wide enough for whole cells
     q = hostile_questionnaires(tmp, mark)
     data = tmp / "data"
-    result = runner.invoke(app, session_args(data, None, robot_log(tmp)))
-    assert result.exit_code == 0, result.output
+    copy_session(mp, data)
     csv = tmp / "export.csv"
     rows = ["participant,instrument,item,score"] + [f"P01,tap,tap_{i:02d},4" for i in range(1, 15)]
     csv.write_text("\n".join(rows) + "\n")
@@ -237,8 +253,7 @@ def _data_sessions(
 ) -> tuple[list[str], None, list[str]]:
     mp.setattr(common.console, "_width", 300)
     data = tmp / f"d{mark}x"
-    result = runner.invoke(app, session_args(data, None, robot_log(tmp)))
-    assert result.exit_code == 0, result.output
+    copy_session(mp, data)
     return ["sessions", str(data)], None, [f"Sessions in {data}"]
 
 
@@ -252,8 +267,7 @@ def _data_questionnaire(
 
 def _out_analyze(tmp: Path, mark: str, mp: pytest.MonkeyPatch) -> tuple[list[str], None, list[str]]:
     data = tmp / "data"
-    result = runner.invoke(app, session_args(data, None, robot_log(tmp)))
-    assert result.exit_code == 0, result.output
+    copy_session(mp, data)
     out = tmp / f"o{mark}x"
     return ["analyze", str(data), "--include-pilot", "--out", str(out)], None, [f"to {out}"]
 
@@ -323,14 +337,14 @@ CASES = [
     Case("typed note", "run (keyboard)", _note, code=3),  # paused at the prompt
     Case("--robot-log note", "run", _robot_log_note),
     Case("questionnaire title, typed answer", "questionnaire", _questionnaire_title, code=130),
-    Case("questionnaire subscale", "analyze", _questionnaire_subscale),
+    Case("questionnaire subscale", "analyze", _questionnaire_subscale, session=True),
     Case("--protocol path", "protocol show", _protocol_path("show")),
     Case("--protocol path", "protocol validate", _protocol_path("validate")),
     Case("--protocol path (missing)", "protocol validate", _bad_protocol_path, code=2),
     Case("--data path", "run", _data_run),
-    Case("--data path", "sessions", _data_sessions),
+    Case("--data path", "sessions", _data_sessions, session=True),
     Case("--data path", "questionnaire", _data_questionnaire),
-    Case("--out path", "analyze", _out_analyze),
+    Case("--out path", "analyze", _out_analyze, session=True),
     Case("--out path", "simulate algorithm", _out_algorithm),
     Case("robot serve --host", "robot serve", _host, code=2),
     Case("robot server error message", "robot check", _server_message("robot check"), code=2),
@@ -350,6 +364,9 @@ def test_external_text_is_shown_as_it_is(
     monkeypatch.chdir(tmp_path)
     if "server" in case.source:
         monkeypatch.refusing = request.getfixturevalue("refusing")  # type: ignore[attr-defined]
+    if case.session:
+        session = request.getfixturevalue("plain_session")
+        monkeypatch.plain_session = session  # type: ignore[attr-defined]
     args, typed, shown = case.build(tmp_path, mark, monkeypatch)
     result = runner.invoke(app, args, input=typed)
     output = result.output
