@@ -4,7 +4,6 @@ real 3-participant cohort on the simulated Sawyer read by `opto analyze`."""
 from __future__ import annotations
 
 import os
-import time
 from decimal import Decimal
 from pathlib import Path
 
@@ -17,17 +16,9 @@ from opto_cli.session import storage
 from opto_cli.simulation import algorithm_study, cohort
 from opto_cli.simulation.participant import draw, seed_for
 
+from .cohort_fakes import fake_runner, pid_runner
+
 runner = CliRunner()
-
-
-def fake_runner(protocol: Protocol, data_dir: Path, member: cohort.Member) -> cohort.MemberResult:
-    """Stands in for a session: SIM002 raises, SIM004 kills its worker process."""
-    if member.participant == "SIM002":
-        raise RuntimeError("the simulated robot fell over")
-    if member.participant == "SIM004":
-        os._exit(3)
-    time.sleep(0.2)
-    return cohort.MemberResult(member.participant, member.seed, "complete", 0.2, "somewhere")
 
 
 def test_members_are_numbered_and_seeded_from_the_cohort_seed() -> None:
@@ -57,17 +48,6 @@ def test_a_failing_participant_does_not_stop_the_others(protocol, tmp_path) -> N
     assert "the simulated robot fell over" in by_id["SIM002"].error
     assert by_id["SIM004"].status == "failed"
     assert "process died" in by_id["SIM004"].error
-
-
-def pid_runner(protocol: Protocol, data_dir: Path, member: cohort.Member) -> cohort.MemberResult:
-    """Stands in for a session: says which folder it was given and which process ran it (and
-    leaves a mark there)."""
-    time.sleep(0.05)
-    data_dir.mkdir(parents=True, exist_ok=True)
-    (data_dir / f"{member.participant}.ran").touch()
-    return cohort.MemberResult(
-        member.participant, member.seed, "complete", 0.05, f"{data_dir}|{os.getpid()}"
-    )
 
 
 @pytest.mark.slow
