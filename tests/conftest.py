@@ -6,6 +6,7 @@ import os
 import shutil
 import sys
 import tempfile
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
@@ -69,3 +70,35 @@ def console_reads_columns_per_print() -> None:
 
     for console in (common.console, common.err_console):
         console._width = None
+
+
+POWER_ARGS = ["simulate", "power", "-n", "3,2", "-k", "2", "--seed", "5", "--workers", "2"]
+"""A small `opto simulate power`: 2 cohorts (seeds 5 and 6) of sizes 2 and 3, 2 processes."""
+
+
+@dataclass(frozen=True)
+class PowerRun:
+    """What `POWER_ARGS --out out` printed (at 100 columns) and the folder it wrote."""
+
+    output: str
+    out: Path
+
+
+@pytest.fixture(scope="session")
+def power_run(tmp_path_factory: pytest.TempPathFactory) -> PowerRun:
+    """`POWER_ARGS` run once per test session (its sessions take most of a minute): the
+    report test_power checks and the process engine's reference test_engine_ray compares Ray
+    with. A test that writes into the folder works on a copy of its own."""
+    from typer.testing import CliRunner
+
+    from opto_cli.cli import app
+    from opto_cli.commands import common
+
+    out = tmp_path_factory.mktemp("power-run") / "power"
+    with pytest.MonkeyPatch.context() as mp:
+        mp.delenv("MAKELEVEL", raising=False)  # as the autouse fixtures above do for a test
+        for console in (common.console, common.err_console):
+            mp.setattr(console, "_width", None)
+        result = CliRunner().invoke(app, [*POWER_ARGS, "--out", str(out)], env={"COLUMNS": "100"})
+    assert result.exit_code == 0, result.output
+    return PowerRun(result.output, out)

@@ -26,6 +26,8 @@ from opto_cli.simulation.engine import Engine, RayPool, SerialPool, pool, ray_co
 from opto_cli.testing.ray_faults import DieOnce, Raises
 from opto_cli.vocab import SCHEMAS, TABLES
 
+from .conftest import POWER_ARGS, PowerRun
+
 runner = CliRunner()
 WALL_CLOCK = {"started_at", "updated_at", "ended_at", "answered_at", "at", "elapsed"}
 
@@ -281,20 +283,21 @@ def test_a_sweep_of_cohorts_on_ray_counts_each_cohorts_tries_apart(
 
 
 @pytest.mark.slow
-def test_power_on_ray_gives_the_process_engines_report(ray_local: Any, tmp_path: Path) -> None:
+def test_power_on_ray_gives_the_process_engines_report(
+    ray_local: Any, power_run: PowerRun, tmp_path: Path
+) -> None:
     """`opto simulate power --engine ray`, as the issue states: the same power.json as the
-    process engine on the same seeds (its cohort folders hold the same sessions)."""
-    args = ["-n", "2,3", "-k", "2", "--seed", "5", "-w", "2"]
-    reports = {}
-    for engine in ("ray", "process"):
-        out = tmp_path / engine
-        result = runner.invoke(
-            app, ["simulate", "power", *args, "--engine", engine, "--out", str(out)]
-        )
-        assert result.exit_code == 0, result.output
-        reports[engine] = json.loads((out / "power.json").read_text())
+    process engine (`power_run`, the default engine) on the same seeds (its cohort folders
+    hold the same sessions)."""
+    out = tmp_path / "ray"
+    result = runner.invoke(app, [*POWER_ARGS, "--engine", "ray", "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    reports = {
+        engine: json.loads((folder / "power.json").read_text())
+        for engine, folder in (("ray", out), ("process", power_run.out))
+    }
     assert reports["ray"] == reports["process"]
     for k in (1, 2):
         for member in cohort.members(3, 5 + k - 1):
-            ray_rows = contents(tmp_path / "ray" / f"cohort_{k}", member.participant)
-            assert ray_rows == contents(tmp_path / "process" / f"cohort_{k}", member.participant)
+            ray_rows = contents(out / f"cohort_{k}", member.participant)
+            assert ray_rows == contents(power_run.out / f"cohort_{k}", member.participant)

@@ -4,6 +4,7 @@ paper's direction, nested cohorts analysed as if loaded alone, and a tiny run en
 from __future__ import annotations
 
 import json
+import shutil
 from pathlib import Path
 
 import pytest
@@ -19,6 +20,8 @@ from opto_cli.limits import MAX_COHORT, MAX_COHORTS
 from opto_cli.protocol import load_protocol
 from opto_cli.simulation import power
 from opto_cli.testing.synthetic import write_study
+
+from .conftest import POWER_ARGS, PowerRun
 
 runner = CliRunner()
 
@@ -106,11 +109,10 @@ def test_bad_options_are_refused_with_exit_2(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_power_writes_json_markdown_and_a_figure(tmp_path: Path) -> None:
+def test_power_writes_json_markdown_and_a_figure(power_run: PowerRun, tmp_path: Path) -> None:
     out = tmp_path / "power"
-    args = ["-n", "3,2", "-k", "2", "--seed", "5", "--workers", "2", "--out", str(out)]
-    result = runner.invoke(app, ["simulate", "power", *args], env={"COLUMNS": "100"})
-    assert result.exit_code == 0, result.output
+    shutil.copytree(power_run.out, out)  # the run (exit 0) as if made here: reruns write into it
+    args = [*POWER_ARGS[2:], "--out", str(out)]
     report = json.loads((out / "power.json").read_text())
     assert report["sizes"] == [2, 3] and report["seeds"] == [5, 6] and report["nested"]
     assert set(report["effects"]) == {e.name for e in power.EFFECTS}
@@ -126,7 +128,7 @@ def test_power_writes_json_markdown_and_a_figure(tmp_path: Path) -> None:
     ]
     assert "N = 3" in (out / "power.md").read_text()
     assert (out / "power.png").stat().st_size > 10_000
-    assert "N for 80%" in result.output
+    assert "N for 80%" in power_run.output
     again = runner.invoke(app, ["simulate", "power", *args], env={"COLUMNS": "100"})
     assert again.exit_code == 0, again.output
     assert json.loads((out / "power.json").read_text()) == report  # a rerun resumes: the same
