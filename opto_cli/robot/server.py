@@ -565,9 +565,17 @@ def default_journal(port: int) -> Path | None:
     return folder / f"robot-journal-{port}.jsonl"
 
 
+SHUTDOWN_POLL = 0.05
+"""Seconds between a threaded server's looks for `shutdown()` (socketserver's 0.5 s was half
+a second of every test that stops one)."""
+
+
 def serve_in_thread(server: RobotServer) -> threading.Thread:
-    """Run `server` in a daemon thread (tests, embedding); stop it with `server.shutdown()`."""
-    thread = threading.Thread(target=server.serve_forever, name="robot-server", daemon=True)
+    """Run `server` in a daemon thread (tests, embedding); stop it with `server.shutdown()`,
+    heard within `SHUTDOWN_POLL`."""
+    thread = threading.Thread(
+        target=server.serve_forever, args=(SHUTDOWN_POLL,), name="robot-server", daemon=True
+    )
     thread.start()
     return thread
 
