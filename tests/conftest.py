@@ -102,3 +102,23 @@ def power_run(tmp_path_factory: pytest.TempPathFactory) -> PowerRun:
         result = CliRunner().invoke(app, [*POWER_ARGS, "--out", str(out)], env={"COLUMNS": "100"})
     assert result.exit_code == 0, result.output
     return PowerRun(result.output, out)
+
+
+FIXTURE_STUDY = ROOT / "tests" / "fixtures" / "study"
+FIXTURE_PROTOCOL = ROOT / "tests" / "fixtures" / "protocol.toml"
+
+
+@pytest.fixture(scope="session")
+def fixture_study_out(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """`opto analyze` of the committed fixture study with `--spss --out`, run once per test
+    session (its figures take seconds): the files test_analysis_export reads, and the first
+    run test_outfolder reruns over (on a copy of its own)."""
+    from typer.testing import CliRunner
+
+    from opto_cli.cli import app
+
+    folder = tmp_path_factory.mktemp("fixture-study-out") / "results"
+    args = ["analyze", str(FIXTURE_STUDY), "--protocol", str(FIXTURE_PROTOCOL), "--spss"]
+    result = CliRunner().invoke(app, [*args, "--out", str(folder)])
+    assert result.exit_code == 0, result.output
+    return folder

@@ -6,6 +6,7 @@ output changed by hand is not. matplotlib writes nothing under the home folder."
 from __future__ import annotations
 
 import os
+import shutil
 import subprocess
 import sys
 from pathlib import Path
@@ -80,12 +81,15 @@ def test_a_users_file_is_never_overwritten(
 
 @pytest.mark.parametrize("writer", ["analyze", "simulate algorithm"])
 def test_a_rerun_rewrites_its_own_output_but_not_one_changed_by_hand(
-    tmp_path: Path, writer: str
+    tmp_path: Path, writer: str, request: pytest.FixtureRequest
 ) -> None:
     out = tmp_path / "out"
     args, names = WRITERS[writer]
-    first = runner.invoke(app, [*args, "--out", str(out)])
-    assert first.exit_code == 0, first.output
+    if writer == "analyze":  # the first run: the suite's own of these args (exit 0), copied
+        shutil.copytree(request.getfixturevalue("fixture_study_out"), out)
+    else:
+        first = runner.invoke(app, [*args, "--out", str(out)])
+        assert first.exit_code == 0, first.output
     assert {n for n in names} <= {p.name for p in out.iterdir()}
     (out / "notes.txt").write_text("unrelated")  # other files are not its business
     again = runner.invoke(app, [*args, "--out", str(out)])

@@ -33,13 +33,10 @@ def rows(text: str) -> list[dict[str, str]]:
     return list(csv.DictReader(io.StringIO(text)))
 
 
-@pytest.fixture(scope="module")
-def out(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    folder = tmp_path_factory.mktemp("analysis") / "results"
-    args = ["analyze", str(STUDY), "--protocol", str(STUDY_PROTOCOL), "--out", str(folder)]
-    result = runner.invoke(app, [*args, "--spss"])
-    assert result.exit_code == 0, result.output
-    return folder
+@pytest.fixture
+def out(fixture_study_out: Path) -> Path:
+    """`analyze STUDY --protocol STUDY_PROTOCOL --out … --spss`, run once (tests/conftest.py)."""
+    return fixture_study_out
 
 
 # -- 1. small samples -------------------------------------------------------------------------
