@@ -43,6 +43,22 @@ ArmOption = Annotated[
     Path | None,
     typer.Option("--arm", help="Arm file (default: protocols/arms/sawyer.toml, Intera's names)."),
 ]
+JournalOption = Annotated[
+    Path | None,
+    typer.Option(
+        help="File recording each handover key and its result (appended), so that a handover "
+        "asked again after a restart is answered from it, never run twice "
+        "(default: $XDG_STATE_HOME/opto/robot-journal-PORT.jsonl; none for --port 0)."
+    ),
+]
+NoJournalOption = Annotated[
+    bool,
+    typer.Option(
+        "--no-journal",
+        help="Keep the record of keys in memory only: hello says it is volatile, and a "
+        "session resumed after a restart never sends the keys it sent before.",
+    ),
+]
 
 
 def serve(
@@ -53,22 +69,8 @@ def serve(
         int, typer.Option(min=0, max=65535, help="TCP port (0: any free port, printed).")
     ] = DEFAULT_PORT,
     protocol_file: ProtocolOption = None,
-    journal: Annotated[
-        Path | None,
-        typer.Option(
-            help="File recording each handover key and its result (appended), so that a "
-            "handover asked again after a restart is answered from it, never run twice "
-            "(default: $XDG_STATE_HOME/opto/robot-journal-PORT.jsonl; none for --port 0)."
-        ),
-    ] = None,
-    no_journal: Annotated[
-        bool,
-        typer.Option(
-            "--no-journal",
-            help="Keep the record of keys in memory only: hello says it is volatile, and a "
-            "session resumed after a restart never sends the keys it sent before.",
-        ),
-    ] = False,
+    journal: JournalOption = None,
+    no_journal: NoJournalOption = False,
 ) -> None:
     """Serve the simulated Sawyer over the robot protocol (docs/robot-protocol.md) until Ctrl-C.
 
@@ -216,22 +218,8 @@ def ros_bridge(
         float,
         typer.Option(min=0, help="Seconds to wait for the arm's topics and actions to appear."),
     ] = 10.0,
-    journal: Annotated[
-        Path | None,
-        typer.Option(
-            help="File recording each handover key and its result (appended), so that a "
-            "handover asked again after the bridge restarts is answered from it, never run twice "
-            "(default: $XDG_STATE_HOME/opto/robot-journal-PORT.jsonl; none for --port 0)."
-        ),
-    ] = None,
-    no_journal: Annotated[
-        bool,
-        typer.Option(
-            "--no-journal",
-            help="Keep the record of keys in memory only: hello says it is volatile, and a "
-            "session resumed after a restart never sends the keys it sent before.",
-        ),
-    ] = False,
+    journal: JournalOption = None,
+    no_journal: NoJournalOption = False,
 ) -> None:
     """Serve a ROS 1 arm over the robot protocol: plans each handover, drives the arm's driver.
 

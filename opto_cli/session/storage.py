@@ -793,21 +793,26 @@ COHORT_LOCK = ".cohort.lock"
 def participants_lock(data_dir: Path, wait: float = IMPORT_WAIT) -> Iterator[None]:
     """One participant folder created at a time in `data_dir`, its id checked against the
     others under the lock (`p01` and `P01` started together both got folders)."""
+    busy = f"another run has been creating a participant in {data_dir} for over {wait:.0f} s"
+    with _waited_lock(data_dir / PARTICIPANTS_LOCK, wait, busy, "Let it finish, then start again."):
+        yield
+
+
+@contextlib.contextmanager
+def _waited_lock(path: Path, wait: float, busy: str, hint: str) -> Iterator[None]:
+    """`flocked` on `path` (its folder made), another holder waited for up to `wait` s, then
+    refused with `busy` and `hint`."""
     import time
 
-    data_dir.mkdir(parents=True, exist_ok=True)
-    path = data_dir / PARTICIPANTS_LOCK
+    path.parent.mkdir(parents=True, exist_ok=True)
     deadline = time.monotonic() + wait
 
-    def busy() -> None:
+    def waiting() -> None:
         if time.monotonic() > deadline:
-            raise OptoError(
-                f"another run has been creating a participant in {data_dir} for over {wait:.0f} s",
-                hint="Let it finish, then start again.",
-            ) from None
+            raise OptoError(busy, hint=hint) from None
         time.sleep(0.02)
 
-    with flocked(path, busy, _replaced(path)):
+    with flocked(path, waiting, _replaced(path)):
         yield
 
 
@@ -848,21 +853,9 @@ def import_lock(data_dir: Path, wait: float = IMPORT_WAIT) -> Iterator[None]:
     appends what is new under this lock (three concurrent imports doubled 364 rows). Another
     import is waited for (up to `wait` s), then refused. The lock file goes at a clean end;
     one left by a killed import is taken over (flock dies with its process)."""
-    import time
-
-    data_dir.mkdir(parents=True, exist_ok=True)
-    path = data_dir / IMPORT_LOCK
-    deadline = time.monotonic() + wait
-
-    def busy() -> None:
-        if time.monotonic() > deadline:
-            raise OptoError(
-                f"another questionnaire import into {data_dir} has run for over {wait:.0f} s",
-                hint="Let it finish, then import again (what it recorded is skipped).",
-            ) from None
-        time.sleep(0.05)
-
-    with flocked(path, busy, _replaced(path)):
+    busy = f"another questionnaire import into {data_dir} has run for over {wait:.0f} s"
+    hint = "Let it finish, then import again (what it recorded is skipped)."
+    with _waited_lock(data_dir / IMPORT_LOCK, wait, busy, hint):
         yield
 
 
