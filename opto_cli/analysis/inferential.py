@@ -25,6 +25,7 @@ from __future__ import annotations
 
 import math
 import warnings
+from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
 
@@ -153,3 +154,17 @@ def pearson(x: Any, y: Any) -> Pearson:
         return Pearson(name, n, None, None, note="one of the two is constant")
     res = stats.pearsonr(xs, ys)
     return Pearson(name, n, float(res.statistic), float(res.pvalue))
+
+
+def holm(p_values: Sequence[float]) -> list[float]:
+    """Holm's step-down adjusted p values, in the order given: the i-th smallest p (of m) is
+    multiplied by m − i + 1, kept at least the one before it, and at most 1. It keeps the
+    family-wise error rate at α for any dependence between the tests."""
+    m = len(p_values)
+    order = sorted(range(m), key=lambda i: p_values[i])
+    adjusted = [0.0] * m
+    running = 0.0
+    for rank, i in enumerate(order):
+        running = max(running, min(1.0, (m - rank) * p_values[i]))
+        adjusted[i] = running
+    return adjusted

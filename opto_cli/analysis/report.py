@@ -140,9 +140,46 @@ def sections(stats: Stats) -> list[Section]:
                 ["*_change: after − before, per participant."],
             )
         )
+    tested = _multiple_comparisons(stats, label)
+    if tested is not None:
+        out.append(tested)
     if stats.data.notes:
         out.append(Section("Notes", (), [], [f"- {n}" for n in stats.data.notes]))
     return out
+
+
+ALPHA = 0.05
+
+
+def _multiple_comparisons(stats: Stats, label: Callable[[str], str]) -> Section | None:
+    """Every p the report gives, unadjusted as the paper reports them, beside Holm's adjustment
+    over all of them; None when the report computed no p."""
+    from opto_cli.analysis.inferential import holm
+
+    tests = [(f"tuned {label(k)}", t.test.p) for k, t in stats.tuned.items()]
+    tests += [(f"fluency {f.label}", f.test.p) for f in stats.fluency.values()]
+    tests += [(f"r {c.x} ~ {c.y}", c.test.p) for c in (stats.correlations or {}).values()]
+    computed = [(name, p) for name, p in tests if p is not None]
+    if not computed:
+        return None
+    adjusted = holm([p for _, p in computed])
+    rows = [
+        (name, pval(p), pval(q), "yes" if q < ALPHA else "no")
+        for (name, p), q in zip(computed, adjusted, strict=True)
+    ]
+    below = sum(p < ALPHA for _, p in computed)
+    stay = sum(q < ALPHA for q in adjusted)
+    return Section(
+        "Multiple comparisons",
+        ("test", "p", "Holm p", f"Holm p < {ALPHA:g}"),
+        rows,
+        [
+            f"The p values above are unadjusted, as the paper reports them: {len(computed)} "
+            f"tests. Holm's step-down adjustment over all of them keeps the chance of any false "
+            f"positive at {ALPHA:g}; with it, {stay} of the {below} results below {ALPHA:g} stay "
+            "below it."
+        ],
+    )
 
 
 def _data(data: DataUsed, stats: Stats) -> Section:

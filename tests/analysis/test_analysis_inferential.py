@@ -9,6 +9,7 @@ import pytest
 from scipy import stats
 
 from opto_cli.analysis import inferential as inf
+from opto_cli.analysis.results import Results
 
 
 def test_zero_differences_are_dropped_and_z_is_worked_by_hand() -> None:
@@ -93,3 +94,32 @@ def test_pearson_matches_scipy_and_refuses_what_it_cannot_compute() -> None:
     assert inf.pearson([1, 1, 1], [1, 2, 3]).note == "one of the two is constant"
     assert inf.pearson([1, 2], [1, 2]).note == "fewer than 3 pairs"
     assert inf.pearson([1, 2, np.nan, 4], [1, 3, 2, 5]).n == 3
+
+
+def test_holm_adjusts_by_rank_keeps_the_order_and_caps_at_one() -> None:
+    """By hand: sorted 0.005, 0.01, 0.03, 0.04 of m = 4 give 4·0.005 = 0.02, 3·0.01 = 0.03,
+    2·0.03 = 0.06, and 1·0.04 raised to the 0.06 before it; 0.5 of three is capped at 1."""
+    from opto_cli.analysis.inferential import holm
+
+    assert holm([0.01, 0.04, 0.03, 0.005]) == pytest.approx([0.03, 0.06, 0.06, 0.02])
+    assert holm([0.5, 0.5, 0.5]) == [1.0, 1.0, 1.0]
+    assert holm([]) == []
+
+
+def test_the_report_states_its_tests_are_unadjusted_and_gives_holm_beside_them(
+    fixture_results: Results,
+) -> None:
+    """issue 32: the multiple-comparison statement in the report."""
+    from opto_cli.analysis import report
+    from opto_cli.analysis.inferential import holm
+
+    stats = fixture_results.stats
+    (section,) = [s for s in report.sections(stats) if s.title == "Multiple comparisons"]
+    ps = [t.test.p for t in stats.tuned.values() if t.test.p is not None]
+    ps += [f.test.p for f in stats.fluency.values() if f.test.p is not None]
+    ps += [c.test.p for c in (stats.correlations or {}).values() if c.test.p is not None]
+    assert len(section.rows) == len(ps) == 13
+    assert [row[2] for row in section.rows] == [report.pval(q) for q in holm(ps)]
+    below = sum(p < 0.05 for p in ps)
+    assert f"unadjusted, as the paper reports them: {len(ps)} tests" in section.lines[0]
+    assert f"of the {below} results below 0.05 stay below it" in section.lines[0]
