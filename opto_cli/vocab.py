@@ -11,14 +11,14 @@ import re
 from collections.abc import Iterable
 from typing import Final, Literal
 
-from opto_cli.robot.controls import NAMES as CONTROL_NAMES
+from opto_cli.robot.controls import PAPER as PAPER_CONTROLS
 
 FORMAT_VERSION: Final = 2
 """`session.json` format: 2 carries the protocol's whole text; 1 (path and sha256) still loads."""
 
-PARAMETERS: Final = CONTROL_NAMES
-"""The paper's parameters: the simulated Sawyer's controls (`robot.controls.CONTROLS`), each
-a parameter of its own name. A protocol declares its own (`protocol.Protocol.parameters`);
+PARAMETERS: Final = PAPER_CONTROLS
+"""The paper's parameters: the simulated Sawyer's first five controls (`robot.controls.PAPER`),
+each a parameter of its own name. A protocol declares its own (`protocol.Protocol.parameters`);
 these are handovers.csv's parameter columns where no protocol is at hand."""
 
 Phase = Literal["practice_before", "tuning", "practice_after", "evaluation"]

@@ -140,9 +140,10 @@ RENAMED_TEXT = RENAMED.read_text()
     [
         (
             'control = "v_max"',
-            'control = "release_delay"',
+            'control = "grip_width"',
             "parameters.speed.control",
-            "unknown robot control 'release_delay'; expected one of: v_max, x, y, z, f_min",
+            "unknown robot control 'grip_width'; expected one of: v_max, x, y, z, f_min, "
+            "release_delay, retract_speed",
         ),
         (
             'control = "z"',

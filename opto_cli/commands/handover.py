@@ -13,7 +13,7 @@ from rich.table import Table
 
 from opto_cli.commands.common import ProtocolOption, console, styled, user_errors
 from opto_cli.protocol import Protocol, load_protocol
-from opto_cli.robot.controls import CONTROLS
+from opto_cli.robot.controls import CONTROLS, PAPER
 from opto_cli.robot.types import Controls, HandoverResult
 
 VMaxOption = Annotated[
@@ -105,8 +105,20 @@ def _settings(protocol: Protocol, settings: list[str]) -> dict[str, float]:
     return out
 
 
-def result_json(params: Controls, seed: int, result: HandoverResult) -> dict[str, Any]:
-    """The handover as one JSON-ready object (times in seconds on the sim clock)."""
+def shown_controls(protocol: Protocol, settings: list[str] | None) -> tuple[str, ...]:
+    """The controls `--json` lists: the paper's five, and any other the protocol's parameters
+    or `--set` set (the rest run at their defaults, unlisted as before they were controls)."""
+    named = {p.control for p in protocol.parameters.values()} | set(
+        _settings(protocol, settings or [])
+    )
+    return tuple(name for name in CONTROLS if name in PAPER or name in named)
+
+
+def result_json(
+    params: Controls, seed: int, result: HandoverResult, shown: tuple[str, ...] = PAPER
+) -> dict[str, Any]:
+    """The handover as one JSON-ready object (times in seconds on the sim clock); `params`
+    lists the `shown` controls."""
 
     def r(v: float) -> float:
         return round(float(v), 6)
@@ -114,7 +126,7 @@ def result_json(params: Controls, seed: int, result: HandoverResult) -> dict[str
     return {
         "success": result.success,
         "failure": result.failure,
-        "params": dict(params),
+        "params": {name: params[name] for name in shown},
         "seed": seed,
         "target": [r(v) for v in result.target],
         "reached": [r(v) for v in result.reached],
@@ -159,7 +171,8 @@ def handover(
             result = robot.handover(params, protocol.person, seed)
             wall = time.perf_counter() - began
     if as_json:
-        typer.echo(json.dumps(result_json(params, seed, result)))
+        shown = shown_controls(protocol, settings)
+        typer.echo(json.dumps(result_json(params, seed, result, shown)))
         return
     _summary(params, result, wall)
 

@@ -155,15 +155,17 @@ class ProtocolFamily(LazyFamily):
 
 
 def _controls_lines(protocol: Protocol) -> list[str]:
-    """Which robot control each parameter sets and which run at their defaults; nothing when
-    every parameter is the control of its name and every control is set (the paper's)."""
+    """Which robot control each parameter sets and which run at the robot's defaults; nothing
+    when every parameter is the control of its name and every such control is set (the
+    paper's). A control whose default is a `[robot]` setting (`release_delay`, `retract_speed`
+    at move_speed) is not listed: it runs at that setting, as before it was a control."""
     from opto_cli.robot.controls import CONTROLS
 
     bound = [f"{n} sets {p.control}" for n, p in protocol.parameters.items() if p.control != n]
     unset = [
         f"{name} {c.default:g} {c.unit}"
         for name, c in CONTROLS.items()
-        if protocol.parameter_of(name) is None
+        if not c.setting and protocol.parameter_of(name) is None
     ]
     lines = []
     if bound:

@@ -26,6 +26,7 @@ from opto_cli.limits import INFO_CHARS, PROTOCOL_BYTES, TOO_DEEP, UnreadableErro
 from opto_cli.robot import ranges
 from opto_cli.robot.config import PersonTiming, RobotConfig
 from opto_cli.robot.controls import CONTROLS, Controls
+from opto_cli.robot.controls import defaults as controls_defaults
 from opto_cli.simulation.population import Population, PopulationError, parse_population
 from opto_cli.vocab import PARTICIPANT_ID, RESERVED_COLUMNS
 
@@ -247,8 +248,14 @@ class Protocol:
 
     def controls(self, values: Mapping[str, Decimal]) -> Controls:
         """The robot's float controls from the parameters' exact values (the only place Decimal
-        meets float); a control no parameter sets runs at its default."""
-        return Controls({p.control: float(values[n]) for n, p in self.parameters.items()})
+        meets float); a control no parameter sets runs at its default, or at the `[robot]`
+        setting that is its default (`release_delay`, `move_speed` for `retract_speed`)."""
+        return Controls(
+            {
+                **controls_defaults(self.robot),
+                **{p.control: float(values[n]) for n, p in self.parameters.items()},
+            }
+        )
 
     def parameter_of(self, control: str) -> Parameter | None:
         """The parameter that sets `control`, if one does."""

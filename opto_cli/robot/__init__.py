@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING, Any, Protocol, Self
 
 from opto_cli.errors import OptoError
 from opto_cli.robot.config import RobotConfig
+from opto_cli.robot.controls import PAPER
 
 if TYPE_CHECKING:
     from opto_cli.robot.control import HandoverControl, SafetyStop
@@ -110,6 +111,9 @@ class Robot(ClosesOnExit, ABC):
     """How `--robot` names it, for the command that resumes its session ("": the default)."""
     workspace_reply: Mapping[str, Any] = MappingProxyType({})
     """The workspace the robot states (`ranges`, `statement`); empty when it states none."""
+    controls: tuple[str, ...] = PAPER
+    """The controls it applies (`robot.controls.CONTROLS` names): a protocol that sets another
+    is refused before its session starts. A robot that names none applies the paper's five."""
 
     @abstractmethod
     def handover(self, params: Controls, person: PersonTiming, seed: int) -> HandoverResult:

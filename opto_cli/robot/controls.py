@@ -12,10 +12,13 @@ from collections.abc import Iterator, Mapping
 from dataclasses import dataclass
 from typing import Final
 
+from opto_cli.robot.config import RobotConfig
+
 POSE_LIMIT: Final = 3.0
 """m from the robot's base: further is no pose of this arm."""
 _P: Final = POSE_LIMIT
 _SIDES: Final = ("left", "right")
+_ROBOT: Final = RobotConfig()
 
 
 @dataclass(frozen=True)
@@ -35,6 +38,11 @@ class Control:
     """What the experimenter sets, in one word (the manual robot's instructions)."""
     sides: tuple[str, str] | None = None
     """A lateral control's sides from the participant's view (below zero, above zero)."""
+    since: int = 2
+    """The robot protocol version that first carries it (1 and 2 carry the paper's five)."""
+    setting: str = ""
+    """The protocol `[robot]` setting (a `RobotConfig` field) that is its default, if any:
+    a protocol that binds no parameter to it runs it at that setting, as before it was one."""
 
     def say(self, value: float) -> str:
         """The value to set, in words (`describe` of the manual robot)."""
@@ -60,12 +68,44 @@ CONTROLS: Final[Mapping[str, Control]] = {
         Control("y", "m", -_P, True, _P, 0.0, "handover position, sideways", "side", _SIDES),
         Control("z", "m", -_P, True, _P, 0.25, "handover position, up", "height"),
         Control("f_min", "N", 0.0, True, 1000.0, 17.0, "pull that releases the object", "grip"),
+        Control(
+            "release_delay",
+            "s",
+            0.0,
+            True,
+            60.0,
+            _ROBOT.release_delay,
+            "how long the gripper keeps hold once the pull exceeds F_min",
+            "hold",
+            since=3,
+            setting="release_delay",
+        ),
+        Control(
+            "retract_speed",
+            "m/s",
+            0.01,
+            True,
+            5.0,
+            _ROBOT.move_speed,
+            "speed leaving the handover pose after the release",
+            "retract",
+            since=3,
+            setting="move_speed",
+        ),
     )
 }
-"""The simulated Sawyer's controls in wire order (robot protocol 2 sends exactly these)."""
+"""The simulated Sawyer's controls in wire order (robot protocol 3 can carry them all)."""
 
 NAMES: Final = tuple(CONTROLS)
+PAPER: Final = tuple(name for name, c in CONTROLS.items() if c.since <= 2)
+"""The paper's five: what robot protocols 1 and 2 carry, what a robot that names no controls
+is taken to apply, and handovers.csv's parameter columns where no protocol is at hand."""
 _INDEX: Final = {name: i for i, name in enumerate(NAMES)}
+
+
+def defaults(config: RobotConfig) -> dict[str, float]:
+    """The controls whose default is a protocol `[robot]` setting, at `config`'s values."""
+    return {c.name: float(getattr(config, c.setting)) for c in CONTROLS.values() if c.setting}
 
 
 class Controls(Mapping[str, float]):

@@ -25,7 +25,7 @@ from typing import Any, TextIO
 from opto_cli.errors import OptoError
 from opto_cli.limits import SCRIPT_BYTES, TEXT_CHARS, UnreadableError, cut, read_input
 from opto_cli.robot import Robot
-from opto_cli.robot.controls import CONTROLS
+from opto_cli.robot.controls import CONTROLS, PAPER
 from opto_cli.robot.types import (
     Controls,
     Failure,
@@ -49,11 +49,13 @@ class Outcome:
     note: str = ""
 
 
+INSTRUCTED = PAPER
+"""The controls the experimenter is told to set (`ManualRobot.controls`): the paper's five."""
+
+
 def describe(params: Controls) -> str:
-    """The values to set, in words, one per control (`robot.controls.CONTROLS`)."""
-    return "Set the robot: " + " · ".join(
-        control.say(params[name]) for name, control in CONTROLS.items()
-    )
+    """The values to set, in words, one per control the manual robot instructs."""
+    return "Set the robot: " + " · ".join(CONTROLS[name].say(params[name]) for name in INSTRUCTED)
 
 
 def parse_outcome(text: str) -> Outcome | None:
@@ -146,6 +148,7 @@ class ManualRobot(Robot):
 
     backend = "manual"
     name = "manual (set and reported by the experimenter)"
+    controls = INSTRUCTED
 
     def __init__(
         self,

@@ -574,10 +574,13 @@ def serve_in_thread(server: RobotServer) -> threading.Thread:
 
 def simulated_workspace() -> dict[str, Any]:
     """What the simulated Sawyer says of its workspace."""
+    from opto_cli.robot.controls import PAPER
     from opto_cli.robot.ranges import PARAMETER_LIMITS
 
     return {
-        "ranges": {name: [low, high] for name, (low, _, high) in PARAMETER_LIMITS.items()},
+        "ranges": {
+            name: [low, high] for name, (low, _, high) in PARAMETER_LIMITS.items() if name in PAPER
+        },
         "statement": "positions inside these bounds may still be out of the arm's reach: such "
         "a handover fails no_trajectory (the target not reached within reach_tolerance)",
     }

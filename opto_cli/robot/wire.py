@@ -15,7 +15,7 @@ import math
 from dataclasses import asdict, dataclass, fields
 from typing import Any
 
-from opto_cli.robot.controls import NAMES
+from opto_cli.robot.controls import PAPER
 from opto_cli.robot.types import Controls, HandoverResult, Interval, PersonTiming
 from opto_cli.vocab import (
     AGENTS,
@@ -27,9 +27,10 @@ from opto_cli.vocab import (
     Failure,
 )
 
-PARAMETERS = NAMES
-"""The controls a handover message carries (`params`, `applied`, protocol 2's `echo`): the
-simulated Sawyer's, by name, in this order (`robot.controls.CONTROLS`)."""
+PARAMETERS = PAPER
+"""The controls a version-1 or -2 handover message carries (`params`, `applied`, protocol 2's
+`echo`): the paper's five, by name, in this order (`robot.controls.PAPER`); version 3 carries
+the controls the server lists in `hello`."""
 
 PROTOCOL_VERSIONS = (1, 2)
 """The versions opto speaks; it offers the newest and falls back to 1 (docs/robot-protocol.md)."""

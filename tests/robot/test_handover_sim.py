@@ -296,3 +296,31 @@ def test_bounded_caches_change_no_result(robot: SimRobot, quick_person: PersonTi
         for c, size in zip(caches, sizes, strict=True):
             c.size = size
     assert again == first
+
+
+def test_the_release_delay_and_retract_speed_are_applied_and_recorded(robot: SimRobot) -> None:
+    """`release_delay` is the `release` interval's length; `retract_speed` times the `retract`
+    (faster: shorter); the defaults are the robot's `release_delay` and `move_speed`."""
+    person = PersonTiming()
+    base = robot.handover(params(), person, seed=3)
+    assert robot.handover(
+        params().replace(
+            release_delay=robot.config.release_delay, retract_speed=robot.config.move_speed
+        ),
+        person,
+        seed=3,
+    ) == base
+    held = robot.handover(params().replace(release_delay=0.5), person, seed=3)
+    fast = robot.handover(params().replace(retract_speed=0.8), person, seed=3)
+    assert held.success and fast.success
+
+    def span(result: HandoverResult, activity: str) -> float:
+        (i,) = [i for i in intervals(result, "robot") if i.activity == activity]
+        return i.end - i.start
+
+    dt = robot.config.timestep
+    assert span(held, "release") == pytest.approx(0.5, abs=dt / 2)
+    assert span(base, "release") == pytest.approx(robot.config.release_delay, abs=dt / 2)
+    assert span(fast, "release") == span(base, "release")
+    assert span(fast, "retract") < 0.75 * span(base, "retract")
+    assert span(fast, "reach") == span(base, "reach")

@@ -316,9 +316,12 @@ class RosArm(ClosesOnExit):
         return out
 
     def workspace(self) -> dict[str, Any]:
+        from opto_cli.robot.controls import PAPER
         from opto_cli.robot.ranges import PARAMETER_LIMITS
 
-        ranges = {name: [low, high] for name, (low, _, high) in PARAMETER_LIMITS.items()}
+        ranges = {
+            name: [low, high] for name, (low, _, high) in PARAMETER_LIMITS.items() if name in PAPER
+        }
         ranges["v_max"] = [ranges["v_max"][0], min(ranges["v_max"][1], self.arm.tool_speed)]
         return {
             "ranges": ranges,

@@ -12,8 +12,11 @@ control with feed-forward velocities):
   move     to the fixed start pose at `move_speed`;
   reach    a straight line to (x, y, z), hand speed capped at V_max, acceleration bounded;
   wait     hold still; zero the wrist's force reading after `settle_time`, then watch the pull;
-  release  the pull exceeded F_min: open the gripper (`release_delay`), the object is free;
-  retract  back above the pick-up place at `move_speed`.
+  release  the pull exceeded F_min: the gripper keeps hold for the handover's `release_delay`
+           (a control: by default the protocol's `[robot]` release_delay), then opens;
+  retract  back above the pick-up place, hand speed capped at the handover's `retract_speed`
+           (a control: by default the protocol's `[robot]` move_speed), still holding the
+           object after a `no_release`.
 
 The gripper is a fixed-finger gripper with a grasp constraint rather than prismatic fingers
 holding the object by friction: a friction grasp in pybullet slips at a force set by friction
@@ -75,6 +78,7 @@ import numpy as np
 
 from opto_cli.errors import OptoError
 from opto_cli.robot import SIMULATED_SAWYER, Robot, ranges
+from opto_cli.robot.controls import NAMES
 from opto_cli.robot.sim import bullet, motion, scene
 from opto_cli.robot.sim.episode import Episode, Grab, Quat4, Rig, TooNearError, Trajectory, Vec
 from opto_cli.robot.sim.phases import LANDING, SPEED_EVERY, handover
@@ -112,6 +116,7 @@ class SimRobot(Robot):
 
     name = SIMULATED_SAWYER
     backend = "simulated"
+    controls = NAMES
 
     def __init__(
         self,
@@ -221,7 +226,7 @@ class SimRobot(Robot):
         # bounded: a trajectory is ~0.5 MB, and a server is asked for handovers without end
         self._reaches: BoundedCache[tuple[Vec, float], Trajectory] = BoundedCache(TRAJECTORIES)
         self._peaks: BoundedCache[tuple[Vec, float], float] = BoundedCache(TRAJECTORIES)
-        self._retracts: BoundedCache[Joints, Trajectory] = BoundedCache(TRAJECTORIES)
+        self._retracts: BoundedCache[tuple[Joints, float], Trajectory] = BoundedCache(TRAJECTORIES)
 
         # The initial state every handover starts from.
         for j, q in zip(sc.joints, q_retract, strict=True):
@@ -403,9 +408,10 @@ class SimRobot(Robot):
                 if sampled.size > 1
                 else 0.0
             )
-        retract = self._retracts.lookup(plan.end)
+        back_key = (plan.end, float(params["retract_speed"]))
+        retract = self._retracts.lookup(back_key)
         if retract is None:
-            retract = self._retracts[plan.end] = self._timed(back, cfg.move_speed)
+            retract = self._retracts[back_key] = self._timed(back, params["retract_speed"])
 
         for shortcuts in (self.shortcuts, False):
             p.restoreState(self._state, physicsClientId=c)

@@ -224,14 +224,14 @@ class Pull:
     def release(self) -> HandoverResult:
         """The gripper opens while the person keeps pulling; then they restore the object."""
         ep = self.ep
-        p, c, sc, cfg, dt = ep.p, ep.c, ep.sc, ep.rig.config, ep.dt
+        p, c, sc, dt = ep.p, ep.c, ep.sc, ep.dt
         direction, obj, grasp = self.direction, self.obj, self.grasp
         pull_step, max_pull = self.pull_step, ep.person.max_pull
         push, frame_kind, tick = p.applyExternalForce, p.WORLD_FRAME, ep.tick
         force, computed = self.force, self.computed
         k_trigger = ep.k
         ep.mark("robot", "wait", self.k_stop, k_trigger)
-        k_open = k_trigger + round(cfg.release_delay / dt)
+        k_open = k_trigger + round(ep.params["release_delay"] / dt)
         while computed is None and ep.k < k_open:
             force = min(force + pull_step, max_pull)
             f = (force * direction[0], force * direction[1], force * direction[2])
