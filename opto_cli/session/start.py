@@ -89,9 +89,30 @@ def latest_tuning(
     )
 
 
+def check_controls(protocol: Protocol, robot: Robot) -> None:
+    """OptoError, before anything is recorded, when a protocol parameter sets a control the
+    robot does not apply (`Robot.controls`: a protocol-2 server, the manual robot, the ROS
+    bridge apply the paper's five)."""
+    lacking = [
+        (n, p.control) for n, p in protocol.parameters.items() if p.control not in robot.controls
+    ]
+    if lacking:
+        said = ", ".join(
+            control if name == control else f"{control} (parameter {name})"
+            for name, control in lacking
+        )
+        raise OptoError(
+            f"the robot {robot.name} has no control {said}; it applies {', '.join(robot.controls)}",
+            hint="Use a robot that applies it (the simulated Sawyer, or a server speaking "
+            "robot protocol 3 that lists it), or drop the parameter from the protocol file.",
+        )
+
+
 def check_workspace(protocol: Protocol, robot: Robot) -> None:
-    """OptoError, before anything is recorded, when the robot's stated workspace lacks part of
-    the protocol's ranges (a robot narrower than the study, or one that caps a parameter)."""
+    """OptoError, before anything is recorded, when the robot lacks a control the protocol
+    sets (`check_controls`) or its stated workspace lacks part of the protocol's ranges (a
+    robot narrower than the study, or one that caps a parameter)."""
+    check_controls(protocol, robot)
     ranges = robot.workspace_reply.get("ranges")
     if not isinstance(ranges, dict):
         return

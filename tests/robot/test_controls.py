@@ -15,7 +15,7 @@ from opto_cli.vocab import PARAMETERS
 
 def test_the_table_is_the_one_list_of_the_controls() -> None:
     assert PAPER == PARAMETERS == ("v_max", "x", "y", "z", "f_min")
-    assert NAMES == (*PAPER, "release_delay", "retract_speed")
+    assert (*PAPER, "release_delay", "retract_speed") == NAMES
     assert all(CONTROLS[n].since == 2 for n in PAPER)
     assert all(CONTROLS[n].since == 3 for n in NAMES if n not in PAPER)
     assert {n: c.limits for n, c in CONTROLS.items()} == ranges.PARAMETER_LIMITS

@@ -303,13 +303,16 @@ def test_the_release_delay_and_retract_speed_are_applied_and_recorded(robot: Sim
     (faster: shorter); the defaults are the robot's `release_delay` and `move_speed`."""
     person = PersonTiming()
     base = robot.handover(params(), person, seed=3)
-    assert robot.handover(
-        params().replace(
-            release_delay=robot.config.release_delay, retract_speed=robot.config.move_speed
-        ),
-        person,
-        seed=3,
-    ) == base
+    assert (
+        robot.handover(
+            params().replace(
+                release_delay=robot.config.release_delay, retract_speed=robot.config.move_speed
+            ),
+            person,
+            seed=3,
+        )
+        == base
+    )
     held = robot.handover(params().replace(release_delay=0.5), person, seed=3)
     fast = robot.handover(params().replace(retract_speed=0.8), person, seed=3)
     assert held.success and fast.success
