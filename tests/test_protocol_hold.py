@@ -8,6 +8,7 @@ starts, naming it."""
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Any
 
 from typer.testing import CliRunner
 
@@ -80,3 +81,53 @@ def test_the_manual_robot_is_refused_naming_the_control(tmp_path: Path) -> None:
     assert "release_delay (parameter hold)" in " ".join(out.split())
     assert "manual" in out
     assert not data.exists() or not any(data.iterdir())
+
+
+def _serve(tmp_path: Path, versions: tuple[int, ...]) -> tuple[int, str, Path, dict[str, Any]]:
+    """`opto run --simulated` of hold.toml through an in-process `RobotServer` speaking
+    `versions` (the simulated Sawyer behind it): exit code, output, data folder, session.json
+    (empty when nothing was written)."""
+    from opto_cli.robot import open_robot
+    from opto_cli.robot.controls import defaults
+    from opto_cli.robot.server import RobotServer, serve_in_thread, simulated_workspace
+
+    protocol = load_protocol(HOLD)
+    with open_robot(protocol.robot) as sim:
+        server = RobotServer(
+            sim,
+            "127.0.0.1",
+            0,
+            name="sim",
+            workspace=simulated_workspace(),
+            versions=versions,
+            defaults=defaults(protocol.robot),
+        )
+        serve_in_thread(server)
+        try:
+            data = tmp_path / "data"
+            args = ["run", "--participant", "P01", "--data", str(data), "--simulated"]
+            args += ["--seed", "3", "--protocol", str(HOLD), "--robot", server.url]
+            code, out = invoke(*args)
+        finally:
+            server.shutdown()
+            server.server_close()
+    session = data / "P01" / "S1"
+    meta = storage.read_meta(session) if (session / "session.json").exists() else {}
+    return code, out, data, meta
+
+
+def test_a_simulated_session_runs_through_a_protocol_3_server(tmp_path: Path) -> None:
+    code, out, data, meta = _serve(tmp_path, (1, 2, 3))
+    assert code == 0, out
+    _check_complete(data / "P01" / "S1")
+    (run,) = meta["runs"]
+    assert run["protocol"] == 3 and "release_delay" in run["echo"]
+    assert {c["name"]: c["unit"] for c in run["controls"]}["release_delay"] == "s"
+
+
+def test_a_protocol_2_server_is_refused_before_the_session_starts(tmp_path: Path) -> None:
+    code, out, data, meta = _serve(tmp_path, (1, 2))
+    assert code == 2, out
+    said = " ".join(out.split())
+    assert "has no control release_delay (parameter hold)" in said and "sim via tcp://" in said
+    assert not meta and (not data.exists() or not any(data.iterdir()))

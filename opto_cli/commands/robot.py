@@ -73,12 +73,14 @@ def serve(
     """Serve the simulated Sawyer over the robot protocol (docs/robot-protocol.md) until Ctrl-C.
 
     The robot runs with the protocol file's [robot] poses and delays; a session elsewhere
-    drives it with opto run --robot tcp://HOST:PORT. It speaks protocol 2 (and 1 to a client
-    that speaks only 1).
+    drives it with opto run --robot tcp://HOST:PORT. It speaks protocol 3, listing the
+    simulated Sawyer's controls (and 2 or 1, the paper's five, to a client that speaks only
+    those).
 
     Example: opto robot serve --port 5757
     """
     from opto_cli.robot import SIMULATED_SAWYER, open_robot
+    from opto_cli.robot.controls import defaults
     from opto_cli.robot.server import RobotServer, simulated_workspace
 
     with user_errors():
@@ -94,12 +96,13 @@ def serve(
                     name=SIMULATED_SAWYER,
                     workspace=simulated_workspace(),
                     journal=_journal(journal, no_journal, port),
+                    defaults=defaults(protocol.robot),
                 )
             except OSError as exc:
                 raise fail(f"cannot listen on {host}:{port} ({exc.strerror or exc})") from None
         with server:
             console.print(
-                f"Serving {SIMULATED_SAWYER} on {server.url} (robot protocol 2 and 1, protocol "
+                f"Serving {SIMULATED_SAWYER} on {server.url} (robot protocol 3, 2 and 1, protocol "
                 f"{protocol.name}). Ctrl-C stops."
             )
             if host not in ("127.0.0.1", "localhost", "::1"):
@@ -268,7 +271,7 @@ def ros_bridge(
         robot.on_shutdown(lambda: threading.Thread(target=server.shutdown, daemon=True).start())
         with server:
             console.print(
-                f"Serving {robot.name} on {server.url} (robot protocol 2 and 1, arm file "
+                f"Serving {robot.name} on {server.url} (robot protocol 3, 2 and 1, arm file "
                 f"{arm.path}). Ctrl-C stops."
             )
             if host not in ("127.0.0.1", "localhost", "::1"):

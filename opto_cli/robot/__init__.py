@@ -114,6 +114,9 @@ class Robot(ClosesOnExit, ABC):
     controls: tuple[str, ...] = PAPER
     """The controls it applies (`robot.controls.CONTROLS` names): a protocol that sets another
     is refused before its session starts. A robot that names none applies the paper's five."""
+    control_ranges: Mapping[str, tuple[float, float]] = MappingProxyType({})
+    """The (low, high) it states for its controls (robot protocol 3's `hello`): a protocol
+    whose range for one is wider is refused, as for the workspace's `ranges`."""
 
     @abstractmethod
     def handover(self, params: Controls, person: PersonTiming, seed: int) -> HandoverResult:

@@ -31,6 +31,7 @@ from opto_cli.robot import (
     stopped_result,
 )
 from opto_cli.robot.control import SafetyStop
+from opto_cli.robot.controls import CONTROLS
 from opto_cli.robot.types import Controls, HandoverRequest, HandoverResult, PersonTiming
 from opto_cli.robot.wire import (
     CAPABILITIES,
@@ -43,6 +44,7 @@ from opto_cli.robot.wire import (
     Tolerances,
     check_applied,
     check_result,
+    controls_from_wire,
     decode,
     encode,
     params_from_wire,
@@ -313,14 +315,13 @@ class RemoteRobot(Robot):
             if reply.get("type") == "error":
                 raise RobotConnectionError(
                     f"the robot server at {address.url} refused the hello: {error_text(reply)}",
-                    hint=f"opto speaks robot protocol {' and '.join(map(str, PROTOCOL_VERSIONS))} "
-                    "(docs/robot-protocol.md).",
+                    hint=f"opto speaks robot protocol {_versions()} (docs/robot-protocol.md).",
                 )
             version = reply.get("protocol")
             if reply.get("type") != "hello" or version not in PROTOCOL_VERSIONS:
                 raise RobotConnectionError(
                     f"the robot server at {address.url} speaks robot protocol "
-                    f"{version!r}; opto speaks {' and '.join(map(str, PROTOCOL_VERSIONS))}",
+                    f"{version!r}; opto speaks {_versions()}",
                     hint="Update the server or opto so that the versions agree.",
                 )
             self.version: int = int(version)
@@ -336,6 +337,18 @@ class RemoteRobot(Robot):
             self.echo = (
                 tuple(e for e in echo if isinstance(e, str)) if isinstance(echo, list) else ()
             )
+            self.listed: dict[str, tuple[float, float]] = {}
+            """Version 3: every control `hello` listed (those opto does not know too), range."""
+            if self.version >= 3:
+                try:
+                    self.listed = controls_from_wire(reply.get("controls"))
+                except ProtocolViolationError as exc:
+                    raise RobotConnectionError(
+                        f"the robot server at {address.url} lists its controls wrongly: {exc}",
+                        hint="Fix the server's hello (docs/robot-protocol.md, version 3).",
+                    ) from None
+                self.controls = tuple(name for name in CONTROLS if name in self.listed)
+                self.control_ranges = {name: self.listed[name] for name in self.controls}
             record = reply.get("record")
             instance = reply.get("instance")
             self.holder = KeyHolder(
@@ -379,6 +392,7 @@ class RemoteRobot(Robot):
             "firmware": self.firmware,
             "adapter": self.adapter,
             "workspace": space,
+            **({"controls": controls_to_wire_listed(self.listed)} if self.version >= 3 else {}),
         }
 
     def key_holder(self) -> KeyHolder:
@@ -410,7 +424,7 @@ class RemoteRobot(Robot):
         conn = self._connection()
         message: dict[str, Any] = {
             "type": "handover",
-            "params": params_to_wire(request.params),
+            "params": params_to_wire(request.params, self.controls),
             "person": person_to_wire(request.person),
             "seed": request.seed,
         }
@@ -476,7 +490,7 @@ class RemoteRobot(Robot):
                 raise RejectedResultError(
                     "key", f"the reply's key is {str(reply.get('key'))[:80]!r}, not {key!r}"
                 )
-            check_applied(request.params, reply.get("applied"))
+            check_applied(request.params, reply.get("applied"), self.controls)
         try:
             result = result_from_wire(reply.get("result"), self.version)
         except ProtocolViolationError as exc:
@@ -525,6 +539,25 @@ class RemoteRobot(Robot):
         if self._conn is not None:
             self._conn.close()
             self._conn = None
+
+
+def _versions() -> str:
+    """The versions opto speaks, in words: `1, 2 and 3`."""
+    *rest, last = map(str, PROTOCOL_VERSIONS)
+    return f"{', '.join(rest)} and {last}" if rest else last
+
+
+def controls_to_wire_listed(listed: dict[str, tuple[float, float]]) -> list[dict[str, Any]]:
+    """What `hello` listed, as session.json `runs` records it (name, unit when opto knows the
+    control, range)."""
+    return [
+        {
+            "name": name,
+            **({"unit": CONTROLS[name].unit} if name in CONTROLS else {}),
+            "range": [lo, hi],
+        }
+        for name, (lo, hi) in listed.items()
+    ]
 
 
 def _client() -> str:

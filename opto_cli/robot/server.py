@@ -8,8 +8,9 @@ gets an error reply and the connection stays open: a malformed line never takes 
 Version 2 (negotiated in `hello`) adds what a real arm needs: every handover carries the
 session's key, and a key already run is answered from the record (never run twice); a handover
 runs in its own thread so that `cancel` (and a dropped connection) reach the arm while it moves,
-and a progress message goes out every `heartbeat` seconds while it does. Version 1 clients get
-version 1's behaviour, one request after another.
+and a progress message goes out every `heartbeat` seconds while it does. Version 3 lists the
+controls the backend applies in `hello` (each with its unit and range) and carries a handover's
+controls by those names. Version 1 clients get version 1's behaviour, one request after another.
 """
 
 from __future__ import annotations
@@ -27,19 +28,22 @@ from collections import OrderedDict
 from collections.abc import Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
+from types import MappingProxyType
 from typing import Any
 
 from opto_cli.errors import OptoError
 from opto_cli.limits import JOURNAL_BYTES, UnreadableError, read_input
 from opto_cli.robot import Backend, Robot, RobotBackend, stopped_result, unknown_result
 from opto_cli.robot.control import HandoverControl, SafetyStop, SafetyStopError
-from opto_cli.robot.types import HandoverRequest, HandoverResult
+from opto_cli.robot.controls import CONTROLS, PAPER
+from opto_cli.robot.types import Controls, HandoverRequest, HandoverResult
 from opto_cli.robot.wire import (
     CAPABILITIES,
     MAX_LINE,
     PARAMETERS,
     PROTOCOL_VERSIONS,
     ProtocolViolationError,
+    controls_to_wire,
     decode,
     encode,
     handover_key,
@@ -148,10 +152,23 @@ class KeyRecord:
         return len(self._entries)
 
 
-def fingerprint(message: dict[str, Any]) -> str:
-    """What a handover request asks, so that a key reused for another handover is caught."""
+def fingerprint(
+    message: dict[str, Any],
+    params: Controls | None = None,
+    defaults: Mapping[str, float] = MappingProxyType({}),
+) -> str:
+    """What a handover request asks, so that a key reused for another handover is caught: the
+    paper's five and any other control off the server's default (a version-2 request and a
+    version-3 one for the same handover are the same; a journal from before version 3 holds)."""
+    if params is None:
+        params = params_from_wire(message.get("params"))
+    off = {
+        name: params[name]
+        for name in params
+        if name not in PAPER and params[name] != defaults.get(name, CONTROLS[name].default)
+    }
     asked = {
-        "params": params_to_wire(params_from_wire(message.get("params"))),
+        "params": {**params_to_wire(params), **off},
         "person": person_to_wire(person_from_wire(message.get("person"))),
         "seed": message.get("seed"),
     }
@@ -192,6 +209,10 @@ class RobotServer(socketserver.ThreadingTCPServer):
     `robot` is a `Backend`, or any `Robot` (hosted through `RobotBackend`). `versions` are the
     protocol versions it speaks (`(1,)` makes a version-1 server, as opto 0.1's was); `strict`
     refuses every request before `hello` (error `hello_first`), as a careful lab's server may.
+    `controls` are those the backend applies, listed in version 3's `hello` (default: a
+    `Robot`'s own `controls`, the paper's five for any other backend); `defaults` the values of
+    those a request does not carry (a version-1 or -2 one carries the paper's five only):
+    the controls' own defaults unless given (`opto robot serve`: the protocol's `[robot]`).
     """
 
     allow_reuse_address = True
@@ -217,12 +238,39 @@ class RobotServer(socketserver.ThreadingTCPServer):
         send_timeout: float = SEND_TIMEOUT,
         idle_timeout: float = IDLE_TIMEOUT,
         heartbeat: float = HEARTBEAT,
+        controls: tuple[str, ...] | None = None,
+        defaults: Mapping[str, float] | None = None,
     ) -> None:
         self.backend: Backend = _as_backend(robot)
         self.robot = robot
         self.robot_name = name
         self.capabilities = capabilities
         self.workspace_reply = dict(workspace or {"statement": "not stated"})
+        if controls is None:
+            controls = robot.controls if isinstance(robot, Robot) else PAPER
+        unknown = [c for c in (*controls, *(defaults or {})) if c not in CONTROLS]
+        if unknown or not set(PAPER) <= set(controls):
+            raise ValueError(
+                f"a robot server's controls are the paper's five and others of "
+                f"{', '.join(CONTROLS)}; got {', '.join(controls)}"
+            )
+        self.controls = tuple(c for c in CONTROLS if c in controls)
+        self.defaults = dict(defaults or {})
+        stated = self.workspace_reply.get("ranges")
+        stated = stated if isinstance(stated, dict) else {}
+        self.control_ranges: dict[str, tuple[float, float]] = {}
+        """Each control's range in version 3's `hello`: the workspace's, else its limits."""
+        for name in self.controls:
+            span = stated.get(name)
+            low, high = (
+                (span[0], span[1])
+                if isinstance(span, list | tuple) and len(span) == 2
+                else (
+                    CONTROLS[name].low,
+                    CONTROLS[name].high,
+                )
+            )
+            self.control_ranges[name] = (float(low), float(high))
         self.firmware = firmware
         self.adapter = adapter or _adapter()
         self.versions = versions
@@ -323,22 +371,30 @@ class RobotServer(socketserver.ThreadingTCPServer):
             reply |= {
                 "firmware": self.firmware,
                 "adapter": self.adapter,
-                "echo": list(PARAMETERS),
+                "echo": list(self.controls if version >= 3 else PARAMETERS),
                 "workspace": self.workspace_reply,
                 "record": "durable" if self.record.durable else "volatile",
                 "instance": self.instance,
             }
+        if version >= 3:
+            reply["controls"] = controls_to_wire(self.control_ranges)
         return reply
 
     def _handover(
         self, rid: int | None, message: dict[str, Any], version: int, conn: Connection | None
     ) -> dict[str, Any]:
-        params = params_from_wire(message.get("params"))
+        names = self.controls if version >= 3 else PARAMETERS
+        params = params_from_wire(
+            message.get("params"), names=names, defaults=self.defaults, exact=version >= 3
+        )
         person = person_from_wire(message.get("person"))
         seed = message.get("seed")
         if isinstance(seed, bool) or not isinstance(seed, int):
             raise ProtocolViolationError(f"seed: expected an integer, got {str(seed)[:40]!r}")
         outside = within_ranges(params, self.workspace_reply.get("ranges"))
+        if outside is None and version >= 3:
+            spans = {name: list(span) for name, span in self.control_ranges.items()}
+            outside = within_ranges(params, spans, self.controls)
         if outside is not None:
             raise ProtocolViolationError(outside)
         if version < 2:
@@ -350,7 +406,7 @@ class RobotServer(socketserver.ThreadingTCPServer):
                     return _error(rid, "robot_error", f"{type(exc).__name__}: {exc}")
             return {"id": rid, "type": "result", "result": result_to_wire(result)}
         key = handover_key(message.get("key"))
-        fp = fingerprint(message)
+        fp = fingerprint(message, params, self.defaults)
         entry, mine = self.record.claim(key, fp)
         if entry.fingerprint != fp:
             return _error(rid, "key_conflict", f"key {key!r} was used for another handover")
@@ -364,7 +420,7 @@ class RobotServer(socketserver.ThreadingTCPServer):
                 )
             else:
                 wire = entry.result
-            return _result(rid, key, params, wire, repeated=True)
+            return _result(rid, key, params_to_wire(params, names), wire, repeated=True)
         control = HandoverControl()
         if conn is not None:
             conn.inflight = (key, control)
@@ -377,7 +433,7 @@ class RobotServer(socketserver.ThreadingTCPServer):
             if conn is not None:
                 conn.inflight = None
         self.record.finish(key, entry, wire)
-        return _result(rid, key, params, wire, repeated=False)
+        return _result(rid, key, params_to_wire(params, names), wire, repeated=False)
 
     def _run(self, request: HandoverRequest, control: HandoverControl) -> HandoverResult:
         with self.robot_lock:
@@ -407,13 +463,13 @@ class RobotServer(socketserver.ThreadingTCPServer):
 
 
 def _result(
-    rid: int | None, key: str, params: Any, wire: dict[str, Any], *, repeated: bool
+    rid: int | None, key: str, applied: dict[str, float], wire: dict[str, Any], *, repeated: bool
 ) -> dict[str, Any]:
     return {
         "id": rid,
         "type": "result",
         "key": key,
-        "applied": params_to_wire(params),
+        "applied": applied,
         "repeated": repeated,
         "result": wire,
     }

@@ -12,10 +12,11 @@ from __future__ import annotations
 
 import json
 import math
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, fields
 from typing import Any
 
-from opto_cli.robot.controls import PAPER
+from opto_cli.robot.controls import CONTROLS, PAPER
 from opto_cli.robot.types import Controls, HandoverResult, Interval, PersonTiming
 from opto_cli.vocab import (
     AGENTS,
@@ -32,8 +33,9 @@ PARAMETERS = PAPER
 `echo`): the paper's five, by name, in this order (`robot.controls.PAPER`); version 3 carries
 the controls the server lists in `hello`."""
 
-PROTOCOL_VERSIONS = (1, 2)
-"""The versions opto speaks; it offers the newest and falls back to 1 (docs/robot-protocol.md)."""
+PROTOCOL_VERSIONS = (1, 2, 3)
+"""The versions opto speaks; it offers the newest and falls back to the newest the server
+speaks (docs/robot-protocol.md). Version 3's `hello` lists the controls the robot applies."""
 PROTOCOL_VERSION = PROTOCOL_VERSIONS[-1]
 
 CAPABILITIES = ("timeline", "measured")
@@ -167,17 +169,81 @@ def point(value: Any, what: str) -> tuple[float, float, float]:
     return (number(value[0], what), number(value[1], what), number(value[2], what))
 
 
-def params_to_wire(params: Controls) -> dict[str, float]:
-    return {name: params[name] for name in PARAMETERS}
+def params_to_wire(params: Controls, names: Sequence[str] = PARAMETERS) -> dict[str, float]:
+    """The controls `names` of a handover (versions 1 and 2: the paper's five)."""
+    return {name: params[name] for name in names}
 
 
-def params_from_wire(value: Any, what: str = "params") -> Controls:
+def params_from_wire(
+    value: Any,
+    what: str = "params",
+    names: Sequence[str] = PARAMETERS,
+    defaults: Mapping[str, float] | None = None,
+    exact: bool = False,
+) -> Controls:
+    """A handover's controls: every one of `names` present, the rest at `defaults` (else the
+    controls' own). `exact` (version 3) refuses a name that is not one of `names`; versions 1
+    and 2 ignore what they do not know."""
     if not isinstance(value, dict):
         raise ProtocolViolationError(f"{what}: expected an object, got {value!r}")
-    missing = [name for name in PARAMETERS if name not in value]
+    missing = [name for name in names if name not in value]
     if missing:
         raise ProtocolViolationError(f"{what}: missing {', '.join(missing)}")
-    return Controls(**{name: number(value[name], f"{what}.{name}") for name in PARAMETERS})
+    if exact:
+        extra = [str(name) for name in value if name not in names]
+        if extra:
+            raise ProtocolViolationError(
+                f"{what}.{extra[0][:40]}: not a control this robot applies (it applies "
+                f"{', '.join(names)})"
+            )
+    given = {name: number(value[name], f"{what}.{name}") for name in names}
+    return Controls({**(defaults or {}), **given})
+
+
+def controls_to_wire(ranges: Mapping[str, tuple[float, float]]) -> list[dict[str, Any]]:
+    """Version 3's `hello` `controls`: each control the robot applies, its unit and range."""
+    return [
+        {"name": name, "unit": CONTROLS[name].unit, "range": [low, high]}
+        for name, (low, high) in ranges.items()
+    ]
+
+
+def controls_from_wire(value: Any) -> dict[str, tuple[float, float]]:
+    """Version 3's `hello` `controls` as name -> (low, high); ProtocolViolationError for a
+    list that is not sound: not a list, a control twice, one opto knows in another unit, a
+    range that is not [low, high] with low <= high, or one of the paper's five left out
+    (every robot applies them)."""
+    if not isinstance(value, list) or not value:
+        raise ProtocolViolationError(f"controls: expected a list of controls, got {value!r:.60}")
+    out: dict[str, tuple[float, float]] = {}
+    for n, item in enumerate(value):
+        what = f"controls[{n}]"
+        if not isinstance(item, dict):
+            raise ProtocolViolationError(f"{what}: expected an object, got {item!r:.60}")
+        name, unit, span = item.get("name"), item.get("unit"), item.get("range")
+        if not isinstance(name, str) or not name:
+            raise ProtocolViolationError(f"{what}.name: expected a name, got {name!r:.60}")
+        if name in out:
+            raise ProtocolViolationError(f"{what}.name: {name!r} is listed twice")
+        if not isinstance(unit, str):
+            raise ProtocolViolationError(f"{what}.unit: expected text, got {unit!r:.60}")
+        known = CONTROLS.get(name)
+        if known is not None and unit != known.unit:
+            raise ProtocolViolationError(
+                f"{what}.unit: {name} is in {known.unit}, not {unit[:20]!r}"
+            )
+        if not isinstance(span, list) or len(span) != 2:
+            raise ProtocolViolationError(f"{what}.range: expected [low, high], got {span!r:.60}")
+        low, high = number(span[0], f"{what}.range"), number(span[1], f"{what}.range")
+        if low > high:
+            raise ProtocolViolationError(f"{what}.range: {low:g} is above {high:g}")
+        out[name] = (low, high)
+    missing = [name for name in PARAMETERS if name not in out]
+    if missing:
+        raise ProtocolViolationError(
+            f"controls: missing {', '.join(missing)} (every robot applies the paper's five)"
+        )
+    return out
 
 
 def person_to_wire(person: PersonTiming) -> dict[str, float]:
@@ -386,13 +452,13 @@ def check_timeline(result: HandoverResult, *, timeline: bool) -> None:
         )
 
 
-def check_applied(asked: Controls, applied: Any) -> Controls:
-    """A version-2 result's `applied` parameters, which must be the ones asked."""
+def check_applied(asked: Controls, applied: Any, names: Sequence[str] = PARAMETERS) -> Controls:
+    """A version-2 or -3 result's `applied` controls (`names`), which must be the ones asked."""
     try:
-        echoed = params_from_wire(applied, "applied")
+        echoed = params_from_wire(applied, "applied", names)
     except ProtocolViolationError as exc:
         raise RejectedResultError("applied", str(exc).removeprefix("applied: ")) from None
-    for name in PARAMETERS:
+    for name in names:
         a, b = asked[name], echoed[name]
         if abs(a - b) > ECHO_TOLERANCE * max(1.0, abs(a)):
             raise RejectedResultError(
@@ -425,11 +491,11 @@ def check_ranges(ranges: Any, wanted: dict[str, tuple[float, float]]) -> list[st
     return problems
 
 
-def within_ranges(params: Controls, ranges: Any) -> str | None:
+def within_ranges(params: Controls, ranges: Any, names: Sequence[str] = PARAMETERS) -> str | None:
     """Why `params` lie outside a workspace's `ranges` (None when inside, or no ranges)."""
     if not isinstance(ranges, dict):
         return None
-    for name in PARAMETERS:
+    for name in names:
         span = ranges.get(name)
         if isinstance(span, list | tuple) and len(span) == 2:
             value = params[name]

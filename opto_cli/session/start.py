@@ -113,9 +113,11 @@ def check_workspace(protocol: Protocol, robot: Robot) -> None:
     sets (`check_controls`) or its stated workspace lacks part of the protocol's ranges (a
     robot narrower than the study, or one that caps a parameter)."""
     check_controls(protocol, robot)
-    ranges = robot.workspace_reply.get("ranges")
-    if not isinstance(ranges, dict):
+    stated = robot.workspace_reply.get("ranges")
+    if not isinstance(stated, dict) and not robot.control_ranges:
         return
+    ranges = {name: list(span) for name, span in robot.control_ranges.items()}
+    ranges.update(stated if isinstance(stated, dict) else {})
     wanted = {p.control: (float(p.minimum), float(p.maximum)) for p in protocol.parameters.values()}
     problems = check_ranges(ranges, wanted)
     if problems:

@@ -142,8 +142,8 @@ def test_hello_negotiates_version_2_and_states_the_robot(serve: Any, tmp_path: P
     durable = serve(journal=tmp_path / "journal.jsonl")
     assert hello(Line(durable.url))["record"] == "durable"
     assert hello(line, 1)["protocol"] == 1  # the same connection may say hello again
-    refused = hello(line, 3)
-    assert refused["error"] == "unsupported_version" and refused["supported"] == [1, 2]
+    refused = hello(line, 4)
+    assert refused["error"] == "unsupported_version" and refused["supported"] == [1, 2, 3]
     line.close()
 
 
@@ -377,3 +377,49 @@ def test_an_idle_connection_is_closed(serve: Any) -> None:
     hello(line)
     assert line.file.readline() == b""  # closed by the server, not held forever
     line.close()
+
+
+def ask(line: Line, message: dict[str, Any]) -> dict[str, Any]:
+    """A handover's reply, past its progress messages."""
+    line.send(message)
+    return line.result(message["id"])[0]
+
+
+def test_version_3_lists_the_controls_and_carries_them_by_name(
+    serve: Any, backend: Backend
+) -> None:
+    from opto_cli.robot.controls import CONTROLS, NAMES
+
+    srv = serve(controls=NAMES, defaults={"release_delay": 0.5})
+    line = Line(srv.url)
+    reply = hello(line, 3)
+    assert reply["protocol"] == 3 and reply["echo"] == list(NAMES)
+    listed = {c["name"]: c for c in reply["controls"]}
+    assert list(listed) == list(NAMES)
+    assert listed["release_delay"] == {"name": "release_delay", "unit": "s", "range": [0.0, 60.0]}
+    assert listed["v_max"]["range"] == simulated_workspace()["ranges"]["v_max"]
+    assert all(listed[n]["unit"] == CONTROLS[n].unit for n in NAMES)
+    seven = PARAMS | {"release_delay": 0.2, "retract_speed": 0.6}
+    line.send({**handover(2, "k3"), "params": seven})
+    answer, _ = line.result(2)
+    assert answer["type"] == "result" and answer["applied"] == seven
+    assert backend.runs[-1].params == Controls(seven)
+    missing = ask(line, {**handover(3, "k4"), "params": PARAMS})
+    assert missing["error"] == "bad_request" and "release_delay" in missing["message"]
+    extra = ask(line, {**handover(4, "k5"), "params": seven | {"grip_width": 1.0}})
+    assert extra["error"] == "bad_request" and "grip_width" in extra["message"]
+    outside = ask(line, {**handover(5, "k6"), "params": seven | {"release_delay": 61.0}})
+    assert outside["error"] == "bad_request" and "release_delay" in outside["message"]
+    # version 2 on the same server: the paper's five, the rest at the server's defaults
+    assert hello(line, 2)["echo"] == list(PARAMETERS) and "controls" not in hello(line, 2)
+    two = ask(line, handover(6, "k7"))
+    assert two["applied"] == PARAMS
+    assert backend.runs[-1].params == Controls(PARAMS | {"release_delay": 0.5})
+    line.close()
+
+
+def test_a_backend_that_names_no_controls_is_served_with_the_paper_five(serve: Any) -> None:
+    reply = hello(Line(serve().url), 3)
+    assert [c["name"] for c in reply["controls"]] == list(PARAMETERS)
+    with pytest.raises(ValueError, match="grip_width"):
+        RobotServer(Backend(), controls=(*PARAMETERS, "grip_width"))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 from dataclasses import replace
 
 import pytest
@@ -129,3 +130,30 @@ def test_ranges_name_the_parameter_and_the_part_a_robot_lacks() -> None:
     ]
     assert within_ranges(ASKED, {"v_max": [0, 0.3]}) is not None
     assert within_ranges(ASKED, {"v_max": [0, 5]}) is None
+
+
+def test_version_3_controls_are_checked_when_listed() -> None:
+    from opto_cli.robot.wire import controls_from_wire, controls_to_wire, params_from_wire
+
+    five = {"v_max": (0.01, 5.0), "x": (-3.0, 3.0), "y": (-3.0, 3.0), "z": (-3.0, 3.0)}
+    five["f_min"] = (0.0, 1000.0)
+    listed = controls_to_wire({**five, "release_delay": (0.0, 2.0)})
+    assert controls_from_wire(listed) == {**five, "release_delay": (0.0, 2.0)}
+    assert controls_from_wire([*listed, {"name": "grip_width", "unit": "mm", "range": [0, 9]}])
+    bad = [
+        ("not a list", "expected a list"),
+        ([*listed, listed[0]], "listed twice"),
+        ([{**listed[0], "unit": "km/h"}, *listed[1:]], "v_max is in m/s"),
+        ([{**listed[0], "range": [2, 1]}, *listed[1:]], "2 is above 1"),
+        ([{**listed[0], "range": [0]}, *listed[1:]], "expected [low, high]"),
+        (listed[1:], "missing v_max"),
+    ]
+    for value, words in bad:
+        with pytest.raises(ProtocolViolationError, match=re.escape(words)):
+            controls_from_wire(value)
+    seven = {**{n: 1.0 for n in five}, "release_delay": 0.2}
+    names = (*five, "release_delay")
+    assert params_from_wire(seven, names=names, exact=True)["release_delay"] == 0.2
+    with pytest.raises(ProtocolViolationError, match=re.escape("params.hold: not a control")):
+        params_from_wire({**seven, "hold": 1.0}, names=names, exact=True)
+    assert params_from_wire({**seven, "hold": 1.0})["release_delay"] == 0.3  # v2: the five
