@@ -4,10 +4,13 @@ Each check is named, and says what it saw. The checker asks what a session asks,
 session asks it: `hello` first on every connection, each handover through the client
 (`remote.RemoteRobot`), so every result meets the same rules a session applies
 (`wire.check_result`: speed, force and position plausible for what was asked, the timeline in
-order and inside the handover; in protocol 2 the key and the applied parameters echoed). The
-handovers use the protocol's ranges: the eight corners of the x, y, z grid, each parameter's
-minimum and maximum (the others at their practice values), the practice handover, a dozen in a
-row on one connection and more after a reconnect; protocol 2 adds a repeated key and a cancel.
+order and inside the handover; in protocol 2 the key and the applied parameters echoed; in
+protocol 3 every listed control applied). The handovers use the protocol's ranges: the eight
+corners of the x, y, z grid, each parameter's minimum and maximum (the others at their practice
+values), the practice handover, a dozen in a row on one connection and more after a reconnect;
+protocol 2 adds a repeated key and a cancel. Protocol 3's list of controls must be sound (each
+once, opto's in their units, a range [low, high], the paper's five among them) and hold every
+control the protocol sets, over the protocol's range.
 
 The checks in `MOVING` command real motions: `opto robot check` asks before it runs them
 (`--yes` in a script).
@@ -25,6 +28,7 @@ from typing import Any
 
 from opto_cli.protocol import Protocol
 from opto_cli.robot import RejectedReplyError, RobotConnectionError
+from opto_cli.robot.controls import CONTROLS, PAPER
 from opto_cli.robot.remote import (
     ERROR_CODES,
     PROTOCOL_VERSION,
@@ -44,6 +48,7 @@ from opto_cli.robot.wire import (
     Tolerances,
     check_ranges,
     check_result,
+    controls_from_wire,
     params_to_wire,
     person_to_wire,
     result_from_wire,
@@ -67,13 +72,15 @@ CHECK_NAMES = (
     "deadline",
     "malformed",
 )
+RELEASE_TOLERANCE = 0.05  # s: the robot's release interval against the release_delay asked
+ROBOT_RELEASE = ("robot", "release")
 MOVING = ("corners", "grid", "measured", "sequence", "repeat", "cancel")
 """The checks that command motions (`repeat` only when the server breaks the rule it checks)."""
 
 
 def moving_handovers() -> int:
     """How many handovers the moving checks ask for, at most."""
-    return 8 + 2 * len(PARAMETERS) + 1 + SEQUENCE + 2 + 1 + 1
+    return 8 + 2 * len(CONTROLS) + 1 + SEQUENCE + 2 + 1 + 1
 
 
 @dataclass(frozen=True)
@@ -91,6 +98,7 @@ class _State:
     token: str = field(default_factory=lambda: secrets.token_hex(4))
     version: int = 1
     capabilities: tuple[str, ...] = ()
+    controls: tuple[str, ...] = PAPER  # what a handover message carries (protocol 3: listed)
     handovers: int = 0  # answered with a result the client accepted
     rejected: list[str] = field(default_factory=list)  # what the client refused, and why
     late: list[str] = field(default_factory=list)  # no whole reply within the deadline
@@ -268,14 +276,54 @@ def _hello(state: _State) -> str:
         for name in ("firmware", "adapter"):
             if not isinstance(reply.get(name, ""), str):
                 raise _CheckFailedError(f"{name}: expected text, got {reply.get(name)!r}")
+        if state.version >= 3:
+            said += "; " + _controls(state, reply.get("controls"))
+    beyond = [
+        f"{p.control} (parameter {n})" if n != p.control else n
+        for n, p in state.protocol.parameters.items()
+        if p.control not in state.controls
+    ]
+    if state.version < 3 and beyond:
+        raise _CheckFailedError(
+            f"protocol {state.version} carries the paper's five controls only, not "
+            f"{', '.join(beyond)}, which the protocol sets (protocol 3 lists more)"
+        )
+    if state.version >= 2:
         echo = reply.get("echo")
-        if not isinstance(echo, list) or set(echo) != set(PARAMETERS):
+        if not isinstance(echo, list) or set(echo) != set(state.controls):
             raise _CheckFailedError(
-                f"echo: protocol 2 echoes all five parameters ({', '.join(PARAMETERS)}), got "
-                f"{echo!r}"
+                f"echo: protocol {state.version} echoes every control a handover carries "
+                f"({', '.join(state.controls)}), got {echo!r}"
             )
         said += f"; firmware {reply.get('firmware') or '?'}, adapter {reply.get('adapter') or '?'}"
     return said
+
+
+def _controls(state: _State, listed: Any) -> str:
+    """Protocol 3's `controls`: sound, and covering every control the protocol sets over its
+    range; `state.controls` becomes those a handover carries (the listed ones opto knows)."""
+    try:
+        spans = controls_from_wire(listed)
+    except ProtocolViolationError as exc:
+        raise _CheckFailedError(str(exc)) from None
+    state.controls = tuple(name for name in CONTROLS if name in spans)
+    lacking = [
+        f"{p.control} (parameter {n})" if n != p.control else n
+        for n, p in state.protocol.parameters.items()
+        if p.control not in spans
+    ]
+    if lacking:
+        raise _CheckFailedError(
+            f"controls: the robot lists no {', '.join(lacking)}, which the protocol sets"
+        )
+    wanted = {p.control: _span(state, p.control) for p in state.protocol.parameters.values()}
+    narrow = check_ranges({n: list(span) for n, span in spans.items()}, wanted)
+    if narrow:
+        raise _CheckFailedError("controls narrower than the protocol: " + "; ".join(narrow))
+    unknown = [name for name in spans if name not in CONTROLS]
+    return f"controls {', '.join(spans)}" + (
+        f" ({', '.join(unknown)} unknown to opto: run at the robot's defaults)" if unknown else ""
+    )
 
 
 def _workspace(state: _State) -> str:
@@ -357,6 +405,13 @@ def _close_to_asked(state: _State, params: Controls, result: HandoverResult) -> 
     if not result.success or "measured" not in state.capabilities:
         return []
     problems = []
+    if "timeline" in state.capabilities and "release_delay" in state.controls:
+        held = [i.end - i.start for i in result.timeline if (i.agent, i.activity) == ROBOT_RELEASE]
+        if held and abs(held[0] - params["release_delay"]) > RELEASE_TOLERANCE:
+            problems.append(
+                f"the release took {held[0]:g} s for release_delay "
+                f"{params['release_delay']:g} s (± {RELEASE_TOLERANCE:g})"
+            )
     speed_tol = speed_tolerance(params["v_max"], state.tolerances)
     if abs(result.peak_speed - params["v_max"]) > speed_tol:
         problems.append(
@@ -376,8 +431,8 @@ def _grid(state: _State) -> str:
     robot = _robot(state)
     try:
         n = 0
-        for name in PARAMETERS:
-            if state.protocol.parameter_of(name) is None:
+        for name in CONTROLS:
+            if state.protocol.parameter_of(name) is None or name not in state.controls:
                 continue
             for value in _span(state, name):
                 n += 1
@@ -447,7 +502,7 @@ def _repeat(state: _State) -> str:
     conn = _open(state)
     try:
         _hello_reply(conn, state)
-        reply = conn.request(_handover_message(request), state.address.handover_timeout)
+        reply = conn.request(_handover_message(state, request), state.address.handover_timeout)
     finally:
         conn.close()
     if reply.get("type") != "result":
@@ -466,11 +521,11 @@ def _repeat(state: _State) -> str:
     return "a key sent again is answered from the record (repeated), not run"
 
 
-def _handover_message(request: HandoverRequest) -> dict[str, Any]:
+def _handover_message(state: _State, request: HandoverRequest) -> dict[str, Any]:
     return {
         "type": "handover",
         "key": request.key,
-        "params": params_to_wire(request.params),
+        "params": params_to_wire(request.params, state.controls),
         "person": person_to_wire(request.person),
         "seed": request.seed,
     }
@@ -484,7 +539,7 @@ def _cancel(state: _State) -> str:
     conn = _open(state)
     try:
         _hello_reply(conn, state)
-        rid = conn.send(_handover_message(request))
+        rid = conn.send(_handover_message(state, request))
         cid = conn.send({"type": "cancel", "key": request.key})
         deadline = time.monotonic() + state.address.handover_timeout
         replies: dict[int, dict[str, Any]] = {}

@@ -5,6 +5,7 @@ from __future__ import annotations
 import socketserver
 import threading
 from collections.abc import Iterator
+from pathlib import Path
 from typing import Any
 
 import pytest
@@ -216,3 +217,42 @@ def test_check_asks_before_moving_the_arm() -> None:
     assert "The checks corners, grid, measured, sequence, repeat, cancel move the arm" in said
     assert "pass --yes" in said
     assert "connect" not in failing(script.output)  # nothing was checked
+
+
+HOLD = Path(__file__).parent.parent / "protocols" / "hold.toml"
+
+
+def test_a_protocol_3_server_applies_a_protocol_s_new_control(serving: Any) -> None:
+    """hold.toml's `hold` sets release_delay: listed in hello, asked at its minimum and maximum,
+    echoed as applied, and the release measured that long."""
+    code, out = check(serving(), "--protocol", str(HOLD))
+    assert code == 0, out
+    said = flat(out)
+    assert "controls v_max, x, y, z, f_min, release_delay, retract_speed" in said
+    assert "release_delay 0: ok" in said and "release_delay 0.5: ok" in said
+
+
+def test_a_protocol_2_server_fails_for_a_protocol_with_a_new_control(robot: SimRobot) -> None:
+    with RobotServer(robot, name="sim", versions=(1, 2)) as srv:
+        serve_in_thread(srv)
+        code, out = check(srv.url, "--protocol", str(HOLD))
+        srv.shutdown()
+    assert code == 2, out
+    assert "hello" in failing(out)
+    assert "not release_delay (parameter hold)" in flat(out)
+
+
+def test_an_unsound_list_of_controls_fails_the_hello_check(robot: SimRobot) -> None:
+    class Unsound(RobotServer):
+        def reply_to(self, message: dict[str, Any], conn: Connection | None = None) -> Any:
+            reply = super().reply_to(message, conn)
+            if reply.get("type") == "hello" and "controls" in reply:
+                reply["controls"][0]["unit"] = "km/h"
+            return reply
+
+    with Unsound(robot, name="sim") as srv:
+        serve_in_thread(srv)
+        code, out = check(srv.url)
+        srv.shutdown()
+    assert code == 2, out
+    assert "hello" in failing(out) and "v_max is in m/s, not 'km/h'" in flat(out)
