@@ -246,7 +246,7 @@ def test_an_estop_mid_tuning_pauses_and_a_confirmed_resume_matches_an_uninterrup
     assert pause["detail"].startswith("safety stop: estop at handover 4")
     runs = meta["runs"]
     assert [(r["robot"], r["firmware"]) for r in runs] == [("arm A", "1.0"), ("arm B", "2.0")]
-    assert all(r["protocol"] == 2 and r["measured"] and r["backend"] == "tcp" for r in runs)
+    assert all(r["protocol"] == 3 and r["measured"] and r["backend"] == "tcp" for r in runs)
 
 
 def test_a_reply_lost_after_the_arm_moved_is_not_run_again_on_resume(
