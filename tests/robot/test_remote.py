@@ -453,3 +453,41 @@ def test_the_session_sends_each_handover_its_own_stable_key(
     again = table(tmp_path / "other" / "P1" / "S1", HANDOVERS)
     assert keys[first:] == [robot_key(tmp_path / "other" / "P1" / "S1", row) for row in again]
     assert not set(keys[:first]) & set(keys[first:])  # each handover ran, none answered `repeated`
+
+
+def test_the_client_takes_the_controls_a_protocol_3_server_lists() -> None:
+    """Version 3: the listed controls opto knows, their ranges, every one carried and echoed;
+    version 2: the paper's five; an unsound list refuses the server at hello."""
+    from opto_cli.robot.controls import NAMES, PAPER
+
+    fake = FakeRobot()
+    with RobotServer(fake, name="fake", controls=NAMES) as srv:  # type: ignore[arg-type]
+        serve_in_thread(srv)
+        with RemoteRobot(parse_address(srv.url)) as robot:
+            assert robot.version == 3 and robot.controls == NAMES
+            assert robot.control_ranges["release_delay"] == (0.0, 60.0)
+            asked = Controls(release_delay=0.2, retract_speed=0.6)
+            assert robot.handover(asked, PersonTiming(), 1).success
+            run = robot.provenance()
+            assert [c["name"] for c in run["controls"]] == list(NAMES)
+            assert run["echo"] == list(NAMES)
+        srv.shutdown()
+    with RobotServer(fake, name="fake", versions=(1, 2)) as srv:  # type: ignore[arg-type]
+        serve_in_thread(srv)
+        with RemoteRobot(parse_address(srv.url)) as robot:
+            assert robot.version == 2 and robot.controls == PAPER and not robot.control_ranges
+            assert "controls" not in robot.provenance()
+        srv.shutdown()
+
+    class Twice(RobotServer):
+        def reply_to(self, message: dict[str, Any], conn: Any = None) -> dict[str, Any]:
+            reply = super().reply_to(message, conn)
+            if reply.get("type") == "hello" and "controls" in reply:
+                reply["controls"].append(reply["controls"][0])
+            return reply
+
+    with Twice(fake, name="fake") as srv:  # type: ignore[arg-type]
+        serve_in_thread(srv)
+        with pytest.raises(RobotConnectionError, match="v_max' is listed twice"):
+            RemoteRobot(parse_address(srv.url))
+        srv.shutdown()
