@@ -7,6 +7,7 @@ starts, naming it."""
 
 from __future__ import annotations
 
+import json
 from pathlib import Path
 from typing import Any
 
@@ -131,3 +132,17 @@ def test_a_protocol_2_server_is_refused_before_the_session_starts(tmp_path: Path
     said = " ".join(out.split())
     assert "has no control release_delay (parameter hold)" in said and "sim via tcp://" in said
     assert not meta and (not data.exists() or not any(data.iterdir()))
+
+
+def test_a_cohort_of_it_is_analysed_per_declared_parameter(tmp_path: Path) -> None:
+    data = tmp_path / "sim"
+    code, out = invoke(
+        "simulate", "cohort", "-n", "2", "--seed", "2", "-w", "1", "--data", str(data),
+        "--protocol", str(HOLD),
+    )  # fmt: skip
+    assert code == 0 and "2 run" in out, out
+    code, out = invoke("analyze", str(data), "--format", "json")
+    assert code == 0, out
+    stats = json.loads(out)
+    assert list(stats["parameters"]) == NAMES
+    assert set(stats["tuned"]) == set(stats["comparisons"]["per_parameter"]) == set(NAMES)

@@ -118,6 +118,7 @@ class _Lent(Robot):
         self._robot = robot
         self.name = robot.name
         self.backend = robot.backend
+        self.controls = robot.controls
 
     def provenance(self) -> dict[str, Any]:
         return self._robot.provenance()  # its pull too, in session.json `runs`
