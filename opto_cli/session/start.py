@@ -19,7 +19,7 @@ from opto_cli.protocol import Protocol, default_protocol_path
 from opto_cli.robot import Robot
 from opto_cli.robot.wire import check_ranges
 from opto_cli.rows import Choice, Evaluation, Event, Tuned
-from opto_cli.session import storage
+from opto_cli.session import record, storage
 from opto_cli.session.log import event_row
 from opto_cli.session.plan import Design
 from opto_cli.shell import opto_command
@@ -253,6 +253,8 @@ def open_session(
                 f"session {info.path} was run with --seed {meta.get('seed')}, not {seed}",
                 hint="Resume with the same seed, or leave --seed out.",
             )
+        record.check_files(info.path, meta)  # before anything is reopened for writing
+        record.check_handovers(info.path)
         writer = storage.SessionWriter.reopen(info.path, tuple(protocol.parameters))
         sources = list(
             meta.get("answer_sources") or ([meta["answers"]] if meta.get("answers") else [])
