@@ -45,7 +45,13 @@ def test_the_data_dictionary_lists_every_column_of_every_table_with_its_type() -
 
 
 def test_the_handover_parameters_are_the_robot_parameters_in_order() -> None:
-    assert tuple(Controls()) == vocab.PARAMETERS
+    """The paper's five come first among the simulated Sawyer's controls, in wire order (robot
+    protocols 1 and 2 send exactly them); the controls added since follow."""
+    from opto_cli.robot import controls
+
+    assert vocab.PARAMETERS == controls.PAPER
+    assert tuple(Controls())[: len(vocab.PARAMETERS)] == vocab.PARAMETERS
+    assert tuple(Controls())[len(vocab.PARAMETERS) :] == ("release_delay", "retract_speed")
 
 
 def test_ids_match_whole_strings_only() -> None:

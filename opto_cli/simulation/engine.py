@@ -21,6 +21,8 @@ import logging
 import os
 import signal
 import sys
+import threading
+import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
 from concurrent.futures import ProcessPoolExecutor, as_completed
 from contextlib import contextmanager
@@ -55,6 +57,10 @@ def process_pool(workers: int) -> ProcessPoolExecutor:
     )
 
 
+STOP_GRACE = 10.0
+"""Seconds a worker has to pause its session after Ctrl-C before it is killed."""
+
+
 class _ProcessPool(ProcessPoolExecutor):
     """On Ctrl-C in the driver, its workers get SIGTERM: a simulated session pauses cleanly
     (the session runner treats SIGTERM as Ctrl-C) and continues when the command is rerun."""
@@ -66,12 +72,45 @@ class _ProcessPool(ProcessPoolExecutor):
         tb: TracebackType | None,
     ) -> bool | None:
         if exc_type is not None and issubclass(exc_type, KeyboardInterrupt):
-            for process in list((self._processes or {}).values()):
+            processes = list((self._processes or {}).values())
+            for process in processes:
                 with contextlib.suppress(OSError):
                     process.terminate()
-            self.shutdown(wait=True, cancel_futures=True)
+            # A worker SIGTERMed while sending its result back can die holding the result
+            # queue's lock, and the other then waits on it for ever (and shutdown on them):
+            # what has not ended after the grace is killed. Its session is on disk already.
+            deadline = time.monotonic() + STOP_GRACE
+            for process in processes:
+                process.join(max(0.0, deadline - time.monotonic()))
+            killed = False
+            for process in processes:
+                if process.is_alive():
+                    killed = True
+                    with contextlib.suppress(OSError):
+                        process.kill()
+            hook = threading.excepthook
+            if killed:  # the pool's manager thread then reports the lost worker: a traceback
+                threading.excepthook = _quiet_manager(hook)
+            try:
+                self.shutdown(wait=True, cancel_futures=True)
+            finally:
+                threading.excepthook = hook
             return False
         return super().__exit__(exc_type, exc, tb)
+
+
+def _quiet_manager(
+    hook: Callable[[threading.ExceptHookArgs], Any],
+) -> Callable[[threading.ExceptHookArgs], Any]:
+    """`hook`, silent for the process pool's manager thread (whose worker was killed on
+    purpose: what it would print is a traceback of that, under the driver's own message)."""
+
+    def quiet(args: threading.ExceptHookArgs) -> Any:
+        if type(args.thread).__name__ == "_ExecutorManagerThread":
+            return None
+        return hook(args)
+
+    return quiet
 
 
 def _worker_start(parent: int) -> None:
