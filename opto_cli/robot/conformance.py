@@ -43,6 +43,7 @@ from opto_cli.robot.types import Controls, HandoverRequest, HandoverResult, Pers
 from opto_cli.robot.wire import (
     FORCE_TOLERANCE,
     PARAMETERS,
+    TIME_SLACK,
     ProtocolViolationError,
     RejectedResultError,
     Tolerances,
@@ -72,6 +73,7 @@ CHECK_NAMES = (
     "deadline",
     "malformed",
 )
+ECHOED_AFTER = 3  # successes, all echoing what was asked exactly, that show nothing is measured
 RELEASE_TOLERANCE = 0.05  # s: the robot's release interval against the release_delay asked
 ROBOT_RELEASE = ("robot", "release")
 MOVING = ("corners", "grid", "measured", "sequence", "repeat", "cancel")
@@ -80,7 +82,7 @@ MOVING = ("corners", "grid", "measured", "sequence", "repeat", "cancel")
 
 def moving_handovers() -> int:
     """How many handovers the moving checks ask for, at most."""
-    return 8 + 2 * len(CONTROLS) + 1 + SEQUENCE + 2 + 1 + 1
+    return 8 + 2 * len(CONTROLS) + 1 + 1 + SEQUENCE + 2 + 1 + 1
 
 
 @dataclass(frozen=True)
@@ -100,6 +102,8 @@ class _State:
     capabilities: tuple[str, ...] = ()
     controls: tuple[str, ...] = PAPER  # what a handover message carries (protocol 3: listed)
     handovers: int = 0  # answered with a result the client accepted
+    successes: int = 0
+    echoed: int = 0  # successes whose peak speed and release force are the V_max and F_min asked
     rejected: list[str] = field(default_factory=list)  # what the client refused, and why
     late: list[str] = field(default_factory=list)  # no whole reply within the deadline
     slowest: float = 0.0
@@ -199,6 +203,12 @@ def _run(state: _State, robot: RemoteRobot, params: Controls, what: str, n: int)
         raise _CheckFailedError(f"{_describe(params)}: {exc.message}") from None
     state.slowest = max(state.slowest, time.monotonic() - started)
     state.handovers += 1
+    if result.success:
+        state.successes += 1
+        state.echoed += (result.peak_speed, result.release_force) == (
+            params["v_max"],
+            params["f_min"],
+        )
     if result.failure in ("estop", "protective_stop", "controller_fault", "fault"):
         detail = f" ({result.detail})" if result.detail else ""
         raise _CheckFailedError(
@@ -374,6 +384,11 @@ def _strict(state: _State) -> str:
         return "answered before hello (lenient); the checker says hello first everywhere"
     if reply.get("type") == "error" and reply.get("error") == "hello_first":
         return "refused before hello (strict: hello_first); the checker says hello first"
+    if state.version == 1 and reply.get("type") == "error" and reply.get("error") == "bad_request":
+        return (
+            "refused before hello (bad_request, protocol 1's only error code); the checker "
+            "says hello first"
+        )
     raise _CheckFailedError(
         f"a request before hello got {reply.get('type')!r} "
         f"{error_text(reply) if reply.get('type') == 'error' else ''}: expected an answer or "
@@ -428,6 +443,7 @@ def _close_to_asked(state: _State, params: Controls, result: HandoverResult) -> 
 def _grid(state: _State) -> str:
     base = _practice(state)
     done = []
+    reaches: dict[float, float] = {}  # V_max -> the reach's time, at the practice position
     robot = _robot(state)
     try:
         n = 0
@@ -442,9 +458,35 @@ def _grid(state: _State) -> str:
                 if problems:
                     raise _CheckFailedError(f"{name} = {value:g}: " + "; ".join(problems))
                 done.append(f"{name} {value:g}: {result.failure or 'ok'}")
+                if name not in ("x", "y", "z"):
+                    reaches.update(_reach_time(params, result))
+        low, high = _span(state, "v_max")
+        if "timeline" in state.capabilities and base["v_max"] < high and low in reaches:
+            middle = (base["v_max"] + high) / 2  # a cap between the practice speed and the top
+            params = base.replace(v_max=middle)
+            reaches.update(_reach_time(params, _run(state, robot, params, "grid", n + 1)))
+            _shrinking(reaches)
     finally:
         robot.close()
     return f"{len(done)} handovers at each parameter's minimum and maximum: " + ", ".join(done)
+
+
+def _reach_time(params: Controls, result: HandoverResult) -> dict[float, float]:
+    """{V_max: how long the robot's reach took}, for a success that says."""
+    reach = [i for i in result.timeline if (i.agent, i.activity) == ("robot", "reach")]
+    return {params["v_max"]: reach[0].end - reach[0].start} if result.success and reach else {}
+
+
+def _shrinking(reaches: dict[float, float]) -> None:
+    """The same reach takes less time at each higher V_max: an arm that caps the speed (and
+    says it applied the speed asked) takes as long at every speed above the cap."""
+    speeds = sorted(reaches)
+    for slow, fast in itertools.pairwise(speeds):
+        if reaches[fast] >= reaches[slow] - TIME_SLACK:
+            raise _CheckFailedError(
+                f"the reach took {reaches[fast]:.3f} s at V_max {fast:g} and {reaches[slow]:.3f} s "
+                f"at {slow:g}: it does not get shorter as the speed asked grows (a cap?)"
+            )
 
 
 def _measured(state: _State) -> str:
@@ -459,6 +501,12 @@ def _measured(state: _State) -> str:
     problems = _close_to_asked(state, params, result)
     if problems:
         raise _CheckFailedError("; ".join(problems))
+    if "measured" in state.capabilities and state.echoed == state.successes >= ECHOED_AFTER:
+        raise _CheckFailedError(
+            f"in every one of {state.successes} successful handovers the peak speed and release "
+            "force are exactly the V_max and F_min asked: echoed, not measured (a robot that "
+            "does not measure them leaves out the `measured` capability)"
+        )
     off = math.dist(result.reached, (params["x"], params["y"], params["z"]))
     if "measured" not in state.capabilities:
         return "not measured (no `measured` capability): the values are echoed, not checked"

@@ -491,6 +491,12 @@ class RemoteRobot(Robot):
                     "key", f"the reply's key is {str(reply.get('key'))[:80]!r}, not {key!r}"
                 )
             check_applied(request.params, reply.get("applied"), self.controls)
+            if reply.get("repeated") is True and not request.resent:
+                raise RejectedResultError(
+                    "repeated",
+                    f"the server answers key {key[:80]!r} from its record, but opto never sent "
+                    "it before: whatever it recorded under that key is not this handover",
+                )
         try:
             result = result_from_wire(reply.get("result"), self.version)
         except ProtocolViolationError as exc:

@@ -62,9 +62,12 @@ class HandoverResult:
 class HandoverRequest:
     """One handover as a backend is asked to run it: the controls, the simulated person's
     timing and seed, and the session's key for it (`participant/session/phase/.../attempt`),
-    which stays the same when a lost request is sent again (so it never runs twice)."""
+    which stays the same when a lost request is sent again (so it never runs twice), and
+    whether this is that second sending (`resent`: only then may a server answer from its
+    record)."""
 
     params: Controls
     person: PersonTiming
     seed: int
     key: str = ""
+    resent: bool = False

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import json
 import math
+import struct
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, fields
 from typing import Any
@@ -106,6 +107,7 @@ FORCE_TOLERANCE = 2.0  # N: release force against F_min
 FORCE_LIMIT = 1000.0  # N: no pull on a handed object is larger
 TIME_SLACK = 1e-3  # s: an interval may end this much after the handover's duration
 ECHO_TOLERANCE = 1e-9  # relative: an echoed parameter is the one asked up to float printing
+FLOAT32_EPSILON = 2.0**-23  # relative: one step of a float32 (ROS messages' float32 fields)
 
 
 class ProtocolViolationError(ValueError):
@@ -436,6 +438,7 @@ def check_timeline(result: HandoverResult, *, timeline: bool) -> None:
                 f"{known[i.agent][before[0]]})",
             )
         last[i.agent] = (rank, i.start)
+    check_causality(result)
     if timeline and result.timeline:
         robot = {i.activity for i in result.timeline if i.agent == "robot"}
         if not robot:
@@ -452,6 +455,41 @@ def check_timeline(result: HandoverResult, *, timeline: bool) -> None:
         )
 
 
+def check_causality(result: HandoverResult) -> None:
+    """What one agent does that needs the other: the person grasps the object only once the
+    robot has reached (its reach ended), and the robot releases only once the person pulls
+    (their grasp_pull began); a successful handover takes time, and so does its reach."""
+    first: dict[tuple[str, str], Interval] = {}
+    for i in result.timeline:
+        first.setdefault((i.agent, i.activity), i)
+    reach, release = first.get(("robot", "reach")), first.get(("robot", "release"))
+    grasp = first.get(("person", "grasp_pull"))
+    if reach is not None and grasp is not None and grasp.start < reach.end - TIME_SLACK:
+        raise RejectedResultError(
+            "result.timeline",
+            f"the person grasps at {grasp.start:g} s, before the robot's reach ends at "
+            f"{reach.end:g} s: the object is not there yet",
+        )
+    if release is not None and grasp is not None and release.start < grasp.start - TIME_SLACK:
+        raise RejectedResultError(
+            "result.timeline",
+            f"the robot releases at {release.start:g} s, before the person pulls at "
+            f"{grasp.start:g} s",
+        )
+    if not result.success:
+        return
+    if result.duration <= 0:
+        raise RejectedResultError(
+            "result.duration", f"{result.duration:g} s for a successful handover: one takes time"
+        )
+    if reach is not None and reach.end - reach.start <= 0:
+        raise RejectedResultError(
+            "result.timeline",
+            f"the robot's reach [{reach.start:g}, {reach.end:g}] takes no time in a successful "
+            "handover",
+        )
+
+
 def check_applied(asked: Controls, applied: Any, names: Sequence[str] = PARAMETERS) -> Controls:
     """A version-2 or -3 result's `applied` controls (`names`), which must be the ones asked."""
     try:
@@ -460,11 +498,20 @@ def check_applied(asked: Controls, applied: Any, names: Sequence[str] = PARAMETE
         raise RejectedResultError("applied", str(exc).removeprefix("applied: ")) from None
     for name in names:
         a, b = asked[name], echoed[name]
-        if abs(a - b) > ECHO_TOLERANCE * max(1.0, abs(a)):
+        if not echoes(a, b):
             raise RejectedResultError(
-                f"applied.{name}", f"the robot applied {b:g}, not the {a:g} asked"
+                f"applied.{name}", f"the robot applied {b!r}, not the {a!r} asked"
             )
     return echoed
+
+
+def echoes(asked: float, echoed: float) -> bool:
+    """`echoed` is `asked` up to float printing, or `asked` held in a float32 (a ROS message's
+    float32 field gives 0.4 back as 0.4000000059604645)."""
+    if abs(asked - echoed) <= ECHO_TOLERANCE * max(1.0, abs(asked)):
+        return True
+    as32 = struct.unpack("<f", struct.pack("<f", asked))[0] if abs(asked) < 3e38 else asked
+    return abs(as32 - echoed) <= FLOAT32_EPSILON * abs(as32) / 2
 
 
 def check_ranges(ranges: Any, wanted: dict[str, tuple[float, float]]) -> list[str]:

@@ -71,11 +71,14 @@ class Handover:
         timing = self.person.person_timing(step.values, key)
         started_at = storage.now()
         session = log.writer.path
+        sent = robot_key(log.meta, session, key)
+        was = log.meta.get("inflight")
         request = HandoverRequest(
             self.protocol.controls(step.values),
             timing,
             derive_seed(self.design.seed, key),
-            robot_key(log.meta, session, key),
+            sent,
+            resent=isinstance(was, dict) and was.get("robot_key") == sent,
         )
         holder = self.robot.key_holder()
         if holder is not None:  # before it is sent: a resume then knows what may have moved

@@ -48,13 +48,21 @@ FAULTS: dict[str, str] = {
     "protective_no_trajectory": "every handover after the first `after` answers no_trajectory "
     "with the detail 'protective stop'",
     "halted": "every handover after the first `after` answers an outcome no protocol has, halted",
+    "grasp_early": "the person grasps a quarter into the robot's reach, before the object is there",
+    "instant": "a success that takes 0 s, every interval [0, 0]",
+    "echoed": "claims `measured` and reports the V_max and F_min asked, exactly, as the peak "
+    "speed and release force",
+    "capped_quiet": "caps v_max at 0.5 without a word: applies 0.5, and echoes and reports "
+    "the speed asked (protocol 2)",
+    "repeats_unseen": "answers every key as repeated, from a record of keys never sent "
+    "(protocol 2)",
 }
 STOPS = ("estop", "estop_error", "estop_stopped", "protective_no_trajectory", "halted")
 """The faults that are a safety stop, however the server words it: a session must pause on
 each and resume only once the experimenter confirms the robot is clear."""
-SESSION_FAULTS = tuple(f for f in FAULTS if f != "twice")
-"""The faults a session can see for itself (`twice` shows only when a key is sent again:
-`opto robot check` sends one)."""
+SESSION_FAULTS = tuple(f for f in FAULTS if f not in ("twice", "echoed", "capped_quiet"))
+"""The faults a session can see for itself (`twice` shows only when a key is sent again, and
+`echoed` and `capped_quiet` only over many handovers: `opto robot check` sends them)."""
 
 
 @dataclass(frozen=True)
@@ -125,6 +133,16 @@ class FaultyServer(RobotServer):
                 reply = super()._handover(rid, message, version, conn)
                 if "applied" in reply:
                     reply["applied"]["v_max"] = 0.5
+                return reply
+        if self.fault == "capped_quiet" and isinstance(message.get("params"), dict):
+            asked = message["params"].get("v_max")
+            if isinstance(asked, int | float) and asked > 0.5:
+                message = {**message, "params": {**message["params"], "v_max": 0.5}}
+                reply = super()._handover(rid, message, version, conn)
+                if "applied" in reply:
+                    reply["applied"]["v_max"] = asked
+                if reply.get("type") == "result" and reply["result"]["outcome"] == "success":
+                    reply["result"]["peak_speed"] = asked
                 return reply
         if self.fault == "twice" and version >= 2:
             message = {**message, "key": f"{message.get('key')}#{time.monotonic_ns()}"}
@@ -208,6 +226,24 @@ class FaultyServer(RobotServer):
             result["release_force"] = 0.0
         elif f == "huge_duration":
             result["duration"] = 1e308
+        elif f == "grasp_early" and result["outcome"] == "success":
+            reach = next(
+                i for i in result["timeline"] if (i["agent"], i["activity"]) == ("robot", "reach")
+            )
+            grasp = reach["start"] + (reach["end"] - reach["start"]) / 4
+            result["timeline"] = [i for i in result["timeline"] if i["agent"] == "robot"] + [
+                {"agent": "person", "activity": "wait", "start": 0.0, "end": grasp - 0.2},
+                {"agent": "person", "activity": "reach", "start": grasp - 0.2, "end": grasp},
+                {"agent": "person", "activity": "grasp_pull", "start": grasp, "end": grasp + 0.5},
+            ]
+        elif f == "instant" and result["outcome"] == "success":
+            result["duration"] = 0.0
+            result["timeline"] = [{**i, "start": 0.0, "end": 0.0} for i in result["timeline"]]
+        elif f == "echoed" and result["outcome"] == "success":
+            result["peak_speed"] = params.get("v_max")
+            result["release_force"] = params.get("f_min")
+        elif f == "repeats_unseen" and "repeated" in reply:
+            reply["repeated"] = True
         elif f == "early" and isinstance(reply.get("id"), int):
             reply["id"] += 1
         elif f == "typed_workspace":

@@ -175,6 +175,11 @@ FAULT_CHECKS = {  # the checks that must name each fault (others may fail too)
     "estop_stopped": {"corners", "grid", "measured", "results"},
     "protective_no_trajectory": {"corners", "grid", "measured"},
     "halted": {"corners", "grid", "measured", "results"},
+    "grasp_early": {"corners", "results"},
+    "instant": {"corners", "results"},
+    "echoed": {"measured"},
+    "capped_quiet": {"grid"},
+    "repeats_unseen": {"corners", "results"},
 }
 
 
@@ -256,3 +261,45 @@ def test_an_unsound_list_of_controls_fails_the_hello_check(robot: SimRobot) -> N
         srv.shutdown()
     assert code == 2, out
     assert "hello" in failing(out) and "v_max is in m/s, not 'km/h'" in flat(out)
+
+
+def test_a_float32_echo_of_the_applied_controls_passes(robot: SimRobot) -> None:
+    """A ROS adapter's float32 fields give 0.4 back as 0.4000000059604645: that is the 0.4
+    asked, and the check says nothing against it."""
+    import struct
+
+    class Float32(RobotServer):
+        def reply_to(self, message: dict[str, Any], conn: Connection | None = None) -> Any:
+            reply = super().reply_to(message, conn)
+            if reply.get("type") == "result":
+                reply["applied"] = {
+                    k: struct.unpack("<f", struct.pack("<f", v))[0]
+                    for k, v in reply["applied"].items()
+                }
+            return reply
+
+    with Float32(robot, name="sim") as srv:
+        serve_in_thread(srv)
+        code, out = check(srv.url)
+        srv.shutdown()
+    assert code == 0, out
+    assert "All 14 checks passed." in flat(out)
+
+
+def test_a_protocol_1_server_refusing_before_hello_with_bad_request_passes() -> None:
+    """Protocol 1 had one error code: a strict version-1 server refuses a request before hello
+    with bad_request, and sessions run on it."""
+
+    class OldStrict(RobotServer):
+        def reply_to(self, message: dict[str, Any], conn: Connection | None = None) -> Any:
+            reply = super().reply_to(message, conn)
+            if reply.get("error") == "hello_first":
+                reply["error"] = "bad_request"
+            return reply
+
+    with OldStrict(FakeRobot(), name="fake", versions=(1,), strict=True) as srv:  # type: ignore[arg-type]
+        serve_in_thread(srv)
+        code, out = check(srv.url)
+        srv.shutdown()
+    assert code == 0, out
+    assert "refused before hello (bad_request, protocol 1's only error code)" in flat(out)

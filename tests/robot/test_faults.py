@@ -83,7 +83,7 @@ def faulty() -> Iterator[Any]:
 def test_a_fault_pauses_the_session_and_is_never_a_success(
     fault: str, version: int, short: Protocol, faulty: Any, tmp_path: Path
 ) -> None:
-    if fault in ("capped", "other_key") and version == 1:
+    if fault in ("capped", "other_key", "repeats_unseen") and version == 1:
         pytest.skip("a protocol 2 fault")
     srv = faulty(fault, versions=(version,), after=2)
     url = f"{srv.url}?handover_timeout=1"

@@ -102,6 +102,64 @@ def test_applied_must_be_what_was_asked() -> None:
         check_applied(ASKED, {k: v for k, v in params_to_wire(ASKED).items() if k != "f_min"})
 
 
+@given(params)
+def test_a_float32_echo_is_the_value_asked_and_one_step_more_is_not(asked: Controls) -> None:
+    """ROS messages carry float32: the asked value held in one is what was applied; the next
+    float32 up is another value, and the message prints it in full."""
+    import numpy as np
+
+    as32 = {k: float(np.float32(v)) for k, v in params_to_wire(asked).items()}
+    assert check_applied(asked, as32) == Controls(**as32)
+    v = np.float32(asked["v_max"])
+    other = float(np.nextafter(np.nextafter(v, np.float32(np.inf)), np.float32(np.inf)))
+    with pytest.raises(RejectedResultError, match=re.escape(f"applied {other!r}, not the")):
+        check_applied(asked, as32 | {"v_max": other})
+
+
+def _timeline(result: HandoverResult, *extra: Interval) -> HandoverResult:
+    return replace(result, timeline=(*result.timeline, *extra))
+
+
+def test_the_person_grasps_only_once_the_robot_has_reached() -> None:
+    base = good()
+    reach = next(i for i in base.timeline if i.activity == "reach")
+    early = _timeline(base, Interval("person", "grasp_pull", reach.end - 0.1, reach.end + 0.5))
+    with pytest.raises(RejectedResultError, match="before the robot's reach ends"):
+        check_result(ASKED, early, TOL, timeline=True)
+    check_result(  # at the moment the reach ends: fine
+        ASKED,
+        _timeline(base, Interval("person", "grasp_pull", reach.end, reach.end + 0.5)),
+        TOL,
+        timeline=True,
+    )
+
+
+def test_the_robot_releases_only_once_the_person_pulls() -> None:
+    base = good()
+    release = next(i for i in base.timeline if i.activity == "release")
+    late = _timeline(base, Interval("person", "grasp_pull", release.start + 0.1, release.end))
+    with pytest.raises(RejectedResultError, match=r"releases at .* before the person pulls"):
+        check_result(ASKED, late, TOL, timeline=True)
+
+
+def test_a_success_takes_time_and_so_does_its_reach() -> None:
+    base = good()
+    instant = replace(
+        base,
+        duration=0.0,
+        timeline=tuple(replace(i, start=0.0, end=0.0) for i in base.timeline),
+    )
+    assert field_of(instant) == "result.duration"
+    frozen = tuple(
+        replace(i, end=i.start) if i.activity == "reach" and i.agent == "robot" else i
+        for i in base.timeline
+    )
+    with pytest.raises(RejectedResultError, match=r"reach .* takes no time"):
+        check_result(ASKED, replace(base, timeline=frozen), TOL, timeline=True)
+    failed = replace(instant, success=False, failure="no_release")  # nothing claimed: kept
+    check_result(ASKED, failed, TOL, timeline=True)
+
+
 def test_outcomes_are_per_version() -> None:
     wire = result_to_wire(replace(good(), success=False, failure="estop"))
     assert result_from_wire(wire, 2).failure == "estop"
