@@ -149,7 +149,13 @@ class Backend(Protocol):
     stopped for safety), or return a result whose failure is a safety stop. It should watch
     `control.cancel` and stop the arm when it is set. `safety` is the arm's state before a
     handover: a `SafetyStop` when it may not move (the server then answers without moving it),
-    None when it may. The server calls `run` for one handover at a time."""
+    None when it may. The server calls `run` for one handover at a time.
+
+    `stops_mid_handover` says whether `run` stops the arm when `control.cancel` is set while it
+    moves: the server's answer to a cancel says `stopping` only then (`finishing` otherwise, in
+    version 3), so a client is never told the arm stops when it goes on."""
+
+    stops_mid_handover: bool
 
     def run(self, request: HandoverRequest, control: HandoverControl) -> HandoverResult: ...
 
@@ -159,6 +165,8 @@ class Backend(Protocol):
 class RobotBackend:
     """Any `Robot` as a `Backend`: it cannot be stopped mid-handover (the simulated Sawyer runs
     one in well under a second headless), so a cancel before the start is all it hears."""
+
+    stops_mid_handover = False
 
     def __init__(self, robot: Robot) -> None:
         self.robot = robot

@@ -56,6 +56,7 @@ from opto_cli.robot.wire import (
     speed_tolerance,
 )
 
+STATES_2 = ("stopping", "not_running")  # a version-2 cancel reply's states (3 adds finishing)
 SEQUENCE = 12  # handovers in a row on one connection (then two more after a reconnect)
 CHECK_NAMES = (
     "connect",
@@ -601,10 +602,11 @@ def _cancel(state: _State) -> str:
                 )
             replies[message["id"]] = message
         answer = replies[cid]
-        if answer.get("type") != "cancel" or answer.get("state") not in ("stopping", "not_running"):
+        states = ("stopping", "finishing", "not_running") if state.version >= 3 else STATES_2
+        if answer.get("type") != "cancel" or answer.get("state") not in states:
             raise _CheckFailedError(
                 f"cancel got {answer.get('type')!r} (state {answer.get('state')!r}): expected a "
-                "cancel reply, stopping or not_running"
+                f"cancel reply, {' or '.join(states)}"
             )
         result_reply = replies[rid]
         if result_reply.get("type") != "result" or result_reply.get("key") != request.key:
@@ -612,6 +614,11 @@ def _cancel(state: _State) -> str:
                 f"the cancelled handover got {result_reply.get('type')!r}, not its result"
             )
         result = result_from_wire(result_reply.get("result"), 2)
+        if answer["state"] == "stopping" and state.version >= 3 and result.failure != "cancelled":
+            raise _CheckFailedError(
+                f"cancel answered stopping, yet the handover ended {result.failure or 'success'}: "
+                "the arm went on (a server whose arm cannot stop mid-handover answers finishing)"
+            )
         if result.failure != "cancelled":
             check_result(
                 params,

@@ -456,7 +456,9 @@ class RobotServer(socketserver.ThreadingTCPServer):
         inflight = conn.inflight if conn is not None else None
         if inflight is not None and inflight[0] == key:
             inflight[1].cancel.set()
-            state = "stopping"
+            version = (conn.version if conn is not None else None) or 1
+            finishes = not self.backend.stops_mid_handover and version >= 3
+            state = "finishing" if finishes else "stopping"
         else:
             state = "not_running"
         return {"id": rid, "type": "cancel", "key": key, "state": state}

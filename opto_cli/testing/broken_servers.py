@@ -54,15 +54,19 @@ FAULTS: dict[str, str] = {
     "speed and release force",
     "capped_quiet": "caps v_max at 0.5 without a word: applies 0.5, and echoes and reports "
     "the speed asked (protocol 2)",
+    "cancel_ignored": "answers a cancel stopping, and the handover finishes anyway (protocol 3)",
     "repeats_unseen": "answers every key as repeated, from a record of keys never sent "
     "(protocol 2)",
 }
 STOPS = ("estop", "estop_error", "estop_stopped", "protective_no_trajectory", "halted")
 """The faults that are a safety stop, however the server words it: a session must pause on
 each and resume only once the experimenter confirms the robot is clear."""
-SESSION_FAULTS = tuple(f for f in FAULTS if f not in ("twice", "echoed", "capped_quiet"))
+SESSION_FAULTS = tuple(
+    f for f in FAULTS if f not in ("twice", "echoed", "capped_quiet", "cancel_ignored")
+)
 """The faults a session can see for itself (`twice` shows only when a key is sent again, and
-`echoed` and `capped_quiet` only over many handovers: `opto robot check` sends them)."""
+`echoed` and `capped_quiet` only over many handovers, `cancel_ignored` only on a cancel:
+`opto robot check` sends them)."""
 
 
 @dataclass(frozen=True)
@@ -78,6 +82,7 @@ class _Runs:
 
     def __init__(self, robot: Robot | Backend) -> None:
         self.inner = robot
+        self.stops_mid_handover = not isinstance(robot, Robot) and robot.stops_mid_handover
         self.keys: list[str] = []
         self.lock = threading.Lock()
 
@@ -159,6 +164,8 @@ class FaultyServer(RobotServer):
                 self.handovers += 1
                 stopped = self.handovers > self.after
         reply = super().reply_to(message, conn)
+        if self.fault == "cancel_ignored" and reply.get("type") == "cancel":
+            reply["state"] = "stopping"
         if stopped and self.fault == "estop_error":
             return {
                 "id": reply.get("id"),

@@ -179,6 +179,7 @@ FAULT_CHECKS = {  # the checks that must name each fault (others may fail too)
     "instant": {"corners", "results"},
     "echoed": {"measured"},
     "capped_quiet": {"grid"},
+    "cancel_ignored": {"cancel"},
     "repeats_unseen": {"corners", "results"},
 }
 

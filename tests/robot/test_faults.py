@@ -164,6 +164,8 @@ class Arm:
     """The fake arm: before handover `stop_at` its e-stop is pressed (`code` estop), or, for
     the reference run, its planner finds no path (no_trajectory): nothing moves either way."""
 
+    stops_mid_handover = False
+
     def __init__(self, stop_at: int = 0, code: str = "estop") -> None:
         self.robot = FakeRobot()
         self.stop_at = stop_at
@@ -260,6 +262,8 @@ def test_a_reply_lost_after_the_arm_moved_is_not_run_again_on_resume(
     ran: list[str] = []
 
     class Counts:
+        stops_mid_handover = False
+
         def run(self, request: HandoverRequest, control: HandoverControl) -> HandoverResult:
             ran.append(request.key)
             return fake.handover(request.params, request.person, request.seed)

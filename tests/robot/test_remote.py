@@ -203,6 +203,8 @@ def test_a_server_killed_mid_handover_pauses_and_resume_finishes(
 class Keys:
     """A backend that runs `robot` and notes each key it is sent."""
 
+    stops_mid_handover = False
+
     def __init__(self, robot: Robot, keys: list[str]) -> None:
         self.robot, self.keys = robot, keys
 
@@ -428,6 +430,8 @@ def test_the_session_sends_each_handover_its_own_stable_key(
     fake = FakeRobot()
 
     class Keys:
+        stops_mid_handover = False
+
         def run(self, request: HandoverRequest, control: HandoverControl) -> HandoverResult:
             keys.append(request.key)
             return fake.handover(request.params, request.person, request.seed)

@@ -68,6 +68,8 @@ class Line:
 class Backend:
     """A backend that counts its runs, can be held mid-handover, and hears cancel."""
 
+    stops_mid_handover: bool = True
+
     def __init__(self) -> None:
         self.robot = FakeRobot()
         self.runs: list[HandoverRequest] = []
@@ -423,3 +425,26 @@ def test_a_backend_that_names_no_controls_is_served_with_the_paper_five(serve: A
     assert [c["name"] for c in reply["controls"]] == list(PARAMETERS)
     with pytest.raises(ValueError, match="grip_width"):
         RobotServer(Backend(), controls=(*PARAMETERS, "grip_width"))
+
+
+@pytest.mark.parametrize(("version", "said"), [(3, "finishing"), (2, "stopping")])
+def test_an_arm_that_cannot_stop_mid_handover_says_it_finishes(
+    serve: Any, backend: Backend, version: int, said: str
+) -> None:
+    """A cancel to an arm that goes on is answered `finishing` (version 3): the client is never
+    told the arm stops when it does not. Version 2 has only `stopping`."""
+    backend.stops_mid_handover = False
+    srv = serve()
+    backend.hold.clear()
+    line = Line(srv.url)
+    hello(line, version)
+    line.send(handover(2, "k/1"))
+    assert backend.started.wait(10)
+    line.send({"id": 3, "type": "cancel", "key": "k/1"})
+    answer = line.read()
+    while answer.get("type") == "progress":
+        answer = line.read()
+    assert answer == {"id": 3, "type": "cancel", "key": "k/1", "state": said}
+    backend.hold.set()
+    result = line.read()
+    assert result["id"] == 2 and result["type"] == "result"  # its own result follows

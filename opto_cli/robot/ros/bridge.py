@@ -146,6 +146,8 @@ class RosArm(ClosesOnExit):
 
     # --- the handover ----------------------------------------------------------------------------
 
+    stops_mid_handover = True  # a cancel preempts the goal in flight
+
     def run(self, request: HandoverRequest, control: HandoverControl) -> HandoverResult:
         """One handover (the reference server's `Backend`): a cancel stops the goal in flight
         and answers `cancelled`; a stop on the robot-state topic raises `SafetyStopError` (the
