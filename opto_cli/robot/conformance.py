@@ -41,6 +41,7 @@ from opto_cli.robot.remote import (
 )
 from opto_cli.robot.types import Controls, HandoverRequest, HandoverResult, PersonTiming
 from opto_cli.robot.wire import (
+    ECHOED_IN_A_ROW,
     FORCE_TOLERANCE,
     PARAMETERS,
     TIME_SLACK,
@@ -74,7 +75,6 @@ CHECK_NAMES = (
     "deadline",
     "malformed",
 )
-ECHOED_AFTER = 3  # successes, all echoing what was asked exactly, that show nothing is measured
 RELEASE_TOLERANCE = 0.05  # s: the robot's release interval against the release_delay asked
 ROBOT_RELEASE = ("robot", "release")
 MOVING = ("corners", "grid", "measured", "sequence", "repeat", "cancel")
@@ -502,7 +502,7 @@ def _measured(state: _State) -> str:
     problems = _close_to_asked(state, params, result)
     if problems:
         raise _CheckFailedError("; ".join(problems))
-    if "measured" in state.capabilities and state.echoed == state.successes >= ECHOED_AFTER:
+    if "measured" in state.capabilities and state.echoed == state.successes >= ECHOED_IN_A_ROW:
         raise _CheckFailedError(
             f"in every one of {state.successes} successful handovers the peak speed and release "
             "force are exactly the V_max and F_min asked: echoed, not measured (a robot that "

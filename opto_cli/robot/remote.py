@@ -35,6 +35,7 @@ from opto_cli.robot.controls import CONTROLS
 from opto_cli.robot.types import Controls, HandoverRequest, HandoverResult, PersonTiming
 from opto_cli.robot.wire import (
     CAPABILITIES,
+    ECHOED_IN_A_ROW,
     ERROR_CODES,
     MAX_LINE,
     PROTOCOL_VERSION,
@@ -303,6 +304,7 @@ class RemoteRobot(Robot):
         self.tolerances = Tolerances(reach=reach_tolerance)
         self._conn: Connection | None = Connection(address)
         self.workspace_reply: dict[str, Any] = {}
+        self.echoed = 0  # successes in a row reporting exactly the V_max and F_min asked
         try:
             reply = self._hello(PROTOCOL_VERSION)
             if reply.get("type") == "error" and reply.get("error") == "unsupported_version":
@@ -509,10 +511,26 @@ class RemoteRobot(Robot):
             timeline="timeline" in self.capabilities,
             measured="measured" in self.capabilities,
         )
+        if "measured" in self.capabilities and result.success:
+            self._measured(request.params, result)
         code = stop_code(result.failure or "success", result.detail)
         if code is not None and code != result.failure:  # a stop reported as recoverable
             return replace(result, failure=code)
         return result
+
+    def _measured(self, asked: Controls, result: HandoverResult) -> None:
+        """A robot that says it measures does not report, success after success, exactly the
+        V_max and F_min asked: those are echoes (a sensor's reading is never the set point to
+        the last bit, three times running)."""
+        echo = (result.peak_speed, result.release_force) == (asked["v_max"], asked["f_min"])
+        self.echoed = self.echoed + 1 if echo else 0
+        if self.echoed >= ECHOED_IN_A_ROW:
+            raise RejectedResultError(
+                "result.peak_speed",
+                f"{self.echoed} successes in a row report exactly the V_max and F_min asked as "
+                "the peak speed and release force: echoed, not measured (a robot that does not "
+                "measure them leaves out the `measured` capability)",
+            )
 
     def _cancel(self, conn: Connection, key: str) -> None:
         """Ask the server to stop the handover (protocol 2), and give it CANCEL_GRACE to say

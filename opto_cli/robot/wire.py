@@ -107,6 +107,7 @@ FORCE_TOLERANCE = 2.0  # N: release force against F_min
 FORCE_LIMIT = 1000.0  # N: no pull on a handed object is larger
 TIME_SLACK = 1e-3  # s: an interval may end this much after the handover's duration
 ECHO_TOLERANCE = 1e-9  # relative: an echoed parameter is the one asked up to float printing
+ECHOED_IN_A_ROW = 3  # successes reporting exactly the V_max and F_min asked: not measured
 FLOAT32_EPSILON = 2.0**-23  # relative: one step of a float32 (ROS messages' float32 fields)
 
 

@@ -64,9 +64,9 @@ each and resume only once the experimenter confirms the robot is clear."""
 SESSION_FAULTS = tuple(
     f for f in FAULTS if f not in ("twice", "echoed", "capped_quiet", "cancel_ignored")
 )
-"""The faults a session can see for itself (`twice` shows only when a key is sent again, and
-`echoed` and `capped_quiet` only over many handovers, `cancel_ignored` only on a cancel:
-`opto robot check` sends them)."""
+"""The faults a session sees at their first handover (`twice` shows only when a key is sent
+again, `capped_quiet` only across speeds, `cancel_ignored` only on a cancel: `opto robot check`
+sends them; `echoed` shows on the third success in a row, tested on its own)."""
 
 
 @dataclass(frozen=True)

@@ -117,6 +117,21 @@ def test_a_fault_pauses_the_session_and_is_never_a_success(
         assert pause["detail"].startswith("the robot's result was rejected:")
 
 
+def test_a_robot_that_echoes_what_it_says_it_measures_pauses_the_session(
+    short: Protocol, faulty: Any, tmp_path: Path
+) -> None:
+    """A server that says `measured` and reports exactly the V_max and F_min asked: the third
+    success in a row is refused (rejected, never a success) and the session pauses naming it."""
+    srv = faulty("echoed")
+    outcome = session(short, tmp_path, srv.url)
+    assert outcome.status == "paused", outcome.message
+    rows = table(tmp_path / "P1" / "S1", HANDOVERS)
+    assert [r["success"] for r in rows] == ["true", "true", "false"]
+    assert rows[-1]["failure"] == "rejected"
+    pause = table(tmp_path / "P1" / "S1", EVENTS_TABLE)[-1]
+    assert pause["event"] == "pause" and "echoed, not measured" in pause["detail"], pause
+
+
 STOP_ROWS = {  # each stop's handovers.csv failure, protocol 1 and 2
     "estop": ("fault", "estop"),
     "estop_error": ("fault", "controller_fault"),
