@@ -6,7 +6,9 @@ Checked here, before anything is reopened for writing: the protocol text session
 against its sha256, and every table the session was created with still there (a deleted
 handovers.csv had its rows lost and their numbers reused), and the handovers numbered 1, 2, …
 in order, with none missing (a row deleted by hand). Each cell is checked by its column's rule
-as the rows are read after the crash repair (`storage.read_records`).
+as the rows are read after the crash repair (`storage.read_records`), and then the answers
+against the plan: the choices replay to the pairs they name, the tuned values and the
+evaluation's trials (`replay`).
 """
 
 from __future__ import annotations
@@ -17,6 +19,9 @@ from pathlib import Path
 from typing import Any
 
 from opto_cli.errors import OptoError
+from opto_cli.protocol import Protocol
+from opto_cli.session import replay
+from opto_cli.session.plan import Design, Records
 from opto_cli.vocab import HANDOVERS, META, TABLES
 
 EDITED = (
@@ -69,3 +74,16 @@ def check_handovers(path: Path) -> None:
                 f"{row} (the handovers are numbered in order), got {number!r}",
                 hint=EDITED,
             )
+
+
+def check_replay(path: Path, protocol: Protocol, records: Records, design: Design) -> None:
+    """OptoError naming the first answer row the session could not have written: a choice
+    whose comparison or pair is not where the standing choices replay to (a row deleted, an
+    option edited), a tuned value they do not end at, an evaluation trial the tuned values and
+    the seed do not give (`replay`)."""
+    found = replay.check(protocol, records, design)
+    if found is not None:
+        raise OptoError(
+            f"{path / found.table}: row {found.row} (line {found.row + 1}): {found.message}",
+            hint=EDITED,
+        )

@@ -20,7 +20,7 @@ from opto_cli.robot import Robot
 from opto_cli.robot.wire import check_ranges
 from opto_cli.rows import Choice, Evaluation, Event, Tuned
 from opto_cli.session import record, storage
-from opto_cli.session.log import event_row
+from opto_cli.session.log import event_row, read_records
 from opto_cli.session.plan import Design
 from opto_cli.shell import opto_command
 from opto_cli.vocab import EVENTS_TABLE
@@ -256,6 +256,11 @@ def open_session(
         record.check_files(info.path, meta)  # before anything is reopened for writing
         record.check_handovers(info.path)
         writer = storage.SessionWriter.reopen(info.path, tuple(protocol.parameters))
+        try:
+            record.check_replay(info.path, protocol, read_records(writer), design_of(meta))
+        except OptoError:
+            writer.close()
+            raise
         sources = list(
             meta.get("answer_sources") or ([meta["answers"]] if meta.get("answers") else [])
         )

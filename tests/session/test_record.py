@@ -42,9 +42,33 @@ def _delete_table(session: Path) -> None:
     (session / "handovers.csv").unlink()
 
 
+def _drop_choice_row(session: Path) -> None:
+    path = session / "choices.csv"
+    lines = path.read_text(encoding="utf-8").splitlines(keepends=True)
+    path.write_text("".join(lines[:2] + lines[3:]), encoding="utf-8")  # the second choice gone
+
+
+def _edit_option(session: Path) -> None:
+    path = session / "choices.csv"
+    lines = path.read_text(encoding="utf-8").splitlines(keepends=True)
+    cells = lines[1].split(",")
+    cells[4] = "0.7"  # option_2 of the first pair, shown as 0.8
+    path.write_text("".join([lines[0], ",".join(cells), *lines[2:]]), encoding="utf-8")
+
+
 @pytest.mark.parametrize(
     ("edit", "said"),
     [
+        (
+            _drop_choice_row,
+            "choices.csv: row 2 (line 3): comparison 3 of 0.45 and 0.7, but v_max's choices "
+            "replay to comparison 2 of 0.1 and 0.45",
+        ),
+        (
+            _edit_option,
+            "choices.csv: row 1 (line 2): comparison 1 of 0.1 and 0.7, but v_max's choices "
+            "replay to comparison 1 of 0.1 and 0.8",
+        ),
         (
             _drop_handover_row,
             "handovers.csv: row 3 (line 4): column 'handover': expected 3 (the handovers are numbered in order), got '4'",
