@@ -26,13 +26,21 @@ pytestmark = pytest.mark.slow
 
 
 PAIR = re.compile(r"comparison (\d+): 1 = (-?[\d.]+) [^,]+, 2 = (-?[\d.]+)")
+
+
+def words(text: str) -> str:
+    """A pattern for `text` whose words may be apart by any white space: at a terminal a line
+    wraps between words at its width."""
+    return r"\s+".join(re.escape(word) for word in text.split())
+
+
 PROMPTS = [
-    "Which did the participant prefer\\? \\[1/2, 0: no preference\\]",
-    "Which handover was the participant's own\\? \\[1/2\\]",
-    "Session complete",
-    "Session paused",
-    "Press Enter when done \\(n: note, p: pause\\)",
-    "Enter: next trial, u: undo, p: pause",
+    words("Which did the participant prefer? [1/2, 0: no preference]"),
+    words("Which handover was the participant's own? [1/2]"),
+    words("Session complete"),
+    words("Session paused"),
+    words("Press Enter when done (n: note, p: pause)"),
+    words("Enter: next trial, u: undo, p: pause"),
 ]
 
 
@@ -48,10 +56,16 @@ def spawn(*args: str, columns: int = 140) -> pexpect.spawn:
     return child
 
 
+def seen(child: pexpect.spawn) -> str:
+    """What the child printed before the last match, its lines joined (at a terminal a line
+    wraps between words at its width)."""
+    return " ".join(child.before.split())
+
+
 def test_an_experimenter_at_the_prompt(tmp_path: Path) -> None:
     data = tmp_path / "data"
     child = spawn("run", "--participant", "P07", "--data", str(data), "--seed", "3")
-    child.expect("Session information")  # asked once, each question skippable
+    child.expect(words("Session information"))  # asked once, each question skippable
     for label, answer in (("Experimenter", "AG"), ("Age", "7"), ("Age", "28"), ("Gender", "")):
         child.expect(label)
         child.sendline(answer)
@@ -59,32 +73,32 @@ def test_an_experimenter_at_the_prompt(tmp_path: Path) -> None:
     child.sendline("left")
     child.expect("Notes")
     child.sendline("")
-    child.expect("Practice before tuning")
+    child.expect(words("Practice before tuning"))
     child.expect(PROMPTS[4])  # the read-aloud gate waits for Enter
-    assert "Read aloud" in child.before and "get used to it" in child.before
+    assert "Read aloud" in child.before and "get used to it" in seen(child)  # lines may wrap
     child.sendline("n")  # a note, at any prompt
     child.expect("Note: ")
     child.sendline("participant is left-handed")
-    child.expect("Note saved")
+    child.expect(words("Note saved"))
     child.expect(PROMPTS[4])
     child.sendline("")
     child.expect(PROMPTS[4])
-    assert "We are now tuning how fast" in child.before
+    assert "We are now tuning how fast" in seen(child)
     child.sendline("")
     child.expect(PROMPTS[0])
-    assert "handover 2 of 2" in child.before
+    assert "handover 2 of 2" in seen(child)
     for garbage in ("", "3", "yes", "\x1b[A"):
         child.sendline(garbage)
-        child.expect("not an answer")
+        child.expect(words("not an answer"))
         child.expect(PROMPTS[0])
     child.sendline("?")
-    child.expect("0       no preference")
-    child.expect("undo the last choice")
+    child.expect(words("0 no preference"))
+    child.expect(words("undo the last choice"))
     child.expect(PROMPTS[0])
     child.sendline("2")
     child.expect(PROMPTS[0])
     child.sendline("u")
-    child.expect("Undid choice 2 on comparison 1")
+    child.expect(words("Undid choice 2 on comparison 1"))
     child.expect(PROMPTS[0])
     child.sendline("1")
     child.expect(PROMPTS[0])
@@ -92,16 +106,16 @@ def test_an_experimenter_at_the_prompt(tmp_path: Path) -> None:
     child.expect(PROMPTS[0])
     assert "(last choice: 0 (no preference))" in " ".join(child.before.split())
     child.sendline("u")
-    child.expect("Undid choice 0 on comparison 2")
+    child.expect(words("Undid choice 0 on comparison 2"))
     child.expect(PROMPTS[0])
     child.sendline("r")
-    child.expect("Showing the pair again")
-    child.expect("handover 1 of 2 \\(shown again\\)")
+    child.expect(words("Showing the pair again"))
+    child.expect(words("handover 1 of 2 (shown again)"))
     child.expect(PROMPTS[0])
     child.sendline("p")
-    child.expect("Session paused")
+    child.expect(words("Session paused"))
     child.expect(
-        f"To continue: \\S*opto run --participant P07 --data {re.escape(str(data))} --resume"
+        f"To continue:\\s+\\S*opto run --participant P07 --data {re.escape(str(data))} --resume"
     )
     child.expect(pexpect.EOF)
     session = data / "P07" / "S1"
@@ -140,7 +154,7 @@ def test_an_experimenter_at_the_prompt(tmp_path: Path) -> None:
         elif which == 5:
             child.sendline("" if undone else "u")
             if not undone:
-                child.expect("Undid the answer to trial")
+                child.expect(words("Undid the answer to trial"))
             undone = True
         elif which == 0:
             label = re.findall(r"(Speed|Distance|Side|Height|Grip) comparison", child.before)[-1]
@@ -150,7 +164,7 @@ def test_an_experimenter_at_the_prompt(tmp_path: Path) -> None:
         elif which == 1:
             if answered == 0:  # Ctrl-C at the evaluation prompt pauses; resume again
                 child.sendintr()
-                child.expect("Session paused")
+                child.expect(words("Session paused"))
                 child.expect(pexpect.EOF)
                 child = spawn(
                     "run", "--participant", "P07", "--data", str(data), "--resume", columns=80
@@ -159,7 +173,7 @@ def test_an_experimenter_at_the_prompt(tmp_path: Path) -> None:
                 continue
             if answered == 1:  # the evaluation takes 1 or 2, not 0: said, and asked again
                 child.sendline("0")
-                child.expect("no 0: if they cannot tell, they guess")
+                child.expect(words("no 0: if they cannot tell, they guess"))
                 child.expect(PROMPTS[1])
             child.sendline("1")
             answered += 1
@@ -241,7 +255,7 @@ def test_a_blind_evaluation_shows_nothing_that_tells_the_handovers_apart(tmp_pat
         for value in (r["tuned_value"], r["moved_value"]):
             assert "." not in value or value not in during  # (whole numbers are trial numbers)
     after = child.before  # the summary, after the phase: every handover's duration
-    assert re.search(r"trial 1: .*handovers 1: \d+\.\d s, 2: \d+\.\d s", after), after
+    assert re.search(r"trial 1: .*handovers 1: \d+\.\d s, 2: \d+\.\d s", " ".join(after.split()))
 
 
 def test_sigkill_in_the_middle_of_tuning_then_resume(tmp_path: Path) -> None:

@@ -57,10 +57,19 @@ def _console(name: str) -> Console:
             def render_str(self, text: str, **kwargs: Any) -> Text:
                 return super().render_str(visible(text), **kwargs)
 
-        made["console"] = Shown(highlight=False, soft_wrap=True, markup=False, emoji=False)
+        shown = Shown(highlight=False, markup=False, emoji=False)
+        shown.soft_wrap = whole_lines(shown)
+        made["console"] = shown
         made["err_console"] = Shown(stderr=True, highlight=False, markup=False, emoji=False)
     chosen: Console = made[name]
     return chosen
+
+
+def whole_lines(where: Console) -> bool:
+    """Whether `where` keeps each line whole (rich's `soft_wrap`): into a file or a pipe, so a
+    log, a test or `| grep` sees a line once; at a terminal a line wraps between words at its
+    width instead of the terminal breaking it mid-word."""
+    return not where.is_terminal
 
 
 def visible(text: str) -> str:
@@ -143,11 +152,11 @@ ProtocolOption = Annotated[
 def fail(message: str, hint: str | None = None) -> typer.Exit:
     """Print an error the way every command does and return the exit to raise."""
     err = _console("err_console")
-    err.print(styled("[bold red]Error:[/] {}", message), soft_wrap=True)
+    err.print(styled("[bold red]Error:[/] {}", message), soft_wrap=whole_lines(err))
     if hint:  # a command it names, as it works in this shell (`.venv/bin/opto …`)
         from opto_cli.shell import as_typed
 
-        err.print(as_typed(hint), soft_wrap=True)
+        err.print(as_typed(hint), soft_wrap=whole_lines(err))
     return typer.Exit(2)
 
 

@@ -12,6 +12,7 @@ from decimal import Decimal
 from rich.console import Console
 from rich.progress_bar import ProgressBar
 from rich.table import Table
+from rich.text import Text
 
 from opto_cli.commands.common import as_text, cells, styled
 from opto_cli.decimals import fmt
@@ -38,6 +39,7 @@ class RichDisplay:
         self._parameter: str | None = None
         self._last_choice = "none yet"
         self._protocol: Protocol | None = None
+        self._moving = 0  # the width of the "Robot moving" line the outcome goes on
 
     def start(self, start: SessionStart) -> None:
         self.console.print(
@@ -82,11 +84,16 @@ class RichDisplay:
             "evaluation": f"{len(protocol.evaluation.trials)} trials: which handover is their own?",
             "done": "",
         }.get(phase, "")
-        self.console.rule(styled("[bold]{}[/]" + (" · {}" if detail else ""), title, detail))
+        heading = styled("[bold]{}[/]" + (" · {}" if detail else ""), title, detail)
+        if heading.cell_len + 6 <= self.console.width:
+            self.console.rule(heading)
+        else:  # a rule would cut its title short: the title whole, wrapped, under a bare rule
+            self.console.rule()
+            self.console.print(heading)
 
     def gate(self, title: str, text: str) -> None:
         self.console.print(styled("[bold]{}[/]. Read aloud:", title))
-        self.console.print(as_text(f'  "{text}"'))
+        self._say(as_text(f'  "{text}"'))
 
     def handover(self, step: RunHandover, protocol: Protocol) -> None:
         key = step.key
@@ -110,25 +117,28 @@ class RichDisplay:
             what += (
                 f": {p.label.lower()} {shown(key.parameter, step.values[key.parameter], protocol)}"
             )
-        self.console.print(as_text(f"  Robot moving · {what} …"), end="")
+        moving = as_text(f"  Robot moving · {what} …")
+        self._moving = moving.cell_len
+        self.console.print(moving, end="")
 
     def handover_done(self, step: RunHandover, result: HandoverResult) -> None:
         if step.blind:  # nothing that tells the two apart: the end summary has the details
-            self.console.print(
-                styled(" [green]done[/]") if result.success else styled(" [bold red]failed[/]")
-            )
-            return
-        if result.success:
-            self.console.print(styled(" [green]ok[/] ({})", f"{result.duration:.1f} s"))
+            said = styled(" [green]done[/]") if result.success else styled(" [bold red]failed[/]")
+        elif result.success:
+            said = styled(" [green]ok[/] ({})", f"{result.duration:.1f} s")
         else:
-            self.console.print(
-                styled(" [bold red]failed: {}[/] ({})", result.failure, f"{result.duration:.1f} s")
+            said = styled(
+                " [bold red]failed: {}[/] ({})", result.failure, f"{result.duration:.1f} s"
             )
+        if not self.console.soft_wrap and self._moving + said.cell_len > self.console.width:
+            self.console.print()  # at a terminal the outcome goes on, whole, below
+            said = Text("   ") + said
+        self.console.print(said)
 
     def ask_pair(self, question: AskPair, protocol: Protocol, progress: Progress) -> None:
         p = protocol.parameters[question.parameter]
         self._progress(progress)
-        self.console.print(
+        self._say(
             styled(
                 "  {} comparison {}: [bold]1[/] = {}, [bold]2[/] = {}, [bold]0[/] = no preference"
                 "   (last choice: {})",
@@ -145,7 +155,7 @@ class RichDisplay:
         trial = question.trial
         n = len(protocol.evaluation.trials)
         if protocol.evaluation.blind:
-            self.console.print(
+            self._say(
                 as_text(
                     f"  Evaluation trial {trial.number} of {n}: handover 1 or handover 2, which "
                     f"was the participant's own?   (last answer: {self._last_choice})"
@@ -154,7 +164,7 @@ class RichDisplay:
             return
         p = protocol.parameters[trial.parameter]
         values = [shown(trial.parameter, v, protocol) for v in trial.values_by_slot]
-        self.console.print(
+        self._say(
             as_text(
                 f"  Evaluation trial {trial.number} of {n}: 1 = {values[0]}, "
                 f"2 = {values[1]} ({p.label.lower()}; the tuned one is "
@@ -166,11 +176,11 @@ class RichDisplay:
         self._last_choice = text
 
     def note(self, text: str) -> None:
-        self.console.print(as_text(f"  {text}"))
+        self._say(as_text(f"  {text}"))
 
     def tuned(self, parameter: str, value: Decimal, comparisons: int, reason: str) -> None:
         protocol = self._protocol
-        self.console.print(
+        self._say(
             styled(
                 "  [bold green]Tuned {} = {}[/] after {} comparisons ({})",
                 parameter,
@@ -179,6 +189,9 @@ class RichDisplay:
                 STOP_WORDS.get(reason, reason),
             )
         )
+
+    def _say(self, line: Text) -> None:
+        say(self.console, line)
 
     def _progress(self, progress: Progress) -> None:
         done, low, high = progress.done, progress.low, max(progress.high, progress.done)
@@ -201,6 +214,22 @@ STOP_WORDS = {
     "converged": "the two options closed in to one step apart",
     "same_choice": "the participant kept choosing the same value",
 }
+
+
+def say(console: Console, line: Text) -> None:
+    """An indented line: whole into a file or a pipe; at a terminal wrapped between words with
+    its continuation lines under its first word (a read-aloud text under its quote)."""
+    if console.soft_wrap:
+        console.print(line)
+        return
+    plain = line.plain
+    indent = len(plain) - len(plain.lstrip(" "))
+    indent += plain[indent : indent + 1] == '"'
+    grid = Table.grid()
+    grid.add_column(no_wrap=True)
+    grid.add_column()
+    grid.add_row(line[:indent], line[indent:])
+    console.print(grid)
 
 
 def minutes(seconds: float) -> str:

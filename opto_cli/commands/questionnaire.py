@@ -16,6 +16,7 @@ from opto_cli.commands.common import (
     console,
     styled,
     user_errors,
+    whole_lines,
 )
 from opto_cli.errors import OptoError
 from opto_cli.limits import IMPORT_BYTES, UnreadableError, read_input
@@ -146,7 +147,7 @@ def _prompt(chosen: list[Instrument], participant: str, when: str, data: Path, a
             console.print(
                 f"{inst.name}: {len(answered)} of {len(inst.items)} items already answered, "
                 f"skipped ({', '.join(i.id for i in answered)})",
-                soft_wrap=True,
+                soft_wrap=whole_lines(console),
             )
 
     def first_open(start: int = 0) -> int:
@@ -172,7 +173,7 @@ def _prompt(chosen: list[Instrument], participant: str, when: str, data: Path, a
                     len(inst.items),
                     inst.range_text(),
                 ),
-                soft_wrap=True,
+                soft_wrap=whole_lines(console),
             )
             shown = inst
         number = inst.items.index(item) + 1
@@ -186,7 +187,7 @@ def _prompt(chosen: list[Instrument], participant: str, when: str, data: Path, a
             console.print(
                 f"\nStopped. {_saved(this_run)}; rerun to continue at item "
                 f"{left_inst.items.index(left_item) + 1} of {left_inst.name} ({left_item.id}).",
-                soft_wrap=True,
+                soft_wrap=whole_lines(console),
             )
             raise typer.Exit(130) from None
         if text.strip().casefold() == "b":
@@ -198,7 +199,7 @@ def _prompt(chosen: list[Instrument], participant: str, when: str, data: Path, a
         try:
             score = parse_score(text, inst)
         except ValueError as exc:
-            console.print(styled("  [red]{}[/]; asked again.", exc), soft_wrap=True)
+            console.print(styled("  [red]{}[/]; asked again.", exc), soft_wrap=whole_lines(console))
             continue
         answer = Answer(participant, inst.when, inst.name, item.id, score)
         path = storage.append_questionnaire(folder, storage_rows([answer], "prompt"))
@@ -266,7 +267,7 @@ def _import(path: Path, instruments: Instruments, data: Path, create: bool) -> N
         console.print(
             f"Imported {sum(recorded.values())} answers for {len(recorded)} participant(s): "
             + ", ".join(f"{p} ({n})" for p, n in recorded.items()),
-            soft_wrap=True,
+            soft_wrap=whole_lines(console),
         )
     else:
         console.print("Nothing new to import.")

@@ -8,7 +8,7 @@ from collections.abc import Callable
 from decimal import Decimal
 from enum import StrEnum
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
@@ -22,8 +22,9 @@ from opto_cli.commands.common import (
     fail,
     styled,
     user_errors,
+    whole_lines,
 )
-from opto_cli.commands.console import RichDisplay, minutes, summary_table
+from opto_cli.commands.console import RichDisplay, minutes, say, summary_table
 from opto_cli.errors import OptoError
 from opto_cli.limits import TEXT_CHARS
 from opto_cli.protocol import Protocol, load_protocol
@@ -35,6 +36,9 @@ from opto_cli.session.provenance import check_info
 from opto_cli.session.safety import robot_stop, stop_text
 from opto_cli.session.signals import stop_signals
 from opto_cli.session.start import check_start, unfinished
+
+if TYPE_CHECKING:
+    from rich.text import Text
 from opto_cli.simulation import participant
 
 PAUSED_EXIT = 3
@@ -482,6 +486,17 @@ def _summary_lines(info: storage.SessionInfo, protocol: Protocol) -> list[str]:
     return lines
 
 
+def _data_in(said: Text, path: Path) -> None:
+    """`said` and the session's folder; at a terminal the folder goes whole on a line of its
+    own when the line cannot hold it (to be copied: never cut in two)."""
+    line = said + as_text(f" {path}")
+    if whole_lines(console) or line.cell_len <= console.width:
+        console.print(line, soft_wrap=True)
+    else:
+        console.print(said)
+        console.print(as_text(f"  {path}"), soft_wrap=True)
+
+
 def _report(outcome: Outcome, protocol: Protocol) -> None:
     info = outcome.info
     if outcome.status == "complete":
@@ -492,11 +507,18 @@ def _report(outcome: Outcome, protocol: Protocol) -> None:
         if values:
             console.print(summary_table(values, protocol, tuned))
         for line in _summary_lines(info, protocol):
-            console.print(as_text(line))
-        console.print(styled("[bold green]Session complete.[/] Data in {}", info.path))
+            say(console, as_text(line))
+        _data_in(styled("[bold green]Session complete.[/] Data in"), info.path)
         return
-    console.print(styled("[bold yellow]{}[/]", outcome.message))
-    console.print(as_text(f"Data so far in {info.path}"))
+    said, marker, command = outcome.message.partition(" To continue: ")
+    if whole_lines(console) or not marker:
+        console.print(styled("[bold yellow]{}[/]", outcome.message))
+    else:  # at a terminal the command stands on a line of its own, whole, to be copied
+        command, _, same = command.partition(" (with ")
+        console.print(styled("[bold yellow]{}[/]", said))
+        console.print(styled("[bold yellow]To continue{}:[/]", f" (with {same}" if same else ""))
+        console.print(styled("  [bold]{}[/]", command), soft_wrap=True)
+    _data_in(as_text("Data so far in"), info.path)
     if outcome.status != "paused":  # stopped, but its pause is not on record
         raise typer.Exit(1)
     raise typer.Exit(PAUSED_EXIT)
