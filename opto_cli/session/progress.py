@@ -1,9 +1,12 @@
 """How far a session is and how long it has taken: the handovers done and still to run (the
 fewest and the most, over every path the answers can take) and the time left at this run's
-pace, shown with each question."""
+pace, shown with each question: the median handover's and the median answer's wall-clock time
+(a pair's two handovers and its question), so one long prompt or one slow handover does not
+swing it."""
 
 from __future__ import annotations
 
+import statistics
 import time
 
 from opto_cli.protocol import Protocol
@@ -31,19 +34,25 @@ class Pace:
         self._earlier = earlier
         """Wall-clock seconds of earlier runs of this session (pauses between runs left out)."""
         self._ranges: dict[str, tuple[int, int]] = {}  # Protocol.comparison_range, per parameter
+        self._handovers: list[float] = []  # wall-clock seconds of each handover of this run
+        self._questions: list[float] = []  # and of each question, from asked to answered
 
     def elapsed(self) -> float:
         return self._earlier + time.monotonic() - self.started
+
+    def took(self, handover: bool, seconds: float) -> None:
+        """A handover (or a question) of this run took `seconds` of wall-clock time."""
+        (self._handovers if handover else self._questions).append(seconds)
 
     def progress(self) -> Progress:
         done = len(self.records.handovers)
         low, high = self.remaining()
         elapsed = self.elapsed()
-        this_run = done - self.done_at_start
         left = None
-        if this_run > 0:
-            pace = (time.monotonic() - self.started) / this_run
-            left = pace * (low + high) / 2
+        if self._handovers:  # the typical handover and answer: one long wait moves neither
+            handovers = (low + high) / 2
+            questions = statistics.median(self._questions) if self._questions else 0.0
+            left = statistics.median(self._handovers) * handovers + questions * handovers / 2
         return Progress(done, done + low, done + high, elapsed, left)
 
     def remaining(self) -> tuple[int, int]:

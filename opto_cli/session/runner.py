@@ -8,6 +8,7 @@ through the session's `log`; what ends a run, and how, is `endings`.
 from __future__ import annotations
 
 import contextlib
+import time
 from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Any
@@ -120,15 +121,20 @@ class Runner:
 
     def _do(self, step: RunHandover | WriteTuned | AskPair | AskOwn) -> str | None:
         """The step's handler: None to go on, or the cause of a pause."""
+        if isinstance(step, WriteTuned):
+            write_tuned(self.log, self.display, step)
+            return None
+        began = time.monotonic()
+        paused = None
         if isinstance(step, RunHandover):
             self.handover(step)
-        elif isinstance(step, WriteTuned):
-            write_tuned(self.log, self.display, step)
         elif isinstance(step, AskPair):
-            return self.pair(step)
+            paused = self.pair(step)
         else:
-            return self.own(step)
-        return None
+            paused = self.own(step)
+        if paused is None:
+            self.pace.took(isinstance(step, RunHandover), time.monotonic() - began)
+        return paused
 
     def _show_start(self, resumed: bool) -> None:
         meta = self.log.meta
