@@ -44,6 +44,9 @@ def test_run_simulated_then_sessions_and_evaluate(data_dir: Path) -> None:
     assert again.exit_code == 0, again.output
     meta = json.loads((data_dir / "CI01" / "S2" / "session.json").read_text())
     assert meta["kind"] == "evaluation"
+    lines = opto("sessions", str(data_dir)).output.splitlines()
+    evaluation = next(line.split() for line in lines if "S2 eval" in line)
+    assert evaluation[3:6] == ["complete", "10", "5"], evaluation  # its trials, not "pairs 0"
 
 
 def test_run_at_the_keyboard(data_dir: Path) -> None:

@@ -29,8 +29,9 @@ def list_sessions(
     """A table of participants and sessions: status, handovers, pairs, minutes, who answered.
 
     The status carries an unfinished session's phase; handovers, how many failed; pairs, the
-    comparisons answered so far; min, the minutes at the console over all runs (pauses left
-    out); answers, who answered; pilot, whether the session is a pilot.
+    comparisons answered so far (an evaluation session's trials); min, the minutes at the
+    console over all runs (pauses left out); answers, who answered; pilot, whether the session
+    is a pilot.
 
     Example: opto sessions data/
     """
@@ -58,7 +59,7 @@ def list_sessions(
             row.session if row.kind == "full" else f"{row.session} {row.kind[:4]}",
             _status(row.status, row.phase) if not row.problem else ("unreadable", "red"),
             str(row.handovers) + (f" ({row.failed} failed)" if row.failed else ""),
-            str(row.comparisons),
+            str(row.pairs),
             _session_minutes(row.seconds),
             row.answers,
             "yes" if row.pilot else "",

@@ -7,7 +7,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from opto_cli.errors import OptoError
-from opto_cli.rows import Choice, Handover
+from opto_cli.rows import Choice, Evaluation, Handover
 from opto_cli.session import storage
 from opto_cli.session.undo import resolve_undo
 
@@ -22,6 +22,7 @@ class SessionRow:
     handovers: int
     failed: int
     comparisons: int
+    """The tuning choices that stand."""
     started: str
     updated: str
     answers: str = "-"
@@ -31,6 +32,14 @@ class SessionRow:
     """At the console, over all the session's runs (session.json `elapsed`; pauses left out)."""
     problem: str = ""
     """Why the session could not be read (status `unreadable`); the others are still listed."""
+    trials: int = 0
+    """The evaluation trials answered."""
+
+    @property
+    def pairs(self) -> int:
+        """The pairs answered: its tuning comparisons, or an evaluation session's trials (it
+        has no tuning)."""
+        return self.trials if self.kind == "evaluation" else self.comparisons
 
 
 def overview(data_dir: Path) -> list[SessionRow]:
@@ -90,6 +99,7 @@ def _row(path: Path) -> SessionRow:
         answers="+".join(storage.answer_sources(info.meta)) or "-",
         pilot=storage.is_pilot(info.meta),
         seconds=_seconds(info.meta.get("elapsed")),
+        trials=len(storage.read_records(info.path, Evaluation)),
     )
 
 
