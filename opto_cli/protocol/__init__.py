@@ -9,7 +9,6 @@ from __future__ import annotations
 import dataclasses
 import hashlib
 import itertools
-import re
 import tomllib
 from collections.abc import Mapping
 from dataclasses import dataclass
@@ -20,79 +19,37 @@ from typing import TYPE_CHECKING, Any, Literal
 import opto_cli
 from opto_cli import algorithm
 from opto_cli.algorithm import stochastic_settings
-from opto_cli.decimals import WHOLE_DIGITS, fmt, parse, parse_whole
+from opto_cli.decimals import WHOLE_DIGITS, fmt, parse_whole
 from opto_cli.errors import OptoError
 from opto_cli.limits import INFO_CHARS, PROTOCOL_BYTES, TOO_DEEP, UnreadableError, read_input
+from opto_cli.protocol._fields import MAX_DIGITS, Fields, ProtocolError, is_number, kind_of
+from opto_cli.protocol._parameters import PARAMETER_NAME, Parameter, ParameterReader
 from opto_cli.robot import ranges
 from opto_cli.robot.config import PersonTiming, RobotConfig
-from opto_cli.robot.controls import CONTROLS, Controls
+from opto_cli.robot.controls import Controls
 from opto_cli.robot.controls import defaults as controls_defaults
 from opto_cli.simulation.population import Population, PopulationError, parse_population
-from opto_cli.vocab import PARTICIPANT_ID, RESERVED_COLUMNS
+from opto_cli.vocab import PARTICIPANT_ID
 
 if TYPE_CHECKING:
     from opto_cli.algorithm import stochastic as stochastic_mod
 
-PARAMETER_NAME = re.compile(r"[a-z][a-z0-9_]{0,31}")
-"""A study parameter's name (a column of handovers.csv): a lowercase identifier, matched whole."""
-
-MAX_STEPS_IN_RANGE = 1000
-MAX_DIGITS = 12
-"""Significant digits and decimals a protocol value may have: well inside Decimal's 28, so
-every sum and midpoint the OA forms is exact, and no value prints as a million digits."""
+__all__ = [
+    "DEFAULT_INFO",
+    "MAX_DIGITS",
+    "PARAMETER_NAME",
+    "Evaluation",
+    "EvaluationTrial",
+    "InfoField",
+    "Parameter",
+    "Protocol",
+    "ProtocolError",
+    "default_protocol_path",
+    "load_protocol",
+    "parse_protocol",
+]
 
 Position = Literal["random", "first", "second"]
-
-
-class ProtocolError(OptoError):
-    """A protocol file that cannot be used, with the file, the key and what was expected."""
-
-    def __init__(self, path: Path, key: str | None, expected: str) -> None:
-        where = f"{path}: {key}" if key else str(path)
-        super().__init__(
-            f"{where}: {expected}",
-            hint="Fix the file and check it with `opto protocol validate FILE`.",
-        )
-        self.path = path
-        self.key = key
-
-
-@dataclass(frozen=True)
-class Parameter:
-    """One tunable parameter (a row of the paper's Table I), and the robot control it sets."""
-
-    name: str
-    label: str
-    say: str
-    unit: str
-    minimum: Decimal
-    step: Decimal
-    maximum: Decimal
-    practice: Decimal
-    control: str = ""
-    """The robot control (`robot.controls.CONTROLS`) it sets; "" is the parameter's own name."""
-
-    def __post_init__(self) -> None:
-        if not self.control:
-            object.__setattr__(self, "control", self.name)
-
-    @property
-    def midpoint(self) -> Decimal:
-        return (self.minimum + self.maximum) / 2
-
-    def grid(self) -> tuple[Decimal, ...]:
-        """min, min + step, ... up to max (max itself included even when off the step grid)."""
-        values = []
-        v = self.minimum
-        while v <= self.maximum:
-            values.append(v)
-            v += self.step
-        if values[-1] != self.maximum:
-            values.append(self.maximum)
-        return tuple(values)
-
-    def describe(self) -> str:
-        return f"{fmt(self.minimum)}–{fmt(self.maximum)} {self.unit}, step {fmt(self.step)}"
 
 
 @dataclass(frozen=True)
@@ -313,66 +270,8 @@ def parse_protocol(text: str, origin: Path, sha256: str | None = None) -> Protoc
     return dataclasses.replace(_Reader(origin).protocol(data, digest), text=text)
 
 
-class _Reader:
-    """Validation with the file's path at hand, so every error can name it and the key."""
-
-    def __init__(self, path: Path) -> None:
-        self.path = path
-
-    def error(self, key: str | None, expected: str) -> ProtocolError:
-        return ProtocolError(self.path, key, expected)
-
-    def table(self, data: Mapping[str, Any], key: str, where: str = "") -> Mapping[str, Any]:
-        full = f"{where}{key}"
-        if key not in data:
-            raise self.error(full, "missing table")
-        value = data[key]
-        if not isinstance(value, dict):
-            raise self.error(full, f"expected a table, got {_kind(value)}")
-        return value
-
-    def get(self, data: Mapping[str, Any], key: str, where: str, kind: type, what: str) -> Any:
-        full = f"{where}{key}"
-        if key not in data:
-            raise self.error(full, f"missing key (expected {what})")
-        value = data[key]
-        if kind is int and (isinstance(value, bool) or not isinstance(value, int)):
-            raise self.error(full, f"expected {what}, got {_kind(value)} {value!r}")
-        if not isinstance(value, kind):
-            raise self.error(full, f"expected {what}, got {_kind(value)} {value!r}")
-        return value
-
-    def decimal(self, data: Mapping[str, Any], key: str, where: str) -> Decimal:
-        full = f"{where}{key}"
-        if key not in data:
-            raise self.error(full, 'missing key (expected a decimal string such as "0.1")')
-        value = data[key]
-        if isinstance(value, float):
-            raise self.error(
-                full,
-                f'expected a decimal string such as "{value}", got the float {value!r} '
-                "(write it in quotes so the value is exact)",
-            )
-        try:
-            number = parse(value)
-        except ValueError as exc:
-            raise self.error(full, str(exc)) from None
-        digits, exponent = len(number.as_tuple().digits), number.as_tuple().exponent
-        assert isinstance(exponent, int)  # parse() admits finite values only
-        if digits > MAX_DIGITS or exponent < -MAX_DIGITS or number.adjusted() >= MAX_DIGITS:
-            raise self.error(
-                full,
-                f"expected at most {MAX_DIGITS} significant digits and {MAX_DIGITS} decimals, "
-                f"got {value!r} (the OA's arithmetic is exact only within them)",
-            )
-        return number
-
-    def unknown(self, data: Mapping[str, Any], allowed: tuple[str, ...], where: str) -> None:
-        for key in data:
-            if key not in allowed:
-                raise self.error(
-                    f"{where}{key}", f"unknown key; expected one of: {', '.join(allowed)}"
-                )
+class _Reader(Fields):
+    """The whole protocol, with the file's path at hand; its parameters are `ParameterReader`'s."""
 
     def protocol(self, data: Mapping[str, Any], sha256: str) -> Protocol:
         self.unknown(
@@ -394,7 +293,8 @@ class _Reader:
         study = self.table(data, "study")
         name = self.get(study, "name", "study.", str, "a short name")
         title = study.get("title", name)
-        parameters = self.parameters(self.table(data, "parameters"))
+        params = ParameterReader(self.path)
+        parameters = params.parameters(self.table(data, "parameters"))
         oa_table = self.table(data, "oa")
         reading = self.get(
             oa_table, "reading", "oa.", str, f"one of {', '.join(algorithm.READINGS)}"
@@ -406,13 +306,13 @@ class _Reader:
         limit = self.get(oa_table, "same_choice_limit", "oa.", int, "a whole number ≥ 2")
         if limit < 2:
             raise self.error("oa.same_choice_limit", f"expected a whole number ≥ 2, got {limit}")
-        order = self.order(oa_table, parameters)
+        order = params.order(oa_table, parameters)
         stochastic = oa_table.get("stochastic", {})
         if not isinstance(stochastic, dict):
-            raise self.error("oa.stochastic", f"expected a table, got {_kind(stochastic)}")
+            raise self.error("oa.stochastic", f"expected a table, got {kind_of(stochastic)}")
         try:
             settings = stochastic_settings.parse_settings(
-                stochastic, parameters, self.default_group(parameters)
+                stochastic, parameters, params.default_group(parameters)
             )
         except stochastic_settings.SettingsError as exc:
             raise self.error(f"oa.stochastic.{exc.key}", exc.expected) from None
@@ -432,7 +332,7 @@ class _Reader:
                 raise self.error(f"{key}.{exc.key}", exc.expected) from None
         participant = data.get("participant", {})
         if not isinstance(participant, dict):
-            raise self.error("participant", f"expected a table, got {_kind(participant)}")
+            raise self.error("participant", f"expected a table, got {kind_of(participant)}")
         midpoints = {n: float(p.midpoint) for n, p in parameters.items()}
         try:
             population = parse_population(participant, midpoints, person)
@@ -470,119 +370,6 @@ class _Reader:
                 ) from None
         return proto
 
-    @staticmethod
-    def default_group(parameters: Mapping[str, Parameter]) -> tuple[str, ...]:
-        """The stochastic reading's group when `[oa.stochastic]` names none: the parameters
-        that set the position's controls (x, y, z), or every parameter when none does."""
-        group = tuple(
-            p.name
-            for control in stochastic_settings.DEFAULT_GROUP
-            for p in parameters.values()
-            if p.control == control
-        )
-        return group or tuple(parameters)
-
-    def parameters(self, table: Mapping[str, Any]) -> dict[str, Parameter]:
-        if not table:
-            raise self.error("parameters", "expected at least one [parameters.NAME] table")
-        out: dict[str, Parameter] = {}
-        taken: dict[str, str] = {}
-        for name, row in table.items():
-            where = f"parameters.{name}."
-            if not PARAMETER_NAME.fullmatch(name):
-                raise self.error(
-                    f"parameters.{name}",
-                    "expected a name of at most 32 lowercase letters, digits and _, "
-                    "beginning with a letter (it names a column of handovers.csv)",
-                )
-            if name in RESERVED_COLUMNS:
-                raise self.error(
-                    f"parameters.{name}",
-                    f"{name!r} is already a column of the session's tables; name the "
-                    "parameter otherwise (and set control = ... if it is that control's)",
-                )
-            if not isinstance(row, dict):
-                raise self.error(f"parameters.{name}", f"expected a table, got {_kind(row)}")
-            self.unknown(
-                row, ("label", "say", "unit", "min", "step", "max", "practice", "control"), where
-            )
-            control = (
-                self.get(row, "control", where, str, "a control name") if "control" in row else name
-            )
-            if control not in CONTROLS:
-                raise self.error(
-                    f"{where}control" if "control" in row else f"parameters.{name}",
-                    f"unknown robot control {control!r}; expected one of: {', '.join(CONTROLS)}"
-                    + ("" if "control" in row else ' (a parameter of another name: control = "…")'),
-                )
-            if control in taken:
-                raise self.error(
-                    f"{where}control" if "control" in row else f"parameters.{name}",
-                    f"control {control!r} is already set by parameters.{taken[control]}; "
-                    "expected one parameter per control",
-                )
-            taken[control] = name
-            lo, step, hi = (self.decimal(row, k, where) for k in ("min", "step", "max"))
-            if not lo < hi:
-                raise self.error(
-                    f"{where}min", f"expected min < max, got min {fmt(lo)} and max {fmt(hi)}"
-                )
-            if step <= 0:
-                raise self.error(f"{where}step", f"expected a positive step, got {fmt(step)}")
-            if step * 2 > hi - lo:
-                raise self.error(
-                    f"{where}step",
-                    f"expected a step of at most half the range ({fmt((hi - lo) / 2)}), "
-                    f"got {fmt(step)}: the OA would only ever show min and max",
-                )
-            if (hi - lo) / step > MAX_STEPS_IN_RANGE:
-                raise self.error(
-                    f"{where}step",
-                    f"expected at most {MAX_STEPS_IN_RANGE} steps in the range, got "
-                    f"{fmt((hi - lo) / step)} (step {fmt(step)})",
-                )
-            for key, bound in (("min", lo), ("max", hi)):
-                try:
-                    ranges.check_value(name, float(bound), CONTROLS[control].limits)
-                except ranges.LimitError as exc:
-                    raise self.error(f"{where}{key}", exc.expected) from None
-            practice = self.decimal(row, "practice", where)
-            if not lo <= practice <= hi:
-                raise self.error(
-                    f"{where}practice",
-                    f"expected a value in [{fmt(lo)}, {fmt(hi)}], got {fmt(practice)}",
-                )
-            out[name] = Parameter(
-                name=name,
-                label=self.get(row, "label", where, str, "a short label"),
-                say=self.get(row, "say", where, str, "the words read aloud to the participant"),
-                unit=self.get(row, "unit", where, str, 'a unit such as "m"'),
-                minimum=lo,
-                step=step,
-                maximum=hi,
-                practice=practice,
-                control=control,
-            )
-        return out
-
-    def order(
-        self, table: Mapping[str, Any], parameters: Mapping[str, Parameter]
-    ) -> tuple[str, ...]:
-        order = self.get(table, "order", "oa.", list, "a list of parameter names")
-        if not order:
-            raise self.error("oa.order", "expected at least one parameter to tune")
-        seen: set[str] = set()
-        for item in order:
-            if not isinstance(item, str) or item not in parameters:
-                raise self.error(
-                    "oa.order",
-                    f"unknown parameter {item!r}; expected names from: {', '.join(parameters)}",
-                )
-            if item in seen:
-                raise self.error("oa.order", f"parameter {item!r} is listed twice")
-            seen.add(item)
-        return tuple(order)
-
     def count(self, table: Mapping[str, Any], key: str, where: str) -> int:
         value: int = self.get(table, key, where, int, "a whole number of handovers ≥ 0")
         if value < 0:
@@ -609,7 +396,7 @@ class _Reader:
         for i, item in enumerate(raw):
             where = f"evaluation.trials[{i}]."
             if not isinstance(item, dict):
-                raise self.error(where[:-1], f"expected {{parameter, steps}}, got {_kind(item)}")
+                raise self.error(where[:-1], f"expected {{parameter, steps}}, got {kind_of(item)}")
             self.unknown(item, ("parameter", "steps"), where)
             name = self.get(item, "parameter", where, str, "a parameter name")
             if name not in parameters:
@@ -645,7 +432,7 @@ class _Reader:
     def scripts(self, table: Any) -> dict[str, str]:
         """`[script]`: one read-aloud text per phase (`practice_before` … `evaluation`)."""
         if not isinstance(table, dict):
-            raise self.error("script", f"expected a table, got {_kind(table)}")
+            raise self.error("script", f"expected a table, got {kind_of(table)}")
         phases = ("practice_before", "tuning", "practice_after", "evaluation")
         self.unknown(table, phases, "script.")
         out = {}
@@ -660,12 +447,12 @@ class _Reader:
         if table is None:
             return DEFAULT_INFO
         if not isinstance(table, dict):
-            raise self.error("info", f"expected a table of fields, got {_kind(table)}")
+            raise self.error("info", f"expected a table of fields, got {kind_of(table)}")
         fields = []
         for name, row in table.items():
             where = f"info.{name}."
             if not isinstance(row, dict):
-                raise self.error(f"info.{name}", f"expected a table, got {_kind(row)}")
+                raise self.error(f"info.{name}", f"expected a table, got {kind_of(row)}")
             if not PARTICIPANT_ID.fullmatch(name):
                 raise self.error(f"info.{name}", "expected a name of letters, digits, - and _")
             self.unknown(row, ("label", "scope", "type", "min", "max", "choices"), where)
@@ -711,7 +498,7 @@ class _Reader:
 
     def dataclass_table(self, table: Any, key: str, cls: type[Any]) -> Any:
         if not isinstance(table, dict):
-            raise self.error(key, f"expected a table, got {_kind(table)}")
+            raise self.error(key, f"expected a table, got {kind_of(table)}")
         fields = {f.name: f for f in dataclasses.fields(cls)}
         defaults = cls()
         values: dict[str, Any] = {}
@@ -724,31 +511,16 @@ class _Reader:
                 if not (
                     isinstance(value, list)
                     and len(value) == len(default)
-                    and all(_is_number(v) for v in value)
+                    and all(is_number(v) for v in value)
                 ):
                     raise self.error(
                         full, f"expected a list of {len(default)} numbers, got {value!r}"
                     )
                 values[name] = tuple(float(v) for v in value)
             else:
-                if not _is_number(value):
-                    raise self.error(full, f"expected a number, got {_kind(value)} {value!r}")
+                if not is_number(value):
+                    raise self.error(full, f"expected a number, got {kind_of(value)} {value!r}")
                 values[name] = float(value)
                 if values[name] < 0:
                     raise self.error(full, f"expected a number ≥ 0, got {value!r}")
         return cls(**values)
-
-
-def _is_number(value: Any) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool)
-
-
-def _kind(value: Any) -> str:
-    return {
-        str: "a string",
-        bool: "a boolean",
-        int: "an integer",
-        float: "a float",
-        list: "a list",
-        dict: "a table",
-    }.get(type(value), type(value).__name__)
