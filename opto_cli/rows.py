@@ -27,12 +27,15 @@ from opto_cli.vocab import (
     EVALUATION,
     EVENTS_TABLE,
     HANDOVERS,
+    OBJECT,
+    OBJECT_TABLES,
     PARAMETERS,
     QUESTIONNAIRE_FILE,
     QUESTIONNAIRE_SCHEMA,
     SCHEMAS,
     TUNED,
     handover_schema,
+    schemas,
 )
 
 NUMBER: Final = r"[+-]?(?=\.?[0-9])[0-9]*+(?:\.[0-9]*+)?+(?:[eE][+-]?[0-9]{1,4}+)?+"
@@ -178,6 +181,8 @@ class Handover(NamedTuple):
     robot_active: float
     person_active: float
     started_at: str
+    object: str = ""
+    """The object handed over (`vocab.OBJECT`; "" in a session without objects)."""
 
     def value(self, parameter: str) -> Decimal:
         """The value this handover ran `parameter` at."""
@@ -210,6 +215,7 @@ class Choice(NamedTuple):
     shown: int
     response_time: float | None
     answered_at: str
+    object: str = ""
 
 
 class Tuned(NamedTuple):
@@ -222,6 +228,7 @@ class Tuned(NamedTuple):
     reading: str
     handovers: int
     seconds: float
+    object: str = ""
 
 
 class Evaluation(NamedTuple):
@@ -237,6 +244,7 @@ class Evaluation(NamedTuple):
     correct: bool
     response_time: float | None
     answered_at: str
+    object: str = ""
 
 
 class Event(NamedTuple):
@@ -250,6 +258,7 @@ class Event(NamedTuple):
     answer: str
     detail: str
     at: str
+    object: str = ""
 
 
 class Questionnaire(NamedTuple):
@@ -301,8 +310,13 @@ def _optional(convert: Callable[[str], Any]) -> Callable[[str], Any]:
     return lambda text: convert(text) if text else None
 
 
-def schema(table: str, parameters: Sequence[str] = PARAMETERS) -> dict[str, str]:
-    """A table's columns and kinds; handovers.csv's for the protocol's `parameters`."""
+def schema(
+    table: str, parameters: Sequence[str] = PARAMETERS, objects: bool = False
+) -> dict[str, str]:
+    """A table's columns and kinds; handovers.csv's for the protocol's `parameters`, and the
+    `object` column where a protocol declares objects."""
+    if objects and table in OBJECT_TABLES:
+        return schemas(parameters, objects)[table]
     return handover_schema(parameters) if table == HANDOVERS else SCHEMA[table]
 
 
@@ -321,12 +335,26 @@ def _converters(
 _CONVERTERS: Final = {table: _converters(table) for table in SCHEMA}
 
 
+def _with_object(table: str, objects: bool) -> tuple[Callable[[str], Any], ...]:
+    """The table's cell converters, with the `object` column's where it has one."""
+    extra = (str,) if objects and table in OBJECT_TABLES else ()
+    return (*_CONVERTERS[table], *extra)
+
+
+def _pad(table: str, objects: bool) -> tuple[str, ...]:
+    """The record's `object` where its table has none (a session without objects): ""."""
+    return ("",) if table in OBJECT_TABLES and not objects else ()
+
+
 @cache
-def _handover_maker(parameters: tuple[str, ...]) -> Callable[[Sequence[str]], Handover]:
+def _handover_maker(
+    parameters: tuple[str, ...], objects: bool = False
+) -> Callable[[Sequence[str]], Handover]:
     """A handovers.csv row's cells (for these parameter columns) as its record."""
-    converters = _CONVERTERS[HANDOVERS]
+    converters = _with_object(HANDOVERS, objects)
     head, tail = converters[:_VALUES_AT], converters[_VALUES_AT + len(PARAMETERS) :]
     end = _VALUES_AT + len(parameters)
+    pad = _pad(HANDOVERS, objects)
     if len(parameters) != len(set(parameters)):
         raise ValueError(f"parameter columns {list(parameters)} name one twice")
 
@@ -338,6 +366,7 @@ def _handover_maker(parameters: tuple[str, ...]) -> Callable[[Sequence[str]], Ha
                 *(c(t) for c, t in zip(head, cells[:_VALUES_AT], strict=True)),
                 dict(zip(parameters, map(Decimal, cells[_VALUES_AT:end]), strict=True)),
                 *(c(t) for c, t in zip(tail, cells[end:], strict=True)),
+                *pad,
             ]
         )
 
@@ -345,24 +374,32 @@ def _handover_maker(parameters: tuple[str, ...]) -> Callable[[Sequence[str]], Ha
 
 
 def parse(
-    record: type[R], rows: Iterable[Sequence[str]], parameters: Sequence[str] = PARAMETERS
+    record: type[R],
+    rows: Iterable[Sequence[str]],
+    parameters: Sequence[str] = PARAMETERS,
+    objects: bool = False,
 ) -> list[R]:
     """Rows of `record`'s table, each cell already valid (`cell_ok`), as records
-    (`parameters`: handovers.csv's parameter columns)."""
+    (`parameters`: handovers.csv's parameter columns; `objects`: the rows end in `object`)."""
     if record is Handover:
-        make_handover = _handover_maker(tuple(parameters))
+        make_handover = _handover_maker(tuple(parameters), objects)
         return [make_handover(cells) for cells in rows]  # type: ignore[misc]
     make = record._make
-    converters = _CONVERTERS[TABLE_OF[record]]
-    return [make([c(t) for c, t in zip(converters, cells, strict=True)]) for cells in rows]
+    table = TABLE_OF[record]
+    converters = _with_object(table, objects)
+    pad = list(_pad(table, objects))
+    return [make([c(t) for c, t in zip(converters, cells, strict=True)] + pad) for cells in rows]
 
 
-def parse_row(table: str, cells: Sequence[str], parameters: Sequence[str] = PARAMETERS) -> Record:
+def parse_row(
+    table: str, cells: Sequence[str], parameters: Sequence[str] = PARAMETERS, objects: bool = False
+) -> Record:
     """One valid row of `table` as its record (the record a resume would read back)."""
     if table == HANDOVERS:
-        return _handover_maker(tuple(parameters))(cells)
-    converters = _CONVERTERS[table]
-    return RECORD_OF[table]._make([c(t) for c, t in zip(converters, cells, strict=True)])
+        return _handover_maker(tuple(parameters), objects)(cells)
+    converters = _with_object(table, objects)
+    pad = list(_pad(table, objects))
+    return RECORD_OF[table]._make([c(t) for c, t in zip(converters, cells, strict=True)] + pad)
 
 
 def parameters_of(header: Sequence[str]) -> tuple[str, ...] | None:
@@ -370,6 +407,8 @@ def parameters_of(header: Sequence[str]) -> tuple[str, ...] | None:
     or None when the fixed columns are not where they belong."""
     fixed = list(SCHEMA[HANDOVERS])
     head, tail = fixed[:_VALUES_AT], fixed[_VALUES_AT + len(PARAMETERS) :]
+    if header and header[-1] == OBJECT:  # a protocol with objects: its last column
+        header = header[:-1]
     middle = header[len(head) : len(header) - len(tail)]
     if (
         list(header[: len(head)]) != head

@@ -218,9 +218,20 @@ def handover_schema(parameters: Iterable[str]) -> dict[str, str]:
     }
 
 
-def schemas(parameters: Iterable[str]) -> dict[str, dict[str, str]]:
-    """Every session table's columns for a protocol's parameters (`SCHEMAS` for the paper's)."""
-    return {**SCHEMAS, HANDOVERS: handover_schema(parameters)}
+OBJECT: Final = "object"
+"""The column naming the object handed over (a protocol's `[objects.NAME]`), last in each of
+`OBJECT_TABLES`, present only in the sessions of a protocol that declares objects."""
+OBJECT_TABLES: Final = (HANDOVERS, CHOICES, TUNED, EVALUATION, EVENTS_TABLE)
+
+
+def schemas(parameters: Iterable[str], objects: bool = False) -> dict[str, dict[str, str]]:
+    """Every session table's columns for a protocol's parameters (`SCHEMAS` for the paper's),
+    with the `object` column when the protocol declares objects."""
+    out = {**SCHEMAS, HANDOVERS: handover_schema(parameters)}
+    if objects:
+        for table in OBJECT_TABLES:  # events: "" for one no block owns (the start, a pause)
+            out[table] = {**out[table], OBJECT: "str?" if table == EVENTS_TABLE else "str"}
+    return out
 
 
 EXPORT_COLUMNS: Final = ("participant", "session", "pilot", "answers", "choice", "chosen")
@@ -248,6 +259,7 @@ RESERVED_COLUMNS: Final = frozenset(
         *(c for table in SCHEMAS.values() for c in table if c not in PARAMETERS),
         *QUESTIONNAIRE_SCHEMA,
         *EXPORT_COLUMNS,
+        OBJECT,
         "tuned_handover",
     }
 )

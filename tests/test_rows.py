@@ -71,7 +71,28 @@ def test_every_table_has_its_record_with_its_columns_in_order() -> None:
         if record is rows.Handover:  # `values` stands for the protocol's parameter columns
             at = fields.index("values")
             fields[at : at + 1] = vocab.PARAMETERS
+        if table in vocab.OBJECT_TABLES:  # `object`: a column where the protocol has objects
+            assert fields[-1] == vocab.OBJECT, table
+            assert fields == list(rows.schema(table, vocab.PARAMETERS, objects=True)), table
+            fields = fields[:-1]
         assert fields == list(rows.SCHEMA[table]), table
+
+
+def test_a_protocol_with_objects_ends_its_tables_in_the_object_column() -> None:
+    names = ("speed", "x")
+    for table in vocab.OBJECT_TABLES:
+        plain, held = rows.schema(table, names), rows.schema(table, names, objects=True)
+        assert list(held) == [*plain, "object"], table
+        good = [GOOD_CELLS[spec.removesuffix("?")][0] for spec in held.values()]
+        record = rows.parse_row(table, good, names, objects=True)
+        assert record.object == GOOD_CELLS["str"][0]  # type: ignore[union-attr]
+        without = rows.parse_row(table, good[:-1], names)
+        assert without.object == ""  # type: ignore[union-attr]
+        assert rows.parse(rows.RECORD_OF[table], [good], names, objects=True) == [record]
+    assert rows.schema(vocab.ACTIVITIES, names, objects=True) == rows.SCHEMA[vocab.ACTIVITIES]
+    header = list(rows.schema(vocab.HANDOVERS, names, objects=True))
+    assert rows.parameters_of(header) == names
+    assert "object" in vocab.RESERVED_COLUMNS
 
 
 def test_a_handover_carries_the_protocols_parameter_columns() -> None:

@@ -77,8 +77,27 @@ def show(
             for name in protocol.order
         ),
         _phase_table(protocol, ranges, width),
+        *_object_lines(protocol),
     ]
     typer.echo("\n".join(lines))
+
+
+def _object_lines(protocol: Protocol) -> list[str]:
+    """The objects and the order of their blocks (nothing for a protocol without objects)."""
+    if protocol.blocks is None:
+        return []
+    order = (
+        "in this order for every participant"
+        if protocol.blocks.order == "fixed"
+        else "counterbalanced: the order turned by the participant's number (P01 as listed)"
+    )
+    return [
+        visible(
+            f"Blocks: the phases above once per object, {len(protocol.blocks.objects)} in all "
+            f"({', '.join(protocol.blocks.objects)}), {order}"
+        ),
+        *(visible(f"  Object {held.describe()}") for held in protocol.objects.values()),
+    ]
 
 
 def trace_command(

@@ -462,19 +462,20 @@ def _summary_lines(info: storage.SessionInfo, protocol: Protocol) -> list[str]:
     if trials:
         right = sum(1 for row in trials if row.correct)
         lines.append(f"Evaluation: named their own handover in {right} of {len(trials)} trials.")
-        shown: dict[int | None, list[str]] = {}  # what a blind phase kept off the screen
+        shown: dict[tuple[str, int | None], list[str]] = {}  # what a blind phase kept hidden
         for h in storage.read_records(info.path, Handover):
             if h.phase == "evaluation":
                 what = f"{h.duration:.1f} s" + (f" failed: {h.failure}" if not h.success else "")
-                shown.setdefault(h.trial, []).append(f"{h.slot}: {what}")
+                shown.setdefault((h.object, h.trial), []).append(f"{h.slot}: {what}")
         for row in trials:
             p = protocol.parameters.get(row.parameter)
             unit = p.unit if p else ""
+            held = f" ({row.object})" if row.object else ""
             lines.append(
-                f"  trial {row.trial}: tuned handover was {row.tuned_slot}, answer "
+                f"  trial {row.trial}{held}: tuned handover was {row.tuned_slot}, answer "
                 f"{row.answer} ({'right' if row.correct else 'wrong'}); "
                 f"{row.parameter} {row.tuned_value} vs {row.moved_value} {unit}; "
-                f"handovers {', '.join(shown.get(row.trial, []))}"
+                f"handovers {', '.join(shown.get((row.object, row.trial), []))}"
             )
     seconds = float(info.meta.get("elapsed") or 0.0)
     if seconds:
@@ -485,7 +486,12 @@ def _summary_lines(info: storage.SessionInfo, protocol: Protocol) -> list[str]:
 def _report(outcome: Outcome, protocol: Protocol) -> None:
     info = outcome.info
     if outcome.status == "complete":
-        tuned = {row.parameter: row for row in storage.read_records(info.path, Tuned)}
+        rows = storage.read_records(info.path, Tuned)
+        for name in dict.fromkeys(row.object for row in rows if row.object):  # block order
+            held = {row.parameter: row for row in rows if row.object == name}
+            console.print(as_text(f"Tuned with the object {name}:"))
+            console.print(summary_table({n: r.value for n, r in held.items()}, protocol, held))
+        tuned = {row.parameter: row for row in rows if not row.object}
         values = outcome.values or {
             name: Decimal(value) for name, value in (info.meta.get("tuned") or {}).items()
         }

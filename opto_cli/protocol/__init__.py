@@ -23,6 +23,7 @@ from opto_cli.decimals import WHOLE_DIGITS, fmt, parse_whole
 from opto_cli.errors import OptoError
 from opto_cli.limits import INFO_CHARS, PROTOCOL_BYTES, TOO_DEEP, UnreadableError, read_input
 from opto_cli.protocol._fields import MAX_DIGITS, Fields, ProtocolError, is_number, kind_of
+from opto_cli.protocol._objects import Blocks, HandedObject, ObjectReader
 from opto_cli.protocol._parameters import PARAMETER_NAME, Parameter, ParameterReader
 from opto_cli.robot import ranges
 from opto_cli.robot.config import PersonTiming, RobotConfig
@@ -38,8 +39,10 @@ __all__ = [
     "DEFAULT_INFO",
     "MAX_DIGITS",
     "PARAMETER_NAME",
+    "Blocks",
     "Evaluation",
     "EvaluationTrial",
+    "HandedObject",
     "InfoField",
     "Parameter",
     "Protocol",
@@ -163,6 +166,10 @@ class Protocol:
     """`[script]`: what the experimenter reads aloud before each phase (by phase name)."""
     info: tuple[InfoField, ...] = ()
     """`[info]`: the session information asked at the start (`DEFAULT_INFO` when absent)."""
+    objects: Mapping[str, HandedObject] = dataclasses.field(default_factory=dict)
+    """`[objects.NAME]`: what is handed over (empty: the robot's own object, no `object` column)."""
+    blocks: Blocks | None = None
+    """`[blocks]`: the object of each block (the protocol once per object); None without objects."""
 
     def spec(self, name: str, reading: str | None = None) -> algorithm.Spec:
         """The OA spec of one parameter, under the protocol's reading unless one is given."""
@@ -287,6 +294,8 @@ class _Reader(Fields):
                 "participant",
                 "script",
                 "info",
+                "objects",
+                "blocks",
             ),
             "",
         )
@@ -360,6 +369,7 @@ class _Reader(Fields):
             stochastic=settings,
             scripts=self.scripts(data.get("script", {})),
             info=self.info(data.get("info")),
+            **self.objects(data, parameters),
         )
         for name in order:  # the reading's own limits on a range (e.g. bayes: at most 33 values)
             try:
@@ -369,6 +379,20 @@ class _Reader(Fields):
                     f"parameters.{name}", f"{exc} (oa.reading = {reading!r})"
                 ) from None
         return proto
+
+    def objects(
+        self, data: Mapping[str, Any], parameters: Mapping[str, Parameter]
+    ) -> dict[str, Any]:
+        """`objects` and `blocks` for `Protocol` (neither when the protocol declares none)."""
+        if "objects" not in data and "blocks" not in data:
+            return {}
+        reader = ObjectReader(self.path)
+        objects = reader.objects(data["objects"], parameters) if "objects" in data else {}
+        if "blocks" not in data:
+            raise self.error(
+                "blocks", 'missing table (expected objects = ["NAME", …], the object of each block)'
+            )
+        return {"objects": objects, "blocks": reader.blocks(data["blocks"], objects)}
 
     def count(self, table: Mapping[str, Any], key: str, where: str) -> int:
         value: int = self.get(table, key, where, int, "a whole number of handovers ≥ 0")

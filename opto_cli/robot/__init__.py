@@ -166,7 +166,10 @@ class RobotBackend:
     def run(self, request: HandoverRequest, control: HandoverControl) -> HandoverResult:
         if control.cancelled():
             return cancelled_result(request.params)
-        return self.robot.handover(request.params, request.person, request.seed)
+        # the object travels (the simulated Sawyer holds it); the key stays the server's own
+        return self.robot.handover_request(
+            HandoverRequest(request.params, request.person, request.seed, payload=request.payload)
+        )
 
     def safety(self) -> SafetyStop | None:
         return None

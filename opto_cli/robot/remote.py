@@ -49,6 +49,7 @@ from opto_cli.robot.wire import (
     encode,
     params_from_wire,
     params_to_wire,
+    payload_to_wire,
     person_from_wire,
     person_to_wire,
     result_from_wire,
@@ -428,6 +429,8 @@ class RemoteRobot(Robot):
             "person": person_to_wire(request.person),
             "seed": request.seed,
         }
+        if request.payload is not None and self.version >= 3:
+            message["object"] = payload_to_wire(request.payload)
         key = request.key or f"anonymous/{request.seed}/{time.monotonic_ns()}"
         if self.version >= 2:
             message["key"] = key

@@ -49,6 +49,7 @@ from opto_cli.robot.wire import (
     handover_key,
     params_from_wire,
     params_to_wire,
+    payload_from_wire,
     person_from_wire,
     person_to_wire,
     request_id,
@@ -172,6 +173,8 @@ def fingerprint(
         "person": person_to_wire(person_from_wire(message.get("person"))),
         "seed": message.get("seed"),
     }
+    if message.get("object") is not None:
+        asked["object"] = message["object"]
     return hashlib.sha256(json.dumps(asked, sort_keys=True).encode()).hexdigest()[:16]
 
 
@@ -388,6 +391,7 @@ class RobotServer(socketserver.ThreadingTCPServer):
             message.get("params"), names=names, defaults=self.defaults, exact=version >= 3
         )
         person = person_from_wire(message.get("person"))
+        payload = payload_from_wire(message.get("object")) if version >= 3 else None
         seed = message.get("seed")
         if isinstance(seed, bool) or not isinstance(seed, int):
             raise ProtocolViolationError(f"seed: expected an integer, got {str(seed)[:40]!r}")
@@ -428,7 +432,8 @@ class RobotServer(socketserver.ThreadingTCPServer):
                 {"id": rid, "type": "progress", "key": key, "activity": activity}
             )
         try:
-            wire = result_to_wire(self._run(HandoverRequest(params, person, seed, key), control))
+            request = HandoverRequest(params, person, seed, key, payload)
+            wire = result_to_wire(self._run(request, control))
         finally:
             if conn is not None:
                 conn.inflight = None

@@ -28,6 +28,7 @@ __all__ = [
     "HandoverRequest",
     "HandoverResult",
     "Interval",
+    "Payload",
     "PersonTiming",
     "RobotConfig",
 ]
@@ -59,6 +60,16 @@ class HandoverResult:
 
 
 @dataclass(frozen=True)
+class Payload:
+    """The object in the gripper, as a simulated scene needs it (a protocol's `[objects.NAME]`):
+    its mass and its box's dimensions. A real robot is handed the object by the experimenter."""
+
+    name: str
+    mass: float  # kg
+    size: tuple[float, float, float]  # m: the box's x, y and z
+
+
+@dataclass(frozen=True)
 class HandoverRequest:
     """One handover as a backend is asked to run it: the controls, the simulated person's
     timing and seed, and the session's key for it (`participant/session/phase/.../attempt`),
@@ -68,3 +79,5 @@ class HandoverRequest:
     person: PersonTiming
     seed: int
     key: str = ""
+    payload: Payload | None = None
+    """The object handed over, when the protocol declares objects (None: the robot's own)."""

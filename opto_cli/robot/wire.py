@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass, fields
 from typing import Any
 
 from opto_cli.robot.controls import CONTROLS, PAPER
-from opto_cli.robot.types import Controls, HandoverResult, Interval, PersonTiming
+from opto_cli.robot.types import Controls, HandoverResult, Interval, Payload, PersonTiming
 from opto_cli.vocab import (
     AGENTS,
     PERSON_ACTIVITIES,
@@ -258,6 +258,29 @@ def person_from_wire(value: Any) -> PersonTiming:
         raise ProtocolViolationError(f"person: expected an object, got {value!r}")
     known = {f.name for f in fields(PersonTiming)}
     return PersonTiming(**{k: number(v, f"person.{k}") for k, v in value.items() if k in known})
+
+
+def payload_to_wire(payload: Payload) -> dict[str, Any]:
+    """A robot protocol 3 handover's `object`: what is in the gripper (a protocol's object)."""
+    return {"name": payload.name, "mass": payload.mass, "size": list(payload.size)}
+
+
+def payload_from_wire(value: Any) -> Payload | None:
+    """A handover's `object` (None when the request names none: the robot's own)."""
+    if value is None:
+        return None
+    if not isinstance(value, dict):
+        raise ProtocolViolationError(f"object: expected an object, got {value!r:.60}")
+    name = value.get("name")
+    if not isinstance(name, str) or not name or len(name) > MAX_KEY:
+        raise ProtocolViolationError(f"object.name: expected the object's name, got {name!r:.60}")
+    mass = number(value.get("mass"), "object.mass")
+    size = point(value.get("size"), "object.size")
+    if mass <= 0 or min(size) <= 0:
+        raise ProtocolViolationError(
+            f"object: expected a mass and a size above 0, got {mass} kg and {list(size)} m"
+        )
+    return Payload(name, mass, size)
 
 
 def handover_key(value: Any) -> str:

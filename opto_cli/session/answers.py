@@ -315,14 +315,15 @@ class SimulatedAnswers(Answers):
         self.person = person
 
     def pair(self, question: AskPair) -> Answer:
-        key = f"tuning/{question.parameter}/{question.comparison}"
-        choice = self.person.choose(question.parameter, question.option_1, question.option_2, key)
+        key = _in_block(question.object, f"tuning/{question.parameter}/{question.comparison}")
+        person = self.person.holding(question.object)
+        choice = person.choose(question.parameter, question.option_1, question.option_2, key)
         return Answer(str(choice), self._response_time(key))
 
     def own(self, question: AskOwn) -> Answer:
         trial = question.trial
-        key = f"evaluation/{trial.number}"
-        answer = self.person.identify(
+        key = _in_block(question.object, f"evaluation/{trial.number}")
+        answer = self.person.holding(question.object).identify(
             trial.parameter, trial.tuned_value, trial.moved_value, trial.tuned_slot, key
         )
         return Answer(str(answer), self._response_time(key))
@@ -330,3 +331,8 @@ class SimulatedAnswers(Answers):
     def _response_time(self, key: str) -> float:
         rng = random.Random(f"{self.person.seed}/response/{key}")
         return round(rng.lognormvariate(1.0, 0.4), 3)
+
+
+def _in_block(name: str, key: str) -> str:
+    """A question's key within its object's block (the key itself without objects)."""
+    return f"{name}/{key}" if name else key

@@ -17,7 +17,7 @@ def show_last_choice(
     protocol: Protocol, log: SessionLog, display: Display, parameter: str | None = None
 ) -> None:
     """After a resume (or at a parameter's start), the last standing choice, if any."""
-    records = log.records
+    records = log.block
     phase = log.meta.get("phase")
     if phase == "evaluation" and records.evaluation:
         row = records.evaluation[-1]
@@ -46,6 +46,7 @@ def show_pair_again(
     if source != "keyboard":
         return
     step = next_step(protocol, log.records, design)
+    log.object = step.object
     where: dict[str, Any]
     if isinstance(step, AskPair):
         where = {"phase": "tuning", "parameter": step.parameter, "comparison": step.comparison}

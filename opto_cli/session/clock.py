@@ -47,11 +47,11 @@ class SimClock:
         """The read-aloud time of every gate the recorded handovers have passed (a gate adds
         its own only before its phase's or parameter's first handover: as resumed)."""
         seen = records.handovers
-        phases = dict.fromkeys(row.phase for row in seen)
-        tuned = dict.fromkeys(row.parameter for row in seen if row.phase == "tuning")
+        phases = dict.fromkeys((row.object, row.phase) for row in seen)  # each block reads
+        tuned = dict.fromkeys((row.object, row.parameter) for row in seen if row.phase == "tuning")
         scripts = self.protocol.scripts
-        return sum(self.read_aloud(scripts.get(phase, "")) for phase in phases) + sum(
+        return sum(self.read_aloud(scripts.get(phase, "")) for _, phase in phases) + sum(
             self.read_aloud(parameter_script(self.protocol, name))
-            for name in tuned
+            for _, name in tuned
             if name in self.protocol.parameters
         )

@@ -60,7 +60,12 @@ class Endings:
         self.log.writer.update(
             status="complete", phase="done", elapsed=round(self.pace.elapsed(), 1)
         )
-        values = tuned_values(self.protocol, self.log.records, self.design)
+        # with objects, each block has its own: the summary shows tuned.csv's, per object
+        values = (
+            {}
+            if self.design.objects
+            else tuned_values(self.protocol, self.log.records, self.design)
+        )
         return Outcome(self.log.info(), "complete", False, values)
 
     def pause(self, why: str) -> Outcome:

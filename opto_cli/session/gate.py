@@ -23,8 +23,8 @@ class Gate:
         self.log = log
         self.display = display
         self.answers = answers
-        self._gated: tuple[str, str | None] | None = None
-        """The phase and parameter whose gate was passed last."""
+        self._gated: tuple[str, str, str | None] | None = None
+        """The object, phase and parameter whose gate was passed last."""
 
     def __call__(self, step: Step) -> str | None:
         """None to go on; the cause when the experimenter paused at the gate (recorded)."""
@@ -32,16 +32,22 @@ class Gate:
         parameter = None
         if phase == "tuning" and isinstance(step, RunHandover | AskPair):
             parameter = step.key.parameter if isinstance(step, RunHandover) else step.parameter
-        where = (phase, parameter)
+        where = (step.object, phase, parameter)
         if where == self._gated or phase in ("done", None):
             return None
-        first_of_phase = self._gated is None or self._gated[0] != phase
+        first_of_phase = self._gated is None or self._gated[:2] != where[:2]
+        new_object = step.object and (self._gated is None or self._gated[0] != step.object)
         self._gated = where
         texts = []
         title = PHASE_TITLES.get(phase, phase)
         if first_of_phase:
             self.display.choice("none yet")
-        seen = self.log.records.handovers
+        if new_object:  # the experimenter changes what the robot hands over before going on
+            held = self.protocol.objects[step.object]
+            self.display.note(f"Object {held.describe()}")
+            if not self.protocol.scripts.get(phase) and parameter is None:
+                title, texts = f"Object {held.name}", [f"Place {held.description}."]
+        seen = self.log.block.handovers
         clock = self.log.clock
         scripts = self.protocol.scripts
         if first_of_phase and scripts.get(phase):

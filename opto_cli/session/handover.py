@@ -68,7 +68,8 @@ class Handover:
         key = step.key.text()
         log, clock = self.log, self.log.clock
         self.display.handover(step, self.protocol)
-        timing = self.person.person_timing(step.values, key)
+        person = self.person.holding(step.object)
+        timing = person.person_timing(step.values, key)
         started_at = storage.now()
         session = log.writer.path
         request = HandoverRequest(
@@ -76,6 +77,7 @@ class Handover:
             timing,
             derive_seed(self.design.seed, key),
             robot_key(log.meta, session, key),
+            self.protocol.objects[step.object].payload() if step.object else None,
         )
         holder = self.robot.key_holder()
         if holder is not None:  # before it is sent: a resume then knows what may have moved
@@ -103,7 +105,7 @@ class Handover:
             and stop is None
             and result.failure not in NOT_STOPS
         ):
-            result = self.person.outcome(result, key)  # the participant's fumbles, the faults
+            result = person.outcome(result, key)  # the participant's fumbles, the faults
         if stop is not None:  # first: a kill before the row leaves the stop, never the reverse
             log.writer.update(robot_stop=stop)
         log.writer.append_many(

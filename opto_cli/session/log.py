@@ -12,7 +12,7 @@ from opto_cli.session.answers import Answer
 from opto_cli.session.clock import SimClock
 from opto_cli.session.plan import Records
 from opto_cli.session.signals import StopSignals
-from opto_cli.vocab import EVENTS_TABLE, RECORD_NAMES, SCHEMAS
+from opto_cli.vocab import EVENTS_TABLE, OBJECT, OBJECT_TABLES, RECORD_NAMES, SCHEMAS
 
 
 def event_row(event: str, **fields: Any) -> dict[str, Any]:
@@ -50,12 +50,22 @@ class SessionLog:
         self.records = records
         self.clock = clock
         self.guard = guard
+        self.object = ""
+        """The object of the block the session is in (the runner sets it from each step): every
+        row of `vocab.OBJECT_TABLES` records it when the protocol declares objects."""
 
     @property
     def meta(self) -> dict[str, Any]:
         return self.writer.meta
 
+    @property
+    def block(self) -> Records:
+        """The records of the block the session is in (all of them without objects)."""
+        return self.records.of_object(self.object) if self.writer.objects else self.records
+
     def write(self, table: str, row: Mapping[str, Any]) -> None:
+        if self.writer.objects and table in OBJECT_TABLES:
+            row = {**row, OBJECT: self.object}
         with self.guard.deferred():  # the file and the records the plan reads stay the same
             record = self.writer.append(table, row)
             getattr(self.records, RECORD_NAMES[table]).append(record)

@@ -86,7 +86,7 @@ class PairQuestion(Question):
 
     def _undo(self, step: AskPair, answer: Answer) -> None:
         name = step.parameter
-        standing = standing_rows(self.log.records.choices, name)
+        standing = standing_rows(self.log.block.choices, name)
         if not standing:
             self.log.ignored(answer, "nothing to undo", phase="tuning", parameter=name)
             self.display.note(

@@ -9,6 +9,7 @@ run again, and nothing is asked twice.
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import random
 from collections.abc import Callable, Mapping, Sequence
@@ -35,6 +36,16 @@ class Records:
     evaluation: Sequence[Evaluation] = ()
     events: Sequence[Event] = ()
 
+    def of_object(self, name: str) -> Records:
+        """The rows of the block that hands over `name` (a protocol with objects)."""
+        return Records(
+            handovers=[row for row in self.handovers if row.object == name],
+            choices=[row for row in self.choices if row.object == name],
+            tuned=[row for row in self.tuned if row.object == name],
+            evaluation=[row for row in self.evaluation if row.object == name],
+            events=[row for row in self.events if row.object == name],
+        )
+
 
 @dataclass(frozen=True)
 class HandoverKey:
@@ -46,10 +57,13 @@ class HandoverKey:
     trial: int | None = None
     slot: int | None = None
     attempt: int = 1
+    object: str = ""
+    """The block's object (a protocol with objects): its name begins the text."""
 
     def text(self) -> str:
         parts = [self.phase, self.parameter, self.comparison, self.trial, self.slot, self.attempt]
-        return "/".join("" if p is None else str(p) for p in parts)
+        text = "/".join("" if p is None else str(p) for p in parts)
+        return f"{self.object}/{text}" if self.object else text
 
 
 @dataclass(frozen=True)
@@ -59,6 +73,10 @@ class RunHandover:
     again: bool = False  # the pair was shown (or tried) before: `r`, or after a failure
     blind: bool = False
     """A blind evaluation's handover: nothing shown may tell it from the other of its pair."""
+
+    @property
+    def object(self) -> str:
+        return self.key.object
 
 
 @dataclass(frozen=True)
@@ -71,6 +89,7 @@ class AskPair:
     option_2: Decimal
     shown: int
     state: algorithm.State
+    object: str = ""
 
 
 @dataclass(frozen=True)
@@ -79,17 +98,19 @@ class AskOwn:
 
     trial: Trial
     shown: int
+    object: str = ""
 
 
 @dataclass(frozen=True)
 class WriteTuned:
     parameter: str
     state: algorithm.State
+    object: str = ""
 
 
 @dataclass(frozen=True)
 class Finished:
-    pass
+    object: str = ""
 
 
 Step = RunHandover | AskPair | AskOwn | WriteTuned | Finished
@@ -120,6 +141,9 @@ class Design:
     seed: int
     kind: str = "full"  # "full" | "evaluation"
     tuned: Mapping[str, Decimal] = field(default_factory=dict)  # for kind "evaluation"
+    objects: tuple[str, ...] = ()
+    """Each block's object, in this participant's order (session.json `objects`; empty: the
+    protocol declares none, and the session is one block)."""
 
 
 def standing_rows(choices: Sequence[Choice], parameter: str) -> list[Choice]:
@@ -163,13 +187,16 @@ def tuned_values(protocol: Protocol, records: Records, design: Design) -> dict[s
     return values
 
 
-def evaluation_trials(protocol: Protocol, tuned: Mapping[str, Decimal], seed: int) -> list[Trial]:
+def evaluation_trials(
+    protocol: Protocol, tuned: Mapping[str, Decimal], seed: int, block: str = ""
+) -> list[Trial]:
     """The evaluation's trials: each moves one parameter toward its range's centre.
 
     The order (when the protocol shuffles), where the tuned handover is shown (when random),
-    and the direction of a move from the exact centre come from the session's seed.
+    and the direction of a move from the exact centre come from the session's seed (and the
+    block's object, so that each object's evaluation draws its own).
     """
-    rng = random.Random(f"{seed}/evaluation")
+    rng = random.Random(f"{seed}/{block}/evaluation" if block else f"{seed}/evaluation")
     specs = list(protocol.evaluation.trials)
     if protocol.evaluation.shuffle:
         rng.shuffle(specs)
@@ -193,7 +220,25 @@ def evaluation_trials(protocol: Protocol, tuned: Mapping[str, Decimal], seed: in
 
 
 def next_step(protocol: Protocol, records: Records, design: Design) -> Step:
-    """The one thing the session does next."""
+    """The one thing the session does next: in a protocol with objects, the next step of the
+    first block (in the participant's order) that is not finished, told its object."""
+    if not design.objects:
+        return _block_step(protocol, records, design)
+    for name in design.objects:
+        step = _block_step(protocol, records.of_object(name), design, name)
+        if not isinstance(step, Finished):
+            return _of_object(step, name)
+    return Finished(design.objects[-1])
+
+
+def _of_object(step: Step, name: str) -> Step:
+    if isinstance(step, RunHandover):
+        return dataclasses.replace(step, key=dataclasses.replace(step.key, object=name))
+    return dataclasses.replace(step, object=name)
+
+
+def _block_step(protocol: Protocol, records: Records, design: Design, block: str = "") -> Step:
+    """The next step of one block (the whole session, for a protocol without objects)."""
     if design.kind == "full":
         step = _practice(protocol, records, "practice_before", protocol.practice_values())
         if step:
@@ -211,7 +256,7 @@ def next_step(protocol: Protocol, records: Records, design: Design) -> Step:
             return step
     values = tuned_values(protocol, records, design)
     answered = {row.trial for row in records.evaluation}
-    for trial in evaluation_trials(protocol, values, design.seed):
+    for trial in evaluation_trials(protocol, values, design.seed, block):
         if trial.number in answered:
             continue
         return _evaluation(records, values, trial, protocol.evaluation.blind)

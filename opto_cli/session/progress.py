@@ -47,8 +47,15 @@ class Pace:
         return Progress(done, done + low, done + high, elapsed, left)
 
     def remaining(self) -> tuple[int, int]:
-        """The fewest and the most handovers still to run after the question being asked."""
-        p, records = self.protocol, self.records
+        """The fewest and the most handovers still to run after the question being asked (in
+        every block still to finish, for a protocol with objects)."""
+        if not self.design.objects:
+            return self._remaining(self.records)
+        spans = [self._remaining(self.records.of_object(name)) for name in self.design.objects]
+        return sum(low for low, _ in spans), sum(high for _, high in spans)
+
+    def _remaining(self, records: Records) -> tuple[int, int]:
+        p = self.protocol
         if self.design.kind == "full":
             ran = {
                 phase: sum(1 for row in records.handovers if row.phase == phase)

@@ -76,6 +76,7 @@ class Runner:
         try:
             self._show_start(resumed)
             if resumed:
+                self.log.object = next_step(self.protocol, self.log.records, self.design).object
                 show_last_choice(self.protocol, self.log, self.display)
                 show_pair_again(
                     self.protocol, self.design, self.log, self.display, self.answers.source
@@ -87,6 +88,7 @@ class Runner:
                     self.handover.settle_lost(step)
             while True:
                 step = next_step(self.protocol, self.log.records, self.design)
+                self.log.object = step.object
                 if phase_of(step) != phase:
                     phase = phase_of(step)
                     self.log.writer.update(phase=phase)

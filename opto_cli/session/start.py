@@ -205,6 +205,7 @@ def check_start(
     participant_dir = storage.participant_folder(data_dir, participant_id)
     if resume and new_session:
         raise OptoError("--resume and --new-session exclude each other", hint="Choose one.")
+    check_blocks(protocol, kind, participant_dir.name)
     if kind == "evaluation" and not participant_dir.is_dir():
         raise unknown_participant(data_dir, participant_id)
     if not resume:
@@ -229,6 +230,7 @@ def open_session(
     design, whether it was resumed, and how many answers it already holds."""
     pending = unfinished(participant_dir, kind)
     pid = participant_dir.name
+    check_blocks(protocol, kind, pid)
     if resume and new_session:
         raise OptoError("--resume and --new-session exclude each other", hint="Choose one.")
     if resume:
@@ -306,8 +308,37 @@ def open_session(
     }
     if new_session and before:  # asked for: why, beside the sessions it follows
         meta["new_session"] = {"after": before, "reason": reason or ""}
-    writer = storage.SessionWriter.create(participant_dir, meta, tuple(protocol.parameters))
+    if protocol.blocks is not None:  # this participant's order, kept for every resume
+        meta["objects"] = list(block_order(protocol, pid))
+    writer = storage.SessionWriter.create(
+        participant_dir, meta, tuple(protocol.parameters), protocol.blocks is not None
+    )
     return writer, design_of(writer.meta), False, 0
+
+
+def check_blocks(protocol: Protocol, kind: str, participant: str) -> None:
+    """A protocol with objects runs whole sessions (`opto run`), for a participant it can order."""
+    if protocol.blocks is None:
+        return
+    if kind == "evaluation":
+        raise OptoError(
+            f"{protocol.path} declares objects: its evaluation runs in each object's block "
+            "of `opto run`, not on its own",
+            hint="Run the session with `opto run`, or evaluate with a protocol without objects.",
+        )
+    block_order(protocol, participant)
+
+
+def block_order(protocol: Protocol, participant: str) -> tuple[str, ...]:
+    """The objects of the protocol's blocks in this participant's order (`[blocks] order`)."""
+    assert protocol.blocks is not None
+    try:
+        return protocol.blocks.for_participant(participant)
+    except ValueError as exc:
+        raise OptoError(
+            f"{exc} ({protocol.path}: blocks.order = {protocol.blocks.order!r})",
+            hint='Give the participant an id such as P07, or set blocks.order = "fixed".',
+        ) from None
 
 
 def design_of(meta: Mapping[str, Any]) -> Design:
@@ -315,4 +346,5 @@ def design_of(meta: Mapping[str, Any]) -> Design:
         seed=int(meta["seed"]),
         kind=str(meta.get("kind", "full")),
         tuned={name: parse(value) for name, value in (meta.get("tuned") or {}).items()},
+        objects=tuple(str(name) for name in meta.get("objects") or ()),
     )

@@ -40,6 +40,7 @@ from opto_cli.vocab import (
     FORMAT_VERSION,
     HANDOVERS,
     META,
+    OBJECT,
     PARAMETERS,
     PARTICIPANT_FILE,
     PARTICIPANT_ID,
@@ -406,13 +407,19 @@ class SessionWriter:
     """Appends rows to one session's tables and keeps `session.json` current."""
 
     def __init__(
-        self, path: Path, meta: dict[str, Any], parameters: Sequence[str] = PARAMETERS
+        self,
+        path: Path,
+        meta: dict[str, Any],
+        parameters: Sequence[str] = PARAMETERS,
+        objects: bool = False,
     ) -> None:
         self.path = path
         self.meta = meta
         self.parameters = tuple(parameters)
         """The protocol's parameters: handovers.csv's parameter columns."""
-        self.schemas = schemas(self.parameters)
+        self.objects = objects
+        """The protocol declares objects: the tables of `vocab.OBJECT_TABLES` end in `object`."""
+        self.schemas = schemas(self.parameters, objects)
         self._sync_each = _SYNC_EACH
         self._fds: dict[str, int] = {}
         for table, columns in self.schemas.items():
@@ -428,6 +435,7 @@ class SessionWriter:
         participant_dir: Path,
         meta: Mapping[str, Any],
         parameters: Sequence[str] = PARAMETERS,
+        objects: bool = False,
     ) -> SessionWriter:
         """A new session folder with the next free id (never an existing one), its
         handovers.csv with a column per protocol parameter (`parameters`)."""
@@ -449,7 +457,7 @@ class SessionWriter:
                 "ended_at": None,
             }
             _write_json(path / META, full)
-            return cls(path, full, parameters)
+            return cls(path, full, parameters, objects)
         raise OptoError(f"could not create a new session folder in {participant_dir}")
 
     @classmethod
@@ -460,7 +468,7 @@ class SessionWriter:
         repair(path)
         if parameters is None:
             parameters = header_parameters(path)
-        return cls(path, meta, parameters)
+        return cls(path, meta, parameters, header_objects(path))
 
     def append(self, table: str, row: Mapping[str, Any]) -> rows.Record:
         """Write one row (all of the table's columns) and make it durable before returning;
@@ -472,7 +480,7 @@ class SessionWriter:
             raise ValueError(f"{table}: missing {missing}, unexpected {extra}")
         cells = _row_cells(table, row, columns)
         self._write(table, _csv_line(cells))
-        return rows.parse_row(table, cells, self.parameters)
+        return rows.parse_row(table, cells, self.parameters, self.objects)
 
     def append_many(self, table: str, rows: Sequence[Mapping[str, Any]]) -> None:
         """Several rows with one write (e.g. a handover's activity intervals)."""
@@ -595,6 +603,17 @@ def header_parameters(path: Path) -> tuple[str, ...]:
     return found
 
 
+def header_objects(path: Path) -> bool:
+    """Whether a session's tables carry the `object` column: its handovers.csv's header ends
+    in it (a protocol that declares objects; False when the file is missing or empty)."""
+    file_path = path / HANDOVERS
+    if not file_path.is_file():
+        return False
+    with file_path.open(encoding="utf-8", newline="") as handle:
+        header = next(csv_reader(handle), None)
+    return header is not None and bool(header) and header[-1] == OBJECT
+
+
 def read_rows(
     path: Path, table: str, parameters: Sequence[str] | None = None
 ) -> list[dict[str, str]]:
@@ -603,7 +622,7 @@ def read_rows(
     handovers.csv's parameter columns are `parameters` (None: those its header names)."""
     if table == HANDOVERS and parameters is None:
         parameters = header_parameters(path)
-    columns = rows.schema(table, parameters or PARAMETERS)
+    columns = rows.schema(table, parameters or PARAMETERS, header_objects(path))
     found = _read_csv(path / table, table, columns=columns)
     return [dict(zip(columns, cells, strict=True)) for cells in found]
 
@@ -622,8 +641,9 @@ def read_records(
     if table == HANDOVERS and parameters is None:
         parameters = header_parameters(path)
     names = parameters or PARAMETERS
-    found = _read_csv(path / table, table, columns=rows.schema(table, names))
-    return rows.parse(record, found, names)
+    objects = header_objects(path)
+    found = _read_csv(path / table, table, columns=rows.schema(table, names, objects))
+    return rows.parse(record, found, names, objects)
 
 
 _DAMAGED = (

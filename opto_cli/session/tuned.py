@@ -14,7 +14,7 @@ def write_tuned(log: SessionLog, display: Display, step: WriteTuned) -> None:
     """tuned.csv's row for `step`'s parameter (its seconds on the session clock: handovers,
     resets and answers), and the screen's line for it."""
     name, state = step.parameter, step.state
-    records = log.records
+    records = log.block
     handovers = [
         row for row in records.handovers if row.phase == "tuning" and row.parameter == name
     ]

@@ -80,7 +80,7 @@ import hashlib
 import math
 import random
 from collections.abc import Mapping
-from dataclasses import dataclass, fields, replace
+from dataclasses import dataclass, field, fields, replace
 from decimal import Decimal
 
 from opto_cli.protocol import Protocol
@@ -114,6 +114,14 @@ class SimulatedParticipant:
     release: str | None = "f_min"
     """The parameter that sets the robot's release force (control f_min): a weak pull tops out
     below its value (None: the protocol tunes no release force, and no pull is weak)."""
+    object_ideals: Mapping[str, Mapping[str, float]] = field(default_factory=dict)
+    """The ideals for each object whose `[objects.NAME] ideal_shift` moves them (`holding`)."""
+
+    def holding(self, name: str) -> SimulatedParticipant:
+        """This person while the robot hands over the object `name` (themselves when it moves
+        none of their ideals, or `name` is "": a protocol without objects)."""
+        ideal = self.object_ideals.get(name)
+        return self if ideal is None else replace(self, ideal=ideal, object_ideals={})
 
     def distance(self, parameter: str, value: Decimal | float) -> float:
         """How far `value` is from this person's ideal, in steps of the parameter."""
@@ -313,6 +321,20 @@ def draw(protocol: Protocol, seed: int, pop: Population | None = None) -> Simula
         if f.name not in ("max_pull",)
     }
     timing = replace(pop.timing, **timing_values)
+    object_ideals = {  # no draw: a person's ideal for an object is theirs, moved
+        held.name: {
+            name: min(
+                max(
+                    value + held.ideal_shift.get(name, 0.0),
+                    float(protocol.parameters[name].minimum),
+                ),
+                float(protocol.parameters[name].maximum),
+            )
+            for name, value in ideal.items()
+        }
+        for held in protocol.objects.values()
+        if held.ideal_shift
+    }
     return SimulatedParticipant(
         seed=seed,
         ideal=ideal,
@@ -333,4 +355,5 @@ def draw(protocol: Protocol, seed: int, pop: Population | None = None) -> Simula
         speaking_rate=pop.speaking_rate,
         no_preference=pop.no_preference,
         release=next((n for n, p in protocol.parameters.items() if p.control == "f_min"), None),
+        object_ideals=object_ideals,
     )

@@ -83,7 +83,14 @@ from opto_cli.robot.sim import bullet, motion, scene
 from opto_cli.robot.sim.episode import Episode, Grab, Quat4, Rig, TooNearError, Trajectory, Vec
 from opto_cli.robot.sim.phases import LANDING, SPEED_EVERY, handover
 from opto_cli.robot.sim.planner import DOWN, BoundedCache, Joints, Plan, Planner
-from opto_cli.robot.types import Controls, HandoverResult, PersonTiming, RobotConfig
+from opto_cli.robot.types import (
+    Controls,
+    HandoverRequest,
+    HandoverResult,
+    Payload,
+    PersonTiming,
+    RobotConfig,
+)
 
 MOTOR_POSITION_GAIN = 0.3
 MOTOR_VELOCITY_GAIN = 1.0
@@ -141,6 +148,8 @@ class SimRobot(Robot):
         self._gui = gui
         self._c = -1
         self._planner: Planner | None = None
+        self._payload: Payload | None = None
+        """The object at the pick-up place (None: the glass of `scene`)."""
         self._quiet = contextlib.ExitStack()
         if gui:
             if sys.platform.startswith("linux") and not os.environ.get("DISPLAY"):
@@ -169,7 +178,7 @@ class SimRobot(Robot):
 
     def _setup(self) -> None:
         p, c, cfg = self._p, self._c, self.config
-        self.scene = scene.build_scene(p, c, cfg)
+        self.scene = scene.build_scene(p, c, cfg, self._payload)
         sc = self.scene
         self._planner = planner = Planner(p, cfg)
         dt = cfg.timestep
@@ -363,6 +372,23 @@ class SimRobot(Robot):
     def handover(self, params: Controls, person: PersonTiming, seed: int) -> HandoverResult:
         """Run one handover with these parameters, this person and this seed."""
         return self.run(params, person, seed)
+
+    def handover_request(self, request: HandoverRequest) -> HandoverResult:
+        """Run `request`, with the object it names in the gripper (`hold`)."""
+        if request.payload != self._payload:
+            self.hold(request.payload)
+        return self.run(request.params, request.person, request.seed)
+
+    def hold(self, payload: Payload | None) -> None:
+        """Put `payload` (None: the glass) at the pick-up place: the scene is built anew for it,
+        and every handover from then on starts with it there."""
+        if self._c < 0:
+            raise OptoError("the simulated robot is closed")
+        if self._planner is not None:
+            self._planner.close()
+            self._planner = None
+        self._payload = payload
+        self._setup()
 
     def run(
         self,

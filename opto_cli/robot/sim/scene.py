@@ -16,7 +16,7 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from opto_cli.robot.types import RobotConfig
+from opto_cli.robot.types import Payload, RobotConfig
 
 MODEL_PATH = Path(__file__).resolve().parent / "sawyer.urdf"
 
@@ -125,8 +125,12 @@ def object_rest(config: RobotConfig, offset: float) -> tuple[float, float, float
     return (x, y, z - offset)
 
 
-def build_scene(p: Any, client: int, config: RobotConfig) -> Scene:
-    """Create every body of the handover scene in `client` (gravity and timestep included)."""
+def build_scene(p: Any, client: int, config: RobotConfig, payload: Payload | None = None) -> Scene:
+    """Create every body of the handover scene in `client` (gravity and timestep included).
+
+    The object is the drinking glass below, or the protocol's `payload`: a box of its size and
+    mass standing on the same table (the table stays where the glass puts it, so the arm's
+    plans and the planner's twin are the same for every object)."""
     p.resetSimulation(physicsClientId=client)
     p.setGravity(0, 0, -9.81, physicsClientId=client)
     p.setTimeStep(config.timestep, physicsClientId=client)
@@ -264,18 +268,28 @@ def build_scene(p: Any, client: int, config: RobotConfig) -> Scene:
     arm_body = capsule(0.045, UPPER_ARM - 0.07, SHOULDER, SHIRT)
     forearm_body = capsule(0.035, FOREARM - 0.09, SHOULDER, SKIN)
 
-    obj_col = p.createCollisionShape(
-        p.GEOM_CYLINDER, radius=OBJECT_RADIUS, height=OBJECT_HEIGHT, physicsClientId=client
-    )
-    obj_vis = p.createVisualShape(
-        p.GEOM_CYLINDER,
-        radius=OBJECT_RADIUS,
-        length=OBJECT_HEIGHT,
-        rgbaColor=OBJECT_COLOUR,
-        physicsClientId=client,
-    )
+    if payload is None:
+        obj_col = p.createCollisionShape(
+            p.GEOM_CYLINDER, radius=OBJECT_RADIUS, height=OBJECT_HEIGHT, physicsClientId=client
+        )
+        obj_vis = p.createVisualShape(
+            p.GEOM_CYLINDER,
+            radius=OBJECT_RADIUS,
+            length=OBJECT_HEIGHT,
+            rgbaColor=OBJECT_COLOUR,
+            physicsClientId=client,
+        )
+        mass = OBJECT_MASS
+    else:
+        half = tuple(v / 2 for v in payload.size)
+        obj_col = p.createCollisionShape(p.GEOM_BOX, halfExtents=half, physicsClientId=client)
+        obj_vis = p.createVisualShape(
+            p.GEOM_BOX, halfExtents=half, rgbaColor=OBJECT_COLOUR, physicsClientId=client
+        )
+        mass = payload.mass
+        rest = (rest[0], rest[1], top + payload.size[2] / 2)
     obj = p.createMultiBody(
-        baseMass=OBJECT_MASS,
+        baseMass=mass,
         baseCollisionShapeIndex=obj_col,
         baseVisualShapeIndex=obj_vis,
         basePosition=rest,
