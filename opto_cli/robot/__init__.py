@@ -167,9 +167,7 @@ class RobotBackend:
         if control.cancelled():
             return cancelled_result(request.params)
         # the object travels (the simulated Sawyer holds it); the key stays the server's own
-        return self.robot.handover_request(
-            HandoverRequest(request.params, request.person, request.seed, payload=request.payload)
-        )
+        return self.robot.handover_request(replace(request, key=""))
 
     def safety(self) -> SafetyStop | None:
         return None

@@ -379,6 +379,11 @@ class SimRobot(Robot):
             self.hold(request.payload)
         return self.run(request.params, request.person, request.seed)
 
+    @property
+    def holding(self) -> Payload | None:
+        """The object at the pick-up place (None: the glass)."""
+        return self._payload
+
     def hold(self, payload: Payload | None) -> None:
         """Put `payload` (None: the glass) at the pick-up place: the scene is built anew for it,
         and every handover from then on starts with it there."""
