@@ -314,3 +314,46 @@ def test_a_counterbalanced_session_needs_a_numbered_participant(tmp_path: Path) 
         "evaluate", "--participant", "P01", "--data", str(data), "--protocol", str(OBJECTS)
     )
     assert code == 2 and "declares objects" in " ".join(out.split()), out
+
+
+def test_robot_protocol_3_carries_the_object() -> None:
+    from opto_cli.robot.wire import ProtocolViolationError, payload_from_wire, payload_to_wire
+
+    heavy = load_protocol(OBJECTS).objects["heavy"].payload()
+    assert payload_to_wire(heavy) == {"name": "heavy", "mass": 1.2, "size": [0.07, 0.07, 0.16]}
+    assert payload_from_wire(payload_to_wire(heavy)) == heavy
+    assert payload_from_wire(None) is None
+    for bad, said in (
+        ("box", "object: expected an object"),
+        ({"name": 3, "mass": 1.0, "size": [0.1, 0.1, 0.1]}, "object.name"),
+        ({"name": "box", "mass": 0.0, "size": [0.1, 0.1, 0.1]}, "a mass and a size above 0"),
+        ({"name": "box", "mass": 1.0, "size": [0.1, 0.1]}, "object.size"),
+    ):
+        with pytest.raises(ProtocolViolationError, match=said):
+            payload_from_wire(bad)
+
+
+def test_the_docs_describe_the_object_keys_and_column() -> None:
+    dictionary = (ROOT / "data" / "README.md").read_text(encoding="utf-8")
+    section = dictionary.split("## object — ", 1)[1].split("\n## ", 1)[0]
+    for table in OBJECT_TABLES:
+        assert f"`{table}`" in section, table
+    assert "| `objects` |" in dictionary  # session.json
+    readme = (ROOT / "README.md").read_text(encoding="utf-8")
+    for key in ("[objects.NAME]", "`mass`", "`size`", "`description`", "ideal_shift", "[blocks]"):
+        assert key in readme, key
+    code, out = invoke("protocol", "validate", "--help")
+    said = " ".join(out.split())
+    assert code == 0 and "[objects.NAME]" in said and "[blocks]" in said, out
+    assert "counterbalanced" in said
+
+
+def test_analyze_refuses_a_study_with_objects_naming_it(tmp_path: Path) -> None:
+    data = tmp_path / "data"
+    code, out = _run(data, "P01", "--simulated")
+    assert code == 0, out
+    code, out = invoke("analyze", str(data), "--include-pilot")
+    assert code == 2, out
+    assert "a protocol with objects; opto analyze does not yet report per object" in " ".join(
+        out.split()
+    )

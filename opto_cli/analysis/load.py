@@ -118,6 +118,13 @@ def load_study(
     included, left_out = select.include(found, root, participants, include_incomplete)
     left_out += select.linked_folders(root)
     protocols = select.resolve_protocols(included, protocol, allow_mixed_protocols)
+    if protocols.first.blocks is not None:  # issue 29.3: the analysis per object is not built
+        raise OptoError(
+            f"{root}: the sessions ran {protocols.first.name}, a protocol with objects; opto "
+            "analyze does not yet report per object",
+            hint="Each table's last column names the object (data/README.md): read them per "
+            "object, for example with pandas.",
+        )
     parameters = protocols.first.parameters
 
     frames, table_problems = _read_tables(included, parameters, protocols)

@@ -41,7 +41,13 @@ def validate(
 ) -> None:
     """Check a protocol file: a one-line OK, or the error with its key (exit 2).
 
-    Example: opto protocol validate protocols/handover.toml
+    Besides the paper's tables, a protocol may declare what is handed over: `\\[objects.NAME]`
+    (mass in kg and size = \\[x, y, z] in m as decimal strings, the description the experimenter
+    is shown, and the simulated participant's ideal_shift per parameter) and `\\[blocks]`
+    (objects = the object of each block, each block the whole protocol; order = "fixed" or
+    "counterbalanced" by the participant's number).
+
+    Example: opto protocol validate protocols/objects.toml
     """
     with user_errors():
         protocol = load_protocol(file)
