@@ -98,6 +98,7 @@ def test_a_simulated_session_completes_in_process_with_an_object_on_every_row(
     assert code == 0, out
     assert "Session complete" in out
     assert "Object heavy: 1.2 kg" in out and "Tuned with the object light:" in out
+    assert out.index("Object heavy: 1.2 kg") < out.index("Object light: 0.2 kg")  # at the change
     _check_complete(data / "P02" / "S1", ["heavy", "light"])  # P02: turned once
     records = read_records(storage.SessionWriter.reopen(data / "P02" / "S1"))
     protocol, design = load_protocol(OBJECTS), Design(3, objects=("heavy", "light"))
