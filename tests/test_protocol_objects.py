@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import shutil
 from collections import Counter
 from pathlib import Path
 
@@ -124,6 +125,16 @@ def test_a_session_resumes_across_the_object_blocks(tmp_path: Path) -> None:
     assert code == 3, out
     session = tmp_path / "a" / "P01" / "S1"
     assert {r["object"] for r in storage.read_rows(session, HANDOVERS)} == {"light", "heavy"}
+    shutil.copytree(tmp_path / "a", tmp_path / "c")  # a row moved to an object of no block
+    edited = tmp_path / "c" / "P01" / "S1" / CHOICES
+    lines = edited.read_text().splitlines(keepends=True)
+    lines[3] = lines[3].replace(",light\n", ",mug\n")
+    edited.write_text("".join(lines))
+    code, out = _run(tmp_path / "c", "P01", "--choices", str(answers), "--resume")
+    assert code == 2, out
+    assert f"{edited}: row 3 (line 4): object 'mug' is not one of this session's blocks " in (
+        " ".join(out.split())
+    )
     code, out = _run(tmp_path / "a", "P01", "--choices", str(answers), "--resume")
     assert code == 0, out
     _check_complete(session, ["light", "heavy"])

@@ -73,11 +73,14 @@ class Payload:
 class HandoverRequest:
     """One handover as a backend is asked to run it: the controls, the simulated person's
     timing and seed, and the session's key for it (`participant/session/phase/.../attempt`),
-    which stays the same when a lost request is sent again (so it never runs twice)."""
+    which stays the same when a lost request is sent again (so it never runs twice), and
+    whether this is that second sending (`resent`: only then may a server answer from its
+    record)."""
 
     params: Controls
     person: PersonTiming
     seed: int
     key: str = ""
+    resent: bool = False
     payload: Payload | None = None
     """The object handed over, when the protocol declares objects (None: the robot's own)."""

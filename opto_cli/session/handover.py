@@ -72,12 +72,15 @@ class Handover:
         timing = person.person_timing(step.values, key)
         started_at = storage.now()
         session = log.writer.path
+        sent = robot_key(log.meta, session, key)
+        was = log.meta.get("inflight")
         request = HandoverRequest(
             self.protocol.controls(step.values),
             timing,
             derive_seed(self.design.seed, key),
-            robot_key(log.meta, session, key),
-            self.protocol.objects[step.object].payload() if step.object else None,
+            sent,
+            resent=isinstance(was, dict) and was.get("robot_key") == sent,
+            payload=self.protocol.objects[step.object].payload() if step.object else None,
         )
         holder = self.robot.key_holder()
         if holder is not None:  # before it is sent: a resume then knows what may have moved

@@ -83,7 +83,7 @@ def faulty() -> Iterator[Any]:
 def test_a_fault_pauses_the_session_and_is_never_a_success(
     fault: str, version: int, short: Protocol, faulty: Any, tmp_path: Path
 ) -> None:
-    if fault in ("capped", "other_key") and version == 1:
+    if fault in ("capped", "other_key", "repeats_unseen") and version == 1:
         pytest.skip("a protocol 2 fault")
     srv = faulty(fault, versions=(version,), after=2)
     url = f"{srv.url}?handover_timeout=1"
@@ -115,6 +115,21 @@ def test_a_fault_pauses_the_session_and_is_never_a_success(
         assert rows[-1]["failure"] == "rejected"
         assert rows[-1]["peak_speed"] == "" and rows[-1]["reached_x"] == ""
         assert pause["detail"].startswith("the robot's result was rejected:")
+
+
+def test_a_robot_that_echoes_what_it_says_it_measures_pauses_the_session(
+    short: Protocol, faulty: Any, tmp_path: Path
+) -> None:
+    """A server that says `measured` and reports exactly the V_max and F_min asked: the third
+    success in a row is refused (rejected, never a success) and the session pauses naming it."""
+    srv = faulty("echoed")
+    outcome = session(short, tmp_path, srv.url)
+    assert outcome.status == "paused", outcome.message
+    rows = table(tmp_path / "P1" / "S1", HANDOVERS)
+    assert [r["success"] for r in rows] == ["true", "true", "false"]
+    assert rows[-1]["failure"] == "rejected"
+    pause = table(tmp_path / "P1" / "S1", EVENTS_TABLE)[-1]
+    assert pause["event"] == "pause" and "echoed, not measured" in pause["detail"], pause
 
 
 STOP_ROWS = {  # each stop's handovers.csv failure, protocol 1 and 2
@@ -163,6 +178,8 @@ def test_every_shape_of_safety_stop_waits_for_the_experimenter(
 class Arm:
     """The fake arm: before handover `stop_at` its e-stop is pressed (`code` estop), or, for
     the reference run, its planner finds no path (no_trajectory): nothing moves either way."""
+
+    stops_mid_handover = False
 
     def __init__(self, stop_at: int = 0, code: str = "estop") -> None:
         self.robot = FakeRobot()
@@ -260,6 +277,8 @@ def test_a_reply_lost_after_the_arm_moved_is_not_run_again_on_resume(
     ran: list[str] = []
 
     class Counts:
+        stops_mid_handover = False
+
         def run(self, request: HandoverRequest, control: HandoverControl) -> HandoverResult:
             ran.append(request.key)
             return fake.handover(request.params, request.person, request.seed)
