@@ -41,7 +41,13 @@ def validate(
 ) -> None:
     """Check a protocol file: a one-line OK, or the error with its key (exit 2).
 
-    Example: opto protocol validate protocols/handover.toml
+    Besides the paper's tables, a protocol may declare what is handed over: `\\[objects.NAME]`
+    (mass in kg and size = \\[x, y, z] in m as decimal strings, the description the experimenter
+    is shown, and the simulated participant's ideal_shift per parameter) and `\\[blocks]`
+    (objects = the object of each block, each block the whole protocol; order = "fixed" or
+    "counterbalanced" by the participant's number).
+
+    Example: opto protocol validate protocols/objects.toml
     """
     with user_errors():
         protocol = load_protocol(file)
@@ -77,8 +83,27 @@ def show(
             for name in protocol.order
         ),
         _phase_table(protocol, ranges, width),
+        *_object_lines(protocol),
     ]
     typer.echo("\n".join(lines))
+
+
+def _object_lines(protocol: Protocol) -> list[str]:
+    """The objects and the order of their blocks (nothing for a protocol without objects)."""
+    if protocol.blocks is None:
+        return []
+    order = (
+        "in this order for every participant"
+        if protocol.blocks.order == "fixed"
+        else "counterbalanced: the order turned by the participant's number (P01 as listed)"
+    )
+    return [
+        visible(
+            f"Blocks: the phases above once per object, {len(protocol.blocks.objects)} in all "
+            f"({', '.join(protocol.blocks.objects)}), {order}"
+        ),
+        *(visible(f"  Object {held.describe()}") for held in protocol.objects.values()),
+    ]
 
 
 def trace_command(

@@ -174,7 +174,8 @@ class RobotBackend:
     def run(self, request: HandoverRequest, control: HandoverControl) -> HandoverResult:
         if control.cancelled():
             return cancelled_result(request.params)
-        return self.robot.handover(request.params, request.person, request.seed)
+        # the object travels (the simulated Sawyer holds it); the key stays the server's own
+        return self.robot.handover_request(replace(request, key=""))
 
     def safety(self) -> SafetyStop | None:
         return None

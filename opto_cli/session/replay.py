@@ -40,23 +40,53 @@ class Mismatch:
 
 def check(protocol: Protocol, records: Records, design: Design) -> Mismatch | None:
     """The first row of choices.csv, tuned.csv or evaluation.csv the session could not have
-    written, or None when every row replays."""
-    if design.kind == "full":
-        for name in protocol.order:
-            found = _choices(protocol, records.choices, name)
-            if found is not None:
-                return found
-        found = _tuned(protocol, records)
+    written, or None when every row replays (each object's block on its own, for a protocol
+    with objects: a row of an object no block names is one the plan could not have written)."""
+    if not design.objects:
+        return _block(protocol, records, design, None)
+    written = (
+        (CHOICES, [r.object for r in records.choices]),
+        (TUNED, [r.object for r in records.tuned]),
+        (EVALUATION, [r.object for r in records.evaluation]),
+    )
+    for table, objects in written:
+        for row, held in enumerate(objects, start=1):
+            if held not in design.objects:
+                return Mismatch(
+                    table,
+                    row,
+                    f"object {held!r} is not one of this session's blocks "
+                    f"({', '.join(design.objects)})",
+                )
+    for name in design.objects:
+        found = _block(protocol, records, design, name)
         if found is not None:
             return found
-    return _evaluation(protocol, records, design)
+    return None
 
 
-def _choices(protocol: Protocol, choices: Sequence[Choice], name: str) -> Mismatch | None:
+def _block(
+    protocol: Protocol, records: Records, design: Design, block: str | None
+) -> Mismatch | None:
+    """`check` of one object's block (`block`; None: the session without objects)."""
+    if design.kind == "full":
+        for name in protocol.order:
+            found = _choices(protocol, records.choices, name, block)
+            if found is not None:
+                return found
+        found = _tuned(protocol, records, block)
+        if found is not None:
+            return found
+    return _evaluation(protocol, records, design, block)
+
+
+def _choices(
+    protocol: Protocol, choices: Sequence[Choice], name: str, block: str | None
+) -> Mismatch | None:
     spec = protocol.spec(name)
     standing: list[Choice] = []
     for row, choice in enumerate(choices, start=1):
-        if choice.parameter != name:
+        if choice.parameter != name or (block is not None and choice.object != block):
             continue
         where = f"{name}'s choices"
         if choice.action == "undo":
@@ -98,11 +128,14 @@ def _choices(protocol: Protocol, choices: Sequence[Choice], name: str) -> Mismat
     return None
 
 
-def _tuned(protocol: Protocol, records: Records) -> Mismatch | None:
+def _tuned(protocol: Protocol, records: Records, block: str | None) -> Mismatch | None:
+    held = records if block is None else records.of_object(block)
     for row, tuned in enumerate(records.tuned, start=1):
+        if block is not None and tuned.object != block:
+            continue
         if tuned.parameter not in protocol.parameters:
             return Mismatch(TUNED, row, f"{tuned.parameter!r} is not a parameter of the protocol")
-        standing = [c.choice for c in standing_rows(records.choices, tuned.parameter)]
+        standing = [c.choice for c in standing_rows(held.choices, tuned.parameter)]
         state = algorithm.replay(protocol.spec(tuned.parameter), standing)
         if not state.done:
             return Mismatch(
@@ -122,12 +155,17 @@ def _tuned(protocol: Protocol, records: Records) -> Mismatch | None:
     return None
 
 
-def _evaluation(protocol: Protocol, records: Records, design: Design) -> Mismatch | None:
+def _evaluation(
+    protocol: Protocol, records: Records, design: Design, block: str | None
+) -> Mismatch | None:
     if not records.evaluation:
         return None
-    values = tuned_values(protocol, records, design)
-    trials = {t.number: t for t in evaluation_trials(protocol, values, design.seed)}
+    held = records if block is None else records.of_object(block)
+    values = tuned_values(protocol, held, design)
+    trials = {t.number: t for t in evaluation_trials(protocol, values, design.seed, block or "")}
     for row, answer in enumerate(records.evaluation, start=1):
+        if block is not None and answer.object != block:
+            continue
         trial = trials.get(answer.trial)
         if trial is None:
             return Mismatch(
