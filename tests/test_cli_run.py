@@ -3,6 +3,7 @@
 
 from __future__ import annotations
 
+import csv
 import json
 import shutil
 from pathlib import Path
@@ -207,3 +208,18 @@ def test_a_resume_at_the_question_shows_the_pair_again(data_dir: Path) -> None:
     at = {name: header.index(name) for name in ("phase", "comparison", "attempt")}
     second = [r.split(",") for r in rows[1:] if r.split(",")[at["comparison"]] == "2"]
     assert sorted(r[at["attempt"]] for r in second) == ["1", "1", "2", "2"]  # shown twice
+
+
+def test_a_note_at_a_comparison_is_saved_with_its_pair(data_dir: Path) -> None:
+    """A note typed at the pair's prompt is where it was typed: the parameter and the
+    comparison (it was saved with the last event's parameter and no comparison)."""
+    typed = "\n".join(["", "", "1", "n", "the second felt rushed", "p"]) + "\n"
+    result = opto(
+        "run", "--participant", "P08", "--data", str(data_dir), "--seed", "4", input=typed
+    )
+    assert result.exit_code == 3, result.output
+    with (data_dir / "P08" / "S1" / "events.csv").open(encoding="utf-8") as handle:
+        notes = [row for row in csv.DictReader(handle) if row["event"] == "note"]
+    assert [(n["phase"], n["parameter"], n["comparison"], n["detail"]) for n in notes] == [
+        ("tuning", "v_max", "2", "the second felt rushed")
+    ]

@@ -51,6 +51,9 @@ class SessionLog:
         self.clock = clock
         self.guard = guard
         self.object = ""
+        self.at: tuple[str, int | None, int | None] = ("", None, None)
+        """Where the session is: the parameter, comparison and trial of the step it is at (a
+        note typed at its prompt is recorded there)."""
         """The object of the block the session is in (the runner sets it from each step): every
         row of `vocab.OBJECT_TABLES` records it when the protocol declares objects."""
 

@@ -9,7 +9,7 @@ from opto_cli.session.log import SessionLog
 
 class Notes:
     """Where the keyboard's notes go (`Answers.take_notes`): events.csv, in the phase and at
-    the parameter the session is at."""
+    the parameter, comparison or trial the session is at (`SessionLog.at`)."""
 
     def __init__(self, log: SessionLog, display: Display) -> None:
         self.log = log
@@ -24,10 +24,12 @@ class Notes:
                 f"The note has {len(text):,} characters: it is cut to {TEXT_CHARS:,}."
             )
             text = cut(text)
-        events = self.log.records.events
+        parameter, comparison, trial = self.log.at
         self.log.event(
             "note",
             phase=self.log.meta.get("phase") or "",
-            parameter=events[-1].parameter if events else "",
+            parameter=parameter,
+            comparison="" if comparison is None else comparison,
+            trial="" if trial is None else trial,
             detail=text,
         )

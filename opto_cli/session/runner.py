@@ -34,6 +34,7 @@ from opto_cli.session.plan import (
     Design,
     Finished,
     RunHandover,
+    Step,
     WriteTuned,
     next_step,
     phase_of,
@@ -90,6 +91,7 @@ class Runner:
             while True:
                 step = next_step(self.protocol, self.log.records, self.design)
                 self.log.object = step.object
+                self.log.at = where(step)
                 if phase_of(step) != phase:
                     phase = phase_of(step)
                     self.log.writer.update(phase=phase)
@@ -162,6 +164,20 @@ class Runner:
         with contextlib.suppress(Exception):
             self.log.writer.update(elapsed=round(self.pace.elapsed(), 1))
         self.log.writer.close()
+
+
+def where(step: Step) -> tuple[str, int | None, int | None]:
+    """The parameter, comparison and trial a step is at (a pair, a trial, a handover of one)."""
+    if isinstance(step, AskPair):
+        return step.parameter, step.comparison, None
+    if isinstance(step, AskOwn):
+        return step.trial.parameter, None, step.trial.number
+    if isinstance(step, RunHandover):  # (a practice handover's number is not a trial)
+        trial = step.key.trial if step.key.phase == "evaluation" else None
+        return step.key.parameter, step.key.comparison, trial
+    if isinstance(step, WriteTuned):
+        return step.parameter, None, None
+    return "", None, None
 
 
 def robot_words(said: Mapping[str, Any]) -> str:
