@@ -97,6 +97,13 @@ class SimArm:
         p = self.p = bullet.pybullet()
         self.c = p.connect(p.DIRECT)
         self.sc = scene.build_scene(p, self.c, config)
+        self._motor = {  # the arguments of every motor command but the targets (240 Hz)
+            "forces": list(self.sc.efforts),
+            "positionGains": [MOTOR_POSITION_GAIN] * len(self.sc.joints),
+            "velocityGains": [MOTOR_VELOCITY_GAIN] * len(self.sc.joints),
+            "physicsClientId": self.c,
+        }
+        self._joint_ids = list(self.sc.joints)
         planner = Planner(p, config)
         try:
             q0, err = planner.pose(config.retract, DOWN)
@@ -137,18 +144,15 @@ class SimArm:
         p = self.p
         p.setJointMotorControlArray(
             self.sc.robot,
-            list(self.sc.joints),
+            self._joint_ids,
             p.POSITION_CONTROL,
             targetPositions=q,
             targetVelocities=qd,
-            forces=list(self.sc.efforts),
-            positionGains=[MOTOR_POSITION_GAIN] * 7,
-            velocityGains=[MOTOR_VELOCITY_GAIN] * 7,
-            physicsClientId=self.c,
+            **self._motor,
         )
 
     def joints(self) -> tuple[list[float], list[float], list[float]]:
-        states = self.p.getJointStates(self.sc.robot, list(self.sc.joints), physicsClientId=self.c)
+        states = self.p.getJointStates(self.sc.robot, self._joint_ids, physicsClientId=self.c)
         return [s[0] for s in states], [s[1] for s in states], [s[3] for s in states]
 
     def follow(self, goal: Any) -> _Motion:

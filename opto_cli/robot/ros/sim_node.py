@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import math
+import struct
 import time
 from typing import Any
 
@@ -25,6 +26,44 @@ SYNCHRONOUS = None  # rospy's queue_size for the 120 Hz streams: each message is
 # physics loop, so a slow listener slows the simulated clock (as a busy machine does) instead of
 # losing samples, and no hand-off thread per connection costs half the node's CPU (0.22 -> 0.11
 # CPU s per simulated second, bridge connected)
+_HEADER = struct.Struct("<3I")  # a std_msgs/Header's seq, stamp.secs, stamp.nsecs
+
+
+def joint_state_type() -> Any:
+    """sensor_msgs/JointState that writes its frame id and joint names as bytes encoded once:
+    genpy encodes every name and builds a struct for it at each message, which was a third of
+    a joint state's CPU at 120 Hz. The bytes on the wire are genpy's (tests/robot/ros)."""
+    from sensor_msgs.msg import JointState
+
+    class FixedNamesJointState(JointState):  # type: ignore[misc]  # genpy's classes are untyped
+        # no __slots__ of its own: genpy's Message methods go by JointState's
+        def __init__(self, *args: Any, **kwds: Any) -> None:
+            super().__init__(*args, **kwds)
+            self._fixed_key: tuple[str, tuple[str, ...]] = ("", ())
+            self._fixed = b""
+
+        def serialize(self, buff: Any) -> None:
+            key = (self.header.frame_id, tuple(self.name))
+            n = len(key[1])
+            if not (len(self.position) == len(self.velocity) == len(self.effort) == n):
+                super().serialize(buff)  # genpy's own, for the lengths it allows
+                return
+            if key != self._fixed_key:
+                self._fixed_key = key
+                text = [key[0].encode("utf-8"), *(v.encode("utf-8") for v in key[1])]
+                self._fixed = struct.pack("<I", len(text[0])) + text[0]
+                self._fixed += struct.pack("<I", n)
+                self._fixed += b"".join(struct.pack("<I", len(v)) + v for v in text[1:])
+            h = self.header
+            buff.write(_HEADER.pack(h.seq, h.stamp.secs, h.stamp.nsecs))
+            buff.write(self._fixed)
+            buff.write(
+                struct.pack(
+                    f"<I{n}dI{n}dI{n}d", n, *self.position, n, *self.velocity, n, *self.effort
+                )
+            )
+
+    return FixedNamesJointState
 
 
 class SimNode:
@@ -40,6 +79,9 @@ class SimNode:
         self._services: list[Any] = []
         self._server: Any = None
         self._gripper_server: Any = None
+        # the clock, joint state and force messages, made once and refilled at each sample
+        # (a synchronous publisher has serialized a message when publish returns)
+        self._streams: tuple[Any, Any, Any] | None = None
 
     # --- what the arm reports ----------------------------------------------------------------
 
@@ -87,29 +129,22 @@ class SimNode:
         pub.publish(msg)
 
     def publish_streams(self) -> None:
-        from rosgraph_msgs.msg import Clock
-        from sensor_msgs.msg import JointState
-
-        sim = self.sim
+        sim, streams = self.sim, self._streams
+        if streams is None:
+            return
+        clock, js, force = streams
         stamp = sim.stamp()
-        self._publishers["clock"].publish(Clock(clock=stamp))
-        q, qd, effort = sim.joints()
-        js = JointState()
+        clock.clock = stamp
+        self._publishers["clock"].publish(clock)
         js.header.stamp = stamp
-        js.name = sim.names
-        js.position, js.velocity, js.effort = q, qd, effort
+        js.position, js.velocity, js.effort = sim.joints()
         self._publishers["joints"].publish(js)
-        f = sim.wrist_force()
-        force_pub = self._publishers["force"]
-        msg = force_pub.data_class()
-        msg.header.stamp = stamp
-        msg.header.frame_id = "base"
-        msg.wrench.force.x, msg.wrench.force.y, msg.wrench.force.z = f
+        force.header.stamp = stamp
+        force.wrench.force.x, force.wrench.force.y, force.wrench.force.z = sim.wrist_force()
         if sim.arm.force.type == "intera_core_msgs/EndpointState":
             x, y, z = sim.p.getLinkState(sim.sc.robot, sim.sc.hand, physicsClientId=sim.c)[4]
-            msg.pose.position.x, msg.pose.position.y, msg.pose.position.z = x, y, z
-            msg.valid = True
-        force_pub.publish(msg)
+            force.pose.position.x, force.pose.position.y, force.pose.position.z = x, y, z
+        self._publishers["force"].publish(force)
 
     def activity(self, activity: str, start: float, end: float) -> None:
         msg = self._publishers["activity"].data_class(
@@ -138,6 +173,13 @@ class SimNode:
         pubs["joints"] = rospy.Publisher(arm.joint_states, JointState, queue_size=SYNCHRONOUS)
         force_type = EndpointState if arm.force.type.startswith("intera") else WrenchStamped
         pubs["force"] = rospy.Publisher(arm.force.topic, force_type, queue_size=SYNCHRONOUS)
+        js = joint_state_type()()
+        js.name = self.sim.names
+        force = force_type()
+        force.header.frame_id = "base"
+        if force_type is EndpointState:
+            force.valid = True
+        self._streams = (Clock(), js, force)
         pubs["activity"] = rospy.Publisher(PERSON_ACTIVITY_TOPIC, String, queue_size=STREAM_QUEUE)
         if arm.robot_state is not None:
             if arm.robot_state.type == "std_msgs/Bool":
