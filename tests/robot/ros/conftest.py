@@ -5,7 +5,8 @@ OPTO_REQUIRE_ROS=1, which turns that skip into a failure. Each test process (eac
 starts one `roscore` on a free port (the master and its rosout node, as on a robot) and every
 test there uses it: a master outlives its nodes on a robot too, and starting one takes seconds.
 A test's own processes are stopped when it ends and have their ROS_HOME and log folder in the
-test's temporary folder. (roscore's rosout is C++ and listens on every address; every opto
+test's temporary folder; a module's tests that leave the robot as they found it share one
+ros-sim and bridge (`rig`). (roscore's rosout is C++ and listens on every address; every opto
 node binds the loopback address.)
 """
 
@@ -29,7 +30,9 @@ from typing import Any
 
 import pytest
 
+from opto_cli.protocol import Protocol, load_protocol
 from opto_cli.robot.ros import rospy_available
+from tests.robot.test_remote import short_protocol_text
 
 ROOT = Path(__file__).resolve().parents[3]
 OPTO = Path(sys.executable).with_name("opto")
@@ -213,6 +216,49 @@ def ros_master(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Master]:
         yield master
     finally:
         master.process.stop()
+
+
+class Rig:
+    """One ros-sim (the Sawyer's arm file) and one bridge, shared by a module's tests."""
+
+    def __init__(self, ros: Ros) -> None:
+        self.ros = ros
+        self.sim = ros.sim()
+        self.bridge, self.url = ros.bridge()
+
+    def check(self) -> None:
+        """Both still run (a test before may have stopped one)."""
+        for process in (self.sim, self.bridge):
+            if process.proc.poll() is not None:
+                raise AssertionError(f"{' '.join(process.args[1:3])} stopped:\n{process.output()}")
+
+
+@pytest.fixture(scope="module")
+def rig(ros_master: Master, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
+    """The module's ros-sim and bridge: two start-ups of seconds each, once. No test of that
+    module may start another ros-sim or bridge: the master stops the older of two nodes of
+    one name. pytest ends a module's fixtures before a test of another module runs (each
+    xdist worker has its own master), so the rig never meets another test's processes."""
+    shared = Ros(ros_master, tmp_path_factory.mktemp("rig"))
+    try:
+        yield Rig(shared)
+    finally:
+        shared.close()
+
+
+@pytest.fixture
+def shared(rig: Rig) -> Iterator[Rig]:
+    """The rig, checked running before and after the test."""
+    rig.check()
+    yield rig
+    rig.check()
+
+
+@pytest.fixture
+def short(tmp_path: Path) -> Protocol:
+    path = tmp_path / "short.toml"
+    path.write_text(short_protocol_text(), encoding="utf-8")
+    return load_protocol(path)
 
 
 @pytest.fixture
