@@ -66,6 +66,10 @@ def joint_state_type() -> Any:
     return FixedNamesJointState
 
 
+FEEDBACK_PERIOD = 0.02  # s of wall time between a trajectory goal's feedback messages; a cancel
+# or a new goal stops the motion at once (`SimNode.preempted`), not at the next of these
+
+
 class SimNode:
     """The ROS interfaces of one `SimArm` (`Outputs` for it once advertised)."""
 
@@ -79,6 +83,7 @@ class SimNode:
         self._services: list[Any] = []
         self._server: Any = None
         self._gripper_server: Any = None
+        self._motion: Any = None  # the trajectory goal's motion while one is followed
         # the clock, joint state and force messages, made once and refilled at each sample
         # (a synchronous publisher has serialized a message when publish returns)
         self._streams: tuple[Any, Any, Any] | None = None
@@ -210,6 +215,7 @@ class SimNode:
             execute_cb=self.execute,
             auto_start=False,
         )
+        self._server.register_preempt_callback(self.preempted)
         self._server.start()
         self._services = [
             rospy.Service(ESTOP_SERVICE, Trigger, self.estop),
@@ -273,9 +279,9 @@ class SimNode:
                 str(exc),
             )
             return
-        ticks = 0
-        while ticks == 0 or not motion.done.wait(0.002):
-            if ticks % 10 == 0:  # feedback: the robot's clock and where in the goal it is
+        self._motion = motion
+        try:
+            while True:  # feedback: the robot's clock and where in the goal it is
                 with sim.lock:
                     now = sim.now
                 feedback = FollowJointTrajectoryFeedback()
@@ -285,11 +291,12 @@ class SimNode:
                     max(0.0, now - motion.start)
                 )
                 server.publish_feedback(feedback)
-            ticks += 1
-            if server.is_preempt_requested() or rospy.is_shutdown():
-                with sim.lock:
-                    if sim.motion is motion:
-                        sim.stop()
+                if server.is_preempt_requested() or rospy.is_shutdown():
+                    self._hold(motion)
+                if motion.done.wait(FEEDBACK_PERIOD):
+                    break
+        finally:
+            self._motion = None
         if motion.outcome == "succeeded":
             server.set_succeeded(FollowJointTrajectoryResult(error_code=0))
         elif motion.outcome == "preempted":
@@ -302,6 +309,19 @@ class SimNode:
                 ),
                 "e-stop",
             )
+
+    def preempted(self) -> None:
+        """actionlib's word that the goal under way is cancelled or replaced: the arm holds
+        where it is at once. (Called under actionlib's locks; the arm's lock is never held
+        while taking theirs.)"""
+        motion = self._motion
+        if motion is not None:
+            self._hold(motion)
+
+    def _hold(self, motion: Any) -> None:
+        with self.sim.lock:
+            if self.sim.motion is motion:
+                self.sim.stop()
 
     def estop(self, _: Any) -> Any:
         from std_srvs.srv import TriggerResponse
