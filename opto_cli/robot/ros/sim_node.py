@@ -22,10 +22,11 @@ ESTOP_SERVICE = "/opto_sim/estop"  # std_srvs/Trigger: assert the e-stop
 RELEASE_ESTOP_SERVICE = "/opto_sim/release_estop"  # std_srvs/Trigger: release it
 STREAM_QUEUE = 5000  # messages a slow listener may fall behind before any is dropped: a loaded
 # machine delays the bridge, and a dropped force or joint sample would be a measurement lost
-SYNCHRONOUS = None  # rospy's queue_size for the 120 Hz streams: each message is written in the
-# physics loop, so a slow listener slows the simulated clock (as a busy machine does) instead of
-# losing samples, and no hand-off thread per connection costs half the node's CPU (0.22 -> 0.11
-# CPU s per simulated second, bridge connected)
+SYNCHRONOUS = None  # rospy's queue_size for the 120 Hz streams and the 10 Hz robot and gripper
+# states: each message is written in the physics loop, so a slow listener slows the simulated
+# clock (as a busy machine does) instead of losing samples, and no hand-off thread per connection
+# costs half the node's CPU (0.22 -> 0.11 CPU s per simulated second, bridge connected; the
+# states' hand-off held the loop's GIL longer than the streams' writing, py-spy --gil)
 _HEADER = struct.Struct("<3I")  # a std_msgs/Header's seq, stamp.secs, stamp.nsecs
 
 
@@ -195,11 +196,15 @@ class SimNode:
                 from intera_core_msgs.msg import RobotAssemblyState
 
                 state_type = RobotAssemblyState
-            pubs["state"] = rospy.Publisher(arm.robot_state.topic, state_type, queue_size=5)
+            pubs["state"] = rospy.Publisher(
+                arm.robot_state.topic, state_type, queue_size=SYNCHRONOUS
+            )
 
         self._subs = [rospy.Subscriber(PERSON_TOPIC, String, self.on_person, queue_size=5)]
         if arm.gripper.interface == "intera_io":
-            pubs["gripper"] = rospy.Publisher(arm.gripper.state, IODeviceStatus, queue_size=5)
+            pubs["gripper"] = rospy.Publisher(
+                arm.gripper.state, IODeviceStatus, queue_size=SYNCHRONOUS
+            )
             self._subs.append(
                 rospy.Subscriber(arm.gripper.command, IOComponentCommand, self.on_io, queue_size=5)
             )
