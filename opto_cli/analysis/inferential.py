@@ -89,6 +89,33 @@ def p_method(d: np.ndarray) -> str:
     return "approx"
 
 
+def w_plus(d: np.ndarray, axis: int = -1) -> np.ndarray:
+    """W+ of each sample along `axis`: the ranks of the non-zero |d| (ties averaged, zeros
+    dropped) summed over the positive d. Every rank is a multiple of 0.5 and every sum at most
+    91 (n ≤ 13), so each W+ is exact, whatever order the ranks are added in."""
+    x = np.moveaxis(d, axis, -1)
+    ranks = stats.rankdata(np.where(x == 0, np.nan, np.abs(x)), axis=-1, nan_policy="omit")
+    total: np.ndarray = np.sum(np.where(x > 0, ranks, 0.0), axis=-1)
+    return total
+
+
+def sign_flip_p(d: np.ndarray) -> float:
+    """The two-sided exact sign-flip p of W+ that `scipy.stats.wilcoxon(method=
+    PermutationMethod())` gives (the same `permutation_test` over all 2^n flips), with W+
+    worked out for every flip at once: scipy's own statistic is called once per flip (~8,000
+    calls for n = 13, most of `opto simulate power`'s time)."""
+    res = stats.permutation_test(
+        (d,),
+        w_plus,
+        permutation_type="samples",
+        vectorized=True,
+        n_resamples=stats.PermutationMethod().n_resamples,
+        alternative="two-sided",
+        axis=-1,
+    )
+    return float(res.pvalue)
+
+
 def wilcoxon(
     differences: Any, test: str = "wilcoxon signed-rank, two-sided", min_used: int = 1
 ) -> Wilcoxon:
@@ -106,20 +133,26 @@ def wilcoxon(
         note = f"too few: n′ = {used} non-zero differences, the test needs {min_used}"
         return Wilcoxon(test, n, used, None, None, None, None, None, note=note, too_few=True)
     method = p_method(d)
-    scipy_method: Any = stats.PermutationMethod() if method == "permutation" else method
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", UserWarning)  # scipy's small-sample advice
-        res = stats.wilcoxon(d, zero_method="wilcox", alternative="two-sided", method=scipy_method)
+        # T = min(W+, W−) whatever the method; the permutation p is worked out below instead
+        res = stats.wilcoxon(
+            d,
+            zero_method="wilcox",
+            alternative="two-sided",
+            method="approx" if method == "permutation" else method,
+        )
         approx = stats.wilcoxon(
             d, zero_method="wilcox", correction=False, alternative="greater", method="approx"
         )
     z = float(approx.zstatistic)
+    p = sign_flip_p(d) if method == "permutation" else float(res.pvalue)
     return Wilcoxon(
         test=test,
         n=n,
         n_used=used,
         statistic=float(res.statistic),
-        p=float(res.pvalue),
+        p=p,
         z=z,
         r=z / math.sqrt(used),
         p_method=method,

@@ -123,3 +123,29 @@ def test_the_report_states_its_tests_are_unadjusted_and_gives_holm_beside_them(
     below = sum(p < 0.05 for p in ps)
     assert f"unadjusted, as the paper reports them: {len(ps)} tests" in section.lines[0]
     assert f"of the {below} results below 0.05 stay below it" in section.lines[0]
+
+
+@pytest.mark.parametrize(
+    "d",
+    [
+        [1, 1, -2, 3, 0, 0],
+        [0.5, -0.5, 0.5, -0.5, 1, 0, 0, -1],
+        [2, 2, 2, -2, -2, 0, 1, 1, -1],
+        [1, 1, 1, 1, 1, 1, -1, 0, 0, 0],
+        [3, -1.5, 1.5, 0, 1.5, -3, 3, 0.5, -0.5, 0, 4],
+        [0.3, -0.3, 0.6, 0.6, 0, 0.3, -0.9, 0.9, 1.2, -0.3, 0.6, 0],
+    ],
+)
+def test_the_sign_flip_p_is_scipys_per_flip_p_to_the_bit(d: list[float]) -> None:
+    """Ties and zeros (the permutation p's case): W+ worked out for every flip at once gives
+    the p scipy gives calling its statistic once per flip, not merely close to it."""
+    import warnings
+
+    x = np.asarray(d, dtype=float)
+    assert inf.p_method(x) == "permutation"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", UserWarning)
+        want = stats.wilcoxon(x, zero_method="wilcox", method=stats.PermutationMethod())
+    got = inf.wilcoxon(x)
+    assert got.p == float(want.pvalue) and got.statistic == float(want.statistic)
+    assert inf.sign_flip_p(x) == float(want.pvalue)
