@@ -104,6 +104,20 @@ def power_run(tmp_path_factory: pytest.TempPathFactory) -> PowerRun:
     return PowerRun(result.output, out)
 
 
+@pytest.fixture(scope="session")
+def process_cohort(protocol: Protocol, tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """`opto simulate cohort -n 4 --seed 1 -w 2` on the process engine, never interrupted, run
+    once per test session (its sessions take tens of seconds): the reference files
+    test_engine_ray compares Ray's with and test_processes a killed and resumed run's with.
+    Read only."""
+    from opto_cli.simulation import cohort
+
+    data = tmp_path_factory.mktemp("process") / "data"
+    results = cohort.run_cohort(protocol, data, cohort.members(4, 1), workers=2)
+    assert [r.status for r in results] == ["complete"] * 4
+    return data
+
+
 FIXTURE_STUDY = ROOT / "tests" / "fixtures" / "study"
 FIXTURE_PROTOCOL = ROOT / "tests" / "fixtures" / "protocol.toml"
 

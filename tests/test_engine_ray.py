@@ -40,15 +40,6 @@ def ray_local() -> Iterator[Any]:
     ray.shutdown()
 
 
-@pytest.fixture(scope="module")
-def process_cohort(protocol: Protocol, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A cohort of 4 on the process engine with 2 workers: the reference files."""
-    data = tmp_path_factory.mktemp("process") / "data"
-    results = cohort.run_cohort(protocol, data, cohort.members(4, 1), workers=2)
-    assert [r.status for r in results] == ["complete"] * 4
-    return data
-
-
 def contents(data: Path, participant: str) -> dict[str, Any]:
     """A participant's only complete session: every table and session.json, minus wall-clock
     columns (`SCHEMAS` type "time") and the session's own bookkeeping."""

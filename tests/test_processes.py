@@ -40,8 +40,8 @@ def alive(pid: int) -> bool:
     return stat.rsplit(")", 1)[1].split()[0] != "Z"
 
 
-def start_cohort(tmp_path: Path) -> subprocess.Popen[str]:
-    args = ["simulate", "cohort", "--participants", "4", "--workers", "2", "--seed", "3"]
+def start_cohort(tmp_path: Path, seed: int = 3) -> subprocess.Popen[str]:
+    args = ["simulate", "cohort", "--participants", "4", "--workers", "2", "--seed", str(seed)]
     return subprocess.Popen(
         [str(OPTO), *args, "--data", str(tmp_path / "data")],
         stdout=subprocess.PIPE,
@@ -110,16 +110,17 @@ def test_ctrl_c_stops_the_cohort_cleanly_and_a_rerun_goes_on(tmp_path: Path) -> 
 
 
 @pytest.mark.slow
-def test_a_killed_cohort_resumes_to_the_rows_of_an_uninterrupted_one(tmp_path: Path) -> None:
+def test_a_killed_cohort_resumes_to_the_rows_of_an_uninterrupted_one(
+    tmp_path: Path, process_cohort: Path
+) -> None:
     """Its workers write rows without an fsync each (`storage.regenerable`); a SIGKILL of the
     whole run loses none of them: the rerun resumes each session where it stopped and ends
     with the tables of a run never interrupted (wall-clock columns and events aside)."""
-    from opto_cli.protocol import load_protocol
     from opto_cli.session import storage
     from opto_cli.simulation import cohort
     from tests.test_cohort import recorded
 
-    driver = start_cohort(tmp_path)
+    driver = start_cohort(tmp_path, seed=1)  # the seed of the shared reference
     wait_for_workers(driver, 2)
     wait_for_sessions(tmp_path / "data")
     time.sleep(1.0)  # a few rows in
@@ -129,16 +130,14 @@ def test_a_killed_cohort_resumes_to_the_rows_of_an_uninterrupted_one(tmp_path: P
     statuses = [s.status for p in data.iterdir() for s in storage.sessions(p)]
     assert "running" in statuses
     again = subprocess.run(
-        [str(OPTO), "simulate", "cohort", "-n", "4", "-w", "2", "--seed", "3", "--data", str(data)],
+        [str(OPTO), "simulate", "cohort", "-n", "4", "-w", "2", "--seed", "1", "--data", str(data)],
         capture_output=True,
         text=True,
         timeout=600,
     )
     assert again.returncode == 0, again.stderr
-    reference = tmp_path / "reference"
-    done = cohort.run_cohort(load_protocol(), reference, cohort.members(4, 3), workers=2)
-    assert {r.status for r in done} == {"complete"}
-    for member in cohort.members(4, 3):
-        got, want = recorded(data, member.participant), recorded(reference, member.participant)
+    for member in cohort.members(4, 1):
+        got = recorded(data, member.participant)
+        want = recorded(process_cohort, member.participant)
         for table in ("handovers.csv", "choices.csv", "tuned.csv", "evaluation.csv"):
             assert got[table] == want[table], (member.participant, table)
