@@ -117,8 +117,13 @@ def test_allowing_no_preference_measured_on_the_same_people(protocol) -> None:
     assert bayes["distance_allowed"] < bayes["distance_forced"] - 0.3
     per_person = allowed[allowed["reading"] == "bayes"].groupby("participant")["no_preference"]
     assert bayes["no_preference_mean"] == pytest.approx(per_person.sum().mean())
-    # the protocol's own switch (absent: off) is what a config without one runs
-    assert algorithm_study.run_study(protocol, config)["no_preference"].sum() == 0
+    # the protocol's own switch (absent: off) is what a config without one runs: its rows are
+    # the forced run's, on the first 40 people (each person depends only on seed and index),
+    # among whom the switch on does answer 0s
+    first = allowed[allowed["participant"] < 40]
+    assert first["no_preference"].sum() > 0
+    default = algorithm_study.run_study(protocol, replace(config, participants=40))
+    assert default.equals(forced[forced["participant"] < 40].reset_index(drop=True))
 
 
 def test_noise_makes_tuning_worse(protocol) -> None:
