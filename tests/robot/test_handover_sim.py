@@ -47,9 +47,11 @@ def intervals(result: HandoverResult, agent: str) -> list[Interval]:
     return [i for i in result.timeline if i.agent == agent]
 
 
-def test_every_grid_point_has_a_trajectory_ending_within_1_cm(robot: SimRobot) -> None:
-    """All 567 points of the grid: the straight-line IK plan the robot checks before moving."""
-    for target in GRID:
+@pytest.mark.parametrize("x", GRID_X)
+def test_every_grid_point_has_a_trajectory_ending_within_1_cm(robot: SimRobot, x: float) -> None:
+    """All 567 points of the grid, one x a test (63 points each, so that the suite's workers
+    share them out): the straight-line IK plan the robot checks before moving."""
+    for target in (t for t in GRID if t[0] == x):
         ok, reached = robot.reachable(target)
         assert ok, target
         assert math.dist(reached, target) < 0.01, target

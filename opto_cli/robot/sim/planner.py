@@ -215,8 +215,13 @@ class Planner:
             self._c = -1
 
     def _set(self, q: Joints) -> None:
-        for j, v in zip(self._joints, q, strict=True):
-            self._p.resetJointState(self._robot, j, v, physicsClientId=self._c)
+        """Put the twin's joints at `q`: one call for all of them (a call per joint was a third
+        of planning a reach; the positions set are the same)."""
+        if len(q) != len(self._joints):
+            raise ValueError(f"{len(q)} joint positions for {len(self._joints)} joints")
+        self._p.resetJointStatesMultiDof(
+            self._robot, self._joints, [[v] for v in q], physicsClientId=self._c
+        )
 
     def _hand_state(self) -> tuple[Vec3, Quat]:
         state = self._p.getLinkState(
