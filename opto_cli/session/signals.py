@@ -70,6 +70,7 @@ class StopSignals:
 
     def _stop(self, signum: int) -> None:
         self.stopping = True
+        STOPPED.append(signal.Signals(signum).name)
         if signum == signal.SIGINT:
             raise KeyboardInterrupt
         raise Interrupted(signal.Signals(signum).name)
@@ -96,6 +97,8 @@ class StopSignals:
 
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+STOPPED: list[str] = []
+"""The signals that stopped a session in this process (a cohort's worker then runs no more)."""
 _guards: list[StopSignals] = []
 
 

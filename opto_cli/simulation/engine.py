@@ -24,7 +24,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterable, Iterator, Sequence
-from concurrent.futures import ProcessPoolExecutor, as_completed
+from concurrent.futures import Future, ProcessPoolExecutor, as_completed
 from contextlib import contextmanager
 from dataclasses import dataclass
 from multiprocessing import get_context
@@ -65,6 +65,9 @@ class _ProcessPool(ProcessPoolExecutor):
     """On Ctrl-C in the driver, its workers get SIGTERM: a simulated session pauses cleanly
     (the session runner treats SIGTERM as Ctrl-C) and continues when the command is rerun."""
 
+    def submit(self, fn: Callable[..., T], /, *args: Any, **kwargs: Any) -> Future[T]:
+        return super().submit(_unless_stopped, fn, *args, **kwargs)
+
     def __exit__(
         self,
         exc_type: type[BaseException] | None,
@@ -76,9 +79,10 @@ class _ProcessPool(ProcessPoolExecutor):
             for process in processes:
                 with contextlib.suppress(OSError):
                     process.terminate()
-            # A worker SIGTERMed while sending its result back can die holding the result
-            # queue's lock, and the other then waits on it for ever (and shutdown on them):
-            # what has not ended after the grace is killed. Its session is on disk already.
+            # SIGTERM pauses a worker's session, or is noted between sessions (`_worker_start`):
+            # each worker then ends its task, passes over what is queued and leaves at the
+            # shutdown's sentinel. One still there after the grace (stuck) is killed.
+            self.shutdown(wait=False, cancel_futures=True)
             deadline = time.monotonic() + STOP_GRACE
             for process in processes:
                 process.join(max(0.0, deadline - time.monotonic()))
@@ -113,8 +117,32 @@ def _quiet_manager(
     return quiet
 
 
+class StoppedError(Exception):
+    """A task the worker passed over: the driver was stopped (Ctrl-C) before it began."""
+
+
+def _unless_stopped(fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
+    """`fn(*args, **kwargs)` in a worker, unless the driver has stopped it: a SIGTERM came
+    between sessions (`_noted`) or paused this worker's session (`signals.STOPPED`)."""
+    from opto_cli.session.signals import STOPPED
+
+    if _SIGTERMED or STOPPED:
+        raise StoppedError("the run was stopped before this task began")
+    return fn(*args, **kwargs)
+
+
+_SIGTERMED: list[int] = []
+
+
+def _noted(signum: int, frame: Any) -> None:
+    """SIGTERM between sessions: noted, never an exit in the middle of the pool's own work
+    (a worker killed while sending its result back held the result queue's lock)."""
+    _SIGTERMED.append(signum)
+
+
 def _worker_start(parent: int) -> None:
     signal.signal(signal.SIGINT, signal.SIG_IGN)
+    signal.signal(signal.SIGTERM, _noted)
     if sys.platform.startswith("linux"):
         libc = ctypes.CDLL(None, use_errno=True)
         libc.prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG = 1
