@@ -125,6 +125,23 @@ def test_replicate_writes_spreads_and_a_figure(tmp_path: Path) -> None:
     assert "; pulls extrapolated)" in (tmp_path / "fast" / "replication.md").read_text()
 
 
+def cohort_scores(p: float, off: float = 0.0) -> dict:
+    """One cohort's scores: every test at p in the paper's direction, every mean, share or
+    rate `off` standard errors (its own SE the paper's) from the paper's, every per-person
+    range its middle."""
+    s: dict = {}
+    for t in replicate.TARGETS:
+        if t.tested:
+            s[t.name] = ((t.sign or 1) * 0.1, p)
+        elif t.rule == "range":
+            middle = (t.low + t.high) / 2
+            s.update({t.name: middle, f"{t.name}:min": middle, f"{t.name}:max": middle})
+        else:
+            se = t.paper_se
+            s.update({t.name: t.value + off * se * 2**0.5, f"{t.name}:se": se})
+    return s
+
+
 def test_the_console_tables_fit_80_columns_with_every_cell_whole() -> None:
     from rich.console import Console
 
@@ -132,9 +149,7 @@ def test_the_console_tables_fit_80_columns_with_every_cell_whole() -> None:
 
     cohorts = []
     for k in range(3):
-        s: dict = {}
-        for t in replicate.TARGETS:
-            s[t.name] = (t.sign * 0.1, 10.0 ** -(k + 3)) if t.sign else (t.low + t.high) / 2
+        s = cohort_scores(10.0 ** -(k + 3))
         for sp in replicate.SPREADS:
             s.update({f"{sp.name}:sd": 0.6543 + k, f"{sp.name}:min": 15.93, f"{sp.name}:max": 21.4})
         cohorts.append(s)
@@ -166,7 +181,7 @@ def test_the_console_explains_its_columns_and_shows_no_markup_at_a_small_n() -> 
 
     cohorts = []
     for _ in range(2):
-        s: dict = {t.name: (t.sign * 0.1, 0.5) if t.sign else t.low for t in replicate.TARGETS}
+        s = cohort_scores(0.5)
         for sp in replicate.SPREADS:
             s.update({f"{sp.name}:sd": 0.5, f"{sp.name}:min": 16.0, f"{sp.name}:max": 20.0})
         cohorts.append(s)
@@ -186,3 +201,120 @@ def test_the_console_explains_its_columns_and_shows_no_markup_at_a_small_n() -> 
     assert "With 6 participants a two-sided signed-rank test cannot give p below" in text
     for note in (replicate.SPREAD_OVER_COHORTS, replicate.WITHIN, replicate.SPREADS_NOTE):
         assert " ".join(note.split()) in text
+
+
+def test_a_mean_is_judged_by_the_standard_error_of_its_difference_from_the_papers() -> None:
+    """Issue 32.3: the height's 4.64 and the side's 3.0 passed against the paper's SD (4.1 ± 0.9,
+    3.2 ± 0.5) while 2–3 standard errors away."""
+    height = replicate.BY_NAME["comparisons_z"]
+    assert height.paper_se == pytest.approx(0.9 / 30**0.5)
+    cohort_se = 0.48 / 30**0.5
+    z = replicate.distance(height, 4.64, cohort_se)
+    assert z == pytest.approx(0.54 / (0.81 / 30 + 0.2304 / 30) ** 0.5)  # 2.90, by hand
+    assert not replicate.inside(height, {"comparisons_z": 4.64, "comparisons_z:se": cohort_se})
+    assert replicate.inside(height, {"comparisons_z": 4.4, "comparisons_z:se": cohort_se})
+    side = replicate.BY_NAME["comparisons_y"]  # every simulated person takes 3: the SE is 0
+    assert replicate.distance(side, 3.0, 0.0) == pytest.approx(-0.2 / (0.5 / 30**0.5))
+    assert not replicate.inside(side, {"comparisons_y": 3.0, "comparisons_y:se": 0.0})
+    # a share: binomial SEs, the paper's at its n; 8 of 8 and a cohort's 7 of 8
+    dominant = replicate.BY_NAME["side_dominant_share"]
+    assert dominant.paper_se == 0
+    se = (7 / 8 * 1 / 8 / 8) ** 0.5
+    assert replicate.distance(dominant, 7 / 8, se) == pytest.approx(-0.125 / se)
+    assert replicate.distance(dominant, 0.5, 0.0) is None  # both SEs 0, the figures differ
+    failures = replicate.BY_NAME["failures"]  # Poisson: 8 in 1,740
+    assert failures.paper_se == pytest.approx(8**0.5 / 1740)
+
+
+def test_a_per_person_range_holds_every_person_and_c_act_wants_no_change() -> None:
+    tuning = replicate.BY_NAME["tuning_minutes"]
+    inside = {"tuning_minutes": 11.0, "tuning_minutes:min": 10.0, "tuning_minutes:max": 12.0}
+    assert replicate.inside(tuning, inside)
+    assert not replicate.inside(tuning, {**inside, "tuning_minutes:min": 9.81})  # one person
+    c_act = replicate.BY_NAME["c_act_after_tuning"]
+    assert c_act.rule == "null" and c_act.alpha == 0.1
+    assert replicate.inside(c_act, {"c_act_after_tuning": (0.02, 0.24)})  # z = 1.17: p 0.24
+    assert not replicate.inside(c_act, {"c_act_after_tuning": (0.02, 0.05)})
+    r_idle = replicate.BY_NAME["r_idle_after_tuning"]
+    assert replicate.inside(r_idle, {"r_idle_after_tuning": (-0.05, 0.001)})
+    assert not replicate.inside(r_idle, {"r_idle_after_tuning": (0.05, 0.001)})  # up, not down
+
+
+def test_a_pooled_shares_standard_error_is_over_people() -> None:
+    import math
+
+    # one trial each: the sample SD of the 0/1 answers over √n
+    answers = [1, 0, 1, 1, 0, 1, 1, 1]
+    one = replicate.ratio_se([(1, a) for a in answers])
+    assert one == pytest.approx(statistics.stdev(answers) / math.sqrt(len(answers)))
+    # two trials each (the speed): by hand, p = 7/10, residuals c − 2p
+    pairs = [(2, 2), (2, 1), (2, 2), (2, 0), (2, 2)]
+    residuals = [c - 2 * 0.7 for _, c in pairs]
+    by_hand = math.sqrt(sum(r * r for r in residuals) / (5 * 4)) / 2
+    assert replicate.ratio_se(pairs) == pytest.approx(by_hand)
+    assert replicate.ratio_se([(2, 1)]) is None
+
+
+def test_the_report_says_what_the_model_does_not_reproduce_and_why() -> None:
+    cohorts = [cohort_scores(0.0001) for _ in range(2)]
+    for s in cohorts:
+        s["comparisons_y"], s["comparisons_y:se"] = 3.0, 0.0
+        s["c_act_after_tuning"] = (0.02, 1e-6)
+        s["c_act_after_tuning:z"] = 4.4
+        for key, v in (("task_before", 70.0), ("task_after", 61.0), ("both", 8.3)):
+            if key == "both":
+                s["c_act:both_before"] = s["c_act:both_after"] = v
+            else:
+                s[f"c_act:{key}"] = v
+    table = replicate.summarise(cohorts)
+    assert table["comparisons_total"]["reproduced"] and "why" not in table["comparisons_total"]
+    assert not table["comparisons_y"]["reproduced"]
+    assert "-2.19 standard errors" in table["comparisons_y"]["why"]
+    c_act = table["c_act_after_tuning"]
+    assert not c_act["reproduced"] and c_act["z_mean"] == pytest.approx(4.4)
+    assert "70.0 s to 61.0 s" in c_act["why"] and "8.30 s before" in c_act["why"]
+    missed = {m["figure"] for m in replicate.not_reproduced(table, {})}
+    assert missed == {"comparisons_y", "c_act_after_tuning"}
+    lines = "\n".join(replicate.verdict_lines(table, {}, {}, "- "))
+    assert "- comparisons_y: the cohorts' figure lies -2.19" in lines
+    assert "questionnaire" in lines and "discomfort_delay" in lines
+
+
+@pytest.fixture(scope="module")
+def synthetic_cohort(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    from opto_cli.testing.synthetic import write_study
+
+    root = tmp_path_factory.mktemp("replicate-synthetic")
+    write_study(root, load_protocol(), 14, seed=7)
+    return root
+
+
+def test_every_scored_p_is_the_stated_test_on_the_sessions(synthetic_cohort: Path) -> None:
+    """C-ACT's and R-IDLE's p (and the others') recomputed with scipy from the per-person
+    before and after values the analysis writes, by the method it names; the shares and the
+    seconds from the raw CSVs."""
+    import numpy as np
+    import pandas as pd
+    from scipy import stats
+
+    from opto_cli.analysis.load import load_study
+    from opto_cli.analysis.results import analyse
+
+    got = replicate.score(synthetic_cohort)
+    results = analyse(load_study(synthetic_cohort))
+    flu = results.fluency
+    for metric in ("c_act", "r_idle", "h_idle", "f_del"):
+        d = (flu[f"{metric}_after"] - flu[f"{metric}_before"]).dropna().to_numpy()
+        test = results.stats.fluency[metric].test
+        method = stats.PermutationMethod() if test.p_method == "permutation" else test.p_method
+        expected = stats.wilcoxon(d, zero_method="wilcox", method=method).pvalue
+        effect, p = got[f"{metric}_after_tuning"]
+        assert p == pytest.approx(expected, rel=1e-9), metric
+        assert effect == pytest.approx(d.mean())
+    rows = pd.concat(pd.read_csv(f) for f in synthetic_cohort.rglob("evaluation.csv"))
+    speed = rows[rows["parameter"] == "v_max"]
+    correct = speed["correct"].astype(str).str.lower() == "true"
+    assert got["evaluation_v_max"] == pytest.approx(correct.mean())
+    tuned = pd.concat(pd.read_csv(f) for f in synthetic_cohort.rglob("tuned.csv"))
+    side = tuned[tuned["parameter"] == "y"]
+    assert got["side_centre_share"] == pytest.approx(float(np.mean(side["value"] == 0)))

@@ -173,7 +173,7 @@ def test_a_matching_rerun_reports_what_is_on_disk(
     sessions = folder if command == "cohort" else folder / "cohort_1"
     fake_cohort(sessions, protocol, 2, 1, "complete")
     scored: list[Path] = []
-    monkeypatch.setattr(replicate, "score", lambda f: scored.append(f) or _scores())
+    monkeypatch.setattr(replicate, "score", lambda f, hands: scored.append(f) or _scores())
     result = runner.invoke(app, _args(command, folder, 1, None))
     assert result.exit_code == 0, result.output
     if command == "cohort":
@@ -214,7 +214,7 @@ def test_every_cohort_folder_is_checked_before_the_first_runs(
 
 
 def _scores() -> dict[str, Any]:
-    return {t.name: ((1.0, 0.5) if t.sign else 1.0) for t in replicate.TARGETS}
+    return {t.name: ((1.0, 0.5) if t.tested else 1.0) for t in replicate.TARGETS}
 
 
 @pytest.mark.parametrize("on_disk", [None, "stepped", "extrapolated"])

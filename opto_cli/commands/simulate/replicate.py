@@ -59,7 +59,8 @@ def replicate_command(
 
     Cohort k (seed S + k - 1) is an ordinary data folder OUT/cohort_k; every figure comes from
     the analysis (opto analyze's own measures). Writes OUT/replication.json (per target: paper,
-    mean, sd, within), OUT/replication.md and OUT/replication.png. Rerunning skips the sessions
+    mean, sd, within, its rule, whether reproduced and why not), OUT/replication.md and
+    OUT/replication.png. Rerunning skips the sessions
     already complete; a rerun with another seed, protocol, participant model or pull, or
     fewer participants than a cohort folder holds, is refused before anything runs.
 
@@ -133,4 +134,6 @@ def replication_tables(report: dict[str, Any], cohorts: int, participants: int, 
     if needs:
         parts.append("What the paper's own figures require of 30 whole numbers:")
         parts.append(as_text("\n".join(needs)))
+    verdict = replicate.verdict_lines(report["targets"], report, report["spreads"], "  ")
+    parts.append(as_text("\n".join(verdict)))
     return Group(*parts)

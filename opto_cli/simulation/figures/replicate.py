@@ -14,9 +14,9 @@ if TYPE_CHECKING:
 
 
 def draw(figure: Figure, path: Path) -> None:
-    """Each value and spread in units of the paper's band (the band is −1 to 1), each cohort a
-    dot, the mean with its 95% interval over cohorts; the p values of the significance targets
-    on a log scale against the paper's α."""
+    """Each figure in units of its judgement's band (−1 to 1: within 2 SE of the paper's, inside
+    its per-person range or SD band), each cohort a dot, the mean with its 95% interval over
+    cohorts; the p values of the tests on a log scale against the paper's α or bound."""
     agg()
     import matplotlib.pyplot as plt
 
@@ -24,7 +24,7 @@ def draw(figure: Figure, path: Path) -> None:
     fig, (left, right) = plt.subplots(
         1, 2, figsize=(13, 0.32 * len(rows) + 2), gridspec_kw={"width_ratios": [3, 2]}
     )
-    left.axvspan(-1, 1, color="#dddddd", label="paper: mean ± SD, range or SD band")
+    left.axvspan(-1, 1, color="#dddddd", label="paper: ± 2 SE, per-person range or SD band")
     for i, (_, values) in enumerate(rows):
         if not values:
             continue
@@ -34,7 +34,7 @@ def draw(figure: Figure, path: Path) -> None:
         left.errorbar([mean], [i], xerr=[[half], [half]], fmt="D", color="#cc3311", capsize=3)
     left.set_yticks(range(len(rows)), [r[0] for r in rows])
     left.invert_yaxis()
-    left.set_xlabel("(simulated − paper centre) / paper half-band")
+    left.set_xlabel("(simulated − paper) / half-band (2 SE, range or SD band)")
     left.set_title("Values and spreads: dots cohorts, diamond mean ± 95% interval")
     left.legend(loc="lower right", fontsize="small")
     for i, (_, ps, alpha) in enumerate(sig):
@@ -43,8 +43,8 @@ def draw(figure: Figure, path: Path) -> None:
     right.set_xscale("log")
     right.set_yticks(range(len(sig)), [name for name, _, _ in sig])
     right.invert_yaxis()
-    right.set_xlabel("p per cohort (red bar: the paper's α)")
-    right.set_title("Significance targets")
+    right.set_xlabel("p per cohort (red bar: the paper's α; C-ACT: its bound)")
+    right.set_title("Tests")
     fig.suptitle(figure.title)
     fig.tight_layout()
     fig.savefig(path, dpi=120)
