@@ -103,7 +103,7 @@ class Target:
         return 0.0
 
 
-FITTED = "fitted to this figure (opto simulate calibrate --joint)"
+FITTED = "fitted to this figure (opto simulate calibrate --joint: opto_cli.simulation.fit)"
 BUILT_IN = "built into the model"
 CLOCK = f"{BUILT_IN}: [participant.session] reset_time and speaking_rate, set by hand"
 PAPER_HANDOVERS = 1740
@@ -135,16 +135,17 @@ TARGETS: tuple[Target, ...] = (
         1.0,
         n=8,
         percent=True,
-        note=f"{BUILT_IN}: a person who moves the side has the ideal on the dominant hand's side",
+        note=f"{BUILT_IN} (a person who moves the side wants it on the dominant hand's side) "
+        "and fitted (opto simulate calibrate --joint)",
     ),
     Target("tuned_z_vs_mid", "lower than mid, p < 0.001", "test", sign=-1, alpha=0.001),
     Target("tuned_v_max_vs_mid", "faster than mid, p < 0.001", "test", sign=+1, alpha=0.001),
     Target("tuned_f_min_vs_mid", "lower than mid, p < 0.02", "test", sign=-1, alpha=0.02),
     Target("tuning_minutes", "10–12 min per person", "range", low=10.0, high=12.0),
-    Target("comparisons_total", "19.2 ± 1.5 (18–21)", "mean", 19.2, 1.5),
-    Target("comparisons_z", "4.1 ± 0.9 (height most)", "mean", 4.1, 0.9),
+    Target("comparisons_total", "19.2 ± 1.5 (18–21)", "mean", 19.2, 1.5, note=FITTED),
+    Target("comparisons_z", "4.1 ± 0.9 (height most)", "mean", 4.1, 0.9, note=FITTED),
     Target("seconds_z", "143 ± 32 s (height)", "mean", 143.0, 32.0, note=CLOCK),
-    Target("comparisons_y", "3.2 ± 0.5 (side fewest)", "mean", 3.2, 0.5),
+    Target("comparisons_y", "3.2 ± 0.5 (side fewest)", "mean", 3.2, 0.5, note=FITTED),
     Target("seconds_y", "110 ± 21 s (side)", "mean", 110.0, 21.0, note=CLOCK),
     # V-C: the protocol's five trials a person: x once, speed twice, force twice
     Target("evaluation_v_max", "0.75 (speed)", "share", 0.75, n=60, note=FITTED),
@@ -717,7 +718,8 @@ WITHIN = (
 """What a target's `within` column says (the console's table and replication.md)."""
 SPREAD_OVER_COHORTS = (
     "mean, sd or largest p: over the cohorts (a test: the mean p, and the largest p any "
-    "cohort gave; where the paper found no change, the smallest)."
+    "cohort gave; where the paper found no change, the smallest; a per-person range: the "
+    "lowest and highest person of every cohort)."
 )
 SPREADS_NOTE = (
     "SD within: the share of cohorts whose SD lies in the paper's SD ± its standard "
@@ -728,7 +730,12 @@ SPREADS_NOTE = (
 
 def cell(target: Target, row: Mapping[str, Any]) -> tuple[str, str]:
     """(mean, spread over cohorts) of one target, formatted: a value's SD, or for a p value
-    the largest any cohort gave (an SD of p values below 0.0001 reads as nothing)."""
+    the largest any cohort gave (an SD of p values below 0.0001 reads as nothing); a per-person
+    range: the lowest and highest person of all cohorts."""
+    if target.rule == "range":
+        ends = _numbers([v for pair in row.get("person_range", []) for v in pair])
+        low, high = (min(ends), max(ends)) if ends else (None, None)
+        return f"{fmt_value(target, low)}–{fmt_value(target, high)}", "every person"
     if row["measure"] == "p":
         ps = [float(c[1]) for c in row["cohorts"] if c[1] is not None and not math.isnan(c[1])]
         if target.rule == "null":
@@ -776,7 +783,11 @@ def markdown(
     for name, row in table.items():
         mean, sd = cell(BY_NAME[name], row)
         extra = f" (effect {row['effect_mean']:+.3g})" if "effect_mean" in row else ""
-        spread = f"{mean}, {sd}" if row["measure"] == "p" else f"{mean} ± {sd}"
+        spread = f"{mean} ± {sd}"
+        if row["measure"] == "p":
+            spread = f"{mean}, {sd}"
+        elif BY_NAME[name].rule == "range":
+            spread = f"{sd} {mean}"
         lines.append(f"| {name} | {row['paper']} | {spread}{extra} | {row['within']:.0%} |")
     lines.append("")
     lines.append(WITHIN)
