@@ -46,13 +46,17 @@ def outcome(p: float | None, effect: float | None) -> dict:
     return {"p": p, "effect": effect}
 
 
+def outcome_row(reached: bool, p: float, reached_holm: bool, p_holm: float) -> dict:
+    return {"reached": reached, "p": p, "reached_holm": reached_holm, "p_holm": p_holm}
+
+
 def test_power_counts_cohorts_that_reach_alpha_in_the_papers_direction() -> None:
     rows = []
     for reached in (True, True, True, True, False):
         rows.append(
             {
-                10: {e.name: {"reached": False, "p": 0.5} for e in power.EFFECTS},
-                20: {e.name: {"reached": reached, "p": 0.01} for e in power.EFFECTS},
+                10: {e.name: outcome_row(False, 0.5, False, 1.0) for e in power.EFFECTS},
+                20: {e.name: outcome_row(reached, 0.01, False, 0.07) for e in power.EFFECTS},
             }
         )
     table = power.summarise(rows, [10, 20])
@@ -129,6 +133,21 @@ def test_power_writes_json_markdown_and_a_figure(power_run: PowerRun, tmp_path: 
     assert "N = 3" in (out / "power.md").read_text()
     assert (out / "power.png").stat().st_size > 10_000
     assert "N for 80%" in power_run.output
+    assert (
+        "r_idle_after_tuning" in report["effects"]
+        and not report["effects"]["evaluation_above_chance"]["paper"]
+    )
+    together = report["joint"]
+    assert "evaluation_above_chance" not in together["effects"]
+    assert together["sizes"]["3"]["cohorts"] == 2 and together["sizes"]["3"]["reached"] == 0
+    for e in report["effects"].values():  # Holm's p is never below the unadjusted one
+        for n in ("2", "3"):
+            row = e["sizes"][n]
+            for p, q in zip(row["p"], row["p_holm"], strict=True):
+                assert (p is None) == (q is None) and (p is None or q >= p)
+    for text in ("Holm-adjusted", "all the paper's tests", "not a test the paper reports"):
+        assert text in " ".join(power_run.output.split())
+    assert "## Holm" in (out / "power.md").read_text()
     again = runner.invoke(app, ["simulate", "power", *args], env={"COLUMNS": "100"})
     assert again.exit_code == 0, again.output
     assert json.loads((out / "power.json").read_text()) == report  # a rerun resumes: the same
@@ -148,7 +167,10 @@ def test_the_console_table_fits_80_columns_with_every_cell_whole() -> None:
 
     sizes = [10, 20, 30, 40]
     rows = [
-        {n: {e.name: {"reached": k < n // 8, "p": 0.01} for e in power.EFFECTS} for n in sizes}
+        {
+            n: {e.name: outcome_row(k < n // 8, 0.01, k < n // 16, 0.05) for e in power.EFFECTS}
+            for n in sizes
+        }
         for k in range(5)
     ]
     report = {
@@ -214,3 +236,93 @@ def test_effects_with_the_same_curve_are_drawn_once_under_all_their_names() -> N
     drawn = curves(report)
     assert [label for label, _ in drawn] == ["speed, height, grip", "distance"]
     assert [r["power"] for r in drawn[1][1]] == [0.4, 0.9]
+
+
+def test_wilson_matches_scipys() -> None:
+    from scipy import stats
+
+    for k, n in ((0, 10), (3, 10), (10, 10), (11, 14), (7, 40)):
+        ci = stats.binomtest(k, n).proportion_ci(method="wilson")
+        assert power.wilson(k, n) == pytest.approx((ci.low, ci.high), abs=1e-12)
+
+
+def test_n_for_80_is_interpolated_between_sizes_with_its_monte_carlo_interval() -> None:
+    sizes = [10, 20, 30, 40]
+    assert power.crossing(sizes, [0.3, 0.7, 0.9, 1.0], 0.8) == pytest.approx(25.0)  # by hand
+    assert power.crossing(sizes, [0.85, 0.9, 1.0, 1.0], 0.8) == 10.0  # already at the first
+    assert power.crossing(sizes, [0.1, 0.2, 0.5, 0.79], 0.8) is None  # 79% is not 80%
+    # 11 of 14 is 79%: not reached at its size, but the curve crosses before the next
+    k = 14
+    rows = [power._share([i < hits for i in range(k)]) for hits in (3, 8, 11, 14)]
+    got = power.needed(rows, sizes)
+    assert got["n"] == pytest.approx(30 + (0.8 - 11 / 14) * 10 / (1 - 11 / 14))
+    low = power.crossing(sizes, [r["high"] for r in rows], 0.8)
+    high = power.crossing(sizes, [r["low"] for r in rows], 0.8)
+    assert (got["low"], got["high"]) == (low, high)
+    assert low == pytest.approx(
+        20 + (0.8 - rows[1]["high"]) * 10 / (rows[2]["high"] - rows[1]["high"])
+    )
+    assert high is None  # 14 of 14's lower bound is 78%: more than 40 may be needed
+    assert power.needed_text({"n_needed": got}, sizes) == "31 (21 to > 40)"
+    assert power.needed_text({"n_needed": power.needed(rows[:1] * 4, sizes)}, sizes) == "> 40"
+    close = [power._share([i < hits for i in range(20)]) for hits in (4, 12, 19, 20)]
+    need = power.needed(close, sizes)
+    assert need["n"] == pytest.approx(20 + 0.2 * 10 / 0.35)  # 60% at 20, 95% at 30
+    high_20, high_30 = power.wilson(12, 20)[1], power.wilson(19, 20)[1]
+    assert need["low"] == pytest.approx(20 + (0.8 - high_20) * 10 / (high_30 - high_20))
+    low_30, low_40 = power.wilson(19, 20)[0], power.wilson(20, 20)[0]
+    assert need["high"] == pytest.approx(30 + (0.8 - low_30) * 10 / (low_40 - low_30))
+    assert power.needed_text({"n_needed": need}, sizes) == "26 (21–35)"
+
+
+def brute_holm(ps: list[float]) -> list[float]:
+    """Holm's adjusted p, from its definition: the largest (m − j + 1)·p_(j), at most 1, over
+    the p values no larger than this one."""
+    m = len(ps)
+    ranked = sorted(ps)
+    return [max(min(1.0, (m - j) * ranked[j]) for j in range(m) if ranked[j] <= p) for p in ps]
+
+
+def test_each_cohorts_tests_are_holm_adjusted_and_r_idle_is_among_them(synthetic: Path) -> None:
+    """R-IDLE's p is the paired signed-rank test's, recomputed with scipy from the per-person
+    before and after values; Holm's adjusted p from its definition, over every test."""
+    from scipy import stats
+
+    from opto_cli.analysis.results import analyse
+
+    study = load_study(synthetic)
+    got = power.outcomes(study, 0.05)
+    results = analyse(study)
+    flu = results.fluency
+    d = (flu["r_idle_after"] - flu["r_idle_before"]).dropna().to_numpy()
+    test = results.stats.fluency["r_idle"].test
+    method = stats.PermutationMethod() if test.p_method == "permutation" else test.p_method
+    expected = stats.wilcoxon(d, zero_method="wilcox", method=method).pvalue
+    assert got["r_idle_after_tuning"]["p"] == pytest.approx(expected, rel=1e-9)
+    names = [e.name for e in power.EFFECTS]
+    ps = [1.0 if got[n]["p"] is None else got[n]["p"] for n in names]
+    for name, adjusted in zip(names, brute_holm(ps), strict=True):
+        if got[name]["p"] is not None:
+            assert got[name]["p_holm"] == pytest.approx(adjusted, rel=1e-12), name
+            assert got[name]["p_holm"] >= got[name]["p"]
+        assert got[name]["reached_holm"] <= got[name]["reached"]  # Holm never adds one
+
+
+def test_joint_power_needs_every_paper_test_in_the_same_cohort() -> None:
+    paper = [e for e in power.EFFECTS if e.paper]
+    assert [e.name for e in power.EFFECTS if not e.paper] == ["evaluation_above_chance"]
+    assert "r_idle_after_tuning" in {e.name for e in paper}
+    cohorts = []
+    for k in range(4):  # cohort k misses the k-th paper test (k = 3: none missed but holm)
+        row = {}
+        for i, e in enumerate(power.EFFECTS):
+            hit = e.paper is False or i != k
+            row[e.name] = outcome_row(hit if k < 3 else True, 0.01, k == 3, 0.01)
+        cohorts.append({10: row})
+    together = power.joint(cohorts, [10])
+    assert together["sizes"]["10"]["reached"] == 1  # only the last cohort has every one
+    assert together["sizes"]["10"]["reached_holm"] == 1
+    assert together["effects"] == [e.name for e in paper]
+    notes = "\n".join(power.notes({"effects": power.summarise(cohorts, [10]), "joint": together}))
+    assert "not a test the paper reports" in notes
+    assert "discomfort_rest" in notes and "[participant.ideal]" in notes

@@ -43,6 +43,22 @@ if TYPE_CHECKING:
 
 PAPER_N = 30
 TARGET_POWER = 0.8
+HOLM = (
+    "Holm: each cohort's p values adjusted by Holm's step-down method over every test of the "
+    "table (a test with too few people counts as p = 1), then the same rule."
+)
+N_NEEDED = (
+    "N for 80%: where the power curve first reaches 80%, interpolated linearly between the "
+    "sizes tried around it, with its Monte Carlo interval, where the Wilson 95% bounds reach "
+    "80% the same way (≤ n: already at the smallest size; > n: not within the sizes tried)."
+)
+
+
+IDEAL = (
+    "built into the model: [participant.ideal] puts the ideal values on the paper's side of the "
+    "midpoint by hand (means and SDs); only the answer noise around them is fitted"
+)
+TIMING = "built into the model: [participant.timing] {}, set by hand, not fitted"
 
 
 @dataclass(frozen=True)
@@ -50,16 +66,40 @@ class Effect:
     name: str
     label: str  # what a reader calls it
     sign: int  # +1: the paper's direction is up (or above the midpoint), -1 down
+    note: str  # where the effect comes from in the model: its power holds by construction
+    paper: bool = True  # a test the paper reports (the joint power is over these)
 
 
 EFFECTS: tuple[Effect, ...] = (
-    Effect("tuned_v_max_vs_mid", "speed faster than mid", +1),
-    Effect("tuned_x_vs_mid", "x closer than mid", +1),
-    Effect("tuned_z_vs_mid", "height lower than mid", -1),
-    Effect("tuned_f_min_vs_mid", "grip lower than mid", -1),
-    Effect("h_idle_after_tuning", "H-IDLE up after tuning", +1),
-    Effect("f_del_after_tuning", "F-DEL down after tuning", -1),
-    Effect("evaluation_above_chance", "evaluation above chance", +1),
+    Effect("tuned_v_max_vs_mid", "speed faster than mid", +1, IDEAL),
+    Effect("tuned_x_vs_mid", "x closer than mid", +1, IDEAL),
+    Effect("tuned_z_vs_mid", "height lower than mid", -1, IDEAL),
+    Effect("tuned_f_min_vs_mid", "grip lower than mid", -1, IDEAL),
+    Effect("h_idle_after_tuning", "H-IDLE up after tuning", +1, TIMING.format("discomfort_rest")),
+    Effect(
+        "f_del_after_tuning",
+        "F-DEL down after tuning",
+        -1,
+        TIMING.format("discomfort_delay and discomfort_pull"),
+    ),
+    Effect(
+        "r_idle_after_tuning",
+        "R-IDLE down after tuning",
+        -1,
+        TIMING.format("discomfort_delay and discomfort_pull"),
+    ),
+    Effect(
+        "evaluation_above_chance",
+        "evaluation above chance*",
+        +1,
+        "not a test the paper reports (it gives the scores, 3.19 of 5, and no test); the "
+        "recognition noise behind it is fitted to those scores",
+        paper=False,
+    ),
+)
+NOT_THE_PAPERS = (
+    "* not a test the paper reports: each person's share of trials naming their own handover "
+    "against 1/2 (one-sample signed-rank), left out of the joint power."
 )
 
 
@@ -174,7 +214,7 @@ def outcomes(study: Study, alpha: float) -> dict[str, dict[str, Any]]:
             None if mean is None else float(mean) - float(t["midpoint"]),
             t["test"]["p"],
         )
-    for metric in ("h_idle", "f_del"):
+    for metric in ("h_idle", "f_del", "r_idle"):
         f = d["fluency"][metric]
         raw[f"{metric}_after_tuning"] = (f["change"]["mean"], f["test"]["p"])
     per = results.per_participant
@@ -184,18 +224,60 @@ def outcomes(study: Study, alpha: float) -> dict[str, dict[str, Any]]:
     )
     clean = shares.dropna()
     raw["evaluation_above_chance"] = (float(clean.mean()) if len(clean) else None, test.p)
+    present = [e for e in EFFECTS if e.name in raw]
+    # Holm over every test of the cohort; a test with no p (too few people) counts as p = 1
+    ps = [raw[e.name][1] for e in present]
+    adjusted = inf.holm([1.0 if p is None or math.isnan(p) else p for p in ps])
     out = {}
-    for e in (e for e in EFFECTS if e.name in raw):
+    for e, p_holm in zip(present, adjusted, strict=True):
         effect, p = raw[e.name]
-        reached = (
-            p is not None
-            and effect is not None
-            and not math.isnan(float(p))
-            and float(p) < alpha
-            and effect * e.sign > 0
-        )
-        out[e.name] = {"effect": effect, "p": p, "reached": bool(reached)}
+        out[e.name] = {
+            "effect": effect,
+            "p": p,
+            "reached": reaches(effect, p, e.sign, alpha),
+            "p_holm": None if _missing(p) else p_holm,
+            "reached_holm": reaches(effect, None if _missing(p) else p_holm, e.sign, alpha),
+        }
     return out
+
+
+def _missing(p: float | None) -> bool:
+    return p is None or math.isnan(float(p))
+
+
+def reaches(effect: float | None, p: float | None, sign: int, alpha: float) -> bool:
+    """p below α with the effect in the paper's direction."""
+    return bool(
+        p is not None
+        and effect is not None
+        and not math.isnan(float(p))
+        and float(p) < alpha
+        and effect * sign > 0
+    )
+
+
+def crossing(sizes: Sequence[int], power: Sequence[float], target: float) -> float | None:
+    """Where a power curve first reaches `target`, interpolated linearly between the two grid
+    sizes around it (the smallest size when it already does there; None when it never does)."""
+    for i, (n, p) in enumerate(zip(sizes, power, strict=True)):
+        if p >= target:
+            if i == 0:
+                return float(n)
+            n0, p0 = sizes[i - 1], power[i - 1]
+            return n0 + (target - p0) * (n - n0) / (p - p0)
+    return None
+
+
+def needed(
+    rows: Sequence[Mapping[str, Any]], sizes: Sequence[int], key: str = ""
+) -> dict[str, Any]:
+    """N for the target power by interpolation (`crossing`) and its Monte Carlo interval: the
+    same crossing of the Wilson 95% bounds (the upper bound's is the low end, the lower
+    bound's the high end; None: not reached within the sizes tried). `key` "_holm": Holm's."""
+    point = crossing(sizes, [r[f"power{key}"] for r in rows], TARGET_POWER)
+    low = crossing(sizes, [r[f"high{key}"] for r in rows], TARGET_POWER)
+    high = crossing(sizes, [r[f"low{key}"] for r in rows], TARGET_POWER)
+    return {"n": point, "low": low, "high": high, "first": float(min(sizes))}
 
 
 def summarise(
@@ -203,31 +285,72 @@ def summarise(
     sizes: Sequence[int],
     effects: Sequence[Effect] = EFFECTS,
 ) -> dict[str, dict[str, Any]]:
-    """Per effect and size: cohorts reaching it, power, its Wilson interval; and the smallest
-    size tried that reaches 80%."""
+    """Per effect and size: cohorts reaching it, power and its Wilson interval, unadjusted and
+    with Holm's adjusted p (`outcomes`); the smallest size tried that reaches 80% (`n_for_80`)
+    and the interpolated N with its interval (`needed`), unadjusted and Holm's."""
     out: dict[str, dict[str, Any]] = {}
-    k = len(per_cohort)
     for e in effects:
         by_size: dict[str, Any] = {}
         for n in sizes:
-            reached = sum(c[n][e.name]["reached"] for c in per_cohort)
-            low, high = wilson(reached, k)
             by_size[str(n)] = {
-                "reached": reached,
-                "cohorts": k,
-                "power": reached / k,
-                "low": low,
-                "high": high,
+                **_share([c[n][e.name]["reached"] for c in per_cohort]),
+                **_share([c[n][e.name]["reached_holm"] for c in per_cohort], "_holm"),
                 "p": [c[n][e.name]["p"] for c in per_cohort],
+                "p_holm": [c[n][e.name]["p_holm"] for c in per_cohort],
             }
+        rows = [by_size[str(n)] for n in sizes]
         enough = [n for n in sizes if by_size[str(n)]["power"] >= TARGET_POWER]
         out[e.name] = {
             "label": e.label,
             "sign": e.sign,
+            "paper": e.paper,
+            "note": e.note,
             "sizes": by_size,
             "n_for_80": enough[0] if enough else None,
+            "n_needed": needed(rows, sizes),
+            "n_needed_holm": needed(rows, sizes, "_holm"),
         }
     return out
+
+
+def _share(hits: Sequence[bool], key: str = "") -> dict[str, Any]:
+    """How many of the cohorts, the share and its Wilson 95% interval."""
+    k = len(hits)
+    reached = sum(bool(h) for h in hits)
+    low, high = wilson(reached, k)
+    return {
+        f"reached{key}": reached,
+        **({"cohorts": k} if not key else {}),
+        f"power{key}": reached / k,
+        f"low{key}": low,
+        f"high{key}": high,
+    }
+
+
+def joint(
+    per_cohort: Sequence[Mapping[int, Mapping[str, Mapping[str, Any]]]],
+    sizes: Sequence[int],
+    effects: Sequence[Effect] = EFFECTS,
+) -> dict[str, Any]:
+    """The power of the paper's tests together: per size, the share of cohorts in which every
+    one of them reaches α in the paper's direction (and with Holm's adjusted p)."""
+    names = [e.name for e in effects if e.paper]
+    by_size: dict[str, Any] = {}
+    for n in sizes:
+        by_size[str(n)] = {
+            **_share([all(c[n][name]["reached"] for name in names) for c in per_cohort]),
+            **_share(
+                [all(c[n][name]["reached_holm"] for name in names) for c in per_cohort], "_holm"
+            ),
+        }
+    rows = [by_size[str(n)] for n in sizes]
+    return {
+        "label": "all the paper's tests",
+        "effects": names,
+        "sizes": by_size,
+        "n_needed": needed(rows, sizes),
+        "n_needed_holm": needed(rows, sizes, "_holm"),
+    }
 
 
 def run(
@@ -299,6 +422,9 @@ def run(
         "nested": True,
         "pull": pull,
         "effects": summarise([per_cohort[k] for k in range(cohorts)], sizes, applicable(protocol)),
+        "joint": joint([per_cohort[k] for k in range(cohorts)], sizes, applicable(protocol)),
+        "holm": HOLM,
+        "n_needed_method": N_NEEDED,
     }
     left_out = [e.label for e in EFFECTS if e not in applicable(protocol)]
     if left_out:  # a protocol without the paper's parameter names
@@ -309,17 +435,65 @@ def run(
     return report
 
 
-def cell(row: Mapping[str, Any], sep: str = " ") -> str:
+def cell(row: Mapping[str, Any], sep: str = " ", key: str = "") -> str:
     """`80% (62–91%)`: power and its Wilson 95% interval; with `sep` "\n" on two lines, the
-    interval `62–91%` (the console's narrow columns)."""
+    interval `62–91%` (the console's narrow columns). `key` "_holm": Holm's."""
+    power, low, high = row[f"power{key}"], row[f"low{key}"], row[f"high{key}"]
     if sep == "\n":
-        return f"{row['power']:.0%}\n{100 * row['low']:.0f}–{row['high']:.0%}"
-    return f"{row['power']:.0%}{sep}({row['low']:.0%}–{row['high']:.0%})"
+        return f"{power:.0%}\n{100 * low:.0f}–{high:.0%}"
+    return f"{power:.0%}{sep}({low:.0%}–{high:.0%})"
 
 
 def needs_text(effect: Mapping[str, Any], sizes: Sequence[int]) -> str:
+    """The smallest size tried whose estimate reaches 80% (`> N`: none does)."""
     n = effect["n_for_80"]
     return f"{n}" if n is not None else f"> {max(sizes)}"
+
+
+def _people(v: float | None, sizes: Sequence[int]) -> str:
+    if v is None:
+        return f"> {max(sizes)}"
+    if v <= min(sizes):
+        return f"≤ {min(sizes)}"
+    return f"{math.ceil(v - 1e-9)}"
+
+
+def needed_text(
+    effect: Mapping[str, Any], sizes: Sequence[int], key: str = "", sep: str = " "
+) -> str:
+    """`17 (12–26)`: the interpolated N for 80% (whole people, rounded up) and its Monte Carlo
+    interval (`needed`); `sep` "\n": on two lines. `key` "_holm": Holm's."""
+    need = effect[f"n_needed{key}"]
+    if need["low"] is None:  # not even the interval's optimistic end reaches 80%
+        return f"> {max(sizes)}"
+    point = _people(need["n"], sizes)
+    low, high = _people(need["low"], sizes), _people(need["high"], sizes)
+    span = f"{low}–{high}" if low.isdigit() and high.isdigit() else f"{low} to {high}"
+    return f"{point}\n{span}" if sep == "\n" else f"{point} ({span})"
+
+
+def rows(report: Mapping[str, Any]) -> list[Mapping[str, Any]]:
+    """The table's rows: each effect, then the paper's tests together."""
+    out: list[Mapping[str, Any]] = list(report["effects"].values())
+    if "joint" in report:
+        out.append(report["joint"])
+    return out
+
+
+def notes(report: Mapping[str, Any]) -> list[str]:
+    """What the tables' figures mean and where each effect comes from in the model."""
+    lines = [N_NEEDED, HOLM, NOT_THE_PAPERS]
+    if "joint" in report:
+        lines.append(
+            "all the paper's tests: the share of cohorts in which every test the paper reports "
+            f"reaches α in its direction at once ({len(report['joint']['effects'])} tests)."
+        )
+    lines.append(
+        "Where each effect comes from (a power near 100% from an effect set by hand measures "
+        "the model's setting, not the effect):"
+    )
+    lines += [f"- {e['label'].rstrip('*')}: {e['note']}." for e in report["effects"].values()]
+    return lines
 
 
 def markdown(report: Mapping[str, Any]) -> str:
@@ -330,22 +504,30 @@ def markdown(report: Mapping[str, Any]) -> str:
         f"# Power: {k} cohorts per size, sizes {', '.join(map(str, sizes))}, α = "
         f"{report['alpha']:g} (seeds {seeds[0]}–{seeds[-1]}; reading {report['reading']})",
         "",
-        "| effect | " + " | ".join(f"N = {n}" for n in sizes) + " | N for 80% |",
-        "|---|" + "---|" * (len(sizes) + 1),
     ]
-    for e in report["effects"].values():
-        cells = [cell(e["sizes"][str(n)]) for n in sizes]
-        lines.append(f"| {e['label']} | " + " | ".join(cells) + f" | {needs_text(e, sizes)} |")
+    for key, title in (("", "Unadjusted (as the paper reports its p values)"), ("_holm", "Holm")):
+        lines += [
+            f"## {title}",
+            "",
+            "| effect | " + " | ".join(f"N = {n}" for n in sizes) + " | N for 80% |",
+            "|---|" + "---|" * (len(sizes) + 1),
+        ]
+        for e in rows(report):
+            cells = [cell(e["sizes"][str(n)], key=key) for n in sizes]
+            lines.append(
+                f"| {e['label']} | " + " | ".join(cells) + f" | {needed_text(e, sizes, key)} |"
+            )
+        lines.append("")
     if report.get("not_applicable"):
         lines += [
-            "",
             "Not applicable to this protocol: " + "; ".join(report["not_applicable"]) + ".",
+            "",
         ]
     lines += [
-        "",
         f"Power: the share of the {k} cohorts whose test gives p < {report['alpha']:g} in the "
-        "paper's direction, with its Wilson 95% interval. N for 80%: the smallest size tried "
-        "whose estimate reaches 80%. Cohorts are nested: the first n people of each cohort are "
-        "its cohort of size n.",
+        "paper's direction, with its Wilson 95% interval. Cohorts are nested: the first n "
+        "people of each cohort are its cohort of size n.",
+        "",
+        *notes(report),
     ]
     return "\n".join(lines) + "\n"

@@ -10,9 +10,10 @@ from typing import Annotated, Any
 
 import typer
 from rich import box
+from rich.console import Group
 from rich.table import Table
 
-from opto_cli.commands.common import ProtocolOption, console, user_errors
+from opto_cli.commands.common import ProtocolOption, as_text, console, user_errors
 from opto_cli.commands.simulate.shared import (
     AddressOption,
     EngineChoice,
@@ -65,10 +66,12 @@ def power_command(
 ) -> None:
     """How many participants each effect the paper tests needs: power from simulated cohorts.
 
-    For each size N and effect (each tuned value against its mid value, H-IDLE up and F-DEL
-    down after tuning, the evaluation score above chance), the share of K simulated cohorts
-    on the simulated Sawyer whose test gives p < alpha in the paper's direction, with its
-    Wilson 95% interval. Cohorts are nested: cohort k (seed S + k - 1) runs the largest N, and
+    For each size N and effect (each tuned value against its mid value, H-IDLE up, F-DEL and
+    R-IDLE down after tuning, and the evaluation score above chance, a test the paper does not
+    report), the share of K simulated cohorts on the simulated Sawyer whose test gives
+    p < alpha in the paper's direction, with its Wilson 95% interval, unadjusted and with
+    Holm's adjustment, the paper's tests together, and the N for 80% power interpolated with
+    its Monte Carlo interval. Cohorts are nested: cohort k (seed S + k - 1) runs the largest N, and
     its first n people are its cohort of size n. Writes OUT/power.json, OUT/power.md and
     OUT/power.png; OUT/cohort_k are ordinary data folders. A rerun resumes, or refuses a folder
     of another seed, protocol, participant model or pull before anything runs.
@@ -92,29 +95,42 @@ def power_command(
             )
 
         report = power.run(protocol, out, sizes, cohorts, seed, chosen, alpha, done, pull.value)
-    console.print(power_table(report))
+    console.print(power_report(report))
     if report.get("not_applicable"):
         console.print("Not applicable to this protocol: " + "; ".join(report["not_applicable"]))
     console.print(f"Wrote {out / 'power.json'}, power.md and power.png")
 
 
-def power_table(report: dict[str, Any]) -> Table:
-    """Each effect's power at each size, and the size that reaches 80%."""
+def power_table(report: dict[str, Any], key: str = "") -> Table:
+    """Each effect's power at each size, the paper's tests together, and the N that reaches
+    80% (interpolated, with its interval); `key` "_holm": with Holm's adjusted p values."""
     from opto_cli.simulation import power
 
     sizes = report["sizes"]
     seeds = report["seeds"]
+    adjusted = ", Holm-adjusted" if key else ""
     view = Table(
         box=box.SIMPLE_HEAD,
-        title=f"Power at α = {report['alpha']:g}: {plural(report['cohorts'], 'cohort')} per "
-        f"size, seeds {seeds[0]}–{seeds[-1]}, reading {report['reading']}",
+        title=f"Power at α = {report['alpha']:g}{adjusted}: {plural(report['cohorts'], 'cohort')} "
+        f"per size, seeds {seeds[0]}–{seeds[-1]}, reading {report['reading']}",
         caption="share of cohorts with p < α in the paper's direction (Wilson 95% interval)",
     )
     view.add_column("effect", no_wrap=True)
     for n in sizes:
         view.add_column(f"N = {n}", justify="right", no_wrap=True)
     view.add_column("N for 80%", justify="right", no_wrap=True)
-    for e in report["effects"].values():
-        cells = [power.cell(e["sizes"][str(n)], "\n") for n in sizes]
-        view.add_row(e["label"], *cells, power.needs_text(e, sizes))
+    for e in power.rows(report):
+        cells = [power.cell(e["sizes"][str(n)], "\n", key) for n in sizes]
+        view.add_row(e["label"], *cells, power.needed_text(e, sizes, key, "\n"))
     return view
+
+
+def power_report(report: dict[str, Any]) -> Group:
+    """The unadjusted table, the Holm-adjusted one, and what their figures mean."""
+    from opto_cli.simulation import power
+
+    return Group(
+        power_table(report),
+        power_table(report, "_holm"),
+        as_text("\n".join(power.notes(report))),
+    )
