@@ -13,6 +13,7 @@ import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Any
 
 from opto_cli import outfolder
 from opto_cli.analysis import export
@@ -182,6 +183,72 @@ def _multiple_comparisons(stats: Stats, label: Callable[[str], str]) -> Section 
     )
 
 
+PRATT_MAX_N = 13
+"""Up to this many pairs Pratt's p is exact (all 2^n sign flips), as the report's own is."""
+
+
+def pratt(results: Results) -> Section:
+    """The report's signed-rank tests again under Pratt's zero method (`opto analyze --pratt`):
+    the zeros (a tuned value at the midpoint, an unchanged metric) are ranked with the rest and
+    their ranks then left out of W+ and W− (Pratt 1959), where the report drops them before
+    ranking (Wilcoxon's). Under the OA many people end at the midpoint, so the two can differ.
+    p: exact by sign flips up to `PRATT_MAX_N` pairs, else the normal approximation
+    (tie-corrected, no continuity correction); z signed; r = z/√n over every pair."""
+    import numpy as np
+    from scipy import stats as sp
+
+    from opto_cli.analysis import descriptive as desc
+
+    params = results.stats.parameters
+    tests: list[tuple[str, Wilcoxon, np.ndarray]] = []
+    for name, t in results.stats.tuned.items():
+        d = desc.offsets(results.tuned, results.parameters[name])
+        tests.append((f"tuned {params[name].label} ({name})", t.test, d))
+    for metric, f in results.stats.fluency.items():
+        flu = results.fluency
+        d = (flu[f"{metric}_after"] - flu[f"{metric}_before"]).to_numpy(dtype=float)
+        tests.append((f"fluency {f.label}", f.test, d))
+    rows = []
+    for name, wilcox, d in tests:
+        d = d[~np.isnan(d)]
+        zeros = int(np.sum(d == 0))
+        if np.count_nonzero(d) < MIN_USED:
+            rows.append((name, str(len(d)), str(zeros), pval(wilcox.p), "too few", "–", "–", "–"))
+            continue
+        exact = len(d) <= PRATT_MAX_N
+        method: Any = sp.PermutationMethod() if exact else "approx"
+        p = sp.wilcoxon(d, zero_method="pratt", correction=False, method=method).pvalue
+        z = sp.wilcoxon(
+            d, zero_method="pratt", correction=False, alternative="greater", method="approx"
+        ).zstatistic
+        by = METHOD_TEXT["permutation" if exact else "approx"]
+        r = float(z) / math.sqrt(len(d))
+        rows.append(
+            (
+                name,
+                str(len(d)),
+                str(zeros),
+                pval(wilcox.p),
+                pval(float(p)),
+                by,
+                num(float(z)),
+                num(r),
+            )
+        )
+    return Section(
+        "Zeros ranked (Pratt), on request",
+        ("test", "n", "zeros", "p (zeros dropped)", "Pratt p", "Pratt p by", "Pratt z", "Pratt r"),
+        rows,
+        [
+            "The report's tests drop the zeros before ranking (Wilcoxon's zero method) and give "
+            "r = z/√n′ over the non-zero differences n′. Pratt's method ranks the zeros with the "
+            "rest and then leaves their ranks out, so it uses every pair: its r is z/√n. Its p is "
+            f"exact by sign flips up to {PRATT_MAX_N} pairs, else the normal approximation "
+            "(tie-corrected, no continuity correction)."
+        ],
+    )
+
+
 def _data(data: DataUsed, stats: Stats) -> Section:
     """The report's first lines: every session used, every one left out and why, who is a
     pilot or simulated, and the protocol."""
@@ -308,7 +375,8 @@ def _tuned(stats: Stats, label: Callable[[str], str]) -> Section:
         )
     lines.append(
         "Test: Wilcoxon signed-rank, one-sample, two-sided, of each tuned value against the "
-        "range's midpoint (mid); values at the midpoint (at mid) are dropped, n′ are ranked; "
+        "range's midpoint (mid); values at the midpoint (at mid) are dropped before ranking "
+        "(Wilcoxon's zero method; --pratt adds Pratt's), n′ are ranked; "
         "T = min(W+, W−); z positive above the midpoint. " + WILCOXON_P
     )
     return Section(
@@ -397,7 +465,9 @@ def _fluency(stats: Stats) -> Section:
         [
             "Each metric is a share of the block's task time, in % (Hoffman 2019; see "
             "opto_cli.analysis.fluency). Test: Wilcoxon signed-rank, paired (after − before), "
-            "two-sided; z signed, r = z/√n′ (n′: non-zero differences). " + WILCOXON_P + " "
+            "two-sided; unchanged pairs dropped before ranking (Wilcoxon's zero method; "
+            "--pratt adds Pratt's); z signed, r = z/√n′ (n′: the non-zero differences, not "
+            "every pair). " + WILCOXON_P + " "
             "Each participant's change is in summary.csv and stats.json.",
             *(
                 [
@@ -470,6 +540,15 @@ def markdown(parts: Iterable[Section], figures: Sequence[str] = ()) -> str:
     return "\n".join(lines).rstrip("\n") + "\n"
 
 
+def report_sections(results: Results, with_pratt: bool = False) -> list[Section]:
+    """The report's sections; with `with_pratt`, the Pratt section after the tests' own."""
+    parts = sections(results.stats)
+    if not with_pratt:
+        return parts
+    at = next((i for i, s in enumerate(parts) if s.title == "Multiple comparisons"), len(parts))
+    return [*parts[:at], pratt(results), *parts[at:]]
+
+
 def stats_json(stats: Stats) -> str:
     """stats.json: `Stats.as_dict()` as indented UTF-8 JSON."""
     return json.dumps(stats.as_dict(), indent=2, ensure_ascii=False, allow_nan=False) + "\n"
@@ -492,10 +571,12 @@ def write(
     figures: bool = True,
     spss: bool = False,
     notes: list[str] | None = None,
+    with_pratt: bool = False,
 ) -> list[Path]:
     """Write summary.csv, trials.csv, datapackage.json (describing both), stats.json,
-    report.md, the PNGs (with `figures`) and trials.sav (with `spss`) into `out`; what the
-    reader should know about them (a label SPSS could not hold whole) goes to `notes`."""
+    report.md (with `with_pratt`, its tests under Pratt's zero method too), the PNGs (with
+    `figures`) and trials.sav (with `spss`) into `out`; what the reader should know about them
+    (a label SPSS could not hold whole) goes to `notes`."""
     out.mkdir(parents=True, exist_ok=True)
     written: list[Path] = []
     drawn: list[str] = []
@@ -514,7 +595,7 @@ def write(
         *((n, export.csv_text(t)) for n, t in tables.items()),
         (export.DATAPACKAGE, export.datapackage_json(tables, results.parameters)),
         ("stats.json", stats_json(results.stats)),
-        ("report.md", markdown(sections(results.stats), drawn)),
+        ("report.md", markdown(report_sections(results, with_pratt), drawn)),
     ):
         path = out / name
         path.write_text(text, encoding="utf-8")

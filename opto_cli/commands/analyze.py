@@ -106,6 +106,14 @@ def analyze(
             help="Analyse sessions of different protocols together if their parameters agree.",
         ),
     ] = False,
+    with_pratt: Annotated[
+        bool,
+        typer.Option(
+            "--pratt",
+            help="Also give each signed-rank test under Pratt's zero method (zeros ranked), "
+            "beside the report's (zeros dropped).",
+        ),
+    ] = False,
 ) -> None:
     """Compute the paper's Results section from every session under DATA.
 
@@ -148,7 +156,11 @@ def analyze(
                 raise OptoError(f"no participant {participant!r} in {data}; known: {known}")
         res = results.analyse(study)
         notes: list[str] = []
-        written = report.write(res, out, spss=spss, notes=notes) if out is not None else []
+        written = (
+            report.write(res, out, spss=spss, notes=notes, with_pratt=with_pratt)
+            if out is not None
+            else []
+        )
         if participant is not None and out is not None:
             outfolder.quiet_matplotlib()
             from opto_cli.analysis import figures
@@ -161,7 +173,7 @@ def analyze(
     if output is OutputFormat.json:
         typer.echo(report.stats_json(res.stats), nl=False)
     else:
-        for section in report.sections(res.stats):
+        for section in report.report_sections(res, with_pratt):
             _print_section(section)
     if written:
         _prose(
