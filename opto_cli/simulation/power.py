@@ -528,6 +528,7 @@ def markdown(report: Mapping[str, Any]) -> str:
         "paper's direction, with its Wilson 95% interval. Cohorts are nested: the first n "
         "people of each cohort are its cohort of size n.",
         "",
-        *notes(report),
     ]
+    for line in notes(report):  # a paragraph each; the bullets one list
+        lines += [line] if line.startswith("- ") else [line, ""]
     return "\n".join(lines) + "\n"
