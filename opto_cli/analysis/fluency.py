@@ -142,44 +142,105 @@ def block_fluency(
 
     act = activities.loc[activities["activity"] != IDLE_ACTIVITY, [*keys, "agent", "start", "end"]]
     act = act.merge(lookup, on=keys, how="inner")
-    start = act["start"].clip(lower=0.0)
-    end = np.minimum(act["end"].to_numpy(dtype=float), act["_duration"].to_numpy(dtype=float))
-    act = act.assign(
-        _s=start.to_numpy(dtype=float) + act["_offset"].to_numpy(dtype=float),
-        _e=end + act["_offset"].to_numpy(dtype=float),
-    ).sort_values(["_block", "_s"], kind="stable")
-
-    blocks = np.asarray(act["_block"].to_numpy(dtype=np.int64))
-    is_robot = np.asarray(act["agent"].to_numpy() == "robot")
-    s_all = np.asarray(act["_s"].to_numpy(dtype=float))
-    e_all = np.asarray(act["_e"].to_numpy(dtype=float))
     first = h.groupby(block_id, sort=True).first()
     totals = clipped_duration.groupby(block_id).agg(["sum", "size"])
-    bounds = np.searchsorted(blocks, np.arange(len(totals) + 1)).tolist()
-    # plain lists, read once: a pandas lookup per block and column cost seconds on a study
-    firsts = {col: first[col].tolist() for col in by}
     sums, sizes = totals["sum"].tolist(), totals["size"].tolist()
-    robots, starts, ends = is_robot.tolist(), s_all.tolist(), e_all.tolist()
+    block = np.asarray(act["_block"].to_numpy(dtype=np.int64))
+    offset_at = act["_offset"].to_numpy(dtype=float)
+    start = np.asarray(act["start"].clip(lower=0.0).to_numpy(dtype=float)) + offset_at
+    end = np.minimum(act["end"].to_numpy(dtype=float), act["_duration"].to_numpy(dtype=float))
+    # clipped to the block's [0, task time], as `metrics` clips
+    task_at = np.asarray(totals["sum"].to_numpy(dtype=float))[block]
+    start, end = np.maximum(start, 0.0), np.minimum(end + offset_at, task_at)
+    is_robot = np.asarray(act["agent"].to_numpy() == "robot")
+    robot = _union(block[is_robot], start[is_robot], end[is_robot])
+    person = _union(block[~is_robot], start[~is_robot], end[~is_robot])
+    both = _union(block, start, end)
+    n = len(totals)
+    robot_time = _lengths(robot, n)
+    person_time = _lengths(person, n)
+    together = _lengths(_intersection(robot, person), n)
+    delays = _lengths(_handoff_gaps(robot, person, both), n)
+    firsts = {col: first[col].tolist() for col in by}
     rows: list[dict[str, object]] = []
-    for block in range(len(totals)):
-        task_time = float(sums[block])
+    for b in range(n):
+        task_time = float(sums[b])
         if task_time <= 0:
             continue
-        lo, hi = bounds[block], bounds[block + 1]
-        pairs = list(zip(starts[lo:hi], ends[lo:hi], strict=True))
-        robot_mask = robots[lo:hi]
-        robot = [iv for iv, r in zip(pairs, robot_mask, strict=True) if r]
-        person = [iv for iv, r in zip(pairs, robot_mask, strict=True) if not r]
-        f = metrics(robot, person, task_time)
-        row: dict[str, object] = {col: firsts[col][block] for col in by}
+        row: dict[str, object] = {col: firsts[col][b] for col in by}
         row.update(
-            handovers=int(sizes[block]),
+            handovers=int(sizes[b]),
             task_time=task_time,
-            r_idle=f.r_idle,
-            h_idle=f.h_idle,
-            c_act=f.c_act,
-            f_del=f.f_del,
+            r_idle=(task_time - robot_time[b]) / task_time,
+            h_idle=(task_time - person_time[b]) / task_time,
+            c_act=together[b] / task_time,
+            f_del=delays[b] / task_time,
         )
         rows.append(row)
     columns = [*by, "handovers", "task_time", *METRICS]
     return pd.DataFrame(rows, columns=columns)
+
+
+Blocked = tuple[np.ndarray, np.ndarray, np.ndarray]
+"""Intervals of many blocks at once: (block, start, end), sorted by block, then start."""
+
+
+def _union(block: np.ndarray, start: np.ndarray, end: np.ndarray) -> Blocked:
+    """`union` of each block's intervals, all blocks at once."""
+    keep = end > start
+    block, start, end = block[keep], start[keep], end[keep]
+    order = np.lexsort((end, start, block))
+    block, start, end = block[order], start[order], end[order]
+    reach = pd.Series(end).groupby(block).cummax().to_numpy(dtype=float)
+    new = np.ones(len(block), dtype=bool)
+    new[1:] = (block[1:] != block[:-1]) | (start[1:] > reach[:-1])
+    first = np.flatnonzero(new)
+    last = np.r_[first[1:] - 1, len(block) - 1] if len(block) else first
+    return block[first], start[first], reach[last]
+
+
+def _key(block: np.ndarray, at: np.ndarray) -> np.ndarray:
+    """(block, time) as one sortable number: numpy orders complex numbers by their real part,
+    then their imaginary part (exactly: both are the original floats)."""
+    key: np.ndarray = block.astype(float) + 1j * at
+    return key
+
+
+def _intersection(a: Blocked, b: Blocked) -> Blocked:
+    """`intersection` of each block's two interval sets, all blocks at once: each interval of
+    `a` meets the intervals of `b` (same block) that end after it starts and start before it
+    ends, in order."""
+    a_block, a_start, a_end = a
+    b_block, b_start, b_end = b
+    lo = np.searchsorted(_key(b_block, b_end), _key(a_block, a_start), side="right")
+    hi = np.searchsorted(_key(b_block, b_start), _key(a_block, a_end), side="left")
+    counts = np.maximum(hi - lo, 0)
+    i = np.repeat(np.arange(len(a_block)), counts)
+    j = np.repeat(lo - np.cumsum(counts) + counts, counts) + np.arange(int(counts.sum()))
+    return a_block[i], np.maximum(a_start[i], b_start[j]), np.minimum(a_end[i], b_end[j])
+
+
+def _handoff_gaps(robot: Blocked, person: Blocked, both: Blocked) -> Blocked:
+    """`handoff_gaps` of every block: the gaps between consecutive intervals of `both` (the
+    union of the two agents' merged intervals) that one agent's interval ends and the other's
+    starts."""
+    block, start, end = both
+    same = block[1:] == block[:-1]
+    gap_block, gap_start, gap_end = block[1:][same], end[:-1][same], start[1:][same]
+    begins, ends = _key(gap_block, gap_start), _key(gap_block, gap_end)
+
+    def at(intervals: Blocked, edge: int, where: np.ndarray) -> np.ndarray:
+        return np.isin(where, _key(intervals[0], intervals[edge]))
+
+    handoff = (at(robot, 2, begins) & at(person, 1, ends)) | (
+        at(person, 2, begins) & at(robot, 1, ends)
+    )
+    return gap_block[handoff], gap_start[handoff], gap_end[handoff]
+
+
+def _lengths(intervals: Blocked, blocks: int) -> list[float]:
+    """`length` of each block's intervals (summed in order, as `length` sums them)."""
+    block, start, end = intervals
+    widths = (end - start).tolist()
+    bounds = np.searchsorted(block, np.arange(blocks + 1)).tolist()
+    return [float(sum(widths[lo:hi])) for lo, hi in itertools.pairwise(bounds)]
