@@ -55,6 +55,8 @@ STYLE: dict[RcKeyType, Any] = {
     "lines.linewidth": 1.0,
     "figure.dpi": DPI,
     "savefig.dpi": DPI,
+    "figure.autolayout": False,
+    "figure.constrained_layout.use": False,
 }
 """The one style of every figure (matplotlib rcParams)."""
 
@@ -66,7 +68,13 @@ def _styled() -> Iterator[None]:
 
 
 def _save(fig: Figure, path: Path) -> Path:
+    """The figure as a PNG, drawn once: its constrained layout is computed here and the engine
+    then removed (with one set, `savefig` draws the whole figure without output first)."""
     FigureCanvasAgg(fig)
+    engine = fig.get_layout_engine()
+    if engine is not None:
+        engine.execute(fig)
+        fig.set_layout_engine(None)  # no engine: STYLE turns the rc layouts off
     fig.savefig(path, dpi=DPI, metadata={"Software": None})
     return path
 
