@@ -91,10 +91,15 @@ def _outside(
 ) -> np.ndarray:
     """Rows whose `column` lies outside the range of their parameter (exact bounds, floats
     compared with a margin far below any protocol's 12 decimals)."""
-    names = pd.Series(parameter, index=frame.index) if isinstance(parameter, str) else parameter
+    value = frame[column].to_numpy(dtype=float)
+    if isinstance(parameter, str):  # one range for every row: no per-row lookup
+        if parameter not in params:
+            return np.zeros(len(value), dtype=bool)
+        p = params[parameter]
+        return (value < float(p.minimum) - 1e-9) | (value > float(p.maximum) + 1e-9)
+    names = parameter
     lo = names.map({n: float(p.minimum) for n, p in params.items()}).to_numpy(dtype=float)
     hi = names.map({n: float(p.maximum) for n, p in params.items()}).to_numpy(dtype=float)
-    value = frame[column].to_numpy(dtype=float)
     known = ~np.isnan(lo)
     return known & ((value < lo - 1e-9) | (value > hi + 1e-9))
 
