@@ -54,7 +54,7 @@ def main() -> None:
         as_json = opto("analyze", str(data), "--format", "json")
         print(f"opto analyze DIR --format json    {as_json:6.2f} s")
         files = opto("analyze", str(data), "--out", str(Path(tmp) / "out"))
-        print(f"opto analyze DIR --out OUT        {files:6.2f} s  (CSV, JSON, Markdown, 3 PNGs)")
+        print(f"opto analyze DIR --out OUT        {files:6.2f} s  (CSV, JSON, Markdown, 5 PNGs)")
         start = time.perf_counter()
         subprocess.run([sys.executable, "-c", "import opto_cli.cli"], check=True)
         print(f"  of which Python start-up and imports  {time.perf_counter() - start:.2f} s")
