@@ -40,8 +40,10 @@ class RichDisplay:
         self._last_choice = "none yet"
         self._protocol: Protocol | None = None
         self._moving = 0  # the width of the "Robot moving" line the outcome goes on
+        self._manual = False  # the experimenter sets the robot: nothing moves on its own
 
     def start(self, start: SessionStart) -> None:
+        self._manual = start.backend == "manual"
         self.console.print(
             styled(
                 "opto {} · participant [bold]{}[/] · session {} ({}) · protocol {} · answers: {} "
@@ -117,7 +119,7 @@ class RichDisplay:
             what += (
                 f": {p.label.lower()} {shown(key.parameter, step.values[key.parameter], protocol)}"
             )
-        moving = as_text(f"  Robot moving · {what} …")
+        moving = as_text(f"  {'Handover' if self._manual else 'Robot moving'} · {what} …")
         self._moving = moving.cell_len
         self.console.print(moving, end="")
 

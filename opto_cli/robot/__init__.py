@@ -49,6 +49,11 @@ class RobotConnectionError(OptoError):
     robot is back; it lives here, not with the TCP client, so the session needs no sockets."""
 
 
+class PauseAtRobotError(Exception):
+    """The experimenter paused at the robot's own prompt (the manual robot's `p`): the
+    session pauses with nothing of this handover recorded, and `--resume` runs it again."""
+
+
 class RejectedReplyError(RobotConnectionError):
     """A reply to a handover that came but cannot be its result (`field` names why: a speed
     above the cap, a reach far off the target, a reply of another type, id or key).

@@ -24,7 +24,7 @@ from typing import Any, TextIO
 
 from opto_cli.errors import OptoError
 from opto_cli.limits import SCRIPT_BYTES, TEXT_CHARS, UnreadableError, cut, read_input
-from opto_cli.robot import Robot
+from opto_cli.robot import PauseAtRobotError, Robot
 from opto_cli.robot.controls import CONTROLS, PAPER
 from opto_cli.robot.types import (
     Controls,
@@ -37,7 +37,7 @@ from opto_cli.robot.types import (
 MANUAL_FAILURES: tuple[Failure, ...] = ("no_release", "drop", "estop", "fault")
 """What the experimenter can report (an unreachable target is not a manual outcome); `estop`
 and `fault` (the robot itself failed) are safety stops: the session pauses at once."""
-ENTER_PROMPT = "  Press Enter when the handover is done "
+ENTER_PROMPT = "  Press Enter when the handover is done (p: pause) "
 OUTCOME_PROMPT = "  Outcome? [Enter = success, or no_release, drop, estop, fault] "
 NOTE_PROMPT = "  Note (what happened; Enter for none): "
 LOG_SYNTAX = "one line per handover: ok, or fail NAME [note] (NAME: no_release, drop, estop, fault)"
@@ -212,7 +212,10 @@ class ManualRobot(Robot):
             self._say(f"  Outcome from {self._log.path.name}: {line}")
             duration = 0.0
         else:
-            self._read(ENTER_PROMPT)
+            if self._read(ENTER_PROMPT).strip().lower() == "p":
+                raise PauseAtRobotError(
+                    "paused at the manual robot's prompt (this handover runs again on --resume)"
+                )
             duration = round(time.monotonic() - started, 1)
             outcome = self._ask_outcome()
         success = outcome.failure is None

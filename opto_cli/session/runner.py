@@ -16,7 +16,7 @@ from typing import Any
 from opto_cli import __version__
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol
-from opto_cli.robot import RobotConnectionError
+from opto_cli.robot import PauseAtRobotError, RobotConnectionError
 from opto_cli.session.answers import Answers
 from opto_cli.session.choice import show_last_choice, show_pair_again
 from opto_cli.session.display import Display, SessionStart
@@ -108,6 +108,9 @@ class Runner:
         except Interrupted as exc:
             return endings.pause(f"interrupted: {exc} from another process")
         except RobotPauseError as exc:  # the handover is recorded: --resume shows the pair again
+            self.display.note(str(exc))
+            return endings.pause(str(exc))
+        except PauseAtRobotError as exc:  # nothing of the handover recorded: run again
             self.display.note(str(exc))
             return endings.pause(str(exc))
         except RobotConnectionError as exc:  # the handover in flight is re-run on --resume

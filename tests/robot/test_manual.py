@@ -185,3 +185,32 @@ def test_the_values_can_go_to_a_second_person_and_the_console_stays_blind(
         app, [*base, "--data", str(tmp_path / "c"), "--robot", f"manual:{tmp_path}"]
     )
     assert folder.exit_code == 2 and "cannot be written" in folder.output
+
+
+def test_p_at_the_manual_prompt_pauses_and_the_handover_runs_again(tmp_path: Path) -> None:
+    """`p` at "Press Enter when the handover is done" pauses the session with nothing of that
+    handover recorded; the resume asks for it again. The screen never says the robot moves
+    on its own: the line before the values to set is "Handover", not "Robot moving"."""
+    protocol = tmp_path / "short.toml"
+    protocol.write_text(short_protocol_text(), encoding="utf-8")
+    data = tmp_path / "data"
+    args = ["run", "--participant", "M2", "--seed", "1", "--data", str(data)]
+    args += ["--protocol", str(protocol), "--robot", "manual"]
+    first = runner.invoke(app, args, input="\np\n", env={"COLUMNS": "120"})  # Enter at the gate
+    assert first.exit_code == 3, first.output
+    said = " ".join(first.output.split())
+    assert "Press Enter when the handover is done (p: pause)" in said
+    assert "paused at the manual robot's prompt (this handover runs again on --resume)" in said
+    assert "Robot moving" not in said and "Handover · " in said
+    session = data / "M2" / "S1"
+    assert rows(session / "handovers.csv") == []
+    pause = [e for e in rows(session / "events.csv") if e["event"] == "pause"]
+    assert pause and "manual robot's prompt" in pause[-1]["detail"]
+    typed = "\n" + "\n\n" * 2 + "p\n"  # the gate, two handovers done and successful, a pause
+    again = runner.invoke(app, [*args, "--resume"], input=typed, env={"COLUMNS": "120"})
+    assert again.exit_code == 3, again.output
+    handovers = rows(session / "handovers.csv")
+    assert [(h["handover"], h["slot"], h["v_max"]) for h in handovers] == [
+        ("1", "1", "0.1"),
+        ("2", "2", "0.8"),
+    ]  # the paused one asked again, then the pair's second
