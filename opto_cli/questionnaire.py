@@ -277,6 +277,35 @@ def parse_import(text: str, instruments: Instruments, name: str = "<import>") ->
     what is wrong, so nothing is written from a file with a mistake in it. An item given twice
     for one participant is an error too (which one would count is not obvious).
     """
+    answers, problems = read_import(text, instruments, name)
+    refuse_import(problems)
+    if not answers:
+        raise OptoError(f"{name}: no rows to import")
+    return answers
+
+
+def refuse_import(problems: Sequence[str]) -> None:
+    """One OptoError listing every problem of an import (the first `IMPORT_PROBLEMS_SHOWN`),
+    or nothing when there is none: all of them in one round, nothing imported."""
+    if not problems:
+        return
+    head = f"{len(problems)} problems, nothing imported:\n" if len(problems) > 1 else ""
+    shown = list(problems[:IMPORT_PROBLEMS_SHOWN])
+    if len(problems) > len(shown):  # 200,000 bad rows printed 200,000 lines
+        shown.append(
+            f"… and {len(problems) - len(shown):,} more problems (the first {len(shown)} shown)"
+        )
+    raise OptoError(
+        head + "\n".join(shown),
+        hint="Correct them in the export (or pass what it asks) and import it again.",
+    )
+
+
+def read_import(
+    text: str, instruments: Instruments, name: str = "<import>"
+) -> tuple[list[Answer], list[str]]:
+    """`parse_import`'s answers and every problem it found (the header's alone when the header
+    itself is wrong), without raising for the rows: the caller adds its own and refuses once."""
     reader = csv_reader(io.StringIO(text))
     header = [h.strip().casefold() for h in next(reader, [])]
     for column in (*IMPORT_COLUMNS, *IMPORT_OPTIONAL):
@@ -324,20 +353,7 @@ def parse_import(text: str, instruments: Instruments, name: str = "<import>") ->
                 answers.append(answer)
         if problem is not None:
             problems.append(f"{name}: {where}: {problem}")
-    if problems:
-        head = f"{len(problems)} bad rows, nothing imported:\n" if len(problems) > 1 else ""
-        shown = problems[:IMPORT_PROBLEMS_SHOWN]
-        if len(problems) > len(shown):  # 200,000 bad rows printed 200,000 lines
-            shown.append(
-                f"… and {len(problems) - len(shown):,} more bad rows (the first {len(shown)} shown)"
-            )
-        raise OptoError(
-            head + "\n".join(shown),
-            hint="Correct the rows in the export and import it again.",
-        )
-    if not answers:
-        raise OptoError(f"{name}: no rows to import")
-    return answers
+    return answers, problems
 
 
 def _import_row(

@@ -267,7 +267,7 @@ def test_import_reports_every_bad_row_with_its_line(tmp_path: Path) -> None:
     assert result.exit_code == 2
     assert "Traceback" not in result.output
     err = result.stderr
-    assert "3 bad rows, nothing imported" in err
+    assert "3 problems, nothing imported" in err
     assert "row 2 (line 3): score for tap tap_02" in err
     assert "row 3 (line 4): unknown instrument 'tapp'" in err
     assert "row 5 (line 6): tap is a pre questionnaire, not 'post'" in err
@@ -292,6 +292,27 @@ def test_import_refuses_an_unknown_participant_unless_create(tmp_path: Path) -> 
     result = do_import(data, path, "--create")
     assert result.exit_code == 0, result.output
     assert len(saved(data, "P99")) == 1 and len(saved(data)) == 1
+
+
+def test_every_problem_of_an_import_is_told_in_one_round(tmp_path: Path) -> None:
+    """A bad row and a participant with no folder: both in one message (it took one import
+    per problem to find them), nothing imported."""
+    data = tmp_path / "data"
+    (data / "P07").mkdir(parents=True)
+    path = export(
+        tmp_path / "s.csv",
+        "participant,instrument,item,score",
+        "P07,tap,tap_01,9",
+        "P99,tap,tap_01,6",
+        "P98,tap,tap_02,6",
+    )
+    result = do_import(data, path)
+    assert result.exit_code == 2
+    err = " ".join(result.stderr.split())
+    assert "2 problems, nothing imported" in err
+    assert "row 1 (line 2): score for tap tap_01" in err
+    assert "no participant folder in" in err and "for P98, P99" in err
+    assert result.stderr.count("Error:") == 1 and saved(data) == []
 
 
 def test_a_repeated_import_records_nothing_twice(tmp_path: Path) -> None:
@@ -385,8 +406,8 @@ def test_many_bad_rows_are_one_bounded_message(tmp_path: Path) -> None:
     bad = [f"P07,tap,tap_01,{9 + i}" for i in range(5000)]
     result = do_import(data, export(tmp_path / "s.csv", "participant,instrument,item,score", *bad))
     assert result.exit_code == 2
-    assert "5000 bad rows, nothing imported" in result.stderr
-    assert "… and 4,980 more bad rows (the first 20 shown)" in " ".join(result.stderr.split())
+    assert "5000 problems, nothing imported" in result.stderr
+    assert "… and 4,980 more problems (the first 20 shown)" in " ".join(result.stderr.split())
     assert len(result.stderr.splitlines()) < 80 and saved(data) == []
 
 

@@ -28,8 +28,9 @@ from opto_cli.questionnaire import (
     already_recorded,
     latest_scores,
     load_instruments,
-    parse_import,
     parse_score,
+    read_import,
+    refuse_import,
     standing_scores,
     storage_rows,
 )
@@ -236,16 +237,25 @@ def _import(path: Path, instruments: Instruments, data: Path, create: bool) -> N
         raise OptoError(
             f"{path}: is not UTF-8 text", hint="Export the survey as UTF-8 CSV."
         ) from None
-    answers = parse_import(text, instruments, str(path))
+    answers, problems = read_import(text, instruments, str(path))
     per_participant = Counter(a.participant for a in answers)
-    # all or nothing: every participant's folder is checked before any row is written
-    folders = {p: storage.participant_folder(data, p) for p in sorted(per_participant)}
+    # all or nothing: every participant's folder is checked before any row is written, and
+    # every problem of the file and the folders is told at once (not one round at a time)
+    folders: dict[str, Path] = {}
+    for p in sorted(per_participant):
+        try:
+            folders[p] = storage.participant_folder(data, p)
+        except OptoError as exc:
+            problems.append(f"{path}: {exc.message}")
     unknown = [p for p, folder in folders.items() if not folder.is_dir()]
     if unknown and not create:
-        raise OptoError(
-            f"{path}: no participant folder in {data} for {', '.join(unknown)}",
-            hint="Check the ids (a typo?) and --data, or pass --create to make their folders.",
+        problems.append(
+            f"{path}: no participant folder in {data} for {', '.join(unknown)} (check the ids "
+            "and --data, or pass --create to make their folders)"
         )
+    refuse_import(problems)
+    if not answers:
+        raise OptoError(f"{path}: no rows to import")
     new: dict[str, list[Answer]] = {}
     skipped = changed = 0
     # what is recorded is read and what is new appended under one lock: concurrent imports
