@@ -227,7 +227,7 @@ RUN = {
     "opto questionnaire --participant P07 --when post": ("lab", 130, "rerun to continue"),
     "opto sessions data/": ("lab", 0, "P07"),
     "opto analyze data/ --out results/": ("lab", 0, "Wrote"),
-    "opto protocol validate protocols/handover.toml": ("fresh", 0, "OK protocols/handover.toml"),
+    "opto protocol validate protocols/objects.toml": ("fresh", 0, "OK protocols/objects.toml"),
     "opto protocol show": ("fresh", 0, "v_max"),
     "opto protocol trace v_max --ideal 0.2 --reading printed": ("fresh", 0, "v_max"),
     "opto handover --v-max 0.6": ("fresh", 0, "0.6"),

@@ -205,6 +205,7 @@ def test_the_papers_targets_skip_or_refuse_what_does_not_apply(tmp_path: Path) -
         "tuned_x_vs_mid",
         "h_idle_after_tuning",
         "f_del_after_tuning",
+        "r_idle_after_tuning",
         "evaluation_above_chance",
     ]
     assert power.applicable(load_protocol()) == power.EFFECTS
