@@ -360,12 +360,15 @@ def test_the_docs_describe_the_object_keys_and_column() -> None:
     assert "counterbalanced" in said
 
 
-def test_analyze_refuses_a_study_with_objects_naming_it(tmp_path: Path) -> None:
+def test_analyze_refuses_a_study_mixing_objects_and_none_naming_both(tmp_path: Path) -> None:
     data = tmp_path / "data"
     code, out = _run(data, "P01", "--simulated")
     assert code == 0, out
-    code, out = invoke("analyze", str(data), "--include-pilot")
+    args = ["run", "--participant", "P02", "--data", str(data), "--seed", "3", "--simulated"]
+    code, out = invoke(*args, "--protocol", str(PAPER))
+    assert code == 0, out
+    code, out = invoke("analyze", str(data), "--include-pilot", "--allow-mixed-protocols")
+    said = " ".join(out.split())
     assert code == 2, out
-    assert "a protocol with objects; opto analyze does not yet report per object" in " ".join(
-        out.split()
-    )
+    assert "objects (objects light, heavy)" in said and "handover (no objects)" in said, out
+    assert "never mixed" in said, out

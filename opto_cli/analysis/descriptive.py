@@ -82,12 +82,18 @@ def comparisons(
     recorded, the comparisons tuned.csv states) and a note for every participant and parameter
     where the two counts differ.
     """
-    keys = ["participant", "session", "parameter"]
+    # an objects study tunes each parameter once per object: its blocks are counted apart
+    keys = [
+        "participant",
+        "session",
+        *(["object"] if "object" in tuned.columns else []),
+        "parameter",
+    ]
     grouped = choices.assign(_zero=choices["choice"] == 0).groupby(keys)
     counts = pd.concat(
         [grouped.size().rename("counted"), grouped["_zero"].sum().rename("zeros")], axis=1
     )
-    t = tuned.loc[:, ["participant", "session", "parameter", "comparisons", "seconds"]]
+    t = tuned.loc[:, [*keys, "comparisons", "seconds"]]
     t = t.merge(counts.reset_index(), on=keys, how="left")
     t["counted"] = t["counted"].fillna(0).astype(int)
     t["zeros"] = t["zeros"].fillna(0).astype(int)
@@ -126,8 +132,10 @@ def comparison_totals(per_parameter: pd.DataFrame, order: Sequence[str]) -> pd.D
 
 
 def tuned_values(tuned: pd.DataFrame) -> pd.DataFrame:
-    """participant, parameter, value (float) and value_text (exact) of every tuned parameter."""
-    cols = ["participant", "parameter", "value", "value_text"]
+    """participant, parameter, value (float) and value_text (exact) of every tuned parameter
+    (and its object, in a study with objects)."""
+    block = ["object"] if "object" in tuned.columns else []
+    cols = ["participant", *block, "parameter", "value", "value_text"]
     return tuned.loc[:, cols].sort_values(["parameter", "participant"]).reset_index(drop=True)
 
 

@@ -22,7 +22,7 @@ import pandas as pd
 from opto_cli.analysis import fluency
 from opto_cli.protocol import Parameter
 from opto_cli.session.storage import fmt_float
-from opto_cli.vocab import CHOICES, PARAMETERS, PHASES, SCHEMAS, handover_schema
+from opto_cli.vocab import CHOICES, OBJECT, PARAMETERS, PHASES, SCHEMAS, handover_schema
 
 SUMMARY = "summary.csv"
 TRIALS = "trials.csv"
@@ -141,17 +141,21 @@ def trials_table(
     `chosen` marks the named slot's last showing (a pair shown again has earlier rows).
     """
     keys = ["participant", "session"]
+    # an objects study: comparisons and trials are numbered within each object's block
+    block = [OBJECT] if OBJECT in handovers.columns else []
     h = handovers.copy()
-    c = choices.loc[:, [*keys, "parameter", "comparison", "choice"]]
+    c = choices.loc[:, [*keys, *block, "parameter", "comparison", "choice"]]
     h = h.merge(
-        c.astype({"comparison": "Int64"}), on=[*keys, "parameter", "comparison"], how="left"
+        c.astype({"comparison": "Int64"}),
+        on=[*keys, *block, "parameter", "comparison"],
+        how="left",
     )
-    e = evaluation.loc[:, [*keys, "trial", "answer", "tuned_slot"]].astype({"trial": "Int64"})
-    e = e.assign(phase="evaluation")
-    h = h.merge(e, on=[*keys, "phase", "trial"], how="left")
+    e = evaluation.loc[:, [*keys, *block, "trial", "answer", "tuned_slot"]]
+    e = e.astype({"trial": "Int64"}).assign(phase="evaluation")
+    h = h.merge(e, on=[*keys, *block, "phase", "trial"], how="left")
     tuning = h["phase"] == "tuning"
     h["choice"] = h["choice"].where(tuning, h["answer"]).astype("Int64")
-    pair = [*keys, "phase", "parameter", "comparison", "trial", "slot"]
+    pair = [*keys, *block, "phase", "parameter", "comparison", "trial", "slot"]
     last = h.groupby(pair, dropna=False)["handover"].transform("max")
     answered = h["choice"].notna()
     named = (answered & (h["slot"] == h["choice"]) & (h["handover"] == last)).astype("boolean")
@@ -169,6 +173,7 @@ def trials_table(
         "chosen",
         "tuned_handover",
         *schema[schema.index("success") :],
+        *block,
     ]
     out = h.loc[:, columns].astype({"chosen": "boolean", "tuned_handover": "boolean"})
     if labels is not None:  # whether a pilot, and who answered: beside the ids

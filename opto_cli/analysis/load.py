@@ -15,7 +15,7 @@ by column: a thousand sessions load in a few seconds (bench/bench_analyze.py).
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 
 import numpy as np
@@ -34,6 +34,7 @@ from opto_cli.vocab import (
     EVALUATION,
     EVENTS_TABLE,
     HANDOVERS,
+    OBJECT,
     QUESTIONNAIRE_FILE,
     QUESTIONNAIRE_SCHEMA,
     TABLES,
@@ -93,9 +94,34 @@ class Study:
     )
     """Each used participant's information (participant.json), one row per key."""
 
+    objects: tuple[str, ...] = ()
+    """The protocol's objects (`[blocks]`), in its order; () without objects (no `object`
+    column in any table)."""
+
     @property
     def participants(self) -> list[str]:
         return sorted(self.sessions["participant"].unique().tolist())
+
+    def for_object(self, name: str) -> Study:
+        """This study's rows of one object's blocks, as a study without objects: every
+        per-participant figure of it is that object's (activities follow their handovers)."""
+        handovers = self.handovers[self.handovers[OBJECT] == name]
+        keys = ["participant", "session", "handover"]
+        activities = self.activities.merge(handovers.loc[:, keys], on=keys, how="inner")
+
+        def only(frame: pd.DataFrame) -> pd.DataFrame:
+            return frame[frame[OBJECT] == name].reset_index(drop=True)
+
+        return replace(
+            self,
+            handovers=handovers.reset_index(drop=True),
+            activities=activities,
+            choice_log=only(self.choice_log),
+            choices=only(self.choices),
+            tuned=only(self.tuned),
+            evaluation=only(self.evaluation),
+            objects=(),
+        )
 
 
 def load_study(
@@ -118,16 +144,10 @@ def load_study(
     included, left_out = select.include(found, root, participants, include_incomplete)
     left_out += select.linked_folders(root)
     protocols = select.resolve_protocols(included, protocol, allow_mixed_protocols)
-    if protocols.first.blocks is not None:  # issue 29.3: the analysis per object is not built
-        raise OptoError(
-            f"{root}: the sessions ran {protocols.first.name}, a protocol with objects; opto "
-            "analyze does not yet report per object",
-            hint="Each table's last column names the object (data/README.md): read them per "
-            "object, for example with pandas.",
-        )
+    objects = _objects(root, protocols)
     parameters = protocols.first.parameters
 
-    frames, table_problems = _read_tables(included, parameters, protocols)
+    frames, table_problems = _read_tables(included, parameters, protocols, bool(objects))
     for bad in table_problems.values():
         for i, message in sorted(bad.items()):
             problems.add(included[i].key, message)
@@ -169,6 +189,7 @@ def load_study(
         questionnaires=quest,
         parameters=parameters,
         order=protocols.first.order,
+        objects=objects,
         protocols=[_info(sha, p, protocols.sessions[sha]) for sha, p in protocols.by_sha.items()],
         instruments=instruments,
         skipped=skipped + quest_skipped,
@@ -176,6 +197,30 @@ def load_study(
         notes=[*protocols.notes, *notes],
         participant_info=pd.DataFrame(info_rows, columns=["participant", "key", "value"]),
     )
+
+
+def _objects(root: Path, protocols: select.Protocols) -> tuple[str, ...]:
+    """The study's objects: those of its protocol(s), which must all declare the same (a study
+    mixing sessions with objects and without, or other objects, is refused, never pooled)."""
+
+    def objects(p: Protocol) -> tuple[str, ...]:
+        return p.blocks.objects if p.blocks is not None else ()
+
+    first = protocols.first
+    for other in protocols.by_sha.values():
+        if objects(other) != objects(first):
+
+            def says(p: Protocol) -> str:
+                return f"objects {', '.join(objects(p))}" if objects(p) else "no objects"
+
+            raise OptoError(
+                f"{root}: the sessions ran {first.name} ({says(first)}) and {other.name} "
+                f"({says(other)}): a study with objects is analysed per object, never mixed "
+                "with sessions of other objects or none",
+                hint="Analyse each protocol's sessions on their own (--participants, or one "
+                "folder each).",
+            )
+    return objects(first)
 
 
 def _info(sha: str, protocol: Protocol, sessions: Sequence[SessionFolder]) -> ProtocolInfo:
@@ -194,13 +239,14 @@ def _read_tables(
     sessions: Sequence[SessionFolder],
     parameters: Mapping[str, Parameter],
     protocols: select.Protocols,
+    objects: bool,
 ) -> tuple[dict[str, pd.DataFrame], dict[str, Problems]]:
     """Every table of every session, typed and checked; the problems by table and file index."""
     frames: dict[str, pd.DataFrame] = {}
     problems: dict[str, Problems] = {}
     for table in READ:
         files = [s.path / table for s in sessions]
-        frame, bad = tables.read_table(files, schemas(parameters)[table])
+        frame, bad = tables.read_table(files, schemas(parameters, objects)[table])
         rules.check_table(table, frame, files, parameters, bad)
         frames[table] = frame
         problems[table] = bad
@@ -214,7 +260,8 @@ def _read_tables(
             expected.append(None)
         else:
             order = proto.order if s.kind == "full" else ()
-            expected.append((order, len(proto.evaluation.trials)))
+            blocks = len(proto.blocks.objects) if proto.blocks is not None else 1
+            expected.append((order, blocks * len(proto.evaluation.trials)))
     rules.check_complete([s.path for s in sessions], expected, frames, problems)
     return frames, problems
 

@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -120,10 +120,16 @@ def sections(stats: Stats) -> list[Section]:
     if stats.sample is not None and (stats.sample.ages or _given(stats.sample)):
         out.append(_sample(stats.sample))
     out.append(_success(stats))
-    out.append(_effort(stats, label))
-    out.append(_tuned(stats, label))
-    out.append(_evaluation(stats, label))
-    out.append(_fluency(stats))
+    if stats.objects:  # a participant's values of two objects are not independent: never pooled
+        for name, one in _per_object(stats).items():
+            parts = [_effort(one, label), _tuned(one, label), _evaluation(one, label)]
+            out += [replace(s, title=f"{s.title}: object {name}") for s in [*parts, _fluency(one)]]
+        out.append(_between_objects(stats, label))
+    else:
+        out.append(_effort(stats, label))
+        out.append(_tuned(stats, label))
+        out.append(_evaluation(stats, label))
+        out.append(_fluency(stats))
     if stats.questionnaires:
         out.append(_questionnaires(stats.questionnaires))
     if stats.correlations:
@@ -149,6 +155,46 @@ def sections(stats: Stats) -> list[Section]:
     return out
 
 
+def _per_object(stats: Stats) -> dict[str, Stats]:
+    """Each object's results in the shape of a study's, for the sections that report them."""
+    return {
+        name: replace(
+            stats,
+            comparisons=one.comparisons,
+            tuned=one.tuned,
+            evaluation=one.evaluation,
+            fluency=one.fluency,
+            objects={},
+        )
+        for name, one in stats.objects.items()
+    }
+
+
+def _between_objects(stats: Stats, label: Callable[[str], str]) -> Section:
+    rows = [
+        (
+            label(b.parameter),
+            f"{b.second} − {b.first}",
+            str(b.test.n),
+            str(b.test.n_used),
+            *test_cells(b.test),
+        )
+        for b in stats.between_objects
+    ]
+    return Section(
+        "Tuned values between objects",
+        ("parameter", "difference", "pairs", "n′", "T", "z", "p", "p by"),
+        rows,
+        [
+            "Test: Wilcoxon signed-rank, paired (second object's tuned value − first's, per "
+            "participant who tuned the parameter for both), two-sided; equal values dropped "
+            "before ranking (Wilcoxon's zero method), tied |differences| given their average "
+            "rank; T = min(W+, W−); z positive when the second object's values are higher. "
+            "Each object's values are in its table above. " + WILCOXON_P
+        ],
+    )
+
+
 ALPHA = 0.05
 
 
@@ -157,8 +203,15 @@ def _multiple_comparisons(stats: Stats, label: Callable[[str], str]) -> Section 
     over all of them; None when the report computed no p."""
     from opto_cli.analysis.inferential import holm
 
-    tests = [(f"tuned {label(k)}", t.test.p) for k, t in stats.tuned.items()]
-    tests += [(f"fluency {f.label}", f.test.p) for f in stats.fluency.values()]
+    tests = []
+    for suffix, one in _per_object(stats).items() if stats.objects else {"": stats}.items():
+        at = f" ({suffix})" if suffix else ""
+        tests += [(f"tuned {label(k)}{at}", t.test.p) for k, t in one.tuned.items()]
+        tests += [(f"fluency {f.label}{at}", f.test.p) for f in one.fluency.values()]
+    tests += [
+        (f"tuned {label(b.parameter)}: {b.second} − {b.first}", b.test.p)
+        for b in stats.between_objects
+    ]
     tests += [(f"r {c.x} ~ {c.y}", c.test.p) for c in (stats.correlations or {}).values()]
     computed = [(name, p) for name, p in tests if p is not None]
     if not computed:

@@ -7,8 +7,10 @@ statistic and p. The report reads `Stats` by attribute; `Stats.as_dict()` is sta
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
+from decimal import Decimal
 from typing import Any
 
 import numpy as np
@@ -258,6 +260,42 @@ class Correlation:
 
 
 @dataclass(frozen=True)
+class ObjectStats:
+    """The per-parameter results of one object's blocks alone (a study with objects)."""
+
+    comparisons: Comparisons
+    tuned: Mapping[str, TunedValues]
+    evaluation: Evaluation
+    fluency: Mapping[str, FluencyChange]
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "comparisons": self.comparisons.as_dict(),
+            "tuned": {k: v.as_dict() for k, v in self.tuned.items()},
+            "evaluation": self.evaluation.as_dict(),
+            "fluency": {k: v.as_dict() for k, v in self.fluency.items()},
+        }
+
+
+@dataclass(frozen=True)
+class BetweenObjects:
+    """One parameter's tuned values for two objects, paired by participant: a Wilcoxon
+    signed-rank test of `second` − `first` (participants who tuned it for both)."""
+
+    parameter: str
+    first: str
+    second: str
+    test: Wilcoxon
+
+    def as_dict(self) -> dict[str, Any]:
+        return {
+            "parameter": self.parameter,
+            "objects": [self.first, self.second],
+            "test": self.test.as_dict(),
+        }
+
+
+@dataclass(frozen=True)
 class Stats:
     """Every reported figure; `as_dict()` is stats.json (JSON-ready: NaN becomes null)."""
 
@@ -282,6 +320,10 @@ class Stats:
     session_minutes: Summary | None = None
     """Each participant's tuning session at the console, in minutes, over all its runs
     (session.json `elapsed`: pauses between runs left out)."""
+    objects: Mapping[str, ObjectStats] = field(default_factory=dict)
+    """A study with objects: each object's own results (the sections above pool the objects)."""
+    between_objects: tuple[BetweenObjects, ...] = ()
+    """A study with objects: each parameter's tuned values compared between each two objects."""
 
     def as_dict(self) -> dict[str, Any]:
         tree = {
@@ -306,6 +348,9 @@ class Stats:
                 else None
             ),
         }
+        if self.objects:  # absent without objects: the paper's stats.json unchanged
+            tree["objects"] = {k: v.as_dict() for k, v in self.objects.items()}
+            tree["between_objects"] = [b.as_dict() for b in self.between_objects]
         cleaned: dict[str, Any] = _clean(tree)
         return cleaned
 
@@ -328,7 +373,60 @@ class Results:
 
 
 def analyse(study: Study) -> Results:
-    """The paper's Results section for this study (see `Stats` for what each part holds)."""
+    """The paper's Results section for this study (see `Stats` for what each part holds).
+
+    A study with objects is also analysed once per object (`Study.for_object`), and each
+    parameter's tuned values compared between each two objects; summary.csv then has a row
+    per participant and object.
+    """
+    whole = _analyse(study)
+    if not study.objects:
+        return whole
+    per = {name: _analyse(study.for_object(name)) for name in study.objects}
+    stats = dataclasses.replace(
+        whole.stats,
+        objects={
+            name: ObjectStats(
+                r.stats.comparisons, r.stats.tuned, r.stats.evaluation, r.stats.fluency
+            )
+            for name, r in per.items()
+        },
+        between_objects=_between_objects(whole.tuned, study.objects, whole.order),
+    )
+    rows = [r.per_participant.assign(object=name) for name, r in per.items()]
+    summary = pd.concat(rows, ignore_index=True)
+    summary.insert(1, "object", summary.pop("object"))
+    summary = summary.sort_values(["participant"], kind="stable").reset_index(drop=True)
+    return dataclasses.replace(whole, stats=stats, per_participant=summary)
+
+
+def _between_objects(
+    tuned: pd.DataFrame, objects: Sequence[str], order: Sequence[str]
+) -> tuple[BetweenObjects, ...]:
+    """Per parameter and pair of objects (in the protocol's order): the paired Wilcoxon
+    signed-rank test of the tuned values, second − first, on exact differences."""
+    out = []
+    for name in order:
+        rows = tuned[tuned["parameter"] == name]
+        wide = rows.pivot(index="participant", columns="object", values="value_text")
+        for i, first in enumerate(objects):
+            for second in objects[i + 1 :]:
+                pairs = wide.reindex(columns=[first, second]).dropna()
+                d = [
+                    float(Decimal(b) - Decimal(a))
+                    for a, b in zip(pairs[first], pairs[second], strict=True)
+                ]
+                test = inf.wilcoxon(
+                    np.array(d, dtype=float),
+                    f"wilcoxon signed-rank, paired ({second} − {first}), two-sided",
+                    min_used=inf.MIN_USED,
+                )
+                out.append(BetweenObjects(name, first, second, test))
+    return tuple(out)
+
+
+def _analyse(study: Study) -> Results:
+    """`analyse` of the rows as they are (in a study with objects, every object pooled)."""
     notes = list(study.notes)
     order = tuple(study.order)
     full_tuned = desc.full_sessions(study.tuned, study.sessions)

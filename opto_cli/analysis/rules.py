@@ -28,6 +28,7 @@ from opto_cli.vocab import (
     CHOICES,
     EVALUATION,
     HANDOVERS,
+    OBJECT,
     PHASES,
     STOP_REASONS,
     TUNED,
@@ -171,7 +172,10 @@ def _tuned(
 ) -> None:
     rule = _flagger(frame, files, problems)
     rule(~frame["parameter"].isin(list(params)), "parameter {parameter!r} is not a tuned parameter")
-    rule(frame.duplicated(["_file", "parameter"]), "parameter {parameter!r} is tuned twice")
+    rule(
+        frame.duplicated(["_file", *_block(frame), "parameter"]),
+        "parameter {parameter!r} is tuned twice",
+    )
     rule(
         _outside(frame, frame["parameter"], "value", params),
         "value {value_text} is outside the protocol's range for {parameter}",
@@ -189,7 +193,7 @@ def _evaluation(
     rule(~frame["parameter"].isin(list(params)), "parameter {parameter!r} is not a tuned parameter")
     for column in ("tuned_slot", "answer"):
         rule(~frame[column].isin([1, 2]), f"{column} {{{column}}} is not 1 or 2")
-    rule(frame.duplicated(["_file", "trial"]), "trial {trial} appears twice")
+    rule(frame.duplicated(["_file", *_block(frame), "trial"]), "trial {trial} appears twice")
     for column in ("tuned_value", "moved_value"):
         rule(
             _outside(frame, frame["parameter"], column, params),
@@ -199,6 +203,12 @@ def _evaluation(
         frame["correct"] != (frame["answer"] == frame["tuned_slot"]),
         "correct is {correct} but answer {answer} vs tuned_slot {tuned_slot} says otherwise",
     )
+
+
+def _block(frame: pd.DataFrame) -> list[str]:
+    """["object"] in a study with objects: each object's block tunes and evaluates anew (its
+    parameters, comparisons and trials numbered within it), else []."""
+    return [OBJECT] if OBJECT in frame.columns else []
 
 
 def _flagger(
@@ -340,7 +350,7 @@ def effective_choices(log: pd.DataFrame, by: Sequence[str] = ()) -> pd.DataFrame
 
 
 def _standing(log: pd.DataFrame, by: Sequence[str]) -> Standing:
-    keys = list(zip(*(log[c].tolist() for c in [*by, "parameter"]), strict=True))
+    keys = list(zip(*(log[c].tolist() for c in [*by, *_block(log), "parameter"]), strict=True))
     return resolve_undo(keys, log["action"].tolist(), log["comparison"].tolist())
 
 

@@ -1,0 +1,125 @@
+"""`opto analyze` of a simulated cohort of protocols/objects.toml (issue 29.5): the results per
+object, and each parameter's tuned values compared between the objects, recomputed here with
+scipy straight from the sessions' tuned.csv files.
+
+The cohort is 6 participants (seed 1), not 4: with fewer than 6 non-zero differences the
+analysis reports no p (`inferential.MIN_USED`), and these 6 give grip force 6.
+"""
+
+from __future__ import annotations
+
+import csv
+import json
+from decimal import Decimal
+from pathlib import Path
+from typing import Any
+
+import pytest
+from scipy import stats
+from typer.testing import CliRunner
+
+from opto_cli.cli import app
+from opto_cli.protocol import load_protocol
+
+ROOT = Path(__file__).resolve().parent.parent.parent
+OBJECTS = ROOT / "protocols" / "objects.toml"
+PARAMETERS = ("v_max", "x", "y", "z", "f_min")
+
+
+@pytest.fixture(scope="session")
+def objects_cohort(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, str]:
+    """The cohort's data folder, `opto analyze --out` of it and its console, run once."""
+    from opto_cli.simulation import cohort
+
+    base = tmp_path_factory.mktemp("objects")
+    data = base / "data"
+    results = cohort.run_cohort(load_protocol(OBJECTS), data, cohort.members(6, 1), workers=2)
+    assert [r.status for r in results] == ["complete"] * 6
+    out = base / "results"
+    result = CliRunner().invoke(app, ["analyze", str(data), "--out", str(out)])
+    assert result.exit_code == 0, result.output
+    return data, out, result.output
+
+
+def _tuned(data: Path) -> dict[tuple[str, str, str], str]:
+    """(participant, object, parameter) -> the tuned value's text, from every tuned.csv."""
+    out = {}
+    for path in sorted(data.glob("*/S1/tuned.csv")):
+        with path.open(newline="") as f:
+            for row in csv.DictReader(f):
+                out[(path.parent.parent.name, row["object"], row["parameter"])] = row["value"]
+    return out
+
+
+def test_every_handover_row_names_an_object(objects_cohort: tuple[Path, Path, str]) -> None:
+    data, out, _ = objects_cohort
+    for path in data.glob("*/S1/handovers.csv"):
+        with path.open(newline="") as f:
+            objects = {row["object"] for row in csv.DictReader(f)}
+        assert objects == {"light", "heavy"}, path
+    with (out / "trials.csv").open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert rows and {r["object"] for r in rows} == {"light", "heavy"}
+    handovers = sum(len(p.read_text().splitlines()) - 1 for p in data.glob("*/S1/handovers.csv"))
+    assert len(rows) == handovers  # no comparison or trial joined across the two blocks
+
+
+def test_between_objects_p_is_scipys_on_the_tuned_csvs(
+    objects_cohort: tuple[Path, Path, str],
+) -> None:
+    data, out, console = objects_cohort
+    tuned = _tuned(data)
+    people = sorted({p for p, _, _ in tuned})
+    assert len(people) == 6
+    report: dict[str, Any] = json.loads((out / "stats.json").read_text())
+    between = {b["parameter"]: b for b in report["between_objects"]}
+    assert list(between) == list(PARAMETERS)
+    computed = 0
+    for name in PARAMETERS:
+        b = between[name]
+        assert b["objects"] == ["light", "heavy"]
+        d = [
+            float(Decimal(tuned[(p, "heavy", name)]) - Decimal(tuned[(p, "light", name)]))
+            for p in people
+        ]
+        used = sum(x != 0 for x in d)
+        assert (b["test"]["n"], b["test"]["n_used"]) == (6, used)
+        if used < 6:
+            assert b["test"]["p"] is None and b["test"]["too_few"]
+            continue
+        expected = stats.wilcoxon(d, zero_method="wilcox", alternative="two-sided")
+        assert b["test"]["p"] == pytest.approx(float(expected.pvalue), rel=1e-12)
+        assert b["test"]["statistic"] == float(expected.statistic)
+        computed += 1
+    assert computed >= 1  # grip force: every participant's heavy value differs from the light
+    said = " ".join(console.split())
+    assert "Tuned values between objects" in said and "heavy − light" in said
+    md = (out / "report.md").read_text()
+    assert "Tuned values between objects" in md
+    assert "Tuned values against the range's midpoint: object heavy" in md
+    assert "tuned Grip (f_min): heavy − light" in md  # in Holm's family
+
+
+def test_tuned_values_per_object_match_the_tuned_csvs(
+    objects_cohort: tuple[Path, Path, str],
+) -> None:
+    data, out, _ = objects_cohort
+    tuned = _tuned(data)
+    report: dict[str, Any] = json.loads((out / "stats.json").read_text())
+    assert list(report["objects"]) == ["light", "heavy"]
+    for obj in ("light", "heavy"):
+        for name in PARAMETERS:
+            values = [float(v) for (_, o, n), v in tuned.items() if o == obj and n == name]
+            got = report["objects"][obj]["tuned"][name]
+            assert got["n"] == 6
+            assert got["mean"] == pytest.approx(sum(values) / len(values))
+    with (out / "summary.csv").open(newline="") as f:
+        rows = list(csv.DictReader(f))
+    assert [(r["participant"], r["object"]) for r in rows][:2] == [
+        ("SIM001", "light"),
+        ("SIM001", "heavy"),
+    ]
+    assert len(rows) == 12
+    for r in rows:
+        for name in PARAMETERS:
+            assert r[f"tuned_{name}"] == tuned[(r["participant"], r["object"], name)]
