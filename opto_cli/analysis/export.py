@@ -81,6 +81,8 @@ DESCRIPTIONS: dict[str, str] = {
     "robot_active": "time the robot spent in activities other than wait",
     "person_active": "time the person spent in activities other than wait",
     "started_at": "wall clock when the handover started (UTC)",
+    "object": "the object handed over (the protocol's [objects.NAME]); in summary.csv the "
+    "row's figures are that object's block alone",
     "choice": "the slot the participant named (tuning: preferred, 0 = no preference; "
     "evaluation: their own)",
     "chosen": "this handover is the one named (the last showing of the pair; false for both "

@@ -28,6 +28,7 @@ from matplotlib.typing import RcKeyType
 
 from opto_cli.analysis import fluency, plotdata
 from opto_cli.analysis.inferential import METHOD_TEXT, Wilcoxon
+from opto_cli.analysis.report import figure_name
 from opto_cli.analysis.results import Results
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Parameter
@@ -67,9 +68,16 @@ def _styled() -> Iterator[None]:
         yield
 
 
-def _save(fig: Figure, path: Path) -> Path:
+def _save(fig: Figure, path: Path, obj: str | None = None) -> Path:
     """The figure as a PNG, drawn once: its constrained layout is computed here and the engine
-    then removed (with one set, `savefig` draws the whole figure without output first)."""
+    then removed (with one set, `savefig` draws the whole figure without output first). `obj`:
+    the object whose blocks alone it shows (a study with objects), named in its title."""
+    if obj is not None:
+        if fig.get_suptitle():
+            fig.suptitle(f"{fig.get_suptitle()}: object {obj}")
+        else:
+            ax = fig.axes[0]
+            ax.set_title(f"{ax.get_title()}: object {obj}")
     FigureCanvasAgg(fig)
     engine = fig.get_layout_engine()
     if engine is not None:
@@ -129,7 +137,7 @@ def tuned_histograms(results: Results, path: Path) -> Path:
             ncols=4,
         )
         fig.suptitle("Tuned value of each parameter: participants per value")
-        return _save(fig, path)
+        return _save(fig, path, results.object)
 
 
 def tuning_paths(results: Results, path: Path, participant: str | None = None) -> Path:
@@ -180,7 +188,7 @@ def tuning_paths(results: Results, path: Path, participant: str | None = None) -
         else:
             title += f" by {participant}, with the other value shown"
         fig.suptitle(title)
-        return _save(fig, path)
+        return _save(fig, path, results.object)
 
 
 def _all_paths(ax: Axes, rows: pd.DataFrame) -> None:
@@ -275,7 +283,7 @@ def evaluation_shares(results: Results, path: Path) -> Path:
         n = int(shares["trials"].sum())
         people = results.stats.evaluation.score.share.n
         ax.set_title(f"Evaluation: naming one's own handover ({n} trials, {people} participants)")
-        return _save(fig, path)
+        return _save(fig, path, results.object)
 
 
 def _p_text(test: Wilcoxon) -> str:
@@ -336,7 +344,7 @@ def fluency_pairs(results: Results, path: Path) -> Path:
             ncols=2,
         )
         fig.suptitle("Fluency in the practice blocks before and after tuning (paired Wilcoxon)")
-        return _save(fig, path)
+        return _save(fig, path, results.object)
 
 
 def comparisons_box(results: Results, path: Path) -> Path:
@@ -372,20 +380,29 @@ def comparisons_box(results: Results, path: Path) -> Path:
         ax.set_ylabel("comparisons (effective choices)")
         ax.yaxis.set_major_locator(MaxNLocator(integer=True))
         ax.set_title("Comparisons to tune each parameter, per participant")
-        return _save(fig, path)
+        return _save(fig, path, results.object)
 
 
 def draw_all(results: Results, out: Path, notes: list[str] | None = None) -> list[Path]:
     """Every figure into `out`; returns the paths written (what matplotlib warned of while
     drawing goes to `notes`, see `warnings_as_notes`)."""
     with warnings_as_notes([] if notes is None else notes):
-        return [
-            tuned_histograms(results, out / "tuned_values.png"),
-            tuning_paths(results, out / "tuning_paths.png"),
-            evaluation_shares(results, out / "evaluation.png"),
-            fluency_pairs(results, out / "fluency.png"),
-            comparisons_box(results, out / "comparisons.png"),
-        ]
+        if results.objects:  # one set per object, never the objects pooled
+            return [p for one in results.objects.values() for p in _draw(one, out)]
+        return _draw(results, out)
+
+
+def _draw(results: Results, out: Path) -> list[Path]:
+    def at(name: str) -> Path:
+        return out / figure_name(name, results.object)
+
+    return [
+        tuned_histograms(results, at("tuned_values.png")),
+        tuning_paths(results, at("tuning_paths.png")),
+        evaluation_shares(results, at("evaluation.png")),
+        fluency_pairs(results, at("fluency.png")),
+        comparisons_box(results, at("comparisons.png")),
+    ]
 
 
 _GLYPH = re.compile(r"Glyph (\d+) .*missing from (?:current )?font(?:\(s\))? (.+?)\.?$")

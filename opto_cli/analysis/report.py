@@ -20,7 +20,14 @@ from opto_cli.analysis import export
 from opto_cli.analysis.descriptive import Sample, Summary
 from opto_cli.analysis.inferential import METHOD_TEXT, MIN_USED, Wilcoxon
 from opto_cli.analysis.reliability import Alpha
-from opto_cli.analysis.results import DataUsed, Effort, Questionnaires, Results, Stats
+from opto_cli.analysis.results import (
+    DataUsed,
+    Effort,
+    Questionnaires,
+    Results,
+    Stats,
+    object_differences,
+)
 from opto_cli.analysis.select import SIMULATED_STUDY
 
 FIGURES = {
@@ -254,13 +261,19 @@ def pratt(results: Results) -> Section:
 
     params = results.stats.parameters
     tests: list[tuple[str, Wilcoxon, np.ndarray]] = []
-    for name, t in results.stats.tuned.items():
-        d = desc.offsets(results.tuned, results.parameters[name])
-        tests.append((f"tuned {params[name].label} ({name})", t.test, d))
-    for metric, f in results.stats.fluency.items():
-        flu = results.fluency
-        d = (flu[f"{metric}_after"] - flu[f"{metric}_before"]).to_numpy(dtype=float)
-        tests.append((f"fluency {f.label}", f.test, d))
+    for suffix, one in results.objects.items() if results.objects else {"": results}.items():
+        at = f" ({suffix})" if suffix else ""
+        for name, t in one.stats.tuned.items():
+            d = desc.offsets(one.tuned, one.parameters[name])
+            tests.append((f"tuned {params[name].label} ({name}){at}", t.test, d))
+        for metric, f in one.stats.fluency.items():
+            flu = one.fluency
+            d = (flu[f"{metric}_after"] - flu[f"{metric}_before"]).to_numpy(dtype=float)
+            tests.append((f"fluency {f.label}{at}", f.test, d))
+    for b in results.stats.between_objects:
+        d = object_differences(results.tuned, b.parameter, b.first, b.second)
+        name = f"tuned {params[b.parameter].label} ({b.parameter}): {b.second} − {b.first}"
+        tests.append((name, b.test, d))
     rows = []
     for name, wilcox, d in tests:
         d = d[~np.isnan(d)]
@@ -589,8 +602,29 @@ def markdown(parts: Iterable[Section], figures: Sequence[str] = ()) -> str:
     if figures:
         lines += ["## Figures", ""]
         for name in figures:
-            lines += [f"![{FIGURES.get(name, name)}]({name})", ""]
+            lines += [f"![{_figure_text(name)}]({name})", ""]
     return "\n".join(lines).rstrip("\n") + "\n"
+
+
+def figure_name(name: str, obj: str | None) -> str:
+    """`tuned_values.png`, or `tuned_values_heavy.png` for one object's blocks."""
+    return name if obj is None else name.replace(".png", f"_{obj}.png")
+
+
+def _figure_text(name: str) -> str:
+    """What a figure shows (`tuned_values_heavy.png`: the heavy object's blocks alone)."""
+    if name in FIGURES:
+        return FIGURES[name]
+    for figure, text in FIGURES.items():
+        stem = figure.removesuffix(".png") + "_"
+        if name.startswith(stem) and name.endswith(".png"):
+            return f"{text}: object {name.removeprefix(stem).removesuffix('.png')}"
+    return name
+
+
+def object_figures(objects: Sequence[str]) -> list[str]:
+    """The figures `write` draws for a study with these objects (one set per object)."""
+    return [figure_name(f, o) for o in objects for f in FIGURES]
 
 
 def report_sections(results: Results, with_pratt: bool = False) -> list[Section]:

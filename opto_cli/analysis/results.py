@@ -367,6 +367,10 @@ class Results:
     notes: Sequence[str] = field(default_factory=tuple)
     trials: pd.DataFrame = field(default_factory=pd.DataFrame)
     """trials.csv: one row per handover (`export.trials_table`)."""
+    objects: Mapping[str, Results] = field(default_factory=dict)
+    """A study with objects: each object's blocks analysed alone (`Study.for_object`)."""
+    object: str | None = None
+    """The object whose blocks alone these are (one of a study's `objects`), else None."""
 
 
 # -- computing them -------------------------------------------------------------------------
@@ -382,7 +386,10 @@ def analyse(study: Study) -> Results:
     whole = _analyse(study)
     if not study.objects:
         return whole
-    per = {name: _analyse(study.for_object(name)) for name in study.objects}
+    per = {
+        name: dataclasses.replace(_analyse(study.for_object(name)), object=name)
+        for name in study.objects
+    }
     stats = dataclasses.replace(
         whole.stats,
         objects={
@@ -397,27 +404,32 @@ def analyse(study: Study) -> Results:
     summary = pd.concat(rows, ignore_index=True)
     summary.insert(1, "object", summary.pop("object"))
     summary = summary.sort_values(["participant"], kind="stable").reset_index(drop=True)
-    return dataclasses.replace(whole, stats=stats, per_participant=summary)
+    return dataclasses.replace(whole, stats=stats, per_participant=summary, objects=per)
+
+
+def object_differences(tuned: pd.DataFrame, parameter: str, first: str, second: str) -> np.ndarray:
+    """Each participant's tuned `parameter` for `second` − for `first` (exact differences),
+    over the participants who tuned it for both, in participant order."""
+    rows = tuned[tuned["parameter"] == parameter]
+    wide = rows.pivot(index="participant", columns="object", values="value_text")
+    pairs = wide.reindex(columns=[first, second]).dropna()
+    return np.array(
+        [float(Decimal(b) - Decimal(a)) for a, b in zip(pairs[first], pairs[second], strict=True)],
+        dtype=float,
+    )
 
 
 def _between_objects(
     tuned: pd.DataFrame, objects: Sequence[str], order: Sequence[str]
 ) -> tuple[BetweenObjects, ...]:
     """Per parameter and pair of objects (in the protocol's order): the paired Wilcoxon
-    signed-rank test of the tuned values, second − first, on exact differences."""
+    signed-rank test of the tuned values, second − first."""
     out = []
     for name in order:
-        rows = tuned[tuned["parameter"] == name]
-        wide = rows.pivot(index="participant", columns="object", values="value_text")
         for i, first in enumerate(objects):
             for second in objects[i + 1 :]:
-                pairs = wide.reindex(columns=[first, second]).dropna()
-                d = [
-                    float(Decimal(b) - Decimal(a))
-                    for a, b in zip(pairs[first], pairs[second], strict=True)
-                ]
                 test = inf.wilcoxon(
-                    np.array(d, dtype=float),
+                    object_differences(tuned, name, first, second),
                     f"wilcoxon signed-rank, paired ({second} − {first}), two-sided",
                     min_used=inf.MIN_USED,
                 )

@@ -141,6 +141,8 @@ def analyze(
             instruments=instruments,
             use=select.parse_use(use),
         )
+        if out is not None and study.objects:  # its figures are named by its objects
+            outfolder.check(out, report.object_figures(study.objects))
         for s in study.skipped:
             _prose(err_console, f"Skipped {s.what}: {s.problem}")
         for entry in study.left_out:  # each with its reason
