@@ -100,6 +100,15 @@ def test_between_objects_p_is_scipys_on_the_tuned_csvs(
     assert "tuned Grip (f_min): heavy − light" in md  # in Holm's family
 
 
+def test_figures_are_drawn_per_object(objects_cohort: tuple[Path, Path, str]) -> None:
+    _, out, _ = objects_cohort
+    stems = ("tuned_values", "tuning_paths", "evaluation", "fluency", "comparisons")
+    drawn = {p.name for p in out.glob("*.png")}
+    assert drawn == {f"{s}_{o}.png" for s in stems for o in ("light", "heavy")}
+    md = (out / "report.md").read_text()
+    assert "cf. the paper's Fig. 2): object heavy](tuned_values_heavy.png)" in md
+
+
 def test_tuned_values_per_object_match_the_tuned_csvs(
     objects_cohort: tuple[Path, Path, str],
 ) -> None:
