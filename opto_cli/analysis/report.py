@@ -622,9 +622,10 @@ def _figure_text(name: str) -> str:
     return name
 
 
-def object_figures(objects: Sequence[str]) -> list[str]:
-    """The figures `write` draws for a study with these objects (one set per object)."""
-    return [figure_name(f, o) for o in objects for f in FIGURES]
+def object_figures(objects: Sequence[str], more: Sequence[str] = ()) -> list[str]:
+    """The figures drawn for a study with these objects (one set per object): `write`'s and
+    the `more` the command adds."""
+    return [figure_name(f, o) for o in objects for f in [*FIGURES, *more]]
 
 
 def report_sections(results: Results, with_pratt: bool = False) -> list[Section]:

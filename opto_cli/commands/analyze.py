@@ -142,7 +142,8 @@ def analyze(
             use=select.parse_use(use),
         )
         if out is not None and study.objects:  # its figures are named by its objects
-            outfolder.check(out, report.object_figures(study.objects))
+            mine = [f"tuning_paths_{participant}.png"] if participant is not None else []
+            outfolder.check(out, report.object_figures(study.objects, mine))
         for s in study.skipped:
             _prose(err_console, f"Skipped {s.what}: {s.problem}")
         for entry in study.left_out:  # each with its reason
@@ -167,9 +168,12 @@ def analyze(
             outfolder.quiet_matplotlib()
             from opto_cli.analysis import figures
 
-            path = out / f"tuning_paths_{participant}.png"
+            # a study with objects: one path per object, each from its blocks alone
+            each = list(res.objects.values()) or [res]
             with figures.warnings_as_notes(notes):
-                written.append(figures.tuning_paths(res, path, participant=participant))
+                for one in each:
+                    name = report.figure_name(f"tuning_paths_{participant}.png", one.object)
+                    written.append(figures.tuning_paths(one, out / name, participant=participant))
         if out is not None:
             outfolder.record(out, written)
     if output is OutputFormat.json:
