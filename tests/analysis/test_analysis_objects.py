@@ -24,11 +24,13 @@ from opto_cli.protocol import load_protocol
 ROOT = Path(__file__).resolve().parent.parent.parent
 OBJECTS = ROOT / "protocols" / "objects.toml"
 PARAMETERS = ("v_max", "x", "y", "z", "f_min")
+BLOCKS = ("light", "heavy")
 
 
 @pytest.fixture(scope="session")
 def objects_cohort(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, str]:
-    """The cohort's data folder, `opto analyze --out` of it and its console, run once."""
+    """The cohort's data folder, `opto analyze --out --participant SIM001` of it and its
+    console, run once."""
     from opto_cli.simulation import cohort
 
     base = tmp_path_factory.mktemp("objects")
@@ -36,7 +38,8 @@ def objects_cohort(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path
     results = cohort.run_cohort(load_protocol(OBJECTS), data, cohort.members(6, 1), workers=2)
     assert [r.status for r in results] == ["complete"] * 6
     out = base / "results"
-    result = CliRunner().invoke(app, ["analyze", str(data), "--out", str(out)])
+    args = ["analyze", str(data), "--out", str(out), "--participant", "SIM001"]
+    result = CliRunner().invoke(app, args)
     assert result.exit_code == 0, result.output
     return data, out, result.output
 
@@ -104,7 +107,7 @@ def test_figures_are_drawn_per_object(objects_cohort: tuple[Path, Path, str]) ->
     _, out, _ = objects_cohort
     stems = ("tuned_values", "tuning_paths", "evaluation", "fluency", "comparisons")
     drawn = {p.name for p in out.glob("*.png")}
-    assert drawn == {f"{s}_{o}.png" for s in stems for o in ("light", "heavy")}
+    assert drawn == {f"{s}_{o}.png" for s in [*stems, "tuning_paths_SIM001"] for o in BLOCKS}
     md = (out / "report.md").read_text()
     assert "cf. the paper's Fig. 2): object heavy](tuned_values_heavy.png)" in md
 
