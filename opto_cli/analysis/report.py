@@ -11,7 +11,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable, Iterable, Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -20,7 +20,14 @@ from opto_cli.analysis import export
 from opto_cli.analysis.descriptive import Sample, Summary
 from opto_cli.analysis.inferential import METHOD_TEXT, MIN_USED, Wilcoxon
 from opto_cli.analysis.reliability import Alpha
-from opto_cli.analysis.results import DataUsed, Effort, Questionnaires, Results, Stats
+from opto_cli.analysis.results import (
+    DataUsed,
+    Effort,
+    Questionnaires,
+    Results,
+    Stats,
+    object_differences,
+)
 from opto_cli.analysis.select import SIMULATED_STUDY
 
 FIGURES = {
@@ -120,10 +127,16 @@ def sections(stats: Stats) -> list[Section]:
     if stats.sample is not None and (stats.sample.ages or _given(stats.sample)):
         out.append(_sample(stats.sample))
     out.append(_success(stats))
-    out.append(_effort(stats, label))
-    out.append(_tuned(stats, label))
-    out.append(_evaluation(stats, label))
-    out.append(_fluency(stats))
+    if stats.objects:  # a participant's values of two objects are not independent: never pooled
+        for name, one in _per_object(stats).items():
+            parts = [_effort(one, label), _tuned(one, label), _evaluation(one, label)]
+            out += [replace(s, title=f"{s.title}: object {name}") for s in [*parts, _fluency(one)]]
+        out.append(_between_objects(stats, label))
+    else:
+        out.append(_effort(stats, label))
+        out.append(_tuned(stats, label))
+        out.append(_evaluation(stats, label))
+        out.append(_fluency(stats))
     if stats.questionnaires:
         out.append(_questionnaires(stats.questionnaires))
     if stats.correlations:
@@ -149,6 +162,46 @@ def sections(stats: Stats) -> list[Section]:
     return out
 
 
+def _per_object(stats: Stats) -> dict[str, Stats]:
+    """Each object's results in the shape of a study's, for the sections that report them."""
+    return {
+        name: replace(
+            stats,
+            comparisons=one.comparisons,
+            tuned=one.tuned,
+            evaluation=one.evaluation,
+            fluency=one.fluency,
+            objects={},
+        )
+        for name, one in stats.objects.items()
+    }
+
+
+def _between_objects(stats: Stats, label: Callable[[str], str]) -> Section:
+    rows = [
+        (
+            label(b.parameter),
+            f"{b.second} − {b.first}",
+            str(b.test.n),
+            str(b.test.n_used),
+            *test_cells(b.test),
+        )
+        for b in stats.between_objects
+    ]
+    return Section(
+        "Tuned values between objects",
+        ("parameter", "difference", "pairs", "n′", "T", "z", "p", "p by"),
+        rows,
+        [
+            "Test: Wilcoxon signed-rank, paired (second object's tuned value − first's, per "
+            "participant who tuned the parameter for both), two-sided; equal values dropped "
+            "before ranking (Wilcoxon's zero method), tied |differences| given their average "
+            "rank; T = min(W+, W−); z positive when the second object's values are higher. "
+            "Each object's values are in its table above. " + WILCOXON_P
+        ],
+    )
+
+
 ALPHA = 0.05
 
 
@@ -157,8 +210,15 @@ def _multiple_comparisons(stats: Stats, label: Callable[[str], str]) -> Section 
     over all of them; None when the report computed no p."""
     from opto_cli.analysis.inferential import holm
 
-    tests = [(f"tuned {label(k)}", t.test.p) for k, t in stats.tuned.items()]
-    tests += [(f"fluency {f.label}", f.test.p) for f in stats.fluency.values()]
+    tests = []
+    for suffix, one in _per_object(stats).items() if stats.objects else {"": stats}.items():
+        at = f" ({suffix})" if suffix else ""
+        tests += [(f"tuned {label(k)}{at}", t.test.p) for k, t in one.tuned.items()]
+        tests += [(f"fluency {f.label}{at}", f.test.p) for f in one.fluency.values()]
+    tests += [
+        (f"tuned {label(b.parameter)}: {b.second} − {b.first}", b.test.p)
+        for b in stats.between_objects
+    ]
     tests += [(f"r {c.x} ~ {c.y}", c.test.p) for c in (stats.correlations or {}).values()]
     computed = [(name, p) for name, p in tests if p is not None]
     if not computed:
@@ -201,13 +261,19 @@ def pratt(results: Results) -> Section:
 
     params = results.stats.parameters
     tests: list[tuple[str, Wilcoxon, np.ndarray]] = []
-    for name, t in results.stats.tuned.items():
-        d = desc.offsets(results.tuned, results.parameters[name])
-        tests.append((f"tuned {params[name].label} ({name})", t.test, d))
-    for metric, f in results.stats.fluency.items():
-        flu = results.fluency
-        d = (flu[f"{metric}_after"] - flu[f"{metric}_before"]).to_numpy(dtype=float)
-        tests.append((f"fluency {f.label}", f.test, d))
+    for suffix, one in results.objects.items() if results.objects else {"": results}.items():
+        at = f" ({suffix})" if suffix else ""
+        for name, t in one.stats.tuned.items():
+            d = desc.offsets(one.tuned, one.parameters[name])
+            tests.append((f"tuned {params[name].label} ({name}){at}", t.test, d))
+        for metric, f in one.stats.fluency.items():
+            flu = one.fluency
+            d = (flu[f"{metric}_after"] - flu[f"{metric}_before"]).to_numpy(dtype=float)
+            tests.append((f"fluency {f.label}{at}", f.test, d))
+    for b in results.stats.between_objects:
+        d = object_differences(results.tuned, b.parameter, b.first, b.second)
+        name = f"tuned {params[b.parameter].label} ({b.parameter}): {b.second} − {b.first}"
+        tests.append((name, b.test, d))
     rows = []
     for name, wilcox, d in tests:
         d = d[~np.isnan(d)]
@@ -536,8 +602,30 @@ def markdown(parts: Iterable[Section], figures: Sequence[str] = ()) -> str:
     if figures:
         lines += ["## Figures", ""]
         for name in figures:
-            lines += [f"![{FIGURES.get(name, name)}]({name})", ""]
+            lines += [f"![{_figure_text(name)}]({name})", ""]
     return "\n".join(lines).rstrip("\n") + "\n"
+
+
+def figure_name(name: str, obj: str | None) -> str:
+    """`tuned_values.png`, or `tuned_values_heavy.png` for one object's blocks."""
+    return name if obj is None else name.replace(".png", f"_{obj}.png")
+
+
+def _figure_text(name: str) -> str:
+    """What a figure shows (`tuned_values_heavy.png`: the heavy object's blocks alone)."""
+    if name in FIGURES:
+        return FIGURES[name]
+    for figure, text in FIGURES.items():
+        stem = figure.removesuffix(".png") + "_"
+        if name.startswith(stem) and name.endswith(".png"):
+            return f"{text}: object {name.removeprefix(stem).removesuffix('.png')}"
+    return name
+
+
+def object_figures(objects: Sequence[str], more: Sequence[str] = ()) -> list[str]:
+    """The figures drawn for a study with these objects (one set per object): `write`'s and
+    the `more` the command adds."""
+    return [figure_name(f, o) for o in objects for f in [*FIGURES, *more]]
 
 
 def report_sections(results: Results, with_pratt: bool = False) -> list[Section]:
