@@ -14,6 +14,7 @@ from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich import box
+from rich.cells import cell_len
 from rich.console import Console
 from rich.table import Table
 
@@ -238,19 +239,38 @@ def _table(section: Section, columns: list[int]) -> Table:
 def column_groups(section: Section, width: int) -> list[list[int]]:
     """The section's columns split into tables no wider than `width`, each beginning with the
     row labels (the first column): a table too wide for the terminal is split, never cut."""
+    widths = _column_widths(section)
     groups: list[list[int]] = []
     current: list[int] = [0]
+    natural = widths[0]  # of `current`
     for i in range(1, len(section.columns)):
-        wider = [*current, i]
-        if len(current) > 1 and _natural_width(_table(section, wider)) > width:
+        # each column before the last has a cell of padding at its right and a divider after
+        if len(current) > 1 and natural + 2 + widths[i] > width:
             groups.append(current)
             current = [0, i]
+            natural = widths[0] + 2 + widths[i]
         else:
-            current = wider
+            current = [*current, i]
+            natural += 2 + widths[i]
     groups.append(current)
     return groups
 
 
-def _natural_width(table: Table) -> int:
-    """The table's width with nothing shrunk (rich clamps a measure to the console's width)."""
-    return console.measure(table, options=console.options.update_width(100_000)).maximum
+def _column_widths(section: Section) -> list[int]:
+    """Each column's widest cell (its header included) in terminal cells, as rich measures the
+    text it renders from it (markup and emoji codes replaced): what `_table` gives the column
+    when nothing is shrunk, without building and measuring a table per trial grouping."""
+    widths = [_cell_width(title) for title in section.columns]
+    for row in section.rows:
+        for i, cell in enumerate(row):
+            w = _cell_width(cell)
+            if w > widths[i]:
+                widths[i] = w
+    return widths
+
+
+def _cell_width(cell: str) -> int:
+    """A cell's widest line as rich renders the text (only `[` starts markup, `:` an emoji)."""
+    if "[" in cell or ":" in cell:
+        cell = console.render_str(cell, highlight=False).plain
+    return max((cell_len(line) for line in cell.splitlines()), default=0)
