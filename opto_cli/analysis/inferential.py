@@ -19,6 +19,11 @@ Too few: with n' < `MIN_USED` (6) non-zero differences the smallest two-sided ex
 2 / 2^n' ≥ 0.0625, so the test cannot find anything at the 5 % level; called with
 `min_used=MIN_USED` (as the analysis does) it then reports no statistic, only n, n' and a
 note. Pearson's r needs 3 pairs and two non-constant variables.
+
+The normal approximation and Pearson's r are worked out here with scipy.special, the same
+operations scipy.stats does (bit for bit the same numbers): `scipy.stats` takes about 1.5 s to
+import (scipy 1.17 parses its functions' docstrings), so it is imported only for an exact or
+sign-flip p (small samples) and for a nearly constant variable (its warning).
 """
 
 from __future__ import annotations
@@ -30,7 +35,7 @@ from dataclasses import asdict, dataclass
 from typing import Any
 
 import numpy as np
-from scipy import stats
+from scipy import special
 
 EXACT_MAX_N = 50
 PERMUTATION_MAX_N = 13
@@ -93,6 +98,8 @@ def w_plus(d: np.ndarray, axis: int = -1) -> np.ndarray:
     """W+ of each sample along `axis`: the ranks of the non-zero |d| (ties averaged, zeros
     dropped) summed over the positive d. Every rank is a multiple of 0.5 and every sum at most
     91 (n ≤ 13), so each W+ is exact, whatever order the ranks are added in."""
+    from scipy import stats
+
     x = np.moveaxis(d, axis, -1)
     ranks = stats.rankdata(np.where(x == 0, np.nan, np.abs(x)), axis=-1, nan_policy="omit")
     total: np.ndarray = np.sum(np.where(x > 0, ranks, 0.0), axis=-1)
@@ -104,6 +111,8 @@ def sign_flip_p(d: np.ndarray) -> float:
     PermutationMethod())` gives (the same `permutation_test` over all 2^n flips), with W+
     worked out for every flip at once: scipy's own statistic is called once per flip (~8,000
     calls for n = 13, most of `opto simulate power`'s time)."""
+    from scipy import stats
+
     res = stats.permutation_test(
         (d,),
         w_plus,
@@ -133,30 +142,67 @@ def wilcoxon(
         note = f"too few: n′ = {used} non-zero differences, the test needs {min_used}"
         return Wilcoxon(test, n, used, None, None, None, None, None, note=note, too_few=True)
     method = p_method(d)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", UserWarning)  # scipy's small-sample advice
-        # T = min(W+, W−) whatever the method; the permutation p is worked out below instead
-        res = stats.wilcoxon(
-            d,
-            zero_method="wilcox",
-            alternative="two-sided",
-            method="approx" if method == "permutation" else method,
-        )
-        approx = stats.wilcoxon(
-            d, zero_method="wilcox", correction=False, alternative="greater", method="approx"
-        )
-    z = float(approx.zstatistic)
-    p = sign_flip_p(d) if method == "permutation" else float(res.pvalue)
+    if method == "approx":
+        w_up, w_down, z = _signed_ranks(d)
+        statistic, p = min(w_up, w_down), float(2 * special.ndtr(-abs(z)))
+    else:
+        from scipy import stats
+
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", UserWarning)  # scipy's small-sample advice
+            # T = min(W+, W−) whatever the method; the permutation p is worked out below
+            res = stats.wilcoxon(
+                d,
+                zero_method="wilcox",
+                alternative="two-sided",
+                method="approx" if method == "permutation" else method,
+            )
+        statistic = float(res.statistic)
+        p = sign_flip_p(d) if method == "permutation" else float(res.pvalue)
+        z = _signed_ranks(d)[2]
     return Wilcoxon(
         test=test,
         n=n,
         n_used=used,
-        statistic=float(res.statistic),
+        statistic=statistic,
         p=p,
         z=z,
         r=z / math.sqrt(used),
         p_method=method,
     )
+
+
+def _signed_ranks(d: np.ndarray) -> tuple[float, float, float]:
+    """W+, W− and z of `scipy.stats.wilcoxon(d, zero_method="wilcox", correction=False,
+    method="approx")`, by its own steps: zeros dropped, |d| ranked with ties averaged, the
+    variance tie-corrected. Every rank is a multiple of 0.5 and every sum exact, so W± are
+    exact; z is the same division of the same float64 values."""
+    x = np.where(d == 0, np.nan, d)
+    count = float(len(x) - np.count_nonzero(np.isnan(x)))
+    ranks, ties = _average_ranks(np.abs(x))
+    up = float(np.sum((x > 0).astype(float) * ranks))
+    down = float(np.sum((x < 0).astype(float) * ranks))
+    mean = count * (count + 1.0) * 0.25
+    variance = count * (count + 1.0) * (2.0 * count + 1.0)
+    se = np.sqrt((variance - np.sum(ties**3 - ties) / 2) / 24)
+    return up, down, float((up - mean) / se)
+
+
+def _average_ranks(x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """scipy's `_rankdata(x, "average", return_ties=True)` of a 1-d array: the ranks (ties
+    averaged; each NaN ranked alone, last) and the size of each run of equal values at the
+    run's first sorted position (0 elsewhere)."""
+    n = len(x)
+    order = np.argsort(x, kind="stable")
+    y = x[order]
+    first = np.concatenate([[True], y[:-1] != y[1:]])
+    starts = np.arange(n)[first]
+    counts = np.diff(starts, append=n)
+    ranks = np.empty(n)
+    ranks[order] = np.repeat(np.arange(1, n + 1, dtype=float)[first] + (counts - 1.0) / 2, counts)
+    ties = np.zeros(n)
+    ties[first] = counts
+    return ranks, ties
 
 
 def one_sample(values: Any, centre: float, test: str | None = None, min_used: int = 1) -> Wilcoxon:
@@ -185,8 +231,34 @@ def pearson(x: Any, y: Any) -> Pearson:
         return Pearson(name, n, None, None, note=f"fewer than {PEARSON_MIN_N} pairs")
     if np.all(xs == xs[0]) or np.all(ys == ys[0]):
         return Pearson(name, n, None, None, note="one of the two is constant")
-    res = stats.pearsonr(xs, ys)
-    return Pearson(name, n, float(res.statistic), float(res.pvalue))
+    r = _pearson_r(xs, ys)
+    if r is None:  # nearly constant: scipy's warning says r may be inaccurate
+        from scipy import stats
+
+        res = stats.pearsonr(xs, ys)
+        return Pearson(name, n, float(res.statistic), float(res.pvalue))
+    # under no correlation r is beta-distributed on (−1, 1) with a = b = n/2 − 1
+    ab = np.float64(n / 2 - 1)
+    p = 2 * special.betaincc(ab, ab, (abs(r) + 1) / 2)
+    return Pearson(name, n, float(r), float(p))
+
+
+def _pearson_r(x: np.ndarray, y: np.ndarray) -> np.float64 | None:
+    """`scipy.stats.pearsonr`'s r of two non-constant float arrays, by its own steps (each
+    centred, scaled by its largest deviation, normalised); None where scipy would warn that
+    a variable is nearly constant."""
+    threshold = np.finfo(float).eps ** 0.75
+    units = []
+    for v in (x, y):
+        mean = np.mean(v, axis=-1, keepdims=True)
+        centred = v - mean
+        largest = np.max(np.abs(centred), axis=-1, keepdims=True)
+        norm = largest * np.linalg.norm(centred / largest, ord=2, axis=-1, keepdims=True)
+        if np.any(norm < threshold * np.abs(mean)):
+            return None
+        units.append(centred / norm)
+    r: np.float64 = np.clip(np.vecdot(units[0], units[1]), -1.0, 1.0)
+    return r
 
 
 def holm(p_values: Sequence[float]) -> list[float]:

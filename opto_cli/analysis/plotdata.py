@@ -14,7 +14,7 @@ from collections.abc import Mapping, Sequence
 from decimal import Decimal
 
 import pandas as pd
-from scipy.stats import norm
+from scipy.special import ndtri
 
 from opto_cli.analysis.results import MovedParameter
 from opto_cli.decimals import fmt
@@ -117,7 +117,7 @@ def clustered_wilson(
 
 
 def _wilson(p: float, n: float, level: float) -> tuple[float, float]:
-    z = float(norm.ppf(0.5 + level / 2))
+    z = float(ndtri(0.5 + level / 2))  # scipy.stats.norm.ppf, without importing scipy.stats
     denominator = 1 + z**2 / n
     centre = (p + z**2 / (2 * n)) / denominator
     half = z * math.sqrt(p * (1 - p) / n + z**2 / (4 * n**2)) / denominator

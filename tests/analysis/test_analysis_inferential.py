@@ -96,6 +96,31 @@ def test_pearson_matches_scipy_and_refuses_what_it_cannot_compute() -> None:
     assert inf.pearson([1, 2, np.nan, 4], [1, 3, 2, 5]).n == 3
 
 
+@pytest.mark.parametrize("seed", range(40))
+def test_the_normal_approximation_and_pearson_are_scipys_bit_for_bit(seed: int) -> None:
+    """Worked out without scipy.stats (its import is slow), they are scipy's numbers exactly:
+    the report prints them and stats.json keeps them whole."""
+    rng = np.random.default_rng(seed)
+    n = int(rng.choice([14, 30, 50, 51, 200, 1000]))
+    d = [
+        rng.normal(size=n),
+        rng.integers(-3, 4, size=n).astype(float),
+        np.round(rng.normal(size=n) * 4) / 4,
+        rng.integers(-20, 21, size=n) * 0.1,
+    ][seed % 4]
+    res = inf.wilcoxon(d)
+    two_sided = stats.wilcoxon(d, method="approx" if res.p_method == "approx" else "exact")
+    greater = stats.wilcoxon(d, correction=False, alternative="greater", method="approx")
+    assert res.statistic == float(two_sided.statistic)
+    assert res.z == float(greater.zstatistic)
+    if res.p_method == "approx":
+        assert res.p == float(two_sided.pvalue)
+    y = d * 0.3 + rng.integers(0, 5, size=n) if seed % 2 else rng.normal(size=n)
+    expected = stats.pearsonr(d, y)
+    got = inf.pearson(d, y)
+    assert (got.r, got.p) == (float(expected.statistic), float(expected.pvalue))
+
+
 def test_holm_adjusts_by_rank_keeps_the_order_and_caps_at_one() -> None:
     """By hand: sorted 0.005, 0.01, 0.03, 0.04 of m = 4 give 4·0.005 = 0.02, 3·0.01 = 0.03,
     2·0.03 = 0.06, and 1·0.04 raised to the 0.06 before it; 0.5 of three is capped at 1."""
