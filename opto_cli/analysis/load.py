@@ -113,10 +113,10 @@ def load_study(
     if not root.is_dir():
         raise OptoError(f"{root}: no such folder", hint="Give the data folder: opto analyze data/")
     problems = SessionProblems(skip_bad)
-    found = select.find_sessions(root, problems)
+    found, links = select.find_sessions(root, problems)
     select.refuse_duplicates(found)
     included, left_out = select.include(found, root, participants, include_incomplete)
-    left_out += select.linked_folders(root)
+    left_out += links
     protocols = select.resolve_protocols(included, protocol, allow_mixed_protocols)
     if protocols.first.blocks is not None:  # issue 29.3: the analysis per object is not built
         raise OptoError(

@@ -87,22 +87,12 @@ class SessionFolder(SessionInfo):
 # -- finding ---------------------------------------------------------------------------------
 
 
-def linked_folders(root: Path) -> list[str]:
-    """Folders below `root` that are links: not followed (sessions are read where they are),
-    and listed, so a participant kept elsewhere is never dropped without a word."""
-    out = []
-    for folder, dirs, _files in os.walk(root):
-        for name in sorted(dirs):
-            path = Path(folder) / name
-            if path.is_symlink():
-                rel = path.relative_to(root).as_posix()
-                out.append(f"{rel} (a link to {path.resolve()}: not followed; analyse that folder)")
-    return sorted(out)
+def _meta_files(root: Path, problems: SessionProblems) -> tuple[list[Path], list[str]]:
+    """Every `session.json` below `root`, and the folders below it that are links, in one walk.
 
-
-def _meta_files(root: Path, problems: SessionProblems) -> list[Path]:
-    """Every `session.json` below `root` (links not followed); a folder that cannot be listed
-    is a problem named like a bad session's, never a participant left out without a word."""
+    Links are not followed (sessions are read where they are) but listed, so a participant kept
+    elsewhere is never dropped without a word; a folder that cannot be listed is a problem named
+    like a bad session's, never a participant left out without a word."""
 
     def unreadable(exc: OSError) -> None:
         where = Path(exc.filename) if exc.filename else root
@@ -113,18 +103,28 @@ def _meta_files(root: Path, problems: SessionProblems) -> list[Path]:
         )
 
     found = []
+    links = []
     for folder, dirs, files in os.walk(root, onerror=unreadable):
         dirs.sort()
         if META in files:
             found.append(Path(folder) / META)
-    return sorted(found)
+        for name in dirs:
+            path = Path(folder) / name
+            if path.is_symlink():
+                rel = path.relative_to(root).as_posix()
+                links.append(
+                    f"{rel} (a link to {path.resolve()}: not followed; analyse that folder)"
+                )
+    return sorted(found), sorted(links)
 
 
-def find_sessions(root: Path, problems: SessionProblems) -> list[SessionFolder]:
-    """Every session folder below `root` whose `session.json` is sound, sorted by path."""
+def find_sessions(root: Path, problems: SessionProblems) -> tuple[list[SessionFolder], list[str]]:
+    """Every session folder below `root` whose `session.json` is sound, sorted by path, and
+    the folders below it that are links (not followed: each named with what it links to)."""
     found: list[SessionFolder] = []
     parsed: dict[str, Protocol | str] = {}  # sha256 -> the protocol of that text, or why not
-    for meta_path in _meta_files(root, problems):
+    metas, links = _meta_files(root, problems)
+    for meta_path in metas:
         folder = meta_path.parent
         rel = folder.relative_to(root).as_posix()
         try:
@@ -151,7 +151,7 @@ def find_sessions(root: Path, problems: SessionProblems) -> list[SessionFolder]:
                 continue
             protocol = carried
         found.append(SessionFolder(folder, meta, protocol))
-    return found
+    return found, links
 
 
 def _format(meta: Mapping[str, Any]) -> int:
