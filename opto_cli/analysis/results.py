@@ -44,6 +44,10 @@ class ProtocolUsed:
         return {"name": self.name, "sha256": self.sha256, "sessions": self.sessions}
 
 
+POOLED = ("comparisons", "tuned", "evaluation", "fluency")
+"""stats.json's sections that a study with objects gives per object only (`objects`)."""
+
+
 @dataclass(frozen=True)
 class DataUsed:
     """Who and what the figures are computed from, and what was left out and why."""
@@ -351,6 +355,12 @@ class Stats:
         if self.objects:  # absent without objects: the paper's stats.json unchanged
             tree["objects"] = {k: v.as_dict() for k, v in self.objects.items()}
             tree["between_objects"] = [b.as_dict() for b in self.between_objects]
+            for pooled in POOLED:  # each person counted once per object: never one sample
+                tree[pooled] = None
+            tree["pooled"] = (
+                f"{', '.join(POOLED)}: per object only (under objects): a participant's "
+                "values for two objects are not independent, so no test pools them"
+            )
         cleaned: dict[str, Any] = _clean(tree)
         return cleaned
 

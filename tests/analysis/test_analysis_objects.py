@@ -119,6 +119,9 @@ def test_tuned_values_per_object_match_the_tuned_csvs(
     tuned = _tuned(data)
     report: dict[str, Any] = json.loads((out / "stats.json").read_text())
     assert list(report["objects"]) == ["light", "heavy"]
+    for pooled in ("comparisons", "tuned", "evaluation", "fluency"):  # one person, two values
+        assert report[pooled] is None, pooled
+    assert "not independent" in report["pooled"]
     for obj in ("light", "heavy"):
         for name in PARAMETERS:
             values = [float(v) for (_, o, n), v in tuned.items() if o == obj and n == name]
