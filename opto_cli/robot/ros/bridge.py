@@ -85,20 +85,22 @@ class RosArm(ClosesOnExit):
         self.config = config
         self.dt = config.timestep
         self._closed = False
-        self._tmp: Path | None = None
         node.check_interfaces(arm, rospy.get_name(), wait)
-        urdf = arm.urdf
+        urdf, tmp = arm.urdf, None
         if urdf is None:
             text = node.robot_description(arm, wait)
             fd, name = tempfile.mkstemp(prefix="opto-ros-", suffix=".urdf")
             with os.fdopen(fd, "w", encoding="utf-8") as out:
                 out.write(text)
-            urdf = self._tmp = Path(name)
+            urdf = tmp = Path(name)
         p = bullet.pybullet()
         try:
             self.planner = Planner(p, config, ArmModel(urdf, arm.tool_link, arm.joints, arm.rest))
         except ValueError as exc:
             raise OptoError(f"arm file {arm.path}: kinematics: {exc}") from None
+        finally:  # loaded once: the description's copy goes now, not when a killed bridge can't
+            if tmp is not None:
+                tmp.unlink(missing_ok=True)
         self.names = list(arm.joints or self.planner.joint_names)
         self._plan_fixed()
 
@@ -344,6 +346,4 @@ class RosArm(ClosesOnExit):
             return
         self._closed = True
         self.planner.close()
-        if self._tmp is not None:
-            self._tmp.unlink(missing_ok=True)
         self.rospy.signal_shutdown("the bridge is closing")

@@ -166,10 +166,13 @@ class Ros:
         self.master = master
         self.port = master.port
         self.uri = master.uri
+        self.tmp = home / "tmp"  # the children's temporary files: what they leave is seen
+        self.tmp.mkdir(exist_ok=True)
         self.env = {
             **master.env,
             "ROS_HOME": str(home / "ros_home"),
             "ROS_LOG_DIR": str(home / "ros_log"),
+            "TMPDIR": str(self.tmp),
         }
         self.children: list[Process] = []
         if not master.online():

@@ -194,6 +194,7 @@ def test_a_ros_control_arm_passes_the_check(ros: Ros, tmp_path: Path) -> None:
     arm.write_text(text, encoding="utf-8")
     ros.sim("--arm", str(arm))
     _, url = ros.bridge("--arm", str(arm))
+    assert not list(ros.tmp.glob("opto-ros-*.urdf"))  # its copy of the description: loaded, gone
     checked = runner.invoke(app, ["robot", "check", url, "--yes"])
     assert checked.exit_code == 0, checked.output
     assert re.search(r"All \d+ checks passed", checked.output), checked.output
