@@ -17,7 +17,9 @@ command that prints only plain lines (`opto protocol validate`) starts without i
 
 from __future__ import annotations
 
+import contextlib
 import errno
+import sys
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -128,8 +130,13 @@ def cells(*values: object) -> list[Text]:
 
 
 def ask(prompt: str) -> str:
-    """A line typed at the console after `prompt` (shown as it is)."""
+    """A line typed at the console after `prompt` (shown as it is); at a terminal with line
+    editing (arrow keys, Home, End), Python's readline, which `input` then uses."""
     from rich.text import Text
+
+    if sys.stdin.isatty():
+        with contextlib.suppress(ImportError):  # a Python built without it: plain lines
+            import readline  # noqa: F401
 
     return _console("console").input(Text(visible(prompt)))
 
