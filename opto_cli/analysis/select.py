@@ -24,6 +24,7 @@ from __future__ import annotations
 import contextlib
 import contextvars
 import hashlib
+import json
 import os
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
@@ -174,6 +175,14 @@ def check_meta(meta_path: Path, meta: Mapping[str, Any]) -> str | None:
         return f"{meta_path}: participant {meta['participant']!r} is not an id such as P07"
     if not SESSION_ID.fullmatch(str(meta["session"])):
         return f"{meta_path}: session {meta['session']!r} is not an id such as S1"
+    folder = meta_path.parent
+    if (meta["participant"], meta["session"]) != (folder.parent.name, folder.name):
+        return (  # a session copied under another participant would be counted twice
+            f"{meta_path}: says participant {meta['participant']!r} session "
+            f"{meta['session']!r}, but lies in {folder.parent.name}/{folder.name}"
+        )
+    if "pilot" in meta and not isinstance(meta["pilot"], bool):
+        return f"{meta_path}: pilot: expected true or false, got {json.dumps(meta['pilot'])[:40]}"
     proto = meta.get("protocol")
     if not isinstance(proto, dict) or not isinstance(proto.get("sha256"), str):
         return f"{meta_path}: missing protocol.sha256 (which protocol was this session run under?)"

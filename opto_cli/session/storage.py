@@ -137,6 +137,11 @@ def participant_info(participant_dir: Path) -> dict[str, str]:
         raise OptoError(f"{path}: not valid JSON ({exc})") from None
     if not isinstance(data, dict):
         raise OptoError(f"{path}: expected a JSON object")
+    for key, value in data.items():  # as opto writes them: text (a list was shown as one)
+        if isinstance(value, bool) or not isinstance(value, str | int):
+            raise OptoError(f"{path}: {key}: expected text, got {json.dumps(value)[:60]}")
+        if key == "age" and str(value).strip() and not str(value).strip().isdigit():
+            raise OptoError(f"{path}: age: expected whole years, got {json.dumps(value)[:60]}")
     return {str(k): str(v) for k, v in data.items()}
 
 

@@ -96,6 +96,70 @@ def test_a_broken_invariant_is_refused_or_skipped_by_name(
     assert "P02" not in study.participants
 
 
+def _meta(path: Path, **changes: object) -> None:
+    import json
+
+    meta = json.loads(path.read_text(encoding="utf-8"))
+    meta.update(changes)
+    path.write_text(json.dumps(meta), encoding="utf-8")
+
+
+META_CASES: list[tuple[str, Callable[[Path], None], str]] = [
+    (
+        "pilot as text",
+        lambda p: _meta(p, pilot="false"),
+        'pilot: expected true or false, got "false"',
+    ),
+    ("pilot as a number", lambda p: _meta(p, pilot=0), "pilot: expected true or false, got 0"),
+    (
+        "copied under another participant",
+        lambda p: _meta(p, participant="P01"),
+        "says participant 'P01' session 'S1', but lies in P02/S1",
+    ),
+    ("another session's number", lambda p: _meta(p, session="S2"), "but lies in P02/S1"),
+]
+
+
+@pytest.mark.parametrize(("what", "mutate", "said"), META_CASES, ids=[c[0] for c in META_CASES])
+def test_session_json_is_read_by_its_types_and_its_place(
+    tmp_path: Path, what: str, mutate: Callable[[Path], None], said: str
+) -> None:
+    """`"pilot": "false"` was read as a pilot (left out), a session copied into another
+    participant's folder was counted twice: each is refused naming the file, or skipped by name."""
+    root = tmp_path / "study"
+    shutil.copytree(STUDY, root)
+    mutate(root / TARGET / "session.json")
+    with pytest.raises(OptoError) as refused:
+        load.load_study(root, protocol=STUDY_PROTOCOL)
+    assert f"{TARGET}/session.json" in refused.value.message and said in refused.value.message
+    study = load.load_study(root, protocol=STUDY_PROTOCOL, skip_bad=True)
+    assert [s.what for s in study.skipped] == [TARGET]
+
+
+@pytest.mark.parametrize(
+    ("info", "said"),
+    [
+        ({"age": "banana"}, 'age: expected whole years, got "banana"'),
+        ({"gender": ["female", "male"]}, 'gender: expected text, got ["female", "male"]'),
+        ({"handedness": True}, "handedness: expected text, got true"),
+    ],
+)
+def test_participant_json_is_read_by_its_types(
+    tmp_path: Path, info: dict[str, object], said: str
+) -> None:
+    """An age of "banana" was dropped from the sample without a word, a list of genders shown
+    as a Python list: refused naming the file (or, with --skip-bad, the participant's
+    information left out)."""
+    import json
+
+    root = tmp_path / "study"
+    shutil.copytree(STUDY, root)
+    (root / "P02" / "participant.json").write_text(json.dumps(info), encoding="utf-8")
+    with pytest.raises(OptoError) as refused:
+        load.load_study(root, protocol=STUDY_PROTOCOL)
+    assert "P02/participant.json" in refused.value.message and said in refused.value.message
+
+
 def test_the_untouched_study_loads(tmp_path: Path) -> None:
     study = load.load_study(STUDY, protocol=STUDY_PROTOCOL)
     assert "P02" in study.participants and not study.skipped
