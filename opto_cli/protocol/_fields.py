@@ -6,6 +6,7 @@ protocol's parts (`_parameters`) share them without importing the package.
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping
 from decimal import Decimal
 from pathlib import Path
@@ -32,6 +33,10 @@ class ProtocolError(OptoError):
         self.key = key
 
 
+NAME_PATTERN = re.compile(r"[a-z][a-z0-9_]{0,31}")
+"""A parameter's or an object's name in a protocol (a column name, or a column's value)."""
+
+
 class Fields:
     """Validation with the file's path at hand, so every error can name it and the key."""
 
@@ -40,6 +45,16 @@ class Fields:
 
     def error(self, key: str | None, expected: str) -> ProtocolError:
         return ProtocolError(self.path, key, expected)
+
+    def name(self, section: str, name: str, why: str) -> None:
+        """A `[section.NAME]` table's name, which lands in the session's tables (`why`):
+        `NAME_PATTERN`, or the error naming the key."""
+        if not NAME_PATTERN.fullmatch(name):
+            raise self.error(
+                f"{section}.{name}",
+                "expected a name of at most 32 lowercase letters, digits and _, "
+                f"beginning with a letter ({why})",
+            )
 
     def table(self, data: Mapping[str, Any], key: str, where: str = "") -> Mapping[str, Any]:
         full = f"{where}{key}"

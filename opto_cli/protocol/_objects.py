@@ -18,7 +18,7 @@ from typing import Any, Literal
 
 from opto_cli.decimals import fmt
 from opto_cli.protocol._fields import Fields, is_number, kind_of
-from opto_cli.protocol._parameters import PARAMETER_NAME, Parameter
+from opto_cli.protocol._parameters import Parameter
 from opto_cli.robot.types import Payload
 
 MASS = (Decimal("0"), Decimal("4"))
@@ -89,12 +89,7 @@ class ObjectReader(Fields):
         out = {}
         for name, row in table.items():
             where = f"objects.{name}."
-            if not PARAMETER_NAME.fullmatch(name):
-                raise self.error(
-                    f"objects.{name}",
-                    "expected a name of at most 32 lowercase letters, digits and _, "
-                    "beginning with a letter (it is written in the session's tables)",
-                )
+            self.name("objects", name, "it is written in the session's tables")
             if not isinstance(row, dict):
                 raise self.error(f"objects.{name}", f"expected a table, got {kind_of(row)}")
             self.unknown(row, ("mass", "size", "description", "ideal_shift"), where)

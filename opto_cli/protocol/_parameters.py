@@ -3,7 +3,6 @@ robot control it sets (`robot.controls.CONTROLS`), one parameter per control."""
 
 from __future__ import annotations
 
-import re
 from collections.abc import Mapping
 from dataclasses import dataclass
 from decimal import Decimal
@@ -11,12 +10,12 @@ from typing import Any
 
 from opto_cli.algorithm import stochastic_settings
 from opto_cli.decimals import fmt
-from opto_cli.protocol._fields import Fields, kind_of
+from opto_cli.protocol._fields import NAME_PATTERN, Fields, kind_of
 from opto_cli.robot import ranges
 from opto_cli.robot.controls import CONTROLS
 from opto_cli.vocab import RESERVED_COLUMNS
 
-PARAMETER_NAME = re.compile(r"[a-z][a-z0-9_]{0,31}")
+PARAMETER_NAME = NAME_PATTERN
 """A study parameter's name (a column of handovers.csv): a lowercase identifier, matched whole."""
 
 MAX_STEPS_IN_RANGE = 1000
@@ -82,12 +81,7 @@ class ParameterReader(Fields):
         taken: dict[str, str] = {}
         for name, row in table.items():
             where = f"parameters.{name}."
-            if not PARAMETER_NAME.fullmatch(name):
-                raise self.error(
-                    f"parameters.{name}",
-                    "expected a name of at most 32 lowercase letters, digits and _, "
-                    "beginning with a letter (it names a column of handovers.csv)",
-                )
+            self.name("parameters", name, "it names a column of handovers.csv")
             if name in RESERVED_COLUMNS:
                 raise self.error(
                     f"parameters.{name}",
