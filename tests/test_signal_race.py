@@ -175,6 +175,31 @@ def test_a_second_signal_while_the_pause_is_written_is_only_counted(
     assert signal.getsignal(signal.SIGTERM) is not seen[0]._handle  # put back afterwards
 
 
+def test_a_stop_noted_while_the_session_opened_pauses_it_as_its_loop_starts(
+    protocol: Protocol, data_dir: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """A cohort's worker notes a SIGTERM that comes while its session opens (before the guard
+    is armed): the session pauses at once, with its row, instead of running to its end past
+    the driver's grace and being killed `running` (seen at a load of 13)."""
+    monkeypatch.setattr(signals, "NOTED", ["SIGTERM"])
+    outcome = run_session(
+        protocol,
+        data_dir,
+        "P01",
+        lambda skip: Signalling(signal.SIGINT),  # never reached: no pair is shown
+        seed=1,
+        robot_factory=FakeRobot(),
+    )
+    assert outcome.status == "paused", outcome.message
+    assert "SIGTERM" in outcome.message and CLAIM in outcome.message
+    assert storage.read_meta(outcome.info.path)["status"] == "paused"
+    assert storage.read_rows(outcome.info.path, "handovers.csv") == []
+    assert [e["event"] for e in storage.read_rows(outcome.info.path, EVENTS_TABLE)] == [
+        "start",
+        "pause",
+    ]
+
+
 def test_a_pause_that_could_not_be_recorded_does_not_say_saved(
     protocol: Protocol, data_dir: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:

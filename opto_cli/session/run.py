@@ -113,7 +113,6 @@ def run_session(
                     gui=gui,
                 )
                 try:
-                    guard.armed = True
                     return runner.run(resumed)
                 finally:
                     guard.hold()  # whatever ended the run, the files are closed whole

@@ -76,6 +76,7 @@ class Runner:
         phase = None if resumed else self.log.meta.get("phase")
         endings = self.endings
         try:
+            self.log.guard.arm()  # a signal from now pauses the session, with its row
             self._show_start(resumed)
             if resumed:
                 self.log.object = next_step(self.protocol, self.log.records, self.design).object

@@ -42,6 +42,14 @@ class StopSignals:
         self._depth = 0
         self._pending: int | None = None
 
+    def arm(self) -> None:
+        """The session's loop runs: from now a signal stops it. One that a handler noted
+        before (`NOTED`: a cohort's worker, whose SIGTERM came while this session opened)
+        stops it at once."""
+        self.armed = True
+        if NOTED and not self.stopping:
+            self._stop(signal.Signals[NOTED[0]])
+
     def hold(self) -> None:
         """The session is ending (pause, finish, error): later signals are only counted."""
         self.stopping = True
@@ -99,6 +107,9 @@ class StopSignals:
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
 STOPPED: list[str] = []
 """The signals that stopped a session in this process (a cohort's worker then runs no more)."""
+NOTED: list[str] = []
+"""Stop signals a process noted instead of acting on (a cohort's worker, `engine._noted`): a
+session that opens after one, or while one comes, pauses as soon as its loop starts."""
 _guards: list[StopSignals] = []
 
 

@@ -124,20 +124,20 @@ class StoppedError(Exception):
 def _unless_stopped(fn: Callable[..., T], *args: Any, **kwargs: Any) -> T:
     """`fn(*args, **kwargs)` in a worker, unless the driver has stopped it: a SIGTERM came
     between sessions (`_noted`) or paused this worker's session (`signals.STOPPED`)."""
-    from opto_cli.session.signals import STOPPED
+    from opto_cli.session.signals import NOTED, STOPPED
 
-    if _SIGTERMED or STOPPED:
+    if NOTED or STOPPED:
         raise StoppedError("the run was stopped before this task began")
     return fn(*args, **kwargs)
 
 
-_SIGTERMED: list[int] = []
-
-
 def _noted(signum: int, frame: Any) -> None:
-    """SIGTERM between sessions: noted, never an exit in the middle of the pool's own work
-    (a worker killed while sending its result back held the result queue's lock)."""
-    _SIGTERMED.append(signum)
+    """SIGTERM outside a running session: noted (`signals.NOTED`), never an exit in the middle
+    of the pool's own work (a worker killed while sending its result back held the result
+    queue's lock). A session opening meanwhile pauses as its loop starts."""
+    from opto_cli.session.signals import NOTED
+
+    NOTED.append(signal.Signals(signum).name)
 
 
 def _worker_start(parent: int) -> None:
