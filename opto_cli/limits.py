@@ -81,6 +81,8 @@ MAX_WORKERS: Final = 1024
 """`--workers`: at most this many processes."""
 MAX_ROUNDS: Final = 50
 """`simulate calibrate --joint --rounds`: at most this many search rounds."""
+MAX_POINTS: Final = 101
+"""`simulate calibrate --joint --points`: at most this many candidates per part and round."""
 
 
 TOO_DEEP: Final = "is nested too deep to read (arrays or tables inside each other hundreds deep)"

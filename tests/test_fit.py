@@ -109,7 +109,7 @@ def test_the_fit_is_written_into_the_protocol_and_nothing_else_changes(
     text = protocol.path.read_text(encoding="utf-8")
     path.write_text(text, encoding="utf-8")
     values = {**fit.current(protocol.population), "noise": 0.8, "lapse": 0.013, "p_centre": 0.71}
-    result = fit.FitResult(values, {}, 3.0, {}, {}, 5.0, 10, 400, 7, 2)
+    result = fit.FitResult(values, {}, 3.0, {}, {}, 5.0, 10, 400, 7, 2, 5, dict(values))
     fit.write_protocol(
         fit.check_target(load_protocol(path), None), result, protocol, dt.date(2026, 12, 13)
     )
@@ -121,6 +121,8 @@ def test_the_fit_is_written_into_the_protocol_and_nothing_else_changes(
     new = path.read_text(encoding="utf-8")
     note = "# fitted 2026-12-13: opto simulate calibrate --joint --participants 400 --seed 7"
     assert new.count(note) == 5  # one under each fitted table
+    start = ",".join(f"{p.name}={values[p.name]:g}" for p in fit.FIT_PARTS)
+    assert new.count(f"--seed 7 --rounds 2 --points 5 --start {start} (loss 3)") == 5
     diff = difflib.ndiff(text.splitlines(), new.splitlines())
     changed = [line[2:] for line in diff if line[:2] in ("- ", "+ ")]
     assert changed and all(re.match(r"(# fitted |[a-z_]+ = [0-9.]+$)", line) for line in changed)
@@ -154,7 +156,7 @@ def test_the_fit_does_not_depend_on_the_values_it_replaces(protocol: Protocol) -
         rounds=2,
         points=5,
     )
-    assert not a.kept and not b.kept
+    assert a.search_start is None and b.search_start is None  # both from mid-span
     assert a.values == b.values and a.loss == b.loss
     assert a.start_values != b.start_values
 
@@ -168,11 +170,84 @@ def test_a_fit_run_on_what_it_wrote_gives_the_same_values(protocol: Protocol) ->
     assert again.loss == first.loss
 
 
-def test_protocol_values_better_than_the_search_are_kept(protocol: Protocol) -> None:
-    """A protocol fitted on a finer grid (which holds every coarse candidate) is at least as good
-    as a coarse search's end: its values are kept, not replaced by a worse end."""
+def test_the_file_s_values_are_never_kept_unless_searched_from(protocol: Protocol) -> None:
+    """A protocol fitted on a finer grid, better than a coarse search's end, does not replace
+    that end (its values were kept before issue 32: not found); searched from (`start`), the
+    search never ends worse than them."""
     parts = ["p_centre"]
     fine = fit.fit(_with(protocol, p_centre=0.5), 150, 4, parts=parts, rounds=2, points=5)
     coarse = fit.fit(_with(protocol, **fine.values), 150, 4, parts=parts, rounds=1, points=2)
-    assert coarse.kept
-    assert coarse.values == fine.values and coarse.loss == fine.loss
+    assert coarse.start_values == fine.values and coarse.start_loss == fine.loss
+    assert coarse.loss > fine.loss and coarse.values != fine.values
+    start = {"p_centre": fine.values["p_centre"]}
+    onward = fit.fit(
+        _with(protocol, p_centre=0.5), 150, 4, parts=parts, rounds=1, points=2, start=start
+    )
+    assert onward.loss <= fine.loss
+    assert onward.search_start is not None and onward.search_start["p_centre"] == start["p_centre"]
+
+
+def test_the_same_start_seed_people_and_search_give_the_same_values(protocol: Protocol) -> None:
+    """Determinism: from one recorded start, on protocols whose fitted values differ, serial
+    and on two worker processes, the search ends at the same values with the same loss."""
+    from opto_cli.simulation.engine import Engine, pool
+
+    start = {"noise": 1.2, "recognition_v_max": 4.0, "p_centre": 0.6}
+    parts = ["noise", "recognition_v_max", "p_centre"]
+    a = fit.fit(_with(protocol, noise=0.1), 40, 3, parts=parts, rounds=2, points=3, start=start)
+    b = fit.fit(_with(protocol, noise=1.9), 40, 3, parts=parts, rounds=2, points=3, start=start)
+    with pool(Engine("process", 2)) as workers:
+        c = fit.fit(protocol, 40, 3, parts=parts, rounds=2, points=3, start=start, pool=workers)
+    assert a.values == b.values == c.values and a.loss == b.loss == c.loss
+    assert a.figures == c.figures
+    other = fit.fit(protocol, 40, 3, parts=parts, rounds=2, points=3)  # from mid-span
+    assert other.search_start is None and a.search_start is not None
+    assert a.search_start["noise"] == 1.2 and a.search_start["threshold"] == 1.0  # mid-span
+
+
+def test_a_start_is_mid_the_protocol_or_named_values_in_their_spans(protocol: Protocol) -> None:
+    assert fit.parse_start("mid", protocol) is None
+    own = fit.parse_start("protocol", protocol)
+    assert own is not None and own["lapse"] == protocol.population.lapse
+    given = fit.parse_start("noise=0.75, lapse=0.008", protocol)
+    assert given == {**fit.middle(), "noise": 0.75, "lapse": 0.008}
+    assert fit.middle()["recognition_x"] == 10.0 and fit.middle()["p_centre"] == 0.75
+    for text, message in (
+        ("noise", "expected mid, protocol or NAME=VALUE"),
+        ("noise=fast", "expected mid, protocol or NAME=VALUE"),
+        ("noise=nan", "expected mid, protocol or NAME=VALUE"),
+        ("speed=1", "unknown fit part 'speed'"),
+        ("noise=2.5", "span 0–2"),
+        ("lapse=0.0125", "at most 3 decimals"),
+    ):
+        with pytest.raises(OptoError, match=message):
+            fit.parse_start(text, protocol)
+
+
+def test_the_profile_holds_the_fitted_loss_and_a_region_around_it(protocol: Protocol) -> None:
+    """Each part's profile runs across its whole span with the others held; at the fitted
+    value it is the fit's own loss; its region is the grid values next to it within
+    PROFILE_RISE; a part no target depends on is flat (not pinned, moved by nothing)."""
+    result = fit.fit(protocol, 40, 5, parts=["p_centre"], rounds=1, points=3)
+    profiles = fit.loss_profiles(protocol, result.values, 40, 5, points=5)
+    assert [p.part for p in profiles] == [p.name for p in fit.FIT_PARTS]
+    for p in profiles:
+        part = fit.PARTS[p.part]
+        assert p.values[0] == part.low and p.values[-1] == part.high
+        assert p.values == tuple(sorted(p.values)) and p.fitted in p.values
+        assert p.losses[p.values.index(p.fitted)] == result.loss
+        assert p.low <= p.fitted <= p.high
+        assert all(
+            x <= result.loss + fit.PROFILE_RISE
+            for v, x in zip(p.values, p.losses, strict=True)
+            if p.low <= v <= p.high
+        )
+        lo, hi = p.values.index(p.low), p.values.index(p.high)
+        assert lo == 0 or p.losses[lo - 1] > result.loss + fit.PROFILE_RISE
+        assert hi == len(p.values) - 1 or p.losses[hi + 1] > result.loss + fit.PROFILE_RISE
+        assert p.share == pytest.approx((p.high - p.low) / (part.high - part.low))
+        assert p.pinned == (p.share <= fit.PINNED_SHARE)
+    by = {p.part: p for p in profiles}
+    flat = [p for p in profiles if len(set(p.losses)) == 1]
+    assert all(not p.pinned and p.movers() == [] for p in flat)
+    assert by["p_centre"].movers()[0][0].startswith("side_")

@@ -3,6 +3,7 @@ calibration and bad flags (a cohort on the robot: tests/test_cohort.py)."""
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Any
 
@@ -12,6 +13,7 @@ from typer.testing import CliRunner, Result
 
 from opto_cli.cli import app
 from opto_cli.commands.simulate import algorithm as algorithm_command
+from opto_cli.protocol import load_protocol
 from opto_cli.simulation import algorithm_study, fit, study_run
 
 runner = CliRunner()
@@ -99,6 +101,61 @@ def test_calibrate_prints_the_table_and_the_protocol_lines(tmp_path: Path) -> No
     assert (table["n"] >= 200).all()
 
 
+def test_the_command_in_a_fitted_line_gives_its_values_back(tmp_path: Path) -> None:
+    """The `# fitted` line records the start, the people, the rounds and the points: its
+    command, run on the file it wrote (whose values it would otherwise start from), writes
+    the same values and the same line."""
+    path = tmp_path / "handover.toml"
+    path.write_text((ROOT / "protocols" / "handover.toml").read_text(encoding="utf-8"))
+    first = tmp_path / "first.toml"
+    args = ["calibrate", "--joint", "-n", "20", "--rounds", "1", "--points", "3", "-w", "1"]
+    made = simulate(
+        *args, "--start", "noise=1.5,p_centre=0.9", "-p", str(path), "--write", str(first)
+    )
+    assert made.exit_code == 0, made.output
+    shown = " ".join(made.output.split())
+    assert "The search started from noise=1.5,threshold=1,lapse=0.05," in shown
+    assert "on people 0–19 of seed 1, 1 rounds of 3 points" in shown
+    line = re.search(r"# fitted [0-9-]+: opto (.*) \(loss ([0-9.]+)\)", first.read_text())
+    assert line is not None
+    recorded = line.group(1).split()
+    assert "--start" in recorded and "noise=1.5,threshold=1,lapse=0.05," in " ".join(recorded)
+    at = recorded.index("--protocol")
+    again = tmp_path / "again.toml"
+    rerun = recorded[:at] + ["--protocol", str(first)] + recorded[at + 2 :]
+    redone = runner.invoke(app, [*rerun, "-w", "1", "--write", str(again)])
+    assert redone.exit_code == 0, redone.output
+    ours, theirs = load_protocol(first).population, load_protocol(again).population
+    assert fit.current(ours) == fit.current(theirs)
+    assert ours != load_protocol(path).population  # the values did move
+    notes = [
+        re.sub(r" --protocol \S+", "", n) for n in re.findall("# fitted .*", again.read_text())
+    ]
+    assert set(notes) == {re.sub(r" --protocol \S+", "", line.group(0))}
+
+
+def test_a_profile_shows_which_parts_the_figures_pin_down(tmp_path: Path) -> None:
+    out = tmp_path / "fit"
+    args = ["calibrate", "--joint", "-n", "10", "--rounds", "1", "--points", "2", "-w", "1"]
+    shown = runner.invoke(
+        app, ["simulate", *args, "--profile", "--out", str(out)], env={"COLUMNS": "150"}
+    )
+    assert shown.exit_code == 0, shown.output
+    text = " ".join(shown.output.split())
+    assert "Identifiability: the loss along each part" in text
+    assert "Pinned down by the paper's figures: " in text and "Not pinned" in text
+    assert "p_centre: side_" in text
+    table = pd.read_csv(out / "profile.csv")
+    assert list(table["part"].unique()) == [p.name for p in fit.FIT_PARTS]
+    assert len(table) >= fit.PROFILE_POINTS * len(fit.FIT_PARTS)
+    assert {f"term_{t.name}" for t in fit.FIT_TARGETS} <= set(table.columns)
+    fitted = pd.read_csv(out / "fit.csv")["term_after"].sum()
+    assert table["loss"].min() <= fitted + 1e-9
+
+
+JOINT_ONLY = "--write, --in-place, --rounds, --points, --start and --profile are for --joint"
+
+
 @pytest.mark.parametrize(
     ("args", "message"),
     [
@@ -118,9 +175,15 @@ def test_calibrate_prints_the_table_and_the_protocol_lines(tmp_path: Path) -> No
         (["calibrate", "--noise", "0"], "No such option: --noise"),
         (["algorithm", "--data", "x"], "No such option: --data"),
         (["--algorithm-only"], "No such option: --algorithm-only"),
-        (["calibrate", "--write", "f.toml"], "--write, --in-place and --rounds are for --joint"),
-        (["calibrate", "--in-place"], "--write, --in-place and --rounds are for --joint"),
-        (["calibrate", "--rounds", "2"], "--write, --in-place and --rounds are for --joint"),
+        (["calibrate", "--write", "f.toml"], JOINT_ONLY),
+        (["calibrate", "--in-place"], JOINT_ONLY),
+        (["calibrate", "--rounds", "2"], JOINT_ONLY),
+        (["calibrate", "--points", "5"], JOINT_ONLY),
+        (["calibrate", "--start", "protocol"], JOINT_ONLY),
+        (["calibrate", "--profile"], JOINT_ONLY),
+        (["calibrate", "--joint", "--points", "1"], "Invalid value for '--points'"),
+        (["calibrate", "--joint", "--start", "noise=9"], "span 0–2"),
+        (["calibrate", "--joint", "--start", "fast"], "expected mid, protocol or NAME=VALUE"),
         (["calibrate", "--joint", "--in-place", "--write", "f.toml"], "not both"),
         (["calibrate", "--joint", "--rounds", "0"], "Invalid value for '--rounds'"),
     ],
@@ -305,7 +368,7 @@ def test_a_joint_fit_prints_its_table_and_writes_the_protocol(tmp_path: Path) ->
     assert "is unchanged" in " ".join(written.output.split())
     assert path.read_text(encoding="utf-8") == original  # the input is never rewritten
     text = new.read_text(encoding="utf-8")
-    assert f"--participants 60 --seed 1 --rounds 1 --protocol {path}" in text
+    assert f"--participants 60 --seed 1 --rounds 1 --points 9 --start mid --protocol {path}" in text
     again = simulate(*args, "--write", str(new))
     assert again.exit_code == 2 and "exists" in again.output and new.read_text() == text
     in_place = simulate(*args, "--in-place")

@@ -12,16 +12,20 @@ scale is the paper's SD (a mean's term is below 1 exactly when the simulated mea
 the paper's mean ± SD, the band `opto simulate replicate` checks) or, for a share the paper
 reports without one, the binomial SD at the paper's count.
 
-The search is a coordinate search over a grid per fitted part (`FIT_PARTS`): it starts from
-the middle of every part's span (not from the protocol's values), each part in turn is set to
-the best of `points` values across its span, with the others held; then the spans shrink by
-half around the best values, for `rounds` rounds. The same people (seeds) are used for every
-candidate (common random numbers), which makes the loss a step function of the parts: simplex
-and gradient methods (scipy's Nelder–Mead, L-BFGS) stop on its first flat step; a grid does not
-care. The result is the search's end or, when they are better (lower loss, or equal), the
-protocol's own values. So a fit depends on the protocol's other parts, the seed, the people,
-the rounds and the points, never on the values it replaces, and its result is a fixed point:
-the same command on the protocol it wrote gives back exactly the values it wrote.
+The search is a coordinate search over a grid per fitted part (`FIT_PARTS`): from a stated
+start (`--start`: the middle of every part's span unless told; the protocol's values only when
+told), each part in turn is set to the best of `points` values across its span, with the others
+held; then the spans shrink by half around the best values, for `rounds` rounds. The same people
+(seeds) are used for every candidate (common random numbers), which makes the loss a step
+function of the parts: simplex and gradient methods (scipy's Nelder–Mead, L-BFGS) stop on its
+first flat step; a grid does not care. The result is where the search ended, never the file's
+values for being there: it depends on the start, the protocol's other parts, the seed, the
+number of people, the rounds and the points, all of which the `# fitted` line records, so its
+command gives back exactly the values it wrote, on any file.
+
+The loss is flat along some parts: the paper's figures pin a part down only as far as one of
+them moves with it. `loss_profiles` measures that (the loss along each part with the others
+held at the fitted values; `--profile`), and docs/simulated-studies.md keeps a measured one.
 
 What it does not fit: the robot-side parts (per-handover failure rates, which are the paper's
 counts; the reset time and the fluency effects), whose targets need the simulated Sawyer and
@@ -237,8 +241,9 @@ def loss(figures: Mapping[str, float]) -> float:
 
 @dataclass(frozen=True)
 class FitResult:
-    """What the fit gives: the values, their figures and loss, and the protocol's values (the
-    `start_*` fields, shown as "before") with theirs."""
+    """What the fit gives: the values where the search ended, their figures and loss; the
+    protocol's values (the `start_*` fields, shown as "before") with theirs; and what the search
+    was: where it started, the seed and number of its people, its rounds and points."""
 
     values: Mapping[str, float]
     figures: Mapping[str, float]
@@ -250,10 +255,33 @@ class FitResult:
     people: int
     seed: int
     rounds: int
-    kept: bool = False
-    """The protocol's own values were at least as good as the search's end, and are kept."""
-    search_loss: float = math.nan
-    """The loss where the search from mid-span ended (the values' loss, when not kept)."""
+    points: int = 9
+    search_start: Mapping[str, float] | None = None
+    """Where the search started (every part); None: the middle of every part's span."""
+
+
+def middle() -> dict[str, float]:
+    """The middle of every part's span, at the part's decimals: the search's default start."""
+    return {p.name: round((p.low + p.high) / 2, p.decimals) for p in FIT_PARTS}
+
+
+def check_start(values: Mapping[str, float]) -> dict[str, float]:
+    """A start given by value (`--start NAME=VALUE,…`), checked: known parts inside their spans,
+    at the part's decimals; parts not named start mid-span."""
+    out = middle()
+    for name, value in values.items():
+        part = PARTS.get(name)
+        if part is None:
+            raise OptoError(
+                f"unknown fit part {name!r}", hint=f"Parts: {', '.join(p.name for p in FIT_PARTS)}"
+            )
+        if not part.low <= value <= part.high or round(value, part.decimals) != value:
+            raise OptoError(
+                f"--start {name}={value:g}: a start lies in the part's span {part.low:g}–"
+                f"{part.high:g}, at most {part.decimals} decimals"
+            )
+        out[name] = value
+    return out
 
 
 def fit(
@@ -264,13 +292,15 @@ def fit(
     parts: Sequence[str] | None = None,
     rounds: int = 3,
     points: int = 9,
+    start: Mapping[str, float] | None = None,
     pool: Pool | None = None,
     progress: Callable[[str, float, float], None] | None = None,
 ) -> FitResult:
-    """The coordinate search (module docstring): from mid-span, against the protocol's values.
+    """The coordinate search (module docstring) from `start` (default: mid-span); the protocol's
+    values are measured beside it, never searched from unless given as `start`.
 
-    `parts` limits which parts move (default: all of `FIT_PARTS`); `progress(part, value,
-    loss)` sees every candidate tried.
+    `parts` limits which parts move (default: all of `FIT_PARTS`; the others stay at the
+    protocol's values); `progress(part, value, loss)` sees every candidate tried.
     """
     missing = [n for n in PARAMETERS if n not in protocol.parameters]  # the paper's five
     if missing:
@@ -287,6 +317,7 @@ def fit(
             )
     if rounds < 1 or points < 2:
         raise OptoError("a fit needs at least 1 round and 2 points per part")
+    origin = check_start(start or {})
     base = protocol.population
     evaluations = 0
     cache: dict[tuple[float, ...], tuple[dict[str, float], float]] = {}
@@ -300,14 +331,10 @@ def fit(
             cache[key] = (figs, loss(figs))
         return cache[key]
 
-    start = {k: round(v, PARTS[k].decimals) for k, v in current(base).items()}
-    start_figs, start_loss = evaluate(start)
-    # the search starts mid-span, so what the protocol holds cannot steer it (module docstring)
-    middle = {
-        name: round((PARTS[name].low + PARTS[name].high) / 2, PARTS[name].decimals)
-        for name in chosen
-    }
-    best = {**start, **middle}
+    before = {k: round(v, PARTS[k].decimals) for k, v in current(base).items()}
+    before_figs, before_loss = evaluate(before)
+    best = {**before, **{name: origin[name] for name in chosen}}
+    first = dict(best)
     _, best_loss = evaluate(best)
     spans = {name: PARTS[name].high - PARTS[name].low for name in chosen}
     for _ in range(rounds):
@@ -327,24 +354,20 @@ def fit(
                 if trial_loss < best_loss - 1e-12:
                     best, best_loss = trial, trial_loss
             spans[name] /= 2
-    search_loss = best_loss
-    kept = start_loss <= best_loss
-    if kept:
-        best, best_loss = start, start_loss
     figs, _ = evaluate(best)
     return FitResult(
         best,
         figs,
         best_loss,
-        start,
-        start_figs,
-        start_loss,
+        before,
+        before_figs,
+        before_loss,
         evaluations,
         people,
         seed,
         rounds,
-        kept,
-        search_loss,
+        points,
+        None if start is None else first,
     )
 
 
@@ -363,19 +386,145 @@ def protocol_values(values: Mapping[str, float], protocol: Protocol) -> dict[str
     }
 
 
+def start_text(result: FitResult) -> str:
+    """The search's start as `--start` takes it: `mid`, or every part's value."""
+    if result.search_start is None:
+        return "mid"
+    return ",".join(f"{p.name}={result.search_start[p.name]:g}" for p in FIT_PARTS)
+
+
+def parse_start(text: str, protocol: Protocol) -> dict[str, float] | None:
+    """`--start`: `mid` (None: every part mid-span), `protocol` (the protocol's own values) or
+    `NAME=VALUE,…` (parts not named: mid-span), checked (`check_start`)."""
+    if text == "mid":
+        return None
+    if text == "protocol":
+        return {k: round(v, PARTS[k].decimals) for k, v in current(protocol.population).items()}
+    values: dict[str, float] = {}
+    for item in text.split(","):
+        name, sep, value = item.partition("=")
+        try:
+            number = float(value) if sep else math.nan
+        except ValueError:
+            number = math.nan
+        if not math.isfinite(number):
+            raise OptoError(
+                f"--start {text!r}: expected mid, protocol or NAME=VALUE,… (a number each)",
+                hint="For example --start noise=0.75,lapse=0.008.",
+            )
+        values[name.strip()] = number
+    return check_start(values)
+
+
 def note(result: FitResult, when: dt.date, source: Path | None = None) -> str:
     """The `# fitted …` line the protocol keeps under each fitted table: the command that
-    gives these values again (run on the file it wrote, or on its input: the same seed, the same
-    people, the same rounds)."""
+    gives these values again, the search's start, its people (`--participants` people of
+    `--seed`), rounds and points recorded; run on the file it wrote or on its input, it gives
+    the same values, since the search never starts from the file's values unless told to."""
     if source is not None and source.is_absolute():  # as typed from here, when it is below
         with contextlib.suppress(ValueError):
             source = source.relative_to(Path.cwd())
     given = f" --protocol {source}" if source is not None else ""
     return (
         f"{when.isoformat()}: opto simulate calibrate --joint --participants {result.people} "
-        f"--seed {result.seed} --rounds {result.rounds}{given} "
-        f"(loss {result.loss:.3g}, from {result.start_loss:.3g})"
+        f"--seed {result.seed} --rounds {result.rounds} --points {result.points} "
+        f"--start {start_text(result)}{given} (loss {result.loss:.4g})"
     )
+
+
+PROFILE_POINTS = 21
+"""Grid points across each part's span in the profile (`loss_profiles`), the fitted value added."""
+PROFILE_RISE = 1.0
+"""The profile's region: values whose loss is within this of the fitted loss (one target moved
+by its whole scale, a paper's SD)."""
+PINNED_SHARE = 0.25
+"""A part is pinned down when its region spans at most this share of its span."""
+
+
+@dataclass(frozen=True)
+class Profile:
+    """The loss along one part with the others held at the fitted values (`loss_profiles`)."""
+
+    part: str
+    fitted: float
+    values: tuple[float, ...]
+    losses: tuple[float, ...]
+    terms: tuple[Mapping[str, float], ...]
+    low: float
+    """The region: the grid values next to the fitted one whose loss is within PROFILE_RISE of
+    the fitted loss, from `low` to `high`."""
+    high: float
+
+    @property
+    def share(self) -> float:
+        """The region's share of the part's span."""
+        part = PARTS[self.part]
+        return (self.high - self.low) / (part.high - part.low)
+
+    @property
+    def pinned(self) -> bool:
+        return self.share <= PINNED_SHARE
+
+    def movers(self, count: int = 3) -> list[tuple[str, float]]:
+        """The targets whose terms change most along the profile (largest minus smallest):
+        the paper's figures that pin this part, if any does."""
+        ranges = {
+            t.name: max(x[t.name] for x in self.terms) - min(x[t.name] for x in self.terms)
+            for t in FIT_TARGETS
+        }
+        ranked = sorted(ranges.items(), key=lambda kv: -kv[1])
+        return [(name, r) for name, r in ranked[:count] if r > 0]
+
+
+def loss_profiles(
+    protocol: Protocol,
+    values: Mapping[str, float],
+    people: int,
+    seed: int,
+    *,
+    points: int = PROFILE_POINTS,
+    pool: Pool | None = None,
+    progress: Callable[[str, float, float], None] | None = None,
+) -> list[Profile]:
+    """The identifiability report's data: for each part of `FIT_PARTS`, the loss at `points`
+    values across its span (and at its fitted value), the others held at `values`, on the same
+    people as the fit (`people` of `seed`)."""
+    base = protocol.population
+    out = []
+    for part in FIT_PARTS:
+        grid = {
+            round(part.low + (part.high - part.low) * k / (points - 1), part.decimals)
+            for k in range(points)
+        }
+        grid.add(values[part.name])
+        ordered = sorted(grid)
+        losses: list[float] = []
+        terms_: list[dict[str, float]] = []
+        for value in ordered:
+            figs = measure(protocol, apply(base, {**values, part.name: value}), people, seed, pool)
+            terms_.append(terms(figs))
+            losses.append(loss(figs))
+            if progress:
+                progress(part.name, value, losses[-1])
+        at = ordered.index(values[part.name])
+        limit = losses[at] + PROFILE_RISE
+        lo = hi = at
+        while lo > 0 and losses[lo - 1] <= limit:
+            lo -= 1
+        while hi < len(ordered) - 1 and losses[hi + 1] <= limit:
+            hi += 1
+        out.append(
+            Profile(
+                part.name,
+                values[part.name],
+                tuple(ordered),
+                tuple(losses),
+                tuple(terms_),
+                ordered[lo],
+                ordered[hi],
+            )
+        )
+    return out
 
 
 @dataclass(frozen=True)
@@ -497,6 +646,8 @@ def write_protocol(
 
 FIT_FILE = "fit.csv"
 """What `joint_fit` writes into --out."""
+PROFILE_FILE = "profile.csv"
+"""What `joint_fit` writes into --out with `profile`: a row per part and grid value."""
 
 
 @dataclass(frozen=True)
@@ -508,6 +659,8 @@ class JointFit:
     seconds: float
     before: dict[str, float]
     after: dict[str, float]
+    profiles: list[Profile] | None
+    """The loss along each part at the fitted values, with `profile`."""
     written: Path | None
     """fit.csv, with --out."""
     target: Target | None
@@ -524,6 +677,9 @@ def joint_fit(
     rounds: int,
     engine: Engine,
     *,
+    points: int = 9,
+    start: Mapping[str, float] | None = None,
+    profile: bool = False,
     out: Path | None = None,
     write: Path | None = None,
     in_place: bool = False,
@@ -532,18 +688,36 @@ def joint_fit(
 ) -> JointFit:
     """`opto simulate calibrate --joint`: the fit (`fit`) on `engine`'s workers; with `out`,
     the table written there (`FIT_FILE`); with `write` (a new file) or `in_place`, the
-    protocol with the fitted values (`write_protocol`). Where it writes is checked first
-    (`outfolder.check`, `check_target`), not after the whole fit; `on_start` hears that they
-    passed and the fit begins, `progress(part, value, loss)` every candidate."""
+    protocol with the fitted values (`write_protocol`); with `profile`, the loss along each
+    part at the fitted values (`loss_profiles`, into `PROFILE_FILE` with `out`). Where it writes is
+    checked first (`outfolder.check`, `check_target`), not after the whole fit; `on_start`
+    hears that they passed and the fit begins, `progress(part, value, loss)` every candidate."""
+    files = [FIT_FILE, PROFILE_FILE] if profile else [FIT_FILE]
     if out is not None:
-        outfolder.check(out, [FIT_FILE])
+        outfolder.check(out, files)
     target = check_target(protocol, write) if write or in_place else None
     if on_start:
         on_start()
-    start = time.perf_counter()
+    began = time.perf_counter()
     with pool(engine) as people:
-        result = fit(protocol, participants, seed, rounds=rounds, pool=people, progress=progress)
-    seconds = time.perf_counter() - start
+        result = fit(
+            protocol,
+            participants,
+            seed,
+            rounds=rounds,
+            points=points,
+            start=start,
+            pool=people,
+            progress=progress,
+        )
+        profiles = (
+            loss_profiles(
+                protocol, result.values, participants, seed, pool=people, progress=progress
+            )
+            if profile
+            else None
+        )
+    seconds = time.perf_counter() - began
     before, after = terms(result.start_figures), terms(result.figures)
     path = None
     try:
@@ -562,10 +736,24 @@ def joint_fit(
                 for t in FIT_TARGETS
             ]
             pd.DataFrame(rows).to_csv(out / FIT_FILE, index=False)
-            outfolder.record(out, [out / FIT_FILE])
+            written = [out / FIT_FILE]
+            if profiles is not None:
+                rows = [
+                    {
+                        "part": p.part,
+                        "value": v,
+                        "loss": lo,
+                        **{f"term_{k}": x for k, x in t.items()},
+                    }
+                    for p in profiles
+                    for v, lo, t in zip(p.values, p.losses, p.terms, strict=True)
+                ]
+                pd.DataFrame(rows).to_csv(out / PROFILE_FILE, index=False)
+                written.append(out / PROFILE_FILE)
+            outfolder.record(out, written)
             path = out / FIT_FILE
         if target is not None:
             write_protocol(target, result, protocol)
     except (OptoError, OSError) as exc:
-        return JointFit(result, seconds, before, after, path, target, exc)
-    return JointFit(result, seconds, before, after, path, target, None)
+        return JointFit(result, seconds, before, after, profiles, path, target, exc)
+    return JointFit(result, seconds, before, after, profiles, path, target, None)

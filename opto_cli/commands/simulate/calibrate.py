@@ -23,7 +23,7 @@ from opto_cli.commands.simulate.shared import (
     unwritten,
 )
 from opto_cli.errors import OptoError
-from opto_cli.limits import MAX_ROUNDS, MAX_SIMULATED
+from opto_cli.limits import MAX_POINTS, MAX_ROUNDS, MAX_SIMULATED
 from opto_cli.protocol import Protocol, load_protocol
 
 if TYPE_CHECKING:
@@ -88,6 +88,36 @@ def calibrate_command(
             f"{MAX_ROUNDS}).",
         ),
     ] = 3,
+    points: Annotated[
+        int,
+        typer.Option(
+            "--points",
+            min=2,
+            max=MAX_POINTS,
+            help=f"With --joint: candidates per part and round, evenly across its span (at most "
+            f"{MAX_POINTS}).",
+        ),
+    ] = 9,
+    start: Annotated[
+        str,
+        typer.Option(
+            "--start",
+            metavar="mid|protocol|NAME=VALUE,…",
+            help="With --joint: where the search starts: the middle of every part's span, the "
+            "protocol's own values, or values by part name (the parts not named: mid-span). "
+            "The `# fitted` line records it as values, so its command gives the same values "
+            "on any file.",
+        ),
+    ] = "mid",
+    profile: Annotated[
+        bool,
+        typer.Option(
+            "--profile",
+            help="With --joint: after the fit, the loss along each part's span with the others "
+            "held at the fitted values, on the same people: how far the paper's figures pin "
+            "each part down (with --out: profile.csv).",
+        ),
+    ] = False,
     protocol_file: ProtocolOption = None,
 ) -> None:
     """Fit the simulated participant to the paper's Results.
@@ -97,16 +127,23 @@ def calibrate_command(
     protocol's participant.recognition table. With --joint: the whole answer model against
     every target its answers decide, at once; it prints the fit table (paper, scale, before,
     after, each loss term) and with --write FILE writes a new protocol with the values. The
-    search starts mid-span, never from the file's values, and keeps the file's values when
-    they are at least as good: run on the file it wrote, it gives them back exactly. Each
-    candidate runs the people in chunks, one process or Ray task each.
+    search starts where --start says (mid-span unless told), never from the file's values
+    unless told, and gives where it ended: the command in a `# fitted` line, which records
+    the start, the people, the rounds and the points, gives back exactly the values it
+    wrote. --profile adds the loss along each part. Each candidate runs the people in
+    chunks, one process or Ray task each.
 
     Example: opto simulate calibrate --joint --write fitted.toml
     """
     chosen = engine(engine_choice, workers or max(1, os.cpu_count() or 1), address)
     with user_errors():
-        if (write or in_place or rounds != 3) and not joint:
-            raise OptoError("--write, --in-place and --rounds are for --joint", hint="Add --joint.")
+        if (write or in_place or rounds != 3 or points != 9 or start != "mid" or profile) and (
+            not joint
+        ):
+            raise OptoError(
+                "--write, --in-place, --rounds, --points, --start and --profile are for --joint",
+                hint="Add --joint.",
+            )
         if write and in_place:
             raise OptoError(
                 "--write FILE makes a new file; --in-place rewrites the input: not both",
@@ -116,6 +153,8 @@ def calibrate_command(
     if joint:
         from opto_cli.simulation import fit
 
+        with user_errors():
+            origin = fit.parse_start(start, protocol)
         n = participants or JOINT_PARTICIPANTS
         with user_errors(), progress() as bar:
             task = bar.add_task("fitting", total=None)
@@ -129,6 +168,9 @@ def calibrate_command(
                 seed,
                 rounds,
                 chosen,
+                points=points,
+                start=origin,
+                profile=profile,
                 out=out,
                 write=write,
                 in_place=in_place,
@@ -217,13 +259,16 @@ def _show_fit(fitted: fit.JointFit, protocol: Protocol, participants: int, seed:
             f"{result.values[part.name]:g}",
         )
     console.print(parts)
-    if result.kept:
-        console.print(
-            f"The protocol's own values (loss {result.loss:.3f}) are at least as good as where "
-            f"the search from mid-span ended (loss {result.search_loss:.3f}): they are kept, so "
-            "this command on this file gives them back exactly.",
-            markup=False,
-        )
+    origin = fit.start_text(result)
+    console.print(
+        f"The search started from {'the middle of every span' if origin == 'mid' else origin}, "
+        f"on people 0–{result.people - 1} of seed {result.seed}, {result.rounds} rounds of "
+        f"{result.points} points: its end is the values above (before: the protocol's own), "
+        f"and this command with --start {origin} gives them again on any file.",
+        markup=False,
+    )
+    if fitted.profiles is not None:
+        _show_profiles(fitted.profiles, result.loss)
     if fitted.written is not None:
         console.print(f"Wrote {fitted.written}")
     unwritten(fitted.unwritten)
@@ -242,3 +287,44 @@ def _show_fit(fitted: fit.JointFit, protocol: Protocol, participants: int, seed:
             f"{protocol.path} is unchanged. Use it with --protocol {target.path}.",
             markup=False,
         )
+
+
+def _show_profiles(profiles: list[fit.Profile], fitted_loss: float) -> None:
+    from opto_cli.simulation import fit
+
+    table = Table(
+        title="Identifiability: the loss along each part, the others at the fitted values",
+        caption=f"region: the values next to the fitted one with loss within "
+        f"{fit.PROFILE_RISE:g} of the fitted loss ({fitted_loss:.3f}), on a grid of "
+        f"{fit.PROFILE_POINTS} across the span; pinned: a region of at most "
+        f"{fit.PINNED_SHARE:.0%} of the span.",
+    )
+    table.add_column("part", no_wrap=True)
+    for col in ("fitted", "region", "of span", "grid min", "pinned"):
+        table.add_column(col, justify="right")
+    for p in profiles:
+        part = fit.PARTS[p.part]
+        low = min(range(len(p.losses)), key=p.losses.__getitem__)
+        table.add_row(
+            p.part,
+            f"{p.fitted:g}",
+            f"{p.low:g}–{p.high:g}",
+            f"{p.share:.0%} of {part.low:g}–{part.high:g}",
+            f"{p.values[low]:g}: {p.losses[low]:.3f}",
+            "yes" if p.pinned else "no",
+        )
+    console.print(table)
+    console.print("The targets whose terms change most along each part (their range):")
+    for p in profiles:
+        moved = ", ".join(f"{name} {r:.2g}" for name, r in p.movers()) or "none"
+        console.print(f"  {p.part}: {moved}", markup=False)
+    loose = [p.part for p in profiles if not p.pinned]
+    console.print(
+        "Pinned down by the paper's figures: "
+        + (", ".join(p.part for p in profiles if p.pinned) or "none")
+        + ". Not pinned (the loss stays within "
+        + f"{fit.PROFILE_RISE:g} over more than {fit.PINNED_SHARE:.0%} of the span): "
+        + (", ".join(loose) or "none")
+        + ".",
+        markup=False,
+    )
