@@ -251,3 +251,15 @@ def test_the_profile_holds_the_fitted_loss_and_a_region_around_it(protocol: Prot
     flat = [p for p in profiles if len(set(p.losses)) == 1]
     assert all(not p.pinned and p.movers() == [] for p in flat)
     assert by["p_centre"].movers()[0][0].startswith("side_")
+
+
+def test_the_readme_s_check_cohorts_hold_none_of_the_fit_s_people() -> None:
+    """The shipped fit used people 0–999 of seed 1 (its `# fitted` note); the README's and the
+    docs' replicate check, --seed 2 --cohorts 5, runs seeds 2–6: none of them is in the fit,
+    while cohort 1 of seed 1 is its first 30."""
+    from opto_cli.simulation import cohort
+    from opto_cli.simulation.participant import seed_for
+
+    fitted = {seed_for(1, i) for i in range(1000)}
+    assert all(not fitted & {m.seed for m in cohort.members(30, s)} for s in range(2, 7))
+    assert {m.seed for m in cohort.members(30, 1)} <= fitted

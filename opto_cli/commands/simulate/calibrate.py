@@ -94,8 +94,8 @@ def calibrate_command(
             "--points",
             min=2,
             max=MAX_POINTS,
-            help=f"With --joint: candidates per part and round, evenly across its span (at most "
-            f"{MAX_POINTS}).",
+            help="With --joint: candidates per part and round, evenly across its current span "
+            f"(at most {MAX_POINTS}).",
         ),
     ] = 9,
     start: Annotated[
@@ -104,9 +104,9 @@ def calibrate_command(
             "--start",
             metavar="mid|protocol|NAME=VALUE,…",
             help="With --joint: where the search starts: the middle of every part's span, the "
-            "protocol's own values, or values by part name (the parts not named: mid-span). "
-            "The `# fitted` line records it as values, so its command gives the same values "
-            "on any file.",
+            "protocol's own values, or values by part name, as the Fitted parts table names "
+            "them (the parts not named: mid-span). The `# fitted` line records it (mid, or "
+            "every part's value), so its command gives the same values on any file.",
         ),
     ] = "mid",
     profile: Annotated[
