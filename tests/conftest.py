@@ -6,10 +6,12 @@ import os
 import shutil
 import sys
 import tempfile
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
+from filelock import FileLock
 from hypothesis import HealthCheck, settings
 
 from opto_cli.protocol import Protocol, load_protocol
@@ -42,6 +44,31 @@ def pytest_configure(config: pytest.Config) -> None:
 
 ROOT = Path(__file__).resolve().parent.parent
 PROTOCOL = ROOT / "protocols" / "handover.toml"
+
+
+def once_per_run(
+    factory: pytest.TempPathFactory, name: str, make: Callable[[Path], str]
+) -> tuple[Path, str]:
+    """`make(folder)` run once in the whole test run, however many xdist workers ask for it:
+    its folder and the text it returned (a command's output, say).
+
+    A session fixture is made once per process, and each xdist worker is one: on 2 workers
+    a cohort that tests of both need was simulated twice. The first worker to ask makes it in
+    the run's shared temporary folder (the parent of every worker's), under a file lock (the
+    pytest-xdist docs' pattern); the others wait for it and read what it wrote. What `make`
+    writes is read only to the tests: a test that writes works on a copy of its own. A `make`
+    that fails leaves nothing marked done, so each asker fails as it would alone."""
+    if os.environ.get("PYTEST_XDIST_WORKER") is None:  # one process: nothing to share
+        folder = factory.mktemp(name)
+        return folder, make(folder)
+    root = factory.getbasetemp().parent
+    folder, done = root / name, root / f"{name}.done"
+    with FileLock(str(root / f"{name}.lock")):
+        if not done.exists():
+            shutil.rmtree(folder, ignore_errors=True)  # what a failed attempt left
+            folder.mkdir()
+            done.write_text(make(folder), encoding="utf-8")
+    return folder, done.read_text(encoding="utf-8")
 
 
 @pytest.fixture(scope="session")
@@ -86,36 +113,44 @@ class PowerRun:
 
 @pytest.fixture(scope="session")
 def power_run(tmp_path_factory: pytest.TempPathFactory) -> PowerRun:
-    """`POWER_ARGS` run once per test session (its sessions take most of a minute): the
-    report test_power checks and the process engine's reference test_engine_ray compares Ray
-    with. A test that writes into the folder works on a copy of its own."""
-    from typer.testing import CliRunner
+    """`POWER_ARGS` run once per test run (its sessions take most of a minute; `once_per_run`):
+    the report test_power checks and the process engine's reference test_engine_ray compares
+    Ray with. A test that writes into the folder works on a copy of its own."""
 
-    from opto_cli.cli import app
-    from opto_cli.commands import common
+    def make(folder: Path) -> str:
+        from typer.testing import CliRunner
 
-    out = tmp_path_factory.mktemp("power-run") / "power"
-    with pytest.MonkeyPatch.context() as mp:
-        mp.delenv("MAKELEVEL", raising=False)  # as the autouse fixtures above do for a test
-        for console in (common.console, common.err_console):
-            mp.setattr(console, "_width", None)
-        result = CliRunner().invoke(app, [*POWER_ARGS, "--out", str(out)], env={"COLUMNS": "100"})
-    assert result.exit_code == 0, result.output
-    return PowerRun(result.output, out)
+        from opto_cli.cli import app
+        from opto_cli.commands import common
+
+        with pytest.MonkeyPatch.context() as mp:
+            mp.delenv("MAKELEVEL", raising=False)  # as the autouse fixtures above do for a test
+            for console in (common.console, common.err_console):
+                mp.setattr(console, "_width", None)
+            args = [*POWER_ARGS, "--out", str(folder / "power")]
+            result = CliRunner().invoke(app, args, env={"COLUMNS": "100"})
+        assert result.exit_code == 0, result.output
+        return result.output
+
+    folder, output = once_per_run(tmp_path_factory, "power-run", make)
+    return PowerRun(output, folder / "power")
 
 
 @pytest.fixture(scope="session")
 def process_cohort(protocol: Protocol, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """`opto simulate cohort -n 4 --seed 1 -w 2` on the process engine, never interrupted, run
-    once per test session (its sessions take tens of seconds): the reference files
+    once per test run (its sessions take tens of seconds; `once_per_run`): the reference files
     test_engine_ray compares Ray's with and test_processes a killed and resumed run's with.
     Read only."""
-    from opto_cli.simulation import cohort
 
-    data = tmp_path_factory.mktemp("process") / "data"
-    results = cohort.run_cohort(protocol, data, cohort.members(4, 1), workers=2)
-    assert [r.status for r in results] == ["complete"] * 4
-    return data
+    def make(folder: Path) -> str:
+        from opto_cli.simulation import cohort
+
+        results = cohort.run_cohort(protocol, folder / "data", cohort.members(4, 1), workers=2)
+        assert [r.status for r in results] == ["complete"] * 4
+        return ""
+
+    return once_per_run(tmp_path_factory, "process", make)[0] / "data"
 
 
 FIXTURE_STUDY = ROOT / "tests" / "fixtures" / "study"
@@ -125,14 +160,17 @@ FIXTURE_PROTOCOL = ROOT / "tests" / "fixtures" / "protocol.toml"
 @pytest.fixture(scope="session")
 def fixture_study_out(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """`opto analyze` of the committed fixture study with `--spss --out`, run once per test
-    session (its figures take seconds): the files test_analysis_export reads, and the first
-    run test_outfolder reruns over (on a copy of its own)."""
-    from typer.testing import CliRunner
+    run (its figures take seconds; `once_per_run`): the files test_analysis_export reads, and
+    the first run test_outfolder reruns over (on a copy of its own)."""
 
-    from opto_cli.cli import app
+    def make(folder: Path) -> str:
+        from typer.testing import CliRunner
 
-    folder = tmp_path_factory.mktemp("fixture-study-out") / "results"
-    args = ["analyze", str(FIXTURE_STUDY), "--protocol", str(FIXTURE_PROTOCOL), "--spss"]
-    result = CliRunner().invoke(app, [*args, "--out", str(folder)])
-    assert result.exit_code == 0, result.output
-    return folder
+        from opto_cli.cli import app
+
+        args = ["analyze", str(FIXTURE_STUDY), "--protocol", str(FIXTURE_PROTOCOL), "--spss"]
+        result = CliRunner().invoke(app, [*args, "--out", str(folder / "results")])
+        assert result.exit_code == 0, result.output
+        return ""
+
+    return once_per_run(tmp_path_factory, "fixture-study-out", make)[0] / "results"

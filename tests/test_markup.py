@@ -29,7 +29,7 @@ from opto_cli.commands import common
 from opto_cli.robot.server import RobotServer, serve_in_thread, simulated_workspace
 from opto_cli.testing.fakes import FakeRobot
 
-from .conftest import PROTOCOL
+from .conftest import PROTOCOL, once_per_run
 
 runner = CliRunner()
 
@@ -110,12 +110,16 @@ def session_args(data: Path, protocol: Path | None, log: Path, pid: str = "P01")
 
 @pytest.fixture(scope="session")
 def plain_session(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The paper's protocol run once (`session_args` without a protocol: P01, seed 1): the data
-    folder the subscale, `sessions` and `--out` cases read, each from a copy of its own."""
-    tmp = tmp_path_factory.mktemp("markup-session")
-    result = runner.invoke(app, session_args(tmp / "data", None, robot_log(tmp)))
-    assert result.exit_code == 0, result.output
-    return tmp / "data"
+    """The paper's protocol run once per test run (`session_args` without a protocol: P01,
+    seed 1; `once_per_run`): the data folder the subscale, `sessions` and `--out` cases read,
+    each from a copy of its own."""
+
+    def make(tmp: Path) -> str:
+        result = runner.invoke(app, session_args(tmp / "data", None, robot_log(tmp)))
+        assert result.exit_code == 0, result.output
+        return ""
+
+    return once_per_run(tmp_path_factory, "markup-session", make)[0] / "data"
 
 
 def copy_session(mp: pytest.MonkeyPatch, data: Path) -> None:

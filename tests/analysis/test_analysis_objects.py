@@ -20,6 +20,7 @@ from typer.testing import CliRunner
 
 from opto_cli.cli import app
 from opto_cli.protocol import load_protocol
+from tests.conftest import once_per_run
 
 ROOT = Path(__file__).resolve().parent.parent.parent
 OBJECTS = ROOT / "protocols" / "objects.toml"
@@ -30,18 +31,22 @@ BLOCKS = ("light", "heavy")
 @pytest.fixture(scope="session")
 def objects_cohort(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, str]:
     """The cohort's data folder, `opto analyze --out --participant SIM001` of it and its
-    console, run once."""
-    from opto_cli.simulation import cohort
+    console, run once per test run (`once_per_run`: this file's tests may be on two workers)."""
 
-    base = tmp_path_factory.mktemp("objects")
-    data = base / "data"
-    results = cohort.run_cohort(load_protocol(OBJECTS), data, cohort.members(6, 1), workers=2)
-    assert [r.status for r in results] == ["complete"] * 6
-    out = base / "results"
-    args = ["analyze", str(data), "--out", str(out), "--participant", "SIM001"]
-    result = CliRunner().invoke(app, args)
-    assert result.exit_code == 0, result.output
-    return data, out, result.output
+    def make(base: Path) -> str:
+        from opto_cli.simulation import cohort
+
+        results = cohort.run_cohort(
+            load_protocol(OBJECTS), base / "data", cohort.members(6, 1), workers=2
+        )
+        assert [r.status for r in results] == ["complete"] * 6
+        args = ["analyze", str(base / "data"), "--out", str(base / "results")]
+        result = CliRunner().invoke(app, [*args, "--participant", "SIM001"])
+        assert result.exit_code == 0, result.output
+        return result.output
+
+    base, output = once_per_run(tmp_path_factory, "objects", make)
+    return base / "data", base / "results", output
 
 
 def _tuned(data: Path) -> dict[tuple[str, str, str], str]:
