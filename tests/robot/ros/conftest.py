@@ -40,6 +40,26 @@ RATE = 20.0  # simulated seconds per real second: fast, and slower by itself on 
 START = 90.0  # s of wall time a process may take to come up on a loaded 2-core machine
 
 
+def brisk_protocol(folder: Path) -> Path:
+    """The paper's protocol with a brisker robot and person, for a `robot check` through the
+    bridge: its 34 handovers are 430 s of the robot's clock at the paper's pace (each a
+    12.6 s handover stepped at 240 Hz, ros-sim and the bridge busy all along), the most of a
+    ROS test's time. The robot's moves outside the reach go at 0.8 m/s, not 0.4, and the
+    person reacts in 0.2 s, reaches at 1 m/s, carries the object back at 0.8 m/s and rests
+    0.1 s. What the check judges is as before: the reach at V_max, the pull to F_min at the
+    same rate, the gripper's delays, every interface the arm file names."""
+    text = (ROOT / "protocols" / "handover.toml").read_text(encoding="utf-8")
+    brisk = text.replace("move_speed = 0.4\n", "move_speed = 0.8\n", 1).replace(
+        "reaction_time = 0.6\n",
+        "reaction_time = 0.2\nreach_speed = 1.0\ncarry_speed = 0.8\nrest_time = 0.1\n",
+        1,
+    )
+    assert "move_speed = 0.8" in brisk and "rest_time = 0.1" in brisk
+    path = folder / "brisk.toml"
+    path.write_text(brisk, encoding="utf-8")
+    return path
+
+
 def need_ros() -> None:
     """Skip without ROS 1, or fail when OPTO_REQUIRE_ROS=1 (CI)."""
     if rospy_available() and shutil.which("roscore") and shutil.which("rosservice"):

@@ -29,7 +29,7 @@ from opto_cli.session import Outcome, run_session
 from opto_cli.session.answers import SimulatedAnswers
 from opto_cli.simulation import participant
 from opto_cli.vocab import ACTIVITIES, CHOICES, EVENTS_TABLE, HANDOVERS
-from tests.robot.ros.conftest import ROOT, START, Ros
+from tests.robot.ros.conftest import ROOT, START, Ros, brisk_protocol
 
 pytestmark = pytest.mark.slow  # every test here runs ROS processes
 runner = CliRunner()
@@ -192,9 +192,10 @@ def test_a_ros_control_arm_passes_the_check(ros: Ros, tmp_path: Path) -> None:
     text = text.replace("rest = []", "rest = [0.00, -1.18, 0.00, 2.18, 0.00, 0.57, 3.3161]")
     arm = tmp_path / "generic.toml"
     arm.write_text(text, encoding="utf-8")
-    ros.sim("--arm", str(arm))
-    _, url = ros.bridge("--arm", str(arm))
+    brisk = str(brisk_protocol(tmp_path))
+    ros.sim("--arm", str(arm), "--protocol", brisk)
+    _, url = ros.bridge("--arm", str(arm), "--protocol", brisk)
     assert not list(ros.tmp.glob("opto-ros-*.urdf"))  # its copy of the description: loaded, gone
-    checked = runner.invoke(app, ["robot", "check", url, "--yes"])
+    checked = runner.invoke(app, ["robot", "check", url, "--yes", "--protocol", brisk])
     assert checked.exit_code == 0, checked.output
     assert re.search(r"All \d+ checks passed", checked.output), checked.output

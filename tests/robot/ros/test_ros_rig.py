@@ -19,14 +19,17 @@ from opto_cli.protocol import Protocol
 from opto_cli.robot.remote import RemoteRobot, parse_address
 from opto_cli.robot.types import PersonTiming
 from opto_cli.vocab import EVENTS_TABLE, HANDOVERS
-from tests.robot.ros.conftest import ROOT, START, Rig, Ros
+from tests.robot.ros.conftest import ROOT, START, Rig, Ros, brisk_protocol
 from tests.robot.ros.test_ros import Line, request, rows, runner, session_through, when_rows
 
 pytestmark = pytest.mark.slow  # every test here runs ROS processes
 
 
-def test_the_sawyer_arm_passes_the_check(shared: Rig) -> None:
-    checked = runner.invoke(app, ["robot", "check", shared.url, "--yes"])
+def test_the_sawyer_arm_passes_the_check(shared: Rig, tmp_path: Path) -> None:
+    """The check's person is the brisk one (`brisk_protocol`); the rig's robot keeps the
+    paper's pace, which the module's other tests run at."""
+    brisk = str(brisk_protocol(tmp_path))
+    checked = runner.invoke(app, ["robot", "check", shared.url, "--yes", "--protocol", brisk])
     assert checked.exit_code == 0, checked.output
     assert re.search(r"All \d+ checks passed", checked.output), checked.output
 
