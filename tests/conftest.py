@@ -67,8 +67,9 @@ def once_per_run(
         if not done.exists():
             shutil.rmtree(folder, ignore_errors=True)  # what a failed attempt left
             folder.mkdir()
-            done.write_text(make(folder), encoding="utf-8")
-    return folder, done.read_text(encoding="utf-8")
+            done.write_text(make(folder), encoding="utf-8", newline="")
+    with done.open(encoding="utf-8", newline="") as f:  # a "\r" in the text stays one
+        return folder, f.read()
 
 
 @pytest.fixture(scope="session")
