@@ -26,6 +26,8 @@ keeps the gripper tilted 30-45 degrees toward the person anyway. Where the gripp
 from __future__ import annotations
 
 import math
+import os
+import tempfile
 from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
@@ -34,9 +36,9 @@ from typing import Any, TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
-from opto_cli.robot.sim import motion
+from opto_cli.robot.sim import motion, urdf
 from opto_cli.robot.sim.motion import Quat, Vec3
-from opto_cli.robot.sim.scene import build_scene
+from opto_cli.robot.sim.scene import Pose, build_scene
 from opto_cli.robot.types import RobotConfig
 
 Joints = tuple[float, ...]
@@ -117,12 +119,15 @@ class Plan:
 
 @dataclass(frozen=True)
 class ArmModel:
-    """Another arm's kinematics: its URDF alone, without the handover scene around it."""
+    """Another arm's kinematics: its URDF alone, without the handover scene around it (only
+    the chain from the root to `tool_link`: `urdf.chain`), its base where the arm file's frame
+    puts it, so that plans and forward kinematics are in the study's frame."""
 
     urdf: Path
     tool_link: str
     joints: tuple[str, ...] = ()  # empty: the movable joints from the root to tool_link
     rest: tuple[float, ...] = ()  # IK rest pose; empty: the middle of each joint's range
+    base: Pose = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))  # the base in the study's frame
 
 
 class Planner:
@@ -147,7 +152,11 @@ class Planner:
             self._lower = list(twin.lower)
             self._upper = list(twin.upper)
         else:
-            self._load_model(model)
+            try:
+                self._load_model(model)
+            except ValueError:
+                self.close()  # no client left behind by a model that does not load
+                raise
         self.joint_count = len(self._joints)
         self._ranges = [u - lo for lo, u in zip(self._lower, self._upper, strict=True)]
         self._poses: BoundedCache[tuple[Any, ...], tuple[Joints, float]] = BoundedCache(64)
@@ -156,44 +165,42 @@ class Planner:
     def _load_model(self, model: ArmModel) -> None:
         p, c = self._p, self._c
         try:
+            text = model.urdf.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise ValueError(f"cannot read the URDF {model.urdf} ({exc})") from None
+        try:
+            reduced, movable = urdf.chain(text, model.tool_link)
+        except urdf.UrdfError as exc:
+            raise ValueError(str(exc)) from None
+        if model.joints and model.joints != movable:
+            # pybullet's IK answers for every movable joint: the arm must be all of them
+            raise ValueError(
+                f"joints.names must be the URDF's movable joints from its root to "
+                f"{model.tool_link}, in order: {', '.join(movable) or 'none'}"
+            )
+        fd, name = tempfile.mkstemp(prefix="opto-chain-", suffix=".urdf")
+        try:
+            with os.fdopen(fd, "w", encoding="utf-8") as out:
+                out.write(reduced)
             self._robot = p.loadURDF(
-                str(model.urdf),
+                name,
+                basePosition=model.base[0],
+                baseOrientation=model.base[1],
                 useFixedBase=True,
                 flags=p.URDF_USE_INERTIA_FROM_FILE,
                 physicsClientId=c,
             )
         except p.error as exc:
             raise ValueError(f"cannot load the URDF {model.urdf} ({exc})") from None
+        finally:
+            Path(name).unlink(missing_ok=True)
         infos = [
             p.getJointInfo(self._robot, i, physicsClientId=c)
             for i in range(p.getNumJoints(self._robot, physicsClientId=c))
         ]
         by_link = {info[12].decode(): info for info in infos}
-        by_joint = {info[1].decode(): info for info in infos}
-        if model.tool_link not in by_link:
-            raise ValueError(f"the URDF has no link {model.tool_link!r}")
         self._hand = int(by_link[model.tool_link][0])
-        if model.joints:
-            missing = [name for name in model.joints if name not in by_joint]
-            if missing:
-                raise ValueError(f"the URDF has no joint {missing[0]!r}")
-            chosen = [by_joint[name] for name in model.joints]
-        else:  # the chain from the root to the tool, movable joints only
-            chain = []
-            index = self._hand
-            while index >= 0:
-                info = infos[index]
-                if info[2] != p.JOINT_FIXED:
-                    chain.append(info)
-                index = int(info[16])
-            chosen = chain[::-1]
-        movable = [i for i, info in enumerate(infos) if info[2] != p.JOINT_FIXED]
-        if [int(info[0]) for info in chosen] != movable:
-            # pybullet's IK answers for every movable joint: the arm must be all of them
-            raise ValueError(
-                "the URDF's movable joints are not exactly the arm's joints "
-                f"({', '.join(infos[i][1].decode() for i in movable)})"
-            )
+        chosen = [info for info in infos if info[2] != p.JOINT_FIXED]
         self._joints = [int(info[0]) for info in chosen]
         self.joint_names = tuple(info[1].decode() for info in chosen)
         self._lower = [float(info[8]) for info in chosen]
