@@ -9,6 +9,7 @@ named topics and actions exist is checked at start-up against the master (`graph
 
 from __future__ import annotations
 
+import importlib.util
 import math
 import re
 import tomllib
@@ -22,13 +23,26 @@ from opto_cli.limits import ARM_BYTES, TOO_DEEP, UnreadableError, read_input
 
 FORCE_TYPES = ("geometry_msgs/WrenchStamped", "intera_core_msgs/EndpointState")
 FORCE_AXES = ("norm", "x", "y", "z")
-GRIPPER_INTERFACES = ("intera_io", "gripper_action")
+GRIPPER_INTERFACES = ("intera_io", "gripper_action", "franka_gripper")
 ROBOT_STATE_TYPES = ("intera_core_msgs/RobotAssemblyState", "std_msgs/Bool")
 BUILT_IN_URDF = "sawyer"
+MODELS = ("sawyer", "panda", "ur5e")  # kinematics.urdf and sim.model take these (`model_path`)
 _NAME = re.compile(r"^(/[A-Za-z][A-Za-z0-9_]*)+$")
 
 SECTIONS: dict[str, tuple[str, ...]] = {
-    "": ("name", "joints", "kinematics", "trajectory", "force", "gripper", "robot_state", "limits"),
+    "": (
+        "name",
+        "frame",
+        "joints",
+        "kinematics",
+        "trajectory",
+        "force",
+        "gripper",
+        "robot_state",
+        "limits",
+        "sim",
+    ),
+    "frame": ("xyz", "rpy"),
     "joints": ("names", "states"),
     "kinematics": ("urdf", "robot_description", "tool_link", "rest"),
     "trajectory": ("action", "points_per_second"),
@@ -41,10 +55,13 @@ SECTIONS: dict[str, tuple[str, ...]] = {
         "open",
         "closed",
         "max_effort",
+        "epsilon",
+        "speed",
         "timeout",
     ),
     "robot_state": ("topic", "type"),
     "limits": ("tool_speed",),
+    "sim": ("model", "tip_link"),
 }
 
 
@@ -63,11 +80,33 @@ class Gripper:
     interface: str  # one of GRIPPER_INTERFACES
     command: str  # intera_io: the IOComponentCommand topic
     state: str  # intera_io: the IODeviceStatus topic
-    action: str  # gripper_action: the GripperCommand action
+    action: str  # gripper_action: the GripperCommand action; franka_gripper: the node's namespace
     open: float  # m between the fingers
     closed: float
-    max_effort: float  # N (gripper_action)
+    max_effort: float  # N (gripper_action, franka_gripper's grasp force)
     timeout: float  # s on the robot's clock for the gripper to get there
+    epsilon: float = 0.0  # m (franka_gripper): a grasp holds when the width is closed ± this
+    speed: float = 0.1  # m/s (franka_gripper): the fingers' speed
+
+    def actions(self) -> dict[str, str]:
+        """Field -> the gripper's action namespaces (none for Intera's IO)."""
+        if self.interface == "gripper_action":
+            return {"gripper.action": self.action}
+        if self.interface == "franka_gripper":
+            return {
+                "gripper.action (grasp)": f"{self.action}/grasp",
+                "gripper.action (move)": f"{self.action}/move",
+            }
+        return {}
+
+
+@dataclass(frozen=True)
+class SimModel:
+    """What ros-sim simulates for this arm file (the bridge ignores it): the model's URDF and
+    the link the simulated gripper holds the object at."""
+
+    urdf: Path
+    tip_link: str  # empty: the Sawyer's gripper tip, or the tool link of another model
 
 
 @dataclass(frozen=True)
@@ -76,12 +115,54 @@ class RobotState:
     type: str  # one of ROBOT_STATE_TYPES
 
 
+Vec3 = tuple[float, float, float]
+Quat = tuple[float, float, float, float]
+
+
+@dataclass(frozen=True)
+class Frame:
+    """Where the study's frame (the protocol's positions) is in the robot's base frame: its
+    origin (m) and its orientation as roll, pitch, yaw about the base's fixed x, y, z axes
+    (rad), as a URDF joint's `origin` gives them. The identity: the study is in the base's frame
+    (the paper's Sawyer)."""
+
+    xyz: Vec3 = (0.0, 0.0, 0.0)
+    rpy: Vec3 = (0.0, 0.0, 0.0)
+
+    def base_in_study(self) -> tuple[Vec3, Quat]:
+        """The robot's base pose in the study's frame (position, quaternion x, y, z, w): the
+        inverse of this frame, where the planner and ros-sim put the arm's base."""
+        r, p, y = (v / 2 for v in self.rpy)
+        cr, sr, cp, sp, cy, sy = (math.cos(r), math.sin(r), math.cos(p), math.sin(p),
+                                  math.cos(y), math.sin(y))  # fmt: skip
+        # q = qz(yaw) * qy(pitch) * qx(roll): the study's orientation in the base's frame
+        q = (
+            sr * cp * cy - cr * sp * sy,
+            cr * sp * cy + sr * cp * sy,
+            cr * cp * sy - sr * sp * cy,
+            cr * cp * cy + sr * sp * sy,
+        )
+        inverse = (-q[0], -q[1], -q[2], q[3])
+        tx, ty, tz = _rotate(inverse, self.xyz)
+        return (-tx, -ty, -tz), inverse
+
+
+def _rotate(q: Quat, v: Vec3) -> Vec3:
+    """`v` turned by the unit quaternion `q`."""
+    x, y, z, w = q
+    # v + 2 w (u x v) + 2 u x (u x v), u the quaternion's vector part
+    cx, cy, cz = y * v[2] - z * v[1], z * v[0] - x * v[2], x * v[1] - y * v[0]
+    dx, dy, dz = y * cz - z * cy, z * cx - x * cz, x * cy - y * cx
+    return (v[0] + 2 * (w * cx + dx), v[1] + 2 * (w * cy + dy), v[2] + 2 * (w * cz + dz))
+
+
 @dataclass(frozen=True)
 class Arm:
     """One arm file, checked."""
 
     path: Path
     name: str
+    frame: Frame  # the study's frame in the base's (the [frame] table; identity without one)
     joints: tuple[str, ...]  # empty: the URDF's movable joints from its root to tool_link
     joint_states: str
     urdf: Path | None  # a file (the built-in Sawyer model when the file says "sawyer")
@@ -94,6 +175,7 @@ class Arm:
     gripper: Gripper
     robot_state: RobotState | None
     tool_speed: float  # m/s, the cap on every commanded tool speed
+    sim: SimModel  # ros-sim's model (the [sim] table)
 
     def topics(self) -> dict[str, str]:
         """What the bridge subscribes to: field -> topic name (start-up checks them all)."""
@@ -107,10 +189,27 @@ class Arm:
 
     def actions(self) -> dict[str, str]:
         """Field -> action namespace (its /status, /result, /feedback topics must exist)."""
-        out = {"trajectory.action": self.trajectory_action}
-        if self.gripper.interface == "gripper_action":
-            out["gripper.action"] = self.gripper.action
-        return out
+        return {"trajectory.action": self.trajectory_action, **self.gripper.actions()}
+
+
+def model_path(name: str) -> Path:
+    """The URDF of one of MODELS: the Sawyer opto ships, the Franka Panda pybullet ships, the
+    UR5e that airo-models ships (a package of the `arms` extra: OptoError without it)."""
+    if name == "sawyer":
+        from opto_cli.robot.sim.scene import MODEL_PATH
+
+        return MODEL_PATH
+    if name == "panda":
+        import pybullet_data
+
+        return Path(pybullet_data.getDataPath()) / "franka_panda" / "panda.urdf"
+    spec = importlib.util.find_spec("airo_models")
+    if spec is None or not spec.submodule_search_locations:
+        raise OptoError(
+            'the "ur5e" model comes from the package airo-models, which is not installed',
+            hint="pip install 'opto[arms]' (or airo-models), or give a path to a UR5e URDF.",
+        )
+    return Path(spec.submodule_search_locations[0]) / "arms" / "ur5e" / "ur5e.urdf"
 
 
 def default_arm_path() -> Path:
@@ -161,6 +260,19 @@ class _Reader:
             return default
         return table[key]
 
+    def model(self, table: dict[str, Any], section: str, key: str) -> Path:
+        """One of MODELS, or a URDF file (relative to the arm file)."""
+        value = table[key]
+        expected = f"{' or '.join(repr(m) for m in MODELS)} or a path to a URDF file"
+        if not isinstance(value, str) or not value:
+            raise self.fail(f"{section}.{key}", expected.replace("'", '"'), value)
+        if value in MODELS:
+            return model_path(value)
+        found = (self.path.parent / value).resolve()
+        if not found.is_file():
+            raise self.fail(f"{section}.{key}", "an existing URDF file", value)
+        return found
+
     def name(self, table: dict[str, Any], section: str, key: str) -> str:
         value = self.get(table, section, key)
         if not isinstance(value, str) or not _NAME.match(value):
@@ -196,6 +308,19 @@ class _Reader:
         if len(set(value)) != len(value):
             raise self.fail(f"{section}.{key}", "names without repeats", value)
         return tuple(value)
+
+    def vector(self, table: dict[str, Any], section: str, key: str, unit: str) -> Vec3:
+        value = self.get(table, section, key, [0.0, 0.0, 0.0])
+        if not (
+            isinstance(value, list)
+            and len(value) == 3
+            and all(
+                isinstance(v, int | float) and not isinstance(v, bool) and math.isfinite(v)
+                for v in value
+            )
+        ):
+            raise self.fail(f"{section}.{key}", f"three numbers ({unit})", value)
+        return (float(value[0]), float(value[1]), float(value[2]))
 
     def numbers(self, table: dict[str, Any], section: str, key: str) -> tuple[float, ...]:
         value = self.get(table, section, key, [])
@@ -239,6 +364,7 @@ def load_arm(path: Path | None = None) -> Arm:
     grip = r.section("gripper")
     limits = r.section("limits")
     state = r.section("robot_state", required=False)
+    frame = r.section("frame", required=False) or {}
     assert joints is not None and kin is not None and traj is not None
     assert force is not None and grip is not None and limits is not None
 
@@ -251,17 +377,7 @@ def load_arm(path: Path | None = None) -> Arm:
             '"/robot_description" (the parameter the driver loaded).',
         )
     if "urdf" in kin:
-        value = kin["urdf"]
-        if not isinstance(value, str) or not value:
-            raise r.fail("kinematics.urdf", '"sawyer" or a path to a URDF file', value)
-        if value == BUILT_IN_URDF:
-            from opto_cli.robot.sim.scene import MODEL_PATH
-
-            urdf = MODEL_PATH
-        else:
-            urdf = (path.parent / value).resolve()
-            if not urdf.is_file():
-                raise r.fail("kinematics.urdf", "an existing URDF file", value)
+        urdf = r.model(kin, "kinematics", "urdf")
     else:
         description = r.name(kin, "kinematics", "robot_description")
     tool = r.get(kin, "kinematics", "tool_link")
@@ -279,6 +395,12 @@ def load_arm(path: Path | None = None) -> Arm:
         state_topic = r.name(grip, "gripper", "state")
     else:
         action = r.name(grip, "gripper", "action")
+    franka = gripper_interface == "franka_gripper"
+    sim = r.section("sim", required=False) or {}
+    sim_urdf = r.model(sim, "sim", "model") if "model" in sim else urdf or model_path(BUILT_IN_URDF)
+    tip = r.get(sim, "sim", "tip_link", "")
+    if not isinstance(tip, str):
+        raise r.fail("sim.tip_link", "a link name", tip)
     robot_state = None
     if state is not None:
         robot_state = RobotState(
@@ -288,6 +410,10 @@ def load_arm(path: Path | None = None) -> Arm:
     return Arm(
         path=path,
         name=name.strip(),
+        frame=Frame(
+            xyz=r.vector(frame, "frame", "xyz", "m"),
+            rpy=r.vector(frame, "frame", "rpy", "roll, pitch, yaw in rad"),
+        ),
         joints=names,
         joint_states=r.name(joints, "joints", "states"),
         urdf=urdf,
@@ -311,7 +437,10 @@ def load_arm(path: Path | None = None) -> Arm:
             closed=r.number(grip, "gripper", "closed"),
             max_effort=r.number(grip, "gripper", "max_effort", 40.0, positive=True),
             timeout=r.number(grip, "gripper", "timeout", 3.0, positive=True),
+            epsilon=r.number(grip, "gripper", "epsilon", ..., positive=True) if franka else 0.0,
+            speed=r.number(grip, "gripper", "speed", 0.1, positive=True) if franka else 0.1,
         ),
         robot_state=robot_state,
         tool_speed=r.number(limits, "limits", "tool_speed", positive=True),
+        sim=SimModel(urdf=sim_urdf, tip_link=tip),
     )

@@ -95,7 +95,8 @@ class RosArm(ClosesOnExit):
             urdf = tmp = Path(name)
         p = bullet.pybullet()
         try:
-            self.planner = Planner(p, config, ArmModel(urdf, arm.tool_link, arm.joints, arm.rest))
+            model = ArmModel(urdf, arm.tool_link, arm.joints, arm.rest, arm.frame.base_in_study())
+            self.planner = Planner(p, config, model)
         except ValueError as exc:
             raise OptoError(f"arm file {arm.path}: kinematics: {exc}") from None
         finally:  # loaded once: the description's copy goes now, not when a killed bridge can't

@@ -51,6 +51,32 @@ def trajectory_points(
     return [((i + 1) * dt, q[i].tolist(), velocity[i].tolist()) for i in index]
 
 
+def gripper_actions(arm: Arm) -> dict[str, Any]:
+    """The gripper's action namespaces and their action types (none for Intera's IO)."""
+    if arm.gripper.interface == "gripper_action":
+        from control_msgs.msg import GripperCommandAction
+
+        return {arm.gripper.action: GripperCommandAction}
+    if arm.gripper.interface == "franka_gripper":
+        from franka_gripper.msg import GraspAction, MoveAction
+
+        ns = arm.gripper.action
+        return {f"{ns}/grasp": GraspAction, f"{ns}/move": MoveAction}
+    return {}
+
+
+def gripped(interface: str, result: Any) -> bool:
+    """Whether a closing goal's result says the gripper holds something: a GripperCommand that
+    stalled (a ros_control gripper stops on the object), franka_gripper's grasp whose `success`
+    says the width is within its epsilon (it never reports `stalled`). No result (a server
+    that gives none) is taken as holding, as before."""
+    if result is None:
+        return True
+    if interface == "franka_gripper":
+        return bool(result.success)
+    return bool(result.stalled)
+
+
 class Goals:
     """The arm's action clients (connected on construction) and the waits around each goal."""
 
@@ -68,14 +94,11 @@ class Goals:
         )
         self._goal_ids = node.GoalIds(self.client)
         self._wait_for_server(self.client, arm.trajectory_action)
-        if arm.gripper.interface == "gripper_action":
-            from control_msgs.msg import GripperCommandAction
-
-            self.gripper_client = actionlib.SimpleActionClient(
-                arm.gripper.action, GripperCommandAction
-            )
-            self._gripper_ids = node.GoalIds(self.gripper_client)
-            self._wait_for_server(self.gripper_client, arm.gripper.action)
+        self._grippers: dict[str, tuple[Any, node.GoalIds]] = {}  # namespace -> client, ids
+        for ns, kind in gripper_actions(arm).items():
+            client = actionlib.SimpleActionClient(ns, kind)
+            self._grippers[ns] = (client, node.GoalIds(client))
+            self._wait_for_server(client, ns)
 
     def _wait_for_server(self, client: Any, name: str) -> None:
         node.wait_for_action(client, name, SERVER_WAIT, f"arm file {self.arm.path}")
@@ -112,8 +135,7 @@ class Goals:
         does not come back within DRIVER_TIMEOUT s is lost."""
         deadline = time.monotonic() + DRIVER_TIMEOUT
         clients = [(self.client, self.arm.trajectory_action)]
-        if self.arm.gripper.interface == "gripper_action":
-            clients.append((self.gripper_client, self.arm.gripper.action))
+        clients += [(client, ns) for ns, (client, _) in self._grippers.items()]
         while True:
             latest = self.feeds.joints.latest
             fresh = latest is not None and time.monotonic() - latest.received < FRESH
@@ -221,30 +243,45 @@ class Goals:
 
     # --- the gripper ---------------------------------------------------------------------------
 
+    def _gripper_goal(self, close: bool) -> tuple[Any, str]:
+        """The goal that closes or opens the gripper, and the action it goes to: a
+        GripperCommand; or franka_gripper's grasp (closing: it succeeds only if it holds
+        something `closed` ± `epsilon` wide) or move (opening)."""
+        g = self.arm.gripper
+        if g.interface == "gripper_action":
+            from control_msgs.msg import GripperCommandGoal
+
+            goal = GripperCommandGoal()
+            goal.command.position = g.closed if close else g.open
+            goal.command.max_effort = g.max_effort
+            return goal, g.action
+        from franka_gripper.msg import GraspEpsilon, GraspGoal, MoveGoal
+
+        if close:
+            epsilon = GraspEpsilon(inner=g.epsilon, outer=g.epsilon)
+            grasp = GraspGoal(width=g.closed, epsilon=epsilon, speed=g.speed, force=g.max_effort)
+            return grasp, f"{g.action}/grasp"
+        return MoveGoal(width=g.open, speed=g.speed), f"{g.action}/move"
+
     def gripper(self, close: bool) -> float:
         """Open or close the gripper; the robot's time when it got there."""
         g = self.arm.gripper
         target = g.closed if close else g.open
         asked = self.feeds.now()
         what = "the gripper to close" if close else "the gripper to open"
-        if g.interface == "gripper_action":
-            from control_msgs.msg import GripperCommandGoal
-
+        if g.interface != "intera_io":
+            goal, ns = self._gripper_goal(close)
+            client, ids = self._grippers[ns]
             done = threading.Event()
-            goal = GripperCommandGoal()
-            goal.command.position = target
-            goal.command.max_effort = g.max_effort
-            self._gripper_ids.next = self._goal_id("close" if close else "open")
-            self.gripper_client.send_goal(goal, done_cb=lambda *_: done.set())
-            accepted = self._accepted
+            ids.next = self._goal_id("close" if close else "open")
+            client.send_goal(goal, done_cb=lambda *_: done.set())
             self.wait(
-                lambda: done.is_set() or accepted(self.gripper_client),
-                f"{g.action} to accept the goal of {what}",
+                lambda: done.is_set() or self._accepted(client),
+                f"{ns} to accept the goal of {what}",
                 SERVER_WAIT,
             )
             self.wait(done.is_set, what)
-            result = self.gripper_client.get_result()
-            if close and result is not None and not result.stalled:
+            if close and not gripped(g.interface, client.get_result()):
                 raise RuntimeError("the gripper closed on nothing at the pick-up place")
             return self.feeds.now()
         import rospy

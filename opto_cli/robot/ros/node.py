@@ -66,8 +66,8 @@ def _expected_types(arm: Arm) -> dict[str, str]:
     if arm.gripper.interface == "intera_io":
         out[arm.gripper.command] = "intera_core_msgs/IOComponentCommand"
         out[arm.gripper.state] = "intera_core_msgs/IODeviceStatus"
-    else:
-        out[f"{arm.gripper.action}/status"] = "actionlib_msgs/GoalStatusArray"
+    for ns in arm.gripper.actions().values():
+        out[f"{ns}/status"] = "actionlib_msgs/GoalStatusArray"
     if arm.robot_state is not None:
         out[arm.robot_state.topic] = arm.robot_state.type
     return out

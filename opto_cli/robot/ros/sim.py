@@ -36,7 +36,6 @@ from opto_cli.robot.ros.sim_node import (
     RELEASE_ESTOP_SERVICE,
     SimNode,
 )
-from opto_cli.robot.sim import scene
 from opto_cli.robot.types import RobotConfig
 
 __all__ = [
@@ -57,9 +56,9 @@ def serve(arm: Arm, config: RobotConfig, rate: float, ready: Any = None) -> str:
 
     rospy = node.init("opto_ros_sim")
     rospy.set_param("/use_sim_time", True)
-    if arm.robot_description is not None:
-        rospy.set_param(arm.robot_description, scene.MODEL_PATH.read_text(encoding="utf-8"))
     sim = SimArm(arm, config, rate)
+    if arm.robot_description is not None:  # as a driver's launch file loads it
+        rospy.set_param(arm.robot_description, arm.sim.urdf.read_text(encoding="utf-8"))
     try:
         interfaces = SimNode(sim)  # held while it serves (rospy keeps weak references)
         interfaces.advertise()

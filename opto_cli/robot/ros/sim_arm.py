@@ -22,8 +22,8 @@ from numpy.typing import NDArray
 from opto_cli.errors import OptoError
 from opto_cli.robot.ros.arm import Arm
 from opto_cli.robot.ros.sim_person import ReactingPerson
-from opto_cli.robot.sim import MOTOR_POSITION_GAIN, MOTOR_VELOCITY_GAIN, bullet, scene
-from opto_cli.robot.sim.planner import DOWN, Planner
+from opto_cli.robot.sim import MOTOR_POSITION_GAIN, MOTOR_VELOCITY_GAIN, bullet, scene, urdf
+from opto_cli.robot.sim.planner import DOWN, ArmModel, Planner
 from opto_cli.robot.sim.scene import grasp_where_it_is
 from opto_cli.robot.types import PersonTiming, RobotConfig
 
@@ -77,6 +77,40 @@ class _Motion:
     outcome: str = ""  # "succeeded", "preempted", "aborted"
 
 
+def sim_model(arm: Arm) -> scene.RobotModel:
+    """The arm ros-sim simulates: the arm file's `sim.model` (else its kinematics.urdf, else the
+    Sawyer), its base where the file's frame puts it. The Sawyer's model is the in-process
+    scene's (its hand `right_hand`, its gripper tip); another holds the object at `sim.tip_link`
+    (else at the tool link), its joints the chain from its root to the tool link."""
+    base = arm.frame.base_in_study()
+    if arm.sim.urdf == scene.MODEL_PATH:
+        if arm.joints and len(arm.joints) != len(scene.ARM_JOINTS):
+            raise OptoError(
+                f"arm file {arm.path}: joints.names: the simulated Sawyer has "
+                f"{len(scene.ARM_JOINTS)} joints, the file names {len(arm.joints)}"
+            )
+        return scene.RobotModel(
+            scene.MODEL_PATH,
+            scene.ARM_JOINTS,
+            scene.HAND_LINK,
+            arm.sim.tip_link or scene.TIP_LINK,
+            base,
+        )
+    try:
+        _, movable = urdf.chain(arm.sim.urdf.read_text(encoding="utf-8"), arm.tool_link)
+    except (OSError, UnicodeDecodeError, urdf.UrdfError) as exc:
+        raise OptoError(f"arm file {arm.path}: sim.model {arm.sim.urdf}: {exc}") from None
+    joints = arm.joints or movable
+    if set(joints) != set(movable):
+        raise OptoError(
+            f"arm file {arm.path}: joints.names: the simulated arm's joints to "
+            f"{arm.tool_link} are {', '.join(movable)}"
+        )
+    return scene.RobotModel(
+        arm.sim.urdf, joints, arm.tool_link, arm.sim.tip_link or arm.tool_link, base
+    )
+
+
 class SimArm:
     """The scene, stepped by `run` in the main thread; ROS callbacks change it under a lock."""
 
@@ -88,15 +122,11 @@ class SimArm:
         self.config = config
         self.rate = rate
         self.dt = config.timestep
-        if arm.joints and len(arm.joints) != len(scene.ARM_JOINTS):
-            raise OptoError(
-                f"arm file {arm.path}: joints.names: the simulated Sawyer has "
-                f"{len(scene.ARM_JOINTS)} joints, the file names {len(arm.joints)}"
-            )
-        self.names = list(arm.joints or scene.ARM_JOINTS)
+        self.model = model = sim_model(arm)
+        self.names = list(arm.joints or model.joints)
         p = self.p = bullet.pybullet()
         self.c = p.connect(p.DIRECT)
-        self.sc = scene.build_scene(p, self.c, config)
+        self.sc = scene.build_scene(p, self.c, config, model=model)
         self._motor = {  # the arguments of every motor command but the targets (240 Hz)
             "forces": list(self.sc.efforts),
             "positionGains": [MOTOR_POSITION_GAIN] * len(self.sc.joints),
@@ -104,13 +134,20 @@ class SimArm:
             "physicsClientId": self.c,
         }
         self._joint_ids = list(self.sc.joints)
-        planner = Planner(p, config)
+        if model == scene.SAWYER:
+            planner = Planner(p, config)
+        else:
+            twin = ArmModel(model.urdf, model.hand, model.joints, arm.rest, model.base)
+            try:
+                planner = Planner(p, config, twin)
+            except ValueError as exc:
+                raise OptoError(f"arm file {arm.path}: sim.model: {exc}") from None
         try:
             q0, err = planner.pose(config.retract, DOWN)
         finally:
             planner.close()
         if err > config.reach_tolerance:
-            raise OptoError(f"the simulated Sawyer cannot reach its retract pose {config.retract}")
+            raise OptoError(f"the simulated arm cannot reach its retract pose {config.retract}")
         for j, q in zip(self.sc.joints, q0, strict=True):
             p.resetJointState(self.sc.robot, j, q, physicsClientId=self.c)
         self.hold = list(q0)
@@ -125,7 +162,7 @@ class SimArm:
         self.tare_free = (0.0, 0.0, 0.0)
         self.outputs: Outputs = Unadvertised()
         self.person = ReactingPerson(p, self.c, self.sc, self.dt, self, self._report)
-        self._command(self.hold, [0.0] * 7)
+        self._command(self.hold, [0.0] * len(self.names))
         for _ in range(round(0.25 / self.dt)):
             p.stepSimulation(physicsClientId=self.c)
 
@@ -179,7 +216,7 @@ class SimArm:
             if times[0] > 0.0:
                 times.insert(0, 0.0)
                 positions.insert(0, current)
-                velocities.insert(0, [0.0] * 7)
+                velocities.insert(0, [0.0] * len(names))
             if self.motion is not None:
                 self._finish("preempted")
             self.motion = _Motion(
@@ -197,7 +234,7 @@ class SimArm:
             return
         self.motion = None
         self.hold = self.joints()[0] if outcome != "succeeded" else list(motion.positions[-1])
-        self._command(self.hold, [0.0] * 7)
+        self._command(self.hold, [0.0] * len(self.names))
         motion.outcome = outcome
         motion.done.set()
 

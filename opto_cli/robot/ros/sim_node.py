@@ -84,6 +84,7 @@ class SimNode:
         self._services: list[Any] = []
         self._server: Any = None
         self._gripper_server: Any = None
+        self._move_server: Any = None  # franka_gripper's move (its grasp: _gripper_server)
         self._motion: Any = None  # the trajectory goal's motion while one is followed
         # the clock, joint state and force messages, made once and refilled at each sample
         # (a synchronous publisher has serialized a message when publish returns)
@@ -208,11 +209,23 @@ class SimNode:
             self._subs.append(
                 rospy.Subscriber(arm.gripper.command, IOComponentCommand, self.on_io, queue_size=5)
             )
-        else:
+        elif arm.gripper.interface == "gripper_action":
             self._gripper_server = actionlib.SimpleActionServer(
                 arm.gripper.action, GripperCommandAction, execute_cb=self.grip, auto_start=False
             )
             self._gripper_server.start()
+        else:
+            from franka_gripper.msg import GraspAction, MoveAction
+
+            ns = arm.gripper.action
+            self._gripper_server = actionlib.SimpleActionServer(
+                f"{ns}/grasp", GraspAction, execute_cb=self.grasp, auto_start=False
+            )
+            self._move_server = actionlib.SimpleActionServer(
+                f"{ns}/move", MoveAction, execute_cb=self.move, auto_start=False
+            )
+            self._gripper_server.start()
+            self._move_server.start()
 
         self._server = actionlib.SimpleActionServer(
             arm.trajectory_action,
@@ -248,18 +261,45 @@ class SimNode:
         if msg.op == "set":
             self.sim.command_gripper(position)
 
+    def _gripper_moves(self, server: Any, position: float) -> bool:
+        """Send the gripper to `position` and wait until it is there (False: preempted)."""
+        sim = self.sim
+        sim.command_gripper(position)
+        deadline = time.monotonic() + 60.0
+        while sim.gripper_change_at < math.inf and time.monotonic() < deadline:
+            if server.is_preempt_requested():
+                server.set_preempted()
+                return False
+            time.sleep(0.002)
+        return True
+
+    def grasp(self, goal: Any) -> None:
+        """franka_gripper's grasp: `success` when the fingers stop on something `width` ±
+        epsilon wide (here: the object is held), as franka_gripper reports it; never stalled."""
+        from franka_gripper.msg import GraspResult
+
+        server = self._gripper_server
+        if not self._gripper_moves(server, goal.width):
+            return
+        held = self.sim.holding()
+        error = "" if held else "the fingers closed outside the grasp's epsilon"
+        server.set_succeeded(GraspResult(success=held, error=error))
+
+    def move(self, goal: Any) -> None:
+        """franka_gripper's move: the fingers to `width`."""
+        from franka_gripper.msg import MoveResult
+
+        server = self._move_server
+        if self._gripper_moves(server, goal.width):
+            server.set_succeeded(MoveResult(success=True, error=""))
+
     def grip(self, goal: Any) -> None:
         """A GripperCommand goal: done when the gripper gets there (or preempted)."""
         from control_msgs.msg import GripperCommandResult
 
         sim, server = self.sim, self._gripper_server
-        sim.command_gripper(goal.command.position)
-        deadline = time.monotonic() + 60.0
-        while sim.gripper_change_at < math.inf and time.monotonic() < deadline:
-            if server.is_preempt_requested():
-                server.set_preempted()
-                return
-            time.sleep(0.002)
+        if not self._gripper_moves(server, goal.command.position):
+            return
         server.set_succeeded(
             GripperCommandResult(
                 position=sim.gripper_position,

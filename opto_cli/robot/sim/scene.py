@@ -24,6 +24,27 @@ ARM_JOINTS = tuple(f"right_j{k}" for k in range(7))
 HAND_LINK = "right_hand"
 TIP_LINK = "right_gripper_tip"
 
+Pose = tuple[tuple[float, float, float], tuple[float, float, float, float]]
+ORIGIN: Pose = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))
+
+
+@dataclass(frozen=True)
+class RobotModel:
+    """The arm in the scene: its URDF, its joints, the hand (the link the controller moves),
+    the grasp point (where the gripper holds the object) and the base's pose in the world
+    (the study's frame). The Sawyer's base is the world's origin; another arm stands on a
+    pedestal where the arm file's frame puts it (ros-sim)."""
+
+    urdf: Path
+    joints: tuple[str, ...]
+    hand: str
+    tip: str
+    base: Pose = ORIGIN
+
+
+SAWYER = RobotModel(MODEL_PATH, ARM_JOINTS, HAND_LINK, TIP_LINK)
+PEDESTAL = (0.2, 0.2)  # m: another arm's pedestal, from the floor to its base
+
 FLOOR_Z = -0.913  # m: the floor, at the bottom of the pedestal's feet
 
 # The object: an upright cylinder the size of a drinking glass.
@@ -79,11 +100,14 @@ class Scene:
     floor: int
 
 
-def load_robot(p: Any, client: int) -> tuple[int, dict[str, int], dict[str, int]]:
-    """Load the Sawyer model; return its id and joint-name and link-name index maps."""
+def load_robot(
+    p: Any, client: int, model: RobotModel = SAWYER
+) -> tuple[int, dict[str, int], dict[str, int]]:
+    """Load the arm's model; return its id and joint-name and link-name index maps."""
     robot = p.loadURDF(
-        str(MODEL_PATH),
-        basePosition=(0, 0, 0),
+        str(model.urdf),
+        basePosition=model.base[0],
+        baseOrientation=model.base[1],
         useFixedBase=True,
         flags=p.URDF_USE_INERTIA_FROM_FILE,
         physicsClientId=client,
@@ -110,12 +134,16 @@ def _descendants(p: Any, client: int, robot: int, joint: int) -> set[int]:
     return found
 
 
-def tip_offset(p: Any, client: int, robot: int, links: dict[str, int]) -> float:
-    """The grasp point's distance from right_hand (along the hand's z axis), read from the model."""
+def tip_offset(
+    p: Any, client: int, robot: int, links: dict[str, int], model: RobotModel = SAWYER
+) -> float:
+    """The grasp point's distance from the hand (along the hand's z axis), read from the model."""
     hand = p.getLinkState(
-        robot, links[HAND_LINK], computeForwardKinematics=1, physicsClientId=client
+        robot, links[model.hand], computeForwardKinematics=1, physicsClientId=client
     )
-    tip = p.getLinkState(robot, links[TIP_LINK], computeForwardKinematics=1, physicsClientId=client)
+    tip = p.getLinkState(
+        robot, links[model.tip], computeForwardKinematics=1, physicsClientId=client
+    )
     return math.dist(hand[4], tip[4])
 
 
@@ -125,12 +153,19 @@ def object_rest(config: RobotConfig, offset: float) -> tuple[float, float, float
     return (x, y, z - offset)
 
 
-def build_scene(p: Any, client: int, config: RobotConfig, payload: Payload | None = None) -> Scene:
+def build_scene(
+    p: Any,
+    client: int,
+    config: RobotConfig,
+    payload: Payload | None = None,
+    model: RobotModel = SAWYER,
+) -> Scene:
     """Create every body of the handover scene in `client` (gravity and timestep included).
 
     The object is the drinking glass below, or the protocol's `payload`: a box of its size and
     mass standing on the same table (the table stays where the glass puts it, so the arm's
-    plans and the planner's twin are the same for every object)."""
+    plans and the planner's twin are the same for every object). The arm is the Sawyer, or
+    `model` (ros-sim's other arms)."""
     p.resetSimulation(physicsClientId=client)
     p.setGravity(0, 0, -9.81, physicsClientId=client)
     p.setTimeStep(config.timestep, physicsClientId=client)
@@ -140,10 +175,10 @@ def build_scene(p: Any, client: int, config: RobotConfig, payload: Payload | Non
         physicsClientId=client,
     )
 
-    robot, joint_ids, link_ids = load_robot(p, client)
-    joints = tuple(joint_ids[name] for name in ARM_JOINTS)
+    robot, joint_ids, link_ids = load_robot(p, client, model)
+    joints = tuple(joint_ids[name] for name in model.joints)
     infos = [p.getJointInfo(robot, j, physicsClientId=client) for j in joints]
-    offset = tip_offset(p, client, robot, link_ids)
+    offset = tip_offset(p, client, robot, link_ids, model)
     for link in range(-1, p.getNumJoints(robot, physicsClientId=client)):
         p.changeDynamics(robot, link, linearDamping=0, angularDamping=0, physicsClientId=client)
 
@@ -227,6 +262,11 @@ def build_scene(p: Any, client: int, config: RobotConfig, payload: Payload | Non
                 )
             )
 
+    if model != SAWYER:  # the Sawyer's model has its own pedestal; another arm stands on this
+        (bx, by, bz), _ = model.base
+        column = (PEDESTAL[0] / 2, PEDESTAL[1] / 2, (bz - FLOOR_Z) / 2)
+        legs.append(box(column, (bx, by, (bz + FLOOR_Z) / 2), CHAIR))
+
     # The person and their chair, static. Their right (robot +y) hand does the handover.
     d, w, h = TORSO_SIZE
     parts = [
@@ -308,8 +348,8 @@ def build_scene(p: Any, client: int, config: RobotConfig, payload: Payload | Non
         upper=tuple(float(i[9]) for i in infos),
         efforts=tuple(float(i[10]) for i in infos),
         velocities=tuple(float(i[11]) for i in infos),
-        hand=link_ids[HAND_LINK],
-        tip=link_ids[TIP_LINK],
+        hand=link_ids[model.hand],
+        tip=link_ids[model.tip],
         tip_offset=offset,
         object=obj,
         object_rest=rest,
@@ -317,7 +357,7 @@ def build_scene(p: Any, client: int, config: RobotConfig, payload: Payload | Non
         table_top=top,
         person=tuple(parts),
         obstacles=(floor, table, *legs, *parts),
-        moving_links=frozenset(_descendants(p, client, robot, joint_ids[ARM_JOINTS[0]])),
+        moving_links=frozenset(_descendants(p, client, robot, joint_ids[model.joints[0]])),
         hand_body=hand_body,
         arm_body=arm_body,
         forearm_body=forearm_body,
@@ -335,9 +375,6 @@ def _along_z(u: tuple[float, float, float]) -> tuple[float, float, float, float]
     half = math.atan2(s, uz) / 2
     k = math.sin(half) / s
     return (ax * k, ay * k, 0.0, math.cos(half))
-
-
-Pose = tuple[tuple[float, float, float], tuple[float, float, float, float]]
 
 
 def arm_segments(

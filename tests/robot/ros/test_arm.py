@@ -6,17 +6,19 @@ from __future__ import annotations
 
 import json
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
 from opto_cli import limits
 from opto_cli.cli import app
 from opto_cli.errors import OptoError
-from opto_cli.robot.ros.arm import load_arm
+from opto_cli.robot.ros.arm import Frame, load_arm
 from opto_cli.robot.ros.messages import action_messages, definitions
 from opto_cli.robot.sim.scene import MODEL_PATH
 from tests.robot.ros.conftest import ROOT, need_ros
@@ -77,6 +79,12 @@ def test_the_ros_control_file_uses_the_standard_interfaces() -> None:
         ("rest = [0.00, -1.18,", "rest = [-1.18,", "kinematics.rest: expected 7 joint positions"),
         ("[limits]", "[limitz]", "unknown key limitz"),
         ('name = "Sawyer (Intera 5)"', 'name = ""', "name: expected the arm's name"),
+        ("[joints]", "[frame]\nxyz = [0.1, 0.2]\n[joints]", "frame.xyz: expected three numbers"),
+        ("[joints]", "[frame]\nrpy = [0, 0, true]\n[joints]", "frame.rpy: expected three"),
+        ("[joints]", "[frame]\nxyz = [0, 0, nan]\n[joints]", "frame.xyz: expected three"),
+        ("[joints]", "[frame]\nz = 0.2\n[joints]", "unknown key frame.z"),
+        ("[joints]", '[sim]\nmodel = "kuka"\n[joints]', "sim.model: expected an existing URDF"),
+        ("[joints]", "[sim]\ntip_link = 3\n[joints]", "sim.tip_link: expected a link name"),
     ],
 )
 def test_a_wrong_arm_file_is_refused_naming_the_key(
@@ -88,6 +96,57 @@ def test_a_wrong_arm_file_is_refused_naming_the_key(
         load_arm(path)
     assert message in str(caught.value)
     assert str(path) in str(caught.value)
+
+
+def test_the_panda_file_places_the_study_and_uses_franka_s_gripper() -> None:
+    arm = load_arm(ARMS / "panda.toml")
+    assert arm.frame == Frame(xyz=(-0.45, 0.0, 0.2), rpy=(0.0, 0.0, 0.0))
+    assert arm.frame.base_in_study() == ((0.45, 0.0, -0.2), (0.0, 0.0, 0.0, 1.0))
+    assert arm.robot_description == "/robot_description" and arm.tool_link == "panda_hand"
+    assert arm.gripper.interface == "franka_gripper"
+    assert (arm.gripper.closed, arm.gripper.epsilon, arm.gripper.open) == (0.06, 0.03, 0.08)
+    assert arm.actions() == {
+        "trajectory.action": "/position_joint_trajectory_controller/follow_joint_trajectory",
+        "gripper.action (grasp)": "/franka_gripper/grasp",
+        "gripper.action (move)": "/franka_gripper/move",
+    }
+    assert arm.sim.urdf.name == "panda.urdf" and arm.sim.tip_link == "panda_grasptarget"
+    assert load_arm(ARMS / "sawyer.toml").frame == Frame()  # the paper's: the base's own
+
+
+def test_a_franka_gripper_needs_its_epsilon(tmp_path: Path) -> None:
+    text = (ARMS / "panda.toml").read_text(encoding="utf-8")
+    path = write(tmp_path, text.replace("epsilon = 0.03", "epsilon = 0"))
+    with pytest.raises(OptoError, match=re.escape("gripper.epsilon: expected a number > 0")):
+        load_arm(path)
+    with pytest.raises(OptoError, match=re.escape("missing gripper.epsilon")):
+        load_arm(write(tmp_path, re.sub(r"\nepsilon = .*", "", text)))
+
+
+@pytest.mark.parametrize(
+    ("xyz", "rpy"),
+    [((-0.45, 0.0, 0.2), (0.0, 0.0, 0.0)), ((0.3, -0.1, 0.25), (0.2, -0.4, 2.5))],
+)
+def test_the_frame_s_inverse_takes_study_points_back_to_the_base(
+    xyz: tuple[float, float, float], rpy: tuple[float, float, float]
+) -> None:
+    """A study point p is at R p + t in the base's frame (R from roll, pitch, yaw about fixed
+    axes, as URDF's origin): the base's pose in the study maps that back to p."""
+    frame = Frame(xyz, rpy)
+    r, pitch, y = rpy
+    rz = np.array([[np.cos(y), -np.sin(y), 0], [np.sin(y), np.cos(y), 0], [0, 0, 1]])
+    ry = np.array(
+        [[np.cos(pitch), 0, np.sin(pitch)], [0, 1, 0], [-np.sin(pitch), 0, np.cos(pitch)]]
+    )
+    rx = np.array([[1, 0, 0], [0, np.cos(r), -np.sin(r)], [0, np.sin(r), np.cos(r)]])
+    rotation = rz @ ry @ rx
+    (bx, by, bz), (qx, qy, qz, qw) = frame.base_in_study()
+    for point in ((0.9, 0.0, 0.25), (0.8, -0.2, 0.15), (1.0, 0.2, 0.35)):
+        in_base = rotation @ np.array(point) + np.array(xyz)
+        u = np.array([qx, qy, qz])  # the base's orientation in the study turns it back
+        v = in_base
+        back = v + 2 * qw * np.cross(u, v) + 2 * np.cross(u, np.cross(u, v))
+        assert np.allclose(back + np.array([bx, by, bz]), point, atol=1e-12)
 
 
 def test_an_arm_file_that_is_not_toml_or_not_there(tmp_path: Path) -> None:
@@ -148,6 +207,9 @@ def test_the_message_definitions_cover_what_the_bridge_speaks() -> None:
     assert {"RobotAssemblyState", "EndpointState", "IOComponentCommand", "IODeviceStatus"} <= set(
         intera
     )
+    franka = definitions("franka_gripper")
+    assert {"GraspGoal", "GraspResult", "MoveGoal", "MoveResult", "GraspEpsilon"} <= set(franka)
+    assert franka["GraspResult"] == "bool success\nstring error"  # no `stalled`
     with pytest.raises(ValueError, match="separated by ---"):
         action_messages("Broken", "int32 a\n---\nint32 b\n")
 

@@ -198,3 +198,16 @@ def test_a_ros_control_arm_passes_the_check(ros: Ros, tmp_path: Path) -> None:
     checked = runner.invoke(app, ["robot", "check", url, "--yes"])
     assert checked.exit_code == 0, checked.output
     assert re.search(r"All \d+ checks passed", checked.output), checked.output
+
+
+def test_a_panda_passes_the_check_through_the_bridge(ros: Ros) -> None:
+    """protocols/arms/panda.toml as shipped: ros-sim simulates pybullet's Panda and puts its
+    URDF (package:// meshes, finger joints) on /robot_description; the bridge plans on it, in
+    the study's frame the file places 0.45 m nearer the person, and grips through
+    franka_gripper's grasp (its `success`, never `stalled`) and move actions."""
+    arm = str(ROOT / "protocols" / "arms" / "panda.toml")
+    ros.sim("--arm", arm)
+    _, url = ros.bridge("--arm", arm)
+    checked = runner.invoke(app, ["robot", "check", url, "--yes"])
+    assert checked.exit_code == 0, checked.output
+    assert re.search(r"All \d+ checks passed", checked.output), checked.output
