@@ -41,7 +41,11 @@ def register(app: typer.Typer) -> None:
 
 ArmOption = Annotated[
     Path | None,
-    typer.Option("--arm", help="Arm file (default: protocols/arms/sawyer.toml, Intera's names)."),
+    typer.Option(
+        "--arm",
+        help="Arm file (default: protocols/arms/sawyer.toml, Intera's names; panda.toml and "
+        "ur5e.toml ship beside it).",
+    ),
 ]
 JournalOption = Annotated[
     Path | None,
@@ -227,8 +231,10 @@ def ros_bridge(
     """Serve a ROS 1 arm over the robot protocol: plans each handover, drives the arm's driver.
 
     The arm file names the driver's trajectory action, joint states, force, gripper and robot
-    state; every one must exist on the ROS master (ROS_MASTER_URI) at start-up. A session
-    drives the arm with opto run --robot tcp://HOST:PORT (docs/ros.md).
+    state; every one must exist on the ROS master (ROS_MASTER_URI) at start-up. Its [frame]
+    places the study's positions in the robot's base frame (a smaller arm mounted nearer the
+    person runs the paper's protocol unchanged). A session drives the arm with opto run
+    --robot tcp://HOST:PORT (docs/ros.md).
 
     Example: opto robot ros-bridge --arm protocols/arms/sawyer.toml --port 5757
     """
@@ -290,9 +296,10 @@ def ros_sim(
 ) -> None:
     """Run the simulated Sawyer as a ROS 1 robot behind the arm file's interfaces, until Ctrl-C.
 
-    The pybullet Sawyer and the simulated person, with the trajectory action, joint states,
-    wrist force, gripper and robot state the arm file names, on simulated time (/clock). The
-    service /opto_sim/estop asserts an e-stop, /opto_sim/release_estop releases it.
+    The pybullet Sawyer (or the arm file's [sim] model: pybullet's Panda, airo-models' UR5e,
+    where its [frame] puts it) and the simulated person, with the trajectory action, joint
+    states, wrist force, gripper and robot state the arm file names, on simulated time (/clock).
+    The service /opto_sim/estop asserts an e-stop, /opto_sim/release_estop releases it.
 
     Example: opto robot ros-sim --arm protocols/arms/sawyer.toml --rate 10
     """

@@ -23,7 +23,8 @@ from opto_cli.limits import ARM_BYTES, TOO_DEEP, UnreadableError, read_input
 
 FORCE_TYPES = ("geometry_msgs/WrenchStamped", "intera_core_msgs/EndpointState")
 FORCE_AXES = ("norm", "x", "y", "z")
-GRIPPER_INTERFACES = ("intera_io", "gripper_action", "franka_gripper")
+GRIPPER_INTERFACES = ("intera_io", "gripper_action", "franka_gripper", "robotiq_2f")
+TOPIC_GRIPPERS = ("intera_io", "robotiq_2f")  # a command topic and a state topic
 ROBOT_STATE_TYPES = ("intera_core_msgs/RobotAssemblyState", "std_msgs/Bool")
 BUILT_IN_URDF = "sawyer"
 MODELS = ("sawyer", "panda", "ur5e")  # kinematics.urdf and sim.model take these (`model_path`)
@@ -57,11 +58,12 @@ SECTIONS: dict[str, tuple[str, ...]] = {
         "max_effort",
         "epsilon",
         "speed",
+        "stroke",
         "timeout",
     ),
     "robot_state": ("topic", "type"),
     "limits": ("tool_speed",),
-    "sim": ("model", "tip_link"),
+    "sim": ("model", "tip_link", "tip_beyond"),
 }
 
 
@@ -78,15 +80,16 @@ class ForceSource:
 @dataclass(frozen=True)
 class Gripper:
     interface: str  # one of GRIPPER_INTERFACES
-    command: str  # intera_io: the IOComponentCommand topic
-    state: str  # intera_io: the IODeviceStatus topic
+    command: str  # intera_io: the IOComponentCommand topic; robotiq_2f: the robot_output one
+    state: str  # intera_io: the IODeviceStatus topic; robotiq_2f: the robot_input one
     action: str  # gripper_action: the GripperCommand action; franka_gripper: the node's namespace
     open: float  # m between the fingers
     closed: float
     max_effort: float  # N (gripper_action, franka_gripper's grasp force)
     timeout: float  # s on the robot's clock for the gripper to get there
     epsilon: float = 0.0  # m (franka_gripper): a grasp holds when the width is closed ± this
-    speed: float = 0.1  # m/s (franka_gripper): the fingers' speed
+    speed: float = 0.1  # m/s (franka_gripper, robotiq_2f): the fingers' speed
+    stroke: float = 0.085  # m (robotiq_2f): the fingers' opening at position 0 (a 2F-85)
 
     def actions(self) -> dict[str, str]:
         """Field -> the gripper's action namespaces (none for Intera's IO)."""
@@ -107,6 +110,7 @@ class SimModel:
 
     urdf: Path
     tip_link: str  # empty: the Sawyer's gripper tip, or the tool link of another model
+    tip_beyond: float = 0.0  # m past tip_link along its z axis: a gripper the model lacks
 
 
 @dataclass(frozen=True)
@@ -180,7 +184,7 @@ class Arm:
     def topics(self) -> dict[str, str]:
         """What the bridge subscribes to: field -> topic name (start-up checks them all)."""
         out = {"joints.states": self.joint_states, "force.topic": self.force.topic}
-        if self.gripper.interface == "intera_io":
+        if self.gripper.interface in TOPIC_GRIPPERS:
             out["gripper.command"] = self.gripper.command
             out["gripper.state"] = self.gripper.state
         if self.robot_state is not None:
@@ -390,17 +394,21 @@ def load_arm(path: Path | None = None) -> Arm:
 
     gripper_interface = r.choice(grip, "gripper", "interface", GRIPPER_INTERFACES)
     command = state_topic = action = ""
-    if gripper_interface == "intera_io":
+    if gripper_interface in TOPIC_GRIPPERS:
         command = r.name(grip, "gripper", "command")
         state_topic = r.name(grip, "gripper", "state")
     else:
         action = r.name(grip, "gripper", "action")
     franka = gripper_interface == "franka_gripper"
+    robotiq = gripper_interface == "robotiq_2f"
     sim = r.section("sim", required=False) or {}
     sim_urdf = r.model(sim, "sim", "model") if "model" in sim else urdf or model_path(BUILT_IN_URDF)
     tip = r.get(sim, "sim", "tip_link", "")
     if not isinstance(tip, str):
         raise r.fail("sim.tip_link", "a link name", tip)
+    beyond = r.number(sim, "sim", "tip_beyond", 0.0)
+    if beyond < 0:
+        raise r.fail("sim.tip_beyond", "a number >= 0 (m)", beyond)
     robot_state = None
     if state is not None:
         robot_state = RobotState(
@@ -438,9 +446,16 @@ def load_arm(path: Path | None = None) -> Arm:
             max_effort=r.number(grip, "gripper", "max_effort", 40.0, positive=True),
             timeout=r.number(grip, "gripper", "timeout", 3.0, positive=True),
             epsilon=r.number(grip, "gripper", "epsilon", ..., positive=True) if franka else 0.0,
-            speed=r.number(grip, "gripper", "speed", 0.1, positive=True) if franka else 0.1,
+            speed=r.number(grip, "gripper", "speed", 0.1, positive=True)
+            if franka or robotiq
+            else 0.1,
+            stroke=r.number(grip, "gripper", "stroke", 0.085, positive=True) if robotiq else 0.085,
         ),
         robot_state=robot_state,
         tool_speed=r.number(limits, "limits", "tool_speed", positive=True),
-        sim=SimModel(urdf=sim_urdf, tip_link=tip),
+        sim=SimModel(
+            urdf=sim_urdf,
+            tip_link=tip,
+            tip_beyond=beyond,
+        ),
     )

@@ -134,6 +134,18 @@ class Feeds:
 
             self._subs.append(rospy.Subscriber(arm.gripper.state, IODeviceStatus, self.on_grip))
             self.io_pub = rospy.Publisher(arm.gripper.command, IOComponentCommand, queue_size=5)
+        if arm.gripper.interface == "robotiq_2f":
+            from robotiq_2f_gripper_control.msg import (
+                Robotiq2FGripper_robot_input,
+                Robotiq2FGripper_robot_output,
+            )
+
+            self._subs.append(
+                rospy.Subscriber(arm.gripper.state, Robotiq2FGripper_robot_input, self.on_robotiq)
+            )
+            self.robotiq_pub = rospy.Publisher(
+                arm.gripper.command, Robotiq2FGripper_robot_output, queue_size=5
+            )
         if arm.robot_state is not None:
             if arm.robot_state.type == "std_msgs/Bool":
                 from std_msgs.msg import Bool
@@ -189,6 +201,10 @@ class Feeds:
             except (ValueError, IndexError, TypeError):
                 continue
         self.grip.put(msg.time.to_sec(), signals)
+
+    def on_robotiq(self, msg: Any) -> None:
+        """A Robotiq's registers: no stamp of their own, so the robot's time they came."""
+        self.grip.put(self.now(), msg)
 
     def on_state(self, msg: Any) -> None:
         assert self.arm.robot_state is not None

@@ -19,7 +19,7 @@ from typing import Any
 import numpy as np
 
 from opto_cli.robot.control import HandoverControl, SafetyStop, SafetyStopError
-from opto_cli.robot.ros import node
+from opto_cli.robot.ros import node, robotiq
 from opto_cli.robot.ros.arm import Arm
 from opto_cli.robot.ros.feeds import Feeds
 
@@ -243,6 +243,37 @@ class Goals:
 
     # --- the gripper ---------------------------------------------------------------------------
 
+    def _robotiq(self, close: bool, target: float, what: str) -> float:
+        """A Robotiq 2F through its driver's registers: there when a state heard since the
+        command echoes its position (gPR) and is no longer moving; a close that reached its
+        position without stopping on anything (gOBJ 3) closed on nothing."""
+        from robotiq_2f_gripper_control.msg import Robotiq2FGripper_robot_output
+
+        g = self.arm.gripper
+        registers = robotiq.command(target, g.speed, g.max_effort, g.stroke)
+        sent = time.monotonic()
+        self.feeds.robotiq_pub.publish(Robotiq2FGripper_robot_output(**registers))
+
+        def there() -> bool:
+            s = self.feeds.grip.latest
+            return (
+                s is not None
+                and s.received > sent
+                and s.value.gPR == registers["rPR"]
+                and s.value.gOBJ != robotiq.MOVING
+            )
+
+        deadline, wall = self.feeds.now() + g.timeout, sent + g.timeout
+        now = self.feeds.now
+        self.wait(lambda: there() or (now() > deadline and time.monotonic() > wall), what)
+        if not there():
+            raise RuntimeError(f"timed out waiting for {what} ({g.timeout:g} s)")
+        s = self.feeds.grip.latest
+        assert s is not None
+        if close and s.value.gOBJ != robotiq.CONTACT_CLOSING:
+            raise RuntimeError("the gripper closed on nothing at the pick-up place")
+        return s.stamp
+
     def _gripper_goal(self, close: bool) -> tuple[Any, str]:
         """The goal that closes or opens the gripper, and the action it goes to: a
         GripperCommand; or franka_gripper's grasp (closing: it succeeds only if it holds
@@ -269,6 +300,8 @@ class Goals:
         target = g.closed if close else g.open
         asked = self.feeds.now()
         what = "the gripper to close" if close else "the gripper to open"
+        if g.interface == "robotiq_2f":
+            return self._robotiq(close, target, what)
         if g.interface != "intera_io":
             goal, ns = self._gripper_goal(close)
             client, ids = self._grippers[ns]

@@ -1,11 +1,12 @@
 """Message types Debian does not package, generated at run time with genpy (msg/README.md).
 
-`define()` makes `control_msgs.msg`, `intera_core_msgs.msg` and `franka_gripper.msg`
-importable in this process, as if their packages were installed: the classes come from the
-definition text under `msg/`, through genmsg's parser and genpy's code generator, executed in
-memory (no files written, nothing put on sys.path). A package that is importable already is left
-alone. The dependencies (std_msgs/Header, trajectory_msgs, geometry_msgs, actionlib_msgs) are
-Debian's own classes: their definitions are read back from the classes themselves.
+`define()` makes `control_msgs.msg`, `intera_core_msgs.msg`, `franka_gripper.msg` and
+`robotiq_2f_gripper_control.msg` importable in this process, as if their packages were installed:
+the classes come from the definition text under `msg/`, through genmsg's parser and genpy's code
+generator, executed in memory (no files written, nothing put on sys.path). A package that is
+importable already is left alone. The dependencies (std_msgs/Header, trajectory_msgs, geometry_msgs,
+actionlib_msgs) are Debian's own classes: their definitions are read back from the classes
+themselves.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from typing import Any
 from opto_cli.robot.ros import require_rospy
 
 MSG_DIR = Path(__file__).resolve().parent / "msg"
-PACKAGES = ("control_msgs", "intera_core_msgs", "franka_gripper")
+PACKAGES = ("control_msgs", "intera_core_msgs", "franka_gripper", "robotiq_2f_gripper_control")
 _SEPARATOR = "\n" + "=" * 80 + "\n"
 _lock = threading.Lock()
 

@@ -66,6 +66,9 @@ def _expected_types(arm: Arm) -> dict[str, str]:
     if arm.gripper.interface == "intera_io":
         out[arm.gripper.command] = "intera_core_msgs/IOComponentCommand"
         out[arm.gripper.state] = "intera_core_msgs/IODeviceStatus"
+    if arm.gripper.interface == "robotiq_2f":
+        out[arm.gripper.command] = "robotiq_2f_gripper_control/Robotiq2FGripper_robot_output"
+        out[arm.gripper.state] = "robotiq_2f_gripper_control/Robotiq2FGripper_robot_input"
     for ns in arm.gripper.actions().values():
         out[f"{ns}/status"] = "actionlib_msgs/GoalStatusArray"
     if arm.robot_state is not None:

@@ -95,6 +95,7 @@ def sim_model(arm: Arm) -> scene.RobotModel:
             scene.HAND_LINK,
             arm.sim.tip_link or scene.TIP_LINK,
             base,
+            arm.sim.tip_beyond,
         )
     try:
         _, movable = urdf.chain(arm.sim.urdf.read_text(encoding="utf-8"), arm.tool_link)
@@ -106,9 +107,8 @@ def sim_model(arm: Arm) -> scene.RobotModel:
             f"arm file {arm.path}: joints.names: the simulated arm's joints to "
             f"{arm.tool_link} are {', '.join(movable)}"
         )
-    return scene.RobotModel(
-        arm.sim.urdf, joints, arm.tool_link, arm.sim.tip_link or arm.tool_link, base
-    )
+    tip = arm.sim.tip_link or arm.tool_link
+    return scene.RobotModel(arm.sim.urdf, joints, arm.tool_link, tip, base, arm.sim.tip_beyond)
 
 
 class SimArm:
@@ -278,7 +278,7 @@ class SimArm:
         if closing and self.grasp < 0:
             tip = p.getLinkState(sc.robot, sc.tip, computeForwardKinematics=1, physicsClientId=c)
             obj_pos, obj_orn = p.getBasePositionAndOrientation(sc.object, physicsClientId=c)
-            gap = math.dist(tip[4], obj_pos)
+            gap = math.dist(scene.grasp_point(p, c, sc)[0], obj_pos)
             if gap > GRASP_DISTANCE:
                 self.rospy.logwarn(
                     f"the gripper closed {gap * 1000:.0f} mm from the object: nothing grasped"

@@ -13,6 +13,7 @@ import struct
 import time
 from typing import Any
 
+from opto_cli.robot.ros import robotiq
 from opto_cli.robot.ros.sim_arm import SimArm
 from opto_cli.robot.types import PersonTiming
 
@@ -85,6 +86,7 @@ class SimNode:
         self._server: Any = None
         self._gripper_server: Any = None
         self._move_server: Any = None  # franka_gripper's move (its grasp: _gripper_server)
+        self._robotiq_asked = 0  # a Robotiq's last asked position register (gPR echoes it)
         self._motion: Any = None  # the trajectory goal's motion while one is followed
         # the clock, joint state and force messages, made once and refilled at each sample
         # (a synchronous publisher has serialized a message when publish returns)
@@ -95,6 +97,9 @@ class SimNode:
     def publish_gripper(self) -> None:
         pub = self._publishers.get("gripper")
         if pub is None:
+            return
+        if self.sim.arm.gripper.interface == "robotiq_2f":
+            self._publish_robotiq(pub)
             return
         from intera_core_msgs.msg import IODataStatus, IODeviceStatus
 
@@ -118,6 +123,29 @@ class SimNode:
         for s in status.signals:
             s.status.tag = "ready"
         pub.publish(status)
+
+    def _publish_robotiq(self, pub: Any) -> None:
+        """The registers a Robotiq 2F's driver reports: activated, the position asked and
+        where the fingers are, and how the motion ended (held, or at the position)."""
+        sim, g = self.sim, self.sim.arm.gripper
+        if sim.gripper_change_at < math.inf:
+            obj = robotiq.MOVING
+        elif sim.gripper_target == g.closed and sim.holding():
+            obj = robotiq.CONTACT_CLOSING
+        else:
+            obj = robotiq.AT_POSITION
+        pub.publish(
+            pub.data_class(
+                gACT=1,
+                gGTO=1,
+                gSTA=3,
+                gOBJ=obj,
+                gFLT=0,
+                gPR=self._robotiq_asked,
+                gPO=robotiq.position(sim.gripper_position, g.stroke),
+                gCU=0,
+            )
+        )
 
     def publish_state(self) -> None:
         pub = self._publishers.get("state")
@@ -209,6 +237,23 @@ class SimNode:
             self._subs.append(
                 rospy.Subscriber(arm.gripper.command, IOComponentCommand, self.on_io, queue_size=5)
             )
+        elif arm.gripper.interface == "robotiq_2f":
+            from robotiq_2f_gripper_control.msg import (
+                Robotiq2FGripper_robot_input,
+                Robotiq2FGripper_robot_output,
+            )
+
+            pubs["gripper"] = rospy.Publisher(
+                arm.gripper.state, Robotiq2FGripper_robot_input, queue_size=SYNCHRONOUS
+            )
+            self._subs.append(
+                rospy.Subscriber(
+                    arm.gripper.command,
+                    Robotiq2FGripper_robot_output,
+                    self.on_robotiq,
+                    queue_size=5,
+                )
+            )
         elif arm.gripper.interface == "gripper_action":
             self._gripper_server = actionlib.SimpleActionServer(
                 arm.gripper.action, GripperCommandAction, execute_cb=self.grip, auto_start=False
@@ -272,6 +317,13 @@ class SimNode:
                 return False
             time.sleep(0.002)
         return True
+
+    def on_robotiq(self, msg: Any) -> None:
+        """A Robotiq's output registers: go to the asked position (when activated)."""
+        if msg.rACT != 1 or msg.rGTO != 1:
+            return
+        self._robotiq_asked = int(msg.rPR)
+        self.sim.command_gripper(robotiq.width(int(msg.rPR), self.sim.arm.gripper.stroke))
 
     def grasp(self, goal: Any) -> None:
         """franka_gripper's grasp: `success` when the fingers stop on something `width` ±

@@ -40,6 +40,7 @@ class RobotModel:
     hand: str
     tip: str
     base: Pose = ORIGIN
+    tip_beyond: float = 0.0  # m past the tip link along its z axis (a gripper not modelled)
 
 
 SAWYER = RobotModel(MODEL_PATH, ARM_JOINTS, HAND_LINK, TIP_LINK)
@@ -98,6 +99,16 @@ class Scene:
     arm_body: int  # the person's right upper arm
     forearm_body: int  # and forearm
     floor: int
+    tip_beyond: float = 0.0  # m from the tip link to the grasp point, along the link's z axis
+
+
+def grasp_point(p: Any, c: int, sc: Scene) -> tuple[Any, Any]:
+    """Where the gripper holds the object (position, orientation): the tip link, or past it."""
+    tip = p.getLinkState(sc.robot, sc.tip, computeForwardKinematics=1, physicsClientId=c)
+    if not sc.tip_beyond:
+        return tip[4], tip[5]
+    pos, orn = p.multiplyTransforms(tip[4], tip[5], (0.0, 0.0, sc.tip_beyond), (0.0, 0.0, 0.0, 1.0))
+    return pos, orn
 
 
 def load_robot(
@@ -178,7 +189,7 @@ def build_scene(
     robot, joint_ids, link_ids = load_robot(p, client, model)
     joints = tuple(joint_ids[name] for name in model.joints)
     infos = [p.getJointInfo(robot, j, physicsClientId=client) for j in joints]
-    offset = tip_offset(p, client, robot, link_ids, model)
+    offset = tip_offset(p, client, robot, link_ids, model) + model.tip_beyond
     for link in range(-1, p.getNumJoints(robot, physicsClientId=client)):
         p.changeDynamics(robot, link, linearDamping=0, angularDamping=0, physicsClientId=client)
 
@@ -362,6 +373,7 @@ def build_scene(
         arm_body=arm_body,
         forearm_body=forearm_body,
         floor=floor,
+        tip_beyond=model.tip_beyond,
     )
 
 

@@ -18,6 +18,7 @@ from typer.testing import CliRunner
 from opto_cli import limits
 from opto_cli.cli import app
 from opto_cli.errors import OptoError
+from opto_cli.robot.ros import robotiq
 from opto_cli.robot.ros.arm import Frame, load_arm
 from opto_cli.robot.ros.messages import action_messages, definitions
 from opto_cli.robot.sim.scene import MODEL_PATH
@@ -85,6 +86,11 @@ def test_the_ros_control_file_uses_the_standard_interfaces() -> None:
         ("[joints]", "[frame]\nz = 0.2\n[joints]", "unknown key frame.z"),
         ("[joints]", '[sim]\nmodel = "kuka"\n[joints]', "sim.model: expected an existing URDF"),
         ("[joints]", "[sim]\ntip_link = 3\n[joints]", "sim.tip_link: expected a link name"),
+        (
+            "[joints]",
+            "[sim]\ntip_beyond = -0.1\n[joints]",
+            "sim.tip_beyond: expected a number >= 0",
+        ),
     ],
 )
 def test_a_wrong_arm_file_is_refused_naming_the_key(
@@ -112,6 +118,30 @@ def test_the_panda_file_places_the_study_and_uses_franka_s_gripper() -> None:
     }
     assert arm.sim.urdf.name == "panda.urdf" and arm.sim.tip_link == "panda_grasptarget"
     assert load_arm(ARMS / "sawyer.toml").frame == Frame()  # the paper's: the base's own
+
+
+def test_the_ur5e_file_uses_a_robotiq_on_its_registers() -> None:
+    arm = load_arm(ARMS / "ur5e.toml")
+    assert arm.frame == Frame(xyz=(-0.25, 0.0, 0.0))
+    assert arm.tool_link == "tool0" and arm.robot_description == "/robot_description"
+    assert arm.gripper.interface == "robotiq_2f" and arm.gripper.stroke == 0.085
+    assert arm.topics()["gripper.command"] == "/Robotiq2FGripperRobotOutput"
+    assert arm.topics()["gripper.state"] == "/Robotiq2FGripperRobotInput"
+    assert arm.actions() == {
+        "trajectory.action": "/scaled_pos_joint_traj_controller/follow_joint_trajectory"
+    }
+    assert arm.sim.urdf.name == "ur5e.urdf" and arm.sim.tip_beyond == 0.15
+
+
+def test_a_robotiq_s_registers_span_its_stroke_speed_and_force() -> None:
+    assert robotiq.command(0.085, 0.02, 20.0, 0.085) == {
+        "rACT": 1, "rGTO": 1, "rATR": 0, "rPR": 0, "rSP": 0, "rFR": 0,
+    }  # fmt: skip
+    closed = robotiq.command(0.0, 0.15, 235.0, 0.085)
+    assert (closed["rPR"], closed["rSP"], closed["rFR"]) == (255, 255, 255)
+    assert robotiq.command(0.2, 1.0, 500.0, 0.085)["rPR"] == 0  # clamped to the registers
+    assert robotiq.position(0.0425, 0.085) == 128
+    assert robotiq.width(robotiq.position(0.03, 0.14), 0.14) == pytest.approx(0.03, abs=0.0003)
 
 
 def test_a_franka_gripper_needs_its_epsilon(tmp_path: Path) -> None:
@@ -207,6 +237,10 @@ def test_the_message_definitions_cover_what_the_bridge_speaks() -> None:
     assert {"RobotAssemblyState", "EndpointState", "IOComponentCommand", "IODeviceStatus"} <= set(
         intera
     )
+    assert set(definitions("robotiq_2f_gripper_control")) == {
+        "Robotiq2FGripper_robot_input",
+        "Robotiq2FGripper_robot_output",
+    }
     franka = definitions("franka_gripper")
     assert {"GraspGoal", "GraspResult", "MoveGoal", "MoveResult", "GraspEpsilon"} <= set(franka)
     assert franka["GraspResult"] == "bool success\nstring error"  # no `stalled`
@@ -239,6 +273,9 @@ PUBLISHED_MD5 = {
     "intera_core_msgs/EndpointState": "ec04f0f9bc02b3e335181c07d68c2c98",
     "intera_core_msgs/IOComponentCommand": "ede95ba2953dc221dc82cac20f697530",
     "intera_core_msgs/IODeviceStatus": "0d0c97a2d700848e7ad46e09a77cf896",
+    # ros-industrial/robotiq's generated classes (robotiq_2f_gripper_control, kinetic-devel)
+    "robotiq_2f_gripper_control/Robotiq2FGripper_robot_output": "481503a99d995d0e403b7ee708c6862c",
+    "robotiq_2f_gripper_control/Robotiq2FGripper_robot_input": "17d49e32c00f4f2fb4fe664060553362",
 }
 
 MD5 = """
