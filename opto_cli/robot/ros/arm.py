@@ -105,12 +105,17 @@ class Gripper:
 
 @dataclass(frozen=True)
 class SimModel:
-    """What ros-sim simulates for this arm file (the bridge ignores it): the model's URDF and
-    the link the simulated gripper holds the object at."""
+    """What ros-sim simulates for this arm file (the bridge ignores it): the model and the link
+    the simulated gripper holds the object at."""
 
-    urdf: Path
+    model: str  # one of MODELS, or a URDF file's absolute path
     tip_link: str  # empty: the Sawyer's gripper tip, or the tool link of another model
     tip_beyond: float = 0.0  # m past tip_link along its z axis: a gripper the model lacks
+
+    def urdf(self) -> Path:
+        """The model's URDF, found when ros-sim needs it (the bridge never asks: a lab's
+        machine needs no package of a model it does not simulate)."""
+        return model_path(self.model) if self.model in MODELS else Path(self.model)
 
 
 @dataclass(frozen=True)
@@ -264,18 +269,18 @@ class _Reader:
             return default
         return table[key]
 
-    def model(self, table: dict[str, Any], section: str, key: str) -> Path:
-        """One of MODELS, or a URDF file (relative to the arm file)."""
+    def model(self, table: dict[str, Any], section: str, key: str) -> str:
+        """One of MODELS, or a URDF file (relative to the arm file: its absolute path)."""
         value = table[key]
         expected = f"{' or '.join(repr(m) for m in MODELS)} or a path to a URDF file"
         if not isinstance(value, str) or not value:
             raise self.fail(f"{section}.{key}", expected.replace("'", '"'), value)
         if value in MODELS:
-            return model_path(value)
+            return value
         found = (self.path.parent / value).resolve()
         if not found.is_file():
             raise self.fail(f"{section}.{key}", "an existing URDF file", value)
-        return found
+        return str(found)
 
     def name(self, table: dict[str, Any], section: str, key: str) -> str:
         value = self.get(table, section, key)
@@ -381,7 +386,8 @@ def load_arm(path: Path | None = None) -> Arm:
             '"/robot_description" (the parameter the driver loaded).',
         )
     if "urdf" in kin:
-        urdf = r.model(kin, "kinematics", "urdf")
+        written = r.model(kin, "kinematics", "urdf")
+        urdf = model_path(written) if written in MODELS else Path(written)
     else:
         description = r.name(kin, "kinematics", "robot_description")
     tool = r.get(kin, "kinematics", "tool_link")
@@ -402,7 +408,10 @@ def load_arm(path: Path | None = None) -> Arm:
     franka = gripper_interface == "franka_gripper"
     robotiq = gripper_interface == "robotiq_2f"
     sim = r.section("sim", required=False) or {}
-    sim_urdf = r.model(sim, "sim", "model") if "model" in sim else urdf or model_path(BUILT_IN_URDF)
+    if "model" in sim:
+        sim_model = r.model(sim, "sim", "model")
+    else:
+        sim_model = BUILT_IN_URDF if urdf is None else str(urdf)
     tip = r.get(sim, "sim", "tip_link", "")
     if not isinstance(tip, str):
         raise r.fail("sim.tip_link", "a link name", tip)
@@ -454,7 +463,7 @@ def load_arm(path: Path | None = None) -> Arm:
         robot_state=robot_state,
         tool_speed=r.number(limits, "limits", "tool_speed", positive=True),
         sim=SimModel(
-            urdf=sim_urdf,
+            model=sim_model,
             tip_link=tip,
             tip_beyond=beyond,
         ),

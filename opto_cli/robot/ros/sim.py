@@ -58,7 +58,7 @@ def serve(arm: Arm, config: RobotConfig, rate: float, ready: Any = None) -> str:
     rospy.set_param("/use_sim_time", True)
     sim = SimArm(arm, config, rate)
     if arm.robot_description is not None:  # as a driver's launch file loads it
-        rospy.set_param(arm.robot_description, arm.sim.urdf.read_text(encoding="utf-8"))
+        rospy.set_param(arm.robot_description, arm.sim.urdf().read_text(encoding="utf-8"))
     try:
         interfaces = SimNode(sim)  # held while it serves (rospy keeps weak references)
         interfaces.advertise()

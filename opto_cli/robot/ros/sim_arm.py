@@ -83,7 +83,7 @@ def sim_model(arm: Arm) -> scene.RobotModel:
     scene's (its hand `right_hand`, its gripper tip); another holds the object at `sim.tip_link`
     (else at the tool link), its joints the chain from its root to the tool link."""
     base = arm.frame.base_in_study()
-    if arm.sim.urdf == scene.MODEL_PATH:
+    if arm.sim.urdf() == scene.MODEL_PATH:
         if arm.joints and len(arm.joints) != len(scene.ARM_JOINTS):
             raise OptoError(
                 f"arm file {arm.path}: joints.names: the simulated Sawyer has "
@@ -98,9 +98,9 @@ def sim_model(arm: Arm) -> scene.RobotModel:
             arm.sim.tip_beyond,
         )
     try:
-        _, movable = urdf.chain(arm.sim.urdf.read_text(encoding="utf-8"), arm.tool_link)
+        _, movable = urdf.chain(arm.sim.urdf().read_text(encoding="utf-8"), arm.tool_link)
     except (OSError, UnicodeDecodeError, urdf.UrdfError) as exc:
-        raise OptoError(f"arm file {arm.path}: sim.model {arm.sim.urdf}: {exc}") from None
+        raise OptoError(f"arm file {arm.path}: sim.model {arm.sim.model}: {exc}") from None
     joints = arm.joints or movable
     if set(joints) != set(movable):
         raise OptoError(
@@ -108,7 +108,7 @@ def sim_model(arm: Arm) -> scene.RobotModel:
             f"{arm.tool_link} are {', '.join(movable)}"
         )
     tip = arm.sim.tip_link or arm.tool_link
-    return scene.RobotModel(arm.sim.urdf, joints, arm.tool_link, tip, base, arm.sim.tip_beyond)
+    return scene.RobotModel(arm.sim.urdf(), joints, arm.tool_link, tip, base, arm.sim.tip_beyond)
 
 
 class SimArm:

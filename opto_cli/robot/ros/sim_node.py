@@ -128,23 +128,17 @@ class SimNode:
         """The registers a Robotiq 2F's driver reports: activated, the position asked and
         where the fingers are, and how the motion ended (held, or at the position)."""
         sim, g = self.sim, self.sim.arm.gripper
-        if sim.gripper_change_at < math.inf:
-            obj = robotiq.MOVING
-        elif sim.gripper_target == g.closed and sim.holding():
-            obj = robotiq.CONTACT_CLOSING
-        else:
-            obj = robotiq.AT_POSITION
+        with sim.lock:  # the echo and the motion's state of one moment (`on_robotiq`)
+            if sim.gripper_change_at < math.inf:
+                obj = robotiq.MOVING
+            elif sim.gripper_target == g.closed and sim.holding():
+                obj = robotiq.CONTACT_CLOSING
+            else:
+                obj = robotiq.AT_POSITION
+            asked = self._robotiq_asked
+            at = robotiq.position(sim.gripper_position, g.stroke)
         pub.publish(
-            pub.data_class(
-                gACT=1,
-                gGTO=1,
-                gSTA=3,
-                gOBJ=obj,
-                gFLT=0,
-                gPR=self._robotiq_asked,
-                gPO=robotiq.position(sim.gripper_position, g.stroke),
-                gCU=0,
-            )
+            pub.data_class(gACT=1, gGTO=1, gSTA=3, gOBJ=obj, gFLT=0, gPR=asked, gPO=at, gCU=0)
         )
 
     def publish_state(self) -> None:
@@ -322,8 +316,10 @@ class SimNode:
         """A Robotiq's output registers: go to the asked position (when activated)."""
         if msg.rACT != 1 or msg.rGTO != 1:
             return
-        self._robotiq_asked = int(msg.rPR)
-        self.sim.command_gripper(robotiq.width(int(msg.rPR), self.sim.arm.gripper.stroke))
+        with self.sim.lock:  # never the new echo with the last motion's end (a real driver's
+            # registers change together): the bridge would take the gripper as there already
+            self.sim.command_gripper(robotiq.width(int(msg.rPR), self.sim.arm.gripper.stroke))
+            self._robotiq_asked = int(msg.rPR)
 
     def grasp(self, goal: Any) -> None:
         """franka_gripper's grasp: `success` when the fingers stop on something `width` ±

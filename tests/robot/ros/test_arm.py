@@ -4,6 +4,7 @@ Also the ROS-less path: without rospy the ROS commands stop with one message and
 
 from __future__ import annotations
 
+import importlib.util
 import json
 import os
 import re
@@ -116,7 +117,7 @@ def test_the_panda_file_places_the_study_and_uses_franka_s_gripper() -> None:
         "gripper.action (grasp)": "/franka_gripper/grasp",
         "gripper.action (move)": "/franka_gripper/move",
     }
-    assert arm.sim.urdf.name == "panda.urdf" and arm.sim.tip_link == "panda_grasptarget"
+    assert arm.sim.urdf().name == "panda.urdf" and arm.sim.tip_link == "panda_grasptarget"
     assert load_arm(ARMS / "sawyer.toml").frame == Frame()  # the paper's: the base's own
 
 
@@ -130,7 +131,24 @@ def test_the_ur5e_file_uses_a_robotiq_on_its_registers() -> None:
     assert arm.actions() == {
         "trajectory.action": "/scaled_pos_joint_traj_controller/follow_joint_trajectory"
     }
-    assert arm.sim.urdf.name == "ur5e.urdf" and arm.sim.tip_beyond == 0.15
+    assert arm.sim.urdf().name == "ur5e.urdf" and arm.sim.tip_beyond == 0.15
+
+
+def test_the_ur5e_file_loads_for_the_bridge_without_the_model_package(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    """On a lab's machine the bridge reads the UR5e's URDF from /robot_description: only
+    ros-sim needs airo-models, and says so."""
+    real = importlib.util.find_spec
+    monkeypatch.setattr(
+        importlib.util,
+        "find_spec",
+        lambda name, *a: None if name == "airo_models" else real(name, *a),
+    )
+    arm = load_arm(ARMS / "ur5e.toml")
+    assert arm.sim.model == "ur5e"
+    with pytest.raises(OptoError, match="airo-models, which is not installed"):
+        arm.sim.urdf()
 
 
 def test_a_robotiq_s_registers_span_its_stroke_speed_and_force() -> None:
