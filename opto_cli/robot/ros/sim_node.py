@@ -13,6 +13,7 @@ import struct
 import time
 from typing import Any
 
+from opto_cli.robot.ros import robotiq
 from opto_cli.robot.ros.sim_arm import SimArm
 from opto_cli.robot.types import PersonTiming
 
@@ -84,6 +85,8 @@ class SimNode:
         self._services: list[Any] = []
         self._server: Any = None
         self._gripper_server: Any = None
+        self._move_server: Any = None  # franka_gripper's move (its grasp: _gripper_server)
+        self._robotiq_asked = 0  # a Robotiq's last asked position register (gPR echoes it)
         self._motion: Any = None  # the trajectory goal's motion while one is followed
         # the clock, joint state and force messages, made once and refilled at each sample
         # (a synchronous publisher has serialized a message when publish returns)
@@ -94,6 +97,9 @@ class SimNode:
     def publish_gripper(self) -> None:
         pub = self._publishers.get("gripper")
         if pub is None:
+            return
+        if self.sim.arm.gripper.interface == "robotiq_2f":
+            self._publish_robotiq(pub)
             return
         from intera_core_msgs.msg import IODataStatus, IODeviceStatus
 
@@ -117,6 +123,23 @@ class SimNode:
         for s in status.signals:
             s.status.tag = "ready"
         pub.publish(status)
+
+    def _publish_robotiq(self, pub: Any) -> None:
+        """The registers a Robotiq 2F's driver reports: activated, the position asked and
+        where the fingers are, and how the motion ended (held, or at the position)."""
+        sim, g = self.sim, self.sim.arm.gripper
+        with sim.lock:  # the echo and the motion's state of one moment (`on_robotiq`)
+            if sim.gripper_change_at < math.inf:
+                obj = robotiq.MOVING
+            elif sim.gripper_target == g.closed and sim.holding():
+                obj = robotiq.CONTACT_CLOSING
+            else:
+                obj = robotiq.AT_POSITION
+            asked = self._robotiq_asked
+            at = robotiq.position(sim.gripper_position, g.stroke)
+        pub.publish(
+            pub.data_class(gACT=1, gGTO=1, gSTA=3, gOBJ=obj, gFLT=0, gPR=asked, gPO=at, gCU=0)
+        )
 
     def publish_state(self) -> None:
         pub = self._publishers.get("state")
@@ -208,11 +231,40 @@ class SimNode:
             self._subs.append(
                 rospy.Subscriber(arm.gripper.command, IOComponentCommand, self.on_io, queue_size=5)
             )
-        else:
+        elif arm.gripper.interface == "robotiq_2f":
+            from robotiq_2f_gripper_control.msg import (
+                Robotiq2FGripper_robot_input,
+                Robotiq2FGripper_robot_output,
+            )
+
+            pubs["gripper"] = rospy.Publisher(
+                arm.gripper.state, Robotiq2FGripper_robot_input, queue_size=SYNCHRONOUS
+            )
+            self._subs.append(
+                rospy.Subscriber(
+                    arm.gripper.command,
+                    Robotiq2FGripper_robot_output,
+                    self.on_robotiq,
+                    queue_size=5,
+                )
+            )
+        elif arm.gripper.interface == "gripper_action":
             self._gripper_server = actionlib.SimpleActionServer(
                 arm.gripper.action, GripperCommandAction, execute_cb=self.grip, auto_start=False
             )
             self._gripper_server.start()
+        else:
+            from franka_gripper.msg import GraspAction, MoveAction
+
+            ns = arm.gripper.action
+            self._gripper_server = actionlib.SimpleActionServer(
+                f"{ns}/grasp", GraspAction, execute_cb=self.grasp, auto_start=False
+            )
+            self._move_server = actionlib.SimpleActionServer(
+                f"{ns}/move", MoveAction, execute_cb=self.move, auto_start=False
+            )
+            self._gripper_server.start()
+            self._move_server.start()
 
         self._server = actionlib.SimpleActionServer(
             arm.trajectory_action,
@@ -248,18 +300,54 @@ class SimNode:
         if msg.op == "set":
             self.sim.command_gripper(position)
 
+    def _gripper_moves(self, server: Any, position: float) -> bool:
+        """Send the gripper to `position` and wait until it is there (False: preempted)."""
+        sim = self.sim
+        sim.command_gripper(position)
+        deadline = time.monotonic() + 60.0
+        while sim.gripper_change_at < math.inf and time.monotonic() < deadline:
+            if server.is_preempt_requested():
+                server.set_preempted()
+                return False
+            time.sleep(0.002)
+        return True
+
+    def on_robotiq(self, msg: Any) -> None:
+        """A Robotiq's output registers: go to the asked position (when activated)."""
+        if msg.rACT != 1 or msg.rGTO != 1:
+            return
+        with self.sim.lock:  # never the new echo with the last motion's end (a real driver's
+            # registers change together): the bridge would take the gripper as there already
+            self.sim.command_gripper(robotiq.width(int(msg.rPR), self.sim.arm.gripper.stroke))
+            self._robotiq_asked = int(msg.rPR)
+
+    def grasp(self, goal: Any) -> None:
+        """franka_gripper's grasp: `success` when the fingers stop on something `width` ±
+        epsilon wide (here: the object is held), as franka_gripper reports it; never stalled."""
+        from franka_gripper.msg import GraspResult
+
+        server = self._gripper_server
+        if not self._gripper_moves(server, goal.width):
+            return
+        held = self.sim.holding()
+        error = "" if held else "the fingers closed outside the grasp's epsilon"
+        server.set_succeeded(GraspResult(success=held, error=error))
+
+    def move(self, goal: Any) -> None:
+        """franka_gripper's move: the fingers to `width`."""
+        from franka_gripper.msg import MoveResult
+
+        server = self._move_server
+        if self._gripper_moves(server, goal.width):
+            server.set_succeeded(MoveResult(success=True, error=""))
+
     def grip(self, goal: Any) -> None:
         """A GripperCommand goal: done when the gripper gets there (or preempted)."""
         from control_msgs.msg import GripperCommandResult
 
         sim, server = self.sim, self._gripper_server
-        sim.command_gripper(goal.command.position)
-        deadline = time.monotonic() + 60.0
-        while sim.gripper_change_at < math.inf and time.monotonic() < deadline:
-            if server.is_preempt_requested():
-                server.set_preempted()
-                return
-            time.sleep(0.002)
+        if not self._gripper_moves(server, goal.command.position):
+            return
         server.set_succeeded(
             GripperCommandResult(
                 position=sim.gripper_position,
