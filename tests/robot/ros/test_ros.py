@@ -201,26 +201,28 @@ def test_a_ros_control_arm_passes_the_check(ros: Ros, tmp_path: Path) -> None:
     assert re.search(r"All \d+ checks passed", checked.output), checked.output
 
 
-def test_a_panda_passes_the_check_through_the_bridge(ros: Ros) -> None:
+def test_a_panda_passes_the_check_through_the_bridge(ros: Ros, tmp_path: Path) -> None:
     """protocols/arms/panda.toml as shipped: ros-sim simulates pybullet's Panda and puts its
     URDF (package:// meshes, finger joints) on /robot_description; the bridge plans on it, in
     the study's frame the file places 0.45 m nearer the person, and grips through
     franka_gripper's grasp (its `success`, never `stalled`) and move actions."""
     arm = str(ROOT / "protocols" / "arms" / "panda.toml")
-    ros.sim("--arm", arm)
-    _, url = ros.bridge("--arm", arm)
-    checked = runner.invoke(app, ["robot", "check", url, "--yes"])
+    brisk = str(brisk_protocol(tmp_path))
+    ros.sim("--arm", arm, "--protocol", brisk)
+    _, url = ros.bridge("--arm", arm, "--protocol", brisk)
+    checked = runner.invoke(app, ["robot", "check", url, "--yes", "--protocol", brisk])
     assert checked.exit_code == 0, checked.output
     assert re.search(r"All \d+ checks passed", checked.output), checked.output
 
 
-def test_a_ur5e_with_a_robotiq_passes_the_check_through_the_bridge(ros: Ros) -> None:
+def test_a_ur5e_with_a_robotiq_passes_the_check_through_the_bridge(ros: Ros, tmp_path: Path) -> None:
     """protocols/arms/ur5e.toml as shipped: ros-sim simulates airo-models' UR5e (a URDF from the
     package registry) 0.25 m nearer the person, its 2F-85 driven through the Robotiq driver's
     registers (`robotiq_2f`), the URDF from /robot_description."""
     arm = str(ROOT / "protocols" / "arms" / "ur5e.toml")
-    ros.sim("--arm", arm)
-    _, url = ros.bridge("--arm", arm)
-    checked = runner.invoke(app, ["robot", "check", url, "--yes"])
+    brisk = str(brisk_protocol(tmp_path))
+    ros.sim("--arm", arm, "--protocol", brisk)
+    _, url = ros.bridge("--arm", arm, "--protocol", brisk)
+    checked = runner.invoke(app, ["robot", "check", url, "--yes", "--protocol", brisk])
     assert checked.exit_code == 0, checked.output
     assert re.search(r"All \d+ checks passed", checked.output), checked.output
