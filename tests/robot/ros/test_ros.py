@@ -215,7 +215,9 @@ def test_a_panda_passes_the_check_through_the_bridge(ros: Ros, tmp_path: Path) -
     assert re.search(r"All \d+ checks passed", checked.output), checked.output
 
 
-def test_a_ur5e_with_a_robotiq_passes_the_check_through_the_bridge(ros: Ros, tmp_path: Path) -> None:
+def test_a_ur5e_with_a_robotiq_passes_the_check_through_the_bridge(
+    ros: Ros, tmp_path: Path
+) -> None:
     """protocols/arms/ur5e.toml as shipped: ros-sim simulates airo-models' UR5e (a URDF from the
     package registry) 0.25 m nearer the person, its 2F-85 driven through the Robotiq driver's
     registers (`robotiq_2f`), the URDF from /robot_description."""
