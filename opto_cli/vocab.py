@@ -38,7 +38,9 @@ ANSWER_SOURCES: Final[tuple[AnswerSource, ...]] = ("keyboard", "file", "simulate
 Action = Literal["choose", "undo"]
 ACTIONS: Final[tuple[Action, ...]] = ("choose", "undo")
 
-STOP_REASONS: Final = ("converged", "same_choice")
+STOP_REASONS: Final = ("converged", "same_choice", "limit", "rejections")
+"""tuned.csv `stop_reason`: the OA's, and a group's (`[oa.groups.NAME]`, the stochastic
+reading: its max_comparisons reached, or the reference kept max_rejections times in a row)."""
 
 EVENTS: Final = (
     "start",

@@ -44,23 +44,26 @@ def parse_settings(
     table: Mapping[str, Any],
     parameters: Mapping[str, Any],
     default_group: tuple[str, ...] = DEFAULT_GROUP,
+    members: str = "group",
 ) -> Settings:
     """Validate a raw `[oa.stochastic]` table against the protocol's parameter names
-    (`default_group`: the group when the table names none)."""
-    allowed = ("group", "max_comparisons", "max_rejections", "scale")
+    (`default_group`: the group when the table names none). `members` is the key of the list
+    (`[oa.groups.NAME]` names it `parameters`, and requires it)."""
+    allowed = (members, "max_comparisons", "max_rejections", "scale")
     for key in table:
         if key not in allowed:
             raise SettingsError(key, f"unknown key; expected one of: {', '.join(allowed)}")
-    group = table.get("group", list(default_group))
+    group = table.get(members, list(default_group))
     if not isinstance(group, list) or not group:
-        raise SettingsError("group", "expected a non-empty list of parameter names")
+        raise SettingsError(members, "expected a non-empty list of parameter names")
     for name in group:
         if not isinstance(name, str) or name not in parameters:
             raise SettingsError(
-                "group", f"unknown parameter {name!r}; expected names from: {', '.join(parameters)}"
+                members,
+                f"unknown parameter {name!r}; expected names from: {', '.join(parameters)}",
             )
     if len(set(group)) != len(group):
-        raise SettingsError("group", "a parameter is listed twice")
+        raise SettingsError(members, "a parameter is listed twice")
     out: dict[str, Any] = {"group": tuple(group)}
     for key in ("max_comparisons", "max_rejections"):
         value = table.get(key, getattr(Settings, key))

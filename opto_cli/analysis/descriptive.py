@@ -119,16 +119,23 @@ def comparisons(
     return out.reset_index(drop=True), notes
 
 
-def comparison_totals(per_parameter: pd.DataFrame, order: Sequence[str]) -> pd.DataFrame:
-    """Total comparisons and seconds per participant who finished every parameter."""
+def comparison_totals(
+    per_parameter: pd.DataFrame,
+    order: Sequence[str],
+    together: Sequence[Sequence[str]] = (),
+) -> pd.DataFrame:
+    """Total comparisons and seconds per participant who finished every parameter; a group
+    tuned together (`together`) counts once, by its first parameter's row."""
     grouped = per_parameter.groupby("participant", sort=True)
-    out = grouped.agg(
-        parameters=("parameter", "nunique"),
+    finished = grouped["parameter"].nunique()
+    again = [name for group in together for name in group[1:]]
+    counted = per_parameter[~per_parameter["parameter"].isin(again)] if again else per_parameter
+    out = counted.groupby("participant", sort=True).agg(
         comparisons=("comparisons", "sum"),
         no_preference=("no_preference", "sum"),
         seconds=("seconds", "sum"),
     )
-    return out[out["parameters"] == len(order)].drop(columns="parameters").reset_index()
+    return out[finished.reindex(out.index) == len(order)].reset_index()
 
 
 def tuned_values(tuned: pd.DataFrame) -> pd.DataFrame:

@@ -135,18 +135,24 @@ def trials_table(
     evaluation: pd.DataFrame,
     labels: pd.DataFrame | None = None,
     parameters: Sequence[str] = PARAMETERS,
+    groups: Mapping[str, Sequence[str]] | None = None,
 ) -> pd.DataFrame:
     """trials.csv: one row per handover, with the answer given about its pair (a column per
     protocol parameter, as in handovers.csv).
 
-    Tuning: the effective choice of its comparison; evaluation: the slot named as one's own.
-    `chosen` marks the named slot's last showing (a pair shown again has earlier rows).
+    Tuning: the effective choice of its comparison; evaluation: the slot named as one's own
+    (a group's handovers, which name the group, take its last parameter's choice: the group's
+    answer is one choices.csv row per parameter). `chosen` marks the named slot's last showing
+    (a pair shown again has earlier rows).
     """
     keys = ["participant", "session"]
     # an objects study: comparisons and trials are numbered within each object's block
     block = [OBJECT] if OBJECT in handovers.columns else []
     h = handovers.copy()
     c = choices.loc[:, [*keys, *block, "parameter", "comparison", "choice"]]
+    for name, members in (groups or {}).items():
+        mine = c[c["parameter"] == members[-1]].assign(parameter=name)
+        c = pd.concat([c, mine], ignore_index=True)
     h = h.merge(
         c.astype({"comparison": "Int64"}),
         on=[*keys, *block, "parameter", "comparison"],

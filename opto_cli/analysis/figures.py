@@ -148,7 +148,7 @@ def tuning_paths(results: Results, path: Path, participant: str | None = None) -
     grey bar, the chosen one filled. A no-preference answer (0) chose neither: the line skips
     it and an × between the two values marks it. Raises OptoError for a participant without
     choices."""
-    paths = plotdata.tuning_paths(results.trials, results.order)
+    paths = plotdata.tuning_paths(results.trials, results.order, results.groups)
     if participant is not None:
         paths = paths[paths["participant"] == participant]
         if paths.empty:

@@ -97,6 +97,10 @@ class Study:
     objects: tuple[str, ...] = ()
     """The protocol's objects (`[blocks]`), in its order; () without objects (no `object`
     column in any table)."""
+    groups: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
+    """Each group tuned together (`[oa.groups.NAME]`) and its parameters: its handovers name
+    the group, its choices.csv and tuned.csv rows each parameter (the group's comparisons and
+    seconds on each, counted once in a total)."""
 
     @property
     def participants(self) -> list[str]:
@@ -190,6 +194,7 @@ def load_study(
         parameters=parameters,
         order=protocols.first.order,
         objects=objects,
+        groups={name: g.group for name, g in protocols.first.groups.items()},
         protocols=[_info(sha, p, protocols.sessions[sha]) for sha, p in protocols.by_sha.items()],
         instruments=instruments,
         skipped=skipped + quest_skipped,
@@ -247,7 +252,8 @@ def _read_tables(
     for table in READ:
         files = [s.path / table for s in sessions]
         frame, bad = tables.read_table(files, schemas(parameters, objects)[table])
-        rules.check_table(table, frame, files, parameters, bad)
+        groups = {g for proto in protocols.by_sha.values() for g in proto.groups}
+        rules.check_table(table, frame, files, parameters, bad, groups)
         frames[table] = frame
         problems[table] = bad
     rules.check_across(

@@ -45,16 +45,26 @@ def tuned_counts(tuned: pd.DataFrame, parameter: Parameter) -> pd.DataFrame:
     )
 
 
-def tuning_paths(trials: pd.DataFrame, order: Sequence[str]) -> pd.DataFrame:
+def tuning_paths(
+    trials: pd.DataFrame,
+    order: Sequence[str],
+    groups: Mapping[str, Sequence[str]] | None = None,
+) -> pd.DataFrame:
     """Every effective tuning choice: participant, session, parameter, comparison, option_1
     and option_2 (the values shown in slots 1 and 2), choice (1, 2, or 0: no preference) and
     chosen (its value; NaN for no preference, which chose neither), floats, ordered by
     participant, parameter (tuning order) and comparison.
 
     `trials` is trials.csv (`Results.trials`): its tuning rows carry the effective choice of
-    their comparison (undone choices are not there) and the values as exact text."""
+    their comparison (undone choices are not there) and the values as exact text. A group's
+    rows (`groups`: its name and parameters) give each of its parameters' path."""
     columns = [*PATH_COLUMNS, "choice", "chosen"]
     rows = trials[(trials["phase"] == "tuning") & trials["choice"].notna()]
+    for name, members in (groups or {}).items():
+        mine = rows["parameter"] == name
+        if mine.any():
+            each = [rows[mine].assign(parameter=m) for m in members]
+            rows = pd.concat([rows[~mine], *each], ignore_index=True)
     if rows.empty:
         return pd.DataFrame(
             {c: pd.Series([], dtype=str if c in columns[:3] else float) for c in columns}

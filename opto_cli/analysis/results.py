@@ -381,6 +381,8 @@ class Results:
     """A study with objects: each object's blocks analysed alone (`Study.for_object`)."""
     object: str | None = None
     """The object whose blocks alone these are (one of a study's `objects`), else None."""
+    groups: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
+    """The groups tuned together and their parameters (`Study.groups`)."""
 
 
 # -- computing them -------------------------------------------------------------------------
@@ -459,7 +461,7 @@ def _analyse(study: Study) -> Results:
     success = desc.success_by_participant(study.handovers)
     per_parameter, count_notes = desc.comparisons(full_choices, full_tuned, order)
     notes.extend(count_notes)
-    totals = desc.comparison_totals(per_parameter, order)
+    totals = desc.comparison_totals(per_parameter, order, tuple(study.groups.values()))
     tuned = desc.tuned_values(full_tuned)
     scores = desc.evaluation_scores(study.evaluation)
     unmeasured = desc.unmeasured_sessions(full_handovers, full_activities)
@@ -531,7 +533,9 @@ def _analyse(study: Study) -> Results:
             study.evaluation,
             _labels(study.sessions),
             tuple(study.parameters),
+            study.groups,
         ),
+        groups=study.groups,
     )
 
 

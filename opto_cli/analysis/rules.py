@@ -9,7 +9,7 @@ values come from `opto_cli.vocab` (phases, actions, stop reasons) and `opto_cli.
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Callable, Collection, Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -106,7 +106,11 @@ def _outside(
 
 
 def _handovers(
-    frame: pd.DataFrame, files: Sequence[Path], params: Mapping[str, Parameter], problems: Problems
+    frame: pd.DataFrame,
+    files: Sequence[Path],
+    params: Mapping[str, Parameter],
+    problems: Problems,
+    groups: Collection[str] = (),
 ) -> None:
     rule = _flagger(frame, files, problems)
     failure = frame["failure"]
@@ -118,7 +122,9 @@ def _handovers(
     rule(frame["success"] & (failure != ""), "success is true but failure is {failure!r}")
     rule(~frame["success"] & (failure == ""), "success is false but no failure is given")
     rule(
-        frame["phase"].isin(EVALUATED_PHASES) & ~frame["parameter"].isin(list(params)),
+        frame["phase"].isin(EVALUATED_PHASES)
+        & ~frame["parameter"].isin(list(params))
+        & ~((frame["phase"] == "tuning") & frame["parameter"].isin(list(groups))),
         "parameter {parameter!r} is not a tuned parameter",
     )
     rule(frame["duration"] < 0, "duration {duration} is negative")
@@ -237,8 +243,13 @@ def check_table(
     files: Sequence[Path],
     parameters: Mapping[str, Parameter],
     problems: Problems,
+    groups: Collection[str] = (),
 ) -> None:
-    """The rules of one table (a table without rules, such as events.csv, passes)."""
+    """The rules of one table (a table without rules, such as events.csv, passes); `groups`
+    the protocol's groups, which name their tuning handovers (`[oa.groups.NAME]`)."""
+    if table == HANDOVERS:
+        _handovers(frame, files, parameters, problems, groups)
+        return
     check = _TABLE_RULES.get(table)
     if check is not None:
         check(frame, files, parameters, problems)

@@ -19,8 +19,8 @@ from opto_cli.decimals import fmt
 from opto_cli.protocol import Protocol
 from opto_cli.robot.types import HandoverResult
 from opto_cli.rows import Tuned
-from opto_cli.session.display import Progress, SessionStart, shown, side_words
-from opto_cli.session.plan import AskOwn, AskPair, RunHandover
+from opto_cli.session.display import Progress, SessionStart, shown, shown_all, side_words
+from opto_cli.session.plan import AskGroup, AskOwn, AskPair, RunHandover
 
 PHASE_TITLES = {
     "practice_before": "Practice before tuning",
@@ -114,7 +114,10 @@ class RichDisplay:
                 what = f"trial {key.trial} of {n}, handover {key.slot}"
             if step.again:
                 what += " (shown again)"
-        if key.phase in ("tuning", "evaluation") and not blind:
+        if key.phase == "tuning" and key.parameter in protocol.groups:
+            members = protocol.groups[key.parameter].group
+            what += f": {shown_all({n: step.values[n] for n in members}, protocol)}"
+        elif key.phase in ("tuning", "evaluation") and not blind:
             p = protocol.parameters[key.parameter]
             what += (
                 f": {p.label.lower()} {shown(key.parameter, step.values[key.parameter], protocol)}"
@@ -137,9 +140,25 @@ class RichDisplay:
             said = Text("   ") + said
         self.console.print(said)
 
-    def ask_pair(self, question: AskPair, protocol: Protocol, progress: Progress) -> None:
-        p = protocol.parameters[question.parameter]
+    def ask_pair(
+        self, question: AskPair | AskGroup, protocol: Protocol, progress: Progress
+    ) -> None:
         self._progress(progress)
+        if isinstance(question, AskGroup):
+            labels = " + ".join(protocol.parameters[n].label for n in question.option_1)
+            self._say(
+                styled(
+                    "  {} comparison {}: [bold]1[/] = {}, [bold]2[/] = {}, [bold]0[/] = no "
+                    "preference   (last choice: {})",
+                    labels,
+                    question.comparison,
+                    shown_all(question.option_1, protocol),
+                    shown_all(question.option_2, protocol),
+                    self._last_choice,
+                )
+            )
+            return
+        p = protocol.parameters[question.parameter]
         self._say(
             styled(
                 "  {} comparison {}: [bold]1[/] = {}, [bold]2[/] = {}, [bold]0[/] = no preference"
@@ -215,6 +234,8 @@ class RichDisplay:
 STOP_WORDS = {
     "converged": "the two options closed in to one step apart",
     "same_choice": "the participant kept choosing the same value",
+    "limit": "the group's max_comparisons were made",
+    "rejections": "the participant kept the reference max_rejections times in a row",
 }
 
 

@@ -55,7 +55,10 @@ def validate(
         visible(
             f"OK {protocol.path}: {protocol.name}, {len(protocol.order)} parameters "
             f"({', '.join(protocol.order)}), reading {protocol.reading}, "
-            f"sha256 {protocol.sha256[:12]}"
+            + "".join(
+                f"group {g} ({', '.join(s.group)}) together, " for g, s in protocol.groups.items()
+            )
+            + f"sha256 {protocol.sha256[:12]}"
         )
     )
 
@@ -71,7 +74,7 @@ def show(
     """
     with user_errors():
         protocol = load_protocol(file)
-    ranges = {name: protocol.comparison_range(name) for name in protocol.order}
+    ranges = {name: protocol.comparison_range(name) for name in protocol.steps}
     width = boxes.terminal_width()
     lines = [
         visible(f"{protocol.title}  ({protocol.path}, sha256 {protocol.sha256[:12]})"),
@@ -207,7 +210,9 @@ def _parameter_table(protocol: Protocol, ranges: Ranges, width: int) -> str:
     rows = []
     for name in names:
         p = protocol.parameters[name]
-        lo, hi = ranges.get(name, (0, 0))
+        group = protocol.group_of(name)
+        lo, hi = ranges.get(group or name, (0, 0))
+        tuned = span(lo, hi) + (f" ({group}, together)" if group else "")
         rows.append(
             (
                 name,
@@ -217,7 +222,7 @@ def _parameter_table(protocol: Protocol, ranges: Ranges, width: int) -> str:
                 fmt(p.maximum),
                 p.unit,
                 fmt(p.practice),
-                span(lo, hi) if name in protocol.order else "not tuned",
+                tuned if name in protocol.order else "not tuned",
             )
         )
     right, left = boxes.RIGHT, boxes.LEFT
@@ -236,16 +241,19 @@ def span(low: int, high: int) -> str:
 
 
 def _phase_table(protocol: Protocol, ranges: Ranges, width: int) -> str:
-    lo = sum(ranges[n][0] for n in protocol.order)
-    hi = sum(ranges[n][1] for n in protocol.order)
+    lo = sum(ranges[n][0] for n in protocol.steps)
+    hi = sum(ranges[n][1] for n in protocol.steps)
+    tuned = ", ".join(
+        f"{n} ({'+'.join(protocol.groups[n].group)}, stochastic)" if n in protocol.groups else n
+        for n in protocol.steps
+    )
     trials = len(protocol.evaluation.trials)
     moves = ", ".join(f"{t.parameter} {fmt(t.steps)} steps" for t in protocol.evaluation.trials)
     rows = [
         ("practice", "before tuning, at the fixed practice values", str(protocol.practice_before)),
         (
             "tuning",
-            f"OA ({protocol.reading}), {', '.join(protocol.order)}; 2 per comparison, "
-            f"{span(lo, hi)} comparisons",
+            f"OA ({protocol.reading}), {tuned}; 2 per comparison, {span(lo, hi)} comparisons",
             span(2 * lo, 2 * hi),
         ),
         ("practice", "after tuning, at the tuned values", str(protocol.practice_after)),

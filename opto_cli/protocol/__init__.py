@@ -170,6 +170,24 @@ class Protocol:
     """`[objects.NAME]`: what is handed over (empty: the robot's own object, no `object` column)."""
     blocks: Blocks | None = None
     """`[blocks]`: the object of each block (the protocol once per object); None without objects."""
+    groups: Mapping[str, stochastic_settings.Settings] = dataclasses.field(default_factory=dict)
+    """`[oa.groups.NAME]`: parameters a session tunes together (the stochastic reading), each
+    group at its parameters' place in `order`."""
+
+    @property
+    def steps(self) -> tuple[str, ...]:
+        """What the tuning phase tunes, in order: each parameter of `order` on its own, and
+        each group (by its name) once, in place of its parameters."""
+        out: list[str] = []
+        for name in self.order:
+            unit = self.group_of(name) or name
+            if unit not in out:
+                out.append(unit)
+        return tuple(out)
+
+    def group_of(self, parameter: str) -> str | None:
+        """The group that tunes `parameter`, if one does."""
+        return next((g for g, s in self.groups.items() if parameter in s.group), None)
 
     def spec(self, name: str, reading: str | None = None) -> algorithm.Spec:
         """The OA spec of one parameter, under the protocol's reading unless one is given."""
@@ -185,7 +203,8 @@ class Protocol:
     def stochastic_spec(
         self, seed: str, settings: stochastic_settings.Settings | None = None
     ) -> stochastic_mod.Spec:
-        """The stochastic tuner of the group, starting at the practice values."""
+        """The stochastic tuner of the group (`[oa.stochastic]`, or one of `groups`), starting
+        at the practice values."""
         from opto_cli.algorithm import stochastic as stochastic_mod
 
         s = settings or self.stochastic
@@ -228,8 +247,13 @@ class Protocol:
     def comparison_range(self, name: str, reading: str | None = None) -> tuple[int, int]:
         """Fewest and most comparisons for a participant who answers consistently.
 
-        Walks the OA for an ideal at every grid value and halfway between neighbours.
+        Walks the OA for an ideal at every grid value and halfway between neighbours; a
+        group (`name` one of `groups`) stops after max_rejections (the reference kept each
+        time) or max_comparisons, whichever comes first, at the most max_comparisons.
         """
+        if name in self.groups:
+            g = self.groups[name]
+            return min(g.max_rejections, g.max_comparisons), g.max_comparisons
         spec = self.spec(name, reading)
         grid = self.parameters[name].grid()
         ideals = list(grid) + [(a + b) / 2 for a, b in itertools.pairwise(grid)]
@@ -325,6 +349,7 @@ class _Reader(Fields):
             )
         except stochastic_settings.SettingsError as exc:
             raise self.error(f"oa.stochastic.{exc.key}", exc.expected) from None
+        groups = params.groups(oa_table.get("groups", {}), parameters, order)
         practice = self.table(data, "practice")
         before = self.count(practice, "before", "practice.")
         after = self.count(practice, "after", "practice.")
@@ -367,6 +392,7 @@ class _Reader(Fields):
             person=person,
             population=population,
             stochastic=settings,
+            groups=groups,
             scripts=self.scripts(data.get("script", {})),
             info=self.info(data.get("info")),
             **self.objects(data, parameters),

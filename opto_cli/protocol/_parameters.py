@@ -169,3 +169,54 @@ class ParameterReader(Fields):
                 raise self.error("oa.order", f"parameter {item!r} is listed twice")
             seen.add(item)
         return tuple(order)
+
+    def groups(
+        self, table: Any, parameters: Mapping[str, Parameter], order: tuple[str, ...]
+    ) -> dict[str, stochastic_settings.Settings]:
+        """`[oa.groups.NAME]`: parameters tuned together by the stochastic reading, at their
+        place in `oa.order` (where they stand next to each other), each in one group at most."""
+        if not isinstance(table, dict):
+            raise self.error("oa.groups", f"expected a table of groups, got {kind_of(table)}")
+        out: dict[str, stochastic_settings.Settings] = {}
+        owner: dict[str, str] = {}
+        for name, row in table.items():
+            key = f"oa.groups.{name}"
+            self.name("oa.groups", name, "it names the group in handovers.csv and events.csv")
+            if name in parameters or name in RESERVED_COLUMNS:
+                raise self.error(
+                    key,
+                    f"{name!r} is already a parameter or a column; expected a name of its own",
+                )
+            if not isinstance(row, dict):
+                raise self.error(key, f"expected a table, got {kind_of(row)}")
+            if "parameters" not in row:
+                raise self.error(f"{key}.parameters", "missing (expected a list of parameters)")
+            try:
+                settings = stochastic_settings.parse_settings(row, parameters, members="parameters")
+            except stochastic_settings.SettingsError as exc:
+                raise self.error(f"{key}.{exc.key}", exc.expected) from None
+            members = settings.group
+            where = f"{key}.parameters"
+            if len(members) < 2:
+                raise self.error(where, "expected at least two parameters (tuned together)")
+            for member in members:
+                if member in owner:
+                    raise self.error(
+                        where,
+                        f"{member!r} is already in oa.groups.{owner[member]}; expected "
+                        "each parameter in one group at most",
+                    )
+                if member not in order:
+                    raise self.error(
+                        where, f"{member!r} is not in oa.order; expected tuned parameters"
+                    )
+                owner[member] = name
+            places = sorted(order.index(m) for m in members)
+            if places[-1] - places[0] != len(members) - 1:
+                raise self.error(
+                    where,
+                    f"expected parameters next to each other in oa.order ({', '.join(order)}), "
+                    f"got {', '.join(members)}",
+                )
+            out[name] = settings
+        return out

@@ -19,7 +19,7 @@ from pathlib import Path
 
 from opto_cli.errors import OptoError
 from opto_cli.limits import SCRIPT_BYTES, UnreadableError, read_input
-from opto_cli.session.plan import AskOwn, AskPair
+from opto_cli.session.plan import AskGroup, AskOwn, AskPair
 from opto_cli.simulation.participant import SimulatedParticipant
 
 VALID = ("1", "2", "0", "r", "u", "p")
@@ -72,7 +72,7 @@ class Answers(ABC):
     """How session.json names the source: keyboard, file, simulated."""
 
     @abstractmethod
-    def pair(self, question: AskPair) -> Answer: ...
+    def pair(self, question: AskPair | AskGroup) -> Answer: ...
 
     @abstractmethod
     def own(self, question: AskOwn) -> Answer: ...
@@ -181,7 +181,7 @@ class KeyboardAnswers(Answers):
             self.on_note(text)
         self._say("Note saved.")
 
-    def pair(self, question: AskPair) -> Answer:
+    def pair(self, question: AskPair | AskGroup) -> Answer:
         return self._read(PAIR_PROMPT)
 
     def own(self, question: AskOwn) -> Answer:
@@ -273,7 +273,7 @@ class FileAnswers(Answers):
             )
         self._next = skip
 
-    def pair(self, question: AskPair) -> Answer:
+    def pair(self, question: AskPair | AskGroup) -> Answer:
         return self._take(f"the choice on {question.parameter} comparison {question.comparison}")
 
     def own(self, question: AskOwn) -> Answer:
@@ -314,10 +314,13 @@ class SimulatedAnswers(Answers):
     def __init__(self, person: SimulatedParticipant) -> None:
         self.person = person
 
-    def pair(self, question: AskPair) -> Answer:
+    def pair(self, question: AskPair | AskGroup) -> Answer:
         key = _in_block(question.object, f"tuning/{question.parameter}/{question.comparison}")
         person = self.person.holding(question.object)
-        choice = person.choose(question.parameter, question.option_1, question.option_2, key)
+        if isinstance(question, AskGroup):
+            choice = person.choose_many(question.option_1, question.option_2, key)
+        else:
+            choice = person.choose(question.parameter, question.option_1, question.option_2, key)
         return Answer(str(choice), self._response_time(key))
 
     def own(self, question: AskOwn) -> Answer:

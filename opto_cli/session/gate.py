@@ -9,7 +9,7 @@ from opto_cli.session.answers import GATE_PROMPT, Answers
 from opto_cli.session.choice import show_last_choice
 from opto_cli.session.display import Display
 from opto_cli.session.log import SessionLog
-from opto_cli.session.plan import AskPair, RunHandover, Step, phase_of
+from opto_cli.session.plan import AskGroup, AskPair, RunHandover, Step, phase_of
 from opto_cli.session.scripts import PHASE_TITLES, parameter_script
 
 
@@ -30,7 +30,7 @@ class Gate:
         """None to go on; the cause when the experimenter paused at the gate (recorded)."""
         phase = phase_of(step)
         parameter = None
-        if phase == "tuning" and isinstance(step, RunHandover | AskPair):
+        if phase == "tuning" and isinstance(step, RunHandover | AskPair | AskGroup):
             parameter = step.key.parameter if isinstance(step, RunHandover) else step.parameter
         where = (step.object, phase, parameter)
         if where == self._gated or phase in ("done", None):
@@ -54,9 +54,14 @@ class Gate:
             texts.append(scripts[phase])
             if not any(row.phase == phase for row in seen):
                 clock.seconds += clock.read_aloud(scripts[phase])
-        if parameter is not None:
+        if parameter is not None and parameter in self.protocol.groups:
+            members = self.protocol.groups[parameter].group
+            labels = " + ".join(self.protocol.parameters[n].label for n in members)
+            title = f"{labels} ({parameter}: {', '.join(members)}, together)"
+        elif parameter is not None:
             p = self.protocol.parameters[parameter]
             title = f"{p.label} ({parameter}, {p.describe()})"
+        if parameter is not None:
             said = parameter_script(self.protocol, parameter)
             texts.append(said)
             if not any(r.phase == "tuning" and r.parameter == parameter for r in seen):

@@ -3,7 +3,7 @@ reads, together, so that what the plan derives next is what a resume would deriv
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from typing import Any
 
 from opto_cli.rows import Choice, Evaluation, Event, Handover, Tuned
@@ -74,6 +74,17 @@ class SessionLog:
             getattr(self.records, RECORD_NAMES[table]).append(record)
         if isinstance(record, Choice | Evaluation):
             self.clock.seconds += self.clock.answer_time(record)
+
+    def write_together(self, table: str, rows: Sequence[Mapping[str, Any]]) -> None:
+        """Rows of one answer in one write (a group's choice: a row per parameter); the answer
+        moves the clock on once."""
+        if self.writer.objects and table in OBJECT_TABLES:
+            rows = [{**row, OBJECT: self.object} for row in rows]
+        with self.guard.deferred():
+            records = self.writer.append_together(table, rows)
+            getattr(self.records, RECORD_NAMES[table]).extend(records)
+        if records and isinstance(records[0], Choice | Evaluation):
+            self.clock.seconds += self.clock.answer_time(records[0])
 
     def event(self, event: str, **fields: Any) -> None:
         """An events.csv row (`event_row`)."""

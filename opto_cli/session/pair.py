@@ -10,10 +10,10 @@ from opto_cli.decimals import fmt
 from opto_cli.session import storage
 from opto_cli.session.answers import NO_PREFERENCE, Answer
 from opto_cli.session.choice import show_last_choice
-from opto_cli.session.display import shown
+from opto_cli.session.display import shown, shown_all
 from opto_cli.session.endings import repeat_or_pause
 from opto_cli.session.failures import note_gave_up
-from opto_cli.session.plan import AskPair, standing_rows
+from opto_cli.session.plan import AskGroup, AskPair, standing_rows
 from opto_cli.session.question import Question
 from opto_cli.vocab import CHOICES
 
@@ -46,11 +46,13 @@ def choice_row(
 class PairQuestion(Question):
     """Asks an `AskPair` step and records the answer."""
 
-    def __call__(self, step: AskPair) -> str | None:
+    def __call__(self, step: AskPair | AskGroup) -> str | None:
         """None to go on; the cause of a pause."""
         note_gave_up(self.log, self.display, "tuning", step.parameter, step.comparison, None)
         self.display.ask_pair(step, self.protocol, self.pace.progress())
         answer = self.answers.pair(step)
+        if isinstance(step, AskGroup):
+            return self._group(step, answer)
         if answer.text in ("0", "1", "2"):
             choice = int(answer.text)
             self.log.write(
@@ -83,6 +85,88 @@ class PairQuestion(Question):
             parameter=step.parameter,
             comparison=step.comparison,
         )
+
+    def _group(self, step: AskGroup, answer: Answer) -> str | None:
+        """A group's answer: its choice (or undo) as one choices.csv row per parameter of the
+        group, written together."""
+        if answer.text in ("0", "1", "2"):
+            choice = int(answer.text)
+            rows = [
+                choice_row(
+                    name,
+                    step.comparison,
+                    "choose",
+                    step.option_1[name],
+                    step.option_2[name],
+                    choice,
+                    step.shown,
+                    answer,
+                )
+                for name in step.option_1
+            ]
+            self.log.write_together(CHOICES, rows)
+            if choice == 0:
+                self.display.choice(NO_PREFERENCE)
+            else:
+                chosen = step.option_1 if choice == 1 else step.option_2
+                self.display.choice(f"{choice} ({shown_all(chosen, self.protocol)})")
+            return None
+        if answer.text == "u":
+            self._undo_group(step, answer)
+            return None
+        return repeat_or_pause(
+            self.log,
+            self.display,
+            answer,
+            phase="tuning",
+            parameter=step.parameter,
+            comparison=step.comparison,
+        )
+
+    def _undo_group(self, step: AskGroup, answer: Answer) -> None:
+        names = list(step.option_1)
+        standing = {name: standing_rows(self.log.block.choices, name) for name in names}
+        last = standing[names[-1]]
+        if not last:
+            self.log.ignored(answer, "nothing to undo", phase="tuning", parameter=step.group)
+            self.display.note("Nothing to undo for this group: the earlier parameters are settled.")
+            return
+        target = last[-1]
+        self.log.event(
+            "undo",
+            phase="tuning",
+            parameter=step.group,
+            comparison=target.comparison,
+            detail=f"choice {target.choice} on comparison {target.comparison} taken back",
+        )
+        rows = [
+            choice_row(
+                name,
+                row.comparison,
+                "undo",
+                row.option_1,
+                row.option_2,
+                row.choice,
+                row.shown,
+                answer,
+            )
+            for name in names
+            for row in (standing[name][-1],)
+        ]
+        self.log.write_together(CHOICES, rows)
+        self.display.note(
+            f"Undid choice {target.choice} on comparison {target.comparison}: "
+            "that pair is asked again."
+        )
+        self.display.choice("none for this group")
+        remaining = last[:-1]
+        if remaining:
+            chosen = remaining[-1]
+            self.display.choice(
+                NO_PREFERENCE
+                if chosen.choice == 0
+                else f"{chosen.choice} (comparison {chosen.comparison})"
+            )
 
     def _undo(self, step: AskPair, answer: Answer) -> None:
         name = step.parameter

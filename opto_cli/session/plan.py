@@ -17,6 +17,7 @@ from dataclasses import dataclass, field
 from decimal import Decimal
 
 from opto_cli import algorithm
+from opto_cli.algorithm import stochastic
 from opto_cli.decimals import fmt
 from opto_cli.protocol import Protocol
 from opto_cli.rows import Choice, Evaluation, Event, Handover, Tuned
@@ -93,6 +94,25 @@ class AskPair:
 
 
 @dataclass(frozen=True)
+class AskGroup:
+    """Ask which of the pair the participant preferred, a group's parameters moved together
+    (`[oa.groups.NAME]`: the stochastic reading's reference against its new option)."""
+
+    group: str
+    comparison: int
+    option_1: Mapping[str, Decimal]
+    option_2: Mapping[str, Decimal]
+    shown: int
+    state: stochastic.State
+    object: str = ""
+
+    @property
+    def parameter(self) -> str:
+        """The group's name: where handovers.csv and events.csv name the tuned parameter."""
+        return self.group
+
+
+@dataclass(frozen=True)
 class AskOwn:
     """Ask which handover of the pair was the participant's own (evaluation)."""
 
@@ -103,8 +123,10 @@ class AskOwn:
 
 @dataclass(frozen=True)
 class WriteTuned:
+    """A parameter's tuning (or a group's: `parameter` its name) ended: its tuned.csv rows."""
+
     parameter: str
-    state: algorithm.State
+    state: algorithm.State | stochastic.State
     object: str = ""
 
 
@@ -113,7 +135,7 @@ class Finished:
     object: str = ""
 
 
-Step = RunHandover | AskPair | AskOwn | WriteTuned | Finished
+Step = RunHandover | AskPair | AskGroup | AskOwn | WriteTuned | Finished
 
 
 @dataclass(frozen=True)
@@ -166,6 +188,34 @@ def tuning_state(protocol: Protocol, records: Records, parameter: str) -> algori
     return _replay(protocol.spec(parameter), tuple(effective_choices(records.choices, parameter)))
 
 
+def recorded_by(protocol: Protocol, name: str) -> str:
+    """The parameter whose choices.csv rows stand for `name`'s choices: a group's last (its
+    rows are written in one write, one per parameter, the last one last), else `name`."""
+    return protocol.groups[name].group[-1] if name in protocol.groups else name
+
+
+def group_spec(protocol: Protocol, name: str, seed: int, block: str = "") -> stochastic.Spec:
+    """The stochastic tuner of group `name` in a session: its proposals drawn from the
+    session's seed, the group's name and the block's object."""
+    where = f"{seed}/{block}/{name}" if block else f"{seed}/{name}"
+    return protocol.stochastic_spec(where, protocol.groups[name])
+
+
+def unit_state(
+    protocol: Protocol, records: Records, name: str, seed: int, block: str = ""
+) -> algorithm.State | stochastic.State:
+    """Where the tuning of `name` (a parameter, or a group of `protocol.steps`) stands."""
+    if name not in protocol.groups:
+        return tuning_state(protocol, records, name)
+    chosen = tuple(effective_choices(records.choices, recorded_by(protocol, name)))
+    return _replay_group(group_spec(protocol, name, seed, block), chosen)
+
+
+@functools.lru_cache(maxsize=256)
+def _replay_group(spec: stochastic.Spec, choices: tuple[int, ...]) -> stochastic.State:
+    return stochastic.replay(spec, choices)
+
+
 @functools.lru_cache(maxsize=1024)
 def _replay(spec: algorithm.Spec, choices: tuple[int, ...]) -> algorithm.State:
     """`algorithm.replay`, remembered: a session asks for each parameter's state at every step,
@@ -173,17 +223,22 @@ def _replay(spec: algorithm.Spec, choices: tuple[int, ...]) -> algorithm.State:
     return algorithm.replay(spec, choices)
 
 
-def tuned_values(protocol: Protocol, records: Records, design: Design) -> dict[str, Decimal]:
+def tuned_values(
+    protocol: Protocol, records: Records, design: Design, block: str = ""
+) -> dict[str, Decimal]:
     """Practice values, overridden by every parameter tuned so far (or given, for evaluation)."""
     values = protocol.practice_values()
     if design.kind == "evaluation":
         values.update(design.tuned)
         return values
-    for name in protocol.order:
-        state = tuning_state(protocol, records, name)
+    for name in protocol.steps:
+        state = unit_state(protocol, records, name, design.seed, block)
         if not state.done:
             break
-        values[name] = state.result
+        if isinstance(state, stochastic.State):
+            values.update(state.result)
+        else:
+            values[name] = state.result
     return values
 
 
@@ -243,18 +298,21 @@ def _block_step(protocol: Protocol, records: Records, design: Design, block: str
         step = _practice(protocol, records, "practice_before", protocol.practice_values())
         if step:
             return step
-        for name in protocol.order:
-            state = tuning_state(protocol, records, name)
+        for name in protocol.steps:
+            state = unit_state(protocol, records, name, design.seed, block)
             if state.done:
-                if not any(row.parameter == name for row in records.tuned):
+                written = recorded_by(protocol, name)
+                if not any(row.parameter == written for row in records.tuned):
                     return WriteTuned(name, state)
                 continue
+            if isinstance(state, stochastic.State):
+                return _group_tuning(protocol, records, design, name, state, block)
             return _tuning(protocol, records, design, name, state)
-        values = tuned_values(protocol, records, design)
+        values = tuned_values(protocol, records, design, block)
         step = _practice(protocol, records, "practice_after", values)
         if step:
             return step
-    values = tuned_values(protocol, records, design)
+    values = tuned_values(protocol, records, design, block)
     answered = {row.trial for row in records.evaluation}
     for trial in evaluation_trials(protocol, values, design.seed, block):
         if trial.number in answered:
@@ -266,7 +324,7 @@ def _block_step(protocol: Protocol, records: Records, design: Design, block: str
 def phase_of(step: Step) -> str:
     if isinstance(step, RunHandover):
         return step.key.phase
-    if isinstance(step, AskPair | WriteTuned):
+    if isinstance(step, AskPair | AskGroup | WriteTuned):
         return "tuning"
     if isinstance(step, AskOwn):
         return "evaluation"
@@ -293,7 +351,8 @@ def _tuning(
         for row in records.handovers
         if row.phase == "tuning" and row.parameter == name and row.comparison == comparison
     ]
-    repeats = _repeats(protocol, records, name, comparison, (o1, o2))
+    spec = protocol.spec(name)
+    repeats = _repeats(records, name, name, comparison, (o1, o2), lambda c: _pair(spec, c))
     base = tuned_values(protocol, records, design)
     slot_values = (o1, o2)
     # after an undo, this comparison may have been shown with another pair: those don't count
@@ -310,14 +369,62 @@ def _tuning(
     return AskPair(name, comparison, o1, o2, showing, state)
 
 
-def _repeats(
+def _pair(spec: algorithm.Spec, choices: tuple[int, ...]) -> object:
+    state = _replay(spec, choices)
+    return None if state.done else state.pair
+
+
+def _group_tuning(
     protocol: Protocol,
     records: Records,
+    design: Design,
     name: str,
+    state: stochastic.State,
+    block: str,
+) -> Step:
+    """The next step of a group's comparison: its reference and new option, each a handover
+    with every parameter of the group at that option's value."""
+    comparison = state.comparisons + 1
+    o1, o2 = state.pair
+    rows = [
+        row
+        for row in records.handovers
+        if row.phase == "tuning" and row.parameter == name and row.comparison == comparison
+    ]
+    spec = group_spec(protocol, name, design.seed, block)
+
+    def pair_after(chosen: tuple[int, ...]) -> object:
+        replayed = _replay_group(spec, chosen)
+        return None if replayed.done else replayed.pair
+
+    member = recorded_by(protocol, name)
+    repeats = _repeats(records, name, member, comparison, (o1, o2), pair_after)
+    base = tuned_values(protocol, records, design, block)
+    slot_values = (o1, o2)
+    showing = _showing(
+        rows,
+        needed=1 + repeats,
+        belongs=lambda row: all(row.value(n) == v for n, v in slot_values[_slot(row) - 1].items()),
+    )
+    if isinstance(showing, tuple):
+        slot, attempt, again = showing
+        values = {**base, **slot_values[slot - 1]}
+        key = HandoverKey("tuning", name, comparison, None, slot, attempt)
+        return RunHandover(key, values, again)
+    return AskGroup(name, comparison, o1, o2, showing, state)
+
+
+def _repeats(
+    records: Records,
+    name: str,
+    member: str,
     comparison: int,
-    pair: tuple[Decimal, Decimal],
+    pair: object,
+    pair_after: Callable[[tuple[int, ...]], object],
 ) -> int:
-    """How many `r`s were asked for `pair` at `comparison` of `name`.
+    """How many `r`s were asked for `pair` at `comparison` of `name` (a parameter or a group;
+    `member` the parameter whose choices stand for its choices, `pair_after` its pair after
+    given choices, None once they end its tuning).
 
     An `r` asks for the pair on show when it was typed. After an undo the same comparison can
     come back with another pair (the undone choice answered the other way), and an `r` typed for
@@ -326,10 +433,9 @@ def _repeats(
     first comparison − 1 choices standing at the stretch's end (choices are only added within
     it), so each `r` is matched to the pair it was for. A session from before tuning undos were
     logged there is one stretch: the pair its choices stand at."""
-    rows = [row for row in records.choices if row.parameter == name]
+    rows = [row for row in records.choices if row.parameter == member]
     undos = [i for i, row in enumerate(rows) if row.action == "undo"]
-    spec = protocol.spec(name)
-    pairs: dict[int, tuple[Decimal, Decimal] | None] = {}
+    pairs: dict[int, object] = {}
     stretch = 0
     count = 0
     for row in records.events:
@@ -340,9 +446,8 @@ def _repeats(
         elif row.event == "repeat" and row.comparison == comparison:
             if stretch not in pairs:
                 end = undos[stretch] if stretch < len(undos) else len(rows)
-                chosen = effective_choices(rows[:end], name)[: comparison - 1]
-                state = _replay(spec, tuple(chosen))
-                pairs[stretch] = None if state.done else state.pair
+                chosen = effective_choices(rows[:end], member)[: comparison - 1]
+                pairs[stretch] = pair_after(tuple(chosen))
             count += pairs[stretch] == pair
     return count
 

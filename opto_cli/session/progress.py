@@ -11,7 +11,7 @@ import time
 
 from opto_cli.protocol import Protocol
 from opto_cli.session.display import Progress
-from opto_cli.session.plan import Design, Records, effective_choices
+from opto_cli.session.plan import Design, Records, effective_choices, recorded_by
 
 
 def pair_shown(records: Records, name: str) -> bool:
@@ -74,13 +74,14 @@ class Pace:
                 p.practice_after - ran["practice_after"], 0
             )
             low = high = practice
-            for name in p.order:
-                if any(row.parameter == name for row in records.tuned):
+            for name in p.steps:
+                recorded = recorded_by(p, name)
+                if any(row.parameter == recorded for row in records.tuned):
                     continue
                 if name not in self._ranges:  # walks every answer path: once a session
                     self._ranges[name] = p.comparison_range(name)
                 lo, hi = self._ranges[name]
-                made = len(effective_choices(records.choices, name))
+                made = len(effective_choices(records.choices, recorded))
                 asked = made + 1 if made or pair_shown(records, name) else made
                 low += 2 * max(lo - asked, 0)
                 high += 2 * max(hi - asked, 0)

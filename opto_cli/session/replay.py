@@ -15,13 +15,15 @@ from dataclasses import dataclass
 from decimal import Decimal
 
 from opto_cli import algorithm
+from opto_cli.algorithm import stochastic
 from opto_cli.decimals import fmt
 from opto_cli.protocol import Protocol
-from opto_cli.rows import Choice
+from opto_cli.rows import Choice, Tuned
 from opto_cli.session.plan import (
     Design,
     Records,
     evaluation_trials,
+    group_spec,
     standing_rows,
     tuned_values,
 )
@@ -70,11 +72,14 @@ def _block(
 ) -> Mismatch | None:
     """`check` of one object's block (`block`; None: the session without objects)."""
     if design.kind == "full":
-        for name in protocol.order:
-            found = _choices(protocol, records.choices, name, block)
+        for name in protocol.steps:
+            if name in protocol.groups:
+                found = _group_choices(protocol, records.choices, name, design.seed, block)
+            else:
+                found = _choices(protocol, records.choices, name, block)
             if found is not None:
                 return found
-        found = _tuned(protocol, records, block)
+        found = _tuned(protocol, records, design.seed, block)
         if found is not None:
             return found
     return _evaluation(protocol, records, design, block)
@@ -128,13 +133,87 @@ def _choices(
     return None
 
 
-def _tuned(protocol: Protocol, records: Records, block: str | None) -> Mismatch | None:
+def _group_choices(
+    protocol: Protocol, choices: Sequence[Choice], name: str, seed: int, block: str | None
+) -> Mismatch | None:
+    """A group's choices: one row per parameter of the group for each answer, the same
+    comparison, action and choice, each naming its parameter's values of the pair the group's
+    standing choices lead the stochastic reading to."""
+    members = protocol.groups[name].group
+    spec = group_spec(protocol, name, seed, block or "")
+    rows = {
+        member: [
+            (row, choice)
+            for row, choice in enumerate(choices, start=1)
+            if choice.parameter == member and (block is None or choice.object == block)
+        ]
+        for member in members
+    }
+    last = members[-1]
+    standing: list[int] = []
+    for i, (row, choice) in enumerate(rows[last]):
+        answer = (choice.comparison, choice.action, choice.choice)
+        for member in members[:-1]:
+            if i >= len(rows[member]) or _answer(rows[member][i][1]) != answer:
+                return Mismatch(
+                    CHOICES,
+                    row,
+                    f"{_said(choice)} of group {name}, but {member} has no such row before it "
+                    "(a group's answer is a row per parameter)",
+                )
+        if choice.action == "undo":
+            if not standing:
+                return Mismatch(
+                    CHOICES, row, f"an undo of {_said(choice)}, but group {name} has no choice"
+                )
+            standing.pop()
+            continue
+        state = stochastic.replay(spec, standing)
+        if state.done or choice.comparison != state.comparisons + 1:
+            return Mismatch(
+                CHOICES,
+                row,
+                f"a choice on comparison {choice.comparison} of group {name}, but its choices "
+                f"replay to {'a tuned value' if state.done else state.comparisons + 1}",
+            )
+        o1, o2 = state.pair
+        for member in members:
+            at, c = rows[member][i]
+            if (c.option_1, c.option_2) != (o1[member], o2[member]):
+                return Mismatch(
+                    CHOICES,
+                    at,
+                    f"{member} {fmt(c.option_1)} and {fmt(c.option_2)} on comparison "
+                    f"{c.comparison} of group {name}, but its choices replay to "
+                    f"{fmt(o1[member])} and {fmt(o2[member])}",
+                )
+        standing.append(choice.choice)
+    extra = [rows[m][len(rows[last])] for m in members[:-1] if len(rows[m]) > len(rows[last])]
+    if extra:
+        row, choice = min(extra)
+        return Mismatch(
+            CHOICES, row, f"{_said(choice)} of group {name}, but {last} has no row for it"
+        )
+    return None
+
+
+def _answer(choice: Choice) -> tuple[int, str, int]:
+    return (choice.comparison, choice.action, choice.choice)
+
+
+def _tuned(protocol: Protocol, records: Records, seed: int, block: str | None) -> Mismatch | None:
     held = records if block is None else records.of_object(block)
     for row, tuned in enumerate(records.tuned, start=1):
         if block is not None and tuned.object != block:
             continue
         if tuned.parameter not in protocol.parameters:
             return Mismatch(TUNED, row, f"{tuned.parameter!r} is not a parameter of the protocol")
+        group = protocol.group_of(tuned.parameter)
+        if group is not None:
+            found = _group_tuned(protocol, held, group, seed, block, row, tuned)
+            if found is not None:
+                return found
+            continue
         standing = [c.choice for c in standing_rows(held.choices, tuned.parameter)]
         state = algorithm.replay(protocol.spec(tuned.parameter), standing)
         if not state.done:
@@ -155,13 +234,45 @@ def _tuned(protocol: Protocol, records: Records, block: str | None) -> Mismatch 
     return None
 
 
+def _group_tuned(
+    protocol: Protocol,
+    held: Records,
+    group: str,
+    seed: int,
+    block: str | None,
+    row: int,
+    tuned: Tuned,
+) -> Mismatch | None:
+    """A tuned.csv row of a group's parameter: where the group's standing choices end."""
+    recorded = protocol.groups[group].group[-1]
+    standing = [c.choice for c in standing_rows(held.choices, recorded)]
+    state = stochastic.replay(group_spec(protocol, group, seed, block or ""), standing)
+    if not state.done:
+        return Mismatch(
+            TUNED,
+            row,
+            f"{tuned.parameter} tuned to {fmt(tuned.value)}, but group {group}'s choices have "
+            f"not settled ({state.comparisons} comparisons)",
+        )
+    value = state.result[tuned.parameter]
+    if (tuned.value, tuned.comparisons) != (value, state.comparisons):
+        return Mismatch(
+            TUNED,
+            row,
+            f"{tuned.parameter} tuned to {fmt(tuned.value)} after {tuned.comparisons} "
+            f"comparisons, but group {group}'s choices replay to {fmt(value)} after "
+            f"{state.comparisons}",
+        )
+    return None
+
+
 def _evaluation(
     protocol: Protocol, records: Records, design: Design, block: str | None
 ) -> Mismatch | None:
     if not records.evaluation:
         return None
     held = records if block is None else records.of_object(block)
-    values = tuned_values(protocol, held, design)
+    values = tuned_values(protocol, held, design, block or "")
     trials = {t.number: t for t in evaluation_trials(protocol, values, design.seed, block or "")}
     for row, answer in enumerate(records.evaluation, start=1):
         if block is not None and answer.object != block:

@@ -29,6 +29,7 @@ from opto_cli.session.outcome import Outcome
 from opto_cli.session.own import OwnQuestion
 from opto_cli.session.pair import PairQuestion
 from opto_cli.session.plan import (
+    AskGroup,
     AskOwn,
     AskPair,
     Design,
@@ -126,7 +127,7 @@ class Runner:
             endings.pause_quietly("stopped by an internal error")
             raise
 
-    def _do(self, step: RunHandover | WriteTuned | AskPair | AskOwn) -> str | None:
+    def _do(self, step: RunHandover | WriteTuned | AskPair | AskGroup | AskOwn) -> str | None:
         """The step's handler: None to go on, or the cause of a pause."""
         if isinstance(step, WriteTuned):
             write_tuned(self.log, self.display, step)
@@ -135,7 +136,7 @@ class Runner:
         paused = None
         if isinstance(step, RunHandover):
             self.handover(step)
-        elif isinstance(step, AskPair):
+        elif isinstance(step, AskPair | AskGroup):
             paused = self.pair(step)
         else:
             paused = self.own(step)
@@ -171,7 +172,7 @@ class Runner:
 
 def where(step: Step) -> tuple[str, int | None, int | None]:
     """The parameter, comparison and trial a step is at (a pair, a trial, a handover of one)."""
-    if isinstance(step, AskPair):
+    if isinstance(step, AskPair | AskGroup):
         return step.parameter, step.comparison, None
     if isinstance(step, AskOwn):
         return step.trial.parameter, None, step.trial.number

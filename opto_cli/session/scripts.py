@@ -14,7 +14,10 @@ PHASE_TITLES = {
 
 
 def parameter_script(protocol: Protocol, parameter: str) -> str:
-    """What is read aloud before a parameter's tuning."""
+    """What is read aloud before a parameter's tuning (a group's: each of its parameters')."""
+    if parameter in protocol.groups:
+        says = [protocol.parameters[n].say for n in protocol.groups[parameter].group]
+        return f"We are now tuning, all at once, {', '.join(says[:-1])} and {says[-1]}."
     return f"We are now tuning {protocol.parameters[parameter].say}."
 
 

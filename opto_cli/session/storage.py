@@ -487,6 +487,18 @@ class SessionWriter:
         self._write(table, _csv_line(cells))
         return rows.parse_row(table, cells, self.parameters, self.objects)
 
+    def append_together(self, table: str, lines: Sequence[Mapping[str, Any]]) -> list[rows.Record]:
+        """Several rows of one answer with one write (a group's choice, a row per parameter),
+        checked as `append` checks one; returns their records."""
+        columns = self.schemas[table]
+        cells = []
+        for row in lines:
+            if set(row) != set(columns):
+                raise ValueError(f"{table}: columns {sorted(row)}, expected {list(columns)}")
+            cells.append(_row_cells(table, row, columns))
+        self._write(table, "".join(_csv_line(c) for c in cells))
+        return [rows.parse_row(table, c, self.parameters, self.objects) for c in cells]
+
     def append_many(self, table: str, rows: Sequence[Mapping[str, Any]]) -> None:
         """Several rows with one write (e.g. a handover's activity intervals)."""
         if not rows:
