@@ -103,9 +103,56 @@ NOT_THE_PAPERS = (
 )
 
 
+BETWEEN = (
+    "built into the model: [objects.{second}] ideal_shift {shift:+g} {unit} against "
+    "[objects.{first}] {base:+g}, set by hand, not fitted"
+)
+NO_SHIFT = (
+    "no ideal_shift between the two objects: the model's ideal is the same, so the share that "
+    "reaches α is the test's false-positive rate"
+)
+
+
+def between_name(parameter: str, first: str, second: str) -> str:
+    """The effect's name: `{parameter}_{second}_vs_{first}`."""
+    return f"{parameter}_{second}_vs_{first}"
+
+
+def object_effects(protocol: Protocol) -> tuple[Effect, ...]:
+    """A protocol with objects: for each tuned parameter and each two objects, the difference
+    between them (`opto analyze`'s paired signed-rank test, second − first, two-sided). Its
+    direction is the model's: the sign of the objects' ideal_shift difference (none: either
+    direction counts, and the power is the false-positive rate)."""
+    if protocol.blocks is None:
+        return ()
+    names = protocol.blocks.objects
+    out = []
+    for name in protocol.order:
+        unit = protocol.parameters[name].unit
+        for i, first in enumerate(names):
+            for second in names[i + 1 :]:
+                base = protocol.objects[first].ideal_shift.get(name, 0.0)
+                shift = protocol.objects[second].ideal_shift.get(name, 0.0)
+                sign = (shift > base) - (shift < base)
+                note = BETWEEN.format(second=second, shift=shift, unit=unit, first=first, base=base)
+                out.append(
+                    Effect(
+                        between_name(name, first, second),
+                        f"{name}: {second} − {first}",
+                        sign,
+                        note if sign else NO_SHIFT,
+                        paper=False,
+                    )
+                )
+    return tuple(out)
+
+
 def applicable(protocol: Protocol) -> tuple[Effect, ...]:
     """The effects the paper tests that apply to `protocol`: a tuned value's needs a parameter
-    of the paper's name (`replicate.PAPER_TESTED`), the others apply to every protocol."""
+    of the paper's name (`replicate.PAPER_TESTED`), the others apply to every protocol. A
+    protocol with objects: the differences between its objects (`object_effects`)."""
+    if protocol.blocks is not None:
+        return object_effects(protocol)
     tested = {f"tuned_{name}_vs_mid": name for name in PAPER_TESTED}
     return tuple(
         e for e in EFFECTS if e.name not in tested or tested[e.name] in protocol.parameters
@@ -198,13 +245,22 @@ def above_chance(correct: pd.Series, trials: pd.Series) -> pd.Series:
     return (2 * c - t) / (2 * t)
 
 
-def outcomes(study: Study, alpha: float) -> dict[str, dict[str, Any]]:
+def outcomes(
+    study: Study, alpha: float, effects: Sequence[Effect] = EFFECTS
+) -> dict[str, dict[str, Any]]:
     """Per effect: the cohort's effect (signed mean difference), p, and whether it reaches α in
-    the paper's direction."""
+    the paper's direction (a study with objects: `object_effects`, the tests between them)."""
     from opto_cli.analysis import inferential as inf
-    from opto_cli.analysis.results import analyse
+    from opto_cli.analysis.results import analyse, object_differences
 
     results = analyse(study)
+    if study.objects:
+        between: dict[str, tuple[float | None, float | None]] = {}
+        for b in results.stats.between_objects:
+            diffs = object_differences(results.tuned, b.parameter, b.first, b.second)
+            mean = float(diffs.mean()) if len(diffs) else None
+            between[between_name(b.parameter, b.first, b.second)] = (mean, b.test.p)
+        return _judged(between, effects, alpha)
     d = results.stats.as_dict()
     raw: dict[str, tuple[float | None, float | None]] = {}
     for name in (n for n in PAPER_TESTED if n in d["tuned"]):
@@ -224,7 +280,18 @@ def outcomes(study: Study, alpha: float) -> dict[str, dict[str, Any]]:
     )
     clean = shares.dropna()
     raw["evaluation_above_chance"] = (float(clean.mean()) if len(clean) else None, test.p)
-    present = [e for e in EFFECTS if e.name in raw]
+    return _judged(raw, EFFECTS, alpha)
+
+
+def _judged(
+    raw: Mapping[str, tuple[float | None, float | None]],
+    effects: Sequence[Effect],
+    alpha: float,
+) -> dict[str, dict[str, Any]]:
+    """Each effect's (effect, p) with Holm's adjusted p and whether each reaches α."""
+    from opto_cli.analysis import inferential as inf
+
+    present = [e for e in effects if e.name in raw]
     # Holm over every test of the cohort; a test with no p (too few people) counts as p = 1
     ps = [raw[e.name][1] for e in present]
     adjusted = inf.holm([1.0 if p is None or math.isnan(p) else p for p in ps])
@@ -246,13 +313,13 @@ def _missing(p: float | None) -> bool:
 
 
 def reaches(effect: float | None, p: float | None, sign: int, alpha: float) -> bool:
-    """p below α with the effect in the paper's direction."""
+    """p below α with the effect in the paper's direction (`sign` 0: in either)."""
     return bool(
         p is not None
         and effect is not None
         and not math.isnan(float(p))
         and float(p) < alpha
-        and effect * sign > 0
+        and (effect * sign > 0 if sign else effect != 0)
     )
 
 
@@ -380,6 +447,7 @@ def run(
     if not 0 < alpha < 1:
         raise OptoError(f"--alpha must lie between 0 and 1, got {alpha}")
     sizes = sorted(set(sizes))
+    effects = applicable(protocol)
     planned = plan(protocol, out, sizes, cohorts, seed, pull)
     outfolder.make(out)
     per_cohort: dict[int, dict[int, dict[str, dict[str, Any]]]] = {}
@@ -396,7 +464,7 @@ def run(
             return
         study = load_study(folder)
         ids = [m.participant for m in members]
-        per_cohort[k] = {n: outcomes(subset(study, ids[:n]), alpha) for n in sizes}
+        per_cohort[k] = {n: outcomes(subset(study, ids[:n]), alpha, effects) for n in sizes}
         if on_cohort:
             on_cohort(k, folder)
 
@@ -421,8 +489,13 @@ def run(
         "paper_n": PAPER_N,
         "nested": True,
         "pull": pull,
-        "effects": summarise([per_cohort[k] for k in range(cohorts)], sizes, applicable(protocol)),
-        "joint": joint([per_cohort[k] for k in range(cohorts)], sizes, applicable(protocol)),
+        "effects": summarise([per_cohort[k] for k in range(cohorts)], sizes, effects),
+        # the paper's tests together (none in a study with objects: its tests are between them)
+        **(
+            {"joint": joint([per_cohort[k] for k in range(cohorts)], sizes, effects)}
+            if any(e.paper for e in effects)
+            else {}
+        ),
         "holm": HOLM,
         "n_needed_method": N_NEEDED,
     }
@@ -482,7 +555,9 @@ def rows(report: Mapping[str, Any]) -> list[Mapping[str, Any]]:
 
 def notes(report: Mapping[str, Any]) -> list[str]:
     """What the tables' figures mean and where each effect comes from in the model."""
-    lines = [N_NEEDED, HOLM, NOT_THE_PAPERS]
+    lines = [N_NEEDED, HOLM]
+    if any(e["label"].endswith("*") for e in report["effects"].values()):
+        lines.append(NOT_THE_PAPERS)
     if "joint" in report:
         lines.append(
             "all the paper's tests: the share of cohorts in which every test the paper reports "

@@ -138,3 +138,42 @@ def test_tuned_values_per_object_match_the_tuned_csvs(
     for r in rows:
         for name in PARAMETERS:
             assert r[f"tuned_{name}"] == tuned[(r["participant"], r["object"], name)]
+
+
+def test_power_on_it_tests_each_parameter_between_the_objects(
+    objects_cohort: tuple[Path, Path, str], tmp_path: Path
+) -> None:
+    """`opto simulate power` on an objects protocol (issue 29.5): the effects are the paired
+    signed-rank tests between the objects, their p the analysis's; the cohort run above is the
+    power's cohort 1 of seed 1 (a rerun resumes it: nothing runs again)."""
+    import shutil
+
+    from opto_cli.simulation import power
+
+    data, out, _ = objects_cohort
+    protocol = load_protocol(OBJECTS)
+    effects = power.object_effects(protocol)
+    assert [e.name for e in effects] == [f"{p}_heavy_vs_light" for p in PARAMETERS]
+    assert {e.name: e.sign for e in effects} == {
+        "v_max_heavy_vs_light": -1,  # [objects.heavy] ideal_shift: slower, nearer, lower, firmer
+        "x_heavy_vs_light": -1,
+        "y_heavy_vs_light": 0,  # no shift: either direction, the false-positive rate
+        "z_heavy_vs_light": -1,
+        "f_min_heavy_vs_light": 1,
+    }
+    assert power.applicable(protocol) == effects
+    report: dict[str, Any] = json.loads((out / "stats.json").read_text())
+    analysed = {b["parameter"]: b["test"]["p"] for b in report["between_objects"]}
+    folder = tmp_path / "power" / "cohort_1"
+    shutil.copytree(data, folder)
+    args = ["simulate", "power", "-n", "6", "-k", "1", "--seed", "1", "-w", "1", "--pull"]
+    args += ["stepped", "--out", str(tmp_path / "power"), "-p", str(OBJECTS)]
+    result = CliRunner().invoke(app, args)
+    assert result.exit_code == 0, result.output
+    assert "f_min: heavy − light" in result.output
+    written: dict[str, Any] = json.loads((tmp_path / "power" / "power.json").read_text())
+    assert list(written["effects"]) == [e.name for e in effects]
+    assert "joint" not in written  # the paper's tests together: none of them applies
+    for name in PARAMETERS:
+        p = written["effects"][f"{name}_heavy_vs_light"]["sizes"]["6"]["p"]
+        assert p == [analysed[name]]

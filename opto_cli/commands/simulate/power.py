@@ -76,6 +76,10 @@ def power_command(
     OUT/power.png; OUT/cohort_k are ordinary data folders. A rerun resumes, or refuses a folder
     of another seed, protocol, participant model or pull before anything runs.
 
+    A protocol with objects (\\[blocks]): the effects are each parameter's difference between
+    each two objects instead (opto analyze's paired signed-rank test, two-sided), counted in
+    the direction of the objects' ideal_shift (none: either direction, the false-positive rate).
+
     Example: opto simulate power --participants 10,20,30,40 --cohorts 10 --seed 1 --out power
     """
     from opto_cli.simulation import power
