@@ -150,7 +150,7 @@ def _group_choices(
         for member in members
     }
     last = members[-1]
-    standing: list[int] = []
+    standing: list[Choice] = []
     for i, (row, choice) in enumerate(rows[last]):
         answer = (choice.comparison, choice.action, choice.choice)
         for member in members[:-1]:
@@ -162,13 +162,14 @@ def _group_choices(
                     "(a group's answer is a row per parameter)",
                 )
         if choice.action == "undo":
-            if not standing:
+            if not standing or _pair_of(standing[-1]) != _pair_of(choice):
+                said = _said(standing[-1]) if standing else "no standing choice"
                 return Mismatch(
-                    CHOICES, row, f"an undo of {_said(choice)}, but group {name} has no choice"
+                    CHOICES, row, f"an undo of {_said(choice)}, but group {name} stands at {said}"
                 )
             standing.pop()
             continue
-        state = stochastic.replay(spec, standing)
+        state = stochastic.replay(spec, [c.choice for c in standing])
         if state.done or choice.comparison != state.comparisons + 1:
             return Mismatch(
                 CHOICES,
@@ -187,7 +188,7 @@ def _group_choices(
                     f"{c.comparison} of group {name}, but its choices replay to "
                     f"{fmt(o1[member])} and {fmt(o2[member])}",
                 )
-        standing.append(choice.choice)
+        standing.append(choice)
     extra = [rows[m][len(rows[last])] for m in members[:-1] if len(rows[m]) > len(rows[last])]
     if extra:
         row, choice = min(extra)
