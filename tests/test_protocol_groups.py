@@ -217,6 +217,10 @@ def test_a_session_paused_inside_the_group_resumes_to_complete_after_an_undo(
     assert {r["comparison"] for r in undone} == {"2"}
     events = storage.read_rows(session, EVENTS_TABLE)
     assert any(r["event"] == "undo" and r["parameter"] == "position" for r in events)
+    from opto_cli.session.listing import overview
+
+    (row,) = overview(data)
+    assert row.comparisons == 4 + 2  # v_max's four, the group's two answers standing (once)
     person = participant.draw(protocol, 5)
     outcome = run_session(
         protocol,

@@ -78,7 +78,9 @@ def overview(data_dir: Path) -> list[SessionRow]:
 def _row(path: Path) -> SessionRow:
     info = storage.SessionInfo(path, storage.read_meta(path))
     handovers = storage.read_records(info.path, Handover)
-    choices = storage.read_records(info.path, Choice)
+    groups = info.meta.get("groups") or {}
+    again = {m for members in groups.values() for m in members[:-1]}  # a group's answer: once
+    choices = [row for row in storage.read_records(info.path, Choice) if row.parameter not in again]
     return SessionRow(
         participant=info.participant,
         session=info.session,

@@ -315,6 +315,8 @@ def open_session(
         meta["new_session"] = {"after": before, "reason": reason or ""}
     if protocol.blocks is not None:  # this participant's order, kept for every resume
         meta["objects"] = list(block_order(protocol, pid))
+    if protocol.groups:  # what `opto sessions` counts once per answer, without the protocol
+        meta["groups"] = {name: list(g.group) for name, g in protocol.groups.items()}
     writer = storage.SessionWriter.create(
         participant_dir, meta, tuple(protocol.parameters), protocol.blocks is not None
     )
