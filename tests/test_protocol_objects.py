@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import json
 import shutil
 from collections import Counter
 from pathlib import Path
@@ -323,9 +324,60 @@ def test_a_counterbalanced_session_needs_a_numbered_participant(tmp_path: Path) 
     assert "participant 'anna': a counterbalanced object order needs an id" in said
     assert not data.exists() or not any(data.iterdir())
     code, out = invoke(
-        "evaluate", "--participant", "P01", "--data", str(data), "--protocol", str(OBJECTS)
+        "evaluate", "--participant", "anna", "--data", str(data), "--protocol", str(OBJECTS)
     )
-    assert code == 2 and "declares objects" in " ".join(out.split()), out
+    said = " ".join(out.split())
+    assert code == 2 and "a counterbalanced object order needs an id" in said, out
+
+
+def test_opto_evaluate_runs_each_objects_evaluation_from_its_tuning(tmp_path: Path) -> None:
+    """An objects protocol's evaluation alone (`opto evaluate`): one block per object in the
+    participant's order, each evaluating that object's tuned values of the latest session
+    that tuned every object; its trials record their object, and the study is analysed."""
+    from opto_cli.session import run_session
+    from opto_cli.session.answers import SimulatedAnswers
+    from opto_cli.testing.fakes import FakeRobot
+
+    protocol = load_protocol(OBJECTS)
+    data = tmp_path / "data"
+    code, out = invoke(
+        "evaluate", "--participant", "P02", "--data", str(data), "--protocol", str(OBJECTS)
+    )
+    assert code == 2 and "no participant P02" in " ".join(out.split()), out
+    person = participant.draw(protocol, 2)
+    outcome = run_session(
+        protocol, data, "P02", lambda skip: SimulatedAnswers(person), seed=2,
+        robot_factory=FakeRobot(),
+    )  # fmt: skip
+    assert outcome.status == "complete"
+    tuned = storage.read_rows(outcome.info.path, TUNED)
+    code, out = invoke(
+        "evaluate", "--participant", "P02", "--data", str(data), "--protocol", str(OBJECTS),
+        "--simulated", "--seed", "7",
+    )  # fmt: skip
+    assert code == 0, out
+    assert "Evaluated, tuned with the object heavy:" in out
+    session = data / "P02" / "S2"
+    meta = storage.read_meta(session)
+    assert meta["kind"] == "evaluation" and meta["source_session"] == "S1"
+    assert meta["objects"] == ["heavy", "light"]  # P02: the blocks turned by one
+    assert meta["tuned"] == {
+        name: {r["parameter"]: r["value"] for r in tuned if r["object"] == name}
+        for name in ("light", "heavy")
+    }
+    trials = storage.read_rows(session, EVALUATION)
+    assert [r["object"] for r in trials] == ["heavy"] * 5 + ["light"] * 5
+    for row in trials:
+        assert row["tuned_value"] == meta["tuned"][row["object"]][row["parameter"]]
+    handovers = storage.read_rows(session, HANDOVERS)
+    assert {r["phase"] for r in handovers} == {"evaluation"}
+    code, out = invoke("analyze", str(data), "--format", "json")
+    assert code == 0, out
+    per_object = json.loads(out)["objects"]
+    assert {o: per_object[o]["evaluation"]["score"]["trials"]["mean"] for o in per_object} == {
+        "light": 10.0,
+        "heavy": 10.0,
+    }  # each object's 5 trials of the run and 5 of the evaluation
 
 
 def test_robot_protocol_3_carries_the_object() -> None:

@@ -214,8 +214,9 @@ def evaluate(
     """Run the evaluation alone on the participant's tuned handover, as a session of its own.
 
     Uses the tuned values of their latest session whose tuning finished (a follow-up, or an
-    evaluation that was interrupted). Exit status as opto run's: 0 complete, 3 paused, 2 a
-    problem to fix first.
+    evaluation that was interrupted). A protocol with objects evaluates once per object, in
+    the participant's block order, each on that object's tuned values. Exit status as opto
+    run's: 0 complete, 3 paused, 2 a problem to fix first.
 
     Example: opto evaluate --participant P07
     """
@@ -507,9 +508,13 @@ def _report(outcome: Outcome, protocol: Protocol) -> None:
             console.print(as_text(f"Tuned with the object {name}:"))
             console.print(summary_table({n: r.value for n, r in held.items()}, protocol, held))
         tuned = {row.parameter: row for row in rows if not row.object}
-        values = outcome.values or {
-            name: Decimal(value) for name, value in (info.meta.get("tuned") or {}).items()
-        }
+        given = info.meta.get("tuned") or {}
+        if info.meta.get("objects"):  # an evaluation of each object's tuning
+            for name, held in given.items():
+                console.print(as_text(f"Evaluated, tuned with the object {name}:"))
+                console.print(summary_table({n: Decimal(v) for n, v in held.items()}, protocol))
+            given = {}
+        values = outcome.values or {name: Decimal(value) for name, value in given.items()}
         if values:
             console.print(summary_table(values, protocol, tuned))
         for line in _summary_lines(info, protocol):

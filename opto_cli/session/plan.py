@@ -166,6 +166,8 @@ class Design:
     objects: tuple[str, ...] = ()
     """Each block's object, in this participant's order (session.json `objects`; empty: the
     protocol declares none, and the session is one block)."""
+    tuned_by_object: Mapping[str, Mapping[str, Decimal]] = field(default_factory=dict)
+    """For kind "evaluation" of a protocol with objects: each object's tuned values."""
 
 
 def standing_rows(choices: Sequence[Choice], parameter: str) -> list[Choice]:
@@ -229,7 +231,7 @@ def tuned_values(
     """Practice values, overridden by every parameter tuned so far (or given, for evaluation)."""
     values = protocol.practice_values()
     if design.kind == "evaluation":
-        values.update(design.tuned)
+        values.update(design.tuned_by_object[block] if block else design.tuned)
         return values
     for name in protocol.steps:
         state = unit_state(protocol, records, name, design.seed, block)

@@ -89,6 +89,28 @@ def latest_tuning(
     )
 
 
+def latest_tunings(
+    protocol: Protocol, participant_dir: Path
+) -> tuple[storage.SessionInfo, dict[str, dict[str, Decimal]]]:
+    """A protocol with objects: the participant's latest session whose tuning finished for
+    every object, and each object's tuned values."""
+    assert protocol.blocks is not None
+    for info in reversed(storage.sessions(participant_dir)):
+        if info.kind != "full" or info.status == "aborted":
+            continue
+        tuned: dict[str, dict[str, Decimal]] = {name: {} for name in protocol.blocks.objects}
+        for row in storage.read_records(info.path, Tuned):
+            if row.object in tuned:
+                tuned[row.object][row.parameter] = row.value
+        if all(name in values for values in tuned.values() for name in protocol.order):
+            return info, tuned
+    raise OptoError(
+        f"participant {participant_dir.name} has no session with a completed tuning of every "
+        f"object ({', '.join(protocol.blocks.objects)}) in {participant_dir.parent}",
+        hint=f"Run the study first: opto run --participant {participant_dir.name}",
+    )
+
+
 def check_controls(protocol: Protocol, robot: Robot) -> None:
     """OptoError, before anything is recorded, when a protocol parameter sets a control the
     robot does not apply (`Robot.controls`: a protocol-2 server, the manual robot, the ROS
@@ -205,7 +227,7 @@ def check_start(
     participant_dir = storage.participant_folder(data_dir, participant_id)
     if resume and new_session:
         raise OptoError("--resume and --new-session exclude each other", hint="Choose one.")
-    check_blocks(protocol, kind, participant_dir.name)
+    check_blocks(protocol, participant_dir.name)
     if kind == "evaluation" and not participant_dir.is_dir():
         raise unknown_participant(data_dir, participant_id)
     if not resume:
@@ -230,7 +252,7 @@ def open_session(
     design, whether it was resumed, and how many answers it already holds."""
     pending = unfinished(participant_dir, kind)
     pid = participant_dir.name
-    check_blocks(protocol, kind, pid)
+    check_blocks(protocol, pid)
     if resume and new_session:
         raise OptoError("--resume and --new-session exclude each other", hint="Choose one.")
     if resume:
@@ -289,10 +311,15 @@ def open_session(
         old.append(EVENTS_TABLE, event_row("abort", detail="a new session was started"))
         old.update(status="aborted")
         old.close()
-    tuned: dict[str, Decimal] = {}
+    tuned: dict[str, Any] = {}
     source_session = None
-    if kind == "evaluation":
-        origin, tuned = latest_tuning(protocol, participant_dir)
+    if kind == "evaluation" and protocol.blocks is not None:  # each object's tuned values
+        origin, by_object = latest_tunings(protocol, participant_dir)
+        tuned = {o: {n: fmt(v) for n, v in values.items()} for o, values in by_object.items()}
+        source_session = origin.session
+    elif kind == "evaluation":
+        origin, values = latest_tuning(protocol, participant_dir)
+        tuned = {name: fmt(value) for name, value in values.items()}
         source_session = origin.session
     seed = seed if seed is not None else secrets.randbelow(2**31)
     meta = {
@@ -308,7 +335,7 @@ def open_session(
         "robot": robot.name,
         "robot_backend": robot.backend,
         "phase": None,
-        "tuned": {name: fmt(value) for name, value in tuned.items()},
+        "tuned": tuned,
         "source_session": source_session,
     }
     if new_session and before:  # asked for: why, beside the sessions it follows
@@ -323,16 +350,10 @@ def open_session(
     return writer, design_of(writer.meta), False, 0
 
 
-def check_blocks(protocol: Protocol, kind: str, participant: str) -> None:
-    """A protocol with objects runs whole sessions (`opto run`), for a participant it can order."""
+def check_blocks(protocol: Protocol, participant: str) -> None:
+    """A protocol with objects runs for a participant it can order (`[blocks] order`)."""
     if protocol.blocks is None:
         return
-    if kind == "evaluation":
-        raise OptoError(
-            f"{protocol.path} declares objects: its evaluation runs in each object's block "
-            "of `opto run`, not on its own",
-            hint="Run the session with `opto run`, or evaluate with a protocol without objects.",
-        )
     block_order(protocol, participant)
 
 
@@ -349,9 +370,22 @@ def block_order(protocol: Protocol, participant: str) -> tuple[str, ...]:
 
 
 def design_of(meta: Mapping[str, Any]) -> Design:
+    """The session's design from its session.json (an evaluation's `tuned`: by parameter, or
+    by object and parameter for a protocol with objects)."""
+    objects = tuple(str(name) for name in meta.get("objects") or ())
+    tuned = meta.get("tuned") or {}
+    if objects:
+        return Design(
+            seed=int(meta["seed"]),
+            kind=str(meta.get("kind", "full")),
+            objects=objects,
+            tuned_by_object={
+                o: {n: parse(v) for n, v in values.items()} for o, values in tuned.items()
+            },
+        )
     return Design(
         seed=int(meta["seed"]),
         kind=str(meta.get("kind", "full")),
-        tuned={name: parse(value) for name, value in (meta.get("tuned") or {}).items()},
-        objects=tuple(str(name) for name in meta.get("objects") or ()),
+        tuned={name: parse(value) for name, value in tuned.items()},
+        objects=objects,
     )
