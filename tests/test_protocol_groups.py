@@ -396,3 +396,29 @@ def test_bad_input_names_the_file_the_key_and_what_is_expected(
     with pytest.raises(ProtocolError) as raised:
         parse_protocol(changed, path)
     assert str(raised.value).startswith(f"{path}: {key}: ")
+
+
+def test_a_group_answer_cut_short_by_a_crash_is_dropped_and_asked_again(tmp_path: Path) -> None:
+    protocol = _grouped_paper(tmp_path)
+    data, answers = tmp_path / "data", tmp_path / "answers.txt"
+    answers.write_text("1\n1\n1\n1\n2\n1\np\n")
+    robot = FakeRobot()
+    run_session(
+        protocol, data, "P01", lambda skip: FileAnswers(answers, skip), seed=5, robot_factory=robot
+    )
+    session = data / "P01" / "S1"
+    assert storage.read_meta(session)["groups"] == {"position": POSITION}
+    choices = session / CHOICES
+    lines = choices.read_text().splitlines(keepends=True)
+    assert [line.split(",")[0] for line in lines[-3:]] == POSITION
+    choices.write_text("".join(lines[:-1]) + lines[-1][:9])  # z's row torn: x's and y's written
+    dropped = storage.repair(session)
+    assert dropped[CHOICES] == 1 + 2  # the torn line, then the answer's first two rows
+    assert choices.read_text().splitlines(keepends=True) == lines[:-3]
+    person = participant.draw(protocol, 5)
+    outcome = run_session(
+        protocol, data, "P01", lambda skip: SimulatedAnswers(person), seed=5, resume=True,
+        robot_factory=robot,
+    )  # fmt: skip
+    assert outcome.status == "complete"
+    _check_group_session(session, protocol)

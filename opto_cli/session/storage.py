@@ -36,6 +36,7 @@ from opto_cli.errors import OptoError
 from opto_cli.limits import ANSWER_CHARS, TEXT_CHARS, csv_reader, cut
 from opto_cli.vocab import (
     ACTIVITIES,
+    CHOICES,
     EVENTS_TABLE,
     FORMAT_VERSION,
     HANDOVERS,
@@ -50,6 +51,7 @@ from opto_cli.vocab import (
     SESSION_ID,
     STATUSES,
     TABLES,
+    TUNED,
     schemas,
 )
 
@@ -739,6 +741,10 @@ def repair(path: Path) -> dict[str, int]:
     dropped: dict[str, int] = {}
     for table in TABLES:
         dropped[table] = _cut_torn_tail(path / table)
+    groups = read_meta(path).get("groups") or {}
+    if isinstance(groups, dict) and groups:
+        for table in (CHOICES, TUNED):
+            dropped[table] += _cut_part_of_answer(path / table, groups)
     handovers = {row["handover"] for row in read_rows(path, HANDOVERS)}
     activities = path / ACTIVITIES
     if activities.exists():
@@ -752,6 +758,24 @@ def repair(path: Path) -> dict[str, int]:
             dropped[ACTIVITIES] += len(lines) - len(keep)
             _atomic_write(activities, "".join(keep))
     return dropped
+
+
+def _cut_part_of_answer(file_path: Path, groups: Mapping[str, Any]) -> int:
+    """Rows of a group's answer whose write the process died in (the rest torn off and cut):
+    a file ends in a group's last parameter when its answers are whole, so trailing rows of
+    the group's first parameters, in order, are dropped; the plan then asks for it again."""
+    if not file_path.exists():
+        return 0
+    lines = file_path.read_text(encoding="utf-8").splitlines(keepends=True)
+    names = [line.split(",", 1)[0] for line in lines[1:]]
+    for members in groups.values():
+        if not isinstance(members, list) or not names:
+            continue
+        for k in range(1, len(members)):
+            if names[-k:] == members[:k]:
+                _atomic_write(file_path, "".join(lines[: len(lines) - k]))
+                return k
+    return 0
 
 
 def _cut_torn_tail(file_path: Path) -> int:
