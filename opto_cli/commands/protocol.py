@@ -45,7 +45,9 @@ def validate(
     (mass in kg and size = \\[x, y, z] in m as decimal strings, the description the experimenter
     is shown, and the simulated participant's ideal_shift per parameter) and `\\[blocks]`
     (objects = the object of each block, each block the whole protocol; order = "fixed" or
-    "counterbalanced" by the participant's number).
+    "counterbalanced" by the participant's number). `\\[oa.groups.NAME]` (parameters = a list
+    of two or more, next to each other in oa.order; optional max_comparisons, max_rejections,
+    scale) tunes its parameters together by the stochastic reading.
 
     Example: opto protocol validate protocols/objects.toml
     """
