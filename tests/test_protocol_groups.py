@@ -25,6 +25,7 @@ from opto_cli.session.plan import Design, Records
 from opto_cli.simulation import participant
 from opto_cli.testing.fakes import FakeRobot
 from opto_cli.vocab import CHOICES, EVENTS_TABLE, HANDOVERS, TUNED
+from tests.conftest import once_per_run
 
 ROOT = Path(__file__).resolve().parent.parent
 SEVEN = ROOT / "protocols" / "seven-parameters.toml"
@@ -148,16 +149,21 @@ def test_a_simulated_session_of_it_runs_through_a_robot_server(tmp_path: Path) -
     assert all(r["peak_speed"] for r in rows if r["success"] == "true")  # measured by the server
 
 
-@pytest.fixture(scope="module")
+@pytest.fixture(scope="session")
 def seven_cohort(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A small simulated cohort of seven-parameters.toml, shared by the analysis tests."""
-    data = tmp_path_factory.mktemp("seven") / "sim"
-    code, out = invoke(
-        "simulate", "cohort", "-n", "4", "--seed", "2", "-w", "1", "--data", str(data),
-        "--protocol", str(SEVEN),
-    )  # fmt: skip
-    assert code == 0, out
-    return data
+    """A small simulated cohort of seven-parameters.toml, shared by the analysis tests (made
+    once per test run, `once_per_run`: they may be on two workers). Read only."""
+
+    def make(folder: Path) -> str:
+        code, out = invoke(
+            "simulate", "cohort", "-n", "4", "--seed", "2", "-w", "1", "--data",
+            str(folder / "sim"), "--protocol", str(SEVEN),
+        )  # fmt: skip
+        assert code == 0, out
+        return out
+
+    folder, _ = once_per_run(tmp_path_factory, "seven-cohort", make)
+    return folder / "sim"
 
 
 def test_a_cohort_of_it_is_analysed_per_parameter_the_group_counted_once(
