@@ -115,6 +115,11 @@ BAD = [
     ),
     ("[practice]", "[practise]\n[practice]", ["practise", "unknown key"]),
     (
+        "[practice]",
+        "[oa.grups.position]\nparameters = [\"x\", \"y\"]\n\n[practice]",
+        ["oa.grups", "unknown key", "reading, same_choice_limit, order, stochastic, groups"],
+    ),
+    (
         '[parameters.f_min]\nlabel = "Grip"',
         '[parameters.force]\nlabel = "Grip"',
         # a parameter of its own name sets the control of that name: there is no "force"

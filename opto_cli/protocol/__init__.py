@@ -301,6 +301,10 @@ def parse_protocol(text: str, origin: Path, sha256: str | None = None) -> Protoc
     return dataclasses.replace(_Reader(origin).protocol(data, digest), text=text)
 
 
+OA_KEYS = ("reading", "same_choice_limit", "order", "stochastic", "groups")
+"""The keys `[oa]` takes; any other (a typo such as `[oa.grups]`) is refused, naming them."""
+
+
 class _Reader(Fields):
     """The whole protocol, with the file's path at hand; its parameters are `ParameterReader`'s."""
 
@@ -329,6 +333,7 @@ class _Reader(Fields):
         params = ParameterReader(self.path)
         parameters = params.parameters(self.table(data, "parameters"))
         oa_table = self.table(data, "oa")
+        self.unknown(oa_table, OA_KEYS, "oa.")
         reading = self.get(
             oa_table, "reading", "oa.", str, f"one of {', '.join(algorithm.READINGS)}"
         )
