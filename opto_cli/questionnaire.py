@@ -60,6 +60,8 @@ class Instrument:
     agree: int
     total: bool
     items: tuple[Item, ...]
+    step: int = 1
+    """The answers lie on min, min + step, …, max (a raw NASA-TLX: 0–100 in steps of 5)."""
 
     def item(self, item_id: str) -> Item | None:
         """The item with this id (any case: `TAP_01` is `tap_01`)."""
@@ -95,7 +97,17 @@ class Instrument:
         return self.minimum + self.maximum - score if item.reverse else score
 
     def range_text(self) -> str:
-        return f"{self.minimum}–{self.maximum}"
+        steps = f" in steps of {self.step}" if self.step != 1 else ""
+        return f"{self.minimum}–{self.maximum}{steps}"
+
+    def answers_text(self) -> str:
+        """The answers the scale takes, as its refusals name them."""
+        steps = f" in steps of {self.step}" if self.step != 1 else ""
+        return f"a whole number from {self.minimum} to {self.maximum}{steps}"
+
+    def takes(self, score: int) -> bool:
+        """Whether the score is one of the scale's answers."""
+        return self.minimum <= score <= self.maximum and (score - self.minimum) % self.step == 0
 
 
 @dataclass(frozen=True)
@@ -177,6 +189,11 @@ def _parse(path: Path, data: Mapping[str, Any]) -> Instruments:
             raise bad(f"{where}.min", "expected min < max")
         if not ints["min"] <= ints["agree"] <= ints["max"]:
             raise bad(f"{where}.agree", "expected a score within [min, max]")
+        step = raw.get("step", 1)
+        if isinstance(step, bool) or not isinstance(step, int) or step < 1:
+            raise bad(f"{where}.step", f"expected a whole number of at least 1, got {step!r}")
+        if (ints["max"] - ints["min"]) % step:
+            raise bad(f"{where}.step", "expected max - min to be a whole number of steps")
         total = raw.get("total", True)
         if not isinstance(total, bool):
             raise bad(f"{where}.total", "expected true or false")
@@ -214,6 +231,7 @@ def _parse(path: Path, data: Mapping[str, Any]) -> Instruments:
             agree=ints["agree"],
             total=total,
             items=tuple(items),
+            step=step,
         )
     analysis_raw = data.get("analysis", {})
     if not isinstance(analysis_raw, dict):
@@ -231,13 +249,13 @@ def _parse(path: Path, data: Mapping[str, Any]) -> Instruments:
 
 def parse_score(text: str, instrument: Instrument) -> int:
     """A whole-number answer within the instrument's scale, or ValueError saying what is wanted."""
-    want = f"a whole number from {instrument.minimum} to {instrument.maximum}"
+    want = instrument.answers_text()
     stripped = text.strip()
     try:
         value = parse_whole(stripped)
     except ValueError:
         raise ValueError(f"expected {want} (digits 0-9), got {stripped[:40]!r}") from None
-    if not instrument.minimum <= value <= instrument.maximum:
+    if not instrument.takes(value):
         raise ValueError(f"expected {want}, got {value}")
     return value
 
@@ -277,14 +295,17 @@ def parse_import(text: str, instruments: Instruments, name: str = "<import>") ->
     what is wrong, so nothing is written from a file with a mistake in it. An item given twice
     for one participant is an error too (which one would count is not obvious).
     """
-    answers, problems = read_import(text, instruments, name)
-    refuse_import(problems)
-    if not answers:
+    read = read_import(text, instruments, name)
+    refuse_import(read.problems, read.hint(instruments))
+    if not read.answers:
         raise OptoError(f"{name}: no rows to import")
-    return answers
+    return read.answers
 
 
-def refuse_import(problems: Sequence[str]) -> None:
+IMPORT_HINT = "Correct them in the export (or pass what it asks) and import it again."
+
+
+def refuse_import(problems: Sequence[str], hint: str = IMPORT_HINT) -> None:
     """One OptoError listing every problem of an import (the first `IMPORT_PROBLEMS_SHOWN`),
     or nothing when there is none: all of them in one round, nothing imported."""
     if not problems:
@@ -295,15 +316,33 @@ def refuse_import(problems: Sequence[str]) -> None:
         shown.append(
             f"… and {len(problems) - len(shown):,} more problems (the first {len(shown)} shown)"
         )
-    raise OptoError(
-        head + "\n".join(shown),
-        hint="Correct them in the export (or pass what it asks) and import it again.",
-    )
+    raise OptoError(head + "\n".join(shown), hint=hint)
 
 
-def read_import(
-    text: str, instruments: Instruments, name: str = "<import>"
-) -> tuple[list[Answer], list[str]]:
+@dataclass(frozen=True)
+class ImportRows:
+    """An export read: its good rows' answers, every problem found, and the instruments that
+    had a score off their declared scale."""
+
+    answers: list[Answer]
+    problems: list[str]
+    off_scale: tuple[str, ...]
+
+    def hint(self, instruments: Instruments) -> str:
+        """The refusal's hint: where a scale is declared, when a score was off it (an export on
+        another scale, such as a raw NASA-TLX of 0–100, is refused against a 1–7 one)."""
+        if not self.off_scale:
+            return IMPORT_HINT
+        scales = ", ".join(f"{n} {instruments.instruments[n].range_text()}" for n in self.off_scale)
+        return (
+            f"{IMPORT_HINT} The answer scales ({scales}) are min, max and step of "
+            f"[instruments.NAME] in {instruments.path}: an export on another scale (a raw "
+            "NASA-TLX is 0–100 in steps of 5) needs its own file, given with --questionnaires, "
+            "for the import and for opto analyze."
+        )
+
+
+def read_import(text: str, instruments: Instruments, name: str = "<import>") -> ImportRows:
     """`parse_import`'s answers and every problem it found (the header's alone when the header
     itself is wrong), without raising for the rows: the caller adds its own and refuses once."""
     reader = csv_reader(io.StringIO(text))
@@ -326,6 +365,7 @@ def read_import(
     answers: list[Answer] = []
     problems: list[str] = []
     seen: dict[tuple[str, str, str], int] = {}
+    off_scale: dict[str, None] = {}
     row_number = 0
     for cells in reader:
         if not any(c.strip() for c in cells):
@@ -340,7 +380,9 @@ def read_import(
                 f"at most {IMPORT_CELL_CHARS:,}"
             )
             continue
-        problem, answer = _import_row(values, instruments)
+        problem, answer, off = _import_row(values, instruments)
+        if off is not None:
+            off_scale[off] = None
         if answer is not None:
             key = (answer.participant, answer.instrument, answer.item)
             if key in seen:
@@ -353,37 +395,46 @@ def read_import(
                 answers.append(answer)
         if problem is not None:
             problems.append(f"{name}: {where}: {problem}")
-    return answers, problems
+    return ImportRows(answers, problems, tuple(off_scale))
 
 
 def _import_row(
     values: Mapping[str, str], instruments: Instruments
-) -> tuple[str | None, Answer | None]:
-    """One export row checked: (what is wrong, None) or (None, its answer)."""
+) -> tuple[str | None, Answer | None, str | None]:
+    """One export row checked: (what is wrong, None, the instrument when its score is off the
+    scale) or (None, its answer, None)."""
     try:
         participant = check_participant_id(values["participant"])
     except OptoError as exc:
-        return exc.message, None
+        return exc.message, None, None
     instrument = instruments.get(values["instrument"])
     if instrument is None:
         return (
-            f"unknown instrument {values['instrument']!r}; expected one of "
-            f"{', '.join(instruments.instruments)}"
-        ), None
+            (
+                f"unknown instrument {values['instrument']!r}; expected one of "
+                f"{', '.join(instruments.instruments)}"
+            ),
+            None,
+            None,
+        )
     item = instrument.item(values["item"])
     if item is None:
         return (
-            f"{instrument.name} has no item {values['item']!r} (its items: "
-            f"{instrument.items[0].id} ... {instrument.items[-1].id})"
-        ), None
+            (
+                f"{instrument.name} has no item {values['item']!r} (its items: "
+                f"{instrument.items[0].id} ... {instrument.items[-1].id})"
+            ),
+            None,
+            None,
+        )
     when = values.get("when", "").casefold()
     if when and when != instrument.when:
-        return f"{instrument.name} is a {instrument.when} questionnaire, not {when!r}", None
+        return f"{instrument.name} is a {instrument.when} questionnaire, not {when!r}", None, None
     try:
         score = parse_score(values["score"], instrument)
     except ValueError as exc:
-        return f"score for {instrument.name} {item.id}: {exc}", None
-    return None, Answer(participant, instrument.when, instrument.name, item.id, score)
+        return f"score for {instrument.name} {item.id}: {exc}", None, instrument.name
+    return None, Answer(participant, instrument.when, instrument.name, item.id, score), None
 
 
 def latest_scores(rows: Sequence[Mapping[str, str]], when: str) -> dict[tuple[str, str], str]:

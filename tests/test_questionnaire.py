@@ -219,3 +219,119 @@ def test_analyze_scores_entered_answers_with_reverse_scoring(tmp_path: Path) -> 
     assert scale["mean"] == pytest.approx((p01 + p02 + p03) / 3)
     assert scale["agree"] == 2  # P01 and P03 at or above 4 of 5
     assert next(s for s in stats["questionnaires"]["scales"] if s["scale"] == "mdmt")["n"] == 0
+
+
+def raw_tlx_instruments(tmp_path: Path) -> Path:
+    """A copy of the paper's file whose NASA-TLX is the raw 0–100 one, in steps of 5."""
+    text = (INSTRUMENTS.path).read_text()
+    start, end = text.index("[instruments.nasa_tlx]"), text.index("[instruments.mdmt]")
+    block = text[start:end].replace("min = 1\nmax = 7\nagree = 5", "min = 0\nmax = 100\nagree = 50")
+    assert block != text[start:end]
+    path = tmp_path / "raw_tlx.toml"
+    path.write_text(text[:start] + block.replace("agree = 50", "agree = 50\nstep = 5") + text[end:])
+    return path
+
+
+RAW_TLX = {
+    "tlx_mental": "85",
+    "tlx_physical": "20",
+    "tlx_temporal": "55",
+    "tlx_performance": "90",
+    "tlx_effort": "60",
+    "tlx_frustration": "15",
+}
+
+
+def test_a_raw_nasa_tlx_export_is_refused_on_7_points_saying_where_the_scale_is(tmp_path):
+    data = tmp_path / "data"
+    export = write_export(
+        tmp_path / "tlx.csv", [("P01", "nasa_tlx", item, s) for item, s in RAW_TLX.items()]
+    )
+    result = runner.invoke(
+        app, ["questionnaire", "--import", str(export), "--data", str(data), "--create"]
+    )
+    assert result.exit_code == 2
+    assert "6 problems, nothing imported" in result.stderr
+    assert (
+        f"{export}: row 1 (line 2): score for nasa_tlx tlx_mental: expected a whole number "
+        "from 1 to 7, got 85"
+    ) in result.stderr
+    hint = " ".join(result.stderr.split())
+    assert "The answer scales (nasa_tlx 1–7) are min, max and step" in hint
+    assert "raw NASA-TLX is 0–100 in steps of 5" in hint and "--questionnaires" in hint
+    assert not data.exists()
+
+
+def test_a_raw_nasa_tlx_declared_0_to_100_is_imported_and_scored_on_it(tmp_path):
+    from opto_cli.protocol import load_protocol
+    from opto_cli.testing import synthetic
+
+    scales = raw_tlx_instruments(tmp_path)
+    tlx = load_instruments(scales).instruments["nasa_tlx"]
+    assert (tlx.minimum, tlx.maximum, tlx.step) == (0, 100, 5)
+    assert tlx.range_text() == "0–100 in steps of 5"
+    assert parse_score("95", tlx) == 95
+    with pytest.raises(ValueError, match="from 0 to 100 in steps of 5, got 101"):
+        parse_score("101", tlx)
+    with pytest.raises(ValueError, match="in steps of 5, got 42"):
+        parse_score("42", tlx)
+    data = tmp_path / "data"
+    synthetic.write_participant(data, load_protocol(), "P01", 1)
+    bad = write_export(
+        tmp_path / "bad.csv",
+        [("P01", "nasa_tlx", "tlx_mental", "85"), ("P01", "nasa_tlx", "tlx_effort", "105")],
+    )
+    args = ["--questionnaires", str(scales)]
+    result = runner.invoke(app, ["questionnaire", "--import", str(bad), "--data", str(data), *args])
+    assert result.exit_code == 2
+    assert (
+        f"{bad}: row 2 (line 3): score for nasa_tlx tlx_effort: expected a whole number from 0 "
+        "to 100 in steps of 5, got 105"
+    ) in result.stderr
+    assert not (data / "P01" / "questionnaires.csv").exists()
+    export = write_export(
+        tmp_path / "tlx.csv", [("P01", "nasa_tlx", item, s) for item, s in RAW_TLX.items()]
+    )
+    args = ["--questionnaires", str(scales)]
+    result = runner.invoke(
+        app, ["questionnaire", "--import", str(export), "--data", str(data), *args]
+    )
+    assert result.exit_code == 0, result.output
+    result = runner.invoke(app, ["analyze", str(data), "--format", "json", *args])
+    assert result.exit_code == 0, result.output
+    stats = json.loads(result.stdout)["questionnaires"]["scales"]
+    total = next(s for s in stats if s["scale"] == "nasa_tlx")
+    # performance is reverse scored on 0–100: 100 - 90
+    assert total["mean"] == pytest.approx((85 + 20 + 55 + (100 - 90) + 60 + 15) / 6)
+    assert total["range"] == [0, 100] and total["agree"] == 0
+    assert next(s for s in stats if s["scale"] == "nasa_tlx.performance")["mean"] == 10
+    # the same rows against the paper's 7 points: refused naming the file, not scored as 1–7
+    result = runner.invoke(app, ["analyze", str(data), "--format", "json"])
+    assert result.exit_code == 2
+    assert "questionnaires.csv" in result.stderr
+    assert "score 85 is not a whole number from 1 to 7 (nasa_tlx)" in result.stderr
+    # a recorded score off the declared step is refused by analyze too
+    with (data / "P01" / "questionnaires.csv").open("a") as handle:
+        handle.write("post,nasa_tlx,tlx_mental,42,prompt,2026-01-01T00:00:00.000+00:00\n")
+    result = runner.invoke(app, ["analyze", str(data), "--format", "json", *args])
+    assert result.exit_code == 2
+    assert "score 42 is not a whole number from 0 to 100 in steps of 5 (nasa_tlx)" in result.stderr
+
+
+@pytest.mark.parametrize(
+    ("step", "message"),
+    [
+        ("0", "step: expected a whole number of at least 1, got 0"),
+        ("true", "step: expected a whole number of at least 1, got True"),
+        ("2.5", "step: expected a whole number of at least 1, got 2.5"),
+        ("7", "step: expected max - min to be a whole number of steps"),
+    ],
+)
+def test_a_step_that_does_not_fit_the_scale_is_refused(tmp_path, step, message):
+    path = tmp_path / "q.toml"
+    path.write_text(
+        f'[instruments.x]\nwhen = "pre"\nmin = 0\nmax = 100\nagree = 50\nstep = {step}\n'
+        'items = [{ id = "a", label = "A" }]\n'
+    )
+    with pytest.raises(OptoError, match=f"instruments.x.{message}"):
+        load_instruments(path)

@@ -375,8 +375,8 @@ def check_questionnaires(
         rule(here & ~frame["item"].isin(ids), f"{name} has no item {{item!r}}")
         out_of_range = (frame["score"] < inst.minimum) | (frame["score"] > inst.maximum)
         not_whole = frame["score"] != np.round(frame["score"])
+        off_step = (frame["score"] - inst.minimum) % inst.step != 0
         rule(
-            here & (out_of_range | not_whole),
-            f"score {{score_text}} is not a whole number from {inst.minimum} to "
-            f"{inst.maximum} ({name})",
+            here & (out_of_range | not_whole | off_step),
+            f"score {{score_text}} is not {inst.answers_text()} ({name})",
         )

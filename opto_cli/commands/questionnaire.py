@@ -237,7 +237,8 @@ def _import(path: Path, instruments: Instruments, data: Path, create: bool) -> N
         raise OptoError(
             f"{path}: is not UTF-8 text", hint="Export the survey as UTF-8 CSV."
         ) from None
-    answers, problems = read_import(text, instruments, str(path))
+    read = read_import(text, instruments, str(path))
+    answers, problems = read.answers, read.problems
     per_participant = Counter(a.participant for a in answers)
     # all or nothing: every participant's folder is checked before any row is written, and
     # every problem of the file and the folders is told at once (not one round at a time)
@@ -253,7 +254,7 @@ def _import(path: Path, instruments: Instruments, data: Path, create: bool) -> N
             f"{path}: no participant folder in {data} for {', '.join(unknown)} (check the ids "
             "and --data, or pass --create to make their folders)"
         )
-    refuse_import(problems)
+    refuse_import(problems, read.hint(instruments))
     if not answers:
         raise OptoError(f"{path}: no rows to import")
     new: dict[str, list[Answer]] = {}
