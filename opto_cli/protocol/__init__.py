@@ -454,10 +454,18 @@ class _Reader(Fields):
         return Evaluation(tuple(trials), position, shuffle, blind)
 
     def scripts(self, table: Any) -> dict[str, str]:
-        """`[script]`: one read-aloud text per phase (`practice_before` … `evaluation`)."""
+        """`[script]`: one read-aloud text per phase (`practice_before` … `evaluation`), and
+        `evaluation_followup`, read instead of `evaluation` by an `opto evaluate` session on a
+        later day than the tuning."""
         if not isinstance(table, dict):
             raise self.error("script", f"expected a table, got {kind_of(table)}")
-        phases = ("practice_before", "tuning", "practice_after", "evaluation")
+        phases = (
+            "practice_before",
+            "tuning",
+            "practice_after",
+            "evaluation",
+            "evaluation_followup",
+        )
         self.unknown(table, phases, "script.")
         out = {}
         for phase in phases:

@@ -8,7 +8,7 @@ from __future__ import annotations
 from opto_cli.protocol import Protocol
 from opto_cli.rows import Choice, Evaluation
 from opto_cli.session.plan import Records
-from opto_cli.session.scripts import parameter_script, reading_time
+from opto_cli.session.scripts import SessionScripts, parameter_script, reading_time
 from opto_cli.simulation.participant import SimulatedParticipant
 
 
@@ -21,8 +21,11 @@ class SimClock:
         person: SimulatedParticipant,
         simulated: bool,
         records: Records,
+        scripts: SessionScripts | None = None,
     ) -> None:
         self.protocol = protocol
+        self.scripts = scripts if scripts is not None else SessionScripts(protocol.scripts)
+        """What the session reads aloud (the gates' texts), timed on a resume as when read."""
         self.simulated = simulated
         self.reset = person.reset_time if simulated else 0.0
         """Seconds between one handover and the next (a simulated participant's reset)."""
@@ -49,7 +52,7 @@ class SimClock:
         seen = records.handovers
         phases = dict.fromkeys((row.object, row.phase) for row in seen)  # each block reads
         tuned = dict.fromkeys((row.object, row.parameter) for row in seen if row.phase == "tuning")
-        scripts = self.protocol.scripts
+        scripts = self.scripts.texts
         return sum(self.read_aloud(scripts.get(phase, "")) for _, phase in phases) + sum(
             self.read_aloud(parameter_script(self.protocol, name))
             for _, name in tuned

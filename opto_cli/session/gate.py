@@ -10,16 +10,23 @@ from opto_cli.session.choice import show_last_choice
 from opto_cli.session.display import Display
 from opto_cli.session.log import SessionLog
 from opto_cli.session.plan import AskPair, RunHandover, Step, phase_of
-from opto_cli.session.scripts import PHASE_TITLES, parameter_script
+from opto_cli.session.scripts import PHASE_TITLES, SessionScripts, parameter_script
 
 
 class Gate:
     """The gate before `step`, once per phase and per tuned parameter."""
 
     def __init__(
-        self, protocol: Protocol, log: SessionLog, display: Display, answers: Answers
+        self,
+        protocol: Protocol,
+        log: SessionLog,
+        display: Display,
+        answers: Answers,
+        scripts: SessionScripts | None = None,
     ) -> None:
         self.protocol = protocol
+        self.scripts = scripts if scripts is not None else SessionScripts(protocol.scripts)
+        """What this session reads aloud (`session_scripts`: a follow-up's evaluation's own)."""
         self.log = log
         self.display = display
         self.answers = answers
@@ -45,11 +52,13 @@ class Gate:
         if new_object:  # the experimenter changes what the robot hands over before going on
             held = self.protocol.objects[step.object]
             self.display.note(f"Object {held.describe()}")
-            if not self.protocol.scripts.get(phase) and parameter is None:
+            if not self.scripts.texts.get(phase) and parameter is None:
                 title, texts = f"Object {held.name}", [f"Place {held.description}."]
         seen = self.log.block.handovers
         clock = self.log.clock
-        scripts = self.protocol.scripts
+        scripts = self.scripts.texts
+        if first_of_phase and phase in self.scripts.notes:
+            self.display.note(self.scripts.notes[phase])
         if first_of_phase and scripts.get(phase):
             texts.append(scripts[phase])
             if not any(row.phase == phase for row in seen):

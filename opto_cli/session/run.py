@@ -5,11 +5,13 @@ session."""
 from __future__ import annotations
 
 from collections.abc import Callable, Mapping
+from datetime import date, datetime
 from pathlib import Path
 
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol
 from opto_cli.robot import Robot, open_robot
+from opto_cli.rows import Choice
 from opto_cli.session import storage
 from opto_cli.session.answers import Answers, SimulatedAnswers
 from opto_cli.session.clock import SimClock
@@ -27,6 +29,7 @@ from opto_cli.session.progress import Pace
 from opto_cli.session.provenance import measured, record_info
 from opto_cli.session.runner import Runner
 from opto_cli.session.safety import check_robot_clear, check_same_robot
+from opto_cli.session.scripts import session_scripts
 from opto_cli.session.signals import StopSignals, stop_signals
 from opto_cli.session.start import check_workspace, open_session, unfinished, unknown_participant
 from opto_cli.simulation import participant
@@ -137,7 +140,8 @@ def _runner(
 ) -> Runner:
     """The session's runner and its step handlers, over the session's files as they are."""
     records = read_records(writer)
-    clock = SimClock(protocol, person, isinstance(answers, SimulatedAnswers), records)
+    scripts = session_scripts(protocol, tuning_day(writer), date.today())
+    clock = SimClock(protocol, person, isinstance(answers, SimulatedAnswers), records, scripts)
     log = SessionLog(writer, records, clock, guard)
     pace = Pace(protocol, design, records, float(writer.meta.get("elapsed") or 0.0))
     said = robot.provenance()
@@ -149,7 +153,7 @@ def _runner(
         display=display,
         answers=answers,
         pace=pace,
-        gate=Gate(protocol, log, display, answers),
+        gate=Gate(protocol, log, display, answers, scripts),
         handover=Handover(
             protocol, design, log, display, person, robot, measured(said), pace.done_at_start
         ),
@@ -160,6 +164,19 @@ def _runner(
         robot_clear=robot_clear,
         view="window" if gui else "none",
     )
+
+
+def tuning_day(writer: storage.SessionWriter) -> date | None:
+    """For an evaluation session: the local day its tuning ended, the last answer of the
+    session it evaluates (None for a whole session, or a tuning with no answer row)."""
+    source = writer.meta.get("source_session")
+    if writer.meta.get("kind") != "evaluation" or not isinstance(source, str):
+        return None
+    folder = writer.path.parent / source
+    answered = [row.answered_at for row in storage.read_records(folder, Choice)]
+    if not answered:
+        return None
+    return datetime.fromisoformat(answered[-1]).astimezone().date()
 
 
 def run_simulated(
