@@ -3,6 +3,8 @@ calibration and bad flags (a cohort on the robot: tests/test_cohort.py)."""
 
 from __future__ import annotations
 
+import re
+import subprocess
 from pathlib import Path
 from typing import Any
 
@@ -318,3 +320,60 @@ def test_a_joint_fit_prints_its_table_and_writes_the_protocol(tmp_path: Path) ->
     assert (
         simulate("algorithm", "-n", "5", "--readings", "inclusive", "-p", str(path)).exit_code == 0
     )
+
+
+PROGRESS_ARGS = ["simulate", "algorithm", "-n", "200", "--readings", "printed", "--workers", "1"]
+"""A study of two chunks of people: the bar advances twice."""
+
+
+def test_a_long_run_with_stdout_into_a_file_shows_its_progress_on_a_terminal_s_stderr(
+    tmp_path: Path,
+) -> None:
+    """`opto simulate algorithm -n 1000000 > log.txt` showed nothing for minutes: the bar is
+    drawn on stderr when stdout is not a terminal and stderr is, and the file gets the same
+    lines as a pipe does (no bar, no escape); into pipes alone nothing is drawn."""
+    import shlex
+
+    import pexpect
+
+    from tests.test_console import ANSI
+    from tests.test_session_e2e import ENV, OPTO
+
+    env = {**ENV, "TERM": "xterm", "NO_COLOR": "1", "COLUMNS": "100"}
+    piped = subprocess.run([OPTO, *PROGRESS_ARGS], env=env, capture_output=True, text=True)
+    assert piped.returncode == 0, piped.stderr
+    assert piped.stderr == ""  # no bar, nor the blank line a stopped one left:
+    assert piped.stdout.startswith("Algorithm study: 200 simulated participants\n")
+    log = tmp_path / "log.txt"
+    command = (
+        " ".join(shlex.quote(a) for a in [OPTO, *PROGRESS_ARGS]) + f" > {shlex.quote(str(log))}"
+    )
+    child = pexpect.spawn("bash", ["-c", command], env=env, encoding="utf-8", timeout=120)
+    child.expect(pexpect.EOF)
+    child.close()
+    assert child.exitstatus == 0
+    screen = ANSI.sub("", child.before)
+    assert "participants" in screen and "200/200" in screen
+    assert "participants: done, summarising" in screen
+    written = log.read_text()
+    assert "\x1b" not in written and "participants: done" not in written
+    assert _timeless(written) == _timeless(piped.stdout)
+
+
+def _timeless(text: str) -> str:
+    """A run's output without its seconds and speed (they differ from run to run)."""
+    return re.sub(r"in \d+\.\d s \(\d+ participants/s", "in # s (# participants/s", text)
+
+
+def test_the_bar_is_drawn_on_stdout_at_a_terminal_on_stderr_else_and_not_into_pipes(
+    monkeypatch: pytest.MonkeyPatch,
+) -> None:
+    from opto_cli.commands import common
+    from opto_cli.commands.simulate.shared import progress
+
+    for out, err, on in [(True, True, "out"), (True, False, "out"), (False, True, "err")]:
+        monkeypatch.setattr(common.console, "_force_terminal", out)
+        monkeypatch.setattr(common.err_console, "_force_terminal", err)
+        with progress() as bar:
+            assert bar.console is (common.console if on == "out" else common.err_console)
+            assert bar.live._redirect_stdout is (on == "out")

@@ -21,6 +21,7 @@ from opto_cli.commands.simulate.shared import (
     EngineOption,
     SeedOption,
     WorkersOption,
+    counted,
     engine,
     finite,
     plural,
@@ -130,10 +131,8 @@ def algorithm_command(
         )
     if no_preference:
         with user_errors(), progress() as bar:
-            task = bar.add_task("participants (twice)", total=2 * participants)
-            both = study_run.no_preference_study(
-                protocol, config, chosen, out, lambda k: bar.advance(task, k), bar.start
-            )
+            advance = counted(bar, "participants (twice)", 2 * participants, "summarising")
+            both = study_run.no_preference_study(protocol, config, chosen, out, advance, bar.start)
         console.print(_no_preference_table(both.table, config))
         console.print(
             f"{_study_note(config, protocol)} forced: a pair inside the threshold keeps option 1 "
@@ -146,10 +145,9 @@ def algorithm_command(
             console.print(f"Wrote {both.written}")
         return
     with user_errors(), progress() as bar:
-        task = bar.add_task("participants", total=participants)
-        ran = study_run.algorithm_study(
-            protocol, config, chosen, out, lambda k: bar.advance(task, k), bar.start
-        )
+        then = "summarising and writing" if out is not None else "summarising"
+        advance = counted(bar, "participants", participants, then)
+        ran = study_run.algorithm_study(protocol, config, chosen, out, advance, bar.start)
     used = ran.ray or plural(ran.processes, "process", "processes")
     console.print(_study_table(ran.summary, config))
     console.print(_study_note(config, protocol))

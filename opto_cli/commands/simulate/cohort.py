@@ -83,12 +83,12 @@ def cohort_command(
             bar.advance(task)
             if result.attempts > 1:
                 retries = plural(result.attempts - 1, "retry", "retries")
-                bar.console.print(
+                console.print(
                     styled("[yellow]{}: its Ray worker died; {}[/]", result.participant, retries)
                 )
             if result.status == "failed":
                 failed.append(result)
-                bar.console.print(styled("[red]{} failed:[/] {}", result.participant, result.error))
+                console.print(styled("[red]{} failed:[/] {}", result.participant, result.error))
 
         try:
             with user_errors(COHORT_AGAIN):

@@ -5,14 +5,14 @@ written, and a counted noun."""
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from enum import StrEnum
 from typing import TYPE_CHECKING, Annotated
 
 import typer
 
-from opto_cli.commands.common import console, user_errors
+from opto_cli.commands.common import console, err_console, user_errors
 from opto_cli.errors import OptoError
 from opto_cli.limits import MAX_WORKERS
 from opto_cli.simulation.engine import Engine, check_ray_address, import_ray
@@ -90,22 +90,47 @@ def finite(value: float) -> float:
 def progress() -> Iterator[Progress]:
     """The bar a long run shows while it works (gone when it ends). The run starts it (pass
     `bar.start` as its `on_start`) once its checks pass, so that a run refused before any work
-    prints nothing but its error, not the blank line a stopped bar leaves in a log."""
+    prints nothing but its error, not the blank line a stopped bar leaves in a log.
+
+    It is drawn at a terminal only: on stdout when that is one, else on stderr when that is
+    (`opto simulate algorithm -n 1000000 > log.txt` showed nothing for minutes), with stdout
+    left to what the command prints; into pipes and files alone it draws nothing, not even the
+    blank line a stopped bar left."""
     from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn
 
+    on_stdout = console.is_terminal or not err_console.is_terminal
     bar = Progress(
         TextColumn("{task.description}", markup=False),
         BarColumn(),
         MofNCompleteColumn(),
         TimeElapsedColumn(),
-        console=console,
+        console=console if on_stdout else err_console,
         transient=True,
+        redirect_stdout=on_stdout,  # on stderr: what the command prints stays on stdout
+        disable=not (console.is_terminal or err_console.is_terminal),  # a stopped bar left "\n"
     )
     try:
         yield bar
     finally:
         if bar.live.is_started:
             bar.stop()
+
+
+def counted(bar: Progress, description: str, total: int, then: str) -> Callable[[int], None]:
+    """A task of `total` on `bar` and what advances it by k; once all are done its description
+    says what the run does `then` (a million people's rows take minutes to summarise, under a
+    bar that looked stuck at its end)."""
+    task = bar.add_task(description, total=total)
+    done = 0
+
+    def advance(k: int) -> None:
+        nonlocal done
+        done += k
+        bar.advance(task, k)
+        if done >= total:
+            bar.update(task, description=f"{description}: done, {then}")
+
+    return advance
 
 
 def unwritten(error: OptoError | OSError | None) -> None:
