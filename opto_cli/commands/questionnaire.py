@@ -270,9 +270,13 @@ def _import(path: Path, instruments: Instruments, data: Path, create: bool) -> N
             standing = standing_scores(rows)
             changed += sum((a.when, a.instrument, a.item) in standing for a in new[participant])
             skipped += sum(seen)
-        for participant, rows_new in new.items():
-            if rows_new:
-                storage.append_questionnaire(folders[participant], storage_rows(rows_new, "import"))
+        storage.append_questionnaires(
+            {
+                folders[p]: storage_rows(rows_new, "import")
+                for p, rows_new in new.items()
+                if rows_new
+            }
+        )
     recorded = {p: len(rows) for p, rows in new.items() if rows}
     if recorded:
         console.print(

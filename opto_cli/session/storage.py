@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import errno
 import fcntl
 import io
 import json
@@ -284,19 +285,28 @@ class ParticipantLock:
             if pid and pid != os.getpid() and not _alive(pid):
                 self.stale = f"a lock left by process {pid} (no longer running) was cleared"
         self._held = contextlib.ExitStack()
-        self._fd = self._held.enter_context(
-            flocked(
-                self.path,
-                busy=self._busy,
-                replaced=OptoError(
-                    f"participant {folder.name}: its lock file keeps being replaced",
-                    hint="Another program is removing .lock files in the data folder; stop it "
-                    "and retry.",
-                ),
+        self._fd = -1
+        try:
+            self._fd = self._held.enter_context(
+                flocked(
+                    self.path,
+                    busy=self._busy,
+                    replaced=OptoError(
+                        f"participant {folder.name}: its lock file keeps being replaced",
+                        hint="Another program is removing .lock files in the data folder; stop "
+                        "it and retry.",
+                    ),
+                )
             )
-        )
-        os.ftruncate(self._fd, 0)
-        os.write(self._fd, f"{os.getpid()}\n".encode())
+            os.ftruncate(self._fd, 0)
+            os.write(self._fd, f"{os.getpid()}\n".encode())
+        except BaseException as exc:
+            self._held.close()  # what was taken let go, and the folder made for it removed
+            self._fd = -1  # (a full disk at the pid left an empty participant folder)
+            self._remove_created()
+            if isinstance(exc, OSError) and exc.filename is None:
+                raise OSError(exc.errno, exc.strerror, str(self.path)) from exc
+            raise
 
     def _busy(self) -> None:
         raise OptoError(
@@ -308,9 +318,12 @@ class ParticipantLock:
         if self._fd >= 0:
             self._held.close()
             self._fd = -1
-            if self.created:  # a folder this run made and left empty goes too
-                with contextlib.suppress(OSError):
-                    self.folder.rmdir()
+            self._remove_created()
+
+    def _remove_created(self) -> None:
+        if self.created:  # a folder this run made and left empty goes too
+            with contextlib.suppress(OSError):
+                self.folder.rmdir()
 
     def __enter__(self) -> ParticipantLock:
         return self
@@ -427,12 +440,16 @@ class SessionWriter:
         self.schemas = schemas(self.parameters, objects)
         self._sync_each = _SYNC_EACH
         self._fds: dict[str, int] = {}
-        for table, columns in self.schemas.items():
-            file_path = path / table
-            fd = os.open(file_path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
-            self._fds[table] = fd
-            if os.fstat(fd).st_size == 0:
-                self._write(table, _csv_line(list(columns)))
+        try:
+            for table, columns in self.schemas.items():
+                file_path = path / table
+                fd = os.open(file_path, os.O_WRONLY | os.O_APPEND | os.O_CREAT, 0o644)
+                self._fds[table] = fd
+                if os.fstat(fd).st_size == 0:
+                    self._write(table, _csv_line(list(columns)))
+        except BaseException:
+            self.close()  # a full disk at a header: no table left open
+            raise
 
     @classmethod
     def create(
@@ -461,8 +478,18 @@ class SessionWriter:
                 "updated_at": now(),
                 "ended_at": None,
             }
-            _write_json(path / META, full)
-            return cls(path, full, parameters, objects)
+            try:
+                _write_json(path / META, full)
+                return cls(path, full, parameters, objects)
+            except BaseException as exc:
+                _discard(path)  # all or nothing: a full disk left an empty S1/ behind
+                if isinstance(exc, OSError) and exc.errno in FULL_DISK:
+                    raise OptoError(
+                        f"{exc.filename or path}: {exc.strerror}: the new session {session} "
+                        "could not be created, and nothing of it is kept",
+                        hint="Free some disk space; then run the same command again.",
+                    ) from None
+                raise
         raise OptoError(f"could not create a new session folder in {participant_dir}")
 
     @classmethod
@@ -526,9 +553,11 @@ class SessionWriter:
                 written += os.write(fd, data[written:])
             if self._sync_each:
                 os.fsync(fd)
-        except BaseException:
+        except BaseException as exc:
             with contextlib.suppress(OSError):
                 os.ftruncate(fd, size)
+            if isinstance(exc, OSError) and exc.filename is None:  # os.write names no file
+                raise OSError(exc.errno, exc.strerror, str(self.path / table)) from exc
             raise
 
     def __enter__(self) -> SessionWriter:
@@ -536,6 +565,20 @@ class SessionWriter:
 
     def __exit__(self, *exc: object) -> None:
         self.close()
+
+
+FULL_DISK = (errno.ENOSPC, errno.EDQUOT)
+"""A full disk, or the user's quota."""
+
+
+def _discard(path: Path) -> None:
+    """A session folder being created, with the files its creation wrote (nothing else is in
+    it: the folder was made a moment before, under the participant's lock)."""
+    for child in path.iterdir():
+        with contextlib.suppress(OSError):
+            child.unlink()
+    with contextlib.suppress(OSError):
+        path.rmdir()
 
 
 def next_session_number(participant_dir: Path) -> int:
@@ -769,9 +812,11 @@ def _atomic_write(file_path: Path, text: str, sync: bool = True) -> None:
             if sync:
                 os.fsync(handle.fileno())
         tmp.replace(file_path)
-    except BaseException:
+    except BaseException as exc:
         with contextlib.suppress(OSError):  # a full disk leaves the old file, and no litter
             tmp.unlink()
+        if isinstance(exc, OSError) and exc.filename is None:  # a write names no file
+            raise OSError(exc.errno, exc.strerror, str(file_path)) from exc
         raise
     if not sync:
         return
@@ -884,6 +929,39 @@ def import_lock(data_dir: Path, wait: float = IMPORT_WAIT) -> Iterator[None]:
         yield
 
 
+def append_questionnaires(batch: Mapping[Path, Sequence[Mapping[str, Any]]]) -> None:
+    """Several participants' answers appended all or nothing (`questionnaire --import`): when
+    one cannot be written (a full disk after the fourth of eight participants kept those four),
+    every file is cut back to what it held and every folder made for it removed, and the
+    error names the file."""
+    done: list[tuple[Path, bool, int | None]] = []  # folder, made here, the file's size before
+    try:
+        for folder, rows_of in batch.items():
+            made = not folder.exists()
+            file_path = folder / QUESTIONNAIRE_FILE
+            _cut_torn_tail(file_path)
+            done.append((folder, made, file_path.stat().st_size if file_path.exists() else None))
+            append_questionnaire(folder, rows_of)
+    except BaseException as exc:
+        for folder, made, size in reversed(done):
+            file_path = folder / QUESTIONNAIRE_FILE
+            with contextlib.suppress(OSError):
+                if size is None:
+                    file_path.unlink()
+                else:
+                    os.truncate(file_path, size)
+            if made:
+                with contextlib.suppress(OSError):
+                    folder.rmdir()
+        if isinstance(exc, OSError) and exc.errno in FULL_DISK:
+            where = exc.filename or folder / QUESTIONNAIRE_FILE
+            raise OptoError(
+                f"{where}: {exc.strerror}: nothing was imported",
+                hint="Free some disk space; then run the same command again.",
+            ) from None
+        raise
+
+
 def append_questionnaire(participant_dir: Path, rows: Sequence[Mapping[str, Any]]) -> Path:
     """Append questionnaire answers to a participant's `questionnaires.csv` (durably).
 
@@ -900,8 +978,13 @@ def append_questionnaire(participant_dir: Path, rows: Sequence[Mapping[str, Any]
         if missing:
             raise ValueError(f"{QUESTIONNAIRE_FILE}: missing {missing}")
         text += _row_line(QUESTIONNAIRE_FILE, row)
-    with file_path.open("a", encoding="utf-8", newline="") as handle:
-        handle.write(text)
-        handle.flush()
-        os.fsync(handle.fileno())
+    try:
+        with file_path.open("a", encoding="utf-8", newline="") as handle:
+            handle.write(text)
+            handle.flush()
+            os.fsync(handle.fileno())
+    except OSError as exc:
+        if exc.filename is None:  # a write names no file
+            raise OSError(exc.errno, exc.strerror, str(file_path)) from exc
+        raise
     return file_path
