@@ -4,6 +4,9 @@ A console that cannot encode UTF-8 gets plain characters (`streams.plain`); a cl
 broken stdout ends the command with one line on stderr (none for a pipe whose reader left), and
 a session it stops is paused, to be resumed. The real console script runs in a child process,
 since only a real file descriptor can be closed or full.
+
+The corpus: 3 consoles that cannot encode UTF-8 (ascii, latin-1, POSIX) × 6 commands, and a
+closed and a full stdout × 9 commands (`every_command`), a pipe whose reader left.
 """
 
 from __future__ import annotations
@@ -177,3 +180,46 @@ def test_a_pipe_whose_reader_left_ends_quietly(tmp_path: Path) -> None:
     )
     assert done.returncode == 1
     assert done.stderr == b""
+
+
+def every_command(data: Path) -> list[list[str]]:
+    """One invocation of each command that writes to stdout (the corpus of closed and full
+    stdouts: 9 commands)."""
+    return [
+        ["run", "--participant", "P09", "--data", str(data), "--simulated", "--seed", "1"],
+        ["sessions", str(STUDY)],
+        ["protocol", "show"],
+        ["protocol", "validate", str(ROOT / "protocols" / "handover.toml")],
+        ["analyze", str(STUDY), "--protocol", str(STUDY.parent / "protocol.toml")],
+        ["simulate", "algorithm", "--participants", "20", "--readings", "printed"],
+        ["questionnaire", "--participant", "P09", "--when", "pre", "--data", str(data)],
+        ["handover", "--seed", "1"],
+        ["--help"],
+    ]
+
+
+@pytest.mark.slow
+def test_a_closed_or_full_stdout_is_one_line_on_stderr_from_every_command(tmp_path: Path) -> None:
+    commands = every_command(tmp_path / "data")
+    assert len(commands) == 9
+    closed_line = "opto: standard output is closed: nothing was run (open it, or > FILE)\n"
+    full_line = "opto: standard output: No space left on device: output stopped\n"
+    with Path("/dev/full").open("wb") as full:
+        for args in commands:
+            closed = subprocess.run(
+                [str(OPTO), *args],
+                stdin=subprocess.DEVNULL,
+                stdout=subprocess.DEVNULL,
+                stderr=subprocess.PIPE,
+                cwd=tmp_path,
+                timeout=300,
+                preexec_fn=lambda: os.close(1),
+            )
+            assert (closed.returncode, closed.stderr.decode()) == (2, closed_line), args
+            filled = opto(*args, stdout=full.fileno(), cwd=tmp_path)
+            said = filled.stderr.decode()  # analyze's notes on stderr come first
+            assert filled.returncode == 1 and said.endswith(full_line), (args, said)
+            assert "Traceback" not in said and said.count("No space") == 1, args
+    assert not (tmp_path / "data" / "P09" / "questionnaires.csv").exists()
+    meta = json.loads((tmp_path / "data" / "P09" / "S1" / "session.json").read_text())
+    assert meta["status"] == "paused"  # the run stopped by its full stdout: resumable
