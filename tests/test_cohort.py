@@ -232,7 +232,8 @@ def test_a_second_cohort_into_a_folder_in_use_is_refused_naming_the_first(
     protocol: Protocol, tmp_path: Path
 ) -> None:
     """Two runs of different seeds into one folder left it mixed: the folder is one cohort
-    run's while it runs (checked under its lock), and a second is refused at once."""
+    run's while it runs (checked under its lock), and a second is refused at once, without the
+    heading that said it began."""
     data = tmp_path / "data"
     with storage.cohort_lock(data):
         result = CliRunner().invoke(
@@ -243,4 +244,5 @@ def test_a_second_cohort_into_a_folder_in_use_is_refused_naming_the_first(
             " ".join(result.output.split())
         )
         assert not [p for p in data.iterdir() if not p.name.startswith(".")]  # nothing written
+        assert "Cohort of" not in result.output  # refused before announcing a cohort
     assert not (data / storage.COHORT_LOCK).exists()  # a clean end leaves no lock file

@@ -195,8 +195,10 @@ def run_cohort(
     work: Callable[[Protocol, Member], tuple[MemberResult, SessionRows | None]] | None = None,
     how: str = "",
     pull: str = "stepped",
+    on_start: Callable[[], None] | None = None,
 ) -> list[MemberResult]:
-    """Every member's result, in cohort order; `on_result` hears each as it comes in.
+    """Every member's result, in cohort order; `on_result` hears each as it comes in, and
+    `on_start` that the folder is this run's (its lock held) and checked.
 
     Members with a complete session are skipped without starting a process or task. With the
     process engine (the default) the rest run in a pool of `workers` spawned processes. A
@@ -216,6 +218,7 @@ def run_cohort(
         engine=engine,
         work=work,
         pull=pull,
+        on_start=on_start,
     )
     return results
 
@@ -232,20 +235,18 @@ def simulate(
 ) -> list[MemberResult]:
     """`opto simulate cohort`: the cohort of `participants` people of `seed` run (or resumed)
     into `data_dir` on `engine`, every member's result in cohort order. The folder is checked
-    first (`check_folder`); `on_start` hears that the run begins, `on_result` each result."""
-    cohort = members(participants, seed)
-    how = f"--seed {seed}"
-    check_folder(protocol, data_dir, cohort, how=how)
-    if on_start:
-        on_start()
+    first (`check_folder`, under its lock); `on_start` hears that the run begins (a second run
+    into the folder is refused before it: it announced its cohort first), `on_result` each
+    result."""
     return run_cohort(
         protocol,
         data_dir,
-        cohort,
+        members(participants, seed),
         workers=engine.workers,
         on_result=on_result,
         engine=engine,
-        how=how,
+        how=f"--seed {seed}",
+        on_start=on_start,
     )
 
 
@@ -269,6 +270,7 @@ def run_cohorts(
     engine: Engine | None = None,
     work: Callable[[Protocol, Member], tuple[MemberResult, SessionRows | None]] | None = None,
     pull: str = "stepped",
+    on_start: Callable[[], None] | None = None,
 ) -> list[list[MemberResult]]:
     """`run_cohort` for several cohorts at once, in one pool of workers (or one Ray session).
 
@@ -287,6 +289,8 @@ def run_cohorts(
         for c in cohorts:  # each folder one run's until the sweep ends, checked under its lock
             held.enter_context(storage.cohort_lock(c.data_dir))
             check_folder(protocol, c.data_dir, c.members, c.how, pull)
+        if on_start:
+            on_start()
         return _run_cohorts(
             protocol, cohorts, workers, on_result, on_cohort, runner, engine, work, pull
         )
