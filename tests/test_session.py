@@ -7,6 +7,7 @@ from __future__ import annotations
 import csv
 from collections import Counter
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -535,19 +536,38 @@ class ByHand(FakeRobot):
     backend = "manual"
 
 
+class ByServer(FakeRobot):
+    """A fake of a robot server: its address recorded in the run, as `RemoteRobot` does."""
+
+    name = "a lab's arm"
+    backend = "tcp"
+
+    def provenance(self) -> dict[str, Any]:
+        return {**super().provenance(), "address": "tcp://10.0.0.7:5757"}
+
+
+LAB_ROBOTS = [
+    (ByHand, "S1 ran on the experimenter (by hand) (manual)", "--robot manual"),
+    (ByServer, "S1 ran on a lab's arm (tcp)", "--robot tcp://10.0.0.7:5757"),
+]
+"""The corpus of resumes without --robot (issue 31.2): the 2 robots that are not the default."""
+
+
+@pytest.mark.parametrize(("robot", "said", "hint"), LAB_ROBOTS, ids=["manual", "tcp"])
 def test_a_resume_never_switches_the_robot_without_a_word(
-    protocol: Protocol, data_dir: Path
+    protocol: Protocol, data_dir: Path, robot: type[FakeRobot], said: str, hint: str
 ) -> None:
+    assert len(LAB_ROBOTS) == 2
     answers = consistent_answers(protocol, IDEAL)
     lines = [*answers[:4], "p", *answers[4:]]
-    first = scripted(protocol, data_dir, lines, robot=ByHand())
+    first = scripted(protocol, data_dir, lines, robot=robot())
     assert first.status == "paused"
     with pytest.raises(OptoError) as caught:
         scripted(protocol, data_dir, lines, resume=True)  # --robot left at its default
-    assert "S1 ran on the experimenter (by hand) (manual)" in str(caught.value)
-    assert "--robot manual" in (caught.value.hint or "")
-    assert [r["backend"] for r in storage.read_meta(first.info.path)["runs"]] == ["manual"]
-    resumed = scripted(protocol, data_dir, lines, resume=True, robot=ByHand())
+    assert said in str(caught.value)
+    assert hint in (caught.value.hint or "")
+    assert [r["backend"] for r in storage.read_meta(first.info.path)["runs"]] == [robot.backend]
+    resumed = scripted(protocol, data_dir, lines, resume=True, robot=robot())
     assert resumed.status == "complete"
 
 
