@@ -25,7 +25,7 @@ from opto_cli.session.plan import (
     standing_rows,
     tuned_values,
 )
-from opto_cli.vocab import CHOICES, EVALUATION, TUNED
+from opto_cli.vocab import CHOICES, EVALUATION, HANDOVERS, TUNED
 
 
 @dataclass(frozen=True)
@@ -77,7 +77,8 @@ def _block(
         found = _tuned(protocol, records, block)
         if found is not None:
             return found
-    return _evaluation(protocol, records, design, block)
+    found = _evaluation(protocol, records, design, block)
+    return found if found is not None else _handovers(protocol, records, design, block)
 
 
 def _choices(
@@ -197,6 +198,109 @@ def _evaluation(
                 f"{str(wanted[-1]).lower()})",
             )
     return None
+
+
+PHASES = ("practice_before", "tuning", "practice_after", "evaluation")
+"""A session's phases in the order it runs them."""
+
+
+def _handovers(
+    protocol: Protocol, records: Records, design: Design, block: str | None
+) -> Mismatch | None:
+    """Each handover ran at the values its phase gives: practice before tuning at the practice
+    values, a tuning handover at the parameters tuned before it and one option of a pair its
+    comparison showed (after an undo, any pair the OA gave there), practice after at the tuned
+    values, an evaluation handover at its trial's (a value edited by hand was run over)."""
+    held = records if block is None else records.of_object(block)
+    tuned = tuned_values(protocol, held, design)
+    practice = protocol.practice_values()
+    trials = {t.number: t for t in evaluation_trials(protocol, tuned, design.seed, block or "")}
+    shown = {name: _shown_pairs(protocol, held.choices, name) for name in protocol.order}
+    settled = len({t.parameter for t in held.tuned}) == len(protocol.order)
+    reached = (0, 0)  # the furthest phase (and tuned parameter) a handover was at so far
+    for row, handover in enumerate(records.handovers, start=1):
+        if block is not None and handover.object != block:
+            continue
+        tuning = handover.phase == "tuning" and handover.parameter in protocol.order
+        at = (
+            PHASES.index(handover.phase) if handover.phase in PHASES else reached[0],
+            protocol.order.index(handover.parameter) if tuning else 0,
+        )
+        what = f"a {handover.phase} handover" + (f" of {handover.parameter}" if tuning else "")
+        if at < reached:
+            then = PHASES[reached[0]]
+            if then == "tuning":
+                then += f" of {protocol.order[reached[1]]}"
+            return Mismatch(HANDOVERS, row, f"{what} after the session's {then}")
+        if handover.phase == "practice_after" and not settled:
+            return Mismatch(HANDOVERS, row, f"{what} before every parameter was tuned")
+        reached = at
+        free: str | None = None  # the parameter the handover's pair varies
+        options: set[Decimal] = set()
+        if handover.phase == "practice_before":
+            wanted = dict(practice)
+        elif handover.phase == "practice_after":
+            wanted = dict(tuned)
+        elif handover.phase == "tuning" and handover.parameter in shown:
+            before = protocol.order[: protocol.order.index(handover.parameter)]
+            wanted = {**practice, **{q: tuned[q] for q in before}}
+            free = handover.parameter
+            pairs = shown[free].get(handover.comparison or 0, set())
+            options = {pair[(handover.slot or 1) - 1] for pair in pairs}
+        elif handover.phase == "evaluation" and handover.trial in trials:
+            trial = trials[handover.trial]
+            wanted = {**tuned, trial.parameter: trial.values_by_slot[(handover.slot or 1) - 1]}
+        else:
+            where = handover.parameter or handover.trial
+            return Mismatch(
+                HANDOVERS, row, f"a {handover.phase} handover of {where}: the plan has none"
+            )
+        for name in protocol.parameters:
+            value = handover.value(name)
+            if name == free:
+                if value not in options:
+                    said = " or ".join(sorted(fmt(o) for o in options)) or "no pair"
+                    return Mismatch(
+                        HANDOVERS,
+                        row,
+                        f"{name} {fmt(value)} at {free}'s comparison {handover.comparison}, "
+                        f"slot {handover.slot}: its choices showed {said} there",
+                    )
+            elif value != wanted[name]:
+                return Mismatch(
+                    HANDOVERS,
+                    row,
+                    f"{name} {fmt(value)} in a {handover.phase} handover, but the plan runs it "
+                    f"at {fmt(wanted[name])}",
+                )
+    return None
+
+
+def _shown_pairs(
+    protocol: Protocol, choices: Sequence[Choice], name: str
+) -> dict[int, set[tuple[Decimal, Decimal]]]:
+    """Every pair the OA put up at each comparison of `name` as its choices came and were
+    undone: the pair the standing choices lead to, after each row."""
+    spec = protocol.spec(name)
+    standing: list[int] = []
+    out: dict[int, set[tuple[Decimal, Decimal]]] = {}
+
+    def put_up() -> None:
+        state = algorithm.replay(spec, standing)
+        if not state.done:
+            out.setdefault(state.comparisons + 1, set()).add(state.pair)
+
+    put_up()
+    for choice in choices:
+        if choice.parameter != name:
+            continue
+        if choice.action == "undo":
+            if standing:
+                standing.pop()
+        else:
+            standing.append(choice.choice)
+        put_up()
+    return out
 
 
 def _pair_of(choice: Choice) -> tuple[int, Decimal, Decimal, int]:

@@ -56,33 +56,73 @@ def _edit_option(session: Path) -> None:
     path.write_text("".join([lines[0], ",".join(cells), *lines[2:]]), encoding="utf-8")
 
 
-@pytest.mark.parametrize(
-    ("edit", "said"),
-    [
-        (
-            _drop_choice_row,
-            "choices.csv: row 2 (line 3): comparison 3 of 0.45 and 0.7, but v_max's choices "
-            "replay to comparison 2 of 0.1 and 0.45",
-        ),
-        (
-            _edit_option,
-            "choices.csv: row 1 (line 2): comparison 1 of 0.1 and 0.7, but v_max's choices "
-            "replay to comparison 1 of 0.1 and 0.8",
-        ),
-        (
-            _drop_handover_row,
-            "handovers.csv: row 3 (line 4): column 'handover': expected 3 (the handovers are numbered in order), got '4'",
-        ),
-        (_edit_protocol_text, "session.json: protocol.text does not match protocol.sha256"),
-        (
-            _delete_table,
-            "handovers.csv: missing; the session was created with it and has recorded rows since",
-        ),
-    ],
-)
+def _cell(line: int, column: str, value: str) -> Callable[[Path], None]:
+    """An edit of one handovers.csv cell (line 1 is the header)."""
+
+    def edit(session: Path) -> None:
+        path = session / "handovers.csv"
+        lines = path.read_text(encoding="utf-8").splitlines(keepends=True)
+        cells = lines[line - 1].split(",")
+        cells[lines[0].split(",").index(column)] = value
+        lines[line - 1] = ",".join(cells)
+        path.write_text("".join(lines), encoding="utf-8")
+
+    return edit
+
+
+EDITS: list[tuple[Callable[[Path], None], str]] = [
+    (
+        _drop_choice_row,
+        "choices.csv: row 2 (line 3): comparison 3 of 0.45 and 0.7, but v_max's choices "
+        "replay to comparison 2 of 0.1 and 0.45",
+    ),
+    (
+        _edit_option,
+        "choices.csv: row 1 (line 2): comparison 1 of 0.1 and 0.7, but v_max's choices "
+        "replay to comparison 1 of 0.1 and 0.8",
+    ),
+    (
+        _drop_handover_row,
+        "handovers.csv: row 3 (line 4): column 'handover': expected 3 (the handovers are numbered in order), got '4'",
+    ),
+    (_edit_protocol_text, "session.json: protocol.text does not match protocol.sha256"),
+    (
+        _delete_table,
+        "handovers.csv: missing; the session was created with it and has recorded rows since",
+    ),
+    (
+        _cell(9, "v_max", "0.2"),
+        "handovers.csv: row 8 (line 9): v_max 0.2 at v_max's comparison 2, slot 1: its "
+        "choices showed 0.1 there",
+    ),
+    (
+        _cell(9, "x", "0.95"),
+        "handovers.csv: row 8 (line 9): x 0.95 in a tuning handover, but the plan runs it at 0.9",
+    ),
+    (
+        _cell(3, "f_min", "18"),
+        "handovers.csv: row 2 (line 3): f_min 18 in a practice_before handover, but the plan "
+        "runs it at 17",
+    ),
+    (
+        _cell(4, "phase", "practice_after"),
+        "handovers.csv: row 3 (line 4): a practice_after handover before every parameter was tuned",
+    ),
+    (
+        _cell(8, "phase", "practice_before"),
+        "handovers.csv: row 7 (line 8): a practice_before handover after the session's "
+        "tuning of v_max",
+    ),
+]
+"""The corpus of hand edits a resume refuses (issue 31.3): 10 edits of choices.csv,
+handovers.csv and session.json."""
+
+
+@pytest.mark.parametrize(("edit", "said"), EDITS)
 def test_a_resume_refuses_an_edited_record_and_writes_nothing(
     edit: Callable[[Path], None], said: str, tmp_path: Path
 ) -> None:
+    assert len(EDITS) == 10
     data = tmp_path / "data"
     session = _paused(data, tmp_path)
     edit(session)
