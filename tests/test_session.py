@@ -373,6 +373,29 @@ def test_a_failed_tuning_handover_repeats_the_pair(protocol: Protocol, data_dir:
     assert outcome.status == "complete"
 
 
+def test_a_failed_practice_handover_is_run_again(protocol: Protocol, data_dir: Path) -> None:
+    """Issue 31.8: a failed practice handover counted as one of the five."""
+    calls = {"n": 0}
+
+    def fail_the_second(params, seed) -> bool:
+        calls["n"] += 1
+        return calls["n"] == 2
+
+    outcome = simulate(protocol, data_dir, robot=FakeRobot(fail_the_second))
+    practice = [
+        r for r in rows(outcome.info.path, "handovers.csv") if r["phase"] == "practice_before"
+    ]
+    assert [(r["trial"], r["attempt"], r["success"]) for r in practice] == [
+        ("1", "1", "true"),
+        ("2", "1", "false"),
+        ("2", "2", "true"),
+        ("3", "1", "true"),
+        ("4", "1", "true"),
+        ("5", "1", "true"),
+    ]
+    assert outcome.status == "complete"
+
+
 def test_a_pair_that_keeps_failing_is_asked_anyway(protocol: Protocol, data_dir: Path) -> None:
     outcome = simulate(protocol, data_dir, robot=FakeRobot(lambda p, s: p["v_max"] == 0.8))
     path = outcome.info.path

@@ -106,7 +106,7 @@ class RichDisplay:
                 if key.phase == "practice_before"
                 else protocol.practice_after
             )
-            what = f"handover {key.trial} of {total}"
+            what = f"handover {key.trial} of {total}" + (" (again)" if step.again else "")
         else:
             what = f"handover {key.slot} of 2"
             if key.phase == "evaluation":

@@ -277,10 +277,25 @@ def _practice(
     protocol: Protocol, records: Records, phase: str, values: Mapping[str, Decimal]
 ) -> RunHandover | None:
     wanted = protocol.practice_before if phase == "practice_before" else protocol.practice_after
-    done = sum(1 for row in records.handovers if row.phase == phase)
+    done, failed = practice_done(records, phase)
     if done >= wanted:
         return None
-    return RunHandover(HandoverKey(phase, trial=done + 1), dict(values))
+    key = HandoverKey(phase, trial=done + 1, attempt=failed + 1)
+    return RunHandover(key, dict(values), again=failed > 0)
+
+
+def practice_done(records: Records, phase: str) -> tuple[int, int]:
+    """A practice block's trials done, and the failed attempts in a row at the next: a failed
+    practice handover is run again (issue 31.8: it counted as one of the five), and after
+    MAX_FAILED_ATTEMPTS in a row its trial counts as done (as a pair's: never a trap)."""
+    done = failed = 0
+    for row in records.handovers:
+        if row.phase != phase:
+            continue
+        failed = 0 if row.success else failed + 1
+        if row.success or failed >= MAX_FAILED_ATTEMPTS:
+            done, failed = done + 1, 0
+    return done, failed
 
 
 def _tuning(

@@ -11,7 +11,7 @@ import time
 
 from opto_cli.protocol import Protocol
 from opto_cli.session.display import Progress
-from opto_cli.session.plan import Design, Records, effective_choices
+from opto_cli.session.plan import Design, Records, effective_choices, practice_done
 
 
 def pair_shown(records: Records, name: str) -> bool:
@@ -67,7 +67,7 @@ class Pace:
         p = self.protocol
         if self.design.kind == "full":
             ran = {
-                phase: sum(1 for row in records.handovers if row.phase == phase)
+                phase: practice_done(records, phase)[0]
                 for phase in ("practice_before", "practice_after")
             }
             practice = max(p.practice_before - ran["practice_before"], 0) + max(
