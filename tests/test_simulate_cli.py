@@ -388,6 +388,7 @@ PROGRESS_ARGS = ["simulate", "algorithm", "-n", "200", "--readings", "printed", 
 """A study of two chunks of people: the bar advances twice."""
 
 
+@pytest.mark.slow
 def test_a_long_run_with_stdout_into_a_file_shows_its_progress_on_a_terminal_s_stderr(
     tmp_path: Path,
 ) -> None:
