@@ -116,7 +116,7 @@ BAD = [
     ("[practice]", "[practise]\n[practice]", ["practise", "unknown key"]),
     (
         "[practice]",
-        "[oa.grups.position]\nparameters = [\"x\", \"y\"]\n\n[practice]",
+        '[oa.grups.position]\nparameters = ["x", "y"]\n\n[practice]',
         ["oa.grups", "unknown key", "reading, same_choice_limit, order, stochastic, groups"],
     ),
     (
