@@ -418,6 +418,14 @@ def test_a_group_answer_cut_short_by_a_crash_is_dropped_and_asked_again(tmp_path
     lines = choices.read_text().splitlines(keepends=True)
     assert [line.split(",")[0] for line in lines[-3:]] == POSITION
     choices.write_text("".join(lines[:-1]) + lines[-1][:9])  # z's row torn: x's and y's written
+    # as a crash in that write leaves it: the next comparison's handovers never ran
+    handovers = session / HANDOVERS
+    kept = [
+        line
+        for line in handovers.read_text().splitlines(keepends=True)
+        if ",tuning,position,3," not in line
+    ]
+    handovers.write_text("".join(kept))
     dropped = storage.repair(session)
     assert dropped[CHOICES] == 1 + 2  # the torn line, then the answer's first two rows
     assert choices.read_text().splitlines(keepends=True) == lines[:-3]

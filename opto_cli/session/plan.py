@@ -309,7 +309,7 @@ def _block_step(protocol: Protocol, records: Records, design: Design, block: str
                 continue
             if isinstance(state, stochastic.State):
                 return _group_tuning(protocol, records, design, name, state, block)
-            return _tuning(protocol, records, design, name, state)
+            return _tuning(protocol, records, design, name, state, block)
         values = tuned_values(protocol, records, design, block)
         step = _practice(protocol, records, "practice_after", values)
         if step:
@@ -359,7 +359,12 @@ def practice_done(records: Records, phase: str) -> tuple[int, int]:
 
 
 def _tuning(
-    protocol: Protocol, records: Records, design: Design, name: str, state: algorithm.State
+    protocol: Protocol,
+    records: Records,
+    design: Design,
+    name: str,
+    state: algorithm.State,
+    block: str,
 ) -> Step:
     comparison = state.comparisons + 1
     o1, o2 = state.pair
@@ -370,7 +375,7 @@ def _tuning(
     ]
     spec = protocol.spec(name)
     repeats = _repeats(records, name, name, comparison, (o1, o2), lambda c: _pair(spec, c))
-    base = tuned_values(protocol, records, design)
+    base = tuned_values(protocol, records, design, block)  # a group tuned before: this block's
     slot_values = (o1, o2)
     # after an undo, this comparison may have been shown with another pair: those don't count
     showing = _showing(

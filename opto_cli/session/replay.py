@@ -324,40 +324,47 @@ def _handovers(
     comparison showed (after an undo, any pair the OA gave there), practice after at the tuned
     values, an evaluation handover at its trial's (a value edited by hand was run over)."""
     held = records if block is None else records.of_object(block)
-    tuned = tuned_values(protocol, held, design)
+    tuned = tuned_values(protocol, held, design, block or "")
     practice = protocol.practice_values()
     trials = {t.number: t for t in evaluation_trials(protocol, tuned, design.seed, block or "")}
-    shown = {name: _shown_pairs(protocol, held.choices, name) for name in protocol.order}
+    shown = {
+        name: (
+            _group_pairs(protocol, held.choices, name, design.seed, block)
+            if name in protocol.groups
+            else _shown_pairs(protocol, held.choices, name)
+        )
+        for name in protocol.steps
+    }
     settled = len({t.parameter for t in held.tuned}) == len(protocol.order)
     reached = (0, 0)  # the furthest phase (and tuned parameter) a handover was at so far
     for row, handover in enumerate(records.handovers, start=1):
         if block is not None and handover.object != block:
             continue
-        tuning = handover.phase == "tuning" and handover.parameter in protocol.order
+        tuning = handover.phase == "tuning" and handover.parameter in protocol.steps
         at = (
             PHASES.index(handover.phase) if handover.phase in PHASES else reached[0],
-            protocol.order.index(handover.parameter) if tuning else 0,
+            protocol.steps.index(handover.parameter) if tuning else 0,
         )
         what = f"a {handover.phase} handover" + (f" of {handover.parameter}" if tuning else "")
         if at < reached:
             then = PHASES[reached[0]]
             if then == "tuning":
-                then += f" of {protocol.order[reached[1]]}"
+                then += f" of {protocol.steps[reached[1]]}"
             return Mismatch(HANDOVERS, row, f"{what} after the session's {then}")
         if handover.phase == "practice_after" and not settled:
             return Mismatch(HANDOVERS, row, f"{what} before every parameter was tuned")
         reached = at
-        free: str | None = None  # the parameter the handover's pair varies
-        options: set[Decimal] = set()
+        free: tuple[str, ...] = ()  # the parameters the handover's pair varies
+        options: set[tuple[Decimal, ...]] = set()
         if handover.phase == "practice_before":
             wanted = dict(practice)
         elif handover.phase == "practice_after":
             wanted = dict(tuned)
         elif handover.phase == "tuning" and handover.parameter in shown:
-            before = protocol.order[: protocol.order.index(handover.parameter)]
-            wanted = {**practice, **{q: tuned[q] for q in before}}
-            free = handover.parameter
-            pairs = shown[free].get(handover.comparison or 0, set())
+            before = protocol.steps[: protocol.steps.index(handover.parameter)]
+            wanted = {**practice, **{q: tuned[q] for q in _members(protocol, before)}}
+            free = _members(protocol, (handover.parameter,))
+            pairs = shown[handover.parameter].get(handover.comparison or 0, set())
             options = {pair[(handover.slot or 1) - 1] for pair in pairs}
         elif handover.phase == "evaluation" and handover.trial in trials:
             trial = trials[handover.trial]
@@ -367,18 +374,22 @@ def _handovers(
             return Mismatch(
                 HANDOVERS, row, f"a {handover.phase} handover of {where}: the plan has none"
             )
+        if free:
+            values = tuple(handover.value(name) for name in free)
+            if values not in options:
+                said = " or ".join(sorted(_values(o) for o in options)) or "no pair"
+                return Mismatch(
+                    HANDOVERS,
+                    row,
+                    f"{'+'.join(free)} {_values(values)} at {handover.parameter}'s comparison "
+                    f"{handover.comparison}, slot {handover.slot}: its choices showed {said} "
+                    "there",
+                )
         for name in protocol.parameters:
             value = handover.value(name)
-            if name == free:
-                if value not in options:
-                    said = " or ".join(sorted(fmt(o) for o in options)) or "no pair"
-                    return Mismatch(
-                        HANDOVERS,
-                        row,
-                        f"{name} {fmt(value)} at {free}'s comparison {handover.comparison}, "
-                        f"slot {handover.slot}: its choices showed {said} there",
-                    )
-            elif value != wanted[name]:
+            if name in free:
+                continue
+            if value != wanted[name]:
                 return Mismatch(
                     HANDOVERS,
                     row,
@@ -388,19 +399,64 @@ def _handovers(
     return None
 
 
-def _shown_pairs(
-    protocol: Protocol, choices: Sequence[Choice], name: str
-) -> dict[int, set[tuple[Decimal, Decimal]]]:
+def _members(protocol: Protocol, steps: Sequence[str]) -> tuple[str, ...]:
+    """The parameters tuning `steps` sets: a parameter itself, a group its members."""
+    out: list[str] = []
+    for step in steps:
+        out.extend(protocol.groups[step].group if step in protocol.groups else (step,))
+    return tuple(out)
+
+
+def _values(values: tuple[Decimal, ...]) -> str:
+    return "/".join(fmt(v) for v in values)
+
+
+Pair = tuple[tuple[Decimal, ...], tuple[Decimal, ...]]
+"""A pair's two options, each the values of the parameters it varies (one, or a group's)."""
+
+
+def _group_pairs(
+    protocol: Protocol, choices: Sequence[Choice], name: str, seed: int, block: str | None
+) -> dict[int, set[Pair]]:
+    """Every pair group `name`'s stochastic reading put up at each comparison as its answers
+    came and were undone (an answer is a row per member: the last member's rows stand for it)."""
+    members = protocol.groups[name].group
+    spec = group_spec(protocol, name, seed, block or "")
+    standing: list[int] = []
+    out: dict[int, set[Pair]] = {}
+
+    def put_up() -> None:
+        state = stochastic.replay(spec, standing)
+        if not state.done:
+            o1, o2 = state.pair
+            pair = (tuple(o1[m] for m in members), tuple(o2[m] for m in members))
+            out.setdefault(state.comparisons + 1, set()).add(pair)
+
+    put_up()
+    for choice in choices:
+        if choice.parameter != members[-1]:
+            continue
+        if choice.action == "undo":
+            if standing:
+                standing.pop()
+        else:
+            standing.append(choice.choice)
+        put_up()
+    return out
+
+
+def _shown_pairs(protocol: Protocol, choices: Sequence[Choice], name: str) -> dict[int, set[Pair]]:
     """Every pair the OA put up at each comparison of `name` as its choices came and were
     undone: the pair the standing choices lead to, after each row."""
     spec = protocol.spec(name)
     standing: list[int] = []
-    out: dict[int, set[tuple[Decimal, Decimal]]] = {}
+    out: dict[int, set[Pair]] = {}
 
     def put_up() -> None:
         state = algorithm.replay(spec, standing)
         if not state.done:
-            out.setdefault(state.comparisons + 1, set()).add(state.pair)
+            o1, o2 = state.pair
+            out.setdefault(state.comparisons + 1, set()).add(((o1,), (o2,)))
 
     put_up()
     for choice in choices:
