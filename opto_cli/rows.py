@@ -133,18 +133,29 @@ def column_ok(spec: str, texts: Iterable[str]) -> bool:
     pattern matched at C speed on them all joined by newlines (no valid cell but text holds
     one, and text has no pattern to match)."""
     kind = spec.removesuffix("?")
+    if kind == "str":  # any text, "" only in an optional column: no set of a long column
+        return spec.endswith("?") or all(texts)
     cells = set(texts)
     if spec.endswith("?"):
         cells.discard("")
     elif "" in cells:
         return False
-    if kind == "str" or not cells:
+    if not cells:
         return True
     joined = "\n".join(cells)
     if joined.count("\n") != len(cells) - 1 or not _COLUMNS[kind].fullmatch(joined):
         return False
     beyond = _BEYOND_ALL.get(kind)
     return beyond is None or beyond(cells)
+
+
+PLAIN: Final[dict[str, bytes]] = {"int": b"-0123456789", "float": b"+-.0123456789"}
+"""The bytes of an int or float cell that the analysis lets pandas' C parser read straight to
+int64 or float64 (`analysis.tables`), with no text kept. A cell of only these bytes that the
+parser reads whole is one `CELL` takes, given at most `INT_DIGITS` digits for an int and a
+finite float: with no exponent, space or letter, the parser's grammar is the pattern's
+(`-?digits`; `[+-]?digits[.digits]`, a digit at least). Any other cell (an exponent, `inf`, a
+space, an empty cell of a required column) leaves its table to the text path, `column_ok`'s."""
 
 
 def first_bad(spec: str, texts: Sequence[str]) -> int | None:

@@ -15,16 +15,17 @@ from __future__ import annotations
 
 import csv
 import io
+import warnings
 from collections.abc import Mapping, Sequence
 from functools import partial
 from pathlib import Path
-from typing import Any
+from typing import Any, Final
 
 import numpy as np
 import pandas as pd
 
 from opto_cli.limits import csv_reader
-from opto_cli.rows import DESCRIBE, cell_ok, column_ok
+from opto_cli.rows import DESCRIBE, INT_DIGITS, cell_ok, column_ok
 
 NUMERIC = ("int", "float", "decimal")
 """The kinds whose distinct cells are checked and converted once each (`_convert`)."""
@@ -47,6 +48,7 @@ def read_table(
     plain_ids: list[int] = []
     plain_rows: list[int] = []
     frames: list[pd.DataFrame] = []
+    parsed: frozenset[str] = frozenset()  # the columns read as numbers (`_read_numbers`)
     for i, path in enumerate(files):
         try:
             data = path.read_bytes()
@@ -87,7 +89,8 @@ def read_table(
         plain_rows.append(body.count(b"\n"))
     if plain:
         text = b"".join(plain)
-        counts = _field_counts(text)
+        seps = _separators(text)
+        counts = _field_counts(text, seps)
         bad_lines = np.flatnonzero(counts != len(names))
         if len(bad_lines):
             starts = np.cumsum([0, *plain_rows])
@@ -106,32 +109,119 @@ def read_table(
             plain = [b for b, k in zip(plain, keep.tolist(), strict=True) if k]
             plain_ids = [p for p, k in zip(plain_ids, keep.tolist(), strict=True) if k]
             plain_rows = [r for r, k in zip(plain_rows, keep.tolist(), strict=True) if k]
+            text = b"".join(plain)
+            seps = _separators(text)
         if plain:
-            frame = pd.read_csv(
-                io.BytesIO(b"".join(plain)),
-                header=None,
-                names=names,
-                dtype=object,  # plain Python str cells: pandas' str dtype costs a copy per column
-                keep_default_na=False,
-                na_values=[],
-                skip_blank_lines=False,
-                index_col=False,
-                encoding="utf-8",
-            )
+            numeric = _read_numbers(text, seps, columns) if not frames else None
+            if numeric is not None:
+                frame, parsed = numeric
+            else:
+                frame = _read_csv(text, names, dict.fromkeys(names, object), {})
             file_ids = np.repeat(np.asarray(plain_ids, dtype=np.int64), plain_rows)
             rows = np.concatenate([np.arange(1, n + 1) for n in plain_rows])
             frames.insert(0, frame.assign(_file=file_ids, _row=rows))
-    if frames:
+    if len(frames) == 1:  # in order: the files' rows, in file order
+        raw = frames[0]
+    elif frames:
         raw = pd.concat(frames, ignore_index=True).sort_values(["_file", "_row"], kind="stable")
         raw = raw.reset_index(drop=True)
     else:
         raw = pd.DataFrame({c: pd.Series([], dtype=object) for c in names})
         raw = raw.assign(_file=pd.Series([], dtype=np.int64), _row=pd.Series([], dtype=np.int64))
-    typed, type_problems = _convert(raw, columns, files)
+    typed, type_problems = _convert(raw, columns, files, parsed)
     for i, message in type_problems.items():
         problems.setdefault(i, message)
     typed = typed[~typed["_file"].isin(list(problems))].reset_index(drop=True)
     return typed, problems
+
+
+def _read_csv(
+    text: bytes, names: list[str], dtype: dict[str, Any], na: dict[str, list[str]]
+) -> pd.DataFrame:
+    """Unquoted CSV rows, each cell of the type `dtype` names (an `object` cell: its Python
+    str; `na`: the columns whose empty cell is NA)."""
+    with warnings.catch_warnings():  # "invalid value encountered in cast": a cell refused
+        warnings.simplefilter("ignore", RuntimeWarning)
+        return pd.read_csv(
+            io.BytesIO(text),
+            header=None,
+            names=names,
+            dtype=dtype,
+            keep_default_na=False,
+            na_values=na or [],
+            skip_blank_lines=False,
+            index_col=False,
+            encoding="utf-8",
+        )
+
+
+def _read_numbers(
+    text: bytes, seps: np.ndarray, columns: Mapping[str, str]
+) -> tuple[pd.DataFrame, frozenset[str]] | None:
+    """The rows with their int and float columns read by pandas' C parser straight to numbers
+    (no Python str per cell: most of a large table's cells), and those columns' names; None
+    when a cell of them is not plainly valid (`rows.PLAIN`), for the text path to judge. Every
+    line has exactly one field per column (checked before); `seps`: where its commas and
+    newlines are."""
+    names = list(columns)
+    kinds = {c: spec.removesuffix("?") for c, spec in columns.items()}
+    numbers = [c for c in names if kinds[c] in ("int", "float")]
+    if not numbers:
+        return None
+    dtype: dict[str, Any] = dict.fromkeys(names, object)
+    for c in numbers:
+        optional = columns[c].endswith("?")
+        dtype[c] = np.float64 if kinds[c] == "float" else "Int64" if optional else np.int64
+    try:
+        frame = _read_csv(text, names, dtype, {c: [""] for c in numbers if columns[c] != kinds[c]})
+    except (ValueError, TypeError, OverflowError):  # not a number: the text path names it
+        return None
+    arr = np.frombuffer(text, dtype=np.uint8)
+    lengths = (seps - np.concatenate(([-1], seps[:-1])) - 1).reshape(-1, len(names))
+    at = [names.index(c) for c in numbers]
+    if _odd_columns(arr, seps, len(names)).intersection(at):
+        return None
+    for c, i in zip(numbers, at, strict=True):
+        values = frame[c].to_numpy(
+            dtype=np.float64 if kinds[c] == "float" else np.int64, na_value=0
+        )
+        written = lengths[:, i] > 0
+        if kinds[c] == "float":
+            if not np.isfinite(values[written]).all():
+                return None
+            continue
+        # `rows.PLAIN`'s int, written as Python writes it: no "+", ".", leading zero or "-0"
+        digits = np.searchsorted(_POWERS_OF_TEN, np.abs(values), side="right")
+        canonical = np.maximum(digits, 1) + (values < 0)
+        if (digits > INT_DIGITS).any() or (canonical != lengths[:, i])[written].any():
+            return None
+    return frame, frozenset(numbers)
+
+
+_POWERS_OF_TEN: Final = 10 ** np.arange(19, dtype=np.int64)
+_SPACE: Final = np.isin(np.arange(256), list(b" \t\x0b\x0c"))
+_SIGN_OR_DIGIT: Final = np.isin(np.arange(256), list(b"+-0123456789"))
+_LETTER: Final = np.isin(
+    np.arange(256), list(b"ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz")
+)
+
+
+def _odd_columns(arr: np.ndarray, seps: np.ndarray, width: int) -> set[int]:
+    """The columns (of `width`) with a cell holding a space or an exponent (an e or E before a
+    sign or a digit), or ending in a letter: pandas' parser reads " 1", "1e2", "1E00005",
+    "true" and "inf" as numbers that `rows.CELL` does not take as ints (or, the last three, as
+    floats)."""
+    odd = _SPACE[arr]
+    odd[:-1] |= ((arr[:-1] | 0x20) == ord("e")) & _SIGN_OR_DIGIT[arr[1:]]
+    columns = set((np.searchsorted(seps, np.flatnonzero(odd)) % width).tolist())
+    worded = _LETTER[arr[seps - 1]].reshape(-1, width).any(axis=0)
+    return columns | set(np.flatnonzero(worded).tolist())
+
+
+def _separators(text: bytes) -> np.ndarray:
+    """Where the commas and newlines of unquoted CSV text are."""
+    arr = np.frombuffer(text, dtype=np.uint8)
+    return np.flatnonzero((arr == ord(",")) | (arr == ord("\n")))
 
 
 def _line_empty(text: bytes, line: int) -> bool:
@@ -139,12 +229,10 @@ def _line_empty(text: bytes, line: int) -> bool:
     return line < len(lines) and lines[line].strip() == b""
 
 
-def _field_counts(text: bytes) -> np.ndarray:
-    """Fields per line of unquoted CSV text (commas + 1), vectorised."""
-    arr = np.frombuffer(text, dtype=np.uint8)
-    newlines = np.flatnonzero(arr == ord("\n"))
-    commas = np.flatnonzero(arr == ord(","))
-    return np.diff(np.searchsorted(commas, newlines), prepend=0) + 1
+def _field_counts(text: bytes, seps: np.ndarray) -> np.ndarray:
+    """Fields per line of unquoted CSV text (its separators, `_separators`), vectorised."""
+    newlines = np.flatnonzero(np.frombuffer(text, dtype=np.uint8)[seps] == ord("\n"))
+    return np.diff(newlines, prepend=-1)
 
 
 def _read_quoted(path: Path, body: bytes, names: list[str]) -> tuple[pd.DataFrame, str | None]:
@@ -167,7 +255,10 @@ def _read_quoted(path: Path, body: bytes, names: list[str]) -> tuple[pd.DataFram
 
 
 def _convert(
-    raw: pd.DataFrame, columns: Mapping[str, str], files: Sequence[Path]
+    raw: pd.DataFrame,
+    columns: Mapping[str, str],
+    files: Sequence[Path],
+    parsed: frozenset[str] = frozenset(),
 ) -> tuple[pd.DataFrame, dict[int, str]]:
     """Each column checked by its kind's rule (`rows.cell_ok`, the one the session's writer and
     its resume apply) and converted to its type; the first bad cell of each file as a message.
@@ -195,6 +286,10 @@ def _convert(
 
     for column, spec in columns.items():
         kind = spec.removesuffix("?")
+        if column in parsed:  # read as numbers, each cell valid (`_read_numbers`)
+            series = raw[column]
+            out[column] = series.array if spec == "int?" else series.to_numpy()
+            continue
         texts = raw[column].to_numpy(dtype=object)
         if kind not in NUMERIC:  # few distinct cells (str, bool) or all distinct (time)
             if not column_ok(spec, texts):
