@@ -16,9 +16,12 @@ this user's own under the system's temporary folder first (unless the user set o
 from __future__ import annotations
 
 import contextlib
+import ctypes
+import errno
 import hashlib
 import json
 import os
+import shutil
 import stat
 import tempfile
 from collections.abc import Iterable
@@ -83,12 +86,172 @@ def make(out: Path) -> None:
         ) from None
 
 
-def record(out: Path, paths: Iterable[Path]) -> None:
-    """List `paths` (files just written into `out`) in its manifest, with their sha256."""
-    known = _manifest(out)
-    for path in paths:
-        if path.parent == out and path.is_file():
-            known[path.name] = _sha256(path)
+class Staged:
+    """An --out folder written whole: the command writes into `folder`, a staging folder beside
+    `out` (the same file system), and on leaving the `with` block without an error the new
+    outputs take their place at once, so a stopped or failed run (killed, a disk full) leaves
+    the old outputs or the new, never some of each, and a rerun works.
+
+    How: when `out` does not exist the staging folder is renamed to it. Else every other entry
+    of `out` (the user's files, opto's other outputs) is hard-linked into the staging folder
+    (the files themselves untouched), and the two folders are swapped in one `renameat2`
+    (RENAME_EXCHANGE); what the old folder held besides opto's replaced outputs and those
+    links (a file the user added meanwhile) is moved back, and the rest deleted. Where that
+    cannot be (a subfolder in `out`, a file system without hard links or exchange) the outputs
+    are moved in one by one, the manifest last. A staging folder left by a killed run (its
+    process gone) is cleared by the next run: only opto's outputs and links are deleted.
+    """
+
+    def __init__(self, out: Path, option: str = "--out") -> None:
+        self.out = Path(os.path.realpath(out)) if out.is_symlink() else out
+        self.option = option
+        self.folder = self.out
+        self._kept: list[Path] = []
+
+    def __enter__(self) -> Staged:
+        make(self.out.parent)
+        for stale in self.out.parent.glob(f".{self.out.name}.opto-*.staging"):
+            _clear_stale(stale, self.out)
+        prefix = f".{self.out.name}.opto-{os.getpid()}-"
+        try:
+            self.folder = Path(
+                tempfile.mkdtemp(prefix=prefix, suffix=".staging", dir=self.out.parent)
+            )
+        except OSError as exc:
+            raise OptoError(
+                f"cannot write to {self.out}: {exc.strerror}", f"Pass another {self.option} folder."
+            ) from None
+        return self
+
+    def keep(self, paths: Iterable[Path]) -> list[Path]:
+        """Record `paths` (files written into `folder`) for the manifest; their paths in `out`."""
+        kept = [p for p in paths if p.parent == self.folder and p.is_file()]
+        self._kept += kept
+        return [self.out / p.name for p in kept]
+
+    def __exit__(
+        self, kind: type[BaseException] | None, error: BaseException | None, *_: object
+    ) -> None:
+        if kind is not None:
+            shutil.rmtree(self.folder, ignore_errors=True)
+            if isinstance(error, OSError) and isinstance(error.filename, str):
+                staged = str(self.folder)  # the message names the file in `out`
+                if error.filename.startswith(staged):
+                    error.filename = str(self.out) + error.filename[len(staged) :]
+            return
+        try:
+            self._commit()
+        except BaseException:
+            if self.folder.is_dir():  # not swapped in: nothing of `out` changed
+                shutil.rmtree(self.folder, ignore_errors=True)
+            raise
+
+    def _commit(self) -> None:
+        check(self.out, [p.name for p in self._kept], self.option)  # changed meanwhile?
+        known = _manifest(self.out)
+        known.update((p.name, _sha256(p)) for p in self._kept)
+        mine = {p.name for p in self._kept} | {MANIFEST}
+        for name in list(known):
+            if name not in mine and not (self.out / name).is_file():
+                del known[name]
+        _write_manifest(self.folder, known)
+        if not os.path.lexists(self.out):
+            umask = os.umask(0o022)
+            os.umask(umask)
+            self.folder.chmod(0o777 & ~umask)  # as mkdir would make it, not mkdtemp's 0o700
+            self.folder.rename(self.out)
+            return
+        linked: set[str] = set()
+        whole = True
+        for entry in os.scandir(self.out):
+            if entry.name in mine:
+                continue
+            if entry.is_dir(follow_symlinks=False):
+                whole = False
+                break
+            try:
+                os.link(entry.path, self.folder / entry.name, follow_symlinks=False)
+            except OSError:
+                whole = False
+                break
+            linked.add(entry.name)
+        if whole:
+            self.folder.chmod(stat.S_IMODE(self.out.stat().st_mode))
+            whole = _exchange(self.folder, self.out)
+        if not whole:  # one by one, the manifest last
+            for name in linked:
+                (self.folder / name).unlink()
+            for p in self._kept:
+                (self.folder / p.name).replace(self.out / p.name)
+            (self.folder / MANIFEST).replace(self.out / MANIFEST)
+            shutil.rmtree(self.folder, ignore_errors=True)
+            return
+        old = self.folder  # now the old folder
+        for entry in os.scandir(old):
+            if entry.name not in mine and entry.name not in linked:  # added meanwhile
+                with contextlib.suppress(OSError):
+                    if not os.path.lexists(self.out / entry.name):
+                        Path(entry.path).rename(self.out / entry.name)
+        shutil.rmtree(old, ignore_errors=True)
+
+
+def _exchange(a: Path, b: Path) -> bool:
+    """Swap two paths in one step (Linux's renameat2 with RENAME_EXCHANGE); False where the
+    system or its file system cannot."""
+    try:
+        renameat2 = ctypes.CDLL(None, use_errno=True).renameat2
+    except (AttributeError, OSError):
+        return False
+    at_fdcwd, rename_exchange = -100, 2
+    if renameat2(at_fdcwd, os.fsencode(a), at_fdcwd, os.fsencode(b), rename_exchange) == 0:
+        return True
+    error = ctypes.get_errno()
+    if error in (errno.EINVAL, errno.ENOSYS, errno.ENOTSUP, errno.EXDEV):
+        return False
+    raise OSError(error, os.strerror(error), str(b))
+
+
+def _clear_stale(stale: Path, out: Path) -> None:
+    """Clear a staging folder whose run is gone: a link to an entry of `out` or a file its own
+    manifest lists (unchanged) is deleted, as is everything of one never swapped in (no
+    manifest: opto's outputs only); anything else (a file the user added while the folders
+    swapped) is moved back into `out`. The folder of a running process is left alone."""
+    pid = stale.name.removeprefix(f".{out.name}.opto-").split("-", 1)[0]
+    if not pid.isdigit() or not stale.is_dir() or stale.is_symlink():
+        return
+    try:
+        os.kill(int(pid), 0)
+        return  # still running
+    except ProcessLookupError:
+        pass
+    except OSError:
+        return
+    known = _manifest(stale)
+    listed = (stale / MANIFEST).is_file()
+    for entry in os.scandir(stale):
+        path = Path(entry.path)
+        twin = out / entry.name
+        with contextlib.suppress(OSError):
+            if os.path.lexists(twin) and os.path.samestat(
+                entry.stat(follow_symlinks=False), twin.lstat()
+            ):
+                path.unlink()
+            elif (
+                not listed
+                or entry.name == MANIFEST
+                or (entry.is_file(follow_symlinks=False) and known.get(entry.name) == _sha256(path))
+            ):
+                if entry.is_dir(follow_symlinks=False):
+                    shutil.rmtree(path)
+                else:
+                    path.unlink()
+            elif out.is_dir() and not os.path.lexists(twin):
+                path.rename(twin)
+    with contextlib.suppress(OSError):
+        stale.rmdir()
+
+
+def _write_manifest(out: Path, known: dict[str, str]) -> None:
     text = json.dumps({"written_by": "opto", "files": dict(sorted(known.items()))}, indent=2)
     fd, tmp = tempfile.mkstemp(prefix=f"{MANIFEST}.", suffix=".tmp", dir=out)
     try:
@@ -97,6 +260,15 @@ def record(out: Path, paths: Iterable[Path]) -> None:
         Path(tmp).replace(out / MANIFEST)
     finally:
         Path(tmp).unlink(missing_ok=True)
+
+
+def record(out: Path, paths: Iterable[Path]) -> None:
+    """List `paths` (files just written into `out`) in its manifest, with their sha256."""
+    known = _manifest(out)
+    for path in paths:
+        if path.parent == out and path.is_file():
+            known[path.name] = _sha256(path)
+    _write_manifest(out, known)
 
 
 def quiet_matplotlib() -> None:

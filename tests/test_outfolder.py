@@ -5,6 +5,7 @@ output changed by hand is not. matplotlib writes nothing under the home folder."
 
 from __future__ import annotations
 
+import errno
 import os
 import shutil
 import subprocess
@@ -146,3 +147,113 @@ def test_matplotlib_folder_is_this_users_own(
     outfolder.quiet_matplotlib()
     chosen = Path(os.environ["MPLCONFIGDIR"])
     assert chosen != shared and chosen.is_dir() and chosen.parent == tmp_path
+
+
+def _snapshot(folder: Path) -> dict[str, tuple[bytes, int]]:
+    return {p.name: (p.read_bytes(), p.stat().st_ino) for p in sorted(folder.iterdir())}
+
+
+def _no_staging_left(parent: Path) -> None:
+    assert [p.name for p in parent.iterdir() if p.name.endswith(".staging")] == []
+
+
+def _fail_mid_write(kind: str) -> Exception:
+    if kind == "disk full":
+        return OSError(errno.ENOSPC, "No space left on device")
+    return RuntimeError("stopped mid-write")
+
+
+@pytest.mark.parametrize("kind", ["error", "disk full"])
+@pytest.mark.parametrize(
+    ("writer", "target"),
+    [
+        ("analyze", "opto_cli.analysis.report.stats_json"),  # after its figures and tables
+        ("simulate algorithm", "opto_cli.simulation.study_run.study_drawing.draw"),
+    ],
+)
+def test_a_run_stopped_mid_write_leaves_the_old_outputs_and_a_rerun_works(
+    tmp_path: Path,
+    writer: str,
+    target: str,
+    kind: str,
+    monkeypatch: pytest.MonkeyPatch,
+    request: pytest.FixtureRequest,
+) -> None:
+    out = tmp_path / "out"
+    args, names = WRITERS[writer]
+    if writer == "analyze":
+        shutil.copytree(request.getfixturevalue("fixture_study_out"), out)
+    else:
+        first = runner.invoke(app, [*args, "--out", str(out)])
+        assert first.exit_code == 0, first.output
+    (out / "notes.txt").write_text("the user's own")
+    before = _snapshot(out)
+
+    def fail(*_: object, **__: object) -> None:
+        raise _fail_mid_write(kind)
+
+    with monkeypatch.context() as patched:
+        patched.setattr(target, fail)
+        stopped = runner.invoke(app, [*args, "--out", str(out)])
+    assert stopped.exit_code != 0
+    assert _snapshot(out) == before  # the old outputs, every byte, and the user's file
+    _no_staging_left(tmp_path)
+    again = runner.invoke(app, [*args, "--out", str(out)])
+    assert again.exit_code == 0, again.output  # opto's own outputs are still its own
+    assert (out / "notes.txt").read_text() == "the user's own"
+    assert (out / "notes.txt").stat().st_ino == before["notes.txt"][1]
+    assert set(names) <= {p.name for p in out.iterdir()}
+    _no_staging_left(tmp_path)
+
+
+def _rewrite(out: Path, text: str) -> None:
+    with outfolder.Staged(out) as stage:
+        (stage.folder / "report.md").write_text(text)
+        stage.keep([stage.folder / "report.md"])
+        assert (out / "report.md").read_text() != text
+    assert (out / "report.md").read_text() == text
+    assert (out / "notes.txt").read_text() == "the user's own"
+    outfolder.check(out, ["report.md"])  # recorded: a rerun may write it anew
+
+
+def test_a_staged_folder_takes_the_place_of_the_old_outputs_whole(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    with outfolder.Staged(out) as stage:  # a new folder: the staging folder renamed
+        (stage.folder / "report.md").write_text("first")
+        assert stage.keep([stage.folder / "report.md"]) == [out / "report.md"]
+        assert not out.exists()  # nothing in place before the end
+    assert (out / "report.md").read_text() == "first"
+    (out / "notes.txt").write_text("the user's own")
+    inode = (out / "notes.txt").stat().st_ino
+    (out / "kept").mkdir()  # a subfolder: the outputs are moved in one by one
+    folder = out.stat().st_ino
+    _rewrite(out, "second")
+    assert out.stat().st_ino == folder
+    (out / "kept").rmdir()  # else the folders swap in one step (a new folder in its place)
+    _rewrite(out, "third")
+    assert out.stat().st_ino != folder
+    assert (out / "notes.txt").stat().st_ino == inode  # the user's file, never copied
+    _no_staging_left(tmp_path)
+    assert sorted(p.name for p in out.iterdir()) == [outfolder.MANIFEST, "notes.txt", "report.md"]
+
+
+def test_a_staging_folder_left_by_a_killed_run_is_cleared(tmp_path: Path) -> None:
+    out = tmp_path / "out"
+    out.mkdir()
+    (out / "notes.txt").write_text("the user's own")
+    gone = subprocess.run(
+        [sys.executable, "-c", "import os; print(os.getpid())"],
+        text=True,
+        capture_output=True,
+        check=True,
+    ).stdout.strip()
+    stale = tmp_path / f".out.opto-{gone}-x1.staging"  # killed while writing
+    stale.mkdir()
+    (stale / "report.md").write_text("half")
+    with outfolder.Staged(out) as stage:
+        assert not stale.exists()
+        (stage.folder / "report.md").write_text("whole")
+        stage.keep([stage.folder / "report.md"])
+    assert (out / "report.md").read_text() == "whole"
+    assert (out / "notes.txt").read_text() == "the user's own"
+    _no_staging_left(tmp_path)

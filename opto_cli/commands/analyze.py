@@ -31,6 +31,7 @@ from opto_cli.questionnaire import Instruments, load_instruments
 
 if TYPE_CHECKING:
     from opto_cli.analysis.report import Section
+    from opto_cli.analysis.results import Results
 
 
 class OutputFormat(StrEnum):
@@ -160,23 +161,15 @@ def analyze(
                 raise OptoError(f"no participant {participant!r} in {data}; known: {known}")
         res = results.analyse(study)
         notes: list[str] = []
-        written = (
-            report.write(res, out, spss=spss, notes=notes, with_pratt=with_pratt)
-            if out is not None
-            else []
-        )
-        if participant is not None and out is not None:
-            outfolder.quiet_matplotlib()
-            from opto_cli.analysis import figures
-
-            # a study with objects: one path per object, each from its blocks alone
-            each = list(res.objects.values()) or [res]
-            with figures.warnings_as_notes(notes):
-                for one in each:
-                    name = report.figure_name(f"tuning_paths_{participant}.png", one.object)
-                    written.append(figures.tuning_paths(one, out / name, participant=participant))
+        written: list[Path] = []
         if out is not None:
-            outfolder.record(out, written)
+            with outfolder.Staged(out) as stage:  # in place whole, or not at all
+                files = report.write(
+                    res, stage.folder, spss=spss, notes=notes, with_pratt=with_pratt
+                )
+                if participant is not None:
+                    files += _participant_paths(res, stage.folder, participant, notes)
+                written = stage.keep(files)
     if output is OutputFormat.json:
         typer.echo(report.stats_json(res.stats), nl=False)
     else:
@@ -189,6 +182,22 @@ def analyze(
         )
     for note in dict.fromkeys(notes):  # each once
         _prose(err_console, note)
+
+
+def _participant_paths(
+    res: Results, folder: Path, participant: str, notes: list[str]
+) -> list[Path]:
+    """`--participant`'s figures: one tuning path per object (each from its blocks alone), or
+    one."""
+    outfolder.quiet_matplotlib()
+    from opto_cli.analysis import figures, report
+
+    drawn = []
+    with figures.warnings_as_notes(notes):
+        for one in list(res.objects.values()) or [res]:
+            name = report.figure_name(f"tuning_paths_{participant}.png", one.object)
+            drawn.append(figures.tuning_paths(one, folder / name, participant=participant))
+    return drawn
 
 
 def _instruments(path: Path | None) -> Instruments | None:

@@ -548,7 +548,6 @@ def joint_fit(
     path = None
     try:
         if out is not None:
-            outfolder.make(out)
             rows = [
                 {
                     "target": t.name,
@@ -561,9 +560,9 @@ def joint_fit(
                 }
                 for t in FIT_TARGETS
             ]
-            pd.DataFrame(rows).to_csv(out / FIT_FILE, index=False)
-            outfolder.record(out, [out / FIT_FILE])
-            path = out / FIT_FILE
+            with outfolder.Staged(out) as stage:  # in place whole, or not at all
+                pd.DataFrame(rows).to_csv(stage.folder / FIT_FILE, index=False)
+                (path,) = stage.keep([stage.folder / FIT_FILE])
         if target is not None:
             write_protocol(target, result, protocol)
     except (OptoError, OSError) as exc:

@@ -631,10 +631,11 @@ def run(
         "not_reproduced": not_reproduced(table, spreads),
         "not_scored": [{"result": r, "why": w} for r, w in NOT_SCORED],
     }
-    (out / "replication.json").write_text(json.dumps(report, indent=2))
-    (out / "replication.md").write_text(markdown(table, meta, spreads))
-    replicate_figure.draw(figure(table, spreads, meta), out / "replication.png")
-    outfolder.record(out, [out / name for name in FILES])
+    with outfolder.Staged(out) as stage:  # in place whole, or not at all
+        (stage.folder / "replication.json").write_text(json.dumps(report, indent=2))
+        (stage.folder / "replication.md").write_text(markdown(table, meta, spreads))
+        replicate_figure.draw(figure(table, spreads, meta), stage.folder / "replication.png")
+        stage.keep([stage.folder / name for name in FILES])
     return report
 
 

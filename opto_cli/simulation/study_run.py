@@ -131,13 +131,12 @@ def algorithm_study(
 def _write_study(
     out: Path, runs: pd.DataFrame, summary: pd.DataFrame, config: study.StudyConfig
 ) -> list[Path]:
-    outfolder.make(out)
-    runs_path, summary_path, figure_path = (out / name for name in STUDY_FILES)
-    runs.to_csv(runs_path, index=False)
-    summary.to_csv(summary_path, index=False, float_format="%.4f")
-    study_drawing.draw(study_figure(runs, summary, config), figure_path)
-    outfolder.record(out, [summary_path, runs_path, figure_path])
-    return [summary_path, runs_path, figure_path]
+    with outfolder.Staged(out) as stage:  # in place whole, or not at all
+        runs_path, summary_path, figure_path = (stage.folder / name for name in STUDY_FILES)
+        runs.to_csv(runs_path, index=False)
+        summary.to_csv(summary_path, index=False, float_format="%.4f")
+        study_drawing.draw(study_figure(runs, summary, config), figure_path)
+        return stage.keep([summary_path, runs_path, figure_path])
 
 
 def study_figure(
@@ -189,10 +188,10 @@ def no_preference_study(
     path, unwritten = None, None
     if out is not None:
         try:
-            outfolder.make(out)
-            path = out / NO_PREFERENCE_FILE
-            table.to_csv(path, index=False, float_format="%.4f")
-            outfolder.record(out, [path])
+            with outfolder.Staged(out) as stage:  # in place whole, or not at all
+                staged = stage.folder / NO_PREFERENCE_FILE
+                table.to_csv(staged, index=False, float_format="%.4f")
+                (path,) = stage.keep([staged])
         except (OptoError, OSError) as exc:
             path, unwritten = None, exc
     return NoPreferenceRun(table, seconds, path, unwritten)
@@ -226,10 +225,10 @@ def calibration(
     path, unwritten = None, None
     if out is not None:
         try:
-            outfolder.make(out)
-            path = out / CALIBRATION_FILE
-            pd.DataFrame([r.__dict__ for r in rows]).to_csv(path, index=False)
-            outfolder.record(out, [path])
+            with outfolder.Staged(out) as stage:  # in place whole, or not at all
+                staged = stage.folder / CALIBRATION_FILE
+                pd.DataFrame([r.__dict__ for r in rows]).to_csv(staged, index=False)
+                (path,) = stage.keep([staged])
         except (OptoError, OSError) as exc:
             path, unwritten = None, exc
     return Calibration(rows, {r.parameter: r for r in now}, noise, path, unwritten)
