@@ -8,6 +8,7 @@ that exists can be started.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Iterable
 from dataclasses import dataclass
 from decimal import Decimal
@@ -141,6 +142,16 @@ def start(spec: Spec) -> State:
 
 def replay(spec: Spec, choices: Iterable[int]) -> State:
     """Rebuild the state after `choices`, exactly as the live run reached it."""
+    exact = (str(spec.minimum), str(spec.step), str(spec.maximum))
+    return _replay(exact, spec, tuple(choices))
+
+
+@functools.lru_cache(maxsize=1 << 14)
+def _replay(exact: object, spec: Spec, choices: tuple[int, ...]) -> State:
+    """`replay`, each (spec, choices) once: the states are frozen, and checking a study's
+    sessions (`session.replay`) replays the same short histories thousands of times. `exact`
+    (the bounds' text) keeps apart specs that are equal but written otherwise (0.1, 0.10),
+    whose states' values print differently."""
     return fold(start(spec), choices)
 
 

@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 import pandas as pd
 
-from opto_cli.analysis import rules, select, tables
+from opto_cli.analysis import replayed, rules, select, tables
 from opto_cli.analysis.rules import Problems, SessionProblems
 from opto_cli.analysis.select import SessionFolder
 from opto_cli.errors import OptoError
@@ -263,6 +263,12 @@ def _read_tables(
             blocks = len(proto.blocks.objects) if proto.blocks is not None else 1
             expected.append((order, blocks * len(proto.evaluation.trials)))
     rules.check_complete([s.path for s in sessions], expected, frames, problems)
+    replayed.check_replay(
+        [s.path for s in sessions],
+        [(protocols.by_sha[s.sha256], s.meta) for s in sessions],
+        frames,
+        problems,
+    )
     return frames, problems
 
 

@@ -7,6 +7,7 @@ so that `opto protocol validate` and every command that reads a protocol can sho
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import itertools
 import tomllib
@@ -138,6 +139,16 @@ DEFAULT_INFO: tuple[InfoField, ...] = (
 """Asked when a protocol has no `[info]`: what the paper's Participants paragraph reports."""
 
 
+@functools.lru_cache(maxsize=1024)
+def _spec(
+    minimum: str, step: str, maximum: str, reading: str, same_choice_limit: int
+) -> algorithm.Spec:
+    """An OA spec (frozen), made and checked once per set of values (`Protocol.spec`)."""
+    return algorithm.Spec(
+        Decimal(minimum), Decimal(step), Decimal(maximum), reading, same_choice_limit
+    )
+
+
 @dataclass(frozen=True)
 class Protocol:
     """A validated study protocol."""
@@ -174,13 +185,8 @@ class Protocol:
     def spec(self, name: str, reading: str | None = None) -> algorithm.Spec:
         """The OA spec of one parameter, under the protocol's reading unless one is given."""
         p = self.parameters[name]
-        return algorithm.Spec(
-            minimum=p.minimum,
-            step=p.step,
-            maximum=p.maximum,
-            reading=reading or self.reading,
-            same_choice_limit=self.same_choice_limit,
-        )
+        bounds = (str(p.minimum), str(p.step), str(p.maximum))  # exact: 0.10 is not 0.1 here
+        return _spec(*bounds, reading or self.reading, self.same_choice_limit)
 
     def stochastic_spec(
         self, seed: str, settings: stochastic_settings.Settings | None = None

@@ -15,9 +15,10 @@ import random
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from decimal import Decimal
+from typing import Any
 
 from opto_cli import algorithm
-from opto_cli.decimals import fmt
+from opto_cli.decimals import fmt, parse
 from opto_cli.protocol import Protocol
 from opto_cli.rows import Choice, Evaluation, Event, Handover, Tuned
 from opto_cli.session.undo import resolve_undo
@@ -144,6 +145,17 @@ class Design:
     objects: tuple[str, ...] = ()
     """Each block's object, in this participant's order (session.json `objects`; empty: the
     protocol declares none, and the session is one block)."""
+
+
+def design_of(meta: Mapping[str, Any]) -> Design:
+    """A session's design from its session.json (`meta`): seed, kind, the tuned values an
+    evaluation session evaluates, its blocks' objects."""
+    return Design(
+        seed=int(meta["seed"]),
+        kind=str(meta.get("kind", "full")),
+        tuned={name: parse(value) for name, value in (meta.get("tuned") or {}).items()},
+        objects=tuple(str(name) for name in meta.get("objects") or ()),
+    )
 
 
 def standing_rows(choices: Sequence[Choice], parameter: str) -> list[Choice]:

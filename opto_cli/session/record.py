@@ -83,7 +83,4 @@ def check_replay(path: Path, protocol: Protocol, records: Records, design: Desig
     the seed do not give (`replay`)."""
     found = replay.check(protocol, records, design)
     if found is not None:
-        raise OptoError(
-            f"{path / found.table}: row {found.row} (line {found.row + 1}): {found.message}",
-            hint=EDITED,
-        )
+        raise OptoError(found.at(path), hint=EDITED)

@@ -13,6 +13,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 from decimal import Decimal
+from pathlib import Path
 
 from opto_cli import algorithm
 from opto_cli.decimals import fmt
@@ -37,13 +38,24 @@ class Mismatch:
     row: int
     message: str
 
+    def at(self, folder: Path) -> str:
+        """The mismatch as the resume and the analysis report it: file, row, line, what."""
+        return f"{folder / self.table}: row {self.row} (line {self.row + 1}): {self.message}"
 
-def check(protocol: Protocol, records: Records, design: Design) -> Mismatch | None:
+
+def check(
+    protocol: Protocol, records: Records, design: Design, seeded: bool = True
+) -> Mismatch | None:
     """The first row of choices.csv, tuned.csv or evaluation.csv the session could not have
     written, or None when every row replays (each object's block on its own, for a protocol
-    with objects: a row of an object no block names is one the plan could not have written)."""
+    with objects: a row of an object no block names is one the plan could not have written).
+
+    `seeded` False (the analysis): of an evaluation row, only what the choices give (its tuned
+    value, and whether the answer named the tuned handover), not what the seed draws (the
+    trials' order, the side shown, a move's direction), which sessions of earlier versions
+    and the committed fixtures drew otherwise."""
     if not design.objects:
-        return _block(protocol, records, design, None)
+        return _block(protocol, records, design, None, seeded)
     written = (
         (CHOICES, [r.object for r in records.choices]),
         (TUNED, [r.object for r in records.tuned]),
@@ -59,14 +71,14 @@ def check(protocol: Protocol, records: Records, design: Design) -> Mismatch | No
                     f"({', '.join(design.objects)})",
                 )
     for name in design.objects:
-        found = _block(protocol, records, design, name)
+        found = _block(protocol, records, design, name, seeded)
         if found is not None:
             return found
     return None
 
 
 def _block(
-    protocol: Protocol, records: Records, design: Design, block: str | None
+    protocol: Protocol, records: Records, design: Design, block: str | None, seeded: bool
 ) -> Mismatch | None:
     """`check` of one object's block (`block`; None: the session without objects)."""
     if design.kind == "full":
@@ -77,6 +89,8 @@ def _block(
         found = _tuned(protocol, records, block)
         if found is not None:
             return found
+    if not seeded:
+        return _evaluation_values(protocol, records, design, block)
     return _evaluation(protocol, records, design, block)
 
 
@@ -195,6 +209,31 @@ def _evaluation(
                 f"{trial.parameter} (tuned {fmt(trial.tuned_value)}, moved "
                 f"{fmt(trial.moved_value)}, tuned shown {trial.tuned_slot}, correct "
                 f"{str(wanted[-1]).lower()})",
+            )
+    return None
+
+
+def _evaluation_values(
+    protocol: Protocol, records: Records, design: Design, block: str | None
+) -> Mismatch | None:
+    """`_evaluation` of what the choices give alone: each row's tuned value, and `correct`."""
+    if not records.evaluation:
+        return None
+    values = tuned_values(protocol, records if block is None else records.of_object(block), design)
+    for row, answer in enumerate(records.evaluation, start=1):
+        if block is not None and answer.object != block:
+            continue
+        tuned = values.get(answer.parameter)
+        correct = answer.answer == answer.tuned_slot
+        if (answer.tuned_value, answer.correct) != (tuned, correct):
+            given = "no tuned value" if tuned is None else f"tuned {fmt(tuned)}"
+            return Mismatch(
+                EVALUATION,
+                row,
+                f"trial {answer.trial} of {answer.parameter} (tuned {fmt(answer.tuned_value)}, "
+                f"correct {str(answer.correct).lower()}), but its choices give {given}, correct "
+                f"{str(correct).lower()} (answer {answer.answer}, tuned shown "
+                f"{answer.tuned_slot})",
             )
     return None
 

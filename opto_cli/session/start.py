@@ -7,13 +7,12 @@ from __future__ import annotations
 import difflib
 import os
 import secrets
-from collections.abc import Mapping
 from decimal import Decimal
 from pathlib import Path
 from typing import Any
 
 from opto_cli import __version__
-from opto_cli.decimals import fmt, parse
+from opto_cli.decimals import fmt
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol, default_protocol_path
 from opto_cli.robot import Robot
@@ -21,7 +20,7 @@ from opto_cli.robot.wire import check_ranges
 from opto_cli.rows import Choice, Evaluation, Event, Tuned
 from opto_cli.session import record, storage
 from opto_cli.session.log import event_row, read_records
-from opto_cli.session.plan import Design
+from opto_cli.session.plan import Design, design_of
 from opto_cli.shell import opto_command
 from opto_cli.vocab import EVENTS_TABLE
 
@@ -344,12 +343,3 @@ def block_order(protocol: Protocol, participant: str) -> tuple[str, ...]:
             f"{exc} ({protocol.path}: blocks.order = {protocol.blocks.order!r})",
             hint='Give the participant an id such as P07, or set blocks.order = "fixed".',
         ) from None
-
-
-def design_of(meta: Mapping[str, Any]) -> Design:
-    return Design(
-        seed=int(meta["seed"]),
-        kind=str(meta.get("kind", "full")),
-        tuned={name: parse(value) for name, value in (meta.get("tuned") or {}).items()},
-        objects=tuple(str(name) for name in meta.get("objects") or ()),
-    )

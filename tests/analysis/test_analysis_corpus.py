@@ -198,3 +198,59 @@ def test_a_folder_that_cannot_be_read_is_refused_or_named_never_dropped(
     study = load.load_study(root, protocol=STUDY_PROTOCOL, skip_bad=True)
     assert "P02" not in study.participants
     assert [(s.what, "cannot be read" in s.problem) for s in study.skipped] == [("P02", True)]
+
+
+def _cell(row: int, column: int, value: str) -> Mutation:
+    """A mutation setting one cell of data row `row` (a valid cell: only a replay sees it)."""
+
+    def mutate(path: Path) -> None:
+        lines = _lines(path)
+        cells = lines[row].split(",")
+        cells[column] = value
+        _write(path, [*lines[:row], ",".join(cells), *lines[row + 1 :]])
+
+    return mutate
+
+
+REPLAY_CASES: list[tuple[str, str, Mutation, str]] = [
+    (
+        "a tuned value edited",
+        "tuned.csv",
+        _cell(1, 1, "0.5"),
+        "row 1 (line 2): v_max tuned to 0.5 after 5 comparisons, but its choices replay to 0.45",
+    ),
+    (
+        "a tuned value's comparisons edited",
+        "tuned.csv",
+        _cell(2, 2, "4"),
+        "row 2 (line 3): x tuned to 0.975 after 4 comparisons, but its choices replay to 0.975 "
+        "after 3",
+    ),
+    (
+        "an evaluation's tuned value edited",
+        "evaluation.csv",
+        _cell(2, 3, "0.5"),
+        "row 2 (line 3): trial 2 of v_max (tuned 0.5, correct true), but its choices give "
+        "tuned 0.45",
+    ),
+]
+
+
+@pytest.mark.parametrize(
+    ("what", "table", "mutate", "said"), REPLAY_CASES, ids=[c[0] for c in REPLAY_CASES]
+)
+def test_answers_the_choices_do_not_replay_to_are_refused_or_skipped_by_name(
+    tmp_path: Path, what: str, table: str, mutate: Mutation, said: str
+) -> None:
+    """The resume's replay (`session.replay`): a valid cell the choices do not give (issue
+    31.3) is refused naming the file and row, or its session skipped by name."""
+    root = tmp_path / "study"
+    shutil.copytree(STUDY, root)
+    mutate(root / TARGET / table)
+    with pytest.raises(OptoError) as refused:
+        load.load_study(root, protocol=STUDY_PROTOCOL)
+    assert f"{TARGET}/{table}: {said}" in refused.value.message, what
+    study = load.load_study(root, protocol=STUDY_PROTOCOL, skip_bad=True)
+    assert [s.what for s in study.skipped] == [TARGET]
+    assert said in study.skipped[0].problem
+    assert "P02" not in study.participants

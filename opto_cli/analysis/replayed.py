@@ -1,0 +1,156 @@
+"""Whether each session's answers follow from its choices: the resume's own check
+(`session.replay`), applied to the rows the loader read.
+
+A tuned value edited by hand, a choice deleted or an evaluation row changed reads as a valid
+cell of a valid row; only replaying the choices shows it (issue 31.3: analyze accepted a tuned
+value the choices do not replay to). The loader's typed tables are turned into the records the
+replay reads, each session's once, so the rule is the one `opto run --resume` applies, not a
+copy of it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Mapping, Sequence
+from decimal import Decimal
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pandas as pd
+
+from opto_cli.analysis.rules import Problems
+from opto_cli.analysis.tables import TEXT_SUFFIX
+from opto_cli.protocol import Protocol
+from opto_cli.rows import Choice, Evaluation, Tuned
+from opto_cli.session import replay
+from opto_cli.session.plan import Records, design_of
+from opto_cli.vocab import CHOICES, EVALUATION, META, OBJECT, TUNED
+
+Session = tuple[Protocol, Mapping[str, Any]]
+"""A session's protocol and its session.json."""
+
+
+def check_replay(
+    folders: Sequence[Path],
+    sessions: Sequence[Session],
+    tables: Mapping[str, pd.DataFrame],
+    problems: Mapping[str, Problems],
+) -> None:
+    """The first row of each session's choices.csv, tuned.csv or evaluation.csv that its
+    choices (and seed) do not give, into `problems` as the resume words it; a session with a
+    problem already is not replayed."""
+    bad = {i for found in problems.values() for i in found}
+    rows = {
+        CHOICES: _records(tables[CHOICES], _choice),
+        TUNED: _records(tables[TUNED], _tuned),
+        EVALUATION: _records(tables[EVALUATION], _evaluation),
+    }
+    for i, (protocol, meta) in enumerate(sessions):
+        if i in bad:
+            continue
+        try:
+            design = design_of(meta)
+        except (KeyError, TypeError, ValueError, ArithmeticError):
+            problems[EVALUATION][i] = (
+                f"{folders[i] / META}: its seed {meta.get('seed')!r} is not a whole "
+                "number: the session's evaluation trials cannot be replayed"
+            )
+            continue
+        records = Records(
+            choices=rows[CHOICES].get(i, []),
+            tuned=rows[TUNED].get(i, []),
+            evaluation=rows[EVALUATION].get(i, []),
+        )
+        found = replay.check(protocol, records, design, seeded=False)
+        if found is not None:
+            problems[found.table][i] = found.at(folders[i])
+
+
+def _records(
+    frame: pd.DataFrame, make: Callable[[pd.DataFrame], list[Any]]
+) -> dict[int, list[Any]]:
+    """A table's rows as records, by file index (the frame is in file order)."""
+    if frame.empty:
+        return {}
+    made = make(frame)
+    files, starts = np.unique(frame["_file"].to_numpy(), return_index=True)
+    ends = [*starts[1:].tolist(), len(made)]
+    return {
+        int(f): made[a:b] for f, a, b in zip(files.tolist(), starts.tolist(), ends, strict=True)
+    }
+
+
+def _column(frame: pd.DataFrame, name: str) -> list[Any]:
+    return frame[name].tolist()
+
+
+def _decimals(frame: pd.DataFrame, name: str) -> list[Decimal | None]:
+    """A decimal column's exact values, from its text (None: an empty cell)."""
+    return [Decimal(t) if t else None for t in frame[name + TEXT_SUFFIX].tolist()]
+
+
+def _objects(frame: pd.DataFrame) -> list[str]:
+    return _column(frame, OBJECT) if OBJECT in frame.columns else [""] * len(frame)
+
+
+def _optional(values: list[Any]) -> list[Any]:
+    """NaN (an empty optional number) as None, as a record holds it."""
+    return [None if v != v else v for v in values]
+
+
+def _choice(frame: pd.DataFrame) -> list[Choice]:
+    """choices.csv's rows (`answered_at`, which the replay does not read, as "": the loader
+    keeps it as a time, not its text)."""
+    return [
+        Choice._make([*fields, "", obj])
+        for *fields, obj in zip(
+            _column(frame, "parameter"),
+            _column(frame, "comparison"),
+            _column(frame, "action"),
+            _decimals(frame, "option_1"),
+            _decimals(frame, "option_2"),
+            _column(frame, "choice"),
+            _decimals(frame, "chosen"),
+            _column(frame, "shown"),
+            _optional(_column(frame, "response_time")),
+            _objects(frame),
+            strict=True,
+        )
+    ]
+
+
+def _tuned(frame: pd.DataFrame) -> list[Tuned]:
+    return [
+        Tuned._make(fields)
+        for fields in zip(
+            _column(frame, "parameter"),
+            _decimals(frame, "value"),
+            _column(frame, "comparisons"),
+            _column(frame, "stop_reason"),
+            _column(frame, "reading"),
+            _column(frame, "handovers"),
+            _column(frame, "seconds"),
+            _objects(frame),
+            strict=True,
+        )
+    ]
+
+
+def _evaluation(frame: pd.DataFrame) -> list[Evaluation]:
+    """evaluation.csv's rows (`answered_at` as "", as in `_choice`)."""
+    return [
+        Evaluation._make([*fields, "", obj])
+        for *fields, obj in zip(
+            _column(frame, "trial"),
+            _column(frame, "parameter"),
+            _decimals(frame, "offset_steps"),
+            _decimals(frame, "tuned_value"),
+            _decimals(frame, "moved_value"),
+            _column(frame, "tuned_slot"),
+            _column(frame, "answer"),
+            _column(frame, "correct"),
+            _optional(_column(frame, "response_time")),
+            _objects(frame),
+            strict=True,
+        )
+    ]
