@@ -179,7 +179,7 @@ def _read_numbers(
     arr = np.frombuffer(text, dtype=np.uint8)
     lengths = (seps - np.concatenate(([-1], seps[:-1])) - 1).reshape(-1, len(names))
     at = [names.index(c) for c in numbers]
-    if _odd_columns(arr, seps, len(names)).intersection(at):
+    if _odd_columns(text, arr, seps, len(names)).intersection(at):
         return None
     for c, i in zip(numbers, at, strict=True):
         values = frame[c].to_numpy(
@@ -206,14 +206,17 @@ _LETTER: Final = np.isin(
 )
 
 
-def _odd_columns(arr: np.ndarray, seps: np.ndarray, width: int) -> set[int]:
+def _odd_columns(text: bytes, arr: np.ndarray, seps: np.ndarray, width: int) -> set[int]:
     """The columns (of `width`) with a cell holding a space or an exponent (an e or E before a
     sign or a digit), or ending in a letter: pandas' parser reads " 1", "1e2", "1E00005",
     "true" and "inf" as numbers that `rows.CELL` does not take as ints (or, the last three, as
     floats)."""
-    odd = _SPACE[arr]
-    odd[:-1] |= ((arr[:-1] | 0x20) == ord("e")) & _SIGN_OR_DIGIT[arr[1:]]
-    columns = set((np.searchsorted(seps, np.flatnonzero(odd)) % width).tolist())
+    spaced = any(space in text for space in (b" ", b"\t", b"\x0b", b"\x0c"))  # at C speed
+    odd = np.flatnonzero(_SPACE[arr]) if spaced else np.empty(0, dtype=np.int64)
+    e = np.flatnonzero((arr | 0x20) == ord("e"))  # e or E
+    e = e[e + 1 < len(arr)]
+    odd = np.concatenate((odd, e[_SIGN_OR_DIGIT[arr[e + 1]]]))
+    columns = set((np.searchsorted(seps, odd) % width).tolist())
     worded = _LETTER[arr[seps - 1]].reshape(-1, width).any(axis=0)
     return columns | set(np.flatnonzero(worded).tolist())
 
