@@ -15,10 +15,11 @@ import random
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from decimal import Decimal
+from typing import Any
 
 from opto_cli import algorithm
 from opto_cli.algorithm import stochastic
-from opto_cli.decimals import fmt
+from opto_cli.decimals import fmt, parse
 from opto_cli.protocol import Protocol
 from opto_cli.rows import Choice, Evaluation, Event, Handover, Tuned
 from opto_cli.session.undo import resolve_undo
@@ -168,6 +169,29 @@ class Design:
     protocol declares none, and the session is one block)."""
     tuned_by_object: Mapping[str, Mapping[str, Decimal]] = field(default_factory=dict)
     """For kind "evaluation" of a protocol with objects: each object's tuned values."""
+
+
+def design_of(meta: Mapping[str, Any]) -> Design:
+    """A session's design from its session.json (`meta`): seed, kind, its blocks' objects and
+    the tuned values an evaluation session evaluates (by parameter, or by object and parameter
+    for a protocol with objects)."""
+    objects = tuple(str(name) for name in meta.get("objects") or ())
+    tuned = meta.get("tuned") or {}
+    if objects:
+        return Design(
+            seed=int(meta["seed"]),
+            kind=str(meta.get("kind", "full")),
+            objects=objects,
+            tuned_by_object={
+                o: {n: parse(v) for n, v in values.items()} for o, values in tuned.items()
+            },
+        )
+    return Design(
+        seed=int(meta["seed"]),
+        kind=str(meta.get("kind", "full")),
+        tuned={name: parse(value) for name, value in tuned.items()},
+        objects=objects,
+    )
 
 
 def standing_rows(choices: Sequence[Choice], parameter: str) -> list[Choice]:

@@ -722,7 +722,6 @@ def joint_fit(
     path = None
     try:
         if out is not None:
-            outfolder.make(out)
             rows = [
                 {
                     "target": t.name,
@@ -735,23 +734,23 @@ def joint_fit(
                 }
                 for t in FIT_TARGETS
             ]
-            pd.DataFrame(rows).to_csv(out / FIT_FILE, index=False)
-            written = [out / FIT_FILE]
-            if profiles is not None:
-                rows = [
-                    {
-                        "part": p.part,
-                        "value": v,
-                        "loss": lo,
-                        **{f"term_{k}": x for k, x in t.items()},
-                    }
-                    for p in profiles
-                    for v, lo, t in zip(p.values, p.losses, p.terms, strict=True)
-                ]
-                pd.DataFrame(rows).to_csv(out / PROFILE_FILE, index=False)
-                written.append(out / PROFILE_FILE)
-            outfolder.record(out, written)
-            path = out / FIT_FILE
+            with outfolder.Staged(out) as stage:  # in place whole, or not at all
+                pd.DataFrame(rows).to_csv(stage.folder / FIT_FILE, index=False)
+                staged = [stage.folder / FIT_FILE]
+                if profiles is not None:
+                    rows = [
+                        {
+                            "part": p.part,
+                            "value": v,
+                            "loss": lo,
+                            **{f"term_{k}": x for k, x in t.items()},
+                        }
+                        for p in profiles
+                        for v, lo, t in zip(p.values, p.losses, p.terms, strict=True)
+                    ]
+                    pd.DataFrame(rows).to_csv(stage.folder / PROFILE_FILE, index=False)
+                    staged.append(stage.folder / PROFILE_FILE)
+                path = stage.keep(staged)[0]
         if target is not None:
             write_protocol(target, result, protocol)
     except (OptoError, OSError) as exc:
