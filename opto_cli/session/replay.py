@@ -10,7 +10,7 @@ analysis would read a tuned value the choices do not give).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from decimal import Decimal
 from pathlib import Path
@@ -436,52 +436,54 @@ def _group_pairs(
     came and were undone (an answer is a row per member: the last member's rows stand for it)."""
     members = protocol.groups[name].group
     spec = group_spec(protocol, name, seed, block or "")
-    standing: list[int] = []
-    out: dict[int, set[Pair]] = {}
 
-    def put_up() -> None:
+    def put_up(standing: list[int]) -> tuple[int, Pair] | None:
         state = stochastic.replay(spec, standing)
-        if not state.done:
-            o1, o2 = state.pair
-            pair = (tuple(o1[m] for m in members), tuple(o2[m] for m in members))
-            out.setdefault(state.comparisons + 1, set()).add(pair)
+        if state.done:
+            return None
+        o1, o2 = state.pair
+        return state.comparisons + 1, (tuple(o1[m] for m in members), tuple(o2[m] for m in members))
 
-    put_up()
-    for choice in choices:
-        if choice.parameter != members[-1]:
-            continue
-        if choice.action == "undo":
-            if standing:
-                standing.pop()
-        else:
-            standing.append(choice.choice)
-        put_up()
-    return out
+    return _put_up_as_answered(choices, members[-1], put_up)
 
 
 def _shown_pairs(protocol: Protocol, choices: Sequence[Choice], name: str) -> dict[int, set[Pair]]:
     """Every pair the OA put up at each comparison of `name` as its choices came and were
     undone: the pair the standing choices lead to, after each row."""
     spec = protocol.spec(name)
+
+    def put_up(standing: list[int]) -> tuple[int, Pair] | None:
+        state = algorithm.replay(spec, standing)
+        if state.done:
+            return None
+        o1, o2 = state.pair
+        return state.comparisons + 1, ((o1,), (o2,))
+
+    return _put_up_as_answered(choices, name, put_up)
+
+
+def _put_up_as_answered(
+    choices: Sequence[Choice],
+    parameter: str,
+    put_up: Callable[[list[int]], tuple[int, Pair] | None],
+) -> dict[int, set[Pair]]:
+    """The pair `put_up` gives (at its comparison) for the standing choices, before the first
+    of `parameter`'s rows and after each, an undo taking the last standing choice back."""
     standing: list[int] = []
     out: dict[int, set[Pair]] = {}
-
-    def put_up() -> None:
-        state = algorithm.replay(spec, standing)
-        if not state.done:
-            o1, o2 = state.pair
-            out.setdefault(state.comparisons + 1, set()).add(((o1,), (o2,)))
-
-    put_up()
-    for choice in choices:
-        if choice.parameter != name:
-            continue
-        if choice.action == "undo":
-            if standing:
-                standing.pop()
-        else:
-            standing.append(choice.choice)
-        put_up()
+    for k in range(len(choices) + 1):
+        if k:
+            choice = choices[k - 1]
+            if choice.parameter != parameter:
+                continue
+            if choice.action == "undo":
+                if standing:
+                    standing.pop()
+            else:
+                standing.append(choice.choice)
+        shown = put_up(standing)
+        if shown is not None:
+            out.setdefault(shown[0], set()).add(shown[1])
     return out
 
 
