@@ -192,3 +192,31 @@ def test_a_full_disk_names_the_file_and_how_each_command_continues(
     assert "it goes on from the sessions already complete" in said["cohort"]
     assert "--resume" not in said["cohort"]
     assert "Free some disk space; then run the same command again." in said["analyze"]
+
+
+def _words(text: str) -> list[str]:
+    """`text`'s words as --help shows them: rich's escape of a bracket is not shown."""
+    return text.replace("\\[", "[").split()
+
+
+def test_every_word_of_each_help_text_is_shown() -> None:
+    """A bracketed word in a docstring or an option's help (`[frame]`, `[sim]`) is rich markup
+    to Typer's help, and vanished from it unless escaped: every word of each command's
+    docstring and of each option's help must be in its --help (words, since rich re-wraps)."""
+    root = typer.main.get_command(app)
+    ctx = typer.Context(root)
+    checked = 0
+    for path in command_paths():
+        cmd: Any = root
+        for part in path:
+            cmd = cmd.get_command(ctx, part)
+        shown = " ".join(
+            runner.invoke(app, [*path, "--help"], env={"COLUMNS": "500"}).output.split()
+        )
+        shown = shown.replace("│", " ")
+        texts = [cmd.help or ""] + [getattr(p, "help", None) or "" for p in cmd.params]
+        for text in texts:
+            for word in _words(inspect.cleandoc(text)):
+                assert word in shown, f"opto {' '.join(path)} --help: {word!r} not shown"
+                checked += 1
+    assert checked > 3000  # every command's words, not none

@@ -78,7 +78,7 @@ def serve(
 ) -> None:
     """Serve the simulated Sawyer over the robot protocol (docs/robot-protocol.md) until Ctrl-C.
 
-    The robot runs with the protocol file's [robot] poses and delays; a session elsewhere
+    The robot runs with the protocol file's \\[robot] poses and delays; a session elsewhere
     drives it with opto run --robot tcp://HOST:PORT. It speaks protocol 3, listing the
     simulated Sawyer's controls (and 2 or 1, the paper's five, to a client that speaks only
     those).
@@ -231,7 +231,7 @@ def ros_bridge(
     """Serve a ROS 1 arm over the robot protocol: plans each handover, drives the arm's driver.
 
     The arm file names the driver's trajectory action, joint states, force, gripper and robot
-    state; every one must exist on the ROS master (ROS_MASTER_URI) at start-up. Its [frame]
+    state; every one must exist on the ROS master (ROS_MASTER_URI) at start-up. Its \\[frame]
     places the study's positions in the robot's base frame (a smaller arm mounted nearer the
     person runs the paper's protocol unchanged). A session drives the arm with opto run
     --robot tcp://HOST:PORT (docs/ros.md).
@@ -294,10 +294,10 @@ def ros_sim(
     ] = 10.0,
     protocol_file: ProtocolOption = None,
 ) -> None:
-    """Run the simulated Sawyer as a ROS 1 robot behind the arm file's interfaces, until Ctrl-C.
+    """Run a simulated arm (the Sawyer, or the arm file's) as a ROS 1 robot, until Ctrl-C.
 
-    The pybullet Sawyer (or the arm file's [sim] model: pybullet's Panda, airo-models' UR5e,
-    where its [frame] puts it) and the simulated person, with the trajectory action, joint
+    The pybullet Sawyer (or the arm file's \\[sim] model: pybullet's Panda, airo-models' UR5e,
+    where its \\[frame] puts it) and the simulated person, with the trajectory action, joint
     states, wrist force, gripper and robot state the arm file names, on simulated time (/clock).
     The service /opto_sim/estop asserts an e-stop, /opto_sim/release_estop releases it.
 

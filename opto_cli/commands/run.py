@@ -130,7 +130,7 @@ RobotLogOption = Annotated[
     typer.Option(
         "--robot-log",
         help="With --robot manual: read the outcomes from this file, one line per handover "
-        "(ok, or fail no_release|drop|estop|fault [note]), for scripted runs.",
+        "(ok, or fail no_release|drop|estop|fault \\[note]), for scripted runs.",
     ),
 ]
 

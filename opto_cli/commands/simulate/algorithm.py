@@ -92,7 +92,7 @@ def algorithm_command(
         typer.Option(
             "--no-preference",
             help="Measure what allowing a no-preference answer (0) does: the same people run "
-            "twice, [participant.choice] no_preference off (a pair inside the threshold keeps "
+            "twice, \\[participant.choice] no_preference off (a pair inside the threshold keeps "
             "option 1) and on (they answer 0), compared per reading. --out then writes "
             f"{NO_PREFERENCE_FILE}.",
         ),
@@ -137,7 +137,7 @@ def algorithm_command(
         console.print(
             f"{_study_note(config, protocol)} forced: a pair inside the threshold keeps option 1 "
             "(the paper's forced choice); allowed: the person answers 0 there "
-            "([participant.choice] no_preference = true). zeros: answers of 0 per person. "
+            "(\\[participant.choice] no_preference = true). zeros: answers of 0 per person. "
             f"The same {config.participants} people both times, in {both.seconds:.1f} s."
         )
         unwritten(both.unwritten)

@@ -66,7 +66,7 @@ def calibrate_command(
             "--write",
             metavar="FILE",
             help="With --joint: write a new protocol file, the input's text with the fitted "
-            "values in its [participant] tables and a `# fitted` line naming the command "
+            "values in its \\[participant] tables and a `# fitted` line naming the command "
             "that gives them again. An existing file is never overwritten.",
         ),
     ] = None,
