@@ -96,10 +96,12 @@ class Staged:
     of `out` (the user's files, opto's other outputs) is hard-linked into the staging folder
     (the files themselves untouched), and the two folders are swapped in one `renameat2`
     (RENAME_EXCHANGE); what the old folder held besides opto's replaced outputs and those
-    links (a file the user added meanwhile) is moved back, and the rest deleted. Where that
-    cannot be (a subfolder in `out`, a file system without hard links or exchange) the outputs
-    are moved in one by one, the manifest last. A staging folder left by a killed run (its
-    process gone) is cleared by the next run: only opto's outputs and links are deleted.
+    links (a file the user added meanwhile) is moved back, and the rest deleted. A subfolder
+    of `out` (the user's, an earlier replicate's `cohort_k/`) is linked across as a tree of
+    new folders holding links to its files. Where that cannot be (a file system without hard
+    links or exchange) the outputs are moved in one by one, the manifest last. A staging
+    folder left by a killed run (its process gone) is cleared by the next run: only opto's
+    outputs and links are deleted, anything else is moved back.
     """
 
     def __init__(self, out: Path, option: str = "--out") -> None:
@@ -166,21 +168,21 @@ class Staged:
         for entry in os.scandir(self.out):
             if entry.name in mine:
                 continue
-            if entry.is_dir(follow_symlinks=False):
-                whole = False
-                break
+            linked.add(entry.name)  # before: a failed link leaves nothing of it behind
             try:
-                os.link(entry.path, self.folder / entry.name, follow_symlinks=False)
+                if entry.is_dir(follow_symlinks=False):
+                    _link_tree(Path(entry.path), self.folder / entry.name)
+                else:
+                    os.link(entry.path, self.folder / entry.name, follow_symlinks=False)
             except OSError:
                 whole = False
                 break
-            linked.add(entry.name)
         if whole:
             self.folder.chmod(stat.S_IMODE(self.out.stat().st_mode))
             whole = _exchange(self.folder, self.out)
         if not whole:  # one by one, the manifest last
             for name in linked:
-                (self.folder / name).unlink()
+                _remove(self.folder / name)
             for p in self._kept:
                 (self.folder / p.name).replace(self.out / p.name)
             (self.folder / MANIFEST).replace(self.out / MANIFEST)
@@ -192,7 +194,42 @@ class Staged:
                 with contextlib.suppress(OSError):
                     if not os.path.lexists(self.out / entry.name):
                         Path(entry.path).rename(self.out / entry.name)
+            elif entry.name in linked and entry.is_dir(follow_symlinks=False):
+                _move_back(Path(entry.path), self.out / entry.name)
         shutil.rmtree(old, ignore_errors=True)
+
+
+def _link_tree(source: Path, target: Path) -> None:
+    """`target`: a new folder of `source`'s mode holding a link to each of its files, the
+    same for each subfolder (the files themselves never copied or opened)."""
+    target.mkdir()
+    for entry in os.scandir(source):
+        if entry.is_dir(follow_symlinks=False):
+            _link_tree(Path(entry.path), target / entry.name)
+        else:
+            os.link(entry.path, target / entry.name, follow_symlinks=False)
+    target.chmod(stat.S_IMODE(source.stat().st_mode))
+
+
+def _remove(path: Path) -> None:
+    """A link or a linked tree (removing a link leaves the file it names), if made."""
+    if path.is_dir() and not path.is_symlink():
+        shutil.rmtree(path)
+    elif os.path.lexists(path):
+        path.unlink()
+
+
+def _move_back(old: Path, new: Path) -> None:
+    """What `old` (a folder linked across as `new`) holds that `new` does not: a file added
+    while the folders were linked and swapped, moved into `new`. The rest are links to what
+    `new` holds, deleted with `old`."""
+    with contextlib.suppress(OSError):
+        for entry in os.scandir(old):
+            twin = new / entry.name
+            if entry.is_dir(follow_symlinks=False) and twin.is_dir() and not twin.is_symlink():
+                _move_back(Path(entry.path), twin)
+            elif not os.path.lexists(twin):
+                Path(entry.path).rename(twin)
 
 
 def _exchange(a: Path, b: Path) -> bool:
@@ -236,6 +273,9 @@ def _clear_stale(stale: Path, out: Path) -> None:
                 entry.stat(follow_symlinks=False), twin.lstat()
             ):
                 path.unlink()
+            elif entry.is_dir(follow_symlinks=False) and twin.is_dir() and not twin.is_symlink():
+                _move_back(path, twin)  # a linked subfolder: its links go, anything else back
+                shutil.rmtree(path)
             elif (
                 not listed
                 or entry.name == MANIFEST

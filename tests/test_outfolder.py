@@ -8,6 +8,7 @@ from __future__ import annotations
 import errno
 import os
 import shutil
+import stat
 import subprocess
 import sys
 from pathlib import Path
@@ -225,16 +226,28 @@ def test_a_staged_folder_takes_the_place_of_the_old_outputs_whole(tmp_path: Path
     assert (out / "report.md").read_text() == "first"
     (out / "notes.txt").write_text("the user's own")
     inode = (out / "notes.txt").stat().st_ino
-    (out / "kept").mkdir()  # a subfolder: the outputs are moved in one by one
     folder = out.stat().st_ino
-    _rewrite(out, "second")
-    assert out.stat().st_ino == folder
-    (out / "kept").rmdir()  # else the folders swap in one step (a new folder in its place)
-    _rewrite(out, "third")
+    _rewrite(out, "second")  # the folders swap in one step (a new folder in its place)
     assert out.stat().st_ino != folder
     assert (out / "notes.txt").stat().st_ino == inode  # the user's file, never copied
+    (out / "kept" / "deeper").mkdir(parents=True)  # a subfolder: linked across as a tree
+    (out / "kept" / "deeper" / "mine.csv").write_text("the user's own too")
+    (out / "kept").chmod(0o750)
+    deep = (out / "kept" / "deeper" / "mine.csv").stat().st_ino
+    folder = out.stat().st_ino
+    _rewrite(out, "third")
+    assert out.stat().st_ino != folder  # swapped whole, subfolder and all
+    assert (out / "kept" / "deeper" / "mine.csv").stat().st_ino == deep
+    assert (out / "kept" / "deeper" / "mine.csv").stat().st_nlink == 1  # no link left behind
+    assert stat.S_IMODE((out / "kept").stat().st_mode) == 0o750
+    assert (out / "notes.txt").stat().st_ino == inode
     _no_staging_left(tmp_path)
-    assert sorted(p.name for p in out.iterdir()) == [outfolder.MANIFEST, "notes.txt", "report.md"]
+    assert sorted(p.name for p in out.iterdir()) == [
+        outfolder.MANIFEST,
+        "kept",
+        "notes.txt",
+        "report.md",
+    ]
 
 
 def test_a_staging_folder_left_by_a_killed_run_is_cleared(tmp_path: Path) -> None:
@@ -247,13 +260,19 @@ def test_a_staging_folder_left_by_a_killed_run_is_cleared(tmp_path: Path) -> Non
         capture_output=True,
         check=True,
     ).stdout.strip()
+    (out / "kept").mkdir()
+    (out / "kept" / "mine.csv").write_text("the user's own too")
     stale = tmp_path / f".out.opto-{gone}-x1.staging"  # killed while writing
     stale.mkdir()
     (stale / "report.md").write_text("half")
+    (stale / "kept").mkdir()  # killed while linking the subfolder across
+    os.link(out / "kept" / "mine.csv", stale / "kept" / "mine.csv")
     with outfolder.Staged(out) as stage:
         assert not stale.exists()
         (stage.folder / "report.md").write_text("whole")
         stage.keep([stage.folder / "report.md"])
     assert (out / "report.md").read_text() == "whole"
     assert (out / "notes.txt").read_text() == "the user's own"
+    assert (out / "kept" / "mine.csv").read_text() == "the user's own too"
+    assert (out / "kept" / "mine.csv").stat().st_nlink == 1
     _no_staging_left(tmp_path)
