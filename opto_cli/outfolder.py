@@ -76,13 +76,16 @@ def check(out: Path, names: Iterable[str], option: str = "--out") -> None:
         )
 
 
-def make(out: Path) -> None:
-    """Make the folder `out` (and its parents), or say why it cannot be (OptoError)."""
+def make(out: Path, named: Path | None = None, option: str = "--out") -> None:
+    """Make the folder `out` (and its parents), or say why it cannot be (OptoError, naming
+    `named`, the folder asked for, when `out` is made for it)."""
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
+        # a file where a folder must be: mkdir says "File exists" of the file itself
+        why = "Not a directory" if isinstance(exc, FileExistsError) else exc.strerror
         raise OptoError(
-            f"cannot write to {out}: {exc.strerror}", "Pass another --out folder."
+            f"cannot write to {named or out}: {why}", f"Pass another {option} folder."
         ) from None
 
 
@@ -111,7 +114,7 @@ class Staged:
         self._kept: list[Path] = []
 
     def __enter__(self) -> Staged:
-        make(self.out.parent)
+        make(self.out.parent, self.out, self.option)
         for stale in self.out.parent.glob(f".{self.out.name}.opto-*.staging"):
             _clear_stale(stale, self.out)
         prefix = f".{self.out.name}.opto-{os.getpid()}-"

@@ -136,16 +136,22 @@ def test_a_closed_stdout_ends_quietly() -> None:
     assert "Traceback" not in done.stderr and "Error" not in done.stderr
 
 
-def test_analyze_out_where_no_folder_can_be_made_is_one_message(tmp_path: Path) -> None:
+FIXTURES = Path(__file__).parent / "fixtures"
+OUT_WRITERS = {
+    "analyze": ["analyze", str(FIXTURES / "study"), "--protocol", str(FIXTURES / "protocol.toml")],
+    "simulate algorithm": ["simulate", "algorithm", "-n", "2", "--seed", "1"],
+    "simulate replicate": ["simulate", "replicate", "-n", "2", "-k", "1", "--workers", "1"],
+    "simulate power": ["simulate", "power", "-n", "2", "-k", "1", "--workers", "1"],
+    "simulate calibrate": ["simulate", "calibrate", "--joint", "--participants", "4"],
+}
+"""Every command with an --out folder (the class: a file where the folder or a parent must be)."""
+
+
+@pytest.mark.parametrize("writer", OUT_WRITERS)
+def test_an_out_where_no_folder_can_be_made_is_one_message(tmp_path: Path, writer: str) -> None:
     blocker = tmp_path / "file"
     blocker.write_text("x")
-    fixtures = Path(__file__).parent / "fixtures"
-    code, out = run(
-        "analyze",
-        str(fixtures / "study"),
-        "--protocol",
-        str(fixtures / "protocol.toml"),
-        "--out",
-        str(blocker / "out"),
-    )
-    assert code == 2 and f"{blocker / 'out'}: Not a directory" in " ".join(out.split())
+    code, out = run(*OUT_WRITERS[writer], "--out", str(blocker / "out"))
+    assert code == 2, out
+    assert f"{blocker / 'out'}: Not a directory" in " ".join(out.split()), out
+    assert "Traceback" not in out and blocker.read_text() == "x"
