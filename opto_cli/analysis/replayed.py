@@ -21,7 +21,7 @@ import pandas as pd
 from opto_cli.analysis.rules import Problems
 from opto_cli.analysis.tables import TEXT_SUFFIX
 from opto_cli.protocol import Protocol
-from opto_cli.rows import Choice, Evaluation, Tuned
+from opto_cli.rows import RECORD_OF, SCHEMA
 from opto_cli.session import replay
 from opto_cli.session.plan import Records, design_of
 from opto_cli.vocab import CHOICES, EVALUATION, META, OBJECT, TUNED
@@ -40,11 +40,7 @@ def check_replay(
     choices (and seed) do not give, into `problems` as the resume words it; a session with a
     problem already is not replayed."""
     bad = {i for found in problems.values() for i in found}
-    rows = {
-        CHOICES: _records(tables[CHOICES], _choice),
-        TUNED: _records(tables[TUNED], _tuned),
-        EVALUATION: _records(tables[EVALUATION], _evaluation),
-    }
+    rows = {table: _records(tables[table], _rows(table)) for table in (CHOICES, TUNED, EVALUATION)}
     for i, (protocol, meta) in enumerate(sessions):
         if i in bad:
             continue
@@ -98,59 +94,25 @@ def _optional(values: list[Any]) -> list[Any]:
     return [None if v != v else v for v in values]
 
 
-def _choice(frame: pd.DataFrame) -> list[Choice]:
-    """choices.csv's rows (`answered_at`, which the replay does not read, as "": the loader
-    keeps it as a time, not its text)."""
-    return [
-        Choice._make([*fields, "", obj])
-        for *fields, obj in zip(
-            _column(frame, "parameter"),
-            _column(frame, "comparison"),
-            _column(frame, "action"),
-            _decimals(frame, "option_1"),
-            _decimals(frame, "option_2"),
-            _column(frame, "choice"),
-            _decimals(frame, "chosen"),
-            _column(frame, "shown"),
-            _optional(_column(frame, "response_time")),
-            _objects(frame),
-            strict=True,
-        )
-    ]
+def _rows(table: str) -> Callable[[pd.DataFrame], list[Any]]:
+    """A maker of `table`'s records from the loader's frame, column by column as its schema
+    (`rows.SCHEMA`) has them: a decimal from its text, an empty optional number as None, a
+    time (which the replay does not read, and the loader keeps as a time) as ""."""
+    record = RECORD_OF[table]
 
+    def make(frame: pd.DataFrame) -> list[Any]:
+        columns: list[list[Any]] = []
+        for name, spec in SCHEMA[table].items():
+            kind = spec.removesuffix("?")
+            if kind == "decimal":
+                columns.append(_decimals(frame, name))
+            elif kind == "time":
+                columns.append([""] * len(frame))
+            elif spec.endswith("?") and kind != "str":
+                columns.append(_optional(_column(frame, name)))
+            else:
+                columns.append(_column(frame, name))
+        columns.append(_objects(frame))
+        return [record._make(fields) for fields in zip(*columns, strict=True)]
 
-def _tuned(frame: pd.DataFrame) -> list[Tuned]:
-    return [
-        Tuned._make(fields)
-        for fields in zip(
-            _column(frame, "parameter"),
-            _decimals(frame, "value"),
-            _column(frame, "comparisons"),
-            _column(frame, "stop_reason"),
-            _column(frame, "reading"),
-            _column(frame, "handovers"),
-            _column(frame, "seconds"),
-            _objects(frame),
-            strict=True,
-        )
-    ]
-
-
-def _evaluation(frame: pd.DataFrame) -> list[Evaluation]:
-    """evaluation.csv's rows (`answered_at` as "", as in `_choice`)."""
-    return [
-        Evaluation._make([*fields, "", obj])
-        for *fields, obj in zip(
-            _column(frame, "trial"),
-            _column(frame, "parameter"),
-            _decimals(frame, "offset_steps"),
-            _decimals(frame, "tuned_value"),
-            _decimals(frame, "moved_value"),
-            _column(frame, "tuned_slot"),
-            _column(frame, "answer"),
-            _column(frame, "correct"),
-            _optional(_column(frame, "response_time")),
-            _objects(frame),
-            strict=True,
-        )
-    ]
+    return make
