@@ -176,22 +176,12 @@ def design_of(meta: Mapping[str, Any]) -> Design:
     the tuned values an evaluation session evaluates (by parameter, or by object and parameter
     for a protocol with objects)."""
     objects = tuple(str(name) for name in meta.get("objects") or ())
+    seed, kind = int(meta["seed"]), str(meta.get("kind", "full"))
     tuned = meta.get("tuned") or {}
     if objects:
-        return Design(
-            seed=int(meta["seed"]),
-            kind=str(meta.get("kind", "full")),
-            objects=objects,
-            tuned_by_object={
-                o: {n: parse(v) for n, v in values.items()} for o, values in tuned.items()
-            },
-        )
-    return Design(
-        seed=int(meta["seed"]),
-        kind=str(meta.get("kind", "full")),
-        tuned={name: parse(value) for name, value in tuned.items()},
-        objects=objects,
-    )
+        by_object = {o: {n: parse(v) for n, v in values.items()} for o, values in tuned.items()}
+        return Design(seed=seed, kind=kind, objects=objects, tuned_by_object=by_object)
+    return Design(seed=seed, kind=kind, tuned={n: parse(v) for n, v in tuned.items()})
 
 
 def standing_rows(choices: Sequence[Choice], parameter: str) -> list[Choice]:

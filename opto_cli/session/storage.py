@@ -507,23 +507,18 @@ class SessionWriter:
     def append(self, table: str, row: Mapping[str, Any]) -> rows.Record:
         """Write one row (all of the table's columns) and make it durable before returning;
         returns its record, as a resume reads it back."""
-        columns = self.schemas[table]
-        missing = [c for c in columns if c not in row]
-        extra = [c for c in row if c not in columns]
-        if missing or extra:
-            raise ValueError(f"{table}: missing {missing}, unexpected {extra}")
-        cells = _row_cells(table, row, columns)
-        self._write(table, _csv_line(cells))
-        return rows.parse_row(table, cells, self.parameters, self.objects)
+        return self.append_together(table, [row])[0]
 
     def append_together(self, table: str, lines: Sequence[Mapping[str, Any]]) -> list[rows.Record]:
         """Several rows of one answer with one write (a group's choice, a row per parameter),
-        checked as `append` checks one; returns their records."""
+        each with all of the table's columns; returns their records."""
         columns = self.schemas[table]
         cells = []
         for row in lines:
-            if set(row) != set(columns):
-                raise ValueError(f"{table}: columns {sorted(row)}, expected {list(columns)}")
+            missing = [c for c in columns if c not in row]
+            extra = [c for c in row if c not in columns]
+            if missing or extra:
+                raise ValueError(f"{table}: missing {missing}, unexpected {extra}")
             cells.append(_row_cells(table, row, columns))
         self._write(table, "".join(_csv_line(c) for c in cells))
         return [rows.parse_row(table, c, self.parameters, self.objects) for c in cells]
