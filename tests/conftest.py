@@ -137,6 +137,41 @@ def power_run(tmp_path_factory: pytest.TempPathFactory) -> PowerRun:
     return PowerRun(output, folder / "power")
 
 
+ZERO_NOISE_ARGS = ["simulate", "algorithm", "--participants", "2000", "--workers", "1"]
+ZERO_NOISE_ARGS += ["--readings", "printed,inclusive,study-code", "--noise", "0"]
+ZERO_NOISE_ARGS += ["--population", "uniform"]
+"""DESIGN.md's study: 2,000 people of uniform ideals answering without noise (seed 1)."""
+
+
+@dataclass(frozen=True)
+class StudyOut:
+    """What a command printed and the folder it wrote (its --out)."""
+
+    output: str
+    out: Path
+
+
+@pytest.fixture(scope="session")
+def zero_noise_study(tmp_path_factory: pytest.TempPathFactory) -> StudyOut:
+    """`ZERO_NOISE_ARGS --out study` run once per test run (2,000 people take most of the
+    study tests' time; `once_per_run`): test_simulate_cli judges its output and files,
+    test_study its summary against DESIGN.md's figures. Read only."""
+
+    def make(folder: Path) -> str:
+        from typer.testing import CliRunner
+
+        from opto_cli.cli import app
+
+        with pytest.MonkeyPatch.context() as mp:
+            mp.delenv("MAKELEVEL", raising=False)
+            result = CliRunner().invoke(app, [*ZERO_NOISE_ARGS, "--out", str(folder / "study")])
+        assert result.exit_code == 0, result.output
+        return result.output
+
+    folder, output = once_per_run(tmp_path_factory, "zero-noise-study", make)
+    return StudyOut(output, folder / "study")
+
+
 @pytest.fixture(scope="session")
 def process_cohort(protocol: Protocol, tmp_path_factory: pytest.TempPathFactory) -> Path:
     """`opto simulate cohort -n 4 --seed 1 -w 2` on the process engine, never interrupted, run

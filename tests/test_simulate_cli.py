@@ -16,6 +16,7 @@ from opto_cli.cli import app
 from opto_cli.commands.simulate import algorithm as algorithm_command
 from opto_cli.protocol import load_protocol
 from opto_cli.simulation import algorithm_study, fit, study_run
+from tests.conftest import StudyOut
 
 runner = CliRunner()
 ROOT = Path(__file__).resolve().parent.parent
@@ -25,26 +26,13 @@ def simulate(*args: str) -> Result:
     return runner.invoke(app, ["simulate", *args])
 
 
-def test_algorithm_study_at_zero_noise_matches_the_design_figures(tmp_path: Path) -> None:
-    out = tmp_path / "study"
-    result = simulate(
-        "algorithm",
-        "--participants",
-        "2000",
-        "--readings",
-        "printed,inclusive,study-code",
-        "--noise",
-        "0",
-        "--population",
-        "uniform",
-        "--workers",
-        "1",
-        "--out",
-        str(out),
-    )
-    assert result.exit_code == 0, result.output
-    assert "Algorithm study: 2000 simulated participants" in result.output
-    assert "No noise (perfectly consistent)" in result.output
+def test_algorithm_study_at_zero_noise_matches_the_design_figures(
+    zero_noise_study: StudyOut,
+) -> None:
+    """`ZERO_NOISE_ARGS --out` (run once, shared with test_study)."""
+    result, out = zero_noise_study.output, zero_noise_study.out
+    assert "Algorithm study: 2000 simulated participants" in result
+    assert "No noise (perfectly consistent)" in result
     summary = pd.read_csv(out / "study_summary.csv")
     total = summary[summary["parameter"] == "total"].set_index("reading")
     assert total.loc["printed", "comparisons_mean"] == pytest.approx(16.4, abs=0.3)
@@ -84,7 +72,7 @@ def test_algorithm_study_table_shows_every_reading_and_the_time() -> None:
 def test_calibrate_prints_the_table_and_the_protocol_lines(tmp_path: Path) -> None:
     # on 200 people x's 0.53 lies within sampling noise of what the loudest noise gives
     # (Φ(2/40) = 0.52), so not every seed brackets it (the refusal is tested in test_study)
-    args = ("--participants", "200", "--seed", "3", "--out", str(tmp_path))
+    args = ("--participants", "200", "--seed", "3", "-w", "1", "--out", str(tmp_path))
     result = simulate("calibrate", *args)
     assert result.exit_code == 0, result.output
     for text in (
@@ -212,7 +200,7 @@ def test_an_unwritable_out_folder_is_a_clean_error(tmp_path: Path) -> None:
         (["algorithm", "-n", "5", "--readings", "inclusive"], "Algorithm study: 5 simulated"),
         (["algorithm", "-n", "5", "--readings", "inclusive", "--no-preference"], "No preference"),
         (["calibrate", "-n", "100"], "[participant.recognition]"),
-        (["calibrate", "-n", "20", "--joint", "--rounds", "1"], "Fitted parts"),
+        (["calibrate", "-n", "10", "--joint", "--rounds", "1", "--points", "2"], "Fitted parts"),
     ],
     ids=["algorithm", "no-preference", "calibrate", "joint"],
 )
@@ -244,7 +232,8 @@ def test_a_protocol_file_that_appears_during_the_fit_is_refused_after_the_tables
 
     monkeypatch.setattr(fit, "write_protocol", racing)
     out = tmp_path / "out"
-    args = ["-n", "20", "--joint", "--rounds", "1", "-w", "1", "--write", str(dest)]
+    args = ["-n", "10", "--joint", "--rounds", "1", "--points", "2", "-w", "1"]
+    args += ["--write", str(dest)]
     result = simulate("calibrate", *args, "--out", str(out))
     assert result.exit_code == 2, result.output
     text = " ".join(result.output.split())
@@ -276,7 +265,7 @@ def test_a_refused_out_folder_prints_nothing_but_the_error(
 def test_a_calibration_target_out_of_reach_is_a_clean_error() -> None:
     # 3 people are too few: even without noise they name their own speed in only half the
     # trials (at a threshold of a step the tuned and moved speeds can feel the same), not 0.75.
-    result = simulate("calibrate", "-n", "3")
+    result = simulate("calibrate", "-n", "3", "-w", "1")  # one process: the error is judged
     assert result.exit_code == 2, result.output
     assert "v_max: target 0.75 is outside what the noise can reach" in result.output
     assert "Traceback" not in result.output
@@ -352,10 +341,13 @@ def test_engine_is_process_or_ray() -> None:
 def test_a_joint_fit_prints_its_table_and_writes_the_protocol(tmp_path: Path) -> None:
     path = tmp_path / "handover.toml"
     path.write_text((ROOT / "protocols" / "handover.toml").read_text(encoding="utf-8"))
-    args = ["calibrate", "--joint", "-n", "60", "--rounds", "1", "-w", "1", "-p", str(path)]
+    # 10 people, 2 points a part: what is judged is the command (its table, its files, the
+    # values given back), which any size shows; the fit's quality is test_fit's
+    args = ["calibrate", "--joint", "-n", "10", "--rounds", "1", "--points", "2", "-w", "1"]
+    args += ["-p", str(path)]
     shown = simulate(*args, "--out", str(tmp_path / "fit"))
     assert shown.exit_code == 0, shown.output
-    for text in ("Joint fit: 60 simulated participants", "comparisons_y_mean", "loss", "p_centre"):
+    for text in ("Joint fit: 10 simulated participants", "comparisons_y_mean", "loss", "p_centre"):
         assert text in shown.output
     assert "To keep them: the same command with --write FILE" in " ".join(shown.output.split())
     table = pd.read_csv(tmp_path / "fit" / "fit.csv")
@@ -369,7 +361,7 @@ def test_a_joint_fit_prints_its_table_and_writes_the_protocol(tmp_path: Path) ->
     assert "is unchanged" in " ".join(written.output.split())
     assert path.read_text(encoding="utf-8") == original  # the input is never rewritten
     text = new.read_text(encoding="utf-8")
-    assert f"--participants 60 --seed 1 --rounds 1 --points 9 --start mid --protocol {path}" in text
+    assert f"--participants 10 --seed 1 --rounds 1 --points 2 --start mid --protocol {path}" in text
     again = simulate(*args, "--write", str(new))
     assert again.exit_code == 2 and "exists" in again.output and new.read_text() == text
     in_place = simulate(*args, "--in-place")

@@ -5,11 +5,13 @@ from __future__ import annotations
 import math
 from dataclasses import replace
 
+import pandas as pd
 import pytest
 
 from opto_cli.errors import OptoError
 from opto_cli.simulation import algorithm_study, fit
 from opto_cli.simulation.participant import draw
+from tests.conftest import StudyOut
 
 
 def totals(summary, reading: str) -> dict:
@@ -51,12 +53,11 @@ def test_a_target_below_chance_is_refused(protocol, monkeypatch) -> None:
         algorithm_study.calibrate(protocol, participants=50, seed=1)
 
 
-def test_zero_noise_uniform_matches_the_design_figures(protocol) -> None:
-    """DESIGN.md: printed 16.4 ± 3.0 and inclusive 19.9 ± 2.0 total comparisons (2,000 runs)."""
-    config = algorithm_study.StudyConfig(
-        ("printed", "inclusive"), 2000, seed=1, noise=0.0, population="uniform"
-    )
-    summary = algorithm_study.summarise(algorithm_study.run_study(protocol, config))
+def test_zero_noise_uniform_matches_the_design_figures(zero_noise_study: StudyOut) -> None:
+    """DESIGN.md: printed 16.4 ± 3.0 and inclusive 19.9 ± 2.0 total comparisons (2,000 runs):
+    the summary `opto simulate algorithm` wrote of that study (run once, shared with
+    test_simulate_cli; its readings are the same people's each, with study-code beside)."""
+    summary = pd.read_csv(zero_noise_study.out / "study_summary.csv")
     assert totals(summary, "printed")["comparisons_mean"] == pytest.approx(16.4, abs=0.3)
     assert totals(summary, "inclusive")["comparisons_mean"] == pytest.approx(19.9, abs=0.3)
     assert totals(summary, "printed")["comparisons_sd"] == pytest.approx(3.0, abs=0.3)
