@@ -145,7 +145,7 @@ ZERO_NOISE_ARGS += ["--population", "uniform"]
 
 @dataclass(frozen=True)
 class StudyOut:
-    """What a command printed and the folder it wrote (its --out)."""
+    """What a command printed and the folder it wrote (its --out or --data)."""
 
     output: str
     out: Path
@@ -172,21 +172,36 @@ def zero_noise_study(tmp_path_factory: pytest.TempPathFactory) -> StudyOut:
     return StudyOut(output, folder / "study")
 
 
+PROCESS_COHORT_ARGS = ["simulate", "cohort", "-n", "4", "--seed", "1", "-w", "2"]
+"""A cohort of 4 on the process engine, 2 processes: each runs more than one session."""
+
+
 @pytest.fixture(scope="session")
-def process_cohort(protocol: Protocol, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """`opto simulate cohort -n 4 --seed 1 -w 2` on the process engine, never interrupted, run
-    once per test run (its sessions take tens of seconds; `once_per_run`): the reference files
-    test_engine_ray compares Ray's with and test_processes a killed and resumed run's with.
-    Read only."""
+def process_cohort_run(tmp_path_factory: pytest.TempPathFactory) -> StudyOut:
+    """`PROCESS_COHORT_ARGS --data data` on the process engine, never interrupted, run once
+    per test run (its sessions take tens of seconds; `once_per_run`): what it printed and
+    its data folder, which test_cohort analyzes and reruns (on a copy of its own). Read only."""
 
     def make(folder: Path) -> str:
-        from opto_cli.simulation import cohort
+        from typer.testing import CliRunner
 
-        results = cohort.run_cohort(protocol, folder / "data", cohort.members(4, 1), workers=2)
-        assert [r.status for r in results] == ["complete"] * 4
-        return ""
+        from opto_cli.cli import app
 
-    return once_per_run(tmp_path_factory, "process", make)[0] / "data"
+        with pytest.MonkeyPatch.context() as mp:
+            mp.delenv("MAKELEVEL", raising=False)
+            result = CliRunner().invoke(app, [*PROCESS_COHORT_ARGS, "--data", str(folder / "data")])
+        assert result.exit_code == 0, result.output
+        return result.output
+
+    folder, output = once_per_run(tmp_path_factory, "process", make)
+    return StudyOut(output, folder / "data")
+
+
+@pytest.fixture(scope="session")
+def process_cohort(process_cohort_run: StudyOut) -> Path:
+    """`process_cohort_run`'s data folder: the reference files test_engine_ray compares Ray's
+    with and test_processes a killed and resumed run's with. Read only."""
+    return process_cohort_run.out
 
 
 FIXTURE_STUDY = ROOT / "tests" / "fixtures" / "study"

@@ -1,9 +1,10 @@
 """Simulated cohorts: ids and seeds, skipping finished participants, failures kept apart, and one
-real 3-participant cohort on the simulated Sawyer read by `opto analyze`."""
+real 4-participant cohort on the simulated Sawyer read by `opto analyze`."""
 
 from __future__ import annotations
 
 import os
+import shutil
 from decimal import Decimal
 from pathlib import Path
 
@@ -17,6 +18,7 @@ from opto_cli.simulation import algorithm_study, cohort
 from opto_cli.simulation.participant import draw, seed_for
 
 from .cohort_fakes import fake_runner, pid_runner
+from .conftest import PROCESS_COHORT_ARGS, StudyOut
 
 runner = CliRunner()
 
@@ -100,30 +102,33 @@ def test_bad_sizes_are_refused(protocol, tmp_path) -> None:
 
 
 @pytest.mark.slow
-def test_a_cohort_of_three_runs_through_analyze(protocol, tmp_path) -> None:
+def test_a_cohort_runs_through_analyze(
+    protocol: Protocol, process_cohort_run: StudyOut, tmp_path: Path
+) -> None:
+    """The shared cohort of 4 (`PROCESS_COHORT_ARGS`, run once for this and test_engine_ray's
+    and test_processes's references), analyzed and rerun on a copy of its own."""
+    assert "4 run, 0 already complete, 0 failed" in process_cohort_run.output
     data = tmp_path / "data"
-    args = ["simulate", "cohort", "--participants", "3", "--seed", "1", "--data", str(data)]
-    result = runner.invoke(app, [*args, "--workers", "2"])
-    assert result.exit_code == 0, result.output
-    assert "3 run, 0 already complete, 0 failed" in result.output
-    for member in cohort.members(3, 1):
+    shutil.copytree(process_cohort_run.out, data)
+    for member in cohort.members(4, 1):
         sessions = storage.sessions(data / member.participant)
         assert [s.status for s in sessions] == ["complete"]
 
     analyzed = runner.invoke(app, ["analyze", str(data)])
     assert analyzed.exit_code == 0, analyzed.output
-    assert "Participants: 3" in analyzed.output
+    assert "Participants: 4" in analyzed.output
 
+    args = [*PROCESS_COHORT_ARGS[:-2], "--data", str(data)]
     again = runner.invoke(app, [*args, "--workers", "1"])
     assert again.exit_code == 0, again.output
-    assert "0 run, 3 already complete, 0 failed" in again.output
+    assert "0 run, 4 already complete, 0 failed" in again.output
     other = [a if a != "1" else "2" for a in args]  # --seed 2 over seed 1's sessions
     refused = runner.invoke(app, other)
     assert refused.exit_code == 2, refused.output
     assert "differs in its seed" in refused.output and "already complete" not in refused.output
 
     # The algorithm study with the cohort's seed is the same people answering the same way.
-    for member in cohort.members(3, 1):
+    for member in cohort.members(4, 1):
         person = draw(protocol, member.seed)
         (session,) = storage.sessions(data / member.participant)
         tuned = {

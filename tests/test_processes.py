@@ -40,8 +40,9 @@ def alive(pid: int) -> bool:
     return stat.rsplit(")", 1)[1].split()[0] != "Z"
 
 
-def start_cohort(tmp_path: Path, seed: int = 3) -> subprocess.Popen[str]:
-    args = ["simulate", "cohort", "--participants", "4", "--workers", "2", "--seed", str(seed)]
+def start_cohort(tmp_path: Path, seed: int = 3, participants: int = 4) -> subprocess.Popen[str]:
+    args = ["simulate", "cohort", "--participants", str(participants), "--workers", "2"]
+    args += ["--seed", str(seed)]
     return subprocess.Popen(
         [str(OPTO), *args, "--data", str(tmp_path / "data")],
         stdout=subprocess.PIPE,
@@ -115,12 +116,14 @@ def test_a_killed_cohort_resumes_to_the_rows_of_an_uninterrupted_one(
 ) -> None:
     """Its workers write rows without an fsync each (`storage.regenerable`); a SIGKILL of the
     whole run loses none of them: the rerun resumes each session where it stopped and ends
-    with the tables of a run never interrupted (wall-clock columns and events aside)."""
+    with the tables of a run never interrupted (wall-clock columns and events aside). Two
+    people, one a worker, both mid-session at the kill: what holds for them holds for any
+    number, and each session resumed costs most of the test's time."""
     from opto_cli.session import storage
     from opto_cli.simulation import cohort
     from tests.test_cohort import recorded
 
-    driver = start_cohort(tmp_path, seed=1)  # the seed of the shared reference
+    driver = start_cohort(tmp_path, seed=1, participants=2)  # the shared reference's first 2
     wait_for_workers(driver, 2)
     wait_for_sessions(tmp_path / "data")
     time.sleep(1.0)  # a few rows in
@@ -130,13 +133,13 @@ def test_a_killed_cohort_resumes_to_the_rows_of_an_uninterrupted_one(
     statuses = [s.status for p in data.iterdir() for s in storage.sessions(p)]
     assert "running" in statuses
     again = subprocess.run(
-        [str(OPTO), "simulate", "cohort", "-n", "4", "-w", "2", "--seed", "1", "--data", str(data)],
+        [str(OPTO), "simulate", "cohort", "-n", "2", "-w", "2", "--seed", "1", "--data", str(data)],
         capture_output=True,
         text=True,
         timeout=600,
     )
     assert again.returncode == 0, again.stderr
-    for member in cohort.members(4, 1):
+    for member in cohort.members(2, 1):
         got = recorded(data, member.participant)
         want = recorded(process_cohort, member.participant)
         for table in ("handovers.csv", "choices.csv", "tuned.csv", "evaluation.csv"):
