@@ -116,7 +116,14 @@ def test_replicate_writes_spreads_and_a_figure(tmp_path: Path) -> None:
     assert report["pull"] == "stepped" and "pulls" not in md  # the default, as before
     other = runner.invoke(app, ["simulate", "replicate", *args, "--pull", "extrapolated"])
     assert other.exit_code == 2 and "--pull it was made with" in other.output
-    fast = [*args[:-1], str(tmp_path / "fast"), "--pull", "extrapolated"]
+
+
+@pytest.mark.slow
+def test_replicate_records_an_extrapolated_pull(tmp_path: Path) -> None:
+    """Apart from the run above, so that two workers share them; one person, since the pull
+    recorded is the run's whatever its size."""
+    fast = ["-n", "1", "-k", "1", "--seed", "3", "--workers", "1", "--out", str(tmp_path / "fast")]
+    fast += ["--pull", "extrapolated"]
     result = runner.invoke(app, ["simulate", "replicate", *fast], env={"COLUMNS": "160"})
     assert result.exit_code == 0, result.output
     assert json.loads((tmp_path / "fast" / "replication.json").read_text())["pull"] == (
