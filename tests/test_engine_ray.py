@@ -103,16 +103,17 @@ def test_ray_tasks_are_started_a_window_at_a_time_and_none_after_an_interrupt() 
 def test_a_ray_cohort_writes_the_files_the_process_engine_writes(
     ray_local: Any, process_cohort: Path, tmp_path: Path
 ) -> None:
+    """3 of the shared process cohort's 4 people: on 2 CPUs the third starts after another ends."""
     data = tmp_path / "data"
-    args = ["simulate", "cohort", "-n", "4", "--seed", "1", "--data", str(data), "-w", "2"]
+    args = ["simulate", "cohort", "-n", "3", "--seed", "1", "--data", str(data), "-w", "2"]
     result = runner.invoke(app, [*args, "--engine", "ray"])
     assert result.exit_code == 0, result.output
-    assert "4 run, 0 already complete, 0 failed" in result.output
-    for member in cohort.members(4, 1):
+    assert "3 run, 0 already complete, 0 failed" in result.output
+    for member in cohort.members(3, 1):
         assert contents(data, member.participant) == contents(process_cohort, member.participant)
         assert not list((data / member.participant).glob("S*/.*.tmp"))
     again = runner.invoke(app, [*args, "--engine", "ray"])
-    assert "0 run, 4 already complete, 0 failed" in again.output
+    assert "0 run, 3 already complete, 0 failed" in again.output
 
 
 @pytest.mark.slow

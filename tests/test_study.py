@@ -155,12 +155,14 @@ def test_stochastic_group_is_summarised_as_one_unit(protocol) -> None:
 
 
 def test_rows_do_not_depend_on_the_number_of_processes(protocol) -> None:
-    config = algorithm_study.StudyConfig(("inclusive", "stochastic"), 420, seed=9)
+    # 201 people: three chunks of 100, 100 and 1 on two processes (one takes two, the last
+    # a part), the fewest that show it
+    config = algorithm_study.StudyConfig(("inclusive", "stochastic"), 201, seed=9)
     one = algorithm_study.run_study(protocol, config, workers=1)
     seen: list[int] = []
     two = algorithm_study.run_study(protocol, config, workers=2, progress=seen.append)
-    assert algorithm_study.processes(420, 2) == 2
-    assert sum(seen) == 420
+    assert algorithm_study.processes(201, 2) == 2
+    assert sum(seen) == 201
     assert one.equals(two)
 
 
