@@ -137,21 +137,71 @@ def power_run(tmp_path_factory: pytest.TempPathFactory) -> PowerRun:
     return PowerRun(output, folder / "power")
 
 
+ZERO_NOISE_ARGS = ["simulate", "algorithm", "--participants", "2000", "--workers", "1"]
+ZERO_NOISE_ARGS += ["--readings", "printed,inclusive,study-code", "--noise", "0"]
+ZERO_NOISE_ARGS += ["--population", "uniform"]
+"""DESIGN.md's study: 2,000 people of uniform ideals answering without noise (seed 1)."""
+
+
+@dataclass(frozen=True)
+class StudyOut:
+    """What a command printed and the folder it wrote (its --out or --data)."""
+
+    output: str
+    out: Path
+
+
 @pytest.fixture(scope="session")
-def process_cohort(protocol: Protocol, tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """`opto simulate cohort -n 4 --seed 1 -w 2` on the process engine, never interrupted, run
-    once per test run (its sessions take tens of seconds; `once_per_run`): the reference files
-    test_engine_ray compares Ray's with and test_processes a killed and resumed run's with.
-    Read only."""
+def zero_noise_study(tmp_path_factory: pytest.TempPathFactory) -> StudyOut:
+    """`ZERO_NOISE_ARGS --out study` run once per test run (2,000 people take most of the
+    study tests' time; `once_per_run`): test_simulate_cli judges its output and files,
+    test_study its summary against DESIGN.md's figures. Read only."""
 
     def make(folder: Path) -> str:
-        from opto_cli.simulation import cohort
+        from typer.testing import CliRunner
 
-        results = cohort.run_cohort(protocol, folder / "data", cohort.members(4, 1), workers=2)
-        assert [r.status for r in results] == ["complete"] * 4
-        return ""
+        from opto_cli.cli import app
 
-    return once_per_run(tmp_path_factory, "process", make)[0] / "data"
+        with pytest.MonkeyPatch.context() as mp:
+            mp.delenv("MAKELEVEL", raising=False)
+            result = CliRunner().invoke(app, [*ZERO_NOISE_ARGS, "--out", str(folder / "study")])
+        assert result.exit_code == 0, result.output
+        return result.output
+
+    folder, output = once_per_run(tmp_path_factory, "zero-noise-study", make)
+    return StudyOut(output, folder / "study")
+
+
+PROCESS_COHORT_ARGS = ["simulate", "cohort", "-n", "4", "--seed", "1", "-w", "2"]
+"""A cohort of 4 on the process engine, 2 processes: each runs more than one session."""
+
+
+@pytest.fixture(scope="session")
+def process_cohort_run(tmp_path_factory: pytest.TempPathFactory) -> StudyOut:
+    """`PROCESS_COHORT_ARGS --data data` on the process engine, never interrupted, run once
+    per test run (its sessions take tens of seconds; `once_per_run`): what it printed and
+    its data folder, which test_cohort analyzes and reruns (on a copy of its own). Read only."""
+
+    def make(folder: Path) -> str:
+        from typer.testing import CliRunner
+
+        from opto_cli.cli import app
+
+        with pytest.MonkeyPatch.context() as mp:
+            mp.delenv("MAKELEVEL", raising=False)
+            result = CliRunner().invoke(app, [*PROCESS_COHORT_ARGS, "--data", str(folder / "data")])
+        assert result.exit_code == 0, result.output
+        return result.output
+
+    folder, output = once_per_run(tmp_path_factory, "process", make)
+    return StudyOut(output, folder / "data")
+
+
+@pytest.fixture(scope="session")
+def process_cohort(process_cohort_run: StudyOut) -> Path:
+    """`process_cohort_run`'s data folder: the reference files test_engine_ray compares Ray's
+    with and test_processes a killed and resumed run's with. Read only."""
+    return process_cohort_run.out
 
 
 FIXTURE_STUDY = ROOT / "tests" / "fixtures" / "study"
