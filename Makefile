@@ -38,12 +38,18 @@ run: $(STAMP)
 	@# exit 3 is a pause (everything saved, the hint printed): not a failure of make's
 	$(BIN)/opto run --participant $(PARTICIPANT) $(ARGS) || { code=$$?; test $$code -eq 3 || exit $$code; }
 
+# The package's bytecode, written once before the tests: with PYTHONDONTWRITEBYTECODE set (as on
+# these machines) every `opto` process a test starts would compile its modules again (~0.2 s each).
+PYC := $(BIN)/python -m compileall -q -j 0 opto_cli >/dev/null
+
 ## test: the test suite (headless), on every core (pytest-xdist)
 test: $(STAMP)
+	@$(PYC)
 	$(BIN)/python -m pytest -q -n auto --dist worksteal
 
 ## check: ruff, mypy and the tests not marked slow (no whole sessions, real processes or ROS)
 check: lint
+	@$(PYC)
 	$(BIN)/python -m pytest -q -n auto --dist worksteal -m "not slow"
 
 ## lint: ruff (style, imports) and mypy (strict on the whole package)
