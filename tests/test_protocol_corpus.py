@@ -19,11 +19,12 @@ from typing import Any
 
 import pytest
 
+from opto_cli.algorithm import Spec
 from opto_cli.algorithm.trace import trace
 from opto_cli.decimals import Decimal, fmt
 from opto_cli.protocol import MAX_DIGITS, Protocol, ProtocolError, load_protocol, parse_protocol
 from opto_cli.robot import ranges
-from opto_cli.robot.types import Controls, PersonTiming, RobotConfig
+from opto_cli.robot.types import Controls, HandoverResult, PersonTiming, RobotConfig
 from opto_cli.session import plan, run_session
 from opto_cli.session.answers import SimulatedAnswers
 from opto_cli.simulation import participant
@@ -135,6 +136,33 @@ def _robot(config: RobotConfig) -> Any:
     return _ROBOTS[config]
 
 
+_HANDOVERS: dict[tuple[RobotConfig, Controls, PersonTiming], HandoverResult] = {}
+
+
+def _handover(config: RobotConfig, controls: Controls, timing: PersonTiming) -> HandoverResult:
+    """One handover by the simulated Sawyer, once per worker for each robot, controls and
+    person: the variants of most keys hand over with the same three (a label's, a
+    participant's noise), and the same three give the same handover."""
+    if (config, controls, timing) not in _HANDOVERS:
+        _HANDOVERS[config, controls, timing] = _robot(config).handover(controls, timing, 1)
+    return _HANDOVERS[config, controls, timing]
+
+
+_COMPARISONS: dict[tuple[Spec, tuple[str, ...]], tuple[int, int]] = {}
+
+
+def _comparison_range(protocol: Protocol, name: str) -> tuple[int, int]:
+    """`protocol.comparison_range(name)`, each walk once per worker: it walks the OA from
+    every ideal on the parameter's grid, which most variants leave as the paper's file has
+    it (the walk is the spec's and the grid's, the grid written exactly)."""
+    if name in protocol.groups:
+        return protocol.comparison_range(name)
+    key = (protocol.spec(name), tuple(str(v) for v in protocol.parameters[name].grid()))
+    if key not in _COMPARISONS:
+        _COMPARISONS[key] = protocol.comparison_range(name)
+    return _COMPARISONS[key]
+
+
 def _some(grid: tuple[Decimal, ...]) -> tuple[Decimal, ...]:
     """A grid's ends and centre (where a move could leave the range), or all of a short one."""
     return grid if len(grid) <= 40 else (*grid[:3], grid[len(grid) // 2], *grid[-3:])
@@ -143,7 +171,7 @@ def _some(grid: tuple[Decimal, ...]) -> tuple[Decimal, ...]:
 def runs_every_step(protocol: Protocol, key: str) -> None:
     """Each step of a run that the protocol's values decide, without the whole session."""
     for name in protocol.order:
-        protocol.comparison_range(name)
+        _comparison_range(protocol, name)
         trace(protocol, name, ideal=str(protocol.parameters[name].midpoint))
     for name, p in protocol.parameters.items():
         for value in _some(p.grid()):
@@ -163,7 +191,7 @@ def runs_every_step(protocol: Protocol, key: str) -> None:
     if key.split(".")[0] in ("robot", "person", "participant", "parameters"):
         timing = person.person_timing(slowest, "corpus")
         lows = {n: float(v) for n, v in slowest.items()}
-        result = _robot(protocol.robot).handover(Controls(**lows), timing, 1)
+        result = _handover(protocol.robot, Controls(**lows), timing)
         assert result.duration > 0 or result.failure == "no_trajectory", key
 
 
