@@ -15,6 +15,7 @@ from filelock import FileLock
 from hypothesis import HealthCheck, settings
 
 from opto_cli.protocol import Protocol, load_protocol
+from opto_cli.testing.fakes import FakeRobot
 
 # No property test is a timed test: on a shared or loaded machine an example may take seconds,
 # and hypothesis's default 200 ms deadline would fail it for the machine's load, not the code.
@@ -98,6 +99,21 @@ def console_reads_columns_per_print() -> None:
 
     for console in (common.console, common.err_console):
         console._width = None
+
+
+@pytest.fixture
+def fake_robot(monkeypatch: pytest.MonkeyPatch) -> FakeRobot:
+    """The stand-in robot (no physics) for every session the test's commands run: where the
+    session opens the simulated Sawyer (`opto_cli.session.run`, bound at its import) and where
+    a command opens it itself (`opto_cli.robot.open_robot`, imported when the command runs).
+    For tests of what the session does and records, not of the Sawyer's physics."""
+    import opto_cli.robot
+    import opto_cli.session.run
+
+    robot = FakeRobot()
+    monkeypatch.setattr(opto_cli.robot, "open_robot", robot)
+    monkeypatch.setattr(opto_cli.session.run, "open_robot", robot)
+    return robot
 
 
 POWER_ARGS = ["simulate", "power", "-n", "3,2", "-k", "2", "--seed", "5", "--workers", "2"]

@@ -11,16 +11,12 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-import opto_cli.robot
 from opto_cli.cli import app
-from opto_cli.testing.fakes import FakeRobot
 
 runner = CliRunner()
 
 
-@pytest.fixture(autouse=True)
-def fake_robot(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(opto_cli.robot, "open_robot", FakeRobot(), raising=False)
+pytestmark = pytest.mark.usefixtures("fake_robot")  # conftest: no physics here
 
 
 def opto(*args: str, input: str | None = None):

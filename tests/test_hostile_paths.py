@@ -9,19 +9,14 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-import opto_cli.robot
 from opto_cli.cli import app
 from opto_cli.errors import OptoError
 from opto_cli.session import storage
-from opto_cli.testing.fakes import FakeRobot
 
 runner = CliRunner()
 
 
-@pytest.fixture(autouse=True)
-def fake_robot(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(opto_cli.robot, "open_robot", FakeRobot())
-    monkeypatch.setattr("opto_cli.session.run.open_robot", FakeRobot())
+pytestmark = pytest.mark.usefixtures("fake_robot")  # conftest: no physics here
 
 
 def run(*args: str) -> tuple[int, str]:

@@ -1,9 +1,9 @@
 """Issue 29.3: objects. `protocols/objects.toml` is the paper's protocol once per object, for two
 objects of different mass, the blocks counterbalanced by participant number. It validates, runs
-to complete in process and through a robot protocol 3 server with an object on every row, resumes
-across its blocks, and the simulated scene holds each object's box; a protocol without objects
-keeps its tables' columns; bad objects are refused naming the file, the key and what is
-expected (exit 2)."""
+to complete in process (the stand-in robot) and through a robot protocol 3 server (the simulated
+Sawyer) with an object on every row, resumes across its blocks, and the simulated scene holds
+each object's box; a protocol without objects keeps its tables' columns; bad objects are refused
+naming the file, the key and what is expected (exit 2)."""
 
 from __future__ import annotations
 
@@ -92,6 +92,7 @@ def test_the_block_order_is_fixed_or_turned_by_participant_number() -> None:
         blocks.for_participant("anna")
 
 
+@pytest.mark.usefixtures("fake_robot")  # the session's records, not its physics
 def test_a_simulated_session_completes_in_process_with_an_object_on_every_row(
     tmp_path: Path,
 ) -> None:
@@ -117,6 +118,7 @@ def test_a_simulated_session_completes_in_process_with_an_object_on_every_row(
     assert step.object == "light" and step.key.text() == "light/practice_before///1//1"
 
 
+@pytest.mark.usefixtures("fake_robot")  # the session's records, not its physics
 def test_a_session_resumes_across_the_object_blocks(tmp_path: Path) -> None:
     answers = tmp_path / "answers.txt"
     answers.write_text("1\n" * 30 + "p\n" + "1\n" * 60)  # paused in the second block
@@ -227,6 +229,7 @@ def test_the_simulated_participant_has_ideals_per_object() -> None:
     assert paper.object_ideals == {} and paper.holding("") is paper
 
 
+@pytest.mark.usefixtures("fake_robot")  # the session's records, not its physics
 def test_a_protocol_without_objects_keeps_its_columns(tmp_path: Path) -> None:
     data = tmp_path / "data"
     args = ["run", "--participant", "P01", "--data", str(data), "--simulated", "--seed", "3"]
@@ -412,6 +415,7 @@ def test_the_docs_describe_the_object_keys_and_column() -> None:
     assert "counterbalanced" in said
 
 
+@pytest.mark.usefixtures("fake_robot")  # the session's records, not its physics
 def test_analyze_refuses_a_study_mixing_objects_and_none_naming_both(tmp_path: Path) -> None:
     data = tmp_path / "data"
     code, out = _run(data, "P01", "--simulated")

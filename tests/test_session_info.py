@@ -9,21 +9,16 @@ from pathlib import Path
 import pytest
 from typer.testing import CliRunner
 
-import opto_cli.robot
 from opto_cli.cli import app
 from opto_cli.errors import OptoError
 from opto_cli.protocol import DEFAULT_INFO, InfoField, load_protocol
 from opto_cli.session import storage
 from opto_cli.session.provenance import check_info
-from opto_cli.testing.fakes import FakeRobot
 
 runner = CliRunner()
 
 
-@pytest.fixture(autouse=True)
-def fake_robot(monkeypatch: pytest.MonkeyPatch) -> None:
-    monkeypatch.setattr(opto_cli.robot, "open_robot", FakeRobot())
-    monkeypatch.setattr("opto_cli.session.run.open_robot", FakeRobot())
+pytestmark = pytest.mark.usefixtures("fake_robot")  # conftest: no physics here
 
 
 def test_fields_check_their_values() -> None:
