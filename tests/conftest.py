@@ -103,16 +103,24 @@ def console_reads_columns_per_print() -> None:
 
 @pytest.fixture
 def fake_robot(monkeypatch: pytest.MonkeyPatch) -> FakeRobot:
-    """The stand-in robot (no physics) for every session the test's commands run: where the
-    session opens the simulated Sawyer (`opto_cli.session.run`, bound at its import) and where
-    a command opens it itself (`opto_cli.robot.open_robot`, imported when the command runs).
-    For tests of what the session does and records, not of the Sawyer's physics."""
+    """The stand-in robot (no physics) for every session the test runs in this process: where
+    the session opens the simulated Sawyer (`opto_cli.session.run`, bound at its import), where
+    a command or a cohort's member opens it itself (`opto_cli.robot.open_robot`, imported when
+    it runs), the cohort's kept robots emptied for the test (none kept from before, none of
+    the fake's after). For tests of what a session does and records, not of the physics."""
     import opto_cli.robot
     import opto_cli.session.run
+    from opto_cli.robot.types import RobotConfig
+    from opto_cli.simulation import cohort
 
     robot = FakeRobot()
-    monkeypatch.setattr(opto_cli.robot, "open_robot", robot)
-    monkeypatch.setattr(opto_cli.session.run, "open_robot", robot)
+
+    def open_robot(config: RobotConfig, gui: bool = False, pull: str = "stepped") -> FakeRobot:
+        return robot
+
+    monkeypatch.setattr(opto_cli.robot, "open_robot", open_robot)
+    monkeypatch.setattr(opto_cli.session.run, "open_robot", open_robot)
+    monkeypatch.setattr(cohort, "_KEPT", {})
     return robot
 
 

@@ -57,6 +57,7 @@ def test_it_validates_with_its_own_parameters_and_their_controls() -> None:
     assert protocol.stochastic.group == ("x", "height")  # the position's declared parameters
 
 
+@pytest.mark.usefixtures("fake_robot")  # the session's records, not its physics
 def test_a_simulated_session_completes_with_the_protocols_columns(tmp_path: Path) -> None:
     data = tmp_path / "data"
     args = ["run", "--participant", "P01", "--data", str(data), "--simulated", "--seed", "3"]
@@ -219,6 +220,7 @@ def test_the_papers_targets_skip_or_refuse_what_does_not_apply(tmp_path: Path) -
     assert code == 2 and "this protocol has no v_max, y, z, f_min" in out, out
 
 
+@pytest.mark.usefixtures("fake_robot")  # the session's records, not its physics
 def test_a_paused_session_of_it_resumes_to_complete(tmp_path: Path) -> None:
     data, answers = tmp_path / "data", tmp_path / "choices.txt"
     answers.write_text("1\n2\n1\np\n")
@@ -236,6 +238,7 @@ def test_a_paused_session_of_it_resumes_to_complete(tmp_path: Path) -> None:
     assert all(list(r.values) == NAMES for r in records)
 
 
+@pytest.mark.usefixtures("fake_robot")  # the session's records, not its physics
 def test_a_session_a_ray_worker_returns_is_written_with_its_columns(tmp_path: Path) -> None:
     from opto_cli.simulation import cohort
 

@@ -14,6 +14,7 @@ from typer.testing import CliRunner
 from opto_cli.cli import app
 
 runner = CliRunner()
+pytestmark = pytest.mark.usefixtures("fake_robot")  # conftest: the records, not the physics
 
 
 def _paused(data: Path, tmp_path: Path) -> Path:
