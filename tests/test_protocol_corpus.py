@@ -9,7 +9,8 @@ drawn, every evaluation trial planned from every tuned value (inside the range, 
 exactly the protocol's steps), every `[info]` field able to take a value, and for the robot's,
 person's and participant's keys and every parameter's bounds one handover by the simulated
 Sawyer at its slowest accepted values. One accepted variant per key also runs a whole session
-(fake robot), whose every recorded cell is short (no 300-digit clock)."""
+(fake robot), whose every recorded cell is short (no 300-digit clock). Variants that walk the
+same OA or hand over with the same robot, controls and person share that work (per worker)."""
 
 from __future__ import annotations
 
