@@ -111,6 +111,7 @@ def test_seven_parameters_validates_with_the_position_one_group() -> None:
     assert load_protocol(PAPER).steps == load_protocol(PAPER).order
 
 
+@pytest.mark.usefixtures("fake_robot")  # the session's records, not its physics
 def test_a_simulated_session_of_it_completes_in_process(tmp_path: Path) -> None:
     data = tmp_path / "data"
     args = ["run", "--participant", "P01", "--data", str(data), "--simulated", "--seed", "3"]
@@ -268,6 +269,7 @@ def test_a_group_row_edited_by_hand_is_refused_at_the_resume(tmp_path: Path) -> 
     assert f"{edited}: row {y_row}" in said and "of group position" in said, out
 
 
+@pytest.mark.usefixtures("fake_robot")  # the session's records, not its physics
 def test_two_groups_of_renamed_parameters_and_a_new_control_run_to_complete(
     tmp_path: Path,
 ) -> None:

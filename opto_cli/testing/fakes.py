@@ -11,6 +11,7 @@ import random
 from collections.abc import Callable
 
 from opto_cli.robot import SIMULATED_SAWYER, Robot
+from opto_cli.robot.controls import NAMES
 from opto_cli.robot.types import (
     Controls,
     HandoverResult,
@@ -26,6 +27,7 @@ class FakeRobot(Robot):
 
     name = SIMULATED_SAWYER
     backend = "simulated"
+    controls = NAMES  # the simulated Sawyer's: a protocol that tunes the hold runs on it too
 
     def __init__(self, fail: Callable[[Controls, int], bool] | None = None) -> None:
         self.fail = fail or (lambda params, seed: False)
@@ -47,7 +49,7 @@ class FakeRobot(Robot):
             ("move", 1.0),
             ("reach", reach),
             ("wait", wait),
-            ("release", 0.3),
+            ("release", params.get("release_delay", 0.3)),  # the hold asked, as on the Sawyer
             ("retract", 1.2),
         ):
             timeline.append(Interval("robot", activity, round(t, 4), round(t + length, 4)))
