@@ -15,6 +15,7 @@ from filelock import FileLock
 from hypothesis import HealthCheck, settings
 
 from opto_cli.protocol import Protocol, load_protocol
+from opto_cli.testing.fakes import FakeRobot
 
 # No property test is a timed test: on a shared or loaded machine an example may take seconds,
 # and hypothesis's default 200 ms deadline would fail it for the machine's load, not the code.
@@ -98,6 +99,29 @@ def console_reads_columns_per_print() -> None:
 
     for console in (common.console, common.err_console):
         console._width = None
+
+
+@pytest.fixture
+def fake_robot(monkeypatch: pytest.MonkeyPatch) -> FakeRobot:
+    """The stand-in robot (no physics) for every session the test runs in this process: where
+    the session opens the simulated Sawyer (`opto_cli.session.run`, bound at its import), where
+    a command or a cohort's member opens it itself (`opto_cli.robot.open_robot`, imported when
+    it runs), the cohort's kept robots emptied for the test (none kept from before, none of
+    the fake's after). For tests of what a session does and records, not of the physics."""
+    import opto_cli.robot
+    import opto_cli.session.run
+    from opto_cli.robot.types import RobotConfig
+    from opto_cli.simulation import cohort
+
+    robot = FakeRobot()
+
+    def open_robot(config: RobotConfig, gui: bool = False, pull: str = "stepped") -> FakeRobot:
+        return robot
+
+    monkeypatch.setattr(opto_cli.robot, "open_robot", open_robot)
+    monkeypatch.setattr(opto_cli.session.run, "open_robot", open_robot)
+    monkeypatch.setattr(cohort, "_KEPT", {})
+    return robot
 
 
 POWER_ARGS = ["simulate", "power", "-n", "3,2", "-k", "2", "--seed", "5", "--workers", "2"]
