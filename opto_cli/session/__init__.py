@@ -12,7 +12,31 @@ session may start, and resume), `signals` (the stop signals' guard), `safety` (t
 rules) and `provenance` (session information and the robot of each run).
 """
 
-from opto_cli.session.outcome import Outcome
-from opto_cli.session.run import run_session, run_simulated
+from __future__ import annotations
+
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from opto_cli.session.outcome import Outcome
+    from opto_cli.session.run import run_session, run_simulated
 
 __all__ = ["Outcome", "run_session", "run_simulated"]
+
+
+def __getattr__(name: str) -> Any:
+    """The runner's names, imported when first asked for: `opto analyze` reads session files
+    (`session.storage`, `session.replay`) and never needs the runner and its robot modules
+    (0.3 s of imports)."""
+    if name == "Outcome":
+        from opto_cli.session.outcome import Outcome
+
+        return Outcome
+    if name == "run_session":
+        from opto_cli.session.run import run_session
+
+        return run_session
+    if name == "run_simulated":
+        from opto_cli.session.run import run_simulated
+
+        return run_simulated
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
