@@ -8,7 +8,8 @@ statistic and p. The report reads `Stats` by attribute; `Stats.as_dict()` is sta
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Mapping, Sequence
+import functools
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from decimal import Decimal
 from typing import Any
@@ -375,14 +376,20 @@ class Results:
     parameters: Mapping[str, Parameter]
     order: tuple[str, ...]
     notes: Sequence[str] = field(default_factory=tuple)
-    trials: pd.DataFrame = field(default_factory=pd.DataFrame)
-    """trials.csv: one row per handover (`export.trials_table`)."""
+    make_trials: Callable[[], pd.DataFrame] = field(default=pd.DataFrame, repr=False, compare=False)
+    """Makes `trials` (when first read)."""
     objects: Mapping[str, Results] = field(default_factory=dict)
     """A study with objects: each object's blocks analysed alone (`Study.for_object`)."""
     object: str | None = None
     """The object whose blocks alone these are (one of a study's `objects`), else None."""
     groups: Mapping[str, tuple[str, ...]] = field(default_factory=dict)
     """The groups tuned together and their parameters (`Study.groups`)."""
+
+    @functools.cached_property
+    def trials(self) -> pd.DataFrame:
+        """trials.csv: one row per handover (`export.trials_table`), made when first read:
+        only `--out` and the tuning-path figures read it, not the tables or the JSON."""
+        return self.make_trials()
 
 
 # -- computing them -------------------------------------------------------------------------
@@ -527,11 +534,12 @@ def _analyse(study: Study) -> Results:
         parameters=study.parameters,
         order=order,
         notes=tuple(notes),
-        trials=export.trials_table(
+        make_trials=functools.partial(
+            _trials,
             study.handovers,
             study.choices,
             study.evaluation,
-            _labels(study.sessions),
+            study.sessions,
             tuple(study.parameters),
             study.groups,
         ),
@@ -571,17 +579,47 @@ def _session_minutes(sessions: pd.DataFrame) -> pd.DataFrame:
     )
 
 
+def _trials(
+    handovers: pd.DataFrame,
+    choices: pd.DataFrame,
+    evaluation: pd.DataFrame,
+    sessions: pd.DataFrame,
+    parameters: tuple[str, ...],
+    groups: Mapping[str, tuple[str, ...]],
+) -> pd.DataFrame:
+    """`Results.trials` of these rows."""
+    return export.trials_table(
+        handovers, choices, evaluation, _labels(sessions), parameters, groups
+    )
+
+
 def _labels(sessions: pd.DataFrame) -> pd.DataFrame:
     """Per participant: whether a pilot, and who answered (every file carries both)."""
     grouped = sessions.groupby("participant", sort=True)
     return pd.DataFrame(
         {
             "pilot": grouped["pilot"].any(),
-            "answers": grouped["answers"].agg(
-                lambda a: "+".join(dict.fromkeys("+".join(a).split("+")))
+            "answers": _per_person(
+                sessions, "answers", lambda a: "+".join(dict.fromkeys("+".join(a).split("+")))
             ),
         }
     ).reset_index()
+
+
+def _per_person(sessions: pd.DataFrame, column: str, join: Callable[[list[str]], str]) -> pd.Series:
+    """`sessions.groupby("participant", sort=True)[column].agg(join)` of a text column: each
+    participant's texts in their sessions' order joined, without pandas' Python call per
+    group (a thousand groups: 0.1 s)."""
+    texts: dict[str, list[str]] = {}
+    for who, text in zip(sessions["participant"].tolist(), sessions[column].tolist(), strict=True):
+        texts.setdefault(who, []).append(text)
+    people = sorted(texts)
+    return pd.Series(
+        [join(texts[p]) for p in people],
+        index=pd.Index(people, dtype=str, name="participant"),
+        dtype=str,
+        name=column,
+    )
 
 
 def _success_rate(success: pd.DataFrame, failures: pd.DataFrame) -> SuccessRate:
@@ -707,7 +745,7 @@ def _per_participant(
     order: tuple[str, ...],
 ) -> pd.DataFrame:
     """summary.csv: one row per participant with every per-participant figure."""
-    sessions = study.sessions.groupby("participant", sort=True)["session"].agg(";".join)
+    sessions = _per_person(study.sessions, "session", ";".join)
     out = pd.DataFrame({"participant": study.participants})
     out = out.merge(sessions.rename("sessions").reset_index(), on="participant", how="left")
     out = out.merge(_labels(study.sessions), on="participant", how="left")
