@@ -66,10 +66,33 @@ def failures(handovers: pd.DataFrame) -> pd.DataFrame:
     return counts.rename("count").reset_index()
 
 
+def session_codes(*frames: pd.DataFrame) -> tuple[list[np.ndarray], list[tuple[Any, Any]]]:
+    """Each row's (participant, session) as an integer, the same in all `frames`, and the
+    (participant, session) of each integer: matching sessions by integers, not by hashing
+    their texts on every row (648,000 activity rows in a study of 1,000). A table's rows come
+    session by session (read file by file), so only the first row of each run is looked up."""
+    known: dict[tuple[Any, Any], int] = {}
+    out = []
+    for frame in frames:
+        who = frame["participant"].to_numpy(dtype=object)
+        which = frame["session"].to_numpy(dtype=object)
+        n = len(who)
+        new = np.ones(n, dtype=bool)
+        new[1:] = (who[1:] != who[:-1]) | (which[1:] != which[:-1])
+        starts = np.flatnonzero(new)
+        ids = [known.setdefault((who[i], which[i]), len(known)) for i in starts.tolist()]
+        out.append(np.repeat(np.asarray(ids, dtype=np.int64), np.diff(np.r_[starts, n])))
+    return out, list(known)
+
+
 def full_sessions(frame: pd.DataFrame, sessions: pd.DataFrame) -> pd.DataFrame:
-    """The rows of a table that come from full sessions (not `opto evaluate` ones)."""
+    """The rows of a table that come from full sessions (not `opto evaluate` ones), in order:
+    what an inner merge with the full sessions' keys gives when each is listed once."""
     full = sessions.loc[sessions["kind"] == "full", ["participant", "session"]]
-    return frame.merge(full, on=["participant", "session"], how="inner")
+    if full.duplicated().any():  # a key listed twice: the merge repeats its rows
+        return frame.merge(full, on=["participant", "session"], how="inner")
+    (rows, kept), _ = session_codes(frame, full)
+    return frame[np.isin(rows, kept)].reset_index(drop=True)
 
 
 def comparisons(
@@ -178,14 +201,9 @@ def unmeasured_sessions(handovers: pd.DataFrame, activities: pd.DataFrame) -> li
     no activity: its fluency is not measured, never computed as if nobody moved.
     """
     practice = handovers[handovers["phase"].isin(list(BLOCKS))]
-    keys = ["participant", "session"]
-    with_practice = practice.loc[:, keys].drop_duplicates()
-    timed = activities.loc[:, keys].drop_duplicates().assign(_timed=True)
-    merged = with_practice.merge(timed, on=keys, how="left")
-    missing = merged[merged["_timed"].isna()]
-    return sorted(
-        f"{p}/{s}" for p, s in zip(missing["participant"], missing["session"], strict=True)
-    )
+    (with_practice, timed), keys = session_codes(practice, activities)
+    missing = np.setdiff1d(with_practice, timed)
+    return sorted(f"{keys[i][0]}/{keys[i][1]}" for i in missing.tolist())
 
 
 def fluency_blocks(
@@ -200,8 +218,17 @@ def fluency_blocks(
         key = practice["participant"] + "/" + practice["session"]
         practice = practice[~key.isin(list(unmeasured))]
     keys = ["participant", "session", "phase"]
-    on = ["participant", "session", "handover"]
-    act = activities.merge(practice.loc[:, [*keys, "handover"]], on=on, how="inner")
+    # merged on (session as an integer, handover): the same rows as on the texts, in order
+    (mine, theirs), _ = session_codes(activities, practice)
+    act = (
+        activities.assign(_session=mine)
+        .merge(
+            practice.loc[:, ["phase", "handover"]].assign(_session=theirs),
+            on=["_session", "handover"],
+            how="inner",
+        )
+        .drop(columns=["_session"])
+    )
     blocks = fluency.block_fluency(practice, act, keys)
     blocks.insert(2, "block", blocks["phase"].map(BLOCKS))
     return blocks.drop(columns=["phase"]).sort_values(
@@ -312,7 +339,11 @@ def sample(info: pd.DataFrame, participants: Sequence[str]) -> Sample:
 
     def counts(key: str) -> dict[str, int]:
         given = info[info["key"] == key].set_index("participant")["value"]
-        values = [str(given.get(p, "not given")) for p in participants]
+        if given.index.is_unique:  # a dict's lookups, not a Series.get per participant
+            told = dict(zip(given.index.tolist(), given.tolist(), strict=True))
+            values = [str(told.get(p, "not given")) for p in participants]
+        else:
+            values = [str(given.get(p, "not given")) for p in participants]
         return {v: values.count(v) for v in sorted(set(values))}
 
     ages = pd.to_numeric(
