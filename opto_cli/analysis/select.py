@@ -88,12 +88,15 @@ class SessionFolder(SessionInfo):
 # -- finding ---------------------------------------------------------------------------------
 
 
-def _meta_files(root: Path, problems: SessionProblems) -> tuple[list[Path], list[str]]:
-    """Every `session.json` below `root`, and the folders below it that are links, in one walk.
+def _meta_files(root: Path, problems: SessionProblems) -> tuple[list[tuple[Path, str]], list[str]]:
+    """Every `session.json` below `root` with its folder's path relative to `root`, and the
+    folders below it that are links, in one walk.
 
     Links are not followed (sessions are read where they are) but listed, so a participant kept
     elsewhere is never dropped without a word; a folder that cannot be listed is a problem named
-    like a bad session's, never a participant left out without a word."""
+    like a bad session's, never a participant left out without a word. The walk is `os.walk`'s
+    (the same entries, the same errors) with what each listing entry already says: no `Path`
+    and no `lstat` per folder."""
 
     def unreadable(exc: OSError) -> None:
         where = Path(exc.filename) if exc.filename else root
@@ -103,20 +106,40 @@ def _meta_files(root: Path, problems: SessionProblems) -> tuple[list[Path], list
             f"{where}: cannot be read ({exc.strerror or exc}): no session in it can be analysed",
         )
 
-    found = []
+    found: list[tuple[Path, str]] = []
     links = []
-    for folder, dirs, files in os.walk(root, onerror=unreadable):
-        dirs.sort()
-        if META in files:
-            found.append(Path(folder) / META)
-        for name in dirs:
-            path = Path(folder) / name
-            if path.is_symlink():
-                rel = path.relative_to(root).as_posix()
+    pending = [(os.fspath(root), "")]  # (folder, its path below root: "" for root itself)
+    while pending:
+        folder, below = pending.pop()
+        try:
+            with os.scandir(folder) as listing:
+                entries = list(listing)
+        except OSError as exc:
+            unreadable(exc)
+            continue
+        for entry in entries:
+            try:
+                is_dir = entry.is_dir()
+            except OSError:
+                is_dir = False
+            if not is_dir:
+                if entry.name == META:
+                    found.append((Path(folder, META), below or "."))
+                continue
+            rel = f"{below}/{entry.name}" if below else entry.name
+            try:
+                linked = entry.is_symlink()
+            except OSError:
+                linked = False
+            if linked:
+                path = Path(folder, entry.name)
                 links.append(
                     f"{rel} (a link to {path.resolve()}: not followed; analyse that folder)"
                 )
-    return sorted(found), sorted(links)
+            else:
+                pending.append((entry.path, rel))
+    found.sort(key=lambda meta: meta[0])
+    return found, sorted(links)
 
 
 def find_sessions(root: Path, problems: SessionProblems) -> tuple[list[SessionFolder], list[str]]:
@@ -125,9 +148,8 @@ def find_sessions(root: Path, problems: SessionProblems) -> tuple[list[SessionFo
     found: list[SessionFolder] = []
     parsed: dict[str, Protocol | str] = {}  # sha256 -> the protocol of that text, or why not
     metas, links = _meta_files(root, problems)
-    for meta_path in metas:
+    for meta_path, rel in metas:
         folder = meta_path.parent
-        rel = folder.relative_to(root).as_posix()
         try:
             meta = read_meta(folder)
         except OptoError as exc:
