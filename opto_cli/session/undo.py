@@ -37,6 +37,9 @@ def resolve_undo(
     name that row's comparison. An undo with nothing to cancel, one naming another comparison,
     and an unknown action are problems, reported and otherwise ignored.
     """
+    same = len(keys) == len(actions) == len(comparisons)  # else zip's strict error below
+    if same and all(action == "choose" for action in actions):  # nothing undone: all stand
+        return Standing(tuple(range(len(actions))))
     stacks: dict[Hashable, list[int]] = {}
     problems: list[UndoProblem] = []
     for pos, (key, action, comparison) in enumerate(zip(keys, actions, comparisons, strict=True)):
