@@ -140,18 +140,32 @@ def _activities(
     frame: pd.DataFrame, files: Sequence[Path], params: Mapping[str, Parameter], problems: Problems
 ) -> None:
     rule = _flagger(frame, files, problems)
-    agent, activity = frame["agent"], frame["activity"]
+    agent, activity = _Distinct(frame["agent"]), _Distinct(frame["activity"])
     rule(~agent.isin(AGENTS), "agent {agent!r} is not robot or person")
     rule(
-        (agent == "robot") & ~activity.isin(ROBOT_ACTIVITIES),
+        agent.isin(("robot",)) & ~activity.isin(ROBOT_ACTIVITIES),
         f"robot activity {{activity!r}} is not one of {_one_of(ROBOT_ACTIVITIES)}",
     )
     rule(
-        (agent == "person") & ~activity.isin(PERSON_ACTIVITIES),
+        agent.isin(("person",)) & ~activity.isin(PERSON_ACTIVITIES),
         f"person activity {{activity!r}} is not one of {_one_of(PERSON_ACTIVITIES)}",
     )
     rule(frame["end"] < frame["start"], "the activity ends ({end}) before it starts ({start})")
     rule(frame["start"] < 0, "start {start} is negative")
+
+
+class _Distinct:
+    """A text column by its distinct cells (648,000 activity rows, a dozen cells): membership
+    worked out once per distinct cell and spread back to the rows, not hashed per row."""
+
+    def __init__(self, column: pd.Series[str]) -> None:
+        self.codes, distinct = pd.factorize(column.to_numpy(dtype=object), use_na_sentinel=False)
+        self.cells: list[Any] = list(distinct)
+
+    def isin(self, values: Collection[str]) -> np.ndarray:
+        """Which rows hold one of `values` (what `Series.isin` gives)."""
+        inside = np.array([cell in values for cell in self.cells], dtype=bool)
+        return inside[self.codes]
 
 
 def _choices(
