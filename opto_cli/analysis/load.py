@@ -317,7 +317,8 @@ def _tag(
     frame: pd.DataFrame, sessions: Sequence[SessionFolder], ids: Sequence[int]
 ) -> pd.DataFrame:
     """The rows of the used sessions, with `participant` and `session` columns first."""
-    part = frame[frame["_file"].isin(ids)]
+    used = np.isin(frame["_file"].to_numpy(dtype=np.int64), np.asarray(ids, dtype=np.int64))
+    part = frame if used.all() else frame[used]  # every row used: no copy of the table
     participant = np.array([s.participant for s in sessions], dtype=object)
     session = np.array([s.session for s in sessions], dtype=object)
     index = part["_file"].to_numpy(dtype=np.int64)

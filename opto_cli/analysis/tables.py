@@ -131,7 +131,8 @@ def read_table(
     typed, type_problems = _convert(raw, columns, files, parsed)
     for i, message in type_problems.items():
         problems.setdefault(i, message)
-    typed = typed[~typed["_file"].isin(list(problems))].reset_index(drop=True)
+    if problems:  # else every row is kept, in order: no copy of the table
+        typed = typed[~typed["_file"].isin(list(problems))].reset_index(drop=True)
     return typed, problems
 
 
