@@ -81,8 +81,11 @@ def _column(frame: pd.DataFrame, name: str) -> list[Any]:
 
 
 def _decimals(frame: pd.DataFrame, name: str) -> list[Decimal | None]:
-    """A decimal column's exact values, from its text (None: an empty cell)."""
-    return [Decimal(t) if t else None for t in frame[name + TEXT_SUFFIX].tolist()]
+    """A decimal column's exact values, from its text (None: an empty cell): each distinct
+    text converted once (a few grid values over the rows of a thousand sessions)."""
+    texts = frame[name + TEXT_SUFFIX].tolist()
+    exact = {t: Decimal(t) if t else None for t in set(texts)}
+    return [exact[t] for t in texts]
 
 
 def _objects(frame: pd.DataFrame) -> list[str]:
