@@ -28,6 +28,7 @@ from __future__ import annotations
 import math
 import os
 import tempfile
+import threading
 from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
@@ -69,23 +70,27 @@ class BoundedCache(OrderedDict[K, V]):
     def __init__(self, size: int) -> None:
         super().__init__()
         self.size = size
+        self._lock = threading.RLock()  # planners in several threads may share one (`shared`)
 
     def __getitem__(self, key: K) -> V:
-        value = super().__getitem__(key)
-        self.move_to_end(key)
-        return value
+        with self._lock:
+            value = super().__getitem__(key)
+            self.move_to_end(key)
+            return value
 
     def lookup(self, key: K) -> V | None:
         """The entry (now the most recently used), or None."""
-        if key not in self:
-            return None
-        return self[key]
+        with self._lock:
+            if key not in self:
+                return None
+            return self[key]
 
     def __setitem__(self, key: K, value: V) -> None:
-        super().__setitem__(key, value)
-        self.move_to_end(key)
-        while len(self) > self.size:
-            self.popitem(last=False)
+        with self._lock:
+            super().__setitem__(key, value)
+            self.move_to_end(key)
+            while len(self) > self.size:
+                self.popitem(last=False)
 
 
 @dataclass(frozen=True)
@@ -130,6 +135,27 @@ class ArmModel:
     base: Pose = ((0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))  # the base in the study's frame
 
 
+PoseCache = BoundedCache[tuple[Any, ...], tuple[Joints, float]]
+PlanCache = BoundedCache[tuple[Any, ...], Plan]
+TWINS = 8  # robot configurations whose Sawyer plans a process keeps
+
+
+_SAWYER_CACHES: BoundedCache[RobotConfig, tuple[PoseCache, PlanCache]] = BoundedCache(TWINS)
+
+
+def sawyer_caches(config: RobotConfig) -> tuple[PoseCache, PlanCache]:
+    """The poses and plans of the Sawyer's twin in `config`'s scene, shared by every planner of
+    this process with that configuration: the twin is built from the configuration alone and
+    each IK solve starts from joint positions it sets, so a plan is the same whichever planner
+    makes it (a session's robot, the stepped robot a test compares it with, the next session's)
+    and is made once."""
+    with _SAWYER_CACHES._lock:
+        caches = _SAWYER_CACHES.lookup(config)
+        if caches is None:
+            caches = _SAWYER_CACHES[config] = (BoundedCache(64), BoundedCache(PLAN_CACHE))
+        return caches
+
+
 class Planner:
     """IK and forward kinematics of the hand (`right_hand`) on a headless twin of the Sawyer.
 
@@ -159,8 +185,12 @@ class Planner:
                 raise
         self.joint_count = len(self._joints)
         self._ranges = [u - lo for lo, u in zip(self._lower, self._upper, strict=True)]
-        self._poses: BoundedCache[tuple[Any, ...], tuple[Joints, float]] = BoundedCache(64)
-        self._plans: BoundedCache[tuple[Any, ...], Plan] = BoundedCache(PLAN_CACHE)
+        self._poses: PoseCache
+        self._plans: PlanCache
+        if model is None:
+            self._poses, self._plans = sawyer_caches(config)
+        else:  # another arm's twin: its own model, its own plans
+            self._poses, self._plans = BoundedCache(64), BoundedCache(PLAN_CACHE)
 
     def _load_model(self, model: ArmModel) -> None:
         p, c = self._p, self._c
@@ -293,9 +323,10 @@ class Planner:
     def pose(self, pos: Vec3, orn: Quat | None = None) -> tuple[Joints, float]:
         """A joint solution for one of the protocol's fixed poses, from `neutral` (cached)."""
         key = (pos, orn)
-        if key not in self._poses:
-            self._poses[key] = self.solve(pos, orn, self._rest, passes=20)
-        return self._poses[key]
+        cached = self._poses.lookup(key)
+        if cached is None:
+            cached = self._poses[key] = self.solve(pos, orn, self._rest, passes=20)
+        return cached
 
     def line(self, start: Vec3, end: Vec3, seed: Joints, orn: Quat | None = None) -> Plan:
         """Plan the hand's straight line from `start` to `end`, the arm beginning at `seed`.
