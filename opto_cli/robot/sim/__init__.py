@@ -148,6 +148,11 @@ class SimRobot(Robot):
         self._gui = gui
         self._c = -1
         self._planner: Planner | None = None
+        # The reach and retract trajectories (the same for every payload), bounded: a
+        # trajectory is ~0.5 MB, and a server is asked for handovers without end.
+        self._reaches: BoundedCache[tuple[Vec, float], Trajectory] = BoundedCache(TRAJECTORIES)
+        self._peaks: BoundedCache[tuple[Vec, float], float] = BoundedCache(TRAJECTORIES)
+        self._retracts: BoundedCache[tuple[Joints, float], Trajectory] = BoundedCache(TRAJECTORIES)
         self._payload: Payload | None = None
         """The object at the pick-up place (None: the glass of `scene`)."""
         self._quiet = contextlib.ExitStack()
@@ -180,7 +185,9 @@ class SimRobot(Robot):
         p, c, cfg = self._p, self._c, self.config
         self.scene = scene.build_scene(p, c, cfg, self._payload)
         sc = self.scene
-        self._planner = planner = Planner(p, cfg)
+        if self._planner is None:  # the twin has no object: the same for every payload
+            self._planner = Planner(p, cfg)
+        planner = self._planner
         dt = cfg.timestep
         self._step: Callable[[], Any] = (
             self._step_paced
@@ -198,6 +205,8 @@ class SimRobot(Robot):
             physicsClientId=c,
         )
         self._zero = [0.0] * len(sc.joints)
+        self._joints = list(sc.joints)
+        self._still = [[0.0] for _ in sc.joints]
 
         # The fixed motions: solved once; a protocol pose out of reach is the user's to fix.
         q_retract, err = planner.pose(cfg.retract, DOWN)
@@ -233,10 +242,6 @@ class SimRobot(Robot):
                 hint="Change [robot] retract or start in the protocol.",
             )
         self._move = self._timed(move, cfg.move_speed)
-        # bounded: a trajectory is ~0.5 MB, and a server is asked for handovers without end
-        self._reaches: BoundedCache[tuple[Vec, float], Trajectory] = BoundedCache(TRAJECTORIES)
-        self._peaks: BoundedCache[tuple[Vec, float], float] = BoundedCache(TRAJECTORIES)
-        self._retracts: BoundedCache[tuple[Joints, float], Trajectory] = BoundedCache(TRAJECTORIES)
 
         # The initial state every handover starts from.
         for j, q in zip(sc.joints, q_retract, strict=True):
@@ -389,9 +394,6 @@ class SimRobot(Robot):
         and every handover from then on starts with it there."""
         if self._c < 0:
             raise OptoError("the simulated robot is closed")
-        if self._planner is not None:
-            self._planner.close()
-            self._planner = None
         self._payload = payload
         self._setup()
 
@@ -473,6 +475,8 @@ class SimRobot(Robot):
             step=self._step,
             command=self._command,
             zero=self._zero,
+            joints=self._joints,
+            still=self._still,
             show_person=self._show_person,
             clear=self._clear,
             collide=self._collide,

@@ -47,6 +47,8 @@ class Rig:
     step: Callable[[], Any]  # one physics step (paced to real time in the window)
     command: Callable[..., Any]  # the arm's position control: targetPositions, targetVelocities
     zero: list[float]  # a velocity of zero for every joint
+    joints: list[int]  # the arm's joint indices
+    still: list[list[float]]  # a velocity of zero for every joint, one list a joint (multi-DoF)
     show_person: Callable[[Vec | list[float]], None]
     clear: Callable[[float], bool]
     collide: Callable[[bool], None]
@@ -132,8 +134,9 @@ class Episode:
         object with it), the clock advanced by its steps. Only for motions that touch nothing."""
         p, c, sc = self.p, self.c, self.sc
         q = trajectory[0][-1]
-        for j, qj in zip(sc.joints, q, strict=True):
-            p.resetJointState(sc.robot, j, qj, 0.0, physicsClientId=c)
+        p.resetJointStatesMultiDof(  # one call for every joint, as the planner's twin sets them
+            sc.robot, self.rig.joints, [[v] for v in q], self.rig.still, physicsClientId=c
+        )
         self.rig.command(targetPositions=q, targetVelocities=self.rig.zero)
         if self.carried is not None:
             tip = p.getLinkState(sc.robot, sc.tip, computeForwardKinematics=1, physicsClientId=c)
