@@ -189,8 +189,11 @@ def test_each_fault_is_named_by_the_check(fault: str) -> None:
     assert set(FAULT_CHECKS) == set(FAULTS)
     srv = FaultyServer(fault, FakeRobot(), after=10 if fault == "reset" else 1)
     serve_in_thread(srv)
+    # the dripping server's replies are waited for to the deadline (and a cancel's grace, and
+    # the malformed check's connect timeout): shorter ones, that every other reply meets too
+    url, timeout = (srv.url + "?connect_timeout=2", "0.5") if fault == "drip" else (srv.url, "1")
     try:
-        code, out = check(srv.url, "--timeout", "1")
+        code, out = check(url, "--timeout", timeout)
     finally:
         srv.shutdown()
         srv.server_close()
