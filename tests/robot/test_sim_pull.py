@@ -63,14 +63,41 @@ def robots() -> Iterator[tuple[SimRobot, SimRobot]]:
         yield quick, stepped
 
 
+Runs = tuple[list[tuple[HandoverResult, HandoverResult, float]], list[tuple[int, int]]]
+
+
 @pytest.fixture(scope="module")
-def results(
-    robots: tuple[SimRobot, SimRobot],
-) -> list[tuple[HandoverResult, HandoverResult, float]]:
+def runs(robots: tuple[SimRobot, SimRobot]) -> Runs:
+    """Each case on both robots, once for the module: the results (with the case's pull in a
+    step) and the physics steps each robot stepped for it."""
     quick, stepped = robots
-    return [
-        (quick.handover(*case), stepped.handover(*case), case[1].pull_rate * STEP) for case in CASES
-    ]
+    counts = {"steps": 0}
+    tick = episode.Episode.tick
+
+    def counted(self: episode.Episode) -> None:
+        counts["steps"] += 1
+        tick(self)
+
+    def run(
+        robot: SimRobot, case: tuple[Controls, PersonTiming, int]
+    ) -> tuple[HandoverResult, int]:
+        counts["steps"] = 0
+        result = robot.handover(*case)
+        return result, counts["steps"]
+
+    results, steps = [], []
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(episode.Episode, "tick", counted)
+        for case in CASES:
+            (got, got_steps), (want, want_steps) = run(quick, case), run(stepped, case)
+            results.append((got, want, case[1].pull_rate * STEP))
+            steps.append((got_steps, want_steps))
+    return results, steps
+
+
+@pytest.fixture(scope="module")
+def results(runs: Runs) -> list[tuple[HandoverResult, HandoverResult, float]]:
+    return runs[0]
 
 
 def _starts(result: HandoverResult, activity: str) -> float:
@@ -103,35 +130,24 @@ def test_each_handover_is_the_stepped_one_within_the_tolerances(
     assert released > 80 and same_step >= 0.95 * released  # measured: 216 of 218
 
 
-def test_most_of_the_physics_is_skipped(
-    robots: tuple[SimRobot, SimRobot], monkeypatch: pytest.MonkeyPatch
-) -> None:
-    counts = {"steps": 0}
-    tick = episode.Episode.tick
-
-    def counted(self: episode.Episode) -> None:
-        counts["steps"] += 1
-        tick(self)
-
-    monkeypatch.setattr(episode.Episode, "tick", counted)
-    steps = {}
-    for name, robot in zip(("quick", "stepped"), robots, strict=True):
-        counts["steps"] = 0
-        for case in CASES[:30]:
-            robot.handover(*case)
-        steps[name] = counts["steps"]
-    assert steps["quick"] < steps["stepped"] / 5
+def test_most_of_the_physics_is_skipped(runs: Runs) -> None:
+    """Over the first 30 cases (counted as `runs` ran them)."""
+    counted = runs[1][:30]
+    assert len(counted) == 30
+    quick, stepped = sum(q for q, _ in counted), sum(s for _, s in counted)
+    assert 0 < quick < stepped / 5
 
 
 def test_a_handover_that_comes_near_is_stepped_to_the_bit(
-    robots: tuple[SimRobot, SimRobot], monkeypatch: pytest.MonkeyPatch
+    robots: tuple[SimRobot, SimRobot], runs: Runs, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """Nothing is extrapolated while anything is near (collision detection on): the model holds
-    only for an arm and object that touch nothing."""
-    quick, stepped = robots
+    only for an arm and object that touch nothing. (The stepped robot's results are those
+    `runs` made: the same inputs give the same handover whatever ran before.)"""
+    quick, _ = robots
     monkeypatch.setattr(quick, "_clear", lambda distance: False)
-    for case in CASES[:10]:
-        assert quick.handover(*case) == stepped.handover(*case)
+    for case, (_, want, _) in zip(CASES[:10], runs[0][:10], strict=True):
+        assert quick.handover(*case) == want
 
 
 def test_an_unknown_pull_is_refused() -> None:
@@ -140,19 +156,24 @@ def test_an_unknown_pull_is_refused() -> None:
 
 
 @pytest.mark.slow
-def test_a_session_answers_as_on_the_stepped_robot(protocol: Protocol, tmp_path: Path) -> None:
+def test_a_session_answers_as_on_the_stepped_robot(
+    protocol: Protocol, default_session: tuple[Path, str], tmp_path: Path
+) -> None:
     """The same choices, tuned values and evaluation; each handover's and activity's numbers
     within a step (a handover's start on the session's clock within the steps its earlier
-    handovers drifted), the release force within a step's pull."""
+    handovers drifted), the release force within a step's pull. The stepped pull's session is
+    the default robot's (`default_session`, the same cohort member)."""
     from opto_cli.session import storage
     from opto_cli.simulation import cohort
     from tests.test_cohort import recorded
 
     (member,) = cohort.members(1, 7)
-    for pull in ("extrapolated", "stepped"):
-        assert cohort.run_member(protocol, tmp_path / pull, member, pull).status == "complete"
+    folder, participant = default_session
+    assert member.participant == participant
+    done = cohort.run_member(protocol, tmp_path / "extrapolated", member, "extrapolated")
+    assert done.status == "complete"
     quick = recorded(tmp_path / "extrapolated", member.participant)
-    stepped = recorded(tmp_path / "stepped", member.participant)
+    stepped = recorded(folder, participant)
     for table in ("choices.csv", "tuned.csv", "evaluation.csv"):
         assert quick[table] == stepped[table], table
     assert len(quick["handovers.csv"]) == len(stepped["handovers.csv"]) > 50

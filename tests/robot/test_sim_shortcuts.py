@@ -113,16 +113,21 @@ def test_a_handover_that_comes_near_is_stepped_again_with_collisions(
 
 @pytest.mark.slow
 def test_a_session_records_what_the_stepped_robot_records(
-    protocol: Protocol, tmp_path: Path
+    protocol: Protocol, default_session: tuple[Path, str], tmp_path: Path
 ) -> None:
+    """The default robot's session (`default_session`), against the same participant and seed
+    on a robot stepping everything."""
     from opto_cli import session
+    from opto_cli.simulation import cohort
     from tests.test_cohort import recorded
 
     def stepped(config: RobotConfig, gui: bool = False) -> SimRobot:
         return SimRobot(config, shortcuts=False)
 
-    session.run_simulated(protocol, tmp_path / "quick", "SIM001", 7)
-    session.run_simulated(protocol, tmp_path / "stepped", "SIM001", 7, robot_factory=stepped)
-    quick = recorded(tmp_path / "quick", "SIM001")
-    assert quick == recorded(tmp_path / "stepped", "SIM001")
+    folder, participant = default_session
+    (member,) = cohort.members(1, 7)
+    assert member.participant == participant
+    session.run_simulated(protocol, tmp_path, participant, member.seed, robot_factory=stepped)
+    quick = recorded(folder, participant)
+    assert quick == recorded(tmp_path, participant)
     assert len(quick["handovers.csv"]) > 50

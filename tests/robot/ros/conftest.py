@@ -49,12 +49,14 @@ def brisk_protocol(folder: Path) -> Path:
     0.1 s. What the check judges is as before: the reach at V_max, the pull to F_min at the
     same rate, the gripper's delays, every interface the arm file names."""
     text = (ROOT / "protocols" / "handover.toml").read_text(encoding="utf-8")
-    brisk = text.replace("move_speed = 0.4\n", "move_speed = 0.8\n", 1).replace(
+    brisk = text.replace(
+        "move_speed = 0.4\n", "move_speed = 0.8\nmax_acceleration = 4.0\npick_delay = 0.1\n", 1
+    ).replace(
         "reaction_time = 0.6\n",
         "reaction_time = 0.2\nreach_speed = 1.0\ncarry_speed = 0.8\nrest_time = 0.1\n",
         1,
     )
-    assert "move_speed = 0.8" in brisk and "rest_time = 0.1" in brisk
+    assert "pick_delay = 0.1" in brisk and "rest_time = 0.1" in brisk
     path = folder / "brisk.toml"
     path.write_text(brisk, encoding="utf-8")
     return path
