@@ -137,22 +137,25 @@ class ArmModel:
 
 PoseCache = BoundedCache[tuple[Any, ...], tuple[Joints, float]]
 PlanCache = BoundedCache[tuple[Any, ...], Plan]
-TWINS = 8  # robot configurations whose Sawyer plans a process keeps
+TWINS = 8  # twins (pick-up places and tolerances) whose Sawyer plans a process keeps
 
 
-_SAWYER_CACHES: BoundedCache[RobotConfig, tuple[PoseCache, PlanCache]] = BoundedCache(TWINS)
+_SAWYER_CACHES: BoundedCache[tuple[Vec3, float], tuple[PoseCache, PlanCache]] = BoundedCache(TWINS)
 
 
 def sawyer_caches(config: RobotConfig) -> tuple[PoseCache, PlanCache]:
     """The poses and plans of the Sawyer's twin in `config`'s scene, shared by every planner of
-    this process with that configuration: the twin is built from the configuration alone and
-    each IK solve starts from joint positions it sets, so a plan is the same whichever planner
-    makes it (a session's robot, the stepped robot a test compares it with, the next session's)
-    and is made once."""
+    this process whose twin is the same: a plan depends on the scene's geometry (the table
+    and the object stand where `pick` puts them) and on `reach_tolerance`, and on nothing else
+    of the configuration (its physics is never stepped), and each IK solve starts from joint
+    positions it sets. So a plan is the same whichever planner makes it (a session's robot,
+    the stepped robot a test compares it with, the next session's, a robot of another delay
+    or speed) and is made once."""
+    key = (config.pick, config.reach_tolerance)
     with _SAWYER_CACHES._lock:
-        caches = _SAWYER_CACHES.lookup(config)
+        caches = _SAWYER_CACHES.lookup(key)
         if caches is None:
-            caches = _SAWYER_CACHES[config] = (BoundedCache(64), BoundedCache(PLAN_CACHE))
+            caches = _SAWYER_CACHES[key] = (BoundedCache(64), BoundedCache(PLAN_CACHE))
         return caches
 
 
