@@ -14,7 +14,7 @@ import time
 
 from opto_cli.robot import open_robot
 from opto_cli.robot.sim import SimRobot
-from opto_cli.robot.types import HandoverParams, PersonTiming, RobotConfig
+from opto_cli.robot.types import Controls, PersonTiming, RobotConfig
 
 
 def main() -> int:
@@ -33,7 +33,7 @@ def main() -> int:
 
 def bench(repeat: int, fast: bool) -> None:
     config = RobotConfig()
-    params = HandoverParams(v_max=0.4, x=0.9, y=0.0, z=0.25, f_min=17.0)  # the practice values
+    params = Controls(v_max=0.4, x=0.9, y=0.0, z=0.25, f_min=17.0)  # the practice values
     person = PersonTiming()
 
     started = time.perf_counter()
