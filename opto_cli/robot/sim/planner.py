@@ -70,7 +70,7 @@ class BoundedCache(OrderedDict[K, V]):
     def __init__(self, size: int) -> None:
         super().__init__()
         self.size = size
-        self._lock = threading.RLock()  # planners in several threads may share one (`shared`)
+        self._lock = threading.RLock()  # planners in several threads share one (`sawyer_caches`)
 
     def __getitem__(self, key: K) -> V:
         with self._lock:
