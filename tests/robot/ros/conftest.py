@@ -40,23 +40,33 @@ RATE = 20.0  # simulated seconds per real second: fast, and slower by itself on 
 START = 90.0  # s of wall time a process may take to come up on a loaded 2-core machine
 
 
+BRISK_PERSON = "reaction_time = 0.2\nreach_speed = 1.0\ncarry_speed = 0.8\nrest_time = 0.1\n"
+
+
+def brisk_person(text: str) -> str:
+    """A protocol's text with the brisk person: they react in 0.2 s, reach at 1 m/s, carry the
+    object back at 0.8 m/s and rest 0.1 s (the paper's: 0.6 s, 0.5, 0.4 and 0.5 s), pulling at
+    the same rate. Nothing a ROS test judges is theirs but the pull; a session's simulated
+    participant is drawn around them."""
+    brisk = text.replace("reaction_time = 0.6\n", BRISK_PERSON, 1)
+    assert BRISK_PERSON in brisk
+    return brisk
+
+
 def brisk_protocol(folder: Path) -> Path:
     """The paper's protocol with a brisker robot and person, for a `robot check` through the
     bridge: its 34 handovers are 430 s of the robot's clock at the paper's pace (each a
     12.6 s handover stepped at 240 Hz, ros-sim and the bridge busy all along), the most of a
-    ROS test's time. The robot's moves outside the reach go at 0.8 m/s, not 0.4, and the
-    person reacts in 0.2 s, reaches at 1 m/s, carries the object back at 0.8 m/s and rests
-    0.1 s. What the check judges is as before: the reach at V_max, the pull to F_min at the
-    same rate, the gripper's delays, every interface the arm file names."""
+    ROS test's time. The robot's moves outside the reach go at 0.8 m/s, not 0.4, and it
+    closes the gripper on the object in 0.1 s, not 0.5; the person is `brisk_person`. What
+    the check judges is as before: the reach at V_max, the pull to F_min at the same rate,
+    the release delay, every interface the arm file names. (Not the acceleration: at 4 m/s^2,
+    not 2, the Panda's and the UR5e's reach at 0.4 m/s peaked up to 16% above it.)"""
     text = (ROOT / "protocols" / "handover.toml").read_text(encoding="utf-8")
-    brisk = text.replace(
-        "move_speed = 0.4\n", "move_speed = 0.8\nmax_acceleration = 4.0\npick_delay = 0.1\n", 1
-    ).replace(
-        "reaction_time = 0.6\n",
-        "reaction_time = 0.2\nreach_speed = 1.0\ncarry_speed = 0.8\nrest_time = 0.1\n",
-        1,
+    brisk = brisk_person(
+        text.replace("move_speed = 0.4\n", "move_speed = 0.8\npick_delay = 0.1\n", 1)
     )
-    assert "pick_delay = 0.1" in brisk and "rest_time = 0.1" in brisk
+    assert "pick_delay = 0.1" in brisk
     path = folder / "brisk.toml"
     path.write_text(brisk, encoding="utf-8")
     return path
@@ -281,8 +291,10 @@ def shared(rig: Rig) -> Iterator[Rig]:
 
 @pytest.fixture
 def short(tmp_path: Path) -> Protocol:
+    """test_remote's short protocol with the brisk person (`brisk_person`): a session through
+    ros-sim is about 2 s of the robot's clock shorter a handover."""
     path = tmp_path / "short.toml"
-    path.write_text(short_protocol_text(), encoding="utf-8")
+    path.write_text(brisk_person(short_protocol_text()), encoding="utf-8")
     return load_protocol(path)
 
 
