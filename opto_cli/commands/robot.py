@@ -239,6 +239,7 @@ def ros_bridge(
     Example: opto robot ros-bridge --arm protocols/arms/sawyer.toml --port 5757
     """
     from opto_cli import __version__
+    from opto_cli.robot.controls import defaults
     from opto_cli.robot.ros.arm import load_arm
     from opto_cli.robot.ros.bridge import RosArm
     from opto_cli.robot.server import RobotServer
@@ -258,6 +259,8 @@ def ros_bridge(
                     workspace=robot.workspace(),
                     adapter=f"opto {__version__} ros-bridge",
                     journal=_journal(journal, no_journal, port),
+                    controls=robot.controls,
+                    defaults=defaults(protocol.robot),
                 )
             except OSError as exc:
                 raise fail(f"cannot listen on {host}:{port} ({exc.strerror or exc})") from None

@@ -9,15 +9,20 @@ arm through the interfaces the arm file names:
   move     lift, to the fixed start pose, and
   reach    the straight line to (x, y, z);
   wait     hold; tare the force reading `settle_time` after the reach, then watch the pull;
-  release  the pull exceeded F_min: the gripper opens;
-  retract  a goal back above the pick-up place.
+  release  the pull exceeded F_min: the gripper keeps hold for the handover's `release_delay`
+           (on the force samples' stamps), then opens;
+  retract  a goal back above the pick-up place, the tool's speed capped at `retract_speed`.
 
 What it records is what it commanded and observed, on the robot's clock (the driver's stamps):
 the trajectory's start from the action's feedback, the peak tool speed from the joint states
 (forward kinematics of every sample during the reach), the pull and where the arm stopped from
-the force and joint messages at the tare. The person's activities come from whatever publishes
-them on `/opto_sim/person_activity` (ros-sim does; a motion-capture node could); without one
-the timeline has the robot's activities only.
+the force and joint messages at the tare, the release from the pull's stamp to the gripper's
+word that it is open. The retract's peak speed is measured the same way as the reach's: an arm
+that left the person faster than `retract_speed` allows is a safety stop (`controller_fault`).
+The person's activities come from whatever publishes them on `/opto_sim/person_activity`
+(ros-sim does; a motion-capture node could); without one the timeline has the robot's
+activities only. The handover's object (robot protocol 3's `object`) goes to ros-sim with the
+person (`/opto_sim/person`); a real arm is handed it by the experimenter.
 
 The robot's own trouble is an exception, which the server answers as a safety stop (the session
 records the handover, pauses, and resumes only when the experimenter confirms the robot is clear):
@@ -35,7 +40,7 @@ import math
 import os
 import tempfile
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -43,10 +48,11 @@ import numpy as np
 
 from opto_cli.errors import OptoError
 from opto_cli.robot import ClosesOnExit, cancelled_result, ranges
-from opto_cli.robot.control import HandoverControl, SafetyStop
+from opto_cli.robot.control import HandoverControl, SafetyStop, SafetyStopError
+from opto_cli.robot.controls import NAMES
 from opto_cli.robot.ros import node
 from opto_cli.robot.ros.arm import Arm
-from opto_cli.robot.ros.feeds import Feeds
+from opto_cli.robot.ros.feeds import Feeds, Sample
 from opto_cli.robot.ros.goals import SERVER_WAIT, CancelledError, DriverLostError, Goals
 from opto_cli.robot.ros.measure import Vec3, peak_speed, watch
 from opto_cli.robot.sim import bullet, motion
@@ -57,16 +63,22 @@ from opto_cli.robot.types import (
     Interval,
     RobotConfig,
 )
+from opto_cli.robot.wire import SPEED_TOLERANCE
 
 __all__ = ["DriverLostError", "RosArm"]
 
 PEAK_SETTLE = 8  # physics steps of samples after the reach still counted toward its peak
 HOME_TOLERANCE = 0.01  # rad: further from the retract pose, the arm is moved there first
 PERSON_WAIT = 60.0  # s of the robot's clock to wait for the person's activities after the retract
+CAPPED = ("v_max", "retract_speed")  # tool speeds the arm file's limits.tool_speed caps
 
 
 class RosArm(ClosesOnExit):
     """A ROS 1 arm as a `Robot` (the arm file names its interfaces)."""
+
+    controls: tuple[str, ...] = NAMES
+    """What it applies, as the simulated Sawyer: the paper's five, `release_delay` and
+    `retract_speed` (robot protocol 3's `hello` lists them)."""
 
     def __init__(self, arm: Arm, config: RobotConfig, wait: float = 10.0) -> None:
         check = ranges.check_config
@@ -176,11 +188,12 @@ class RosArm(ClosesOnExit):
             ranges.check_params(params)
         except ranges.LimitError as exc:
             raise ValueError(f"{exc.key}: {exc.expected}") from None
-        if params["v_max"] > self.arm.tool_speed:
-            raise ValueError(
-                f"v_max {params['v_max']} m/s is above the arm's ranges.tool_speed "
-                f"{self.arm.tool_speed} m/s"
-            )
+        for name in CAPPED:
+            if params[name] > self.arm.tool_speed:
+                raise ValueError(
+                    f"{name} {params[name]} m/s is above the arm's ranges.tool_speed "
+                    f"{self.arm.tool_speed} m/s"
+                )
         goals, feeds = self.goals, self.feeds
         goals.ready()
         goals.check()
@@ -192,8 +205,8 @@ class RosArm(ClosesOnExit):
         if not plan.ok or math.dist(reached_plan, target) > cfg.reach_tolerance or back is None:
             return HandoverResult(False, "no_trajectory", target, reached_plan, 0.0, 0.0, 0.0, ())
         reach = self._timed(plan, params["v_max"])
-        retract = self._timed(back, cfg.move_speed)
-        feeds.publish_person(person, seed)
+        retract = self._timed(back, params["retract_speed"])
+        feeds.publish_person(person, seed, request.payload)
         self._home()
         feeds.clear_activities()
 
@@ -224,31 +237,36 @@ class RosArm(ClosesOnExit):
         feeds.forces.watch()
         self._progress("wait")
         try:
+            forces = feeds.forces.samples(reach_end, begun, goals.check)
             outcome, trigger, force, reached = watch(
-                feeds.forces.samples(reach_end, begun, goals.check),
+                forces,
                 self.config,
                 self.arm.force,
                 params["f_min"],
                 reach_end,
                 self._where,
             )
+            if outcome == "success":
+                robot.append(Interval("robot", "wait", reach_end, trigger))
+                self._progress("release")
+                held = keep_hold(forces, trigger, params["release_delay"])
         finally:
             feeds.forces.watching = False
         if outcome == "success":
-            robot.append(Interval("robot", "wait", reach_end, trigger))
-            self._progress("release")
             # the trigger is the force topic's stamp; the gripper's clock (joint states) may run
             # a sample behind it, and the release cannot end before the pull that started it
-            opened = max(trigger, goals.gripper(close=False))
+            opened = max(held, goals.gripper(close=False))
             robot.append(Interval("robot", "release", trigger, opened))
             self._progress("retract")
-            _, end = goals.execute(retract, "the retract", "retract")
+            end = self._retract(retract, "the retract", params["retract_speed"])
             end = max(end, opened)
             robot.append(Interval("robot", "retract", opened, end))
         else:
             robot.append(Interval("robot", "wait", reach_end, trigger))
             self._progress("retract")
-            _, end = goals.execute(retract, "the retract (still holding the object)", "retract")
+            end = self._retract(
+                retract, "the retract (still holding the object)", params["retract_speed"]
+            )
             end = max(end, trigger)
             robot.append(Interval("robot", "retract", trigger, end))
             # put the object back where the next handover picks it up (outside the timeline)
@@ -271,6 +289,27 @@ class RosArm(ClosesOnExit):
             duration=duration,
             timeline=timeline,
         )
+
+    def _retract(self, q: np.ndarray, what: str, speed: float) -> float:
+        """The retract goal; its end on the robot's clock. Its peak tool speed, from the joint
+        states as the reach's, above `speed` (by the wire's speed tolerance) is a safety stop:
+        the arm left the person faster than the handover allows."""
+        feeds = self.feeds
+        feeds.recording = []
+        try:
+            start, end = self.goals.execute(q, what, "retract")
+        finally:
+            samples, feeds.recording = feeds.recording, None
+        peak = peak_speed(samples or [], start, end + PEAK_SETTLE * self.dt, self.forward)
+        if peak > speed + max(SPEED_TOLERANCE, 0.1 * speed):
+            raise SafetyStopError(
+                SafetyStop(
+                    "controller_fault",
+                    f"the arm retracted at {peak:.3f} m/s for retract_speed {speed:g} m/s "
+                    f"(the joint states on {self.arm.joint_states})",
+                )
+            )
+        return end
 
     def _home(self) -> None:
         latest = self.feeds.joints.latest
@@ -327,12 +366,15 @@ class RosArm(ClosesOnExit):
         ranges = {
             name: [low, high] for name, (low, _, high) in PARAMETER_LIMITS.items() if name in PAPER
         }
-        ranges["v_max"] = [ranges["v_max"][0], min(ranges["v_max"][1], self.arm.tool_speed)]
+        for name in CAPPED:
+            low, _, high = PARAMETER_LIMITS[name]
+            ranges[name] = [low, min(high, self.arm.tool_speed)]
         return {
             "ranges": ranges,
             "statement": "positions inside these bounds may still be out of the arm's reach: "
             "such a handover fails no_trajectory (planned on the arm's URDF before anything "
-            f"moves); v_max is capped by the arm file at {self.arm.tool_speed:g} m/s",
+            f"moves); v_max and retract_speed are capped by the arm file at "
+            f"{self.arm.tool_speed:g} m/s",
         }
 
     def on_shutdown(self, hook: Callable[[], None]) -> None:
@@ -348,3 +390,16 @@ class RosArm(ClosesOnExit):
         self._closed = True
         self.planner.close()
         self.rospy.signal_shutdown("the bridge is closing")
+
+
+def keep_hold(forces: Iterator[Sample], trigger: float, delay: float) -> float:
+    """The robot's time the gripper may open: the first force sample stamped `delay` s after
+    the pull's `trigger` (the hold measured on the stamps, never on when this node looked);
+    `trigger` itself when there is no delay."""
+    if delay <= 0:
+        return trigger
+    until = trigger + delay
+    for sample in forces:
+        if sample.stamp >= until:
+            return sample.stamp
+    raise AssertionError("the force samples never end")  # pragma: no cover

@@ -22,7 +22,8 @@ from typing import Any
 from opto_cli.robot.control import SafetyStop
 from opto_cli.robot.ros.arm import Arm
 from opto_cli.robot.ros.sim import PERSON_ACTIVITY_TOPIC, PERSON_TOPIC
-from opto_cli.robot.types import PersonTiming
+from opto_cli.robot.types import Payload, PersonTiming
+from opto_cli.robot.wire import payload_to_wire
 
 STREAM_QUEUE = 5000  # messages this node may fall behind on a topic before rospy drops any (a
 # dropped joint or force sample is a measurement lost: better late than never)
@@ -228,17 +229,17 @@ class Feeds:
         stop: SafetyStop | None = None if state is None else state.value
         return stop
 
-    def publish_person(self, person: PersonTiming, seed: int) -> None:
-        """The handover's person and seed, for ros-sim (a real robot has no such topic)."""
+    def publish_person(self, person: PersonTiming, seed: int, payload: Payload | None) -> None:
+        """The handover's person, seed and object, for ros-sim (a real robot has no such
+        topic: the experimenter hands it the object)."""
         from std_msgs.msg import String
 
-        self._person_pub.publish(
-            String(
-                data=json.dumps(
-                    {"person": {k: float(v) for k, v in vars(person).items()}, "seed": seed}
-                )
-            )
-        )
+        data = {
+            "person": {k: float(v) for k, v in vars(person).items()},
+            "seed": seed,
+            "object": None if payload is None else payload_to_wire(payload),
+        }
+        self._person_pub.publish(String(data=json.dumps(data)))
 
     def person_heard(self) -> bool:
         """Whether anything publishes the person's activities."""

@@ -1,10 +1,13 @@
 """ros-sim's arm: the pybullet scene stepped on the robot's clock, as a driver moves a real arm.
 
 `SimArm` follows trajectory goals under position control (a new goal preempts the last, a cancel
-or the e-stop holds the arm where it is), opens and closes the gripper after the protocol's
-delays (a grasp constraint, whose reaction force is the wrist's reading), and steps the person
-opposite (`sim_person.py`). It knows nothing of ROS topics: what it reports goes to its
-`outputs` (`sim_node.SimNode` once advertised), and ROS callbacks change it under its lock.
+or the e-stop holds the arm where it is), closes the gripper after the protocol's `pick_delay`
+and opens it the step its command comes (a grasp constraint, whose reaction force is the wrist's
+reading: how long it keeps hold once the pull exceeds F_min is the bridge's `release_delay`),
+holds the object the handover names (the protocol's mass and size, as the in-process scene
+does), and steps the person opposite (`sim_person.py`). It knows nothing of ROS topics: what
+it reports goes to its `outputs` (`sim_node.SimNode` once advertised), and ROS callbacks change
+it under its lock.
 """
 
 from __future__ import annotations
@@ -25,7 +28,7 @@ from opto_cli.robot.ros.sim_person import ReactingPerson
 from opto_cli.robot.sim import MOTOR_POSITION_GAIN, MOTOR_VELOCITY_GAIN, bullet, scene, urdf
 from opto_cli.robot.sim.planner import DOWN, ArmModel, Planner
 from opto_cli.robot.sim.scene import grasp_where_it_is
-from opto_cli.robot.types import PersonTiming, RobotConfig
+from opto_cli.robot.types import Payload, PersonTiming, RobotConfig
 
 PUBLISH_EVERY = 2  # physics steps between joint-state, force and /clock messages (120 Hz)
 STATE_EVERY = 24  # steps between robot-state and gripper-state messages (10 Hz)
@@ -160,6 +163,8 @@ class SimArm:
         self.gripper_change_at = math.inf  # sim time the gripper gets to its target
         self.estop = False
         self.tare_free = (0.0, 0.0, 0.0)
+        self.payload: Payload | None = None  # the object at the pick-up place (None: the glass)
+        self._next_payload: Payload | None = None  # the one the next handover names
         self.outputs: Outputs = Unadvertised()
         self.person = ReactingPerson(p, self.c, self.sc, self.dt, self, self._report)
         self._command(self.hold, [0.0] * len(self.names))
@@ -265,8 +270,8 @@ class SimArm:
         with self.lock:
             closing = abs(position - g.closed) < abs(position - g.open)
             self.gripper_target = g.closed if closing else g.open
-            delay = self.config.pick_delay if closing else self.config.release_delay
-            self.gripper_change_at = self.now + delay
+            # opening: at once (the bridge held the object its release_delay before asking)
+            self.gripper_change_at = self.now + (self.config.pick_delay if closing else 0.0)
 
     def _gripper(self) -> None:
         if self.now < self.gripper_change_at:
@@ -279,7 +284,10 @@ class SimArm:
             tip = p.getLinkState(sc.robot, sc.tip, computeForwardKinematics=1, physicsClientId=c)
             obj_pos, obj_orn = p.getBasePositionAndOrientation(sc.object, physicsClientId=c)
             gap = math.dist(scene.grasp_point(p, c, sc)[0], obj_pos)
-            if gap > GRASP_DISTANCE:
+            # a box taller or shorter than the glass stands with its centre that much off the
+            # pick-up place's grasp point (the in-process gripper holds it there too)
+            slack = abs(sc.object_rest[2] - (sc.table_top + scene.OBJECT_HEIGHT / 2))
+            if gap > GRASP_DISTANCE + slack:
                 self.rospy.logwarn(
                     f"the gripper closed {gap * 1000:.0f} mm from the object: nothing grasped"
                 )
@@ -311,9 +319,44 @@ class SimArm:
 
     # --- the person --------------------------------------------------------------------------
 
-    def set_person(self, timing: PersonTiming, seed: int) -> None:
+    def set_person(self, timing: PersonTiming, seed: int, payload: Payload | None = None) -> None:
+        """The next handover's person and seed, and the object it hands over (None: the
+        glass), put at the pick-up place by the physics loop as soon as nothing holds the one
+        there (never from this ROS thread: the loop reads the scene outside the lock)."""
         with self.lock:
             self.person.meet(timing, seed)
+            self._next_payload = payload
+
+    def _swap_object(self) -> None:
+        """The scene built anew with the next handover's object (`scene.build_scene`, as the
+        in-process robot's `hold`) once the arm, the gripper and the person are all at rest: the
+        arm stays where it is, and the person is opposite the new box."""
+        if (
+            self._next_payload == self.payload
+            or self.motion is not None
+            or self.grasp >= 0
+            or self.gripper_change_at < math.inf
+            or not self.person.resting()
+        ):
+            return
+        p, c = self.p, self.c
+        q, qd, _ = self.joints()
+        self.sc = scene.build_scene(p, c, self.config, self._next_payload, model=self.model)
+        for j, qj, vj in zip(self.sc.joints, q, qd, strict=True):
+            p.resetJointState(self.sc.robot, j, qj, vj, physicsClientId=c)
+        self._motor["forces"] = list(self.sc.efforts)
+        self._joint_ids = list(self.sc.joints)
+        self._command(self.hold, [0.0] * len(self.names))
+        self.person.sc = self.sc
+        self.payload = payload = self._next_payload
+        if payload is None:
+            self.rospy.loginfo("holding the glass at the pick-up place")
+        else:
+            x, y, z = payload.size
+            self.rospy.loginfo(
+                f"holding the object {payload.name} at the pick-up place: {payload.mass:g} kg, "
+                f"{x:g} x {y:g} x {z:g} m"
+            )
 
     def moving(self) -> bool:
         """Whether the arm is following a trajectory goal."""
@@ -341,6 +384,8 @@ class SimArm:
             with self.lock:
                 self._drive()
                 self._gripper()
+                if self._next_payload != self.payload:
+                    self._swap_object()
                 self.person.step()
                 p.stepSimulation(physicsClientId=c)
                 self.k += 1
@@ -353,6 +398,8 @@ class SimArm:
                 ahead = wall0 + (self.k - k0) * self.dt / self.rate - time.perf_counter()
                 if ahead > 0:
                     time.sleep(ahead)
+                else:  # behind: still let a ROS callback waiting for the lock have it
+                    time.sleep(0)
 
     def close(self) -> None:
         if self.c >= 0:

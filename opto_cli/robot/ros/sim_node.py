@@ -16,8 +16,10 @@ from typing import Any
 from opto_cli.robot.ros import robotiq
 from opto_cli.robot.ros.sim_arm import SimArm
 from opto_cli.robot.types import PersonTiming
+from opto_cli.robot.wire import payload_from_wire
 
-PERSON_TOPIC = "/opto_sim/person"  # std_msgs/String: JSON {"person": {...}, "seed": n}
+PERSON_TOPIC = "/opto_sim/person"  # std_msgs/String: JSON {"person": {...}, "seed": n, "object":
+# {"name": …, "mass": kg, "size": [x, y, z]} or null: robot protocol 3's object, None the glass}
 PERSON_ACTIVITY_TOPIC = "/opto_sim/person_activity"  # std_msgs/String: JSON interval
 ESTOP_SERVICE = "/opto_sim/estop"  # std_srvs/Trigger: assert the e-stop
 RELEASE_ESTOP_SERVICE = "/opto_sim/release_estop"  # std_srvs/Trigger: release it
@@ -282,12 +284,13 @@ class SimNode:
     # --- the callbacks -----------------------------------------------------------------------
 
     def on_person(self, msg: Any) -> None:
-        """/opto_sim/person: the next handover's person and seed."""
+        """/opto_sim/person: the next handover's person and seed, and its object."""
         try:
             data = json.loads(msg.data)
             timing = PersonTiming(**{k: float(v) for k, v in data["person"].items()})
-            self.sim.set_person(timing, int(data["seed"]))
-        except (ValueError, KeyError, TypeError) as exc:
+            payload = payload_from_wire(data.get("object"))
+            self.sim.set_person(timing, int(data["seed"]), payload)
+        except (ValueError, KeyError, TypeError) as exc:  # ProtocolViolationError is one
             self.rospy.logwarn(f"ignoring a malformed person message: {exc}")
 
     def on_io(self, msg: Any) -> None:

@@ -91,6 +91,10 @@ class ReactingPerson:
             math.radians(rng.uniform(-5, 15)),
         )
 
+    def resting(self) -> bool:
+        """Whether they are at rest, their hand off the object (its box may be swapped)."""
+        return self.state.phase == "rest"
+
     def sees_motion(self) -> None:
         """The arm starts moving: a person who has not grasped yet waits on; one pulling lets go."""
         person = self.state
