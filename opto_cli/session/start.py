@@ -112,8 +112,8 @@ def latest_tunings(
 
 def check_controls(protocol: Protocol, robot: Robot) -> None:
     """OptoError, before anything is recorded, when a protocol parameter sets a control the
-    robot does not apply (`Robot.controls`: a protocol-2 server, the manual robot, the ROS
-    bridge apply the paper's five)."""
+    robot does not apply (`Robot.controls`: a protocol-2 server and the manual robot apply the
+    paper's five)."""
     lacking = [
         (n, p.control) for n, p in protocol.parameters.items() if p.control not in robot.controls
     ]

@@ -349,12 +349,13 @@ class SimArm:
         self._command(self.hold, [0.0] * len(self.names))
         self.person.sc = self.sc
         self.payload = payload = self._next_payload
+        mass = p.getDynamicsInfo(self.sc.object, -1, physicsClientId=c)[0]  # as the physics has it
         if payload is None:
-            self.rospy.loginfo("holding the glass at the pick-up place")
+            self.rospy.loginfo(f"the glass at the pick-up place: {mass:g} kg")
         else:
             x, y, z = payload.size
             self.rospy.loginfo(
-                f"holding the object {payload.name} at the pick-up place: {payload.mass:g} kg, "
+                f"the object {payload.name} at the pick-up place: {mass:g} kg, "
                 f"{x:g} x {y:g} x {z:g} m"
             )
 
