@@ -33,6 +33,18 @@ def robot_key(meta: Mapping[str, Any], session: Path, key: str) -> str:
     return f"{session.parent.name}/{name}/{key}"
 
 
+def echoed(request: HandoverRequest, result: HandoverResult) -> bool:
+    """A success whose peak speed and release force are exactly the V_max and F_min asked: an
+    echo, not a measurement (no sensor reads the set point to the last bit). Its measurements
+    are not recorded; the client refuses the third such success in a row (`RemoteRobot`), and
+    the two before it then stand recorded without them."""
+    asked = request.params
+    return result.success and (result.peak_speed, result.release_force) == (
+        asked["v_max"],
+        asked["f_min"],
+    )
+
+
 def derive_seed(seed: int, key: str) -> int:
     """A 31-bit seed for one handover or question, from the session's seed and its identity."""
     return int(hashlib.sha256(f"{seed}/{key}".encode()).hexdigest()[:8], 16) & 0x7FFFFFFF
@@ -124,7 +136,8 @@ class Handover:
                 for i in result.timeline
             ],
         )
-        log.write(HANDOVERS, self._row(step, number, result, rejected is None, started_at))
+        kept = rejected is None and not echoed(request, result)
+        log.write(HANDOVERS, self._row(step, number, result, kept, started_at))
         clock.seconds += float(storage.fmt_float(result.duration)) + clock.reset  # as resumed
         self.display.handover_done(step, result)
         if result.success:
@@ -180,7 +193,8 @@ class Handover:
         started_at: str,
     ) -> dict[str, object]:
         """handovers.csv's row; speed, force and position empty when not measured (a manual
-        robot, a server without `measured`) or rejected, never the values set (data/README.md)."""
+        robot, a server without `measured`), rejected or echoed (`accepted` false), never the
+        values set (data/README.md)."""
         active = {"robot": 0.0, "person": 0.0}
         for i in result.timeline:
             if i.activity != "wait":

@@ -121,13 +121,16 @@ def test_a_robot_that_echoes_what_it_says_it_measures_pauses_the_session(
     short: Protocol, faulty: Any, tmp_path: Path
 ) -> None:
     """A server that says `measured` and reports exactly the V_max and F_min asked: the third
-    success in a row is refused (rejected, never a success) and the session pauses naming it."""
+    success in a row is refused (rejected, never a success) and the session pauses naming it;
+    the two successes before it stand recorded without measurements (an echo is none)."""
     srv = faulty("echoed")
     outcome = session(short, tmp_path, srv.url)
     assert outcome.status == "paused", outcome.message
     rows = table(tmp_path / "P1" / "S1", HANDOVERS)
     assert [r["success"] for r in rows] == ["true", "true", "false"]
     assert rows[-1]["failure"] == "rejected"
+    measured = ("peak_speed", "release_force", "reached_x", "reached_y", "reached_z")
+    assert [[r[c] for c in measured] for r in rows] == [[""] * 5] * 3, rows
     pause = table(tmp_path / "P1" / "S1", EVENTS_TABLE)[-1]
     assert pause["event"] == "pause" and "echoed, not measured" in pause["detail"], pause
 
