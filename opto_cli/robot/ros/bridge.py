@@ -236,8 +236,9 @@ class RosArm(ClosesOnExit):
         # included (this node may run behind the robot's clock), never from when it looked
         feeds.forces.watch()
         self._progress("wait")
+        held: float | None = None
         try:
-            forces = feeds.forces.samples(reach_end, begun, goals.check)
+            forces = feeds.judged(feeds.forces.samples(reach_end, begun, goals.check))
             outcome, trigger, force, reached = watch(
                 forces,
                 self.config,
@@ -252,9 +253,11 @@ class RosArm(ClosesOnExit):
                 held = keep_hold(forces, trigger, params["release_delay"])
         finally:
             feeds.forces.watching = False
+            feeds.decided(opening=held is not None)
         if outcome == "success":
             # the trigger is the force topic's stamp; the gripper's clock (joint states) may run
             # a sample behind it, and the release cannot end before the pull that started it
+            assert held is not None
             opened = max(held, goals.gripper(close=False))
             robot.append(Interval("robot", "release", trigger, opened))
             self._progress("retract")

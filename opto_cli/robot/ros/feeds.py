@@ -21,7 +21,7 @@ from typing import Any
 
 from opto_cli.robot.control import SafetyStop
 from opto_cli.robot.ros.arm import Arm
-from opto_cli.robot.ros.sim import PERSON_ACTIVITY_TOPIC, PERSON_TOPIC
+from opto_cli.robot.ros.sim import PERSON_ACTIVITY_TOPIC, PERSON_TOPIC, WATCH_TOPIC
 from opto_cli.robot.types import Payload, PersonTiming
 from opto_cli.robot.wire import payload_to_wire
 
@@ -130,6 +130,7 @@ class Feeds:
             PERSON_ACTIVITY_TOPIC, String, self.on_activity, queue_size=STREAM_QUEUE
         )
         self._person_pub = rospy.Publisher(PERSON_TOPIC, String, queue_size=2, latch=True)
+        self._watch_pub = rospy.Publisher(WATCH_TOPIC, String, queue_size=None)  # synchronous
         if arm.gripper.interface == "intera_io":
             from intera_core_msgs.msg import IOComponentCommand, IODeviceStatus
 
@@ -240,6 +241,26 @@ class Feeds:
             "object": None if payload is None else payload_to_wire(payload),
         }
         self._person_pub.publish(String(data=json.dumps(data)))
+
+    def judged(self, samples: Iterator[Sample]) -> Iterator[Sample]:
+        """`samples`, each said judged on /opto_sim/watch once the next is asked for: ros-sim
+        (its only listener) then never runs more than a sample ahead of this node while it
+        watches the pull and holds, so the hold it times is the robot's, however late this
+        node runs (a real robot has no such topic)."""
+        from std_msgs.msg import String
+
+        pub = self._watch_pub
+        for sample in samples:
+            yield sample
+            if pub.get_num_connections() > 0:
+                pub.publish(String(data=json.dumps({"seen": sample.stamp})))
+
+    def decided(self, opening: bool) -> None:
+        """The watch is over: the gripper is told to open (`opening`), or it keeps the object."""
+        from std_msgs.msg import String
+
+        if self._watch_pub.get_num_connections() > 0:
+            self._watch_pub.publish(String(data=json.dumps({"seen": None, "opening": opening})))
 
     def person_heard(self) -> bool:
         """Whether anything publishes the person's activities."""

@@ -16,8 +16,11 @@ object still within their reach for their reaction time, they reach for it, gras
 toward their chest until the gripper opens; then they carry it back to the pick-up place, put it
 down, return their hand and settle. If the robot moves away before letting go, they let go. Their
 timing and the seed's jitter come from the bridge on `/opto_sim/person` (a real robot has no
-such topic and ignores it); what they did is published on `/opto_sim/person_activity`, as a
-motion-capture node would, and the bridge puts it in the handover's timeline.
+such topic and ignores it), with the handover's object, whose box ros-sim then holds; what
+they did is published on `/opto_sim/person_activity`, as a motion-capture node would, and the
+bridge puts it in the handover's timeline. While the bridge watches the pull and times the hold
+it says on `/opto_sim/watch` which force sample it has judged, and ros-sim keeps in step with it
+(`SimArm.in_step`), so that the gripper opens on the step the bridge meant.
 
 `serve` puts together the arm (`sim_arm.SimArm`: the physics, the motions, the gripper, the
 e-stop), its person (`sim_person.ReactingPerson`) and its ROS interfaces (`sim_node.SimNode`).
@@ -34,6 +37,7 @@ from opto_cli.robot.ros.sim_node import (
     PERSON_ACTIVITY_TOPIC,
     PERSON_TOPIC,
     RELEASE_ESTOP_SERVICE,
+    WATCH_TOPIC,
     SimNode,
 )
 from opto_cli.robot.types import RobotConfig
@@ -43,6 +47,7 @@ __all__ = [
     "PERSON_ACTIVITY_TOPIC",
     "PERSON_TOPIC",
     "RELEASE_ESTOP_SERVICE",
+    "WATCH_TOPIC",
     "SimArm",
     "SimNode",
     "serve",

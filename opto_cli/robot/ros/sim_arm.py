@@ -33,6 +33,7 @@ from opto_cli.robot.types import Payload, PersonTiming, RobotConfig
 PUBLISH_EVERY = 2  # physics steps between joint-state, force and /clock messages (120 Hz)
 STATE_EVERY = 24  # steps between robot-state and gripper-state messages (10 Hz)
 GRASP_DISTANCE = 0.02  # m from the gripper's tip to the object's centre for a grasp
+IN_STEP_WAIT = 1.0  # s of wall time ros-sim waits for the watching bridge before running on
 VectorF = NDArray[np.float64]
 
 
@@ -165,6 +166,9 @@ class SimArm:
         self.tare_free = (0.0, 0.0, 0.0)
         self.payload: Payload | None = None  # the object at the pick-up place (None: the glass)
         self._next_payload: Payload | None = None  # the one the next handover names
+        self.bridge_seen: float | None = None  # the bridge's last judged force stamp (watching)
+        self.bridge_opening = False  # the bridge said it opens the gripper: not yet asked
+        self._waited_since: float | None = None  # wall time ros-sim began to wait for it
         self.outputs: Outputs = Unadvertised()
         self.person = ReactingPerson(p, self.c, self.sc, self.dt, self, self._report)
         self._command(self.hold, [0.0] * len(self.names))
@@ -269,6 +273,8 @@ class SimArm:
         g = self.arm.gripper
         with self.lock:
             closing = abs(position - g.closed) < abs(position - g.open)
+            if not closing:
+                self.bridge_opening = False
             self.gripper_target = g.closed if closing else g.open
             # opening: at once (the bridge held the object its release_delay before asking)
             self.gripper_change_at = self.now + (self.config.pick_delay if closing else 0.0)
@@ -363,6 +369,37 @@ class SimArm:
         """Whether the arm is following a trajectory goal."""
         return self.motion is not None
 
+    def bridge_watch(self, seen: float | None, opening: bool) -> None:
+        """The bridge judged the force sample stamped `seen`; or (None) it decided, to open
+        the gripper (`opening`: its command is on its way) or not."""
+        with self.lock:
+            self.bridge_seen = seen
+            if seen is None:
+                self.bridge_opening = opening
+
+    def in_step(self) -> bool:
+        """Whether to step on now: not while the bridge watching the pull has yet to judge the
+        latest force sample, nor once it said it opens the gripper until its command comes, so
+        that its decisions land on the step they were made for, however late it runs (a
+        lockstep, as a simulator's with its controller). A bridge silent for IN_STEP_WAIT s
+        of wall time is given up on."""
+        if self.bridge_opening:
+            waiting = True
+        elif self.bridge_seen is None:
+            return True
+        else:
+            waiting = self.now >= self.bridge_seen + PUBLISH_EVERY * self.dt
+        if not waiting:
+            self._waited_since = None
+            return True
+        now = time.monotonic()
+        if self._waited_since is None:
+            self._waited_since = now
+        if now - self._waited_since < IN_STEP_WAIT:
+            return False
+        self.bridge_seen, self.bridge_opening, self._waited_since = None, False, None
+        return True
+
     def _report(self, activity: str, start: float, end: float) -> None:
         self.outputs.activity(activity, start, end)
 
@@ -382,6 +419,13 @@ class SimArm:
     def _loop(self, rospy: Any, wall0: float, k0: int) -> None:
         p, c = self.p, self.c
         while not rospy.is_shutdown():
+            with self.lock:
+                stepping = self.in_step()
+            if not stepping:
+                waited = time.perf_counter()
+                time.sleep(0.0002)
+                wall0 += time.perf_counter() - waited  # the pace counts from when it runs on
+                continue
             with self.lock:
                 self._drive()
                 self._gripper()

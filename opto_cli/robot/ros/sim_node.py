@@ -21,6 +21,9 @@ from opto_cli.robot.wire import payload_from_wire
 PERSON_TOPIC = "/opto_sim/person"  # std_msgs/String: JSON {"person": {...}, "seed": n, "object":
 # {"name": …, "mass": kg, "size": [x, y, z]} or null: robot protocol 3's object, None the glass}
 PERSON_ACTIVITY_TOPIC = "/opto_sim/person_activity"  # std_msgs/String: JSON interval
+WATCH_TOPIC = "/opto_sim/watch"  # std_msgs/String: JSON {"seen": stamp} for each force sample the
+# bridge has judged while it watches the pull and holds; {"seen": null, "opening": bool} when it
+# has decided (ros-sim keeps in step with it meanwhile: `SimArm.in_step`)
 ESTOP_SERVICE = "/opto_sim/estop"  # std_srvs/Trigger: assert the e-stop
 RELEASE_ESTOP_SERVICE = "/opto_sim/release_estop"  # std_srvs/Trigger: release it
 STREAM_QUEUE = 5000  # messages a slow listener may fall behind before any is dropped: a loaded
@@ -225,7 +228,10 @@ class SimNode:
                 arm.robot_state.topic, state_type, queue_size=SYNCHRONOUS
             )
 
-        self._subs = [rospy.Subscriber(PERSON_TOPIC, String, self.on_person, queue_size=5)]
+        self._subs = [
+            rospy.Subscriber(PERSON_TOPIC, String, self.on_person, queue_size=5),
+            rospy.Subscriber(WATCH_TOPIC, String, self.on_watch, queue_size=STREAM_QUEUE),
+        ]
         if arm.gripper.interface == "intera_io":
             pubs["gripper"] = rospy.Publisher(
                 arm.gripper.state, IODeviceStatus, queue_size=SYNCHRONOUS
@@ -292,6 +298,15 @@ class SimNode:
             self.sim.set_person(timing, int(data["seed"]), payload)
         except (ValueError, KeyError, TypeError) as exc:  # ProtocolViolationError is one
             self.rospy.logwarn(f"ignoring a malformed person message: {exc}")
+
+    def on_watch(self, msg: Any) -> None:
+        """/opto_sim/watch: how far the bridge has judged the force samples, or its decision."""
+        try:
+            data = json.loads(msg.data)
+            seen = data["seen"]
+            self.sim.bridge_watch(None if seen is None else float(seen), bool(data.get("opening")))
+        except (ValueError, KeyError, TypeError) as exc:
+            self.rospy.logwarn(f"ignoring a malformed watch message: {exc}")
 
     def on_io(self, msg: Any) -> None:
         """Intera's gripper IO command: a position to go to."""
