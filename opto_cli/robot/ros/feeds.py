@@ -21,8 +21,9 @@ from typing import Any
 
 from opto_cli.robot.control import SafetyStop
 from opto_cli.robot.ros.arm import Arm
-from opto_cli.robot.ros.sim import PERSON_ACTIVITY_TOPIC, PERSON_TOPIC
-from opto_cli.robot.types import PersonTiming
+from opto_cli.robot.ros.sim import PERSON_ACTIVITY_TOPIC, PERSON_TOPIC, WATCH_TOPIC
+from opto_cli.robot.types import Payload, PersonTiming
+from opto_cli.robot.wire import payload_to_wire
 
 STREAM_QUEUE = 5000  # messages this node may fall behind on a topic before rospy drops any (a
 # dropped joint or force sample is a measurement lost: better late than never)
@@ -129,6 +130,7 @@ class Feeds:
             PERSON_ACTIVITY_TOPIC, String, self.on_activity, queue_size=STREAM_QUEUE
         )
         self._person_pub = rospy.Publisher(PERSON_TOPIC, String, queue_size=2, latch=True)
+        self._watch_pub = rospy.Publisher(WATCH_TOPIC, String, queue_size=None)  # synchronous
         if arm.gripper.interface == "intera_io":
             from intera_core_msgs.msg import IOComponentCommand, IODeviceStatus
 
@@ -228,17 +230,37 @@ class Feeds:
         stop: SafetyStop | None = None if state is None else state.value
         return stop
 
-    def publish_person(self, person: PersonTiming, seed: int) -> None:
-        """The handover's person and seed, for ros-sim (a real robot has no such topic)."""
+    def publish_person(self, person: PersonTiming, seed: int, payload: Payload | None) -> None:
+        """The handover's person, seed and object, for ros-sim (a real robot has no such
+        topic: the experimenter hands it the object)."""
         from std_msgs.msg import String
 
-        self._person_pub.publish(
-            String(
-                data=json.dumps(
-                    {"person": {k: float(v) for k, v in vars(person).items()}, "seed": seed}
-                )
-            )
-        )
+        data = {
+            "person": {k: float(v) for k, v in vars(person).items()},
+            "seed": seed,
+            "object": None if payload is None else payload_to_wire(payload),
+        }
+        self._person_pub.publish(String(data=json.dumps(data)))
+
+    def judged(self, samples: Iterator[Sample]) -> Iterator[Sample]:
+        """`samples`, each said judged on /opto_sim/watch once the next is asked for: ros-sim
+        (its only listener) then never runs more than a sample ahead of this node while it
+        watches the pull and holds, so the hold it times is the robot's, however late this
+        node runs (a real robot has no such topic)."""
+        from std_msgs.msg import String
+
+        pub = self._watch_pub
+        for sample in samples:
+            yield sample
+            if pub.get_num_connections() > 0:
+                pub.publish(String(data=json.dumps({"seen": sample.stamp})))
+
+    def decided(self, opening: bool) -> None:
+        """The watch is over: the gripper is told to open (`opening`), or it keeps the object."""
+        from std_msgs.msg import String
+
+        if self._watch_pub.get_num_connections() > 0:
+            self._watch_pub.publish(String(data=json.dumps({"seen": None, "opening": opening})))
 
     def person_heard(self) -> bool:
         """Whether anything publishes the person's activities."""

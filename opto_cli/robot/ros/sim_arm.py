@@ -1,10 +1,13 @@
 """ros-sim's arm: the pybullet scene stepped on the robot's clock, as a driver moves a real arm.
 
 `SimArm` follows trajectory goals under position control (a new goal preempts the last, a cancel
-or the e-stop holds the arm where it is), opens and closes the gripper after the protocol's
-delays (a grasp constraint, whose reaction force is the wrist's reading), and steps the person
-opposite (`sim_person.py`). It knows nothing of ROS topics: what it reports goes to its
-`outputs` (`sim_node.SimNode` once advertised), and ROS callbacks change it under its lock.
+or the e-stop holds the arm where it is), closes the gripper after the protocol's `pick_delay`
+and opens it the step its command comes (a grasp constraint, whose reaction force is the wrist's
+reading: how long it keeps hold once the pull exceeds F_min is the bridge's `release_delay`),
+holds the object the handover names (the protocol's mass and size, as the in-process scene
+does), and steps the person opposite (`sim_person.py`). It knows nothing of ROS topics: what
+it reports goes to its `outputs` (`sim_node.SimNode` once advertised), and ROS callbacks change
+it under its lock.
 """
 
 from __future__ import annotations
@@ -25,11 +28,12 @@ from opto_cli.robot.ros.sim_person import ReactingPerson
 from opto_cli.robot.sim import MOTOR_POSITION_GAIN, MOTOR_VELOCITY_GAIN, bullet, scene, urdf
 from opto_cli.robot.sim.planner import DOWN, ArmModel, Planner
 from opto_cli.robot.sim.scene import grasp_where_it_is
-from opto_cli.robot.types import PersonTiming, RobotConfig
+from opto_cli.robot.types import Payload, PersonTiming, RobotConfig
 
 PUBLISH_EVERY = 2  # physics steps between joint-state, force and /clock messages (120 Hz)
 STATE_EVERY = 24  # steps between robot-state and gripper-state messages (10 Hz)
 GRASP_DISTANCE = 0.02  # m from the gripper's tip to the object's centre for a grasp
+IN_STEP_WAIT = 1.0  # s of wall time ros-sim waits for the watching bridge before running on
 VectorF = NDArray[np.float64]
 
 
@@ -160,6 +164,11 @@ class SimArm:
         self.gripper_change_at = math.inf  # sim time the gripper gets to its target
         self.estop = False
         self.tare_free = (0.0, 0.0, 0.0)
+        self.payload: Payload | None = None  # the object at the pick-up place (None: the glass)
+        self._next_payload: Payload | None = None  # the one the next handover names
+        self.bridge_seen: float | None = None  # the bridge's last judged force stamp (watching)
+        self.bridge_opening = False  # the bridge said it opens the gripper: not yet asked
+        self._waited_since: float | None = None  # wall time ros-sim began to wait for it
         self.outputs: Outputs = Unadvertised()
         self.person = ReactingPerson(p, self.c, self.sc, self.dt, self, self._report)
         self._command(self.hold, [0.0] * len(self.names))
@@ -264,9 +273,11 @@ class SimArm:
         g = self.arm.gripper
         with self.lock:
             closing = abs(position - g.closed) < abs(position - g.open)
+            if not closing:
+                self.bridge_opening = False
             self.gripper_target = g.closed if closing else g.open
-            delay = self.config.pick_delay if closing else self.config.release_delay
-            self.gripper_change_at = self.now + delay
+            # opening: at once (the bridge held the object its release_delay before asking)
+            self.gripper_change_at = self.now + (self.config.pick_delay if closing else 0.0)
 
     def _gripper(self) -> None:
         if self.now < self.gripper_change_at:
@@ -279,7 +290,10 @@ class SimArm:
             tip = p.getLinkState(sc.robot, sc.tip, computeForwardKinematics=1, physicsClientId=c)
             obj_pos, obj_orn = p.getBasePositionAndOrientation(sc.object, physicsClientId=c)
             gap = math.dist(scene.grasp_point(p, c, sc)[0], obj_pos)
-            if gap > GRASP_DISTANCE:
+            # a box taller or shorter than the glass stands with its centre that much off the
+            # pick-up place's grasp point (the in-process gripper holds it there too)
+            slack = abs(sc.object_rest[2] - (sc.table_top + scene.OBJECT_HEIGHT / 2))
+            if gap > GRASP_DISTANCE + slack:
                 self.rospy.logwarn(
                     f"the gripper closed {gap * 1000:.0f} mm from the object: nothing grasped"
                 )
@@ -311,13 +325,80 @@ class SimArm:
 
     # --- the person --------------------------------------------------------------------------
 
-    def set_person(self, timing: PersonTiming, seed: int) -> None:
+    def set_person(self, timing: PersonTiming, seed: int, payload: Payload | None = None) -> None:
+        """The next handover's person and seed, and the object it hands over (None: the
+        glass), put at the pick-up place by the physics loop as soon as nothing holds the one
+        there (never from this ROS thread: the loop reads the scene outside the lock)."""
         with self.lock:
             self.person.meet(timing, seed)
+            self._next_payload = payload
+
+    def _swap_object(self) -> None:
+        """The scene built anew with the next handover's object (`scene.build_scene`, as the
+        in-process robot's `hold`) once the arm, the gripper and the person are all at rest: the
+        arm stays where it is, and the person is opposite the new box."""
+        if (
+            self._next_payload == self.payload
+            or self.motion is not None
+            or self.grasp >= 0
+            or self.gripper_change_at < math.inf
+            or not self.person.resting()
+        ):
+            return
+        p, c = self.p, self.c
+        q, qd, _ = self.joints()
+        self.sc = scene.build_scene(p, c, self.config, self._next_payload, model=self.model)
+        for j, qj, vj in zip(self.sc.joints, q, qd, strict=True):
+            p.resetJointState(self.sc.robot, j, qj, vj, physicsClientId=c)
+        self._motor["forces"] = list(self.sc.efforts)
+        self._joint_ids = list(self.sc.joints)
+        self._command(self.hold, [0.0] * len(self.names))
+        self.person.sc = self.sc
+        self.payload = payload = self._next_payload
+        mass = p.getDynamicsInfo(self.sc.object, -1, physicsClientId=c)[0]  # as the physics has it
+        if payload is None:
+            self.rospy.loginfo(f"the glass at the pick-up place: {mass:g} kg")
+        else:
+            x, y, z = payload.size
+            self.rospy.loginfo(
+                f"the object {payload.name} at the pick-up place: {mass:g} kg, "
+                f"{x:g} x {y:g} x {z:g} m"
+            )
 
     def moving(self) -> bool:
         """Whether the arm is following a trajectory goal."""
         return self.motion is not None
+
+    def bridge_watch(self, seen: float | None, opening: bool) -> None:
+        """The bridge judged the force sample stamped `seen`; or (None) it decided, to open
+        the gripper (`opening`: its command is on its way) or not."""
+        with self.lock:
+            self.bridge_seen = seen
+            if seen is None:
+                self.bridge_opening = opening
+
+    def in_step(self) -> bool:
+        """Whether to step on now: not while the bridge watching the pull has yet to judge the
+        latest force sample, nor once it said it opens the gripper until its command comes, so
+        that its decisions land on the step they were made for, however late it runs (a
+        lockstep, as a simulator's with its controller). A bridge silent for IN_STEP_WAIT s
+        of wall time is given up on."""
+        if self.bridge_opening:
+            waiting = True
+        elif self.bridge_seen is None:
+            return True
+        else:
+            waiting = self.now >= self.bridge_seen + PUBLISH_EVERY * self.dt
+        if not waiting:
+            self._waited_since = None
+            return True
+        now = time.monotonic()
+        if self._waited_since is None:
+            self._waited_since = now
+        if now - self._waited_since < IN_STEP_WAIT:
+            return False
+        self.bridge_seen, self.bridge_opening, self._waited_since = None, False, None
+        return True
 
     def _report(self, activity: str, start: float, end: float) -> None:
         self.outputs.activity(activity, start, end)
@@ -339,8 +420,17 @@ class SimArm:
         p, c = self.p, self.c
         while not rospy.is_shutdown():
             with self.lock:
+                stepping = self.in_step()
+            if not stepping:
+                waited = time.perf_counter()
+                time.sleep(0.0002)
+                wall0 += time.perf_counter() - waited  # the pace counts from when it runs on
+                continue
+            with self.lock:
                 self._drive()
                 self._gripper()
+                if self._next_payload != self.payload:
+                    self._swap_object()
                 self.person.step()
                 p.stepSimulation(physicsClientId=c)
                 self.k += 1
@@ -353,6 +443,8 @@ class SimArm:
                 ahead = wall0 + (self.k - k0) * self.dt / self.rate - time.perf_counter()
                 if ahead > 0:
                     time.sleep(ahead)
+                else:  # behind: still let a ROS callback waiting for the lock have it
+                    time.sleep(0)
 
     def close(self) -> None:
         if self.c >= 0:
