@@ -1,12 +1,12 @@
 """Output folders (`--out`) that never overwrite a user's files, and a matplotlib that writes
 nothing under the home folder.
 
-`opto analyze --out`, `opto simulate algorithm|replicate|calibrate --out` write files of fixed
-names (report.md, summary.csv, …) into a folder that may already exist and hold the user's own
-files of those names. Each command names its files first (`check`), and is refused, before any
-work, when the folder holds one of them that opto did not write there or that was changed
-since; a file it wrote and nobody touched is written anew (a rerun to the same folder). What it
-wrote is listed, with each file's sha256, in the folder's `.opto-outputs.json` (`record`).
+`opto analyze --out`, `opto simulate algorithm|replicate|calibrate|power --out` write files
+of fixed names (report.md, summary.csv, …) into a folder that may already exist and hold the
+user's own files of those names. Each command names its files first (`check`), and is refused,
+before any work, when the folder holds one of them that opto did not write there or that was
+changed since; a file it wrote and nobody touched is written anew (a rerun to the same folder).
+What it wrote is listed, with each file's sha256, in the folder's `.opto-outputs.json` (`record`).
 
 matplotlib keeps a font cache and reads a config under `~/.cache/matplotlib` and
 `~/.config/matplotlib`, creating them: `quiet_matplotlib` points `MPLCONFIGDIR` at a folder of

@@ -20,7 +20,9 @@ from opto_cli import outfolder
 from opto_cli.analysis import report
 from opto_cli.cli import app
 from opto_cli.errors import OptoError
-from opto_cli.simulation import replicate, study_run
+from opto_cli.simulation import power, replicate, study_run
+
+from .conftest import POWER_ARGS
 
 FIXTURES = Path(__file__).resolve().parent / "fixtures"
 STUDY, STUDY_PROTOCOL = FIXTURES / "study", FIXTURES / "protocol.toml"
@@ -44,6 +46,7 @@ WRITERS: dict[str, tuple[list[str], list[str]]] = {
         ["simulate", "replicate", "-n", "2", "--cohorts", "1", "-w", "1"],
         list(replicate.FILES),
     ),
+    "simulate power": (POWER_ARGS, list(power.FILES)),  # the suite's power_run: reruns resume
     "simulate calibrate": (["simulate", "calibrate", "-n", "5", "-w", "1"], ["calibration.csv"]),
     "simulate calibrate --joint": (
         ["simulate", "calibrate", "--joint", "-n", "5", "--rounds", "1", "-w", "1"],
@@ -54,7 +57,7 @@ CASES = [(writer, name) for writer, (_, names) in WRITERS.items() for name in na
 
 
 def test_the_corpus_covers_every_writer_and_file() -> None:
-    assert len(CASES) == 11 + 1 + 3 + 3 + 1 + 1  # 6 writers, 20 files; x 2 kinds below
+    assert len(CASES) == 11 + 1 + 3 + 3 + 3 + 1 + 1  # 7 writers, 23 files; x 2 kinds below
 
 
 @pytest.mark.parametrize(("writer", "name"), CASES)
@@ -151,7 +154,19 @@ def test_matplotlib_folder_is_this_users_own(
 
 
 def _snapshot(folder: Path) -> dict[str, tuple[bytes, int]]:
-    return {p.name: (p.read_bytes(), p.stat().st_ino) for p in sorted(folder.iterdir())}
+    return {
+        p.name: (p.read_bytes() if p.is_file() else b"folder", p.stat().st_ino)
+        for p in sorted(folder.iterdir())
+    }
+
+
+def _tree(folder: Path) -> dict[str, bytes]:
+    """Every file under `folder`'s subfolders, by its path there."""
+    return {
+        str(p.relative_to(folder)): p.read_bytes()
+        for p in sorted(folder.rglob("*"))
+        if p.is_file() and p.parent != folder
+    }
 
 
 def _no_staging_left(parent: Path) -> None:
@@ -170,6 +185,7 @@ def _fail_mid_write(kind: str) -> Exception:
     [
         ("analyze", "opto_cli.analysis.report.stats_json"),  # after its figures and tables
         ("simulate algorithm", "opto_cli.simulation.study_run.study_drawing.draw"),
+        ("simulate power", "opto_cli.simulation.power.power_figure.draw"),  # after power.md
     ],
 )
 def test_a_run_stopped_mid_write_leaves_the_old_outputs_and_a_rerun_works(
@@ -184,11 +200,14 @@ def test_a_run_stopped_mid_write_leaves_the_old_outputs_and_a_rerun_works(
     args, names = WRITERS[writer]
     if writer == "analyze":
         shutil.copytree(request.getfixturevalue("fixture_study_out"), out)
+    elif writer == "simulate power":  # its cohorts run once a test run; a rerun resumes
+        shutil.copytree(request.getfixturevalue("power_run").out, out)
     else:
         first = runner.invoke(app, [*args, "--out", str(out)])
         assert first.exit_code == 0, first.output
     (out / "notes.txt").write_text("the user's own")
     before = _snapshot(out)
+    cohorts = _tree(out)
 
     def fail(*_: object, **__: object) -> None:
         raise _fail_mid_write(kind)
@@ -198,6 +217,7 @@ def test_a_run_stopped_mid_write_leaves_the_old_outputs_and_a_rerun_works(
         stopped = runner.invoke(app, [*args, "--out", str(out)])
     assert stopped.exit_code != 0
     assert _snapshot(out) == before  # the old outputs, every byte, and the user's file
+    assert _tree(out) == cohorts  # power's cohort folders too, every file
     _no_staging_left(tmp_path)
     again = runner.invoke(app, [*args, "--out", str(out)])
     assert again.exit_code == 0, again.output  # opto's own outputs are still its own

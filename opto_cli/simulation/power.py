@@ -42,6 +42,9 @@ if TYPE_CHECKING:
     from opto_cli.analysis.load import Study
 
 PAPER_N = 30
+FILES = ("power.json", "power.md", "power.png")
+"""What `run` writes into its folder besides the cohorts (never over a user's file of the same
+name), swapped in whole (`outfolder.Staged`)."""
 TARGET_POWER = 0.8
 HOLM = (
     "Holm: each cohort's p values adjusted by Holm's step-down method over every test of the "
@@ -432,7 +435,8 @@ def run(
     pull: str = "extrapolated",
 ) -> dict[str, Any]:
     """K nested cohorts into `out` (made if need be), each analysed at every size; writes
-    power.json, power.md and power.png (`figures.power`) and returns power.json's content.
+    power.json, power.md and power.png (`FILES`, `figures.power`: refused before any work over
+    a user's file of those names, swapped in whole) and returns power.json's content.
 
     Every cohort's sessions run in one pool of workers (`cohort.run_cohorts`: one robot per
     worker for the whole sweep), and each cohort is analysed here as soon as its last session
@@ -448,6 +452,7 @@ def run(
         raise OptoError(f"--alpha must lie between 0 and 1, got {alpha}")
     sizes = sorted(set(sizes))
     effects = applicable(protocol)
+    outfolder.check(out, FILES)
     planned = plan(protocol, out, sizes, cohorts, seed, pull)
     outfolder.make(out)
     per_cohort: dict[int, dict[int, dict[str, dict[str, Any]]]] = {}
@@ -502,9 +507,11 @@ def run(
     left_out = [e.label for e in EFFECTS if e not in applicable(protocol)]
     if left_out:  # a protocol without the paper's parameter names
         report["not_applicable"] = left_out
-    (out / "power.json").write_text(json.dumps(report, indent=2))
-    (out / "power.md").write_text(markdown(report))
-    power_figure.draw(report, TARGET_POWER, out / "power.png")
+    with outfolder.Staged(out) as stage:  # in place whole, or not at all
+        (stage.folder / "power.json").write_text(json.dumps(report, indent=2))
+        (stage.folder / "power.md").write_text(markdown(report))
+        power_figure.draw(report, TARGET_POWER, stage.folder / "power.png")
+        stage.keep([stage.folder / name for name in FILES])
     return report
 
 
