@@ -31,6 +31,11 @@ from opto_cli.simulation.engine import Engine
 COHORT_AGAIN = "then run the same command again: it goes on from the sessions already complete"
 """What follows a full disk: a rerun keeps the complete sessions."""
 COHORT_PARTICIPANTS = 30
+WHOLE_TABLE = 40
+"""A cohort of at most this many is listed whole; a larger one by its first and last rows and
+its failures (`FIRST`, `LAST`, `FAILURES`), the rows between counted by status. The first
+`FAILURES` failures are also printed as they come, the rest counted."""
+FIRST, LAST, FAILURES = 10, 5, 10
 
 
 def cohort_command(
@@ -88,7 +93,10 @@ def cohort_command(
                 )
             if result.status == "failed":
                 failed.append(result)
-                console.print(styled("[red]{} failed:[/] {}", result.participant, result.error))
+                if len(failed) <= FAILURES:
+                    console.print(styled("[red]{} failed:[/] {}", result.participant, result.error))
+                if len(failed) == FAILURES + 1:  # a screen of them, not thousands
+                    console.print(styled("[red]More failed:[/] {}", "the table counts them."))
 
         try:
             with user_errors(COHORT_AGAIN):
@@ -113,7 +121,7 @@ def cohort_command(
             )
             raise typer.Exit(130) from None
     elapsed = time.perf_counter() - start
-    console.print(_cohort_table(results))
+    console.print(_cohort_table(results, data))
     counts = {s: sum(r.status == s for r in results) for s in ("complete", "skipped", "failed")}
     console.print(
         f"{counts['complete']} run, {counts['skipped']} already complete, "
@@ -133,12 +141,41 @@ def _heading(protocol: Protocol, participants: int, seed: int, data: Path, chose
     )
 
 
-def _cohort_table(results: list[cohort.MemberResult]) -> Table:
-    table = Table(title="Simulated cohort")
+def shown(results: list[cohort.MemberResult]) -> list[cohort.MemberResult | str]:
+    """The rows the cohort table shows: every result of a cohort of at most `WHOLE_TABLE`; of
+    a larger one the first `FIRST`, the first `FAILURES` failed ones, the last `LAST`, and
+    between them what is left out (`9,980 more: 9,978 complete, 2 failed`)."""
+    if len(results) <= WHOLE_TABLE:
+        return list(results)
+    failed = [i for i, r in enumerate(results) if r.status == "failed"][:FAILURES]
+    keep = sorted({*range(FIRST), *failed, *range(len(results) - LAST, len(results))})
+    rows: list[cohort.MemberResult | str] = []
+    previous = -1
+    for i in keep:
+        if i > previous + 1:
+            rows.append(_left_out(results[previous + 1 : i]))
+        rows.append(results[i])
+        previous = i
+    return rows
+
+
+def _left_out(results: list[cohort.MemberResult]) -> str:
+    counts = {s: sum(r.status == s for r in results) for s in ("complete", "skipped", "failed")}
+    parts = ", ".join(f"{n:,} {s}" for s, n in counts.items() if n)
+    return f"{len(results):,} more: {parts}"
+
+
+def _cohort_table(results: list[cohort.MemberResult], data: Path) -> Table:
+    whole = len(results) <= WHOLE_TABLE
+    caption = None if whole else f"Every participant: {opto_command()} sessions {data}"
+    table = Table(title="Simulated cohort", caption=caption)
     for col in ("participant", "seed", "status", "seconds", "session / error"):
         table.add_column(col, justify="right" if col in ("seed", "seconds") else "left")
     style = {"complete": "green", "skipped": "dim", "failed": "red"}
-    for r in results:
+    for r in shown(results):
+        if isinstance(r, str):
+            table.add_row("…", "", "", "", styled("[dim]{}[/]", r))
+            continue
         tries = f" ({r.attempts} tries)" if r.attempts > 1 else ""
         table.add_row(
             r.participant,
