@@ -127,6 +127,10 @@ TUNED: Final = "tuned.csv"
 EVALUATION: Final = "evaluation.csv"
 EVENTS_TABLE: Final = "events.csv"
 META: Final = "session.json"
+UNSEEDED: Final = "evaluation_not_seeded"
+"""session.json's key saying why a session's evaluation trials are not the ones its seed
+draws (a session written by an earlier synthetic generator): its evaluation rows are then
+replayed for what the choices give alone (`session.replay`)."""
 
 # Column name -> type: "int", "decimal" (exact value as written), "float" (a measurement),
 # "bool" (true/false), "str", "time" (ISO 8601 wall clock); a trailing "?" allows empty.

@@ -24,7 +24,7 @@ from opto_cli.protocol import Protocol
 from opto_cli.rows import RECORD_OF, SCHEMA
 from opto_cli.session import replay
 from opto_cli.session.plan import Records, design_of
-from opto_cli.vocab import CHOICES, EVALUATION, META, OBJECT, TUNED
+from opto_cli.vocab import CHOICES, EVALUATION, META, OBJECT, TUNED, UNSEEDED
 
 Session = tuple[Protocol, Mapping[str, Any]]
 """A session's protocol and its session.json."""
@@ -37,8 +37,8 @@ def check_replay(
     problems: Mapping[str, Problems],
 ) -> None:
     """The first row of each session's choices.csv, tuned.csv or evaluation.csv that its
-    choices (and seed) do not give, into `problems` as the resume words it; a session with a
-    problem already is not replayed."""
+    choices and seed do not give (an evaluation trial the seed does not draw, one left out),
+    into `problems` as the resume words it; a session with a problem already is not replayed."""
     bad = {i for found in problems.values() for i in found}
     rows = {table: _records(tables[table], _rows(table)) for table in (CHOICES, TUNED, EVALUATION)}
     for i, (protocol, meta) in enumerate(sessions):
@@ -57,7 +57,8 @@ def check_replay(
             tuned=rows[TUNED].get(i, []),
             evaluation=rows[EVALUATION].get(i, []),
         )
-        found = replay.check(protocol, records, design, seeded=False)
+        seeded = UNSEEDED not in meta  # (checked a reason by select.check_meta)
+        found = replay.check(protocol, records, design, handovers=False, seeded=seeded)
         if found is not None:
             problems[found.table][i] = found.at(folders[i])
 

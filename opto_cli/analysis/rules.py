@@ -318,13 +318,28 @@ def check_complete(
         elif int(trials.get(i, 0)) != n_trials:
             problems[EVALUATION].setdefault(
                 i,
-                f"{where / EVALUATION}: the session is complete but holds "
-                f"{int(trials.get(i, 0))} of its protocol's {n_trials} evaluation trials",
+                f"{where / EVALUATION}: {_first_gap(tables[EVALUATION], i)}the session is "
+                f"complete but holds {int(trials.get(i, 0))} of its protocol's {n_trials} "
+                "evaluation trials",
             )
         elif n_trials and not int(handovers.get(i, 0)):
             problems[HANDOVERS].setdefault(
                 i, f"{where / HANDOVERS}: the session is complete but holds no handover"
             )
+
+
+def _first_gap(evaluation: pd.DataFrame, i: int) -> str:
+    """`row 2 (line 3): no trial 2: `, where file index i's trials (each object's block
+    numbered from 1) first leave their order 1, 2, …; "" where they do not before the end."""
+    mine = evaluation[evaluation["_file"] == i]
+    blocks = mine[OBJECT].tolist() if OBJECT in mine.columns else [""] * len(mine)
+    count: dict[str, int] = {}
+    rows = mine["_row"].tolist()
+    for row, trial, block in zip(rows, mine["trial"].tolist(), blocks, strict=True):
+        count[block] = count.get(block, 0) + 1
+        if trial != count[block]:
+            return f"row {row} (line {row + 1}): trial {trial} where trial {count[block]} is due: "
+    return ""
 
 
 # -- undo -----------------------------------------------------------------------------------

@@ -37,7 +37,7 @@ from opto_cli.errors import OptoError
 from opto_cli.limits import PROTOCOL_BYTES, UnreadableError, read_input
 from opto_cli.protocol import Protocol, default_protocol_path, load_protocol, parse_protocol
 from opto_cli.session.storage import SessionInfo, is_pilot, read_meta
-from opto_cli.vocab import FORMAT_VERSION, KINDS, META, PARTICIPANT_ID, SESSION_ID, Kind
+from opto_cli.vocab import FORMAT_VERSION, KINDS, META, PARTICIPANT_ID, SESSION_ID, UNSEEDED, Kind
 
 SIMULATED_STUDY = "Simulated study: every session was answered by simulated participants"
 """The note that makes the report's first line say the data are not study data."""
@@ -183,6 +183,11 @@ def check_meta(meta_path: Path, meta: Mapping[str, Any]) -> str | None:
         )
     if "pilot" in meta and not isinstance(meta["pilot"], bool):
         return f"{meta_path}: pilot: expected true or false, got {json.dumps(meta['pilot'])[:40]}"
+    if UNSEEDED in meta and not (isinstance(meta[UNSEEDED], str) and meta[UNSEEDED].strip()):
+        return (
+            f"{meta_path}: {UNSEEDED}: expected the reason its trials are not the seed's, "
+            f"got {json.dumps(meta[UNSEEDED])[:40]}"
+        )
     proto = meta.get("protocol")
     if not isinstance(proto, dict) or not isinstance(proto.get("sha256"), str):
         return f"{meta_path}: missing protocol.sha256 (which protocol was this session run under?)"

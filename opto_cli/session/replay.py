@@ -10,7 +10,7 @@ analysis would read a tuned value the choices do not give).
 
 from __future__ import annotations
 
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from decimal import Decimal
 from pathlib import Path
@@ -19,7 +19,7 @@ from opto_cli import algorithm
 from opto_cli.algorithm import stochastic
 from opto_cli.decimals import fmt
 from opto_cli.protocol import Protocol
-from opto_cli.rows import Choice, Tuned
+from opto_cli.rows import Choice, Evaluation, Tuned
 from opto_cli.session.plan import (
     Design,
     Records,
@@ -46,18 +46,25 @@ class Mismatch:
 
 
 def check(
-    protocol: Protocol, records: Records, design: Design, seeded: bool = True
+    protocol: Protocol,
+    records: Records,
+    design: Design,
+    handovers: bool = True,
+    seeded: bool = True,
 ) -> Mismatch | None:
-    """The first row of choices.csv, tuned.csv or evaluation.csv the session could not have
-    written, or None when every row replays (each object's block on its own, for a protocol
-    with objects: a row of an object no block names is one the plan could not have written).
+    """The first row of choices.csv, tuned.csv, evaluation.csv or handovers.csv the session
+    could not have written, or None when every row replays (each object's block on its own,
+    for a protocol with objects: a row of an object no block names is one the plan could not
+    have written).
 
-    `seeded` False (the analysis): of an evaluation row, only what the choices give (its tuned
-    value, and whether the answer named the tuned handover), not what the seed draws (the
-    trials' order, the side shown, a move's direction), which sessions of earlier versions
-    and the committed fixtures drew otherwise."""
+    An evaluation row is the trial its number draws from the tuned values and the session's
+    seed (`plan.evaluation_trials`: the trials' order, the side shown, a move's direction),
+    the trials in order, none left out before the last. `handovers` False (the analysis,
+    which reads no handovers here): handovers.csv is not replayed. `seeded` False (a session
+    whose session.json says why its trials are not the seed's, `vocab.UNSEEDED`): of an
+    evaluation row only what the choices give."""
     if not design.objects:
-        return _block(protocol, records, design, None, seeded)
+        return _block(protocol, records, design, None, handovers, seeded)
     written = (
         (CHOICES, [r.object for r in records.choices]),
         (TUNED, [r.object for r in records.tuned]),
@@ -73,14 +80,19 @@ def check(
                     f"({', '.join(design.objects)})",
                 )
     for name in design.objects:
-        found = _block(protocol, records, design, name, seeded)
+        found = _block(protocol, records, design, name, handovers, seeded)
         if found is not None:
             return found
     return None
 
 
 def _block(
-    protocol: Protocol, records: Records, design: Design, block: str | None, seeded: bool
+    protocol: Protocol,
+    records: Records,
+    design: Design,
+    block: str | None,
+    handovers: bool,
+    seeded: bool,
 ) -> Mismatch | None:
     """`check` of one object's block (`block`; None: the session without objects)."""
     if design.kind == "full":
@@ -94,10 +106,10 @@ def _block(
         found = _tuned(protocol, records, design.seed, block)
         if found is not None:
             return found
-    if not seeded:
-        return _evaluation_values(protocol, records, design, block)
-    found = _evaluation(protocol, records, design, block)
-    return found if found is not None else _handovers(protocol, records, design, block)
+    found = _evaluation(protocol, records, design, block, seeded)
+    if found is not None or not handovers:
+        return found
+    return _handovers(protocol, records, design, block)
 
 
 def _choices(
@@ -283,13 +295,21 @@ def _group_tuned(
 
 
 def _evaluation(
-    protocol: Protocol, records: Records, design: Design, block: str | None
+    protocol: Protocol,
+    records: Records,
+    design: Design,
+    block: str | None,
+    seeded: bool = True,
 ) -> Mismatch | None:
+    """Each evaluation row is the next trial (none left out, none twice), the one the seed
+    draws (`seeded` False: only its tuned value and `correct`, what the choices give). That a
+    complete session holds them all the analysis checks (`rules.check_complete`)."""
     if not records.evaluation:
         return None
     held = records if block is None else records.of_object(block)
     values = tuned_values(protocol, held, design, block or "")
     trials = {t.number: t for t in evaluation_trials(protocol, values, design.seed, block or "")}
+    at = 0  # the last trial so far
     for row, answer in enumerate(records.evaluation, start=1):
         if block is not None and answer.object != block:
             continue
@@ -298,6 +318,20 @@ def _evaluation(
             return Mismatch(
                 EVALUATION, row, f"trial {answer.trial}: the protocol has no such trial"
             )
+        if answer.trial != at + 1:
+            return Mismatch(
+                EVALUATION,
+                row,
+                f"trial {answer.trial} after "
+                + (f"trial {at}" if at else "the evaluation's start")
+                + f": the session runs trial {at + 1} next",
+            )
+        at = answer.trial
+        if not seeded:
+            found_values = _evaluation_values(values, answer, row)
+            if found_values is not None:
+                return found_values
+            continue
         found = (
             answer.parameter,
             answer.tuned_value,
@@ -324,6 +358,24 @@ def _evaluation(
                 f"{str(wanted[-1]).lower()})",
             )
     return None
+
+
+def _evaluation_values(
+    values: Mapping[str, Decimal], answer: Evaluation, row: int
+) -> Mismatch | None:
+    """An evaluation row's tuned value and `correct` against what the choices give."""
+    tuned = values.get(answer.parameter)
+    correct = answer.answer == answer.tuned_slot
+    if (answer.tuned_value, answer.correct) == (tuned, correct):
+        return None
+    given = "no tuned value" if tuned is None else f"tuned {fmt(tuned)}"
+    return Mismatch(
+        EVALUATION,
+        row,
+        f"trial {answer.trial} of {answer.parameter} (tuned {fmt(answer.tuned_value)}, "
+        f"correct {str(answer.correct).lower()}), but its choices give {given}, correct "
+        f"{str(correct).lower()} (answer {answer.answer}, tuned shown {answer.tuned_slot})",
+    )
 
 
 PHASES = ("practice_before", "tuning", "practice_after", "evaluation")
@@ -485,32 +537,6 @@ def _put_up_as_answered(
         if shown is not None:
             out.setdefault(shown[0], set()).add(shown[1])
     return out
-
-
-def _evaluation_values(
-    protocol: Protocol, records: Records, design: Design, block: str | None
-) -> Mismatch | None:
-    """`_evaluation` of what the choices give alone: each row's tuned value, and `correct`."""
-    if not records.evaluation:
-        return None
-    held = records if block is None else records.of_object(block)
-    values = tuned_values(protocol, held, design, block or "")
-    for row, answer in enumerate(records.evaluation, start=1):
-        if block is not None and answer.object != block:
-            continue
-        tuned = values.get(answer.parameter)
-        correct = answer.answer == answer.tuned_slot
-        if (answer.tuned_value, answer.correct) != (tuned, correct):
-            given = "no tuned value" if tuned is None else f"tuned {fmt(tuned)}"
-            return Mismatch(
-                EVALUATION,
-                row,
-                f"trial {answer.trial} of {answer.parameter} (tuned {fmt(answer.tuned_value)}, "
-                f"correct {str(answer.correct).lower()}), but its choices give {given}, correct "
-                f"{str(correct).lower()} (answer {answer.answer}, tuned shown "
-                f"{answer.tuned_slot})",
-            )
-    return None
 
 
 def _pair_of(choice: Choice) -> tuple[int, Decimal, Decimal, int]:

@@ -29,7 +29,12 @@ from opto_cli.protocol import Protocol
 from opto_cli.questionnaire import WHENS, Instruments, storage_rows
 from opto_cli.questionnaire import Answer as QuestionnaireAnswer
 from opto_cli.robot.types import FAILURES
-from opto_cli.session.storage import SessionWriter, append_questionnaire, protocol_record
+from opto_cli.session.plan import evaluation_trials
+from opto_cli.session.storage import (
+    SessionWriter,
+    append_questionnaire,
+    protocol_record,
+)
 from opto_cli.simulation import participant as participant_mod
 from opto_cli.vocab import (
     ACTIVITIES,
@@ -348,7 +353,7 @@ def write_participant(
         for n in range(1, protocol.practice_after + 1):
             run.handover(values, "practice_after", trial=n)
     if last >= 3:
-        evaluation = _evaluate(run, protocol, values, rng)
+        evaluation = _evaluate(run, protocol, values, rng, seed)
 
     meta = _meta(protocol, participant, seed, "full", session_format)
     with SessionWriter.create(root / participant, meta, tuple(protocol.parameters)) as w:
@@ -371,26 +376,27 @@ def _append(writer: SessionWriter, table: str, rows: Sequence[Mapping[str, Any]]
 
 
 def _evaluate(
-    run: _Run, protocol: Protocol, tuned: Mapping[str, Decimal], rng: random.Random
+    run: _Run,
+    protocol: Protocol,
+    tuned: Mapping[str, Decimal],
+    rng: random.Random,
+    seed: int,
 ) -> list[dict[str, Any]]:
+    """The evaluation's rows: the trials the session's `seed` draws, as a session runs them
+    (`plan.evaluation_trials`: order, side shown, a move's direction), answered by the
+    simulated participant."""
     rows: list[dict[str, Any]] = []
-    for number, spec in enumerate(protocol.evaluation.trials, start=1):
-        param = protocol.parameters[spec.parameter]
-        value = tuned[spec.parameter]
-        direction = 1 if value <= param.midpoint else -1
-        moved = value + direction * spec.steps * param.step
-        if not param.minimum <= moved <= param.maximum:
-            moved = value - direction * spec.steps * param.step
-        tuned_slot = rng.choice([1, 2])
-        shown = (value, moved) if tuned_slot == 1 else (moved, value)
-        pair = [{**tuned, spec.parameter: option} for option in shown]
-        run.pair(pair, "evaluation", spec.parameter, None, number)
-        answer = run.sim.identify(spec.parameter, value, moved, tuned_slot, f"{number}")
+    for trial in evaluation_trials(protocol, tuned, seed):
+        number, name = trial.number, trial.parameter
+        value, moved, tuned_slot = trial.tuned_value, trial.moved_value, trial.tuned_slot
+        pair = [{**tuned, name: option} for option in trial.values_by_slot]
+        run.pair(pair, "evaluation", name, None, number)
+        answer = run.sim.identify(name, value, moved, tuned_slot, f"{number}")
         rows.append(
             {
                 "trial": number,
-                "parameter": spec.parameter,
-                "offset_steps": fmt((moved - value) / param.step),
+                "parameter": name,
+                "offset_steps": fmt((moved - value) / protocol.parameters[name].step),
                 "tuned_value": fmt(value),
                 "moved_value": fmt(moved),
                 "tuned_slot": tuned_slot,
@@ -416,7 +422,7 @@ def write_evaluation_session(
     rng = random.Random(f"synthetic-evaluation/{seed}")
     sim = participant_mod.draw(protocol, seed)
     run = _Run(rng, sim, protocol, START + timedelta(days=seed % 365 + 7))
-    rows = _evaluate(run, protocol, tuned, rng)
+    rows = _evaluate(run, protocol, tuned, rng, seed)
     meta = {
         **_meta(protocol, participant, seed, "evaluation", session_format),
         "tuned": {name: fmt(v) for name, v in tuned.items()},
