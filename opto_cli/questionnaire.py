@@ -100,6 +100,10 @@ class Instrument:
         steps = f" in steps of {self.step}" if self.step != 1 else ""
         return f"{self.minimum}–{self.maximum}{steps}"
 
+    def scale(self) -> dict[str, int]:
+        """What its scores are given on, as `questionnaire_scales.json` records it."""
+        return {"min": self.minimum, "max": self.maximum, "step": self.step}
+
     def answers_text(self) -> str:
         """The answers the scale takes, as its refusals name them."""
         steps = f" in steps of {self.step}" if self.step != 1 else ""
@@ -466,4 +470,27 @@ def already_recorded(answers: Sequence[Answer], rows: Sequence[Mapping[str, str]
     for a in answers:
         key = (a.when, a.instrument, a.item)
         out.append(key in standing and _same(standing[key], a.score))
+    return out
+
+
+def scale_text(scale: Mapping[str, int]) -> str:
+    """`1–7`, `0–100 in steps of 5`: a recorded scale as the instruments file's would read."""
+    steps = f" in steps of {scale['step']}" if scale["step"] != 1 else ""
+    return f"{scale['min']}–{scale['max']}{steps}"
+
+
+def scale_problems(
+    where: Path, recorded: Mapping[str, Mapping[str, int]], instruments: Instruments
+) -> list[str]:
+    """Each instrument whose scores `where` records as given on another scale than the one
+    `instruments` has now (a scale edited after scores were entered): those scores would be
+    read on the wrong scale."""
+    out = []
+    for name, scale in recorded.items():
+        inst = instruments.get(name)
+        if inst is not None and inst.scale() != dict(scale):
+            out.append(
+                f"{where}: {name}'s scores were given on {scale_text(scale)}, but "
+                f"{instruments.path} has it on {inst.range_text()} now"
+            )
     return out

@@ -249,6 +249,9 @@ PARTICIPANT_FILE: Final = "participant.json"
 """`<participant>/participant.json`: the participant's information (age, gender, …)."""
 
 QUESTIONNAIRE_FILE: Final = "questionnaires.csv"
+SCALES_FILE: Final = "questionnaire_scales.json"
+"""`<participant>/questionnaire_scales.json`: per instrument, the scale its scores were given
+on (`min`, `max`, `step`), recorded with its first score: a scale changed since is named."""
 QUESTIONNAIRE_SCHEMA: Final[dict[str, str]] = {
     "when": "str",
     "instrument": "str",

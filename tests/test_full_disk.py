@@ -4,7 +4,9 @@ participants written before the disk filled, and the messages named no file).
 
 The corpus: the 15 writes and fsyncs that create a session (the participant's lock, session.json,
 the six tables' headers), each made to fail in turn (14 cases: the folder's own fsync is allowed
-to fail, and creation goes on), and the 3 fsyncs of an import into three participants (3 cases).
+to fail, and creation goes on), and the 9 fsyncs of an import into three participants (each
+one's scale record, the folder it is renamed in, its rows; 9 cases: a folder's own fsync is
+allowed to fail, and the import goes on).
 """
 
 from __future__ import annotations
@@ -23,7 +25,7 @@ from opto_cli.errors import OptoError
 from opto_cli.session import storage
 
 CREATION_CALLS = 15
-IMPORT_CALLS = 3
+IMPORT_CALLS = 9
 
 
 class Disk:
@@ -127,9 +129,14 @@ def test_a_full_disk_during_an_import_imports_nothing(
     result = CliRunner().invoke(
         app, ["questionnaire", "--import", str(export), "--data", str(data), "--create"]
     )
+    failing = Path(disk.calls[fail_at])
+    if failing.is_dir():  # the folder's own fsync: best effort, the import goes on
+        assert result.exit_code == 0, result.output
+        return
     assert result.exit_code == 2
     assert len(disk.calls) == fail_at + 1
-    failing = Path(disk.calls[-1])
+    if failing.name.endswith(".tmp"):  # a record written whole: the error names the record
+        failing = failing.with_name(failing.name[1:].removesuffix(".tmp"))
     said = " ".join(result.stderr.split())
     assert f"{failing}: No space left on device: nothing was imported" in said
     assert "Free some disk space; then run the same command again." in said

@@ -26,7 +26,7 @@ from opto_cli.analysis.rules import Problems, SessionProblems
 from opto_cli.analysis.select import SessionFolder
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Parameter, Protocol
-from opto_cli.questionnaire import Instruments
+from opto_cli.questionnaire import Instruments, scale_problems
 from opto_cli.session import storage
 from opto_cli.vocab import (
     ACTIVITIES,
@@ -37,6 +37,7 @@ from opto_cli.vocab import (
     OBJECT,
     QUESTIONNAIRE_FILE,
     QUESTIONNAIRE_SCHEMA,
+    SCALES_FILE,
     TABLES,
     TUNED,
     schemas,
@@ -343,6 +344,16 @@ def _questionnaires(
     files = [f / QUESTIONNAIRE_FILE for f in folders]
     frame, bad = tables.read_table(files, QUESTIONNAIRE_SCHEMA)
     rules.check_questionnaires(frame, files, instruments, bad)
+    for i, folder in enumerate(folders):  # scores given on a scale the file no longer has
+        if i in bad or not (folder / SCALES_FILE).exists():
+            continue
+        try:
+            recorded = storage.read_scales(folder)
+            changed = scale_problems(folder / SCALES_FILE, recorded, instruments)
+        except OptoError as exc:
+            changed = [exc.message]
+        if changed:
+            bad[i] = "; ".join(changed)
     skipped: list[Skipped] = []
     owners = list(folders.values())
     for i, message in sorted(bad.items()):

@@ -31,11 +31,12 @@ from opto_cli.questionnaire import (
     parse_score,
     read_import,
     refuse_import,
+    scale_problems,
     standing_scores,
     storage_rows,
 )
 from opto_cli.session import storage
-from opto_cli.vocab import QUESTIONNAIRE_FILE
+from opto_cli.vocab import QUESTIONNAIRE_FILE, SCALES_FILE
 
 
 class When(StrEnum):
@@ -111,6 +112,7 @@ def questionnaire(
             )
         storage.check_participant_id(participant)
         chosen = _instruments_for(instruments, when.value, instrument)
+        _refuse_changed_scales(storage.participant_folder(data, participant), chosen, instruments)
         _prompt(chosen, participant, when.value, data, again)
 
 
@@ -203,6 +205,7 @@ def _prompt(chosen: list[Instrument], participant: str, when: str, data: Path, a
             console.print(styled("  [red]{}[/]; asked again.", exc), soft_wrap=whole_lines(console))
             continue
         answer = Answer(participant, inst.when, inst.name, item.id, score)
+        storage.record_scales(folder, {inst.name: inst.scale()})  # first: what it is given on
         path = storage.append_questionnaire(folder, storage_rows([answer], "prompt"))
         this_run[_key(positions[at])] = this_run.get(_key(positions[at]), 0) + 1
         done[_key(positions[at])] = str(score)
@@ -211,6 +214,24 @@ def _prompt(chosen: list[Instrument], participant: str, when: str, data: Path, a
             at = first_open(at)
             furthest = at
     console.print(f"{_saved(this_run)}, to {path}.")
+
+
+def _refuse_changed_scales(
+    folder: Path, chosen: list[Instrument], instruments: Instruments
+) -> None:
+    """OptoError, before anything is asked, when one of these instruments' scores were given
+    on another scale than its file has now (new scores would mix two scales)."""
+    names = {i.name for i in chosen}
+    recorded = {n: s for n, s in storage.read_scales(folder).items() if n in names}
+    problems = scale_problems(folder / SCALES_FILE, recorded, instruments)
+    if problems:
+        raise OptoError("; ".join(problems), hint=SCALE_HINT)
+
+
+SCALE_HINT = (
+    "Pass --questionnaires with the instruments file those scores were given on, or give "
+    "this scale another instrument name."
+)
 
 
 def _saved(answered: Mapping[tuple[str, str], int]) -> str:
@@ -261,6 +282,15 @@ def _import(path: Path, instruments: Instruments, data: Path, create: bool) -> N
     skipped = changed = 0
     # what is recorded is read and what is new appended under one lock: concurrent imports
     # of one file record it once
+    for participant, folder in folders.items():  # told with the file's other problems
+        names = {a.instrument for a in answers if a.participant == participant}
+        try:
+            given = {n: s for n, s in storage.read_scales(folder).items() if n in names}
+        except OptoError as exc:
+            problems.append(exc.message)
+            continue
+        problems += scale_problems(folder / SCALES_FILE, given, instruments)
+    refuse_import(problems, read.hint(instruments))
     with storage.import_lock(data):
         for participant, folder in folders.items():
             mine = [a for a in answers if a.participant == participant]
@@ -275,7 +305,13 @@ def _import(path: Path, instruments: Instruments, data: Path, create: bool) -> N
                 folders[p]: storage_rows(rows_new, "import")
                 for p, rows_new in new.items()
                 if rows_new
-            }
+            },
+            {  # what the scores are given on, recorded first
+                folders[p]: {
+                    a.instrument: instruments.instruments[a.instrument].scale() for a in rows_new
+                }
+                for p, rows_new in new.items()
+            },
         )
     recorded = {p: len(rows) for p, rows in new.items() if rows}
     if recorded:

@@ -48,6 +48,7 @@ from opto_cli.vocab import (
     PARTICIPANT_ID,
     QUESTIONNAIRE_FILE,
     QUESTIONNAIRE_SCHEMA,
+    SCALES_FILE,
     SCHEMAS,
     SESSION_ID,
     STATUSES,
@@ -960,20 +961,34 @@ def import_lock(data_dir: Path, wait: float = IMPORT_WAIT) -> Iterator[None]:
         yield
 
 
-def append_questionnaires(batch: Mapping[Path, Sequence[Mapping[str, Any]]]) -> None:
-    """Several participants' answers appended all or nothing (`questionnaire --import`): when
-    one cannot be written (a full disk after the fourth of eight participants kept those four),
-    every file is cut back to what it held and every folder made for it removed, and the
+def append_questionnaires(
+    batch: Mapping[Path, Sequence[Mapping[str, Any]]],
+    scales: Mapping[Path, Mapping[str, Scale]] | None = None,
+) -> None:
+    """Several participants' answers appended all or nothing (`questionnaire --import`), each
+    participant's `scales` recorded first (`record_scales`): when one cannot be written (a
+    full disk after the fourth of eight participants kept those four), every file is cut back
+    to what it held, every scale record put back and every folder made for it removed, and the
     error names the file."""
     done: list[tuple[Path, bool, int | None]] = []  # folder, made here, the file's size before
+    records: list[tuple[Path, str | None]] = []  # a scale record and what it held before
     try:
         for folder, rows_of in batch.items():
             made = not folder.exists()
             file_path = folder / QUESTIONNAIRE_FILE
             _cut_torn_tail(file_path)
             done.append((folder, made, file_path.stat().st_size if file_path.exists() else None))
+            record = folder / SCALES_FILE
+            records.append((record, record.read_text("utf-8") if record.exists() else None))
+            record_scales(folder, (scales or {}).get(folder, {}))
             append_questionnaire(folder, rows_of)
     except BaseException as exc:
+        for record, held in reversed(records):
+            with contextlib.suppress(OSError):
+                if held is None:
+                    record.unlink(missing_ok=True)
+                elif record.read_text("utf-8") != held:
+                    _atomic_write(record, held)
         for folder, made, size in reversed(done):
             file_path = folder / QUESTIONNAIRE_FILE
             with contextlib.suppress(OSError):
@@ -991,6 +1006,50 @@ def append_questionnaires(batch: Mapping[Path, Sequence[Mapping[str, Any]]]) -> 
                 hint="Free some disk space; then run the same command again.",
             ) from None
         raise
+
+
+Scale = Mapping[str, int]
+"""An instrument's answer scale as recorded: `min`, `max`, `step`."""
+
+
+def read_scales(participant_dir: Path) -> dict[str, dict[str, int]]:
+    """The scales a participant's questionnaire scores were given on, by instrument (`{}`
+    without the file: scores recorded before opto kept it). OptoError naming the file when it
+    is not such a record."""
+    path = participant_dir / SCALES_FILE
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+    except FileNotFoundError:
+        return {}
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        why = exc.strerror if isinstance(exc, OSError) else "not JSON"
+        raise OptoError(f"{path}: cannot be read ({why})", hint=_CHANGED) from None
+    scales = data.get("scales") if isinstance(data, dict) else None
+    if not isinstance(scales, dict) or not all(
+        isinstance(v, dict)
+        and set(v) == {"min", "max", "step"}
+        and all(type(n) is int for n in v.values())
+        for v in scales.values()
+    ):
+        raise OptoError(
+            f'{path}: expected {{"scales": {{instrument: {{"min", "max", "step"}}}}}} '
+            "of whole numbers",
+            hint=_CHANGED,
+        )
+    return {str(k): dict(v) for k, v in scales.items()}
+
+
+def record_scales(participant_dir: Path, scales: Mapping[str, Scale]) -> None:
+    """Add these instruments' scales to the participant's record (written whole, durably),
+    before their scores are appended; one already recorded is left as it is (the caller has
+    refused a scale that differs: `questionnaire.scale_problems`)."""
+    recorded = read_scales(participant_dir)
+    new = {name: dict(scale) for name, scale in scales.items() if name not in recorded}
+    if not new:
+        return
+    participant_dir.mkdir(parents=True, exist_ok=True)
+    text = json.dumps({"scales": {**recorded, **new}}, indent=2, sort_keys=True) + "\n"
+    _atomic_write(participant_dir / SCALES_FILE, text)
 
 
 def append_questionnaire(participant_dir: Path, rows: Sequence[Mapping[str, Any]]) -> Path:

@@ -34,6 +34,7 @@ from opto_cli.session.storage import (
     SessionWriter,
     append_questionnaire,
     protocol_record,
+    record_scales,
 )
 from opto_cli.simulation import participant as participant_mod
 from opto_cli.vocab import (
@@ -462,6 +463,9 @@ def write_questionnaires(
                     QuestionnaireAnswer(participant, inst.when, inst.name, item.id, score)
                 )
     path = Path()
+    given = {a.instrument for a in answers}  # recorded first, as an import does
+    scales = {n: i.scale() for n, i in instruments.instruments.items() if n in given}
+    record_scales(root / participant, scales)
     for when in WHENS:
         rows = storage_rows([a for a in answers if a.when == when], "import")
         if rows:
