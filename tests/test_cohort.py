@@ -11,7 +11,6 @@ import pytest
 from typer.testing import CliRunner
 
 from opto_cli.cli import app
-from opto_cli.protocol import Protocol
 from opto_cli.session import storage
 from opto_cli.simulation import algorithm_study, cohort
 from opto_cli.simulation.participant import draw, seed_for
@@ -228,17 +227,29 @@ def test_a_session_running_when_the_machine_went_down_is_redone_not_resumed(
     assert "running when the machine went down" in events
 
 
+IN_USE = [
+    (["simulate", "cohort", "-n", "2", "--seed", "2", "--data", "{out}"], ""),
+    (["simulate", "cohort", "-n", "2", "--seed", "1", "--data", "{out}"], ""),  # same seed too
+    (["simulate", "replicate", "-n", "2", "-k", "1", "--out", "{out}"], "cohort_1"),
+    (["simulate", "power", "-n", "2", "-k", "1", "--out", "{out}"], "cohort_1"),
+]
+"""The corpus of concurrent cohorts (issue 31.7): 4 runs into a cohort folder another run is
+writing (the seed it has, another seed; replicate's and power's cohort folders)."""
+
+
+@pytest.mark.parametrize(("args", "folder"), IN_USE, ids=["seed2", "seed1", "replicate", "power"])
 def test_a_second_cohort_into_a_folder_in_use_is_refused_naming_the_first(
-    protocol: Protocol, tmp_path: Path
+    tmp_path: Path, args: list[str], folder: str
 ) -> None:
     """Two runs of different seeds into one folder left it mixed: the folder is one cohort
     run's while it runs (checked under its lock), and a second is refused at once, without the
     heading that said it began."""
-    data = tmp_path / "data"
+    assert len(IN_USE) == 4
+    out = tmp_path / "data"
+    data = out / folder if folder else out
     with storage.cohort_lock(data):
-        result = CliRunner().invoke(
-            app, ["simulate", "cohort", "-n", "2", "--seed", "2", "--data", str(data)]
-        )
+        command = [a.format(out=out) for a in args]
+        result = CliRunner().invoke(app, [*command, "-w", "1"])
         assert result.exit_code == 2, result.output
         assert f"another simulated cohort is being written into {data} (process {os.getpid()})" in (
             " ".join(result.output.split())

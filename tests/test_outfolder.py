@@ -179,15 +179,17 @@ def _fail_mid_write(kind: str) -> Exception:
     return RuntimeError("stopped mid-write")
 
 
+STOPPED = [
+    ("analyze", "opto_cli.analysis.report.stats_json"),  # after its figures and tables
+    ("simulate algorithm", "opto_cli.simulation.study_run.study_drawing.draw"),
+    ("simulate power", "opto_cli.simulation.power.power_figure.draw"),  # after power.md
+]
+"""The corpus of --out runs stopped mid-write (issue 31.5): 3 writers, each stopped by an
+error and by a full disk after some of its files: 6 cases."""
+
+
 @pytest.mark.parametrize("kind", ["error", "disk full"])
-@pytest.mark.parametrize(
-    ("writer", "target"),
-    [
-        ("analyze", "opto_cli.analysis.report.stats_json"),  # after its figures and tables
-        ("simulate algorithm", "opto_cli.simulation.study_run.study_drawing.draw"),
-        ("simulate power", "opto_cli.simulation.power.power_figure.draw"),  # after power.md
-    ],
-)
+@pytest.mark.parametrize(("writer", "target"), STOPPED)
 def test_a_run_stopped_mid_write_leaves_the_old_outputs_and_a_rerun_works(
     tmp_path: Path,
     writer: str,
@@ -196,6 +198,7 @@ def test_a_run_stopped_mid_write_leaves_the_old_outputs_and_a_rerun_works(
     monkeypatch: pytest.MonkeyPatch,
     request: pytest.FixtureRequest,
 ) -> None:
+    assert len(STOPPED) == 3
     out = tmp_path / "out"
     args, names = WRITERS[writer]
     if writer == "analyze":

@@ -172,10 +172,18 @@ def test_the_console_tables_fit_80_columns_with_every_cell_whole() -> None:
     assert "p 0.00037" in text  # the mean of 0.001, 0.0001 and 0.00001
 
 
-def test_the_console_explains_its_columns_and_shows_no_markup_at_a_small_n() -> None:
+CONSOLE_WIDTHS = [80, 100, 200]
+"""The corpus of replicate's console (issue 31.8): its tables at 3 widths, the narrowest the
+study day's 80 columns."""
+
+
+@pytest.mark.parametrize("width", CONSOLE_WIDTHS)
+def test_the_console_explains_its_columns_and_shows_no_markup_at_a_small_n(width: int) -> None:
     """`[yellow]With 6 participants … [/]` was printed as it stands (opto's consoles parse no
     markup), and `sd or largest p` and `within` were never explained (issue 31.8)."""
     from rich.console import Console
+
+    assert len(CONSOLE_WIDTHS) == 3
 
     from opto_cli.commands.simulate.replicate import replication_tables
 
@@ -194,8 +202,9 @@ def test_the_console_explains_its_columns_and_shows_no_markup_at_a_small_n() -> 
         "targets": replicate.summarise(cohorts),
         "spreads": replicate.summarise_spreads(cohorts),
     }
-    console = Console(width=80, record=True, file=io.StringIO(), markup=False, emoji=False)
+    console = Console(width=width, record=True, file=io.StringIO(), markup=False, emoji=False)
     console.print(replication_tables(report, 2, 6, 1))
+    assert max(map(len, console.export_text(clear=False).splitlines())) <= width
     text = " ".join(console.export_text().split())
     assert "[yellow]" not in text and "[/]" not in text
     assert "With 6 participants a two-sided signed-rank test cannot give p below" in text

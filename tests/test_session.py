@@ -619,6 +619,36 @@ def test_an_r_is_for_the_pair_it_was_typed_at_not_the_one_an_undo_brings(
     ]
 
 
+UNDO_AFTER_REPEAT = [
+    ["2", "r", "u", "1", "p"],  # the issue's: the r was for the undone pair
+    ["2", "r", "1", "u", "r", "p"],
+    ["r", "2", "u", "r", "1", "p"],
+    ["1", "2", "r", "u", "u", "2", "p"],
+    ["1", "r", "u", "r", "2", "r", "p"],
+]
+"""The corpus of undos after a repeat (issue 31.1): 5 answer files, each an `r` before or
+after a `u`."""
+
+
+@pytest.mark.parametrize("lines", UNDO_AFTER_REPEAT, ids=["".join(c) for c in UNDO_AFTER_REPEAT])
+def test_a_pair_runs_again_only_when_an_r_asks_for_it(
+    protocol: Protocol, data_dir: Path, lines: list[str]
+) -> None:
+    """Each choice puts up a pair (shown once), each `r` shows the pair on show again, and an
+    undo goes back to the pair it asks about without running it: the tuning's handovers are
+    two for the first pair and two per choice and per `r`, none for a `u`."""
+    assert len(UNDO_AFTER_REPEAT) == 5
+    outcome = scripted(protocol, data_dir, lines)
+    assert outcome.status == "paused"
+    tuning = [r for r in rows(outcome.info.path, "handovers.csv") if r["phase"] == "tuning"]
+    chosen = sum(line in ("0", "1", "2") for line in lines)
+    assert len(tuning) == 2 * (1 + chosen + lines.count("r")), [
+        (r["comparison"], r["slot"], r["attempt"]) for r in tuning
+    ]
+    undone = [e for e in rows(outcome.info.path, "events.csv") if e["event"] == "undo"]
+    assert len(undone) == lines.count("u")
+
+
 def test_an_r_after_an_undo_back_to_the_same_pair_still_shows_it_again(
     protocol: Protocol, data_dir: Path
 ) -> None:

@@ -340,13 +340,20 @@ def test_a_session_last_written_before_the_boot_is_told_apart(tmp_path: Path) ->
     assert storage.written_before_boot(w.path)
 
 
+CASE_TWINS = [("p01", "P01"), ("ab-7", "AB-7"), ("Lab_x", "lAB_X")]
+"""The corpus of case twins started together (issue 31.7): 3 pairs of ids, each 3 times."""
+
+
+@pytest.mark.parametrize("twins", CASE_TWINS, ids=["-".join(t) for t in CASE_TWINS])
 def test_ids_that_differ_only_in_case_started_together_get_one_folder(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch, twins: tuple[str, str]
 ) -> None:
     """`p01` and `P01` started at once: the id is checked against the others and its folder
     made under the data folder's lock, so exactly one of them gets a folder."""
     import threading
     import time
+
+    assert len(CASE_TWINS) == 3
 
     real = storage._refuse_case_twin
 
@@ -371,11 +378,11 @@ def test_ids_that_differ_only_in_case_started_together_get_one_folder(
             except OptoError as exc:
                 outcomes.append(exc.message)
 
-        threads = [threading.Thread(target=create, args=(pid,)) for pid in ("p01", "P01")]
+        threads = [threading.Thread(target=create, args=(pid,)) for pid in twins]
         for t in threads:
             t.start()
         for t in threads:
             t.join()
         created = [o for o in outcomes if o.startswith("created")]
-        assert created in (["created, folders ['P01']"], ["created, folders ['p01']"]), outcomes
+        assert created in [[f"created, folders [{pid!r}]"] for pid in twins], outcomes
         assert any("differs only in case" in o for o in outcomes), outcomes
