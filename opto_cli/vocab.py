@@ -127,6 +127,10 @@ TUNED: Final = "tuned.csv"
 EVALUATION: Final = "evaluation.csv"
 EVENTS_TABLE: Final = "events.csv"
 META: Final = "session.json"
+UNSEEDED: Final = "evaluation_not_seeded"
+"""session.json's key saying why a session's evaluation trials are not the ones its seed
+draws (a session written by an earlier synthetic generator): its evaluation rows are then
+replayed for what the choices give alone (`session.replay`)."""
 
 # Column name -> type: "int", "decimal" (exact value as written), "float" (a measurement),
 # "bool" (true/false), "str", "time" (ISO 8601 wall clock); a trailing "?" allows empty.
@@ -245,6 +249,9 @@ PARTICIPANT_FILE: Final = "participant.json"
 """`<participant>/participant.json`: the participant's information (age, gender, …)."""
 
 QUESTIONNAIRE_FILE: Final = "questionnaires.csv"
+SCALES_FILE: Final = "questionnaire_scales.json"
+"""`<participant>/questionnaire_scales.json`: per instrument, the scale its scores were given
+on (`min`, `max`, `step`), recorded with its first score: a scale changed since is named."""
 QUESTIONNAIRE_SCHEMA: Final[dict[str, str]] = {
     "when": "str",
     "instrument": "str",
