@@ -12,8 +12,9 @@ arm through the interfaces the arm file names:
   release  the pull exceeded F_min: the gripper opens;
   retract  a goal back above the pick-up place.
 
-What it records is what it commanded and observed, on the robot's clock (the driver's stamps):
-the trajectory's start from the action's feedback, the peak tool speed from the joint states
+What it records is what it commanded and observed, on the robot's clock (the joint states'
+stamps): the trajectory's start from the action's feedback (put on the joint states' clock,
+`Goals.execute`), the peak tool speed from the joint states
 (forward kinematics of every sample during the reach), the pull and where the arm stopped from
 the force and joint messages at the tare. The person's activities come from whatever publishes
 them on `/opto_sim/person_activity` (ros-sim does; a motion-capture node could); without one

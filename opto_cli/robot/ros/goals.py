@@ -11,6 +11,7 @@ trajectory, a gripper that closed on nothing); a cancel is `CancelledError`.
 from __future__ import annotations
 
 import json
+import statistics
 import threading
 import time
 from collections.abc import Callable
@@ -162,7 +163,13 @@ class Goals:
 
     def execute(self, q: np.ndarray, what: str, name: str) -> tuple[float, float]:
         """Follow the per-step trajectory `q` as goal `name` of this handover (its goal id is
-        the handover's key and `name`); (start, end) on the robot's clock."""
+        the handover's key and `name`); (start, end) on the robot's clock, the joint states'.
+
+        The start is the first feedback's stamp less its time from the goal's start, less how
+        far the feedback's clock runs ahead of the joint states' (the median over the goal's
+        feedback of its stamp less the latest joint state's when it came): a driver may stamp
+        the two on different clocks, and the peak's window and the timeline are the joint
+        states'."""
         import actionlib
         import rospy
         from control_msgs.msg import FollowJointTrajectoryGoal
@@ -179,13 +186,14 @@ class Goals:
             )
         duration = len(q) * self.dt
         done = threading.Event()
-        starts: list[float] = []
+        starts: list[float] = []  # the goal's start on the feedback's clock
+        offsets: list[float] = []  # how far the feedback's clock runs ahead of the joint states'
 
         def on_feedback(feedback: Any) -> None:
+            stamp = feedback.header.stamp.to_sec()
+            offsets.append(stamp - self.feeds.now())
             if not starts:
-                starts.append(
-                    feedback.header.stamp.to_sec() - feedback.desired.time_from_start.to_sec()
-                )
+                starts.append(stamp - feedback.desired.time_from_start.to_sec())
 
         self._goal_ids.next = self._goal_id(name)
         self.client.send_goal(goal, done_cb=lambda *_: done.set(), feedback_cb=on_feedback)
@@ -212,7 +220,10 @@ class Goals:
             if state == actionlib.GoalStatus.ABORTED:  # the driver stopped the arm itself
                 raise SafetyStopError(SafetyStop("protective_stop", why))
             raise RuntimeError(why)
-        start = starts[0] if starts else self.feeds.now() - duration
+        if starts:
+            start = starts[0] - statistics.median(list(offsets))
+        else:
+            start = self.feeds.now() - duration
         end = start + duration
         self.wait_robot_time(end, f"the end of {what}")
         return start, end

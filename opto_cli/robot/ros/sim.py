@@ -8,7 +8,9 @@ grasp's reaction force, as the in-process wrist reads it), the gripper (Intera's
 state, or a GripperCommand action) and the robot's state, with an e-stop that a test or a dry
 run asserts through the `/opto_sim/estop` service. Simulated time is published on /clock at
 `rate` times real time (`/use_sim_time` is set), so every node agrees on the robot's clock as in
-a Gazebo setup, and a session runs faster than a real one.
+a Gazebo setup, and a session runs faster than a real one. The parameter
+`/opto_sim/feedback_skew` (s, 0 by default) stamps the trajectory feedback that far from the
+joint states, as a driver on two clocks would.
 
 Here the robot is only a robot: the bridge decides every motion. The person is the in-process
 one, but reacting to what they see rather than to a controller's plan: once the robot holds the
@@ -31,6 +33,7 @@ from opto_cli.robot.ros.arm import Arm
 from opto_cli.robot.ros.sim_arm import SimArm
 from opto_cli.robot.ros.sim_node import (
     ESTOP_SERVICE,
+    FEEDBACK_SKEW_PARAM,
     PERSON_ACTIVITY_TOPIC,
     PERSON_TOPIC,
     RELEASE_ESTOP_SERVICE,
@@ -40,6 +43,7 @@ from opto_cli.robot.types import RobotConfig
 
 __all__ = [
     "ESTOP_SERVICE",
+    "FEEDBACK_SKEW_PARAM",
     "PERSON_ACTIVITY_TOPIC",
     "PERSON_TOPIC",
     "RELEASE_ESTOP_SERVICE",
@@ -56,6 +60,8 @@ def serve(arm: Arm, config: RobotConfig, rate: float, ready: Any = None) -> str:
 
     rospy = node.init("opto_ros_sim")
     rospy.set_param("/use_sim_time", True)
+    if not rospy.has_param(FEEDBACK_SKEW_PARAM):  # set, so that each goal reads it from the cache
+        rospy.set_param(FEEDBACK_SKEW_PARAM, 0.0)
     sim = SimArm(arm, config, rate)
     if arm.robot_description is not None:  # as a driver's launch file loads it
         rospy.set_param(arm.robot_description, arm.sim.urdf().read_text(encoding="utf-8"))

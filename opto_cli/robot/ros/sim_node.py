@@ -21,6 +21,9 @@ PERSON_TOPIC = "/opto_sim/person"  # std_msgs/String: JSON {"person": {...}, "se
 PERSON_ACTIVITY_TOPIC = "/opto_sim/person_activity"  # std_msgs/String: JSON interval
 ESTOP_SERVICE = "/opto_sim/estop"  # std_srvs/Trigger: assert the e-stop
 RELEASE_ESTOP_SERVICE = "/opto_sim/release_estop"  # std_srvs/Trigger: release it
+FEEDBACK_SKEW_PARAM = "/opto_sim/feedback_skew"  # s the trajectory feedback's stamps run ahead
+# of the joint states' (negative: behind), read at each goal: a driver whose controller and joint
+# states are stamped on two clocks, as the tests' skewed driver (0 by default)
 STREAM_QUEUE = 5000  # messages a slow listener may fall behind before any is dropped: a loaded
 # machine delays the bridge, and a dropped force or joint sample would be a measurement lost
 SYNCHRONOUS = None  # rospy's queue_size for the 120 Hz streams and the 10 Hz robot and gripper
@@ -373,12 +376,14 @@ class SimNode:
             )
             return
         self._motion = motion
+        skew = float(rospy.get_param_cached(FEEDBACK_SKEW_PARAM, 0.0))
         try:
-            while True:  # feedback: the robot's clock and where in the goal it is
+            while True:  # feedback: the robot's clock (`skew` off) and where in the goal it is
                 with sim.lock:
                     now = sim.now
                 feedback = FollowJointTrajectoryFeedback()
-                feedback.header.stamp = rospy.Time.from_sec(now)
+                feedback.header.stamp = rospy.Time.from_sec(max(0.0, now + skew))  # ROS's
+                # time is never negative
                 feedback.joint_names = sim.names
                 feedback.desired.time_from_start = rospy.Duration.from_sec(
                     max(0.0, now - motion.start)

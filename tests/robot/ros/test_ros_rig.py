@@ -4,11 +4,13 @@ that stop or restart the robot, or start a bridge of their own, are in test_ros.
 
 from __future__ import annotations
 
+import itertools
 import json
 import re
 import subprocess
 import sys
 import time
+import xmlrpc.client
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +19,7 @@ import pytest
 from opto_cli.cli import app
 from opto_cli.protocol import Protocol
 from opto_cli.robot.remote import RemoteRobot, parse_address
+from opto_cli.robot.ros.sim_node import FEEDBACK_SKEW_PARAM
 from opto_cli.robot.types import PersonTiming
 from opto_cli.vocab import EVENTS_TABLE, HANDOVERS
 from tests.robot.ros.conftest import ROOT, START, Rig, Ros, brisk_protocol
@@ -176,3 +179,29 @@ def test_an_estop_on_the_robot_state_topic_pauses_the_session(
     time.sleep(1.0)  # the released state reaches the bridge (10 Hz on the robot's clock)
     done = session_through(short, data, url, resume=True, clear=True)
     assert done.status == "complete", done.message
+
+
+def test_a_skewed_controller_clock_changes_no_measured_peak(shared: Rig, ros: Ros) -> None:
+    """A driver whose trajectory feedback is stamped 2 s ahead of its joint states, or 2 s
+    behind (ros-sim's `/opto_sim/feedback_skew`): the bridge measures each motion on the joint
+    states' clock, so the peak of a v_max 0.8 reach is the unskewed one's within 3% and every
+    interval of the robot's timeline is where the arm moved (none negative, in order)."""
+    master: Any = xmlrpc.client.ServerProxy(ros.uri)
+    peaks: dict[float, float] = {}
+    robot = RemoteRobot(parse_address(shared.url))
+    try:
+        with robot:
+            for skew in (0.0, 2.0, -2.0):
+                assert master.setParam("/opto_test", FEEDBACK_SKEW_PARAM, skew)[0] == 1
+                result = robot.handover_request(request(f"P9/S1/skew/{skew:+g}", v_max="0.8"))
+                assert result.success, (skew, result)
+                mine = [i for i in result.timeline if i.agent == "robot"]
+                assert [i.activity for i in mine][:3] == ["pick", "move", "reach"], result
+                assert all(0 <= i.start <= i.end for i in mine), (skew, result)
+                assert all(a.end <= b.start + 1e-9 for a, b in itertools.pairwise(mine)), result
+                peaks[skew] = result.peak_speed
+    finally:
+        master.setParam("/opto_test", FEEDBACK_SKEW_PARAM, 0.0)
+    assert abs(peaks[0.0] - 0.8) <= 0.15 * 0.8, peaks
+    for skew in (2.0, -2.0):
+        assert abs(peaks[skew] - peaks[0.0]) <= 0.03 * peaks[0.0], peaks
