@@ -82,7 +82,6 @@ class Goals:
     """The arm's action clients (connected on construction) and the waits around each goal."""
 
     def __init__(self, arm: Arm, feeds: Feeds, names: list[str], dt: float) -> None:
-        import actionlib
         from control_msgs.msg import FollowJointTrajectoryAction
 
         self.arm, self.feeds, self.names, self.dt = arm, feeds, names, dt
@@ -90,14 +89,12 @@ class Goals:
         self.key = ""  # the handover's key, while one runs
         self._sent = 0
         self._used: set[str] = set()
-        self.client = actionlib.SimpleActionClient(
-            arm.trajectory_action, FollowJointTrajectoryAction
-        )
+        self.client = node.simple_client(arm.trajectory_action, FollowJointTrajectoryAction)
         self._goal_ids = node.GoalIds(self.client)
         self._wait_for_server(self.client, arm.trajectory_action)
         self._grippers: dict[str, tuple[Any, node.GoalIds]] = {}  # namespace -> client, ids
         for ns, kind in gripper_actions(arm).items():
-            client = actionlib.SimpleActionClient(ns, kind)
+            client = node.simple_client(ns, kind)
             self._grippers[ns] = (client, node.GoalIds(client))
             self._wait_for_server(client, ns)
 

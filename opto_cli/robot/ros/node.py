@@ -8,7 +8,9 @@ that nobody offers, is one OptoError that names it.
 
 from __future__ import annotations
 
+import functools
 import os
+import threading
 import time
 from types import ModuleType
 from typing import Any
@@ -145,6 +147,47 @@ def robot_description(arm: Arm, wait: float) -> str:
             "kinematics.urdf, a path.",
         )
     return value
+
+
+def simple_client(ns: str, spec: Any) -> Any:
+    """actionlib's SimpleActionClient for the action `ns` of type `spec`, with its goal handle
+    set before any callback of the goal can run (`_tracked_client_type`)."""
+    return _tracked_client_type()(ns, spec)
+
+
+@functools.cache
+def _tracked_client_type() -> Any:
+    """SimpleActionClient whose `send_goal` and callbacks take one lock. actionlib's own sends
+    the goal and only then keeps its handle: a status from a quick server, heard in between
+    (a loaded machine switches threads there), was dropped with "Got a transition callback on
+    a goal handle that we're not tracking" (one goal in fifty, over a check), and the goal's
+    ACTIVE with it."""
+    from actionlib import SimpleActionClient
+
+    class TrackedClient(SimpleActionClient):  # type: ignore[misc]  # actionlib is untyped
+        def __init__(self, ns: str, spec: Any) -> None:
+            self._sending = threading.RLock()
+            super().__init__(ns, spec)
+
+        def send_goal(
+            self,
+            goal: Any,
+            done_cb: Any = None,
+            active_cb: Any = None,
+            feedback_cb: Any = None,
+        ) -> None:
+            with self._sending:
+                super().send_goal(goal, done_cb, active_cb, feedback_cb)
+
+        def _handle_transition(self, gh: Any) -> None:
+            with self._sending:
+                super()._handle_transition(gh)
+
+        def _handle_feedback(self, gh: Any, feedback: Any) -> None:
+            with self._sending:
+                super()._handle_feedback(gh, feedback)
+
+    return TrackedClient
 
 
 def action_connected(client: Any) -> bool:

@@ -11,6 +11,7 @@ import json
 import math
 import struct
 import time
+import warnings
 from typing import Any
 
 from opto_cli.robot.ros import robotiq
@@ -69,6 +70,20 @@ def joint_state_type() -> Any:
             )
 
     return FixedNamesJointState
+
+
+def synchronous_publisher(topic: str, data_class: Any) -> Any:
+    """A publisher that writes each message in the caller's thread (`SYNCHRONOUS`), without
+    rospy's SyntaxWarning that a queue_size should be given: here none is the choice."""
+    import rospy
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings(
+            "ignore",
+            message="The publisher should be created with an explicit keyword",
+            category=SyntaxWarning,
+        )
+        return rospy.Publisher(topic, data_class, queue_size=SYNCHRONOUS)
 
 
 FEEDBACK_PERIOD = 0.02  # s of wall time between a trajectory goal's feedback messages; a cancel
@@ -201,10 +216,10 @@ class SimNode:
         self.sim.outputs = self  # what it publishes skips what is not advertised yet
         arm = self.sim.arm
         pubs = self._publishers
-        pubs["clock"] = rospy.Publisher("/clock", Clock, queue_size=SYNCHRONOUS)
-        pubs["joints"] = rospy.Publisher(arm.joint_states, JointState, queue_size=SYNCHRONOUS)
+        pubs["clock"] = synchronous_publisher("/clock", Clock)
+        pubs["joints"] = synchronous_publisher(arm.joint_states, JointState)
         force_type = EndpointState if arm.force.type.startswith("intera") else WrenchStamped
-        pubs["force"] = rospy.Publisher(arm.force.topic, force_type, queue_size=SYNCHRONOUS)
+        pubs["force"] = synchronous_publisher(arm.force.topic, force_type)
         js = joint_state_type()()
         js.name = self.sim.names
         force = force_type()
@@ -222,15 +237,11 @@ class SimNode:
                 from intera_core_msgs.msg import RobotAssemblyState
 
                 state_type = RobotAssemblyState
-            pubs["state"] = rospy.Publisher(
-                arm.robot_state.topic, state_type, queue_size=SYNCHRONOUS
-            )
+            pubs["state"] = synchronous_publisher(arm.robot_state.topic, state_type)
 
         self._subs = [rospy.Subscriber(PERSON_TOPIC, String, self.on_person, queue_size=5)]
         if arm.gripper.interface == "intera_io":
-            pubs["gripper"] = rospy.Publisher(
-                arm.gripper.state, IODeviceStatus, queue_size=SYNCHRONOUS
-            )
+            pubs["gripper"] = synchronous_publisher(arm.gripper.state, IODeviceStatus)
             self._subs.append(
                 rospy.Subscriber(arm.gripper.command, IOComponentCommand, self.on_io, queue_size=5)
             )
@@ -240,9 +251,7 @@ class SimNode:
                 Robotiq2FGripper_robot_output,
             )
 
-            pubs["gripper"] = rospy.Publisher(
-                arm.gripper.state, Robotiq2FGripper_robot_input, queue_size=SYNCHRONOUS
-            )
+            pubs["gripper"] = synchronous_publisher(arm.gripper.state, Robotiq2FGripper_robot_input)
             self._subs.append(
                 rospy.Subscriber(
                     arm.gripper.command,

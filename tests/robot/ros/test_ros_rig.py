@@ -30,11 +30,21 @@ pytestmark = pytest.mark.slow  # every test here runs ROS processes
 
 def test_the_sawyer_arm_passes_the_check(shared: Rig, tmp_path: Path) -> None:
     """The check's person is the brisk one (`brisk_protocol`); the rig's robot keeps the
-    paper's pace, which the module's other tests run at."""
+    paper's pace, which the module's other tests run at. Neither the bridge nor ros-sim writes
+    an error or warning line over it, nor at their start."""
     brisk = str(brisk_protocol(tmp_path))
+    heard = {p: len(p.output().splitlines()) for p in (shared.bridge, shared.sim)}  # before
     checked = runner.invoke(app, ["robot", "check", shared.url, "--yes", "--protocol", brisk])
     assert checked.exit_code == 0, checked.output
     assert re.search(r"All \d+ checks passed", checked.output), checked.output
+    for process, before in heard.items():  # a healthy run says nothing wrong
+        lines = process.output().splitlines()
+        up = next(i for i, line in enumerate(lines) if "Ctrl-C stops" in line)  # its start-up
+        said = [line for line in lines[: up + 1] + lines[before:] if TROUBLE.search(line)]
+        assert not said, "\n".join(said)
+
+
+TROUBLE = re.compile(r"\[(ERROR|WARN|FATAL)\]|Warning|Traceback|rror:", re.IGNORECASE)
 
 
 def test_a_protocol_cancel_preempts_the_trajectory_goal_named_by_the_key(
