@@ -65,12 +65,17 @@ def serve(arm: Arm, config: RobotConfig, rate: float, ready: Any = None) -> str:
     sim = SimArm(arm, config, rate)
     if arm.robot_description is not None:  # as a driver's launch file loads it
         rospy.set_param(arm.robot_description, arm.sim.urdf().read_text(encoding="utf-8"))
+    interfaces = SimNode(sim)  # held while it serves (rospy keeps weak references)
     try:
-        interfaces = SimNode(sim)  # held while it serves (rospy keeps weak references)
         interfaces.advertise()
         if ready is not None:
             ready()
         sim.run()
     finally:
+        # after Ctrl-C: the motion under way ends, its goal answered, the action servers stop,
+        # then ROS (the servers' threads end with it, and Python waits for them at exit)
         sim.close()
+        if not rospy.is_shutdown():
+            interfaces.close()
+            rospy.signal_shutdown("ros-sim is stopping")
     return node.shutdown_reason()

@@ -354,7 +354,15 @@ class SimArm:
                 if ahead > 0:
                     time.sleep(ahead)
 
+    @property
+    def closed(self) -> bool:
+        return bool(self.c < 0)
+
     def close(self) -> None:
-        if self.c >= 0:
-            self.p.disconnect(physicsClientId=self.c)
-            self.c = -1
+        """Disconnect the physics, the motion under way ended first (its goal's thread then
+        answers it preempted, without touching the physics)."""
+        with self.lock:
+            if self.c >= 0:
+                self._finish("preempted")
+                self.p.disconnect(physicsClientId=self.c)
+                self.c = -1

@@ -313,12 +313,13 @@ class SimNode:
             self.sim.command_gripper(position)
 
     def _gripper_moves(self, server: Any, position: float) -> bool:
-        """Send the gripper to `position` and wait until it is there (False: preempted)."""
+        """Send the gripper to `position` and wait until it is there (False: preempted, or
+        the simulation closed)."""
         sim = self.sim
         sim.command_gripper(position)
         deadline = time.monotonic() + 60.0
         while sim.gripper_change_at < math.inf and time.monotonic() < deadline:
-            if server.is_preempt_requested():
+            if server.is_preempt_requested() or sim.closed:
                 server.set_preempted()
                 return False
             time.sleep(0.002)
@@ -429,6 +430,18 @@ class SimNode:
         with self.sim.lock:
             if self.sim.motion is motion:
                 self.sim.stop()
+
+    def close(self, wait: float = 1.0) -> None:
+        """Stop the action servers, their goals answered first (`wait` s of wall time at most),
+        before ROS shuts down: rospy closes every topic before it counts itself shut down, and
+        actionlib's status timer, publishing in between, raised "publish() to a closed topic"
+        (a traceback at each Ctrl-C)."""
+        servers = [s for s in (self._server, self._gripper_server, self._move_server) if s]
+        deadline = time.monotonic() + wait
+        while any(s.is_active() for s in servers) and time.monotonic() < deadline:
+            time.sleep(0.01)
+        for server in servers:
+            server.action_server.stop()
 
     def estop(self, _: Any) -> Any:
         from std_srvs.srv import TriggerResponse

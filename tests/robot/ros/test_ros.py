@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import itertools
 import json
+import os
 import re
 import signal
 import socket
@@ -228,3 +229,35 @@ def test_a_ur5e_with_a_robotiq_passes_the_check_through_the_bridge(
     checked = runner.invoke(app, ["robot", "check", url, "--yes", "--protocol", brisk])
     assert checked.exit_code == 0, checked.output
     assert re.search(r"All \d+ checks passed", checked.output), checked.output
+
+
+def test_one_ctrl_c_stops_the_bridge_and_ros_sim_mid_handover(ros: Ros) -> None:
+    """A terminal's Ctrl-C (SIGINT to each process group) while a slow reach is under way: the
+    bridge and ros-sim each print "Stopped." and exit 0 as `opto robot serve` does, within
+    2 s (asserted under 5 s on a loaded machine), without a traceback."""
+    sim = ros.sim()
+    bridge, url = ros.bridge()
+    line = Line(url)
+    line.send({"id": 1, "type": "hello", "protocol": 2, "client": "test"})
+    assert line.read()["protocol"] == 2
+    slow = {"v_max": 0.01, "x": 0.9, "y": 0.0, "z": 0.25, "f_min": 15.0}  # a minute's reach
+    line.send(
+        {"id": 2, "type": "handover", "key": "P9/S1/ctrl-c/1", "params": slow,
+         "person": vars(PersonTiming()), "seed": 1}
+    )  # fmt: skip
+    while line.read().get("activity") != "reach":
+        pass
+    took: dict[str, float] = {}
+    begun = time.monotonic()
+    for process in (bridge, sim):
+        os.killpg(process.proc.pid, signal.SIGINT)
+    for name, process in (("bridge", bridge), ("ros-sim", sim)):
+        code = process.proc.wait(30)
+        took[name] = time.monotonic() - begun
+        process.wait_for(r"Stopped", 10)  # its last lines read
+        out = process.output()
+        assert code == 0, (name, out)
+        assert "Traceback" not in out, (name, out)
+        assert "Stopped." in out, (name, out)
+    print(f"exit after SIGINT: {took}")
+    assert max(took.values()) < 5.0, took
