@@ -108,7 +108,8 @@ class RosArm(ClosesOnExit):
 
         self.feeds = Feeds(arm, self.names)
         self._activity = ""
-        self.goals = Goals(arm, self.feeds, self.names, self.dt)
+        self.master = node.MasterWatch()
+        self.goals = Goals(arm, self.feeds, self.names, self.dt, self.master)
         self.goals.wait(
             lambda: self.feeds.joints.latest is not None, "the first joint state", SERVER_WAIT
         )

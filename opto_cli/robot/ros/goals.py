@@ -81,10 +81,18 @@ def gripped(interface: str, result: Any) -> bool:
 class Goals:
     """The arm's action clients (connected on construction) and the waits around each goal."""
 
-    def __init__(self, arm: Arm, feeds: Feeds, names: list[str], dt: float) -> None:
+    def __init__(
+        self,
+        arm: Arm,
+        feeds: Feeds,
+        names: list[str],
+        dt: float,
+        master: node.MasterWatch | None = None,
+    ) -> None:
         from control_msgs.msg import FollowJointTrajectoryAction
 
         self.arm, self.feeds, self.names, self.dt = arm, feeds, names, dt
+        self.master = master
         self.control: HandoverControl | None = None  # the handover's, while one runs
         self.key = ""  # the handover's key, while one runs
         self._sent = 0
@@ -114,8 +122,18 @@ class Goals:
         if latest is None or time.monotonic() - latest.received > DRIVER_TIMEOUT:
             raise DriverLostError(
                 f"no joint states on {self.arm.joint_states} for {DRIVER_TIMEOUT:g} s: "
-                "the arm's driver has stopped"
+                + self._stopped()
             )
+
+    def _stopped(self) -> str:
+        """What stopped, as this node sees it: the master, else the arm's driver."""
+        gone = None if self.master is None else self.master.gone()
+        if gone is None:
+            return "the arm's driver has stopped"
+        return (
+            f"{gone} (restart roscore and the arm's driver: the bridge registers with the new "
+            "master by itself)"
+        )
 
     def wait(self, done: Callable[[], bool], what: str, wall: float | None = None) -> None:
         """Until `done()`, checking the robot's safety and its driver; `wall` s at most."""
@@ -145,7 +163,7 @@ class Goals:
                 self.check()  # stale joint states: DriverLostError
                 if waiting:
                     raise DriverLostError(
-                        f"the action {waiting[0]} does not answer: the arm's driver has stopped"
+                        f"the action {waiting[0]} does not answer: {self._stopped()}"
                     )
                 assert self.arm.robot_state is not None
                 raise DriverLostError(  # not knowing whether the arm is stopped, it stays still

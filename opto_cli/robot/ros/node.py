@@ -12,6 +12,7 @@ import functools
 import os
 import threading
 import time
+from collections.abc import Callable
 from types import ModuleType
 from typing import Any
 
@@ -247,6 +248,85 @@ def wait_for_action(client: Any, name: str, wait: float, where: str) -> None:
                 "it: ROS_IP)?",
             )
         time.sleep(0.02)
+
+
+class MasterWatch:
+    """The ROS master, asked for its pid every `period` s from a thread. One that does not
+    answer is `gone()` (a lost driver is then named as the master's loss, not the driver's);
+    one that answers with another pid (a restarted roscore) is told this node's topics and
+    services again (`reregister`), and `on_new_master()` is called: rospy registers them
+    only at start-up, so a node would never hear a driver that registered with the new one."""
+
+    def __init__(self, on_new_master: Callable[[], None] | None = None, period: float = 0.5):
+        self.uri = master_uri()
+        self._on_new_master = on_new_master
+        self._period = period
+        self._gone_since: float | None = None
+        self._pid = self._ask()
+        threading.Thread(target=self._run, name="master-watch", daemon=True).start()
+
+    def _ask(self) -> int | None:
+        import rosgraph
+        import rospy
+
+        try:
+            return int(rosgraph.Master(rospy.get_name(), master_uri=self.uri).getPid())
+        except (OSError, rosgraph.MasterException):
+            return None
+
+    def _run(self) -> None:
+        import rosgraph
+        import rospy
+
+        while not rospy.is_shutdown():
+            time.sleep(self._period)
+            pid = self._ask()
+            if pid is None:
+                if self._gone_since is None:
+                    self._gone_since = time.monotonic()
+                continue
+            self._gone_since = None
+            if pid != self._pid and not rospy.is_shutdown():
+                try:
+                    reregister()
+                    if self._on_new_master is not None:
+                        self._on_new_master()
+                except (OSError, rosgraph.MasterException):
+                    continue  # gone again before it heard everything: asked again next time
+                self._pid = pid
+
+    def gone(self) -> str | None:
+        """Why the master is not there (how long it has not answered), or None."""
+        since = self._gone_since
+        if since is None:
+            return None
+        return f"the ROS master at {self.uri} has not answered for {time.monotonic() - since:.0f} s"
+
+
+def reregister() -> None:
+    """Register this node's publishers, subscribers and services with the master again (as
+    rospy's `RegManager.start` does at start-up), and connect each subscriber to the
+    publishers the master names."""
+    import rosgraph
+    import rospy
+    from rospy.impl.registration import (
+        RegManager,
+        get_registration_listeners,
+        get_service_manager,
+        get_topic_manager,
+    )
+
+    master = rosgraph.Master(rospy.get_name(), master_uri=master_uri())
+    uri = rospy.core.get_node_uri()
+    managers = [x for x in get_registration_listeners().listeners if isinstance(x, RegManager)]
+    for topic, kind in get_topic_manager().get_publications():
+        master.registerPublisher(topic, kind, uri)
+    for topic, kind in get_topic_manager().get_subscriptions():
+        publishers = master.registerSubscriber(topic, kind, uri)
+        for manager in managers:
+            manager.publisher_update(topic, publishers)
+    for service, service_uri in get_service_manager().get_services():
+        master.registerService(service, service_uri, uri)
 
 
 def shutdown_reason() -> str:

@@ -59,15 +59,21 @@ def serve(arm: Arm, config: RobotConfig, rate: float, ready: Any = None) -> str:
     from opto_cli.robot.ros import node
 
     rospy = node.init("opto_ros_sim")
-    rospy.set_param("/use_sim_time", True)
-    if not rospy.has_param(FEEDBACK_SKEW_PARAM):  # set, so that each goal reads it from the cache
-        rospy.set_param(FEEDBACK_SKEW_PARAM, 0.0)
+
+    def set_params() -> None:
+        """Its parameters, on the master at start-up and on a restarted one."""
+        rospy.set_param("/use_sim_time", True)
+        if not rospy.has_param(FEEDBACK_SKEW_PARAM):  # set: each goal reads it from the cache
+            rospy.set_param(FEEDBACK_SKEW_PARAM, 0.0)
+        if arm.robot_description is not None:  # as a driver's launch file loads it
+            rospy.set_param(arm.robot_description, arm.sim.urdf().read_text(encoding="utf-8"))
+
+    set_params()
     sim = SimArm(arm, config, rate)
-    if arm.robot_description is not None:  # as a driver's launch file loads it
-        rospy.set_param(arm.robot_description, arm.sim.urdf().read_text(encoding="utf-8"))
     interfaces = SimNode(sim)  # held while it serves (rospy keeps weak references)
     try:
         interfaces.advertise()
+        node.MasterWatch(set_params)
         if ready is not None:
             ready()
         sim.run()

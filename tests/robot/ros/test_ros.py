@@ -30,7 +30,7 @@ from opto_cli.session import Outcome, run_session
 from opto_cli.session.answers import SimulatedAnswers
 from opto_cli.simulation import participant
 from opto_cli.vocab import ACTIVITIES, CHOICES, EVENTS_TABLE, HANDOVERS
-from tests.robot.ros.conftest import ROOT, START, Ros, brisk_protocol
+from tests.robot.ros.conftest import ROOT, START, Master, Process, Ros, brisk_protocol, need_ros
 
 pytestmark = pytest.mark.slow  # every test here runs ROS processes
 runner = CliRunner()
@@ -261,3 +261,56 @@ def test_one_ctrl_c_stops_the_bridge_and_ros_sim_mid_handover(ros: Ros) -> None:
         assert "Stopped." in out, (name, out)
     print(f"exit after SIGINT: {took}")
     assert max(took.values()) < 5.0, took
+
+
+class Restarted(Master):
+    """roscore started again on a stopped master's port (its address unchanged)."""
+
+    def __init__(self, old: Master, home: Path) -> None:
+        self.port, self.uri, self.env = old.port, old.uri, old.env
+        self.process = Process(["roscore", "-p", str(self.port)], self.env, home / "again.log")
+        deadline = time.monotonic() + START
+        while not self.online():
+            assert time.monotonic() < deadline, self.process.output()
+            time.sleep(0.1)
+
+
+def test_the_bridge_registers_with_a_restarted_master(short: Protocol, tmp_path: Path) -> None:
+    """roscore and ros-sim killed under a running bridge mid-session (the robot's computer
+    rebooted): the session pauses naming the master that went, not the driver; with both back
+    on the same address, the bridge registers with the new master by itself and the resumed
+    session completes."""
+    need_ros()
+    (tmp_path / "master").mkdir()
+    master = Master(tmp_path / "master")
+    ros = Ros(master, tmp_path)
+    again: Master | None = None
+    try:
+        sim = ros.sim()
+        bridge, url = ros.bridge()
+        data = tmp_path / "data"
+        session = data / "P1" / "S1"
+
+        def reboot() -> None:
+            sim.stop(signal.SIGKILL)
+            master.process.stop(signal.SIGINT)  # roslaunch stops the master and rosout (a
+            # SIGKILL would leave them running: roslaunch starts each in a session of its own)
+
+        killer = when_rows(session, 2, reboot)
+        paused = session_through(short, data, url)
+        killer.join(START)
+        assert paused.status == "paused", paused.message
+        assert f"the ROS master at {master.uri} has not answered" in paused.message, paused.message
+        assert "driver has stopped" not in paused.message
+
+        again = Restarted(master, tmp_path / "master")
+        ros.sim()
+        resumed = session_through(short, data, url, resume=True, clear=True)
+        assert resumed.status == "complete", resumed.message
+        assert bridge.proc.poll() is None  # the bridge rode it out
+    finally:
+        for child in reversed(ros.children):
+            child.stop()
+        for m in (master, again):
+            if m is not None:
+                m.process.stop()
