@@ -235,8 +235,16 @@ def test_one_ctrl_c_stops_the_bridge_and_ros_sim_mid_handover(ros: Ros) -> None:
     """A terminal's Ctrl-C (SIGINT to each process group) while a slow reach is under way: the
     bridge and ros-sim each print "Stopped." and exit 0 as `opto robot serve` does, within
     2 s (asserted under 5 s on a loaded machine), without a traceback."""
-    sim = ros.sim()
-    bridge, url = ros.bridge()
+    ignored = signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+    if ignored:  # a shell's background job ignores SIGINT, and its children inherit that; a
+        # terminal's Ctrl-C reaches a command that does not (a handler is reset at exec)
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        sim = ros.sim()
+        bridge, url = ros.bridge()
+    finally:
+        if ignored:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
     line = Line(url)
     line.send({"id": 1, "type": "hello", "protocol": 2, "client": "test"})
     assert line.read()["protocol"] == 2
