@@ -253,8 +253,8 @@ def test_one_ctrl_c_stops_the_bridge_and_ros_sim_mid_handover(ros: Ros) -> None:
         {"id": 2, "type": "handover", "key": "P9/S1/ctrl-c/1", "params": slow,
          "person": vars(PersonTiming()), "seed": 1}
     )  # fmt: skip
-    while line.read().get("activity") != "reach":
-        pass
+    while (reply := line.read()).get("activity") != "reach":
+        assert reply["type"] == "progress", reply  # the handover ended before its reach
     took: dict[str, float] = {}
     begun = time.monotonic()
     for process in (bridge, sim):
