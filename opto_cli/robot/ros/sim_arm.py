@@ -271,7 +271,6 @@ class SimArm:
     def _gripper(self) -> None:
         if self.now < self.gripper_change_at:
             return
-        self.gripper_change_at = math.inf
         p, c, sc = self.p, self.c, self.sc
         closing = self.gripper_target == self.arm.gripper.closed
         self.gripper_position = self.gripper_target
@@ -288,6 +287,10 @@ class SimArm:
         elif not closing and self.grasp >= 0:
             p.removeConstraint(self.grasp, physicsClientId=c)
             self.grasp = -1
+        # there only now, the grasp made: a gripper goal's thread, which watches this without
+        # the lock, read `holding()` in between and answered "closed on nothing" (once in a
+        # check of 31 handovers, on a loaded machine)
+        self.gripper_change_at = math.inf
         self.outputs.publish_gripper()
 
     def holding(self) -> bool:
