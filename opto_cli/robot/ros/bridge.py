@@ -13,8 +13,9 @@ arm through the interfaces the arm file names:
            (on the force samples' stamps), then opens;
   retract  a goal back above the pick-up place, the tool's speed capped at `retract_speed`.
 
-What it records is what it commanded and observed, on the robot's clock (the driver's stamps):
-the trajectory's start from the action's feedback, the peak tool speed from the joint states
+What it records is what it commanded and observed, on the robot's clock (the joint states'
+stamps): the trajectory's start from the action's feedback (put on the joint states' clock,
+`Goals.execute`), the peak tool speed from the joint states
 (forward kinematics of every sample during the reach), the pull and where the arm stopped from
 the force and joint messages at the tare, the release from the pull's stamp to the gripper's
 word that it is open. The retract's peak speed is measured the same way as the reach's: an arm
@@ -119,7 +120,8 @@ class RosArm(ClosesOnExit):
 
         self.feeds = Feeds(arm, self.names)
         self._activity = ""
-        self.goals = Goals(arm, self.feeds, self.names, self.dt)
+        self.master = node.MasterWatch()
+        self.goals = Goals(arm, self.feeds, self.names, self.dt, self.master)
         self.goals.wait(
             lambda: self.feeds.joints.latest is not None, "the first joint state", SERVER_WAIT
         )

@@ -11,6 +11,7 @@ trajectory, a gripper that closed on nothing); a cancel is `CancelledError`.
 from __future__ import annotations
 
 import json
+import statistics
 import threading
 import time
 from collections.abc import Callable
@@ -80,23 +81,28 @@ def gripped(interface: str, result: Any) -> bool:
 class Goals:
     """The arm's action clients (connected on construction) and the waits around each goal."""
 
-    def __init__(self, arm: Arm, feeds: Feeds, names: list[str], dt: float) -> None:
-        import actionlib
+    def __init__(
+        self,
+        arm: Arm,
+        feeds: Feeds,
+        names: list[str],
+        dt: float,
+        master: node.MasterWatch | None = None,
+    ) -> None:
         from control_msgs.msg import FollowJointTrajectoryAction
 
         self.arm, self.feeds, self.names, self.dt = arm, feeds, names, dt
+        self.master = master
         self.control: HandoverControl | None = None  # the handover's, while one runs
         self.key = ""  # the handover's key, while one runs
         self._sent = 0
         self._used: set[str] = set()
-        self.client = actionlib.SimpleActionClient(
-            arm.trajectory_action, FollowJointTrajectoryAction
-        )
+        self.client = node.simple_client(arm.trajectory_action, FollowJointTrajectoryAction)
         self._goal_ids = node.GoalIds(self.client)
         self._wait_for_server(self.client, arm.trajectory_action)
         self._grippers: dict[str, tuple[Any, node.GoalIds]] = {}  # namespace -> client, ids
         for ns, kind in gripper_actions(arm).items():
-            client = actionlib.SimpleActionClient(ns, kind)
+            client = node.simple_client(ns, kind)
             self._grippers[ns] = (client, node.GoalIds(client))
             self._wait_for_server(client, ns)
 
@@ -116,8 +122,18 @@ class Goals:
         if latest is None or time.monotonic() - latest.received > DRIVER_TIMEOUT:
             raise DriverLostError(
                 f"no joint states on {self.arm.joint_states} for {DRIVER_TIMEOUT:g} s: "
-                "the arm's driver has stopped"
+                + self._stopped()
             )
+
+    def _stopped(self) -> str:
+        """What stopped, as this node sees it: the master, else the arm's driver."""
+        gone = None if self.master is None else self.master.gone()
+        if gone is None:
+            return "the arm's driver has stopped"
+        return (
+            f"{gone} (restart roscore and the arm's driver: the bridge registers with the new "
+            "master by itself)"
+        )
 
     def wait(self, done: Callable[[], bool], what: str, wall: float | None = None) -> None:
         """Until `done()`, checking the robot's safety and its driver; `wall` s at most."""
@@ -147,7 +163,7 @@ class Goals:
                 self.check()  # stale joint states: DriverLostError
                 if waiting:
                     raise DriverLostError(
-                        f"the action {waiting[0]} does not answer: the arm's driver has stopped"
+                        f"the action {waiting[0]} does not answer: {self._stopped()}"
                     )
                 assert self.arm.robot_state is not None
                 raise DriverLostError(  # not knowing whether the arm is stopped, it stays still
@@ -162,7 +178,13 @@ class Goals:
 
     def execute(self, q: np.ndarray, what: str, name: str) -> tuple[float, float]:
         """Follow the per-step trajectory `q` as goal `name` of this handover (its goal id is
-        the handover's key and `name`); (start, end) on the robot's clock."""
+        the handover's key and `name`); (start, end) on the robot's clock, the joint states'.
+
+        The start is the first feedback's stamp less its time from the goal's start, less how
+        far the feedback's clock runs ahead of the joint states' (the median over the goal's
+        feedback of its stamp less the latest joint state's when it came): a driver may stamp
+        the two on different clocks, and the peak's window and the timeline are the joint
+        states'."""
         import actionlib
         import rospy
         from control_msgs.msg import FollowJointTrajectoryGoal
@@ -179,13 +201,14 @@ class Goals:
             )
         duration = len(q) * self.dt
         done = threading.Event()
-        starts: list[float] = []
+        starts: list[float] = []  # the goal's start on the feedback's clock
+        offsets: list[float] = []  # how far the feedback's clock runs ahead of the joint states'
 
         def on_feedback(feedback: Any) -> None:
+            stamp = feedback.header.stamp.to_sec()
+            offsets.append(stamp - self.feeds.now())
             if not starts:
-                starts.append(
-                    feedback.header.stamp.to_sec() - feedback.desired.time_from_start.to_sec()
-                )
+                starts.append(stamp - feedback.desired.time_from_start.to_sec())
 
         self._goal_ids.next = self._goal_id(name)
         self.client.send_goal(goal, done_cb=lambda *_: done.set(), feedback_cb=on_feedback)
@@ -212,7 +235,10 @@ class Goals:
             if state == actionlib.GoalStatus.ABORTED:  # the driver stopped the arm itself
                 raise SafetyStopError(SafetyStop("protective_stop", why))
             raise RuntimeError(why)
-        start = starts[0] if starts else self.feeds.now() - duration
+        if starts:
+            start = starts[0] - statistics.median(list(offsets))
+        else:
+            start = self.feeds.now() - duration
         end = start + duration
         self.wait_robot_time(end, f"the end of {what}")
         return start, end

@@ -282,7 +282,6 @@ class SimArm:
     def _gripper(self) -> None:
         if self.now < self.gripper_change_at:
             return
-        self.gripper_change_at = math.inf
         p, c, sc = self.p, self.c, self.sc
         closing = self.gripper_target == self.arm.gripper.closed
         self.gripper_position = self.gripper_target
@@ -302,6 +301,10 @@ class SimArm:
         elif not closing and self.grasp >= 0:
             p.removeConstraint(self.grasp, physicsClientId=c)
             self.grasp = -1
+        # there only now, the grasp made: a gripper goal's thread, which watches this without
+        # the lock, read `holding()` in between and answered "closed on nothing" (once in a
+        # check of 31 handovers, on a loaded machine)
+        self.gripper_change_at = math.inf
         self.outputs.publish_gripper()
 
     def holding(self) -> bool:
@@ -446,7 +449,15 @@ class SimArm:
                 else:  # behind: still let a ROS callback waiting for the lock have it
                     time.sleep(0)
 
+    @property
+    def closed(self) -> bool:
+        return bool(self.c < 0)
+
     def close(self) -> None:
-        if self.c >= 0:
-            self.p.disconnect(physicsClientId=self.c)
-            self.c = -1
+        """Disconnect the physics, the motion under way ended first (its goal's thread then
+        answers it preempted, without touching the physics)."""
+        with self.lock:
+            if self.c >= 0:
+                self._finish("preempted")
+                self.p.disconnect(physicsClientId=self.c)
+                self.c = -1

@@ -11,6 +11,7 @@ import json
 import math
 import struct
 import time
+import warnings
 from typing import Any
 
 from opto_cli.robot.ros import robotiq
@@ -26,6 +27,9 @@ WATCH_TOPIC = "/opto_sim/watch"  # std_msgs/String: JSON {"seen": stamp} for eac
 # has decided (ros-sim keeps in step with it meanwhile: `SimArm.in_step`)
 ESTOP_SERVICE = "/opto_sim/estop"  # std_srvs/Trigger: assert the e-stop
 RELEASE_ESTOP_SERVICE = "/opto_sim/release_estop"  # std_srvs/Trigger: release it
+FEEDBACK_SKEW_PARAM = "/opto_sim/feedback_skew"  # s the trajectory feedback's stamps run ahead
+# of the joint states' (negative: behind), read at each goal: a driver whose controller and joint
+# states are stamped on two clocks, as the tests' skewed driver (0 by default)
 STREAM_QUEUE = 5000  # messages a slow listener may fall behind before any is dropped: a loaded
 # machine delays the bridge, and a dropped force or joint sample would be a measurement lost
 SYNCHRONOUS = None  # rospy's queue_size for the 120 Hz streams and the 10 Hz robot and gripper
@@ -71,6 +75,20 @@ def joint_state_type() -> Any:
             )
 
     return FixedNamesJointState
+
+
+def synchronous_publisher(topic: str, data_class: Any) -> Any:
+    """A publisher that writes each message in the caller's thread (`SYNCHRONOUS`), without
+    rospy's SyntaxWarning that a queue_size should be given: here none is the choice."""
+    import rospy
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings(
+            "ignore",
+            message="The publisher should be created with an explicit keyword",
+            category=SyntaxWarning,
+        )
+        return rospy.Publisher(topic, data_class, queue_size=SYNCHRONOUS)
 
 
 FEEDBACK_PERIOD = 0.02  # s of wall time between a trajectory goal's feedback messages; a cancel
@@ -203,10 +221,10 @@ class SimNode:
         self.sim.outputs = self  # what it publishes skips what is not advertised yet
         arm = self.sim.arm
         pubs = self._publishers
-        pubs["clock"] = rospy.Publisher("/clock", Clock, queue_size=SYNCHRONOUS)
-        pubs["joints"] = rospy.Publisher(arm.joint_states, JointState, queue_size=SYNCHRONOUS)
+        pubs["clock"] = synchronous_publisher("/clock", Clock)
+        pubs["joints"] = synchronous_publisher(arm.joint_states, JointState)
         force_type = EndpointState if arm.force.type.startswith("intera") else WrenchStamped
-        pubs["force"] = rospy.Publisher(arm.force.topic, force_type, queue_size=SYNCHRONOUS)
+        pubs["force"] = synchronous_publisher(arm.force.topic, force_type)
         js = joint_state_type()()
         js.name = self.sim.names
         force = force_type()
@@ -224,18 +242,14 @@ class SimNode:
                 from intera_core_msgs.msg import RobotAssemblyState
 
                 state_type = RobotAssemblyState
-            pubs["state"] = rospy.Publisher(
-                arm.robot_state.topic, state_type, queue_size=SYNCHRONOUS
-            )
+            pubs["state"] = synchronous_publisher(arm.robot_state.topic, state_type)
 
         self._subs = [
             rospy.Subscriber(PERSON_TOPIC, String, self.on_person, queue_size=5),
             rospy.Subscriber(WATCH_TOPIC, String, self.on_watch, queue_size=STREAM_QUEUE),
         ]
         if arm.gripper.interface == "intera_io":
-            pubs["gripper"] = rospy.Publisher(
-                arm.gripper.state, IODeviceStatus, queue_size=SYNCHRONOUS
-            )
+            pubs["gripper"] = synchronous_publisher(arm.gripper.state, IODeviceStatus)
             self._subs.append(
                 rospy.Subscriber(arm.gripper.command, IOComponentCommand, self.on_io, queue_size=5)
             )
@@ -245,9 +259,7 @@ class SimNode:
                 Robotiq2FGripper_robot_output,
             )
 
-            pubs["gripper"] = rospy.Publisher(
-                arm.gripper.state, Robotiq2FGripper_robot_input, queue_size=SYNCHRONOUS
-            )
+            pubs["gripper"] = synchronous_publisher(arm.gripper.state, Robotiq2FGripper_robot_input)
             self._subs.append(
                 rospy.Subscriber(
                     arm.gripper.command,
@@ -319,12 +331,13 @@ class SimNode:
             self.sim.command_gripper(position)
 
     def _gripper_moves(self, server: Any, position: float) -> bool:
-        """Send the gripper to `position` and wait until it is there (False: preempted)."""
+        """Send the gripper to `position` and wait until it is there (False: preempted, or
+        the simulation closed)."""
         sim = self.sim
         sim.command_gripper(position)
         deadline = time.monotonic() + 60.0
         while sim.gripper_change_at < math.inf and time.monotonic() < deadline:
-            if server.is_preempt_requested():
+            if server.is_preempt_requested() or sim.closed:
                 server.set_preempted()
                 return False
             time.sleep(0.002)
@@ -391,12 +404,14 @@ class SimNode:
             )
             return
         self._motion = motion
+        skew = float(rospy.get_param_cached(FEEDBACK_SKEW_PARAM, 0.0))
         try:
-            while True:  # feedback: the robot's clock and where in the goal it is
+            while True:  # feedback: the robot's clock (`skew` off) and where in the goal it is
                 with sim.lock:
                     now = sim.now
                 feedback = FollowJointTrajectoryFeedback()
-                feedback.header.stamp = rospy.Time.from_sec(now)
+                feedback.header.stamp = rospy.Time.from_sec(max(0.0, now + skew))  # ROS's
+                # time is never negative
                 feedback.joint_names = sim.names
                 feedback.desired.time_from_start = rospy.Duration.from_sec(
                     max(0.0, now - motion.start)
@@ -433,6 +448,18 @@ class SimNode:
         with self.sim.lock:
             if self.sim.motion is motion:
                 self.sim.stop()
+
+    def close(self, wait: float = 1.0) -> None:
+        """Stop the action servers, their goals answered first (`wait` s of wall time at most),
+        before ROS shuts down: rospy closes every topic before it counts itself shut down, and
+        actionlib's status timer, publishing in between, raised "publish() to a closed topic"
+        (a traceback at each Ctrl-C)."""
+        servers = [s for s in (self._server, self._gripper_server, self._move_server) if s]
+        deadline = time.monotonic() + wait
+        while any(s.is_active() for s in servers) and time.monotonic() < deadline:
+            time.sleep(0.01)
+        for server in servers:
+            server.action_server.stop()
 
     def estop(self, _: Any) -> Any:
         from std_srvs.srv import TriggerResponse

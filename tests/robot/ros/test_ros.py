@@ -6,6 +6,7 @@ from __future__ import annotations
 import csv
 import itertools
 import json
+import os
 import re
 import signal
 import socket
@@ -29,7 +30,7 @@ from opto_cli.session import Outcome, run_session
 from opto_cli.session.answers import SimulatedAnswers
 from opto_cli.simulation import participant
 from opto_cli.vocab import ACTIVITIES, CHOICES, EVENTS_TABLE, HANDOVERS
-from tests.robot.ros.conftest import ROOT, START, Ros, brisk_protocol
+from tests.robot.ros.conftest import ROOT, START, Master, Process, Ros, brisk_protocol, need_ros
 
 pytestmark = pytest.mark.slow  # every test here runs ROS processes
 runner = CliRunner()
@@ -228,3 +229,96 @@ def test_a_ur5e_with_a_robotiq_passes_the_check_through_the_bridge(
     checked = runner.invoke(app, ["robot", "check", url, "--yes", "--protocol", brisk])
     assert checked.exit_code == 0, checked.output
     assert re.search(r"All \d+ checks passed", checked.output), checked.output
+
+
+def test_one_ctrl_c_stops_the_bridge_and_ros_sim_mid_handover(ros: Ros) -> None:
+    """A terminal's Ctrl-C (SIGINT to each process group) while a slow reach is under way: the
+    bridge and ros-sim each print "Stopped." and exit 0 as `opto robot serve` does, within
+    2 s (asserted under 5 s on a loaded machine), without a traceback."""
+    ignored = signal.getsignal(signal.SIGINT) == signal.SIG_IGN
+    if ignored:  # a shell's background job ignores SIGINT, and its children inherit that; a
+        # terminal's Ctrl-C reaches a command that does not (a handler is reset at exec)
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        sim = ros.sim()
+        bridge, url = ros.bridge()
+    finally:
+        if ignored:
+            signal.signal(signal.SIGINT, signal.SIG_IGN)
+    line = Line(url)
+    line.send({"id": 1, "type": "hello", "protocol": 2, "client": "test"})
+    assert line.read()["protocol"] == 2
+    slow = {"v_max": 0.01, "x": 0.9, "y": 0.0, "z": 0.25, "f_min": 15.0}  # a minute's reach
+    line.send(
+        {"id": 2, "type": "handover", "key": "P9/S1/ctrl-c/1", "params": slow,
+         "person": vars(PersonTiming()), "seed": 1}
+    )  # fmt: skip
+    while (reply := line.read()).get("activity") != "reach":
+        assert reply["type"] == "progress", reply  # the handover ended before its reach
+    took: dict[str, float] = {}
+    begun = time.monotonic()
+    for process in (bridge, sim):
+        os.killpg(process.proc.pid, signal.SIGINT)
+    for name, process in (("bridge", bridge), ("ros-sim", sim)):
+        code = process.proc.wait(30)
+        took[name] = time.monotonic() - begun
+        process.wait_for(r"Stopped", 10)  # its last lines read
+        out = process.output()
+        assert code == 0, (name, out)
+        assert "Traceback" not in out, (name, out)
+        assert "Stopped." in out, (name, out)
+    print(f"exit after SIGINT: {took}")
+    assert max(took.values()) < 5.0, took
+
+
+class Restarted(Master):
+    """roscore started again on a stopped master's port (its address unchanged)."""
+
+    def __init__(self, old: Master, home: Path) -> None:
+        self.port, self.uri, self.env = old.port, old.uri, old.env
+        self.process = Process(["roscore", "-p", str(self.port)], self.env, home / "again.log")
+        deadline = time.monotonic() + START
+        while not self.online():
+            assert time.monotonic() < deadline, self.process.output()
+            time.sleep(0.1)
+
+
+def test_the_bridge_registers_with_a_restarted_master(short: Protocol, tmp_path: Path) -> None:
+    """roscore and ros-sim killed under a running bridge mid-session (the robot's computer
+    rebooted): the session pauses naming the master that went, not the driver; with both back
+    on the same address, the bridge registers with the new master by itself and the resumed
+    session completes."""
+    need_ros()
+    (tmp_path / "master").mkdir()
+    master = Master(tmp_path / "master")
+    ros = Ros(master, tmp_path)
+    again: Master | None = None
+    try:
+        sim = ros.sim()
+        bridge, url = ros.bridge()
+        data = tmp_path / "data"
+        session = data / "P1" / "S1"
+
+        def reboot() -> None:
+            sim.stop(signal.SIGKILL)
+            master.process.stop(signal.SIGINT)  # roslaunch stops the master and rosout (a
+            # SIGKILL would leave them running: roslaunch starts each in a session of its own)
+
+        killer = when_rows(session, 2, reboot)
+        paused = session_through(short, data, url)
+        killer.join(START)
+        assert paused.status == "paused", paused.message
+        assert f"the ROS master at {master.uri} has not answered" in paused.message, paused.message
+        assert "driver has stopped" not in paused.message
+
+        again = Restarted(master, tmp_path / "master")
+        ros.sim()
+        resumed = session_through(short, data, url, resume=True, clear=True)
+        assert resumed.status == "complete", resumed.message
+        assert bridge.proc.poll() is None  # the bridge rode it out
+    finally:
+        for child in reversed(ros.children):
+            child.stop()
+        for m in (master, again):
+            if m is not None:
+                m.process.stop()

@@ -4,11 +4,13 @@ that stop or restart the robot, or start a bridge of their own, are in test_ros.
 
 from __future__ import annotations
 
+import itertools
 import json
 import re
 import subprocess
 import sys
 import time
+import xmlrpc.client
 from pathlib import Path
 from typing import Any
 
@@ -17,6 +19,7 @@ import pytest
 from opto_cli.cli import app
 from opto_cli.protocol import Protocol
 from opto_cli.robot.remote import RemoteRobot, parse_address
+from opto_cli.robot.ros.sim_node import FEEDBACK_SKEW_PARAM
 from opto_cli.robot.types import PersonTiming
 from opto_cli.vocab import EVENTS_TABLE, HANDOVERS
 from tests.robot.ros.conftest import ROOT, START, Rig, Ros, brisk_protocol
@@ -27,11 +30,21 @@ pytestmark = pytest.mark.slow  # every test here runs ROS processes
 
 def test_the_sawyer_arm_passes_the_check(shared: Rig, tmp_path: Path) -> None:
     """The check's person is the brisk one (`brisk_protocol`); the rig's robot keeps the
-    paper's pace, which the module's other tests run at."""
+    paper's pace, which the module's other tests run at. Neither the bridge nor ros-sim writes
+    an error or warning line over it, nor at their start."""
     brisk = str(brisk_protocol(tmp_path))
+    heard = {p: len(p.output().splitlines()) for p in (shared.bridge, shared.sim)}  # before
     checked = runner.invoke(app, ["robot", "check", shared.url, "--yes", "--protocol", brisk])
     assert checked.exit_code == 0, checked.output
     assert re.search(r"All \d+ checks passed", checked.output), checked.output
+    for process, before in heard.items():  # a healthy run says nothing wrong
+        lines = process.output().splitlines()
+        up = next(i for i, line in enumerate(lines) if "Ctrl-C stops" in line)  # its start-up
+        said = [line for line in lines[: up + 1] + lines[before:] if TROUBLE.search(line)]
+        assert not said, "\n".join(said)
+
+
+TROUBLE = re.compile(r"\[(ERROR|WARN|FATAL)\]|Warning|Traceback|rror:", re.IGNORECASE)
 
 
 def test_a_protocol_cancel_preempts_the_trajectory_goal_named_by_the_key(
@@ -176,3 +189,29 @@ def test_an_estop_on_the_robot_state_topic_pauses_the_session(
     time.sleep(1.0)  # the released state reaches the bridge (10 Hz on the robot's clock)
     done = session_through(short, data, url, resume=True, clear=True)
     assert done.status == "complete", done.message
+
+
+def test_a_skewed_controller_clock_changes_no_measured_peak(shared: Rig, ros: Ros) -> None:
+    """A driver whose trajectory feedback is stamped 2 s ahead of its joint states, or 2 s
+    behind (ros-sim's `/opto_sim/feedback_skew`): the bridge measures each motion on the joint
+    states' clock, so the peak of a v_max 0.8 reach is the unskewed one's within 3% and every
+    interval of the robot's timeline is where the arm moved (none negative, in order)."""
+    master: Any = xmlrpc.client.ServerProxy(ros.uri)
+    peaks: dict[float, float] = {}
+    robot = RemoteRobot(parse_address(shared.url))
+    try:
+        with robot:
+            for skew in (0.0, 2.0, -2.0):
+                assert master.setParam("/opto_test", FEEDBACK_SKEW_PARAM, skew)[0] == 1
+                result = robot.handover_request(request(f"P9/S1/skew/{skew:+g}", v_max="0.8"))
+                assert result.success, (skew, result)
+                mine = [i for i in result.timeline if i.agent == "robot"]
+                assert [i.activity for i in mine][:3] == ["pick", "move", "reach"], result
+                assert all(0 <= i.start <= i.end for i in mine), (skew, result)
+                assert all(a.end <= b.start + 1e-9 for a, b in itertools.pairwise(mine)), result
+                peaks[skew] = result.peak_speed
+    finally:
+        master.setParam("/opto_test", FEEDBACK_SKEW_PARAM, 0.0)
+    assert abs(peaks[0.0] - 0.8) <= 0.15 * 0.8, peaks
+    for skew in (2.0, -2.0):
+        assert abs(peaks[skew] - peaks[0.0]) <= 0.03 * peaks[0.0], peaks
