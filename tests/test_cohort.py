@@ -12,6 +12,7 @@ import pytest
 from typer.testing import CliRunner
 
 from opto_cli.cli import app
+from opto_cli.protocol import Protocol
 from opto_cli.session import storage
 from opto_cli.simulation import algorithm_study, cohort
 from opto_cli.simulation.participant import draw, seed_for
