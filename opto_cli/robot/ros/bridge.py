@@ -261,6 +261,7 @@ class RosArm(ClosesOnExit):
             # a sample behind it, and the release cannot end before the pull that started it
             assert held is not None
             opened = max(held, goals.gripper(close=False))
+            feeds.opened()
             robot.append(Interval("robot", "release", trigger, opened))
             self._progress("retract")
             end = self._retract(retract, "the retract", params["retract_speed"])

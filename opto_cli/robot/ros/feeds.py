@@ -21,6 +21,7 @@ from typing import Any
 
 from opto_cli.robot.control import SafetyStop
 from opto_cli.robot.ros.arm import Arm
+from opto_cli.robot.ros.node import synchronous_publisher
 from opto_cli.robot.ros.sim import PERSON_ACTIVITY_TOPIC, PERSON_TOPIC, WATCH_TOPIC
 from opto_cli.robot.types import Payload, PersonTiming
 from opto_cli.robot.wire import payload_to_wire
@@ -130,7 +131,7 @@ class Feeds:
             PERSON_ACTIVITY_TOPIC, String, self.on_activity, queue_size=STREAM_QUEUE
         )
         self._person_pub = rospy.Publisher(PERSON_TOPIC, String, queue_size=2, latch=True)
-        self._watch_pub = rospy.Publisher(WATCH_TOPIC, String, queue_size=None)  # synchronous
+        self._watch_pub = synchronous_publisher(WATCH_TOPIC, String)
         if arm.gripper.interface == "intera_io":
             from intera_core_msgs.msg import IOComponentCommand, IODeviceStatus
 
@@ -261,6 +262,15 @@ class Feeds:
 
         if self._watch_pub.get_num_connections() > 0:
             self._watch_pub.publish(String(data=json.dumps({"seen": None, "opening": opening})))
+
+    def opened(self) -> None:
+        """The gripper's word that it is open has come: ros-sim, which waited for this on the
+        step it opened, runs on (the release's end is then the robot's, however late the
+        word came here)."""
+        from std_msgs.msg import String
+
+        if self._watch_pub.get_num_connections() > 0:
+            self._watch_pub.publish(String(data=json.dumps({"seen": None, "opened": True})))
 
     def person_heard(self) -> bool:
         """Whether anything publishes the person's activities."""

@@ -12,6 +12,7 @@ import functools
 import os
 import threading
 import time
+import warnings
 from collections.abc import Callable
 from types import ModuleType
 from typing import Any
@@ -335,3 +336,23 @@ def shutdown_reason() -> str:
 
 
 _reason: list[str] = []
+
+
+def synchronous_publisher(topic: str, data_class: Any) -> Any:
+    """A publisher that writes each message in the caller's thread (queue_size None), without
+    rospy's SyntaxWarning that a queue_size should be given: here none is the choice.
+
+    ros-sim's 120 Hz streams and 10 Hz states are written in its physics loop, so a slow listener
+    slows the simulated clock (as a busy machine does) instead of losing samples, and no hand-off
+    thread per connection costs half the node's CPU (0.22 -> 0.11 CPU s per simulated second,
+    bridge connected; the hand-off held the loop's GIL longer than the writing, py-spy --gil).
+    The bridge's watch topic is written so too: ros-sim keeps in step with what it is told."""
+    import rospy
+
+    with warnings.catch_warnings():
+        warnings.filterwarnings(
+            "ignore",
+            message="The publisher should be created with an explicit keyword",
+            category=SyntaxWarning,
+        )
+        return rospy.Publisher(topic, data_class, queue_size=None)

@@ -22,7 +22,8 @@ such topic and ignores it), with the handover's object, whose box ros-sim then h
 they did is published on `/opto_sim/person_activity`, as a motion-capture node would, and the
 bridge puts it in the handover's timeline. While the bridge watches the pull and times the hold
 it says on `/opto_sim/watch` which force sample it has judged, and ros-sim keeps in step with it
-(`SimArm.in_step`), so that the gripper opens on the step the bridge meant.
+(`SimArm.in_step`), so that the gripper opens on the step the bridge meant; once it is open,
+ros-sim waits for the bridge's word that it heard so, so the release ends on that step.
 
 `serve` puts together the arm (`sim_arm.SimArm`: the physics, the motions, the gripper, the
 e-stop), its person (`sim_person.ReactingPerson`) and its ROS interfaces (`sim_node.SimNode`).

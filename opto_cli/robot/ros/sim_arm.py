@@ -168,6 +168,7 @@ class SimArm:
         self._next_payload: Payload | None = None  # the one the next handover names
         self.bridge_seen: float | None = None  # the bridge's last judged force stamp (watching)
         self.bridge_opening = False  # the bridge said it opens the gripper: not yet asked
+        self.bridge_hears_open = False  # opened at its word: until it has heard the gripper is
         self._waited_since: float | None = None  # wall time ros-sim began to wait for it
         self.outputs: Outputs = Unadvertised()
         self.person = ReactingPerson(p, self.c, self.sc, self.dt, self, self._report)
@@ -274,6 +275,7 @@ class SimArm:
         with self.lock:
             closing = abs(position - g.closed) < abs(position - g.open)
             if not closing:
+                self.bridge_hears_open = self.bridge_opening
                 self.bridge_opening = False
             self.gripper_target = g.closed if closing else g.open
             # opening: at once (the bridge held the object its release_delay before asking)
@@ -372,21 +374,26 @@ class SimArm:
         """Whether the arm is following a trajectory goal."""
         return self.motion is not None
 
-    def bridge_watch(self, seen: float | None, opening: bool) -> None:
+    def bridge_watch(self, seen: float | None, opening: bool, opened: bool = False) -> None:
         """The bridge judged the force sample stamped `seen`; or (None) it decided, to open
-        the gripper (`opening`: its command is on its way) or not."""
+        the gripper (`opening`: its command is on its way) or not; or it has heard the gripper
+        is open (`opened`)."""
         with self.lock:
+            if opened:
+                self.bridge_hears_open = False
+                return
             self.bridge_seen = seen
             if seen is None:
                 self.bridge_opening = opening
 
     def in_step(self) -> bool:
         """Whether to step on now: not while the bridge watching the pull has yet to judge the
-        latest force sample, nor once it said it opens the gripper until its command comes, so
-        that its decisions land on the step they were made for, however late it runs (a
-        lockstep, as a simulator's with its controller). A bridge silent for IN_STEP_WAIT s
+        latest force sample, nor once it said it opens the gripper until its command comes,
+        nor once the gripper is open until the bridge has heard so, so that its decisions and
+        its reading of the gripper land on the step they were made for, however late it runs
+        (a lockstep, as a simulator's with its controller). A bridge silent for IN_STEP_WAIT s
         of wall time is given up on."""
-        if self.bridge_opening:
+        if self.bridge_opening or (self.bridge_hears_open and self.gripper_change_at == math.inf):
             waiting = True
         elif self.bridge_seen is None:
             return True
@@ -401,6 +408,7 @@ class SimArm:
         if now - self._waited_since < IN_STEP_WAIT:
             return False
         self.bridge_seen, self.bridge_opening, self._waited_since = None, False, None
+        self.bridge_hears_open = False
         return True
 
     def _report(self, activity: str, start: float, end: float) -> None:

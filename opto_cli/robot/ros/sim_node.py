@@ -11,10 +11,10 @@ import json
 import math
 import struct
 import time
-import warnings
 from typing import Any
 
 from opto_cli.robot.ros import robotiq
+from opto_cli.robot.ros.node import synchronous_publisher
 from opto_cli.robot.ros.sim_arm import SimArm
 from opto_cli.robot.types import PersonTiming
 from opto_cli.robot.wire import payload_from_wire
@@ -24,7 +24,8 @@ PERSON_TOPIC = "/opto_sim/person"  # std_msgs/String: JSON {"person": {...}, "se
 PERSON_ACTIVITY_TOPIC = "/opto_sim/person_activity"  # std_msgs/String: JSON interval
 WATCH_TOPIC = "/opto_sim/watch"  # std_msgs/String: JSON {"seen": stamp} for each force sample the
 # bridge has judged while it watches the pull and holds; {"seen": null, "opening": bool} when it
-# has decided (ros-sim keeps in step with it meanwhile: `SimArm.in_step`)
+# has decided; {"seen": null, "opened": true} once it has heard the gripper open (ros-sim keeps
+# in step with it meanwhile: `SimArm.in_step`)
 ESTOP_SERVICE = "/opto_sim/estop"  # std_srvs/Trigger: assert the e-stop
 RELEASE_ESTOP_SERVICE = "/opto_sim/release_estop"  # std_srvs/Trigger: release it
 FEEDBACK_SKEW_PARAM = "/opto_sim/feedback_skew"  # s the trajectory feedback's stamps run ahead
@@ -32,11 +33,6 @@ FEEDBACK_SKEW_PARAM = "/opto_sim/feedback_skew"  # s the trajectory feedback's s
 # states are stamped on two clocks, as the tests' skewed driver (0 by default)
 STREAM_QUEUE = 5000  # messages a slow listener may fall behind before any is dropped: a loaded
 # machine delays the bridge, and a dropped force or joint sample would be a measurement lost
-SYNCHRONOUS = None  # rospy's queue_size for the 120 Hz streams and the 10 Hz robot and gripper
-# states: each message is written in the physics loop, so a slow listener slows the simulated
-# clock (as a busy machine does) instead of losing samples, and no hand-off thread per connection
-# costs half the node's CPU (0.22 -> 0.11 CPU s per simulated second, bridge connected; the
-# states' hand-off held the loop's GIL longer than the streams' writing, py-spy --gil)
 _HEADER = struct.Struct("<3I")  # a std_msgs/Header's seq, stamp.secs, stamp.nsecs
 
 
@@ -75,20 +71,6 @@ def joint_state_type() -> Any:
             )
 
     return FixedNamesJointState
-
-
-def synchronous_publisher(topic: str, data_class: Any) -> Any:
-    """A publisher that writes each message in the caller's thread (`SYNCHRONOUS`), without
-    rospy's SyntaxWarning that a queue_size should be given: here none is the choice."""
-    import rospy
-
-    with warnings.catch_warnings():
-        warnings.filterwarnings(
-            "ignore",
-            message="The publisher should be created with an explicit keyword",
-            category=SyntaxWarning,
-        )
-        return rospy.Publisher(topic, data_class, queue_size=SYNCHRONOUS)
 
 
 FEEDBACK_PERIOD = 0.02  # s of wall time between a trajectory goal's feedback messages; a cancel
@@ -316,7 +298,11 @@ class SimNode:
         try:
             data = json.loads(msg.data)
             seen = data["seen"]
-            self.sim.bridge_watch(None if seen is None else float(seen), bool(data.get("opening")))
+            self.sim.bridge_watch(
+                None if seen is None else float(seen),
+                bool(data.get("opening")),
+                bool(data.get("opened")),
+            )
         except (ValueError, KeyError, TypeError) as exc:
             self.rospy.logwarn(f"ignoring a malformed watch message: {exc}")
 

@@ -1,4 +1,5 @@
-"""ros-sim's own serialization of its joint states writes genpy's bytes (no master needed)."""
+"""ros-sim's own serialization of its joint states writes genpy's bytes, and its lockstep with the
+bridge around the release (no master needed)."""
 
 from __future__ import annotations
 
@@ -51,3 +52,42 @@ def test_the_joint_states_ros_sim_writes_are_genpy_s_bytes() -> None:
     )
     assert done.returncode == 0, done.stdout + done.stderr
     assert done.stdout.strip() == "same"
+
+
+LOCKSTEP = r"""
+from opto_cli.robot.ros import require_rospy
+require_rospy()
+from opto_cli.robot.ros.arm import load_arm
+from opto_cli.robot.ros.sim_arm import SimArm
+from opto_cli.robot.types import RobotConfig
+
+arm = load_arm()
+sim = SimArm(arm, RobotConfig(), 20.0)
+g = arm.gripper
+sim.command_gripper(g.closed)
+sim.gripper_change_at = sim.now  # closed at once: a handover's hold, the person pulling
+sim._gripper()
+steps = [sim.in_step()]  # nobody watching: runs on
+sim.bridge_watch(sim.now, False)  # the bridge judges the pull's samples
+steps.append(sim.in_step())  # the sample judged: runs on to the next
+sim.bridge_watch(None, True)  # it decided to open: waits for the command
+steps.append(sim.in_step())
+sim.command_gripper(g.open)  # the command comes: runs on to the step it opens on
+steps.append(sim.in_step())
+sim._gripper()  # open on this step: waits until the bridge has heard so
+steps.append(sim.in_step())
+sim.bridge_watch(None, False, opened=True)  # heard: runs on
+steps.append(sim.in_step())
+print(steps)
+"""
+
+
+def test_ros_sim_waits_on_the_step_its_gripper_opens_until_the_bridge_heard_it() -> None:
+    """The release's end is the step the gripper opened, however late its word reaches the
+    bridge (at --rate 20 a few milliseconds of wall time are a tenth of the robot's second)."""
+    need_ros()
+    done = subprocess.run(
+        [sys.executable, "-c", LOCKSTEP], capture_output=True, text=True, timeout=120, cwd=ROOT
+    )
+    assert done.returncode == 0, done.stdout + done.stderr
+    assert done.stdout.strip().splitlines()[-1] == "[True, True, False, True, False, True]"
