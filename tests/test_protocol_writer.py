@@ -77,6 +77,11 @@ def test_every_form_is_edited_keeping_the_rest(tmp_path: Path, form: str, in_pla
     assert new.count("# fitted 2026-12-13") == 5
 
 
+def _key_lines(body: str) -> list[str]:
+    """A table's `key = value` lines, not its comments (a `# fitted` line's command has `=`)."""
+    return [ln for ln in body.splitlines() if "=" in ln and not ln.lstrip().startswith("#")]
+
+
 def _table_moved(into: str, name: str) -> str:
     """The paper's protocol with `[participant.NAME]` written as an inline table or as
     dotted keys of `[participant]` instead of under its own header."""
@@ -84,8 +89,7 @@ def _table_moved(into: str, name: str) -> str:
     body, _, after = tail.partition("\n\n")
     pairs = [
         (ln.split("=")[0].strip(), ln.split("=")[1].split("#")[0].strip())
-        for ln in body.splitlines()
-        if "=" in ln
+        for ln in _key_lines(body)
     ]
     if into == "inline":
         lines = f"{name} = {{ " + ", ".join(f"{k} = {v}" for k, v in pairs) + " }\n"
@@ -207,7 +211,7 @@ def test_dotted_keys_at_the_top_missing_keys_are_added_where_they_mean_the_table
 ) -> None:
     head, _, tail = TEXT.partition("[participant.noise]\n")
     body, _, after = tail.partition("\n\n")
-    first = next(ln for ln in body.splitlines() if "=" in ln)
+    first = _key_lines(body)[0]
     key, value = first.split("=")[0].strip(), first.split("=")[1].split("#")[0].strip()
     path = tmp_path / "p.toml"
     # one of the noise keys given (the rest default): the fit adds the others
