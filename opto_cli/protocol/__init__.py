@@ -260,11 +260,29 @@ class Protocol:
         if name in self.groups:
             g = self.groups[name]
             return min(g.max_rejections, g.max_comparisons), g.max_comparisons
-        spec = self.spec(name, reading)
         grid = self.parameters[name].grid()
         ideals = list(grid) + [(a + b) / 2 for a, b in itertools.pairwise(grid)]
-        counts = [algorithm.walk_ideal(spec, ideal).comparisons for ideal in ideals]
+        counts = _ideal_walk_lengths(self.spec(name, reading), ideals)
         return min(counts), max(counts)
+
+
+def _ideal_walk_lengths(spec: algorithm.Spec, ideals: list[Decimal]) -> list[int]:
+    """`algorithm.walk_ideal(spec, ideal).comparisons` for every ideal (in no set order), the
+    walks' shared first pairs taken once: the ideals are split at each pair by the choice
+    `walk_ideal` makes for each of them, so a choice is made once for all the ideals that make
+    it there (a thousand-step range walks its 2,001 ideals with half the choices)."""
+    lengths: list[int] = []
+    pending: list[tuple[algorithm.State, list[Decimal]]] = [(algorithm.start(spec), ideals)]
+    while pending:
+        state, here = pending.pop()
+        if state.done:
+            lengths.extend(state.comparisons for _ in here)
+            continue
+        o1, o2 = state.pair
+        first = [i for i in here if abs(o1 - i) <= abs(o2 - i)]
+        second = [i for i in here if not abs(o1 - i) <= abs(o2 - i)]
+        pending.extend((state.choose(c), part) for c, part in ((1, first), (2, second)) if part)
+    return lengths
 
 
 def default_protocol_path() -> Path:
