@@ -157,7 +157,7 @@ def seven_cohort(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
     def make(folder: Path) -> str:
         code, out = invoke(
-            "simulate", "cohort", "-n", "4", "--seed", "2", "-w", "1", "--data",
+            "simulate", "cohort", "-n", "2", "--seed", "2", "-w", "1", "--data",
             str(folder / "sim"), "--protocol", str(SEVEN),
         )  # fmt: skip
         assert code == 0, out

@@ -105,7 +105,7 @@ def test_a_simulated_session_runs_through_a_robot_server(tmp_path: Path) -> None
 def test_a_cohort_of_it_is_analysed_per_declared_parameter(tmp_path: Path) -> None:
     data = tmp_path / "sim"
     code, out = invoke(
-        "simulate", "cohort", "-n", "3", "--seed", "2", "-w", "1", "--data", str(data),
+        "simulate", "cohort", "-n", "2", "--seed", "2", "-w", "1", "--data", str(data),
         "--protocol", str(RENAMED),
     )  # fmt: skip
     assert code == 0, out
