@@ -139,8 +139,12 @@ def test_a_hanging_server_fails_with_a_timeout_not_a_hang(serving: Any) -> None:
     assert "malformed" not in failing(out)
 
 
-def test_a_server_that_drops_a_malformed_request_fails(serving: Any) -> None:
-    code, out = check(serving(DropsOnGarbage))
+def test_a_server_that_drops_a_malformed_request_fails() -> None:
+    """On the fake robot: the malformed check is judged, not the handovers."""
+    with DropsOnGarbage(FakeRobot(), name="fake") as srv:  # type: ignore[arg-type]
+        serve_in_thread(srv)
+        code, out = check(srv.url)
+        srv.shutdown()
     assert code == 2 and failing(out) == ["malformed"]
 
 
@@ -241,8 +245,9 @@ def test_a_protocol_3_server_applies_a_protocol_s_new_control(serving: Any) -> N
     assert "release_delay 0: ok" in said and "release_delay 0.5: ok" in said
 
 
-def test_a_protocol_2_server_fails_for_a_protocol_with_a_new_control(robot: SimRobot) -> None:
-    with RobotServer(robot, name="sim", versions=(1, 2)) as srv:
+def test_a_protocol_2_server_fails_for_a_protocol_with_a_new_control() -> None:
+    """On the fake robot (the simulated Sawyer's controls): the hello check is judged."""
+    with RobotServer(FakeRobot(), name="sim", versions=(1, 2)) as srv:  # type: ignore[arg-type]
         serve_in_thread(srv)
         code, out = check(srv.url, "--protocol", str(HOLD))
         srv.shutdown()
@@ -251,7 +256,9 @@ def test_a_protocol_2_server_fails_for_a_protocol_with_a_new_control(robot: SimR
     assert "not release_delay (parameter hold)" in flat(out)
 
 
-def test_an_unsound_list_of_controls_fails_the_hello_check(robot: SimRobot) -> None:
+def test_an_unsound_list_of_controls_fails_the_hello_check() -> None:
+    """On the fake robot (the simulated Sawyer's controls): the hello check is judged."""
+
     class Unsound(RobotServer):
         def reply_to(self, message: dict[str, Any], conn: Connection | None = None) -> Any:
             reply = super().reply_to(message, conn)
@@ -259,7 +266,7 @@ def test_an_unsound_list_of_controls_fails_the_hello_check(robot: SimRobot) -> N
                 reply["controls"][0]["unit"] = "km/h"
             return reply
 
-    with Unsound(robot, name="sim") as srv:
+    with Unsound(FakeRobot(), name="sim") as srv:  # type: ignore[arg-type]
         serve_in_thread(srv)
         code, out = check(srv.url)
         srv.shutdown()
@@ -267,9 +274,9 @@ def test_an_unsound_list_of_controls_fails_the_hello_check(robot: SimRobot) -> N
     assert "hello" in failing(out) and "v_max is in m/s, not 'km/h'" in flat(out)
 
 
-def test_a_float32_echo_of_the_applied_controls_passes(robot: SimRobot) -> None:
+def test_a_float32_echo_of_the_applied_controls_passes() -> None:
     """A ROS adapter's float32 fields give 0.4 back as 0.4000000059604645: that is the 0.4
-    asked, and the check says nothing against it."""
+    asked, and the check says nothing against it (on the fake robot: the echo is judged)."""
     import struct
 
     class Float32(RobotServer):
@@ -282,7 +289,7 @@ def test_a_float32_echo_of_the_applied_controls_passes(robot: SimRobot) -> None:
                 }
             return reply
 
-    with Float32(robot, name="sim") as srv:
+    with Float32(FakeRobot(), name="sim") as srv:  # type: ignore[arg-type]
         serve_in_thread(srv)
         code, out = check(srv.url)
         srv.shutdown()
