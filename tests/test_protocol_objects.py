@@ -333,6 +333,7 @@ def test_a_counterbalanced_session_needs_a_numbered_participant(tmp_path: Path) 
     assert code == 2 and "a counterbalanced object order needs an id" in said, out
 
 
+@pytest.mark.usefixtures("fake_robot")  # the evaluation's records, not its physics
 def test_opto_evaluate_runs_each_objects_evaluation_from_its_tuning(tmp_path: Path) -> None:
     """An objects protocol's evaluation alone (`opto evaluate`): one block per object in the
     participant's order, each evaluating that object's tuned values of the latest session
