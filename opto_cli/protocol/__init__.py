@@ -276,11 +276,13 @@ def _ideal_walk_lengths(spec: algorithm.Spec, ideals: list[Decimal]) -> list[int
     while pending:
         state, here = pending.pop()
         if state.done:
-            lengths.extend(state.comparisons for _ in here)
+            lengths += [state.comparisons] * len(here)
             continue
         o1, o2 = state.pair
-        first = [i for i in here if abs(o1 - i) <= abs(o2 - i)]
-        second = [i for i in here if not abs(o1 - i) <= abs(o2 - i)]
+        first: list[Decimal] = []
+        second: list[Decimal] = []
+        for i in here:
+            (first if abs(o1 - i) <= abs(o2 - i) else second).append(i)
         pending.extend((state.choose(c), part) for c, part in ((1, first), (2, second)) if part)
     return lengths
 
