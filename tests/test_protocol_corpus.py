@@ -285,3 +285,18 @@ def test_the_corpus_refuses_and_accepts() -> None:
             except ProtocolError:
                 outcomes.add("refused")
     assert outcomes == {"accepted", "refused"}
+
+
+def test_the_comparison_range_is_that_of_each_ideals_own_walk() -> None:
+    """`comparison_range` splits the ideals' walks where their choices part: the fewest and
+    most comparisons are those of `walk_ideal` run from each ideal alone, on every reading."""
+    import itertools
+
+    from opto_cli.algorithm import READINGS, walk_ideal
+
+    protocol = load_protocol()
+    for name, reading in itertools.product(protocol.order, READINGS):
+        grid = protocol.parameters[name].grid()
+        ideals = [*grid, *((a + b) / 2 for a, b in itertools.pairwise(grid))]
+        counts = [walk_ideal(protocol.spec(name, reading), i).comparisons for i in ideals]
+        assert protocol.comparison_range(name, reading) == (min(counts), max(counts))
