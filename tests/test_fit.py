@@ -8,7 +8,7 @@ import difflib
 import math
 import re
 import statistics
-from dataclasses import replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 
 import pytest
@@ -61,19 +61,39 @@ def test_a_term_is_below_one_exactly_inside_the_papers_band() -> None:
     assert fit.loss({**inside, "identified_x": math.nan}) == 0  # unmeasured: left out
 
 
-def test_the_search_never_ends_worse_than_it_started_and_stays_in_its_spans(
-    protocol: Protocol,
-) -> None:
+PARTS = ["recognition_v_max", "p_centre"]
+"""The small search the tests share: two parts, 150 people of seed 4, 2 rounds of 5 points."""
+
+
+@dataclass(frozen=True)
+class Searched:
+    """`fit.fit` of the protocol as it ships over `PARTS`, and every candidate it heard."""
+
+    result: fit.FitResult
+    heard: list[tuple[str, float, float]]
+
+
+@pytest.fixture(scope="module")
+def searched(protocol: Protocol) -> Searched:
+    """The shared search, run once for the module: the tests that judge its end, its
+    independence from the values it replaces and its fixed point start from it."""
     heard: list[tuple[str, float, float]] = []
     result = fit.fit(
         protocol,
         people=150,
         seed=4,
-        parts=["recognition_v_max", "p_centre"],
+        parts=PARTS,
         rounds=2,
         points=5,
         progress=lambda *step: heard.append(step),
     )
+    return Searched(result, heard)
+
+
+def test_the_search_never_ends_worse_than_it_started_and_stays_in_its_spans(
+    searched: Searched,
+) -> None:
+    result, heard = searched.result, searched.heard
     assert result.loss <= result.start_loss
     assert result.loss == pytest.approx(fit.loss(result.figures))
     assert min(loss for _, _, loss in heard) == pytest.approx(result.loss)
@@ -136,23 +156,18 @@ def _with(protocol: Protocol, **values: float) -> Protocol:
     )
 
 
-def test_the_fit_does_not_depend_on_the_values_it_replaces(protocol: Protocol) -> None:
+def test_the_fit_does_not_depend_on_the_values_it_replaces(
+    protocol: Protocol, searched: Searched
+) -> None:
     """Two protocols that differ only in the fitted parts' values give the same fit: the search
-    starts mid-span, so the README's values come back from its command whatever the file held."""
-    parts = ["recognition_v_max", "p_centre"]
-    a = fit.fit(
-        _with(protocol, recognition_v_max=0.0, p_centre=0.5),
-        150,
-        4,
-        parts=parts,
-        rounds=2,
-        points=5,
-    )
+    starts mid-span, so the README's values come back from its command whatever the file held.
+    The one as it ships (`searched`) and one with other values in both parts."""
+    a = searched.result
     b = fit.fit(
         _with(protocol, recognition_v_max=20.0, p_centre=1.0),
         150,
         4,
-        parts=parts,
+        parts=PARTS,
         rounds=2,
         points=5,
     )
@@ -161,11 +176,12 @@ def test_the_fit_does_not_depend_on_the_values_it_replaces(protocol: Protocol) -
     assert a.start_values != b.start_values
 
 
-def test_a_fit_run_on_what_it_wrote_gives_the_same_values(protocol: Protocol) -> None:
+def test_a_fit_run_on_what_it_wrote_gives_the_same_values(
+    protocol: Protocol, searched: Searched
+) -> None:
     """The fixed point: the same command on the fitted protocol returns its values exactly."""
-    parts = ["recognition_v_max", "p_centre"]
-    first = fit.fit(_with(protocol, recognition_v_max=0.0), 150, 4, parts=parts, rounds=2, points=5)
-    again = fit.fit(_with(protocol, **first.values), 150, 4, parts=parts, rounds=2, points=5)
+    first = searched.result
+    again = fit.fit(_with(protocol, **first.values), 150, 4, parts=PARTS, rounds=2, points=5)
     assert again.values == first.values
     assert again.loss == first.loss
 
