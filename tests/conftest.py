@@ -161,10 +161,11 @@ def power_run(tmp_path_factory: pytest.TempPathFactory) -> PowerRun:
     return PowerRun(output, folder / "power")
 
 
-ZERO_NOISE_ARGS = ["simulate", "algorithm", "--participants", "2000", "--workers", "1"]
-ZERO_NOISE_ARGS += ["--readings", "printed,inclusive,study-code", "--noise", "0"]
-ZERO_NOISE_ARGS += ["--population", "uniform"]
-"""DESIGN.md's study: 2,000 people of uniform ideals answering without noise (seed 1)."""
+ZERO_NOISE_ARGS = ["simulate", "algorithm", "--noise", "0", "--population", "uniform"]
+ZERO_NOISE_ARGS += ["--participants", "2000"]
+ZERO_NOISE_ARGS += ["--readings", "printed,inclusive,study-code,study-code-float,bayes"]
+"""DESIGN.md's study: 2,000 people of uniform ideals answering without noise (seed 1), as the
+README's readings table gives its command (test_readme checks the two are the same words)."""
 
 
 @dataclass(frozen=True)
@@ -177,18 +178,23 @@ class StudyOut:
 
 @pytest.fixture(scope="session")
 def zero_noise_study(tmp_path_factory: pytest.TempPathFactory) -> StudyOut:
-    """`ZERO_NOISE_ARGS --out study` run once per test run (2,000 people take most of the
-    study tests' time; `once_per_run`): test_simulate_cli judges its output and files,
-    test_study its summary against DESIGN.md's figures. Read only."""
+    """`ZERO_NOISE_ARGS --out study` run once per test run, at 200 columns (2,000 people take
+    most of the study tests' time; `once_per_run`): test_simulate_cli judges its output and
+    files, test_study its summary against DESIGN.md's figures, test_readme the README's
+    readings table against what it printed. Read only."""
 
     def make(folder: Path) -> str:
         from typer.testing import CliRunner
 
         from opto_cli.cli import app
+        from opto_cli.commands import common
 
         with pytest.MonkeyPatch.context() as mp:
             mp.delenv("MAKELEVEL", raising=False)
-            result = CliRunner().invoke(app, [*ZERO_NOISE_ARGS, "--out", str(folder / "study")])
+            for console in (common.console, common.err_console):
+                mp.setattr(console, "_width", None)
+            args = [*ZERO_NOISE_ARGS, "--out", str(folder / "study")]
+            result = CliRunner().invoke(app, args, env={"COLUMNS": "200"})
         assert result.exit_code == 0, result.output
         return result.output
 

@@ -9,6 +9,7 @@ import typer
 from typer.core import TyperGroup
 
 from opto_cli.cli import app
+from tests.conftest import ZERO_NOISE_ARGS, StudyOut
 
 README = Path(__file__).resolve().parent.parent / "README.md"
 
@@ -80,22 +81,19 @@ def test_the_command_table_lists_exactly_the_cli_commands() -> None:
     )
 
 
-def test_the_readings_table_is_what_its_command_prints() -> None:
-    """The README's OA readings table, as `opto simulate algorithm` prints it (the command the
-    README names under the table, run as written there)."""
-    from typer.testing import CliRunner
-
-    from opto_cli.cli import app
-
+def test_the_readings_table_is_what_its_command_prints(zero_noise_study: StudyOut) -> None:
+    """The README's OA readings table, as `opto simulate algorithm` prints it: the command the
+    README names under the table, run as written there (with an --out, which prints the same
+    table) once for the study tests too (`zero_noise_study`, at 200 columns)."""
     text = README.read_text(encoding="utf-8")
     said = re.search(r"These figures come from `(opto simulate algorithm [^`]+)`", text)
     assert said, "the README names the table's command"
     args = said.group(1).replace("\n", " ").split()[1:]
-    out = CliRunner().invoke(app, args, env={"COLUMNS": "200"})
-    assert out.exit_code == 0, out.output
+    assert args == ZERO_NOISE_ARGS, "the shared study runs the README's command"
+    output = zero_noise_study.output
     printed: dict[str, tuple[str, str]] = {}
     reading = ""
-    for line in out.output.splitlines():
+    for line in output.splitlines():
         cells = line.split()
         if len(cells) > 2 and cells[1] == "v_max":
             reading = cells[0]

@@ -39,7 +39,7 @@ def test_algorithm_study_at_zero_noise_matches_the_design_figures(
     assert total.loc["inclusive", "comparisons_mean"] == pytest.approx(19.9, abs=0.3)
     assert total.loc["study-code", "comparisons_mean"] == 20
     runs = pd.read_csv(out / "study_runs.csv")
-    assert len(runs) == 2000 * 3 * 5
+    assert len(runs) == 2000 * 5 * 5  # people × readings × parameters
     assert (out / "study.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
