@@ -163,9 +163,13 @@ def test_a_participant_that_raises_is_reported_and_the_others_go_on(
     assert first["SIM001"].status == first["SIM003"].status == "complete"
     assert [s.status for s in storage.sessions(data / "SIM001")] == ["complete"]
     assert not (data / "SIM002").exists()  # nothing is written for a failed participant
+    counter = cohort._COUNTERS.copy()
     again = run()
     assert again["SIM001"].status == again["SIM003"].status == "skipped"
     assert again["SIM002"].status == "failed"
+    # one try counter for the runs on a Ray they did not start, each run's tries its own
+    assert counter == cohort._COUNTERS and len(counter) == 1
+    assert first["SIM002"].attempts == again["SIM002"].attempts == 1
 
 
 def test_ctrl_c_stops_the_driver_and_keeps_what_finished(

@@ -25,6 +25,7 @@ import functools
 import tempfile
 import time
 import traceback
+import uuid
 from collections.abc import Callable, Iterable, Sequence
 from concurrent.futures import ThreadPoolExecutor, as_completed
 from concurrent.futures.process import BrokenProcessPool
@@ -37,7 +38,14 @@ from opto_cli.protocol import Protocol
 from opto_cli.robot import Robot
 from opto_cli.robot.types import Controls, HandoverResult, PersonTiming, RobotConfig
 from opto_cli.session import storage
-from opto_cli.simulation.engine import Engine, process_pool, ray_completed, ray_cpus, ray_session
+from opto_cli.simulation.engine import (
+    Engine,
+    import_ray,
+    process_pool,
+    ray_completed,
+    ray_cpus,
+    ray_session,
+)
 from opto_cli.simulation.participant import seed_for
 from opto_cli.simulation.rerun import IMPORTING as IMPORTING  # the key is the rerun check's too
 from opto_cli.simulation.rerun import Planned, check_rerun
@@ -437,6 +445,41 @@ class Attempts:
     def count(self, key: str) -> int:
         return self.counts.get(key, 0)
 
+    def forget(self, run: str) -> None:
+        """Drop the tries of one run (keys `run/…`): its results are in."""
+        self.counts = {k: n for k, n in self.counts.items() if not k.startswith(f"{run}/")}
+
+
+_COUNTERS: dict[str, Any] = {}
+"""The try counter of the Ray this process runs cohorts on but did not start (by the driver's
+node): one actor for all its runs, each run's keys apart, instead of an actor process started
+(and its Python imported) for every run."""
+
+
+def _counter(ray: Any, borrowed: bool) -> Any:
+    """An `Attempts` actor for one run: a new one on a Ray this run started (shut down after
+    it), else the Ray's kept one while it answers (one that died is replaced)."""
+
+    def new() -> Any:
+        return ray.remote(num_cpus=0)(Attempts).remote()
+
+    if not borrowed:
+        return new()
+    try:
+        node = str(ray.get_runtime_context().get_node_id())
+    except Exception:  # a Ray that does not say (its client, say): a counter of the run's own
+        return new()
+    actor = _COUNTERS.get(node)
+    if actor is not None:
+        try:
+            ray.get(actor.count.remote(""))
+        except ray.exceptions.RayError:
+            actor = None
+    if actor is None:
+        _COUNTERS.clear()  # another Ray's (shut down since), or one that died
+        actor = _COUNTERS[node] = new()
+    return actor
+
 
 def ray_member(
     protocol: Protocol,
@@ -447,8 +490,6 @@ def ray_member(
 ) -> tuple[MemberResult, SessionRows | None]:
     """One Ray task: a participant run by `work` in this worker, its try counted first (under
     `key`, by default the participant's id; a sweep of cohorts names the cohort too)."""
-    from opto_cli.simulation.engine import import_ray
-
     attempt = int(import_ray().get(attempts.start.remote(key or member.participant)))
     result, rows = work(protocol, member)
     return replace(result, attempts=attempt), rows
@@ -461,25 +502,32 @@ def _run_ray(
     record: Callable[[Job, MemberResult], None],
     work: Callable[[Protocol, Member], tuple[MemberResult, SessionRows | None]],
 ) -> None:
+    borrowed = import_ray().is_initialized()  # a Ray this run did not start, kept after it
     with ray_session(engine) as ray:
-        attempts = ray.remote(num_cpus=0)(Attempts).remote()
+        attempts = _counter(ray, borrowed)
+        run = uuid.uuid4().hex
         task = ray.remote(max_retries=MAX_RETRIES, num_cpus=1)(ray_member)
         shared = ray.put(protocol)
 
         def start(job: Job) -> Any:
-            return task.remote(shared, job.member, attempts, work, job.key)
+            return task.remote(shared, job.member, attempts, work, f"{run}/{job.key}")
 
-        for job, ref in ray_completed(ray, start, pending, 2 * ray_cpus(ray)):
-            record(job, _collect(ray, ref, job, attempts))
+        try:
+            for job, ref in ray_completed(ray, start, pending, 2 * ray_cpus(ray)):
+                record(job, _collect(ray, ref, job, attempts, f"{run}/{job.key}"))
+        finally:
+            if borrowed:
+                attempts.forget.remote(run)
 
 
-def _collect(ray: Any, ref: Any, job: Job, attempts: Any) -> MemberResult:
-    """A finished task's result, its session written into the job's folder by this driver."""
+def _collect(ray: Any, ref: Any, job: Job, attempts: Any, key: str) -> MemberResult:
+    """A finished task's result, its session written into the job's folder by this driver
+    (`key`: its name in the try counter)."""
     member, data_dir = job.member, job.data_dir
     try:
         got: tuple[MemberResult, SessionRows | None] = ray.get(ref)
     except ray.exceptions.RayError as exc:
-        tries = _tries(ray, attempts, job.key)
+        tries = _tries(ray, attempts, key)
         if isinstance(exc, ray.exceptions.WorkerCrashedError | ray.exceptions.NodeDiedError):
             why = f"its Ray worker died ({tries} {'try' if tries == 1 else 'tries'})"
         else:
