@@ -20,6 +20,7 @@ from typer.testing import CliRunner
 
 from opto_cli.cli import app
 from opto_cli.protocol import load_protocol
+from opto_cli.testing.fakes import FakeRobot
 from tests.conftest import once_per_run
 
 ROOT = Path(__file__).resolve().parent.parent.parent
@@ -31,15 +32,21 @@ BLOCKS = ("light", "heavy")
 @pytest.fixture(scope="session")
 def objects_cohort(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path, str]:
     """The cohort's data folder, `opto analyze --out --participant SIM001` of it and its
-    console, run once per test run (`once_per_run`: this file's tests may be on two workers)."""
+    console, run once per test run (`once_per_run`: this file's tests may be on two workers).
+
+    Its members are run in this process on the stand-in robot (no physics: these tests judge
+    what the analysis makes of the sessions' records, recomputed from their tuned.csv files),
+    each as a cohort's worker runs it (`cohort.run_member`, the robot it lends replaced)."""
 
     def make(base: Path) -> str:
         from opto_cli.simulation import cohort
 
-        results = cohort.run_cohort(
-            load_protocol(OBJECTS), base / "data", cohort.members(6, 1), workers=2
-        )
-        assert [r.status for r in results] == ["complete"] * 6
+        robot = FakeRobot()
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(cohort, "kept_robot", lambda config, gui=False, pull="stepped": robot)
+            protocol = load_protocol(OBJECTS)
+            results = [cohort.run_member(protocol, base / "data", m) for m in cohort.members(6, 1)]
+        assert [r.status for r in results] == ["complete"] * 6, results
         args = ["analyze", str(base / "data"), "--out", str(base / "results")]
         result = CliRunner().invoke(app, [*args, "--participant", "SIM001"])
         assert result.exit_code == 0, result.output
