@@ -15,7 +15,9 @@ from pathlib import Path
 
 import pexpect
 import pytest
+from typer.testing import CliRunner
 
+from opto_cli.cli import app
 from tests.test_session import rows
 
 OPTO = str(Path(sys.executable).with_name("opto"))
@@ -219,15 +221,14 @@ LEAKS = re.compile(r"\d+(\.\d+)?\s*(s|m/s|m|N)\b|no_release|no_trajectory|drop|f
 unit, a failure's cause."""
 
 
+@pytest.mark.usefixtures("fake_robot")  # the tuned session: its records, not its physics
 def test_a_blind_evaluation_shows_nothing_that_tells_the_handovers_apart(tmp_path: Path) -> None:
+    """The evaluation is the real thing, at a terminal, on the simulated Sawyer; the tuned
+    session it evaluates is run here, on the stand-in robot."""
     data = tmp_path / "data"
-    tuned = subprocess.run(
-        [OPTO, "run", "--participant", "P01", "--simulated", "--seed", "5", "--data", str(data)],
-        env=ENV,
-        capture_output=True,
-        text=True,
-    )
-    assert tuned.returncode == 0, tuned.stdout + tuned.stderr
+    args = ["run", "--participant", "P01", "--simulated", "--seed", "5", "--data", str(data)]
+    tuned = CliRunner().invoke(app, args)
+    assert tuned.exit_code == 0, tuned.output
     child = pexpect.spawn(
         OPTO,
         ["evaluate", "--participant", "P01", "--data", str(data), "--seed", "9"],
