@@ -22,7 +22,7 @@ from opto_cli.cli import app
 from opto_cli.errors import OptoError
 from opto_cli.simulation import power, replicate, study_run
 
-from .conftest import POWER_ARGS
+from .conftest import POWER_ARGS, once_per_run
 
 FIXTURES = Path(__file__).resolve().parent / "fixtures"
 STUDY, STUDY_PROTOCOL = FIXTURES / "study", FIXTURES / "protocol.toml"
@@ -54,6 +54,21 @@ WRITERS: dict[str, tuple[list[str], list[str]]] = {
     ),
 }
 CASES = [(writer, name) for writer, (_, names) in WRITERS.items() for name in names]
+
+
+@pytest.fixture(scope="session")
+def algorithm_out(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """`simulate algorithm`'s WRITERS args with `--out`, run once per test run (`once_per_run`;
+    it exits 0): the first run its rerun and stopped tests go on from, each on a copy of its
+    own."""
+
+    def make(folder: Path) -> str:
+        args, _ = WRITERS["simulate algorithm"]
+        first = runner.invoke(app, [*args, "--out", str(folder / "out")])
+        assert first.exit_code == 0, first.output
+        return ""
+
+    return once_per_run(tmp_path_factory, "outfolder-algorithm", make)[0] / "out"
 
 
 def test_the_corpus_covers_every_writer_and_file() -> None:
@@ -92,9 +107,8 @@ def test_a_rerun_rewrites_its_own_output_but_not_one_changed_by_hand(
     args, names = WRITERS[writer]
     if writer == "analyze":  # the first run: the suite's own of these args (exit 0), copied
         shutil.copytree(request.getfixturevalue("fixture_study_out"), out)
-    else:
-        first = runner.invoke(app, [*args, "--out", str(out)])
-        assert first.exit_code == 0, first.output
+    else:  # the first run: this file's own (`algorithm_out`, exit 0), copied
+        shutil.copytree(request.getfixturevalue("algorithm_out"), out)
     assert {n for n in names} <= {p.name for p in out.iterdir()}
     (out / "notes.txt").write_text("unrelated")  # other files are not its business
     again = runner.invoke(app, [*args, "--out", str(out)])
@@ -206,8 +220,7 @@ def test_a_run_stopped_mid_write_leaves_the_old_outputs_and_a_rerun_works(
     elif writer == "simulate power":  # its cohorts run once a test run; a rerun resumes
         shutil.copytree(request.getfixturevalue("power_run").out, out)
     else:
-        first = runner.invoke(app, [*args, "--out", str(out)])
-        assert first.exit_code == 0, first.output
+        shutil.copytree(request.getfixturevalue("algorithm_out"), out)
     (out / "notes.txt").write_text("the user's own")
     before = _snapshot(out)
     cohorts = _tree(out)
