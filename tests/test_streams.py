@@ -20,8 +20,11 @@ import sys
 from pathlib import Path
 
 import pytest
+from typer.testing import CliRunner
 
 from opto_cli import streams
+from opto_cli.cli import app
+from opto_cli.testing.fakes import FakeRobot
 
 ROOT = Path(__file__).resolve().parent.parent
 OPTO = Path(sys.executable).with_name("opto")
@@ -146,7 +149,11 @@ def test_a_closed_stdout_runs_nothing_and_says_so(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_a_full_stdout_pauses_the_session_with_one_line_and_it_resumes(tmp_path: Path) -> None:
+def test_a_full_stdout_pauses_the_session_with_one_line_and_it_resumes(
+    tmp_path: Path, fake_robot: FakeRobot, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The run and `sessions` on a full stdout are the real console script; the resume, whose
+    streams are not the point, runs in this process on the stand-in robot."""
     with Path("/dev/full").open("wb") as full:
         run = opto(
             "run", "--participant", "P01", "--data", "data", "--simulated", "--seed", "1",
@@ -161,9 +168,11 @@ def test_a_full_stdout_pauses_the_session_with_one_line_and_it_resumes(tmp_path:
     assert meta["status"] == "paused"
     events = (session / "events.csv").read_text(encoding="utf-8")
     assert "the terminal's output was closed" in events
-    resumed = opto("run", "--participant", "P01", "--data", "data", "--resume", "--simulated",
-                   "--seed", "1", cwd=tmp_path)  # fmt: skip
-    assert resumed.returncode == 0, resumed.stderr.decode()
+    monkeypatch.chdir(tmp_path)
+    args = ["run", "--participant", "P01", "--data", "data", "--resume", "--simulated"]
+    resumed = CliRunner().invoke(app, [*args, "--seed", "1"])
+    assert resumed.exit_code == 0, resumed.output
+    assert fake_robot.calls  # the resume ran its handovers here
     meta = json.loads((session / "session.json").read_text(encoding="utf-8"))
     assert meta["status"] == "complete"
 
