@@ -12,6 +12,7 @@ exit 2 with one message and no Traceback. `test_the_corpus_size` states its size
 from __future__ import annotations
 
 import os
+import shutil
 import threading
 from collections.abc import Callable
 from pathlib import Path
@@ -22,6 +23,8 @@ from typer.testing import CliRunner, Result
 
 from opto_cli import limits
 from opto_cli.cli import app
+
+from .conftest import once_per_run
 
 runner = CliRunner()
 HANG = 120.0
@@ -130,14 +133,27 @@ FILE_ARGUMENTS: dict[str, tuple[int, Callable[[Path], list[str]]]] = {
 }
 
 
+@pytest.fixture(scope="session")
+def one_session(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The data folder of one simulated session (`_simulated` on the manual robot), run once
+    per test run (`once_per_run`): what `a_session` copies."""
+
+    def make(folder: Path) -> str:
+        data = ["--data", str(folder / "data")]
+        args = _simulated("--robot", "manual", "--robot-log", str(ok_log(folder)), *data)
+        result = runner.invoke(app, args)
+        assert result.exit_code == 0, result.output
+        return ""
+
+    return once_per_run(tmp_path_factory, "special-files-session", make)[0] / "data"
+
+
 @pytest.fixture
-def a_session(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> Path:
-    """A folder with one simulated session, for the commands that read one (`analyze`)."""
+def a_session(tmp_path: Path, monkeypatch: pytest.MonkeyPatch, one_session: Path) -> Path:
+    """A folder with one simulated session, for the commands that read one (`analyze`): the
+    shared one (`one_session`) copied, as if run there."""
     monkeypatch.chdir(tmp_path)
-    result = runner.invoke(
-        app, _simulated("--robot", "manual", "--robot-log", str(ok_log(tmp_path)))
-    )
-    assert result.exit_code == 0, result.output
+    shutil.copytree(one_session, tmp_path / "data")
     return tmp_path
 
 
