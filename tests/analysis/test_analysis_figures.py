@@ -156,9 +156,10 @@ def test_evaluation_shares_per_moved_parameter() -> None:
 # -- every figure -----------------------------------------------------------------------------
 
 
-def test_each_figure_at_its_size(fixture_results: Results, tmp_path: Path) -> None:
-    drawn = figures.draw_all(fixture_results, tmp_path)
-    sizes = {p.name: pixels(p) for p in drawn}
+def test_each_figure_at_its_size(fixture_study_out: Path) -> None:
+    """The fixture study's figures as `opto analyze --out` drew them (`draw_all`, run once per
+    test run: `fixture_study_out`)."""
+    sizes = {p.name: pixels(p) for p in sorted(fixture_study_out.glob("*.png"))}
     assert sizes == {
         "tuned_values.png": (320, 1300),
         "tuning_paths.png": (320, 1300),
