@@ -279,22 +279,11 @@ def test_sigkill_in_the_middle_of_tuning_then_resume(tmp_path: Path) -> None:
     session = killed / "K1" / "S1"
     assert '"status": "running"' in (session / "session.json").read_text()
     assert 8 <= len(rows(session, "choices.csv")) < 20
-    assert (
-        subprocess.run(
-            [OPTO, *args, "--data", str(killed)], env=ENV, capture_output=True
-        ).returncode
-        == 2
-    )  # must say --resume
-    done = subprocess.run(
-        [OPTO, *args, "--data", str(killed), "--resume"], env=ENV, capture_output=True, text=True
-    )
-    assert done.returncode == 0, done.stdout + done.stderr
-    assert (
-        subprocess.run(
-            [OPTO, *args, "--data", str(straight)], env=ENV, capture_output=True
-        ).returncode
-        == 0
-    )
+    # the kill is the real script's; what follows is judged by its records, run in-process
+    assert CliRunner().invoke(app, [*args, "--data", str(killed)]).exit_code == 2  # --resume
+    done = CliRunner().invoke(app, [*args, "--data", str(killed), "--resume"])
+    assert done.exit_code == 0, done.output
+    assert CliRunner().invoke(app, [*args, "--data", str(straight)]).exit_code == 0
     other = straight / "K1" / "S1"
     drop = {"answered_at", "started_at"}
     for table in ("choices.csv", "tuned.csv", "evaluation.csv", "handovers.csv", "activities.csv"):
