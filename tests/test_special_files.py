@@ -135,13 +135,13 @@ FILE_ARGUMENTS: dict[str, tuple[int, Callable[[Path], list[str]]]] = {
 
 @pytest.fixture(scope="session")
 def one_session(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The data folder of one simulated session (`_simulated` on the manual robot), run once
+    """The data folder of one simulated session (`_simulated`'s on the manual robot), run once
     per test run (`once_per_run`): what `a_session` copies."""
 
     def make(folder: Path) -> str:
-        data = ["--data", str(folder / "data")]
-        args = _simulated("--robot", "manual", "--robot-log", str(ok_log(folder)), *data)
-        result = runner.invoke(app, args)
+        args = ["run", "--participant", "P01", "--simulated", "--seed", "1"]
+        args += ["--data", str(folder / "data"), "--robot", "manual"]
+        result = runner.invoke(app, [*args, "--robot-log", str(ok_log(folder))])
         assert result.exit_code == 0, result.output
         return ""
 
