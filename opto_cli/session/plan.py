@@ -240,15 +240,25 @@ def _replay(spec: algorithm.Spec, choices: tuple[int, ...]) -> algorithm.State:
 
 
 def tuned_values(
-    protocol: Protocol, records: Records, design: Design, block: str = ""
+    protocol: Protocol,
+    records: Records,
+    design: Design,
+    block: str = "",
+    state_of: Callable[[str], algorithm.State | stochastic.State] | None = None,
 ) -> dict[str, Decimal]:
-    """Practice values, overridden by every parameter tuned so far (or given, for evaluation)."""
+    """Practice values, overridden by every parameter tuned so far (or given, for evaluation).
+
+    `state_of`: where a tuning unit (`unit_state`'s name) stands, when the caller has it
+    already (the replay check replays each unit once); else `unit_state` of `records`."""
     values = protocol.practice_values()
     if design.kind == "evaluation":
         values.update(design.tuned_by_object[block] if block else design.tuned)
         return values
     for name in protocol.steps:
-        state = unit_state(protocol, records, name, design.seed, block)
+        if state_of is None:
+            state = unit_state(protocol, records, name, design.seed, block)
+        else:
+            state = state_of(name)
         if not state.done:
             break
         if isinstance(state, stochastic.State):

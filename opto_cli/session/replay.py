@@ -25,8 +25,9 @@ from opto_cli.session.plan import (
     Records,
     evaluation_trials,
     group_spec,
-    standing_rows,
     tuned_values,
+    tuning_state,
+    unit_state,
 )
 from opto_cli.vocab import CHOICES, EVALUATION, HANDOVERS, TUNED
 
@@ -86,6 +87,38 @@ def check(
     return None
 
 
+class _Units:
+    """Where each parameter's and group's standing choices (a block's rows) lead, each
+    replayed once however many rows of tuned.csv, evaluation.csv and handovers.csv ask."""
+
+    def __init__(self, protocol: Protocol, held: Records, seed: int, block: str) -> None:
+        self.protocol, self.held, self.seed, self.block = protocol, held, seed, block
+        self._parameters: dict[str, algorithm.State] = {}
+        self._groups: dict[str, stochastic.State] = {}
+
+    def parameter(self, name: str) -> algorithm.State:
+        """`plan.tuning_state` of the parameter `name`."""
+        if name not in self._parameters:
+            self._parameters[name] = tuning_state(self.protocol, self.held, name)
+        return self._parameters[name]
+
+    def group(self, name: str) -> stochastic.State:
+        """`plan.unit_state` of the group `name`."""
+        if name not in self._groups:
+            state = unit_state(self.protocol, self.held, name, self.seed, self.block)
+            assert isinstance(state, stochastic.State)  # a group's (`unit_state`)
+            self._groups[name] = state
+        return self._groups[name]
+
+    def unit(self, name: str) -> algorithm.State | stochastic.State:
+        """`plan.unit_state` of `name` (a parameter, or a group of `protocol.steps`)."""
+        return self.group(name) if name in self.protocol.groups else self.parameter(name)
+
+    def tuned_values(self, design: Design) -> dict[str, Decimal]:
+        """`plan.tuned_values` of the block, from these states."""
+        return tuned_values(self.protocol, self.held, design, self.block, self.unit)
+
+
 def _block(
     protocol: Protocol,
     records: Records,
@@ -95,6 +128,8 @@ def _block(
     seeded: bool,
 ) -> Mismatch | None:
     """`check` of one object's block (`block`; None: the session without objects)."""
+    held = records if block is None else records.of_object(block)
+    units = _Units(protocol, held, design.seed, block or "")
     if design.kind == "full":
         for name in protocol.steps:
             if name in protocol.groups:
@@ -103,13 +138,13 @@ def _block(
                 found = _choices(protocol, records.choices, name, block)
             if found is not None:
                 return found
-        found = _tuned(protocol, records, design.seed, block)
+        found = _tuned(protocol, records, units, block)
         if found is not None:
             return found
-    found = _evaluation(protocol, records, design, block, seeded)
+    found = _evaluation(protocol, records, design, units, block, seeded)
     if found is not None or not handovers:
         return found
-    return _handovers(protocol, records, design, block)
+    return _handovers(protocol, records, design, units, block)
 
 
 def _choices(
@@ -229,8 +264,9 @@ def _answer(choice: Choice) -> tuple[int, str, int]:
     return (choice.comparison, choice.action, choice.choice)
 
 
-def _tuned(protocol: Protocol, records: Records, seed: int, block: str | None) -> Mismatch | None:
-    held = records if block is None else records.of_object(block)
+def _tuned(
+    protocol: Protocol, records: Records, units: _Units, block: str | None
+) -> Mismatch | None:
     for row, tuned in enumerate(records.tuned, start=1):
         if block is not None and tuned.object != block:
             continue
@@ -238,12 +274,11 @@ def _tuned(protocol: Protocol, records: Records, seed: int, block: str | None) -
             return Mismatch(TUNED, row, f"{tuned.parameter!r} is not a parameter of the protocol")
         group = protocol.group_of(tuned.parameter)
         if group is not None:
-            found = _group_tuned(protocol, held, group, seed, block, row, tuned)
+            found = _group_tuned(units.group(group), group, row, tuned)
             if found is not None:
                 return found
             continue
-        standing = [c.choice for c in standing_rows(held.choices, tuned.parameter)]
-        state = algorithm.replay(protocol.spec(tuned.parameter), standing)
+        state = units.parameter(tuned.parameter)
         if not state.done:
             return Mismatch(
                 TUNED,
@@ -262,19 +297,9 @@ def _tuned(protocol: Protocol, records: Records, seed: int, block: str | None) -
     return None
 
 
-def _group_tuned(
-    protocol: Protocol,
-    held: Records,
-    group: str,
-    seed: int,
-    block: str | None,
-    row: int,
-    tuned: Tuned,
-) -> Mismatch | None:
-    """A tuned.csv row of a group's parameter: where the group's standing choices end."""
-    recorded = protocol.groups[group].group[-1]
-    standing = [c.choice for c in standing_rows(held.choices, recorded)]
-    state = stochastic.replay(group_spec(protocol, group, seed, block or ""), standing)
+def _group_tuned(state: stochastic.State, group: str, row: int, tuned: Tuned) -> Mismatch | None:
+    """A tuned.csv row of a group's parameter: where the group's standing choices end
+    (`state`)."""
     if not state.done:
         return Mismatch(
             TUNED,
@@ -298,6 +323,7 @@ def _evaluation(
     protocol: Protocol,
     records: Records,
     design: Design,
+    units: _Units,
     block: str | None,
     seeded: bool = True,
 ) -> Mismatch | None:
@@ -306,8 +332,7 @@ def _evaluation(
     complete session holds them all the analysis checks (`rules.check_complete`)."""
     if not records.evaluation:
         return None
-    held = records if block is None else records.of_object(block)
-    values = tuned_values(protocol, held, design, block or "")
+    values = units.tuned_values(design)
     trials = {t.number: t for t in evaluation_trials(protocol, values, design.seed, block or "")}
     at = 0  # the last trial so far
     for row, answer in enumerate(records.evaluation, start=1):
@@ -383,14 +408,14 @@ PHASES = ("practice_before", "tuning", "practice_after", "evaluation")
 
 
 def _handovers(
-    protocol: Protocol, records: Records, design: Design, block: str | None
+    protocol: Protocol, records: Records, design: Design, units: _Units, block: str | None
 ) -> Mismatch | None:
     """Each handover ran at the values its phase gives: practice before tuning at the practice
     values, a tuning handover at the parameters tuned before it and one option of a pair its
     comparison showed (after an undo, any pair the OA gave there), practice after at the tuned
     values, an evaluation handover at its trial's (a value edited by hand was run over)."""
-    held = records if block is None else records.of_object(block)
-    tuned = tuned_values(protocol, held, design, block or "")
+    held = units.held
+    tuned = units.tuned_values(design)
     practice = protocol.practice_values()
     trials = {t.number: t for t in evaluation_trials(protocol, tuned, design.seed, block or "")}
     shown = {
