@@ -338,11 +338,12 @@ def _questionnaires(
     if instruments is None:
         return empty, []
     folders: dict[Path, str] = {}
+    files: list[Path] = []
     for s in sessions:
         folder = s.path.parent
-        if (folder / QUESTIONNAIRE_FILE).is_file():
-            folders.setdefault(folder, s.participant)
-    files = [f / QUESTIONNAIRE_FILE for f in folders]
+        if folder not in folders and (file := folder / QUESTIONNAIRE_FILE).is_file():
+            folders[folder] = s.participant
+            files.append(file)
     frame, bad = tables.read_table(files, QUESTIONNAIRE_SCHEMA)
     rules.check_questionnaires(frame, files, instruments, bad)
     for i, folder in enumerate(folders):  # scores given on a scale the file no longer has

@@ -21,6 +21,7 @@ import contextlib
 import csv
 import errno
 import fcntl
+import functools
 import io
 import json
 import os
@@ -1018,12 +1019,29 @@ def read_scales(participant_dir: Path) -> dict[str, dict[str, int]]:
     is not such a record."""
     path = participant_dir / SCALES_FILE
     try:
-        data = json.loads(path.read_text(encoding="utf-8"))
+        text = path.read_text(encoding="utf-8")
     except FileNotFoundError:
         return {}
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+    except (OSError, UnicodeDecodeError) as exc:
         why = exc.strerror if isinstance(exc, OSError) else "not JSON"
         raise OptoError(f"{path}: cannot be read ({why})", hint=_CHANGED) from None
+    scales = _scales_of(text)
+    if scales is None:
+        raise OptoError(f"{path}: cannot be read (not JSON)", hint=_CHANGED)
+    if isinstance(scales, str):
+        raise OptoError(f"{path}: {scales}", hint=_CHANGED)
+    return {k: dict(v) for k, v in scales.items()}
+
+
+@functools.lru_cache(maxsize=64)
+def _scales_of(text: str) -> Mapping[str, Mapping[str, int]] | str | None:
+    """`read_scales` of a file's text, each text judged once (a study's participants share a
+    few): the scales, what is wrong with them, or None when the text is not JSON. Read-only:
+    the caller copies."""
+    try:
+        data = json.loads(text)
+    except json.JSONDecodeError:
+        return None
     scales = data.get("scales") if isinstance(data, dict) else None
     if not isinstance(scales, dict) or not all(
         isinstance(v, dict)
@@ -1031,11 +1049,7 @@ def read_scales(participant_dir: Path) -> dict[str, dict[str, int]]:
         and all(type(n) is int for n in v.values())
         for v in scales.values()
     ):
-        raise OptoError(
-            f'{path}: expected {{"scales": {{instrument: {{"min", "max", "step"}}}}}} '
-            "of whole numbers",
-            hint=_CHANGED,
-        )
+        return 'expected {"scales": {instrument: {"min", "max", "step"}}} of whole numbers'
     return {str(k): dict(v) for k, v in scales.items()}
 
 
