@@ -155,7 +155,8 @@ def block_fluency(
     is_robot = np.asarray(act["agent"].to_numpy() == "robot")
     robot = _union(block[is_robot], start[is_robot], end[is_robot])
     person = _union(block[~is_robot], start[~is_robot], end[~is_robot])
-    both = _union(block, start, end)
+    # the union of both agents' merged intervals: the same intervals as of all of them
+    both = _union(*(np.concatenate(parts) for parts in zip(robot, person, strict=True)))
     n = len(totals)
     robot_time = _lengths(robot, n)
     person_time = _lengths(person, n)
@@ -186,10 +187,11 @@ Blocked = tuple[np.ndarray, np.ndarray, np.ndarray]
 
 
 def _union(block: np.ndarray, start: np.ndarray, end: np.ndarray) -> Blocked:
-    """`union` of each block's intervals, all blocks at once."""
+    """`union` of each block's intervals, all blocks at once (sorted by start: the order of
+    intervals that start together changes neither where a merged one starts nor its reach)."""
     keep = end > start
     block, start, end = block[keep], start[keep], end[keep]
-    order = np.lexsort((end, start, block))
+    order = np.lexsort((start, block))
     block, start, end = block[order], start[order], end[order]
     reach = pd.Series(end).groupby(block).cummax().to_numpy(dtype=float)
     new = np.ones(len(block), dtype=bool)
