@@ -9,6 +9,7 @@ values come from `opto_cli.vocab` (phases, actions, stop reasons) and `opto_cli.
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Callable, Collection, Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -314,14 +315,19 @@ def check_complete(
     `expected[i]` is (the order to tune, the number of trials) of file index i's session, or
     None where nothing is required (an unfinished session, included on request).
     """
-    tuned = tables[TUNED].groupby("_file")["parameter"].agg(set)
-    trials = tables[EVALUATION].groupby("_file").size()
-    handovers = tables[HANDOVERS].groupby("_file").size()
+    tuned: dict[int, set[str]] = {}  # by file index, as plain dicts: a lookup per session
+    for f, name in zip(
+        tables[TUNED]["_file"].tolist(), tables[TUNED]["parameter"].tolist(), strict=True
+    ):
+        tuned.setdefault(f, set()).add(name)
+    trials = Counter(tables[EVALUATION]["_file"].tolist())
+    handovers = Counter(tables[HANDOVERS]["_file"].tolist())
     for i, need in enumerate(expected):
         if need is None:
             continue
         order, n_trials = need
-        missing = [name for name in order if name not in tuned.get(i, set())]
+        names = tuned.get(i, set())
+        missing = [name for name in order if name not in names]
         where = folders[i]
         if missing:
             problems[TUNED].setdefault(
