@@ -41,16 +41,22 @@ run: $(STAMP)
 # The package's bytecode, written once before the tests: with PYTHONDONTWRITEBYTECODE set (as on
 # these machines) every `opto` process a test starts would compile its modules again (~0.2 s each).
 PYC := $(BIN)/python -m compileall -q -j 0 opto_cli >/dev/null
+# The test run itself may write bytecode (PYTHONDONTWRITEBYTECODE emptied for it alone), into the
+# gitignored __pycache__ folders as compileall does: pytest's assertion-rewritten test modules are
+# then rewritten once, by xdist's controller before its workers start (tests/conftest.py), and not
+# once per worker in every run (12 CPU s each). Outside `make test` and `make check` the setting
+# keeps its meaning: a plain `pytest` under PYTHONDONTWRITEBYTECODE=1 writes nothing.
+PYTEST := PYTHONDONTWRITEBYTECODE= $(BIN)/python -m pytest
 
 ## test: the test suite (headless), on every core (pytest-xdist)
 test: $(STAMP)
 	@$(PYC)
-	$(BIN)/python -m pytest -q -n auto --dist worksteal
+	$(PYTEST) -q -n auto --dist worksteal
 
 ## check: ruff, mypy and the tests not marked slow (no whole sessions, real processes or ROS)
 check: lint
 	@$(PYC)
-	$(BIN)/python -m pytest -q -n auto --dist worksteal -m "not slow"
+	$(PYTEST) -q -n auto --dist worksteal -m "not slow"
 
 ## lint: ruff (style, imports) and mypy (strict on the whole package)
 lint: $(STAMP)

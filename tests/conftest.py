@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import fnmatch
 import os
 import shutil
 import sys
@@ -249,3 +250,40 @@ def fixture_study_out(tmp_path_factory: pytest.TempPathFactory) -> Path:
         return ""
 
     return once_per_run(tmp_path_factory, "fixture-study-out", make)[0] / "results"
+
+
+@pytest.hookimpl(tryfirst=True)
+def pytest_sessionstart(session: pytest.Session) -> None:
+    """Under xdist, the controller writes the assertion-rewritten pycs of the test modules and
+    conftests before its workers start, so that the rewrite (12 of a collection's 22 CPU s) is
+    paid once, not once per worker, even in a fresh clone. Only where bytecode may be written
+    (`make test` and `make check` allow it for their run); the workers then read those pycs, or
+    rewrite a module themselves if its pyc is missing, stale or of another pytest."""
+    config = session.config
+    if sys.dont_write_bytecode or not config.pluginmanager.has_plugin("dsession"):
+        return
+    try:  # pytest's own rewriting, not a public API: without it the workers rewrite as before
+        from _pytest.assertion.rewrite import (
+            PYC_TAIL,
+            _read_pyc,
+            _rewrite_test,
+            _write_pyc_fp,
+            get_cache_dir,
+        )
+    except ImportError:
+        return
+    patterns = [*config.getini("python_files"), "conftest.py"]
+    tops = [config.invocation_params.dir / arg.partition("::")[0] for arg in config.args]
+    files = {f for top in tops for f in ([top] if top.is_file() else top.rglob("*.py"))}
+    for path in sorted(files):
+        if not any(fnmatch.fnmatch(path.name, pattern) for pattern in patterns):
+            continue
+        pyc = get_cache_dir(path) / (path.name[:-3] + PYC_TAIL)
+        if _read_pyc(path, pyc) is not None:
+            continue
+        source_hash, code = _rewrite_test(path, config)
+        pyc.parent.mkdir(exist_ok=True)
+        partial = pyc.with_name(f"{pyc.name}.{os.getpid()}")
+        with partial.open("wb") as out:
+            _write_pyc_fp(out, source_hash, code)
+        partial.replace(pyc)  # atomic, as pytest's own: a reader never sees half a pyc
