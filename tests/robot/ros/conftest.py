@@ -82,8 +82,9 @@ def coarse_protocol(folder: Path) -> Path:
     (one Panda check: 90 -> 46 CPU s). What the check judges holds at this step: the reach's
     peak at V_max (joint states at 60 Hz), the pull to F_min (a force sample every 1/60 s is
     1/3 N of the pull at 20 N/s, against 2 N), the release within 0.05 s of release_delay
-    (its end on a force sample's stamp: 0.3 s + at most 1/60). The rig's Sawyer, the sessions
-    and the controls keep the paper's 240 Hz."""
+    (its end on a force sample's stamp: 0.3 s + at most 1/60). The robot's side of the sessions
+    that kill or restart it and of test_ros_controls runs on it too; the rig's Sawyer keeps the
+    paper's 240 Hz."""
     path = brisk_protocol(folder)
     text = path.read_text(encoding="utf-8")
     coarse = text.replace(

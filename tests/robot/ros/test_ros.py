@@ -30,7 +30,15 @@ from opto_cli.session import Outcome, run_session
 from opto_cli.session.answers import SimulatedAnswers
 from opto_cli.simulation import participant
 from opto_cli.vocab import ACTIVITIES, CHOICES, EVENTS_TABLE, HANDOVERS
-from tests.robot.ros.conftest import ROOT, START, Master, Process, Ros, coarse_protocol, need_ros
+from tests.robot.ros.conftest import (
+    ROOT,
+    START,
+    Master,
+    Process,
+    Ros,
+    coarse_protocol,
+    need_ros,
+)
 
 pytestmark = pytest.mark.slow  # every test here runs ROS processes
 runner = CliRunner()
@@ -86,8 +94,11 @@ def when_rows(session: Path, count: int, then: Any) -> threading.Thread:
 
 
 def test_a_session_survives_the_robot_dying(ros: Ros, short: Protocol, tmp_path: Path) -> None:
-    sim = ros.sim()
-    bridge, url = ros.bridge()
+    """The robot's side on `coarse_protocol` (the session's is `short`): what is judged is the
+    pause, the resume and the records, each handover measured as asked."""
+    coarse = ("--protocol", str(coarse_protocol(tmp_path)))
+    sim = ros.sim(*coarse)
+    bridge, url = ros.bridge(*coarse)
 
     # a session; ros-sim is killed (SIGKILL: no goodbye) once three handovers are recorded
     data = tmp_path / "data"
@@ -103,7 +114,7 @@ def test_a_session_survives_the_robot_dying(ros: Ros, short: Protocol, tmp_path:
     assert len(before) >= 4
     assert before[-1]["failure"] == "controller_fault"  # the handover the kill cut short
 
-    ros.sim()  # the robot is back: a new scene, on a clock that starts again
+    ros.sim(*coarse)  # the robot is back: a new scene, on a clock that starts again
     with pytest.raises(OptoError, match="confirm that the robot is clear"):
         session_through(short, data, url, resume=True)  # nobody has confirmed it
     resumed = session_through(short, data, url, resume=True, clear=True)
@@ -287,15 +298,16 @@ def test_the_bridge_registers_with_a_restarted_master(short: Protocol, tmp_path:
     """roscore and ros-sim killed under a running bridge mid-session (the robot's computer
     rebooted): the session pauses naming the master that went, not the driver; with both back
     on the same address, the bridge registers with the new master by itself and the resumed
-    session completes."""
+    session completes. The robot's side runs on `coarse_protocol`, the session on `short`."""
     need_ros()
+    coarse = ("--protocol", str(coarse_protocol(tmp_path)))
     (tmp_path / "master").mkdir()
     master = Master(tmp_path / "master")
     ros = Ros(master, tmp_path)
     again: Master | None = None
     try:
-        sim = ros.sim()
-        bridge, url = ros.bridge()
+        sim = ros.sim(*coarse)
+        bridge, url = ros.bridge(*coarse)
         data = tmp_path / "data"
         session = data / "P1" / "S1"
 
@@ -312,7 +324,7 @@ def test_the_bridge_registers_with_a_restarted_master(short: Protocol, tmp_path:
         assert "driver has stopped" not in paused.message
 
         again = Restarted(master, tmp_path / "master")
-        ros.sim()
+        ros.sim(*coarse)
         resumed = session_through(short, data, url, resume=True, clear=True)
         assert resumed.status == "complete", resumed.message
         assert bridge.proc.poll() is None  # the bridge rode it out
