@@ -72,25 +72,24 @@ def brisk_protocol(folder: Path) -> Path:
     return path
 
 
-CHECK_TIMESTEP = "0.008333333333333333"  # s: 1/120, half the paper's 240 Hz physics step
+COARSE_TIMESTEP = "0.008333333333333333"  # s: 1/120, half the paper's 240 Hz physics step
 
 
 def coarse_protocol(folder: Path) -> Path:
-    """`brisk_protocol` stepped at 120 Hz (`timestep` 1/120 s, ros-sim's streams at 60 Hz),
-    for the arm checks that start their own ros-sim and bridge on it: ros-sim's physics and
-    messages and the bridge's reading of them are most of such a check's CPU, and they halve
-    (one Panda check: 90 -> 46 CPU s). What the check judges holds at this step: the reach's
-    peak at V_max (joint states at 60 Hz), the pull to F_min (a force sample every 1/60 s is
-    1/3 N of the pull at 20 N/s, against 2 N), the release within 0.05 s of release_delay
-    (its end on a force sample's stamp: 0.3 s + at most 1/60). The robot's side of the sessions
-    that kill or restart it and of test_ros_controls runs on it too; the rig's Sawyer keeps the
-    paper's 240 Hz."""
+    """`brisk_protocol` stepped at 120 Hz (`timestep` 1/120 s, ros-sim's streams at 60 Hz), for
+    the robot's side of the sessions that kill or restart it: ros-sim's physics and messages and
+    the bridge's reading of them are most of their CPU, and halve (one Panda check: 90 -> 46
+    CPU s). What those sessions judge holds at this step (the pause, the resume, the records,
+    each handover's peak and release force as asked); no release is timed there. Not for a
+    `robot check`: a Panda check's measured release took 0.35 s for 0.3 (± 0.05) in one run of
+    two (at 240 Hz 0.3 or 0.3083 s; likely ros-sim, less busy, runs nearer its `--rate`, so a
+    wall-time delay of the bridge is more of the robot's clock)."""
     path = brisk_protocol(folder)
     text = path.read_text(encoding="utf-8")
     coarse = text.replace(
-        "pick_delay = 0.1\n", f"pick_delay = 0.1\ntimestep = {CHECK_TIMESTEP}\n", 1
+        "pick_delay = 0.1\n", f"pick_delay = 0.1\ntimestep = {COARSE_TIMESTEP}\n", 1
     )
-    assert f"timestep = {CHECK_TIMESTEP}" in coarse
+    assert f"timestep = {COARSE_TIMESTEP}" in coarse
     path = folder / "coarse.toml"
     path.write_text(coarse, encoding="utf-8")
     return path

@@ -22,16 +22,15 @@ from opto_cli.cli import app
 from opto_cli.protocol import load_protocol
 from opto_cli.robot.conformance import RELEASE_TOLERANCE
 from opto_cli.vocab import ACTIVITIES, HANDOVERS
-from tests.robot.ros.conftest import ROOT, Master, Rig, Ros, coarse_protocol
+from tests.robot.ros.conftest import ROOT, Master, Rig, Ros, brisk_protocol
 from tests.robot.ros.test_ros import Line, measured_as_asked, rows, runner
 
 pytestmark = pytest.mark.slow  # every test here runs ROS processes
 
 
 class BriskRig(Rig):
-    """conftest's `Rig` with the robot's own moves brisk (`coarse_protocol`: 0.8 m/s outside the
-    reach, stepped at 120 Hz): what these tests judge is the reach, the hold, the retract and
-    the object."""
+    """conftest's `Rig` with the robot's own moves brisk (`brisk_protocol`: 0.8 m/s outside the
+    reach): what these tests judge is the reach, the hold, the retract and the object."""
 
     def __init__(self, ros: Ros, protocol: Path) -> None:
         self.ros = ros
@@ -45,7 +44,7 @@ def rig(ros_master: Master, tmp_path_factory: pytest.TempPathFactory) -> Iterato
     folder = tmp_path_factory.mktemp("brisk-rig")
     shared = Ros(ros_master, folder)
     try:
-        yield BriskRig(shared, coarse_protocol(folder))
+        yield BriskRig(shared, brisk_protocol(folder))
     finally:
         shared.close()
 
