@@ -26,6 +26,7 @@ from opto_cli.simulation import participant
 from opto_cli.testing.fakes import FakeRobot
 from opto_cli.vocab import CHOICES, EVENTS_TABLE, HANDOVERS, TUNED
 from tests.conftest import once_per_run
+from tests.served import run_served
 
 ROOT = Path(__file__).resolve().parent.parent
 SEVEN = ROOT / "protocols" / "seven-parameters.toml"
@@ -128,21 +129,9 @@ def test_a_simulated_session_of_it_completes_in_process(tmp_path: Path) -> None:
 
 
 def test_a_simulated_session_of_it_runs_through_a_robot_server(tmp_path: Path) -> None:
-    from opto_cli.robot import open_robot
-    from opto_cli.robot.server import RobotServer, serve_in_thread, simulated_workspace
-
     protocol = load_protocol(SEVEN)
-    with open_robot(protocol.robot) as sim:
-        server = RobotServer(sim, "127.0.0.1", 0, name="sim", workspace=simulated_workspace())
-        serve_in_thread(server)
-        try:
-            data = tmp_path / "data"
-            args = ["run", "--participant", "P01", "--data", str(data), "--simulated"]
-            args += ["--seed", "3", "--protocol", str(SEVEN), "--robot", server.url]
-            code, out = invoke(*args)
-        finally:
-            server.shutdown()
-            server.server_close()
+    data = tmp_path / "data"
+    code, out = run_served(protocol, data)
     assert code == 0, out
     session = data / "P01" / "S1"
     _check_group_session(session, protocol)

@@ -18,6 +18,7 @@ from opto_cli.protocol import load_protocol
 from opto_cli.robot.controls import CONTROLS
 from opto_cli.session import storage
 from opto_cli.vocab import HANDOVERS, PARAMETERS, SCHEMAS
+from tests.served import run_served
 
 HOLD = Path(__file__).parent / "protocols" / "hold.toml"
 NAMES = ["speed", "x", "z", "f_min", "hold"]
@@ -88,30 +89,11 @@ def _serve(tmp_path: Path, versions: tuple[int, ...]) -> tuple[int, str, Path, d
     """`opto run --simulated` of hold.toml through an in-process `RobotServer` speaking
     `versions` (the simulated Sawyer behind it): exit code, output, data folder, session.json
     (empty when nothing was written)."""
-    from opto_cli.robot import open_robot
     from opto_cli.robot.controls import defaults
-    from opto_cli.robot.server import RobotServer, serve_in_thread, simulated_workspace
 
     protocol = load_protocol(HOLD)
-    with open_robot(protocol.robot) as sim:
-        server = RobotServer(
-            sim,
-            "127.0.0.1",
-            0,
-            name="sim",
-            workspace=simulated_workspace(),
-            versions=versions,
-            defaults=defaults(protocol.robot),
-        )
-        serve_in_thread(server)
-        try:
-            data = tmp_path / "data"
-            args = ["run", "--participant", "P01", "--data", str(data), "--simulated"]
-            args += ["--seed", "3", "--protocol", str(HOLD), "--robot", server.url]
-            code, out = invoke(*args)
-        finally:
-            server.shutdown()
-            server.server_close()
+    data = tmp_path / "data"
+    code, out = run_served(protocol, data, versions=versions, defaults=defaults(protocol.robot))
     session = data / "P01" / "S1"
     meta = storage.read_meta(session) if (session / "session.json").exists() else {}
     return code, out, data, meta

@@ -18,6 +18,7 @@ from opto_cli.robot.controls import CONTROLS
 from opto_cli.rows import Handover
 from opto_cli.session import storage
 from opto_cli.vocab import HANDOVERS, PARAMETERS, SCHEMAS
+from tests.served import run_served
 
 RENAMED = Path(__file__).parent / "protocols" / "renamed.toml"
 NAMES = ["speed", "x", "height", "grip"]
@@ -79,21 +80,8 @@ def test_a_simulated_session_completes_with_the_protocols_columns(tmp_path: Path
 
 
 def test_a_simulated_session_runs_through_a_robot_server(tmp_path: Path) -> None:
-    from opto_cli.robot import open_robot
-    from opto_cli.robot.server import RobotServer, serve_in_thread, simulated_workspace
-
-    protocol = load_protocol(RENAMED)
-    with open_robot(protocol.robot) as sim:
-        server = RobotServer(sim, "127.0.0.1", 0, name="sim", workspace=simulated_workspace())
-        serve_in_thread(server)
-        try:
-            data = tmp_path / "data"
-            args = ["run", "--participant", "P01", "--data", str(data), "--simulated"]
-            args += ["--seed", "3", "--protocol", str(RENAMED), "--robot", server.url]
-            code, out = invoke(*args)
-        finally:
-            server.shutdown()
-            server.server_close()
+    data = tmp_path / "data"
+    code, out = run_served(load_protocol(RENAMED), data)
     assert code == 0, out
     session = data / "P01" / "S1"
     assert storage.read_meta(session)["status"] == "complete"
