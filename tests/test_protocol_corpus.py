@@ -30,6 +30,7 @@ from opto_cli.session import plan, run_session
 from opto_cli.session.answers import SimulatedAnswers
 from opto_cli.simulation import participant
 from opto_cli.testing.fakes import FakeRobot
+from tests.test_session import simulate
 
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -231,15 +232,7 @@ for _key, _value, _text in CORPUS:
 
 def _session(protocol: Protocol, data: Path) -> None:
     """A whole session (fake robot): complete, and every recorded cell short."""
-    person = participant.draw(protocol, 1)
-    outcome = run_session(
-        protocol,
-        data,
-        "P01",
-        lambda skip: SimulatedAnswers(person),
-        seed=1,
-        robot_factory=FakeRobot(),
-    )
+    outcome = simulate(protocol, data)
     assert outcome.status == "complete"
     for table in (data / "P01" / "S1").glob("*.csv"):
         longest = max(

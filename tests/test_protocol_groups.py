@@ -20,13 +20,13 @@ from opto_cli.cli import app
 from opto_cli.protocol import Protocol, ProtocolError, load_protocol, parse_protocol
 from opto_cli.rows import Choice, Evaluation, Event, Handover, Tuned
 from opto_cli.session import replay, run_session, storage
-from opto_cli.session.answers import FileAnswers, SimulatedAnswers
+from opto_cli.session.answers import FileAnswers
 from opto_cli.session.plan import Design, Records
-from opto_cli.simulation import participant
 from opto_cli.testing.fakes import FakeRobot
 from opto_cli.vocab import CHOICES, EVENTS_TABLE, HANDOVERS, TUNED
 from tests.conftest import once_per_run
 from tests.served import run_served
+from tests.test_session import simulate
 
 ROOT = Path(__file__).resolve().parent.parent
 SEVEN = ROOT / "protocols" / "seven-parameters.toml"
@@ -217,16 +217,7 @@ def test_a_session_paused_inside_the_group_resumes_to_complete_after_an_undo(
 
     (row,) = overview(data)
     assert row.comparisons == 4 + 2  # v_max's four, the group's two answers standing (once)
-    person = participant.draw(protocol, 5)
-    outcome = run_session(
-        protocol,
-        data,
-        "P01",
-        lambda skip: SimulatedAnswers(person),
-        seed=5,
-        resume=True,
-        robot_factory=robot,
-    )
+    outcome = simulate(protocol, data, seed=5, resume=True, robot=robot)
     assert outcome.status == "complete"
     _check_group_session(session, protocol)
 
@@ -294,15 +285,7 @@ def test_two_groups_of_renamed_parameters_and_a_new_control_run_to_complete(
 def test_an_objects_protocol_tunes_its_group_once_per_object(tmp_path: Path) -> None:
     protocol = load_protocol(_write(tmp_path, _with_group(OBJECTS.read_text())))
     data = tmp_path / "data"
-    person = participant.draw(protocol, 2)
-    outcome = run_session(
-        protocol,
-        data,
-        "P01",
-        lambda skip: SimulatedAnswers(person),
-        seed=2,
-        robot_factory=FakeRobot(),
-    )
+    outcome = simulate(protocol, data, seed=2)
     assert outcome.status == "complete"
     session = data / "P01" / "S1"
     assert replay.check(protocol, _records(session, protocol), _design(session)) is None
@@ -420,10 +403,6 @@ def test_a_group_answer_cut_short_by_a_crash_is_dropped_and_asked_again(tmp_path
     dropped = storage.repair(session)
     assert dropped[CHOICES] == 1 + 2  # the torn line, then the answer's first two rows
     assert choices.read_text().splitlines(keepends=True) == lines[:-3]
-    person = participant.draw(protocol, 5)
-    outcome = run_session(
-        protocol, data, "P01", lambda skip: SimulatedAnswers(person), seed=5, resume=True,
-        robot_factory=robot,
-    )  # fmt: skip
+    outcome = simulate(protocol, data, seed=5, resume=True, robot=robot)
     assert outcome.status == "complete"
     _check_group_session(session, protocol)
