@@ -51,31 +51,18 @@ class PairQuestion(Question):
         note_gave_up(self.log, self.display, "tuning", step.parameter, step.comparison, None)
         self.display.ask_pair(step, self.protocol, self.pace.progress())
         answer = self.answers.pair(step)
-        if isinstance(step, AskGroup):
-            return self._group(step, answer)
         if answer.text in ("0", "1", "2"):
             choice = int(answer.text)
-            self.log.write(
-                CHOICES,
-                choice_row(
-                    step.parameter,
-                    step.comparison,
-                    "choose",
-                    step.option_1,
-                    step.option_2,
-                    choice,
-                    step.shown,
-                    answer,
-                ),
-            )
-            if choice == 0:
-                self.display.choice(NO_PREFERENCE)
+            if isinstance(step, AskGroup):
+                self._choose_group(step, choice, answer)
             else:
-                chosen = step.option_1 if choice == 1 else step.option_2
-                self.display.choice(f"{choice} ({shown(step.parameter, chosen, self.protocol)})")
+                self._choose(step, choice, answer)
             return None
         if answer.text == "u":
-            self._undo(step, answer)
+            if isinstance(step, AskGroup):
+                self._undo_group(step, answer)
+            else:
+                self._undo(step, answer)
             return None
         return repeat_or_pause(
             self.log,
@@ -86,42 +73,48 @@ class PairQuestion(Question):
             comparison=step.comparison,
         )
 
-    def _group(self, step: AskGroup, answer: Answer) -> str | None:
-        """A group's answer: its choice (or undo) as one choices.csv row per parameter of the
-        group, written together."""
-        if answer.text in ("0", "1", "2"):
-            choice = int(answer.text)
-            rows = [
-                choice_row(
-                    name,
-                    step.comparison,
-                    "choose",
-                    step.option_1[name],
-                    step.option_2[name],
-                    choice,
-                    step.shown,
-                    answer,
-                )
-                for name in step.option_1
-            ]
-            self.log.write_together(CHOICES, rows)
-            if choice == 0:
-                self.display.choice(NO_PREFERENCE)
-            else:
-                chosen = step.option_1 if choice == 1 else step.option_2
-                self.display.choice(f"{choice} ({shown_all(chosen, self.protocol)})")
-            return None
-        if answer.text == "u":
-            self._undo_group(step, answer)
-            return None
-        return repeat_or_pause(
-            self.log,
-            self.display,
-            answer,
-            phase="tuning",
-            parameter=step.parameter,
-            comparison=step.comparison,
+    def _choose(self, step: AskPair, choice: int, answer: Answer) -> None:
+        """A parameter's choice: its choices.csv row, and the choice shown."""
+        self.log.write(
+            CHOICES,
+            choice_row(
+                step.parameter,
+                step.comparison,
+                "choose",
+                step.option_1,
+                step.option_2,
+                choice,
+                step.shown,
+                answer,
+            ),
         )
+        if choice == 0:
+            self.display.choice(NO_PREFERENCE)
+        else:
+            chosen = step.option_1 if choice == 1 else step.option_2
+            self.display.choice(f"{choice} ({shown(step.parameter, chosen, self.protocol)})")
+
+    def _choose_group(self, step: AskGroup, choice: int, answer: Answer) -> None:
+        """A group's choice: a choices.csv row per parameter of the group, written together."""
+        rows = [
+            choice_row(
+                name,
+                step.comparison,
+                "choose",
+                step.option_1[name],
+                step.option_2[name],
+                choice,
+                step.shown,
+                answer,
+            )
+            for name in step.option_1
+        ]
+        self.log.write_together(CHOICES, rows)
+        if choice == 0:
+            self.display.choice(NO_PREFERENCE)
+        else:
+            chosen = step.option_1 if choice == 1 else step.option_2
+            self.display.choice(f"{choice} ({shown_all(chosen, self.protocol)})")
 
     def _undo_group(self, step: AskGroup, answer: Answer) -> None:
         names = list(step.option_1)
