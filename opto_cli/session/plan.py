@@ -382,11 +382,7 @@ def _tuning(
 ) -> Step:
     comparison = state.comparisons + 1
     o1, o2 = state.pair
-    rows = [
-        row
-        for row in records.handovers
-        if row.phase == "tuning" and row.parameter == name and row.comparison == comparison
-    ]
+    rows = _compared(records, name, comparison)
     spec = protocol.spec(name)
     repeats = _repeats(records, name, name, comparison, (o1, o2), lambda c: _pair(spec, c))
     base = tuned_values(protocol, records, design, block)  # a group tuned before: this block's
@@ -403,6 +399,15 @@ def _tuning(
         key = HandoverKey("tuning", name, comparison, None, slot, attempt)
         return RunHandover(key, values, again)
     return AskPair(name, comparison, o1, o2, showing, state)
+
+
+def _compared(records: Records, name: str, comparison: int) -> list[Handover]:
+    """The tuning handovers run for `comparison` of `name` (a parameter or a group)."""
+    return [
+        row
+        for row in records.handovers
+        if row.phase == "tuning" and row.parameter == name and row.comparison == comparison
+    ]
 
 
 def _pair(spec: algorithm.Spec, choices: tuple[int, ...]) -> object:
@@ -422,11 +427,7 @@ def _group_tuning(
     with every parameter of the group at that option's value."""
     comparison = state.comparisons + 1
     o1, o2 = state.pair
-    rows = [
-        row
-        for row in records.handovers
-        if row.phase == "tuning" and row.parameter == name and row.comparison == comparison
-    ]
+    rows = _compared(records, name, comparison)
     spec = group_spec(protocol, name, design.seed, block)
 
     def pair_after(chosen: tuple[int, ...]) -> object:
