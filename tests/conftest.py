@@ -136,6 +136,24 @@ class PowerRun:
     out: Path
 
 
+def _cli_output(args: list[str], columns: int) -> str:
+    """What `opto ARGS` printed, run in this process at `columns` as a test runs it (MAKELEVEL
+    unset, the consoles' width read per print: the autouse fixtures above, which a session
+    fixture's `make` runs without); the command must succeed."""
+    from typer.testing import CliRunner
+
+    from opto_cli.cli import app
+    from opto_cli.commands import common
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.delenv("MAKELEVEL", raising=False)
+        for console in (common.console, common.err_console):
+            mp.setattr(console, "_width", None)
+        result = CliRunner().invoke(app, args, env={"COLUMNS": str(columns)})
+    assert result.exit_code == 0, result.output
+    return result.output
+
+
 @pytest.fixture(scope="session")
 def power_run(tmp_path_factory: pytest.TempPathFactory) -> PowerRun:
     """`POWER_ARGS` run once per test run (its sessions take most of a minute; `once_per_run`):
@@ -143,19 +161,7 @@ def power_run(tmp_path_factory: pytest.TempPathFactory) -> PowerRun:
     Ray with. A test that writes into the folder works on a copy of its own."""
 
     def make(folder: Path) -> str:
-        from typer.testing import CliRunner
-
-        from opto_cli.cli import app
-        from opto_cli.commands import common
-
-        with pytest.MonkeyPatch.context() as mp:
-            mp.delenv("MAKELEVEL", raising=False)  # as the autouse fixtures above do for a test
-            for console in (common.console, common.err_console):
-                mp.setattr(console, "_width", None)
-            args = [*POWER_ARGS, "--out", str(folder / "power")]
-            result = CliRunner().invoke(app, args, env={"COLUMNS": "100"})
-        assert result.exit_code == 0, result.output
-        return result.output
+        return _cli_output([*POWER_ARGS, "--out", str(folder / "power")], columns=100)
 
     folder, output = once_per_run(tmp_path_factory, "power-run", make)
     return PowerRun(output, folder / "power")
@@ -184,19 +190,7 @@ def zero_noise_study(tmp_path_factory: pytest.TempPathFactory) -> StudyOut:
     readings table against what it printed. Read only."""
 
     def make(folder: Path) -> str:
-        from typer.testing import CliRunner
-
-        from opto_cli.cli import app
-        from opto_cli.commands import common
-
-        with pytest.MonkeyPatch.context() as mp:
-            mp.delenv("MAKELEVEL", raising=False)
-            for console in (common.console, common.err_console):
-                mp.setattr(console, "_width", None)
-            args = [*ZERO_NOISE_ARGS, "--out", str(folder / "study")]
-            result = CliRunner().invoke(app, args, env={"COLUMNS": "200"})
-        assert result.exit_code == 0, result.output
-        return result.output
+        return _cli_output([*ZERO_NOISE_ARGS, "--out", str(folder / "study")], columns=200)
 
     folder, output = once_per_run(tmp_path_factory, "zero-noise-study", make)
     return StudyOut(output, folder / "study")
