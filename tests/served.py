@@ -1,5 +1,5 @@
-"""A protocol's simulated session run through a robot server in this process, as the protocol
-tests (groups, renamed parameters, the hold) check that a protocol runs over the wire too."""
+"""A protocol's simulated session as the protocol tests (groups, renamed parameters, the hold)
+run it: `opto run --simulated` in this process, on its own robot or through a robot server."""
 
 from __future__ import annotations
 
@@ -13,6 +13,15 @@ from opto_cli.protocol import Protocol
 from opto_cli.robot.wire import PROTOCOL_VERSIONS
 
 
+def run_simulated(protocol: Path, data: Path, *more: str, seed: int = 3) -> tuple[int, str]:
+    """`opto run --simulated --seed SEED --protocol PROTOCOL` of P01 into `data` (and `more`
+    options): the exit code and output (at 120 columns)."""
+    args = ["run", "--participant", "P01", "--data", str(data), "--simulated"]
+    args += ["--seed", str(seed), "--protocol", str(protocol), *more]
+    result = CliRunner().invoke(app, args, env={"COLUMNS": "120"})
+    return result.exit_code, result.output
+
+
 def run_served(
     protocol: Protocol,
     data: Path,
@@ -20,9 +29,8 @@ def run_served(
     versions: tuple[int, ...] = PROTOCOL_VERSIONS,
     defaults: Mapping[str, float] | None = None,
 ) -> tuple[int, str]:
-    """`opto run --simulated --seed 3` of P01 into `data` with `protocol`, its robot a
-    `RobotServer` (speaking `versions`, told the controls' `defaults`) on the simulated Sawyer
-    of its `[robot]`, shut down after: the exit code and output (at 120 columns)."""
+    """`run_simulated` of `protocol`, its robot a `RobotServer` (speaking `versions`, told the
+    controls' `defaults`) on the simulated Sawyer of its `[robot]`, shut down after."""
     from opto_cli.robot import open_robot
     from opto_cli.robot.server import RobotServer, serve_in_thread, simulated_workspace
 
@@ -38,10 +46,7 @@ def run_served(
         )
         serve_in_thread(server)
         try:
-            args = ["run", "--participant", "P01", "--data", str(data), "--simulated"]
-            args += ["--seed", "3", "--protocol", str(protocol.path), "--robot", server.url]
-            result = CliRunner().invoke(app, args, env={"COLUMNS": "120"})
+            return run_simulated(protocol.path, data, "--robot", server.url)
         finally:
             server.shutdown()
             server.server_close()
-    return result.exit_code, result.output

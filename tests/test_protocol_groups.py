@@ -25,7 +25,7 @@ from opto_cli.session.plan import Design, Records
 from opto_cli.testing.fakes import FakeRobot
 from opto_cli.vocab import CHOICES, EVENTS_TABLE, HANDOVERS, TUNED
 from tests.conftest import once_per_run
-from tests.served import run_served
+from tests.served import run_served, run_simulated
 from tests.test_session import simulate
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -115,8 +115,7 @@ def test_seven_parameters_validates_with_the_position_one_group() -> None:
 @pytest.mark.usefixtures("fake_robot")  # the session's records, not its physics
 def test_a_simulated_session_of_it_completes_in_process(tmp_path: Path) -> None:
     data = tmp_path / "data"
-    args = ["run", "--participant", "P01", "--data", str(data), "--simulated", "--seed", "3"]
-    code, out = invoke(*args, "--protocol", str(SEVEN))
+    code, out = run_simulated(SEVEN, data)
     assert code == 0, out
     assert "Session complete" in out and "(position: x, y, z, together)" in out
     session = data / "P01" / "S1"
@@ -272,8 +271,7 @@ def test_two_groups_of_renamed_parameters_and_a_new_control_run_to_complete(
     assert protocol.parameters["hold"].control == "release_delay"
     assert protocol.steps == ("speed", "place", "letting_go")
     data = tmp_path / "data"
-    args = ["run", "--participant", "P01", "--data", str(data), "--simulated", "--seed", "4"]
-    code, out = invoke(*args, "--protocol", str(path))
+    code, out = run_simulated(path, data, seed=4)
     assert code == 0, out
     session = data / "P01" / "S1"
     _check_group_session(session, protocol, "place")

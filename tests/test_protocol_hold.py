@@ -18,7 +18,7 @@ from opto_cli.protocol import load_protocol
 from opto_cli.robot.controls import CONTROLS
 from opto_cli.session import storage
 from opto_cli.vocab import HANDOVERS, PARAMETERS, SCHEMAS
-from tests.served import run_served
+from tests.served import run_served, run_simulated
 
 HOLD = Path(__file__).parent / "protocols" / "hold.toml"
 NAMES = ["speed", "x", "z", "f_min", "hold"]
@@ -68,8 +68,7 @@ def test_it_validates_with_a_parameter_on_a_new_control() -> None:
 
 def test_a_simulated_session_completes_in_process(tmp_path: Path) -> None:
     data = tmp_path / "data"
-    args = ["run", "--participant", "P01", "--data", str(data), "--simulated", "--seed", "3"]
-    code, out = invoke(*args, "--protocol", str(HOLD))
+    code, out = run_simulated(HOLD, data)
     assert code == 0, out
     assert "Session complete" in out and "Hold (hold)" in out
     _check_complete(data / "P01" / "S1")

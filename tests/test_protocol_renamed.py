@@ -18,7 +18,7 @@ from opto_cli.robot.controls import CONTROLS
 from opto_cli.rows import Handover
 from opto_cli.session import storage
 from opto_cli.vocab import HANDOVERS, PARAMETERS, SCHEMAS
-from tests.served import run_served
+from tests.served import run_served, run_simulated
 
 RENAMED = Path(__file__).parent / "protocols" / "renamed.toml"
 NAMES = ["speed", "x", "height", "grip"]
@@ -61,8 +61,7 @@ def test_it_validates_with_its_own_parameters_and_their_controls() -> None:
 @pytest.mark.usefixtures("fake_robot")  # the session's records, not its physics
 def test_a_simulated_session_completes_with_the_protocols_columns(tmp_path: Path) -> None:
     data = tmp_path / "data"
-    args = ["run", "--participant", "P01", "--data", str(data), "--simulated", "--seed", "3"]
-    code, out = invoke(*args, "--protocol", str(RENAMED))
+    code, out = run_simulated(RENAMED, data)
     assert code == 0, out
     assert "Session complete" in out and "Grip (grip)" in out
     session = data / "P01" / "S1"
