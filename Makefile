@@ -53,7 +53,7 @@ test: $(STAMP)
 	@$(PYC)
 	$(PYTEST) -q -n auto --dist worksteal
 
-## check: ruff, mypy and the tests not marked slow (no whole sessions, real processes or ROS)
+## check: ruff, mypy and the tests not marked slow (no whole sessions, real processes, ROS or simulated studies)
 check: lint
 	@$(PYC)
 	$(PYTEST) -q -n auto --dist worksteal -m "not slow"

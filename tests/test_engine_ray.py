@@ -220,6 +220,7 @@ def test_an_unfinished_session_is_aborted_and_redone(
     assert events[-1]["detail"] == "an import cut short"
 
 
+@pytest.mark.slow
 def test_the_algorithm_study_and_calibration_are_the_same_on_every_engine(
     ray_local: Any, protocol: Protocol
 ) -> None:
@@ -242,6 +243,7 @@ def test_the_algorithm_study_and_calibration_are_the_same_on_every_engine(
     assert fit_on_ray == fit.measure(protocol, protocol.population, 300, 1)  # joint-fit figures
 
 
+@pytest.mark.slow
 def test_algorithm_and_calibrate_commands_run_on_ray(ray_local: Any, tmp_path: Path) -> None:
     result = runner.invoke(
         app, ["simulate", "algorithm", "-n", "120", "--readings", "inclusive", "--engine", "ray"]

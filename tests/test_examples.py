@@ -30,6 +30,8 @@ from typer.main import get_command
 
 from opto_cli.cli import app
 
+pytestmark = pytest.mark.slow  # every test here runs the docs' commands as processes
+
 ROOT = Path(__file__).resolve().parent.parent
 README = ROOT / "README.md"
 OPTO = Path(sys.executable).parent / "opto"  # the venv's script, as `.venv/bin/opto`

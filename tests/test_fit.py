@@ -90,6 +90,7 @@ def searched(protocol: Protocol) -> Searched:
     return Searched(result, heard)
 
 
+@pytest.mark.slow
 def test_the_search_never_ends_worse_than_it_started_and_stays_in_its_spans(
     searched: Searched,
 ) -> None:
@@ -103,6 +104,7 @@ def test_the_search_never_ends_worse_than_it_started_and_stays_in_its_spans(
     assert all(result.values[k] == result.start_values[k] for k in untouched)
 
 
+@pytest.mark.slow
 def test_fitting_recognition_alone_meets_the_speed_score(protocol: Protocol) -> None:
     """From no recognition noise (everyone names their own), the search finds the noise at
     which about 75% of speed trials are named right, as the paper's participants did."""
@@ -156,6 +158,7 @@ def _with(protocol: Protocol, **values: float) -> Protocol:
     )
 
 
+@pytest.mark.slow
 def test_the_fit_does_not_depend_on_the_values_it_replaces(
     protocol: Protocol, searched: Searched
 ) -> None:
@@ -176,6 +179,7 @@ def test_the_fit_does_not_depend_on_the_values_it_replaces(
     assert a.start_values != b.start_values
 
 
+@pytest.mark.slow
 def test_a_fit_run_on_what_it_wrote_gives_the_same_values(
     protocol: Protocol, searched: Searched
 ) -> None:
@@ -203,6 +207,7 @@ def test_the_file_s_values_are_never_kept_unless_searched_from(protocol: Protoco
     assert onward.search_start is not None and onward.search_start["p_centre"] == start["p_centre"]
 
 
+@pytest.mark.slow
 def test_the_same_start_seed_people_and_search_give_the_same_values(protocol: Protocol) -> None:
     """Determinism: from one recorded start, on protocols whose fitted values differ, serial
     and on two worker processes, the search ends at the same values with the same loss."""

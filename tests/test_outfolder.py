@@ -99,6 +99,7 @@ def test_a_users_file_is_never_overwritten(
     assert (out / name).read_text() == "the user's own"
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("writer", ["analyze", "simulate algorithm"])
 def test_a_rerun_rewrites_its_own_output_but_not_one_changed_by_hand(
     tmp_path: Path, writer: str, request: pytest.FixtureRequest
@@ -138,6 +139,7 @@ def test_a_manifest_that_does_not_read_protects_everything(tmp_path: Path) -> No
     outfolder.check(tmp_path, ["report.md"])  # now listed as written, unchanged
 
 
+@pytest.mark.slow
 def test_matplotlib_writes_nothing_under_home(tmp_path: Path) -> None:
     home = tmp_path / "home"
     home.mkdir()
@@ -202,6 +204,7 @@ STOPPED = [
 error and by a full disk after some of its files: 6 cases."""
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("kind", ["error", "disk full"])
 @pytest.mark.parametrize(("writer", "target"), STOPPED)
 def test_a_run_stopped_mid_write_leaves_the_old_outputs_and_a_rerun_works(

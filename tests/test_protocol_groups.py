@@ -155,6 +155,7 @@ def seven_cohort(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return folder / "sim"
 
 
+@pytest.mark.slow
 def test_a_cohort_of_it_is_analysed_per_parameter_the_group_counted_once(
     seven_cohort: Path,
 ) -> None:
@@ -179,6 +180,7 @@ def test_a_cohort_of_it_is_analysed_per_parameter_the_group_counted_once(
     assert set(paths["parameter"]) == set(NAMES)  # each of the group's parameters has a path
 
 
+@pytest.mark.slow
 def test_power_runs_on_it(tmp_path: Path) -> None:
     out_dir = tmp_path / "power"
     code, out = invoke(

@@ -11,6 +11,7 @@ import json
 from pathlib import Path
 from typing import Any
 
+import pytest
 from typer.testing import CliRunner
 
 from opto_cli.cli import app
@@ -66,6 +67,7 @@ def test_it_validates_with_a_parameter_on_a_new_control() -> None:
     assert practice["retract_speed"] == protocol.robot.move_speed  # its [robot] default
 
 
+@pytest.mark.slow
 def test_a_simulated_session_completes_in_process(tmp_path: Path) -> None:
     data = tmp_path / "data"
     code, out = run_simulated(HOLD, data)
@@ -98,6 +100,7 @@ def _serve(tmp_path: Path, versions: tuple[int, ...]) -> tuple[int, str, Path, d
     return code, out, data, meta
 
 
+@pytest.mark.slow
 def test_a_simulated_session_runs_through_a_protocol_3_server(tmp_path: Path) -> None:
     code, out, data, meta = _serve(tmp_path, (1, 2, 3))
     assert code == 0, out
@@ -115,6 +118,7 @@ def test_a_protocol_2_server_is_refused_before_the_session_starts(tmp_path: Path
     assert not meta and (not data.exists() or not any(data.iterdir()))
 
 
+@pytest.mark.slow
 def test_a_cohort_of_it_is_analysed_per_declared_parameter(tmp_path: Path) -> None:
     data = tmp_path / "sim"
     code, out = invoke(

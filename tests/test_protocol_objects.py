@@ -154,6 +154,7 @@ def test_a_session_resumes_across_the_object_blocks(tmp_path: Path) -> None:
     assert shown(session) == shown(tmp_path / "b" / "P01" / "S1")
 
 
+@pytest.mark.slow
 def test_a_simulated_session_runs_through_a_protocol_3_server_holding_each_object(
     tmp_path: Path,
 ) -> None:

@@ -89,6 +89,7 @@ def test_a_simulated_session_runs_through_a_robot_server(tmp_path: Path) -> None
     assert all(r["peak_speed"] for r in rows if r["success"] == "true")  # measured by the server
 
 
+@pytest.mark.slow
 def test_a_cohort_of_it_is_analysed_per_declared_parameter(tmp_path: Path) -> None:
     data = tmp_path / "sim"
     code, out = invoke(

@@ -33,6 +33,7 @@ def test_y_and_z_take_the_location_noise(protocol) -> None:
     assert noise["y"] == noise["z"] == noise["x"]
 
 
+@pytest.mark.slow
 def test_calibrate_finds_the_noise_for_a_target(protocol) -> None:
     # x's target (0.53) sits a hair above what the loudest noise reaches on 300 people: under
     # study-code-float the walks that stop a pair early leave it at 0.530, so the bisection is
@@ -76,6 +77,7 @@ def test_study_code_always_takes_twenty(protocol) -> None:
     assert row["comparisons_min"] == row["comparisons_max"] == 20
 
 
+@pytest.mark.slow
 def test_bayes_beats_inclusive_only_where_its_pairs_can_be_told_apart(protocol) -> None:
     """Item 5: nearer the ideal with fewer comparisons, under a discrimination threshold below a
     step; at the fitted threshold of a whole step its close pairs feel the same, the person keeps
@@ -96,6 +98,7 @@ def test_bayes_beats_inclusive_only_where_its_pairs_can_be_told_apart(protocol) 
     assert bayes["distance_mean"] > inclusive["distance_mean"] + 0.1
 
 
+@pytest.mark.slow
 def test_allowing_no_preference_measured_on_the_same_people(protocol) -> None:
     """README, "No preference": the study's code walks a fixed path whatever the 0s (the same
     comparisons and results); inclusive walks on past the four-in-a-row stop; bayes, told

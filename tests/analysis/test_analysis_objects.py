@@ -23,6 +23,8 @@ from opto_cli.protocol import load_protocol
 from opto_cli.testing.fakes import FakeRobot
 from tests.conftest import once_per_run
 
+pytestmark = pytest.mark.slow  # every test here analyses a cohort of whole sessions
+
 ROOT = Path(__file__).resolve().parent.parent.parent
 OBJECTS = ROOT / "protocols" / "objects.toml"
 PARAMETERS = ("v_max", "x", "y", "z", "f_min")
