@@ -167,6 +167,11 @@ def walk_ideal(spec: Spec, ideal: Decimal) -> State:
     """
     state = start(spec)
     while not state.done:
-        o1, o2 = state.pair
-        state = state.choose(1 if abs(o1 - ideal) <= abs(o2 - ideal) else 2)
+        state = state.choose(nearer(state.pair, ideal))
     return state
+
+
+def nearer(pair: tuple[Decimal, Decimal], ideal: Decimal) -> int:
+    """The option (1 or 2) of `pair` nearer `ideal`, ties to the first: `walk_ideal`'s choice."""
+    o1, o2 = pair
+    return 1 if abs(o1 - ideal) <= abs(o2 - ideal) else 2

@@ -278,11 +278,10 @@ def _ideal_walk_lengths(spec: algorithm.Spec, ideals: list[Decimal]) -> list[int
         if state.done:
             lengths += [state.comparisons] * len(here)
             continue
-        o1, o2 = state.pair
         first: list[Decimal] = []
         second: list[Decimal] = []
         for i in here:
-            (first if abs(o1 - i) <= abs(o2 - i) else second).append(i)
+            (first if algorithm.nearer(state.pair, i) == 1 else second).append(i)
         pending.extend((state.choose(c), part) for c, part in ((1, first), (2, second)) if part)
     return lengths
 
