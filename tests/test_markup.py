@@ -17,7 +17,7 @@ import types
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import pytest
 from hypothesis import given
@@ -30,6 +30,9 @@ from opto_cli.robot.server import RobotServer, serve_in_thread, simulated_worksp
 from opto_cli.testing.fakes import FakeRobot
 
 from .conftest import PROTOCOL, once_per_run
+
+if TYPE_CHECKING:
+    from opto_cli.analysis.results import Results
 
 runner = CliRunner()
 
@@ -127,6 +130,61 @@ def copy_session(mp: pytest.MonkeyPatch, data: Path) -> None:
     shutil.copytree(mp.plain_session, data)  # type: ignore[attr-defined]
 
 
+@dataclass(frozen=True)
+class Drawn:
+    """Figures drawn once (`plain_figures`): their folder, names in drawing order, notes."""
+
+    folder: Path
+    names: list[str]
+    notes: list[str]
+
+
+@pytest.fixture(scope="session")
+def plain_figures(tmp_path_factory: pytest.TempPathFactory, plain_session: Path) -> Drawn:
+    """`analyze --include-pilot --out` of `plain_session`, run once per test run: the figures
+    it drew (in order) and its figure notes, which each `--out path` case's analyze, of the
+    same session, copies (`draw_once`) instead of drawing them again: what those cases judge
+    is the folder's path on the screen, not the figures (tests/analysis draws and reads them).
+    """
+    from opto_cli.analysis import figures
+
+    def make(folder: Path) -> str:
+        drawn: list[str] = []
+        notes: list[str] = []
+        real = figures.draw_all
+
+        def recording(results: Results, out: Path, given: list[str] | None = None) -> list[Path]:
+            paths = real(results, out, notes)
+            drawn.extend(p.name for p in paths)
+            if given is not None:
+                given.extend(notes)
+            return paths
+
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(figures, "draw_all", recording)
+            args = ["analyze", str(plain_session), "--include-pilot", "--out", str(folder / "out")]
+            result = runner.invoke(app, args)
+        assert result.exit_code == 0, result.output
+        assert drawn, result.output
+        return json.dumps({"names": drawn, "notes": notes})
+
+    folder, text = once_per_run(tmp_path_factory, "markup-figures", make)
+    made = json.loads(text)
+    return Drawn(folder / "out", made["names"], made["notes"])
+
+
+def draw_once(mp: pytest.MonkeyPatch, drawn: Drawn) -> None:
+    """`figures.draw_all` copies the figures `plain_figures` drew for the same session."""
+    from opto_cli.analysis import figures
+
+    def copy(results: Results, out: Path, notes: list[str] | None = None) -> list[Path]:
+        if notes is not None:
+            notes.extend(drawn.notes)
+        return [Path(shutil.copyfile(drawn.folder / name, out / name)) for name in drawn.names]
+
+    mp.setattr(figures, "draw_all", copy)
+
+
 @dataclass
 class Case:
     """One source shown by one command: `build(tmp, mark)` gives args, input and what must
@@ -137,6 +195,7 @@ class Case:
     build: Callable[[Path, str, pytest.MonkeyPatch], tuple[list[str], str | None, list[str]]]
     code: int = 0
     session: bool = False  # reads the shared session (`plain_session`)
+    figures: bool = False  # analyze --out of that session: its figures drawn once a run
 
 
 def _show(tmp: Path, mark: str, mp: pytest.MonkeyPatch) -> tuple[list[str], None, list[str]]:
@@ -348,7 +407,7 @@ CASES = [
     Case("--data path", "run", _data_run),
     Case("--data path", "sessions", _data_sessions, session=True),
     Case("--data path", "questionnaire", _data_questionnaire),
-    Case("--out path", "analyze", _out_analyze, session=True),
+    Case("--out path", "analyze", _out_analyze, session=True, figures=True),
     Case("--out path", "simulate algorithm", _out_algorithm),
     Case("robot serve --host", "robot serve", _host, code=2),
     Case("robot server error message", "robot check", _server_message("robot check"), code=2),
@@ -371,6 +430,8 @@ def test_external_text_is_shown_as_it_is(
     if case.session:
         session = request.getfixturevalue("plain_session")
         monkeypatch.plain_session = session  # type: ignore[attr-defined]
+    if case.figures:
+        draw_once(monkeypatch, request.getfixturevalue("plain_figures"))
     args, typed, shown = case.build(tmp_path, mark, monkeypatch)
     result = runner.invoke(app, args, input=typed)
     output = result.output
