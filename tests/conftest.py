@@ -287,3 +287,19 @@ def pytest_sessionstart(session: pytest.Session) -> None:
         with partial.open("wb") as out:
             _write_pyc_fp(out, source_hash, code)
         partial.replace(pyc)  # atomic, as pytest's own: a reader never sees half a pyc
+
+
+def figures_copied_from(mp: pytest.MonkeyPatch, folder: Path) -> None:
+    """`figures.draw_all` copies the five figures `folder` holds, as `opto analyze --out` of
+    the same study drew them there (`fixture_study_out`, say), instead of drawing them again:
+    for a test of an analyze whose figures it does not judge (a figure it does judge, such as
+    `--participant`'s, is still drawn). Only for a study without objects (asserted) whose
+    figures give no notes (the fixture study's give none)."""
+    from opto_cli.analysis import figures, report
+    from opto_cli.analysis.results import Results
+
+    def copy(results: Results, out: Path, notes: list[str] | None = None) -> list[Path]:
+        assert not results.objects, "a study with objects draws a set per object"
+        return [Path(shutil.copyfile(folder / name, out / name)) for name in report.FIGURES]
+
+    mp.setattr(figures, "draw_all", copy)

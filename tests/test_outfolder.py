@@ -22,7 +22,7 @@ from opto_cli.cli import app
 from opto_cli.errors import OptoError
 from opto_cli.simulation import power, replicate, study_run
 
-from .conftest import POWER_ARGS, once_per_run
+from .conftest import POWER_ARGS, figures_copied_from, once_per_run
 
 FIXTURES = Path(__file__).resolve().parent / "fixtures"
 STUDY, STUDY_PROTOCOL = FIXTURES / "study", FIXTURES / "protocol.toml"
@@ -233,6 +233,8 @@ def test_a_run_stopped_mid_write_leaves_the_old_outputs_and_a_rerun_works(
 
     with monkeypatch.context() as patched:
         patched.setattr(target, fail)
+        if writer == "analyze":  # its staged figures are thrown away: copies (the rerun draws)
+            figures_copied_from(patched, request.getfixturevalue("fixture_study_out"))
         stopped = runner.invoke(app, [*args, "--out", str(out)])
     assert stopped.exit_code != 0
     assert _snapshot(out) == before  # the old outputs, every byte, and the user's file

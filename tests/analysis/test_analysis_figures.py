@@ -17,6 +17,7 @@ from opto_cli.analysis.results import MovedParameter, Results
 from opto_cli.cli import app
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Parameter, load_protocol
+from tests.conftest import figures_copied_from
 
 FIXTURES = Path(__file__).resolve().parent.parent / "fixtures"
 STUDY = FIXTURES / "study"
@@ -85,9 +86,12 @@ def test_one_participants_paths(fixture_results: Results, tmp_path: Path) -> Non
         figures.tuning_paths(fixture_results, tmp_path / "q.png", participant="P99")
 
 
-def test_participant_option_draws_that_participants_paths(tmp_path: Path) -> None:
+def test_participant_option_draws_that_participants_paths(
+    tmp_path: Path, fixture_study_out: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     out = tmp_path / "out"
     base = ["analyze", str(STUDY), "--protocol", str(STUDY_PROTOCOL), "--out", str(out)]
+    figures_copied_from(monkeypatch, fixture_study_out)  # the five; P03's is drawn
     result = runner.invoke(app, [*base, "--participant", "P03"])
     assert result.exit_code == 0, result.output
     assert pixels(out / "tuning_paths_P03.png") == (320, 1300)
