@@ -23,7 +23,7 @@ from typer.testing import CliRunner
 
 from opto_cli.cli import app
 from opto_cli.errors import OptoError
-from opto_cli.protocol import Protocol
+from opto_cli.protocol import Protocol, load_protocol
 from opto_cli.robot.remote import RemoteRobot, parse_address
 from opto_cli.robot.types import Controls, HandoverRequest, PersonTiming
 from opto_cli.session import Outcome, run_session
@@ -36,10 +36,12 @@ from tests.robot.ros.conftest import (
     Master,
     Process,
     Ros,
+    brisk_person,
     brisk_protocol,
     coarse_protocol,
     need_ros,
 )
+from tests.robot.test_remote import short_protocol_text
 
 pytestmark = pytest.mark.slow  # every test here runs ROS processes
 runner = CliRunner()
@@ -52,6 +54,21 @@ def rows(session: Path, name: str) -> list[dict[str, str]]:
         return []
     with path.open(newline="", encoding="utf-8") as f:
         return list(csv.DictReader(f))
+
+
+def brief_protocol(folder: Path) -> Protocol:
+    """conftest's `short` protocol with the speed tuned over 0.4-0.8 m/s, not 0.1-0.8: six
+    handovers a session, not ten, and none of the slowest (a reach at 0.1 m/s is the longest
+    handover). For the sessions that pause and resume: what they judge is the pause, the resume
+    and the records, not the walk."""
+    text = brisk_person(short_protocol_text())
+    speed = text.index("[parameters.v_max]\n")
+    block = text[speed : text.index("\n[", speed + 1)]
+    brief = block.replace('min = "0.1"', 'min = "0.4"', 1)
+    assert 'min = "0.4"' in brief and 'max = "0.8"' in brief and 'practice = "0.4"' in brief
+    path = folder / "brief.toml"
+    path.write_text(text.replace(block, brief, 1), encoding="utf-8")
+    return load_protocol(path)
 
 
 def session_through(
@@ -94,9 +111,10 @@ def when_rows(session: Path, count: int, then: Any) -> threading.Thread:
     return thread
 
 
-def test_a_session_survives_the_robot_dying(ros: Ros, short: Protocol, tmp_path: Path) -> None:
-    """The robot's side on `coarse_protocol` (the session's is `short`): what is judged is the
-    pause, the resume and the records, each handover measured as asked."""
+def test_a_session_survives_the_robot_dying(ros: Ros, tmp_path: Path) -> None:
+    """The robot's side on `coarse_protocol` (the session's is `brief_protocol`): what is judged
+    is the pause, the resume and the records, each handover measured as asked."""
+    short = brief_protocol(tmp_path)
     coarse = ("--protocol", str(coarse_protocol(tmp_path)))
     sim = ros.sim(*coarse)
     bridge, url = ros.bridge(*coarse)
@@ -160,10 +178,15 @@ class Line:
         return message
 
 
-def test_an_estop_on_the_robot_state_topic_stops_handovers_until_released(ros: Ros) -> None:
-    ros.sim()
+def test_an_estop_on_the_robot_state_topic_stops_handovers_until_released(
+    ros: Ros, tmp_path: Path
+) -> None:
+    """The robot's side on `coarse_protocol`: what is judged is the stop and the handover that
+    runs once it is released, not its timing."""
+    coarse = ("--protocol", str(coarse_protocol(tmp_path)))
+    ros.sim(*coarse)
     ros.call("/opto_sim/estop")  # before the bridge: it hears the stop with the first state
-    _, url = ros.bridge()
+    _, url = ros.bridge(*coarse)
     robot = RemoteRobot(parse_address(url))
     with robot:
         stopped = robot.handover_request(request("P9/S1/estop/1"))
@@ -180,7 +203,8 @@ def test_an_estop_on_the_robot_state_topic_stops_handovers_until_released(ros: R
 
 
 def test_a_wrong_topic_in_the_arm_file_is_one_message_naming_it(ros: Ros, tmp_path: Path) -> None:
-    ros.sim()
+    """ros-sim on `coarse_protocol` (its topics are what the bridge looks for, not its pace)."""
+    ros.sim("--protocol", str(coarse_protocol(tmp_path)))
     text = (ROOT / "protocols" / "arms" / "sawyer.toml").read_text(encoding="utf-8")
     wrong = tmp_path / "wrong.toml"
     wrong.write_text(text.replace('"/robot/joint_states"', '"/robot/joint_statez"'))
@@ -243,17 +267,19 @@ def test_a_ur5e_with_a_robotiq_passes_the_check_through_the_bridge(
     assert re.search(r"All \d+ checks passed", checked.output), checked.output
 
 
-def test_one_ctrl_c_stops_the_bridge_and_ros_sim_mid_handover(ros: Ros) -> None:
+def test_one_ctrl_c_stops_the_bridge_and_ros_sim_mid_handover(ros: Ros, tmp_path: Path) -> None:
     """A terminal's Ctrl-C (SIGINT to each process group) while a slow reach is under way: the
     bridge and ros-sim each print "Stopped." and exit 0 as `opto robot serve` does, within
-    2 s (asserted under 5 s on a loaded machine), without a traceback."""
+    2 s (asserted under 5 s on a loaded machine), without a traceback. Both on
+    `coarse_protocol`: the pick and the move before the reach are brisk."""
+    coarse = ("--protocol", str(coarse_protocol(tmp_path)))
     ignored = signal.getsignal(signal.SIGINT) == signal.SIG_IGN
     if ignored:  # a shell's background job ignores SIGINT, and its children inherit that; a
         # terminal's Ctrl-C reaches a command that does not (a handler is reset at exec)
         signal.signal(signal.SIGINT, signal.default_int_handler)
     try:
-        sim = ros.sim()
-        bridge, url = ros.bridge()
+        sim = ros.sim(*coarse)
+        bridge, url = ros.bridge(*coarse)
     finally:
         if ignored:
             signal.signal(signal.SIGINT, signal.SIG_IGN)
@@ -295,12 +321,14 @@ class Restarted(Master):
             time.sleep(0.1)
 
 
-def test_the_bridge_registers_with_a_restarted_master(short: Protocol, tmp_path: Path) -> None:
+def test_the_bridge_registers_with_a_restarted_master(tmp_path: Path) -> None:
     """roscore and ros-sim killed under a running bridge mid-session (the robot's computer
     rebooted): the session pauses naming the master that went, not the driver; with both back
     on the same address, the bridge registers with the new master by itself and the resumed
-    session completes. The robot's side runs on `coarse_protocol`, the session on `short`."""
+    session completes. The robot's side runs on `coarse_protocol`, the session on
+    `brief_protocol`."""
     need_ros()
+    short = brief_protocol(tmp_path)
     coarse = ("--protocol", str(coarse_protocol(tmp_path)))
     (tmp_path / "master").mkdir()
     master = Master(tmp_path / "master")
