@@ -1,10 +1,17 @@
 """ros-sim's own serialization of its joint states writes genpy's bytes, and its lockstep with the
-bridge around the release (no master needed)."""
+bridge around the release (no master needed). Both scripts run in one fresh process (`ran`):
+ROS's modules and genpy's generated messages stay out of the test process, and the process,
+about a CPU second to start with them, starts once."""
 
 from __future__ import annotations
 
+import json
 import subprocess
 import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
 
 from tests.robot.ros.conftest import ROOT, need_ros
 
@@ -45,13 +52,10 @@ print("same")
 """
 
 
-def test_the_joint_states_ros_sim_writes_are_genpy_s_bytes() -> None:
-    need_ros()
-    done = subprocess.run(
-        [sys.executable, "-c", SAME_BYTES], capture_output=True, text=True, timeout=120, cwd=ROOT
-    )
-    assert done.returncode == 0, done.stdout + done.stderr
-    assert done.stdout.strip() == "same"
+def test_the_joint_states_ros_sim_writes_are_genpy_s_bytes(ran: dict[str, Ran]) -> None:
+    same = ran["same_bytes"]
+    assert same.ok, same.out
+    assert same.out.strip() == "same"
 
 
 LOCKSTEP = r"""
@@ -82,12 +86,57 @@ print(steps)
 """
 
 
-def test_ros_sim_waits_on_the_step_its_gripper_opens_until_the_bridge_heard_it() -> None:
+def test_ros_sim_waits_on_the_step_its_gripper_opens_until_the_bridge_heard_it(
+    ran: dict[str, Ran],
+) -> None:
     """The release's end is the step the gripper opened, however late its word reaches the
     bridge (at --rate 20 a few milliseconds of wall time are a tenth of the robot's second)."""
+    lockstep = ran["lockstep"]
+    assert lockstep.ok, lockstep.out
+    assert lockstep.out.strip().splitlines()[-1] == "[True, True, False, True, False, True]"
+
+
+RUN_EACH = r"""
+import contextlib, io, json, sys, traceback
+ran = {}
+for name, code in json.load(sys.stdin).items():
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        try:
+            exec(compile(code, name, "exec"), {"__name__": "__main__"})
+            ok = True
+        except BaseException:
+            traceback.print_exc(file=out)
+            ok = False
+    ran[name] = {"ok": ok, "out": out.getvalue()}
+with open(sys.argv[1], "w", encoding="utf-8") as f:
+    json.dump(ran, f)
+"""
+
+
+@dataclass(frozen=True)
+class Ran:
+    """What one script printed (its traceback too, when it raised) and whether it ran through."""
+
+    ok: bool
+    out: str
+
+
+@pytest.fixture(scope="module")
+def ran(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Ran]:
+    """Each script run in turn in one fresh process, by name (its result in a file: pybullet's
+    C library writes to the same standard output)."""
     need_ros()
+    result = tmp_path_factory.mktemp("sim-messages") / "ran.json"
+    scripts = {"same_bytes": SAME_BYTES, "lockstep": LOCKSTEP}
     done = subprocess.run(
-        [sys.executable, "-c", LOCKSTEP], capture_output=True, text=True, timeout=120, cwd=ROOT
+        [sys.executable, "-c", RUN_EACH, str(result)],
+        input=json.dumps(scripts),
+        capture_output=True,
+        text=True,
+        timeout=240,
+        cwd=ROOT,
     )
     assert done.returncode == 0, done.stdout + done.stderr
-    assert done.stdout.strip().splitlines()[-1] == "[True, True, False, True, False, True]"
+    ran = json.loads(Path(result).read_text(encoding="utf-8"))
+    return {name: Ran(**each) for name, each in ran.items()}
