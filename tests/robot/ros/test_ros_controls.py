@@ -1,10 +1,9 @@
-"""The bridge's seven controls and the protocol's objects through ROS, on one ros-sim and bridge
-(`conftest.rig`, its robot brisk): `opto run --simulated` of protocols/seven-parameters.toml and
-protocols/objects.toml, each made brisk (`brisk_short`: the few parameters that show the point,
-narrow ranges, no practice, one evaluation trial, the brisk person), one session each; and a
-protocol that asks more of a control than the arm gives is refused before it starts, naming it.
-The objects session leaves ros-sim holding the glass again only at the next handover without
-an object: it is this module's last test that runs handovers."""
+"""The bridge's seven controls through ROS, on one ros-sim and bridge (`conftest.rig`, its robot
+brisk): `opto run --simulated` of protocols/seven-parameters.toml made brisk (`brisk_short`: the
+few parameters that show the point, narrow ranges, no practice, one evaluation trial, the brisk
+person), one session; and a protocol that asks more of a control than the arm gives is refused
+before it starts, naming it. The session times every release, so this rig steps at the paper's
+240 Hz; protocols/objects.toml's session, which times none, is in test_ros_coarse.py."""
 
 from __future__ import annotations
 
@@ -163,24 +162,3 @@ def test_seven_parameters_through_the_bridge_applies_and_measures_both_controls(
     assert len(speeds) >= 2, retracts
     for slow, fast in itertools.pairwise(speeds):
         assert max(retracts[fast]) < min(retracts[slow]), retracts
-
-
-def test_objects_through_the_bridge_record_the_object_and_ros_sim_holds_its_mass(
-    shared: Rig, tmp_path: Path
-) -> None:
-    protocol = brisk_short(
-        tmp_path, "objects.toml", ["v_max"], "v_max", {"v_max": ("0.3", "0.5", "0.4")}
-    )
-    data = tmp_path / "data"
-    code, out = opto_run(protocol, data, "P02", shared.url)  # P02: the heavy box first
-    assert code == 0, out
-    handovers = rows(data / "P02" / "S1", HANDOVERS)
-    objects = [r["object"] for r in handovers]
-    assert objects[0] == "heavy" and objects[-1] == "light", objects
-    assert objects == sorted(objects), objects  # one block each, heavy first
-    for r in handovers:
-        measured_as_asked(r)
-    said = shared.sim.output()
-    heavy = said.index("the object heavy at the pick-up place: 1.2 kg, 0.07 x 0.07 x 0.16 m")
-    light = said.index("the object light at the pick-up place: 0.2 kg, 0.06 x 0.06 x 0.12 m")
-    assert heavy < light

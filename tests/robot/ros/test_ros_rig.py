@@ -1,6 +1,7 @@
 """The ROS path run for real on one ros-sim and bridge (`conftest.rig`): the tests that leave
 the robot as they found it (the arm may stand elsewhere: a handover first moves it home). Those
-that stop or restart the robot, or start a bridge of their own, are in test_ros.py."""
+that stop or restart the robot, or start a bridge of their own, are in test_ros.py; the session
+an e-stop pauses is in test_ros_coarse.py, on a rig of its own at 120 Hz."""
 
 from __future__ import annotations
 
@@ -9,7 +10,6 @@ import json
 import re
 import subprocess
 import sys
-import time
 import xmlrpc.client
 from pathlib import Path
 from typing import Any
@@ -17,13 +17,11 @@ from typing import Any
 import pytest
 
 from opto_cli.cli import app
-from opto_cli.protocol import Protocol
 from opto_cli.robot.remote import RemoteRobot, parse_address
 from opto_cli.robot.ros.sim_node import FEEDBACK_SKEW_PARAM
 from opto_cli.robot.types import PersonTiming
-from opto_cli.vocab import EVENTS_TABLE, HANDOVERS
 from tests.robot.ros.conftest import ROOT, START, Rig, Ros, brisk_protocol
-from tests.robot.ros.test_ros import Line, request, rows, runner, session_through, when_rows
+from tests.robot.ros.test_ros import Line, request, runner
 
 pytestmark = pytest.mark.slow  # every test here runs ROS processes
 
@@ -167,28 +165,6 @@ def test_a_cancel_stops_the_trajectory_action(shared: Rig, ros: Ros) -> None:
     assert report["state"] == "PREEMPTED"
     assert 0.02 <= report["moved"] < 0.9  # it had moved, and stopped well short of the goal
     assert abs(report["after"]) < 0.01  # and stays stopped
-
-
-def test_an_estop_on_the_robot_state_topic_pauses_the_session(
-    shared: Rig, ros: Ros, short: Protocol, tmp_path: Path
-) -> None:
-    url = shared.url
-    data = tmp_path / "data"
-    session = data / "P1" / "S1"
-    stopper = when_rows(session, 2, lambda: ros.call("/opto_sim/estop"))
-    outcome = session_through(short, data, url)
-    stopper.join(START)
-    assert outcome.status == "paused", outcome.message
-    assert "safety stop: estop" in outcome.message and "/robot/state" in outcome.message
-    stops = [r for r in rows(session, HANDOVERS) if r["failure"] == "estop"]
-    assert len(stops) == 1  # the session stopped at the first
-    pause = rows(session, EVENTS_TABLE)[-1]
-    assert pause["event"] == "pause" and "estop" in pause["detail"]
-
-    ros.call("/opto_sim/release_estop")
-    time.sleep(1.0)  # the released state reaches the bridge (10 Hz on the robot's clock)
-    done = session_through(short, data, url, resume=True, clear=True)
-    assert done.status == "complete", done.message
 
 
 def test_a_skewed_controller_clock_changes_no_measured_peak(shared: Rig, ros: Ros) -> None:

@@ -1,0 +1,87 @@
+"""Sessions through a ros-sim and bridge of this module's (`conftest.rig`) on `coarse_protocol`:
+brisk and stepped at 120 Hz, half the physics and messages of the paper's 240 Hz for each second
+of the robot's clock, which is most of these tests' CPU. None times a release (test_ros_controls
+does, at 240 Hz); what they judge holds at either step: a session paused by an e-stop on
+/robot/state and resumed once it is released (the pause at the first stop, its records, the
+resumed session's end), and `opto run --simulated` of protocols/objects.toml made brisk
+(`test_ros_controls.brisk_short`), each row's object recorded and measured as asked while
+ros-sim holds each box's mass. The objects session leaves ros-sim holding the glass again only
+at the next handover without an object: it is this module's last test."""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Iterator
+from pathlib import Path
+
+import pytest
+
+from opto_cli.vocab import EVENTS_TABLE, HANDOVERS
+from tests.robot.ros.conftest import START, Master, Rig, Ros, coarse_protocol
+from tests.robot.ros.test_ros import (
+    brief_protocol,
+    measured_as_asked,
+    rows,
+    session_through,
+    when_rows,
+)
+from tests.robot.ros.test_ros_controls import BriskRig, brisk_short, opto_run
+
+pytestmark = pytest.mark.slow  # every test here runs ROS processes
+
+
+@pytest.fixture(scope="module")
+def rig(ros_master: Master, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
+    """This module's ros-sim and bridge (`conftest.rig`) on `coarse_protocol`."""
+    folder = tmp_path_factory.mktemp("coarse-rig")
+    shared = Ros(ros_master, folder)
+    try:
+        yield BriskRig(shared, coarse_protocol(folder))
+    finally:
+        shared.close()
+
+
+def test_an_estop_on_the_robot_state_topic_pauses_the_session(
+    shared: Rig, ros: Ros, tmp_path: Path
+) -> None:
+    """A session of `brief_protocol`: what is judged is the pause at the first e-stop, the
+    records of it and the resumed session's end."""
+    short = brief_protocol(tmp_path)
+    url = shared.url
+    data = tmp_path / "data"
+    session = data / "P1" / "S1"
+    stopper = when_rows(session, 2, lambda: ros.call("/opto_sim/estop"))
+    outcome = session_through(short, data, url)
+    stopper.join(START)
+    assert outcome.status == "paused", outcome.message
+    assert "safety stop: estop" in outcome.message and "/robot/state" in outcome.message
+    stops = [r for r in rows(session, HANDOVERS) if r["failure"] == "estop"]
+    assert len(stops) == 1  # the session stopped at the first
+    pause = rows(session, EVENTS_TABLE)[-1]
+    assert pause["event"] == "pause" and "estop" in pause["detail"]
+
+    ros.call("/opto_sim/release_estop")
+    time.sleep(1.0)  # the released state reaches the bridge (5 Hz on the robot's clock)
+    done = session_through(short, data, url, resume=True, clear=True)
+    assert done.status == "complete", done.message
+
+
+def test_objects_through_the_bridge_record_the_object_and_ros_sim_holds_its_mass(
+    shared: Rig, tmp_path: Path
+) -> None:
+    protocol = brisk_short(
+        tmp_path, "objects.toml", ["v_max"], "v_max", {"v_max": ("0.3", "0.5", "0.4")}
+    )
+    data = tmp_path / "data"
+    code, out = opto_run(protocol, data, "P02", shared.url)  # P02: the heavy box first
+    assert code == 0, out
+    handovers = rows(data / "P02" / "S1", HANDOVERS)
+    objects = [r["object"] for r in handovers]
+    assert objects[0] == "heavy" and objects[-1] == "light", objects
+    assert objects == sorted(objects), objects  # one block each, heavy first
+    for r in handovers:
+        measured_as_asked(r)
+    said = shared.sim.output()
+    heavy = said.index("the object heavy at the pick-up place: 1.2 kg, 0.07 x 0.07 x 0.16 m")
+    light = said.index("the object light at the pick-up place: 0.2 kg, 0.06 x 0.06 x 0.12 m")
+    assert heavy < light
