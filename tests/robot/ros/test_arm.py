@@ -5,7 +5,6 @@ Also the ROS-less path: without rospy the ROS commands stop with one message and
 from __future__ import annotations
 
 import importlib.util
-import json
 import os
 import re
 import subprocess
@@ -23,7 +22,7 @@ from opto_cli.robot.ros import robotiq
 from opto_cli.robot.ros.arm import Frame, load_arm
 from opto_cli.robot.ros.messages import action_messages, definitions
 from opto_cli.robot.sim.scene import MODEL_PATH
-from tests.robot.ros.conftest import ROOT, need_ros
+from tests.robot.ros.conftest import ROOT
 
 ARMS = ROOT / "protocols" / "arms"
 SAWYER = (ARMS / "sawyer.toml").read_text(encoding="utf-8")
@@ -278,41 +277,3 @@ def test_without_ros_the_ros_commands_say_how_to_install_it(tmp_path: Path) -> N
         assert done.returncode == 2, out
         assert "ROS 1 is not installed here" in out and "make ros" in out
         assert "Traceback" not in out
-
-
-PUBLISHED_MD5 = {
-    # what the drivers' own generated classes say (ros-controls/control_msgs 1.5,
-    # RethinkRobotics/intera_common 5.3): a type whose sum differs cannot talk to them
-    "control_msgs/FollowJointTrajectoryGoal": "69636787b6ecbde4d61d711979bc7ecb",
-    "control_msgs/FollowJointTrajectoryActionGoal": "cff5c1d533bf2f82dd0138d57f4304bb",
-    "control_msgs/FollowJointTrajectoryResult": "493383b18409bfb604b4e26c676401d2",
-    "control_msgs/GripperCommandActionGoal": "aa581f648a35ed681db2ec0bf7a82bea",
-    "intera_core_msgs/RobotAssemblyState": "df79ce5f75a6b23626e9fcdf1cc4d298",
-    "intera_core_msgs/EndpointState": "ec04f0f9bc02b3e335181c07d68c2c98",
-    "intera_core_msgs/IOComponentCommand": "ede95ba2953dc221dc82cac20f697530",
-    "intera_core_msgs/IODeviceStatus": "0d0c97a2d700848e7ad46e09a77cf896",
-    # ros-industrial/robotiq's generated classes (robotiq_2f_gripper_control, kinetic-devel)
-    "robotiq_2f_gripper_control/Robotiq2FGripper_robot_output": "481503a99d995d0e403b7ee708c6862c",
-    "robotiq_2f_gripper_control/Robotiq2FGripper_robot_input": "17d49e32c00f4f2fb4fe664060553362",
-}
-
-MD5 = """
-import importlib, json
-from opto_cli.robot.ros import messages
-messages.define()
-sums = {}
-for name in NAMES:
-    package, short = name.split("/")
-    sums[name] = getattr(importlib.import_module(package + ".msg"), short)._md5sum
-print(json.dumps(sums))
-"""
-
-
-def test_the_generated_messages_have_the_published_md5_sums() -> None:
-    need_ros()
-    code = f"NAMES = {sorted(PUBLISHED_MD5)!r}\n{MD5}"
-    done = subprocess.run(
-        [sys.executable, "-c", code], capture_output=True, text=True, timeout=120, cwd=ROOT
-    )
-    assert done.returncode == 0, done.stderr
-    assert json.loads(done.stdout) == PUBLISHED_MD5

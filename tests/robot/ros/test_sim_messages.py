@@ -1,7 +1,8 @@
-"""ros-sim's own serialization of its joint states writes genpy's bytes, and its lockstep with the
-bridge around the release (no master needed). Both scripts run in one fresh process (`ran`):
-ROS's modules and genpy's generated messages stay out of the test process, and the process,
-about a CPU second to start with them, starts once."""
+"""ros-sim's own serialization of its joint states writes genpy's bytes, its lockstep with the
+bridge around the release, and the messages opto generates have the drivers' published MD5 sums
+(no master needed). The three scripts run in one fresh process (`ran`): ROS's modules and
+genpy's generated messages stay out of the test process, and the process, about a CPU second to
+start with them, starts once."""
 
 from __future__ import annotations
 
@@ -96,6 +97,40 @@ def test_ros_sim_waits_on_the_step_its_gripper_opens_until_the_bridge_heard_it(
     assert lockstep.out.strip().splitlines()[-1] == "[True, True, False, True, False, True]"
 
 
+PUBLISHED_MD5 = {
+    # what the drivers' own generated classes say (ros-controls/control_msgs 1.5,
+    # RethinkRobotics/intera_common 5.3): a type whose sum differs cannot talk to them
+    "control_msgs/FollowJointTrajectoryGoal": "69636787b6ecbde4d61d711979bc7ecb",
+    "control_msgs/FollowJointTrajectoryActionGoal": "cff5c1d533bf2f82dd0138d57f4304bb",
+    "control_msgs/FollowJointTrajectoryResult": "493383b18409bfb604b4e26c676401d2",
+    "control_msgs/GripperCommandActionGoal": "aa581f648a35ed681db2ec0bf7a82bea",
+    "intera_core_msgs/RobotAssemblyState": "df79ce5f75a6b23626e9fcdf1cc4d298",
+    "intera_core_msgs/EndpointState": "ec04f0f9bc02b3e335181c07d68c2c98",
+    "intera_core_msgs/IOComponentCommand": "ede95ba2953dc221dc82cac20f697530",
+    "intera_core_msgs/IODeviceStatus": "0d0c97a2d700848e7ad46e09a77cf896",
+    # ros-industrial/robotiq's generated classes (robotiq_2f_gripper_control, kinetic-devel)
+    "robotiq_2f_gripper_control/Robotiq2FGripper_robot_output": "481503a99d995d0e403b7ee708c6862c",
+    "robotiq_2f_gripper_control/Robotiq2FGripper_robot_input": "17d49e32c00f4f2fb4fe664060553362",
+}
+
+MD5 = """
+import importlib, json
+from opto_cli.robot.ros import messages
+messages.define()
+sums = {}
+for name in NAMES:
+    package, short = name.split("/")
+    sums[name] = getattr(importlib.import_module(package + ".msg"), short)._md5sum
+print(json.dumps(sums))
+"""
+
+
+def test_the_generated_messages_have_the_published_md5_sums(ran: dict[str, Ran]) -> None:
+    sums = ran["md5"]
+    assert sums.ok, sums.out
+    assert json.loads(sums.out) == PUBLISHED_MD5
+
+
 RUN_EACH = r"""
 import contextlib, io, json, sys, traceback
 ran = {}
@@ -128,7 +163,8 @@ def ran(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Ran]:
     C library writes to the same standard output)."""
     need_ros()
     result = tmp_path_factory.mktemp("sim-messages") / "ran.json"
-    scripts = {"same_bytes": SAME_BYTES, "lockstep": LOCKSTEP}
+    md5 = f"NAMES = {sorted(PUBLISHED_MD5)!r}\n{MD5}"
+    scripts = {"same_bytes": SAME_BYTES, "lockstep": LOCKSTEP, "md5": md5}
     done = subprocess.run(
         [sys.executable, "-c", RUN_EACH, str(result)],
         input=json.dumps(scripts),
