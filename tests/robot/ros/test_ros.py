@@ -10,10 +10,12 @@ import os
 import re
 import signal
 import socket
+import struct
 import subprocess
 import sys
 import threading
 import time
+import xmlrpc.client
 from decimal import Decimal
 from pathlib import Path
 from typing import Any
@@ -178,6 +180,44 @@ class Line:
         return message
 
 
+TRIGGER_MD5 = "937c9679a518e3a18d831e57125ea522"  # std_srvs/Trigger, as genpy sums it
+
+
+def _exactly(sock: socket.socket, size: int) -> bytes:
+    data = b""
+    while len(data) < size:
+        chunk = sock.recv(size - len(data))
+        assert chunk, f"the service closed the connection after {data!r}"
+        data += chunk
+    return data
+
+
+def _sized(sock: socket.socket) -> bytes:
+    (size,) = struct.unpack("<I", _exactly(sock, 4))
+    return _exactly(sock, size)
+
+
+def trigger(ros: Ros, service: str) -> None:
+    """Call ros-sim's std_srvs/Trigger `service` as `rosservice call` does (`Ros.call`), over
+    TCPROS from this process: the master names where it listens; a connection header, the empty
+    request, the reply's OK byte. A `rosservice` process is a CPU second to start, and ros-sim
+    steps on at `--rate` while it does."""
+    master: Any = xmlrpc.client.ServerProxy(ros.uri)
+    code, status, address = master.lookupService("/opto_test", service)
+    assert code == 1, status
+    host, port = address.removeprefix("rosrpc://").rstrip("/").split(":")
+    fields = ["callerid=/opto_test", f"service={service}", f"md5sum={TRIGGER_MD5}"]
+    header = b"".join(struct.pack("<I", len(f)) + f.encode() for f in fields)
+    with socket.create_connection((host, int(port)), timeout=START) as sock:
+        sock.sendall(struct.pack("<I", len(header)) + header)
+        reply = _sized(sock)
+        assert b"error=" not in reply, reply
+        sock.sendall(struct.pack("<I", 0))  # the request: Trigger's has no fields
+        ok = _exactly(sock, 1)
+        response = _sized(sock)
+    assert ok == b"\x01", response  # else the service's error message
+
+
 def test_an_estop_on_the_robot_state_topic_stops_handovers_until_released(
     ros: Ros, tmp_path: Path
 ) -> None:
@@ -185,7 +225,7 @@ def test_an_estop_on_the_robot_state_topic_stops_handovers_until_released(
     runs once it is released, not its timing."""
     coarse = ("--protocol", str(coarse_protocol(tmp_path)))
     ros.sim(*coarse)
-    ros.call("/opto_sim/estop")  # before the bridge: it hears the stop with the first state
+    trigger(ros, "/opto_sim/estop")  # before the bridge: it hears the stop with the first state
     _, url = ros.bridge(*coarse)
     robot = RemoteRobot(parse_address(url))
     with robot:
@@ -193,7 +233,7 @@ def test_an_estop_on_the_robot_state_topic_stops_handovers_until_released(
         assert stopped.failure == "estop", stopped
         assert "/robot/state" in stopped.detail, stopped
         assert robot.handover_request(request("P9/S1/estop/2")).failure == "estop"
-        ros.call("/opto_sim/release_estop")
+        trigger(ros, "/opto_sim/release_estop")
         deadline = time.monotonic() + START
         for k in itertools.count(1):  # until the released state reaches the bridge
             result = robot.handover_request(request(f"P9/S1/released/{k}"))

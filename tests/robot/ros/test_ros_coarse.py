@@ -23,6 +23,7 @@ from tests.robot.ros.test_ros import (
     measured_as_asked,
     rows,
     session_through,
+    trigger,
     when_rows,
 )
 from tests.robot.ros.test_ros_controls import BriskRig, brisk_short, opto_run
@@ -50,7 +51,7 @@ def test_an_estop_on_the_robot_state_topic_pauses_the_session(
     url = shared.url
     data = tmp_path / "data"
     session = data / "P1" / "S1"
-    stopper = when_rows(session, 2, lambda: ros.call("/opto_sim/estop"))
+    stopper = when_rows(session, 2, lambda: trigger(ros, "/opto_sim/estop"))
     outcome = session_through(short, data, url)
     stopper.join(START)
     assert outcome.status == "paused", outcome.message
@@ -60,7 +61,7 @@ def test_an_estop_on_the_robot_state_topic_pauses_the_session(
     pause = rows(session, EVENTS_TABLE)[-1]
     assert pause["event"] == "pause" and "estop" in pause["detail"]
 
-    ros.call("/opto_sim/release_estop")
+    trigger(ros, "/opto_sim/release_estop")
     time.sleep(1.0)  # the released state reaches the bridge (5 Hz on the robot's clock)
     done = session_through(short, data, url, resume=True, clear=True)
     assert done.status == "complete", done.message
