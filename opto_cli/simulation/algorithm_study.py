@@ -24,9 +24,7 @@ from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import as_completed
 from dataclasses import dataclass, replace
 from decimal import Decimal
-from typing import Any, Literal
-
-import pandas as pd
+from typing import TYPE_CHECKING, Any, Literal
 
 from opto_cli import algorithm
 from opto_cli.algorithm import stochastic
@@ -37,6 +35,9 @@ from opto_cli.session.plan import Trial, evaluation_trials
 from opto_cli.simulation.engine import Pool, process_pool
 from opto_cli.simulation.participant import SimulatedParticipant, draw, seed_for
 from opto_cli.simulation.population import Population
+
+if TYPE_CHECKING:  # pandas is imported where a frame is made: a worker's chunk needs none
+    import pandas as pd
 
 STOCHASTIC = "stochastic"
 """The study's name for: the `[oa.stochastic]` group tuned together, the rest sequentially."""
@@ -237,6 +238,8 @@ def run_study(
     same either way, since each person depends only on the study's seed and their index.
     `progress(k)` is told each time k more people are done.
     """
+    import pandas as pd
+
     if pool is not None:
         chunks = _chunks(config.participants, pool.workers)
         parts = pool.map(
@@ -297,6 +300,8 @@ def summarise(runs: pd.DataFrame) -> pd.DataFrame:
     group's comparisons appear on the group's row (its members' rows leave them empty); the
     total row adds each person's comparisons over the tuning units.
     """
+    import pandas as pd
+
     out: list[dict[str, Any]] = []
     for reading, runs_r in runs.groupby("reading", sort=False):
         order = list(dict.fromkeys(runs_r["parameter"]))
@@ -387,6 +392,8 @@ def compare_no_preference(forced: pd.DataFrame, allowed: pd.DataFrame) -> pd.Dat
     0), per reading and parameter and in total (`summarise`'s rows): comparisons (mean, SD per
     person), the mean distance from the ideal in steps, the share within one step, and the
     mean number of 0 answers per person."""
+    import pandas as pd
+
     a, b = summarise(forced), summarise(allowed)
     keys = ["reading", "parameter"]
     merged = a.merge(b, on=keys, suffixes=("_forced", "_allowed"), validate="one_to_one")

@@ -47,8 +47,6 @@ from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Any
 
-import pandas as pd
-
 from opto_cli import outfolder
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol, parse_protocol
@@ -722,6 +720,8 @@ def joint_fit(
     path = None
     try:
         if out is not None:
+            import pandas as pd  # here, not at the top: a worker measuring people needs none
+
             rows = [
                 {
                     "target": t.name,
