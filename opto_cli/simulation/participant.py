@@ -76,6 +76,7 @@ evaluation scores (`opto_cli.simulation.algorithm_study.calibrate`).
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import math
 import random
@@ -149,9 +150,9 @@ class SimulatedParticipant:
         """1 or 2 at random when this answer is a lapse (probability `lapse`), else None."""
         if self.lapse <= 0:
             return None
-        rng = random.Random(f"{self.seed}/lapse/{question}")
-        if rng.random() < self.lapse:
-            return 1 if rng.random() < 0.5 else 2
+        first, second, _ = draws(f"{self.seed}/lapse/{question}")
+        if first < self.lapse:
+            return 1 if second < 0.5 else 2
         return None
 
     def choose(self, parameter: str, option_1: Decimal, option_2: Decimal, question: str) -> int:
@@ -165,19 +166,25 @@ class SimulatedParticipant:
         lapse = self.lapses(f"choice/{question}")
         if lapse is not None:
             return lapse
-        if self.feels_same(parameter, option_1, option_2):
+        # `feels_same`, then `_judge`, on the two distances worked out once
+        d1, d2 = self._distance(parameter, option_1), self._distance(parameter, option_2)
+        if abs(d1 - d2) < (self.threshold or {}).get(parameter, 0.0):
             return 0 if self.no_preference else 1
-        return self._judge(parameter, option_1, option_2, self.noise[parameter], question)
+        return self._judged(d1, d2, self.noise[parameter], question)
 
     def _judge(
         self, parameter: str, option_1: Decimal, option_2: Decimal, sigma: float, question: str
     ) -> int:
         d1, d2 = self._distance(parameter, option_1), self._distance(parameter, option_2)
+        return self._judged(d1, d2, sigma, question)
+
+    def _judged(self, d1: float, d2: float, sigma: float, question: str) -> int:
+        """The nearer option (distances `d1`, `d2`) with probability Φ(Δ/σ) (`p_nearer`)."""
         nearer = 1 if d1 <= d2 else 2
         if sigma <= 0:
             return nearer
-        rng = random.Random(f"{self.seed}/choice/{question}")
-        if rng.random() < self.p_nearer(parameter, option_1, option_2, sigma):
+        p = 0.5 * (1.0 + math.erf(abs(d1 - d2) / (sigma * math.sqrt(2.0))))
+        if draws(f"{self.seed}/choice/{question}")[0] < p:
             return nearer
         return 3 - nearer
 
@@ -207,8 +214,7 @@ class SimulatedParticipant:
         c2 = math.hypot(*(self._distance(n, option_2[n]) * w[n] for n in names))
         nearer = 1 if c1 <= c2 else 2
         p = 0.5 * (1.0 + math.erf(abs(c1 - c2) / math.sqrt(2.0)))
-        rng = random.Random(f"{self.seed}/choice/{question}")
-        return nearer if rng.random() < p else 3 - nearer
+        return nearer if draws(f"{self.seed}/choice/{question}")[0] < p else 3 - nearer
 
     def identify(
         self, parameter: str, tuned: Decimal, moved: Decimal, tuned_slot: int, question: str
@@ -225,14 +231,13 @@ class SimulatedParticipant:
         if lapse is not None:
             return lapse
         if self.feels_same(parameter, shown[0], shown[1]):
-            return 1 if random.Random(f"{self.seed}/guess/{key}").random() < 0.5 else 2
+            return 1 if draws(f"{self.seed}/guess/{key}")[0] < 0.5 else 2
         sigma = (self.recognition or self.noise)[parameter]
         return self._judge(parameter, shown[0], shown[1], sigma, key)
 
     def failure_draws(self, handover: str) -> tuple[float, float, float]:
         """The uniform draws deciding a weak pull, a fumble and a robot fault of one handover."""
-        rng = random.Random(f"{self.seed}/failure/{handover}")
-        return rng.random(), rng.random(), rng.random()
+        return draws(f"{self.seed}/failure/{handover}")
 
     def outcome(self, result: HandoverResult, handover: str) -> HandoverResult:
         """The robot's result with the modelled fumbles and robot faults applied.
@@ -261,12 +266,12 @@ class SimulatedParticipant:
         """The timing of one handover: slower to react and to pull, and longer to settle
         afterwards, the further it is from their ideal (mean distance in steps over the
         parameters), with a ±5% jitter on the reaction and the pull."""
-        rng = random.Random(f"{self.seed}/timing/{handover}")
+        first, second, _ = draws(f"{self.seed}/timing/{handover}")
         off = sum(self._distance(name, values[name]) for name in self.ideal) / max(
             len(self.ideal), 1
         )
-        jitter = 1.0 + 0.05 * (rng.random() * 2.0 - 1.0)
-        pull_jitter = 1.0 + 0.05 * (rng.random() * 2.0 - 1.0)
+        jitter = 1.0 + 0.05 * (first * 2.0 - 1.0)
+        pull_jitter = 1.0 + 0.05 * (second * 2.0 - 1.0)
         timing = replace(
             self.timing,
             reaction_time=(self.timing.reaction_time + self.discomfort_delay * off) * jitter,
@@ -285,6 +290,18 @@ class SimulatedParticipant:
 
     def _distance(self, parameter: str, value: Decimal) -> float:
         return abs(float(value) - self.ideal[parameter]) / self.steps[parameter]
+
+
+@functools.lru_cache(maxsize=1 << 16)
+def draws(stream: str) -> tuple[float, float, float]:
+    """The first three uniform draws of `random.Random(stream)`, the stream of one answer.
+
+    Remembered (the most recent 65,536 streams): seeding is most of an answer's cost, and the
+    same person meets the same question again in another reading of a study, at another point
+    of a fit's search or another noise of a calibration.
+    """
+    rng = random.Random(stream)
+    return rng.random(), rng.random(), rng.random()
 
 
 def seed_for(seed: int, index: int) -> int:
