@@ -110,8 +110,18 @@ def identify(person: SimulatedParticipant, trial: Trial) -> bool:
 
 def nearest_distance(param: Parameter, ideal: float) -> float:
     """Distance in steps from `ideal` to the nearest value the OA can show (grid or midpoint)."""
-    values = (*param.grid(), param.midpoint)
-    return min(abs(float(v) - ideal) for v in values) / float(param.step)
+    return min(abs(v - ideal) for v in _shown(param)) / float(param.step)
+
+
+_SHOWN: dict[tuple[Decimal, Decimal, Decimal], tuple[float, ...]] = {}
+"""The values the OA can show for a range (min, step, max), each worked out once a process."""
+
+
+def _shown(param: Parameter) -> tuple[float, ...]:
+    key = (param.minimum, param.step, param.maximum)
+    if key not in _SHOWN:
+        _SHOWN[key] = tuple(float(v) for v in (*param.grid(), param.midpoint))
+    return _SHOWN[key]
 
 
 # --- the algorithm study ---------------------------------------------------------------------
