@@ -32,7 +32,7 @@ from opto_cli.algorithm.stochastic_settings import Settings
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Parameter, Protocol
 from opto_cli.session.plan import Trial, evaluation_trials
-from opto_cli.simulation.engine import Pool, process_pool
+from opto_cli.simulation.engine import Pool, ProcessPool, process_pool
 from opto_cli.simulation.participant import SimulatedParticipant, draw, seed_for
 from opto_cli.simulation.population import Population
 
@@ -366,7 +366,12 @@ def run_no_preference_study(
     pool: Pool | None = None,
 ) -> pd.DataFrame:
     """The study run twice on the same people, the no-preference switch off then on
-    (`compare_no_preference`'s table); `progress` counts both runs' people."""
+    (`compare_no_preference`'s table); `progress` counts both runs' people. With `workers`
+    > 1 both runs share one pool of processes (as many, and the same chunks, as `run_study`)."""
+    if pool is None and processes(config.participants, workers) > 1:
+        with process_pool(processes(config.participants, workers)) as executor:
+            shared = ProcessPool(executor, workers)
+            return run_no_preference_study(protocol, config, progress=progress, pool=shared)
     runs = [
         run_study(
             protocol,
