@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import random
 import statistics
 from dataclasses import replace
 from decimal import Decimal
@@ -151,6 +152,15 @@ def test_seed_for_gives_distinct_reproducible_seeds() -> None:
     assert len(set(seeds)) == 1000
     assert seeds == [P.seed_for(1, i) for i in range(1000)]
     assert P.seed_for(2, 0) != P.seed_for(1, 0)
+
+
+def test_an_answers_draws_are_its_streams_first_whether_remembered_or_not() -> None:
+    """`draws` remembers streams; what it hands back is `random.Random(stream)`'s first three
+    draws, the first time and every time after (the answers stay those of the seeded stream)."""
+    streams = [f"{seed}/choice/tuning/x/{k}" for seed in (1, 77) for k in range(1, 4)]
+    for stream in [*streams, *streams]:
+        rng = random.Random(stream)
+        assert P.draws(stream) == (rng.random(), rng.random(), rng.random())
 
 
 @pytest.mark.parametrize(
