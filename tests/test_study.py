@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import math
+import subprocess
+import sys
 from dataclasses import replace
 
 import pandas as pd
@@ -26,6 +28,18 @@ def test_calibration_lands_on_the_papers_scores(protocol) -> None:
     for r in rows:
         assert r.n >= 2000
         assert r.simulated == pytest.approx(r.target, abs=0.05), r
+
+
+def test_a_worker_simulating_people_imports_no_pandas() -> None:
+    """What a spawned worker of a study, a calibration or a fit imports to run its chunk of
+    people: pandas is imported where a frame is made, in the driver (about 0.7 CPU s a worker)."""
+    code = (
+        "import sys; import opto_cli.simulation.algorithm_study, opto_cli.simulation.fit; "
+        "print(sorted(m for m in ('pandas', 'numpy', 'scipy') if m in sys.modules))"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    assert done.stdout.strip() == "[]"
 
 
 def test_y_and_z_take_the_location_noise(protocol) -> None:
