@@ -24,9 +24,7 @@ from collections.abc import Callable, Mapping, Sequence
 from concurrent.futures import as_completed
 from dataclasses import dataclass, replace
 from decimal import Decimal
-from typing import Any, Literal
-
-import pandas as pd
+from typing import TYPE_CHECKING, Any, Literal
 
 from opto_cli import algorithm
 from opto_cli.algorithm import stochastic
@@ -34,9 +32,12 @@ from opto_cli.algorithm.stochastic_settings import Settings
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Parameter, Protocol
 from opto_cli.session.plan import Trial, evaluation_trials
-from opto_cli.simulation.engine import Pool, process_pool
+from opto_cli.simulation.engine import Pool, ProcessPool, process_pool
 from opto_cli.simulation.participant import SimulatedParticipant, draw, seed_for
 from opto_cli.simulation.population import Population
+
+if TYPE_CHECKING:  # pandas is imported where a frame is made: a worker's chunk needs none
+    import pandas as pd
 
 STOCHASTIC = "stochastic"
 """The study's name for: the `[oa.stochastic]` group tuned together, the rest sequentially."""
@@ -109,8 +110,18 @@ def identify(person: SimulatedParticipant, trial: Trial) -> bool:
 
 def nearest_distance(param: Parameter, ideal: float) -> float:
     """Distance in steps from `ideal` to the nearest value the OA can show (grid or midpoint)."""
-    values = (*param.grid(), param.midpoint)
-    return min(abs(float(v) - ideal) for v in values) / float(param.step)
+    return min(abs(v - ideal) for v in _shown(param)) / float(param.step)
+
+
+_SHOWN: dict[tuple[Decimal, Decimal, Decimal], tuple[float, ...]] = {}
+"""The values the OA can show for a range (min, step, max), each worked out once a process."""
+
+
+def _shown(param: Parameter) -> tuple[float, ...]:
+    key = (param.minimum, param.step, param.maximum)
+    if key not in _SHOWN:
+        _SHOWN[key] = tuple(float(v) for v in (*param.grid(), param.midpoint))
+    return _SHOWN[key]
 
 
 # --- the algorithm study ---------------------------------------------------------------------
@@ -237,6 +248,8 @@ def run_study(
     same either way, since each person depends only on the study's seed and their index.
     `progress(k)` is told each time k more people are done.
     """
+    import pandas as pd
+
     if pool is not None:
         chunks = _chunks(config.participants, pool.workers)
         parts = pool.map(
@@ -297,6 +310,8 @@ def summarise(runs: pd.DataFrame) -> pd.DataFrame:
     group's comparisons appear on the group's row (its members' rows leave them empty); the
     total row adds each person's comparisons over the tuning units.
     """
+    import pandas as pd
+
     out: list[dict[str, Any]] = []
     for reading, runs_r in runs.groupby("reading", sort=False):
         order = list(dict.fromkeys(runs_r["parameter"]))
@@ -351,7 +366,12 @@ def run_no_preference_study(
     pool: Pool | None = None,
 ) -> pd.DataFrame:
     """The study run twice on the same people, the no-preference switch off then on
-    (`compare_no_preference`'s table); `progress` counts both runs' people."""
+    (`compare_no_preference`'s table); `progress` counts both runs' people. With `workers`
+    > 1 both runs share one pool of processes (as many, and the same chunks, as `run_study`)."""
+    if pool is None and processes(config.participants, workers) > 1:
+        with process_pool(processes(config.participants, workers)) as executor:
+            shared = ProcessPool(executor, workers)
+            return run_no_preference_study(protocol, config, progress=progress, pool=shared)
     runs = [
         run_study(
             protocol,
@@ -387,6 +407,8 @@ def compare_no_preference(forced: pd.DataFrame, allowed: pd.DataFrame) -> pd.Dat
     0), per reading and parameter and in total (`summarise`'s rows): comparisons (mean, SD per
     person), the mean distance from the ideal in steps, the share within one step, and the
     mean number of 0 answers per person."""
+    import pandas as pd
+
     a, b = summarise(forced), summarise(allowed)
     keys = ["reading", "parameter"]
     merged = a.merge(b, on=keys, suffixes=("_forced", "_allowed"), validate="one_to_one")
