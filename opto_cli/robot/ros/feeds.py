@@ -123,9 +123,23 @@ class Feeds:
             from geometry_msgs.msg import WrenchStamped
 
             force_type = WrenchStamped
+        # TCP_NODELAY (asked of the publisher): ros-sim keeps in step with this node's reading
+        # of these samples, and Nagle's algorithm held each behind the last one's delayed ACK
         self._subs = [
-            rospy.Subscriber(arm.joint_states, JointState, self.on_joints, queue_size=STREAM_QUEUE),
-            rospy.Subscriber(arm.force.topic, force_type, self.on_force, queue_size=STREAM_QUEUE),
+            rospy.Subscriber(
+                arm.joint_states,
+                JointState,
+                self.on_joints,
+                queue_size=STREAM_QUEUE,
+                tcp_nodelay=True,
+            ),
+            rospy.Subscriber(
+                arm.force.topic,
+                force_type,
+                self.on_force,
+                queue_size=STREAM_QUEUE,
+                tcp_nodelay=True,
+            ),
         ]
         self._activity_sub = rospy.Subscriber(
             PERSON_ACTIVITY_TOPIC, String, self.on_activity, queue_size=STREAM_QUEUE

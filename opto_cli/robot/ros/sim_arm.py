@@ -34,6 +34,7 @@ PUBLISH_EVERY = 2  # physics steps between joint-state, force and /clock message
 STATE_EVERY = 24  # steps between robot-state and gripper-state messages (10 Hz)
 GRASP_DISTANCE = 0.02  # m from the gripper's tip to the object's centre for a grasp
 IN_STEP_WAIT = 1.0  # s of wall time ros-sim waits for the watching bridge before running on
+SHUTDOWN_POLL = 0.1  # s of wall time at most between two looks at ROS's shutdown while waiting
 VectorF = NDArray[np.float64]
 
 
@@ -156,6 +157,8 @@ class SimArm:
             p.resetJointState(self.sc.robot, j, q, physicsClientId=self.c)
         self.hold = list(q0)
         self.lock = threading.RLock()
+        # the bridge's word or its gripper command, which the lockstep waits for (`in_step`)
+        self.heard = threading.Condition(self.lock)
         self.k = 0
         self.motion: _Motion | None = None
         self.grasp = -1
@@ -168,6 +171,7 @@ class SimArm:
         self._next_payload: Payload | None = None  # the one the next handover names
         self.bridge_seen: float | None = None  # the bridge's last judged force stamp (watching)
         self.bridge_opening = False  # the bridge said it opens the gripper: not yet asked
+        self._asked_first = False  # asked to open while the bridge watched: its word to come
         self.bridge_hears_open = False  # opened at its word: until it has heard the gripper is
         self._waited_since: float | None = None  # wall time ros-sim began to wait for it
         self.outputs: Outputs = Unadvertised()
@@ -275,11 +279,15 @@ class SimArm:
         with self.lock:
             closing = abs(position - g.closed) < abs(position - g.open)
             if not closing:
-                self.bridge_hears_open = self.bridge_opening
+                # the bridge's word that it opens comes on another connection than its command,
+                # and may come second: a command while it still watches is that opening
+                self._asked_first = not self.bridge_opening and self.bridge_seen is not None
+                self.bridge_hears_open = self.bridge_opening or self._asked_first
                 self.bridge_opening = False
             self.gripper_target = g.closed if closing else g.open
             # opening: at once (the bridge held the object its release_delay before asking)
             self.gripper_change_at = self.now + (self.config.pick_delay if closing else 0.0)
+            self._heard()
 
     def _gripper(self) -> None:
         if self.now < self.gripper_change_at:
@@ -381,10 +389,20 @@ class SimArm:
         with self.lock:
             if opened:
                 self.bridge_hears_open = False
-                return
-            self.bridge_seen = seen
-            if seen is None:
-                self.bridge_opening = opening
+            else:
+                self.bridge_seen = seen
+                if seen is None:  # its decision: an opening already asked for is not awaited
+                    self.bridge_opening = opening and not self._asked_first
+                    self._asked_first = False
+            self._heard()
+
+    def _heard(self) -> None:
+        """A word of the bridge (under the lock): the wait for it starts again, and the loop
+        waiting in `in_step` looks again. (A wait's start left over from an earlier one gave
+        up at once on the next: the lockstep lost at a watch's first sample, or on the step
+        the gripper opened, and the release then ran on the bridge's wall-time latency.)"""
+        self._waited_since = None
+        self.heard.notify_all()
 
     def in_step(self) -> bool:
         """Whether to step on now: not while the bridge watching the pull has yet to judge the
@@ -392,11 +410,11 @@ class SimArm:
         nor once the gripper is open until the bridge has heard so, so that its decisions and
         its reading of the gripper land on the step they were made for, however late it runs
         (a lockstep, as a simulator's with its controller). A bridge silent for IN_STEP_WAIT s
-        of wall time is given up on."""
+        of wall time (since its last word, `_heard`) is given up on."""
         if self.bridge_opening or (self.bridge_hears_open and self.gripper_change_at == math.inf):
             waiting = True
         elif self.bridge_seen is None:
-            return True
+            waiting = False
         else:
             waiting = self.now >= self.bridge_seen + PUBLISH_EVERY * self.dt
         if not waiting:
@@ -408,7 +426,7 @@ class SimArm:
         if now - self._waited_since < IN_STEP_WAIT:
             return False
         self.bridge_seen, self.bridge_opening, self._waited_since = None, False, None
-        self.bridge_hears_open = False
+        self.bridge_hears_open = self._asked_first = False
         return True
 
     def _report(self, activity: str, start: float, end: float) -> None:
@@ -431,13 +449,14 @@ class SimArm:
         p, c = self.p, self.c
         while not rospy.is_shutdown():
             with self.lock:
-                stepping = self.in_step()
-            if not stepping:
-                waited = time.perf_counter()
-                time.sleep(0.0002)
-                wall0 += time.perf_counter() - waited  # the pace counts from when it runs on
-                continue
-            with self.lock:
+                if not self.in_step():
+                    # asleep until the bridge's word (`heard`), or its give-up (IN_STEP_WAIT)
+                    assert self._waited_since is not None
+                    left = self._waited_since + IN_STEP_WAIT - time.monotonic()
+                    waited = time.perf_counter()
+                    self.heard.wait(max(0.0, min(left, SHUTDOWN_POLL)))
+                    wall0 += time.perf_counter() - waited  # the pace counts from when it runs on
+                    continue
                 self._drive()
                 self._gripper()
                 if self._next_payload != self.payload:

@@ -228,7 +228,9 @@ class SimNode:
 
         self._subs = [
             rospy.Subscriber(PERSON_TOPIC, String, self.on_person, queue_size=5),
-            rospy.Subscriber(WATCH_TOPIC, String, self.on_watch, queue_size=STREAM_QUEUE),
+            rospy.Subscriber(  # TCP_NODELAY: the lockstep waits for each (`Feeds` says why)
+                WATCH_TOPIC, String, self.on_watch, queue_size=STREAM_QUEUE, tcp_nodelay=True
+            ),
         ]
         if arm.gripper.interface == "intera_io":
             pubs["gripper"] = synchronous_publisher(arm.gripper.state, IODeviceStatus)
