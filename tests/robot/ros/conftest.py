@@ -77,13 +77,12 @@ COARSE_TIMESTEP = "0.008333333333333333"  # s: 1/120, half the paper's 240 Hz ph
 
 def coarse_protocol(folder: Path) -> Path:
     """`brisk_protocol` stepped at 120 Hz (`timestep` 1/120 s, ros-sim's streams at 60 Hz), for
-    the robot's side of the sessions that kill or restart it: ros-sim's physics and messages and
-    the bridge's reading of them are most of their CPU, and halve (one Panda check: 90 -> 46
-    CPU s). What those sessions judge holds at this step (the pause, the resume, the records,
-    each handover's peak and release force as asked); no release is timed there. Not for a
-    `robot check`: a Panda check's measured release took 0.35 s for 0.3 (± 0.05) in one run of
-    two (at 240 Hz 0.3 or 0.3083 s; likely ros-sim, less busy, runs nearer its `--rate`, so a
-    wall-time delay of the bridge is more of the robot's clock)."""
+    the `robot check`s of the arm files that start their own ros-sim and the robot's side of the
+    sessions that kill or restart it: ros-sim's physics and messages and the bridge's reading
+    of them are most of their CPU, and halve (one Panda check: 90 -> 46 CPU s). What they judge
+    holds at this step: the reach at V_max, the pull to F_min, the release within 0.05 s of
+    release_delay (0.3 or 0.3167 s for 0.3, the lockstep holding under load: a Panda check's
+    0.35 s was ros-sim giving up on the bridge at once, `SimArm._heard`)."""
     path = brisk_protocol(folder)
     text = path.read_text(encoding="utf-8")
     coarse = text.replace(
