@@ -1,7 +1,9 @@
 """Sessions through a ros-sim and bridge of this module's (`conftest.rig`) on `coarse_protocol`:
 brisk and stepped at 120 Hz, half the physics and messages of the paper's 240 Hz for each second
-of the robot's clock, which is most of these tests' CPU. None times a release (test_ros_controls
-does, at 240 Hz); what they judge holds at either step: a session paused by an e-stop on
+of the robot's clock, which is most of these tests' CPU. The Sawyer arm's `robot check` runs
+here, as test_ros.py's checks of the other arms run at 120 Hz (its release within 0.05 s of
+release_delay since ros-sim's lockstep holds under load). The sessions time no release
+(test_ros_controls does, at 240 Hz); what they judge holds at either step: a session paused by an e-stop on
 /robot/state and resumed once it is released (the pause at the first stop, its records, the
 resumed session's end), and `opto run --simulated` of protocols/objects.toml made brisk
 (`test_ros_controls.brisk_short`), each row's object recorded and measured as asked while
@@ -10,18 +12,21 @@ at the next handover without an object: it is this module's last test."""
 
 from __future__ import annotations
 
+import re
 import time
 from collections.abc import Iterator
 from pathlib import Path
 
 import pytest
 
+from opto_cli.cli import app
 from opto_cli.vocab import EVENTS_TABLE, HANDOVERS
 from tests.robot.ros.conftest import START, Master, Rig, Ros, coarse_protocol
 from tests.robot.ros.test_ros import (
     brief_protocol,
     measured_as_asked,
     rows,
+    runner,
     session_through,
     trigger,
     when_rows,
@@ -40,6 +45,25 @@ def rig(ros_master: Master, tmp_path_factory: pytest.TempPathFactory) -> Iterato
         yield BriskRig(shared, coarse_protocol(folder))
     finally:
         shared.close()
+
+
+def test_the_sawyer_arm_passes_the_check(shared: Rig, tmp_path: Path) -> None:
+    """The check on the Sawyer arm file (ros-sim's and the bridge's default) at 120 Hz, as
+    test_ros.py's other arms: its protocol is the rig's (`coarse_protocol`). Neither the bridge
+    nor ros-sim writes an error or warning line over it, nor at their start."""
+    brisk = str(coarse_protocol(tmp_path))
+    heard = {p: len(p.output().splitlines()) for p in (shared.bridge, shared.sim)}  # before
+    checked = runner.invoke(app, ["robot", "check", shared.url, "--yes", "--protocol", brisk])
+    assert checked.exit_code == 0, checked.output
+    assert re.search(r"All \d+ checks passed", checked.output), checked.output
+    for process, before in heard.items():  # a healthy run says nothing wrong
+        lines = process.output().splitlines()
+        up = next(i for i, line in enumerate(lines) if "Ctrl-C stops" in line)  # its start-up
+        said = [line for line in lines[: up + 1] + lines[before:] if TROUBLE.search(line)]
+        assert not said, "\n".join(said)
+
+
+TROUBLE = re.compile(r"\[(ERROR|WARN|FATAL)\]|Warning|Traceback|rror:", re.IGNORECASE)
 
 
 def test_an_estop_on_the_robot_state_topic_pauses_the_session(

@@ -1,48 +1,27 @@
 """The ROS path run for real on one ros-sim and bridge (`conftest.rig`): the tests that leave
 the robot as they found it (the arm may stand elsewhere: a handover first moves it home). Those
 that stop or restart the robot, or start a bridge of their own, are in test_ros.py; the session
-an e-stop pauses is in test_ros_coarse.py, on a rig of its own at 120 Hz."""
+an e-stop pauses, and the Sawyer arm's `robot check`, are in test_ros_coarse.py, on a rig of its
+own at 120 Hz."""
 
 from __future__ import annotations
 
 import itertools
 import json
-import re
 import subprocess
 import sys
 import xmlrpc.client
-from pathlib import Path
 from typing import Any
 
 import pytest
 
-from opto_cli.cli import app
 from opto_cli.robot.remote import RemoteRobot, parse_address
 from opto_cli.robot.ros.sim_node import FEEDBACK_SKEW_PARAM
 from opto_cli.robot.types import PersonTiming
-from tests.robot.ros.conftest import ROOT, START, Rig, Ros, brisk_protocol
-from tests.robot.ros.test_ros import Line, request, runner
+from tests.robot.ros.conftest import ROOT, START, Rig, Ros
+from tests.robot.ros.test_ros import Line, request
 
 pytestmark = pytest.mark.slow  # every test here runs ROS processes
-
-
-def test_the_sawyer_arm_passes_the_check(shared: Rig, tmp_path: Path) -> None:
-    """The check's person is the brisk one (`brisk_protocol`); the rig's robot keeps the
-    paper's pace, which the module's other tests run at. Neither the bridge nor ros-sim writes
-    an error or warning line over it, nor at their start."""
-    brisk = str(brisk_protocol(tmp_path))
-    heard = {p: len(p.output().splitlines()) for p in (shared.bridge, shared.sim)}  # before
-    checked = runner.invoke(app, ["robot", "check", shared.url, "--yes", "--protocol", brisk])
-    assert checked.exit_code == 0, checked.output
-    assert re.search(r"All \d+ checks passed", checked.output), checked.output
-    for process, before in heard.items():  # a healthy run says nothing wrong
-        lines = process.output().splitlines()
-        up = next(i for i, line in enumerate(lines) if "Ctrl-C stops" in line)  # its start-up
-        said = [line for line in lines[: up + 1] + lines[before:] if TROUBLE.search(line)]
-        assert not said, "\n".join(said)
-
-
-TROUBLE = re.compile(r"\[(ERROR|WARN|FATAL)\]|Warning|Traceback|rror:", re.IGNORECASE)
 
 
 def test_a_protocol_cancel_preempts_the_trajectory_goal_named_by_the_key(
