@@ -24,7 +24,7 @@ import sys
 import threading
 import time
 import xmlrpc.client
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from pathlib import Path
 from typing import Any
 
@@ -276,12 +276,14 @@ def ros_master(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Master]:
 
 
 class Rig:
-    """One ros-sim (the Sawyer's arm file) and one bridge, shared by a module's tests."""
+    """One ros-sim (the Sawyer's arm file) and one bridge, shared by a module's tests, on the
+    paper's protocol or on `protocol` (both processes run it: `brisk_protocol`, say)."""
 
-    def __init__(self, ros: Ros) -> None:
+    def __init__(self, ros: Ros, protocol: Path | None = None) -> None:
         self.ros = ros
-        self.sim = ros.sim()
-        self.bridge, self.url = ros.bridge()
+        given = ("--protocol", str(protocol)) if protocol else ()
+        self.sim = ros.sim(*given)
+        self.bridge, self.url = ros.bridge(*given)
 
     def check(self) -> None:
         """Both still run (a test before may have stopped one)."""
@@ -290,17 +292,25 @@ class Rig:
                 raise AssertionError(f"{' '.join(process.args[1:3])} stopped:\n{process.output()}")
 
 
+def rig_on(
+    master: Master, folder: Path, protocol: Callable[[Path], Path] | None = None
+) -> Iterator[Rig]:
+    """A module's `rig` fixture's body: its ros-sim and bridge on `protocol(folder)` (the
+    paper's protocol without one), closed when the module ends."""
+    shared = Ros(master, folder)
+    try:
+        yield Rig(shared, protocol(folder) if protocol else None)
+    finally:
+        shared.close()
+
+
 @pytest.fixture(scope="module")
 def rig(ros_master: Master, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
     """The module's ros-sim and bridge: two start-ups of seconds each, once. No test of that
     module may start another ros-sim or bridge: the master stops the older of two nodes of
     one name. pytest ends a module's fixtures before a test of another module runs (each
     xdist worker has its own master), so the rig never meets another test's processes."""
-    shared = Ros(ros_master, tmp_path_factory.mktemp("rig"))
-    try:
-        yield Rig(shared)
-    finally:
-        shared.close()
+    yield from rig_on(ros_master, tmp_path_factory.mktemp("rig"))
 
 
 @pytest.fixture

@@ -21,7 +21,7 @@ import pytest
 
 from opto_cli.cli import app
 from opto_cli.vocab import EVENTS_TABLE, HANDOVERS
-from tests.robot.ros.conftest import START, Master, Rig, Ros, coarse_protocol
+from tests.robot.ros.conftest import START, Master, Rig, Ros, coarse_protocol, rig_on
 from tests.robot.ros.test_ros import (
     brief_protocol,
     measured_as_asked,
@@ -31,7 +31,7 @@ from tests.robot.ros.test_ros import (
     trigger,
     when_rows,
 )
-from tests.robot.ros.test_ros_controls import BriskRig, brisk_short, opto_run
+from tests.robot.ros.test_ros_controls import brisk_short, opto_run
 
 pytestmark = pytest.mark.slow  # every test here runs ROS processes
 
@@ -39,12 +39,7 @@ pytestmark = pytest.mark.slow  # every test here runs ROS processes
 @pytest.fixture(scope="module")
 def rig(ros_master: Master, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
     """This module's ros-sim and bridge (`conftest.rig`) on `coarse_protocol`."""
-    folder = tmp_path_factory.mktemp("coarse-rig")
-    shared = Ros(ros_master, folder)
-    try:
-        yield BriskRig(shared, coarse_protocol(folder))
-    finally:
-        shared.close()
+    yield from rig_on(ros_master, tmp_path_factory.mktemp("coarse-rig"), coarse_protocol)
 
 
 def test_the_sawyer_arm_passes_the_check(shared: Rig, tmp_path: Path) -> None:

@@ -21,31 +21,18 @@ from opto_cli.cli import app
 from opto_cli.protocol import load_protocol
 from opto_cli.robot.conformance import RELEASE_TOLERANCE
 from opto_cli.vocab import ACTIVITIES, HANDOVERS
-from tests.robot.ros.conftest import ROOT, Master, Rig, Ros, brisk_protocol
+from tests.robot.ros.conftest import ROOT, Master, Rig, brisk_protocol, rig_on
 from tests.robot.ros.test_ros import Line, measured_as_asked, rows, runner
 
 pytestmark = pytest.mark.slow  # every test here runs ROS processes
 
 
-class BriskRig(Rig):
-    """conftest's `Rig` with the robot's own moves brisk (`brisk_protocol`: 0.8 m/s outside the
-    reach): what these tests judge is the reach, the hold, the retract and the object."""
-
-    def __init__(self, ros: Ros, protocol: Path) -> None:
-        self.ros = ros
-        self.sim = ros.sim("--protocol", str(protocol))
-        self.bridge, self.url = ros.bridge("--protocol", str(protocol))
-
-
 @pytest.fixture(scope="module")
 def rig(ros_master: Master, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
-    """This module's ros-sim and bridge (`conftest.rig`, brisk)."""
-    folder = tmp_path_factory.mktemp("brisk-rig")
-    shared = Ros(ros_master, folder)
-    try:
-        yield BriskRig(shared, brisk_protocol(folder))
-    finally:
-        shared.close()
+    """This module's ros-sim and bridge (`conftest.rig`) with the robot's own moves brisk
+    (`brisk_protocol`: 0.8 m/s outside the reach): what these tests judge is the reach, the
+    hold, the retract and the object."""
+    yield from rig_on(ros_master, tmp_path_factory.mktemp("brisk-rig"), brisk_protocol)
 
 
 BRISK_PERSON = "reaction_time = 0.2\nreach_speed = 1.0\ncarry_speed = 0.8\nrest_time = 0.1\n"
