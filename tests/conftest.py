@@ -7,7 +7,7 @@ import os
 import shutil
 import sys
 import tempfile
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -289,17 +289,26 @@ def pytest_sessionstart(session: pytest.Session) -> None:
         partial.replace(pyc)  # atomic, as pytest's own: a reader never sees half a pyc
 
 
-def figures_copied_from(mp: pytest.MonkeyPatch, folder: Path) -> None:
-    """`figures.draw_all` copies the five figures `folder` holds, as `opto analyze --out` of
-    the same study drew them there (`fixture_study_out`, say), instead of drawing them again:
-    for a test of an analyze whose figures it does not judge (a figure it does judge, such as
-    `--participant`'s, is still drawn). Only for a study without objects (asserted) whose
-    figures give no notes (the fixture study's give none)."""
+def figures_copied_from(
+    mp: pytest.MonkeyPatch,
+    folder: Path,
+    names: Sequence[str] | None = None,
+    notes: Sequence[str] = (),
+) -> None:
+    """`figures.draw_all` copies the figures `folder` holds, as `opto analyze --out` of the
+    same study drew them there (`fixture_study_out`, say), and gives their `notes`, instead of
+    drawing them again: for a test of an analyze whose figures it does not judge (a figure it
+    does judge, such as `--participant`'s, is still drawn). `names`: the figures drawn there,
+    in order; by default the five of a study without objects (asserted)."""
     from opto_cli.analysis import figures, report
     from opto_cli.analysis.results import Results
 
-    def copy(results: Results, out: Path, notes: list[str] | None = None) -> list[Path]:
-        assert not results.objects, "a study with objects draws a set per object"
-        return [Path(shutil.copyfile(folder / name, out / name)) for name in report.FIGURES]
+    def copy(results: Results, out: Path, given: list[str] | None = None) -> list[Path]:
+        if names is None:
+            assert not results.objects, "a study with objects draws a set per object"
+        if given is not None:
+            given.extend(notes)
+        drawn = report.FIGURES if names is None else names
+        return [Path(shutil.copyfile(folder / name, out / name)) for name in drawn]
 
     mp.setattr(figures, "draw_all", copy)

@@ -29,7 +29,7 @@ from opto_cli.commands import common
 from opto_cli.robot.server import RobotServer, serve_in_thread, simulated_workspace
 from opto_cli.testing.fakes import FakeRobot
 
-from .conftest import PROTOCOL, once_per_run
+from .conftest import PROTOCOL, figures_copied_from, once_per_run
 
 if TYPE_CHECKING:
     from opto_cli.analysis.results import Results
@@ -143,7 +143,7 @@ class Drawn:
 def plain_figures(tmp_path_factory: pytest.TempPathFactory, plain_session: Path) -> Drawn:
     """`analyze --include-pilot --out` of `plain_session`, run once per test run: the figures
     it drew (in order) and its figure notes, which each `--out path` case's analyze, of the
-    same session, copies (`draw_once`) instead of drawing them again: what those cases judge
+    same session, copies (`figures_copied_from`) instead of drawing them again: what those cases judge
     is the folder's path on the screen, not the figures (tests/analysis draws and reads them).
     """
     from opto_cli.analysis import figures
@@ -171,18 +171,6 @@ def plain_figures(tmp_path_factory: pytest.TempPathFactory, plain_session: Path)
     folder, text = once_per_run(tmp_path_factory, "markup-figures", make)
     made = json.loads(text)
     return Drawn(folder / "out", made["names"], made["notes"])
-
-
-def draw_once(mp: pytest.MonkeyPatch, drawn: Drawn) -> None:
-    """`figures.draw_all` copies the figures `plain_figures` drew for the same session."""
-    from opto_cli.analysis import figures
-
-    def copy(results: Results, out: Path, notes: list[str] | None = None) -> list[Path]:
-        if notes is not None:
-            notes.extend(drawn.notes)
-        return [Path(shutil.copyfile(drawn.folder / name, out / name)) for name in drawn.names]
-
-    mp.setattr(figures, "draw_all", copy)
 
 
 @dataclass
@@ -431,7 +419,8 @@ def test_external_text_is_shown_as_it_is(
         session = request.getfixturevalue("plain_session")
         monkeypatch.plain_session = session  # type: ignore[attr-defined]
     if case.figures:
-        draw_once(monkeypatch, request.getfixturevalue("plain_figures"))
+        drawn = request.getfixturevalue("plain_figures")
+        figures_copied_from(monkeypatch, drawn.folder, drawn.names, drawn.notes)
     args, typed, shown = case.build(tmp_path, mark, monkeypatch)
     result = runner.invoke(app, args, input=typed)
     output = result.output

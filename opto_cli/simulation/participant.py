@@ -134,17 +134,17 @@ class SimulatedParticipant:
         """The chance of choosing the option nearer this person's ideal when they feel a
         difference (Φ(Δ/σ); `sigma` defaults to the tuning noise)."""
         d1, d2 = self._distance(parameter, option_1), self._distance(parameter, option_2)
-        delta = abs(d1 - d2)
         sigma = self.noise[parameter] if sigma is None else sigma
-        if sigma <= 0:
-            return 1.0
-        return 0.5 * (1.0 + math.erf(delta / (sigma * math.sqrt(2.0))))
+        return phi(abs(d1 - d2), sigma) if sigma > 0 else 1.0
 
     def feels_same(self, parameter: str, option_1: Decimal, option_2: Decimal) -> bool:
         """Whether the two options' distances differ by less than the discrimination threshold."""
-        theta = (self.threshold or {}).get(parameter, 0.0)
         d1, d2 = self._distance(parameter, option_1), self._distance(parameter, option_2)
-        return abs(d1 - d2) < theta
+        return self._same(parameter, d1, d2)
+
+    def _same(self, parameter: str, d1: float, d2: float) -> bool:
+        """`feels_same` of two options at distances `d1`, `d2` from the ideal."""
+        return abs(d1 - d2) < (self.threshold or {}).get(parameter, 0.0)
 
     def lapses(self, question: str) -> int | None:
         """1 or 2 at random when this answer is a lapse (probability `lapse`), else None."""
@@ -166,9 +166,8 @@ class SimulatedParticipant:
         lapse = self.lapses(f"choice/{question}")
         if lapse is not None:
             return lapse
-        # `feels_same`, then `_judge`, on the two distances worked out once
         d1, d2 = self._distance(parameter, option_1), self._distance(parameter, option_2)
-        if abs(d1 - d2) < (self.threshold or {}).get(parameter, 0.0):
+        if self._same(parameter, d1, d2):
             return 0 if self.no_preference else 1
         return self._judged(d1, d2, self.noise[parameter], question)
 
@@ -183,8 +182,7 @@ class SimulatedParticipant:
         nearer = 1 if d1 <= d2 else 2
         if sigma <= 0:
             return nearer
-        p = 0.5 * (1.0 + math.erf(abs(d1 - d2) / (sigma * math.sqrt(2.0))))
-        if draws(f"{self.seed}/choice/{question}")[0] < p:
+        if draws(f"{self.seed}/choice/{question}")[0] < phi(abs(d1 - d2), sigma):
             return nearer
         return 3 - nearer
 
@@ -213,7 +211,7 @@ class SimulatedParticipant:
         c1 = math.hypot(*(self._distance(n, option_1[n]) * w[n] for n in names))
         c2 = math.hypot(*(self._distance(n, option_2[n]) * w[n] for n in names))
         nearer = 1 if c1 <= c2 else 2
-        p = 0.5 * (1.0 + math.erf(abs(c1 - c2) / math.sqrt(2.0)))
+        p = phi(abs(c1 - c2), 1.0)
         return nearer if draws(f"{self.seed}/choice/{question}")[0] < p else 3 - nearer
 
     def identify(
@@ -290,6 +288,11 @@ class SimulatedParticipant:
 
     def _distance(self, parameter: str, value: Decimal) -> float:
         return abs(float(value) - self.ideal[parameter]) / self.steps[parameter]
+
+
+def phi(delta: float, sigma: float) -> float:
+    """Φ(Δ/σ): the chance of choosing the nearer option, Δ nearer than the other (σ > 0)."""
+    return 0.5 * (1.0 + math.erf(delta / (sigma * math.sqrt(2.0))))
 
 
 @functools.lru_cache(maxsize=1 << 16)
