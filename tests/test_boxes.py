@@ -130,6 +130,15 @@ def test_control_characters_are_shown_as_their_codes() -> None:
     assert "a\\x1b" in drawn and "\\x9b2J" in drawn
 
 
+def test_emoji_codes_and_markup_are_drawn_as_typed_in_both_boxes() -> None:
+    """A protocol's or participant's text like `:a:` or `[b]` is shown as it is, never as
+    rich's emoji or style, in the protocol tables' box and in `opto sessions`' simple box."""
+    for box in (boxes.HEAVY, boxes.SIMPLE):
+        lines = boxes.draw([":a:", "[b]x"], [[":smile:", "[/]"]], box=box, width=40).split("\n")
+        text = "\n".join(lines)
+        assert ":a:" in text and ":smile:" in text and "[b]x" in text and "[/]" in text, text
+
+
 def test_wide_characters_take_two_columns() -> None:
     drawn = boxes.draw(["名前", "x"], [["ab", "é"]], width=40).split("\n")
     assert len({boxes.width_of(line) for line in drawn}) == 1
@@ -140,7 +149,8 @@ def by_rich_simple(
     headers: list[str], rows: list[list[str]], justify: list[str], keep: list[int], width: int
 ) -> str:
     """The same table as `opto sessions` drew it with rich: SIMPLE_HEAD without edges or
-    padding, the `keep` columns no_wrap, every column at least as wide as its header."""
+    padding, the `keep` columns no_wrap, every column at least as wide as its header (a console
+    with no markup, highlighting or emoji, as `by_rich`: a header `:a:` is not rich's 🅰)."""
     from rich import box
 
     table = Table(box=box.SIMPLE_HEAD, show_edge=False, pad_edge=False, padding=0)
@@ -149,7 +159,9 @@ def by_rich_simple(
     for row in rows:
         table.add_row(*(Text(c) for c in row))
     out = io.StringIO()
-    Console(file=out, width=width, soft_wrap=True, highlight=False, markup=False).print(table)
+    Console(
+        file=out, width=width, soft_wrap=True, highlight=False, markup=False, emoji=False
+    ).print(table)
     return out.getvalue().rstrip("\n")
 
 
