@@ -100,7 +100,7 @@ def test_ctrl_c_stops_the_cohort_cleanly_and_a_rerun_goes_on(tmp_path: Path) -> 
     wait_for_sessions(tmp_path / "data")
     os.killpg(driver.pid, signal.SIGINT)  # what a terminal's Ctrl-C does: the whole group
     out, err = driver.communicate(timeout=120)
-    assert driver.returncode == 130, err
+    assert driver.returncode == 130, f"stdout:\n{out}\nstderr:\n{err}"
     assert "Traceback" not in out + err
     assert "Interrupted: finished participants are kept" in err
     statuses = [
