@@ -35,6 +35,8 @@ STATE_EVERY = 24  # steps between robot-state and gripper-state messages (10 Hz)
 GRASP_DISTANCE = 0.02  # m from the gripper's tip to the object's centre for a grasp
 IN_STEP_WAIT = 1.0  # s of wall time ros-sim waits for the watching bridge before running on
 SHUTDOWN_POLL = 0.1  # s of wall time at most between two looks at ROS's shutdown while waiting
+IDLE_RATE = 1.0  # times real time at most while nothing goes on (`SimArm.idle`): a robot's
+# clock between handovers, not `rate`'s, so that an idle ros-sim is not a busy core
 VectorF = NDArray[np.float64]
 
 
@@ -429,24 +431,40 @@ class SimArm:
         self.bridge_hears_open = self._asked_first = False
         return True
 
+    def idle(self) -> bool:
+        """Whether nothing goes on that the robot's clock would hurry: no goal followed, no
+        object held, the gripper where it was sent, the person at rest, no object to swap in,
+        the bridge not in step with ros-sim (under the lock)."""
+        return (
+            self.motion is None
+            and self.grasp < 0
+            and self.gripper_change_at == math.inf
+            and self.person.resting()
+            and self._next_payload == self.payload
+            and self.bridge_seen is None
+            and not self.bridge_opening
+            and not self.bridge_hears_open
+        )
+
     def _report(self, activity: str, start: float, end: float) -> None:
         self.outputs.activity(activity, start, end)
 
     # --- the loop ----------------------------------------------------------------------------
 
     def run(self) -> None:
-        """Step the physics until ROS shuts down, at most `rate` times real time."""
+        """Step the physics until ROS shuts down, at most `rate` times real time (IDLE_RATE
+        while `idle`)."""
         rospy = self.rospy
-        wall0 = time.perf_counter()
-        k0 = self.k
         try:
-            self._loop(rospy, wall0, k0)
+            self._loop(rospy)
         except rospy.ROSException:
             if not rospy.is_shutdown():
                 raise  # a publisher closed while ROS goes on: a fault of this node
 
-    def _loop(self, rospy: Any, wall0: float, k0: int) -> None:
+    def _loop(self, rospy: Any) -> None:
         p, c = self.p, self.c
+        idle_rate = min(self.rate, IDLE_RATE)
+        due = time.perf_counter()  # the wall time the steps so far are due by
         while not rospy.is_shutdown():
             with self.lock:
                 if not self.in_step():
@@ -455,8 +473,9 @@ class SimArm:
                     left = self._waited_since + IN_STEP_WAIT - time.monotonic()
                     waited = time.perf_counter()
                     self.heard.wait(max(0.0, min(left, SHUTDOWN_POLL)))
-                    wall0 += time.perf_counter() - waited  # the pace counts from when it runs on
+                    due += time.perf_counter() - waited  # the pace counts from when it runs on
                     continue
+                idle = self.idle()
                 self._drive()
                 self._gripper()
                 if self._next_payload != self.payload:
@@ -464,13 +483,17 @@ class SimArm:
                 self.person.step()
                 p.stepSimulation(physicsClientId=c)
                 self.k += 1
+            if idle:  # at idle_rate from now: never hurrying to make up for a busy stretch
+                due = max(due, time.perf_counter()) + self.dt / idle_rate
+            else:
+                due += self.dt / self.rate
             if self.k % PUBLISH_EVERY == 0:
                 self.outputs.publish_streams()
             if self.k % STATE_EVERY == 0:
                 self.outputs.publish_state()
                 self.outputs.publish_gripper()
             if self.k % PUBLISH_EVERY == 0:
-                ahead = wall0 + (self.k - k0) * self.dt / self.rate - time.perf_counter()
+                ahead = due - time.perf_counter()
                 if ahead > 0:
                     time.sleep(ahead)
                 else:  # behind: still let a ROS callback waiting for the lock have it
