@@ -7,8 +7,9 @@ preemptible: a cancel holds the arm where it is), joint states, the wrist's forc
 grasp's reaction force, as the in-process wrist reads it), the gripper (Intera's IO command and
 state, or a GripperCommand action) and the robot's state, with an e-stop that a test or a dry
 run asserts through the `/opto_sim/estop` service. Simulated time is published on /clock at
-`rate` times real time (`/use_sim_time` is set), so every node agrees on the robot's clock as in
-a Gazebo setup, and a session runs faster than a real one. The parameter
+`rate` times real time (at most real time while nothing goes on; `/use_sim_time` is set), so
+every node agrees on the robot's clock as in a Gazebo setup, and a session runs faster than a
+real one. The parameter
 `/opto_sim/feedback_skew` (s, 0 by default) stamps the trajectory feedback that far from the
 joint states, as a driver on two clocks would.
 
