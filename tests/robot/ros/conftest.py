@@ -73,25 +73,39 @@ def brisk_protocol(folder: Path) -> Path:
 
 
 COARSE_TIMESTEP = "0.008333333333333333"  # s: 1/120, half the paper's 240 Hz physics step
+CHECK_TIMESTEP = "0.0125"  # s: 1/80, a third of it
+
+
+def stepped_protocol(folder: Path, timestep: str, name: str) -> Path:
+    """`brisk_protocol` with the physics stepped every `timestep` s, as folder/`name`.toml."""
+    path = brisk_protocol(folder)
+    text = path.read_text(encoding="utf-8")
+    stepped = text.replace("pick_delay = 0.1\n", f"pick_delay = 0.1\ntimestep = {timestep}\n", 1)
+    assert f"timestep = {timestep}" in stepped
+    path = folder / f"{name}.toml"
+    path.write_text(stepped, encoding="utf-8")
+    return path
 
 
 def coarse_protocol(folder: Path) -> Path:
     """`brisk_protocol` stepped at 120 Hz (`timestep` 1/120 s, ros-sim's streams at 60 Hz), for
-    the `robot check`s of the arm files that start their own ros-sim and the robot's side of the
-    sessions that kill or restart it: ros-sim's physics and messages and the bridge's reading
-    of them are most of their CPU, and halve (one Panda check: 90 -> 46 CPU s). What they judge
-    holds at this step: the reach at V_max, the pull to F_min, the release within 0.05 s of
-    release_delay (0.3 or 0.3167 s for 0.3, the lockstep holding under load: a Panda check's
-    0.35 s was ros-sim giving up on the bridge at once, `SimArm._heard`)."""
-    path = brisk_protocol(folder)
-    text = path.read_text(encoding="utf-8")
-    coarse = text.replace(
-        "pick_delay = 0.1\n", f"pick_delay = 0.1\ntimestep = {COARSE_TIMESTEP}\n", 1
-    )
-    assert f"timestep = {COARSE_TIMESTEP}" in coarse
-    path = folder / "coarse.toml"
-    path.write_text(coarse, encoding="utf-8")
-    return path
+    the robot's side of the sessions that kill or restart ros-sim: ros-sim's physics and
+    messages and the bridge's reading of them are most of their CPU, and halve (one Panda
+    check: 90 -> 46 CPU s). What they judge holds at this step: each handover measured as
+    asked, the release within 0.05 s of release_delay (0.3 or 0.3167 s for 0.3, the lockstep
+    holding under load: a Panda check's 0.35 s was ros-sim giving up on the bridge at once,
+    `SimArm._heard`)."""
+    return stepped_protocol(folder, COARSE_TIMESTEP, "coarse")
+
+
+def check_protocol(folder: Path) -> Path:
+    """`brisk_protocol` stepped at 80 Hz (`timestep` 1/80 s, ros-sim's streams at 40 Hz), for
+    the `robot check`s of the arm files and the sessions beside the Sawyer's: a third of the
+    paper's physics and messages for each second of the robot's clock (one Panda check, ros-sim
+    idling at real time: 44 -> 31 CPU s). What a check judges holds at this step: the reach at
+    V_max, the pull to F_min, the release within 0.05 s of release_delay (0.3 to 0.325 s for
+    0.3: a force sample is 0.025 s, and the lockstep holds under load)."""
+    return stepped_protocol(folder, CHECK_TIMESTEP, "check")
 
 
 def need_ros() -> None:

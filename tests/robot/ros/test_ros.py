@@ -39,6 +39,7 @@ from tests.robot.ros.conftest import (
     Process,
     Ros,
     brisk_person,
+    check_protocol,
     coarse_protocol,
     need_ros,
 )
@@ -268,11 +269,11 @@ def test_a_ros_control_arm_passes_the_check(ros: Ros, tmp_path: Path) -> None:
     text = text.replace("rest = []", "rest = [0.00, -1.18, 0.00, 2.18, 0.00, 0.57, 3.3161]")
     arm = tmp_path / "generic.toml"
     arm.write_text(text, encoding="utf-8")
-    coarse = str(coarse_protocol(tmp_path))  # what the check judges holds at 120 Hz
-    ros.sim("--arm", str(arm), "--protocol", coarse)
-    _, url = ros.bridge("--arm", str(arm), "--protocol", coarse)
+    stepped = str(check_protocol(tmp_path))  # what the check judges holds at 80 Hz
+    ros.sim("--arm", str(arm), "--protocol", stepped)
+    _, url = ros.bridge("--arm", str(arm), "--protocol", stepped)
     assert not list(ros.tmp.glob("opto-ros-*.urdf"))  # its copy of the description: loaded, gone
-    checked = runner.invoke(app, ["robot", "check", url, "--yes", "--protocol", coarse])
+    checked = runner.invoke(app, ["robot", "check", url, "--yes", "--protocol", stepped])
     assert checked.exit_code == 0, checked.output
     assert re.search(r"All \d+ checks passed", checked.output), checked.output
 
@@ -283,10 +284,10 @@ def test_a_panda_passes_the_check_through_the_bridge(ros: Ros, tmp_path: Path) -
     the study's frame the file places 0.45 m nearer the person, and grips through
     franka_gripper's grasp (its `success`, never `stalled`) and move actions."""
     arm = str(ROOT / "protocols" / "arms" / "panda.toml")
-    coarse = str(coarse_protocol(tmp_path))  # what the check judges holds at 120 Hz
-    ros.sim("--arm", arm, "--protocol", coarse)
-    _, url = ros.bridge("--arm", arm, "--protocol", coarse)
-    checked = runner.invoke(app, ["robot", "check", url, "--yes", "--protocol", coarse])
+    stepped = str(check_protocol(tmp_path))  # what the check judges holds at 80 Hz
+    ros.sim("--arm", arm, "--protocol", stepped)
+    _, url = ros.bridge("--arm", arm, "--protocol", stepped)
+    checked = runner.invoke(app, ["robot", "check", url, "--yes", "--protocol", stepped])
     assert checked.exit_code == 0, checked.output
     assert re.search(r"All \d+ checks passed", checked.output), checked.output
 
@@ -298,10 +299,10 @@ def test_a_ur5e_with_a_robotiq_passes_the_check_through_the_bridge(
     package registry) 0.25 m nearer the person, its 2F-85 driven through the Robotiq driver's
     registers (`robotiq_2f`), the URDF from /robot_description."""
     arm = str(ROOT / "protocols" / "arms" / "ur5e.toml")
-    coarse = str(coarse_protocol(tmp_path))  # what the check judges holds at 120 Hz
-    ros.sim("--arm", arm, "--protocol", coarse)
-    _, url = ros.bridge("--arm", arm, "--protocol", coarse)
-    checked = runner.invoke(app, ["robot", "check", url, "--yes", "--protocol", coarse])
+    stepped = str(check_protocol(tmp_path))  # what the check judges holds at 80 Hz
+    ros.sim("--arm", arm, "--protocol", stepped)
+    _, url = ros.bridge("--arm", arm, "--protocol", stepped)
+    checked = runner.invoke(app, ["robot", "check", url, "--yes", "--protocol", stepped])
     assert checked.exit_code == 0, checked.output
     assert re.search(r"All \d+ checks passed", checked.output), checked.output
 

@@ -1,7 +1,7 @@
-"""Sessions through a ros-sim and bridge of this module's (`conftest.rig`) on `coarse_protocol`:
-brisk and stepped at 120 Hz, half the physics and messages of the paper's 240 Hz for each second
-of the robot's clock, which is most of these tests' CPU. The Sawyer arm's `robot check` runs
-here, as test_ros.py's checks of the other arms run at 120 Hz (its release within 0.05 s of
+"""Sessions through a ros-sim and bridge of this module's (`conftest.rig`) on `check_protocol`:
+brisk and stepped at 80 Hz, a third of the physics and messages of the paper's 240 Hz for each
+second of the robot's clock, which is most of these tests' CPU. The Sawyer arm's `robot check`
+runs here, as test_ros.py's checks of the other arms run at 80 Hz (its release within 0.05 s of
 release_delay since ros-sim's lockstep holds under load). The sessions time no release
 (test_ros_controls does, at 240 Hz); what they judge holds at either step: a session paused by an e-stop on
 /robot/state and resumed once it is released (the pause at the first stop, its records, the
@@ -21,7 +21,7 @@ import pytest
 
 from opto_cli.cli import app
 from opto_cli.vocab import EVENTS_TABLE, HANDOVERS
-from tests.robot.ros.conftest import START, Master, Rig, Ros, coarse_protocol, rig_on
+from tests.robot.ros.conftest import START, Master, Rig, Ros, check_protocol, rig_on
 from tests.robot.ros.test_ros import (
     brief_protocol,
     measured_as_asked,
@@ -38,15 +38,15 @@ pytestmark = pytest.mark.slow  # every test here runs ROS processes
 
 @pytest.fixture(scope="module")
 def rig(ros_master: Master, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
-    """This module's ros-sim and bridge (`conftest.rig`) on `coarse_protocol`."""
-    yield from rig_on(ros_master, tmp_path_factory.mktemp("coarse-rig"), coarse_protocol)
+    """This module's ros-sim and bridge (`conftest.rig`) on `check_protocol`."""
+    yield from rig_on(ros_master, tmp_path_factory.mktemp("check-rig"), check_protocol)
 
 
 def test_the_sawyer_arm_passes_the_check(shared: Rig, tmp_path: Path) -> None:
-    """The check on the Sawyer arm file (ros-sim's and the bridge's default) at 120 Hz, as
-    test_ros.py's other arms: its protocol is the rig's (`coarse_protocol`). Neither the bridge
+    """The check on the Sawyer arm file (ros-sim's and the bridge's default) at 80 Hz, as
+    test_ros.py's other arms: its protocol is the rig's (`check_protocol`). Neither the bridge
     nor ros-sim writes an error or warning line over it, nor at their start."""
-    brisk = str(coarse_protocol(tmp_path))
+    brisk = str(check_protocol(tmp_path))
     heard = {p: len(p.output().splitlines()) for p in (shared.bridge, shared.sim)}  # before
     checked = runner.invoke(app, ["robot", "check", shared.url, "--yes", "--protocol", brisk])
     assert checked.exit_code == 0, checked.output
