@@ -13,9 +13,13 @@ at the next handover without an object: it is this module's last test."""
 from __future__ import annotations
 
 import re
+import socket
+import struct
 import time
-from collections.abc import Iterator
+import xmlrpc.client
+from collections.abc import Generator, Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
@@ -23,6 +27,7 @@ from opto_cli.cli import app
 from opto_cli.vocab import EVENTS_TABLE, HANDOVERS
 from tests.robot.ros.conftest import START, Master, Rig, Ros, check_protocol, rig_on
 from tests.robot.ros.test_ros import (
+    _sized,
     brief_protocol,
     measured_as_asked,
     rows,
@@ -40,6 +45,53 @@ pytestmark = pytest.mark.slow  # every test here runs ROS processes
 def rig(ros_master: Master, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
     """This module's ros-sim and bridge (`conftest.rig`) on `check_protocol`."""
     yield from rig_on(ros_master, tmp_path_factory.mktemp("check-rig"), check_protocol)
+
+
+CLOCK_MD5 = "a9c97c1d230cfc112e270351a944ee47"  # rosgraph_msgs/Clock, as genpy sums it
+
+
+def clock_stamps(ros: Ros) -> Generator[float, None, None]:
+    """ros-sim's /clock subscribed over TCPROS from this process, as `trigger` calls a service:
+    ros-sim's node names where it publishes; a connection header, then each message's stamp
+    (s) as it comes. (A rospy node is genpy's messages in the test process, and a process of
+    its own a CPU second to start.)"""
+    master: Any = xmlrpc.client.ServerProxy(ros.uri)
+    code, status, api = master.lookupNode("/opto_test", "/opto_ros_sim")
+    assert code == 1, status
+    node: Any = xmlrpc.client.ServerProxy(api)
+    code, status, protocol = node.requestTopic("/opto_test", "/clock", [["TCPROS"]])
+    assert code == 1, status
+    _, host, port = protocol
+    fields = [
+        "callerid=/opto_test",
+        "topic=/clock",
+        f"md5sum={CLOCK_MD5}",
+        "type=rosgraph_msgs/Clock",
+        "tcp_nodelay=1",
+    ]
+    header = b"".join(struct.pack("<I", len(f)) + f.encode() for f in fields)
+    with socket.create_connection((host, int(port)), timeout=START) as sock:
+        sock.sendall(struct.pack("<I", len(header)) + header)
+        reply = _sized(sock)
+        assert b"error=" not in reply, reply
+        while True:
+            secs, nsecs = struct.unpack("<2I", _sized(sock))
+            yield secs + nsecs / 1e9
+
+
+def test_an_idle_ros_sim_runs_its_clock_at_real_time_at_most(shared: Rig) -> None:
+    """Nothing goes on before the first handover (no goal, nothing held, the person at rest):
+    ros-sim's clock runs at real time at most (`sim_arm.IDLE_RATE`), not at the rig's --rate
+    20 (flat out on a busy machine), so that an idle ros-sim is no busy core. The module's
+    first test: the rig as it started."""
+    stamps = clock_stamps(shared.ros)
+    try:
+        first, began = next(stamps), time.monotonic()
+        while (took := time.monotonic() - began) < 2.0:
+            last = next(stamps)
+    finally:
+        stamps.close()
+    assert first < last <= first + 1.25 * took + 0.25, (first, last, took)
 
 
 def test_the_sawyer_arm_passes_the_check(shared: Rig, tmp_path: Path) -> None:
