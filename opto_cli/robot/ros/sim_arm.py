@@ -12,15 +12,13 @@ it under its lock.
 
 from __future__ import annotations
 
+import bisect
 import itertools
 import math
 import threading
 import time
 from dataclasses import dataclass, field
 from typing import Any, Protocol
-
-import numpy as np
-from numpy.typing import NDArray
 
 from opto_cli.errors import OptoError
 from opto_cli.robot.ros.arm import Arm
@@ -37,7 +35,6 @@ IN_STEP_WAIT = 1.0  # s of wall time ros-sim waits for the watching bridge befor
 SHUTDOWN_POLL = 0.1  # s of wall time at most between two looks at ROS's shutdown while waiting
 IDLE_RATE = 1.0  # times real time at most while nothing goes on (`SimArm.idle`): a robot's
 # clock between handovers, not `rate`'s, so that an idle ros-sim is not a busy core
-VectorF = NDArray[np.float64]
 
 
 class Outputs(Protocol):
@@ -74,12 +71,14 @@ class Unadvertised:
 
 @dataclass
 class _Motion:
-    """One trajectory goal being followed: times from its start, positions, velocities."""
+    """One trajectory goal being followed: times from its start, positions, velocities (Python
+    lists: `SimArm._drive` reads one segment a step, which numpy's calls made a tenth of the
+    physics loop)."""
 
     start: float
-    times: VectorF
-    positions: VectorF
-    velocities: VectorF
+    times: list[float]
+    positions: list[list[float]]
+    velocities: list[list[float]]
     done: threading.Event = field(default_factory=threading.Event)
     outcome: str = ""  # "succeeded", "preempted", "aborted"
 
@@ -237,9 +236,9 @@ class SimArm:
                 self._finish("preempted")
             self.motion = _Motion(
                 start=self.now,
-                times=np.asarray(times, dtype=np.float64),
-                positions=np.asarray(positions, dtype=np.float64),
-                velocities=np.asarray(velocities, dtype=np.float64),
+                times=[float(t) for t in times],
+                positions=[[float(x) for x in q] for q in positions],
+                velocities=[[float(v) for v in qd] for qd in velocities],
             )
             self.person.sees_motion()
             return self.motion
@@ -266,13 +265,14 @@ class SimArm:
         if tau >= m.times[-1]:
             self._finish("succeeded")
             return
-        i = int(np.searchsorted(m.times, tau, side="right")) - 1
+        i = bisect.bisect_right(m.times, tau) - 1
         i = max(0, min(i, len(m.times) - 2))
         span = m.times[i + 1] - m.times[i]
         u = 0.0 if span <= 0 else (tau - m.times[i]) / span
-        q = (1 - u) * m.positions[i] + u * m.positions[i + 1]
-        qd = (m.positions[i + 1] - m.positions[i]) / span if span > 0 else np.zeros(len(self.names))
-        self._command(q.tolist(), qd.tolist())
+        a, b = m.positions[i], m.positions[i + 1]
+        q = [(1 - u) * x + u * y for x, y in zip(a, b, strict=True)]
+        qd = [(y - x) / span for x, y in zip(a, b, strict=True)] if span > 0 else [0.0] * len(a)
+        self._command(q, qd)
 
     # --- the gripper -------------------------------------------------------------------------
 
