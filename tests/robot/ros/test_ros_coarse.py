@@ -1,7 +1,7 @@
-"""Sessions through a ros-sim and bridge of this module's (`conftest.rig`) on `coarse_protocol`:
-brisk and stepped at 120 Hz, half the physics and messages of the paper's 240 Hz for each second
-of the robot's clock, which is most of these tests' CPU. The Sawyer arm's `robot check` runs
-here, as test_ros.py's checks of the other arms run at 120 Hz (its release within 0.05 s of
+"""Sessions through a ros-sim and bridge of this module's (`conftest.rig`) on `check_protocol`:
+brisk and stepped at 80 Hz, a third of the physics and messages of the paper's 240 Hz for each
+second of the robot's clock, which is most of these tests' CPU. The Sawyer arm's `robot check`
+runs here, as test_ros.py's checks of the other arms run at 80 Hz (its release within 0.05 s of
 release_delay since ros-sim's lockstep holds under load). The sessions time no release
 (test_ros_controls does, at 240 Hz); what they judge holds at either step: a session paused by an e-stop on
 /robot/state and resumed once it is released (the pause at the first stop, its records, the
@@ -13,16 +13,21 @@ at the next handover without an object: it is this module's last test."""
 from __future__ import annotations
 
 import re
+import socket
+import struct
 import time
-from collections.abc import Iterator
+import xmlrpc.client
+from collections.abc import Generator, Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
 from opto_cli.cli import app
 from opto_cli.vocab import EVENTS_TABLE, HANDOVERS
-from tests.robot.ros.conftest import START, Master, Rig, Ros, coarse_protocol, rig_on
+from tests.robot.ros.conftest import START, Master, Rig, Ros, check_protocol, rig_on
 from tests.robot.ros.test_ros import (
+    _sized,
     brief_protocol,
     measured_as_asked,
     rows,
@@ -38,15 +43,62 @@ pytestmark = pytest.mark.slow  # every test here runs ROS processes
 
 @pytest.fixture(scope="module")
 def rig(ros_master: Master, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
-    """This module's ros-sim and bridge (`conftest.rig`) on `coarse_protocol`."""
-    yield from rig_on(ros_master, tmp_path_factory.mktemp("coarse-rig"), coarse_protocol)
+    """This module's ros-sim and bridge (`conftest.rig`) on `check_protocol`."""
+    yield from rig_on(ros_master, tmp_path_factory.mktemp("check-rig"), check_protocol)
+
+
+CLOCK_MD5 = "a9c97c1d230cfc112e270351a944ee47"  # rosgraph_msgs/Clock, as genpy sums it
+
+
+def clock_stamps(ros: Ros) -> Generator[float, None, None]:
+    """ros-sim's /clock subscribed over TCPROS from this process, as `trigger` calls a service:
+    ros-sim's node names where it publishes; a connection header, then each message's stamp
+    (s) as it comes. (A rospy node is genpy's messages in the test process, and a process of
+    its own a CPU second to start.)"""
+    master: Any = xmlrpc.client.ServerProxy(ros.uri)
+    code, status, api = master.lookupNode("/opto_test", "/opto_ros_sim")
+    assert code == 1, status
+    node: Any = xmlrpc.client.ServerProxy(api)
+    code, status, protocol = node.requestTopic("/opto_test", "/clock", [["TCPROS"]])
+    assert code == 1, status
+    _, host, port = protocol
+    fields = [
+        "callerid=/opto_test",
+        "topic=/clock",
+        f"md5sum={CLOCK_MD5}",
+        "type=rosgraph_msgs/Clock",
+        "tcp_nodelay=1",
+    ]
+    header = b"".join(struct.pack("<I", len(f)) + f.encode() for f in fields)
+    with socket.create_connection((host, int(port)), timeout=START) as sock:
+        sock.sendall(struct.pack("<I", len(header)) + header)
+        reply = _sized(sock)
+        assert b"error=" not in reply, reply
+        while True:
+            secs, nsecs = struct.unpack("<2I", _sized(sock))
+            yield secs + nsecs / 1e9
+
+
+def test_an_idle_ros_sim_runs_its_clock_at_real_time_at_most(shared: Rig) -> None:
+    """Nothing goes on before the first handover (no goal, nothing held, the person at rest):
+    ros-sim's clock runs at real time at most (`sim_arm.IDLE_RATE`), not at the rig's --rate
+    20 (flat out on a busy machine), so that an idle ros-sim is no busy core. The module's
+    first test: the rig as it started."""
+    stamps = clock_stamps(shared.ros)
+    try:
+        first, began = next(stamps), time.monotonic()
+        while (took := time.monotonic() - began) < 2.0:
+            last = next(stamps)
+    finally:
+        stamps.close()
+    assert first < last <= first + 1.25 * took + 0.25, (first, last, took)
 
 
 def test_the_sawyer_arm_passes_the_check(shared: Rig, tmp_path: Path) -> None:
-    """The check on the Sawyer arm file (ros-sim's and the bridge's default) at 120 Hz, as
-    test_ros.py's other arms: its protocol is the rig's (`coarse_protocol`). Neither the bridge
+    """The check on the Sawyer arm file (ros-sim's and the bridge's default) at 80 Hz, as
+    test_ros.py's other arms: its protocol is the rig's (`check_protocol`). Neither the bridge
     nor ros-sim writes an error or warning line over it, nor at their start."""
-    brisk = str(coarse_protocol(tmp_path))
+    brisk = str(check_protocol(tmp_path))
     heard = {p: len(p.output().splitlines()) for p in (shared.bridge, shared.sim)}  # before
     checked = runner.invoke(app, ["robot", "check", shared.url, "--yes", "--protocol", brisk])
     assert checked.exit_code == 0, checked.output
