@@ -2,7 +2,11 @@
 the robot as they found it (the arm may stand elsewhere: a handover first moves it home). Those
 that stop or restart the robot, or start a bridge of their own, are in test_ros.py; the session
 an e-stop pauses, and the Sawyer arm's `robot check`, are in test_ros_coarse.py, on a rig of its
-own at 120 Hz."""
+own. This module's rig is on `coarse_protocol` too: brisk and stepped at 120 Hz, half the
+physics and messages of the paper's 240 Hz for each second of the robot's clock and shorter
+handovers, which are most of these tests' CPU; what they judge holds at either step (a cancel
+preempts the goal in flight and the arm stays stopped, a v_max 0.8 reach's peak whatever the
+feedback's skew)."""
 
 from __future__ import annotations
 
@@ -11,6 +15,7 @@ import json
 import subprocess
 import sys
 import xmlrpc.client
+from collections.abc import Iterator
 from typing import Any
 
 import pytest
@@ -18,10 +23,16 @@ import pytest
 from opto_cli.robot.remote import RemoteRobot, parse_address
 from opto_cli.robot.ros.sim_node import FEEDBACK_SKEW_PARAM
 from opto_cli.robot.types import PersonTiming
-from tests.robot.ros.conftest import ROOT, START, Rig, Ros
+from tests.robot.ros.conftest import ROOT, START, Master, Rig, Ros, coarse_protocol, rig_on
 from tests.robot.ros.test_ros import Line, request
 
 pytestmark = pytest.mark.slow  # every test here runs ROS processes
+
+
+@pytest.fixture(scope="module")
+def rig(ros_master: Master, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
+    """This module's ros-sim and bridge (`conftest.rig`) on `coarse_protocol`."""
+    yield from rig_on(ros_master, tmp_path_factory.mktemp("coarse-rig"), coarse_protocol)
 
 
 def test_a_protocol_cancel_preempts_the_trajectory_goal_named_by_the_key(
