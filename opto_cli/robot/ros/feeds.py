@@ -1,10 +1,14 @@
-"""What the bridge hears from the arm: the topics of the arm file, each the latest message and
-a condition to wait on, on the robot's clock (the messages' stamps).
+"""What the bridge hears from the arm: the topics of the arm file, each the latest message, on
+the robot's clock (the messages' stamps).
 
 `Feeds` subscribes to the joint states, the wrist force, the gripper's state (Intera's IO), the
 robot state and the person's activities, and publishes the person for ros-sim; each callback is a
 named method. The force samples are kept for the pull (`ForceHistory`), the joint states of the
-reach recorded for its peak speed.
+reach recorded for its peak speed. The two streams (up to 120 Hz of the robot's clock each, and
+ros-sim runs it at 20 times real time) are read from their bytes (`joint_positions`,
+`force_vector`): of each message only the stamp, the joints' names and positions or the force
+are decoded, as genpy decodes them, without building the message (genpy's was most of this
+node's CPU).
 """
 
 from __future__ import annotations
@@ -12,6 +16,7 @@ from __future__ import annotations
 import json
 import math
 import queue
+import struct
 import threading
 import time
 from collections import deque
@@ -33,6 +38,55 @@ FORCE_HISTORY = 4096  # force samples kept (about 30 s at 120 Hz): a bridge that
 
 Activity = tuple[str, float, float]  # the person's activity, its start and end (robot's clock)
 
+_HEADER = struct.Struct("<3I")  # std_msgs/Header's seq, stamp.secs and stamp.nsecs
+_SIZE = struct.Struct("<I")  # the length of a string or an array
+_VECTOR = struct.Struct("<3d")
+_WRENCH_AT = {  # bytes from the end of the header to the wrench's force, by the force's type
+    "geometry_msgs/WrenchStamped": 0,
+    "intera_core_msgs/EndpointState": 13 * 8,  # after the pose (7 float64) and twist (6)
+}
+
+
+def _stamp(buff: bytes) -> tuple[float, int]:
+    """A message's header stamp in seconds (genpy's `to_sec`) and where the header ends."""
+    _, secs, nsecs = _HEADER.unpack_from(buff, 0)
+    (frame,) = _SIZE.unpack_from(buff, 12)
+    return float(secs) + float(nsecs) / 1e9, 16 + frame
+
+
+def joint_positions(buff: bytes) -> tuple[float, bytes, int, tuple[float, ...]]:
+    """A sensor_msgs/JointState's bytes as (stamp, its names' bytes, how many names, the
+    positions): the names are decoded (`joint_names`) only when their bytes are new."""
+    stamp, at = _stamp(buff)
+    (count,) = _SIZE.unpack_from(buff, at)
+    at += 4
+    begin = at
+    for _ in range(count):
+        (size,) = _SIZE.unpack_from(buff, at)
+        at += 4 + size
+    names = bytes(buff[begin:at])
+    (length,) = _SIZE.unpack_from(buff, at)
+    positions = struct.unpack_from(f"<{length}d", buff, at + 4)
+    return stamp, names, count, positions
+
+
+def joint_names(names: bytes, count: int) -> tuple[str, ...]:
+    """The names of a JointState's names' bytes (`joint_positions`)."""
+    out: list[str] = []
+    at = 0
+    for _ in range(count):
+        (size,) = _SIZE.unpack_from(names, at)
+        out.append(names[at + 4 : at + 4 + size].decode("utf-8", "replace"))
+        at += 4 + size
+    return tuple(out)
+
+
+def force_vector(buff: bytes, kind: str) -> tuple[float, tuple[float, float, float]]:
+    """The stamp and the wrench's force of a message of type `kind` (`_WRENCH_AT`)."""
+    stamp, at = _stamp(buff)
+    x, y, z = _VECTOR.unpack_from(buff, at + _WRENCH_AT[kind])
+    return stamp, (x, y, z)
+
 
 @dataclass(frozen=True)
 class Sample:
@@ -42,16 +96,13 @@ class Sample:
 
 
 class Feed:
-    """The latest message of one topic, and a condition to wait for the next."""
+    """The latest message of one topic (its callback's thread the only writer)."""
 
     def __init__(self) -> None:
-        self.cond = threading.Condition()
         self.latest: Sample | None = None
 
     def put(self, stamp: float, value: Any) -> None:
-        with self.cond:
-            self.latest = Sample(stamp, value, time.monotonic())
-            self.cond.notify_all()
+        self.latest = Sample(stamp, value, time.monotonic())
 
 
 class ForceHistory:
@@ -99,7 +150,6 @@ class Feeds:
 
     def __init__(self, arm: Arm, names: list[str]) -> None:
         import rospy
-        from sensor_msgs.msg import JointState
         from std_msgs.msg import String
 
         self.arm = arm
@@ -112,30 +162,22 @@ class Feeds:
         self.recording: list[Sample] | None = None  # the joint states, while recorded
         self._activities: list[Activity] = []
         self._activity_lock = threading.Lock()
-        self._index: dict[tuple[str, ...], list[int] | None] = {}
+        self._index: dict[bytes, list[int] | None] = {}  # by the names' bytes
+        self._force_type = arm.force.type
 
-        force_type: Any
-        if arm.force.type == "intera_core_msgs/EndpointState":
-            from intera_core_msgs.msg import EndpointState
-
-            force_type = EndpointState
-        else:
-            from geometry_msgs.msg import WrenchStamped
-
-            force_type = WrenchStamped
         # TCP_NODELAY (asked of the publisher): ros-sim keeps in step with this node's reading
         # of these samples, and Nagle's algorithm held each behind the last one's delayed ACK
         self._subs = [
             rospy.Subscriber(
                 arm.joint_states,
-                JointState,
+                rospy.AnyMsg,  # its bytes: `on_joints` decodes what it reads
                 self.on_joints,
                 queue_size=STREAM_QUEUE,
                 tcp_nodelay=True,
             ),
             rospy.Subscriber(
                 arm.force.topic,
-                force_type,
+                rospy.AnyMsg,
                 self.on_force,
                 queue_size=STREAM_QUEUE,
                 tcp_nodelay=True,
@@ -178,28 +220,29 @@ class Feeds:
     # --- the callbacks -------------------------------------------------------------------------
 
     def on_joints(self, msg: Any) -> None:
-        key = tuple(msg.name)
-        if key not in self._index:
+        """A JointState's bytes (rospy.AnyMsg's `_buff`)."""
+        stamp, names, count, position = joint_positions(msg._buff)
+        if names not in self._index:
+            key = joint_names(names, count)
             try:
-                self._index[key] = [key.index(n) for n in self.names]
+                self._index[names] = [key.index(n) for n in self.names]
             except ValueError:
-                self._index[key] = None  # another group's joints (Intera: the head)
-        order = self._index[key]
-        if order is None or len(msg.position) < len(key):
+                self._index[names] = None  # another group's joints (Intera: the head)
+        order = self._index[names]
+        if order is None or len(position) < count:
             return
-        sample_q = tuple(float(msg.position[i]) for i in order)
-        stamp = msg.header.stamp.to_sec()
-        self.joints.put(stamp, sample_q)
+        sample = Sample(stamp, tuple(position[i] for i in order), time.monotonic())
+        self.joints.latest = sample
         recording = self.recording
         if recording is not None:
-            recording.append(Sample(stamp, sample_q, time.monotonic()))
+            recording.append(sample)
 
     def on_force(self, msg: Any) -> None:
-        f = msg.wrench.force
-        vec = (float(f.x), float(f.y), float(f.z))
-        stamp = msg.header.stamp.to_sec()
-        self.force.put(stamp, vec)
-        self.forces.put(Sample(stamp, vec, time.monotonic()))
+        """A WrenchStamped's or EndpointState's bytes (rospy.AnyMsg's `_buff`)."""
+        stamp, vec = force_vector(msg._buff, self._force_type)
+        sample = Sample(stamp, vec, time.monotonic())
+        self.force.latest = sample
+        self.forces.put(sample)
 
     def on_activity(self, msg: Any) -> None:
         try:

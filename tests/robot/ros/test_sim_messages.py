@@ -1,5 +1,6 @@
-"""ros-sim's own serialization of its joint states writes genpy's bytes, its lockstep with the
-bridge around the release, and the messages opto generates have the drivers' published MD5 sums
+"""ros-sim's own serialization of its joint states writes genpy's bytes, the bridge's reading of
+the joint states' and the force's bytes is genpy's, ros-sim's lockstep with the bridge around the
+release, and the messages opto generates have the drivers' published MD5 sums
 (no master needed). The three scripts run in one fresh process (`ran`): ROS's modules and
 genpy's generated messages stay out of the test process, and the process, about a CPU second to
 start with them, starts once."""
@@ -57,6 +58,71 @@ def test_the_joint_states_ros_sim_writes_are_genpy_s_bytes(ran: dict[str, Ran]) 
     same = ran["same_bytes"]
     assert same.ok, same.out
     assert same.out.strip() == "same"
+
+
+DECODED = r"""
+import io, random
+from opto_cli.robot.ros import require_rospy
+require_rospy()
+import rospy
+from opto_cli.robot.ros import messages
+messages.define()
+from geometry_msgs.msg import WrenchStamped
+from intera_core_msgs.msg import EndpointState
+from sensor_msgs.msg import JointState
+from opto_cli.robot.ros.feeds import force_vector, joint_names, joint_positions
+
+def wire(msg):
+    buff = io.BytesIO()
+    msg.serialize(buff)
+    return buff.getvalue()
+
+rng = random.Random(2)
+cases = [
+    ([f"right_j{k}" for k in range(7)], "", 7),
+    (["head_pan", "right_j0", "hëad_pan"], "base", 3),  # another frame, a name beyond ASCII
+    (["a", "b", "c"], "", 2),  # fewer positions than names
+    ([], "", 0),
+]
+for names, frame, n in cases:
+    for _ in range(20):
+        msg = JointState(name=names, position=[rng.uniform(-1e3, 1e3) for _ in range(n)])
+        msg.header.frame_id = frame
+        msg.header.stamp = rospy.Time(rng.randrange(2**32), rng.randrange(10**9))
+        msg.velocity = [rng.uniform(-1, 1) for _ in range(n)]
+        back = JointState().deserialize(wire(msg))
+        stamp, raw, count, position = joint_positions(wire(msg))
+        assert stamp == back.header.stamp.to_sec(), (stamp, back.header.stamp)
+        assert joint_names(raw, count) == tuple(back.name) and count == len(back.name)
+        assert position == tuple(back.position), (position, back.position)
+for kind, cls in [("geometry_msgs/WrenchStamped", WrenchStamped),
+                  ("intera_core_msgs/EndpointState", EndpointState)]:
+    for frame in ("", "right_hand"):
+        for _ in range(20):
+            msg = cls()
+            msg.header.frame_id = frame
+            msg.header.stamp = rospy.Time(rng.randrange(2**32), rng.randrange(10**9))
+            for part in (msg.wrench.force, msg.wrench.torque):
+                part.x, part.y, part.z = (rng.uniform(-100, 100) for _ in range(3))
+            if kind.endswith("EndpointState"):
+                msg.pose.position.x, msg.twist.linear.z, msg.valid = 0.5, -0.25, True
+            back = cls().deserialize(wire(msg))
+            f = back.wrench.force
+            seen = (back.header.stamp.to_sec(), (float(f.x), float(f.y), float(f.z)))
+            assert force_vector(wire(msg), kind) == seen, (kind, seen)
+print("decoded")
+"""
+
+
+def test_the_bridge_reads_the_joint_states_and_force_as_genpy_decodes_them(
+    ran: dict[str, Ran],
+) -> None:
+    """The stamp, names and positions of a JointState, the stamp and force of a WrenchStamped
+    or an EndpointState, from their bytes (`feeds.joint_positions`, `force_vector`), are what
+    genpy's messages say, to the bit."""
+    decoded = ran["decoded"]
+    assert decoded.ok, decoded.out
+    assert decoded.out.strip() == "decoded"
 
 
 LOCKSTEP = r"""
@@ -165,7 +231,8 @@ def ran(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Ran]:
     result = tmp_path_factory.mktemp("sim-messages") / "ran.json"
     md5 = f"NAMES = {sorted(PUBLISHED_MD5)!r}\n{MD5}"
     # "order" last: it puts a fake wall clock in sim_arm for the rest of the process
-    scripts = {"same_bytes": SAME_BYTES, "lockstep": LOCKSTEP, "md5": md5, "order": ORDER}
+    scripts = {"same_bytes": SAME_BYTES, "decoded": DECODED, "lockstep": LOCKSTEP, "md5": md5}
+    scripts["order"] = ORDER
     done = subprocess.run(
         [sys.executable, "-c", RUN_EACH, str(result)],
         input=json.dumps(scripts),
