@@ -4,15 +4,11 @@ ROS robot behind Intera's names) and `opto robot ros-bridge` in between, driven 
 from __future__ import annotations
 
 import csv
-import itertools
 import json
-import os
 import re
 import signal
 import socket
 import struct
-import subprocess
-import sys
 import threading
 import time
 import xmlrpc.client
@@ -217,49 +213,6 @@ def trigger(ros: Ros, service: str) -> None:
     assert ok == b"\x01", response  # else the service's error message
 
 
-def test_an_estop_on_the_robot_state_topic_stops_handovers_until_released(
-    ros: Ros, tmp_path: Path
-) -> None:
-    """The robot's side on `coarse_protocol`: what is judged is the stop and the handover that
-    runs once it is released, not its timing."""
-    coarse = ("--protocol", str(coarse_protocol(tmp_path)))
-    ros.sim(*coarse)
-    trigger(ros, "/opto_sim/estop")  # before the bridge: it hears the stop with the first state
-    _, url = ros.bridge(*coarse)
-    robot = RemoteRobot(parse_address(url))
-    with robot:
-        stopped = robot.handover_request(request("P9/S1/estop/1"))
-        assert stopped.failure == "estop", stopped
-        assert "/robot/state" in stopped.detail, stopped
-        assert robot.handover_request(request("P9/S1/estop/2")).failure == "estop"
-        trigger(ros, "/opto_sim/release_estop")
-        deadline = time.monotonic() + START
-        for k in itertools.count(1):  # until the released state reaches the bridge
-            result = robot.handover_request(request(f"P9/S1/released/{k}"))
-            if result.failure != "estop" or time.monotonic() > deadline:
-                break
-    assert result.success, result
-
-
-def test_a_wrong_topic_in_the_arm_file_is_one_message_naming_it(ros: Ros, tmp_path: Path) -> None:
-    """ros-sim on `coarse_protocol` (its topics are what the bridge looks for, not its pace)."""
-    ros.sim("--protocol", str(coarse_protocol(tmp_path)))
-    text = (ROOT / "protocols" / "arms" / "sawyer.toml").read_text(encoding="utf-8")
-    wrong = tmp_path / "wrong.toml"
-    wrong.write_text(text.replace('"/robot/joint_states"', '"/robot/joint_statez"'))
-    done = subprocess.run(
-        [str(Path(sys.executable).with_name("opto")), "robot", "ros-bridge", "--arm", str(wrong),
-         "--port", "0", "--wait", "1"],
-        env=ros.env, capture_output=True, text=True, timeout=START,
-    )  # fmt: skip
-    out = done.stdout + done.stderr
-    assert done.returncode == 2, out
-    assert "Traceback" not in out
-    assert out.count("Error:") == 1
-    assert "joints.states = '/robot/joint_statez': no topic of that name" in out
-    assert "follow_joint_trajectory" not in out.split("Error:")[1].split("\n")[0]  # only it
-
-
 def test_a_ros_control_arm_passes_the_check(ros: Ros, tmp_path: Path) -> None:
     """The generic arm file's interfaces (a GripperCommand action, a WrenchStamped, a Bool
     e-stop, the URDF from /robot_description) against ros-sim serving the same names."""
@@ -304,48 +257,6 @@ def test_a_ur5e_with_a_robotiq_passes_the_check_through_the_bridge(
     checked = runner.invoke(app, ["robot", "check", url, "--yes", "--protocol", coarse])
     assert checked.exit_code == 0, checked.output
     assert re.search(r"All \d+ checks passed", checked.output), checked.output
-
-
-def test_one_ctrl_c_stops_the_bridge_and_ros_sim_mid_handover(ros: Ros, tmp_path: Path) -> None:
-    """A terminal's Ctrl-C (SIGINT to each process group) while a slow reach is under way: the
-    bridge and ros-sim each print "Stopped." and exit 0 as `opto robot serve` does, within
-    2 s (asserted under 5 s on a loaded machine), without a traceback. Both on
-    `coarse_protocol`: the pick and the move before the reach are brisk."""
-    coarse = ("--protocol", str(coarse_protocol(tmp_path)))
-    ignored = signal.getsignal(signal.SIGINT) == signal.SIG_IGN
-    if ignored:  # a shell's background job ignores SIGINT, and its children inherit that; a
-        # terminal's Ctrl-C reaches a command that does not (a handler is reset at exec)
-        signal.signal(signal.SIGINT, signal.default_int_handler)
-    try:
-        sim = ros.sim(*coarse)
-        bridge, url = ros.bridge(*coarse)
-    finally:
-        if ignored:
-            signal.signal(signal.SIGINT, signal.SIG_IGN)
-    line = Line(url)
-    line.send({"id": 1, "type": "hello", "protocol": 2, "client": "test"})
-    assert line.read()["protocol"] == 2
-    slow = {"v_max": 0.01, "x": 0.9, "y": 0.0, "z": 0.25, "f_min": 15.0}  # a minute's reach
-    line.send(
-        {"id": 2, "type": "handover", "key": "P9/S1/ctrl-c/1", "params": slow,
-         "person": vars(PersonTiming()), "seed": 1}
-    )  # fmt: skip
-    while (reply := line.read()).get("activity") != "reach":
-        assert reply["type"] == "progress", reply  # the handover ended before its reach
-    took: dict[str, float] = {}
-    begun = time.monotonic()
-    for process in (bridge, sim):
-        os.killpg(process.proc.pid, signal.SIGINT)
-    for name, process in (("bridge", bridge), ("ros-sim", sim)):
-        code = process.proc.wait(30)
-        took[name] = time.monotonic() - begun
-        process.wait_for(r"Stopped", 10)  # its last lines read
-        out = process.output()
-        assert code == 0, (name, out)
-        assert "Traceback" not in out, (name, out)
-        assert "Stopped." in out, (name, out)
-    print(f"exit after SIGINT: {took}")
-    assert max(took.values()) < 5.0, took
 
 
 class Restarted(Master):

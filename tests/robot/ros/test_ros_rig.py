@@ -1,8 +1,8 @@
 """The ROS path run for real on one ros-sim and bridge (`conftest.rig`): the tests that leave
 the robot as they found it (the arm may stand elsewhere: a handover first moves it home). Those
-that stop or restart the robot, or start a bridge of their own, are in test_ros.py; the session
-an e-stop pauses, and the Sawyer arm's `robot check`, are in test_ros_coarse.py, on a rig of its
-own. This module's rig is on `coarse_protocol` too: brisk and stepped at 120 Hz, half the
+that stop or restart the robot, or start a bridge of their own, are in test_ros.py and
+test_ros_stops.py; the session an e-stop pauses, and the Sawyer arm's `robot check`, are in
+test_ros_coarse.py, on a rig of its own. This module's rig is on `coarse_protocol` too: brisk and stepped at 120 Hz, half the
 physics and messages of the paper's 240 Hz for each second of the robot's clock and shorter
 handovers, which are most of these tests' CPU; what they judge holds at either step (a cancel
 preempts the goal in flight and the arm stays stopped, a v_max 0.8 reach's peak whatever the
