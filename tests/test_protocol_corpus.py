@@ -130,11 +130,13 @@ _ROBOTS: dict[RobotConfig, Any] = {}
 
 
 def _robot(config: RobotConfig) -> Any:
-    """The simulated Sawyer for `config`, opened once per worker (opening costs a second)."""
+    """The simulated Sawyer for `config`, opened once per worker (opening costs a second).
+    Its pull is extrapolated (`opto simulate power`'s): the corpus asks that a handover runs
+    with the variant's values, not what the pull's every step does (test_sim_pull)."""
     from opto_cli.robot import open_robot
 
     if config not in _ROBOTS:
-        _ROBOTS[config] = open_robot(config)
+        _ROBOTS[config] = open_robot(config, pull="extrapolated")
     return _ROBOTS[config]
 
 
