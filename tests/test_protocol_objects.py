@@ -165,7 +165,8 @@ def test_a_simulated_session_runs_through_a_protocol_3_server_holding_each_objec
 
     protocol = load_protocol(OBJECTS)
     held: list[Payload | None] = []
-    with open_robot(protocol.robot) as sim:
+    # the pulls extrapolated: what is judged is each block's object held, not the pull's steps
+    with open_robot(protocol.robot, pull="extrapolated") as sim:
         assert isinstance(sim, SimRobot) and sim.holding is None
         hold = sim.hold
 
