@@ -6,6 +6,7 @@ so that `opto protocol validate` and every command that reads a protocol can sho
 
 from __future__ import annotations
 
+import bisect
 import dataclasses
 import functools
 import hashlib
@@ -270,18 +271,23 @@ def _ideal_walk_lengths(spec: algorithm.Spec, ideals: list[Decimal]) -> list[int
     """`algorithm.walk_ideal(spec, ideal).comparisons` for every ideal (in no set order), the
     walks' shared first pairs taken once: the ideals are split at each pair by the choice
     `walk_ideal` makes for each of them, so a choice is made once for all the ideals that make
-    it there (a thousand-step range walks its 2,001 ideals with half the choices)."""
+    it there (a thousand-step range walks its 2,001 ideals with half the choices). The ideals
+    are kept sorted, so a split is a bisection: `nearer` picks a pair's first option for a run
+    of them at that option's end (every one, when the two are equal)."""
     lengths: list[int] = []
-    pending: list[tuple[algorithm.State, list[Decimal]]] = [(algorithm.start(spec), ideals)]
+    pending: list[tuple[algorithm.State, list[Decimal]]] = [(algorithm.start(spec), sorted(ideals))]
     while pending:
         state, here = pending.pop()
         if state.done:
             lengths += [state.comparisons] * len(here)
             continue
-        first: list[Decimal] = []
-        second: list[Decimal] = []
-        for i in here:
-            (first if algorithm.nearer(state.pair, i) == 1 else second).append(i)
+        pair = state.pair
+        if pair[0] <= pair[1]:  # the first option's run is the low end
+            cut = bisect.bisect_left(here, True, key=lambda i: algorithm.nearer(pair, i) == 2)
+            first, second = here[:cut], here[cut:]
+        else:
+            cut = bisect.bisect_left(here, True, key=lambda i: algorithm.nearer(pair, i) == 1)
+            first, second = here[cut:], here[:cut]
         pending.extend((state.choose(c), part) for c, part in ((1, first), (2, second)) if part)
     return lengths
 
