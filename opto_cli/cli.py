@@ -20,7 +20,7 @@ from typer import _click  # typer's own click: the types its group methods take
 from typer.core import TyperCommand, TyperGroup, TyperOption
 
 import opto_cli
-from opto_cli import __version__, streams
+from opto_cli import __version__, quick_params, streams
 
 COMMANDS: dict[str, str] = {
     "run": "run",
@@ -109,6 +109,7 @@ def _flag_type(self: TyperOption, ctx: _click.Context) -> str | None:
 
 _option_type = TyperOption.display_type_rich
 TyperOption.display_type_rich = _flag_type  # type: ignore[method-assign]
+quick_params.install()  # option values coerced without importing pydantic where plainly the same
 
 
 class LazyGroup(TyperGroup):

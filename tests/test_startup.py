@@ -3,7 +3,8 @@
 Each command runs in a fresh interpreter (the real entry point, `opto_cli.cli:app`), which then
 reports which heavy modules ended up in sys.modules. pandas, scipy, matplotlib, pybullet and
 numpy belong to `opto analyze`, `opto simulate`, `opto handover` and the session itself; they
-are imported inside those commands only (bench/bench_startup.py gives the times).
+are imported inside those commands only (bench/bench_startup.py gives the times); pydantic,
+which typer would import to coerce option values, is not imported at all (`quick_params`).
 """
 
 from __future__ import annotations
@@ -18,7 +19,7 @@ from typing import Any
 import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
-HEAVY = ("pandas", "scipy", "matplotlib", "pybullet", "numpy")
+HEAVY = ("pandas", "scipy", "matplotlib", "pybullet", "numpy", "pydantic")
 
 RUN = f"""
 import json, sys
