@@ -20,16 +20,15 @@ Too few: with n' < `MIN_USED` (6) non-zero differences the smallest two-sided ex
 `min_used=MIN_USED` (as the analysis does) it then reports no statistic, only n, n' and a
 note. Pearson's r needs 3 pairs and two non-constant variables.
 
-The normal approximation and Pearson's r are worked out here with scipy.special, the same
-operations scipy.stats does (bit for bit the same numbers): `scipy.stats` takes about 1.5 s to
-import (scipy 1.17 parses its functions' docstrings), so it is imported only for an exact or
-sign-flip p (small samples) and for a nearly constant variable (its warning).
+Every p, z and r is worked out here with numpy and scipy.special, by the same operations
+scipy.stats does (bit for bit the same numbers: tests/analysis compares them): `scipy.stats`
+takes about 1.5 s to import (scipy 1.17 parses its functions' docstrings), so it is imported
+only for a nearly constant variable (its warning) and by `--pratt`.
 """
 
 from __future__ import annotations
 
 import math
-import warnings
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
 from typing import Any
@@ -94,35 +93,60 @@ def p_method(d: np.ndarray) -> str:
     return "approx"
 
 
-def w_plus(d: np.ndarray, axis: int = -1) -> np.ndarray:
-    """W+ of each sample along `axis`: the ranks of the non-zero |d| (ties averaged, zeros
-    dropped) summed over the positive d. Every rank is a multiple of 0.5 and every sum at most
-    91 (n ≤ 13), so each W+ is exact, whatever order the ranks are added in."""
-    from scipy import stats
-
-    x = np.moveaxis(d, axis, -1)
-    ranks = stats.rankdata(np.where(x == 0, np.nan, np.abs(x)), axis=-1, nan_policy="omit")
-    total: np.ndarray = np.sum(np.where(x > 0, ranks, 0.0), axis=-1)
-    return total
+def _nonzero_ranks(d: np.ndarray) -> np.ndarray:
+    """The average ranks of the non-zero |d| among themselves, 0 where d is 0."""
+    x = np.where(d == 0, np.nan, np.abs(d))
+    ranks, _ = _average_ranks(x)
+    return np.where(np.isnan(x), 0.0, ranks)
 
 
 def sign_flip_p(d: np.ndarray) -> float:
     """The two-sided exact sign-flip p of W+ that `scipy.stats.wilcoxon(method=
-    PermutationMethod())` gives (the same `permutation_test` over all 2^n flips), with W+
-    worked out for every flip at once: scipy's own statistic is called once per flip (~8,000
-    calls for n = 13, most of `opto simulate power`'s time)."""
-    from scipy import stats
+    PermutationMethod())` gives: its `permutation_test` over all 2^n flips (n ≤ 13), each
+    flip's W+ exact, counted within scipy's relative tolerance (100 ε) of the observed W+ on
+    either side, each count over 2^n, the smaller doubled and capped at 1."""
+    x = np.asarray(d, dtype=float)
+    ranks = _nonzero_ranks(x)
+    flips = (np.arange(2 ** len(x))[:, None] >> np.arange(len(x))[::-1]) & 1
+    signs = np.where(flips == 1, -1.0, 1.0)
+    null = np.sum(np.where(signs * x > 0, ranks, 0.0), axis=-1)
+    observed = np.sum(np.where(x > 0, ranks, 0.0))
+    gamma = abs(np.finfo(float).eps * 100 * observed)
+    total = float(len(null))
+    less = float(np.count_nonzero(null <= observed + gamma)) / total
+    greater = float(np.count_nonzero(null >= observed - gamma)) / total
+    return float(np.clip(min(less, greater) * 2, 0.0, 1.0))
 
-    res = stats.permutation_test(
-        (d,),
-        w_plus,
-        permutation_type="samples",
-        vectorized=True,
-        n_resamples=stats.PermutationMethod().n_resamples,
-        alternative="two-sided",
-        axis=-1,
-    )
-    return float(res.pvalue)
+
+def exact_p(w: float, n: int) -> float:
+    """The two-sided exact p of W+ = `w` among `n` non-zero differences without ties, as
+    `scipy.stats.wilcoxon(method="exact")` gives it: W+'s null distribution built as scipy
+    builds it, each tail summed as scipy sums it (from the nearer end), twice the smaller tail,
+    capped at 1."""
+    pmf = _wilcoxon_null(n)
+    mean = n * (n + 1) / 4
+
+    def cdf(k: int) -> float:
+        return float(pmf[: k + 1].sum()) if k <= mean else float(1 - pmf[k + 1 :].sum())
+
+    def sf(k: int) -> float:
+        return float(pmf[k:].sum()) if k <= mean else float(1 - pmf[:k].sum())
+
+    p = 2 * np.minimum(sf(math.floor(w)), cdf(math.ceil(w)))
+    return float(np.clip(p, 0, 1))
+
+
+def _wilcoxon_null(n: int) -> np.ndarray:
+    """P(W+ = r), r = 0 … n(n+1)/2, with no ties or zeros: scipy's `_get_wilcoxon_distr`,
+    step for step (each rank k halves the distribution and adds it shifted by k)."""
+    c = np.ones(1, dtype=np.float64)
+    for k in range(1, n + 1):
+        previous = c
+        c = np.zeros(k * (k + 1) // 2 + 1, dtype=np.float64)
+        m = len(previous)
+        c[:m] = previous * 0.5
+        c[-m:] += previous * 0.5
+    return c
 
 
 def wilcoxon(
@@ -142,24 +166,14 @@ def wilcoxon(
         note = f"too few: n′ = {used} non-zero differences, the test needs {min_used}"
         return Wilcoxon(test, n, used, None, None, None, None, None, note=note, too_few=True)
     method = p_method(d)
+    w_up, w_down, z = _signed_ranks(d)
+    statistic = min(w_up, w_down)  # scipy's two-sided T, whatever the method
     if method == "approx":
-        w_up, w_down, z = _signed_ranks(d)
-        statistic, p = min(w_up, w_down), float(2 * special.ndtr(-abs(z)))
+        p = float(2 * special.ndtr(-abs(z)))
+    elif method == "permutation":
+        p = sign_flip_p(d)
     else:
-        from scipy import stats
-
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", UserWarning)  # scipy's small-sample advice
-            # T = min(W+, W−) whatever the method; the permutation p is worked out below
-            res = stats.wilcoxon(
-                d,
-                zero_method="wilcox",
-                alternative="two-sided",
-                method="approx" if method == "permutation" else method,
-            )
-        statistic = float(res.statistic)
-        p = sign_flip_p(d) if method == "permutation" else float(res.pvalue)
-        z = _signed_ranks(d)[2]
+        p = exact_p(w_up, used)
     return Wilcoxon(
         test=test,
         n=n,
