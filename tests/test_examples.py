@@ -4,7 +4,7 @@ top level (its `protocols/` and `data/README.md`).
 
 Each example is parsed as typed by the CLI itself (an unknown option, a bad value or a missing
 argument fails here), and each one that finishes in seconds is run as typed and ends as the
-README says. The rest (servers, sweeps of minutes, a Ray cluster, a second terminal) are listed
+README says (one of tens of seconds with one value smaller, listed in `SMALLER`). The rest (servers, sweeps of minutes, a Ray cluster, a second terminal) are listed
 in `PARSED_ONLY` with the test that runs them smaller; an example in neither list fails, so a
 new one is placed on purpose.
 """
@@ -182,7 +182,7 @@ def layout(where: Path) -> Path:
 
 def typed(example: str, cwd: Path, timeout: float = 240) -> subprocess.CompletedProcess[str]:
     return subprocess.run(
-        [str(OPTO), *words(example)],
+        [str(OPTO), *as_run(example)],
         cwd=cwd,
         env=shell_env(cwd / ".home"),
         stdin=subprocess.DEVNULL,
@@ -243,6 +243,27 @@ RUN = {
 }
 ROBOT = [e for e in readme_examples() if "5757" in e and "manual:" not in e]
 
+SMALLER = {
+    "opto simulate algorithm --participants 10000 --readings printed,inclusive": (
+        "--participants",
+        "10000",
+        "1000",
+    ),
+}
+"""Examples run as typed but for one value, with why: 10,000 people are about 27 CPU s, 1,000
+about 5, on the same processes, with the same table (the typed words parse above)."""
+
+
+def as_run(example: str) -> list[str]:
+    """The example's words as run here: as typed, or with its `SMALLER` value."""
+    argv = words(example)
+    if example in SMALLER:
+        option, typed_value, run_value = SMALLER[example]
+        at = argv.index(option) + 1
+        assert argv[at] == typed_value, example
+        argv[at] = run_value
+    return argv
+
 
 def test_every_example_is_run_or_says_why_not() -> None:
     placed = set(RUN) | set(PARSED_ONLY) | set(ROBOT)
@@ -265,6 +286,9 @@ def test_the_example_runs_as_typed(example: str, request: pytest.FixtureRequest)
     if "--out" in example:
         out = where / words(example)[words(example).index("--out") + 1]
         assert out.exists()
+    if example in SMALLER:
+        _, _, value = SMALLER[example]
+        assert f"Algorithm study: {value} simulated participants" in done.stdout, done.stdout
     hints = re.findall(r"(\S*opto) (?:run|evaluate|questionnaire) ", done.stdout + done.stderr)
     assert all(h == str(OPTO) for h in hints), hints  # a hint names the opto that works here
 
