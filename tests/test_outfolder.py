@@ -112,7 +112,10 @@ def test_a_rerun_rewrites_its_own_output_but_not_one_changed_by_hand(
         shutil.copytree(request.getfixturevalue("algorithm_out"), out)
     assert {n for n in names} <= {p.name for p in out.iterdir()}
     (out / "notes.txt").write_text("unrelated")  # other files are not its business
-    again = runner.invoke(app, [*args, "--out", str(out)])
+    with pytest.MonkeyPatch.context() as patched:
+        if writer == "analyze":  # the figures, not judged here: the first run's, copied
+            figures_copied_from(patched, request.getfixturevalue("fixture_study_out"))
+        again = runner.invoke(app, [*args, "--out", str(out)])
     assert again.exit_code == 0, again.output
     changed = out / names[0]
     changed.write_text("edited by hand")
@@ -240,7 +243,10 @@ def test_a_run_stopped_mid_write_leaves_the_old_outputs_and_a_rerun_works(
     assert _snapshot(out) == before  # the old outputs, every byte, and the user's file
     assert _tree(out) == cohorts  # power's cohort folders too, every file
     _no_staging_left(tmp_path)
-    again = runner.invoke(app, [*args, "--out", str(out)])
+    with monkeypatch.context() as patched:
+        if writer == "analyze":  # the figures, not judged here: the first run's, copied
+            figures_copied_from(patched, request.getfixturevalue("fixture_study_out"))
+        again = runner.invoke(app, [*args, "--out", str(out)])
     assert again.exit_code == 0, again.output  # opto's own outputs are still its own
     assert (out / "notes.txt").read_text() == "the user's own"
     assert (out / "notes.txt").stat().st_ino == before["notes.txt"][1]
