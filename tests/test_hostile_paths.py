@@ -137,7 +137,10 @@ OUT_WRITERS = {
     "simulate algorithm": ["simulate", "algorithm", "-n", "2", "--seed", "1"],
     "simulate replicate": ["simulate", "replicate", "-n", "2", "-k", "1", "--workers", "1"],
     "simulate power": ["simulate", "power", "-n", "2", "-k", "1", "--workers", "1"],
-    "simulate calibrate": ["simulate", "calibrate", "--joint", "--participants", "4"],
+    "simulate calibrate": [
+        *["simulate", "calibrate", "--joint", "--participants", "4"],
+        *["--rounds", "1", "--points", "2", "--workers", "1"],  # the smallest fit: not judged
+    ],
 }
 """Every command with an --out folder (the class: a file where the folder or a parent must be)."""
 
