@@ -103,8 +103,8 @@ def _nonzero_ranks(d: np.ndarray) -> np.ndarray:
 def sign_flip_p(d: np.ndarray) -> float:
     """The two-sided exact sign-flip p of W+ that `scipy.stats.wilcoxon(method=
     PermutationMethod())` gives: its `permutation_test` over all 2^n flips (n ≤ 13), each
-    flip's W+ exact, counted within scipy's relative tolerance (100 ε) of the observed W+ on
-    either side, each count over 2^n, the smaller doubled and capped at 1."""
+    flip's W+ exact, counted within scipy's relative tolerance (100 epsilons) of the observed
+    W+ on either side, each count over 2^n, the smaller doubled and capped at 1."""
     x = np.asarray(d, dtype=float)
     ranks = _nonzero_ranks(x)
     flips = (np.arange(2 ** len(x))[:, None] >> np.arange(len(x))[::-1]) & 1
