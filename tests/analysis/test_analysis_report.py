@@ -17,6 +17,7 @@ from typer.testing import CliRunner
 from opto_cli.analysis import load, report, results
 from opto_cli.analysis.results import Results, Stats
 from opto_cli.cli import app
+from tests.conftest import figures_copied_from
 
 FIXTURES = Path(__file__).resolve().parent.parent / "fixtures"
 STUDY = FIXTURES / "study"
@@ -37,8 +38,13 @@ def test_report_md_of_the_fixture_is_the_golden_one(fixture_results: Results) ->
     assert text == GOLDEN.read_text(encoding="utf-8")
 
 
-def test_out_writes_every_file(tmp_path: Path) -> None:
+def test_out_writes_every_file(
+    tmp_path: Path, fixture_study_out: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Every file of `analyze --out`; its figures are copied from `fixture_study_out` (the
+    same analyze with `--spss`, whose figures test_analysis_figures judges), not drawn again."""
     out = tmp_path / "results"
+    figures_copied_from(monkeypatch, fixture_study_out)
     result = runner.invoke(
         app, ["analyze", str(STUDY), "--protocol", str(STUDY_PROTOCOL), "--out", str(out)]
     )
@@ -188,10 +194,14 @@ def test_without_questionnaires_their_parts_are_null(tmp_path: Path) -> None:
     assert "Questionnaires" not in titles and titles[0] == "Data"
 
 
-def test_no_preference_answers_are_counted_and_never_read_as_a_choice(tmp_path: Path) -> None:
+def test_no_preference_answers_are_counted_and_never_read_as_a_choice(
+    tmp_path: Path, fixture_study_out: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """A study whose participants may answer 0: analyze counts them per participant and
     parameter (stats.json, summary.csv, report.md), trials.csv names neither handover, and
-    the tuning paths leave the chosen value empty."""
+    the tuning paths leave the chosen value empty. Of the figures, only the tuning paths
+    (everyone's and one participant's) show the answers: those two are drawn here, and
+    `--out` copies the five of `fixture_study_out` (`figures_copied_from`)."""
     from opto_cli.analysis import plotdata
     from opto_cli.protocol import load_protocol
     from opto_cli.testing import synthetic
@@ -219,6 +229,7 @@ def test_no_preference_answers_are_counted_and_never_read_as_a_choice(tmp_path: 
     assert total > 0, "the synthetic people answered 0 somewhere"
 
     out = tmp_path / "out"
+    figures_copied_from(monkeypatch, fixture_study_out)
     result = runner.invoke(
         app, ["analyze", str(root), "--protocol", str(protocol_path), "--out", str(out)]
     )
@@ -247,6 +258,8 @@ def test_no_preference_answers_are_counted_and_never_read_as_a_choice(tmp_path: 
     assert paths.loc[paths["choice"] != 0, "chosen"].notna().all()
     from opto_cli.analysis import figures
 
+    everyone = figures.tuning_paths(analysed, tmp_path / "all_paths.png")
+    assert everyone.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     who = str(kept["participant"].iloc[0])
     drawn = figures.tuning_paths(analysed, tmp_path / "paths.png", participant=who)
     assert drawn.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
