@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import functools
 import io
 
 from hypothesis import given, settings
@@ -46,15 +47,34 @@ def by_rich(
 Drawn = tuple[list[str], list[list[str]], list[str], str | None]
 
 
+Parts = tuple[
+    st.SearchStrategy[list[str]],
+    st.SearchStrategy[list[list[str]]],
+    st.SearchStrategy[list[str]],
+    st.SearchStrategy[str | None],
+]
+
+
+@functools.cache
+def _parts(alphabet: str, columns: int) -> Parts:
+    """The strategies of a table's headers, rows, justifications and title, built once per
+    alphabet and column count: hypothesis validates a strategy the first time it draws from
+    it, and building them anew for every example made that most of the examples' cost. The
+    draws, and so the examples, are those of strategies built per example."""
+    row = st.lists(cells(alphabet), min_size=columns, max_size=columns)
+    return (
+        st.lists(words(alphabet), min_size=columns, max_size=columns),
+        st.lists(row, max_size=6),
+        st.lists(JUSTIFY, min_size=columns, max_size=columns),
+        st.none() | cells(alphabet),
+    )
+
+
 @st.composite
 def tables(draw: st.DrawFn, alphabet: str = NARROW) -> Drawn:
     columns = draw(st.integers(1, 6))
-    headers = draw(st.lists(words(alphabet), min_size=columns, max_size=columns))
-    row = st.lists(cells(alphabet), min_size=columns, max_size=columns)
-    rows = draw(st.lists(row, max_size=6))
-    justify = draw(st.lists(JUSTIFY, min_size=columns, max_size=columns))
-    title = draw(st.none() | cells(alphabet))
-    return headers, rows, justify, title
+    headers, rows, justify, title = _parts(alphabet, columns)
+    return draw(headers), draw(rows), draw(justify), draw(title)
 
 
 @settings(max_examples=500, deadline=None)
@@ -165,6 +185,12 @@ def by_rich_simple(
     return out.getvalue().rstrip("\n")
 
 
+@functools.cache
+def _kept(columns: int) -> st.SearchStrategy[list[int]]:
+    """The no_wrap columns of a table of `columns`, a strategy built once (see `_parts`)."""
+    return st.lists(st.integers(0, columns - 1), unique=True)
+
+
 @settings(max_examples=300, deadline=None)
 @given(tables(), st.integers(10, 160), st.data())
 def test_the_simple_box_is_rich_simple_head_unless_rich_would_cut_a_word(
@@ -173,7 +199,7 @@ def test_the_simple_box_is_rich_simple_head_unless_rich_would_cut_a_word(
     """`opto sessions`' box: equal to rich's wherever rich keeps every word whole; otherwise
     every character is still shown in its column."""
     headers, rows, justify, _ = table
-    keep = data.draw(st.lists(st.integers(0, len(headers) - 1), unique=True))
+    keep = data.draw(_kept(len(headers)))
     drawn = boxes.draw(
         headers, rows, justify=justify, box=boxes.SIMPLE, keep=keep, whole_headers=True, width=width
     )
