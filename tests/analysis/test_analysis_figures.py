@@ -176,6 +176,9 @@ def test_each_figure_at_its_size(fixture_study_out: Path) -> None:
 def test_figures_draw_a_study_without_evaluation_or_fluency(
     fixture_results: Results, tmp_path: Path
 ) -> None:
+    """The evaluation and fluency figures of a study with neither. The other three figures
+    draw only what this study shares with the fixture study's, which `fixture_study_out`
+    draws: they are not drawn again."""
     import dataclasses
 
     from opto_cli.analysis.results import Evaluation
@@ -186,8 +189,11 @@ def test_figures_draw_a_study_without_evaluation_or_fluency(
     bare = dataclasses.replace(
         fixture_results, stats=stats, fluency=fixture_results.fluency.iloc[:0]
     )
-    for path in figures.draw_all(bare, tmp_path):
-        assert pixels(path)[0] > 100
+    for draw, name in (
+        (figures.evaluation_shares, "evaluation"),
+        (figures.fluency_pairs, "fluency"),
+    ):
+        assert pixels(draw(bare, tmp_path / f"{name}.png"))[0] > 100
 
 
 def test_the_style_is_applied_and_does_not_leak() -> None:
