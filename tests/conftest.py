@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import fnmatch
+import json
 import os
 import shutil
 import sys
@@ -312,3 +313,94 @@ def figures_copied_from(
         return [Path(shutil.copyfile(folder / name, out / name)) for name in drawn]
 
     mp.setattr(figures, "draw_all", copy)
+
+
+# -- test_markup's and test_hostile_smaller's plain session and its figures, made once a run --
+
+
+def robot_log(folder: Path, note: str = "") -> Path:
+    path = folder / "robot.log"
+    lines = ["ok"] * 400
+    if note:
+        lines[0] = f"fail drop {note}"
+    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return path
+
+
+def session_args(data: Path, protocol: Path | None, log: Path, pid: str = "P01") -> list[str]:
+    chosen = ["--protocol", str(protocol)] if protocol else []
+    return ["run", "--participant", pid, "--data", str(data), *chosen, "--simulated"] + [
+        "--seed",
+        "1",
+        "--robot",
+        "manual",
+        "--robot-log",
+        str(log),
+        "--view",
+        "none",
+    ]
+
+
+@pytest.fixture(scope="session")
+def plain_session(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The paper's protocol run once per test run (`session_args` without a protocol: P01,
+    seed 1; `once_per_run`): the data folder test_markup's subscale, `sessions` and `--out`
+    cases and test_hostile_smaller's SPSS case read, each from a copy of its own."""
+
+    def make(tmp: Path) -> str:
+        from typer.testing import CliRunner
+
+        from opto_cli.cli import app
+
+        result = CliRunner().invoke(app, session_args(tmp / "data", None, robot_log(tmp)))
+        assert result.exit_code == 0, result.output
+        return ""
+
+    return once_per_run(tmp_path_factory, "markup-session", make)[0] / "data"
+
+
+@dataclass(frozen=True)
+class Drawn:
+    """Figures drawn once (`plain_figures`): their folder, names in drawing order, notes."""
+
+    folder: Path
+    names: list[str]
+    notes: list[str]
+
+
+@pytest.fixture(scope="session")
+def plain_figures(tmp_path_factory: pytest.TempPathFactory, plain_session: Path) -> Drawn:
+    """`analyze --include-pilot --out` of `plain_session`, run once per test run: the figures
+    it drew (in order) and its figure notes, which each `--out path` case's analyze, of the
+    same session, copies (`figures_copied_from`) instead of drawing them again: what those cases judge
+    is the folder's path on the screen, not the figures (tests/analysis draws and reads them).
+    """
+    from typer.testing import CliRunner
+
+    from opto_cli.analysis import figures
+    from opto_cli.analysis.results import Results
+    from opto_cli.cli import app
+
+    def make(folder: Path) -> str:
+        drawn: list[str] = []
+        notes: list[str] = []
+        real = figures.draw_all
+
+        def recording(results: Results, out: Path, given: list[str] | None = None) -> list[Path]:
+            paths = real(results, out, notes)
+            drawn.extend(p.name for p in paths)
+            if given is not None:
+                given.extend(notes)
+            return paths
+
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(figures, "draw_all", recording)
+            args = ["analyze", str(plain_session), "--include-pilot", "--out", str(folder / "out")]
+            result = CliRunner().invoke(app, args)
+        assert result.exit_code == 0, result.output
+        assert drawn, result.output
+        return json.dumps({"names": drawn, "notes": notes})
+
+    folder, text = once_per_run(tmp_path_factory, "markup-figures", make)
+    made = json.loads(text)
+    return Drawn(folder / "out", made["names"], made["notes"])

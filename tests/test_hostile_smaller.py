@@ -5,6 +5,7 @@ warnings from long or CJK labels said as plain notes."""
 from __future__ import annotations
 
 import json
+import shutil
 import types
 from pathlib import Path
 
@@ -17,7 +18,7 @@ from opto_cli.analysis.export import SAV_VALUE_LABEL_BYTES, SAV_VARIABLE_LABEL_B
 from opto_cli.cli import app
 from opto_cli.session import storage
 
-from .conftest import PROTOCOL
+from .conftest import PROTOCOL, Drawn, figures_copied_from
 
 runner = CliRunner()
 ROOT = Path(__file__).resolve().parent.parent
@@ -72,8 +73,14 @@ def test_spss_labels_beyond_their_limit_are_cut_with_a_note_and_cjk_gives_no_war
     assert CJK_LABEL.startswith(label[:-1])
 
 
-def test_labels_within_the_limits_are_whole_and_no_note_is_given(tmp_path: Path) -> None:
-    data = a_session(tmp_path)
+def test_labels_within_the_limits_are_whole_and_no_note_is_given(
+    tmp_path: Path, plain_session: Path, plain_figures: Drawn, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The paper's protocol's session (`plain_session`, as `a_session` runs it), its figures
+    copied with the notes their drawing gave (`plain_figures`: drawn once a run)."""
+    data = tmp_path / "data"
+    shutil.copytree(plain_session, data)
+    figures_copied_from(monkeypatch, plain_figures.folder, plain_figures.names, plain_figures.notes)
     args = ["analyze", str(data), "--include-pilot", "--out", str(tmp_path / "o"), "--spss"]
     result = runner.invoke(app, args)
     assert result.exit_code == 0, result.output

@@ -17,7 +17,7 @@ import types
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import pytest
 from hypothesis import given
@@ -29,10 +29,7 @@ from opto_cli.commands import common
 from opto_cli.robot.server import RobotServer, serve_in_thread, simulated_workspace
 from opto_cli.testing.fakes import FakeRobot
 
-from .conftest import PROTOCOL, figures_copied_from, once_per_run
-
-if TYPE_CHECKING:
-    from opto_cli.analysis.results import Results
+from .conftest import PROTOCOL, figures_copied_from, robot_log, session_args
 
 runner = CliRunner()
 
@@ -88,89 +85,9 @@ def hostile_questionnaires(folder: Path, mark: str) -> Path:
     return path
 
 
-def robot_log(folder: Path, note: str = "") -> Path:
-    path = folder / "robot.log"
-    lines = ["ok"] * 400
-    if note:
-        lines[0] = f"fail drop {note}"
-    path.write_text("\n".join(lines) + "\n", encoding="utf-8")
-    return path
-
-
-def session_args(data: Path, protocol: Path | None, log: Path, pid: str = "P01") -> list[str]:
-    chosen = ["--protocol", str(protocol)] if protocol else []
-    return ["run", "--participant", pid, "--data", str(data), *chosen, "--simulated"] + [
-        "--seed",
-        "1",
-        "--robot",
-        "manual",
-        "--robot-log",
-        str(log),
-        "--view",
-        "none",
-    ]
-
-
-@pytest.fixture(scope="session")
-def plain_session(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The paper's protocol run once per test run (`session_args` without a protocol: P01,
-    seed 1; `once_per_run`): the data folder the subscale, `sessions` and `--out` cases read,
-    each from a copy of its own."""
-
-    def make(tmp: Path) -> str:
-        result = runner.invoke(app, session_args(tmp / "data", None, robot_log(tmp)))
-        assert result.exit_code == 0, result.output
-        return ""
-
-    return once_per_run(tmp_path_factory, "markup-session", make)[0] / "data"
-
-
 def copy_session(mp: pytest.MonkeyPatch, data: Path) -> None:
     """The shared session (see `plain_session`) copied to `data`, as if run there."""
     shutil.copytree(mp.plain_session, data)  # type: ignore[attr-defined]
-
-
-@dataclass(frozen=True)
-class Drawn:
-    """Figures drawn once (`plain_figures`): their folder, names in drawing order, notes."""
-
-    folder: Path
-    names: list[str]
-    notes: list[str]
-
-
-@pytest.fixture(scope="session")
-def plain_figures(tmp_path_factory: pytest.TempPathFactory, plain_session: Path) -> Drawn:
-    """`analyze --include-pilot --out` of `plain_session`, run once per test run: the figures
-    it drew (in order) and its figure notes, which each `--out path` case's analyze, of the
-    same session, copies (`figures_copied_from`) instead of drawing them again: what those cases judge
-    is the folder's path on the screen, not the figures (tests/analysis draws and reads them).
-    """
-    from opto_cli.analysis import figures
-
-    def make(folder: Path) -> str:
-        drawn: list[str] = []
-        notes: list[str] = []
-        real = figures.draw_all
-
-        def recording(results: Results, out: Path, given: list[str] | None = None) -> list[Path]:
-            paths = real(results, out, notes)
-            drawn.extend(p.name for p in paths)
-            if given is not None:
-                given.extend(notes)
-            return paths
-
-        with pytest.MonkeyPatch.context() as mp:
-            mp.setattr(figures, "draw_all", recording)
-            args = ["analyze", str(plain_session), "--include-pilot", "--out", str(folder / "out")]
-            result = runner.invoke(app, args)
-        assert result.exit_code == 0, result.output
-        assert drawn, result.output
-        return json.dumps({"names": drawn, "notes": notes})
-
-    folder, text = once_per_run(tmp_path_factory, "markup-figures", make)
-    made = json.loads(text)
-    return Drawn(folder / "out", made["names"], made["notes"])
 
 
 @dataclass
