@@ -96,14 +96,16 @@ def tune_group(
     return state
 
 
-def identify(person: SimulatedParticipant, trial: Trial) -> bool:
-    """Whether the person names the tuned handover of `trial` as their own."""
+def identify(person: SimulatedParticipant, trial: Trial, recognition: float | None = None) -> bool:
+    """Whether the person names the tuned handover of `trial` as their own (judging with the
+    recognition noise `recognition`, default theirs)."""
     answer = person.identify(
         trial.parameter,
         trial.tuned_value,
         trial.moved_value,
         trial.tuned_slot,
         f"evaluation/{trial.number}",
+        recognition,
     )
     return answer == trial.tuned_slot
 
@@ -469,31 +471,60 @@ def identification(
     The same people (seeds) for every sigma, so the share changes smoothly with sigma. With
     `pool` the people are split into chunks, one task each; the counts are the same.
     """
+    return evaluated(protocol, parameter, participants, seed, pop, pool).share(sigma)
+
+
+@dataclass(frozen=True)
+class Evaluated:
+    """Simulated people who tuned one parameter, each with the evaluation trials of it: what
+    `identification` scores at any recognition noise. The tuning never hears that noise, so a
+    calibration tunes its people once and judges their trials again at every sigma it tries."""
+
+    parameter: str
+    people: tuple[tuple[SimulatedParticipant, tuple[Trial, ...]], ...]
+
+    def share(self, sigma: float) -> tuple[float, int]:
+        """(share correct, trials) with the recognition noise of `parameter` at `sigma`."""
+        correct = total = 0
+        for person, trials in self.people:
+            for trial in trials:
+                correct += identify(person, trial, sigma)
+                total += 1
+        return (correct / total if total else math.nan), total
+
+
+def evaluated(
+    protocol: Protocol,
+    parameter: str,
+    participants: int,
+    seed: int,
+    pop: Population | None = None,
+    pool: Pool | None = None,
+) -> Evaluated:
+    """`participants` people of `seed` drawn from `pop` (default the protocol's), each having
+    tuned `parameter`, with their evaluation trials of it; with `pool` in chunks, a task each."""
     base = pop or protocol.population
-    pop_sigma = replace(base, recognition={**base.recognition_noise, parameter: sigma})
     if pool is None:
-        correct, total = _identify(protocol, parameter, seed, pop_sigma, range(participants))
+        people = _evaluated(protocol, parameter, seed, base, range(participants))
     else:
         size = max(50, math.ceil(participants / (pool.workers * 2)))
         chunks = [range(i, min(i + size, participants)) for i in range(0, participants, size)]
-        counts = pool.map(_identify, [(protocol, parameter, seed, pop_sigma, c) for c in chunks])
-        correct, total = sum(c for c, _ in counts), sum(t for _, t in counts)
-    return (correct / total if total else math.nan), total
+        parts = pool.map(_evaluated, [(protocol, parameter, seed, base, c) for c in chunks])
+        people = [p for part in parts for p in part]
+    return Evaluated(parameter, tuple(people))
 
 
-def _identify(
+def _evaluated(
     protocol: Protocol, parameter: str, seed: int, pop: Population, indices: range
-) -> tuple[int, int]:
-    correct = total = 0
+) -> list[tuple[SimulatedParticipant, tuple[Trial, ...]]]:
+    out = []
     for i in indices:
         person = draw(protocol, seed_for(seed, i), pop)
         tuned = tune(protocol, person, parameter, protocol.reading).result
         values = {**protocol.practice_values(), parameter: tuned}
-        for trial in evaluation_trials(protocol, values, person.seed):
-            if trial.parameter == parameter:
-                correct += identify(person, trial)
-                total += 1
-    return correct, total
+        trials = evaluation_trials(protocol, values, person.seed)
+        out.append((person, tuple(t for t in trials if t.parameter == parameter)))
+    return out
 
 
 def calibration_targets(protocol: Protocol) -> dict[str, float]:
@@ -527,16 +558,18 @@ def calibrate(
 ) -> list[CalibrationRow]:
     """Per evaluated parameter, the noise (steps, 2 decimals) whose share meets the paper's.
 
-    Bisection on sigma: the share falls from near 1 at zero noise toward chance as the noise
-    grows. OptoError when a target is out of reach (above the zero-noise share, or at or below
-    the share at `sigma_max`). `progress(parameter, sigma, share)` sees every evaluation.
+    Bisection on sigma, the people tuned once per parameter (`evaluated`): the share falls
+    from near 1 at zero noise toward chance as the noise grows. OptoError when a target is out
+    of reach (above the zero-noise share, or at or below the share at `sigma_max`).
+    `progress(parameter, sigma, share)` sees every evaluation.
     """
     pop = protocol.population
     rows = []
     for name, target in calibration_targets(protocol).items():
+        people = evaluated(protocol, name, participants, seed, pop, pool)
 
-        def share_at(sigma: float, name: str = name) -> float:
-            share, _ = identification(protocol, name, sigma, participants, seed, pop, pool)
+        def share_at(sigma: float, name: str = name, people: Evaluated = people) -> float:
+            share, _ = people.share(sigma)
             if progress:
                 progress(name, sigma, share)
             return share
@@ -555,7 +588,7 @@ def calibrate(
             else:
                 hi = mid
         sigma = round((lo + hi) / 2, 2)
-        share, n = identification(protocol, name, sigma, participants, seed, pop, pool)
+        share, n = people.share(sigma)
         rows.append(CalibrationRow(name, target, share, n, sigma))
     return rows
 

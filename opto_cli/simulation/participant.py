@@ -215,13 +215,20 @@ class SimulatedParticipant:
         return nearer if draws(f"{self.seed}/choice/{question}")[0] < p else 3 - nearer
 
     def identify(
-        self, parameter: str, tuned: Decimal, moved: Decimal, tuned_slot: int, question: str
+        self,
+        parameter: str,
+        tuned: Decimal,
+        moved: Decimal,
+        tuned_slot: int,
+        question: str,
+        recognition: float | None = None,
     ) -> int:
         """Which slot (1 or 2) this person names as their own in an evaluation trial.
 
         Recognition from memory, its own noisier judgement: they name the handover that feels
-        nearer their remembered ideal with the recognition noise; a lapse answers at random,
-        and one who feels no difference (below the threshold) guesses.
+        nearer their remembered ideal with the recognition noise (`recognition`, default this
+        person's); a lapse answers at random, and one who feels no difference (below the
+        threshold) guesses.
         """
         shown = (tuned, moved) if tuned_slot == 1 else (moved, tuned)
         key = f"identify/{question}"
@@ -230,7 +237,7 @@ class SimulatedParticipant:
             return lapse
         if self.feels_same(parameter, shown[0], shown[1]):
             return 1 if draws(f"{self.seed}/guess/{key}")[0] < 0.5 else 2
-        sigma = (self.recognition or self.noise)[parameter]
+        sigma = (self.recognition or self.noise)[parameter] if recognition is None else recognition
         return self._judge(parameter, shown[0], shown[1], sigma, key)
 
     def failure_draws(self, handover: str) -> tuple[float, float, float]:
