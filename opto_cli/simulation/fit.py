@@ -51,10 +51,10 @@ from opto_cli import outfolder
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol, parse_protocol
 from opto_cli.protocol.edit import set_values
-from opto_cli.session.plan import evaluation_trials
+from opto_cli.session.plan import Trial, evaluation_trials
 from opto_cli.simulation.algorithm_study import identify, tune
 from opto_cli.simulation.engine import Engine, Pool, pool
-from opto_cli.simulation.participant import draw, seed_for
+from opto_cli.simulation.participant import SimulatedParticipant, draw, seed_for
 from opto_cli.simulation.population import Population
 from opto_cli.vocab import PARAMETERS
 
@@ -105,15 +105,19 @@ class FitPart:
     low: float
     high: float
     decimals: int
+    tuning: bool = True
+    """Whether the tuning hears it (False: the recognition noise, heard in the evaluation only)."""
 
 
 FIT_PARTS: tuple[FitPart, ...] = (
     FitPart("noise", "participant.noise (every parameter)", 0.0, 2.0, 2),
     FitPart("threshold", "participant.threshold (every parameter)", 0.0, 2.0, 2),
     FitPart("lapse", "participant.choice.lapse", 0.0, 0.1, 3),
-    FitPart("recognition_v_max", "participant.recognition.v_max", 0.0, 20.0, 2),
-    FitPart("recognition_x", "participant.recognition.x (y and z take it)", 0.0, 20.0, 2),
-    FitPart("recognition_f_min", "participant.recognition.f_min", 0.0, 20.0, 2),
+    FitPart("recognition_v_max", "participant.recognition.v_max", 0.0, 20.0, 2, tuning=False),
+    FitPart(
+        "recognition_x", "participant.recognition.x (y and z take it)", 0.0, 20.0, 2, tuning=False
+    ),
+    FitPart("recognition_f_min", "participant.recognition.f_min", 0.0, 20.0, 2, tuning=False),
     FitPart("p_centre", "participant.ideal.y.p_centre", 0.5, 1.0, 3),
 )
 PARTS = {p.name: p for p in FIT_PARTS}
@@ -165,25 +169,61 @@ class Person:
     dominant: bool  # the side tuned off the centre toward the dominant hand (+y: right)
 
 
-def _people(protocol: Protocol, pop: Population, seed: int, indices: range) -> list[Person]:
+@dataclass(frozen=True)
+class Tuned:
+    """One simulated person after tuning: who they are, their comparisons, the evaluation's
+    trials of what they tuned, and where the side ended (centre, or the dominant hand's)."""
+
+    person: SimulatedParticipant
+    comparisons: Mapping[str, int]
+    trials: tuple[Trial, ...]
+    centre: bool
+    dominant: bool
+
+
+def _tuned(protocol: Protocol, pop: Population, seed: int, indices: range) -> list[Tuned]:
     mid_y = protocol.parameters["y"].midpoint if "y" in protocol.parameters else None
     out = []
     for i in indices:
         person = draw(protocol, seed_for(seed, i), pop)
         states = {name: tune(protocol, person, name, protocol.reading) for name in protocol.order}
         tuned = {**protocol.practice_values(), **{n: s.result for n, s in states.items()}}
-        correct: dict[str, int] = {}
-        trials: dict[str, int] = {}
-        for trial in evaluation_trials(protocol, tuned, person.seed):
-            trials[trial.parameter] = trials.get(trial.parameter, 0) + 1
-            correct[trial.parameter] = correct.get(trial.parameter, 0) + identify(person, trial)
+        trials = tuple(evaluation_trials(protocol, tuned, person.seed))
         side = tuned.get("y")
         centre = mid_y is not None and side == mid_y
         toward = 1 if person.dominant == "right" else -1
         dominant = side is not None and not centre and (side - (mid_y or 0)) * toward > 0
-        out.append(
-            Person({n: s.comparisons for n, s in states.items()}, correct, trials, centre, dominant)
-        )
+        comparisons = {n: s.comparisons for n, s in states.items()}
+        out.append(Tuned(person, comparisons, trials, centre, dominant))
+    return out
+
+
+def tunings(
+    protocol: Protocol, pop: Population, people: int, seed: int, pool: Pool | None = None
+) -> list[Tuned]:
+    """`people` people of `seed` drawn from `pop`, each having tuned every parameter; with
+    `pool` in chunks, a task each."""
+    if pool is None:
+        return _tuned(protocol, pop, seed, range(people))
+    size = max(100, math.ceil(people / (pool.workers * 2)))
+    chunks = [range(i, min(i + size, people)) for i in range(0, people, size)]
+    parts = pool.map(_tuned, [(protocol, pop, seed, c) for c in chunks])
+    return [p for part in parts for p in part]
+
+
+def judged(everyone: Sequence[Tuned], pop: Population) -> list[Person]:
+    """The people's evaluations judged with `pop`'s recognition noise (the tuning never
+    hears it: `tunings` of a population that differs from `pop` in it alone give the same)."""
+    recognition = pop.recognition_noise
+    out = []
+    for t in everyone:
+        correct: dict[str, int] = {}
+        trials: dict[str, int] = {}
+        for trial in t.trials:
+            name = trial.parameter
+            trials[name] = trials.get(name, 0) + 1
+            correct[name] = correct.get(name, 0) + identify(t.person, trial, recognition[name])
+        out.append(Person(t.comparisons, correct, trials, t.centre, t.dominant))
     return out
 
 
@@ -191,14 +231,26 @@ def measure(
     protocol: Protocol, pop: Population, people: int, seed: int, pool: Pool | None = None
 ) -> dict[str, float]:
     """Every fit target's simulated figure for `people` people drawn from `pop`."""
-    if pool is None:
-        everyone = _people(protocol, pop, seed, range(people))
-    else:
-        size = max(100, math.ceil(people / (pool.workers * 2)))
-        chunks = [range(i, min(i + size, people)) for i in range(0, people, size)]
-        parts = pool.map(_people, [(protocol, pop, seed, c) for c in chunks])
-        everyone = [p for part in parts for p in part]
-    return figures(everyone)
+    return figures(judged(tunings(protocol, pop, people, seed, pool), pop))
+
+
+class Measure:
+    """`measure` of the protocol's population with fitted parts set to values, for many values
+    on the same people (`people` of `seed`): values that differ only in parts the tuning never
+    hears (`FitPart.tuning`) reuse the people of the last values it tuned."""
+
+    def __init__(self, protocol: Protocol, people: int, seed: int, pool: Pool | None) -> None:
+        self.protocol, self.people, self.seed, self.pool = protocol, people, seed, pool
+        self._key: tuple[float, ...] | None = None
+        self._tuned: list[Tuned] = []
+
+    def __call__(self, values: Mapping[str, float]) -> dict[str, float]:
+        pop = apply(self.protocol.population, values)
+        key = tuple(values[p.name] for p in FIT_PARTS if p.tuning)
+        if key != self._key:
+            self._tuned = tunings(self.protocol, pop, self.people, self.seed, self.pool)
+            self._key = key
+        return figures(judged(self._tuned, pop))
 
 
 def figures(everyone: Sequence[Person]) -> dict[str, float]:
@@ -317,6 +369,7 @@ def fit(
         raise OptoError("a fit needs at least 1 round and 2 points per part")
     origin = check_start(start or {})
     base = protocol.population
+    measured = Measure(protocol, people, seed, pool)
     evaluations = 0
     cache: dict[tuple[float, ...], tuple[dict[str, float], float]] = {}
 
@@ -325,7 +378,7 @@ def fit(
         key = tuple(values[p.name] for p in FIT_PARTS)
         if key not in cache:
             evaluations += 1
-            figs = measure(protocol, apply(base, values), people, seed, pool)
+            figs = measured(values)
             cache[key] = (figs, loss(figs))
         return cache[key]
 
@@ -487,7 +540,7 @@ def loss_profiles(
     """The identifiability report's data: for each part of `FIT_PARTS`, the loss at `points`
     values across its span (and at its fitted value), the others held at `values`, on the same
     people as the fit (`people` of `seed`)."""
-    base = protocol.population
+    measured = Measure(protocol, people, seed, pool)
     out = []
     for part in FIT_PARTS:
         grid = {
@@ -499,7 +552,7 @@ def loss_profiles(
         losses: list[float] = []
         terms_: list[dict[str, float]] = []
         for value in ordered:
-            figs = measure(protocol, apply(base, {**values, part.name: value}), people, seed, pool)
+            figs = measured({**values, part.name: value})
             terms_.append(terms(figs))
             losses.append(loss(figs))
             if progress:
