@@ -32,3 +32,16 @@ def pid_runner(protocol: Protocol, data_dir: Path, member: cohort.Member) -> coh
     return cohort.MemberResult(
         member.participant, member.seed, "complete", 0.05, f"{data_dir}|{os.getpid()}"
     )
+
+
+def extrapolated_cohort(path: Path, data_dir: Path, participants: int = 2, seed: int = 2) -> None:
+    """`opto simulate cohort -n 2 --seed 2 -w 1 --protocol PATH --data DATA_DIR` run with the
+    simulated robot's extrapolated pull (opto_cli.robot.sim): sessions for a test that judges
+    their analysis, not the physics of their pulls, in a fifth of the time; all complete."""
+    from opto_cli.protocol import load_protocol
+
+    members = cohort.members(participants, seed)
+    results = cohort.run_cohort(
+        load_protocol(path), data_dir, members, workers=1, pull="extrapolated"
+    )
+    assert [r.status for r in results] == ["complete"] * participants, results

@@ -24,6 +24,7 @@ from opto_cli.session.answers import FileAnswers
 from opto_cli.session.plan import Design, Records
 from opto_cli.testing.fakes import FakeRobot
 from opto_cli.vocab import CHOICES, EVENTS_TABLE, HANDOVERS, TUNED
+from tests.cohort_fakes import extrapolated_cohort
 from tests.conftest import once_per_run
 from tests.served import run_served, run_simulated
 from tests.test_session import simulate
@@ -140,16 +141,13 @@ def test_a_simulated_session_of_it_runs_through_a_robot_server(tmp_path: Path) -
 
 @pytest.fixture(scope="session")
 def seven_cohort(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A small simulated cohort of seven-parameters.toml, shared by the analysis tests (made
-    once per test run, `once_per_run`: they may be on two workers). Read only."""
+    """A small simulated cohort of seven-parameters.toml (`extrapolated_cohort`), shared by the
+    analysis tests (made once per test run, `once_per_run`: they may be on two workers). Read
+    only."""
 
     def make(folder: Path) -> str:
-        code, out = invoke(
-            "simulate", "cohort", "-n", "2", "--seed", "2", "-w", "1", "--data",
-            str(folder / "sim"), "--protocol", str(SEVEN),
-        )  # fmt: skip
-        assert code == 0, out
-        return out
+        extrapolated_cohort(SEVEN, folder / "sim")
+        return ""
 
     folder, _ = once_per_run(tmp_path_factory, "seven-cohort", make)
     return folder / "sim"

@@ -18,6 +18,7 @@ from opto_cli.robot.controls import CONTROLS
 from opto_cli.rows import Handover
 from opto_cli.session import storage
 from opto_cli.vocab import HANDOVERS, PARAMETERS, SCHEMAS
+from tests.cohort_fakes import extrapolated_cohort
 from tests.served import run_served, run_simulated
 
 RENAMED = Path(__file__).parent / "protocols" / "renamed.toml"
@@ -92,11 +93,7 @@ def test_a_simulated_session_runs_through_a_robot_server(tmp_path: Path) -> None
 @pytest.mark.slow
 def test_a_cohort_of_it_is_analysed_per_declared_parameter(tmp_path: Path) -> None:
     data = tmp_path / "sim"
-    code, out = invoke(
-        "simulate", "cohort", "-n", "2", "--seed", "2", "-w", "1", "--data", str(data),
-        "--protocol", str(RENAMED),
-    )  # fmt: skip
-    assert code == 0, out
+    extrapolated_cohort(RENAMED, data)  # opto simulate cohort --protocol: test_protocol_hold
     code, out = invoke("analyze", str(data), "--format", "json")
     assert code == 0, out
     stats = json.loads(out)
