@@ -404,3 +404,39 @@ def plain_figures(tmp_path_factory: pytest.TempPathFactory, plain_session: Path)
     folder, text = once_per_run(tmp_path_factory, "markup-figures", make)
     made = json.loads(text)
     return Drawn(folder / "out", made["names"], made["notes"])
+
+
+# -- signal dispositions: each test starts with the ones the run started with ----------------
+
+_STOP_SIGNALS = ("SIGINT", "SIGTERM", "SIGHUP")
+_found_signals: dict[str, object] = {}
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_setup(item: pytest.Item) -> object:
+    """Note the stop signals' handlers before the test (and the fixtures it sets up)."""
+    import signal
+
+    if not _found_signals:
+        _found_signals.update({n: signal.getsignal(getattr(signal, n)) for n in _STOP_SIGNALS})
+    return (yield)
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_runtest_teardown(item: pytest.Item, nextitem: pytest.Item | None) -> object:
+    """Put back a stop signal a test (or a fixture it tore down) left changed: an ignored
+    SIGINT is inherited by every process a later test starts, and a cohort's Ctrl-C test then
+    saw its driver ignore Ctrl-C while its workers paused (exit 1, not 130). A test that leaves
+    one ignored is named in a warning."""
+    import signal
+    import warnings
+
+    result = yield
+    for name, handler in _found_signals.items():
+        number = getattr(signal, name)
+        now = signal.getsignal(number)
+        if now != handler:
+            signal.signal(number, handler)  # type: ignore[arg-type]
+            if now == signal.SIG_IGN:
+                warnings.warn(f"{item.nodeid} left {name} ignored", stacklevel=1)
+    return result

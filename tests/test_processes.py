@@ -49,7 +49,14 @@ def start_cohort(tmp_path: Path, seed: int = 3, participants: int = 4) -> subpro
         stderr=subprocess.PIPE,
         text=True,
         start_new_session=True,
+        preexec_fn=_as_in_the_foreground,
     )
+
+
+def _as_in_the_foreground() -> None:
+    """SIGINT at its default, as a terminal's foreground job has it, whatever this process
+    inherited (a shell's background job ignores it, and an ignored signal is inherited)."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
 def wait_for_workers(driver: subprocess.Popen[str], n: int) -> set[int]:
