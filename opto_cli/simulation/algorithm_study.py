@@ -230,6 +230,12 @@ def _chunks(n: int, workers: int) -> list[range]:
     return [range(i, min(i + size, n)) for i in range(0, n, size)]
 
 
+def people_chunks(n: int, workers: int, least: int) -> list[range]:
+    """People 0 … n-1 in runs of at least `least`, about two a worker: a pool's tasks."""
+    size = max(least, math.ceil(n / (workers * 2)))
+    return [range(i, min(i + size, n)) for i in range(0, n, size)]
+
+
 def processes(participants: int, workers: int) -> int:
     """How many processes `run_study` uses: one for small studies, else up to `workers`."""
     return 1 if workers <= 1 else min(workers, len(_chunks(participants, workers)))
@@ -507,8 +513,7 @@ def evaluated(
     if pool is None:
         people = _evaluated(protocol, parameter, seed, base, range(participants))
     else:
-        size = max(50, math.ceil(participants / (pool.workers * 2)))
-        chunks = [range(i, min(i + size, participants)) for i in range(0, participants, size)]
+        chunks = people_chunks(participants, pool.workers, 50)
         parts = pool.map(_evaluated, [(protocol, parameter, seed, base, c) for c in chunks])
         people = [p for part in parts for p in part]
     return Evaluated(parameter, tuple(people))

@@ -52,7 +52,7 @@ from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol, parse_protocol
 from opto_cli.protocol.edit import set_values
 from opto_cli.session.plan import Trial, evaluation_trials
-from opto_cli.simulation.algorithm_study import identify, tune
+from opto_cli.simulation.algorithm_study import identify, people_chunks, tune
 from opto_cli.simulation.engine import Engine, Pool, pool
 from opto_cli.simulation.participant import SimulatedParticipant, draw, seed_for
 from opto_cli.simulation.population import Population
@@ -205,8 +205,7 @@ def tunings(
     `pool` in chunks, a task each."""
     if pool is None:
         return _tuned(protocol, pop, seed, range(people))
-    size = max(100, math.ceil(people / (pool.workers * 2)))
-    chunks = [range(i, min(i + size, people)) for i in range(0, people, size)]
+    chunks = people_chunks(people, pool.workers, 100)
     parts = pool.map(_tuned, [(protocol, pop, seed, c) for c in chunks])
     return [p for part in parts for p in part]
 
