@@ -131,7 +131,7 @@ class SimArm:
         self.names = list(arm.joints or model.joints)
         p = self.p = bullet.pybullet()
         self.c = p.connect(p.DIRECT)
-        self.sc = scene.build_scene(p, self.c, config, model=model)
+        self.sc = scene.build_scene(p, self.c, config, model=model, visuals=False)  # headless
         self._motor = {  # the arguments of every motor command but the targets (240 Hz)
             "forces": list(self.sc.efforts),
             "positionGains": [MOTOR_POSITION_GAIN] * len(self.sc.joints),
@@ -361,7 +361,9 @@ class SimArm:
             return
         p, c = self.p, self.c
         q, qd, _ = self.joints()
-        self.sc = scene.build_scene(p, c, self.config, self._next_payload, model=self.model)
+        self.sc = scene.build_scene(
+            p, c, self.config, self._next_payload, model=self.model, visuals=False
+        )
         for j, qj, vj in zip(self.sc.joints, q, qd, strict=True):
             p.resetJointState(self.sc.robot, j, qj, vj, physicsClientId=c)
         self._motor["forces"] = list(self.sc.efforts)

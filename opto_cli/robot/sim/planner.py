@@ -172,7 +172,7 @@ class Planner:
         self.tolerance = config.reach_tolerance
         self._rest: Joints = NEUTRAL
         if model is None:
-            twin = build_scene(p, self._c, config)
+            twin = build_scene(p, self._c, config, visuals=False)  # never drawn
             self._robot = twin.robot
             self._joints = list(twin.joints)
             self._hand = twin.hand
@@ -220,7 +220,8 @@ class Planner:
                 basePosition=model.base[0],
                 baseOrientation=model.base[1],
                 useFixedBase=True,
-                flags=p.URDF_USE_INERTIA_FROM_FILE,
+                # its meshes unread: a twin is never drawn (`scene.load_robot`)
+                flags=p.URDF_USE_INERTIA_FROM_FILE | p.URDF_IGNORE_VISUAL_SHAPES,
                 physicsClientId=c,
             )
         except p.error as exc:

@@ -112,15 +112,19 @@ def grasp_point(p: Any, c: int, sc: Scene) -> tuple[Any, Any]:
 
 
 def load_robot(
-    p: Any, client: int, model: RobotModel = SAWYER
+    p: Any, client: int, model: RobotModel = SAWYER, visuals: bool = True
 ) -> tuple[int, dict[str, int], dict[str, int]]:
-    """Load the arm's model; return its id and joint-name and link-name index maps."""
+    """Load the arm's model; return its id and joint-name and link-name index maps. Without
+    `visuals` its visual meshes are not read: nothing draws it, and its physics is the same
+    (collision shapes and inertias are the file's either way), in a tenth of the CPU for the
+    Panda's and the UR5e's meshes (0.6 -> 0.06 s)."""
+    flags = p.URDF_USE_INERTIA_FROM_FILE | (0 if visuals else p.URDF_IGNORE_VISUAL_SHAPES)
     robot = p.loadURDF(
         str(model.urdf),
         basePosition=model.base[0],
         baseOrientation=model.base[1],
         useFixedBase=True,
-        flags=p.URDF_USE_INERTIA_FROM_FILE,
+        flags=flags,
         physicsClientId=client,
     )
     joints: dict[str, int] = {}
@@ -170,13 +174,15 @@ def build_scene(
     config: RobotConfig,
     payload: Payload | None = None,
     model: RobotModel = SAWYER,
+    visuals: bool = True,
 ) -> Scene:
     """Create every body of the handover scene in `client` (gravity and timestep included).
 
     The object is the drinking glass below, or the protocol's `payload`: a box of its size and
     mass standing on the same table (the table stays where the glass puts it, so the arm's
     plans and the planner's twin are the same for every object). The arm is the Sawyer, or
-    `model` (ros-sim's other arms)."""
+    `model` (ros-sim's other arms); without `visuals`, without its meshes (`load_robot`), for a
+    scene nothing draws."""
     p.resetSimulation(physicsClientId=client)
     p.setGravity(0, 0, -9.81, physicsClientId=client)
     p.setTimeStep(config.timestep, physicsClientId=client)
@@ -186,7 +192,7 @@ def build_scene(
         physicsClientId=client,
     )
 
-    robot, joint_ids, link_ids = load_robot(p, client, model)
+    robot, joint_ids, link_ids = load_robot(p, client, model, visuals)
     joints = tuple(joint_ids[name] for name in model.joints)
     infos = [p.getJointInfo(robot, j, physicsClientId=client) for j in joints]
     offset = tip_offset(p, client, robot, link_ids, model) + model.tip_beyond
