@@ -36,7 +36,6 @@ from tests.robot.ros.conftest import (
     Ros,
     brisk_person,
     check_protocol,
-    coarse_protocol,
     need_ros,
 )
 from tests.robot.test_remote import short_protocol_text
@@ -110,12 +109,13 @@ def when_rows(session: Path, count: int, then: Any) -> threading.Thread:
 
 
 def test_a_session_survives_the_robot_dying(ros: Ros, tmp_path: Path) -> None:
-    """The robot's side on `coarse_protocol` (the session's is `brief_protocol`): what is judged
-    is the pause, the resume and the records, each handover measured as asked."""
+    """The robot's side on `check_protocol` (the session's is `brief_protocol`): what is judged
+    is the pause, the resume and the records, each handover measured as asked, which holds at
+    80 Hz as in test_ros_coarse's sessions."""
     short = brief_protocol(tmp_path)
-    coarse = ("--protocol", str(coarse_protocol(tmp_path)))
-    sim = ros.sim(*coarse)
-    bridge, url = ros.bridge(*coarse)
+    stepped = ("--protocol", str(check_protocol(tmp_path)))
+    sim = ros.sim(*stepped)
+    bridge, url = ros.bridge(*stepped)
 
     # a session; ros-sim is killed (SIGKILL: no goodbye) once three handovers are recorded
     data = tmp_path / "data"
@@ -131,7 +131,7 @@ def test_a_session_survives_the_robot_dying(ros: Ros, tmp_path: Path) -> None:
     assert len(before) >= 4
     assert before[-1]["failure"] == "controller_fault"  # the handover the kill cut short
 
-    ros.sim(*coarse)  # the robot is back: a new scene, on a clock that starts again
+    ros.sim(*stepped)  # the robot is back: a new scene, on a clock that starts again
     with pytest.raises(OptoError, match="confirm that the robot is clear"):
         session_through(short, data, url, resume=True)  # nobody has confirmed it
     resumed = session_through(short, data, url, resume=True, clear=True)
@@ -276,18 +276,18 @@ def test_the_bridge_registers_with_a_restarted_master(tmp_path: Path) -> None:
     """roscore and ros-sim killed under a running bridge mid-session (the robot's computer
     rebooted): the session pauses naming the master that went, not the driver; with both back
     on the same address, the bridge registers with the new master by itself and the resumed
-    session completes. The robot's side runs on `coarse_protocol`, the session on
+    session completes. The robot's side runs on `check_protocol` (80 Hz), the session on
     `brief_protocol`."""
     need_ros()
     short = brief_protocol(tmp_path)
-    coarse = ("--protocol", str(coarse_protocol(tmp_path)))
+    stepped = ("--protocol", str(check_protocol(tmp_path)))
     (tmp_path / "master").mkdir()
     master = Master(tmp_path / "master")
     ros = Ros(master, tmp_path)
     again: Master | None = None
     try:
-        sim = ros.sim(*coarse)
-        bridge, url = ros.bridge(*coarse)
+        sim = ros.sim(*stepped)
+        bridge, url = ros.bridge(*stepped)
         data = tmp_path / "data"
         session = data / "P1" / "S1"
 
@@ -304,7 +304,7 @@ def test_the_bridge_registers_with_a_restarted_master(tmp_path: Path) -> None:
         assert "driver has stopped" not in paused.message
 
         again = Restarted(master, tmp_path / "master")
-        ros.sim(*coarse)
+        ros.sim(*stepped)
         resumed = session_through(short, data, url, resume=True, clear=True)
         assert resumed.status == "complete", resumed.message
         assert bridge.proc.poll() is None  # the bridge rode it out
