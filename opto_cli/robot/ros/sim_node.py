@@ -93,9 +93,10 @@ class SimNode:
         self._move_server: Any = None  # franka_gripper's move (its grasp: _gripper_server)
         self._robotiq_asked = 0  # a Robotiq's last asked position register (gPR echoes it)
         self._motion: Any = None  # the trajectory goal's motion while one is followed
-        # the clock, joint state and force messages, made once and refilled at each sample
-        # (a synchronous publisher has serialized a message when publish returns)
-        self._streams: tuple[Any, Any, Any] | None = None
+        # the clock, joint state and force messages and the stamp the three share, made once
+        # and refilled at each sample (a synchronous publisher has serialized a message when
+        # publish returns)
+        self._streams: tuple[Any, Any, Any, Any] | None = None
 
     # --- what the arm reports ----------------------------------------------------------------
 
@@ -166,14 +167,15 @@ class SimNode:
         sim, streams = self.sim, self._streams
         if streams is None:
             return
-        clock, js, force = streams
-        stamp = sim.stamp()
-        clock.clock = stamp
+        clock, js, force, stamp = streams
+        # rospy.Time.from_sec's arithmetic on the one stamp (a new Time a sample was a seventh
+        # of this method's CPU)
+        now = sim.now
+        stamp.secs = secs = int(now)
+        stamp.nsecs = int((now - secs) * 1000000000)
         self._publishers["clock"].publish(clock)
-        js.header.stamp = stamp
         js.position, js.velocity, js.effort = sim.joints()
         self._publishers["joints"].publish(js)
-        force.header.stamp = stamp
         force.wrench.force.x, force.wrench.force.y, force.wrench.force.z = sim.wrist_force()
         if sim.arm.force.type == "intera_core_msgs/EndpointState":
             x, y, z = sim.p.getLinkState(sim.sc.robot, sim.sc.hand, physicsClientId=sim.c)[4]
@@ -213,7 +215,10 @@ class SimNode:
         force.header.frame_id = "base"
         if force_type is EndpointState:
             force.valid = True
-        self._streams = (Clock(), js, force)
+        stamp = rospy.Time()
+        clock = Clock(clock=stamp)
+        js.header.stamp = force.header.stamp = stamp
+        self._streams = (clock, js, force, stamp)
         pubs["activity"] = rospy.Publisher(PERSON_ACTIVITY_TOPIC, String, queue_size=STREAM_QUEUE)
         if arm.robot_state is not None:
             if arm.robot_state.type == "std_msgs/Bool":
