@@ -108,51 +108,6 @@ def when_rows(session: Path, count: int, then: Any) -> threading.Thread:
     return thread
 
 
-def test_a_session_survives_the_robot_dying(ros: Ros, tmp_path: Path) -> None:
-    """The robot's side on `check_protocol` (the session's is `brief_protocol`): what is judged
-    is the pause, the resume and the records, each handover measured as asked, which holds at
-    80 Hz as in test_ros_coarse's sessions."""
-    short = brief_protocol(tmp_path)
-    stepped = ("--protocol", str(check_protocol(tmp_path)))
-    sim = ros.sim(*stepped)
-    bridge, url = ros.bridge(*stepped)
-
-    # a session; ros-sim is killed (SIGKILL: no goodbye) once three handovers are recorded
-    data = tmp_path / "data"
-    session = data / "P1" / "S1"
-    killer = when_rows(session, 3, lambda: sim.stop(signal.SIGKILL))
-    paused = session_through(short, data, url)
-    killer.join(START)
-    assert paused.status == "paused", paused.message
-    assert "safety stop: controller_fault" in paused.message, paused.message
-    assert "/robot/joint_states" in paused.message  # the bridge says what it lost
-    before = rows(session, HANDOVERS)
-    chosen = rows(session, CHOICES)
-    assert len(before) >= 4
-    assert before[-1]["failure"] == "controller_fault"  # the handover the kill cut short
-
-    ros.sim(*stepped)  # the robot is back: a new scene, on a clock that starts again
-    with pytest.raises(OptoError, match="confirm that the robot is clear"):
-        session_through(short, data, url, resume=True)  # nobody has confirmed it
-    resumed = session_through(short, data, url, resume=True, clear=True)
-    assert resumed.status == "complete", resumed.message
-    after = rows(session, HANDOVERS)
-    assert after[: len(before)] == before  # nothing recorded is changed or lost
-    assert [int(r["handover"]) for r in after] == list(range(1, len(after) + 1))  # none twice
-    keys = [(r["phase"], r["comparison"], r["trial"], r["slot"], r["attempt"]) for r in after]
-    assert len(set(keys)) == len(keys)
-    assert rows(session, CHOICES)[: len(chosen)] == chosen  # the answers given stand
-    assert [r["failure"] for r in after].count("controller_fault") == 1
-    for r in after:
-        if r["failure"] != "controller_fault":
-            measured_as_asked(r)
-    reaches = [a for a in rows(session, ACTIVITIES) if a["activity"] == "reach"]
-    assert {a["agent"] for a in reaches} == {"robot", "person"}  # both sides' timelines
-    events = [e["event"] for e in rows(session, EVENTS_TABLE)]
-    assert "pause" in events and "resume" in events
-    assert bridge.proc.poll() is None  # the bridge rode it out
-
-
 def request(key: str, v_max: str = "0.4") -> HandoverRequest:
     params = Controls(v_max=float(v_max), x=0.9, y=0.0, z=0.25, f_min=15.0)
     return HandoverRequest(params, PersonTiming(), 1, key)
@@ -272,12 +227,18 @@ class Restarted(Master):
             time.sleep(0.1)
 
 
-def test_the_bridge_registers_with_a_restarted_master(tmp_path: Path) -> None:
-    """roscore and ros-sim killed under a running bridge mid-session (the robot's computer
-    rebooted): the session pauses naming the master that went, not the driver; with both back
-    on the same address, the bridge registers with the new master by itself and the resumed
-    session completes. The robot's side runs on `check_protocol` (80 Hz), the session on
-    `brief_protocol`."""
+def test_a_session_survives_the_robot_dying_and_the_bridge_a_restarted_master(
+    tmp_path: Path,
+) -> None:
+    """One session through one bridge, on a master of this test's own: ros-sim killed (SIGKILL:
+    no goodbye) once three handovers are recorded, the session resumed once the robot is back
+    and the experimenter has confirmed it clear; then roscore and ros-sim killed under the
+    running bridge mid-session (the robot's computer rebooted): the session pauses naming the
+    master that went, not the driver; with both back on the same address, the bridge registers
+    with the new master by itself and the resumed session completes. What is judged is each
+    pause, each resume and the records, each handover measured as asked. The robot's side runs
+    on `check_protocol` (80 Hz, as test_ros_coarse's sessions), the session on
+    `brief_protocol`; one session, bridge and ros-sim fewer than a test for each stop."""
     need_ros()
     short = brief_protocol(tmp_path)
     stepped = ("--protocol", str(check_protocol(tmp_path)))
@@ -291,23 +252,59 @@ def test_the_bridge_registers_with_a_restarted_master(tmp_path: Path) -> None:
         data = tmp_path / "data"
         session = data / "P1" / "S1"
 
+        # ros-sim is killed once three handovers are recorded
+        killer = when_rows(session, 3, lambda: sim.stop(signal.SIGKILL))
+        paused = session_through(short, data, url)
+        killer.join(START)
+        assert paused.status == "paused", paused.message
+        assert "safety stop: controller_fault" in paused.message, paused.message
+        assert "/robot/joint_states" in paused.message  # the bridge says what it lost
+        before = rows(session, HANDOVERS)
+        chosen = rows(session, CHOICES)
+        assert len(before) >= 4
+        assert before[-1]["failure"] == "controller_fault"  # the handover the kill cut short
+        assert [r["failure"] for r in before].count("controller_fault") == 1
+
+        sim = ros.sim(*stepped)  # the robot is back: a new scene, on a clock that starts again
+        with pytest.raises(OptoError, match="confirm that the robot is clear"):
+            session_through(short, data, url, resume=True)  # nobody has confirmed it
+
         def reboot() -> None:
             sim.stop(signal.SIGKILL)
             master.process.stop(signal.SIGINT)  # roslaunch stops the master and rosout (a
             # SIGKILL would leave them running: roslaunch starts each in a session of its own)
 
-        killer = when_rows(session, 2, reboot)
-        paused = session_through(short, data, url)
+        killer = when_rows(session, len(before) + 1, reboot)  # one more after the resume
+        rebooted = session_through(short, data, url, resume=True, clear=True)
         killer.join(START)
-        assert paused.status == "paused", paused.message
-        assert f"the ROS master at {master.uri} has not answered" in paused.message, paused.message
-        assert "driver has stopped" not in paused.message
+        assert rebooted.status == "paused", rebooted.message
+        assert f"the ROS master at {master.uri} has not answered" in rebooted.message, (
+            rebooted.message
+        )
+        assert "driver has stopped" not in rebooted.message
+        cut = rows(session, HANDOVERS)
+        assert cut[: len(before)] == before  # nothing recorded is changed or lost
+        assert cut[-1]["failure"] == "controller_fault"  # the handover the reboot cut short
 
         again = Restarted(master, tmp_path / "master")
         ros.sim(*stepped)
         resumed = session_through(short, data, url, resume=True, clear=True)
         assert resumed.status == "complete", resumed.message
-        assert bridge.proc.poll() is None  # the bridge rode it out
+        after = rows(session, HANDOVERS)
+        assert after[: len(cut)] == cut  # nothing recorded is changed or lost
+        assert [int(r["handover"]) for r in after] == list(range(1, len(after) + 1))  # none twice
+        keys = [(r["phase"], r["comparison"], r["trial"], r["slot"], r["attempt"]) for r in after]
+        assert len(set(keys)) == len(keys)
+        assert rows(session, CHOICES)[: len(chosen)] == chosen  # the answers given stand
+        assert [r["failure"] for r in after].count("controller_fault") == 2  # one a stop
+        for r in after:
+            if r["failure"] != "controller_fault":
+                measured_as_asked(r)
+        reaches = [a for a in rows(session, ACTIVITIES) if a["activity"] == "reach"]
+        assert {a["agent"] for a in reaches} == {"robot", "person"}  # both sides' timelines
+        events = [e["event"] for e in rows(session, EVENTS_TABLE)]
+        assert events.count("pause") == 2 and "resume" in events
+        assert bridge.proc.poll() is None  # the bridge rode both out
     finally:
         for child in reversed(ros.children):
             child.stop()
