@@ -29,7 +29,7 @@ from opto_cli.commands import common
 from opto_cli.robot.server import RobotServer, serve_in_thread, simulated_workspace
 from opto_cli.testing.fakes import FakeRobot
 
-from .conftest import PROTOCOL, figures_copied_from, robot_log, session_args
+from .conftest import PROTOCOL, figures_copied_from, once_per_run, robot_log, session_args
 
 runner = CliRunner()
 
@@ -101,6 +101,7 @@ class Case:
     code: int = 0
     session: bool = False  # reads the shared session (`plain_session`)
     figures: bool = False  # analyze --out of that session: its figures drawn once a run
+    study_figure: bool = False  # simulate algorithm --out: its study.png drawn once a run
 
 
 def _show(tmp: Path, mark: str, mp: pytest.MonkeyPatch) -> tuple[list[str], None, list[str]]:
@@ -240,12 +241,39 @@ def _out_analyze(tmp: Path, mark: str, mp: pytest.MonkeyPatch) -> tuple[list[str
     return ["analyze", str(data), "--include-pilot", "--out", str(out)], None, [f"to {out}"]
 
 
+ALGORITHM = ["simulate", "algorithm", "-n", "4", "--readings", "printed", "--workers", "1"]
+
+
 def _out_algorithm(
     tmp: Path, mark: str, mp: pytest.MonkeyPatch
 ) -> tuple[list[str], None, list[str]]:
     out = tmp / f"o{mark}x"
-    args = ["simulate", "algorithm", "-n", "4", "--readings", "printed", "--workers", "1"]
-    return [*args, "--out", str(out)], None, [str(out / "study_summary.csv")]
+    return [*ALGORITHM, "--out", str(out)], None, [str(out / "study_summary.csv")]
+
+
+@pytest.fixture(scope="session")
+def algorithm_figure(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """The study.png of `_out_algorithm`'s study (the same people, seed and reading), drawn
+    once per test run (`once_per_run`): each `--out path` case copies it instead of drawing
+    it again (~0.7 CPU s), as what it judges is the folder's path on the screen (the figure
+    is drawn and judged in test_simulate_cli)."""
+
+    def make(folder: Path) -> str:
+        result = runner.invoke(app, [*ALGORITHM, "--out", str(folder / "out")])
+        assert result.exit_code == 0, result.output
+        return ""
+
+    return once_per_run(tmp_path_factory, "markup-algorithm", make)[0] / "out" / "study.png"
+
+
+def study_figure_copied_from(mp: pytest.MonkeyPatch, drawn: Path) -> None:
+    """`simulate algorithm --out` writes a copy of `drawn` as its study.png, not a new drawing."""
+    from opto_cli.simulation import study_run
+
+    def copy(figure: study_run.StudyFigure, path: Path) -> None:
+        shutil.copyfile(drawn, path)
+
+    mp.setattr(study_run.study_drawing, "draw", copy)
 
 
 def _host(tmp: Path, mark: str, mp: pytest.MonkeyPatch) -> tuple[list[str], None, list[str]]:
@@ -313,7 +341,7 @@ CASES = [
     Case("--data path", "sessions", _data_sessions, session=True),
     Case("--data path", "questionnaire", _data_questionnaire),
     Case("--out path", "analyze", _out_analyze, session=True, figures=True),
-    Case("--out path", "simulate algorithm", _out_algorithm),
+    Case("--out path", "simulate algorithm", _out_algorithm, study_figure=True),
     Case("robot serve --host", "robot serve", _host, code=2),
     Case("robot server error message", "robot check", _server_message("robot check"), code=2),
     Case("robot server error message", "run", _server_message("run"), code=2),
@@ -338,6 +366,8 @@ def test_external_text_is_shown_as_it_is(
     if case.figures:
         drawn = request.getfixturevalue("plain_figures")
         figures_copied_from(monkeypatch, drawn.folder, drawn.names, drawn.notes)
+    if case.study_figure:
+        study_figure_copied_from(monkeypatch, request.getfixturevalue("algorithm_figure"))
     args, typed, shown = case.build(tmp_path, mark, monkeypatch)
     result = runner.invoke(app, args, input=typed)
     output = result.output
