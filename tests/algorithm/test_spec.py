@@ -329,14 +329,20 @@ def specs(draw: st.DrawFn) -> algorithm.Spec:
     return algorithm.Spec(lo, step, lo + steps * step + extra, reading, limit)
 
 
+CHOICES = st.sampled_from([0, 1, 2])
+
+
 @settings(max_examples=300, deadline=None)
-@given(specs(), st.lists(st.sampled_from([0, 1, 2]), min_size=200, max_size=200))
-def test_random_walks_terminate_in_range_and_replay(s: algorithm.Spec, choices: list[int]) -> None:
+@given(specs(), st.data())
+def test_random_walks_terminate_in_range_and_replay(s: algorithm.Spec, data: st.DataObject) -> None:
+    """Up to 200 random choices, each drawn when the walk asks for it (a walk ends long before
+    200: drawing all 200 first was most of the test's time)."""
     state = algorithm.start(s)
     used = []
-    for choice in choices:
+    for _ in range(200):
         if state.done:
             break
+        choice = data.draw(CHOICES)
         o1, o2 = state.pair
         assert s.minimum <= o1 <= s.maximum
         assert s.minimum <= o2 <= s.maximum
