@@ -1,3 +1,4 @@
+from collections.abc import Callable
 from decimal import Decimal
 
 import pytest
@@ -50,16 +51,29 @@ def test_the_corpus_holds_every_unicode_decimal_digit() -> None:
     assert all(int(d) in range(10) for d in _OTHER_DIGITS)  # each one `int()` reads
 
 
-@pytest.mark.parametrize("text", NOT_ASCII)
-def test_only_ascii_digits_are_a_decimal(text: str) -> None:
-    with pytest.raises(ValueError, match="decimal number"):
-        parse(text)
+def not_refused(read: Callable[[str], object], texts: list[str], match: str = "") -> list[str]:
+    """The texts `read` does not refuse with a ValueError whose message holds `match`, each
+    with what it gave instead. The corpus's ~660 texts are checked in one test each (as
+    parametrized tests, pytest's per-test set-up was ~3 CPU s of microseconds of checks)."""
+    wrong = []
+    for text in texts:
+        try:
+            got = read(text)
+        except ValueError as exc:
+            if match not in str(exc):
+                wrong.append(f"{text!r}: {exc}")
+        else:
+            wrong.append(f"{text!r} read as {got!r}")
+    return wrong
 
 
-@pytest.mark.parametrize("text", [*NOT_ASCII, "+5", "5.0", "1e3", "inf", "nan", "", "5 5", "--5"])
-def test_only_ascii_digits_are_a_whole_number(text: str) -> None:
-    with pytest.raises(ValueError):
-        parse_whole(text)
+def test_only_ascii_digits_are_a_decimal() -> None:
+    assert not_refused(parse, NOT_ASCII, match="decimal number") == []
+
+
+def test_only_ascii_digits_are_a_whole_number() -> None:
+    texts = [*NOT_ASCII, "+5", "5.0", "1e3", "inf", "nan", "", "5 5", "--5"]
+    assert not_refused(parse_whole, texts) == []
 
 
 def test_whole_numbers_are_bounded_in_digits() -> None:
