@@ -408,21 +408,27 @@ def check_questionnaires(
 ) -> None:
     """Known instrument, item and time (pre/post), and a whole score within its scale."""
     rule = _flagger(frame, files, problems)
-    rule(~frame["when"].isin(WHENS), f"when {{when!r}} is not {' or '.join(WHENS)}")
+    rule(~frame["when"].isin(WHENS).to_numpy(), f"when {{when!r}} is not {' or '.join(WHENS)}")
     known = dict(instruments.instruments)
-    rule(~frame["instrument"].isin(list(known)), "unknown instrument {instrument!r}")
-    for name, inst in known.items():
-        here = frame["instrument"] == name
-        rule(
-            here & (frame["when"] != inst.when),
-            f"{name} is a {inst.when} questionnaire, but the row says {{when!r}}",
-        )
-        ids = [i.id for i in inst.items]
-        rule(here & ~frame["item"].isin(ids), f"{name} has no item {{item!r}}")
-        out_of_range = (frame["score"] < inst.minimum) | (frame["score"] > inst.maximum)
-        not_whole = frame["score"] != np.round(frame["score"])
-        off_step = (frame["score"] - inst.minimum) % inst.step != 0
-        rule(
-            here & (out_of_range | not_whole | off_step),
-            f"score {{score_text}} is not {inst.answers_text()} ({name})",
-        )
+    instrument = frame["instrument"]
+    rule(~instrument.isin(list(known)).to_numpy(), "unknown instrument {instrument!r}")
+    # each instrument's rules on the columns' arrays: pandas' per-operation cost, ~15
+    # operations an instrument, was most of a small study's load
+    instrument_at, when = instrument.to_numpy(dtype=object), frame["when"].to_numpy(dtype=object)
+    item, score = frame["item"], frame["score"].to_numpy(dtype=float)
+    with np.errstate(all="ignore"):  # as pandas' operators: a NaN score is off the scale
+        not_whole = score != np.round(score)
+        for name, inst in known.items():
+            here = instrument_at == name
+            rule(
+                here & (when != inst.when),
+                f"{name} is a {inst.when} questionnaire, but the row says {{when!r}}",
+            )
+            ids = [i.id for i in inst.items]
+            rule(here & ~item.isin(ids).to_numpy(), f"{name} has no item {{item!r}}")
+            out_of_range = (score < inst.minimum) | (score > inst.maximum)
+            off_step = (score - inst.minimum) % inst.step != 0
+            rule(
+                here & (out_of_range | not_whole | off_step),
+                f"score {{score_text}} is not {inst.answers_text()} ({name})",
+            )
