@@ -746,12 +746,11 @@ def _per_participant(
 ) -> pd.DataFrame:
     """summary.csv: one row per participant with every per-participant figure."""
     sessions = _per_person(study.sessions, "session", ";".join)
-    out = pd.DataFrame({"participant": study.participants})
-    out = out.merge(sessions.rename("sessions").reset_index(), on="participant", how="left")
-    out = out.merge(_labels(study.sessions), on="participant", how="left")
-    out = out.merge(_session_minutes(study.sessions), on="participant", how="left")
-    out = out.merge(success, on="participant", how="left")
-    out = out.merge(
+    parts = [
+        sessions.rename("sessions").reset_index(),
+        _labels(study.sessions),
+        _session_minutes(study.sessions),
+        success,
         totals.rename(
             columns={
                 "comparisons": "comparisons_total",
@@ -759,9 +758,7 @@ def _per_participant(
                 "seconds": "seconds_total",
             }
         ),
-        on="participant",
-        how="left",
-    )
+    ]
     for name in order:
         part = per_parameter[per_parameter["parameter"] == name]
         part = part.loc[:, ["participant", "comparisons", "no_preference", "seconds"]].rename(
@@ -771,26 +768,41 @@ def _per_participant(
                 "seconds": f"seconds_{name}",
             }
         )
-        out = out.merge(part, on="participant", how="left")
+        parts.append(part)
     for name in order:
         part = tuned.loc[tuned["parameter"] == name, ["participant", "value_text"]]
-        out = out.merge(
-            part.rename(columns={"value_text": f"tuned_{name}"}), on="participant", how="left"
-        )
-    out = out.merge(
-        scores.rename(columns={"trials": "evaluation_trials", "correct": "evaluation_correct"}),
-        on="participant",
-        how="left",
+        parts.append(part.rename(columns={"value_text": f"tuned_{name}"}))
+    parts.append(
+        scores.rename(columns={"trials": "evaluation_trials", "correct": "evaluation_correct"})
     )
-    out = out.merge(flu, on="participant", how="left")
+    parts.append(flu)
     if len(wide_scores.columns) > 1:
         renamed = {c: f"q_{c}" for c in wide_scores.columns if c != "participant"}
-        out = out.merge(wide_scores.rename(columns=renamed), on="participant", how="left")
+        parts.append(wide_scores.rename(columns=renamed))
+    out = _left_joined(pd.DataFrame({"participant": study.participants}), parts)
     for column in out.columns:
         if column.startswith(
             ("comparisons_", "no_preference_", "evaluation_", "handovers", "failed")
         ):
             out[column] = out[column].astype("Int64")
+    return out
+
+
+def _left_joined(out: pd.DataFrame, parts: list[pd.DataFrame]) -> pd.DataFrame:
+    """`out.merge(part, on="participant", how="left")` of each part in turn, as one reindex of
+    each part by `out`'s participants: the same frame where every part has one row per
+    participant and no column of another (a summary's many merges were most of its time on a
+    small study); merged in turn otherwise."""
+    names = [c for part in parts for c in part.columns if c != "participant"]
+    distinct = len(set(names)) == len(names) and not set(names) & set(out.columns)
+    if distinct and all(part["participant"].is_unique for part in parts):
+        keys = pd.Index(out["participant"])
+        joined = [
+            part.set_index("participant").reindex(keys).reset_index(drop=True) for part in parts
+        ]
+        return pd.concat([out, *joined], axis=1)
+    for part in parts:
+        out = out.merge(part, on="participant", how="left")
     return out
 
 
