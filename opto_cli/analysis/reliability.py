@@ -50,8 +50,20 @@ def item_matrix(
 
 def answers_wide(answers: pd.DataFrame, instrument: Instrument) -> pd.DataFrame:
     """Participants × the instrument's items: each participant's last score per item."""
-    mine = answers[answers["instrument"] == instrument.name]
-    return mine.pivot_table(index="participant", columns="item", values="score", aggfunc="last")
+    return _wide(_last_scores(answers), instrument.name)
+
+
+def _last_scores(answers: pd.DataFrame) -> pd.Series:
+    """Each (instrument, participant, item)'s last score, in one grouping of every answer (a
+    pivot table per instrument cost most of the α's time)."""
+    return answers.groupby(["instrument", "participant", "item"])["score"].last()
+
+
+def _wide(last: pd.Series, instrument: str) -> pd.DataFrame:
+    """One instrument's participants × items of `_last_scores`."""
+    if instrument not in last.index.levels[0]:
+        return pd.DataFrame()
+    return last.xs(instrument, level="instrument").unstack("item")
 
 
 def cronbach_alpha(matrix: pd.DataFrame, scale: str = "") -> Alpha:
@@ -72,8 +84,9 @@ def cronbach_alpha(matrix: pd.DataFrame, scale: str = "") -> Alpha:
 def scale_alphas(answers: pd.DataFrame, instruments: Instruments) -> dict[str, Alpha]:
     """Cronbach's α of every scale the instruments define, by scale name."""
     out = {}
+    last = None if answers.empty else _last_scores(answers)
     for inst in instruments.instruments.values():
-        wide = None if answers.empty else answers_wide(answers, inst)
+        wide = None if last is None else _wide(last, inst.name)
         for scale in inst.scales():
             if wide is None:
                 size = len(inst.scale_items(scale))
