@@ -61,7 +61,7 @@ def _last_scores(answers: pd.DataFrame) -> pd.Series:
 
 def _wide(last: pd.Series, instrument: str) -> pd.DataFrame:
     """One instrument's participants × items of `_last_scores`."""
-    if instrument not in last.index.levels[0]:
+    if instrument not in last.index.unique("instrument"):
         return pd.DataFrame()
     return last.xs(instrument, level="instrument").unstack("item")
 
