@@ -21,7 +21,7 @@ from opto_cli.commands.simulate import cohort as cohort_command
 from opto_cli.protocol import load_protocol
 from opto_cli.simulation import cohort
 from opto_cli.simulation.cohort import MemberResult
-from opto_cli.testing.synthetic import write_study
+from opto_cli.testing.synthetic import write_participant
 
 runner = CliRunner()
 FAILED = {500, 7000}
@@ -137,9 +137,15 @@ def test_the_algorithm_studys_table_does_not_grow_with_its_participants(tmp_path
 
 
 def test_opto_sessions_is_the_full_list(tmp_path: Path) -> None:
-    """Where the cohort table sends the reader: every session, one row each."""
+    """Where the cohort table sends the reader: every session, one row each. The sessions end
+    after their practice (what `sessions` lists is each one's row, not how far it got: whole
+    synthetic sessions were most of the test's time)."""
     data = tmp_path / "data"
-    write_study(data, load_protocol(), cohort_command.WHOLE_TABLE + 1)
+    protocol = load_protocol()
+    for n in range(1, cohort_command.WHOLE_TABLE + 2):
+        write_participant(
+            data, protocol, f"P{n:02d}", n, status="aborted", stop_after="practice_before"
+        )
     result = runner.invoke(app, ["sessions", str(data)], env={"COLUMNS": "80"})
     assert result.exit_code == 0, result.output
     listed = [line.split()[0] for line in result.output.splitlines() if line.startswith("P")]
