@@ -12,7 +12,7 @@ import pytest
 from typer.testing import CliRunner
 
 from opto_cli.cli import app
-from opto_cli.robot import SIMULATED_SAWYER
+from opto_cli.robot import SIMULATED_SAWYER, remote
 from opto_cli.robot.conformance import CHECK_NAMES, MOVING
 from opto_cli.robot.server import Connection, RobotServer, serve_in_thread, simulated_workspace
 from opto_cli.robot.sim import SimRobot
@@ -189,13 +189,16 @@ FAULT_CHECKS = {  # the checks that must name each fault (others may fail too)
 
 
 @pytest.mark.parametrize("fault", list(FAULTS))
-def test_each_fault_is_named_by_the_check(fault: str) -> None:
+def test_each_fault_is_named_by_the_check(fault: str, monkeypatch: pytest.MonkeyPatch) -> None:
     assert set(FAULT_CHECKS) == set(FAULTS)
     srv = FaultyServer(fault, FakeRobot(), after=10 if fault == "reset" else 1)
     serve_in_thread(srv)
     # the dripping server's replies are waited for to the deadline (and a cancel's grace, and
-    # the malformed check's connect timeout): shorter ones, that every other reply meets too
+    # the malformed check's connect timeout): shorter ones, that every other reply meets too;
+    # it never answers a cancel (it is dripping), so each of the four cancels waits its grace
     url, timeout = (srv.url + "?connect_timeout=2", "0.5") if fault == "drip" else (srv.url, "1")
+    if fault == "drip":
+        monkeypatch.setattr(remote, "CANCEL_GRACE", 0.25)
     try:
         code, out = check(url, "--timeout", timeout)
     finally:

@@ -16,7 +16,7 @@ from typer.testing import CliRunner
 from opto_cli.cli import app
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol, load_protocol
-from opto_cli.robot import stopped_result
+from opto_cli.robot import remote, stopped_result
 from opto_cli.robot.control import HandoverControl, SafetyStop
 from opto_cli.robot.remote import RemoteRobot, parse_address
 from opto_cli.robot.server import RobotServer, serve_in_thread
@@ -81,10 +81,17 @@ def faulty() -> Iterator[Any]:
 @pytest.mark.parametrize("version", [2, 1])
 @pytest.mark.parametrize("fault", SESSION_FAULTS)
 def test_a_fault_pauses_the_session_and_is_never_a_success(
-    fault: str, version: int, short: Protocol, faulty: Any, tmp_path: Path
+    fault: str,
+    version: int,
+    short: Protocol,
+    faulty: Any,
+    tmp_path: Path,
+    monkeypatch: pytest.MonkeyPatch,
 ) -> None:
     if fault in ("capped", "other_key", "repeats_unseen") and version == 1:
         pytest.skip("a protocol 2 fault")
+    if fault == "drip":  # dripping, it never answers the cancel: its grace is only waited out
+        monkeypatch.setattr(remote, "CANCEL_GRACE", 0.25)
     srv = faulty(fault, versions=(version,), after=2)
     url = f"{srv.url}?handover_timeout=1"
     try:
