@@ -182,6 +182,8 @@ def fmt_float(value: float, digits: int = 4) -> str:
 
 
 def _cell(value: Any) -> str:
+    if type(value) is str:  # most cells (a subclass goes through str())
+        return value
     if value is None:
         return ""
     if isinstance(value, bool):
@@ -197,9 +199,46 @@ def as_text(row: Mapping[str, Any]) -> dict[str, str]:
 
 
 def _csv_line(values: Sequence[Any]) -> str:
+    """One CSV line of `values`, each written as `_cell` writes it."""
+    return _line([_cell(v) for v in values])
+
+
+def _line(cells: list[str]) -> str:
+    """One CSV line as `csv.writer` writes it; a line with nothing to quote (no comma, quote or
+    line break in a cell, and not one empty cell alone) joined directly, as it writes those."""
+    line = ",".join(cells)
+    if (
+        line.count(",") == len(cells) - 1
+        and line
+        and '"' not in line
+        and "\n" not in line
+        and "\r" not in line
+    ):
+        return line + "\n"
     buf = io.StringIO()
-    csv.writer(buf, lineterminator="\n").writerow([_cell(v) for v in values])
+    csv.writer(buf, lineterminator="\n").writerow(cells)
     return buf.getvalue()
+
+
+_CHECKED: dict[tuple[str, str], bool] = {}
+"""`rows.cell_ok` of the short number and word cells met so far: a session writes the same
+few hundred again and again (a parameter's values, true, 0.4, a row's index)."""
+_CHECKED_SIZE = 4096
+_REMEMBERED = frozenset(
+    k + q for k in ("int", "float", "decimal", "bool") for q in ("", "?")
+)  # not times (each new) or text
+
+
+def _cell_ok(kind: str, text: str) -> bool:
+    if kind not in _REMEMBERED or len(text) > 32:
+        return rows.cell_ok(kind, text)
+    key = (kind, text)
+    ok = _CHECKED.get(key)
+    if ok is None:
+        if len(_CHECKED) >= _CHECKED_SIZE:
+            _CHECKED.clear()
+        ok = _CHECKED[key] = rows.cell_ok(kind, text)
+    return ok
 
 
 def _row_cells(
@@ -210,15 +249,16 @@ def _row_cells(
     (`rows.cell_ok`): a cell a resume or the analysis would refuse is never written."""
     cells = []
     for column, kind in (columns or rows.SCHEMA[table]).items():
-        text = _cell(_limited(table, column, kind, row[column]))
-        if not rows.cell_ok(kind, text):
+        value = row[column]
+        text = _cell(_limited(table, column, kind, value) if kind.startswith("str") else value)
+        if not _cell_ok(kind, text):
             raise ValueError(f"{table}: {column} {text!r} is not {kind}")
         cells.append(text)
     return cells
 
 
 def _row_line(table: str, row: Mapping[str, Any], columns: Mapping[str, str] | None = None) -> str:
-    return _csv_line(_row_cells(table, row, columns))
+    return _line(_row_cells(table, row, columns))
 
 
 def _limited(table: str, column: str, kind: str, value: Any) -> Any:
@@ -522,7 +562,7 @@ class SessionWriter:
             if missing or extra:
                 raise ValueError(f"{table}: missing {missing}, unexpected {extra}")
             cells.append(_row_cells(table, row, columns))
-        self._write(table, "".join(_csv_line(c) for c in cells))
+        self._write(table, "".join(_line(c) for c in cells))
         return [rows.parse_row(table, c, self.parameters, self.objects) for c in cells]
 
     def append_many(self, table: str, rows: Sequence[Mapping[str, Any]]) -> None:
