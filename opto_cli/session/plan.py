@@ -324,21 +324,25 @@ def _block_step(protocol: Protocol, records: Records, design: Design, block: str
         step = _practice(protocol, records, "practice_before", protocol.practice_values())
         if step:
             return step
+        # each unit replayed once a step: the values tuned so far are read from these
+        states: dict[str, algorithm.State | stochastic.State] = {}
         for name in protocol.steps:
-            state = unit_state(protocol, records, name, design.seed, block)
+            state = states[name] = unit_state(protocol, records, name, design.seed, block)
             if state.done:
                 written = recorded_by(protocol, name)
                 if not any(row.parameter == written for row in records.tuned):
                     return WriteTuned(name, state)
                 continue
+            base = tuned_values(protocol, records, design, block, states.__getitem__)
             if isinstance(state, stochastic.State):
-                return _group_tuning(protocol, records, design, name, state, block)
-            return _tuning(protocol, records, design, name, state, block)
-        values = tuned_values(protocol, records, design, block)
+                return _group_tuning(protocol, records, design, name, state, block, base)
+            return _tuning(protocol, records, name, state, base)
+        values = tuned_values(protocol, records, design, block, states.__getitem__)
         step = _practice(protocol, records, "practice_after", values)
         if step:
             return step
-    values = tuned_values(protocol, records, design, block)
+    else:
+        values = tuned_values(protocol, records, design, block)
     answered = {row.trial for row in records.evaluation}
     for trial in evaluation_trials(protocol, values, design.seed, block):
         if trial.number in answered:
@@ -385,17 +389,17 @@ def practice_done(records: Records, phase: str) -> tuple[int, int]:
 def _tuning(
     protocol: Protocol,
     records: Records,
-    design: Design,
     name: str,
     state: algorithm.State,
-    block: str,
+    base: Mapping[str, Decimal],
 ) -> Step:
+    """The next step of a parameter's comparison; `base`: the values tuned before it (this
+    block's), which every handover of the pair shows but for the parameter's own."""
     comparison = state.comparisons + 1
     o1, o2 = state.pair
     rows = _compared(records, name, comparison)
     spec = protocol.spec(name)
     repeats = _repeats(records, name, name, comparison, (o1, o2), lambda c: _pair(spec, c))
-    base = tuned_values(protocol, records, design, block)  # a group tuned before: this block's
     slot_values = (o1, o2)
     # after an undo, this comparison may have been shown with another pair: those don't count
     showing = _showing(
@@ -432,9 +436,10 @@ def _group_tuning(
     name: str,
     state: stochastic.State,
     block: str,
+    base: Mapping[str, Decimal],
 ) -> Step:
     """The next step of a group's comparison: its reference and new option, each a handover
-    with every parameter of the group at that option's value."""
+    with every parameter of the group at that option's value (and the others at `base`)."""
     comparison = state.comparisons + 1
     o1, o2 = state.pair
     rows = _compared(records, name, comparison)
@@ -446,7 +451,6 @@ def _group_tuning(
 
     member = recorded_by(protocol, name)
     repeats = _repeats(records, name, member, comparison, (o1, o2), pair_after)
-    base = tuned_values(protocol, records, design, block)
     slot_values = (o1, o2)
     showing = _showing(
         rows,
