@@ -130,9 +130,10 @@ _ROBOTS: dict[RobotConfig, Any] = {}
 
 
 def _robot(config: RobotConfig) -> Any:
-    """The simulated Sawyer for `config`, opened once per worker (opening costs a second).
-    Its pull is extrapolated (`opto simulate power`'s): the corpus asks that a handover runs
-    with the variant's values, not what the pull's every step does (test_sim_pull)."""
+    """The simulated Sawyer of the paper's `[robot]`, opened once per worker (the variants of
+    every key but the robot's hand over with it). Its pull is extrapolated (`opto simulate
+    power`'s): the corpus asks that a handover runs with the variant's values, not what the
+    pull's every step does (test_sim_pull)."""
     from opto_cli.robot import open_robot
 
     if config not in _ROBOTS:
@@ -146,9 +147,17 @@ _HANDOVERS: dict[tuple[RobotConfig, Controls, PersonTiming], HandoverResult] = {
 def _handover(config: RobotConfig, controls: Controls, timing: PersonTiming) -> HandoverResult:
     """One handover by the simulated Sawyer, once per worker for each robot, controls and
     person: the variants of most keys hand over with the same three (a label's, a
-    participant's noise), and the same three give the same handover."""
+    participant's noise), and the same three give the same handover. A robot key's variant
+    hands over once with its own robot, closed after it (its IK twin loads the next one)."""
+    from opto_cli.robot import open_robot
+
     if (config, controls, timing) not in _HANDOVERS:
-        _HANDOVERS[config, controls, timing] = _robot(config).handover(controls, timing, 1)
+        if config == RobotConfig():
+            result = _robot(config).handover(controls, timing, 1)
+        else:
+            with open_robot(config, pull="extrapolated") as robot:
+                result = robot.handover(controls, timing, 1)
+        _HANDOVERS[config, controls, timing] = result
     return _HANDOVERS[config, controls, timing]
 
 

@@ -329,3 +329,25 @@ def test_the_release_delay_and_retract_speed_are_applied_and_recorded(robot: Sim
     assert span(fast, "release") == span(base, "release")
     assert span(fast, "retract") < 0.75 * span(base, "retract")
     assert span(fast, "reach") == span(base, "reach")
+
+
+def test_a_closed_robots_twin_plans_for_the_next_as_a_new_one(quick_person: PersonTiming) -> None:
+    """The IK twin of a closed robot is kept for the next robot of the same scene (not loaded
+    again); it plans what a newly loaded twin plans, whatever the last one left it at."""
+    from opto_cli.robot.sim import planner
+    from opto_cli.robot.types import RobotConfig
+
+    config = RobotConfig(pick=(0.62, 0.01, 0.1))  # a scene of this test's own (its caches too)
+    request = (params((0.95, 0.15, 0.3), v_max=0.7), quick_person, 5)
+    with SimRobot(config) as first:
+        assert first._planner is not None
+        client = first._planner._c
+        fresh = first._planner.solve((0.9, -0.1, 0.2), None, planner.NEUTRAL)
+        made = first.handover(*request)
+    with SimRobot(config) as second:
+        assert second._planner is not None and second._planner._c == client  # kept, reused
+        assert second.handover(*request) == made
+        kept = second._planner.solve((0.9, -0.1, 0.2), None, planner.NEUTRAL)
+    assert kept == fresh
+    with SimRobot(RobotConfig(pick=(0.62, -0.01, 0.1))) as other:  # another scene: its own
+        assert other._planner is not None and other._planner._c != client

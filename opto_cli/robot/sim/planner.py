@@ -2,9 +2,10 @@
 
 The twin is a second copy of the scene in its own headless pybullet client: solving IK there
 (which moves the twin's joints) never disturbs the simulation, and a plan depends only on its
-inputs, never on what the simulated robot did before. Plans are cached on their inputs. The
-twin also checks every waypoint for contact between the arm and the table, the floor or the
-person: a plan through them is no plan (as MoveIt would find no collision-free trajectory).
+inputs, never on what the simulated robot did before. Plans are cached on their inputs, and a
+closed planner's twin is kept loaded for the next planner of the same scene. The twin also
+checks every waypoint for contact between the arm and the table, the floor or the person: a
+plan through them is no plan (as MoveIt would find no collision-free trajectory).
 
 Two kinds of plan, both "joint positions as a function of the distance the hand has travelled",
 so the controller can time either with a trapezoidal speed profile:
@@ -39,7 +40,7 @@ from numpy.typing import NDArray
 
 from opto_cli.robot.sim import motion, urdf
 from opto_cli.robot.sim.motion import Quat, Vec3
-from opto_cli.robot.sim.scene import Pose, build_scene
+from opto_cli.robot.sim.scene import Pose, Scene, build_scene
 from opto_cli.robot.types import RobotConfig
 
 Joints = tuple[float, ...]
@@ -159,6 +160,41 @@ def sawyer_caches(config: RobotConfig) -> tuple[PoseCache, PlanCache]:
         return caches
 
 
+TwinKey = tuple[Vec3, float, float]
+IDLE_TWINS = 4  # Sawyer twins a process keeps loaded for the next planner, once theirs closed
+_IDLE: list[tuple[TwinKey, int, int, Scene]] = []  # (its scene's key, process, client, bodies)
+_IDLE_LOCK = threading.Lock()
+
+
+def _twin_key(config: RobotConfig) -> TwinKey:
+    """What of `config` the twin's scene is built from (`build_scene`): where the object and
+    so the table stand, and the physics settings it sets (a twin is never stepped)."""
+    return (config.pick, config.timestep, config.solver_iterations)
+
+
+def _take_twin(key: TwinKey) -> tuple[int, Scene] | None:
+    """A loaded twin of this scene that no planner holds, if one is kept (loading one is two
+    thirds of opening the simulated robot: a client, the URDF and the scene's bodies)."""
+    with _IDLE_LOCK:
+        for i, (k, pid, client, scene) in enumerate(_IDLE):
+            if k == key and pid == os.getpid():
+                del _IDLE[i]
+                return client, scene
+    return None
+
+
+def _keep_twin(p: Any, key: TwinKey, client: int, scene: Scene) -> None:
+    """Keep a closed planner's twin for the next (its joints are set before every use, so
+    the plans it makes are those of a new one); the oldest beyond IDLE_TWINS disconnected."""
+    with _IDLE_LOCK:
+        _IDLE.append((key, os.getpid(), client, scene))
+        old = _IDLE[:-IDLE_TWINS] if len(_IDLE) > IDLE_TWINS else []
+        del _IDLE[: len(old)]
+    for _, pid, c, _ in old:
+        if pid == os.getpid():
+            p.disconnect(physicsClientId=c)
+
+
 class Planner:
     """IK and forward kinematics of the hand (`right_hand`) on a headless twin of the Sawyer.
 
@@ -168,11 +204,18 @@ class Planner:
 
     def __init__(self, p: Any, config: RobotConfig, model: ArmModel | None = None) -> None:
         self._p = p
-        self._c = p.connect(p.DIRECT)
         self.tolerance = config.reach_tolerance
         self._rest: Joints = NEUTRAL
+        self._twin: tuple[TwinKey, Scene] | None = None  # the Sawyer's, kept when closed
         if model is None:
-            twin = build_scene(p, self._c, config)
+            key = _twin_key(config)
+            taken = _take_twin(key)
+            if taken is None:
+                self._c = p.connect(p.DIRECT)
+                twin = build_scene(p, self._c, config)
+            else:
+                self._c, twin = taken
+            self._twin = (key, twin)
             self._robot = twin.robot
             self._joints = list(twin.joints)
             self._hand = twin.hand
@@ -181,6 +224,7 @@ class Planner:
             self._lower = list(twin.lower)
             self._upper = list(twin.upper)
         else:
+            self._c = p.connect(p.DIRECT)
             try:
                 self._load_model(model)
             except ValueError:
@@ -251,7 +295,10 @@ class Planner:
 
     def close(self) -> None:
         if self._c >= 0:
-            self._p.disconnect(physicsClientId=self._c)
+            if self._twin is not None:
+                _keep_twin(self._p, self._twin[0], self._c, self._twin[1])
+            else:
+                self._p.disconnect(physicsClientId=self._c)
             self._c = -1
 
     def _set(self, q: Joints) -> None:
