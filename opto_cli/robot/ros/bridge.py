@@ -92,7 +92,7 @@ class RosArm(ClosesOnExit):
                 f"robot.move_speed {config.move_speed} m/s is above the arm file's "
                 f"limits.tool_speed {arm.tool_speed} m/s"
             )
-        rospy = self.rospy = node.init("opto_ros_bridge")
+        rospy = self.rospy = node.init("opto_ros_bridge", clock=False)
 
         self.arm = arm
         self.config = config

@@ -97,13 +97,15 @@ class Goals:
         self.key = ""  # the handover's key, while one runs
         self._sent = 0
         self._used: set[str] = set()
+        # rospy's time, not kept from /clock (`node.init`), is the joint states' at each goal
+        clock = feeds.now if node.simulated_time() else None
         self.client = node.simple_client(arm.trajectory_action, FollowJointTrajectoryAction)
-        self._goal_ids = node.GoalIds(self.client)
+        self._goal_ids = node.GoalIds(self.client, clock)
         self._wait_for_server(self.client, arm.trajectory_action)
         self._grippers: dict[str, tuple[Any, node.GoalIds]] = {}  # namespace -> client, ids
         for ns, kind in gripper_actions(arm).items():
             client = node.simple_client(ns, kind)
-            self._grippers[ns] = (client, node.GoalIds(client))
+            self._grippers[ns] = (client, node.GoalIds(client, clock))
             self._wait_for_server(client, ns)
 
     def _wait_for_server(self, client: Any, name: str) -> None:

@@ -26,8 +26,11 @@ def master_uri() -> str:
     return os.environ.get("ROS_MASTER_URI") or "http://127.0.0.1:11311"
 
 
-def init(name: str) -> ModuleType:
-    """rospy, with this process a node called `name` (signals left to the caller)."""
+def init(name: str, clock: bool = True) -> ModuleType:
+    """rospy, with this process a node called `name` (signals left to the caller). Without
+    `clock`, rospy's time is not kept from /clock under simulated time: that subscription
+    woke the node at every tick of the robot's clock (a third of the bridge's CPU) for the
+    few stamps it puts on goals; the caller sets the time where it stamps (`GoalIds`)."""
     if not (os.environ.get("ROS_IP") or os.environ.get("ROS_HOSTNAME")):
         os.environ["ROS_IP"] = "127.0.0.1"  # loopback only, unless the lab says otherwise
     os.environ.setdefault("ROS_MASTER_URI", master_uri())
@@ -43,7 +46,7 @@ def init(name: str) -> ModuleType:
             hint="Start one with roscore (or set ROS_MASTER_URI to the robot's master, e.g. "
             "http://sawyer.local:11311).",
         )
-    rospy.init_node(name, anonymous=False, disable_signals=True)
+    rospy.init_node(name, anonymous=False, disable_signals=True, disable_rostime=not clock)
     rospy.core.add_preshutdown_hook(lambda reason: _reason.append(str(reason)))
     return rospy
 
@@ -215,15 +218,28 @@ def action_connected(client: Any) -> bool:
     )
 
 
+def simulated_time() -> bool:
+    """Whether the master says the graph runs on simulated time (/use_sim_time, /clock)."""
+    import rospy
+
+    return bool(rospy.get_param("/use_sim_time", False))
+
+
 class GoalIds:
     """Names each goal an actionlib client sends: `next` (set before `send_goal`) becomes the
     goal's id, as the robot protocol's key does (docs/robot-protocol.md, "How the messages map
     to ROS actions"); unset, actionlib's own generated id. actionlib has no argument for it, so
-    this replaces its goal manager's id generator on this one client."""
+    this replaces its goal manager's id generator on this one client.
 
-    def __init__(self, client: Any) -> None:
+    With `clock` (a node `init` without /clock, on simulated time), rospy's time is set to
+    `clock()` first, the robot's clock as the node last heard it: the goal's id and header are
+    stamped as they were from /clock (an action server takes a goal stamped before the one it
+    runs for an old one)."""
+
+    def __init__(self, client: Any, clock: Callable[[], float] | None = None) -> None:
         inner = getattr(client, "action_client", client)
         self._default = inner.manager._generate_id
+        self._clock = clock
         self.next = ""
         inner.manager._generate_id = self._generate
 
@@ -231,6 +247,8 @@ class GoalIds:
         import rospy
         from actionlib_msgs.msg import GoalID
 
+        if self._clock is not None:
+            rospy.rostime._set_rostime(rospy.Time.from_sec(self._clock()))
         name, self.next = self.next, ""
         if not name:
             return self._default()
