@@ -2,8 +2,11 @@
 brisk): `opto run --simulated` of protocols/seven-parameters.toml made brisk (`brisk_short`: the
 few parameters that show the point, narrow ranges, no practice, one evaluation trial, the brisk
 person), one session; and a protocol that asks more of a control than the arm gives is refused
-before it starts, naming it. The session times every release, so this rig steps at the paper's
-240 Hz; protocols/objects.toml's session, which times none, is in test_ros_coarse.py."""
+before it starts, naming it. The rig is on `check_protocol`, stepped at 80 Hz as the arms'
+`robot check`s that time each release: the release within 0.05 s of release_delay holds at that
+step (a force sample is 0.025 s; ros-sim's lockstep holds under load), and the session's ten
+handovers cost a third of the paper's 240 Hz physics and messages. protocols/objects.toml's
+session is in test_ros_coarse.py."""
 
 from __future__ import annotations
 
@@ -21,7 +24,7 @@ from opto_cli.cli import app
 from opto_cli.protocol import load_protocol
 from opto_cli.robot.conformance import RELEASE_TOLERANCE
 from opto_cli.vocab import ACTIVITIES, HANDOVERS
-from tests.robot.ros.conftest import ROOT, Master, Rig, brisk_protocol, rig_on
+from tests.robot.ros.conftest import ROOT, Master, Rig, check_protocol, rig_on
 from tests.robot.ros.test_ros import Line, measured_as_asked, rows, runner
 
 pytestmark = pytest.mark.slow  # every test here runs ROS processes
@@ -29,10 +32,10 @@ pytestmark = pytest.mark.slow  # every test here runs ROS processes
 
 @pytest.fixture(scope="module")
 def rig(ros_master: Master, tmp_path_factory: pytest.TempPathFactory) -> Iterator[Rig]:
-    """This module's ros-sim and bridge (`conftest.rig`) with the robot's own moves brisk
-    (`brisk_protocol`: 0.8 m/s outside the reach): what these tests judge is the reach, the
-    hold, the retract and the object."""
-    yield from rig_on(ros_master, tmp_path_factory.mktemp("brisk-rig"), brisk_protocol)
+    """This module's ros-sim and bridge (`conftest.rig`) on `check_protocol`: the robot's own
+    moves brisk (0.8 m/s outside the reach), stepped at 80 Hz. What these tests judge is the
+    reach, the hold and the retract."""
+    yield from rig_on(ros_master, tmp_path_factory.mktemp("check-rig"), check_protocol)
 
 
 BRISK_PERSON = "reaction_time = 0.2\nreach_speed = 1.0\ncarry_speed = 0.8\nrest_time = 0.1\n"
