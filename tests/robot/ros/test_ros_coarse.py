@@ -3,8 +3,8 @@ brisk and stepped at 80 Hz, a third of the physics and messages of the paper's 2
 second of the robot's clock, which is most of these tests' CPU. The Sawyer arm's `robot check`
 runs here, as test_ros.py's checks of the other arms run at 80 Hz (its release within 0.05 s of
 release_delay since ros-sim's lockstep holds under load). The sessions time no release
-(test_ros_controls does, at 240 Hz); what they judge holds at either step: a session paused by an e-stop on
-/robot/state and resumed once it is released (the pause at the first stop, its records, the
+(test_ros_controls does, at 80 Hz too); what they judge holds at either step: a session paused
+by an e-stop on /robot/state and resumed once it is released (the pause at the first stop, its records, the
 resumed session's end), and `opto run --simulated` of protocols/objects.toml made brisk
 (`test_ros_controls.brisk_short`), each row's object recorded and measured as asked while
 ros-sim holds each box's mass. The objects session leaves ros-sim holding the glass again only
