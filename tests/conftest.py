@@ -225,8 +225,8 @@ def process_cohort_run(tmp_path_factory: pytest.TempPathFactory) -> StudyOut:
 
 @pytest.fixture(scope="session")
 def process_cohort(process_cohort_run: StudyOut) -> Path:
-    """`process_cohort_run`'s data folder: the reference files test_engine_ray compares Ray's
-    with and test_processes a killed and resumed run's with. Read only."""
+    """`process_cohort_run`'s data folder: the reference files test_processes compares a
+    killed and resumed run's with. Read only."""
     return process_cohort_run.out
 
 

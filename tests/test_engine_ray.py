@@ -2,7 +2,9 @@
 faults (a worker SIGKILLed mid-task, a participant that raises, Ctrl-C) kept to one participant.
 
 One local Ray for the whole module (2 CPUs, no dashboard), shut down at the end; the commands
-and `run_cohort` find it initialised and use it.
+and `run_cohort` find it initialised and use it. The cohorts compared run with the simulated
+robot's extrapolated pull (`--pull extrapolated`): what is judged is which engine wrote the
+files, not the physics of the pulls, and each session costs a fifth.
 """
 
 from __future__ import annotations
@@ -10,6 +12,7 @@ from __future__ import annotations
 import csv
 import json
 import re
+import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -23,10 +26,11 @@ from opto_cli.protocol import Protocol
 from opto_cli.session import storage
 from opto_cli.simulation import algorithm_study, cohort, fit
 from opto_cli.simulation.engine import Engine, RayPool, SerialPool, pool, ray_completed
+from opto_cli.simulation.rerun import session_pull
 from opto_cli.testing.ray_faults import DieOnce, Raises
 from opto_cli.vocab import SCHEMAS, TABLES
 
-from .conftest import POWER_ARGS, PowerRun
+from .conftest import POWER_ARGS, PowerRun, StudyOut
 
 runner = CliRunner()
 WALL_CLOCK = {"started_at", "updated_at", "ended_at", "answered_at", "at", "elapsed"}
@@ -38,6 +42,22 @@ def ray_local() -> Iterator[Any]:
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     yield ray
     ray.shutdown()
+
+
+EXTRAPOLATED_ARGS = ["simulate", "cohort", "-n", "3", "--seed", "1", "--pull", "extrapolated"]
+"""The cohort both engines run here: 3 people; on 2 CPUs the third starts after another ends."""
+
+
+@pytest.fixture(scope="module")
+def process_extrapolated() -> Iterator[StudyOut]:
+    """`EXTRAPOLATED_ARGS -w 2` on the process engine, once for the module: what it printed and
+    its data folder, the reference the Ray runs are compared with. Read only."""
+    with pytest.MonkeyPatch.context() as mp, tempfile.TemporaryDirectory() as tmp:
+        mp.delenv("MAKELEVEL", raising=False)
+        data = Path(tmp) / "data"
+        result = runner.invoke(app, [*EXTRAPOLATED_ARGS, "-w", "2", "--data", str(data)])
+        assert result.exit_code == 0, result.output
+        yield StudyOut(result.output, data)
 
 
 def contents(data: Path, participant: str) -> dict[str, Any]:
@@ -101,24 +121,31 @@ def test_ray_tasks_are_started_a_window_at_a_time_and_none_after_an_interrupt() 
 
 @pytest.mark.slow
 def test_a_ray_cohort_writes_the_files_the_process_engine_writes(
-    ray_local: Any, process_cohort: Path, tmp_path: Path
+    ray_local: Any, process_extrapolated: StudyOut, tmp_path: Path
 ) -> None:
-    """3 of the shared process cohort's 4 people: on 2 CPUs the third starts after another ends."""
+    """`--pull extrapolated` reaches both engines' workers: session.json's runs record it."""
+    reference = process_extrapolated.out
+    assert "3 run, 0 already complete, 0 failed" in process_extrapolated.output
     data = tmp_path / "data"
-    args = ["simulate", "cohort", "-n", "3", "--seed", "1", "--data", str(data), "-w", "2"]
+    args = [*EXTRAPOLATED_ARGS, "--data", str(data), "-w", "2"]
     result = runner.invoke(app, [*args, "--engine", "ray"])
     assert result.exit_code == 0, result.output
     assert "3 run, 0 already complete, 0 failed" in result.output
     for member in cohort.members(3, 1):
-        assert contents(data, member.participant) == contents(process_cohort, member.participant)
+        assert contents(data, member.participant) == contents(reference, member.participant)
         assert not list((data / member.participant).glob("S*/.*.tmp"))
+        (info,) = storage.sessions(data / member.participant)
+        assert session_pull(info.meta) == "extrapolated"
     again = runner.invoke(app, [*args, "--engine", "ray"])
     assert "0 run, 3 already complete, 0 failed" in again.output
+    stepped = [a for a in args if a not in ("--pull", "extrapolated")]
+    refused = runner.invoke(app, [*stepped, "--engine", "ray"])
+    assert refused.exit_code == 2 and "--pull it was made with" in refused.output
 
 
 @pytest.mark.slow
 def test_a_worker_killed_mid_task_costs_a_retry_not_a_participant(
-    ray_local: Any, process_cohort: Path, protocol: Protocol, tmp_path: Path
+    ray_local: Any, process_extrapolated: StudyOut, protocol: Protocol, tmp_path: Path
 ) -> None:
     marker = tmp_path / "killed-once"
     heard: list[cohort.MemberResult] = []
@@ -129,7 +156,8 @@ def test_a_worker_killed_mid_task_costs_a_retry_not_a_participant(
         workers=2,
         engine=Engine("ray", 2),
         on_result=heard.append,
-        work=DieOnce("SIM002", marker),
+        work=DieOnce("SIM002", marker, "extrapolated"),
+        pull="extrapolated",
     )
     assert marker.exists()  # the worker did SIGKILL itself
     by_id = {r.participant: r for r in results}
@@ -138,7 +166,7 @@ def test_a_worker_killed_mid_task_costs_a_retry_not_a_participant(
     assert by_id["SIM002"].attempts == 2
     assert sorted(r.participant for r in heard) == ["SIM001", "SIM002"]
     for p in ("SIM001", "SIM002"):
-        assert contents(tmp_path / "data", p) == contents(process_cohort, p)
+        assert contents(tmp_path / "data", p) == contents(process_extrapolated.out, p)
 
 
 def test_a_participant_that_raises_is_reported_and_the_others_go_on(

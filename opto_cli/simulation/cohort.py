@@ -240,12 +240,13 @@ def simulate(
     *,
     on_start: Callable[[], None] | None = None,
     on_result: Callable[[MemberResult], None] | None = None,
+    pull: str = "stepped",
 ) -> list[MemberResult]:
     """`opto simulate cohort`: the cohort of `participants` people of `seed` run (or resumed)
-    into `data_dir` on `engine`, every member's result in cohort order. The folder is checked
-    first (`check_folder`, under its lock); `on_start` hears that the run begins (a second run
-    into the folder is refused before it: it announced its cohort first), `on_result` each
-    result."""
+    into `data_dir` on `engine` with the simulated robot's `pull` (opto_cli.robot.sim), every
+    member's result in cohort order. The folder is checked first (`check_folder`, under its
+    lock); `on_start` hears that the run begins (a second run into the folder is refused
+    before it: it announced its cohort first), `on_result` each result."""
     return run_cohort(
         protocol,
         data_dir,
@@ -254,6 +255,7 @@ def simulate(
         on_result=on_result,
         engine=engine,
         how=f"--seed {seed}",
+        pull=pull,
         on_start=on_start,
     )
 

@@ -20,10 +20,11 @@ from opto_cli.simulation import cohort
 @dataclass(frozen=True)
 class DieOnce:
     """`participant`'s worker SIGKILLs itself the first time (a marker file remembers it);
-    everyone else, and the second try, run as usual (`cohort.run_in_memory`)."""
+    everyone else, and the second try, run as usual (`cohort.run_in_memory`, with `pull`)."""
 
     participant: str
     marker: Path
+    pull: str = "stepped"
 
     def __call__(
         self, protocol: Protocol, member: cohort.Member
@@ -37,7 +38,7 @@ class DieOnce:
                 os.write(fd, f"{os.getpid()}\n".encode())
                 os.close(fd)
                 os.kill(os.getpid(), signal.SIGKILL)
-        return cohort.run_in_memory(protocol, member)
+        return cohort.run_in_memory(protocol, member, self.pull)
 
 
 @dataclass(frozen=True)

@@ -16,6 +16,8 @@ from opto_cli.commands.simulate.shared import (
     AddressOption,
     EngineChoice,
     EngineOption,
+    PullChoice,
+    PullOption,
     SeedOption,
     WorkersOption,
     engine,
@@ -57,6 +59,7 @@ def cohort_command(
     engine_choice: EngineOption = EngineChoice.process,
     address: AddressOption = None,
     protocol_file: ProtocolOption = None,
+    pull: PullOption = PullChoice.stepped,
 ) -> None:
     """A cohort of simulated participants running the whole protocol on the simulated Sawyer.
 
@@ -65,7 +68,9 @@ def cohort_command(
     --engine ray: runs them anew); a rerun whose seed, protocol or participant model differs
     from the sessions in --data is refused before anything runs. A participant that fails is
     reported without stopping the others (exit 1). With --engine ray each participant is one
-    Ray task and this process writes the sessions into --data.
+    Ray task and this process writes the sessions into --data. Every pull is stepped, as
+    `opto run --simulated` steps it, unless --pull extrapolated; a rerun with the other
+    --pull is refused.
 
     Example: opto simulate cohort --participants 30 --seed 1 --data sim-data
     """
@@ -108,6 +113,7 @@ def cohort_command(
                     chosen,
                     on_start=on_start,
                     on_result=on_result,
+                    pull=pull.value,
                 )
         except KeyboardInterrupt:
             running = (
