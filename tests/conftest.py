@@ -11,6 +11,7 @@ import tempfile
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import pytest
 from filelock import FileLock
@@ -440,3 +441,36 @@ def pytest_runtest_teardown(item: pytest.Item, nextitem: pytest.Item | None) -> 
             if now == signal.SIG_IGN:
                 warnings.warn(f"{item.nodeid} left {name} ignored", stacklevel=1)
     return result
+
+
+# --- one algorithm study on one process and on two (test_study, test_engine_ray) -------------
+
+if TYPE_CHECKING:
+    import pandas as pd
+
+SPLIT_STUDY = ("inclusive", "stochastic"), 201, 9
+"""Readings, people and seed: 201 people are three chunks of 100, 100 and 1 on two processes or
+CPUs (one takes two, the last a part), the fewest that show it."""
+
+
+@dataclass(frozen=True)
+class SplitStudy:
+    """`SPLIT_STUDY`'s rows in one process, on two, and the progress steps the two heard."""
+
+    one: pd.DataFrame
+    two: pd.DataFrame
+    seen: list[int]
+
+
+@pytest.fixture(scope="session")
+def split_study(protocol: Protocol) -> SplitStudy:
+    """`SPLIT_STUDY` run once a worker: test_study judges the two process counts against each
+    other, test_engine_ray Ray against them. Read only."""
+    from opto_cli.simulation import algorithm_study
+
+    readings, people, seed = SPLIT_STUDY
+    config = algorithm_study.StudyConfig(readings, people, seed=seed)
+    seen: list[int] = []
+    one = algorithm_study.run_study(protocol, config, workers=1)
+    two = algorithm_study.run_study(protocol, config, workers=2, progress=seen.append)
+    return SplitStudy(one, two, seen)

@@ -30,7 +30,7 @@ from opto_cli.simulation.rerun import session_pull
 from opto_cli.testing.ray_faults import DieOnce, Raises
 from opto_cli.vocab import SCHEMAS, TABLES
 
-from .conftest import POWER_ARGS, PowerRun, StudyOut
+from .conftest import POWER_ARGS, SPLIT_STUDY, PowerRun, SplitStudy, StudyOut
 
 runner = CliRunner()
 WALL_CLOCK = {"started_at", "updated_at", "ended_at", "answered_at", "at", "elapsed"}
@@ -250,18 +250,19 @@ def test_an_unfinished_session_is_aborted_and_redone(
 
 @pytest.mark.slow
 def test_the_algorithm_study_and_calibration_are_the_same_on_every_engine(
-    ray_local: Any, protocol: Protocol
+    ray_local: Any, protocol: Protocol, split_study: SplitStudy
 ) -> None:
-    config = algorithm_study.StudyConfig(("inclusive", "stochastic"), participants=250, seed=3)
-    serial = algorithm_study.run_study(protocol, config, workers=1)
-    processes = algorithm_study.run_study(protocol, config, workers=2)
+    """The study test_study runs on one process and on two (`split_study`), on Ray."""
+    readings, people, seed = SPLIT_STUDY
+    config = algorithm_study.StudyConfig(readings, people, seed=seed)
+    serial, processes = split_study.one, split_study.two
     done: list[int] = []
     with pool(Engine("ray", 2)) as ray_pool:
         assert isinstance(ray_pool, RayPool)
         on_ray = algorithm_study.run_study(protocol, config, pool=ray_pool, progress=done.append)
         shares = algorithm_study.identification(protocol, "v_max", 1.6, 120, 1, pool=ray_pool)
         fit_on_ray = fit.measure(protocol, protocol.population, 300, 1, pool=ray_pool)
-    assert sum(done) == 250 and len(done) == 3  # one progress step per chunk (task)
+    assert sum(done) == 201 and len(done) == 3  # one progress step per chunk (task)
     pd.testing.assert_frame_equal(serial, processes)
     pd.testing.assert_frame_equal(serial, on_ray)
     assert shares == algorithm_study.identification(protocol, "v_max", 1.6, 120, 1)

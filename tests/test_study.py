@@ -13,7 +13,7 @@ import pytest
 from opto_cli.errors import OptoError
 from opto_cli.simulation import algorithm_study, fit
 from opto_cli.simulation.participant import draw
-from tests.conftest import StudyOut
+from tests.conftest import SPLIT_STUDY, SplitStudy, StudyOut
 
 
 def totals(summary, reading: str) -> dict:
@@ -171,16 +171,13 @@ def test_stochastic_group_is_summarised_as_one_unit(protocol) -> None:
     assert rows.loc["total", "comparisons_mean"] == pytest.approx(per_person.mean())
 
 
-def test_rows_do_not_depend_on_the_number_of_processes(protocol) -> None:
+def test_rows_do_not_depend_on_the_number_of_processes(split_study: SplitStudy) -> None:
     # 201 people: three chunks of 100, 100 and 1 on two processes (one takes two, the last
-    # a part), the fewest that show it
-    config = algorithm_study.StudyConfig(("inclusive", "stochastic"), 201, seed=9)
-    one = algorithm_study.run_study(protocol, config, workers=1)
-    seen: list[int] = []
-    two = algorithm_study.run_study(protocol, config, workers=2, progress=seen.append)
+    # a part), the fewest that show it (SPLIT_STUDY)
+    assert SPLIT_STUDY[1] == 201
     assert algorithm_study.processes(201, 2) == 2
-    assert sum(seen) == 201
-    assert one.equals(two)
+    assert sum(split_study.seen) == 201
+    assert split_study.one.equals(split_study.two)
 
 
 def test_bad_configurations_are_refused() -> None:
