@@ -233,23 +233,31 @@ def measure(
     return figures(judged(tunings(protocol, pop, people, seed, pool), pop))
 
 
+KEPT_TUNINGS = 4
+"""How many sets of tuned people `Measure` keeps: the search's best is often not the values it
+tuned last (a part's candidates tried after it), and the next part starts from the best."""
+
+
 class Measure:
     """`measure` of the protocol's population with fitted parts set to values, for many values
     on the same people (`people` of `seed`): values that differ only in parts the tuning never
-    hears (`FitPart.tuning`) reuse the people of the last values it tuned."""
+    hears (`FitPart.tuning`) reuse the people tuned for them, kept for the last `KEPT_TUNINGS`
+    values of the parts it hears."""
 
     def __init__(self, protocol: Protocol, people: int, seed: int, pool: Pool | None) -> None:
         self.protocol, self.people, self.seed, self.pool = protocol, people, seed, pool
-        self._key: tuple[float, ...] | None = None
-        self._tuned: list[Tuned] = []
+        self._tuned: dict[tuple[float, ...], list[Tuned]] = {}
 
     def __call__(self, values: Mapping[str, float]) -> dict[str, float]:
         pop = apply(self.protocol.population, values)
         key = tuple(values[p.name] for p in FIT_PARTS if p.tuning)
-        if key != self._key:
-            self._tuned = tunings(self.protocol, pop, self.people, self.seed, self.pool)
-            self._key = key
-        return figures(judged(self._tuned, pop))
+        tuned = self._tuned.pop(key, None)
+        if tuned is None:
+            tuned = tunings(self.protocol, pop, self.people, self.seed, self.pool)
+        self._tuned[key] = tuned  # the most recently used last
+        while len(self._tuned) > KEPT_TUNINGS:
+            del self._tuned[next(iter(self._tuned))]
+        return figures(judged(tuned, pop))
 
 
 def figures(everyone: Sequence[Person]) -> dict[str, float]:
