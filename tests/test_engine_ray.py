@@ -12,7 +12,6 @@ from __future__ import annotations
 import csv
 import json
 import re
-import tempfile
 from collections.abc import Iterator
 from pathlib import Path
 from typing import Any
@@ -49,15 +48,15 @@ EXTRAPOLATED_ARGS = ["simulate", "cohort", "-n", "3", "--seed", "1", "--pull", "
 
 
 @pytest.fixture(scope="module")
-def process_extrapolated() -> Iterator[StudyOut]:
+def process_extrapolated(tmp_path_factory: pytest.TempPathFactory) -> StudyOut:
     """`EXTRAPOLATED_ARGS -w 2` on the process engine, once for the module: what it printed and
     its data folder, the reference the Ray runs are compared with. Read only."""
-    with pytest.MonkeyPatch.context() as mp, tempfile.TemporaryDirectory() as tmp:
+    data = tmp_path_factory.mktemp("process-extrapolated") / "data"
+    with pytest.MonkeyPatch.context() as mp:
         mp.delenv("MAKELEVEL", raising=False)
-        data = Path(tmp) / "data"
         result = runner.invoke(app, [*EXTRAPOLATED_ARGS, "-w", "2", "--data", str(data)])
-        assert result.exit_code == 0, result.output
-        yield StudyOut(result.output, data)
+    assert result.exit_code == 0, result.output
+    return StudyOut(result.output, data)
 
 
 def contents(data: Path, participant: str) -> dict[str, Any]:
