@@ -1,5 +1,6 @@
 """The real thing: `opto run` on the simulated Sawyer, driven through a pseudo-terminal as an
-experimenter would, and killed with SIGKILL in the middle of tuning."""
+experimenter would, and killed with SIGKILL in the middle of tuning; the sessions run the paper's
+protocol at a coarser physics step and a faster pull (`tests.brisk`), which they do not judge."""
 
 from __future__ import annotations
 
@@ -18,6 +19,7 @@ import pytest
 from typer.testing import CliRunner
 
 from opto_cli.cli import app
+from tests.brisk import brisk_protocol
 from tests.test_session import rows
 
 OPTO = str(Path(sys.executable).with_name("opto"))
@@ -65,8 +67,8 @@ def seen(child: pexpect.spawn) -> str:
 
 
 def test_an_experimenter_at_the_prompt(tmp_path: Path) -> None:
-    data = tmp_path / "data"
-    child = spawn("run", "--participant", "P07", "--data", str(data), "--seed", "3")
+    data, protocol = tmp_path / "data", str(brisk_protocol(tmp_path))
+    child = spawn("run", "--participant", "P07", "--data", str(data), "-p", protocol, "--seed", "3")
     child.expect(words("Session information"))  # asked once, each question skippable
     for label, answer in (("Experimenter", "AG"), ("Age", "7"), ("Age", "28"), ("Gender", "")):
         child.expect(label)
@@ -117,7 +119,8 @@ def test_an_experimenter_at_the_prompt(tmp_path: Path) -> None:
     child.sendline("p")
     child.expect(words("Session paused"))
     child.expect(
-        f"To continue:\\s+\\S*opto run --participant P07 --data {re.escape(str(data))} --resume"
+        f"To continue:\\s+\\S*opto run --participant P07 --data {re.escape(str(data))} "
+        f"--protocol {re.escape(protocol)} --resume"
     )
     child.expect(pexpect.EOF)
     session = data / "P07" / "S1"
@@ -141,7 +144,8 @@ def test_an_experimenter_at_the_prompt(tmp_path: Path) -> None:
         "Height": Decimal("0.2"),
         "Grip": Decimal("13"),
     }
-    child = spawn("run", "--participant", "P07", "--data", str(data), "--resume", columns=80)
+    resume = ["run", "--participant", "P07", "--data", str(data), "-p", protocol, "--resume"]
+    child = spawn(*resume, columns=80)
     child.expect("resumed")
     answered = 0
     undone = False
@@ -168,9 +172,7 @@ def test_an_experimenter_at_the_prompt(tmp_path: Path) -> None:
                 child.sendintr()
                 child.expect(words("Session paused"))
                 child.expect(pexpect.EOF)
-                child = spawn(
-                    "run", "--participant", "P07", "--data", str(data), "--resume", columns=80
-                )
+                child = spawn(*resume, columns=80)
                 answered = 1
                 continue
             if answered == 1:  # the evaluation takes 1 or 2, not 0: said, and asked again
@@ -225,13 +227,13 @@ unit, a failure's cause."""
 def test_a_blind_evaluation_shows_nothing_that_tells_the_handovers_apart(tmp_path: Path) -> None:
     """The evaluation is the real thing, at a terminal, on the simulated Sawyer; the tuned
     session it evaluates is run here, on the stand-in robot."""
-    data = tmp_path / "data"
+    data, protocol = tmp_path / "data", str(brisk_protocol(tmp_path))
     args = ["run", "--participant", "P01", "--simulated", "--seed", "5", "--data", str(data)]
-    tuned = CliRunner().invoke(app, args)
+    tuned = CliRunner().invoke(app, [*args, "-p", protocol])
     assert tuned.exit_code == 0, tuned.output
     child = pexpect.spawn(
         OPTO,
-        ["evaluate", "--participant", "P01", "--data", str(data), "--seed", "9"],
+        ["evaluate", "--participant", "P01", "--data", str(data), "-p", protocol, "--seed", "9"],
         env={**ENV, "COLUMNS": "80"},
         encoding="utf-8",
         timeout=60,
@@ -262,6 +264,7 @@ def test_a_blind_evaluation_shows_nothing_that_tells_the_handovers_apart(tmp_pat
 def test_sigkill_in_the_middle_of_tuning_then_resume(tmp_path: Path) -> None:
     killed, straight = tmp_path / "killed", tmp_path / "straight"
     args = ["run", "--participant", "K1", "--simulated", "--seed", "2"]
+    args += ["-p", str(brisk_protocol(tmp_path))]
     proc = subprocess.Popen(
         [OPTO, *args, "--data", str(killed)],
         env=ENV,
@@ -300,8 +303,8 @@ def test_sigkill_in_the_middle_of_tuning_then_resume(tmp_path: Path) -> None:
 def test_the_prompt_edits_its_line_with_the_arrow_keys(tmp_path: Path) -> None:
     """At a terminal the prompts have line editing (readline): `1`, left arrow, Delete, `2`
     is the answer 2 (without it the line was `1\\x1b[D\\x1b[3~2`, not an answer)."""
-    data = tmp_path / "data"
-    child = spawn("run", "--participant", "P09", "--data", str(data), "--seed", "3")
+    data, protocol = tmp_path / "data", str(brisk_protocol(tmp_path))
+    child = spawn("run", "--participant", "P09", "--data", str(data), "-p", protocol, "--seed", "3")
     while child.expect([PROMPTS[0], PROMPTS[4], r"\S: $"]) != 0:
         child.sendline("")  # the session information skipped, the read-aloud gates passed
     child.send("1\x1b[D\x1b[3~2\r")
