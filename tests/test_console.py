@@ -13,6 +13,7 @@ from rich.console import Console
 from opto_cli.commands.console import RichDisplay
 from opto_cli.session.display import SessionStart
 from opto_cli.session.runner import robot_words
+from tests.brisk import brisk_protocol
 from tests.test_session_e2e import ENV, OPTO
 
 
@@ -68,10 +69,12 @@ def _words(text: str) -> list[str]:
 def test_at_a_terminal_every_line_wraps_between_words(width: int, tmp_path: Path) -> None:
     """At a terminal of any width a line breaks only between words (the pause hint, the
     read-aloud texts, the choice line, the header): the words on the screen are the words of
-    the same session written into a pipe, where each line stays whole."""
+    the same session written into a pipe, where each line stays whole. (Its handovers run at
+    a coarser physics step and a faster pull, `tests.brisk`: not what is judged.)"""
     answers = tmp_path / "answers.txt"
     answers.write_text("1\n2\np\n", encoding="utf-8")
     args = ["run", "--participant", "W1", "--choices", str(answers), "--seed", "4"]
+    args += ["-p", str(brisk_protocol(tmp_path))]
     env = {**ENV, "TERM": "xterm", "NO_COLOR": "1", "COLUMNS": str(width)}
     piped = subprocess.run(
         [OPTO, *args, "--data", str(tmp_path / "piped")], env=env, capture_output=True, text=True
@@ -90,7 +93,9 @@ def test_at_a_terminal_every_line_wraps_between_words(width: int, tmp_path: Path
     screen = ANSI.sub("", child.before).replace("\r", "")
     lines = screen.splitlines()
     resume = lines.index(next(line for line in lines if line.startswith("To continue"))) + 1
-    assert re.fullmatch(r"  \S*opto run --participant W1 --data \S+ --resume", lines[resume])
+    assert re.fullmatch(
+        r"  \S*opto run --participant W1 --data \S+ --protocol \S+ --resume", lines[resume]
+    )
     long = [line for line in lines if len(line) > width and len(line.split()) > 1]
     assert long in ([], [lines[resume]]), screen  # the command to copy stands whole
     piped_words = _words(piped.stdout.replace(str(tmp_path / "piped"), "DATA"))
