@@ -1,10 +1,12 @@
 """Start-up: the light commands import none of the heavy libraries.
 
-Each command runs in a fresh interpreter (the real entry point, `opto_cli.cli:app`), which then
-reports which heavy modules ended up in sys.modules. pandas, scipy, matplotlib, pybullet and
-numpy belong to `opto analyze`, `opto simulate`, `opto handover` and the session itself; they
-are imported inside those commands only (bench/bench_startup.py gives the times); pydantic,
-which typer would import to coerce option values, is not imported at all (`quick_params`).
+Each command runs where nothing but the real entry point (`opto_cli.cli:app`) is imported, which
+then reports which heavy modules ended up in sys.modules: the light commands each in a fork of
+one such interpreter (`FORKED`: one start-up for twelve), every help in a fresh one. pandas,
+scipy, matplotlib, pybullet and numpy belong to `opto analyze`, `opto simulate`, `opto
+handover` and the session itself; they are imported inside those commands only
+(bench/bench_startup.py gives the times); pydantic, which typer would import to coerce option
+values, is not imported at all (`quick_params`).
 """
 
 from __future__ import annotations
@@ -21,17 +23,38 @@ import pytest
 ROOT = Path(__file__).resolve().parent.parent
 HEAVY = ("pandas", "scipy", "matplotlib", "pybullet", "numpy", "pydantic")
 
-RUN = f"""
-import json, sys
+FORKED = f"""
+import json, os, sys
 from opto_cli.cli import app
-try:
-    app(sys.argv[1:], prog_name="opto")
-    code = 0
-except SystemExit as exc:
-    code = exc.code or 0
+
+def run(argv):
+    read, write = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the command, in a copy of this interpreter as it stands: opto_cli.cli only
+        os.close(read)
+        try:
+            app(argv, prog_name="opto")
+            code = 0
+        except SystemExit as exc:
+            code = exc.code or 0
+        sys.stdout.flush()
+        sys.stderr.flush()
+        loaded = [m for m in {HEAVY + ("rich",)!r} if m in sys.modules]
+        os.write(write, json.dumps({{"exit": code, "loaded": loaded}}).encode())
+        os._exit(0)
+    os.close(write)
+    with os.fdopen(read, "rb") as said:
+        report = json.loads(said.read())
+    os.waitpid(pid, 0)
+    return report
+
+reports = [run(argv) for argv in json.loads(sys.argv[1])]
 print()
-print(json.dumps({{"exit": code, "loaded": [m for m in {HEAVY!r} if m in sys.modules]}}))
+print(json.dumps(reports))
 """
+"""Each command of `sys.argv[1]` (a JSON list of argument lists) run in a fork of one
+interpreter that has imported `opto_cli.cli` and nothing else, as a fresh `opto` process has when
+its command starts: what each loaded of HEAVY and rich, one interpreter's start-up for them all."""
 
 EVERY_HELP = f"""
 import json, sys
@@ -68,46 +91,67 @@ def in_fresh_process(code: str, *args: str) -> dict[str, Any]:
     return report
 
 
-@pytest.mark.parametrize(
-    "args",
-    [
-        ["--help"],
-        ["--version"],
-        ["protocol", "show"],
-        ["protocol", "validate"],
-        ["protocol", "trace", "v_max", "--ideal", "0.2"],
-        ["sessions", "{data}"],
-    ],
-    ids=" ".join,
-)
-def test_light_commands_import_no_heavy_library(args: list[str], tmp_path: Path) -> None:
-    argv = [a.format(data=tmp_path) for a in args]
-    report = in_fresh_process(RUN, *argv)
+LIGHT = [
+    ["--help"],
+    ["--version"],
+    ["protocol", "show"],
+    ["protocol", "validate"],
+    ["protocol", "trace", "v_max", "--ideal", "0.2"],
+    ["sessions", "{data}"],
+]
+WITHOUT_RICH = [
+    ["protocol", "show"],
+    ["protocol", "validate"],
+    ["protocol", "trace", "v_max", "--ideal", "0.2"],
+    ["protocol", "show", "{missing}"],
+    ["sessions", "{study}"],
+    ["sessions", "{empty}"],
+]
+
+
+@pytest.fixture(scope="module")
+def light_runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, Any]]:
+    """What each command of LIGHT and WITHOUT_RICH loaded and its exit (`FORKED`), by its
+    words as the tests write them; `{data}` and `{empty}` are an empty folder."""
+    empty = tmp_path_factory.mktemp("startup")
+    names = {"data": empty, "empty": empty, "missing": empty / "missing.toml"}
+    names["study"] = ROOT / "tests" / "fixtures" / "study"
+    cases = list(dict.fromkeys(" ".join(args) for args in [*LIGHT, *WITHOUT_RICH]))
+    argvs = [[word.format(**names) for word in case.split(" ")] for case in cases]
+    done = subprocess.run(
+        [sys.executable, "-c", FORKED, json.dumps(argvs)],
+        cwd=ROOT,
+        capture_output=True,
+        text=True,
+        timeout=120,
+        env={**os.environ, "COLUMNS": "120"},
+    )
+    assert done.returncode == 0, done.stderr
+    reports: list[dict[str, Any]] = json.loads(done.stdout.strip().splitlines()[-1])
+    assert len(reports) == len(cases)
+    return dict(zip(cases, reports, strict=True))
+
+
+@pytest.mark.parametrize("args", LIGHT, ids=" ".join)
+def test_light_commands_import_no_heavy_library(
+    args: list[str], light_runs: dict[str, dict[str, Any]]
+) -> None:
+    report = light_runs[" ".join(args)]
     assert report["exit"] == 0
-    assert report["loaded"] == [], f"opto {' '.join(args)} imported {report['loaded']}"
+    loaded = [m for m in report["loaded"] if m in HEAVY]
+    assert loaded == [], f"opto {' '.join(args)} imported {loaded}"
 
 
-@pytest.mark.parametrize(
-    "args",
-    [
-        ["protocol", "show"],
-        ["protocol", "validate"],
-        ["protocol", "trace", "v_max", "--ideal", "0.2"],
-        ["protocol", "show", "{missing}"],
-        ["sessions", "{study}"],
-        ["sessions", "{empty}"],
-    ],
-    ids=" ".join,
-)
-def test_the_light_commands_import_no_rich(args: list[str], tmp_path: Path) -> None:
+@pytest.mark.parametrize("args", WITHOUT_RICH, ids=" ".join)
+def test_the_light_commands_import_no_rich(
+    args: list[str], light_runs: dict[str, dict[str, Any]]
+) -> None:
     """`protocol show`, `trace` and `sessions` draw their tables with `boxes` (rich's import
     and layout were more than half of what show spent above a minimal typer app); only an
     error, on stderr, brings rich in."""
-    study = ROOT / "tests" / "fixtures" / "study"
-    names = {"missing": tmp_path / "missing.toml", "study": study, "empty": tmp_path}
-    argv = [a.format(**names) for a in args]
-    report = in_fresh_process(RUN.replace(repr(HEAVY), repr(("rich",))), *argv)
-    assert report["loaded"] == ([] if report["exit"] == 0 else ["rich"]), args
+    report = light_runs[" ".join(args)]
+    loaded = [m for m in report["loaded"] if m == "rich"]
+    assert loaded == ([] if report["exit"] == 0 else ["rich"]), args
     assert report["exit"] == (2 if "{missing}" in args else 0)
 
 
