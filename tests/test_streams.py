@@ -25,6 +25,7 @@ from typer.testing import CliRunner
 from opto_cli import streams
 from opto_cli.cli import app
 from opto_cli.testing.fakes import FakeRobot
+from tests.brisk import brisk_protocol
 
 ROOT = Path(__file__).resolve().parent.parent
 OPTO = Path(sys.executable).with_name("opto")
@@ -108,7 +109,7 @@ POSIX = {"LC_ALL": "POSIX", "LANG": "", "PYTHONUTF8": "0", "PYTHONIOENCODING": "
 def test_a_console_that_cannot_encode_utf8_gets_plain_text(
     name: str, env: dict[str, str], encoding: str, tmp_path: Path
 ) -> None:
-    data = tmp_path / "data"
+    data, brisk = tmp_path / "data", brisk_protocol(tmp_path)  # its physics: not judged
     commands = [
         ["run", "--participant", "P01", "--data", str(data), "--simulated", "--seed", "1"],
         ["sessions", str(data)],
@@ -117,6 +118,7 @@ def test_a_console_that_cannot_encode_utf8_gets_plain_text(
         ["simulate", "algorithm", "--participants", "20", "--readings", "printed"],
         ["questionnaire", "--participant", "P01", "--when", "pre", "--data", str(data)],
     ]
+    commands[0] += ["-p", str(brisk)]
     if name != "ascii":
         commands = [["sessions", str(STUDY)], *commands[2:4]]  # the run once: the same lines
     for args in commands:
