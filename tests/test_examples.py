@@ -251,11 +251,12 @@ SMALLER = {
     "opto simulate algorithm --participants 10000 --readings printed,inclusive": (
         "--participants",
         "10000",
-        "1000",
+        "200",
     ),
 }
-"""Examples run as typed but for one value, with why: 10,000 people are about 27 CPU s, 1,000
-about 5, on the same processes, with the same table (the typed words parse above)."""
+"""Examples run as typed but for one value, with why: 10,000 people are about 27 CPU s, 200
+about 3 (1,000 about 5), on the same processes (two chunks of people, two workers), with the
+same table (the typed words parse above)."""
 
 
 def as_run(example: str) -> list[str]:
