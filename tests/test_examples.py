@@ -165,8 +165,12 @@ def test_parse_catches_what_would_fail_as_typed() -> None:
 
 
 def shell_env(home: Path) -> dict[str, str]:
-    """The README's shell after `make`: the venv not activated, no display, no input."""
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("OPTO_", "VIRTUAL_ENV"))}
+    """The README's shell after `make`: the venv not activated, no display, no input, a home
+    folder of its own (made here) and no matplotlib or XDG folder set (an analyze in this
+    process sets MPLCONFIGDIR)."""
+    drop = ("OPTO_", "VIRTUAL_ENV", "MPL", "XDG_")
+    env = {k: v for k, v in os.environ.items() if not k.startswith(drop)}
+    home.mkdir(exist_ok=True)
     env.update(PATH="/usr/bin:/bin", HOME=str(home), COLUMNS="80")
     env.pop("DISPLAY", None)
     return env
@@ -291,6 +295,10 @@ def test_the_example_runs_as_typed(example: str, request: pytest.FixtureRequest)
     if "--out" in example:
         out = where / words(example)[words(example).index("--out") + 1]
         assert out.exists()
+    if words(example)[0] == "analyze":  # its figures: matplotlib writes nothing under home
+        assert (out / "tuned_values.png").exists()
+        home = where / ".home"
+        assert [str(p.relative_to(home)) for p in home.rglob("*")] == []
     if example in SMALLER:
         _, _, value = SMALLER[example]
         assert f"Algorithm study: {value} simulated participants" in done.stdout, done.stdout

@@ -1,7 +1,9 @@
 """Writes outside what was asked: every command that writes into an --out folder × every file
 name it writes, pre-placed there by the user, is refused before any work (exit 2, one
 message, the file untouched); its own untouched output is written anew on a rerun, and its
-output changed by hand is not. matplotlib writes nothing under the home folder."""
+output changed by hand is not. matplotlib's folder is this user's own (that it writes nothing
+under the home folder, test_examples judges on the README's `opto analyze data/ --out results/`,
+a process of its own with a home of its own)."""
 
 from __future__ import annotations
 
@@ -140,22 +142,6 @@ def test_a_manifest_that_does_not_read_protects_everything(tmp_path: Path) -> No
         outfolder.check(tmp_path, ["report.md"])
     outfolder.record(tmp_path, [tmp_path / "report.md"])
     outfolder.check(tmp_path, ["report.md"])  # now listed as written, unchanged
-
-
-@pytest.mark.slow
-def test_matplotlib_writes_nothing_under_home(tmp_path: Path) -> None:
-    home = tmp_path / "home"
-    home.mkdir()
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("MPL", "XDG_"))}
-    env["HOME"] = str(home)
-    opto = Path(sys.executable).parent / "opto"
-    args = [str(opto), "analyze", str(STUDY), "--protocol", str(STUDY_PROTOCOL)]
-    done = subprocess.run(
-        [*args, "--out", str(tmp_path / "out")], env=env, capture_output=True, text=True
-    )
-    assert done.returncode == 0, done.stderr
-    assert (tmp_path / "out" / "tuned_values.png").exists()
-    assert [str(p.relative_to(home)) for p in home.rglob("*")] == []
 
 
 def test_matplotlib_folder_is_this_users_own(
