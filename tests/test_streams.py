@@ -151,35 +151,6 @@ def test_a_closed_stdout_runs_nothing_and_says_so(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_a_full_stdout_pauses_the_session_with_one_line_and_it_resumes(
-    tmp_path: Path, fake_robot: FakeRobot, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    """The run and `sessions` on a full stdout are the real console script; the resume, whose
-    streams are not the point, runs in this process on the stand-in robot."""
-    with Path("/dev/full").open("wb") as full:
-        run = opto(
-            "run", "--participant", "P01", "--data", "data", "--simulated", "--seed", "1",
-            stdout=full.fileno(), cwd=tmp_path,
-        )  # fmt: skip
-        listed = opto("sessions", "data", stdout=full.fileno(), cwd=tmp_path)
-    line = "opto: standard output: No space left on device: output stopped\n"
-    assert (run.returncode, run.stderr.decode()) == (1, line)
-    assert (listed.returncode, listed.stderr.decode()) == (1, line)  # not "free some disk space"
-    session = tmp_path / "data" / "P01" / "S1"
-    meta = json.loads((session / "session.json").read_text(encoding="utf-8"))
-    assert meta["status"] == "paused"
-    events = (session / "events.csv").read_text(encoding="utf-8")
-    assert "the terminal's output was closed" in events
-    monkeypatch.chdir(tmp_path)
-    args = ["run", "--participant", "P01", "--data", "data", "--resume", "--simulated"]
-    resumed = CliRunner().invoke(app, [*args, "--seed", "1"])
-    assert resumed.exit_code == 0, resumed.output
-    assert fake_robot.calls  # the resume ran its handovers here
-    meta = json.loads((session / "session.json").read_text(encoding="utf-8"))
-    assert meta["status"] == "complete"
-
-
-@pytest.mark.slow
 def test_a_pipe_whose_reader_left_ends_quietly(tmp_path: Path) -> None:
     done = subprocess.run(
         f"set -o pipefail; {OPTO} protocol show | true",  # the reader gone before it writes
@@ -210,7 +181,11 @@ def every_command(data: Path) -> list[list[str]]:
 
 
 @pytest.mark.slow
-def test_a_closed_or_full_stdout_is_one_line_on_stderr_from_every_command(tmp_path: Path) -> None:
+def test_a_closed_or_full_stdout_is_one_line_on_stderr_from_every_command(
+    tmp_path: Path, fake_robot: FakeRobot, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Each command is the real console script; the resume of the session its full stdout
+    paused, whose streams are not the point, runs in this process on the stand-in robot."""
     commands = every_command(tmp_path / "data")
     assert len(commands) == 9
     closed_line = "opto: standard output is closed: nothing was run (open it, or > FILE)\n"
@@ -231,6 +206,18 @@ def test_a_closed_or_full_stdout_is_one_line_on_stderr_from_every_command(tmp_pa
             said = filled.stderr.decode()  # analyze's notes on stderr come first
             assert filled.returncode == 1 and said.endswith(full_line), (args, said)
             assert "Traceback" not in said and said.count("No space") == 1, args
+            if args[0] in ("run", "sessions"):  # the line alone: not "free some disk space"
+                assert said == full_line, (args, said)
     assert not (tmp_path / "data" / "P09" / "questionnaires.csv").exists()
-    meta = json.loads((tmp_path / "data" / "P09" / "S1" / "session.json").read_text())
+    session = tmp_path / "data" / "P09" / "S1"
+    meta = json.loads((session / "session.json").read_text())
     assert meta["status"] == "paused"  # the run stopped by its full stdout: resumable
+    events = (session / "events.csv").read_text(encoding="utf-8")
+    assert "the terminal's output was closed" in events
+    monkeypatch.chdir(tmp_path)
+    args = ["run", "--participant", "P09", "--data", "data", "--resume", "--simulated"]
+    resumed = CliRunner().invoke(app, [*args, "--seed", "1"])
+    assert resumed.exit_code == 0, resumed.output
+    assert fake_robot.calls  # the resume ran its handovers here
+    meta = json.loads((session / "session.json").read_text(encoding="utf-8"))
+    assert meta["status"] == "complete"
