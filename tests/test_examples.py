@@ -29,6 +29,7 @@ import pytest
 from typer.main import get_command
 
 from opto_cli.cli import app
+from tests.brisk import brisk_protocol
 
 pytestmark = pytest.mark.slow  # every test here runs the docs' commands as processes
 
@@ -164,8 +165,12 @@ def test_parse_catches_what_would_fail_as_typed() -> None:
 
 
 def shell_env(home: Path) -> dict[str, str]:
-    """The README's shell after `make`: the venv not activated, no display, no input."""
-    env = {k: v for k, v in os.environ.items() if not k.startswith(("OPTO_", "VIRTUAL_ENV"))}
+    """The README's shell after `make`: the venv not activated, no display, no input, a home
+    folder of its own (made here) and no matplotlib or XDG folder set (an analyze in this
+    process sets MPLCONFIGDIR)."""
+    drop = ("OPTO_", "VIRTUAL_ENV", "MPL", "XDG_")
+    env = {k: v for k, v in os.environ.items() if not k.startswith(drop)}
+    home.mkdir(exist_ok=True)
     env.update(PATH="/usr/bin:/bin", HOME=str(home), COLUMNS="80")
     env.pop("DISPLAY", None)
     return env
@@ -194,10 +199,13 @@ def typed(example: str, cwd: Path, timeout: float = 240) -> subprocess.Completed
 
 @pytest.fixture(scope="module")
 def tuned(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """A lab folder where P07 is tuned and evaluated, from a file of answers (not simulated)."""
+    """A lab folder where P07 is tuned and evaluated, from a file of answers (not simulated),
+    its handovers at a coarser physics step and a faster pull (`tests.brisk`): the examples run
+    on it judge what they say and their exit, not the session's physics."""
     where = layout(tmp_path_factory.mktemp("lab") / "opto")
     (where / "ones.txt").write_text("1\n" * 200, encoding="utf-8")
-    done = typed("opto run --participant P07 --choices ones.txt", where)
+    brisk_protocol(where)
+    done = typed("opto run --participant P07 --choices ones.txt --protocol brisk.toml", where)
     assert done.returncode == 0, done.stderr
     return where
 
@@ -247,11 +255,12 @@ SMALLER = {
     "opto simulate algorithm --participants 10000 --readings printed,inclusive": (
         "--participants",
         "10000",
-        "1000",
+        "200",
     ),
 }
-"""Examples run as typed but for one value, with why: 10,000 people are about 27 CPU s, 1,000
-about 5, on the same processes, with the same table (the typed words parse above)."""
+"""Examples run as typed but for one value, with why: 10,000 people are about 27 CPU s, 200
+about 3 (1,000 about 5), on the same processes (two chunks of people, two workers), with the
+same table (the typed words parse above)."""
 
 
 def as_run(example: str) -> list[str]:
@@ -286,6 +295,10 @@ def test_the_example_runs_as_typed(example: str, request: pytest.FixtureRequest)
     if "--out" in example:
         out = where / words(example)[words(example).index("--out") + 1]
         assert out.exists()
+    if words(example)[0] == "analyze":  # its figures: matplotlib writes nothing under home
+        assert (out / "tuned_values.png").exists()
+        home = where / ".home"
+        assert [str(p.relative_to(home)) for p in home.rglob("*")] == []
     if example in SMALLER:
         _, _, value = SMALLER[example]
         assert f"Algorithm study: {value} simulated participants" in done.stdout, done.stdout

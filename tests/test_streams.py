@@ -25,6 +25,7 @@ from typer.testing import CliRunner
 from opto_cli import streams
 from opto_cli.cli import app
 from opto_cli.testing.fakes import FakeRobot
+from tests.brisk import brisk_protocol
 
 ROOT = Path(__file__).resolve().parent.parent
 OPTO = Path(sys.executable).with_name("opto")
@@ -108,7 +109,7 @@ POSIX = {"LC_ALL": "POSIX", "LANG": "", "PYTHONUTF8": "0", "PYTHONIOENCODING": "
 def test_a_console_that_cannot_encode_utf8_gets_plain_text(
     name: str, env: dict[str, str], encoding: str, tmp_path: Path
 ) -> None:
-    data = tmp_path / "data"
+    data, brisk = tmp_path / "data", brisk_protocol(tmp_path)  # its physics: not judged
     commands = [
         ["run", "--participant", "P01", "--data", str(data), "--simulated", "--seed", "1"],
         ["sessions", str(data)],
@@ -117,6 +118,7 @@ def test_a_console_that_cannot_encode_utf8_gets_plain_text(
         ["simulate", "algorithm", "--participants", "20", "--readings", "printed"],
         ["questionnaire", "--participant", "P01", "--when", "pre", "--data", str(data)],
     ]
+    commands[0] += ["-p", str(brisk)]
     if name != "ascii":
         commands = [["sessions", str(STUDY)], *commands[2:4]]  # the run once: the same lines
     for args in commands:
@@ -146,35 +148,6 @@ def test_a_closed_stdout_runs_nothing_and_says_so(tmp_path: Path) -> None:
         "opto: standard output is closed: nothing was run (open it, or > FILE)"
     )
     assert not (tmp_path / "data").exists()
-
-
-@pytest.mark.slow
-def test_a_full_stdout_pauses_the_session_with_one_line_and_it_resumes(
-    tmp_path: Path, fake_robot: FakeRobot, monkeypatch: pytest.MonkeyPatch
-) -> None:
-    """The run and `sessions` on a full stdout are the real console script; the resume, whose
-    streams are not the point, runs in this process on the stand-in robot."""
-    with Path("/dev/full").open("wb") as full:
-        run = opto(
-            "run", "--participant", "P01", "--data", "data", "--simulated", "--seed", "1",
-            stdout=full.fileno(), cwd=tmp_path,
-        )  # fmt: skip
-        listed = opto("sessions", "data", stdout=full.fileno(), cwd=tmp_path)
-    line = "opto: standard output: No space left on device: output stopped\n"
-    assert (run.returncode, run.stderr.decode()) == (1, line)
-    assert (listed.returncode, listed.stderr.decode()) == (1, line)  # not "free some disk space"
-    session = tmp_path / "data" / "P01" / "S1"
-    meta = json.loads((session / "session.json").read_text(encoding="utf-8"))
-    assert meta["status"] == "paused"
-    events = (session / "events.csv").read_text(encoding="utf-8")
-    assert "the terminal's output was closed" in events
-    monkeypatch.chdir(tmp_path)
-    args = ["run", "--participant", "P01", "--data", "data", "--resume", "--simulated"]
-    resumed = CliRunner().invoke(app, [*args, "--seed", "1"])
-    assert resumed.exit_code == 0, resumed.output
-    assert fake_robot.calls  # the resume ran its handovers here
-    meta = json.loads((session / "session.json").read_text(encoding="utf-8"))
-    assert meta["status"] == "complete"
 
 
 @pytest.mark.slow
@@ -208,7 +181,11 @@ def every_command(data: Path) -> list[list[str]]:
 
 
 @pytest.mark.slow
-def test_a_closed_or_full_stdout_is_one_line_on_stderr_from_every_command(tmp_path: Path) -> None:
+def test_a_closed_or_full_stdout_is_one_line_on_stderr_from_every_command(
+    tmp_path: Path, fake_robot: FakeRobot, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Each command is the real console script; the resume of the session its full stdout
+    paused, whose streams are not the point, runs in this process on the stand-in robot."""
     commands = every_command(tmp_path / "data")
     assert len(commands) == 9
     closed_line = "opto: standard output is closed: nothing was run (open it, or > FILE)\n"
@@ -229,6 +206,18 @@ def test_a_closed_or_full_stdout_is_one_line_on_stderr_from_every_command(tmp_pa
             said = filled.stderr.decode()  # analyze's notes on stderr come first
             assert filled.returncode == 1 and said.endswith(full_line), (args, said)
             assert "Traceback" not in said and said.count("No space") == 1, args
+            if args[0] in ("run", "sessions"):  # the line alone: not "free some disk space"
+                assert said == full_line, (args, said)
     assert not (tmp_path / "data" / "P09" / "questionnaires.csv").exists()
-    meta = json.loads((tmp_path / "data" / "P09" / "S1" / "session.json").read_text())
+    session = tmp_path / "data" / "P09" / "S1"
+    meta = json.loads((session / "session.json").read_text())
     assert meta["status"] == "paused"  # the run stopped by its full stdout: resumable
+    events = (session / "events.csv").read_text(encoding="utf-8")
+    assert "the terminal's output was closed" in events
+    monkeypatch.chdir(tmp_path)
+    args = ["run", "--participant", "P09", "--data", "data", "--resume", "--simulated"]
+    resumed = CliRunner().invoke(app, [*args, "--seed", "1"])
+    assert resumed.exit_code == 0, resumed.output
+    assert fake_robot.calls  # the resume ran its handovers here
+    meta = json.loads((session / "session.json").read_text(encoding="utf-8"))
+    assert meta["status"] == "complete"
