@@ -76,7 +76,7 @@ print(json.dumps({{"codes": codes, "loaded": [m for m in {HEAVY!r} if m in sys.m
 """
 
 
-def in_fresh_process(code: str, *args: str) -> dict[str, Any]:
+def in_fresh_process(code: str, *args: str) -> Any:
     """Run `code` in a new interpreter at the checkout; its last line of output, as JSON."""
     done = subprocess.run(
         [sys.executable, "-c", code, *args],
@@ -87,8 +87,7 @@ def in_fresh_process(code: str, *args: str) -> dict[str, Any]:
         env={**os.environ, "COLUMNS": "120"},
     )
     assert done.returncode == 0, done.stderr
-    report: dict[str, Any] = json.loads(done.stdout.strip().splitlines()[-1])
-    return report
+    return json.loads(done.stdout.strip().splitlines()[-1])
 
 
 LIGHT = [
@@ -118,16 +117,7 @@ def light_runs(tmp_path_factory: pytest.TempPathFactory) -> dict[str, dict[str, 
     names["study"] = ROOT / "tests" / "fixtures" / "study"
     cases = list(dict.fromkeys(" ".join(args) for args in [*LIGHT, *WITHOUT_RICH]))
     argvs = [[word.format(**names) for word in case.split(" ")] for case in cases]
-    done = subprocess.run(
-        [sys.executable, "-c", FORKED, json.dumps(argvs)],
-        cwd=ROOT,
-        capture_output=True,
-        text=True,
-        timeout=120,
-        env={**os.environ, "COLUMNS": "120"},
-    )
-    assert done.returncode == 0, done.stderr
-    reports: list[dict[str, Any]] = json.loads(done.stdout.strip().splitlines()[-1])
+    reports: list[dict[str, Any]] = in_fresh_process(FORKED, json.dumps(argvs))
     assert len(reports) == len(cases)
     return dict(zip(cases, reports, strict=True))
 
