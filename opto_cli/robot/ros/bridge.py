@@ -239,6 +239,7 @@ class RosArm(ClosesOnExit):
         feeds.forces.watch()
         self._progress("wait")
         held: float | None = None
+        judged = False  # the watch ended in an outcome: the retract's goal follows
         try:
             forces = feeds.judged(feeds.forces.samples(reach_end, begun, goals.check))
             outcome, trigger, force, reached = watch(
@@ -253,9 +254,10 @@ class RosArm(ClosesOnExit):
                 robot.append(Interval("robot", "wait", reach_end, trigger))
                 self._progress("release")
                 held = keep_hold(forces, trigger, params["release_delay"])
+            judged = True
         finally:
             feeds.forces.watching = False
-            feeds.decided(opening=held is not None)
+            feeds.decided(opening=held is not None, retract=judged and held is None)
         if outcome == "success":
             # the trigger is the force topic's stamp; the gripper's clock (joint states) may run
             # a sample behind it, and the release cannot end before the pull that started it

@@ -313,21 +313,24 @@ class Feeds:
             if pub.get_num_connections() > 0:
                 pub.publish(String(data=json.dumps({"seen": sample.stamp})))
 
-    def decided(self, opening: bool) -> None:
-        """The watch is over: the gripper is told to open (`opening`), or it keeps the object."""
+    def decided(self, opening: bool, retract: bool = False) -> None:
+        """The watch is over: the gripper is told to open (`opening`), or it keeps the object;
+        `retract`: the retract's goal comes next (ros-sim waits for it)."""
         from std_msgs.msg import String
 
         if self._watch_pub.get_num_connections() > 0:
-            self._watch_pub.publish(String(data=json.dumps({"seen": None, "opening": opening})))
+            word = {"seen": None, "opening": opening, "retract": retract}
+            self._watch_pub.publish(String(data=json.dumps(word)))
 
     def opened(self) -> None:
         """The gripper's word that it is open has come: ros-sim, which waited for this on the
-        step it opened, runs on (the release's end is then the robot's, however late the
-        word came here)."""
+        step it opened, waits on for the retract's goal, which comes next (the release's end
+        and the retract's start are then the robot's, however late the word came here)."""
         from std_msgs.msg import String
 
         if self._watch_pub.get_num_connections() > 0:
-            self._watch_pub.publish(String(data=json.dumps({"seen": None, "opened": True})))
+            word = {"seen": None, "opened": True, "retract": True}
+            self._watch_pub.publish(String(data=json.dumps(word)))
 
     def person_heard(self) -> bool:
         """Whether anything publishes the person's activities."""

@@ -24,7 +24,9 @@ they did is published on `/opto_sim/person_activity`, as a motion-capture node w
 bridge puts it in the handover's timeline. While the bridge watches the pull and times the hold
 it says on `/opto_sim/watch` which force sample it has judged, and ros-sim keeps in step with it
 (`SimArm.in_step`), so that the gripper opens on the step the bridge meant; once it is open,
-ros-sim waits for the bridge's word that it heard so, so the release ends on that step.
+ros-sim waits for the bridge's word that it heard so, so the release ends on that step, and then
+for the retract's goal, so the retract starts on it (as it does once the bridge decided to keep
+the object).
 
 `serve` puts together the arm (`sim_arm.SimArm`: the physics, the motions, the gripper, the
 e-stop), its person (`sim_person.ReactingPerson`) and its ROS interfaces (`sim_node.SimNode`).

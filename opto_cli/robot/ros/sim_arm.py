@@ -116,6 +116,88 @@ def sim_model(arm: Arm) -> scene.RobotModel:
     return scene.RobotModel(arm.sim.urdf(), joints, arm.tool_link, tip, base, arm.sim.tip_beyond)
 
 
+class Lockstep:
+    """What the bridge said while it watches the pull and holds, which ros-sim keeps in step
+    with (`runs_on`), and since when it waits for its next word: read and changed under the
+    arm's lock, whose condition `heard` wakes the waiting loop."""
+
+    def __init__(self, heard: threading.Condition) -> None:
+        self.heard = heard
+        self.seen: float | None = None  # the bridge's last judged force stamp (watching)
+        self.opening = False  # the bridge said it opens the gripper: not yet asked
+        self.asked_first = False  # asked to open while the bridge watched: its word to come
+        self.hears_open = False  # opened at its word: until it has heard the gripper is
+        self.retracts = False  # the watch is over and its retract's goal is on its way
+        self.waited_since: float | None = None  # wall time ros-sim began to wait for it
+
+    def word(
+        self, seen: float | None, opening: bool, opened: bool, retract: bool, moving: bool
+    ) -> None:
+        """The bridge's word on /opto_sim/watch (`SimArm.bridge_watch`)."""
+        if seen is None:
+            self.retracts = retract and not moving
+        if opened:
+            self.hears_open = False
+        else:
+            self.seen = seen
+            if seen is None:  # its decision: an opening already asked for is not awaited
+                self.opening = opening and not self.asked_first
+                self.asked_first = False
+        self.heard_now()
+
+    def open_asked(self) -> None:
+        """The gripper is told to open. The bridge's word that it opens comes on another
+        connection than its command, and may come second: a command while it still watches
+        is that opening."""
+        self.asked_first = not self.opening and self.seen is not None
+        self.hears_open = self.opening or self.asked_first
+        self.opening = False
+
+    def goal_came(self) -> None:
+        """A trajectory goal is followed: the retract awaited, if it was."""
+        if self.retracts:
+            self.retracts = False
+            self.heard_now()
+
+    def heard_now(self) -> None:
+        """A word of the bridge: the wait for it starts again, and the loop waiting in
+        `runs_on` looks again. (A wait's start left over from an earlier one gave up at once
+        on the next: the lockstep lost at a watch's first sample, or on the step the gripper
+        opened, and the release then ran on the bridge's wall-time latency.)"""
+        self.waited_since = None
+        self.heard.notify_all()
+
+    def runs_on(self, now: float, sample: float, gripper_still: bool, moving: bool) -> bool:
+        """Whether ros-sim steps on at `now`: not while the bridge watching the pull has yet to
+        judge the latest force sample (one each `sample` s), nor once it said it opens the
+        gripper until its command comes, nor once the gripper is open (`gripper_still`) until
+        the bridge has heard so, nor then until the retract's goal comes, so that its
+        decisions, its reading of the gripper and its retract land on the step they were made
+        for, however late it runs (a lockstep, as a simulator's with its controller). A bridge
+        silent for IN_STEP_WAIT s of wall time (since its last word) is given up on."""
+        if self.opening or (self.hears_open and gripper_still) or (self.retracts and not moving):
+            waiting = True
+        elif self.seen is None:
+            waiting = False
+        else:
+            waiting = now >= self.seen + sample
+        if not waiting:
+            self.waited_since = None
+            return True
+        wall = time.monotonic()
+        if self.waited_since is None:
+            self.waited_since = wall
+        if wall - self.waited_since < IN_STEP_WAIT:
+            return False
+        self.seen, self.opening, self.waited_since = None, False, None
+        self.hears_open = self.asked_first = self.retracts = False
+        return True
+
+    def quiet(self) -> bool:
+        """Whether the bridge is not in step with ros-sim."""
+        return self.seen is None and not (self.opening or self.hears_open or self.retracts)
+
+
 class SimArm:
     """The scene, stepped by `run` in the main thread; ROS callbacks change it under a lock."""
 
@@ -169,11 +251,7 @@ class SimArm:
         self.tare_free = (0.0, 0.0, 0.0)
         self.payload: Payload | None = None  # the object at the pick-up place (None: the glass)
         self._next_payload: Payload | None = None  # the one the next handover names
-        self.bridge_seen: float | None = None  # the bridge's last judged force stamp (watching)
-        self.bridge_opening = False  # the bridge said it opens the gripper: not yet asked
-        self._asked_first = False  # asked to open while the bridge watched: its word to come
-        self.bridge_hears_open = False  # opened at its word: until it has heard the gripper is
-        self._waited_since: float | None = None  # wall time ros-sim began to wait for it
+        self.lockstep = Lockstep(self.heard)
         self.outputs: Outputs = Unadvertised()
         self.person = ReactingPerson(p, self.c, self.sc, self.dt, self, self._report)
         self._command(self.hold, [0.0] * len(self.names))
@@ -240,6 +318,7 @@ class SimArm:
                 velocities=[[float(v) for v in qd] for qd in velocities],
             )
             self.person.sees_motion()
+            self.lockstep.goal_came()
             return self.motion
 
     def _finish(self, outcome: str) -> None:
@@ -280,15 +359,11 @@ class SimArm:
         with self.lock:
             closing = abs(position - g.closed) < abs(position - g.open)
             if not closing:
-                # the bridge's word that it opens comes on another connection than its command,
-                # and may come second: a command while it still watches is that opening
-                self._asked_first = not self.bridge_opening and self.bridge_seen is not None
-                self.bridge_hears_open = self.bridge_opening or self._asked_first
-                self.bridge_opening = False
+                self.lockstep.open_asked()
             self.gripper_target = g.closed if closing else g.open
             # opening: at once (the bridge held the object its release_delay before asking)
             self.gripper_change_at = self.now + (self.config.pick_delay if closing else 0.0)
-            self._heard()
+            self.lockstep.heard_now()
 
     def _gripper(self) -> None:
         if self.now < self.gripper_change_at:
@@ -385,52 +460,20 @@ class SimArm:
         """Whether the arm is following a trajectory goal."""
         return self.motion is not None
 
-    def bridge_watch(self, seen: float | None, opening: bool, opened: bool = False) -> None:
+    def bridge_watch(
+        self, seen: float | None, opening: bool, opened: bool = False, retract: bool = False
+    ) -> None:
         """The bridge judged the force sample stamped `seen`; or (None) it decided, to open
         the gripper (`opening`: its command is on its way) or not; or it has heard the gripper
-        is open (`opened`)."""
+        is open (`opened`). `retract`: its retract's goal comes next."""
         with self.lock:
-            if opened:
-                self.bridge_hears_open = False
-            else:
-                self.bridge_seen = seen
-                if seen is None:  # its decision: an opening already asked for is not awaited
-                    self.bridge_opening = opening and not self._asked_first
-                    self._asked_first = False
-            self._heard()
-
-    def _heard(self) -> None:
-        """A word of the bridge (under the lock): the wait for it starts again, and the loop
-        waiting in `in_step` looks again. (A wait's start left over from an earlier one gave
-        up at once on the next: the lockstep lost at a watch's first sample, or on the step
-        the gripper opened, and the release then ran on the bridge's wall-time latency.)"""
-        self._waited_since = None
-        self.heard.notify_all()
+            self.lockstep.word(seen, opening, opened, retract, self.motion is not None)
 
     def in_step(self) -> bool:
-        """Whether to step on now: not while the bridge watching the pull has yet to judge the
-        latest force sample, nor once it said it opens the gripper until its command comes,
-        nor once the gripper is open until the bridge has heard so, so that its decisions and
-        its reading of the gripper land on the step they were made for, however late it runs
-        (a lockstep, as a simulator's with its controller). A bridge silent for IN_STEP_WAIT s
-        of wall time (since its last word, `_heard`) is given up on."""
-        if self.bridge_opening or (self.bridge_hears_open and self.gripper_change_at == math.inf):
-            waiting = True
-        elif self.bridge_seen is None:
-            waiting = False
-        else:
-            waiting = self.now >= self.bridge_seen + PUBLISH_EVERY * self.dt
-        if not waiting:
-            self._waited_since = None
-            return True
-        now = time.monotonic()
-        if self._waited_since is None:
-            self._waited_since = now
-        if now - self._waited_since < IN_STEP_WAIT:
-            return False
-        self.bridge_seen, self.bridge_opening, self._waited_since = None, False, None
-        self.bridge_hears_open = self._asked_first = False
-        return True
+        """Whether to step on now (`Lockstep.runs_on`, under the lock)."""
+        return self.lockstep.runs_on(
+            self.now, PUBLISH_EVERY * self.dt, self.gripper_change_at == math.inf, self.moving()
+        )
 
     def idle(self) -> bool:
         """Whether nothing goes on that the robot's clock would hurry: no goal followed, no
@@ -442,9 +485,7 @@ class SimArm:
             and self.gripper_change_at == math.inf
             and self.person.resting()
             and self._next_payload == self.payload
-            and self.bridge_seen is None
-            and not self.bridge_opening
-            and not self.bridge_hears_open
+            and self.lockstep.quiet()
         )
 
     def _report(self, activity: str, start: float, end: float) -> None:
@@ -470,8 +511,9 @@ class SimArm:
             with self.lock:
                 if not self.in_step():
                     # asleep until the bridge's word (`heard`), or its give-up (IN_STEP_WAIT)
-                    assert self._waited_since is not None
-                    left = self._waited_since + IN_STEP_WAIT - time.monotonic()
+                    since = self.lockstep.waited_since
+                    assert since is not None
+                    left = since + IN_STEP_WAIT - time.monotonic()
                     waited = time.perf_counter()
                     self.heard.wait(max(0.0, min(left, SHUTDOWN_POLL)))
                     due += time.perf_counter() - waited  # the pace counts from when it runs on

@@ -24,8 +24,8 @@ PERSON_TOPIC = "/opto_sim/person"  # std_msgs/String: JSON {"person": {...}, "se
 PERSON_ACTIVITY_TOPIC = "/opto_sim/person_activity"  # std_msgs/String: JSON interval
 WATCH_TOPIC = "/opto_sim/watch"  # std_msgs/String: JSON {"seen": stamp} for each force sample the
 # bridge has judged while it watches the pull and holds; {"seen": null, "opening": bool} when it
-# has decided; {"seen": null, "opened": true} once it has heard the gripper open (ros-sim keeps
-# in step with it meanwhile: `SimArm.in_step`)
+# has decided; {"seen": null, "opened": true} once it has heard the gripper open; "retract": true
+# in either when its retract's goal comes next (ros-sim keeps in step with it: `SimArm.in_step`)
 ESTOP_SERVICE = "/opto_sim/estop"  # std_srvs/Trigger: assert the e-stop
 RELEASE_ESTOP_SERVICE = "/opto_sim/release_estop"  # std_srvs/Trigger: release it
 FEEDBACK_SKEW_PARAM = "/opto_sim/feedback_skew"  # s the trajectory feedback's stamps run ahead
@@ -309,6 +309,7 @@ class SimNode:
                 None if seen is None else float(seen),
                 bool(data.get("opening")),
                 bool(data.get("opened")),
+                bool(data.get("retract")),
             )
         except (ValueError, KeyError, TypeError) as exc:
             self.rospy.logwarn(f"ignoring a malformed watch message: {exc}")

@@ -95,7 +95,7 @@ def coarse_protocol(folder: Path) -> Path:
     Panda check: 90 -> 46 CPU s). What they judge holds at this step: each handover measured as
     asked, the release within 0.05 s of release_delay (0.3 or 0.3167 s for 0.3, the lockstep
     holding under load: a Panda check's 0.35 s was ros-sim giving up on the bridge at once,
-    `SimArm._heard`)."""
+    `Lockstep.heard_now`)."""
     return stepped_protocol(folder, COARSE_TIMESTEP, "coarse")
 
 

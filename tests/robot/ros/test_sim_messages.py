@@ -163,6 +163,64 @@ def test_ros_sim_waits_on_the_step_its_gripper_opens_until_the_bridge_heard_it(
     assert lockstep.out.strip().splitlines()[-1] == "[True, True, False, True, False, True]"
 
 
+RETRACT = r"""
+from types import SimpleNamespace
+from opto_cli.robot.ros import require_rospy
+require_rospy()
+from opto_cli.robot.ros.arm import load_arm
+from opto_cli.robot.ros.sim_arm import SimArm
+from opto_cli.robot.types import RobotConfig
+
+arm = load_arm()
+sim = SimArm(arm, RobotConfig(), 20.0)
+g = arm.gripper
+q = sim.joints()[0]
+point = SimpleNamespace(
+    positions=q, velocities=[0.0] * len(q), time_from_start=SimpleNamespace(to_sec=lambda: 0.5)
+)
+goal = SimpleNamespace(trajectory=SimpleNamespace(joint_names=sim.names, points=[point]))
+
+def held() -> None:
+    sim.command_gripper(g.closed)
+    sim.gripper_change_at = sim.now
+    sim._gripper()
+    sim.bridge_watch(sim.now, False)
+
+steps = []
+held()  # released: the gripper opens, the bridge hears so, its retract's goal to come
+sim.bridge_watch(None, True)
+sim.command_gripper(g.open)
+sim._gripper()
+sim.bridge_watch(None, False, opened=True, retract=True)
+steps += [sim.in_step(), sim.idle()]  # waits, and is not idle (its clock not hurried)
+sim.follow(goal)
+steps.append(sim.in_step())  # the goal came: runs on
+sim.stop()
+held()  # kept: the bridge decided not to open, its retract's goal to come
+sim.bridge_watch(None, False, retract=True)
+steps.append(sim.in_step())
+sim.follow(goal)
+steps.append(sim.in_step())
+sim.stop()
+held()  # the watch ended without an outcome (a cancel): no retract to wait for
+sim.bridge_watch(None, False)
+steps.append(sim.in_step())
+print(steps)
+"""
+
+
+def test_ros_sim_waits_for_the_retract_s_goal_once_the_bridge_says_it_comes(
+    ran: dict[str, Ran],
+) -> None:
+    """Once the bridge has heard the gripper open, or decided to keep the object, ros-sim runs
+    on only when the retract's goal comes: the retract starts on that step, and its length is
+    the retract's, not the bridge's latency (at --rate 20, 20 ms of it are 0.4 s of the
+    robot's). A watch ended without a word of a retract (a cancel) is not waited on."""
+    retract = ran["retract"]
+    assert retract.ok, retract.out
+    assert retract.out.strip().splitlines()[-1] == "[False, False, True, False, True, True]"
+
+
 PUBLISHED_MD5 = {
     # what the drivers' own generated classes say (ros-controls/control_msgs 1.5,
     # RethinkRobotics/intera_common 5.3): a type whose sum differs cannot talk to them
@@ -232,6 +290,7 @@ def ran(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Ran]:
     md5 = f"NAMES = {sorted(PUBLISHED_MD5)!r}\n{MD5}"
     # "order" last: it puts a fake wall clock in sim_arm for the rest of the process
     scripts = {"same_bytes": SAME_BYTES, "decoded": DECODED, "lockstep": LOCKSTEP, "md5": md5}
+    scripts["retract"] = RETRACT
     scripts["order"] = ORDER
     done = subprocess.run(
         [sys.executable, "-c", RUN_EACH, str(result)],
