@@ -48,15 +48,20 @@ PYC := $(BIN)/python -m compileall -q -j 0 opto_cli >/dev/null
 # keeps its meaning: a plain `pytest` under PYTHONDONTWRITEBYTECODE=1 writes nothing.
 PYTEST := PYTHONDONTWRITEBYTECODE= $(BIN)/python -m pytest
 
-## test: the test suite (headless), on every core (pytest-xdist)
+# Two xdist workers more than cores: a fifth of the suite's wall time is tests waiting on the
+# processes they start (ROS's, Ray's, a session's), and the extra workers fill those cores. On 2
+# cores 4 workers ran the suite in 246 s, 3 in 252 s, 2 in 275 s (docs/benchmarks.md).
+TEST_WORKERS ?= $(shell echo $$(( $$(nproc 2>/dev/null || echo 1) + 2 )))
+
+## test: the test suite (headless), on every core and then some (pytest-xdist: TEST_WORKERS)
 test: $(STAMP)
 	@$(PYC)
-	$(PYTEST) -q -n auto --dist worksteal
+	$(PYTEST) -q -n $(TEST_WORKERS) --dist worksteal
 
 ## check: ruff, mypy and the tests not marked slow (no whole sessions, real processes, ROS or simulated studies)
 check: lint
 	@$(PYC)
-	$(PYTEST) -q -n auto --dist worksteal -m "not slow"
+	$(PYTEST) -q -n $(TEST_WORKERS) --dist worksteal -m "not slow"
 
 ## lint: ruff (style, imports) and mypy (strict on the whole package)
 lint: $(STAMP)
