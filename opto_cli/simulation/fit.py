@@ -48,6 +48,7 @@ from pathlib import Path
 from typing import Any
 
 from opto_cli import outfolder
+from opto_cli.caches import BoundedCache
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol, parse_protocol
 from opto_cli.protocol.edit import set_values
@@ -246,17 +247,16 @@ class Measure:
 
     def __init__(self, protocol: Protocol, people: int, seed: int, pool: Pool | None) -> None:
         self.protocol, self.people, self.seed, self.pool = protocol, people, seed, pool
-        self._tuned: dict[tuple[float, ...], list[Tuned]] = {}
+        self._tuned: BoundedCache[tuple[float, ...], list[Tuned]] = BoundedCache(KEPT_TUNINGS)
 
     def __call__(self, values: Mapping[str, float]) -> dict[str, float]:
         pop = apply(self.protocol.population, values)
         key = tuple(values[p.name] for p in FIT_PARTS if p.tuning)
-        tuned = self._tuned.pop(key, None)
+        tuned = self._tuned.lookup(key)
         if tuned is None:
-            tuned = tunings(self.protocol, pop, self.people, self.seed, self.pool)
-        self._tuned[key] = tuned  # the most recently used last
-        while len(self._tuned) > KEPT_TUNINGS:
-            del self._tuned[next(iter(self._tuned))]
+            tuned = self._tuned[key] = tunings(
+                self.protocol, pop, self.people, self.seed, self.pool
+            )
         return figures(judged(tuned, pop))
 
 

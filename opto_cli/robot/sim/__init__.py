@@ -76,13 +76,14 @@ from typing import Any
 
 import numpy as np
 
+from opto_cli.caches import BoundedCache
 from opto_cli.errors import OptoError
 from opto_cli.robot import SIMULATED_SAWYER, Robot, ranges
 from opto_cli.robot.controls import NAMES
 from opto_cli.robot.sim import bullet, motion, scene
 from opto_cli.robot.sim.episode import Episode, Grab, Quat4, Rig, TooNearError, Trajectory, Vec
 from opto_cli.robot.sim.phases import LANDING, SPEED_EVERY, handover
-from opto_cli.robot.sim.planner import DOWN, BoundedCache, Joints, Plan, Planner
+from opto_cli.robot.sim.planner import DOWN, Joints, Plan, Planner
 from opto_cli.robot.types import (
     Controls,
     HandoverRequest,

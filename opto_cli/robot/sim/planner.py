@@ -30,14 +30,14 @@ import math
 import os
 import tempfile
 import threading
-from collections import OrderedDict
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
+from opto_cli.caches import BoundedCache
 from opto_cli.robot.sim import motion, urdf
 from opto_cli.robot.sim.motion import Quat, Vec3
 from opto_cli.robot.sim.scene import Pose, Scene, build_scene
@@ -57,41 +57,8 @@ _POSITION_EPS = 5e-5  # m: refinement stops when the hand is this close to the w
 _ANGLE_EPS = 1e-3  # rad
 
 
-K = TypeVar("K")
-V = TypeVar("V")
 PLAN_CACHE = 1024  # plans kept (a line's waypoints: a few kB; the server runs for days;
 # a sweep's worker meets every reach of Table I's grid, two plans each)
-
-
-class BoundedCache(OrderedDict[K, V]):
-    """A dict that keeps its `size` most recently used entries: a cache that cannot grow
-    without bound however many distinct handovers a long-running server is asked for. A plan
-    depends only on its inputs, so an entry dropped and made again is the same."""
-
-    def __init__(self, size: int) -> None:
-        super().__init__()
-        self.size = size
-        self._lock = threading.RLock()  # planners in several threads share one (`sawyer_caches`)
-
-    def __getitem__(self, key: K) -> V:
-        with self._lock:
-            value = super().__getitem__(key)
-            self.move_to_end(key)
-            return value
-
-    def lookup(self, key: K) -> V | None:
-        """The entry (now the most recently used), or None."""
-        with self._lock:
-            if key not in self:
-                return None
-            return self[key]
-
-    def __setitem__(self, key: K, value: V) -> None:
-        with self._lock:
-            super().__setitem__(key, value)
-            self.move_to_end(key)
-            while len(self) > self.size:
-                self.popitem(last=False)
 
 
 @dataclass(frozen=True)
