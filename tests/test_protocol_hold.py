@@ -120,10 +120,12 @@ def test_a_protocol_2_server_is_refused_before_the_session_starts(tmp_path: Path
 
 @pytest.mark.slow
 def test_a_cohort_of_it_is_analysed_per_declared_parameter(tmp_path: Path) -> None:
+    """On the extrapolated pull: what is judged is the analysis of the declared parameters,
+    not the physics of the pulls."""
     data = tmp_path / "sim"
     code, out = invoke(
         "simulate", "cohort", "-n", "2", "--seed", "2", "-w", "1", "--data", str(data),
-        "--protocol", str(HOLD),
+        "--protocol", str(HOLD), "--pull", "extrapolated",
     )  # fmt: skip
     assert code == 0 and "2 run" in out, out
     code, out = invoke("analyze", str(data), "--format", "json")
