@@ -77,11 +77,25 @@ def tables(draw: st.DrawFn, alphabet: str = NARROW) -> Drawn:
     return draw(headers), draw(rows), draw(justify), draw(title)
 
 
+@functools.cache
+def _kept(columns: int) -> st.SearchStrategy[list[int]]:
+    """The no_wrap columns of a table of `columns`, a strategy built once (see `_parts`)."""
+    return st.lists(st.integers(0, columns - 1), unique=True)
+
+
 @settings(max_examples=500, deadline=None)
-@given(tables(), st.integers(10, 160))
-def test_a_table_is_drawn_as_rich_draws_it_unless_rich_would_cut_a_word(
-    table: Drawn, width: int
+@given(tables(), st.integers(10, 160), st.data())
+def test_both_boxes_are_drawn_as_rich_draws_them_unless_rich_would_cut_a_word(
+    table: Drawn, width: int, data: st.DataObject
 ) -> None:
+    """Each table drawn in both boxes, the heavy one (`_heavy_box_is_rich`) and `opto sessions`'
+    simple one (`_simple_box_is_rich`): one test, as drawing the tables was most of the cost of
+    each (two tests drew 500 and 300 of the same strategies; now 500 serve both)."""
+    _heavy_box_is_rich(table, width)
+    _simple_box_is_rich(table, width, data.draw(_kept(len(table[0]))))
+
+
+def _heavy_box_is_rich(table: Drawn, width: int) -> None:
     """Wherever rich keeps every word whole, the table is rich's to the character, wrapped at
     the same words. Where rich cuts a word short with an ellipsis (and loses the rest of it, or
     draws empty columns), boxes narrows another column first, or folds the word onto the next
@@ -185,21 +199,10 @@ def by_rich_simple(
     return out.getvalue().rstrip("\n")
 
 
-@functools.cache
-def _kept(columns: int) -> st.SearchStrategy[list[int]]:
-    """The no_wrap columns of a table of `columns`, a strategy built once (see `_parts`)."""
-    return st.lists(st.integers(0, columns - 1), unique=True)
-
-
-@settings(max_examples=300, deadline=None)
-@given(tables(), st.integers(10, 160), st.data())
-def test_the_simple_box_is_rich_simple_head_unless_rich_would_cut_a_word(
-    table: Drawn, width: int, data: st.DataObject
-) -> None:
-    """`opto sessions`' box: equal to rich's wherever rich keeps every word whole; otherwise
-    every character is still shown in its column."""
+def _simple_box_is_rich(table: Drawn, width: int, keep: list[int]) -> None:
+    """`opto sessions`' box, the `keep` columns no_wrap: equal to rich's SIMPLE_HEAD wherever
+    rich keeps every word whole; otherwise every character is still shown in its column."""
     headers, rows, justify, _ = table
-    keep = data.draw(_kept(len(headers)))
     drawn = boxes.draw(
         headers, rows, justify=justify, box=boxes.SIMPLE, keep=keep, whole_headers=True, width=width
     )
