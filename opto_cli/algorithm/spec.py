@@ -43,10 +43,17 @@ class Spec:
             raise ValueError("same_choice_limit must be at least 2")
         registry.parameter_reading(self.reading).check(self)
 
-    @property
+    @functools.cached_property
     def midpoint(self) -> Decimal:
-        """avg(L, H) of Algorithm 1: off the step grid when the range has an odd number of steps."""
+        """avg(L, H) of Algorithm 1: off the step grid when the range has an odd number of steps.
+        Worked out once per spec (frozen): a walk asks for it at every choice."""
         return (self.minimum + self.maximum) / 2
+
+    @functools.cached_property
+    def doubles(self) -> tuple[float, float, float]:
+        """Minimum, step and maximum as IEEE-754 doubles (`study-code-float`'s decisions),
+        converted once per spec, not at every choice."""
+        return float(self.minimum), float(self.step), float(self.maximum)
 
     @property
     def max_comparisons(self) -> int:

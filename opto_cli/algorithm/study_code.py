@@ -65,8 +65,8 @@ class State(Walk):
         o1, o2 = self.option_1, self.option_2
         wins, run, side = self.midpoint_wins, self.midpoint_run, self.side
         floats = spec.reading == FLOATS
-        fs = float(spec.step)
-        fmid = (float(spec.minimum) + float(spec.maximum)) / 2
+        fmin, fs, fmax = spec.doubles
+        fmid = (fmin + fmax) / 2
         f1, f2 = self.double_1, self.double_2
 
         if not self.history:  # (min, max): the winner plays the midpoint; remember its side
@@ -85,10 +85,10 @@ class State(Walk):
                 run = run + 1 if c == 1 else 0
                 if side == "low":
                     o1, o2, side = mid, spec.maximum - wins * s, "high"
-                    f1, f2 = fmid, float(spec.maximum) - wins * fs
+                    f1, f2 = fmid, fmax - wins * fs
                 else:
                     o1, o2, side = mid, spec.minimum + wins * s, "low"
-                    f1, f2 = fmid, float(spec.minimum) + wins * fs
+                    f1, f2 = fmid, fmin + wins * fs
             elif c == 1:
                 o2 = o2 - dirc * s
                 f2 = f2 - dirc * fs
