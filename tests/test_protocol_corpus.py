@@ -181,11 +181,25 @@ def _some(grid: tuple[Decimal, ...]) -> tuple[Decimal, ...]:
     return grid if len(grid) <= 40 else (*grid[:3], grid[len(grid) // 2], *grid[-3:])
 
 
-def runs_every_step(protocol: Protocol, key: str) -> None:
-    """Each step of a run that the protocol's values decide, without the whole session."""
-    for name in protocol.order:
-        _comparison_range(protocol, name)
-        trace(protocol, name, ideal=str(protocol.parameters[name].midpoint))
+_PLANNED: set[tuple[Any, ...]] = set()
+
+
+def _plans_every_trial(protocol: Protocol, key: str) -> None:
+    """Every evaluation trial planned from every tuned value: inside the range, its offset
+    exactly the protocol's steps, its value short. Once per worker for each set of ranges,
+    practice values and evaluation, as written (the trials are theirs and the seed's alone),
+    which most variants leave as the paper's file has them."""
+    exact = (
+        tuple(
+            (n, str(p.minimum), str(p.step), str(p.maximum), str(p.practice))
+            for n, p in protocol.parameters.items()
+        ),
+        tuple((t.parameter, str(t.steps)) for t in protocol.evaluation.trials),
+        protocol.evaluation.shuffle,
+        protocol.evaluation.position,
+    )
+    if exact in _PLANNED:
+        return
     for name, p in protocol.parameters.items():
         for value in _some(p.grid()):
             tuned = {**protocol.practice_values(), name: value}
@@ -194,6 +208,15 @@ def runs_every_step(protocol: Protocol, key: str) -> None:
                 assert p_t.minimum <= t.moved_value <= p_t.maximum, key
                 assert abs(t.moved_value - t.tuned_value) / p_t.step == t.steps, key
                 assert len(fmt(t.moved_value)) <= 2 * MAX_DIGITS, key
+    _PLANNED.add(exact)
+
+
+def runs_every_step(protocol: Protocol, key: str) -> None:
+    """Each step of a run that the protocol's values decide, without the whole session."""
+    for name in protocol.order:
+        _comparison_range(protocol, name)
+        trace(protocol, name, ideal=str(protocol.parameters[name].midpoint))
+    _plans_every_trial(protocol, key)
     for field in protocol.info:
         if field.kind == "int":
             field.check(str(field.minimum if field.minimum is not None else 0))
