@@ -15,6 +15,7 @@ same OA or hand over with the same robot, controls and person share that work (p
 from __future__ import annotations
 
 import re
+import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -37,7 +38,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def _full_text() -> str:
     """The paper's protocol with every key the loader reads written out (defaults where the
-    file leaves them out), so that each one is mutated."""
+    file leaves them out), so that each one is mutated. Its comments stay (`TEXT` drops them)."""
     text = (ROOT / "protocols" / "handover.toml").read_text(encoding="utf-8")
     robot, person = RobotConfig(), PersonTiming()
     robot_lines = "".join(
@@ -53,7 +54,13 @@ def _full_text() -> str:
     return text + '\n[info.age]\ntype = "int"\nscope = "participant"\nmin = 18\nmax = 99\n'
 
 
-TEXT = _full_text()
+def _uncommented(text: str) -> str:
+    """`text` without its comment lines: TOML drops them, and they were a sixth of the time
+    each of the corpus's 2,800 variants took to parse (a variant mutates a key's line)."""
+    return "".join(line for line in text.splitlines(True) if not line.lstrip().startswith("#"))
+
+
+TEXT = _uncommented(_full_text())
 EDGE = (
     '"0.000000000001"',
     "0.000000000001",
@@ -299,6 +306,11 @@ def test_every_variant_is_refused_or_runs(key: str, tmp_path: Path) -> None:
     short = [p for p in accepted if all(len(q.grid()) <= 200 for q in p.parameters.values())]
     for i, protocol in enumerate({id(p): p for p in (short[:1] + short[-1:])}.values()):
         _session(protocol, tmp_path / f"data{i}")
+
+
+def test_the_corpus_mutates_the_papers_protocol_as_written_out() -> None:
+    """Leaving out the comment lines leaves the protocol the same (no string holds one)."""
+    assert tomllib.loads(TEXT) == tomllib.loads(_full_text())
 
 
 def test_the_corpus_refuses_and_accepts() -> None:
