@@ -273,7 +273,8 @@ def _ideal_walk_lengths(spec: algorithm.Spec, ideals: list[Decimal]) -> list[int
     `walk_ideal` makes for each of them, so a choice is made once for all the ideals that make
     it there (a thousand-step range walks its 2,001 ideals with half the choices). The ideals
     are kept sorted, so a split is a bisection: `nearer` picks a pair's first option for a run
-    of them at that option's end (every one, when the two are equal)."""
+    of them at that option's end (every one, when the two are equal). An ideal left alone
+    walks on as `walk_ideal` does."""
     lengths: list[int] = []
     pending: list[tuple[algorithm.State, list[Decimal]]] = [(algorithm.start(spec), sorted(ideals))]
     while pending:
@@ -282,6 +283,12 @@ def _ideal_walk_lengths(spec: algorithm.Spec, ideals: list[Decimal]) -> list[int
             lengths += [state.comparisons] * len(here)
             continue
         pair = state.pair
+        if len(here) == 1:  # no split left: the rest is this ideal's `walk_ideal` loop
+            (ideal,) = here
+            while not state.done:
+                state = state.choose(algorithm.nearer(state.pair, ideal))
+            lengths.append(state.comparisons)
+            continue
         if pair[0] <= pair[1]:  # the first option's run is the low end
             cut = bisect.bisect_left(here, True, key=lambda i: algorithm.nearer(pair, i) == 2)
             first, second = here[:cut], here[cut:]
