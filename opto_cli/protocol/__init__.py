@@ -186,10 +186,11 @@ class Protocol:
     """`[oa.groups.NAME]`: parameters a session tunes together (the stochastic reading), each
     group at its parameters' place in `order`."""
 
-    @property
+    @functools.cached_property
     def steps(self) -> tuple[str, ...]:
         """What the tuning phase tunes, in order: each parameter of `order` on its own, and
-        each group (by its name) once, in place of its parameters."""
+        each group (by its name) once, in place of its parameters. Worked out once (the
+        protocol is frozen): a session's plan asks at every step."""
         out: list[str] = []
         for name in self.order:
             unit = self.group_of(name) or name
