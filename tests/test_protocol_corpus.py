@@ -10,7 +10,8 @@ exactly the protocol's steps), every `[info]` field able to take a value, and fo
 person's and participant's keys and every parameter's bounds one handover by the simulated
 Sawyer at its slowest accepted values. One accepted variant per key also runs a whole session
 (fake robot), whose every recorded cell is short (no 300-digit clock). Variants that walk the
-same OA or hand over with the same robot, controls and person share that work (per worker)."""
+same OA, plan the same evaluation trials or hand over with the same robot, controls and person
+share that work (per worker)."""
 
 from __future__ import annotations
 
