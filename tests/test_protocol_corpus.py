@@ -10,11 +10,13 @@ exactly the protocol's steps), every `[info]` field able to take a value, and fo
 person's and participant's keys and every parameter's bounds one handover by the simulated
 Sawyer at its slowest accepted values. One accepted variant per key also runs a whole session
 (fake robot), whose every recorded cell is short (no 300-digit clock). Variants that walk the
-same OA or hand over with the same robot, controls and person share that work (per worker)."""
+same OA, plan the same evaluation trials or hand over with the same robot, controls and person
+share that work (per worker)."""
 
 from __future__ import annotations
 
 import re
+import tomllib
 from pathlib import Path
 from typing import Any
 
@@ -37,7 +39,7 @@ ROOT = Path(__file__).resolve().parent.parent
 
 def _full_text() -> str:
     """The paper's protocol with every key the loader reads written out (defaults where the
-    file leaves them out), so that each one is mutated."""
+    file leaves them out), so that each one is mutated. Its comments stay (`TEXT` drops them)."""
     text = (ROOT / "protocols" / "handover.toml").read_text(encoding="utf-8")
     robot, person = RobotConfig(), PersonTiming()
     robot_lines = "".join(
@@ -53,7 +55,13 @@ def _full_text() -> str:
     return text + '\n[info.age]\ntype = "int"\nscope = "participant"\nmin = 18\nmax = 99\n'
 
 
-TEXT = _full_text()
+def _uncommented(text: str) -> str:
+    """`text` without its comment lines: TOML drops them, and they were a sixth of the time
+    each of the corpus's 2,800 variants took to parse (a variant mutates a key's line)."""
+    return "".join(line for line in text.splitlines(True) if not line.lstrip().startswith("#"))
+
+
+TEXT = _uncommented(_full_text())
 EDGE = (
     '"0.000000000001"',
     "0.000000000001",
@@ -181,11 +189,25 @@ def _some(grid: tuple[Decimal, ...]) -> tuple[Decimal, ...]:
     return grid if len(grid) <= 40 else (*grid[:3], grid[len(grid) // 2], *grid[-3:])
 
 
-def runs_every_step(protocol: Protocol, key: str) -> None:
-    """Each step of a run that the protocol's values decide, without the whole session."""
-    for name in protocol.order:
-        _comparison_range(protocol, name)
-        trace(protocol, name, ideal=str(protocol.parameters[name].midpoint))
+_PLANNED: set[tuple[Any, ...]] = set()
+
+
+def _plans_every_trial(protocol: Protocol, key: str) -> None:
+    """Every evaluation trial planned from every tuned value: inside the range, its offset
+    exactly the protocol's steps, its value short. Once per worker for each set of ranges,
+    practice values and evaluation, as written (the trials are theirs and the seed's alone),
+    which most variants leave as the paper's file has them."""
+    exact = (
+        tuple(
+            (n, str(p.minimum), str(p.step), str(p.maximum), str(p.practice))
+            for n, p in protocol.parameters.items()
+        ),
+        tuple((t.parameter, str(t.steps)) for t in protocol.evaluation.trials),
+        protocol.evaluation.shuffle,
+        protocol.evaluation.position,
+    )
+    if exact in _PLANNED:
+        return
     for name, p in protocol.parameters.items():
         for value in _some(p.grid()):
             tuned = {**protocol.practice_values(), name: value}
@@ -194,6 +216,15 @@ def runs_every_step(protocol: Protocol, key: str) -> None:
                 assert p_t.minimum <= t.moved_value <= p_t.maximum, key
                 assert abs(t.moved_value - t.tuned_value) / p_t.step == t.steps, key
                 assert len(fmt(t.moved_value)) <= 2 * MAX_DIGITS, key
+    _PLANNED.add(exact)
+
+
+def runs_every_step(protocol: Protocol, key: str) -> None:
+    """Each step of a run that the protocol's values decide, without the whole session."""
+    for name in protocol.order:
+        _comparison_range(protocol, name)
+        trace(protocol, name, ideal=str(protocol.parameters[name].midpoint))
+    _plans_every_trial(protocol, key)
     for field in protocol.info:
         if field.kind == "int":
             field.check(str(field.minimum if field.minimum is not None else 0))
@@ -276,6 +307,11 @@ def test_every_variant_is_refused_or_runs(key: str, tmp_path: Path) -> None:
     short = [p for p in accepted if all(len(q.grid()) <= 200 for q in p.parameters.values())]
     for i, protocol in enumerate({id(p): p for p in (short[:1] + short[-1:])}.values()):
         _session(protocol, tmp_path / f"data{i}")
+
+
+def test_the_corpus_mutates_the_papers_protocol_as_written_out() -> None:
+    """Leaving out the comment lines leaves the protocol the same (no string holds one)."""
+    assert tomllib.loads(TEXT) == tomllib.loads(_full_text())
 
 
 def test_the_corpus_refuses_and_accepts() -> None:
