@@ -36,7 +36,7 @@ from tests.robot.test_remote import short_protocol_text
 
 ROOT = Path(__file__).resolve().parents[3]
 OPTO = Path(sys.executable).with_name("opto")
-RATE = 40.0  # simulated seconds per real second: fast, and slower by itself on a busy machine
+RATE = 20.0  # simulated seconds per real second: fast, and slower by itself on a busy machine
 START = 90.0  # s of wall time a process may take to come up on a loaded 2-core machine
 
 
