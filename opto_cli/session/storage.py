@@ -220,10 +220,6 @@ def _line(cells: list[str]) -> str:
     return buf.getvalue()
 
 
-_CHECKED: dict[tuple[str, str], bool] = {}
-"""`rows.cell_ok` of the short number and word cells met so far: a session writes the same
-few hundred again and again (a parameter's values, true, 0.4, a row's index)."""
-_CHECKED_SIZE = 4096
 _REMEMBERED = frozenset(
     k + q for k in ("int", "float", "decimal", "bool") for q in ("", "?")
 )  # not times (each new) or text
@@ -232,13 +228,14 @@ _REMEMBERED = frozenset(
 def _cell_ok(kind: str, text: str) -> bool:
     if kind not in _REMEMBERED or len(text) > 32:
         return rows.cell_ok(kind, text)
-    key = (kind, text)
-    ok = _CHECKED.get(key)
-    if ok is None:
-        if len(_CHECKED) >= _CHECKED_SIZE:
-            _CHECKED.clear()
-        ok = _CHECKED[key] = rows.cell_ok(kind, text)
-    return ok
+    return _short_cell_ok(kind, text)
+
+
+@functools.lru_cache(maxsize=4096)
+def _short_cell_ok(kind: str, text: str) -> bool:
+    """`rows.cell_ok` of a short number or word cell, remembered: a session writes the same
+    few hundred again and again (a parameter's values, true, 0.4, a row's index)."""
+    return rows.cell_ok(kind, text)
 
 
 def _row_cells(
