@@ -13,8 +13,11 @@ ARGS ?=
 $(STAMP): pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (or: make PYTHON=python3 ...)"; exit 1; }
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --upgrade pip
-	$(BIN)/python -m pip install --quiet -e '.[dev,ray]'
+	@# uv (Astral's installer) puts in the same packages as pip in seconds where pip takes a minute
+	@# (docs/benchmarks.md, stop 43); where uv cannot be had, pip does it
+	$(BIN)/python -m pip install --quiet uv && $(BIN)/uv pip install --quiet --link-mode copy \
+		--python $(BIN)/python -e '.[dev,ray]' || { echo "uv failed: installing with pip"; \
+		$(BIN)/python -m pip install --quiet --upgrade pip && $(BIN)/python -m pip install --quiet -e '.[dev,ray]'; }
 	@touch $(STAMP)
 
 # ROS 1 from Debian's packages, for `opto robot ros-bridge` and `ros-sim` (docs/ros.md). They install
