@@ -30,11 +30,15 @@ def run_served(
     defaults: Mapping[str, float] | None = None,
 ) -> tuple[int, str]:
     """`run_simulated` of `protocol`, its robot a `RobotServer` (speaking `versions`, told the
-    controls' `defaults`) on the simulated Sawyer of its `[robot]`, shut down after."""
+    controls' `defaults`) on the simulated Sawyer of its `[robot]`, shut down after.
+
+    The Sawyer's pulls are extrapolated (opto_cli.robot.sim; tests/robot/test_sim_pull.py
+    judges them against the stepped): what these sessions judge is the server's part (the
+    wire, the controls it sets and echoes, what it measures), not the pull's steps."""
     from opto_cli.robot import open_robot
     from opto_cli.robot.server import RobotServer, serve_in_thread, simulated_workspace
 
-    with open_robot(protocol.robot) as sim:
+    with open_robot(protocol.robot, pull="extrapolated") as sim:
         server = RobotServer(
             sim,
             "127.0.0.1",
