@@ -139,14 +139,20 @@ def test_a_simulated_session_of_it_runs_through_a_robot_server(tmp_path: Path) -
     assert all(r["peak_speed"] for r in rows if r["success"] == "true")  # measured by the server
 
 
+POWER_ARGS = ["simulate", "power", "-n", "2,3", "-k", "1", "-w", "1", "--protocol", str(SEVEN)]
+"""`opto simulate power` of seven-parameters.toml: one cohort of 3 (seed 1, the default), the
+pull extrapolated (the default)."""
+
+
 @pytest.fixture(scope="session")
 def seven_cohort(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A small simulated cohort of seven-parameters.toml (`extrapolated_cohort`), shared by the
     analysis tests (made once per test run, `once_per_run`: they may be on two workers). Read
-    only."""
+    only. Its 3 people of seed 1 on the extrapolated pull are `POWER_ARGS`'s cohort 1, which
+    test_power_runs_on_it resumes from a copy (nothing runs again)."""
 
     def make(folder: Path) -> str:
-        extrapolated_cohort(SEVEN, folder / "sim")
+        extrapolated_cohort(SEVEN, folder / "sim", participants=3, seed=1)
         return ""
 
     folder, _ = once_per_run(tmp_path_factory, "seven-cohort", make)
@@ -179,12 +185,14 @@ def test_a_cohort_of_it_is_analysed_per_parameter_the_group_counted_once(
 
 
 @pytest.mark.slow
-def test_power_runs_on_it(tmp_path: Path) -> None:
+def test_power_runs_on_it(seven_cohort: Path, tmp_path: Path) -> None:
+    """On a copy of `seven_cohort` as its cohort 1: the power's analysis of it is judged, not
+    the sessions' run (test_power's)."""
+    import shutil
+
     out_dir = tmp_path / "power"
-    code, out = invoke(
-        "simulate", "power", "-n", "2,3", "-k", "1", "-w", "1", "--out", str(out_dir),
-        "--protocol", str(SEVEN),
-    )  # fmt: skip
+    shutil.copytree(seven_cohort, out_dir / "cohort_1")
+    code, out = invoke(*POWER_ARGS, "--out", str(out_dir))
     assert code == 0, out
     report = json.loads((out_dir / "power.json").read_text())
     assert {"tuned_x_vs_mid", "evaluation_above_chance"} <= set(report["effects"])
