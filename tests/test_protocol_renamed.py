@@ -91,7 +91,16 @@ def test_a_simulated_session_runs_through_a_robot_server(tmp_path: Path) -> None
 
 
 @pytest.mark.slow
-def test_a_cohort_of_it_is_analysed_per_declared_parameter(tmp_path: Path) -> None:
+def test_a_cohort_of_it_is_analysed_per_declared_parameter(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """The `--out` analysis without its figures (`report.write(figures=False)`): what is judged
+    is trials.csv's columns, not the figures (tests/analysis draws and reads them)."""
+    import functools
+
+    from opto_cli.analysis import report
+
+    monkeypatch.setattr(report, "write", functools.partial(report.write, figures=False))
     data = tmp_path / "sim"
     extrapolated_cohort(RENAMED, data)  # opto simulate cohort --protocol: test_protocol_hold
     code, out = invoke("analyze", str(data), "--format", "json")
