@@ -119,9 +119,15 @@ def test_replicate_writes_spreads_and_a_figure(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_replicate_records_an_extrapolated_pull(tmp_path: Path) -> None:
+def test_replicate_records_an_extrapolated_pull(
+    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """Apart from the run above, so that two workers share them; one person, since the pull
-    recorded is the run's whatever its size."""
+    recorded is the run's whatever its size. Its figure is left blank: the run above draws
+    and judges one."""
+    from opto_cli.simulation.figures import replicate as replicate_figure
+
+    monkeypatch.setattr(replicate_figure, "draw", lambda figure, path: path.touch())
     fast = ["-n", "1", "-k", "1", "--seed", "3", "--workers", "1", "--out", str(tmp_path / "fast")]
     fast += ["--pull", "extrapolated"]
     result = runner.invoke(app, ["simulate", "replicate", *fast], env={"COLUMNS": "160"})
