@@ -185,11 +185,16 @@ def test_a_cohort_of_it_is_analysed_per_parameter_the_group_counted_once(
 
 
 @pytest.mark.slow
-def test_power_runs_on_it(seven_cohort: Path, tmp_path: Path) -> None:
+def test_power_runs_on_it(
+    seven_cohort: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """On a copy of `seven_cohort` as its cohort 1: the power's analysis of it is judged, not
-    the sessions' run (test_power's)."""
+    the sessions' run, nor its figure, left blank (test_power draws and judges one)."""
     import shutil
 
+    from opto_cli.simulation.figures import power as power_figure
+
+    monkeypatch.setattr(power_figure, "draw", lambda report, target, path: path.touch())
     out_dir = tmp_path / "power"
     shutil.copytree(seven_cohort, out_dir / "cohort_1")
     code, out = invoke(*POWER_ARGS, "--out", str(out_dir))

@@ -155,14 +155,18 @@ def test_tuned_values_per_object_match_the_tuned_csvs(
 
 
 def test_power_on_it_tests_each_parameter_between_the_objects(
-    objects_cohort: tuple[Path, Path, str], tmp_path: Path
+    objects_cohort: tuple[Path, Path, str], tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """`opto simulate power` on an objects protocol (issue 29.5): the effects are the paired
     signed-rank tests between the objects, their p the analysis's; the cohort run above is the
-    power's cohort 1 of seed 1 (a rerun resumes it: nothing runs again)."""
+    power's cohort 1 of seed 1 (a rerun resumes it: nothing runs again). Its figure is left
+    blank (test_power draws and judges one)."""
     import shutil
 
     from opto_cli.simulation import power
+    from opto_cli.simulation.figures import power as power_figure
+
+    monkeypatch.setattr(power_figure, "draw", lambda report, target, path: path.touch())
 
     data, out, _ = objects_cohort
     protocol = load_protocol(OBJECTS)
