@@ -3,10 +3,12 @@ its test, and a ROS 1 arm behind it (docs/ros.md)."""
 
 from __future__ import annotations
 
+import signal
 import sys
 import threading
 from pathlib import Path
-from typing import Annotated
+from types import FrameType
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 from rich import box
@@ -22,6 +24,9 @@ from opto_cli.commands.common import (
     user_errors,
 )
 from opto_cli.protocol import load_protocol
+
+if TYPE_CHECKING:
+    from opto_cli.robot.server import RobotServer
 
 DEFAULT_PORT = 5757
 
@@ -76,7 +81,8 @@ def serve(
     journal: JournalOption = None,
     no_journal: NoJournalOption = False,
 ) -> None:
-    """Serve the simulated Sawyer over the robot protocol (docs/robot-protocol.md) until Ctrl-C.
+    """Serve the simulated Sawyer over the robot protocol (docs/robot-protocol.md) until Ctrl-C
+    (or SIGTERM, SIGHUP), a handover under way answered `cancelled` first.
 
     The robot runs with the protocol file's \\[robot] poses and delays; a session elsewhere
     drives it with opto run --robot tcp://HOST:PORT. It speaks protocol 3, listing the
@@ -107,24 +113,75 @@ def serve(
             except OSError as exc:
                 raise fail(f"cannot listen on {host}:{port} ({exc.strerror or exc})") from None
         with server:
-            console.print(
+            _serve(
+                server,
                 f"Serving {SIMULATED_SAWYER} on {server.url} (robot protocol 3, 2 and 1, protocol "
-                f"{protocol.name}). Ctrl-C stops."
+                f"{protocol.name}). Ctrl-C stops.",
+                None if _local(host) else "run handovers",
             )
-            if host not in ("127.0.0.1", "localhost", "::1"):
+    finally:
+        robot.close()
+
+
+def _local(host: str) -> bool:
+    return host in ("127.0.0.1", "localhost", "::1")
+
+
+def _serve(server: RobotServer, serving: str, beyond: str | None) -> bool:
+    """Say `serving` (and, for a server reachable `beyond` this machine, that anyone who can
+    reach it can do that), then serve until Ctrl-C, SIGTERM or SIGHUP (True: "Stopped." said
+    once the handover in flight is cancelled, so the arm is not left moving with nobody serving
+    it) or until something shuts the server down (False). The signals are caught before the
+    first line is out: a script that stops the server as soon as it has read it stops it
+    cleanly. One the process started with ignored (`nohup`'s SIGHUP, a background job's
+    SIGINT) stays ignored; one more while it stops is only that."""
+    stopping = False
+
+    def stop(signum: int, frame: FrameType | None) -> None:
+        nonlocal stopping
+        if not stopping:
+            stopping = True
+            raise KeyboardInterrupt
+
+    previous = {}
+    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+        if signal.getsignal(sig) != signal.SIG_IGN:
+            previous[sig] = signal.signal(sig, stop)
+    try:
+        try:
+            console.print(serving)
+            if beyond is not None:
                 console.print(
                     styled(
                         "[yellow]Listening beyond this machine: anyone who can reach the "
-                        "address can run handovers.[/]"
+                        f"address can {beyond}.[/]"
                     )
                 )
             sys.stdout.flush()
-            try:
-                server.serve_forever()
-            except KeyboardInterrupt:
-                console.print("Stopped.")
+            server.serve_forever()
+        except KeyboardInterrupt:
+            _stopped(server)
+            return True
+        return False
     finally:
-        robot.close()
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+
+
+def _stopped(server: RobotServer) -> None:
+    """After a stop signal: the handover in flight cancelled (the arm stopped) before the
+    server closes, and "Stopped." said."""
+    from opto_cli.robot.server import STOP_WAIT
+
+    if server.stop_handovers(STOP_WAIT):
+        console.print("Stopped.")
+    else:
+        console.print(
+            styled(
+                "[yellow]Stopped, with a handover still running after "
+                f"{STOP_WAIT:g} s: check that the arm is still.[/]"
+            )
+        )
 
 
 def _journal(journal: Path | None, no_journal: bool, port: int) -> Path | None:
@@ -234,7 +291,8 @@ def ros_bridge(
     state; every one must exist on the ROS master (ROS_MASTER_URI) at start-up. Its \\[frame]
     places the study's positions in the robot's base frame (a smaller arm mounted nearer the
     person runs the paper's protocol unchanged). A session drives the arm with opto run
-    --robot tcp://HOST:PORT (docs/ros.md).
+    --robot tcp://HOST:PORT (docs/ros.md). Ctrl-C (or SIGTERM, SIGHUP) cancels the goal in
+    flight, so the arm stops where it is, then stops the bridge.
 
     Example: opto robot ros-bridge --arm protocols/arms/sawyer.toml --port 5757
     """
@@ -267,23 +325,12 @@ def ros_bridge(
         # ROS may end this node (the master went away, another bridge took the name): stop too
         robot.on_shutdown(lambda: threading.Thread(target=server.shutdown, daemon=True).start())
         with server:
-            console.print(
+            if not _serve(
+                server,
                 f"Serving {robot.name} on {server.url} (robot protocol 3, 2 and 1, arm file "
-                f"{arm.path}). Ctrl-C stops."
-            )
-            if host not in ("127.0.0.1", "localhost", "::1"):
-                console.print(
-                    styled(
-                        "[yellow]Listening beyond this machine: anyone who can reach the "
-                        "address can move the arm.[/]"
-                    )
-                )
-            sys.stdout.flush()
-            try:
-                server.serve_forever()
-            except KeyboardInterrupt:
-                console.print("Stopped.")
-            else:
+                f"{arm.path}). Ctrl-C stops.",
+                None if _local(host) else "move the arm",
+            ):
                 console.print(f"Stopped: ROS shut the node down ({robot.shutdown_reason()}).")
     finally:
         robot.close()

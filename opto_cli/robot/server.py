@@ -33,7 +33,14 @@ from typing import Any
 
 from opto_cli.errors import OptoError
 from opto_cli.limits import JOURNAL_BYTES, UnreadableError, read_input
-from opto_cli.robot import Backend, Robot, RobotBackend, stopped_result, unknown_result
+from opto_cli.robot import (
+    Backend,
+    Robot,
+    RobotBackend,
+    cancelled_result,
+    stopped_result,
+    unknown_result,
+)
 from opto_cli.robot.control import HandoverControl, SafetyStop, SafetyStopError
 from opto_cli.robot.controls import CONTROLS, PAPER
 from opto_cli.robot.types import Controls, HandoverRequest, HandoverResult
@@ -63,6 +70,7 @@ BACKLOG = 128  # pending connections the kernel queues
 SEND_TIMEOUT = 10.0  # s a reply may take to leave: a client that stops reading is dropped
 IDLE_TIMEOUT = 900.0  # s without a request (and no handover running) before a connection closes
 HEARTBEAT = 1.0  # s between progress messages while a version-2 handover runs
+STOP_WAIT = 5.0  # s a stopping server waits for the handover it cancelled to end
 
 
 @dataclass
@@ -287,8 +295,13 @@ class RobotServer(socketserver.ThreadingTCPServer):
         self.idle_timeout = idle_timeout
         self.heartbeat = heartbeat
         self.robot_lock = threading.Lock()
+        self.stopping = False
+        """Set by `stop_handovers`: a handover asked from then on is cancelled unbegun."""
+        self._running: dict[int, HandoverControl] = {}  # by id: a dataclass is unhashable
+        self._answering = 0  # requests whose reply is not yet sent (`answer_begins`)
         self._connections: set[socket.socket] = set()
         self._connections_lock = threading.Lock()
+        self._answered = threading.Condition(self._connections_lock)
         super().__init__((host, port), _Handler)
 
     @property
@@ -312,6 +325,28 @@ class RobotServer(socketserver.ThreadingTCPServer):
     def connections(self) -> int:
         with self._connections_lock:
             return len(self._connections)
+
+    def stop_handovers(self, wait: float = STOP_WAIT) -> bool:
+        """Cancel every handover in flight, as a client's cancel does (a backend that
+        `stops_mid_handover` stops the arm where it is), and answer any asked later cancelled
+        before it begins; then wait up to `wait` s for the arm to be free. What a Ctrl-C at the
+        server does before it closes: the arm does not go on moving with nobody serving it.
+        False when a handover was still running after `wait` s."""
+        with self._connections_lock:
+            self.stopping = True
+            for control in self._running.values():
+                control.cancel.set()
+            return self._answered.wait_for(lambda: self._answering == 0, timeout=wait)
+
+    def answer_begins(self) -> None:
+        """A request is being answered: `stop_handovers` waits until its reply is sent."""
+        with self._connections_lock:
+            self._answering += 1
+
+    def answer_ends(self) -> None:
+        with self._connections_lock:
+            self._answering -= 1
+            self._answered.notify_all()
 
     def drop_connections(self) -> None:
         """Close every open connection at once, as a crashed server would."""
@@ -426,6 +461,10 @@ class RobotServer(socketserver.ThreadingTCPServer):
                 wire = entry.result
             return _result(rid, key, params_to_wire(params, names), wire, repeated=True)
         control = HandoverControl()
+        with self._connections_lock:
+            self._running[id(control)] = control
+            if self.stopping:
+                control.cancel.set()
         if conn is not None:
             conn.inflight = (key, control)
             control.report = lambda activity: conn.send(
@@ -435,6 +474,8 @@ class RobotServer(socketserver.ThreadingTCPServer):
             request = HandoverRequest(params, person, seed, key, payload=payload)
             wire = result_to_wire(self._run(request, control))
         finally:
+            with self._connections_lock:
+                del self._running[id(control)]
             if conn is not None:
                 conn.inflight = None
         self.record.finish(key, entry, wire)
@@ -442,6 +483,8 @@ class RobotServer(socketserver.ThreadingTCPServer):
 
     def _run(self, request: HandoverRequest, control: HandoverControl) -> HandoverResult:
         with self.robot_lock:
+            if control.cancelled():  # before the arm was free (or the server is stopping)
+                return cancelled_result(request.params)
             stop = self.backend.safety()
             if stop is not None:
                 return stopped_result(request.params, stop)
@@ -574,11 +617,23 @@ class _Handler(socketserver.BaseRequestHandler):
             conn.worker = threading.Thread(
                 target=self._handover, args=(conn, message), name="handover", daemon=True
             )
+            self.server.answer_begins()  # ended by the worker once its reply is sent
             conn.worker.start()
             return
-        conn.send(self.server.reply_to(message, conn))
+        self.server.answer_begins()
+        try:
+            conn.send(self.server.reply_to(message, conn))
+        finally:
+            self.server.answer_ends()
 
     def _handover(self, conn: Connection, message: dict[str, Any]) -> None:
+        """A version-2 handover's worker (`answer_begins` counted it in)."""
+        try:
+            self._handover_reply(conn, message)
+        finally:
+            self.server.answer_ends()
+
+    def _handover_reply(self, conn: Connection, message: dict[str, Any]) -> None:
         """A version-2 handover: its reply, with a progress message every heartbeat meanwhile."""
         done = threading.Event()
         rid = request_id(message)

@@ -5,7 +5,11 @@ that speaks only 1 is served as before."""
 from __future__ import annotations
 
 import json
+import re
+import signal
 import socket
+import subprocess
+import sys
 import threading
 import time
 from collections.abc import Iterator
@@ -66,7 +70,8 @@ class Line:
 
 
 class Backend:
-    """A backend that counts its runs, can be held mid-handover, and hears cancel."""
+    """A backend that counts its runs, can be held mid-handover, and hears cancel (unless
+    `hears_cancel` is False: an arm that goes on)."""
 
     stops_mid_handover: bool = True
 
@@ -79,13 +84,14 @@ class Backend:
         self.heard_cancel = threading.Event()
         self.stop: SafetyStop | None = None
         self.raise_: BaseException | None = None
+        self.hears_cancel = True
 
     def run(self, request: HandoverRequest, control: HandoverControl) -> HandoverResult:
         self.runs.append(request)
         self.started.set()
         control.progress("move")
         while not self.hold.wait(0.01):
-            if control.cancelled():
+            if control.cancelled() and self.hears_cancel:
                 self.heard_cancel.set()
                 return HandoverResult(
                     False, "cancelled", (0.9, 0.0, 0.25), (0.9, 0.0, 0.2), 0.1, 0.0, 0.5
@@ -252,6 +258,44 @@ def test_cancel_and_a_dropped_client_stop_the_arm(serve: Any, backend: Backend) 
     assert backend.started.wait(10)
     line.close()  # the client went away mid-handover
     assert backend.heard_cancel.wait(10)
+
+
+def test_a_stopping_server_cancels_the_handover_in_flight_and_every_later_one(
+    serve: Any, backend: Backend
+) -> None:
+    """What Ctrl-C at `opto robot serve` or `ros-bridge` does before the server closes
+    (`stop_handovers`): the handover in flight is cancelled as a client's cancel would (the
+    arm stopped where it is), its reply sent before the call returns; one asked later is
+    answered cancelled without the arm moving."""
+    srv = serve(heartbeat=0.05)
+    backend.hold.clear()
+    line = Line(srv.url)
+    hello(line)
+    line.send(handover(2, "k/1"))
+    assert backend.started.wait(10)
+    assert srv.stop_handovers(10.0)
+    assert backend.heard_cancel.is_set()
+    reply, _ = line.result(2)
+    assert reply["result"]["outcome"] == "cancelled", reply
+    assert len(backend.runs) == 1
+    line.send(handover(3, "k/2"))
+    later, _ = line.result(3)
+    assert later["result"]["outcome"] == "cancelled", later
+    assert len(backend.runs) == 1  # never begun: the arm did not move
+
+
+def test_a_stopping_server_says_when_the_arm_is_still_busy(serve: Any, backend: Backend) -> None:
+    """A handover that does not end when cancelled (a backend that cannot stop mid-handover,
+    or a stuck one): `stop_handovers` gives up after its wait and says so."""
+    backend.hears_cancel = False
+    srv = serve(heartbeat=0.05)
+    backend.hold.clear()
+    line = Line(srv.url)
+    hello(line)
+    line.send(handover(2, "k/1"))
+    assert backend.started.wait(10)
+    assert not srv.stop_handovers(0.2)
+    backend.hold.set()
 
 
 def test_progress_comes_while_the_arm_moves_and_the_client_passes_over_it(
@@ -448,3 +492,60 @@ def test_an_arm_that_cannot_stop_mid_handover_says_it_finishes(
     backend.hold.set()
     result = line.read()
     assert result["id"] == 2 and result["type"] == "result"  # its own result follows
+
+
+def _serving(*, hup_ignored: bool) -> tuple[subprocess.Popen[str], str]:
+    """`opto robot serve --port 0` as a process, started as a shell would start it (under
+    `nohup` when `hup_ignored`), and the address it printed."""
+
+    def as_a_shell_starts_it() -> None:  # an xdist worker ignores SIGINT: a child inherits that
+        for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
+            signal.signal(sig, signal.SIG_DFL)
+        if hup_ignored:
+            signal.signal(signal.SIGHUP, signal.SIG_IGN)
+
+    opto = str(Path(sys.executable).parent / "opto")
+    proc = subprocess.Popen(
+        [opto, "robot", "serve", "--port", "0", "--no-journal"],
+        stdin=subprocess.DEVNULL,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+        preexec_fn=as_a_shell_starts_it,
+    )
+    assert proc.stdout is not None
+    first = proc.stdout.readline()
+    found = re.search(r"on (tcp://\S+) ", first)
+    assert found, first + proc.communicate(timeout=30)[0]
+    return proc, found.group(1)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGHUP])
+def test_sigterm_and_sighup_stop_the_server_as_ctrl_c_does(sig: signal.Signals) -> None:
+    """`kill`, a closed terminal or a service manager stop `opto robot serve` (and `ros-bridge`,
+    the same code) as Ctrl-C does: "Stopped.", exit 0, no traceback (the handover in flight
+    cancelled first: `stop_handovers`)."""
+    proc, _ = _serving(hup_ignored=False)
+    proc.send_signal(sig)
+    out = proc.communicate(timeout=30)[0]
+    assert proc.returncode == 0, out
+    assert "Stopped." in out and "Traceback" not in out, out
+
+
+@pytest.mark.slow
+def test_a_server_under_nohup_rides_out_sighup() -> None:
+    """Started with SIGHUP ignored (`nohup opto robot serve &`), the server keeps it ignored:
+    after a SIGHUP it still answers; SIGTERM then stops it cleanly."""
+    proc, url = _serving(hup_ignored=True)
+    try:
+        proc.send_signal(signal.SIGHUP)
+        line = Line(url)
+        assert hello(line)["type"] == "hello"
+        line.close()
+        assert proc.poll() is None
+    finally:
+        proc.send_signal(signal.SIGTERM)
+        out = proc.communicate(timeout=30)[0]
+    assert proc.returncode == 0, out
+    assert "Stopped." in out and "Traceback" not in out, out

@@ -109,8 +109,10 @@ def test_an_estop_on_the_robot_state_topic_stops_handovers_until_released(
 
 def test_one_ctrl_c_stops_the_bridge_and_ros_sim_mid_handover(side: Side) -> None:
     """A terminal's Ctrl-C (SIGINT to each process group) while a slow reach is under way: the
-    bridge and ros-sim each print "Stopped." and exit 0 as `opto robot serve` does, within
-    2 s (asserted under 5 s on a loaded machine), without a traceback. Both on
+    bridge first cancels the reach (its trajectory goal preempted, as a client's cancel does:
+    the arm is not left moving with nobody serving it) and answers the handover `cancelled`;
+    the bridge, then ros-sim, each print "Stopped." and exit 0 as `opto robot serve` does,
+    within 2 s (asserted under 5 s on a loaded machine), without a traceback. Both on
     `coarse_protocol`: the pick and the move before the reach are brisk. The module's last test."""
     sim = side.sim  # both started with SIGINT's default handler (`Side`)
     bridge, url = side.bridge()
@@ -126,9 +128,14 @@ def test_one_ctrl_c_stops_the_bridge_and_ros_sim_mid_handover(side: Side) -> Non
         assert reply["type"] == "progress", reply  # the handover ended before its reach
     took: dict[str, float] = {}
     begun = time.monotonic()
-    for process in (bridge, sim):
-        os.killpg(process.proc.pid, signal.SIGINT)
+    os.killpg(bridge.proc.pid, signal.SIGINT)
+    while (reply := line.read()).get("type") == "progress":
+        pass
+    assert reply["id"] == 2 and reply["result"]["outcome"] == "cancelled", reply
+    assert reply["result"]["detail"] == "cancelled during reach", reply
     for name, process in (("bridge", bridge), ("ros-sim", sim)):
+        if process is sim:
+            os.killpg(sim.proc.pid, signal.SIGINT)
         code = process.proc.wait(30)
         took[name] = time.monotonic() - begun
         process.wait_for(r"Stopped", 10)  # its last lines read
