@@ -245,3 +245,24 @@ def test_once_stopped_the_console_script_ignores_signals_to_its_end(
     finally:
         for sig, handler in before.items():
             signal.signal(sig, handler)
+
+
+def test_a_signal_the_process_found_ignored_stays_ignored() -> None:
+    """`nohup opto run …` (or `nohup opto simulate cohort …`, whose spawned workers inherit
+    it): SIGHUP was ignored before the session, and a closed terminal must not pause a run
+    meant to outlive it. The other stop signals are the guard's; on leaving, all are as found."""
+    before = {sig: signal.getsignal(sig) for sig in signals.STOP_SIGNALS}
+    signal.signal(signal.SIGHUP, signal.SIG_IGN)
+    try:
+        with signals.StopSignals() as guard:
+            guard.arm()
+            assert signal.getsignal(signal.SIGHUP) == signal.SIG_IGN
+            assert signal.getsignal(signal.SIGTERM) == guard._handle
+            os.kill(os.getpid(), signal.SIGHUP)
+            time.sleep(0.01)  # a handler would have run by now (at the next bytecode)
+            assert not guard.stopping
+        assert signal.getsignal(signal.SIGHUP) == signal.SIG_IGN
+        assert signal.getsignal(signal.SIGTERM) == before[signal.SIGTERM]
+    finally:
+        for sig, handler in before.items():
+            signal.signal(sig, handler)

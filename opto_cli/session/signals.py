@@ -31,7 +31,9 @@ class StopSignals:
     pause row and `session.json` are written whole, and the message after them is true. A row
     being written (`deferred`) is never cut in two: a signal then waits for the row. Before it is
     armed (opening the session) a signal does what it did before the guard was installed.
-    Signals are left alone outside the main thread.
+    Signals are left alone outside the main thread, and so is one the process found ignored
+    (`nohup`'s SIGHUP: a closed terminal does not pause a run meant to outlive it; a cohort
+    worker's SIGINT, which the driver hears and passes on as SIGTERM).
     """
 
     def __init__(self) -> None:
@@ -94,7 +96,8 @@ class StopSignals:
     def __enter__(self) -> StopSignals:
         for sig in STOP_SIGNALS:
             with contextlib.suppress(ValueError):  # not in the main thread: leave signals alone
-                self._previous[sig] = signal.signal(sig, self._handle)
+                if signal.getsignal(sig) != signal.SIG_IGN:
+                    self._previous[sig] = signal.signal(sig, self._handle)
         return self
 
     def __exit__(self, *exc: object) -> None:
