@@ -73,6 +73,40 @@ def algorithm_out(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return once_per_run(tmp_path_factory, "outfolder-algorithm", make)[0] / "out"
 
 
+def _first_run(writer: str, request: pytest.FixtureRequest) -> Path:
+    """The first --out run of `writer`'s args (exit 0) that its rerun and stopped tests go on
+    from, each on a copy of its own: analyze's is the suite's `fixture_study_out`, simulate
+    algorithm's this file's `algorithm_out`, simulate power's the suite's `power_run` (its
+    cohorts run once a test run; a rerun resumes them)."""
+    if writer == "simulate power":
+        return Path(request.getfixturevalue("power_run").out)
+    fixture = {"analyze": "fixture_study_out", "simulate algorithm": "algorithm_out"}[writer]
+    return Path(request.getfixturevalue(fixture))
+
+
+FIGURE_DRAWN = {
+    "simulate algorithm": ("opto_cli.simulation.study_run.study_drawing.draw", "study.png"),
+    "simulate power": ("opto_cli.simulation.power.power_figure.draw", "power.png"),
+}
+"""Each simulate writer's figure: the function that draws it (the PNG's path its last
+argument) and the file's name."""
+
+
+def _figures_copied(mp: pytest.MonkeyPatch, writer: str, first: Path) -> None:
+    """A rerun's figures, which these tests do not judge (tests/analysis, test_study_figure
+    and test_power do), copied from `first`, the first run's folder, instead of drawn again:
+    analyze's five (`figures_copied_from`), a simulate writer's one (`FIGURE_DRAWN`)."""
+    if writer == "analyze":
+        figures_copied_from(mp, first)
+        return
+    target, name = FIGURE_DRAWN[writer]
+
+    def copy(*args: object) -> None:
+        shutil.copyfile(first / name, str(args[-1]))
+
+    mp.setattr(target, copy)
+
+
 def test_the_corpus_covers_every_writer_and_file() -> None:
     assert len(CASES) == 11 + 1 + 3 + 3 + 3 + 1 + 1  # 7 writers, 23 files; x 2 kinds below
 
@@ -108,15 +142,12 @@ def test_a_rerun_rewrites_its_own_output_but_not_one_changed_by_hand(
 ) -> None:
     out = tmp_path / "out"
     args, names = WRITERS[writer]
-    if writer == "analyze":  # the first run: the suite's own of these args (exit 0), copied
-        shutil.copytree(request.getfixturevalue("fixture_study_out"), out)
-    else:  # the first run: this file's own (`algorithm_out`, exit 0), copied
-        shutil.copytree(request.getfixturevalue("algorithm_out"), out)
+    first = _first_run(writer, request)
+    shutil.copytree(first, out)
     assert {n for n in names} <= {p.name for p in out.iterdir()}
     (out / "notes.txt").write_text("unrelated")  # other files are not its business
     with pytest.MonkeyPatch.context() as patched:
-        if writer == "analyze":  # the figures, not judged here: the first run's, copied
-            figures_copied_from(patched, request.getfixturevalue("fixture_study_out"))
+        _figures_copied(patched, writer, first)
         again = runner.invoke(app, [*args, "--out", str(out)])
     assert again.exit_code == 0, again.output
     changed = out / names[0]
@@ -207,12 +238,8 @@ def test_a_run_stopped_mid_write_leaves_the_old_outputs_and_a_rerun_works(
     assert len(STOPPED) == 3
     out = tmp_path / "out"
     args, names = WRITERS[writer]
-    if writer == "analyze":
-        shutil.copytree(request.getfixturevalue("fixture_study_out"), out)
-    elif writer == "simulate power":  # its cohorts run once a test run; a rerun resumes
-        shutil.copytree(request.getfixturevalue("power_run").out, out)
-    else:
-        shutil.copytree(request.getfixturevalue("algorithm_out"), out)
+    first = _first_run(writer, request)
+    shutil.copytree(first, out)
     (out / "notes.txt").write_text("the user's own")
     before = _snapshot(out)
     cohorts = _tree(out)
@@ -222,16 +249,15 @@ def test_a_run_stopped_mid_write_leaves_the_old_outputs_and_a_rerun_works(
 
     with monkeypatch.context() as patched:
         patched.setattr(target, fail)
-        if writer == "analyze":  # its staged figures are thrown away: copies (the rerun draws)
-            figures_copied_from(patched, request.getfixturevalue("fixture_study_out"))
+        if writer == "analyze":  # its staged figures are thrown away: copies
+            figures_copied_from(patched, first)
         stopped = runner.invoke(app, [*args, "--out", str(out)])
     assert stopped.exit_code != 0
     assert _snapshot(out) == before  # the old outputs, every byte, and the user's file
     assert _tree(out) == cohorts  # power's cohort folders too, every file
     _no_staging_left(tmp_path)
     with monkeypatch.context() as patched:
-        if writer == "analyze":  # the figures, not judged here: the first run's, copied
-            figures_copied_from(patched, request.getfixturevalue("fixture_study_out"))
+        _figures_copied(patched, writer, first)
         again = runner.invoke(app, [*args, "--out", str(out)])
     assert again.exit_code == 0, again.output  # opto's own outputs are still its own
     assert (out / "notes.txt").read_text() == "the user's own"
