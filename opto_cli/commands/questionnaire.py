@@ -133,8 +133,10 @@ def _instruments_for(instruments: Instruments, when: str, name: str | None) -> l
 
 
 def _ask(question: str) -> str:
-    """One typed answer (the tests replace this to interrupt at an item)."""
-    return str(typer.prompt(question, prompt_suffix=" "))
+    """One typed answer (the tests replace this to interrupt at an item), as typed:
+    `value_proc=str` is what typer's own coercion of a `str` gives, without the pydantic it
+    imports for it (~0.1 CPU s of the command's start)."""
+    return str(typer.prompt(question, prompt_suffix=" ", value_proc=str))
 
 
 def _prompt(chosen: list[Instrument], participant: str, when: str, data: Path, again: bool) -> None:

@@ -222,7 +222,8 @@ def evaluate(
     """
     if participant_id is None:
         try:
-            participant_id = typer.prompt("Participant id").strip()
+            # as typed (typer's str coercion, without importing pydantic: questionnaire._ask)
+            participant_id = typer.prompt("Participant id", value_proc=str).strip()
         except (EOFError, typer.Abort):
             raise fail("no participant id given", "Pass one with --participant P07.") from None
     _run(
