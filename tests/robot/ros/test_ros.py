@@ -12,6 +12,7 @@ import struct
 import threading
 import time
 import xmlrpc.client
+from collections.abc import Iterator
 from decimal import Decimal
 from pathlib import Path
 from typing import Any
@@ -167,6 +168,45 @@ def trigger(ros: Ros, service: str) -> None:
         ok = _exactly(sock, 1)
         response = _sized(sock)
     assert ok == b"\x01", response  # else the service's error message
+
+
+class Subscription:
+    """`topic` of ros-sim's subscribed over TCPROS from this process, as `trigger` calls a
+    service: ros-sim's node names where it publishes; a connection header, then each message's
+    bytes as it comes (`messages`). (A rospy node is genpy's messages in the test process, and
+    a process of its own a CPU second to start.)"""
+
+    def __init__(self, ros: Ros, topic: str, kind: str, md5: str) -> None:
+        master: Any = xmlrpc.client.ServerProxy(ros.uri)
+        code, status, api = master.lookupNode("/opto_test", "/opto_ros_sim")
+        assert code == 1, status
+        node: Any = xmlrpc.client.ServerProxy(api)
+        code, status, protocol = node.requestTopic("/opto_test", topic, [["TCPROS"]])
+        assert code == 1, status
+        _, host, port = protocol
+        fields = [
+            "callerid=/opto_test",
+            f"topic={topic}",
+            f"md5sum={md5}",
+            f"type={kind}",
+            "tcp_nodelay=1",
+        ]
+        header = b"".join(struct.pack("<I", len(f)) + f.encode() for f in fields)
+        self.sock = socket.create_connection((host, int(port)), timeout=START)
+        try:
+            self.sock.sendall(struct.pack("<I", len(header)) + header)
+            reply = _sized(self.sock)
+        except BaseException:
+            self.sock.close()
+            raise
+        assert b"error=" not in reply, reply
+
+    def messages(self) -> Iterator[bytes]:
+        while True:
+            yield _sized(self.sock)
+
+    def close(self) -> None:
+        self.sock.close()
 
 
 def test_a_ros_control_arm_passes_the_check(ros: Ros, tmp_path: Path) -> None:

@@ -13,13 +13,10 @@ at the next handover without an object: it is this module's last test."""
 from __future__ import annotations
 
 import re
-import socket
 import struct
 import time
-import xmlrpc.client
 from collections.abc import Generator, Iterator
 from pathlib import Path
-from typing import Any
 
 import pytest
 
@@ -27,7 +24,7 @@ from opto_cli.cli import app
 from opto_cli.vocab import EVENTS_TABLE, HANDOVERS
 from tests.robot.ros.conftest import START, Master, Rig, Ros, check_protocol, rig_on
 from tests.robot.ros.test_ros import (
-    _sized,
+    Subscription,
     brief_protocol,
     measured_as_asked,
     rows,
@@ -51,32 +48,15 @@ CLOCK_MD5 = "a9c97c1d230cfc112e270351a944ee47"  # rosgraph_msgs/Clock, as genpy 
 
 
 def clock_stamps(ros: Ros) -> Generator[float, None, None]:
-    """ros-sim's /clock subscribed over TCPROS from this process, as `trigger` calls a service:
-    ros-sim's node names where it publishes; a connection header, then each message's stamp
-    (s) as it comes. (A rospy node is genpy's messages in the test process, and a process of
-    its own a CPU second to start.)"""
-    master: Any = xmlrpc.client.ServerProxy(ros.uri)
-    code, status, api = master.lookupNode("/opto_test", "/opto_ros_sim")
-    assert code == 1, status
-    node: Any = xmlrpc.client.ServerProxy(api)
-    code, status, protocol = node.requestTopic("/opto_test", "/clock", [["TCPROS"]])
-    assert code == 1, status
-    _, host, port = protocol
-    fields = [
-        "callerid=/opto_test",
-        "topic=/clock",
-        f"md5sum={CLOCK_MD5}",
-        "type=rosgraph_msgs/Clock",
-        "tcp_nodelay=1",
-    ]
-    header = b"".join(struct.pack("<I", len(f)) + f.encode() for f in fields)
-    with socket.create_connection((host, int(port)), timeout=START) as sock:
-        sock.sendall(struct.pack("<I", len(header)) + header)
-        reply = _sized(sock)
-        assert b"error=" not in reply, reply
-        while True:
-            secs, nsecs = struct.unpack("<2I", _sized(sock))
+    """ros-sim's /clock subscribed from this process (`test_ros.Subscription`): each message's
+    stamp (s) as it comes."""
+    clock = Subscription(ros, "/clock", "rosgraph_msgs/Clock", CLOCK_MD5)
+    try:
+        for data in clock.messages():
+            secs, nsecs = struct.unpack("<2I", data)
             yield secs + nsecs / 1e9
+    finally:
+        clock.close()
 
 
 def test_an_idle_ros_sim_runs_its_clock_at_real_time_at_most(shared: Rig) -> None:

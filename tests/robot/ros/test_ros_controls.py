@@ -20,8 +20,10 @@ from __future__ import annotations
 import itertools
 import json
 import re
+import struct
 import subprocess
 import sys
+import threading
 import xmlrpc.client
 from collections import defaultdict
 from collections.abc import Iterator
@@ -39,7 +41,14 @@ from opto_cli.robot.ros.sim_node import FEEDBACK_SKEW_PARAM
 from opto_cli.robot.types import PersonTiming
 from opto_cli.vocab import ACTIVITIES, HANDOVERS
 from tests.robot.ros.conftest import ROOT, START, Master, Rig, Ros, check_protocol, rig_on
-from tests.robot.ros.test_ros import Line, measured_as_asked, request, rows, runner
+from tests.robot.ros.test_ros import (
+    Line,
+    Subscription,
+    measured_as_asked,
+    request,
+    rows,
+    runner,
+)
 
 pytestmark = pytest.mark.slow  # every test here runs ROS processes
 
@@ -168,12 +177,77 @@ def test_seven_parameters_through_the_bridge_applies_and_measures_both_controls(
         assert max(retracts[fast]) < min(retracts[slow]), retracts
 
 
+STATUS = "/robot/limb/right/follow_joint_trajectory/status"
+STATUS_MD5 = "8b2b82f13216d0a8ea88bd3af735e619"  # actionlib_msgs/GoalStatusArray, as genpy sums it
+ACTIVE, PREEMPTED = 1, 2  # actionlib_msgs/GoalStatus
+
+
+def goal_statuses(data: bytes) -> list[tuple[str, int]]:
+    """A GoalStatusArray's bytes as each goal's id and status."""
+    (frame,) = struct.unpack_from("<I", data, 12)  # after the header's seq and stamp
+    at = 16 + frame
+    (count,) = struct.unpack_from("<I", data, at)
+    at += 4
+    out = []
+    for _ in range(count):
+        (size,) = struct.unpack_from("<I", data, at + 8)  # after the goal id's stamp
+        at += 12
+        goal = data[at : at + size].decode()
+        status = data[at + size]
+        (text,) = struct.unpack_from("<I", data, at + size + 1)
+        at += size + 5 + text
+        out.append((goal, status))
+    assert at == len(data), data
+    return out
+
+
+class Statuses:
+    """Each goal id and status the trajectory action reports, as they come (heard in a thread
+    of this process, `test_ros.Subscription`, not a rospy node's process)."""
+
+    def __init__(self, ros: Ros) -> None:
+        self.seen: list[tuple[str, int]] = []
+        self.error: BaseException | None = None  # what ended the hearing before the test did
+        self.heard = threading.Condition()
+        self.topic = Subscription(ros, STATUS, "actionlib_msgs/GoalStatusArray", STATUS_MD5)
+        self.closed = False
+        threading.Thread(target=self._read, daemon=True).start()
+
+    def _read(self) -> None:
+        try:
+            for data in self.topic.messages():
+                with self.heard:
+                    self.seen += [s for s in goal_statuses(data) if s not in self.seen]
+                    self.heard.notify_all()
+        except BaseException as exc:  # said by `wait_for`
+            with self.heard:
+                self.error = None if self.closed else exc
+                self.heard.notify_all()
+
+    def wait_for(self, goal: str, status: int) -> None:
+        with self.heard:
+            self.heard.wait_for(lambda: (goal, status) in self.seen or self.error, START)
+            assert (goal, status) in self.seen, (goal, status, self.seen, self.error)
+
+    def close(self) -> None:
+        self.closed = True
+        self.topic.close()
+
+
+@pytest.fixture
+def goals(shared: Rig) -> Iterator[Statuses]:
+    """The trajectory action's goal statuses, heard over the test."""
+    statuses = Statuses(shared.ros)
+    try:
+        yield statuses
+    finally:
+        statuses.close()
+
+
 def test_a_protocol_cancel_preempts_the_trajectory_goal_named_by_the_key(
-    shared: Rig, ros: Ros
+    shared: Rig, goals: Statuses
 ) -> None:
     url = shared.url
-    goals = ros.start([sys.executable, "-c", GOALS], "goals")
-    goals.wait_for("listening")
     key = "P9/S1/cancel/1"
     line = Line(url)
     line.send({"id": 1, "type": "hello", "protocol": 2, "client": "test"})
@@ -194,7 +268,7 @@ def test_a_protocol_cancel_preempts_the_trajectory_goal_named_by_the_key(
         reply = line.read()
         assert reply["type"] == "progress", reply
         activities.append(reply.get("activity"))
-    goals.wait_for(rf'"id": "{key}/reach", "status": 1')  # ACTIVE on the driver
+    goals.wait_for(f"{key}/reach", ACTIVE)  # on the driver
     line.send({"id": 3, "type": "cancel", "key": key})
     replies: list[dict[str, Any]] = []
     while {r["type"] for r in replies} != {"cancel", "result"}:  # each once, in either order
@@ -205,7 +279,7 @@ def test_a_protocol_cancel_preempts_the_trajectory_goal_named_by_the_key(
     result = next(r for r in replies if r["type"] == "result")
     assert result["result"]["outcome"] == "cancelled", result
     assert "reach" in result["result"].get("detail", "")
-    goals.wait_for(rf'"id": "{key}/reach", "status": 2')  # PREEMPTED on the driver
+    goals.wait_for(f"{key}/reach", PREEMPTED)  # on the driver
     assert "pick" in activities  # progress named the activities under way
 
     # the arm holds where it stopped; the next handover takes it from there through a reach
@@ -215,26 +289,6 @@ def test_a_protocol_cancel_preempts_the_trajectory_goal_named_by_the_key(
         after = again.handover_request(request("P9/S1/after/1"))
     assert after.failure in (None, "no_release"), after
     assert after.peak_speed > 0.3, after
-
-
-GOALS = r"""
-import json
-from opto_cli.robot.ros import node
-rospy = node.init("opto_test_goals")
-from actionlib_msgs.msg import GoalStatusArray
-
-seen = set()
-
-def heard(msg):  # each goal id and status once, as the trajectory action reports them
-    for s in msg.status_list:
-        if (s.goal_id.id, s.status) not in seen:
-            seen.add((s.goal_id.id, s.status))
-            print(json.dumps({"id": s.goal_id.id, "status": s.status}), flush=True)
-
-rospy.Subscriber("/robot/limb/right/follow_joint_trajectory/status", GoalStatusArray, heard)
-print("listening", flush=True)
-rospy.spin()
-"""
 
 
 CANCEL = r"""
