@@ -23,6 +23,7 @@ from typer.testing import CliRunner
 from opto_cli.cli import app
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol, load_protocol
+from opto_cli.robot import conformance
 from opto_cli.robot.remote import RemoteRobot, parse_address
 from opto_cli.robot.types import Controls, HandoverRequest, PersonTiming
 from opto_cli.session import Outcome, run_session
@@ -209,7 +210,30 @@ class Subscription:
         self.sock.close()
 
 
-def test_a_ros_control_arm_passes_the_check(ros: Ros, tmp_path: Path) -> None:
+ARM_SEQUENCE = 2
+"""Handovers in a row on one connection in the `robot check` of an arm file here (then two
+after a reconnect, as ever), not `conformance.SEQUENCE`'s 12: `passes_the_check`."""
+
+
+def passes_the_check(url: str, protocol: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """`opto robot check` of the bridge at `url` on `protocol` passes every check, its
+    `sequence` with ARM_SEQUENCE handovers in a row on one connection. That check judges the
+    bridge's robot server (opto_cli/robot/server.py, the same whatever the arm file), which
+    the Sawyer's full check (test_ros_coarse) and test_conformance judge at 12; what is the arm
+    file's (its interfaces, kinematics, frame and gripper; the reach at V_max, the pull, the
+    release) is judged in the corners, grid, measured and cancel checks, two dozen handovers
+    on one arm. Ten handovers fewer a check: a third of its robot's clock, ros-sim's physics
+    and messages and the bridge's reading of them."""
+    monkeypatch.setattr(conformance, "SEQUENCE", ARM_SEQUENCE)
+    checked = runner.invoke(app, ["robot", "check", url, "--yes", "--protocol", protocol])
+    assert checked.exit_code == 0, checked.output
+    assert re.search(r"All \d+ checks passed", checked.output), checked.output
+    assert re.search(rf"sequence +pass +{ARM_SEQUENCE} handovers in a row", checked.output)
+
+
+def test_a_ros_control_arm_passes_the_check(
+    ros: Ros, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """The generic arm file's interfaces (a GripperCommand action, a WrenchStamped, a Bool
     e-stop, the URDF from /robot_description) against ros-sim serving the same names."""
     text = (ROOT / "protocols" / "arms" / "ros_control.toml").read_text(encoding="utf-8")
@@ -221,12 +245,12 @@ def test_a_ros_control_arm_passes_the_check(ros: Ros, tmp_path: Path) -> None:
     ros.sim("--arm", str(arm), "--protocol", stepped)
     _, url = ros.bridge("--arm", str(arm), "--protocol", stepped)
     assert not list(ros.tmp.glob("opto-ros-*.urdf"))  # its copy of the description: loaded, gone
-    checked = runner.invoke(app, ["robot", "check", url, "--yes", "--protocol", stepped])
-    assert checked.exit_code == 0, checked.output
-    assert re.search(r"All \d+ checks passed", checked.output), checked.output
+    passes_the_check(url, stepped, monkeypatch)
 
 
-def test_a_panda_passes_the_check_through_the_bridge(ros: Ros, tmp_path: Path) -> None:
+def test_a_panda_passes_the_check_through_the_bridge(
+    ros: Ros, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """protocols/arms/panda.toml as shipped: ros-sim simulates pybullet's Panda and puts its
     URDF (package:// meshes, finger joints) on /robot_description; the bridge plans on it, in
     the study's frame the file places 0.45 m nearer the person, and grips through
@@ -235,13 +259,11 @@ def test_a_panda_passes_the_check_through_the_bridge(ros: Ros, tmp_path: Path) -
     stepped = str(check_protocol(tmp_path))  # what the check judges holds at 80 Hz
     ros.sim("--arm", arm, "--protocol", stepped)
     _, url = ros.bridge("--arm", arm, "--protocol", stepped)
-    checked = runner.invoke(app, ["robot", "check", url, "--yes", "--protocol", stepped])
-    assert checked.exit_code == 0, checked.output
-    assert re.search(r"All \d+ checks passed", checked.output), checked.output
+    passes_the_check(url, stepped, monkeypatch)
 
 
 def test_a_ur5e_with_a_robotiq_passes_the_check_through_the_bridge(
-    ros: Ros, tmp_path: Path
+    ros: Ros, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """protocols/arms/ur5e.toml as shipped: ros-sim simulates airo-models' UR5e (a URDF from the
     package registry) 0.25 m nearer the person, its 2F-85 driven through the Robotiq driver's
@@ -250,9 +272,7 @@ def test_a_ur5e_with_a_robotiq_passes_the_check_through_the_bridge(
     stepped = str(check_protocol(tmp_path))  # what the check judges holds at 80 Hz
     ros.sim("--arm", arm, "--protocol", stepped)
     _, url = ros.bridge("--arm", arm, "--protocol", stepped)
-    checked = runner.invoke(app, ["robot", "check", url, "--yes", "--protocol", stepped])
-    assert checked.exit_code == 0, checked.output
-    assert re.search(r"All \d+ checks passed", checked.output), checked.output
+    passes_the_check(url, stepped, monkeypatch)
 
 
 class Restarted(Master):
