@@ -2,8 +2,9 @@
 
 Without ROS 1 (Debian's packages, `make ros`) these tests skip and say why; CI sets
 OPTO_REQUIRE_ROS=1, which turns that skip into a failure. Each test process (each xdist worker)
-starts one `roscore` on a free port (the master and its rosout node, as on a robot) and every
-test there uses it: a master outlives its nodes on a robot too, and starting one takes seconds.
+starts one ROS master on a free port with its rosout node (`Master`: as roscore starts them,
+without roslaunch) and every test there uses it: a master outlives its nodes on a robot too, and
+starting one takes seconds.
 A test's own processes are stopped when it ends and have their ROS_HOME and log folder in the
 test's temporary folder; a module's tests that leave the robot as they found it share one
 ros-sim and bridge (`rig`). (roscore's rosout is C++ and listens on every address; every opto
@@ -183,10 +184,26 @@ class Process:
             return self.proc.wait(30)
 
 
-class Master:
-    """A running `roscore` (the master and its rosout node) on a free port."""
+ROSOUT = next(
+    (
+        p
+        for p in (Path("/usr/lib/rosout/rosout"), *Path("/opt/ros").glob("*/lib/rosout/rosout"))
+        if p.is_file()
+    ),
+    None,
+)
+"""rosout's binary, where Debian's packages (or ROS's own) put it: None if neither has it."""
 
-    def __init__(self, home: Path) -> None:
+
+class Master:
+    """A running ROS master and its rosout node on a free port: `roscore`, as on a robot; or,
+    `lean` (and ROSOUT found), the two as roscore starts them but without roslaunch, whose own
+    start-up and the two `rosversion` processes its launch file runs (for the /rosversion and
+    /rosdistro parameters, which no node here reads) were 0.9 of roscore's 1.1 CPU s."""
+
+    rosout: Process | None = None
+
+    def __init__(self, home: Path, lean: bool = False) -> None:
         self.port = free_port()
         self.uri = f"http://127.0.0.1:{self.port}"
         self.env = {
@@ -197,22 +214,51 @@ class Master:
             "ROS_LOG_DIR": str(home / "ros_log"),
             "PYTHONUNBUFFERED": "1",
         }
-        self.process = Process(["roscore", "-p", str(self.port)], self.env, home / "roscore.log")
+        self.start(home, lean)
+
+    def start(self, home: Path, lean: bool, name: str = "") -> None:
+        """The master (and rosout) started on this port, their output in home/NAME*.log."""
+        self.rosout = None
+        if lean and ROSOUT is not None:
+            args = ["rosmaster", "--core", "-p", str(self.port), "-w", "3"]  # roscore's
+            self.process = Process(args, self.env, home / f"{name}rosmaster.log")
+            self._wait(lambda: self.state() is not None)
+            args = [str(ROSOUT), "__name:=rosout"]
+            self.rosout = Process(args, self.env, home / f"{name}rosout.log")
+        else:
+            args = ["roscore", "-p", str(self.port)]
+            self.process = Process(args, self.env, home / f"{name}roscore.log")
+        self._wait(self.online)
+
+    def _wait(self, up: Callable[[], bool]) -> None:
         deadline = time.monotonic() + START
-        while not self.online():
+        while not up():
             if time.monotonic() > deadline or self.process.proc.poll() is not None:
-                self.process.stop()
-                raise AssertionError(f"roscore did not come up:\n{self.process.output()}")
+                self.stop()
+                said = "".join(p.output() for p in (self.process, self.rosout) if p)
+                raise AssertionError(f"the ROS master did not come up:\n{said}")
             time.sleep(0.1)
 
-    def online(self) -> bool:
-        """The master answers and roscore's /rosout node has registered with it."""
+    def state(self) -> list[Any] | None:
+        """The master's system state (publishers, subscribers, services), None if it does not
+        answer."""
         try:
             master: Any = xmlrpc.client.ServerProxy(self.uri)
             code, _, state = master.getSystemState("/opto_test")
         except OSError:
-            return False
-        return code == 1 and any(topic == "/rosout" for topic, _ in state[1])
+            return None
+        return list(state) if code == 1 else None
+
+    def online(self) -> bool:
+        """The master answers and its /rosout node has registered with it."""
+        state = self.state()
+        return state is not None and any(topic == "/rosout" for topic, _ in state[1])
+
+    def stop(self, sig: int = signal.SIGTERM) -> None:
+        """rosout (a process of its own) and the master stopped."""
+        if self.rosout is not None:
+            self.rosout.stop(sig)
+        self.process.stop(sig)
 
     def params(self) -> set[str]:
         master: Any = xmlrpc.client.ServerProxy(self.uri)
@@ -245,7 +291,7 @@ class Ros:
         }
         self.children: list[Process] = []
         if not master.online():
-            raise AssertionError(f"roscore is no longer running:\n{master.process.output()}")
+            raise AssertionError(f"the ROS master is no longer running:\n{master.process.output()}")
         self.params = master.params()
 
     def start(self, args: list[str], name: str) -> Process:
@@ -281,13 +327,13 @@ class Ros:
 
 @pytest.fixture(scope="session")
 def ros_master(tmp_path_factory: pytest.TempPathFactory) -> Iterator[Master]:
-    """One master for every ROS test of this process."""
+    """One master for every ROS test of this process (`Master`, lean)."""
     need_ros()
-    master = Master(tmp_path_factory.mktemp("roscore"))
+    master = Master(tmp_path_factory.mktemp("roscore"), lean=True)
     try:
         yield master
     finally:
-        master.process.stop()
+        master.stop()
 
 
 class Rig:

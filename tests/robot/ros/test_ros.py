@@ -34,7 +34,6 @@ from tests.robot.ros.conftest import (
     ROOT,
     START,
     Master,
-    Process,
     Ros,
     brisk_person,
     check_protocol,
@@ -276,15 +275,11 @@ def test_a_ur5e_with_a_robotiq_passes_the_check_through_the_bridge(
 
 
 class Restarted(Master):
-    """roscore started again on a stopped master's port (its address unchanged)."""
+    """A stopped master started again as it was, on its port (its address unchanged)."""
 
     def __init__(self, old: Master, home: Path) -> None:
         self.port, self.uri, self.env = old.port, old.uri, old.env
-        self.process = Process(["roscore", "-p", str(self.port)], self.env, home / "again.log")
-        deadline = time.monotonic() + START
-        while not self.online():
-            assert time.monotonic() < deadline, self.process.output()
-            time.sleep(0.1)
+        self.start(home, lean=old.rosout is not None, name="again-")
 
 
 def test_a_session_survives_the_robot_dying_and_the_bridge_a_restarted_master(
@@ -292,7 +287,7 @@ def test_a_session_survives_the_robot_dying_and_the_bridge_a_restarted_master(
 ) -> None:
     """One session through one bridge, on a master of this test's own: ros-sim killed (SIGKILL:
     no goodbye) once three handovers are recorded, the session resumed once the robot is back
-    and the experimenter has confirmed it clear; then roscore and ros-sim killed under the
+    and the experimenter has confirmed it clear; then the master and ros-sim killed under the
     running bridge mid-session (the robot's computer rebooted): the session pauses naming the
     master that went, not the driver; with both back on the same address, the bridge registers
     with the new master by itself and the resumed session completes. What is judged is each
@@ -303,7 +298,7 @@ def test_a_session_survives_the_robot_dying_and_the_bridge_a_restarted_master(
     short = brief_protocol(tmp_path)
     stepped = ("--protocol", str(check_protocol(tmp_path)))
     (tmp_path / "master").mkdir()
-    master = Master(tmp_path / "master")
+    master = Master(tmp_path / "master", lean=True)  # rosmaster and rosout, as roscore's
     ros = Ros(master, tmp_path)
     again: Master | None = None
     try:
@@ -331,8 +326,7 @@ def test_a_session_survives_the_robot_dying_and_the_bridge_a_restarted_master(
 
         def reboot() -> None:
             sim.stop(signal.SIGKILL)
-            master.process.stop(signal.SIGINT)  # roslaunch stops the master and rosout (a
-            # SIGKILL would leave them running: roslaunch starts each in a session of its own)
+            master.stop(signal.SIGINT)  # the master and rosout, as the computer going down
 
         killer = when_rows(session, len(before) + 1, reboot)  # one more after the resume
         rebooted = session_through(short, data, url, resume=True, clear=True)
@@ -370,4 +364,4 @@ def test_a_session_survives_the_robot_dying_and_the_bridge_a_restarted_master(
             child.stop()
         for m in (master, again):
             if m is not None:
-                m.process.stop()
+                m.stop()
