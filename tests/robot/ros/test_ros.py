@@ -12,6 +12,7 @@ import struct
 import threading
 import time
 import xmlrpc.client
+from collections.abc import Iterator
 from decimal import Decimal
 from pathlib import Path
 from typing import Any
@@ -22,6 +23,7 @@ from typer.testing import CliRunner
 from opto_cli.cli import app
 from opto_cli.errors import OptoError
 from opto_cli.protocol import Protocol, load_protocol
+from opto_cli.robot import conformance
 from opto_cli.robot.remote import RemoteRobot, parse_address
 from opto_cli.robot.types import Controls, HandoverRequest, PersonTiming
 from opto_cli.session import Outcome, run_session
@@ -32,7 +34,6 @@ from tests.robot.ros.conftest import (
     ROOT,
     START,
     Master,
-    Process,
     Ros,
     brisk_person,
     check_protocol,
@@ -169,7 +170,69 @@ def trigger(ros: Ros, service: str) -> None:
     assert ok == b"\x01", response  # else the service's error message
 
 
-def test_a_ros_control_arm_passes_the_check(ros: Ros, tmp_path: Path) -> None:
+class Subscription:
+    """`topic` of ros-sim's subscribed over TCPROS from this process, as `trigger` calls a
+    service: ros-sim's node names where it publishes; a connection header, then each message's
+    bytes as it comes (`messages`). (A rospy node is genpy's messages in the test process, and
+    a process of its own a CPU second to start.)"""
+
+    def __init__(self, ros: Ros, topic: str, kind: str, md5: str) -> None:
+        master: Any = xmlrpc.client.ServerProxy(ros.uri)
+        code, status, api = master.lookupNode("/opto_test", "/opto_ros_sim")
+        assert code == 1, status
+        node: Any = xmlrpc.client.ServerProxy(api)
+        code, status, protocol = node.requestTopic("/opto_test", topic, [["TCPROS"]])
+        assert code == 1, status
+        _, host, port = protocol
+        fields = [
+            "callerid=/opto_test",
+            f"topic={topic}",
+            f"md5sum={md5}",
+            f"type={kind}",
+            "tcp_nodelay=1",
+        ]
+        header = b"".join(struct.pack("<I", len(f)) + f.encode() for f in fields)
+        self.sock = socket.create_connection((host, int(port)), timeout=START)
+        try:
+            self.sock.sendall(struct.pack("<I", len(header)) + header)
+            reply = _sized(self.sock)
+        except BaseException:
+            self.sock.close()
+            raise
+        assert b"error=" not in reply, reply
+
+    def messages(self) -> Iterator[bytes]:
+        while True:
+            yield _sized(self.sock)
+
+    def close(self) -> None:
+        self.sock.close()
+
+
+ARM_SEQUENCE = 2
+"""Handovers in a row on one connection in the `robot check` of an arm file here (then two
+after a reconnect, as ever), not `conformance.SEQUENCE`'s 12: `passes_the_check`."""
+
+
+def passes_the_check(url: str, protocol: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """`opto robot check` of the bridge at `url` on `protocol` passes every check, its
+    `sequence` with ARM_SEQUENCE handovers in a row on one connection. That check judges the
+    bridge's robot server (opto_cli/robot/server.py, the same whatever the arm file), which
+    the Sawyer's full check (test_ros_coarse) and test_conformance judge at 12; what is the arm
+    file's (its interfaces, kinematics, frame and gripper; the reach at V_max, the pull, the
+    release) is judged in the corners, grid, measured and cancel checks, two dozen handovers
+    on one arm. Ten handovers fewer a check: a third of its robot's clock, ros-sim's physics
+    and messages and the bridge's reading of them."""
+    monkeypatch.setattr(conformance, "SEQUENCE", ARM_SEQUENCE)
+    checked = runner.invoke(app, ["robot", "check", url, "--yes", "--protocol", protocol])
+    assert checked.exit_code == 0, checked.output
+    assert re.search(r"All \d+ checks passed", checked.output), checked.output
+    assert re.search(rf"sequence +pass +{ARM_SEQUENCE} handovers in a row", checked.output)
+
+
+def test_a_ros_control_arm_passes_the_check(
+    ros: Ros, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """The generic arm file's interfaces (a GripperCommand action, a WrenchStamped, a Bool
     e-stop, the URDF from /robot_description) against ros-sim serving the same names."""
     text = (ROOT / "protocols" / "arms" / "ros_control.toml").read_text(encoding="utf-8")
@@ -181,12 +244,12 @@ def test_a_ros_control_arm_passes_the_check(ros: Ros, tmp_path: Path) -> None:
     ros.sim("--arm", str(arm), "--protocol", stepped)
     _, url = ros.bridge("--arm", str(arm), "--protocol", stepped)
     assert not list(ros.tmp.glob("opto-ros-*.urdf"))  # its copy of the description: loaded, gone
-    checked = runner.invoke(app, ["robot", "check", url, "--yes", "--protocol", stepped])
-    assert checked.exit_code == 0, checked.output
-    assert re.search(r"All \d+ checks passed", checked.output), checked.output
+    passes_the_check(url, stepped, monkeypatch)
 
 
-def test_a_panda_passes_the_check_through_the_bridge(ros: Ros, tmp_path: Path) -> None:
+def test_a_panda_passes_the_check_through_the_bridge(
+    ros: Ros, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """protocols/arms/panda.toml as shipped: ros-sim simulates pybullet's Panda and puts its
     URDF (package:// meshes, finger joints) on /robot_description; the bridge plans on it, in
     the study's frame the file places 0.45 m nearer the person, and grips through
@@ -195,13 +258,11 @@ def test_a_panda_passes_the_check_through_the_bridge(ros: Ros, tmp_path: Path) -
     stepped = str(check_protocol(tmp_path))  # what the check judges holds at 80 Hz
     ros.sim("--arm", arm, "--protocol", stepped)
     _, url = ros.bridge("--arm", arm, "--protocol", stepped)
-    checked = runner.invoke(app, ["robot", "check", url, "--yes", "--protocol", stepped])
-    assert checked.exit_code == 0, checked.output
-    assert re.search(r"All \d+ checks passed", checked.output), checked.output
+    passes_the_check(url, stepped, monkeypatch)
 
 
 def test_a_ur5e_with_a_robotiq_passes_the_check_through_the_bridge(
-    ros: Ros, tmp_path: Path
+    ros: Ros, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
     """protocols/arms/ur5e.toml as shipped: ros-sim simulates airo-models' UR5e (a URDF from the
     package registry) 0.25 m nearer the person, its 2F-85 driven through the Robotiq driver's
@@ -210,21 +271,15 @@ def test_a_ur5e_with_a_robotiq_passes_the_check_through_the_bridge(
     stepped = str(check_protocol(tmp_path))  # what the check judges holds at 80 Hz
     ros.sim("--arm", arm, "--protocol", stepped)
     _, url = ros.bridge("--arm", arm, "--protocol", stepped)
-    checked = runner.invoke(app, ["robot", "check", url, "--yes", "--protocol", stepped])
-    assert checked.exit_code == 0, checked.output
-    assert re.search(r"All \d+ checks passed", checked.output), checked.output
+    passes_the_check(url, stepped, monkeypatch)
 
 
 class Restarted(Master):
-    """roscore started again on a stopped master's port (its address unchanged)."""
+    """A stopped master started again as it was, on its port (its address unchanged)."""
 
     def __init__(self, old: Master, home: Path) -> None:
         self.port, self.uri, self.env = old.port, old.uri, old.env
-        self.process = Process(["roscore", "-p", str(self.port)], self.env, home / "again.log")
-        deadline = time.monotonic() + START
-        while not self.online():
-            assert time.monotonic() < deadline, self.process.output()
-            time.sleep(0.1)
+        self.start(home, lean=old.rosout is not None, name="again-")
 
 
 def test_a_session_survives_the_robot_dying_and_the_bridge_a_restarted_master(
@@ -232,7 +287,7 @@ def test_a_session_survives_the_robot_dying_and_the_bridge_a_restarted_master(
 ) -> None:
     """One session through one bridge, on a master of this test's own: ros-sim killed (SIGKILL:
     no goodbye) once three handovers are recorded, the session resumed once the robot is back
-    and the experimenter has confirmed it clear; then roscore and ros-sim killed under the
+    and the experimenter has confirmed it clear; then the master and ros-sim killed under the
     running bridge mid-session (the robot's computer rebooted): the session pauses naming the
     master that went, not the driver; with both back on the same address, the bridge registers
     with the new master by itself and the resumed session completes. What is judged is each
@@ -243,7 +298,7 @@ def test_a_session_survives_the_robot_dying_and_the_bridge_a_restarted_master(
     short = brief_protocol(tmp_path)
     stepped = ("--protocol", str(check_protocol(tmp_path)))
     (tmp_path / "master").mkdir()
-    master = Master(tmp_path / "master")
+    master = Master(tmp_path / "master", lean=True)  # rosmaster and rosout, as roscore's
     ros = Ros(master, tmp_path)
     again: Master | None = None
     try:
@@ -271,8 +326,7 @@ def test_a_session_survives_the_robot_dying_and_the_bridge_a_restarted_master(
 
         def reboot() -> None:
             sim.stop(signal.SIGKILL)
-            master.process.stop(signal.SIGINT)  # roslaunch stops the master and rosout (a
-            # SIGKILL would leave them running: roslaunch starts each in a session of its own)
+            master.stop(signal.SIGINT)  # the master and rosout, as the computer going down
 
         killer = when_rows(session, len(before) + 1, reboot)  # one more after the resume
         rebooted = session_through(short, data, url, resume=True, clear=True)
@@ -310,4 +364,4 @@ def test_a_session_survives_the_robot_dying_and_the_bridge_a_restarted_master(
             child.stop()
         for m in (master, again):
             if m is not None:
-                m.process.stop()
+                m.stop()
