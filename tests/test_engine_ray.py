@@ -4,7 +4,10 @@ faults (a worker SIGKILLed mid-task, a participant that raises, Ctrl-C) kept to 
 One local Ray for the whole module (2 CPUs, no dashboard), shut down at the end; the commands
 and `run_cohort` find it initialised and use it. The cohorts compared run with the simulated
 robot's extrapolated pull (`--pull extrapolated`): what is judged is which engine wrote the
-files, not the physics of the pulls, and each session costs a fifth.
+files, not the physics of the pulls, and each session costs a fifth. The process engine's
+files they are compared with are `power_run`'s first cohort (seed 5, 3 people, extrapolated,
+2 processes), which the suite makes once anyway: `opto simulate power` runs its cohorts as
+`opto simulate cohort` runs one (`cohort.run_cohorts`, the same sessions).
 """
 
 from __future__ import annotations
@@ -29,7 +32,7 @@ from opto_cli.simulation.rerun import session_pull
 from opto_cli.testing.ray_faults import DieOnce, Raises
 from opto_cli.vocab import SCHEMAS, TABLES
 
-from .conftest import POWER_ARGS, SPLIT_STUDY, PowerRun, SplitStudy, StudyOut
+from .conftest import POWER_ARGS, SPLIT_STUDY, PowerRun, SplitStudy
 
 runner = CliRunner()
 WALL_CLOCK = {"started_at", "updated_at", "ended_at", "answered_at", "at", "elapsed"}
@@ -43,20 +46,22 @@ def ray_local() -> Iterator[Any]:
     ray.shutdown()
 
 
-EXTRAPOLATED_ARGS = ["simulate", "cohort", "-n", "3", "--seed", "1", "--pull", "extrapolated"]
-"""The cohort both engines run here: 3 people; on 2 CPUs the third starts after another ends."""
+EXTRAPOLATED_ARGS = ["simulate", "cohort", "-n", "3", "--seed", "5", "--pull", "extrapolated"]
+"""The cohort both engines run here: 3 people; on 2 CPUs the third starts after another ends.
+The process engine's run of it is `POWER_ARGS`'s first cohort (`process_extrapolated`)."""
 
 
 @pytest.fixture(scope="module")
-def process_extrapolated(tmp_path_factory: pytest.TempPathFactory) -> StudyOut:
-    """`EXTRAPOLATED_ARGS -w 2` on the process engine, once for the module: what it printed and
-    its data folder, the reference the Ray runs are compared with. Read only."""
-    data = tmp_path_factory.mktemp("process-extrapolated") / "data"
-    with pytest.MonkeyPatch.context() as mp:
-        mp.delenv("MAKELEVEL", raising=False)
-        result = runner.invoke(app, [*EXTRAPOLATED_ARGS, "-w", "2", "--data", str(data)])
-    assert result.exit_code == 0, result.output
-    return StudyOut(result.output, data)
+def process_extrapolated(power_run: PowerRun) -> Path:
+    """The data folder of `EXTRAPOLATED_ARGS -w 2` on the process engine: `power_run`'s first
+    cohort (its seed, size, pull and process count), the reference the Ray runs are compared
+    with; each of its members has one session, complete. Read only."""
+    data = power_run.out / "cohort_1"
+    assert POWER_ARGS[POWER_ARGS.index("--seed") + 1] == "5"
+    assert "--pull" not in POWER_ARGS  # power's default pull: extrapolated
+    for member in cohort.members(3, 5):
+        assert [s.status for s in storage.sessions(data / member.participant)] == ["complete"]
+    return data
 
 
 def contents(data: Path, participant: str) -> dict[str, Any]:
@@ -120,17 +125,16 @@ def test_ray_tasks_are_started_a_window_at_a_time_and_none_after_an_interrupt() 
 
 @pytest.mark.slow
 def test_a_ray_cohort_writes_the_files_the_process_engine_writes(
-    ray_local: Any, process_extrapolated: StudyOut, tmp_path: Path
+    ray_local: Any, process_extrapolated: Path, tmp_path: Path
 ) -> None:
     """`--pull extrapolated` reaches both engines' workers: session.json's runs record it."""
-    reference = process_extrapolated.out
-    assert "3 run, 0 already complete, 0 failed" in process_extrapolated.output
+    reference = process_extrapolated
     data = tmp_path / "data"
     args = [*EXTRAPOLATED_ARGS, "--data", str(data), "-w", "2"]
     result = runner.invoke(app, [*args, "--engine", "ray"])
     assert result.exit_code == 0, result.output
     assert "3 run, 0 already complete, 0 failed" in result.output
-    for member in cohort.members(3, 1):
+    for member in cohort.members(3, 5):
         assert contents(data, member.participant) == contents(reference, member.participant)
         assert not list((data / member.participant).glob("S*/.*.tmp"))
         (info,) = storage.sessions(data / member.participant)
@@ -144,14 +148,14 @@ def test_a_ray_cohort_writes_the_files_the_process_engine_writes(
 
 @pytest.mark.slow
 def test_a_worker_killed_mid_task_costs_a_retry_not_a_participant(
-    ray_local: Any, process_extrapolated: StudyOut, protocol: Protocol, tmp_path: Path
+    ray_local: Any, process_extrapolated: Path, protocol: Protocol, tmp_path: Path
 ) -> None:
     marker = tmp_path / "killed-once"
     heard: list[cohort.MemberResult] = []
     results = cohort.run_cohort(
         protocol,
         tmp_path / "data",
-        cohort.members(2, 1),
+        cohort.members(2, 5),
         workers=2,
         engine=Engine("ray", 2),
         on_result=heard.append,
@@ -165,7 +169,7 @@ def test_a_worker_killed_mid_task_costs_a_retry_not_a_participant(
     assert by_id["SIM002"].attempts == 2
     assert sorted(r.participant for r in heard) == ["SIM001", "SIM002"]
     for p in ("SIM001", "SIM002"):
-        assert contents(tmp_path / "data", p) == contents(process_extrapolated.out, p)
+        assert contents(tmp_path / "data", p) == contents(process_extrapolated, p)
 
 
 def test_a_participant_that_raises_is_reported_and_the_others_go_on(
