@@ -288,8 +288,15 @@ class Planner:
         """Whether the arm at `q` touches the floor, the table or the person."""
         if not self._obstacles:
             return False
-        p = self._p
         self._set(q)
+        return self._touching()
+
+    def _touching(self) -> bool:
+        """`touches` at the joint positions last set (`solve` and `forward` leave the twin at
+        the positions they return or measured: no second reset of the same ones)."""
+        if not self._obstacles:
+            return False
+        p = self._p
         p.performCollisionDetection(physicsClientId=self._c)
         for contact in p.getContactPoints(bodyA=self._robot, physicsClientId=self._c):
             if contact[3] in self._moving and contact[2] in self._obstacles and contact[8] < 0:
@@ -365,7 +372,7 @@ class Planner:
             q, err = self.solve(points[i], orn, previous)
             jump = max(abs(a - b) for a, b in zip(q, previous, strict=True))
             worst = max(worst, err)
-            if err > self.tolerance or jump > MAX_JUMP or self.touches(q):
+            if err > self.tolerance or jump > MAX_JUMP or self._touching():  # the twin at q
                 ok = False
                 solved.append((float(s[i]), q))
                 break
@@ -418,7 +425,11 @@ class Planner:
         b = np.asarray(q1, dtype=np.float64)
         u = np.linspace(0.0, 1.0, JOINT_SAMPLES + 1)
         qs = a[None, :] + u[:, None] * (b - a)[None, :]
-        points = [self.forward(tuple(float(v) for v in q)) for q in qs]
+        points: list[Vec3] = []
+        clear = True  # until a sample touches: no more checks after it, as `any` stops
+        for q in qs:
+            points.append(self.forward(tuple(float(v) for v in q)))
+            clear = clear and not self._touching()  # the twin at q
         steps = [math.dist(points[i], points[i + 1]) for i in range(len(points) - 1)]
         # A move that turns the joints without moving the hand still takes time: count each
         # radian of the largest joint change as 0.1 m of travel (at least).
@@ -426,7 +437,6 @@ class Planner:
         floor = u * 0.1 * float(np.max(np.abs(b - a)))
         s = np.maximum(s, floor)
         s = np.maximum.accumulate(s)
-        clear = not any(self.touches(tuple(float(v) for v in q)) for q in qs)
         plan = Plan(s=s, q=qs, reached=points[-1], error=0.0, ok=clear)
         self._plans[key] = plan
         return plan
