@@ -58,9 +58,12 @@ CASES = [
 
 
 @pytest.fixture(scope="module")
-def robots() -> Iterator[tuple[SimRobot, SimRobot]]:
-    with SimRobot(pull="extrapolated") as quick, SimRobot() as stepped:
-        yield quick, stepped
+def robots(robot: SimRobot) -> Iterator[tuple[SimRobot, SimRobot]]:
+    """An extrapolating robot, and the test session's stepped one (`robot`, open already for
+    the other robot tests: a handover depends only on its inputs, whatever ran before)."""
+    assert robot.pull == "stepped" and robot.fast
+    with SimRobot(pull="extrapolated") as quick:
+        yield quick, robot
 
 
 Runs = tuple[list[tuple[HandoverResult, HandoverResult, float]], list[tuple[int, int]]]
