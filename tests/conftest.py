@@ -463,14 +463,25 @@ class SplitStudy:
 
 
 @pytest.fixture(scope="session")
-def split_study(protocol: Protocol) -> SplitStudy:
-    """`SPLIT_STUDY` run once a worker: test_study judges the two process counts against each
-    other, test_engine_ray Ray against them. Read only."""
+def split_study(tmp_path_factory: pytest.TempPathFactory, protocol: Protocol) -> SplitStudy:
+    """`SPLIT_STUDY` run once per test run (`once_per_run`: on 2 workers the two tests were
+    apart, and each worker ran it, two spawned processes included), its rows kept as pickles
+    (a DataFrame read back the same, dtypes and index too): test_study judges the two process
+    counts against each other, test_engine_ray Ray against them. Read only."""
+    import pandas as pd
+
     from opto_cli.simulation import algorithm_study
 
-    readings, people, seed = SPLIT_STUDY
-    config = algorithm_study.StudyConfig(readings, people, seed=seed)
-    seen: list[int] = []
-    one = algorithm_study.run_study(protocol, config, workers=1)
-    two = algorithm_study.run_study(protocol, config, workers=2, progress=seen.append)
-    return SplitStudy(one, two, seen)
+    def make(folder: Path) -> str:
+        readings, people, seed = SPLIT_STUDY
+        config = algorithm_study.StudyConfig(readings, people, seed=seed)
+        seen: list[int] = []
+        one = algorithm_study.run_study(protocol, config, workers=1)
+        two = algorithm_study.run_study(protocol, config, workers=2, progress=seen.append)
+        one.to_pickle(folder / "one.pkl")
+        two.to_pickle(folder / "two.pkl")
+        return json.dumps(seen)
+
+    folder, seen = once_per_run(tmp_path_factory, "split-study", make)
+    one, two = (pd.read_pickle(folder / f"{n}.pkl") for n in ("one", "two"))
+    return SplitStudy(one, two, json.loads(seen))
