@@ -1,3 +1,4 @@
+import functools
 from collections.abc import Callable
 from decimal import Decimal
 
@@ -40,15 +41,24 @@ def test_ints_are_accepted() -> None:
     assert parse(13) == Decimal(13)
 
 
-# every spelling Python's own readers take for a number that is not one written with 0-9:
-# digit separators, an explicit plus (for whole numbers), and every non-ASCII decimal digit
-_OTHER_DIGITS = [chr(c) for c in range(0x80, 0x110000) if chr(c).isdecimal()]
-NOT_ASCII = ["0_5", "1_000", "٥", "５", "۵", "५", "𝟓", "٥.٥", "0.５", *_OTHER_DIGITS]
+@functools.cache
+def other_digits() -> list[str]:
+    """Every non-ASCII decimal digit, found on first use: a scan of every code point (0.5 CPU
+    s, once in each xdist worker's collection while this was a module constant)."""
+    return [chr(c) for c in range(0x80, 0x110000) if chr(c).isdecimal()]
+
+
+@functools.cache
+def not_ascii() -> list[str]:
+    """Every spelling Python's own readers take for a number that is not one written with 0-9:
+    digit separators, an explicit plus (for whole numbers), and every non-ASCII decimal digit.
+    Read only."""
+    return ["0_5", "1_000", "٥", "５", "۵", "५", "𝟓", "٥.٥", "0.５", *other_digits()]
 
 
 def test_the_corpus_holds_every_unicode_decimal_digit() -> None:
-    assert len(_OTHER_DIGITS) > 600  # every script's digits (Unicode category Nd), not 0-9
-    assert all(int(d) in range(10) for d in _OTHER_DIGITS)  # each one `int()` reads
+    assert len(other_digits()) > 600  # every script's digits (Unicode category Nd), not 0-9
+    assert all(int(d) in range(10) for d in other_digits())  # each one `int()` reads
 
 
 def not_refused(read: Callable[[str], object], texts: list[str], match: str = "") -> list[str]:
@@ -68,11 +78,11 @@ def not_refused(read: Callable[[str], object], texts: list[str], match: str = ""
 
 
 def test_only_ascii_digits_are_a_decimal() -> None:
-    assert not_refused(parse, NOT_ASCII, match="decimal number") == []
+    assert not_refused(parse, not_ascii(), match="decimal number") == []
 
 
 def test_only_ascii_digits_are_a_whole_number() -> None:
-    texts = [*NOT_ASCII, "+5", "5.0", "1e3", "inf", "nan", "", "5 5", "--5"]
+    texts = [*not_ascii(), "+5", "5.0", "1e3", "inf", "nan", "", "5 5", "--5"]
     assert not_refused(parse_whole, texts) == []
 
 
