@@ -53,7 +53,8 @@ PYTEST := PYTHONDONTWRITEBYTECODE= $(BIN)/python -m pytest
 
 # Two xdist workers more than cores: a fifth of the suite's wall time is tests waiting on the
 # processes they start (ROS's, Ray's, a session's), and the extra workers fill those cores. On 2
-# cores 4 workers ran the suite in 246 s, 3 in 252 s, 2 in 275 s (docs/benchmarks.md, stop 42).
+# cores 4 workers ran the suite in 246 s, 3 in 252 s, 2 in 275 s (docs/benchmarks.md, stop 42);
+# later 4 in 208 s, 3 in 214 s (stop 43).
 TEST_WORKERS ?= $(shell echo $$(( $$(nproc 2>/dev/null || echo 1) + 2 )))
 
 ## test: the test suite (headless), on every core and then some (pytest-xdist: TEST_WORKERS)
