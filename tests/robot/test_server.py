@@ -230,13 +230,20 @@ def test_an_unusable_journal_is_refused_with_a_message(tmp_path: Path) -> None:
     assert "cannot use" in result.output and "handover journal" in result.output
 
 
-def test_cancel_and_a_dropped_client_stop_the_arm(serve: Any, backend: Backend) -> None:
+def held_handover(serve: Any, backend: Backend) -> tuple[RobotServer, Line]:
+    """A server and a version-2 client whose handover `k/1` (id 2) is under way, held by the
+    backend until `backend.hold` is set."""
     srv = serve(heartbeat=0.05)
     backend.hold.clear()
     line = Line(srv.url)
     hello(line)
     line.send(handover(2, "k/1"))
     assert backend.started.wait(10)
+    return srv, line
+
+
+def test_cancel_and_a_dropped_client_stop_the_arm(serve: Any, backend: Backend) -> None:
+    _, line = held_handover(serve, backend)
     line.send(handover(3, "k/2"))
     busy = line.read()
     while busy.get("type") == "progress":
@@ -267,12 +274,7 @@ def test_a_stopping_server_cancels_the_handover_in_flight_and_every_later_one(
     (`stop_handovers`): the handover in flight is cancelled as a client's cancel would (the
     arm stopped where it is), its reply sent before the call returns; one asked later is
     answered cancelled without the arm moving."""
-    srv = serve(heartbeat=0.05)
-    backend.hold.clear()
-    line = Line(srv.url)
-    hello(line)
-    line.send(handover(2, "k/1"))
-    assert backend.started.wait(10)
+    srv, line = held_handover(serve, backend)
     assert srv.stop_handovers(10.0)
     assert backend.heard_cancel.is_set()
     reply, _ = line.result(2)
@@ -288,12 +290,7 @@ def test_a_stopping_server_says_when_the_arm_is_still_busy(serve: Any, backend: 
     """A handover that does not end when cancelled (a backend that cannot stop mid-handover,
     or a stuck one): `stop_handovers` gives up after its wait and says so."""
     backend.hears_cancel = False
-    srv = serve(heartbeat=0.05)
-    backend.hold.clear()
-    line = Line(srv.url)
-    hello(line)
-    line.send(handover(2, "k/1"))
-    assert backend.started.wait(10)
+    srv, _ = held_handover(serve, backend)
     assert not srv.stop_handovers(0.2)
     backend.hold.set()
 
