@@ -14,8 +14,10 @@ $(STAMP): pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (or: make PYTHON=python3 ...)"; exit 1; }
 	$(PYTHON) -m venv $(VENV)
 	@# uv (Astral's installer) puts in the same packages as pip in seconds where pip takes a minute
-	@# (docs/benchmarks.md, stop 43); where uv cannot be had, pip does it
-	$(BIN)/python -m pip install --quiet uv && $(BIN)/uv pip install --quiet --link-mode copy \
+	@# (docs/benchmarks.md, stop 43); where uv cannot be had, pip does it. Compiled to bytecode
+	@# as pip does: under PYTHONDONTWRITEBYTECODE (as on these machines) every `opto` would
+	@# compile pandas, scipy and the rest afresh (`opto analyze` 3.3 s, not 1.3)
+	$(BIN)/python -m pip install --quiet uv && $(BIN)/uv pip install --quiet --link-mode copy --compile-bytecode \
 		--python $(BIN)/python -e '.[dev,ray]' || { echo "uv failed: installing with pip"; \
 		$(BIN)/python -m pip install --quiet --upgrade pip && $(BIN)/python -m pip install --quiet -e '.[dev,ray]'; }
 	@touch $(STAMP)
