@@ -24,6 +24,7 @@ from opto_cli.commands.common import (
     user_errors,
 )
 from opto_cli.protocol import load_protocol
+from opto_cli.session.signals import catch_stop_signals
 
 if TYPE_CHECKING:
     from opto_cli.robot.server import RobotServer
@@ -134,7 +135,7 @@ def _serve(server: RobotServer, serving: str, beyond: str | None) -> bool:
     it) or until something shuts the server down (False). The signals are caught before the
     first line is out: a script that stops the server as soon as it has read it stops it
     cleanly. One the process started with ignored (`nohup`'s SIGHUP, a background job's
-    SIGINT) stays ignored; one more while it stops is only that."""
+    SIGINT) stays ignored (`catch_stop_signals`); one more while it stops is only that."""
     stopping = False
 
     def stop(signum: int, frame: FrameType | None) -> None:
@@ -143,10 +144,7 @@ def _serve(server: RobotServer, serving: str, beyond: str | None) -> bool:
             stopping = True
             raise KeyboardInterrupt
 
-    previous = {}
-    for sig in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP):
-        if signal.getsignal(sig) != signal.SIG_IGN:
-            previous[sig] = signal.signal(sig, stop)
+    previous = catch_stop_signals(stop)
     try:
         try:
             console.print(serving)

@@ -36,11 +36,12 @@ class SafetyStopError(Exception):
         self.stop = stop
 
 
-@dataclass
+@dataclass(eq=False)
 class HandoverControl:
     """What a running handover can hear and say: `cancel` is set when the client cancels the
     handover or its connection drops (stop the arm: return outcome `cancelled`); `progress`
-    tells the client which activity is under way (it keeps the line alive)."""
+    tells the client which activity is under way (it keeps the line alive). Each is its own
+    handover's (equal only to itself, so a server can keep the running ones in a set)."""
 
     cancel: threading.Event = field(default_factory=threading.Event)
     report: Callable[[str], None] = field(default=lambda activity: None)

@@ -297,7 +297,7 @@ class RobotServer(socketserver.ThreadingTCPServer):
         self.robot_lock = threading.Lock()
         self.stopping = False
         """Set by `stop_handovers`: a handover asked from then on is cancelled unbegun."""
-        self._running: dict[int, HandoverControl] = {}  # by id: a dataclass is unhashable
+        self._running: set[HandoverControl] = set()
         self._answering = 0  # requests whose reply is not yet sent (`answer_begins`)
         self._connections: set[socket.socket] = set()
         self._connections_lock = threading.Lock()
@@ -334,7 +334,7 @@ class RobotServer(socketserver.ThreadingTCPServer):
         False when a handover was still running after `wait` s."""
         with self._connections_lock:
             self.stopping = True
-            for control in self._running.values():
+            for control in self._running:
                 control.cancel.set()
             return self._answered.wait_for(lambda: self._answering == 0, timeout=wait)
 
@@ -462,7 +462,7 @@ class RobotServer(socketserver.ThreadingTCPServer):
             return _result(rid, key, params_to_wire(params, names), wire, repeated=True)
         control = HandoverControl()
         with self._connections_lock:
-            self._running[id(control)] = control
+            self._running.add(control)
             if self.stopping:
                 control.cancel.set()
         if conn is not None:
@@ -475,7 +475,7 @@ class RobotServer(socketserver.ThreadingTCPServer):
             wire = result_to_wire(self._run(request, control))
         finally:
             with self._connections_lock:
-                del self._running[id(control)]
+                self._running.discard(control)
             if conn is not None:
                 conn.inflight = None
         self.record.finish(key, entry, wire)

@@ -9,7 +9,7 @@ from __future__ import annotations
 import contextlib
 import os
 import signal
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from types import FrameType
 from typing import Any
@@ -94,10 +94,7 @@ class StopSignals:
             os.kill(os.getpid(), signum)
 
     def __enter__(self) -> StopSignals:
-        for sig in STOP_SIGNALS:
-            with contextlib.suppress(ValueError):  # not in the main thread: leave signals alone
-                if signal.getsignal(sig) != signal.SIG_IGN:
-                    self._previous[sig] = signal.signal(sig, self._handle)
+        self._previous = catch_stop_signals(self._handle)
         return self
 
     def __exit__(self, *exc: object) -> None:
@@ -108,6 +105,20 @@ class StopSignals:
 
 
 STOP_SIGNALS = (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)
+
+
+def catch_stop_signals(handler: Callable[[int, FrameType | None], None]) -> dict[int, Any]:
+    """`handler` for each stop signal, the handlers it replaced by signal. One the process found
+    ignored stays ignored (`nohup`'s SIGHUP, a cohort worker's SIGINT); outside the main thread
+    nothing is caught. The rule of the session's guard and of the robot servers alike."""
+    previous: dict[int, Any] = {}
+    for sig in STOP_SIGNALS:
+        with contextlib.suppress(ValueError):  # not in the main thread: leave signals alone
+            if signal.getsignal(sig) != signal.SIG_IGN:
+                previous[sig] = signal.signal(sig, handler)
+    return previous
+
+
 STOPPED: list[str] = []
 """The signals that stopped a session in this process (a cohort's worker then runs no more)."""
 NOTED: list[str] = []
