@@ -64,20 +64,26 @@ def wait_for_workers(driver: subprocess.Popen[str], n: int) -> set[int]:
     while time.monotonic() < deadline:
         workers = {p for p in descendants(driver.pid) if "spawn" in _cmdline(p)}
         if len(workers) >= n:
-            time.sleep(2)  # inside their sessions
             return workers
         time.sleep(0.2)
     raise AssertionError("the workers never started")
 
 
-def wait_for_sessions(data: Path) -> None:
-    """Until a worker has written a session (a loaded machine takes more than the 2 s above)."""
+def mid_session(data: Path, rows: int = 3) -> None:
+    """Until a session is running with `rows` handovers recorded: a kill then lands inside it.
+    (A fixed sleep after the workers started let an idle machine finish both sessions first.)"""
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline:
-        if any(data.rglob("session.json")):
-            return
-        time.sleep(0.2)
-    raise AssertionError("no session was ever started")
+        for session in data.glob("*/S*"):
+            try:
+                running = '"status": "running"' in (session / "session.json").read_text()
+                recorded = (session / "handovers.csv").read_text().count("\n") - 1
+            except OSError:  # not written yet
+                continue
+            if running and recorded >= rows:
+                return
+        time.sleep(0.02)
+    raise AssertionError(f"no session was ever running with {rows} handovers in {data}")
 
 
 def _cmdline(pid: int) -> str:
@@ -92,6 +98,7 @@ def _cmdline(pid: int) -> str:
 def test_no_worker_outlives_a_killed_driver(tmp_path: Path, sig: signal.Signals) -> None:
     driver = start_cohort(tmp_path)
     workers = wait_for_workers(driver, 2)
+    mid_session(tmp_path / "data")
     os.kill(driver.pid, sig)
     driver.wait(timeout=60)
     deadline = time.monotonic() + 30
@@ -104,7 +111,7 @@ def test_no_worker_outlives_a_killed_driver(tmp_path: Path, sig: signal.Signals)
 def test_ctrl_c_stops_the_cohort_cleanly_and_a_rerun_goes_on(tmp_path: Path) -> None:
     driver = start_cohort(tmp_path)
     wait_for_workers(driver, 2)
-    wait_for_sessions(tmp_path / "data")
+    mid_session(tmp_path / "data")
     os.killpg(driver.pid, signal.SIGINT)  # what a terminal's Ctrl-C does: the whole group
     out, err = driver.communicate(timeout=120)
     assert driver.returncode == 130, f"stdout:\n{out}\nstderr:\n{err}"
@@ -131,9 +138,7 @@ def test_a_killed_cohort_resumes_to_the_rows_of_an_uninterrupted_one(
     from tests.test_cohort import recorded
 
     driver = start_cohort(tmp_path, seed=1, participants=2)  # the shared reference's first 2
-    wait_for_workers(driver, 2)
-    wait_for_sessions(tmp_path / "data")
-    time.sleep(1.0)  # a few rows in
+    mid_session(tmp_path / "data")
     os.killpg(driver.pid, signal.SIGKILL)
     driver.wait(timeout=60)
     data = tmp_path / "data"
