@@ -77,6 +77,24 @@ FEEDBACK_PERIOD = 0.02  # s of wall time between a trajectory goal's feedback me
 # or a new goal stops the motion at once (`SimNode.preempted`), not at the next of these
 
 
+STATUS_LIST_TIMEOUT = 5.0
+"""s of real time an action server lists a finished goal in its status (actionlib's default)."""
+
+
+def action_server(name: str, action: Any, execute: Any, rate: float) -> Any:
+    """An actionlib SimpleActionServer on `name` (not started), keeping a finished goal in its
+    status list for STATUS_LIST_TIMEOUT s of real time. actionlib counts that time on the ROS
+    clock, which ros-sim runs `rate` times real time: at 5 s of /clock (a quarter second at rate
+    20) a client that read the statuses late saw its goal gone from the list before it saw it
+    finish, took it for lost and logged "Got a result when we were already in the DONE state"
+    when the result came."""
+    import actionlib
+    import rospy
+
+    rospy.set_param(f"{rospy.remap_name(name)}/status_list_timeout", STATUS_LIST_TIMEOUT * rate)
+    return actionlib.SimpleActionServer(name, action, execute_cb=execute, auto_start=False)
+
+
 class SimNode:
     """The ROS interfaces of one `SimArm` (`Outputs` for it once advertised)."""
 
@@ -192,7 +210,6 @@ class SimNode:
 
     def advertise(self) -> None:
         """Every interface of the arm file, and the simulation's own."""
-        import actionlib
         import rospy
         from control_msgs.msg import FollowJointTrajectoryAction, GripperCommandAction
         from geometry_msgs.msg import WrenchStamped
@@ -258,28 +275,23 @@ class SimNode:
                 )
             )
         elif arm.gripper.interface == "gripper_action":
-            self._gripper_server = actionlib.SimpleActionServer(
-                arm.gripper.action, GripperCommandAction, execute_cb=self.grip, auto_start=False
+            self._gripper_server = action_server(
+                arm.gripper.action, GripperCommandAction, self.grip, self.sim.rate
             )
             self._gripper_server.start()
         else:
             from franka_gripper.msg import GraspAction, MoveAction
 
             ns = arm.gripper.action
-            self._gripper_server = actionlib.SimpleActionServer(
-                f"{ns}/grasp", GraspAction, execute_cb=self.grasp, auto_start=False
+            self._gripper_server = action_server(
+                f"{ns}/grasp", GraspAction, self.grasp, self.sim.rate
             )
-            self._move_server = actionlib.SimpleActionServer(
-                f"{ns}/move", MoveAction, execute_cb=self.move, auto_start=False
-            )
+            self._move_server = action_server(f"{ns}/move", MoveAction, self.move, self.sim.rate)
             self._gripper_server.start()
             self._move_server.start()
 
-        self._server = actionlib.SimpleActionServer(
-            arm.trajectory_action,
-            FollowJointTrajectoryAction,
-            execute_cb=self.execute,
-            auto_start=False,
+        self._server = action_server(
+            arm.trajectory_action, FollowJointTrajectoryAction, self.execute, self.sim.rate
         )
         self._server.register_preempt_callback(self.preempted)
         self._server.start()

@@ -15,14 +15,17 @@ from __future__ import annotations
 import re
 import struct
 import time
+import xmlrpc.client
 from collections.abc import Generator, Iterator
 from pathlib import Path
+from typing import Any
 
 import pytest
 
 from opto_cli.cli import app
+from opto_cli.robot.ros.sim_node import STATUS_LIST_TIMEOUT
 from opto_cli.vocab import EVENTS_TABLE, HANDOVERS
-from tests.robot.ros.conftest import START, Master, Rig, Ros, check_protocol, rig_on
+from tests.robot.ros.conftest import RATE, START, Master, Rig, Ros, check_protocol, rig_on
 from tests.robot.ros.test_ros import (
     Subscription,
     brief_protocol,
@@ -72,6 +75,18 @@ def test_an_idle_ros_sim_runs_its_clock_at_real_time_at_most(shared: Rig) -> Non
     finally:
         stamps.close()
     assert first < last <= first + 1.25 * took + 0.25, (first, last, took)
+
+
+def test_ros_sim_lists_a_finished_goal_for_5_s_of_real_time(shared: Rig) -> None:
+    """Each of ros-sim's action servers keeps a finished goal in its status list 5 s of real
+    time, its `rate` times that on the ROS clock it runs: at actionlib's 5 s of /clock (a
+    quarter second here) a bridge that read the statuses late took its goal for lost and logged
+    "Got a result when we were already in the DONE state" over the Sawyer's check."""
+    master: Any = xmlrpc.client.ServerProxy(shared.ros.uri)
+    action = "/robot/limb/right/follow_joint_trajectory"  # the Sawyer's (its gripper: intera_io)
+    code, status, value = master.getParam("/opto_test", f"{action}/status_list_timeout")
+    assert code == 1, status
+    assert value == STATUS_LIST_TIMEOUT * RATE
 
 
 def test_the_sawyer_arm_passes_the_check(shared: Rig, tmp_path: Path) -> None:
