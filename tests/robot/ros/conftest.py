@@ -91,7 +91,7 @@ def stepped_protocol(folder: Path, timestep: str, name: str) -> Path:
 def coarse_protocol(folder: Path) -> Path:
     """`brisk_protocol` stepped at 120 Hz (`timestep` 1/120 s, ros-sim's streams at 60 Hz), for
     the robot's side of test_ros_stops' tests (test_ros.py's session that kills and restarts
-    ros-sim, test_ros_coarse's and test_ros_controls' are on `check_protocol`): ros-sim's
+    ros-sim and test_ros_coarse's rig are on `check_protocol`): ros-sim's
     physics and messages and the bridge's reading of them are most of their CPU, and halve (one
     Panda check: 90 -> 46 CPU s). What they judge holds at this step: each handover measured as
     asked, the release within 0.05 s of release_delay (0.3 or 0.3167 s for 0.3, the lockstep
