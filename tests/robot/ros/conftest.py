@@ -73,8 +73,7 @@ def brisk_protocol(folder: Path) -> Path:
     return path
 
 
-COARSE_TIMESTEP = "0.008333333333333333"  # s: 1/120, half the paper's 240 Hz physics step
-CHECK_TIMESTEP = "0.0125"  # s: 1/80, a third of it
+CHECK_TIMESTEP = "0.0125"  # s: 1/80, a third of the paper's 240 Hz physics step
 
 
 def stepped_protocol(folder: Path, timestep: str, name: str) -> Path:
@@ -88,23 +87,12 @@ def stepped_protocol(folder: Path, timestep: str, name: str) -> Path:
     return path
 
 
-def coarse_protocol(folder: Path) -> Path:
-    """`brisk_protocol` stepped at 120 Hz (`timestep` 1/120 s, ros-sim's streams at 60 Hz), for
-    the robot's side of test_ros_stops' tests (test_ros.py's session that kills and restarts
-    ros-sim and test_ros_coarse's rig are on `check_protocol`): ros-sim's
-    physics and messages and the bridge's reading of them are most of their CPU, and halve (one
-    Panda check: 90 -> 46 CPU s). What they judge holds at this step: each handover measured as
-    asked, the release within 0.05 s of release_delay (0.3 or 0.3167 s for 0.3, the lockstep
-    holding under load: a Panda check's 0.35 s was ros-sim giving up on the bridge at once,
-    `Lockstep.heard_now`)."""
-    return stepped_protocol(folder, COARSE_TIMESTEP, "coarse")
-
-
 def check_protocol(folder: Path) -> Path:
     """`brisk_protocol` stepped at 80 Hz (`timestep` 1/80 s, ros-sim's streams at 40 Hz), for
-    the `robot check`s of the arm files and the sessions beside the Sawyer's: a third of the
-    paper's physics and messages for each second of the robot's clock (one Panda check, ros-sim
-    idling at real time: 44 -> 31 CPU s). What a check judges holds at this step: the reach at
+    the `robot check`s of the arm files, the sessions beside the Sawyer's and test_ros_stops'
+    stops (at 120 Hz once: their topics, stop and exit hold at either): a third of the paper's
+    physics and messages for each second of the robot's clock (one Panda check, ros-sim idling
+    at real time: 44 -> 31 CPU s). What a check judges holds at this step: the reach at
     V_max, the pull to F_min, the release within 0.05 s of release_delay (0.3 to 0.325 s for
     0.3: a force sample is 0.025 s, and the lockstep holds under load)."""
     return stepped_protocol(folder, CHECK_TIMESTEP, "check")

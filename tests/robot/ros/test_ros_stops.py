@@ -1,9 +1,10 @@
-"""The robot's side stopped through ROS, on one ros-sim of this module's on `coarse_protocol`
+"""The robot's side stopped through ROS, on one ros-sim of this module's on `check_protocol`
 (`side`; its bridge started by the first test that needs it): a wrong topic in the arm file is
 one message naming it (before any bridge: that bridge is a node of the same name), an e-stop on
 /robot/state stops handovers until it is released, and one Ctrl-C stops the bridge and ros-sim
 mid-handover (the module's last test: it ends both). What they judge is the topics, the stop and
-the exit, not the pace: one ros-sim and one bridge start for the three, not three and two."""
+the exit, not the pace: one ros-sim and one bridge start for the three, not three and two, and
+they step at 80 Hz as the checks do (at 120 Hz once: half again the physics and messages)."""
 
 from __future__ import annotations
 
@@ -21,7 +22,7 @@ import pytest
 
 from opto_cli.robot.remote import RemoteRobot, parse_address
 from opto_cli.robot.types import PersonTiming
-from tests.robot.ros.conftest import ROOT, START, Master, Process, Ros, coarse_protocol
+from tests.robot.ros.conftest import ROOT, START, Master, Process, Ros, check_protocol
 from tests.robot.ros.test_ros import Line, request, trigger
 
 pytestmark = pytest.mark.slow  # every test here runs ROS processes
@@ -29,14 +30,14 @@ T = TypeVar("T")
 
 
 class Side:
-    """The module's ros-sim on `coarse_protocol`, and its bridge once one is asked for. Both
+    """The module's ros-sim on `check_protocol`, and its bridge once one is asked for. Both
     start with SIGINT's default handler, as a terminal's command does: a shell's background
     job ignores SIGINT, and its children inherit that (a handler is reset at exec)."""
 
     def __init__(self, ros: Ros) -> None:
         self.ros = ros
-        self.coarse = ("--protocol", str(coarse_protocol(ros.home)))
-        self.sim = self._interruptible(lambda: ros.sim(*self.coarse))
+        self.stepped = ("--protocol", str(check_protocol(ros.home)))
+        self.sim = self._interruptible(lambda: ros.sim(*self.stepped))
         self._bridge: tuple[Process, str] | None = None
 
     def _interruptible(self, start: Callable[[], T]) -> T:
@@ -50,9 +51,9 @@ class Side:
                 signal.signal(signal.SIGINT, signal.SIG_IGN)
 
     def bridge(self) -> tuple[Process, str]:
-        """The bridge on `coarse_protocol` (started at the first call)."""
+        """The bridge on `check_protocol` (started at the first call)."""
         if self._bridge is None:
-            self._bridge = self._interruptible(lambda: self.ros.bridge(*self.coarse))
+            self._bridge = self._interruptible(lambda: self.ros.bridge(*self.stepped))
         return self._bridge
 
 
@@ -66,7 +67,7 @@ def side(ros_master: Master, tmp_path_factory: pytest.TempPathFactory) -> Iterat
 
 
 def test_a_wrong_topic_in_the_arm_file_is_one_message_naming_it(side: Side, tmp_path: Path) -> None:
-    """ros-sim on `coarse_protocol` (its topics are what the bridge looks for, not its pace)."""
+    """ros-sim on `check_protocol` (its topics are what the bridge looks for, not its pace)."""
     ros = side.ros
     text = (ROOT / "protocols" / "arms" / "sawyer.toml").read_text(encoding="utf-8")
     wrong = tmp_path / "wrong.toml"
@@ -87,7 +88,7 @@ def test_a_wrong_topic_in_the_arm_file_is_one_message_naming_it(side: Side, tmp_
 def test_an_estop_on_the_robot_state_topic_stops_handovers_until_released(
     side: Side,
 ) -> None:
-    """The robot's side on `coarse_protocol`: what is judged is the stop and the handover that
+    """The robot's side on `check_protocol`: what is judged is the stop and the handover that
     runs once it is released, not its timing."""
     ros = side.ros
     trigger(ros, "/opto_sim/estop")  # before the bridge: it hears the stop with the first state
@@ -113,7 +114,7 @@ def test_one_ctrl_c_stops_the_bridge_and_ros_sim_mid_handover(side: Side) -> Non
     the arm is not left moving with nobody serving it) and answers the handover `cancelled`;
     the bridge, then ros-sim, each print "Stopped." and exit 0 as `opto robot serve` does,
     within 2 s (asserted under 5 s on a loaded machine), without a traceback. Both on
-    `coarse_protocol`: the pick and the move before the reach are brisk. The module's last test."""
+    `check_protocol`: the pick and the move before the reach are brisk. The module's last test."""
     sim = side.sim  # both started with SIGINT's default handler (`Side`)
     bridge, url = side.bridge()
     line = Line(url)
