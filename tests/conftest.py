@@ -111,6 +111,11 @@ def fake_robot(monkeypatch: pytest.MonkeyPatch) -> FakeRobot:
     a command or a cohort's member opens it itself (`opto_cli.robot.open_robot`, imported when
     it runs), the cohort's kept robots emptied for the test (none kept from before, none of
     the fake's after). For tests of what a session does and records, not of the physics."""
+    return use_fake_robot(monkeypatch)
+
+
+def use_fake_robot(monkeypatch: pytest.MonkeyPatch) -> FakeRobot:
+    """`fake_robot`'s stand-in, set with `monkeypatch` (a session fixture's own context)."""
     import opto_cli.robot
     import opto_cli.session.run
     from opto_cli.robot.types import RobotConfig

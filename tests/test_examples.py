@@ -30,7 +30,7 @@ from typer.main import get_command
 
 from opto_cli.cli import app
 from tests.brisk import brisk_protocol
-from tests.conftest import once_per_run
+from tests.conftest import _cli_output, once_per_run, use_fake_robot
 
 pytestmark = pytest.mark.slow  # every test here runs the docs' commands as processes
 
@@ -201,16 +201,21 @@ def typed(example: str, cwd: Path, timeout: float = 240) -> subprocess.Completed
 @pytest.fixture(scope="session")
 def tuned(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """A lab folder where P07 is tuned and evaluated, from a file of answers (not simulated),
-    its handovers at a coarser physics step and a faster pull (`tests.brisk`): the examples run
-    on it judge what they say and their exit, not the session's physics. Made once per test
-    run (`once_per_run`: the examples on it may run on several xdist workers). Read only."""
+    run in this process on the stand-in robot (`use_fake_robot`; as a process on the simulated
+    Sawyer it cost 1.3 CPU s, here 0.2): the examples run on it judge what they say and their
+    exit, not the session's handovers. Made once per test run (`once_per_run`: the examples on
+    it may run on several xdist workers). Read only."""
 
     def make(folder: Path) -> str:
         where = layout(folder / "opto")
         (where / "ones.txt").write_text("1\n" * 200, encoding="utf-8")
         brisk_protocol(where)
-        done = typed("opto run --participant P07 --choices ones.txt --protocol brisk.toml", where)
-        assert done.returncode == 0, done.stderr
+        with pytest.MonkeyPatch.context() as mp:
+            mp.chdir(where)
+            use_fake_robot(mp)
+            args = ["run", "--participant", "P07", "--choices", "ones.txt", "-p", "brisk.toml"]
+            output = _cli_output(args, columns=80)
+        assert "Session complete" in output, output
         return ""
 
     return once_per_run(tmp_path_factory, "examples-lab", make)[0] / "opto"
