@@ -99,8 +99,11 @@ def test_an_experimenter_at_the_prompt(tmp_path: Path) -> None:
     child.expect(words("0 no preference"))
     child.expect(words("undo the last choice"))
     child.expect(PROMPTS[0])
-    child.sendline("2")
+    # At a terminal the prompts have line editing (readline): `1`, left arrow, Delete, `2` is
+    # the answer 2 (without it the line was `1\x1b[D\x1b[3~2`, not an answer).
+    child.send("1\x1b[D\x1b[3~2\r")
     child.expect(PROMPTS[0])
+    assert "(last choice: 2 (" in seen(child), f"the arrow keys did not edit: {seen(child)}"
     child.sendline("u")
     child.expect(words("Undid choice 2 on comparison 1"))
     child.expect(PROMPTS[0])
@@ -298,17 +301,3 @@ def test_sigkill_in_the_middle_of_tuning_then_resume(tmp_path: Path) -> None:
         for r in rows(session, "activities.csv")
     ]
     assert len(keys) == len(set(keys))
-
-
-def test_the_prompt_edits_its_line_with_the_arrow_keys(tmp_path: Path) -> None:
-    """At a terminal the prompts have line editing (readline): `1`, left arrow, Delete, `2`
-    is the answer 2 (without it the line was `1\\x1b[D\\x1b[3~2`, not an answer)."""
-    data, protocol = tmp_path / "data", str(brisk_protocol(tmp_path))
-    child = spawn("run", "--participant", "P09", "--data", str(data), "-p", protocol, "--seed", "3")
-    while child.expect([PROMPTS[0], PROMPTS[4], r"\S: $"]) != 0:
-        child.sendline("")  # the session information skipped, the read-aloud gates passed
-    child.send("1\x1b[D\x1b[3~2\r")
-    child.expect(PROMPTS[0])
-    assert "(last choice: 2 (" in seen(child), seen(child)
-    child.sendline("p")
-    child.expect(pexpect.EOF)
