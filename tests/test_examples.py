@@ -213,8 +213,8 @@ def tuned(tmp_path_factory: pytest.TempPathFactory) -> Path:
         with pytest.MonkeyPatch.context() as mp:
             mp.chdir(where)
             use_fake_robot(mp)
-            args = ["run", "--participant", "P07", "--choices", "ones.txt", "-p", "brisk.toml"]
-            output = _cli_output(args, columns=80)
+            args = ["run", "--participant", "P07", "--choices", "ones.txt"]
+            output = _cli_output([*args, "--protocol", "brisk.toml"], columns=80)
         assert "Session complete" in output, output
         return ""
 
