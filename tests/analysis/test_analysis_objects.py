@@ -12,7 +12,7 @@ import csv
 import json
 from decimal import Decimal
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import pytest
 from scipy import stats
@@ -22,6 +22,9 @@ from opto_cli.cli import app
 from opto_cli.protocol import load_protocol
 from opto_cli.testing.fakes import FakeRobot
 from tests.conftest import once_per_run
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 pytestmark = pytest.mark.slow  # every test here analyses a cohort of whole sessions
 
@@ -38,9 +41,13 @@ def objects_cohort(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path
 
     Its members are run in this process on the stand-in robot (no physics: these tests judge
     what the analysis makes of the sessions' records, recomputed from their tuned.csv files),
-    each as a cohort's worker runs it (`cohort.run_member`, the robot it lends replaced)."""
+    each as a cohort's worker runs it (`cohort.run_member`, the robot it lends replaced). Each
+    figure is plotted but its PNG left empty (`unrendered`): rendering was two thirds of the
+    file's time, and these tests judge which figures are written, not their pixels
+    (test_analysis_figures renders and reads them)."""
 
     def make(base: Path) -> str:
+        from opto_cli.analysis import figures
         from opto_cli.simulation import cohort
 
         robot = FakeRobot()
@@ -50,12 +57,21 @@ def objects_cohort(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, Path
             results = [cohort.run_member(protocol, base / "data", m) for m in cohort.members(6, 1)]
         assert [r.status for r in results] == ["complete"] * 6, results
         args = ["analyze", str(base / "data"), "--out", str(base / "results")]
-        result = CliRunner().invoke(app, [*args, "--participant", "SIM001"])
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(figures, "_save", unrendered)
+            result = CliRunner().invoke(app, [*args, "--participant", "SIM001"])
         assert result.exit_code == 0, result.output
         return result.output
 
     base, output = once_per_run(tmp_path_factory, "objects", make)
     return base / "data", base / "results", output
+
+
+def unrendered(fig: Figure, path: Path, obj: str | None = None) -> Path:
+    """`figures._save` without the rendering: the figure, plotted, is written as an empty
+    PNG of its name."""
+    path.touch()
+    return path
 
 
 def _tuned(data: Path) -> dict[tuple[str, str, str], str]:
