@@ -29,7 +29,7 @@ from opto_cli.commands import common
 from opto_cli.robot.server import RobotServer, serve_in_thread, simulated_workspace
 from opto_cli.testing.fakes import FakeRobot
 
-from .conftest import PROTOCOL, figures_copied_from, once_per_run, robot_log, session_args
+from .conftest import PROTOCOL, figures_copied_from, robot_log, session_args
 
 runner = CliRunner()
 
@@ -101,7 +101,7 @@ class Case:
     code: int = 0
     session: bool = False  # reads the shared session (`plain_session`)
     figures: bool = False  # analyze --out of that session: its figures drawn once a run
-    study_figure: bool = False  # simulate algorithm --out: its study.png drawn once a run
+    study_figure: bool = False  # simulate algorithm --out: its study.png left blank
 
 
 def _show(tmp: Path, mark: str, mp: pytest.MonkeyPatch) -> tuple[list[str], None, list[str]]:
@@ -128,9 +128,14 @@ def _run(tmp: Path, mark: str, mp: pytest.MonkeyPatch) -> tuple[list[str], None,
 
 
 def _analyze(tmp: Path, mark: str, mp: pytest.MonkeyPatch) -> tuple[list[str], None, list[str]]:
+    """A session of the hostile protocol written as a synthetic participant's (`synthetic`,
+    a tenth of `opto run`'s CPU): what analyze shows of its protocol is the case; how `run`
+    shows it, `_run`'s."""
+    from opto_cli.protocol import load_protocol
+    from opto_cli.testing import synthetic
+
     path = hostile_protocol(tmp, mark)
-    result = runner.invoke(app, session_args(tmp / "data", path, robot_log(tmp)))
-    assert result.exit_code == 0, result.output
+    synthetic.write_participant(tmp / "data", load_protocol(path), "P01", 1)
     return ["analyze", str(tmp / "data"), "--include-pilot"], None, [f"Speed{mark} (v_max)"]
 
 
@@ -251,29 +256,16 @@ def _out_algorithm(
     return [*ALGORITHM, "--out", str(out)], None, [str(out / "study_summary.csv")]
 
 
-@pytest.fixture(scope="session")
-def algorithm_figure(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """The study.png of `_out_algorithm`'s study (the same people, seed and reading), drawn
-    once per test run (`once_per_run`): each `--out path` case copies it instead of drawing
-    it again (~0.7 CPU s), as what it judges is the folder's path on the screen (the figure
-    is drawn and judged in test_simulate_cli)."""
-
-    def make(folder: Path) -> str:
-        result = runner.invoke(app, [*ALGORITHM, "--out", str(folder / "out")])
-        assert result.exit_code == 0, result.output
-        return ""
-
-    return once_per_run(tmp_path_factory, "markup-algorithm", make)[0] / "out" / "study.png"
-
-
-def study_figure_copied_from(mp: pytest.MonkeyPatch, drawn: Path) -> None:
-    """`simulate algorithm --out` writes a copy of `drawn` as its study.png, not a new drawing."""
+def study_figure_left_blank(mp: pytest.MonkeyPatch) -> None:
+    """`simulate algorithm --out` writes its study.png empty, not drawn (~0.7 CPU s a drawing):
+    what each `--out path` case judges is the folder's path on the screen (the figure is
+    drawn and judged in test_simulate_cli and test_study_figure)."""
     from opto_cli.simulation import study_run
 
-    def copy(figure: study_run.StudyFigure, path: Path) -> None:
-        shutil.copyfile(drawn, path)
+    def blank(figure: study_run.StudyFigure, path: Path) -> None:
+        path.touch()
 
-    mp.setattr(study_run.study_drawing, "draw", copy)
+    mp.setattr(study_run.study_drawing, "draw", blank)
 
 
 def _host(tmp: Path, mark: str, mp: pytest.MonkeyPatch) -> tuple[list[str], None, list[str]]:
@@ -367,7 +359,7 @@ def test_external_text_is_shown_as_it_is(
         drawn = request.getfixturevalue("plain_figures")
         figures_copied_from(monkeypatch, drawn.folder, drawn.names, drawn.notes)
     if case.study_figure:
-        study_figure_copied_from(monkeypatch, request.getfixturevalue("algorithm_figure"))
+        study_figure_left_blank(monkeypatch)
     args, typed, shown = case.build(tmp_path, mark, monkeypatch)
     result = runner.invoke(app, args, input=typed)
     output = result.output
