@@ -15,6 +15,7 @@ The other commands' tables stay rich's.
 
 from __future__ import annotations
 
+import functools
 import itertools
 import os
 import re
@@ -35,15 +36,19 @@ _WORD = re.compile(r"\s*\S+\s*")
 
 
 def width_of(text: str) -> int:
-    """Columns `text` takes at a terminal: wide East Asian characters 2, combining marks 0."""
+    """Columns `text` takes at a terminal: wide East Asian characters 2, combining marks 0
+    (the sum of its characters' widths)."""
     if text.isascii():
         return len(text)
-    total = 0
-    for char in text:
-        if unicodedata.combining(char):
-            continue
-        total += 2 if unicodedata.east_asian_width(char) in ("W", "F") else 1
-    return total
+    return sum(map(_char_width, text))
+
+
+@functools.lru_cache(maxsize=4096)
+def _char_width(char: str) -> int:
+    """One character's columns, remembered: a table's text repeats few characters."""
+    if unicodedata.combining(char):
+        return 0
+    return 2 if unicodedata.east_asian_width(char) in ("W", "F") else 1
 
 
 def terminal_width() -> int:
@@ -242,12 +247,14 @@ def _divide(line: str, width: int) -> list[str]:
 
 def _chop(word: str, width: int) -> list[str]:
     """`word` in pieces at most `width` wide, a character at a time."""
-    pieces, current = [], ""
+    pieces, current, used = [], "", 0
     for char in word:
-        if current and width_of(current + char) > width:
+        columns = width_of(char)
+        if current and used + columns > width:
             pieces.append(current)
-            current = ""
+            current, used = "", 0
         current += char
+        used += columns
     return [*pieces, current] if current else pieces
 
 
