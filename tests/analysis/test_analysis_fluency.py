@@ -38,11 +38,12 @@ def test_block_fluency_is_metrics_of_each_block_exactly(
     )
     out = block_fluency(handovers, activities, ["block"]).set_index("block")
     expected = {}
+    # each block's clock, as pandas sums: one group per block (its sums the group's alone)
+    clocks = pd.Series(durations).groupby([b for b in range(3) for _ in range(3)]).cumsum()
     for b in range(3):
         lengths = [durations[3 * b + n - 1] for n in (1, 2, 3)]
-        clock = pd.Series(lengths).groupby([b] * 3).cumsum()  # the block's clock, as pandas sums
-        ends = clock.tolist()
-        shift = (clock - lengths).tolist()
+        ends = clocks.tolist()[3 * b : 3 * b + 3]
+        shift = [end - length for end, length in zip(ends, lengths, strict=True)]
         active = [r for r in rows if r[0] == b and r[3] != "wait"]
 
         def timeline(agent: str, active=active, lengths=lengths, shift=shift):
