@@ -412,6 +412,47 @@ def plain_figures(tmp_path_factory: pytest.TempPathFactory, plain_session: Path)
     return Drawn(folder / "out", made["names"], made["notes"])
 
 
+# -- xdist: a module that shares processes across its tests runs on one worker ---------------
+
+# Modules whose tests share a module's processes (a ROS rig: master, ros-sim and bridge; a Ray
+# cluster) or that run longest, costliest first. xdist's worksteal cuts the collection by count,
+# into one run of tests per worker and then the tail of a worker's run for a worker gone idle, so
+# a module cut in two starts its processes twice (test_ros_coarse's rig, ~10 CPU s, in 3 runs of
+# 3 at stop 43). Each of these goes first in a worker's run, which nothing steals from.
+FRONT_MODULES = (
+    "tests/robot/ros/test_ros.py",
+    "tests/robot/ros/test_ros_coarse.py",
+    "tests/test_engine_ray.py",
+    "tests/robot/ros/test_ros_stops.py",
+    "tests/robot/ros/test_sim_messages.py",
+)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    """Under xdist, put FRONT_MODULES at the start of the runs worksteal first hands out (the
+    k-th to the k-th worker, round robin), the other tests in their order between them."""
+    workers = getattr(config, "workerinput", {}).get("workercount")
+    if not workers:
+        return
+    fronts: list[list[pytest.Item]] = [[] for _ in range(workers)]
+    rest = []
+    for item in items:
+        module = item.nodeid.partition("::")[0]
+        if module in FRONT_MODULES:
+            fronts[FRONT_MODULES.index(module) % workers].append(item)
+        else:
+            rest.append(item)
+    ordered: list[pytest.Item] = []
+    left = len(items)
+    for worker, front in enumerate(fronts):
+        size = left // (workers - worker)  # worksteal's first share: what is left over the idle
+        left -= size
+        ordered += front
+        ordered += rest[: max(0, size - len(front))]
+        del rest[: max(0, size - len(front))]
+    items[:] = ordered + rest
+
+
 # -- signal dispositions: each test starts with the ones the run started with ----------------
 
 _STOP_SIGNALS = ("SIGINT", "SIGTERM", "SIGHUP")
