@@ -311,19 +311,31 @@ def synthetic_cohort(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return root
 
 
-def test_every_scored_p_is_the_stated_test_on_the_sessions(synthetic_cohort: Path) -> None:
+def test_every_scored_p_is_the_stated_test_on_the_sessions(
+    synthetic_cohort: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     """C-ACT's and R-IDLE's p (and the others') recomputed with scipy from the per-person
     before and after values the analysis writes, by the method it names; the shares and the
-    seconds from the raw CSVs."""
+    seconds from the raw CSVs. The analysis is the one `score` made (kept as it returns),
+    not the same study loaded and analysed a second time."""
     import numpy as np
     import pandas as pd
     from scipy import stats
 
-    from opto_cli.analysis.load import load_study
-    from opto_cli.analysis.results import analyse
+    from opto_cli.analysis import results as analysis
+    from opto_cli.analysis.load import Study
+    from opto_cli.analysis.results import Results
 
+    made: list[Results] = []
+    real = analysis.analyse
+
+    def kept(study: Study) -> Results:
+        made.append(real(study))
+        return made[-1]
+
+    monkeypatch.setattr(analysis, "analyse", kept)
     got = replicate.score(synthetic_cohort)
-    results = analyse(load_study(synthetic_cohort))
+    (results,) = made
     flu = results.fluency
     for metric in ("c_act", "r_idle", "h_idle", "f_del"):
         d = (flu[f"{metric}_after"] - flu[f"{metric}_before"]).dropna().to_numpy()
