@@ -8,13 +8,14 @@ from __future__ import annotations
 import itertools
 import random
 from collections.abc import Iterator
+from dataclasses import dataclass
 from pathlib import Path
 
 import pytest
 
 from opto_cli.protocol import Protocol
 from opto_cli.robot.sim import SimRobot, episode
-from opto_cli.robot.types import Controls, PersonTiming, RobotConfig
+from opto_cli.robot.types import Controls, HandoverResult, PersonTiming, RobotConfig
 
 # Table I's corners and centre, with speeds and release forces across their ranges, and people
 # from quick and strong to too weak to pull F_min (no_release).
@@ -45,10 +46,49 @@ def robots() -> Iterator[tuple[SimRobot, SimRobot]]:
         yield quick, stepped
 
 
-def test_each_handover_equals_the_stepped_one(robots: tuple[SimRobot, SimRobot]) -> None:
-    quick, stepped = robots
+@dataclass(frozen=True)
+class Stepped:
+    """Each case on the robot stepping everything, and what was watched on the first 9 (Table
+    I's corners and centre): per step while the object is held, its contact points with the
+    arm, and the steps on which the moving bodies came nearer than the clearance."""
+
+    results: list[HandoverResult]
+    held: list[int]
+    near: list[int]
+
+
+@pytest.fixture(scope="module")
+def stepped_runs(robots: tuple[SimRobot, SimRobot]) -> Stepped:
+    """The stepped robot's handovers, run once for the module: the reference the fast ones
+    are compared with, watched step by step (with collision detection on) for what skipping
+    it rests on. Watching only reads the scene: each handover is the same watched or not."""
+    _, stepped = robots
+    p, c, sc = stepped._p, stepped._c, stepped.scene
+    held: list[int] = []
+    near: list[int] = []
+    tick = episode.Episode.tick
+
+    def watched(self: episode.Episode) -> None:
+        tick(self)
+        if self.carried is None:
+            return
+        held.append(len(p.getContactPoints(sc.object, sc.robot, physicsClientId=c)))
+        if not stepped._clear(episode.CLEARANCE):
+            near.append(self.k)
+
+    with pytest.MonkeyPatch.context() as patch:
+        patch.setattr(episode.Episode, "tick", watched)
+        results = [stepped.handover(*case) for case in CASES[:9]]
+    results += [stepped.handover(*case) for case in CASES[9:]]
+    return Stepped(results, held, near)
+
+
+def test_each_handover_equals_the_stepped_one(
+    robots: tuple[SimRobot, SimRobot], stepped_runs: Stepped
+) -> None:
+    quick, _ = robots
     got = [quick.handover(*case) for case in CASES]
-    want = [stepped.handover(*case) for case in CASES]
+    want = stepped_runs.results
     assert got == want
     failures = {r.failure for r in want}
     assert None in failures and "no_release" in failures  # both ends of the pull are covered
@@ -64,45 +104,25 @@ def test_the_landing_is_where_stepping_puts_the_object(robots: tuple[SimRobot, S
     assert (tuple(pos), tuple(orn)) == quick._landed == stepped._landed
 
 
-def test_nothing_is_near_and_the_grasped_object_touches_no_link(
-    robots: tuple[SimRobot, SimRobot], monkeypatch: pytest.MonkeyPatch
-) -> None:
-    """What skipping collision detection rests on, watched step by step with it on: no
-    contact point between the arm and the object it holds, and (on Table I's corners) the
-    moving bodies further than the clearance from everything static."""
-    _, stepped = robots
-    p, c, sc = stepped._p, stepped._c, stepped.scene
-    held: list[int] = []
-    near: list[float] = []
-    tick = episode.Episode.tick
-
-    def watched(self: episode.Episode) -> None:
-        tick(self)
-        if self.carried is None:
-            return
-        held.append(len(p.getContactPoints(sc.object, sc.robot, physicsClientId=c)))
-        if not stepped._clear(episode.CLEARANCE):
-            near.append(self.k)
-
-    monkeypatch.setattr(episode.Episode, "tick", watched)
-    for case in CASES[:9]:
-        stepped.handover(*case)
-    assert len(held) > 1000 and set(held) == {0}
-    assert near == []
+def test_nothing_is_near_and_the_grasped_object_touches_no_link(stepped_runs: Stepped) -> None:
+    """What skipping collision detection rests on, watched step by step with it on (over
+    Table I's corners and centre, `stepped_runs`): no contact point between the arm and the
+    object it holds, and the moving bodies further than the clearance from everything static."""
+    assert len(stepped_runs.held) > 1000 and set(stepped_runs.held) == {0}
+    assert stepped_runs.near == []
 
 
 def test_a_handover_that_comes_near_is_stepped_again_with_collisions(
-    robots: tuple[SimRobot, SimRobot], monkeypatch: pytest.MonkeyPatch
+    robots: tuple[SimRobot, SimRobot], stepped_runs: Stepped, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    quick, stepped = robots
+    quick, _ = robots
     checks: list[float] = []
 
     def clear_at_first(distance: float) -> bool:
         checks.append(distance)
         return len(checks) == 1  # clear before the pull, not after it
 
-    case = CASES[2]
-    want = stepped.handover(*case)
+    case, want = CASES[2], stepped_runs.results[2]
     monkeypatch.setattr(quick, "_clear", clear_at_first)
     assert quick.handover(*case) == want
     # the second run never turned it off
