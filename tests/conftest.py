@@ -212,7 +212,8 @@ PROCESS_COHORT_ARGS = ["simulate", "cohort", "-n", "4", "--seed", "1", "-w", "2"
 def process_cohort_run(tmp_path_factory: pytest.TempPathFactory) -> StudyOut:
     """`PROCESS_COHORT_ARGS --data data` on the process engine, never interrupted, run once
     per test run (its sessions take tens of seconds; `once_per_run`): what it printed and
-    its data folder, which test_cohort analyzes and reruns (on a copy of its own). Read only."""
+    its data folder, which test_cohort analyzes and reruns (on a copy of its own) and whose
+    SIM001 is tests/robot's `default_session`. Read only."""
 
     def make(folder: Path) -> str:
         from typer.testing import CliRunner

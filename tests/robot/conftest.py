@@ -8,11 +8,10 @@ from pathlib import Path
 
 import pytest
 
-from opto_cli.protocol import load_protocol
 from opto_cli.robot import open_robot
 from opto_cli.robot.sim import SimRobot
 from opto_cli.robot.types import PersonTiming
-from tests.conftest import PROTOCOL, once_per_run
+from tests.conftest import PROCESS_COHORT_ARGS, StudyOut
 
 
 @pytest.fixture(scope="session")
@@ -31,20 +30,25 @@ def quick_person() -> PersonTiming:
     )
 
 
+DEFAULT_SEED = int(PROCESS_COHORT_ARGS[PROCESS_COHORT_ARGS.index("--seed") + 1])
+"""The cohort seed of `default_session`'s participant (SIM001): `process_cohort_run`'s."""
+
+
 @pytest.fixture(scope="session")
-def default_session(tmp_path_factory: pytest.TempPathFactory) -> tuple[Path, str]:
-    """The paper's protocol's session of the one-person cohort of seed 7 (SIM001) on the
-    default simulated Sawyer: its data folder and the participant. Made once per test run
-    (`once_per_run`): test_sim_shortcuts compares it with the robot stepping everything,
-    test_sim_pull with the extrapolated pull. Read only."""
+def default_session(process_cohort_run: StudyOut) -> tuple[Path, str]:
+    """The paper's protocol's session of SIM001 of the cohort of seed `DEFAULT_SEED` on the
+    default simulated Sawyer (every pull stepped): its data folder and the participant.
+    It is `process_cohort_run`'s first member, which that cohort of the default protocol and
+    robot runs once per test run anyway (for test_cohort and test_processes; a worker's kept
+    robot records what a new robot records, test_cohort checks), not a session run again
+    here: test_sim_shortcuts compares it with the robot stepping everything, test_sim_pull
+    with the extrapolated pull. Read only."""
+    from opto_cli.session import storage
+    from opto_cli.simulation import cohort
 
-    def make(folder: Path) -> str:
-        from opto_cli.simulation import cohort
-
-        (member,) = cohort.members(1, 7)
-        done = cohort.run_member(load_protocol(PROTOCOL), folder, member)
-        assert done.status == "complete", done
-        return member.participant
-
-    folder, participant = once_per_run(tmp_path_factory, "default_session", make)
-    return folder, participant
+    (member,) = cohort.members(1, DEFAULT_SEED)
+    folder = process_cohort_run.out
+    sessions = storage.sessions(folder / member.participant)
+    assert [s.status for s in sessions] == ["complete"], sessions
+    assert [run["pull"] for run in sessions[0].meta["runs"]] == ["stepped"]
+    return folder, member.participant

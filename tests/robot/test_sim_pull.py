@@ -171,9 +171,10 @@ def test_a_session_answers_as_on_the_stepped_robot(
     the default robot's (`default_session`, the same cohort member)."""
     from opto_cli.session import storage
     from opto_cli.simulation import cohort
+    from tests.robot.conftest import DEFAULT_SEED
     from tests.test_cohort import recorded
 
-    (member,) = cohort.members(1, 7)
+    (member,) = cohort.members(1, DEFAULT_SEED)
     folder, participant = default_session
     assert member.participant == participant
     done = cohort.run_member(protocol, tmp_path / "extrapolated", member, "extrapolated")

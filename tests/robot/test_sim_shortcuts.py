@@ -139,13 +139,14 @@ def test_a_session_records_what_the_stepped_robot_records(
     on a robot stepping everything."""
     from opto_cli import session
     from opto_cli.simulation import cohort
+    from tests.robot.conftest import DEFAULT_SEED
     from tests.test_cohort import recorded
 
     def stepped(config: RobotConfig, gui: bool = False) -> SimRobot:
         return SimRobot(config, shortcuts=False)
 
     folder, participant = default_session
-    (member,) = cohort.members(1, 7)
+    (member,) = cohort.members(1, DEFAULT_SEED)
     assert member.participant == participant
     session.run_simulated(protocol, tmp_path, participant, member.seed, robot_factory=stepped)
     quick = recorded(folder, participant)
