@@ -237,6 +237,29 @@ def process_cohort(process_cohort_run: StudyOut) -> Path:
     return process_cohort_run.out
 
 
+EXTRAPOLATED_ARGS = ["simulate", "replicate", "-n", "1", "-k", "1", "--workers", "1"]
+EXTRAPOLATED_ARGS += ["--seed", PROCESS_COHORT_ARGS[PROCESS_COHORT_ARGS.index("--seed") + 1]]
+EXTRAPOLATED_ARGS += ["--pull", "extrapolated"]
+"""A replication of one cohort of one person on the extrapolated pull, of the process cohort's
+seed: its cohort_1/SIM001 is `process_cohort_run`'s SIM001 with each pull's end extrapolated."""
+
+
+@pytest.fixture(scope="session")
+def extrapolated_run(tmp_path_factory: pytest.TempPathFactory) -> StudyOut:
+    """`EXTRAPOLATED_ARGS --out fast` run once per test run (`once_per_run`), its figure left
+    blank (test_replicate draws and judges one elsewhere): test_replicate judges the pull its
+    report records, test_sim_pull compares its session with the stepped pull's. Read only."""
+    from opto_cli.simulation.figures import replicate as replicate_figure
+
+    def make(folder: Path) -> str:
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setattr(replicate_figure, "draw", lambda figure, path: path.touch())
+            return _cli_output([*EXTRAPOLATED_ARGS, "--out", str(folder / "fast")], columns=160)
+
+    folder, output = once_per_run(tmp_path_factory, "extrapolated-run", make)
+    return StudyOut(output, folder / "fast")
+
+
 FIXTURE_STUDY = ROOT / "tests" / "fixtures" / "study"
 FIXTURE_PROTOCOL = ROOT / "tests" / "fixtures" / "protocol.toml"
 

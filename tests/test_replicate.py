@@ -15,6 +15,7 @@ from opto_cli.cli import app
 from opto_cli.protocol import load_protocol
 from opto_cli.simulation import algorithm_study, cohort, consistency, replicate
 from opto_cli.simulation.participant import draw
+from tests.conftest import StudyOut
 
 runner = CliRunner()
 
@@ -119,23 +120,14 @@ def test_replicate_writes_spreads_and_a_figure(tmp_path: Path) -> None:
 
 
 @pytest.mark.slow
-def test_replicate_records_an_extrapolated_pull(
-    tmp_path: Path, monkeypatch: pytest.MonkeyPatch
-) -> None:
+def test_replicate_records_an_extrapolated_pull(extrapolated_run: StudyOut) -> None:
     """Apart from the run above, so that two workers share them; one person, since the pull
-    recorded is the run's whatever its size. Its figure is left blank: the run above draws
-    and judges one."""
-    from opto_cli.simulation.figures import replicate as replicate_figure
-
-    monkeypatch.setattr(replicate_figure, "draw", lambda figure, path: path.touch())
-    fast = ["-n", "1", "-k", "1", "--seed", "3", "--workers", "1", "--out", str(tmp_path / "fast")]
-    fast += ["--pull", "extrapolated"]
-    result = runner.invoke(app, ["simulate", "replicate", *fast], env={"COLUMNS": "160"})
-    assert result.exit_code == 0, result.output
-    assert json.loads((tmp_path / "fast" / "replication.json").read_text())["pull"] == (
+    recorded is the run's whatever its size (`extrapolated_run`, whose session test_sim_pull
+    compares with the stepped pull's)."""
+    assert json.loads((extrapolated_run.out / "replication.json").read_text())["pull"] == (
         "extrapolated"
     )
-    assert "; pulls extrapolated)" in (tmp_path / "fast" / "replication.md").read_text()
+    assert "; pulls extrapolated)" in (extrapolated_run.out / "replication.md").read_text()
 
 
 def cohort_scores(p: float, off: float = 0.0) -> dict:

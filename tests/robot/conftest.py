@@ -51,4 +51,5 @@ def default_session(process_cohort_run: StudyOut) -> tuple[Path, str]:
     sessions = storage.sessions(folder / member.participant)
     assert [s.status for s in sessions] == ["complete"], sessions
     assert [run["pull"] for run in sessions[0].meta["runs"]] == ["stepped"]
+    assert sessions[0].meta["seed"] == member.seed
     return folder, member.participant

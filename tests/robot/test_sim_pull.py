@@ -22,9 +22,9 @@ from pathlib import Path
 import pytest
 
 from opto_cli.errors import OptoError
-from opto_cli.protocol import Protocol
 from opto_cli.robot.sim import SimRobot, episode
 from opto_cli.robot.types import Controls, HandoverResult, PersonTiming, RobotConfig
+from tests.conftest import StudyOut
 
 STEP = RobotConfig().timestep
 TARGETS = [*itertools.product([0.8, 1.0], [-0.2, 0.2], [0.15, 0.35]), (0.9, 0.05, 0.25)]
@@ -163,12 +163,13 @@ def test_an_unknown_pull_is_refused() -> None:
 
 @pytest.mark.slow
 def test_a_session_answers_as_on_the_stepped_robot(
-    protocol: Protocol, default_session: tuple[Path, str], tmp_path: Path
+    default_session: tuple[Path, str], extrapolated_run: StudyOut
 ) -> None:
     """The same choices, tuned values and evaluation; each handover's and activity's numbers
     within a step (a handover's start on the session's clock within the steps its earlier
     handovers drifted), the release force within a step's pull. The stepped pull's session is
-    the default robot's (`default_session`, the same cohort member)."""
+    the default robot's (`default_session`), the extrapolated one the same cohort member's
+    in `extrapolated_run` (the one-person replication test_replicate judges)."""
     from opto_cli.session import storage
     from opto_cli.simulation import cohort
     from tests.robot.conftest import DEFAULT_SEED
@@ -177,9 +178,9 @@ def test_a_session_answers_as_on_the_stepped_robot(
     (member,) = cohort.members(1, DEFAULT_SEED)
     folder, participant = default_session
     assert member.participant == participant
-    done = cohort.run_member(protocol, tmp_path / "extrapolated", member, "extrapolated")
-    assert done.status == "complete"
-    quick = recorded(tmp_path / "extrapolated", member.participant)
+    extrapolated = extrapolated_run.out / "cohort_1"
+    assert [s.status for s in storage.sessions(extrapolated / participant)] == ["complete"]
+    quick = recorded(extrapolated, member.participant)
     stepped = recorded(folder, participant)
     for table in ("choices.csv", "tuned.csv", "evaluation.csv"):
         assert quick[table] == stepped[table], table
@@ -200,5 +201,6 @@ def test_a_session_answers_as_on_the_stepped_robot(
     for a, b in zip(quick["activities.csv"][1:], stepped["activities.csv"][1:], strict=True):
         for name, x, y in zip(header, a, b, strict=True):
             assert x == y or abs(float(x) - float(y)) <= STEP + 1e-6, (name, x, y)
-    (info,) = storage.sessions(tmp_path / "extrapolated" / member.participant)
+    (info,) = storage.sessions(extrapolated / member.participant)
     assert [run["pull"] for run in info.meta["runs"]] == ["extrapolated"]
+    assert info.meta["seed"] == member.seed
