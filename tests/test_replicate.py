@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import io
 import json
+import shutil
 import statistics
 from pathlib import Path
 
@@ -15,7 +16,7 @@ from opto_cli.cli import app
 from opto_cli.protocol import load_protocol
 from opto_cli.simulation import algorithm_study, cohort, consistency, replicate
 from opto_cli.simulation.participant import draw
-from tests.conftest import StudyOut
+from tests.conftest import PROCESS_COHORT_ARGS, StudyOut
 
 runner = CliRunner()
 
@@ -100,13 +101,24 @@ def test_percentages_p_values_and_unreachable_significance_read_well() -> None:
 
 
 @pytest.mark.slow
-def test_replicate_writes_spreads_and_a_figure(tmp_path: Path) -> None:
+def test_replicate_writes_spreads_and_a_figure(
+    process_cohort_run: StudyOut, tmp_path: Path
+) -> None:
+    """On a cohort whose sessions are there already: the process cohort's first two of seed 1
+    (stepped, the default protocol: what this replication runs), copied in, so that what it
+    scores, writes and draws is judged without running the sessions again (`extrapolated_run`
+    runs a replication's cohort)."""
     out = tmp_path / "rep"
-    args = ["-n", "2", "-k", "1", "--seed", "3", "--workers", "1", "--out", str(out)]
+    seed = PROCESS_COHORT_ARGS[PROCESS_COHORT_ARGS.index("--seed") + 1]
+    for member in cohort.members(2, int(seed)):
+        shutil.copytree(
+            process_cohort_run.out / member.participant, out / "cohort_1" / member.participant
+        )
+    args = ["-n", "2", "-k", "1", "--seed", seed, "--workers", "1", "--out", str(out)]
     result = runner.invoke(app, ["simulate", "replicate", *args], env={"COLUMNS": "160"})
     assert result.exit_code == 0, result.output
     report = json.loads((out / "replication.json").read_text())
-    assert report["reading"] == "study-code-float" and report["seeds"] == [3]
+    assert report["reading"] == "study-code-float" and report["seeds"] == [int(seed)]
     assert set(report["spreads"]) == {sp.name for sp in replicate.SPREADS}
     assert "28 to 30" in report["spreads"]["comparisons_total"]["paper_requires"]
     assert (out / "replication.png").stat().st_size > 10_000
