@@ -3,6 +3,7 @@ real 4-participant cohort on the simulated Sawyer read by `opto analyze`."""
 
 from __future__ import annotations
 
+import functools
 import os
 import shutil
 from decimal import Decimal
@@ -198,18 +199,26 @@ def recorded(data: Path, participant: str) -> dict[str, list[list[str]]]:
 def test_a_session_on_the_kept_robot_records_what_a_new_robot_records(protocol, tmp_path) -> None:
     """The fast path of a cohort's worker (one robot lent to each session it runs, its plans
     kept) against the full set-up (a new robot per session), on the same seeds: every table
-    (outcomes, the handovers' timelines, from which fluency is computed) is the same."""
+    (outcomes, the handovers' timelines, from which fluency is computed) is the same. On the
+    extrapolated pull (power's and replicate's, a quarter of the stepped pull's CPU): what is
+    kept from one session for the next is the same whichever pull the robot has."""
     from opto_cli import session
+    from opto_cli.robot import open_robot
 
     first, second = cohort.members(2, 11)
-    session.run_simulated(protocol, tmp_path / "new", second.participant, second.seed)
-    lent = [cohort.kept_robot(protocol.robot) for _ in range(2)]
+    fresh = functools.partial(open_robot, pull="extrapolated")  # a new robot per session
+    session.run_simulated(protocol, tmp_path / "new", second.participant, second.seed, fresh)
+    lent = [cohort.kept_robot(protocol.robot, pull="extrapolated") for _ in range(2)]
     assert lent[0]._robot is lent[1]._robot  # one robot per process, lent to each session
     for member in (first, second):  # the kept robot has run another person's session first
-        assert cohort.run_member(protocol, tmp_path / "kept", member).status == "complete"
+        done = cohort.run_member(protocol, tmp_path / "kept", member, "extrapolated")
+        assert done.status == "complete"
     new = recorded(tmp_path / "new", second.participant)
     kept = recorded(tmp_path / "kept", second.participant)
     assert new == kept
+    for folder in ("new", "kept"):
+        (info,) = storage.sessions(tmp_path / folder / second.participant)
+        assert [run["pull"] for run in info.meta["runs"]] == ["extrapolated"], folder
     assert len(new["handovers.csv"]) > 50 and len(new["activities.csv"]) > 500
 
 
