@@ -6,6 +6,7 @@ import fnmatch
 import json
 import os
 import shutil
+import subprocess
 import sys
 import tempfile
 from collections.abc import Callable, Sequence
@@ -291,6 +292,8 @@ def pytest_sessionstart(session: pytest.Session) -> None:
     (`make test` and `make check` allow it for their run); the workers then read those pycs, or
     rewrite a module themselves if its pyc is missing, stale or of another pytest."""
     config = session.config
+    if config.pluginmanager.has_plugin("dsession"):
+        _unicode_tables_made_beside(config)
     if sys.dont_write_bytecode or not config.pluginmanager.has_plugin("dsession"):
         return
     try:  # pytest's own rewriting, not a public API: without it the workers rewrite as before
@@ -318,6 +321,23 @@ def pytest_sessionstart(session: pytest.Session) -> None:
         with partial.open("wb") as out:
             _write_pyc_fp(out, source_hash, code)
         partial.replace(pyc)  # atomic, as pytest's own: a reader never sees half a pyc
+
+
+def _unicode_tables_made_beside(config: pytest.Config) -> None:
+    """Hypothesis's tables of Unicode (each character's category, what UTF-8 encodes), made in
+    a process of their own beside the workers' collection when .hypothesis lacks them, as in a
+    fresh clone: there every worker made both itself, 2 CPU s each, at its first text strategy.
+    The workers then read the files (hypothesis writes them whole, by a rename)."""
+    try:  # hypothesis's own tables, not a public API: without it each worker makes them
+        from hypothesis.internal.charmap import charmap_file
+    except ImportError:
+        return
+    if charmap_file().exists():
+        return
+    make = (
+        "from hypothesis.internal import charmap as c; c.charmap(); c.intervals_from_codec('utf-8')"
+    )
+    config.add_cleanup(subprocess.Popen([sys.executable, "-c", make]).wait)
 
 
 def figures_copied_from(

@@ -11,7 +11,6 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-import frictionless
 import numpy as np
 import pyreadstat
 import pytest
@@ -194,6 +193,8 @@ def test_datapackage_describes_every_csv_and_is_valid(out: Path) -> None:
     assert trials["success"]["type"] == "boolean" and trials["started_at"]["type"] == "datetime"
     summary = {f["name"]: f for f in descriptor["resources"][0]["schema"]["fields"]}
     assert summary["h_idle_before_pct"]["unit"] == "%"
+    import frictionless  # here, not at the top: every xdist worker imports the module (0.3 s)
+
     report_ = frictionless.Package(str(out / "datapackage.json")).validate()
     assert report_.valid, report_.flatten(["rowNumber", "fieldName", "message"])
 
