@@ -14,25 +14,28 @@ ARGS ?=
 # imported once at install so that their bytecode is written: 2,287 of the venv's 10,433 files. The
 # install took 22 CPU s so, 46 compiling all of them (uv's --compile-bytecode, as pip does): test
 # suites, pip, mypy, most of Ray (docs/benchmarks.md, stop 44). A module missed here is compiled
-# by the first process that may write bytecode (`make test`, a shell without the setting)
-WARM_OPTO := import importlib, pkgutil, opto_cli, scipy.stats, matplotlib.pyplot, pyreadstat, pybullet_data, \
-	typer.rich_utils, rich.markdown, rich.traceback; \
-	[importlib.import_module(m.name) for m in pkgutil.walk_packages(opto_cli.__path__, 'opto_cli.')]
-WARM_RAY  := import ray
+# by the first process that may write bytecode (`make test`, a shell without the setting). In two
+# processes of about the same length, one per core
+WARM_OPTO := import importlib, pkgutil, opto_cli; \
+	[importlib.import_module(m.name) for m in pkgutil.walk_packages(opto_cli.__path__, 'opto_cli.')]; \
+	import matplotlib.pyplot, pyreadstat, pybullet_data, typer.rich_utils, rich.markdown, rich.traceback
+WARM_MORE := import ray, scipy.stats
 
 $(STAMP): pyproject.toml
 	@command -v $(PYTHON) >/dev/null 2>&1 || { echo "need $(PYTHON) on PATH (or: make PYTHON=python3 ...)"; exit 1; }
-	$(PYTHON) -m venv $(VENV)
+	$(PYTHON) -m venv --without-pip $(VENV)
 	@# uv (Astral's installer) puts in the same packages as pip in seconds where pip takes a minute
-	@# (docs/benchmarks.md, stop 43); where uv cannot be had, pip does it
-	$(BIN)/python -m pip install --quiet uv && $(BIN)/uv pip install --quiet --link-mode copy \
-		--python $(BIN)/python -e '.[dev,ray]' || { echo "uv failed: installing with pip"; \
+	@# (docs/benchmarks.md, stop 43), itself put in by $(PYTHON)'s pip (the venv's own pip, from
+	@# ensurepip, took 4 s more). Where uv cannot be had, the venv's pip does it all
+	$(PYTHON) -m pip --python $(BIN)/python install --quiet uv && $(BIN)/uv pip install --quiet --link-mode copy \
+		--python $(BIN)/python pip -e '.[dev,ray]' || { echo "uv failed: installing with pip"; \
+		$(BIN)/python -m ensurepip --default-pip >/dev/null || { echo "no pip for $(PYTHON) (Debian: apt install python3.11-venv)"; exit 1; }; \
 		$(BIN)/python -m pip install --quiet --upgrade pip && $(BIN)/python -m pip install --quiet -e '.[dev,ray]'; }
 	@# The bytecode of what opto imports, written by importing it: under PYTHONDONTWRITEBYTECODE
 	@# (as on these machines) every `opto` would otherwise compile pandas, scipy and the rest
-	@# afresh (`opto analyze` 3.3 s, not 1.3). Ray in a second process, beside the rest
-	PYTHONDONTWRITEBYTECODE= $(BIN)/python -c "$(WARM_RAY)" & ray=$$!; \
-		PYTHONDONTWRITEBYTECODE= $(BIN)/python -c "$(WARM_OPTO)" && wait $$ray
+	@# afresh (`opto analyze` 3.3 s, not 1.3)
+	PYTHONDONTWRITEBYTECODE= $(BIN)/python -c "$(WARM_MORE)" & more=$$!; \
+		PYTHONDONTWRITEBYTECODE= $(BIN)/python -c "$(WARM_OPTO)" && wait $$more
 	@touch $(STAMP)
 
 # ROS 1 from Debian's packages, for `opto robot ros-bridge` and `ros-sim` (docs/ros.md). They install
