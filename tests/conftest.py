@@ -461,8 +461,9 @@ def plain_figures(tmp_path_factory: pytest.TempPathFactory, plain_session: Path)
 # Modules whose tests share a module's processes (a ROS rig: master, ros-sim and bridge; a Ray
 # cluster) or that run longest, costliest first. xdist's worksteal cuts the collection by count,
 # into one run of tests per worker and then the tail of a worker's run for a worker gone idle, so
-# a module cut in two starts its processes twice (test_ros_coarse's rig, ~10 CPU s, in 3 runs of
-# 3 at stop 43). Each of these goes first in a worker's run, which nothing steals from.
+# a module cut in two starts its processes twice (a rig ~5-10 CPU s: test_ros_controls', now
+# test_ros_coarse's, in 3 runs of 3 at stop 43). Each of these goes first in a worker's run,
+# which nothing steals from.
 FRONT_MODULES = (
     "tests/robot/ros/test_ros.py",
     "tests/robot/ros/test_ros_coarse.py",
