@@ -325,15 +325,11 @@ def pytest_sessionstart(session: pytest.Session) -> None:
 
 def _unicode_tables_made_beside(config: pytest.Config) -> None:
     """Hypothesis's tables of Unicode (each character's category, what UTF-8 encodes), made in
-    a process of their own beside the workers' collection when .hypothesis lacks them, as in a
-    fresh clone: there every worker made both itself, 2 CPU s each, at its first text strategy.
-    The workers then read the files (hypothesis writes them whole, by a rename)."""
-    try:  # hypothesis's own tables, not a public API: without it each worker makes them
-        from hypothesis.internal.charmap import charmap_file
-    except ImportError:
-        return
-    if charmap_file().exists():
-        return
+    a process of their own beside the workers' collection: in a fresh clone, whose .hypothesis
+    lacks them, every worker made both itself, 2 CPU s each, at its first text strategy (the
+    process reads them in 0.2 s where they are made). The workers then read the files
+    (hypothesis writes them whole, by a rename). Asked for in a process of its own, not here:
+    hypothesis warns of storage read while plugins start."""
     make = (
         "from hypothesis.internal import charmap as c; c.charmap(); c.intervals_from_codec('utf-8')"
     )
