@@ -11,9 +11,9 @@ ARGS ?=
 .PHONY: run test check lint smoke bench docs format clean ros
 
 # Every module of opto and what its commands import inside them (typer's help and errors too),
-# imported once at install so that their bytecode is written: 2,287 of the venv's 10,433 files. The
-# install took 22 CPU s so, 46 compiling all of them (uv's --compile-bytecode, as pip does): test
-# suites, pip, mypy, most of Ray (docs/benchmarks.md, stop 44). A module missed here is compiled
+# imported once at install so that their bytecode is written: 1,573 of the venv's 10,433 files, not
+# all of them (uv's --compile-bytecode, as pip does: test suites, pip, mypy, most of Ray), and a
+# fresh clone's venv in 12 s, not 30 (docs/benchmarks.md, stop 44). A module missed here is compiled
 # by the first process that may write bytecode (`make test`, a shell without the setting). In two
 # processes of about the same length, one per core
 WARM_OPTO := import importlib, pkgutil, opto_cli; \
