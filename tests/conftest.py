@@ -309,18 +309,37 @@ def pytest_sessionstart(session: pytest.Session) -> None:
     patterns = [*config.getini("python_files"), "conftest.py"]
     tops = [config.invocation_params.dir / arg.partition("::")[0] for arg in config.args]
     files = {f for top in tops for f in ([top] if top.is_file() else top.rglob("*.py"))}
+    stale = []
     for path in sorted(files):
         if not any(fnmatch.fnmatch(path.name, pattern) for pattern in patterns):
             continue
         pyc = get_cache_dir(path) / (path.name[:-3] + PYC_TAIL)
-        if _read_pyc(path, pyc) is not None:
-            continue
-        source_hash, code = _rewrite_test(path, config)
-        pyc.parent.mkdir(exist_ok=True)
-        partial = pyc.with_name(f"{pyc.name}.{os.getpid()}")
-        with partial.open("wb") as out:
-            _write_pyc_fp(out, source_hash, code)
-        partial.replace(pyc)  # atomic, as pytest's own: a reader never sees half a pyc
+        if _read_pyc(path, pyc) is None:
+            stale.append((path, pyc))
+
+    def rewrite(todo: list[tuple[Path, Path]]) -> None:
+        for path, pyc in todo:
+            try:
+                source_hash, code = _rewrite_test(path, config)
+            except SyntaxError:  # the worker that imports it reports it, as without this pass
+                continue
+            pyc.parent.mkdir(exist_ok=True)
+            partial = pyc.with_name(f"{pyc.name}.{os.getpid()}")
+            with partial.open("wb") as out:
+                _write_pyc_fp(out, source_hash, code)
+            partial.replace(pyc)  # atomic, as pytest's own: a reader never sees half a pyc
+
+    # In a fresh clone all of them (4.5 CPU s, before any worker starts): every other one in a
+    # forked copy of this process, on the other core
+    child = os.fork() if len(stale) > 1 and (os.cpu_count() or 1) > 1 else -1
+    if child == 0:
+        try:
+            rewrite(stale[1::2])
+        finally:
+            os._exit(0)
+    rewrite(stale if child < 0 else stale[::2])
+    if child > 0:
+        os.waitpid(child, 0)
 
 
 def _unicode_tables_made_beside(config: pytest.Config) -> None:
