@@ -290,11 +290,13 @@ def pytest_sessionstart(session: pytest.Session) -> None:
     conftests before its workers start, so that the rewrite (12 of a collection's 22 CPU s) is
     paid once, not once per worker, even in a fresh clone. Only where bytecode may be written
     (`make test` and `make check` allow it for their run); the workers then read those pycs, or
-    rewrite a module themselves if its pyc is missing, stale or of another pytest."""
+    rewrite a module themselves if its pyc is missing, stale or of another pytest. Hypothesis's
+    Unicode tables are made beside them (`_unicode_tables_made_beside`)."""
     config = session.config
-    if config.pluginmanager.has_plugin("dsession"):
-        _unicode_tables_made_beside(config)
-    if sys.dont_write_bytecode or not config.pluginmanager.has_plugin("dsession"):
+    if not config.pluginmanager.has_plugin("dsession"):
+        return
+    _unicode_tables_made_beside(config)
+    if sys.dont_write_bytecode:
         return
     try:  # pytest's own rewriting, not a public API: without it the workers rewrite as before
         from _pytest.assertion.rewrite import (
